@@ -1,0 +1,5 @@
+"""``python -m zmpguard.cli``."""
+
+from zmpguard.cli.main import main
+
+main()

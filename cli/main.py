@@ -1,0 +1,57 @@
+"""The click group ``zmpguard``; subcommands live in ``cli/cmd_*.py`` and load lazily.
+
+Each command is a thin shell over the library: it parses options, calls one
+function of :mod:`zmpguard.runtime` or :mod:`zmpguard.codegen`, and prints the
+result (a table, or one JSON object with ``--json``). Errors of the
+:class:`~zmpguard.runtime.errors.ZmpguardError` hierarchy become a one-line
+message and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import sys
+
+import click
+
+__all__ = ["main", "COMMANDS"]
+
+#: command name -> "module:attribute" of its click command
+COMMANDS: dict[str, str] = {
+    "robots": "zmpguard.cli.cmd_robots:robots",
+    "generate": "zmpguard.cli.cmd_generate:generate",
+    "simulate": "zmpguard.cli.cmd_simulate:simulate",
+    "demo": "zmpguard.cli.cmd_simulate:demo",
+    "phase": "zmpguard.cli.cmd_phase:phase",
+    "bench": "zmpguard.cli.cmd_bench:bench",
+}
+
+
+class _LazyGroup(click.Group):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        target = COMMANDS.get(cmd_name)
+        if target is None:
+            return None
+        module, attr = target.split(":")
+        return getattr(importlib.import_module(module), attr)
+
+    def invoke(self, ctx: click.Context):  # type: ignore[override]
+        from zmpguard.runtime.errors import ZmpguardError
+
+        try:
+            return super().invoke(ctx)
+        except ZmpguardError as exc:
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+
+
+@click.group(cls=_LazyGroup)
+@click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
+def main(verbose: int) -> None:
+    """zmpguard: invariance-controlled ZMP balance for planar legged robots."""
+    level = logging.WARNING - 10 * min(verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")

@@ -1,0 +1,505 @@
+"""Planar robot descriptions: the data class, YAML loading/saving and validation.
+
+A robot is a tree of rigid links in the sagittal x-z plane of the world frame
+(x forward, z up, gravity along -z). Every joint is revolute about the y axis; a
+positive angle turns +z toward +x (the right-hand rule about +y). The *root* link
+is the stance foot: its frame is the world frame, it rests flat on the ground
+z = 0, and its support interval ``[heel, toe]`` (world x, metres) bounds the ZMP.
+
+Units are SI: metres, kilograms, kg m^2, seconds, radians, 1/s for the motor
+constant K of ``tau' + K tau = v``.
+
+YAML layout (see ``codegen/robots/*.yaml``)::
+
+    name: single_joint
+    gravity: 9.81               # m/s^2, optional
+    support: [-0.1, 0.1]        # heel, toe (world x, m)
+    links:
+      - name: foot              # the root: no parent, no joint
+        mass: 0.3
+        com: [0.0, 0.0]         # (x, z) in the link frame
+        inertia: 0.0            # about the CoM, about y (0 = point mass)
+        points: {heel: [-0.1, 0.0], toe: [0.1, 0.0]}
+      - name: pendulum
+        parent: foot
+        joint: {name: ankle, origin: [0.0, 0.0], pitch: 0.0, axis: y,
+                limits: [-3.14, 3.14], K: 100.0}
+        mass: 0.6
+        com: [0.0, 0.4]
+        inertia: 0.0
+        points: {tip: [0.0, 0.4]}
+
+``joint.origin`` is the joint position in the parent frame, ``joint.pitch`` a
+fixed rotation about y applied before the joint angle, ``axis`` is ``y`` or
+``-y`` (a ``-y`` joint turns the child the other way for a positive angle).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from zmpguard.runtime.errors import DescriptionError
+
+__all__ = [
+    "Joint",
+    "Link",
+    "RobotDescription",
+    "load_description",
+    "bundled_robots",
+    "DEFAULT_MOTOR_K",
+]
+
+#: Motor constant K (1/s) used when a source (URDF) has none: a 10 ms time constant.
+DEFAULT_MOTOR_K = 100.0
+
+_TOP_KEYS = {"name", "description", "gravity", "support", "links"}
+_LINK_KEYS = {"name", "parent", "joint", "mass", "com", "inertia", "points"}
+_JOINT_KEYS = {"name", "origin", "pitch", "axis", "limits", "K"}
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A revolute joint about +-y connecting a link to its parent.
+
+    Attributes:
+        name: joint name, unique in the robot (a coordinate of q).
+        origin: joint position (x, z) in the parent link frame, m.
+        pitch: fixed rotation about y of the child frame at q = 0, rad.
+        axis: +1 for a +y axis, -1 for -y.
+        lower, upper: joint limits, rad.
+        K: motor constant of ``tau' + K tau = v``, 1/s.
+    """
+
+    name: str
+    origin: tuple[float, float]
+    pitch: float = 0.0
+    axis: int = 1
+    lower: float = -math.pi
+    upper: float = math.pi
+    K: float = DEFAULT_MOTOR_K
+
+
+@dataclass(frozen=True)
+class Link:
+    """A rigid link. ``parent`` and ``joint`` are None for the root (stance foot).
+
+    Attributes:
+        mass: kg (> 0).
+        com: centre of mass (x, z) in the link frame, m.
+        inertia: rotational inertia about the CoM about y, kg m^2 (>= 0; 0 is a
+            point mass).
+        points: named points (x, z) in the link frame, m (push sites, drawing).
+    """
+
+    name: str
+    mass: float
+    com: tuple[float, float]
+    inertia: float
+    parent: str | None = None
+    joint: Joint | None = None
+    points: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RobotDescription:
+    """A validated planar robot. ``links[0]`` is the root; links are in
+    topological order (each parent before its children), which is also the order
+    of the joint coordinates ``q``.
+    """
+
+    name: str
+    links: tuple[Link, ...]
+    support: tuple[float, float]
+    gravity: float = 9.81
+    description: str = ""
+
+    # ----------------------------------------------------------------- views
+    @property
+    def root(self) -> Link:
+        """The stance-foot link (world frame)."""
+        return self.links[0]
+
+    @property
+    def joint_links(self) -> tuple[Link, ...]:
+        """The links that carry a joint, in the order of q."""
+        return self.links[1:]
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Joint names in the order of q."""
+        return [lk.joint.name for lk in self.joint_links]  # type: ignore[union-attr]
+
+    @property
+    def n_dof(self) -> int:
+        """Number of joints (length of q)."""
+        return len(self.links) - 1
+
+    @property
+    def total_mass(self) -> float:
+        """Total mass including the stance foot, kg."""
+        return float(sum(lk.mass for lk in self.links))
+
+    @property
+    def motor_K(self) -> list[float]:
+        """Motor constants K (1/s) in the order of q."""
+        return [lk.joint.K for lk in self.joint_links]  # type: ignore[union-attr]
+
+    @property
+    def limits(self) -> list[tuple[float, float]]:
+        """Joint limits (lower, upper), rad, in the order of q."""
+        return [(lk.joint.lower, lk.joint.upper) for lk in self.joint_links]  # type: ignore[union-attr]
+
+    def parent_joint_index(self) -> list[int]:
+        """For each joint i, the index of the joint of its parent link (-1 at the root)."""
+        index = {lk.name: i - 1 for i, lk in enumerate(self.links)}
+        return [index[lk.parent] for lk in self.joint_links]  # type: ignore[index]
+
+    def point_names(self) -> list[str]:
+        """All named points, in link order then file order."""
+        return [p for lk in self.links for p in lk.points]
+
+    def point_owner(self, point: str) -> tuple[Link, tuple[float, float]]:
+        """The link carrying ``point`` and its local coordinates."""
+        for lk in self.links:
+            if point in lk.points:
+                return lk, lk.points[point]
+        raise DescriptionError(
+            f"no point named {point!r}; known points: {', '.join(self.point_names()) or 'none'}",
+            field="points",
+        )
+
+    # ------------------------------------------------------------ conversion
+    def to_dict(self) -> dict[str, Any]:
+        """A plain dict in the YAML layout (round-trips through :meth:`from_dict`)."""
+        links = []
+        for lk in self.links:
+            d: dict[str, Any] = {"name": lk.name}
+            if lk.parent is not None and lk.joint is not None:
+                j = lk.joint
+                d["parent"] = lk.parent
+                d["joint"] = {
+                    "name": j.name,
+                    "origin": [j.origin[0], j.origin[1]],
+                    "pitch": j.pitch,
+                    "axis": "y" if j.axis > 0 else "-y",
+                    "limits": [j.lower, j.upper],
+                    "K": j.K,
+                }
+            d["mass"] = lk.mass
+            d["com"] = [lk.com[0], lk.com[1]]
+            d["inertia"] = lk.inertia
+            if lk.points:
+                d["points"] = {k: [v[0], v[1]] for k, v in lk.points.items()}
+            links.append(d)
+        out: dict[str, Any] = {"name": self.name}
+        if self.description:
+            out["description"] = self.description
+        out["gravity"] = self.gravity
+        out["support"] = [self.support[0], self.support[1]]
+        out["links"] = links
+        return out
+
+    def to_yaml(self) -> str:
+        """The description as YAML text."""
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+    def to_urdf(self) -> str:
+        """The description as URDF (fixed base at the stance foot, joints about +-y).
+
+        Support, motor constants and named points have no URDF fields; they are
+        kept in a ``zmpguard`` comment that :meth:`from_urdf` reads back, and the
+        support is also the root link's box collision geometry.
+        """
+        from zmpguard.codegen.urdf import description_to_urdf
+
+        return description_to_urdf(self)
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "description") -> "RobotDescription":
+        """Validate a dict in the YAML layout; raise :class:`DescriptionError` naming the field."""
+        return _parse(data, source)
+
+    @classmethod
+    def from_yaml(cls, text: str, source: str = "description") -> "RobotDescription":
+        """Parse and validate YAML text."""
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise DescriptionError(f"{source} is not valid YAML: {exc}") from None
+        return _parse(data, source)
+
+    @classmethod
+    def from_urdf(
+        cls,
+        text: str,
+        support: tuple[float, float] | None = None,
+        motor_K: float | Mapping[str, float] | None = None,
+        name: str | None = None,
+        gravity: float = 9.81,
+    ) -> "RobotDescription":
+        """Import the planar subset of URDF; see :func:`zmpguard.codegen.urdf.description_from_urdf`."""
+        from zmpguard.codegen.urdf import description_from_urdf
+
+        return description_from_urdf(text, support=support, motor_K=motor_K, name=name, gravity=gravity)
+
+
+# ---------------------------------------------------------------- validation
+def _where(path: str, key: str | int) -> str:
+    return f"{path}[{key}]" if isinstance(key, int) else (f"{path}.{key}" if path else key)
+
+
+def _mapping(value: Any, where: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise DescriptionError(f"expected a mapping, found {type(value).__name__}", field=where)
+    for k in value:
+        if not isinstance(k, str):
+            raise DescriptionError(f"keys must be strings, found {k!r}", field=where)
+    return value
+
+
+def _no_unknown(value: Mapping[str, Any], allowed: set[str], where: str) -> None:
+    unknown = sorted(set(value) - allowed)
+    if unknown:
+        raise DescriptionError(
+            f"unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(allowed))}",
+            field=where,
+        )
+
+
+def _required(value: Mapping[str, Any], key: str, where: str) -> Any:
+    if key not in value:
+        raise DescriptionError("missing required field", field=_where(where, key))
+    return value[key]
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise DescriptionError(f"expected a number, found {value!r}", field=where)
+    out = float(value)
+    if not math.isfinite(out):
+        raise DescriptionError(f"expected a finite number, found {value!r}", field=where)
+    return out
+
+
+def _pair(value: Any, where: str) -> tuple[float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise DescriptionError(f"expected a pair [x, z], found {value!r}", field=where)
+    return (_number(value[0], _where(where, 0)), _number(value[1], _where(where, 1)))
+
+
+def _name(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise DescriptionError(f"expected a non-empty name, found {value!r}", field=where)
+    if not all(c.isalnum() or c in "_-." for c in value):
+        raise DescriptionError(
+            f"name {value!r} may hold only letters, digits, '_', '-' and '.'", field=where
+        )
+    return value
+
+
+def _parse_joint(value: Any, where: str) -> Joint:
+    j = _mapping(value, where)
+    _no_unknown(j, _JOINT_KEYS, where)
+    name = _name(_required(j, "name", where), _where(where, "name"))
+    origin = _pair(_required(j, "origin", where), _where(where, "origin"))
+    pitch = _number(j.get("pitch", 0.0), _where(where, "pitch"))
+    axis_raw = j.get("axis", "y")
+    axes = {"y": 1, "+y": 1, "-y": -1}
+    if isinstance(axis_raw, (list, tuple)) and len(axis_raw) == 3:
+        vec = [_number(c, _where(_where(where, "axis"), i)) for i, c in enumerate(axis_raw)]
+        if abs(vec[0]) > 1e-9 or abs(vec[2]) > 1e-9 or abs(abs(vec[1]) - 1.0) > 1e-9:
+            raise DescriptionError(
+                f"joint {name!r} has axis {vec}: only rotations about y ([0, 1, 0] or "
+                "[0, -1, 0]) are planar",
+                field=_where(where, "axis"),
+            )
+        axis = 1 if vec[1] > 0 else -1
+    elif isinstance(axis_raw, str) and axis_raw.strip() in axes:
+        axis = axes[axis_raw.strip()]
+    else:
+        raise DescriptionError(
+            f"joint {name!r} has axis {axis_raw!r}: only 'y' or '-y' are planar (x-z plane)",
+            field=_where(where, "axis"),
+        )
+    limits = j.get("limits", [-math.pi, math.pi])
+    lower, upper = _pair(limits, _where(where, "limits"))
+    if not lower < upper:
+        raise DescriptionError(
+            f"joint {name!r} has lower limit {lower} >= upper limit {upper}; give [lower, upper]",
+            field=_where(where, "limits"),
+        )
+    K = _number(j.get("K", DEFAULT_MOTOR_K), _where(where, "K"))
+    if K <= 0:
+        raise DescriptionError(
+            f"motor constant K must be > 0 (1/s), found {K}", field=_where(where, "K")
+        )
+    return Joint(name=name, origin=origin, pitch=pitch, axis=axis, lower=lower, upper=upper, K=K)
+
+
+def _parse_link(value: Any, where: str) -> Link:
+    lk = _mapping(value, where)
+    _no_unknown(lk, _LINK_KEYS, where)
+    name = _name(_required(lk, "name", where), _where(where, "name"))
+    mass = _number(_required(lk, "mass", where), _where(where, "mass"))
+    if mass <= 0:
+        raise DescriptionError(f"link {name!r} has mass {mass}; masses must be > 0 kg", _where(where, "mass"))
+    com = _pair(_required(lk, "com", where), _where(where, "com"))
+    inertia = _number(_required(lk, "inertia", where), _where(where, "inertia"))
+    if inertia < 0:
+        raise DescriptionError(
+            f"link {name!r} has inertia {inertia}; rotational inertia about the CoM must be >= 0 "
+            "kg m^2 (0 for a point mass)",
+            _where(where, "inertia"),
+        )
+    parent = lk.get("parent")
+    joint = None
+    if parent is not None:
+        parent = _name(parent, _where(where, "parent"))
+        joint = _parse_joint(_required(lk, "joint", where), _where(where, "joint"))
+    elif "joint" in lk:
+        raise DescriptionError(
+            f"link {name!r} has a joint but no parent; give its parent link", _where(where, "parent")
+        )
+    pts_raw = lk.get("points", {}) or {}
+    pts = _mapping(pts_raw, _where(where, "points"))
+    points = {
+        _name(k, _where(_where(where, "points"), k)): _pair(v, _where(_where(where, "points"), k))
+        for k, v in pts.items()
+    }
+    return Link(name=name, mass=mass, com=com, inertia=inertia, parent=parent, joint=joint, points=points)
+
+
+def _parse(data: Any, source: str) -> RobotDescription:
+    top = _mapping(data, source)
+    _no_unknown(top, _TOP_KEYS, "")
+    name = _name(_required(top, "name", ""), "name")
+    description = top.get("description", "") or ""
+    if not isinstance(description, str):
+        raise DescriptionError("expected text", field="description")
+    gravity = _number(top.get("gravity", 9.81), "gravity")
+    if gravity <= 0:
+        raise DescriptionError(f"gravity must be > 0 m/s^2 (it acts along -z), found {gravity}", "gravity")
+    heel, toe = _pair(_required(top, "support", ""), "support")
+    if not heel < toe:
+        raise DescriptionError(
+            f"support interval has heel {heel} >= toe {toe}; give [heel, toe] in world x", "support"
+        )
+    raw_links = _required(top, "links", "")
+    if not isinstance(raw_links, (list, tuple)) or not raw_links:
+        raise DescriptionError("expected a non-empty list of links", field="links")
+    links = [_parse_link(v, f"links[{i}]") for i, v in enumerate(raw_links)]
+    return _assemble(name, links, (heel, toe), gravity, description)
+
+
+def _assemble(
+    name: str, links: list[Link], support: tuple[float, float], gravity: float, description: str
+) -> RobotDescription:
+    """Check the tree (one root, known parents, no cycles, unique names) and order it."""
+    seen: dict[str, int] = {}
+    for i, lk in enumerate(links):
+        if lk.name in seen:
+            raise DescriptionError(
+                f"duplicate link name {lk.name!r} (also links[{seen[lk.name]}])", f"links[{i}].name"
+            )
+        seen[lk.name] = i
+    joints: dict[str, int] = {}
+    points: dict[str, int] = {}
+    for i, lk in enumerate(links):
+        if lk.joint is not None:
+            if lk.joint.name in joints:
+                raise DescriptionError(
+                    f"duplicate joint name {lk.joint.name!r} (also links[{joints[lk.joint.name]}])",
+                    f"links[{i}].joint.name",
+                )
+            joints[lk.joint.name] = i
+        for p in lk.points:
+            if p in points:
+                raise DescriptionError(
+                    f"duplicate point name {p!r} (also on links[{points[p]}])", f"links[{i}].points.{p}"
+                )
+            points[p] = i
+    roots = [i for i, lk in enumerate(links) if lk.parent is None]
+    if len(roots) != 1:
+        raise DescriptionError(
+            f"expected exactly one root link (the stance foot, no parent), found {len(roots)}"
+            + (f": {', '.join(links[i].name for i in roots)}" if roots else ""),
+            field="links",
+        )
+    for i, lk in enumerate(links):
+        if lk.parent is not None and lk.parent not in seen:
+            raise DescriptionError(
+                f"link {lk.name!r} names unknown parent {lk.parent!r}", f"links[{i}].parent"
+            )
+        if lk.parent == lk.name:
+            raise DescriptionError(f"link {lk.name!r} is its own parent", f"links[{i}].parent")
+    # Every link must reach the root; a link that does not sits on a cycle.
+    for i, lk in enumerate(links):
+        trail = [lk.name]
+        cur = lk
+        while cur.parent is not None:
+            if cur.parent in trail:
+                raise DescriptionError(
+                    f"links form a cycle: {' -> '.join(trail + [cur.parent])}", f"links[{i}].parent"
+                )
+            trail.append(cur.parent)
+            cur = links[seen[cur.parent]]
+    # Stable topological order: depth-first from the root, children in file order.
+    children: dict[str, list[Link]] = {lk.name: [] for lk in links}
+    for lk in links:
+        if lk.parent is not None:
+            children[lk.parent].append(lk)
+    order: list[Link] = []
+    stack = [links[roots[0]]]
+    while stack:
+        lk = stack.pop()
+        order.append(lk)
+        stack.extend(reversed(children[lk.name]))
+    return RobotDescription(
+        name=name, links=tuple(order), support=support, gravity=gravity, description=description
+    )
+
+
+# ------------------------------------------------------------------- loading
+def bundled_robots() -> list[str]:
+    """Names of the robots shipped with zmpguard."""
+    root = resources.files("zmpguard.codegen") / "robots"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+
+
+def load_description(
+    source: "str | Path | RobotDescription | Mapping[str, Any]",
+    support: tuple[float, float] | None = None,
+    motor_K: float | Mapping[str, float] | None = None,
+) -> RobotDescription:
+    """Load a robot: a bundled name (``"humanoid8"``), a YAML or URDF path, or a dict.
+
+    ``support`` and ``motor_K`` apply to URDF input only (URDF has no such fields);
+    see :func:`zmpguard.codegen.urdf.description_from_urdf` for their defaults.
+    """
+    if isinstance(source, RobotDescription):
+        return source
+    if isinstance(source, Mapping):
+        return _parse(copy.deepcopy(dict(source)), "description")
+    text_source = str(source)
+    path = Path(text_source)
+    if not path.suffix and not path.exists():
+        names = bundled_robots()
+        if text_source not in names:
+            raise DescriptionError(
+                f"{text_source!r} is neither a file nor a bundled robot; bundled: {', '.join(names)}"
+            )
+        res = resources.files("zmpguard.codegen") / "robots" / f"{text_source}.yaml"
+        return RobotDescription.from_yaml(res.read_text(encoding="utf-8"), source=text_source)
+    if not path.is_file():
+        raise DescriptionError(f"no such description file: {path}")
+    text = path.read_text(encoding="utf-8")
+    if path.suffix.lower() in {".urdf", ".xml"} or text.lstrip().startswith("<"):
+        return RobotDescription.from_urdf(text, support=support, motor_K=motor_K, name=None)
+    return RobotDescription.from_yaml(text, source=str(path))

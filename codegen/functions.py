@@ -1,0 +1,40 @@
+"""The registry of functions a build exports: name -> ``casadi.Function``.
+
+One place decides what enters the compiled library, so that generation, the
+manifest and the runtime agree. ``ROLLOUTS`` names the step functions of the form
+``step(x, p) -> x_next`` for which the build also emits a batched C loop.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from zmpguard.codegen.control import control_functions, log_layout, param_layout
+from zmpguard.codegen.model import PlanarModel
+from zmpguard.codegen.zero_dynamics import ROLLOUTS as _ZD_ROLLOUTS
+from zmpguard.codegen.zero_dynamics import zero_dynamics_functions
+
+__all__ = ["export_functions", "rollout_names", "layouts"]
+
+_MODEL_FUNCTIONS = (
+    "mass_matrix", "bias", "inverse_dynamics", "forward_dynamics", "ground_wrench",
+    "zmp", "zmp_gradients", "v_of_u", "com", "energy", "points",
+)
+
+
+def export_functions(model: PlanarModel) -> dict[str, ca.Function]:
+    """Every function of a build, by name (model, controller, plant, zero dynamics)."""
+    out: dict[str, ca.Function] = {name: getattr(model, name) for name in _MODEL_FUNCTIONS}
+    out.update(control_functions(model))
+    out.update(zero_dynamics_functions(model))
+    return out
+
+
+def rollout_names() -> list[str]:
+    """Names of ``(x, p) -> x_next`` step functions that get a batched C rollout loop."""
+    return list(_ZD_ROLLOUTS)
+
+
+def layouts(model: PlanarModel) -> dict[str, list[tuple[str, int]]]:
+    """Vector layouts recorded in the manifest (the runtime packs by these names)."""
+    return {"param": param_layout(model.n), "log": log_layout(model.n)}

@@ -1,0 +1,83 @@
+"""The humanoid push demo: one scenario with and without invariance control.
+
+Runs the scenario twice (its corrective law, and ``off``), writes the data of both
+runs (``.npz``, ``.csv``, summaries), the figures (ZMP Fig. 8, snapshots Fig. 9,
+joint angles, mode) and ``comparison.json`` into ``out_dir``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import matplotlib.pyplot as plt
+
+from zmpguard.runtime.scenario import Scenario
+from zmpguard.runtime.simulate import SimulationResult, _atomic, simulate
+
+__all__ = ["DemoResult", "run_comparison", "COMPARISON_KEYS"]
+
+log = logging.getLogger(__name__)
+
+#: summary entries shown side by side
+COMPARISON_KEYS = ("zmp_min", "zmp_max", "max_violation_mm", "corrective_fraction", "final_error",
+                   "min_body_z", "recovered", "wall_s")
+
+
+@dataclass
+class DemoResult:
+    """Both runs, the paths written, and the side-by-side summary."""
+
+    with_ic: SimulationResult
+    without_ic: SimulationResult
+    files: dict[str, Path]
+
+    @property
+    def comparison(self) -> dict[str, dict[str, Any]]:
+        """``{"invariance": summary, "nominal": summary}``."""
+        return {"invariance": self.with_ic.summary, "nominal": self.without_ic.summary}
+
+
+def run_comparison(
+    build: Any,
+    scenario: Scenario,
+    out_dir: str | Path,
+    progress: Callable[[int, int], None] | None = None,
+) -> DemoResult:
+    """Simulate ``scenario`` with its law and with invariance control off; write
+    data and figures to ``out_dir``. ``progress(done, total)`` counts steps of both runs."""
+    from zmpguard.runtime.plots import plot_joints, plot_mode, plot_snapshots, plot_zmp
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    total = 2 * scenario.n_steps
+
+    def prog(offset: int) -> Callable[[int, int], None] | None:
+        return None if progress is None else (lambda k, _n: progress(offset + k, total))
+
+    law = scenario.controller.law if scenario.controller.law != "off" else "weighted"
+    with_ic = simulate(build, scenario.with_law(law), progress=prog(0))
+    without_ic = simulate(build, scenario.with_law("off"), progress=prog(scenario.n_steps))
+    files: dict[str, Path] = {}
+    for res, stem in ((with_ic, f"{scenario.name}_invariance"), (without_ic, f"{scenario.name}_nominal")):
+        for kind, path in res.save(out, stem).items():
+            files[f"{stem}.{kind}"] = path
+    figures = {
+        "zmp": plot_zmp(with_ic, without_ic),
+        "snapshots": plot_snapshots(with_ic, build.segments, without_ic),
+        "joints": plot_joints(with_ic, without_ic),
+        "mode": plot_mode(with_ic),
+    }
+    for name, fig in figures.items():
+        path = out / f"{scenario.name}_{name}.png"
+        _atomic(path, lambda f, fig=fig: fig.savefig(f, dpi=130, format="png"), binary=True)
+        plt.close(fig)
+        files[f"figure.{name}"] = path
+    result = DemoResult(with_ic, without_ic, files)
+    path = out / "comparison.json"
+    _atomic(path, lambda f: json.dump(result.comparison, f, indent=2))
+    files["comparison"] = path
+    return result

@@ -1,0 +1,147 @@
+"""Figures of simulation results (matplotlib, Agg; every function returns its Figure).
+
+* :func:`plot_zmp` — ZMP against time with the support interval, with and without
+  invariance control on one axis (the paper's Fig. 8).
+* :func:`plot_snapshots` — a snapshot series of stick figures, without (grey) and
+  with (black) invariance control, arrows at the pushes (Fig. 9).
+* :func:`plot_joints` — joint angles against time, desired dashed.
+* :func:`plot_mode` — the controller mode (nominal / corrective at either bound).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg", force=False)
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from zmpguard.runtime.simulate import SimulationResult  # noqa: E402
+
+__all__ = ["plot_zmp", "plot_snapshots", "plot_joints", "plot_mode", "draw_robot"]
+
+
+def _pushes(ax, res: SimulationResult) -> None:
+    for p in res.scenario.pushes:
+        ax.axvline(p.t, color="tab:red", lw=0.8, ls=":", alpha=0.7)
+
+
+def plot_zmp(with_ic: SimulationResult, without_ic: SimulationResult | None = None) -> Figure:
+    """ZMP x (m) vs time (s); support interval shaded; pushes dotted (Fig. 8)."""
+    fig, ax = plt.subplots(figsize=(8, 3.6), layout="constrained")
+    y_l, y_u = with_ic.scenario.bounds
+    ax.axhspan(y_l, y_u, color="tab:green", alpha=0.08, label="admissible ZMP region")
+    ax.axhline(y_l, color="k", lw=0.8)
+    ax.axhline(y_u, color="k", lw=0.8)
+    t = with_ic.t[:-1]
+    if without_ic is not None:
+        ax.plot(without_ic.t[:-1], without_ic.zmp, "-", color="0.45", lw=1.3, label="without invariance control")
+    ax.plot(t, with_ic.zmp, "--", color="k", lw=1.3, label=f"with invariance control ({with_ic.scenario.controller.law})")
+    _pushes(ax, with_ic)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("ZMP x [m]")
+    ax.set_xlim(t[0], with_ic.t[-1])
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title(f"{with_ic.scenario.name}: ZMP trajectory")
+    return fig
+
+
+def draw_robot(ax, points: np.ndarray, segments: Sequence[Sequence[int]], color: str = "k",
+               lw: float = 1.5, alpha: float = 1.0, zorder: int = 2) -> None:
+    """Draw a stick figure: ``points`` is (2, P) world (x, z), ``segments`` index pairs."""
+    for i, j in segments:
+        ax.plot([points[0, i], points[0, j]], [points[1, i], points[1, j]], "-", color=color, lw=lw,
+                alpha=alpha, zorder=zorder, solid_capstyle="round")
+
+
+def plot_snapshots(
+    with_ic: SimulationResult,
+    segments: Sequence[Sequence[int]],
+    without_ic: SimulationResult | None = None,
+    times: Sequence[float] | None = None,
+    spacing: float = 0.9,
+) -> Figure:
+    """Snapshot series (Fig. 9): stick figures at ``times`` side by side (offset in
+    x by ``spacing`` m), without invariance control grey, with it black; arrows
+    show the pushes at their point of attack."""
+    sc = with_ic.scenario
+    if times is None:
+        pts = [p.t for p in sc.pushes]
+        times = sorted(set([0.0, 1.0] + pts + [t + 0.15 for t in pts] + [t + 0.4 for t in pts] + [sc.duration]))
+    fig, ax = plt.subplots(figsize=(min(2 + 1.3 * len(times), 18), 4.2), layout="constrained")
+    dt = sc.dt
+    for k, t in enumerate(times):
+        i = min(int(round(t / dt)), len(with_ic.t) - 1)
+        off = np.array([[k * spacing], [0.0]])
+        ax.plot([off[0, 0] - 0.35, off[0, 0] + 0.6], [0, 0], color="0.6", lw=0.8)
+        for res, color, lw in ((without_ic, "0.65", 2.2), (with_ic, "k", 1.4)):
+            if res is None:
+                continue
+            P = _points_at(res, i)
+            draw_robot(ax, P + off, segments, color=color, lw=lw)
+        ax.text(off[0, 0] + 0.1, -0.12, f"{t:.2f} s", ha="center", fontsize=8)
+        for p in sc.pushes:
+            if abs(p.t - t) < 0.5 * dt:
+                j = with_ic.point_names.index(p.point)
+                P = _points_at(with_ic, i) + off
+                vec = np.array(p.impulse) / max(np.linalg.norm(p.impulse), 1e-12) * 0.3
+                ax.annotate("", xy=(P[0, j], P[1, j]), xytext=(P[0, j] - vec[0], P[1, j] - vec[1]),
+                            arrowprops=dict(arrowstyle="->", color="tab:red", lw=1.8))
+                ax.text(P[0, j] - vec[0], P[1, j] - vec[1] + 0.04, f"{np.linalg.norm(p.impulse):g} N s",
+                        color="tab:red", fontsize=7, ha="center")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m] (snapshots offset)")
+    ax.set_ylabel("z [m]")
+    ax.set_title("Snapshots: without invariance control (grey), with (black)")
+    return fig
+
+
+def _points_at(res: SimulationResult, i: int) -> np.ndarray:
+    """Stored points at sample i, or the nearest stored sample (points are kept at ~100 Hz)."""
+    P = res.points[i]
+    if np.all(np.isfinite(P)):
+        return P
+    stored = np.flatnonzero(np.all(np.isfinite(res.points.reshape(len(res.points), -1)), axis=1))
+    return res.points[stored[np.argmin(np.abs(stored - i))]]
+
+
+def plot_joints(res: SimulationResult, reference: SimulationResult | None = None) -> Figure:
+    """Joint angles (rad) vs time; desired trajectory dashed; ``reference`` grey."""
+    n = len(res.joint_names)
+    cols = 2 if n > 1 else 1
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(9, 1.8 * rows + 0.6), sharex=True, layout="constrained",
+                             squeeze=False)
+    des = res.scenario.trajectory.sample(res.t)
+    for j, name in enumerate(res.joint_names):
+        ax = axes[j // cols][j % cols]
+        if reference is not None:
+            ax.plot(reference.t, reference.q[:, j], color="0.6", lw=1.0, label="without invariance")
+        ax.plot(res.t, res.q[:, j], "k", lw=1.2, label="q")
+        ax.plot(res.t, des[j], "--", color="tab:blue", lw=0.9, label="q_d")
+        _pushes(ax, res)
+        ax.set_ylabel(f"{name} [rad]", fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    axes[0][0].legend(fontsize=7, loc="best")
+    for k in range(n, rows * cols):
+        axes[k // cols][k % cols].set_visible(False)
+    return fig
+
+
+def plot_mode(res: SimulationResult) -> Figure:
+    """Controller mode vs time: +1 corrective at the upper bound, -1 at the lower."""
+    fig, ax = plt.subplots(figsize=(8, 2.2), layout="constrained")
+    ax.step(res.t[:-1], res.mode, where="post", color="k", lw=1.0)
+    if np.any(res.singular):
+        ax.plot(res.t[:-1][res.singular], np.zeros(int(res.singular.sum())), "x", color="tab:red",
+                label="singular (nominal fallback)")
+        ax.legend(fontsize=7)
+    _pushes(ax, res)
+    ax.set_yticks([-1, 0, 1], ["lower", "nominal", "upper"])
+    ax.set_xlabel("t [s]")
+    ax.set_title("Controller mode")
+    return fig

@@ -1,0 +1,241 @@
+"""Closed-loop simulation of the invariance-controlled robot, with impulsive pushes.
+
+The plant state is ``xp = (q, q', tau)`` (rad, rad/s, N m). Each step of length
+``dt`` the controller maps the plant state to the motor input ``v`` (held over
+the step) and the plant advances by one RK4 step; both run inside the compiled
+``closed_loop`` function. Between events the whole stretch runs in one C call
+(``Build.simulate``); pushes are applied between stretches as velocity jumps
+``M (q'+ - q'-) = J^T F`` (Sec. V-B) by the compiled ``impulse`` function.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.scenario import Scenario
+
+__all__ = ["SimulationResult", "simulate", "initial_state", "RECOVERY_TOL"]
+
+log = logging.getLogger(__name__)
+
+#: final posture error (rad) below which a run counts as recovered
+RECOVERY_TOL = 0.01
+#: a body point more than this far below the ground (m) counts as penetration
+GROUND_TOL = 1e-3
+
+
+@dataclass
+class SimulationResult:
+    """Time series of one run (SI units; arrays indexed [time, joint]).
+
+    ``t, q, qd, tau`` have ``n_steps + 1`` rows (states at the sample times);
+    the per-step quantities ``v, u, u_nom, qdd, zmp, zmp_rate, mode, singular,
+    fz`` have ``n_steps`` rows and hold what the controller computed at the start
+    of each step. ``mode``: 0 nominal, +1 corrective at the upper bound, -1 at the
+    lower; ``bound`` names it.
+    """
+
+    scenario: Scenario
+    joint_names: list[str]
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    v: np.ndarray
+    u: np.ndarray
+    u_nom: np.ndarray
+    qdd: np.ndarray
+    zmp: np.ndarray
+    zmp_rate: np.ndarray
+    mode: np.ndarray
+    singular: np.ndarray
+    fz: np.ndarray
+    points: np.ndarray  # (n_steps + 1, 2, P) world (x, z) of build.point_names
+    point_names: list[str]
+    wall_s: float = 0.0
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def invariance(self) -> bool:
+        """Whether invariance control was on."""
+        return self.scenario.controller.law != "off"
+
+    @property
+    def bound(self) -> np.ndarray:
+        """Active bound per step: 'upper', 'lower' or ''."""
+        return np.where(self.mode > 0, "upper", np.where(self.mode < 0, "lower", ""))
+
+    def save(self, out_dir: str | Path, stem: str | None = None) -> dict[str, Path]:
+        """Write ``<stem>.npz``, ``<stem>.csv`` and ``<stem>_summary.json`` atomically."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = stem or f"{self.scenario.name}_{'invariance' if self.invariance else 'nominal'}"
+        paths = {"npz": out / f"{stem}.npz", "csv": out / f"{stem}.csv", "summary": out / f"{stem}_summary.json"}
+        arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "v", "u", "u_nom", "qdd", "zmp",
+                                                 "zmp_rate", "mode", "singular", "fz", "points")}
+        arrays["joint_names"] = np.array(self.joint_names)
+        arrays["point_names"] = np.array(self.point_names)
+        _atomic(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
+
+        def write_csv(f: Any) -> None:
+            w = csv.writer(f)
+            j = self.joint_names
+            w.writerow(["t"] + [f"q_{n}" for n in j] + [f"qd_{n}" for n in j] + [f"tau_{n}" for n in j]
+                       + [f"v_{n}" for n in j] + [f"u_{n}" for n in j] + ["zmp", "zmp_rate", "mode", "bound", "singular"])
+            bound = self.bound
+            for k in range(len(self.zmp)):
+                w.writerow([f"{self.t[k]:.6f}"] + [f"{x:.9g}" for x in np.r_[self.q[k], self.qd[k], self.tau[k],
+                                                                                self.v[k], self.u[k]]]
+                           + [f"{self.zmp[k]:.9g}", f"{self.zmp_rate[k]:.9g}", int(self.mode[k]), bound[k],
+                              int(self.singular[k])])
+
+        _atomic(paths["csv"], write_csv)
+        _atomic(paths["summary"], lambda f: json.dump(self.summary, f, indent=2))
+        return paths
+
+
+def _atomic(path: Path, write: Callable[[Any], None], binary: bool = False) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "wb" if binary else "w", newline=None if binary else "") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def initial_state(build: Any, q0: np.ndarray) -> np.ndarray:
+    """The plant at rest at posture ``q0``: ``(q0, 0, tau)`` with tau holding gravity."""
+    n = build.n
+    (tau,) = build.function("inverse_dynamics")(q0, np.zeros(n), np.zeros(n))
+    return np.concatenate([q0, np.zeros(n), np.ravel(tau)])
+
+
+def simulate(
+    build: Any,
+    scenario: Scenario,
+    progress: Callable[[int, int], None] | None = None,
+    chunk: int = 500,
+) -> SimulationResult:
+    """Run ``scenario`` on a loaded build; returns the time series and a summary.
+
+    ``progress(done_steps, total_steps)`` is called after each chunk of steps.
+    Raises :class:`SimulationError` if the state becomes non-finite.
+    """
+    if list(scenario.joint_names) != list(build.joint_names):
+        raise SimulationError("the scenario was loaded for another robot's joints; load it with this build's joint_names")
+    n, N, dt = build.n, scenario.n_steps, scenario.dt
+    t0 = time.perf_counter()
+    t = np.arange(N + 1) * dt
+    des = np.asfortranarray(scenario.trajectory.sample(t[:-1]))
+    p = scenario.params(build.param_layout)
+    xp_all = np.empty((3 * n, N + 1), order="F")
+    nlog = sum(s for _, s in build.log_layout)
+    log_all = np.empty((nlog, N), order="F")
+    xp = initial_state(build, scenario.start)
+    xp_all[:, 0] = xp
+    push_steps: dict[int, list] = {}
+    for push in scenario.pushes:
+        push_steps.setdefault(int(round(push.t / dt)), []).append(push)
+    impulse = build.function("impulse")
+    names = [p_ for p_ in build.point_names if not p_.startswith("joint:")]
+    k = 0
+    while k < N:
+        if k in push_steps:
+            F = np.zeros((2, len(names)), order="F")
+            for push in push_steps[k]:
+                F[:, names.index(push.point)] += push.impulse
+            (qd_plus,) = impulse(xp[:n], xp[n:2 * n], F)
+            xp = xp.copy()
+            xp[n:2 * n] = np.ravel(qd_plus)
+            xp_all[:, k] = xp
+        nxt = min([N, k + chunk] + [s for s in push_steps if s > k])
+        xs, logs = build.simulate(xp, des[:, k:nxt], p, nxt - k)
+        xp_all[:, k + 1:nxt + 1] = xs[:, 1:]
+        log_all[:, k:nxt] = logs
+        if not np.all(np.isfinite(xs[:, -1])):
+            raise SimulationError(f"the state became non-finite near t = {nxt * dt:.3f} s; the robot fell through "
+                                  "a singular configuration or the gains are too high for dt")
+        xp = xs[:, -1]
+        k = nxt
+        if progress is not None:
+            progress(k, N)
+    wall = time.perf_counter() - t0
+    L = _split_log(log_all, build.log_layout)
+    (pts,) = (None,)
+    points_fn = build.function("points")
+    P = len(build.point_names)
+    pts = np.empty((N + 1, 2, P))
+    stride = max(1, int(round(0.01 / dt)))  # 100 Hz is plenty to check the ground and draw
+    idx = np.unique(np.r_[np.arange(0, N + 1, stride), N])
+    pts[:] = np.nan
+    for i in idx:
+        (pp,) = points_fn(xp_all[:n, i])
+        pts[i] = np.reshape(pp, (2, P), order="F")
+    res = SimulationResult(
+        scenario=scenario, joint_names=list(build.joint_names), t=t,
+        q=xp_all[:n].T.copy(), qd=xp_all[n:2 * n].T.copy(), tau=xp_all[2 * n:].T.copy(),
+        v=L["v"].T.copy(), u=L["u"].T.copy(), u_nom=L["u_nom"].T.copy(), qdd=L["qdd"].T.copy(),
+        zmp=L["r"][0].copy(), zmp_rate=L["rdot"][0].copy(), mode=L["mode"][0].astype(int),
+        singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(), points=pts,
+        point_names=list(build.point_names), wall_s=wall)
+    res.summary = summarize(res, build)
+    return res
+
+
+def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
+    out, k = {}, 0
+    for name, size in layout:
+        out[name] = log_all[k:k + size]
+        k += size
+    return out
+
+
+def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
+    """ZMP range and violation, time in corrective mode, final error, recovery verdict."""
+    sc = res.scenario
+    y_l, y_u = sc.bounds
+    zmp = res.zmp
+    finite = np.all(np.isfinite(res.q))
+    violation = float(max(0.0, np.max(zmp - y_u), np.max(y_l - zmp))) if zmp.size else 0.0
+    final_error = float(np.max(np.abs(res.q[-1] - sc.trajectory.final)))
+    # Body points other than the stance foot's own must stay above the ground.
+    root_pts = set(build.description["links"][0].get("points", {}) or {})
+    body = [i for i, nm in enumerate(res.point_names) if nm not in root_pts and nm != f"joint:{res.joint_names[0]}"]
+    zs = res.points[:, 1, body]
+    min_z = float(np.nanmin(zs)) if zs.size else 0.0
+    within_pi = bool(np.all(np.abs(res.q) <= np.pi))
+    recovered = bool(finite and final_error < RECOVERY_TOL and min_z > -GROUND_TOL and within_pi)
+    limits = np.array([[lk["joint"]["limits"][0], lk["joint"]["limits"][1]]
+                       for lk in build.description["links"][1:]]) if build.description else None
+    out_of_limits = []
+    if limits is not None:
+        for j, nm in enumerate(res.joint_names):
+            if np.any(res.q[:, j] < limits[j, 0] - 1e-9) or np.any(res.q[:, j] > limits[j, 1] + 1e-9):
+                out_of_limits.append(nm)
+    return {
+        "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
+        "invariance": sc.controller.law != "off",
+        "zmp_min": float(np.min(zmp)), "zmp_max": float(np.max(zmp)), "support": [float(y_l), float(y_u)],
+        "max_violation": violation, "max_violation_mm": violation * 1e3,
+        "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
+        "singular_steps": int(np.sum(res.singular)),
+        "min_vertical_force": float(np.min(res.fz)) if zmp.size else 0.0,
+        "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,
+        "joints_outside_limits": out_of_limits, "recovered": recovered,
+        "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
+        "real_time_factor": sc.duration / res.wall_s if res.wall_s > 0 else None,
+        "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse)} for p in sc.pushes],
+    }
