@@ -282,7 +282,10 @@ def _required(value: Mapping[str, Any], key: str, where: str) -> Any:
 def _number(value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise DescriptionError(f"expected a number, found {value!r}", field=where)
-    out = float(value)
+    try:
+        out = float(value)
+    except OverflowError:
+        raise DescriptionError(f"number out of range: {value!r}", field=where) from None
     if not math.isfinite(out):
         raise DescriptionError(f"expected a finite number, found {value!r}", field=where)
     return out
@@ -461,9 +464,52 @@ def _assemble(
         lk = stack.pop()
         order.append(lk)
         stack.extend(reversed(children[lk.name]))
-    return RobotDescription(
+    desc = RobotDescription(
         name=name, links=tuple(order), support=support, gravity=gravity, description=description
     )
+    _check_inertia(desc)
+    return desc
+
+
+def _check_inertia(desc: RobotDescription) -> None:
+    """Each joint must move some inertia: the subtree it carries, locked at q = 0,
+    has a positive moment of inertia about the joint axis (else M is singular)."""
+    # World poses at q = 0: absolute angle and origin of each link frame.
+    theta: dict[str, float] = {}
+    origin: dict[str, tuple[float, float]] = {}
+
+    def to_world(th: float, v: tuple[float, float]) -> tuple[float, float]:
+        c, s = math.cos(th), math.sin(th)
+        return (c * v[0] + s * v[1], -s * v[0] + c * v[1])
+
+    for lk in desc.links:
+        if lk.parent is None:
+            theta[lk.name], origin[lk.name] = 0.0, (0.0, 0.0)
+            continue
+        j = lk.joint
+        assert j is not None
+        r = to_world(theta[lk.parent], j.origin)
+        origin[lk.name] = (origin[lk.parent][0] + r[0], origin[lk.parent][1] + r[1])
+        theta[lk.name] = theta[lk.parent] + j.pitch
+    for i, lk in enumerate(desc.links[1:], start=1):
+        sub = [lk]
+        k = 0
+        while k < len(sub):
+            sub.extend(c for c in desc.links if c.parent == sub[k].name)
+            k += 1
+        o = origin[lk.name]
+        inertia = 0.0
+        for s_ in sub:
+            d = to_world(theta[s_.name], s_.com)
+            c = (origin[s_.name][0] + d[0] - o[0], origin[s_.name][1] + d[1] - o[1])
+            inertia += s_.inertia + s_.mass * (c[0] ** 2 + c[1] ** 2)
+        if inertia <= 1e-12:
+            raise DescriptionError(
+                f"joint {lk.joint.name!r} moves no inertia: the links it carries have zero inertia "  # type: ignore[union-attr]
+                "and their mass on the joint axis, so M(q) is singular; move the CoM off the joint or "
+                "give the link a rotational inertia",
+                field=f"links[{i}].com",
+            )
 
 
 # ------------------------------------------------------------------- loading
