@@ -121,7 +121,6 @@ def rnea(
     """
     kin = _forward(desc, q, qd, qdd)
     g = desc.gravity if gravity else 0.0
-    index = {lk.name: i for i, lk in enumerate(desc.links)}
     nl = len(desc.links)
     F = [None] * nl
     N = [None] * nl
@@ -140,9 +139,8 @@ def rnea(
                 Ni = Ni + N[j] + _moment(r, F[j])
         F[i] = Fi
         N[i] = Ni
-    del index
-    tau = ca.vertcat(*[lk.joint.axis * N[i] for i, lk in enumerate(desc.links) if lk.joint is not None]) \
-        if nl > 1 else ca.SX(0, 1)
+    # The joint torque is the moment the parent exerts about the joint axis.
+    tau = ca.vertcat(*[lk.joint.axis * N[i] for i, lk in enumerate(desc.links) if lk.joint is not None])
     wrench = ca.vertcat(N[0], F[0][0], F[0][1])
     return tau, wrench
 

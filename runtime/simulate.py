@@ -25,7 +25,7 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.scenario import Scenario
 
-__all__ = ["SimulationResult", "simulate", "initial_state", "RECOVERY_TOL"]
+__all__ = ["SimulationResult", "simulate", "summarize", "initial_state", "RECOVERY_TOL", "GROUND_TOL", "ZMP_TOL"]
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 RECOVERY_TOL = 0.01
 #: a body point more than this far below the ground (m) counts as penetration
 GROUND_TOL = 1e-3
+#: the ZMP more than this far outside its bounds (m) means the foot would tip
+ZMP_TOL = 1e-4
 
 
 @dataclass
@@ -116,10 +118,15 @@ def _atomic(path: Path, write: Callable[[Any], None], binary: bool = False) -> N
         raise
 
 
+def _one(out: Any) -> np.ndarray:
+    """The single output of a compiled call (a bare array, or a 1-tuple)."""
+    return out[0] if isinstance(out, tuple) else out
+
+
 def initial_state(build: Any, q0: np.ndarray) -> np.ndarray:
     """The plant at rest at posture ``q0``: ``(q0, 0, tau)`` with tau holding gravity."""
     n = build.n
-    (tau,) = build.function("inverse_dynamics")(q0, np.zeros(n), np.zeros(n))
+    tau = _one(build.function("inverse_dynamics")(q0, np.zeros(n), np.zeros(n)))
     return np.concatenate([q0, np.zeros(n), np.ravel(tau)])
 
 
@@ -157,7 +164,7 @@ def simulate(
             F = np.zeros((2, len(names)), order="F")
             for push in push_steps[k]:
                 F[:, names.index(push.point)] += push.impulse
-            (qd_plus,) = impulse(xp[:n], xp[n:2 * n], F)
+            qd_plus = _one(impulse(xp[:n], xp[n:2 * n], F))
             xp = xp.copy()
             xp[n:2 * n] = np.ravel(qd_plus)
             xp_all[:, k] = xp
@@ -174,7 +181,6 @@ def simulate(
             progress(k, N)
     wall = time.perf_counter() - t0
     L = _split_log(log_all, build.log_layout)
-    (pts,) = (None,)
     points_fn = build.function("points")
     P = len(build.point_names)
     pts = np.empty((N + 1, 2, P))
@@ -182,7 +188,7 @@ def simulate(
     idx = np.unique(np.r_[np.arange(0, N + 1, stride), N])
     pts[:] = np.nan
     for i in idx:
-        (pp,) = points_fn(xp_all[:n, i])
+        pp = _one(points_fn(xp_all[:n, i]))
         pts[i] = np.reshape(pp, (2, P), order="F")
     res = SimulationResult(
         scenario=scenario, joint_names=list(build.joint_names), t=t,
@@ -204,7 +210,14 @@ def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
 
 
 def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
-    """ZMP range and violation, time in corrective mode, final error, recovery verdict."""
+    """ZMP range and violation, time in corrective mode, final error, recovery verdict.
+
+    ``recovered``: the ZMP stayed within its bounds (to ``ZMP_TOL``; beyond that
+    the stance foot would tip and the fixed-foot model no longer holds), the
+    final posture error is below ``RECOVERY_TOL``, no body point went below the
+    ground (``GROUND_TOL``) and every joint stayed within +-pi.
+    ``foot_tips_at`` is the first time the ZMP left its bounds (None if never).
+    """
     sc = res.scenario
     y_l, y_u = sc.bounds
     zmp = res.zmp
@@ -217,7 +230,11 @@ def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
     zs = res.points[:, 1, body]
     min_z = float(np.nanmin(zs)) if zs.size else 0.0
     within_pi = bool(np.all(np.abs(res.q) <= np.pi))
-    recovered = bool(finite and final_error < RECOVERY_TOL and min_z > -GROUND_TOL and within_pi)
+    # The model holds the stance foot flat; once the ZMP leaves the support the real
+    # foot would tip, so such a run cannot count as recovered whatever follows.
+    outside = np.flatnonzero((zmp > y_u + ZMP_TOL) | (zmp < y_l - ZMP_TOL))
+    zmp_inside = outside.size == 0
+    recovered = bool(finite and zmp_inside and final_error < RECOVERY_TOL and min_z > -GROUND_TOL and within_pi)
     limits = np.array([[lk["joint"]["limits"][0], lk["joint"]["limits"][1]]
                        for lk in build.description["links"][1:]]) if build.description else None
     out_of_limits = []
@@ -229,7 +246,8 @@ def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
         "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
         "invariance": sc.controller.law != "off",
         "zmp_min": float(np.min(zmp)), "zmp_max": float(np.max(zmp)), "support": [float(y_l), float(y_u)],
-        "max_violation": violation, "max_violation_mm": violation * 1e3,
+        "max_violation": violation, "max_violation_mm": violation * 1e3, "zmp_inside": bool(zmp_inside),
+        "foot_tips_at": float(res.t[outside[0]]) if outside.size else None,
         "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
         "singular_steps": int(np.sum(res.singular)),
         "min_vertical_force": float(np.min(res.fz)) if zmp.size else 0.0,

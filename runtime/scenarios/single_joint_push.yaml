@@ -12,5 +12,5 @@ gains: {omega: 10.0}
 controller: {law: nearest, switching: predictive}
 bounds: [-0.1, 0.1]
 pushes:
-  - {t: 0.5, point: tip, impulse: [0.2, 0.0]}
-  - {t: 1.5, point: tip, impulse: [-0.2, 0.0]}
+  - {t: 0.5, point: tip, impulse: [0.3, 0.0]}
+  - {t: 1.5, point: tip, impulse: [-0.3, 0.0]}

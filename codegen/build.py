@@ -1,0 +1,798 @@
+"""Code generation, compilation and publication of a zmpguard build.
+
+Three separate steps (as in acados):
+
+* :func:`generate` builds the symbolic model, writes C with
+  ``casadi.CodeGenerator`` (CSE applied; one ``src/f_<name>.c`` per large
+  function, small ones packed into ``src/f_group<k>.c``; ``src/zmpg_functions.h``
+  includes all headers), a serialized ``casadi/<name>.casadi`` per function (the interpreter
+  fallback), the hand-written C driver (``src/zmpg_driver.c``, from
+  ``templates/``), the standalone controller (``standalone/``) and
+  ``manifest.json``;
+* :func:`compile` compiles the sources with the system C compiler (``CC`` or
+  ``cc``) in parallel and links one shared library;
+* :func:`build` does both into a temporary directory and publishes it
+  atomically as ``<root>/<robot>-<key[:12]>``, reusing a valid build of the same
+  key. The key hashes everything the library depends on (description, options,
+  CasADi version, compiler identity, flags, the codegen sources).
+
+Layout of a build directory::
+
+    manifest.json              written last (atomic)
+    libzmpguard_<robot>.so     the compiled library (absent for interpreter-only builds)
+    src/                       f_<name>.c/.h, f_group<k>.c/.h, zmpg_functions.h, zmpg_driver.c/.h
+    casadi/<name>.casadi       serialized functions (interpreter fallback)
+    standalone/                controller.h, controller.c, zmpg_controller_gen.c/.h,
+                               main.c, example.json
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import hashlib
+import json
+import logging
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import tempfile
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from zmpguard.codegen.description import RobotDescription, load_description
+from zmpguard.codegen.functions import export_functions, layouts, rollout_names
+from zmpguard.codegen.model import build_model
+from zmpguard.runtime.errors import BuildError, CompilerNotFoundError, LibraryError
+from zmpguard.runtime.library import (
+    MANIFEST_FORMAT,
+    TEMP_PREFIX,
+    default_build_root,
+    sha256_file,
+    validate_build_dir,
+)
+
+__all__ = [
+    "MANIFEST_FORMAT",
+    "BuildOptions",
+    "CompilerInfo",
+    "GeneratedSources",
+    "BuildResult",
+    "generate",
+    "compile",
+    "build",
+    "build_key",
+    "compiler_identity",
+    "codegen_source_hash",
+    "drawing_segments",
+    "default_build_root",
+    "sweep_temp_dirs",
+]
+
+log = logging.getLogger(__name__)
+
+_TEMPLATES = "templates"
+_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+#: functions the C driver needs
+_REQUIRED = ("closed_loop", "controller")
+#: CasADi instructions above which a function gets its own C file
+_GROUP_LIMIT = 2000
+
+
+# ---------------------------------------------------------------- data types
+@dataclass(frozen=True)
+class BuildOptions:
+    """Options that change the compiled library (all enter the build key).
+
+    Attributes:
+        opt_level: ``-O<n>`` optimisation level (0-3).
+        native: add ``-march=native`` (faster, not portable to other CPUs).
+        extra_flags: further compiler flags, appended verbatim.
+        cse: apply ``casadi.cse`` to every SX function before generating C.
+        jobs: parallel compiler processes.
+    """
+
+    opt_level: int = 2
+    native: bool = False
+    extra_flags: tuple[str, ...] = ()
+    cse: bool = True
+    jobs: int = 2
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.opt_level, int) or not 0 <= self.opt_level <= 3:
+            raise BuildError(f"opt_level must be 0, 1, 2 or 3, found {self.opt_level!r}")
+        object.__setattr__(self, "extra_flags", tuple(str(f) for f in self.extra_flags))
+        if self.jobs < 1:
+            raise BuildError(f"jobs must be >= 1, found {self.jobs}")
+
+    def flags(self, opt_level: int | None = None, extra_flags: Sequence[str] | None = None) -> list[str]:
+        """Compiler flags for one translation unit (without ``-c``/``-o``)."""
+        lvl = self.opt_level if opt_level is None else opt_level
+        out = [f"-O{lvl}", "-fPIC", "-std=c99", "-D_POSIX_C_SOURCE=200809L"]
+        if self.native:
+            out.append("-march=native")
+        out += list(self.extra_flags if extra_flags is None else extra_flags)
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (``jobs`` excluded: it does not change the result)."""
+        d = dataclasses.asdict(self)
+        d.pop("jobs")
+        d["extra_flags"] = list(self.extra_flags)
+        return d
+
+
+@dataclass(frozen=True)
+class CompilerInfo:
+    """A resolved C compiler: ``command`` (argument list), ``path`` (resolved
+    executable) and ``version`` (first line of ``--version``)."""
+
+    command: tuple[str, ...]
+    path: str
+    version: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return {"command": list(self.command), "path": self.path, "version": self.version}
+
+
+@dataclass
+class GeneratedSources:
+    """Output of :func:`generate`.
+
+    Attributes:
+        path: build directory.
+        robot: robot name.
+        c_files: C files that make up the library.
+        instructions: per-function CasADi instruction counts (after CSE).
+        manifest: the manifest dict as written (updated by :func:`compile`).
+        options: the build options.
+        generate_s: wall time of generation, s.
+        unit_size: CasADi instructions per translation unit (compile order).
+    """
+
+    path: Path
+    robot: str
+    c_files: list[Path]
+    instructions: dict[str, int]
+    manifest: dict[str, Any]
+    options: BuildOptions
+    generate_s: float
+    unit_size: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class BuildResult:
+    """Output of :func:`build`.
+
+    Attributes:
+        path: published build directory.
+        key: full build key (sha256 hex).
+        reused: True when an existing valid build was used and nothing compiled.
+        generate_s, compile_s: wall times, s (0 when reused).
+        instructions: per-function CasADi instruction counts.
+        robot: robot name.
+        library: path of the shared library (None for an interpreter-only build).
+        manifest: the manifest dict.
+    """
+
+    path: Path
+    key: str
+    reused: bool
+    generate_s: float
+    compile_s: float
+    instructions: dict[str, int]
+    robot: str
+    library: Path | None
+    manifest: dict[str, Any] = field(repr=False, default_factory=dict)
+
+
+# ------------------------------------------------------------------ helpers
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _write_manifest(path: Path, manifest: Mapping[str, Any]) -> None:
+    _atomic_write(path / "manifest.json", json.dumps(manifest, indent=1, sort_keys=False) + "\n")
+
+
+def _template(name: str) -> str:
+    return (resources.files("zmpguard.codegen") / _TEMPLATES / name).read_text(encoding="utf-8")
+
+
+def _render(text: str, values: Mapping[str, Any]) -> str:
+    for k, v in values.items():
+        text = text.replace(f"@{k}@", str(v))
+    left = re.findall(r"@[A-Z_]+@", text)
+    if left:
+        raise BuildError(f"template placeholders left unfilled: {sorted(set(left))}")
+    return text
+
+
+def _canonical(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def _c_double(x: float) -> str:
+    return repr(float(x)) if np.isfinite(x) else "0.0"
+
+
+@lru_cache(maxsize=1)
+def codegen_source_hash() -> str:
+    """sha256 over the zmpguard codegen sources (``*.py`` and ``templates/*``),
+    so any change of the code generator invalidates existing builds."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    files = sorted(list(root.glob("*.py")) + list((root / _TEMPLATES).glob("*")))
+    for f in files:
+        if f.is_file():
+            h.update(f.relative_to(root).as_posix().encode())
+            h.update(b"\0")
+            h.update(f.read_bytes())
+            h.update(b"\0")
+    return h.hexdigest()
+
+
+def _compiler_command(cc: str | None) -> tuple[tuple[str, ...], str]:
+    if cc is not None:
+        return tuple(shlex.split(cc)), "the cc argument"
+    env = os.environ.get("CC")
+    if env:
+        return tuple(shlex.split(env)), "the CC environment variable"
+    return ("cc",), "the default"
+
+
+@lru_cache(maxsize=16)
+def _identity(command: tuple[str, ...], origin: str) -> CompilerInfo:
+    hint = (
+        "install a C compiler (e.g. `apt-get install gcc`) or point CC at one "
+        "(CC=/usr/bin/gcc); without one zmpguard.runtime.load_build falls back to the "
+        "much slower CasADi interpreter"
+    )
+    if not command:
+        raise CompilerNotFoundError(f"empty C compiler command from {origin}; {hint}")
+    exe = shutil.which(command[0])
+    if exe is None:
+        raise CompilerNotFoundError(f"C compiler {command[0]!r} (from {origin}) not found; {hint}")
+    try:
+        proc = subprocess.run(
+            [exe, *command[1:], "--version"], capture_output=True, text=True, timeout=60
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise CompilerNotFoundError(
+            f"C compiler {exe} (from {origin}) could not be run: {exc}; {hint}"
+        ) from None
+    if proc.returncode != 0:
+        raise CompilerNotFoundError(
+            f"C compiler {exe} (from {origin}) failed `--version` with status {proc.returncode}: "
+            f"{(proc.stderr or proc.stdout).strip()[-500:]}; {hint}"
+        )
+    first = (proc.stdout or proc.stderr).strip().splitlines()
+    return CompilerInfo(
+        command=(exe, *command[1:]), path=os.path.realpath(exe), version=first[0] if first else "unknown"
+    )
+
+
+def compiler_identity(cc: str | None = None) -> CompilerInfo:
+    """Resolve the C compiler (``cc`` argument, else ``$CC``, else ``cc``).
+
+    Raises :class:`CompilerNotFoundError` when it is missing or does not run.
+    """
+    return _identity(*_compiler_command(cc))
+
+
+def _extra_hash(extra_functions: Mapping[str, ca.Function] | None, extra_rollouts: Sequence[str]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(extra_functions or {}):
+        h.update(name.encode() + b"\0")
+        h.update(extra_functions[name].serialize().encode())  # type: ignore[index]
+    h.update(_canonical(list(extra_rollouts)).encode())
+    return h.hexdigest()
+
+
+def build_key(
+    description: RobotDescription,
+    options: BuildOptions = BuildOptions(),
+    compiler: CompilerInfo | None = None,
+    *,
+    extra_functions: Mapping[str, ca.Function] | None = None,
+    extra_rollouts: Sequence[str] = (),
+) -> str:
+    """The build key (sha256 hex) of a description built with ``options`` by
+    ``compiler`` (None: an interpreter-only build without a library)."""
+    payload = {
+        "format": MANIFEST_FORMAT,
+        "description": description.to_dict(),
+        "options": options.to_dict(),
+        "casadi": ca.__version__,
+        "compiler": None if compiler is None else {"path": compiler.path, "version": compiler.version},
+        "flags": options.flags() if compiler is not None else None,
+        "codegen": codegen_source_hash(),
+        "extra": _extra_hash(extra_functions, extra_rollouts)
+        if (extra_functions or extra_rollouts) else None,
+    }
+    return hashlib.sha256(_canonical(payload).encode()).hexdigest()
+
+
+def drawing_segments(description: RobotDescription, point_names: Sequence[str]) -> list[list[int]]:
+    """Stick-figure segments as pairs of column indices into ``points(q)``.
+
+    For each link: from its frame origin (its joint origin column; for the root
+    the heel and toe points, or its first two named points) to each child joint
+    origin and to each of its own named points; the root also gets heel-toe.
+    """
+    col = {name: i for i, name in enumerate(point_names)}
+    children: dict[str, list] = {lk.name: [] for lk in description.links}
+    for lk in description.links:
+        if lk.parent is not None:
+            children[lk.parent].append(lk)
+    segs: list[list[int]] = []
+    seen: set[tuple[int, int]] = set()
+
+    def add(a: int, b: int) -> None:
+        if a != b and (a, b) not in seen and (b, a) not in seen:
+            seen.add((a, b))
+            segs.append([a, b])
+
+    for lk in description.links:
+        child_cols = [col[f"joint:{c.joint.name}"] for c in children[lk.name]]
+        own = [col[p] for p in lk.points]
+        if lk.joint is None:
+            names = list(lk.points)
+            anchors = [col[p] for p in ("heel", "toe") if p in lk.points] or [col[p] for p in names[:2]]
+            if len(anchors) >= 2:
+                add(anchors[0], anchors[1])
+            for a in anchors:
+                for t in child_cols + [c for c in own if c not in anchors]:
+                    add(a, t)
+        else:
+            o = col[f"joint:{lk.joint.name}"]
+            for t in child_cols + own:
+                add(o, t)
+    return segs
+
+
+def _prepare(name: str, f: ca.Function, cse: bool) -> ca.Function:
+    """The function renamed to ``name``; SX functions rebuilt with CSE."""
+    if f.is_a("SXFunction"):
+        x = f.sx_in()
+        out = f.call(x)
+        if cse and out:
+            out = ca.cse(out)
+        return ca.Function(name, x, out, f.name_in(), f.name_out())
+    return f if f.name() == name else _rename(name, f)
+
+
+def _rename(name: str, f: ca.Function) -> ca.Function:
+    x = f.mx_in()
+    return ca.Function(name, x, f.call(x), f.name_in(), f.name_out())
+
+
+def _io_info(f: ca.Function) -> dict[str, Any]:
+    def one(sp: ca.Sparsity, nm: str) -> dict[str, Any]:
+        return {"name": nm, "nnz": int(sp.nnz()), "rows": int(sp.size1()), "cols": int(sp.size2()),
+                "dense": bool(sp.is_dense())}
+
+    return {
+        "inputs": [one(f.sparsity_in(i), f.name_in(i)) for i in range(f.n_in())],
+        "outputs": [one(f.sparsity_out(i), f.name_out(i)) for i in range(f.n_out())],
+    }
+
+
+def _check_dense_vector(f: ca.Function, io: str, i: int, size: int | None, what: str) -> int:
+    sp = f.sparsity_in(i) if io == "in" else f.sparsity_out(i)
+    if not (sp.is_dense() and sp.size2() == 1) or (size is not None and sp.nnz() != size):
+        raise BuildError(
+            f"{what}: {io}put {i} of {f.name()} must be a dense column of size "
+            f"{size if size is not None else 'n'}, found {sp.size1()}x{sp.size2()} nnz {sp.nnz()}"
+        )
+    return int(sp.nnz())
+
+
+def _example_inputs(n: int, desc: RobotDescription, param_layout: list[tuple[str, int]]) -> dict[str, list[float]]:
+    """A deterministic plant state, desired sample and parameters for main.c."""
+    i = np.arange(n, dtype=float)
+    q = 0.05 * (i + 1) * (-1.0) ** i
+    qd = 0.1 * np.cos(i)
+    tau = 0.5 * np.sin(i + 1)
+    des = np.concatenate([np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)])
+    vals = {
+        "KP": [1000.0] * n, "KD": [300.0] * n, "KA": [30.0] * n, "w": [1.0] * n,
+        "y_l": [desc.support[0]], "y_u": [desc.support[1]], "law": [2.0], "switching": [1.0],
+        "dt": [0.001], "gamma": [0.0], "sing_tol": [1e-12],
+    }
+    p: list[float] = []
+    for name, size in param_layout:
+        v = vals.get(name, [0.0] * size)
+        p += (list(v) * size)[:size] if len(v) == 1 else list(v)[:size]
+    return {"xp": list(np.concatenate([q, qd, tau])), "des": list(des), "p": p}
+
+
+def _offsets(layout: list[tuple[str, int]], prefix: str) -> str:
+    lines, k = [], 0
+    for name, size in layout:
+        macro = re.sub(r"[^A-Za-z0-9]", "_", name).upper()
+        lines.append(f"#define {prefix}{macro} {k} /* {name}: {size} */")
+        k += size
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------- generate
+def generate(
+    description: "RobotDescription | str | os.PathLike[str] | Mapping[str, Any]",
+    out_dir: "str | os.PathLike[str] | None" = None,
+    options: BuildOptions = BuildOptions(),
+    *,
+    extra_functions: Mapping[str, ca.Function] | None = None,
+    extra_rollouts: Sequence[str] = (),
+    key: str | None = None,
+) -> GeneratedSources:
+    """Generate all sources of a build into ``out_dir`` (a new temporary
+    directory when None) and write ``manifest.json`` (without library fields;
+    :func:`compile` adds them).
+
+    ``extra_functions`` adds functions to the registry (tests, experiments);
+    ``extra_rollouts`` names further ``(x, p) -> x_next`` step functions (of the
+    registry or the extras) that get a batched ``zmpg_rollout_<name>`` loop.
+    """
+    t0 = time.perf_counter()
+    desc = load_description(description)
+    out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="zmpguard-"))
+    src, cas, sta = out / "src", out / "casadi", out / "standalone"
+    for d in (out, src, cas, sta):
+        d.mkdir(parents=True, exist_ok=True)
+
+    model = build_model(desc)
+    funcs: dict[str, ca.Function] = dict(export_functions(model))
+    for name, f in (extra_functions or {}).items():
+        if name in funcs:
+            raise BuildError(f"extra function {name!r} clashes with an exported function; rename it")
+        funcs[name] = f
+    # registry rollouts apply where the robot exports them (e.g. n == 1 only)
+    rollouts = list(dict.fromkeys([r for r in rollout_names() if r in funcs] + list(extra_rollouts)))
+    for name in funcs:
+        if not _IDENT.match(name) or name.startswith("zmpg_"):
+            raise BuildError(
+                f"function name {name!r} is not usable in C: use letters, digits and '_', "
+                "not starting with a digit or 'zmpg_'"
+            )
+    for name in _REQUIRED:
+        if name not in funcs:
+            raise BuildError(f"the registry exports no {name!r} function; the C driver needs it")
+    lay = layouts(model)
+    n = model.n
+    nxp, ndes = 3 * n, 4 * n
+    npar = sum(k for _, k in lay["param"])
+    nlog = sum(k for _, k in lay["log"])
+    cl = funcs["closed_loop"]
+    if cl.n_in() != 3 or cl.n_out() != 2:
+        raise BuildError("closed_loop must map (xp, des, p) -> (xp_next, log)")
+    for i, size in enumerate((nxp, ndes, npar)):
+        _check_dense_vector(cl, "in", i, size, "closed_loop")
+    _check_dense_vector(cl, "out", 0, nxp, "closed_loop")
+    _check_dense_vector(cl, "out", 1, nlog, "closed_loop")
+    ro_dims: dict[str, tuple[int, int]] = {}
+    for name in rollouts:
+        if name not in funcs:
+            raise BuildError(f"rollout {name!r} names no exported function; known: {', '.join(funcs)}")
+        f = funcs[name]
+        if f.n_in() != 2 or f.n_out() != 1:
+            raise BuildError(f"rollout {name!r} must be a step function (x, p) -> x_next, "
+                             f"found {f.n_in()} inputs and {f.n_out()} outputs")
+        nx = _check_dense_vector(f, "in", 0, None, f"rollout {name}")
+        npr = _check_dense_vector(f, "in", 1, None, f"rollout {name}")
+        _check_dense_vector(f, "out", 0, nx, f"rollout {name}")
+        ro_dims[name] = (nx, npr)
+
+    instructions: dict[str, int] = {}
+    info: dict[str, Any] = {}
+    prepared: dict[str, ca.Function] = {}
+    for name, f in funcs.items():
+        g = _prepare(name, f, options.cse)
+        prepared[name] = g
+        try:
+            instructions[name] = int(g.n_instructions())
+        except RuntimeError:
+            instructions[name] = 0
+        g.save(str(cas / f"{name}.casadi"))
+        info[name] = _io_info(g)
+    # One translation unit per large function, small ones packed together (fewer
+    # compiler start-ups); units compile in parallel, largest first.
+    groups: list[list[str]] = []
+    small: list[str] = []
+    for name in sorted(prepared, key=lambda k: -instructions[k]):
+        if instructions[name] >= _GROUP_LIMIT:
+            groups.append([name])
+        else:
+            small.append(name)
+    cur: list[str] = []
+    for name in small:
+        if cur and sum(instructions[k] for k in cur) + instructions[name] > _GROUP_LIMIT:
+            groups.append(cur)
+            cur = []
+        cur.append(name)
+    if cur:
+        groups.append(cur)
+    c_files: list[Path] = []
+    unit_size: dict[str, int] = {}
+    headers: list[str] = []
+    for k, members in enumerate(groups):
+        unit = f"f_{members[0]}" if len(members) == 1 else f"f_group{k}"
+        cg = ca.CodeGenerator(f"{unit}.c", {"with_header": True})
+        for name in members:
+            cg.add(prepared[name])
+        cg.generate(str(src) + os.sep)
+        c_files.append(src / f"{unit}.c")
+        unit_size[unit] = sum(instructions[m] for m in members)
+        headers.append(f'#include "{unit}.h"')
+    _atomic_write(src / "zmpg_functions.h", "/* all CasADi-generated functions of this build */\n"
+                  "#ifndef ZMPG_FUNCTIONS_H\n#define ZMPG_FUNCTIONS_H\n" + "\n".join(headers) + "\n#endif\n")
+
+    # the C driver
+    ro_c = "\n".join(
+        _render(_template("rollout.c.in"), {"NAME": nm, "NX": nx, "NPR": npr}) for nm, (nx, npr) in ro_dims.items()
+    )
+    ro_h = "\n".join(
+        _render(_template("rollout.h.in"), {"NAME": nm, "NX": nx, "NPR": npr}) for nm, (nx, npr) in ro_dims.items()
+    )
+    common = {"ROBOT": desc.name, "FORMAT": MANIFEST_FORMAT, "N": n, "NXP": nxp, "NDES": ndes,
+              "NP": npar, "NLOG": nlog}
+    _atomic_write(src / "zmpg_driver.h", _render(_template("driver.h.in"), {**common, "ROLLOUT_PROTOTYPES": ro_h}))
+    _atomic_write(src / "zmpg_driver.c", _render(_template("driver.c.in"), {
+        **common,
+        "N_ROLLOUTS": len(ro_dims),
+        "ROLLOUTS": ro_c,
+    }))
+    c_files.append(src / "zmpg_driver.c")
+
+    # the standalone controller (plain C, no CasADi)
+    ctrl = prepared["controller"]
+    x = ctrl.sx_in() if ctrl.is_a("SXFunction") else ctrl.mx_in()
+    standalone = ca.Function("zmpg_controller_eval", x, ctrl.call(x), ctrl.name_in(), ctrl.name_out())
+    cg = ca.CodeGenerator("zmpg_controller_gen.c", {"with_header": True})
+    cg.add(standalone)
+    cg.generate(str(sta) + os.sep)
+    example = _example_inputs(n, desc, lay["param"])
+    values = {**common, "KEY": (key or "unpublished")[:12], "JOINTS": ", ".join(desc.joint_names),
+              "PARAM_OFFSETS": _offsets(lay["param"], "ZMPG_P_"), "LOG_OFFSETS": _offsets(lay["log"], "ZMPG_LOG_")}
+    _atomic_write(sta / "controller.h", _render(_template("controller.h.in"), values))
+    _atomic_write(sta / "controller.c", _render(_template("controller.c.in"), values))
+    _atomic_write(sta / "main.c", _render(_template("main.c.in"), {
+        **values,
+        "XP": ", ".join(map(_c_double, example["xp"])),
+        "DES": ", ".join(map(_c_double, example["des"])),
+        "P": ", ".join(map(_c_double, example["p"])),
+    }))
+    _atomic_write(sta / "example.json", json.dumps(example, indent=1) + "\n")
+
+    generate_s = time.perf_counter() - t0
+    manifest: dict[str, Any] = {
+        "format_version": MANIFEST_FORMAT,
+        "robot": desc.name,
+        "key": key,
+        "description": desc.to_dict(),
+        "n": n,
+        "joint_names": list(desc.joint_names),
+        "point_names": list(model.point_names),
+        "support": [desc.support[0], desc.support[1]],
+        "layouts": {k: [[nm, int(sz)] for nm, sz in v] for k, v in lay.items()},
+        "functions": info,
+        "instructions": instructions,
+        "rollouts": {nm: {"nx": nx, "np": npr} for nm, (nx, npr) in ro_dims.items()},
+        "rollout_names": list(ro_dims),
+        "segments": drawing_segments(desc, model.point_names),
+        "casadi_version": ca.__version__,
+        "codegen_sha256": codegen_source_hash(),
+        "options": options.to_dict(),
+        "compiler": None,
+        "flags": None,
+        "library": None,
+        "library_sha256": None,
+        "generate_s": generate_s,
+        "compile_s": None,
+        "built_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
+    _write_manifest(out, manifest)
+    log.info("generated %s sources for %s in %.2f s", len(c_files), desc.name, generate_s)
+    return GeneratedSources(out, desc.name, c_files, instructions, manifest, options, generate_s, unit_size)
+
+
+# ------------------------------------------------------------------ compile
+def _run_cc(argv: list[str], what: str) -> None:
+    try:
+        proc = subprocess.run(argv, capture_output=True, text=True)
+    except OSError as exc:
+        raise CompilerNotFoundError(f"could not run the C compiler {argv[0]}: {exc}") from None
+    if proc.returncode != 0:
+        tail = (proc.stderr or proc.stdout).strip()[-3000:]
+        raise BuildError(
+            f"{what} failed (status {proc.returncode}): {shlex.join(argv)}\n{tail}\n"
+            "fix: check the compiler and flags (CC, --opt-level, extra flags); the generated "
+            "sources are kept in the temporary directory only until the next build sweeps it"
+        )
+
+
+def compile(  # noqa: A001 - the acados-style step name
+    sources: GeneratedSources,
+    cc: str | None = None,
+    opt_level: int | None = None,
+    extra_flags: Sequence[str] = (),
+) -> Path:
+    """Compile generated sources into ``<path>/libzmpguard_<robot>.so``.
+
+    The compiler is ``cc``, else ``$CC``, else ``cc``; flags ``-O<n> -fPIC`` (plus
+    ``-march=native`` only with ``BuildOptions(native=True)``, plus the options'
+    and ``extra_flags``), linked ``-shared`` with ``-lm -lpthread``. Translation
+    units compile in parallel (``options.jobs``), largest first. Updates the
+    manifest (compiler, flags, library name and sha256) atomically, last.
+
+    Raises :class:`CompilerNotFoundError` (no compiler) or :class:`BuildError`
+    (with the compiler's stderr tail).
+    """
+    t0 = time.perf_counter()
+    info = compiler_identity(cc)
+    opts = sources.options
+    flags = opts.flags(opt_level=opt_level, extra_flags=list(opts.extra_flags) + list(extra_flags))
+    src = sources.path / "src"
+    obj = sources.path / "obj"
+    obj.mkdir(exist_ok=True)
+    order = sorted(sources.c_files, key=lambda p: -sources.unit_size.get(p.stem, 0))
+    base = list(info.command)
+
+    def one(c: Path) -> Path:
+        o = obj / (c.stem + ".o")
+        _run_cc(base + flags + ["-I", str(src), "-c", str(c), "-o", str(o)], f"compiling {c.name}")
+        return o
+
+    with ThreadPoolExecutor(max_workers=max(1, opts.jobs)) as ex:
+        objs = list(ex.map(one, order))
+    lib_name = f"libzmpguard_{sources.robot}.so"
+    lib_tmp = sources.path / f".{lib_name}.tmp"
+    _run_cc(base + flags + ["-shared", "-o", str(lib_tmp)] + [str(o) for o in objs] + ["-lm", "-lpthread"],
+            f"linking {lib_name}")
+    lib = sources.path / lib_name
+    os.replace(lib_tmp, lib)
+    shutil.rmtree(obj, ignore_errors=True)
+    compile_s = time.perf_counter() - t0
+    m = sources.manifest
+    m.update({
+        "compiler": info.to_dict(),
+        "flags": flags,
+        "library": lib_name,
+        "library_sha256": sha256_file(lib),
+        "compile_s": compile_s,
+        "built_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    })
+    _write_manifest(sources.path, m)
+    log.info("compiled %s in %.2f s", lib, compile_s)
+    return lib
+
+
+# -------------------------------------------------------------------- build
+def sweep_temp_dirs(root: "str | os.PathLike[str]", max_age_s: float = 3600.0) -> list[Path]:
+    """Remove temporary build directories (``.tmp-*``, ``.old-*``) in ``root``
+    older than ``max_age_s`` seconds (left by killed builds). Returns the removed ones."""
+    removed = []
+    now = time.time()
+    try:
+        entries = list(Path(root).iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        if p.name.startswith((TEMP_PREFIX, ".old-")) and p.is_dir():
+            try:
+                if now - p.stat().st_mtime > max_age_s:
+                    shutil.rmtree(p, ignore_errors=True)
+                    removed.append(p)
+            except OSError:
+                pass
+    return removed
+
+
+def _valid(path: Path, require_library: bool) -> dict[str, Any] | None:
+    try:
+        return validate_build_dir(path, require_library=require_library)
+    except LibraryError as exc:
+        log.debug("build %s not usable: %s", path, exc)
+        return None
+
+
+def _publish(tmp: Path, final: Path, force: bool, require_library: bool) -> tuple[Path, bool]:
+    """Move ``tmp`` to ``final``. Returns (path, ours). If another process
+    published a valid build of the same key first, ``tmp`` is discarded."""
+    for _attempt in range(5):
+        try:
+            os.rename(tmp, final)
+            return final, True
+        except OSError:
+            if not final.exists():
+                raise
+        theirs = _valid(final, require_library)
+        if theirs is not None and not force:
+            shutil.rmtree(tmp, ignore_errors=True)
+            log.info("another process published %s first; using it", final)
+            return final, False
+        # a broken (or, with force, an old) build is in the way: move it aside
+        trash = final.with_name(f".old-{final.name}-{uuid.uuid4().hex[:8]}")
+        try:
+            os.rename(final, trash)
+        except OSError:
+            continue  # someone else moved or replaced it; retry
+        shutil.rmtree(trash, ignore_errors=True)
+        force = False
+    raise BuildError(f"could not publish {tmp} as {final} (concurrent replacements); retry the build")
+
+
+def build(
+    description: "RobotDescription | str | os.PathLike[str] | Mapping[str, Any]",
+    build_root: "str | os.PathLike[str] | None" = None,
+    options: BuildOptions = BuildOptions(),
+    force: bool = False,
+    progress: Callable[[str], None] | None = None,
+    *,
+    cc: str | None = None,
+    interpreter_only: bool = False,
+    extra_functions: Mapping[str, ca.Function] | None = None,
+    extra_rollouts: Sequence[str] = (),
+) -> BuildResult:
+    """Generate, compile and publish a build, reusing a valid one of the same key.
+
+    Root: ``build_root``, else ``$ZMPGUARD_BUILD_DIR``, else the checkout's
+    ``generated/`` folder, else the user cache dir (:func:`default_build_root`).
+    The build directory is ``<root>/<robot>-<key[:12]>``; it is produced in a
+    temporary directory inside the root and renamed into place after the
+    manifest is written, so concurrent builders and killed builds never leave a
+    directory that loads. ``interpreter_only`` skips compilation (no library; the
+    runtime evaluates the ``.casadi`` files). ``progress`` receives short stage
+    messages.
+    """
+    say = progress or (lambda msg: None)
+    desc = load_description(description)
+    root = Path(build_root) if build_root is not None else default_build_root()
+    root.mkdir(parents=True, exist_ok=True)
+    sweep_temp_dirs(root)
+    compiler = None if interpreter_only else compiler_identity(cc)
+    key = build_key(desc, options, compiler, extra_functions=extra_functions, extra_rollouts=extra_rollouts)
+    final = root / f"{desc.name}-{key[:12]}"
+    require_library = not interpreter_only
+    if not force and final.exists():
+        m = _valid(final, require_library)
+        if m is not None:
+            say(f"reusing {final}")
+            lib = final / m["library"] if m.get("library") else None
+            return BuildResult(final, key, True, 0.0, 0.0, dict(m.get("instructions", {})), desc.name, lib, m)
+        log.warning("build %s is stale or corrupt; rebuilding it", final)
+    tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{final.name}-", dir=root))
+    try:
+        say(f"generating {desc.name} sources")
+        src = generate(desc, tmp, options, extra_functions=extra_functions, extra_rollouts=extra_rollouts, key=key)
+        compile_s = 0.0
+        if not interpreter_only:
+            say(f"compiling {len(src.c_files)} C files")
+            t0 = time.perf_counter()
+            compile(src, cc=cc, opt_level=options.opt_level)
+            compile_s = time.perf_counter() - t0
+        path, ours = _publish(tmp, final, force, require_library)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    m = validate_build_dir(path, require_library=require_library)
+    say(f"published {path}" if ours else f"using {path} published concurrently")
+    lib = path / m["library"] if m.get("library") else None
+    return BuildResult(path, key, False, src.generate_s, compile_s, dict(src.instructions), desc.name, lib, m)

@@ -1,0 +1,202 @@
+"""Closed-loop simulation through the compiled build: pushes, bounds, recovery, outputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.library import load_build
+from zmpguard.runtime.scenario import Push, load_scenario
+from zmpguard.runtime.simulate import simulate
+from zmpguard.runtime.trajectory import PostureTrajectory, Segment, septic_blend
+
+
+@pytest.fixture(scope="session")
+def build_root(tmp_path_factory):
+    return tmp_path_factory.mktemp("builds")
+
+
+@pytest.fixture(scope="session")
+def humanoid(build_root):
+    return load_build("humanoid8", build_root=build_root)
+
+
+@pytest.fixture(scope="session")
+def single(build_root):
+    return load_build("single_joint", build_root=build_root)
+
+
+def _scenario(build, name):
+    return load_scenario(name, build.joint_names, build.point_names, tuple(build.support))
+
+
+# ------------------------------------------------------------------ trajectory
+def test_septic_blend_derivatives_and_ends():
+    s = np.linspace(0, 1, 2001)
+    h, h1, h2, h3 = septic_blend(s)
+    ds = s[1] - s[0]
+    np.testing.assert_allclose(np.gradient(h, ds)[5:-5], h1[5:-5], atol=1e-4)
+    np.testing.assert_allclose(np.gradient(h1, ds)[5:-5], h2[5:-5], atol=1e-3)
+    np.testing.assert_allclose(np.gradient(h2, ds)[5:-5], h3[5:-5], atol=1e-2)
+    assert h[0] == 0 and h[-1] == pytest.approx(1.0, abs=1e-15)
+    for d in (h1, h2, h3):
+        assert abs(d[0]) < 1e-12 and abs(d[-1]) < 1e-9
+
+
+def test_posture_trajectory_is_jerk_continuous():
+    tr = PostureTrajectory([0.0, 1.0], [Segment(0.5, 1.0, np.array([1.0, -1.0])),
+                                        Segment(2.0, 0.5, np.array([0.0, 0.0]))])
+    t = np.arange(0, 3, 1e-4)
+    d = tr.sample(t)
+    assert d.shape == (8, t.size)
+    np.testing.assert_allclose(d[:2, -1], [0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(d[:2, t.searchsorted(1.75)], [1.0, -1.0], atol=1e-12)
+    for tb in (0.5, 1.5, 2.0, 2.5):  # jerk (and all lower derivatives) vanish where blends meet
+        k = int(np.argmin(np.abs(t - tb)))
+        assert np.all(np.abs(d[2:, k]) < 1e-6)
+        assert np.all(np.abs(d[6:, k - 1:k + 2]) < 1e-2 * np.abs(d[6:]).max())
+    # each derivative is the time derivative of the one before (finite differences)
+    for lo, hi, tol in ((0, 2, 1e-6), (2, 4, 1e-5), (4, 6, 1e-4)):
+        scale = max(1.0, np.abs(d[hi:hi + 2]).max())
+        np.testing.assert_allclose(np.gradient(d[lo:lo + 2], t, axis=1)[:, 10:-10], d[hi:hi + 2, 10:-10],
+                                   atol=tol * scale * 100)
+    with pytest.raises(ScenarioError, match="before the previous one ends"):
+        PostureTrajectory([0.0], [Segment(1.0, 1.0, np.array([1.0])), Segment(1.5, 1.0, np.array([0.0]))])
+
+
+# ------------------------------------------------------------------ scenarios
+def test_scenario_errors_name_the_field(single):
+    base = {"robot": "single_joint", "duration": 1.0, "dt": 0.001, "bounds": [-0.1, 0.1]}
+    cases = [
+        ({"speed": 1}, "unknown key"),
+        ({"controller": {"law": "magic"}}, "controller.law"),
+        ({"pushes": [{"t": 0.5, "point": "nose", "impulse": [1, 0]}]}, r"pushes\[0\]\.point"),
+        ({"pushes": [{"t": 5.0, "point": "tip", "impulse": [1, 0]}]}, r"pushes\[0\]\.t"),
+        ({"bounds": [0.1, -0.1]}, "bounds"),
+        ({"dt": -1}, "dt"),
+        ({"gains": {"omega": 3, "KP": 1}}, "gains"),
+        ({"postures": {"a": {"knee": 1.0}}}, "postures.a"),
+    ]
+    for extra, match in cases:
+        with pytest.raises(ScenarioError, match=match):
+            load_scenario({**base, **extra}, single.joint_names, single.point_names, tuple(single.support))
+
+
+def test_gains_are_a_triple_pole(single):
+    sc = load_scenario({"duration": 1.0, "gains": {"omega": 5.0}}, single.joint_names, (), (-0.1, 0.1))
+    # s^3 + KA s^2 + KD s + KP = (s + 5)^3
+    np.testing.assert_allclose(np.roots([1, sc.KA[0], sc.KD[0], sc.KP[0]]), [-5, -5, -5], atol=1e-4)
+
+
+# ------------------------------------------------------------------ single joint
+@pytest.mark.parametrize("impulse", [0.3, 0.35, 0.4, -0.3])
+def test_single_joint_zmp_stays_inside(single, impulse):
+    sc = _scenario(single, "single_joint_push").with_pushes([Push(0.5, "tip", (impulse, 0.0))])
+    with_ic = simulate(single, sc)
+    without = simulate(single, sc.with_law("off"))
+    assert with_ic.summary["max_violation"] <= 1e-4
+    assert with_ic.summary["recovered"]
+    assert with_ic.summary["corrective_fraction"] > 0
+    # the same push leaves the foot under nominal control alone
+    assert without.summary["max_violation"] > 5e-3
+    assert not without.summary["recovered"]
+
+
+def test_push_is_the_impulse_response(single):
+    sc = _scenario(single, "single_joint_push").with_pushes([Push(0.5, "tip", (0.2, 0.0))])
+    res = simulate(single, sc)
+    k = 500
+    # point mass m2 = 0.6 kg at l = 0.4 m, alpha near 0: m2 l^2 dqd = l cos(alpha) F
+    q = res.q[k, 0]
+    dqd_expected = 0.4 * np.cos(q) * 0.2 / (0.6 * 0.4**2)
+    # the state at k is after the jump; the step before moved it by O(dt)
+    assert res.qd[k, 0] - res.qd[k - 1, 0] == pytest.approx(dqd_expected, rel=0.02)
+
+
+# ------------------------------------------------------------------ humanoid
+@pytest.fixture(scope="module")
+def demo_runs(humanoid):
+    sc = _scenario(humanoid, "one_leg_push")
+    return simulate(humanoid, sc), simulate(humanoid, sc.with_law("off")), sc
+
+
+def test_humanoid_demo_outcome(demo_runs):
+    with_ic, without, sc = demo_runs
+    s = with_ic.summary
+    assert sc.controller.law == "weighted" and sc.bounds == (0.0, 0.3)
+    assert s["max_violation"] <= 1e-4, s
+    assert s["recovered"] and s["final_error"] < 0.01
+    assert 0 < s["corrective_fraction"] < 0.5
+    assert s["singular_steps"] == 0
+    assert s["min_vertical_force"] > 0  # the foot stays loaded
+    w = without.summary
+    assert w["zmp_min"] < -0.1  # the ZMP leaves the foot at the heel without invariance control
+    assert not w["recovered"] and w["foot_tips_at"] == pytest.approx(2.0, abs=0.1)
+
+
+def test_humanoid_corrective_acts_at_the_heel_after_the_push(demo_runs):
+    with_ic, _, _ = demo_runs
+    k = np.flatnonzero(with_ic.mode != 0)
+    assert with_ic.t[k[0]] >= 2.0 - 1e-9  # nothing to correct before the push
+    assert np.all(with_ic.mode[(with_ic.t[:-1] > 2.05) & (with_ic.t[:-1] < 2.5)] == -1)
+    held = with_ic.zmp[with_ic.mode == -1]
+    # the first corrective steps aim the ZMP at the heel; from then on it is held there
+    assert held[0] > held[1] > held[2] >= -1e-4
+    np.testing.assert_allclose(held[3:], 0.0, atol=2e-5)
+
+
+def test_paper_switching_overshoots_more(humanoid, demo_runs):
+    with_ic, _, sc = demo_runs
+    paper = simulate(humanoid, sc.with_switching("paper"))
+    assert paper.summary["max_violation"] > 10 * max(with_ic.summary["max_violation"], 1e-6)
+    assert paper.summary["max_violation"] < 0.02  # about |r'| dt, millimetres
+
+
+def test_min_norm_law_does_not_recover(humanoid, demo_runs):
+    _, _, sc = demo_runs
+    mn = simulate(humanoid, sc.with_law("min-norm"))
+    assert not mn.summary["recovered"]
+
+
+def test_results_save(tmp_path, demo_runs):
+    with_ic, _, _ = demo_runs
+    paths = with_ic.save(tmp_path)
+    data = np.load(paths["npz"])
+    np.testing.assert_array_equal(data["zmp"], with_ic.zmp)
+    assert list(data["joint_names"]) == with_ic.joint_names
+    lines = paths["csv"].read_text().splitlines()
+    assert len(lines) == with_ic.summary["steps"] + 1
+    assert lines[0].startswith("t,q_stance_ankle")
+    assert json.loads(paths["summary"].read_text())["recovered"] is True
+
+
+def test_cli_simulate_and_demo(tmp_path, build_root, monkeypatch):
+    from zmpguard.cli.main import main
+
+    monkeypatch.setenv("ZMPGUARD_BUILD_DIR", str(build_root))
+    runner = CliRunner()
+    r = runner.invoke(main, ["simulate", "single_joint", "--json"])
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.output.strip().splitlines()[-1])
+    for key in ("zmp_min", "zmp_max", "support", "max_violation", "corrective_fraction", "final_error",
+                "recovered", "steps", "wall_s"):
+        assert key in s
+    assert s["steps"] == 3000 and s["recovered"]
+    r = runner.invoke(main, ["simulate", "single_joint", "--no-invariance", "--json"])
+    assert json.loads(r.output.strip().splitlines()[-1])["corrective_fraction"] == 0
+    r = runner.invoke(main, ["simulate", "single_joint", "--scenario", "nope"])
+    assert r.exit_code == 2 and "bundled" in r.output
+    out = tmp_path / "demo"
+    r = runner.invoke(main, ["demo", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "with invariance" in r.output
+    for name in ("one_leg_push_zmp.png", "one_leg_push_snapshots.png", "one_leg_push_joints.png",
+                 "one_leg_push_mode.png", "comparison.json", "one_leg_push_invariance.npz",
+                 "one_leg_push_nominal.csv"):
+        assert (out / name).stat().st_size > 0, name
+    comp = json.loads((out / "comparison.json").read_text())
+    assert comp["invariance"]["recovered"] and not comp["nominal"]["recovered"]
