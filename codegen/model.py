@@ -32,7 +32,7 @@ import casadi as ca
 from zmpguard.codegen.description import RobotDescription
 from zmpguard.runtime.errors import DescriptionError
 
-__all__ = ["PlanarModel", "build_model", "rnea", "ltdl_solve", "Kinematics"]
+__all__ = ["PlanarModel", "build_model", "rnea", "crba", "ltdl_solve", "Kinematics"]
 
 
 def _rot(theta: ca.SX) -> Callable[[Sequence[ca.SX]], tuple[ca.SX, ca.SX]]:
@@ -143,6 +143,55 @@ def rnea(
     tau = ca.vertcat(*[lk.joint.axis * N[i] for i, lk in enumerate(desc.links) if lk.joint is not None])
     wrench = ca.vertcat(N[0], F[0][0], F[0][1])
     return tau, wrench
+
+
+def crba(desc: RobotDescription, kin: Kinematics) -> ca.SX:
+    """Joint-space inertia matrix by a planar composite-rigid-body pass.
+
+    A unit rate of joint j moves every link k it carries at ``s_j (0, 1, 0) x
+    (c_k - o_j)``, so with composite sums over the subtree of joint i (mass m,
+    first moment h = sum m_k c_k, second moment S = sum I_k + m_k |c_k|^2):
+
+        M_ij = s_i s_j (A_i + g_i . (o_i - o_j)),  j = i or an ancestor of i,
+
+    with ``g_i = h_i - m_i o_i`` and ``A_i = S_i - 2 h_i . o_i + m_i |o_i|^2`` the
+    first and second moments about joint i,
+
+    and 0 between joints on different branches. O(n depth) operations instead
+    of the O(n^2) of differentiating the RNEA.
+    """
+    nl = len(desc.links)
+    mass = [ca.SX(lk.mass) for lk in desc.links]
+    hx = [lk.mass * kin.com[i][0] for i, lk in enumerate(desc.links)]
+    hz = [lk.mass * kin.com[i][1] for i, lk in enumerate(desc.links)]
+    S = [lk.inertia + lk.mass * (kin.com[i][0] ** 2 + kin.com[i][1] ** 2) for i, lk in enumerate(desc.links)]
+    for i in reversed(range(1, nl)):
+        p = next(k for k, lk in enumerate(desc.links) if lk.name == desc.links[i].parent)
+        mass[p] = mass[p] + mass[i]
+        hx[p] = hx[p] + hx[i]
+        hz[p] = hz[p] + hz[i]
+        S[p] = S[p] + S[i]
+    n = nl - 1
+    parent = desc.parent_joint_index()
+    axis = [lk.joint.axis for lk in desc.joint_links]  # type: ignore[union-attr]
+    M = ca.SX.zeros(n, n)
+    for i in range(n):
+        li = i + 1
+        oi = kin.origin[li]
+        # About the joint itself: first moment g = h - m o_i, inertia A = M_ii.
+        gx = hx[li] - mass[li] * oi[0]
+        gz = hz[li] - mass[li] * oi[1]
+        A = S[li] - hx[li] * oi[0] - hz[li] * oi[1] - gx * oi[0] - gz * oi[1]
+        M[i, i] = A
+        j = parent[i]
+        while j >= 0:
+            oj = kin.origin[j + 1]
+            # sum m_k (c_k - o_i).(c_k - o_j) = A + g . (o_i - o_j)
+            val = axis[i] * axis[j] * (A + gx * (oi[0] - oj[0]) + gz * (oi[1] - oj[1]))
+            M[i, j] = val
+            M[j, i] = val
+            j = parent[j]
+    return M
 
 
 def ltdl_solve(M: ca.SX, rhs: ca.SX, parent: Sequence[int]) -> ca.SX:
@@ -276,9 +325,8 @@ def build_model(description: RobotDescription | str) -> PlanarModel:
     tau_in = ca.SX.sym("tau", n)
 
     tau, wrench = rnea(desc, q, qd, qdd)
-    M = ca.jacobian(tau, qdd)
-    M = ca.substitute(M, qdd, ca.DM.zeros(n))  # tau is affine in qdd; keep M free of it
-    M = 0.5 * (M + M.T)  # exact symmetry of the emitted expression
+    kin = _forward(desc, q, ca.SX.zeros(n), ca.SX.zeros(n))
+    M = crba(desc, kin)  # equals d tau / d qdd (tested), at a fraction of the cost
     nb, _ = rnea(desc, q, qd, ca.SX.zeros(n))
     qdd_fd = ltdl_solve(M, tau_in - nb, desc.parent_joint_index())
 
@@ -289,7 +337,6 @@ def build_model(description: RobotDescription | str) -> PlanarModel:
     K = ca.DM(desc.motor_K)
     v = ca.jtimes(tau, x, ca.vertcat(qd, qdd, u)) + K * tau
 
-    kin = _forward(desc, q, ca.SX.zeros(n), ca.SX.zeros(n))
     mt = desc.total_mass
     com = ca.vertcat(
         sum(lk.mass * kin.com[i][0] for i, lk in enumerate(desc.links)) / mt,
