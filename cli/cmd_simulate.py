@@ -44,9 +44,10 @@ def _table(rows: dict[str, dict], keys) -> str:
 @click.option("--switching", type=click.Choice(["predictive", "paper"]), default=None,
               help="Sampled-time switching (predictive) or the paper's law (12) exactly.")
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write .npz/.csv/summary here.")
+@click.option("--plot", is_flag=True, help="Also write the figures (ZMP, joints, mode, snapshots) to --out.")
 @click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
-def simulate(robot, scenario, no_invariance, law, switching, out, build_dir, as_json) -> None:
+def simulate(robot, scenario, no_invariance, law, switching, out, plot, build_dir, as_json) -> None:
     """Simulate ROBOT (bundled name or description file) in a scenario."""
     from zmpguard.runtime.simulate import simulate as run
 
@@ -62,8 +63,16 @@ def simulate(robot, scenario, no_invariance, law, switching, out, build_dir, as_
         res = run(build, sc, progress=bar)
     finally:
         bar.close()
+    if plot and not out:
+        out = "out"
     if out:
         res.save(out)
+    if plot:
+        from zmpguard.runtime.plots import save_figures
+
+        for path in save_figures(res, build.segments, out):
+            if not as_json:
+                click.echo(f"figure: {path}")
     if as_json:
         click.echo(json.dumps(res.summary))
     else:

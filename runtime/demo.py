@@ -13,8 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-import matplotlib.pyplot as plt
-
 from zmpguard.runtime.scenario import Scenario
 from zmpguard.runtime.simulate import SimulationResult, _atomic, simulate
 
@@ -49,7 +47,7 @@ def run_comparison(
 ) -> DemoResult:
     """Simulate ``scenario`` with its law and with invariance control off; write
     data and figures to ``out_dir``. ``progress(done, total)`` counts steps of both runs."""
-    from zmpguard.runtime.plots import plot_joints, plot_mode, plot_snapshots, plot_zmp
+    from zmpguard.runtime.plots import save_figures
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -65,17 +63,8 @@ def run_comparison(
     for res, stem in ((with_ic, f"{scenario.name}_invariance"), (without_ic, f"{scenario.name}_nominal")):
         for kind, path in res.save(out, stem).items():
             files[f"{stem}.{kind}"] = path
-    figures = {
-        "zmp": plot_zmp(with_ic, without_ic),
-        "snapshots": plot_snapshots(with_ic, build.segments, without_ic),
-        "joints": plot_joints(with_ic, without_ic),
-        "mode": plot_mode(with_ic),
-    }
-    for name, fig in figures.items():
-        path = out / f"{scenario.name}_{name}.png"
-        _atomic(path, lambda f, fig=fig: fig.savefig(f, dpi=130, format="png"), binary=True)
-        plt.close(fig)
-        files[f"figure.{name}"] = path
+    for path in save_figures(with_ic, build.segments, out, reference=without_ic, stem=scenario.name):
+        files[f"figure.{path.stem[len(scenario.name) + 1:]}"] = path
     result = DemoResult(with_ic, without_ic, files)
     path = out / "comparison.json"
     _atomic(path, lambda f: json.dump(result.comparison, f, indent=2))

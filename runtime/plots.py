@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Sequence
 
 import matplotlib
@@ -21,7 +22,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from zmpguard.runtime.simulate import SimulationResult  # noqa: E402
 
-__all__ = ["plot_zmp", "plot_snapshots", "plot_joints", "plot_mode", "draw_robot"]
+__all__ = ["plot_zmp", "plot_snapshots", "plot_joints", "plot_mode", "draw_robot", "save_figures"]
 
 
 def _pushes(ax, res: SimulationResult) -> None:
@@ -39,7 +40,9 @@ def plot_zmp(with_ic: SimulationResult, without_ic: SimulationResult | None = No
     t = with_ic.t[:-1]
     if without_ic is not None:
         ax.plot(without_ic.t[:-1], without_ic.zmp, "-", color="0.45", lw=1.3, label="without invariance control")
-    ax.plot(t, with_ic.zmp, "--", color="k", lw=1.3, label=f"with invariance control ({with_ic.scenario.controller.law})")
+    label = (f"with invariance control ({with_ic.scenario.controller.law})" if with_ic.invariance
+             else "without invariance control")
+    ax.plot(t, with_ic.zmp, "--", color="k", lw=1.3, label=label)
     _pushes(ax, with_ic)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("ZMP x [m]")
@@ -145,3 +148,23 @@ def plot_mode(res: SimulationResult) -> Figure:
     ax.set_xlabel("t [s]")
     ax.set_title("Controller mode")
     return fig
+
+
+def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_dir: "str | Path",
+                 reference: SimulationResult | None = None, stem: str | None = None) -> list[Path]:
+    """Write the ZMP, snapshot, joint and mode figures of one run (``reference``, if
+    given, drawn grey beside it) as ``<stem>_<figure>.png``; returns the paths."""
+    from zmpguard.runtime.simulate import _atomic
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = stem or f"{res.scenario.name}_{'invariance' if res.invariance else 'nominal'}"
+    figs = {"zmp": plot_zmp(res, reference), "snapshots": plot_snapshots(res, segments, reference),
+            "joints": plot_joints(res, reference), "mode": plot_mode(res)}
+    paths = []
+    for name, fig in figs.items():
+        path = out / f"{stem}_{name}.png"
+        _atomic(path, lambda f, fig=fig: fig.savefig(f, dpi=130, format="png"), binary=True)
+        plt.close(fig)
+        paths.append(path)
+    return paths
