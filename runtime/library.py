@@ -204,6 +204,9 @@ class BoundCall:
         self.inputs = tuple(inputs)
         self.outputs = tuple(outputs)
         self._buf, self.trigger = f.buffer()
+        # casadi's trigger does not own its buffer: tie the two (and the bound
+        # arrays) together so a caller keeping only ``trigger`` stays safe.
+        self.trigger._zmpg_keep = (self._buf, self.inputs, self.outputs)  # type: ignore[attr-defined]
         for i, a in enumerate(self.inputs):
             self._buf.set_arg(i, memoryview(_flat_view(a)))
         for j, a in enumerate(self.outputs):

@@ -206,3 +206,23 @@ def test_unknown_function_and_rollout(sj):
         b.function("nope")
     with pytest.raises(LibraryError, match="no rollout"):
         b.rollout("nope", np.zeros(2), np.zeros(2), 3)
+
+
+def test_bare_trigger_keeps_its_buffer_alive(tmp_path):
+    """A caller that keeps only ``BoundCall.trigger`` must still write into its own arrays."""
+    import gc
+
+    import numpy as np
+
+    from zmpguard.runtime.library import load_build
+
+    b = load_build("single_joint", build_root=tmp_path)
+    f = b.function("zmp")
+    q, qd, qdd, r = np.array([0.2]), np.array([0.1]), np.array([0.3]), np.zeros(1)
+    trig = f.bind(q, qd, qdd, outputs=[r]).trigger
+    gc.collect()
+    others = [f.bind(np.zeros(1), np.zeros(1), np.zeros(1), outputs=[np.zeros(1)]) for _ in range(50)]
+    trig()
+    assert r[0] == pytest.approx(float(np.ravel(f(q, qd, qdd))[0]), rel=1e-14)
+    assert r[0] != 0.0
+    del others

@@ -25,6 +25,11 @@ from zmpguard.codegen.zero_dynamics import ROLLOUTS, zero_dynamics_functions
 M1, M2, L, G = 0.3, 0.6, 0.4, 9.81
 
 
+def _flat(x):
+    """A casadi DM (or array) as a flat float64 NumPy array."""
+    return np.array(x, dtype=float).ravel()
+
+
 class CasadiBuild:
     """The ``Build`` API over the CasADi functions of ``export_functions`` (no C)."""
 
@@ -176,14 +181,14 @@ def test_multi_joint_projection_holds_zmp() -> None:
         q = rng.uniform(-0.3, 0.3, m.n)
         qd = rng.uniform(-0.5, 0.5, m.n)
         r = float(rng.uniform(0.0, 0.3))
-        qdd = np.ravel(f["zd_accel"](q, qd, r))
+        qdd = _flat(f["zd_accel"](q, qd, r))
         assert float(m.zmp(q, qd, qdd)) == pytest.approx(r, abs=1e-10)
         c1, _ = f["zd_denominator"](q, r)
-        c1 = np.ravel(c1)
+        c1 = _flat(c1)
         # minimum norm: q'' is parallel to c1
         assert np.linalg.norm(qdd - c1 * (c1 @ qdd) / (c1 @ c1)) < 1e-9 * max(1.0, np.linalg.norm(qdd))
         nom = rng.normal(size=m.n)
-        qn = np.ravel(f["zd_accel_nominal"](q, qd, r, nom))
+        qn = _flat(f["zd_accel_nominal"](q, qd, r, nom))
         assert float(m.zmp(q, qd, qn)) == pytest.approx(r, abs=1e-10)
         # nearest to nominal: the correction is along c1
         d = qn - nom
@@ -202,8 +207,8 @@ def test_jacobian_matches_finite_differences() -> None:
     for k in range(2 * n):
         e = np.zeros(2 * n)
         e[k] = h
-        fp = np.r_[(x + e)[n:], np.ravel(f["zd_accel"]((x + e)[:n], (x + e)[n:], r))]
-        fm = np.r_[(x - e)[n:], np.ravel(f["zd_accel"]((x - e)[:n], (x - e)[n:], r))]
+        fp = np.r_[(x + e)[n:], _flat(f["zd_accel"]((x + e)[:n], (x + e)[n:], r))]
+        fm = np.r_[(x - e)[n:], _flat(f["zd_accel"]((x - e)[:n], (x - e)[n:], r))]
         fd[:, k] = (fp - fm) / (2 * h)
     assert np.allclose(J, fd, rtol=1e-5, atol=1e-5)
 
@@ -213,8 +218,8 @@ def test_switched_step_selects_mode() -> None:
     dt = 1e-3
     for x in ([-0.2, 0.3], [0.2, -0.3], [0.0, 0.0]):
         r = -0.1 if x[0] < 0.0 else 0.1
-        a = np.ravel(f["zd_switched_step"](x, [-0.1, 0.1, 0.0, dt]))
-        b = np.ravel(f["zd_step"](x, [r, dt]))
+        a = _flat(f["zd_switched_step"](x, [-0.1, 0.1, 0.0, dt]))
+        b = _flat(f["zd_step"](x, [r, dt]))
         assert np.array_equal(a, b)
 
 
