@@ -178,43 +178,30 @@ def _whole(build: Any, S: _Scenario) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _python_loop(build: Any, S: _Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """Python drives the loop: one zero-copy bound call of ``closed_loop`` per
-    step (state double-buffered, desired sample copied in, state and log
-    recorded), the bound ``impulse`` at the push steps."""
+    """Python drives the loop one step at a time through the runtime's
+    :class:`~zmpguard.runtime.steploop.StepLoop` (a ring of zero-copy bound
+    calls: one trigger per step, no per-step copies), applying the bound
+    ``impulse`` to the live state at the push steps. Setup is included."""
+    from zmpguard.runtime.steploop import StepLoop
+
     n, N = S.n, S.N
-    f = build.function("closed_loop")
-    xa, xb = S.x0.copy(), np.zeros(3 * n)
-    din = np.zeros(4 * n)
-    lout = np.zeros(build.n_log)
-    pv = np.ascontiguousarray(S.p)
-    # keep the BoundCall objects: a bare ``trigger`` does not keep its CasADi buffer alive
-    ba = f.bind(xa, din, pv, outputs=[xb, lout])
-    bb = f.bind(xb, din, pv, outputs=[xa, lout])
-    ta, tb = ba.trigger, bb.trigger
+    loop = StepLoop(build, S.x0, S.des, S.p)
     qb, qdb, qdp = np.zeros(n), np.zeros(n), np.zeros(n)
     Fb = np.zeros_like(next(iter(S.pushes.values()))) if S.pushes else np.zeros((2, 1), order="F")
     imp = build.function("impulse").bind(qb, qdb, Fb, outputs=[qdp]) if S.pushes else None
-    X = np.empty((N + 1, 3 * n))
-    L = np.empty((N, build.n_log))
-    D = S.des_rows
     pushes = S.pushes
-    X[0] = xa
-    cur, nxt, t_cur, t_nxt = xa, xb, ta, tb
+    step = loop.step
     for k in range(N):
         if k in pushes:
-            qb[:] = cur[:n]
-            qdb[:] = cur[n:2 * n]
+            x = loop.state
+            qb[:] = x[:n]
+            qdb[:] = x[n:2 * n]
             Fb[:] = pushes[k]
             imp.trigger()  # type: ignore[union-attr]
-            cur[n:2 * n] = qdp
-            X[k] = cur
-        din[:] = D[k]
-        t_cur()
-        X[k + 1] = nxt
-        L[k] = lout
-        cur, nxt, t_cur, t_nxt = nxt, cur, t_nxt, t_cur
-    del ba, bb
-    return X, L
+            x[n:2 * n] = qdp
+        step()
+    xp, log = loop.result()
+    return xp.T, log.T
 
 
 def _python_loop_prebound(build: Any, S: _Scenario) -> tuple[Callable[[], None], np.ndarray, np.ndarray]:
@@ -343,6 +330,19 @@ def _chain_params(build: Any, omega: float = 7.0) -> np.ndarray:
 
 
 # -------------------------------------------------------------------- main
+def _pin_to_one_cpu() -> tuple[set[int], int] | None:
+    """Pin this process to the CPU it runs on; returns (previous set, cpu) or None."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    try:
+        before = os.sched_getaffinity(0)
+        cpu = max(before)  # the last CPU is the one least used by the system
+        os.sched_setaffinity(0, {cpu})
+        return before, cpu
+    except OSError:
+        return None
+
+
 def run_bench(
     robot: str = "humanoid8",
     quick: bool = False,
@@ -386,6 +386,10 @@ def run_bench(
     R["machine"]["flags"] = build.manifest.get("flags")
 
     # ------------------------------------------------------ per-step timings
+    # Single-threaded sections run pinned to one CPU: migrations between cores
+    # on a shared host make per-step times bimodal (seen here: 1.3 vs 2.2 us).
+    affinity = _pin_to_one_cpu()
+    R["machine"]["pinned_cpu"] = affinity[1] if affinity else None
     S = _Scenario(build, "one_leg_push" if robot == "humanoid8" else _default_scenario(robot))
     N, n = S.N, S.n
     say("closed-loop step: C loop")
@@ -447,7 +451,11 @@ def run_bench(
     R["python_loop_prebound_check"] = _compare("python_loop_prebound", Xp, Lp, xp_ref, log_ref, 1e-12)
     R["python_loop_prebound_ratio"] = R["python_loop_prebound"]["median"] / R["whole_sim_s"]
     del run_pb
-    notes.append("python_loop: one bound closed_loop call per step (state double-buffered, the desired sample "
+    notes.append("python_loop: runtime.steploop.StepLoop, one bound-call trigger per step from Python (a ring of "
+                 "zero-copy bound calls, copied out every 16 steps; setup included), the bound impulse applied to "
+                 "the live state at the pushes. Earlier design, for the record: one bound call per step with the "
+                 "state double-buffered and three small NumPy copies per step measured 1.37-1.57x. "
+                 "Old note: (state double-buffered, the desired sample "
                  "copied into the bound input, state and log rows recorded: three small NumPy copies per step), "
                  "bound impulse at the pushes. python_loop_prebound: one CasADi buffer per step bound straight "
                  "into the trajectory arrays (no copies; its one-off setup_s excluded from the ratio).")
@@ -527,6 +535,8 @@ def run_bench(
                  "CasADi buffer, impulses by the compiled impulse function.")
     R["checks"] = checks
     R["all_checks_ok"] = bool(all(c["ok"] for c in checks))
+    if affinity:
+        os.sched_setaffinity(0, affinity[0])  # builds and the threaded portrait use every core
 
     # -------------------------------------------------------- profile info
     m = build.manifest

@@ -135,12 +135,19 @@ def simulate(
     scenario: Scenario,
     progress: Callable[[int, int], None] | None = None,
     chunk: int = 500,
+    driver: str = "c",
 ) -> SimulationResult:
     """Run ``scenario`` on a loaded build; returns the time series and a summary.
 
+    ``driver="c"`` runs each push-free stretch in one C call (``Build.simulate``);
+    ``driver="python"`` steps the compiled closed loop from Python
+    (:class:`~zmpguard.runtime.steploop.StepLoop`), the form to start from when
+    Python must act between steps. Both give bit-identical results.
     ``progress(done_steps, total_steps)`` is called after each chunk of steps.
     Raises :class:`SimulationError` if the state becomes non-finite.
     """
+    if driver not in ("c", "python"):
+        raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
     if list(scenario.joint_names) != list(build.joint_names):
         raise SimulationError("the scenario was loaded for another robot's joints; load it with this build's joint_names")
     n, N, dt = build.n, scenario.n_steps, scenario.dt
@@ -158,15 +165,32 @@ def simulate(
         push_steps.setdefault(int(round(push.t / dt)), []).append(push)
     impulse = build.function("impulse")
     names = [p_ for p_ in build.point_names if not p_.startswith("joint:")]
-    k = 0
+    def push_at(k: int, x: np.ndarray) -> None:
+        F = np.zeros((2, len(names)), order="F")
+        for push in push_steps[k]:
+            F[:, names.index(push.point)] += push.impulse
+        x[n:2 * n] = np.ravel(_one(impulse(x[:n], x[n:2 * n], F)))
+
+    if driver == "python":
+        from zmpguard.runtime.steploop import StepLoop
+
+        loop = StepLoop(build, xp, des, p)
+        for k in range(N):
+            if k in push_steps:
+                push_at(k, loop.state)
+            loop.step()
+            if progress is not None and (k + 1) % chunk == 0:
+                progress(k + 1, N)
+        xs, logs = loop.result()
+        if not np.all(np.isfinite(xs)):
+            bad = int(np.argmax(~np.all(np.isfinite(xs), axis=0)))
+            raise SimulationError(f"the state became non-finite at t = {bad * dt:.3f} s")
+        xp_all[:], log_all[:] = xs, logs
+    k = 0 if driver == "c" else N
     while k < N:
         if k in push_steps:
-            F = np.zeros((2, len(names)), order="F")
-            for push in push_steps[k]:
-                F[:, names.index(push.point)] += push.impulse
-            qd_plus = _one(impulse(xp[:n], xp[n:2 * n], F))
             xp = xp.copy()
-            xp[n:2 * n] = np.ravel(qd_plus)
+            push_at(k, xp)
             xp_all[:, k] = xp
         nxt = min([N, k + chunk] + [s for s in push_steps if s > k])
         xs, logs = build.simulate(xp, des[:, k:nxt], p, nxt - k)

@@ -200,3 +200,41 @@ def test_cli_simulate_and_demo(tmp_path, build_root, monkeypatch):
         assert (out / name).stat().st_size > 0, name
     comp = json.loads((out / "comparison.json").read_text())
     assert comp["invariance"]["recovered"] and not comp["nominal"]["recovered"]
+
+
+def test_python_driver_is_bit_identical(humanoid):
+    """Stepping the compiled loop from Python (StepLoop) gives the C driver's numbers exactly."""
+    sc = _scenario(humanoid, "one_leg_push")
+    a = simulate(humanoid, sc)
+    b = simulate(humanoid, sc, driver="python")
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.tau, b.tau)
+    np.testing.assert_array_equal(a.zmp, b.zmp)
+    np.testing.assert_array_equal(a.mode, b.mode)
+
+
+@pytest.mark.parametrize("kick", [13, 16])  # inside a ring of 8, and at a ring boundary
+def test_steploop_events_edit_the_live_state(single, kick):
+    from zmpguard.runtime.simulate import initial_state
+    from zmpguard.runtime.steploop import StepLoop
+
+    sc = _scenario(single, "single_joint_push")
+    N = 37  # not a multiple of the ring size
+    des = np.asfortranarray(sc.trajectory.sample(np.arange(N) * sc.dt))
+    p = sc.params(single.param_layout)
+    x0 = initial_state(single, sc.start)
+    loop = StepLoop(single, x0, des, p, ring=8)
+    for k in range(N):
+        if k == kick:
+            loop.state[1] += 0.5  # a velocity kick before step `kick`
+        loop.step()
+    xp, log = loop.result()
+    # the same by C stretches with the kick applied in between
+    x1, l1 = single.simulate(x0, des[:, :kick], p, kick)
+    x_kick = x1[:, -1].copy()
+    x_kick[1] += 0.5
+    x2, l2 = single.simulate(x_kick, des[:, kick:], p, N - kick)
+    np.testing.assert_array_equal(xp[:, :kick], x1[:, :kick])
+    np.testing.assert_array_equal(xp[:, kick], x_kick)
+    np.testing.assert_array_equal(xp[:, kick + 1:], x2[:, 1:])
+    np.testing.assert_array_equal(log, np.hstack([l1, l2]))
