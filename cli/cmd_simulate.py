@@ -79,7 +79,7 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, build_di
         s = res.summary
         click.echo(f"{sc.name} on {build.manifest['robot']}: law={s['law']} switching={s['switching']}")
         click.echo(_table({"run": s}, ("zmp_min", "zmp_max", "max_violation_mm", "corrective_fraction",
-                                        "final_error", "recovered", "steps", "wall_s")))
+                                        "final_error", "diverged", "recovered", "steps", "wall_s")))
 
 
 @click.command()

@@ -144,7 +144,10 @@ def simulate(
     (:class:`~zmpguard.runtime.steploop.StepLoop`), the form to start from when
     Python must act between steps. Both give bit-identical results.
     ``progress(done_steps, total_steps)`` is called after each chunk of steps.
-    Raises :class:`SimulationError` if the state becomes non-finite.
+    If the state becomes non-finite (the robot fell through a singular
+    configuration, or the gains are too stiff for dt) the run stops there with a
+    warning; the result holds everything up to the last finite state and its
+    summary says ``diverged`` (and ``recovered`` is False).
     """
     if driver not in ("c", "python"):
         raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
@@ -182,27 +185,35 @@ def simulate(
             if progress is not None and (k + 1) % chunk == 0:
                 progress(k + 1, N)
         xs, logs = loop.result()
-        if not np.all(np.isfinite(xs)):
-            bad = int(np.argmax(~np.all(np.isfinite(xs), axis=0)))
-            raise SimulationError(f"the state became non-finite at t = {bad * dt:.3f} s")
         xp_all[:], log_all[:] = xs, logs
-    k = 0 if driver == "c" else N
-    while k < N:
-        if k in push_steps:
-            xp = xp.copy()
-            push_at(k, xp)
-            xp_all[:, k] = xp
-        nxt = min([N, k + chunk] + [s for s in push_steps if s > k])
-        xs, logs = build.simulate(xp, des[:, k:nxt], p, nxt - k)
-        xp_all[:, k + 1:nxt + 1] = xs[:, 1:]
-        log_all[:, k:nxt] = logs
-        if not np.all(np.isfinite(xs[:, -1])):
-            raise SimulationError(f"the state became non-finite near t = {nxt * dt:.3f} s; the robot fell through "
-                                  "a singular configuration or the gains are too high for dt")
-        xp = xs[:, -1]
-        k = nxt
-        if progress is not None:
-            progress(k, N)
+        bad = ~np.all(np.isfinite(xs), axis=0)
+        n_ok = int(np.argmax(bad)) - 1 if bad.any() else N  # steps with a finite state after them
+    else:
+        k, n_ok = 0, N
+        while k < N:
+            if k in push_steps:
+                xp = xp.copy()
+                push_at(k, xp)
+                xp_all[:, k] = xp
+            nxt = min([N, k + chunk] + [s for s in push_steps if s > k])
+            xs, logs = build.simulate(xp, des[:, k:nxt], p, nxt - k, check=False)
+            m = xs.shape[1] - 1
+            xp_all[:, k + 1:k + m + 1] = xs[:, 1:]
+            log_all[:, k:k + m] = logs
+            if m < nxt - k or not np.all(np.isfinite(xs[:, -1])):
+                n_ok = k + m - 1  # the state after step k + m - 1 is the last finite one
+                break
+            xp = xs[:, -1]
+            k = nxt
+            if progress is not None:
+                progress(k, N)
+    diverged = n_ok < N
+    if diverged:
+        # Keep everything up to the last finite state rather than losing the run.
+        log.warning("the state became non-finite at t = %.4f s (step %d of %d); the results stop there",
+                    (n_ok + 1) * dt, n_ok + 1, N)
+        N = max(n_ok, 0)
+        t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
     wall = time.perf_counter() - t0
     L = _split_log(log_all, build.log_layout)
     points_fn = build.function("points")
@@ -222,6 +233,10 @@ def simulate(
         singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(), points=pts,
         point_names=list(build.point_names), wall_s=wall)
     res.summary = summarize(res, build)
+    res.summary["diverged"] = diverged
+    res.summary["diverged_at"] = float((N + 1) * dt) if diverged else None
+    if diverged:
+        res.summary["recovered"] = False
     return res
 
 

@@ -238,3 +238,21 @@ def test_steploop_events_edit_the_live_state(single, kick):
     np.testing.assert_array_equal(xp[:, kick], x_kick)
     np.testing.assert_array_equal(xp[:, kick + 1:], x2[:, 1:])
     np.testing.assert_array_equal(log, np.hstack([l1, l2]))
+
+
+@pytest.mark.parametrize("driver", ["c", "python"])
+def test_divergence_keeps_the_run_so_far(single, driver, caplog):
+    """Gains far too stiff for dt blow the state up: the run stops with a warning
+    and keeps every finite sample instead of raising and losing the output."""
+    sc = load_scenario({"duration": 3.0, "dt": 0.05, "gains": {"omega": 200.0},
+                        "pushes": [{"t": 0.5, "point": "tip", "impulse": [0.3, 0.0]}]},
+                       single.joint_names, single.point_names, tuple(single.support))
+    with caplog.at_level("WARNING"):
+        res = simulate(single, sc, driver=driver)
+    s = res.summary
+    assert s["diverged"] and not s["recovered"]
+    assert 0 < s["steps"] < sc.n_steps
+    assert s["diverged_at"] == pytest.approx((s["steps"] + 1) * sc.dt)
+    assert np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.zmp))
+    assert res.q.shape[0] == s["steps"] + 1
+    assert "non-finite" in caplog.text
