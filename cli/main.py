@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "generate": "zmpguard.cli.cmd_generate:generate",
     "simulate": "zmpguard.cli.cmd_simulate:simulate",
     "demo": "zmpguard.cli.cmd_simulate:demo",
+    "limit": "zmpguard.cli.cmd_limit:limit",
     "phase": "zmpguard.cli.cmd_phase:phase",
     "bench": "zmpguard.cli.cmd_bench:bench",
 }

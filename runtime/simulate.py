@@ -136,6 +136,7 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     chunk: int = 500,
     driver: str = "c",
+    warn: bool = True,
 ) -> SimulationResult:
     """Run ``scenario`` on a loaded build; returns the time series and a summary.
 
@@ -147,7 +148,8 @@ def simulate(
     If the state becomes non-finite (the robot fell through a singular
     configuration, or the gains are too stiff for dt) the run stops there with a
     warning; the result holds everything up to the last finite state and its
-    summary says ``diverged`` (and ``recovered`` is False).
+    summary says ``diverged`` (and ``recovered`` is False). ``warn=False``
+    logs that at debug level (batch runs that probe beyond the limit).
     """
     if driver not in ("c", "python"):
         raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
@@ -210,8 +212,9 @@ def simulate(
     diverged = n_ok < N
     if diverged:
         # Keep everything up to the last finite state rather than losing the run.
-        log.warning("the state became non-finite at t = %.4f s (step %d of %d); the results stop there",
-                    (n_ok + 1) * dt, n_ok + 1, N)
+        log.log(logging.WARNING if warn else logging.DEBUG,
+                "the state became non-finite at t = %.4f s (step %d of %d); the results stop there",
+                (n_ok + 1) * dt, n_ok + 1, N)
         N = max(n_ok, 0)
         t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
     wall = time.perf_counter() - t0

@@ -1,0 +1,48 @@
+"""``zmpguard limit``: the largest push a robot recovers from, with and without invariance control."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from zmpguard.cli.progress import LazyProgress
+
+__all__ = ["limit"]
+
+
+@click.command()
+@click.argument("robot")
+@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@click.option("--push", "index", type=int, default=0, show_default=True, help="Which push of the scenario to scale.")
+@click.option("--law", "laws", multiple=True, type=click.Choice(["off", "min-norm", "nearest", "weighted"]),
+              help="Laws to compare (repeatable; default: the scenario's law and off).")
+@click.option("--max", "hi", type=float, default=100.0, show_default=True, help="Upper end of the search, N s.")
+@click.option("--tol", type=float, default=0.1, show_default=True, help="Bracket width, N s.")
+@click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
+@click.option("--json", "as_json", is_flag=True, help="Print the limits as one JSON object.")
+def limit(robot, scenario, index, laws, hi, tol, build_dir, as_json) -> None:
+    """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
+    from zmpguard.cli.cmd_simulate import _load
+    from zmpguard.runtime.batch import push_limits
+
+    build, sc = _load(robot, scenario, build_dir)
+    laws = list(laws) or [sc.controller.law if sc.controller.law != "off" else "weighted", "off"]
+    bar = LazyProgress("bisecting")
+    try:
+        res = push_limits(build, sc, laws, index=index, hi=hi, tol=tol)
+    finally:
+        bar.close()
+    if as_json:
+        click.echo(json.dumps({"scenario": sc.name, "robot": build.manifest["robot"],
+                               "limits": [r.to_dict() for r in res]}))
+        return
+    p = sc.pushes[index]
+    click.echo(f"{sc.name}: push {index} at {p.point}, t = {p.t:g} s (scenario: {abs(float(p.impulse[0])):g} N s)")
+    for r in res:
+        if r.limit != r.limit:  # NaN
+            click.echo(f"  {r.law:>9s}: not recovered even with this push at 0 N s (the rest of the scenario "
+                       "already loses balance)")
+            continue
+        note = " (the search bound itself recovered)" if r.bracket_hit else ""
+        click.echo(f"  {r.law:>9s}: largest recoverable {r.limit:7.2f} N s (+-{r.tol:g}, {len(r.runs)} runs){note}")
