@@ -32,7 +32,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["NumpyClosedLoop", "control_law", "split_params"]
+__all__ = ["ReferenceClosedLoop", "NumpyClosedLoop", "control_law", "split_params"]
 
 _H = 1e-30  # complex-step size
 
@@ -92,7 +92,41 @@ def control_law(r: float, a: np.ndarray, b: float, q: np.ndarray, qd: np.ndarray
     return u, u_nom, mode, int(singular), rdot
 
 
-class NumpyClosedLoop:
+class ReferenceClosedLoop:
+    """The plant and RK4 step shared by the reference implementations; a
+    subclass provides ``n``, ``K``, ``layout``, ``forward_dynamics`` and ``controller``."""
+
+    n: int
+    K: np.ndarray
+    layout: Sequence[tuple[str, int]]
+
+    def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def controller(self, xp: np.ndarray, des: np.ndarray, P: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def rhs(self, xp: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Plant right-hand side ``(q', q'', v - K tau)``."""
+        n = self.n
+        q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
+        return np.concatenate([qd, self.forward_dynamics(q, qd, tau), v - self.K * tau])
+
+    def step(self, xp: np.ndarray, des: np.ndarray, p: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``closed_loop(xp, des, p) -> (xp_next, log)``: controller, then one RK4
+        step of length ``p.dt`` with v held. ``p`` is the packed vector or the
+        dict of :func:`split_params`."""
+        P = p if isinstance(p, Mapping) else split_params(np.asarray(p, dtype=float), self.layout)
+        v, log = self.controller(xp, des, P)
+        h = P["dt"]
+        k1 = self.rhs(xp, v)
+        k2 = self.rhs(xp + h / 2 * k1, v)
+        k3 = self.rhs(xp + h / 2 * k2, v)
+        k4 = self.rhs(xp + h * k3, v)
+        return xp + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), log
+
+
+class NumpyClosedLoop(ReferenceClosedLoop):
     """The closed-loop step ``step(xp, des, p) -> (xp_next, log)`` in NumPy.
 
     Args:
@@ -209,12 +243,6 @@ class NumpyClosedLoop:
         M, nb, _ = self.mass_bias(q, qd)
         return np.linalg.solve(M, tau - nb)
 
-    def rhs(self, xp: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Plant right-hand side ``(q', q'', v - K tau)``."""
-        n = self.n
-        q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
-        return np.concatenate([qd, self.forward_dynamics(q, qd, tau), v - self.K * tau])
-
     # ---------------------------------------------------------- controller
     def controller(self, xp: np.ndarray, des: np.ndarray, P: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """One controller step: ``(v, log)`` with the build's log layout."""
@@ -237,19 +265,6 @@ class NumpyClosedLoop:
         v = tauc.imag / h + M @ u + self.K * tau
         log = np.concatenate([[r, rdot, mode, singular, fzr], qdd, u, u_nom, v])
         return v, log
-
-    def step(self, xp: np.ndarray, des: np.ndarray, p: Any) -> tuple[np.ndarray, np.ndarray]:
-        """``closed_loop(xp, des, p) -> (xp_next, log)``: controller, then one RK4
-        step of length ``p.dt`` with v held. ``p`` is the packed vector or the
-        dict of :func:`split_params`."""
-        P = p if isinstance(p, Mapping) else split_params(np.asarray(p, dtype=float), self.layout)
-        v, log = self.controller(xp, des, P)
-        h = P["dt"]
-        k1 = self.rhs(xp, v)
-        k2 = self.rhs(xp + h / 2 * k1, v)
-        k3 = self.rhs(xp + h / 2 * k2, v)
-        k4 = self.rhs(xp + h * k3, v)
-        return xp + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), log
 
     # ------------------------------------------------------------- impulse
     def point_positions(self, q: Any) -> tuple[list, list]:

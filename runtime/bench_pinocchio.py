@@ -27,7 +27,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from zmpguard.runtime.bench_numpy import control_law, split_params
+from zmpguard.runtime.bench_numpy import ReferenceClosedLoop, control_law
 
 __all__ = ["PinocchioClosedLoop", "available"]
 
@@ -41,7 +41,7 @@ def available() -> str | None:
     return None
 
 
-class PinocchioClosedLoop:
+class PinocchioClosedLoop(ReferenceClosedLoop):
     """``step(xp, des, p) -> (xp_next, log)`` over Pinocchio.
 
     Args:
@@ -103,12 +103,6 @@ class PinocchioClosedLoop:
         ddq = self.pin.aba(self.model, self.data, self._to_pin(q), self._to_pin(qd), self._to_pin(tau))
         return ddq[self.idx]
 
-    def rhs(self, xp: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Plant right-hand side ``(q', q'', v - K tau)``."""
-        n = self.n
-        q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
-        return np.concatenate([qd, self.forward_dynamics(q, qd, tau), v - self.K * tau])
-
     # ---------------------------------------------------------- controller
     def controller(self, xp: np.ndarray, des: np.ndarray, P: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """One controller step: ``(v, log)`` with the build's log layout."""
@@ -139,17 +133,6 @@ class PinocchioClosedLoop:
         v = dq[J] @ qd + dv[J] @ qdd + M_full[J] @ u + self.K * tau
         log = np.concatenate([[r, rdot, mode, singular, fz], qdd, u, u_nom, v])
         return v, log
-
-    def step(self, xp: np.ndarray, des: np.ndarray, p: Any) -> tuple[np.ndarray, np.ndarray]:
-        """``closed_loop(xp, des, p) -> (xp_next, log)`` (controller, RK4 with v held)."""
-        P = p if isinstance(p, Mapping) else split_params(np.asarray(p, dtype=float), self.layout)
-        v, log = self.controller(xp, des, P)
-        h = P["dt"]
-        k1 = self.rhs(xp, v)
-        k2 = self.rhs(xp + h / 2 * k1, v)
-        k3 = self.rhs(xp + h / 2 * k2, v)
-        k4 = self.rhs(xp + h * k3, v)
-        return xp + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), log
 
     def impulse(self, q: np.ndarray, qd: np.ndarray, F: np.ndarray) -> np.ndarray:
         """``q'+ = q' + M^-1 sum_p J_p^T F_p``; ``F`` (2, P) in N s at the named points."""

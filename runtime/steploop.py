@@ -94,19 +94,10 @@ class StepLoop:
         self._j = j
 
     def run(self, n: int) -> None:
-        """Advance ``n`` steps with no events in between (the ring's fast path)."""
-        trig = self._trig
+        """Advance ``n`` steps with no events in between."""
+        step = self.step
         for _ in range(n):
-            j = self._j
-            trig[j]()
-            j += 1
-            if j == self._R:
-                self._flush(j)
-                self._X[0] = self._X[j]
-                self._k0 += j
-                j = 0
-                self._fill()
-            self._j = j
+            step()
 
     def result(self) -> tuple[np.ndarray, np.ndarray]:
         """``(xp (3n, k + 1), log (n_log, k))`` for the ``k`` steps taken so far.
