@@ -79,9 +79,10 @@ def log_layout(n: int) -> list[tuple[str, int]]:
     start of the step. ``r`` ZMP (m), ``rdot`` its rate under the applied u (m/s),
     ``mode`` (0 nominal, +1 corrective at the upper bound, -1 at the lower),
     ``singular`` flag, ``fz`` vertical ground force (N), ``qdd`` (rad/s^2),
-    ``u`` applied jerk, ``u_nom`` nominal jerk (rad/s^3), ``v`` motor input."""
+    ``u`` applied jerk, ``u_nom`` nominal jerk (rad/s^3), ``v`` motor input,
+    ``fx`` horizontal ground force (N; |fx| / fz is the friction the foot needs)."""
     return [("r", 1), ("rdot", 1), ("mode", 1), ("singular", 1), ("fz", 1),
-            ("qdd", n), ("u", n), ("u_nom", n), ("v", n)]
+            ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("fx", 1)]
 
 
 def _split(vec: ca.SX, layout: list[tuple[str, int]]) -> dict[str, ca.SX]:
@@ -166,7 +167,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     mode = ca.if_else(singular, 0, ca.if_else(act1, 1, ca.if_else(act2, -1, 0)))
     v = model.v_of_u(q, qd, qdd, u)
     rdot = ca.dot(a, u) - b
-    log = ca.vertcat(r, rdot, mode, singular, rw[2], qdd, u, u_nom, v)
+    log = ca.vertcat(r, rdot, mode, singular, rw[2], qdd, u, u_nom, v, rw[1])
     return ca.Function(
         "controller", [xp, des, p], [v, u, log], ["xp", "des", "p"], ["v", "u", "log"]
     )

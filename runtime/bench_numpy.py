@@ -263,7 +263,7 @@ class NumpyClosedLoop(ReferenceClosedLoop):
         u, u_nom, mode, singular, rdot = control_law(r, a, b, q, qd, qdd, des, P)
         tau = tauc.real
         v = tauc.imag / h + M @ u + self.K * tau
-        log = np.concatenate([[r, rdot, mode, singular, fzr], qdd, u, u_nom, v])
+        log = np.concatenate([[r, rdot, mode, singular, fzr], qdd, u, u_nom, v, [fx.real]])
         return v, log
 
     # ------------------------------------------------------------- impulse

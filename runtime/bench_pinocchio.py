@@ -131,7 +131,7 @@ class PinocchioClosedLoop(ReferenceClosedLoop):
         J = np.ix_(fi, fi)
         tau = tau_f[fi]
         v = dq[J] @ qd + dv[J] @ qdd + M_full[J] @ u + self.K * tau
-        log = np.concatenate([[r, rdot, mode, singular, fz], qdd, u, u_nom, v])
+        log = np.concatenate([[r, rdot, mode, singular, fz], qdd, u, u_nom, v, [fx]])
         return v, log
 
     def impulse(self, q: np.ndarray, qd: np.ndarray, F: np.ndarray) -> np.ndarray:

@@ -21,7 +21,8 @@ __all__ = ["DemoResult", "run_comparison", "COMPARISON_KEYS"]
 log = logging.getLogger(__name__)
 
 #: summary entries shown side by side
-COMPARISON_KEYS = ("zmp_min", "zmp_max", "max_violation_mm", "zmp_inside", "foot_tips_at", "corrective_fraction", "final_error",
+COMPARISON_KEYS = ("zmp_min", "zmp_max", "max_violation_mm", "zmp_inside", "foot_tips_at", "corrective_fraction",
+                   "max_friction_ratio", "min_vertical_force", "final_error",
                    "min_body_z", "recovered", "wall_s")
 
 

@@ -43,7 +43,7 @@ class SimulationResult:
 
     ``t, q, qd, tau`` have ``n_steps + 1`` rows (states at the sample times);
     the per-step quantities ``v, u, u_nom, qdd, zmp, zmp_rate, mode, singular,
-    fz`` have ``n_steps`` rows and hold what the controller computed at the start
+    fz, fx`` (ground forces, N) have ``n_steps`` rows and hold what the controller computed at the start
     of each step. ``mode``: 0 nominal, +1 corrective at the upper bound, -1 at the
     lower; ``bound`` names it.
     """
@@ -63,6 +63,7 @@ class SimulationResult:
     mode: np.ndarray
     singular: np.ndarray
     fz: np.ndarray
+    fx: np.ndarray
     points: np.ndarray  # (n_steps + 1, 2, P) world (x, z) of build.point_names
     point_names: list[str]
     wall_s: float = 0.0
@@ -85,7 +86,7 @@ class SimulationResult:
         stem = stem or f"{self.scenario.name}_{'invariance' if self.invariance else 'nominal'}"
         paths = {"npz": out / f"{stem}.npz", "csv": out / f"{stem}.csv", "summary": out / f"{stem}_summary.json"}
         arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "v", "u", "u_nom", "qdd", "zmp",
-                                                 "zmp_rate", "mode", "singular", "fz", "points")}
+                                                 "zmp_rate", "mode", "singular", "fz", "fx", "points")}
         arrays["joint_names"] = np.array(self.joint_names)
         arrays["point_names"] = np.array(self.point_names)
         _atomic(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
@@ -233,7 +234,8 @@ def simulate(
         q=xp_all[:n].T.copy(), qd=xp_all[n:2 * n].T.copy(), tau=xp_all[2 * n:].T.copy(),
         v=L["v"].T.copy(), u=L["u"].T.copy(), u_nom=L["u_nom"].T.copy(), qdd=L["qdd"].T.copy(),
         zmp=L["r"][0].copy(), zmp_rate=L["rdot"][0].copy(), mode=L["mode"][0].astype(int),
-        singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(), points=pts,
+        singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(),
+        fx=L["fx"][0].copy() if "fx" in L else np.full(len(L["fz"][0]), np.nan), points=pts,
         point_names=list(build.point_names), wall_s=wall)
     res.summary = summarize(res, build)
     res.summary["diverged"] = diverged
@@ -293,6 +295,8 @@ def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
         "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
         "singular_steps": int(np.sum(res.singular)),
         "min_vertical_force": float(np.min(res.fz)) if zmp.size else 0.0,
+        # friction coefficient the stance foot needs so that it does not slip
+        "max_friction_ratio": float(np.max(np.abs(res.fx) / np.maximum(res.fz, 1e-12))) if zmp.size else 0.0,
         "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,
         "joints_outside_limits": out_of_limits, "recovered": recovered,
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,

@@ -256,3 +256,18 @@ def test_divergence_keeps_the_run_so_far(single, driver, caplog):
     assert np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.zmp))
     assert res.q.shape[0] == s["steps"] + 1
     assert "non-finite" in caplog.text
+
+
+@pytest.mark.parametrize("front, back", [(20.0, 0.0), (30.0, 0.0), (40.0, 0.0), (0.0, 8.0)])
+def test_humanoid_pushes_keep_the_zmp_inside(humanoid, front, back):
+    """A set of shoulder pushes (from the front, -x, and from behind, +x) with the
+    swing-heel push: the ZMP stays within [0, 0.3] m to 0.1 mm and the robot recovers."""
+    sc = _scenario(humanoid, "one_leg_push")
+    pushes = [Push(2.0, "shoulder", (-front + back, 0.0)), Push(4.0, "swing_heel", (4.2, 0.0))]
+    res = simulate(humanoid, sc.with_pushes(pushes))
+    s = res.summary
+    assert s["max_violation"] <= 1e-4 and s["recovered"], s
+    assert s["max_friction_ratio"] < 0.5  # a rubber sole holds (mu ~ 0.6-1)
+    nominal = simulate(humanoid, sc.with_pushes(pushes).with_law("off")).summary
+    if front >= 30 or back >= 8:  # beyond what nominal control alone keeps inside the foot
+        assert not nominal["zmp_inside"]
