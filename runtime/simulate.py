@@ -258,6 +258,7 @@ def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
 
     ``recovered``: the ZMP stayed within its bounds (to ``ZMP_TOL``; beyond that
     the stance foot would tip and the fixed-foot model no longer holds), the
+    vertical ground force stayed positive (``foot_loaded``), the
     final posture error is below ``RECOVERY_TOL``, no body point went below the
     ground (``GROUND_TOL``) and every joint stayed within +-pi.
     ``foot_tips_at`` is the first time the ZMP left its bounds (None if never).
@@ -278,7 +279,10 @@ def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
     # foot would tip, so such a run cannot count as recovered whatever follows.
     outside = np.flatnonzero((zmp > y_u + ZMP_TOL) | (zmp < y_l - ZMP_TOL))
     zmp_inside = outside.size == 0
-    recovered = bool(finite and zmp_inside and final_error < RECOVERY_TOL and min_z > -GROUND_TOL and within_pi)
+    # f_z <= 0: the ground would have to pull; the foot lifts off and the ZMP is meaningless.
+    loaded = bool(np.all(res.fz > 0)) if zmp.size else True
+    recovered = bool(finite and zmp_inside and loaded and final_error < RECOVERY_TOL and min_z > -GROUND_TOL
+                     and within_pi)
     limits = np.array([[lk["joint"]["limits"][0], lk["joint"]["limits"][1]]
                        for lk in build.description["links"][1:]]) if build.description else None
     out_of_limits = []
@@ -294,7 +298,7 @@ def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
         "foot_tips_at": float(res.t[outside[0]]) if outside.size else None,
         "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
         "singular_steps": int(np.sum(res.singular)),
-        "min_vertical_force": float(np.min(res.fz)) if zmp.size else 0.0,
+        "min_vertical_force": float(np.min(res.fz)) if zmp.size else 0.0, "foot_loaded": loaded,
         # friction coefficient the stance foot needs so that it does not slip
         "max_friction_ratio": float(np.max(np.abs(res.fx) / np.maximum(res.fz, 1e-12))) if zmp.size else 0.0,
         "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,

@@ -271,3 +271,50 @@ def test_humanoid_pushes_keep_the_zmp_inside(humanoid, front, back):
     nominal = simulate(humanoid, sc.with_pushes(pushes).with_law("off")).summary
     if front >= 30 or back >= 8:  # beyond what nominal control alone keeps inside the foot
         assert not nominal["zmp_inside"]
+
+
+def test_cli_simulate_a_new_robot_from_files(tmp_path, build_root, monkeypatch):
+    """A robot nobody bundled, with its own scenario file, end to end through the CLI."""
+    from zmpguard.cli.main import main
+
+    robot = tmp_path / "hopper.yaml"
+    robot.write_text("""
+name: hopper
+support: [-0.08, 0.12]
+links:
+  - {name: foot, mass: 0.5, com: [0.02, 0.01], inertia: 0.001, points: {heel: [-0.08, 0], toe: [0.12, 0]}}
+  - name: leg
+    parent: foot
+    joint: {name: ankle, origin: [0, 0.03], axis: y, limits: [-1, 1], K: 80}
+    mass: 2.0
+    com: [0, 0.25]
+    inertia: 0.02
+    points: {knee: [0, 0.5]}
+  - name: body
+    parent: leg
+    joint: {name: knee, origin: [0, 0.5], axis: -y, limits: [-2, 2], K: 80}
+    mass: 4.0
+    com: [0, 0.2]
+    inertia: 0.05
+    points: {chest: [0, 0.35]}
+""")
+    scen = tmp_path / "hop.yaml"
+    scen.write_text("""
+name: hop
+duration: 3.0
+dt: 0.001
+postures: {bent: {ankle: 0.05, knee: 0.3}}
+trajectory: [{posture: bent, start: 0.2, duration: 0.8}]
+gains: {omega: 8.0}
+controller: {law: weighted, weights: {knee: 5.0}}
+pushes: [{t: 1.2, point: chest, impulse: [-1.0, 0.0]}]
+""")
+    monkeypatch.setenv("ZMPGUARD_BUILD_DIR", str(build_root))
+    r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(scen), "--json"])
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.output.strip().splitlines()[-1])
+    assert s["robot"] == "" or s["scenario"] == "hop"
+    assert s["support"] == [-0.08, 0.12] and s["steps"] == 3000
+    assert s["max_violation"] <= 1e-4 and s["corrective_fraction"] > 0 and s["recovered"]
+    r = CliRunner().invoke(main, ["simulate", str(robot)])
+    assert r.exit_code == 2 and "--scenario" in r.output
