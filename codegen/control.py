@@ -129,7 +129,6 @@ def controller_function(model: PlanarModel) -> ca.Function:
     (n), and the log vector of :func:`log_layout`.
     """
     n = model.n
-    s = model.sym
     xp = ca.SX.sym("xp", 3 * n)
     des = ca.SX.sym("des", 4 * n)
     p = ca.SX.sym("p", sum(k for _, k in param_layout(n)))
