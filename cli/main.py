@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "demo": "zmpguard.cli.cmd_simulate:demo",
     "limit": "zmpguard.cli.cmd_limit:limit",
     "phase": "zmpguard.cli.cmd_phase:phase",
+    "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",
 }
 

@@ -110,6 +110,27 @@ class Scenario:
         """The same scenario with other pushes."""
         return replace(self, pushes=tuple(pushes))
 
+    def to_dict(self) -> dict[str, Any]:
+        """The scenario in the YAML layout; ``load_scenario(sc.to_dict(), ...)`` gives it back."""
+        j = self.joint_names
+
+        def posture(q: np.ndarray) -> dict[str, float]:
+            return {name: float(q[i]) for i, name in enumerate(j)}
+
+        return {
+            "name": self.name, "description": self.description, "robot": self.robot,
+            "duration": self.duration, "dt": self.dt,
+            "start": posture(self.start),
+            "trajectory": [{"posture": posture(seg.posture), "start": seg.start, "duration": seg.duration}
+                           for seg in self.trajectory.segments],
+            "gains": {"KP": posture(self.KP), "KD": posture(self.KD), "KA": posture(self.KA)},
+            "controller": {"law": self.controller.law, "weights": dict(self.controller.weights),
+                           "switching": self.controller.switching, "gamma": self.controller.gamma,
+                           "sing_tol": self.controller.sing_tol},
+            "bounds": [self.bounds[0], self.bounds[1]],
+            "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]} for p in self.pushes],
+        }
+
     def weights_vector(self) -> np.ndarray:
         """Diagonal of W in joint order (1 where not given)."""
         return np.array([float(self.controller.weights.get(j, 1.0)) for j in self.joint_names])

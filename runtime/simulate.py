@@ -25,7 +25,7 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.scenario import Scenario
 
-__all__ = ["SimulationResult", "simulate", "summarize", "initial_state", "RECOVERY_TOL", "GROUND_TOL", "ZMP_TOL"]
+__all__ = ["SimulationResult", "simulate", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "GROUND_TOL", "ZMP_TOL"]
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +68,7 @@ class SimulationResult:
     point_names: list[str]
     wall_s: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
+    segments: list = field(default_factory=list)  # stick-figure segments (index pairs into points)
 
     @property
     def invariance(self) -> bool:
@@ -89,6 +90,10 @@ class SimulationResult:
                                                  "zmp_rate", "mode", "singular", "fz", "fx", "points")}
         arrays["joint_names"] = np.array(self.joint_names)
         arrays["point_names"] = np.array(self.point_names)
+        # enough to redraw the run later without the build (zmpguard plot)
+        arrays["scenario_json"] = np.array(json.dumps(self.scenario.to_dict()))
+        arrays["summary_json"] = np.array(json.dumps(self.summary))
+        arrays["segments"] = np.array(self.segments, dtype=int).reshape(-1, 2)
         _atomic(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
 
         def write_csv(f: Any) -> None:
@@ -117,6 +122,31 @@ def _atomic(path: Path, write: Callable[[Any], None], binary: bool = False) -> N
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def load_result(path: "str | Path") -> SimulationResult:
+    """Read a run written by :meth:`SimulationResult.save` (``.npz``) back."""
+    from zmpguard.runtime.scenario import load_scenario
+
+    try:
+        with np.load(Path(path), allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard simulate --out") from None
+    missing = {"scenario_json", "t", "q", "zmp", "points"} - set(d)
+    if missing:
+        raise SimulationError(f"{path} lacks {', '.join(sorted(missing))}: not a zmpguard result (or an older one); "
+                              "rerun zmpguard simulate --out")
+    joints = [str(x) for x in d["joint_names"]]
+    points = [str(x) for x in d["point_names"]]
+    sc = load_scenario(json.loads(str(d["scenario_json"])), joints, points)
+    fields = {k: d[k] for k in ("t", "q", "qd", "tau", "v", "u", "u_nom", "qdd", "zmp", "zmp_rate", "fz", "points")}
+    res = SimulationResult(scenario=sc, joint_names=joints, mode=d["mode"].astype(int),
+                           singular=d["singular"].astype(bool),
+                           fx=d["fx"] if "fx" in d else np.full(d["zmp"].shape, np.nan),
+                           point_names=points, summary=json.loads(str(d["summary_json"])),
+                           segments=d["segments"].tolist(), **fields)
+    return res
 
 
 def _one(out: Any) -> np.ndarray:
@@ -236,7 +266,8 @@ def simulate(
         zmp=L["r"][0].copy(), zmp_rate=L["rdot"][0].copy(), mode=L["mode"][0].astype(int),
         singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(),
         fx=L["fx"][0].copy() if "fx" in L else np.full(len(L["fz"][0]), np.nan), points=pts,
-        point_names=list(build.point_names), wall_s=wall)
+        point_names=list(build.point_names), wall_s=wall,
+        segments=[list(sg) for sg in getattr(build, "segments", [])])
     res.summary = summarize(res, build)
     res.summary["diverged"] = diverged
     res.summary["diverged_at"] = float((N + 1) * dt) if diverged else None

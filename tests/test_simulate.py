@@ -318,3 +318,24 @@ pushes: [{t: 1.2, point: chest, impulse: [-1.0, 0.0]}]
     assert s["max_violation"] <= 1e-4 and s["corrective_fraction"] > 0 and s["recovered"]
     r = CliRunner().invoke(main, ["simulate", str(robot)])
     assert r.exit_code == 2 and "--scenario" in r.output
+
+
+def test_saved_run_loads_back_and_replots(tmp_path, demo_runs):
+    from zmpguard.cli.main import main
+    from zmpguard.runtime.simulate import load_result
+
+    with_ic, without, _ = demo_runs
+    a = with_ic.save(tmp_path)["npz"]
+    b = without.save(tmp_path)["npz"]
+    back = load_result(a)
+    np.testing.assert_array_equal(back.zmp, with_ic.zmp)
+    np.testing.assert_array_equal(back.q, with_ic.q)
+    assert back.scenario.to_dict() == with_ic.scenario.to_dict()
+    np.testing.assert_array_equal(back.scenario.params([("KP", 8), ("w", 8)]), with_ic.scenario.params([("KP", 8), ("w", 8)]))
+    assert back.segments == with_ic.segments and back.summary["recovered"]
+    r = CliRunner().invoke(main, ["plot", str(a), "--compare", str(b), "--out", str(tmp_path / "figs")])
+    assert r.exit_code == 0, r.output
+    assert len(list((tmp_path / "figs").glob("*.png"))) == 4
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    r = CliRunner().invoke(main, ["plot", str(tmp_path / "junk.npz")])
+    assert r.exit_code == 2 and "cannot read" in r.output
