@@ -31,7 +31,8 @@ Switching modes (``p.switching``):
 
 A singular configuration (``a^T W^2 a`` below ``sing_tol``, i.e. the relative
 degree is lost) falls back to the nominal control and raises the ``singular``
-flag; no division by a vanishing quantity is ever formed.
+flag; no division by a vanishing quantity is ever formed. So does an unloaded
+foot (vertical ground force ``f_z <= 0``), where the ZMP is undefined.
 """
 
 from __future__ import annotations
@@ -150,7 +151,10 @@ def controller_function(model: PlanarModel) -> ca.Function:
     act1 = ca.if_else(predictive, y1 + dt * y1dot >= 0, ca.logic_and(y1 >= 0, y1dot >= 0))
     act2 = ca.if_else(predictive, y2 + dt * y2dot >= 0, ca.logic_and(y2 >= 0, y2dot >= 0))
     act2 = ca.logic_and(act2, ca.logic_not(act1))  # the bounds never compete (y_l < y_u)
-    enabled = P["law"] > 0
+    # With no vertical load (f_z <= 0) the foot would lift and the ZMP is undefined:
+    # nothing to correct, so nominal control, flagged like a singular configuration.
+    loaded = rw[2] > 0
+    enabled = ca.logic_and(P["law"] > 0, loaded)
     act1 = ca.logic_and(enabled, act1)
     act2 = ca.logic_and(enabled, act2)
     # Target rate of the active output: deadbeat onto the bound (predictive) or
@@ -162,7 +166,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     u_cor, singular = corrective_control(a, c, u_nom, P["w"], P["law"], P["sing_tol"])
     active = ca.logic_or(act1, act2)
     u = ca.if_else(active, u_cor, u_nom)
-    singular = ca.logic_and(active, singular)
+    singular = ca.logic_or(ca.logic_and(active, singular), ca.logic_and(P["law"] > 0, ca.logic_not(loaded)))
     mode = ca.if_else(singular, 0, ca.if_else(act1, 1, ca.if_else(act2, -1, 0)))
     v = model.v_of_u(q, qd, qdd, u)
     rdot = ca.dot(a, u) - b

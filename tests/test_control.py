@@ -206,3 +206,25 @@ def test_impulse_momentum_and_energy(robot):
         np.testing.assert_allclose(M @ (qd_plus - qd), J.T @ Fp, rtol=1e-6, atol=1e-7)
         T = lambda v: 0.5 * v @ M @ v  # noqa: E731
         np.testing.assert_allclose(T(qd_plus) - T(qd), Fp @ (J @ (qd_plus + qd)) / 2, rtol=1e-6, atol=1e-8)
+
+
+def test_unloaded_foot_falls_back_to_nominal():
+    """f_z <= 0 (the ground would have to pull): the ZMP is undefined, so nominal + flag."""
+    model = cg.build_model("single_joint")
+    ctrl = controller_function(model)
+    n = model.n
+    # a fast downward acceleration of the point mass unloads the foot: f_z = m g + m2 z''
+    q, qd = np.array([0.3]), np.array([0.0])
+    qdd = np.array([200.0])
+    fz = float(_flat(model.ground_wrench(q, qd, qdd))[2])
+    assert fz < 0
+    xp = np.r_[q, qd, _flat(model.inverse_dynamics(q, qd, qdd))]
+    r = float(model.zmp(q, qd, qdd))
+    des = RNG.normal(size=4 * n)
+    for y_l, y_u in ((r - 1.0, r - 1e-3), (r + 1e-3, r + 1.0)):  # either bound violated
+        _, u, log = ctrl(xp, des, _params(n, law="nearest", y_l=y_l, y_u=y_u))
+        L = _log(model, log)
+        assert L["mode"] == 0 and L["singular"] == 1
+        np.testing.assert_array_equal(_flat(u), L["u_nom"])
+    _, _, log = ctrl(xp, des, _params(n, law="off", y_l=r - 1.0, y_u=r - 1e-3))
+    assert _log(model, log)["singular"] == 0  # invariance control off: nothing flagged
