@@ -328,6 +328,7 @@ def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
         "max_violation": violation, "max_violation_mm": violation * 1e3, "zmp_inside": bool(zmp_inside),
         "foot_tips_at": float(res.t[outside[0]]) if outside.size else None,
         "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
+        "mode_switches": int(np.count_nonzero(np.diff(res.mode))) if zmp.size > 1 else 0,
         "singular_steps": int(np.sum(res.singular)),
         "min_vertical_force": float(np.min(res.fz)) if zmp.size else 0.0, "foot_loaded": loaded,
         # friction coefficient the stance foot needs so that it does not slip

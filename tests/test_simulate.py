@@ -339,3 +339,34 @@ def test_saved_run_loads_back_and_replots(tmp_path, demo_runs):
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     r = CliRunner().invoke(main, ["plot", str(tmp_path / "junk.npz")])
     assert r.exit_code == 2 and "cannot read" in r.output
+
+
+def test_zmp_between_samples_stays_inside(humanoid):
+    """The bound holds between the 1 kHz samples too: with v held, the plant is
+    re-integrated in 4 sub-steps per step and the ZMP checked at each."""
+    sc = _scenario(humanoid, "one_leg_push")
+    n, N, dt = humanoid.n, sc.n_steps, sc.dt
+    p = sc.params(humanoid.param_layout)
+    des = sc.trajectory.sample(np.arange(N) * dt)
+    ctrl, step = humanoid.function("controller"), humanoid.function("plant_step")
+    fd, zmp, imp = humanoid.function("forward_dynamics"), humanoid.function("zmp"), humanoid.function("impulse")
+    names = [x for x in humanoid.point_names if not x.startswith("joint:")]
+    from zmpguard.runtime.simulate import initial_state
+
+    x = initial_state(humanoid, sc.start)
+    pushes = {int(round(ps.t / dt)): ps for ps in sc.pushes}
+    worst = 0.0
+    for k in range(N):
+        if k in pushes:
+            F = np.zeros((2, len(names)), order="F")
+            F[:, names.index(pushes[k].point)] = pushes[k].impulse
+            x = x.copy()
+            x[n:2 * n] = imp(x[:n], x[n:2 * n], F)
+        v, _u, _log = ctrl(x, des[:, k], p)
+        xs = x
+        for _ in range(4):
+            xs = step(xs, v, dt / 4)
+            r = float(np.ravel(zmp(xs[:n], xs[n:2 * n], fd(xs[:n], xs[n:2 * n], xs[2 * n:])))[0])
+            worst = max(worst, r - sc.bounds[1], sc.bounds[0] - r)
+        x = step(x, v, dt)
+    assert worst <= 1e-4, worst
