@@ -452,13 +452,10 @@ def run_bench(
     R["python_loop_prebound_ratio"] = R["python_loop_prebound"]["median"] / R["whole_sim_s"]
     del run_pb
     notes.append("python_loop: runtime.steploop.StepLoop, one bound-call trigger per step from Python (a ring of "
-                 "zero-copy bound calls, copied out every 16 steps; setup included), the bound impulse applied to "
-                 "the live state at the pushes. Earlier design, for the record: one bound call per step with the "
-                 "state double-buffered and three small NumPy copies per step measured 1.37-1.57x. "
-                 "Old note: (state double-buffered, the desired sample "
-                 "copied into the bound input, state and log rows recorded: three small NumPy copies per step), "
-                 "bound impulse at the pushes. python_loop_prebound: one CasADi buffer per step bound straight "
-                 "into the trajectory arrays (no copies; its one-off setup_s excluded from the ratio).")
+                 "16 zero-copy bound calls, copied out once per ring; setup included), the bound impulse applied "
+                 "to the live state at the pushes. (A single bound call with three small NumPy copies per step "
+                 "measured 1.37-1.57x.) python_loop_prebound: one CasADi buffer per step bound straight into the "
+                 "trajectory arrays (no copies; its one-off setup_s excluded from the ratio).")
 
     checks: list[dict[str, Any]] = [R["python_loop_check"], R["python_loop_prebound_check"]]
     tol = float(cfg["tol"])
