@@ -22,18 +22,42 @@ log = logging.getLogger(__name__)
 @click.option("--horizon", type=float, default=3.0, show_default=True, help="Integration horizon (s).")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="Figure path (default out/phase_<robot>_<zmp>.png; switching/equilibrium figures beside it).")
+@click.option("--omega", type=float, default=7.0, show_default=True,
+              help="Nominal gains (triple pole at -omega, 1/s) for the corrective-mode eigenvalues.")
+@click.option("--law", type=click.Choice(["min-norm", "nearest", "weighted"]), default="nearest", show_default=True,
+              help="Corrective law for the corrective-mode eigenvalues.")
+@click.option("--scenario", default=None, help="Take gains, law and weights from this scenario instead.")
+@click.option("--posture", default=None,
+              help="n > 1: start the equilibrium search here: 'start', 'final' (the scenario's) or "
+                   "comma-separated angles in rad.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a summary.")
 def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon: float, out: str | None,
-          as_json: bool) -> None:
+          omega: float, law: str, scenario: str | None, posture: str | None, as_json: bool) -> None:
     """Equilibria, their types, singularities and portraits of the zero dynamics of ROBOT
     (a bundled name or a description path) with the ZMP held at --zmp."""
     from zmpguard.runtime.library import load_build
     from zmpguard.runtime.phase_plots import write_phase_report
 
+    from zmpguard.runtime.phase import controller_params
+    from zmpguard.runtime.scenario import load_scenario
+
     build = load_build(robot)
     name = str(build.description.get("name", Path(robot).stem))
     path = Path(out) if out else Path("out") / f"phase_{name}_{rstar:g}.png"
-    res, paths = write_phase_report(build, rstar, path, switch_at=switch_at, grid=grid, horizon=horizon)
+    sc = load_scenario(scenario, build.joint_names, build.point_names, tuple(build.support)) if scenario else None
+    p = sc.params(build.param_layout) if sc else controller_params(build, omega, law)
+    q0 = None
+    if posture in ("start", "final"):
+        if sc is None:
+            raise click.UsageError(f"--posture {posture} needs --scenario")
+        q0 = sc.start if posture == "start" else sc.trajectory.final
+    elif posture:
+        try:
+            q0 = [float(v) for v in posture.split(",")]
+        except ValueError:
+            raise click.UsageError("--posture takes 'start', 'final' or comma-separated angles (rad)") from None
+    res, paths = write_phase_report(build, rstar, path, switch_at=switch_at, grid=grid, horizon=horizon,
+                                    controller=p, posture=q0)
     data = res.to_dict()
     data["figures"] = [str(p) for p in paths]
     if as_json:
@@ -48,5 +72,11 @@ def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon:
         click.echo(f"  singularities: {res.singularities.note} {res.singularities.q_in_range}")
     if res.switched is not None:
         click.echo(f"  switched at q = {switch_at:g}: bounded fraction {res.switched.fraction:.3f}")
+    cm = data.get("corrective_mode")
+    if cm:
+        lam = sorted((complex(*z) for z in cm["eigenvalues"]), key=lambda z: -z.real)
+        shown = ", ".join(f"{z.real:.4g}" + (f"{z.imag:+.2g}j" if abs(z.imag) > 1e-6 else "") for z in lam[:3])
+        click.echo(f"  held in corrective mode ({cm['law']}): {cm['unstable']} unstable eigenvalue(s); "
+                   f"largest {shown}, ... ({len(lam)} in all)")
     for p in paths:
         click.echo(f"  wrote {p}")

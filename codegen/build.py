@@ -52,7 +52,7 @@ import casadi as ca
 import numpy as np
 
 from zmpguard.codegen.description import RobotDescription, load_description
-from zmpguard.codegen.functions import export_functions, layouts, rollout_names
+from zmpguard.codegen.functions import export_functions, interpreted_functions, layouts, rollout_names
 from zmpguard.codegen.model import build_model
 from zmpguard.runtime.errors import BuildError, CompilerNotFoundError, LibraryError
 from zmpguard.runtime.library import (
@@ -512,6 +512,12 @@ def generate(
             instructions[name] = 0
         g.save(str(cas / f"{name}.casadi"))
         info[name] = _io_info(g)
+    interpreted: dict[str, Any] = {}
+    for name, f in interpreted_functions(model).items():
+        if name in funcs:
+            raise BuildError(f"interpreted function {name!r} clashes with an exported function; rename it")
+        f.save(str(cas / f"{name}.casadi"))
+        interpreted[name] = _io_info(f)
     # One translation unit per large function, small ones packed together (fewer
     # compiler start-ups); units compile in parallel, largest first.
     groups: list[list[str]] = []
@@ -593,6 +599,7 @@ def generate(
         "support": [desc.support[0], desc.support[1]],
         "layouts": {k: [[nm, int(sz)] for nm, sz in v] for k, v in lay.items()},
         "functions": info,
+        "interpreted": interpreted,
         "instructions": instructions,
         "rollouts": {nm: {"nx": nx, "np": npr} for nm, (nx, npr) in ro_dims.items()},
         "rollout_names": list(ro_dims),

@@ -12,9 +12,9 @@ import casadi as ca
 from zmpguard.codegen.control import control_functions, log_layout, param_layout
 from zmpguard.codegen.model import PlanarModel
 from zmpguard.codegen.zero_dynamics import ROLLOUTS as _ZD_ROLLOUTS
-from zmpguard.codegen.zero_dynamics import zero_dynamics_functions
+from zmpguard.codegen.zero_dynamics import corrective_mode_functions, zero_dynamics_functions
 
-__all__ = ["export_functions", "rollout_names", "layouts"]
+__all__ = ["export_functions", "interpreted_functions", "rollout_names", "layouts"]
 
 _MODEL_FUNCTIONS = (
     "mass_matrix", "bias", "inverse_dynamics", "forward_dynamics", "ground_wrench",
@@ -28,6 +28,12 @@ def export_functions(model: PlanarModel) -> dict[str, ca.Function]:
     out.update(control_functions(model))
     out.update(zero_dynamics_functions(model))
     return out
+
+
+def interpreted_functions(model: PlanarModel) -> dict[str, ca.Function]:
+    """Analysis-only functions a build keeps serialized for the CasADi interpreter
+    (too large to be worth compiling, evaluated a handful of times)."""
+    return dict(corrective_mode_functions(model))
 
 
 def rollout_names() -> list[str]:

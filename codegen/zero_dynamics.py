@@ -60,7 +60,8 @@ import casadi as ca
 
 from zmpguard.codegen.model import PlanarModel
 
-__all__ = ["ROLLOUTS", "zero_dynamics_functions", "zmp_constraint", "zero_dynamics_expr"]
+__all__ = ["ROLLOUTS", "zero_dynamics_functions", "zmp_constraint", "zero_dynamics_expr",
+           "corrective_mode_functions"]
 
 #: step functions ``(x, p) -> x_next`` for which the build emits a batched C loop
 ROLLOUTS: tuple[str, ...] = ("zd_step", "zd_switched_step")
@@ -148,3 +149,40 @@ def zero_dynamics_functions(model: PlanarModel) -> dict[str, ca.Function]:
         "zd_switched_step", [xs, ps], [_rk4(rhs_for(r_sw), xs, ps[3])], ["x", "p"], ["x_next"]
     )
     return out
+
+
+def corrective_mode_functions(model: PlanarModel) -> dict[str, ca.Function]:
+    """The invariance controller held in corrective mode, linearised (analysis only).
+
+    In the linearised coordinates ``x = (q, q', q'')`` with the jerk input ``u``
+    the corrective mode applies the law of ``p.law`` (min-norm (14), nearest (15),
+    weighted (17)) to ``a^T u = b`` (``r' = 0``: the ZMP stays where it is) with
+    the nominal jerk-form PD ``u_nom = K_A (0 - q'') + K_D (0 - q') + K_P (q_ref - q)``
+    toward a rest posture ``q_ref``. Its closed loop ``x' = (q', q'', u(x))`` at
+    ``x* = (q_ref, 0, 0)``, with ``q_ref`` an equilibrium (CoM x = r*), has the
+    Jacobian
+
+        ``zd_corrective_jacobian(q, qd, qdd, qref, p) -> J`` (3n x 3n),
+
+    by CasADi AD through a and b. One eigenvalue is 0 (the ZMP level r is
+    conserved); the other 3n - 1 are the constrained dynamics on r = r*. For one
+    joint they are the saddle pair of the (q, q') zero dynamics. ``p`` is the
+    controller parameter vector (:func:`zmpguard.codegen.control.param_layout`).
+
+    Second derivatives of the ZMP make this function large, so a build keeps it
+    serialized for the CasADi interpreter instead of compiling it.
+    """
+    from zmpguard.codegen.control import _split, corrective_control, param_layout
+
+    s = model.sym
+    n = model.n
+    q, qd, qdd = s["q"], s["qd"], s["qdd"]
+    qref = ca.SX.sym("qref", n)
+    p = ca.SX.sym("p", sum(k for _, k in param_layout(n)))
+    P = _split(p, param_layout(n))
+    u_nom = P["KA"] * (-qdd) + P["KD"] * (-qd) + P["KP"] * (qref - q)
+    u, _sing = corrective_control(s["a"], s["b"], u_nom, P["w"], P["law"], P["sing_tol"])
+    x = ca.vertcat(q, qd, qdd)
+    J = ca.jacobian(ca.vertcat(qd, qdd, u), x)
+    return {"zd_corrective_jacobian": ca.Function(
+        "zd_corrective_jacobian", [q, qd, qdd, qref, p], [J], ["q", "qd", "qdd", "qref", "p"], ["J"])}

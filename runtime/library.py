@@ -415,6 +415,13 @@ class Build:
         f = self._functions.get(name)
         if f is not None:
             return f
+        interpreted = self.manifest.get("interpreted") or {}
+        if name in interpreted:
+            # analysis-only: serialized, evaluated by the CasADi interpreter
+            cf = ca.Function.load(str(self.path / "casadi" / f"{name}.casadi"))
+            f = CompiledFunction(name, cf, "interpreter")
+            self._functions[name] = f
+            return f
         if name not in self.manifest["functions"]:
             raise LibraryError(f"build {self.path} has no function {name!r}; it has: {', '.join(self.function_names)}")
         if self.backend == "compiled":

@@ -46,6 +46,8 @@ __all__ = [
     "SwitchedResult",
     "SliceField",
     "PhaseAnalysis",
+    "controller_params",
+    "corrective_linearisation",
     "call",
     "rollout",
     "ground_clearance",
@@ -676,9 +678,37 @@ class PhaseAnalysis:
         return out
 
 
+def controller_params(build: Any, omega: float = 7.0, law: str = "nearest",
+                      weights: Sequence[float] | None = None) -> np.ndarray:
+    """A controller parameter vector for the corrective-mode analysis: jerk-form
+    gains with a triple pole at ``-omega`` (1/s), the given law and weights."""
+    codes = {"min-norm": 1, "nearest": 2, "weighted": 3}
+    if law not in codes:
+        raise AnalysisError(f"unknown corrective law {law!r}; choose one of {', '.join(codes)}")
+    n = build.n
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
+    return build.pack("param", {"KP": omega**3, "KD": 3 * omega**2, "KA": 3 * omega, "w": w,
+                                "y_l": build.support[0], "y_u": build.support[1], "law": codes[law],
+                                "switching": 1, "dt": 1e-3, "gamma": 0.0, "sing_tol": 1e-12})
+
+
+def corrective_linearisation(build: Any, q_eq: Sequence[float], p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (3n, 1/s, most unstable first) and eigenvectors of the invariance
+    controller held in corrective mode at the rest posture ``q_eq``, over
+    ``x = (q, q', q'')`` (see ``zd_corrective_jacobian``): one 0 for the conserved
+    ZMP level, the rest the closed loop on ``r = r*`` with the nominal PD toward q_eq."""
+    n = build.n
+    q = np.asarray(q_eq, dtype=float)
+    (J,) = call(build, "zd_corrective_jacobian", q, np.zeros(n), np.zeros(n), q, np.asarray(p, dtype=float))
+    J = _matrix(J, 3 * n, 3 * n)
+    lam, vec = np.linalg.eig(J)
+    order = np.lexsort((lam.imag, -lam.real))
+    return lam[order], vec[:, order]
+
+
 def analyse(
     build: Any, rstar: float, switch_at: float | None = None, grid: int = 41, horizon: float = 3.0,
-    dt: float = 1e-3, posture: Sequence[float] | None = None,
+    dt: float = 1e-3, posture: Sequence[float] | None = None, controller: np.ndarray | None = None,
 ) -> PhaseAnalysis:
     """Equilibria, their types, existence, singularities and (with ``switch_at``)
     the switched boundedness between the support edges, for ZMP ``rstar`` (m).
@@ -686,7 +716,12 @@ def analyse(
     For n > 1 only the equilibrium nearest ``posture`` (least-norm Newton) and the
     denominator there are reported; ``singularities`` is None and the switched
     analysis is not available.
+
+    ``extra["corrective_mode"]`` holds the eigenvalues of the invariance
+    controller held in corrective mode at the (first) equilibrium, with the
+    parameters ``controller`` (default :func:`controller_params`).
     """
+    p = controller_params(build) if controller is None else np.asarray(controller, dtype=float)
     name = str(build.description.get("name", "robot")) if build.description else "robot"
     if build.n == 1:
         eqs, ex = equilibria(build, rstar)
@@ -697,10 +732,25 @@ def analyse(
             y_l, y_u = (float(s) for s in build.support)
             sw = switched_boundedness(build, y_l, y_u, switch_at, grid=grid, horizon=horizon, dt=dt)
         return PhaseAnalysis(robot=name, rstar=float(rstar), equilibria=eqs, existence=ex, singularities=sing,
-                             q_range=q_range, switched=sw)
+                             q_range=q_range, switched=sw, extra=_corrective_extra(build, eqs, p))
     if switch_at is not None:
         raise AnalysisError("the switched-system analysis (--switch-at) needs a single-joint robot")
     eq, ex = equilibrium_near(build, rstar, posture)
+    extra = {"denominator_at_equilibrium": eq.denominator,
+             "non_minimum_phase": bool(np.any(eq.eigenvalues.real > 1e-9))}
+    extra.update(_corrective_extra(build, [eq], p))
     return PhaseAnalysis(robot=name, rstar=float(rstar), equilibria=[eq], existence=ex, singularities=None,
-                         q_range=None, extra={"denominator_at_equilibrium": eq.denominator,
-                                              "non_minimum_phase": bool(np.any(eq.eigenvalues.real > 1e-9))})
+                         q_range=None, extra=extra)
+
+
+def _corrective_extra(build: Any, eqs: Sequence[Equilibrium], p: np.ndarray) -> dict[str, Any]:
+    if not eqs or "zd_corrective_jacobian" not in (build.manifest.get("interpreted") or {}):
+        return {}
+    lam, _ = corrective_linearisation(build, eqs[0].q, p)
+    law = {1: "min-norm", 2: "nearest", 3: "weighted"}.get(int(build.unpack("param", p)["law"][0]), "?")
+    return {"corrective_mode": {
+        "law": law, "q": [float(x) for x in eqs[0].q],
+        "eigenvalues": [[float(z.real), float(z.imag)] for z in lam],
+        "unstable": int(np.sum(lam.real > 1e-7)),
+        "note": "invariance controller held in corrective mode (r' = 0) at the equilibrium, nominal PD toward it; "
+                "one eigenvalue 0 is the conserved ZMP level"}}

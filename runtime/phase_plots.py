@@ -217,6 +217,7 @@ def slice_figure(s: SliceField, title: str | None = None) -> Figure:
 def write_phase_report(
     build: Any, rstar: float, out: str | Path, switch_at: float | None = None, grid: int = 21,
     horizon: float = 3.0, dt: float = 1e-3, posture: Sequence[float] | None = None,
+    controller: Any = None,
 ) -> tuple[PhaseAnalysis, list[Path]]:
     """Run :func:`~zmpguard.runtime.phase.analyse` and write its pictures.
 
@@ -229,7 +230,8 @@ def write_phase_report(
     """
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    res = analyse(build, rstar, switch_at=switch_at, grid=grid, horizon=horizon, dt=dt, posture=posture)
+    res = analyse(build, rstar, switch_at=switch_at, grid=grid, horizon=horizon, dt=dt, posture=posture,
+                  controller=controller)
     paths: list[Path] = []
 
     def save(fig: Figure, path: Path) -> None:

@@ -214,3 +214,43 @@ def test_cli_json(tmp_path) -> None:
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     assert d["existence"]["exists"] is False and d["equilibria"] == []
+
+
+def test_corrective_mode_linearisation_single_joint():
+    """One joint: held in corrective mode the loop is the (q, q') zero dynamics plus
+    the conserved ZMP level: eigenvalues {+l, 0, -l}, whatever the gains or law."""
+    from zmpguard.runtime import phase as ph
+
+    b = make_build("single_joint")
+    eqs, _ = ph.equilibria(b, -0.1)
+    lam_zd = np.sort(eqs[0].eigenvalues.real)
+    for omega, law in ((7.0, "nearest"), (3.0, "min-norm"), (12.0, "weighted")):
+        lam, _ = ph.corrective_linearisation(b, eqs[0].q, ph.controller_params(b, omega, law))
+        lam = np.sort(lam.real)
+        np.testing.assert_allclose(lam, [lam_zd[0], 0.0, lam_zd[1]], atol=1e-8)
+
+
+def test_corrective_mode_linearisation_humanoid():
+    """humanoid8 at r* = 0.15: held in corrective mode the loop has the conserved ZMP
+    level (0), one saddle pair and the nominal triple pole at -omega on the other
+    n - 1 directions (3 (n - 1) eigenvalues). With W = I (nearest, as the free zero
+    dynamics' minimum-norm projection) the saddle is the free zero dynamics' one;
+    weights change which joints move, hence the saddle rate."""
+    from zmpguard.runtime import phase as ph
+
+    b = make_build("humanoid8")
+    eq, _ = ph.equilibrium_near(b, 0.15)
+    sad = eq.eigenvalues.real.max()
+    omega = 5.0
+    rates = {}
+    for law, w in (("nearest", None), ("weighted", np.linspace(0.5, 15, b.n))):
+        lam, _ = ph.corrective_linearisation(b, eq.q, ph.controller_params(b, omega, law, w))
+        assert np.sum(lam.real > 1e-7) == 1  # non-minimum phase: one unstable direction
+        rest = lam[np.abs(lam.real + omega) < 0.05]
+        assert rest.size == 3 * (b.n - 1)
+        np.testing.assert_allclose(rest, -omega, atol=5e-3)  # a defective triple pole: perturbed ~eps^(1/3)
+        assert np.sum(np.abs(lam) < 1e-6) == 1
+        assert np.sum(np.abs(lam + lam[0].real) < 1e-6) == 1  # the saddle pair is symmetric
+        rates[law] = lam[0].real
+    np.testing.assert_allclose(rates["nearest"], sad, rtol=1e-8)
+    assert abs(rates["weighted"] - sad) > 1e-3
