@@ -189,17 +189,17 @@ def _python_loop(build: Any, S: _Scenario) -> tuple[np.ndarray, np.ndarray]:
     qb, qdb, qdp = np.zeros(n), np.zeros(n), np.zeros(n)
     Fb = np.zeros_like(next(iter(S.pushes.values()))) if S.pushes else np.zeros((2, 1), order="F")
     imp = build.function("impulse").bind(qb, qdb, Fb, outputs=[qdp]) if S.pushes else None
-    pushes = S.pushes
-    step = loop.step
-    for k in range(N):
-        if k in pushes:
+    k = 0
+    for kp in sorted(S.pushes) + [N]:
+        loop.run(kp - k)  # one bound-call trigger per step, from Python
+        k = kp
+        if k < N:
             x = loop.state
             qb[:] = x[:n]
             qdb[:] = x[n:2 * n]
-            Fb[:] = pushes[k]
+            Fb[:] = S.pushes[k]
             imp.trigger()  # type: ignore[union-attr]
             x[n:2 * n] = qdp
-        step()
     xp, log = loop.result()
     return xp.T, log.T
 
@@ -437,11 +437,20 @@ def run_bench(
                  "impulse events); simulate_api adds runtime.simulate's 500-step chunking, points and summary.")
 
     say("push scenario: Python-driven loop")
-    loop_t = _repeat(lambda: _python_loop(build, S), reps)
+    # A/B pairs, interleaved: the ratio of each pair, then the median, holds when
+    # the machine's speed drifts between the two series.
+    loop_t, pair_ratios = [], []
+    _python_loop(build, S)
+    for _ in range(max(reps, 5)):
+        tw = _repeat(lambda: _whole(build, S), 1, warmup=0)[0]
+        tl = _repeat(lambda: _python_loop(build, S), 1, warmup=0)[0]
+        loop_t.append(tl)
+        pair_ratios.append(tl / tw)
     X, L = _python_loop(build, S)
     R["python_loop"] = _stats(loop_t)
     R["python_loop_check"] = _compare("python_loop", X, L, xp_ref, log_ref, 1e-12)
-    R["python_loop_ratio"] = R["python_loop"]["median"] / R["whole_sim_s"]
+    R["python_loop_ratio_pairs"] = _stats(pair_ratios)
+    R["python_loop_ratio"] = R["python_loop_ratio_pairs"]["median"]
     t0 = time.perf_counter()
     run_pb, Xp, Lp = _python_loop_prebound(build, S)
     setup = time.perf_counter() - t0

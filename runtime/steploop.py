@@ -80,24 +80,35 @@ class StepLoop:
         """The live plant state the next step reads (a view: edit in place)."""
         return self._X[self._j]
 
+    def _wrap(self) -> None:
+        """The ring is full: record it, carry the last state to row 0, refill."""
+        R = self._R
+        self._flush(R)
+        self._X[0] = self._X[R]
+        self._k0 += R
+        self._j = 0
+        self._fill()
+
     def step(self) -> None:
         """Advance one controller + RK4 step."""
         j = self._j
         self._trig[j]()
-        j += 1
-        if j == self._R:
-            self._flush(j)
-            self._X[0] = self._X[j]
-            self._k0 += j
-            j = 0
-            self._fill()
-        self._j = j
+        self._j = j + 1
+        if self._j == self._R:
+            self._wrap()
 
     def run(self, n: int) -> None:
-        """Advance ``n`` steps with no events in between."""
-        step = self.step
+        """Advance ``n`` steps with no events in between (a tighter Python loop)."""
+        trig, R = self._trig, self._R
+        j = self._j
         for _ in range(n):
-            step()
+            trig[j]()
+            j += 1
+            if j == R:
+                self._j = j
+                self._wrap()
+                j = 0
+        self._j = j
 
     def result(self) -> tuple[np.ndarray, np.ndarray]:
         """``(xp (3n, k + 1), log (n_log, k))`` for the ``k`` steps taken so far.
