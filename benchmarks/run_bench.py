@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from zmpguard.runtime.bench import dump_json, format_table, run_bench
+from zmpguard.runtime.files import atomic_write_text
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,9 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     res = run_bench(args.robot, quick=args.quick,
                     progress=lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", file=sys.stderr, flush=True))
     out = Path(args.out)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(dump_json(res) + "\n", encoding="utf-8")
-    tmp.replace(out)
+    atomic_write_text(out, dump_json(res) + "\n")
     print(format_table(res))
     print(f"wrote {out}")
     return 0

@@ -55,6 +55,7 @@ from zmpguard.codegen.description import RobotDescription, load_description
 from zmpguard.codegen.functions import export_functions, interpreted_functions, layouts, rollout_names
 from zmpguard.codegen.model import build_model
 from zmpguard.runtime.errors import BuildError, CompilerNotFoundError, LibraryError
+from zmpguard.runtime.files import atomic_write_text
 from zmpguard.runtime.library import (
     MANIFEST_FORMAT,
     TEMP_PREFIX,
@@ -199,17 +200,8 @@ class BuildResult:
 
 
 # ------------------------------------------------------------------ helpers
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def _write_manifest(path: Path, manifest: Mapping[str, Any]) -> None:
-    _atomic_write(path / "manifest.json", json.dumps(manifest, indent=1, sort_keys=False) + "\n")
+    atomic_write_text(path / "manifest.json", json.dumps(manifest, indent=1, sort_keys=False) + "\n")
 
 
 def _template(name: str) -> str:
@@ -547,7 +539,7 @@ def generate(
         c_files.append(src / f"{unit}.c")
         unit_size[unit] = sum(instructions[m] for m in members)
         headers.append(f'#include "{unit}.h"')
-    _atomic_write(src / "zmpg_functions.h", "/* all CasADi-generated functions of this build */\n"
+    atomic_write_text(src / "zmpg_functions.h", "/* all CasADi-generated functions of this build */\n"
                   "#ifndef ZMPG_FUNCTIONS_H\n#define ZMPG_FUNCTIONS_H\n" + "\n".join(headers) + "\n#endif\n")
 
     # the C driver
@@ -559,8 +551,8 @@ def generate(
     )
     common = {"ROBOT": desc.name, "FORMAT": MANIFEST_FORMAT, "N": n, "NXP": nxp, "NDES": ndes,
               "NP": npar, "NLOG": nlog}
-    _atomic_write(src / "zmpg_driver.h", _render(_template("driver.h.in"), {**common, "ROLLOUT_PROTOTYPES": ro_h}))
-    _atomic_write(src / "zmpg_driver.c", _render(_template("driver.c.in"), {
+    atomic_write_text(src / "zmpg_driver.h", _render(_template("driver.h.in"), {**common, "ROLLOUT_PROTOTYPES": ro_h}))
+    atomic_write_text(src / "zmpg_driver.c", _render(_template("driver.c.in"), {
         **common,
         "N_ROLLOUTS": len(ro_dims),
         "ROLLOUTS": ro_c,
@@ -577,15 +569,15 @@ def generate(
     example = _example_inputs(n, desc, lay["param"])
     values = {**common, "KEY": (key or "unpublished")[:12], "JOINTS": ", ".join(desc.joint_names),
               "PARAM_OFFSETS": _offsets(lay["param"], "ZMPG_P_"), "LOG_OFFSETS": _offsets(lay["log"], "ZMPG_LOG_")}
-    _atomic_write(sta / "controller.h", _render(_template("controller.h.in"), values))
-    _atomic_write(sta / "controller.c", _render(_template("controller.c.in"), values))
-    _atomic_write(sta / "main.c", _render(_template("main.c.in"), {
+    atomic_write_text(sta / "controller.h", _render(_template("controller.h.in"), values))
+    atomic_write_text(sta / "controller.c", _render(_template("controller.c.in"), values))
+    atomic_write_text(sta / "main.c", _render(_template("main.c.in"), {
         **values,
         "XP": ", ".join(map(_c_double, example["xp"])),
         "DES": ", ".join(map(_c_double, example["des"])),
         "P": ", ".join(map(_c_double, example["p"])),
     }))
-    _atomic_write(sta / "example.json", json.dumps(example, indent=1) + "\n")
+    atomic_write_text(sta / "example.json", json.dumps(example, indent=1) + "\n")
 
     generate_s = time.perf_counter() - t0
     manifest: dict[str, Any] = {

@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from zmpguard.runtime.scenario import Scenario
-from zmpguard.runtime.simulate import SimulationResult, _atomic, simulate
+from zmpguard.runtime.files import atomic_write
+from zmpguard.runtime.simulate import SimulationResult, simulate
 
 __all__ = ["DemoResult", "run_comparison", "COMPARISON_KEYS"]
 
@@ -68,6 +69,6 @@ def run_comparison(
         files[f"figure.{path.stem[len(scenario.name) + 1:]}"] = path
     result = DemoResult(with_ic, without_ic, files)
     path = out / "comparison.json"
-    _atomic(path, lambda f: json.dump(result.comparison, f, indent=2))
+    atomic_write(path, lambda f: json.dump(result.comparison, f, indent=2))
     files["comparison"] = path
     return result

@@ -21,6 +21,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from zmpguard.runtime.files import atomic_write  # noqa: E402
 from zmpguard.runtime.phase import (  # noqa: E402
     GROUND_TOL,
     PhaseAnalysis,
@@ -235,7 +236,8 @@ def write_phase_report(
     paths: list[Path] = []
 
     def save(fig: Figure, path: Path) -> None:
-        fig.savefig(path, dpi=120)
+        fmt = path.suffix.lstrip(".") or "png"
+        atomic_write(path, lambda f: fig.savefig(f, dpi=120, format=fmt), binary=True)
         paths.append(path)
         log.info("wrote %s", path)
 

@@ -154,7 +154,7 @@ def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_d
                  reference: SimulationResult | None = None, stem: str | None = None) -> list[Path]:
     """Write the ZMP, snapshot, joint and mode figures of one run (``reference``, if
     given, drawn grey beside it) as ``<stem>_<figure>.png``; returns the paths."""
-    from zmpguard.runtime.simulate import _atomic
+    from zmpguard.runtime.files import atomic_write
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -164,7 +164,7 @@ def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_d
     paths = []
     for name, fig in figs.items():
         path = out / f"{stem}_{name}.png"
-        _atomic(path, lambda f, fig=fig: fig.savefig(f, dpi=130, format="png"), binary=True)
+        atomic_write(path, lambda f, fig=fig: fig.savefig(f, dpi=130, format="png"), binary=True)
         plt.close(fig)
         paths.append(path)
     return paths

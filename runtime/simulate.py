@@ -13,8 +13,6 @@ from __future__ import annotations
 import csv
 import json
 import logging
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.scenario import Scenario
 
 __all__ = ["SimulationResult", "simulate", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "GROUND_TOL", "ZMP_TOL"]
@@ -94,7 +93,7 @@ class SimulationResult:
         arrays["scenario_json"] = np.array(json.dumps(self.scenario.to_dict()))
         arrays["summary_json"] = np.array(json.dumps(self.summary))
         arrays["segments"] = np.array(self.segments, dtype=int).reshape(-1, 2)
-        _atomic(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
+        atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
 
         def write_csv(f: Any) -> None:
             w = csv.writer(f)
@@ -108,20 +107,9 @@ class SimulationResult:
                            + [f"{self.zmp[k]:.9g}", f"{self.zmp_rate[k]:.9g}", int(self.mode[k]), bound[k],
                               int(self.singular[k])])
 
-        _atomic(paths["csv"], write_csv)
-        _atomic(paths["summary"], lambda f: json.dump(self.summary, f, indent=2))
+        atomic_write(paths["csv"], write_csv)
+        atomic_write(paths["summary"], lambda f: json.dump(self.summary, f, indent=2))
         return paths
-
-
-def _atomic(path: Path, write: Callable[[Any], None], binary: bool = False) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb" if binary else "w", newline=None if binary else "") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load_result(path: "str | Path") -> SimulationResult:
