@@ -6,8 +6,6 @@ import json
 
 import click
 
-from zmpguard.cli.progress import LazyProgress
-
 __all__ = ["limit"]
 
 
@@ -28,11 +26,7 @@ def limit(robot, scenario, index, laws, hi, tol, build_dir, as_json) -> None:
 
     build, sc = _load(robot, scenario, build_dir)
     laws = list(laws) or [sc.controller.law if sc.controller.law != "off" else "weighted", "off"]
-    bar = LazyProgress("bisecting")
-    try:
-        res = push_limits(build, sc, laws, index=index, hi=hi, tol=tol)
-    finally:
-        bar.close()
+    res = push_limits(build, sc, laws, index=index, hi=hi, tol=tol)
     if as_json:
         click.echo(json.dumps({"scenario": sc.name, "robot": build.manifest["robot"],
                                "limits": [r.to_dict() for r in res]}))

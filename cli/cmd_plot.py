@@ -23,5 +23,5 @@ def plot(result, compare, out) -> None:
     res = load_result(result)
     ref = load_result(compare) if compare else None
     for path in save_figures(res, res.segments, out or Path(result).parent, reference=ref,
-                             stem=Path(result).stem):
+                             stem=Path(result).stem).values():
         click.echo(str(path))

@@ -70,7 +70,7 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, build_di
     if plot:
         from zmpguard.runtime.plots import save_figures
 
-        for path in save_figures(res, build.segments, out):
+        for path in save_figures(res, build.segments, out).values():
             if not as_json:
                 click.echo(f"figure: {path}")
     if as_json:

@@ -154,7 +154,8 @@ def controller_function(model: PlanarModel) -> ca.Function:
     # With no vertical load (f_z <= 0) the foot would lift and the ZMP is undefined:
     # nothing to correct, so nominal control, flagged like a singular configuration.
     loaded = rw[2] > 0
-    enabled = ca.logic_and(P["law"] > 0, loaded)
+    on = P["law"] > 0
+    enabled = ca.logic_and(on, loaded)
     act1 = ca.logic_and(enabled, act1)
     act2 = ca.logic_and(enabled, act2)
     # Target rate of the active output: deadbeat onto the bound (predictive) or
@@ -166,7 +167,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     u_cor, singular = corrective_control(a, c, u_nom, P["w"], P["law"], P["sing_tol"])
     active = ca.logic_or(act1, act2)
     u = ca.if_else(active, u_cor, u_nom)
-    singular = ca.logic_or(ca.logic_and(active, singular), ca.logic_and(P["law"] > 0, ca.logic_not(loaded)))
+    singular = ca.logic_or(ca.logic_and(active, singular), ca.logic_and(on, ca.logic_not(loaded)))
     mode = ca.if_else(singular, 0, ca.if_else(act1, 1, ca.if_else(act2, -1, 0)))
     v = model.v_of_u(q, qd, qdd, u)
     rdot = ca.dot(a, u) - b

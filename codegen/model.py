@@ -165,14 +165,14 @@ def crba(desc: RobotDescription, kin: Kinematics) -> ca.SX:
     hx = [lk.mass * kin.com[i][0] for i, lk in enumerate(desc.links)]
     hz = [lk.mass * kin.com[i][1] for i, lk in enumerate(desc.links)]
     S = [lk.inertia + lk.mass * (kin.com[i][0] ** 2 + kin.com[i][1] ** 2) for i, lk in enumerate(desc.links)]
+    n = nl - 1
+    parent = desc.parent_joint_index()  # joint i sits on link i + 1
     for i in reversed(range(1, nl)):
-        p = next(k for k, lk in enumerate(desc.links) if lk.name == desc.links[i].parent)
+        p = parent[i - 1] + 1
         mass[p] = mass[p] + mass[i]
         hx[p] = hx[p] + hx[i]
         hz[p] = hz[p] + hz[i]
         S[p] = S[p] + S[i]
-    n = nl - 1
-    parent = desc.parent_joint_index()
     axis = [lk.joint.axis for lk in desc.joint_links]  # type: ignore[union-attr]
     M = ca.SX.zeros(n, n)
     for i in range(n):

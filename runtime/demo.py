@@ -65,8 +65,8 @@ def run_comparison(
     for res, stem in ((with_ic, f"{scenario.name}_invariance"), (without_ic, f"{scenario.name}_nominal")):
         for kind, path in res.save(out, stem).items():
             files[f"{stem}.{kind}"] = path
-    for path in save_figures(with_ic, build.segments, out, reference=without_ic, stem=scenario.name):
-        files[f"figure.{path.stem[len(scenario.name) + 1:]}"] = path
+    for name, path in save_figures(with_ic, build.segments, out, reference=without_ic, stem=scenario.name).items():
+        files[f"figure.{name}"] = path
     result = DemoResult(with_ic, without_ic, files)
     path = out / "comparison.json"
     atomic_write(path, lambda f: json.dump(result.comparison, f, indent=2))

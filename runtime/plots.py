@@ -151,9 +151,9 @@ def plot_mode(res: SimulationResult) -> Figure:
 
 
 def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_dir: "str | Path",
-                 reference: SimulationResult | None = None, stem: str | None = None) -> list[Path]:
+                 reference: SimulationResult | None = None, stem: str | None = None) -> dict[str, Path]:
     """Write the ZMP, snapshot, joint and mode figures of one run (``reference``, if
-    given, drawn grey beside it) as ``<stem>_<figure>.png``; returns the paths."""
+    given, drawn grey beside it) as ``<stem>_<figure>.png``; returns figure name -> path."""
     from zmpguard.runtime.files import atomic_write
 
     out = Path(out_dir)
@@ -161,10 +161,10 @@ def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_d
     stem = stem or f"{res.scenario.name}_{'invariance' if res.invariance else 'nominal'}"
     figs = {"zmp": plot_zmp(res, reference), "snapshots": plot_snapshots(res, segments, reference),
             "joints": plot_joints(res, reference), "mode": plot_mode(res)}
-    paths = []
+    paths = {}
     for name, fig in figs.items():
         path = out / f"{stem}_{name}.png"
         atomic_write(path, lambda f, fig=fig: fig.savefig(f, dpi=130, format="png"), binary=True)
         plt.close(fig)
-        paths.append(path)
+        paths[name] = path
     return paths

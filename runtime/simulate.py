@@ -121,17 +121,17 @@ def load_result(path: "str | Path") -> SimulationResult:
             d = {k: z[k] for k in z.files}
     except (OSError, ValueError) as exc:
         raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard simulate --out") from None
-    missing = {"scenario_json", "t", "q", "zmp", "points"} - set(d)
+    missing = {"scenario_json", "t", "q", "zmp", "fx", "points"} - set(d)
     if missing:
         raise SimulationError(f"{path} lacks {', '.join(sorted(missing))}: not a zmpguard result (or an older one); "
                               "rerun zmpguard simulate --out")
     joints = [str(x) for x in d["joint_names"]]
     points = [str(x) for x in d["point_names"]]
     sc = load_scenario(json.loads(str(d["scenario_json"])), joints, points)
-    fields = {k: d[k] for k in ("t", "q", "qd", "tau", "v", "u", "u_nom", "qdd", "zmp", "zmp_rate", "fz", "points")}
+    fields = {k: d[k] for k in ("t", "q", "qd", "tau", "v", "u", "u_nom", "qdd", "zmp", "zmp_rate", "fz", "fx",
+                                "points")}
     res = SimulationResult(scenario=sc, joint_names=joints, mode=d["mode"].astype(int),
                            singular=d["singular"].astype(bool),
-                           fx=d["fx"] if "fx" in d else np.full(d["zmp"].shape, np.nan),
                            point_names=points, summary=json.loads(str(d["summary_json"])),
                            segments=d["segments"].tolist(), **fields)
     return res
@@ -199,12 +199,15 @@ def simulate(
         from zmpguard.runtime.steploop import StepLoop
 
         loop = StepLoop(build, xp, des, p)
-        for k in range(N):
+        k = 0
+        while k < N:
             if k in push_steps:
                 push_at(k, loop.state)
-            loop.step()
-            if progress is not None and (k + 1) % chunk == 0:
-                progress(k + 1, N)
+            nxt = min([N, k + chunk] + [s for s in push_steps if s > k])
+            loop.run(nxt - k)
+            k = nxt
+            if progress is not None:
+                progress(k, N)
         xs, logs = loop.result()
         xp_all[:], log_all[:] = xs, logs
         bad = ~np.all(np.isfinite(xs), axis=0)
@@ -252,15 +255,10 @@ def simulate(
         q=xp_all[:n].T.copy(), qd=xp_all[n:2 * n].T.copy(), tau=xp_all[2 * n:].T.copy(),
         v=L["v"].T.copy(), u=L["u"].T.copy(), u_nom=L["u_nom"].T.copy(), qdd=L["qdd"].T.copy(),
         zmp=L["r"][0].copy(), zmp_rate=L["rdot"][0].copy(), mode=L["mode"][0].astype(int),
-        singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(),
-        fx=L["fx"][0].copy() if "fx" in L else np.full(len(L["fz"][0]), np.nan), points=pts,
+        singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(), fx=L["fx"][0].copy(), points=pts,
         point_names=list(build.point_names), wall_s=wall,
         segments=[list(sg) for sg in getattr(build, "segments", [])])
-    res.summary = summarize(res, build)
-    res.summary["diverged"] = diverged
-    res.summary["diverged_at"] = float((N + 1) * dt) if diverged else None
-    if diverged:
-        res.summary["recovered"] = False
+    res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
     return res
 
 
@@ -272,7 +270,7 @@ def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
     return out
 
 
-def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
+def summarize(res: SimulationResult, build: Any, diverged_at: float | None = None) -> dict[str, Any]:
     """ZMP range and violation, time in corrective mode, final error, recovery verdict.
 
     ``recovered``: the ZMP stayed within its bounds (to ``ZMP_TOL``; beyond that
@@ -281,6 +279,8 @@ def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
     final posture error is below ``RECOVERY_TOL``, no body point went below the
     ground (``GROUND_TOL``) and every joint stayed within +-pi.
     ``foot_tips_at`` is the first time the ZMP left its bounds (None if never).
+    ``diverged_at`` (s) is when the state became non-finite, if it did; such a
+    run is not recovered.
     """
     sc = res.scenario
     y_l, y_u = sc.bounds
@@ -300,8 +300,8 @@ def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
     zmp_inside = outside.size == 0
     # f_z <= 0: the ground would have to pull; the foot lifts off and the ZMP is meaningless.
     loaded = bool(np.all(res.fz > 0)) if zmp.size else True
-    recovered = bool(finite and zmp_inside and loaded and final_error < RECOVERY_TOL and min_z > -GROUND_TOL
-                     and within_pi)
+    recovered = bool(finite and diverged_at is None and zmp_inside and loaded and final_error < RECOVERY_TOL
+                     and min_z > -GROUND_TOL and within_pi)
     limits = np.array([[lk["joint"]["limits"][0], lk["joint"]["limits"][1]]
                        for lk in build.description["links"][1:]]) if build.description else None
     out_of_limits = []
@@ -323,6 +323,7 @@ def summarize(res: SimulationResult, build: Any) -> dict[str, Any]:
         "max_friction_ratio": float(np.max(np.abs(res.fx) / np.maximum(res.fz, 1e-12))) if zmp.size else 0.0,
         "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,
         "joints_outside_limits": out_of_limits, "recovered": recovered,
+        "diverged": diverged_at is not None, "diverged_at": diverged_at,
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
         "real_time_factor": sc.duration / res.wall_s if res.wall_s > 0 else None,
         "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse)} for p in sc.pushes],

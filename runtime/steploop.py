@@ -48,13 +48,12 @@ class StepLoop:
         self._des = np.ascontiguousarray(np.asarray(des, dtype=float).T)  # (n_steps, 4n) rows
         self._p = np.ascontiguousarray(p, dtype=float)
         f = build.function("closed_loop")
-        self._calls = [f.bind(self._X[j], self._D[j], self._p, outputs=[self._X[j + 1], self._L[j]])
-                       for j in range(self._R)]
-        self._trig = [c.trigger for c in self._calls]
+        # a bound call's trigger keeps its buffer and arrays alive
+        self._trig = [f.bind(self._X[j], self._D[j], self._p, outputs=[self._X[j + 1], self._L[j]]).trigger
+                      for j in range(self._R)]
         self.xp = np.empty((self.n_steps + 1, self._nx))
         self.log = np.empty((self.n_steps, self._nlog))
         self._X[0] = xp0
-        self.xp[0] = xp0
         self._k0 = 0  # trajectory index of ring row 0
         self._j = 0  # ring row of the current state
         self._fill()
@@ -91,14 +90,10 @@ class StepLoop:
 
     def step(self) -> None:
         """Advance one controller + RK4 step."""
-        j = self._j
-        self._trig[j]()
-        self._j = j + 1
-        if self._j == self._R:
-            self._wrap()
+        self.run(1)
 
     def run(self, n: int) -> None:
-        """Advance ``n`` steps with no events in between (a tighter Python loop)."""
+        """Advance ``n`` steps with no events in between, one bound call each."""
         trig, R = self._trig, self._R
         j = self._j
         for _ in range(n):
@@ -115,9 +110,6 @@ class StepLoop:
 
         The state recorded at a step where :attr:`state` was edited is the edited one.
         """
-        if self._j:
-            self._flush(self._j)
-        # keep the live row consistent with the record (an edit after the last step)
-        self.xp[self.k] = self._X[self._j]
+        self._flush(self._j)  # with no step since the last wrap this records an edited row 0
         k = self.k
         return np.asfortranarray(self.xp[:k + 1].T), np.asfortranarray(self.log[:k].T)
