@@ -25,7 +25,7 @@ def limit(robot, scenario, index, laws, hi, tol, build_dir, as_json) -> None:
     from zmpguard.runtime.batch import push_limits
 
     build, sc = _load(robot, scenario, build_dir)
-    laws = list(laws) or [sc.controller.law if sc.controller.law != "off" else "weighted", "off"]
+    laws = list(laws) or [sc.corrective_law, "off"]
     res = push_limits(build, sc, laws, index=index, hi=hi, tol=tol)
     if as_json:
         click.echo(json.dumps({"scenario": sc.name, "robot": build.manifest["robot"],

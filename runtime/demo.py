@@ -58,8 +58,7 @@ def run_comparison(
     def prog(offset: int) -> Callable[[int, int], None] | None:
         return None if progress is None else (lambda k, _n: progress(offset + k, total))
 
-    law = scenario.controller.law if scenario.controller.law != "off" else "weighted"
-    with_ic = simulate(build, scenario.with_law(law), progress=prog(0))
+    with_ic = simulate(build, scenario.with_law(scenario.corrective_law), progress=prog(0))
     without_ic = simulate(build, scenario.with_law("off"), progress=prog(scenario.n_steps))
     files: dict[str, Path] = {}
     for res, stem in ((with_ic, f"{scenario.name}_invariance"), (without_ic, f"{scenario.name}_nominal")):

@@ -93,6 +93,12 @@ class Scenario:
         """Number of controller steps."""
         return int(round(self.duration / self.dt))
 
+    @property
+    def corrective_law(self) -> str:
+        """The law to compare against nominal control: the scenario's, or
+        ``weighted`` when the scenario turns invariance control off."""
+        return self.controller.law if self.controller.law != "off" else "weighted"
+
     def with_law(self, law: str) -> "Scenario":
         """The same scenario with another corrective law (``off`` disables invariance control)."""
         if law not in LAW_CODES:
