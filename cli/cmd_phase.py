@@ -45,7 +45,7 @@ def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon:
     name = str(build.description.get("name", Path(robot).stem))
     path = Path(out) if out else Path("out") / f"phase_{name}_{rstar:g}.png"
     sc = load_scenario(scenario, build.joint_names, build.point_names, tuple(build.support)) if scenario else None
-    p = sc.params(build.param_layout) if sc else controller_params(build, omega, law)
+    p = sc.params(build) if sc else controller_params(build, omega, law)
     q0 = None
     if posture in ("start", "final"):
         if sc is None:

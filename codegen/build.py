@@ -56,6 +56,7 @@ from zmpguard.codegen.functions import export_functions, interpreted_functions, 
 from zmpguard.codegen.model import build_model
 from zmpguard.runtime.errors import BuildError, CompilerNotFoundError, LibraryError
 from zmpguard.runtime.files import atomic_write_text
+from zmpguard.runtime.params import ControllerParams, manifest_codes
 from zmpguard.runtime.library import (
     MANIFEST_FORMAT,
     TEMP_PREFIX,
@@ -404,16 +405,9 @@ def _example_inputs(n: int, desc: RobotDescription, param_layout: list[tuple[str
     qd = 0.1 * np.cos(i)
     tau = 0.5 * np.sin(i + 1)
     des = np.concatenate([np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)])
-    vals = {
-        "KP": [1000.0] * n, "KD": [300.0] * n, "KA": [30.0] * n, "w": [1.0] * n,
-        "y_l": [desc.support[0]], "y_u": [desc.support[1]], "law": [2.0], "switching": [1.0],
-        "dt": [0.001], "gamma": [0.0], "sing_tol": [1e-12],
-    }
-    p: list[float] = []
-    for name, size in param_layout:
-        v = vals.get(name, [0.0] * size)
-        p += (list(v) * size)[:size] if len(v) == 1 else list(v)[:size]
-    return {"xp": list(np.concatenate([q, qd, tau])), "des": list(des), "p": p}
+    p = ControllerParams.with_omega(n, 10.0, y_l=desc.support[0], y_u=desc.support[1], law="nearest",
+                                    dt=0.001).pack(param_layout)
+    return {"xp": list(np.concatenate([q, qd, tau])), "des": list(des), "p": [float(x) for x in p]}
 
 
 def _offsets(layout: list[tuple[str, int]], prefix: str) -> str:
@@ -590,6 +584,7 @@ def generate(
         "point_names": list(model.point_names),
         "support": [desc.support[0], desc.support[1]],
         "layouts": {k: [[nm, int(sz)] for nm, sz in v] for k, v in lay.items()},
+        "codes": manifest_codes(),
         "functions": info,
         "interpreted": interpreted,
         "instructions": instructions,

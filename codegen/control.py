@@ -40,6 +40,8 @@ from __future__ import annotations
 import casadi as ca
 
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
+from zmpguard.runtime.params import LAWS, SWITCHING, layout_size, param_layout
+from zmpguard.runtime.params import split as _split
 
 __all__ = [
     "LAWS",
@@ -54,27 +56,6 @@ __all__ = [
     "control_functions",
 ]
 
-#: corrective-law codes of the parameter ``law`` (0 disables invariance control)
-LAWS = {"off": 0, "min-norm": 1, "nearest": 2, "weighted": 3}
-#: switching codes of the parameter ``switching``
-SWITCHING = {"paper": 0, "predictive": 1}
-
-
-def param_layout(n: int) -> list[tuple[str, int]]:
-    """Names and sizes of the controller parameter vector ``p`` in order.
-
-    ``KP, KD, KA`` gains (1/s^3, 1/s^2, 1/s), ``w`` weights of law (17),
-    ``y_l, y_u`` ZMP bounds (m, world x), ``law`` and ``switching`` codes,
-    ``dt`` the sampling period (s), ``gamma`` the recovery gain (1/s) of the
-    paper mode, ``sing_tol`` the singularity tolerance on ``a^T W^2 a``.
-    """
-    return [
-        ("KP", n), ("KD", n), ("KA", n), ("w", n),
-        ("y_l", 1), ("y_u", 1), ("law", 1), ("switching", 1),
-        ("dt", 1), ("gamma", 1), ("sing_tol", 1),
-    ]
-
-
 def log_layout(n: int) -> list[tuple[str, int]]:
     """Per-step log of the closed-loop step: what the controller computed at the
     start of the step. ``r`` ZMP (m), ``rdot`` its rate under the applied u (m/s),
@@ -84,14 +65,6 @@ def log_layout(n: int) -> list[tuple[str, int]]:
     ``fx`` horizontal ground force (N; |fx| / fz is the friction the foot needs)."""
     return [("r", 1), ("rdot", 1), ("mode", 1), ("singular", 1), ("fz", 1),
             ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("fx", 1)]
-
-
-def _split(vec: ca.SX, layout: list[tuple[str, int]]) -> dict[str, ca.SX]:
-    out, k = {}, 0
-    for name, size in layout:
-        out[name] = vec[k:k + size]
-        k += size
-    return out
 
 
 def corrective_control(
@@ -132,7 +105,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     n = model.n
     xp = ca.SX.sym("xp", 3 * n)
     des = ca.SX.sym("des", 4 * n)
-    p = ca.SX.sym("p", sum(k for _, k in param_layout(n)))
+    p = ca.SX.sym("p", layout_size(param_layout(n)))
     P = _split(p, param_layout(n))
     q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
     qdd = model.forward_dynamics(q, qd, tau)
@@ -218,7 +191,7 @@ def closed_loop_function(model: PlanarModel) -> ca.Function:
     plant = plant_functions(model)["plant_step"]
     xp = ca.SX.sym("xp", 3 * n)
     des = ca.SX.sym("des", 4 * n)
-    p = ca.SX.sym("p", sum(k for _, k in param_layout(n)))
+    p = ca.SX.sym("p", layout_size(param_layout(n)))
     P = _split(p, param_layout(n))
     v, _u, log = ctrl(xp, des, p)
     xn = plant(xp, v, P["dt"])

@@ -172,13 +172,15 @@ def corrective_mode_functions(model: PlanarModel) -> dict[str, ca.Function]:
     Second derivatives of the ZMP make this function large, so a build keeps it
     serialized for the CasADi interpreter instead of compiling it.
     """
-    from zmpguard.codegen.control import _split, corrective_control, param_layout
+    from zmpguard.codegen.control import corrective_control
+    from zmpguard.runtime.params import layout_size, param_layout
+    from zmpguard.runtime.params import split as _split
 
     s = model.sym
     n = model.n
     q, qd, qdd = s["q"], s["qd"], s["qdd"]
     qref = ca.SX.sym("qref", n)
-    p = ca.SX.sym("p", sum(k for _, k in param_layout(n)))
+    p = ca.SX.sym("p", layout_size(param_layout(n)))
     P = _split(p, param_layout(n))
     u_nom = P["KA"] * (-qdd) + P["KD"] * (-qd) + P["KP"] * (qref - q)
     u, _sing = corrective_control(s["a"], s["b"], u_nom, P["w"], P["law"], P["sing_tol"])

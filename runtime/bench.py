@@ -138,7 +138,7 @@ class _Scenario:
         self.n = build.n
         self.N = self.sc.n_steps
         self.dt = self.sc.dt
-        self.p = self.sc.params(build.param_layout)
+        self.p = self.sc.params(build)
         self.des = np.asfortranarray(self.sc.trajectory.sample(np.arange(self.N) * self.dt))
         self.des_rows = np.ascontiguousarray(self.des.T)
         self.x0 = initial_state(build, self.sc.start)
@@ -321,12 +321,10 @@ int main(int argc, char** argv) {
 
 
 def _chain_params(build: Any, omega: float = 7.0) -> np.ndarray:
-    n = build.n
-    return build.pack("param", {
-        "KP": omega ** 3, "KD": 3 * omega ** 2, "KA": 3 * omega, "w": np.ones(n),
-        "y_l": build.support[0], "y_u": build.support[1], "law": 3, "switching": 1,
-        "dt": 1e-3, "gamma": 0.0, "sing_tol": 1e-12,
-    })
+    from zmpguard.runtime.params import ControllerParams
+
+    return ControllerParams.with_omega(build.n, omega, y_l=build.support[0], y_u=build.support[1],
+                                       law="weighted", dt=1e-3).pack(build.param_layout)
 
 
 # -------------------------------------------------------------------- main

@@ -39,11 +39,9 @@ _H = 1e-30  # complex-step size
 
 def split_params(p: np.ndarray, layout: Sequence[tuple[str, int]]) -> dict[str, Any]:
     """The parameter vector as a dict (vectors for size > 1, floats otherwise)."""
-    out, k = {}, 0
-    for name, size in layout:
-        out[name] = np.array(p[k:k + size], dtype=float) if size > 1 else float(p[k])
-        k += size
-    return out
+    from zmpguard.runtime.params import split
+
+    return {name: np.array(v, dtype=float) if len(v) > 1 else float(v[0]) for name, v in split(p, layout).items()}
 
 
 def control_law(r: float, a: np.ndarray, b: float, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,

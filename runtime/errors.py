@@ -16,6 +16,7 @@ __all__ = [
     "LibraryError",
     "SimulationError",
     "AnalysisError",
+    "ParameterError",
 ]
 
 
@@ -60,3 +61,14 @@ class SimulationError(ZmpguardError, RuntimeError):
 
 class AnalysisError(ZmpguardError, RuntimeError):
     """A zero-dynamics or phase-plane analysis could not be carried out."""
+
+
+class ParameterError(ZmpguardError, ValueError):
+    """A controller parameter is out of range or has an unknown code.
+
+    ``field`` names the parameter (e.g. ``law``, ``dt``).
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)

@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 
 from zmpguard.runtime.errors import CompilerNotFoundError, LibraryError, SimulationError
+from zmpguard.runtime.params import check_manifest_codes, optional_defaults, split
 
 if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.codegen.build import BuildOptions
@@ -369,6 +370,7 @@ class Build:
         self.description: dict[str, Any] = manifest["description"]
         self.param_layout: list[tuple[str, int]] = [(str(a), int(b)) for a, b in manifest["layouts"]["param"]]
         self.log_layout: list[tuple[str, int]] = [(str(a), int(b)) for a, b in manifest["layouts"]["log"]]
+        check_manifest_codes(manifest, str(path))
         self.segments: list[tuple[int, int]] = [(int(a), int(b)) for a, b in manifest.get("segments", [])]
         self.function_names: list[str] = list(manifest["functions"])
         self.rollout_names: list[str] = list(manifest.get("rollout_names", []))
@@ -436,6 +438,8 @@ class Build:
         """Pack ``values`` (name -> scalar or array) by ``layout`` (``"param"``
         or ``"log"``) into a float64 vector; a scalar fills a vector entry."""
         lay = self.param_layout if layout == "param" else self.log_layout
+        if layout == "param":  # the optional conditions default to off
+            values = {**optional_defaults(self.n), **values}
         missing = [nm for nm, _ in lay if nm not in values]
         if missing:
             raise ValueError(f"missing {layout} entries: {', '.join(missing)}")
@@ -450,12 +454,7 @@ class Build:
 
     def unpack(self, layout: str, vec: np.ndarray) -> dict[str, np.ndarray]:
         """Split a vector (or the rows of a matrix) by ``layout`` (``"param"``/``"log"``)."""
-        lay = self.param_layout if layout == "param" else self.log_layout
-        out, k = {}, 0
-        for nm, size in lay:
-            out[nm] = vec[k:k + size]
-            k += size
-        return out
+        return split(vec, self.param_layout if layout == "param" else self.log_layout)
 
     # ---------------------------------------------------------- simulate
     def simulate(

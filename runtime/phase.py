@@ -682,14 +682,12 @@ def controller_params(build: Any, omega: float = 7.0, law: str = "nearest",
                       weights: Sequence[float] | None = None) -> np.ndarray:
     """A controller parameter vector for the corrective-mode analysis: jerk-form
     gains with a triple pole at ``-omega`` (1/s), the given law and weights."""
-    codes = {"min-norm": 1, "nearest": 2, "weighted": 3}
-    if law not in codes:
-        raise AnalysisError(f"unknown corrective law {law!r}; choose one of {', '.join(codes)}")
-    n = build.n
-    w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
-    return build.pack("param", {"KP": omega**3, "KD": 3 * omega**2, "KA": 3 * omega, "w": w,
-                                "y_l": build.support[0], "y_u": build.support[1], "law": codes[law],
-                                "switching": 1, "dt": 1e-3, "gamma": 0.0, "sing_tol": 1e-12})
+    from zmpguard.runtime.params import LAWS, ControllerParams
+
+    if law not in LAWS or law == "off":
+        raise AnalysisError(f"unknown corrective law {law!r}; choose one of {', '.join(k for k in LAWS if k != 'off')}")
+    return ControllerParams.with_omega(build.n, omega, w=weights, y_l=build.support[0], y_u=build.support[1],
+                                       law=law, dt=1e-3).pack(build.param_layout)
 
 
 def corrective_linearisation(build: Any, q_eq: Sequence[float], p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -36,17 +36,18 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.errors import ParameterError, ScenarioError
+from zmpguard.runtime.params import LAWS, SWITCHING, ControllerParams, triple_pole_gains
 from zmpguard.runtime.trajectory import PostureTrajectory, Segment
 
-__all__ = ["Push", "ControllerSettings", "Scenario", "load_scenario", "bundled_scenarios", "default_scenario", "LAW_CODES", "SWITCHING_CODES"]
+__all__ = ["Push", "ControllerSettings", "ConstraintSettings", "parse_constraints", "Scenario", "load_scenario", "bundled_scenarios", "default_scenario", "LAW_CODES", "SWITCHING_CODES"]
 
-#: must match ``zmpguard.codegen.control.LAWS`` / ``SWITCHING`` (recorded in the build manifest)
-LAW_CODES = {"off": 0, "min-norm": 1, "nearest": 2, "weighted": 3}
-SWITCHING_CODES = {"paper": 0, "predictive": 1}
+#: the law and switching codes (one source: :mod:`zmpguard.runtime.params`, recorded in the build manifest)
+LAW_CODES = LAWS
+SWITCHING_CODES = SWITCHING
 
 _TOP = {"name", "description", "robot", "duration", "dt", "postures", "start", "trajectory",
-        "gains", "controller", "bounds", "pushes"}
+        "gains", "controller", "bounds", "pushes", "constraints"}
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,107 @@ class ControllerSettings:
 
 
 @dataclass(frozen=True)
+class ConstraintSettings:
+    """The scenario's ``constraints:`` block (see :func:`parse_constraints`).
+
+    ``zmp_margin`` (m) shrinks the ZMP bounds on both sides; ``friction`` (mu)
+    and ``min_normal_force`` (N) switch the friction and unilateral-contact
+    conditions on when given; the four flags switch on the joint position,
+    joint speed, motor torque and motor input limits (values from the robot
+    description, position limits overridden per joint by ``limits``, rad);
+    ``joint_limit_rate`` and ``velocity_limit_rate`` (1/s) are the rates of
+    their invariance functions (:mod:`zmpguard.codegen.control`)."""
+
+    zmp_margin: float = 0.0
+    friction: float | None = None
+    min_normal_force: float | None = None
+    joint_limits: bool = False
+    velocity_limits: bool = False
+    torque_limits: bool = False
+    input_limits: bool = False
+    limits: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    joint_limit_rate: float = 20.0
+    velocity_limit_rate: float = 20.0
+
+    @property
+    def enabled(self) -> tuple[str, ...]:
+        """The optional controller conditions this block switches on (``CONDITIONS`` names)."""
+        on = {"contact": self.min_normal_force is not None, "friction": self.friction is not None,
+              "position": self.joint_limits, "velocity": self.velocity_limits,
+              "torque": self.torque_limits, "input": self.input_limits}
+        return tuple(k for k, v in on.items() if v)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The block in the YAML layout (keys left out when off)."""
+        d: dict[str, Any] = {"zmp_margin": self.zmp_margin, "joint_limits": self.joint_limits,
+                             "velocity_limits": self.velocity_limits, "torque_limits": self.torque_limits,
+                             "input_limits": self.input_limits, "joint_limit_rate": self.joint_limit_rate,
+                             "velocity_limit_rate": self.velocity_limit_rate}
+        if self.friction is not None:
+            d["friction"] = self.friction
+        if self.min_normal_force is not None:
+            d["min_normal_force"] = self.min_normal_force
+        if self.limits:
+            d["limits"] = {k: [v[0], v[1]] for k, v in self.limits.items()}
+        return d
+
+
+_CONSTRAINT_KEYS = {"zmp_margin", "friction", "min_normal_force", "joint_limits", "velocity_limits",
+                    "torque_limits", "input_limits", "limits", "joint_limit_rate", "velocity_limit_rate"}
+
+
+def parse_constraints(raw: Any, joints: Sequence[str]) -> ConstraintSettings:
+    """Parse and check a scenario's ``constraints:`` block (every key optional).
+
+    Errors name the key (``constraints.<key>``) and say what is expected."""
+    if raw is None:
+        return ConstraintSettings()
+    if not isinstance(raw, Mapping):
+        raise ScenarioError("expected a mapping of constraint settings", "constraints")
+    bad = sorted(set(raw) - _CONSTRAINT_KEYS)
+    if bad:
+        raise ScenarioError(f"unknown key(s) {', '.join(map(repr, bad))}; allowed: {', '.join(sorted(_CONSTRAINT_KEYS))}",
+                            "constraints")
+
+    def flag(key: str) -> bool:
+        v = raw.get(key, False)
+        if not isinstance(v, bool):
+            raise ScenarioError(f"expected true or false, found {v!r}", f"constraints.{key}")
+        return v
+
+    margin = _num(raw.get("zmp_margin", 0.0), "constraints.zmp_margin")
+    if margin < 0:
+        raise ScenarioError(f"must be >= 0 (m), found {margin}", "constraints.zmp_margin")
+    mu = raw.get("friction")
+    mu = None if mu is None else _num(mu, "constraints.friction", positive=True)
+    fmin = raw.get("min_normal_force")
+    fmin = None if fmin is None else _num(fmin, "constraints.min_normal_force")
+    if fmin is not None and fmin < 0:
+        raise ScenarioError(f"must be >= 0 (N), found {fmin}", "constraints.min_normal_force")
+    lim_raw = raw.get("limits", {}) or {}
+    if not isinstance(lim_raw, Mapping):
+        raise ScenarioError("expected a mapping joint name -> [lower, upper] (rad)", "constraints.limits")
+    limits: dict[str, tuple[float, float]] = {}
+    for k, v in lim_raw.items():
+        w = f"constraints.limits.{k}"
+        if k not in joints:
+            raise ScenarioError(f"unknown joint {k!r}; joints: {', '.join(joints)}", w)
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            raise ScenarioError("expected [lower, upper] in rad", w)
+        lo, hi = _num(v[0], f"{w}[0]"), _num(v[1], f"{w}[1]")
+        if not lo < hi:
+            raise ScenarioError(f"lower limit {lo} >= upper limit {hi}", w)
+        limits[str(k)] = (lo, hi)
+    return ConstraintSettings(
+        zmp_margin=margin, friction=mu, min_normal_force=fmin, joint_limits=flag("joint_limits"),
+        velocity_limits=flag("velocity_limits"), torque_limits=flag("torque_limits"),
+        input_limits=flag("input_limits"), limits=limits,
+        joint_limit_rate=_num(raw.get("joint_limit_rate", 20.0), "constraints.joint_limit_rate", positive=True),
+        velocity_limit_rate=_num(raw.get("velocity_limit_rate", 20.0), "constraints.velocity_limit_rate",
+                                 positive=True))
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario; joint-indexed arrays follow the robot's ``joint_names``."""
 
@@ -87,11 +189,22 @@ class Scenario:
     pushes: tuple[Push, ...]
     joint_names: tuple[str, ...]
     description: str = ""
+    constraints: ConstraintSettings = field(default_factory=ConstraintSettings)
 
     @property
     def n_steps(self) -> int:
         """Number of controller steps."""
         return int(round(self.duration / self.dt))
+
+    @property
+    def admissible(self) -> tuple[float, float]:
+        """The ZMP interval the controller keeps: the bounds shrunk by ``constraints.zmp_margin`` (m)."""
+        m = self.constraints.zmp_margin
+        return (self.bounds[0] + m, self.bounds[1] - m)
+
+    def with_constraints(self, constraints: "ConstraintSettings") -> "Scenario":
+        """The same scenario with another ``constraints:`` block."""
+        return replace(self, constraints=constraints)
 
     @property
     def corrective_law(self) -> str:
@@ -134,6 +247,7 @@ class Scenario:
                            "switching": self.controller.switching, "gamma": self.controller.gamma,
                            "sing_tol": self.controller.sing_tol},
             "bounds": [self.bounds[0], self.bounds[1]],
+            "constraints": self.constraints.to_dict(),
             "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]} for p in self.pushes],
         }
 
@@ -141,24 +255,53 @@ class Scenario:
         """Diagonal of W in joint order (1 where not given)."""
         return np.array([float(self.controller.weights.get(j, 1.0)) for j in self.joint_names])
 
-    def params(self, layout: Sequence[tuple[str, int]]) -> np.ndarray:
-        """The controller parameter vector packed by the build's ``param`` layout."""
-        values: dict[str, Any] = {
-            "KP": self.KP, "KD": self.KD, "KA": self.KA, "w": self.weights_vector(),
-            "y_l": self.bounds[0], "y_u": self.bounds[1],
-            "law": LAW_CODES[self.controller.law], "switching": SWITCHING_CODES[self.controller.switching],
-            "dt": self.dt, "gamma": self.controller.gamma, "sing_tol": self.controller.sing_tol,
-        }
-        parts = []
-        for name, size in layout:
-            if name not in values:
-                raise ScenarioError(f"the build expects parameter {name!r}, which this runtime does not know; "
-                                    "regenerate the build with this version of zmpguard")
-            part = np.atleast_1d(np.asarray(values[name], dtype=float))
-            if part.size != size:
-                raise ScenarioError(f"parameter {name!r} has size {part.size}, the build expects {size}")
-            parts.append(part)
-        return np.concatenate(parts)
+    def controller_params(self, description: Mapping[str, Any] | None = None) -> ControllerParams:
+        """The validated controller parameters of this scenario.
+
+        ``description`` (a build's ``description`` dict) supplies the joint,
+        speed, torque and input limits that ``constraints:`` switches on."""
+        c = self.constraints
+        n = len(self.joint_names)
+        lim: dict[str, Any] = {}
+        if description is not None:
+            joints = [lk["joint"] for lk in description["links"][1:]]
+            lim["q_lo"] = np.array([float(j["limits"][0]) for j in joints])
+            lim["q_hi"] = np.array([float(j["limits"][1]) for j in joints])
+            for key, name in (("velocity_limit", "qd_max"), ("effort_limit", "tau_max"), ("input_limit", "v_max")):
+                vals = [j.get(key) for j in joints]
+                if all(v is not None for v in vals):
+                    lim[name] = np.array([float(v) for v in vals])
+        if c.limits:
+            lo = np.array(lim.get("q_lo", np.full(n, -np.pi)), dtype=float)
+            hi = np.array(lim.get("q_hi", np.full(n, np.pi)), dtype=float)
+            for k, (a, b) in c.limits.items():
+                i = self.joint_names.index(k)
+                lo[i], hi[i] = a, b
+            lim["q_lo"], lim["q_hi"] = lo, hi
+        y_l, y_u = self.admissible
+        try:
+            return ControllerParams(
+                n=n, KP=self.KP, KD=self.KD, KA=self.KA, w=self.weights_vector(), y_l=y_l, y_u=y_u,
+                law=self.controller.law, switching=self.controller.switching, dt=self.dt,
+                gamma=self.controller.gamma, sing_tol=self.controller.sing_tol, enabled=c.enabled,
+                f_min=c.min_normal_force or 0.0, mu=c.friction or 1.0, lam_q=c.joint_limit_rate,
+                lam_v=c.velocity_limit_rate, **lim)
+        except ParameterError as exc:
+            where = {"y_l": "constraints.zmp_margin", "qd_max": "constraints.velocity_limits",
+                     "tau_max": "constraints.torque_limits", "v_max": "constraints.input_limits"}
+            raise ScenarioError(str(exc), where.get(exc.field or "", None)) from None
+
+    def params(self, layout: Any, description: Mapping[str, Any] | None = None) -> np.ndarray:
+        """The controller parameter vector packed by a build's ``param`` layout.
+
+        ``layout`` is the layout or the build itself (whose description then supplies the limits)."""
+        if hasattr(layout, "param_layout"):
+            description = description if description is not None else getattr(layout, "description", None)
+            layout = layout.param_layout
+        try:
+            return self.controller_params(description).pack(layout)
+        except ParameterError as exc:
+            raise ScenarioError(str(exc)) from None
 
 
 def bundled_scenarios() -> list[str]:
@@ -263,8 +406,7 @@ def load_scenario(
         if set(gains) - {"omega"}:
             raise ScenarioError("give either omega or KP/KD/KA, not both", "gains")
         om = _num(gains["omega"], "gains.omega", positive=True)
-        # Jerk-form error dynamics e''' + KA e'' + KD e' + KP e = 0 with a triple pole at -omega.
-        KP, KD, KA = (np.full(len(joints), c) for c in (om**3, 3 * om**2, 3 * om))
+        KP, KD, KA = triple_pole_gains(om, len(joints))
     else:
         missing = {"KP", "KD", "KA"} - set(gains)
         if missing:
@@ -321,7 +463,8 @@ def load_scenario(
         name=str(data.get("name", Path(where).stem)), robot=str(data.get("robot", "")),
         duration=duration, dt=dt, start=start, trajectory=traj, KP=KP, KD=KD, KA=KA,
         controller=settings, bounds=bounds, pushes=tuple(sorted(pushes, key=lambda p: p.t)),
-        joint_names=joints, description=str(data.get("description", "")))
+        joint_names=joints, description=str(data.get("description", "")),
+        constraints=parse_constraints(data.get("constraints"), joints))
 
 
 def default_scenario(robot: str) -> str:

@@ -21,6 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.params import split
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.scenario import Scenario
 
@@ -178,7 +179,7 @@ def simulate(
     t0 = time.perf_counter()
     t = np.arange(N + 1) * dt
     des = np.asfortranarray(scenario.trajectory.sample(t[:-1]))
-    p = scenario.params(build.param_layout)
+    p = scenario.params(build)
     xp_all = np.empty((3 * n, N + 1), order="F")
     nlog = sum(s for _, s in build.log_layout)
     log_all = np.empty((nlog, N), order="F")
@@ -263,11 +264,7 @@ def simulate(
 
 
 def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
-    out, k = {}, 0
-    for name, size in layout:
-        out[name] = log_all[k:k + size]
-        k += size
-    return out
+    return split(log_all, layout)
 
 
 def summarize(res: SimulationResult, build: Any, diverged_at: float | None = None) -> dict[str, Any]:

@@ -15,6 +15,7 @@ from scipy.optimize import minimize
 
 import zmpguard.codegen as cg
 from zmpguard.codegen.control import LAWS, SWITCHING, controller_function, impulse_function, param_layout
+from zmpguard.runtime.params import ControllerParams
 
 RNG = np.random.default_rng(7)
 
@@ -31,10 +32,8 @@ def setup(request):
 
 def _params(n, *, law="weighted", switching="paper", y_l=-10.0, y_u=10.0, w=None, dt=1e-3, gamma=0.0,
             sing_tol=1e-12, omega=7.0):
-    vals = {"KP": np.full(n, omega**3), "KD": np.full(n, 3 * omega**2), "KA": np.full(n, 3 * omega),
-            "w": np.ones(n) if w is None else w, "y_l": y_l, "y_u": y_u, "law": LAWS[law],
-            "switching": SWITCHING[switching], "dt": dt, "gamma": gamma, "sing_tol": sing_tol}
-    return np.concatenate([np.atleast_1d(vals[k]).astype(float) for k, _ in param_layout(n)])
+    return ControllerParams.with_omega(n, omega, w=w, y_l=y_l, y_u=y_u, law=LAWS[law], switching=SWITCHING[switching],
+                                       dt=dt, gamma=gamma, sing_tol=sing_tol).pack(param_layout(n))
 
 
 def _state(model, scale=0.3):
