@@ -40,7 +40,8 @@ from __future__ import annotations
 import casadi as ca
 
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.runtime.params import LAWS, SWITCHING, layout_size, param_layout
+from zmpguard.codegen.qp import BIG, qp_initial_state, qp_solver, state_layout, state_offsets
+from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import split as _split
 
 __all__ = [
@@ -62,9 +63,13 @@ def log_layout(n: int) -> list[tuple[str, int]]:
     ``mode`` (0 nominal, +1 corrective at the upper bound, -1 at the lower),
     ``singular`` flag, ``fz`` vertical ground force (N), ``qdd`` (rad/s^2),
     ``u`` applied jerk, ``u_nom`` nominal jerk (rad/s^3), ``v`` motor input,
-    ``fx`` horizontal ground force (N; |fx| / fz is the friction the foot needs)."""
+    ``fx`` horizontal ground force (N; |fx| / fz is the friction the foot needs),
+    ``act`` 0/1 per condition kind (``KINDS`` order) active in the QP's solution,
+    ``infeasible`` the number of priority relaxations the step needed (0-3; 4: none
+    sufficed and the control is nominal), ``qp_steps`` active-set changes of the QP."""
     return [("r", 1), ("rdot", 1), ("mode", 1), ("singular", 1), ("fz", 1),
-            ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("fx", 1)]
+            ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("fx", 1),
+            ("act", len(KINDS)), ("infeasible", 1), ("qp_steps", 1)]
 
 
 def corrective_control(
@@ -94,6 +99,72 @@ def corrective_control(
     return u, singular
 
 
+#: softness of a relaxed row in the conflict phases, by priority level (1 highest):
+#: phase 1 relaxes level 3, phase 2 levels 2-3, phase 3 every level (see controller_function)
+_SOFT = {1: 1e-10, 2: 1e-7, 3: 1e-4}
+
+
+def _row_count(n: int) -> int:
+    """QP rows: ZMP, contact, friction (2), joint box (n: position and speed limits
+    of joint j act on u_j), motor rows (n: torque and input limits act on (M u)_j)."""
+    return 4 + 2 * n
+
+
+def _ad_rates(y: ca.SX, x: ca.SX, xdot: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """For outputs ``y(x)`` whose rate along ``x' = xdot(x, u)`` is affine in u:
+    ``(G, kappa)`` with ``y' = G u + kappa``, both by CasADi AD."""
+    ydot = ca.jtimes(y, x, xdot)
+    G = ca.jacobian(ydot, u)
+    kappa = ca.substitute(ydot - ca.mtimes(G, u), u, ca.SX.zeros(u.shape[0]))
+    return G, kappa
+
+
+def condition_rates(model: PlanarModel) -> ca.Function:
+    """``condition_rates(q, qd, qdd, lam_q, lam_v, q_lo, q_hi, qd_max)``: the outputs of the
+    optional conditions and their rates ``y' = G u + kappa`` in the linearised
+    coordinates (x = (q, q', q''), u = q'''), every gradient by CasADi AD.
+
+    Outputs: ``fz, fx`` (N), ``g_fz, k_fz, g_fx, k_fx`` (rates of the ground forces),
+    ``Mv`` (n x n, ``dv/du``, the inertia matrix) and ``v0`` (``v`` at ``u = 0``), then for
+    the joint limits the invariance functions and their rates (see :func:`controller_function`):
+    ``yq_hi, gq_hi, kq_hi, yq_lo, gq_lo, kq_lo, yv_hi, gv_hi, kv_hi, yv_lo, gv_lo, kv_lo``
+    (the gains are the diagonals of diagonal Jacobians)."""
+    n = model.n
+    s = model.sym
+    q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
+    x = ca.vertcat(q, qd, qdd)
+    xdot = ca.vertcat(qd, qdd, u)
+    lam_q, lam_v = ca.SX.sym("lam_q"), ca.SX.sym("lam_v")
+    q_lo, q_hi, qd_max = ca.SX.sym("q_lo", n), ca.SX.sym("q_hi", n), ca.SX.sym("qd_max", n)
+    wrench = s["wrench"]
+    fz, fx = wrench[2], wrench[1]
+    g_fz, k_fz = _ad_rates(fz, x, xdot, u)
+    g_fx, k_fx = _ad_rates(fx, x, xdot, u)
+    v = s["v"]
+    Mv = ca.jacobian(v, u)
+    v0 = ca.substitute(v, u, ca.SX.zeros(n))
+    outs = [fz, fx, g_fz.T, k_fz, g_fx.T, k_fx, Mv, v0]
+    zero = ca.SX.zeros(n)
+    # Joint limits: h(q) <= 0 has relative degree 3 in u = q''' (position) or 2 (speed).
+    # The invariance functions of relative degree one, y = h + 2 h'/lam + h''/lam^2 and
+    # y = h + h'/lam (speed), are the last outputs of the cascades h_1 = h,
+    # h_{k+1} = h_k' + lam h_k, scaled by lam^-(r-1).
+    for h_hi, h_lo, lam, order in ((q - q_hi, q_lo - q, lam_q, 3), (qd - qd_max, -qd_max - qd, lam_v, 2)):
+        for h in (h_hi, h_lo):
+            hd = ca.jtimes(h, x, xdot)
+            if order == 3:
+                hdd = ca.substitute(ca.jtimes(hd, x, xdot), u, zero)
+                y = h + 2 * hd / lam + hdd / lam**2
+            else:
+                y = h + ca.substitute(hd, u, zero) / lam
+            G, kappa = _ad_rates(y, x, xdot, u)
+            outs += [y, ca.diag(G), kappa]
+    names = ["fz", "fx", "g_fz", "k_fz", "g_fx", "k_fx", "Mv", "v0",
+             "yq_hi", "gq_hi", "kq_hi", "yq_lo", "gq_lo", "kq_lo", "yv_hi", "gv_hi", "kv_hi", "yv_lo", "gv_lo", "kv_lo"]
+    return ca.Function("condition_rates", [q, qd, qdd, lam_q, lam_v, q_lo, q_hi, qd_max], outs,
+                       ["q", "qd", "qdd", "lam_q", "lam_v", "q_lo", "q_hi", "qd_max"], names)
+
+
 def controller_function(model: PlanarModel) -> ca.Function:
     """``controller(xp, des, p) -> (v, u, log)``: one step of the invariance controller.
 
@@ -101,12 +172,69 @@ def controller_function(model: PlanarModel) -> ca.Function:
     sample ``des = (q_d, q'_d, q''_d, q'''_d)`` (4n), parameters ``p``
     (:func:`param_layout`). Outputs: motor input ``v`` (n), applied jerk ``u``
     (n), and the log vector of :func:`log_layout`.
+
+    **Conditions.** Each condition is an output ``y(x) <= 0`` whose rate is affine
+    in ``u``, ``y' = G u + kappa`` (gradients by CasADi AD, :func:`condition_rates`):
+
+    * ZMP (law > 0): ``r - y_u`` and ``y_l - r``, ``r' = a^T u - b`` (eq. (22));
+    * contact: ``f_min - f_z``; friction: ``+-f_x - mu f_z`` (the ground forces are
+      affine in q'', so their rates are affine in u);
+    * joint position limits: ``h = q - q_hi`` (and ``q_lo - q``) has relative degree 3.
+      The controller keeps ``y = h + 2 h'/lam_q + h''/lam_q^2 <= 0``, of relative degree
+      one: ``lam_q^2 y = h'' + 2 lam_q h' + lam_q^2 h`` is the cascade
+      ``h_2 = h' + lam_q h``, ``h_3 = h_2' + lam_q h_2`` with a double pole at ``-lam_q``,
+      whose impulse response ``t exp(-lam_q t)`` is non-negative; so ``y <= 0`` kept for
+      all t keeps ``h <= 0`` from every state with ``h <= 0`` and ``h' + lam_q h <= 0``
+      (a joint may approach its limit only at a speed it can still shed: braking starts
+      about ``2 q'/lam_q`` before the limit). ``lam_q`` (1/s, default 20) trades how
+      close a joint may come at speed (larger: later braking) against the jerk the
+      brake needs (it grows like ``lam_q^2``); it exceeds the nominal bandwidth
+      (omega = 7 rad/s) so that nominal motions toward a limit are not slowed early;
+    * joint speed limits: ``h = q' - qd_max`` (relative degree 2), ``y = h + h'/lam_v``
+      (``lam_v`` default 20 1/s, the same argument with one pole);
+    * motor torque limits ``|tau| <= tau_max``: ``tau' = v - K tau`` has relative degree one;
+    * motor input limits ``|v| <= v_max``: ``v = M u + v0`` bounds u directly.
+
+    **Switching** (per condition, as for the ZMP; ``p.switching``): *predictive* imposes
+    ``y + dt y' <= 0`` (the condition holds at the next sample; a condition that
+    ``u_nom`` already meets changes nothing, so the QP returns ``u_nom`` itself when no
+    condition would be violated); *paper* imposes ``y' <= -gamma max(y, 0)`` only on the
+    conditions with ``y >= 0`` and ``y'(u_nom) >= 0`` (eq. (12)).
+
+    **Corrective control.** One QP, ``min |W^-1 (u - u0)|^2`` subject to the conditions
+    (:mod:`zmpguard.codegen.qp`: exact dual active-set, bounded iterations, no
+    allocation), with ``u0 = u_nom`` and W diagonal: ``diag(w)`` for ``weighted`` (17),
+    ``I`` for ``nearest`` (15). With only the ZMP row active the solution is the law
+    itself, ``u = u_nom + W^2 a (c - a^T u_nom) / (a^T W^2 a)``. ``min-norm`` (14) keeps
+    its meaning: when the ZMP condition is switched on (u_nom would violate it),
+    ``u0 = 0``, ``W = I`` and the ZMP row is held as the equality ``a^T u = c``;
+    otherwise it acts like ``nearest``.
+
+    **Conflicts.** Priority levels: 1 ZMP, contact and friction; 2 joint position and
+    speed limits; 3 motor torque and input limits. If the QP is infeasible it is
+    solved again with level 3 relaxed, then levels 2-3, then every level. A relaxed
+    row may be violated by a slack ``s`` at the cost ``s^2 / soft`` with softness 1e-4
+    (level 3), 1e-7 (level 2), 1e-10 (level 1) against ``|W^-1 (u - u0)|^2`` (rows
+    normalised): the relaxation is the least-squares minimum, lower levels give way
+    first (1000:1 per level), and every level not relaxed holds exactly. The log's
+    ``infeasible`` counts the relaxations used (0-3; 4: no phase succeeded and the
+    control is nominal). No division by a quantity that can vanish is ever formed.
+
+    A row whose gradient vanishes (``|W G|^2 < sing_tol``: the relative degree is lost)
+    is dropped and flags ``singular`` if ``u0`` violates it; an unloaded foot
+    (``f_z <= 0``) drops the ZMP and friction rows (the ZMP is undefined) and flags it.
     """
     n = model.n
+    m = _row_count(n)
+    qp, dims = qp_solver(n, m)
+    lay = param_layout(n)
+    rates = condition_rates(model)
+
+    # ---------------------------------------------------------- the rows (SX)
     xp = ca.SX.sym("xp", 3 * n)
     des = ca.SX.sym("des", 4 * n)
-    p = ca.SX.sym("p", layout_size(param_layout(n)))
-    P = _split(p, param_layout(n))
+    p = ca.SX.sym("p", layout_size(lay))
+    P = _split(p, lay)
     q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
     qdd = model.forward_dynamics(q, qd, tau)
     r, rw = _at(model, q, qd, qdd)
@@ -114,39 +242,178 @@ def controller_function(model: PlanarModel) -> ca.Function:
     D = _split(des, [("q", n), ("qd", n), ("qdd", n), ("qddd", n)])
     u_nom = D["qddd"] + P["KA"] * (D["qdd"] - qdd) + P["KD"] * (D["qd"] - qd) + P["KP"] * (D["q"] - q)
     rdot_nom = ca.dot(a, u_nom) - b
+    R = dict(zip(rates.name_out(), rates(q, qd, qdd, P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
 
     dt = P["dt"]
     predictive = P["switching"] == SWITCHING["predictive"]
+    en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
+    on = P["law"] > 0
+    loaded = rw[2] > 0
+
+    def bound(y: ca.SX, kappa: ca.SX, g_unom: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """For a condition y <= 0 with y' = g u + kappa: the bound on g u and whether the
+        condition is imposed (paper mode: only on the boundary with y'(u_nom) >= 0)."""
+        pred = -kappa - y / dt
+        paper = -kappa - P["gamma"] * ca.fmax(y, 0)
+        imposed = ca.if_else(predictive, 1, ca.logic_and(y >= 0, g_unom + kappa >= 0))
+        return ca.if_else(predictive, pred, paper), imposed
+
+    rows: list = []
+    his: list = []
+    los: list = []
+    levels: list = []
+    kind_hi: list = []
+    kind_lo: list = []
+
+    def add(g: ca.SX, hi: ca.SX, lo: ca.SX, level: int, khi: ca.SX = ca.SX(0), klo: ca.SX = ca.SX(0)) -> None:
+        rows.append(ca.vec(g))
+        his.append(hi)
+        los.append(lo)
+        levels.append(level)
+        kind_hi.append(khi)
+        kind_lo.append(klo)
+
+    # ZMP: exactly the switching of the single-constraint controller
     y1 = r - P["y_u"]
     y2 = P["y_l"] - r
-    y1dot, y2dot = rdot_nom, -rdot_nom
-    # Sampled-time switching on the ZMP predicted one step ahead, or eq. (12).
-    act1 = ca.if_else(predictive, y1 + dt * y1dot >= 0, ca.logic_and(y1 >= 0, y1dot >= 0))
-    act2 = ca.if_else(predictive, y2 + dt * y2dot >= 0, ca.logic_and(y2 >= 0, y2dot >= 0))
-    act2 = ca.logic_and(act2, ca.logic_not(act1))  # the bounds never compete (y_l < y_u)
-    # With no vertical load (f_z <= 0) the foot would lift and the ZMP is undefined:
-    # nothing to correct, so nominal control, flagged like a singular configuration.
-    loaded = rw[2] > 0
-    on = P["law"] > 0
-    enabled = ca.logic_and(on, loaded)
-    act1 = ca.logic_and(enabled, act1)
-    act2 = ca.logic_and(enabled, act2)
-    # Target rate of the active output: deadbeat onto the bound (predictive) or
-    # the paper's y' = 0 with an optional recovery term.
+    act1 = ca.if_else(predictive, y1 + dt * rdot_nom >= 0, ca.logic_and(y1 >= 0, rdot_nom >= 0))
+    act2 = ca.if_else(predictive, y2 + dt * (-rdot_nom) >= 0, ca.logic_and(y2 >= 0, -rdot_nom >= 0))
+    act2 = ca.logic_and(act2, ca.logic_not(act1))
+    zmp_on = ca.logic_and(on, loaded)
     target1 = ca.if_else(predictive, -y1 / dt, -P["gamma"] * ca.fmax(y1, 0))
     target2 = ca.if_else(predictive, -y2 / dt, -P["gamma"] * ca.fmax(y2, 0))
-    # a^T u - b = r'  and  r' = y1' = -y2'
-    c = b + ca.if_else(act1, target1, -target2)
-    u_cor, singular = corrective_control(a, c, u_nom, P["w"], P["law"], P["sing_tol"])
-    active = ca.logic_or(act1, act2)
-    u = ca.if_else(active, u_cor, u_nom)
-    singular = ca.logic_or(ca.logic_and(active, singular), ca.logic_and(on, ca.logic_not(loaded)))
-    mode = ca.if_else(singular, 0, ca.if_else(act1, 1, ca.if_else(act2, -1, 0)))
-    v = model.v_of_u(q, qd, qdd, u)
-    rdot = ca.dot(a, u) - b
-    log = ca.vertcat(r, rdot, mode, singular, rw[2], qdd, u, u_nom, v, rw[1])
+    c1, c2 = b + target1, b - target2  # a^T u <= c1 (upper), a^T u >= c2 (lower)
+    imp1 = ca.logic_and(zmp_on, ca.logic_or(predictive, act1))
+    imp2 = ca.logic_and(zmp_on, ca.logic_or(predictive, act2))
+    minnorm = ca.logic_and(P["law"] == LAWS["min-norm"], ca.logic_and(zmp_on, ca.logic_or(act1, act2)))
+    zhi = ca.if_else(imp1, c1, BIG)
+    zlo = ca.if_else(imp2, c2, -BIG)
+    # min-norm (14): the active bound as an equality
+    zhi = ca.if_else(ca.logic_and(minnorm, act2), c2, zhi)
+    zlo = ca.if_else(ca.logic_and(minnorm, act1), c1, zlo)
+    add(a, zhi, zlo, 1)
+    # contact: f_min - f_z <= 0 with y' = -(g_fz u + k_fz)
+    g_fz, k_fz, g_fx, k_fx = R["g_fz"], R["k_fz"], R["g_fx"], R["k_fx"]
+    cb, cimp = bound(P["f_min"] - R["fz"], -k_fz, -ca.dot(g_fz, u_nom))
+    add(g_fz, BIG, ca.if_else(ca.logic_and(on, ca.logic_and(en["contact"], cimp)), -cb, -BIG), 1)
+    # friction: +-f_x - mu f_z <= 0
+    for sgn in (1.0, -1.0):
+        g = sgn * g_fx - P["mu"] * g_fz
+        kap = sgn * k_fx - P["mu"] * k_fz
+        fb, fimp = bound(sgn * R["fx"] - P["mu"] * R["fz"], kap, ca.dot(g, u_nom))
+        use = ca.logic_and(ca.logic_and(on, loaded), ca.logic_and(en["friction"], fimp))
+        add(g, ca.if_else(use, fb, BIG), -BIG, 1)
+    # joint box rows: u_j bounded by the position and speed invariance functions
+    eye = ca.SX.eye(n)
+    for j in range(n):
+        cand: dict[str, list] = {"hi": [], "lo": []}
+        for key, cond in (("q", "position"), ("v", "velocity")):
+            for side in ("hi", "lo"):
+                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
+                bb, imp = bound(y, kap, g * u_nom[j])
+                use = ca.logic_and(on, ca.logic_and(en[cond], imp))
+                # g = +-1/lam^k, so g u_j <= bb bounds u_j from above (g > 0) or from below
+                cand[side].append(ca.if_else(use, bb / g, BIG if side == "hi" else -BIG))
+        add(eye[j, :], ca.fmin(cand["hi"][0], cand["hi"][1]), ca.fmax(cand["lo"][0], cand["lo"][1]), 2,
+            ca.if_else(cand["hi"][1] < cand["hi"][0], 1, 0), ca.if_else(cand["lo"][1] > cand["lo"][0], 1, 0))
+    # motor rows: torque (relative degree one through tau' = v - K tau) and input (v = M u + v0)
+    Mv, v0 = R["Mv"], R["v0"]
+    K = model.sym["K"]
+    for j in range(n):
+        k_tau = v0[j] - K[j] * tau[j]  # tau_j' = M_j u + k_tau
+        Mu = ca.dot(Mv[j, :].T, u_nom)
+        th, timp = bound(tau[j] - P["tau_max"][j], k_tau, Mu)
+        tl, limp = bound(-P["tau_max"][j] - tau[j], -k_tau, -Mu)
+        use_t = ca.logic_and(on, en["torque"])
+        t_hi = ca.if_else(ca.logic_and(use_t, timp), th, BIG)
+        t_lo = ca.if_else(ca.logic_and(use_t, limp), -tl, -BIG)
+        use_i = ca.logic_and(on, en["input"])
+        i_hi = ca.if_else(use_i, P["v_max"][j] - v0[j], BIG)
+        i_lo = ca.if_else(use_i, -P["v_max"][j] - v0[j], -BIG)
+        add(Mv[j, :], ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), 3,
+            ca.if_else(i_hi < t_hi, 1, 0), ca.if_else(i_lo > t_lo, 1, 0))
+
+    # scaled, normalised rows in z = W^-1 (u - u0)
+    d = ca.if_else(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n))
+    d = ca.if_else(minnorm, ca.SX.ones(n), d)
+    u0 = ca.if_else(minnorm, ca.SX.zeros(n), u_nom)
+    sqd = ca.sqrt(d)
+    G_hat, hi_hat, lo_hat = [], [], []
+    singular = ca.logic_and(on, ca.logic_not(loaded))
+    for g, hi, lo in zip(rows, his, los):
+        gs = g * sqd
+        nu2 = ca.dot(gs, gs)
+        degenerate = nu2 < P["sing_tol"]
+        nu = ca.sqrt(ca.if_else(degenerate, 1.0, nu2))
+        gu0 = ca.dot(g, u0)
+        wanted = ca.logic_or(ca.logic_and(hi < BIG, gu0 > hi), ca.logic_and(lo > -BIG, gu0 < lo))
+        singular = ca.logic_or(singular, ca.logic_and(degenerate, wanted))
+        G_hat.append(gs / nu)
+        hi_hat.append(ca.if_else(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
+        lo_hat.append(ca.if_else(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
+    soft = [ca.DM([_SOFT[lv] if lv > 3 - k else 0.0 for lv in levels]) for k in range(4)]
+    base = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
+    pre = ca.Function("controller_rows", [xp, des, p],
+                      [base, u0, sqd, u_nom, qdd, r, rw, a, b,
+                       ca.vertcat(singular, ca.if_else(minnorm, ca.if_else(act1, 1, -1), 0)),
+                       ca.vertcat(*kind_hi), ca.vertcat(*kind_lo)])
+
+    # ---------------------------------------------- the QP and its phases (MX)
+    xp_m = ca.MX.sym("xp", 3 * n)
+    des_m = ca.MX.sym("des", 4 * n)
+    p_m = ca.MX.sym("p", layout_size(lay))
+    base_m, u0_m, sqd_m, unom_m, qdd_m, r_m, rw_m, a_m, b_m, sing_m, khi_m, klo_m = pre(xp_m, des_m, p_m)
+    st0 = ca.DM(qp_initial_state(dims))
+    inf_k = state_offsets(dims)["infeasible"][0]
+    st = qp(st0, ca.vertcat(base_m, soft[0]))
+    phase = ca.MX(0)
+    for k in (1, 2, 3):
+        failed = st[inf_k] > 0.5
+        st = ca.if_else(failed, qp(st0, ca.vertcat(base_m, soft[k])), st, True)
+        phase = phase + ca.if_else(failed, 1, 0)
+    phase = phase + ca.if_else(st[inf_k] > 0.5, 1, 0)
+
+    # ------------------------------------------------ the applied control (SX)
+    xp_s = ca.SX.sym("xp", 3 * n)
+    st_s = ca.SX.sym("st", st.shape[0])
+    u0_s, sqd_s, unom_s, qdd_s, a_s = (ca.SX.sym(nm, n) for nm in ("u0", "sqd", "unom", "qdd", "a"))
+    b_s, r_s, phase_s = (ca.SX.sym(nm) for nm in ("b", "r", "phase"))
+    flags_s = ca.SX.sym("flags", 2)
+    sing_s, mn_dir = flags_s[0], flags_s[1]
+    rw_s = ca.SX.sym("rw", 3)
+    khi_s, klo_s = ca.SX.sym("khi", m), ca.SX.sym("klo", m)
+    S = _split(st_s, state_layout(dims))
+    failed_all = phase_s > 3.5
+    u = ca.if_else(failed_all, unom_s, u0_s + sqd_s * S["z"])
+    ins = ca.if_else(failed_all, ca.SX.zeros(2 * m), S["inset"])
+    act_hi, act_lo = ins[:m], ins[m:]
+    box = slice(4, 4 + n)
+    mot = slice(4 + n, 4 + 2 * n)
+
+    def anyof(*v: ca.SX) -> ca.SX:
+        return ca.if_else(ca.sum1(ca.vertcat(*v)) > 0.5, 1, 0)
+
+    act = ca.vertcat(
+        anyof(act_hi[0], act_lo[0]),
+        act_lo[1],
+        anyof(act_hi[2], act_hi[3]),
+        anyof(act_hi[box] * (1 - khi_s[box]), act_lo[box] * (1 - klo_s[box])),
+        anyof(act_hi[box] * khi_s[box], act_lo[box] * klo_s[box]),
+        anyof(act_hi[mot] * (1 - khi_s[mot]), act_lo[mot] * (1 - klo_s[mot])),
+        anyof(act_hi[mot] * khi_s[mot], act_lo[mot] * klo_s[mot]),
+    )
+    mode = ca.if_else(act_hi[0] > 0.5, 1, ca.if_else(act_lo[0] > 0.5, -1, 0))
+    # min-norm holds the ZMP row as an equality: its side is the bound that switched on
+    mode = ca.if_else(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
+    mode = ca.if_else(sing_s > 0.5, 0, mode)
+    v = model.v_of_u(xp_s[:n], xp_s[n:2 * n], qdd_s, u)
+    rdot = ca.dot(a_s, u) - b_s
+    log = ca.vertcat(r_s, rdot, mode, sing_s, rw_s[2], qdd_s, u, unom_s, v, rw_s[1], act, phase_s, S["steps"])
+    post = ca.Function("controller_apply", [xp_s, st_s, u0_s, sqd_s, unom_s, qdd_s, a_s, b_s, r_s, flags_s,
+                                            phase_s, rw_s, khi_s, klo_s], [v, u, log])
+    v_m, u_m, log_m = post(xp_m, st, u0_m, sqd_m, unom_m, qdd_m, a_m, b_m, r_m, sing_m, phase, rw_m, khi_m, klo_m)
     return ca.Function(
-        "controller", [xp, des, p], [v, u, log], ["xp", "des", "p"], ["v", "u", "log"]
+        "controller", [xp_m, des_m, p_m], [v_m, u_m, log_m], ["xp", "des", "p"], ["v", "u", "log"]
     )
 
 
@@ -189,9 +456,9 @@ def closed_loop_function(model: PlanarModel) -> ca.Function:
     n = model.n
     ctrl = controller_function(model)
     plant = plant_functions(model)["plant_step"]
-    xp = ca.SX.sym("xp", 3 * n)
-    des = ca.SX.sym("des", 4 * n)
-    p = ca.SX.sym("p", layout_size(param_layout(n)))
+    xp = ca.MX.sym("xp", 3 * n)
+    des = ca.MX.sym("des", 4 * n)
+    p = ca.MX.sym("p", layout_size(param_layout(n)))
     P = _split(p, param_layout(n))
     v, _u, log = ctrl(xp, des, p)
     xn = plant(xp, v, P["dt"])

@@ -1,0 +1,295 @@
+"""A small exact QP for the generated controller: the Goldfarb-Idnani dual active-set method.
+
+Problem (a least-distance problem, the form the corrective control takes after
+scaling ``z = W^-1 (u - u0)``)::
+
+    min 1/2 |z|^2 + 1/2 sum_i s_i^2 / soft_i   s.t.   lo_i - s_i <= g_i^T z <= hi_i + s_i
+
+over ``m`` rows ``g_i`` (unit length), where a row with ``soft_i = 0`` is hard
+(``s_i = 0``) and a row with ``soft_i > 0`` may be relaxed at the cost
+``s_i^2 / soft_i``. Each row is two one-sided conditions ("sides"): side ``i``
+is ``g_i^T z <= hi_i``, side ``m + i`` is ``-g_i^T z <= -lo_i``.
+
+Method (Goldfarb and Idnani 1983, for the identity Hessian): start at the
+unconstrained minimum ``z = 0``; repeatedly pick the most violated side ``p``
+and move along the dual direction until it holds (a full step: ``p`` joins
+the active set) or an active multiplier reaches zero first (a partial step:
+that side leaves and the step continues). Every iterate is dual feasible, so
+the first iterate with no violated side is the exact optimum, and a violated
+side whose normal lies in the span of the active hard sides with no multiplier
+to give way proves the problem infeasible. A soft side owns a slack coordinate
+of its own, which enters only as ``soft`` on the diagonal of the active set's
+Gram matrix ``Q = N N^T + diag(soft)``; so a soft side never makes the problem
+infeasible.
+
+Implementation: one iteration is two CasADi SX functions, ``pick`` (violations
+and the most violated side, O(m n)) and ``step`` (Gram update, Cholesky of the
+K x K Gram matrix, the step), over a fixed-size state (``K`` slots for the
+active set). ``solve`` chains them in MX with short-circuit ``if_else``
+(CasADi ``Switch``), so the generated C returns as soon as the optimum is
+found: the cost is that of the iterations actually taken, there is no
+allocation, and at most ``max_iter`` iterations run (the state then says
+``infeasible`` with ``iter_limit``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+
+__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_solver", "qp_initial_state", "BIG"]
+
+#: stands for "no bound" (finite: no inf or NaN reaches the generated code)
+BIG = 1.0e15
+#: a side counts as violated when g^T z - hi > TOL_V (1 + |hi|)
+TOL_V = 1.0e-10
+#: a step direction with |P g|^2 below this (rows are unit length) is null
+TOL_D = 1.0e-9
+#: a dual component below this does not block a step
+TOL_R = 1.0e-12
+
+
+@dataclass(frozen=True)
+class QPDims:
+    """``n`` variables, ``m`` rows, ``K`` active-set slots, ``max_iter`` iterations."""
+
+    n: int
+    m: int
+    K: int
+    max_iter: int
+
+
+def qp_dims(n: int, m: int) -> QPDims:
+    """Slots for at most ``n`` hard plus two soft active sides, and enough iterations
+    for every side to enter and leave about once."""
+    K = min(n + 2, m)
+    return QPDims(n, m, K, 3 * K + 6)
+
+
+def state_layout(d: QPDims) -> list[tuple[str, int]]:
+    """Layout of the solver state vector.
+
+    ``z`` the iterate; ``N`` the active normals (slot k: entries ``k*n .. k*n+n-1``);
+    ``Q`` the Gram matrix of the slots (row-major K x K); ``lam`` multipliers, ``occ`` slot
+    used, ``sid`` side index (-1 when free), ``sft`` softness of the slots;
+    ``inset`` side is active (2m); ``p`` the side being added (-1 none), ``lam_p``
+    its multiplier; flags ``adding``, ``done``, ``infeasible``, ``iter_limit``; ``steps``
+    the number of active-set changes."""
+    n, K, m = d.n, d.K, d.m
+    return [("z", n), ("N", K * n), ("Q", K * K), ("lam", K), ("occ", K), ("sid", K), ("sft", K),
+            ("inset", 2 * m), ("p", 1), ("lam_p", 1), ("adding", 1), ("done", 1), ("infeasible", 1),
+            ("iter_limit", 1), ("steps", 1)]
+
+
+def _split(v: ca.SX, layout: list[tuple[str, int]]) -> dict[str, ca.SX]:
+    from zmpguard.runtime.params import split
+
+    return split(v, layout)
+
+
+def state_offsets(d: QPDims) -> dict[str, tuple[int, int]]:
+    """name -> (offset, size) in the solver state."""
+    from zmpguard.runtime.params import offsets
+
+    return offsets(state_layout(d))
+
+
+def qp_initial_state(d: QPDims) -> list[float]:
+    """The state at ``z = 0`` with an empty active set."""
+    out: list[float] = []
+    for name, size in state_layout(d):
+        if name == "Q":
+            out += [1.0 if i % (d.K + 1) == 0 else 0.0 for i in range(size)]
+        elif name in ("sid", "p"):
+            out += [-1.0] * size
+        else:
+            out += [0.0] * size
+    return out
+
+
+def _data_layout(d: QPDims) -> list[tuple[str, int]]:
+    """``G`` rows (row-major m x n), ``hi``, ``lo``, ``soft`` (m each)."""
+    return [("G", d.m * d.n), ("hi", d.m), ("lo", d.m), ("soft", d.m)]
+
+
+def _pick(d: QPDims) -> ca.Function:
+    n, m = d.n, d.m
+    st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
+    data = ca.SX.sym("data", sum(k for _, k in _data_layout(d)))
+    S = _split(st, state_layout(d))
+    D = _split(data, _data_layout(d))
+    z = S["z"]
+    rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
+    gz = [ca.dot(rows[i], z) for i in range(m)]
+    best = ca.SX(-1.0)
+    idx = ca.SX(-1.0)
+    for s in range(2 * m):
+        i = s % m
+        if s < m:
+            v = (gz[i] - D["hi"][i]) / (1 + ca.fabs(D["hi"][i]))
+        else:
+            v = (D["lo"][i] - gz[i]) / (1 + ca.fabs(D["lo"][i]))
+        v = ca.if_else(S["inset"][s] > 0.5, -1.0, v)
+        better = v > best
+        best = ca.if_else(better, v, best)
+        idx = ca.if_else(better, s, idx)
+    found = best > TOL_V
+    adding = S["adding"] > 0.5
+    p = ca.if_else(adding, S["p"], ca.if_else(found, idx, -1.0))
+    lam_p = ca.if_else(adding, S["lam_p"], 0.0)
+    done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
+    out = dict(S)
+    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, ca.if_else(done, 0.0, 1.0), done
+    vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
+    return ca.Function("qp_pick", [st, data], [vec, done], ["st", "data"], ["st_out", "done"])
+
+
+def _step(d: QPDims) -> ca.Function:
+    n, m, K = d.n, d.m, d.K
+    st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
+    data = ca.SX.sym("data", sum(k for _, k in _data_layout(d)))
+    S = _split(st, state_layout(d))
+    D = _split(data, _data_layout(d))
+    z, p, lam_p = S["z"], S["p"], S["lam_p"]
+    rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
+    # the side p: its signed normal, bound and softness
+    sel = [ca.logic_or(p == i, p == i + m) for i in range(m)]
+    sgn = ca.if_else(p < m, 1.0, -1.0)
+    g = sgn * sum((ca.if_else(sel[i], rows[i], ca.SX.zeros(n)) for i in range(m)), ca.SX.zeros(n))
+    bnd = sum((ca.if_else(p == i, D["hi"][i], 0.0) + ca.if_else(p == i + m, -D["lo"][i], 0.0) for i in range(m)),
+              ca.SX(0))
+    soft_p = sum((ca.if_else(sel[i], D["soft"][i], 0.0) for i in range(m)), ca.SX(0))
+    N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
+    Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
+    occ = [S["occ"][k] > 0.5 for k in range(K)]
+    # Cholesky of the slot Gram matrix (free slots hold 1 on the diagonal)
+    L = [[ca.SX(0)] * K for _ in range(K)]
+    for j in range(K):
+        acc = Q[j][j] - sum((L[j][k] * L[j][k] for k in range(j)), ca.SX(0))
+        L[j][j] = ca.sqrt(ca.fmax(acc, 1e-300))
+        for i in range(j + 1, K):
+            L[i][j] = (Q[i][j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
+    w = [ca.dot(N[k], g) for k in range(K)]  # zero for free slots
+    y = [ca.SX(0)] * K
+    for i in range(K):
+        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
+    r = [ca.SX(0)] * K
+    for i in reversed(range(K)):
+        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, K)), ca.SX(0))) / L[i][i]
+    dz = g - sum((r[k] * N[k] for k in range(K)), ca.SX.zeros(n))
+    gg = ca.dot(g, g)
+    denom = ca.dot(g, dz) + soft_p
+    viol = ca.dot(g, z) - bnd - soft_p * lam_p
+    full_ok = denom > TOL_D * (gg + soft_p)
+    t1 = ca.if_else(full_ok, viol / ca.if_else(full_ok, denom, 1.0), BIG)
+    t2 = ca.SX(BIG)
+    kdrop = ca.SX(-1.0)
+    for k in range(K):
+        blocks = ca.logic_and(occ[k], r[k] > TOL_R)
+        ratio = ca.if_else(blocks, S["lam"][k] / ca.if_else(blocks, r[k], 1.0), BIG)
+        better = ratio < t2
+        t2 = ca.if_else(better, ratio, t2)
+        kdrop = ca.if_else(better, k, kdrop)
+    infeasible = ca.logic_and(ca.logic_not(full_ok), t2 >= BIG)
+    full = ca.logic_and(full_ok, t1 <= t2)
+    t = ca.if_else(infeasible, 0.0, ca.fmin(t1, t2))
+    # the first free slot takes p on a full step
+    free_before = ca.SX(1.0)
+    ins = []
+    for k in range(K):
+        here = ca.logic_and(ca.logic_not(occ[k]), free_before > 0.5)
+        ins.append(ca.logic_and(full, here))
+        free_before = ca.if_else(here, 0.0, free_before)
+    overflow = ca.logic_and(full, free_before > 0.5)  # no free slot left
+    bad = ca.logic_or(infeasible, overflow)
+    drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(K)]
+    ok = ca.logic_not(bad)
+
+    def keep(new: ca.SX, old: ca.SX) -> ca.SX:
+        return ca.if_else(ok, new, old)
+
+    z_new = keep(z - t * dz, z)
+    lam_new, N_new, occ_new, sid_new, sft_new = [], [], [], [], []
+    for k in range(K):
+        lk = ca.if_else(occ[k], S["lam"][k] - t * r[k], 0.0)
+        lk = ca.if_else(ins[k], lam_p + t, ca.if_else(drop[k], 0.0, ca.fmax(lk, 0.0)))
+        lam_new.append(keep(lk, S["lam"][k]))
+        N_new.append(keep(ca.if_else(ins[k], g, ca.if_else(drop[k], ca.SX.zeros(n), N[k])), N[k]))
+        occ_new.append(keep(ca.if_else(ins[k], 1.0, ca.if_else(drop[k], 0.0, S["occ"][k])), S["occ"][k]))
+        sid_new.append(keep(ca.if_else(ins[k], p, ca.if_else(drop[k], -1.0, S["sid"][k])), S["sid"][k]))
+        sft_new.append(keep(ca.if_else(ins[k], soft_p, ca.if_else(drop[k], 0.0, S["sft"][k])), S["sft"][k]))
+    Q_new = []
+    for k in range(K):
+        for l in range(K):
+            if k == l:
+                val = ca.if_else(ins[k], gg + soft_p, ca.if_else(drop[k], 1.0, Q[k][l]))
+            else:
+                # the inserted slot's row and column are g . N_l (w; zero for free slots)
+                val = ca.if_else(ins[k], w[l], ca.if_else(ins[l], w[k], Q[k][l]))
+                val = ca.if_else(ca.logic_or(drop[k], drop[l]), 0.0, val)
+            Q_new.append(keep(val, Q[k][l]))
+    inset_new = []
+    dropped_sid = sum((ca.if_else(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
+    any_drop = sum((ca.if_else(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
+    for s in range(2 * m):
+        v = S["inset"][s]
+        v = ca.if_else(ca.logic_and(full, p == s), 1.0, v)
+        v = ca.if_else(ca.logic_and(any_drop, dropped_sid == s), 0.0, v)
+        inset_new.append(keep(v, S["inset"][s]))
+    out = dict(S)
+    out.update({
+        "z": z_new, "N": ca.vertcat(*N_new), "Q": ca.vertcat(*Q_new), "lam": ca.vertcat(*lam_new),
+        "occ": ca.vertcat(*occ_new), "sid": ca.vertcat(*sid_new), "sft": ca.vertcat(*sft_new),
+        "inset": ca.vertcat(*inset_new),
+        "p": ca.if_else(ca.logic_and(ok, full), -1.0, p),
+        "lam_p": ca.if_else(ca.logic_and(ok, full), 0.0, keep(lam_p + t, lam_p)),
+        "adding": ca.if_else(ca.logic_or(bad, full), 0.0, 1.0),
+        "done": ca.if_else(bad, 1.0, 0.0),
+        "infeasible": ca.if_else(bad, 1.0, S["infeasible"]),
+        "steps": S["steps"] + ca.if_else(ok, 1.0, 0.0),
+    })
+    vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
+    return ca.Function("qp_step", [st, data], [vec, out["done"]], ["st", "data"], ["st_out", "done"])
+
+
+@lru_cache(maxsize=32)
+def qp_solver(n: int, m: int) -> tuple[ca.Function, QPDims]:
+    """``qp_solve(st0, data) -> st``: the chained iterations (MX, short-circuit).
+
+    ``data`` is ``(G row-major m x n, hi, lo, soft)``; ``st0`` is
+    :func:`qp_initial_state`. Returns the function and its dimensions."""
+    d = qp_dims(n, m)
+    pick, step = _pick(d), _step(d)
+    nst = sum(k for _, k in state_layout(d))
+    ndata = sum(k for _, k in _data_layout(d))
+    lay = state_layout(d)
+    off = {}
+    k0 = 0
+    for name, size in lay:
+        off[name] = k0
+        k0 += size
+    # the last level: the iteration limit is reached if not done
+    s = ca.MX.sym("st", nst)
+    dat = ca.MX.sym("data", ndata)
+    lim = ca.DM.zeros(nst)
+    lim[off["infeasible"]] = 1.0
+    lim[off["iter_limit"]] = 1.0
+    lim[off["done"]] = 1.0
+    keep_mask = ca.DM.ones(nst) - lim
+    s1, done1 = pick(s, dat)
+    limited = ca.Function("qp_limit", [s, dat], [ca.if_else(done1, s1, s1 * keep_mask + lim)])
+    nxt = limited
+    for level in reversed(range(d.max_iter)):
+        s = ca.MX.sym("st", nst)
+        dat = ca.MX.sym("data", ndata)
+        s1, done1 = pick(s, dat)
+        s2, done2 = step(s1, dat)
+        tail = ca.if_else(done2, s2, nxt(s2, dat), True)
+        body = ca.Function(f"qp_it{level}", [s, dat], [ca.if_else(done1, s1, tail, True)])
+        nxt = body
+    s = ca.MX.sym("st0", nst)
+    dat = ca.MX.sym("data", ndata)
+    f = ca.Function("qp_solve", [s, dat], [nxt(s, dat)], ["st0", "data"], ["st"])
+    return f, d
