@@ -40,7 +40,7 @@ from __future__ import annotations
 import casadi as ca
 
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.codegen.qp import BIG, qp_initial_state, qp_solver, state_layout, state_offsets
+from zmpguard.codegen.qp import BIG, _sel, qp_initial_state, qp_solver, state_layout, state_offsets
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import split as _split
 
@@ -102,6 +102,12 @@ def corrective_control(
 #: softness of a relaxed row in the conflict phases, by priority level (1 highest):
 #: phase 1 relaxes level 3, phase 2 levels 2-3, phase 3 every level (see controller_function)
 _SOFT = {1: 1e-10, 2: 1e-7, 3: 1e-4}
+
+
+def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
+    """An SX function with common subexpressions merged (the build applies CSE only
+    to the functions it exports, not to the ones they call)."""
+    return ca.Function(name, ins, ca.cse(outs))
 
 
 def _row_count(n: int) -> int:
@@ -255,8 +261,8 @@ def controller_function(model: PlanarModel) -> ca.Function:
         condition is imposed (paper mode: only on the boundary with y'(u_nom) >= 0)."""
         pred = -kappa - y / dt
         paper = -kappa - P["gamma"] * ca.fmax(y, 0)
-        imposed = ca.if_else(predictive, 1, ca.logic_and(y >= 0, g_unom + kappa >= 0))
-        return ca.if_else(predictive, pred, paper), imposed
+        imposed = _sel(predictive, 1, ca.logic_and(y >= 0, g_unom + kappa >= 0))
+        return _sel(predictive, pred, paper), imposed
 
     rows: list = []
     his: list = []
@@ -276,33 +282,33 @@ def controller_function(model: PlanarModel) -> ca.Function:
     # ZMP: exactly the switching of the single-constraint controller
     y1 = r - P["y_u"]
     y2 = P["y_l"] - r
-    act1 = ca.if_else(predictive, y1 + dt * rdot_nom >= 0, ca.logic_and(y1 >= 0, rdot_nom >= 0))
-    act2 = ca.if_else(predictive, y2 + dt * (-rdot_nom) >= 0, ca.logic_and(y2 >= 0, -rdot_nom >= 0))
+    act1 = _sel(predictive, y1 + dt * rdot_nom >= 0, ca.logic_and(y1 >= 0, rdot_nom >= 0))
+    act2 = _sel(predictive, y2 + dt * (-rdot_nom) >= 0, ca.logic_and(y2 >= 0, -rdot_nom >= 0))
     act2 = ca.logic_and(act2, ca.logic_not(act1))
     zmp_on = ca.logic_and(on, loaded)
-    target1 = ca.if_else(predictive, -y1 / dt, -P["gamma"] * ca.fmax(y1, 0))
-    target2 = ca.if_else(predictive, -y2 / dt, -P["gamma"] * ca.fmax(y2, 0))
+    target1 = _sel(predictive, -y1 / dt, -P["gamma"] * ca.fmax(y1, 0))
+    target2 = _sel(predictive, -y2 / dt, -P["gamma"] * ca.fmax(y2, 0))
     c1, c2 = b + target1, b - target2  # a^T u <= c1 (upper), a^T u >= c2 (lower)
     imp1 = ca.logic_and(zmp_on, ca.logic_or(predictive, act1))
     imp2 = ca.logic_and(zmp_on, ca.logic_or(predictive, act2))
     minnorm = ca.logic_and(P["law"] == LAWS["min-norm"], ca.logic_and(zmp_on, ca.logic_or(act1, act2)))
-    zhi = ca.if_else(imp1, c1, BIG)
-    zlo = ca.if_else(imp2, c2, -BIG)
+    zhi = _sel(imp1, c1, BIG)
+    zlo = _sel(imp2, c2, -BIG)
     # min-norm (14): the active bound as an equality
-    zhi = ca.if_else(ca.logic_and(minnorm, act2), c2, zhi)
-    zlo = ca.if_else(ca.logic_and(minnorm, act1), c1, zlo)
+    zhi = _sel(ca.logic_and(minnorm, act2), c2, zhi)
+    zlo = _sel(ca.logic_and(minnorm, act1), c1, zlo)
     add(a, zhi, zlo, 1)
     # contact: f_min - f_z <= 0 with y' = -(g_fz u + k_fz)
     g_fz, k_fz, g_fx, k_fx = R["g_fz"], R["k_fz"], R["g_fx"], R["k_fx"]
     cb, cimp = bound(P["f_min"] - R["fz"], -k_fz, -ca.dot(g_fz, u_nom))
-    add(g_fz, BIG, ca.if_else(ca.logic_and(on, ca.logic_and(en["contact"], cimp)), -cb, -BIG), 1)
+    add(g_fz, BIG, _sel(ca.logic_and(on, ca.logic_and(en["contact"], cimp)), -cb, -BIG), 1)
     # friction: +-f_x - mu f_z <= 0
     for sgn in (1.0, -1.0):
         g = sgn * g_fx - P["mu"] * g_fz
         kap = sgn * k_fx - P["mu"] * k_fz
         fb, fimp = bound(sgn * R["fx"] - P["mu"] * R["fz"], kap, ca.dot(g, u_nom))
         use = ca.logic_and(ca.logic_and(on, loaded), ca.logic_and(en["friction"], fimp))
-        add(g, ca.if_else(use, fb, BIG), -BIG, 1)
+        add(g, _sel(use, fb, BIG), -BIG, 1)
     # joint box rows: u_j bounded by the position and speed invariance functions
     eye = ca.SX.eye(n)
     for j in range(n):
@@ -313,9 +319,9 @@ def controller_function(model: PlanarModel) -> ca.Function:
                 bb, imp = bound(y, kap, g * u_nom[j])
                 use = ca.logic_and(on, ca.logic_and(en[cond], imp))
                 # g = +-1/lam^k, so g u_j <= bb bounds u_j from above (g > 0) or from below
-                cand[side].append(ca.if_else(use, bb / g, BIG if side == "hi" else -BIG))
+                cand[side].append(_sel(use, bb / g, BIG if side == "hi" else -BIG))
         add(eye[j, :], ca.fmin(cand["hi"][0], cand["hi"][1]), ca.fmax(cand["lo"][0], cand["lo"][1]), 2,
-            ca.if_else(cand["hi"][1] < cand["hi"][0], 1, 0), ca.if_else(cand["lo"][1] > cand["lo"][0], 1, 0))
+            _sel(cand["hi"][1] < cand["hi"][0], 1, 0), _sel(cand["lo"][1] > cand["lo"][0], 1, 0))
     # motor rows: torque (relative degree one through tau' = v - K tau) and input (v = M u + v0)
     Mv, v0 = R["Mv"], R["v0"]
     K = model.sym["K"]
@@ -325,18 +331,18 @@ def controller_function(model: PlanarModel) -> ca.Function:
         th, timp = bound(tau[j] - P["tau_max"][j], k_tau, Mu)
         tl, limp = bound(-P["tau_max"][j] - tau[j], -k_tau, -Mu)
         use_t = ca.logic_and(on, en["torque"])
-        t_hi = ca.if_else(ca.logic_and(use_t, timp), th, BIG)
-        t_lo = ca.if_else(ca.logic_and(use_t, limp), -tl, -BIG)
+        t_hi = _sel(ca.logic_and(use_t, timp), th, BIG)
+        t_lo = _sel(ca.logic_and(use_t, limp), -tl, -BIG)
         use_i = ca.logic_and(on, en["input"])
-        i_hi = ca.if_else(use_i, P["v_max"][j] - v0[j], BIG)
-        i_lo = ca.if_else(use_i, -P["v_max"][j] - v0[j], -BIG)
+        i_hi = _sel(use_i, P["v_max"][j] - v0[j], BIG)
+        i_lo = _sel(use_i, -P["v_max"][j] - v0[j], -BIG)
         add(Mv[j, :], ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), 3,
-            ca.if_else(i_hi < t_hi, 1, 0), ca.if_else(i_lo > t_lo, 1, 0))
+            _sel(i_hi < t_hi, 1, 0), _sel(i_lo > t_lo, 1, 0))
 
     # scaled, normalised rows in z = W^-1 (u - u0)
-    d = ca.if_else(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n))
-    d = ca.if_else(minnorm, ca.SX.ones(n), d)
-    u0 = ca.if_else(minnorm, ca.SX.zeros(n), u_nom)
+    d = _sel(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n))
+    d = _sel(minnorm, ca.SX.ones(n), d)
+    u0 = _sel(minnorm, ca.SX.zeros(n), u_nom)
     sqd = ca.sqrt(d)
     G_hat, hi_hat, lo_hat = [], [], []
     singular = ca.logic_and(on, ca.logic_not(loaded))
@@ -344,18 +350,18 @@ def controller_function(model: PlanarModel) -> ca.Function:
         gs = g * sqd
         nu2 = ca.dot(gs, gs)
         degenerate = nu2 < P["sing_tol"]
-        nu = ca.sqrt(ca.if_else(degenerate, 1.0, nu2))
+        nu = ca.sqrt(_sel(degenerate, 1.0, nu2))
         gu0 = ca.dot(g, u0)
         wanted = ca.logic_or(ca.logic_and(hi < BIG, gu0 > hi), ca.logic_and(lo > -BIG, gu0 < lo))
         singular = ca.logic_or(singular, ca.logic_and(degenerate, wanted))
         G_hat.append(gs / nu)
-        hi_hat.append(ca.if_else(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
-        lo_hat.append(ca.if_else(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
+        hi_hat.append(_sel(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
+        lo_hat.append(_sel(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
     soft = [ca.DM([_SOFT[lv] if lv > 3 - k else 0.0 for lv in levels]) for k in range(4)]
     base = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
-    pre = ca.Function("controller_rows", [xp, des, p],
+    pre = _cse_function("controller_rows", [xp, des, p],
                       [base, u0, sqd, u_nom, qdd, r, rw, a, b,
-                       ca.vertcat(singular, ca.if_else(minnorm, ca.if_else(act1, 1, -1), 0)),
+                       ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0)),
                        ca.vertcat(*kind_hi), ca.vertcat(*kind_lo)])
 
     # ---------------------------------------------- the QP and its phases (MX)
@@ -384,14 +390,14 @@ def controller_function(model: PlanarModel) -> ca.Function:
     khi_s, klo_s = ca.SX.sym("khi", m), ca.SX.sym("klo", m)
     S = _split(st_s, state_layout(dims))
     failed_all = phase_s > 3.5
-    u = ca.if_else(failed_all, unom_s, u0_s + sqd_s * S["z"])
-    ins = ca.if_else(failed_all, ca.SX.zeros(2 * m), S["inset"])
+    u = _sel(failed_all, unom_s, u0_s + sqd_s * S["z"])
+    ins = _sel(failed_all, ca.SX.zeros(2 * m), S["inset"])
     act_hi, act_lo = ins[:m], ins[m:]
     box = slice(4, 4 + n)
     mot = slice(4 + n, 4 + 2 * n)
 
     def anyof(*v: ca.SX) -> ca.SX:
-        return ca.if_else(ca.sum1(ca.vertcat(*v)) > 0.5, 1, 0)
+        return _sel(ca.sum1(ca.vertcat(*v)) > 0.5, 1, 0)
 
     act = ca.vertcat(
         anyof(act_hi[0], act_lo[0]),
@@ -402,14 +408,14 @@ def controller_function(model: PlanarModel) -> ca.Function:
         anyof(act_hi[mot] * (1 - khi_s[mot]), act_lo[mot] * (1 - klo_s[mot])),
         anyof(act_hi[mot] * khi_s[mot], act_lo[mot] * klo_s[mot]),
     )
-    mode = ca.if_else(act_hi[0] > 0.5, 1, ca.if_else(act_lo[0] > 0.5, -1, 0))
+    mode = _sel(act_hi[0] > 0.5, 1, _sel(act_lo[0] > 0.5, -1, 0))
     # min-norm holds the ZMP row as an equality: its side is the bound that switched on
-    mode = ca.if_else(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
-    mode = ca.if_else(sing_s > 0.5, 0, mode)
+    mode = _sel(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
+    mode = _sel(sing_s > 0.5, 0, mode)
     v = model.v_of_u(xp_s[:n], xp_s[n:2 * n], qdd_s, u)
     rdot = ca.dot(a_s, u) - b_s
     log = ca.vertcat(r_s, rdot, mode, sing_s, rw_s[2], qdd_s, u, unom_s, v, rw_s[1], act, phase_s, S["steps"])
-    post = ca.Function("controller_apply", [xp_s, st_s, u0_s, sqd_s, unom_s, qdd_s, a_s, b_s, r_s, flags_s,
+    post = _cse_function("controller_apply", [xp_s, st_s, u0_s, sqd_s, unom_s, qdd_s, a_s, b_s, r_s, flags_s,
                                             phase_s, rw_s, khi_s, klo_s], [v, u, log])
     v_m, u_m, log_m = post(xp_m, st, u0_m, sqd_m, unom_m, qdd_m, a_m, b_m, r_m, sing_m, phase, rw_m, khi_m, klo_m)
     return ca.Function(
@@ -450,11 +456,11 @@ def _rk4(rhs, x: ca.SX, h: ca.SX) -> ca.SX:
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def closed_loop_function(model: PlanarModel) -> ca.Function:
+def closed_loop_function(model: PlanarModel, ctrl: ca.Function | None = None) -> ca.Function:
     """``closed_loop(xp, des, p) -> (xp_next, log)``: controller, then one RK4 step
     of the plant of length ``p.dt`` with v held (zero-order hold)."""
     n = model.n
-    ctrl = controller_function(model)
+    ctrl = controller_function(model) if ctrl is None else ctrl
     plant = plant_functions(model)["plant_step"]
     xp = ca.MX.sym("xp", 3 * n)
     des = ca.MX.sym("des", 4 * n)
@@ -485,7 +491,8 @@ def impulse_function(model: PlanarModel) -> ca.Function:
 
 def control_functions(model: PlanarModel) -> dict[str, ca.Function]:
     """All controller and plant functions, by name, for export."""
-    out = {"controller": controller_function(model), "closed_loop": closed_loop_function(model),
+    ctrl = controller_function(model)
+    out = {"controller": ctrl, "closed_loop": closed_loop_function(model, ctrl),
            "impulse": impulse_function(model)}
     out.update(plant_functions(model))
     return out

@@ -109,6 +109,14 @@ def qp_initial_state(d: QPDims) -> list[float]:
     return out
 
 
+def _sel(c: ca.SX, x, y) -> ca.SX:
+    """``c ? x : y`` for c exactly 0 or 1, as arithmetic (``c x + (1 - c) y`` is exact
+    for finite x, y): straight-line code, which C compilers digest far faster than
+    thousands of conditional expressions."""
+    c = ca.SX(c) if not isinstance(c, ca.SX) else c
+    return c * x + (1 - c) * y
+
+
 def _data_layout(d: QPDims) -> list[tuple[str, int]]:
     """``G`` rows (row-major m x n), ``hi``, ``lo``, ``soft`` (m each)."""
     return [("G", d.m * d.n), ("hi", d.m), ("lo", d.m), ("soft", d.m)]
@@ -131,17 +139,17 @@ def _pick(d: QPDims) -> ca.Function:
             v = (gz[i] - D["hi"][i]) / (1 + ca.fabs(D["hi"][i]))
         else:
             v = (D["lo"][i] - gz[i]) / (1 + ca.fabs(D["lo"][i]))
-        v = ca.if_else(S["inset"][s] > 0.5, -1.0, v)
+        v = _sel(S["inset"][s] > 0.5, -1.0, v)
         better = v > best
-        best = ca.if_else(better, v, best)
-        idx = ca.if_else(better, s, idx)
+        best = _sel(better, v, best)
+        idx = _sel(better, s, idx)
     found = best > TOL_V
     adding = S["adding"] > 0.5
-    p = ca.if_else(adding, S["p"], ca.if_else(found, idx, -1.0))
-    lam_p = ca.if_else(adding, S["lam_p"], 0.0)
+    p = _sel(adding, S["p"], _sel(found, idx, -1.0))
+    lam_p = _sel(adding, S["lam_p"], 0.0)
     done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
     out = dict(S)
-    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, ca.if_else(done, 0.0, 1.0), done
+    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
     return ca.Function("qp_pick", [st, data], [vec, done], ["st", "data"], ["st_out", "done"])
 
@@ -156,11 +164,11 @@ def _step(d: QPDims) -> ca.Function:
     rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
     # the side p: its signed normal, bound and softness
     sel = [ca.logic_or(p == i, p == i + m) for i in range(m)]
-    sgn = ca.if_else(p < m, 1.0, -1.0)
-    g = sgn * sum((ca.if_else(sel[i], rows[i], ca.SX.zeros(n)) for i in range(m)), ca.SX.zeros(n))
-    bnd = sum((ca.if_else(p == i, D["hi"][i], 0.0) + ca.if_else(p == i + m, -D["lo"][i], 0.0) for i in range(m)),
+    sgn = _sel(p < m, 1.0, -1.0)
+    g = sgn * sum((_sel(sel[i], rows[i], ca.SX.zeros(n)) for i in range(m)), ca.SX.zeros(n))
+    bnd = sum((_sel(p == i, D["hi"][i], 0.0) + _sel(p == i + m, -D["lo"][i], 0.0) for i in range(m)),
               ca.SX(0))
-    soft_p = sum((ca.if_else(sel[i], D["soft"][i], 0.0) for i in range(m)), ca.SX(0))
+    soft_p = sum((_sel(sel[i], D["soft"][i], 0.0) for i in range(m)), ca.SX(0))
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
     occ = [S["occ"][k] > 0.5 for k in range(K)]
@@ -183,72 +191,72 @@ def _step(d: QPDims) -> ca.Function:
     denom = ca.dot(g, dz) + soft_p
     viol = ca.dot(g, z) - bnd - soft_p * lam_p
     full_ok = denom > TOL_D * (gg + soft_p)
-    t1 = ca.if_else(full_ok, viol / ca.if_else(full_ok, denom, 1.0), BIG)
+    t1 = _sel(full_ok, viol / _sel(full_ok, denom, 1.0), BIG)
     t2 = ca.SX(BIG)
     kdrop = ca.SX(-1.0)
     for k in range(K):
         blocks = ca.logic_and(occ[k], r[k] > TOL_R)
-        ratio = ca.if_else(blocks, S["lam"][k] / ca.if_else(blocks, r[k], 1.0), BIG)
+        ratio = _sel(blocks, S["lam"][k] / _sel(blocks, r[k], 1.0), BIG)
         better = ratio < t2
-        t2 = ca.if_else(better, ratio, t2)
-        kdrop = ca.if_else(better, k, kdrop)
+        t2 = _sel(better, ratio, t2)
+        kdrop = _sel(better, k, kdrop)
     infeasible = ca.logic_and(ca.logic_not(full_ok), t2 >= BIG)
     full = ca.logic_and(full_ok, t1 <= t2)
-    t = ca.if_else(infeasible, 0.0, ca.fmin(t1, t2))
+    t = _sel(infeasible, 0.0, ca.fmin(t1, t2))
     # the first free slot takes p on a full step
     free_before = ca.SX(1.0)
     ins = []
     for k in range(K):
         here = ca.logic_and(ca.logic_not(occ[k]), free_before > 0.5)
         ins.append(ca.logic_and(full, here))
-        free_before = ca.if_else(here, 0.0, free_before)
+        free_before = _sel(here, 0.0, free_before)
     overflow = ca.logic_and(full, free_before > 0.5)  # no free slot left
     bad = ca.logic_or(infeasible, overflow)
     drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(K)]
     ok = ca.logic_not(bad)
 
     def keep(new: ca.SX, old: ca.SX) -> ca.SX:
-        return ca.if_else(ok, new, old)
+        return _sel(ok, new, old)
 
     z_new = keep(z - t * dz, z)
     lam_new, N_new, occ_new, sid_new, sft_new = [], [], [], [], []
     for k in range(K):
-        lk = ca.if_else(occ[k], S["lam"][k] - t * r[k], 0.0)
-        lk = ca.if_else(ins[k], lam_p + t, ca.if_else(drop[k], 0.0, ca.fmax(lk, 0.0)))
+        lk = _sel(occ[k], S["lam"][k] - t * r[k], 0.0)
+        lk = _sel(ins[k], lam_p + t, _sel(drop[k], 0.0, ca.fmax(lk, 0.0)))
         lam_new.append(keep(lk, S["lam"][k]))
-        N_new.append(keep(ca.if_else(ins[k], g, ca.if_else(drop[k], ca.SX.zeros(n), N[k])), N[k]))
-        occ_new.append(keep(ca.if_else(ins[k], 1.0, ca.if_else(drop[k], 0.0, S["occ"][k])), S["occ"][k]))
-        sid_new.append(keep(ca.if_else(ins[k], p, ca.if_else(drop[k], -1.0, S["sid"][k])), S["sid"][k]))
-        sft_new.append(keep(ca.if_else(ins[k], soft_p, ca.if_else(drop[k], 0.0, S["sft"][k])), S["sft"][k]))
+        N_new.append(keep(_sel(ins[k], g, _sel(drop[k], ca.SX.zeros(n), N[k])), N[k]))
+        occ_new.append(keep(_sel(ins[k], 1.0, _sel(drop[k], 0.0, S["occ"][k])), S["occ"][k]))
+        sid_new.append(keep(_sel(ins[k], p, _sel(drop[k], -1.0, S["sid"][k])), S["sid"][k]))
+        sft_new.append(keep(_sel(ins[k], soft_p, _sel(drop[k], 0.0, S["sft"][k])), S["sft"][k]))
     Q_new = []
     for k in range(K):
         for l in range(K):
             if k == l:
-                val = ca.if_else(ins[k], gg + soft_p, ca.if_else(drop[k], 1.0, Q[k][l]))
+                val = _sel(ins[k], gg + soft_p, _sel(drop[k], 1.0, Q[k][l]))
             else:
                 # the inserted slot's row and column are g . N_l (w; zero for free slots)
-                val = ca.if_else(ins[k], w[l], ca.if_else(ins[l], w[k], Q[k][l]))
-                val = ca.if_else(ca.logic_or(drop[k], drop[l]), 0.0, val)
+                val = _sel(ins[k], w[l], _sel(ins[l], w[k], Q[k][l]))
+                val = _sel(ca.logic_or(drop[k], drop[l]), 0.0, val)
             Q_new.append(keep(val, Q[k][l]))
     inset_new = []
-    dropped_sid = sum((ca.if_else(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
-    any_drop = sum((ca.if_else(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
+    dropped_sid = sum((_sel(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
+    any_drop = sum((_sel(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
     for s in range(2 * m):
         v = S["inset"][s]
-        v = ca.if_else(ca.logic_and(full, p == s), 1.0, v)
-        v = ca.if_else(ca.logic_and(any_drop, dropped_sid == s), 0.0, v)
+        v = _sel(ca.logic_and(full, p == s), 1.0, v)
+        v = _sel(ca.logic_and(any_drop, dropped_sid == s), 0.0, v)
         inset_new.append(keep(v, S["inset"][s]))
     out = dict(S)
     out.update({
         "z": z_new, "N": ca.vertcat(*N_new), "Q": ca.vertcat(*Q_new), "lam": ca.vertcat(*lam_new),
         "occ": ca.vertcat(*occ_new), "sid": ca.vertcat(*sid_new), "sft": ca.vertcat(*sft_new),
         "inset": ca.vertcat(*inset_new),
-        "p": ca.if_else(ca.logic_and(ok, full), -1.0, p),
-        "lam_p": ca.if_else(ca.logic_and(ok, full), 0.0, keep(lam_p + t, lam_p)),
-        "adding": ca.if_else(ca.logic_or(bad, full), 0.0, 1.0),
-        "done": ca.if_else(bad, 1.0, 0.0),
-        "infeasible": ca.if_else(bad, 1.0, S["infeasible"]),
-        "steps": S["steps"] + ca.if_else(ok, 1.0, 0.0),
+        "p": _sel(ca.logic_and(ok, full), -1.0, p),
+        "lam_p": _sel(ca.logic_and(ok, full), 0.0, keep(lam_p + t, lam_p)),
+        "adding": _sel(ca.logic_or(bad, full), 0.0, 1.0),
+        "done": _sel(bad, 1.0, 0.0),
+        "infeasible": _sel(bad, 1.0, S["infeasible"]),
+        "steps": S["steps"] + _sel(ok, 1.0, 0.0),
     })
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
     return ca.Function("qp_step", [st, data], [vec, out["done"]], ["st", "data"], ["st_out", "done"])
