@@ -44,6 +44,17 @@ def split_params(p: np.ndarray, layout: Sequence[tuple[str, int]]) -> dict[str, 
     return {name: np.array(v, dtype=float) if len(v) > 1 else float(v[0]) for name, v in split(p, layout).items()}
 
 
+def qp_log_tail(mode: int) -> np.ndarray:
+    """The controller log's QP entries for the ZMP-only law (no optional condition on):
+    ``act`` (only the ZMP kind, when a bound is active), ``infeasible`` 0, ``qp_steps``
+    (one active-set change when a bound is active)."""
+    from zmpguard.runtime.params import KINDS
+
+    act = np.zeros(len(KINDS))
+    act[0] = 1.0 if mode != 0 else 0.0
+    return np.r_[act, 0.0, 1.0 if mode != 0 else 0.0]
+
+
 def control_law(r: float, a: np.ndarray, b: float, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
                 des: np.ndarray, P: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, int, int, float]:
     """Nominal jerk, switching and corrective law of ``control.controller_function``.
@@ -261,7 +272,7 @@ class NumpyClosedLoop(ReferenceClosedLoop):
         u, u_nom, mode, singular, rdot = control_law(r, a, b, q, qd, qdd, des, P)
         tau = tauc.real
         v = tauc.imag / h + M @ u + self.K * tau
-        log = np.concatenate([[r, rdot, mode, singular, fzr], qdd, u, u_nom, v, [fx.real]])
+        log = np.concatenate([[r, rdot, mode, singular, fzr], qdd, u, u_nom, v, [fx.real], qp_log_tail(mode)])
         return v, log
 
     # ------------------------------------------------------------- impulse

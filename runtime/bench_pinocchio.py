@@ -27,7 +27,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from zmpguard.runtime.bench_numpy import ReferenceClosedLoop, control_law
+from zmpguard.runtime.bench_numpy import ReferenceClosedLoop, control_law, qp_log_tail
 
 __all__ = ["PinocchioClosedLoop", "available"]
 
@@ -131,7 +131,7 @@ class PinocchioClosedLoop(ReferenceClosedLoop):
         J = np.ix_(fi, fi)
         tau = tau_f[fi]
         v = dq[J] @ qd + dv[J] @ qdd + M_full[J] @ u + self.K * tau
-        log = np.concatenate([[r, rdot, mode, singular, fz], qdd, u, u_nom, v, [fx]])
+        log = np.concatenate([[r, rdot, mode, singular, fz], qdd, u, u_nom, v, [fx], qp_log_tail(mode)])
         return v, log
 
     def impulse(self, q: np.ndarray, qd: np.ndarray, F: np.ndarray) -> np.ndarray:

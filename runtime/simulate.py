@@ -21,7 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
-from zmpguard.runtime.params import split
+from zmpguard.runtime.params import KINDS, NO_LIMIT, split
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.scenario import Scenario
 
@@ -69,6 +69,11 @@ class SimulationResult:
     wall_s: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
     segments: list = field(default_factory=list)  # stick-figure segments (index pairs into points)
+    # per step: 0/1 per condition kind active in the controller's QP (params.KINDS order),
+    # the number of priority relaxations (0: none) and the QP's active-set changes
+    active: np.ndarray = field(default_factory=lambda: np.zeros((0, len(KINDS))))
+    infeasible: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    qp_steps: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def invariance(self) -> bool:
@@ -87,7 +92,8 @@ class SimulationResult:
         stem = stem or f"{self.scenario.name}_{'invariance' if self.invariance else 'nominal'}"
         paths = {"npz": out / f"{stem}.npz", "csv": out / f"{stem}.csv", "summary": out / f"{stem}_summary.json"}
         arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "v", "u", "u_nom", "qdd", "zmp",
-                                                 "zmp_rate", "mode", "singular", "fz", "fx", "points")}
+                                                 "zmp_rate", "mode", "singular", "fz", "fx", "points",
+                                                 "active", "infeasible", "qp_steps")}
         arrays["joint_names"] = np.array(self.joint_names)
         arrays["point_names"] = np.array(self.point_names)
         # enough to redraw the run later without the build (zmpguard plot)
@@ -135,6 +141,9 @@ def load_result(path: "str | Path") -> SimulationResult:
                            singular=d["singular"].astype(bool),
                            point_names=points, summary=json.loads(str(d["summary_json"])),
                            segments=d["segments"].tolist(), **fields)
+    for k in ("active", "infeasible", "qp_steps"):
+        if k in d:
+            setattr(res, k, d[k])
     return res
 
 
@@ -258,6 +267,9 @@ def simulate(
         zmp=L["r"][0].copy(), zmp_rate=L["rdot"][0].copy(), mode=L["mode"][0].astype(int),
         singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(), fx=L["fx"][0].copy(), points=pts,
         point_names=list(build.point_names), wall_s=wall,
+        active=L["act"].T.copy() if "act" in L else np.zeros((N, len(KINDS))),
+        infeasible=L["infeasible"][0].copy() if "infeasible" in L else np.zeros(N),
+        qp_steps=L["qp_steps"][0].copy() if "qp_steps" in L else np.zeros(N),
         segments=[list(sg) for sg in getattr(build, "segments", [])])
     res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
     return res
@@ -283,7 +295,10 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     y_l, y_u = sc.bounds
     zmp = res.zmp
     finite = np.all(np.isfinite(res.q))
-    violation = float(max(0.0, np.max(zmp - y_u), np.max(y_l - zmp))) if zmp.size else 0.0
+    # the controller's interval (the support shrunk by the margin) for the violation;
+    # the verdicts below are judged against the support itself
+    a_l, a_u = sc.admissible
+    violation = float(max(0.0, np.max(zmp - a_u), np.max(a_l - zmp))) if zmp.size else 0.0
     final_error = float(np.max(np.abs(res.q[-1] - sc.trajectory.final)))
     # Body points other than the stance foot's own must stay above the ground.
     root_pts = set(build.description["links"][0].get("points", {}) or {})
@@ -324,4 +339,46 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
         "real_time_factor": sc.duration / res.wall_s if res.wall_s > 0 else None,
         "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse)} for p in sc.pushes],
+        **constraint_summary(res, build),
     }
+
+
+def _excess(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float | None:
+    """Largest amount by which x (steps x joints) leaves [lo, hi] (0 inside; None: no limit)."""
+    finite = (np.abs(lo) < NO_LIMIT) | (np.abs(hi) < NO_LIMIT)
+    if not np.any(finite) or x.size == 0:
+        return None
+    return float(max(0.0, np.max(x[:, finite] - hi[finite]), np.max(lo[finite] - x[:, finite])))
+
+
+def constraint_summary(res: SimulationResult, build: Any) -> dict[str, Any]:
+    """How the run met the controller's conditions (SI units), measured on the states:
+
+    ``max_joint_limit_violation`` (rad) against the joint limits the scenario uses
+    (the description's, overridden by ``constraints.limits``); ``max_velocity_limit_violation``
+    (rad/s), ``max_torque_limit_violation`` (N m) and ``max_input_limit_violation``
+    (N m/s) against the description's ``velocity_limit``, ``effort_limit`` and
+    ``input_limit`` (None where the robot has none); ``infeasible_steps``, the steps
+    whose conditions conflicted (a lower priority was relaxed); ``active_fraction``,
+    the fraction of steps each condition kind was active in the QP; ``zmp_margin`` (m)."""
+    sc = res.scenario
+    desc = build.description if build is not None and getattr(build, "description", None) else None
+    try:
+        cp = sc.controller_params(desc)
+    except Exception:  # noqa: BLE001 - a summary of a run whose limits cannot be read says so
+        cp = None
+    out: dict[str, Any] = {"zmp_margin": sc.constraints.zmp_margin,
+                           "constraints_enabled": list(sc.constraints.enabled)}
+    if cp is None:
+        out.update({"max_joint_limit_violation": None, "max_velocity_limit_violation": None,
+                    "max_torque_limit_violation": None, "max_input_limit_violation": None})
+    else:
+        out["max_joint_limit_violation"] = _excess(res.q, cp.q_lo, cp.q_hi)
+        out["max_velocity_limit_violation"] = _excess(res.qd, -cp.qd_max, cp.qd_max)
+        out["max_torque_limit_violation"] = _excess(res.tau, -cp.tau_max, cp.tau_max)
+        out["max_input_limit_violation"] = _excess(res.v, -cp.v_max, cp.v_max)
+    steps = len(res.zmp)
+    act = res.active if res.active.shape[0] == steps else np.zeros((steps, len(KINDS)))
+    out["infeasible_steps"] = int(np.count_nonzero(res.infeasible)) if res.infeasible.size == steps else 0
+    out["active_fraction"] = {k: (float(np.mean(act[:, i] > 0.5)) if steps else 0.0) for i, k in enumerate(KINDS)}
+    return out
