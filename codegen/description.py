@@ -61,7 +61,9 @@ DEFAULT_MOTOR_K = 100.0
 
 _TOP_KEYS = {"name", "description", "gravity", "support", "links"}
 _LINK_KEYS = {"name", "parent", "joint", "mass", "com", "inertia", "points"}
-_JOINT_KEYS = {"name", "origin", "pitch", "axis", "limits", "K"}
+_JOINT_KEYS = {"name", "origin", "pitch", "axis", "limits", "K", "velocity_limit", "effort_limit", "input_limit"}
+#: optional per-joint limits the controller can enforce (YAML key -> unit)
+_OPTIONAL_LIMITS = {"velocity_limit": "rad/s", "effort_limit": "N m", "input_limit": "N m/s"}
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,9 @@ class Joint:
         axis: +1 for a +y axis, -1 for -y.
         lower, upper: joint limits, rad.
         K: motor constant of ``tau' + K tau = v``, 1/s.
+        velocity_limit: largest joint speed |q'|, rad/s (None: none).
+        effort_limit: largest motor torque |tau|, N m (None: none).
+        input_limit: largest motor input |v|, N m/s (None: none).
     """
 
     name: str
@@ -84,6 +89,9 @@ class Joint:
     lower: float = -math.pi
     upper: float = math.pi
     K: float = DEFAULT_MOTOR_K
+    velocity_limit: float | None = None
+    effort_limit: float | None = None
+    input_limit: float | None = None
 
 
 @dataclass(frozen=True)
@@ -192,6 +200,9 @@ class RobotDescription:
                     "limits": [j.lower, j.upper],
                     "K": j.K,
                 }
+                for key in _OPTIONAL_LIMITS:
+                    if getattr(j, key) is not None:
+                        d["joint"][key] = getattr(j, key)
             d["mass"] = lk.mass
             d["com"] = [lk.com[0], lk.com[1]]
             d["inertia"] = lk.inertia
@@ -343,7 +354,24 @@ def _parse_joint(value: Any, where: str) -> Joint:
         raise DescriptionError(
             f"motor constant K must be > 0 (1/s), found {K}", field=_where(where, "K")
         )
-    return Joint(name=name, origin=origin, pitch=pitch, axis=axis, lower=lower, upper=upper, K=K)
+    return Joint(name=name, origin=origin, pitch=pitch, axis=axis, lower=lower, upper=upper, K=K,
+                 **_parse_optional_limits(j, name, where))
+
+
+def _parse_optional_limits(j: Mapping[str, Any], name: str, where: str) -> dict[str, float | None]:
+    """The optional ``velocity_limit``, ``effort_limit`` and ``input_limit`` (> 0 when given)."""
+    out: dict[str, float | None] = {}
+    for key, unit in _OPTIONAL_LIMITS.items():
+        raw = j.get(key)
+        if raw is None:
+            out[key] = None
+            continue
+        val = _number(raw, _where(where, key))
+        if val <= 0:
+            raise DescriptionError(f"joint {name!r}: {key} must be > 0 ({unit}), found {val}",
+                                   field=_where(where, key))
+        out[key] = val
+    return out
 
 
 def _parse_link(value: Any, where: str) -> Link:

@@ -51,6 +51,25 @@ SUPPORT_BOX_SIZE_Z = 0.01
 # use: large, so that a simulator loading the URDF never saturates.
 _EFFORT_LIMIT = 1.0e4  # N m
 _VELOCITY_LIMIT = 1.0e3  # rad/s
+
+
+def _effort_velocity(lim: Any, where: str) -> dict[str, float]:
+    """``effort_limit`` / ``velocity_limit`` from a ``<limit effort velocity>`` element.
+    Absent, zero or at least the placeholders zmpguard writes for "no limit" (the
+    values above) reads as no limit, so that an exported description reads back unchanged."""
+    out: dict[str, float] = {}
+    if lim is None:
+        return out
+    for attr, key, none_at in (("effort", "effort_limit", _EFFORT_LIMIT), ("velocity", "velocity_limit",
+                                                                         _VELOCITY_LIMIT)):
+        if lim.get(attr) is None:
+            continue
+        val = _float_attr(lim, attr, 0.0, f"{where}.limit.{attr}")
+        if 0 < val < none_at:
+            out[key] = val
+    return out
+
+
 # ixx and izz play no part in planar motion (the angular velocity stays along y);
 # a point mass (iyy = 0) still gets a tiny positive value so that simulators
 # that demand a positive-definite inertia (MuJoCo) accept the file.
@@ -153,8 +172,8 @@ def description_to_urdf(desc: RobotDescription) -> str:
             {
                 "lower": _num(j.lower),
                 "upper": _num(j.upper),
-                "effort": _num(_EFFORT_LIMIT),
-                "velocity": _num(_VELOCITY_LIMIT),
+                "effort": _num(j.effort_limit if j.effort_limit is not None else _EFFORT_LIMIT),
+                "velocity": _num(j.velocity_limit if j.velocity_limit is not None else _VELOCITY_LIMIT),
             },
         )
 
@@ -425,6 +444,7 @@ def description_from_urdf(
             # URDF's defaults for missing bounds are 0 (validation then names them).
             lower = _float_attr(lim, "lower", 0.0, f"{where}.limit.lower")
             upper = _float_attr(lim, "upper", 0.0, f"{where}.limit.upper")
+        extra = _effort_velocity(jx.find("limit"), where)
         parent_of[child] = (
             parent,
             {
@@ -434,6 +454,7 @@ def description_from_urdf(
                 "axis": "y" if axis_v[1] > 0 else "-y",
                 "limits": [lower, upper],
                 "K": _joint_K(jname, meta_K, motor_K),
+                **extra,
             },
         )
 

@@ -37,7 +37,7 @@ import numpy as np
 import yaml
 
 from zmpguard.runtime.errors import ParameterError, ScenarioError
-from zmpguard.runtime.params import LAWS, SWITCHING, ControllerParams, triple_pole_gains
+from zmpguard.runtime.params import LAWS, NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
 from zmpguard.runtime.trajectory import PostureTrajectory, Segment
 
 __all__ = ["Push", "ControllerSettings", "ConstraintSettings", "parse_constraints", "Scenario", "load_scenario", "bundled_scenarios", "default_scenario", "LAW_CODES", "SWITCHING_CODES"]
@@ -267,10 +267,15 @@ class Scenario:
             joints = [lk["joint"] for lk in description["links"][1:]]
             lim["q_lo"] = np.array([float(j["limits"][0]) for j in joints])
             lim["q_hi"] = np.array([float(j["limits"][1]) for j in joints])
-            for key, name in (("velocity_limit", "qd_max"), ("effort_limit", "tau_max"), ("input_limit", "v_max")):
+            for key, name, flag in (("velocity_limit", "qd_max", "velocity_limits"),
+                                    ("effort_limit", "tau_max", "torque_limits"),
+                                    ("input_limit", "v_max", "input_limits")):
                 vals = [j.get(key) for j in joints]
-                if all(v is not None for v in vals):
-                    lim[name] = np.array([float(v) for v in vals])
+                if any(v is not None for v in vals):  # joints without one are not limited
+                    lim[name] = np.array([float(v) if v is not None else NO_LIMIT for v in vals])
+                elif getattr(c, flag):
+                    raise ScenarioError(f"the robot description gives no joint a {key}; add {key} to its "
+                                        f"joints or set {flag}: false", f"constraints.{flag}")
         if c.limits:
             lo = np.array(lim.get("q_lo", np.full(n, -np.pi)), dtype=float)
             hi = np.array(lim.get("q_hi", np.full(n, np.pi)), dtype=float)

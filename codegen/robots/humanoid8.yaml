@@ -29,6 +29,8 @@
 # backward. So: stance-knee flexion < 0, trunk forward lean (hip flexion) > 0,
 # swing-hip flexion (knee forward) < 0, swing-knee flexion > 0, arm raised
 # forward < 0, elbow flexion < 0. Limits are anatomical ranges in these signs.
+# Speed limits (10 rad/s) and motor torque limits (effort_limit, N m) are those of
+# a strong human of this size, well above what the push scenario needs.
 # K = 100 1/s (10 ms motor time constant) for every joint.
 name: humanoid8
 description: Paper Fig. 1 planar humanoid, 8 joints, Winter's anthropometric table (76 kg, 1.90 m)
@@ -42,56 +44,56 @@ links:
     points: {heel: [0.0, 0.0], toe: [0.3, 0.0], stance_ankle: [0.07, 0.074]}
   - name: stance_shank
     parent: stance_foot
-    joint: {name: stance_ankle, origin: [0.07, 0.074], axis: y, limits: [-0.8, 0.8], K: 100.0}
+    joint: {name: stance_ankle, origin: [0.07, 0.074], axis: y, limits: [-0.8, 0.8], K: 100.0, velocity_limit: 10.0, effort_limit: 250.0}
     mass: 3.534
     com: [0.0, 0.265]
     inertia: 0.070410
     points: {stance_knee: [0.0, 0.4674]}
   - name: stance_thigh
     parent: stance_shank
-    joint: {name: stance_knee, origin: [0.0, 0.4674], axis: y, limits: [-2.3, 0.05], K: 100.0}
+    joint: {name: stance_knee, origin: [0.0, 0.4674], axis: y, limits: [-2.3, 0.05], K: 100.0, velocity_limit: 10.0, effort_limit: 250.0}
     mass: 7.6
     com: [0.0, 0.2639]
     inertia: 0.171822
     points: {hip: [0.0, 0.4655]}
   - name: trunk
     parent: stance_thigh
-    joint: {name: stance_hip, origin: [0.0, 0.4655], axis: y, limits: [-0.5, 2.0], K: 100.0}
+    joint: {name: stance_hip, origin: [0.0, 0.4655], axis: y, limits: [-0.5, 2.0], K: 100.0, velocity_limit: 10.0, effort_limit: 250.0}
     mass: 43.928
     com: [0.0, 0.3612]
     inertia: 3.327588
     points: {shoulder: [0.0, 0.5472], head: [0.0, 0.8931]}
   - name: swing_thigh
     parent: trunk
-    joint: {name: swing_hip, origin: [0.0, 0.0], axis: y, limits: [-2.0, 0.5], K: 100.0}
+    joint: {name: swing_hip, origin: [0.0, 0.0], axis: y, limits: [-2.0, 0.5], K: 100.0, velocity_limit: 10.0, effort_limit: 150.0}
     mass: 7.6
     com: [0.0, -0.2016]
     inertia: 0.171822
     points: {swing_knee: [0.0, -0.4655]}
   - name: swing_shank
     parent: swing_thigh
-    joint: {name: swing_knee, origin: [0.0, -0.4655], axis: y, limits: [-0.05, 2.3], K: 100.0}
+    joint: {name: swing_knee, origin: [0.0, -0.4655], axis: y, limits: [-0.05, 2.3], K: 100.0, velocity_limit: 10.0, effort_limit: 100.0}
     mass: 3.534
     com: [0.0, -0.2024]
     inertia: 0.070410
     points: {swing_ankle: [0.0, -0.4674]}
   - name: swing_foot
     parent: swing_shank
-    joint: {name: swing_ankle, origin: [0.0, -0.4674], axis: y, limits: [-1.6, 0.9], K: 100.0}
+    joint: {name: swing_ankle, origin: [0.0, -0.4674], axis: y, limits: [-1.6, 0.9], K: 100.0, velocity_limit: 10.0, effort_limit: 50.0}
     mass: 1.102
     com: [0.07, -0.039]
     inertia: 0.020744
     points: {swing_heel: [-0.07, -0.074], swing_toe: [0.23, -0.074]}
   - name: upper_arm
     parent: trunk
-    joint: {name: shoulder, origin: [0.0, 0.5472], axis: y, limits: [-3.0, 1.0], K: 100.0}
+    joint: {name: shoulder, origin: [0.0, 0.5472], axis: y, limits: [-3.0, 1.0], K: 100.0, velocity_limit: 10.0, effort_limit: 60.0}
     mass: 4.256
     com: [0.0, -0.1541]
     inertia: 0.055120
     points: {elbow: [0.0, -0.3534]}
   - name: forearm
     parent: upper_arm
-    joint: {name: elbow, origin: [0.0, -0.3534], axis: y, limits: [-2.6, 0.4], K: 100.0}
+    joint: {name: elbow, origin: [0.0, -0.3534], axis: y, limits: [-2.6, 0.4], K: 100.0, velocity_limit: 10.0, effort_limit: 40.0}
     mass: 3.344
     com: [0.0, -0.1892]
     inertia: 0.056350
