@@ -47,6 +47,8 @@ BIG = 1.0e15
 TOL_V = 1.0e-10
 #: a step direction with |P g|^2 below this (rows are unit length) is null
 TOL_D = 1.0e-9
+#: an active hard side off its bound by more than TOL_A (1 + |bound|) at the end: refused
+TOL_A = 1.0e-7
 #: a dual component below this does not block a step
 TOL_R = 1.0e-12
 
@@ -133,12 +135,15 @@ def _pick(d: QPDims) -> ca.Function:
     gz = [ca.dot(rows[i], z) for i in range(m)]
     best = ca.SX(-1.0)
     idx = ca.SX(-1.0)
+    worst_active = ca.SX(0.0)  # an active hard side must hold with equality
     for s in range(2 * m):
         i = s % m
         if s < m:
             v = (gz[i] - D["hi"][i]) / (1 + ca.fabs(D["hi"][i]))
         else:
             v = (D["lo"][i] - gz[i]) / (1 + ca.fabs(D["lo"][i]))
+        hard_in = ca.logic_and(S["inset"][s] > 0.5, D["soft"][i] == 0)
+        worst_active = ca.fmax(worst_active, _sel(hard_in, ca.fabs(v), 0.0))
         v = _sel(S["inset"][s] > 0.5, -1.0, v)
         better = v > best
         best = _sel(better, v, best)
@@ -148,8 +153,11 @@ def _pick(d: QPDims) -> ca.Function:
     p = _sel(adding, S["p"], _sel(found, idx, -1.0))
     lam_p = _sel(adding, S["lam_p"], 0.0)
     done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
+    # rounding in a nearly dependent active set shows here: refuse rather than return it
+    broken = ca.logic_and(done, worst_active > TOL_A)
     out = dict(S)
     out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
+    out["infeasible"] = _sel(broken, 1.0, S["infeasible"])
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
     return ca.Function("qp_pick", [st, data], [vec, done], ["st", "data"], ["st_out", "done"])
 
@@ -190,7 +198,10 @@ def _step(d: QPDims) -> ca.Function:
     gg = ca.dot(g, g)
     denom = ca.dot(g, dz) + soft_p
     viol = ca.dot(g, z) - bnd - soft_p * lam_p
-    full_ok = denom > TOL_D * (gg + soft_p)
+    # at most n hard sides can be independent: with n active, a hard p is dependent
+    hard_count = sum((_sel(ca.logic_and(occ[k], S["sft"][k] == 0), 1.0, 0.0) for k in range(K)), ca.SX(0))
+    room = ca.logic_or(hard_count < n - 0.5, soft_p > 0)
+    full_ok = ca.logic_and(denom > TOL_D * (gg + soft_p), room)
     t1 = _sel(full_ok, viol / _sel(full_ok, denom, 1.0), BIG)
     t2 = ca.SX(BIG)
     kdrop = ca.SX(-1.0)

@@ -1,0 +1,108 @@
+"""The controller's QP (zmpguard.codegen.qp) against a reference QP solver (daqp via
+qpsolvers): thousands of random least-distance problems with random active sets, hard
+and soft rows, feasible and infeasible; KKT residuals of our solution to 1e-9."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from zmpguard.codegen.qp import BIG, qp_initial_state, qp_solver, state_layout
+from zmpguard.runtime.params import split
+
+qpsolvers = pytest.importorskip("qpsolvers")
+
+#: (n, m, problems) per batch
+CASES = [(1, 6, 400), (3, 10, 800), (8, 20, 1200)]
+
+
+def _problems(rng, n, m, count):
+    for _ in range(count):
+        G = rng.normal(size=(m, n))
+        if n > 1 and rng.random() < 0.3:  # nearly parallel rows (about 0.6 deg apart)
+            G[1] = G[0] + 1e-2 * rng.normal(size=n)
+        G /= np.linalg.norm(G, axis=1)[:, None]
+        hi = rng.normal(size=m) + 0.5
+        lo = hi - rng.uniform(0.0, 3.0, size=m)
+        lo[rng.random(m) < 0.5] = -BIG
+        off = rng.random(m) < rng.uniform(0.0, 0.7)
+        hi[off], lo[off] = BIG, -BIG
+        # at most two soft rows: the controller's QP has slots for n hard and two soft sides
+        soft = np.zeros(m)
+        if rng.random() < 0.4:
+            soft[rng.choice(m, size=min(2, m), replace=False)] = 10.0 ** rng.uniform(-6, -1, size=min(2, m))
+        yield G, hi, lo, soft
+
+
+def _reference(G, hi, lo, soft):
+    """daqp on (z, s): min 1/2 |z|^2 + 1/2 sum s_i^2 / soft_i, lo - s <= G z <= hi + s."""
+    m, n = G.shape
+    sv = np.flatnonzero(soft > 0)
+    S = np.zeros((m, sv.size))
+    S[sv, np.arange(sv.size)] = 1.0
+    H = np.diag(np.r_[np.ones(n), 1.0 / soft[sv]])
+    A = np.r_[np.c_[G, -S], np.c_[-G, -S]]
+    b = np.r_[hi, -lo]
+    keep = np.abs(b) < BIG / 10
+    x = qpsolvers.solve_qp(H, np.zeros(n + sv.size), A[keep], b[keep], solver="daqp")
+    return None if x is None else x[:n]
+
+
+@pytest.mark.parametrize("n, m, count", CASES)
+def test_qp_matches_reference_and_kkt(n, m, count):
+    rng = np.random.default_rng(100 + n)
+    f, d = qp_solver(n, m)
+    st0 = np.array(qp_initial_state(d))
+    probs = list(_problems(rng, n, m, count))
+    data = np.column_stack([np.r_[G.ravel(), hi, lo, soft] for G, hi, lo, soft in probs])
+    out = np.array(f.map(count)(np.tile(st0[:, None], (1, count)), data))
+    lay = state_layout(d)
+    stats = {"feasible": 0, "infeasible": 0, "max_kkt": 0.0, "max_diff": 0.0, "max_steps": 0}
+    for k, (G, hi, lo, soft) in enumerate(probs):
+        S = split(out[:, k], lay)
+        ref = _reference(G, hi, lo, soft)
+        ours_infeasible = S["infeasible"][0] > 0.5
+        assert S["iter_limit"][0] == 0
+        if ref is None:
+            assert ours_infeasible, f"problem {k}: the reference finds it infeasible, the QP does not"
+            stats["infeasible"] += 1
+            continue
+        assert not ours_infeasible, f"problem {k}: the QP says infeasible, the reference solves it"
+        stats["feasible"] += 1
+        z = S["z"]
+        # KKT of the least-distance problem: z + sum_s lam_s n_s = 0, lam >= 0, every
+        # side feasible up to its slack lam_s soft_s, complementarity on the active sides
+        occ = S["occ"] > 0.5
+        sid = S["sid"][occ].astype(int)
+        lam = S["lam"][occ]
+        rows = sid % m
+        sgn = np.where(sid < m, 1.0, -1.0)
+        N = sgn[:, None] * G[rows]
+        stationarity = np.max(np.abs(z + N.T @ lam))
+        slack = lam * soft[rows]
+        bnd = np.where(sid < m, hi[rows], -lo[rows])
+        active_res = np.max(np.abs(N @ z - slack - bnd), initial=0.0)
+        s_all = np.zeros(m)
+        for r, sl in zip(rows, slack):
+            s_all[r] = sl
+        primal = max(0.0, np.max(G @ z - hi - s_all), np.max(lo - G @ z - s_all))
+        scale = 1.0 + np.max(np.abs(np.r_[hi[hi < BIG], lo[lo > -BIG], 0.0]))
+        kkt = max(stationarity, active_res / scale, primal / scale, -np.min(lam, initial=0.0))
+        assert kkt < 1e-9, (k, stationarity, active_res, primal)
+        diff = np.max(np.abs(z - ref))
+        assert diff < 1e-6 * (1 + np.max(np.abs(ref))), (k, diff)
+        stats["max_kkt"] = max(stats["max_kkt"], kkt)
+        stats["max_diff"] = max(stats["max_diff"], diff)
+        stats["max_steps"] = max(stats["max_steps"], int(S["steps"][0]))
+    print(f"n={n} m={m}: {stats}")
+    assert stats["feasible"] > count // 3 and stats["infeasible"] > 0
+
+
+def test_no_violation_is_zero_steps():
+    f, d = qp_solver(3, 4)
+    G = np.eye(4, 3)
+    G[3] = [1.0, 1.0, 0.0]
+    G /= np.linalg.norm(G, axis=1)[:, None]
+    data = np.r_[G.ravel(), np.ones(4), -np.ones(4), np.zeros(4)]
+    S = split(np.ravel(f(qp_initial_state(d), data)), state_layout(d))
+    assert S["steps"][0] == 0 and np.all(S["z"] == 0) and S["infeasible"][0] == 0
