@@ -283,6 +283,11 @@ class Scenario:
                 i = self.joint_names.index(k)
                 lo[i], hi[i] = a, b
             lim["q_lo"], lim["q_hi"] = lo, hi
+        if description is None and (c.joint_limits or c.velocity_limits or c.torque_limits or c.input_limits) \
+                and not (c.limits and set(c.limits) == set(self.joint_names)):
+            raise ScenarioError("the scenario enables limits of the robot description: pass it "
+                                "(scenario.params(build) or controller_params(build.description))",
+                                "constraints")
         y_l, y_u = self.admissible
         try:
             return ControllerParams(

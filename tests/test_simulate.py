@@ -139,14 +139,15 @@ def test_humanoid_demo_outcome(demo_runs):
 
 
 def test_humanoid_corrective_acts_at_the_heel_after_the_push(demo_runs):
-    with_ic, _, _ = demo_runs
+    with_ic, _, sc = demo_runs
+    heel = sc.admissible[0]  # the heel edge shrunk by the scenario's margin
     k = np.flatnonzero(with_ic.mode != 0)
     assert with_ic.t[k[0]] >= 2.0 - 1e-9  # nothing to correct before the push
     assert np.all(with_ic.mode[(with_ic.t[:-1] > 2.05) & (with_ic.t[:-1] < 2.5)] == -1)
     held = with_ic.zmp[with_ic.mode == -1]
     # the first corrective steps aim the ZMP at the heel; from then on it is held there
-    assert held[0] > held[1] > held[2] >= -1e-4
-    np.testing.assert_allclose(held[3:], 0.0, atol=2e-5)
+    assert held[0] > held[1] > held[2] >= heel - 1e-4
+    np.testing.assert_allclose(held[3:], heel, atol=2e-5)
 
 
 def test_paper_switching_overshoots_more(humanoid, demo_runs):
@@ -320,7 +321,7 @@ pushes: [{t: 1.2, point: chest, impulse: [-1.0, 0.0]}]
     assert r.exit_code == 2 and "--scenario" in r.output
 
 
-def test_saved_run_loads_back_and_replots(tmp_path, demo_runs):
+def test_saved_run_loads_back_and_replots(tmp_path, demo_runs, humanoid):
     from zmpguard.cli.main import main
     from zmpguard.runtime.simulate import load_result
 
@@ -331,7 +332,9 @@ def test_saved_run_loads_back_and_replots(tmp_path, demo_runs):
     np.testing.assert_array_equal(back.zmp, with_ic.zmp)
     np.testing.assert_array_equal(back.q, with_ic.q)
     assert back.scenario.to_dict() == with_ic.scenario.to_dict()
-    np.testing.assert_array_equal(back.scenario.params([("KP", 8), ("w", 8)]), with_ic.scenario.params([("KP", 8), ("w", 8)]))
+    desc = humanoid.description
+    np.testing.assert_array_equal(back.scenario.params([("KP", 8), ("w", 8)], desc),
+                                  with_ic.scenario.params([("KP", 8), ("w", 8)], desc))
     assert back.segments == with_ic.segments and back.summary["recovered"]
     r = CliRunner().invoke(main, ["plot", str(a), "--compare", str(b), "--out", str(tmp_path / "figs")])
     assert r.exit_code == 0, r.output
@@ -346,7 +349,7 @@ def test_zmp_between_samples_stays_inside(humanoid):
     re-integrated in 4 sub-steps per step and the ZMP checked at each."""
     sc = _scenario(humanoid, "one_leg_push")
     n, N, dt = humanoid.n, sc.n_steps, sc.dt
-    p = sc.params(humanoid.param_layout)
+    p = sc.params(humanoid)
     des = sc.trajectory.sample(np.arange(N) * dt)
     ctrl, step = humanoid.function("controller"), humanoid.function("plant_step")
     fd, zmp, imp = humanoid.function("forward_dynamics"), humanoid.function("zmp"), humanoid.function("impulse")
@@ -367,6 +370,6 @@ def test_zmp_between_samples_stays_inside(humanoid):
         for _ in range(4):
             xs = step(xs, v, dt / 4)
             r = float(np.ravel(zmp(xs[:n], xs[n:2 * n], fd(xs[:n], xs[n:2 * n], xs[2 * n:])))[0])
-            worst = max(worst, r - sc.bounds[1], sc.bounds[0] - r)
+            worst = max(worst, r - sc.admissible[1], sc.admissible[0] - r)
         x = step(x, v, dt)
     assert worst <= 1e-4, worst
