@@ -1,7 +1,9 @@
-"""Run the full zmpguard benchmark suite and write ``benchmarks/results.json``.
+"""Run the zmpguard benchmark suite and write ``benchmarks/results.json``.
 
-Usage: ``python benchmarks/run_bench.py [--robot humanoid8] [--quick] [--out FILE]``
-(the same measurements as ``zmpguard bench --json``; the table goes to stdout).
+Usage: ``python benchmarks/run_bench.py [--robot humanoid8] [--quick] [--section a,b] [--out FILE]
+[--plot FILE]`` (the same measurements as ``zmpguard bench --json``; the table goes to stdout).
+With ``--section scaling`` the scaling figure is written to ``--plot`` (default
+``benchmarks/scaling.png``).
 """
 
 from __future__ import annotations
@@ -11,19 +13,28 @@ import sys
 import time
 from pathlib import Path
 
-from zmpguard.runtime.bench import dump_json, format_table, run_bench
+from zmpguard.bench import dump_json, format_table, run_bench
 from zmpguard.runtime.files import atomic_write_text
+
+HERE = Path(__file__).resolve().parent
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="humanoid8")
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results.json"))
+    ap.add_argument("--section", default=None, help="comma-separated sections (default: the default set)")
+    ap.add_argument("--out", default=str(HERE / "results.json"))
+    ap.add_argument("--plot", default=str(HERE / "scaling.png"))
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    res = run_bench(args.robot, quick=args.quick,
+    res = run_bench(args.robot, quick=args.quick, sections=None if args.section is None else args.section.split(","),
                     progress=lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", file=sys.stderr, flush=True))
+    if res.get("scaling"):
+        from zmpguard.bench.plots import save_scaling_plot
+
+        save_scaling_plot(res["scaling"], args.plot)
+        res["scaling"]["plot"] = str(args.plot)
     out = Path(args.out)
     atomic_write_text(out, dump_json(res) + "\n")
     print(format_table(res))

@@ -16,6 +16,7 @@ __all__ = [
     "LibraryError",
     "SimulationError",
     "AnalysisError",
+    "PeerUnavailableError",
 ]
 
 
@@ -60,3 +61,14 @@ class SimulationError(ZmpguardError, RuntimeError):
 
 class AnalysisError(ZmpguardError, RuntimeError):
     """A zero-dynamics or phase-plane analysis could not be carried out."""
+
+
+class PeerUnavailableError(ZmpguardError, RuntimeError):
+    """The C++/Pinocchio benchmark peer cannot be built here: ``missing`` names
+    what is absent (a C++ compiler, Pinocchio or Eigen headers) and ``fix`` how
+    to provide it."""
+
+    def __init__(self, missing: str, fix: str) -> None:
+        self.missing = missing
+        self.fix = fix
+        super().__init__(f"C++/Pinocchio peer skipped: {missing}; {fix}")

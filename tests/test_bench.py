@@ -1,4 +1,4 @@
-"""Correctness of the benchmark implementations (no timing is asserted)."""
+"""Correctness of the benchmark package (no timing is asserted)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from zmpguard.runtime import bench as B
-from zmpguard.runtime.bench_numpy import NumpyClosedLoop
+from zmpguard.bench import SECTIONS, chain_description, config_for, parse_setting, run_bench, tree_description
+from zmpguard.bench.common import Scenario, compare, fit_exponent, reference_run
+from zmpguard.bench.numpy_ref import NumpyClosedLoop
+from zmpguard.bench.registry import UnknownSectionError, resolve
+from zmpguard.bench.scenario import python_loop, python_loop_prebound, whole
 
 
 @pytest.fixture(scope="module")
@@ -16,14 +19,14 @@ def setup():
     from zmpguard.runtime.library import load_build
 
     build = load_build("humanoid8")
-    S = B._Scenario(build)
-    xp, lg = B._whole(build, S)
+    S = Scenario(build, "one_leg_push")
+    xp, lg = whole(build, S)
     return build, S, xp, lg
 
 
 def _check(obj, build, S, xp, lg, k0, m):
-    X, L, _ = B._reference_run(obj.step, obj.impulse, S, xp[:, k0], k0, m, m)
-    c = B._compare("x", X, L, xp[:, k0:k0 + m + 1], lg[:, k0:k0 + m], 1e-9)
+    X, L, _ = reference_run(obj.step, obj.impulse, S, xp[:, k0], k0, m, m)
+    c = compare("x", X, L, xp[:, k0:k0 + m + 1], lg[:, k0:k0 + m], 1e-9)
     assert c["max_state_err"] < 1e-9 and c["max_zmp_err"] < 1e-9 and c["modes_equal"], c
     # the full log (qdd, u, u_nom, v) agrees too
     assert np.allclose(L, lg[:, k0:k0 + m].T, rtol=1e-9, atol=1e-7)
@@ -54,8 +57,8 @@ def test_numpy_impulse_matches_compiled(setup):
 
 def test_pinocchio_matches_compiled(setup):
     pytest.importorskip("pinocchio")
+    from zmpguard.bench.pinocchio_ref import PinocchioClosedLoop
     from zmpguard.codegen.description import load_description
-    from zmpguard.runtime.bench_pinocchio import PinocchioClosedLoop
 
     build, S, xp, lg = setup
     obj = PinocchioClosedLoop(load_description(build.description).to_urdf(), build.description, build.param_layout)
@@ -66,9 +69,9 @@ def test_pinocchio_matches_compiled(setup):
 
 def test_python_loops_reproduce_whole_trajectory(setup):
     build, S, xp, lg = setup
-    X, L = B._python_loop(build, S)
+    X, L = python_loop(build, S)
     assert np.array_equal(X, xp.T) and np.array_equal(L, lg.T)
-    run, X2, L2 = B._python_loop_prebound(build, S)
+    run, X2, L2 = python_loop_prebound(build, S)
     run()
     assert np.array_equal(X2, xp.T) and np.array_equal(L2, lg.T)
 
@@ -76,23 +79,71 @@ def test_python_loops_reproduce_whole_trajectory(setup):
 def test_chain_description_builds_a_valid_robot():
     from zmpguard.codegen.description import load_description
 
-    d = load_description(B.chain_description(4))
+    d = load_description(chain_description(4))
     assert d.n_dof == 4 and abs(d.total_mass - 10.5) < 1e-12
 
 
-def test_bench_cli_quick_json(monkeypatch):
+def test_tree_description_is_a_binary_tree():
+    from zmpguard.codegen.description import load_description
+
+    d = load_description(tree_description(7))
+    assert d.n_dof == 7 and abs(d.total_mass - 10.5) < 1e-12
+    parents = {lk.name: lk.parent for lk in d.links[1:]}
+    assert parents == {"link1": "foot", "link2": "link1", "link3": "link1", "link4": "link2", "link5": "link2",
+                       "link6": "link3", "link7": "link3"}
+
+
+def test_fit_exponent_recovers_a_power_law():
+    n = np.array([2, 4, 8, 16, 32])
+    assert fit_exponent(n, 3.0 * n ** 2.5) == pytest.approx(2.5, abs=1e-12)
+    assert fit_exponent([1], [1]) is None
+
+
+def test_registry_resolves_requirements_in_order():
+    names = [s.name for s in resolve(["references"])]
+    assert names == ["scenario", "references"]
+    assert "scaling" not in [s.name for s in resolve(None)]  # on demand only
+    assert {"step", "scenario", "references", "peer", "spread"} <= set(SECTIONS)
+    with pytest.raises(UnknownSectionError, match="choose from"):
+        resolve(["nope"])
+
+
+def test_config_overrides_and_settings():
+    assert config_for(True)["repeats"] == 3 and config_for(False)["repeats"] == 7
+    assert parse_setting("chains=[1, 2]") == ("chains", (1, 2))
+    assert parse_setting("tol=1e-9") == ("tol", 1e-9)
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        parse_setting("repeats")
+    with pytest.raises(KeyError, match="unknown bench setting"):
+        config_for(False, {"repeatz": 1})
+
+
+def test_real_time_factor_follows_the_scenario():
+    """single_joint's scenario is 3 s: the real-time factors use its duration and dt."""
+    R = run_bench("single_joint", quick=True, sections=["step", "scenario"],
+                  config={"repeats": 2, "step_calls": 200})
+    sc = R["scenario"]
+    assert sc["duration_s"] == pytest.approx(sc["n_steps"] * sc["dt"])
+    assert R["whole_sim_rtf"] == pytest.approx(sc["duration_s"] / R["whole_sim_s"])
+    assert R["closed_loop_rtf"] == pytest.approx(sc["dt"] * 1e6 / R["closed_loop_step_us"])
+    from zmpguard.bench import format_table
+
+    table = format_table(R)
+    rtf_line = [ln for ln in table.splitlines() if "compiled (C calls" in ln][0]
+    assert f"{sc['duration_s'] / R['whole_sim']['median']:8.0f}x" in rtf_line
+    assert R["sections"] == ["step", "scenario"] and "numpy" not in R
+
+
+def test_bench_cli_sections_json():
     from click.testing import CliRunner
 
-    from zmpguard.cli import cmd_bench
     from zmpguard.cli.main import main
 
-    # a tiny configuration so that the test stays fast (no 8-link chain, short runs)
-    monkeypatch.setattr(cmd_bench, "_TEST_CONFIG", {
-        "repeats": 2, "step_calls": 500, "ref_steps": 12, "check_steps": 10, "interp_steps": 20,
-        "chains": (1,), "chain_steps": 200, "portrait_repeats": 1, "new_process": False,
-        "cold_robots": ["single_joint"],
-    })
-    res = CliRunner().invoke(main, ["bench", "--quick", "--json"])
+    args = ["bench", "--quick", "--json", "--section", "step,references,builds,portrait,chains",
+            "--set", "repeats=2", "--set", "step_calls=500", "--set", "ref_steps=12", "--set", "check_steps=10",
+            "--set", "interp_steps=20", "--set", "chains=[1]", "--set", "chain_steps=200",
+            "--set", "portrait_repeats=1", "--set", "new_process=false", "--set", "cold_robots=[single_joint]"]
+    res = CliRunner().invoke(main, args)
     assert res.exit_code == 0, res.output
     data = json.loads(res.stdout.strip().splitlines()[-1])
     for key in ("closed_loop_step_us", "controller_step_us", "whole_sim_s", "python_loop_ratio",
@@ -103,4 +154,18 @@ def test_bench_cli_quick_json(monkeypatch):
     assert "cold_build_s" in data  # null here: the tiny run cold-builds single_joint only
     assert data["cold_build"]["single_joint"]["wall"]["median"] > 0
     assert data["all_checks_ok"] is True
+    assert data["sections"] == ["step", "scenario", "references", "builds", "portrait", "chains"]
     assert {t["key"] for t in data["targets"]} >= {"closed_loop_step_us", "python_loop_ratio"}
+    assert "speedup_vs_pinocchio_cpp" not in data  # the peer section did not run
+
+
+def test_bench_cli_rejects_bad_sections_and_settings():
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+
+    for args, msg in ((["--section", "nope"], "unknown bench section"), (["--set", "repeatz=1"], "unknown bench setting"),
+                      (["--set", "repeats"], "KEY=VALUE")):
+        res = CliRunner().invoke(main, ["bench", *args])
+        assert res.exit_code == 2 and msg in res.output, res.output
+        assert "Traceback" not in res.output

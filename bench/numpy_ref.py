@@ -18,7 +18,7 @@ implementation and to cross-check it. It repeats the maths of
   ``v(u) = d/dt tau + M u + K tau`` (tau is affine in ``q''``);
 * the nominal jerk law, switching (paper or predictive) on both bounds and the
   min-norm / nearest / weighted corrective laws, exactly as in ``control.py``
-  (:func:`control_law`, shared with :mod:`zmpguard.runtime.bench_pinocchio`);
+  (:func:`control_law`, shared with :mod:`zmpguard.bench.pinocchio_ref`);
 * RK4 of the plant ``(q', q'', v - K tau)`` with ``v`` held over the step, and
   the impulse ``M (q'+ - q'-) = sum J_p^T F_p`` (``J^T F`` by the complex step).
 

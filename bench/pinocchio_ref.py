@@ -15,7 +15,7 @@ The robot is loaded from ``RobotDescription.to_urdf()`` twice:
   ``v(u) = dtau/dq q' + dtau/dq' q'' + M u + K tau``.
 
 The control law itself (nominal jerk, switching, corrective laws) is
-:func:`zmpguard.runtime.bench_numpy.control_law`, the NumPy transcription of
+:func:`zmpguard.bench.numpy_ref.control_law`, the NumPy transcription of
 ``codegen/control.py``. Pinocchio orders joints depth-first; this module maps to
 the description's joint order at its interface, so ``step(xp, des, p)`` has the
 same meaning as the compiled ``closed_loop``.
@@ -27,7 +27,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from zmpguard.runtime.bench_numpy import ReferenceClosedLoop, control_law
+from zmpguard.bench.numpy_ref import ReferenceClosedLoop, control_law
 
 __all__ = ["PinocchioClosedLoop", "available"]
 

@@ -1,0 +1,115 @@
+"""``run_bench``: run the selected sections and collect one JSON-ready result."""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any, Callable, Iterable, Mapping
+
+from zmpguard.bench import sections as _sections  # noqa: F401  (registers every section)
+from zmpguard.bench.context import Context, machine
+from zmpguard.bench.registry import defaults, resolve, targets
+
+__all__ = ["run_bench", "check_targets", "config_for", "parse_setting", "UnknownConfigKeyError"]
+
+
+class UnknownConfigKeyError(KeyError):
+    """A configuration override names no section's key."""
+
+    def __init__(self, key: str, known: Iterable[str]) -> None:
+        self.key = key
+        self.known = sorted(known)
+        super().__init__(f"unknown bench setting {key!r}; known: {', '.join(self.known)}")
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+def config_for(quick: bool, config: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Every section's configuration (``--quick`` values when ``quick``) with
+    ``config`` overrides; unknown keys raise :class:`UnknownConfigKeyError`."""
+    cfg = defaults(quick)
+    for k, v in (config or {}).items():
+        if k not in cfg:
+            raise UnknownConfigKeyError(k, cfg)
+        cfg[k] = v
+    return cfg
+
+
+def check_targets(R: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Each registered target whose key this run measured: measured value, bound, met."""
+    out = []
+    for label, (key, op, bound, unit) in targets().items():
+        if key not in R:
+            continue
+        val = R.get(key)
+        met = None if val is None else (val <= bound if op == "<=" else val >= bound)
+        out.append({"target": label, "key": key, "measured": val, "bound": f"{op} {bound:g} {unit}", "met": met})
+    return out
+
+
+def run_bench(
+    robot: str = "humanoid8",
+    quick: bool = False,
+    progress: Callable[[str], None] | None = None,
+    build_root: "str | os.PathLike[str] | None" = None,
+    config: Mapping[str, Any] | None = None,
+    sections: Iterable[str] | None = None,
+) -> dict[str, Any]:
+    """Run the benchmark sections; returns one JSON-ready dict.
+
+    Args:
+        robot: robot of the step, scenario and peer benchmarks (scenario
+            ``one_leg_push`` for humanoid8, else the robot's bundled scenario).
+        quick: the short configuration of every section (``--quick``).
+        progress: receives one short message per stage.
+        build_root: root of the warm builds and of the cached C++ peer.
+        config: overrides of section settings (see ``zmpguard.bench.registry.defaults``).
+        sections: names to run (None: every default section); their requirements
+            are added.
+    """
+    todo = resolve(None if sections is None else list(sections))
+    cfg = config_for(quick, config)
+    ctx = Context(robot=robot, quick=bool(quick), cfg=cfg, build_root=build_root, say=progress or (lambda m: None))
+    R = ctx.R
+    t_start = time.perf_counter()
+    R.update({"robot": robot, "quick": bool(quick), "sections": [s.name for s in todo],
+              "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items()}})
+    R["machine"] = machine()
+    ctx.build()
+    ctx.scenario()
+    R.setdefault("checks", [])
+    timings = {}
+    for s in todo:
+        t0 = time.perf_counter()
+        s.fn(ctx)
+        timings[s.name] = time.perf_counter() - t0
+    R["section_s"] = timings
+    R["all_checks_ok"] = bool(all(c["ok"] for c in R["checks"]))
+    R["targets"] = check_targets(R)
+    R["notes"] = ctx.notes
+    R["total_s"] = time.perf_counter() - t_start
+    return R
+
+
+def parse_setting(text: str) -> tuple[str, Any]:
+    """``"key=value"`` with a YAML scalar or list value (``repeats=3``,
+    ``chains=[1, 2]``, ``callgrind=false``); raises ValueError naming the problem."""
+    import yaml
+
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ValueError(f"expected KEY=VALUE, found {text!r} (e.g. repeats=3 or chains=[1,2])")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise ValueError(f"{key}: {raw!r} is not a YAML value (e.g. 3, 1e-6, [1, 2], false)") from None
+    if isinstance(value, str):  # YAML 1.1 reads 1e-9 (no dot) as a string
+        try:
+            value = float(value)
+        except ValueError:
+            pass
+    if isinstance(value, list):
+        value = tuple(value)
+    return key, value

@@ -1,0 +1,16 @@
+"""Imports every module that registers a benchmark section, in report order.
+
+To add a section: write a module with an ``@section(...)`` function (see
+:mod:`zmpguard.bench.registry`) and import it here (one line).
+"""
+
+from zmpguard.bench import step  # noqa: F401  (closed-loop step, controller step)
+from zmpguard.bench import scenario  # noqa: F401  (push scenario, Python loops)
+from zmpguard.bench import references  # noqa: F401  (NumPy, Pinocchio from Python, interpreter)
+from zmpguard.bench import peer_section  # noqa: F401  (C++ over Pinocchio)
+from zmpguard.bench import spread  # noqa: F401  (spread of the quiet-phase targets over runs)
+from zmpguard.bench import builds  # noqa: F401  (profile; cold builds and warm loads)
+from zmpguard.bench import portrait  # noqa: F401  (phase portrait)
+from zmpguard.bench import chains  # noqa: F401  (chains 1..16)
+
+__all__: list[str] = []
