@@ -28,9 +28,8 @@ Layout of a build directory::
 
 from __future__ import annotations
 
-import dataclasses
+import contextlib
 import datetime
-import hashlib
 import json
 import logging
 import os
@@ -38,28 +37,36 @@ import re
 import shlex
 import shutil
 import subprocess
-import tempfile
 import time
 import uuid
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX
+    fcntl = None  # type: ignore[assignment]
 
 import casadi as ca
 import numpy as np
 
 from zmpguard.codegen.description import RobotDescription, load_description
 from zmpguard.codegen.functions import export_functions, interpreted_functions, layouts, rollout_names
+from zmpguard.codegen.key import BuildOptions, CompilerInfo, build_key, codegen_source_hash, compiler_identity
 from zmpguard.codegen.model import build_model
 from zmpguard.runtime.errors import BuildError, CompilerNotFoundError, LibraryError
-from zmpguard.runtime.files import atomic_write_text
-from zmpguard.runtime.library import (
+from zmpguard.runtime.files import atomic_write_text, make_temp_dir
+from zmpguard.runtime.manifest import (
+    LOCK_DIR,
     MANIFEST_FORMAT,
+    OLD_PREFIX,
     TEMP_PREFIX,
+    build_dir_name,
     default_build_root,
+    is_scratch_name,
     sha256_file,
     validate_build_dir,
 )
@@ -79,6 +86,7 @@ __all__ = [
     "drawing_segments",
     "default_build_root",
     "sweep_temp_dirs",
+    "key_lock",
 ]
 
 log = logging.getLogger(__name__)
@@ -92,62 +100,6 @@ _GROUP_LIMIT = 2000
 
 
 # ---------------------------------------------------------------- data types
-@dataclass(frozen=True)
-class BuildOptions:
-    """Options that change the compiled library (all enter the build key).
-
-    Attributes:
-        opt_level: ``-O<n>`` optimisation level (0-3).
-        native: add ``-march=native`` (faster, not portable to other CPUs).
-        extra_flags: further compiler flags, appended verbatim.
-        cse: apply ``casadi.cse`` to every SX function before generating C.
-        jobs: parallel compiler processes.
-    """
-
-    opt_level: int = 2
-    native: bool = False
-    extra_flags: tuple[str, ...] = ()
-    cse: bool = True
-    jobs: int = 2
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.opt_level, int) or not 0 <= self.opt_level <= 3:
-            raise BuildError(f"opt_level must be 0, 1, 2 or 3, found {self.opt_level!r}")
-        object.__setattr__(self, "extra_flags", tuple(str(f) for f in self.extra_flags))
-        if self.jobs < 1:
-            raise BuildError(f"jobs must be >= 1, found {self.jobs}")
-
-    def flags(self, opt_level: int | None = None, extra_flags: Sequence[str] | None = None) -> list[str]:
-        """Compiler flags for one translation unit (without ``-c``/``-o``)."""
-        lvl = self.opt_level if opt_level is None else opt_level
-        out = [f"-O{lvl}", "-fPIC", "-std=c99", "-D_POSIX_C_SOURCE=200809L"]
-        if self.native:
-            out.append("-march=native")
-        out += list(self.extra_flags if extra_flags is None else extra_flags)
-        return out
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (``jobs`` excluded: it does not change the result)."""
-        d = dataclasses.asdict(self)
-        d.pop("jobs")
-        d["extra_flags"] = list(self.extra_flags)
-        return d
-
-
-@dataclass(frozen=True)
-class CompilerInfo:
-    """A resolved C compiler: ``command`` (argument list), ``path`` (resolved
-    executable) and ``version`` (first line of ``--version``)."""
-
-    command: tuple[str, ...]
-    path: str
-    version: str
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict."""
-        return {"command": list(self.command), "path": self.path, "version": self.version}
-
-
 @dataclass
 class GeneratedSources:
     """Output of :func:`generate`.
@@ -217,109 +169,8 @@ def _render(text: str, values: Mapping[str, Any]) -> str:
     return text
 
 
-def _canonical(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
 def _c_double(x: float) -> str:
     return repr(float(x)) if np.isfinite(x) else "0.0"
-
-
-@lru_cache(maxsize=1)
-def codegen_source_hash() -> str:
-    """sha256 over the zmpguard codegen sources (``*.py`` and ``templates/*``),
-    so any change of the code generator invalidates existing builds."""
-    root = Path(__file__).resolve().parent
-    h = hashlib.sha256()
-    files = sorted(list(root.glob("*.py")) + list((root / _TEMPLATES).glob("*")))
-    for f in files:
-        if f.is_file():
-            h.update(f.relative_to(root).as_posix().encode())
-            h.update(b"\0")
-            h.update(f.read_bytes())
-            h.update(b"\0")
-    return h.hexdigest()
-
-
-def _compiler_command(cc: str | None) -> tuple[tuple[str, ...], str]:
-    if cc is not None:
-        return tuple(shlex.split(cc)), "the cc argument"
-    env = os.environ.get("CC")
-    if env:
-        return tuple(shlex.split(env)), "the CC environment variable"
-    return ("cc",), "the default"
-
-
-@lru_cache(maxsize=16)
-def _identity(command: tuple[str, ...], origin: str) -> CompilerInfo:
-    hint = (
-        "install a C compiler (e.g. `apt-get install gcc`) or point CC at one "
-        "(CC=/usr/bin/gcc); without one zmpguard.runtime.load_build falls back to the "
-        "much slower CasADi interpreter"
-    )
-    if not command:
-        raise CompilerNotFoundError(f"empty C compiler command from {origin}; {hint}")
-    exe = shutil.which(command[0])
-    if exe is None:
-        raise CompilerNotFoundError(f"C compiler {command[0]!r} (from {origin}) not found; {hint}")
-    try:
-        proc = subprocess.run(
-            [exe, *command[1:], "--version"], capture_output=True, text=True, timeout=60
-        )
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise CompilerNotFoundError(
-            f"C compiler {exe} (from {origin}) could not be run: {exc}; {hint}"
-        ) from None
-    if proc.returncode != 0:
-        raise CompilerNotFoundError(
-            f"C compiler {exe} (from {origin}) failed `--version` with status {proc.returncode}: "
-            f"{(proc.stderr or proc.stdout).strip()[-500:]}; {hint}"
-        )
-    first = (proc.stdout or proc.stderr).strip().splitlines()
-    return CompilerInfo(
-        command=(exe, *command[1:]), path=os.path.realpath(exe), version=first[0] if first else "unknown"
-    )
-
-
-def compiler_identity(cc: str | None = None) -> CompilerInfo:
-    """Resolve the C compiler (``cc`` argument, else ``$CC``, else ``cc``).
-
-    Raises :class:`CompilerNotFoundError` when it is missing or does not run.
-    """
-    return _identity(*_compiler_command(cc))
-
-
-def _extra_hash(extra_functions: Mapping[str, ca.Function] | None, extra_rollouts: Sequence[str]) -> str:
-    h = hashlib.sha256()
-    for name in sorted(extra_functions or {}):
-        h.update(name.encode() + b"\0")
-        h.update(extra_functions[name].serialize().encode())  # type: ignore[index]
-    h.update(_canonical(list(extra_rollouts)).encode())
-    return h.hexdigest()
-
-
-def build_key(
-    description: RobotDescription,
-    options: BuildOptions = BuildOptions(),
-    compiler: CompilerInfo | None = None,
-    *,
-    extra_functions: Mapping[str, ca.Function] | None = None,
-    extra_rollouts: Sequence[str] = (),
-) -> str:
-    """The build key (sha256 hex) of a description built with ``options`` by
-    ``compiler`` (None: an interpreter-only build without a library)."""
-    payload = {
-        "format": MANIFEST_FORMAT,
-        "description": description.to_dict(),
-        "options": options.to_dict(),
-        "casadi": ca.__version__,
-        "compiler": None if compiler is None else {"path": compiler.path, "version": compiler.version},
-        "flags": options.flags() if compiler is not None else None,
-        "codegen": codegen_source_hash(),
-        "extra": _extra_hash(extra_functions, extra_rollouts)
-        if (extra_functions or extra_rollouts) else None,
-    }
-    return hashlib.sha256(_canonical(payload).encode()).hexdigest()
 
 
 def drawing_segments(description: RobotDescription, point_names: Sequence[str]) -> list[list[int]]:
@@ -445,7 +296,7 @@ def generate(
     """
     t0 = time.perf_counter()
     desc = load_description(description)
-    out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="zmpguard-"))
+    out = Path(out_dir) if out_dir is not None else make_temp_dir("zmpguard-")
     src, cas, sta = out / "src", out / "casadi", out / "standalone"
     for d in (out, src, cas, sta):
         d.mkdir(parents=True, exist_ok=True)
@@ -685,8 +536,10 @@ def compile(  # noqa: A001 - the acados-style step name
 
 # -------------------------------------------------------------------- build
 def sweep_temp_dirs(root: "str | os.PathLike[str]", max_age_s: float = 3600.0) -> list[Path]:
-    """Remove temporary build directories (``.tmp-*``, ``.old-*``) in ``root``
-    older than ``max_age_s`` seconds (left by killed builds). Returns the removed ones."""
+    """Remove temporary build directories (:data:`TEMP_PREFIX`, :data:`OLD_PREFIX`,
+    and those of earlier versions) in ``root`` older than ``max_age_s`` seconds
+    (left by killed builds). Returns the removed ones. A published build is never
+    removed, whatever its robot is called."""
     removed = []
     now = time.time()
     try:
@@ -694,7 +547,7 @@ def sweep_temp_dirs(root: "str | os.PathLike[str]", max_age_s: float = 3600.0) -
     except OSError:
         return removed
     for p in entries:
-        if p.name.startswith((TEMP_PREFIX, ".old-")) and p.is_dir():
+        if p.name != LOCK_DIR and is_scratch_name(p.name) and p.is_dir():
             try:
                 if now - p.stat().st_mtime > max_age_s:
                     shutil.rmtree(p, ignore_errors=True)
@@ -710,6 +563,42 @@ def _valid(path: Path, require_library: bool) -> dict[str, Any] | None:
     except LibraryError as exc:
         log.debug("build %s not usable: %s", path, exc)
         return None
+
+
+def _unwritable(root: Path, exc: OSError) -> BuildError:
+    return BuildError(
+        f"cannot write builds to {root} ({exc.strerror or exc}); fix: point ZMPGUARD_BUILD_DIR (or --build-dir) "
+        "at a writable folder")
+
+
+@contextlib.contextmanager
+def key_lock(root: Path, name: str, say: Callable[[str], None] | None = None) -> Iterator[None]:
+    """Hold the exclusive lock of build ``name`` in ``root`` (``fcntl.flock`` on
+    ``<root>/.zmpguard~locks/<name>.lock``): concurrent builders of one key
+    compile once, the others wait and then reuse the published build. The kernel
+    releases the lock when its holder exits, also when killed. Without
+    ``fcntl`` (Windows) this is a no-op and the atomic publish alone arbitrates."""
+    if fcntl is None:  # pragma: no cover - not POSIX
+        yield
+        return
+    lock_dir = root / LOCK_DIR
+    try:
+        lock_dir.mkdir(exist_ok=True)
+        fd = os.open(lock_dir / f"{name}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as exc:
+        raise _unwritable(root, exc) from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            msg = f"another process is building {name}; waiting for it"
+            log.info("%s", msg)
+            if say is not None:
+                say(msg)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def _publish(tmp: Path, final: Path, force: bool, require_library: bool) -> tuple[Path, bool]:
@@ -728,7 +617,7 @@ def _publish(tmp: Path, final: Path, force: bool, require_library: bool) -> tupl
             log.info("another process published %s first; using it", final)
             return final, False
         # a broken (or, with force, an old) build is in the way: move it aside
-        trash = final.with_name(f".old-{final.name}-{uuid.uuid4().hex[:8]}")
+        trash = final.with_name(f"{OLD_PREFIX}{final.name}-{uuid.uuid4().hex[:8]}")
         try:
             os.rename(final, trash)
         except OSError:
@@ -736,6 +625,11 @@ def _publish(tmp: Path, final: Path, force: bool, require_library: bool) -> tupl
         shutil.rmtree(trash, ignore_errors=True)
         force = False
     raise BuildError(f"could not publish {tmp} as {final} (concurrent replacements); retry the build")
+
+
+def _reused(final: Path, key: str, robot: str, m: dict[str, Any]) -> BuildResult:
+    lib = final / m["library"] if m.get("library") else None
+    return BuildResult(final, key, True, 0.0, 0.0, dict(m.get("instructions", {})), robot, lib, m)
 
 
 def build(
@@ -756,41 +650,56 @@ def build(
     ``generated/`` folder, else the user cache dir (:func:`default_build_root`).
     The build directory is ``<root>/<robot>-<key[:12]>``; it is produced in a
     temporary directory inside the root and renamed into place after the
-    manifest is written, so concurrent builders and killed builds never leave a
-    directory that loads. ``interpreter_only`` skips compilation (no library; the
-    runtime evaluates the ``.casadi`` files). ``progress`` receives short stage
-    messages.
+    manifest is written, so killed builds never leave a directory that loads.
+    Concurrent builders of one key take turns (:func:`key_lock`): the first
+    compiles, the others find its build valid and reuse it. ``interpreter_only``
+    skips compilation (no library; the runtime evaluates the ``.casadi`` files).
+    ``progress`` receives short stage messages. A valid build in a read-only
+    root is reused; building there raises :class:`BuildError` naming the folder.
     """
     say = progress or (lambda msg: None)
     desc = load_description(description)
     root = Path(build_root) if build_root is not None else default_build_root()
-    root.mkdir(parents=True, exist_ok=True)
-    sweep_temp_dirs(root)
     compiler = None if interpreter_only else compiler_identity(cc)
     key = build_key(desc, options, compiler, extra_functions=extra_functions, extra_rollouts=extra_rollouts)
-    final = root / f"{desc.name}-{key[:12]}"
+    final = root / build_dir_name(desc.name, key)
     require_library = not interpreter_only
     if not force and final.exists():
         m = _valid(final, require_library)
         if m is not None:
             say(f"reusing {final}")
-            lib = final / m["library"] if m.get("library") else None
-            return BuildResult(final, key, True, 0.0, 0.0, dict(m.get("instructions", {})), desc.name, lib, m)
-        log.warning("build %s is stale or corrupt; rebuilding it", final)
-    tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{final.name}-", dir=root))
+            return _reused(final, key, desc.name, m)
     try:
-        say(f"generating {desc.name} sources")
-        src = generate(desc, tmp, options, extra_functions=extra_functions, extra_rollouts=extra_rollouts, key=key)
-        compile_s = 0.0
-        if not interpreter_only:
-            say(f"compiling {len(src.c_files)} C files")
-            t0 = time.perf_counter()
-            compile(src, cc=cc, opt_level=options.opt_level)
-            compile_s = time.perf_counter() - t0
-        path, ours = _publish(tmp, final, force, require_library)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _unwritable(root, exc) from None
+    with key_lock(root, final.name, say):
+        if final.exists():
+            m = _valid(final, require_library)
+            if m is not None and not force:
+                say(f"reusing {final} (built by another process)")
+                return _reused(final, key, desc.name, m)
+            if m is None:
+                log.warning("build %s is stale or corrupt; rebuilding it", final)
+        sweep_temp_dirs(root)
+        try:
+            tmp = make_temp_dir(f"{TEMP_PREFIX}{final.name}-", root)
+        except OSError as exc:
+            raise _unwritable(root, exc) from None
+        try:
+            say(f"generating {desc.name} sources")
+            src = generate(desc, tmp, options, extra_functions=extra_functions, extra_rollouts=extra_rollouts,
+                           key=key)
+            compile_s = 0.0
+            if not interpreter_only:
+                say(f"compiling {len(src.c_files)} C files")
+                t0 = time.perf_counter()
+                compile(src, cc=cc, opt_level=options.opt_level)
+                compile_s = time.perf_counter() - t0
+            path, ours = _publish(tmp, final, force, require_library)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     m = validate_build_dir(path, require_library=require_library)
     say(f"published {path}" if ours else f"using {path} published concurrently")
     lib = path / m["library"] if m.get("library") else None

@@ -7,6 +7,13 @@ what was found and how to fix it.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+
 __all__ = [
     "ZmpguardError",
     "DescriptionError",
@@ -17,6 +24,11 @@ __all__ = [
     "SimulationError",
     "AnalysisError",
 ]
+
+
+def _rebuild(cls: type, args: tuple, kwargs: dict) -> Exception:
+    """Unpickle an error with its data fields (see ``__reduce__`` below)."""
+    return cls(*args, **kwargs)
 
 
 class ZmpguardError(Exception):
@@ -51,11 +63,44 @@ class CompilerNotFoundError(BuildError):
 
 
 class LibraryError(ZmpguardError, RuntimeError):
-    """A compiled build is missing, stale, corrupt or does not match its manifest."""
+    """A compiled build is missing, stale, corrupt or does not match its manifest.
+
+    Attributes:
+        path: the build folder (or file) concerned, when known.
+        fix: how to repair it (also appended to the message as ``; fix: ...``).
+    """
+
+    def __init__(self, message: str, *, path: "str | os.PathLike[str] | None" = None,
+                 fix: str | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.fix = fix
+        self._message = message
+        super().__init__(f"{message}; fix: {fix}" if fix else message)
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self._message,), {"path": self.path, "fix": self.fix}))
 
 
 class SimulationError(ZmpguardError, RuntimeError):
-    """A simulation could not proceed (non-finite state, bad inputs)."""
+    """A simulation could not proceed (non-finite state, bad inputs).
+
+    Attributes:
+        xp: for a run that became non-finite, the plant states so far
+            ((3n, step + 1) array, rad, rad/s, N m), else None.
+        log: the controller log so far ((n_log, step) array), else None.
+        step: the step at which the state became non-finite, else None.
+    """
+
+    def __init__(self, message: str, *, xp: "np.ndarray | None" = None, log: "np.ndarray | None" = None,
+                 step: int | None = None) -> None:
+        self.xp = xp
+        self.log = log
+        self.step = step
+        super().__init__(message)
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), self.args, {"xp": self.xp, "log": self.log, "step": self.step}))
+
 
 
 class AnalysisError(ZmpguardError, RuntimeError):

@@ -8,17 +8,19 @@ validates the manifest (format version, CasADi version, library sha256 checked
 importing :mod:`zmpguard.codegen`, generates) the build of its key. Without a C
 compiler it falls back to the CasADi interpreter on the ``.casadi`` files.
 
-This module never imports :mod:`zmpguard.codegen` at module level.
+The build-folder contract (format, names, manifest schema, sha256) lives in
+:mod:`zmpguard.runtime.manifest`; the key in :mod:`zmpguard.codegen.key`. Loading
+by name imports only those two and the description parser, never the symbolic
+stack (:mod:`zmpguard.codegen.model`, ``control``, ``build``...), unless a build
+has to be generated. This module never imports :mod:`zmpguard.codegen` at module level.
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import json
 import logging
+import math
 import os
-import re
 import threading
 import time
 from pathlib import Path
@@ -28,15 +30,28 @@ import casadi as ca
 import numpy as np
 
 from zmpguard.runtime.errors import CompilerNotFoundError, LibraryError, SimulationError
+from zmpguard.runtime.manifest import (
+    MANIFEST_FORMAT,
+    TEMP_PREFIX,
+    build_dir_name,
+    default_build_root,
+    fix_hint,
+    is_scratch_name,
+    read_manifest,
+    sha256_file,
+    validate_build_dir,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
-    from zmpguard.codegen.build import BuildOptions
+    from zmpguard.codegen.key import BuildOptions
 
 __all__ = [
     "MANIFEST_FORMAT",
     "TEMP_PREFIX",
     "INTERPRETER_SLOWDOWN",
+    "MAX_RESULT_BYTES",
     "Build",
+    "BuildFunction",
     "CompiledFunction",
     "BoundCall",
     "load_build",
@@ -48,10 +63,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: version of the manifest / build directory layout / C driver ABI
-MANIFEST_FORMAT = 1
-#: prefix of the temporary directories of unfinished builds (never loaded)
-TEMP_PREFIX = ".tmp-"
 #: measured closed-loop step cost of the interpreter relative to the compiled
 #: library (humanoid8, this code base), used in the fallback warning
 INTERPRETER_SLOWDOWN = ("roughly 10-15x slower than the compiled library (humanoid8: about 22-29 us "
@@ -63,114 +74,56 @@ _STATUS = {
 }
 
 
+def _max_result_bytes() -> int:
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
+        return 16 << 30
+
+
+#: the largest result :meth:`Build.simulate` / :meth:`Build.rollout` allocate
+#: (the machine's physical memory): a larger ``n_steps`` is refused with a clear
+#: error instead of a ``MemoryError`` (or swapping) half-way
+MAX_RESULT_BYTES = _max_result_bytes()
+
+
 # ------------------------------------------------------------------ helpers
-def default_build_root() -> Path:
-    """Where builds live: ``$ZMPGUARD_BUILD_DIR``, else the ``generated/`` folder
-    of a source checkout (editable install, next to ``pyproject.toml``), else
-    ``$XDG_CACHE_HOME/zmpguard`` (default ``~/.cache/zmpguard``)."""
-    env = os.environ.get("ZMPGUARD_BUILD_DIR")
-    if env:
-        return Path(env).expanduser()
-    checkout = Path(__file__).resolve().parent.parent
-    if (checkout / "generated").is_dir() and (checkout / "pyproject.toml").is_file():
-        return checkout / "generated"
-    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(cache).expanduser() / "zmpguard"
-
-
-def sha256_file(path: "str | os.PathLike[str]") -> str:
-    """sha256 hex digest of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _fix_hint(path: Path, manifest: Mapping[str, Any] | None = None) -> str:
-    robot = (manifest or {}).get("robot") or "<robot or description.yaml>"
-    return (f"fix: delete {path} and run `zmpguard generate {robot}` "
-            "(or call load_build(..., rebuild='auto') with the robot name or description)")
-
-
-def read_manifest(path: "str | os.PathLike[str]") -> dict[str, Any]:
-    """Read ``<path>/manifest.json``; raise :class:`LibraryError` if missing or not JSON."""
-    p = Path(path)
-    mf = p / "manifest.json"
-    if not mf.is_file():
-        raise LibraryError(f"{p} is not a zmpguard build: no manifest.json; {_fix_hint(p)}")
+def _f64(a: Any, what: str, finite: bool = False) -> np.ndarray:
+    """``a`` as a float64 array. Complex input is refused (NumPy would silently
+    drop the imaginary part); ``finite`` also refuses NaN and infinities."""
+    if np.iscomplexobj(a):
+        raise SimulationError(f"{what}: complex values are not accepted (found dtype "
+                              f"{np.asarray(a).dtype}); pass the real part explicitly if that is meant")
     try:
-        data = json.loads(mf.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise LibraryError(f"{mf} is corrupt ({exc}); {_fix_hint(p)}") from None
-    if not isinstance(data, dict):
-        raise LibraryError(f"{mf} is corrupt (not a JSON object); {_fix_hint(p)}")
-    return data
-
-
-def validate_build_dir(path: "str | os.PathLike[str]", require_library: bool = True) -> dict[str, Any]:
-    """Check a build directory and return its manifest.
-
-    Checks: not a temporary directory of an unfinished build; manifest format
-    version; CasADi version equal to the running one; the serialized functions
-    exist; the library (required unless ``require_library`` is False) exists and
-    its sha256 matches the manifest. Raises :class:`LibraryError` saying what is
-    wrong and how to fix it.
-    """
-    p = Path(path)
-    if p.name.startswith((TEMP_PREFIX, ".old-")):
-        raise LibraryError(
-            f"{p} is the temporary directory of an unfinished or replaced build and is never "
-            f"loaded; delete it and load the published build (or run `zmpguard generate`)"
-        )
-    if not p.is_dir():
-        raise LibraryError(f"no build directory {p}; run `zmpguard generate <robot>`")
-    m = read_manifest(p)
-    fmt = m.get("format_version")
-    if fmt != MANIFEST_FORMAT:
-        raise LibraryError(
-            f"{p}: manifest format version {fmt!r}, this zmpguard reads version {MANIFEST_FORMAT}; "
-            + _fix_hint(p, m)
-        )
-    ver = m.get("casadi_version")
-    if ver != ca.__version__:
-        raise LibraryError(
-            f"{p}: built with CasADi {ver!r} but CasADi {ca.__version__} is running (stale build); "
-            + _fix_hint(p, m)
-        )
-    key = m.get("key")
-    robot = m.get("robot")
-    mt = re.fullmatch(r"(.+)-([0-9a-f]{12})", p.name)
-    if mt and isinstance(key, str) and mt.group(1) == robot and mt.group(2) != key[:12]:
-        raise LibraryError(f"{p}: manifest key {key[:12]} does not match the folder name; " + _fix_hint(p, m))
-    funcs = m.get("functions")
-    if not isinstance(funcs, dict) or "closed_loop" not in funcs:
-        raise LibraryError(f"{p}: manifest lists no functions; " + _fix_hint(p, m))
-    lib = m.get("library")
-    if lib is None:
-        if require_library:
-            raise LibraryError(f"{p}: interpreter-only build without a compiled library; " + _fix_hint(p, m))
-        for name in funcs:
-            if not (p / "casadi" / f"{name}.casadi").is_file():
-                raise LibraryError(f"{p}: serialized function casadi/{name}.casadi is missing; " + _fix_hint(p, m))
-    else:
-        lp = p / str(lib)
-        if not lp.is_file():
-            raise LibraryError(f"{p}: library {lib} is missing; " + _fix_hint(p, m))
-        digest = sha256_file(lp)
-        if digest != m.get("library_sha256"):
-            raise LibraryError(
-                f"{p}: library {lib} is corrupt or was modified (sha256 {digest[:12]}... differs "
-                f"from the manifest's {str(m.get('library_sha256'))[:12]}...); " + _fix_hint(p, m)
-            )
-    return m
-
-
-def _f64(a: Any, what: str) -> np.ndarray:
-    try:
-        return np.asarray(a, dtype=np.float64)
+        arr = np.asarray(a, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise SimulationError(f"{what}: expected a float array, found {type(a).__name__} ({exc})") from None
+    if finite and not np.isfinite(arr).all():
+        bad = np.flatnonzero(~np.isfinite(arr.ravel(order="F")))
+        raise SimulationError(f"{what}: {bad.size} non-finite value(s) (first at flat index {int(bad[0])}: "
+                              f"{arr.ravel(order='F')[bad[0]]}); every entry must be a finite number")
+    return arr
+
+
+def _steps(n_steps: Any, what: str = "n_steps") -> int:
+    """``n_steps`` as a non-negative int; a float must be integral."""
+    if isinstance(n_steps, (bool, np.bool_)) or not isinstance(n_steps, (int, np.integer, float, np.floating)):
+        raise SimulationError(f"{what} must be an integer, found {type(n_steps).__name__}")
+    if isinstance(n_steps, (float, np.floating)) and not (math.isfinite(n_steps) and float(n_steps).is_integer()):
+        raise SimulationError(f"{what} must be a whole number of steps, found {n_steps!r}")
+    k = int(n_steps)
+    if k < 0:
+        raise SimulationError(f"{what} must be >= 0, found {k}")
+    return k
+
+
+def _check_size(n_floats: int, what: str) -> None:
+    need = 8 * n_floats
+    if need > MAX_RESULT_BYTES:
+        raise SimulationError(
+            f"{what} would need {need / 1e9:.3g} GB for its result, more than this machine's "
+            f"{MAX_RESULT_BYTES / 1e9:.3g} GB; run fewer steps per call (chain calls from the last "
+            "state, or use StepLoop) or a longer dt")
 
 
 def _flat_view(a: np.ndarray) -> np.ndarray:
@@ -221,9 +174,11 @@ class BoundCall:
         return int(self._buf.ret())
 
 
-class CompiledFunction:
-    """One function of a build: ``casadi.external`` on the compiled library, or
-    the deserialized function (interpreter backend).
+class BuildFunction:
+    """One function of a build: ``casadi.external`` on the compiled library
+    (:attr:`backend` ``"compiled"``), or the deserialized function evaluated by
+    the CasADi interpreter (``"interpreter"``: an interpreter-only build, or an
+    analysis-only function the build keeps serialized).
 
     ``f(*arrays)`` returns NumPy arrays: column vectors as 1-D arrays, matrices
     dense 2-D; one output alone, several as a tuple. :meth:`bind` gives the
@@ -272,7 +227,7 @@ class CompiledFunction:
             raise TypeError(f"{self.name} takes {self.n_in} inputs ({', '.join(self.name_in)}), got {len(args)}")
         ins = []
         for i, a in enumerate(args):
-            arr = _f64(a, f"{self.name} input {self.name_in[i]}")
+            arr = _f64(a, f"{self.name} input {self.name_in[i]}")  # refuses complex input
             r, c = self.shape_in(i)
             if arr.size != r * c:
                 raise ValueError(f"{self.name} input {self.name_in[i]} needs {r}x{c} entries, got shape {arr.shape}")
@@ -339,21 +294,37 @@ class CompiledFunction:
             raise ValueError(f"{self.name} {what}: output array is read-only")
 
     def __repr__(self) -> str:
-        return (f"CompiledFunction({self.name}: ({', '.join(self.name_in)}) -> "
+        return (f"BuildFunction({self.name}: ({', '.join(self.name_in)}) -> "
                 f"({', '.join(self.name_out)}), backend={self.backend})")
+
+
+#: the earlier name of :class:`BuildFunction` (it also wraps interpreted functions)
+CompiledFunction = BuildFunction
+
+
+def _joint_limits(link: Any) -> tuple[float, float]:
+    lim = (link.get("joint") or {}).get("limits") if isinstance(link, dict) else None
+    if isinstance(lim, (list, tuple)) and len(lim) == 2:
+        return (float(lim[0]), float(lim[1]))
+    return (-math.pi, math.pi)
 
 
 # ------------------------------------------------------------------- build
 class Build:
     """A loaded build. Use :func:`load_build` to get one.
 
+    The manifest is schema-checked (:func:`zmpguard.runtime.manifest.check_manifest`)
+    before a ``Build`` is made, so every attribute below is present and typed.
+
     Attributes:
         manifest: the manifest dict; path: the build directory;
         backend: ``"compiled"`` or ``"interpreter"``;
         robot, key, n, joint_names, point_names (columns of ``points(q)``),
-        support (heel, toe; m), description (dict), param_layout, log_layout
-        (lists of (name, size)), segments (pairs of points columns),
-        function_names, rollout_names.
+        support (heel, toe; m, foot frame x), description (dict),
+        limits: per joint (lower, upper), rad (the description's, else +-pi),
+        foot_points: the foot's named points (e.g. ``heel``, ``toe``) -> (x, z), m, foot frame,
+        param_layout, log_layout (lists of (name, size)), segments (pairs of
+        ``points`` columns), function_names, rollout_names.
     """
 
     def __init__(self, path: Path, manifest: dict[str, Any], backend: str) -> None:
@@ -367,6 +338,13 @@ class Build:
         self.point_names: list[str] = list(manifest["point_names"])
         self.support: tuple[float, float] = (float(manifest["support"][0]), float(manifest["support"][1]))
         self.description: dict[str, Any] = manifest["description"]
+        links = self.description.get("links") or []
+        self.limits: tuple[tuple[float, float], ...] = tuple(
+            _joint_limits(lk) for lk in links[1:1 + self.n]) if len(links) == self.n + 1 else \
+            tuple((-math.pi, math.pi) for _ in range(self.n))
+        root_pts = (links[0].get("points") or {}) if links and isinstance(links[0], dict) else {}
+        self.foot_points: dict[str, tuple[float, float]] = {
+            str(k): (float(v[0]), float(v[1])) for k, v in root_pts.items()}
         self.param_layout: list[tuple[str, int]] = [(str(a), int(b)) for a, b in manifest["layouts"]["param"]]
         self.log_layout: list[tuple[str, int]] = [(str(a), int(b)) for a, b in manifest["layouts"]["log"]]
         self.segments: list[tuple[int, int]] = [(int(a), int(b)) for a, b in manifest.get("segments", [])]
@@ -374,7 +352,7 @@ class Build:
         self.rollout_names: list[str] = list(manifest.get("rollout_names", []))
         self.n_param = sum(k for _, k in self.param_layout)
         self.n_log = sum(k for _, k in self.log_layout)
-        self._functions: dict[str, CompiledFunction] = {}
+        self._functions: dict[str, BuildFunction] = {}
         self._lib: ctypes.CDLL | None = None
         self._lib_path: Path | None = None
         if backend == "compiled":
@@ -386,20 +364,20 @@ class Build:
         try:
             lib = ctypes.CDLL(str(self._lib_path), mode=getattr(os, "RTLD_LOCAL", 0))
         except OSError as exc:
-            raise LibraryError(f"{self.path}: cannot load {self._lib_path.name}: {exc}; "
-                               + _fix_hint(self.path, self.manifest)) from None
+            raise LibraryError(f"{self.path}: cannot load {self._lib_path.name}: {exc}", path=self.path,
+                               fix=fix_hint(self.path, self.manifest)) from None
         try:
             lib.zmpg_format_version.restype = ctypes.c_long
             dims = (ctypes.c_long * 6)()
             lib.zmpg_dims(dims)
             fmt = lib.zmpg_format_version()
         except AttributeError as exc:
-            raise LibraryError(f"{self.path}: {self._lib_path.name} lacks the zmpguard driver ({exc}); "
-                               + _fix_hint(self.path, self.manifest)) from None
+            raise LibraryError(f"{self.path}: {self._lib_path.name} lacks the zmpguard driver ({exc})",
+                               path=self.path, fix=fix_hint(self.path, self.manifest)) from None
         want = [self.n, 3 * self.n, 4 * self.n, self.n_param, self.n_log, len(self.rollout_names)]
         if fmt != MANIFEST_FORMAT or list(dims) != want:
             raise LibraryError(f"{self.path}: library dimensions {list(dims)} (format {fmt}) do not match "
-                               f"the manifest {want}; " + _fix_hint(self.path, self.manifest))
+                               f"the manifest {want}", path=self.path, fix=fix_hint(self.path, self.manifest))
         vp, cl = ctypes.c_void_p, ctypes.c_long
         lib.zmpg_simulate.argtypes = [cl, vp, vp, cl, vp, vp, vp, ctypes.POINTER(cl)]
         lib.zmpg_simulate.restype = ctypes.c_int
@@ -410,7 +388,7 @@ class Build:
         self._lib = lib
 
     # ---------------------------------------------------------- functions
-    def function(self, name: str) -> CompiledFunction:
+    def function(self, name: str) -> BuildFunction:
         """The function ``name`` of the build (see :attr:`function_names`)."""
         f = self._functions.get(name)
         if f is not None:
@@ -419,7 +397,7 @@ class Build:
         if name in interpreted:
             # analysis-only: serialized, evaluated by the CasADi interpreter
             cf = ca.Function.load(str(self.path / "casadi" / f"{name}.casadi"))
-            f = CompiledFunction(name, cf, "interpreter")
+            f = BuildFunction(name, cf, "interpreter")
             self._functions[name] = f
             return f
         if name not in self.manifest["functions"]:
@@ -428,7 +406,7 @@ class Build:
             cf = ca.external(name, str(self._lib_path))
         else:
             cf = ca.Function.load(str(self.path / "casadi" / f"{name}.casadi"))
-        f = CompiledFunction(name, cf, self.backend)
+        f = BuildFunction(name, cf, self.backend)
         self._functions[name] = f
         return f
 
@@ -459,7 +437,7 @@ class Build:
 
     # ---------------------------------------------------------- simulate
     def simulate(
-        self, xp0: Any, des: Any, p: Any, n_steps: int, check: bool = True
+        self, xp0: Any, des: Any, p: Any, n_steps: int, check: bool = True, *, validate: bool = True
     ) -> tuple[np.ndarray, np.ndarray]:
         """Run ``n_steps`` closed-loop steps (controller + RK4 plant of length p.dt).
 
@@ -471,18 +449,30 @@ class Build:
             check: raise :class:`SimulationError` when the state becomes
                 non-finite (its ``xp``/``log``/``step`` attributes hold the run so
                 far); with False return the truncated arrays instead.
+            validate: check that the inputs are real and finite and that the
+                result fits in memory (``n_steps`` bound, :data:`MAX_RESULT_BYTES`).
+                ``False`` is the fast path for inner loops that pass arrays they
+                built themselves; shapes are checked either way (the C loop reads
+                raw pointers).
 
         Returns:
             ``(xp, log)``: Fortran-order float64 arrays (3n, n_steps + 1) and (n_log, n_steps).
+
+        Raises:
+            SimulationError: bad shapes, complex or non-finite inputs, an
+                ``n_steps`` whose result would not fit in memory, or (``check``)
+                a run that became non-finite.
         """
-        n_steps = int(n_steps)
+        n_steps = _steps(n_steps) if validate else int(n_steps)
         if n_steps < 0:
             raise SimulationError(f"n_steps must be >= 0, found {n_steps}")
         nxp, ndes = 3 * self.n, 4 * self.n
-        x0 = np.ascontiguousarray(_f64(xp0, "xp0")).ravel()
+        if validate:
+            _check_size((nxp + self.n_log) * (n_steps + 1), f"simulate(n_steps={n_steps})")
+        x0 = np.ascontiguousarray(_f64(xp0, "xp0", validate)).ravel()
         if x0.size != nxp:
             raise SimulationError(f"xp0 needs {nxp} entries (q, qd, tau), got {x0.size}")
-        d = _f64(des, "des")
+        d = _f64(des, "des", validate)
         if d.ndim == 1 or (d.ndim == 2 and d.shape[1] == 1):
             d = np.ascontiguousarray(d.ravel())
             if d.size != ndes:
@@ -495,7 +485,7 @@ class Build:
             stride = ndes
         else:
             raise SimulationError(f"des must be ({ndes},) or ({ndes}, n_steps), got shape {d.shape}")
-        pv = np.ascontiguousarray(_f64(p, "p")).ravel()
+        pv = np.ascontiguousarray(_f64(p, "p", validate)).ravel()
         if pv.size != self.n_param:
             raise SimulationError(f"p needs {self.n_param} entries ({', '.join(n for n, _ in self.param_layout)}), "
                                   f"got {pv.size}")
@@ -513,12 +503,11 @@ class Build:
         if status != 1:
             raise SimulationError(f"zmpg_simulate failed after {n_done} steps: {_STATUS.get(status, status)}")
         if check:
-            exc = SimulationError(
+            raise SimulationError(
                 f"the state became non-finite at step {n_done} of {n_steps} (t = {n_done * pv[self._dt_index()]:.6g} s); "
-                "reduce p.dt, soften the gains or check the initial state"
+                "reduce p.dt, soften the gains or check the initial state",
+                xp=xp[:, :n_done + 1], log=lg[:, :n_done], step=n_done,
             )
-            exc.xp, exc.log, exc.step = xp[:, :n_done + 1], lg[:, :n_done], n_done  # type: ignore[attr-defined]
-            raise exc
         return xp[:, :n_done + 1], lg[:, :n_done]
 
     def _dt_index(self) -> int:
@@ -550,7 +539,8 @@ class Build:
 
     # ----------------------------------------------------------- rollout
     def rollout(
-        self, name: str, x0_batch: Any, p: Any, n_steps: int, stride: int = 1, n_threads: int = 2
+        self, name: str, x0_batch: Any, p: Any, n_steps: int, stride: int = 1, n_threads: int = 2,
+        *, validate: bool = True,
     ) -> np.ndarray:
         """Integrate a batch of initial states with the step function ``name``
         (``(x, p) -> x_next``, see :attr:`rollout_names`).
@@ -571,20 +561,25 @@ class Build:
                                f"{', '.join(self.rollout_names) or 'none'}")
         info = self.manifest["rollouts"][name]
         nx, npr = int(info["nx"]), int(info["np"])
+        if validate:
+            n_steps, stride = _steps(n_steps), _steps(stride, "stride")
+            n_threads = _steps(n_threads, "n_threads")
         n_steps, stride = int(n_steps), int(stride)
         if n_steps < 0 or stride < 1:
             raise SimulationError(f"need n_steps >= 0 and stride >= 1, found {n_steps}, {stride}")
-        x0 = _f64(x0_batch, "x0_batch")
+        x0 = _f64(x0_batch, "x0_batch", validate)
         if x0.ndim == 1:
             x0 = x0[:, None]
         if x0.ndim != 2 or x0.shape[0] != nx:
             raise SimulationError(f"x0_batch must be ({nx},) or ({nx}, n_batch), got shape {x0.shape}")
         x0 = np.asfortranarray(x0)
-        pv = np.ascontiguousarray(_f64(p, "p")).ravel()
+        pv = np.ascontiguousarray(_f64(p, "p", validate)).ravel()
         if pv.size != npr:
             raise SimulationError(f"{name} needs {npr} parameters, got {pv.size}")
         n_batch = x0.shape[1]
         n_saved = n_steps // stride + 1
+        if validate:
+            _check_size(nx * n_saved * n_batch, f"rollout(n_steps={n_steps}, stride={stride}, batch={n_batch})")
         out = np.empty((nx, n_saved, n_batch), order="F")
         if self._lib is not None:
             fn = getattr(self._lib, f"zmpg_rollout_{name}")
@@ -639,14 +634,23 @@ def _open(path: Path, backend: str) -> Build:
 
 
 def _rebuild_from_manifest(path: Path, backend: str) -> Build:
-    from zmpguard.codegen import build as _b  # lazy: code generation
+    from zmpguard.codegen import build as _b  # lazy: generating needs the symbolic stack
+    from zmpguard.codegen.key import BuildOptions
+    from zmpguard.runtime.errors import ZmpguardError
 
     m = read_manifest(path)
     desc = m.get("description")
     if not isinstance(desc, dict):
-        raise LibraryError(f"{path}: the manifest holds no description to rebuild from; " + _fix_hint(path, m))
-    opts = _b.BuildOptions(**{k: (tuple(v) if k == "extra_flags" else v)
-                              for k, v in (m.get("options") or {}).items()})
+        raise LibraryError(f"{path}: the manifest holds no description to rebuild from",
+                           path=path, fix=fix_hint(path, m))
+    raw = m.get("options") or {}
+    try:
+        if not isinstance(raw, dict):
+            raise TypeError("not a dict")
+        opts = BuildOptions(**{k: (tuple(v) if k == "extra_flags" else v) for k, v in raw.items()})
+    except (TypeError, ValueError, ZmpguardError) as exc:
+        raise LibraryError(f"{path}: the manifest's build options are unusable ({exc})",
+                           path=path, fix=fix_hint(path, m)) from None
     log.warning("rebuilding %s from its manifest's description (a few seconds)", path)
     res = _b.build(desc, path.parent, opts, interpreter_only=(backend == "interpreter"))
     return _open(res.path, backend)
@@ -685,7 +689,7 @@ def load_build(
         try:
             return _open(path, backend)
         except LibraryError as exc:
-            if rebuild != "auto" or path.name.startswith((TEMP_PREFIX, ".old-")):
+            if rebuild != "auto" or is_scratch_name(path.name):
                 raise
             try:
                 read_manifest(path)
@@ -694,24 +698,27 @@ def load_build(
             log.warning("%s", exc)
             return _rebuild_from_manifest(path, backend)
 
-    from zmpguard.codegen import build as _b  # lazy: key computation needs the codegen sources
+    # lazy, and symbolic-free: the key needs the description, the options and
+    # the compiler identity; zmpguard.codegen.build (CasADi symbolics) is
+    # imported only when a build must be generated
     from zmpguard.codegen.description import load_description
+    from zmpguard.codegen.key import BuildOptions, build_key, compiler_identity
 
     desc = load_description(source)
-    opts = options if options is not None else _b.BuildOptions()
+    opts = options if options is not None else BuildOptions()
     root = Path(build_root) if build_root is not None else default_build_root()
     interpreter = backend == "interpreter"
     compiler = None
     if not interpreter:
         try:
-            compiler = _b.compiler_identity()
+            compiler = compiler_identity()
         except CompilerNotFoundError as exc:
             if backend == "compiled":
                 raise
             log.warning("%s", exc)
             interpreter = True
-    key = _b.build_key(desc, opts, compiler)
-    final = root / f"{desc.name}-{key[:12]}"
+    key = build_key(desc, opts, compiler)
+    final = root / build_dir_name(desc.name, key)
     want = "interpreter" if interpreter else backend
     if rebuild != "always" and final.is_dir():
         try:
@@ -721,8 +728,11 @@ def load_build(
                 raise
             log.warning("%s", exc)
     elif rebuild == "never":
-        raise LibraryError(f"no build of {desc.name} in {root} (looked for {final.name}); run "
-                           f"`zmpguard generate {source if isinstance(source, (str, os.PathLike)) else desc.name}`")
+        raise LibraryError(f"no build of {desc.name} in {root} (looked for {final.name})", path=final,
+                           fix=f"run `zmpguard generate "
+                               f"{source if isinstance(source, (str, os.PathLike)) else desc.name}`")
+    from zmpguard.codegen import build as _b
+
     log.warning("generating the %s build in %s (takes a few seconds)", desc.name, final)
     t0 = time.perf_counter()
     res = _b.build(desc, root, opts, force=(rebuild == "always"), interpreter_only=interpreter)

@@ -22,6 +22,7 @@ from zmpguard.codegen.build import BuildOptions, build, compile, compiler_identi
 from zmpguard.codegen.functions import export_functions
 from zmpguard.runtime.errors import BuildError, CompilerNotFoundError, LibraryError
 from zmpguard.runtime.library import load_build, validate_build_dir
+from zmpguard.runtime.manifest import LOCK_DIR, TEMP_PREFIX
 
 ROBOTS = ["single_joint", "humanoid8"]
 PY = sys.executable
@@ -162,10 +163,14 @@ def test_simulate_nonfinite_stops(builds):
 
     b = load_build(builds["single_joint"].path)
     xp0 = np.array([np.nan, 0.0, 0.0])
-    with pytest.raises(SimulationError, match="non-finite at step 1") as ei:
+    # a non-finite input is refused before the C loop runs ...
+    with pytest.raises(SimulationError, match="xp0: 1 non-finite"):
         b.simulate(xp0, np.zeros(4), params(b), 10)
-    assert ei.value.step == 1
-    xp, lg = b.simulate(xp0, np.zeros(4), params(b), 10, check=False)
+    # ... and the C loop's own detection still works on the unchecked fast path
+    with pytest.raises(SimulationError, match="non-finite at step 1") as ei:
+        b.simulate(xp0, np.zeros(4), params(b), 10, validate=False)
+    assert ei.value.step == 1 and ei.value.xp.shape == (3, 2)
+    xp, lg = b.simulate(xp0, np.zeros(4), params(b), 10, check=False, validate=False)
     assert xp.shape == (3, 2) and lg.shape[1] == 1
 
 
@@ -248,7 +253,7 @@ def test_concurrent_builders(tmp_path, registry):
         results.append(json.loads(out.strip().splitlines()[-1]))
     paths = {r["path"] for r in results}
     assert len(paths) == 1
-    entries = [e.name for e in root.iterdir()]
+    entries = [e.name for e in root.iterdir() if e.name != LOCK_DIR]
     assert entries == [Path(paths.pop()).name], entries  # no temp dirs left behind
     b = load_build(root / entries[0], rebuild="never")
     f = b.function("closed_loop")
@@ -280,7 +285,8 @@ def test_killed_compile_leaves_no_build(tmp_path):
         os.killpg(p.pid, signal.SIGKILL)
         p.communicate()
     entries = list(root.iterdir())
-    assert entries and all(e.name.startswith(".tmp-") for e in entries)
+    entries = [e for e in entries if e.name != LOCK_DIR]
+    assert entries and all(e.name.startswith(TEMP_PREFIX) for e in entries)
     for e in entries:
         with pytest.raises(LibraryError, match="temporary"):
             validate_build_dir(e)
@@ -290,7 +296,7 @@ def test_killed_compile_leaves_no_build(tmp_path):
     b = load_build("single_joint", build_root=root)
     assert b.backend == "compiled"
     assert sweep_temp_dirs(root, max_age_s=0.0) == entries
-    assert [e.name for e in root.iterdir()] == [b.path.name]
+    assert [e.name for e in root.iterdir() if e.name != LOCK_DIR] == [b.path.name]
 
 
 def test_missing_compiler(tmp_path, monkeypatch):
