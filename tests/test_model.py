@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from conftest import SINGLE_JOINT
 from random_trees import random_state, random_tree
 from zmpguard.codegen import RobotDescription, build_model, load_description
 
@@ -35,7 +36,7 @@ def model(request):
 
 def test_single_joint_zmp_is_eq_24():
     m = build_model("single_joint")
-    m1, m2, l, g = 0.3, 0.6, 0.4, 9.81
+    m1, m2, l, g = SINGLE_JOINT.m1, SINGLE_JOINT.m2, SINGLE_JOINT.l, SINGLE_JOINT.g
     rng = np.random.default_rng(0)
     for _ in range(200):
         al, ald, aldd = rng.uniform(-1.2, 1.2), rng.uniform(-3, 3), rng.uniform(-10, 10)
@@ -51,9 +52,10 @@ def test_single_joint_wrench_components():
     # f_z at rest is the total weight, f_x = 0, n_y = -m2 g l sin(alpha).
     m = build_model("single_joint")
     w = _np(m.ground_wrench([0.3], [0.0], [0.0]))
-    assert w[2] == pytest.approx(0.9 * 9.81, rel=1e-14)
+    sj = SINGLE_JOINT
+    assert w[2] == pytest.approx((sj.m1 + sj.m2) * sj.g, rel=1e-14)
     assert w[1] == pytest.approx(0.0, abs=1e-14)
-    assert w[0] == pytest.approx(-0.6 * 9.81 * 0.4 * np.sin(0.3), rel=1e-13)
+    assert w[0] == pytest.approx(-sj.m2 * sj.g * sj.l * np.sin(0.3), rel=1e-13)
 
 
 def test_static_zmp_is_com_x(model):

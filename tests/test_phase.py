@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 from matplotlib.figure import Figure
+from conftest import SINGLE_JOINT
 from test_zero_dynamics import have_library, make_build, qdd_by_brentq
 
 from zmpguard.runtime import phase
@@ -21,7 +22,7 @@ from zmpguard.runtime.phase_plots import (
     write_phase_report,
 )
 
-M1, M2, L = 0.3, 0.6, 0.4
+M1, M2, L = SINGLE_JOINT.m1, SINGLE_JOINT.m2, SINGLE_JOINT.l
 
 
 def _lines(fig: Figure, gid: str) -> list:

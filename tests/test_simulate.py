@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import SINGLE_JOINT
 
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.library import load_build
@@ -110,9 +111,10 @@ def test_push_is_the_impulse_response(single):
     sc = _scenario(single, "single_joint_push").with_pushes([Push(0.5, "tip", (0.2, 0.0))])
     res = simulate(single, sc)
     k = 500
-    # point mass m2 = 0.6 kg at l = 0.4 m, alpha near 0: m2 l^2 dqd = l cos(alpha) F
+    # point mass m2 at the tip of a link of length l: m2 l^2 dqd = l cos(alpha) F
     q = res.q[k, 0]
-    dqd_expected = 0.4 * np.cos(q) * 0.2 / (0.6 * 0.4**2)
+    m2, l = SINGLE_JOINT.m2, SINGLE_JOINT.l
+    dqd_expected = l * np.cos(q) * 0.2 / (m2 * l**2)
     # the state at k is after the jump; the step before moved it by O(dt)
     assert res.qd[k, 0] - res.qd[k - 1, 0] == pytest.approx(dqd_expected, rel=0.02)
 

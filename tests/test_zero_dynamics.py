@@ -17,12 +17,13 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
+from conftest import SINGLE_JOINT
 
 from zmpguard.codegen.functions import export_functions, rollout_names
 from zmpguard.codegen.model import build_model
 from zmpguard.codegen.zero_dynamics import ROLLOUTS, zero_dynamics_functions
 
-M1, M2, L, G = 0.3, 0.6, 0.4, 9.81
+M1, M2, L, G = SINGLE_JOINT.m1, SINGLE_JOINT.m2, SINGLE_JOINT.l, SINGLE_JOINT.g
 
 
 def _flat(x):
