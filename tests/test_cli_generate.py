@@ -12,6 +12,7 @@ from click.testing import CliRunner
 
 from zmpguard.cli.main import main
 from zmpguard.runtime.library import load_build
+from zmpguard.runtime.manifest import LOCK_DIR
 
 THREE_LINK = """\
 name: three_link
@@ -84,7 +85,7 @@ def test_generate_force_and_opt_level(yaml_robot, tmp_path):
     b = json.loads(_run("generate", str(yaml_robot), "-o", str(root), "--json", "--opt-level", "1",
                         "--force").output)
     assert a["key"] == b["key"] and b["reused"] is False
-    assert [p.name for p in root.iterdir()] == [Path(a["path"]).name]
+    assert [p.name for p in root.iterdir() if p.name != LOCK_DIR] == [Path(a["path"]).name]
     assert "-O1" in load_build(a["path"]).manifest["flags"]
 
 
