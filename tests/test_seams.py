@@ -25,14 +25,14 @@ from zmpguard.runtime.manifest import LOCK_DIR, TEMP_PREFIX, is_scratch_name, va
 PY = sys.executable
 
 #: the zmpguard modules loading a build by robot name may import: the runtime's
-#: loader, the build-folder contract, the errors, the description parser and the
+#: loader, the build-folder contract, the errors, the controller parameters, the description parser and the
 #: key (plus the two lazy package modules). Everything else of zmpguard.codegen
 #: (model, control, zero_dynamics, functions, build: the CasADi symbolics and the
 #: code generator) must stay unloaded. ``casadi`` itself is allowed: the runtime
 #: evaluates the build's functions through ``casadi.external``.
 ALLOWED_BY_NAME = {
     "zmpguard", "zmpguard.runtime", "zmpguard.runtime.errors", "zmpguard.runtime.manifest",
-    "zmpguard.runtime.library", "zmpguard.codegen", "zmpguard.codegen.description", "zmpguard.codegen.key",
+    "zmpguard.runtime.library", "zmpguard.runtime.params", "zmpguard.codegen", "zmpguard.codegen.description", "zmpguard.codegen.key",
 }
 
 
