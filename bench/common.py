@@ -65,7 +65,7 @@ class Scenario:
         self.N = self.sc.n_steps
         self.dt = self.sc.dt
         self.duration = float(self.N * self.dt)
-        self.p = self.sc.params(build.param_layout)
+        self.p = self.sc.params(build)
         self.des = np.asfortranarray(self.sc.trajectory.sample(np.arange(self.N) * self.dt))
         self.des_rows = np.ascontiguousarray(self.des.T)
         self.x0 = initial_state(build, self.sc.start)
@@ -134,12 +134,10 @@ def reference_run(step: Callable, impulse: Callable, S: Scenario, x_start: np.nd
 def chain_params(build: Any, omega: float = 7.0) -> np.ndarray:
     """Packed parameters of the scaling robots: triple pole ``omega`` (1/s), unit
     weights, the weighted law with predictive switching, 1 ms steps."""
-    n = build.n
-    return build.pack("param", {
-        "KP": omega ** 3, "KD": 3 * omega ** 2, "KA": 3 * omega, "w": np.ones(n),
-        "y_l": build.support[0], "y_u": build.support[1], "law": 3, "switching": 1,
-        "dt": 1e-3, "gamma": 0.0, "sing_tol": 1e-12,
-    })
+    from zmpguard.runtime.params import ControllerParams
+
+    return ControllerParams.with_omega(build.n, omega, y_l=build.support[0], y_u=build.support[1],
+                                       law="weighted", dt=1e-3).pack(build.param_layout)
 
 
 @contextmanager
