@@ -7,6 +7,8 @@ import time
 
 import click
 
+from zmpguard.cli.common import build_dir_option
+
 __all__ = ["bench"]
 
 
@@ -14,9 +16,8 @@ __all__ = ["bench"]
 @click.option("--robot", default="humanoid8", show_default=True, help="Robot of the step and scenario benchmarks.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table.")
 @click.option("--quick", is_flag=True, help="Fewer repeats, short horizons, no 16-link chain (under 30 s).")
-@click.option("--build-root", type=click.Path(file_okay=False), default=None,
-              help="Root of the warm builds (default: the default build root).")
-def bench(robot: str, as_json: bool, quick: bool, build_root: str | None) -> None:
+@build_dir_option("--build-root")
+def bench(robot: str, as_json: bool, quick: bool, build_dir: str | None) -> None:
     """Benchmark the compiled closed loop: per-step times, the 6 s push scenario against a
     Python loop, CasADi's interpreter, NumPy and Pinocchio, cold builds and warm loads,
     the phase-portrait rollout and scaling over planar chains."""
@@ -27,7 +28,7 @@ def bench(robot: str, as_json: bool, quick: bool, build_root: str | None) -> Non
     def progress(msg: str) -> None:
         click.echo(f"[{time.perf_counter() - t0:6.1f} s] {msg}", err=True)
 
-    result = run_bench(robot=robot, quick=quick, progress=progress, build_root=build_root,
+    result = run_bench(robot=robot, quick=quick, progress=progress, build_root=build_dir,
                        config=_TEST_CONFIG or None)
     if as_json:
         click.echo(dump_json(result))

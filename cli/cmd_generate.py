@@ -7,6 +7,8 @@ import logging
 
 import click
 
+from zmpguard.cli.common import build_dir_option, support_option
+
 __all__ = ["generate"]
 
 log = logging.getLogger(__name__)
@@ -14,24 +16,21 @@ log = logging.getLogger(__name__)
 
 @click.command("generate")
 @click.argument("description")
-@click.option("-o", "--output", "build_root", type=click.Path(file_okay=False), default=None,
-              help="Build root folder (default: $ZMPGUARD_BUILD_DIR, the checkout's generated/, "
-                   "or the user cache).")
+@build_dir_option("-o", "--output")
 @click.option("--opt-level", type=click.IntRange(0, 3), default=2, show_default=True,
               help="Compiler optimisation level -O<N>.")
 @click.option("--native", is_flag=True, help="Compile with -march=native (not portable).")
 @click.option("--force", is_flag=True, help="Rebuild even when a valid build of the same key exists.")
-@click.option("--support", nargs=2, type=float, default=None, metavar="HEEL TOE",
-              help="Support interval (m, world x) for a URDF description.")
+@support_option
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def generate(description: str, build_root: str | None, opt_level: int, native: bool, force: bool,
+def generate(description: str, build_dir: str | None, opt_level: int, native: bool, force: bool,
              support: tuple[float, float] | None, as_json: bool) -> None:
     """Generate C code for DESCRIPTION (YAML/URDF path or bundled robot name) and compile it."""
     from zmpguard.codegen.build import BuildOptions, build
     from zmpguard.codegen.description import load_description
 
     desc = load_description(description, support=tuple(support) if support else None)
-    result = build(desc, build_root, BuildOptions(opt_level=opt_level, native=native), force=force,
+    result = build(desc, build_dir, BuildOptions(opt_level=opt_level, native=native), force=force,
                    progress=lambda msg: log.info("%s", msg))
     if as_json:
         click.echo(json.dumps({

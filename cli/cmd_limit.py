@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
-import json
-
 import click
+
+from zmpguard.cli.common import (
+    LAW_CHOICES,
+    build_dir_option,
+    echo_json,
+    json_option,
+    load_robot_and_scenario,
+    support_option,
+)
 
 __all__ = ["limit"]
 
@@ -13,23 +20,22 @@ __all__ = ["limit"]
 @click.argument("robot")
 @click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
 @click.option("--push", "index", type=int, default=0, show_default=True, help="Which push of the scenario to scale.")
-@click.option("--law", "laws", multiple=True, type=click.Choice(["off", "min-norm", "nearest", "weighted"]),
-              help="Laws to compare (repeatable; default: the scenario's law and off).")
+@click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
+              help="Laws to compare (repeatable; off = invariance control off; default: the scenario's law and off).")
 @click.option("--max", "hi", type=float, default=100.0, show_default=True, help="Upper end of the search, N s.")
 @click.option("--tol", type=float, default=0.1, show_default=True, help="Bracket width, N s.")
-@click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
-@click.option("--json", "as_json", is_flag=True, help="Print the limits as one JSON object.")
-def limit(robot, scenario, index, laws, hi, tol, build_dir, as_json) -> None:
+@build_dir_option()
+@support_option
+@json_option("the limits")
+def limit(robot, scenario, index, laws, hi, tol, build_dir, support, as_json) -> None:
     """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
-    from zmpguard.cli.cmd_simulate import _load
     from zmpguard.runtime.batch import push_limits
 
-    build, sc = _load(robot, scenario, build_dir)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     laws = list(laws) or [sc.corrective_law, "off"]
     res = push_limits(build, sc, laws, index=index, hi=hi, tol=tol)
     if as_json:
-        click.echo(json.dumps({"scenario": sc.name, "robot": build.manifest["robot"],
-                               "limits": [r.to_dict() for r in res]}))
+        echo_json({"scenario": sc.name, "robot": build.robot, "limits": [r.to_dict() for r in res]})
         return
     p = sc.pushes[index]
     click.echo(f"{sc.name}: push {index} at {p.point}, t = {p.t:g} s (scenario: {abs(float(p.impulse[0])):g} N s)")

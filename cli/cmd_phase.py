@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
 import click
+
+from zmpguard.cli.common import LAW_CHOICES, build_dir_option, echo_json, json_option, load_robot, support_option
+from zmpguard.runtime.defaults import PHASE_GRID, PHASE_HORIZON, PHASE_OMEGA
 
 __all__ = ["phase"]
 
@@ -18,34 +20,45 @@ log = logging.getLogger(__name__)
 @click.option("--zmp", "rstar", type=float, required=True, help="Held ZMP r* (m, world x on the ground).")
 @click.option("--switch-at", type=float, default=None,
               help="Also analyse the switched system: ZMP at the heel for q < Q, at the toe above (rad, 1 joint).")
-@click.option("--grid", type=int, default=21, show_default=True, help="Grid size N (N x N initial conditions).")
-@click.option("--horizon", type=float, default=3.0, show_default=True, help="Integration horizon (s).")
+@click.option("--grid", type=click.IntRange(3, 401), default=PHASE_GRID, show_default=True,
+              help="Grid size N (N x N initial conditions of the switched analysis).")
+@click.option("--horizon", type=click.FloatRange(min=0.0, min_open=True), default=PHASE_HORIZON, show_default=True,
+              help="Integration horizon (s).")
 @click.option("--out", type=click.Path(dir_okay=False), default=None,
               help="Figure path (default out/phase_<robot>_<zmp>.png; switching/equilibrium figures beside it).")
-@click.option("--omega", type=float, default=7.0, show_default=True,
+@click.option("--omega", type=float, default=PHASE_OMEGA, show_default=True,
               help="Nominal gains (triple pole at -omega, 1/s) for the corrective-mode eigenvalues.")
-@click.option("--law", type=click.Choice(["min-norm", "nearest", "weighted"]), default="nearest", show_default=True,
-              help="Corrective law for the corrective-mode eigenvalues.")
+@click.option("--law", type=click.Choice(LAW_CHOICES), default=None,
+              help="Corrective law for the corrective-mode eigenvalues (default nearest; off: invariance "
+                   "control off, so no corrective mode to analyse).")
 @click.option("--scenario", default=None, help="Take gains, law and weights from this scenario instead.")
 @click.option("--posture", default=None,
               help="n > 1: start the equilibrium search here: 'start', 'final' (the scenario's) or "
                    "comma-separated angles in rad.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a summary.")
+@build_dir_option()
+@support_option
+@json_option("the analysis (and the figure paths)")
 def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon: float, out: str | None,
-          omega: float, law: str, scenario: str | None, posture: str | None, as_json: bool) -> None:
+          omega: float, law: str, scenario: str | None, posture: str | None, build_dir: str | None,
+          support: tuple[float, float] | None, as_json: bool) -> None:
     """Equilibria, their types, singularities and portraits of the zero dynamics of ROBOT
     (a bundled name or a description path) with the ZMP held at --zmp."""
-    from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.phase_plots import write_phase_report
-
+    from zmpguard.cli.common import writable_dir
     from zmpguard.runtime.phase import controller_params
+    from zmpguard.runtime.phase_plots import write_phase_report
     from zmpguard.runtime.scenario import load_scenario
 
-    build = load_build(robot)
-    name = str(build.description.get("name", Path(robot).stem))
+    if scenario and law is not None:
+        raise click.UsageError(f"--law {law} contradicts --scenario (the scenario's law is used); give one of them")
+    law = law or "nearest"
+    build = load_robot(robot, build_dir, support)
+    name = build.robot
     path = Path(out) if out else Path("out") / f"phase_{name}_{rstar:g}.png"
+    writable_dir(path.parent, "--out")
     sc = load_scenario(scenario, build.joint_names, build.point_names, tuple(build.support)) if scenario else None
-    p = sc.params(build) if sc else controller_params(build, omega, law)
+    # law off: the nominal controller never enters corrective mode; the gains still
+    # define the controller, the corrective-mode eigenvalues are left out
+    p = sc.params(build) if sc else controller_params(build, omega, "nearest" if law == "off" else law)
     q0 = None
     if posture in ("start", "final"):
         if sc is None:
@@ -59,9 +72,11 @@ def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon:
     res, paths = write_phase_report(build, rstar, path, switch_at=switch_at, grid=grid, horizon=horizon,
                                     controller=p, posture=q0)
     data = res.to_dict()
+    if law == "off" and not sc:
+        data.pop("corrective_mode", None)
     data["figures"] = [str(p) for p in paths]
     if as_json:
-        click.echo(json.dumps(data))
+        echo_json(data)
         return
     ex = data["existence"]
     click.echo(f"{name}: ZMP held at r* = {rstar:g} m; equilibria exist: {ex['exists']} ({ex['condition']})")

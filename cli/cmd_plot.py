@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from zmpguard.cli.common import echo_json, json_option, writable_dir
+
 __all__ = ["plot"]
 
 
@@ -15,13 +17,18 @@ __all__ = ["plot"]
               help="A second saved run drawn grey beside it (e.g. without invariance control).")
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None,
               help="Folder for the PNG files (default: beside RESULT).")
-def plot(result, compare, out) -> None:
+@json_option("the figure paths")
+def plot(result, compare, out, as_json) -> None:
     """Draw the ZMP, snapshot, joint and mode figures of RESULT (a .npz from simulate --out)."""
     from zmpguard.runtime.plots import save_figures
     from zmpguard.runtime.simulate import load_result
 
+    folder = writable_dir(out or Path(result).parent, "--out")
     res = load_result(result)
     ref = load_result(compare) if compare else None
-    for path in save_figures(res, res.segments, out or Path(result).parent, reference=ref,
-                             stem=Path(result).stem).values():
+    figs = save_figures(res, res.segments, folder, reference=ref, stem=Path(result).stem)
+    if as_json:
+        echo_json({"figures": {k: str(v) for k, v in figs.items()}})
+        return
+    for path in figs.values():
         click.echo(str(path))

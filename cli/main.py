@@ -52,6 +52,7 @@ class _LazyGroup(click.Group):
 
 
 @click.group(cls=_LazyGroup)
+@click.version_option(package_name="zmpguard", prog_name="zmpguard", message="%(prog)s %(version)s")
 @click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
 def main(verbose: int) -> None:
     """zmpguard: invariance-controlled ZMP balance for planar legged robots."""

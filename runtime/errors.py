@@ -24,6 +24,7 @@ __all__ = [
     "SimulationError",
     "AnalysisError",
     "ParameterError",
+    "OutputError",
 ]
 
 
@@ -117,3 +118,25 @@ class ParameterError(ZmpguardError, ValueError):
     def __init__(self, message: str, field: str | None = None) -> None:
         self.field = field
         super().__init__(f"{field}: {message}" if field else message)
+
+
+class OutputError(ZmpguardError, OSError):
+    """An output file or folder cannot be written (read-only, not a folder, no space).
+
+    Attributes:
+        path: the file or folder concerned.
+        fix: how to repair it (also appended to the message as ``; fix: ...``).
+    """
+
+    def __init__(self, message: str, *, path: "str | os.PathLike[str] | None" = None,
+                 fix: str | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.fix = fix
+        self._message = message
+        super().__init__(f"{message}; fix: {fix}" if fix else message)
+
+    def __str__(self) -> str:  # OSError would format (errno, strerror) otherwise
+        return f"{self._message}; fix: {self.fix}" if self.fix else self._message
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self._message,), {"path": self.path, "fix": self.fix}))

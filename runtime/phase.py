@@ -35,6 +35,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
+from zmpguard.runtime.defaults import PHASE_DT, PHASE_GRID, PHASE_HORIZON, PHASE_OMEGA
 from zmpguard.runtime.errors import AnalysisError
 
 __all__ = [
@@ -561,8 +562,8 @@ class SwitchedResult:
 
 
 def switched_boundedness(
-    build: Any, r_left: float, r_right: float, q_switch: float = 0.0, grid: int = 41, horizon: float = 3.0,
-    dt: float = 1e-3, box: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    build: Any, r_left: float, r_right: float, q_switch: float = 0.0, grid: int = PHASE_GRID,
+    horizon: float = PHASE_HORIZON, dt: float = PHASE_DT, box: tuple[tuple[float, float], tuple[float, float]] | None = None,
     qd_cap: float = 20.0, stride: int = 5,
 ) -> SwitchedResult:
     """Which initial conditions of a ``grid x grid`` box stay bounded in the switched system.
@@ -678,7 +679,7 @@ class PhaseAnalysis:
         return out
 
 
-def controller_params(build: Any, omega: float = 7.0, law: str = "nearest",
+def controller_params(build: Any, omega: float = PHASE_OMEGA, law: str = "nearest",
                       weights: Sequence[float] | None = None) -> np.ndarray:
     """A controller parameter vector for the corrective-mode analysis: jerk-form
     gains with a triple pole at ``-omega`` (1/s), the given law and weights."""
@@ -705,8 +706,8 @@ def corrective_linearisation(build: Any, q_eq: Sequence[float], p: np.ndarray) -
 
 
 def analyse(
-    build: Any, rstar: float, switch_at: float | None = None, grid: int = 41, horizon: float = 3.0,
-    dt: float = 1e-3, posture: Sequence[float] | None = None, controller: np.ndarray | None = None,
+    build: Any, rstar: float, switch_at: float | None = None, grid: int = PHASE_GRID,
+    horizon: float = PHASE_HORIZON, dt: float = PHASE_DT, posture: Sequence[float] | None = None, controller: np.ndarray | None = None,
 ) -> PhaseAnalysis:
     """Equilibria, their types, existence, singularities and (with ``switch_at``)
     the switched boundedness between the support edges, for ZMP ``rstar`` (m).

@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from zmpguard.runtime.files import atomic_write  # noqa: E402
+from zmpguard.runtime.defaults import PHASE_DT, PHASE_GRID, PHASE_HORIZON
 from zmpguard.runtime.phase import (  # noqa: E402
     GROUND_TOL,
     PhaseAnalysis,
@@ -216,8 +217,8 @@ def slice_figure(s: SliceField, title: str | None = None) -> Figure:
 
 
 def write_phase_report(
-    build: Any, rstar: float, out: str | Path, switch_at: float | None = None, grid: int = 21,
-    horizon: float = 3.0, dt: float = 1e-3, posture: Sequence[float] | None = None,
+    build: Any, rstar: float, out: str | Path, switch_at: float | None = None, grid: int = PHASE_GRID,
+    horizon: float = PHASE_HORIZON, dt: float = PHASE_DT, posture: Sequence[float] | None = None,
     controller: Any = None,
 ) -> tuple[PhaseAnalysis, list[Path]]:
     """Run :func:`~zmpguard.runtime.phase.analyse` and write its pictures.

@@ -474,5 +474,5 @@ def default_scenario(robot: str) -> str:
         data = yaml.safe_load(text)
         if isinstance(data, Mapping) and data.get("robot") == robot:
             return name
-    raise ScenarioError(f"no bundled scenario for robot {robot!r}; pass --scenario FILE "
-                        f"(bundled: {', '.join(bundled_scenarios())})")
+    raise ScenarioError(f"no bundled scenario for robot {robot!r} (bundled: {', '.join(bundled_scenarios())}); "
+                        "write a scenario file for it and pass its path")

@@ -1,0 +1,141 @@
+"""Options and helpers every ``zmpguard`` command shares, so that one flag means
+one thing everywhere.
+
+* ``--build-dir DIR``: the root of compiled builds, on every command that builds
+  or loads one (default ``$ZMPGUARD_BUILD_DIR``, the checkout's ``generated/``,
+  else the user cache). The earlier spellings (``-o/--output`` of ``generate``,
+  ``--build-root`` of ``bench``) still work, hidden from the help (deprecated).
+* ``--support HEEL TOE``: the support interval of a URDF robot, on every command
+  that takes a ROBOT (URDF has no such field).
+* ``--law``: ``off`` is nominal control only (invariance control off) on every
+  command; ``min-norm``, ``nearest``, ``weighted`` are the paper's laws (14), (15), (17).
+* ``--json``: every command prints one JSON object (or list) instead of text.
+
+No logic lives here beyond parsing: the commands call the library.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import click
+
+__all__ = [
+    "LAW_CHOICES",
+    "build_dir_option",
+    "support_option",
+    "json_option",
+    "load_robot",
+    "load_robot_and_scenario",
+    "writable_dir",
+    "echo_json",
+    "table",
+]
+
+#: the corrective laws a command accepts; ``off`` means invariance control off
+LAW_CHOICES = ("off", "min-norm", "nearest", "weighted")
+
+_BUILD_HELP = ("Root folder of compiled builds (default: $ZMPGUARD_BUILD_DIR, the checkout's generated/, "
+               "or the user cache).")
+
+
+def build_dir_option(*legacy: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``--build-dir DIR`` (passed to the command as ``build_dir``), plus the
+    hidden, deprecated ``legacy`` spellings of the same option."""
+
+    def keep(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+        if value is not None:
+            ctx.params["build_dir"] = value
+        else:
+            ctx.params.setdefault("build_dir", None)
+
+    def old(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+        if value is not None:  # silent: scripts written for the old name keep working
+            ctx.params["build_dir"] = value
+
+    def deco(f: Callable[..., Any]) -> Callable[..., Any]:
+        if legacy:
+            f = click.option(*legacy, "_legacy_build_dir", type=click.Path(file_okay=False), default=None,
+                             hidden=True, expose_value=False, callback=old)(f)
+        return click.option("--build-dir", "_build_dir", type=click.Path(file_okay=False), default=None,
+                            expose_value=False, callback=keep, help=_BUILD_HELP)(f)
+
+    return deco
+
+
+def support_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    """``--support HEEL TOE`` (m, foot frame x) for a URDF robot, passed as ``support``."""
+    return click.option("--support", nargs=2, type=float, default=None, metavar="HEEL TOE",
+                        help="Support interval (m) of a URDF robot (URDF has no such field).")(f)
+
+
+def json_option(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``--json`` (passed as ``as_json``)."""
+    return click.option("--json", "as_json", is_flag=True, help=f"Print {what} as one JSON object.")
+
+
+def load_robot(robot: str, build_dir: str | None, support: Iterable[float] | None = None) -> Any:
+    """The build of ROBOT (bundled name, YAML or URDF path), generated when missing."""
+    from zmpguard.runtime.library import load_build
+
+    source: Any = robot
+    if support:
+        from zmpguard.codegen.description import load_description
+
+        source = load_description(robot, support=(float(list(support)[0]), float(list(support)[1])))
+    return load_build(source, build_root=build_dir)
+
+
+def load_robot_and_scenario(robot: str, scenario: str | None, build_dir: str | None,
+                            support: Iterable[float] | None = None) -> tuple[Any, Any]:
+    """The build of ROBOT and the scenario (a bundled name or YAML file; default:
+    the robot's bundled scenario)."""
+    from zmpguard.runtime.errors import ScenarioError
+    from zmpguard.runtime.scenario import default_scenario, load_scenario
+
+    build = load_robot(robot, build_dir, support)
+    if scenario is None:
+        try:
+            scenario = default_scenario(build.robot)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc}; pass --scenario FILE") from None
+    sc = load_scenario(scenario, build.joint_names, build.point_names, tuple(build.support))
+    return build, sc
+
+
+def writable_dir(path: "str | os.PathLike[str]", option: str) -> Path:
+    """Create ``path`` (and parents) and check it takes files; else raise
+    :class:`~zmpguard.runtime.errors.OutputError` naming the option (one line)."""
+    from zmpguard.runtime.errors import OutputError
+
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        probe = p / f".zmpguard-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OutputError(f"{option} {p}: cannot write there ({exc.strerror or exc})", path=p,
+                          fix=f"pass a writable folder to {option}") from None
+    return p
+
+
+def echo_json(data: Any) -> None:
+    """Print one JSON document (paths as strings)."""
+    click.echo(json.dumps(data, default=str))
+
+
+def table(rows: dict[str, dict[str, Any]], keys: Iterable[str]) -> str:
+    """Columns ``rows`` (name -> summary), one line per key."""
+    heads = list(rows)
+    lines = [f"{'':24s}" + "".join(f"{h:>16s}" for h in heads)]
+    for k in keys:
+        cells = []
+        for h in heads:
+            v = rows[h].get(k)
+            cells.append(f"{v:16.4g}" if isinstance(v, float) else f"{str(v):>16s}")
+        lines.append(f"{k:24s}" + "".join(cells))
+    return "\n".join(lines)

@@ -1,0 +1,122 @@
+"""The command line's edges: one build-folder flag, --json everywhere, --version,
+``python -m zmpguard``, contradictory flags, unwritable outputs, ``--law off``."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from zmpguard.cli.main import COMMANDS, main
+from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.scenario import default_scenario
+
+#: the commands that build or load a compiled build
+LOADS = ["generate", "simulate", "demo", "limit", "phase", "bench"]
+
+
+def _help(cmd: str) -> str:
+    r = CliRunner().invoke(main, [cmd, "--help"])
+    assert r.exit_code == 0, r.output
+    return r.output
+
+
+@pytest.mark.parametrize("cmd", sorted(COMMANDS))
+def test_every_command_has_json_and_one_build_flag(cmd):
+    text = _help(cmd)
+    assert "--json" in text
+    assert ("--build-dir" in text) == (cmd in LOADS)
+    for old in ("--build-root", "--output"):
+        assert old not in text  # deprecated spellings are hidden
+
+
+def test_deprecated_build_flag_spellings_still_work(tmp_path):
+    root = tmp_path / "root"
+    r = CliRunner().invoke(main, ["generate", "single_joint", "-o", str(root), "--json"])
+    assert r.exit_code == 0, r.output
+    a = json.loads(r.output)
+    r = CliRunner().invoke(main, ["generate", "single_joint", "--build-dir", str(root), "--json"])
+    b = json.loads(r.output)
+    assert Path(a["path"]).parent == root and b["path"] == a["path"] and b["reused"]
+
+
+def test_version():
+    r = CliRunner().invoke(main, ["--version"])
+    assert r.exit_code == 0 and r.output.startswith("zmpguard ") and r.output.split()[1][0].isdigit()
+
+
+def test_python_dash_m_zmpguard():
+    out = subprocess.run([sys.executable, "-m", "zmpguard", "--version"], capture_output=True, text=True,
+                         check=True, cwd=os.path.expanduser("~")).stdout
+    assert out.startswith("zmpguard ")
+    out = subprocess.run([sys.executable, "-m", "zmpguard", "robots", "--json"], capture_output=True, text=True,
+                         check=True).stdout
+    assert {r["name"] for r in json.loads(out)} >= {"single_joint", "humanoid8"}
+
+
+def test_contradictory_flags_refused():
+    r = CliRunner().invoke(main, ["simulate", "single_joint", "--no-invariance", "--law", "nearest"])
+    assert r.exit_code == 2 and "--no-invariance contradicts --law nearest" in r.output
+    r = CliRunner().invoke(main, ["phase", "single_joint", "--zmp", "0", "--law", "weighted",
+                                  "--scenario", "single_joint_push"])
+    assert r.exit_code == 2 and "contradicts --scenario" in r.output
+
+
+def test_law_off_is_no_invariance(tmp_path):
+    r1 = CliRunner().invoke(main, ["simulate", "single_joint", "--law", "off", "--json"])
+    r2 = CliRunner().invoke(main, ["simulate", "single_joint", "--no-invariance", "--json"])
+    assert r1.exit_code == 0 and r2.exit_code == 0, r1.output + r2.output
+    a, b = json.loads(r1.output), json.loads(r2.output)
+    assert a["law"] == b["law"] == "off"
+    assert a["zmp_max"] == b["zmp_max"] and a["corrective_fraction"] == b["corrective_fraction"] == 0
+    r = CliRunner().invoke(main, ["phase", "single_joint", "--zmp", "0.05", "--law", "off", "--json",
+                                  "--out", str(tmp_path / "p.png")])
+    assert r.exit_code == 0, r.output
+    assert "corrective_mode" not in json.loads(r.output)
+
+
+@pytest.mark.parametrize("args", [
+    ["simulate", "single_joint", "--out"],
+    ["phase", "single_joint", "--zmp", "0.05", "--out"],
+])
+def test_unwritable_out_is_one_line(tmp_path, args):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    target = blocker / "sub" / ("fig.png" if args[0] == "phase" else "")
+    r = CliRunner().invoke(main, args + [str(target)])
+    assert r.exit_code == 2, r.output
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: --out") and "fix:" in lines[0], r.output
+
+
+def test_simulate_json_lists_files(tmp_path):
+    r = CliRunner().invoke(main, ["simulate", "single_joint", "--out", str(tmp_path), "--plot", "--json"])
+    assert r.exit_code == 0, r.output
+    files = json.loads(r.output)["files"]
+    assert any(k.startswith("figure.") for k in files) and all(Path(v).is_file() for v in files.values())
+    npz = next(v for v in files.values() if v.endswith(".npz"))
+    r = CliRunner().invoke(main, ["plot", npz, "--out", str(tmp_path / "again"), "--json"])
+    assert r.exit_code == 0, r.output
+    figs = json.loads(r.output)["figures"]
+    assert figs and all(Path(v).is_file() and Path(v).parent == tmp_path / "again" for v in figs.values())
+
+
+def test_library_messages_name_no_cli_flag():
+    with pytest.raises(ScenarioError) as ei:
+        default_scenario("no_such_robot")
+    assert "--" not in str(ei.value)
+
+
+def test_demo_json_includes_figure_paths(tmp_path):
+    r = CliRunner().invoke(main, ["demo", "--robot", "single_joint", "--scenario", "single_joint_push",
+                                  "--out", str(tmp_path), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert set(d) >= {"invariance", "nominal", "files"}
+    figs = {k: v for k, v in d["files"].items() if k.startswith("figure.")}
+    assert len(figs) == 4 and all(Path(v).is_file() for v in figs.values())

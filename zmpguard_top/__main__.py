@@ -1,0 +1,5 @@
+"""``python -m zmpguard``: the ``zmpguard`` command."""
+
+from zmpguard.cli.main import main
+
+main(prog_name="zmpguard")
