@@ -1,0 +1,321 @@
+"""Import of real humanoid URDFs (example-robot-data) checked against Pinocchio on the full 3-D file.
+
+Reference: Pinocchio loads the *original* URDF with a free-flyer root (the pelvis).
+For a planar state (q, qd, qdd) of the kept joints, the other joints sit at their
+lock values and the base pose, velocity and acceleration are solved so that the
+stance sole is held fixed at the planar world pose (identity, shifted by ground_z)
+with zero velocity and zero spatial acceleration. With J_s the sole's LOCAL
+Jacobian (base columns J_b, invertible) and N = [-J_b^-1 J_k; E_k] the map from
+kept rates to the full velocity,
+
+* mass matrix of the kept joints = N^T M N (same kinetic energy);
+* rnea gives tau = M a + n; the ground wrench f on the sole solves J_b^T f =
+  tau_base, and the kept joints' torques are tau_k - J_k^T f;
+* ZMP x = -n_y / f_z with n_y about the world origin on the ground.
+
+Measured max errors are collected in ``ERRORS`` (printed with ``pytest -s``).
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pin = pytest.importorskip("pinocchio")
+
+from zmpguard.codegen import build_model  # noqa: E402
+from zmpguard.codegen.urdf_import import import_urdf  # noqa: E402
+from zmpguard.runtime.errors import DescriptionError  # noqa: E402
+
+
+def _robots_dir() -> Path:
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("example-robot-data is not installed")
+    path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+    if not path.is_dir():
+        pytest.skip("example-robot-data has no robots folder")
+    return path
+
+
+TALOS = "talos_data/robots/talos_reduced.urdf"
+ROMEO = "romeo_description/urdf/romeo_small.urdf"
+
+#: case -> quantity -> max abs error
+ERRORS: dict[str, dict[str, float]] = {}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _report():
+    yield
+    lines = ["", "imported planar model vs Pinocchio on the 3-D URDF (max abs error):"]
+    for case, d in ERRORS.items():
+        lines.append(f"  {case:22s} " + "  ".join(f"{k} {v:.1e}" for k, v in d.items()))
+    print("\n".join(lines))
+
+
+def _record(case: str, what: str, err: float) -> None:
+    ERRORS.setdefault(case, {})[what] = max(ERRORS.get(case, {}).get(what, 0.0), err)
+
+
+def _with_inertias(text: str, fixes: dict[str, list[float]]) -> str:
+    """The URDF text with some links' <inertia> replaced (the importer's fixes)."""
+    root = ET.fromstring(text)
+    for lx in root.findall("link"):
+        if lx.get("name") in fixes:
+            ie = lx.find("inertial/inertia")
+            for k, v in zip(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), fixes[lx.get("name")]):
+                ie.set(k, repr(v))
+    return ET.tostring(root, encoding="unicode")
+
+
+class _Reference:
+    """Pinocchio on the 3-D URDF with the sole held fixed."""
+
+    def __init__(self, text: str, stance: str, ground_z: float, kept: list[str], locked: dict[str, float]):
+        self.m = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
+        self.d = self.m.createData()
+        self.fid = self.m.getFrameId(stance)
+        self.T_ws = pin.SE3(np.eye(3), np.array([0.0, 0.0, -ground_z]))
+        self.q0 = pin.neutral(self.m)
+        for name, v in locked.items():
+            if self.m.existJointName(name):
+                j = self.m.joints[self.m.getJointId(name)]
+                if j.nq == 1:
+                    self.q0[j.idx_q] = v
+        self.iq = np.array([self.m.joints[self.m.getJointId(n)].idx_q for n in kept])
+        self.iv = np.array([self.m.joints[self.m.getJointId(n)].idx_v for n in kept])
+
+    def evaluate(self, q, qd, qdd):
+        m, d = self.m, self.d
+        qp = self.q0.copy()
+        qp[self.iq] = q
+        qp[:7] = np.array([0, 0, 0, 0, 0, 0, 1.0])
+        pin.framesForwardKinematics(m, d, qp)
+        T_bs = d.oMf[self.fid]
+        T_wb = self.T_ws * T_bs.inverse()
+        qp[:7] = pin.SE3ToXYZQUAT(T_wb)
+        pin.computeJointJacobians(m, d, qp)
+        pin.framesForwardKinematics(m, d, qp)
+        J = pin.getFrameJacobian(m, d, self.fid, pin.LOCAL)
+        Jb, Jk = J[:, :6], J[:, self.iv]
+        N = np.zeros((m.nv, len(q)))
+        N[:6] = -np.linalg.solve(Jb, Jk)
+        N[self.iv, np.arange(len(q))] = 1.0
+        v = N @ qd
+        a = np.zeros(m.nv)
+        a[self.iv] = qdd
+        pin.forwardKinematics(m, d, qp, v, a)
+        pin.updateFramePlacements(m, d)
+        acc0 = pin.getFrameAcceleration(m, d, self.fid, pin.LOCAL).vector
+        a[:6] = -np.linalg.solve(Jb, acc0)
+        # Check: the sole is still and unaccelerated.
+        pin.forwardKinematics(m, d, qp, v, a)
+        assert np.abs(pin.getFrameVelocity(m, d, self.fid, pin.LOCAL).vector).max() < 1e-10
+        assert np.abs(pin.getFrameAcceleration(m, d, self.fid, pin.LOCAL).vector).max() < 1e-9
+        tau = pin.rnea(m, d, qp, v, a)
+        f = np.linalg.solve(Jb.T, tau[:6])  # the ground wrench on the sole, sole frame, about its origin
+        # The sole frame is the world frame rotated by nothing: only its origin is
+        # at z = -ground_z; move the moment to the world origin.
+        wr = pin.Force(f[:3], f[3:])
+        w0 = self.T_ws.act(wr)
+        M_full = pin.crba(m, d, qp)
+        M_full = np.triu(M_full) + np.triu(M_full, 1).T
+        return {
+            "M": N.T @ M_full @ N,
+            "tau": tau[self.iv] - Jk.T @ f,
+            "wrench": np.array([w0.angular[1], w0.linear[0], w0.linear[2]]),
+            "n_x": w0.angular[0],
+            "zmp": -w0.angular[1] / w0.linear[2],
+        }
+
+
+def _compare(case, res, text, n_states=8, tol=1e-9, seed=0):
+    desc = res.description
+    model = build_model(desc)
+    ref = _Reference(text, res.provenance["stance_link"], res.provenance["ground_z"], desc.joint_names, res.locked)
+    rng = np.random.default_rng(seed)
+    n_x = 0.0
+    for _ in range(n_states):
+        q = rng.uniform(-0.5, 0.5, desc.n_dof)
+        qd = rng.uniform(-1.5, 1.5, desc.n_dof)
+        qdd = rng.uniform(-4.0, 4.0, desc.n_dof)
+        r = ref.evaluate(q, qd, qdd)
+        ours = {
+            "M": np.asarray(model.mass_matrix(q)),
+            "tau": np.asarray(model.inverse_dynamics(q, qd, qdd)).ravel(),
+            "wrench": np.asarray(model.ground_wrench(q, qd, qdd)).ravel(),
+            "zmp": float(model.zmp(q, qd, qdd)),
+        }
+        for k in ours:
+            err = float(np.abs(np.asarray(ours[k]) - r[k]).max())
+            _record(case, k, err)
+            scale = 1.0 + float(np.abs(r[k]).max())
+            assert err <= tol * scale, (case, k, err)
+        n_x = max(n_x, abs(r["n_x"]))
+    return n_x
+
+
+def test_talos_matches_pinocchio():
+    path = _robots_dir() / TALOS
+    res = import_urdf(path, "left_sole_link", support=(-0.1, 0.1))
+    assert res.description.total_mass == pytest.approx(90.272192, abs=1e-9)
+    assert set(res.kept) == {
+        "leg_left_3_joint", "leg_left_4_joint", "leg_left_5_joint", "leg_right_3_joint", "leg_right_4_joint",
+        "leg_right_5_joint", "torso_2_joint", "head_1_joint", "arm_left_4_joint", "arm_right_4_joint",
+        "arm_left_7_joint", "arm_right_7_joint",
+    }
+    assert res.description.n_dof == 12
+    # The stance leg is traversed against the URDF (pelvis-rooted): ankle first.
+    assert res.description.joint_names[0] == "leg_left_5_joint"
+    n_x = _compare("talos", res, path.read_text())
+    # The lateral moment is real (the robot's CoM is off the sole's x axis): it is
+    # what the planar model does not represent.
+    assert n_x > 1.0
+
+
+def test_talos_locked_posture_and_reroot_at_pelvis_side():
+    """Locks at non-zero angles (hip yaw and roll of the swing leg, shoulder roll)
+    and another stance foot; still exact."""
+    path = _robots_dir() / TALOS
+    lock = {"leg_right_1_joint": 0.2, "leg_right_2_joint": -0.1, "arm_right_2_joint": -0.3,
+            "arm_right_1_joint": 0.25, "torso_1_joint": 0.0}
+    keep = ["leg_left_3_joint", "leg_left_4_joint", "leg_left_5_joint", "torso_2_joint", "arm_left_4_joint"]
+    res = import_urdf(path, "left_sole_link", support=(-0.1, 0.1), keep=keep, lock=lock, ground_z=0.01)
+    assert res.locked["leg_right_1_joint"] == 0.2
+    _compare("talos locked", res, path.read_text(), n_states=5, seed=1)
+
+
+def test_romeo_matches_pinocchio():
+    path = _robots_dir() / ROMEO
+    with pytest.raises(DescriptionError, match="RShoulderYawLink.*triangle inequality"):
+        import_urdf(path, "l_sole", support=(-0.08, 0.15))
+    res = import_urdf(path, "l_sole", support=(-0.08, 0.15), fix_inertia=True)
+    # The shoulders' "pitch" axes are 25.6 deg off y: locked. The wrists are 5.7e-7
+    # rad off y: kept under the tolerance and noted.
+    assert "LShoulderPitch" not in res.kept and "LWristPitch" in res.kept
+    assert any("LWristPitch" in n and "off y" in n for n in res.notes)
+    assert set(res.inertia_fixes) == {"RShoulderYawLink", "RElbowYawLink"}
+    text = _with_inertias(path.read_text(), res.inertia_fixes)
+    # Exact comparison without the snapped wrists.
+    keep = [j for j in res.kept if "Wrist" not in j]
+    exact = import_urdf(path, "l_sole", support=(-0.08, 0.15), fix_inertia=True, keep=keep)
+    _compare("romeo", exact, text)
+    # With them, the error is of the order of their 5.7e-7 rad tilt.
+    ERRORS.setdefault("romeo wrists snapped", {})
+    _compare("romeo wrists snapped", res, text, n_states=3, tol=1e-5)
+
+
+def test_keep_not_planar_is_refused_naming_the_joint():
+    path = _robots_dir() / TALOS
+    with pytest.raises(DescriptionError, match="arm_left_1_joint.*not a pitch joint"):
+        import_urdf(path, "left_sole_link", support=(-0.1, 0.1), keep=["leg_left_4_joint", "arm_left_1_joint"])
+    # Locking the ankle roll at a non-zero angle tilts the knee axis away from y.
+    with pytest.raises(DescriptionError, match="leg_left_4_joint.*not a pitch joint"):
+        import_urdf(path, "left_sole_link", support=(-0.1, 0.1), keep=["leg_left_4_joint"],
+                    lock={"leg_left_6_joint": 0.1})
+
+
+def test_mimic_joints_follow_their_master_when_locked():
+    path = _robots_dir() / TALOS
+    # Talos' gripper mimic joints are typed fixed: merged, whatever the master.
+    res = import_urdf(path, "left_sole_link", support=(-0.1, 0.1), lock={"gripper_left_joint": -0.5})
+    assert res.locked["gripper_left_joint"] == -0.5
+    assert "gripper_left_inner_double_joint" in res.provenance["fixed_merged"]
+    assert any("rgbd_optical_frame" in n and "point mass" in n for n in res.notes)
+    text = """<robot name="m">
+      <link name="foot"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"/></inertial></link>
+      <joint name="ankle" type="revolute"><parent link="foot"/><child link="leg"/><axis xyz="0 1 0"/>
+        <limit lower="-1" upper="1"/></joint>
+      <link name="leg"><inertial><origin xyz="0 0 0.5"/><mass value="3"/><inertia ixx="0.1" iyy="0.1" izz="0.01"/></inertial></link>
+      <joint name="grip" type="revolute"><parent link="leg"/><child link="f1"/><origin xyz="0.1 0 1"/><axis xyz="1 0 0"/>
+        <limit lower="-1" upper="1"/></joint>
+      <link name="f1"><inertial><origin xyz="0 0 0.1"/><mass value="0.5"/><inertia ixx="0.001" iyy="0.001" izz="0.001"/></inertial></link>
+      <joint name="grip2" type="revolute"><parent link="leg"/><child link="f2"/><origin xyz="-0.1 0 1"/><axis xyz="0 1 0"/>
+        <limit lower="-1" upper="1"/><mimic joint="ankle" multiplier="2" offset="0.1"/></joint>
+      <link name="f2"><inertial><origin xyz="0 0 0.1"/><mass value="0.5"/><inertia ixx="0.001" iyy="0.001" izz="0.001"/></inertial></link>
+      <joint name="grip3" type="revolute"><parent link="leg"/><child link="f3"/><origin xyz="0 0 1"/><axis xyz="1 0 0"/>
+        <limit lower="-1" upper="1"/><mimic joint="grip" multiplier="-1" offset="0.05"/></joint>
+      <link name="f3"><inertial><origin xyz="0 0 0.1"/><mass value="0.5"/><inertia ixx="0.001" iyy="0.001" izz="0.001"/></inertial></link>
+    </robot>"""
+    # grip2 mimics the kept ankle: refused, no coupled coordinates.
+    with pytest.raises(DescriptionError, match="'grip2' mimics the kept joint 'ankle'"):
+        import_urdf(text, "foot", support=(-0.1, 0.1), keep=["ankle"])
+    # Automatic selection locks a joint that others mimic, and says so.
+    with pytest.raises(DescriptionError, match="no joint is kept.*'ankle' is parallel to y but has mimic joints"):
+        import_urdf(text, "foot", support=(-0.1, 0.1))
+    # Lock the ankle: grip2 follows it (2 * 0.3 + 0.1); grip3 follows grip (locked).
+    res = import_urdf(text.replace('mimic joint="ankle"', 'mimic joint="grip"'), "foot", support=(-0.1, 0.1),
+                      keep=["ankle"], lock={"grip": 0.2})
+    assert res.locked["grip2"] == pytest.approx(0.5) and res.locked["grip3"] == pytest.approx(-0.15)
+    with pytest.raises(DescriptionError, match="'grip3' mimics 'grip'.*lock the master"):
+        import_urdf(text, "foot", support=(-0.1, 0.1), lock={"grip3": 0.1})
+
+
+def test_points_and_provenance():
+    path = _robots_dir() / TALOS
+    res = import_urdf(path, "left_sole_link", support=(-0.1, 0.1), points={"hand": ("arm_left_7_link", 0.0, -0.2)})
+    desc = res.description
+    names = desc.point_names()
+    for p in ("heel", "toe", "base_link", "right_sole_link", "rgbd_link", "hand", "imu_link"):
+        assert p in names
+    model = build_model(desc)
+    q = np.zeros(desc.n_dof)
+    pts = np.asarray(model.points(q))
+    # Cross-check two points against Pinocchio's frames at the reference posture.
+    ref = pin.buildModelFromUrdf(str(path))
+    data = ref.createData()
+    qp = pin.neutral(ref)
+    pin.framesForwardKinematics(ref, data, qp)
+    T_s = data.oMf[ref.getFrameId("left_sole_link")]
+    for p, frame, local in (("right_sole_link", "right_sole_link", [0, 0, 0]), ("hand", "arm_left_7_link", [0, 0, -0.2])):
+        w = T_s.actInv(data.oMf[ref.getFrameId(frame)].act(np.array(local, float)))
+        col = names.index(p)
+        np.testing.assert_allclose(pts[:, col] if pts.shape[0] == 2 else pts[col], w[[0, 2]], atol=1e-12)
+    prov = res.provenance
+    assert prov["sha256"] == __import__("hashlib").sha256(path.read_bytes()).hexdigest()
+    assert prov["stance_link"] == "left_sole_link" and prov["kept"] == desc.joint_names
+    assert prov["limits"]["leg_left_4_joint"]["effort"] > 0
+
+
+def test_untidy_inputs_named():
+    base = """<robot name="r">
+      <link name="world"/>
+      <joint name="w" type="floating"><parent link="world"/><child link="pelvis"/></joint>
+      <link name="pelvis"><inertial><mass value="5"/><inertia ixx="0.1" iyy="0.1" izz="0.1"/></inertial></link>
+      <joint name="hip" type="revolute"><parent link="pelvis"/><child link="shin"/>
+        <origin xyz="0 0.1 -0.4" rpy="0 0 0"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="9" velocity="3"/></joint>
+      <link name="shin"><inertial><origin xyz="0 0 -0.2"/><mass value="2"/><inertia ixx="0.02" iyy="0.02" izz="0.001"/></inertial>
+        <collision><origin xyz="0.05 0 -0.45"/><geometry><box size="0.2 0.1 0.02"/></geometry></collision></link>
+      %s
+    </robot>"""
+    res = import_urdf(base % "", "shin")
+    assert res.description.support == pytest.approx((-0.05, 0.15))
+    assert res.provenance["ground_z"] == pytest.approx(-0.46)
+    assert any("world" in n for n in res.notes)
+    # The pelvis (the URDF's root) hangs from the shin: the hip is traversed
+    # against the file, its planar axis flips.
+    assert res.description.links[1].joint.axis == -1
+    bad = '<joint name="j2" type="revolute"><parent link="shin"/><child link="toe"/><axis xyz="0 1 0"/>' \
+          '<limit lower="-1" upper="1"/></joint><link name="toe"/>'
+    with pytest.raises(DescriptionError, match="body 'toe'.*no mass.*j2"):
+        import_urdf(base % bad, "pelvis", support=(-0.1, 0.1))
+    tilted = base.replace('axis xyz="0 1 0"', f'axis xyz="0 1 {2e-5}"')
+    with pytest.raises(DescriptionError, match="no joint is kept"):
+        import_urdf(tilted % "", "shin")
+    assert import_urdf(tilted % "", "shin", axis_tolerance=1e-4).kept == ["hip"]
+    triangle = base.replace('ixx="0.02" iyy="0.02" izz="0.001"', 'ixx="0.02" iyy="0.001" izz="0.001"')
+    with pytest.raises(DescriptionError, match="'shin'.*triangle"):
+        import_urdf(triangle % "", "shin")
+    massless = base.replace('<mass value="2"/>', '<mass value="0"/>')
+    with pytest.raises(DescriptionError, match="'shin'.*mass 0"):
+        import_urdf(massless % "", "shin")
+    with pytest.raises(DescriptionError, match="no link named 'sole'"):
+        import_urdf(base % "", "sole")
+    assert not math.isnan(res.description.total_mass)
