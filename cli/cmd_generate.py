@@ -7,6 +7,8 @@ import logging
 
 import click
 
+from zmpguard.cli.cmd_import import import_from_options, import_options
+
 __all__ = ["generate"]
 
 log = logging.getLogger(__name__)
@@ -24,13 +26,28 @@ log = logging.getLogger(__name__)
 @click.option("--support", nargs=2, type=float, default=None, metavar="HEEL TOE",
               help="Support interval (m, world x) for a URDF description.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@import_options
 def generate(description: str, build_root: str | None, opt_level: int, native: bool, force: bool,
-             support: tuple[float, float] | None, as_json: bool) -> None:
-    """Generate C code for DESCRIPTION (YAML/URDF path or bundled robot name) and compile it."""
+             support: tuple[float, float] | None, as_json: bool, stance_link: str | None = None,
+             keep: str | None = None, lock: str | None = None, ground_z: float | None = None,
+             points: tuple[str, ...] = (), motor_K: float | None = None, fix_inertia: bool = False) -> None:
+    """Generate C code for DESCRIPTION (YAML/URDF path or bundled robot name) and compile it.
+
+    With --stance-link, DESCRIPTION is a real robot's 3-D URDF, imported as by ``zmpguard import``.
+    """
     from zmpguard.codegen.build import BuildOptions, build
     from zmpguard.codegen.description import load_description
 
-    desc = load_description(description, support=tuple(support) if support else None)
+    if stance_link:
+        desc = import_from_options(description, stance_link, keep, lock, support, ground_z, points, motor_K,
+                                   fix_inertia).description
+    else:
+        if keep or lock or ground_z is not None or points or motor_K is not None or fix_inertia:
+            from zmpguard.runtime.errors import DescriptionError
+
+            raise DescriptionError("--keep/--lock/--ground-z/--point/--motor-K/--fix-inertia import a 3-D "
+                                   "URDF: give --stance-link LINK too", field="--stance-link")
+        desc = load_description(description, support=tuple(support) if support else None)
     result = build(desc, build_root, BuildOptions(opt_level=opt_level, native=native), force=force,
                    progress=lambda msg: log.info("%s", msg))
     if as_json:

@@ -37,6 +37,7 @@ fixed rotation about y applied before the joint angle, ``axis`` is ``y`` or
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from importlib import resources
@@ -59,7 +60,7 @@ __all__ = [
 #: Motor constant K (1/s) used when a source (URDF) has none: a 10 ms time constant.
 DEFAULT_MOTOR_K = 100.0
 
-_TOP_KEYS = {"name", "description", "gravity", "support", "links"}
+_TOP_KEYS = {"name", "description", "gravity", "support", "links", "provenance"}
 _LINK_KEYS = {"name", "parent", "joint", "mass", "com", "inertia", "points"}
 _JOINT_KEYS = {"name", "origin", "pitch", "axis", "limits", "K"}
 
@@ -119,6 +120,9 @@ class RobotDescription:
     support: tuple[float, float]
     gravity: float = 9.81
     description: str = ""
+    #: Where an imported model comes from (``zmpguard import``: source sha256,
+    #: stance link, kept/locked joints); free-form, no part of the dynamics.
+    provenance: Mapping[str, Any] = field(default_factory=dict)
 
     # ----------------------------------------------------------------- views
     @property
@@ -204,6 +208,8 @@ class RobotDescription:
         out["gravity"] = self.gravity
         out["support"] = [self.support[0], self.support[1]]
         out["links"] = links
+        if self.provenance:
+            out["provenance"] = copy.deepcopy(dict(self.provenance))
         return out
 
     def to_yaml(self) -> str:
@@ -398,7 +404,11 @@ def _parse(data: Any, source: str) -> RobotDescription:
     if not isinstance(raw_links, (list, tuple)) or not raw_links:
         raise DescriptionError("expected a non-empty list of links", field="links")
     links = [_parse_link(v, f"links[{i}]") for i, v in enumerate(raw_links)]
-    return _assemble(name, links, (heel, toe), gravity, description)
+    provenance = _mapping(top.get("provenance", {}) or {}, "provenance")
+    desc = _assemble(name, links, (heel, toe), gravity, description)
+    if provenance:
+        desc = dataclasses.replace(desc, provenance=copy.deepcopy(dict(provenance)))
+    return desc
 
 
 def _assemble(

@@ -79,6 +79,7 @@ Units SI (m, kg, kg m^2, rad).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 import math
@@ -163,11 +164,9 @@ class ImportResult:
     inertia_fixes: dict[str, list[float]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
-    def to_dict(self) -> dict[str, Any]:
-        """The description in the YAML layout with its ``provenance`` block."""
-        d = self.description.to_dict()
-        d["provenance"] = self.provenance
-        return d
+    def to_yaml(self) -> str:
+        """The description in the YAML layout, with its ``provenance`` block."""
+        return self.description.to_yaml()
 
 
 # ----------------------------------------------------------------- parsing
@@ -708,6 +707,7 @@ def import_urdf(
     desc = RobotDescription.from_dict(data, source=src_name)
     kept_order = desc.joint_names  # the order of q (depth-first from the stance link)
     provenance["kept"] = kept_order
+    desc = dataclasses.replace(desc, provenance=provenance)
     for n in notes:
         log.info("%s", n)
     return ImportResult(desc, provenance, kept_order, locked, inertia_fixes, notes)

@@ -319,3 +319,99 @@ def test_untidy_inputs_named():
     with pytest.raises(DescriptionError, match="no link named 'sole'"):
         import_urdf(base % "", "sole")
     assert not math.isnan(res.description.total_mass)
+
+
+# ------------------------------------------------------------- the command line
+_SMALL = """<robot name="small">
+  <link name="world"/>
+  <joint name="fix" type="fixed"><parent link="world"/><child link="pelvis"/></joint>
+  <link name="pelvis"><inertial><mass value="5"/><inertia ixy="0" ixz="0" iyz="0" ixx="0.1" iyy="0.1" izz="0.1"/></inertial></link>
+  <joint name="hip" type="revolute"><parent link="pelvis"/><child link="leg"/><origin xyz="0 0.1 0" rpy="0 0 1.5707963267948966"/>
+    <axis xyz="-1 0 0"/><limit lower="-1" upper="1" effort="50" velocity="5"/></joint>
+  <link name="leg"><inertial><origin xyz="0 0 -0.4"/><mass value="3"/><inertia ixy="0" ixz="0" iyz="0" ixx="0.05" iyy="0.05" izz="0.01"/></inertial></link>
+  <joint name="ankle" type="revolute"><parent link="leg"/><child link="foot"/><origin xyz="0 0 -0.8" rpy="0 0 -1.5707963267948966"/>
+    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="50" velocity="5"/></joint>
+  <link name="foot"><inertial><mass value="1"/><inertia ixy="0" ixz="0" iyz="0" ixx="0.01" iyy="0.01" izz="0.01"/></inertial>
+    <collision><origin xyz="0 0.05 -0.05" rpy="0 0 1.5707963267948966"/><geometry><box size="0.1 0.25 0.02"/></geometry></collision></link>
+  <joint name="imu" type="fixed"><parent link="pelvis"/><child link="imu_link"/><origin xyz="0 0 0.1"/></joint>
+  <link name="imu_link"/>
+</robot>
+"""
+
+
+def test_cli_import_generate_simulate(tmp_path, monkeypatch):
+    """import -> YAML with provenance -> generate and one-step generate --stance-link."""
+    import json
+
+    import yaml
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+    from zmpguard.codegen import load_description
+
+    monkeypatch.setenv("ZMPGUARD_BUILD_DIR", str(tmp_path / "builds"))
+    urdf = tmp_path / "small.urdf"
+    urdf.write_text(_SMALL)
+    out = tmp_path / "small.yaml"
+    run = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--point", "knee=leg:0,-0.4",
+                                    "--motor-K", "50", "-o", str(out), "--json"])
+    assert run.exit_code == 0, run.output
+    info = json.loads(run.output)
+    # The hip turns about -x in a frame yawed by 90 deg: about -y in the sole frame.
+    assert info["kept"] == ["ankle", "hip"] and info["mass"] == pytest.approx(9.0)
+    data = yaml.safe_load(out.read_text())
+    assert data["provenance"]["stance_link"] == "foot"
+    assert data["provenance"]["locked"] == {}
+    assert data["provenance"]["limits"]["hip"] == {"velocity": 5.0, "effort": 50.0}
+    desc = load_description(out)
+    # The support box is yawed: its x-extent is the 0.25 m side; its bottom is the ground.
+    assert desc.support == pytest.approx((-0.125, 0.125))
+    assert desc.root.joint is None and desc.motor_K == [50.0, 50.0]
+    assert "knee" in desc.point_names() and "imu_link" in desc.point_names()
+    # The planar model equals Pinocchio on the 3-D file.
+    res = import_urdf(urdf, "foot")
+    _compare("small", res, _SMALL, n_states=4)
+    run = CliRunner().invoke(main, ["generate", str(out), "--json"])
+    assert run.exit_code == 0, run.output
+    one = CliRunner().invoke(main, ["generate", str(urdf), "--stance-link", "foot", "--motor-K", "50",
+                                    "--point", "knee=leg:0,-0.4", "--json"])
+    assert one.exit_code == 0, one.output
+    assert json.loads(one.output)["key"] == json.loads(run.output)["key"]  # the same description, the same build
+    bad = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--keep", "imu", "-o", str(out)])
+    assert bad.exit_code == 2 and "joint 'imu' is 'fixed'" in bad.output
+    bad = CliRunner().invoke(main, ["generate", str(urdf), "--keep", "hip"])
+    assert bad.exit_code == 2 and "--stance-link" in bad.output
+
+
+# ------------------------------------------------------------ the bundled Talos
+def test_bundled_talos_is_the_documented_import():
+    """codegen/robots/talos.yaml is what its header's command gives today."""
+    from importlib import resources
+
+    import yaml
+
+    from zmpguard.codegen import load_description
+
+    text = (resources.files("zmpguard.codegen") / "robots" / "talos.yaml").read_text()
+    cmd = " ".join(line.strip("# \\") for line in text.splitlines() if line.startswith("#   ") or line.startswith("#     "))
+    keep = cmd.split("--keep ")[1].split()[0].split(",")
+    res = import_urdf(_robots_dir() / TALOS, "left_sole_link", support=(-0.107, 0.096), keep=keep)
+    bundled = load_description("talos")
+    assert yaml.safe_load(text) == res.description.to_dict()
+    assert bundled.provenance["sha256"] == res.provenance["sha256"]
+    assert bundled.n_dof == 9 and bundled.total_mass == pytest.approx(90.272192)
+
+
+def test_bundled_talos_push_recovers_only_with_invariance(tmp_path):
+    from zmpguard.codegen.build import BuildOptions
+    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.scenario import default_scenario, load_scenario
+    from zmpguard.runtime.simulate import simulate
+
+    build = load_build("talos", build_root=tmp_path, options=BuildOptions(opt_level=1))
+    assert default_scenario("talos") == "talos_push"
+    sc = load_scenario("talos_push", build.joint_names, build.point_names, tuple(build.support))
+    on = simulate(build, sc).summary
+    off = simulate(build, sc.with_law("off")).summary
+    assert on["recovered"] and on["zmp_inside"] and on["max_violation"] < 1e-5
+    assert not off["recovered"] and not off["zmp_inside"] and off["zmp_min"] < -0.2

@@ -1,0 +1,88 @@
+"""``zmpguard import``: the sagittal planar model of a real robot's URDF, as YAML."""
+
+from __future__ import annotations
+
+import json
+from typing import Any, Callable
+
+import click
+
+__all__ = ["import_cmd", "import_options", "import_from_options"]
+
+
+def import_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """The importer's options (shared by ``import`` and ``generate``)."""
+    opts = [
+        click.option("--stance-link", default=None, metavar="LINK",
+                     help="The link standing on the ground (the sole): import a 3-D URDF about it."),
+        click.option("--keep", default=None, metavar="J1,J2,..",
+                     help="Joints to keep (default: every revolute joint parallel to the sole's y)."),
+        click.option("--lock", default=None, metavar="J=V,..",
+                     help="Angles (rad) of locked joints (default 0)."),
+        click.option("--ground-z", type=float, default=None, metavar="Z",
+                     help="Sole plane, z in the stance link's frame (m; default: bottom of its box collision, "
+                          "else 0)."),
+        click.option("--point", "points", multiple=True, metavar="NAME=LINK:x,z",
+                     help="An extra named point (x, z in LINK's frame, m); repeatable."),
+        click.option("--motor-K", "motor_K", type=float, default=None, metavar="K",
+                     help="Motor constant K (1/s) of every kept joint (default 100)."),
+        click.option("--fix-inertia", is_flag=True,
+                     help="Repair inertias that break the triangle inequality instead of refusing them."),
+    ]
+    for opt in reversed(opts):
+        func = opt(func)
+    return func
+
+
+def import_from_options(urdf: str, stance_link: str, keep: str | None, lock: str | None,
+                        support: tuple[float, float] | None, ground_z: float | None, points: tuple[str, ...],
+                        motor_K: float | None, fix_inertia: bool):
+    """Call :func:`zmpguard.codegen.urdf_import.import_urdf` with parsed CLI values."""
+    from zmpguard.codegen.urdf_import import import_urdf, parse_assignments, parse_points
+
+    return import_urdf(
+        urdf, stance_link,
+        keep=[k.strip() for k in keep.split(",") if k.strip()] if keep else None,
+        lock=parse_assignments(lock, "--lock"),
+        support=tuple(support) if support else None,
+        ground_z=ground_z,
+        points=parse_points(points),
+        motor_K=motor_K,
+        fix_inertia=fix_inertia,
+    )
+
+
+@click.command("import")
+@click.argument("urdf", type=click.Path(dir_okay=False))
+@import_options
+@click.option("--support", nargs=2, type=float, default=None, metavar="HEEL TOE",
+              help="Support interval (m along the sole's x; default: the stance link's box collision).")
+@click.option("-o", "--output", "output", type=click.Path(dir_okay=False), required=True,
+              help="The YAML description to write.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def import_cmd(urdf, stance_link, keep, lock, ground_z, points, motor_K, fix_inertia, support, output,
+               as_json) -> None:
+    """Reduce the 3-D URDF to its sagittal model about --stance-link and write it as YAML."""
+    from zmpguard.runtime.errors import DescriptionError
+    from zmpguard.runtime.files import atomic_write_text
+
+    if not stance_link:
+        raise DescriptionError("give --stance-link LINK (the sole the robot stands on)", field="--stance-link")
+    res = import_from_options(urdf, stance_link, keep, lock, support, ground_z, points, motor_K, fix_inertia)
+    atomic_write_text(output, res.to_yaml())
+    desc = res.description
+    if as_json:
+        click.echo(json.dumps({
+            "output": str(output), "robot": desc.name, "n_dof": desc.n_dof, "mass": desc.total_mass,
+            "support": list(desc.support), "kept": res.kept,
+            "locked": res.provenance["locked"], "notes": res.notes, "sha256": res.provenance["sha256"],
+        }))
+        return
+    click.echo(f"{desc.name}: {desc.n_dof} joints kept, {desc.total_mass:.3f} kg, support "
+               f"[{desc.support[0]:g}, {desc.support[1]:g}] m -> {output}")
+    click.echo(f"  kept    {', '.join(res.kept)}")
+    nz = {k: v for k, v in res.provenance["locked"].items() if v != 0.0}
+    click.echo(f"  locked  {len(res.provenance['locked'])} joints"
+               + (f" ({', '.join(f'{k}={v:g}' for k, v in nz.items())}; others at 0)" if nz else " at 0"))
+    for n in res.notes:
+        click.echo(f"  note    {n}")
