@@ -31,8 +31,9 @@ def test_every_command_has_json_and_one_build_flag(cmd):
     text = _help(cmd)
     assert "--json" in text
     assert ("--build-dir" in text) == (cmd in LOADS)
-    for old in ("--build-root", "--output"):
-        assert old not in text  # deprecated spellings are hidden
+    if cmd in LOADS:
+        for old in ("--build-root", "--output"):
+            assert old not in text  # deprecated spellings of --build-dir are hidden
 
 
 def test_deprecated_build_flag_spellings_still_work(tmp_path):
