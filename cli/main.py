@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "phase": "zmpguard.cli.cmd_phase:phase",
     "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",
+    "import": "zmpguard.cli.cmd_import:import_cmd",
 }
 
 
@@ -52,6 +53,7 @@ class _LazyGroup(click.Group):
 
 
 @click.group(cls=_LazyGroup)
+@click.version_option(package_name="zmpguard", prog_name="zmpguard", message="%(prog)s %(version)s")
 @click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
 def main(verbose: int) -> None:
     """zmpguard: invariance-controlled ZMP balance for planar legged robots."""
