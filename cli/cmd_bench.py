@@ -15,7 +15,6 @@ __all__ = ["bench"]
 @click.command()
 @click.option("--robot", default="humanoid8", show_default=True, help="Robot of the step, scenario and peer benchmarks.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table.")
-<<<<<<< HEAD
 @click.option("--quick", is_flag=True, help="Fewer repeats and short horizons (the C++ peer is compiled once, then reused).")
 @click.option("--section", "sections", default=None, metavar="NAME[,NAME...]",
               help="Run only these sections (their requirements are added); --list-sections names them.")
@@ -24,24 +23,14 @@ __all__ = ["bench"]
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write the scaling figure (PNG/PDF/SVG) when the scaling section ran.")
 @click.option("--list-sections", is_flag=True, help="List the sections and exit.")
-@click.option("--build-root", type=click.Path(file_okay=False), default=None,
-              help="Root of the warm builds and the cached C++ peer (default: the default build root).")
+@build_dir_option("--build-root")
 def bench(robot: str, as_json: bool, quick: bool, sections: str | None, settings: tuple[str, ...],
-          plot_path: str | None, list_sections: bool, build_root: str | None) -> None:
+          plot_path: str | None, list_sections: bool, build_dir: str | None) -> None:
     """Benchmark the compiled closed loop: per-step times, the push scenario against a Python loop,
     CasADi's interpreter, NumPy and Pinocchio from Python, the same loop in C++ over Pinocchio,
     cold builds and warm loads, the phase-portrait rollout and scaling."""
     from zmpguard.bench import (SECTIONS, UnknownConfigKeyError, UnknownSectionError, config_for, dump_json,
                                 format_table, parse_setting, run_bench)
-=======
-@click.option("--quick", is_flag=True, help="Fewer repeats, short horizons, no 16-link chain (under 30 s).")
-@build_dir_option("--build-root")
-def bench(robot: str, as_json: bool, quick: bool, build_dir: str | None) -> None:
-    """Benchmark the compiled closed loop: per-step times, the 6 s push scenario against a
-    Python loop, CasADi's interpreter, NumPy and Pinocchio, cold builds and warm loads,
-    the phase-portrait rollout and scaling over planar chains."""
-    from zmpguard.runtime.bench import dump_json, format_table, run_bench
->>>>>>> main
 
     if list_sections:
         for name, s in SECTIONS.items():
@@ -62,8 +51,7 @@ def bench(robot: str, as_json: bool, quick: bool, build_dir: str | None) -> None
     def progress(msg: str) -> None:
         click.echo(f"[{time.perf_counter() - t0:6.1f} s] {msg}", err=True)
 
-<<<<<<< HEAD
-    result = run_bench(robot=robot, quick=quick, progress=progress, build_root=build_root, config=config,
+    result = run_bench(robot=robot, quick=quick, progress=progress, build_root=build_dir, config=config,
                        sections=names)
     if plot_path:
         if not result.get("scaling"):
@@ -72,10 +60,6 @@ def bench(robot: str, as_json: bool, quick: bool, build_dir: str | None) -> None
 
         save_scaling_plot(result["scaling"], plot_path)
         result["scaling"]["plot"] = plot_path
-=======
-    result = run_bench(robot=robot, quick=quick, progress=progress, build_root=build_dir,
-                       config=_TEST_CONFIG or None)
->>>>>>> main
     if as_json:
         click.echo(dump_json(result))
     else:
