@@ -16,6 +16,8 @@ __all__ = [
     "LibraryError",
     "SimulationError",
     "AnalysisError",
+    "ExecutorError",
+    "DistributionError",
 ]
 
 
@@ -60,3 +62,25 @@ class SimulationError(ZmpguardError, RuntimeError):
 
 class AnalysisError(ZmpguardError, RuntimeError):
     """A zero-dynamics or phase-plane analysis could not be carried out."""
+
+
+class ExecutorError(ZmpguardError, ValueError):
+    """An executor spec or pool cannot be used (unknown kind, Dask missing, scheduler unreachable).
+
+    ``spec`` holds the spec as given.
+    """
+
+    def __init__(self, message: str, spec: str | None = None) -> None:
+        self.spec = spec
+        super().__init__(message)
+
+
+class DistributionError(ZmpguardError, ValueError):
+    """A Monte-Carlo push distribution (YAML or dict) is malformed.
+
+    ``field`` names the offending entry (e.g. ``impulse.uniform``) when known.
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)

@@ -44,6 +44,7 @@ __all__ = [
     "validate_build_dir",
     "read_manifest",
     "sha256_file",
+    "unpickle_build",
 ]
 
 log = logging.getLogger(__name__)
@@ -623,6 +624,13 @@ class Build:
     def __repr__(self) -> str:
         return f"Build({self.robot!r}, path={str(self.path)!r}, backend={self.backend!r}, n={self.n})"
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # A Build travels to process or Dask workers as its key and folder (plus the
+        # description and options to rebuild from), never as its loaded library:
+        # the receiving process opens its own copy (see unpickle_build).
+        return (unpickle_build, (str(self.path), self.key, self.backend, self.manifest.get("description"),
+                                 self.manifest.get("options")))
+
 
 # -------------------------------------------------------------------- load
 def _open(path: Path, backend: str) -> Build:
@@ -728,3 +736,45 @@ def load_build(
     res = _b.build(desc, root, opts, force=(rebuild == "always"), interpreter_only=interpreter)
     log.info("build %s ready in %.1f s", res.path, time.perf_counter() - t0)
     return _open(res.path, want)
+
+
+_UNPICKLED: dict[tuple[str, str | None, str], Build] = {}
+_UNPICKLE_LOCK = threading.Lock()
+
+
+def unpickle_build(path: str, key: str | None, backend: str, description: Mapping[str, Any] | None,
+                   options: Mapping[str, Any] | None) -> Build:
+    """The receiving side of ``pickle.dumps(build)``: open the same build in this process.
+
+    Tries, in order: this process's earlier copy; the folder ``path`` if it exists
+    here and holds the same key (a worker on the same machine); the build of the
+    same description and options in this process's own build root
+    (:func:`default_build_root`, e.g. ``ZMPGUARD_BUILD_DIR`` on a remote worker),
+    generating it there once if it is missing (concurrent workers are serialised
+    by the build cache). A worker whose compiler differs gets its own key (logged).
+    """
+    memo = (path, key, backend)
+    with _UNPICKLE_LOCK:
+        b = _UNPICKLED.get(memo)
+        if b is None:
+            p = Path(path)
+            if p.is_dir():
+                try:
+                    if read_manifest(p).get("key") == key:
+                        b = _open(p, backend)
+                except LibraryError as exc:
+                    log.info("%s: cannot reuse the sender's folder here (%s); loading by description", path, exc)
+            if b is None:
+                if not isinstance(description, Mapping):
+                    raise LibraryError(f"cannot open build {path} in this process: the folder is not here and the "
+                                       "manifest holds no description to build from; copy the build folder or "
+                                       "regenerate it")
+                from zmpguard.codegen.build import BuildOptions  # lazy: code generation
+
+                opts = BuildOptions(**{k: (tuple(v) if k == "extra_flags" else v) for k, v in (options or {}).items()})
+                b = load_build(dict(description), options=opts, backend=backend)
+                if key is not None and b.key != key:
+                    log.warning("build %s here has key %s, the sender's %s (another compiler or casadi version); "
+                                "results may differ in the last bits", b.path, str(b.key)[:12], key[:12])
+            _UNPICKLED[memo] = b
+    return b

@@ -177,7 +177,7 @@ def simulate(
     n, N, dt = build.n, scenario.n_steps, scenario.dt
     t0 = time.perf_counter()
     t = np.arange(N + 1) * dt
-    des = np.asfortranarray(scenario.trajectory.sample(t[:-1]))
+    des = _desired(scenario.trajectory, t[:-1])
     p = scenario.params(build.param_layout)
     xp_all = np.empty((3 * n, N + 1), order="F")
     nlog = sum(s for _, s in build.log_layout)
@@ -247,9 +247,11 @@ def simulate(
     stride = max(1, int(round(0.01 / dt)))  # 100 Hz is plenty to check the ground and draw
     idx = np.unique(np.r_[np.arange(0, N + 1, stride), N])
     pts[:] = np.nan
-    for i in idx:
-        pp = _one(points_fn(xp_all[:n, i]))
-        pts[i] = np.reshape(pp, (2, P), order="F")
+    # One mapped call evaluates the compiled points function at every sample in C
+    # (the same code as one call per sample, bit for bit, without the Python loop).
+    many = points_fn.casadi.map(len(idx))
+    flat = np.asarray(many(np.asfortranarray(xp_all[:n, idx])), dtype=float)  # (2, P * len(idx))
+    pts[idx] = flat.reshape(2, P, len(idx), order="F").transpose(2, 0, 1)
     res = SimulationResult(
         scenario=scenario, joint_names=list(build.joint_names), t=t,
         q=xp_all[:n].T.copy(), qd=xp_all[n:2 * n].T.copy(), tau=xp_all[2 * n:].T.copy(),
@@ -260,6 +262,22 @@ def simulate(
         segments=[list(sg) for sg in getattr(build, "segments", [])])
     res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
     return res
+
+
+#: the last sampled desired trajectory, (trajectory, times, samples): batch runs that vary
+#: only the pushes (limits, margins, Monte Carlo) sample the same trajectory every run
+_LAST_DESIRED: list[Any] = [None]
+
+
+def _desired(traj: Any, t: np.ndarray) -> np.ndarray:
+    """``traj.sample(t)`` as a read-only Fortran array, reused while ``traj`` and ``t`` repeat."""
+    last = _LAST_DESIRED[0]
+    if last is not None and last[0] is traj and last[1].shape == t.shape and np.array_equal(last[1], t):
+        return last[2]
+    des = np.asfortranarray(traj.sample(t))
+    des.flags.writeable = False
+    _LAST_DESIRED[0] = (traj, t.copy(), des)
+    return des
 
 
 def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:

@@ -1,0 +1,79 @@
+"""``zmpguard margins``: the largest recoverable impulse per point, direction, push time and law."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from zmpguard.cli.progress import LazyProgress
+from zmpguard.cli.study_options import executor_options, split_floats, split_names
+
+__all__ = ["margins"]
+
+
+@click.command()
+@click.argument("robot")
+@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@click.option("--points", default=None, help="Comma-separated named points (default: every pushable point).")
+@click.option("--directions", "n_dirs", type=click.IntRange(min=1), default=16, show_default=True,
+              help="Evenly spaced push directions, deg from +x toward +z (180: a push from the front).")
+@click.option("--times", default=None, help="Comma-separated push times, s (default: the scenario's first push).")
+@click.option("--law", "laws", multiple=True, type=click.Choice(["off", "min-norm", "nearest", "weighted"]),
+              help="Laws to compare (repeatable; default: the scenario's law and off).")
+@click.option("--tol", type=float, default=0.1, show_default=True, help="Bisection bracket width, N s.")
+@click.option("--max", "hi", type=float, default=100.0, show_default=True, help="Upper end of the search, N s.")
+@executor_options
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Write margins_<robot>.csv/.json (and with --plot the polar figures) here.")
+@click.option("--plot", is_flag=True, help="Write one polar figure per push time (default folder: out).")
+@click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
+@click.option("--json", "as_json", is_flag=True, help="Print the margins as one JSON object.")
+def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, workers, out, plot, build_dir,
+            as_json) -> None:
+    """Map ROBOT's balance margins: bisect the push magnitude for every point x direction x time x law."""
+    from zmpguard.cli.cmd_simulate import _load
+    from zmpguard.runtime.executors import open_executor
+    from zmpguard.runtime.margins import margin_map
+
+    build, sc = _load(robot, scenario, build_dir)
+    bar = LazyProgress("margin tasks")
+    try:
+        with open_executor(executor, workers) as ex:
+            mm = margin_map(build, sc, points=split_names(points), n_directions=n_dirs,
+                            times=split_floats(times, "--times"), laws=list(laws) or None, tol=tol, hi=hi,
+                            executor=ex, workers=workers, progress=bar)
+    finally:
+        bar.close()
+    if plot and not out:
+        out = "out"
+    written = []
+    if out:
+        from zmpguard.runtime.files import atomic_write
+
+        folder = Path(out)
+        folder.mkdir(parents=True, exist_ok=True)
+        stem = f"margins_{build.robot}"
+        written.append(mm.write_csv(folder / f"{stem}.csv"))
+        js = folder / f"{stem}.json"
+        atomic_write(js, lambda f: json.dump(mm.to_dict(), f, indent=1))
+        written.append(js)
+        if plot:
+            from zmpguard.runtime.margin_plots import margins_figure, save_figure
+
+            for t in mm.times:
+                written.append(save_figure(margins_figure(mm, t), folder / f"{stem}_t{t:g}.png"))
+    if as_json:
+        d = mm.to_dict()
+        d["executor"], d["workers"], d["files"] = executor, workers, [str(p) for p in written]
+        click.echo(json.dumps(d))
+        return
+    base = ", ".join(f"{lw}: {'recovers' if ok else 'FAILS'} unpushed" for lw, ok in mm.baseline.items())
+    click.echo(f"{mm.scenario} on {mm.robot}: largest recoverable impulse, N s (+-{mm.tol:g}; "
+               f"'>=' the search bound {mm.hi:g} recovered; '-' no margin); {base}")
+    click.echo(mm.table())
+    click.echo(f"{len(mm.margins)} margins, {mm.runs} runs in {mm.tasks} tasks, {mm.wall_s:.1f} s "
+               f"({executor}, {workers} workers)")
+    for p in written:
+        click.echo(f"wrote {p}")
