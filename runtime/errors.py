@@ -16,8 +16,12 @@ __all__ = [
     "LibraryError",
     "SimulationError",
     "AnalysisError",
+<<<<<<< HEAD
     "ExecutorError",
     "DistributionError",
+=======
+    "ParameterError",
+>>>>>>> main
 ]
 
 
@@ -64,6 +68,7 @@ class AnalysisError(ZmpguardError, RuntimeError):
     """A zero-dynamics or phase-plane analysis could not be carried out."""
 
 
+<<<<<<< HEAD
 class ExecutorError(ZmpguardError, ValueError):
     """An executor spec or pool cannot be used (unknown kind, Dask missing, scheduler unreachable).
 
@@ -79,6 +84,12 @@ class DistributionError(ZmpguardError, ValueError):
     """A Monte-Carlo push distribution (YAML or dict) is malformed.
 
     ``field`` names the offending entry (e.g. ``impulse.uniform``) when known.
+=======
+class ParameterError(ZmpguardError, ValueError):
+    """A controller parameter is out of range or has an unknown code.
+
+    ``field`` names the parameter (e.g. ``law``, ``dt``).
+>>>>>>> main
     """
 
     def __init__(self, message: str, field: str | None = None) -> None:
