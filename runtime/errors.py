@@ -16,12 +16,9 @@ __all__ = [
     "LibraryError",
     "SimulationError",
     "AnalysisError",
-<<<<<<< HEAD
+    "ParameterError",
     "ExecutorError",
     "DistributionError",
-=======
-    "ParameterError",
->>>>>>> main
 ]
 
 
@@ -68,7 +65,17 @@ class AnalysisError(ZmpguardError, RuntimeError):
     """A zero-dynamics or phase-plane analysis could not be carried out."""
 
 
-<<<<<<< HEAD
+class ParameterError(ZmpguardError, ValueError):
+    """A controller parameter is out of range or has an unknown code.
+
+    ``field`` names the parameter (e.g. ``law``, ``dt``).
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)
+
+
 class ExecutorError(ZmpguardError, ValueError):
     """An executor spec or pool cannot be used (unknown kind, Dask missing, scheduler unreachable).
 
@@ -84,12 +91,6 @@ class DistributionError(ZmpguardError, ValueError):
     """A Monte-Carlo push distribution (YAML or dict) is malformed.
 
     ``field`` names the offending entry (e.g. ``impulse.uniform``) when known.
-=======
-class ParameterError(ZmpguardError, ValueError):
-    """A controller parameter is out of range or has an unknown code.
-
-    ``field`` names the parameter (e.g. ``law``, ``dt``).
->>>>>>> main
     """
 
     def __init__(self, message: str, field: str | None = None) -> None:

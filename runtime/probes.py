@@ -17,14 +17,14 @@ from typing import Any, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
-from zmpguard.runtime.scenario import Push, Scenario
+from zmpguard.runtime.scenario import LAW_CODES, Push, Scenario
 from zmpguard.runtime.simulate import simulate
 
 __all__ = ["direction_vector", "pushable_points", "check_points", "check_times", "probe_scenario", "run_probe",
            "law_scenarios", "finite_or_none", "LAWS"]
 
 #: corrective laws a study can compare (``off``: nominal control only)
-LAWS = ("off", "min-norm", "nearest", "weighted")
+LAWS = tuple(LAW_CODES)
 
 #: one C call per push-free stretch: studies need no progress inside a run
 _WHOLE = 1 << 30
