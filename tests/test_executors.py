@@ -81,8 +81,6 @@ def _open_cold(blob: bytes, gate: str, n: int) -> tuple[str, str, int]:
     return str(b.path), str(b.key), os.getpid()
 
 
-@pytest.mark.xfail(strict=True, reason="needs the build cache's one-builder-per-key lock (issue 16); measured "
-                   "before it: 4 of 4 cold workers compile. Remove this marker when the lock lands.")
 def test_cold_process_workers_build_once(tmp_path, monkeypatch):
     # the sender's folder does not exist on the workers (as on another machine): each of
     # 4 cold workers must find or make the build in its own root, and the cache lets one compile
