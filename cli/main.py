@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "zmpguard.cli.cmd_simulate:simulate",
     "demo": "zmpguard.cli.cmd_simulate:demo",
     "limit": "zmpguard.cli.cmd_limit:limit",
+    "margins": "zmpguard.cli.cmd_margins:margins",
     "phase": "zmpguard.cli.cmd_phase:phase",
     "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",
