@@ -132,8 +132,12 @@ class _Reference:
             "tau": tau[self.iv] - Jk.T @ f,
             "wrench": np.array([w0.angular[1], w0.linear[0], w0.linear[2]]),
             "n_x": w0.angular[0],
+            "n_z": w0.angular[2],
             "zmp": -w0.angular[1] / w0.linear[2],
         }
+
+
+_LAST_REFS: list[dict] = []
 
 
 def _compare(case, res, text, n_states=8, tol=1e-9, seed=0):
@@ -142,6 +146,8 @@ def _compare(case, res, text, n_states=8, tol=1e-9, seed=0):
     ref = _Reference(text, res.provenance["stance_link"], res.provenance["ground_z"], desc.joint_names, res.locked)
     rng = np.random.default_rng(seed)
     n_x = 0.0
+    refs = _LAST_REFS
+    refs.clear()
     for _ in range(n_states):
         q = rng.uniform(-0.5, 0.5, desc.n_dof)
         qd = rng.uniform(-1.5, 1.5, desc.n_dof)
@@ -159,6 +165,7 @@ def _compare(case, res, text, n_states=8, tol=1e-9, seed=0):
             scale = 1.0 + float(np.abs(r[k]).max())
             assert err <= tol * scale, (case, k, err)
         n_x = max(n_x, abs(r["n_x"]))
+        refs.append(r)
     return n_x
 
 
@@ -319,6 +326,38 @@ def test_untidy_inputs_named():
     with pytest.raises(DescriptionError, match="no link named 'sole'"):
         import_urdf(base % "", "sole")
     assert not math.isnan(res.description.total_mass)
+
+
+def test_lateral_offsets_and_products_of_inertia():
+    """Lateral (y) offsets and the products I_xy, I_yz change n_x and n_z of the 3-D
+    robot but neither f_x, f_z, n_y, the ZMP x, M nor the joint torques: two robots
+    that differ only in those import to the same planar model, and Pinocchio's
+    exact quantities agree between them while its n_x, n_z do not."""
+    # The leg's frame is yawed by 90 deg: its x is the world y, its (x, y) product
+    # is the world's I_xy and its (x, z) product the world's I_yz; I_yy (world) is
+    # its ixx, untouched.
+    leg = '<origin xyz="0 0 -0.4"/><mass value="3"/><inertia ixy="0" ixz="0" iyz="0" ixx="0.05" iyy="0.05" izz="0.01"/>'
+    one = _SMALL.replace(leg, '<origin xyz="0.12 0 -0.4"/><mass value="3"/>'
+                              '<inertia ixy="0.004" ixz="0.003" iyz="0" ixx="0.05" iyy="0.05" izz="0.03"/>')
+    two = _SMALL.replace(leg, '<origin xyz="-0.2 0 -0.4"/><mass value="3"/>'
+                              '<inertia ixy="-0.005" ixz="-0.002" iyz="0" ixx="0.05" iyy="0.05" izz="0.03"/>')
+    assert one != _SMALL and two != _SMALL
+    r1, r2 = import_urdf(one, "foot"), import_urdf(two, "foot")
+    def numbers(desc):
+        return np.array([v for lk in desc.links for v in (lk.mass, lk.inertia, *lk.com,
+                                                           *(lk.joint.origin if lk.joint else ()))])
+
+    assert [lk.joint for lk in r1.description.links] == [lk.joint for lk in r2.description.links]
+    np.testing.assert_allclose(numbers(r1.description), numbers(r2.description), rtol=0, atol=1e-15)
+    _compare("lateral + products 1", r1, one, n_states=6, seed=5)
+    refs1 = [dict(r) for r in _LAST_REFS]
+    _compare("lateral + products 2", r2, two, n_states=6, seed=5)
+    refs2 = list(_LAST_REFS)
+    for k in ("wrench", "zmp", "M", "tau"):
+        diff = max(float(np.abs(np.asarray(a[k]) - np.asarray(b[k])).max()) for a, b in zip(refs1, refs2))
+        assert diff <= 1e-10, k
+    assert max(abs(a["n_x"] - b["n_x"]) for a, b in zip(refs1, refs2)) > 1.0
+    assert max(abs(a["n_z"] - b["n_z"]) for a, b in zip(refs1, refs2)) > 1e-3
 
 
 # ------------------------------------------------------------- the command line
