@@ -108,8 +108,12 @@ log = logging.getLogger(__name__)
 #: to count as a pitch joint. Rounded rpy angles in real files (e.g. Romeo's
 #: wrists, 5.7e-7 rad) stay far below it; deliberate tilts are degrees.
 AXIS_TOLERANCE = 1.0e-5
-# Relative tolerance of the inertia checks (positive semi-definite, triangle).
+# Tolerances of the inertia checks (positive semi-definite, triangle): relative
+# to the largest principal moment, plus an absolute floor (kg m^2) far below any
+# real body (a 1 g bead of 1 mm has 1e-10) so that exported round-off such as
+# iCub's 1e-35 entries counts as zero.
 _INERTIA_RTOL = 1.0e-9
+_INERTIA_ATOL = 1.0e-15
 
 _WORLD_NAMES = {"world", "map", "odom"}
 
@@ -294,16 +298,16 @@ def _check_inertia(link: _Link3, fix: bool, fixes: dict[str, np.ndarray], notes:
         raise DescriptionError(f"link {link.name!r} has negative mass {link.mass} kg", field=f"{where}.mass")
     scale = float(np.abs(I).max())
     if link.mass == 0.0:
-        if scale > 0.0:
+        if scale > _INERTIA_ATOL:
             raise DescriptionError(
                 f"link {link.name!r} has inertia but mass 0; give it a mass or remove its <inertia>",
                 field=where)
         return
-    if scale == 0.0:
+    if scale <= _INERTIA_ATOL:
         notes.append(f"link {link.name!r} ({link.mass:g} kg) has zero inertia: taken as a point mass")
         return
     lam, V = np.linalg.eigh(I)
-    tol = _INERTIA_RTOL * float(lam[-1])
+    tol = _INERTIA_RTOL * float(lam[-1]) + _INERTIA_ATOL
     deficit = float(lam[2] - lam[0] - lam[1])
     if lam[0] >= -tol and deficit <= tol:
         return

@@ -454,3 +454,17 @@ def test_bundled_talos_push_recovers_only_with_invariance(tmp_path):
     off = simulate(build, sc.with_law("off")).summary
     assert on["recovered"] and on["zmp_inside"] and on["max_violation"] < 1e-5
     assert not off["recovered"] and not off["zmp_inside"] and off["zmp_min"] < -0.2
+
+
+def test_unitree_g1_matches_pinocchio():
+    """A third humanoid: Unitree G1 (29 DoF, BSD-3), rooted at the pelvis, standing on
+    its left ankle-roll link; the sole plane is put 0.03 m below that link's origin
+    (ground_z shifts the world frame; the agreement holds whatever its value)."""
+    path = _robots_dir() / "g1_description/urdf/g1_29dof_rev_1_0.urdf"
+    if not path.is_file():
+        pytest.skip("this example-robot-data has no G1")
+    res = import_urdf(path, "left_ankle_roll_link", support=(-0.05, 0.12), ground_z=-0.03)
+    assert set(res.kept) == {"left_ankle_pitch_joint", "left_knee_joint", "left_hip_pitch_joint",
+                             "right_hip_pitch_joint", "right_knee_joint", "right_ankle_pitch_joint",
+                             "waist_pitch_joint"}
+    _compare("g1", res, path.read_text(), n_states=6, seed=3)
