@@ -30,7 +30,8 @@ log = logging.getLogger(__name__)
 def generate(description: str, build_root: str | None, opt_level: int, native: bool, force: bool,
              support: tuple[float, float] | None, as_json: bool, stance_link: str | None = None,
              keep: str | None = None, lock: str | None = None, ground_z: float | None = None,
-             points: tuple[str, ...] = (), motor_K: float | None = None, fix_inertia: bool = False) -> None:
+             points: tuple[str, ...] = (), motor_K: float | None = None, fix_inertia: bool = False,
+             axis_tolerance: float | None = None) -> None:
     """Generate C code for DESCRIPTION (YAML/URDF path or bundled robot name) and compile it.
 
     With --stance-link, DESCRIPTION is a real robot's 3-D URDF, imported as by ``zmpguard import``.
@@ -40,9 +41,10 @@ def generate(description: str, build_root: str | None, opt_level: int, native: b
 
     if stance_link:
         desc = import_from_options(description, stance_link, keep, lock, support, ground_z, points, motor_K,
-                                   fix_inertia).description
+                                   fix_inertia, axis_tolerance).description
     else:
-        if keep or lock or ground_z is not None or points or motor_K is not None or fix_inertia:
+        if (keep or lock or ground_z is not None or points or motor_K is not None or fix_inertia
+                or axis_tolerance is not None):
             from zmpguard.runtime.errors import DescriptionError
 
             raise DescriptionError("--keep/--lock/--ground-z/--point/--motor-K/--fix-inertia import a 3-D "

@@ -28,6 +28,8 @@ def import_options(func: Callable[..., Any]) -> Callable[..., Any]:
                      help="Motor constant K (1/s) of every kept joint (default 100)."),
         click.option("--fix-inertia", is_flag=True,
                      help="Repair inertias that break the triangle inequality instead of refusing them."),
+        click.option("--axis-tolerance", type=float, default=None, metavar="RAD",
+                     help="Largest angle between a kept axis and the sole's y (default 1e-5 rad)."),
     ]
     for opt in reversed(opts):
         func = opt(func)
@@ -36,9 +38,9 @@ def import_options(func: Callable[..., Any]) -> Callable[..., Any]:
 
 def import_from_options(urdf: str, stance_link: str, keep: str | None, lock: str | None,
                         support: tuple[float, float] | None, ground_z: float | None, points: tuple[str, ...],
-                        motor_K: float | None, fix_inertia: bool):
+                        motor_K: float | None, fix_inertia: bool, axis_tolerance: float | None = None):
     """Call :func:`zmpguard.codegen.urdf_import.import_urdf` with parsed CLI values."""
-    from zmpguard.codegen.urdf_import import import_urdf, parse_assignments, parse_points
+    from zmpguard.codegen.urdf_import import AXIS_TOLERANCE, import_urdf, parse_assignments, parse_points
 
     return import_urdf(
         urdf, stance_link,
@@ -49,6 +51,7 @@ def import_from_options(urdf: str, stance_link: str, keep: str | None, lock: str
         points=parse_points(points),
         motor_K=motor_K,
         fix_inertia=fix_inertia,
+        axis_tolerance=AXIS_TOLERANCE if axis_tolerance is None else axis_tolerance,
     )
 
 
@@ -60,15 +63,16 @@ def import_from_options(urdf: str, stance_link: str, keep: str | None, lock: str
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), required=True,
               help="The YAML description to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def import_cmd(urdf, stance_link, keep, lock, ground_z, points, motor_K, fix_inertia, support, output,
-               as_json) -> None:
+def import_cmd(urdf, stance_link, keep, lock, ground_z, points, motor_K, fix_inertia, axis_tolerance, support,
+               output, as_json) -> None:
     """Reduce the 3-D URDF to its sagittal model about --stance-link and write it as YAML."""
     from zmpguard.runtime.errors import DescriptionError
     from zmpguard.runtime.files import atomic_write_text
 
     if not stance_link:
         raise DescriptionError("give --stance-link LINK (the sole the robot stands on)", field="--stance-link")
-    res = import_from_options(urdf, stance_link, keep, lock, support, ground_z, points, motor_K, fix_inertia)
+    res = import_from_options(urdf, stance_link, keep, lock, support, ground_z, points, motor_K, fix_inertia,
+                              axis_tolerance)
     atomic_write_text(output, res.to_yaml())
     desc = res.description
     if as_json:

@@ -283,6 +283,17 @@ def _parse_joints(root: ET.Element, links: Mapping[str, _Link3]) -> dict[str, _J
 
 
 # ------------------------------------------------------------ small maths
+def _topological(base: str, children: Mapping[str, Sequence[_Joint3]]) -> list[str]:
+    """Link names, each parent before its children (depth-first from ``base``)."""
+    out, stack = [], [base]
+    while stack:
+        ln = stack.pop()
+        out.append(ln)
+        stack.extend(j.child for j in children[ln])
+    return out
+
+
+
 def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rodrigues: rotation by ``angle`` about the unit ``axis``."""
     x, y, z = axis
@@ -525,6 +536,14 @@ def import_urdf(
 
     followed = {j.mimic[0] for j in joints.values() if j.mimic is not None}
     if keep is None:
+        # Mass each joint moves: its URDF subtree, or the rest of the robot when the
+        # stance link is in that subtree (the joint is then traversed reversed).
+        sub_mass: dict[str, float] = {}
+        sub_links: dict[str, set[str]] = {}
+        for ln in reversed(_topological(base, children)):
+            sub_links[ln] = {ln}.union(*(sub_links[j.child] for j in children[ln]))
+            sub_mass[ln] = links[ln].mass + sum(sub_mass[j.child] for j in children[ln])
+        total = sub_mass[base]
         kept_set = set()
         for j in joints.values():
             if j.type not in ("revolute", "continuous") or j.mimic is not None or j.name in lock:
@@ -534,6 +553,10 @@ def import_urdf(
                 if j.name in followed:
                     notes.append(f"joint {j.name!r} is parallel to y but has mimic joints: locked at "
                                  f"{ref_value(j.name)} (the planar model has no coupled coordinates)")
+                    continue
+                moved = total - sub_mass[j.child] if stance_link in sub_links[j.child] else sub_mass[j.child]
+                if moved <= 0.0:
+                    notes.append(f"joint {j.name!r} is parallel to y but moves no mass: locked at 0")
                     continue
                 kept_set.add(j.name)
     else:
@@ -551,8 +574,9 @@ def import_urdf(
                 a = R_of[j.child] @ j.axis
                 raise DescriptionError(
                     f"joint {jn!r} is not a pitch joint: its axis in the sole frame is {a.round(6).tolist()}, "
-                    f"{math.degrees(ang):.4g} deg off y (tolerance {axis_tolerance:g} rad) with the other "
-                    "joints locked as given; the reduction would not be planar", field="keep")
+                    f"{ang:.3g} rad ({math.degrees(ang):.4g} deg) off y with the other joints locked as given "
+                    f"(tolerance {axis_tolerance:g} rad); the reduction would not be planar (lock it, or pass "
+                    "--axis-tolerance if the tilt is round-off)", field="keep")
     for j in joints.values():
         if j.mimic is not None and j.mimic[0] in kept_set:
             raise DescriptionError(

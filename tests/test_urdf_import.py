@@ -311,8 +311,11 @@ def test_untidy_inputs_named():
     assert res.description.links[1].joint.axis == -1
     bad = '<joint name="j2" type="revolute"><parent link="shin"/><child link="toe"/><axis xyz="0 1 0"/>' \
           '<limit lower="-1" upper="1"/></joint><link name="toe"/>'
+    # Automatic selection locks a joint that moves no mass; naming it is refused.
+    auto = import_urdf(base % bad, "pelvis", support=(-0.1, 0.1))
+    assert auto.kept == ["hip"] and any("'j2'" in n and "moves no mass" in n for n in auto.notes)
     with pytest.raises(DescriptionError, match="body 'toe'.*no mass.*j2"):
-        import_urdf(base % bad, "pelvis", support=(-0.1, 0.1))
+        import_urdf(base % bad, "pelvis", support=(-0.1, 0.1), keep=["hip", "j2"])
     tilted = base.replace('axis xyz="0 1 0"', f'axis xyz="0 1 {2e-5}"')
     with pytest.raises(DescriptionError, match="no joint is kept"):
         import_urdf(tilted % "", "shin")
@@ -468,3 +471,15 @@ def test_unitree_g1_matches_pinocchio():
                              "right_hip_pitch_joint", "right_knee_joint", "right_ankle_pitch_joint",
                              "waist_pitch_joint"}
     _compare("g1", res, path.read_text(), n_states=6, seed=3)
+
+
+def test_icub_axes_off_y_by_round_off():
+    """iCub's pitch axes are 3e-6 .. 1.7e-5 rad off y (accumulated rounding): beyond
+    the default tolerance for some, accepted with --axis-tolerance 1e-4, and the
+    planar model then errs by about that angle."""
+    path = _robots_dir() / "icub_description/robots/icub_reduced.urdf"
+    with pytest.raises(DescriptionError, match="'l_hip_pitch'.*1.1e-05 rad.*--axis-tolerance"):
+        import_urdf(path, "l_sole", support=(-0.05, 0.1), keep=["l_hip_pitch"])
+    res = import_urdf(path, "l_sole", support=(-0.05, 0.1), axis_tolerance=1e-4)
+    assert len(res.kept) == 11 and "l_hip_pitch" in res.kept
+    _compare("icub (snapped 1.7e-5)", res, path.read_text(), n_states=4, tol=1e-4)
