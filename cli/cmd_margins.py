@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import click
 
+from zmpguard.cli.common import (LAW_CHOICES, build_dir_option, echo_json, json_option, load_robot_and_scenario,
+                                 support_option, writable_dir)
 from zmpguard.cli.progress import LazyProgress
 from zmpguard.cli.study_options import executor_options, split_floats, split_names
 
@@ -20,24 +21,27 @@ __all__ = ["margins"]
 @click.option("--directions", "n_dirs", type=click.IntRange(min=1), default=16, show_default=True,
               help="Evenly spaced push directions, deg from +x toward +z (180: a push from the front).")
 @click.option("--times", default=None, help="Comma-separated push times, s (default: the scenario's first push).")
-@click.option("--law", "laws", multiple=True, type=click.Choice(["off", "min-norm", "nearest", "weighted"]),
-              help="Laws to compare (repeatable; default: the scenario's law and off).")
+@click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
+              help="Laws to compare (repeatable; off = invariance control off; default: the scenario's law and off).")
 @click.option("--tol", type=float, default=0.1, show_default=True, help="Bisection bracket width, N s.")
 @click.option("--max", "hi", type=float, default=100.0, show_default=True, help="Upper end of the search, N s.")
 @executor_options
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Write margins_<robot>.csv/.json (and with --plot the polar figures) here.")
 @click.option("--plot", is_flag=True, help="Write one polar figure per push time (default folder: out).")
-@click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
-@click.option("--json", "as_json", is_flag=True, help="Print the margins as one JSON object.")
-def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, workers, out, plot, build_dir,
+@build_dir_option()
+@support_option
+@json_option("the margins")
+def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, workers, out, plot, build_dir, support,
             as_json) -> None:
     """Map ROBOT's balance margins: bisect the push magnitude for every point x direction x time x law."""
-    from zmpguard.cli.cmd_simulate import _load
     from zmpguard.runtime.executors import open_executor
     from zmpguard.runtime.margins import margin_map
 
-    build, sc = _load(robot, scenario, build_dir)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    if plot and not out:
+        out = "out"
+    folder = writable_dir(out, "--out") if out else None  # fail before the study, not after
     bar = LazyProgress("margin tasks")
     try:
         with open_executor(executor, workers) as ex:
@@ -46,14 +50,10 @@ def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, wor
                             executor=ex, workers=workers, progress=bar)
     finally:
         bar.close()
-    if plot and not out:
-        out = "out"
     written = []
-    if out:
+    if folder is not None:
         from zmpguard.runtime.files import atomic_write
 
-        folder = Path(out)
-        folder.mkdir(parents=True, exist_ok=True)
         stem = f"margins_{build.robot}"
         written.append(mm.write_csv(folder / f"{stem}.csv"))
         js = folder / f"{stem}.json"
@@ -67,7 +67,7 @@ def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, wor
     if as_json:
         d = mm.to_dict()
         d["executor"], d["workers"], d["files"] = executor, workers, [str(p) for p in written]
-        click.echo(json.dumps(d))
+        echo_json(d)
         return
     base = ", ".join(f"{lw}: {'recovers' if ok else 'FAILS'} unpushed" for lw, ok in mm.baseline.items())
     click.echo(f"{mm.scenario} on {mm.robot}: largest recoverable impulse, N s (+-{mm.tol:g}; "
