@@ -7,6 +7,13 @@ what was found and how to fix it.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+
 __all__ = [
     "ZmpguardError",
     "DescriptionError",
@@ -17,7 +24,16 @@ __all__ = [
     "SimulationError",
     "AnalysisError",
     "ParameterError",
+    "OutputError",
+    "ExecutorError",
+    "DistributionError",
+    "PeerUnavailableError",
 ]
+
+
+def _rebuild(cls: type, args: tuple, kwargs: dict) -> Exception:
+    """Unpickle an error with its data fields (see ``__reduce__`` below)."""
+    return cls(*args, **kwargs)
 
 
 class ZmpguardError(Exception):
@@ -52,11 +68,44 @@ class CompilerNotFoundError(BuildError):
 
 
 class LibraryError(ZmpguardError, RuntimeError):
-    """A compiled build is missing, stale, corrupt or does not match its manifest."""
+    """A compiled build is missing, stale, corrupt or does not match its manifest.
+
+    Attributes:
+        path: the build folder (or file) concerned, when known.
+        fix: how to repair it (also appended to the message as ``; fix: ...``).
+    """
+
+    def __init__(self, message: str, *, path: "str | os.PathLike[str] | None" = None,
+                 fix: str | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.fix = fix
+        self._message = message
+        super().__init__(f"{message}; fix: {fix}" if fix else message)
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self._message,), {"path": self.path, "fix": self.fix}))
 
 
 class SimulationError(ZmpguardError, RuntimeError):
-    """A simulation could not proceed (non-finite state, bad inputs)."""
+    """A simulation could not proceed (non-finite state, bad inputs).
+
+    Attributes:
+        xp: for a run that became non-finite, the plant states so far
+            ((3n, step + 1) array, rad, rad/s, N m), else None.
+        log: the controller log so far ((n_log, step) array), else None.
+        step: the step at which the state became non-finite, else None.
+    """
+
+    def __init__(self, message: str, *, xp: "np.ndarray | None" = None, log: "np.ndarray | None" = None,
+                 step: int | None = None) -> None:
+        self.xp = xp
+        self.log = log
+        self.step = step
+        super().__init__(message)
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), self.args, {"xp": self.xp, "log": self.log, "step": self.step}))
+
 
 
 class AnalysisError(ZmpguardError, RuntimeError):
@@ -72,3 +121,61 @@ class ParameterError(ZmpguardError, ValueError):
     def __init__(self, message: str, field: str | None = None) -> None:
         self.field = field
         super().__init__(f"{field}: {message}" if field else message)
+
+
+class OutputError(ZmpguardError, OSError):
+    """An output file or folder cannot be written (read-only, not a folder, no space).
+
+    Attributes:
+        path: the file or folder concerned.
+        fix: how to repair it (also appended to the message as ``; fix: ...``).
+    """
+
+    def __init__(self, message: str, *, path: "str | os.PathLike[str] | None" = None,
+                 fix: str | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.fix = fix
+        self._message = message
+        super().__init__(f"{message}; fix: {fix}" if fix else message)
+
+    def __str__(self) -> str:  # OSError would format (errno, strerror) otherwise
+        return f"{self._message}; fix: {self.fix}" if self.fix else self._message
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self._message,), {"path": self.path, "fix": self.fix}))
+
+
+class ExecutorError(ZmpguardError, ValueError):
+    """An executor spec or pool cannot be used (unknown kind, Dask missing, scheduler unreachable).
+
+    ``spec`` holds the spec as given.
+    """
+
+    def __init__(self, message: str, spec: str | None = None) -> None:
+        self.spec = spec
+        super().__init__(message)
+
+
+class DistributionError(ZmpguardError, ValueError):
+    """A Monte-Carlo push distribution (YAML or dict) is malformed.
+
+    ``field`` names the offending entry (e.g. ``impulse.uniform``) when known.
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)
+
+
+class PeerUnavailableError(ZmpguardError, RuntimeError):
+    """The C++/Pinocchio benchmark peer cannot be built here: ``missing`` names
+    what is absent (a C++ compiler, Pinocchio or Eigen headers) and ``fix`` how
+    to provide it."""
+
+    def __init__(self, missing: str, fix: str) -> None:
+        self.missing = missing
+        self.fix = fix
+        super().__init__(f"C++/Pinocchio peer skipped: {missing}; {fix}")
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self.missing, self.fix), {}))
