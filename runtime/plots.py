@@ -161,6 +161,10 @@ def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_d
     stem = stem or f"{res.scenario.name}_{'invariance' if res.invariance else 'nominal'}"
     figs = {"zmp": plot_zmp(res, reference), "snapshots": plot_snapshots(res, segments, reference),
             "joints": plot_joints(res, reference), "mode": plot_mode(res)}
+    if res.invariance:  # which of the controller's conditions were active when
+        from zmpguard.runtime.constraint_plots import plot_active
+
+        figs["active"] = plot_active(res)
     paths = {}
     for name, fig in figs.items():
         path = out / f"{stem}_{name}.png"

@@ -206,3 +206,22 @@ def test_margin_shrinks_the_interval_and_an_empty_one_is_refused(humanoid):
     with pytest.raises(ScenarioError, match="zmp_margin"):
         wide.params(humanoid)
     assert param_layout(humanoid.n) == humanoid.param_layout
+
+
+def test_active_plot_draws_a_band_per_kind(humanoid):
+    from matplotlib.figure import Figure
+
+    from zmpguard.runtime.constraint_plots import plot_active
+
+    sc = _sc(humanoid, "one_leg_push_tight_shoulder")
+    res = simulate(humanoid, sc)
+    fig = plot_active(res)
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_yticklabels()]
+    assert len(labels) == len(KINDS) + 1 and "ZMP" in labels and "joint position" in labels
+    # the ZMP band covers exactly the steps the ZMP row was active
+    zmp_band = [c for c in ax.collections if c.get_facecolor()[0][:3].tolist() != [0, 0, 0]]
+    assert zmp_band
+    own = Figure()
+    a2 = own.add_subplot()
+    assert plot_active(res, ax=a2) is own

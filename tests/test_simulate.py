@@ -340,7 +340,7 @@ def test_saved_run_loads_back_and_replots(tmp_path, demo_runs, humanoid):
     assert back.segments == with_ic.segments and back.summary["recovered"]
     r = CliRunner().invoke(main, ["plot", str(a), "--compare", str(b), "--out", str(tmp_path / "figs")])
     assert r.exit_code == 0, r.output
-    assert len(list((tmp_path / "figs").glob("*.png"))) == 4
+    assert len(list((tmp_path / "figs").glob("*.png"))) == 5  # zmp, snapshots, joints, mode, active conditions
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     r = CliRunner().invoke(main, ["plot", str(tmp_path / "junk.npz")])
     assert r.exit_code == 2 and "cannot read" in r.output
