@@ -5,6 +5,7 @@ To add a section: write a module with an ``@section(...)`` function (see
 """
 
 from zmpguard.bench import step  # noqa: F401  (closed-loop step, controller step)
+from zmpguard.bench import constrained  # noqa: F401  (every condition of the controller on vs the ZMP alone)
 from zmpguard.bench import scenario  # noqa: F401  (push scenario, Python loops)
 from zmpguard.bench import references  # noqa: F401  (NumPy, Pinocchio from Python, interpreter)
 from zmpguard.bench import peer_section  # noqa: F401  (C++ over Pinocchio)

@@ -120,4 +120,4 @@ def test_demo_json_includes_figure_paths(tmp_path):
     d = json.loads(r.output)
     assert set(d) >= {"invariance", "nominal", "files"}
     figs = {k: v for k, v in d["files"].items() if k.startswith("figure.")}
-    assert len(figs) == 4 and all(Path(v).is_file() for v in figs.values())
+    assert len(figs) == 5 and all(Path(v).is_file() for v in figs.values())

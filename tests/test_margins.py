@@ -73,7 +73,7 @@ def test_simulate_points_batched_equal_one_call_per_sample(h8, push):
 def test_margins_agree_with_push_limit(h8, push):
     # the shoulder push from the front at 2 s: the same bisection as `zmpguard limit`
     mm = margin_map(h8, push, points=["shoulder"], n_directions=2, laws=["weighted", "off"])
-    for law, about in (("weighted", 43.8), ("off", 19.4)):
+    for law, about in (("weighted", 42.9), ("off", 19.4)):  # the scenario keeps a 5 mm ZMP margin
         ref = push_limit(h8, push, 0, law)
         got = mm.limit("shoulder", 180.0, 2.0, law)
         assert got == ref.limit and abs(got - about) < 0.1
@@ -130,11 +130,11 @@ def test_cli_json_csv_and_plot(tmp_path):
                                   "--law", "weighted", "--tol", "5", "--executor", "serial", "--json",
                                   "--plot", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output
-    d = json.loads(r.output)
+    d = json.loads(r.stdout)  # the progress bar goes to stderr
     assert [set(m) >= {"point", "direction_deg", "time", "law", "impulse_limit"} for m in d["margins"]] == [True] * 2
     assert [m["direction_deg"] for m in d["margins"]] == [0.0, 180.0] and d["wall_s"] > 0
-    # bisection to 5 N s from [0, 100]: 50 fails, 25, 37.5 and 43.75 recover, 46.875 fails
-    assert d["margins"][1]["impulse_limit"] == 43.75 and d["margins"][1]["runs"] == 7
+    # bisection to 5 N s from [0, 100]: 50 fails, 25 and 37.5 recover, 43.75 fails, 40.625 recovers
+    assert d["margins"][1]["impulse_limit"] == 40.625 and d["margins"][1]["runs"] == 7
     with open(tmp_path / "margins_humanoid8.csv", newline="") as f:
         rows = list(csv.reader(f))
     assert tuple(rows[0]) == CSV_COLUMNS and len(rows) == 3 and rows[2][:4] == ["shoulder", "180", "2", "weighted"]
