@@ -373,11 +373,16 @@ def controller_function(model: PlanarModel) -> ca.Function:
     inf_k = state_offsets(dims)["infeasible"][0]
     st = qp(st0, ca.vertcat(base_m, soft[0]))
     phase = ca.MX(0)
+    nst, nbase = st.shape[0], base_m.shape[0]
     for k in (1, 2, 3):
+        # the next phase as an explicit branch of (state, rows): solved only if needed
+        s_in, b_in = ca.MX.sym("st", nst), ca.MX.sym("base", nbase)
+        resolve = ca.Function(f"qp_phase{k}", [s_in, b_in], [qp(st0, ca.vertcat(b_in, soft[k]))])
+        keep = ca.Function(f"qp_phase{k}_keep", [s_in, b_in], [s_in])
         failed = st[inf_k] > 0.5
-        st = ca.if_else(failed, qp(st0, ca.vertcat(base_m, soft[k])), st, True)
-        phase = phase + ca.if_else(failed, 1, 0)
-    phase = phase + ca.if_else(st[inf_k] > 0.5, 1, 0)
+        st = ca.Function.if_else(f"qp_relax{k}", resolve, keep)(failed, st, base_m)
+        phase = phase + failed
+    phase = phase + (st[inf_k] > 0.5)
 
     # ------------------------------------------------ the applied control (SX)
     xp_s = ca.SX.sym("xp", 3 * n)

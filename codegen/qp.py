@@ -300,14 +300,24 @@ def qp_solver(n: int, m: int) -> tuple[ca.Function, QPDims]:
     s1, done1 = pick(s, dat)
     limited = ca.Function("qp_limit", [s, dat], [ca.if_else(done1, s1, s1 * keep_mask + lim)])
     nxt = limited
+    # Branches are explicit functions of the values they need (a short-circuit
+    # if_else on expressions would re-evaluate their whole graph in each branch).
+    s = ca.MX.sym("st", nst)
+    dat = ca.MX.sym("data", ndata)
+    keep = ca.Function("qp_keep", [s, dat], [s])
     for level in reversed(range(d.max_iter)):
         s = ca.MX.sym("st", nst)
         dat = ca.MX.sym("data", ndata)
+        cont = ca.Function(f"qp_cont{level}", [s, dat], [nxt(s, dat)])
+        after_step = ca.Function.if_else(f"qp_after{level}", keep, cont)
+        s2, done2 = step(s, dat)
+        go = ca.Function(f"qp_go{level}", [s, dat], [after_step(done2, s2, dat)])
+        branch = ca.Function.if_else(f"qp_branch{level}", keep, go)
+        s = ca.MX.sym("st", nst)
+        dat = ca.MX.sym("data", ndata)
         s1, done1 = pick(s, dat)
-        s2, done2 = step(s1, dat)
-        tail = ca.if_else(done2, s2, nxt(s2, dat), True)
-        body = ca.Function(f"qp_it{level}", [s, dat], [ca.if_else(done1, s1, tail, True)])
-        nxt = body
+        nxt = ca.Function(f"qp_it{level}", [s, dat], [branch(done1, s1, dat)])
+        body = nxt
     s = ca.MX.sym("st0", nst)
     dat = ca.MX.sym("data", ndata)
     f = ca.Function("qp_solve", [s, dat], [nxt(s, dat)], ["st0", "data"], ["st"])
