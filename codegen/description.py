@@ -45,7 +45,9 @@ from typing import Any, Mapping
 
 import yaml
 
+from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
+from zmpguard.runtime.inputs import excerpt
 
 __all__ = [
     "Joint",
@@ -54,10 +56,37 @@ __all__ = [
     "load_description",
     "bundled_robots",
     "DEFAULT_MOTOR_K",
+    "MAX_LENGTH",
+    "MAX_ANGLE",
+    "MAX_MASS",
+    "MAX_INERTIA",
+    "MAX_K",
+    "MAX_GRAVITY",
+    "MAX_LINKS",
 ]
 
 #: Motor constant K (1/s) used when a source (URDF) has none: a 10 ms time constant.
 DEFAULT_MOTOR_K = 100.0
+
+# Ranges of the numbers a description accepts. Each is orders of magnitude beyond
+# any legged robot (1.9 m and 76 kg for the bundled humanoid) and small enough
+# that every product the model forms (m g r, m r^2, n links deep) stays below
+# about 1e30, far from double overflow (1.8e308): a description that passes
+# cannot overflow M, the bias or the ZMP by its numbers alone.
+#: |coordinate| (joint origins, CoMs, points, support), m
+MAX_LENGTH = 1.0e3
+#: |angle| (joint pitch and limits), rad: 16 turns
+MAX_ANGLE = 100.0
+#: link mass, kg
+MAX_MASS = 1.0e6
+#: rotational inertia about the CoM, kg m^2
+MAX_INERTIA = 1.0e9
+#: motor constant K, 1/s (a 1 microsecond motor time constant)
+MAX_K = 1.0e6
+#: gravity, m/s^2 (100 g)
+MAX_GRAVITY = 1.0e3
+#: number of links; the generated C grows with the tree, 200 is beyond any humanoid
+MAX_LINKS = 200
 
 _TOP_KEYS = {"name", "description", "gravity", "support", "links"}
 _LINK_KEYS = {"name", "parent", "joint", "mass", "com", "inertia", "points"}
@@ -171,7 +200,7 @@ class RobotDescription:
             if point in lk.points:
                 return lk, lk.points[point]
         raise DescriptionError(
-            f"no point named {point!r}; known points: {', '.join(self.point_names()) or 'none'}",
+            f"no point named {excerpt(point)}; known points: {', '.join(self.point_names()) or 'none'}",
             field="points",
         )
 
@@ -229,11 +258,7 @@ class RobotDescription:
     @classmethod
     def from_yaml(cls, text: str, source: str = "description") -> "RobotDescription":
         """Parse and validate YAML text."""
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise DescriptionError(f"{source} is not valid YAML: {exc}") from None
-        return _parse(data, source)
+        return _parse(inputs.load_yaml(text, source, DescriptionError), source)
 
     @classmethod
     def from_urdf(
@@ -260,16 +285,17 @@ def _mapping(value: Any, where: str) -> Mapping[str, Any]:
         raise DescriptionError(f"expected a mapping, found {type(value).__name__}", field=where)
     for k in value:
         if not isinstance(k, str):
-            raise DescriptionError(f"keys must be strings, found {k!r}", field=where)
+            raise DescriptionError(f"keys must be strings, found {excerpt(k)}", field=where)
     return value
 
 
 def _no_unknown(value: Mapping[str, Any], allowed: set[str], where: str) -> None:
     unknown = sorted(set(value) - allowed)
     if unknown:
+        shown = ", ".join(excerpt(k, 30) for k in unknown[:5]) + (f" and {len(unknown) - 5} more" if len(unknown) > 5 else "")
         raise DescriptionError(
-            f"unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(allowed))}",
-            field=where,
+            f"unknown key(s) {shown}; allowed: {', '.join(sorted(allowed))}",
+            field=where or None,
         )
 
 
@@ -279,32 +305,19 @@ def _required(value: Mapping[str, Any], key: str, where: str) -> Any:
     return value[key]
 
 
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise DescriptionError(f"expected a number, found {value!r}", field=where)
-    try:
-        out = float(value)
-    except OverflowError:
-        raise DescriptionError(f"number out of range: {value!r}", field=where) from None
-    if not math.isfinite(out):
-        raise DescriptionError(f"expected a finite number, found {value!r}", field=where)
-    return out
+def _number(value: Any, where: str, bound: float | None = None, unit: str = "") -> float:
+    """A finite float, with ``|value| <= bound`` when a bound is given."""
+    return inputs.number(value, where, DescriptionError, lo=None if bound is None else -bound, hi=bound, unit=unit)
 
 
-def _pair(value: Any, where: str) -> tuple[float, float]:
+def _pair(value: Any, where: str, bound: float | None = MAX_LENGTH, unit: str = "m") -> tuple[float, float]:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise DescriptionError(f"expected a pair [x, z], found {value!r}", field=where)
-    return (_number(value[0], _where(where, 0)), _number(value[1], _where(where, 1)))
+        raise DescriptionError(f"expected a pair [x, z], found {excerpt(value)}", field=where)
+    return (_number(value[0], _where(where, 0), bound, unit), _number(value[1], _where(where, 1), bound, unit))
 
 
 def _name(value: Any, where: str) -> str:
-    if not isinstance(value, str) or not value.strip():
-        raise DescriptionError(f"expected a non-empty name, found {value!r}", field=where)
-    if not all(c.isalnum() or c in "_-." for c in value):
-        raise DescriptionError(
-            f"name {value!r} may hold only letters, digits, '_', '-' and '.'", field=where
-        )
-    return value
+    return inputs.check_name(value, where, DescriptionError)
 
 
 def _parse_joint(value: Any, where: str) -> Joint:
@@ -312,11 +325,11 @@ def _parse_joint(value: Any, where: str) -> Joint:
     _no_unknown(j, _JOINT_KEYS, where)
     name = _name(_required(j, "name", where), _where(where, "name"))
     origin = _pair(_required(j, "origin", where), _where(where, "origin"))
-    pitch = _number(j.get("pitch", 0.0), _where(where, "pitch"))
+    pitch = _number(j.get("pitch", 0.0), _where(where, "pitch"), MAX_ANGLE, "rad")
     axis_raw = j.get("axis", "y")
     axes = {"y": 1, "+y": 1, "-y": -1}
     if isinstance(axis_raw, (list, tuple)) and len(axis_raw) == 3:
-        vec = [_number(c, _where(_where(where, "axis"), i)) for i, c in enumerate(axis_raw)]
+        vec = [_number(c, _where(_where(where, "axis"), i), 1e3) for i, c in enumerate(axis_raw)]
         if abs(vec[0]) > 1e-9 or abs(vec[2]) > 1e-9 or abs(abs(vec[1]) - 1.0) > 1e-9:
             raise DescriptionError(
                 f"joint {name!r} has axis {vec}: only rotations about y ([0, 1, 0] or "
@@ -328,17 +341,17 @@ def _parse_joint(value: Any, where: str) -> Joint:
         axis = axes[axis_raw.strip()]
     else:
         raise DescriptionError(
-            f"joint {name!r} has axis {axis_raw!r}: only 'y' or '-y' are planar (x-z plane)",
+            f"joint {name!r} has axis {excerpt(axis_raw)}: only 'y' or '-y' are planar (x-z plane)",
             field=_where(where, "axis"),
         )
     limits = j.get("limits", [-math.pi, math.pi])
-    lower, upper = _pair(limits, _where(where, "limits"))
+    lower, upper = _pair(limits, _where(where, "limits"), MAX_ANGLE, "rad")
     if not lower < upper:
         raise DescriptionError(
             f"joint {name!r} has lower limit {lower} >= upper limit {upper}; give [lower, upper]",
             field=_where(where, "limits"),
         )
-    K = _number(j.get("K", DEFAULT_MOTOR_K), _where(where, "K"))
+    K = _number(j.get("K", DEFAULT_MOTOR_K), _where(where, "K"), MAX_K, "1/s")
     if K <= 0:
         raise DescriptionError(
             f"motor constant K must be > 0 (1/s), found {K}", field=_where(where, "K")
@@ -350,11 +363,11 @@ def _parse_link(value: Any, where: str) -> Link:
     lk = _mapping(value, where)
     _no_unknown(lk, _LINK_KEYS, where)
     name = _name(_required(lk, "name", where), _where(where, "name"))
-    mass = _number(_required(lk, "mass", where), _where(where, "mass"))
+    mass = _number(_required(lk, "mass", where), _where(where, "mass"), MAX_MASS, "kg")
     if mass <= 0:
         raise DescriptionError(f"link {name!r} has mass {mass}; masses must be > 0 kg", _where(where, "mass"))
     com = _pair(_required(lk, "com", where), _where(where, "com"))
-    inertia = _number(_required(lk, "inertia", where), _where(where, "inertia"))
+    inertia = _number(_required(lk, "inertia", where), _where(where, "inertia"), MAX_INERTIA, "kg m^2")
     if inertia < 0:
         raise DescriptionError(
             f"link {name!r} has inertia {inertia}; rotational inertia about the CoM must be >= 0 "
@@ -372,21 +385,23 @@ def _parse_link(value: Any, where: str) -> Link:
         )
     pts_raw = lk.get("points", {}) or {}
     pts = _mapping(pts_raw, _where(where, "points"))
-    points = {
-        _name(k, _where(_where(where, "points"), k)): _pair(v, _where(_where(where, "points"), k))
-        for k, v in pts.items()
-    }
+    points = {}
+    for k, v in pts.items():
+        pname = _name(k, _where(where, "points"))
+        points[pname] = _pair(v, _where(_where(where, "points"), pname))
     return Link(name=name, mass=mass, com=com, inertia=inertia, parent=parent, joint=joint, points=points)
 
 
 def _parse(data: Any, source: str) -> RobotDescription:
     top = _mapping(data, source)
     _no_unknown(top, _TOP_KEYS, "")
-    name = _name(_required(top, "name", ""), "name")
+    name = inputs.check_name(_required(top, "name", ""), "name", DescriptionError, what="robot name")
     description = top.get("description", "") or ""
     if not isinstance(description, str):
         raise DescriptionError("expected text", field="description")
-    gravity = _number(top.get("gravity", 9.81), "gravity")
+    if len(description) > 10_000:
+        raise DescriptionError(f"{len(description):,} characters; at most 10,000", field="description")
+    gravity = _number(top.get("gravity", 9.81), "gravity", MAX_GRAVITY, "m/s^2")
     if gravity <= 0:
         raise DescriptionError(f"gravity must be > 0 m/s^2 (it acts along -z), found {gravity}", "gravity")
     heel, toe = _pair(_required(top, "support", ""), "support")
@@ -397,6 +412,8 @@ def _parse(data: Any, source: str) -> RobotDescription:
     raw_links = _required(top, "links", "")
     if not isinstance(raw_links, (list, tuple)) or not raw_links:
         raise DescriptionError("expected a non-empty list of links", field="links")
+    if len(raw_links) > MAX_LINKS:
+        raise DescriptionError(f"{len(raw_links)} links; at most {MAX_LINKS}", field="links")
     links = [_parse_link(v, f"links[{i}]") for i, v in enumerate(raw_links)]
     return _assemble(name, links, (heel, toe), gravity, description)
 
@@ -467,49 +484,10 @@ def _assemble(
     desc = RobotDescription(
         name=name, links=tuple(order), support=support, gravity=gravity, description=description
     )
-    _check_inertia(desc)
+    from zmpguard.codegen.validity import check_validity
+
+    check_validity(desc)
     return desc
-
-
-def _check_inertia(desc: RobotDescription) -> None:
-    """Each joint must move some inertia: the subtree it carries, locked at q = 0,
-    has a positive moment of inertia about the joint axis (else M is singular)."""
-    # World poses at q = 0: absolute angle and origin of each link frame.
-    theta: dict[str, float] = {}
-    origin: dict[str, tuple[float, float]] = {}
-
-    def to_world(th: float, v: tuple[float, float]) -> tuple[float, float]:
-        c, s = math.cos(th), math.sin(th)
-        return (c * v[0] + s * v[1], -s * v[0] + c * v[1])
-
-    for lk in desc.links:
-        if lk.parent is None:
-            theta[lk.name], origin[lk.name] = 0.0, (0.0, 0.0)
-            continue
-        j = lk.joint
-        assert j is not None
-        r = to_world(theta[lk.parent], j.origin)
-        origin[lk.name] = (origin[lk.parent][0] + r[0], origin[lk.parent][1] + r[1])
-        theta[lk.name] = theta[lk.parent] + j.pitch
-    for i, lk in enumerate(desc.links[1:], start=1):
-        sub = [lk]
-        k = 0
-        while k < len(sub):
-            sub.extend(c for c in desc.links if c.parent == sub[k].name)
-            k += 1
-        o = origin[lk.name]
-        inertia = 0.0
-        for s_ in sub:
-            d = to_world(theta[s_.name], s_.com)
-            c = (origin[s_.name][0] + d[0] - o[0], origin[s_.name][1] + d[1] - o[1])
-            inertia += s_.inertia + s_.mass * (c[0] ** 2 + c[1] ** 2)
-        if inertia <= 1e-12:
-            raise DescriptionError(
-                f"joint {lk.joint.name!r} moves no inertia: the links it carries have zero inertia "  # type: ignore[union-attr]
-                "and their mass on the joint axis, so M(q) is singular; move the CoM off the joint or "
-                "give the link a rotational inertia",
-                field=f"links[{i}].com",
-            )
 
 
 # ------------------------------------------------------------------- loading
@@ -532,20 +510,25 @@ def load_description(
     if isinstance(source, RobotDescription):
         return source
     if isinstance(source, Mapping):
+        inputs.check_structure(source, "description", DescriptionError)
         return _parse(copy.deepcopy(dict(source)), "description")
+    if not isinstance(source, (str, Path)):
+        raise DescriptionError(f"expected a robot name, a file path or a mapping, found {type(source).__name__}")
     text_source = str(source)
+    if len(text_source) > 4096 or "\x00" in text_source:
+        raise DescriptionError(f"not a robot name or a file path: {excerpt(text_source)}")
     path = Path(text_source)
     if not path.suffix and not path.exists():
         names = bundled_robots()
         if text_source not in names:
             raise DescriptionError(
-                f"{text_source!r} is neither a file nor a bundled robot; bundled: {', '.join(names)}"
+                f"{excerpt(text_source)} is neither a file nor a bundled robot; bundled: {', '.join(names)}"
             )
         res = resources.files("zmpguard.codegen") / "robots" / f"{text_source}.yaml"
         return RobotDescription.from_yaml(res.read_text(encoding="utf-8"), source=text_source)
-    if not path.is_file():
+    if not path.exists():
         raise DescriptionError(f"no such description file: {path}")
-    text = path.read_text(encoding="utf-8")
+    text = inputs.read_text(path, inputs.MAX_XML_BYTES, DescriptionError, what="description file")
     if path.suffix.lower() in {".urdf", ".xml"} or text.lstrip().startswith("<"):
         return RobotDescription.from_urdf(text, support=support, motor_K=motor_K, name=None)
     return RobotDescription.from_yaml(text, source=str(path))

@@ -30,7 +30,9 @@ import xml.etree.ElementTree as ET
 from typing import Any, Mapping, Sequence
 
 from zmpguard.codegen.description import DEFAULT_MOTOR_K, RobotDescription
+from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
+from zmpguard.runtime.inputs import excerpt
 
 __all__ = [
     "description_to_urdf",
@@ -169,13 +171,13 @@ def _floats(text: str | None, count: int, default: Sequence[float], where: str) 
         return list(default)
     parts = text.split()
     if len(parts) != count:
-        raise DescriptionError(f"expected {count} numbers, found {text!r}", field=where)
+        raise DescriptionError(f"expected {count} numbers, found {excerpt(text)}", field=where)
     try:
         values = [float(p) for p in parts]
     except ValueError:
-        raise DescriptionError(f"expected {count} numbers, found {text!r}", field=where) from None
+        raise DescriptionError(f"expected {count} numbers, found {excerpt(text)}", field=where) from None
     if not all(math.isfinite(v) for v in values):
-        raise DescriptionError(f"expected finite numbers, found {text!r}", field=where)
+        raise DescriptionError(f"expected finite numbers, found {excerpt(text)}", field=where)
     return values
 
 
@@ -247,10 +249,20 @@ def _find_comment(root: ET.Element) -> dict[str, Any] | None:
         if node.tag is ET.Comment and isinstance(node.text, str):
             text = node.text.strip()
             if text.startswith(COMMENT_TAG):
+                body = text[len(COMMENT_TAG):]
+                # The JSON must not be nested past the input layer's depth limit:
+                # json.loads recurses, and 500 levels of "[" would be a RecursionError.
+                if len(body) > inputs.MAX_YAML_BYTES:
+                    raise DescriptionError(f"{len(body):,} characters; at most {inputs.MAX_YAML_BYTES:,}",
+                                           field="zmpguard comment")
                 try:
-                    meta = json.loads(text[len(COMMENT_TAG):])
+                    meta = json.loads(body)
                 except ValueError as exc:
-                    raise DescriptionError(f"not valid JSON: {exc}", field="zmpguard comment") from None
+                    raise DescriptionError(f"not valid JSON: {excerpt(str(exc), 200)}", field="zmpguard comment") from None
+                except RecursionError:
+                    raise DescriptionError(f"nested deeper than {inputs.MAX_DEPTH} levels",
+                                           field="zmpguard comment") from None
+                inputs.check_structure(meta, "zmpguard comment", DescriptionError)
                 if not isinstance(meta, dict):
                     raise DescriptionError(
                         f"expected a JSON object, found {type(meta).__name__}", field="zmpguard comment"
@@ -286,18 +298,10 @@ def _support_from_collision(link: ET.Element) -> tuple[float, float] | None:
 
 
 def _parse_xml(text: str) -> ET.Element:
-    if not isinstance(text, str):
-        raise DescriptionError(f"expected URDF text, found {type(text).__name__}", field="urdf")
-    try:
-        # Comments are kept: one of them may carry the zmpguard fields.
-        parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
-        root = ET.fromstring(text, parser=parser)
-    except ET.ParseError as exc:
-        raise DescriptionError(f"malformed XML: {exc}", field="urdf") from None
-    except ValueError as exc:  # e.g. text with an encoding declaration and str input
-        raise DescriptionError(f"malformed XML: {exc}", field="urdf") from None
+    # Comments are kept: one of them may carry the zmpguard fields.
+    root = inputs.parse_xml(text, "urdf", DescriptionError)
     if root.tag != "robot":
-        raise DescriptionError(f"the root element is <{root.tag}>, expected <robot>", field="urdf")
+        raise DescriptionError(f"the root element is <{excerpt(root.tag, 40)}>, expected <robot>", field="urdf")
     return root
 
 
@@ -360,6 +364,7 @@ def description_from_urdf(
         lname = lk.get("name")
         if not lname:
             raise DescriptionError("a <link> has no name", field=f"link[{k}]")
+        inputs.check_name(lname, f"link[{k}].name", DescriptionError, what="link name")
         link_names.append(lname)
 
     # Joints: parse and check planarity; map child link -> (parent, joint dict).
@@ -369,6 +374,7 @@ def description_from_urdf(
         jname = jx.get("name")
         if not jname:
             raise DescriptionError("a <joint> has no name", field=f"joint[{k}]")
+        inputs.check_name(jname, f"joint[{k}].name", DescriptionError, what="joint name")
         where = f"joint {jname!r}"
         jtype = jx.get("type")
         if jtype in ("fixed", "prismatic", "floating", "planar"):
@@ -384,7 +390,7 @@ def description_from_urdf(
             )
         if jtype not in ("revolute", "continuous"):
             raise DescriptionError(
-                f"joint {jname!r} has unknown type {jtype!r}; only revolute (or continuous) joints "
+                f"joint {jname!r} has unknown type {excerpt(jtype)}; only revolute (or continuous) joints "
                 "about y are supported",
                 field=f"{where}.type",
             )
@@ -398,7 +404,7 @@ def description_from_urdf(
         for role, lname in (("parent", parent), ("child", child)):
             if lname not in link_names:
                 raise DescriptionError(
-                    f"joint {jname!r} names unknown {role} link {lname!r}", field=f"{where}.{role}"
+                    f"joint {jname!r} names unknown {role} link {excerpt(lname)}", field=f"{where}.{role}"
                 )
         if child in parent_of:
             raise DescriptionError(
@@ -500,7 +506,8 @@ def description_from_urdf(
     robot_name = name if name is not None else meta.get("name", root.get("name") or "robot")
     if name is None and "name" not in meta and isinstance(robot_name, str):
         # URDF robot names are free text; the planar description wants an identifier.
-        robot_name = "".join(c if (c.isalnum() or c in "_-.") else "_" for c in robot_name) or "robot"
+        robot_name = "".join(c if (c.isascii() and (c.isalnum() or c in "_-.")) else "_"
+                             for c in robot_name).lstrip(".-")[: inputs.MAX_NAME_LENGTH] or "robot"
     data: dict[str, Any] = {
         "name": robot_name,
         "description": meta.get("description", ""),
