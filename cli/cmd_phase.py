@@ -39,12 +39,12 @@ def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon:
     from zmpguard.runtime.phase_plots import write_phase_report
 
     from zmpguard.runtime.phase import controller_params
-    from zmpguard.runtime.scenario import load_scenario
+    from zmpguard.runtime.scenario import load_scenario_for
 
     build = load_build(robot)
     name = str(build.description.get("name", Path(robot).stem))
     path = Path(out) if out else Path("out") / f"phase_{name}_{rstar:g}.png"
-    sc = load_scenario(scenario, build.joint_names, build.point_names, tuple(build.support)) if scenario else None
+    sc = load_scenario_for(build, scenario) if scenario else None
     p = sc.params(build.param_layout) if sc else controller_params(build, omega, law)
     q0 = None
     if posture in ("start", "final"):

@@ -16,12 +16,17 @@ _LAWS = ["min-norm", "nearest", "weighted"]
 
 def _load(robot: str, scenario: str | None, build_dir: str | None):
     from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.scenario import default_scenario, load_scenario
+    from zmpguard.runtime.scenario import default_scenario, load_scenario_for
 
     build = load_build(robot, build_root=build_dir)
     name = scenario or default_scenario(build.manifest["robot"])
-    sc = load_scenario(name, build.joint_names, build.point_names, tuple(build.support))
+    sc = load_scenario_for(build, name)
     return build, sc
+
+
+def _m(x: float | None) -> str:
+    """A length in metres, or "n/a" for a run without a completed step."""
+    return "n/a" if x is None else f"{x:.3f} m"
 
 
 def _table(rows: dict[str, dict], keys) -> str:
@@ -108,7 +113,7 @@ def demo(out, scenario, robot, build_dir, as_json) -> None:
     inside = res.with_ic.summary["max_violation_mm"] <= 0.1
     click.echo(f"ZMP inside [{sc.bounds[0]:g}, {sc.bounds[1]:g}] m with invariance control: "
                f"{'yes' if inside else 'NO'} (max violation {res.with_ic.summary['max_violation_mm']:.4f} mm); "
-               f"without: min {res.without_ic.summary['zmp_min']:.3f} m, max {res.without_ic.summary['zmp_max']:.3f} m")
+               f"without: min {_m(res.without_ic.summary['zmp_min'])}, max {_m(res.without_ic.summary['zmp_max'])}")
     click.echo(f"figures and data: {Path(out).resolve()}")
     for key in sorted(res.files):
         if key.startswith("figure."):

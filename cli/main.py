@@ -15,7 +15,7 @@ import sys
 
 import click
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "COMMANDS", "MAX_ERROR_CHARS"]
 
 #: command name -> "module:attribute" of its click command
 COMMANDS: dict[str, str] = {
@@ -47,8 +47,29 @@ class _LazyGroup(click.Group):
         try:
             return super().invoke(ctx)
         except ZmpguardError as exc:
-            click.echo(f"error: {exc}", err=True)
-            sys.exit(2)
+            _fail(str(exc))
+        except OSError as exc:  # a file or folder at the edge: unreadable, unwritable, missing
+            where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
+            _fail(f"{exc.strerror or exc}{':' if where else ''}{where}")
+        except UnicodeError as exc:
+            _fail(f"text is not valid UTF-8: {exc}; save the file as UTF-8")
+        except RecursionError:
+            _fail("input nested too deeply to process")
+        except MemoryError:
+            _fail("out of memory; reduce the duration, the grid or the batch size")
+
+
+#: the longest error line the CLI prints (characters)
+MAX_ERROR_CHARS = 2000
+
+
+def _fail(message: str) -> None:
+    """Print ``error: <message>`` on one line of at most MAX_ERROR_CHARS and exit 2."""
+    line = "error: " + " ".join(message.split())
+    if len(line) > MAX_ERROR_CHARS:
+        line = line[: MAX_ERROR_CHARS - 3] + "..."
+    click.echo(line, err=True)
+    sys.exit(2)
 
 
 @click.group(cls=_LazyGroup)

@@ -21,6 +21,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from zmpguard.runtime.simulate import SimulationResult  # noqa: E402
+from zmpguard.runtime.errors import SimulationError  # noqa: E402
 
 __all__ = ["plot_zmp", "plot_snapshots", "plot_joints", "plot_mode", "draw_robot", "save_figures"]
 
@@ -156,6 +157,11 @@ def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_d
     given, drawn grey beside it) as ``<stem>_<figure>.png``; returns figure name -> path."""
     from zmpguard.runtime.files import atomic_write
 
+    for r in (res, reference):
+        if r is not None and len(r.zmp) == 0:
+            raise SimulationError(f"nothing to plot: the {'nominal' if not r.invariance else 'invariance'} run "
+                                  "diverged in its first step (the state became non-finite right after a push at "
+                                  "t = 0?); its data and summary are saved, lower the push")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stem = stem or f"{res.scenario.name}_{'invariance' if res.invariance else 'nominal'}"

@@ -27,6 +27,7 @@ YAML layout (see ``runtime/scenarios/one_leg_push.yaml``)::
 from __future__ import annotations
 
 import copy
+import logging
 import math
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -34,16 +35,44 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import yaml
 
+from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.trajectory import PostureTrajectory, Segment
 
-__all__ = ["Push", "ControllerSettings", "Scenario", "load_scenario", "bundled_scenarios", "default_scenario", "LAW_CODES", "SWITCHING_CODES"]
+__all__ = ["Push", "ControllerSettings", "Scenario", "load_scenario", "load_scenario_for", "bundled_scenarios",
+           "default_scenario", "LAW_CODES", "SWITCHING_CODES", "MAX_STEPS", "MAX_DURATION", "MIN_DT",
+           "MAX_OMEGA", "MAX_GAIN"]
+
+log = logging.getLogger(__name__)
 
 #: must match ``zmpguard.codegen.control.LAWS`` / ``SWITCHING`` (recorded in the build manifest)
 LAW_CODES = {"off": 0, "min-norm": 1, "nearest": 2, "weighted": 3}
 SWITCHING_CODES = {"paper": 0, "predictive": 1}
+
+# Ranges a scenario accepts, and why:
+#: number of controller steps (duration / dt). The whole-trajectory arrays hold
+#: about 100 doubles per step for humanoid8 (state, log, desired, points), so 1e6
+#: steps (1000 s at 1 kHz) is about 1 GB: the most one run should allocate. It is
+#: checked before anything is allocated.
+MAX_STEPS = 1_000_000
+#: s; a day-long balance run is not a push-recovery scenario
+MAX_DURATION = 1.0e4
+#: s; below 1 microsecond the RK4 step is far finer than any motor model (K <= 1e6 1/s)
+MIN_DT = 1.0e-6
+#: rad/s; the triple pole at -omega gives KP = omega^3 <= 1e12, the largest gain accepted
+MAX_OMEGA = 1.0e4
+#: largest |KP|, |KD|, |KA| (1/s^3, 1/s^2, 1/s) and weight; beyond it the
+#: controller's products overflow long before the robot moves
+MAX_GAIN = 1.0e12
+#: |ZMP bound| (m), as the robot descriptions' coordinates
+_MAX_LENGTH = 1.0e3
+#: |angle| of a posture (rad); joint limits are checked separately when known
+_MAX_ANGLE = 100.0
+#: |impulse| (N s): any finite push is simulated (a huge one ends in a clean
+#: "diverged" run); this only keeps the number a double can square
+_MAX_IMPULSE = 1.0e150
 
 _TOP = {"name", "description", "robot", "duration", "dt", "postures", "start", "trajectory",
         "gains", "controller", "bounds", "pushes"}
@@ -87,6 +116,8 @@ class Scenario:
     pushes: tuple[Push, ...]
     joint_names: tuple[str, ...]
     description: str = ""
+    #: what loading noticed but accepted (e.g. a blend that ends after the run)
+    warnings: tuple[str, ...] = ()
 
     @property
     def n_steps(self) -> int:
@@ -101,15 +132,12 @@ class Scenario:
 
     def with_law(self, law: str) -> "Scenario":
         """The same scenario with another corrective law (``off`` disables invariance control)."""
-        if law not in LAW_CODES:
-            raise ScenarioError(f"unknown law {law!r}; choose one of {', '.join(LAW_CODES)}", "controller.law")
+        _choice(law, LAW_CODES, "controller.law", "law")
         return replace(self, controller=replace(self.controller, law=law))
 
     def with_switching(self, switching: str) -> "Scenario":
         """The same scenario with another switching mode."""
-        if switching not in SWITCHING_CODES:
-            raise ScenarioError(f"unknown switching {switching!r}; choose one of {', '.join(SWITCHING_CODES)}",
-                                "controller.switching")
+        _choice(switching, SWITCHING_CODES, "controller.switching", "switching")
         return replace(self, controller=replace(self.controller, switching=switching))
 
     def with_pushes(self, pushes: Sequence[Push]) -> "Scenario":
@@ -167,50 +195,125 @@ def bundled_scenarios() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
+def _bundled_text(name: str) -> str:
+    return (resources.files("zmpguard.runtime") / "scenarios" / f"{name}.yaml").read_text(encoding="utf-8")
+
+
 def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:
     if isinstance(source, Mapping):
+        inputs.check_structure(source, "scenario", ScenarioError)
         return copy.deepcopy(dict(source)), "scenario"
-    path = Path(str(source))
-    if path.is_file():
-        text, where = path.read_text(encoding="utf-8"), str(path)
-    elif not path.suffix and str(source) in bundled_scenarios():
-        text = (resources.files("zmpguard.runtime") / "scenarios" / f"{source}.yaml").read_text(encoding="utf-8")
-        where = str(source)
+    if not isinstance(source, (str, Path)):
+        raise ScenarioError(f"expected a scenario name, a file path or a mapping, found {type(source).__name__}")
+    text_source = str(source)
+    if len(text_source) > 4096 or "\x00" in text_source:
+        raise ScenarioError(f"not a scenario name or file path: {excerpt(text_source)}")
+    path = Path(text_source)
+    if path.exists():
+        text = inputs.read_text(path, inputs.MAX_YAML_BYTES, ScenarioError, what="scenario file")
+        where = str(path)
+    elif not path.suffix and text_source in bundled_scenarios():
+        text, where = _bundled_text(text_source), text_source
     else:
-        raise ScenarioError(f"{source!r} is neither a scenario file nor a bundled scenario; "
+        raise ScenarioError(f"{excerpt(text_source)} is neither a scenario file nor a bundled scenario; "
                             f"bundled: {', '.join(bundled_scenarios())}")
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{where} is not valid YAML: {exc}") from None
+    data = inputs.load_yaml(text, where, ScenarioError)
     if not isinstance(data, Mapping):
-        raise ScenarioError(f"{where}: expected a mapping at the top level")
+        raise ScenarioError(f"{where}: expected a mapping at the top level, found {type(data).__name__}")
     return data, where
 
 
-def _num(v: Any, where: str, positive: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-        raise ScenarioError(f"expected a finite number, found {v!r}", where)
-    if positive and v <= 0:
-        raise ScenarioError(f"must be > 0, found {v}", where)
-    return float(v)
+def _num(v: Any, where: str, positive: bool = False, bound: float | None = None, unit: str = "") -> float:
+    """A finite float (> 0 if ``positive``; ``|v| <= bound`` if given)."""
+    return inputs.number(v, where, ScenarioError, positive=positive,
+                         lo=None if bound is None else -bound, hi=bound, unit=unit)
 
 
-def _posture(v: Any, joints: Sequence[str], where: str) -> np.ndarray:
+def _text(v: Any, where: str, limit: int = 10_000) -> str:
+    if not isinstance(v, str):
+        raise ScenarioError(f"expected text, found {excerpt(v)}", where)
+    if len(v) > limit:
+        raise ScenarioError(f"{len(v):,} characters; at most {limit:,}", where)
+    return v
+
+
+def _choice(v: Any, choices: Mapping[str, int], where: str, what: str) -> str:
+    if not isinstance(v, str) or v not in choices:
+        raise ScenarioError(f"unknown {what} {excerpt(v)}; choose one of {', '.join(choices)}", where)
+    return v
+
+
+def _mapping(v: Any, where: str, what: str) -> Mapping[str, Any]:
+    if v is None:
+        return {}
     if not isinstance(v, Mapping):
-        raise ScenarioError("expected a mapping joint name -> angle (rad)", where)
+        raise ScenarioError(f"expected a mapping ({what}), found {excerpt(v)}", where)
+    for k in v:
+        if not isinstance(k, str):
+            raise ScenarioError(f"keys must be names, found {excerpt(k)}", where)
+    return v
+
+
+def _list(v: Any, where: str, what: str) -> list[Any]:
+    if v is None:
+        return []
+    if not isinstance(v, list):
+        raise ScenarioError(f"expected a list of {what}, found {excerpt(v)}", where)
+    return v
+
+
+def _unknown(keys: Any, allowed: set[str], where: str | None) -> None:
+    bad = sorted(str(k) for k in set(keys) - allowed)
+    if bad:
+        shown = ", ".join(excerpt(k, 30) for k in bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
+        raise ScenarioError(f"unknown key(s) {shown}; allowed: {', '.join(sorted(allowed))}", where)
+
+
+def _posture(v: Any, joints: Sequence[str], where: str, bound: float = _MAX_ANGLE, unit: str = "rad",
+             positive: bool = False) -> np.ndarray:
+    if not isinstance(v, Mapping):
+        raise ScenarioError(f"expected a mapping joint name -> value ({unit or 'gain'}), found {excerpt(v)}", where)
     out = np.zeros(len(joints))
     for k, val in v.items():
-        if k not in joints:
-            raise ScenarioError(f"unknown joint {k!r}; joints: {', '.join(joints)}", where)
-        out[list(joints).index(k)] = _num(val, f"{where}.{k}")
+        if not isinstance(k, str) or k not in joints:
+            raise ScenarioError(f"unknown joint {excerpt(k)}; joints: {', '.join(joints)}", where)
+        out[list(joints).index(k)] = _num(val, f"{where}.{k}", positive=positive, bound=bound, unit=unit)
     return out
 
 
 def _gain(v: Any, joints: Sequence[str], where: str) -> np.ndarray:
     if isinstance(v, Mapping):
-        return _posture(v, joints, where)
-    return np.full(len(joints), _num(v, where))
+        return _posture(v, joints, where, MAX_GAIN, "")
+    return np.full(len(joints), _num(v, where, bound=MAX_GAIN))
+
+
+def _check_limits(q: np.ndarray, joints: Sequence[str], limits: Sequence[tuple[float, float]] | None,
+                  where: str) -> None:
+    """Refuse a posture outside the joint limits, naming the joint (0 if left out)."""
+    if limits is None:
+        return
+    for i, (lo, hi) in enumerate(limits):
+        if not lo <= q[i] <= hi:
+            raise ScenarioError(f"joint {joints[i]!r} at {q[i]:.6g} rad is outside its limits [{lo:g}, {hi:g}] rad"
+                                + (" (a joint left out is 0)" if q[i] == 0 else ""), f"{where}.{joints[i]}")
+
+
+def build_limits(build: Any) -> list[tuple[float, float]] | None:
+    """Joint limits (rad) of a loaded build, from its typed ``limits`` or its description."""
+    limits = getattr(build, "limits", None)
+    if limits is not None:
+        return [(float(a), float(b)) for a, b in limits]
+    desc = getattr(build, "description", None) or {}
+    try:
+        return [(float(lk["joint"]["limits"][0]), float(lk["joint"]["limits"][1])) for lk in desc["links"][1:]]
+    except (KeyError, TypeError, IndexError, ValueError):
+        return None
+
+
+def load_scenario_for(build: Any, source: "str | Path | Mapping[str, Any]") -> "Scenario":
+    """:func:`load_scenario` with the joints, points, support and joint limits of a loaded build."""
+    return load_scenario(source, build.joint_names, build.point_names, tuple(build.support),
+                         limits=build_limits(build))
 
 
 def load_scenario(
@@ -218,51 +321,77 @@ def load_scenario(
     joint_names: Sequence[str],
     point_names: Sequence[str] = (),
     support: tuple[float, float] | None = None,
+    limits: Sequence[tuple[float, float]] | None = None,
 ) -> Scenario:
     """Parse and validate a scenario (bundled name, YAML path or dict) for a robot
-    with these joints and named points; ``support`` is the default ZMP bound."""
+    with these joints and named points; ``support`` (heel, toe; m) is the default
+    ZMP bound and the interval the bounds must lie in; ``limits`` (rad, per joint),
+    when given, bound every posture.
+
+    Every problem raises :class:`ScenarioError` naming the key. A blend that ends
+    after the scenario's duration is kept and warned about (logged, and listed in
+    ``Scenario.warnings``).
+    """
     data, where = _read(source)
-    unknown = sorted(set(data) - _TOP)
-    if unknown:
-        raise ScenarioError(f"unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(_TOP))}")
+    _unknown(data, _TOP, None)
     joints = tuple(joint_names)
-    duration = _num(data.get("duration", 6.0), "duration", positive=True)
-    dt = _num(data.get("dt", 1e-3), "dt", positive=True)
+    warnings: list[str] = []
+    duration = _num(data.get("duration", 6.0), "duration", positive=True, bound=MAX_DURATION, unit="s")
+    dt = _num(data.get("dt", 1e-3), "dt", positive=True, unit="s")
+    if dt < MIN_DT:
+        raise ScenarioError(f"dt {dt:g} s is below {MIN_DT:g} s; use a larger step", "dt")
     if dt > duration:
         raise ScenarioError(f"dt {dt} s exceeds the duration {duration} s", "dt")
-    postures_raw = data.get("postures", {}) or {}
-    if not isinstance(postures_raw, Mapping):
-        raise ScenarioError("expected a mapping name -> posture", "postures")
-    postures = {name: _posture(p, joints, f"postures.{name}") for name, p in postures_raw.items()}
+    steps = duration / dt
+    if steps > MAX_STEPS:
+        raise ScenarioError(f"duration / dt = {steps:.3g} steps; at most {MAX_STEPS:,} per run "
+                            "(raise dt or shorten the duration)", "dt")
+    postures_raw = _mapping(data.get("postures"), "postures", "name -> posture")
+    postures = {}
+    for pname, p in postures_raw.items():
+        key = pname if len(pname) <= 40 else pname[:37] + "..."
+        postures[pname] = _posture(p, joints, f"postures.{key}")
+        _check_limits(postures[pname], joints, limits, f"postures.{key}")
 
     def resolve(p: Any, w: str) -> np.ndarray:
         if isinstance(p, str):
             if p not in postures:
-                raise ScenarioError(f"unknown posture {p!r}; defined: {', '.join(postures) or 'none'}", w)
+                raise ScenarioError(f"unknown posture {excerpt(p)}; defined: {', '.join(postures) or 'none'}", w)
             return postures[p]
-        return _posture(p, joints, w)
+        q = _posture(p, joints, w)
+        _check_limits(q, joints, limits, w)
+        return q
 
     start = resolve(data["start"], "start") if "start" in data else np.zeros(len(joints))
+    if "start" not in data:
+        _check_limits(start, joints, limits, "start")
     segs = []
-    traj_raw = data.get("trajectory", []) or []
-    if not isinstance(traj_raw, list):
-        raise ScenarioError("expected a list of blends", "trajectory")
-    for k, seg in enumerate(traj_raw):
+    for k, seg in enumerate(_list(data.get("trajectory"), "trajectory", "blends")):
         w = f"trajectory[{k}]"
         if not isinstance(seg, Mapping) or "posture" not in seg:
             raise ScenarioError("each blend needs posture, start and duration", w)
-        segs.append(Segment(start=_num(seg.get("start", 0.0), f"{w}.start"),
-                            duration=_num(seg.get("duration", 1.0), f"{w}.duration", positive=True),
-                            posture=resolve(seg["posture"], f"{w}.posture")))
+        _unknown(seg, {"posture", "start", "duration"}, w)
+        s0 = _num(seg.get("start", 0.0), f"{w}.start", bound=MAX_DURATION, unit="s")
+        T = _num(seg.get("duration", 1.0), f"{w}.duration", positive=True, bound=MAX_DURATION, unit="s")
+        if s0 < 0:
+            raise ScenarioError(f"a blend cannot start before t = 0, found {s0:g} s", f"{w}.start")
+        if s0 >= duration:
+            raise ScenarioError(f"the blend starts at {s0:g} s, at or after the end of the run ({duration:g} s); "
+                                "start it earlier or lengthen duration", f"{w}.start")
+        if s0 + T > duration + 1e-12:
+            msg = (f"{w}: the blend ends at {s0 + T:g} s, after the run ({duration:g} s); the robot stops "
+                   "short of that posture")
+            warnings.append(msg)
+            log.warning("%s: %s", where, msg)
+        segs.append(Segment(start=s0, duration=T, posture=resolve(seg["posture"], f"{w}.posture")))
     traj = PostureTrajectory(start, segs)
 
-    gains = data.get("gains", {"omega": 7.0}) or {}
-    if not isinstance(gains, Mapping):
-        raise ScenarioError("expected a mapping", "gains")
+    gains = _mapping(data.get("gains", {"omega": 7.0}), "gains", "omega, or KP/KD/KA")
+    _unknown(gains, {"omega", "KP", "KD", "KA"}, "gains")
     if "omega" in gains:
         if set(gains) - {"omega"}:
             raise ScenarioError("give either omega or KP/KD/KA, not both", "gains")
-        om = _num(gains["omega"], "gains.omega", positive=True)
+        om = _num(gains["omega"], "gains.omega", positive=True, bound=MAX_OMEGA, unit="rad/s")
         # Jerk-form error dynamics e''' + KA e'' + KD e' + KP e = 0 with a triple pole at -omega.
         KP, KD, KA = (np.full(len(joints), c) for c in (om**3, 3 * om**2, 3 * om))
     else:
@@ -271,65 +400,68 @@ def load_scenario(
             raise ScenarioError(f"missing {', '.join(sorted(missing))} (or give omega)", "gains")
         KP, KD, KA = (_gain(gains[k], joints, f"gains.{k}") for k in ("KP", "KD", "KA"))
 
-    c = data.get("controller", {}) or {}
-    if not isinstance(c, Mapping):
-        raise ScenarioError("expected a mapping", "controller")
-    bad = sorted(set(c) - {"law", "weights", "switching", "gamma", "sing_tol"})
-    if bad:
-        raise ScenarioError(f"unknown key(s) {', '.join(map(repr, bad))}", "controller")
-    law = c.get("law", "weighted")
-    if law not in LAW_CODES:
-        raise ScenarioError(f"unknown law {law!r}; choose one of {', '.join(LAW_CODES)}", "controller.law")
-    switching = c.get("switching", "predictive")
-    if switching not in SWITCHING_CODES:
-        raise ScenarioError(f"unknown switching {switching!r}; choose one of {', '.join(SWITCHING_CODES)}",
-                            "controller.switching")
-    weights = c.get("weights", {}) or {}
-    wvec = _posture(weights, joints, "controller.weights") if weights else np.ones(len(joints))
-    if weights and np.any(np.array([weights[k] for k in weights]) <= 0):
-        raise ScenarioError("weights must be > 0", "controller.weights")
+    c = _mapping(data.get("controller"), "controller", "law, weights, switching, gamma, sing_tol")
+    _unknown(c, {"law", "weights", "switching", "gamma", "sing_tol"}, "controller")
+    law = _choice(c.get("law", "weighted"), LAW_CODES, "controller.law", "law")
+    switching = _choice(c.get("switching", "predictive"), SWITCHING_CODES, "controller.switching", "switching")
+    weights = _mapping(c.get("weights"), "controller.weights", "joint name -> weight")
+    wvec = _posture(weights, joints, "controller.weights", MAX_GAIN, "", positive=True) if weights \
+        else np.ones(len(joints))
     settings = ControllerSettings(
         law=law, weights={j: float(wvec[i]) if j in weights else 1.0 for i, j in enumerate(joints)},
-        switching=switching, gamma=_num(c.get("gamma", 0.0), "controller.gamma"),
-        sing_tol=_num(c.get("sing_tol", 1e-12), "controller.sing_tol", positive=True))
+        switching=switching, gamma=_num(c.get("gamma", 0.0), "controller.gamma", bound=MAX_GAIN, unit="1/s"),
+        sing_tol=_num(c.get("sing_tol", 1e-12), "controller.sing_tol", positive=True, bound=1.0))
+    if settings.gamma < 0:
+        raise ScenarioError(f"the recovery gain must be >= 0 1/s, found {settings.gamma:g}", "controller.gamma")
 
     bounds_raw = data.get("bounds", list(support) if support is not None else None)
     if bounds_raw is None:
         raise ScenarioError("no ZMP bounds: give bounds [y_l, y_u] (m)", "bounds")
     if not isinstance(bounds_raw, (list, tuple)) or len(bounds_raw) != 2:
-        raise ScenarioError("expected [y_l, y_u]", "bounds")
-    bounds = (_num(bounds_raw[0], "bounds[0]"), _num(bounds_raw[1], "bounds[1]"))
+        raise ScenarioError(f"expected [y_l, y_u] (m), found {excerpt(bounds_raw)}", "bounds")
+    bounds = (_num(bounds_raw[0], "bounds[0]", bound=_MAX_LENGTH, unit="m"),
+              _num(bounds_raw[1], "bounds[1]", bound=_MAX_LENGTH, unit="m"))
     if not bounds[0] < bounds[1]:
         raise ScenarioError(f"lower bound {bounds[0]} >= upper bound {bounds[1]}", "bounds")
+    if support is not None:
+        heel, toe = float(support[0]), float(support[1])
+        for i, (b, ok) in enumerate(((bounds[0], bounds[0] >= heel - 1e-12), (bounds[1], bounds[1] <= toe + 1e-12))):
+            if not ok:
+                raise ScenarioError(f"ZMP bound {b:g} m is outside the foot [{heel:g}, {toe:g}] m: the foot would "
+                                    "tip before the controller acts; keep the bounds within the support",
+                                    f"bounds[{i}]")
 
     pushes = []
-    for k, pr in enumerate(data.get("pushes", []) or []):
+    for k, pr in enumerate(_list(data.get("pushes"), "pushes", "pushes {t, point, impulse}")):
         w = f"pushes[{k}]"
         if not isinstance(pr, Mapping) or set(pr) != {"t", "point", "impulse"}:
-            raise ScenarioError("each push needs exactly t, point and impulse", w)
-        if point_names and pr["point"] not in point_names:
-            raise ScenarioError(f"unknown point {pr['point']!r}; points: {', '.join(point_names)}", f"{w}.point")
+            raise ScenarioError(f"each push needs exactly t, point and impulse, found {excerpt(pr)}", w)
+        point = pr["point"]
+        if not isinstance(point, str) or (point_names and point not in point_names):
+            raise ScenarioError(f"unknown point {excerpt(point)}; points: {', '.join(point_names)}", f"{w}.point")
         imp = pr["impulse"]
         if not isinstance(imp, (list, tuple)) or len(imp) != 2:
-            raise ScenarioError("expected [Fx, Fz] in N s", f"{w}.impulse")
-        t = _num(pr["t"], f"{w}.t")
+            raise ScenarioError(f"expected [Fx, Fz] in N s, found {excerpt(imp)}", f"{w}.impulse")
+        t = _num(pr["t"], f"{w}.t", unit="s")
         if not 0 <= t < duration:
             raise ScenarioError(f"push time {t} s is outside [0, {duration}) s", f"{w}.t")
-        pushes.append(Push(t=t, point=str(pr["point"]), impulse=(_num(imp[0], f"{w}.impulse[0]"),
-                                                                 _num(imp[1], f"{w}.impulse[1]"))))
+        pushes.append(Push(t=t, point=point, impulse=(_num(imp[0], f"{w}.impulse[0]", bound=_MAX_IMPULSE, unit="N s"),
+                                                      _num(imp[1], f"{w}.impulse[1]", bound=_MAX_IMPULSE, unit="N s"))))
+    name = _text(data["name"], "name", 200) if "name" in data else Path(where).stem
+    robot = _text(data["robot"], "robot", 200) if "robot" in data else ""
+    description = _text(data["description"], "description") if data.get("description") is not None else ""
     return Scenario(
-        name=str(data.get("name", Path(where).stem)), robot=str(data.get("robot", "")),
+        name=name, robot=robot,
         duration=duration, dt=dt, start=start, trajectory=traj, KP=KP, KD=KD, KA=KA,
         controller=settings, bounds=bounds, pushes=tuple(sorted(pushes, key=lambda p: p.t)),
-        joint_names=joints, description=str(data.get("description", "")))
+        joint_names=joints, description=description, warnings=tuple(warnings))
 
 
 def default_scenario(robot: str) -> str:
     """The bundled scenario written for a bundled robot (``robot:`` field), else raise."""
     for name in bundled_scenarios():
-        text = (resources.files("zmpguard.runtime") / "scenarios" / f"{name}.yaml").read_text(encoding="utf-8")
-        data = yaml.safe_load(text)
+        data = inputs.load_yaml(_bundled_text(name), name, ScenarioError)
         if isinstance(data, Mapping) and data.get("robot") == robot:
             return name
-    raise ScenarioError(f"no bundled scenario for robot {robot!r}; pass --scenario FILE "
+    raise ScenarioError(f"no bundled scenario for robot {excerpt(robot)}; pass --scenario FILE "
                         f"(bundled: {', '.join(bundled_scenarios())})")

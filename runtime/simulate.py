@@ -285,7 +285,7 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     sc = res.scenario
     y_l, y_u = sc.bounds
     zmp = res.zmp
-    finite = np.all(np.isfinite(res.q))
+    finite = bool(np.all(np.isfinite(res.q)))
     violation = float(max(0.0, np.max(zmp - y_u), np.max(y_l - zmp))) if zmp.size else 0.0
     final_error = float(np.max(np.abs(res.q[-1] - sc.trajectory.final)))
     # Body points other than the stance foot's own must stay above the ground.
@@ -312,7 +312,9 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     return {
         "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
         "invariance": sc.controller.law != "off",
-        "zmp_min": float(np.min(zmp)), "zmp_max": float(np.max(zmp)), "support": [float(y_l), float(y_u)],
+        # None when no step completed (the state was non-finite right after a push at t = 0)
+        "zmp_min": float(np.min(zmp)) if zmp.size else None, "zmp_max": float(np.max(zmp)) if zmp.size else None,
+        "support": [float(y_l), float(y_u)],
         "max_violation": violation, "max_violation_mm": violation * 1e3, "zmp_inside": bool(zmp_inside),
         "foot_tips_at": float(res.t[outside[0]]) if outside.size else None,
         "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
