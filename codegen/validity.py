@@ -53,32 +53,40 @@ from zmpguard.runtime.errors import DescriptionError
 if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.codegen.description import RobotDescription
 
-__all__ = ["MAX_CONDITION", "N_RANDOM", "mass_matrix", "mass_matrices", "sample_postures", "check_validity"]
+__all__ = ["MAX_CONDITION", "N_RANDOM", "mass_matrix", "mass_matrices", "world_frames", "to_world", "center_of_mass", "sample_postures", "check_validity"]
 
 MAX_CONDITION = 1e12
 N_RANDOM = 16
 _SEED = 20240613
 
 
-def _world(desc: "RobotDescription", Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Joint positions o (P, links, 2) and CoMs c (P, links, 2), world x-z, for the
-    postures ``Q`` (P, n)."""
+def world_frames(desc: "RobotDescription", Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Link frames for the postures ``Q`` (P, n): absolute angles theta (P, links),
+    rad about +y, and origins o (P, links, 2), world x-z, m."""
     P, nl = Q.shape[0], len(desc.links)
     theta = np.zeros((P, nl))
     org = np.zeros((P, nl, 2))
-    com = np.zeros((P, nl, 2))
     index = {lk.name: k for k, lk in enumerate(desc.links)}
-
-    def rot(th: np.ndarray, v: Sequence[float]) -> np.ndarray:
-        c, s = np.cos(th), np.sin(th)
-        return np.stack([c * v[0] + s * v[1], -s * v[0] + c * v[1]], axis=-1)
-
     for k, lk in enumerate(desc.links):
         if lk.parent is not None and lk.joint is not None:
             p = index[lk.parent]
-            org[:, k] = org[:, p] + rot(theta[:, p], lk.joint.origin)
+            org[:, k] = org[:, p] + to_world(theta[:, p], lk.joint.origin)
             theta[:, k] = theta[:, p] + lk.joint.pitch + lk.joint.axis * Q[:, k - 1]
-        com[:, k] = org[:, k] + rot(theta[:, k], lk.com)
+    return theta, org
+
+
+def to_world(th: np.ndarray, v: Sequence[float]) -> np.ndarray:
+    """A link-frame vector (x, z) in the world for link angles ``th``: ``E(th) v``
+    with ``E = [[cos, sin], [-sin, cos]]`` (a rotation about +y)."""
+    c, s = np.cos(th), np.sin(th)
+    return np.stack([c * v[0] + s * v[1], -s * v[0] + c * v[1]], axis=-1)
+
+
+def _world(desc: "RobotDescription", Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Joint positions o (P, links, 2) and CoMs c (P, links, 2), world x-z, for the
+    postures ``Q`` (P, n)."""
+    theta, org = world_frames(desc, Q)
+    com = np.stack([org[:, k] + to_world(theta[:, k], lk.com) for k, lk in enumerate(desc.links)], axis=1)
     return org, com
 
 
@@ -119,6 +127,13 @@ def mass_matrices(desc: "RobotDescription", Q: "np.ndarray | Sequence[Sequence[f
             blk = lk.mass * np.einsum("pci,pcj->pij", J, J) + lk.inertia * np.outer(a, a)
             M[np.ix_(np.arange(Qv.shape[0]), js, js)] += blk
     return M
+
+
+def center_of_mass(desc: "RobotDescription", q: "np.ndarray | Sequence[float]") -> np.ndarray:
+    """The whole robot's CoM (x, z), world, m, at posture q (the stance foot included)."""
+    _, com = _world(desc, np.asarray(q, dtype=float).reshape(1, -1))
+    m = np.array([lk.mass for lk in desc.links])
+    return (m @ com[0]) / m.sum()
 
 
 def mass_matrix(desc: "RobotDescription", q: "np.ndarray | Sequence[float]") -> np.ndarray:
