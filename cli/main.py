@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",
     "scenario": "zmpguard.cli.cmd_scenario:scenario",
+    "import": "zmpguard.cli.cmd_import:import_cmd",
 }
 
 

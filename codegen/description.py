@@ -37,6 +37,7 @@ fixed rotation about y applied before the joint angle, ``axis`` is ``y`` or
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from importlib import resources
@@ -88,7 +89,7 @@ MAX_GRAVITY = 1.0e3
 #: number of links; the generated C grows with the tree, 200 is beyond any humanoid
 MAX_LINKS = 200
 
-_TOP_KEYS = {"name", "description", "gravity", "support", "links"}
+_TOP_KEYS = {"name", "description", "gravity", "support", "links", "provenance"}
 _LINK_KEYS = {"name", "parent", "joint", "mass", "com", "inertia", "points"}
 _JOINT_KEYS = {"name", "origin", "pitch", "axis", "limits", "K"}
 
@@ -148,6 +149,9 @@ class RobotDescription:
     support: tuple[float, float]
     gravity: float = 9.81
     description: str = ""
+    #: Where an imported model comes from (``zmpguard import``: source sha256,
+    #: stance link, kept/locked joints); free-form, no part of the dynamics.
+    provenance: Mapping[str, Any] = field(default_factory=dict)
 
     # ----------------------------------------------------------------- views
     @property
@@ -233,6 +237,8 @@ class RobotDescription:
         out["gravity"] = self.gravity
         out["support"] = [self.support[0], self.support[1]]
         out["links"] = links
+        if self.provenance:
+            out["provenance"] = copy.deepcopy(dict(self.provenance))
         return out
 
     def to_yaml(self) -> str:
@@ -415,7 +421,11 @@ def _parse(data: Any, source: str) -> RobotDescription:
     if len(raw_links) > MAX_LINKS:
         raise DescriptionError(f"{len(raw_links)} links; at most {MAX_LINKS}", field="links")
     links = [_parse_link(v, f"links[{i}]") for i, v in enumerate(raw_links)]
-    return _assemble(name, links, (heel, toe), gravity, description)
+    provenance = _mapping(top.get("provenance", {}) or {}, "provenance")
+    desc = _assemble(name, links, (heel, toe), gravity, description)
+    if provenance:
+        desc = dataclasses.replace(desc, provenance=copy.deepcopy(dict(provenance)))
+    return desc
 
 
 def _assemble(

@@ -91,9 +91,10 @@ EXCERPT_CHARS = 60
 #: an error class taking ``(message, field=None)``: DescriptionError, ScenarioError
 ErrorClass = Callable[..., Exception]
 
-#: names: letters, digits, '_', '-' and '.'; not starting with '.' or '-' (a hidden
-#: file, a temporary build folder, or something a shell reads as an option).
-_NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*\Z")
+#: names: ASCII letters, digits, '_', '-' and '.' (they reach file and C symbol
+#: names), not starting with '-' (a shell would read it as an option). A leading
+#: '.' is allowed: the build folder contract tells such a build from a temporary one.
+_NAME_RE = re.compile(r"[A-Za-z0-9_.][A-Za-z0-9_.\-]*\Z")
 
 
 # ------------------------------------------------------------------ excerpts
@@ -526,14 +527,13 @@ def number(value: Any, where: str, error: ErrorClass = DescriptionError, *, lo: 
 
 
 def check_name(value: Any, where: str, error: ErrorClass = DescriptionError, what: str = "name") -> str:
-    """A name: 1-64 characters of letters, digits, ``_``, ``-``, ``.``, not
-    starting with ``.`` or ``-``."""
+    """A name: 1-64 ASCII letters, digits, ``_``, ``-``, ``.``, not starting with ``-``."""
     if not isinstance(value, str) or not value.strip():
         raise error(f"expected a non-empty {what}, found {excerpt(value)}", field=where)
     if len(value) > MAX_NAME_LENGTH:
         raise error(f"{what} {excerpt(value, 30)} has {len(value)} characters; at most {MAX_NAME_LENGTH}",
                     field=where)
     if not _NAME_RE.match(value):
-        raise error(f"{what} {excerpt(value)} may hold only letters, digits, '_', '-' and '.', and may not "
-                    "start with '.' or '-'", field=where)
+        raise error(f"{what} {excerpt(value)} may hold only ASCII letters, digits, '_', '-' and '.', and may "
+                    "not start with '-'", field=where)
     return value

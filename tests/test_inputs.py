@@ -166,7 +166,7 @@ def test_excerpt_is_short_and_cheap():
     (lambda d: d["links"][1].__setitem__("mass", 1e308), "links[1].mass"),
     (lambda d: d["links"][1].__setitem__("inertia", float("nan")), "links[1].inertia"),
     (lambda d: d.__setitem__("name", "x" * 240), "name"),
-    (lambda d: d.__setitem__("name", ".tmp-x"), "name"),
+    (lambda d: d.__setitem__("name", "-rf"), "name"),
     (lambda d: d.__setitem__("name", "caf\u00e9"), "name"),
     (lambda d: d["links"][1].__setitem__("name", "y" * 65), "links[1].name"),
     (lambda d: d["links"][1]["joint"].__setitem__("limits", [-1e9, 1.0]), "links[1].joint.limits[0]"),
