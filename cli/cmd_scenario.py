@@ -6,6 +6,8 @@ import json
 
 import click
 
+from zmpguard.cli.common import json_option, support_option
+
 __all__ = ["scenario"]
 
 
@@ -22,12 +24,15 @@ def scenario() -> None:
               help="World x (m) the start posture's CoM stands over (default: mid-foot).")
 @click.option("--joint", default=None, help="The joint turned to balance (default: the heaviest at the foot).")
 @click.option("--force", is_flag=True, help="Overwrite an existing file.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def init(robot: str, out: str, com_x: float | None, joint: str | None, force: bool, as_json: bool) -> None:
+@support_option
+@json_option("what was written")
+def init(robot: str, out: str, com_x: float | None, joint: str | None, force: bool,
+         support: tuple[float, float] | None, as_json: bool) -> None:
     """Write a commented scenario for ROBOT (bundled name, YAML or URDF) to --out."""
     from zmpguard.codegen.scenario_template import write_template
 
-    info = write_template(robot, out, com_x=com_x, joint=joint, force=force)
+    info = write_template(robot, out, com_x=com_x, joint=joint, force=force,
+                          support=tuple(support) if support else None)
     if as_json:
         click.echo(json.dumps(info))
     else:

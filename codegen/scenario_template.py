@@ -295,7 +295,7 @@ def scenario_template(desc: "RobotDescription", com_x: float | None = None, join
 
 
 def write_template(robot: str, out: str, com_x: float | None = None, joint: str | None = None,
-                   force: bool = False) -> dict:
+                   force: bool = False, support: "tuple[float, float] | None" = None) -> dict:
     """Write :func:`scenario_template` for ``robot`` (name or description file) to
     ``out`` (atomically; an existing file only with ``force``); returns what was written."""
     from pathlib import Path
@@ -303,7 +303,7 @@ def write_template(robot: str, out: str, com_x: float | None = None, joint: str 
     from zmpguard.codegen.description import load_description
     from zmpguard.runtime.files import atomic_write
 
-    desc = load_description(robot)
+    desc = load_description(robot, support=support)
     text = scenario_template(desc, com_x=com_x, joint=joint, name=Path(out).stem or None)
     path = Path(out)
     if path.exists() and not force:

@@ -600,5 +600,5 @@ def default_scenario(robot: str) -> str:
         data = inputs.load_yaml(_bundled_text(name), name, ScenarioError)
         if isinstance(data, Mapping) and data.get("robot") == robot:
             return name
-    raise ScenarioError(f"no bundled scenario for robot {excerpt(robot)}; pass --scenario FILE "
-                        f"(bundled: {', '.join(bundled_scenarios())})")
+    raise ScenarioError(f"no bundled scenario for robot {excerpt(robot)} (bundled: {', '.join(bundled_scenarios())}); "
+                        f"write one with `zmpguard scenario init {excerpt(robot)} -o S.yaml` and pass its path")
