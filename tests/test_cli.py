@@ -23,6 +23,9 @@ LOADS = ["generate", "simulate", "demo", "limit", "phase", "bench"]
 def _help(cmd: str) -> str:
     r = CliRunner().invoke(main, [cmd, "--help"])
     assert r.exit_code == 0, r.output
+    if cmd == "scenario":  # a group: its subcommand carries the options
+        r = CliRunner().invoke(main, [cmd, "init", "--help"])
+        assert r.exit_code == 0, r.output
     return r.output
 
 
