@@ -25,6 +25,8 @@ __all__ = [
     "AnalysisError",
     "ParameterError",
     "OutputError",
+    "ExecutorError",
+    "DistributionError",
 ]
 
 
@@ -140,3 +142,25 @@ class OutputError(ZmpguardError, OSError):
 
     def __reduce__(self):  # keep the fields across processes (executors pickle errors)
         return (_rebuild, (type(self), (self._message,), {"path": self.path, "fix": self.fix}))
+
+
+class ExecutorError(ZmpguardError, ValueError):
+    """An executor spec or pool cannot be used (unknown kind, Dask missing, scheduler unreachable).
+
+    ``spec`` holds the spec as given.
+    """
+
+    def __init__(self, message: str, spec: str | None = None) -> None:
+        self.spec = spec
+        super().__init__(message)
+
+
+class DistributionError(ZmpguardError, ValueError):
+    """A Monte-Carlo push distribution (YAML or dict) is malformed.
+
+    ``field`` names the offending entry (e.g. ``impulse.uniform``) when known.
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)
