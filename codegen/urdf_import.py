@@ -92,6 +92,7 @@ import numpy as np
 
 from zmpguard.codegen.description import DEFAULT_MOTOR_K, RobotDescription
 from zmpguard.codegen.urdf import _floats, _parse_xml, _rotation
+from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
 
 __all__ = [
@@ -416,7 +417,7 @@ def import_urdf(
         path = Path(source)
         if not path.is_file():
             raise DescriptionError(f"no such URDF file: {path}", field="urdf")
-        text, src_name = path.read_text(encoding="utf-8"), path.name
+        text, src_name = inputs.read_text(path, inputs.MAX_XML_BYTES, DescriptionError, what="URDF file"), path.name
     sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
     root = _parse_xml(text)
     links = _parse_links(root)

@@ -42,11 +42,12 @@ def fuzz_dir(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def fuzz_builds(tmp_path_factory) -> str:
-    """A build root holding the compiled robots the scenario cases simulate."""
+def fuzz_builds(build_root) -> str:
+    """The session's build root (shared with the other tests, so nothing compiles
+    twice), holding the robots the scenario cases simulate."""
     from zmpguard.runtime.library import load_build
 
-    root = tmp_path_factory.mktemp("fuzz_builds")
+    root = build_root
     for robot in ("single_joint", "humanoid8"):
         load_build(robot, build_root=root)
     return str(root)
