@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
 
 __all__ = ["simulate", "demo"]
@@ -45,9 +46,10 @@ def _table(rows: dict[str, dict], keys) -> str:
               help="Sampled-time switching (predictive) or the paper's law (12) exactly.")
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write .npz/.csv/summary here.")
 @click.option("--plot", is_flag=True, help="Also write the figures (ZMP, joints, mode, snapshots) to --out.")
+@click.option("--animate", "animate", is_flag=True, help="Also write the animated run (<out>/<run>.gif).")
 @click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
-def simulate(robot, scenario, no_invariance, law, switching, out, plot, build_dir, as_json) -> None:
+def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate, build_dir, as_json) -> None:
     """Simulate ROBOT (bundled name or description file) in a scenario."""
     from zmpguard.runtime.simulate import simulate as run
 
@@ -63,10 +65,17 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, build_di
         res = run(build, sc, progress=bar)
     finally:
         bar.close()
-    if plot and not out:
+    res.provenance["command"] = command_line()
+    if (plot or animate) and not out:
         out = "out"
     if out:
-        res.save(out)
+        paths = res.save(out)
+    if animate:
+        from zmpguard.cli.cmd_animate import write_animation
+
+        a = write_animation([res], paths["npz"].with_suffix(".gif"), quiet=as_json)
+        if not as_json:
+            click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, {a.seconds:.1f} s)")
     if plot:
         from zmpguard.runtime.plots import save_figures
 
@@ -87,18 +96,25 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, build_di
               help="Folder for the figures and data.")
 @click.option("--scenario", "scenario", default="one_leg_push", show_default=True)
 @click.option("--robot", default="humanoid8", show_default=True)
+@click.option("--animate", "animate", is_flag=True,
+              help="Also write both runs side by side as <out>/<scenario>.gif (30 fps, half speed).")
+@click.option("--report/--no-report", default=True, show_default=True,
+              help="Write the one-file HTML report <out>/<scenario>_report.html.")
 @click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as one JSON object.")
-def demo(out, scenario, robot, build_dir, as_json) -> None:
+def demo(out, scenario, robot, animate, report, build_dir, as_json) -> None:
     """The humanoid push demo: the scenario with and without invariance control."""
     from zmpguard.runtime.demo import COMPARISON_KEYS, run_comparison
 
     build, sc = _load(robot, scenario, build_dir)
     bar = LazyProgress("simulating both runs")
+    frames = LazyProgress("rendering frames", enabled=not as_json)
     try:
-        res = run_comparison(build, sc, out, progress=bar)
+        res = run_comparison(build, sc, out, progress=bar, animate=animate, report=report,
+                             command=command_line(), frame_progress=frames)
     finally:
         bar.close()
+        frames.close()
     if as_json:
         click.echo(json.dumps(res.comparison))
         return
@@ -113,3 +129,9 @@ def demo(out, scenario, robot, build_dir, as_json) -> None:
     for key in sorted(res.files):
         if key.startswith("figure."):
             click.echo(f"  {res.files[key]}")
+    if "animation" in res.renders:
+        a = res.renders["animation"]
+        click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, rendered in {a.seconds:.1f} s)")
+    if "report" in res.renders:
+        r = res.renders["report"]
+        click.echo(f"report: {r.path} ({r.bytes / 1e6:.2f} MB, written in {r.seconds:.1f} s)")

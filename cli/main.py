@@ -27,6 +27,8 @@ COMMANDS: dict[str, str] = {
     "phase": "zmpguard.cli.cmd_phase:phase",
     "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",
+    "animate": "zmpguard.cli.cmd_animate:animate",
+    "report": "zmpguard.cli.cmd_report:report",
 }
 
 

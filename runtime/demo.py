@@ -2,14 +2,16 @@
 
 Runs the scenario twice (its corrective law, and ``off``), writes the data of both
 runs (``.npz``, ``.csv``, summaries), the figures (ZMP Fig. 8, snapshots Fig. 9,
-joint angles, mode) and ``comparison.json`` into ``out_dir``.
+joint angles, mode) and ``comparison.json`` into ``out_dir``; optionally the
+animation of both runs side by side (``<scenario>.gif``) and the one-file HTML
+report (``<scenario>_report.html``).
 """
 
 from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -34,6 +36,7 @@ class DemoResult:
     with_ic: SimulationResult
     without_ic: SimulationResult
     files: dict[str, Path]
+    renders: dict[str, Any] = field(default_factory=dict)  # "animation" / "report": what was rendered
 
     @property
     def comparison(self) -> dict[str, dict[str, Any]]:
@@ -46,9 +49,19 @@ def run_comparison(
     scenario: Scenario,
     out_dir: str | Path,
     progress: Callable[[int, int], None] | None = None,
+    animate: bool = False,
+    report: bool = False,
+    command: str | None = None,
+    frame_progress: Callable[[int, int], None] | None = None,
 ) -> DemoResult:
     """Simulate ``scenario`` with its law and with invariance control off; write
-    data and figures to ``out_dir``. ``progress(done, total)`` counts steps of both runs."""
+    data and figures to ``out_dir``. ``progress(done, total)`` counts steps of both runs.
+
+    ``animate`` also writes ``<scenario>.gif`` (both runs side by side, 30 fps at
+    half speed) and ``report`` writes ``<scenario>_report.html`` (embedding that
+    animation, or a lighter 15 fps one); ``frame_progress(done, total)`` counts
+    the frames rendered. ``command`` (the command line) is recorded in both
+    runs' provenance."""
     from zmpguard.runtime.plots import save_figures
 
     out = Path(out_dir)
@@ -60,6 +73,9 @@ def run_comparison(
 
     with_ic = simulate(build, scenario.with_law(scenario.corrective_law), progress=prog(0))
     without_ic = simulate(build, scenario.with_law("off"), progress=prog(scenario.n_steps))
+    if command:
+        for res in (with_ic, without_ic):
+            res.provenance["command"] = command
     files: dict[str, Path] = {}
     for res, stem in ((with_ic, f"{scenario.name}_invariance"), (without_ic, f"{scenario.name}_nominal")):
         for kind, path in res.save(out, stem).items():
@@ -70,4 +86,19 @@ def run_comparison(
     path = out / "comparison.json"
     atomic_write(path, lambda f: json.dump(result.comparison, f, indent=2))
     files["comparison"] = path
+    gif = None
+    if animate:
+        from zmpguard.runtime.animate import animate as render
+
+        anim = render([with_ic, without_ic], out / f"{scenario.name}.gif", progress=frame_progress)
+        files["animation"] = anim.path
+        result.renders["animation"] = anim
+        gif = anim.path.read_bytes()
+    if report:
+        from zmpguard.runtime.report import write_report
+
+        rep = write_report([with_ic, without_ic], out / f"{scenario.name}_report.html", command=command,
+                           animation=gif, progress=frame_progress)
+        files["report"] = rep.path
+        result.renders["report"] = rep
     return result

@@ -16,6 +16,7 @@ __all__ = [
     "LibraryError",
     "SimulationError",
     "AnalysisError",
+    "AnimationError",
 ]
 
 
@@ -60,3 +61,14 @@ class SimulationError(ZmpguardError, RuntimeError):
 
 class AnalysisError(ZmpguardError, RuntimeError):
     """A zero-dynamics or phase-plane analysis could not be carried out."""
+
+
+class AnimationError(ZmpguardError, RuntimeError):
+    """An animation or report could not be written.
+
+    ``cause`` says what went wrong and ``fix`` how to put it right.
+    """
+
+    def __init__(self, cause: str, fix: str = "") -> None:
+        self.cause, self.fix = cause, fix
+        super().__init__(f"{cause}; {fix}" if fix else cause)

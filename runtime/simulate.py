@@ -68,6 +68,9 @@ class SimulationResult:
     wall_s: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
     segments: list = field(default_factory=list)  # stick-figure segments (index pairs into points)
+    com: np.ndarray | None = None  # (n_steps + 1, 2) world (x, z) of the CoM, m; NaN where not stored
+    description: dict[str, Any] = field(default_factory=dict)  # the robot description of the build
+    provenance: dict[str, Any] = field(default_factory=dict)  # zmpguard version, build key, command
 
     @property
     def invariance(self) -> bool:
@@ -93,6 +96,10 @@ class SimulationResult:
         arrays["scenario_json"] = np.array(json.dumps(self.scenario.to_dict()))
         arrays["summary_json"] = np.array(json.dumps(self.summary))
         arrays["segments"] = np.array(self.segments, dtype=int).reshape(-1, 2)
+        if self.com is not None:
+            arrays["com"] = self.com
+        arrays["description_json"] = np.array(json.dumps(self.description))
+        arrays["provenance_json"] = np.array(json.dumps(self.provenance))
         atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
 
         def write_csv(f: Any) -> None:
@@ -133,7 +140,10 @@ def load_result(path: "str | Path") -> SimulationResult:
     res = SimulationResult(scenario=sc, joint_names=joints, mode=d["mode"].astype(int),
                            singular=d["singular"].astype(bool),
                            point_names=points, summary=json.loads(str(d["summary_json"])),
-                           segments=d["segments"].tolist(), **fields)
+                           segments=d["segments"].tolist(), com=d.get("com"),
+                           description=json.loads(str(d["description_json"])) if "description_json" in d else {},
+                           provenance=json.loads(str(d["provenance_json"])) if "provenance_json" in d else {},
+                           **fields)
     return res
 
 
@@ -247,9 +257,13 @@ def simulate(
     stride = max(1, int(round(0.01 / dt)))  # 100 Hz is plenty to check the ground and draw
     idx = np.unique(np.r_[np.arange(0, N + 1, stride), N])
     pts[:] = np.nan
+    com_fn = build.function("com") if "com" in getattr(build, "function_names", ()) else None
+    com = np.full((N + 1, 2), np.nan)
     for i in idx:
         pp = _one(points_fn(xp_all[:n, i]))
         pts[i] = np.reshape(pp, (2, P), order="F")
+        if com_fn is not None:
+            com[i] = np.ravel(_one(com_fn(xp_all[:n, i])))
     res = SimulationResult(
         scenario=scenario, joint_names=list(build.joint_names), t=t,
         q=xp_all[:n].T.copy(), qd=xp_all[n:2 * n].T.copy(), tau=xp_all[2 * n:].T.copy(),
@@ -257,9 +271,22 @@ def simulate(
         zmp=L["r"][0].copy(), zmp_rate=L["rdot"][0].copy(), mode=L["mode"][0].astype(int),
         singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(), fx=L["fx"][0].copy(), points=pts,
         point_names=list(build.point_names), wall_s=wall,
-        segments=[list(sg) for sg in getattr(build, "segments", [])])
+        segments=[list(sg) for sg in getattr(build, "segments", [])], com=com,
+        description=dict(getattr(build, "description", None) or {}), provenance=_provenance(build))
     res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
     return res
+
+
+def _provenance(build: Any) -> dict[str, Any]:
+    """What produced a run: the zmpguard version, the robot and the build key
+    (the CLI adds the command line)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ver = version("zmpguard")
+    except PackageNotFoundError:  # a source tree that is not installed
+        ver = "unknown"
+    return {"zmpguard": ver, "robot": getattr(build, "robot", None), "build_key": getattr(build, "key", None)}
 
 
 def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:

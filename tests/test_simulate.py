@@ -200,6 +200,7 @@ def test_cli_simulate_and_demo(tmp_path, build_root, monkeypatch):
         assert (out / name).stat().st_size > 0, name
     comp = json.loads((out / "comparison.json").read_text())
     assert comp["invariance"]["recovered"] and not comp["nominal"]["recovered"]
+    assert (out / "one_leg_push_report.html").stat().st_size > 0  # the demo writes its report by default
 
 
 def test_python_driver_is_bit_identical(humanoid):

@@ -1,0 +1,188 @@
+"""What a saved run says about itself: the robot, its real support, from when the
+welded-foot model stops being physical, why a run did or did not recover, and
+which constraints were active when.
+
+Everything here reads a :class:`~zmpguard.runtime.simulate.SimulationResult`
+(fresh or loaded from its ``.npz``) and nothing else, so a report or an
+animation can be made from a saved file without the build.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from zmpguard.runtime.simulate import GROUND_TOL, RECOVERY_TOL, ZMP_TOL, SimulationResult
+
+__all__ = ["RobotInfo", "robot_info", "real_support", "NotPhysical", "not_physical_from", "verdict",
+           "active_constraints"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """The robot a run was made with.
+
+    ``mass`` is the sum of the link masses (kg) and ``support`` the stance
+    foot's real contact interval ``(heel, toe)`` (m, world x), or None when the
+    result does not carry its description. ``joints`` holds, per joint,
+    ``(name, lower limit, upper limit, K)`` (rad, rad, 1/s); limits and K are
+    None when unknown.
+    """
+
+    name: str
+    mass: float | None
+    joints: tuple[tuple[str, float | None, float | None, float | None], ...]
+    support: tuple[float, float] | None
+    links: int | None
+    text: str = ""
+
+
+def robot_info(res: SimulationResult) -> RobotInfo:
+    """The robot of ``res`` from the description saved with it (older results
+    carry only the joint names)."""
+    desc = res.description or {}
+    links = desc.get("links") or []
+    name = str(desc.get("name") or res.provenance.get("robot") or res.scenario.robot)
+    if links:
+        mass = float(sum(float(lk.get("mass", 0.0)) for lk in links))
+        joints = tuple((str(lk["joint"]["name"]), float(lk["joint"]["limits"][0]), float(lk["joint"]["limits"][1]),
+                        float(lk["joint"].get("K", np.nan))) for lk in links[1:])
+    else:
+        mass = None
+        joints = tuple((j, None, None, None) for j in res.joint_names)
+    return RobotInfo(name=name, mass=mass, joints=joints, support=real_support(res),
+                     links=len(links) or None, text=str(desc.get("description") or ""))
+
+
+def real_support(res: SimulationResult) -> tuple[float, float] | None:
+    """The stance foot's contact interval ``(heel, toe)`` (m, world x).
+
+    From the robot description saved with the run; for an older result
+    without it, from the stored ``heel`` and ``toe`` points (the stance foot is
+    the world frame, so they do not move). Never the controller's ZMP bounds,
+    which may sit inside the foot. None when neither is known.
+    """
+    sup = (res.description or {}).get("support")
+    if sup is not None and len(sup) == 2:
+        return float(sup[0]), float(sup[1])
+    if "heel" in res.point_names and "toe" in res.point_names:
+        ok = np.flatnonzero(np.all(np.isfinite(res.points[:, 0, :]), axis=1))
+        if ok.size:
+            x = res.points[ok[0], 0]
+            return float(x[res.point_names.index("heel")]), float(x[res.point_names.index("toe")])
+    return None
+
+
+@dataclass(frozen=True)
+class NotPhysical:
+    """From ``t`` (s) the welded-foot model no longer describes a real robot:
+    the foot would tip (the ZMP left the real support) or lift (``f_z <= 0``)."""
+
+    t: float
+    reason: str
+    short: str = ""  # "foot would tip" / "foot would lift"
+
+
+def not_physical_from(res: SimulationResult) -> NotPhysical | None:
+    """When the real foot would tip or lift in ``res``, or None if it never would.
+
+    The tip time is the summary's ``foot_tips_at`` when the summary says it was
+    judged against the real support (its ``support`` is the description's
+    ``[heel, toe]``); otherwise it is computed here as the first step whose ZMP
+    is more than ``ZMP_TOL`` outside ``[heel, toe]``. A lift is the first step
+    with ``f_z <= 0``. The earlier of the two counts. Without a known support
+    only the lift is checked (and a warning is logged).
+    """
+    support = real_support(res)
+    t_steps = res.t[:len(res.zmp)]
+    events: list[NotPhysical] = []
+    if support is None:
+        log.warning("the result carries no robot description or heel/toe points: cannot tell when its foot "
+                    "would tip; rerun zmpguard simulate --out to save one")
+    else:
+        heel, toe = support
+        s = res.summary or {}
+        judged_on_support = ("foot_tips_at" in s and s.get("support") is not None
+                             and np.allclose(np.asarray(s["support"], float), support, atol=1e-12, rtol=0))
+        if judged_on_support:
+            t_tip = s["foot_tips_at"]
+        else:
+            out = np.flatnonzero((res.zmp > toe + ZMP_TOL) | (res.zmp < heel - ZMP_TOL))
+            t_tip = float(t_steps[out[0]]) if out.size else None
+        if t_tip is not None:
+            k = min(int(round(t_tip / res.scenario.dt)), len(res.zmp) - 1)
+            side = "heel" if res.zmp[k] < 0.5 * (heel + toe) else "toe"
+            events.append(NotPhysical(float(t_tip), f"the ZMP left the foot over the {side}: the foot would tip",
+                                      f"the foot would tip over the {side}"))
+    lift = np.flatnonzero(res.fz <= 0)
+    if lift.size:
+        events.append(NotPhysical(float(t_steps[lift[0]]), "the vertical ground force reached zero: the foot would lift",
+                                  "the foot would lift"))
+    return min(events, key=lambda e: e.t) if events else None
+
+
+def verdict(res: SimulationResult) -> tuple[str, list[str]]:
+    """``("recovered" | "not recovered", reasons)`` from the run's summary fields.
+
+    A reason the summary states itself (``failure_reason`` or ``reason``) comes
+    first. For a run that did not recover, the others are the checks of
+    :func:`~zmpguard.runtime.simulate.summarize` that failed; for one that did,
+    the margins by which they passed.
+    """
+    s = res.summary or {}
+    ok = bool(s.get("recovered"))
+    failed: list[str] = [str(s[k]) for k in ("failure_reason", "reason") if s.get(k)]
+    passed: list[str] = []
+    np_ = not_physical_from(res)
+    support = real_support(res)
+    if np_ is not None:
+        failed.append(f"at t = {np_.t:.3f} s {np_.reason}")
+    elif support is not None:
+        passed.append(f"the ZMP stayed on the foot [{support[0]:g}, {support[1]:g}] m "
+                      f"(from {s.get('zmp_min', np.nan):.3g} to {s.get('zmp_max', np.nan):.3g} m)")
+    if s.get("diverged"):
+        failed.append(f"the state became non-finite at t = {s.get('diverged_at') or float('nan'):.3f} s")
+    fe = s.get("final_error")
+    if fe is not None:
+        (passed if fe < RECOVERY_TOL else failed).append(
+            f"final posture error {fe:.2g} rad ({'<' if fe < RECOVERY_TOL else '>='} {RECOVERY_TOL:g} rad)")
+    mz = s.get("min_body_z")
+    if mz is not None and mz <= -GROUND_TOL:
+        failed.append(f"a body point went {-mz * 1e3:.1f} mm below the ground")
+    if s.get("joints_within_pi") is False:
+        failed.append("a joint turned beyond +-pi")
+    if s.get("joints_outside_limits"):
+        failed.append("outside their limits: " + ", ".join(map(str, s["joints_outside_limits"])))
+    if s.get("min_vertical_force") is not None and np_ is None:
+        passed.append(f"the foot stayed loaded (min f_z {s['min_vertical_force']:.0f} N)")
+    if not ok and not failed:
+        failed.append("the summary says it did not recover")
+    reasons = passed if ok else failed
+    seen: set[str] = set()  # the summary's own reason may repeat a derived one
+    return ("recovered" if ok else "not recovered"), [r for r in reasons if not (r in seen or seen.add(r))]
+
+
+def active_constraints(res: SimulationResult) -> list[tuple[str, np.ndarray]]:
+    """Which constraints were active at each controller step: ``[(label, bool
+    array of len(res.zmp)), ...]``.
+
+    The ZMP bounds come from the controller mode (always there); further
+    constraints come from a result that records them (an ``active`` mapping of
+    label -> per-step flags), when it has any.
+    """
+    y_l, y_u = res.scenario.bounds
+    rows = [(f"ZMP at the lower bound {y_l:g} m", res.mode < 0), (f"ZMP at the upper bound {y_u:g} m", res.mode > 0)]
+    if np.any(res.singular):
+        rows.append(("singular (nominal fallback)", np.asarray(res.singular, bool)))
+    extra: Any = getattr(res, "active", None)
+    if isinstance(extra, dict):
+        for label, flags in extra.items():
+            flags = np.asarray(flags).astype(bool).ravel()
+            if flags.size == res.zmp.size:
+                rows.append((str(label), flags))
+    return rows
