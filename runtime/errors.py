@@ -7,6 +7,13 @@ what was found and how to fix it.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+
 __all__ = [
     "ZmpguardError",
     "DescriptionError",
@@ -16,8 +23,14 @@ __all__ = [
     "LibraryError",
     "SimulationError",
     "AnalysisError",
+    "ParameterError",
     "AnimationError",
 ]
+
+
+def _rebuild(cls: type, args: tuple, kwargs: dict) -> Exception:
+    """Unpickle an error with its data fields (see ``__reduce__`` below)."""
+    return cls(*args, **kwargs)
 
 
 class ZmpguardError(Exception):
@@ -52,23 +65,72 @@ class CompilerNotFoundError(BuildError):
 
 
 class LibraryError(ZmpguardError, RuntimeError):
-    """A compiled build is missing, stale, corrupt or does not match its manifest."""
+    """A compiled build is missing, stale, corrupt or does not match its manifest.
+
+    Attributes:
+        path: the build folder (or file) concerned, when known.
+        fix: how to repair it (also appended to the message as ``; fix: ...``).
+    """
+
+    def __init__(self, message: str, *, path: "str | os.PathLike[str] | None" = None,
+                 fix: str | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.fix = fix
+        self._message = message
+        super().__init__(f"{message}; fix: {fix}" if fix else message)
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self._message,), {"path": self.path, "fix": self.fix}))
 
 
 class SimulationError(ZmpguardError, RuntimeError):
-    """A simulation could not proceed (non-finite state, bad inputs)."""
+    """A simulation could not proceed (non-finite state, bad inputs).
+
+    Attributes:
+        xp: for a run that became non-finite, the plant states so far
+            ((3n, step + 1) array, rad, rad/s, N m), else None.
+        log: the controller log so far ((n_log, step) array), else None.
+        step: the step at which the state became non-finite, else None.
+    """
+
+    def __init__(self, message: str, *, xp: "np.ndarray | None" = None, log: "np.ndarray | None" = None,
+                 step: int | None = None) -> None:
+        self.xp = xp
+        self.log = log
+        self.step = step
+        super().__init__(message)
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), self.args, {"xp": self.xp, "log": self.log, "step": self.step}))
+
 
 
 class AnalysisError(ZmpguardError, RuntimeError):
     """A zero-dynamics or phase-plane analysis could not be carried out."""
 
 
+class ParameterError(ZmpguardError, ValueError):
+    """A controller parameter is out of range or has an unknown code.
+
+    ``field`` names the parameter (e.g. ``law``, ``dt``).
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)
+
+
 class AnimationError(ZmpguardError, RuntimeError):
     """An animation or report could not be written.
 
-    ``cause`` says what went wrong and ``fix`` how to put it right.
+    Attributes:
+        cause: what went wrong.
+        fix: how to put it right (also appended to the message as ``; fix: ...``).
     """
 
-    def __init__(self, cause: str, fix: str = "") -> None:
+    def __init__(self, cause: str, *, fix: str | None = None) -> None:
         self.cause, self.fix = cause, fix
-        super().__init__(f"{cause}; {fix}" if fix else cause)
+        super().__init__(f"{cause}; fix: {fix}" if fix else cause)
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self.cause,), {"fix": self.fix}))

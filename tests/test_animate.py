@@ -21,12 +21,11 @@ from zmpguard.runtime.simulate import ZMP_TOL, load_result, simulate
 from zmpguard.runtime.trajectory import PostureTrajectory
 
 
-def make_short_runs(tmp_path_factory):
+def make_short_runs(build_root):
     """1.8 s of the demo robot standing in its initial posture, pushed by 15 N s at the
     shoulder at 0.3 s: with invariance control the ZMP is held at the heel and the robot
-    recovers, without it the foot tips. (The build folder is shared by the test modules
-    that use these runs, so the robot compiles once per session.)"""
-    humanoid = load_build("humanoid8", build_root=tmp_path_factory.getbasetemp() / "short-run-builds")
+    recovers, without it the foot tips."""
+    humanoid = load_build("humanoid8", build_root=build_root)
     sc = load_scenario("one_leg_push", humanoid.joint_names, humanoid.point_names, tuple(humanoid.support))
     sc = dataclasses.replace(sc, duration=1.8, trajectory=PostureTrajectory(sc.start),
                              pushes=(Push(0.3, "shoulder", (-15.0, 0.0)),))
@@ -34,8 +33,8 @@ def make_short_runs(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def short_runs(tmp_path_factory):
-    return make_short_runs(tmp_path_factory)
+def short_runs(build_root):
+    return make_short_runs(build_root)
 
 
 def test_frame_times():

@@ -25,8 +25,8 @@ from zmpguard.runtime.report import SCRIPT, STYLE, plot_active, render_report, w
 
 
 @pytest.fixture(scope="module")
-def short_runs(tmp_path_factory):
-    return make_short_runs(tmp_path_factory)
+def short_runs(build_root):
+    return make_short_runs(build_root)
 
 
 @pytest.fixture(scope="module")
