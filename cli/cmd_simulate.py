@@ -2,58 +2,52 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
 
+from zmpguard.cli.common import (
+    LAW_CHOICES,
+    build_dir_option,
+    echo_json,
+    json_option,
+    load_robot_and_scenario,
+    support_option,
+    table,
+    writable_dir,
+)
 from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
 
 __all__ = ["simulate", "demo"]
 
-_LAWS = ["min-norm", "nearest", "weighted"]
-
-
-def _load(robot: str, scenario: str | None, build_dir: str | None):
-    from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.scenario import default_scenario, load_scenario
-
-    build = load_build(robot, build_root=build_dir)
-    name = scenario or default_scenario(build.manifest["robot"])
-    sc = load_scenario(name, build.joint_names, build.point_names, tuple(build.support))
-    return build, sc
-
-
-def _table(rows: dict[str, dict], keys) -> str:
-    heads = list(rows)
-    lines = [f"{'':24s}" + "".join(f"{h:>16s}" for h in heads)]
-    for k in keys:
-        cells = []
-        for h in heads:
-            v = rows[h].get(k)
-            cells.append(f"{v:16.4g}" if isinstance(v, float) else f"{str(v):>16s}")
-        lines.append(f"{k:24s}" + "".join(cells))
-    return "\n".join(lines)
-
 
 @click.command()
 @click.argument("robot")
 @click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
-@click.option("--no-invariance", is_flag=True, help="Nominal control only (corrective law off).")
-@click.option("--law", type=click.Choice(_LAWS), default=None, help="Corrective law (default: the scenario's).")
+@click.option("--no-invariance", is_flag=True, help="Nominal control only (the same as --law off).")
+@click.option("--law", type=click.Choice(LAW_CHOICES), default=None,
+              help="Corrective law; off = invariance control off (default: the scenario's).")
 @click.option("--switching", type=click.Choice(["predictive", "paper"]), default=None,
               help="Sampled-time switching (predictive) or the paper's law (12) exactly.")
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write .npz/.csv/summary here.")
 @click.option("--plot", is_flag=True, help="Also write the figures (ZMP, joints, mode, snapshots) to --out.")
 @click.option("--animate", "animate", is_flag=True, help="Also write the animated run (<out>/<run>.gif).")
-@click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
-def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate, build_dir, as_json) -> None:
+@build_dir_option()
+@support_option
+@json_option("the summary (and the files written)")
+def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate, build_dir, support,
+             as_json) -> None:
     """Simulate ROBOT (bundled name or description file) in a scenario."""
     from zmpguard.runtime.simulate import simulate as run
 
-    build, sc = _load(robot, scenario, build_dir)
+    if no_invariance and law not in (None, "off"):
+        raise click.UsageError(f"--no-invariance contradicts --law {law}; give one of them")
+    if (plot or animate) and not out:
+        out = "out"
+    if out:
+        writable_dir(out, "--out")
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     if law:
         sc = sc.with_law(law)
     if no_invariance:
@@ -66,29 +60,30 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate,
     finally:
         bar.close()
     res.provenance["command"] = command_line()
-    if (plot or animate) and not out:
-        out = "out"
+    files: dict[str, str] = {}
     if out:
-        paths = res.save(out)
+        files.update({k: str(v) for k, v in res.save(out).items()})
     if animate:
         from zmpguard.cli.cmd_animate import write_animation
 
-        a = write_animation([res], paths["npz"].with_suffix(".gif"), quiet=as_json)
+        a = write_animation([res], Path(files["npz"]).with_suffix(".gif"), quiet=as_json)
+        files["animation"] = str(a.path)
         if not as_json:
             click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, {a.seconds:.1f} s)")
     if plot:
         from zmpguard.runtime.plots import save_figures
 
-        for path in save_figures(res, build.segments, out).values():
-            if not as_json:
-                click.echo(f"figure: {path}")
+        files.update({f"figure.{k}": str(v) for k, v in save_figures(res, build.segments, out).items()})
     if as_json:
-        click.echo(json.dumps(res.summary))
-    else:
-        s = res.summary
-        click.echo(f"{sc.name} on {build.manifest['robot']}: law={s['law']} switching={s['switching']}")
-        click.echo(_table({"run": s}, ("zmp_min", "zmp_max", "max_violation_mm", "corrective_fraction",
-                                        "final_error", "diverged", "recovered", "steps", "wall_s")))
+        echo_json({**res.summary, "files": files} if files else res.summary)
+        return
+    s = res.summary
+    click.echo(f"{sc.name} on {build.robot}: law={s['law']} switching={s['switching']}")
+    click.echo(table({"run": s}, ("zmp_min", "zmp_max", "max_violation_mm", "zmp_inside", "corrective_fraction",
+                                  "final_error", "diverged", "recovered", "steps", "wall_s")))
+    for key, path in files.items():
+        if key.startswith("figure."):
+            click.echo(f"figure: {path}")
 
 
 @click.command()
@@ -100,13 +95,15 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate,
               help="Also write both runs side by side as <out>/<scenario>.gif (30 fps, half speed).")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write the one-file HTML report <out>/<scenario>_report.html.")
-@click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
-@click.option("--json", "as_json", is_flag=True, help="Print the comparison as one JSON object.")
-def demo(out, scenario, robot, animate, report, build_dir, as_json) -> None:
+@build_dir_option()
+@support_option
+@json_option("the comparison (and the files written)")
+def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> None:
     """The humanoid push demo: the scenario with and without invariance control."""
     from zmpguard.runtime.demo import COMPARISON_KEYS, run_comparison
 
-    build, sc = _load(robot, scenario, build_dir)
+    writable_dir(out, "--out")
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     bar = LazyProgress("simulating both runs")
     frames = LazyProgress("rendering frames", enabled=not as_json)
     try:
@@ -116,15 +113,16 @@ def demo(out, scenario, robot, animate, report, build_dir, as_json) -> None:
         bar.close()
         frames.close()
     if as_json:
-        click.echo(json.dumps(res.comparison))
+        echo_json({**res.comparison, "files": {k: str(v) for k, v in sorted(res.files.items())}})
         return
-    click.echo(f"{sc.name} on {build.manifest['robot']} ({sc.duration:g} s at dt = {sc.dt * 1e3:g} ms; "
+    w, wo = res.with_ic.summary, res.without_ic.summary
+    click.echo(f"{sc.name} on {build.robot} ({sc.duration:g} s at dt = {sc.dt * 1e3:g} ms; "
                f"pushes: " + ", ".join(f"{abs(p.impulse[0]):g} N s at {p.point} t={p.t:g} s" for p in sc.pushes) + ")")
-    click.echo(_table({"with invariance": res.with_ic.summary, "without": res.without_ic.summary}, COMPARISON_KEYS))
-    inside = res.with_ic.summary["max_violation_mm"] <= 0.1
+    click.echo(table({"with invariance": w, "without": wo}, COMPARISON_KEYS))
+    # the verdict is the summary's (judged against the support), not re-decided here
     click.echo(f"ZMP inside [{sc.bounds[0]:g}, {sc.bounds[1]:g}] m with invariance control: "
-               f"{'yes' if inside else 'NO'} (max violation {res.with_ic.summary['max_violation_mm']:.4f} mm); "
-               f"without: min {res.without_ic.summary['zmp_min']:.3f} m, max {res.without_ic.summary['zmp_max']:.3f} m")
+               f"{'yes' if w['zmp_inside'] else 'NO'} (max violation {w['max_violation_mm']:.4f} mm); "
+               f"without: min {wo['zmp_min']:.3f} m, max {wo['zmp_max']:.3f} m")
     click.echo(f"figures and data: {Path(out).resolve()}")
     for key in sorted(res.files):
         if key.startswith("figure."):

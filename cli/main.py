@@ -24,6 +24,8 @@ COMMANDS: dict[str, str] = {
     "simulate": "zmpguard.cli.cmd_simulate:simulate",
     "demo": "zmpguard.cli.cmd_simulate:demo",
     "limit": "zmpguard.cli.cmd_limit:limit",
+    "margins": "zmpguard.cli.cmd_margins:margins",
+    "montecarlo": "zmpguard.cli.cmd_montecarlo:montecarlo",
     "phase": "zmpguard.cli.cmd_phase:phase",
     "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",
@@ -55,6 +57,7 @@ class _LazyGroup(click.Group):
 
 
 @click.group(cls=_LazyGroup)
+@click.version_option(package_name="zmpguard", prog_name="zmpguard", message="%(prog)s %(version)s")
 @click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
 def main(verbose: int) -> None:
     """zmpguard: invariance-controlled ZMP balance for planar legged robots."""

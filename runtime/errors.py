@@ -24,6 +24,9 @@ __all__ = [
     "SimulationError",
     "AnalysisError",
     "ParameterError",
+    "OutputError",
+    "ExecutorError",
+    "DistributionError",
     "AnimationError",
 ]
 
@@ -113,6 +116,50 @@ class ParameterError(ZmpguardError, ValueError):
     """A controller parameter is out of range or has an unknown code.
 
     ``field`` names the parameter (e.g. ``law``, ``dt``).
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)
+
+
+class OutputError(ZmpguardError, OSError):
+    """An output file or folder cannot be written (read-only, not a folder, no space).
+
+    Attributes:
+        path: the file or folder concerned.
+        fix: how to repair it (also appended to the message as ``; fix: ...``).
+    """
+
+    def __init__(self, message: str, *, path: "str | os.PathLike[str] | None" = None,
+                 fix: str | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.fix = fix
+        self._message = message
+        super().__init__(f"{message}; fix: {fix}" if fix else message)
+
+    def __str__(self) -> str:  # OSError would format (errno, strerror) otherwise
+        return f"{self._message}; fix: {self.fix}" if self.fix else self._message
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self._message,), {"path": self.path, "fix": self.fix}))
+
+
+class ExecutorError(ZmpguardError, ValueError):
+    """An executor spec or pool cannot be used (unknown kind, Dask missing, scheduler unreachable).
+
+    ``spec`` holds the spec as given.
+    """
+
+    def __init__(self, message: str, spec: str | None = None) -> None:
+        self.spec = spec
+        super().__init__(message)
+
+
+class DistributionError(ZmpguardError, ValueError):
+    """A Monte-Carlo push distribution (YAML or dict) is malformed.
+
+    ``field`` names the offending entry (e.g. ``impulse.uniform``) when known.
     """
 
     def __init__(self, message: str, field: str | None = None) -> None:
