@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 def generate(description: str, build_dir: str | None, opt_level: int, native: bool, force: bool,
              support: tuple[float, float] | None, as_json: bool, stance_link: str | None = None,
              keep: str | None = None, lock: str | None = None, ground_z: float | None = None,
-             points: tuple[str, ...] = (), motor_K: float | None = None, fix_inertia: bool = False,
+             points: tuple[str, ...] = (), motor_K: str | None = None, fix_inertia: bool = False,
              axis_tolerance: float | None = None) -> None:
     """Generate C code for DESCRIPTION (YAML/URDF path or bundled robot name) and compile it.
 

@@ -24,8 +24,9 @@ def import_options(func: Callable[..., Any]) -> Callable[..., Any]:
                           "else 0)."),
         click.option("--point", "points", multiple=True, metavar="NAME=LINK:x,z",
                      help="An extra named point (x, z in LINK's frame, m); repeatable."),
-        click.option("--motor-K", "motor_K", type=float, default=None, metavar="K",
-                     help="Motor constant K (1/s) of every kept joint (default 100)."),
+        click.option("--motor-K", "motor_K", default=None, metavar="K|J=K,..",
+                     help="Motor constant K (1/s): one value for every kept joint, or per joint "
+                          "(J=K,..; the others get 100)."),
         click.option("--fix-inertia", is_flag=True,
                      help="Repair inertias that break the triangle inequality instead of refusing them."),
         click.option("--axis-tolerance", type=float, default=None, metavar="RAD",
@@ -38,10 +39,20 @@ def import_options(func: Callable[..., Any]) -> Callable[..., Any]:
 
 def import_from_options(urdf: str, stance_link: str, keep: str | None, lock: str | None,
                         support: tuple[float, float] | None, ground_z: float | None, points: tuple[str, ...],
-                        motor_K: float | None, fix_inertia: bool, axis_tolerance: float | None = None):
+                        motor_K: str | None, fix_inertia: bool, axis_tolerance: float | None = None):
     """Call :func:`zmpguard.codegen.urdf_import.import_urdf` with parsed CLI values."""
     from zmpguard.codegen.urdf_import import AXIS_TOLERANCE, import_urdf, parse_assignments, parse_points
+    from zmpguard.runtime.errors import DescriptionError
 
+    K: float | dict[str, float] | None = None
+    if motor_K is not None:
+        if "=" in motor_K:
+            K = parse_assignments(motor_K, "--motor-K")
+        else:
+            try:
+                K = float(motor_K)
+            except ValueError:
+                raise DescriptionError(f"expected a number or J=K,.., found {motor_K!r}", field="--motor-K") from None
     return import_urdf(
         urdf, stance_link,
         keep=[k.strip() for k in keep.split(",") if k.strip()] if keep else None,
@@ -49,7 +60,7 @@ def import_from_options(urdf: str, stance_link: str, keep: str | None, lock: str
         support=tuple(support) if support else None,
         ground_z=ground_z,
         points=parse_points(points),
-        motor_K=motor_K,
+        motor_K=K,
         fix_inertia=fix_inertia,
         axis_tolerance=AXIS_TOLERANCE if axis_tolerance is None else axis_tolerance,
     )

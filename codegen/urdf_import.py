@@ -447,7 +447,11 @@ def import_urdf(
     dropped: set[str] = set()
     r0 = links[roots[0]]
     world_joints = [j for j in joints.values() if j.parent == r0.name]
-    if r0.mass == 0.0 and (r0.name.lower() in _WORLD_NAMES or any(j.type == "floating" for j in world_joints)):
+    is_world = r0.mass == 0.0 and (r0.name.lower() in _WORLD_NAMES or any(j.type == "floating" for j in world_joints))
+    if is_world and stance_link == r0.name:
+        raise DescriptionError(f"{r0.name!r} is the world link, no body of the robot; give the sole link",
+                               field="stance_link")
+    if is_world:
         for j in world_joints:
             if j.type not in ("fixed", "floating"):
                 raise DescriptionError(

@@ -326,6 +326,8 @@ def test_untidy_inputs_named():
     massless = base.replace('<mass value="2"/>', '<mass value="0"/>')
     with pytest.raises(DescriptionError, match="'shin'.*mass 0"):
         import_urdf(massless % "", "shin")
+    with pytest.raises(DescriptionError, match="'world' is the world link"):
+        import_urdf(base % "", "world", support=(-0.1, 0.1))
     with pytest.raises(DescriptionError, match="no link named 'sole'"):
         import_urdf(base % "", "sole")
     assert not math.isnan(res.description.total_mass)
@@ -395,6 +397,10 @@ def test_cli_import_generate_simulate(tmp_path, monkeypatch):
     urdf = tmp_path / "small.urdf"
     urdf.write_text(_SMALL)
     out = tmp_path / "small.yaml"
+    run = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--point", "knee=leg:0,-0.4",
+                                    "--motor-K", "hip=70", "-o", str(out)])
+    assert run.exit_code == 0, run.output
+    assert load_description(out).motor_K == [100.0, 70.0]
     run = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--point", "knee=leg:0,-0.4",
                                     "--motor-K", "50", "-o", str(out), "--json"])
     assert run.exit_code == 0, run.output
