@@ -425,6 +425,19 @@ def test_cli_import_generate_simulate(tmp_path, monkeypatch):
                                     "--point", "knee=leg:0,-0.4", "--json"])
     assert one.exit_code == 0, one.output
     assert json.loads(one.output)["key"] == json.loads(run.output)["key"]  # the same description, the same build
+    # simulate and phase take the imported YAML as it is.
+    scen = tmp_path / "push.yaml"
+    scen.write_text(yaml.safe_dump({
+        "name": "small_push", "robot": "small", "duration": 1.0, "dt": 0.001,
+        "postures": {"up": {"ankle": 0.0, "hip": 0.0}}, "start": "up", "trajectory": [],
+        "gains": {"omega": 7.0}, "controller": {"law": "nearest"},
+        "pushes": [{"t": 0.2, "point": "knee", "impulse": [-1.0, 0.0]}]}))
+    sim = CliRunner().invoke(main, ["simulate", str(out), "--scenario", str(scen), "--json"])
+    assert sim.exit_code == 0, sim.output
+    assert json.loads(sim.output.strip().splitlines()[-1])["robot"] == "small"
+    ph = CliRunner().invoke(main, ["phase", str(out), "--zmp", "0.0", "--grid", "3", "--horizon", "0.2",
+                                   "--out", str(tmp_path / "ph.png"), "--json"])
+    assert ph.exit_code == 0, ph.output
     bad = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--keep", "imu", "-o", str(out)])
     assert bad.exit_code == 2 and "joint 'imu' is 'fixed'" in bad.output
     bad = CliRunner().invoke(main, ["generate", str(urdf), "--keep", "hip"])
