@@ -326,6 +326,8 @@ def test_untidy_inputs_named():
     massless = base.replace('<mass value="2"/>', '<mass value="0"/>')
     with pytest.raises(DescriptionError, match="'shin'.*mass 0"):
         import_urdf(massless % "", "shin")
+    with pytest.raises(DescriptionError, match="'world' is the world link"):
+        import_urdf(base % "", "world", support=(-0.1, 0.1))
     with pytest.raises(DescriptionError, match="no link named 'sole'"):
         import_urdf(base % "", "sole")
     assert not math.isnan(res.description.total_mass)
@@ -396,6 +398,10 @@ def test_cli_import_generate_simulate(tmp_path, monkeypatch):
     urdf.write_text(_SMALL)
     out = tmp_path / "small.yaml"
     run = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--point", "knee=leg:0,-0.4",
+                                    "--motor-K", "hip=70", "-o", str(out)])
+    assert run.exit_code == 0, run.output
+    assert load_description(out).motor_K == [100.0, 70.0]
+    run = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--point", "knee=leg:0,-0.4",
                                     "--motor-K", "50", "-o", str(out), "--json"])
     assert run.exit_code == 0, run.output
     info = json.loads(run.output)
@@ -419,6 +425,19 @@ def test_cli_import_generate_simulate(tmp_path, monkeypatch):
                                     "--point", "knee=leg:0,-0.4", "--json"])
     assert one.exit_code == 0, one.output
     assert json.loads(one.output)["key"] == json.loads(run.output)["key"]  # the same description, the same build
+    # simulate and phase take the imported YAML as it is.
+    scen = tmp_path / "push.yaml"
+    scen.write_text(yaml.safe_dump({
+        "name": "small_push", "robot": "small", "duration": 1.0, "dt": 0.001,
+        "postures": {"up": {"ankle": 0.0, "hip": 0.0}}, "start": "up", "trajectory": [],
+        "gains": {"omega": 7.0}, "controller": {"law": "nearest"},
+        "pushes": [{"t": 0.2, "point": "knee", "impulse": [-1.0, 0.0]}]}))
+    sim = CliRunner().invoke(main, ["simulate", str(out), "--scenario", str(scen), "--json"])
+    assert sim.exit_code == 0, sim.output
+    assert json.loads(sim.output.strip().splitlines()[-1])["robot"] == "small"
+    ph = CliRunner().invoke(main, ["phase", str(out), "--zmp", "0.0", "--grid", "3", "--horizon", "0.2",
+                                   "--out", str(tmp_path / "ph.png"), "--json"])
+    assert ph.exit_code == 0, ph.output
     bad = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--keep", "imu", "-o", str(out)])
     assert bad.exit_code == 2 and "joint 'imu' is 'fixed'" in bad.output
     bad = CliRunner().invoke(main, ["generate", str(urdf), "--keep", "hip"])
