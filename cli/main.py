@@ -30,6 +30,8 @@ COMMANDS: dict[str, str] = {
     "bench": "zmpguard.cli.cmd_bench:bench",
     "scenario": "zmpguard.cli.cmd_scenario:scenario",
     "import": "zmpguard.cli.cmd_import:import_cmd",
+    "animate": "zmpguard.cli.cmd_animate:animate",
+    "report": "zmpguard.cli.cmd_report:report",
 }
 
 
