@@ -16,9 +16,14 @@ from zmpguard.cli.common import (
     table,
     writable_dir,
 )
+from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
 
 __all__ = ["simulate", "demo"]
+
+def _m(x: float | None) -> str:
+    """A length in metres, or "n/a" for a run without a completed step."""
+    return "n/a" if x is None else f"{x:.3f} m"
 
 
 @click.command()
@@ -31,16 +36,18 @@ __all__ = ["simulate", "demo"]
               help="Sampled-time switching (predictive) or the paper's law (12) exactly.")
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write .npz/.csv/summary here.")
 @click.option("--plot", is_flag=True, help="Also write the figures (ZMP, joints, mode, snapshots) to --out.")
+@click.option("--animate", "animate", is_flag=True, help="Also write the animated run (<out>/<run>.gif).")
 @build_dir_option()
 @support_option
 @json_option("the summary (and the files written)")
-def simulate(robot, scenario, no_invariance, law, switching, out, plot, build_dir, support, as_json) -> None:
+def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate, build_dir, support,
+             as_json) -> None:
     """Simulate ROBOT (bundled name or description file) in a scenario."""
     from zmpguard.runtime.simulate import simulate as run
 
     if no_invariance and law not in (None, "off"):
         raise click.UsageError(f"--no-invariance contradicts --law {law}; give one of them")
-    if plot and not out:
+    if (plot or animate) and not out:
         out = "out"
     if out:
         writable_dir(out, "--out")
@@ -56,9 +63,17 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, build_di
         res = run(build, sc, progress=bar)
     finally:
         bar.close()
+    res.provenance["command"] = command_line()
     files: dict[str, str] = {}
     if out:
         files.update({k: str(v) for k, v in res.save(out).items()})
+    if animate:
+        from zmpguard.cli.cmd_animate import write_animation
+
+        a = write_animation([res], Path(files["npz"]).with_suffix(".gif"), quiet=as_json)
+        files["animation"] = str(a.path)
+        if not as_json:
+            click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, {a.seconds:.1f} s)")
     if plot:
         from zmpguard.runtime.plots import save_figures
 
@@ -80,20 +95,27 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, build_di
               help="Folder for the figures and data.")
 @click.option("--scenario", "scenario", default="one_leg_push", show_default=True)
 @click.option("--robot", default="humanoid8", show_default=True)
+@click.option("--animate", "animate", is_flag=True,
+              help="Also write both runs side by side as <out>/<scenario>.gif (30 fps, half speed).")
+@click.option("--report/--no-report", default=True, show_default=True,
+              help="Write the one-file HTML report <out>/<scenario>_report.html.")
 @build_dir_option()
 @support_option
 @json_option("the comparison (and the files written)")
-def demo(out, scenario, robot, build_dir, support, as_json) -> None:
+def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> None:
     """The humanoid push demo: the scenario with and without invariance control."""
     from zmpguard.runtime.demo import COMPARISON_KEYS, run_comparison
 
     writable_dir(out, "--out")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     bar = LazyProgress("simulating both runs")
+    frames = LazyProgress("rendering frames", enabled=not as_json)
     try:
-        res = run_comparison(build, sc, out, progress=bar)
+        res = run_comparison(build, sc, out, progress=bar, animate=animate, report=report,
+                             command=command_line(), frame_progress=frames)
     finally:
         bar.close()
+        frames.close()
     if as_json:
         echo_json({**res.comparison, "files": {k: str(v) for k, v in sorted(res.files.items())}})
         return
@@ -104,8 +126,14 @@ def demo(out, scenario, robot, build_dir, support, as_json) -> None:
     # the verdict is the summary's (judged against the support), not re-decided here
     click.echo(f"ZMP inside [{sc.bounds[0]:g}, {sc.bounds[1]:g}] m with invariance control: "
                f"{'yes' if w['zmp_inside'] else 'NO'} (max violation {w['max_violation_mm']:.4f} mm); "
-               f"without: min {wo['zmp_min']:.3f} m, max {wo['zmp_max']:.3f} m")
+               f"without: min {_m(wo['zmp_min'])}, max {_m(wo['zmp_max'])}")
     click.echo(f"figures and data: {Path(out).resolve()}")
     for key in sorted(res.files):
         if key.startswith("figure."):
             click.echo(f"  {res.files[key]}")
+    if "animation" in res.renders:
+        a = res.renders["animation"]
+        click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, rendered in {a.seconds:.1f} s)")
+    if "report" in res.renders:
+        r = res.renders["report"]
+        click.echo(f"report: {r.path} ({r.bytes / 1e6:.2f} MB, written in {r.seconds:.1f} s)")

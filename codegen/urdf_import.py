@@ -92,6 +92,7 @@ import numpy as np
 
 from zmpguard.codegen.description import DEFAULT_MOTOR_K, RobotDescription
 from zmpguard.codegen.urdf import _floats, _parse_xml, _rotation
+from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
 
 __all__ = [
@@ -416,7 +417,7 @@ def import_urdf(
         path = Path(source)
         if not path.is_file():
             raise DescriptionError(f"no such URDF file: {path}", field="urdf")
-        text, src_name = path.read_text(encoding="utf-8"), path.name
+        text, src_name = inputs.read_text(path, inputs.MAX_XML_BYTES, DescriptionError, what="URDF file"), path.name
     sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
     root = _parse_xml(text)
     links = _parse_links(root)
@@ -447,7 +448,11 @@ def import_urdf(
     dropped: set[str] = set()
     r0 = links[roots[0]]
     world_joints = [j for j in joints.values() if j.parent == r0.name]
-    if r0.mass == 0.0 and (r0.name.lower() in _WORLD_NAMES or any(j.type == "floating" for j in world_joints)):
+    is_world = r0.mass == 0.0 and (r0.name.lower() in _WORLD_NAMES or any(j.type == "floating" for j in world_joints))
+    if is_world and stance_link == r0.name:
+        raise DescriptionError(f"{r0.name!r} is the world link, no body of the robot; give the sole link",
+                               field="stance_link")
+    if is_world:
         for j in world_joints:
             if j.type not in ("fixed", "floating"):
                 raise DescriptionError(

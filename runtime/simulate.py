@@ -74,6 +74,9 @@ class SimulationResult:
     active: np.ndarray = field(default_factory=lambda: np.zeros((0, len(KINDS))))
     infeasible: np.ndarray = field(default_factory=lambda: np.zeros(0))
     qp_steps: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    com: np.ndarray | None = None  # (n_steps + 1, 2) world (x, z) of the CoM, m; NaN where not stored
+    description: dict[str, Any] = field(default_factory=dict)  # the robot description of the build
+    provenance: dict[str, Any] = field(default_factory=dict)  # zmpguard version, build key, command
 
     @property
     def invariance(self) -> bool:
@@ -100,6 +103,10 @@ class SimulationResult:
         arrays["scenario_json"] = np.array(json.dumps(self.scenario.to_dict()))
         arrays["summary_json"] = np.array(json.dumps(self.summary))
         arrays["segments"] = np.array(self.segments, dtype=int).reshape(-1, 2)
+        if self.com is not None:
+            arrays["com"] = self.com
+        arrays["description_json"] = np.array(json.dumps(self.description))
+        arrays["provenance_json"] = np.array(json.dumps(self.provenance))
         atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
 
         def write_csv(f: Any) -> None:
@@ -140,7 +147,10 @@ def load_result(path: "str | Path") -> SimulationResult:
     res = SimulationResult(scenario=sc, joint_names=joints, mode=d["mode"].astype(int),
                            singular=d["singular"].astype(bool),
                            point_names=points, summary=json.loads(str(d["summary_json"])),
-                           segments=d["segments"].tolist(), **fields)
+                           segments=d["segments"].tolist(), com=d.get("com"),
+                           description=json.loads(str(d["description_json"])) if "description_json" in d else {},
+                           provenance=json.loads(str(d["provenance_json"])) if "provenance_json" in d else {},
+                           **fields)
     for k in ("active", "infeasible", "qp_steps"):
         if k in d:
             setattr(res, k, d[k])
@@ -262,6 +272,10 @@ def simulate(
     many = points_fn.casadi.map(len(idx))
     flat = np.asarray(many(np.asfortranarray(xp_all[:n, idx])), dtype=float)  # (2, P * len(idx))
     pts[idx] = flat.reshape(2, P, len(idx), order="F").transpose(2, 0, 1)
+    com = np.full((N + 1, 2), np.nan)  # the CoM at the same samples (for pictures: its ground projection)
+    if "com" in getattr(build, "function_names", ()):
+        com_many = build.function("com").casadi.map(len(idx))
+        com[idx] = np.asarray(com_many(np.asfortranarray(xp_all[:n, idx])), dtype=float).T
     res = SimulationResult(
         scenario=scenario, joint_names=list(build.joint_names), t=t,
         q=xp_all[:n].T.copy(), qd=xp_all[n:2 * n].T.copy(), tau=xp_all[2 * n:].T.copy(),
@@ -272,7 +286,8 @@ def simulate(
         active=L["act"].T.copy() if "act" in L else np.zeros((N, len(KINDS))),
         infeasible=L["infeasible"][0].copy() if "infeasible" in L else np.zeros(N),
         qp_steps=L["qp_steps"][0].copy() if "qp_steps" in L else np.zeros(N),
-        segments=[list(sg) for sg in getattr(build, "segments", [])])
+        segments=[list(sg) for sg in getattr(build, "segments", [])], com=com,
+        description=dict(getattr(build, "description", None) or {}), provenance=_provenance(build))
     res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
     return res
 
@@ -291,6 +306,18 @@ def _desired(traj: Any, t: np.ndarray) -> np.ndarray:
     des.flags.writeable = False
     _LAST_DESIRED[0] = (traj, t.copy(), des)
     return des
+
+
+def _provenance(build: Any) -> dict[str, Any]:
+    """What produced a run: the zmpguard version, the robot and the build key
+    (the CLI adds the command line)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ver = version("zmpguard")
+    except PackageNotFoundError:  # a source tree that is not installed
+        ver = "unknown"
+    return {"zmpguard": ver, "robot": getattr(build, "robot", None), "build_key": getattr(build, "key", None)}
 
 
 def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
@@ -312,7 +339,7 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     sc = res.scenario
     y_l, y_u = sc.bounds
     zmp = res.zmp
-    finite = np.all(np.isfinite(res.q))
+    finite = bool(np.all(np.isfinite(res.q)))
     # the controller's interval (the support shrunk by the margin) for the violation;
     # the verdicts below are judged against the support itself
     a_l, a_u = sc.admissible
@@ -342,7 +369,9 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     return {
         "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
         "invariance": sc.controller.law != "off",
-        "zmp_min": float(np.min(zmp)), "zmp_max": float(np.max(zmp)), "support": [float(y_l), float(y_u)],
+        # None when no step completed (the state was non-finite right after a push at t = 0)
+        "zmp_min": float(np.min(zmp)) if zmp.size else None, "zmp_max": float(np.max(zmp)) if zmp.size else None,
+        "support": [float(y_l), float(y_u)],
         "max_violation": violation, "max_violation_mm": violation * 1e3, "zmp_inside": bool(zmp_inside),
         "foot_tips_at": float(res.t[outside[0]]) if outside.size else None,
         "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
