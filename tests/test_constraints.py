@@ -225,3 +225,39 @@ def test_active_plot_draws_a_band_per_kind(humanoid):
     own = Figure()
     a2 = own.add_subplot()
     assert plot_active(res, ax=a2) is own
+
+
+@pytest.mark.parametrize("law", ["nearest", "weighted", "min-norm"])
+def test_zmp_alone_is_the_closed_form_law(sym8, law):
+    """Only the ZMP condition, predictive switching, a bound crossed within the step:
+    the QP's jerk is the paper's closed form (15), (17) or (14) to 1e-12 (relative)."""
+    model, ctrl = sym8
+    n = model.n
+    w = np.linspace(0.5, 15.0, n)
+    done = 0
+    for _ in range(200):
+        q, qd, qdd = RNG.normal(scale=0.2, size=n), RNG.normal(size=n), RNG.normal(scale=2.0, size=n)
+        xp = np.r_[q, qd, _flat(model.inverse_dynamics(q, qd, qdd))]
+        des = RNG.normal(size=4 * n)
+        dt = 1e-3
+        r = float(model.zmp(q, qd, qdd))
+        a, b = (np.array(x, dtype=float).ravel() for x in model.zmp_gradients(q, qd, qdd))
+        cp0 = ControllerParams.with_omega(n, 7.0, y_l=r - 1.0, y_u=r + 1.0, dt=dt, law=law, w=w)
+        L0 = split(_flat(ctrl(xp, des, cp0.pack())[2]), log_layout(n))
+        u_nom = L0["u_nom"]
+        rdot = float(a @ u_nom - b[0])
+        if abs(rdot) < 1e-3 or L0["fz"][0] <= 0:  # an unloaded foot gets nominal control
+            continue
+        # put the bound half a step ahead of the nominal ZMP: it is crossed within the step
+        bound = r + 0.5 * dt * rdot
+        cp = cp0.replace(y_u=bound, y_l=r - 1.0) if rdot > 0 else cp0.replace(y_l=bound, y_u=r + 1.0)
+        u = _flat(ctrl(xp, des, cp.pack())[1])
+        c = b[0] + (bound - r) / dt  # a^T u = c puts the ZMP on the bound at the next sample
+        d = w * w if law == "weighted" else np.ones(n)
+        u0 = np.zeros(n) if law == "min-norm" else u_nom
+        expect = u0 + d * a * (c - a @ u0) / (a @ (d * a))
+        # 1e-12 of the terms that make up u (c itself is a difference of terms of size |b|)
+        scale = np.max(np.abs(expect)) + np.max(np.abs(u_nom)) + abs(b[0]) / np.linalg.norm(a)
+        np.testing.assert_allclose(u, expect, rtol=1e-12, atol=1e-12 * scale)
+        done += 1
+    assert done > 100
