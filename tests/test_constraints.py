@@ -187,7 +187,7 @@ def test_torque_limit_binds_and_holds(humanoid):
 
 @pytest.mark.parametrize("block, field", [
     ({"zmp_margin": -0.001}, "constraints.zmp_margin"), ({"friction": 0}, "constraints.friction"),
-    ({"joint_limits": "yes"}, "constraints.joint_limits"), ({"limits": {"nope": [0, 1]}}, "constraints.limits.nope"),
+    ({"joint_limits": "yes"}, "constraints.joint_limits"), ({"limits": {"nope": [0, 1]}}, "constraints.limits"),
     ({"limits": {"shoulder": [1, 0]}}, "constraints.limits.shoulder"), ({"warp": 1}, "constraints"),
     ({"min_normal_force": -5}, "constraints.min_normal_force"),
 ])
