@@ -22,6 +22,14 @@ YAML layout (see ``runtime/scenarios/one_leg_push.yaml``)::
     bounds: [0.0, 0.3]         # ZMP bounds y_l, y_u (m); default: the support interval
     pushes:                    # impulses at named points, N s, world (x, z)
       - {t: 2.0, point: shoulder, impulse: [-42.0, 0.0]}
+      - {t: 4.0, point: swing_heel, impulse: [4.2, 0.0], duration: 0.01}   # a 10 ms force pulse
+    contact: {friction: 1.5}   # sliding friction of the stance sole on the floor (zmpguard validate)
+
+A push without ``duration`` is an impulse: a velocity jump at ``t`` in zmpguard's own
+plant. With ``duration`` D (s, >= dt) it is a force pulse of ``impulse / D`` N over
+``[t, t + D)``; zmpguard's plant applies it as ``round(D / dt)`` equal impulses
+``impulse / round(D / dt)`` at the starts of the control steps in that window (a
+piecewise-constant force sampled at the control rate, the same total impulse).
 """
 
 from __future__ import annotations
@@ -46,16 +54,27 @@ LAW_CODES = {"off": 0, "min-norm": 1, "nearest": 2, "weighted": 3}
 SWITCHING_CODES = {"paper": 0, "predictive": 1}
 
 _TOP = {"name", "description", "robot", "duration", "dt", "postures", "start", "trajectory",
-        "gains", "controller", "bounds", "pushes"}
+        "gains", "controller", "bounds", "pushes", "contact"}
 
 
 @dataclass(frozen=True)
 class Push:
-    """An impulse ``impulse`` (N s, world x and z) at the named ``point`` at time ``t`` (s)."""
+    """An impulse ``impulse`` (N s, world x and z) at the named ``point`` at time ``t`` (s).
+
+    ``duration`` 0: an instantaneous impulse. ``duration`` D > 0 (s): a force pulse of
+    ``impulse / D`` (N) over ``[t, t + D)`` with the same total impulse (see :meth:`steps`).
+    """
 
     t: float
     point: str
     impulse: tuple[float, float]
+    duration: float = 0.0
+
+    def steps(self, dt: float) -> tuple[int, int]:
+        """``(k0, m)``: the pulse acts over control steps ``k0 .. k0 + m - 1`` of length ``dt``
+        (``m = 1`` for an impulse, else ``max(1, round(duration / dt))``)."""
+        m = 1 if self.duration <= 0 else max(1, int(round(self.duration / dt)))
+        return int(round(self.t / dt)), m
 
 
 @dataclass(frozen=True)
@@ -87,6 +106,8 @@ class Scenario:
     pushes: tuple[Push, ...]
     joint_names: tuple[str, ...]
     description: str = ""
+    #: sliding friction coefficient of the stance sole (``contact.friction``), used by zmpguard validate
+    friction: float = 1.5
 
     @property
     def n_steps(self) -> int:
@@ -134,7 +155,9 @@ class Scenario:
                            "switching": self.controller.switching, "gamma": self.controller.gamma,
                            "sing_tol": self.controller.sing_tol},
             "bounds": [self.bounds[0], self.bounds[1]],
-            "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]} for p in self.pushes],
+            "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]}
+                       | ({"duration": p.duration} if p.duration > 0 else {}) for p in self.pushes],
+            "contact": {"friction": self.friction},
         }
 
     def weights_vector(self) -> np.ndarray:
@@ -305,8 +328,9 @@ def load_scenario(
     pushes = []
     for k, pr in enumerate(data.get("pushes", []) or []):
         w = f"pushes[{k}]"
-        if not isinstance(pr, Mapping) or set(pr) != {"t", "point", "impulse"}:
-            raise ScenarioError("each push needs exactly t, point and impulse", w)
+        if not isinstance(pr, Mapping) or not {"t", "point", "impulse"} <= set(pr) <= {"t", "point", "impulse",
+                                                                                       "duration"}:
+            raise ScenarioError("each push needs t, point and impulse (and may have duration)", w)
         if point_names and pr["point"] not in point_names:
             raise ScenarioError(f"unknown point {pr['point']!r}; points: {', '.join(point_names)}", f"{w}.point")
         imp = pr["impulse"]
@@ -315,9 +339,20 @@ def load_scenario(
         t = _num(pr["t"], f"{w}.t")
         if not 0 <= t < duration:
             raise ScenarioError(f"push time {t} s is outside [0, {duration}) s", f"{w}.t")
+        dur = _num(pr["duration"], f"{w}.duration", positive=True) if "duration" in pr else 0.0
+        if "duration" in pr and dur < dt * (1 - 1e-9):
+            raise ScenarioError(f"a force pulse lasts at least one control step (dt = {dt} s), found {dur} s; "
+                                "leave duration out for an impulse", f"{w}.duration")
+        if t + dur > duration + 1e-12:
+            raise ScenarioError(f"the pulse ends at {t + dur} s, after the scenario ({duration} s)", f"{w}.duration")
         pushes.append(Push(t=t, point=str(pr["point"]), impulse=(_num(imp[0], f"{w}.impulse[0]"),
-                                                                 _num(imp[1], f"{w}.impulse[1]"))))
+                                                                 _num(imp[1], f"{w}.impulse[1]")), duration=dur))
+    contact = data.get("contact", {}) or {}
+    if not isinstance(contact, Mapping) or set(contact) - {"friction"}:
+        raise ScenarioError("expected a mapping with friction (the sole's sliding friction coefficient)", "contact")
+    friction = _num(contact.get("friction", 1.5), "contact.friction", positive=True)
     return Scenario(
+        friction=friction,
         name=str(data.get("name", Path(where).stem)), robot=str(data.get("robot", "")),
         duration=duration, dt=dt, start=start, trajectory=traj, KP=KP, KD=KD, KA=KA,
         controller=settings, bounds=bounds, pushes=tuple(sorted(pushes, key=lambda p: p.t)),

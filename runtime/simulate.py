@@ -184,15 +184,20 @@ def simulate(
     log_all = np.empty((nlog, N), order="F")
     xp = initial_state(build, scenario.start)
     xp_all[:, 0] = xp
-    push_steps: dict[int, list] = {}
+    # step -> [(point, impulse N s)]: an impulse at its step, a force pulse as equal
+    # impulses at the starts of the steps it covers (Push.steps)
+    push_steps: dict[int, list[tuple[str, np.ndarray]]] = {}
     for push in scenario.pushes:
-        push_steps.setdefault(int(round(push.t / dt)), []).append(push)
+        k0, m = push.steps(dt)
+        for j in range(m):
+            if k0 + j < N:
+                push_steps.setdefault(k0 + j, []).append((push.point, np.asarray(push.impulse, float) / m))
     impulse = build.function("impulse")
     names = [p_ for p_ in build.point_names if not p_.startswith("joint:")]
     def push_at(k: int, x: np.ndarray) -> None:
         F = np.zeros((2, len(names)), order="F")
-        for push in push_steps[k]:
-            F[:, names.index(push.point)] += push.impulse
+        for point, imp in push_steps[k]:
+            F[:, names.index(point)] += imp
         x[n:2 * n] = np.ravel(_one(impulse(x[:n], x[n:2 * n], F)))
 
     if driver == "python":
@@ -259,6 +264,8 @@ def simulate(
         point_names=list(build.point_names), wall_s=wall,
         segments=[list(sg) for sg in getattr(build, "segments", [])])
     res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
+    for msg in res.summary["warnings"]:
+        log.log(logging.WARNING if warn else logging.DEBUG, "%s: %s", scenario.name, msg)
     return res
 
 
@@ -270,51 +277,101 @@ def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
     return out
 
 
+def _first_time(res: SimulationResult, mask: np.ndarray) -> float | None:
+    idx = np.flatnonzero(mask)
+    return float(res.t[idx[0]]) if idx.size else None
+
+
 def summarize(res: SimulationResult, build: Any, diverged_at: float | None = None) -> dict[str, Any]:
     """ZMP range and violation, time in corrective mode, final error, recovery verdict.
 
-    ``recovered``: the ZMP stayed within its bounds (to ``ZMP_TOL``; beyond that
-    the stance foot would tip and the fixed-foot model no longer holds), the
-    vertical ground force stayed positive (``foot_loaded``), the
-    final posture error is below ``RECOVERY_TOL``, no body point went below the
-    ground (``GROUND_TOL``) and every joint stayed within +-pi.
-    ``foot_tips_at`` is the first time the ZMP left its bounds (None if never).
-    ``diverged_at`` (s) is when the state became non-finite, if it did; such a
-    run is not recovered.
+    Physical verdicts are judged against the robot's real support, the stance
+    foot's ``[heel, toe]`` from the description (``support``), never against the
+    controller's configured ``bounds`` (which may be narrower, a margin, or wrongly
+    wider than the foot: ``bounds_outside_support`` and ``warnings`` say so).
+
+    ``recovered``: the ZMP stayed on the foot (to ``ZMP_TOL``; beyond that the
+    stance foot would tip and the welded-foot model no longer holds), the vertical
+    ground force stayed positive (``foot_loaded``), the final posture error is
+    below ``RECOVERY_TOL``, no body point went below the ground (``GROUND_TOL``),
+    every joint stayed within +-pi and within its limits. ``failure`` names the
+    first reason a run is not recovered and when (None if recovered).
+    ``foot_tips_at`` is the first time the ZMP left the foot (None if never).
+    ``max_violation`` (m) is the largest excursion past the controller's bounds
+    (what invariance control guarantees), ``support_violation`` past the foot.
+    ``diverged_at`` (s) is when the state became non-finite, if it did.
     """
     sc = res.scenario
     y_l, y_u = sc.bounds
+    heel, toe = (float(x) for x in build.support)
     zmp = res.zmp
     finite = np.all(np.isfinite(res.q))
     violation = float(max(0.0, np.max(zmp - y_u), np.max(y_l - zmp))) if zmp.size else 0.0
+    support_violation = float(max(0.0, np.max(zmp - toe), np.max(heel - zmp))) if zmp.size else 0.0
     final_error = float(np.max(np.abs(res.q[-1] - sc.trajectory.final)))
     # Body points other than the stance foot's own must stay above the ground.
     root_pts = set(build.description["links"][0].get("points", {}) or {})
     body = [i for i, nm in enumerate(res.point_names) if nm not in root_pts and nm != f"joint:{res.joint_names[0]}"]
     zs = res.points[:, 1, body]
     min_z = float(np.nanmin(zs)) if zs.size else 0.0
+    # points are sampled at 100 Hz (NaN between): a row is below when any sampled point is
+    below = np.any(zs < -GROUND_TOL, axis=1) if zs.size else np.zeros(len(res.t), bool)
     within_pi = bool(np.all(np.abs(res.q) <= np.pi))
-    # The model holds the stance foot flat; once the ZMP leaves the support the real
+    # The model holds the stance foot flat; once the ZMP leaves the real foot the
     # foot would tip, so such a run cannot count as recovered whatever follows.
-    outside = np.flatnonzero((zmp > y_u + ZMP_TOL) | (zmp < y_l - ZMP_TOL))
-    zmp_inside = outside.size == 0
+    off_foot = (zmp > toe + ZMP_TOL) | (zmp < heel - ZMP_TOL)
+    zmp_inside = not bool(off_foot.any())
     # f_z <= 0: the ground would have to pull; the foot lifts off and the ZMP is meaningless.
     loaded = bool(np.all(res.fz > 0)) if zmp.size else True
-    recovered = bool(finite and diverged_at is None and zmp_inside and loaded and final_error < RECOVERY_TOL
-                     and min_z > -GROUND_TOL and within_pi)
     limits = np.array([[lk["joint"]["limits"][0], lk["joint"]["limits"][1]]
                        for lk in build.description["links"][1:]]) if build.description else None
-    out_of_limits = []
+    out_of_limits: list[str] = []
+    limit_mask = np.zeros(len(res.t), bool)
     if limits is not None:
         for j, nm in enumerate(res.joint_names):
-            if np.any(res.q[:, j] < limits[j, 0] - 1e-9) or np.any(res.q[:, j] > limits[j, 1] + 1e-9):
+            bad = (res.q[:, j] < limits[j, 0] - 1e-9) | (res.q[:, j] > limits[j, 1] + 1e-9)
+            if bad.any():
                 out_of_limits.append(nm)
+                limit_mask |= bad
+    bounds_outside = bool(y_l < heel - 1e-12 or y_u > toe + 1e-12)
+    warnings: list[str] = []
+    if bounds_outside:
+        warnings.append(f"the controller's ZMP bounds [{y_l:g}, {y_u:g}] m reach beyond the foot [{heel:g}, {toe:g}] m: "
+                        "invariance control then lets the foot tip; verdicts use the foot")
+    failure: str | None = None
+    reasons: list[tuple[float, str]] = []
+    if diverged_at is not None or not finite:
+        reasons.append((diverged_at if diverged_at is not None else float(res.t[-1]),
+                        f"joints diverged (non-finite state) at t = {diverged_at if diverged_at is not None else res.t[-1]:.3f} s"))
+    t_tip = _first_time(res, off_foot)
+    if t_tip is not None:
+        reasons.append((t_tip, f"the foot would tip at t = {t_tip:.3f} s (ZMP off the foot)"))
+    t_unl = _first_time(res, ~(res.fz > 0)) if zmp.size else None
+    if t_unl is not None:
+        reasons.append((t_unl, f"the foot would lift off at t = {t_unl:.3f} s (no vertical load)"))
+    t_gnd = _first_time(res, below)
+    if t_gnd is not None:
+        reasons.append((t_gnd, f"a body point is below the ground at t = {t_gnd:.3f} s"))
+    t_pi = _first_time(res, np.any(np.abs(res.q) > np.pi, axis=1))
+    if t_pi is not None:
+        reasons.append((t_pi, f"joints diverged (beyond +-pi) at t = {t_pi:.3f} s"))
+    t_lim = _first_time(res, limit_mask)
+    if t_lim is not None:
+        reasons.append((t_lim, f"joint limits crossed ({', '.join(out_of_limits)}) at t = {t_lim:.3f} s"))
+    if reasons:
+        failure = min(reasons, key=lambda r: r[0])[1]
+    elif final_error >= RECOVERY_TOL:
+        failure = f"final posture error {final_error:.3g} rad >= {RECOVERY_TOL} rad"
+    recovered = failure is None
     return {
         "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
         "invariance": sc.controller.law != "off",
-        "zmp_min": float(np.min(zmp)), "zmp_max": float(np.max(zmp)), "support": [float(y_l), float(y_u)],
-        "max_violation": violation, "max_violation_mm": violation * 1e3, "zmp_inside": bool(zmp_inside),
-        "foot_tips_at": float(res.t[outside[0]]) if outside.size else None,
+        "zmp_min": float(np.min(zmp)), "zmp_max": float(np.max(zmp)),
+        "support": [heel, toe], "bounds": [float(y_l), float(y_u)], "bounds_outside_support": bounds_outside,
+        "max_violation": violation, "max_violation_mm": violation * 1e3,
+        "support_violation": support_violation, "support_violation_mm": support_violation * 1e3,
+        "zmp_inside": bool(zmp_inside),
+        "foot_tips_at": t_tip,
         "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
         "mode_switches": int(np.count_nonzero(np.diff(res.mode))) if zmp.size > 1 else 0,
         "singular_steps": int(np.sum(res.singular)),
@@ -322,9 +379,11 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
         # friction coefficient the stance foot needs so that it does not slip
         "max_friction_ratio": float(np.max(np.abs(res.fx) / np.maximum(res.fz, 1e-12))) if zmp.size else 0.0,
         "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,
-        "joints_outside_limits": out_of_limits, "recovered": recovered,
+        "joints_outside_limits": out_of_limits, "recovered": recovered, "failure": failure,
+        "warnings": warnings,
         "diverged": diverged_at is not None, "diverged_at": diverged_at,
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
         "real_time_factor": sc.duration / res.wall_s if res.wall_s > 0 else None,
-        "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse)} for p in sc.pushes],
+        "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse), "duration": p.duration}
+                   for p in sc.pushes],
     }

@@ -1,0 +1,227 @@
+"""The invariance controller as a plug-in for a loop the user owns (any simulator, a real robot).
+
+:class:`Controller` wraps the compiled ``controller`` function of a build (one
+zero-copy bound call per step, no symbolic code at run time). Each control step
+it reads the *measured* joint angles and rates ``q, q'`` (rad, rad/s), forms the
+plant state ``xp = (q, q', tau)`` with its own motor state ``tau`` (N m), and
+returns the torque command for the step.
+
+The motor model ``tau' = v - K tau`` (eq. (2), ``K`` per joint from the
+description, 1/s) lives inside the controller: ``v`` is held over the step of
+length ``h = dt``, so over the step the torque is, exactly,
+
+    tau(s) = v/K + (tau_k - v/K) exp(-K s),      0 <= s <= h,
+
+and ``tau_{k+1} = tau(h)``. :meth:`Controller.step` returns the mean of
+``tau(s)`` over the step (the torque whose impulse over the step equals the
+motor's), the right command for a simulator or drive that holds the torque over
+the control period; :meth:`Controller.torque` gives the mean over any part of
+the step (for a simulator that sub-steps). :meth:`Controller.step_v` returns the
+motor input ``v`` itself, for a plant that integrates the motor model.
+
+Desired samples ``(q_d, q'_d, q''_d, q'''_d)`` come from the scenario's posture
+trajectory (tabulated on the scenario's grid; any other ``t`` is sampled), or
+from the caller (``des=``).
+
+The log of each step (ZMP ``r`` in m, ``mode`` 0/+1/-1, ``singular``, ground
+forces, ``u``, ... by the build's ``log`` layout, including any entries a newer
+controller adds such as active constraints) is :attr:`Controller.log`; with
+``record=True`` every step is kept and :meth:`Controller.history` returns them.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.scenario import Scenario
+
+__all__ = ["Controller", "motor_constants", "gravity_torques"]
+
+
+def motor_constants(build: Any) -> np.ndarray:
+    """Motor constants ``K`` (1/s) in joint order, from the build's description."""
+    return np.array([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
+
+
+def gravity_torques(build: Any, q: np.ndarray) -> np.ndarray:
+    """Joint torques (N m) holding posture ``q`` at rest (the compiled inverse dynamics)."""
+    n = build.n
+    out = build.function("inverse_dynamics")(np.asarray(q, float), np.zeros(n), np.zeros(n))
+    return np.ravel(out[0] if isinstance(out, tuple) else out).copy()
+
+
+class Controller:
+    """One invariance-controller step per call, on measured ``q, q'``.
+
+    Args:
+        build: a loaded build (:func:`zmpguard.runtime.library.load_build`).
+        scenario: the scenario giving gains, law, bounds, dt and the desired trajectory
+            (loaded for this build's joints).
+        record: keep the log (and v, tau) of every step for :meth:`history`.
+
+    Typical loop at the scenario's rate ``dt``::
+
+        ctl = Controller(build, scenario)
+        ctl.reset(q0)                     # tau starts at the gravity torques of q0
+        for k in range(scenario.n_steps):
+            tau = ctl.step(k * scenario.dt, q_measured, qd_measured)
+            ...apply tau for dt...
+
+    Steps must come in order, one per period; ``t`` selects the desired sample.
+    """
+
+    def __init__(self, build: Any, scenario: Scenario, record: bool = True) -> None:
+        if list(scenario.joint_names) != list(build.joint_names):
+            raise SimulationError("the scenario was loaded for another robot's joints; "
+                                  "load it with this build's joint_names")
+        n = build.n
+        self.build = build
+        self.scenario = scenario
+        self.n = n
+        self.dt = float(scenario.dt)
+        self.joint_names = list(build.joint_names)
+        self.K = motor_constants(build)
+        if np.any(self.K <= 0):
+            raise SimulationError("motor constants K must be > 0 1/s for the exact motor integration")
+        # exp(-K h) and the step mean factor (1 - exp(-K h)) / (K h), exactly, for the fixed h = dt
+        self._decay = np.exp(-self.K * self.dt)
+        self._xp = np.zeros(3 * n)
+        self._des = np.zeros(4 * n)
+        self._p = np.ascontiguousarray(scenario.params(build.param_layout), dtype=float)
+        self._v = np.zeros(n)
+        self._u = np.zeros(n)
+        self._log = np.zeros(build.n_log)
+        f = build.function("controller")
+        self._call = f.bind(self._xp, self._des, self._p, outputs=[self._v, self._u, self._log])
+        self._trig = self._call.trigger
+        self._table = np.ascontiguousarray(scenario.trajectory.sample(np.arange(scenario.n_steps + 1) * self.dt).T)
+        self._slices = {}
+        k = 0
+        for name, size in build.log_layout:
+            self._slices[name] = slice(k, k + size)
+            k += size
+        self._tau0 = np.zeros(n)  # motor state at the start of the current step
+        self._vK = np.zeros(n)  # v / K of the current step
+        self.record = record
+        self._hist: list[np.ndarray] = []
+        self._t: list[float] = []
+        self.k = 0
+
+    # ---------------------------------------------------------------- state
+    @property
+    def tau(self) -> np.ndarray:
+        """The motor state (N m) the next step starts from (a copy)."""
+        return self._xp[2 * self.n:].copy()
+
+    @property
+    def v(self) -> np.ndarray:
+        """Motor input of the last step (held over it)."""
+        return self._v.copy()
+
+    @property
+    def log(self) -> dict[str, Any]:
+        """What the controller computed in the last step, by the build's log layout
+        (``r`` ZMP in m, ``mode``, ``singular``, ``fz``/``fx`` N, ``qdd``, ``u``, ``u_nom``, ``v``, ...).
+        Scalars as floats, vectors as arrays."""
+        out: dict[str, Any] = {}
+        for name, sl in self._slices.items():
+            val = self._log[sl]
+            out[name] = float(val[0]) if val.size == 1 else val.copy()
+        return out
+
+    @property
+    def zmp(self) -> float:
+        """ZMP (m, world x) the controller computed in the last step."""
+        return float(self._log[self._slices["r"]][0])
+
+    @property
+    def mode(self) -> int:
+        """Switching mode of the last step: 0 nominal, +1 at the upper bound, -1 at the lower."""
+        return int(self._log[self._slices["mode"]][0])
+
+    def history(self) -> dict[str, np.ndarray]:
+        """Every recorded step: ``t`` (s), ``v``, ``tau`` (motor state at the step start) and
+        each log entry, rows indexed by step."""
+        if not self._hist:
+            return {"t": np.zeros(0)}
+        H = np.array(self._hist)
+        n = self.n
+        out = {"t": np.array(self._t), "tau": H[:, :n], "v": H[:, n:2 * n]}
+        L = H[:, 2 * n:]
+        for name, sl in self._slices.items():
+            col = L[:, sl]
+            out[name] = col[:, 0] if col.shape[1] == 1 else col
+        return out
+
+    # ---------------------------------------------------------------- steps
+    def reset(self, q0: Any, qd0: Any = None, tau0: Any = None) -> None:
+        """Start a run at posture ``q0`` (rad). The motor state starts at ``tau0``, by default
+        the torques that hold ``q0`` at rest (so a robot at rest stays at rest)."""
+        n = self.n
+        q0 = self._vec(q0, "q0")
+        self._xp[:n] = q0
+        self._xp[n:2 * n] = 0.0 if qd0 is None else self._vec(qd0, "qd0")
+        self._xp[2 * n:] = gravity_torques(self.build, q0) if tau0 is None else self._vec(tau0, "tau0")
+        self._tau0[:] = self._xp[2 * n:]
+        self._vK[:] = self._tau0
+        self._hist.clear()
+        self._t.clear()
+        self.k = 0
+
+    def step_v(self, t: float, q: Any, qd: Any, des: Any = None) -> np.ndarray:
+        """One controller step at time ``t`` (s) on measured ``q, q'``: the motor input ``v``
+        (held over the step). Advances the internal motor state exactly to ``t + dt``."""
+        n = self.n
+        xp = self._xp
+        xp[:n] = q
+        xp[n:2 * n] = qd
+        if des is None:
+            k = t / self.dt
+            kr = int(round(k))
+            if abs(k - kr) < 1e-6 and 0 <= kr < len(self._table):
+                self._des[:] = self._table[kr]
+            else:
+                self._des[:] = self.scenario.trajectory.sample(float(t))[:, 0]
+        else:
+            self._des[:] = des
+        self._trig()
+        if self._call.status() != 0:
+            raise SimulationError(f"the compiled controller failed at t = {t:.6g} s")
+        tau0 = self._tau0
+        tau0[:] = xp[2 * n:]
+        vK = self._vK
+        np.divide(self._v, self.K, out=vK)
+        if self.record:
+            self._hist.append(np.concatenate([tau0, self._v, self._log]))
+            self._t.append(float(t))
+        # exact solution of tau' = v - K tau with v held: tau(h) = v/K + (tau_k - v/K) e^{-K h}
+        xp[2 * n:] = vK + (tau0 - vK) * self._decay
+        self.k += 1
+        return self._v.copy()
+
+    def step(self, t: float, q: Any, qd: Any, des: Any = None) -> np.ndarray:
+        """One controller step at time ``t`` (s) on measured ``q`` (rad), ``q'`` (rad/s): the
+        torque command (N m), the mean of the motor torque over the step ``[t, t + dt]``."""
+        self.step_v(t, q, qd, des)
+        return self.torque(0.0, self.dt)
+
+    def torque(self, s0: float, s1: float) -> np.ndarray:
+        """Mean motor torque (N m) over ``[t_k + s0, t_k + s1]`` of the last step (0 <= s0 < s1 <= dt);
+        ``s0 == s1`` gives the torque at that instant."""
+        K, tau0, vK = self.K, self._tau0, self._vK
+        if s1 - s0 <= 0.0:
+            return vK + (tau0 - vK) * np.exp(-K * s0)
+        # (1/(s1-s0)) int_{s0}^{s1} e^{-K s} ds = (e^{-K s0} - e^{-K s1}) / (K (s1 - s0))
+        f = (np.exp(-K * s0) - np.exp(-K * s1)) / (K * (s1 - s0))
+        return vK + (tau0 - vK) * f
+
+    def _vec(self, a: Any, what: str) -> np.ndarray:
+        arr = np.asarray(a, dtype=float).ravel()
+        if arr.size != self.n or not np.all(np.isfinite(arr)):
+            raise SimulationError(f"{what} needs {self.n} finite values (joints {', '.join(self.joint_names)}), "
+                                  f"got {arr.size}")
+        return arr
+
