@@ -16,6 +16,8 @@ __all__ = [
     "LibraryError",
     "SimulationError",
     "AnalysisError",
+    "EngineNotInstalledError",
+    "ModelMismatchError",
 ]
 
 
@@ -60,3 +62,25 @@ class SimulationError(ZmpguardError, RuntimeError):
 
 class AnalysisError(ZmpguardError, RuntimeError):
     """A zero-dynamics or phase-plane analysis could not be carried out."""
+
+
+class EngineNotInstalledError(ZmpguardError, ImportError):
+    """An optional simulator (``engine``, e.g. ``mujoco``) is not installed; ``install`` says how."""
+
+    def __init__(self, engine: str, install: str) -> None:
+        self.engine = engine
+        self.install = install
+        super().__init__(f"{engine} is not installed; install it with: {install}")
+
+
+class ModelMismatchError(SimulationError):
+    """An external simulator's model differs from the build's (``quantity``): nothing is run.
+
+    Fix: regenerate the build from the same description, or report the exporter bug.
+    """
+
+    def __init__(self, quantity: str, detail: str) -> None:
+        self.quantity = quantity
+        self.detail = detail
+        super().__init__(f"{quantity}: {detail}; the simulator's model does not match the build, so nothing "
+                         "was run (regenerate the build from the same description)")
