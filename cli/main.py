@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "phase": "zmpguard.cli.cmd_phase:phase",
     "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",
+    "validate": "zmpguard.cli.cmd_validate:validate",
 }
 
 

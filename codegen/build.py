@@ -565,10 +565,15 @@ def generate(
     standalone = ca.Function("zmpg_controller_eval", x, ctrl.call(x), ctrl.name_in(), ctrl.name_out())
     cg = ca.CodeGenerator("zmpg_controller_gen.c", {"with_header": True})
     cg.add(standalone)
+    # gravity torques at rest, for zmpg_ctrl_reset (inverse dynamics with q' = q'' = 0)
+    qs = ca.SX.sym("q", n)
+    zero = ca.SX.zeros(n)
+    cg.add(ca.Function("zmpg_gravity_eval", [qs], [funcs["inverse_dynamics"](qs, zero, zero)], ["q"], ["tau"]))
     cg.generate(str(sta) + os.sep)
     example = _example_inputs(n, desc, lay["param"])
     values = {**common, "KEY": (key or "unpublished")[:12], "JOINTS": ", ".join(desc.joint_names),
-              "PARAM_OFFSETS": _offsets(lay["param"], "ZMPG_P_"), "LOG_OFFSETS": _offsets(lay["log"], "ZMPG_LOG_")}
+              "PARAM_OFFSETS": _offsets(lay["param"], "ZMPG_P_"), "LOG_OFFSETS": _offsets(lay["log"], "ZMPG_LOG_"),
+              "MOTOR_K": ", ".join(_c_double(k) for k in desc.motor_K)}
     atomic_write_text(sta / "controller.h", _render(_template("controller.h.in"), values))
     atomic_write_text(sta / "controller.c", _render(_template("controller.c.in"), values))
     atomic_write_text(sta / "main.c", _render(_template("main.c.in"), {

@@ -41,14 +41,14 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from zmpguard.runtime.controller import Controller, gravity_torques
-from zmpguard.runtime.errors import EngineNotInstalledError, ModelMismatchError, SimulationError
+from zmpguard.runtime.errors import EngineNotInstalledError, ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.mjcf import FLOOR_GEOM, FOOT_JOINTS, SOLE_GEOM, ContactSettings, to_mjcf
 from zmpguard.runtime.scenario import Scenario
 from zmpguard.runtime.simulate import RECOVERY_TOL, SimulationResult, simulate
@@ -526,15 +526,24 @@ class ValidationResult:
 
 
 def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: ContactSettings | None = None,
-             progress: Callable[[int, int], None] | None = None) -> ValidationResult:
+             margin: float = 0.0, progress: Callable[[int, int], None] | None = None) -> ValidationResult:
     """Run ``scenario`` with and without invariance control on MuJoCo and on zmpguard's own plant.
 
-    Returns a :class:`ValidationResult` whose ``summary`` has ``invariance`` and ``nominal``
-    (each with :data:`JSON_KEYS` and more, see :func:`summarize_run`), the contact settings,
-    the start-up model check and the static CoP error of the start posture.
+    ``margin`` (m) narrows the controller's ZMP bounds on both sides for these runs (a ZMP
+    margin: with the bound exactly on the heel the real foot rocks onto it); every verdict is
+    still judged against the real foot. Returns a :class:`ValidationResult` whose ``summary``
+    has ``invariance`` and ``nominal`` (each with :data:`JSON_KEYS` and more, see
+    :func:`summarize_run`), the contact settings, the start-up model check and the static
+    CoP error of the start posture.
     """
     if engine != "mujoco":
         raise SimulationError(f"unknown engine {engine!r}; the only engine is 'mujoco'")
+    if margin:
+        lo, hi = scenario.bounds[0] + margin, scenario.bounds[1] - margin
+        if not lo < hi:
+            raise ScenarioError(f"a margin of {margin} m leaves no ZMP bounds of [{scenario.bounds[0]}, "
+                                f"{scenario.bounds[1]}] m; choose a smaller one", "margin")
+        scenario = replace(scenario, bounds=(lo, hi))
     contact = contact or ContactSettings(friction=scenario.friction)
     eng = MujocoEngine(build, contact)
     static = static_cop_error(build, scenario.start, engine=eng)
@@ -549,7 +558,7 @@ def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: Co
     summary: dict[str, Any] = {"scenario": scenario.name, "robot": scenario.robot, "engine": "mujoco",
                                "contact": contact.to_dict(), "model_check": eng.model_check,
                                "static_cop_error_mm": static * 1e3, "support": [heel, toe],
-                               "bounds": [float(y_l), float(y_u)], "warnings": warnings,
+                               "bounds": [float(y_l), float(y_u)], "margin": float(margin), "warnings": warnings,
                                "post_push_window_s": POST_PUSH_WINDOW, "flat_lift_mm": FLAT_LIFT * 1e3,
                                "tip_pitch_deg": TIP_PITCH_DEG}
     total = 2 * scenario.n_steps

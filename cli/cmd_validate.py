@@ -1,0 +1,67 @@
+"""``zmpguard validate``: the compiled controller against real contact (MuJoCo, free foot)."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from zmpguard.cli.progress import LazyProgress
+
+__all__ = ["validate"]
+
+_ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop_min", "cop_max", "cop_vs_zmp_mm",
+         "partial_contact_fraction", "tipped", "tipped_at", "max_joint_diff_rad", "max_zmp_diff_mm", "recovered")
+
+
+@click.command()
+@click.argument("robot")
+@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@click.option("--engine", type=click.Choice(["mujoco"]), default="mujoco", show_default=True, help="Simulator.")
+@click.option("--margin", type=float, default=0.0, show_default=True,
+              help="Narrow the controller's ZMP bounds by this much (m) on both sides; verdicts use the real foot.")
+@click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write validate.json, data, figures here.")
+@click.option("--plot", is_flag=True, help="Also write the figures (CoP vs ZMP, foot pitch and lift, snapshots) to --out.")
+@click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+def validate(robot, scenario, engine, margin, out, plot, build_dir, as_json) -> None:
+    """Run ROBOT's scenario on MuJoCo with the stance foot free, with and without invariance control."""
+    from zmpguard.cli.cmd_simulate import _load, _table
+    from zmpguard.runtime.validate import require_mujoco, validate as run
+
+    require_mujoco()
+    build, sc = _load(robot, scenario, build_dir)
+    bar = LazyProgress("validating on MuJoCo")
+    try:
+        res = run(build, sc, engine=engine, margin=margin, progress=bar)
+    finally:
+        bar.close()
+    if plot and not out:
+        out = "out"
+    if out:
+        res.save(out)
+    if plot:
+        from zmpguard.runtime.validate_plots import save_validation_figures
+
+        for path in save_validation_figures(res, build.segments, out).values():
+            if not as_json:
+                click.echo(f"figure: {path}")
+    s = res.summary
+    if as_json:
+        click.echo(json.dumps(s))
+        return
+    c = s["contact"]
+    click.echo(f"{sc.name} on {build.manifest['robot']} in MuJoCo (free foot; dt {c['timestep'] * 1e3:g} ms, "
+               f"{c['integrator']}, {c['cone']} cone, solref {c['solref'][0]:g} {c['solref'][1]:g}, "
+               f"friction {c['friction']:g}); controller bounds [{s['bounds'][0]:g}, {s['bounds'][1]:g}] m, "
+               f"foot [{s['support'][0]:g}, {s['support'][1]:g}] m")
+    click.echo(f"static CoP - ZMP: {s['static_cop_error_mm']:.2g} mm; model check (M, gravity) "
+               f"{max(s['model_check'].values()):.1g} relative")
+    for w in s["warnings"]:
+        click.echo(f"warning: {w}")
+    click.echo(_table({"with invariance": s["invariance"], "without": s["nominal"]}, _ROWS))
+    for name, label in (("invariance", "with invariance"), ("nominal", "without")):
+        if s[name]["failure"]:
+            click.echo(f"{label}: not recovered: {s[name]['failure']}")
+    if out:
+        click.echo(f"data: {out}")
