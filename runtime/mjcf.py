@@ -20,8 +20,9 @@ dict), so that no symbolic code is needed. The model:
   description's ``support`` with its bottom face on the foot frame's z = 0
   (``SOLE_HALF_WIDTH`` wide, ``SOLE_HALF_HEIGHT`` thick); every other link has a
   capsule of radius ``LINK_RADIUS`` from its frame origin to each of its named
-  points (the swing foot's heel and toe included). Links collide with the floor
-  only, never with each other.
+  points (the swing foot's heel and toe included), except the links attached to the
+  stance foot itself (their joint sits on the foot, e.g. at the ground for an ankle
+  on the sole). Links collide with the floor only, never with each other.
 
 Contact settings (:class:`ContactSettings`, all documented there) default to the
 values measured to make the sole's centre of pressure equal the welded model's
@@ -136,7 +137,7 @@ def to_mjcf(description: Mapping[str, Any], contact: ContactSettings = ContactSe
     out.append(f'      <geom name="{SOLE_GEOM}" type="box" size="{_v((toe - heel) / 2, SOLE_HALF_WIDTH, SOLE_HALF_HEIGHT)}" '
                f'pos="{_v((heel + toe) / 2, 0.0, SOLE_HALF_HEIGHT)}"/>')
     for lk in children.get(str(root["name"]), []):
-        _body(lk, children, out, "      ")
+        _body(lk, children, out, "      ", collide=False)
     out += ['    </body>', '  </worldbody>', '</mujoco>']
     return "\n".join(out) + "\n"
 
@@ -147,7 +148,8 @@ def _inertial(lk: Mapping[str, Any], iyy: float, ind: str) -> str:
     return f'{ind}<inertial pos="{_v(cx, 0.0, cz)}" mass="{_f(lk["mass"])}" diaginertia="{_v(i, i, i)}"/>'
 
 
-def _body(lk: Mapping[str, Any], children: Mapping[str, list], out: list[str], ind: str) -> None:
+def _body(lk: Mapping[str, Any], children: Mapping[str, list], out: list[str], ind: str,
+          collide: bool = True) -> None:
     j = lk["joint"]
     ox, oz = (float(c) for c in j["origin"])
     axis = -1.0 if str(j.get("axis", "y")).strip() in ("-y", "-1") else 1.0
@@ -157,7 +159,7 @@ def _body(lk: Mapping[str, Any], children: Mapping[str, list], out: list[str], i
     out.append(f'{ind}  <joint name={quoteattr(str(j["name"]))} type="hinge" axis="{_v(0.0, axis, 0.0)}" '
                f'range="{_v(lo, hi)}" limited="true"/>')
     out.append(_inertial(lk, float(lk["inertia"]), ind + "  "))
-    for k, (pname, (px, pz)) in enumerate((lk.get("points") or {}).items()):
+    for pname, (px, pz) in (lk.get("points") or {}).items() if collide else ():
         px, pz = float(px), float(pz)
         name = quoteattr(f"{lk['name']}:{pname}")
         if math.hypot(px, pz) < 1e-9:

@@ -39,10 +39,10 @@ def plot_zmp(with_ic: SimulationResult, without_ic: SimulationResult | None = No
     ax.axhline(y_u, color="k", lw=0.8)
     t = with_ic.t[:-1]
     if without_ic is not None:
-        ax.plot(without_ic.t[:-1], without_ic.zmp, "-", color="0.45", lw=1.3, label="without invariance control")
+        _welded(ax, without_ic, "-", "0.45", "without invariance control")
     label = (f"with invariance control ({with_ic.scenario.controller.law})" if with_ic.invariance
              else "without invariance control")
-    ax.plot(t, with_ic.zmp, "--", color="k", lw=1.3, label=label)
+    _welded(ax, with_ic, "--", "k", label)
     _pushes(ax, with_ic)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("ZMP x [m]")
@@ -50,6 +50,22 @@ def plot_zmp(with_ic: SimulationResult, without_ic: SimulationResult | None = No
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(f"{with_ic.scenario.name}: ZMP trajectory")
     return fig
+
+
+def _welded(ax, res: SimulationResult, ls: str, color: str, label: str) -> None:
+    """The ZMP of a welded-foot run; from the moment the ZMP left the foot (the real foot would
+    tip, ``summary["foot_tips_at"]``) on, drawn faint over a grey band: not physical any more."""
+    t, z = res.t[:-1], res.zmp
+    tip = (res.summary or {}).get("foot_tips_at")
+    if tip is None:
+        ax.plot(t, z, ls, color=color, lw=1.3, label=label)
+        return
+    k = int(np.searchsorted(t, tip))
+    ax.plot(t[:k + 1], z[:k + 1], ls, color=color, lw=1.3, label=label)
+    ax.plot(t[k:], z[k:], ls, color=color, lw=0.8, alpha=0.35)
+    ax.axvline(tip, color="tab:red", lw=1.0)
+    ax.axvspan(tip, res.t[-1], color="0.85", alpha=0.5, lw=0, zorder=0,
+               label=f"{label}: foot would tip at {tip:.3f} s, not physical after")
 
 
 def draw_robot(ax, points: np.ndarray, segments: Sequence[Sequence[int]], color: str = "k",
