@@ -19,7 +19,8 @@ _ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop
 @click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
 @click.option("--engine", type=click.Choice(["mujoco"]), default="mujoco", show_default=True, help="Simulator.")
 @click.option("--margin", type=float, default=0.0, show_default=True,
-              help="Narrow the controller's ZMP bounds by this much (m) on both sides; verdicts use the real foot.")
+              help="ZMP margin (m): sets the scenario's constraints.zmp_margin (0: keep the scenario's); "
+                   "verdicts use the real foot.")
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write validate.json, data, figures here.")
 @click.option("--plot", is_flag=True, help="Also write the figures (CoP vs ZMP, foot pitch and lift, snapshots) to --out.")
 @click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
@@ -53,7 +54,7 @@ def validate(robot, scenario, engine, margin, out, plot, build_dir, as_json) -> 
     c = s["contact"]
     click.echo(f"{sc.name} on {build.manifest['robot']} in MuJoCo (free foot; dt {c['timestep'] * 1e3:g} ms, "
                f"{c['integrator']}, {c['cone']} cone, solref {c['solref'][0]:g} {c['solref'][1]:g}, "
-               f"friction {c['friction']:g}); controller bounds [{s['bounds'][0]:g}, {s['bounds'][1]:g}] m, "
+               f"friction {c['friction']:g}); controller keeps the ZMP in [{s['bounds'][0]:g}, {s['bounds'][1]:g}] m, "
                f"foot [{s['support'][0]:g}, {s['support'][1]:g}] m")
     click.echo(f"static CoP - ZMP: {s['static_cop_error_mm']:.2g} mm; model check (M, gravity) "
                f"{max(s['model_check'].values()):.1g} relative")

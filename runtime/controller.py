@@ -90,7 +90,7 @@ class Controller:
         self._decay = np.exp(-self.K * self.dt)
         self._xp = np.zeros(3 * n)
         self._des = np.zeros(4 * n)
-        self._p = np.ascontiguousarray(scenario.params(build.param_layout), dtype=float)
+        self._p = np.ascontiguousarray(scenario.params(build), dtype=float)
         self._v = np.zeros(n)
         self._u = np.zeros(n)
         self._log = np.zeros(build.n_log)

@@ -21,6 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.params import split
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.scenario import Scenario
 
@@ -178,7 +179,7 @@ def simulate(
     t0 = time.perf_counter()
     t = np.arange(N + 1) * dt
     des = np.asfortranarray(scenario.trajectory.sample(t[:-1]))
-    p = scenario.params(build.param_layout)
+    p = scenario.params(build)
     xp_all = np.empty((3 * n, N + 1), order="F")
     nlog = sum(s for _, s in build.log_layout)
     log_all = np.empty((nlog, N), order="F")
@@ -270,11 +271,7 @@ def simulate(
 
 
 def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
-    out, k = {}, 0
-    for name, size in layout:
-        out[name] = log_all[k:k + size]
-        k += size
-    return out
+    return split(log_all, layout)
 
 
 def _first_time(res: SimulationResult, mask: np.ndarray) -> float | None:
@@ -302,7 +299,7 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     ``diverged_at`` (s) is when the state became non-finite, if it did.
     """
     sc = res.scenario
-    y_l, y_u = sc.bounds
+    y_l, y_u = sc.admissible  # what the controller keeps: the bounds less any zmp_margin
     heel, toe = (float(x) for x in build.support)
     zmp = res.zmp
     finite = np.all(np.isfinite(res.q))
@@ -333,11 +330,11 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
             if bad.any():
                 out_of_limits.append(nm)
                 limit_mask |= bad
-    bounds_outside = bool(y_l < heel - 1e-12 or y_u > toe + 1e-12)
+    bounds_outside = bool(sc.bounds[0] < heel - 1e-12 or sc.bounds[1] > toe + 1e-12)
     warnings: list[str] = []
     if bounds_outside:
-        warnings.append(f"the controller's ZMP bounds [{y_l:g}, {y_u:g}] m reach beyond the foot [{heel:g}, {toe:g}] m: "
-                        "invariance control then lets the foot tip; verdicts use the foot")
+        warnings.append(f"the scenario's ZMP bounds [{sc.bounds[0]:g}, {sc.bounds[1]:g}] m reach beyond the foot "
+                        f"[{heel:g}, {toe:g}] m: invariance control then lets the foot tip; verdicts use the foot")
     failure: str | None = None
     reasons: list[tuple[float, str]] = []
     if diverged_at is not None or not finite:

@@ -529,9 +529,9 @@ def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: Co
              margin: float = 0.0, progress: Callable[[int, int], None] | None = None) -> ValidationResult:
     """Run ``scenario`` with and without invariance control on MuJoCo and on zmpguard's own plant.
 
-    ``margin`` (m) narrows the controller's ZMP bounds on both sides for these runs (a ZMP
-    margin: with the bound exactly on the heel the real foot rocks onto it); every verdict is
-    still judged against the real foot. Returns a :class:`ValidationResult` whose ``summary``
+    ``margin`` (m), when not 0, sets the scenario's ``constraints.zmp_margin`` for these runs
+    (the controller keeps the ZMP that far inside the bounds: with the bound exactly on the
+    heel the real foot rocks onto it); every verdict is still judged against the real foot. Returns a :class:`ValidationResult` whose ``summary``
     has ``invariance`` and ``nominal`` (each with :data:`JSON_KEYS` and more, see
     :func:`summarize_run`), the contact settings, the start-up model check and the static
     CoP error of the start posture.
@@ -539,26 +539,27 @@ def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: Co
     if engine != "mujoco":
         raise SimulationError(f"unknown engine {engine!r}; the only engine is 'mujoco'")
     if margin:
-        lo, hi = scenario.bounds[0] + margin, scenario.bounds[1] - margin
-        if not lo < hi:
-            raise ScenarioError(f"a margin of {margin} m leaves no ZMP bounds of [{scenario.bounds[0]}, "
-                                f"{scenario.bounds[1]}] m; choose a smaller one", "margin")
-        scenario = replace(scenario, bounds=(lo, hi))
+        try:
+            scenario = scenario.with_constraints(replace(scenario.constraints, zmp_margin=float(margin)))
+            scenario.params(build)  # validates the margin against the bounds
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc}; choose a smaller --margin", "margin") from None
     contact = contact or ContactSettings(friction=scenario.friction)
     eng = MujocoEngine(build, contact)
     static = static_cop_error(build, scenario.start, engine=eng)
     heel, toe = (float(x) for x in build.support)
-    y_l, y_u = scenario.bounds
+    y_l, y_u = scenario.admissible
     warnings = []
-    if y_l < heel - 1e-12 or y_u > toe + 1e-12:
-        warnings.append(f"the controller's ZMP bounds [{y_l:g}, {y_u:g}] m reach beyond the foot "
-                        f"[{heel:g}, {toe:g}] m; the verdicts use the foot")
+    if scenario.bounds[0] < heel - 1e-12 or scenario.bounds[1] > toe + 1e-12:
+        warnings.append(f"the scenario's ZMP bounds [{scenario.bounds[0]:g}, {scenario.bounds[1]:g}] m reach beyond "
+                        f"the foot [{heel:g}, {toe:g}] m; the verdicts use the foot")
     runs: dict[str, MujocoRun] = {}
     own: dict[str, SimulationResult] = {}
     summary: dict[str, Any] = {"scenario": scenario.name, "robot": scenario.robot, "engine": "mujoco",
                                "contact": contact.to_dict(), "model_check": eng.model_check,
                                "static_cop_error_mm": static * 1e3, "support": [heel, toe],
-                               "bounds": [float(y_l), float(y_u)], "margin": float(margin), "warnings": warnings,
+                               "bounds": [float(y_l), float(y_u)], "margin": float(scenario.constraints.zmp_margin),
+                               "warnings": warnings,
                                "post_push_window_s": POST_PUSH_WINDOW, "flat_lift_mm": FLAT_LIFT * 1e3,
                                "tip_pitch_deg": TIP_PITCH_DEG}
     total = 2 * scenario.n_steps

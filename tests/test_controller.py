@@ -159,7 +159,7 @@ def test_standalone_c_step_matches_the_python_controller(hum, tmp_path):
     rows = np.hstack([res.q[:N], res.qd[:N], des.T])
     with open(tmp_path / "in.bin", "wb") as f:
         np.array([N], dtype=np.int64).tofile(f)
-        sc.params(b.param_layout).astype(float).tofile(f)
+        sc.params(b).astype(float).tofile(f)
         sc.start.astype(float).tofile(f)
         rows.astype(float).tofile(f)
     subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
