@@ -36,6 +36,15 @@ def _table(rows: dict[str, dict], keys) -> str:
     return "\n".join(lines)
 
 
+def _verdict_lines(rows: dict[str, dict]) -> str:
+    """Why each run failed (``failure``) and its warnings, one line each (verdicts against the real foot)."""
+    lines = []
+    for head, s in rows.items():
+        lines.append(f"{head}: " + ("recovered" if s.get("recovered") else f"not recovered: {s.get('failure')}"))
+        lines += [f"{head}: warning: {w}" for w in s.get("warnings") or []]
+    return "\n".join(lines)
+
+
 @click.command()
 @click.argument("robot")
 @click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
@@ -80,6 +89,7 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, build_di
         click.echo(f"{sc.name} on {build.manifest['robot']}: law={s['law']} switching={s['switching']}")
         click.echo(_table({"run": s}, ("zmp_min", "zmp_max", "max_violation_mm", "corrective_fraction",
                                         "final_error", "diverged", "recovered", "steps", "wall_s")))
+        click.echo(_verdict_lines({"run": s}))
 
 
 @click.command()
@@ -105,6 +115,7 @@ def demo(out, scenario, robot, build_dir, as_json) -> None:
     click.echo(f"{sc.name} on {build.manifest['robot']} ({sc.duration:g} s at dt = {sc.dt * 1e3:g} ms; "
                f"pushes: " + ", ".join(f"{abs(p.impulse[0]):g} N s at {p.point} t={p.t:g} s" for p in sc.pushes) + ")")
     click.echo(_table({"with invariance": res.with_ic.summary, "without": res.without_ic.summary}, COMPARISON_KEYS))
+    click.echo(_verdict_lines({"with invariance": res.with_ic.summary, "without": res.without_ic.summary}))
     inside = res.with_ic.summary["max_violation_mm"] <= 0.1
     click.echo(f"ZMP inside [{sc.bounds[0]:g}, {sc.bounds[1]:g}] m with invariance control: "
                f"{'yes' if inside else 'NO'} (max violation {res.with_ic.summary['max_violation_mm']:.4f} mm); "

@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",
     "validate": "zmpguard.cli.cmd_validate:validate",
+    "import": "zmpguard.cli.cmd_import:import_cmd",
 }
 
 

@@ -291,9 +291,10 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     stance foot would tip and the welded-foot model no longer holds), the vertical
     ground force stayed positive (``foot_loaded``), the final posture error is
     below ``RECOVERY_TOL``, no body point went below the ground (``GROUND_TOL``),
-    every joint stayed within +-pi and within its limits. ``failure`` names the
-    first reason a run is not recovered and when (None if recovered).
-    ``foot_tips_at`` is the first time the ZMP left the foot (None if never).
+    every joint stayed within +-pi. ``failure`` names the first reason a run is not
+    recovered and when (None if recovered). Joint limits crossed (``joints_outside_limits``,
+    ``limits_crossed_at``) go to ``warnings``: the welded model has no joint stops, so they
+    do not decide recovery. ``foot_tips_at`` is the first time the ZMP left the foot (None if never).
     ``max_violation`` (m) is the largest excursion past the controller's bounds
     (what invariance control guarantees), ``support_violation`` past the foot.
     ``diverged_at`` (s) is when the state became non-finite, if it did.
@@ -352,9 +353,12 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     t_pi = _first_time(res, np.any(np.abs(res.q) > np.pi, axis=1))
     if t_pi is not None:
         reasons.append((t_pi, f"joints diverged (beyond +-pi) at t = {t_pi:.3f} s"))
+    # The welded model has no joint stops: crossing a limit is reported (a real robot would hit
+    # its stop there) but is not by itself a failure to recover (constraints.joint_limits keeps them).
     t_lim = _first_time(res, limit_mask)
     if t_lim is not None:
-        reasons.append((t_lim, f"joint limits crossed ({', '.join(out_of_limits)}) at t = {t_lim:.3f} s"))
+        warnings.append(f"joint limits crossed ({', '.join(out_of_limits)}) at t = {t_lim:.3f} s: "
+                        "a real robot would hit its stops")
     if reasons:
         failure = min(reasons, key=lambda r: r[0])[1]
     elif final_error >= RECOVERY_TOL:
@@ -376,7 +380,8 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
         # friction coefficient the stance foot needs so that it does not slip
         "max_friction_ratio": float(np.max(np.abs(res.fx) / np.maximum(res.fz, 1e-12))) if zmp.size else 0.0,
         "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,
-        "joints_outside_limits": out_of_limits, "recovered": recovered, "failure": failure,
+        "joints_outside_limits": out_of_limits, "limits_crossed_at": t_lim,
+        "recovered": recovered, "failure": failure,
         "warnings": warnings,
         "diverged": diverged_at is not None, "diverged_at": diverged_at,
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,

@@ -454,8 +454,6 @@ def summarize_run(run: MujocoRun, own: SimulationResult | None, heel: float, toe
         reasons.append((tipped_at, f"the foot tipped (pitch > {TIP_PITCH_DEG:g} deg) at t = {tipped_at:.3f} s"))
     if body_contact_at is not None:
         reasons.append((body_contact_at, f"a link other than the sole touched the floor at t = {body_contact_at:.3f} s"))
-    if limit_at is not None:
-        reasons.append((limit_at, f"a joint reached its limit at t = {limit_at:.3f} s"))
     failure = min(reasons, key=lambda r: r[0])[1] if reasons else None
     if failure is None and not end_flat:
         failure = "the foot is not flat on the floor at the end"

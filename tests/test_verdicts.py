@@ -97,3 +97,21 @@ def test_pulse_fields_are_validated(hum):
     d["pushes"][0]["duration"] = 0.01
     with pytest.raises(ScenarioError, match="contact.friction"):
         load_scenario(d, b.joint_names, b.point_names, b.support)
+
+
+def test_cli_shows_why_a_run_failed_and_the_bounds_warning(hum, tmp_path):
+    import yaml
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+
+    _, sc = hum
+    d = sc.to_dict()
+    d["bounds"] = [-0.2, 0.5]
+    d["duration"] = 3.0
+    path = tmp_path / "wide.yaml"
+    path.write_text(yaml.safe_dump(d))
+    r = CliRunner().invoke(main, ["simulate", "humanoid8", "--scenario", str(path)])
+    assert r.exit_code == 0, r.output
+    assert "run: not recovered: the foot would tip at t = 2.0" in r.output
+    assert "warning: the scenario's ZMP bounds [-0.2, 0.5] m reach beyond the foot [0, 0.3] m" in r.output
