@@ -109,6 +109,7 @@ def test_cli_shows_why_a_run_failed_and_the_bounds_warning(hum, tmp_path):
     d = sc.to_dict()
     d["bounds"] = [-0.2, 0.5]
     d["duration"] = 3.0
+    d["pushes"] = d["pushes"][:1]
     path = tmp_path / "wide.yaml"
     path.write_text(yaml.safe_dump(d))
     r = CliRunner().invoke(main, ["simulate", "humanoid8", "--scenario", str(path)])
