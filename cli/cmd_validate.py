@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
+from zmpguard.cli.common import (
+    build_dir_option,
+    echo_json,
+    json_option,
+    load_robot_and_scenario,
+    support_option,
+    table,
+    writable_dir,
+)
 from zmpguard.cli.progress import LazyProgress
 
 __all__ = ["validate"]
@@ -23,22 +30,24 @@ _ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop
                    "verdicts use the real foot.")
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write validate.json, data, figures here.")
 @click.option("--plot", is_flag=True, help="Also write the figures (CoP vs ZMP, foot pitch and lift, snapshots) to --out.")
-@click.option("--build-dir", default=None, type=click.Path(file_okay=False), help="Root of compiled builds.")
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
-def validate(robot, scenario, engine, margin, out, plot, build_dir, as_json) -> None:
+@build_dir_option()
+@support_option
+@json_option("the summary")
+def validate(robot, scenario, engine, margin, out, plot, build_dir, support, as_json) -> None:
     """Run ROBOT's scenario on MuJoCo with the stance foot free, with and without invariance control."""
-    from zmpguard.cli.cmd_simulate import _load, _table
     from zmpguard.runtime.validate import require_mujoco, validate as run
 
     require_mujoco()
-    build, sc = _load(robot, scenario, build_dir)
+    if plot and not out:
+        out = "out"
+    if out:
+        writable_dir(out, "--out")
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     bar = LazyProgress("validating on MuJoCo")
     try:
         res = run(build, sc, engine=engine, margin=margin, progress=bar)
     finally:
         bar.close()
-    if plot and not out:
-        out = "out"
     if out:
         res.save(out)
     if plot:
@@ -49,10 +58,10 @@ def validate(robot, scenario, engine, margin, out, plot, build_dir, as_json) -> 
                 click.echo(f"figure: {path}")
     s = res.summary
     if as_json:
-        click.echo(json.dumps(s))
+        echo_json(s)
         return
     c = s["contact"]
-    click.echo(f"{sc.name} on {build.manifest['robot']} in MuJoCo (free foot; dt {c['timestep'] * 1e3:g} ms, "
+    click.echo(f"{sc.name} on {build.robot} in MuJoCo (free foot; dt {c['timestep'] * 1e3:g} ms, "
                f"{c['integrator']}, {c['cone']} cone, solref {c['solref'][0]:g} {c['solref'][1]:g}, "
                f"friction {c['friction']:g}); controller keeps the ZMP in [{s['bounds'][0]:g}, {s['bounds'][1]:g}] m, "
                f"foot [{s['support'][0]:g}, {s['support'][1]:g}] m")
@@ -60,7 +69,7 @@ def validate(robot, scenario, engine, margin, out, plot, build_dir, as_json) -> 
                f"{max(s['model_check'].values()):.1g} relative")
     for w in s["warnings"]:
         click.echo(f"warning: {w}")
-    click.echo(_table({"with invariance": s["invariance"], "without": s["nominal"]}, _ROWS))
+    click.echo(table({"with invariance": s["invariance"], "without": s["nominal"]}, _ROWS))
     for name, label in (("invariance", "with invariance"), ("nominal", "without")):
         if s[name]["failure"]:
             click.echo(f"{label}: not recovered: {s[name]['failure']}")
