@@ -27,6 +27,7 @@ __all__ = [
     "OutputError",
     "ExecutorError",
     "DistributionError",
+    "PeerUnavailableError",
     "EngineNotInstalledError",
     "ModelMismatchError",
 ]
@@ -166,6 +167,20 @@ class DistributionError(ZmpguardError, ValueError):
     def __init__(self, message: str, field: str | None = None) -> None:
         self.field = field
         super().__init__(f"{field}: {message}" if field else message)
+
+
+class PeerUnavailableError(ZmpguardError, RuntimeError):
+    """The C++/Pinocchio benchmark peer cannot be built here: ``missing`` names
+    what is absent (a C++ compiler, Pinocchio or Eigen headers) and ``fix`` how
+    to provide it."""
+
+    def __init__(self, missing: str, fix: str) -> None:
+        self.missing = missing
+        self.fix = fix
+        super().__init__(f"C++/Pinocchio peer skipped: {missing}; {fix}")
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self.missing, self.fix), {}))
 
 
 class EngineNotInstalledError(ZmpguardError, ImportError):
