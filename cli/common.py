@@ -94,7 +94,7 @@ def load_robot_and_scenario(robot: str, scenario: str | None, build_dir: str | N
     """The build of ROBOT and the scenario (a bundled name or YAML file; default:
     the robot's bundled scenario)."""
     from zmpguard.runtime.errors import ScenarioError
-    from zmpguard.runtime.scenario import default_scenario, load_scenario
+    from zmpguard.runtime.scenario import default_scenario, load_scenario_for
 
     build = load_robot(robot, build_dir, support)
     if scenario is None:
@@ -102,7 +102,7 @@ def load_robot_and_scenario(robot: str, scenario: str | None, build_dir: str | N
             scenario = default_scenario(build.robot)
         except ScenarioError as exc:
             raise ScenarioError(f"{exc}; pass --scenario FILE") from None
-    sc = load_scenario(scenario, build.joint_names, build.point_names, tuple(build.support))
+    sc = load_scenario_for(build, scenario)
     return build, sc
 
 

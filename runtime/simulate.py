@@ -348,7 +348,7 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     y_l, y_u = sc.admissible  # what the controller keeps: the bounds less any zmp_margin
     heel, toe = (float(x) for x in build.support)
     zmp = res.zmp
-    finite = np.all(np.isfinite(res.q))
+    finite = bool(np.all(np.isfinite(res.q)))
     violation = float(max(0.0, np.max(zmp - y_u), np.max(y_l - zmp))) if zmp.size else 0.0
     support_violation = float(max(0.0, np.max(zmp - toe), np.max(heel - zmp))) if zmp.size else 0.0
     final_error = float(np.max(np.abs(res.q[-1] - sc.trajectory.final)))
@@ -412,7 +412,8 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     return {
         "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
         "invariance": sc.controller.law != "off",
-        "zmp_min": float(np.min(zmp)), "zmp_max": float(np.max(zmp)),
+        # None when no step completed (the state was non-finite right after a push at t = 0)
+        "zmp_min": float(np.min(zmp)) if zmp.size else None, "zmp_max": float(np.max(zmp)) if zmp.size else None,
         "support": [heel, toe], "bounds": [float(y_l), float(y_u)], "bounds_outside_support": bounds_outside,
         "max_violation": violation, "max_violation_mm": violation * 1e3,
         "support_violation": support_violation, "support_violation_mm": support_violation * 1e3,

@@ -99,7 +99,7 @@ def test_pulse_fields_are_validated(hum):
         load_scenario(d, b.joint_names, b.point_names, b.support)
 
 
-def test_cli_shows_why_a_run_failed_and_the_bounds_warning(hum, tmp_path):
+def test_cli_shows_why_a_run_failed_and_refuses_bounds_off_the_foot(hum, tmp_path):
     import yaml
     from click.testing import CliRunner
 
@@ -107,12 +107,15 @@ def test_cli_shows_why_a_run_failed_and_the_bounds_warning(hum, tmp_path):
 
     _, sc = hum
     d = sc.to_dict()
-    d["bounds"] = [-0.2, 0.5]
     d["duration"] = 3.0
     d["pushes"] = d["pushes"][:1]
-    path = tmp_path / "wide.yaml"
+    path = tmp_path / "short.yaml"
+    path.write_text(yaml.safe_dump(d))
+    r = CliRunner().invoke(main, ["simulate", "humanoid8", "--scenario", str(path), "--no-invariance"])
+    assert r.exit_code == 0, r.output
+    assert "run: not recovered: the foot would tip at t = 2.02" in r.output
+    # a scenario file whose bounds leave the foot is refused at load (one line, status 2)
+    d["bounds"] = [-0.2, 0.5]
     path.write_text(yaml.safe_dump(d))
     r = CliRunner().invoke(main, ["simulate", "humanoid8", "--scenario", str(path)])
-    assert r.exit_code == 0, r.output
-    assert "run: not recovered: the foot would tip at t = 2.0" in r.output
-    assert "warning: the scenario's ZMP bounds [-0.2, 0.5] m reach beyond the foot [0, 0.3] m" in r.output
+    assert r.exit_code == 2 and "outside the foot" in r.output and "Traceback" not in r.output
