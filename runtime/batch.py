@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
@@ -17,11 +17,14 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.scenario import Push, Scenario
 from zmpguard.runtime.simulate import SimulationResult, simulate
 
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from zmpguard.runtime.library import Build
+
 __all__ = ["simulate_many", "PushLimit", "push_limit", "push_limits", "scale_push"]
 
 
 def simulate_many(
-    build: Any,
+    build: Build,
     scenarios: Sequence[Scenario],
     threads: int = 2,
     progress: Callable[[int, int], None] | None = None,
@@ -83,7 +86,7 @@ class PushLimit:
 
 
 def push_limit(
-    build: Any,
+    build: Build,
     scenario: Scenario,
     index: int = 0,
     law: str | None = None,
@@ -118,7 +121,7 @@ def push_limit(
     return PushLimit(sc.controller.law, index, sc.pushes[index].point, lo, tol, runs)
 
 
-def push_limits(build: Any, scenario: Scenario, laws: Sequence[str], index: int = 0, hi: float = 100.0,
+def push_limits(build: Build, scenario: Scenario, laws: Sequence[str], index: int = 0, hi: float = 100.0,
                 tol: float = 0.1, threads: int = 2) -> list[PushLimit]:
     """:func:`push_limit` for several laws, one thread each (up to ``threads``)."""
     with ThreadPoolExecutor(max_workers=max(1, int(threads))) as pool:

@@ -11,11 +11,14 @@ import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from zmpguard.runtime.scenario import Scenario
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.simulate import SimulationResult, simulate
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from zmpguard.runtime.library import Build
 
 __all__ = ["DemoResult", "run_comparison", "COMPARISON_KEYS"]
 
@@ -42,7 +45,7 @@ class DemoResult:
 
 
 def run_comparison(
-    build: Any,
+    build: Build,
     scenario: Scenario,
     out_dir: str | Path,
     progress: Callable[[int, int], None] | None = None,

@@ -30,7 +30,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
@@ -38,8 +38,11 @@ from scipy.optimize import brentq, minimize_scalar
 from zmpguard.runtime.defaults import PHASE_DT, PHASE_GRID, PHASE_HORIZON, PHASE_OMEGA
 from zmpguard.runtime.errors import AnalysisError
 
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from zmpguard.runtime.library import Build
+
 __all__ = [
-    "GROUND_TOL",
+    "CLEARANCE_TOL",
     "Equilibrium",
     "Existence",
     "Singularities",
@@ -68,13 +71,14 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: a point counts as above the ground for z >= -GROUND_TOL (m); the foot's own
-#: points lie exactly on z = 0
-GROUND_TOL = 1e-9
+#: a posture's point counts as above the ground for z >= -CLEARANCE_TOL (m): a
+#: rounding allowance only (the foot's own points lie exactly on z = 0). Not the
+#: penetration a simulated run may show (:data:`zmpguard.runtime.simulate.PENETRATION_TOL`).
+CLEARANCE_TOL = 1e-9
 
 
 # --------------------------------------------------------------------------- calls
-def call(build: Any, name: str, *args: Any) -> list[np.ndarray]:
+def call(build: Build, name: str, *args: Any) -> list[np.ndarray]:
     """Call the compiled function ``name`` with float arrays; returns float arrays.
 
     Scalars are passed as length-1 arrays. The loader returns a bare array for a
@@ -95,7 +99,7 @@ def _matrix(a: np.ndarray, rows: int, cols: int) -> np.ndarray:
 
 
 def rollout(
-    build: Any, name: str, x0: np.ndarray, p: Sequence[float], n_steps: int, stride: int = 1,
+    build: Build, name: str, x0: np.ndarray, p: Sequence[float], n_steps: int, stride: int = 1,
     n_threads: int = 2,
 ) -> np.ndarray:
     """Batched integration of the step function ``name`` through ``build.rollout``.
@@ -115,32 +119,32 @@ def rollout(
     return X
 
 
-def _need_one_joint(build: Any, what: str) -> None:
+def _need_one_joint(build: Build, what: str) -> None:
     if build.n != 1:
         raise AnalysisError(f"{what} is defined for single-joint robots (this one has {build.n} joints); "
                             "use equilibrium_near and slice_field for n > 1")
 
 
 # ----------------------------------------------------------------- ground and CoM
-def ground_clearance(build: Any, q: Sequence[float]) -> float:
+def ground_clearance(build: Build, q: Sequence[float]) -> float:
     """Lowest z (m) of all named points and joint origins at posture ``q``."""
     (pts,) = call(build, "points", q)
     P = len(build.point_names)
     return float(np.min(_matrix(pts, 2, P)[1])) if P else 0.0
 
 
-def _com_x(build: Any, q: Sequence[float]) -> float:
+def _com_x(build: Build, q: Sequence[float]) -> float:
     (c,) = call(build, "com", q)
     return float(np.ravel(c)[0])
 
 
-def _q_bounds(build: Any) -> tuple[float, float]:
+def _q_bounds(build: Build) -> tuple[float, float]:
     """Joint limits of a 1-joint robot from its description (rad)."""
-    lim = build.description["links"][1]["joint"].get("limits", [-math.pi, math.pi])
-    return float(lim[0]), float(lim[1])
+    lo, hi = build.limits[0]
+    return float(lo), float(hi)
 
 
-def meaningful_range(build: Any, n_grid: int = 4001) -> list[tuple[float, float]]:
+def meaningful_range(build: Build, n_grid: int = 4001) -> list[tuple[float, float]]:
     """Intervals of q (rad, within the joint limits) where the robot is above the ground.
 
     One joint only. Found on a grid of ``n_grid`` points over the joint limits;
@@ -149,10 +153,10 @@ def meaningful_range(build: Any, n_grid: int = 4001) -> list[tuple[float, float]
     _need_one_joint(build, "meaningful_range")
     lo, hi = _q_bounds(build)
     qs = np.linspace(lo, hi, n_grid)
-    h = np.array([ground_clearance(build, [q]) + GROUND_TOL for q in qs])
+    h = np.array([ground_clearance(build, [q]) + CLEARANCE_TOL for q in qs])
     ok = h >= 0
     out: list[tuple[float, float]] = []
-    f = lambda q: ground_clearance(build, [q]) + GROUND_TOL  # noqa: E731
+    f = lambda q: ground_clearance(build, [q]) + CLEARANCE_TOL  # noqa: E731
     k = 0
     while k < n_grid:
         if not ok[k]:
@@ -178,7 +182,7 @@ def primary_interval(intervals: Sequence[tuple[float, float]]) -> tuple[float, f
     return max(intervals, key=lambda ab: ab[1] - ab[0])
 
 
-def com_x_range(build: Any, interval: tuple[float, float], n_grid: int = 2001) -> tuple[float, float]:
+def com_x_range(build: Build, interval: tuple[float, float], n_grid: int = 2001) -> tuple[float, float]:
     """``(min, max)`` of CoM x (m) over a q interval of a 1-joint robot."""
     qs = np.linspace(interval[0], interval[1], n_grid)
     cx = np.array([_com_x(build, [q]) for q in qs])
@@ -228,7 +232,7 @@ def classify(eigenvalues: Sequence[complex], rtol: float = 1e-7) -> str:
     return f"non-hyperbolic {kind}" if np.any(zero) else kind
 
 
-def linearise(build: Any, q: Sequence[float], qd: Sequence[float], rstar: float) -> tuple[np.ndarray, np.ndarray]:
+def linearise(build: Build, q: Sequence[float], qd: Sequence[float], rstar: float) -> tuple[np.ndarray, np.ndarray]:
     """Eigenvalues (2n, complex, 1/s) and eigenvectors (columns, over (q, q')) of
     ``d(q', q'')/d(q, q')`` of the zero dynamics at ``(q, q')`` (compiled ``zd_jacobian``)."""
     n = build.n
@@ -287,19 +291,19 @@ class Existence:
                 "q_range": list(self.q_range) if self.q_range else None}
 
 
-def _equilibrium_at(build: Any, q: np.ndarray, rstar: float) -> Equilibrium:
+def _equilibrium_at(build: Build, q: np.ndarray, rstar: float) -> Equilibrium:
     n = build.n
     qd = np.zeros(n)
     lam, vec = linearise(build, q, qd, rstar)
     _, c1sq = call(build, "zd_denominator", q, rstar)
-    lims = [lk["joint"].get("limits", [-math.pi, math.pi]) for lk in build.description["links"][1:]]
+    lims = build.limits
     within = all(lo - 1e-12 <= qi <= hi + 1e-12 for qi, (lo, hi) in zip(q, lims))
     return Equilibrium(q=np.asarray(q, float), qd=qd, rstar=float(rstar), eigenvalues=lam, eigenvectors=vec,
                        type=classify(lam), com_x=_com_x(build, q), denominator=float(np.ravel(c1sq)[0]),
-                       above_ground=ground_clearance(build, q) >= -GROUND_TOL, within_limits=within)
+                       above_ground=ground_clearance(build, q) >= -CLEARANCE_TOL, within_limits=within)
 
 
-def equilibria(build: Any, rstar: float, n_grid: int = 4001) -> tuple[list[Equilibrium], Existence]:
+def equilibria(build: Build, rstar: float, n_grid: int = 4001) -> tuple[list[Equilibrium], Existence]:
     """All equilibria of a 1-joint robot's zero dynamics for ZMP ``rstar`` (m).
 
     Solves ``CoM_x(q) = r*`` (static ZMP = CoM x) for every root in the primary
@@ -337,7 +341,7 @@ def equilibria(build: Any, rstar: float, n_grid: int = 4001) -> tuple[list[Equil
 
 
 def equilibrium_near(
-    build: Any, rstar: float, posture: Sequence[float] | None = None, tol: float = 1e-12, max_iter: int = 100,
+    build: Build, rstar: float, posture: Sequence[float] | None = None, tol: float = 1e-12, max_iter: int = 100,
 ) -> tuple[Equilibrium, Existence]:
     """The equilibrium posture for ZMP ``rstar`` (m) nearest a given posture (any n).
 
@@ -398,13 +402,13 @@ class Singularities:
                 "scanned": list(self.scanned), "min_abs_c1": self.min_abs_c1, "note": self.note}
 
 
-def _c1(build: Any, q: float, rstar: float) -> float:
+def _c1(build: Build, q: float, rstar: float) -> float:
     c1, _ = call(build, "zd_denominator", [q], rstar)
     return float(np.ravel(c1)[0])
 
 
 def singularities(
-    build: Any, rstar: float, scan: tuple[float, float] | None = None, n_grid: int = 4001, rtol: float = 1e-9,
+    build: Build, rstar: float, scan: tuple[float, float] | None = None, n_grid: int = 4001, rtol: float = 1e-9,
 ) -> Singularities:
     """Zeros of the 1-joint denominator ``c1(q; r*)`` over ``scan`` (default: joint limits)."""
     _need_one_joint(build, "singularities")
@@ -472,7 +476,7 @@ def _clip_to_box(X: np.ndarray, box: tuple[tuple[float, float], tuple[float, flo
     return out
 
 
-def _default_box(build: Any, eqs: Sequence[Equilibrium], q_range: tuple[float, float],
+def _default_box(build: Build, eqs: Sequence[Equilibrium], q_range: tuple[float, float],
                  margin: float = 0.35) -> tuple[tuple[float, float], tuple[float, float]]:
     a, b = q_range
     w = b - a
@@ -484,7 +488,7 @@ def _default_box(build: Any, eqs: Sequence[Equilibrium], q_range: tuple[float, f
 
 
 def portrait(
-    build: Any, rstar: float, grid: int = 11, horizon: float = 2.0, dt: float = 1e-3,
+    build: Build, rstar: float, grid: int = 11, horizon: float = 2.0, dt: float = 1e-3,
     box: tuple[tuple[float, float], tuple[float, float]] | None = None, stride: int = 10,
 ) -> Portrait:
     """Phase portrait data of the 1-joint zero dynamics with the ZMP held at ``rstar`` (m).
@@ -562,7 +566,7 @@ class SwitchedResult:
 
 
 def switched_boundedness(
-    build: Any, r_left: float, r_right: float, q_switch: float = 0.0, grid: int = PHASE_GRID,
+    build: Build, r_left: float, r_right: float, q_switch: float = 0.0, grid: int = PHASE_GRID,
     horizon: float = PHASE_HORIZON, dt: float = PHASE_DT, box: tuple[tuple[float, float], tuple[float, float]] | None = None,
     qd_cap: float = 20.0, stride: int = 5,
 ) -> SwitchedResult:
@@ -622,7 +626,7 @@ class SliceField:
 
 
 def slice_field(
-    build: Any, eq: Equilibrium, coords: tuple[int, int] | None = None, grid: int = 25,
+    build: Build, eq: Equilibrium, coords: tuple[int, int] | None = None, grid: int = 25,
     span: tuple[float, float] = (0.3, 1.5),
 ) -> SliceField:
     """The vector field ``(x_i', x_j')`` on a slice through ``eq`` (any n).
@@ -679,7 +683,7 @@ class PhaseAnalysis:
         return out
 
 
-def controller_params(build: Any, omega: float = PHASE_OMEGA, law: str = "nearest",
+def controller_params(build: Build, omega: float = PHASE_OMEGA, law: str = "nearest",
                       weights: Sequence[float] | None = None) -> np.ndarray:
     """A controller parameter vector for the corrective-mode analysis: jerk-form
     gains with a triple pole at ``-omega`` (1/s), the given law and weights."""
@@ -691,7 +695,7 @@ def controller_params(build: Any, omega: float = PHASE_OMEGA, law: str = "neares
                                        law=law, dt=1e-3).pack(build.param_layout)
 
 
-def corrective_linearisation(build: Any, q_eq: Sequence[float], p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def corrective_linearisation(build: Build, q_eq: Sequence[float], p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Eigenvalues (3n, 1/s, most unstable first) and eigenvectors of the invariance
     controller held in corrective mode at the rest posture ``q_eq``, over
     ``x = (q, q', q'')`` (see ``zd_corrective_jacobian``): one 0 for the conserved
@@ -706,7 +710,7 @@ def corrective_linearisation(build: Any, q_eq: Sequence[float], p: np.ndarray) -
 
 
 def analyse(
-    build: Any, rstar: float, switch_at: float | None = None, grid: int = PHASE_GRID,
+    build: Build, rstar: float, switch_at: float | None = None, grid: int = PHASE_GRID,
     horizon: float = PHASE_HORIZON, dt: float = PHASE_DT, posture: Sequence[float] | None = None, controller: np.ndarray | None = None,
 ) -> PhaseAnalysis:
     """Equilibria, their types, existence, singularities and (with ``switch_at``)
@@ -742,7 +746,7 @@ def analyse(
                          q_range=None, extra=extra)
 
 
-def _corrective_extra(build: Any, eqs: Sequence[Equilibrium], p: np.ndarray) -> dict[str, Any]:
+def _corrective_extra(build: Build, eqs: Sequence[Equilibrium], p: np.ndarray) -> dict[str, Any]:
     if not eqs or "zd_corrective_jacobian" not in (build.manifest.get("interpreted") or {}):
         return {}
     lam, _ = corrective_linearisation(build, eqs[0].q, p)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import matplotlib
 
@@ -24,7 +24,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from zmpguard.runtime.files import atomic_write  # noqa: E402
 from zmpguard.runtime.defaults import PHASE_DT, PHASE_GRID, PHASE_HORIZON
 from zmpguard.runtime.phase import (  # noqa: E402
-    GROUND_TOL,
+    CLEARANCE_TOL,
     PhaseAnalysis,
     analyse,
     portrait,
@@ -35,6 +35,9 @@ from zmpguard.runtime.phase import (  # noqa: E402
     SwitchedResult,
     call,
 )
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from zmpguard.runtime.library import Build
 
 __all__ = ["portrait_figure", "switching_figure", "equilibrium_figure", "slice_figure", "segments_of",
            "write_phase_report"]
@@ -121,7 +124,7 @@ def switching_figure(left: Portrait, right: Portrait, sw: SwitchedResult, n_samp
     return fig
 
 
-def segments_of(build: Any) -> list[tuple[int, int]]:
+def segments_of(build: Build) -> list[tuple[int, int]]:
     """Stick-figure segments as index pairs into the columns of ``points``.
 
     Uses ``build.segments`` (pairs of indices or of point names); when it is empty,
@@ -156,7 +159,7 @@ def segments_of(build: Any) -> list[tuple[int, int]]:
     return [(a, b) for a, b in segs if a != b]
 
 
-def equilibrium_figure(build: Any, eq: Equilibrium, title: str | None = None) -> Figure:
+def equilibrium_figure(build: Build, eq: Equilibrium, title: str | None = None) -> Figure:
     """Fig. 5: the robot at the equilibrium posture (stick figure from the compiled
     ``points``), with its CoM and the ZMP ``r*`` on the ground marked."""
     P = len(build.point_names)
@@ -188,7 +191,7 @@ def equilibrium_figure(build: Any, eq: Equilibrium, title: str | None = None) ->
     ax.set_ylabel("z (m)")
     ax.legend(loc="upper right", fontsize=8)
     if not eq.above_ground:
-        ax.text(0.02, 0.02, f"a point is below the ground (tol {GROUND_TOL:g} m)", transform=ax.transAxes,
+        ax.text(0.02, 0.02, f"a point is below the ground (tol {CLEARANCE_TOL:g} m)", transform=ax.transAxes,
                 fontsize=8, color="crimson")
     fig.tight_layout()
     return fig
@@ -217,7 +220,7 @@ def slice_figure(s: SliceField, title: str | None = None) -> Figure:
 
 
 def write_phase_report(
-    build: Any, rstar: float, out: str | Path, switch_at: float | None = None, grid: int = PHASE_GRID,
+    build: Build, rstar: float, out: str | Path, switch_at: float | None = None, grid: int = PHASE_GRID,
     horizon: float = PHASE_HORIZON, dt: float = PHASE_DT, posture: Sequence[float] | None = None,
     controller: Any = None,
 ) -> tuple[PhaseAnalysis, list[Path]]:

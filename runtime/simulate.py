@@ -16,7 +16,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -25,14 +25,21 @@ from zmpguard.runtime.params import split
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.scenario import Scenario
 
-__all__ = ["SimulationResult", "simulate", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "GROUND_TOL", "ZMP_TOL"]
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from zmpguard.runtime.library import Build
+
+__all__ = ["SimulationResult", "simulate", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL"]
 
 log = logging.getLogger(__name__)
 
 #: final posture error (rad) below which a run counts as recovered
 RECOVERY_TOL = 0.01
-#: a body point more than this far below the ground (m) counts as penetration
-GROUND_TOL = 1e-3
+#: a body point more than this far below the ground (m) during a run counts as
+#: penetration (the run is not recovered). Not the rounding allowance of a static
+#: posture check (:data:`zmpguard.runtime.phase.CLEARANCE_TOL`).
+PENETRATION_TOL = 1e-3
+#: the earlier name of :data:`PENETRATION_TOL`
+GROUND_TOL = PENETRATION_TOL
 #: the ZMP more than this far outside its bounds (m) means the foot would tip
 ZMP_TOL = 1e-4
 
@@ -143,7 +150,7 @@ def _one(out: Any) -> np.ndarray:
     return out[0] if isinstance(out, tuple) else out
 
 
-def initial_state(build: Any, q0: np.ndarray) -> np.ndarray:
+def initial_state(build: Build, q0: np.ndarray) -> np.ndarray:
     """The plant at rest at posture ``q0``: ``(q0, 0, tau)`` with tau holding gravity."""
     n = build.n
     tau = _one(build.function("inverse_dynamics")(q0, np.zeros(n), np.zeros(n)))
@@ -151,7 +158,7 @@ def initial_state(build: Any, q0: np.ndarray) -> np.ndarray:
 
 
 def simulate(
-    build: Any,
+    build: Build,
     scenario: Scenario,
     progress: Callable[[int, int], None] | None = None,
     chunk: int = 500,
@@ -267,14 +274,14 @@ def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
     return split(log_all, layout)
 
 
-def summarize(res: SimulationResult, build: Any, diverged_at: float | None = None) -> dict[str, Any]:
+def summarize(res: SimulationResult, build: Build, diverged_at: float | None = None) -> dict[str, Any]:
     """ZMP range and violation, time in corrective mode, final error, recovery verdict.
 
     ``recovered``: the ZMP stayed within its bounds (to ``ZMP_TOL``; beyond that
     the stance foot would tip and the fixed-foot model no longer holds), the
     vertical ground force stayed positive (``foot_loaded``), the
     final posture error is below ``RECOVERY_TOL``, no body point went below the
-    ground (``GROUND_TOL``) and every joint stayed within +-pi.
+    ground (``PENETRATION_TOL``) and every joint stayed within +-pi.
     ``foot_tips_at`` is the first time the ZMP left its bounds (None if never).
     ``diverged_at`` (s) is when the state became non-finite, if it did; such a
     run is not recovered.
@@ -286,7 +293,7 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     violation = float(max(0.0, np.max(zmp - y_u), np.max(y_l - zmp))) if zmp.size else 0.0
     final_error = float(np.max(np.abs(res.q[-1] - sc.trajectory.final)))
     # Body points other than the stance foot's own must stay above the ground.
-    root_pts = set(build.description["links"][0].get("points", {}) or {})
+    root_pts = set(build.foot_points)
     body = [i for i, nm in enumerate(res.point_names) if nm not in root_pts and nm != f"joint:{res.joint_names[0]}"]
     zs = res.points[:, 1, body]
     min_z = float(np.nanmin(zs)) if zs.size else 0.0
@@ -298,9 +305,8 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     # f_z <= 0: the ground would have to pull; the foot lifts off and the ZMP is meaningless.
     loaded = bool(np.all(res.fz > 0)) if zmp.size else True
     recovered = bool(finite and diverged_at is None and zmp_inside and loaded and final_error < RECOVERY_TOL
-                     and min_z > -GROUND_TOL and within_pi)
-    limits = np.array([[lk["joint"]["limits"][0], lk["joint"]["limits"][1]]
-                       for lk in build.description["links"][1:]]) if build.description else None
+                     and min_z > -PENETRATION_TOL and within_pi)
+    limits = np.array(build.limits) if build.limits else None
     out_of_limits = []
     if limits is not None:
         for j, nm in enumerate(res.joint_names):

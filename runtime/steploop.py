@@ -14,9 +14,12 @@ Between steps, :attr:`StepLoop.state` is the live plant state ``(q, q', tau)``
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from zmpguard.runtime.library import Build
 
 __all__ = ["StepLoop"]
 
@@ -36,7 +39,7 @@ class StepLoop:
     (n_log, n_steps).
     """
 
-    def __init__(self, build: Any, xp0: np.ndarray, des: np.ndarray, p: np.ndarray, ring: int = 16) -> None:
+    def __init__(self, build: Build, xp0: np.ndarray, des: np.ndarray, p: np.ndarray, ring: int = 16) -> None:
         n = build.n
         self.n_steps = int(np.shape(des)[1])
         self._nx, self._nlog = 3 * n, int(build.n_log)
