@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.runtime.params import LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import split as _split
@@ -171,16 +172,8 @@ def plant_functions(model: PlanarModel) -> dict[str, ca.Function]:
     f_rhs = ca.Function("plant_rhs", [xp, v], [rhs(xp)], ["xp", "v"], ["xpdot"])
     return {
         "plant_rhs": f_rhs,
-        "plant_step": ca.Function("plant_step", [xp, v, h], [_rk4(rhs, xp, h)], ["xp", "v", "dt"], ["xp_next"]),
+        "plant_step": ca.Function("plant_step", [xp, v, h], [rk4_step(rhs, xp, h)], ["xp", "v", "dt"], ["xp_next"]),
     }
-
-
-def _rk4(rhs, x: ca.SX, h: ca.SX) -> ca.SX:
-    k1 = rhs(x)
-    k2 = rhs(x + h / 2 * k1)
-    k3 = rhs(x + h / 2 * k2)
-    k4 = rhs(x + h * k3)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def closed_loop_function(model: PlanarModel) -> ca.Function:

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel
 
 __all__ = ["ROLLOUTS", "zero_dynamics_functions", "zmp_constraint", "zero_dynamics_expr",
@@ -98,14 +99,6 @@ def zero_dynamics_expr(
     return qdd, c1, c1sq
 
 
-def _rk4(f, x: ca.SX, h: ca.SX) -> ca.SX:
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-
-
 def zero_dynamics_functions(model: PlanarModel) -> dict[str, ca.Function]:
     """The zero-dynamics functions of a build, by name (see the module docstring)."""
     s = model.sym
@@ -141,12 +134,12 @@ def zero_dynamics_functions(model: PlanarModel) -> dict[str, ca.Function]:
         return rhs
 
     p = ca.SX.sym("p", 2)
-    out["zd_step"] = F("zd_step", [xs, p], [_rk4(rhs_for(p[0]), xs, p[1])], ["x", "p"], ["x_next"])
+    out["zd_step"] = F("zd_step", [xs, p], [rk4_step(rhs_for(p[0]), xs, p[1])], ["x", "p"], ["x_next"])
     ps = ca.SX.sym("p", 4)
     # Mode from q at the start of the step (zero-order hold), see the module docstring.
     r_sw = ca.if_else(xs[0] < ps[2], ps[0], ps[1])
     out["zd_switched_step"] = F(
-        "zd_switched_step", [xs, ps], [_rk4(rhs_for(r_sw), xs, ps[3])], ["x", "p"], ["x_next"]
+        "zd_switched_step", [xs, ps], [rk4_step(rhs_for(r_sw), xs, ps[3])], ["x", "p"], ["x_next"]
     )
     return out
 

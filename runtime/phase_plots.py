@@ -125,38 +125,10 @@ def switching_figure(left: Portrait, right: Portrait, sw: SwitchedResult, n_samp
 
 
 def segments_of(build: Build) -> list[tuple[int, int]]:
-    """Stick-figure segments as index pairs into the columns of ``points``.
-
-    Uses ``build.segments`` (pairs of indices or of point names); when it is empty,
-    connects each link's joint origin to the link's named points and to its child
-    joints, and the root's named points in order.
-    """
-    names = list(build.point_names)
-    segs: list[tuple[int, int]] = []
-    for s in getattr(build, "segments", None) or []:
-        a, b = s[0], s[1]
-        ia = names.index(a) if isinstance(a, str) else int(a)
-        ib = names.index(b) if isinstance(b, str) else int(b)
-        segs.append((ia, ib))
-    if segs:
-        return segs
-    links = build.description["links"]
-    jidx = {lk["joint"]["name"]: names.index(f"joint:{lk['joint']['name']}") for lk in links[1:]}
-    anchor: dict[str, list[int]] = {}
-    for k, lk in enumerate(links):
-        pts = [names.index(p) for p in (lk.get("points") or {})]
-        own = [jidx[lk["joint"]["name"]]] if k else []
-        anchor[lk["name"]] = own or pts[:1]
-        if k == 0:
-            segs += list(zip(pts[:-1], pts[1:]))
-        else:
-            segs += [(own[0], i) for i in pts]
-    for lk in links[1:]:
-        parent = lk["parent"]
-        j = jidx[lk["joint"]["name"]]
-        if anchor.get(parent):
-            segs.append((anchor[parent][0], j))
-    return [(a, b) for a, b in segs if a != b]
+    """Stick-figure segments as index pairs into the columns of ``points``: the
+    build's own (``manifest["segments"]``, made once by
+    :func:`zmpguard.codegen.build.drawing_segments`), the one source every figure uses."""
+    return [(int(a), int(b)) for a, b in build.segments]
 
 
 def equilibrium_figure(build: Build, eq: Equilibrium, title: str | None = None) -> Figure:

@@ -38,7 +38,7 @@ RECOVERY_TOL = 0.01
 #: penetration (the run is not recovered). Not the rounding allowance of a static
 #: posture check (:data:`zmpguard.runtime.phase.CLEARANCE_TOL`).
 PENETRATION_TOL = 1e-3
-#: the earlier name of :data:`PENETRATION_TOL`
+#: the same penetration tolerance under its earlier name (used by :func:`summarize`)
 GROUND_TOL = PENETRATION_TOL
 #: the ZMP more than this far outside its bounds (m) means the foot would tip
 ZMP_TOL = 1e-4
@@ -281,7 +281,7 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     the stance foot would tip and the fixed-foot model no longer holds), the
     vertical ground force stayed positive (``foot_loaded``), the
     final posture error is below ``RECOVERY_TOL``, no body point went below the
-    ground (``PENETRATION_TOL``) and every joint stayed within +-pi.
+    ground (``GROUND_TOL``) and every joint stayed within +-pi.
     ``foot_tips_at`` is the first time the ZMP left its bounds (None if never).
     ``diverged_at`` (s) is when the state became non-finite, if it did; such a
     run is not recovered.
@@ -305,7 +305,7 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     # f_z <= 0: the ground would have to pull; the foot lifts off and the ZMP is meaningless.
     loaded = bool(np.all(res.fz > 0)) if zmp.size else True
     recovered = bool(finite and diverged_at is None and zmp_inside and loaded and final_error < RECOVERY_TOL
-                     and min_z > -PENETRATION_TOL and within_pi)
+                     and min_z > -GROUND_TOL and within_pi)
     limits = np.array(build.limits) if build.limits else None
     out_of_limits = []
     if limits is not None:
