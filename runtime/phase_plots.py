@@ -14,15 +14,13 @@ import logging
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
-import matplotlib
-
-matplotlib.use("Agg")
-
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
 from zmpguard.runtime.files import atomic_write  # noqa: E402
 from zmpguard.runtime.defaults import PHASE_DT, PHASE_GRID, PHASE_HORIZON
+from zmpguard.runtime.figures import direction_arrows, root_figure
 from zmpguard.runtime.phase import (  # noqa: E402
     CLEARANCE_TOL,
     PhaseAnalysis,
@@ -61,12 +59,19 @@ def _mark_equilibria(ax: Any, eqs: Sequence[Equilibrium]) -> None:
                 label=f"{e.type} q* = {e.q[0]:.4f} rad")
 
 
-def portrait_figure(p: Portrait, title: str | None = None) -> Figure:
-    """Fig. 6: trajectories (one line per grid initial condition), separatrices of
-    the saddles, equilibria marked by type, singular lines q = const, and the
-    region where the robot would be below the ground shaded."""
-    fig = Figure(figsize=(7.5, 5.5))
-    ax = fig.add_subplot()
+def _fig_ax(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Axes, bool]:
+    if ax is not None:
+        return root_figure(ax), ax, False
+    fig = Figure(figsize=figsize)
+    return fig, fig.add_subplot(), True
+
+
+def portrait_figure(p: Portrait, title: str | None = None, *, ax: Axes | None = None) -> Figure:
+    """Fig. 6: trajectories (one line per grid initial condition, an arrowhead
+    showing the direction of time), separatrices of the saddles, equilibria marked
+    by type, singular lines q = const, and the region where the robot would be
+    below the ground shaded."""
+    fig, ax, own = _fig_ax(ax, (7.5, 5.5))
     (ql, qh), (dl, dh) = p.box
     a, b = p.q_range
     for lo, hi in ((ql, a), (b, qh)):
@@ -74,6 +79,7 @@ def portrait_figure(p: Portrait, title: str | None = None) -> Figure:
             ax.axvspan(lo, hi, color="0.85", zorder=0, gid="below_ground")
     for j in range(p.traj.shape[2]):
         ax.plot(p.traj[0, :, j], p.traj[1, :, j], color="steelblue", lw=0.7, gid="trajectory")
+        direction_arrows(ax, p.traj[0, :, j], p.traj[1, :, j], color="steelblue", at=0.3, gid="direction")
     for s in p.separatrices:
         ax.plot(s[0], s[1], color="darkorange", lw=1.6, gid="separatrix")
     for qs in p.singular_q:
@@ -87,17 +93,17 @@ def portrait_figure(p: Portrait, title: str | None = None) -> Figure:
     ax.set_title(title or f"Zero dynamics, ZMP held at r* = {p.rstar:g} m (shaded: below the ground)")
     if p.equilibria:
         ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
+    if own:
+        fig.tight_layout()
     return fig
 
 
 def switching_figure(left: Portrait, right: Portrait, sw: SwitchedResult, n_samples: int = 6,
-                     title: str | None = None) -> Figure:
+                     title: str | None = None, *, ax: Axes | None = None) -> Figure:
     """Fig. 7: phase curves with the ZMP at the left edge (solid) and the right edge
     (dashed), the switching surface ``q = q_switch``, the bounded grid points and a
-    few sample switched trajectories."""
-    fig = Figure(figsize=(7.5, 5.5))
-    ax = fig.add_subplot()
+    few sample switched trajectories (arrowheads show the direction of time)."""
+    fig, ax, own = _fig_ax(ax, (7.5, 5.5))
     (ql, qh), (dl, dh) = sw.box
     for j in range(left.traj.shape[2]):
         ax.plot(left.traj[0, :, j], left.traj[1, :, j], "-", color="0.45", lw=0.6, gid="left_edge")
@@ -111,16 +117,19 @@ def switching_figure(left: Portrait, right: Portrait, sw: SwitchedResult, n_samp
                                               dtype=int)]) if ok.any() else []
     idx += list(np.flatnonzero(~ok)[:max(0, n_samples - len(idx))])
     for j in idx:
-        ax.plot(sw.traj[0, :, j], sw.traj[1, :, j], color="crimson" if ok[j] else "purple", lw=1.2, gid="switched")
+        c = "crimson" if ok[j] else "purple"
+        ax.plot(sw.traj[0, :, j], sw.traj[1, :, j], color=c, lw=1.2, gid="switched")
+        direction_arrows(ax, sw.traj[0, :, j], sw.traj[1, :, j], color=c, at=0.15, size=11, gid="direction")
     _mark_equilibria(ax, left.equilibria + right.equilibria)
     ax.set_xlim(ql, qh)
     ax.set_ylim(dl, dh)
     ax.set_xlabel("q (rad)")
     ax.set_ylabel("q' (rad/s)")
     ax.set_title(title or (f"Switched ZMP: {sw.r_left:g} m for q < {sw.q_switch:g}, {sw.r_right:g} m above "
-                           f"(solid / dashed); bounded {100 * sw.fraction:.1f} %"))
+                           f"(solid / dashed); bounded {100 * sw.fraction:.1f} %"), fontsize=9)
     ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
+    if own:
+        fig.tight_layout()
     return fig
 
 
@@ -131,7 +140,8 @@ def segments_of(build: Build) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in build.segments]
 
 
-def equilibrium_figure(build: Build, eq: Equilibrium, title: str | None = None) -> Figure:
+def equilibrium_figure(build: Build, eq: Equilibrium, title: str | None = None, *,
+                       ax: Axes | None = None) -> Figure:
     """Fig. 5: the robot at the equilibrium posture (stick figure from the compiled
     ``points``), with its CoM and the ZMP ``r*`` on the ground marked."""
     P = len(build.point_names)
@@ -139,8 +149,7 @@ def equilibrium_figure(build: Build, eq: Equilibrium, title: str | None = None) 
     pts = pts if pts.shape == (2, P) else np.reshape(pts, (2, P), order="F")
     (com,) = call(build, "com", eq.q)
     com = np.ravel(com)
-    fig = Figure(figsize=(5.5, 5.5))
-    ax = fig.add_subplot()
+    fig, ax, own = _fig_ax(ax, (5.5, 5.5))
     for a, b in segments_of(build):
         ax.plot(pts[0, [a, b]], pts[1, [a, b]], "-", color="0.2", lw=2.5, gid="segment")
     ax.plot(pts[0], pts[1], "o", color="0.2", ms=3)
@@ -165,15 +174,22 @@ def equilibrium_figure(build: Build, eq: Equilibrium, title: str | None = None) 
     if not eq.above_ground:
         ax.text(0.02, 0.02, f"a point is below the ground (tol {CLEARANCE_TOL:g} m)", transform=ax.transAxes,
                 fontsize=8, color="crimson")
-    fig.tight_layout()
+    if own:
+        fig.tight_layout()
     return fig
 
 
-def slice_figure(s: SliceField, title: str | None = None) -> Figure:
+def _slice_label(label: str) -> str:
+    if label.startswith("qd["):
+        return f"q'{label[2:]} (rad/s)"
+    return f"{label} (rad)"
+
+
+def slice_figure(s: SliceField, title: str | None = None, *, ax: Axes | None = None) -> Figure:
     """n > 1: the zero-dynamics vector field on a 2-D slice through an equilibrium
-    (other coordinates held there), the equilibrium marked with its type."""
-    fig = Figure(figsize=(7.0, 5.5))
-    ax = fig.add_subplot()
+    (every other joint held at the equilibrium: q = q*, q' = 0), the equilibrium
+    marked with its type; stream lines carry arrows in the direction of time."""
+    fig, ax, own = _fig_ax(ax, (7.0, 5.5))
     X, Y = np.meshgrid(s.axes[0], s.axes[1])
     ax.streamplot(X, Y, s.U, s.V, density=1.2, color="steelblue", linewidth=0.8)
     ax.collections[-1].set_gid("slice")
@@ -181,13 +197,18 @@ def slice_figure(s: SliceField, title: str | None = None) -> Figure:
     x_eq = np.r_[e.q, e.qd]
     ax.plot([x_eq[s.coords[0]]], [x_eq[s.coords[1]]], _marker(e.type), color="crimson", ms=10, gid="equilibrium",
             label=e.type)
-    ax.set_xlabel(s.labels[0])
-    ax.set_ylabel(s.labels[1])
+    ax.set_xlabel(_slice_label(s.labels[0]))
+    ax.set_ylabel(_slice_label(s.labels[1]))
     lam = max(e.eigenvalues, key=lambda z: z.real)
+    n = len(e.q)
     ax.set_title(title or f"Zero dynamics slice at r* = {e.rstar:g} m (largest Re lambda = {lam.real:.3f} 1/s)",
                  fontsize=9)
+    if n > 1:
+        ax.text(0.01, 0.01, f"the other {n - 1} joints are held at the equilibrium (q = q*, q' = 0)",
+                transform=ax.transAxes, fontsize=7, va="bottom", gid="slice_note")
     ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
+    if own:
+        fig.tight_layout()
     return fig
 
 

@@ -1,4 +1,6 @@
-"""Figures of simulation results (matplotlib, Agg; every function returns its Figure).
+"""Figures of simulation results (matplotlib; every function takes an optional
+``ax`` (``fig`` for the multi-panel joints figure) and returns its Figure; nothing
+here shows a figure or changes the backend).
 
 * :func:`plot_zmp` — ZMP against time with the support interval, with and without
   invariance control on one axis (the paper's Fig. 8).
@@ -13,30 +15,38 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg", force=False)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
+from zmpguard.runtime.figures import clip_axis, figure_and_axes
 from zmpguard.runtime.simulate import SimulationResult  # noqa: E402
 
 __all__ = ["plot_zmp", "plot_snapshots", "plot_joints", "plot_mode", "draw_robot", "save_figures"]
 
 
-def _pushes(ax, res: SimulationResult) -> None:
+def _pushes(ax: Axes, res: SimulationResult, label: bool = True) -> None:
+    """Dotted lines at the pushes, each labelled with its size and point at the top."""
     for p in res.scenario.pushes:
         ax.axvline(p.t, color="tab:red", lw=0.8, ls=":", alpha=0.7)
+        if label:
+            ax.text(p.t, 1.0, f" {np.linalg.norm(p.impulse):g} N s at {p.point}", transform=ax.get_xaxis_transform(),
+                    rotation=0, ha="left", va="bottom", fontsize=7, color="tab:red", clip_on=False, gid="push_label")
 
 
-def plot_zmp(with_ic: SimulationResult, without_ic: SimulationResult | None = None) -> Figure:
-    """ZMP x (m) vs time (s); support interval shaded; pushes dotted (Fig. 8)."""
-    fig, ax = plt.subplots(figsize=(8, 3.6), layout="constrained")
+def plot_zmp(with_ic: SimulationResult, without_ic: SimulationResult | None = None, *,
+             ax: Axes | None = None) -> Figure:
+    """ZMP x (m) vs time (s); the ZMP bounds (heel and toe side) shaded; pushes
+    dotted and labelled (Fig. 8). A run that leaves the bounds far (a diverging
+    nominal run) is clipped to a few foot lengths around them, marked and noted."""
+    fig, ax = figure_and_axes(ax, (8, 3.6))
     y_l, y_u = with_ic.scenario.bounds
     ax.axhspan(y_l, y_u, color="tab:green", alpha=0.08, label="admissible ZMP region")
     ax.axhline(y_l, color="k", lw=0.8)
     ax.axhline(y_u, color="k", lw=0.8)
+    for y, name, va in ((y_l, "heel side", "top"), (y_u, "toe side", "bottom")):
+        ax.text(1.0, y, f"{name} {y:g} m ", transform=ax.get_yaxis_transform(), ha="right", va=va, fontsize=7,
+                gid="bound_label")
     t = with_ic.t[:-1]
     if without_ic is not None:
         ax.plot(without_ic.t[:-1], without_ic.zmp, "-", color="0.45", lw=1.3, label="without invariance control")
@@ -44,11 +54,16 @@ def plot_zmp(with_ic: SimulationResult, without_ic: SimulationResult | None = No
              else "without invariance control")
     ax.plot(t, with_ic.zmp, "--", color="k", lw=1.3, label=label)
     _pushes(ax, with_ic)
+    width = y_u - y_l
+    runs = [(with_ic.t[:-1], with_ic.zmp, "with" if with_ic.invariance else "run")]
+    if without_ic is not None:
+        runs.append((without_ic.t[:-1], without_ic.zmp, "without"))
+    clip_axis(ax, y_l - 1.5 * width, y_u + 1.5 * width, runs)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("ZMP x [m]")
     ax.set_xlim(t[0], with_ic.t[-1])
     ax.legend(loc="lower right", fontsize=8)
-    ax.set_title(f"{with_ic.scenario.name}: ZMP trajectory")
+    ax.set_title(f"{with_ic.scenario.name}: ZMP trajectory", pad=14)
     return fig
 
 
@@ -66,16 +81,22 @@ def plot_snapshots(
     without_ic: SimulationResult | None = None,
     times: Sequence[float] | None = None,
     spacing: float = 0.9,
+    *,
+    ax: Axes | None = None,
 ) -> Figure:
     """Snapshot series (Fig. 9): stick figures at ``times`` side by side (offset in
     x by ``spacing`` m), without invariance control grey, with it black; arrows
-    show the pushes at their point of attack."""
+    show the pushes at their point of attack; each snapshot's time above it."""
     sc = with_ic.scenario
     if times is None:
         pts = [p.t for p in sc.pushes]
         times = sorted(set([0.0, 1.0] + pts + [t + 0.15 for t in pts] + [t + 0.4 for t in pts] + [sc.duration]))
-    fig, ax = plt.subplots(figsize=(min(2 + 1.3 * len(times), 18), 4.2), layout="constrained")
+    fig, ax = figure_and_axes(ax, (min(2 + 1.3 * len(times), 18), 4.2))
     dt = sc.dt
+    idx = [min(int(round(t / dt)), len(with_ic.t) - 1) for t in times]
+    runs = [r for r in (with_ic, without_ic) if r is not None]
+    # the time labels go above the tallest figure, clear of the axis ticks
+    top = max(float(np.nanmax(_points_at(r, min(i, len(r.t) - 1))[1])) for r in runs for i in idx)
     for k, t in enumerate(times):
         i = min(int(round(t / dt)), len(with_ic.t) - 1)
         off = np.array([[k * spacing], [0.0]])
@@ -85,7 +106,7 @@ def plot_snapshots(
                 continue
             P = _points_at(res, i)
             draw_robot(ax, P + off, segments, color=color, lw=lw)
-        ax.text(off[0, 0] + 0.1, -0.12, f"{t:.2f} s", ha="center", fontsize=8)
+        ax.text(off[0, 0] + 0.1, top + 0.08, f"t = {t:.2f} s", ha="center", va="bottom", fontsize=8, gid="snapshot_time")
         for p in sc.pushes:
             if abs(p.t - t) < 0.5 * dt:
                 j = with_ic.point_names.index(p.point)
@@ -95,10 +116,16 @@ def plot_snapshots(
                             arrowprops=dict(arrowstyle="->", color="tab:red", lw=1.8))
                 ax.text(P[0, j] - vec[0], P[1, j] - vec[1] + 0.04, f"{np.linalg.norm(p.impulse):g} N s",
                         color="tab:red", fontsize=7, ha="center")
+    lo = min(ax.get_ylim()[0], -0.05)
+    ax.set_ylim(lo, top + 0.3)  # room for the time labels inside the axes
     ax.set_aspect("equal")
-    ax.set_xlabel("x [m] (snapshots offset)")
+    ax.set_xlabel(f"x [m] (snapshot k drawn at x + {spacing:g} k m)")
     ax.set_ylabel("z [m]")
-    ax.set_title("Snapshots: without invariance control (grey), with (black)")
+    if without_ic is not None:
+        ax.set_title("Snapshots: without invariance control (grey), with (black)")
+    else:
+        kind = f"with invariance control ({sc.controller.law})" if with_ic.invariance else "without invariance control"
+        ax.set_title(f"Snapshots: {sc.name}, {kind}")
     return fig
 
 
@@ -111,13 +138,16 @@ def _points_at(res: SimulationResult, i: int) -> np.ndarray:
     return res.points[stored[np.argmin(np.abs(stored - i))]]
 
 
-def plot_joints(res: SimulationResult, reference: SimulationResult | None = None) -> Figure:
-    """Joint angles (rad) vs time; desired trajectory dashed; ``reference`` grey."""
+def plot_joints(res: SimulationResult, reference: SimulationResult | None = None, *,
+                fig: Figure | None = None) -> Figure:
+    """Joint angles (rad) vs time; desired trajectory dashed; ``reference`` grey;
+    one panel per joint, drawn into ``fig`` (a new figure by default)."""
     n = len(res.joint_names)
     cols = 2 if n > 1 else 1
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(9, 1.8 * rows + 0.6), sharex=True, layout="constrained",
-                             squeeze=False)
+    if fig is None:
+        fig = Figure(figsize=(9, 1.8 * rows + 0.6), layout="constrained")
+    axes = fig.subplots(rows, cols, sharex=True, squeeze=False)
     des = res.scenario.trajectory.sample(res.t)
     for j, name in enumerate(res.joint_names):
         ax = axes[j // cols][j % cols]
@@ -125,7 +155,7 @@ def plot_joints(res: SimulationResult, reference: SimulationResult | None = None
             ax.plot(reference.t, reference.q[:, j], color="0.6", lw=1.0, label="without invariance")
         ax.plot(res.t, res.q[:, j], "k", lw=1.2, label="q")
         ax.plot(res.t, des[j], "--", color="tab:blue", lw=0.9, label="q_d")
-        _pushes(ax, res)
+        _pushes(ax, res, label=(j < cols))
         ax.set_ylabel(f"{name} [rad]", fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
@@ -135,18 +165,20 @@ def plot_joints(res: SimulationResult, reference: SimulationResult | None = None
     return fig
 
 
-def plot_mode(res: SimulationResult) -> Figure:
-    """Controller mode vs time: +1 corrective at the upper bound, -1 at the lower."""
-    fig, ax = plt.subplots(figsize=(8, 2.2), layout="constrained")
+def plot_mode(res: SimulationResult, *, ax: Axes | None = None) -> Figure:
+    """Controller mode vs time: +1 corrective at the upper bound (toe side), -1 at
+    the lower (heel side), 0 nominal."""
+    fig, ax = figure_and_axes(ax, (8, 2.4))
     ax.step(res.t[:-1], res.mode, where="post", color="k", lw=1.0)
     if np.any(res.singular):
         ax.plot(res.t[:-1][res.singular], np.zeros(int(res.singular.sum())), "x", color="tab:red",
                 label="singular (nominal fallback)")
         ax.legend(fontsize=7)
     _pushes(ax, res)
-    ax.set_yticks([-1, 0, 1], ["lower", "nominal", "upper"])
+    ax.set_yticks([-1, 0, 1], ["corrective,\nheel side", "nominal", "corrective,\ntoe side"], fontsize=7)
+    ax.set_ylabel("mode")
     ax.set_xlabel("t [s]")
-    ax.set_title("Controller mode")
+    ax.set_title("Controller mode", pad=14)
     return fig
 
 
@@ -165,6 +197,5 @@ def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_d
     for name, fig in figs.items():
         path = out / f"{stem}_{name}.png"
         atomic_write(path, lambda f, fig=fig: fig.savefig(f, dpi=130, format="png"), binary=True)
-        plt.close(fig)
         paths[name] = path
     return paths
