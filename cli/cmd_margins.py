@@ -33,11 +33,11 @@ __all__ = ["margins"]
 def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, workers, out, plot, build_dir,
             as_json) -> None:
     """Map ROBOT's balance margins: bisect the push magnitude for every point x direction x time x law."""
-    from zmpguard.cli.cmd_simulate import _load
+    from zmpguard.cli.common import load_robot_and_scenario
     from zmpguard.runtime.executors import open_executor
     from zmpguard.runtime.margins import margin_map
 
-    build, sc = _load(robot, scenario, build_dir)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir)
     bar = LazyProgress("margin tasks")
     try:
         with open_executor(executor, workers) as ex:

@@ -109,3 +109,13 @@ def demo(out, scenario, robot, build_dir, support, as_json) -> None:
     for key in sorted(res.files):
         if key.startswith("figure."):
             click.echo(f"  {res.files[key]}")
+
+
+def _load(robot: str, scenario: str | None, build_dir: str | None):
+    """Deprecated: use :func:`zmpguard.cli.common.load_robot_and_scenario` (kept for
+    commands written against the earlier private helper)."""
+    return load_robot_and_scenario(robot, scenario, build_dir)
+
+
+#: deprecated: use :func:`zmpguard.cli.common.table`
+_table = table
