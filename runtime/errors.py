@@ -28,6 +28,7 @@ __all__ = [
     "ExecutorError",
     "DistributionError",
     "PeerUnavailableError",
+    "AnimationError",
 ]
 
 
@@ -179,3 +180,19 @@ class PeerUnavailableError(ZmpguardError, RuntimeError):
 
     def __reduce__(self):  # keep the fields across processes (executors pickle errors)
         return (_rebuild, (type(self), (self.missing, self.fix), {}))
+
+
+class AnimationError(ZmpguardError, RuntimeError):
+    """An animation or report could not be written.
+
+    Attributes:
+        cause: what went wrong.
+        fix: how to put it right (also appended to the message as ``; fix: ...``).
+    """
+
+    def __init__(self, cause: str, *, fix: str | None = None) -> None:
+        self.cause, self.fix = cause, fix
+        super().__init__(f"{cause}; fix: {fix}" if fix else cause)
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self.cause,), {"fix": self.fix}))
