@@ -11,10 +11,15 @@ __all__ = ["LazyProgress"]
 
 
 class LazyProgress:
-    """Callable ``(done, total)``; draws a bar on stderr once 1 s has passed."""
+    """Callable ``(done, total)``; draws a bar on stderr once 1 s has passed, when
+    stderr is a terminal."""
 
     def __init__(self, label: str, delay: float = 1.0, enabled: bool = True) -> None:
-        self.label, self.delay, self.enabled = label, delay, enabled
+        # a bar only on a terminal: on a pipe or a log file click would print its
+        # label as a stray line (mixed into --json output when stderr joins stdout)
+        isatty = getattr(sys.stderr, "isatty", None)
+        self.label, self.delay = label, delay
+        self.enabled = bool(enabled and isatty is not None and isatty())
         self.t0 = time.perf_counter()
         self.bar = None
         self.shown = 0
