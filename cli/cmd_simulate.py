@@ -21,6 +21,10 @@ from zmpguard.cli.progress import LazyProgress
 
 __all__ = ["simulate", "demo"]
 
+def _m(x: float | None) -> str:
+    """A length in metres, or "n/a" for a run without a completed step."""
+    return "n/a" if x is None else f"{x:.3f} m"
+
 
 @click.command()
 @click.argument("robot")
@@ -122,7 +126,7 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
     # the verdict is the summary's (judged against the support), not re-decided here
     click.echo(f"ZMP inside [{sc.bounds[0]:g}, {sc.bounds[1]:g}] m with invariance control: "
                f"{'yes' if w['zmp_inside'] else 'NO'} (max violation {w['max_violation_mm']:.4f} mm); "
-               f"without: min {wo['zmp_min']:.3f} m, max {wo['zmp_max']:.3f} m")
+               f"without: min {_m(wo['zmp_min'])}, max {_m(wo['zmp_max'])}")
     click.echo(f"figures and data: {Path(out).resolve()}")
     for key in sorted(res.files):
         if key.startswith("figure."):
