@@ -26,6 +26,15 @@ def _m(x: float | None) -> str:
     return "n/a" if x is None else f"{x:.3f} m"
 
 
+def _verdict_lines(rows: dict[str, dict]) -> str:
+    """Why each run failed (``failure``) and its warnings, one line each (verdicts against the real foot)."""
+    lines = []
+    for head, s in rows.items():
+        lines.append(f"{head}: " + ("recovered" if s.get("recovered") else f"not recovered: {s.get('failure')}"))
+        lines += [f"{head}: warning: {w}" for w in s.get("warnings") or []]
+    return "\n".join(lines)
+
+
 @click.command()
 @click.argument("robot")
 @click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
@@ -85,6 +94,7 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate,
     click.echo(f"{sc.name} on {build.robot}: law={s['law']} switching={s['switching']}")
     click.echo(table({"run": s}, ("zmp_min", "zmp_max", "max_violation_mm", "zmp_inside", "corrective_fraction",
                                   "final_error", "diverged", "recovered", "steps", "wall_s")))
+    click.echo(_verdict_lines({"run": s}))
     for key, path in files.items():
         if key.startswith("figure."):
             click.echo(f"figure: {path}")
@@ -123,6 +133,7 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
     click.echo(f"{sc.name} on {build.robot} ({sc.duration:g} s at dt = {sc.dt * 1e3:g} ms; "
                f"pushes: " + ", ".join(f"{abs(p.impulse[0]):g} N s at {p.point} t={p.t:g} s" for p in sc.pushes) + ")")
     click.echo(table({"with invariance": w, "without": wo}, COMPARISON_KEYS))
+    click.echo(_verdict_lines({"with invariance": w, "without": wo}))
     # the verdict is the summary's (judged against the support), not re-decided here
     click.echo(f"ZMP inside [{sc.bounds[0]:g}, {sc.bounds[1]:g}] m with invariance control: "
                f"{'yes' if w['zmp_inside'] else 'NO'} (max violation {w['max_violation_mm']:.4f} mm); "
@@ -137,3 +148,13 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
     if "report" in res.renders:
         r = res.renders["report"]
         click.echo(f"report: {r.path} ({r.bytes / 1e6:.2f} MB, written in {r.seconds:.1f} s)")
+
+
+def _load(robot: str, scenario: str | None, build_dir: str | None):
+    """Deprecated: use :func:`zmpguard.cli.common.load_robot_and_scenario` (kept for
+    commands written against the earlier private helper)."""
+    return load_robot_and_scenario(robot, scenario, build_dir)
+
+
+#: deprecated: use :func:`zmpguard.cli.common.table`
+_table = table

@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "phase": "zmpguard.cli.cmd_phase:phase",
     "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",
+    "validate": "zmpguard.cli.cmd_validate:validate",
     "scenario": "zmpguard.cli.cmd_scenario:scenario",
     "import": "zmpguard.cli.cmd_import:import_cmd",
     "animate": "zmpguard.cli.cmd_animate:animate",
