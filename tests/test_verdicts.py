@@ -30,7 +30,8 @@ def hum():
 
 def test_bounds_wider_than_the_foot_are_not_recovered(hum, caplog):
     b, sc = hum
-    wide = replace(sc, bounds=(-0.2, 0.5), duration=3.5)
+    wide = replace(sc, bounds=(-0.2, 0.5), duration=3.5,
+                   constraints=replace(sc.constraints, zmp_margin=0.0))  # bounds as given
     with caplog.at_level("WARNING"):
         res = simulate(b, wide)
     s = res.summary
