@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 import numpy as np
 
 __all__ = ["stats", "repeat", "Scenario", "compare", "reference_run", "chain_params", "pinned_cpu",
-           "callgrind_per_step", "fit_exponent", "log_column"]
+           "callgrind_per_step", "callgrind_casadi_step", "callgrind_count", "fit_exponent", "log_column"]
 
 
 def stats(samples: Sequence[float], scale: float = 1.0) -> dict[str, Any]:
@@ -191,6 +191,62 @@ def callgrind_count(argv: Sequence[str], toggle: str, workdir: Path, tag: str) -
         return None
     m = re.search(r"^(?:totals|summary):\s+(\d+)", out.read_text(), re.M)
     return int(m.group(1)) if m else None
+
+
+_CASADI_HARNESS = r"""
+#include <dlfcn.h>
+#include <stdio.h>
+#include <stdlib.h>
+typedef long long casadi_int;
+typedef int (*f_t)(const double**, double**, casadi_int*, double*, int);
+typedef int (*w_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
+typedef const casadi_int* (*s_t)(casadi_int);
+/* argv: LIB NAME INPUT; INPUT = nx, nd, np, N, x0[nx], des[nd x N], p[np] (float64) */
+int main(int argc, char** argv) {
+  void* h = dlopen(argv[1], RTLD_NOW); if (!h) return 3;
+  char nm[256]; f_t f = (f_t)dlsym(h, argv[2]);
+  snprintf(nm, sizeof nm, "%s_work", argv[2]); w_t w = (w_t)dlsym(h, nm);
+  snprintf(nm, sizeof nm, "%s_sparsity_out", argv[2]); s_t so = (s_t)dlsym(h, nm);
+  if (!f || !w || !so) return 4;
+  FILE* fp = fopen(argv[3], "rb"); double hd[4]; if (!fp || fread(hd, 8, 4, fp) != 4) return 5;
+  long nx = (long)hd[0], nd = (long)hd[1], np = (long)hd[2], N = (long)hd[3];
+  double* x = malloc(8 * nx * (N + 1)); double* d = malloc(8 * nd * N); double* p = malloc(8 * np);
+  if (fread(x, 8, nx, fp) != (size_t)nx || fread(d, 8, nd * N, fp) != (size_t)(nd * N)
+      || fread(p, 8, np, fp) != (size_t)np) return 6;
+  casadi_int sa, sr, si, sw; w(&sa, &sr, &si, &sw);
+  const double** arg = calloc(sa + 1, sizeof(double*)); double** res = calloc(sr + 1, sizeof(double*));
+  casadi_int* iw = calloc(si + 1, sizeof(casadi_int)); double* wk = calloc(sw + 1, 8);
+  double* lg = malloc(8 * (so(1)[0] + 1));
+  for (long k = 0; k < N; ++k) {
+    arg[0] = x + nx * k; arg[1] = d + nd * k; arg[2] = p; res[0] = x + nx * (k + 1); res[1] = lg;
+    if (f(arg, res, iw, wk, 0)) return 7;
+  }
+  printf("%.17g\n", x[nx * N]); return 0;
+}
+"""
+
+
+def callgrind_casadi_step(lib: Path, x0: np.ndarray, des: np.ndarray, p: np.ndarray, workdir: Path,
+                          name: str = "closed_loop") -> float | None:
+    """Instructions per call of the generated ``name(xp, des, p) -> (xp_next, log)``
+    of the shared library ``lib``, stepped over the columns of ``des`` under
+    callgrind (only the instructions inside ``name`` are collected), or None."""
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if shutil.which("valgrind") is None or cc is None:
+        return None
+    src, exe = workdir / "cg_casadi.c", workdir / "cg_casadi"
+    if not exe.exists():
+        src.write_text(_CASADI_HARNESS)
+        try:
+            subprocess.run([cc, "-O2", str(src), "-o", str(exe), "-ldl"], check=True, capture_output=True,
+                           timeout=120)
+        except (subprocess.SubprocessError, OSError):
+            return None
+    des = np.asarray(des, dtype=float).reshape(des.shape[0], -1)
+    inp = workdir / f"cg_casadi_{lib.stem}.bin"
+    np.concatenate([[x0.size, des.shape[0], p.size, des.shape[1]], x0, des.ravel(order="F"), p]).astype("<f8").tofile(inp)
+    total = callgrind_count([str(exe), str(lib), name, str(inp)], name, workdir, f"casadi_{lib.stem}")
+    return None if total is None else total / des.shape[1]
 
 
 def callgrind_per_step(build: Any, xp0: np.ndarray, des: np.ndarray, p: np.ndarray, workdir: Path,

@@ -169,7 +169,8 @@ def _scaling(R: Mapping[str, Any], lines: list[str]) -> None:
         for v in st["variants"]:
             lines.append(f"    {v['variant']:<44} instructions {_f(v.get('instructions'), 'd'):>7}  "
                          f"C {_f(v.get('c_bytes'), 'd'):>9} B  compile {_f(v.get('compile_s'), '.1f'):>6} s  "
-                         f"step {_f(v.get('step_us'), '.2f')} us")
+                         f"step {_f(v.get('step_us'), '.2f')} us (min {_f(v.get('step_us_min'), '.2f')})  "
+                         f"callgrind {_f(v.get('callgrind_instr_per_step'), '.0f')} instr/step")
     lines.append("")
 
 

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from zmpguard.bench.common import chain_params, fit_exponent, pinned_cpu
+from zmpguard.bench.common import callgrind_casadi_step, chain_params, fit_exponent, pinned_cpu
 from zmpguard.bench.context import Context
 from zmpguard.bench.peer_section import compare_with_peer, peer_executable
 from zmpguard.bench.registry import section
@@ -207,8 +207,11 @@ def _study(ctx: Context, exe: Path, kind: str, n: int) -> dict[str, Any]:
                     T = peer.time(x0, des, p, int(ctx.cfg["scaling_repeats"]), (X[:, 1], des[:, 0]), library=lib)
                 row["step_us"] = float(np.median(T["generated_closed_loop_step_us"]))
                 row["pinocchio_step_us"] = float(np.median(T["closed_loop_step_us"]))
+                row["step_us_min"] = float(np.min(T["generated_closed_loop_step_us"]))
                 row["ratio"] = float(np.median(np.array(T["closed_loop_step_us"])
                                                / np.array(T["generated_closed_loop_step_us"])))
+                if ctx.cfg["scaling_callgrind"]:
+                    row["callgrind_instr_per_step"] = callgrind_casadi_step(lib, x0, des[:, :50], p, Path(td))
             out.append(row)
     return {"kind": kind, "n": n, "variants": out}
 
@@ -216,7 +219,7 @@ def _study(ctx: Context, exe: Path, kind: str, n: int) -> dict[str, Any]:
 @section("scaling", default=False,
          defaults={"scaling_sizes": (1, 2, 4, 8, 16, 24, 32), "scaling_kinds": ("chain", "tree"),
                    "scaling_steps": 1000, "scaling_repeats": 5, "scaling_callgrind": True,
-                   "scaling_study": "chain:32"},
+                   "scaling_study": "chain:16"},
          quick={"scaling_sizes": (1, 2, 4, 8), "scaling_repeats": 3, "scaling_callgrind": False,
                 "scaling_study": ""})
 def scaling(ctx: Context) -> None:
