@@ -162,7 +162,9 @@ def _scaling(R: Mapping[str, Any], lines: list[str]) -> None:
         lines.append(f"  fitted exponents ({kind}, n >= {fit['n_min']}): generated step n^{_f(fit['generated_step'], '.2f')}, "
                      f"Pinocchio step n^{_f(fit['pinocchio_step'], '.2f')}, generated compile n^"
                      f"{_f(fit['generated_compile'], '.2f')}, instructions n^{_f(fit['instructions'], '.2f')}"
-                     f"; crossover n = {_f(fit.get('crossover_n'))}")
+                     f"; callgrind: generated n^{_f(fit.get('generated_callgrind'), '.2f')}, Pinocchio n^"
+                     f"{_f(fit.get('pinocchio_callgrind'), '.2f')}; crossover n = {_f(fit.get('crossover_n'))}"
+                     f" (extrapolated {_f(fit.get('crossover_n_extrapolated'), '.0f')})")
     st = sc.get("study")
     if st:
         lines.append(f"  bounding the expression growth ({st['kind']} of {st['n']} joints):")

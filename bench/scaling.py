@@ -67,6 +67,12 @@ def fits(rows: list[dict[str, Any]], n_min: int = 4) -> dict[str, Any]:
             "instructions": fit_exponent(n, col("instructions")),
             "crossover_n": cross,
         }
+        # where the callgrind power laws would meet, extrapolated from the largest n
+        kg, kp = out[kind]["generated_callgrind"], out[kind]["pinocchio_callgrind"]
+        last = rs[-1] if rs else {}
+        cg = last.get("callgrind_instr_per_step") or {}
+        if cross is None and kg and kp and kg > kp and cg.get("ratio"):
+            out[kind]["crossover_n_extrapolated"] = float(last["n"] * cg["ratio"] ** (1.0 / (kg - kp)))
     return out
 
 
