@@ -16,7 +16,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -25,14 +25,21 @@ from zmpguard.runtime.params import split
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.scenario import Scenario
 
-__all__ = ["SimulationResult", "simulate", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "GROUND_TOL", "ZMP_TOL"]
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from zmpguard.runtime.library import Build
+
+__all__ = ["SimulationResult", "simulate", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL"]
 
 log = logging.getLogger(__name__)
 
 #: final posture error (rad) below which a run counts as recovered
 RECOVERY_TOL = 0.01
-#: a body point more than this far below the ground (m) counts as penetration
-GROUND_TOL = 1e-3
+#: a body point more than this far below the ground (m) during a run counts as
+#: penetration (the run is not recovered). Not the rounding allowance of a static
+#: posture check (:data:`zmpguard.runtime.phase.CLEARANCE_TOL`).
+PENETRATION_TOL = 1e-3
+#: the same penetration tolerance under its earlier name (used by :func:`summarize`)
+GROUND_TOL = PENETRATION_TOL
 #: the ZMP more than this far outside its bounds (m) means the foot would tip
 ZMP_TOL = 1e-4
 
@@ -69,6 +76,9 @@ class SimulationResult:
     wall_s: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
     segments: list = field(default_factory=list)  # stick-figure segments (index pairs into points)
+    com: np.ndarray | None = None  # (n_steps + 1, 2) world (x, z) of the CoM, m; NaN where not stored
+    description: dict[str, Any] = field(default_factory=dict)  # the robot description of the build
+    provenance: dict[str, Any] = field(default_factory=dict)  # zmpguard version, build key, command
 
     @property
     def invariance(self) -> bool:
@@ -94,6 +104,10 @@ class SimulationResult:
         arrays["scenario_json"] = np.array(json.dumps(self.scenario.to_dict()))
         arrays["summary_json"] = np.array(json.dumps(self.summary))
         arrays["segments"] = np.array(self.segments, dtype=int).reshape(-1, 2)
+        if self.com is not None:
+            arrays["com"] = self.com
+        arrays["description_json"] = np.array(json.dumps(self.description))
+        arrays["provenance_json"] = np.array(json.dumps(self.provenance))
         atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
 
         def write_csv(f: Any) -> None:
@@ -134,7 +148,10 @@ def load_result(path: "str | Path") -> SimulationResult:
     res = SimulationResult(scenario=sc, joint_names=joints, mode=d["mode"].astype(int),
                            singular=d["singular"].astype(bool),
                            point_names=points, summary=json.loads(str(d["summary_json"])),
-                           segments=d["segments"].tolist(), **fields)
+                           segments=d["segments"].tolist(), com=d.get("com"),
+                           description=json.loads(str(d["description_json"])) if "description_json" in d else {},
+                           provenance=json.loads(str(d["provenance_json"])) if "provenance_json" in d else {},
+                           **fields)
     return res
 
 
@@ -143,7 +160,7 @@ def _one(out: Any) -> np.ndarray:
     return out[0] if isinstance(out, tuple) else out
 
 
-def initial_state(build: Any, q0: np.ndarray) -> np.ndarray:
+def initial_state(build: Build, q0: np.ndarray) -> np.ndarray:
     """The plant at rest at posture ``q0``: ``(q0, 0, tau)`` with tau holding gravity."""
     n = build.n
     tau = _one(build.function("inverse_dynamics")(q0, np.zeros(n), np.zeros(n)))
@@ -151,7 +168,7 @@ def initial_state(build: Any, q0: np.ndarray) -> np.ndarray:
 
 
 def simulate(
-    build: Any,
+    build: Build,
     scenario: Scenario,
     progress: Callable[[int, int], None] | None = None,
     chunk: int = 500,
@@ -253,6 +270,10 @@ def simulate(
     many = points_fn.casadi.map(len(idx))
     flat = np.asarray(many(np.asfortranarray(xp_all[:n, idx])), dtype=float)  # (2, P * len(idx))
     pts[idx] = flat.reshape(2, P, len(idx), order="F").transpose(2, 0, 1)
+    com = np.full((N + 1, 2), np.nan)  # the CoM at the same samples (for pictures: its ground projection)
+    if "com" in getattr(build, "function_names", ()):
+        com_many = build.function("com").casadi.map(len(idx))
+        com[idx] = np.asarray(com_many(np.asfortranarray(xp_all[:n, idx])), dtype=float).T
     res = SimulationResult(
         scenario=scenario, joint_names=list(build.joint_names), t=t,
         q=xp_all[:n].T.copy(), qd=xp_all[n:2 * n].T.copy(), tau=xp_all[2 * n:].T.copy(),
@@ -260,7 +281,8 @@ def simulate(
         zmp=L["r"][0].copy(), zmp_rate=L["rdot"][0].copy(), mode=L["mode"][0].astype(int),
         singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(), fx=L["fx"][0].copy(), points=pts,
         point_names=list(build.point_names), wall_s=wall,
-        segments=[list(sg) for sg in getattr(build, "segments", [])])
+        segments=[list(sg) for sg in getattr(build, "segments", [])], com=com,
+        description=dict(getattr(build, "description", None) or {}), provenance=_provenance(build))
     res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
     return res
 
@@ -281,11 +303,23 @@ def _desired(traj: Any, t: np.ndarray) -> np.ndarray:
     return des
 
 
+def _provenance(build: Any) -> dict[str, Any]:
+    """What produced a run: the zmpguard version, the robot and the build key
+    (the CLI adds the command line)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ver = version("zmpguard")
+    except PackageNotFoundError:  # a source tree that is not installed
+        ver = "unknown"
+    return {"zmpguard": ver, "robot": getattr(build, "robot", None), "build_key": getattr(build, "key", None)}
+
+
 def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
     return split(log_all, layout)
 
 
-def summarize(res: SimulationResult, build: Any, diverged_at: float | None = None) -> dict[str, Any]:
+def summarize(res: SimulationResult, build: Build, diverged_at: float | None = None) -> dict[str, Any]:
     """ZMP range and violation, time in corrective mode, final error, recovery verdict.
 
     ``recovered``: the ZMP stayed within its bounds (to ``ZMP_TOL``; beyond that
@@ -300,11 +334,11 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     sc = res.scenario
     y_l, y_u = sc.bounds
     zmp = res.zmp
-    finite = np.all(np.isfinite(res.q))
+    finite = bool(np.all(np.isfinite(res.q)))
     violation = float(max(0.0, np.max(zmp - y_u), np.max(y_l - zmp))) if zmp.size else 0.0
     final_error = float(np.max(np.abs(res.q[-1] - sc.trajectory.final)))
     # Body points other than the stance foot's own must stay above the ground.
-    root_pts = set(build.description["links"][0].get("points", {}) or {})
+    root_pts = set(build.foot_points)
     body = [i for i, nm in enumerate(res.point_names) if nm not in root_pts and nm != f"joint:{res.joint_names[0]}"]
     zs = res.points[:, 1, body]
     min_z = float(np.nanmin(zs)) if zs.size else 0.0
@@ -317,8 +351,7 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     loaded = bool(np.all(res.fz > 0)) if zmp.size else True
     recovered = bool(finite and diverged_at is None and zmp_inside and loaded and final_error < RECOVERY_TOL
                      and min_z > -GROUND_TOL and within_pi)
-    limits = np.array([[lk["joint"]["limits"][0], lk["joint"]["limits"][1]]
-                       for lk in build.description["links"][1:]]) if build.description else None
+    limits = np.array(build.limits) if build.limits else None
     out_of_limits = []
     if limits is not None:
         for j, nm in enumerate(res.joint_names):
@@ -327,7 +360,9 @@ def summarize(res: SimulationResult, build: Any, diverged_at: float | None = Non
     return {
         "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
         "invariance": sc.controller.law != "off",
-        "zmp_min": float(np.min(zmp)), "zmp_max": float(np.max(zmp)), "support": [float(y_l), float(y_u)],
+        # None when no step completed (the state was non-finite right after a push at t = 0)
+        "zmp_min": float(np.min(zmp)) if zmp.size else None, "zmp_max": float(np.max(zmp)) if zmp.size else None,
+        "support": [float(y_l), float(y_u)],
         "max_violation": violation, "max_violation_mm": violation * 1e3, "zmp_inside": bool(zmp_inside),
         "foot_tips_at": float(res.t[outside[0]]) if outside.size else None,
         "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
