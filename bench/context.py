@@ -39,6 +39,8 @@ class Context:
     _build: Any = None
     _scenario: Scenario | None = None
     _reference: tuple[np.ndarray, np.ndarray] | None = None
+    #: the compiled C++ peer of this run, ``(executable or None, record)`` (see ``peer_section``)
+    peer: Any = None
 
     @property
     def reps(self) -> int:

@@ -40,8 +40,8 @@ def peer_executable(ctx: Context) -> tuple[Path | None, dict[str, Any]]:
     from zmpguard.bench.peer import compile_peer, toolchain
     from zmpguard.runtime.errors import PeerUnavailableError
 
-    if "_peer" in ctx.__dict__:
-        return ctx.__dict__["_peer"]
+    if ctx.peer is not None:
+        return ctx.peer
     try:
         tc = toolchain()
         ctx.say("C++/Pinocchio peer: compiling (minutes, once per toolchain; cached)")
@@ -50,7 +50,7 @@ def peer_executable(ctx: Context) -> tuple[Path | None, dict[str, Any]]:
                                                          "compile_s": rec["compile_s"], "cached": rec["cached"]})
     except PeerUnavailableError as exc:
         out = (None, {"skipped": str(exc)})
-    ctx.__dict__["_peer"] = out
+    ctx.peer = out
     return out
 
 
