@@ -88,6 +88,9 @@ class Controller:
             raise SimulationError("motor constants K must be > 0 1/s for the exact motor integration")
         # exp(-K h) and the step mean factor (1 - exp(-K h)) / (K h), exactly, for the fixed h = dt
         self._decay = np.exp(-self.K * self.dt)
+        self._mean = -np.expm1(-self.K * self.dt) / (self.K * self.dt)  # (1 - e^{-K h}) / (K h)
+        self._invK = 1.0 / self.K
+        self._tmp = np.zeros(n)
         self._xp = np.zeros(3 * n)
         self._des = np.zeros(4 * n)
         self._p = np.ascontiguousarray(scenario.params(build), dtype=float)
@@ -98,6 +101,7 @@ class Controller:
         self._call = f.bind(self._xp, self._des, self._p, outputs=[self._v, self._u, self._log])
         self._trig = self._call.trigger
         self._table = np.ascontiguousarray(scenario.trajectory.sample(np.arange(scenario.n_steps + 1) * self.dt).T)
+        self._n_table = len(self._table)
         self._slices = {}
         k = 0
         for name, size in build.log_layout:
@@ -180,8 +184,8 @@ class Controller:
         xp[n:2 * n] = qd
         if des is None:
             k = t / self.dt
-            kr = int(round(k))
-            if abs(k - kr) < 1e-6 and 0 <= kr < len(self._table):
+            kr = int(k + 0.5)
+            if abs(k - kr) < 1e-6 and 0 <= kr < self._n_table:
                 self._des[:] = self._table[kr]
             else:
                 self._des[:] = self.scenario.trajectory.sample(float(t))[:, 0]
@@ -190,15 +194,17 @@ class Controller:
         self._trig()
         if self._call.status() != 0:
             raise SimulationError(f"the compiled controller failed at t = {t:.6g} s")
-        tau0 = self._tau0
-        tau0[:] = xp[2 * n:]
-        vK = self._vK
-        np.divide(self._v, self.K, out=vK)
+        tau0, vK, tmp = self._tau0, self._vK, self._tmp
+        tau = xp[2 * n:]
+        tau0[:] = tau
+        np.multiply(self._v, self._invK, out=vK)
         if self.record:
             self._hist.append(np.concatenate([tau0, self._v, self._log]))
             self._t.append(float(t))
         # exact solution of tau' = v - K tau with v held: tau(h) = v/K + (tau_k - v/K) e^{-K h}
-        xp[2 * n:] = vK + (tau0 - vK) * self._decay
+        np.subtract(tau0, vK, out=tmp)
+        np.multiply(tmp, self._decay, out=tau)
+        tau += vK
         self.k += 1
         return self._v.copy()
 
@@ -206,7 +212,11 @@ class Controller:
         """One controller step at time ``t`` (s) on measured ``q`` (rad), ``q'`` (rad/s): the
         torque command (N m), the mean of the motor torque over the step ``[t, t + dt]``."""
         self.step_v(t, q, qd, des)
-        return self.torque(0.0, self.dt)
+        # the step mean v/K + (tau_k - v/K) (1 - e^{-K h}) / (K h), with the factor precomputed
+        out = np.subtract(self._tau0, self._vK)
+        out *= self._mean
+        out += self._vK
+        return out
 
     def torque(self, s0: float, s1: float) -> np.ndarray:
         """Mean motor torque (N m) over ``[t_k + s0, t_k + s1]`` of the last step (0 <= s0 < s1 <= dt);
