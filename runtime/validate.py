@@ -22,14 +22,18 @@ current position, every MuJoCo step); a push without duration is applied over on
 control step, ``I / dt``. zmpguard's own plant gets the same pushes (see
 :class:`~zmpguard.runtime.scenario.Push`).
 
-Per run the summary gives: the largest foot pitch (deg), heel and toe lift (mm,
-above the settled sole), slip (mm, of the heel along x), the CoP range, the
-largest ``|CoP - ZMP|`` while the foot is flat (both ends within ``FLAT_LIFT``)
-outside ``POST_PUSH_WINDOW`` after each push, ``tipped`` (pitch above
-``TIP_PITCH_DEG``) and when, ``recovered`` (not tipped, no link but the sole
-touched the floor, joints finite, final posture error below ``RECOVERY_TOL`` and the
-foot flat at the end) with a ``failure`` reason otherwise, and the largest joint and
-ZMP differences from zmpguard's own simulation while the foot has stayed flat.
+Per run the summary gives: the largest foot pitch (deg), heel and toe lift (mm, height
+of each sole end above the floor: 0 while it touches, the settled sole sinks about
+0.1 mm into the soft contact), slip (mm, of the heel along x), the CoP range, the
+largest ``|CoP - ZMP|`` while both sole ends carry load (full contact) outside
+``POST_PUSH_WINDOW`` after each push, the fraction of time in partial contact,
+``tipped`` (pitch above ``TIP_PITCH_DEG``) and when, ``recovered`` (not tipped, no
+link but the sole touched the floor, MuJoCo stable, final posture error below
+``RECOVERY_TOL`` and the foot flat, both ends within ``FLAT_LIFT`` of the floor, at the
+end) with a ``failure`` reason otherwise, and the largest joint and ZMP differences from
+zmpguard's own simulation while the foot has stayed flat (the ZMP outside the push
+windows, where an impulse and a one-step force differ by design). A run stops once the
+foot pitches past ``FALL_PITCH_DEG``: the robot has fallen.
 
 At start-up the MuJoCo model is checked against the build: joint mapping by name,
 mass matrix and gravity torques at several postures (``MODEL_RTOL``); a mismatch
