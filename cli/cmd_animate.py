@@ -42,7 +42,8 @@ def animate(result, compare, out, fps, speed, as_json) -> None:
     a = write_animation(runs, out, fps=fps, speed=speed, quiet=as_json)
     if as_json:
         click.echo(json.dumps({"path": str(a.path), "format": a.format, "frames": a.frames, "fps": a.fps,
-                               "width": a.size[0], "height": a.size[1], "bytes": a.bytes, "seconds": a.seconds}))
+                               "width": a.size[0], "height": a.size[1], "bytes": a.bytes, "seconds": a.seconds,
+                               "cpu_seconds": a.cpu_seconds}))
     else:
         click.echo(f"animation: {a.path} ({a.frames} frames, {a.size[0]}x{a.size[1]} px, "
-                   f"{a.bytes / 1e6:.2f} MB, rendered in {a.seconds:.1f} s)")
+                   f"{a.bytes / 1e6:.2f} MB, rendered in {a.seconds:.1f} s, {a.cpu_seconds:.1f} s of CPU)")

@@ -42,7 +42,7 @@ def report(results, out, fps, speed, as_json) -> None:
     rep = write_html_report(runs, out, quiet=as_json, fps=fps, speed=speed)
     if as_json:
         click.echo(json.dumps({"path": str(rep.path), "bytes": rep.bytes, "animation_bytes": rep.animation_bytes,
-                               "seconds": rep.seconds}))
+                               "seconds": rep.seconds, "cpu_seconds": rep.cpu_seconds}))
     else:
         click.echo(f"report: {Path(rep.path)} ({rep.bytes / 1e6:.2f} MB, animation {rep.animation_bytes / 1e6:.2f} MB, "
-                   f"written in {rep.seconds:.1f} s)")
+                   f"written in {rep.seconds:.1f} s, {rep.cpu_seconds:.1f} s of CPU)")

@@ -129,7 +129,9 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
             click.echo(f"  {res.files[key]}")
     if "animation" in res.renders:
         a = res.renders["animation"]
-        click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, rendered in {a.seconds:.1f} s)")
+        click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, rendered in {a.seconds:.1f} s, "
+                   f"{a.cpu_seconds:.1f} s of CPU)")
     if "report" in res.renders:
         r = res.renders["report"]
-        click.echo(f"report: {r.path} ({r.bytes / 1e6:.2f} MB, written in {r.seconds:.1f} s)")
+        click.echo(f"report: {r.path} ({r.bytes / 1e6:.2f} MB with a {r.animation_bytes / 1e6:.2f} MB animation, "
+                   f"written in {r.seconds:.1f} s, {r.cpu_seconds:.1f} s of CPU)")

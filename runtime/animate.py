@@ -66,7 +66,8 @@ _SUPPORT = "#2a8f3c"
 class Animation:
     """What :func:`animate` wrote: ``path`` (None when written to a stream), the
     format, the number of frames, the frame rate (1/s), the pixel size, the
-    file size (bytes) and the wall time it took (s)."""
+    file size (bytes), and the wall and CPU time it took (s; on a shared machine
+    the wall time also counts the waits for a CPU)."""
 
     path: Path | None
     format: str
@@ -75,6 +76,7 @@ class Animation:
     size: tuple[int, int]
     bytes: int
     seconds: float
+    cpu_seconds: float = 0.0
 
 
 def frame_times(duration: float, fps: float, speed: float) -> np.ndarray:
@@ -289,7 +291,7 @@ def animate(
     seconds per video second. ``progress(done, total)`` is called as frames
     are drawn. Returns what was written.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if not runs:
         raise AnimationError("nothing to animate", fix="give at least one result")
     path: Path | None = None
@@ -365,7 +367,7 @@ def animate(
     finally:
         rgb_frames.close()
     return Animation(path=path, format=fmt, frames=total, fps=float(fps), size=(W, H), bytes=nbytes,
-                     seconds=time.perf_counter() - t0)
+                     seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0)
 
 
 #: colours kept exact in the GIF palette (the rest are anti-aliasing blends)

@@ -128,12 +128,13 @@ def _csp() -> str:
 @dataclass(frozen=True)
 class Report:
     """What :func:`write_report` wrote: ``path``, its size (bytes), the size of the
-    embedded animation (bytes, 0 if none) and the wall time (s)."""
+    embedded animation (bytes, 0 if none), and the wall and CPU time (s)."""
 
     path: Path
     bytes: int
     animation_bytes: int
     seconds: float
+    cpu_seconds: float = 0.0
 
 
 def _e(x: Any) -> str:
@@ -443,11 +444,11 @@ def write_report(
     progress: Callable[[int, int], None] | None = None,
 ) -> Report:
     """Write :func:`render_report` of ``runs`` to ``path`` (atomically); returns what was written."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     path = Path(path)
     text, anim_bytes = render_report(runs, command=command, animation=animation, fps=fps, speed=speed,
                                      progress=progress)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, text)
     return Report(path=path, bytes=len(text.encode("utf-8")), animation_bytes=anim_bytes,
-                  seconds=time.perf_counter() - t0)
+                  seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0)
