@@ -52,6 +52,8 @@ log = logging.getLogger(__name__)
 FORMATS = {".gif": "gif", ".mp4": "mp4"}
 #: how long (s of simulated time) a push arrow stays on screen after the push
 PUSH_SHOWN_S = 0.25
+#: push arrow length, in standing heights of the robot
+_ARROW = 0.18
 
 _ROBOT = "#1f3b5c"
 _GREY = "#b4b4b4"
@@ -99,7 +101,7 @@ class _Panel:
     """One run's axes and the artists that change per frame."""
 
     def __init__(self, fig: Figure, rect: Sequence[float], res: SimulationResult, times: np.ndarray,
-                 xlim: tuple[float, float], zlim: tuple[float, float], title: str) -> None:
+                 xlim: tuple[float, float], zlim: tuple[float, float], title: str, arrow: float) -> None:
         self.res = res
         self.ax = ax = fig.add_axes(rect)
         ax.set_xlim(*xlim)
@@ -131,6 +133,7 @@ class _Panel:
         self.status = ax.text(0.02, 0.98, "", transform=ax.transAxes, ha="left", va="top", fontsize=8,
                               animated=True)
         self.arrows = []
+        self.arrow = arrow
         for p in res.scenario.pushes:
             arrow = FancyArrowPatch((0, 0), (0, 0), arrowstyle="-|>", mutation_scale=14, color=_PUSH, lw=2.0,
                                     zorder=9, animated=True)
@@ -165,7 +168,7 @@ class _Panel:
         self.zmpx = res.zmp[k] if n else np.full(len(times), np.nan)
         # a bound counts as active in a frame if it was at any step since the previous frame
         active = np.r_[0, np.cumsum(res.mode != 0)] if n else np.zeros(1)
-        k_prev = np.r_[k[:1], k[:-1] + 1]
+        k_prev = np.minimum(np.r_[k[:1], k[:-1] + 1], k)  # (slow motion: several frames per step)
         self.active = (active[np.minimum(k + 1, n)] - active[np.minimum(k_prev, n)]) > 0
         self.mode = res.mode[k] if n else np.zeros(len(times), int)
         self.ended = times > res.t[-1] + 1e-9
@@ -193,7 +196,7 @@ class _Panel:
             if p.t <= t < p.t + PUSH_SHOWN_S and p.point in self.res.point_names:
                 P = self.pts[f, :, self.res.point_names.index(p.point)]
                 vec = np.asarray(p.impulse, float)
-                vec = vec / max(np.linalg.norm(vec), 1e-12) * 0.35
+                vec = vec / max(np.linalg.norm(vec), 1e-12) * self.arrow
                 arrow.set_positions((P[0] - vec[0], P[1] - vec[1]), (P[0], P[1]))
                 text.set_position((P[0] - vec[0], P[1] - vec[1] + 0.03))
                 arts += [arrow, text]
@@ -250,23 +253,21 @@ class _Clock:
             x += self.w
 
 
-def _limits(runs: Sequence[SimulationResult]) -> tuple[tuple[float, float], tuple[float, float]]:
-    """A common view of all runs (m): the body's reach, clipped to a few heights around the foot."""
-    xs, zs = [], []
-    for r in runs:
-        P = r.points[np.all(np.isfinite(r.points.reshape(len(r.points), -1)), axis=1)]
-        xs.append(P[:, 0].ravel())
-        zs.append(P[:, 1].ravel())
-    x, z = np.concatenate(xs), np.concatenate(zs)
-    h = max(float(np.max(np.abs(z[: max(1, len(z))]))) if z.size else 1.0, 0.2)
-    h0 = max(float(np.max(runs[0].points[0, 1][np.isfinite(runs[0].points[0, 1])], initial=0.2)), 0.2)
+def _limits(runs: Sequence[SimulationResult]) -> tuple[tuple[float, float], tuple[float, float], float]:
+    """A common view of all runs (m): the body's reach over the runs and the feet,
+    clipped to a few standing heights around the foot (a run that diverges would
+    otherwise shrink the robot to a dot), with room for the push arrows; and the
+    arrows' length (m)."""
+    finite = [r.points[np.all(np.isfinite(r.points.reshape(len(r.points), -1)), axis=1)] for r in runs]
+    h0 = max(float(np.max(finite[0][0, 1])) if len(finite[0]) else 1.0, 0.2)  # standing height
+    x = np.concatenate([P[:, 0].ravel() for P in finite])
+    z = np.concatenate([P[:, 1].ravel() for P in finite])
     sup = [s for s in (real_support(r) for r in runs) if s is not None]
-    lo = min([float(np.min(x))] + [s[0] for s in sup])
-    hi = max([float(np.max(x))] + [s[1] for s in sup])
-    lo, hi = max(lo, -1.5 * h0), min(hi, 1.5 * h0 + (sup[0][1] if sup else 0.0))
-    pad = 0.12 * h0
-    ztop = min(h, 1.6 * h0) + pad
-    return (lo - 0.4 * pad - 0.35, hi + 0.4 * pad + 0.1), (-0.1 * h0, ztop)
+    lo = max(min([float(x.min())] + [s[0] for s in sup]), -1.5 * h0)
+    hi = min(max([float(x.max())] + [s[1] for s in sup]), 1.5 * h0)
+    arrow = _ARROW * h0
+    return ((lo - arrow - 0.05 * h0, hi + 0.1 * h0), (-0.1 * h0, min(float(z.max()), 1.6 * h0) + 0.12 * h0),
+            arrow)
 
 
 def _even(v: float) -> int:
@@ -315,7 +316,7 @@ def animate(
                                  fix="rerun zmpguard simulate --out with this version to save them")
     duration = max(float(r.t[-1]) for r in runs)
     times = frame_times(duration, fps, speed)
-    xlim, zlim = _limits(runs)
+    xlim, zlim, arrow = _limits(runs)
     # panel size from the view's aspect; the pixel size is kept even (yuv420p needs it)
     aspect = (xlim[1] - xlim[0]) / (zlim[1] - zlim[0])
     H = _even(height_px)
@@ -326,7 +327,7 @@ def animate(
     panels = []
     for i, r in enumerate(runs):
         left = (10 + i * panel_w) / W
-        panels.append(_Panel(fig, [left, 0.02, panel_w / W, 0.86], r, times, xlim, zlim, _label(r)))
+        panels.append(_Panel(fig, [left, 0.02, panel_w / W, 0.86], r, times, xlim, zlim, _label(r), arrow))
     sc = runs[0].scenario
     fig.text(0.5, 0.985, f"{sc.name} · {runs[0].scenario.robot}", ha="center", va="top", fontsize=10)
     legend = [Line2D([], [], ls="", marker="^", mfc=_ZMP_NOMINAL, mec="k", label="ZMP"),

@@ -38,7 +38,7 @@ from matplotlib.figure import Figure
 
 from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.files import atomic_write_text
-from zmpguard.runtime.runinfo import active_constraints, not_physical_from, robot_info, verdict
+from zmpguard.runtime.runinfo import active_constraints, not_physical_from, notes, robot_info, verdict
 from zmpguard.runtime.simulate import SimulationResult
 
 __all__ = ["Report", "write_report", "render_report", "plot_active", "SUMMARY_ROWS", "STYLE", "SCRIPT"]
@@ -232,8 +232,9 @@ def _verdict_block(res: SimulationResult) -> str:
     word, reasons = verdict(res)
     cls = "ok" if word == "recovered" else "bad"
     items = "".join(f"<li>{_e(r)}</li>" for r in reasons)
+    warn = "".join(f"<li>note: {_e(n)}</li>" for n in notes(res))
     return (f'<div class="verdict {cls}"><h3>{_e(_title(res))}: <span class="badge">{_e(word)}</span></h3>'
-            f"<ul>{items}</ul></div>")
+            f"<ul>{items}{warn}</ul></div>")
 
 
 def _summary_table(runs: Sequence[SimulationResult]) -> str:

@@ -17,7 +17,7 @@ import numpy as np
 
 from zmpguard.runtime.simulate import GROUND_TOL, RECOVERY_TOL, ZMP_TOL, SimulationResult
 
-__all__ = ["RobotInfo", "robot_info", "real_support", "NotPhysical", "not_physical_from", "verdict",
+__all__ = ["RobotInfo", "robot_info", "real_support", "NotPhysical", "not_physical_from", "verdict", "notes",
            "active_constraints"]
 
 log = logging.getLogger(__name__)
@@ -126,45 +126,67 @@ def not_physical_from(res: SimulationResult) -> NotPhysical | None:
     return min(events, key=lambda e: e.t) if events else None
 
 
+#: words in a summary's own ``failure`` text -> the kind of check it reports
+_FAILURE_KINDS = {"tip": "tip", "lift": "lift", "diverged": "diverged", "final posture": "final",
+                  "below the ground": "ground", "pi": "pi"}
+
+
 def verdict(res: SimulationResult) -> tuple[str, list[str]]:
     """``("recovered" | "not recovered", reasons)`` from the run's summary fields.
 
-    A reason the summary states itself (``failure_reason`` or ``reason``) comes
-    first. For a run that did not recover, the others are the checks of
-    :func:`~zmpguard.runtime.simulate.summarize` that failed; for one that did,
-    the margins by which they passed.
+    The summary's own ``failure`` (the first reason it found) comes first, when it
+    states one. For a run that did not recover, the others are the further checks
+    of the summary that failed (those of another kind than the stated failure);
+    for one that did, the margins by which they passed.
     """
     s = res.summary or {}
     ok = bool(s.get("recovered"))
-    failed: list[str] = [str(s[k]) for k in ("failure_reason", "reason") if s.get(k)]
+    stated = [str(s[k]) for k in ("failure", "failure_reason", "reason") if s.get(k)]
+    covered = {kind for text in stated for word, kind in _FAILURE_KINDS.items() if word in text}
+    failed: list[tuple[str, str]] = []
     passed: list[str] = []
     np_ = not_physical_from(res)
     support = real_support(res)
     if np_ is not None:
-        failed.append(f"at t = {np_.t:.3f} s {np_.reason}")
+        failed.append(("tip" if "tip" in np_.short else "lift", f"at t = {np_.t:.3f} s {np_.reason}"))
     elif support is not None:
         passed.append(f"the ZMP stayed on the foot [{support[0]:g}, {support[1]:g}] m "
                       f"(from {s.get('zmp_min', np.nan):.3g} to {s.get('zmp_max', np.nan):.3g} m)")
     if s.get("diverged"):
-        failed.append(f"the state became non-finite at t = {s.get('diverged_at') or float('nan'):.3f} s")
+        failed.append(("diverged", f"the state became non-finite at t = {s.get('diverged_at') or float('nan'):.3f} s"))
     fe = s.get("final_error")
     if fe is not None:
-        (passed if fe < RECOVERY_TOL else failed).append(
-            f"final posture error {fe:.2g} rad ({'<' if fe < RECOVERY_TOL else '>='} {RECOVERY_TOL:g} rad)")
+        text = f"final posture error {fe:.2g} rad ({'<' if fe < RECOVERY_TOL else '>='} {RECOVERY_TOL:g} rad)"
+        if fe < RECOVERY_TOL:
+            passed.append(text)
+        else:
+            failed.append(("final", text))
     mz = s.get("min_body_z")
     if mz is not None and mz <= -GROUND_TOL:
-        failed.append(f"a body point went {-mz * 1e3:.1f} mm below the ground")
+        failed.append(("ground", f"a body point went {-mz * 1e3:.1f} mm below the ground"))
     if s.get("joints_within_pi") is False:
-        failed.append("a joint turned beyond +-pi")
-    if s.get("joints_outside_limits"):
-        failed.append("outside their limits: " + ", ".join(map(str, s["joints_outside_limits"])))
+        failed.append(("pi", "a joint turned beyond +-pi"))
     if s.get("min_vertical_force") is not None and np_ is None:
         passed.append(f"the foot stayed loaded (min f_z {s['min_vertical_force']:.0f} N)")
-    if not ok and not failed:
-        failed.append("the summary says it did not recover")
-    reasons = passed if ok else failed
-    seen: set[str] = set()  # the summary's own reason may repeat a derived one
+    reasons = stated + [text for kind, text in failed if kind not in covered]
+    if ok:
+        reasons = stated + passed
+    elif not reasons:
+        reasons = ["the summary says it did not recover"]
+    seen: set[str] = set()
     return ("recovered" if ok else "not recovered"), [r for r in reasons if not (r in seen or seen.add(r))]
+
+
+def notes(res: SimulationResult) -> list[str]:
+    """What the summary warns about without it deciding recovery: its ``warnings``,
+    or, for an older summary without them, the joints that left their limits."""
+    s = res.summary or {}
+    if "warnings" in s:
+        return [str(w) for w in s["warnings"]]
+    if s.get("joints_outside_limits"):
+        return ["joints outside their limits (the welded model has no stops): "
+                + ", ".join(map(str, s["joints_outside_limits"]))]
+    return []
 
 
 def active_constraints(res: SimulationResult) -> list[tuple[str, np.ndarray]]:

@@ -66,6 +66,9 @@ def test_tip_time_is_judged_against_the_real_support(short_runs):
     assert not_physical_from(judged).t == 0.35
     word, why = verdict(without)
     assert word == "not recovered" and any("tip" in r for r in why)
+    # a failure the summary states is given first, and not repeated in other words
+    stated = dataclasses.replace(without, summary={**without.summary, "failure": "the foot would tip at t = 0.351 s"})
+    assert verdict(stated)[1] == ["the foot would tip at t = 0.351 s"]
     word, why = verdict(with_ic)
     assert word == "recovered" and with_ic.summary["recovered"]
     assert any(r.startswith("the ZMP stayed on the foot [0, 0.3] m") for r in why)
