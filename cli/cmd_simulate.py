@@ -139,3 +139,13 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
         r = res.renders["report"]
         click.echo(f"report: {r.path} ({r.bytes / 1e6:.2f} MB with a {r.animation_bytes / 1e6:.2f} MB animation, "
                    f"written in {r.seconds:.1f} s, {r.cpu_seconds:.1f} s of CPU)")
+
+
+def _load(robot: str, scenario: str | None, build_dir: str | None):
+    """Deprecated: use :func:`zmpguard.cli.common.load_robot_and_scenario` (kept for
+    commands written against the earlier private helper)."""
+    return load_robot_and_scenario(robot, scenario, build_dir)
+
+
+#: deprecated: use :func:`zmpguard.cli.common.table`
+_table = table
