@@ -29,6 +29,8 @@ __all__ = [
     "DistributionError",
     "PeerUnavailableError",
     "AnimationError",
+    "EngineNotInstalledError",
+    "ModelMismatchError",
 ]
 
 
@@ -196,3 +198,31 @@ class AnimationError(ZmpguardError, RuntimeError):
 
     def __reduce__(self):  # keep the fields across processes (executors pickle errors)
         return (_rebuild, (type(self), (self.cause,), {"fix": self.fix}))
+
+
+class EngineNotInstalledError(ZmpguardError, ImportError):
+    """An optional simulator (``engine``, e.g. ``mujoco``) is not installed; ``install`` says how."""
+
+    def __init__(self, engine: str, install: str) -> None:
+        self.engine = engine
+        self.install = install
+        super().__init__(f"{engine} is not installed; install it with: {install}")
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self.engine, self.install), {}))
+
+
+class ModelMismatchError(ZmpguardError, RuntimeError):
+    """An external simulator's model differs from the build's (``quantity``): nothing is run.
+
+    Fix: regenerate the build from the same description, or report the exporter bug.
+    """
+
+    def __init__(self, quantity: str, detail: str) -> None:
+        self.quantity = quantity
+        self.detail = detail
+        super().__init__(f"{quantity}: {detail}; the simulator's model does not match the build, so nothing "
+                         "was run (regenerate the build from the same description)")
+
+    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
+        return (_rebuild, (type(self), (self.quantity, self.detail), {}))
