@@ -22,6 +22,7 @@ from PIL import Image
 
 from test_animate import make_short_runs
 from zmpguard.runtime.report import SCRIPT, STYLE, plot_active, render_report, write_report
+from zmpguard.runtime.runinfo import verdict
 
 
 @pytest.fixture(scope="module")
@@ -104,11 +105,12 @@ def test_report_content(report_file, short_runs):
     text = " ".join(_parse(report_file.read_text(encoding="utf-8")).text)
     text = re.sub(r"\s+", " ", text)
     for needle in ("with invariance control (weighted): recovered", "without invariance control: not recovered",
-                   f"at t = {without.summary['foot_tips_at']:.3f} s the ZMP left the foot over the heel",
+                   verdict(without)[1][0],  # the summary's own failure, or the tip derived from the ZMP
                    "humanoid8", "76.000 kg", "heel 0 m, toe 0.3 m", "stance_ankle", "zmpguard report a.npz b.npz",
                    "zmpguard simulate humanoid8.yaml --scenario one_leg_push.yaml --law weighted",
                    "--no-invariance", with_ic.provenance["build_key"], "record no constraints beyond the ZMP bounds"):
         assert needle in text, needle
+    assert f"{without.summary['foot_tips_at']:.3f} s" in verdict(without)[1][0] and "tip" in verdict(without)[1][0]
     # the summary table holds the summary's values
     assert f"{without.summary['max_violation_mm']:.4g}" in text
     assert f"{with_ic.summary['corrective_fraction']:.4g}" in text
