@@ -130,7 +130,7 @@ def test_cli_json_csv_and_plot(tmp_path):
                                   "--law", "weighted", "--tol", "5", "--executor", "serial", "--json",
                                   "--plot", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output
-    d = json.loads(r.output)
+    d = json.loads(r.stdout)  # stdout alone: a cold build logs to stderr
     assert [set(m) >= {"point", "direction_deg", "time", "law", "impulse_limit"} for m in d["margins"]] == [True] * 2
     assert [m["direction_deg"] for m in d["margins"]] == [0.0, 180.0] and d["wall_s"] > 0
     # bisection to 5 N s from [0, 100]: 50 fails, 25, 37.5 and 43.75 recover, 46.875 fails
