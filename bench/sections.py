@@ -12,5 +12,6 @@ from zmpguard.bench import spread  # noqa: F401  (spread of the quiet-phase targ
 from zmpguard.bench import builds  # noqa: F401  (profile; cold builds and warm loads)
 from zmpguard.bench import portrait  # noqa: F401  (phase portrait)
 from zmpguard.bench import chains  # noqa: F401  (chains 1..16)
+from zmpguard.bench import studies  # noqa: F401  (batch studies: executors and scaling; on demand)
 
 __all__: list[str] = []

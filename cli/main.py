@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "demo": "zmpguard.cli.cmd_simulate:demo",
     "limit": "zmpguard.cli.cmd_limit:limit",
     "margins": "zmpguard.cli.cmd_margins:margins",
+    "montecarlo": "zmpguard.cli.cmd_montecarlo:montecarlo",
     "phase": "zmpguard.cli.cmd_phase:phase",
     "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",

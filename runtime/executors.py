@@ -33,6 +33,9 @@ log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 
+#: seconds to wait for a Dask scheduler before giving up
+_CONNECT_S = 20
+
 #: the executor kinds :func:`open_executor` knows
 EXECUTOR_KINDS = ("serial", "threads", "processes", "dask")
 
@@ -87,8 +90,8 @@ def open_executor(spec: str = "serial", workers: int = 2) -> Iterator[Executor]:
                                 "(or 'dask[distributed]')", spec) from None
         if address:
             try:
-                client = Client(address, timeout=30)
-            except (OSError, TimeoutError) as exc:
+                client = Client(address, timeout=_CONNECT_S)
+            except (OSError, TimeoutError, ValueError) as exc:
                 raise ExecutorError(f"cannot reach the Dask scheduler at {address}: {exc}; check the address "
                                     "and that `dask scheduler` runs there", spec) from None
             try:

@@ -1,0 +1,139 @@
+"""``zmpguard montecarlo``: random pushes, the recovery rate with its interval, failures to replay."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import click
+
+from zmpguard.cli.common import (LAW_CHOICES, build_dir_option, echo_json, json_option, load_robot_and_scenario,
+                                 support_option, writable_dir)
+from zmpguard.cli.progress import LazyProgress
+from zmpguard.cli.study_options import executor_options
+
+__all__ = ["montecarlo"]
+
+
+@click.command()
+@click.argument("robot")
+@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@click.option("--samples", type=click.IntRange(min=1), default=None, help="Number of random pushes.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed: sample i is drawn from SeedSequence(seed, spawn_key=(i,)).")
+@click.option("--distribution", type=click.Path(dir_okay=False), default=None,
+              help="YAML overriding the default push distribution (keys points, direction_deg, impulse, time).")
+@click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
+              help="Laws to run on the same pushes (repeatable; default: the scenario's law).")
+@click.option("--bins", type=click.IntRange(min=1), default=12, show_default=True,
+              help="Impulse bins of the recovery curve.")
+@click.option("--worst", "n_worst", type=click.IntRange(min=0), default=10, show_default=True,
+              help="Failures to list (smallest impulse first).")
+@click.option("--replay", type=click.IntRange(min=0), default=None,
+              help="Re-run sample K of --seed exactly (same --distribution and --law) and print its summary.")
+@executor_options
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Write montecarlo_<robot>.json/.csv (with --plot the figure; with --replay the run) here.")
+@click.option("--plot", is_flag=True, help="Write the recovery curve and scatter figure (default folder: out).")
+@build_dir_option()
+@support_option
+@json_option("the study")
+def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst, replay, executor, workers, out,
+               plot, build_dir, support, as_json) -> None:
+    """Push ROBOT at random (point, direction, impulse, time) and report how often it recovers."""
+    from zmpguard.runtime.montecarlo import load_distribution, monte_carlo
+    from zmpguard.runtime.montecarlo import replay as run_replay
+
+    if replay is None and samples is None:
+        raise click.UsageError("give --samples N (or --replay K to re-run one sample)")
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    dist = load_distribution(distribution, build, sc)
+    if plot and not out:
+        out = "out"
+    folder = writable_dir(out, "--out") if out else None
+    if replay is not None:
+        law = laws[0] if laws else None
+        push, res = run_replay(build, sc, seed, replay, dist, law)
+        files = []
+        if folder is not None:
+            files = list(res.save(folder, stem=f"montecarlo_{build.robot}_seed{seed}_{replay}").values())
+            if plot:
+                from zmpguard.runtime.plots import save_figures
+
+                files += list(save_figures(res, build.segments, folder,
+                                           stem=f"montecarlo_{build.robot}_seed{seed}_{replay}").values())
+        if as_json:
+            echo_json({"seed": seed, "push": push, "summary": res.summary, "files": [str(p) for p in files]})
+            return
+        s = res.summary
+        click.echo(f"sample {replay} of seed {seed}: {push['impulse']:.3f} N s at {push['point']}, "
+                   f"{push['direction_deg']:.1f} deg, t = {push['time']:.4f} s; law {s['law']}: "
+                   f"{'recovered' if s['recovered'] else 'NOT recovered'} (ZMP {s['zmp_min']:.4f}..{s['zmp_max']:.4f} m, "
+                   f"final error {s['final_error']:.3g} rad, lowest body point {s['min_body_z']:.3f} m)")
+        for p in files:
+            click.echo(f"wrote {p}")
+        return
+    bar = LazyProgress("monte carlo tasks")
+    try:
+        from zmpguard.runtime.executors import open_executor
+
+        with open_executor(executor, workers) as ex:
+            mc = monte_carlo(build, sc, samples, seed=seed, distribution=dist, laws=list(laws) or None,
+                             executor=ex, workers=workers, progress=bar)
+    finally:
+        bar.close()
+    mc.bins = bins
+    mc.extra = {"executor": executor, "workers": workers}
+    files = []
+    if folder is not None:
+        from zmpguard.runtime.files import atomic_write
+
+        stem = f"montecarlo_{build.robot}"
+        js = folder / f"{stem}.json"
+        atomic_write(js, lambda f: json.dump(mc.to_dict(n_worst), f, indent=1))
+        cols = ["index", "law", "point", "direction_deg", "impulse", "time", "recovered", "max_violation_mm",
+                "foot_tips_at", "final_error", "min_body_z", "diverged"]
+
+        def write(f) -> None:
+            w = csv.writer(f)
+            w.writerow(cols)
+            for r in mc.records:
+                w.writerow(["" if r.get(c) is None else r.get(c) for c in cols])
+
+        cs = folder / f"{stem}.csv"
+        atomic_write(cs, write)
+        files += [js, cs]
+        if plot:
+            from zmpguard.runtime.margin_plots import montecarlo_figure, save_figure
+
+            files.append(save_figure(montecarlo_figure(mc), folder / f"{stem}.png"))
+    if as_json:
+        d = mc.to_dict(n_worst)
+        d["files"] = [str(p) for p in files]
+        echo_json(d)
+        return
+    click.echo(f"{mc.scenario} on {mc.robot}: {mc.samples} random pushes (seed {mc.seed}), {mc.wall_s:.1f} s in "
+               f"{mc.tasks} tasks ({executor}, {workers} workers)")
+    for lw in mc.laws:
+        r = mc.rate(lw)
+        click.echo(f"  {lw:>9s}: recovered {r['recovered']}/{r['n']} = {100 * r['rate']:.1f} % "
+                   f"(95 % Wilson {100 * r['ci'][0]:.1f}-{100 * r['ci'][1]:.1f} %)")
+    click.echo("recovered fraction by impulse (N s): " + "  ".join(mc.laws))
+    rows = {lw: mc.curve(lw) for lw in mc.laws}
+    for b in range(bins):
+        lo, hi = rows[mc.laws[0]][b]["lo"], rows[mc.laws[0]][b]["hi"]
+        cells = []
+        for lw in mc.laws:
+            c = rows[lw][b]
+            cells.append("   -" if c["n"] == 0 else f"{c['rate']:5.2f} [{c['ci'][0]:.2f}, {c['ci'][1]:.2f}] n={c['n']}")
+        click.echo(f"  {lo:6.1f}-{hi:6.1f}: " + "   ".join(cells))
+    for lw in mc.laws:
+        worst = mc.worst(lw, n_worst)
+        if worst:
+            click.echo(f"smallest pushes {lw} does not recover from (replay: zmpguard montecarlo {robot} --seed "
+                       f"{seed} --replay K --law {lw}{' --distribution ' + distribution if distribution else ''}):")
+        for w in worst:
+            click.echo(f"  K={w['index']:<6d} {w['impulse']:6.2f} N s at {w['point']:<11s} {w['direction_deg']:6.1f} deg, "
+                       f"t = {w['time']:.3f} s")
+    for p in files:
+        click.echo(f"wrote {p}")
