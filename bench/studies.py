@@ -6,6 +6,8 @@ Three ratios, all taken in the same run:
   (sample a push, run it through ``simulate``, keep the summary's verdict) over
   the compiled whole-trajectory call (``Build.simulate`` of the same run without
   the push), measured as interleaved pairs;
+* ``study_task_vs_simulate``: the same, over a plain ``simulate`` call of the same
+  pushes (what the task machinery itself adds);
 * ``study_speedup_2v1``: the same Monte-Carlo study on a process pool of 1 and of 2
   workers (pools started and warmed first, so the ratio is of the work alone),
   alternated to spread the machine's noise over both;
@@ -40,9 +42,9 @@ def _warm(build: Any) -> int:
 def measure_studies(build: Any, scenario: Any, samples: int = 200, pairs: int = 5, task_samples: int = 20,
                     repeats: int = 3, say: Any = None) -> dict[str, Any]:
     """The three ratios of the module docstring; returns JSON-ready results."""
-    from zmpguard.runtime.montecarlo import load_distribution, monte_carlo, run_samples
-    from zmpguard.runtime.probes import law_scenarios
-    from zmpguard.runtime.simulate import initial_state
+    from zmpguard.runtime.montecarlo import load_distribution, monte_carlo, run_samples, sample_push
+    from zmpguard.runtime.probes import law_scenarios, probe_scenario
+    from zmpguard.runtime.simulate import initial_state, simulate
 
     say = say or (lambda msg: None)
     law = scenario.corrective_law
@@ -55,7 +57,7 @@ def measure_studies(build: Any, scenario: Any, samples: int = 200, pairs: int = 
     x0 = initial_state(build, base.start)
     say(f"studies: per-trajectory overhead, {pairs} pairs of {task_samples} trajectories")
     run_samples(build, bases, dist, 0, range(2))  # warm
-    ratios, per_traj, whole = [], [], []
+    ratios, per_traj, whole, direct = [], [], [], []
     for k in range(pairs):
         idx = list(range(k * task_samples, (k + 1) * task_samples))
         t0 = time.perf_counter()
@@ -65,14 +67,23 @@ def measure_studies(build: Any, scenario: Any, samples: int = 200, pairs: int = 
         for _ in range(task_samples):
             build.simulate(x0, des, p, base.n_steps, check=False)
         b = (time.perf_counter() - t0) / task_samples
+        pushes = [sample_push(dist, 0, i, base.duration, base.dt) for i in idx]
+        t0 = time.perf_counter()
+        for s in pushes:
+            simulate(build, probe_scenario(base, s["point"], s["direction_deg"], s["impulse"], s["time"]),
+                     chunk=1 << 30, warn=False)
+        c = (time.perf_counter() - t0) / task_samples
         per_traj.append(a)
         whole.append(b)
+        direct.append(a / c)
         ratios.append(a / b)
     out: dict[str, Any] = {
         "study_trajectory": {**stats(per_traj), "method": "run_samples: sample, simulate (summary), per trajectory"},
         "study_whole_call": {**stats(whole), "method": "Build.simulate, the whole unpushed trajectory in one call"},
         "study_trajectory_overhead": float(np.median(ratios)),
         "study_trajectory_overhead_spread": [float(min(ratios)), float(max(ratios))],
+        # the study machinery alone: a task's trajectory over a plain simulate() of the same push
+        "study_task_vs_simulate": float(np.median(direct)),
     }
     say(f"studies: {samples} Monte-Carlo pushes on 1 and 2 process workers, {repeats} rounds")
     walls: dict[int, list[float]] = {1: [], 2: []}

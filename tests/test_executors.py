@@ -109,3 +109,19 @@ def test_dask_local_cluster_equals_serial(h8):
         got = margin_map(h8, sc, executor=ex, **kw)
     assert [m.to_dict() for m in got.margins] == [m.to_dict() for m in ref.margins]
     assert got.tasks == 2
+
+
+def test_studies_bench_section(h8):
+    from zmpguard.bench import SECTIONS
+    from zmpguard.bench.studies import measure_studies
+
+    assert "studies" in SECTIONS and not SECTIONS["studies"].default  # on demand: it starts process pools
+    sc = load_scenario("one_leg_push", h8.joint_names, h8.point_names, tuple(h8.support))
+    R = measure_studies(h8, sc, samples=20, pairs=1, task_samples=2, repeats=1)
+    # a study trajectory does everything the bare compiled call does, and more
+    assert R["study_trajectory_overhead"] > 1.0
+    assert 0.5 < R["study_task_vs_simulate"] < 2.0
+    assert R["study_tasks"] == 2 and R["study_s_per_1000"] == pytest.approx(
+        1000 * R["study_wall_2_workers"]["median"] / 20)
+    assert R["study_speedup_2v1"] == pytest.approx(R["study_wall_1_worker"]["median"]
+                                                   / R["study_wall_2_workers"]["median"])
