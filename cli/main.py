@@ -30,6 +30,8 @@ COMMANDS: dict[str, str] = {
     "plot": "zmpguard.cli.cmd_plot:plot",
     "bench": "zmpguard.cli.cmd_bench:bench",
     "import": "zmpguard.cli.cmd_import:import_cmd",
+    "animate": "zmpguard.cli.cmd_animate:animate",
+    "report": "zmpguard.cli.cmd_report:report",
 }
 
 
