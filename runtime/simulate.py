@@ -11,6 +11,7 @@ the step) and the plant advances by one RK4 step; both run inside the compiled
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import logging
 import time
@@ -296,16 +297,22 @@ def _desired(traj: Any, t: np.ndarray) -> np.ndarray:
     return des
 
 
-def _provenance(build: Any) -> dict[str, Any]:
-    """What produced a run: the zmpguard version, the robot and the build key
-    (the CLI adds the command line)."""
+@functools.lru_cache(maxsize=1)
+def _zmpguard_version() -> str:
+    # looked up once per process: the metadata scan costs milliseconds, a whole run about ten
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        ver = version("zmpguard")
+        return version("zmpguard")
     except PackageNotFoundError:  # a source tree that is not installed
-        ver = "unknown"
-    return {"zmpguard": ver, "robot": getattr(build, "robot", None), "build_key": getattr(build, "key", None)}
+        return "unknown"
+
+
+def _provenance(build: Any) -> dict[str, Any]:
+    """What produced a run: the zmpguard version, the robot and the build key
+    (the CLI adds the command line)."""
+    return {"zmpguard": _zmpguard_version(), "robot": getattr(build, "robot", None),
+            "build_key": getattr(build, "key", None)}
 
 
 def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
