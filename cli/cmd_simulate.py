@@ -21,6 +21,10 @@ from zmpguard.cli.progress import LazyProgress
 
 __all__ = ["simulate", "demo"]
 
+def _m(x: float | None) -> str:
+    """A length in metres, or "n/a" for a run without a completed step."""
+    return "n/a" if x is None else f"{x:.3f} m"
+
 
 @click.command()
 @click.argument("robot")
@@ -122,7 +126,7 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
     # the verdict is the summary's (judged against the support), not re-decided here
     click.echo(f"ZMP inside [{sc.bounds[0]:g}, {sc.bounds[1]:g}] m with invariance control: "
                f"{'yes' if w['zmp_inside'] else 'NO'} (max violation {w['max_violation_mm']:.4f} mm); "
-               f"without: min {wo['zmp_min']:.3f} m, max {wo['zmp_max']:.3f} m")
+               f"without: min {_m(wo['zmp_min'])}, max {_m(wo['zmp_max'])}")
     click.echo(f"figures and data: {Path(out).resolve()}")
     for key in sorted(res.files):
         if key.startswith("figure."):
@@ -133,3 +137,13 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
     if "report" in res.renders:
         r = res.renders["report"]
         click.echo(f"report: {r.path} ({r.bytes / 1e6:.2f} MB, written in {r.seconds:.1f} s)")
+
+
+def _load(robot: str, scenario: str | None, build_dir: str | None):
+    """Deprecated: use :func:`zmpguard.cli.common.load_robot_and_scenario` (kept for
+    commands written against the earlier private helper)."""
+    return load_robot_and_scenario(robot, scenario, build_dir)
+
+
+#: deprecated: use :func:`zmpguard.cli.common.table`
+_table = table
