@@ -92,7 +92,7 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         js = folder / f"{stem}.json"
         atomic_write(js, lambda f: json.dump(mc.to_dict(n_worst), f, indent=1))
         cols = ["index", "law", "point", "direction_deg", "impulse", "time", "recovered", "max_violation_mm",
-                "foot_tips_at", "final_error", "min_body_z", "diverged"]
+                "foot_tips_at", "final_error", "min_body_z", "diverged", "failure"]
 
         def write(f) -> None:
             w = csv.writer(f)
@@ -134,6 +134,6 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
                        f"{seed} --replay K --law {lw}{' --distribution ' + distribution if distribution else ''}):")
         for w in worst:
             click.echo(f"  K={w['index']:<6d} {w['impulse']:6.2f} N s at {w['point']:<11s} {w['direction_deg']:6.1f} deg, "
-                       f"t = {w['time']:.3f} s")
+                       f"t = {w['time']:.3f} s" + (f": {w['failure']}" if w.get("failure") else ""))
     for p in files:
         click.echo(f"wrote {p}")

@@ -93,8 +93,8 @@ def pushes_scatter(mc: Any, law: str | None = None, ax: Any = None) -> Any:
     th = np.radians([r["direction_deg"] for r in rec])
     m = np.array([r["impulse"] for r in rec])
     ok = np.array([r["recovered"] for r in rec], dtype=bool)
-    ax.scatter(th[ok], m[ok], s=4, color="C0", alpha=0.5, label="recovered")
-    ax.scatter(th[~ok], m[~ok], s=4, color="C3", alpha=0.5, label="not recovered")
+    ax.scatter(th[~ok], m[~ok], s=4, color="C3", alpha=0.4, label="not recovered")
+    ax.scatter(th[ok], m[ok], s=4, color="C0", alpha=0.6, label="recovered")  # on top: the rarer outcome
     ax.set_title(f"{law}: pushes by direction and impulse (N s)", fontsize=10)
     ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.12), fontsize=8, frameon=False, ncol=2)
     return fig
