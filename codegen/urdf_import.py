@@ -411,13 +411,18 @@ def import_urdf(
     Raises :class:`DescriptionError` naming the link or joint at fault.
     """
     if isinstance(source, str) and source.lstrip().startswith("<"):
-        text, src_name = source, "<text>"
+        raw, src_name = source.encode("utf-8"), "<text>"
     else:
         path = Path(source)
         if not path.is_file():
             raise DescriptionError(f"no such URDF file: {path}", field="urdf")
-        text, src_name = path.read_text(encoding="utf-8"), path.name
-    sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
+        raw, src_name = path.read_bytes(), path.name
+    # The hash is over the file's bytes, so `sha256sum FILE` gives the same value.
+    sha = hashlib.sha256(raw).hexdigest()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DescriptionError(f"{src_name} is not UTF-8 text: {exc}", field="urdf") from None
     root = _parse_xml(text)
     links = _parse_links(root)
     joints = _parse_joints(root, links)
