@@ -46,7 +46,7 @@ def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon:
     from zmpguard.cli.common import writable_dir
     from zmpguard.runtime.phase import controller_params
     from zmpguard.runtime.phase_plots import write_phase_report
-    from zmpguard.runtime.scenario import load_scenario
+    from zmpguard.runtime.scenario import load_scenario_for
 
     if scenario and law is not None:
         raise click.UsageError(f"--law {law} contradicts --scenario (the scenario's law is used); give one of them")
@@ -55,7 +55,7 @@ def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon:
     name = build.robot
     path = Path(out) if out else Path("out") / f"phase_{name}_{rstar:g}.png"
     writable_dir(path.parent, "--out")
-    sc = load_scenario(scenario, build.joint_names, build.point_names, tuple(build.support)) if scenario else None
+    sc = load_scenario_for(build, scenario) if scenario else None
     # law off: the nominal controller never enters corrective mode; the gains still
     # define the controller, the corrective-mode eigenvalues are left out
     p = sc.params(build) if sc else controller_params(build, omega, "nearest" if law == "off" else law)

@@ -92,6 +92,7 @@ import numpy as np
 
 from zmpguard.codegen.description import DEFAULT_MOTOR_K, RobotDescription
 from zmpguard.codegen.urdf import _floats, _parse_xml, _rotation
+from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
 
 __all__ = [
@@ -411,18 +412,15 @@ def import_urdf(
     Raises :class:`DescriptionError` naming the link or joint at fault.
     """
     if isinstance(source, str) and source.lstrip().startswith("<"):
-        raw, src_name = source.encode("utf-8"), "<text>"
+        text, raw, src_name = source, source.encode("utf-8"), "<text>"
     else:
         path = Path(source)
         if not path.is_file():
             raise DescriptionError(f"no such URDF file: {path}", field="urdf")
-        raw, src_name = path.read_bytes(), path.name
+        raw = inputs.read_bytes(path, inputs.MAX_XML_BYTES, DescriptionError, what="URDF file")
+        text, src_name = inputs.decode_text(raw, str(path), DescriptionError), path.name
     # The hash is over the file's bytes, so `sha256sum FILE` gives the same value.
     sha = hashlib.sha256(raw).hexdigest()
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise DescriptionError(f"{src_name} is not UTF-8 text: {exc}", field="urdf") from None
     root = _parse_xml(text)
     links = _parse_links(root)
     joints = _parse_joints(root, links)

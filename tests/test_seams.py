@@ -33,6 +33,9 @@ PY = sys.executable
 ALLOWED_BY_NAME = {
     "zmpguard", "zmpguard.runtime", "zmpguard.runtime.errors", "zmpguard.runtime.manifest",
     "zmpguard.runtime.library", "zmpguard.runtime.params", "zmpguard.codegen", "zmpguard.codegen.description", "zmpguard.codegen.key",
+    # the input layer (safe YAML/XML/file reading) and the NumPy validity check of a
+    # description's mass matrix: neither imports CasADi
+    "zmpguard.runtime.inputs", "zmpguard.codegen.validity",
 }
 
 
