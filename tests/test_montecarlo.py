@@ -80,12 +80,12 @@ def test_replay_reproduces_a_record(h8, push):
 
 
 def test_agrees_with_the_margin_map(h8, push):
-    # the bisected shoulder margin from the front is 43.75 N s (recovered), the next
-    # bracket end 43.85 is not: the Monte-Carlo verdicts at those magnitudes say the same
-    d = {"points": ["shoulder"], "direction_deg": 180, "time": 2.0, "impulse": {"choice": [43.75, 43.85]}}
+    # the bisected shoulder margin from the front is 42.87 N s (recovered; the scenario
+    # keeps a 5 mm ZMP margin), 42.97 is not: the Monte-Carlo verdicts say the same
+    d = {"points": ["shoulder"], "direction_deg": 180, "time": 2.0, "impulse": {"choice": [42.87, 42.97]}}
     mc = monte_carlo(h8, push, 6, seed=0, distribution=d)
     seen = {r["impulse"]: r["recovered"] for r in mc.records}
-    assert seen == {43.75: True, 43.85: False}
+    assert seen == {42.87: True, 42.97: False}
     zero = monte_carlo(h8, push, 3, seed=0, distribution={"impulse": 0})
     assert zero.rate("weighted")["rate"] == 1.0  # no push: the scenario recovers
 
