@@ -700,6 +700,11 @@ def import_urdf(
             entry["joint"] = {"name": jt.name, "origin": [float(o[0] - po[0]), float(o[2] - po[2])],
                               "pitch": 0.0, "axis": "y" if sign > 0 else "-y",
                               "limits": [float(lower), float(upper)], "K": K}
+            # URDF <limit velocity effort>: 0 or absent means "no limit" (the field is left out),
+            # as zmpguard's own URDF reader (codegen/urdf.py) reads them.
+            for key, v in (("velocity_limit", jt.velocity), ("effort_limit", jt.effort)):
+                if v is not None and v > 0.0:
+                    entry["joint"][key] = float(v)
             kept_order.append(jt.name)
             extra_limits[jt.name] = {k: v for k, v in (("velocity", jt.velocity), ("effort", jt.effort))
                                      if v is not None}

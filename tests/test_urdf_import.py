@@ -463,6 +463,39 @@ def test_bundled_talos_is_the_documented_import():
     assert bundled.n_dof == 9 and bundled.total_mass == pytest.approx(90.272192)
 
 
+def test_imported_velocity_and_effort_limits_are_the_urdfs():
+    """Each kept joint's velocity_limit / effort_limit is its URDF <limit velocity effort>,
+    read here straight from the file; 0 or a missing attribute leaves the field out."""
+    import xml.etree.ElementTree as ET
+
+    from zmpguard.codegen.description import RobotDescription
+
+    path = _robots_dir() / TALOS
+    keep = ["leg_left_5_joint", "leg_left_4_joint", "leg_left_3_joint", "torso_2_joint", "arm_left_4_joint"]
+    res = import_urdf(path, "left_sole_link", support=(-0.107, 0.096), keep=keep)
+    urdf = {j.get("name"): j.find("limit") for j in ET.parse(path).getroot().findall("joint")}
+    joints = {lk.joint.name: lk.joint for lk in res.description.links[1:]}
+    assert sorted(joints) == sorted(keep)
+    for name, jt in joints.items():
+        assert jt.velocity_limit == float(urdf[name].get("velocity")) > 0, name
+        assert jt.effort_limit == float(urdf[name].get("effort")) > 0, name
+        assert res.provenance["limits"][name] == {"velocity": jt.velocity_limit, "effort": jt.effort_limit}
+    assert joints["leg_left_4_joint"].velocity_limit == 7.0 and joints["leg_left_4_joint"].effort_limit == 300.0
+    # They survive the YAML layout.
+    back = RobotDescription.from_dict(res.description.to_dict(), source="round trip")
+    assert [lk.joint.effort_limit for lk in back.links[1:]] == [lk.joint.effort_limit for lk in res.description.links[1:]]
+
+    text = _SMALL.replace('effort="50" velocity="5"/></joint>\n  <link name="leg">',
+                          'effort="0"/></joint>\n  <link name="leg">')
+    assert text != _SMALL
+    small = {lk.joint.name: lk.joint for lk in import_urdf(text, "foot").description.links[1:]}
+    assert small["hip"].velocity_limit is None and small["hip"].effort_limit is None
+    hip = next(lk["joint"] for lk in import_urdf(text, "foot").description.to_dict()["links"][1:]
+               if lk["joint"]["name"] == "hip")
+    assert "velocity_limit" not in hip and "effort_limit" not in hip
+    assert small["ankle"].velocity_limit == 5.0 and small["ankle"].effort_limit == 50.0
+
+
 def test_bundled_talos_push_recovers_only_with_invariance(tmp_path):
     from zmpguard.codegen.build import BuildOptions
     from zmpguard.runtime.library import load_build

@@ -12,7 +12,8 @@
 #
 # The support [-0.107, 0.096] m is the flat bottom of the foot's collision mesh
 # (meshes/v2/ankle_X_collision.stl) along the sole's x. q = the URDF joint
-# values (signs and zeros as in the URDF); the provenance block records the
+# values (signs and zeros as in the URDF); velocity_limit (rad/s) and
+# effort_limit (N m) are the URDF's <limit>; the provenance block records the
 # rest. Masses kg, lengths m, inertias kg m^2 (about y at the CoM).
 name: talos
 description: sagittal model of talos_reduced.urdf about left_sole_link (zmpguard import)
@@ -56,6 +57,8 @@ links:
     - -1.309
     - 0.768
     K: 100.0
+    velocity_limit: 5.8
+    effort_limit: 160.0
   mass: 3.63668
   com:
   - 0.0152
@@ -78,6 +81,8 @@ links:
     - 0.0
     - 2.618
     K: 100.0
+    velocity_limit: 7.0
+    effort_limit: 300.0
   mass: 6.82734
   com:
   - 0.00658
@@ -100,6 +105,8 @@ links:
     - -2.095
     - 0.7
     K: 100.0
+    velocity_limit: 5.8
+    effort_limit: 160.0
   mass: 25.085949999999997
   com:
   - -0.024664739700908277
@@ -137,6 +144,8 @@ links:
     - -0.261799387799
     - 0.785398163397
     K: 100.0
+    velocity_limit: 5.4
+    effort_limit: 78.0
   mass: 28.7966
   com:
   - -0.024512963575561004
@@ -204,6 +213,8 @@ links:
     - -2.35619449019
     - 0.0
     K: 100.0
+    velocity_limit: 4.58
+    effort_limit: 17.86
   mass: 4.881901000000001
   com:
   - -0.015627596539749572
@@ -265,6 +276,8 @@ links:
     - -2.35619449019
     - 0.0
     K: 100.0
+    velocity_limit: 4.58
+    effort_limit: 17.86
   mass: 4.881901000000001
   com:
   - -0.017389639358709495
@@ -326,6 +339,8 @@ links:
     - -2.095
     - 0.7
     K: 100.0
+    velocity_limit: 5.8
+    effort_limit: 160.0
   mass: 6.82734
   com:
   - 0.00658
@@ -348,6 +363,8 @@ links:
     - 0.0
     - 2.618
     K: 100.0
+    velocity_limit: 7.0
+    effort_limit: 300.0
   mass: 3.63668
   com:
   - 0.0152
@@ -370,6 +387,8 @@ links:
     - -1.309
     - 0.768
     K: 100.0
+    velocity_limit: 5.8
+    effort_limit: 160.0
   mass: 2.8488999999999995
   com:
   - -0.016511975042999054
