@@ -496,7 +496,7 @@ def _assemble(
     )
     from zmpguard.codegen.validity import check_validity
 
-    check_validity(desc)
+    check_validity(desc, file_index=seen)
     return desc
 
 

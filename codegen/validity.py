@@ -206,13 +206,22 @@ def _fmt_q(q: np.ndarray) -> str:
 
 
 def check_validity(desc: "RobotDescription", n_random: int = N_RANDOM,
-                   max_condition: float = MAX_CONDITION) -> None:
+                   max_condition: float = MAX_CONDITION, file_index: "dict[str, int] | None" = None) -> None:
     """Raise :class:`DescriptionError` unless M(q) is finite, symmetric positive
     definite and has ``cond(M) <= max_condition`` wherever it can be checked
-    (structurally for all postures, numerically at :func:`sample_postures`)."""
+    (structurally for all postures, numerically at :func:`sample_postures`).
+
+    ``file_index`` maps link names to their index in the source's ``links`` list
+    (which may differ from the topological order of ``desc.links``), so that the
+    error's field points at the right entry of the file."""
     n = desc.n_dof
     if n == 0:
         return
+
+    def at(k: int) -> int:
+        """The file index of ``desc.links[k]``."""
+        return file_index.get(desc.links[k].name, k) if file_index else k
+
     postures = sample_postures(desc, n_random)
     Ms = mass_matrices(desc, np.array([q for _, q in postures]))
     finite = np.all(np.isfinite(Ms), axis=(1, 2))
@@ -223,7 +232,7 @@ def check_validity(desc: "RobotDescription", n_random: int = N_RANDOM,
         raise DescriptionError(
             f"the mass matrix is not finite at {label} (q = {_fmt_q(q)}): joint "
             f"{desc.joint_names[bad]!r} (link {desc.links[bad + 1].name!r}) carries masses or lengths too "
-            "large for double precision; use SI units (kg, m)", field=f"links[{bad + 1}]")
+            "large for double precision; use SI units (kg, m)", field=f"links[{at(bad + 1)}]")
     w_all, V_all = np.linalg.eigh(0.5 * (Ms + np.transpose(Ms, (0, 2, 1))))
     lam_max_min = float(np.min(w_all[:, -1]))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -241,7 +250,7 @@ def check_validity(desc: "RobotDescription", n_random: int = N_RANDOM,
                 f"joint {desc.joint_names[i]!r} moves {moved} at some posture: every link it carries is a point "
                 "mass whose CoM can reach the joint axis, so M(q) is singular there; move the CoM of link "
                 f"{lk.name!r} (or of a link below it) off the joint, or give one a rotational inertia",
-                field=f"links[{i + 1}].com")
+                field=f"links[{at(i + 1)}].com")
     cond, label, q, w, v = worst
     if cond > max_condition:
         j = int(np.argmax(np.abs(v)))
@@ -249,4 +258,4 @@ def check_validity(desc: "RobotDescription", n_random: int = N_RANDOM,
         raise DescriptionError(
             f"the mass matrix is {what} at {label} (q = {_fmt_q(q)}): joint {desc.joint_names[j]!r} "
             f"(link {desc.links[j + 1].name!r}) moves almost nothing that the other joints do not move too; "
-            "give its link a rotational inertia or move its CoM off the joint axes", field=f"links[{j + 1}]")
+            "give its link a rotational inertia or move its CoM off the joint axes", field=f"links[{at(j + 1)}]")

@@ -388,3 +388,12 @@ def test_cli_long_messages_are_cut():
     with pytest.raises(SystemExit) as e:
         _fail("x" * 10_000)
     assert e.value.code == 2
+
+
+def test_validity_field_points_at_the_file_entry():
+    # The singular link is listed first in the file; topological order moves it last.
+    d = _chain([{"com": [0.0, 0.5]}, {"com": [0.0, 0.0], "origin": [0.0, 0.5]}])
+    d["links"] = [d["links"][2], d["links"][0], d["links"][1]]
+    with pytest.raises(DescriptionError) as e:
+        RobotDescription.from_dict(d)
+    assert e.value.field == "links[0].com" and "'j1'" in str(e.value)
