@@ -53,7 +53,7 @@ from yaml.constructor import ConstructorError, SafeConstructor
 from yaml.events import AliasEvent
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 from yaml.parser import Parser
-from yaml.reader import Reader
+from yaml.reader import Reader, ReaderError
 from yaml.resolver import BaseResolver
 from yaml.scanner import Scanner
 
@@ -386,6 +386,9 @@ def _one_line_yaml_error(exc: yaml.YAMLError) -> str:
     return " ".join(str(exc).split())
 
 
+_FLOW_RUN = re.compile(r"[\[{](?:\s*[\[{]){%d}" % MAX_DEPTH)
+
+
 def load_yaml(text: str, source: str, error: ErrorClass = DescriptionError,
               max_bytes: int = MAX_YAML_BYTES) -> Any:
     """Parse one YAML document safely under the limits of this module.
@@ -399,13 +402,29 @@ def load_yaml(text: str, source: str, error: ErrorClass = DescriptionError,
         raise error(f"{source}: expected YAML text, found {type(text).__name__}")
     if len(text) > max_bytes:
         raise error(f"{source} holds {len(text):,} characters; YAML input may be at most {max_bytes:,}")
-    loader = _Loader(text)
+    # A run of more than MAX_DEPTH flow openers ("[[[[..." or "{ [ {...") is refused at
+    # once: PyYAML's scanner looks up to 1024 characters ahead for each possible
+    # simple key, which costs about a second before the composer's depth check fires.
+    # (Such a run inside a quoted string is refused too: no description or scenario
+    # needs 33 brackets in a row.)
+    run = _FLOW_RUN.search(text)
+    if run is not None:
+        line = text.count("\n", 0, run.start()) + 1
+        raise error(f"{source} is not valid YAML: nesting deeper than {MAX_DEPTH} levels at line {line}")
+    loader: _Loader | None = None
     try:
+        loader = _Loader(text)  # the reader refuses control characters here already
         node = loader.get_single_node()
         if node is None:
             return None
         _expanded_size(node, MAX_EXPANDED_NODES)
         return loader.construct_document(node)
+    except ReaderError as exc:
+        pos = int(exc.position)
+        line, col = text.count("\n", 0, pos) + 1, pos - (text.rfind("\n", 0, pos) + 1) + 1
+        char = exc.character if isinstance(exc.character, int) else ord(str(exc.character)[:1] or "?")
+        raise error(f"{source} is not valid YAML: a control character (#x{char:04x}) at line {line}, column "
+                    f"{col}; YAML allows only printable characters") from None
     except yaml.YAMLError as exc:
         raise error(f"{source} is not valid YAML: {_one_line_yaml_error(exc)}") from None
     except RecursionError:
@@ -413,7 +432,8 @@ def load_yaml(text: str, source: str, error: ErrorClass = DescriptionError,
     except (ValueError, OverflowError) as exc:  # e.g. an int beyond int(str) digit limits
         raise error(f"{source} is not valid YAML: {excerpt(str(exc), 200)}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 # ---------------------------------------------------------------------- XML

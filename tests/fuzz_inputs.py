@@ -399,6 +399,11 @@ def main(argv: list[str] | None = None) -> int:
     rng = random.Random(args.seed)
     totals: dict[str, int] = {"cases": 0, "refused": 0, "accepted": 0, "tracebacks": 0, "hangs": 0}
     build_dir = os.environ.get("ZMPGUARD_BUILD_DIR")
+    if args.cli:  # compile the robots the scenario cases simulate before the clock runs
+        from zmpguard.runtime.library import load_build
+
+        for robot in ("single_joint", "humanoid8"):
+            load_build(robot, build_root=build_dir)
     failures: list[str] = []
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:

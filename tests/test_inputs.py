@@ -397,3 +397,9 @@ def test_validity_field_points_at_the_file_entry():
     with pytest.raises(DescriptionError) as e:
         RobotDescription.from_dict(d)
     assert e.value.field == "links[0].com" and "'j1'" in str(e.value)
+
+
+def test_control_characters_are_one_error():
+    # found by tests/fuzz_inputs.py: PyYAML's reader refuses them when the loader is made
+    with pytest.raises(DescriptionError, match=r"not valid YAML: a control character \(#x0010\) at line 1, column 4"):
+        load_yaml("tgg\x10\x14$V}\x08q", "x.yaml")
