@@ -49,6 +49,9 @@ def point_positions(desc: "RobotDescription", q: "np.ndarray | Sequence[float]")
 
 
 def _balance_joint(desc: "RobotDescription", joint: str | None) -> int:
+    if desc.n_dof == 0:
+        raise ScenarioError(f"robot {desc.name!r} has no joints (only its stance foot): nothing to balance or "
+                            "simulate; give it at least one joint", "robot")
     if joint is not None:
         if joint not in desc.joint_names:
             raise ScenarioError(f"unknown joint {joint!r}; joints: {', '.join(desc.joint_names)}", "joint")

@@ -403,3 +403,13 @@ def test_control_characters_are_one_error():
     # found by tests/fuzz_inputs.py: PyYAML's reader refuses them when the loader is made
     with pytest.raises(DescriptionError, match=r"not valid YAML: a control character \(#x0010\) at line 1, column 4"):
         load_yaml("tgg\x10\x14$V}\x08q", "x.yaml")
+
+
+def test_template_for_a_robot_without_joints_is_one_error(tmp_path):
+    # found by tests/fuzz_inputs.py: a description of the foot alone is valid, but has nothing to balance
+    d = _single()
+    d["links"] = d["links"][:1]
+    p = tmp_path / "foot.yaml"
+    p.write_text(RobotDescription.from_dict(d).to_yaml(), encoding="utf-8")
+    line = _one_error_line(CliRunner().invoke(main, ["scenario", "init", str(p), "-o", str(tmp_path / "s.yaml")]))
+    assert "robot: robot 'single_joint' has no joints" in line
