@@ -22,6 +22,14 @@ YAML layout (see ``runtime/scenarios/one_leg_push.yaml``)::
     bounds: [0.0, 0.3]         # ZMP bounds y_l, y_u (m); default: the support interval
     pushes:                    # impulses at named points, N s, world (x, z)
       - {t: 2.0, point: shoulder, impulse: [-42.0, 0.0]}
+      - {t: 4.0, point: swing_heel, impulse: [4.2, 0.0], duration: 0.01}   # a 10 ms force pulse
+    contact: {friction: 1.5}   # sliding friction of the stance sole on the floor (zmpguard validate)
+
+A push without ``duration`` is an impulse: a velocity jump at ``t`` in zmpguard's own
+plant. With ``duration`` D (s, >= dt) it is a force pulse of ``impulse / D`` N over
+``[t, t + D)``; zmpguard's plant applies it as ``round(D / dt)`` equal impulses
+``impulse / round(D / dt)`` at the starts of the control steps in that window (a
+piecewise-constant force sampled at the control rate, the same total impulse).
 """
 
 from __future__ import annotations
@@ -76,16 +84,27 @@ _MAX_ANGLE = 100.0
 _MAX_IMPULSE = 1.0e150
 
 _TOP = {"name", "description", "robot", "duration", "dt", "postures", "start", "trajectory",
-        "gains", "controller", "bounds", "pushes", "constraints"}
+        "gains", "controller", "bounds", "pushes", "constraints", "contact"}
 
 
 @dataclass(frozen=True)
 class Push:
-    """An impulse ``impulse`` (N s, world x and z) at the named ``point`` at time ``t`` (s)."""
+    """An impulse ``impulse`` (N s, world x and z) at the named ``point`` at time ``t`` (s).
+
+    ``duration`` 0: an instantaneous impulse. ``duration`` D > 0 (s): a force pulse of
+    ``impulse / D`` (N) over ``[t, t + D)`` with the same total impulse (see :meth:`steps`).
+    """
 
     t: float
     point: str
     impulse: tuple[float, float]
+    duration: float = 0.0
+
+    def steps(self, dt: float) -> tuple[int, int]:
+        """``(k0, m)``: the pulse acts over control steps ``k0 .. k0 + m - 1`` of length ``dt``
+        (``m = 1`` for an impulse, else ``max(1, round(duration / dt))``)."""
+        m = 1 if self.duration <= 0 else max(1, int(round(self.duration / dt)))
+        return int(round(self.t / dt)), m
 
 
 @dataclass(frozen=True)
@@ -215,6 +234,8 @@ class Scenario:
     #: what loading noticed but accepted (e.g. a blend that ends after the run)
     warnings: tuple[str, ...] = ()
     constraints: ConstraintSettings = field(default_factory=ConstraintSettings)
+    #: sliding friction coefficient of the stance sole (``contact.friction``), used by zmpguard validate
+    friction: float = 1.5
 
     @property
     def n_steps(self) -> int:
@@ -270,7 +291,9 @@ class Scenario:
                            "sing_tol": self.controller.sing_tol},
             "bounds": [self.bounds[0], self.bounds[1]],
             "constraints": self.constraints.to_dict(),
-            "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]} for p in self.pushes],
+            "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]}
+                       | ({"duration": p.duration} if p.duration > 0 else {}) for p in self.pushes],
+            "contact": {"friction": self.friction},
         }
 
     def weights_vector(self) -> np.ndarray:
@@ -570,8 +593,10 @@ def load_scenario(
     pushes = []
     for k, pr in enumerate(_list(data.get("pushes"), "pushes", "pushes {t, point, impulse}")):
         w = f"pushes[{k}]"
-        if not isinstance(pr, Mapping) or set(pr) != {"t", "point", "impulse"}:
-            raise ScenarioError(f"each push needs exactly t, point and impulse, found {excerpt(pr)}", w)
+        if not isinstance(pr, Mapping) or not {"t", "point", "impulse"} <= set(pr) <= {"t", "point", "impulse",
+                                                                                       "duration"}:
+            raise ScenarioError(f"each push needs t, point and impulse (and may have duration), found {excerpt(pr)}",
+                                w)
         point = pr["point"]
         if not isinstance(point, str) or (point_names and point not in point_names):
             raise ScenarioError(f"unknown point {excerpt(point)}; points: {', '.join(point_names)}", f"{w}.point")
@@ -581,12 +606,24 @@ def load_scenario(
         t = _num(pr["t"], f"{w}.t", unit="s")
         if not 0 <= t < duration:
             raise ScenarioError(f"push time {t} s is outside [0, {duration}) s", f"{w}.t")
+        dur = _num(pr["duration"], f"{w}.duration", positive=True, unit="s") if "duration" in pr else 0.0
+        if "duration" in pr and dur < dt * (1 - 1e-9):
+            raise ScenarioError(f"a force pulse lasts at least one control step (dt = {dt} s), found {dur} s; "
+                                "leave duration out for an impulse", f"{w}.duration")
+        if t + dur > duration + 1e-12:
+            raise ScenarioError(f"the pulse ends at {t + dur} s, after the scenario ({duration} s)", f"{w}.duration")
         pushes.append(Push(t=t, point=point, impulse=(_num(imp[0], f"{w}.impulse[0]", bound=_MAX_IMPULSE, unit="N s"),
-                                                      _num(imp[1], f"{w}.impulse[1]", bound=_MAX_IMPULSE, unit="N s"))))
+                                                      _num(imp[1], f"{w}.impulse[1]", bound=_MAX_IMPULSE, unit="N s")),
+                           duration=dur))
+    contact = data.get("contact", {}) or {}
+    if not isinstance(contact, Mapping) or set(contact) - {"friction"}:
+        raise ScenarioError("expected a mapping with friction (the sole's sliding friction coefficient)", "contact")
+    friction = _num(contact.get("friction", 1.5), "contact.friction", positive=True)
     name = _text(data["name"], "name", 200) if "name" in data else Path(where).stem
     robot = _text(data["robot"], "robot", 200) if "robot" in data else ""
     description = _text(data["description"], "description") if data.get("description") is not None else ""
     return Scenario(
+        friction=friction,
         name=name, robot=robot,
         duration=duration, dt=dt, start=start, trajectory=traj, KP=KP, KD=KD, KA=KA,
         controller=settings, bounds=bounds, pushes=tuple(sorted(pushes, key=lambda p: p.t)),
