@@ -102,3 +102,11 @@ def test_schema_and_loader_agree_on_scenarios(k):
     with pytest.raises(ScenarioError):
         load_scenario(data, ["ankle"], ["tip"], (-0.1, 0.1), limits=[(-math.pi, math.pi)])
     assert not _validator("scenario").is_valid(data)
+
+
+def test_schema_accepts_what_the_loader_accepts():
+    data = {**copy.deepcopy(_SC), "contact": {"friction": 1.0},
+            "pushes": [{"t": 0.5, "point": "tip", "impulse": [1.0, 0.0], "duration": 0.01}],
+            "controller": {"law": "nearest", "sing_tol": 1e-9}, "gains": {"KP": 1.0, "KD": {"ankle": 2.0}, "KA": 3.0}}
+    load_scenario(data, ["ankle"], ["tip"], (-0.1, 0.1), limits=[(-math.pi, math.pi)])
+    _validator("scenario").validate(data)
