@@ -412,13 +412,15 @@ def import_urdf(
     Raises :class:`DescriptionError` naming the link or joint at fault.
     """
     if isinstance(source, str) and source.lstrip().startswith("<"):
-        text, src_name = source, "<text>"
+        text, raw, src_name = source, source.encode("utf-8"), "<text>"
     else:
         path = Path(source)
         if not path.is_file():
             raise DescriptionError(f"no such URDF file: {path}", field="urdf")
-        text, src_name = inputs.read_text(path, inputs.MAX_XML_BYTES, DescriptionError, what="URDF file"), path.name
-    sha = hashlib.sha256(text.encode("utf-8")).hexdigest()
+        raw = inputs.read_bytes(path, inputs.MAX_XML_BYTES, DescriptionError, what="URDF file")
+        text, src_name = inputs.decode_text(raw, str(path), DescriptionError), path.name
+    # The hash is over the file's bytes, so `sha256sum FILE` gives the same value.
+    sha = hashlib.sha256(raw).hexdigest()
     root = _parse_xml(text)
     links = _parse_links(root)
     joints = _parse_joints(root, links)
