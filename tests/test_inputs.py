@@ -388,3 +388,28 @@ def test_cli_long_messages_are_cut():
     with pytest.raises(SystemExit) as e:
         _fail("x" * 10_000)
     assert e.value.code == 2
+
+
+def test_validity_field_points_at_the_file_entry():
+    # The singular link is listed first in the file; topological order moves it last.
+    d = _chain([{"com": [0.0, 0.5]}, {"com": [0.0, 0.0], "origin": [0.0, 0.5]}])
+    d["links"] = [d["links"][2], d["links"][0], d["links"][1]]
+    with pytest.raises(DescriptionError) as e:
+        RobotDescription.from_dict(d)
+    assert e.value.field == "links[0].com" and "'j1'" in str(e.value)
+
+
+def test_control_characters_are_one_error():
+    # found by tests/fuzz_inputs.py: PyYAML's reader refuses them when the loader is made
+    with pytest.raises(DescriptionError, match=r"not valid YAML: a control character \(#x0010\) at line 1, column 4"):
+        load_yaml("tgg\x10\x14$V}\x08q", "x.yaml")
+
+
+def test_template_for_a_robot_without_joints_is_one_error(tmp_path):
+    # found by tests/fuzz_inputs.py: a description of the foot alone is valid, but has nothing to balance
+    d = _single()
+    d["links"] = d["links"][:1]
+    p = tmp_path / "foot.yaml"
+    p.write_text(RobotDescription.from_dict(d).to_yaml(), encoding="utf-8")
+    line = _one_error_line(CliRunner().invoke(main, ["scenario", "init", str(p), "-o", str(tmp_path / "s.yaml")]))
+    assert "robot: robot 'single_joint' has no joints" in line
