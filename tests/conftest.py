@@ -58,3 +58,19 @@ def build_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def single_joint_constants() -> SingleJointConstants:
     """:data:`SINGLE_JOINT` as a fixture."""
     return SINGLE_JOINT
+
+
+@pytest.fixture(scope="session")
+def h8():
+    """The humanoid8 build, loaded (or built) once for the session."""
+    from zmpguard.runtime.library import load_build
+
+    return load_build("humanoid8")
+
+
+@pytest.fixture(scope="session")
+def push(h8):
+    """The bundled ``one_leg_push`` scenario on :func:`h8`."""
+    from zmpguard.runtime.scenario import load_scenario
+
+    return load_scenario("one_leg_push", h8.joint_names, h8.point_names, tuple(h8.support))

@@ -20,11 +20,6 @@ from zmpguard.runtime.margins import margin_map
 from zmpguard.runtime.scenario import load_scenario
 
 
-@pytest.fixture(scope="module")
-def h8():
-    return load_build("humanoid8")
-
-
 def _square(x: int) -> int:
     time.sleep(0.01 * (x % 3))  # finish out of order
     return x * x

@@ -14,22 +14,10 @@ from click.testing import CliRunner
 from zmpguard.runtime.batch import push_limit
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.executors import SerialExecutor, open_executor
-from zmpguard.runtime.library import load_build
 from zmpguard.runtime.margins import CSV_COLUMNS, bisect_cases, directions, margin_map
 from zmpguard.runtime.probes import (check_points, direction_vector, law_scenarios, probe_scenario, pushable_points,
                                      run_probe)
-from zmpguard.runtime.scenario import load_scenario
 from zmpguard.runtime.simulate import simulate
-
-
-@pytest.fixture(scope="module")
-def h8():
-    return load_build("humanoid8")
-
-
-@pytest.fixture(scope="module")
-def push(h8):
-    return load_scenario("one_leg_push", h8.joint_names, h8.point_names, tuple(h8.support))
 
 
 def test_direction_convention():

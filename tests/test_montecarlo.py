@@ -10,19 +10,7 @@ from click.testing import CliRunner
 
 from zmpguard.runtime.errors import DistributionError
 from zmpguard.runtime.executors import SerialExecutor, open_executor
-from zmpguard.runtime.library import load_build
 from zmpguard.runtime.montecarlo import load_distribution, monte_carlo, replay, sample_push, wilson
-from zmpguard.runtime.scenario import load_scenario
-
-
-@pytest.fixture(scope="module")
-def h8():
-    return load_build("humanoid8")
-
-
-@pytest.fixture(scope="module")
-def push(h8):
-    return load_scenario("one_leg_push", h8.joint_names, h8.point_names, tuple(h8.support))
 
 
 def test_wilson_matches_scipy():
