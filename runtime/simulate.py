@@ -17,7 +17,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
@@ -29,7 +29,9 @@ from zmpguard.runtime.scenario import Scenario
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.library import Build
 
-__all__ = ["SimulationResult", "simulate", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL"]
+__all__ = ["SimulationResult", "simulate", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL",
+           "POINT_PERIOD", "point_sample_rows", "point_stride", "body_point_indices", "failure_reason",
+           "impulse_schedule", "apply_impulse"]
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +45,8 @@ PENETRATION_TOL = 1e-3
 GROUND_TOL = PENETRATION_TOL
 #: the ZMP more than this far outside its bounds (m) means the foot would tip
 ZMP_TOL = 1e-4
+#: period (s) at which a run's body points are evaluated (:func:`point_sample_rows`)
+POINT_PERIOD = 0.01
 
 
 @dataclass
@@ -177,6 +181,30 @@ def initial_state(build: Build, q0: np.ndarray) -> np.ndarray:
     return np.concatenate([q0, np.zeros(n), np.ravel(tau)])
 
 
+def impulse_schedule(build: Build, scenario: Scenario) -> dict[int, np.ndarray]:
+    """The scenario's pushes per control step: step -> F (2, P), the impulses (N s, world x
+    and z) at the build's non-joint named points (the columns of the compiled ``impulse``
+    function). An impulse acts at its step; a force pulse as equal impulses at the starts of
+    the steps it covers (:meth:`Push.steps`); steps past the run are dropped."""
+    names = [p_ for p_ in build.point_names if not p_.startswith("joint:")]
+    N, dt = scenario.n_steps, scenario.dt
+    out: dict[int, np.ndarray] = {}
+    for push in scenario.pushes:
+        k0, m = push.steps(dt)
+        for j in range(m):
+            if k0 + j < N:
+                F = out.setdefault(k0 + j, np.zeros((2, len(names)), order="F"))
+                F[:, names.index(push.point)] += np.asarray(push.impulse, float) / m
+    return out
+
+
+def apply_impulse(build: Build, x: np.ndarray, F: np.ndarray) -> None:
+    """Apply the impulses ``F`` (2, P; N s) to the plant state ``x`` (3n,) in place: the
+    velocity jump ``M (q'+ - q'-) = J^T F`` of the compiled ``impulse`` function."""
+    n = build.n
+    x[n:2 * n] = np.ravel(_one(build.function("impulse")(x[:n], x[n:2 * n], F)))
+
+
 def simulate(
     build: Build,
     scenario: Scenario,
@@ -277,8 +305,7 @@ def simulate(
     points_fn = build.function("points")
     P = len(build.point_names)
     pts = np.empty((N + 1, 2, P))
-    stride = max(1, int(round(0.01 / dt)))  # 100 Hz is plenty to check the ground and draw
-    idx = np.unique(np.r_[np.arange(0, N + 1, stride), N])
+    idx = point_sample_rows(N, dt)
     pts[:] = np.nan
     # One mapped call evaluates the compiled points function at every sample in C
     # (the same code as one call per sample, bit for bit, without the Python loop).
@@ -345,6 +372,49 @@ def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
     return split(log_all, layout)
 
 
+def point_sample_rows(last: int, dt: float) -> np.ndarray:
+    """The state rows (0..``last``) at which a run's body points are evaluated: every
+    ``POINT_PERIOD`` s (100 Hz is plenty to check the ground and draw) and the last row."""
+    return np.unique(np.r_[np.arange(0, last + 1, point_stride(dt)), last])
+
+
+def point_stride(dt: float) -> int:
+    """Steps of length ``dt`` (s) between the rows of :func:`point_sample_rows`."""
+    return max(1, int(round(POINT_PERIOD / dt)))
+
+
+def body_point_indices(build: Any, point_names: Sequence[str], joint_names: Sequence[str]) -> list[int]:
+    """Columns of ``points(q)`` that must stay above the ground: every named point but the
+    stance foot's own and the frame of the first joint (on the foot)."""
+    root_pts = set(build.foot_points)
+    return [i for i, nm in enumerate(point_names) if nm not in root_pts and nm != f"joint:{joint_names[0]}"]
+
+
+def failure_reason(t_div: float | None, t_tip: float | None, t_unl: float | None, t_gnd: float | None,
+                   t_pi: float | None, final_error: float) -> str | None:
+    """Why a run is not recovered (None: it is), from the first time (s) of each failure:
+    non-finite state, ZMP off the foot, no vertical load, a body point below the ground,
+    a joint beyond +-pi; the earliest wins (ties in that order); with none, a final posture
+    error >= :data:`RECOVERY_TOL` (rad). The one place the verdict's reasons are worded
+    (:func:`summarize` and the lean study path :mod:`zmpguard.runtime.verdict` use it)."""
+    reasons: list[tuple[float, str]] = []
+    if t_div is not None:
+        reasons.append((t_div, f"joints diverged (non-finite state) at t = {t_div:.3f} s"))
+    if t_tip is not None:
+        reasons.append((t_tip, f"the foot would tip at t = {t_tip:.3f} s (ZMP off the foot)"))
+    if t_unl is not None:
+        reasons.append((t_unl, f"the foot would lift off at t = {t_unl:.3f} s (no vertical load)"))
+    if t_gnd is not None:
+        reasons.append((t_gnd, f"a body point is below the ground at t = {t_gnd:.3f} s"))
+    if t_pi is not None:
+        reasons.append((t_pi, f"joints diverged (beyond +-pi) at t = {t_pi:.3f} s"))
+    if reasons:
+        return min(reasons, key=lambda r: r[0])[1]
+    if final_error >= RECOVERY_TOL:
+        return f"final posture error {final_error:.3g} rad >= {RECOVERY_TOL} rad"
+    return None
+
+
 def _first_time(res: SimulationResult, mask: np.ndarray) -> float | None:
     idx = np.flatnonzero(mask)
     return float(res.t[idx[0]]) if idx.size else None
@@ -379,8 +449,7 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     support_violation = float(max(0.0, np.max(zmp - toe), np.max(heel - zmp))) if zmp.size else 0.0
     final_error = float(np.max(np.abs(res.q[-1] - sc.trajectory.final)))
     # Body points other than the stance foot's own must stay above the ground.
-    root_pts = set(build.foot_points)
-    body = [i for i, nm in enumerate(res.point_names) if nm not in root_pts and nm != f"joint:{res.joint_names[0]}"]
+    body = body_point_indices(build, res.point_names, res.joint_names)
     zs = res.points[:, 1, body]
     min_z = float(np.nanmin(zs)) if zs.size else 0.0
     # points are sampled at 100 Hz (NaN between): a row is below when any sampled point is
@@ -406,33 +475,18 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     if bounds_outside:
         warnings.append(f"the scenario's ZMP bounds [{sc.bounds[0]:g}, {sc.bounds[1]:g}] m reach beyond the foot "
                         f"[{heel:g}, {toe:g}] m: invariance control then lets the foot tip; verdicts use the foot")
-    failure: str | None = None
-    reasons: list[tuple[float, str]] = []
-    if diverged_at is not None or not finite:
-        reasons.append((diverged_at if diverged_at is not None else float(res.t[-1]),
-                        f"joints diverged (non-finite state) at t = {diverged_at if diverged_at is not None else res.t[-1]:.3f} s"))
+    t_div = diverged_at if diverged_at is not None else (None if finite else float(res.t[-1]))
     t_tip = _first_time(res, off_foot)
-    if t_tip is not None:
-        reasons.append((t_tip, f"the foot would tip at t = {t_tip:.3f} s (ZMP off the foot)"))
     t_unl = _first_time(res, ~(res.fz > 0)) if zmp.size else None
-    if t_unl is not None:
-        reasons.append((t_unl, f"the foot would lift off at t = {t_unl:.3f} s (no vertical load)"))
     t_gnd = _first_time(res, below)
-    if t_gnd is not None:
-        reasons.append((t_gnd, f"a body point is below the ground at t = {t_gnd:.3f} s"))
     t_pi = _first_time(res, np.any(np.abs(res.q) > np.pi, axis=1))
-    if t_pi is not None:
-        reasons.append((t_pi, f"joints diverged (beyond +-pi) at t = {t_pi:.3f} s"))
     # The welded model has no joint stops: crossing a limit is reported (a real robot would hit
     # its stop there) but is not by itself a failure to recover (constraints.joint_limits keeps them).
     t_lim = _first_time(res, limit_mask)
     if t_lim is not None:
         warnings.append(f"joint limits crossed ({', '.join(out_of_limits)}) at t = {t_lim:.3f} s: "
                         "a real robot would hit its stops")
-    if reasons:
-        failure = min(reasons, key=lambda r: r[0])[1]
-    elif final_error >= RECOVERY_TOL:
-        failure = f"final posture error {final_error:.3g} rad >= {RECOVERY_TOL} rad"
+    failure = failure_reason(t_div, t_tip, t_unl, t_gnd, t_pi, final_error)
     recovered = failure is None
     return {
         "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
