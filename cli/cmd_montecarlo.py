@@ -92,7 +92,7 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         js = folder / f"{stem}.json"
         atomic_write(js, lambda f: json.dump(mc.to_dict(n_worst), f, indent=1))
         cols = ["index", "law", "point", "direction_deg", "impulse", "time", "recovered", "max_violation_mm",
-                "foot_tips_at", "final_error", "min_body_z", "diverged", "failure"]
+                "foot_tips_at", "final_error", "min_body_z", "diverged", "failure", "decided_at"]
 
         def write(f) -> None:
             w = csv.writer(f)

@@ -5,12 +5,15 @@ probe push of :mod:`zmpguard.runtime.probes` replaces the scenario's pushes and
 its magnitude is bisected on ``[0, hi]`` N s, exactly as
 :func:`zmpguard.runtime.batch.push_limit` does (same midpoints, so the same
 number where the two overlap): the limit recovered and ``limit + tol`` (or less)
-did not. The verdict is the summary's ``recovered``. Recovery is assumed
-monotone in the magnitude along a direction; ``bracket_hit`` marks a direction
+did not. The verdict is the summary's ``recovered``, computed lean
+(:mod:`zmpguard.runtime.verdict`). Recovery is assumed monotone in the
+magnitude along a direction; ``bracket_hit`` marks a direction
 whose ``hi`` itself recovered, NaN a law whose unpushed run already fails.
 
 The bisection is vectorised: a task holds several cases and advances all their
-brackets in lock-step, one compiled whole-trajectory run per case and step.
+brackets in lock-step, one compiled run per case and step: each starts at its
+push from the task's unpushed run of the law (a :class:`~zmpguard.runtime.verdict.Trunk`)
+and a failed one stops once it has failed.
 Tasks go to any :class:`concurrent.futures.Executor`; each case's result depends
 only on the case, never on the task split or completion order.
 """
@@ -31,7 +34,7 @@ import numpy as np
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.executors import default_chunk, run_tasks
 from zmpguard.runtime.files import atomic_write
-from zmpguard.runtime.probes import (check_points, check_times, finite_or_none, law_scenarios, run_probe)
+from zmpguard.runtime.probes import check_points, check_times, finite_or_none, law_scenarios, probe_verdict
 from zmpguard.runtime.scenario import Scenario
 
 __all__ = ["Margin", "MarginMap", "margin_map", "directions", "bisect_cases", "CSV_COLUMNS"]
@@ -149,13 +152,16 @@ def bisect_cases(build: Any, bases: dict[str, Scenario], cases: Sequence[tuple[s
     ``(limit, bracket_hit, runs)`` per case, in order; ``runs`` counts this
     case's own runs (the shared unpushed run not included).
     """
+    from zmpguard.runtime.verdict import Trunk
+
     k = len(cases)
     lo, up, runs = [0.0] * k, [float(hi)] * k, [0] * k
+    trunks = {law: Trunk(build, bases[law]) for law in dict.fromkeys(c[3] for c in cases)}
 
     def ok(i: int, m: float) -> bool:
         point, d, t, law = cases[i]
         runs[i] += 1
-        return bool(run_probe(build, bases[law], point, d, m, t)["recovered"])
+        return bool(probe_verdict(trunks[law], point, d, m, t).recovered)
 
     hit = [ok(i, up[i]) for i in range(k)]
     active = [i for i in range(k) if not hit[i] and up[i] - lo[i] > tol]
@@ -174,10 +180,9 @@ def bisect_cases(build: Any, bases: dict[str, Scenario], cases: Sequence[tuple[s
 
 
 def _baseline(build: Any, base: Scenario) -> bool:
-    from zmpguard.runtime.probes import _WHOLE
-    from zmpguard.runtime.simulate import simulate
+    from zmpguard.runtime.verdict import Trunk
 
-    return bool(simulate(build, base, chunk=_WHOLE, warn=False).summary["recovered"])
+    return bool(Trunk(build, base).unpushed.recovered)
 
 
 def margin_map(

@@ -8,7 +8,9 @@ impulse, time. A sample therefore depends on ``(S, i, distribution)`` alone: the
 same seed gives the same numbers on any executor, task split or completion
 order, and :func:`replay` re-runs one sample exactly. Every law of the study
 runs the same pushes (paired comparison). The verdict is the summary's
-``recovered``.
+``recovered`` and ``failure``, computed lean (:mod:`zmpguard.runtime.verdict`:
+each run starts at its push from the task's unpushed run, a failed one stops
+once it has failed, and ``decided_at`` says when).
 
 The default distribution (:func:`default_distribution`):
 
@@ -43,7 +45,7 @@ import yaml
 
 from zmpguard.runtime.errors import DistributionError, ScenarioError
 from zmpguard.runtime.executors import default_chunk, run_tasks
-from zmpguard.runtime.probes import _WHOLE, check_points, law_scenarios, probe_scenario, run_probe
+from zmpguard.runtime.probes import _WHOLE, check_points, law_scenarios, probe_scenario, probe_verdict
 from zmpguard.runtime.scenario import Scenario
 
 __all__ = ["Distribution", "default_distribution", "load_distribution", "sample_push", "wilson",
@@ -230,24 +232,29 @@ def sample_push(dist: Distribution, seed: int, index: int, duration: float, dt: 
     return {"index": int(index), "point": dist.points[k], "direction_deg": d, "impulse": m, "time": t}
 
 
-#: summary fields kept per sample (besides the verdict)
-_KEEP = ("max_violation_mm", "foot_tips_at", "final_error", "min_body_z", "diverged", "foot_loaded")
+#: summary fields kept per sample (besides the verdict ``recovered`` and ``failure``), over
+#: ``[0, decided_at]`` s (see :class:`~zmpguard.runtime.verdict.Verdict`)
+_KEEP = ("max_violation_mm", "foot_tips_at", "final_error", "min_body_z", "diverged", "foot_loaded", "decided_at")
 
 
 def run_samples(build: Any, bases: Mapping[str, Scenario], dist: Distribution, seed: int,
-                indices: Sequence[int]) -> list[dict[str, Any]]:
-    """One task: every sample of ``indices`` under every law (law-major order, so each
-    law's desired trajectory is sampled once); one record per sample and law."""
+                indices: Sequence[int], full_runs: bool = False) -> list[dict[str, Any]]:
+    """One task: every sample of ``indices`` under every law (law-major order: one
+    :class:`~zmpguard.runtime.verdict.Trunk` per law, shared by the task's samples);
+    one record per sample and law. ``recovered`` and ``failure`` are the simulation
+    summary's; a failed run stops once it failed unless ``full_runs``."""
+    from zmpguard.runtime.verdict import Trunk
+
     out = []
     any_base = next(iter(bases.values()))
     pushes = [sample_push(dist, seed, i, any_base.duration, any_base.dt) for i in indices]
     for law, base in bases.items():
+        trunk = Trunk(build, base)
         for s in pushes:
-            summ = run_probe(build, base, s["point"], s["direction_deg"], s["impulse"], s["time"])
-            rec = dict(s, law=law, recovered=bool(summ["recovered"]))
-            rec.update({k: summ.get(k) for k in _KEEP})
-            if "failure" in summ:  # the reason, where the summary gives one
-                rec["failure"] = summ["failure"]
+            v = probe_verdict(trunk, s["point"], s["direction_deg"], s["impulse"], s["time"],
+                              stop_at_failure=not full_runs)
+            rec = dict(s, law=law, recovered=v.recovered, failure=v.failure)
+            rec.update({k: getattr(v, k) for k in _KEEP})
             out.append(rec)
     return out
 
@@ -323,12 +330,16 @@ def monte_carlo(
     workers: int = 2,
     chunk: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    full_runs: bool = False,
 ) -> MonteCarlo:
     """Run ``samples`` random pushes under each law (default: the scenario's corrective law).
 
     ``executor``: any ``concurrent.futures.Executor`` (None: serially here);
     ``workers`` sizes the tasks, ``chunk`` overrides the samples per task;
-    ``progress(tasks_done, tasks_total)``.
+    ``progress(tasks_done, tasks_total)``. Each record's ``recovered`` and
+    ``failure`` are the simulation summary's; its other fields describe the run
+    up to ``decided_at`` (s): a failed run stops once it has failed (nothing later
+    can change its verdict), unless ``full_runs`` runs every push to the end.
     """
     samples = int(samples)
     if samples < 1:
@@ -338,7 +349,8 @@ def monte_carlo(
     lws = list(dict.fromkeys(laws or [scenario.corrective_law]))
     bases = law_scenarios(scenario, lws)
     size = chunk or default_chunk(samples, workers, per_worker=20, at_least=10)
-    tasks = [(build, bases, dist, int(seed), list(range(a, min(samples, a + size)))) for a in range(0, samples, size)]
+    tasks = [(build, bases, dist, int(seed), list(range(a, min(samples, a + size))), bool(full_runs))
+             for a in range(0, samples, size)]
     t0 = _time.perf_counter()
     out = run_tasks(executor, run_samples, tasks, progress)
     wall = _time.perf_counter() - t0

@@ -4,9 +4,11 @@ A probe is an impulse of ``impulse`` N s at a named body point at time ``time``
 (s), pointing in the sagittal plane at ``direction_deg`` measured from +x toward
 +z: 0 pushes forward, 90 up, 180 backward (a push from the front), 270 down.
 It replaces the scenario's own pushes, so that a study measures one disturbance
-at a time. The verdict is always the simulation summary's ``recovered`` field
-(:func:`zmpguard.runtime.simulate.summarize`, judged against the real support);
-this module never re-decides it.
+at a time. The verdict is the simulation summary's ``recovered`` field
+(:func:`zmpguard.runtime.simulate.summarize`, judged against the real support):
+:func:`run_probe` returns that summary, and the studies compute the same verdict
+lean (:mod:`zmpguard.runtime.verdict`, :func:`probe_verdict`), which tests hold
+equal to the summary's push for push.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.scenario import LAW_CODES, Push, Scenario
 from zmpguard.runtime.simulate import simulate
 
-__all__ = ["direction_vector", "pushable_points", "check_points", "check_times", "probe_scenario", "run_probe",
+__all__ = ["direction_vector", "pushable_points", "check_points", "check_times", "probe_push", "probe_scenario",
+           "probe_verdict", "run_probe",
            "law_scenarios", "finite_or_none", "LAWS"]
 
 #: corrective laws a study can compare (``off``: nominal control only)
@@ -73,11 +76,23 @@ def check_times(scenario: Scenario, times: Sequence[float] | None) -> list[float
     return out
 
 
-def probe_scenario(base: Scenario, point: str, direction_deg: float, impulse: float, time: float) -> Scenario:
-    """``base`` with its pushes replaced by the one probe push."""
+def probe_push(point: str, direction_deg: float, impulse: float, time: float) -> Push:
+    """The probe push: ``impulse`` N s at ``point`` at ``time`` s toward ``direction_deg``."""
     ux, uz = direction_vector(direction_deg)
     m = float(impulse)
-    return base.with_pushes([Push(t=float(time), point=point, impulse=(ux * m, uz * m))])
+    return Push(t=float(time), point=point, impulse=(ux * m, uz * m))
+
+
+def probe_scenario(base: Scenario, point: str, direction_deg: float, impulse: float, time: float) -> Scenario:
+    """``base`` with its pushes replaced by the one probe push."""
+    return base.with_pushes([probe_push(point, direction_deg, impulse, time)])
+
+
+def probe_verdict(trunk: Any, point: str, direction_deg: float, impulse: float, time: float,
+                  stop_at_failure: bool = True) -> Any:
+    """The lean :class:`~zmpguard.runtime.verdict.Verdict` of one probe on ``trunk``
+    (a :class:`~zmpguard.runtime.verdict.Trunk` of the probed scenario)."""
+    return trunk.verdict([probe_push(point, direction_deg, impulse, time)], stop_at_failure)
 
 
 def run_probe(build: Any, base: Scenario, point: str, direction_deg: float, impulse: float,

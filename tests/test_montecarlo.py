@@ -63,7 +63,11 @@ def test_replay_reproduces_a_record(h8, push):
     for rec in (next(r for r in mc.records if r["recovered"]), mc.worst("weighted", 1)[0]):
         s, res = replay(h8, push, 11, rec["index"])
         assert s["impulse"] == rec["impulse"] and s["point"] == rec["point"]
-        assert res.summary["recovered"] == rec["recovered"] and res.summary["final_error"] == rec["final_error"]
+        assert (res.summary["recovered"], res.summary["failure"]) == (rec["recovered"], rec["failure"])
+        if rec["recovered"]:  # ran to the end: the summary's fields
+            assert res.summary["final_error"] == rec["final_error"] and rec["decided_at"] == push.duration
+        else:  # stopped once it failed: at or after the failure it names
+            assert rec["decided_at"] < push.duration
         assert len(res.scenario.pushes) == 1
 
 
