@@ -1,26 +1,42 @@
 """Section ``studies``: how the batch studies scale (Monte-Carlo pushes on humanoid8).
 
-Three ratios, all taken in the same run:
+Per-trajectory cost, in this process, as interleaved rounds over the same
+pushes (CPU time, which a loaded machine distorts less than wall time; the wall
+ratios are reported beside):
 
-* ``study_trajectory_overhead``: time per trajectory inside a study task
-  (sample a push, run it through ``simulate``, keep the summary's verdict) over
-  the compiled whole-trajectory call (``Build.simulate`` of the same run without
-  the push), measured as interleaved pairs;
-* ``study_task_vs_simulate``: the same, over a plain ``simulate`` call of the same
-  pushes (what the task machinery itself adds);
-* ``study_speedup_2v1``: the same Monte-Carlo study on a process pool of 1 and of 2
-  workers (pools started and warmed first, so the ratio is of the work alone),
-  alternated to spread the machine's noise over both;
-* ``study_tasks_per_s`` and ``study_s_per_1000``: task throughput and the time per
-  thousand trajectories on 2 workers.
+* ``study_trajectory_overhead``: a study task's time per trajectory
+  (:func:`~zmpguard.runtime.montecarlo.run_samples`: sample the push, judge it
+  with the lean verdict, its task's unpushed run included) over the bare
+  compiled calls of the same pushed trajectory from start to end
+  (``Build.simulate`` to the push, the compiled ``impulse``, ``Build.simulate``
+  to the end). Below 1 because the lean path skips work, not because it is
+  free: the next ratio isolates that;
+* ``study_lean_overhead``: the lean verdict with every run taken to its end
+  (``stop_at_failure=False``) over the bare compiled calls of that same work
+  (impulse, ``Build.simulate`` from the push step to the end): what the
+  verdict's bookkeeping costs on top of C;
+* ``study_simulate_overhead``: ``simulate()`` (the full time series and
+  summary, the path studies took before the lean verdict) over the same bare
+  calls as the first ratio;
+* ``study_vs_unpushed_call``: a study trajectory over one compiled call of the
+  whole unpushed trajectory.
+
+Scaling: the same Monte-Carlo study (same tasks) on a process pool of 1 and of
+2 workers, pools started and warmed first, alternated over ``repeats`` rounds
+(``study_speedup_2v1`` with its spread). Each task reports its CPU time, so
+``study_cpu_per_trajectory_*`` shows whether the workers slowed each other
+(equal per-trajectory CPU at 1 and 2 workers: nothing in the study serialises
+them) and ``study_parallelism_2`` the cores the 2-worker run really had
+(worker CPU over wall). ``study_load_avg`` is the 1-minute load average before
+and after: on a machine with other work the wall-clock ratio measures the sharing.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import os
 import time
-from concurrent.futures import ProcessPoolExecutor
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -28,92 +44,152 @@ from zmpguard.bench.common import stats
 from zmpguard.bench.context import Context
 from zmpguard.bench.registry import section
 
-__all__ = ["studies", "measure_studies"]
+__all__ = ["studies", "measure_studies", "timed_samples"]
 
 
 def _warm(build: Any) -> int:
     """Open the build in a worker (unpickling it) and hold the worker briefly."""
-    import os
-
     time.sleep(0.2)
     return os.getpid() if build.n else -1
 
 
-def measure_studies(build: Any, scenario: Any, samples: int = 200, pairs: int = 5, task_samples: int = 20,
+def timed_samples(*args: Any) -> tuple[list[dict[str, Any]], float, float, int]:
+    """:func:`~zmpguard.runtime.montecarlo.run_samples` in a worker, with the task's CPU
+    time (s, this process's threads), wall time (s) and the worker's pid."""
+    from zmpguard.runtime.montecarlo import run_samples
+
+    c0, w0 = time.process_time(), time.perf_counter()
+    out = run_samples(*args)
+    return out, time.process_time() - c0, time.perf_counter() - w0, os.getpid()
+
+
+def _load() -> float | None:
+    try:
+        return float(os.getloadavg()[0])
+    except (OSError, AttributeError):  # not on every platform
+        return None
+
+
+def _clock(fn: Callable[[], Any]) -> tuple[float, float]:
+    """(CPU s, wall s) of one call."""
+    c0, w0 = time.process_time(), time.perf_counter()
+    fn()
+    return time.process_time() - c0, time.perf_counter() - w0
+
+
+def measure_studies(build: Any, scenario: Any, samples: int = 400, pairs: int = 3, task_samples: int = 25,
                     repeats: int = 3, say: Any = None) -> dict[str, Any]:
-    """The three ratios of the module docstring; returns JSON-ready results."""
-    from zmpguard.runtime.montecarlo import load_distribution, monte_carlo, run_samples, sample_push
-    from zmpguard.runtime.probes import law_scenarios, probe_scenario
-    from zmpguard.runtime.simulate import initial_state, simulate
+    """The ratios and scaling figures of the module docstring; returns JSON-ready results."""
+    from zmpguard.runtime.executors import open_executor, run_tasks
+    from zmpguard.runtime.montecarlo import load_distribution, run_samples, sample_chunks, sample_push
+    from zmpguard.runtime.probes import law_scenarios, probe_push, probe_scenario
+    from zmpguard.runtime.simulate import apply_impulse, impulse_schedule, initial_state, simulate
+    from zmpguard.runtime.verdict import Trunk
 
     say = say or (lambda msg: None)
+    load_before = _load()
     law = scenario.corrective_law
     bases = law_scenarios(scenario, [law])
     dist = load_distribution(None, build, scenario)
     base = bases[law]
-    t = np.arange(base.n_steps) * base.dt
-    des = np.asfortranarray(base.trajectory.sample(t))
+    N = base.n_steps
+    des = np.asfortranarray(base.trajectory.sample(np.arange(N) * base.dt))
     p = base.params(build)
     x0 = initial_state(build, base.start)
-    say(f"studies: per-trajectory overhead, {pairs} pairs of {task_samples} trajectories")
+    trunk = Trunk(build, base)
+
+    def bare_whole(pushes: list[Any]) -> None:  # the compiled calls of whole pushed trajectories
+        for pu in pushes:
+            (k0, F), = impulse_schedule(build, base.with_pushes([pu])).items()
+            xs, _ = build.simulate(x0, des[:, :k0], p, k0, check=False, validate=False)
+            x = xs[:, -1].copy()
+            apply_impulse(build, x, F)
+            build.simulate(x, des[:, k0:], p, N - k0, check=False, validate=False)
+
+    def bare_post(pushes: list[Any]) -> None:  # the same from the push step on (the lean path's C work)
+        for pu in pushes:
+            (k0, F), = impulse_schedule(build, base.with_pushes([pu])).items()
+            x = trunk.xs[:, k0].copy()
+            apply_impulse(build, x, F)
+            build.simulate(x, des[:, k0:], p, N - k0, check=False, validate=False)
+
+    say(f"studies: per-trajectory cost, {pairs} rounds of {task_samples} pushes")
     run_samples(build, bases, dist, 0, range(2))  # warm
-    ratios, per_traj, whole, direct = [], [], [], []
-    for k in range(pairs):
-        idx = list(range(k * task_samples, (k + 1) * task_samples))
-        t0 = time.perf_counter()
-        run_samples(build, bases, dist, 0, idx)
-        a = (time.perf_counter() - t0) / task_samples
-        t0 = time.perf_counter()
-        for _ in range(task_samples):
-            build.simulate(x0, des, p, base.n_steps, check=False)
-        b = (time.perf_counter() - t0) / task_samples
-        pushes = [sample_push(dist, 0, i, base.duration, base.dt) for i in idx]
-        t0 = time.perf_counter()
-        for s in pushes:
-            simulate(build, probe_scenario(base, s["point"], s["direction_deg"], s["impulse"], s["time"]),
-                     chunk=1 << 30, warn=False)
-        c = (time.perf_counter() - t0) / task_samples
-        per_traj.append(a)
-        whole.append(b)
-        direct.append(a / c)
-        ratios.append(a / b)
-    out: dict[str, Any] = {
-        "study_trajectory": {**stats(per_traj), "method": "run_samples: sample, simulate (summary), per trajectory"},
-        "study_whole_call": {**stats(whole), "method": "Build.simulate, the whole unpushed trajectory in one call"},
-        "study_trajectory_overhead": float(np.median(ratios)),
-        "study_trajectory_overhead_spread": [float(min(ratios)), float(max(ratios))],
-        # the study machinery alone: a task's trajectory over a plain simulate() of the same push
-        "study_task_vs_simulate": float(np.median(direct)),
-    }
+    cpu: dict[str, list[float]] = {k: [] for k in ("task", "whole", "lean_full", "post", "simulate", "unpushed")}
+    wall: dict[str, list[float]] = {k: [] for k in cpu}
+    for r in range(pairs):
+        idx = list(range(r * task_samples, (r + 1) * task_samples))
+        s = [sample_push(dist, 0, i, base.duration, base.dt) for i in idx]
+        pushes = [probe_push(x["point"], x["direction_deg"], x["impulse"], x["time"]) for x in s]
+        runs = {
+            "task": lambda: run_samples(build, bases, dist, 0, idx),
+            "whole": lambda: bare_whole(pushes),
+            "lean_full": lambda: [trunk.verdict([pu], stop_at_failure=False) for pu in pushes],
+            "post": lambda: bare_post(pushes),
+            "simulate": lambda: [simulate(build, probe_scenario(base, x["point"], x["direction_deg"], x["impulse"],
+                                                                x["time"]), chunk=1 << 30, warn=False) for x in s],
+            "unpushed": lambda: [build.simulate(x0, des, p, N, check=False, validate=False) for _ in idx],
+        }
+        for k, fn in runs.items():
+            c, w = _clock(fn)
+            cpu[k].append(c / task_samples)
+            wall[k].append(w / task_samples)
+
+    def ratio(a: str, b: str, src: dict[str, list[float]]) -> tuple[float, list[float]]:
+        x = [u / v for u, v in zip(src[a], src[b])]
+        return float(np.median(x)), [float(min(x)), float(max(x))]
+
+    out: dict[str, Any] = {f"study_{k}_ms": stats(v, 1e3) for k, v in cpu.items()}
+    out["study_ms_method"] = ("CPU ms per trajectory: task = run_samples (lean verdict, its trunk included); "
+                              "whole = compiled calls of the whole pushed run; lean_full = verdict run to the end "
+                              "from the trunk; post = the compiled calls of that; simulate = simulate(); "
+                              "unpushed = one compiled call of the unpushed run")
+    for name, (a, b) in {"trajectory_overhead": ("task", "whole"), "lean_overhead": ("lean_full", "post"),
+                         "simulate_overhead": ("simulate", "whole"), "vs_unpushed_call": ("task", "unpushed")}.items():
+        out[f"study_{name}"], out[f"study_{name}_spread"] = ratio(a, b, cpu)
+        out[f"study_{name}_wall"] = ratio(a, b, wall)[0]
+
     say(f"studies: {samples} Monte-Carlo pushes on 1 and 2 process workers, {repeats} rounds")
+    chunks = sample_chunks(samples, 2)
+    tasks = [(build, bases, dist, 0, idx) for idx in chunks]
     walls: dict[int, list[float]] = {1: [], 2: []}
-    tasks: dict[int, int] = {}
-    spawn = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(1, mp_context=spawn) as one, ProcessPoolExecutor(2, mp_context=spawn) as two:
+    cpus: dict[int, list[float]] = {1: [], 2: []}
+    per_worker: dict[int, list[int]] = {1: [], 2: []}
+    with open_executor("processes", 1) as one, open_executor("processes", 2) as two:
         for ex, n in ((one, 1), (two, 2)):
             list(ex.map(_warm, [build] * (2 * n)))
         for _ in range(repeats):
             for ex, n in ((one, 1), (two, 2)):
-                mc = monte_carlo(build, scenario, samples, seed=0, distribution=dist, executor=ex, workers=2)
-                walls[n].append(mc.wall_s)
-                tasks[n] = mc.tasks
+                t0 = time.perf_counter()
+                res = run_tasks(ex, timed_samples, tasks)
+                walls[n].append(time.perf_counter() - t0)
+                cpus[n].append(sum(r[1] for r in res))
+                per_worker[n] = sorted({r[3] for r in res})
     speed = [a / b for a, b in zip(walls[1], walls[2])]
+    w2 = float(np.median(walls[2]))
     out.update({
         "study_wall_1_worker": stats(walls[1]), "study_wall_2_workers": stats(walls[2]),
         "study_speedup_2v1": float(np.median(speed)), "study_speedup_spread": [float(min(speed)), float(max(speed))],
-        "study_tasks": tasks[2],
-        "study_tasks_per_s": tasks[2] / float(np.median(walls[2])),
-        "study_s_per_1000": 1000.0 * float(np.median(walls[2])) / samples,
+        "study_cpu_per_trajectory_1_ms": stats(cpus[1], 1e3 / samples),
+        "study_cpu_per_trajectory_2_ms": stats(cpus[2], 1e3 / samples),
+        "study_parallelism_2": float(np.median([c / w for c, w in zip(cpus[2], walls[2])])),
+        "study_workers_used_2": len(per_worker[2]),
+        "study_tasks": len(tasks),
+        "study_tasks_per_s": len(tasks) / w2,
+        "study_s_per_1000": 1000.0 * w2 / samples,
         "study_samples": samples,
+        "study_load_avg": [load_before, _load()],
+        "study_cpus": os.cpu_count(),
     })
     return out
 
 
 @section("studies", default=False,
-         defaults={"studies_samples": 200, "studies_pairs": 5, "studies_repeats": 3},
-         quick={"studies_samples": 60, "studies_pairs": 3, "studies_repeats": 2},
+         defaults={"studies_samples": 400, "studies_pairs": 3, "studies_repeats": 3},
+         quick={"studies_samples": 100, "studies_pairs": 2, "studies_repeats": 2},
          targets={"study 2 workers vs 1": ("study_speedup_2v1", ">=", 1.7, "x"),
-                  "study per-trajectory overhead": ("study_trajectory_overhead", "<=", 1.2, "x")})
+                  "study per-trajectory cost vs the compiled calls": ("study_trajectory_overhead", "<=", 1.2, "x"),
+                  "study lean verdict over the same compiled work": ("study_lean_overhead", "<=", 1.2, "x")})
 def studies(ctx: Context) -> None:
     """Monte-Carlo study scaling: 2 process workers vs 1, tasks/s, per-trajectory overhead."""
     from zmpguard.runtime.scenario import load_scenario
@@ -122,4 +198,9 @@ def studies(ctx: Context) -> None:
     sc = load_scenario(ctx.scenario().name, b.joint_names, b.point_names, tuple(b.support))
     ctx.R.update(measure_studies(b, sc, samples=int(ctx.cfg["studies_samples"]), pairs=int(ctx.cfg["studies_pairs"]),
                                  repeats=int(ctx.cfg["studies_repeats"]), say=ctx.say))
-    ctx.notes.append("studies: the 2-vs-1 ratio needs two idle cores; on a shared machine it measures the sharing")
+    R = ctx.R
+    ctx.notes.append(
+        f"studies: load average {R['study_load_avg'][0]} -> {R['study_load_avg'][1]} on {R['study_cpus']} CPUs; "
+        f"the 2-worker run had {R['study_parallelism_2']:.2f} cores' worth of CPU; CPU per trajectory "
+        f"{R['study_cpu_per_trajectory_1_ms']['median']:.1f} ms (1 worker) vs "
+        f"{R['study_cpu_per_trajectory_2_ms']['median']:.1f} ms (2): the 2-vs-1 ratio needs two idle cores")

@@ -10,7 +10,8 @@ Specs accepted by :func:`open_executor`:
 - ``serial``: in this process, one task after the other (:class:`SerialExecutor`);
 - ``threads``: a thread pool (the compiled calls release the GIL);
 - ``processes``: a process pool (``spawn``: fresh interpreters that open the
-  build from its folder, see :func:`zmpguard.runtime.library.unpickle_build`);
+  build from its folder, see :func:`zmpguard.runtime.library.unpickle_build`;
+  single-threaded BLAS/OpenMP, :data:`WORKER_ENV`);
 - ``dask`` or ``dask=ADDRESS``: a Dask ``distributed`` client, on a local
   cluster of ``workers`` single-threaded worker processes, or on the scheduler at
   ``ADDRESS`` (e.g. ``tcp://10.0.0.5:8786``); needs ``pip install 'zmpguard[dask]'``.
@@ -21,13 +22,14 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing
+import os
 import time
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from typing import Any, Callable, Iterator, Sequence, TypeVar
 
 from zmpguard.runtime.errors import ExecutorError
 
-__all__ = ["SerialExecutor", "EXECUTOR_KINDS", "parse_executor", "open_executor", "run_tasks", "default_chunk"]
+__all__ = ["SerialExecutor", "EXECUTOR_KINDS", "parse_executor", "open_executor", "run_tasks", "default_chunk", "WORKER_ENV"]
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +40,31 @@ _CONNECT_S = 20
 
 #: the executor kinds :func:`open_executor` knows
 EXECUTOR_KINDS = ("serial", "threads", "processes", "dask")
+
+#: set in the environment of process workers (unless already set): every worker is one
+#: single-threaded trajectory runner, so thread pools of BLAS/OpenMP in each would only
+#: oversubscribe the cores (Dask's nanny sets the same for its workers)
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def _worker_env() -> Iterator[None]:
+    """:data:`WORKER_ENV` in ``os.environ`` for the duration (a spawned child copies it)."""
+    added = {k: v for k, v in WORKER_ENV.items() if k not in os.environ}
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+class _WorkerPool(ProcessPoolExecutor):
+    """A spawn process pool whose workers start with :data:`WORKER_ENV`."""
+
+    def _spawn_process(self) -> None:  # the one place a worker process starts
+        with _worker_env():
+            super()._spawn_process()  # type: ignore[misc]
 
 
 class SerialExecutor(Executor):
@@ -80,7 +107,8 @@ def open_executor(spec: str = "serial", workers: int = 2) -> Iterator[Executor]:
     elif kind == "processes":
         # spawn: fresh interpreters (no inherited threads or loaded libraries); each
         # opens the build once from the folder its pickle names
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+        pool = _WorkerPool if hasattr(ProcessPoolExecutor, "_spawn_process") else ProcessPoolExecutor
+        with pool(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as ex:
             yield ex
     else:
         try:

@@ -49,7 +49,7 @@ from zmpguard.runtime.probes import _WHOLE, check_points, law_scenarios, probe_s
 from zmpguard.runtime.scenario import Scenario
 
 __all__ = ["Distribution", "default_distribution", "load_distribution", "sample_push", "wilson",
-           "MonteCarlo", "monte_carlo", "replay", "run_samples", "Z95"]
+           "MonteCarlo", "monte_carlo", "replay", "run_samples", "sample_chunks", "Z95"]
 
 log = logging.getLogger(__name__)
 
@@ -259,6 +259,19 @@ def run_samples(build: Any, bases: Mapping[str, Scenario], dist: Distribution, s
     return out
 
 
+#: tasks per worker (balance, progress) and the fewest samples per task: each task runs
+#: the unpushed trajectory once per law (its :class:`~zmpguard.runtime.verdict.Trunk`)
+#: and travels to its worker once, so a task should hold many trajectories
+TASKS_PER_WORKER, MIN_TASK_SAMPLES = 8, 25
+
+
+def sample_chunks(samples: int, workers: int, chunk: int | None = None) -> list[list[int]]:
+    """The sample indices of each task: ``chunk`` per task, by default
+    :data:`TASKS_PER_WORKER` tasks per worker of at least :data:`MIN_TASK_SAMPLES`."""
+    size = chunk or default_chunk(samples, workers, per_worker=TASKS_PER_WORKER, at_least=MIN_TASK_SAMPLES)
+    return [list(range(a, min(samples, a + size))) for a in range(0, samples, size)]
+
+
 @dataclass
 class MonteCarlo:
     """A finished study: one record per sample and law (by index, then law)."""
@@ -348,9 +361,7 @@ def monte_carlo(
                                                                                          scenario)
     lws = list(dict.fromkeys(laws or [scenario.corrective_law]))
     bases = law_scenarios(scenario, lws)
-    size = chunk or default_chunk(samples, workers, per_worker=20, at_least=10)
-    tasks = [(build, bases, dist, int(seed), list(range(a, min(samples, a + size))), bool(full_runs))
-             for a in range(0, samples, size)]
+    tasks = [(build, bases, dist, int(seed), idx, bool(full_runs)) for idx in sample_chunks(samples, workers, chunk)]
     t0 = _time.perf_counter()
     out = run_tasks(executor, run_samples, tasks, progress)
     wall = _time.perf_counter() - t0

@@ -112,11 +112,31 @@ def test_studies_bench_section(h8):
 
     assert "studies" in SECTIONS and not SECTIONS["studies"].default  # on demand: it starts process pools
     sc = load_scenario("one_leg_push", h8.joint_names, h8.point_names, tuple(h8.support))
-    R = measure_studies(h8, sc, samples=20, pairs=1, task_samples=2, repeats=1)
-    # a study trajectory does everything the bare compiled call does, and more
-    assert R["study_trajectory_overhead"] > 1.0
-    assert 0.5 < R["study_task_vs_simulate"] < 2.0
+    R = measure_studies(h8, sc, samples=30, pairs=1, task_samples=3, repeats=1)
+    # the lean verdict run to the end does the bare calls' C work and its bookkeeping on top
+    assert R["study_lean_overhead"] > 1.0
+    # simulate() does the same C work as the whole-trajectory calls, and its post-processing
+    assert R["study_simulate_overhead"] > 1.0
+    assert R["study_trajectory_overhead"] > 0
     assert R["study_tasks"] == 2 and R["study_s_per_1000"] == pytest.approx(
-        1000 * R["study_wall_2_workers"]["median"] / 20)
+        1000 * R["study_wall_2_workers"]["median"] / 30)
+    assert R["study_workers_used_2"] in (1, 2) and R["study_cpu_per_trajectory_2_ms"]["median"] > 0
     assert R["study_speedup_2v1"] == pytest.approx(R["study_wall_1_worker"]["median"]
                                                    / R["study_wall_2_workers"]["median"])
+
+
+def _env_of_worker(name: str) -> str | None:
+    import os
+
+    return os.environ.get(name)
+
+
+def test_process_workers_run_single_threaded_blas(monkeypatch):
+    from zmpguard.runtime.executors import WORKER_ENV
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    with open_executor("processes", 1) as ex:
+        got = ex.submit(_env_of_worker, "OPENBLAS_NUM_THREADS").result()
+    import os
+
+    assert got == WORKER_ENV["OPENBLAS_NUM_THREADS"] == "1" and "OPENBLAS_NUM_THREADS" not in os.environ
