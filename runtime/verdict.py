@@ -16,7 +16,8 @@ summary of some forty fields; a study (margins, Monte Carlo) keeps one of them,
 - with ``stop_at_failure`` (the default) it stops as soon as a failure has
   happened: the verdict's reason is the *earliest* failure, so nothing that
   happens later can change it. The run is checked after stretches that double
-  in length (``first_check`` steps after the push, then 2x, 4x, ...).
+  in length (:data:`FIRST_CHECK_S` after the push, then 2x, 4x, ... up to
+  :data:`MAX_CHECK_S`).
 
 The verdict is judged against the real foot exactly as
 :func:`~zmpguard.runtime.simulate.summarize` judges it: the same tolerances, the
@@ -38,16 +39,19 @@ from typing import Any, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.library import BoundCall
 from zmpguard.runtime.params import offsets
 from zmpguard.runtime.scenario import Push, Scenario
 from zmpguard.runtime.simulate import (GROUND_TOL, ZMP_TOL, _desired, apply_impulse, body_point_indices,
                                        failure_reason, impulse_schedule, initial_state, point_sample_rows,
                                        point_stride)
 
-__all__ = ["Trunk", "Verdict", "verdict", "FIRST_CHECK_S"]
+__all__ = ["Trunk", "Verdict", "verdict", "FIRST_CHECK_S", "MAX_CHECK_S"]
 
-#: first check (s) after a push for an early failure; later checks double the stretch
-FIRST_CHECK_S = 0.05
+#: first check (s) after a push for an early failure; later checks double the stretch up
+#: to :data:`MAX_CHECK_S` (a failed run runs at most that much past its failure)
+FIRST_CHECK_S = 0.01
+MAX_CHECK_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -94,7 +98,8 @@ class Trunk:
     :meth:`verdict` for each set of pushes.
     """
 
-    def __init__(self, build: Any, base: Scenario, first_check: float = FIRST_CHECK_S) -> None:
+    def __init__(self, build: Any, base: Scenario, first_check: float = FIRST_CHECK_S,
+                 max_check: float = MAX_CHECK_S) -> None:
         if list(base.joint_names) != list(build.joint_names):
             raise SimulationError("the scenario was loaded for another robot's joints; load it with this build's "
                                   "joint_names")
@@ -103,6 +108,7 @@ class Trunk:
         n, N, dt = build.n, self.base.n_steps, self.base.dt
         self.n, self.N, self.dt = n, N, dt
         self.first_check = max(1, int(round(float(first_check) / dt)))
+        self.max_check = max(self.first_check, int(round(float(max_check) / dt)))
         self.des = _desired(self.base.trajectory, np.arange(N) * dt)
         self.p = self.base.params(build)
         self.x0 = initial_state(build, self.base.start)
@@ -139,13 +145,21 @@ class Trunk:
         k = q.shape[1]
         if k == 0 or not self._body:
             return np.zeros((len(self._body), k))
-        f = self._maps.get(k)
-        if f is None:
-            if len(self._maps) > 64:
-                self._maps.clear()
-            f = self._maps[k] = self._points.map(k)
-        flat = np.asarray(f(np.asfortranarray(q)), dtype=float)  # (2, P * k)
-        return flat.reshape(2, flat.shape[1] // k, k, order="F")[1][self._body]
+        # maps of power-of-two widths, the columns padded with the last one: a handful of
+        # maps serve every width (building a map costs more than evaluating it)
+        w = 1 << (k - 1).bit_length()
+        call = self._maps.get(w)
+        if call is None:  # bound once per width: evaluated in place, no conversions
+            f = self._points.map(w)
+            call = self._maps[w] = BoundCall(f, [np.zeros((self.n, w), order="F")],
+                                             [np.zeros((2, f.size2_out(0)), order="F")])
+        qin, out = call.inputs[0], call.outputs[0]
+        qin[:, :k] = q
+        qin[:, k:] = q[:, -1:]
+        call.trigger()
+        if call.status() != 0:  # pragma: no cover - the compiled points function does not fail
+            raise SimulationError(f"the compiled points function returned error code {call.status()}")
+        return out.reshape(2, -1, w, order="F")[1][self._body, :k]
 
     def _failed(self, zmp: np.ndarray, fz: np.ndarray, q: np.ndarray) -> bool:
         """Whether any of the step-wise failures happened in these steps / rows."""
@@ -190,7 +204,7 @@ class Trunk:
                                 np.concatenate(qs[checked + 1:], axis=1)):
                     break
                 checked = len(zs)
-                grow *= 2
+                grow = min(2 * grow, self.max_check)
                 check_at = k + grow
         q_post = np.concatenate(qs, axis=1)
         z_post, f_post = np.concatenate(zs) if zs else np.zeros(0), np.concatenate(fzs) if fzs else np.zeros(0)

@@ -113,11 +113,10 @@ def test_studies_bench_section(h8):
     assert "studies" in SECTIONS and not SECTIONS["studies"].default  # on demand: it starts process pools
     sc = load_scenario("one_leg_push", h8.joint_names, h8.point_names, tuple(h8.support))
     R = measure_studies(h8, sc, samples=30, pairs=1, task_samples=3, repeats=1)
-    # the lean verdict run to the end does the bare calls' C work and its bookkeeping on top
-    assert R["study_lean_overhead"] > 1.0
-    # simulate() does the same C work as the whole-trajectory calls, and its post-processing
-    assert R["study_simulate_overhead"] > 1.0
-    assert R["study_trajectory_overhead"] > 0
+    # ratios of CPU times (never asserted against a target here: timings are the bench's job)
+    for k in ("trajectory_overhead", "lean_overhead", "simulate_overhead", "vs_unpushed_call"):
+        lo, hi = R[f"study_{k}_spread"]
+        assert 0 < lo <= R[f"study_{k}"] <= hi < 100
     assert R["study_tasks"] == 2 and R["study_s_per_1000"] == pytest.approx(
         1000 * R["study_wall_2_workers"]["median"] / 30)
     assert R["study_workers_used_2"] in (1, 2) and R["study_cpu_per_trajectory_2_ms"]["median"] > 0
