@@ -57,7 +57,7 @@ class Scenario:
 
     def __init__(self, build: Any, name: str) -> None:
         from zmpguard.runtime.scenario import load_scenario
-        from zmpguard.runtime.simulate import initial_state
+        from zmpguard.runtime.simulate import impulse_schedule, initial_state
 
         self.name = name
         self.sc = load_scenario(name, build.joint_names, build.point_names, tuple(build.support))
@@ -69,12 +69,7 @@ class Scenario:
         self.des = np.asfortranarray(self.sc.trajectory.sample(np.arange(self.N) * self.dt))
         self.des_rows = np.ascontiguousarray(self.des.T)
         self.x0 = initial_state(build, self.sc.start)
-        names = [p for p in build.point_names if not p.startswith("joint:")]
-        self.pushes: dict[int, np.ndarray] = {}
-        for push in self.sc.pushes:
-            k = int(round(push.t / self.dt))
-            F = self.pushes.setdefault(k, np.zeros((2, len(names)), order="F"))
-            F[:, names.index(push.point)] += push.impulse
+        self.pushes: dict[int, np.ndarray] = impulse_schedule(build, self.sc)
 
     def info(self) -> dict[str, Any]:
         """JSON-ready summary (name, steps, dt, duration)."""

@@ -19,25 +19,18 @@ def whole(build: Any, S: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """The scenario in compiled calls: one C call per push-free stretch, the
     compiled impulse between (what ``runtime.simulate`` does, minus chunking and
     post-processing). Returns ``(xp (3n, N+1), log (nlog, N))``."""
+    from zmpguard.runtime.errors import SimulationError
+    from zmpguard.runtime.simulate import compiled_stretches
+
     n, N = S.n, S.N
     xp_all = np.empty((3 * n, N + 1), order="F")
     log_all = np.empty((build.n_log, N), order="F")
-    imp = build.function("impulse")
-    xp = S.x0.copy()
-    xp_all[:, 0] = xp
-    k = 0
-    stops = sorted(s for s in S.pushes if 0 < s < N) + [N]
-    while k < N:
-        if k in S.pushes:
-            xp = xp.copy()
-            xp[n:2 * n] = np.ravel(imp(xp[:n], xp[n:2 * n], S.pushes[k]))
-            xp_all[:, k] = xp
-        nxt = min(s for s in stops if s > k)
-        xs, lg = build.simulate(xp, S.des[:, k:nxt], S.p, nxt - k)
-        xp_all[:, k + 1:nxt + 1] = xs[:, 1:]
-        log_all[:, k:nxt] = lg
-        xp = xs[:, -1]
-        k = nxt
+    for k, x, xs, lg, ok in compiled_stretches(build, S.x0, S.des, S.p, S.pushes, 0, N):
+        if not ok:
+            raise SimulationError(f"the benchmark scenario became non-finite after step {k}")
+        xp_all[:, k] = x
+        xp_all[:, k + 1:k + xs.shape[1]] = xs[:, 1:]
+        log_all[:, k:k + lg.shape[1]] = lg
     return xp_all, log_all
 
 

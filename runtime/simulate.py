@@ -17,7 +17,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -31,7 +31,7 @@ if TYPE_CHECKING:  # pragma: no cover - annotations only
 
 __all__ = ["SimulationResult", "simulate", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL",
            "POINT_PERIOD", "point_sample_rows", "point_stride", "body_point_indices", "failure_reason",
-           "impulse_schedule", "apply_impulse"]
+           "impulse_schedule", "apply_impulse", "compiled_stretches"]
 
 log = logging.getLogger(__name__)
 
@@ -205,6 +205,39 @@ def apply_impulse(build: Build, x: np.ndarray, F: np.ndarray) -> None:
     x[n:2 * n] = np.ravel(_one(build.function("impulse")(x[:n], x[n:2 * n], F)))
 
 
+def compiled_stretches(
+    build: Build, x0: np.ndarray, des: np.ndarray, p: np.ndarray, pushes: dict[int, np.ndarray],
+    start: int = 0, stop: int | None = None, limit: "int | Callable[[int], int] | None" = None,
+    validate: bool = True,
+) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray, bool]]:
+    """Run the steps ``start .. stop - 1`` in compiled calls (``Build.simulate``), the
+    impulses of ``pushes`` (:func:`impulse_schedule`) applied at their steps.
+
+    A stretch ends at the next push step, at ``stop`` (default: every column of ``des``)
+    and at ``limit``: a number of steps per call, or ``limit(k)``, the step before which
+    a stretch starting at ``k`` must end (for callers that look at the run as it goes).
+    Yields ``(k, x, xs, log, ok)`` per call: the stretch starts at step ``k`` from
+    state ``x`` (after any push at ``k``), ``xs``/``log`` are what ``Build.simulate``
+    returned, ``ok`` False when the state became non-finite (the last item then).
+    ``x0`` is not modified. The one stretch loop of the runtime and the benchmarks.
+    """
+    N = des.shape[1] if stop is None else int(stop)
+    k, x = int(start), x0
+    while k < N:
+        if k in pushes:
+            x = x.copy()
+            apply_impulse(build, x, pushes[k])
+        end = N if limit is None else (limit(k) if callable(limit) else k + int(limit))
+        nxt = min([N, max(end, k + 1)] + [s for s in pushes if s > k])
+        xs, lg = build.simulate(x, des[:, k:nxt], p, nxt - k, check=False, validate=validate)
+        ok = lg.shape[1] == nxt - k and bool(np.all(np.isfinite(xs[:, -1])))
+        yield k, x, xs, lg, ok
+        if not ok:
+            return
+        x = xs[:, -1]
+        k = nxt
+
+
 def simulate(
     build: Build,
     scenario: Scenario,
@@ -240,21 +273,8 @@ def simulate(
     log_all = np.empty((nlog, N), order="F")
     xp = initial_state(build, scenario.start)
     xp_all[:, 0] = xp
-    # step -> [(point, impulse N s)]: an impulse at its step, a force pulse as equal
-    # impulses at the starts of the steps it covers (Push.steps)
-    push_steps: dict[int, list[tuple[str, np.ndarray]]] = {}
-    for push in scenario.pushes:
-        k0, m = push.steps(dt)
-        for j in range(m):
-            if k0 + j < N:
-                push_steps.setdefault(k0 + j, []).append((push.point, np.asarray(push.impulse, float) / m))
-    impulse = build.function("impulse")
-    names = [p_ for p_ in build.point_names if not p_.startswith("joint:")]
-    def push_at(k: int, x: np.ndarray) -> None:
-        F = np.zeros((2, len(names)), order="F")
-        for point, imp in push_steps[k]:
-            F[:, names.index(point)] += imp
-        x[n:2 * n] = np.ravel(_one(impulse(x[:n], x[n:2 * n], F)))
+    # step -> F (2, P): the impulses at each push step (a force pulse spread over its steps)
+    push_steps = impulse_schedule(build, scenario)
 
     if driver == "python":
         from zmpguard.runtime.steploop import StepLoop
@@ -263,7 +283,7 @@ def simulate(
         k = 0
         while k < N:
             if k in push_steps:
-                push_at(k, loop.state)
+                apply_impulse(build, loop.state, push_steps[k])
             nxt = min([N, k + chunk] + [s for s in push_steps if s > k])
             loop.run(nxt - k)
             k = nxt
@@ -274,24 +294,17 @@ def simulate(
         bad = ~np.all(np.isfinite(xs), axis=0)
         n_ok = int(np.argmax(bad)) - 1 if bad.any() else N  # steps with a finite state after them
     else:
-        k, n_ok = 0, N
-        while k < N:
-            if k in push_steps:
-                xp = xp.copy()
-                push_at(k, xp)
-                xp_all[:, k] = xp
-            nxt = min([N, k + chunk] + [s for s in push_steps if s > k])
-            xs, logs = build.simulate(xp, des[:, k:nxt], p, nxt - k, check=False)
+        n_ok = N
+        for k, x, xs, logs, ok in compiled_stretches(build, xp, des, p, push_steps, 0, N, chunk):
+            xp_all[:, k] = x  # the state after any push at k
             m = xs.shape[1] - 1
             xp_all[:, k + 1:k + m + 1] = xs[:, 1:]
             log_all[:, k:k + m] = logs
-            if m < nxt - k or not np.all(np.isfinite(xs[:, -1])):
+            if not ok:
                 n_ok = k + m - 1  # the state after step k + m - 1 is the last finite one
                 break
-            xp = xs[:, -1]
-            k = nxt
             if progress is not None:
-                progress(k, N)
+                progress(k + m, N)
     diverged = n_ok < N
     if diverged:
         # Keep everything up to the last finite state rather than losing the run.

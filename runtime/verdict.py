@@ -42,7 +42,7 @@ from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.library import BoundCall
 from zmpguard.runtime.params import offsets
 from zmpguard.runtime.scenario import Push, Scenario
-from zmpguard.runtime.simulate import (GROUND_TOL, ZMP_TOL, _desired, apply_impulse, body_point_indices,
+from zmpguard.runtime.simulate import (GROUND_TOL, ZMP_TOL, _desired, body_point_indices, compiled_stretches,
                                        failure_reason, impulse_schedule, initial_state, point_sample_rows,
                                        point_stride)
 
@@ -177,35 +177,29 @@ class Trunk:
         if stop_at_failure and (self.off_foot[:k0].any() or self.unloaded[:k0].any() or self.beyond_pi[:k0].any()):
             # the trunk failed before the push: that earliest failure is the verdict
             return self._judge(k0, k0 - 1, np.zeros((n, 0)), np.zeros(0), np.zeros(0), False, False, 0)
-        x = self.xs[:, k0].copy()
+        x = self.xs[:, k0]
         qs, zs, fzs = [x[:n, None]], [], []  # row k0 (a push changes velocities only), then rows k0+1..
-        k, check_at, grow, checked = k0, k0 + self.first_check, self.first_check, 0
-        later = sorted(s for s in pushes if s > k0)
+        check = {"at": k0 + self.first_check, "grow": self.first_check, "from": 0}
         n_ok: int | None = None
         steps = 0
-        while k < N:
-            if k in pushes:
-                x = x.copy()
-                apply_impulse(self.build, x, pushes[k])
-            nxt = min([N] + [s for s in later if s > k] + ([check_at] if stop_at_failure else []))
-            xs, lg = self.build.simulate(x, self.des[:, k:nxt], self.p, nxt - k, check=False, validate=False)
+        for k, _x, xs, lg, ok in compiled_stretches(self.build, x, self.des, self.p, pushes, k0, N,
+                                                    (lambda k: check["at"]) if stop_at_failure else None,
+                                                    validate=False):
             m = lg.shape[1]
             steps += m
             qs.append(xs[:n, 1:])
             zs.append(lg[self._r])
             fzs.append(lg[self._fz])
-            if m < nxt - k or not np.all(np.isfinite(xs[:, -1])):
+            if not ok:
                 n_ok = k + m - 1  # the last finite state row (as in simulate())
                 break
-            x = xs[:, -1]
-            k = nxt
-            if stop_at_failure and k == check_at:
-                if self._failed(np.concatenate(zs[checked:]), np.concatenate(fzs[checked:]),
-                                np.concatenate(qs[checked + 1:], axis=1)):
+            if stop_at_failure and k + m == check["at"]:
+                c = check["from"]
+                if self._failed(np.concatenate(zs[c:]), np.concatenate(fzs[c:]), np.concatenate(qs[c + 1:], axis=1)):
                     break
-                checked = len(zs)
-                grow = min(2 * grow, self.max_check)
-                check_at = k + grow
+                check["grow"] = min(2 * check["grow"], self.max_check)
+                check["at"] = k + m + check["grow"]
+                check["from"] = len(zs)
         q_post = np.concatenate(qs, axis=1)
         z_post, f_post = np.concatenate(zs) if zs else np.zeros(0), np.concatenate(fzs) if fzs else np.zeros(0)
         if n_ok is not None:
