@@ -15,9 +15,10 @@ summary of some forty fields; a study (margins, Monte Carlo) keeps one of them,
   as :func:`~zmpguard.runtime.simulate.simulate` (one mapped C call);
 - with ``stop_at_failure`` (the default) it stops as soon as a failure has
   happened: the verdict's reason is the *earliest* failure, so nothing that
-  happens later can change it. The run is checked after stretches that double
-  in length (:data:`FIRST_CHECK_S` after the push, then 2x, 4x, ... up to
-  :data:`MAX_CHECK_S`).
+  happens later can change it. The run is checked (ZMP off the foot, no load,
+  a joint beyond +-pi, a sampled body point below the ground) after stretches
+  that double in length (:data:`FIRST_CHECK_S` after the push, then 2x, 4x, ...
+  up to :data:`MAX_CHECK_S`); once one failed, the whole run so far is judged.
 
 The verdict is judged against the real foot exactly as
 :func:`~zmpguard.runtime.simulate.summarize` judges it: the same tolerances, the
@@ -161,9 +162,15 @@ class Trunk:
             raise SimulationError(f"the compiled points function returned error code {call.status()}")
         return out.reshape(2, -1, w, order="F")[1][self._body, :k]
 
-    def _failed(self, zmp: np.ndarray, fz: np.ndarray, q: np.ndarray) -> bool:
-        """Whether any of the step-wise failures happened in these steps / rows."""
-        return bool(np.any(self._off_foot(zmp)) or np.any(~(fz > 0)) or np.any(np.abs(q) > np.pi))
+    def _failed(self, zmp: np.ndarray, fz: np.ndarray, q: np.ndarray, row0: int) -> bool:
+        """Whether any failure happened in these steps and state rows (``q``'s first
+        column is row ``row0``): ZMP off the foot, no load, beyond +-pi, or a body point
+        below the ground at a sampled row."""
+        if np.any(self._off_foot(zmp)) or np.any(~(fz > 0)) or np.any(np.abs(q) > np.pi):
+            return True
+        first = -(-row0 // self.stride) * self.stride - row0  # the first sampled row among them
+        sampled = q[:, first::self.stride]
+        return bool(sampled.shape[1]) and bool(np.any(self._body_z(sampled) < -GROUND_TOL))
 
     def _t(self, i: int | None, k0: int) -> float | None:
         return None if i is None else float((k0 + i) * self.dt)
@@ -179,7 +186,7 @@ class Trunk:
             return self._judge(k0, k0 - 1, np.zeros((n, 0)), np.zeros(0), np.zeros(0), False, False, 0)
         x = self.xs[:, k0]
         qs, zs, fzs = [x[:n, None]], [], []  # row k0 (a push changes velocities only), then rows k0+1..
-        check = {"at": k0 + self.first_check, "grow": self.first_check, "from": 0}
+        check = {"at": k0 + self.first_check, "grow": self.first_check, "from": 0, "row": k0 + 1}
         n_ok: int | None = None
         steps = 0
         for k, _x, xs, lg, ok in compiled_stretches(self.build, x, self.des, self.p, pushes, k0, N,
@@ -195,11 +202,12 @@ class Trunk:
                 break
             if stop_at_failure and k + m == check["at"]:
                 c = check["from"]
-                if self._failed(np.concatenate(zs[c:]), np.concatenate(fzs[c:]), np.concatenate(qs[c + 1:], axis=1)):
+                if self._failed(np.concatenate(zs[c:]), np.concatenate(fzs[c:]), np.concatenate(qs[c + 1:], axis=1),
+                                check["row"]):
                     break
                 check["grow"] = min(2 * check["grow"], self.max_check)
                 check["at"] = k + m + check["grow"]
-                check["from"] = len(zs)
+                check["from"], check["row"] = len(zs), k + m + 1
         q_post = np.concatenate(qs, axis=1)
         z_post, f_post = np.concatenate(zs) if zs else np.zeros(0), np.concatenate(fzs) if fzs else np.zeros(0)
         if n_ok is not None:

@@ -105,3 +105,16 @@ def test_failure_reason_order():
     assert failure_reason(None, None, None, 0.5, 0.5, 0.0).startswith("a body point is below")
     assert failure_reason(None, None, None, None, None, 0.02).startswith("final posture error 0.02")
     assert failure_reason(None, None, None, None, None, 0.0) is None
+
+
+@pytest.mark.slow
+def test_many_random_pushes_match_the_summary(h8, push, trunks):
+    # 120 pushes per law of another seed: every verdict and failure reason equals the summary's
+    dist = load_distribution(None, h8, push)
+    seen = set()
+    for law, tr in trunks.items():
+        for i in range(120):
+            s = sample_push(dist, 11, i, tr.base.duration, tr.base.dt)
+            out = check(tr, h8, probe_scenario(tr.base, s["point"], s["direction_deg"], s["impulse"], s["time"]))
+            seen.add((out["failure"] or "recovered").split(" at t")[0])
+    assert {"recovered", "the foot would tip", "a body point is below the ground"} <= seen
