@@ -9,6 +9,13 @@ a status line. A run whose real foot would tip or lift (see
 :func:`~zmpguard.runtime.runinfo.not_physical_from`) is drawn grey from that
 moment, since the welded-foot model no longer describes a robot there.
 
+A MuJoCo run (``zmpguard validate``, see :mod:`~zmpguard.runtime.mujoco_result`)
+has a free foot: its sole is drawn where it really lies (it may rock or lift),
+the measured centre of pressure is a diamond on the sole and the controller's ZMP
+the triangle beside it, both in the sole's frame carried to the world by the foot
+pose. It is greyed, sole included, from the moment its validate verdict says the
+foot tipped (``tipped_at``, judged on the real contact).
+
 Frames are sampled at ``t_k = k * speed / fps`` seconds of simulated time
 (``speed`` < 1 is slow motion). Points are stored at about 100 Hz; a frame
 between two stored samples interpolates them linearly (a drawing aid only: at
@@ -38,10 +45,12 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import FancyArrowPatch
+from matplotlib.transforms import offset_copy
 
 from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.files import atomic_write
-from zmpguard.runtime.runinfo import not_physical_from, real_support
+from zmpguard.runtime.mujoco_result import foot_to_world
+from zmpguard.runtime.runinfo import is_mujoco, not_physical_from, real_support
 from zmpguard.runtime.simulate import SimulationResult
 
 __all__ = ["Animation", "animate", "frame_times", "FORMATS", "PUSH_SHOWN_S"]
@@ -62,6 +71,7 @@ _ZMP_ACTIVE = "#d62728"
 _COM = "#e08a00"
 _PUSH = "#d62728"
 _SUPPORT = "#2a8f3c"
+_COP = "#8e24aa"
 
 
 @dataclass(frozen=True)
@@ -94,7 +104,8 @@ def frame_times(duration: float, fps: float, speed: float) -> np.ndarray:
 
 def _label(res: SimulationResult) -> str:
     law = res.scenario.controller.law
-    return f"with invariance control ({law})" if law != "off" else "without invariance control"
+    text = f"with invariance control ({law})" if law != "off" else "without invariance control"
+    return text + (", MuJoCo" if is_mujoco(res) else "")
 
 
 class _Panel:
@@ -103,19 +114,32 @@ class _Panel:
     def __init__(self, fig: Figure, rect: Sequence[float], res: SimulationResult, times: np.ndarray,
                  xlim: tuple[float, float], zlim: tuple[float, float], title: str, arrow: float) -> None:
         self.res = res
+        self.free_foot = is_mujoco(res) and len(getattr(res, "foot", ())) > 0
         self.ax = ax = fig.add_axes(rect)
         ax.set_xlim(*xlim)
         ax.set_ylim(*zlim)
         ax.set_aspect("equal", adjustable="box")
         ax.set_axis_off()
-        ax.set_title(title, fontsize=10)
+        ax.set_title(title, fontsize=9)
+        # the support is drawn just under the ground line and the foot (which would hide it), the
+        # measured CoP under the support (so the ZMP triangle above stays visible beside it)
+        below = offset_copy(ax.transData, fig=fig, y=-3.5, units="points")
+        under = offset_copy(ax.transData, fig=fig, y=-10, units="points")
         self._frames(times)
         # static: ground, support, bounds
         ax.axhline(0.0, color="0.35", lw=1.0, zorder=1)
         ax.axhspan(zlim[0], 0.0, color="0.93", zorder=0)
         sup = real_support(res)
-        if sup is not None:
-            ax.plot(sup, [0, 0], "-", color=_SUPPORT, lw=4, solid_capstyle="butt", zorder=2)
+        self.sole = None
+        if sup is not None and self.free_foot:
+            # the sole moves with the foot: only the names stay, where the foot started
+            hx, _ = foot_to_world(res.foot[0], np.asarray(sup))
+            for x, name, ha in ((hx[0] - 0.015, "heel", "right"), (hx[1] + 0.015, "toe", "left")):
+                ax.text(x, -0.035, name, ha=ha, va="top", fontsize=8, color=_SUPPORT)
+            self.sole, = ax.plot([], [], "-", color=_SUPPORT, lw=4, solid_capstyle="butt", zorder=2, animated=True,
+                                 transform=below)
+        elif sup is not None:
+            ax.plot(sup, [0, 0], "-", color=_SUPPORT, lw=4, solid_capstyle="butt", zorder=2, transform=below)
             for x, name, ha in ((sup[0], "heel", "right"), (sup[1], "toe", "left")):
                 ax.text(x, -0.035, name, ha=ha, va="top", fontsize=8, color=_SUPPORT)
         y_l, y_u = res.scenario.bounds
@@ -130,6 +154,7 @@ class _Panel:
         self.com_line, = ax.plot([], [], ":", color=_COM, lw=1.0, zorder=4, animated=True)
         self.com_ground, = ax.plot([], [], "x", color=_COM, ms=7, mew=1.6, zorder=7, animated=True)
         self.zmp, = ax.plot([], [], "^", ms=9, mec="k", mew=0.6, zorder=8, animated=True)
+        self.cop, = ax.plot([], [], "D", ms=7, mfc=_COP, mec="k", mew=0.6, zorder=8, animated=True, transform=under)
         self.status = ax.text(0.02, 0.98, "", transform=ax.transAxes, ha="left", va="top", fontsize=8,
                               animated=True)
         self.arrows = []
@@ -166,6 +191,17 @@ class _Panel:
         n = len(res.zmp)
         k = np.clip(np.floor(times / dt + 1e-9).astype(int), 0, max(n - 1, 0))
         self.zmpx = res.zmp[k] if n else np.full(len(times), np.nan)
+        self.zmpz = np.zeros(len(times))
+        self.cop_xz = self.sole_xz = None
+        if self.free_foot:
+            # the sole's frame carried to the world by the foot pose at the frame's sample
+            foot = res.foot[np.minimum(k, len(res.foot) - 1)]
+            self.zmpx, self.zmpz = foot_to_world(foot, self.zmpx)
+            cop = res.cop[k] if n else np.full(len(times), np.nan)
+            self.cop_xz = np.stack(foot_to_world(foot, cop), axis=1)  # NaN while the sole is unloaded
+            sup = real_support(res)
+            if sup is not None:
+                self.sole_xz = np.stack(foot_to_world(foot[:, None, :], np.asarray(sup)[None, :]), axis=1)  # F,2,2
         # a bound counts as active in a frame if it was at any step since the previous frame
         active = np.r_[0, np.cumsum(res.mode != 0)] if n else np.zeros(1)
         k_prev = np.minimum(np.r_[k[:1], k[:-1] + 1], k)  # (slow motion: several frames per step)
@@ -189,9 +225,17 @@ class _Panel:
             self.com_line.set_data([cx, cx], [0.0, cz])
             self.com_ground.set_data([cx], [0.0])
             arts += [self.com_line, self.com, self.com_ground]
-        self.zmp.set_data([self.zmpx[f]], [0.0])
+        if self.sole is not None and self.sole_xz is not None:
+            self.sole.set_data(self.sole_xz[f, 0], self.sole_xz[f, 1])
+            self.sole.set_color(_GREY if grey else _SUPPORT)
+            arts.insert(0, self.sole)
+        self.zmp.set_data([self.zmpx[f]], [self.zmpz[f]])
         self.zmp.set_markerfacecolor(_GREY if grey else (_ZMP_ACTIVE if self.active[f] else _ZMP_NOMINAL))
         arts.append(self.zmp)
+        if self.cop_xz is not None:
+            self.cop.set_data(self.cop_xz[f, :1], self.cop_xz[f, 1:])
+            self.cop.set_markerfacecolor(_GREY if grey else _COP)
+            arts.append(self.cop)
         for p, arrow, text in self.arrows:
             if p.t <= t < p.t + PUSH_SHOWN_S and p.point in self.res.point_names:
                 P = self.pts[f, :, self.res.point_names.index(p.point)]
@@ -207,8 +251,11 @@ class _Panel:
         grey = self.np_ is not None and t >= self.np_.t
         if self.ended[f]:
             msg = f"run ended at {self.t_end:.2f} s"
+            if grey:
+                msg = f"{self.np_.t:.2f} s: {self.np_.short}\n{msg}"
         elif grey:
-            msg = f"{self.np_.t:.2f} s: {self.np_.short}\n(greyed: the welded-foot model\nno longer holds from here)"
+            note = self.np_.grey_note
+            msg = f"{self.np_.t:.2f} s: {self.np_.short}\n(greyed: {note})"
         elif self.mode[f] < 0:
             msg = "corrective: ZMP held at the lower bound"
         elif self.mode[f] > 0:
@@ -320,7 +367,7 @@ def animate(
     # panel size from the view's aspect; the pixel size is kept even (yuv420p needs it)
     aspect = (xlim[1] - xlim[0]) / (zlim[1] - zlim[0])
     H = _even(height_px)
-    panel_w = H * 0.86 * aspect
+    panel_w = max(H * 0.86 * aspect, 0.7 * H)  # room for the title and status lines
     W = _even(len(runs) * panel_w + 20)
     fig = Figure(figsize=(W / dpi, H / dpi), dpi=dpi, facecolor="white")
     canvas = FigureCanvasAgg(fig)
@@ -334,7 +381,9 @@ def animate(
               Line2D([], [], ls="", marker="^", mfc=_ZMP_ACTIVE, mec="k", label="ZMP at a bound"),
               Line2D([], [], ls="", marker="o", mfc=_COM, mec="k", label="CoM (x: on the ground)"),
               Line2D([], [], color=_SUPPORT, lw=4, label="support")]
-    fig.legend(handles=legend, loc="lower center", ncol=4, fontsize=7, frameon=False, bbox_to_anchor=(0.5, 0.0))
+    if any(is_mujoco(r) for r in runs):
+        legend.insert(2, Line2D([], [], ls="", marker="D", mfc=_COP, mec="k", label="CoP (measured)"))
+    fig.legend(handles=legend, loc="lower center", ncol=len(legend), fontsize=7, frameon=False, bbox_to_anchor=(0.5, 0.0))
     canvas.draw()
     base = canvas.copy_from_bbox(fig.bbox)
     clock = _Clock(10, dpi)
@@ -372,7 +421,7 @@ def animate(
 
 
 #: colours kept exact in the GIF palette (the rest are anti-aliasing blends)
-_EXACT = ("#ffffff", "#000000", _ROBOT, _GREY, _ZMP_NOMINAL, _ZMP_ACTIVE, _COM, _SUPPORT, "#595959", "#737373",
+_EXACT = ("#ffffff", "#000000", _ROBOT, _GREY, _ZMP_NOMINAL, _ZMP_ACTIVE, _COM, _SUPPORT, _COP, "#595959", "#737373",
           "#ededed")
 
 

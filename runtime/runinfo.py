@@ -4,7 +4,10 @@ which constraints were active when.
 
 Everything here reads a :class:`~zmpguard.runtime.simulate.SimulationResult`
 (fresh or loaded from its ``.npz``) and nothing else, so a report or an
-animation can be made from a saved file without the build.
+animation can be made from a saved file without the build. A MuJoCo run
+(:class:`~zmpguard.runtime.mujoco_result.MujocoResult`, free foot on real
+contact) is judged by its validate summary: whether and when the real foot
+tipped was measured there, and is never decided again here.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 from zmpguard.runtime.simulate import GROUND_TOL, RECOVERY_TOL, ZMP_TOL, SimulationResult
 
 __all__ = ["RobotInfo", "robot_info", "real_support", "NotPhysical", "not_physical_from", "verdict", "notes",
-           "active_constraints"]
+           "active_constraints", "is_mujoco", "contact_facts"]
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +89,26 @@ class NotPhysical:
     t: float
     reason: str
     short: str = ""  # "foot would tip" / "foot would lift"
+    #: why a picture greys the run from ``t`` (two short lines)
+    grey_note: str = "the welded-foot model\nno longer holds from here"
+
+
+def is_mujoco(res: SimulationResult) -> bool:
+    """Whether ``res`` is a MuJoCo run (free foot on real contact)."""
+    return getattr(res, "engine", "") == "mujoco"
+
+
+def _mujoco_tip(res: SimulationResult) -> NotPhysical | None:
+    """The validate verdict's tip: its ``tipped_at``, the end the foot rocked onto (the lower one)."""
+    t_tip = (res.summary or {}).get("tipped_at")
+    if t_tip is None:
+        return None
+    deg = (getattr(res, "validation", None) or {}).get("tip_pitch_deg")
+    k = int(np.clip(np.rint(float(t_tip) / res.scenario.dt), 0, len(res.t) - 1))
+    side = "heel" if res.heel_z[k] < res.toe_z[k] else "toe"
+    beyond = f" beyond {deg:g} deg" if deg is not None else ""
+    return NotPhysical(float(t_tip), f"the real foot tipped over the {side} (pitch{beyond}, MuJoCo)",
+                       f"the foot tipped over the {side}", grey_note=f"pitch{beyond}\non real contact")
 
 
 def not_physical_from(res: SimulationResult) -> NotPhysical | None:
@@ -98,6 +121,8 @@ def not_physical_from(res: SimulationResult) -> NotPhysical | None:
     with ``f_z <= 0``. The earlier of the two counts. Without a known support
     only the lift is checked (and a warning is logged).
     """
+    if is_mujoco(res):
+        return _mujoco_tip(res)
     support = real_support(res)
     t_steps = res.t[:len(res.zmp)]
     events: list[NotPhysical] = []
@@ -141,6 +166,9 @@ def verdict(res: SimulationResult) -> tuple[str, list[str]]:
     """
     s = res.summary or {}
     ok = bool(s.get("recovered"))
+    if is_mujoco(res):
+        return ("recovered" if ok else "not recovered"), ([str(s["failure"])] if s.get("failure") else []) + \
+            contact_facts(res)
     stated = [str(s[k]) for k in ("failure", "failure_reason", "reason") if s.get(k)]
     covered = {kind for text in stated for word, kind in _FAILURE_KINDS.items() if word in text}
     failed: list[tuple[str, str]] = []
@@ -177,9 +205,50 @@ def verdict(res: SimulationResult) -> tuple[str, list[str]]:
     return ("recovered" if ok else "not recovered"), [r for r in reasons if not (r in seen or seen.add(r))]
 
 
+def contact_facts(res: SimulationResult) -> list[str]:
+    """What a MuJoCo run's summary measured of the real contact, as sentences: the
+    foot's largest pitch, the lift of heel and toe, the largest ``|CoP - ZMP|`` in full
+    contact, the slip and the final posture error (empty for a welded-foot run)."""
+    if not is_mujoco(res):
+        return []
+    s, v = res.summary or {}, getattr(res, "validation", None) or {}
+    out = []
+
+    def num(key: str) -> float | None:
+        x = s.get(key)
+        return None if x is None or not np.isfinite(float(x)) else float(x)
+
+    pitch, tip = num("max_pitch_deg"), v.get("tip_pitch_deg")
+    if pitch is not None:
+        out.append(f"largest foot pitch {pitch:.3g} deg" + (f" (tipped counts beyond {tip:g} deg)" if tip else ""))
+    heel, toe = num("max_heel_lift_mm"), num("max_toe_lift_mm")
+    if heel is not None and toe is not None:
+        flat = v.get("flat_lift_mm")
+        out.append(f"largest lift above the floor: heel {heel:.3g} mm, toe {toe:.3g} mm"
+                   + (f" (flat: both below {flat:g} mm)" if flat else ""))
+    window = v.get("post_push_window_s")
+    during = f", outside {window * 1e3:g} ms after each push" if window else ""
+    d = num("cop_vs_zmp_mm")
+    if d is not None:
+        out.append(f"largest |CoP - ZMP| {d:.3g} mm while heel and toe both carry load{during}")
+    elif "cop_vs_zmp_mm" in s:
+        out.append(f"the sole was never in full contact{during}: CoP and ZMP not compared")
+    slip = num("slip_mm")
+    if slip is not None:
+        out.append(f"heel slip {slip:.3g} mm")
+    fe = num("final_error")
+    if fe is not None:
+        out.append(f"final posture error {fe:.2g} rad ({'<' if fe < RECOVERY_TOL else '>='} {RECOVERY_TOL:g} rad)")
+    if s.get("fallen_at") is not None:
+        out.append(f"the run stopped at t = {float(s['fallen_at']):.3f} s: the foot pitched past the fall limit")
+    return out
+
+
 def notes(res: SimulationResult) -> list[str]:
     """What the summary warns about without it deciding recovery: its ``warnings``,
     or, for an older summary without them, the joints that left their limits."""
+    if is_mujoco(res):
+        return [str(w) for w in (getattr(res, "validation", None) or {}).get("warnings", [])]
     s = res.summary or {}
     if "warnings" in s:
         return [str(w) for w in s["warnings"]]

@@ -275,7 +275,8 @@ def static_cop_error(build: Any, q: np.ndarray, contact: ContactSettings = Conta
 class MujocoRun:
     """Time series of one MuJoCo run (SI units). ``t, q, qd, foot, heel_z, toe_z`` at the
     control samples (``n + 1`` rows); ``zmp`` (the controller's), ``mode``, ``cop``, ``cop_fz``,
-    ``tau`` (command at the sample) per step (``n`` rows); ``points`` (rows, 2, P) at ``point_t``."""
+    ``tau`` (command at the sample) per step (``n`` rows); ``points`` (rows, 2, P) and ``com`` (rows, 2;
+    the whole robot's centre of mass, world x, z) at ``point_t``."""
 
     scenario: Scenario
     t: np.ndarray
@@ -297,6 +298,7 @@ class MujocoRun:
     diverged_at: float | None = None
     fallen_at: float | None = None
     summary: dict[str, Any] = field(default_factory=dict)
+    com: np.ndarray | None = None
 
     @property
     def invariance(self) -> bool:
@@ -337,7 +339,7 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
     OTHER = np.zeros(N, bool)
     ENDS = np.zeros((N, 2), bool)
     stride = max(1, int(round(0.01 / dt)))
-    pts, pts_t = [], []
+    pts, pts_t, coms = [], [], []
     i_r, i_m = _log_index(b, "r"), _log_index(b, "mode")
     bad_warn = int(mj.mjtWarning.mjWARN_BADQACC)
     t0 = time.perf_counter()
@@ -364,6 +366,7 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
         if k % stride == 0:
             pts.append(engine.points())
             pts_t.append(t[k])
+            coms.append(d.subtree_com[0, [0, 2]].copy())  # the world body's subtree: the whole robot
         for j in range(S):
             d.qfrc_applied[:] = 0.0
             d.qfrc_applied[va] = ctl.torque(j * h, (j + 1) * h)
@@ -390,8 +393,10 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
         FOOT[K] = engine.foot()
         HZ[K], TZ[K] = engine.end_heights()
         mj.mj_kinematics(m, d)
+        mj.mj_comPos(m, d)
         pts.append(engine.points())
         pts_t.append(t[K])
+        coms.append(d.subtree_com[0, [0, 2]].copy())
     if K < N:
         t, Q, QD, FOOT, HZ, TZ = t[:K + 1], Q[:K + 1], QD[:K + 1], FOOT[:K + 1], HZ[:K + 1], TZ[:K + 1]
         ZMP, MODE, COP, CFZ, TAU, OTHER = ZMP[:K], MODE[:K], COP[:K], CFZ[:K], TAU[:K], OTHER[:K]
@@ -401,7 +406,7 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
     return MujocoRun(scenario=scenario, t=t, q=Q, qd=QD, foot=FOOT, heel_z=HZ, toe_z=TZ, zmp=ZMP, mode=MODE,
                      cop=COP, cop_fz=CFZ, tau=TAU, other_contact=OTHER, ends=ENDS, points=np.array(pts),
                      point_t=np.array(pts_t), wall_s=time.perf_counter() - t0, diverged_at=diverged_at,
-                     fallen_at=fallen_at)
+                     fallen_at=fallen_at, com=np.array(coms).reshape(-1, 2))
 
 
 def _log_index(build: Any, name: str) -> int:
@@ -500,14 +505,19 @@ def summarize_run(run: MujocoRun, own: SimulationResult | None, heel: float, toe
 
 @dataclass
 class ValidationResult:
-    """Both MuJoCo runs, zmpguard's own runs of the same scenario, and the summary."""
+    """Both MuJoCo runs, zmpguard's own runs of the same scenario, and the summary. ``meta``
+    holds what a saved run needs to be redrawn without the build (joint and point names,
+    stick-figure segments, the robot description, the provenance)."""
 
     runs: dict[str, MujocoRun]
     own: dict[str, SimulationResult]
     summary: dict[str, Any]
+    meta: dict[str, Any] = field(default_factory=dict)
 
     def save(self, out_dir: "str | Path") -> dict[str, Path]:
-        """Write ``validate.json`` and ``<scenario>_mujoco_<run>.npz`` into ``out_dir``."""
+        """Write ``validate.json`` and ``<scenario>_mujoco_<run>.npz`` into ``out_dir`` (each ``.npz``
+        also holds what :func:`zmpguard.runtime.mujoco_result.load_mujoco_result` needs to
+        animate or report it without the build)."""
         import json
 
         from zmpguard.runtime.files import atomic_write
@@ -519,12 +529,30 @@ class ValidationResult:
             p = out / f"{r.scenario.name}_mujoco_{name}.npz"
             arrays = {k: getattr(r, k) for k in ("t", "q", "qd", "foot", "heel_z", "toe_z", "zmp", "mode", "cop",
                                                  "cop_fz", "tau", "other_contact", "ends", "points", "point_t")}
+            if r.com is not None:
+                arrays["com"] = r.com
+            arrays.update(_redraw_arrays(r, self.summary, self.meta))
             atomic_write(p, lambda f, a=arrays: np.savez_compressed(f, **a), binary=True)
             paths[name] = p
         p = out / "validate.json"
         atomic_write(p, lambda f: json.dump(self.summary, f, indent=2))
         paths["summary"] = p
         return paths
+
+
+def _redraw_arrays(run: MujocoRun, summary: Mapping[str, Any], meta: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """The keys of a saved run that say what it is (the layout read by
+    :func:`zmpguard.runtime.mujoco_result.load_mujoco_result`)."""
+    import json
+
+    shared = {k: v for k, v in summary.items() if k not in ("invariance", "nominal")}
+    return {"engine": np.array("mujoco"), "scenario_json": np.array(json.dumps(run.scenario.to_dict())),
+            "summary_json": np.array(json.dumps(run.summary)), "validation_json": np.array(json.dumps(shared)),
+            "joint_names": np.array(list(meta.get("joint_names", run.scenario.joint_names))),
+            "point_names": np.array(list(meta.get("point_names", []))),
+            "segments": np.array(meta.get("segments", []), dtype=int).reshape(-1, 2),
+            "description_json": np.array(json.dumps(meta.get("description", {}))),
+            "provenance_json": np.array(json.dumps(meta.get("provenance", {})))}
 
 
 def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: ContactSettings | None = None,
@@ -572,4 +600,9 @@ def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: Co
         runs[name] = run_mujoco(eng, sc, progress=prog)
         runs[name].summary = summarize_run(runs[name], own[name], heel, toe, eng.lower, eng.upper)
         summary[name] = runs[name].summary
-    return ValidationResult(runs, own, summary)
+    from zmpguard.runtime.simulate import _provenance  # the version lookup, in one place
+
+    meta = {"joint_names": list(build.joint_names), "point_names": list(build.point_names),
+            "segments": [list(sg) for sg in getattr(build, "segments", [])],
+            "description": dict(build.description), "provenance": _provenance(build)}
+    return ValidationResult(runs, own, summary, meta)
