@@ -35,10 +35,10 @@ def write_html_report(runs, out, animation: bytes | None = None, quiet: bool = F
               help="Simulated seconds per video second of the embedded animation.")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as one JSON object.")
 def report(results, out, fps, speed, as_json) -> None:
-    """Write one self-contained HTML report of RESULTS (.npz files from simulate --out), side by side."""
-    from zmpguard.runtime.simulate import load_result
+    """Write one self-contained HTML report of RESULTS (.npz files from simulate --out or validate --out), side by side."""
+    from zmpguard.runtime.mujoco_result import load_any
 
-    runs = [load_result(r) for r in results]
+    runs = [load_any(r) for r in results]
     rep = write_html_report(runs, out, quiet=as_json, fps=fps, speed=speed)
     if as_json:
         click.echo(json.dumps({"path": str(rep.path), "bytes": rep.bytes, "animation_bytes": rep.animation_bytes,

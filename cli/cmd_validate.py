@@ -13,6 +13,7 @@ from zmpguard.cli.common import (
     table,
     writable_dir,
 )
+from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
 
 __all__ = ["validate"]
@@ -30,15 +31,19 @@ _ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop
                    "verdicts use the real foot.")
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write validate.json, data, figures here.")
 @click.option("--plot", is_flag=True, help="Also write the figures (CoP vs ZMP, foot pitch and lift, snapshots) to --out.")
+@click.option("--animate", "animate", is_flag=True,
+              help="Also write both runs side by side, as MuJoCo moved them, to <out>/<scenario>_mujoco.gif.")
+@click.option("--report", "report", is_flag=True,
+              help="Also write the one-file HTML report <out>/<scenario>_mujoco_report.html.")
 @build_dir_option()
 @support_option
 @json_option("the summary")
-def validate(robot, scenario, engine, margin, out, plot, build_dir, support, as_json) -> None:
+def validate(robot, scenario, engine, margin, out, plot, animate, report, build_dir, support, as_json) -> None:
     """Run ROBOT's scenario on MuJoCo with the stance foot free, with and without invariance control."""
     from zmpguard.runtime.validate import require_mujoco, validate as run
 
     require_mujoco()
-    if plot and not out:
+    if (plot or animate or report) and not out:
         out = "out"
     if out:
         writable_dir(out, "--out")
@@ -48,8 +53,33 @@ def validate(robot, scenario, engine, margin, out, plot, build_dir, support, as_
         res = run(build, sc, engine=engine, margin=margin, progress=bar)
     finally:
         bar.close()
+    res.meta.setdefault("provenance", {})["command"] = command_line()
     if out:
         res.save(out)
+    renders = {}
+    if animate or report:
+        from pathlib import Path
+
+        from zmpguard.runtime.mujoco_result import from_validation
+
+        runs = list(from_validation(res).values())
+        stem = Path(out) / f"{sc.name}_mujoco"
+        gif = None
+        if animate:
+            from zmpguard.cli.cmd_animate import write_animation
+
+            a = write_animation(runs, stem.with_suffix(".gif"), quiet=as_json)
+            renders["animation"] = str(a.path)
+            gif = a.path.read_bytes() if report else None
+            if not as_json:
+                click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, {a.seconds:.1f} s)")
+        if report:
+            from zmpguard.cli.cmd_report import write_html_report
+
+            rep = write_html_report(runs, Path(f"{stem}_report.html"), animation=gif, quiet=as_json)
+            renders["report"] = str(rep.path)
+            if not as_json:
+                click.echo(f"report: {rep.path} ({rep.bytes / 1e6:.2f} MB)")
     if plot:
         from zmpguard.runtime.validate_plots import save_validation_figures
 
@@ -58,7 +88,7 @@ def validate(robot, scenario, engine, margin, out, plot, build_dir, support, as_
                 click.echo(f"figure: {path}")
     s = res.summary
     if as_json:
-        echo_json(s)
+        echo_json({**s, **({"files": renders} if renders else {})})
         return
     c = s["contact"]
     click.echo(f"{sc.name} on {build.robot} in MuJoCo (free foot; dt {c['timestep'] * 1e3:g} ms, "

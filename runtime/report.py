@@ -12,6 +12,15 @@ download), the robot (name, mass, joints, real support), the summary table, the
 ZMP, joint and active-constraint figures, the snapshots, the animation, and how
 to reproduce it (the zmpguard version, the commands, the build key).
 
+A MuJoCo run (``zmpguard validate --out``, free foot on real contact) gets the
+validate verdict with the contact facts (foot pitch, heel and toe lift, the largest
+``|CoP - ZMP|``), its summary rows, and the validate figures (CoP against ZMP, the
+foot's pitch and lift, MuJoCo snapshots) in place of the welded-foot ones.
+
+A run that records its constraint conditions (``active``, ``infeasible``) shows
+them over time (:func:`zmpguard.runtime.constraint_plots.plot_active`), and the
+page says at how many steps they conflicted.
+
 Every string that comes from a user (robot and scenario names, descriptions,
 joint and point names, the command line) is HTML-escaped.
 """
@@ -38,10 +47,11 @@ from matplotlib.figure import Figure
 
 from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.files import atomic_write_text
-from zmpguard.runtime.runinfo import active_constraints, not_physical_from, notes, robot_info, verdict
+from zmpguard.runtime.runinfo import active_constraints, is_mujoco, not_physical_from, notes, robot_info, verdict
 from zmpguard.runtime.simulate import SimulationResult
 
-__all__ = ["Report", "write_report", "render_report", "plot_active", "SUMMARY_ROWS", "STYLE", "SCRIPT"]
+__all__ = ["Report", "write_report", "render_report", "plot_active", "SUMMARY_ROWS", "MUJOCO_ROWS", "STYLE", "SCRIPT",
+           "conflicts"]
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +74,23 @@ SUMMARY_ROWS = (
     ("singular_steps", "singular steps", ""),
     ("diverged", "diverged", ""),
     ("wall_s", "simulation wall time", "s"),
+)
+
+#: the rows of a MuJoCo run (``zmpguard validate``) shown first, after those of SUMMARY_ROWS it has
+MUJOCO_ROWS = (
+    ("tipped", "foot tipped (real contact)", ""),
+    ("tipped_at", "foot tipped at", "s"),
+    ("max_pitch_deg", "largest foot pitch", "deg"),
+    ("max_heel_lift_mm", "largest heel lift", "mm"),
+    ("max_toe_lift_mm", "largest toe lift", "mm"),
+    ("cop_vs_zmp_mm", "largest |CoP - ZMP| in full contact", "mm"),
+    ("cop_min", "CoP min", "m"),
+    ("cop_max", "CoP max", "m"),
+    ("partial_contact_fraction", "time in partial contact", "fraction"),
+    ("slip_mm", "heel slip", "mm"),
+    ("fallen_at", "run stopped (fallen) at", "s"),
+    ("max_joint_diff_rad", "largest joint difference from the welded model", "rad"),
+    ("max_zmp_diff_mm", "largest ZMP difference from the welded model", "mm"),
 )
 
 STYLE = """
@@ -90,6 +117,7 @@ figure img { max-width: 100%; height: auto; border: 1px solid #e2e2e2; }
 figcaption { color: #555; font-size: 0.9em; }
 pre { background: #f6f6f6; padding: 0.6em; overflow-x: auto; font-size: 0.85em; }
 code { font-family: "DejaVu Sans Mono", Menlo, Consolas, monospace; }
+.conflict { color: #b71c1c; }
 .warn { background: #fff4d6; border: 1px solid #e0b000; padding: 0.5em 1em; }
 footer { margin-top: 2.5em; color: #666; font-size: 0.85em; }
 """.strip()
@@ -164,7 +192,25 @@ def _fmt(v: Any) -> str:
 
 def _title(res: SimulationResult) -> str:
     law = res.scenario.controller.law
-    return f"with invariance control ({law})" if law != "off" else "without invariance control"
+    text = f"with invariance control ({law})" if law != "off" else "without invariance control"
+    return text + (", MuJoCo" if is_mujoco(res) else "")
+
+
+def _records_conditions(res: SimulationResult) -> bool:
+    """Whether ``res`` recorded, per step, which condition kinds were active."""
+    act = np.asarray(getattr(res, "active", np.zeros((0, 0))))
+    return act.ndim == 2 and act.shape[0] == len(res.zmp) and len(res.zmp) > 0
+
+
+def conflicts(res: SimulationResult) -> tuple[int, float | None]:
+    """Steps at which the run's conditions conflicted (the controller relaxed a lower
+    priority, ``infeasible > 0``), and the time (s) of the first; ``(0, None)`` if none
+    or not recorded."""
+    inf = np.asarray(getattr(res, "infeasible", np.zeros(0))).ravel()
+    if inf.size != len(res.zmp):
+        return 0, None
+    idx = np.flatnonzero(inf > 0)
+    return int(idx.size), (float(res.t[idx[0]]) if idx.size else None)
 
 
 def plot_active(res: SimulationResult, ax: Any = None) -> Figure:
@@ -203,6 +249,31 @@ def _pair(runs: Sequence[SimulationResult]) -> tuple[SimulationResult, Simulatio
     return main, ref
 
 
+def _validation(runs: Sequence[SimulationResult]) -> Any:
+    """The MuJoCo runs of ``runs`` as a :class:`~zmpguard.runtime.validate.ValidationResult`
+    (what the validate figures draw)."""
+    from zmpguard.runtime.validate import ValidationResult
+
+    mj = [r for r in runs if is_mujoco(r)]
+    named = {}
+    for r in mj:
+        named.setdefault("invariance" if r.invariance else "nominal", r)
+    first = mj[0]
+    summary = {"scenario": first.scenario.name, "support": list(first.validation.get("support") or first.description.get(
+        "support") or [np.nan, np.nan]), "bounds": list(first.validation.get("bounds") or first.scenario.bounds)}
+    return ValidationResult(runs={k: r.to_run() for k, r in named.items()}, own={}, summary=summary)
+
+
+def _active_spec(main: SimulationResult) -> tuple[str, str, Callable[[], Figure]]:
+    if _records_conditions(main):
+        from zmpguard.runtime.constraint_plots import plot_active as plot_conditions
+
+        return ("active", f"Conditions the controller held active over time, {_title(main)} (one band per kind; "
+                          "red band: steps where they conflicted and a lower priority was relaxed).",
+                lambda: plot_conditions(main))
+    return ("active", f"Active constraints over time, {_title(main)}.", lambda: plot_active(main))
+
+
 def _figures(runs: Sequence[SimulationResult]) -> list[tuple[str, str, str]]:
     """(id, caption, data URI) of the report's figures."""
     import matplotlib.pyplot as plt
@@ -211,12 +282,34 @@ def _figures(runs: Sequence[SimulationResult]) -> list[tuple[str, str, str]]:
 
     main, ref = _pair(runs)
     out = []
+    if all(is_mujoco(r) for r in runs):
+        from zmpguard.runtime.validate_plots import plot_cop_vs_zmp, plot_foot, plot_validation_snapshots
+
+        vres = _validation(runs)
+        specs = [
+            ("cop", "The sole's measured centre of pressure (MuJoCo, orange) and the controller's ZMP (black "
+                    "dashed) on the foot; push windows red; grey after the foot tipped.", lambda: plot_cop_vs_zmp(vres)),
+            ("foot", "The stance foot on real contact: pitch and heel/toe lift above the floor.",
+             lambda: plot_foot(vres)),
+            ("joints", "Joint angles (black), desired (blue dashed)" + ("; grey: " + _title(ref) if ref else "") + ".",
+             lambda: plot_joints(main, ref)),
+            _active_spec(main),
+        ]
+        if main.segments:
+            specs.append(("snapshots", "Snapshots from MuJoCo (the foot as it really lies): without invariance "
+                                       "control grey, with it black.",
+                          lambda: plot_validation_snapshots(vres, main.segments)))
+        for key, caption, make in specs:
+            fig = make()
+            out.append((key, caption, _png(fig)))
+            plt.close(fig)
+        return out
     specs = [
         ("zmp", "ZMP against time with the support (shaded); pushes dotted. Black dashed: "
                 f"{_title(main)}" + (f"; grey: {_title(ref)}." if ref else "."), lambda: plot_zmp(main, ref)),
         ("joints", "Joint angles (black), desired (blue dashed)" + ("; grey: " + _title(ref) if ref else "") + ".",
          lambda: plot_joints(main, ref)),
-        ("active", f"Active constraints over time, {_title(main)}.", lambda: plot_active(main)),
+        _active_spec(main),
     ]
     if main.segments:
         specs.append(("snapshots", "Snapshots: without invariance control grey, with it black; arrows at the "
@@ -237,15 +330,19 @@ def _verdict_block(res: SimulationResult) -> str:
             f"<ul>{items}{warn}</ul></div>")
 
 
+def _rows(runs: Sequence[SimulationResult]) -> tuple[tuple[str, str, str], ...]:
+    return SUMMARY_ROWS + (MUJOCO_ROWS if any(is_mujoco(r) for r in runs) else ())
+
+
 def _summary_table(runs: Sequence[SimulationResult]) -> str:
     heads = "".join(f"<th>{_e(_title(r))}</th>" for r in runs)
     rows = [f"<tr><th>verdict</th>{''.join(f'<td>{_e(verdict(r)[0])}</td>' for r in runs)}</tr>"]
-    for key, label, unit in SUMMARY_ROWS:
+    for key, label, unit in _rows(runs):
         if not any(key in r.summary for r in runs):
             continue
         cells = "".join(f'<td class="num">{_e(_fmt(r.summary.get(key)))}</td>' for r in runs)
         rows.append(f"<tr><th>{_e(label)}{f' [{_e(unit)}]' if unit else ''}</th>{cells}</tr>")
-    shown = {k for k, _, _ in SUMMARY_ROWS}
+    shown = {k for k, _, _ in _rows(runs)}
     more = sorted({k for r in runs for k in r.summary} - shown)
     extra = "".join(f"<tr><th><code>{_e(k)}</code></th>"
                     + "".join(f'<td class="num">{_e(_fmt(r.summary.get(k)))}</td>' for r in runs) + "</tr>"
@@ -334,11 +431,19 @@ def _reproduce_section(runs: Sequence[SimulationResult], command: str | None, an
     recipe = [f"# save the robot description ({robot}) and the scenario(s) from the sections above"
               if runs[0].description else "# save the scenario(s) from the section above"]
     names = _scenario_files(runs)
+    validated: set[str] = set()
     for r, name in zip(runs, names):
+        if is_mujoco(r):
+            # validate runs both laws of its scenario at once
+            if name not in validated:
+                recipe.append(f"zmpguard validate {robot} --scenario {name} --out out --animate")
+                validated.add(name)
+            continue
         flag = " --no-invariance" if not r.invariance else f" --law {r.scenario.controller.law}"
         recipe.append(f"zmpguard simulate {robot} --scenario {name}{flag} --switching "
                       f"{r.scenario.controller.switching} --out out")
-    stems = " ".join(f"out/{r.scenario.name}_{'invariance' if r.invariance else 'nominal'}.npz" for r in runs)
+    stems = " ".join(f"out/{r.scenario.name}_{'mujoco_' if is_mujoco(r) else ''}"
+                     f"{'invariance' if r.invariance else 'nominal'}.npz" for r in runs)
     recipe.append(f"zmpguard report {stems} -o report.html")
     return f"""
 <table><tr><th>run</th><th>zmpguard</th><th>command that produced it</th></tr>{''.join(rows)}</table>
@@ -347,6 +452,44 @@ Python {_e(platform.python_version())} on {_e(platform.system())} {_e(platform.m
 {_e(_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))}. {_e(animation_note)}</p>
 <p>To reproduce the runs:</p>
 <pre><code>{_e(chr(10).join(recipe))}</code></pre>"""
+
+
+def _constraints_note(runs: Sequence[SimulationResult]) -> str:
+    """What the page says under the figures about the constraints: how many steps
+    conflicted per run, or that the results record none beyond the ZMP bounds."""
+    recorded = [r for r in runs if _records_conditions(r)]
+    extra = any(isinstance(getattr(r, "active", None), dict) and r.active for r in runs)
+    if not recorded:
+        if extra:
+            return ""
+        return ("<p>These results record no constraints beyond the ZMP bounds (joint, velocity or input limits "
+                "appear here when the scenario sets them and the build records them).</p>")
+    items = []
+    for r in recorded:
+        n, t0 = conflicts(r)
+        if n:
+            items.append(f'<li class="conflict">{_e(_title(r))}: the conditions conflicted at {n} of {len(r.zmp)} '
+                         f"steps (first at t = {t0:.3f} s); the controller relaxed the lower priorities there.</li>")
+        else:
+            items.append(f"<li>{_e(_title(r))}: no conflicts, every condition could be met at every step.</li>")
+    return f'<div id="conflicts"><p>Conflicting constraints:</p><ul>{"".join(items)}</ul></div>'
+
+
+def _verdict_note(runs: Sequence[SimulationResult]) -> str:
+    mj = [r for r in runs if is_mujoco(r)]
+    text = ""
+    if len(mj) < len(runs):
+        text += ("<p>Verdicts are judged against the robot's real support (the stance foot, heel to toe), not the "
+                 "controller's bounds: once the ZMP leaves the foot, the real foot would tip and the welded-foot model "
+                 "no longer holds.</p>")
+    if mj:
+        v = mj[0].validation
+        tip = v.get("tip_pitch_deg")
+        text += ("<p>MuJoCo runs are judged by <code>zmpguard validate</code> on the free foot with real contact: the "
+                 "foot counts as tipped once it pitches" + (f" beyond {_e(f'{tip:g}')} deg" if tip else "")
+                 + "; the CoP is measured from the sole's contact forces and compared with the controller's ZMP "
+                 "while heel and toe both carry load.</p>")
+    return text
 
 
 def render_report(
@@ -390,13 +533,13 @@ def render_report(
         anim_html = (f'<figure id="animation"><img alt="animation of the runs" src="{anim_uri}">'
                      f"<figcaption>The runs side by side: ZMP triangle on the ground (red while the controller "
                      f"holds it at a bound), CoM and its ground projection (orange), pushes as red arrows. "
+                     + ("MuJoCo runs: the sole drawn where it lies, the measured CoP as a purple diamond under it. "
+                        if any(is_mujoco(r) for r in runs) else "") +
                      f"{_e(grey[:1].upper() + grey[1:] + '.' if grey else '')}</figcaption></figure>")
     else:
         anim_html = f"<p>{_e(note)}</p>"
-    extra_constraints = any(isinstance(getattr(r, "active", None), dict) and r.active for r in runs)
-    cons_note = ("" if extra_constraints else
-                 "<p>These results record no constraints beyond the ZMP bounds (joint, velocity or input limits "
-                 "appear here when the scenario sets them and the build records them).</p>")
+    cons_note = _constraints_note(runs)
+    verdict_note = _verdict_note(runs)
     title = f"{sc.name} on {robot.name}"
     files = _scenario_files(runs)
     if len(set(files)) == 1:
@@ -419,8 +562,7 @@ def render_report(
 <h1>{_e(title)}</h1>
 <p class="sub">{_e(sc.description)}</p>
 <section id="verdicts"><h2>Verdict</h2><div class="verdicts">{verdicts}</div>
-<p>Verdicts are judged against the robot's real support (the stance foot, heel to toe), not the controller's
-bounds: once the ZMP leaves the foot, the real foot would tip and the welded-foot model no longer holds.</p>
+{verdict_note}
 </section>
 <section id="animation-section"><h2>Animation</h2>{anim_html}</section>
 <section id="summary-section"><h2>Summary</h2>{_summary_table(runs)}</section>

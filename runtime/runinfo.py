@@ -167,8 +167,9 @@ def verdict(res: SimulationResult) -> tuple[str, list[str]]:
     s = res.summary or {}
     ok = bool(s.get("recovered"))
     if is_mujoco(res):
-        return ("recovered" if ok else "not recovered"), ([str(s["failure"])] if s.get("failure") else []) + \
-            contact_facts(res)
+        stated = [str(s["failure"])] if s.get("failure") else []
+        facts = [f for f in contact_facts(res) if not any(f.split(" (")[0] in x for x in stated)]
+        return ("recovered" if ok else "not recovered"), stated + facts
     stated = [str(s[k]) for k in ("failure", "failure_reason", "reason") if s.get(k)]
     covered = {kind for text in stated for word, kind in _FAILURE_KINDS.items() if word in text}
     failed: list[tuple[str, str]] = []
@@ -220,7 +221,7 @@ def contact_facts(res: SimulationResult) -> list[str]:
 
     pitch, tip = num("max_pitch_deg"), v.get("tip_pitch_deg")
     if pitch is not None:
-        out.append(f"largest foot pitch {pitch:.3g} deg" + (f" (tipped counts beyond {tip:g} deg)" if tip else ""))
+        out.append(f"largest foot pitch {pitch:.3g} deg" + (f" (the foot counts as tipped beyond {tip:g} deg)" if tip else ""))
     heel, toe = num("max_heel_lift_mm"), num("max_toe_lift_mm")
     if heel is not None and toe is not None:
         flat = v.get("flat_lift_mm")

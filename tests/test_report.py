@@ -26,8 +26,8 @@ from zmpguard.runtime.runinfo import verdict
 
 
 @pytest.fixture(scope="module")
-def short_runs(build_root):
-    return make_short_runs(build_root)
+def short_runs(h8):
+    return make_short_runs(h8)
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +108,9 @@ def test_report_content(report_file, short_runs):
                    verdict(without)[1][0],  # the summary's own failure, or the tip derived from the ZMP
                    "humanoid8", "76.000 kg", "heel 0 m, toe 0.3 m", "stance_ankle", "zmpguard report a.npz b.npz",
                    "zmpguard simulate humanoid8.yaml --scenario one_leg_push.yaml --law weighted",
-                   "--no-invariance", with_ic.provenance["build_key"], "record no constraints beyond the ZMP bounds"):
+                   "--no-invariance", with_ic.provenance["build_key"],
+                   "with invariance control (weighted): no conflicts, every condition could be met at every step",
+                   "Conditions the controller held active over time"):
         assert needle in text, needle
     assert f"{without.summary['foot_tips_at']:.3f} s" in verdict(without)[1][0] and "tip" in verdict(without)[1][0]
     # the summary table holds the summary's values
@@ -159,6 +161,36 @@ def test_older_results_and_extra_constraints(short_runs, monkeypatch):
     assert fig.axes[0].get_yticklabels()[-1].get_text() == "knee velocity limit"
     bars = fig.axes[0].collections[-1].get_paths()
     assert len(bars) == 1 and bars[0].get_extents().x0 == pytest.approx(0.1)
+
+
+def test_report_shows_the_conditions_and_their_conflicts(short_runs, monkeypatch):
+    from zmpguard.runtime import report
+    from zmpguard.runtime.params import KINDS
+
+    with_ic, _ = short_runs
+    assert with_ic.active.shape == (len(with_ic.zmp), len(KINDS))
+    # the ZMP condition was active while the mode held the ZMP at a bound
+    zmp_on = with_ic.active[:, KINDS.index("zmp")] > 0.5
+    assert zmp_on.sum() > 50 and np.all(with_ic.mode[zmp_on] != 0)
+    run = dataclasses.replace(with_ic, active=with_ic.active.copy(), infeasible=np.zeros(len(with_ic.zmp)))
+    run.active[400:600, KINDS.index("position")] = 1
+    run.infeasible[500:520] = 1
+    assert report.conflicts(run) == (20, pytest.approx(0.5))
+    key, caption, make = report._active_spec(run)
+    fig = make()
+    labels = [t.get_text() for t in fig.axes[0].get_yticklabels()]
+    assert "joint position" in labels and labels[0] == "conflict (relaxed)"
+    # one bar per band with active steps: zmp (its runs), position (one), conflicts (one)
+    bands = fig.axes[0].collections
+    assert len(bands) == 3
+    ext = bands[-1].get_paths()[0].get_extents()  # the conflicts, drawn last
+    assert ext.x0 == pytest.approx(0.5) and ext.x1 == pytest.approx(0.52)
+    monkeypatch.setattr(report, "_figures", lambda runs: [])  # the figure is checked above
+    html_text, _ = render_report([run, short_runs[1]], animation=b"GIF89a")
+    text = re.sub(r"\s+", " ", " ".join(_parse(html_text).text))
+    assert ("with invariance control (weighted): the conditions conflicted at 20 of 1800 steps (first at "
+            "t = 0.500 s)") in text
+    assert "without invariance control: no conflicts" in text
 
 
 def test_cli_report(tmp_path, short_runs, monkeypatch):
