@@ -367,7 +367,10 @@ def animate(
     # panel size from the view's aspect; the pixel size is kept even (yuv420p needs it)
     aspect = (xlim[1] - xlim[0]) / (zlim[1] - zlim[0])
     H = _even(height_px)
-    panel_w = max(H * 0.86 * aspect, 0.7 * H)  # room for the title and status lines
+    panel_w = max(H * 0.86 * aspect, 0.62 * H)  # room for the title and status lines
+    if panel_w > H * 0.86 * aspect:  # a wider panel shows more ground on both sides
+        grow = (panel_w / (H * 0.86) * (zlim[1] - zlim[0]) - (xlim[1] - xlim[0])) / 2
+        xlim = (xlim[0] - grow, xlim[1] + grow)
     W = _even(len(runs) * panel_w + 20)
     fig = Figure(figsize=(W / dpi, H / dpi), dpi=dpi, facecolor="white")
     canvas = FigureCanvasAgg(fig)
