@@ -177,6 +177,10 @@ def measure_studies(build: Any, scenario: Any, samples: int = 400, pairs: int = 
         "study_tasks": len(tasks),
         "study_tasks_per_s": len(tasks) / w2,
         "study_s_per_1000": 1000.0 * w2 / samples,
+        # the 10,000-push target (<= 120 s on 2 workers) at this throughput
+        "study_10000_pushes_s": 10000.0 * w2 / samples,
+        # the same from the workers' CPU time: what two idle cores would take
+        "study_10000_pushes_cpu_estimate_s": 10000.0 * float(np.median(cpus[2])) / samples / 2,
         "study_samples": samples,
         "study_load_avg": [load_before, _load()],
         "study_cpus": os.cpu_count(),
@@ -189,7 +193,8 @@ def measure_studies(build: Any, scenario: Any, samples: int = 400, pairs: int = 
          quick={"studies_samples": 100, "studies_pairs": 2, "studies_repeats": 2},
          targets={"study 2 workers vs 1": ("study_speedup_2v1", ">=", 1.7, "x"),
                   "study per-trajectory cost vs the compiled calls": ("study_trajectory_overhead", "<=", 1.2, "x"),
-                  "study lean verdict over the same compiled work": ("study_lean_overhead", "<=", 1.2, "x")})
+                  "study lean verdict over the same compiled work": ("study_lean_overhead", "<=", 1.2, "x"),
+                  "study 10,000 pushes on 2 workers": ("study_10000_pushes_s", "<=", 120.0, "s")})
 def studies(ctx: Context) -> None:
     """Monte-Carlo study scaling: 2 process workers vs 1, tasks/s, per-trajectory overhead."""
     from zmpguard.runtime.scenario import load_scenario
