@@ -16,6 +16,12 @@ the triangle beside it, both in the sole's frame carried to the world by the foo
 pose. It is greyed, sole included, from the moment its validate verdict says the
 foot tipped (``tipped_at``, judged on the real contact).
 
+A 3-D run (``zmp`` of shape (N, 2): x, y in the sole frame, and a
+``support_polygon`` of shape (V, 2); see :mod:`~zmpguard.runtime.polygon_run`) is
+drawn from above: the support polygon, the ZMP's path so far and the ZMP marker
+(red while the controller holds it on an edge), greyed from the moment the ZMP
+left the real polygon (:func:`~zmpguard.runtime.polygon_run.polygon_tip`).
+
 Frames are sampled at ``t_k = k * speed / fps`` seconds of simulated time
 (``speed`` < 1 is slow motion). Points are stored at about 100 Hz; a frame
 between two stored samples interpolates them linearly (a drawing aid only: at
@@ -37,7 +43,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Callable, Sequence
+from typing import IO, Any, Callable, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -50,6 +56,7 @@ from matplotlib.transforms import offset_copy
 from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.mujoco_result import foot_to_world
+from zmpguard.runtime.polygon_run import is_top_view, polygon_tip
 from zmpguard.runtime.runinfo import is_mujoco, not_physical_from, real_support
 from zmpguard.runtime.simulate import SimulationResult
 
@@ -300,6 +307,104 @@ class _Clock:
             x += self.w
 
 
+class _TopPanel:
+    """One 3-D run seen from above (sole frame x forward, y to the left, m): the
+    support polygon, the ZMP's path and the ZMP marker."""
+
+    def __init__(self, fig: Figure, rect: Sequence[float], res: Any, times: np.ndarray, title: str,
+                 lim: tuple[tuple[float, float], tuple[float, float]]) -> None:
+        self.res = res
+        self.ax = ax = fig.add_axes(rect)
+        ax.set_xlim(*lim[0])
+        ax.set_ylim(*lim[1])
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("x forward [m]", fontsize=7)
+        ax.set_ylabel("y left [m]", fontsize=7)
+        ax.tick_params(labelsize=6)
+        V = np.asarray(res.support_polygon, float)
+        closed = np.vstack([V, V[:1]])
+        ax.fill(closed[:, 0], closed[:, 1], color="0.93", zorder=0)
+        ax.plot(closed[:, 0], closed[:, 1], "-", color=_SUPPORT, lw=2.5, zorder=1)
+        adm = getattr(res, "admissible", None)
+        if adm is not None and len(adm) >= 3:
+            A = np.vstack([adm, adm[:1]])
+            ax.plot(A[:, 0], A[:, 1], "--", color="0.45", lw=0.8, zorder=1)
+        t = np.asarray(res.t, float)
+        dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+        z = np.asarray(res.zmp, float)
+        n = len(z)
+        k = np.clip(np.floor(times / dt + 1e-9).astype(int), 0, max(n - 1, 0))
+        self.xy = z[k]
+        # the path through every 5 ms of the run up to the frame's step, then the step itself
+        self.stride = max(1, int(round(0.005 / dt)))
+        self.path = z[::self.stride]
+        self.k = k
+        ea = getattr(res, "edges_active", None)
+        held = (np.asarray(ea).reshape(n, -1).any(axis=1) if ea is not None and len(ea) == n else np.zeros(n, bool))
+        cum = np.r_[0, np.cumsum(held)]
+        k_prev = np.minimum(np.r_[k[:1], k[:-1] + 1], k)
+        self.active = (cum[np.minimum(k + 1, n)] - cum[np.minimum(k_prev, n)]) > 0
+        self.held = held[k]
+        self.ended = times > t[-1] + 1e-9
+        self.t_end = float(t[-1])
+        self.tip = polygon_tip(res)
+        self.trace, = ax.plot([], [], "-", color=_ZMP_NOMINAL, lw=1.0, zorder=3, animated=True)
+        self.zmp, = ax.plot([], [], "o", ms=7, mec="k", mew=0.6, zorder=5, animated=True)
+        self.status = ax.text(0.02, 0.98, "", transform=ax.transAxes, ha="left", va="top", fontsize=8,
+                              animated=True)
+
+    def update(self, f: int, t: float) -> list:
+        grey = self.tip is not None and t >= self.tip[0]
+        m = int(self.k[f]) // self.stride + 1
+        path = np.vstack([self.path[:m], self.xy[f:f + 1]])
+        self.trace.set_data(path[:, 0], path[:, 1])
+        self.trace.set_color(_GREY if grey else _ZMP_NOMINAL)
+        self.zmp.set_data(self.xy[f, :1], self.xy[f, 1:])
+        self.zmp.set_markerfacecolor(_GREY if grey else (_ZMP_ACTIVE if self.active[f] else _ZMP_NOMINAL))
+        return [self.trace, self.zmp]
+
+    def status_at(self, f: int, t: float) -> tuple[str, str]:
+        grey = self.tip is not None and t >= self.tip[0]
+        if self.ended[f]:
+            msg = f"run ended at {self.t_end:.2f} s"
+        elif grey:
+            msg = f"{self.tip[0]:.2f} s: {self.tip[1]}\n(greyed: the foot would tip)"
+        elif self.held[f]:
+            msg = "corrective: ZMP held on an edge"
+        else:
+            msg = "nominal control"
+        return msg, ("0.45" if grey else ("k" if not self.held[f] else _ZMP_ACTIVE))
+
+
+def _top_limits(runs: Sequence[Any]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """A common top view (m): the polygons with a third of their size around them."""
+    V = np.vstack([np.asarray(r.support_polygon, float) for r in runs])
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    pad = 0.35 * float(np.max(hi - lo))
+    return (lo[0] - pad, hi[0] + pad), (lo[1] - pad, hi[1] + pad)
+
+
+def _top_view(runs: Sequence[Any], times: np.ndarray, H: int, dpi: float) -> tuple[Figure, list, int, list]:
+    """The figure, panels, width (px) and legend of 3-D runs seen from above."""
+    (x0, x1), (y0, y1) = lim = _top_limits(runs)
+    panel_w = max(H * 0.78 * (x1 - x0) / (y1 - y0), 0.62 * H)
+    W = _even(len(runs) * panel_w + 20)
+    fig = Figure(figsize=(W / dpi, H / dpi), dpi=dpi, facecolor="white")
+    panels = []
+    for i, r in enumerate(runs):
+        left = (10 + i * panel_w + 0.12 * panel_w) / W
+        label = str(getattr(r, "law", "") or "")
+        title = ("without invariance control" if label == "off" else f"with invariance control ({label})"
+                 if label else "3-D run")
+        panels.append(_TopPanel(fig, [left, 0.1, 0.84 * panel_w / W, 0.76], r, times, title, lim))
+    legend = [Line2D([], [], ls="", marker="o", mfc=_ZMP_NOMINAL, mec="k", label="ZMP"),
+              Line2D([], [], ls="", marker="o", mfc=_ZMP_ACTIVE, mec="k", label="ZMP on an edge"),
+              Line2D([], [], color=_ZMP_NOMINAL, lw=1, label="ZMP path"),
+              Line2D([], [], color=_SUPPORT, lw=2.5, label="support polygon")]
+    return fig, panels, W, legend
+
+
 def _limits(runs: Sequence[SimulationResult]) -> tuple[tuple[float, float], tuple[float, float], float]:
     """A common view of all runs (m): the body's reach over the runs and the feet,
     clipped to a few standing heights around the foot (a run that diverges would
@@ -357,16 +462,26 @@ def animate(
     if fmt == "mp4" and ffmpeg is None:
         raise AnimationError("writing .mp4 needs ffmpeg, which is not on PATH",
                              fix="install ffmpeg, or write a GIF instead (-o run.gif)")
+    top = [is_top_view(r) for r in runs]
+    if any(top) and not all(top):
+        raise AnimationError("cannot show a 3-D run beside a planar one",
+                             fix="animate the 3-D runs (ZMP in a support polygon) on their own")
     for r in runs:
-        if not r.segments:
+        if not top[0] and not r.segments:
             raise AnimationError(f"the result of {r.scenario.name!r} has no stick-figure segments",
                                  fix="rerun zmpguard simulate --out with this version to save them")
     duration = max(float(r.t[-1]) for r in runs)
     times = frame_times(duration, fps, speed)
+    H = _even(height_px)
+    if top[0]:
+        fig, panels, W, legend = _top_view(runs, times, H, dpi)
+        canvas = FigureCanvasAgg(fig)
+        name = getattr(runs[0], "name", "") or getattr(runs[0], "robot", "")
+        fig.text(0.5, 0.985, f"{name} · top view, sole frame", ha="center", va="top", fontsize=10)
+        return _render(fig, canvas, panels, legend, times, W, H, fps, fmt, ffmpeg, out, path, progress, dpi, t0, c0)
     xlim, zlim, arrow = _limits(runs)
     # panel size from the view's aspect; the pixel size is kept even (yuv420p needs it)
     aspect = (xlim[1] - xlim[0]) / (zlim[1] - zlim[0])
-    H = _even(height_px)
     panel_w = max(H * 0.86 * aspect, 0.62 * H)  # room for the title and status lines
     if panel_w > H * 0.86 * aspect:  # a wider panel shows more ground on both sides
         grow = (panel_w / (H * 0.86) * (zlim[1] - zlim[0]) - (xlim[1] - xlim[0])) / 2
@@ -386,6 +501,13 @@ def animate(
               Line2D([], [], color=_SUPPORT, lw=4, label="support")]
     if any(is_mujoco(r) for r in runs):
         legend.insert(2, Line2D([], [], ls="", marker="D", mfc=_COP, mec="k", label="CoP (measured)"))
+    return _render(fig, canvas, panels, legend, times, W, H, fps, fmt, ffmpeg, out, path, progress, dpi, t0, c0)
+
+
+def _render(fig: Figure, canvas: FigureCanvasAgg, panels: list, legend: list, times: np.ndarray, W: int, H: int,
+            fps: float, fmt: str, ffmpeg: str | None, out: Any, path: Path | None,
+            progress: Callable[[int, int], None] | None, dpi: float, t0: float, c0: float) -> Animation:
+    """Draw every frame of ``panels`` over the static background and write the animation."""
     fig.legend(handles=legend, loc="lower center", ncol=len(legend), fontsize=7, frameon=False, bbox_to_anchor=(0.5, 0.0))
     canvas.draw()
     base = canvas.copy_from_bbox(fig.bbox)

@@ -31,10 +31,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
-from zmpguard.runtime.simulate import SimulationResult, load_result
+from zmpguard.runtime.simulate import SimulationResult
 
-__all__ = ["MujocoResult", "from_run", "from_validation", "load_mujoco_result", "load_any", "foot_to_world",
-           "ENGINE"]
+__all__ = ["MujocoResult", "from_run", "from_validation", "load_mujoco_result", "foot_to_world", "ENGINE"]
 
 #: the ``engine`` a MuJoCo result says it comes from
 ENGINE = "mujoco"
@@ -152,17 +151,3 @@ def load_mujoco_result(path: "str | Path") -> MujocoResult:
             "provenance": json.loads(str(d["provenance_json"]))}
     sc = load_scenario(json.loads(str(d["scenario_json"])), meta["joint_names"], meta["point_names"])
     return _make(sc, d, json.loads(str(d["summary_json"])), json.loads(str(d.get("validation_json", "{}"))), meta)
-
-
-def load_any(path: "str | Path") -> SimulationResult:
-    """A saved run of either kind: ``zmpguard simulate --out`` or ``zmpguard validate --out``."""
-    try:
-        with np.load(Path(path), allow_pickle=False) as z:
-            engine = str(z["engine"]) if "engine" in z.files else ""
-            mujoco_layout = "cop" in z.files and "foot" in z.files
-    except (OSError, ValueError) as exc:
-        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard simulate or validate --out"
-                              ) from None
-    if engine == ENGINE or mujoco_layout:
-        return load_mujoco_result(path)
-    return load_result(path)

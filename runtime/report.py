@@ -509,6 +509,11 @@ def render_report(
     """
     if not runs:
         raise AnimationError("no results to report", fix="give at least one .npz written by zmpguard simulate --out")
+    from zmpguard.runtime.polygon_run import is_top_view
+
+    if any(is_top_view(r) for r in runs):
+        raise AnimationError("the report does not take 3-D runs (a ZMP in a support polygon) yet",
+                             fix="animate them instead: zmpguard animate RUN.npz -o run.gif")
     note = ""
     if animation is None:
         if all(r.segments for r in runs):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from zmpguard.runtime.simulate import GROUND_TOL, RECOVERY_TOL, ZMP_TOL, SimulationResult
 
 __all__ = ["RobotInfo", "robot_info", "real_support", "NotPhysical", "not_physical_from", "verdict", "notes",
-           "active_constraints", "is_mujoco", "contact_facts"]
+           "active_constraints", "is_mujoco", "contact_facts", "load_any"]
 
 log = logging.getLogger(__name__)
 
@@ -278,3 +279,27 @@ def active_constraints(res: SimulationResult) -> list[tuple[str, np.ndarray]]:
             if flags.size == res.zmp.size:
                 rows.append((str(label), flags))
     return rows
+
+
+def load_any(path: "str | Path") -> Any:
+    """A saved run of any kind: ``zmpguard simulate --out`` (a
+    :class:`~zmpguard.runtime.simulate.SimulationResult`), ``zmpguard validate --out``
+    (a :class:`~zmpguard.runtime.mujoco_result.MujocoResult`) or a 3-D run (a
+    :class:`~zmpguard.runtime.polygon_run.PolygonRun`), told apart by its keys."""
+    from zmpguard.runtime.errors import SimulationError
+    from zmpguard.runtime.mujoco_result import ENGINE, load_mujoco_result
+    from zmpguard.runtime.polygon_run import is_polygon_npz, load_polygon_run
+    from zmpguard.runtime.simulate import load_result
+
+    try:
+        with np.load(Path(path), allow_pickle=False) as z:
+            files = set(z.files)
+            engine = str(z["engine"]) if "engine" in files else ""
+    except (OSError, ValueError) as exc:
+        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard simulate or validate --out"
+                              ) from None
+    if engine == ENGINE or {"cop", "foot"} <= files:
+        return load_mujoco_result(path)
+    if is_polygon_npz(files):
+        return load_polygon_run(path)
+    return load_result(path)

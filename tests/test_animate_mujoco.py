@@ -26,8 +26,8 @@ mujoco = pytest.importorskip("mujoco")
 from zmpguard.cli.main import main  # noqa: E402
 from zmpguard.runtime import animate as animate_mod  # noqa: E402
 from zmpguard.runtime.animate import animate, frame_times  # noqa: E402
-from zmpguard.runtime.mujoco_result import MujocoResult, foot_to_world, from_validation, load_any  # noqa: E402
-from zmpguard.runtime.runinfo import not_physical_from, real_support, verdict  # noqa: E402
+from zmpguard.runtime.mujoco_result import MujocoResult, foot_to_world, from_validation  # noqa: E402
+from zmpguard.runtime.runinfo import load_any, not_physical_from, real_support, verdict  # noqa: E402
 from zmpguard.runtime.scenario import Push, load_scenario  # noqa: E402
 from zmpguard.runtime.simulate import SimulationResult, simulate  # noqa: E402
 from zmpguard.runtime.trajectory import PostureTrajectory  # noqa: E402
