@@ -85,6 +85,7 @@ __all__ = [
     "compiler_identity",
     "codegen_source_hash",
     "drawing_segments",
+    "split_unit",
     "default_build_root",
     "sweep_temp_dirs",
     "key_lock",
@@ -98,6 +99,16 @@ _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _REQUIRED = ("closed_loop", "controller")
 #: CasADi instructions above which a function gets its own C file
 _GROUP_LIMIT = 2000
+#: lines of generated C above which a leaf function is moved to a unit of its own
+_SPLIT_LINES = 1500
+#: one generated function: its comment line, then the definition CasADi writes for it
+_C_FUNC = re.compile(
+    r"^/\* (?P<name>\w+):\(.*\*/\n"
+    r"static (?P<proto>int (?P<sym>casadi_f\d+)\(const casadi_real\*\* arg, casadi_real\*\* res, "
+    r"casadi_int\* iw, casadi_real\* w, int mem\)) \{\n", re.M)
+_C_CALL = re.compile(r"\bcasadi_f\d+\(")
+_C_PREFIX = re.compile(r"#define CASADI_PREFIX\(ID\) (\w+) ## ID")
+_C_EXTERN_C_END = "\n#ifdef __cplusplus\n} /* extern \"C\" */\n#endif\n"
 
 
 # ---------------------------------------------------------------- data types
@@ -261,6 +272,57 @@ def _example_inputs(n: int, desc: RobotDescription, param_layout: list[tuple[str
     return {"xp": list(np.concatenate([q, qd, tau])), "des": list(des), "p": [float(x) for x in p]}
 
 
+def split_unit(path: Path, min_lines: int = _SPLIT_LINES) -> list[Path]:
+    """Move the large leaf functions of a generated C file into files of their own.
+
+    An MX function (the controller, the closed loop) brings every function it calls
+    into its translation unit as a static function, so one unit would hold the rows,
+    the QP iteration and the plant step, and compile alone on one core. Here each
+    leaf function (one that calls no other generated function) longer than
+    ``min_lines`` lines moves to ``<stem>_<k>.c``: the same preamble (prefix macros,
+    helpers, constants, all static), then the definition made external; the original
+    file keeps a prototype in its place. Symbols keep CasADi's per-file prefix, so
+    nothing else changes. Returns the new files (empty if nothing moved; a file
+    whose layout is not recognised is left whole)."""
+    text = path.read_text(encoding="utf-8")
+    found = list(_C_FUNC.finditer(text))
+    if not found or not text.endswith(_C_EXTERN_C_END):
+        return []
+    preamble = text[:found[0].start()]
+    prefix = _C_PREFIX.search(preamble)
+    if prefix is None:
+        return []
+    moved: list[tuple[int, int, str, str]] = []
+    for m in found:
+        end = text.find("\n}\n", m.end())
+        if end < 0:
+            return []
+        end += 3
+        body = text[m.end():end]
+        if body.count("\n") < min_lines or _C_CALL.search(body):
+            continue
+        moved.append((m.start(), end, m.group("proto"), text[m.start():end].replace("static " + m.group("proto"),
+                                                                                     m.group("proto"), 1)))
+    if not moved:
+        return []
+    out: list[Path] = []
+    rest, k0 = [], 0
+    for k, (a, b, proto, definition) in enumerate(moved):
+        unit = path.with_name(f"{path.stem}_{k}.c")
+        # the unit's own symbols get a prefix of their own; the moved function keeps its name
+        own = re.sub(rf"\b{prefix.group(1)}", f"{prefix.group(1)}{k}_", preamble)
+        sym = _C_FUNC.match(definition.replace(proto, "static " + proto, 1)).group("sym")  # type: ignore[union-attr]
+        atomic_write_text(unit, own + f"/* moved from {path.name} to compile in parallel */\n"
+                          f"#undef {sym}\n#define {sym} {prefix.group(1)}{sym[len('casadi_'):]}\n"
+                          + definition + _C_EXTERN_C_END)
+        out.append(unit)
+        rest += [text[k0:a], proto + ";\n"]
+        k0 = b
+    rest.append(text[k0:])
+    atomic_write_text(path, "".join(rest))
+    return out
+
+
 def _offsets(layout: list[tuple[str, int]], prefix: str) -> str:
     lines, k = [], 0
     for name, size in layout:
@@ -383,6 +445,9 @@ def generate(
         cg.generate(str(src) + os.sep)
         c_files.append(src / f"{unit}.c")
         unit_size[unit] = sum(instructions[m] for m in members)
+        for part in split_unit(src / f"{unit}.c"):
+            c_files.append(part)
+            unit_size[part.stem] = part.stat().st_size // 40  # about one instruction per line
         headers.append(f'#include "{unit}.h"')
     atomic_write_text(src / "zmpg_functions.h", "/* all CasADi-generated functions of this build */\n"
                   "#ifndef ZMPG_FUNCTIONS_H\n#define ZMPG_FUNCTIONS_H\n" + "\n".join(headers) + "\n#endif\n")

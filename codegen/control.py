@@ -41,7 +41,7 @@ import casadi as ca
 
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.codegen.qp import BIG, _sel, qp_initial_state, qp_solver, state_layout, state_offsets
+from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_chain, state_layout
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import split as _split
 
@@ -233,7 +233,6 @@ def controller_function(model: PlanarModel) -> ca.Function:
     """
     n = model.n
     m = _row_count(n)
-    qp, dims = qp_solver(n, m)
     lay = param_layout(n)
     rates = condition_rates(model)
 
@@ -355,49 +354,40 @@ def controller_function(model: PlanarModel) -> ca.Function:
         gu0 = ca.dot(g, u0)
         wanted = ca.logic_or(ca.logic_and(hi < BIG, gu0 > hi), ca.logic_and(lo > -BIG, gu0 < lo))
         singular = ca.logic_or(singular, ca.logic_and(degenerate, wanted))
-        G_hat.append(gs / nu)
+        G_hat.append(ca.densify(gs / nu))
         hi_hat.append(_sel(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
         lo_hat.append(_sel(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
-    soft = [ca.DM([_SOFT[lv] if lv > 3 - k else 0.0 for lv in levels]) for k in range(4)]
-    base = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
-    pre = _cse_function("controller_rows", [xp, des, p],
-                      [base, u0, sqd, u_nom, qdd, r, rw, a, b,
-                       ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0)),
-                       ca.vertcat(*kind_hi), ca.vertcat(*kind_lo)])
+    # the QP is needed only if z = 0 (u = u0) violates a side: exactly the solver's first pick
+    need = ca.SX(0)
+    for hi, lo in zip(hi_hat, lo_hat):
+        need = ca.logic_or(need, ca.logic_or(-hi / (1 + ca.fabs(hi)) > TOL_V, lo / (1 + ca.fabs(lo)) > TOL_V))
+    data = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
+    flags = ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0))
+    aux = ca.vertcat(u0, sqd, u_nom, qdd, a, b, r, rw, flags, ca.vertcat(*kind_hi), ca.vertcat(*kind_lo),
+                     ca.vec(R["Mv"]), R["v0"])
+    pre = _cse_function("controller_rows", [xp, des, p], [data, need, aux])
+    aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("qdd", n), ("a", n), ("b", 1), ("r", 1), ("rw", 3),
+               ("flags", 2), ("khi", m), ("klo", m), ("Mv", n * n), ("v0", n)]
 
     # ---------------------------------------------- the QP and its phases (MX)
+    lean = _qp_phases(n, m, levels)
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))
-    base_m, u0_m, sqd_m, unom_m, qdd_m, r_m, rw_m, a_m, b_m, sing_m, khi_m, klo_m = pre(xp_m, des_m, p_m)
-    st0 = ca.DM(qp_initial_state(dims))
-    inf_k = state_offsets(dims)["infeasible"][0]
-    st = qp(st0, ca.vertcat(base_m, soft[0]))
-    phase = ca.MX(0)
-    nst, nbase = st.shape[0], base_m.shape[0]
-    for k in (1, 2, 3):
-        # the next phase as an explicit branch of (state, rows): solved only if needed
-        s_in, b_in = ca.MX.sym("st", nst), ca.MX.sym("base", nbase)
-        resolve = ca.Function(f"qp_phase{k}", [s_in, b_in], [qp(st0, ca.vertcat(b_in, soft[k]))])
-        keep = ca.Function(f"qp_phase{k}_keep", [s_in, b_in], [s_in])
-        failed = st[inf_k] > 0.5
-        st = ca.Function.if_else(f"qp_relax{k}", resolve, keep)(failed, st, base_m)
-        phase = phase + failed
-    phase = phase + (st[inf_k] > 0.5)
+    data_m, need_m, aux_m = pre(xp_m, des_m, p_m)
+    res_m = lean(need_m, data_m)
 
     # ------------------------------------------------ the applied control (SX)
-    xp_s = ca.SX.sym("xp", 3 * n)
-    st_s = ca.SX.sym("st", st.shape[0])
-    u0_s, sqd_s, unom_s, qdd_s, a_s = (ca.SX.sym(nm, n) for nm in ("u0", "sqd", "unom", "qdd", "a"))
-    b_s, r_s, phase_s = (ca.SX.sym(nm) for nm in ("b", "r", "phase"))
-    flags_s = ca.SX.sym("flags", 2)
-    sing_s, mn_dir = flags_s[0], flags_s[1]
-    rw_s = ca.SX.sym("rw", 3)
-    khi_s, klo_s = ca.SX.sym("khi", m), ca.SX.sym("klo", m)
-    S = _split(st_s, state_layout(dims))
+    res_s = ca.SX.sym("res", n + 2 * m + 2)
+    aux_s = ca.SX.sym("aux", layout_size(aux_lay))
+    A = _split(aux_s, aux_lay)
+    z_s, ins_s = res_s[:n], res_s[n:n + 2 * m]
+    steps_s, phase_s = res_s[n + 2 * m], res_s[n + 2 * m + 1]
+    sing_s, mn_dir = A["flags"][0], A["flags"][1]
+    khi_s, klo_s = A["khi"], A["klo"]
     failed_all = phase_s > 3.5
-    u = _sel(failed_all, unom_s, u0_s + sqd_s * S["z"])
-    ins = _sel(failed_all, ca.SX.zeros(2 * m), S["inset"])
+    u = _sel(failed_all, A["unom"], A["u0"] + A["sqd"] * z_s)
+    ins = _sel(failed_all, ca.SX.zeros(2 * m), ins_s)
     act_hi, act_lo = ins[:m], ins[m:]
     box = slice(4, 4 + n)
     mot = slice(4 + n, 4 + 2 * n)
@@ -418,15 +408,50 @@ def controller_function(model: PlanarModel) -> ca.Function:
     # min-norm holds the ZMP row as an equality: its side is the bound that switched on
     mode = _sel(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
     mode = _sel(sing_s > 0.5, 0, mode)
-    v = model.v_of_u(xp_s[:n], xp_s[n:2 * n], qdd_s, u)
-    rdot = ca.dot(a_s, u) - b_s
-    log = ca.vertcat(r_s, rdot, mode, sing_s, rw_s[2], qdd_s, u, unom_s, v, rw_s[1], act, phase_s, S["steps"])
-    post = _cse_function("controller_apply", [xp_s, st_s, u0_s, sqd_s, unom_s, qdd_s, a_s, b_s, r_s, flags_s,
-                                            phase_s, rw_s, khi_s, klo_s], [v, u, log])
-    v_m, u_m, log_m = post(xp_m, st, u0_m, sqd_m, unom_m, qdd_m, a_m, b_m, r_m, sing_m, phase, rw_m, khi_m, klo_m)
+    # v is affine in u (Sec. IV-A): v = v0 + M u, both from the rows' pass
+    v = A["v0"] + ca.mtimes(ca.reshape(A["Mv"], n, n), u)
+    rdot = ca.dot(A["a"], u) - A["b"]
+    log = ca.vertcat(A["r"], rdot, mode, sing_s, A["rw"][2], A["qdd"], u, A["unom"], v, A["rw"][1], act, phase_s,
+                     steps_s)
+    post = _cse_function("controller_apply", [res_s, aux_s], [v, u, log])
+    v_m, u_m, log_m = post(res_m, aux_m)
     return ca.Function(
         "controller", [xp_m, des_m, p_m], [v_m, u_m, log_m], ["xp", "des", "p"], ["v", "u", "log"]
     )
+
+
+def _qp_phases(n: int, m: int, levels: list[int]) -> ca.Function:
+    """``qp_phases(need, data) -> res``: the QP and its relaxation phases, nested.
+
+    ``res = (z (n), inset (2m), steps, phase)``. Without ``need`` (u0 violates nothing)
+    ``res`` is zero and no solver code runs. Phase k (0-3) solves with the rows of the
+    lowest k priority levels soft (:data:`_SOFT`); only if it is infeasible does the
+    next phase run, inside its branch, so a phase that succeeds returns its short
+    result at once. ``phase`` counts the relaxations used (4: none sufficed)."""
+    run, dims = qp_chain(n, m)
+    S_lay = state_layout(dims)
+    nres = n + 2 * m + 2
+    ndata = run.size1_in(0)
+    st = ca.SX.sym("st", sum(k for _, k in S_lay))
+    S = _split(st, S_lay)
+    soft = [ca.DM([_SOFT[lv] if lv > 3 - k else 0.0 for lv in levels]) for k in range(4)]
+    res_in, data_in = ca.MX.sym("res", nres), ca.MX.sym("data", ndata)
+    keep = ca.Function("qp_res_keep", [res_in, data_in], [res_in])
+    # after the last phase: nothing sufficed (the controller applies u_nom)
+    nxt = ca.Function("qp_res_failed", [res_in, data_in], [ca.vertcat(ca.DM.zeros(n + 2 * m), res_in[-2], 4.0)])
+    for k in reversed(range(4)):
+        extract = ca.Function(f"qp_result{k}", [st], [ca.vertcat(S["z"], S["inset"], S["steps"], k), S["infeasible"]])
+        res_in, data_in = ca.MX.sym("res", nres), ca.MX.sym("data", ndata)
+        res_k, inf_k = extract(run(data_in, soft[k]))
+        branch = ca.Function.if_else(f"qp_relax{k}", nxt, keep)
+        nxt = ca.Function(f"qp_phase{k}", [res_in, data_in], [branch(inf_k, res_k, data_in)])
+    res_in, data_in = ca.MX.sym("res", nres), ca.MX.sym("data", ndata)
+    none = ca.Function("qp_none", [res_in, data_in], [ca.DM.zeros(nres)])
+    need = ca.MX.sym("need")
+    data_in = ca.MX.sym("data", ndata)
+    top = ca.Function.if_else("qp_needed", nxt, none)
+    return ca.Function("qp_phases", [need, data_in], [top(need, ca.DM.zeros(nres), data_in)], ["need", "data"],
+                       ["res"])
 
 
 def _at(model: PlanarModel, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> tuple[ca.SX, ca.SX]:

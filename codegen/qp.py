@@ -39,7 +39,8 @@ from functools import lru_cache
 
 import casadi as ca
 
-__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_solver", "qp_initial_state", "BIG"]
+__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain", "qp_solver", "qp_initial_state", "BIG",
+           "TOL_V"]
 
 #: stands for "no bound" (finite: no inf or NaN reaches the generated code)
 BIG = 1.0e15
@@ -120,16 +121,24 @@ def _sel(c: ca.SX, x, y) -> ca.SX:
 
 
 def _data_layout(d: QPDims) -> list[tuple[str, int]]:
-    """``G`` rows (row-major m x n), ``hi``, ``lo``, ``soft`` (m each)."""
-    return [("G", d.m * d.n), ("hi", d.m), ("lo", d.m), ("soft", d.m)]
+    """``G`` rows (row-major m x n), ``hi``, ``lo`` (m each); the softness ``soft`` (m)
+    is a separate argument, so that the relaxation phases share one ``data`` vector."""
+    return [("G", d.m * d.n), ("hi", d.m), ("lo", d.m)]
+
+
+def _inputs(d: QPDims) -> tuple[ca.SX, ca.SX, ca.SX, dict[str, ca.SX], dict[str, ca.SX]]:
+    """Symbols ``st``, ``data``, ``soft`` of one iteration and their split."""
+    st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
+    data = ca.SX.sym("data", sum(k for _, k in _data_layout(d)))
+    soft = ca.SX.sym("soft", d.m)
+    D = _split(data, _data_layout(d))
+    D["soft"] = soft
+    return st, data, soft, _split(st, state_layout(d)), D
 
 
 def _pick(d: QPDims) -> ca.Function:
     n, m = d.n, d.m
-    st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
-    data = ca.SX.sym("data", sum(k for _, k in _data_layout(d)))
-    S = _split(st, state_layout(d))
-    D = _split(data, _data_layout(d))
+    st, data, soft, S, D = _inputs(d)
     z = S["z"]
     rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
     gz = [ca.dot(rows[i], z) for i in range(m)]
@@ -158,16 +167,18 @@ def _pick(d: QPDims) -> ca.Function:
     out = dict(S)
     out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
     out["infeasible"] = _sel(broken, 1.0, S["infeasible"])
+    # a state that a refused step marked done passes unchanged
+    was_done = S["done"] > 0.5
+    for k in ("p", "lam_p", "adding", "done", "infeasible"):
+        out[k] = _sel(was_done, S[k], out[k])
+    done = ca.logic_or(was_done, done)
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
-    return ca.Function("qp_pick", [st, data], [vec, done], ["st", "data"], ["st_out", "done"])
+    return ca.Function("qp_pick", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
 def _step(d: QPDims) -> ca.Function:
     n, m, K = d.n, d.m, d.K
-    st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
-    data = ca.SX.sym("data", sum(k for _, k in _data_layout(d)))
-    S = _split(st, state_layout(d))
-    D = _split(data, _data_layout(d))
+    st, data, soft, S, D = _inputs(d)
     z, p, lam_p = S["z"], S["p"], S["lam_p"]
     rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
     # the side p: its signed normal, bound and softness
@@ -270,55 +281,66 @@ def _step(d: QPDims) -> ca.Function:
         "steps": S["steps"] + _sel(ok, 1.0, 0.0),
     })
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
-    return ca.Function("qp_step", [st, data], [vec, out["done"]], ["st", "data"], ["st_out", "done"])
+    return ca.Function("qp_step", [st, data, soft], [vec, out["done"]], ["st", "data", "soft"], ["st_out", "done"])
+
+
+def _iterate(d: QPDims) -> ca.Function:
+    """One iteration as one SX function: the step along the side being added, then the
+    pick of the next side (the pick passes a state the step refused unchanged)."""
+    st, data, soft, _S, _D = _inputs(d)
+    s1, _ = _step(d)(st, data, soft)
+    s2, done = _pick(d)(s1, data, soft)
+    return ca.Function("qp_iterate", [st, data, soft], ca.cse([s2, done]), ["st", "data", "soft"],
+                       ["st_out", "done"])
+
+
+@lru_cache(maxsize=32)
+def qp_chain(n: int, m: int) -> tuple[ca.Function, QPDims]:
+    """``qp_run(data, soft) -> st``: the solver from :func:`qp_initial_state`, the chained
+    iterations in MX with short-circuit branches.
+
+    ``data`` is ``(G row-major m x n, hi, lo)``, ``soft`` the softness of the rows. The
+    first pick is specialised to the initial state (``z = 0``, nothing active: its
+    arithmetic folds away). The chain is nested: level k is
+    ``s, done = iterate(s); done ? s : level_{k+1}(s)``, so the generated C runs only
+    the iterations needed and copies the state once per level on return. After
+    ``max_iter`` steps a state not done is marked ``infeasible`` and ``iter_limit``."""
+    d = qp_dims(n, m)
+    it = _iterate(d)
+    nst = sum(k for _, k in state_layout(d))
+    ndata = sum(k for _, k in _data_layout(d))
+    off = state_offsets(d)
+
+    def syms() -> tuple[ca.MX, ca.MX, ca.MX]:
+        return ca.MX.sym("st", nst), ca.MX.sym("data", ndata), ca.MX.sym("soft", m)
+
+    s, dat, sft = syms()
+    keep = ca.Function("qp_keep", [s, dat, sft], [s])
+    lim = ca.DM.zeros(nst)
+    for name in ("infeasible", "iter_limit", "done"):
+        lim[off[name][0]] = 1.0
+    nxt = ca.Function("qp_limit", [s, dat, sft], [s * (ca.DM.ones(nst) - lim) + lim])
+    for level in reversed(range(d.max_iter)):
+        s, dat, sft = syms()
+        s1, done1 = it(s, dat, sft)
+        branch = ca.Function.if_else(f"qp_branch{level}", keep, nxt)
+        nxt = ca.Function(f"qp_it{level}", [s, dat, sft], [branch(done1, s1, dat, sft)])
+    _st, data_s, soft_s, _S, _D = _inputs(d)
+    s0, done0 = _pick(d)(ca.SX(ca.DM(qp_initial_state(d))), data_s, soft_s)
+    pick0 = ca.Function("qp_pick0", [data_s, soft_s], ca.cse([s0, done0]))
+    _s, dat, sft = syms()
+    s1, done1 = pick0(dat, sft)
+    first = ca.Function.if_else("qp_first", keep, nxt)
+    f = ca.Function("qp_run", [dat, sft], [first(done1, s1, dat, sft)], ["data", "soft"], ["st"])
+    return f, d
 
 
 @lru_cache(maxsize=32)
 def qp_solver(n: int, m: int) -> tuple[ca.Function, QPDims]:
-    """``qp_solve(st0, data) -> st``: the chained iterations (MX, short-circuit).
-
-    ``data`` is ``(G row-major m x n, hi, lo, soft)``; ``st0`` is
-    :func:`qp_initial_state`. Returns the function and its dimensions."""
-    d = qp_dims(n, m)
-    pick, step = _pick(d), _step(d)
-    nst = sum(k for _, k in state_layout(d))
+    """``qp_solve(data) -> st``: :func:`qp_chain` with ``data = (G, hi, lo, soft)`` in one
+    vector (the form the tests use). Returns the function and its dimensions."""
+    run, d = qp_chain(n, m)
     ndata = sum(k for _, k in _data_layout(d))
-    lay = state_layout(d)
-    off = {}
-    k0 = 0
-    for name, size in lay:
-        off[name] = k0
-        k0 += size
-    # the last level: the iteration limit is reached if not done
-    s = ca.MX.sym("st", nst)
-    dat = ca.MX.sym("data", ndata)
-    lim = ca.DM.zeros(nst)
-    lim[off["infeasible"]] = 1.0
-    lim[off["iter_limit"]] = 1.0
-    lim[off["done"]] = 1.0
-    keep_mask = ca.DM.ones(nst) - lim
-    s1, done1 = pick(s, dat)
-    limited = ca.Function("qp_limit", [s, dat], [ca.if_else(done1, s1, s1 * keep_mask + lim)])
-    nxt = limited
-    # Branches are explicit functions of the values they need (a short-circuit
-    # if_else on expressions would re-evaluate their whole graph in each branch).
-    s = ca.MX.sym("st", nst)
-    dat = ca.MX.sym("data", ndata)
-    keep = ca.Function("qp_keep", [s, dat], [s])
-    for level in reversed(range(d.max_iter)):
-        s = ca.MX.sym("st", nst)
-        dat = ca.MX.sym("data", ndata)
-        cont = ca.Function(f"qp_cont{level}", [s, dat], [nxt(s, dat)])
-        after_step = ca.Function.if_else(f"qp_after{level}", keep, cont)
-        s2, done2 = step(s, dat)
-        go = ca.Function(f"qp_go{level}", [s, dat], [after_step(done2, s2, dat)])
-        branch = ca.Function.if_else(f"qp_branch{level}", keep, go)
-        s = ca.MX.sym("st", nst)
-        dat = ca.MX.sym("data", ndata)
-        s1, done1 = pick(s, dat)
-        nxt = ca.Function(f"qp_it{level}", [s, dat], [branch(done1, s1, dat)])
-        body = nxt
-    s = ca.MX.sym("st0", nst)
-    dat = ca.MX.sym("data", ndata)
-    f = ca.Function("qp_solve", [s, dat], [nxt(s, dat)], ["st0", "data"], ["st"])
+    dat = ca.MX.sym("data", ndata + m)
+    f = ca.Function("qp_solve", [dat], [run(dat[:ndata], dat[ndata:])], ["data"], ["st"])
     return f, d

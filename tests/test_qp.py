@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from zmpguard.codegen.qp import BIG, qp_initial_state, qp_solver, state_layout
+from zmpguard.codegen.qp import BIG, qp_solver, state_layout
 from zmpguard.runtime.params import split
 
 qpsolvers = pytest.importorskip("qpsolvers")
@@ -52,10 +52,9 @@ def _reference(G, hi, lo, soft):
 def test_qp_matches_reference_and_kkt(n, m, count):
     rng = np.random.default_rng(100 + n)
     f, d = qp_solver(n, m)
-    st0 = np.array(qp_initial_state(d))
     probs = list(_problems(rng, n, m, count))
     data = np.column_stack([np.r_[G.ravel(), hi, lo, soft] for G, hi, lo, soft in probs])
-    out = np.array(f.map(count)(np.tile(st0[:, None], (1, count)), data))
+    out = np.array(f.map(count)(data))
     lay = state_layout(d)
     stats = {"feasible": 0, "infeasible": 0, "max_kkt": 0.0, "max_diff": 0.0, "max_steps": 0}
     for k, (G, hi, lo, soft) in enumerate(probs):
@@ -104,5 +103,5 @@ def test_no_violation_is_zero_steps():
     G[3] = [1.0, 1.0, 0.0]
     G /= np.linalg.norm(G, axis=1)[:, None]
     data = np.r_[G.ravel(), np.ones(4), -np.ones(4), np.zeros(4)]
-    S = split(np.ravel(f(qp_initial_state(d), data)), state_layout(d))
+    S = split(np.ravel(f(data)), state_layout(d))
     assert S["steps"][0] == 0 and np.all(S["z"] == 0) and S["infeasible"][0] == 0
