@@ -318,3 +318,33 @@ def test_generate_rejects_bad_rollout(tmp_path):
     bad = ca.Function("bad", [x], [x])
     with pytest.raises(BuildError, match="step function"):
         generate("single_joint", tmp_path, extra_functions={"bad": bad}, extra_rollouts=("bad",))
+
+
+def test_large_leaf_functions_compile_in_units_of_their_own(builds, tmp_path):
+    """The controller's unit is split: its QP iteration, rows and plant step move to
+    files of their own (compiled in parallel; the library equals CasADi, see
+    test_compiled_equals_casadi); a small or unrecognised file is left whole."""
+    from zmpguard.codegen.build import split_unit
+
+    src = builds["humanoid8"].path / "src"
+    parts = sorted(src.glob("f_*_[0-9].c"))
+    assert len(parts) >= 3
+    moved = set()
+    for part in parts:
+        text = part.read_text()
+        names = [line.split(":")[0][3:] for line in text.splitlines() if line.startswith("/* ") and ":(" in line]
+        assert len(names) == 1, (part.name, names)
+        moved.add(names[0])
+        main = (src / (part.stem.rsplit("_", 1)[0] + ".c")).read_text()
+        assert f"/* {names[0]}:(" not in main
+    assert {"qp_iterate", "controller_rows", "plant_step"} <= moved
+    # a function below the threshold stays; text CasADi did not write is left alone
+    x = ca.SX.sym("x", 3)
+    cg = ca.CodeGenerator("small.c")
+    cg.add(ca.Function("small", [x], [ca.sin(x)]))
+    cg.generate(str(tmp_path) + os.sep)
+    before = (tmp_path / "small.c").read_text()
+    assert split_unit(tmp_path / "small.c") == [] and (tmp_path / "small.c").read_text() == before
+    assert split_unit(tmp_path / "small.c", min_lines=0) != []
+    (tmp_path / "other.c").write_text("int f(void) { return 0; }\n")
+    assert split_unit(tmp_path / "other.c", min_lines=0) == []
