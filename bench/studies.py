@@ -1,8 +1,9 @@
 """Section ``studies``: how the batch studies scale (Monte-Carlo pushes on humanoid8).
 
-Per-trajectory cost, in this process, as interleaved rounds over the same
-pushes (CPU time, which a loaded machine distorts less than wall time; the wall
-ratios are reported beside):
+Per-trajectory cost, in this process, over rounds of the same pushes: a study
+task over the round's pushes, then each push through the other variants in turn
+(interleaved push by push); CPU time, which a loaded machine distorts less than
+wall time (the wall ratios are reported beside):
 
 * ``study_trajectory_overhead``: a study task's time per trajectory
   (:func:`~zmpguard.runtime.montecarlo.run_samples`: sample the push, judge it
@@ -98,20 +99,18 @@ def measure_studies(build: Any, scenario: Any, samples: int = 400, pairs: int = 
     x0 = initial_state(build, base.start)
     trunk = Trunk(build, base)
 
-    def bare_whole(pushes: list[Any]) -> None:  # the compiled calls of whole pushed trajectories
-        for pu in pushes:
-            (k0, F), = impulse_schedule(build, base.with_pushes([pu])).items()
-            xs, _ = build.simulate(x0, des[:, :k0], p, k0, check=False, validate=False)
-            x = xs[:, -1].copy()
-            apply_impulse(build, x, F)
-            build.simulate(x, des[:, k0:], p, N - k0, check=False, validate=False)
+    def bare_whole(pu: Any) -> None:  # the compiled calls of one whole pushed trajectory
+        (k0, F), = impulse_schedule(build, base.with_pushes([pu])).items()
+        xs, _ = build.simulate(x0, des[:, :k0], p, k0, check=False, validate=False)
+        x = xs[:, -1].copy()
+        apply_impulse(build, x, F)
+        build.simulate(x, des[:, k0:], p, N - k0, check=False, validate=False)
 
-    def bare_post(pushes: list[Any]) -> None:  # the same from the push step on (the lean path's C work)
-        for pu in pushes:
-            (k0, F), = impulse_schedule(build, base.with_pushes([pu])).items()
-            x = trunk.xs[:, k0].copy()
-            apply_impulse(build, x, F)
-            build.simulate(x, des[:, k0:], p, N - k0, check=False, validate=False)
+    def bare_post(pu: Any) -> None:  # the same from the push step on (the lean path's C work)
+        (k0, F), = impulse_schedule(build, base.with_pushes([pu])).items()
+        x = trunk.xs[:, k0].copy()
+        apply_impulse(build, x, F)
+        build.simulate(x, des[:, k0:], p, N - k0, check=False, validate=False)
 
     say(f"studies: per-trajectory cost, {pairs} rounds of {task_samples} pushes")
     run_samples(build, bases, dist, 0, range(2))  # warm
@@ -121,17 +120,24 @@ def measure_studies(build: Any, scenario: Any, samples: int = 400, pairs: int = 
         idx = list(range(r * task_samples, (r + 1) * task_samples))
         s = [sample_push(dist, 0, i, base.duration, base.dt) for i in idx]
         pushes = [probe_push(x["point"], x["direction_deg"], x["impulse"], x["time"]) for x in s]
-        runs = {
-            "task": lambda: run_samples(build, bases, dist, 0, idx),
-            "whole": lambda: bare_whole(pushes),
-            "lean_full": lambda: [trunk.verdict([pu], stop_at_failure=False) for pu in pushes],
-            "post": lambda: bare_post(pushes),
-            "simulate": lambda: [simulate(build, probe_scenario(base, x["point"], x["direction_deg"], x["impulse"],
-                                                                x["time"]), chunk=1 << 30, warn=False) for x in s],
-            "unpushed": lambda: [build.simulate(x0, des, p, N, check=False, validate=False) for _ in idx],
-        }
-        for k, fn in runs.items():
-            c, w = _clock(fn)
+        # a whole study task over the round's pushes, then the others push by push, interleaved
+        c, w = _clock(lambda: run_samples(build, bases, dist, 0, idx))
+        sums = {k: [0.0, 0.0] for k in cpu}
+        sums["task"] = [c, w]
+        for x, pu in zip(s, pushes):
+            runs = {
+                "whole": lambda: bare_whole(pu),
+                "lean_full": lambda: trunk.verdict([pu], stop_at_failure=False),
+                "post": lambda: bare_post(pu),
+                "simulate": lambda: simulate(build, probe_scenario(base, x["point"], x["direction_deg"], x["impulse"],
+                                                                   x["time"]), chunk=1 << 30, warn=False),
+                "unpushed": lambda: build.simulate(x0, des, p, N, check=False, validate=False),
+            }
+            for k, fn in runs.items():
+                c, w = _clock(fn)
+                sums[k][0] += c
+                sums[k][1] += w
+        for k, (c, w) in sums.items():
             cpu[k].append(c / task_samples)
             wall[k].append(w / task_samples)
 
