@@ -374,43 +374,33 @@ def parse_points(items: Sequence[str]) -> dict[str, tuple[str, float, float]]:
 
 
 # --------------------------------------------------------------- the import
-def import_urdf(
-    source: str | Path,
-    stance_link: str,
-    *,
-    keep: Sequence[str] | None = None,
-    lock: Mapping[str, float] | None = None,
-    support: tuple[float, float] | None = None,
-    ground_z: float | None = None,
-    points: Mapping[str, tuple[str, float, float]] | None = None,
-    motor_K: float | Mapping[str, float] | None = None,
-    fix_inertia: bool = False,
-    axis_tolerance: float = AXIS_TOLERANCE,
-    name: str | None = None,
-    gravity: float = 9.81,
-) -> ImportResult:
-    """The sagittal planar model of a URDF about ``stance_link`` (see the module doc).
+@dataclass
+class _Posed:
+    """A parsed URDF at its reference posture (see :func:`_posed_urdf`)."""
 
-    Args:
-        source: URDF path (or URDF text starting with ``<``).
-        stance_link: the link that stands on the ground (the sole); its x axis
-            points forward along the sole, its z axis up.
-        keep: joints to keep (default: every revolute joint parallel to the sole's
-            y within ``axis_tolerance`` that is neither locked nor mimicked).
-        lock: joint -> value (rad; m for prismatic) for locked joints (default 0).
-        support: (heel, toe), m along the sole's x; default: the x-extent of the
-            stance link's box collision(s).
-        ground_z: the sole plane, z in the stance link's frame (m); default: the
-            bottom of its box collision(s), else 0.
-        points: extra named points ``name -> (link, x, z)`` in that link's frame
-            (y = 0).
-        motor_K: one K (1/s) for every joint or a mapping joint -> K (default
-            ``DEFAULT_MOTOR_K``).
-        fix_inertia: repair non-physical inertias instead of refusing them.
-        axis_tolerance: rad, see :data:`AXIS_TOLERANCE`.
+    text: str
+    sha: str
+    src_name: str
+    root: ET.Element
+    links: dict[str, _Link3]
+    joints: dict[str, _Joint3]
+    lock: dict[str, float]
+    notes: list[str]
+    ref_value: Any  # joint name -> reference value (rad, m)
+    children: dict[str, list[_Joint3]]
+    base: str
+    R_of: dict[str, np.ndarray]  # link -> rotation in the URDF root frame
+    p_of: dict[str, np.ndarray]  # link -> origin in the URDF root frame
 
-    Raises :class:`DescriptionError` naming the link or joint at fault.
-    """
+
+def _posed_urdf(source: str | Path, stance_link: str, lock: Mapping[str, float] | None,
+                extra_names: Sequence[str] = ()) -> "_Posed":
+    """Read a URDF, drop a world link, and pose every link at the reference posture
+    (steps 1-2 of the module doc, shared by the planar and the spatial importers).
+
+    ``lock`` gives joint values (rad, m) for the reference posture; ``extra_names``
+    are further joint names that must exist (``keep``). Poses are in the URDF root
+    frame; the caller moves them to the sole frame."""
     if isinstance(source, str) and source.lstrip().startswith("<"):
         text, raw, src_name = source, source.encode("utf-8"), "<text>"
     else:
@@ -425,7 +415,6 @@ def import_urdf(
     links = _parse_links(root)
     joints = _parse_joints(root, links)
     lock = dict(lock or {})
-    points = dict(points or {})
     notes: list[str] = []
 
     if stance_link not in links:
@@ -433,14 +422,9 @@ def import_urdf(
             f"no link named {stance_link!r}; links with 'sole' or 'foot' in their name: "
             + (", ".join(n for n in links if "sole" in n.lower() or "foot" in n.lower()) or "none"),
             field="stance_link")
-    for jn in list(lock) + list(keep or []):
+    for jn in list(lock) + list(extra_names):
         if jn not in joints:
             raise DescriptionError(f"no joint named {jn!r}", field="lock" if jn in lock else "keep")
-    if keep is not None:
-        both = sorted(set(keep) & set(lock))
-        if both:
-            raise DescriptionError(f"joint(s) {', '.join(both)} both kept and locked", field="keep")
-
     # A world link: a massless URDF root attached by a fixed or floating joint.
     # It is no body; the stance link becomes the world instead.
     child_joint = {j.child: j for j in joints.values()}
@@ -513,6 +497,58 @@ def import_urdf(
                 p = p + R @ (j.axis * v)
             R_of[j.child], p_of[j.child] = R, p
             stack.append(j.child)
+
+    return _Posed(text=text, sha=sha, src_name=src_name, root=root, links=links, joints=joints, lock=lock,
+                  notes=notes, ref_value=ref_value, children=children, base=base, R_of=R_of, p_of=p_of)
+
+
+def import_urdf(
+    source: str | Path,
+    stance_link: str,
+    *,
+    keep: Sequence[str] | None = None,
+    lock: Mapping[str, float] | None = None,
+    support: tuple[float, float] | None = None,
+    ground_z: float | None = None,
+    points: Mapping[str, tuple[str, float, float]] | None = None,
+    motor_K: float | Mapping[str, float] | None = None,
+    fix_inertia: bool = False,
+    axis_tolerance: float = AXIS_TOLERANCE,
+    name: str | None = None,
+    gravity: float = 9.81,
+) -> ImportResult:
+    """The sagittal planar model of a URDF about ``stance_link`` (see the module doc).
+
+    Args:
+        source: URDF path (or URDF text starting with ``<``).
+        stance_link: the link that stands on the ground (the sole); its x axis
+            points forward along the sole, its z axis up.
+        keep: joints to keep (default: every revolute joint parallel to the sole's
+            y within ``axis_tolerance`` that is neither locked nor mimicked).
+        lock: joint -> value (rad; m for prismatic) for locked joints (default 0).
+        support: (heel, toe), m along the sole's x; default: the x-extent of the
+            stance link's box collision(s).
+        ground_z: the sole plane, z in the stance link's frame (m); default: the
+            bottom of its box collision(s), else 0.
+        points: extra named points ``name -> (link, x, z)`` in that link's frame
+            (y = 0).
+        motor_K: one K (1/s) for every joint or a mapping joint -> K (default
+            ``DEFAULT_MOTOR_K``).
+        fix_inertia: repair non-physical inertias instead of refusing them.
+        axis_tolerance: rad, see :data:`AXIS_TOLERANCE`.
+
+    Raises :class:`DescriptionError` naming the link or joint at fault.
+    """
+    P = _posed_urdf(source, stance_link, lock, keep or ())
+    text, sha, src_name, root = P.text, P.sha, P.src_name, P.root
+    links, joints, lock, notes = P.links, P.joints, P.lock, P.notes
+    ref_value, children, base, R_of, p_of = P.ref_value, P.children, P.base, P.R_of, P.p_of
+    points = dict(points or {})
+    if keep is not None:
+        both = sorted(set(keep) & set(lock))
+        if both:
+            raise DescriptionError(f"joint(s) {', '.join(both)} both kept and locked", field="keep")
+
 
     # Ground plane and support from the stance link's boxes (in its own frame).
     st = links[stance_link]
