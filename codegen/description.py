@@ -428,6 +428,10 @@ def _parse_link(value: Any, where: str) -> Link:
 
 def _parse(data: Any, source: str) -> RobotDescription:
     top = _mapping(data, source)
+    if top.get("model") == "spatial":  # the 3-D layout: codegen/spatial_description.py
+        from zmpguard.codegen.spatial_description import parse_spatial
+
+        return parse_spatial(top, source)  # type: ignore[return-value]
     _no_unknown(top, _TOP_KEYS, "")
     name = inputs.check_name(_required(top, "name", ""), "name", DescriptionError, what="robot name")
     description = top.get("description", "") or ""

@@ -315,6 +315,10 @@ def build_model(description: RobotDescription | str) -> PlanarModel:
     from zmpguard.codegen.description import load_description
 
     desc = load_description(description)
+    if getattr(desc, "spatial", False):  # a 3-D description: codegen/spatial.py
+        from zmpguard.codegen.spatial import build_spatial_model
+
+        return build_spatial_model(desc)  # type: ignore[arg-type,return-value]
     n = desc.n_dof
     if n < 1:
         raise DescriptionError("the robot has no joints; add at least one link with a joint", "links")

@@ -1,0 +1,313 @@
+"""Import a real robot URDF as a spatial (3-D) model re-rooted at its stance sole.
+
+Shares the reading, world-link handling and reference posing with the planar
+importer (:func:`zmpguard.codegen.urdf_import._posed_urdf`), then:
+
+1. **Kept joints.** Every revolute/continuous joint that is neither locked
+   (``lock``), mimicking another joint, nor moving no mass. Fixed joints,
+   prismatic joints (at their lock value, default 0 m) and mimic joints (at
+   ``multiplier * master + offset``) are locked; a mimic joint whose master is
+   kept is refused (no coupled coordinates).
+2. **Re-rooting.** Links joined by locked joints form rigid bodies; the kept
+   joints form a tree of bodies traversed from the stance body. Each body's frame
+   sits at its joint with the sole frame's orientation at the reference posture
+   (all kept joints 0), so a joint is ``origin`` (the joint position relative to
+   the parent body's) and ``axis`` (the URDF axis in the sole frame). A joint on
+   the path from the stance link to the URDF root is traversed child to parent:
+   the relative rotation of the two bodies is then ``Rot(a, -q)`` and the axis is
+   negated, so ``q`` equals the URDF joint value either way.
+3. **Merging.** A body's mass, CoM and full inertia tensor (sole-frame axes,
+   about its CoM) combine its links' exactly (parallel-axis theorem).
+4. **Support.** The polygon from given vertices, else the convex hull of the
+   stance link's box collisions projected on the ground.
+
+The world frame is the stance link's frame moved down to the sole plane
+(``ground_z``). Units SI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from zmpguard.codegen.description import DEFAULT_MOTOR_K
+from zmpguard.codegen.spatial_description import SpatialDescription, convex_ccw, parse_spatial
+from zmpguard.codegen.urdf_import import _check_inertia, _posed_urdf
+from zmpguard.runtime.errors import DescriptionError
+
+__all__ = ["SpatialImportResult", "import_urdf_spatial", "parse_vertices", "parse_points3"]
+
+
+@dataclass(frozen=True)
+class SpatialImportResult:
+    """The spatial model of a URDF and how it was obtained (see
+    :class:`zmpguard.codegen.urdf_import.ImportResult`)."""
+
+    description: SpatialDescription
+    provenance: dict[str, Any]
+    kept: list[str]
+    locked: dict[str, float]
+    inertia_fixes: dict[str, list[float]] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def to_yaml(self) -> str:
+        return self.description.to_yaml()
+
+
+def parse_vertices(text: str | None) -> list[tuple[float, float]] | None:
+    """``"x,y;x,y;x,y"`` -> vertices (the CLI's ``--support-polygon``)."""
+    if not text:
+        return None
+    out = []
+    for item in text.split(";"):
+        if not item.strip():
+            continue
+        try:
+            x, y = (float(v) for v in item.split(","))
+        except ValueError:
+            raise DescriptionError(f"expected x,y;x,y;... (m, sole frame), found {item!r}",
+                                   field="--support-polygon") from None
+        out.append((x, y))
+    return out
+
+
+def parse_points3(items: Sequence[str]) -> dict[str, tuple[str, float, float, float]]:
+    """``["hand=arm_7_link:0.1,0,0"]`` -> ``{"hand": ("arm_7_link", 0.1, 0.0, 0.0)}``."""
+    out: dict[str, tuple[str, float, float, float]] = {}
+    for item in items:
+        name, _, rest = item.partition("=")
+        link, _, xyz = rest.partition(":")
+        try:
+            x, y, z = (float(v) for v in xyz.split(","))
+        except ValueError:
+            raise DescriptionError(f"expected NAME=LINK:x,y,z, found {item!r}", field="--point") from None
+        if not name.strip() or not link.strip():
+            raise DescriptionError(f"expected NAME=LINK:x,y,z, found {item!r}", field="--point")
+        out[name.strip()] = (link.strip(), x, y, z)
+    return out
+
+
+def import_urdf_spatial(
+    source: str | Path,
+    stance_link: str,
+    *,
+    lock: Mapping[str, float] | None = None,
+    support: Sequence[Sequence[float]] | None = None,
+    ground_z: float | None = None,
+    points: Mapping[str, tuple[str, float, float, float]] | None = None,
+    motor_K: float | Mapping[str, float] | None = None,
+    fix_inertia: bool = False,
+    name: str | None = None,
+    gravity: float = 9.81,
+) -> SpatialImportResult:
+    """The spatial model of a URDF about ``stance_link`` (see the module doc).
+
+    Args:
+        lock: joint -> value (rad; m for prismatic) for locked joints.
+        support: polygon vertices (x, y) in the sole frame, m; default: the hull
+            of the stance link's box collisions.
+        ground_z: the sole plane, z in the stance link's frame (m); default: the
+            bottom of its box collision(s), else 0.
+        points: extra named points ``name -> (link, x, y, z)`` in that link's frame.
+        motor_K: one K (1/s) for every joint or joint -> K (default ``DEFAULT_MOTOR_K``).
+
+    Raises :class:`DescriptionError` naming the link or joint at fault.
+    """
+    P = _posed_urdf(source, stance_link, lock)
+    links, joints, lock, notes = P.links, P.joints, P.lock, P.notes
+    R_of, p_of = P.R_of, P.p_of
+    points = dict(points or {})
+
+    # Ground plane and support from the stance link's boxes (its own frame).
+    st = links[stance_link]
+    corners = []
+    box_z = math.inf
+    for R, p, size in st.collisions:
+        for sx in (-0.5, 0.5):
+            for sy in (-0.5, 0.5):
+                for sz in (-0.5, 0.5):
+                    c = p + R @ (size * np.array([sx, sy, sz]))
+                    corners.append(c)
+                    box_z = min(box_z, float(c[2]))
+    if ground_z is None:
+        ground_z = box_z if math.isfinite(box_z) else 0.0
+    if support is None:
+        if not corners:
+            raise DescriptionError(
+                f"stance link {stance_link!r} has no box collision to take the support polygon from; pass "
+                "--support-polygon 'x,y;x,y;x,y' (m, sole frame)", field="support")
+        support = _hull(np.array([[c[0], c[1]] for c in corners]))
+    verts = convex_ccw(np.asarray(support, dtype=float))
+
+    Rs_T = R_of[stance_link].T
+    ps = p_of[stance_link]
+    for ln in links:
+        R_of[ln] = Rs_T @ R_of[ln]
+        p_of[ln] = Rs_T @ (p_of[ln] - ps) - np.array([0.0, 0.0, ground_z])
+
+    # Kept joints: every free revolute joint that moves mass.
+    followed = {j.mimic[0] for j in joints.values() if j.mimic is not None}
+    children = P.children
+    sub_mass: dict[str, float] = {}
+    sub_links: dict[str, set[str]] = {}
+    from zmpguard.codegen.urdf_import import _topological
+
+    for ln in reversed(_topological(P.base, children)):
+        sub_links[ln] = {ln}.union(*(sub_links[j.child] for j in children[ln]))
+        sub_mass[ln] = links[ln].mass + sum(sub_mass[j.child] for j in children[ln])
+    total = sub_mass[P.base]
+    kept_set: set[str] = set()
+    for j in joints.values():
+        if j.type not in ("revolute", "continuous") or j.mimic is not None or j.name in lock:
+            continue
+        if j.name in followed:
+            raise DescriptionError(
+                f"joint {j.name!r} has mimic joints; the spatial model has no coupled coordinates: lock it "
+                f"(--lock {j.name}=VALUE)", field="lock")
+        moved = total - sub_mass[j.child] if stance_link in sub_links[j.child] else sub_mass[j.child]
+        if moved <= 0.0:
+            notes.append(f"joint {j.name!r} moves no mass: locked at 0")
+            continue
+        kept_set.add(j.name)
+    if not kept_set:
+        raise DescriptionError("no joint is kept: every revolute joint is locked (check --lock)", field="lock")
+
+    fixes: dict[str, np.ndarray] = {}
+    for lk in links.values():
+        _check_inertia(lk, fix_inertia, fixes, notes)
+
+    # Bodies and their tree (breadth-first from the stance link).
+    body_of: dict[str, str] = {}
+    adj: dict[str, list] = {n: [] for n in links}
+    for j in joints.values():
+        adj[j.parent].append((j, j.child))
+        adj[j.child].append((j, j.parent))
+    order: list[tuple[str, Any, str | None, int]] = []
+    queue: list[tuple[str, Any, str | None, int]] = [(stance_link, None, None, 1)]
+    while queue:
+        head, jt, pb, sign = queue.pop(0)
+        order.append((head, jt, pb, sign))
+        members = [head]
+        body_of[head] = head
+        k = 0
+        pending = []
+        while k < len(members):
+            ln = members[k]
+            k += 1
+            for j, other in adj[ln]:
+                if other in body_of:
+                    continue
+                if j.name in kept_set:
+                    pending.append((other, j, head, 1 if j.parent == ln else -1))
+                else:
+                    body_of[other] = head
+                    members.append(other)
+        queue.extend(pending)
+    origin = {head: (np.zeros(3) if jt is None else p_of[jt.child]) for head, jt, _, _ in order}
+
+    pts: dict[str, dict[str, list[float]]] = {h: {} for h, *_ in order}
+
+    def add_point(pname: str, ln: str, local: np.ndarray) -> None:
+        if not pname or not all(c.isalnum() or c in "_-." for c in pname):
+            raise DescriptionError(f"point name {pname!r} may hold only letters, digits, '_', '-', '.'",
+                                   field="points")
+        if any(pname in d for d in pts.values()):
+            raise DescriptionError(f"duplicate point name {pname!r}", field="points")
+        b = body_of[ln]
+        w = R_of[ln] @ local + p_of[ln] - origin[b]
+        pts[b][pname] = [float(v) for v in w]
+
+    for ln in links:
+        add_point(ln, ln, np.zeros(3))
+    for pname, (ln, x, y, z) in points.items():
+        if ln not in links:
+            raise DescriptionError(f"point {pname!r} names unknown link {ln!r}", field="--point")
+        add_point(pname, ln, np.array([x, y, z]))
+
+    K_map = motor_K if isinstance(motor_K, Mapping) else {}
+    if isinstance(motor_K, Mapping):
+        unknown = sorted(set(motor_K) - kept_set)
+        if unknown:
+            raise DescriptionError(f"motor K for joint(s) that are not kept: {', '.join(unknown)}", field="motor_K")
+    out_links: list[dict[str, Any]] = []
+    for head, jt, pb, sign in order:
+        members = [ln for ln in links if body_of[ln] == head]
+        m = sum(links[ln].mass for ln in members)
+        if m <= 0.0:
+            via = f"; joint {jt.name!r} moves it: lock that joint (--lock {jt.name}=VALUE)" if jt else ""
+            raise DescriptionError(f"body {head!r} (links {', '.join(members)}) has no mass{via}",
+                                   field=f"link {head!r}.mass")
+        c = sum(links[ln].mass * (R_of[ln] @ links[ln].com + p_of[ln]) for ln in members) / m
+        I = np.zeros((3, 3))
+        for ln in members:
+            lk = links[ln]
+            d = R_of[ln] @ lk.com + p_of[ln] - c
+            I += R_of[ln] @ lk.inertia @ R_of[ln].T + lk.mass * (float(d @ d) * np.eye(3) - np.outer(d, d))
+        I = 0.5 * (I + I.T)
+        o = origin[head]
+        entry: dict[str, Any] = {"name": head}
+        if jt is not None:
+            a = sign * (R_of[jt.child] @ jt.axis)
+            lower = -math.pi if jt.lower is None or jt.type == "continuous" else jt.lower
+            upper = math.pi if jt.upper is None or jt.type == "continuous" else jt.upper
+            K = K_map.get(jt.name, DEFAULT_MOTOR_K) if isinstance(motor_K, Mapping) else (
+                DEFAULT_MOTOR_K if motor_K is None else float(motor_K))
+            entry["parent"] = pb
+            entry["joint"] = {"name": jt.name, "origin": [float(v) for v in o - origin[pb]],
+                              "axis": [float(v) for v in a], "limits": [float(lower), float(upper)], "K": K}
+            for key, v in (("velocity_limit", jt.velocity), ("effort_limit", jt.effort)):
+                if v is not None and v > 0.0:
+                    entry["joint"][key] = float(v)
+        entry["mass"] = float(m)
+        entry["com"] = [float(v) for v in c - o]
+        entry["inertia"] = [float(I[0, 0]), float(I[0, 1]), float(I[0, 2]), float(I[1, 1]), float(I[1, 2]),
+                            float(I[2, 2])]
+        entry["points"] = pts[head]
+        out_links.append(entry)
+
+    locked = {jn: P.ref_value(jn) for jn in joints if jn not in kept_set}
+    robot_name = name or "".join(ch if (ch.isalnum() or ch in "_-.") else "_"
+                                 for ch in (P.root.get("name") or "robot"))
+    data = {"name": robot_name, "model": "spatial",
+            "description": f"spatial model of {P.src_name} about {stance_link} (zmpguard import --spatial)",
+            "gravity": gravity, "support": [[float(x), float(y)] for x, y in verts], "links": out_links}
+    desc = parse_spatial(data, source=P.src_name)
+    provenance: dict[str, Any] = {
+        "source": P.src_name, "sha256": P.sha, "stance_link": stance_link, "ground_z": float(ground_z),
+        "kept": desc.joint_names,
+        "locked": {jn: float(v) for jn, v in locked.items() if joints[jn].type != "fixed"},
+        "fixed_merged": sorted(jn for jn in joints if joints[jn].type == "fixed"),
+        "inertia_fixes": {ln: I.tolist() for ln, I in fixes.items()},
+        "notes": notes,
+    }
+    desc = dataclasses.replace(desc, provenance=provenance)
+    return SpatialImportResult(desc, provenance, desc.joint_names, locked,
+                               {ln: I.tolist() for ln, I in fixes.items()}, notes)
+
+
+def _hull(pts: np.ndarray) -> np.ndarray:
+    """Convex hull (Andrew's monotone chain), counter-clockwise, collinear points dropped."""
+    P = sorted({(round(float(x), 12), round(float(y), 12)) for x, y in pts})
+    if len(P) < 3:
+        raise DescriptionError("the stance link's boxes give no polygon on the ground; pass --support-polygon",
+                               field="support")
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list = []
+    for p in P:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    upper: list = []
+    for p in reversed(P):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1])
