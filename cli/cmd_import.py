@@ -71,17 +71,29 @@ def import_from_options(urdf: str, stance_link: str, keep: str | None, lock: str
 @import_options
 @click.option("--support", nargs=2, type=float, default=None, metavar="HEEL TOE",
               help="Support interval (m along the sole's x; default: the stance link's box collision).")
+@click.option("--spatial", is_flag=True,
+              help="Import the full 3-D model (every revolute joint not locked; --point takes x,y,z).")
+@click.option("--support-polygon", default=None, metavar="x,y;x,y;..",
+              help="With --spatial: support polygon vertices (m, sole frame; default: the stance link's boxes).")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), required=True,
               help="The YAML description to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def import_cmd(urdf, stance_link, keep, lock, ground_z, points, motor_K, fix_inertia, axis_tolerance, support,
-               output, as_json) -> None:
-    """Reduce the 3-D URDF to its sagittal model about --stance-link and write it as YAML."""
+               spatial, support_polygon, output, as_json) -> None:
+    """Reduce the 3-D URDF to its sagittal model about --stance-link (or, with --spatial,
+    its 3-D model re-rooted there) and write it as YAML."""
     from zmpguard.runtime.errors import DescriptionError
     from zmpguard.runtime.files import atomic_write_text
 
     if not stance_link:
         raise DescriptionError("give --stance-link LINK (the sole the robot stands on)", field="--stance-link")
+    if spatial:
+        _import_spatial(urdf, stance_link, keep, lock, ground_z, points, motor_K, fix_inertia, support,
+                        support_polygon, output, as_json)
+        return
+    if support_polygon is not None:
+        raise DescriptionError("--support-polygon needs --spatial (planar models take --support HEEL TOE)",
+                               field="--support-polygon")
     res = import_from_options(urdf, stance_link, keep, lock, support, ground_z, points, motor_K, fix_inertia,
                               axis_tolerance)
     atomic_write_text(output, res.to_yaml())
@@ -101,3 +113,49 @@ def import_cmd(urdf, stance_link, keep, lock, ground_z, points, motor_K, fix_ine
                + (f" ({', '.join(f'{k}={v:g}' for k, v in nz.items())}; others at 0)" if nz else " at 0"))
     for n in res.notes:
         click.echo(f"  note    {n}")
+
+
+def _import_spatial(urdf, stance_link, keep, lock, ground_z, points, motor_K, fix_inertia, support,
+                    support_polygon, output, as_json) -> None:
+    """``import --spatial``: the 3-D model (codegen/urdf_spatial.py)."""
+    from zmpguard.codegen.urdf_import import parse_assignments
+    from zmpguard.codegen.urdf_spatial import import_urdf_spatial, parse_points3, parse_vertices
+    from zmpguard.runtime.errors import DescriptionError
+    from zmpguard.runtime.files import atomic_write_text
+
+    if keep:
+        raise DescriptionError("--keep is planar only; with --spatial every revolute joint not locked is kept "
+                               "(use --lock)", field="--keep")
+    if support:
+        raise DescriptionError("--support HEEL TOE is planar; with --spatial give --support-polygon 'x,y;x,y;..'",
+                               field="--support")
+    K: float | dict[str, float] | None = None
+    if motor_K is not None:
+        K = parse_assignments(motor_K, "--motor-K") if "=" in motor_K else _float(motor_K, "--motor-K")
+    res = import_urdf_spatial(urdf, stance_link, lock=parse_assignments(lock, "--lock"),
+                              support=parse_vertices(support_polygon), ground_z=ground_z,
+                              points=parse_points3(points), motor_K=K, fix_inertia=fix_inertia)
+    atomic_write_text(output, res.to_yaml())
+    desc = res.description
+    if as_json:
+        click.echo(json.dumps({
+            "output": str(output), "robot": desc.name, "model": "spatial", "n_dof": desc.n_dof,
+            "mass": desc.total_mass, "support_polygon": [list(v) for v in desc.support], "kept": res.kept,
+            "locked": res.provenance["locked"], "notes": res.notes, "sha256": res.provenance["sha256"],
+        }))
+        return
+    click.echo(f"{desc.name}: spatial, {desc.n_dof} joints kept, {desc.total_mass:.3f} kg, support polygon of "
+               f"{len(desc.support)} vertices -> {output}")
+    click.echo(f"  kept    {', '.join(res.kept)}")
+    click.echo(f"  locked  {len(res.provenance['locked'])} joints")
+    for n in res.notes:
+        click.echo(f"  note    {n}")
+
+
+def _float(text: str, what: str) -> float:
+    from zmpguard.runtime.errors import DescriptionError
+
+    try:
+        return float(text)
+    except ValueError:
+        raise DescriptionError(f"expected a number or J=K,.., found {text!r}", field=what) from None

@@ -549,8 +549,8 @@ def load_description(
     ``support`` and ``motor_K`` apply to URDF input only (URDF has no such fields);
     see :func:`zmpguard.codegen.urdf.description_from_urdf` for their defaults.
     """
-    if isinstance(source, RobotDescription):
-        return source
+    if isinstance(source, RobotDescription) or getattr(source, "spatial", False) is True:
+        return source  # type: ignore[return-value]
     if isinstance(source, Mapping):
         inputs.check_structure(source, "description", DescriptionError)
         return _parse(copy.deepcopy(dict(source)), "description")

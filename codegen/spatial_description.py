@@ -296,7 +296,8 @@ def _parse_joint(value: Any, where: str) -> SpatialJoint:
     if norm < 1e-9:
         raise DescriptionError(f"joint {name!r} has a zero axis; give a direction such as [0, 1, 0]",
                                field=_w(where, "axis"))
-    axis = axis / norm
+    if abs(norm - 1.0) > 1e-12:  # a unit axis is kept as written, so a description round-trips exactly
+        axis = axis / norm
     lower, upper = _planar._pair(j.get("limits", [-math.pi, math.pi]), _w(where, "limits"), MAX_ANGLE, "rad")
     if not lower < upper:
         raise DescriptionError(f"joint {name!r} has lower limit {lower} >= upper limit {upper}; give [lower, upper]",

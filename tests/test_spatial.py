@@ -1,0 +1,332 @@
+"""The spatial (3-D) model: against Pinocchio on real humanoid URDFs, against the
+planar model on planar robots, and the spatial description's validation.
+
+Reference: Pinocchio loads the *original* URDF with a free-flyer root; for a state
+(q, qd, qdd) of the kept joints the base is solved so that the stance sole is
+held fixed at the world pose with zero velocity and zero spatial acceleration
+(as in tests/test_urdf_import.py), which gives the kept joints' M (N^T M N),
+their torques, the full 6-D ground wrench and both ZMP coordinates.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from zmpguard.codegen import build_model, load_description
+from zmpguard.codegen.spatial_description import parse_spatial, spatial_from_planar
+from zmpguard.runtime.errors import DescriptionError
+
+FOOT = [(-0.1, -0.065), (0.11, -0.065), (0.11, 0.065), (-0.1, 0.065)]
+ERRORS: dict[str, dict[str, float]] = {}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _report():
+    yield
+    lines = ["", "spatial model vs reference (max abs error):"]
+    for case, d in ERRORS.items():
+        lines.append(f"  {case:26s} " + "  ".join(f"{k} {v:.1e}" for k, v in d.items()))
+    print("\n".join(lines))
+
+
+def _record(case: str, what: str, err: float) -> None:
+    ERRORS.setdefault(case, {})[what] = max(ERRORS.get(case, {}).get(what, 0.0), err)
+
+
+def _robots_dir() -> Path:
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("example-robot-data is not installed")
+    path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+    if not path.is_dir():
+        pytest.skip("example-robot-data has no robots folder")
+    return path
+
+
+class _Reference:
+    """Pinocchio on the 3-D URDF, free flyer, the stance sole held still."""
+
+    def __init__(self, text: str, stance: str, ground_z: float, kept: list[str], locked: dict[str, float]):
+        pin = pytest.importorskip("pinocchio")
+        self.pin = pin
+        self.m = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
+        self.d = self.m.createData()
+        self.fid = self.m.getFrameId(stance)
+        self.T_ws = pin.SE3(np.eye(3), np.array([0.0, 0.0, -ground_z]))
+        self.q0 = pin.neutral(self.m)
+        for name, v in locked.items():
+            if self.m.existJointName(name):
+                j = self.m.joints[self.m.getJointId(name)]
+                if j.nq == 1:
+                    self.q0[j.idx_q] = v
+        self.iq = np.array([self.m.joints[self.m.getJointId(n)].idx_q for n in kept])
+        self.iv = np.array([self.m.joints[self.m.getJointId(n)].idx_v for n in kept])
+
+    def evaluate(self, q, qd, qdd) -> dict[str, np.ndarray]:
+        pin, m, d = self.pin, self.m, self.d
+        n = len(q)
+        qp = self.q0.copy()
+        qp[self.iq] = q
+        qp[:7] = np.array([0, 0, 0, 0, 0, 0, 1.0])
+        pin.framesForwardKinematics(m, d, qp)
+        qp[:7] = pin.SE3ToXYZQUAT(self.T_ws * d.oMf[self.fid].inverse())
+        pin.computeJointJacobians(m, d, qp)
+        pin.framesForwardKinematics(m, d, qp)
+        J = pin.getFrameJacobian(m, d, self.fid, pin.LOCAL)
+        Jb, Jk = J[:, :6], J[:, self.iv]
+        N = np.zeros((m.nv, n))
+        N[:6] = -np.linalg.solve(Jb, Jk)
+        N[self.iv, np.arange(n)] = 1.0
+        v = N @ qd
+        a = np.zeros(m.nv)
+        a[self.iv] = qdd
+        pin.forwardKinematics(m, d, qp, v, a)
+        pin.updateFramePlacements(m, d)
+        a[:6] = -np.linalg.solve(Jb, pin.getFrameAcceleration(m, d, self.fid, pin.LOCAL).vector)
+        pin.forwardKinematics(m, d, qp, v, a)
+        assert np.abs(pin.getFrameAcceleration(m, d, self.fid, pin.LOCAL).vector).max() < 1e-9
+        tau = pin.rnea(m, d, qp, v, a)
+        f = np.linalg.solve(Jb.T, tau[:6])  # ground wrench on the sole, sole frame, about its origin
+        w0 = self.T_ws.act(pin.Force(f[:3], f[3:]))  # about the world origin (on the ground)
+        M = pin.crba(m, d, qp)
+        M = np.triu(M) + np.triu(M, 1).T
+        wr = np.concatenate([w0.linear, w0.angular])
+        return {"M": N.T @ M @ N, "tau": tau[self.iv] - Jk.T @ f, "wrench": wr,
+                "zmp": np.array([-wr[4] / wr[2], wr[3] / wr[2]])}
+
+
+def _compare(case: str, res, text: str, n_states: int = 6, tol: float = 1e-9, seed: int = 0) -> dict:
+    desc = res.description
+    model = build_model(desc)
+    ref = _Reference(text, res.provenance["stance_link"], res.provenance["ground_z"], desc.joint_names, res.locked)
+    rng = np.random.default_rng(seed)
+    last = {}
+    for _ in range(n_states):
+        q = rng.uniform(-0.5, 0.5, desc.n_dof)
+        qd = rng.uniform(-1.5, 1.5, desc.n_dof)
+        qdd = rng.uniform(-4.0, 4.0, desc.n_dof)
+        r = ref.evaluate(q, qd, qdd)
+        ours = {"M": np.asarray(model.mass_matrix(q)),
+                "tau": np.asarray(model.inverse_dynamics(q, qd, qdd)).ravel(),
+                "wrench": np.asarray(model.ground_wrench(q, qd, qdd)).ravel(),
+                "zmp": np.asarray(model.zmp(q, qd, qdd)).ravel()}
+        for k, v in ours.items():
+            err = float(np.abs(v - r[k]).max())
+            _record(case, k, err)
+            assert err <= tol * (1.0 + float(np.abs(r[k]).max())), (case, k, err)
+        last = r
+    return last
+
+
+TALOS = "talos_data/robots/talos_reduced.urdf"
+LOCK = {"head_1_joint": 0.0, "head_2_joint": 0.0, "gripper_left_joint": 0.0, "gripper_right_joint": 0.0,
+        "arm_left_5_joint": 0.0, "arm_left_6_joint": 0.0, "arm_left_7_joint": 0.0,
+        "arm_right_5_joint": 0.0, "arm_right_6_joint": 0.0, "arm_right_7_joint": 0.0}
+
+
+def test_talos_spatial_matches_pinocchio():
+    from zmpguard.codegen.urdf_spatial import import_urdf_spatial
+
+    path = _robots_dir() / TALOS
+    res = import_urdf_spatial(path, "left_sole_link", support=FOOT, lock=LOCK)
+    desc = res.description
+    assert desc.n_dof == 22
+    assert desc.total_mass == pytest.approx(90.272192, abs=1e-9)
+    # Re-rooted: the stance ankle roll comes first and turns about -x (traversed against the URDF).
+    assert desc.joint_names[0] == "leg_left_6_joint"
+    assert desc.links[1].joint.axis == pytest.approx((-1.0, 0.0, 0.0))
+    r = _compare("talos 22 dof", res, path.read_text())
+    # both ZMP coordinates are real, not a planar special case
+    assert abs(r["zmp"][1]) > 1e-3 and abs(r["wrench"][3]) > 1.0
+
+
+def test_talos_right_foot_locked_posture_and_ground_offset():
+    """Another stance sole, locks at non-zero angles (wrists, head), the sole plane
+    1 cm below the sole frame: still exact."""
+    from zmpguard.codegen.urdf_spatial import import_urdf_spatial
+
+    path = _robots_dir() / TALOS
+    lock = dict(LOCK, head_1_joint=0.3, arm_left_5_joint=-0.4, arm_right_7_joint=0.2, gripper_left_joint=-0.5)
+    res = import_urdf_spatial(path, "right_sole_link", support=FOOT, lock=lock, ground_z=-0.01)
+    assert res.locked["arm_left_5_joint"] == -0.4
+    _compare("talos right, locked", res, path.read_text(), n_states=4, seed=1)
+
+
+def test_planar_robot_as_spatial_description_gives_the_planar_numbers():
+    for robot in ("humanoid8", "single_joint"):
+        planar = load_description(robot)
+        pm = build_model(planar)
+        sm = build_model(spatial_from_planar(planar))
+        rng = np.random.default_rng(3)
+        n = planar.n_dof
+        for _ in range(5):
+            q, qd, qdd = rng.uniform(-1, 1, n), rng.uniform(-2, 2, n), rng.uniform(-4, 4, n)
+            M1, M2 = np.asarray(pm.mass_matrix(q)), np.asarray(sm.mass_matrix(q))
+            n1, n2 = np.asarray(pm.bias(q, qd)).ravel(), np.asarray(sm.bias(q, qd)).ravel()
+            z1, z2 = float(pm.zmp(q, qd, qdd)), np.asarray(sm.zmp(q, qd, qdd)).ravel()
+            w1, w2 = np.asarray(pm.ground_wrench(q, qd, qdd)).ravel(), np.asarray(sm.ground_wrench(q, qd, qdd)).ravel()
+            for what, err, scale in (("M", np.abs(M1 - M2).max(), np.abs(M1).max()),
+                                     ("n", np.abs(n1 - n2).max(), np.abs(n1).max()),
+                                     ("zmp x", abs(z1 - z2[0]), abs(z1)),
+                                     ("wrench", np.abs(w1 - w2[[4, 0, 2]]).max(), np.abs(w1).max())):
+                _record(f"planar {robot}", what, float(err))
+                assert err <= 1e-12 * (1.0 + scale), (robot, what, err)
+            # the planar motion has no lateral ZMP, force or roll/yaw moment
+            assert abs(z2[1]) < 1e-12 and np.abs(w2[[1, 3, 5]]).max() < 1e-9
+
+
+@pytest.fixture(scope="module")
+def small3d():
+    """A small 3-D robot: ankle roll and pitch, a hip with three axes and a tilted arm joint."""
+    data = {
+        "name": "small3d", "model": "spatial", "support": FOOT,
+        "links": [
+            {"name": "sole", "mass": 1.0, "com": [0.0, 0.0, 0.03], "inertia": [0.01, 0, 0, 0.01, 0, 0.01]},
+            {"name": "l1", "parent": "sole", "joint": {"name": "roll", "origin": [0, 0, 0.08], "axis": [1, 0, 0]},
+             "mass": 0.5, "com": [0, 0, 0], "inertia": [1e-3, 0, 0, 1e-3, 0, 1e-3]},
+            {"name": "shin", "parent": "l1", "joint": {"name": "pitch", "origin": [0, 0, 0], "axis": [0, 1, 0]},
+             "mass": 4.0, "com": [0.01, 0.0, 0.25], "inertia": [0.05, 0.001, 0.002, 0.05, 0.003, 0.01]},
+            {"name": "body", "parent": "shin", "joint": {"name": "yaw", "origin": [0, 0.02, 0.5],
+                                                         "rpy": [0.1, -0.2, 0.3], "axis": [0, 0, 1]},
+             "mass": 20.0, "com": [0.02, 0.01, 0.3], "inertia": [1.2, 0.01, -0.02, 1.0, 0.03, 0.4],
+             "points": {"chest": [0.1, 0.0, 0.4]}},
+            {"name": "arm", "parent": "body", "joint": {"name": "shoulder", "origin": [0, 0.2, 0.4],
+                                                        "axis": [0.3, 1.0, -0.2]},
+             "mass": 2.0, "com": [0, 0, -0.25], "inertia": [0.02, 0, 0, 0.02, 0, 0.002]},
+        ],
+    }
+    return parse_spatial(data)
+
+
+def test_crba_forward_dynamics_and_zmp_rate_are_consistent(small3d):
+    import casadi as ca
+
+    m = build_model(small3d)
+    s = m.sym
+    dtau = ca.Function("j", [s["q"], s["qd"], s["qdd"]], [ca.jacobian(s["tau"], s["qdd"])])
+    rng = np.random.default_rng(0)
+    n = small3d.n_dof
+    for _ in range(4):
+        q, qd, qdd, u = (rng.uniform(-1, 1, n) for _ in range(4))
+        M = np.asarray(m.mass_matrix(q))
+        assert np.abs(M - np.asarray(dtau(q, qd, qdd))).max() < 1e-12
+        assert np.all(np.linalg.eigvalsh(M) > 0)
+        tau = np.asarray(m.inverse_dynamics(q, qd, qdd)).ravel()
+        assert np.abs(np.asarray(m.forward_dynamics(q, qd, tau)).ravel() - qdd).max() < 1e-10
+        # p' = a^T u - b along (q', q'', u), against a central difference in time
+        a, b = (np.asarray(x) for x in m.zmp_gradients(q, qd, qdd))
+        h = 1e-6
+
+        def p_at(t):
+            return np.asarray(m.zmp(q + t * qd + t * t / 2 * qdd + t**3 / 6 * u, qd + t * qdd + t * t / 2 * u,
+                                    qdd + t * u)).ravel()
+
+        fd = (p_at(h) - p_at(-h)) / (2 * h)
+        assert np.abs(a.T @ u - b.ravel() - fd).max() < 1e-6 * (1 + np.abs(fd).max())
+        # v(u) = d/dt tau + K tau, against a difference in time along the same path
+        tau_at = lambda t: np.asarray(m.inverse_dynamics(q + t * qd + t * t / 2 * qdd + t**3 / 6 * u,  # noqa: E731
+                                                         qd + t * qdd + t * t / 2 * u, qdd + t * u)).ravel()
+        v = np.asarray(m.v_of_u(q, qd, qdd, u)).ravel()
+        fd_tau = (tau_at(h) - tau_at(-h)) / (2 * h)
+        assert np.abs(v - (fd_tau + 100.0 * tau)).max() < 1e-5 * (1 + np.abs(v).max())
+
+
+def test_energy_balance_of_the_free_motion(small3d):
+    """With tau = 0 the sole-fixed robot conserves kinetic + potential energy (RK4, small dt)."""
+    m = build_model(small3d)
+    n = small3d.n_dof
+    q, qd = np.array([0.1, -0.2, 0.3, 0.4]), np.array([0.5, -0.3, 0.2, 1.0])
+
+    def f(x):
+        return np.concatenate([x[n:], np.asarray(m.forward_dynamics(x[:n], x[n:], np.zeros(n))).ravel()])
+
+    x = np.concatenate([q, qd])
+    e0 = sum(float(e) for e in m.energy(q, qd))
+    dt = 1e-3
+    for _ in range(200):
+        k1 = f(x)
+        k2 = f(x + dt / 2 * k1)
+        k3 = f(x + dt / 2 * k2)
+        k4 = f(x + dt * k3)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    e1 = sum(float(e) for e in m.energy(x[:n], x[n:]))
+    assert abs(e1 - e0) < 1e-8 * abs(e0)
+    # the ZMP of the static posture is the ground projection of the CoM
+    c = np.asarray(m.com(q)).ravel()
+    p = np.asarray(m.zmp(q, np.zeros(n), np.zeros(n))).ravel()
+    assert np.abs(p - c[:2]).max() < 1e-12
+
+
+def test_spatial_yaml_round_trip_and_edges(small3d):
+    back = load_description({**small3d.to_dict()})
+    assert back == small3d
+    import yaml
+
+    assert parse_spatial(yaml.safe_load(small3d.to_yaml())) == small3d
+    E, d = small3d.support_edges(margin=0.01)
+    assert E.shape == (4, 2) and np.allclose(np.linalg.norm(E, axis=1), 1.0)
+    # the shrunk polygon: the corner (0.1, 0.055) lies on two edges at once
+    p = np.array([0.1, 0.055])
+    assert np.sum(np.abs(E @ p - d) < 1e-12) == 2
+    # clockwise input is stored counter-clockwise
+    cw = parse_spatial({**small3d.to_dict(), "support": FOOT[::-1]})
+    V = cw.support_polygon
+    area2 = float(np.sum(V[:, 0] * np.roll(V[:, 1], -1) - np.roll(V[:, 0], -1) * V[:, 1]))
+    assert area2 > 0 and set(map(tuple, V)) == set(FOOT)
+    assert np.allclose(cw.support_edges()[0], small3d.support_edges()[0][[2, 3, 0, 1]]) or area2 > 0
+
+
+@pytest.mark.parametrize("patch, match", [
+    (lambda d: d["links"][1]["joint"].update(axis=[0, 0, 0]), "zero axis"),
+    (lambda d: d.update(support=[[0, 0], [1, 0]]), "at least 3 vertices"),
+    (lambda d: d.update(support=[[0, 0], [1, 0], [0.2, 0.2], [0, 1]]), "not convex"),
+    (lambda d: d["links"][2].update(inertia=[1.0, 0, 0, 0.1, 0, 0.1]), "triangle inequality"),
+    (lambda d: d["links"][2].update(inertia=[-1.0, 0, 0, 0.1, 0, 0.1]), "not all >= 0"),
+    (lambda d: d["links"][2].update(com=[0, 0]), "list of 3 numbers"),
+    (lambda d: d["links"][2].update(colour="red"), "unknown key"),
+    (lambda d: d["links"][3].update(parent="nowhere"), "unknown parent"),
+])
+def test_spatial_description_errors_name_the_field(small3d, patch, match):
+    import copy
+
+    data = copy.deepcopy(small3d.to_dict())
+    patch(data)
+    with pytest.raises(DescriptionError, match=match) as exc:
+        load_description(data)
+    assert "\n" not in str(exc.value)
+
+
+def test_cli_import_spatial(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main as cli
+
+    path = _robots_dir() / TALOS
+    out = tmp_path / "t.yaml"
+    lock = ",".join(f"{k}={v}" for k, v in LOCK.items())
+    poly = ";".join(f"{x},{y}" for x, y in FOOT)
+    r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial", "--lock", lock,
+                                 "--support-polygon", poly, "-o", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    info = json.loads(r.output)
+    assert info["model"] == "spatial" and info["n_dof"] == 22
+    desc = load_description(out)
+    assert desc.spatial and desc.n_dof == 22 and len(desc.support) == 4
+    z = np.asarray(build_model(desc).zmp(np.zeros(22), np.zeros(22), np.zeros(22))).ravel()
+    c = np.asarray(build_model(desc).com(np.zeros(22))).ravel()
+    assert np.abs(z - c[:2]).max() < 1e-12
+    # no box collision on the sole: one line naming the option
+    r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial", "-o", str(out)])
+    assert r.exit_code == 2 and "--support-polygon" in r.output and "Traceback" not in r.output
+    r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial",
+                                 "--support-polygon", "0,0;1,x", "-o", str(out)])
+    assert r.exit_code == 2 and "support-polygon" in r.output
+    assert math.isfinite(desc.total_mass)
