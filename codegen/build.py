@@ -256,6 +256,12 @@ def _example_inputs(n: int, desc: RobotDescription, param_layout: list[tuple[str
     qd = 0.1 * np.cos(i)
     tau = 0.5 * np.sin(i + 1)
     des = np.concatenate([np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)])
+    if getattr(desc, "spatial", False):  # the support polygon's edges follow the planar entries
+        from zmpguard.runtime.spatial import pack_spatial_params
+
+        cp = ControllerParams.with_omega(n, 10.0, y_l=-1.0, y_u=1.0, law="nearest", dt=0.001)
+        p = pack_spatial_params(cp, desc.support, layout=param_layout)
+        return {"xp": list(np.concatenate([q, qd, tau])), "des": list(des), "p": [float(x) for x in p]}
     p = ControllerParams.with_omega(n, 10.0, y_l=desc.support[0], y_u=desc.support[1], law="nearest",
                                     dt=0.001).pack(param_layout)
     return {"xp": list(np.concatenate([q, qd, tau])), "des": list(des), "p": [float(x) for x in p]}
@@ -438,7 +444,11 @@ def generate(
         "n": n,
         "joint_names": list(desc.joint_names),
         "point_names": list(model.point_names),
-        "support": [desc.support[0], desc.support[1]],
+        # a spatial robot: the polygon's x-extent here, its vertices in support_polygon
+        "support": ([min(v[0] for v in desc.support), max(v[0] for v in desc.support)]
+                    if getattr(desc, "spatial", False) else [desc.support[0], desc.support[1]]),
+        **({"model": "spatial", "support_polygon": [list(v) for v in desc.support]}
+           if getattr(desc, "spatial", False) else {}),
         "layouts": {k: [[nm, int(sz)] for nm, sz in v] for k, v in lay.items()},
         "codes": manifest_codes(),
         "functions": info,

@@ -25,6 +25,11 @@ _MODEL_FUNCTIONS = (
 def export_functions(model: PlanarModel) -> dict[str, ca.Function]:
     """Every function of a build, by name (model, controller, plant, zero dynamics)."""
     out: dict[str, ca.Function] = {name: getattr(model, name) for name in _MODEL_FUNCTIONS}
+    if getattr(model, "spatial", False):  # 3-D: codegen/control_spatial.py (no zero dynamics yet)
+        from zmpguard.codegen.control_spatial import spatial_control_functions
+
+        out.update(spatial_control_functions(model))  # type: ignore[arg-type]
+        return out
     out.update(control_functions(model))
     out.update(zero_dynamics_functions(model))
     return out
@@ -33,6 +38,8 @@ def export_functions(model: PlanarModel) -> dict[str, ca.Function]:
 def interpreted_functions(model: PlanarModel) -> dict[str, ca.Function]:
     """Analysis-only functions a build keeps serialized for the CasADi interpreter
     (too large to be worth compiling, evaluated a handful of times)."""
+    if getattr(model, "spatial", False):
+        return {}
     return dict(corrective_mode_functions(model))
 
 
@@ -43,4 +50,8 @@ def rollout_names() -> list[str]:
 
 def layouts(model: PlanarModel) -> dict[str, list[tuple[str, int]]]:
     """Vector layouts recorded in the manifest (the runtime packs by these names)."""
+    if getattr(model, "spatial", False):
+        from zmpguard.codegen.control_spatial import spatial_layouts
+
+        return spatial_layouts(model)  # type: ignore[arg-type]
     return {"param": param_layout(model.n), "log": log_layout(model.n)}

@@ -298,7 +298,7 @@ def build_spatial_model(desc: SpatialDescription) -> SpatialModel:
         points=F("points", [q], [pts], ["q"], ["p"]),
         point_names=names + [f"joint:{jn}" for jn in desc.joint_names],
         sym={"q": q, "qd": qd, "qdd": qdd, "u": u, "tau_in": tau_in, "tau": tau, "M": M, "n": nb,
-             "qdd_fd": qdd_fd, "wrench": wrench, "p": p, "a": a, "b": b, "v": v, "K": K, "kin": kin, "com": com},
+             "qdd_fd": qdd_fd, "wrench": wrench, "p": p, "points": pts, "a": a, "b": b, "v": v, "K": K, "kin": kin, "com": com},
     )
 
 

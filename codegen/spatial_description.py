@@ -201,12 +201,9 @@ class SpatialDescription:
     def support_edges(self, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """``(E, d)``: the polygon as ``E p <= d`` (one row per edge, unit outward
         normals), shrunk by ``margin`` m. Edge i joins vertex i to vertex i + 1."""
-        V = self.support_polygon
-        W = np.roll(V, -1, axis=0)
-        t = W - V
-        nrm = np.stack([t[:, 1], -t[:, 0]], axis=1)  # outward for a counter-clockwise polygon
-        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-        return nrm, np.einsum("ij,ij->i", nrm, V) - margin
+        from zmpguard.runtime.spatial import polygon_edges
+
+        return polygon_edges(self.support, margin)
 
     def parent_joint_index(self) -> list[int]:
         """For each joint i, the index of the joint of its parent link (-1 at the root)."""

@@ -1,0 +1,107 @@
+"""Layouts of the spatial (3-D) controller's vectors, in one place.
+
+Pure Python (no CasADi), shared by the code generator
+(:mod:`zmpguard.codegen.control_spatial`) and the runtime.
+
+Parameters: the planar layout (:func:`zmpguard.runtime.params.param_layout`;
+``y_l``, ``y_u`` are unused) followed by
+
+=============  ====  ==========================================================
+``edge_n``     2V    unit outward normals ``e_i`` of the support polygon's edges
+                     (x, y per edge, sole frame)
+``edge_d``     V     offsets ``d_i``, already shrunk by the margin: the ZMP is
+                     admissible when ``e_i^T p <= d_i`` for every edge (m)
+``mu_yaw``     1     the yaw moment the sole carries per newton of normal force,
+                     ``|n_z'| <= mu_yaw f_z`` about the ZMP (m; with ``friction``)
+=============  ====  ==========================================================
+
+Log per step (:func:`spatial_log_layout`): ``zmp`` (x, y; m), ``zmp_rate``
+(m/s), ``edges`` 0/1 per polygon edge active in the QP's solution,
+``singular``, ``wrench`` (f_x, f_y, f_z, n_x, n_y, n_z about the sole origin; N,
+N m), ``qdd``, ``u``, ``u_nom``, ``v``, ``act`` 0/1 per kind of
+:data:`SPATIAL_KINDS`, ``infeasible`` (relaxations used, 4: none sufficed),
+``qp_steps``.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from zmpguard.runtime.params import param_layout
+
+if TYPE_CHECKING:
+    from zmpguard.runtime.params import ControllerParams
+
+__all__ = ["SPATIAL_KINDS", "spatial_param_layout", "spatial_log_layout", "polygon_edges", "pack_spatial_params"]
+
+#: condition kinds of the spatial controller, in the order of the log's ``act``
+SPATIAL_KINDS: tuple[str, ...] = ("zmp", "contact", "friction", "yaw", "position", "velocity", "torque", "input")
+
+
+def spatial_param_layout(n: int, n_vertices: int) -> list[tuple[str, int]]:
+    """The spatial controller's parameter layout (see the module doc)."""
+    return param_layout(n) + [("edge_n", 2 * n_vertices), ("edge_d", n_vertices), ("mu_yaw", 1)]
+
+
+def spatial_log_layout(n: int, n_vertices: int) -> list[tuple[str, int]]:
+    """The spatial controller's per-step log (see the module doc)."""
+    return [("zmp", 2), ("zmp_rate", 2), ("edges", n_vertices), ("singular", 1), ("wrench", 6),
+            ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("act", len(SPATIAL_KINDS)), ("infeasible", 1),
+            ("qp_steps", 1)]
+
+
+def polygon_edges(vertices: Sequence[Sequence[float]], margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(E (V x 2), d (V,))`` with ``E p <= d`` the counter-clockwise convex polygon
+    shrunk by ``margin`` m (unit outward normals; edge i joins vertex i to i + 1)."""
+    V = np.asarray(vertices, dtype=float)
+    t = np.roll(V, -1, axis=0) - V
+    nrm = np.stack([t[:, 1], -t[:, 0]], axis=1)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    return nrm, np.einsum("ij,ij->i", nrm, V) - margin
+
+
+def pack_spatial_params(params: "ControllerParams", vertices: Sequence[Sequence[float]], margin: float = 0.0,
+                        mu_yaw: float = 0.05, layout: Sequence[tuple[str, int]] | None = None) -> np.ndarray:
+    """The spatial parameter vector: ``params`` (its ``y_l``, ``y_u`` are unused) plus
+    the polygon shrunk by ``margin`` m and ``mu_yaw`` m, packed by ``layout`` (a
+    build's; default :func:`spatial_param_layout`)."""
+    from zmpguard.runtime.errors import ParameterError
+
+    V = np.asarray(vertices, dtype=float)
+    E, d = polygon_edges(V, margin)
+    if not np.isfinite(margin) or margin < 0:
+        raise ParameterError(f"must be >= 0 m, found {margin}", "margin")
+    # the shrunk polygon must keep an interior: some point strictly inside every edge
+    if _empty(E, d):
+        raise ParameterError(f"a margin of {margin} m leaves no admissible ZMP in the support polygon; reduce it",
+                             "margin")
+    if not np.isfinite(mu_yaw) or mu_yaw <= 0:
+        raise ParameterError(f"must be > 0 m, found {mu_yaw}", "mu_yaw")
+    vals = dict(params.values())
+    vals.update({"edge_n": E.ravel(), "edge_d": d, "mu_yaw": np.array([float(mu_yaw)])})
+    lay = spatial_param_layout(params.n, len(V)) if layout is None else [(str(a), int(b)) for a, b in layout]
+    parts = []
+    for name, size in lay:
+        if name not in vals or np.size(vals[name]) != size:
+            raise ParameterError(f"the build's parameter {name!r} ({size} values) does not fit this robot; "
+                                 "regenerate the build", name)
+        parts.append(np.asarray(vals[name], dtype=float).ravel())
+    return np.concatenate(parts)
+
+
+def _empty(E: np.ndarray, d: np.ndarray) -> bool:
+    """Whether ``E p <= d`` has no interior point: the shrunk polygon's corners (adjacent
+    edges intersected) must have a centroid strictly inside every edge."""
+    V = len(d)
+    pts = []
+    for i in range(V):
+        j = (i + 1) % V
+        A = np.array([E[i], E[j]])
+        if abs(np.linalg.det(A)) < 1e-12:
+            return True
+        pts.append(np.linalg.solve(A, [d[i], d[j]]))
+    P = np.array(pts)
+    c = P.mean(axis=0)
+    return not np.all(E @ c < d)
