@@ -56,6 +56,7 @@ __all__ = [
     "RobotDescription",
     "load_description",
     "bundled_robots",
+    "bundled_spatial_robots",
     "DEFAULT_MOTOR_K",
     "MAX_LENGTH",
     "MAX_ANGLE",
@@ -539,6 +540,14 @@ def bundled_robots() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
+def bundled_spatial_robots() -> list[str]:
+    """Names of the spatial (3-D) robots shipped with zmpguard (codegen/robots_spatial)."""
+    root = resources.files("zmpguard.codegen") / "robots_spatial"
+    if not root.is_dir():
+        return []
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+
+
 def load_description(
     source: "str | Path | RobotDescription | Mapping[str, Any]",
     support: tuple[float, float] | None = None,
@@ -560,8 +569,11 @@ def load_description(
     if len(text_source) > 4096 or "\x00" in text_source:
         raise DescriptionError(f"not a robot name or a file path: {excerpt(text_source)}")
     path = Path(text_source)
+    if not path.suffix and not path.exists() and text_source in bundled_spatial_robots():
+        res = resources.files("zmpguard.codegen") / "robots_spatial" / f"{text_source}.yaml"
+        return RobotDescription.from_yaml(res.read_text(encoding="utf-8"), source=text_source)
     if not path.suffix and not path.exists():
-        names = bundled_robots()
+        names = bundled_robots() + bundled_spatial_robots()
         if text_source not in names:
             raise DescriptionError(
                 f"{excerpt(text_source)} is neither a file nor a bundled robot; bundled: {', '.join(names)}"

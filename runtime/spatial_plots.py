@@ -32,10 +32,13 @@ def plot_zmp_top(runs: Sequence[SpatialResult] | SpatialResult, labels: Sequence
     ax.fill(S[:, 0], S[:, 1], color="0.92", zorder=0)
     ax.plot(S[:, 0], S[:, 1], "k-", lw=1.5, label="support polygon")
     ax.plot(A[:, 0], A[:, 1], "k--", lw=0.8, label=f"margin {runs[0].margin * 1e3:g} mm")
-    for k, r in enumerate(runs):
+    colors = [f"C{k}" for k in range(len(runs))]
+    for k in reversed(range(len(runs))):  # the first run on top
+        r = runs[k]
         lab = labels[k] if labels else r.law
         z = r.zmp * 1e3
-        (line,) = ax.plot(z[:, 0], z[:, 1], lw=1.2, label=lab)
+        (line,) = ax.plot(z[:, 0], z[:, 1], lw=2.0 if k == 0 else 1.0, ls="-" if k == 0 else "--",
+                          color=colors[k], label=lab)
         for ps in r.pushes:
             i = min(int(round(ps.t / (r.t[1] - r.t[0]))), len(z) - 1)
             ax.plot(*z[i], "o", color=line.get_color(), ms=4)

@@ -1,0 +1,177 @@
+"""The spatial invariance controller: the QP against a reference solver, the planar
+controller as its special case, and closed-loop pushes on a small 3-D robot
+(frontal, lateral, into a corner) in the project's own plant. The bundled 3-D
+humanoid's demo is a slow test (its cold build takes minutes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from zmpguard.codegen import build_model, load_description
+from zmpguard.codegen.spatial_description import parse_spatial, spatial_from_planar
+from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
+from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges, spatial_log_layout
+
+FOOT = [[-0.1, -0.065], [0.11, -0.065], [0.11, 0.065], [-0.1, 0.065]]
+#: a 43 kg single-support robot: ankle roll and pitch, hip roll and pitch, a torso
+MINI3D = {
+    "name": "mini3d", "model": "spatial", "support": FOOT,
+    "links": [
+        {"name": "sole", "mass": 1.0, "com": [0.0, 0.0, 0.03], "inertia": [0.002, 0, 0, 0.004, 0, 0.005]},
+        {"name": "ankle", "parent": "sole", "mass": 0.5, "com": [0, 0, 0], "inertia": [5e-4, 0, 0, 5e-4, 0, 5e-4],
+         "joint": {"name": "ankle_roll", "origin": [0, 0, 0.08], "axis": [1, 0, 0], "limits": [-0.5, 0.5]}},
+        {"name": "leg", "parent": "ankle", "mass": 10.0, "com": [0.0, 0.0, 0.4], "inertia": [0.6, 0, 0, 0.6, 0, 0.02],
+         "joint": {"name": "ankle_pitch", "origin": [0, 0, 0], "axis": [0, 1, 0], "limits": [-1, 1]}},
+        {"name": "pelvis", "parent": "leg", "mass": 1.0, "com": [0, 0, 0], "inertia": [1e-3, 0, 0, 1e-3, 0, 1e-3],
+         "joint": {"name": "hip_roll", "origin": [0, 0, 0.8], "axis": [1, 0, 0], "limits": [-1, 1]}},
+        {"name": "torso", "parent": "pelvis", "mass": 30.0, "com": [0.0, 0.0, 0.3], "inertia": [1.0, 0, 0, 0.9, 0, 0.3],
+         "points": {"chest": [0.0, 0.0, 0.4]},
+         "joint": {"name": "hip_pitch", "origin": [0, 0, 0], "axis": [0, 1, 0], "limits": [-1.5, 1.5]}},
+    ],
+}
+
+
+def _params(n: int, law: str = "nearest", **kw) -> ControllerParams:
+    KP, KD, KA = triple_pole_gains(7.0, n)
+    kw = {"y_l": -1.0, "y_u": 1.0, **kw}
+    return ControllerParams(n=n, KP=KP, KD=KD, KA=KA, dt=1e-3, law=law, **kw)
+
+
+@pytest.fixture(scope="module")
+def mini_model():
+    return build_model(parse_spatial(MINI3D))
+
+
+def test_qp_matches_a_reference_solver_at_an_edge_and_a_corner(mini_model):
+    """With the ZMP conditions only (law nearest, W = I) the controller's u is the
+    minimiser of |u - u_nom|^2 subject to e_i^T (a^T u - b) <= -(e_i^T p - d_i)/dt
+    (predictive switching), solved independently by daqp."""
+    qpsolvers = pytest.importorskip("qpsolvers")
+    from zmpguard.codegen.control_spatial import spatial_controller_function
+
+    m = mini_model
+    n = m.n
+    ctrl = spatial_controller_function(m)
+    desc = m.description
+    cp = _params(n)
+    margin = 0.005
+    p = pack_spatial_params(cp, desc.support, margin)
+    E, d = polygon_edges(desc.support, margin)
+    lay = spatial_log_layout(n, 4)
+    rng = np.random.default_rng(2)
+    seen = {1: 0, 2: 0}
+    for trial in range(60):
+        q = rng.uniform(-0.05, 0.05, n)
+        qd = rng.uniform(-1.0, 1.0, n)
+        tau = np.asarray(m.inverse_dynamics(q, np.zeros(n), np.zeros(n))).ravel() + rng.uniform(-30, 30, n)
+        xp = np.concatenate([q, qd, tau])
+        des = np.zeros(4 * n)
+        v, u, log = (np.asarray(x).ravel() for x in ctrl(xp, des, p))
+        L = split(log, lay)
+        qdd = np.asarray(m.forward_dynamics(q, qd, tau)).ravel()
+        a, b = (np.asarray(x) for x in m.zmp_gradients(q, qd, qdd))
+        pz = np.asarray(m.zmp(q, qd, qdd)).ravel()
+        assert np.allclose(L["zmp"], pz, atol=1e-12) and np.allclose(L["qdd"], qdd, atol=1e-9)
+        u_nom = L["u_nom"]
+        G = E @ a.T  # rows e_i^T a^T
+        h = -(E @ pz - d) / 1e-3 + E @ b.ravel()
+        ref = qpsolvers.solve_qp(np.eye(n), -u_nom, G, h, solver="daqp")
+        assert ref is not None
+        assert np.abs(u - ref).max() <= 1e-7 * (1 + np.abs(ref).max()), trial
+        k = int(L["edges"].sum())
+        if k:
+            seen[min(k, 2)] += 1
+            assert L["act"][SPATIAL_KINDS.index("zmp")] == 1
+        # the applied u keeps every edge at the next sample (the rate the log reports)
+        assert np.all(E @ (pz + 1e-3 * L["zmp_rate"]) <= d + 1e-9)
+    assert seen[1] > 3 and seen[2] > 0, seen  # single edges and corners both exercised
+
+
+def test_planar_robot_as_spatial_gives_the_planar_controller_output():
+    """humanoid8 written as a spatial description, the polygon its support interval
+    widened laterally: the controller's v and u equal the planar controller's."""
+    from zmpguard.codegen.control import controller_function
+    from zmpguard.codegen.control_spatial import spatial_controller_function
+
+    planar = load_description("humanoid8")
+    pm, sm = build_model(planar), build_model(spatial_from_planar(planar, half_width=0.05))
+    n = planar.n_dof
+    margin = 0.01
+    heel, toe = planar.support
+    cp = _params(n, y_l=heel + margin, y_u=toe - margin)
+    pp = cp.pack()
+    ps = pack_spatial_params(cp, sm.description.support, margin)
+    cpl, csp = controller_function(pm), spatial_controller_function(sm)
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    for _ in range(20):
+        q = rng.uniform(-0.2, 0.2, n)
+        qd = rng.uniform(-1.0, 1.0, n)
+        tau = np.asarray(pm.inverse_dynamics(q, np.zeros(n), np.zeros(n))).ravel() + rng.uniform(-20, 20, n)
+        xp = np.concatenate([q, qd, tau])
+        des = np.concatenate([rng.uniform(-0.1, 0.1, n), np.zeros(3 * n)])
+        v1, u1, _ = (np.asarray(x).ravel() for x in cpl(xp, des, pp))
+        v2, u2, _ = (np.asarray(x).ravel() for x in csp(xp, des, ps))
+        worst = max(worst, float(np.abs(u1 - u2).max() / (1 + np.abs(u1).max())),
+                    float(np.abs(v1 - v2).max() / (1 + np.abs(v1).max())))
+    assert worst < 1e-12, worst
+
+
+@pytest.fixture(scope="module")
+def mini_build(build_root):
+    from zmpguard.runtime.library import load_build
+
+    return load_build(MINI3D, build_root=build_root)
+
+
+@pytest.mark.parametrize("impulse, edge", [((7.0, 0.0, 0.0), "toe"), ((0.0, 5.0, 0.0), "left"),
+                                           ((7.0, 4.0, 0.0), "toe")])
+def test_push_tips_without_and_recovers_with_invariance_control(mini_build, impulse, edge):
+    from zmpguard.runtime.simulate_spatial import SpatialPush, simulate_spatial
+
+    push = [SpatialPush(0.2, "chest", impulse)]
+    off = simulate_spatial(mini_build, np.zeros(4), 2.5, push, law="off")
+    on = simulate_spatial(mini_build, np.zeros(4), 2.5, push, law="nearest")
+    assert off.summary["tipped"] and off.summary["tip_edge"] == edge and not off.summary["recovered"]
+    assert off.summary["zmp_max_outside_support"] > 1e-3
+    s = on.summary
+    assert not s["tipped"] and s["recovered"], s
+    # the ZMP stays in the polygon shrunk by the 5 mm margin (to the sampled-time rounding)
+    assert s["zmp_max_outside_support"] <= -0.005 + 1e-6
+    assert s["min_fz"] > 0 and s["relaxed_steps"] == 0
+    assert on.zmp.shape == (len(on.t) - 1, 2) and on.support_polygon.shape == (4, 2)
+    if impulse[0] and impulse[1]:
+        # into the corner: toe and left edges active in the same steps
+        assert np.sum(on.edges_active[:, [1, 2]].sum(axis=1) == 2) > 20
+
+
+def test_friction_and_yaw_rows_bound_the_sole_wrench(mini_build):
+    """A diagonal push with a tight friction coefficient and yaw allowance: the
+    sole's tangential force and yaw moment stay within mu f_z and mu_yaw f_z."""
+    from zmpguard.runtime.simulate_spatial import SpatialPush, simulate_spatial
+
+    push = [SpatialPush(0.2, "chest", (5.0, 3.0, 0.0))]
+    free = simulate_spatial(mini_build, np.zeros(4), 1.0, push, law="nearest", enabled=("contact",))
+    mu = 0.5 * free.summary["max_friction_ratio"] / np.sqrt(2)
+    tight = simulate_spatial(mini_build, np.zeros(4), 1.0, push, law="nearest", mu=mu, mu_yaw=0.01)
+    w = tight.wrench
+    assert np.all(np.abs(w[:, 0]) <= mu * w[:, 2] + 1e-3) and np.all(np.abs(w[:, 1]) <= mu * w[:, 2] + 1e-3)
+    assert tight.summary["max_yaw_per_fz"] <= 0.01 + 1e-5
+    assert tight.summary["active_fraction"]["friction"] > 0
+
+
+@pytest.mark.slow
+def test_talos3d_one_foot_demo(tmp_path):
+    """The bundled 3-D humanoid: frontal and lateral pushes tip it without invariance
+    control (over the toe and the outer edge) and not with it."""
+    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.spatial_demo import spatial_demo
+
+    b = load_build("talos3d")
+    runs = spatial_demo(b, tmp_path)
+    for name, edge in (("one_foot_frontal", "toe"), ("one_foot_lateral", "left")):
+        on, off = runs[name]["nearest"].summary, runs[name]["off"].summary
+        assert off["tipped"] and off["tip_edge"] == edge
+        assert on["recovered"] and not on["tipped"] and on["zmp_max_outside_support"] <= -0.005 + 1e-6
+    assert (tmp_path / "one_foot_lateral_zmp_top.png").is_file()
