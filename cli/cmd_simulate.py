@@ -58,6 +58,14 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate,
         raise click.UsageError(f"--no-invariance contradicts --law {law}; give one of them")
     if (plot or animate) and not out:
         out = "out"
+    from zmpguard.cli.cmd_spatial import is_spatial_robot, simulate_spatial_cli
+
+    if is_spatial_robot(robot):  # 3-D: the one-foot scenarios of zmpguard.runtime.spatial_demo
+        if out:
+            writable_dir(out, "--out")
+        simulate_spatial_cli(robot, scenario, "off" if no_invariance else (law or "nearest"), out, plot,
+                             build_dir, as_json)
+        return
     if out:
         writable_dir(out, "--out")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)

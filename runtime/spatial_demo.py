@@ -21,7 +21,8 @@ import numpy as np
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.simulate_spatial import SpatialPush, SpatialResult, simulate_spatial
 
-__all__ = ["SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spatial_demo"]
+__all__ = ["SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spatial_demo", "validate_spatial_scenario",
+           "check_spatial_scenario"]
 
 log = logging.getLogger(__name__)
 
@@ -38,8 +39,8 @@ SPATIAL_SCENARIOS: dict[str, dict[str, Any]] = {
                          "pushes": [(0.2, "torso_2_link", (20.0, 0.0, 0.0))],
                          "about": "a 20 N s push forward at the torso (1.13 m): the ZMP runs to the toe edge"},
     "one_foot_lateral": {"robot": "talos3d", "posture": _TALOS_ONE_FOOT, "duration": 3.0, "margin": 0.005,
-                         "pushes": [(0.2, "torso_2_link", (0.0, 10.0, 0.0))],
-                         "about": "a 10 N s push to the left at the torso: the ZMP runs to the outer (left) edge"},
+                         "pushes": [(0.2, "torso_2_link", (0.0, 13.0, 0.0))],
+                         "about": "a 13 N s push to the left at the torso: the ZMP runs to the outer (left) edge"},
 }
 
 
@@ -48,6 +49,17 @@ def spatial_scenario(name: str) -> dict[str, Any]:
     if name not in SPATIAL_SCENARIOS:
         raise ScenarioError(f"no 3-D scenario {name!r}; bundled: {', '.join(SPATIAL_SCENARIOS)}")
     return SPATIAL_SCENARIOS[name]
+
+
+def check_spatial_scenario(name: str, joint_names: Any) -> dict[str, Any]:
+    """The scenario ``name``, checked against a robot's joints (its posture names only them)."""
+    sc = spatial_scenario(name)
+    unknown = sorted(set(sc["posture"]) - set(joint_names))
+    if unknown:
+        shown = ", ".join(unknown[:4]) + (f" and {len(unknown) - 4} more" if len(unknown) > 4 else "")
+        raise ScenarioError(f"scenario {name!r} is for {sc['robot']}: its posture names joints {shown} "
+                            "that this robot does not have")
+    return sc
 
 
 def _posture(build: Any, posture: Mapping[str, float]) -> np.ndarray:
@@ -93,3 +105,14 @@ def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dic
                 fig.savefig(out / f"{name}_{law}_snapshots.png", dpi=100, bbox_inches="tight")
                 plt.close(fig)
     return runs
+
+
+def validate_spatial_scenario(build: Any, name: str, law: str = "nearest", **kw: Any) -> Any:
+    """The bundled 3-D scenario ``name`` on MuJoCo with the sole free
+    (:func:`zmpguard.runtime.validate_spatial.validate_spatial`)."""
+    from zmpguard.runtime.validate_spatial import validate_spatial
+
+    sc = spatial_scenario(name)
+    pushes = [SpatialPush(t, pt, tuple(imp)) for t, pt, imp in sc["pushes"]]
+    return validate_spatial(build, _posture(build, sc["posture"]), sc["duration"], pushes, law=law,
+                            margin=kw.pop("margin", sc["margin"]), **kw)

@@ -175,3 +175,66 @@ def test_talos3d_one_foot_demo(tmp_path):
         assert off["tipped"] and off["tip_edge"] == edge
         assert on["recovered"] and not on["tipped"] and on["zmp_max_outside_support"] <= -0.005 + 1e-6
     assert (tmp_path / "one_foot_lateral_zmp_top.png").is_file()
+
+
+@pytest.mark.parametrize("impulse", [(9.0, 0.0, 0.0), (0.0, 6.0, 0.0)])
+def test_mujoco_free_sole_rolls_without_and_stays_flat_with_invariance_control(mini_build, impulse):
+    """MuJoCo, the sole on a free joint on a floor: the model agrees with the build,
+    the sole's centre of pressure is the controller's ZMP at rest, and a push that
+    makes the sole roll about an edge under nominal control leaves it flat with
+    invariance control."""
+    pytest.importorskip("mujoco")
+    from zmpguard.runtime.simulate_spatial import SpatialPush
+    from zmpguard.runtime.validate_spatial import LIFT_TOL, validate_spatial
+
+    push = [SpatialPush(0.5, "chest", impulse)]
+    off = validate_spatial(mini_build, np.zeros(4), 1.0, push, law="off")
+    on = validate_spatial(mini_build, np.zeros(4), 2.0, push, law="nearest")
+    assert max(on.model_check.values()) < 1e-8
+    assert on.summary["cop_vs_zmp_before_push_mm"] < 0.01  # CoP = ZMP at rest (soft contact)
+    assert off.summary["rolled"] and off.summary["max_lift_mm"] > 3 * LIFT_TOL * 1e3
+    assert not on.summary["rolled"] and on.summary["recovered"], on.summary
+
+
+def test_mjcf_spatial_refuses_a_non_rectangular_sole():
+    from zmpguard.runtime.errors import SimulationError
+    from zmpguard.runtime.validate_spatial import to_mjcf_spatial
+
+    d = parse_spatial({**MINI3D, "support": [[-0.1, -0.05], [0.1, -0.05], [0.0, 0.05]]}).to_dict()
+    with pytest.raises(SimulationError, match="axis-aligned rectangle"):
+        to_mjcf_spatial(d)
+    assert "freejoint" in to_mjcf_spatial(parse_spatial(MINI3D).to_dict())
+
+
+def test_cli_simulate_dispatches_a_spatial_robot(tmp_path):
+    """`zmpguard simulate` on a spatial description runs the 3-D path; a scenario written
+    for another robot's joints is one line, exit 2."""
+    import yaml
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+
+    path = tmp_path / "mini3d.yaml"
+    path.write_text(yaml.safe_dump(MINI3D))
+    bd = ["--build-dir", str(tmp_path / "builds")]
+    r = CliRunner().invoke(main, ["simulate", str(path), "--scenario", "one_foot_lateral", *bd])
+    assert r.exit_code == 2 and "is for talos3d" in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "builds").exists()  # refused before any build
+    r = CliRunner().invoke(main, ["simulate", str(path), "--scenario", "nowhere", *bd])
+    assert r.exit_code == 2 and "no 3-D scenario" in r.output
+
+
+@pytest.mark.slow
+def test_talos3d_mujoco_free_sole():
+    """The bundled humanoid on MuJoCo: both pushes roll the sole about an edge under
+    nominal control; with invariance control it stays flat and recovers."""
+    pytest.importorskip("mujoco")
+    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.spatial_demo import validate_spatial_scenario
+
+    b = load_build("talos3d")
+    for name in ("one_foot_frontal", "one_foot_lateral"):
+        on = validate_spatial_scenario(b, name, "nearest").summary
+        off = validate_spatial_scenario(b, name, "off").summary
+        assert max(on["model_check"].values()) < 1e-8 and on["cop_vs_zmp_before_push_mm"] < 0.01
+        assert off["rolled"] and not on["rolled"] and on["recovered"], (name, on, off)

@@ -1,0 +1,63 @@
+"""``zmpguard simulate`` for a spatial (3-D) robot: the bundled one-foot scenarios
+(:mod:`zmpguard.runtime.spatial_demo`) on the compiled build; the work is the runtime's."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+__all__ = ["is_spatial_robot", "simulate_spatial_cli"]
+
+
+def is_spatial_robot(robot: str) -> bool:
+    """Whether ``robot`` (a bundled name or a description file) is a spatial description."""
+    from zmpguard.codegen.description import load_description
+    from zmpguard.runtime.errors import ZmpguardError
+
+    try:
+        return bool(getattr(load_description(robot), "spatial", False))
+    except ZmpguardError:
+        return False  # the planar path reports the error
+
+
+def simulate_spatial_cli(robot: str, scenario: str | None, law: str, out: str | None, plot: bool,
+                         build_dir: str | None, as_json: bool) -> None:
+    """Run the 3-D scenario and print (or write) its summary and figures."""
+    from zmpguard.cli.common import echo_json
+    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.spatial_demo import run_spatial_scenario
+
+    from zmpguard.codegen.description import load_description
+    from zmpguard.runtime.spatial_demo import check_spatial_scenario
+
+    name = scenario or "one_foot_frontal"
+    check_spatial_scenario(name, load_description(robot).joint_names)  # before any build
+    build = load_build(robot, build_root=build_dir)
+    res = run_spatial_scenario(build, name, law)
+    files: dict[str, Any] = {}
+    if out:
+        files.update({k: str(v) for k, v in res.save(out, f"{name}_{law}").items()})
+    if plot and out:
+        import matplotlib.pyplot as plt
+
+        from zmpguard.runtime.spatial_plots import plot_snapshots_3d, plot_zmp_time, plot_zmp_top
+
+        for key, fig in (("zmp_top", plot_zmp_top(res)), ("zmp_time", plot_zmp_time(res)),
+                         ("snapshots", plot_snapshots_3d(res, [0.0, 0.3, 0.6, 1.5]))):
+            path = f"{out}/{name}_{law}_{key}.png"
+            fig.savefig(path, dpi=110, bbox_inches="tight")
+            plt.close(fig)
+            files[f"figure.{key}"] = path
+    s = res.summary
+    if as_json:
+        echo_json({**s, "scenario": name, "files": files})
+        return
+    verdict = "recovered" if s["recovered"] else (
+        f"tipped over the {s['tip_edge']} edge at t = {s['tip_at']:.3f} s" if s["tipped"] else "not recovered")
+    click.echo(f"{name} on {build.robot} (3-D): law={law}: {verdict}; ZMP max "
+               f"{s['zmp_max_outside_support'] * 1e3:+.2f} mm outside the support polygon (<= 0: inside), "
+               f"min f_z {s['min_fz']:.1f} N, friction {s['max_friction_ratio']:.3f}, "
+               f"{s['n_steps']} steps in {s['wall_s']:.2f} s")
+    for key, path in files.items():
+        click.echo(f"{key}: {path}")
