@@ -33,19 +33,15 @@ from __future__ import annotations
 
 import casadi as ca
 
-from zmpguard.codegen.control import condition_rates
+from zmpguard.codegen.control import _qp_phases, condition_rates
 from zmpguard.codegen.model import ltdl_solve
-from zmpguard.codegen.qp import BIG, _sel, qp_initial_state, qp_solver, state_layout, state_offsets
+from zmpguard.codegen.qp import BIG, TOL_V, _sel
 from zmpguard.codegen.spatial import SpatialModel
 from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size
 from zmpguard.runtime.params import split as _split
 from zmpguard.runtime.spatial import SPATIAL_KINDS, spatial_log_layout, spatial_param_layout
 
 __all__ = ["spatial_controller_function", "spatial_control_functions", "spatial_row_count", "spatial_layouts"]
-
-#: softness of a relaxed row by priority level (as zmpguard.codegen.control)
-_SOFT = {1: 1e-10, 2: 1e-7, 3: 1e-4}
-
 
 def spatial_row_count(n: int, n_vertices: int) -> int:
     """QP rows: V edges, contact, friction (4), yaw (2), joint box (n), motor (n)."""
@@ -83,7 +79,6 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
     desc = model.description
     V = len(desc.support)
     m = spatial_row_count(n, V)
-    qp, dims = qp_solver(n, m)
     lay = spatial_param_layout(n, V)
     jl = condition_rates(model)  # joint-limit invariance functions (the planar controller's own)
     wr = _wrench_rates(model)
@@ -205,43 +200,36 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
         hi_s, lo_s = ca.SX(hi), ca.SX(lo)
         wanted = ca.logic_or(ca.logic_and(hi_s < BIG, gu0 > hi_s), ca.logic_and(lo_s > -BIG, gu0 < lo_s))
         singular = ca.logic_or(singular, ca.logic_and(degenerate, wanted))
-        G_hat.append(gs / nu)
+        G_hat.append(ca.densify(gs / nu))
         hi_hat.append(_sel(ca.logic_or(degenerate, hi_s >= BIG), BIG, (hi_s - gu0) / nu))
         lo_hat.append(_sel(ca.logic_or(degenerate, lo_s <= -BIG), -BIG, (lo_s - gu0) / nu))
-    soft = [ca.DM([_SOFT[lv] if lv > 3 - k else 0.0 for lv in levels]) for k in range(4)]
-    base = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
-    pre = ca.Function("spatial_controller_rows", [xp, des, p],
-                      ca.cse([base, u0, sqd, u_nom, qdd, a, b, wrench, y6[0:2], singular,
-                              ca.vertcat(*kind_hi), ca.vertcat(*kind_lo)]))
+    # the QP runs only if z = 0 (u = u_nom) violates a side: the solver's own first test
+    need = ca.SX(0)
+    for hi, lo in zip(hi_hat, lo_hat):
+        need = ca.logic_or(need, ca.logic_or(-hi / (1 + ca.fabs(hi)) > TOL_V, lo / (1 + ca.fabs(lo)) > TOL_V))
+    data = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
+    aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("qdd", n), ("a", 2 * n), ("b", 2), ("p", 2), ("w", 6),
+               ("sing", 1), ("khi", m), ("klo", m), ("M", n * n), ("v0", n)]
+    aux = ca.vertcat(u0, sqd, u_nom, qdd, ca.vec(a), b, y6[0:2], wrench, singular, ca.vertcat(*kind_hi),
+                     ca.vertcat(*kind_lo), ca.vec(M), v0)
+    pre = ca.Function("spatial_controller_rows", [xp, des, p], ca.cse([data, need, aux]))
 
-    # the QP and its relaxation phases (MX, short-circuit)
+    # the QP and its relaxation phases (the planar controller's, MX, short-circuit)
+    lean = _qp_phases(n, m, levels)
     xp_m, des_m, p_m = ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", layout_size(lay))
-    base_m, u0_m, sqd_m, unom_m, qdd_m, a_m, b_m, w_m, p2_m, sing_m, khi_m, klo_m = pre(xp_m, des_m, p_m)
-    st0 = ca.DM(qp_initial_state(dims))
-    inf_k = state_offsets(dims)["infeasible"][0]
-    st = qp(st0, ca.vertcat(base_m, soft[0]))
-    phase = ca.MX(0)
-    nst, nbase = st.shape[0], base_m.shape[0]
-    for k in (1, 2, 3):
-        s_in, b_in = ca.MX.sym("st", nst), ca.MX.sym("base", nbase)
-        resolve = ca.Function(f"sqp_phase{k}", [s_in, b_in], [qp(st0, ca.vertcat(b_in, soft[k]))])
-        keep = ca.Function(f"sqp_phase{k}_keep", [s_in, b_in], [s_in])
-        failed = st[inf_k] > 0.5
-        st = ca.Function.if_else(f"sqp_relax{k}", resolve, keep)(failed, st, base_m)
-        phase = phase + failed
-    phase = phase + (st[inf_k] > 0.5)
+    data_m, need_m, aux_m = pre(xp_m, des_m, p_m)
+    res_m = lean(need_m, data_m)
 
-    # the applied control and the log (SX)
-    xs = ca.SX.sym("xp", 3 * n)
-    st_s = ca.SX.sym("st", nst)
-    u0_s, sqd_s, unom_s, qdd_s = (ca.SX.sym(nm, n) for nm in ("u0", "sqd", "unom", "qdd"))
-    a_s, b_s, w_s, p_s = ca.SX.sym("a", n, 2), ca.SX.sym("b", 2), ca.SX.sym("w", 6), ca.SX.sym("pz", 2)
-    sing_s, phase_s = ca.SX.sym("sing"), ca.SX.sym("phase")
-    khi_s, klo_s = ca.SX.sym("khi", m), ca.SX.sym("klo", m)
-    S = _split(st_s, state_layout(dims))
+    # the applied control and the log (SX): v = v0 + M u
+    res_s = ca.SX.sym("res", n + 2 * m + 2)
+    aux_s = ca.SX.sym("aux", layout_size(aux_lay))
+    A = _split(aux_s, aux_lay)
+    z_s, ins_s = res_s[:n], res_s[n:n + 2 * m]
+    steps_s, phase_s = res_s[n + 2 * m], res_s[n + 2 * m + 1]
+    khi_s, klo_s = A["khi"], A["klo"]
     failed_all = phase_s > 3.5
-    u = _sel(failed_all, unom_s, u0_s + sqd_s * S["z"])
-    ins = _sel(failed_all, ca.SX.zeros(2 * m), S["inset"])
+    u = _sel(failed_all, A["unom"], A["u0"] + A["sqd"] * z_s)
+    ins = _sel(failed_all, ca.SX.zeros(2 * m), ins_s)
     act_hi, act_lo = ins[:m], ins[m:]
 
     def anyof(v: ca.SX) -> ca.SX:
@@ -257,13 +245,12 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
         anyof(ca.vertcat(act_hi[mot] * khi_s[mot], act_lo[mot] * klo_s[mot])),
     )
     assert act.shape[0] == len(SPATIAL_KINDS)
-    v = model.v_of_u(xs[:n], xs[n:2 * n], qdd_s, u)
-    prate = ca.mtimes(a_s.T, u) - b_s
-    log = ca.vertcat(p_s, prate, act_hi[0:V], sing_s, w_s, qdd_s, u, unom_s, v, act, phase_s, S["steps"])
-    post = ca.Function("spatial_controller_apply",
-                       [xs, st_s, u0_s, sqd_s, unom_s, qdd_s, a_s, b_s, w_s, p_s, sing_s, phase_s, khi_s, klo_s],
-                       ca.cse([v, u, log]))
-    v_m, u_m, log_m = post(xp_m, st, u0_m, sqd_m, unom_m, qdd_m, a_m, b_m, w_m, p2_m, sing_m, phase, khi_m, klo_m)
+    v = A["v0"] + ca.mtimes(ca.reshape(A["M"], n, n), u)
+    prate = ca.mtimes(ca.reshape(A["a"], n, 2).T, u) - A["b"]
+    log = ca.vertcat(A["p"], prate, act_hi[0:V], A["sing"], A["w"], A["qdd"], u, A["unom"], v, act, phase_s,
+                     steps_s)
+    post = ca.Function("spatial_controller_apply", [res_s, aux_s], ca.cse([v, u, log]))
+    v_m, u_m, log_m = post(res_m, aux_m)
     return ca.Function("controller", [xp_m, des_m, p_m], [v_m, u_m, log_m], ["xp", "des", "p"], ["v", "u", "log"])
 
 
