@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-__all__ = ["is_spatial_robot", "simulate_spatial_cli"]
+__all__ = ["is_spatial_robot", "simulate_spatial_cli", "validate_spatial_cli"]
 
 
 def is_spatial_robot(robot: str) -> bool:
@@ -61,3 +61,31 @@ def simulate_spatial_cli(robot: str, scenario: str | None, law: str, out: str | 
                f"{s['n_steps']} steps in {s['wall_s']:.2f} s")
     for key, path in files.items():
         click.echo(f"{key}: {path}")
+
+
+def validate_spatial_cli(robot: str, scenario: str | None, out: str | None, build_dir: str | None,
+                         as_json: bool) -> None:
+    """``validate`` of a 3-D scenario on MuJoCo, with and without invariance control."""
+    import json
+
+    from zmpguard.cli.common import echo_json
+    from zmpguard.codegen.description import load_description
+    from zmpguard.runtime.files import atomic_write_text
+    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.spatial_demo import check_spatial_scenario, validate_spatial_scenario
+
+    name = scenario or "one_foot_frontal"
+    check_spatial_scenario(name, load_description(robot).joint_names)
+    build = load_build(robot, build_root=build_dir)
+    rows = {law: validate_spatial_scenario(build, name, law).summary for law in ("nearest", "off")}
+    if out:
+        atomic_write_text(f"{out}/{name}_validate.json", json.dumps(rows, indent=1) + "\n")
+    if as_json:
+        echo_json({"scenario": name, "runs": rows})
+        return
+    for law, s in rows.items():
+        verdict = "recovered" if s["recovered"] else (
+            f"the sole rolled about an edge at t = {s['rolled_at']:.3f} s" if s["rolled"] else "not recovered")
+        click.echo(f"{name} on {build.robot} (MuJoCo, sole free): law={law}: {verdict}; sole lift max "
+                   f"{s['max_lift_mm']:.2f} mm, tilt max {s['max_tilt_deg']:.2f} deg, CoP - ZMP at rest "
+                   f"{s['cop_vs_zmp_before_push_mm']:.2g} mm")

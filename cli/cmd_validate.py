@@ -47,6 +47,11 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
         out = "out"
     if out:
         writable_dir(out, "--out")
+    from zmpguard.cli.cmd_spatial import is_spatial_robot, validate_spatial_cli
+
+    if is_spatial_robot(robot):  # 3-D: the sole on a free joint (runtime/validate_spatial.py)
+        validate_spatial_cli(robot, scenario, out, build_dir, as_json)
+        return
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     bar = LazyProgress("validating on MuJoCo")
     try:

@@ -33,8 +33,6 @@ about the ZMP is ``N_0z - p_x F_0y + p_y F_0x``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
-
 import casadi as ca
 import numpy as np
 
@@ -300,10 +298,3 @@ def build_spatial_model(desc: SpatialDescription) -> SpatialModel:
         sym={"q": q, "qd": qd, "qdd": qdd, "u": u, "tau_in": tau_in, "tau": tau, "M": M, "n": nb,
              "qdd_fd": qdd_fd, "wrench": wrench, "p": p, "points": pts, "a": a, "b": b, "v": v, "K": K, "kin": kin, "com": com},
     )
-
-
-def spatial_summary(model: SpatialModel) -> dict[str, Any]:
-    """Sizes of the main expressions (SX nodes), for the scale figures."""
-    return {k: ca.Function("f", [model.sym["q"], model.sym["qd"], model.sym["qdd"], model.sym["u"],
-                                 model.sym["tau_in"]], [model.sym[k]], {"allow_free": True}).n_nodes()
-            for k in ("tau", "M", "qdd_fd", "p", "v")}

@@ -1,0 +1,124 @@
+"""Section ``spatial`` (on demand): the 3-D humanoid's scale figures.
+
+* generated code: bytes of C per unit, CasADi instructions per function, the
+  library's size, and the build's own generate / compile times (its manifest);
+* the closed-loop step (controller + RK4 plant) from the build's C loop, and the
+  controller alone through the zero-copy fast path, at rest and during the
+  frontal push's corrective phase (CPU time, median and spread);
+* the same model quantities in C++ over Pinocchio from Python on the full
+  free-flyer Talos (``pin.aba``, ``pin.rnea``, ``pin.crba``), against our compiled
+  forward and inverse dynamics and mass matrix through the same fast path (the
+  C++ peer of :mod:`zmpguard.bench.peer` is planar; a 3-D controller peer is not
+  written).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from zmpguard.bench.common import stats
+from zmpguard.bench.context import Context
+from zmpguard.bench.registry import section
+
+__all__ = ["spatial"]
+
+
+def _cpu(fn: Callable[[], Any], reps: int) -> list[float]:
+    fn()
+    out = []
+    for _ in range(reps):
+        t = time.process_time()
+        fn()
+        out.append(time.process_time() - t)
+    return out
+
+
+@section("spatial", default=False, defaults={"spatial_robot": "talos3d", "spatial_steps": 3000,
+                                             "spatial_calls": 3000, "repeats": 7},
+         quick={"spatial_steps": 1000, "spatial_calls": 1000, "repeats": 3},
+         targets={"3-D closed-loop step (C loop)": ("spatial_closed_loop_step_us", "<=", 100.0, "us"),
+                  "3-D controller step": ("spatial_controller_step_us", "<=", 20.0, "us")})
+def spatial(ctx: Context) -> None:
+    """Code size, build times and step times of the bundled 3-D humanoid."""
+    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.spatial import pack_spatial_params
+    from zmpguard.runtime.spatial_demo import _posture, spatial_scenario
+    from zmpguard.runtime.params import ControllerParams, triple_pole_gains
+
+    R, cfg, reps = ctx.R, ctx.cfg, int(ctx.cfg["repeats"])
+    robot = str(cfg["spatial_robot"])
+    ctx.say(f"loading (or building) the {robot} build")
+    b = load_build(robot, ctx.build_root)
+    m = b.manifest
+    src = Path(b.path) / "src"
+    units = {p.name: p.stat().st_size for p in sorted(src.glob("*.c"))}
+    R["spatial"] = {
+        "robot": robot, "n": b.n, "generate_s": m.get("generate_s"), "compile_s": m.get("compile_s"),
+        "c_bytes": int(sum(units.values())), "c_units": len(units), "largest_unit_bytes": max(units.values()),
+        "library_bytes": (Path(b.path) / m["library"]).stat().st_size if m.get("library") else None,
+        "instructions": dict(m.get("instructions") or {}),
+    }
+    n = b.n
+    sc = spatial_scenario("one_foot_frontal")
+    q0 = _posture(b, sc["posture"])
+    KP, KD, KA = triple_pole_gains(7.0, n)
+    cp = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1, y_u=1, dt=1e-3, law="nearest",
+                          enabled=("contact", "friction"), f_min=10.0, mu=0.8)
+    p = np.ascontiguousarray(pack_spatial_params(cp, m["support_polygon"], sc["margin"], 0.05, b.param_layout))
+    tau0 = np.asarray(b.function("inverse_dynamics")(q0, np.zeros(n), np.zeros(n)), float).ravel()
+    x0 = np.concatenate([q0, np.zeros(n), tau0])
+    des = np.concatenate([q0, np.zeros(3 * n)])
+    # a corrective state: 40 ms after the frontal push (the toe edge active)
+    names = [nm for nm in b.point_names if not nm.startswith("joint:")]
+    _t, pt, imp = sc["pushes"][0]
+    F = np.zeros((3, len(names)), order="F")
+    F[:, names.index(pt)] = imp
+    xk = x0.copy()
+    xk[n:2 * n] = np.asarray(b.function("impulse")(x0[:n], x0[n:2 * n], F), float).ravel()
+    xs, logs = b.simulate(xk, des, p, 40)
+    xc = np.ascontiguousarray(xs[:, -1])
+    N = int(cfg["spatial_steps"])
+    ctx.say("3-D closed-loop step: C loop")
+    R["spatial_closed_loop_step"] = stats(_cpu(lambda: b.simulate(x0, des, p, N), reps), 1e6 / N)
+    R["spatial_closed_loop_step_us"] = R["spatial_closed_loop_step"]["median"]
+    calls = int(cfg["spatial_calls"])
+    for label, x in (("rest", x0), ("corrective", xc)):
+        xin, din = np.ascontiguousarray(x).copy(), des.copy()
+        ctrl = b.function("controller").bind(xin, din, p)
+        trig = ctrl.trigger
+        R[f"spatial_controller_step_{label}"] = stats(_cpu(lambda: [trig() for _ in range(calls)], reps), 1e6 / calls)
+    R["spatial_controller_step_us"] = max(R["spatial_controller_step_rest"]["median"],
+                                          R["spatial_controller_step_corrective"]["median"])
+    # our model functions through the fast path
+    qd = np.linspace(-0.5, 0.5, n)
+    ours: dict[str, Any] = {}
+    for name, args in (("forward_dynamics", (q0, qd, tau0)), ("inverse_dynamics", (q0, qd, np.zeros(n))),
+                       ("mass_matrix", (q0,))):
+        f = b.function(name).bind(*[np.ascontiguousarray(a) for a in args])
+        trig = f.trigger
+        ours[name] = stats(_cpu(lambda: [trig() for _ in range(calls)], reps), 1e6 / calls)["median"]
+    R["spatial_model_us"] = ours
+    try:
+        import pinocchio as pin
+        import importlib.metadata as md
+
+        root = Path(str(md.distribution("example-robot-data").locate_file("cmeel.prefix/share/example-robot-data/robots")))
+        pm = pin.buildModelFromUrdf(str(root / "talos_data/robots/talos_reduced.urdf"), pin.JointModelFreeFlyer())
+        pd = pm.createData()
+        qp = pin.neutral(pm)
+        v = np.zeros(pm.nv)
+        t = np.zeros(pm.nv)
+        peer = {}
+        for name, fn in (("aba", lambda: pin.aba(pm, pd, qp, v, t)), ("rnea", lambda: pin.rnea(pm, pd, qp, v, t)),
+                         ("crba", lambda: pin.crba(pm, pd, qp))):
+            peer[name] = stats(_cpu(lambda: [fn() for _ in range(calls)], reps), 1e6 / calls)["median"]
+        R["spatial_pinocchio_python_us"] = {"nv": pm.nv, **peer}
+    except Exception as exc:  # noqa: BLE001 - the peer is optional
+        ctx.notes.append(f"spatial: no Pinocchio reference ({type(exc).__name__}: {exc})")
+    ctx.notes.append("spatial step times are CPU times (time.process_time) of the build's C loop and of "
+                     "the zero-copy fast path; Pinocchio's are its Python bindings on the 30-joint "
+                     "free-flyer talos_reduced (model functions only, no controller)")
