@@ -34,7 +34,7 @@ def write_animation(runs, out, fps: float = 30.0, speed: float = 0.5, quiet: boo
               help="Simulated seconds per video second (0.5: half speed).")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as one JSON object.")
 def animate(result, compare, out, fps, speed, as_json) -> None:
-    """Animate RESULT (a .npz from simulate --out or validate --out), with --compare side by side."""
+    """Animate RESULT (a .npz from simulate --out or validate --out, or a 3-D run), with --compare side by side."""
     from zmpguard.runtime.runinfo import load_any
 
     runs = [load_any(result)] + ([load_any(compare)] if compare else [])

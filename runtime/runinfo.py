@@ -8,6 +8,8 @@ animation can be made from a saved file without the build. A MuJoCo run
 (:class:`~zmpguard.runtime.mujoco_result.MujocoResult`, free foot on real
 contact) is judged by its validate summary: whether and when the real foot
 tipped was measured there, and is never decided again here.
+
+:func:`load_any` reads a saved run of any kind (simulate, validate, a 3-D run).
 """
 
 from __future__ import annotations
