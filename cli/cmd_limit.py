@@ -7,6 +7,7 @@ import click
 from zmpguard.cli.common import (
     LAW_CHOICES,
     build_dir_option,
+    constraints_option,
     echo_json,
     json_option,
     load_robot_and_scenario,
@@ -22,16 +23,19 @@ __all__ = ["limit"]
 @click.option("--push", "index", type=int, default=0, show_default=True, help="Which push of the scenario to scale.")
 @click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
               help="Laws to compare (repeatable; off = invariance control off; default: the scenario's law and off).")
+@constraints_option
 @click.option("--max", "hi", type=float, default=100.0, show_default=True, help="Upper end of the search, N s.")
 @click.option("--tol", type=float, default=0.1, show_default=True, help="Bracket width, N s.")
 @build_dir_option()
 @support_option
 @json_option("the limits")
-def limit(robot, scenario, index, laws, hi, tol, build_dir, support, as_json) -> None:
+def limit(robot, scenario, index, laws, constraints, hi, tol, build_dir, support, as_json) -> None:
     """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
     from zmpguard.runtime.batch import push_limits
 
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    if constraints:
+        sc = sc.with_constraints(constraints)
     laws = list(laws) or [sc.corrective_law, "off"]
     res = push_limits(build, sc, laws, index=index, hi=hi, tol=tol)
     if as_json:

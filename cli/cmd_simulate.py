@@ -9,6 +9,7 @@ import click
 from zmpguard.cli.common import (
     LAW_CHOICES,
     build_dir_option,
+    constraints_option,
     echo_json,
     json_option,
     load_robot_and_scenario,
@@ -43,13 +44,14 @@ def _verdict_lines(rows: dict[str, dict]) -> str:
               help="Corrective law; off = invariance control off (default: the scenario's).")
 @click.option("--switching", type=click.Choice(["predictive", "paper"]), default=None,
               help="Sampled-time switching (predictive) or the paper's law (12) exactly.")
+@constraints_option
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write .npz/.csv/summary here.")
 @click.option("--plot", is_flag=True, help="Also write the figures (ZMP, joints, mode, snapshots) to --out.")
 @click.option("--animate", "animate", is_flag=True, help="Also write the animated run (<out>/<run>.gif).")
 @build_dir_option()
 @support_option
 @json_option("the summary (and the files written)")
-def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate, build_dir, support,
+def simulate(robot, scenario, no_invariance, law, switching, constraints, out, plot, animate, build_dir, support,
              as_json) -> None:
     """Simulate ROBOT (bundled name or description file) in a scenario."""
     from zmpguard.runtime.simulate import simulate as run
@@ -67,6 +69,8 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate,
         sc = sc.with_law("off")
     if switching:
         sc = sc.with_switching(switching)
+    if constraints:
+        sc = sc.with_constraints(constraints)
     bar = LazyProgress("simulating", enabled=True)
     try:
         res = run(build, sc, progress=bar)

@@ -26,6 +26,7 @@ import click
 __all__ = [
     "LAW_CHOICES",
     "build_dir_option",
+    "constraints_option",
     "support_option",
     "json_option",
     "load_robot",
@@ -70,6 +71,16 @@ def support_option(f: Callable[..., Any]) -> Callable[..., Any]:
     """``--support HEEL TOE`` (m, foot frame x) for a URDF robot, passed as ``support``."""
     return click.option("--support", nargs=2, type=float, default=None, metavar="HEEL TOE",
                         help="Support interval (m) of a URDF robot (URDF has no such field).")(f)
+
+
+def constraints_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    """``--constraints KEY=VALUE[,KEY=VALUE...]``: the scenario's ``constraints:`` block
+    with these settings replaced (``runtime.scenario.override_constraints``)."""
+    return click.option("--constraints", "constraints", default=None, metavar="KEY=VALUE[,...]",
+                        help="Override the scenario's constraints: block, e.g. joint_limits=off,zmp_margin=0 "
+                             "(joint_limits, velocity_limits, torque_limits, input_limits: on/off; zmp_margin m, "
+                             "friction mu, min_normal_force N: a number or off; joint_limit_rate, "
+                             "velocity_limit_rate 1/s).")(f)
 
 
 def json_option(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:

@@ -50,8 +50,8 @@ from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.params import LAWS, NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
 from zmpguard.runtime.trajectory import PostureTrajectory, Segment
 
-__all__ = ["Push", "ControllerSettings", "ConstraintSettings", "parse_constraints", "Scenario", "load_scenario",
-           "load_scenario_for", "bundled_scenarios", "default_scenario", "LAW_CODES", "SWITCHING_CODES",
+__all__ = ["Push", "ControllerSettings", "ConstraintSettings", "parse_constraints", "override_constraints", "Scenario",
+           "load_scenario", "load_scenario_for", "bundled_scenarios", "default_scenario", "LAW_CODES", "SWITCHING_CODES",
            "MAX_STEPS", "MAX_DURATION", "MIN_DT", "MAX_OMEGA", "MAX_GAIN"]
 
 log = logging.getLogger(__name__)
@@ -213,6 +213,54 @@ def parse_constraints(raw: Any, joints: Sequence[str]) -> ConstraintSettings:
                                  positive=True))
 
 
+#: ``--constraints`` keys: the condition switches and numbers of the ``constraints:`` block
+_OVERRIDE_KEYS = ("zmp_margin", "friction", "min_normal_force", "joint_limits", "velocity_limits", "torque_limits",
+                  "input_limits", "joint_limit_rate", "velocity_limit_rate")
+_FLAGS = ("joint_limits", "velocity_limits", "torque_limits", "input_limits")
+_ON, _OFF = ("on", "true", "yes", "1"), ("off", "false", "no", "0")
+
+
+def override_constraints(c: ConstraintSettings, spec: str, joints: Sequence[str],
+                         option: str = "--constraints") -> ConstraintSettings:
+    """``c`` with the settings of ``spec`` (``KEY=VALUE[,KEY=VALUE...]``) replaced.
+
+    Keys are those of the ``constraints:`` block except ``limits``: the four limit
+    switches take ``on``/``off``; ``friction`` (mu) and ``min_normal_force`` (N) take a
+    number, or ``off`` to drop the condition; ``zmp_margin`` (m) a number (``off``: 0);
+    the two rates (1/s) a positive number. The result is checked as the block itself
+    is (:func:`parse_constraints`); a bad item raises one :class:`ScenarioError`
+    naming ``option`` and the item."""
+    raw: dict[str, Any] = c.to_dict()
+    for item in (s.strip() for s in spec.split(",")):
+        if not item:
+            continue
+        key, eq, val = (t.strip() for t in item.partition("="))
+        if not eq or not val:
+            raise ScenarioError(f"expected KEY=VALUE, found {excerpt(item)}", option)
+        if key not in _OVERRIDE_KEYS:
+            raise ScenarioError(f"unknown key {excerpt(key)}; keys: {', '.join(_OVERRIDE_KEYS)}", option)
+        low = val.lower()
+        if key in _FLAGS:
+            if low not in _ON + _OFF:
+                raise ScenarioError(f"{key}: expected on or off, found {excerpt(val)}", option)
+            raw[key] = low in _ON
+            continue
+        if low in ("off", "none", "false", "no") and key in ("friction", "min_normal_force", "zmp_margin"):
+            raw[key] = 0.0 if key == "zmp_margin" else None
+            if raw[key] is None:
+                raw.pop(key)
+            continue
+        try:
+            raw[key] = float(val)
+        except ValueError:
+            what = "off or a number" if key in ("friction", "min_normal_force", "zmp_margin") else "a number"
+            raise ScenarioError(f"{key}: expected {what}, found {excerpt(val)}", option) from None
+    try:
+        return parse_constraints(raw, joints)
+    except ScenarioError as exc:
+        raise ScenarioError(str(exc).replace("constraints.", ""), option) from None
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A validated scenario; joint-indexed arrays follow the robot's ``joint_names``."""
@@ -248,8 +296,11 @@ class Scenario:
         m = self.constraints.zmp_margin
         return (self.bounds[0] + m, self.bounds[1] - m)
 
-    def with_constraints(self, constraints: "ConstraintSettings") -> "Scenario":
-        """The same scenario with another ``constraints:`` block."""
+    def with_constraints(self, constraints: "ConstraintSettings | str") -> "Scenario":
+        """The same scenario with another ``constraints:`` block, or with the
+        ``KEY=VALUE,...`` overrides of :func:`override_constraints` applied to its own."""
+        if isinstance(constraints, str):
+            constraints = override_constraints(self.constraints, constraints, self.joint_names)
         return replace(self, constraints=constraints)
 
     @property
