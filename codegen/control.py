@@ -113,8 +113,13 @@ def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
 
 def _row_count(n: int) -> int:
     """QP rows: ZMP, contact, friction (2), joint box (n: position and speed limits
-    of joint j act on u_j), motor rows (n: torque and input limits act on (M u)_j)."""
-    return 4 + 2 * n
+    of joint j act on u_j), motor rows (n: torque and input limits act on (M u)_j),
+    and the two ZMP moment rows (predictive switching)."""
+    return 6 + 2 * n
+
+
+#: slack (m) of the ZMP moment rows beyond the bounds (see controller_function)
+ZMP_MOMENT_SLACK = 5e-5
 
 
 def _ad_rates(y: ca.SX, x: ca.SX, xdot: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -144,13 +149,14 @@ def condition_rates(model: PlanarModel) -> ca.Function:
     lam_q, lam_v = ca.SX.sym("lam_q"), ca.SX.sym("lam_v")
     q_lo, q_hi, qd_max = ca.SX.sym("q_lo", n), ca.SX.sym("q_hi", n), ca.SX.sym("qd_max", n)
     wrench = s["wrench"]
-    fz, fx = wrench[2], wrench[1]
+    fz, fx, my = wrench[2], wrench[1], wrench[0]
     g_fz, k_fz = _ad_rates(fz, x, xdot, u)
     g_fx, k_fx = _ad_rates(fx, x, xdot, u)
+    g_my, k_my = _ad_rates(my, x, xdot, u)
     v = s["v"]
     Mv = ca.jacobian(v, u)
     v0 = ca.substitute(v, u, ca.SX.zeros(n))
-    outs = [fz, fx, g_fz.T, k_fz, g_fx.T, k_fx, Mv, v0]
+    outs = [fz, fx, g_fz.T, k_fz, g_fx.T, k_fx, Mv, v0, my, g_my.T, k_my]
     zero = ca.SX.zeros(n)
     # Joint limits: h(q) <= 0 has relative degree 3 in u = q''' (position) or 2 (speed).
     # The invariance functions of relative degree one, y = h + 2 h'/lam + h''/lam^2 and
@@ -166,7 +172,7 @@ def condition_rates(model: PlanarModel) -> ca.Function:
                 y = h + ca.substitute(hd, u, zero) / lam
             G, kappa = _ad_rates(y, x, xdot, u)
             outs += [y, ca.diag(G), kappa]
-    names = ["fz", "fx", "g_fz", "k_fz", "g_fx", "k_fx", "Mv", "v0",
+    names = ["fz", "fx", "g_fz", "k_fz", "g_fx", "k_fx", "Mv", "v0", "my", "g_my", "k_my",
              "yq_hi", "gq_hi", "kq_hi", "yq_lo", "gq_lo", "kq_lo", "yv_hi", "gv_hi", "kv_hi", "yv_lo", "gv_lo", "kv_lo"]
     return ca.Function("condition_rates", [q, qd, qdd, lam_q, lam_v, q_lo, q_hi, qd_max], outs,
                        ["q", "qd", "qdd", "lam_q", "lam_v", "q_lo", "q_hi", "qd_max"], names)
@@ -201,6 +207,16 @@ def controller_function(model: PlanarModel) -> ca.Function:
       (``lam_v`` default 20 1/s, the same argument with one pole);
     * motor torque limits ``|tau| <= tau_max``: ``tau' = v - K tau`` has relative degree one;
     * motor input limits ``|v| <= v_max``: ``v = M u + v0`` bounds u directly.
+    * ZMP moment rows (``zmp_moment``, predictive switching): the ZMP bounds once more as
+      ``-(M_y + y_u f_z) <= 0`` and ``M_y + y_l f_z <= 0`` (``r = -M_y / f_z``, ``f_z > 0``).
+      The ground wrench is affine in q'', so the one-step prediction of these rows has no
+      term quadratic in the jerk, while that of the ratio ``r`` has one: when another
+      condition demands a large jerk (a joint-limit brake after a push: tens of thousands
+      of rad/s^3 for one step) the ZMP row's linear prediction misses the next sample by
+      up to about a millimetre, and these rows hold it. Their bounds lie
+      ``ZMP_MOMENT_SLACK`` (0.05 mm, half the sampled-time guarantee) outside the ZMP's,
+      so they stay off while the ZMP row's own prediction is good to that order, and the
+      laws (14), (15), (17) are then unchanged;
 
     **Switching** (per condition, as for the ZMP; ``p.switching``): *predictive* imposes
     ``y + dt y' <= 0`` (the condition holds at the next sample; a condition that
@@ -339,6 +355,16 @@ def controller_function(model: PlanarModel) -> ca.Function:
         add(Mv[j, :], ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), 3,
             _sel(i_hi < t_hi, 1, 0), _sel(i_lo > t_lo, 1, 0))
 
+    # the ZMP as a moment, r <= y  <=>  -(M_y + y f_z) <= 0 (f_z > 0): affine in q'', so its
+    # one-step prediction has no term quadratic in u (the ratio r has); a slack keeps these
+    # rows off while the ZMP row's own prediction is good to second order
+    for yb, sgn, use in ((P["y_u"] + ZMP_MOMENT_SLACK, -1.0, imp1), (P["y_l"] - ZMP_MOMENT_SLACK, 1.0, imp2)):
+        ym = sgn * (R["my"] + yb * R["fz"])
+        gm = sgn * (R["g_my"] + yb * g_fz)
+        km = sgn * (R["k_my"] + yb * k_fz)
+        mb, _ = bound(ym, km, ca.dot(gm, u_nom))
+        on_m = ca.logic_and(ca.logic_and(use, predictive), ca.logic_and(en["zmp_moment"], ca.logic_not(minnorm)))
+        add(gm, _sel(on_m, mb, BIG), -BIG, 1)
     # scaled, normalised rows in z = W^-1 (u - u0)
     d = _sel(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n))
     d = _sel(minnorm, ca.SX.ones(n), d)
@@ -403,8 +429,10 @@ def controller_function(model: PlanarModel) -> ca.Function:
         anyof(act_hi[box] * khi_s[box], act_lo[box] * klo_s[box]),
         anyof(act_hi[mot] * (1 - khi_s[mot]), act_lo[mot] * (1 - klo_s[mot])),
         anyof(act_hi[mot] * khi_s[mot], act_lo[mot] * klo_s[mot]),
+        anyof(act_hi[m - 2], act_hi[m - 1]),
     )
-    mode = _sel(act_hi[0] > 0.5, 1, _sel(act_lo[0] > 0.5, -1, 0))
+    mode = _sel(ca.logic_or(act_hi[0] > 0.5, act_hi[m - 2] > 0.5), 1,
+                _sel(ca.logic_or(act_lo[0] > 0.5, act_hi[m - 1] > 0.5), -1, 0))
     # min-norm holds the ZMP row as an equality: its side is the bound that switched on
     mode = _sel(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
     mode = _sel(sing_s > 0.5, 0, mode)

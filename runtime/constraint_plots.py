@@ -19,7 +19,7 @@ __all__ = ["plot_active", "LABELS"]
 
 #: band labels of the condition kinds
 LABELS = {"zmp": "ZMP", "contact": "contact f_z", "friction": "friction", "position": "joint position",
-          "velocity": "joint speed", "torque": "motor torque", "input": "motor input"}
+          "velocity": "joint speed", "torque": "motor torque", "input": "motor input", "zmp_moment": "ZMP moment"}
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:

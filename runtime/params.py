@@ -15,7 +15,7 @@ Layout of ``p`` (:func:`param_layout`, sizes for ``n`` joints, SI units):
 ``dt``         1     sampling period (s)
 ``gamma``      1     recovery gain of the paper switching (1/s)
 ``sing_tol``   1     singularity tolerance on ``g^T W^2 g``
-``enable``     6     0/1 per optional condition, in :data:`CONDITIONS` order
+``enable``     7     0/1 per optional condition, in :data:`CONDITIONS` order
 ``f_min``      1     least vertical ground force (N)
 ``mu``         1     friction coefficient
 ``lam_q``      1     rate of the joint-position invariance function (1/s)
@@ -64,12 +64,12 @@ LAWS: dict[str, int] = {"off": 0, "min-norm": 1, "nearest": 2, "weighted": 3}
 #: switching codes of the parameter ``switching``
 SWITCHING: dict[str, int] = {"paper": 0, "predictive": 1}
 #: the optional conditions, in the order of the ``enable`` entry
-CONDITIONS: tuple[str, ...] = ("contact", "friction", "position", "velocity", "torque", "input")
+CONDITIONS: tuple[str, ...] = ("contact", "friction", "position", "velocity", "torque", "input", "zmp_moment")
 #: every condition kind the controller reports as active (log entry ``act``), ZMP first
 KINDS: tuple[str, ...] = ("zmp",) + CONDITIONS
 #: priority level of each kind (1 is kept longest; see zmpguard.codegen.control)
 PRIORITY: dict[str, int] = {"zmp": 1, "contact": 1, "friction": 1, "position": 2, "velocity": 2,
-                            "torque": 3, "input": 3}
+                            "torque": 3, "input": 3, "zmp_moment": 1}
 #: the value packed for a limit that is not given (large, finite)
 NO_LIMIT = 1.0e9
 

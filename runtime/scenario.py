@@ -128,7 +128,10 @@ class ConstraintSettings:
     joint speed, motor torque and motor input limits (values from the robot
     description, position limits overridden per joint by ``limits``, rad);
     ``joint_limit_rate`` and ``velocity_limit_rate`` (1/s) are the rates of
-    their invariance functions (:mod:`zmpguard.codegen.control`)."""
+    their invariance functions (:mod:`zmpguard.codegen.control`); ``zmp_moment``
+    also holds the ZMP bounds as moment conditions, whose one-step prediction is
+    exact in the jerk (the sampled-time guarantee when another condition asks for a
+    large jerk)."""
 
     zmp_margin: float = 0.0
     friction: float | None = None
@@ -140,13 +143,14 @@ class ConstraintSettings:
     limits: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     joint_limit_rate: float = 20.0
     velocity_limit_rate: float = 20.0
+    zmp_moment: bool = False
 
     @property
     def enabled(self) -> tuple[str, ...]:
         """The optional controller conditions this block switches on (``CONDITIONS`` names)."""
         on = {"contact": self.min_normal_force is not None, "friction": self.friction is not None,
               "position": self.joint_limits, "velocity": self.velocity_limits,
-              "torque": self.torque_limits, "input": self.input_limits}
+              "torque": self.torque_limits, "input": self.input_limits, "zmp_moment": self.zmp_moment}
         return tuple(k for k, v in on.items() if v)
 
     def to_dict(self) -> dict[str, Any]:
@@ -154,7 +158,7 @@ class ConstraintSettings:
         d: dict[str, Any] = {"zmp_margin": self.zmp_margin, "joint_limits": self.joint_limits,
                              "velocity_limits": self.velocity_limits, "torque_limits": self.torque_limits,
                              "input_limits": self.input_limits, "joint_limit_rate": self.joint_limit_rate,
-                             "velocity_limit_rate": self.velocity_limit_rate}
+                             "velocity_limit_rate": self.velocity_limit_rate, "zmp_moment": self.zmp_moment}
         if self.friction is not None:
             d["friction"] = self.friction
         if self.min_normal_force is not None:
@@ -165,7 +169,7 @@ class ConstraintSettings:
 
 
 _CONSTRAINT_KEYS = {"zmp_margin", "friction", "min_normal_force", "joint_limits", "velocity_limits",
-                    "torque_limits", "input_limits", "limits", "joint_limit_rate", "velocity_limit_rate"}
+                    "torque_limits", "input_limits", "limits", "joint_limit_rate", "velocity_limit_rate", "zmp_moment"}
 
 
 def parse_constraints(raw: Any, joints: Sequence[str]) -> ConstraintSettings:
@@ -207,7 +211,7 @@ def parse_constraints(raw: Any, joints: Sequence[str]) -> ConstraintSettings:
     return ConstraintSettings(
         zmp_margin=margin, friction=mu, min_normal_force=fmin, joint_limits=flag("joint_limits"),
         velocity_limits=flag("velocity_limits"), torque_limits=flag("torque_limits"),
-        input_limits=flag("input_limits"), limits=limits,
+        input_limits=flag("input_limits"), limits=limits, zmp_moment=flag("zmp_moment"),
         joint_limit_rate=_num(raw.get("joint_limit_rate", 20.0), "constraints.joint_limit_rate", positive=True),
         velocity_limit_rate=_num(raw.get("velocity_limit_rate", 20.0), "constraints.velocity_limit_rate",
                                  positive=True))
@@ -215,8 +219,8 @@ def parse_constraints(raw: Any, joints: Sequence[str]) -> ConstraintSettings:
 
 #: ``--constraints`` keys: the condition switches and numbers of the ``constraints:`` block
 _OVERRIDE_KEYS = ("zmp_margin", "friction", "min_normal_force", "joint_limits", "velocity_limits", "torque_limits",
-                  "input_limits", "joint_limit_rate", "velocity_limit_rate")
-_FLAGS = ("joint_limits", "velocity_limits", "torque_limits", "input_limits")
+                  "input_limits", "zmp_moment", "joint_limit_rate", "velocity_limit_rate")
+_FLAGS = ("joint_limits", "velocity_limits", "torque_limits", "input_limits", "zmp_moment")
 _ON, _OFF = ("on", "true", "yes", "1"), ("off", "false", "no", "0")
 
 

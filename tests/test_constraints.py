@@ -145,6 +145,11 @@ def test_tight_shoulder_holds_in_sampled_time(humanoid):
     j = humanoid.joint_names.index("shoulder")
     assert res.q[:, j].min() >= lim[0] - 1e-4 and S["max_joint_limit_violation"] <= 1e-4
     assert S["recovered"] and S["infeasible_steps"] == 0
+    # the push throws the arm into its brake: the ZMP still holds in sampled time (the
+    # moment rows; without them the brake's jerk carries it about 0.7 mm out)
+    assert S["max_violation_mm"] <= 0.1 and S["active_fraction"]["zmp_moment"] > 0
+    lin = simulate(humanoid, sc.with_constraints("zmp_moment=off"))
+    assert lin.summary["max_violation_mm"] > 0.3 and lin.summary["max_joint_limit_violation"] <= 1e-4
     # without the joint limits the correction swings the arm past it
     off = simulate(humanoid, sc.with_constraints(replace(sc.constraints, joint_limits=False)))
     assert off.summary["max_joint_limit_violation"] > 0.05
@@ -261,3 +266,62 @@ def test_zmp_alone_is_the_closed_form_law(sym8, law):
         np.testing.assert_allclose(u, expect, rtol=1e-12, atol=1e-12 * scale)
         done += 1
     assert done > 100
+
+
+def _wrench_next(model, q, qd, qdd, u, dt):
+    """The ground wrench one step ahead to first order, by finite differences of the
+    model's wrench in time along (q', q'', u) (independent of the controller's AD)."""
+    h = 1e-6
+    x0 = np.r_[q, qd, qdd]
+    xd = np.r_[qd, qdd, u]
+    n = q.size
+    w = lambda x: _flat(model.ground_wrench(x[:n], x[n:2 * n], x[2 * n:]))  # noqa: E731
+    return w(x0) + dt * (w(x0 + h * xd) - w(x0 - h * xd)) / (2 * h)
+
+
+def test_zmp_moment_rows_keep_the_law_or_the_next_sample(sym8):
+    """With ``zmp_moment`` on: where the ZMP row's linear prediction is good (the ZMP of
+    the wrench one step ahead lies within the slack of the bound) the QP is still the
+    closed-form law (15); elsewhere the moment rows put that ZMP on bound + slack."""
+    from zmpguard.codegen.control import ZMP_MOMENT_SLACK
+
+    model, ctrl = sym8
+    n = model.n
+    rng = np.random.default_rng(5)
+    law_cases = moment_cases = 0
+    for _ in range(200):
+        q, qd, qdd = rng.normal(scale=0.2, size=n), rng.normal(size=n), rng.normal(scale=2.0, size=n)
+        xp = np.r_[q, qd, _flat(model.inverse_dynamics(q, qd, qdd))]
+        des = rng.normal(size=4 * n)
+        dt = 1e-3
+        r = float(model.zmp(q, qd, qdd))
+        a, b = (np.array(x, dtype=float).ravel() for x in model.zmp_gradients(q, qd, qdd))
+        cp0 = ControllerParams.with_omega(n, 7.0, y_l=r - 1.0, y_u=r + 1.0, dt=dt, law="nearest",
+                                          enabled=("zmp_moment",))
+        L0 = split(_flat(ctrl(xp, des, cp0.pack())[2]), log_layout(n))
+        u_nom = L0["u_nom"]
+        rdot = float(a @ u_nom - b[0])
+        if abs(rdot) < 1e-3 or L0["fz"][0] <= 0:
+            continue
+        bound = r + 0.5 * dt * rdot
+        side = 1.0 if rdot > 0 else -1.0
+        cp = cp0.replace(y_u=bound, y_l=r - 1.0) if rdot > 0 else cp0.replace(y_l=bound, y_u=r + 1.0)
+        out = ctrl(xp, des, cp.pack())
+        u = _flat(out[1])
+        L = split(_flat(out[2]), log_layout(n))
+        law = u_nom + a * (b[0] + (bound - r) / dt - a @ u_nom) / (a @ a)
+        wl = _wrench_next(model, q, qd, qdd, law, dt)
+        gap = side * (-wl[0] / wl[2] - bound)  # how far the law's next-sample wrench ZMP lies outside
+        moment_on = bool(L["act"][KINDS.index("zmp_moment")] > 0.5)
+        if gap < 0.5 * ZMP_MOMENT_SLACK:
+            scale = np.max(np.abs(law)) + np.max(np.abs(u_nom)) + abs(b[0]) / np.linalg.norm(a)
+            np.testing.assert_allclose(u, law, rtol=1e-12, atol=1e-12 * scale)
+            assert not moment_on
+            law_cases += 1
+        elif gap > 2 * ZMP_MOMENT_SLACK:
+            wn = _wrench_next(model, q, qd, qdd, u, dt)
+            assert moment_on and side * (-wn[0] / wn[2] - bound) == pytest.approx(ZMP_MOMENT_SLACK, abs=1e-6)
+            # the ZMP row's linear prediction is then inside the bound, never outside
+            assert side * (r + dt * (a @ u - b[0]) - bound) <= 1e-9
+            moment_cases += 1
+    assert law_cases > 50 and moment_cases > 10

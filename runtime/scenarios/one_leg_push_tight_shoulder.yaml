@@ -27,9 +27,10 @@ bounds: [0.0, 0.3]
 # The conditions the controller keeps besides the ZMP (zmpguard.codegen.control):
 # the ZMP 5 mm inside each edge of the foot (a foot that does not rock onto its
 # heel), a loaded foot (f_z >= 50 N) that does not slip (|f_x| <= 0.6 f_z), and
-# the joint position, speed and motor torque limits of the robot description.
+# the joint position, speed and motor torque limits of the robot description;
+# zmp_moment keeps the ZMP bounds in sampled time also when a joint limit brakes hard.
 constraints: {zmp_margin: 0.005, friction: 0.6, min_normal_force: 50.0, joint_limits: true,
-              velocity_limits: true, torque_limits: true, input_limits: false,
+              velocity_limits: true, torque_limits: true, input_limits: false, zmp_moment: true,
               limits: {shoulder: [-0.5, 1.0]}}
 pushes:
   - {t: 2.0, point: shoulder, impulse: [-42.0, 0.0]}
