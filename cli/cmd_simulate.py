@@ -9,6 +9,7 @@ import click
 from zmpguard.cli.common import (
     LAW_CHOICES,
     build_dir_option,
+    constraints_option,
     echo_json,
     json_option,
     load_robot_and_scenario,
@@ -43,13 +44,14 @@ def _verdict_lines(rows: dict[str, dict]) -> str:
               help="Corrective law; off = invariance control off (default: the scenario's).")
 @click.option("--switching", type=click.Choice(["predictive", "paper"]), default=None,
               help="Sampled-time switching (predictive) or the paper's law (12) exactly.")
+@constraints_option
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write .npz/.csv/summary here.")
 @click.option("--plot", is_flag=True, help="Also write the figures (ZMP, joints, mode, snapshots) to --out.")
 @click.option("--animate", "animate", is_flag=True, help="Also write the animated run (<out>/<run>.gif).")
 @build_dir_option()
 @support_option
 @json_option("the summary (and the files written)")
-def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate, build_dir, support,
+def simulate(robot, scenario, no_invariance, law, switching, constraints, out, plot, animate, build_dir, support,
              as_json) -> None:
     """Simulate ROBOT (bundled name or description file) in a scenario."""
     from zmpguard.runtime.simulate import simulate as run
@@ -58,6 +60,14 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate,
         raise click.UsageError(f"--no-invariance contradicts --law {law}; give one of them")
     if (plot or animate) and not out:
         out = "out"
+    from zmpguard.cli.cmd_spatial import is_spatial_robot, simulate_spatial_cli
+
+    if is_spatial_robot(robot):  # 3-D: the one-foot scenarios of zmpguard.runtime.spatial_demo
+        if out:
+            writable_dir(out, "--out")
+        simulate_spatial_cli(robot, scenario, "off" if no_invariance else (law or "nearest"), out, plot,
+                             build_dir, as_json)
+        return
     if out:
         writable_dir(out, "--out")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
@@ -67,6 +77,8 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate,
         sc = sc.with_law("off")
     if switching:
         sc = sc.with_switching(switching)
+    if constraints:
+        sc = sc.with_constraints(constraints)
     bar = LazyProgress("simulating", enabled=True)
     try:
         res = run(build, sc, progress=bar)

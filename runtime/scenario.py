@@ -50,8 +50,8 @@ from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.params import LAWS, NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
 from zmpguard.runtime.trajectory import PostureTrajectory, Segment
 
-__all__ = ["Push", "ControllerSettings", "ConstraintSettings", "parse_constraints", "Scenario", "load_scenario",
-           "load_scenario_for", "bundled_scenarios", "default_scenario", "LAW_CODES", "SWITCHING_CODES",
+__all__ = ["Push", "ControllerSettings", "ConstraintSettings", "parse_constraints", "override_constraints", "Scenario",
+           "load_scenario", "load_scenario_for", "bundled_scenarios", "default_scenario", "LAW_CODES", "SWITCHING_CODES",
            "MAX_STEPS", "MAX_DURATION", "MIN_DT", "MAX_OMEGA", "MAX_GAIN"]
 
 log = logging.getLogger(__name__)
@@ -128,7 +128,10 @@ class ConstraintSettings:
     joint speed, motor torque and motor input limits (values from the robot
     description, position limits overridden per joint by ``limits``, rad);
     ``joint_limit_rate`` and ``velocity_limit_rate`` (1/s) are the rates of
-    their invariance functions (:mod:`zmpguard.codegen.control`)."""
+    their invariance functions (:mod:`zmpguard.codegen.control`); ``zmp_moment``
+    also holds the ZMP bounds as moment conditions, whose one-step prediction is
+    exact in the jerk (the sampled-time guarantee when another condition asks for a
+    large jerk)."""
 
     zmp_margin: float = 0.0
     friction: float | None = None
@@ -140,13 +143,14 @@ class ConstraintSettings:
     limits: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     joint_limit_rate: float = 20.0
     velocity_limit_rate: float = 20.0
+    zmp_moment: bool = False
 
     @property
     def enabled(self) -> tuple[str, ...]:
         """The optional controller conditions this block switches on (``CONDITIONS`` names)."""
         on = {"contact": self.min_normal_force is not None, "friction": self.friction is not None,
               "position": self.joint_limits, "velocity": self.velocity_limits,
-              "torque": self.torque_limits, "input": self.input_limits}
+              "torque": self.torque_limits, "input": self.input_limits, "zmp_moment": self.zmp_moment}
         return tuple(k for k, v in on.items() if v)
 
     def to_dict(self) -> dict[str, Any]:
@@ -154,7 +158,7 @@ class ConstraintSettings:
         d: dict[str, Any] = {"zmp_margin": self.zmp_margin, "joint_limits": self.joint_limits,
                              "velocity_limits": self.velocity_limits, "torque_limits": self.torque_limits,
                              "input_limits": self.input_limits, "joint_limit_rate": self.joint_limit_rate,
-                             "velocity_limit_rate": self.velocity_limit_rate}
+                             "velocity_limit_rate": self.velocity_limit_rate, "zmp_moment": self.zmp_moment}
         if self.friction is not None:
             d["friction"] = self.friction
         if self.min_normal_force is not None:
@@ -165,7 +169,7 @@ class ConstraintSettings:
 
 
 _CONSTRAINT_KEYS = {"zmp_margin", "friction", "min_normal_force", "joint_limits", "velocity_limits",
-                    "torque_limits", "input_limits", "limits", "joint_limit_rate", "velocity_limit_rate"}
+                    "torque_limits", "input_limits", "limits", "joint_limit_rate", "velocity_limit_rate", "zmp_moment"}
 
 
 def parse_constraints(raw: Any, joints: Sequence[str]) -> ConstraintSettings:
@@ -207,10 +211,58 @@ def parse_constraints(raw: Any, joints: Sequence[str]) -> ConstraintSettings:
     return ConstraintSettings(
         zmp_margin=margin, friction=mu, min_normal_force=fmin, joint_limits=flag("joint_limits"),
         velocity_limits=flag("velocity_limits"), torque_limits=flag("torque_limits"),
-        input_limits=flag("input_limits"), limits=limits,
+        input_limits=flag("input_limits"), limits=limits, zmp_moment=flag("zmp_moment"),
         joint_limit_rate=_num(raw.get("joint_limit_rate", 20.0), "constraints.joint_limit_rate", positive=True),
         velocity_limit_rate=_num(raw.get("velocity_limit_rate", 20.0), "constraints.velocity_limit_rate",
                                  positive=True))
+
+
+#: ``--constraints`` keys: the condition switches and numbers of the ``constraints:`` block
+_OVERRIDE_KEYS = ("zmp_margin", "friction", "min_normal_force", "joint_limits", "velocity_limits", "torque_limits",
+                  "input_limits", "zmp_moment", "joint_limit_rate", "velocity_limit_rate")
+_FLAGS = ("joint_limits", "velocity_limits", "torque_limits", "input_limits", "zmp_moment")
+_ON, _OFF = ("on", "true", "yes", "1"), ("off", "false", "no", "0")
+
+
+def override_constraints(c: ConstraintSettings, spec: str, joints: Sequence[str],
+                         option: str = "--constraints") -> ConstraintSettings:
+    """``c`` with the settings of ``spec`` (``KEY=VALUE[,KEY=VALUE...]``) replaced.
+
+    Keys are those of the ``constraints:`` block except ``limits``: the four limit
+    switches take ``on``/``off``; ``friction`` (mu) and ``min_normal_force`` (N) take a
+    number, or ``off`` to drop the condition; ``zmp_margin`` (m) a number (``off``: 0);
+    the two rates (1/s) a positive number. The result is checked as the block itself
+    is (:func:`parse_constraints`); a bad item raises one :class:`ScenarioError`
+    naming ``option`` and the item."""
+    raw: dict[str, Any] = c.to_dict()
+    for item in (s.strip() for s in spec.split(",")):
+        if not item:
+            continue
+        key, eq, val = (t.strip() for t in item.partition("="))
+        if not eq or not val:
+            raise ScenarioError(f"expected KEY=VALUE, found {excerpt(item)}", option)
+        if key not in _OVERRIDE_KEYS:
+            raise ScenarioError(f"unknown key {excerpt(key)}; keys: {', '.join(_OVERRIDE_KEYS)}", option)
+        low = val.lower()
+        if key in _FLAGS:
+            if low not in _ON + _OFF:
+                raise ScenarioError(f"{key}: expected on or off, found {excerpt(val)}", option)
+            raw[key] = low in _ON
+            continue
+        if low in ("off", "none", "false", "no") and key in ("friction", "min_normal_force", "zmp_margin"):
+            raw[key] = 0.0 if key == "zmp_margin" else None
+            if raw[key] is None:
+                raw.pop(key)
+            continue
+        try:
+            raw[key] = float(val)
+        except ValueError:
+            what = "off or a number" if key in ("friction", "min_normal_force", "zmp_margin") else "a number"
+            raise ScenarioError(f"{key}: expected {what}, found {excerpt(val)}", option) from None
+    try:
+        return parse_constraints(raw, joints)
+    except ScenarioError as exc:
+        raise ScenarioError(str(exc).replace("constraints.", ""), option) from None
 
 
 @dataclass(frozen=True)
@@ -248,8 +300,11 @@ class Scenario:
         m = self.constraints.zmp_margin
         return (self.bounds[0] + m, self.bounds[1] - m)
 
-    def with_constraints(self, constraints: "ConstraintSettings") -> "Scenario":
-        """The same scenario with another ``constraints:`` block."""
+    def with_constraints(self, constraints: "ConstraintSettings | str") -> "Scenario":
+        """The same scenario with another ``constraints:`` block, or with the
+        ``KEY=VALUE,...`` overrides of :func:`override_constraints` applied to its own."""
+        if isinstance(constraints, str):
+            constraints = override_constraints(self.constraints, constraints, self.joint_names)
         return replace(self, constraints=constraints)
 
     @property
