@@ -32,6 +32,14 @@ def robots(as_json: bool) -> None:
                 "description": desc.description,
             }
         )
+    from zmpguard.codegen.description import bundled_spatial_robots
+
+    for name in bundled_spatial_robots():  # 3-D robots: the support polygon's x-extent in the table
+        desc = load_description(name)
+        xs = [v[0] for v in desc.support]
+        rows.append({"name": desc.name, "dof": desc.n_dof, "mass_kg": round(desc.total_mass, 9),
+                     "support_m": [min(xs), max(xs)], "description": desc.description, "model": "spatial",
+                     "support_polygon": [list(v) for v in desc.support]})
     if as_json:
         click.echo(json.dumps(rows, indent=2))
         return

@@ -330,3 +330,19 @@ def test_cli_import_spatial(tmp_path):
                                  "--support-polygon", "0,0;1,x", "-o", str(out)])
     assert r.exit_code == 2 and "support-polygon" in r.output
     assert math.isfinite(desc.total_mass)
+
+
+def test_robots_lists_the_bundled_3d_humanoid():
+    import json
+
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main as cli
+
+    r = CliRunner().invoke(cli, ["robots", "--json"])
+    rows = {row["name"]: row for row in json.loads(r.output)}
+    t = rows["talos3d"]
+    assert t["model"] == "spatial" and t["dof"] == 22 and len(t["support_polygon"]) == 4
+    assert t["support_m"] == [-0.1, 0.11] and "humanoid8" in rows
+    r = CliRunner().invoke(cli, ["robots"])
+    assert r.exit_code == 0 and any(ln.startswith("talos3d") for ln in r.output.splitlines())
