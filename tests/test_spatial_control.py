@@ -238,3 +238,15 @@ def test_talos3d_mujoco_free_sole():
         off = validate_spatial_scenario(b, name, "off").summary
         assert max(on["model_check"].values()) < 1e-8 and on["cop_vs_zmp_before_push_mm"] < 0.01
         assert off["rolled"] and not on["rolled"] and on["recovered"], (name, on, off)
+
+
+def test_paper_switching_keeps_the_zmp_inside_with_its_sampled_overshoot(mini_build):
+    """Law (12) exactly (paper switching): the ZMP overshoots the margin by about
+    |p'| dt at a corner but stays inside the real polygon, and the robot recovers."""
+    from zmpguard.runtime.simulate_spatial import SpatialPush, simulate_spatial
+
+    push = [SpatialPush(0.2, "chest", (7.0, 4.0, 0.0))]
+    r = simulate_spatial(mini_build, np.zeros(4), 2.5, push, law="nearest", switching="paper")
+    s = r.summary
+    assert s["recovered"] and not s["tipped"]
+    assert -0.005 < s["zmp_max_outside_support"] < -0.003  # past the 5 mm margin, inside the sole
