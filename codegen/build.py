@@ -281,7 +281,8 @@ def split_unit(path: Path, min_lines: int = _SPLIT_LINES) -> list[Path]:
     leaf function (one that calls no other generated function) longer than
     ``min_lines`` lines moves to ``<stem>_<k>.c``: the same preamble (prefix macros,
     helpers, constants, all static), then the definition made external; the original
-    file keeps a prototype in its place. Symbols keep CasADi's per-file prefix, so
+    file keeps a prototype in its place. A file whose one large function has little
+    beside it stays whole. Symbols keep CasADi's per-file prefix, so
     nothing else changes. Returns the new files (empty if nothing moved; a file
     whose layout is not recognised is left whole)."""
     text = path.read_text(encoding="utf-8")
@@ -303,8 +304,9 @@ def split_unit(path: Path, min_lines: int = _SPLIT_LINES) -> list[Path]:
             continue
         moved.append((m.start(), end, m.group("proto"), text[m.start():end].replace("static " + m.group("proto"),
                                                                                      m.group("proto"), 1)))
-    if not moved:
-        return []
+    rest = text.count("\n") - sum(text.count("\n", a, b) for a, b, _, _ in moved)
+    if not moved or (len(moved) == 1 and rest < min_lines):
+        return []  # one large function with little beside it: nothing would compile in parallel
     out: list[Path] = []
     rest, k0 = [], 0
     for k, (a, b, proto, definition) in enumerate(moved):

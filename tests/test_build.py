@@ -338,6 +338,8 @@ def test_large_leaf_functions_compile_in_units_of_their_own(builds, tmp_path):
         main = (src / (part.stem.rsplit("_", 1)[0] + ".c")).read_text()
         assert f"/* {names[0]}:(" not in main
     assert {"qp_iterate", "controller_rows", "plant_step"} <= moved
+    # a unit that is one large function stays whole (nothing would compile beside it)
+    assert (src / "f_plant_step.c").is_file() and not (src / "f_plant_step_0.c").exists()
     # a function below the threshold stays; text CasADi did not write is left alone
     x = ca.SX.sym("x", 3)
     cg = ca.CodeGenerator("small.c")
