@@ -36,7 +36,7 @@ __all__ = [
 ]
 
 #: the corrective laws a command accepts; ``off`` means invariance control off
-LAW_CHOICES = ("off", "min-norm", "nearest", "weighted")
+LAW_CHOICES = ("off", "min-norm", "nearest", "weighted", "capture")
 
 _BUILD_HELP = ("Root folder of compiled builds (default: $ZMPGUARD_BUILD_DIR, the checkout's generated/, "
                "or the user cache).")

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from zmpguard.codegen.capture import capture_rates
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, _sel, qp_initial_state, qp_solver, state_layout, state_offsets
@@ -67,10 +68,15 @@ def log_layout(n: int) -> list[tuple[str, int]]:
     ``fx`` horizontal ground force (N; |fx| / fz is the friction the foot needs),
     ``act`` 0/1 per condition kind (``KINDS`` order) active in the QP's solution,
     ``infeasible`` the number of priority relaxations the step needed (0-3; 4: none
-    sufficed and the control is nominal), ``qp_steps`` active-set changes of the QP."""
+    sufficed and the control is nominal), ``qp_steps`` active-set changes of the QP;
+    ``xi`` the capture point of the whole-body CoM (m, :mod:`zmpguard.codegen.capture`),
+    ``omega0`` its pendulum rate (1/s), ``cp_y`` the larger of its two invariance functions
+    (m; > 0: the capture condition is violated), ``cp_act`` 0/1 the capture row active in the
+    QP (``law: capture``), ``fail`` 0/1 the failure criterion (see :mod:`zmpguard.runtime.failure`)."""
     return [("r", 1), ("rdot", 1), ("mode", 1), ("singular", 1), ("fz", 1),
             ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("fx", 1),
-            ("act", len(KINDS)), ("infeasible", 1), ("qp_steps", 1)]
+            ("act", len(KINDS)), ("infeasible", 1), ("qp_steps", 1),
+            ("xi", 1), ("omega0", 1), ("cp_y", 1), ("cp_act", 1), ("fail", 1)]
 
 
 def corrective_control(
@@ -101,8 +107,9 @@ def corrective_control(
 
 
 #: softness of a relaxed row in the conflict phases, by priority level (1 highest):
-#: phase 1 relaxes level 3, phase 2 levels 2-3, phase 3 every level (see controller_function)
-_SOFT = {1: 1e-10, 2: 1e-7, 3: 1e-4}
+#: phase 1 relaxes level 3, phase 2 levels 2-3, phase 3 every level (see controller_function);
+#: level 4 (the capture point of ``law: capture``) is soft in every phase
+_SOFT = {1: 1e-10, 2: 1e-7, 3: 1e-4, 4: 1e-4}
 
 
 def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
@@ -113,8 +120,9 @@ def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
 
 def _row_count(n: int) -> int:
     """QP rows: ZMP, contact, friction (2), joint box (n: position and speed limits
-    of joint j act on u_j), motor rows (n: torque and input limits act on (M u)_j)."""
-    return 4 + 2 * n
+    of joint j act on u_j), motor rows (n: torque and input limits act on (M u)_j), the
+    capture point (1, ``law: capture``)."""
+    return 5 + 2 * n
 
 
 def _ad_rates(y: ca.SX, x: ca.SX, xdot: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -236,6 +244,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     qp, dims = qp_solver(n, m)
     lay = param_layout(n)
     rates = condition_rates(model)
+    cp_rates = capture_rates(model)
 
     # ---------------------------------------------------------- the rows (SX)
     xp = ca.SX.sym("xp", 3 * n)
@@ -339,9 +348,27 @@ def controller_function(model: PlanarModel) -> ca.Function:
         i_lo = _sel(use_i, -P["v_max"][j] - v0[j], -BIG)
         add(Mv[j, :], ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), 3,
             _sel(i_hi < t_hi, 1, 0), _sel(i_lo > t_lo, 1, 0))
+    # capture point (law: capture, zmpguard.codegen.capture): y = h + h'/cp_lam <= 0 on both sides,
+    # always soft (level 4: it gives way to every other condition). Inside, the predictive
+    # y + dt y' <= 0; outside (after a push) the recovery y' <= -cp_rate y, not -y/dt, which
+    # would ask for an impulsive correction.
+    C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
+                                               P["y_u"] - P["cp_inset"])))
+    cap_on = ca.logic_and(P["law"] == LAWS["capture"], loaded)
+
+    def cp_bound(y: ca.SX, kappa: ca.SX) -> ca.SX:
+        return -kappa - y * _sel(y <= 0, 1 / dt, P["cp_rate"])
+
+    # the two sides share one gradient up to sign (h_hi = -h_lo + const): one row g^T u in [lo, hi]
+    add(C["g_hi"], _sel(cap_on, cp_bound(C["y_hi"], C["k_hi"]), BIG),
+        _sel(cap_on, -cp_bound(C["y_lo"], C["k_lo"]), -BIG), 4)
+    xi = C["xi"]
+    cp_y = ca.fmax(C["y_lo"], C["y_hi"])
+    fail = _sel(ca.logic_or(xi < P["y_l"] - P["fail_margin"], xi > P["y_u"] + P["fail_margin"]), 1, 0)
 
     # scaled, normalised rows in z = W^-1 (u - u0)
-    d = _sel(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n))
+    d = _sel(ca.logic_or(P["law"] == LAWS["weighted"], P["law"] == LAWS["capture"]), P["w"] * P["w"],
+             ca.SX.ones(n))
     d = _sel(minnorm, ca.SX.ones(n), d)
     u0 = _sel(minnorm, ca.SX.zeros(n), u_nom)
     sqd = ca.sqrt(d)
@@ -358,18 +385,19 @@ def controller_function(model: PlanarModel) -> ca.Function:
         G_hat.append(gs / nu)
         hi_hat.append(_sel(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
         lo_hat.append(_sel(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
-    soft = [ca.DM([_SOFT[lv] if lv > 3 - k else 0.0 for lv in levels]) for k in range(4)]
+    soft = [ca.DM([_SOFT[lv] if lv > 3 - k or lv == 4 else 0.0 for lv in levels]) for k in range(4)]
     base = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
     pre = _cse_function("controller_rows", [xp, des, p],
                       [base, u0, sqd, u_nom, qdd, r, rw, a, b,
                        ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0)),
-                       ca.vertcat(*kind_hi), ca.vertcat(*kind_lo)])
+                       ca.vertcat(*kind_hi), ca.vertcat(*kind_lo),
+                       ca.vertcat(xi, C["omega0"], cp_y, fail)])
 
     # ---------------------------------------------- the QP and its phases (MX)
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))
-    base_m, u0_m, sqd_m, unom_m, qdd_m, r_m, rw_m, a_m, b_m, sing_m, khi_m, klo_m = pre(xp_m, des_m, p_m)
+    base_m, u0_m, sqd_m, unom_m, qdd_m, r_m, rw_m, a_m, b_m, sing_m, khi_m, klo_m, cpv_m = pre(xp_m, des_m, p_m)
     st0 = ca.DM(qp_initial_state(dims))
     inf_k = state_offsets(dims)["infeasible"][0]
     st = qp(st0, ca.vertcat(base_m, soft[0]))
@@ -394,6 +422,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     sing_s, mn_dir = flags_s[0], flags_s[1]
     rw_s = ca.SX.sym("rw", 3)
     khi_s, klo_s = ca.SX.sym("khi", m), ca.SX.sym("klo", m)
+    cpv_s = ca.SX.sym("cpv", 4)
     S = _split(st_s, state_layout(dims))
     failed_all = phase_s > 3.5
     u = _sel(failed_all, unom_s, u0_s + sqd_s * S["z"])
@@ -420,10 +449,14 @@ def controller_function(model: PlanarModel) -> ca.Function:
     mode = _sel(sing_s > 0.5, 0, mode)
     v = model.v_of_u(xp_s[:n], xp_s[n:2 * n], qdd_s, u)
     rdot = ca.dot(a_s, u) - b_s
-    log = ca.vertcat(r_s, rdot, mode, sing_s, rw_s[2], qdd_s, u, unom_s, v, rw_s[1], act, phase_s, S["steps"])
+    cp_k = 4 + 2 * n  # the capture row
+    cp_act = anyof(act_hi[cp_k], act_lo[cp_k])
+    log = ca.vertcat(r_s, rdot, mode, sing_s, rw_s[2], qdd_s, u, unom_s, v, rw_s[1], act, phase_s, S["steps"],
+                     cpv_s[0], cpv_s[1], cpv_s[2], cp_act, cpv_s[3])
     post = _cse_function("controller_apply", [xp_s, st_s, u0_s, sqd_s, unom_s, qdd_s, a_s, b_s, r_s, flags_s,
-                                            phase_s, rw_s, khi_s, klo_s], [v, u, log])
-    v_m, u_m, log_m = post(xp_m, st, u0_m, sqd_m, unom_m, qdd_m, a_m, b_m, r_m, sing_m, phase, rw_m, khi_m, klo_m)
+                                            phase_s, rw_s, khi_s, klo_s, cpv_s], [v, u, log])
+    v_m, u_m, log_m = post(xp_m, st, u0_m, sqd_m, unom_m, qdd_m, a_m, b_m, r_m, sing_m, phase, rw_m, khi_m, klo_m,
+                           cpv_m)
     return ca.Function(
         "controller", [xp_m, des_m, p_m], [v_m, u_m, log_m], ["xp", "des", "p"], ["v", "u", "log"]
     )

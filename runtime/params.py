@@ -24,6 +24,10 @@ Layout of ``p`` (:func:`param_layout`, sizes for ``n`` joints, SI units):
 ``qd_max``     n     joint speed limits (rad/s)
 ``tau_max``    n     motor torque limits (N m)
 ``v_max``      n     motor input limits (N m/s, the unit of ``v`` in ``tau' + K tau = v``)
+``cp_lam``     1     rate of the capture-point invariance function (1/s, ``law: capture``)
+``cp_rate``    1     recovery rate of a capture point outside its interval (1/s)
+``cp_inset``   1     the capture point is kept this far inside ``[y_l, y_u]`` (m; < 0: beyond)
+``fail_margin`` 1    failure criterion: capture point this far beyond ``[y_l, y_u]`` (m)
 =============  ====  ==========================================================
 
 The ZMP condition is on whenever ``law > 0``; the others only when enabled.
@@ -48,6 +52,7 @@ __all__ = [
     "KINDS",
     "PRIORITY",
     "NO_LIMIT",
+    "CAPTURE_DEFAULTS",
     "param_layout",
     "layout_size",
     "optional_defaults",
@@ -60,7 +65,7 @@ __all__ = [
 ]
 
 #: corrective-law codes of the parameter ``law`` (0 disables invariance control)
-LAWS: dict[str, int] = {"off": 0, "min-norm": 1, "nearest": 2, "weighted": 3}
+LAWS: dict[str, int] = {"off": 0, "min-norm": 1, "nearest": 2, "weighted": 3, "capture": 4}
 #: switching codes of the parameter ``switching``
 SWITCHING: dict[str, int] = {"paper": 0, "predictive": 1}
 #: the optional conditions, in the order of the ``enable`` entry
@@ -72,6 +77,9 @@ PRIORITY: dict[str, int] = {"zmp": 1, "contact": 1, "friction": 1, "position": 2
                             "torque": 3, "input": 3}
 #: the value packed for a limit that is not given (large, finite)
 NO_LIMIT = 1.0e9
+#: defaults of the capture-point condition (``law: capture``) and the failure criterion
+#: (see zmpguard.codegen.capture and zmpguard.runtime.failure)
+CAPTURE_DEFAULTS: dict[str, float] = {"cp_lam": 10.0, "cp_rate": 10.0, "cp_inset": 0.0, "fail_margin": 0.02}
 
 
 def param_layout(n: int) -> list[tuple[str, int]]:
@@ -82,6 +90,7 @@ def param_layout(n: int) -> list[tuple[str, int]]:
         ("dt", 1), ("gamma", 1), ("sing_tol", 1),
         ("enable", len(CONDITIONS)), ("f_min", 1), ("mu", 1), ("lam_q", 1), ("lam_v", 1),
         ("q_lo", n), ("q_hi", n), ("qd_max", n), ("tau_max", n), ("v_max", n),
+        ("cp_lam", 1), ("cp_rate", 1), ("cp_inset", 1), ("fail_margin", 1),
     ]
 
 
@@ -91,7 +100,9 @@ def optional_defaults(n: int) -> dict[str, np.ndarray]:
     return {"enable": np.zeros(len(CONDITIONS)), "f_min": np.zeros(1), "mu": np.ones(1),
             "lam_q": np.full(1, 20.0), "lam_v": np.full(1, 20.0), "q_lo": np.full(n, -NO_LIMIT),
             "q_hi": np.full(n, NO_LIMIT), "qd_max": np.full(n, NO_LIMIT), "tau_max": np.full(n, NO_LIMIT),
-            "v_max": np.full(n, NO_LIMIT)}
+            "v_max": np.full(n, NO_LIMIT), "cp_lam": np.full(1, CAPTURE_DEFAULTS["cp_lam"]),
+            "cp_rate": np.full(1, CAPTURE_DEFAULTS["cp_rate"]), "cp_inset": np.full(1, CAPTURE_DEFAULTS["cp_inset"]),
+            "fail_margin": np.full(1, CAPTURE_DEFAULTS["fail_margin"])}
 
 
 def layout_size(layout: Sequence[tuple[str, int]]) -> int:
@@ -189,7 +200,8 @@ class ControllerParams:
         KP, KD, KA: jerk-form gains (1/s^3, 1/s^2, 1/s); :meth:`with_omega` sets a triple pole.
         w: diagonal of W (law (17)), > 0.
         y_l, y_u: admissible ZMP interval (m), ``y_l < y_u``.
-        law: ``off``, ``min-norm``, ``nearest`` or ``weighted`` (a code is accepted too).
+        law: ``off``, ``min-norm``, ``nearest``, ``weighted`` or ``capture`` (weighted plus the
+            capture-point condition; a code is accepted too).
         switching: ``paper`` or ``predictive`` (or its code).
         dt: sampling period (s), > 0.
         gamma: recovery gain of the paper switching (1/s), >= 0.
@@ -201,6 +213,8 @@ class ControllerParams:
         q_lo, q_hi: joint limits (rad); qd_max (rad/s), tau_max (N m), v_max (N m/s): > 0.
             ``None``: no limit (packed as :data:`NO_LIMIT`); enabling a condition without
             its limits is refused.
+        cp_lam, cp_rate (1/s), cp_inset (m): the capture-point condition of ``law: capture``.
+        fail_margin (m): the failure criterion (every law).
 
     Every value is checked when the object is made; a bad one raises
     :class:`~zmpguard.runtime.errors.ParameterError` naming the field.
@@ -228,6 +242,10 @@ class ControllerParams:
     qd_max: Any = None
     tau_max: Any = None
     v_max: Any = None
+    cp_lam: float = CAPTURE_DEFAULTS["cp_lam"]
+    cp_rate: float = CAPTURE_DEFAULTS["cp_rate"]
+    cp_inset: float = CAPTURE_DEFAULTS["cp_inset"]
+    fail_margin: float = CAPTURE_DEFAULTS["fail_margin"]
 
     def __post_init__(self) -> None:
         n = self.n
@@ -251,6 +269,10 @@ class ControllerParams:
         s(self, "mu", _finite(self.mu, "mu", positive=True))
         s(self, "lam_q", _finite(self.lam_q, "lam_q", positive=True))
         s(self, "lam_v", _finite(self.lam_v, "lam_v", positive=True))
+        s(self, "cp_lam", _finite(self.cp_lam, "cp_lam", positive=True))
+        s(self, "cp_rate", _finite(self.cp_rate, "cp_rate", nonneg=True))
+        s(self, "cp_inset", _finite(self.cp_inset, "cp_inset"))
+        s(self, "fail_margin", _finite(self.fail_margin, "fail_margin"))
         en = tuple(self.enabled)
         bad = [e for e in en if e not in CONDITIONS]
         if bad:
@@ -293,7 +315,8 @@ class ControllerParams:
             "f_min": np.array([self.f_min]), "mu": np.array([self.mu]),
             "lam_q": np.array([self.lam_q]), "lam_v": np.array([self.lam_v]),
             "q_lo": self.q_lo, "q_hi": self.q_hi, "qd_max": self.qd_max, "tau_max": self.tau_max,
-            "v_max": self.v_max,
+            "v_max": self.v_max, "cp_lam": np.array([self.cp_lam]), "cp_rate": np.array([self.cp_rate]),
+            "cp_inset": np.array([self.cp_inset]), "fail_margin": np.array([self.fail_margin]),
         }
 
     def pack(self, layout: Sequence[tuple[str, int]] | None = None) -> np.ndarray:
@@ -323,7 +346,8 @@ class ControllerParams:
             raise ParameterError(f"needs {layout_size(lay)} values, found {v.size}", "p")
         P = split(v, lay)
         kw: dict[str, Any] = {k: P[k] for k in ("KP", "KD", "KA", "w") if k in P}
-        for k in ("y_l", "y_u", "dt", "gamma", "sing_tol", "f_min", "mu", "lam_q", "lam_v"):
+        for k in ("y_l", "y_u", "dt", "gamma", "sing_tol", "f_min", "mu", "lam_q", "lam_v", "cp_lam", "cp_rate",
+                  "cp_inset", "fail_margin"):
             if k in P:
                 kw[k] = float(P[k][0])
         if "law" in P:

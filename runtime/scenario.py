@@ -116,6 +116,13 @@ class ControllerSettings:
     switching: str = "predictive"
     gamma: float = 0.0
     sing_tol: float = 1e-12
+    #: the capture-point condition of ``law: capture`` and the failure criterion
+    #: (``lam``, ``rate`` 1/s; ``inset``, ``fail_margin`` m; see zmpguard.runtime.params.CAPTURE_DEFAULTS)
+    capture: Mapping[str, float] = field(default_factory=dict)
+
+
+#: scenario key under ``controller.capture`` -> ControllerParams field
+CAPTURE_KEYS: dict[str, str] = {"lam": "cp_lam", "rate": "cp_rate", "inset": "cp_inset", "fail_margin": "fail_margin"}
 
 
 @dataclass(frozen=True)
@@ -288,7 +295,8 @@ class Scenario:
             "gains": {"KP": posture(self.KP), "KD": posture(self.KD), "KA": posture(self.KA)},
             "controller": {"law": self.controller.law, "weights": dict(self.controller.weights),
                            "switching": self.controller.switching, "gamma": self.controller.gamma,
-                           "sing_tol": self.controller.sing_tol},
+                           "sing_tol": self.controller.sing_tol}
+                          | ({"capture": dict(self.controller.capture)} if self.controller.capture else {}),
             "bounds": [self.bounds[0], self.bounds[1]],
             "constraints": self.constraints.to_dict(),
             "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]}
@@ -340,7 +348,8 @@ class Scenario:
                 law=self.controller.law, switching=self.controller.switching, dt=self.dt,
                 gamma=self.controller.gamma, sing_tol=self.controller.sing_tol, enabled=c.enabled,
                 f_min=c.min_normal_force or 0.0, mu=c.friction or 1.0, lam_q=c.joint_limit_rate,
-                lam_v=c.velocity_limit_rate, **lim)
+                lam_v=c.velocity_limit_rate,
+                **{CAPTURE_KEYS[k]: v for k, v in self.controller.capture.items()}, **lim)
         except ParameterError as exc:
             where = {"y_l": "constraints.zmp_margin", "qd_max": "constraints.velocity_limits",
                      "tau_max": "constraints.torque_limits", "v_max": "constraints.input_limits"}
@@ -569,8 +578,16 @@ def load_scenario(
             raise ScenarioError(f"missing {', '.join(sorted(missing))} (or give omega)", "gains")
         KP, KD, KA = (_gain(gains[k], joints, f"gains.{k}") for k in ("KP", "KD", "KA"))
 
-    c = _mapping(data.get("controller"), "controller", "law, weights, switching, gamma, sing_tol")
-    _unknown(c, {"law", "weights", "switching", "gamma", "sing_tol"}, "controller")
+    c = _mapping(data.get("controller"), "controller", "law, weights, switching, gamma, sing_tol, capture")
+    _unknown(c, {"law", "weights", "switching", "gamma", "sing_tol", "capture"}, "controller")
+    cap_raw = _mapping(c.get("capture"), "controller.capture", "lam, rate, inset, fail_margin")
+    _unknown(cap_raw, set(CAPTURE_KEYS), "controller.capture")
+    capture = {}
+    for k, v in cap_raw.items():
+        capture[k] = _num(v, f"controller.capture.{k}", positive=k == "lam", bound=MAX_GAIN,
+                          unit="1/s" if k in ("lam", "rate") else "m")
+        if k == "rate" and capture[k] < 0:
+            raise ScenarioError(f"the recovery rate must be >= 0 1/s, found {capture[k]:g}", "controller.capture.rate")
     law = _choice(c.get("law", "weighted"), LAW_CODES, "controller.law", "law")
     switching = _choice(c.get("switching", "predictive"), SWITCHING_CODES, "controller.switching", "switching")
     weights = _mapping(c.get("weights"), "controller.weights", "joint name -> weight")
@@ -579,7 +596,7 @@ def load_scenario(
     settings = ControllerSettings(
         law=law, weights={j: float(wvec[i]) if j in weights else 1.0 for i, j in enumerate(joints)},
         switching=switching, gamma=_num(c.get("gamma", 0.0), "controller.gamma", bound=MAX_GAIN, unit="1/s"),
-        sing_tol=_num(c.get("sing_tol", 1e-12), "controller.sing_tol", positive=True, bound=1.0))
+        sing_tol=_num(c.get("sing_tol", 1e-12), "controller.sing_tol", positive=True, bound=1.0), capture=capture)
     if settings.gamma < 0:
         raise ScenarioError(f"the recovery gain must be >= 0 1/s, found {settings.gamma:g}", "controller.gamma")
 

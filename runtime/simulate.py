@@ -85,6 +85,14 @@ class SimulationResult:
     com: np.ndarray | None = None  # (n_steps + 1, 2) world (x, z) of the CoM, m; NaN where not stored
     description: dict[str, Any] = field(default_factory=dict)  # the robot description of the build
     provenance: dict[str, Any] = field(default_factory=dict)  # zmpguard version, build key, command
+    # per step (builds that log them, zmpguard.codegen.capture): the capture point of the whole-body
+    # CoM (m), its pendulum rate (1/s), the capture condition's invariance function (m; > 0 violated),
+    # the capture row active in the QP (law: capture) and the compiled failure flag (runtime/failure.py)
+    capture: np.ndarray | None = None
+    capture_omega: np.ndarray | None = None
+    capture_y: np.ndarray | None = None
+    capture_active: np.ndarray | None = None
+    failure_flag: np.ndarray | None = None
 
     @property
     def invariance(self) -> bool:
@@ -301,6 +309,9 @@ def simulate(
         qp_steps=L["qp_steps"][0].copy() if "qp_steps" in L else np.zeros(N),
         segments=[list(sg) for sg in getattr(build, "segments", [])], com=com,
         description=dict(getattr(build, "description", None) or {}), provenance=_provenance(build))
+    if "xi" in L:
+        res.capture, res.capture_omega, res.capture_y = L["xi"][0].copy(), L["omega0"][0].copy(), L["cp_y"][0].copy()
+        res.capture_active, res.failure_flag = L["cp_act"][0] > 0.5, L["fail"][0] > 0.5
     res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
     for msg in res.summary["warnings"]:
         log.log(logging.WARNING if warn else logging.DEBUG, "%s: %s", scenario.name, msg)

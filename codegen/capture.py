@@ -1,0 +1,97 @@
+"""The capture point of the whole-body CoM and its invariance condition (symbolic side).
+
+**Capture point.** With ``c = (c_x, c_z)`` the whole-body CoM (m, world frame) and
+``omega0 = sqrt(g / c_z)`` (1/s) the rate of the linear inverted pendulum at the
+current CoM height, the capture point (divergent component of motion) is
+
+    xi = c_x + c_x' / omega0        (m, world x on the ground).
+
+From the moment balance about the ZMP ``r`` (the ground force has no moment there)
+with ``c_z`` about constant, ``c_x'' = omega0^2 (c_x - r) - L'/(m c_z)`` where ``L`` is
+the centroidal angular momentum about +y (the sign convention of the joints: a
+positive rate turns +z toward +x). Hence
+
+    xi' = omega0 (xi - r) - L' / (m c_z omega0) .
+
+With the ZMP held anywhere on the foot ``[y_l, y_u]`` and no angular momentum
+exchanged, ``xi`` moves away from the ZMP at the rate ``omega0``: a capture point
+outside the foot diverges (the ZMP cannot be put beyond it), one inside can be held
+(``r = xi``). So ``y_l <= xi <= y_u`` is the viability condition of the pendulum;
+the whole body can move ``xi`` further only through ``L'`` (swinging arms, trunk),
+a bounded reserve. This is the quantity :mod:`zmpguard.codegen.control` keeps
+inside the support under ``law: capture`` and logs every step (the failure
+criterion of :mod:`zmpguard.runtime.failure`).
+
+**Relative degree.** ``xi`` depends on ``(q, q')``, ``xi'`` on ``q''``, and ``xi''`` is
+affine in ``u = q'''``: relative degree 2. The condition ``h = y_l - xi <= 0`` (and
+``h = xi - y_u <= 0``) is kept through the invariance function of relative degree one
+
+    y = h + h' / lam_c        (m),
+
+the output of the cascade ``h_2 = h' + lam_c h`` scaled by ``1/lam_c``: its impulse
+response ``exp(-lam_c t)`` is positive, so ``y <= 0`` for all t keeps ``h <= 0`` from
+every state with ``h <= 0`` and ``y <= 0``. Its rate ``y' = G u + kappa`` is affine in
+u; ``G`` and ``kappa`` are CasADi AD derivatives (no formula typed in).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from zmpguard.codegen.model import PlanarModel
+
+__all__ = ["capture_point_expr", "capture_functions", "capture_rates"]
+
+
+def capture_point_expr(model: PlanarModel, q: ca.SX | None = None, qd: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
+    """``(xi, omega0)`` as SX in the model's ``q, qd`` (m, 1/s): the capture point of
+    the whole-body CoM and the pendulum rate ``sqrt(g / c_z)`` at the current CoM height."""
+    s = model.sym
+    q0, qd0 = s["q"], s["qd"]
+    com = s["com"]
+    cx, cz = com[0], com[1]
+    cxd = ca.jtimes(cx, q0, qd0)
+    g = float(model.description.gravity)
+    omega0 = ca.sqrt(g / cz)
+    xi = cx + cxd / omega0
+    if q is not None or qd is not None:
+        xi, omega0 = (ca.substitute(e, ca.vertcat(q0, qd0), ca.vertcat(q if q is not None else q0,
+                                                                        qd if qd is not None else qd0))
+                      for e in (xi, omega0))
+    return xi, omega0
+
+
+def capture_rates(model: PlanarModel) -> ca.Function:
+    """``capture_rates(q, qd, qdd, lam_c, lo, hi) -> (xi, omega0, y_lo, g_lo, k_lo, y_hi, g_hi, k_hi)``.
+
+    ``xi`` the capture point (m), ``omega0`` (1/s); for the two sides ``h = lo - xi``
+    and ``h = xi - hi`` the invariance functions ``y = h + h'/lam_c`` (m) and their
+    rates ``y' = g^T u + k`` along ``x' = (q', q'', u)`` (g: n, m s^3/rad; k: m/s), in the
+    linearised coordinates ``x = (q, q', q'')``; all derivatives by CasADi AD."""
+    n = model.n
+    s = model.sym
+    q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
+    x = ca.vertcat(q, qd, qdd)
+    xdot = ca.vertcat(qd, qdd, u)
+    lam = ca.SX.sym("lam_c")
+    lo, hi = ca.SX.sym("lo"), ca.SX.sym("hi")
+    xi, omega0 = capture_point_expr(model)
+    outs: list = [xi, omega0]
+    zero = ca.SX.zeros(n)
+    for h in (lo - xi, xi - hi):
+        hd = ca.substitute(ca.jtimes(h, x, xdot), u, zero)  # h depends on (q, q'): h' has no u
+        y = h + hd / lam
+        yd = ca.jtimes(y, x, xdot)
+        G = ca.jacobian(yd, u)
+        kappa = ca.substitute(yd - ca.mtimes(G, u), u, zero)
+        outs += [y, G.T, kappa]
+    return ca.Function("capture_rates", [q, qd, qdd, lam, lo, hi], outs,
+                       ["q", "qd", "qdd", "lam_c", "lo", "hi"],
+                       ["xi", "omega0", "y_lo", "g_lo", "k_lo", "y_hi", "g_hi", "k_hi"])
+
+
+def capture_functions(model: PlanarModel) -> dict[str, ca.Function]:
+    """Functions for export: ``capture_point(q, qd) -> (xi, omega0)`` (m, 1/s)."""
+    q, qd = model.sym["q"], model.sym["qd"]
+    xi, omega0 = capture_point_expr(model)
+    return {"capture_point": ca.Function("capture_point", [q, qd], [xi, omega0], ["q", "qd"], ["xi", "omega0"])}
