@@ -40,7 +40,7 @@ import casadi as ca
 
 from zmpguard.codegen.model import PlanarModel
 
-__all__ = ["capture_point_expr", "capture_functions", "capture_rates"]
+__all__ = ["capture_point_expr", "capture_functions", "capture_rates", "ground_clearance_expr"]
 
 
 def capture_point_expr(model: PlanarModel, q: ca.SX | None = None, qd: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
@@ -88,6 +88,29 @@ def capture_rates(model: PlanarModel) -> ca.Function:
     return ca.Function("capture_rates", [q, qd, qdd, lam, lo, hi], outs,
                        ["q", "qd", "qdd", "lam_c", "lo", "hi"],
                        ["xi", "omega0", "y_lo", "g_lo", "k_lo", "y_hi", "g_hi", "k_hi"])
+
+
+def ground_clearance_expr(model: PlanarModel, horizon: ca.SX) -> ca.SX:
+    """The least predicted height (m) over the body points off the stance foot,
+    ``min_p (z_p + horizon z_p')`` (``horizon`` in s): below 0, a point is about to touch
+    the ground (a failure of the welded-foot model, judged by the run's summary).
+    The points are the named points and joint origins except the stance foot's and the
+    stance joint's (as in the summary's ground check)."""
+    from zmpguard.codegen.model import point_expr
+
+    desc = model.description
+    s = model.sym
+    q, qd, kin = s["q"], s["qd"], s["kin"]
+    root = set((desc.links[0].points or {}).keys()) if hasattr(desc.links[0], "points") else set()
+    zs = [point_expr(desc, kin, p)[1] for p in desc.point_names() if p not in root]
+    zs += [kin.origin[i][1] for i in range(2, len(desc.links))]
+    if not zs:
+        return ca.SX(1e9)
+    pred = [z + horizon * ca.jtimes(z, q, qd) for z in zs]
+    out = pred[0]
+    for e in pred[1:]:
+        out = ca.fmin(out, e)
+    return out
 
 
 def capture_functions(model: PlanarModel) -> dict[str, ca.Function]:

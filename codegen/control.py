@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from zmpguard.codegen.capture import capture_rates
+from zmpguard.codegen.capture import capture_rates, ground_clearance_expr
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, _sel, qp_initial_state, qp_solver, state_layout, state_offsets
@@ -72,11 +72,12 @@ def log_layout(n: int) -> list[tuple[str, int]]:
     ``xi`` the capture point of the whole-body CoM (m, :mod:`zmpguard.codegen.capture`),
     ``omega0`` its pendulum rate (1/s), ``cp_y`` the larger of its two invariance functions
     (m; > 0: the capture condition is violated), ``cp_act`` 0/1 the capture row active in the
-    QP (``law: capture``), ``fail`` 0/1 the failure criterion (see :mod:`zmpguard.runtime.failure`)."""
+    QP (``law: capture``), ``fail`` 0/1 the failure criterion (see :mod:`zmpguard.runtime.failure`),
+    ``clearance`` the least predicted height of a body point (m, :func:`ground_clearance_expr`)."""
     return [("r", 1), ("rdot", 1), ("mode", 1), ("singular", 1), ("fz", 1),
             ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("fx", 1),
             ("act", len(KINDS)), ("infeasible", 1), ("qp_steps", 1),
-            ("xi", 1), ("omega0", 1), ("cp_y", 1), ("cp_act", 1), ("fail", 1)]
+            ("xi", 1), ("omega0", 1), ("cp_y", 1), ("cp_act", 1), ("fail", 1), ("clearance", 1)]
 
 
 def corrective_control(
@@ -110,6 +111,8 @@ def corrective_control(
 #: phase 1 relaxes level 3, phase 2 levels 2-3, phase 3 every level (see controller_function);
 #: level 4 (the capture point of ``law: capture``) is soft in every phase
 _SOFT = {1: 1e-10, 2: 1e-7, 3: 1e-4, 4: 1e-4}
+#: the failure criterion's ZMP part: the ZMP this far beyond the controller's interval (m)
+FAIL_ZMP_TOL = 1e-4
 
 
 def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
@@ -364,7 +367,15 @@ def controller_function(model: PlanarModel) -> ca.Function:
         _sel(cap_on, -cp_bound(C["y_lo"], C["k_lo"]), -BIG), 4)
     xi = C["xi"]
     cp_y = ca.fmax(C["y_lo"], C["y_hi"])
-    fail = _sel(ca.logic_or(xi < P["y_l"] - P["fail_margin"], xi > P["y_u"] + P["fail_margin"]), 1, 0)
+    # the failure criterion (zmpguard.runtime.failure): the capture point beyond the interval by
+    # fail_margin, the ZMP beyond it by FAIL_ZMP_TOL (invariance control lost its hold: a push threw
+    # it out), an unloaded foot, or a body point about to touch the ground
+    d_f = P["fail_margin"]
+    clearance = ground_clearance_expr(model, P["fail_horizon"])
+    clearance = ca.substitute(clearance, ca.vertcat(model.sym["q"], model.sym["qd"]), ca.vertcat(q, qd))
+    fail = _sel(ca.logic_or(ca.logic_or(ca.logic_or(xi < P["y_l"] - d_f, xi > P["y_u"] + d_f),
+                                        ca.logic_or(r < P["y_l"] - FAIL_ZMP_TOL, r > P["y_u"] + FAIL_ZMP_TOL)),
+                            ca.logic_or(ca.logic_not(loaded), clearance < 0)), 1, 0)
 
     # scaled, normalised rows in z = W^-1 (u - u0)
     d = _sel(ca.logic_or(P["law"] == LAWS["weighted"], P["law"] == LAWS["capture"]), P["w"] * P["w"],
@@ -391,7 +402,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
                       [base, u0, sqd, u_nom, qdd, r, rw, a, b,
                        ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0)),
                        ca.vertcat(*kind_hi), ca.vertcat(*kind_lo),
-                       ca.vertcat(xi, C["omega0"], cp_y, fail)])
+                       ca.vertcat(xi, C["omega0"], cp_y, fail, clearance)])
 
     # ---------------------------------------------- the QP and its phases (MX)
     xp_m = ca.MX.sym("xp", 3 * n)
@@ -422,7 +433,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     sing_s, mn_dir = flags_s[0], flags_s[1]
     rw_s = ca.SX.sym("rw", 3)
     khi_s, klo_s = ca.SX.sym("khi", m), ca.SX.sym("klo", m)
-    cpv_s = ca.SX.sym("cpv", 4)
+    cpv_s = ca.SX.sym("cpv", 5)
     S = _split(st_s, state_layout(dims))
     failed_all = phase_s > 3.5
     u = _sel(failed_all, unom_s, u0_s + sqd_s * S["z"])
@@ -452,7 +463,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     cp_k = 4 + 2 * n  # the capture row
     cp_act = anyof(act_hi[cp_k], act_lo[cp_k])
     log = ca.vertcat(r_s, rdot, mode, sing_s, rw_s[2], qdd_s, u, unom_s, v, rw_s[1], act, phase_s, S["steps"],
-                     cpv_s[0], cpv_s[1], cpv_s[2], cp_act, cpv_s[3])
+                     cpv_s[0], cpv_s[1], cpv_s[2], cp_act, cpv_s[3], cpv_s[4])
     post = _cse_function("controller_apply", [xp_s, st_s, u0_s, sqd_s, unom_s, qdd_s, a_s, b_s, r_s, flags_s,
                                             phase_s, rw_s, khi_s, klo_s, cpv_s], [v, u, log])
     v_m, u_m, log_m = post(xp_m, st, u0_m, sqd_m, unom_m, qdd_m, a_m, b_m, r_m, sing_m, phase, rw_m, khi_m, klo_m,

@@ -93,6 +93,7 @@ class SimulationResult:
     capture_y: np.ndarray | None = None
     capture_active: np.ndarray | None = None
     failure_flag: np.ndarray | None = None
+    clearance: np.ndarray | None = None  # per step: least predicted height of a body point (m)
 
     @property
     def invariance(self) -> bool:
@@ -312,6 +313,7 @@ def simulate(
     if "xi" in L:
         res.capture, res.capture_omega, res.capture_y = L["xi"][0].copy(), L["omega0"][0].copy(), L["cp_y"][0].copy()
         res.capture_active, res.failure_flag = L["cp_act"][0] > 0.5, L["fail"][0] > 0.5
+        res.clearance = L["clearance"][0].copy() if "clearance" in L else None
     res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
     for msg in res.summary["warnings"]:
         log.log(logging.WARNING if warn else logging.DEBUG, "%s: %s", scenario.name, msg)
@@ -464,6 +466,8 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
         "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,
         "joints_outside_limits": out_of_limits, "limits_crossed_at": t_lim,
         "recovered": recovered, "failure": failure,
+        # the failure criterion (zmpguard.runtime.failure): first time the compiled flag is up (s; None: never)
+        "predicted_failure_at": _first_time(res, res.failure_flag) if res.failure_flag is not None else None,
         "warnings": warnings,
         "diverged": diverged_at is not None, "diverged_at": diverged_at,
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
