@@ -34,6 +34,8 @@ COMMANDS: dict[str, str] = {
     "import": "zmpguard.cli.cmd_import:import_cmd",
     "animate": "zmpguard.cli.cmd_animate:animate",
     "report": "zmpguard.cli.cmd_report:report",
+    "failure": "zmpguard.cli.cmd_failure:failure",
+    "capture": "zmpguard.cli.cmd_failure:capture",
 }
 
 

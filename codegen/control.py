@@ -111,8 +111,6 @@ def corrective_control(
 #: phase 1 relaxes level 3, phase 2 levels 2-3, phase 3 every level (see controller_function);
 #: level 4 (the capture point of ``law: capture``) is soft in every phase
 _SOFT = {1: 1e-10, 2: 1e-7, 3: 1e-4, 4: 1e-4}
-#: the failure criterion's ZMP part: the ZMP this far beyond the controller's interval (m)
-FAIL_ZMP_TOL = 1e-4
 
 
 def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
@@ -368,13 +366,13 @@ def controller_function(model: PlanarModel) -> ca.Function:
     xi = C["xi"]
     cp_y = ca.fmax(C["y_lo"], C["y_hi"])
     # the failure criterion (zmpguard.runtime.failure): the capture point beyond the interval by
-    # fail_margin, the ZMP beyond it by FAIL_ZMP_TOL (invariance control lost its hold: a push threw
-    # it out), an unloaded foot, or a body point about to touch the ground
+    # fail_margin, the ZMP beyond it by fail_zmp (off the real foot: a push threw it out), an
+    # unloaded foot, or a body point about to touch the ground
     d_f = P["fail_margin"]
     clearance = ground_clearance_expr(model, P["fail_horizon"])
     clearance = ca.substitute(clearance, ca.vertcat(model.sym["q"], model.sym["qd"]), ca.vertcat(q, qd))
     fail = _sel(ca.logic_or(ca.logic_or(ca.logic_or(xi < P["y_l"] - d_f, xi > P["y_u"] + d_f),
-                                        ca.logic_or(r < P["y_l"] - FAIL_ZMP_TOL, r > P["y_u"] + FAIL_ZMP_TOL)),
+                                        ca.logic_or(r < P["y_l"] - P["fail_zmp"], r > P["y_u"] + P["fail_zmp"])),
                             ca.logic_or(ca.logic_not(loaded), clearance < 0)), 1, 0)
 
     # scaled, normalised rows in z = W^-1 (u - u0)

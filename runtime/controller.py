@@ -27,11 +27,18 @@ The log of each step (ZMP ``r`` in m, ``mode`` 0/+1/-1, ``singular``, ground
 forces, ``u``, ... by the build's ``log`` layout, including any entries a newer
 controller adds such as active constraints) is :attr:`Controller.log`; with
 ``record=True`` every step is kept and :meth:`Controller.history` returns them.
+
+**Backup trigger.** Builds that log the failure criterion (:mod:`zmpguard.runtime.failure`:
+the capture point beyond the support, the ZMP thrown out, an unloaded foot or a body point
+about to touch the ground) raise ``log["fail"]`` in the step it holds. The controller then
+sets :attr:`Controller.failure_predicted_at` (s, the first such step since :meth:`reset`)
+and calls ``on_failure(t, log)`` once, so that a stepping (or any backup) controller can
+take over; :attr:`Controller.failing` is the flag of the last step.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -61,6 +68,9 @@ class Controller:
         scenario: the scenario giving gains, law, bounds, dt and the desired trajectory
             (loaded for this build's joints).
         record: keep the log (and v, tau) of every step for :meth:`history`.
+        on_failure: the backup trigger, ``on_failure(t, log)`` called once (per :meth:`reset`)
+            at the first step the compiled failure criterion holds (``t`` in s, ``log`` as
+            :attr:`log`).
 
     Typical loop at the scenario's rate ``dt``::
 
@@ -73,7 +83,8 @@ class Controller:
     Steps must come in order, one per period; ``t`` selects the desired sample.
     """
 
-    def __init__(self, build: Any, scenario: Scenario, record: bool = True) -> None:
+    def __init__(self, build: Any, scenario: Scenario, record: bool = True,
+                 on_failure: Callable[[float, dict[str, Any]], None] | None = None) -> None:
         if list(scenario.joint_names) != list(build.joint_names):
             raise SimulationError("the scenario was loaded for another robot's joints; "
                                   "load it with this build's joint_names")
@@ -110,6 +121,10 @@ class Controller:
         self._tau0 = np.zeros(n)  # motor state at the start of the current step
         self._vK = np.zeros(n)  # v / K of the current step
         self.record = record
+        self.on_failure = on_failure
+        self._fail = self._slices.get("fail")
+        #: first time (s) the failure criterion held since reset (None: not yet)
+        self.failure_predicted_at: float | None = None
         self._hist: list[np.ndarray] = []
         self._t: list[float] = []
         self.k = 0
@@ -146,6 +161,11 @@ class Controller:
         """Switching mode of the last step: 0 nominal, +1 at the upper bound, -1 at the lower."""
         return int(self._log[self._slices["mode"]][0])
 
+    @property
+    def failing(self) -> bool:
+        """Whether the failure criterion held in the last step (False for builds without it)."""
+        return self._fail is not None and bool(self._log[self._fail][0] > 0.5)
+
     def history(self) -> dict[str, np.ndarray]:
         """Every recorded step: ``t`` (s), ``v``, ``tau`` (motor state at the step start) and
         each log entry, rows indexed by step."""
@@ -174,6 +194,7 @@ class Controller:
         self._hist.clear()
         self._t.clear()
         self.k = 0
+        self.failure_predicted_at = None
 
     def step_v(self, t: float, q: Any, qd: Any, des: Any = None) -> np.ndarray:
         """One controller step at time ``t`` (s) on measured ``q, q'``: the motor input ``v``
@@ -206,6 +227,10 @@ class Controller:
         np.multiply(tmp, self._decay, out=tau)
         tau += vK
         self.k += 1
+        if self.failure_predicted_at is None and self.failing:
+            self.failure_predicted_at = float(t)
+            if self.on_failure is not None:
+                self.on_failure(float(t), self.log)
         return self._v.copy()
 
     def step(self, t: float, q: Any, qd: Any, des: Any = None) -> np.ndarray:

@@ -104,7 +104,7 @@ def _run(build: Any, base: Scenario, dist: Distribution, seed: int, indices: Seq
         # clearance) recorded per margin too, so that a margin can be chosen after the runs
         y_l, y_u = sc.admissible
         zx = np.maximum(y_l - res.zmp, res.zmp - y_u)
-        other = (res.fz <= 0) | (zx > 1e-4)
+        other = (res.fz <= 0) | (zx > (sc.constraints.zmp_margin or 0.0) + 1e-4)
         if res.clearance is not None:
             other |= res.clearance < 0
         ex_all = np.where(other, np.inf, ex)

@@ -29,6 +29,7 @@ Layout of ``p`` (:func:`param_layout`, sizes for ``n`` joints, SI units):
 ``cp_inset``   1     the capture point is kept this far inside ``[y_l, y_u]`` (m; < 0: beyond)
 ``fail_margin`` 1    failure criterion: capture point this far beyond ``[y_l, y_u]`` (m)
 ``fail_horizon`` 1   failure criterion: horizon of the predicted ground clearance (s)
+``fail_zmp``   1     failure criterion: the ZMP this far beyond ``[y_l, y_u]`` (m; scenarios: margin + 0.1 mm)
 =============  ====  ==========================================================
 
 The ZMP condition is on whenever ``law > 0``; the others only when enabled.
@@ -81,7 +82,7 @@ NO_LIMIT = 1.0e9
 #: defaults of the capture-point condition (``law: capture``) and the failure criterion
 #: (see zmpguard.codegen.capture and zmpguard.runtime.failure)
 CAPTURE_DEFAULTS: dict[str, float] = {"cp_lam": 10.0, "cp_rate": 10.0, "cp_inset": 0.04, "fail_margin": 0.02,
-                                      "fail_horizon": 0.04}
+                                      "fail_horizon": 0.01, "fail_zmp": 1e-4}
 
 
 def param_layout(n: int) -> list[tuple[str, int]]:
@@ -92,7 +93,7 @@ def param_layout(n: int) -> list[tuple[str, int]]:
         ("dt", 1), ("gamma", 1), ("sing_tol", 1),
         ("enable", len(CONDITIONS)), ("f_min", 1), ("mu", 1), ("lam_q", 1), ("lam_v", 1),
         ("q_lo", n), ("q_hi", n), ("qd_max", n), ("tau_max", n), ("v_max", n),
-        ("cp_lam", 1), ("cp_rate", 1), ("cp_inset", 1), ("fail_margin", 1), ("fail_horizon", 1),
+        ("cp_lam", 1), ("cp_rate", 1), ("cp_inset", 1), ("fail_margin", 1), ("fail_horizon", 1), ("fail_zmp", 1),
     ]
 
 
@@ -105,7 +106,8 @@ def optional_defaults(n: int) -> dict[str, np.ndarray]:
             "v_max": np.full(n, NO_LIMIT), "cp_lam": np.full(1, CAPTURE_DEFAULTS["cp_lam"]),
             "cp_rate": np.full(1, CAPTURE_DEFAULTS["cp_rate"]), "cp_inset": np.full(1, CAPTURE_DEFAULTS["cp_inset"]),
             "fail_margin": np.full(1, CAPTURE_DEFAULTS["fail_margin"]),
-            "fail_horizon": np.full(1, CAPTURE_DEFAULTS["fail_horizon"])}
+            "fail_horizon": np.full(1, CAPTURE_DEFAULTS["fail_horizon"]),
+            "fail_zmp": np.full(1, CAPTURE_DEFAULTS["fail_zmp"])}
 
 
 def layout_size(layout: Sequence[tuple[str, int]]) -> int:
@@ -217,7 +219,7 @@ class ControllerParams:
             ``None``: no limit (packed as :data:`NO_LIMIT`); enabling a condition without
             its limits is refused.
         cp_lam, cp_rate (1/s), cp_inset (m): the capture-point condition of ``law: capture``.
-        fail_margin (m), fail_horizon (s): the failure criterion (every law).
+        fail_margin (m), fail_horizon (s), fail_zmp (m): the failure criterion (every law).
 
     Every value is checked when the object is made; a bad one raises
     :class:`~zmpguard.runtime.errors.ParameterError` naming the field.
@@ -250,6 +252,7 @@ class ControllerParams:
     cp_inset: float = CAPTURE_DEFAULTS["cp_inset"]
     fail_margin: float = CAPTURE_DEFAULTS["fail_margin"]
     fail_horizon: float = CAPTURE_DEFAULTS["fail_horizon"]
+    fail_zmp: float = CAPTURE_DEFAULTS["fail_zmp"]
 
     def __post_init__(self) -> None:
         n = self.n
@@ -278,6 +281,7 @@ class ControllerParams:
         s(self, "cp_inset", _finite(self.cp_inset, "cp_inset"))
         s(self, "fail_margin", _finite(self.fail_margin, "fail_margin"))
         s(self, "fail_horizon", _finite(self.fail_horizon, "fail_horizon", nonneg=True))
+        s(self, "fail_zmp", _finite(self.fail_zmp, "fail_zmp", nonneg=True))
         en = tuple(self.enabled)
         bad = [e for e in en if e not in CONDITIONS]
         if bad:
@@ -322,7 +326,7 @@ class ControllerParams:
             "q_lo": self.q_lo, "q_hi": self.q_hi, "qd_max": self.qd_max, "tau_max": self.tau_max,
             "v_max": self.v_max, "cp_lam": np.array([self.cp_lam]), "cp_rate": np.array([self.cp_rate]),
             "cp_inset": np.array([self.cp_inset]), "fail_margin": np.array([self.fail_margin]),
-            "fail_horizon": np.array([self.fail_horizon]),
+            "fail_horizon": np.array([self.fail_horizon]), "fail_zmp": np.array([self.fail_zmp]),
         }
 
     def pack(self, layout: Sequence[tuple[str, int]] | None = None) -> np.ndarray:
@@ -353,7 +357,7 @@ class ControllerParams:
         P = split(v, lay)
         kw: dict[str, Any] = {k: P[k] for k in ("KP", "KD", "KA", "w") if k in P}
         for k in ("y_l", "y_u", "dt", "gamma", "sing_tol", "f_min", "mu", "lam_q", "lam_v", "cp_lam", "cp_rate",
-                  "cp_inset", "fail_margin", "fail_horizon"):
+                  "cp_inset", "fail_margin", "fail_horizon", "fail_zmp"):
             if k in P:
                 kw[k] = float(P[k][0])
         if "law" in P:

@@ -350,6 +350,8 @@ class Scenario:
                 gamma=self.controller.gamma, sing_tol=self.controller.sing_tol, enabled=c.enabled,
                 f_min=c.min_normal_force or 0.0, mu=c.friction or 1.0, lam_q=c.joint_limit_rate,
                 lam_v=c.velocity_limit_rate,
+                # the criterion's ZMP part: off the real foot as the summary judges it (margin + ZMP_TOL)
+                fail_zmp=(c.zmp_margin or 0.0) + 1e-4,
                 **{CAPTURE_KEYS[k]: v for k, v in self.controller.capture.items()}, **lim)
         except ParameterError as exc:
             where = {"y_l": "constraints.zmp_margin", "qd_max": "constraints.velocity_limits",

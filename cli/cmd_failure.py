@@ -1,0 +1,132 @@
+"""``zmpguard failure``: how well the compiled failure criterion predicts that a robot will not recover;
+``zmpguard capture``: ZMP, capture point and support against time, law by law, for one push."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from zmpguard.cli.common import (LAW_CHOICES, build_dir_option, echo_json, json_option, load_robot_and_scenario,
+                                 support_option, writable_dir)
+from zmpguard.cli.progress import LazyProgress
+from zmpguard.cli.study_options import executor_options
+
+__all__ = ["failure", "capture"]
+
+
+@click.command()
+@click.argument("robot")
+@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@click.option("--samples", type=click.IntRange(min=1), required=True, help="Number of random pushes.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed (the same samples as zmpguard montecarlo --seed).")
+@click.option("--distribution", type=click.Path(dir_okay=False), default=None,
+              help="YAML overriding the default push distribution (as for montecarlo).")
+@click.option("--law", type=click.Choice(LAW_CHOICES), default=None, help="Law (default: the scenario's).")
+@executor_options
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Write failure_<scenario>_<law>.json (with --plot the confusion matrix and lead-time histogram).")
+@click.option("--plot", is_flag=True, help="Write the figures (default folder: out).")
+@build_dir_option()
+@support_option
+@json_option("the study (confusion matrix, lead times, the margin sweep)")
+def failure(robot, scenario, samples, seed, distribution, law, executor, workers, out, plot, build_dir, support,
+            as_json) -> None:
+    """Push ROBOT at random and compare the compiled failure prediction with the verdict."""
+    from zmpguard.runtime.executors import open_executor
+    from zmpguard.runtime.failure import confusion_figure, failure_study, lead_time_figure
+    from zmpguard.runtime.montecarlo import load_distribution
+
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    dist = load_distribution(distribution, build, sc)
+    if plot and not out:
+        out = "out"
+    folder = writable_dir(out, "--out") if out else None
+    bar = LazyProgress("failure study tasks")
+    try:
+        with open_executor(executor, workers) as ex:
+            st = failure_study(build, sc, samples, seed=seed, distribution=dist, law=law, executor=ex,
+                               workers=workers, progress=bar)
+    finally:
+        bar.close()
+    files = []
+    if folder is not None:
+        from zmpguard.runtime.files import atomic_write
+        from zmpguard.runtime.margin_plots import save_figure
+
+        stem = f"failure_{st.scenario}_{st.law}"
+        js = folder / f"{stem}.json"
+        atomic_write(js, lambda f: json.dump(st.to_dict() | {"records": st.records}, f, indent=1))
+        files.append(js)
+        if plot:
+            files.append(save_figure(confusion_figure(st), folder / f"{stem}_confusion.png"))
+            files.append(save_figure(lead_time_figure(st), folder / f"{stem}_lead_times.png"))
+    if as_json:
+        echo_json(st.to_dict() | {"files": [str(p) for p in files]})
+        return
+    c = st.confusion()
+
+    def pct(x: float | None) -> str:
+        return "n/a" if x is None else f"{x:.3f}"
+
+    click.echo(f"{st.scenario} on {st.robot}, law {st.law}: {st.samples} random pushes (seed {st.seed}), "
+               f"{st.wall_s:.1f} s; criterion margin {1e3 * st.fail_margin:g} mm")
+    click.echo(f"  will not recover: {c['tp'] + c['fn']} of {c['n']}")
+    click.echo(f"  confusion            predicted fails  predicted recovers")
+    click.echo(f"    fails              {c['tp']:>15d}  {c['fn']:>18d}")
+    click.echo(f"    recovers           {c['fp']:>15d}  {c['tn']:>18d}")
+    click.echo(f"  precision {pct(c['precision'])}, recall {pct(c['recall'])}")
+    if c["lead_median_s"] is not None:
+        click.echo(f"  push to prediction: median {1e3 * c['lead_median_s']:.0f} ms, 90 % {1e3 * c['lead_p90_s']:.0f} ms, "
+                   f"max {1e3 * c['lead_max_s']:.0f} ms; {c['before_push']} predictions before the push")
+    for p in files:
+        click.echo(f"wrote {p}")
+
+
+@click.command()
+@click.argument("robot")
+@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@click.option("--push", "index", type=int, default=0, show_default=True, help="Which push of the scenario to scale.")
+@click.option("--impulse", type=float, default=None, help="Its magnitude, N s (default: the scenario's).")
+@click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
+              help="Laws to overlay (repeatable; default: weighted and capture).")
+@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default="capture.png", show_default=True,
+              help="The figure (PNG).")
+@build_dir_option()
+@support_option
+@json_option("the runs' verdicts and the figure path")
+def capture(robot, scenario, index, impulse, laws, out, build_dir, support, as_json) -> None:
+    """Plot ZMP, capture point and support against time for one push of ROBOT's scenario, law by law."""
+    from pathlib import Path
+
+    from zmpguard.runtime.batch import scale_push
+    from zmpguard.runtime.failure import capture_figure
+    from zmpguard.runtime.margin_plots import save_figure
+    from zmpguard.runtime.simulate import simulate
+
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    if impulse is not None:
+        sc = scale_push(sc, index, impulse)
+    path = Path(out)
+    writable_dir(path.parent if str(path.parent) else ".", "--out")
+    ax = None
+    runs = []
+    for k, law in enumerate(laws or ("weighted", "capture")):
+        res = simulate(build, sc.with_law(law), warn=False)
+        fig = capture_figure(res, ax=ax, support=build.support, color=f"C{k}")
+        ax = fig.axes[0]
+        s = res.summary
+        runs.append({"law": law, "recovered": s["recovered"], "failure": s["failure"],
+                     "predicted_failure_at": s["predicted_failure_at"], "max_violation_mm": s["max_violation_mm"]})
+    ax.set_title(f"{sc.name}: push {index} of {abs(float(sc.pushes[index].impulse[0])):g} N s; "
+                 + ", ".join(f"{r['law']} {'recovers' if r['recovered'] else 'fails'}" for r in runs), fontsize=9)
+    f = save_figure(ax.figure, path)
+    if as_json:
+        echo_json({"scenario": sc.name, "runs": runs, "files": [str(f)]})
+        return
+    for r in runs:
+        click.echo(f"  {r['law']:>9s}: {'recovered' if r['recovered'] else 'NOT recovered: ' + str(r['failure'])}"
+                   + (f"; failure predicted at t = {r['predicted_failure_at']:.3f} s"
+                      if r["predicted_failure_at"] is not None else ""))
+    click.echo(f"wrote {f}")

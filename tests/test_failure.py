@@ -1,0 +1,188 @@
+"""The capture point, the compiled failure criterion, the backup trigger and ``law: capture``."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from zmpguard.runtime.batch import scale_push
+from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.params import CAPTURE_DEFAULTS, ControllerParams, LAWS
+from zmpguard.runtime.simulate import simulate
+
+
+@pytest.fixture(scope="module")
+def midfoot(h8):
+    from zmpguard.runtime.scenario import load_scenario
+
+    return load_scenario("one_leg_push_midfoot", h8.joint_names, h8.point_names, tuple(h8.support))
+
+
+def _fd_capture(h8, q, qd, g=9.81):
+    """xi = c_x + c_x' sqrt(c_z / g) from the compiled CoM and a central-difference c' (independent of AD)."""
+    com = lambda x: np.ravel(np.asarray(h8.function("com")(x), float))  # noqa: E731
+    eps = 1e-6
+    c = com(q)
+    cd = (com(q + eps * qd) - com(q - eps * qd)) / (2 * eps)
+    return c[0] + cd[0] * np.sqrt(c[1] / g), np.sqrt(g / c[1])
+
+
+def test_logged_capture_point_matches_the_com_and_its_rate(h8, push):
+    res = simulate(h8, scale_push(push, 0, 42.0), warn=False)
+    for k in (0, 1999, 2000, 2050, 3500):
+        xi, om = _fd_capture(h8, res.q[k], res.qd[k])
+        assert res.capture[k] == pytest.approx(xi, abs=1e-8)
+        assert res.capture_omega[k] == pytest.approx(om, rel=1e-10)
+    # at rest in the initial posture the capture point is the CoM (x = 0.15 m, mid-foot)
+    assert res.capture[0] == pytest.approx(0.15, abs=1e-3)
+    # the 42 N s push moves it 0.18 m toward the heel at once
+    assert res.capture[1999] - res.capture[2000] == pytest.approx(0.1796, abs=2e-3)
+
+
+def test_capture_rates_are_the_derivative_of_the_invariance_function():
+    """G u + kappa of codegen.capture against a finite difference of y along x' = (q', q'', u)."""
+    from zmpguard.codegen import build_model
+    from zmpguard.codegen.capture import capture_rates
+
+    model = build_model("humanoid8")
+    f = capture_rates(model)
+    rng = np.random.default_rng(3)
+    n = model.n
+    q = np.array([0.2, -0.25, 0.35, -0.9, 1.2, -0.6, -0.4, -0.6]) + 0.05 * rng.standard_normal(n)
+    qd, qdd, u = rng.standard_normal(n), 3 * rng.standard_normal(n), 50 * rng.standard_normal(n)
+    lam, lo, hi = 10.0, 0.045, 0.255
+
+    def outs(q_, qd_, qdd_):
+        return {k: np.asarray(v, float).ravel() for k, v in zip(f.name_out(), f(q_, qd_, qdd_, lam, lo, hi))}
+
+    o = outs(q, qd, qdd)
+    h = 1e-6
+    p, m = outs(q + h * qd, qd + h * qdd, qdd + h * u), outs(q - h * qd, qd - h * qdd, qdd - h * u)
+    for side in ("lo", "hi"):
+        fd = (p[f"y_{side}"] - m[f"y_{side}"]) / (2 * h)
+        ad = o[f"g_{side}"] @ u + o[f"k_{side}"]
+        assert ad == pytest.approx(fd, rel=1e-5, abs=1e-6)
+    # the two sides are one condition: y_lo + y_hi = lo - hi
+    assert o["y_lo"] + o["y_hi"] == pytest.approx(lo - hi, abs=1e-12)
+    np.testing.assert_allclose(o["g_lo"], -o["g_hi"], atol=1e-12)
+
+
+def test_failure_prediction_on_real_pushes(h8, push):
+    ok = simulate(h8, push, warn=False).summary
+    assert ok["recovered"] and ok["predicted_failure_at"] is None
+    bad = simulate(h8, scale_push(push, 0, 52.0), warn=False).summary
+    assert not bad["recovered"]
+    t = bad["predicted_failure_at"]
+    assert t is not None and 2.0 <= t <= 2.1  # within 100 ms of the push at 2.0 s
+    # a 52 N s push from behind at the head: the capture point leaves over the toe at once
+    from zmpguard.runtime.probes import probe_scenario
+
+    fwd = simulate(h8, probe_scenario(push.with_pushes([]), "head", 0.0, 30.0, 2.0), warn=False).summary
+    assert not fwd["recovered"] and fwd["predicted_failure_at"] == pytest.approx(2.0, abs=1e-9)
+
+
+def test_backup_trigger_of_the_controller_plug_in(h8, push):
+    from zmpguard.runtime.controller import Controller
+    from zmpguard.runtime.simulate import initial_state
+
+    sc = scale_push(push, 0, 52.0)
+    calls = []
+    ctl = Controller(h8, sc, record=False, on_failure=lambda t, log: calls.append((t, log["xi"], log["fail"])))
+    ctl.reset(sc.start)
+    n = h8.n
+    xp = initial_state(h8, sc.start)
+    impulse = h8.function("impulse")
+    names = [p for p in h8.point_names if not p.startswith("joint:")]
+    ref = simulate(h8, sc, warn=False)
+    for k in range(2150):
+        if k == 2000:
+            F = np.zeros((2, len(names)), order="F")
+            F[:, names.index("shoulder")] = sc.pushes[0].impulse
+            out = impulse(xp[:n], xp[n:2 * n], F)
+            xp[n:2 * n] = np.ravel(out[0] if isinstance(out, tuple) else out)
+        v = ctl.step_v(k * sc.dt, xp[:n], xp[n:2 * n])
+        out = h8.function("plant_step")(xp, v, sc.dt)
+        xp = np.ravel(out[0] if isinstance(out, tuple) else out)
+        xp[2 * n:] = ctl.tau  # the controller's exact motor state (as the plug-in is meant to run)
+    assert len(calls) == 1
+    t, xi, flag = calls[0]
+    assert flag == 1.0 and ctl.failure_predicted_at == t
+    # the same step as the compiled closed loop predicts (RK4 vs the exact motor: within a few steps)
+    assert t == pytest.approx(ref.summary["predicted_failure_at"], abs=0.005)
+    assert xi < push.admissible[0] - CAPTURE_DEFAULTS["fail_margin"]
+
+
+def test_capture_law_survives_a_push_the_greedy_laws_do_not(h8, push):
+    sc = scale_push(push, 0, 50.0)
+    w = simulate(h8, sc, warn=False).summary
+    c_res = simulate(h8, sc.with_law("capture"), warn=False)
+    c = c_res.summary
+    assert not w["recovered"]
+    assert c["recovered"], c["failure"]
+    assert c["max_violation_mm"] < 0.1
+    assert c["predicted_failure_at"] is None
+    assert c_res.capture_active.any() and not simulate(h8, sc.with_law("nearest"), warn=False).summary["recovered"]
+    # the capture point is held inside the support throughout (to the condition's softness)
+    assert np.nanmin(c_res.capture) > push.admissible[0] + CAPTURE_DEFAULTS["cp_inset"] - 0.03
+
+
+def test_capture_law_at_mid_foot(h8, midfoot):
+    sc = scale_push(midfoot, 0, 32.0)
+    assert not simulate(h8, sc, warn=False).summary["recovered"]
+    c = simulate(h8, sc.with_law("capture"), warn=False).summary
+    assert c["recovered"] and c["max_violation_mm"] < 0.1
+
+
+def test_capture_parameters_pack_and_validate(h8, push):
+    assert LAWS["capture"] == 4
+    sc = dataclasses.replace(push, controller=dataclasses.replace(push.controller, law="capture",
+                                                                  capture={"inset": 0.03, "lam": 12.0}))
+    cp = sc.controller_params(h8.description)
+    assert (cp.cp_inset, cp.cp_lam, cp.cp_rate) == (0.03, 12.0, CAPTURE_DEFAULTS["cp_rate"])
+    assert cp.fail_zmp == pytest.approx(push.constraints.zmp_margin + 1e-4)
+    back = ControllerParams.from_vector(cp.pack(h8.param_layout), cp.n, h8.param_layout)
+    assert (back.law, back.cp_inset, back.cp_lam) == ("capture", 0.03, 12.0)
+    with pytest.raises(Exception, match="cp_lam"):
+        cp.replace(cp_lam=0.0)
+
+
+def test_scenario_capture_block_is_checked(h8, tmp_path):
+    from zmpguard.runtime.scenario import load_scenario
+
+    text = (tmp_path / "s.yaml")
+    base = open(__import__("zmpguard.runtime.scenario", fromlist=["x"]).__file__.replace("scenario.py",
+                "scenarios/one_leg_push.yaml")).read()
+    text.write_text(base.replace("  gamma: 0.0\n", "  gamma: 0.0\n  capture: {inset: 0.02, bogus: 1}\n"))
+    with pytest.raises(ScenarioError, match="bogus"):
+        load_scenario(str(text), h8.joint_names, h8.point_names, tuple(h8.support))
+    text.write_text(base.replace("  gamma: 0.0\n", "  gamma: 0.0\n  capture: {rate: -1}\n"))
+    with pytest.raises(ScenarioError, match="rate"):
+        load_scenario(str(text), h8.joint_names, h8.point_names, tuple(h8.support))
+    text.write_text(base.replace("  gamma: 0.0\n", "  gamma: 0.0\n  capture: {inset: 0.02}\n"))
+    sc = load_scenario(str(text), h8.joint_names, h8.point_names, tuple(h8.support))
+    assert sc.controller.capture == {"inset": 0.02}
+    assert sc.to_dict()["controller"]["capture"] == {"inset": 0.02}
+
+
+def test_failure_study_small_batch_and_figures(h8, push):
+    from zmpguard.runtime.failure import capture_figure, confusion_figure, failure_study, lead_time_figure
+
+    st = failure_study(h8, push, 12, seed=5)
+    c = st.confusion()
+    assert c["tp"] + c["fp"] + c["fn"] + c["tn"] == 12
+    # every record's verdict is the simulation's own (replay one)
+    from zmpguard.runtime.montecarlo import replay
+
+    _, res = replay(h8, push, 5, 3)
+    assert res.summary["recovered"] == st.records[3]["recovered"]
+    assert res.summary["predicted_failure_at"] == st.records[3]["predicted_at"]
+    assert len(st.sweep()) == 31
+    for fig in (confusion_figure(st), lead_time_figure(st)):
+        assert fig.axes
+    from matplotlib.figure import Figure
+
+    fig = Figure()
+    ax = fig.add_subplot(1, 1, 1)
+    assert capture_figure(res, ax=ax) is fig
