@@ -93,12 +93,16 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
               help="Laws to overlay (repeatable; default: weighted and capture).")
 @click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default="capture.png", show_default=True,
               help="The figure (PNG).")
+@click.option("--phase", "phase_out", type=click.Path(dir_okay=False), default=None,
+              help="Also write the CoM phase plane with the zero dynamics' separatrix (PNG).")
 @build_dir_option()
 @support_option
-@json_option("the runs' verdicts and the figure path")
-def capture(robot, scenario, index, impulse, laws, out, build_dir, support, as_json) -> None:
+@json_option("the runs' verdicts, the zero dynamics' eigenvalue and the figure paths")
+def capture(robot, scenario, index, impulse, laws, out, phase_out, build_dir, support, as_json) -> None:
     """Plot ZMP, capture point and support against time for one push of ROBOT's scenario, law by law."""
     from pathlib import Path
+
+    import numpy as np
 
     from zmpguard.runtime.batch import scale_push
     from zmpguard.runtime.failure import capture_figure
@@ -112,8 +116,10 @@ def capture(robot, scenario, index, impulse, laws, out, build_dir, support, as_j
     writable_dir(path.parent if str(path.parent) else ".", "--out")
     ax = None
     runs = []
+    results = []
     for k, law in enumerate(laws or ("weighted", "capture")):
         res = simulate(build, sc.with_law(law), warn=False)
+        results.append(res)
         fig = capture_figure(res, ax=ax, support=build.support, color=f"C{k}")
         ax = fig.axes[0]
         s = res.summary
@@ -121,12 +127,37 @@ def capture(robot, scenario, index, impulse, laws, out, build_dir, support, as_j
                      "predicted_failure_at": s["predicted_failure_at"], "max_violation_mm": s["max_violation_mm"]})
     ax.set_title(f"{sc.name}: push {index} of {abs(float(sc.pushes[index].impulse[0])):g} N s; "
                  + ", ".join(f"{r['law']} {'recovers' if r['recovered'] else 'fails'}" for r in runs), fontsize=9)
-    f = save_figure(ax.figure, path)
+    files = [save_figure(ax.figure, path)]
+    zd = None
+    if phase_out:
+        from zmpguard.runtime.failure import com_phase_figure
+        from zmpguard.runtime.phase import equilibrium_near
+
+        # the zero dynamics with the ZMP held at the heel bound, at the rest posture on its
+        # equilibrium manifold nearest the final posture: a saddle, +-omega
+        y_l = float(sc.admissible[0])
+        eq, _ = equilibrium_near(build, y_l, sc.trajectory.final)
+        lam = np.asarray(eq.eigenvalues)
+        om = float(np.max(lam.real))
+        com = np.ravel(np.asarray(build.function("com")(eq.q), float))
+        zd = {"edge": y_l, "unstable_eigenvalue": om, "type": eq.type,
+              "pendulum_rate": float(np.sqrt(float(build.description.get("gravity", 9.81)) / com[1])),
+              "com_height": float(com[1])}
+        cp = sc.controller_params(build.description)
+        fig = com_phase_figure(results, edge=y_l, omega=zd["pendulum_rate"], inset=cp.cp_inset, after=sc.pushes[index].t)
+        fig.axes[0].set_title(f"CoM phase plane after the push; zero dynamics at the heel: saddle, +-{om:.2f} 1/s", fontsize=9)
+        fp = Path(phase_out)
+        writable_dir(fp.parent if str(fp.parent) else ".", "--phase")
+        files.append(save_figure(fig, fp))
     if as_json:
-        echo_json({"scenario": sc.name, "runs": runs, "files": [str(f)]})
+        echo_json({"scenario": sc.name, "runs": runs, "zero_dynamics": zd, "files": [str(f) for f in files]})
         return
     for r in runs:
         click.echo(f"  {r['law']:>9s}: {'recovered' if r['recovered'] else 'NOT recovered: ' + str(r['failure'])}"
                    + (f"; failure predicted at t = {r['predicted_failure_at']:.3f} s"
                       if r["predicted_failure_at"] is not None else ""))
-    click.echo(f"wrote {f}")
+    if zd is not None:
+        click.echo(f"  zero dynamics with the ZMP held at {zd['edge']:.3f} m: {zd['type']}, unstable eigenvalue "
+                   f"{zd['unstable_eigenvalue']:.3f} 1/s (pendulum sqrt(g/c_z) = {zd['pendulum_rate']:.3f} 1/s)")
+    for f in files:
+        click.echo(f"wrote {f}")

@@ -40,7 +40,8 @@ import casadi as ca
 
 from zmpguard.codegen.model import PlanarModel
 
-__all__ = ["capture_point_expr", "capture_functions", "capture_rates", "ground_clearance_expr"]
+__all__ = ["capture_point_expr", "centroidal_momentum_expr", "capture_functions", "capture_rates",
+           "ground_clearance_expr"]
 
 
 def capture_point_expr(model: PlanarModel, q: ca.SX | None = None, qd: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
@@ -61,11 +62,34 @@ def capture_point_expr(model: PlanarModel, q: ca.SX | None = None, qd: ca.SX | N
     return xi, omega0
 
 
-def capture_rates(model: PlanarModel) -> ca.Function:
-    """``capture_rates(q, qd, qdd, lam_c, lo, hi) -> (xi, omega0, y_lo, g_lo, k_lo, y_hi, g_hi, k_hi)``.
+def centroidal_momentum_expr(model: PlanarModel) -> ca.SX:
+    """The angular momentum of the whole body about its CoM, about +y (kg m^2/s; positive turns
+    +z toward +x, the joints' sense), as SX in ``q, qd``:
+    ``L = sum_i [m_i ((z_i - c_z) x_i' - (x_i - c_x) z_i') + I_i theta_i']`` over the links' CoMs."""
+    desc = model.description
+    s = model.sym
+    q, qd, kin = s["q"], s["qd"], s["kin"]
+    c = s["com"]
+    L = ca.SX(0)
+    for i, lk in enumerate(desc.links):
+        if lk.mass == 0 and lk.inertia == 0:
+            continue
+        x, z = kin.com[i][0], kin.com[i][1]
+        xd, zd = ca.jtimes(x, q, qd), ca.jtimes(z, q, qd)
+        L = L + lk.mass * ((z - c[1]) * xd - (x - c[0]) * zd) + lk.inertia * ca.jtimes(kin.theta[i], q, qd)
+    return L
 
-    ``xi`` the capture point (m), ``omega0`` (1/s); for the two sides ``h = lo - xi``
-    and ``h = xi - hi`` the invariance functions ``y = h + h'/lam_c`` (m) and their
+
+def capture_rates(model: PlanarModel) -> ca.Function:
+    """``capture_rates(q, qd, qdd, lam_c, lo, hi, alpha) -> (xi, omega0, y_lo, g_lo, k_lo, y_hi, g_hi, k_hi, xi_a)``.
+
+    ``xi`` the capture point (m), ``omega0`` (1/s). The condition is on
+    ``xi_a = xi + alpha L / (m c_z omega0)`` (m) with ``L`` the centroidal angular momentum
+    (:func:`centroidal_momentum_expr`): ``alpha = 0`` is the CoM's capture point; ``alpha = 1``
+    counts the momentum stored in the swinging limbs (which must be given back to the
+    ground before the robot is at rest: ``xi_1' = omega0 (xi_1 - r) - L/(m c_z)`` does not
+    jump when the limbs are accelerated). For the two sides ``h = lo - xi_a``
+    and ``h = xi_a - hi`` the invariance functions ``y = h + h'/lam_c`` (m) and their
     rates ``y' = g^T u + k`` along ``x' = (q', q'', u)`` (g: n, m s^3/rad; k: m/s), in the
     linearised coordinates ``x = (q, q', q'')``; all derivatives by CasADi AD."""
     n = model.n
@@ -75,19 +99,23 @@ def capture_rates(model: PlanarModel) -> ca.Function:
     xdot = ca.vertcat(qd, qdd, u)
     lam = ca.SX.sym("lam_c")
     lo, hi = ca.SX.sym("lo"), ca.SX.sym("hi")
+    alpha = ca.SX.sym("alpha")
     xi, omega0 = capture_point_expr(model)
+    mass = float(model.description.total_mass)
+    xi_a = xi + alpha * centroidal_momentum_expr(model) / (mass * s["com"][1] * omega0)
     outs: list = [xi, omega0]
     zero = ca.SX.zeros(n)
-    for h in (lo - xi, xi - hi):
+    for h in (lo - xi_a, xi_a - hi):
         hd = ca.substitute(ca.jtimes(h, x, xdot), u, zero)  # h depends on (q, q'): h' has no u
         y = h + hd / lam
         yd = ca.jtimes(y, x, xdot)
         G = ca.jacobian(yd, u)
         kappa = ca.substitute(yd - ca.mtimes(G, u), u, zero)
         outs += [y, G.T, kappa]
-    return ca.Function("capture_rates", [q, qd, qdd, lam, lo, hi], outs,
-                       ["q", "qd", "qdd", "lam_c", "lo", "hi"],
-                       ["xi", "omega0", "y_lo", "g_lo", "k_lo", "y_hi", "g_hi", "k_hi"])
+    outs.append(xi_a)
+    return ca.Function("capture_rates", [q, qd, qdd, lam, lo, hi, alpha], outs,
+                       ["q", "qd", "qdd", "lam_c", "lo", "hi", "alpha"],
+                       ["xi", "omega0", "y_lo", "g_lo", "k_lo", "y_hi", "g_hi", "k_hi", "xi_a"])
 
 
 def ground_clearance_expr(model: PlanarModel, horizon: ca.SX) -> ca.SX:

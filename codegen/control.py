@@ -354,7 +354,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     # y + dt y' <= 0; outside (after a push) the recovery y' <= -cp_rate y, not -y/dt, which
     # would ask for an impulsive correction.
     C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
-                                               P["y_u"] - P["cp_inset"])))
+                                               P["y_u"] - P["cp_inset"], P["cp_alpha"])))
     cap_on = ca.logic_and(P["law"] == LAWS["capture"], loaded)
 
     def cp_bound(y: ca.SX, kappa: ca.SX) -> ca.SX:

@@ -31,7 +31,6 @@ one seed and checked on another (:meth:`FailureStudy.sweep`).
 from __future__ import annotations
 
 import logging
-import math
 import time as _time
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
@@ -45,8 +44,8 @@ from zmpguard.runtime.montecarlo import Distribution, load_distribution, sample_
 from zmpguard.runtime.probes import _WHOLE, law_scenarios, probe_scenario
 from zmpguard.runtime.scenario import Scenario
 
-__all__ = ["MARGIN_GRID", "predicted_failure_at", "capture_excess", "FailureStudy", "failure_study",
-           "confusion_figure", "lead_time_figure", "capture_figure"]
+__all__ = ["MARGIN_GRID", "predicted_failure_at", "capture_excess", "com_phase", "FailureStudy", "failure_study",
+           "confusion_figure", "lead_time_figure", "capture_figure", "com_phase_figure"]
 
 log = logging.getLogger(__name__)
 
@@ -301,5 +300,43 @@ def capture_figure(res: Any, ax: Any = None, support: Sequence[float] | None = N
     return fig
 
 
-def _finite(x: float) -> float | None:
-    return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
+def com_phase(res: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t, c_x, c_x')`` of a run at the samples where the CoM was stored (s, m, m/s);
+    ``c_x' = omega0 (xi - c_x)`` from the logged capture point."""
+    if res.com is None or res.capture is None:
+        raise SimulationError("the run has no CoM or capture point (a build without them)")
+    n = len(res.capture)
+    idx = np.flatnonzero(np.isfinite(res.com[:n, 0]))
+    cx = res.com[idx, 0]
+    return res.t[idx], cx, res.capture_omega[idx] * (res.capture[idx] - cx)
+
+
+def com_phase_figure(runs: Sequence[Any], ax: Any = None, after: float | None = None, edge: float | None = None,
+                     omega: float | None = None, inset: float | None = None) -> Any:
+    """The CoM phase plane ``(c_x, c_x')`` of several runs (from ``after`` s on) with the
+    separatrix of the zero dynamics with the ZMP held at ``edge`` (m): the stable eigen-line
+    ``c_x' = -omega (c_x - edge)`` of the saddle (``omega`` 1/s, its unstable eigenvalue; the
+    capture point equals ``edge`` on it). States left of it fall with the ZMP at the edge;
+    ``law: capture`` keeps the state right of the line shifted by ``inset``."""
+    fig, ax = _axes(ax, (6.0, 4.5))
+    lo = edge if edge is not None else runs[0].scenario.admissible[0]
+    for k, res in enumerate(runs):
+        t, cx, cxd = com_phase(res)
+        sel = t >= after if after is not None else np.ones(t.shape, bool)
+        ok = "recovers" if res.summary.get("recovered") else "falls"
+        ax.plot(cx[sel], cxd[sel], color=f"C{k}", lw=1.2, label=f"{res.scenario.controller.law} ({ok})")
+        if sel.any():
+            ax.plot(cx[sel][0], cxd[sel][0], "o", color=f"C{k}", ms=4)
+    om = omega if omega is not None else float(np.nanmedian(runs[0].capture_omega))
+    x = np.linspace(lo - 0.1, lo + 0.35, 50)
+    ax.plot(x, -om * (x - lo), color="k", lw=1, ls="--", label=f"separatrix: xi = {lo:.3f} m (omega {om:.2f} 1/s)")
+    if inset:
+        ax.plot(x, -om * (x - lo - inset), color="0.5", lw=1, ls=":", label=f"xi = {lo + inset:.3f} m (the law's bound)")
+    ax.axvline(lo, color="0.7", lw=0.8)
+    ax.set_xlim(lo - 0.1, lo + 0.35)
+    ax.set_ylim(-1.2, 0.8)
+    ax.set_xlabel("CoM x [m]")
+    ax.set_ylabel("CoM x' [m/s]")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title("CoM phase plane after the push, ZMP held at the heel", fontsize=9)
+    return fig

@@ -27,6 +27,7 @@ Layout of ``p`` (:func:`param_layout`, sizes for ``n`` joints, SI units):
 ``cp_lam``     1     rate of the capture-point invariance function (1/s, ``law: capture``)
 ``cp_rate``    1     recovery rate of a capture point outside its interval (1/s)
 ``cp_inset``   1     the capture point is kept this far inside ``[y_l, y_u]`` (m; < 0: beyond)
+``cp_alpha``   1     weight of the centroidal angular momentum in the kept capture point (0: the CoM's)
 ``fail_margin`` 1    failure criterion: capture point this far beyond ``[y_l, y_u]`` (m)
 ``fail_horizon`` 1   failure criterion: horizon of the predicted ground clearance (s)
 ``fail_zmp``   1     failure criterion: the ZMP this far beyond ``[y_l, y_u]`` (m; scenarios: margin + 0.1 mm)
@@ -81,7 +82,7 @@ PRIORITY: dict[str, int] = {"zmp": 1, "contact": 1, "friction": 1, "position": 2
 NO_LIMIT = 1.0e9
 #: defaults of the capture-point condition (``law: capture``) and the failure criterion
 #: (see zmpguard.codegen.capture and zmpguard.runtime.failure)
-CAPTURE_DEFAULTS: dict[str, float] = {"cp_lam": 10.0, "cp_rate": 10.0, "cp_inset": 0.04, "fail_margin": 0.02,
+CAPTURE_DEFAULTS: dict[str, float] = {"cp_lam": 10.0, "cp_rate": 10.0, "cp_inset": 0.04, "cp_alpha": 0.0, "fail_margin": 0.02,
                                       "fail_horizon": 0.01, "fail_zmp": 1e-4}
 
 
@@ -93,7 +94,7 @@ def param_layout(n: int) -> list[tuple[str, int]]:
         ("dt", 1), ("gamma", 1), ("sing_tol", 1),
         ("enable", len(CONDITIONS)), ("f_min", 1), ("mu", 1), ("lam_q", 1), ("lam_v", 1),
         ("q_lo", n), ("q_hi", n), ("qd_max", n), ("tau_max", n), ("v_max", n),
-        ("cp_lam", 1), ("cp_rate", 1), ("cp_inset", 1), ("fail_margin", 1), ("fail_horizon", 1), ("fail_zmp", 1),
+        ("cp_lam", 1), ("cp_rate", 1), ("cp_inset", 1), ("cp_alpha", 1), ("fail_margin", 1), ("fail_horizon", 1), ("fail_zmp", 1),
     ]
 
 
@@ -107,7 +108,7 @@ def optional_defaults(n: int) -> dict[str, np.ndarray]:
             "cp_rate": np.full(1, CAPTURE_DEFAULTS["cp_rate"]), "cp_inset": np.full(1, CAPTURE_DEFAULTS["cp_inset"]),
             "fail_margin": np.full(1, CAPTURE_DEFAULTS["fail_margin"]),
             "fail_horizon": np.full(1, CAPTURE_DEFAULTS["fail_horizon"]),
-            "fail_zmp": np.full(1, CAPTURE_DEFAULTS["fail_zmp"])}
+            "fail_zmp": np.full(1, CAPTURE_DEFAULTS["fail_zmp"]), "cp_alpha": np.full(1, CAPTURE_DEFAULTS["cp_alpha"])}
 
 
 def layout_size(layout: Sequence[tuple[str, int]]) -> int:
@@ -250,6 +251,7 @@ class ControllerParams:
     cp_lam: float = CAPTURE_DEFAULTS["cp_lam"]
     cp_rate: float = CAPTURE_DEFAULTS["cp_rate"]
     cp_inset: float = CAPTURE_DEFAULTS["cp_inset"]
+    cp_alpha: float = CAPTURE_DEFAULTS["cp_alpha"]
     fail_margin: float = CAPTURE_DEFAULTS["fail_margin"]
     fail_horizon: float = CAPTURE_DEFAULTS["fail_horizon"]
     fail_zmp: float = CAPTURE_DEFAULTS["fail_zmp"]
@@ -279,6 +281,7 @@ class ControllerParams:
         s(self, "cp_lam", _finite(self.cp_lam, "cp_lam", positive=True))
         s(self, "cp_rate", _finite(self.cp_rate, "cp_rate", nonneg=True))
         s(self, "cp_inset", _finite(self.cp_inset, "cp_inset"))
+        s(self, "cp_alpha", _finite(self.cp_alpha, "cp_alpha"))
         s(self, "fail_margin", _finite(self.fail_margin, "fail_margin"))
         s(self, "fail_horizon", _finite(self.fail_horizon, "fail_horizon", nonneg=True))
         s(self, "fail_zmp", _finite(self.fail_zmp, "fail_zmp", nonneg=True))
@@ -325,7 +328,7 @@ class ControllerParams:
             "lam_q": np.array([self.lam_q]), "lam_v": np.array([self.lam_v]),
             "q_lo": self.q_lo, "q_hi": self.q_hi, "qd_max": self.qd_max, "tau_max": self.tau_max,
             "v_max": self.v_max, "cp_lam": np.array([self.cp_lam]), "cp_rate": np.array([self.cp_rate]),
-            "cp_inset": np.array([self.cp_inset]), "fail_margin": np.array([self.fail_margin]),
+            "cp_inset": np.array([self.cp_inset]), "cp_alpha": np.array([self.cp_alpha]), "fail_margin": np.array([self.fail_margin]),
             "fail_horizon": np.array([self.fail_horizon]), "fail_zmp": np.array([self.fail_zmp]),
         }
 
@@ -357,7 +360,7 @@ class ControllerParams:
         P = split(v, lay)
         kw: dict[str, Any] = {k: P[k] for k in ("KP", "KD", "KA", "w") if k in P}
         for k in ("y_l", "y_u", "dt", "gamma", "sing_tol", "f_min", "mu", "lam_q", "lam_v", "cp_lam", "cp_rate",
-                  "cp_inset", "fail_margin", "fail_horizon", "fail_zmp"):
+                  "cp_inset", "cp_alpha", "fail_margin", "fail_horizon", "fail_zmp"):
             if k in P:
                 kw[k] = float(P[k][0])
         if "law" in P:

@@ -53,20 +53,47 @@ def test_capture_rates_are_the_derivative_of_the_invariance_function():
     q = np.array([0.2, -0.25, 0.35, -0.9, 1.2, -0.6, -0.4, -0.6]) + 0.05 * rng.standard_normal(n)
     qd, qdd, u = rng.standard_normal(n), 3 * rng.standard_normal(n), 50 * rng.standard_normal(n)
     lam, lo, hi = 10.0, 0.045, 0.255
+    for alpha in (0.0, 1.0):
+        def outs(q_, qd_, qdd_):
+            return {k: np.asarray(v, float).ravel()
+                    for k, v in zip(f.name_out(), f(q_, qd_, qdd_, lam, lo, hi, alpha))}
 
-    def outs(q_, qd_, qdd_):
-        return {k: np.asarray(v, float).ravel() for k, v in zip(f.name_out(), f(q_, qd_, qdd_, lam, lo, hi))}
+        o = outs(q, qd, qdd)
+        h = 1e-6
+        p, m = outs(q + h * qd, qd + h * qdd, qdd + h * u), outs(q - h * qd, qd - h * qdd, qdd - h * u)
+        for side in ("lo", "hi"):
+            fd = (p[f"y_{side}"] - m[f"y_{side}"]) / (2 * h)
+            ad = o[f"g_{side}"] @ u + o[f"k_{side}"]
+            assert ad == pytest.approx(fd, rel=1e-5, abs=1e-6)
+        # the two sides are one condition: y_lo + y_hi = lo - hi
+        assert o["y_lo"] + o["y_hi"] == pytest.approx(lo - hi, abs=1e-12)
+        np.testing.assert_allclose(o["g_lo"], -o["g_hi"], atol=1e-12)
+        if alpha == 0.0:
+            assert o["xi_a"] == pytest.approx(o["xi"], abs=1e-15)
 
-    o = outs(q, qd, qdd)
-    h = 1e-6
-    p, m = outs(q + h * qd, qd + h * qdd, qdd + h * u), outs(q - h * qd, qd - h * qdd, qdd - h * u)
-    for side in ("lo", "hi"):
-        fd = (p[f"y_{side}"] - m[f"y_{side}"]) / (2 * h)
-        ad = o[f"g_{side}"] @ u + o[f"k_{side}"]
-        assert ad == pytest.approx(fd, rel=1e-5, abs=1e-6)
-    # the two sides are one condition: y_lo + y_hi = lo - hi
-    assert o["y_lo"] + o["y_hi"] == pytest.approx(lo - hi, abs=1e-12)
-    np.testing.assert_allclose(o["g_lo"], -o["g_hi"], atol=1e-12)
+
+def test_centroidal_momentum_changes_by_the_ground_force_moment():
+    """L' (a finite difference along q' , q'') equals the moment of the ground force at the ZMP
+    about the CoM, -c_z f_x - (r - c_x) f_z (gravity has none): Euler's law, independent of the
+    expression's construction from the links."""
+    import casadi as ca
+
+    from zmpguard.codegen import build_model
+    from zmpguard.codegen.capture import centroidal_momentum_expr
+
+    model = build_model("humanoid8")
+    s = model.sym
+    L = ca.Function("L", [s["q"], s["qd"]], [centroidal_momentum_expr(model)])
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        q = np.array([0.2, -0.25, 0.35, -0.9, 1.2, -0.6, -0.4, -0.6]) + 0.1 * rng.standard_normal(model.n)
+        qd, qdd = rng.standard_normal(model.n), 5 * rng.standard_normal(model.n)
+        h = 1e-6
+        Ld = (float(L(q + h * qd, qd + h * qdd)) - float(L(q - h * qd, qd - h * qdd))) / (2 * h)
+        n_y, f_x, f_z = np.ravel(np.asarray(model.ground_wrench(q, qd, qdd), float))
+        r = -n_y / f_z
+        cx, cz = np.ravel(np.asarray(model.com(q), float))
+        assert Ld == pytest.approx(-cz * f_x - (r - cx) * f_z, rel=1e-6, abs=1e-6)
 
 
 def test_failure_prediction_on_real_pushes(h8, push):
@@ -75,7 +102,10 @@ def test_failure_prediction_on_real_pushes(h8, push):
     bad = simulate(h8, scale_push(push, 0, 52.0), warn=False).summary
     assert not bad["recovered"]
     t = bad["predicted_failure_at"]
-    assert t is not None and 2.0 <= t <= 2.1  # within 100 ms of the push at 2.0 s
+    # a marginal failure (the weighted law's limit is 43.8 N s): the capture point crosses the heel
+    # bound less the 20 mm margin 111 ms after the push, 1.2 s before the run's own verdict
+    assert t == pytest.approx(2.111, abs=0.002)
+    assert bad["failure"] and float(bad["failure"].split("t = ")[1].split(" s")[0]) > t + 1.0
     # a 52 N s push from behind at the head: the capture point leaves over the toe at once
     from zmpguard.runtime.probes import probe_scenario
 
