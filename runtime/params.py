@@ -82,7 +82,7 @@ PRIORITY: dict[str, int] = {"zmp": 1, "contact": 1, "friction": 1, "position": 2
 NO_LIMIT = 1.0e9
 #: defaults of the capture-point condition (``law: capture``) and the failure criterion
 #: (see zmpguard.codegen.capture and zmpguard.runtime.failure)
-CAPTURE_DEFAULTS: dict[str, float] = {"cp_lam": 10.0, "cp_rate": 10.0, "cp_inset": 0.04, "cp_alpha": 0.0, "fail_margin": 0.02,
+CAPTURE_DEFAULTS: dict[str, float] = {"cp_lam": 10.0, "cp_rate": 10.0, "cp_inset": 0.04, "cp_alpha": 0.5, "fail_margin": 0.02,
                                       "fail_horizon": 0.01, "fail_zmp": 1e-4}
 
 
