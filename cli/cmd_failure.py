@@ -62,6 +62,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
         if plot:
             files.append(save_figure(confusion_figure(st), folder / f"{stem}_confusion.png"))
             files.append(save_figure(lead_time_figure(st), folder / f"{stem}_lead_times.png"))
+            files.append(save_figure(lead_time_figure(st, kind="warning"), folder / f"{stem}_warning_times.png"))
     if as_json:
         echo_json(st.to_dict() | {"files": [str(p) for p in files]})
         return
@@ -79,7 +80,10 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
     click.echo(f"  precision {pct(c['precision'])}, recall {pct(c['recall'])}")
     if c["lead_median_s"] is not None:
         click.echo(f"  push to prediction: median {1e3 * c['lead_median_s']:.0f} ms, 90 % {1e3 * c['lead_p90_s']:.0f} ms, "
-                   f"max {1e3 * c['lead_max_s']:.0f} ms; {c['before_push']} predictions before the push")
+                   f"max {1e3 * c['lead_max_s']:.0f} ms; {c['at_push_step']} at the push step, "
+                   f"{c['before_push']} before the push")
+    if c["warning_median_s"] is not None:
+        click.echo(f"  prediction to the failure verdict: median {1e3 * c['warning_median_s']:.0f} ms")
     for p in files:
         click.echo(f"wrote {p}")
 

@@ -82,6 +82,21 @@ def _first_over(t: np.ndarray, ex: np.ndarray, d: float, after: float) -> float 
     return float(t[idx[0]]) if idx.size else None
 
 
+def _failed_at(summary: Mapping[str, Any]) -> float | None:
+    """When the run's own verdict says it failed (s): the first of the summary's timed
+    reasons (tipping, lift-off, ground, divergence); the run's end for a final-posture
+    failure; None if it recovered."""
+    if summary.get("recovered"):
+        return None
+    reason = summary.get("failure") or ""
+    if "t = " in reason:
+        try:
+            return float(reason.split("t = ")[1].split(" s")[0])
+        except ValueError:  # pragma: no cover - the summary's own format
+            pass
+    return float(summary.get("duration") or 0.0)
+
+
 def _run(build: Any, base: Scenario, dist: Distribution, seed: int, indices: Sequence[int]) -> list[dict[str, Any]]:
     """One task: simulate the samples, one record each."""
     from zmpguard.runtime.simulate import simulate
@@ -108,7 +123,7 @@ def _run(build: Any, base: Scenario, dist: Distribution, seed: int, indices: Seq
             other |= res.clearance < 0
         ex_all = np.where(other, np.inf, ex)
         rec = dict(s, recovered=bool(summ["recovered"]), failure=summ.get("failure"),
-                   predicted_at=summ.get("predicted_failure_at"), t_push=t_push,
+                   failed_at=_failed_at(summ), predicted_at=summ.get("predicted_failure_at"), t_push=t_push,
                    over=[_first_over(t, ex_all, d, 0.0) for d in MARGIN_GRID],
                    over_cp=[_first_over(t, ex, d, 0.0) for d in MARGIN_GRID])
         out.append(rec)
@@ -151,6 +166,7 @@ class FailureStudy:
         pred = self._pred(margin)
         tp = fp = fn = tn = early = 0
         lead: list[float] = []
+        warn: list[float] = []
         for r, p in zip(self.records, pred):
             fail, said = not r["recovered"], p is not None
             if said and p < r["t_push"] - 1e-9:
@@ -158,6 +174,8 @@ class FailureStudy:
             if fail and said:
                 tp += 1
                 lead.append(max(0.0, p - r["t_push"]))
+                if r.get("failed_at") is not None:
+                    warn.append(r["failed_at"] - p)
             elif said:
                 fp += 1
             elif fail:
@@ -172,7 +190,9 @@ class FailureStudy:
                 "lead_median_s": float(np.median(lt)) if lt.size else None,
                 "lead_p90_s": float(np.percentile(lt, 90)) if lt.size else None,
                 "lead_max_s": float(lt.max()) if lt.size else None,
-                "before_push": early, "lead_times_s": lt.tolist()}
+                "before_push": early, "at_push_step": int(np.sum(lt < 1e-9)),
+                "warning_median_s": float(np.median(warn)) if warn else None,
+                "lead_times_s": lt.tolist(), "warning_times_s": [float(w) for w in warn]}
 
     def sweep(self) -> list[dict[str, Any]]:
         """:meth:`confusion` at every margin of :data:`MARGIN_GRID` (lead times left out)."""
@@ -180,6 +200,7 @@ class FailureStudy:
         for d in MARGIN_GRID:
             c = self.confusion(d)
             c.pop("lead_times_s")
+            c.pop("warning_times_s")
             out.append(c)
         return out
 
@@ -255,19 +276,29 @@ def confusion_figure(study: FailureStudy, ax: Any = None, margin: float | None =
     return fig
 
 
-def lead_time_figure(study: FailureStudy, ax: Any = None, margin: float | None = None, bins: int = 30) -> Any:
-    """Histogram of the time from the push to the prediction (ms) over the predicted failures."""
+def lead_time_figure(study: FailureStudy, ax: Any = None, margin: float | None = None, kind: str = "push",
+                     top_ms: float = 500.0, bin_ms: float = 10.0) -> Any:
+    """Histogram over the predicted failures (log counts) of the time from the push to the
+    prediction (``kind="push"``, ms) or from the prediction to the run's own failure verdict
+    (``kind="warning"``: the time a backup controller gets). Times beyond ``top_ms`` go to
+    the last bin."""
+    if kind not in ("push", "warning"):
+        raise SimulationError(f"kind must be 'push' or 'warning', found {kind!r}")
     c = study.confusion(margin)
     fig, ax = _axes(ax)
-    lt = np.asarray(c["lead_times_s"]) * 1e3
+    lt = np.asarray(c["lead_times_s" if kind == "push" else "warning_times_s"]) * 1e3
     if lt.size:
-        ax.hist(lt, bins=bins, color="C0")
-        ax.axvline(float(np.median(lt)), color="k", ls="--", lw=1, label=f"median {np.median(lt):.0f} ms")
-        ax.axvline(100.0, color="C3", ls=":", lw=1, label="100 ms")
+        edges = np.arange(0.0, top_ms + bin_ms, bin_ms)
+        ax.hist(np.clip(lt, 0.0, top_ms - 1e-9), bins=edges, color="C0" if kind == "push" else "C2", log=True)
+        med = float(np.median(lt))
+        ax.axvline(min(med, top_ms), color="k", ls="--", lw=1, label=f"median {med:.0f} ms")
+        if kind == "push":
+            ax.axvline(100.0, color="C3", ls=":", lw=1, label="100 ms")
         ax.legend(fontsize=8)
-    ax.set_xlabel("push to prediction [ms]")
+    what = "push to prediction" if kind == "push" else "prediction to the failure verdict"
+    ax.set_xlabel(f"{what} [ms] (last bin: >= {top_ms:g} ms)")
     ax.set_ylabel("failures predicted")
-    ax.set_title(f"{study.scenario}, {study.law}: lead times (n = {lt.size})", fontsize=9)
+    ax.set_title(f"{study.scenario}, {study.law}: {what} (n = {lt.size})", fontsize=9)
     return fig
 
 
