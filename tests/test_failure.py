@@ -216,3 +216,57 @@ def test_failure_study_small_batch_and_figures(h8, push):
     fig = Figure()
     ax = fig.add_subplot(1, 1, 1)
     assert capture_figure(res, ax=ax) is fig
+
+
+def test_cli_failure_and_capture(h8, tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+
+    r = CliRunner().invoke(main, ["failure", "humanoid8", "--samples", "4", "--seed", "5", "--executor", "serial",
+                                  "--out", str(tmp_path), "--plot", "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    c = d["confusion"]
+    assert c["n"] == 4 and c["tp"] + c["fp"] + c["fn"] + c["tn"] == 4 and len(d["files"]) == 4
+    r = CliRunner().invoke(main, ["capture", "humanoid8", "--impulse", "50", "-o", str(tmp_path / "c.png"),
+                                  "--phase", str(tmp_path / "p.png"), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert [x["recovered"] for x in d["runs"]] == [False, True]
+    assert d["runs"][0]["predicted_failure_at"] == pytest.approx(2.147, abs=0.002)
+    zd = d["zero_dynamics"]
+    # the zero dynamics with the ZMP at the heel bound: a saddle whose rate is near the pendulum's
+    assert "saddle" in zd["type"] and zd["unstable_eigenvalue"] == pytest.approx(2.709, abs=0.005)
+    assert zd["pendulum_rate"] == pytest.approx(2.972, abs=0.005)
+    assert (tmp_path / "c.png").stat().st_size > 0 and (tmp_path / "p.png").stat().st_size > 0
+    r = CliRunner().invoke(main, ["limit", "humanoid8", "--law", "capture", "--law", "nope"])
+    assert r.exit_code == 2 and "capture" in r.output
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["one_leg_push", "one_leg_push_midfoot"])
+def test_failure_criterion_over_1000_pushes(h8, scenario):
+    """The issue's figures: precision and recall of "will not recover" >= 0.95, median push
+    to prediction <= 100 ms, over 1000 random pushes (seed 2; the margins were chosen on seed 1)."""
+    from zmpguard.runtime.executors import open_executor
+    from zmpguard.runtime.failure import failure_study
+    from zmpguard.runtime.scenario import load_scenario
+
+    sc = load_scenario(scenario, h8.joint_names, h8.point_names, tuple(h8.support))
+    with open_executor("processes", 2) as ex:
+        st = failure_study(h8, sc, 1000, seed=2, executor=ex)
+    c = st.confusion()
+    assert c["precision"] >= 0.95 and c["recall"] >= 0.95
+    assert c["lead_median_s"] <= 0.1
+
+
+@pytest.mark.slow
+def test_capture_law_push_limits(h8, push, midfoot):
+    from zmpguard.runtime.batch import push_limit
+
+    assert push_limit(h8, push, law="capture").limit >= 50.0
+    assert push_limit(h8, midfoot, law="capture").limit == pytest.approx(34.0, abs=0.5)
+    assert push_limit(h8, midfoot, law="weighted").limit == pytest.approx(25.7, abs=0.5)
