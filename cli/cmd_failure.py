@@ -82,6 +82,10 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
         click.echo(f"  push to prediction: median {1e3 * c['lead_median_s']:.0f} ms, 90 % {1e3 * c['lead_p90_s']:.0f} ms, "
                    f"max {1e3 * c['lead_max_s']:.0f} ms; {c['at_push_step']} at the push step, "
                    f"{c['before_push']} before the push")
+    if c["late_failures"]:
+        click.echo(f"  failures whose verdict comes > 50 ms after the push: {c['late_failures']}, predicted "
+                   f"{c['late_predicted']}, push to prediction median {1e3 * (c['late_lead_median_s'] or 0):.0f} ms, "
+                   f"{100 * (c['late_within_100ms'] or 0):.0f} % within 100 ms")
     if c["warning_median_s"] is not None:
         click.echo(f"  prediction to the failure verdict: median {1e3 * c['warning_median_s']:.0f} ms")
     for p in files:

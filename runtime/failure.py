@@ -44,11 +44,13 @@ from zmpguard.runtime.montecarlo import Distribution, load_distribution, sample_
 from zmpguard.runtime.probes import _WHOLE, law_scenarios, probe_scenario
 from zmpguard.runtime.scenario import Scenario
 
-__all__ = ["MARGIN_GRID", "predicted_failure_at", "capture_excess", "com_phase", "FailureStudy", "failure_study",
+__all__ = ["LATE", "MARGIN_GRID", "predicted_failure_at", "capture_excess", "com_phase", "FailureStudy", "failure_study",
            "confusion_figure", "lead_time_figure", "capture_figure", "com_phase_figure"]
 
 log = logging.getLogger(__name__)
 
+#: a failure whose verdict comes more than this after the push (s) counts as "late" in the figures
+LATE = 0.05
 #: margins d (m) at which every study records when the flag would have risen
 MARGIN_GRID: tuple[float, ...] = tuple(round(0.005 * k, 3) for k in range(0, 31))
 
@@ -167,7 +169,15 @@ class FailureStudy:
         tp = fp = fn = tn = early = 0
         lead: list[float] = []
         warn: list[float] = []
+        late_lead: list[float] = []
+        late_n = 0
         for r, p in zip(self.records, pred):
+            # failures whose own verdict comes more than LATE s after the push (not a push that
+            # throws the ZMP off the foot at once): the ones a prediction can warn of
+            late = not r["recovered"] and r.get("failed_at") is not None and r["failed_at"] - r["t_push"] > LATE
+            late_n += late
+            if late and p is not None:
+                late_lead.append(max(0.0, p - r["t_push"]))
             fail, said = not r["recovered"], p is not None
             if said and p < r["t_push"] - 1e-9:
                 early += 1
@@ -191,6 +201,9 @@ class FailureStudy:
                 "lead_p90_s": float(np.percentile(lt, 90)) if lt.size else None,
                 "lead_max_s": float(lt.max()) if lt.size else None,
                 "before_push": early, "at_push_step": int(np.sum(lt < 1e-9)),
+                "late_failures": late_n, "late_predicted": len(late_lead),
+                "late_lead_median_s": float(np.median(late_lead)) if late_lead else None,
+                "late_within_100ms": float(np.mean(np.asarray(late_lead) <= 0.1)) if late_lead else None,
                 "warning_median_s": float(np.median(warn)) if warn else None,
                 "lead_times_s": lt.tolist(), "warning_times_s": [float(w) for w in warn]}
 
