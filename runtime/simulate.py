@@ -122,6 +122,9 @@ class SimulationResult:
         arrays["segments"] = np.array(self.segments, dtype=int).reshape(-1, 2)
         if self.com is not None:
             arrays["com"] = self.com
+        for k in _CAPTURE_FIELDS:  # the capture point and the failure flag (builds that log them)
+            if getattr(self, k) is not None:
+                arrays[k] = getattr(self, k)
         arrays["description_json"] = np.array(json.dumps(self.description))
         arrays["provenance_json"] = np.array(json.dumps(self.provenance))
         atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
@@ -168,7 +171,7 @@ def load_result(path: "str | Path") -> SimulationResult:
                            description=json.loads(str(d["description_json"])) if "description_json" in d else {},
                            provenance=json.loads(str(d["provenance_json"])) if "provenance_json" in d else {},
                            **fields)
-    for k in ("active", "infeasible", "qp_steps"):
+    for k in ("active", "infeasible", "qp_steps") + _CAPTURE_FIELDS:
         if k in d:
             setattr(res, k, d[k])
     return res
@@ -318,6 +321,10 @@ def simulate(
     for msg in res.summary["warnings"]:
         log.log(logging.WARNING if warn else logging.DEBUG, "%s: %s", scenario.name, msg)
     return res
+
+
+#: the per-step capture-point fields of SimulationResult that save/load carry when present
+_CAPTURE_FIELDS = ("capture", "capture_omega", "capture_y", "capture_active", "failure_flag", "clearance")
 
 
 #: the last sampled desired trajectory, (trajectory, times, samples): batch runs that vary

@@ -270,3 +270,15 @@ def test_capture_law_push_limits(h8, push, midfoot):
     assert push_limit(h8, push, law="capture").limit >= 50.0
     assert push_limit(h8, midfoot, law="capture").limit == pytest.approx(34.0, abs=0.5)
     assert push_limit(h8, midfoot, law="weighted").limit == pytest.approx(25.7, abs=0.5)
+
+
+def test_saved_run_keeps_the_capture_point(h8, push, tmp_path):
+    from zmpguard.runtime.simulate import load_result
+
+    res = simulate(h8, scale_push(push, 0, 52.0), warn=False)
+    back = load_result(res.save(tmp_path)["npz"])
+    np.testing.assert_array_equal(back.capture, res.capture)
+    np.testing.assert_array_equal(back.failure_flag, res.failure_flag)
+    from zmpguard.runtime.failure import predicted_failure_at
+
+    assert predicted_failure_at(back) == res.summary["predicted_failure_at"] == back.summary["predicted_failure_at"]
