@@ -28,8 +28,9 @@ def _check(obj, build, S, xp, lg, k0, m):
     X, L, _ = reference_run(obj.step, obj.impulse, S, xp[:, k0], k0, m, m)
     c = compare("x", X, L, xp[:, k0:k0 + m + 1], lg[:, k0:k0 + m], 1e-9)
     assert c["max_state_err"] < 1e-9 and c["max_zmp_err"] < 1e-9 and c["modes_equal"], c
-    # the full log (qdd, u, u_nom, v) agrees too
-    assert np.allclose(L, lg[:, k0:k0 + m].T, rtol=1e-9, atol=1e-7)
+    # the full log (qdd, u, u_nom, v) agrees too, up to the entries the reference forms (the
+    # capture point and the failure criterion that follow are checked in test_failure.py)
+    assert np.allclose(L, lg[:L.shape[1], k0:k0 + m].T, rtol=1e-9, atol=1e-7)
     return c
 
 
