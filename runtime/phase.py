@@ -750,7 +750,9 @@ def _corrective_extra(build: Build, eqs: Sequence[Equilibrium], p: np.ndarray) -
     if not eqs or "zd_corrective_jacobian" not in (build.manifest.get("interpreted") or {}):
         return {}
     lam, _ = corrective_linearisation(build, eqs[0].q, p)
-    law = {1: "min-norm", 2: "nearest", 3: "weighted"}.get(int(build.unpack("param", p)["law"][0]), "?")
+    from zmpguard.runtime.params import LAWS
+
+    law = {v: k for k, v in LAWS.items()}.get(int(build.unpack("param", p)["law"][0]), "?")
     return {"corrective_mode": {
         "law": law, "q": [float(x) for x in eqs[0].q],
         "eigenvalues": [[float(z.real), float(z.imag)] for z in lam],
