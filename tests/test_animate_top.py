@@ -106,3 +106,32 @@ def _planar_stub():
         segments = [[0, 1]]
         t = np.arange(4) * DT
     return Planar()
+
+
+def test_a_spatial_run_from_above(build_root, tmp_path):
+    """A real 3-D run (the small 3-D robot of the spatial tests, pushed into the toe-left
+    corner): the grey starts at the spatial summary's own tip, the marker is red while
+    the controller holds the ZMP on an edge."""
+    from test_spatial_control import MINI3D
+
+    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.simulate_spatial import SpatialPush, simulate_spatial
+
+    b = load_build(MINI3D, build_root=build_root)
+    push = [SpatialPush(0.2, "chest", (7.0, 4.0, 0.0))]
+    on = simulate_spatial(b, np.zeros(4), 1.0, push, law="nearest")
+    off = simulate_spatial(b, np.zeros(4), 1.0, push, law="off")
+    assert is_top_view(on) and polygon_tip(on) is None
+    assert polygon_tip(off) == (off.summary["tip_at"], "the ZMP left the polygon (toe)")
+    a = animate([on, off], tmp_path / "sp.gif", fps=10, speed=1.0)
+    im = Image.open(tmp_path / "sp.gif")
+    W, H = a.size
+    held = [k for k in range(a.frames) if on.edges_active[min(int(round(k * 0.1 / 1e-3)), len(on.zmp) - 1)].any()]
+    assert held
+    im.seek(held[0])
+    f = np.asarray(im.convert("RGB"))[: H - 20]
+    assert _count(f[:, : W // 2], animate_mod._ZMP_ACTIVE) > 20
+    im.seek(a.frames - 1)  # after the tip at ~0.26 s
+    f = np.asarray(im.convert("RGB"))[: H - 20]
+    assert _count(f[:, W // 2:], animate_mod._ZMP_NOMINAL) == 0 and _count(f[:, W // 2:], animate_mod._GREY) > 50
+    assert _count(f[:, : W // 2], animate_mod._ZMP_NOMINAL) > 20
