@@ -296,7 +296,7 @@ def generate(
         d.mkdir(parents=True, exist_ok=True)
 
     model = build_model(desc)
-    funcs: dict[str, ca.Function] = dict(export_functions(model))
+    funcs: dict[str, ca.Function] = dict(export_functions(model, options.actuators))
     for name, f in (extra_functions or {}).items():
         if name in funcs:
             raise BuildError(f"extra function {name!r} clashes with an exported function; rename it")
@@ -350,7 +350,7 @@ def generate(
         g.save(str(cas / f"{name}.casadi"))
         info[name] = _io_info(g)
     interpreted: dict[str, Any] = {}
-    for name, f in interpreted_functions(model).items():
+    for name, f in interpreted_functions(model, options.actuators).items():
         if name in funcs:
             raise BuildError(f"interpreted function {name!r} clashes with an exported function; rename it")
         f.save(str(cas / f"{name}.casadi"))
@@ -441,6 +441,7 @@ def generate(
         "support": [desc.support[0], desc.support[1]],
         "layouts": {k: [[nm, int(sz)] for nm, sz in v] for k, v in lay.items()},
         "codes": manifest_codes(),
+        "actuators": options.actuators,
         "functions": info,
         "interpreted": interpreted,
         "instructions": instructions,

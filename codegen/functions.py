@@ -22,18 +22,25 @@ _MODEL_FUNCTIONS = (
 )
 
 
-def export_functions(model: PlanarModel) -> dict[str, ca.Function]:
-    """Every function of a build, by name (model, controller, plant, zero dynamics)."""
+def export_functions(model: PlanarModel, actuators: str = "motor") -> dict[str, ca.Function]:
+    """Every function of a build, by name (model, controller, plant, zero dynamics);
+    ``actuators="rigid"``: the controller and plant of :mod:`zmpguard.codegen.control_rigid`."""
     out: dict[str, ca.Function] = {name: getattr(model, name) for name in _MODEL_FUNCTIONS}
-    out.update(control_functions(model))
+    if actuators == "rigid":
+        from zmpguard.codegen.control_rigid import rigid_control_functions
+
+        out.update(rigid_control_functions(model))
+    else:
+        out.update(control_functions(model))
     out.update(zero_dynamics_functions(model))
     return out
 
 
-def interpreted_functions(model: PlanarModel) -> dict[str, ca.Function]:
+def interpreted_functions(model: PlanarModel, actuators: str = "motor") -> dict[str, ca.Function]:
     """Analysis-only functions a build keeps serialized for the CasADi interpreter
-    (too large to be worth compiling, evaluated a handful of times)."""
-    return dict(corrective_mode_functions(model))
+    (too large to be worth compiling, evaluated a handful of times). The corrective-mode
+    linearisation is that of the motor-model controller; a rigid build has none."""
+    return dict(corrective_mode_functions(model)) if actuators == "motor" else {}
 
 
 def rollout_names() -> list[str]:

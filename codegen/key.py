@@ -48,6 +48,9 @@ class BuildOptions:
         extra_flags: further compiler flags, appended verbatim.
         cse: apply ``casadi.cse`` to every SX function before generating C.
         jobs: parallel compiler processes.
+        actuators: ``motor`` (the motor model, eq. (2): relative degree 1) or ``rigid``
+            (torques are the input: relative degree 0, :mod:`zmpguard.codegen.control_rigid`).
+            A separate controller, so a separate key: caches of the two modes never mix.
     """
 
     opt_level: int = 2
@@ -55,6 +58,7 @@ class BuildOptions:
     extra_flags: tuple[str, ...] = ()
     cse: bool = True
     jobs: int = 2
+    actuators: str = "motor"
 
     def __post_init__(self) -> None:
         if not isinstance(self.opt_level, int) or not 0 <= self.opt_level <= 3:
@@ -62,6 +66,8 @@ class BuildOptions:
         object.__setattr__(self, "extra_flags", tuple(str(f) for f in self.extra_flags))
         if self.jobs < 1:
             raise BuildError(f"jobs must be >= 1, found {self.jobs}")
+        if self.actuators not in ("motor", "rigid"):
+            raise BuildError(f"actuators must be 'motor' or 'rigid', found {self.actuators!r}")
 
     def flags(self, opt_level: int | None = None, extra_flags: Sequence[str] | None = None) -> list[str]:
         """Compiler flags for one translation unit (without ``-c``/``-o``)."""
@@ -77,6 +83,8 @@ class BuildOptions:
         d = dataclasses.asdict(self)
         d.pop("jobs")
         d["extra_flags"] = list(self.extra_flags)
+        if self.actuators == "motor":  # the default: motor builds keep the options (and keys) they had
+            d.pop("actuators")
         return d
 
 
