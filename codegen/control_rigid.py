@@ -34,7 +34,8 @@ linearising input, which is ``u = q''`` here: one QP
 :mod:`zmpguard.codegen.qp` (the same solver, the same row scaling, the same
 priority levels and relaxation phases as :mod:`zmpguard.codegen.control`):
 ``u0 = u_nom`` and ``W = diag(w)`` (weighted) or ``I`` (nearest); min-norm:
-``u0 = 0`` (the least acceleration) with the violated ZMP row held as an equality.
+``u0 = 0`` (the least acceleration) with the violated ZMP row held as an equality
+(and without the preview row of that side).
 
 **Conditions** (priority 1: ZMP, contact, friction; 2: joint limits; 3: torque):
 
@@ -211,6 +212,12 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     minnorm = ca.logic_and(P["law"] == LAWS["min-norm"], ca.logic_and(on, ca.logic_or(act1, act2)))
     for i in range(4):
         use = on if i < 2 else ca.logic_and(on, predictive)
+        # min-norm holds the sample row as an equality; the preview row of that side, nearly
+        # parallel to it, would pin the ZMP rate too and is left out
+        if i == 2:
+            use = ca.logic_and(use, ca.logic_not(ca.logic_and(minnorm, act1)))
+        elif i == 3:
+            use = ca.logic_and(use, ca.logic_not(ca.logic_and(minnorm, act2)))
         hi = _sel(use, -kappa[i], BIG)
         lo = -BIG
         if i == 0:  # min-norm (14): the violated bound at the sample as an equality

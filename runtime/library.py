@@ -18,6 +18,7 @@ has to be generated. This module never imports :mod:`zmpguard.codegen` at module
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import logging
 import math
 import os
@@ -351,6 +352,8 @@ class Build:
         self.log_layout: list[tuple[str, int]] = [(str(a), int(b)) for a, b in manifest["layouts"]["log"]]
         check_manifest_codes(manifest, str(path))
         self.segments: list[tuple[int, int]] = [(int(a), int(b)) for a, b in manifest.get("segments", [])]
+        #: ``motor`` or ``rigid`` (:mod:`zmpguard.codegen.control_rigid`): the controller the build holds
+        self.actuators: str = str(manifest.get("actuators", "motor"))
         self.function_names: list[str] = list(manifest["functions"])
         self.rollout_names: list[str] = list(manifest.get("rollout_names", []))
         self.n_param = sum(k for _, k in self.param_layout)
@@ -669,6 +672,7 @@ def load_build(
     rebuild: str = "auto",
     backend: str = "auto",
     options: "BuildOptions | None" = None,
+    actuators: str | None = None,
 ) -> Build:
     """Load a build: ``source`` is a build directory, a bundled robot name, a
     YAML/URDF description path, a description dict or a ``RobotDescription``.
@@ -684,7 +688,17 @@ def load_build(
         backend: ``"auto"`` (compiled when possible; without a C compiler the
             interpreter, with a warning), ``"compiled"`` or ``"interpreter"``.
         options: build options for a description source (default ``BuildOptions()``).
+        actuators: ``motor`` or ``rigid``: the build of that actuator mode (overrides
+            ``options.actuators``); a build directory must hold that mode.
     """
+    if actuators is not None:
+        if actuators not in ("motor", "rigid"):
+            raise ValueError(f"actuators must be 'motor' or 'rigid', found {actuators!r}")
+        b = load_build(source, build_root, rebuild, backend, _with_actuators(options, actuators))
+        if b.actuators != actuators:
+            raise LibraryError(f"{b.path} is a build for {b.actuators} actuators, not {actuators}", path=b.path,
+                               fix=f"load the robot's description with actuators={actuators!r}, not this folder")
+        return b
     if rebuild not in ("auto", "never", "always"):
         raise ValueError(f"rebuild must be 'auto', 'never' or 'always', found {rebuild!r}")
     if backend not in ("auto", "compiled", "interpreter"):
@@ -745,6 +759,13 @@ def load_build(
     res = _b.build(desc, root, opts, force=(rebuild == "always"), interpreter_only=interpreter)
     log.info("build %s ready in %.1f s", res.path, time.perf_counter() - t0)
     return _open(res.path, want)
+
+
+def _with_actuators(options: "BuildOptions | None", actuators: str) -> "BuildOptions":
+    from zmpguard.codegen.key import BuildOptions
+
+    opts = options if options is not None else BuildOptions()
+    return opts if opts.actuators == actuators else dataclasses.replace(opts, actuators=actuators)
 
 
 _UNPICKLED: dict[tuple[str, str | None, str], Build] = {}

@@ -54,6 +54,8 @@ __all__ = [
     "split",
     "offsets",
     "triple_pole_gains",
+    "double_pole_gains",
+    "ACTUATORS",
     "ControllerParams",
     "manifest_codes",
     "check_manifest_codes",
@@ -128,6 +130,21 @@ def triple_pole_gains(omega: float, n: int = 1) -> tuple[np.ndarray, np.ndarray,
     if not math.isfinite(om) or om <= 0:
         raise ParameterError(f"must be a finite number > 0, found {omega!r}", "omega")
     return np.full(n, om**3), np.full(n, 3 * om**2), np.full(n, 3 * om)
+
+
+#: actuator modes of a build: ``motor`` (the motor model tau' + K tau = v, the ZMP of relative degree 1)
+#: and ``rigid`` (torques are the input, relative degree 0; zmpguard.codegen.control_rigid)
+ACTUATORS: tuple[str, ...] = ("motor", "rigid")
+
+
+def double_pole_gains(omega: float, n: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Acceleration-form gains of the rigid-mode controller, ``(KP, KD, KA)`` (n each; KA = 0,
+    unused) placing ``e'' + KD e' + KP e = 0`` at a double pole ``s = -omega`` (1/s):
+    ``(s + omega)^2 = s^2 + 2 omega s + omega^2``."""
+    om = float(omega)
+    if not math.isfinite(om) or om <= 0:
+        raise ParameterError(f"must be a finite number > 0, found {omega!r}", "omega")
+    return np.full(n, om**2), np.full(n, 2 * om), np.zeros(n)
 
 
 def _code(value: Any, codes: Mapping[str, int], name: str) -> str:

@@ -12,7 +12,8 @@ YAML layout (see ``runtime/scenarios/one_leg_push.yaml``)::
     start: initial             # posture at t = 0 (at rest, torques holding gravity)
     trajectory:                # blends, in order
       - {posture: final, start: 0.5, duration: 1.5}
-    gains: {omega: 7.0}        # triple pole at -omega, or KP/KD/KA: scalars or per joint
+    actuators: motor           # motor (tau' + K tau = v; default) | rigid (torques are the input)
+    gains: {omega: 7.0}        # triple pole at -omega (rigid: a double pole), or KP/KD/KA: scalars or per joint
     controller:
       law: weighted            # off | min-norm | nearest | weighted
       weights: {stance_ankle: 0.5, shoulder: 15.0, elbow: 15.0}   # others 1
@@ -47,11 +48,19 @@ import numpy as np
 from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import ParameterError, ScenarioError
 from zmpguard.runtime.inputs import excerpt
-from zmpguard.runtime.params import LAWS, NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
+from zmpguard.runtime.params import (
+    ACTUATORS,
+    LAWS,
+    NO_LIMIT,
+    SWITCHING,
+    ControllerParams,
+    double_pole_gains,
+    triple_pole_gains,
+)
 from zmpguard.runtime.trajectory import PostureTrajectory, Segment
 
 __all__ = ["Push", "ControllerSettings", "ConstraintSettings", "parse_constraints", "Scenario", "load_scenario",
-           "load_scenario_for", "bundled_scenarios", "default_scenario", "LAW_CODES", "SWITCHING_CODES",
+           "load_scenario_for", "scenario_actuators", "bundled_scenarios", "default_scenario", "LAW_CODES", "SWITCHING_CODES",
            "MAX_STEPS", "MAX_DURATION", "MIN_DT", "MAX_OMEGA", "MAX_GAIN"]
 
 log = logging.getLogger(__name__)
@@ -84,7 +93,7 @@ _MAX_ANGLE = 100.0
 _MAX_IMPULSE = 1.0e150
 
 _TOP = {"name", "description", "robot", "duration", "dt", "postures", "start", "trajectory",
-        "gains", "controller", "bounds", "pushes", "constraints", "contact"}
+        "gains", "controller", "bounds", "pushes", "constraints", "contact", "actuators"}
 
 
 @dataclass(frozen=True)
@@ -236,6 +245,11 @@ class Scenario:
     constraints: ConstraintSettings = field(default_factory=ConstraintSettings)
     #: sliding friction coefficient of the stance sole (``contact.friction``), used by zmpguard validate
     friction: float = 1.5
+    #: ``motor`` (the motor model, eq. (2)) or ``rigid`` (the torques are the input; a rigid build).
+    #: In rigid mode KP (1/s^2) and KD (1/s) are acceleration-form gains and KA is unused.
+    actuators: str = "motor"
+    #: ``gains.omega`` (rad/s) when the gains were given that way (None: explicit KP/KD/KA)
+    omega: float | None = None
 
     @property
     def n_steps(self) -> int:
@@ -268,6 +282,23 @@ class Scenario:
         _choice(switching, SWITCHING_CODES, "controller.switching", "switching")
         return replace(self, controller=replace(self.controller, switching=switching))
 
+    def with_actuators(self, actuators: str) -> "Scenario":
+        """The same scenario for the other actuator mode (``motor`` or ``rigid``). The gains
+        follow from ``gains.omega``: a triple pole (motor, jerk form) or a double pole
+        (rigid, acceleration form); a scenario with explicit KP/KD/KA cannot switch."""
+        if actuators not in ACTUATORS:
+            raise ScenarioError(f"unknown actuators {excerpt(actuators)}; choose {' or '.join(ACTUATORS)}",
+                                "actuators")
+        if actuators == self.actuators:
+            return self
+        if self.omega is None:
+            raise ScenarioError(f"the scenario gives explicit KP/KD/KA for {self.actuators} actuators, which do "
+                                f"not carry over to {actuators}; give gains: {{omega: W}} or write "
+                                f"actuators: {actuators} with its own gains", "gains")
+        n = len(self.joint_names)
+        KP, KD, KA = (double_pole_gains if actuators == "rigid" else triple_pole_gains)(self.omega, n)
+        return replace(self, actuators=actuators, KP=KP, KD=KD, KA=KA)
+
     def with_pushes(self, pushes: Sequence[Push]) -> "Scenario":
         """The same scenario with other pushes."""
         return replace(self, pushes=tuple(pushes))
@@ -294,7 +325,7 @@ class Scenario:
             "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]}
                        | ({"duration": p.duration} if p.duration > 0 else {}) for p in self.pushes],
             "contact": {"friction": self.friction},
-        }
+        } | ({"actuators": self.actuators} if self.actuators != "motor" else {})
 
     def weights_vector(self) -> np.ndarray:
         """Diagonal of W in joint order (1 where not given)."""
@@ -556,13 +587,17 @@ def load_scenario(
         segs.append(Segment(start=s0, duration=T, posture=resolve(seg["posture"], f"{w}.posture")))
     traj = PostureTrajectory(start, segs)
 
+    actuators = data.get("actuators", "motor")
+    if actuators not in ACTUATORS:
+        raise ScenarioError(f"unknown actuators {excerpt(actuators)}; choose {' or '.join(ACTUATORS)}", "actuators")
     gains = _mapping(data.get("gains", {"omega": 7.0}), "gains", "omega, or KP/KD/KA")
     _unknown(gains, {"omega", "KP", "KD", "KA"}, "gains")
+    om = None
     if "omega" in gains:
         if set(gains) - {"omega"}:
             raise ScenarioError("give either omega or KP/KD/KA, not both", "gains")
         om = _num(gains["omega"], "gains.omega", positive=True, bound=MAX_OMEGA, unit="rad/s")
-        KP, KD, KA = triple_pole_gains(om, len(joints))
+        KP, KD, KA = (double_pole_gains if actuators == "rigid" else triple_pole_gains)(om, len(joints))
     else:
         missing = {"KP", "KD", "KA"} - set(gains)
         if missing:
@@ -638,7 +673,17 @@ def load_scenario(
         duration=duration, dt=dt, start=start, trajectory=traj, KP=KP, KD=KD, KA=KA,
         controller=settings, bounds=bounds, pushes=tuple(sorted(pushes, key=lambda p: p.t)),
         joint_names=joints, description=description, warnings=tuple(warnings),
-        constraints=parse_constraints(data.get("constraints"), joints))
+        constraints=parse_constraints(data.get("constraints"), joints), actuators=actuators, omega=om)
+
+
+def scenario_actuators(source: "str | Path | Mapping[str, Any]") -> str:
+    """The ``actuators`` entry of a scenario (bundled name, YAML path or dict) without
+    loading it for a robot: which build (motor or rigid) the scenario needs."""
+    data, _where = _read(source)
+    mode = data.get("actuators", "motor") if isinstance(data, Mapping) else "motor"
+    if mode not in ACTUATORS:
+        raise ScenarioError(f"unknown actuators {excerpt(mode)}; choose {' or '.join(ACTUATORS)}", "actuators")
+    return str(mode)
 
 
 def default_scenario(robot: str) -> str:

@@ -29,7 +29,7 @@ from zmpguard.runtime.scenario import Scenario
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.library import Build
 
-__all__ = ["SimulationResult", "simulate", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL"]
+__all__ = ["SimulationResult", "simulate", "check_actuators", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL"]
 
 log = logging.getLogger(__name__)
 
@@ -202,6 +202,7 @@ def simulate(
         raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
     if list(scenario.joint_names) != list(build.joint_names):
         raise SimulationError("the scenario was loaded for another robot's joints; load it with this build's joint_names")
+    check_actuators(build, scenario)
     n, N, dt = build.n, scenario.n_steps, scenario.dt
     t0 = time.perf_counter()
     t = np.arange(N + 1) * dt
@@ -305,6 +306,16 @@ def simulate(
     for msg in res.summary["warnings"]:
         log.log(logging.WARNING if warn else logging.DEBUG, "%s: %s", scenario.name, msg)
     return res
+
+
+def check_actuators(build: Any, scenario: Scenario) -> None:
+    """Refuse a scenario written for the other actuator mode than the build's (a rigid
+    scenario's gains are acceleration gains; a motor build would read them as jerk gains)."""
+    have = getattr(build, "actuators", "motor")
+    want = getattr(scenario, "actuators", "motor")
+    if have != want:
+        raise SimulationError(f"the scenario is for {want} actuators, the build for {have}; load the build with "
+                              f"actuators={want!r} (--actuators {want}) or use scenario.with_actuators({have!r})")
 
 
 #: the last sampled desired trajectory, (trajectory, times, samples): batch runs that vary
