@@ -8,7 +8,7 @@ import logging
 import click
 
 from zmpguard.cli.cmd_import import import_from_options, import_options
-from zmpguard.cli.common import build_dir_option, support_option
+from zmpguard.cli.common import actuators_option, build_dir_option, support_option
 
 __all__ = ["generate"]
 
@@ -23,10 +23,12 @@ log = logging.getLogger(__name__)
 @click.option("--native", is_flag=True, help="Compile with -march=native (not portable).")
 @click.option("--force", is_flag=True, help="Rebuild even when a valid build of the same key exists.")
 @support_option
+@actuators_option
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @import_options
 def generate(description: str, build_dir: str | None, opt_level: int, native: bool, force: bool,
-             support: tuple[float, float] | None, as_json: bool, stance_link: str | None = None,
+             support: tuple[float, float] | None, as_json: bool, actuators: str | None = None,
+             stance_link: str | None = None,
              keep: str | None = None, lock: str | None = None, ground_z: float | None = None,
              points: tuple[str, ...] = (), motor_K: str | None = None, fix_inertia: bool = False,
              axis_tolerance: float | None = None) -> None:
@@ -48,7 +50,7 @@ def generate(description: str, build_dir: str | None, opt_level: int, native: bo
             raise DescriptionError("--keep/--lock/--ground-z/--point/--motor-K/--fix-inertia import a 3-D "
                                    "URDF: give --stance-link LINK too", field="--stance-link")
         desc = load_description(description, support=tuple(support) if support else None)
-    result = build(desc, build_dir, BuildOptions(opt_level=opt_level, native=native), force=force,
+    result = build(desc, build_dir, BuildOptions(opt_level=opt_level, native=native, actuators=actuators or "motor"), force=force,
                    progress=lambda msg: log.info("%s", msg))
     if as_json:
         click.echo(json.dumps({
@@ -58,6 +60,7 @@ def generate(description: str, build_dir: str | None, opt_level: int, native: bo
             "generate_s": result.generate_s,
             "compile_s": result.compile_s,
             "robot": result.robot,
+            "actuators": actuators or "motor",
             "functions": sorted(result.instructions),
         }))
         return

@@ -6,6 +6,7 @@ import click
 
 from zmpguard.cli.common import (
     LAW_CHOICES,
+    actuators_option,
     build_dir_option,
     echo_json,
     json_option,
@@ -26,19 +27,22 @@ __all__ = ["limit"]
 @click.option("--tol", type=float, default=0.1, show_default=True, help="Bracket width, N s.")
 @build_dir_option()
 @support_option
+@actuators_option
 @json_option("the limits")
-def limit(robot, scenario, index, laws, hi, tol, build_dir, support, as_json) -> None:
+def limit(robot, scenario, index, laws, hi, tol, build_dir, support, actuators, as_json) -> None:
     """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
     from zmpguard.runtime.batch import push_limits
 
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators)
     laws = list(laws) or [sc.corrective_law, "off"]
     res = push_limits(build, sc, laws, index=index, hi=hi, tol=tol)
     if as_json:
-        echo_json({"scenario": sc.name, "robot": build.robot, "limits": [r.to_dict() for r in res]})
+        echo_json({"scenario": sc.name, "robot": build.robot, "actuators": build.actuators,
+                   "limits": [r.to_dict() for r in res]})
         return
     p = sc.pushes[index]
-    click.echo(f"{sc.name}: push {index} at {p.point}, t = {p.t:g} s (scenario: {abs(float(p.impulse[0])):g} N s)")
+    click.echo(f"{sc.name}: push {index} at {p.point}, t = {p.t:g} s (scenario: {abs(float(p.impulse[0])):g} N s)"
+               + (f", {build.actuators} actuators" if build.actuators != "motor" else ""))
     for r in res:
         if r.limit != r.limit:  # NaN
             click.echo(f"  {r.law:>9s}: not recovered even with this push at 0 N s (the rest of the scenario "

@@ -8,6 +8,7 @@ import click
 
 from zmpguard.cli.common import (
     LAW_CHOICES,
+    actuators_option,
     build_dir_option,
     echo_json,
     json_option,
@@ -48,9 +49,10 @@ def _verdict_lines(rows: dict[str, dict]) -> str:
 @click.option("--animate", "animate", is_flag=True, help="Also write the animated run (<out>/<run>.gif).")
 @build_dir_option()
 @support_option
+@actuators_option
 @json_option("the summary (and the files written)")
 def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate, build_dir, support,
-             as_json) -> None:
+             actuators, as_json) -> None:
     """Simulate ROBOT (bundled name or description file) in a scenario."""
     from zmpguard.runtime.simulate import simulate as run
 
@@ -60,7 +62,7 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate,
         out = "out"
     if out:
         writable_dir(out, "--out")
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators)
     if law:
         sc = sc.with_law(law)
     if no_invariance:
@@ -91,7 +93,8 @@ def simulate(robot, scenario, no_invariance, law, switching, out, plot, animate,
         echo_json({**res.summary, "files": files} if files else res.summary)
         return
     s = res.summary
-    click.echo(f"{sc.name} on {build.robot}: law={s['law']} switching={s['switching']}")
+    click.echo(f"{sc.name} on {build.robot}: law={s['law']} switching={s['switching']}"
+               + (f" actuators={build.actuators}" if build.actuators != "motor" else ""))
     click.echo(table({"run": s}, ("zmp_min", "zmp_max", "max_violation_mm", "zmp_inside", "corrective_fraction",
                                   "final_error", "diverged", "recovered", "steps", "wall_s")))
     click.echo(_verdict_lines({"run": s}))

@@ -28,6 +28,7 @@ __all__ = [
     "build_dir_option",
     "support_option",
     "json_option",
+    "actuators_option",
     "load_robot",
     "load_robot_and_scenario",
     "writable_dir",
@@ -72,13 +73,23 @@ def support_option(f: Callable[..., Any]) -> Callable[..., Any]:
                         help="Support interval (m) of a URDF robot (URDF has no such field).")(f)
 
 
+def actuators_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    """``--actuators motor|rigid`` (passed as ``actuators``; default: the scenario's, else motor)."""
+    return click.option("--actuators", type=click.Choice(["motor", "rigid"]), default=None,
+                        help="motor: the motor model tau' + K tau = v (the ZMP of relative degree 1); rigid: the "
+                             "torques are the input (relative degree 0, its own build). Default: the scenario's, "
+                             "else motor.")(f)
+
+
 def json_option(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """``--json`` (passed as ``as_json``)."""
     return click.option("--json", "as_json", is_flag=True, help=f"Print {what} as one JSON object.")
 
 
-def load_robot(robot: str, build_dir: str | None, support: Iterable[float] | None = None) -> Any:
-    """The build of ROBOT (bundled name, YAML or URDF path), generated when missing."""
+def load_robot(robot: str, build_dir: str | None, support: Iterable[float] | None = None,
+               actuators: str | None = None) -> Any:
+    """The build of ROBOT (bundled name, YAML or URDF path) for ``actuators`` (motor or
+    rigid; None: motor), generated when missing."""
     from zmpguard.runtime.library import load_build
 
     source: Any = robot
@@ -86,24 +97,27 @@ def load_robot(robot: str, build_dir: str | None, support: Iterable[float] | Non
         from zmpguard.codegen.description import load_description
 
         source = load_description(robot, support=(float(list(support)[0]), float(list(support)[1])))
-    return load_build(source, build_root=build_dir)
+    return load_build(source, build_root=build_dir, actuators=actuators)
 
 
 def load_robot_and_scenario(robot: str, scenario: str | None, build_dir: str | None,
-                            support: Iterable[float] | None = None) -> tuple[Any, Any]:
+                            support: Iterable[float] | None = None,
+                            actuators: str | None = None) -> tuple[Any, Any]:
     """The build of ROBOT and the scenario (a bundled name or YAML file; default:
-    the robot's bundled scenario)."""
+    the robot's bundled scenario). ``actuators`` (``--actuators``) picks the build's
+    actuator mode and switches the scenario to it; None: the scenario's ``actuators``."""
     from zmpguard.runtime.errors import ScenarioError
-    from zmpguard.runtime.scenario import default_scenario, load_scenario_for
+    from zmpguard.runtime.scenario import default_scenario, load_scenario_for, scenario_actuators
 
-    build = load_robot(robot, build_dir, support)
+    mode = actuators or (scenario_actuators(scenario) if scenario is not None else "motor")
+    build = load_robot(robot, build_dir, support, actuators=mode)
     if scenario is None:
         try:
             scenario = default_scenario(build.robot)
         except ScenarioError as exc:
             raise ScenarioError(f"{exc}; pass --scenario FILE") from None
     sc = load_scenario_for(build, scenario)
-    return build, sc
+    return build, sc.with_actuators(mode)
 
 
 def writable_dir(path: "str | os.PathLike[str]", option: str) -> Path:

@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "zmpguard.cli.cmd_simulate:simulate",
     "demo": "zmpguard.cli.cmd_simulate:demo",
     "limit": "zmpguard.cli.cmd_limit:limit",
+    "actuators": "zmpguard.cli.cmd_actuators:actuators",
     "margins": "zmpguard.cli.cmd_margins:margins",
     "montecarlo": "zmpguard.cli.cmd_montecarlo:montecarlo",
     "phase": "zmpguard.cli.cmd_phase:phase",

@@ -447,6 +447,7 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     recovered = failure is None
     return {
         "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
+        "actuators": getattr(sc, "actuators", "motor"),
         "invariance": sc.controller.law != "off",
         # None when no step completed (the state was non-finite right after a push at t = 0)
         "zmp_min": float(np.min(zmp)) if zmp.size else None, "zmp_max": float(np.max(zmp)) if zmp.size else None,
