@@ -19,6 +19,12 @@ the control period; :meth:`Controller.torque` gives the mean over any part of
 the step (for a simulator that sub-steps). :meth:`Controller.step_v` returns the
 motor input ``v`` itself, for a plant that integrates the motor model.
 
+With a rigid build (``load_build(robot, actuators="rigid")``, for a torque-controlled
+robot or a simulator that takes torques: no motor model) the controller's output is
+the torque itself, held over the step: :meth:`Controller.step`, :meth:`Controller.step_v`
+and :meth:`Controller.torque` all return it, and :attr:`Controller.tau` is the torque of
+the last step (:attr:`Controller.actuators` says which mode).
+
 Desired samples ``(q_d, q'_d, q''_d, q'''_d)`` come from the scenario's posture
 trajectory (tabulated on the scenario's grid; any other ``t`` is sampled), or
 from the caller (``des=``).
@@ -83,8 +89,13 @@ class Controller:
         self.n = n
         self.dt = float(scenario.dt)
         self.joint_names = list(build.joint_names)
+        #: ``motor`` (the motor model inside the controller) or ``rigid`` (torques are the command)
+        self.actuators = str(getattr(build, "actuators", "motor"))
+        if getattr(scenario, "actuators", "motor") != self.actuators:
+            raise SimulationError(f"the scenario is for {scenario.actuators} actuators, the build for "
+                                  f"{self.actuators}; use scenario.with_actuators({self.actuators!r})")
         self.K = motor_constants(build)
-        if np.any(self.K <= 0):
+        if self.actuators == "motor" and np.any(self.K <= 0):
             raise SimulationError("motor constants K must be > 0 1/s for the exact motor integration")
         # exp(-K h) and the step mean factor (1 - exp(-K h)) / (K h), exactly, for the fixed h = dt
         self._decay = np.exp(-self.K * self.dt)
@@ -201,6 +212,11 @@ class Controller:
         if self.record:
             self._hist.append(np.concatenate([tau0, self._v, self._log]))
             self._t.append(float(t))
+        if self.actuators == "rigid":  # the command is the torque itself, held over the step
+            tau[:] = self._v
+            vK[:] = self._v
+            self.k += 1
+            return self._v.copy()
         # exact solution of tau' = v - K tau with v held: tau(h) = v/K + (tau_k - v/K) e^{-K h}
         np.subtract(tau0, vK, out=tmp)
         np.multiply(tmp, self._decay, out=tau)
@@ -212,6 +228,8 @@ class Controller:
         """One controller step at time ``t`` (s) on measured ``q`` (rad), ``q'`` (rad/s): the
         torque command (N m), the mean of the motor torque over the step ``[t, t + dt]``."""
         self.step_v(t, q, qd, des)
+        if self.actuators == "rigid":
+            return self._v.copy()
         # the step mean v/K + (tau_k - v/K) (1 - e^{-K h}) / (K h), with the factor precomputed
         out = np.subtract(self._tau0, self._vK)
         out *= self._mean
@@ -222,6 +240,8 @@ class Controller:
         """Mean motor torque (N m) over ``[t_k + s0, t_k + s1]`` of the last step (0 <= s0 < s1 <= dt);
         ``s0 == s1`` gives the torque at that instant."""
         K, tau0, vK = self.K, self._tau0, self._vK
+        if self.actuators == "rigid":  # held over the step
+            return vK.copy()
         if s1 - s0 <= 0.0:
             return vK + (tau0 - vK) * np.exp(-K * s0)
         # (1/(s1-s0)) int_{s0}^{s1} e^{-K s} ds = (e^{-K s0} - e^{-K s1}) / (K (s1 - s0))
