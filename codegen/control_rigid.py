@@ -77,10 +77,10 @@ from __future__ import annotations
 
 import casadi as ca
 
-from zmpguard.codegen.control import _SOFT, _cse_function, impulse_function
+from zmpguard.codegen.control import _cse_function, _qp_phases, impulse_function
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.codegen.qp import BIG, _sel, qp_initial_state, qp_solver, state_layout, state_offsets
+from zmpguard.codegen.qp import BIG, TOL_V, _sel
 from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import split as _split
 
@@ -169,7 +169,6 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     (:func:`zmpguard.codegen.control.log_layout`; see the module doc)."""
     n = model.n
     m = rigid_row_count(n)
-    qp, dims = qp_solver(n, m)
     lay = param_layout(n)
     rows_fn = rigid_condition_rows(model)
     s = model.sym
@@ -273,43 +272,37 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
         G_hat.append(gs / nu)
         hi_hat.append(_sel(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
         lo_hat.append(_sel(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
-    soft = [ca.DM([_SOFT[lv] if lv > 3 - k else 0.0 for lv in levels]) for k in range(4)]
-    base = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
-    pre = _cse_function("rigid_rows_qp", [xp, des, p],
-                        [base, u0, sqd, u_nom, ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0)),
-                         ca.vertcat(*kind_hi), ca.vertcat(*kind_lo)])
+    # the QP is needed only if z = 0 (u = u0) violates a side (as in zmpguard.codegen.control)
+    need = ca.SX(0)
+    for hi, lo in zip(hi_hat, lo_hat):
+        need = ca.logic_or(need, ca.logic_or(-hi / (1 + ca.fabs(hi)) > TOL_V, lo / (1 + ca.fabs(lo)) > TOL_V))
+    data = ca.vertcat(*[ca.densify(g) for g in G_hat], *hi_hat, *lo_hat)
+    aux = ca.vertcat(u0, sqd, u_nom, singular, _sel(minnorm, _sel(act1, 1, -1), 0), ca.vertcat(*kind_hi),
+                     ca.vertcat(*kind_lo))
+    aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("flags", 2), ("khi", m), ("klo", m)]
+    pre = _cse_function("rigid_controller_rows", [xp, des, p], [data, need, aux])
 
-    # ---------------------------------------------- the QP and its phases (MX)
+    # ---------------------------------------------- the QP and its relaxation phases (MX)
+    lean = _qp_phases(n, m, levels)
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))
-    base_m, u0_m, sqd_m, unom_m, sing_m, khi_m, klo_m = pre(xp_m, des_m, p_m)
-    st0 = ca.DM(qp_initial_state(dims))
-    inf_k = state_offsets(dims)["infeasible"][0]
-    st = qp(st0, ca.vertcat(base_m, soft[0]))
-    phase = ca.MX(0)
-    nst, nbase = st.shape[0], base_m.shape[0]
-    for k in (1, 2, 3):
-        s_in, b_in = ca.MX.sym("st", nst), ca.MX.sym("base", nbase)
-        resolve = ca.Function(f"rigid_qp_phase{k}", [s_in, b_in], [qp(st0, ca.vertcat(b_in, soft[k]))])
-        keep = ca.Function(f"rigid_qp_phase{k}_keep", [s_in, b_in], [s_in])
-        failed = st[inf_k] > 0.5
-        st = ca.Function.if_else(f"rigid_qp_relax{k}", resolve, keep)(failed, st, base_m)
-        phase = phase + failed
-    phase = phase + (st[inf_k] > 0.5)
+    data_m, need_m, aux_m = pre(xp_m, des_m, p_m)
+    res_m = lean(need_m, data_m)
 
     # ------------------------------------------------ the applied control (SX)
     xp_s = ca.SX.sym("xp", 3 * n)
-    st_s = ca.SX.sym("st", st.shape[0])
-    u0_s, sqd_s, unom_s = (ca.SX.sym(nm, n) for nm in ("u0", "sqd", "unom"))
-    phase_s = ca.SX.sym("phase")
-    flags_s = ca.SX.sym("flags", 2)
-    sing_s, mn_dir = flags_s[0], flags_s[1]
-    khi_s, klo_s = ca.SX.sym("khi", m), ca.SX.sym("klo", m)
-    S = _split(st_s, state_layout(dims))
+    res_s = ca.SX.sym("res", n + 2 * m + 2)
+    aux_s = ca.SX.sym("aux", layout_size(aux_lay))
+    A = _split(aux_s, aux_lay)
+    z_s, ins_s = res_s[:n], res_s[n:n + 2 * m]
+    steps_s, phase_s = res_s[n + 2 * m], res_s[n + 2 * m + 1]
+    sing_s, mn_dir = A["flags"][0], A["flags"][1]
+    khi_s, klo_s = A["khi"], A["klo"]
+    unom_s = A["unom"]
     failed_all = phase_s > 3.5
-    u = _sel(failed_all, unom_s, u0_s + sqd_s * S["z"])
-    ins = _sel(failed_all, ca.SX.zeros(2 * m), S["inset"])
+    u = _sel(failed_all, unom_s, A["u0"] + A["sqd"] * z_s)
+    ins = _sel(failed_all, ca.SX.zeros(2 * m), ins_s)
     act_hi, act_lo = ins[:m], ins[m:]
     nf = len(_FIXED_ROWS)
     box = slice(nf, nf + n)
@@ -337,10 +330,9 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     tau = model.inverse_dynamics(qs, qds, u)
     wr = model.ground_wrench(qs, qds, u)
     r, rdot = _zmp_rate(model)(qs, qds, u)
-    log = ca.vertcat(r, rdot, mode, sing_s, wr[2], u, u, unom_s, tau, wr[1], act, phase_s, S["steps"])
-    post = _cse_function("rigid_controller_apply", [xp_s, st_s, u0_s, sqd_s, unom_s, flags_s, phase_s, khi_s, klo_s],
-                         [tau, u, log])
-    tau_m, u_m, log_m = post(xp_m, st, u0_m, sqd_m, unom_m, sing_m, phase, khi_m, klo_m)
+    log = ca.vertcat(r, rdot, mode, sing_s, wr[2], u, u, unom_s, tau, wr[1], act, phase_s, steps_s)
+    post = _cse_function("rigid_controller_apply", [xp_s, res_s, aux_s], [tau, u, log])
+    tau_m, u_m, log_m = post(xp_m, res_m, aux_m)
     return ca.Function("controller", [xp_m, des_m, p_m], [tau_m, u_m, log_m], ["xp", "des", "p"],
                        ["v", "u", "log"])
 
