@@ -26,6 +26,7 @@ import click
 __all__ = [
     "LAW_CHOICES",
     "build_dir_option",
+    "constraints_option",
     "support_option",
     "json_option",
     "actuators_option",
@@ -79,6 +80,16 @@ def actuators_option(f: Callable[..., Any]) -> Callable[..., Any]:
                         help="motor: the motor model tau' + K tau = v (the ZMP of relative degree 1); rigid: the "
                              "torques are the input (relative degree 0, its own build). Default: the scenario's, "
                              "else motor.")(f)
+
+
+def constraints_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    """``--constraints KEY=VALUE[,KEY=VALUE...]``: the scenario's ``constraints:`` block
+    with these settings replaced (``runtime.scenario.override_constraints``)."""
+    return click.option("--constraints", "constraints", default=None, metavar="KEY=VALUE[,...]",
+                        help="Override the scenario's constraints: block, e.g. joint_limits=off,zmp_margin=0 "
+                             "(joint_limits, velocity_limits, torque_limits, input_limits: on/off; zmp_margin m, "
+                             "friction mu, min_normal_force N: a number or off; joint_limit_rate, "
+                             "velocity_limit_rate 1/s).")(f)
 
 
 def json_option(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
