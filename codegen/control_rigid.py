@@ -59,7 +59,8 @@ priority levels and relaxation phases as :mod:`zmpguard.codegen.control`):
 * torque limits ``|tau_j| <= tau_max_j`` act on the input itself (relative degree
   0): the rows ``M_j u + n_j``, no invariance function;
 * motor input limits have no meaning without a motor model and are ignored
-  (their ``act`` entry stays 0).
+  (their ``act`` entry stays 0), and so is ``zmp_moment`` (the motor mode's extra ZMP
+  rows in moment form: here the ZMP rows have that form already).
 
 **The plant** has no motor states: ``(q, q')`` advance by RK4 under the
 zero-order-held torque. The plant vector keeps the layout ``xp = (q, q', tau)``
@@ -81,7 +82,7 @@ from zmpguard.codegen.control import _cse_function, _qp_phases, impulse_function
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, TOL_V, _sel
-from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size, param_layout
+from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import split as _split
 
 __all__ = [
@@ -314,15 +315,16 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     # the ZMP rows are one-sided (hi) except min-norm's equality (lo on the same row)
     zu = anyof(act_hi[0], act_hi[2], act_lo[1])
     zl = anyof(act_hi[1], act_hi[3], act_lo[0])
-    act = ca.vertcat(
-        anyof(zu, zl),
-        act_hi[4],
-        anyof(act_hi[5], act_hi[6]),
-        anyof(act_hi[box] * (1 - khi_s[box]), act_lo[box] * (1 - klo_s[box])),
-        anyof(act_hi[box] * khi_s[box], act_lo[box] * klo_s[box]),
-        anyof(act_hi[tor], act_lo[tor]),
-        ca.SX(0),
-    )
+    active = {
+        "zmp": anyof(zu, zl),  # the rigid ZMP rows are already moment rows (multiplied by f_z)
+        "contact": act_hi[4],
+        "friction": anyof(act_hi[5], act_hi[6]),
+        "position": anyof(act_hi[box] * (1 - khi_s[box]), act_lo[box] * (1 - klo_s[box])),
+        "velocity": anyof(act_hi[box] * khi_s[box], act_lo[box] * klo_s[box]),
+        "torque": anyof(act_hi[tor], act_lo[tor]),
+    }
+    # in KINDS order; kinds without meaning here (motor input, the motor mode's moment rows) are 0
+    act = ca.vertcat(*[active.get(k, ca.SX(0)) for k in KINDS])
     mode = _sel(zu > 0.5, 1, _sel(zl > 0.5, -1, 0))
     mode = _sel(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
     mode = _sel(sing_s > 0.5, 0, mode)
