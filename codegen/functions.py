@@ -26,6 +26,16 @@ def export_functions(model: PlanarModel, actuators: str = "motor") -> dict[str, 
     """Every function of a build, by name (model, controller, plant, zero dynamics);
     ``actuators="rigid"``: the controller and plant of :mod:`zmpguard.codegen.control_rigid`."""
     out: dict[str, ca.Function] = {name: getattr(model, name) for name in _MODEL_FUNCTIONS}
+    if getattr(model, "spatial", False) and actuators != "motor":
+        from zmpguard.runtime.errors import BuildError
+
+        raise BuildError("rigid actuators are implemented for planar robots only; build the 3-D robot with "
+                         "actuators='motor'")
+    if getattr(model, "spatial", False):  # 3-D: codegen/control_spatial.py (no zero dynamics yet)
+        from zmpguard.codegen.control_spatial import spatial_control_functions
+
+        out.update(spatial_control_functions(model))  # type: ignore[arg-type]
+        return out
     if actuators == "rigid":
         from zmpguard.codegen.control_rigid import rigid_control_functions
 
@@ -40,7 +50,9 @@ def interpreted_functions(model: PlanarModel, actuators: str = "motor") -> dict[
     """Analysis-only functions a build keeps serialized for the CasADi interpreter
     (too large to be worth compiling, evaluated a handful of times). The corrective-mode
     linearisation is that of the motor-model controller; a rigid build has none."""
-    return dict(corrective_mode_functions(model)) if actuators == "motor" else {}
+    if getattr(model, "spatial", False) or actuators != "motor":
+        return {}
+    return dict(corrective_mode_functions(model))
 
 
 def rollout_names() -> list[str]:
@@ -50,4 +62,8 @@ def rollout_names() -> list[str]:
 
 def layouts(model: PlanarModel) -> dict[str, list[tuple[str, int]]]:
     """Vector layouts recorded in the manifest (the runtime packs by these names)."""
+    if getattr(model, "spatial", False):
+        from zmpguard.codegen.control_spatial import spatial_layouts
+
+        return spatial_layouts(model)  # type: ignore[arg-type]
     return {"param": param_layout(model.n), "log": log_layout(model.n)}
