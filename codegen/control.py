@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from zmpguard.codegen.capture import capture_rates, ground_clearance_expr
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_chain, state_layout
@@ -67,10 +68,16 @@ def log_layout(n: int) -> list[tuple[str, int]]:
     ``fx`` horizontal ground force (N; |fx| / fz is the friction the foot needs),
     ``act`` 0/1 per condition kind (``KINDS`` order) active in the QP's solution,
     ``infeasible`` the number of priority relaxations the step needed (0-3; 4: none
-    sufficed and the control is nominal), ``qp_steps`` active-set changes of the QP."""
+    sufficed and the control is nominal), ``qp_steps`` active-set changes of the QP;
+    ``xi`` the capture point of the whole-body CoM (m, :mod:`zmpguard.codegen.capture`),
+    ``omega0`` its pendulum rate (1/s), ``cp_y`` the larger of its two invariance functions
+    (m; > 0: the capture condition is violated), ``cp_act`` 0/1 the capture row active in the
+    QP (``law: capture``), ``fail`` 0/1 the failure criterion (see :mod:`zmpguard.runtime.failure`),
+    ``clearance`` the least predicted height of a body point (m, :func:`ground_clearance_expr`)."""
     return [("r", 1), ("rdot", 1), ("mode", 1), ("singular", 1), ("fz", 1),
             ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("fx", 1),
-            ("act", len(KINDS)), ("infeasible", 1), ("qp_steps", 1)]
+            ("act", len(KINDS)), ("infeasible", 1), ("qp_steps", 1),
+            ("xi", 1), ("omega0", 1), ("cp_y", 1), ("cp_act", 1), ("fail", 1), ("clearance", 1)]
 
 
 def corrective_control(
@@ -102,7 +109,10 @@ def corrective_control(
 
 #: softness of a relaxed row in the conflict phases, by priority level (1 highest):
 #: phase 1 relaxes level 3, phase 2 levels 2-3, phase 3 every level (see controller_function)
-_SOFT = {1: 1e-10, 2: 1e-7, 3: 1e-4}
+_SOFT = {1: 1e-10, 2: 1e-7, 3: 1e-4, 4: 1e-4}
+#: the priority level of the capture-point row (law: capture): soft in every phase, so it gives
+#: way to every other condition and never makes the QP infeasible
+CAPTURE_LEVEL = 4
 
 
 def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
@@ -113,9 +123,10 @@ def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
 
 def _row_count(n: int) -> int:
     """QP rows: ZMP, contact, friction (2), joint box (n: position and speed limits
-    of joint j act on u_j), motor rows (n: torque and input limits act on (M u)_j),
-    and the two ZMP moment rows (predictive switching)."""
-    return 6 + 2 * n
+    of joint j act on u_j), motor rows (n: torque and input limits act on (M u)_j), the
+    capture point (1, ``law: capture``) and the two ZMP moment rows (predictive switching;
+    the last two)."""
+    return 7 + 2 * n
 
 
 #: slack (m) of the ZMP moment rows beyond the bounds (see controller_function)
@@ -251,6 +262,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     m = _row_count(n)
     lay = param_layout(n)
     rates = condition_rates(model)
+    cp_rates = capture_rates(model)
 
     # ---------------------------------------------------------- the rows (SX)
     xp = ca.SX.sym("xp", 3 * n)
@@ -354,6 +366,31 @@ def controller_function(model: PlanarModel) -> ca.Function:
         i_lo = _sel(use_i, -P["v_max"][j] - v0[j], -BIG)
         add(Mv[j, :], ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), 3,
             _sel(i_hi < t_hi, 1, 0), _sel(i_lo > t_lo, 1, 0))
+    # capture point (law: capture, zmpguard.codegen.capture): y = h + h'/cp_lam <= 0 on both sides,
+    # always soft (CAPTURE_LEVEL: it gives way to every other condition). Inside, the predictive
+    # y + dt y' <= 0; outside (after a push) the recovery y' <= -cp_rate y, not -y/dt, which
+    # would ask for an impulsive correction.
+    C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
+                                               P["y_u"] - P["cp_inset"], P["cp_alpha"])))
+    cap_on = ca.logic_and(P["law"] == LAWS["capture"], loaded)
+
+    def cp_bound(y: ca.SX, kappa: ca.SX) -> ca.SX:
+        return -kappa - y * _sel(y <= 0, 1 / dt, P["cp_rate"])
+
+    # the two sides share one gradient up to sign (h_hi = -h_lo + const): one row g^T u in [lo, hi]
+    add(C["g_hi"], _sel(cap_on, cp_bound(C["y_hi"], C["k_hi"]), BIG),
+        _sel(cap_on, -cp_bound(C["y_lo"], C["k_lo"]), -BIG), CAPTURE_LEVEL)
+    xi = C["xi"]
+    cp_y = ca.fmax(C["y_lo"], C["y_hi"])
+    # the failure criterion (zmpguard.runtime.failure): the capture point beyond the interval by
+    # fail_margin, the ZMP beyond it by fail_zmp (off the real foot: a push threw it out), an
+    # unloaded foot, or a body point about to touch the ground
+    d_f = P["fail_margin"]
+    clearance = ground_clearance_expr(model, P["fail_horizon"])
+    clearance = ca.substitute(clearance, ca.vertcat(model.sym["q"], model.sym["qd"]), ca.vertcat(q, qd))
+    fail = _sel(ca.logic_or(ca.logic_or(ca.logic_or(xi < P["y_l"] - d_f, xi > P["y_u"] + d_f),
+                                        ca.logic_or(r < P["y_l"] - P["fail_zmp"], r > P["y_u"] + P["fail_zmp"])),
+                            ca.logic_or(ca.logic_not(loaded), clearance < 0)), 1, 0)
 
     # the ZMP as a moment, r <= y  <=>  -(M_y + y f_z) <= 0 (f_z > 0): affine in q'', so its
     # one-step prediction has no term quadratic in u (the ratio r has); a slack keeps these
@@ -365,8 +402,9 @@ def controller_function(model: PlanarModel) -> ca.Function:
         mb, _ = bound(ym, km, ca.dot(gm, u_nom))
         on_m = ca.logic_and(ca.logic_and(use, predictive), ca.logic_and(en["zmp_moment"], ca.logic_not(minnorm)))
         add(gm, _sel(on_m, mb, BIG), -BIG, 1)
-    # scaled, normalised rows in z = W^-1 (u - u0)
-    d = _sel(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n))
+    # scaled, normalised rows in z = W^-1 (u - u0); law: capture uses the weights of (17)
+    d = _sel(ca.logic_or(P["law"] == LAWS["weighted"], P["law"] == LAWS["capture"]), P["w"] * P["w"],
+             ca.SX.ones(n))
     d = _sel(minnorm, ca.SX.ones(n), d)
     u0 = _sel(minnorm, ca.SX.zeros(n), u_nom)
     sqd = ca.sqrt(d)
@@ -390,10 +428,10 @@ def controller_function(model: PlanarModel) -> ca.Function:
     data = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
     flags = ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0))
     aux = ca.vertcat(u0, sqd, u_nom, qdd, a, b, r, rw, flags, ca.vertcat(*kind_hi), ca.vertcat(*kind_lo),
-                     ca.vec(R["Mv"]), R["v0"])
+                     ca.vec(R["Mv"]), R["v0"], ca.vertcat(xi, C["omega0"], cp_y, fail, clearance))
     pre = _cse_function("controller_rows", [xp, des, p], [data, need, aux])
     aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("qdd", n), ("a", n), ("b", 1), ("r", 1), ("rw", 3),
-               ("flags", 2), ("khi", m), ("klo", m), ("Mv", n * n), ("v0", n)]
+               ("flags", 2), ("khi", m), ("klo", m), ("Mv", n * n), ("v0", n), ("cpv", 5)]
 
     # ---------------------------------------------- the QP and its phases (MX)
     lean = _qp_phases(n, m, levels)
@@ -439,8 +477,11 @@ def controller_function(model: PlanarModel) -> ca.Function:
     # v is affine in u (Sec. IV-A): v = v0 + M u, both from the rows' pass
     v = A["v0"] + ca.mtimes(ca.reshape(A["Mv"], n, n), u)
     rdot = ca.dot(A["a"], u) - A["b"]
+    cp_k = 4 + 2 * n  # the capture row
+    cp_act = anyof(act_hi[cp_k], act_lo[cp_k])
+    cpv = A["cpv"]
     log = ca.vertcat(A["r"], rdot, mode, sing_s, A["rw"][2], A["qdd"], u, A["unom"], v, A["rw"][1], act, phase_s,
-                     steps_s)
+                     steps_s, cpv[0], cpv[1], cpv[2], cp_act, cpv[3], cpv[4])
     post = _cse_function("controller_apply", [res_s, aux_s], [v, u, log])
     v_m, u_m, log_m = post(res_m, aux_m)
     return ca.Function(
@@ -462,7 +503,7 @@ def _qp_phases(n: int, m: int, levels: list[int]) -> ca.Function:
     ndata = run.size1_in(0)
     st = ca.SX.sym("st", sum(k for _, k in S_lay))
     S = _split(st, S_lay)
-    soft = [ca.DM([_SOFT[lv] if lv > 3 - k else 0.0 for lv in levels]) for k in range(4)]
+    soft = [ca.DM([_SOFT[lv] if lv > 3 - k or lv == CAPTURE_LEVEL else 0.0 for lv in levels]) for k in range(4)]
     res_in, data_in = ca.MX.sym("res", nres), ca.MX.sym("data", ndata)
     keep = ca.Function("qp_res_keep", [res_in, data_in], [res_in])
     # after the last phase: nothing sufficed (the controller applies u_nom)

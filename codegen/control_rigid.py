@@ -71,14 +71,16 @@ torque, ``plant_rhs`` gives it rate 0, and the controller never reads it (tested
 
 **The log** has the motor mode's layout: ``r`` the ZMP at the sample under the
 applied torque, ``rdot`` its rate under the held torque, ``qdd = u`` the applied
-acceleration, ``u_nom`` the nominal acceleration, ``v`` the applied torque (N m).
+acceleration, ``u_nom`` the nominal acceleration, ``v`` the applied torque (N m). The
+capture-point entries and the failure criterion (``law: capture``) are not part of the
+rigid mode: they are logged as 0, and ``law: capture`` acts as ``nearest`` here.
 """
 
 from __future__ import annotations
 
 import casadi as ca
 
-from zmpguard.codegen.control import _cse_function, _qp_phases, impulse_function
+from zmpguard.codegen.control import _cse_function, _qp_phases, impulse_function, log_layout
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, TOL_V, _sel
@@ -333,6 +335,10 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     wr = model.ground_wrench(qs, qds, u)
     r, rdot = _zmp_rate(model)(qs, qds, u)
     log = ca.vertcat(r, rdot, mode, sing_s, wr[2], u, u, unom_s, tau, wr[1], act, phase_s, steps_s)
+    # the motor controller's further log entries (the capture point and the failure criterion of
+    # law: capture) are not computed in rigid mode: zeros, so the layout stays one
+    extra = layout_size(log_layout(n)) - log.shape[0]
+    log = ca.vertcat(log, ca.SX.zeros(extra))
     post = _cse_function("rigid_controller_apply", [xp_s, res_s, aux_s], [tau, u, log])
     tau_m, u_m, log_m = post(xp_m, res_m, aux_m)
     return ca.Function("controller", [xp_m, des_m, p_m], [tau_m, u_m, log_m], ["xp", "des", "p"],

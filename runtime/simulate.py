@@ -85,6 +85,15 @@ class SimulationResult:
     com: np.ndarray | None = None  # (n_steps + 1, 2) world (x, z) of the CoM, m; NaN where not stored
     description: dict[str, Any] = field(default_factory=dict)  # the robot description of the build
     provenance: dict[str, Any] = field(default_factory=dict)  # zmpguard version, build key, command
+    # per step (builds that log them, zmpguard.codegen.capture): the capture point of the whole-body
+    # CoM (m), its pendulum rate (1/s), the capture condition's invariance function (m; > 0 violated),
+    # the capture row active in the QP (law: capture) and the compiled failure flag (runtime/failure.py)
+    capture: np.ndarray | None = None
+    capture_omega: np.ndarray | None = None
+    capture_y: np.ndarray | None = None
+    capture_active: np.ndarray | None = None
+    failure_flag: np.ndarray | None = None
+    clearance: np.ndarray | None = None  # per step: least predicted height of a body point (m)
 
     @property
     def invariance(self) -> bool:
@@ -113,6 +122,9 @@ class SimulationResult:
         arrays["segments"] = np.array(self.segments, dtype=int).reshape(-1, 2)
         if self.com is not None:
             arrays["com"] = self.com
+        for k in _CAPTURE_FIELDS:  # the capture point and the failure flag (builds that log them)
+            if getattr(self, k) is not None:
+                arrays[k] = getattr(self, k)
         arrays["description_json"] = np.array(json.dumps(self.description))
         arrays["provenance_json"] = np.array(json.dumps(self.provenance))
         atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
@@ -159,7 +171,7 @@ def load_result(path: "str | Path") -> SimulationResult:
                            description=json.loads(str(d["description_json"])) if "description_json" in d else {},
                            provenance=json.loads(str(d["provenance_json"])) if "provenance_json" in d else {},
                            **fields)
-    for k in ("active", "infeasible", "qp_steps"):
+    for k in ("active", "infeasible", "qp_steps") + _CAPTURE_FIELDS:
         if k in d:
             setattr(res, k, d[k])
     return res
@@ -302,10 +314,18 @@ def simulate(
         qp_steps=L["qp_steps"][0].copy() if "qp_steps" in L else np.zeros(N),
         segments=[list(sg) for sg in getattr(build, "segments", [])], com=com,
         description=dict(getattr(build, "description", None) or {}), provenance=_provenance(build))
+    if "xi" in L:
+        res.capture, res.capture_omega, res.capture_y = L["xi"][0].copy(), L["omega0"][0].copy(), L["cp_y"][0].copy()
+        res.capture_active, res.failure_flag = L["cp_act"][0] > 0.5, L["fail"][0] > 0.5
+        res.clearance = L["clearance"][0].copy() if "clearance" in L else None
     res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
     for msg in res.summary["warnings"]:
         log.log(logging.WARNING if warn else logging.DEBUG, "%s: %s", scenario.name, msg)
     return res
+
+
+#: the per-step capture-point fields of SimulationResult that save/load carry when present
+_CAPTURE_FIELDS = ("capture", "capture_omega", "capture_y", "capture_active", "failure_flag", "clearance")
 
 
 def check_actuators(build: Any, scenario: Scenario) -> None:
@@ -465,6 +485,8 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
         "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,
         "joints_outside_limits": out_of_limits, "limits_crossed_at": t_lim,
         "recovered": recovered, "failure": failure,
+        # the failure criterion (zmpguard.runtime.failure): first time the compiled flag is up (s; None: never)
+        "predicted_failure_at": _first_time(res, res.failure_flag) if res.failure_flag is not None else None,
         "warnings": warnings,
         "diverged": diverged_at is not None, "diverged_at": diverged_at,
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
