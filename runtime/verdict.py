@@ -43,7 +43,8 @@ from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.library import BoundCall
 from zmpguard.runtime.params import offsets
 from zmpguard.runtime.scenario import Push, Scenario
-from zmpguard.runtime.simulate import (GROUND_TOL, ZMP_TOL, _desired, body_point_indices, compiled_stretches,
+from zmpguard.runtime.simulate import (GROUND_TOL, ZMP_TOL, _desired, body_point_indices, check_actuators,
+                                       compiled_stretches,
                                        failure_reason, impulse_schedule, initial_state, point_sample_rows,
                                        point_stride)
 
@@ -104,6 +105,7 @@ class Trunk:
         if list(base.joint_names) != list(build.joint_names):
             raise SimulationError("the scenario was loaded for another robot's joints; load it with this build's "
                                   "joint_names")
+        check_actuators(build, base)
         self.build = build
         self.base = base.with_pushes([])
         n, N, dt = build.n, self.base.n_steps, self.base.dt

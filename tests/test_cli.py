@@ -18,7 +18,7 @@ from zmpguard.runtime.scenario import default_scenario
 
 #: the commands that build or load a compiled build
 LOADS = ["generate", "simulate", "demo", "limit", "phase", "bench", "margins", "montecarlo", "validate",
-         "failure", "capture"]
+         "failure", "capture", "actuators"]
 
 
 def _help(cmd: str) -> str:
