@@ -53,6 +53,7 @@ __all__ = [
     "log_layout",
     "corrective_control",
     "controller_function",
+    "normalised_rows",
     "plant_functions",
     "closed_loop_function",
     "impulse_function",
@@ -187,6 +188,37 @@ def condition_rates(model: PlanarModel) -> ca.Function:
              "yq_hi", "gq_hi", "kq_hi", "yq_lo", "gq_lo", "kq_lo", "yv_hi", "gv_hi", "kv_hi", "yv_lo", "gv_lo", "kv_lo"]
     return ca.Function("condition_rates", [q, qd, qdd, lam_q, lam_v, q_lo, q_hi, qd_max], outs,
                        ["q", "qd", "qdd", "lam_q", "lam_v", "q_lo", "q_hi", "qd_max"], names)
+
+
+def normalised_rows(rows: list, his: list, los: list, u0: ca.SX, sqd: ca.SX, sing_tol: ca.SX,
+                    singular: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """The QP's rows ``lo_i <= g_i^T u <= hi_i`` in ``z = W^-1 (u - u0)``, each scaled to unit norm.
+
+    With ``sqd = diag(W)`` a row becomes ``g_hat = W g / |W g|`` with bounds
+    ``(hi - g^T u0) / |W g|`` (``BIG`` stays ``BIG``). A row whose ``|W g|^2`` is below ``sing_tol``
+    (the relative degree is lost there) is dropped, and raises ``singular`` if ``u0`` violates it.
+    Returns ``(data, need, singular)``: ``data = (g_hat_1..m, hi_hat, lo_hat)`` as the solver reads
+    it, ``need`` is true iff ``z = 0`` violates a side (exactly the solver's first pick, so the QP is
+    skipped otherwise), and ``singular`` is the given flag or-ed with the dropped rows'. Shared by
+    the motor-model, rigid and spatial controllers, so their QPs see the same scaling.
+    """
+    G_hat, hi_hat, lo_hat = [], [], []
+    for g, hi, lo in zip(rows, his, los):
+        hi, lo = ca.SX(hi), ca.SX(lo)  # a bound may be a plain number
+        gs = g * sqd
+        nu2 = ca.dot(gs, gs)
+        degenerate = nu2 < sing_tol
+        nu = ca.sqrt(_sel(degenerate, 1.0, nu2))
+        gu0 = ca.dot(g, u0)
+        wanted = ca.logic_or(ca.logic_and(hi < BIG, gu0 > hi), ca.logic_and(lo > -BIG, gu0 < lo))
+        singular = ca.logic_or(singular, ca.logic_and(degenerate, wanted))
+        G_hat.append(ca.densify(gs / nu))
+        hi_hat.append(_sel(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
+        lo_hat.append(_sel(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
+    need = ca.SX(0)
+    for hi, lo in zip(hi_hat, lo_hat):
+        need = ca.logic_or(need, ca.logic_or(-hi / (1 + ca.fabs(hi)) > TOL_V, lo / (1 + ca.fabs(lo)) > TOL_V))
+    return ca.vertcat(*G_hat, *hi_hat, *lo_hat), need, singular
 
 
 def controller_function(model: PlanarModel) -> ca.Function:
@@ -408,24 +440,8 @@ def controller_function(model: PlanarModel) -> ca.Function:
     d = _sel(minnorm, ca.SX.ones(n), d)
     u0 = _sel(minnorm, ca.SX.zeros(n), u_nom)
     sqd = ca.sqrt(d)
-    G_hat, hi_hat, lo_hat = [], [], []
-    singular = ca.logic_and(on, ca.logic_not(loaded))
-    for g, hi, lo in zip(rows, his, los):
-        gs = g * sqd
-        nu2 = ca.dot(gs, gs)
-        degenerate = nu2 < P["sing_tol"]
-        nu = ca.sqrt(_sel(degenerate, 1.0, nu2))
-        gu0 = ca.dot(g, u0)
-        wanted = ca.logic_or(ca.logic_and(hi < BIG, gu0 > hi), ca.logic_and(lo > -BIG, gu0 < lo))
-        singular = ca.logic_or(singular, ca.logic_and(degenerate, wanted))
-        G_hat.append(ca.densify(gs / nu))
-        hi_hat.append(_sel(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
-        lo_hat.append(_sel(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
-    # the QP is needed only if z = 0 (u = u0) violates a side: exactly the solver's first pick
-    need = ca.SX(0)
-    for hi, lo in zip(hi_hat, lo_hat):
-        need = ca.logic_or(need, ca.logic_or(-hi / (1 + ca.fabs(hi)) > TOL_V, lo / (1 + ca.fabs(lo)) > TOL_V))
-    data = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
+    data, need, singular = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"],
+                                           ca.logic_and(on, ca.logic_not(loaded)))
     flags = ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0))
     aux = ca.vertcat(u0, sqd, u_nom, qdd, a, b, r, rw, flags, ca.vertcat(*kind_hi), ca.vertcat(*kind_lo),
                      ca.vec(R["Mv"]), R["v0"], ca.vertcat(xi, C["omega0"], cp_y, fail, clearance))

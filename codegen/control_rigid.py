@@ -80,10 +80,10 @@ from __future__ import annotations
 
 import casadi as ca
 
-from zmpguard.codegen.control import _cse_function, _qp_phases, impulse_function, log_layout
+from zmpguard.codegen.control import _cse_function, _qp_phases, impulse_function, log_layout, normalised_rows
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.codegen.qp import BIG, TOL_V, _sel
+from zmpguard.codegen.qp import BIG, _sel
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import split as _split
 
@@ -262,24 +262,7 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     d = _sel(minnorm, ca.SX.ones(n), d)
     u0 = _sel(minnorm, ca.SX.zeros(n), u_nom)
     sqd = ca.sqrt(d)
-    G_hat, hi_hat, lo_hat = [], [], []
-    singular = ca.SX(0)
-    for g, hi, lo in zip(rows, his, los):
-        gs = g * sqd
-        nu2 = ca.dot(gs, gs)
-        degenerate = nu2 < P["sing_tol"]
-        nu = ca.sqrt(_sel(degenerate, 1.0, nu2))
-        gu0 = ca.dot(g, u0)
-        wanted = ca.logic_or(ca.logic_and(hi < BIG, gu0 > hi), ca.logic_and(lo > -BIG, gu0 < lo))
-        singular = ca.logic_or(singular, ca.logic_and(degenerate, wanted))
-        G_hat.append(gs / nu)
-        hi_hat.append(_sel(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
-        lo_hat.append(_sel(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
-    # the QP is needed only if z = 0 (u = u0) violates a side (as in zmpguard.codegen.control)
-    need = ca.SX(0)
-    for hi, lo in zip(hi_hat, lo_hat):
-        need = ca.logic_or(need, ca.logic_or(-hi / (1 + ca.fabs(hi)) > TOL_V, lo / (1 + ca.fabs(lo)) > TOL_V))
-    data = ca.vertcat(*[ca.densify(g) for g in G_hat], *hi_hat, *lo_hat)
+    data, need, singular = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"], ca.SX(0))
     aux = ca.vertcat(u0, sqd, u_nom, singular, _sel(minnorm, _sel(act1, 1, -1), 0), ca.vertcat(*kind_hi),
                      ca.vertcat(*kind_lo))
     aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("flags", 2), ("khi", m), ("klo", m)]

@@ -33,9 +33,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-from zmpguard.codegen.control import _qp_phases, condition_rates
+from zmpguard.codegen.control import _qp_phases, condition_rates, normalised_rows
 from zmpguard.codegen.model import ltdl_solve
-from zmpguard.codegen.qp import BIG, TOL_V, _sel
+from zmpguard.codegen.qp import BIG, _sel
 from zmpguard.codegen.spatial import SpatialModel
 from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size
 from zmpguard.runtime.params import split as _split
@@ -189,25 +189,8 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
     d = _sel(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n))
     sqd = ca.sqrt(d)
     u0 = u_nom
-    G_hat, hi_hat, lo_hat = [], [], []
-    singular = ca.logic_and(on, ca.logic_not(loaded))
-    for g, hi, lo in zip(rows, his, los):
-        gs = g * sqd
-        nu2 = ca.dot(gs, gs)
-        degenerate = nu2 < P["sing_tol"]
-        nu = ca.sqrt(_sel(degenerate, 1.0, nu2))
-        gu0 = ca.dot(g, u0)
-        hi_s, lo_s = ca.SX(hi), ca.SX(lo)
-        wanted = ca.logic_or(ca.logic_and(hi_s < BIG, gu0 > hi_s), ca.logic_and(lo_s > -BIG, gu0 < lo_s))
-        singular = ca.logic_or(singular, ca.logic_and(degenerate, wanted))
-        G_hat.append(ca.densify(gs / nu))
-        hi_hat.append(_sel(ca.logic_or(degenerate, hi_s >= BIG), BIG, (hi_s - gu0) / nu))
-        lo_hat.append(_sel(ca.logic_or(degenerate, lo_s <= -BIG), -BIG, (lo_s - gu0) / nu))
-    # the QP runs only if z = 0 (u = u_nom) violates a side: the solver's own first test
-    need = ca.SX(0)
-    for hi, lo in zip(hi_hat, lo_hat):
-        need = ca.logic_or(need, ca.logic_or(-hi / (1 + ca.fabs(hi)) > TOL_V, lo / (1 + ca.fabs(lo)) > TOL_V))
-    data = ca.vertcat(*G_hat, *hi_hat, *lo_hat)
+    data, need, singular = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"],
+                                           ca.logic_and(on, ca.logic_not(loaded)))
     aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("qdd", n), ("a", 2 * n), ("b", 2), ("p", 2), ("w", 6),
                ("sing", 1), ("khi", m), ("klo", m), ("M", n * n), ("v0", n)]
     aux = ca.vertcat(u0, sqd, u_nom, qdd, ca.vec(a), b, y6[0:2], wrench, singular, ca.vertcat(*kind_hi),
