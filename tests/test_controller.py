@@ -143,11 +143,9 @@ int main(int argc, char** argv) {
 """
 
 
-@pytest.mark.skipif(_cc() is None, reason="no C compiler")
-def test_standalone_c_step_matches_the_python_controller(hum, tmp_path):
-    b, sc = hum
-    sc = _short(sc, 2.2)
-    res = simulate(b, sc)
+def run_standalone(b, sc, res, tmp_path: Path) -> np.ndarray:
+    """Compile the build's standalone C controller with ``_DRIVER`` and run it on the measured
+    (q, q') of ``res``; returns one row per step: the torque command and the logged ZMP r."""
     sta = Path(b.path) / "standalone"
     (tmp_path / "drv.c").write_text(_DRIVER)
     exe = tmp_path / "drv"
@@ -156,14 +154,22 @@ def test_standalone_c_step_matches_the_python_controller(hum, tmp_path):
                    capture_output=True)
     N = sc.n_steps
     des = sc.trajectory.sample(np.arange(N) * sc.dt)
-    rows = np.hstack([res.q[:N], res.qd[:N], des.T])
     with open(tmp_path / "in.bin", "wb") as f:
         np.array([N], dtype=np.int64).tofile(f)
         sc.params(b).astype(float).tofile(f)
         sc.start.astype(float).tofile(f)
-        rows.astype(float).tofile(f)
+        np.hstack([res.q[:N], res.qd[:N], des.T]).astype(float).tofile(f)
     subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
-    out = np.fromfile(tmp_path / "out.bin").reshape(N, b.n + 1)
+    return np.fromfile(tmp_path / "out.bin").reshape(N, b.n + 1)
+
+
+@pytest.mark.skipif(_cc() is None, reason="no C compiler")
+def test_standalone_c_step_matches_the_python_controller(hum, tmp_path):
+    b, sc = hum
+    sc = _short(sc, 2.2)
+    res = simulate(b, sc)
+    N = sc.n_steps
+    out = run_standalone(b, sc, res, tmp_path)
     ctl = Controller(b, sc)
     ctl.reset(sc.start)
     taus = np.array([ctl.step(k * sc.dt, res.q[k], res.qd[k]) for k in range(N)])

@@ -19,9 +19,7 @@
 from __future__ import annotations
 
 import shutil
-import subprocess
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -369,26 +367,13 @@ def test_standalone_c_controller_of_a_rigid_build_returns_the_held_torque(sj_rig
     """The standalone C zmpg_ctrl_step of a rigid build gives the Python plug-in's torques (no motor
     model integrated over the step), bit for bit up to the C compiler's rounding."""
     from zmpguard.runtime.controller import Controller
-    from tests.test_controller import _DRIVER, _cc
+    from tests.test_controller import run_standalone
 
     b = sj_rigid
     sc = load_scenario_for(b, "single_joint_push").with_actuators("rigid")
     res = simulate(b, sc)
-    sta = Path(b.path) / "standalone"
-    (tmp_path / "drv.c").write_text(_DRIVER)
-    exe = tmp_path / "drv"
-    subprocess.run([_cc(), "-std=c99", "-O2", f"-I{sta}", "-o", str(exe), str(tmp_path / "drv.c"),
-                    str(sta / "controller.c"), str(sta / "zmpg_controller_gen.c"), "-lm"], check=True,
-                   capture_output=True)
     N = sc.n_steps
-    des = sc.trajectory.sample(np.arange(N) * sc.dt)
-    with open(tmp_path / "in.bin", "wb") as f:
-        np.array([N], dtype=np.int64).tofile(f)
-        sc.params(b).astype(float).tofile(f)
-        sc.start.astype(float).tofile(f)
-        np.hstack([res.q[:N], res.qd[:N], des.T]).astype(float).tofile(f)
-    subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
-    out = np.fromfile(tmp_path / "out.bin").reshape(N, b.n + 1)
+    out = run_standalone(b, sc, res, tmp_path)
     ctl = Controller(b, sc)
     ctl.reset(sc.start)
     taus = np.array([ctl.step(k * sc.dt, res.q[k], res.qd[k]) for k in range(N)])
