@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import replace
 
 import numpy as np
@@ -359,3 +360,23 @@ def test_comparison_figures_take_ax(h8, push, h8_rigid, push_rigid):
     assert plot_actuator_torque(runs, ax=axs[2], rate=True, window=(1.9, 2.2)) is fig
     assert len(axs[0].get_lines()) >= 2 and axs[1].get_ylabel().startswith("stance_ankle")
     assert isinstance(plot_actuator_zmp(runs), Figure)
+
+
+@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
+def test_standalone_c_controller_of_a_rigid_build_returns_the_held_torque(sj_rigid, tmp_path):
+    """The standalone C zmpg_ctrl_step of a rigid build gives the Python plug-in's torques (no motor
+    model integrated over the step), bit for bit up to the C compiler's rounding."""
+    from zmpguard.runtime.controller import Controller
+    from tests.test_controller import run_standalone
+
+    b = sj_rigid
+    sc = load_scenario_for(b, "single_joint_push").with_actuators("rigid")
+    res = simulate(b, sc)
+    N = sc.n_steps
+    out = run_standalone(b, sc, res, tmp_path)
+    ctl = Controller(b, sc)
+    ctl.reset(sc.start)
+    taus = np.array([ctl.step(k * sc.dt, res.q[k], res.qd[k]) for k in range(N)])
+    assert np.abs(taus - res.v[:N]).max() == 0.0  # the plug-in is simulate's held torque
+    assert np.abs(out[:, :b.n] - taus).max() <= 1e-12 * np.abs(taus).max()
+    assert np.abs(out[:, b.n] - ctl.history()["r"]).max() <= 1e-12
