@@ -32,7 +32,7 @@ import casadi as ca
 from zmpguard.codegen.description import RobotDescription
 from zmpguard.runtime.errors import DescriptionError
 
-__all__ = ["PlanarModel", "build_model", "rnea", "crba", "ltdl_solve", "Kinematics"]
+__all__ = ["NamedPoints", "PlanarModel", "build_model", "rnea", "crba", "ltdl_solve", "Kinematics"]
 
 
 def _rot(theta: ca.SX) -> Callable[[Sequence[ca.SX]], tuple[ca.SX, ca.SX]]:
@@ -231,8 +231,49 @@ def ltdl_solve(M: ca.SX, rhs: ca.SX, parent: Sequence[int]) -> ca.SX:
     return ca.vertcat(*x)
 
 
+class NamedPoints:
+    """What the planar and the spatial model share: the joint count and names, and each named
+    point's world position and Jacobian as CasADi functions built once and cached.
+
+    A subclass has ``description``, ``sym["q"]``, a ``_point_cache`` dict and
+    ``_point_expr(name)``, the point's world position as an SX column ((x, z) planar,
+    (x, y, z) spatial, m).
+    """
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.description.n_dof
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Joint names in the order of q."""
+        return self.description.joint_names
+
+    def point(self, name: str) -> ca.Function:
+        """``point(name)(q) -> p``: world position of a named point, m ((x, z) or (x, y, z))."""
+        return self._point_fn(name)[0]
+
+    def point_jacobian(self, name: str) -> ca.Function:
+        """``point_jacobian(name)(q) -> J``: dp/dq of a named point (2 x n or 3 x n)."""
+        return self._point_fn(name)[1]
+
+    def _point_expr(self, name: str) -> ca.SX:
+        raise NotImplementedError
+
+    def _point_fn(self, name: str) -> tuple[ca.Function, ca.Function]:
+        if name not in self._point_cache:
+            q = self.sym["q"]
+            p = self._point_expr(name)
+            self._point_cache[name] = (
+                ca.Function(f"point_{_cname(name)}", [q], [p], ["q"], ["p"]),
+                ca.Function(f"point_jac_{_cname(name)}", [q], [ca.jacobian(p, q)], ["q"], ["J"]),
+            )
+        return self._point_cache[name]
+
+
 @dataclass
-class PlanarModel:
+class PlanarModel(NamedPoints):
     """The symbolic model of one robot; every attribute below is a ``casadi.Function``.
 
     Call them with NumPy arrays (SI units, radians, world frame); outputs are
@@ -269,33 +310,8 @@ class PlanarModel:
     sym: dict = field(repr=False, default_factory=dict)
     _point_cache: dict = field(repr=False, default_factory=dict)
 
-    @property
-    def n(self) -> int:
-        """Number of joints."""
-        return self.description.n_dof
-
-    @property
-    def joint_names(self) -> list[str]:
-        """Joint names in the order of q."""
-        return self.description.joint_names
-
-    def point(self, name: str) -> ca.Function:
-        """``point(name)(q) -> (x, z)``: world position of a named point, m."""
-        return self._point_fn(name)[0]
-
-    def point_jacobian(self, name: str) -> ca.Function:
-        """``point_jacobian(name)(q) -> J (2 x n)``: d(x, z)/dq of a named point."""
-        return self._point_fn(name)[1]
-
-    def _point_fn(self, name: str) -> tuple[ca.Function, ca.Function]:
-        if name not in self._point_cache:
-            q = self.sym["q"]
-            p = point_expr(self.description, self.sym["kin"], name)
-            self._point_cache[name] = (
-                ca.Function(f"point_{_cname(name)}", [q], [p], ["q"], ["p"]),
-                ca.Function(f"point_jac_{_cname(name)}", [q], [ca.jacobian(p, q)], ["q"], ["J"]),
-            )
-        return self._point_cache[name]
+    def _point_expr(self, name: str) -> ca.SX:
+        return point_expr(self.description, self.sym["kin"], name)
 
 
 def _cname(name: str) -> str:

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from zmpguard.codegen.model import ltdl_solve
+from zmpguard.codegen.model import NamedPoints, ltdl_solve
 from zmpguard.codegen.spatial_description import SpatialDescription, rpy_matrix
 from zmpguard.runtime.errors import DescriptionError
 
@@ -180,12 +180,8 @@ def spatial_crba(desc: SpatialDescription, kin: SpatialKinematics) -> ca.SX:
     return M
 
 
-def _cname(name: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in name)
-
-
 @dataclass
-class SpatialModel:
+class SpatialModel(NamedPoints):
     """The symbolic spatial model of one robot; attributes are ``casadi.Function``.
 
     Functions (SI units, world = sole frame):
@@ -219,31 +215,8 @@ class SpatialModel:
 
     spatial = True
 
-    @property
-    def n(self) -> int:
-        return self.description.n_dof
-
-    @property
-    def joint_names(self) -> list[str]:
-        return self.description.joint_names
-
-    def point(self, name: str) -> ca.Function:
-        """``point(name)(q) -> (x, y, z)``, world position of a named point, m."""
-        return self._point_fn(name)[0]
-
-    def point_jacobian(self, name: str) -> ca.Function:
-        """``point_jacobian(name)(q) -> J (3 x n)``."""
-        return self._point_fn(name)[1]
-
-    def _point_fn(self, name: str) -> tuple[ca.Function, ca.Function]:
-        if name not in self._point_cache:
-            q = self.sym["q"]
-            p = point_expr(self.description, self.sym["kin"], name)
-            self._point_cache[name] = (
-                ca.Function(f"point_{_cname(name)}", [q], [p], ["q"], ["p"]),
-                ca.Function(f"point_jac_{_cname(name)}", [q], [ca.jacobian(p, q)], ["q"], ["J"]),
-            )
-        return self._point_cache[name]
+    def _point_expr(self, name: str) -> ca.SX:
+        return point_expr(self.description, self.sym["kin"], name)
 
 
 def point_expr(desc: SpatialDescription, kin: SpatialKinematics, name: str) -> ca.SX:
