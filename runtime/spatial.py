@@ -79,6 +79,11 @@ def pack_spatial_params(params: "ControllerParams", vertices: Sequence[Sequence[
                              "margin")
     if not np.isfinite(mu_yaw) or mu_yaw <= 0:
         raise ParameterError(f"must be > 0 m, found {mu_yaw}", "mu_yaw")
+    # the spatial controller has no min-norm equality form and no capture-point row: refuse
+    # them rather than run another law under their name
+    if params.law in ("min-norm", "capture"):
+        raise ParameterError(f"law {params.law} is not built for spatial (3-D) robots; use nearest, weighted or off",
+                             "law")
     vals = dict(params.values())
     vals.update({"edge_n": E.ravel(), "edge_d": d, "mu_yaw": np.array([float(mu_yaw)])})
     lay = spatial_param_layout(params.n, len(V)) if layout is None else [(str(a), int(b)) for a, b in layout]

@@ -380,3 +380,10 @@ def test_standalone_c_controller_of_a_rigid_build_returns_the_held_torque(sj_rig
     assert np.abs(taus - res.v[:N]).max() == 0.0  # the plug-in is simulate's held torque
     assert np.abs(out[:, :b.n] - taus).max() <= 1e-12 * np.abs(taus).max()
     assert np.abs(out[:, b.n] - ctl.history()["r"]).max() <= 1e-12
+
+
+def test_capture_law_is_refused_for_rigid_actuators(h8_rigid, push_rigid):
+    """The rigid controller has no capture-point row: law capture is refused with the field named."""
+    with pytest.raises(ScenarioError, match="law capture is not built for rigid actuators"):
+        push_rigid.with_law("capture").params(h8_rigid)
+    assert np.isfinite(push_rigid.with_law("nearest").params(h8_rigid)).all()  # the other laws pack

@@ -250,3 +250,14 @@ def test_paper_switching_keeps_the_zmp_inside_with_its_sampled_overshoot(mini_bu
     s = r.summary
     assert s["recovered"] and not s["tipped"]
     assert -0.005 < s["zmp_max_outside_support"] < -0.003  # past the 5 mm margin, inside the sole
+
+
+def test_laws_the_spatial_controller_does_not_build_are_refused(mini_build):
+    """min-norm and capture have no spatial form: one ParameterError naming the law, never another
+    law run under their name."""
+    from zmpguard.runtime.errors import ParameterError
+    from zmpguard.runtime.simulate_spatial import simulate_spatial
+
+    for law in ("min-norm", "capture"):
+        with pytest.raises(ParameterError, match=f"law {law} is not built for spatial"):
+            simulate_spatial(mini_build, np.zeros(4), 0.01, (), law=law)
