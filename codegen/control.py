@@ -37,6 +37,8 @@ foot (vertical ground force ``f_z <= 0``), where the ZMP is undefined.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import casadi as ca
 
 from zmpguard.codegen.capture import capture_rates, ground_clearance_expr
@@ -54,6 +56,8 @@ __all__ = [
     "corrective_control",
     "controller_function",
     "normalised_rows",
+    "switching_rule",
+    "joint_box_bounds",
     "plant_functions",
     "closed_loop_function",
     "impulse_function",
@@ -190,6 +194,46 @@ def condition_rates(model: PlanarModel) -> ca.Function:
                        ["q", "qd", "qdd", "lam_q", "lam_v", "q_lo", "q_hi", "qd_max"], names)
 
 
+def switching_rule(P: dict, predictive: ca.SX, dt: ca.SX) -> Callable[[ca.SX, ca.SX, ca.SX], tuple[ca.SX, ca.SX]]:
+    """The switching rule of every condition ``y <= 0`` with ``y' = g u + kappa``.
+
+    ``bound(y, kappa, g u_nom) -> (c, imposed)``: the bound ``g u <= c`` and whether it is
+    imposed. Predictive switching: ``c = -kappa - y / dt`` (y reaches 0 at the end of the
+    step at the latest), always imposed; the paper's rule (12): ``c = -kappa - gamma max(y, 0)``,
+    imposed only on or beyond the boundary (``y >= 0``) while ``u_nom`` would not decrease ``y``.
+    Shared by the planar and the spatial controller.
+    """
+    def bound(y: ca.SX, kappa: ca.SX, g_unom: ca.SX) -> tuple[ca.SX, ca.SX]:
+        pred = -kappa - y / dt
+        paper = -kappa - P["gamma"] * ca.fmax(y, 0)
+        imposed = _sel(predictive, 1, ca.logic_and(y >= 0, g_unom + kappa >= 0))
+        return _sel(predictive, pred, paper), imposed
+
+    return bound
+
+
+def joint_box_bounds(R: dict, u_nom: ca.SX, on: ca.SX, en: dict, bound: Callable) -> list[tuple]:
+    """Per joint ``j``: ``(hi, lo, kind_hi, kind_lo)`` of the box row ``lo <= u_j <= hi``.
+
+    The position and the velocity invariance functions of ``condition_rates`` (``R``) both have
+    ``y' = g u_j + kappa`` with ``g = +-1/lam^k``, so ``g u_j <= c`` bounds ``u_j`` from above
+    (``g > 0``) or from below; of the two, the tighter bound is kept and ``kind_*`` is 1 where
+    it is the velocity one. Shared by the planar and the spatial controller.
+    """
+    out = []
+    for j in range(u_nom.numel()):
+        cand: dict[str, list] = {"hi": [], "lo": []}
+        for key, cond in (("q", "position"), ("v", "velocity")):
+            for side in ("hi", "lo"):
+                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
+                bb, imp = bound(y, kap, g * u_nom[j])
+                use = ca.logic_and(on, ca.logic_and(en[cond], imp))
+                cand[side].append(_sel(use, bb / g, BIG if side == "hi" else -BIG))
+        out.append((ca.fmin(cand["hi"][0], cand["hi"][1]), ca.fmax(cand["lo"][0], cand["lo"][1]),
+                    _sel(cand["hi"][1] < cand["hi"][0], 1, 0), _sel(cand["lo"][1] > cand["lo"][0], 1, 0)))
+    return out
+
+
 def normalised_rows(rows: list, his: list, los: list, u0: ca.SX, sqd: ca.SX, sing_tol: ca.SX,
                     singular: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     """The QP's rows ``lo_i <= g_i^T u <= hi_i`` in ``z = W^-1 (u - u0)``, each scaled to unit norm.
@@ -316,13 +360,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     on = P["law"] > 0
     loaded = rw[2] > 0
 
-    def bound(y: ca.SX, kappa: ca.SX, g_unom: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """For a condition y <= 0 with y' = g u + kappa: the bound on g u and whether the
-        condition is imposed (paper mode: only on the boundary with y'(u_nom) >= 0)."""
-        pred = -kappa - y / dt
-        paper = -kappa - P["gamma"] * ca.fmax(y, 0)
-        imposed = _sel(predictive, 1, ca.logic_and(y >= 0, g_unom + kappa >= 0))
-        return _sel(predictive, pred, paper), imposed
+    bound = switching_rule(P, predictive, dt)
 
     rows: list = []
     his: list = []
@@ -371,17 +409,8 @@ def controller_function(model: PlanarModel) -> ca.Function:
         add(g, _sel(use, fb, BIG), -BIG, 1)
     # joint box rows: u_j bounded by the position and speed invariance functions
     eye = ca.SX.eye(n)
-    for j in range(n):
-        cand: dict[str, list] = {"hi": [], "lo": []}
-        for key, cond in (("q", "position"), ("v", "velocity")):
-            for side in ("hi", "lo"):
-                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
-                bb, imp = bound(y, kap, g * u_nom[j])
-                use = ca.logic_and(on, ca.logic_and(en[cond], imp))
-                # g = +-1/lam^k, so g u_j <= bb bounds u_j from above (g > 0) or from below
-                cand[side].append(_sel(use, bb / g, BIG if side == "hi" else -BIG))
-        add(eye[j, :], ca.fmin(cand["hi"][0], cand["hi"][1]), ca.fmax(cand["lo"][0], cand["lo"][1]), 2,
-            _sel(cand["hi"][1] < cand["hi"][0], 1, 0), _sel(cand["lo"][1] > cand["lo"][0], 1, 0))
+    for j, (hi, lo, khi, klo) in enumerate(joint_box_bounds(R, u_nom, on, en, bound)):
+        add(eye[j, :], hi, lo, 2, khi, klo)
     # motor rows: torque (relative degree one through tau' = v - K tau) and input (v = M u + v0)
     Mv, v0 = R["Mv"], R["v0"]
     K = model.sym["K"]

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from zmpguard.codegen.control import _qp_phases, condition_rates, normalised_rows
+from zmpguard.codegen.control import _qp_phases, condition_rates, joint_box_bounds, normalised_rows, switching_rule
 from zmpguard.codegen.model import ltdl_solve
 from zmpguard.codegen.qp import BIG, _sel
 from zmpguard.codegen.spatial import SpatialModel
@@ -106,12 +106,7 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
     fz = y6[4]
     loaded = fz > 0
 
-    def bound(y: ca.SX, kappa: ca.SX, g_unom: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """For y <= 0 with y' = g u + kappa: the bound on g u and whether it is imposed."""
-        pred = -kappa - y / dt
-        paper = -kappa - P["gamma"] * ca.fmax(y, 0)
-        imposed = _sel(predictive, 1, ca.logic_and(y >= 0, g_unom + kappa >= 0))
-        return _sel(predictive, pred, paper), imposed
+    bound = switching_rule(P, predictive, dt)
 
     rows: list = []
     his: list = []
@@ -148,20 +143,13 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
     kind_lo: list = [ca.SX(0)] * n_single
     # joint box rows (as the planar controller)
     eye = ca.SX.eye(n)
-    for j in range(n):
-        cand: dict[str, list] = {"hi": [], "lo": []}
-        for key, cond in (("q", "position"), ("v", "velocity")):
-            for side in ("hi", "lo"):
-                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
-                bb, imp = bound(y, kap, g * u_nom[j])
-                use = ca.logic_and(on, ca.logic_and(en[cond], imp))
-                cand[side].append(_sel(use, bb / g, BIG if side == "hi" else -BIG))
+    for j, (hi, lo, khi, klo) in enumerate(joint_box_bounds(R, u_nom, on, en, bound)):
         rows.append(eye[:, j])
-        his.append(ca.fmin(cand["hi"][0], cand["hi"][1]))
-        los.append(ca.fmax(cand["lo"][0], cand["lo"][1]))
+        his.append(hi)
+        los.append(lo)
         levels.append(2)
-        kind_hi.append(_sel(cand["hi"][1] < cand["hi"][0], 1, 0))
-        kind_lo.append(_sel(cand["lo"][1] > cand["lo"][0], 1, 0))
+        kind_hi.append(khi)
+        kind_lo.append(klo)
     # motor rows: torque (tau' = v - K tau, v = M u + v0) and input
     v0 = ca.substitute(s["v"], ca.vertcat(s["q"], s["qd"], s["qdd"], s["u"]),
                        ca.vertcat(q, qd, qdd, ca.SX.zeros(n)))
