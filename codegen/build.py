@@ -86,6 +86,7 @@ __all__ = [
     "codegen_source_hash",
     "drawing_segments",
     "split_unit",
+    "static_helpers",
     "default_build_root",
     "sweep_temp_dirs",
     "key_lock",
@@ -109,6 +110,8 @@ _C_FUNC = re.compile(
 _C_CALL = re.compile(r"\bcasadi_f\d+\(")
 _C_PREFIX = re.compile(r"#define CASADI_PREFIX\(ID\) (\w+) ## ID")
 _C_EXTERN_C_END = "\n#ifdef __cplusplus\n} /* extern \"C\" */\n#endif\n"
+#: the definition of a helper CasADi writes with external linkage (casadi_sq, casadi_fmax, casadi_copy, ...)
+_C_HELPER = re.compile(r"^(?=(?:casadi_real|casadi_int|void|int) casadi_(?!f\d+\()\w+\([^;\n]*\{)", re.M)
 
 
 # ---------------------------------------------------------------- data types
@@ -276,6 +279,22 @@ def _example_inputs(n: int, desc: RobotDescription, param_layout: list[tuple[str
     p = ControllerParams.with_omega(n, 10.0, y_l=desc.support[0], y_u=desc.support[1], law="nearest",
                                     dt=0.001).pack(param_layout)
     return {"xp": list(np.concatenate([q, qd, tau])), "des": list(des), "p": [float(x) for x in p]}
+
+
+def static_helpers(path: Path) -> int:
+    """Give the helper functions of a generated C file internal linkage; returns how many.
+
+    CasADi defines its helpers (``casadi_sq``, ``casadi_fmax``, ``casadi_copy``, ...) with
+    external linkage. In a shared library compiled with ``-fPIC`` such a function may be
+    interposed at load time, so the compiler does not inline it and every square, every
+    ``fmax`` and every copy of the generated code is a call (about a tenth of the
+    closed-loop step). Each unit has its own prefixed copy of the helpers, so ``static``
+    changes no symbol another unit uses; the arithmetic is the same, only inlined."""
+    text = path.read_text(encoding="utf-8")
+    new, k = _C_HELPER.subn("static ", text)
+    if k:
+        atomic_write_text(path, new)
+    return k
 
 
 def split_unit(path: Path, min_lines: int = _SPLIT_LINES) -> list[Path]:
@@ -452,6 +471,7 @@ def generate(
             cg.add(prepared[name])
         cg.generate(str(src) + os.sep)
         c_files.append(src / f"{unit}.c")
+        static_helpers(src / f"{unit}.c")
         unit_size[unit] = sum(instructions[m] for m in members)
         for part in split_unit(src / f"{unit}.c"):
             c_files.append(part)

@@ -46,6 +46,7 @@ from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_chain, state_layout
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
+from zmpguard.runtime.params import offsets
 from zmpguard.runtime.params import split as _split
 
 __all__ = [
@@ -136,6 +137,8 @@ def _row_count(n: int) -> int:
 
 #: slack (m) of the ZMP moment rows beyond the bounds (see controller_function)
 ZMP_MOMENT_SLACK = 5e-5
+#: relative margin of the nominal pass's test "can a row bind?" (see controller_function)
+LAZY_TOL = 1e-6
 
 
 def _ad_rates(y: ca.SX, x: ca.SX, xdot: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
@@ -265,7 +268,7 @@ def normalised_rows(rows: list, his: list, los: list, u0: ca.SX, sqd: ca.SX, sin
     return ca.vertcat(*G_hat, *hi_hat, *lo_hat), need, singular
 
 
-def controller_function(model: PlanarModel) -> ca.Function:
+def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     """``controller(xp, des, p) -> (v, u, log)``: one step of the invariance controller.
 
     Inputs: plant state ``xp = (q, q', tau)`` (3n; rad, rad/s, N m), desired
@@ -337,28 +340,124 @@ def controller_function(model: PlanarModel) -> ca.Function:
     n = model.n
     m = _row_count(n)
     lay = param_layout(n)
+    llay = log_layout(n)
     rates = condition_rates(model)
     cp_rates = capture_rates(model)
+    mrates = _model_rates(model)
+    zw = _zmp_of_wrench()
+    K = model.sym["K"]
+    D_lay = [("q", n), ("qd", n), ("qdd", n), ("qddd", n)]
+    # the carry from the nominal pass to the rows: the nominal log, then the wrench's rate
+    # under u_nom, the ground moment and the inertia matrix (dense, row-major)
+    c_lay = [("log", layout_size(llay)), ("w_dot", 3), ("my", 1), ("M", n * n)]
 
-    # ---------------------------------------------------------- the rows (SX)
+    def common(P: dict, rw: ca.SX) -> dict:
+        en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
+        on = P["law"] > 0
+        loaded = rw[2] > 0
+        predictive = P["switching"] == SWITCHING["predictive"]
+        return {"en": en, "on": on, "loaded": loaded, "predictive": predictive, "dt": P["dt"],
+                "zmp_on": ca.logic_and(on, loaded)}
+
+    # ------------------------------------------------ the nominal pass (SX)
     xp = ca.SX.sym("xp", 3 * n)
     des = ca.SX.sym("des", 4 * n)
     p = ca.SX.sym("p", layout_size(lay))
     P = _split(p, lay)
     q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
     qdd = model.forward_dynamics(q, qd, tau)
-    r, rw = _at(model, q, qd, qdd)
-    a, b = model.zmp_gradients(q, qd, qdd)
-    D = _split(des, [("q", n), ("qd", n), ("qdd", n), ("qddd", n)])
+    Mq = model.mass_matrix(q)  # the forward dynamics' own factor (CSE merges the two)
+    D = _split(des, D_lay)
     u_nom = D["qddd"] + P["KA"] * (D["qdd"] - qdd) + P["KD"] * (D["qd"] - qd) + P["KP"] * (D["q"] - q)
-    rdot_nom = ca.dot(a, u_nom) - b
+    # one forward sweep of the RNEA along x' = (q', q'', u_nom): tau' and the ground wrench's rate
+    tau_r, rw, tau_r_dot, rw_dot = mrates(q, qd, qdd, u_nom)
+    v_nom = tau_r_dot + K * tau_r  # v(u_nom) (Sec. IV-A)
+    r, rdot_nom, _jr = zw(rw, rw_dot)
+    Cm = common(P, rw)
+    dt, predictive, en, on, loaded = Cm["dt"], Cm["predictive"], Cm["en"], Cm["on"], Cm["loaded"]
+    zmp_on = Cm["zmp_on"]
     R = dict(zip(rates.name_out(), rates(q, qd, qdd, P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
+    C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
+                                               P["y_u"] - P["cp_inset"], P["cp_alpha"])))
 
-    dt = P["dt"]
-    predictive = P["switching"] == SWITCHING["predictive"]
-    en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
-    on = P["law"] > 0
-    loaded = rw[2] > 0
+    # Can a row bind? Each condition's one-step prediction under u_nom (predictive) or its
+    # value (paper: a row is imposed only from y >= 0 on), against a margin far above the
+    # rounding difference between this evaluation and the rows' (see the docstring).
+    near: list = []
+
+    dtp = _sel(predictive, dt, 0.0)  # paper switching: y itself decides
+
+    def could(y: ca.SX, yd: ca.SX, use: ca.SX) -> None:
+        t = dtp * yd
+        near.append(ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL))
+
+    fz, fx, my = rw[2], rw[1], rw[0]
+    fz_d, fx_d, my_d = rw_dot[2], rw_dot[1], rw_dot[0]
+    could(r - P["y_u"], rdot_nom, zmp_on)
+    could(P["y_l"] - r, -rdot_nom, zmp_on)
+    could(P["f_min"] - fz, -fz_d, ca.logic_and(on, en["contact"]))
+    for sgn in (1.0, -1.0):
+        could(sgn * fx - P["mu"] * fz, sgn * fx_d - P["mu"] * fz_d, ca.logic_and(zmp_on, en["friction"]))
+    use_m = ca.logic_and(ca.logic_and(zmp_on, predictive), en["zmp_moment"])
+    for yb, sgn in ((P["y_u"] + ZMP_MOMENT_SLACK, -1.0), (P["y_l"] - ZMP_MOMENT_SLACK, 1.0)):
+        could(sgn * (my + yb * fz), sgn * (my_d + yb * fz_d), use_m)
+    for key, cond in (("q", "position"), ("v", "velocity")):
+        for side in ("hi", "lo"):
+            for j in range(n):
+                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
+                could(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]))
+    for j in range(n):
+        yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
+        could(tau[j] - P["tau_max"][j], yd, ca.logic_and(on, en["torque"]))
+        could(-P["tau_max"][j] - tau[j], -yd, ca.logic_and(on, en["torque"]))
+        vm = P["v_max"][j]
+        near.append(ca.logic_and(ca.logic_and(on, en["input"]),
+                                 ca.fabs(v_nom[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(v_nom[j])) > -LAZY_TOL))
+    # law: capture always takes the rows (its row is soft and its recovery rule differs)
+    near.append(ca.logic_and(P["law"] == LAWS["capture"], loaded))
+    maybe = ca.SX(0)
+    for c in near:
+        maybe = ca.logic_or(maybe, c)
+
+    xi = C["xi"]
+    cp_y = ca.fmax(C["y_lo"], C["y_hi"])
+    # the failure criterion (zmpguard.runtime.failure): the capture point beyond the interval by
+    # fail_margin, the ZMP beyond it by fail_zmp (off the real foot: a push threw it out), an
+    # unloaded foot, or a body point about to touch the ground
+    d_f = P["fail_margin"]
+    clearance = ground_clearance_expr(model, P["fail_horizon"])
+    clearance = ca.substitute(clearance, ca.vertcat(model.sym["q"], model.sym["qd"]), ca.vertcat(q, qd))
+    fail = _sel(ca.logic_or(ca.logic_or(ca.logic_or(xi < P["y_l"] - d_f, xi > P["y_u"] + d_f),
+                                        ca.logic_or(r < P["y_l"] - P["fail_zmp"], r > P["y_u"] + P["fail_zmp"])),
+                            ca.logic_or(ca.logic_not(loaded), clearance < 0)), 1, 0)
+    sing0 = _sel(ca.logic_and(on, ca.logic_not(loaded)), 1, 0)
+    z1 = ca.SX.zeros(1)
+    log_nom = ca.vertcat(r, rdot_nom, z1, sing0, fz, qdd, u_nom, u_nom, v_nom, fx, ca.SX.zeros(len(KINDS)), z1, z1,
+                         xi, C["omega0"], cp_y, z1, fail, clearance)
+    carry = ca.vertcat(log_nom, rw_dot, my, ca.vec(ca.densify(Mq).T))
+    nominal = _cse_function("controller_nominal", [xp, des, p], [ca.densify(carry), _sel(maybe, 1, 0)])
+
+    # ---------------------------------------------------------- the rows (SX)
+    xp = ca.SX.sym("xp", 3 * n)
+    des = ca.SX.sym("des", 4 * n)
+    p = ca.SX.sym("p", layout_size(lay))
+    cy = ca.SX.sym("carry", layout_size(c_lay))
+    P = _split(p, lay)
+    CY = _split(cy, c_lay)
+    LG = _split(CY["log"], llay)
+    q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
+    qdd, u_nom, v_nom, r, rdot_nom = LG["qdd"], LG["u_nom"], LG["v"], LG["r"], LG["rdot"]
+    rw = ca.vertcat(CY["my"], LG["fx"], LG["fz"])
+    Mq = ca.reshape(CY["M"], n, n).T
+    # the ground wrench is affine in q'': its gradient (by AD) and its rate without u
+    G_w = ca.jacobian(model.ground_wrench(q, qd, qdd), qdd)
+    k_w = CY["w_dot"] - ca.mtimes(G_w, u_nom)
+    _r, _rd, jr = zw(rw, CY["w_dot"])
+    a = ca.mtimes(jr, G_w).T  # r' = a^T u - b (eq. (22)), by the chain rule of AD
+    b = ca.dot(a, u_nom) - rdot_nom
+    R = dict(zip(rates.name_out(), rates(q, qd, qdd, P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
+    Cm = common(P, rw)
+    dt, predictive, en, on, loaded = Cm["dt"], Cm["predictive"], Cm["en"], Cm["on"], Cm["loaded"]
 
     bound = switching_rule(P, predictive, dt)
 
@@ -383,7 +482,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     act1 = _sel(predictive, y1 + dt * rdot_nom >= 0, ca.logic_and(y1 >= 0, rdot_nom >= 0))
     act2 = _sel(predictive, y2 + dt * (-rdot_nom) >= 0, ca.logic_and(y2 >= 0, -rdot_nom >= 0))
     act2 = ca.logic_and(act2, ca.logic_not(act1))
-    zmp_on = ca.logic_and(on, loaded)
+    zmp_on = Cm["zmp_on"]
     target1 = _sel(predictive, -y1 / dt, -P["gamma"] * ca.fmax(y1, 0))
     target2 = _sel(predictive, -y2 / dt, -P["gamma"] * ca.fmax(y2, 0))
     c1, c2 = b + target1, b - target2  # a^T u <= c1 (upper), a^T u >= c2 (lower)
@@ -397,14 +496,15 @@ def controller_function(model: PlanarModel) -> ca.Function:
     zlo = _sel(ca.logic_and(minnorm, act1), c1, zlo)
     add(a, zhi, zlo, 1)
     # contact: f_min - f_z <= 0 with y' = -(g_fz u + k_fz)
-    g_fz, k_fz, g_fx, k_fx = R["g_fz"], R["k_fz"], R["g_fx"], R["k_fx"]
-    cb, cimp = bound(P["f_min"] - R["fz"], -k_fz, -ca.dot(g_fz, u_nom))
+    g_my, g_fx, g_fz = G_w[0, :].T, G_w[1, :].T, G_w[2, :].T
+    k_my, k_fx, k_fz = k_w[0], k_w[1], k_w[2]
+    cb, cimp = bound(P["f_min"] - rw[2], -k_fz, -ca.dot(g_fz, u_nom))
     add(g_fz, BIG, _sel(ca.logic_and(on, ca.logic_and(en["contact"], cimp)), -cb, -BIG), 1)
     # friction: +-f_x - mu f_z <= 0
     for sgn in (1.0, -1.0):
         g = sgn * g_fx - P["mu"] * g_fz
         kap = sgn * k_fx - P["mu"] * k_fz
-        fb, fimp = bound(sgn * R["fx"] - P["mu"] * R["fz"], kap, ca.dot(g, u_nom))
+        fb, fimp = bound(sgn * rw[1] - P["mu"] * rw[2], kap, ca.dot(g, u_nom))
         use = ca.logic_and(ca.logic_and(on, loaded), ca.logic_and(en["friction"], fimp))
         add(g, _sel(use, fb, BIG), -BIG, 1)
     # joint box rows: u_j bounded by the position and speed invariance functions
@@ -412,11 +512,10 @@ def controller_function(model: PlanarModel) -> ca.Function:
     for j, (hi, lo, khi, klo) in enumerate(joint_box_bounds(R, u_nom, on, en, bound)):
         add(eye[j, :], hi, lo, 2, khi, klo)
     # motor rows: torque (relative degree one through tau' = v - K tau) and input (v = M u + v0)
-    Mv, v0 = R["Mv"], R["v0"]
-    K = model.sym["K"]
+    v0 = v_nom - ca.mtimes(Mq, u_nom)
     for j in range(n):
         k_tau = v0[j] - K[j] * tau[j]  # tau_j' = M_j u + k_tau
-        Mu = ca.dot(Mv[j, :].T, u_nom)
+        Mu = ca.dot(Mq[j, :].T, u_nom)
         th, timp = bound(tau[j] - P["tau_max"][j], k_tau, Mu)
         tl, limp = bound(-P["tau_max"][j] - tau[j], -k_tau, -Mu)
         use_t = ca.logic_and(on, en["torque"])
@@ -425,7 +524,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
         use_i = ca.logic_and(on, en["input"])
         i_hi = _sel(use_i, P["v_max"][j] - v0[j], BIG)
         i_lo = _sel(use_i, -P["v_max"][j] - v0[j], -BIG)
-        add(Mv[j, :], ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), 3,
+        add(Mq[j, :], ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), 3,
             _sel(i_hi < t_hi, 1, 0), _sel(i_lo > t_lo, 1, 0))
     # capture point (law: capture, zmpguard.codegen.capture): y = h + h'/cp_lam <= 0 on both sides,
     # always soft (CAPTURE_LEVEL: it gives way to every other condition). Inside, the predictive
@@ -434,32 +533,25 @@ def controller_function(model: PlanarModel) -> ca.Function:
     C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
                                                P["y_u"] - P["cp_inset"], P["cp_alpha"])))
     cap_on = ca.logic_and(P["law"] == LAWS["capture"], loaded)
+    # y is affine in q'' (y = h + h'/lam, h(q, q')): y' = (dy/dq'') u + kappa, both by AD
+    xq, xqd = ca.vertcat(q, qd), ca.vertcat(qd, qdd)
+    g_cp = ca.gradient(C["y_hi"], qdd)
+    k_hi, k_lo = ca.jtimes(C["y_hi"], xq, xqd), ca.jtimes(C["y_lo"], xq, xqd)
 
     def cp_bound(y: ca.SX, kappa: ca.SX) -> ca.SX:
         return -kappa - y * _sel(y <= 0, 1 / dt, P["cp_rate"])
 
     # the two sides share one gradient up to sign (h_hi = -h_lo + const): one row g^T u in [lo, hi]
-    add(C["g_hi"], _sel(cap_on, cp_bound(C["y_hi"], C["k_hi"]), BIG),
-        _sel(cap_on, -cp_bound(C["y_lo"], C["k_lo"]), -BIG), CAPTURE_LEVEL)
-    xi = C["xi"]
-    cp_y = ca.fmax(C["y_lo"], C["y_hi"])
-    # the failure criterion (zmpguard.runtime.failure): the capture point beyond the interval by
-    # fail_margin, the ZMP beyond it by fail_zmp (off the real foot: a push threw it out), an
-    # unloaded foot, or a body point about to touch the ground
-    d_f = P["fail_margin"]
-    clearance = ground_clearance_expr(model, P["fail_horizon"])
-    clearance = ca.substitute(clearance, ca.vertcat(model.sym["q"], model.sym["qd"]), ca.vertcat(q, qd))
-    fail = _sel(ca.logic_or(ca.logic_or(ca.logic_or(xi < P["y_l"] - d_f, xi > P["y_u"] + d_f),
-                                        ca.logic_or(r < P["y_l"] - P["fail_zmp"], r > P["y_u"] + P["fail_zmp"])),
-                            ca.logic_or(ca.logic_not(loaded), clearance < 0)), 1, 0)
+    add(g_cp, _sel(cap_on, cp_bound(C["y_hi"], k_hi), BIG),
+        _sel(cap_on, -cp_bound(C["y_lo"], k_lo), -BIG), CAPTURE_LEVEL)
 
     # the ZMP as a moment, r <= y  <=>  -(M_y + y f_z) <= 0 (f_z > 0): affine in q'', so its
     # one-step prediction has no term quadratic in u (the ratio r has); a slack keeps these
     # rows off while the ZMP row's own prediction is good to second order
     for yb, sgn, use in ((P["y_u"] + ZMP_MOMENT_SLACK, -1.0, imp1), (P["y_l"] - ZMP_MOMENT_SLACK, 1.0, imp2)):
-        ym = sgn * (R["my"] + yb * R["fz"])
-        gm = sgn * (R["g_my"] + yb * g_fz)
-        km = sgn * (R["k_my"] + yb * k_fz)
+        ym = sgn * (rw[0] + yb * rw[2])
+        gm = sgn * (g_my + yb * g_fz)
+        km = sgn * (k_my + yb * k_fz)
         mb, _ = bound(ym, km, ca.dot(gm, u_nom))
         on_m = ca.logic_and(ca.logic_and(use, predictive), ca.logic_and(en["zmp_moment"], ca.logic_not(minnorm)))
         add(gm, _sel(on_m, mb, BIG), -BIG, 1)
@@ -472,30 +564,23 @@ def controller_function(model: PlanarModel) -> ca.Function:
     data, need, singular = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"],
                                            ca.logic_and(on, ca.logic_not(loaded)))
     flags = ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0))
-    aux = ca.vertcat(u0, sqd, u_nom, qdd, a, b, r, rw, flags, ca.vertcat(*kind_hi), ca.vertcat(*kind_lo),
-                     ca.vec(R["Mv"]), R["v0"], ca.vertcat(xi, C["omega0"], cp_y, fail, clearance))
-    pre = _cse_function("controller_rows", [xp, des, p], [data, need, aux])
-    aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("qdd", n), ("a", n), ("b", 1), ("r", 1), ("rw", 3),
-               ("flags", 2), ("khi", m), ("klo", m), ("Mv", n * n), ("v0", n), ("cpv", 5)]
-
-    # ---------------------------------------------- the QP and its phases (MX)
-    lean = _qp_phases(n, m, levels)
-    xp_m = ca.MX.sym("xp", 3 * n)
-    des_m = ca.MX.sym("des", 4 * n)
-    p_m = ca.MX.sym("p", layout_size(lay))
-    data_m, need_m, aux_m = pre(xp_m, des_m, p_m)
-    res_m = lean(need_m, data_m)
+    aux = ca.vertcat(u0, sqd, a, flags, ca.vertcat(*kind_hi), ca.vertcat(*kind_lo))
+    pre = _cse_function("controller_rows", [xp, des, p, cy], [ca.densify(data), need, ca.densify(aux)])
+    aux_lay = [("u0", n), ("sqd", n), ("a", n), ("flags", 2), ("khi", m), ("klo", m)]
 
     # ------------------------------------------------ the applied control (SX)
     res_s = ca.SX.sym("res", n + 2 * m + 2)
     aux_s = ca.SX.sym("aux", layout_size(aux_lay))
+    cy_s = ca.SX.sym("carry", layout_size(c_lay))
     A = _split(aux_s, aux_lay)
+    CY = _split(cy_s, c_lay)
+    LG = _split(CY["log"], llay)
     z_s, ins_s = res_s[:n], res_s[n:n + 2 * m]
     steps_s, phase_s = res_s[n + 2 * m], res_s[n + 2 * m + 1]
     sing_s, mn_dir = A["flags"][0], A["flags"][1]
     khi_s, klo_s = A["khi"], A["klo"]
     failed_all = phase_s > 3.5
-    u = _sel(failed_all, A["unom"], A["u0"] + A["sqd"] * z_s)
+    u = _sel(failed_all, LG["u_nom"], A["u0"] + A["sqd"] * z_s)
     ins = _sel(failed_all, ca.SX.zeros(2 * m), ins_s)
     act_hi, act_lo = ins[:m], ins[m:]
     box = slice(4, 4 + n)
@@ -519,19 +604,43 @@ def controller_function(model: PlanarModel) -> ca.Function:
     # min-norm holds the ZMP row as an equality: its side is the bound that switched on
     mode = _sel(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
     mode = _sel(sing_s > 0.5, 0, mode)
-    # v is affine in u (Sec. IV-A): v = v0 + M u, both from the rows' pass
-    v = A["v0"] + ca.mtimes(ca.reshape(A["Mv"], n, n), u)
-    rdot = ca.dot(A["a"], u) - A["b"]
+    # v is affine in u (Sec. IV-A): v = v(u_nom) + M (u - u_nom), and r' likewise; at
+    # u = u_nom both are the nominal pass's values exactly
+    du = u - LG["u_nom"]
+    v = LG["v"] + ca.mtimes(ca.reshape(CY["M"], n, n).T, du)
+    rdot = LG["rdot"] + ca.dot(A["a"], du)
     cp_k = 4 + 2 * n  # the capture row
     cp_act = anyof(act_hi[cp_k], act_lo[cp_k])
-    cpv = A["cpv"]
-    log = ca.vertcat(A["r"], rdot, mode, sing_s, A["rw"][2], A["qdd"], u, A["unom"], v, A["rw"][1], act, phase_s,
-                     steps_s, cpv[0], cpv[1], cpv[2], cp_act, cpv[3], cpv[4])
-    post = _cse_function("controller_apply", [res_s, aux_s], [v, u, log])
-    v_m, u_m, log_m = post(res_m, aux_m)
-    return ca.Function(
-        "controller", [xp_m, des_m, p_m], [v_m, u_m, log_m], ["xp", "des", "p"], ["v", "u", "log"]
-    )
+    log = ca.vertcat(LG["r"], rdot, mode, sing_s, LG["fz"], LG["qdd"], u, LG["u_nom"], v, LG["fx"], act, phase_s,
+                     steps_s, LG["xi"], LG["omega0"], LG["cp_y"], cp_act, LG["fail"], LG["clearance"])
+    post = _cse_function("controller_apply", [res_s, aux_s, cy_s], [v, u, log])
+
+    # ---------------------------------------------- the QP and its phases (MX)
+    lean = _qp_phases(n, m, levels)
+    xp_m = ca.MX.sym("xp", 3 * n)
+    des_m = ca.MX.sym("des", 4 * n)
+    p_m = ca.MX.sym("p", layout_size(lay))
+    cy_m = ca.MX.sym("carry", layout_size(c_lay))
+    data_m, need_m, aux_m = pre(xp_m, des_m, p_m, cy_m)
+    v_m, u_m, log_m = post(lean(need_m, data_m), aux_m, cy_m)
+    full = ca.Function("controller_full", [xp_m, des_m, p_m, cy_m], [v_m, u_m, log_m])
+    xp_m = ca.MX.sym("xp", 3 * n)
+    des_m = ca.MX.sym("des", 4 * n)
+    p_m = ca.MX.sym("p", layout_size(lay))
+    cy_m = ca.MX.sym("carry", layout_size(c_lay))
+    lo_ = offsets(llay)
+    (ov, nv), (ou, nu_) = lo_["v"], lo_["u_nom"]
+    skip = ca.Function("controller_skip", [xp_m, des_m, p_m, cy_m],
+                       [cy_m[ov:ov + nv], cy_m[ou:ou + nu_], cy_m[:layout_size(llay)]])
+    xp_m = ca.MX.sym("xp", 3 * n)
+    des_m = ca.MX.sym("des", 4 * n)
+    p_m = ca.MX.sym("p", layout_size(lay))
+    carry_m, maybe_m = nominal(xp_m, des_m, p_m)
+    if lazy:
+        out = ca.Function.if_else("controller_lazy", full, skip)(maybe_m, xp_m, des_m, p_m, carry_m)
+    else:
+        out = full(xp_m, des_m, p_m, carry_m)
+    return ca.Function("controller", [xp_m, des_m, p_m], list(out), ["xp", "des", "p"], ["v", "u", "log"])
 
 
 def _qp_phases(n: int, m: int, levels: list[int]) -> ca.Function:
@@ -568,9 +677,25 @@ def _qp_phases(n: int, m: int, levels: list[int]) -> ca.Function:
                        ["res"])
 
 
-def _at(model: PlanarModel, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> tuple[ca.SX, ca.SX]:
-    rw = model.ground_wrench(q, qd, qdd)
-    return -rw[0] / rw[2], rw
+def _model_rates(model: PlanarModel) -> ca.Function:
+    """``model_rates(q, qd, qdd, u) -> (tau, wrench, tau', wrench')``: the RNEA's joint torques
+    (N m) and ground wrench ``(n_y, f_x, f_z)`` (N m, N) at ``(q, q', q'')``, and their rates
+    along ``x' = (q', q'', u)`` in one forward AD sweep (``v = tau' + K tau``, Sec. IV-A)."""
+    s = model.sym
+    x = ca.vertcat(s["q"], s["qd"], s["qdd"])
+    tw = ca.vertcat(s["tau"], s["wrench"])
+    tw_dot = ca.jtimes(tw, x, ca.vertcat(s["qd"], s["qdd"], s["u"]))
+    n = model.n
+    return ca.Function("model_rates", [s["q"], s["qd"], s["qdd"], s["u"]],
+                       [tw[:n], tw[n:], tw_dot[:n], tw_dot[n:]])
+
+
+def _zmp_of_wrench() -> ca.Function:
+    """``zmp_of_wrench(w, w') -> (r, r', dr/dw)``: the ZMP ``r = -n_y / f_z`` (m, eq. (3)) of a
+    ground wrench ``w = (n_y, f_x, f_z)``, its rate along ``w'`` and its gradient (1 x 3), by AD."""
+    w, wd = ca.SX.sym("w", 3), ca.SX.sym("w_dot", 3)
+    r = -w[0] / w[2]
+    return ca.Function("zmp_of_wrench", [w, wd], [r, ca.jtimes(r, w, wd), ca.jacobian(r, w)])
 
 
 def plant_functions(model: PlanarModel) -> dict[str, ca.Function]:
