@@ -534,15 +534,16 @@ def controller_function(model: PlanarModel) -> ca.Function:
     )
 
 
-def _qp_phases(n: int, m: int, levels: list[int]) -> ca.Function:
+def _qp_phases(n: int, m: int, levels: list[int], chain: Callable = qp_chain) -> ca.Function:
     """``qp_phases(need, data) -> res``: the QP and its relaxation phases, nested.
 
     ``res = (z (n), inset (2m), steps, phase)``. Without ``need`` (u0 violates nothing)
     ``res`` is zero and no solver code runs. Phase k (0-3) solves with the rows of the
     lowest k priority levels soft (:data:`_SOFT`); only if it is infeasible does the
     next phase run, inside its branch, so a phase that succeeds returns its short
-    result at once. ``phase`` counts the relaxations used (4: none sufficed)."""
-    run, dims = qp_chain(n, m)
+    result at once. ``phase`` counts the relaxations used (4: none sufficed). ``chain`` is the
+    solver (:func:`zmpguard.codegen.qp.qp_chain` or, same results, ``qp_chain_used``)."""
+    run, dims = chain(n, m)
     S_lay = state_layout(dims)
     nres = n + 2 * m + 2
     ndata = run.size1_in(0)

@@ -35,7 +35,7 @@ import casadi as ca
 
 from zmpguard.codegen.control import _qp_phases, condition_rates, joint_box_bounds, normalised_rows, switching_rule
 from zmpguard.codegen.model import ltdl_solve
-from zmpguard.codegen.qp import BIG, _sel
+from zmpguard.codegen.qp import BIG, _sel, qp_chain_used
 from zmpguard.codegen.spatial import SpatialModel
 from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size
 from zmpguard.runtime.params import split as _split
@@ -186,7 +186,7 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
     pre = ca.Function("spatial_controller_rows", [xp, des, p], ca.cse([data, need, aux]))
 
     # the QP and its relaxation phases (the planar controller's, MX, short-circuit)
-    lean = _qp_phases(n, m, levels)
+    lean = _qp_phases(n, m, levels, qp_chain_used)
     xp_m, des_m, p_m = ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", layout_size(lay))
     data_m, need_m, aux_m = pre(xp_m, des_m, p_m)
     res_m = lean(need_m, data_m)

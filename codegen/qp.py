@@ -39,8 +39,8 @@ from functools import lru_cache
 
 import casadi as ca
 
-__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain", "qp_solver", "qp_initial_state", "BIG",
-           "TOL_V"]
+__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain", "qp_chain_used", "qp_solver",
+           "qp_initial_state", "BIG", "TOL_V"]
 
 #: stands for "no bound" (finite: no inf or NaN reaches the generated code)
 BIG = 1.0e15
@@ -56,19 +56,21 @@ TOL_R = 1.0e-12
 
 @dataclass(frozen=True)
 class QPDims:
-    """``n`` variables, ``m`` rows, ``K`` active-set slots, ``max_iter`` iterations."""
+    """``n`` variables, ``m`` rows, ``K`` active-set slots, ``max_iter`` iterations;
+    ``used``: the state of :func:`qp_chain_used` (no stored normals or Gram matrix)."""
 
     n: int
     m: int
     K: int
     max_iter: int
+    used: bool = False
 
 
-def qp_dims(n: int, m: int) -> QPDims:
+def qp_dims(n: int, m: int, used: bool = False) -> QPDims:
     """Slots for at most ``n`` hard plus two soft active sides, and enough iterations
     for every side to enter and leave about once."""
     K = min(n + 2, m)
-    return QPDims(n, m, K, 3 * K + 6)
+    return QPDims(n, m, K, 3 * K + 6, used)
 
 
 def state_layout(d: QPDims) -> list[tuple[str, int]]:
@@ -81,6 +83,10 @@ def state_layout(d: QPDims) -> list[tuple[str, int]]:
     its multiplier; flags ``adding``, ``done``, ``infeasible``, ``iter_limit``; ``steps``
     the number of active-set changes."""
     n, K, m = d.n, d.K, d.m
+    if d.used:  # qp_chain_used: the normals and the Gram matrix are rebuilt from data; ``hw`` slots in use
+        return [("z", n), ("lam", K), ("occ", K), ("sid", K), ("sft", K), ("inset", 2 * m), ("hw", 1),
+                ("p", 1), ("lam_p", 1), ("adding", 1), ("done", 1), ("infeasible", 1), ("iter_limit", 1),
+                ("steps", 1)]
     return [("z", n), ("N", K * n), ("Q", K * K), ("lam", K), ("occ", K), ("sid", K), ("sft", K),
             ("inset", 2 * m), ("p", 1), ("lam_p", 1), ("adding", 1), ("done", 1), ("infeasible", 1),
             ("iter_limit", 1), ("steps", 1)]
@@ -306,7 +312,12 @@ def qp_chain(n: int, m: int) -> tuple[ca.Function, QPDims]:
     the iterations needed and copies the state once per level on return. After
     ``max_iter`` steps a state not done is marked ``infeasible`` and ``iter_limit``."""
     d = qp_dims(n, m)
-    it = _iterate(d)
+    return _chain(d, _iterate(d)), d
+
+
+def _chain(d: QPDims, it: ca.Function) -> ca.Function:
+    """The nested chain of :func:`qp_chain` over the iteration ``it(st, data, soft) -> (st, done)``."""
+    m = d.m
     nst = sum(k for _, k in state_layout(d))
     ndata = sum(k for _, k in _data_layout(d))
     off = state_offsets(d)
@@ -331,15 +342,226 @@ def qp_chain(n: int, m: int) -> tuple[ca.Function, QPDims]:
     _s, dat, sft = syms()
     s1, done1 = pick0(dat, sft)
     first = ca.Function.if_else("qp_first", keep, nxt)
-    f = ca.Function("qp_run", [dat, sft], [first(done1, s1, dat, sft)], ["data", "soft"], ["st"])
-    return f, d
+    return ca.Function("qp_run", [dat, sft], [first(done1, s1, dat, sft)], ["data", "soft"], ["st"])
+
+
+def _step_used_core(d: QPDims, j: int) -> ca.Function:
+    """The step of :func:`_step` for a state whose occupied slots all lie below ``j``
+    (``hw <= j``), on the rows of those slots and of the side ``p`` as gathered by
+    :func:`_step_used`: ``(st, Nraw, graw, braw, soft_p) -> st_out``.
+
+    The arithmetic is :func:`_step`'s restricted to the slots ``0..j-1`` (and ``j``,
+    where a full step may insert): a free slot there holds a zero normal and a unit
+    Gram diagonal exactly as ``_step`` stores them, and the slots from ``j`` on are free,
+    so every value they add to ``_step``'s sums is an exact zero. ``N`` and ``Q`` are
+    rebuilt from the rows: ``Q_kl = N_k . N_l`` is the dot product ``_step`` stored when
+    the later of the two sides entered, ``Q_kk = N_k . N_k + soft_k``."""
+    n, m, K = d.n, d.m, d.K
+    lay = state_layout(d)
+    st = ca.SX.sym("st", sum(k for _, k in lay))
+    S = _split(st, lay)
+    Nraw, graw, braw, soft_p = ca.SX.sym("N", j * n), ca.SX.sym("g", n), ca.SX.sym("b"), ca.SX.sym("soft_p")
+    z, p, lam_p = S["z"], S["p"], S["lam_p"]
+    sgn = _sel(p < m, 1.0, -1.0)
+    g = sgn * graw
+    bnd = sgn * braw  # hi_p, or -lo for a lower side
+    occ = [S["occ"][k] > 0.5 for k in range(j)]
+    N = [_sel(occ[k], _sel(S["sid"][k] < m, 1.0, -1.0), 0.0) * Nraw[k * n:(k + 1) * n] for k in range(j)]
+    Q = [[ca.SX(0)] * j for _ in range(j)]
+    for k in range(j):
+        Q[k][k] = _sel(occ[k], ca.dot(N[k], N[k]) + S["sft"][k], 1.0)
+        for l in range(k):
+            Q[k][l] = Q[l][k] = ca.dot(N[l], N[k])
+    L = [[ca.SX(0)] * j for _ in range(j)]
+    for c in range(j):
+        acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
+        L[c][c] = ca.sqrt(ca.fmax(acc, 1e-300))
+        for i in range(c + 1, j):
+            L[i][c] = (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c]
+    w = [ca.dot(N[k], g) for k in range(j)]
+    y = [ca.SX(0)] * j
+    for i in range(j):
+        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
+    r = [ca.SX(0)] * j
+    for i in reversed(range(j)):
+        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, j)), ca.SX(0))) / L[i][i]
+    dz = g - sum((r[k] * N[k] for k in range(j)), ca.SX.zeros(n))
+    gg = ca.dot(g, g)
+    denom = ca.dot(g, dz) + soft_p
+    viol = ca.dot(g, z) - bnd - soft_p * lam_p
+    hard_count = sum((_sel(ca.logic_and(occ[k], S["sft"][k] == 0), 1.0, 0.0) for k in range(j)), ca.SX(0))
+    room = ca.logic_or(hard_count < n - 0.5, soft_p > 0)
+    full_ok = ca.logic_and(denom > TOL_D * (gg + soft_p), room)
+    t1 = _sel(full_ok, viol / _sel(full_ok, denom, 1.0), BIG)
+    t2 = ca.SX(BIG)
+    kdrop = ca.SX(-1.0)
+    for k in range(j):
+        blocks = ca.logic_and(occ[k], r[k] > TOL_R)
+        ratio = _sel(blocks, S["lam"][k] / _sel(blocks, r[k], 1.0), BIG)
+        better = ratio < t2
+        t2 = _sel(better, ratio, t2)
+        kdrop = _sel(better, k, kdrop)
+    infeasible = ca.logic_and(ca.logic_not(full_ok), t2 >= BIG)
+    full = ca.logic_and(full_ok, t1 <= t2)
+    t = _sel(infeasible, 0.0, ca.fmin(t1, t2))
+    # the first free slot takes p on a full step: a hole below j, else slot j
+    J = min(j + 1, K)  # the slots this step may change
+    occ_all = occ + [ca.SX(0)] * (J - j)
+    free_before = ca.SX(1.0)
+    ins = []
+    for k in range(J):
+        here = ca.logic_and(ca.logic_not(occ_all[k]), free_before > 0.5)
+        ins.append(ca.logic_and(full, here))
+        free_before = _sel(here, 0.0, free_before)
+    overflow = ca.logic_and(full, free_before > 0.5)  # possible only with j == K
+    bad = ca.logic_or(infeasible, overflow)
+    drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(j)] + [ca.SX(0)] * (J - j)
+    ok = ca.logic_not(bad)
+
+    def keep(new: ca.SX, old: ca.SX) -> ca.SX:
+        return _sel(ok, new, old)
+
+    rr = r + [ca.SX(0)] * (J - j)
+    lam_new, occ_new, sid_new, sft_new = [], [], [], []
+    for k in range(J):
+        lk = _sel(occ_all[k], S["lam"][k] - t * rr[k], 0.0)
+        lk = _sel(ins[k], lam_p + t, _sel(drop[k], 0.0, ca.fmax(lk, 0.0)))
+        lam_new.append(keep(lk, S["lam"][k]))
+        occ_new.append(keep(_sel(ins[k], 1.0, _sel(drop[k], 0.0, S["occ"][k])), S["occ"][k]))
+        sid_new.append(keep(_sel(ins[k], p, _sel(drop[k], -1.0, S["sid"][k])), S["sid"][k]))
+        sft_new.append(keep(_sel(ins[k], soft_p, _sel(drop[k], 0.0, S["sft"][k])), S["sft"][k]))
+    hw = ca.SX(0)
+    for k in range(J):
+        hw = _sel(occ_new[k] > 0.5, k + 1, hw)
+    dropped_sid = sum((_sel(drop[k], S["sid"][k], 0.0) for k in range(j)), ca.SX(0))
+    any_drop = sum((_sel(drop[k], 1.0, 0.0) for k in range(j)), ca.SX(0)) > 0.5
+
+    def slots(name: str, new: list) -> ca.SX:
+        return ca.vertcat(*new, S[name][J:])
+
+    out = dict(S)
+    out.update({
+        "z": keep(z - t * dz, z), "lam": slots("lam", lam_new), "occ": slots("occ", occ_new),
+        "sid": slots("sid", sid_new), "sft": slots("sft", sft_new),
+        "hw": keep(hw, S["hw"]),
+        "p": _sel(ca.logic_and(ok, full), -1.0, p),
+        "lam_p": _sel(ca.logic_and(ok, full), 0.0, keep(lam_p + t, lam_p)),
+        "adding": _sel(ca.logic_or(bad, full), 0.0, 1.0),
+        "done": _sel(bad, 1.0, 0.0),
+        "infeasible": _sel(bad, 1.0, S["infeasible"]),
+        "steps": S["steps"] + _sel(ok, 1.0, 0.0),
+    })
+    # the side set changes in qp_post_used (one copy of its O(m) code, not one per case)
+    inset_change = ca.vertcat(ca.logic_and(ok, full), ca.logic_and(ok, any_drop), dropped_sid)
+    vec = ca.vertcat(*[out[name] for name, _ in lay])
+    return ca.Function(f"qp_step_core{j}", [st, Nraw, graw, braw, soft_p], ca.cse([vec, inset_change]),
+                       ["st", "N", "g", "b", "soft_p"], ["st_out", "inset_change"])
+
+
+def _step_used(d: QPDims, j: int) -> ca.Function:
+    """``(st, data, soft) -> st_out`` for a state with ``hw == j`` (MX): gathers the rows of
+    slots ``0..j-1`` and of the side ``p`` out of ``data`` by their run-time index
+    (a free slot reads row 0, which :func:`_step_used_core` zeroes), then the core."""
+    n, m = d.n, d.m
+    lay = state_layout(d)
+    off = state_offsets(d)
+    st = ca.MX.sym("st", sum(k for _, k in lay))
+    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    soft = ca.MX.sym("soft", m)
+
+    def row_of(side: ca.MX) -> ca.MX:
+        """the row of a side (``i`` or ``m + i``), clamped into ``0..m-1``"""
+        return ca.fmin(ca.fmax(side - m * (side >= m), 0), m - 1)
+
+    cols = ca.DM(list(range(n)))
+    o_sid = off["sid"][0]
+    if j:
+        rows = row_of(st[o_sid:o_sid + j])
+        Nraw = data[ca.vec(ca.repmat(cols, 1, j) + n * ca.repmat(rows.T, n, 1))]
+    else:
+        Nraw = ca.MX(0, 1)
+    p = st[off["p"][0]]
+    ip = row_of(p)
+    graw = data[n * ip + cols]
+    braw = data[m * n + ca.fmin(ca.fmax(p, 0), 2 * m - 1)]  # hi_i, or lo_i for the side m + i
+    out, change = _step_used_core(d, j)(st, Nraw, graw, braw, soft[ip])
+    return ca.Function(f"qp_step_used{j}", [st, data, soft], [out, change], ["st", "data", "soft"],
+                       ["st_out", "inset_change"])
+
+
+def _post_used(d: QPDims) -> ca.Function:
+    """``(st, p, change, data, soft) -> (st_out, done)``: the side set after a step of
+    :func:`_step_used` (``change = (added, dropped, dropped side)``; ``p`` the side the
+    step added), then :func:`_pick`. The same selections as :func:`_step`'s."""
+    m = d.m
+    st, data, soft, S, _D = _inputs(d)
+    p, change = ca.SX.sym("p"), ca.SX.sym("change", 3)
+    inset = []
+    for s in range(2 * m):
+        v = S["inset"][s]
+        v = _sel(ca.logic_and(change[0], p == s), 1.0, v)
+        inset.append(_sel(ca.logic_and(change[1], change[2] == s), 0.0, v))
+    S = dict(S)
+    S["inset"] = ca.vertcat(*inset)
+    s1 = ca.vertcat(*[S[name] for name, _ in state_layout(d)])
+    s2, done = _pick(d)(s1, data, soft)
+    return ca.Function("qp_post_used", [st, p, change, data, soft], ca.cse([s2, done]),
+                       ["st", "p", "change", "data", "soft"], ["st_out", "done"])
+
+
+#: the slot counts :func:`qp_chain_used` has a step for (up to K): one case per count up to
+#: four, then coarser; a case's code grows like j^2 n (its Gram matrix)
+USED_TIERS = (0, 1, 2, 3, 4, 6, 8)
+
+
+def used_tiers(K: int) -> tuple[int, ...]:
+    """The steps of :func:`qp_chain_used` for ``K`` slots: :data:`USED_TIERS` below ``K``, and ``K``."""
+    return tuple(t for t in USED_TIERS if t < K) + (K,)
+
+
+def _iterate_used(d: QPDims) -> ca.Function:
+    """One iteration of :func:`qp_chain_used`: the step for the smallest tier of slots
+    holding every occupied one (a CasADi ``Switch`` on ``hw``: only that case runs; a
+    larger tier than ``hw`` gives the same numbers, its extra slots are free), then the pick."""
+    lay = state_layout(d)
+    off = state_offsets(d)
+    st = ca.MX.sym("st", sum(k for _, k in lay))
+    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    soft = ca.MX.sym("soft", d.m)
+    tiers = used_tiers(d.K)
+    cases = [_step_used(d, j) for j in tiers]
+    sw = ca.Function.conditional("qp_step_hw", cases[:-1], cases[-1])
+    hw = st[off["hw"][0]]
+    case = sum((hw > t for t in tiers[:-1]), ca.MX(0))  # the smallest tier >= hw
+    s1, change = sw(case, st, data, soft)
+    s2, done = _post_used(d)(s1, st[off["p"][0]], change, data, soft)
+    return ca.Function("qp_iterate_used", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
 @lru_cache(maxsize=32)
-def qp_solver(n: int, m: int) -> tuple[ca.Function, QPDims]:
-    """``qp_solve(data) -> st``: :func:`qp_chain` with ``data = (G, hi, lo, soft)`` in one
-    vector (the form the tests use). Returns the function and its dimensions."""
-    run, d = qp_chain(n, m)
+def qp_chain_used(n: int, m: int) -> tuple[ca.Function, QPDims]:
+    """:func:`qp_chain` with an iteration that costs in the slots in use, not in ``K``.
+
+    The same method, the same iterates and the same tests in the same order (so the
+    same active sets, multipliers and ``z``, to the last bit in the tests): the state
+    keeps, instead of the ``K`` stored normals and the ``K x K`` Gram matrix, only the
+    slots' side indices and ``hw``, one past the highest occupied slot. A step on a
+    state with ``hw = j`` gathers the ``j`` rows from ``data`` by index and rebuilds their
+    Gram matrix (O(j^2 n)), factors it (O(j^3)) and updates only slots ``0..j``; a
+    CasADi ``Switch`` on ``hw`` runs the one case needed. After a push one or two sides
+    are active, so a step costs a few hundred operations against ``_step``'s O(K^3 + K m)
+    for all K slots, and the state to copy between levels is ``n + 4K + 2m + 8`` numbers
+    against ``_step``'s ``n (K + 1) + K^2 + ...``. The pick (O(m n)) is :func:`_pick`'s."""
+    d = qp_dims(n, m, used=True)
+    return _chain(d, _iterate_used(d)), d
+
+
+@lru_cache(maxsize=32)
+def qp_solver(n: int, m: int, used: bool = False) -> tuple[ca.Function, QPDims]:
+    """``qp_solve(data) -> st``: :func:`qp_chain` (or with ``used``, :func:`qp_chain_used`)
+    with ``data = (G, hi, lo, soft)`` in one vector (the form the tests use). Returns the
+    function and its dimensions."""
+    run, d = (qp_chain_used if used else qp_chain)(n, m)
     ndata = sum(k for _, k in _data_layout(d))
     dat = ca.MX.sym("data", ndata + m)
     f = ca.Function("qp_solve", [dat], [run(dat[:ndata], dat[ndata:])], ["data"], ["st"])

@@ -1,6 +1,8 @@
 """The controller's QP (zmpguard.codegen.qp) against a reference QP solver (daqp via
 qpsolvers): thousands of random least-distance problems with random active sets, hard
-and soft rows, feasible and infeasible; KKT residuals of our solution to 1e-9."""
+and soft rows, feasible and infeasible; KKT residuals of our solution to 1e-9. Both
+solvers, ``qp_chain`` and ``qp_chain_used`` (the spatial controller's), and the two
+against each other: the same state to the last bit."""
 
 from __future__ import annotations
 
@@ -48,10 +50,11 @@ def _reference(G, hi, lo, soft):
     return None if x is None else x[:n]
 
 
+@pytest.mark.parametrize("used", [False, True], ids=["chain", "used"])
 @pytest.mark.parametrize("n, m, count", CASES)
-def test_qp_matches_reference_and_kkt(n, m, count):
+def test_qp_matches_reference_and_kkt(n, m, count, used):
     rng = np.random.default_rng(100 + n)
-    f, d = qp_solver(n, m)
+    f, d = qp_solver(n, m, used)
     probs = list(_problems(rng, n, m, count))
     data = np.column_stack([np.r_[G.ravel(), hi, lo, soft] for G, hi, lo, soft in probs])
     out = np.array(f.map(count)(data))
@@ -105,3 +108,32 @@ def test_no_violation_is_zero_steps():
     data = np.r_[G.ravel(), np.ones(4), -np.ones(4), np.zeros(4)]
     S = split(np.ravel(f(data)), state_layout(d))
     assert S["steps"][0] == 0 and np.all(S["z"] == 0) and S["infeasible"][0] == 0
+
+
+@pytest.mark.parametrize("n, m, count", CASES + [(22, 55, 300)])
+def test_used_solver_equals_chain_bitwise(n, m, count):
+    """qp_chain_used takes the same steps as qp_chain (same picks, ratio tests, slots and
+    arithmetic; only the stored normals and Gram matrix are rebuilt from the rows): every
+    state entry equal to the last bit, over problems that reach every tier of slots in use
+    (the talos3d size reaches all 24 slots), drop sides and end infeasible."""
+    rng = np.random.default_rng(200 + n)
+    f0, d0 = qp_solver(n, m)
+    f1, d1 = qp_solver(n, m, True)
+    probs = list(_problems(rng, n, m, count))
+    data = np.column_stack([np.r_[G.ravel(), hi, lo, soft] for G, hi, lo, soft in probs])
+    o0, o1 = np.array(f0.map(count)(data)), np.array(f1.map(count)(data))
+    hws, drops, infeasible = set(), 0, 0
+    for k in range(count):
+        A, B = split(o0[:, k], state_layout(d0)), split(o1[:, k], state_layout(d1))
+        for key in B:
+            if key != "hw":
+                np.testing.assert_array_equal(A[key], B[key], err_msg=f"problem {k}: {key}")
+        occ = np.flatnonzero(B["occ"] > 0.5)
+        assert B["hw"][0] == (occ[-1] + 1 if occ.size else 0)
+        hws.add(int(B["hw"][0]))
+        drops += int(B["steps"][0] > occ.size)
+        infeasible += int(B["infeasible"][0] > 0.5)
+    assert drops > 0 and infeasible > 0
+    # hw grows by at most one per step, so a solve ending at hw passed every tier below it:
+    # the K-slot case (above the tiers up to 8) runs for n = 22
+    assert d1.K in hws and min(hws) <= 3, sorted(hws)
