@@ -32,6 +32,35 @@ the output of the cascade ``h_2 = h' + lam_c h`` scaled by ``1/lam_c``: its impu
 response ``exp(-lam_c t)`` is positive, so ``y <= 0`` for all t keeps ``h <= 0`` from
 every state with ``h <= 0`` and ``y <= 0``. Its rate ``y' = G u + kappa`` is affine in
 u; ``G`` and ``kappa`` are CasADi AD derivatives (no formula typed in).
+
+**The law's gains** (``runtime.params.CAPTURE_DEFAULTS``; scenario ``controller.capture``):
+
+* ``cp_lam`` = 20 1/s (``lam``): the pole of ``y = h + h'/lam_c``. A capture point may
+  approach its bound at a speed ``h'`` it can shed within about ``1/lam_c`` = 50 ms;
+  the same rate as the joint-limit conditions, well above the pendulum's ``omega0`` of
+  about 3 1/s, so the condition acts on the fast (momentum) time scale and not on the
+  pendulum's own.
+* ``cp_rate`` = 45 1/s (``rate``): outside (after a push) the row asks ``y' <= -cp_rate y``
+  (inside it asks the predictive ``y + dt y' <= 0``). The flywheel effect of the limbs is
+  worth ``exp(-omega0 t)`` less the later it comes, so the recovery is asked for fast; it
+  is a soft row, so an impossible rate costs slack, not feasibility.
+* ``cp_inset`` = 0.02 m (``inset``): the capture point is kept this far inside the ZMP
+  interval, so that the ZMP has room to stop the CoM when the limbs' range is spent.
+* ``cp_alpha`` = 0.5 (``alpha``): the kept quantity ``xi + alpha L/(m c_z omega0)``. With
+  ``alpha = 1`` (the momentum stored in the limbs counted fully: stopping them can only
+  give it back) the law spends no range on the capture point's rate; with 0 it ignores
+  that the limbs must stop; halfway keeps both.
+* ``cp_hold`` = 0.03 m (``hold``): the nominal's posture feedback fades out while the
+  invariance function is within 30 mm of violated, and is off while it is violated
+  (:func:`held_nominal`).
+
+They were chosen on two training scenarios only, ``one_leg_push_midfoot_train`` and
+``one_leg_push_train`` (the two postures with the push at the head at t = 2.5 s): a
+random search over ``alpha`` in {0.25, 0.5, 0.75, 1}, ``rate`` in {10, ..., 60},
+``lam`` in {10, ..., 40}, ``inset`` in {0.02, ..., 0.08} and ``hold`` in {0, 0.01, 0.03,
+0.1} for the largest sum of the two training push limits (ZMP inside to 0.1 mm, no joint
+position limit crossed); the reported scenarios ``one_leg_push`` and
+``one_leg_push_midfoot`` played no part in the choice.
 """
 
 from __future__ import annotations
@@ -40,7 +69,7 @@ import casadi as ca
 
 from zmpguard.codegen.model import PlanarModel
 
-__all__ = ["capture_point_expr", "centroidal_momentum_expr", "capture_functions", "capture_rates",
+__all__ = ["capture_point_expr", "centroidal_momentum_expr", "capture_functions", "capture_rates", "held_nominal",
            "ground_clearance_expr"]
 
 
@@ -146,3 +175,28 @@ def capture_functions(model: PlanarModel) -> dict[str, ca.Function]:
     q, qd = model.sym["q"], model.sym["qd"]
     xi, omega0 = capture_point_expr(model)
     return {"capture_point": ca.Function("capture_point", [q, qd], [xi, omega0], ["q", "qd"], ["xi", "omega0"])}
+
+
+def held_nominal(u_nom: ca.SX, qd: ca.SX, qdd: ca.SX, KD: ca.SX, KA: ca.SX, cp_y: ca.SX, hold: ca.SX,
+                 on: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """The nominal jerk of ``law: capture``: ``(u, s)`` with ``u = s u_nom + (1 - s) u_hold``.
+
+    ``u_hold = -K_A q'' - K_D q'`` is the jerk-form nominal with the posture target at the
+    current posture (the desired motion frozen: the joints are brought to rest where they
+    are, with the nominal's own damping poles). The blend ``s = clip(-cp_y / hold, 0, 1)``
+    (``cp_y`` the capture condition's invariance function, m; ``hold`` m) is 1 while the
+    capture point is at least ``hold`` inside its interval and 0 once it is on or beyond it.
+
+    Why: after a push the capture row spends the swinging limbs' range (trunk, arms, swing
+    leg) to bring the capture point back; the greedy nominal meanwhile pulls every joint back
+    towards the desired posture, and returning a limb gives the momentum back
+    (``xi' = omega0 (xi - r) - L'/(m c_z omega0)``): the nominal and the soft capture row then
+    fight, and the stiffer nominal wins once the limbs are at their limits. Holding the
+    posture while the robot is not captured lets the capture point drift inward on its own
+    (with the ZMP at the edge, ``xi - r`` grows like ``exp(omega0 t)`` once positive); the
+    return to the desired posture then resumes as the capture point comes inside, at the
+    pace the capture row allows. ``hold = 0`` (or ``on`` false) leaves ``u_nom`` unchanged.
+    ``s`` is a function of the state alone (the compiled step keeps no memory)."""
+    s = ca.if_else(ca.logic_and(on, hold > 0), ca.fmin(ca.fmax(-cp_y / ca.if_else(hold > 0, hold, 1.0), 0), 1), 1)
+    u_hold = -KA * qdd - KD * qd
+    return s * u_nom + (1 - s) * u_hold, s

@@ -41,7 +41,7 @@ from typing import Callable
 
 import casadi as ca
 
-from zmpguard.codegen.capture import capture_rates, ground_clearance_expr
+from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_chain, state_layout
@@ -351,6 +351,12 @@ def controller_function(model: PlanarModel) -> ca.Function:
     a, b = model.zmp_gradients(q, qd, qdd)
     D = _split(des, [("q", n), ("qd", n), ("qdd", n), ("qddd", n)])
     u_nom = D["qddd"] + P["KA"] * (D["qdd"] - qdd) + P["KD"] * (D["qd"] - qd) + P["KP"] * (D["q"] - q)
+    # law: capture holds the nominal's posture feedback while the capture point is outside
+    # (zmpguard.codegen.capture.held_nominal); the capture rates are needed for that first
+    C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
+                                               P["y_u"] - P["cp_inset"], P["cp_alpha"])))
+    cap_on = ca.logic_and(P["law"] == LAWS["capture"], rw[2] > 0)
+    u_nom, _ = held_nominal(u_nom, qd, qdd, P["KD"], P["KA"], ca.fmax(C["y_lo"], C["y_hi"]), P["cp_hold"], cap_on)
     rdot_nom = ca.dot(a, u_nom) - b
     R = dict(zip(rates.name_out(), rates(q, qd, qdd, P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
 
@@ -431,9 +437,6 @@ def controller_function(model: PlanarModel) -> ca.Function:
     # always soft (CAPTURE_LEVEL: it gives way to every other condition). Inside, the predictive
     # y + dt y' <= 0; outside (after a push) the recovery y' <= -cp_rate y, not -y/dt, which
     # would ask for an impulsive correction.
-    C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
-                                               P["y_u"] - P["cp_inset"], P["cp_alpha"])))
-    cap_on = ca.logic_and(P["law"] == LAWS["capture"], loaded)
 
     def cp_bound(y: ca.SX, kappa: ca.SX) -> ca.SX:
         return -kappa - y * _sel(y <= 0, 1 / dt, P["cp_rate"])

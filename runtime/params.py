@@ -28,6 +28,8 @@ Layout of ``p`` (:func:`param_layout`, sizes for ``n`` joints, SI units):
 ``cp_rate``    1     recovery rate of a capture point outside its interval (1/s)
 ``cp_inset``   1     the capture point is kept this far inside ``[y_l, y_u]`` (m; < 0: beyond)
 ``cp_alpha``   1     weight of the centroidal angular momentum in the kept capture point (0: the CoM's)
+``cp_hold``    1     capture law: the nominal's posture feedback fades out over this much of the capture
+                     condition's invariance function (m; 0: the nominal is never held)
 ``fail_margin`` 1    failure criterion: capture point this far beyond ``[y_l, y_u]`` (m)
 ``fail_horizon`` 1   failure criterion: horizon of the predicted ground clearance (s)
 ``fail_zmp``   1     failure criterion: the ZMP this far beyond ``[y_l, y_u]`` (m; scenarios: margin + 0.1 mm)
@@ -84,7 +86,7 @@ PRIORITY: dict[str, int] = {"zmp": 1, "contact": 1, "friction": 1, "position": 2
 NO_LIMIT = 1.0e9
 #: defaults of the capture-point condition (``law: capture``) and the failure criterion
 #: (see zmpguard.codegen.capture and zmpguard.runtime.failure)
-CAPTURE_DEFAULTS: dict[str, float] = {"cp_lam": 10.0, "cp_rate": 10.0, "cp_inset": 0.04, "cp_alpha": 0.5, "fail_margin": 0.02,
+CAPTURE_DEFAULTS: dict[str, float] = {"cp_lam": 20.0, "cp_rate": 45.0, "cp_inset": 0.02, "cp_alpha": 0.5, "cp_hold": 0.03, "fail_margin": 0.02,
                                       "fail_horizon": 0.01, "fail_zmp": 1e-4}
 
 
@@ -96,7 +98,7 @@ def param_layout(n: int) -> list[tuple[str, int]]:
         ("dt", 1), ("gamma", 1), ("sing_tol", 1),
         ("enable", len(CONDITIONS)), ("f_min", 1), ("mu", 1), ("lam_q", 1), ("lam_v", 1),
         ("q_lo", n), ("q_hi", n), ("qd_max", n), ("tau_max", n), ("v_max", n),
-        ("cp_lam", 1), ("cp_rate", 1), ("cp_inset", 1), ("cp_alpha", 1), ("fail_margin", 1), ("fail_horizon", 1), ("fail_zmp", 1),
+        ("cp_lam", 1), ("cp_rate", 1), ("cp_inset", 1), ("cp_alpha", 1), ("cp_hold", 1), ("fail_margin", 1), ("fail_horizon", 1), ("fail_zmp", 1),
     ]
 
 
@@ -110,7 +112,8 @@ def optional_defaults(n: int) -> dict[str, np.ndarray]:
             "cp_rate": np.full(1, CAPTURE_DEFAULTS["cp_rate"]), "cp_inset": np.full(1, CAPTURE_DEFAULTS["cp_inset"]),
             "fail_margin": np.full(1, CAPTURE_DEFAULTS["fail_margin"]),
             "fail_horizon": np.full(1, CAPTURE_DEFAULTS["fail_horizon"]),
-            "fail_zmp": np.full(1, CAPTURE_DEFAULTS["fail_zmp"]), "cp_alpha": np.full(1, CAPTURE_DEFAULTS["cp_alpha"])}
+            "fail_zmp": np.full(1, CAPTURE_DEFAULTS["fail_zmp"]), "cp_alpha": np.full(1, CAPTURE_DEFAULTS["cp_alpha"]),
+            "cp_hold": np.full(1, CAPTURE_DEFAULTS["cp_hold"])}
 
 
 def layout_size(layout: Sequence[tuple[str, int]]) -> int:
@@ -269,6 +272,7 @@ class ControllerParams:
     cp_rate: float = CAPTURE_DEFAULTS["cp_rate"]
     cp_inset: float = CAPTURE_DEFAULTS["cp_inset"]
     cp_alpha: float = CAPTURE_DEFAULTS["cp_alpha"]
+    cp_hold: float = CAPTURE_DEFAULTS["cp_hold"]
     fail_margin: float = CAPTURE_DEFAULTS["fail_margin"]
     fail_horizon: float = CAPTURE_DEFAULTS["fail_horizon"]
     fail_zmp: float = CAPTURE_DEFAULTS["fail_zmp"]
@@ -299,6 +303,7 @@ class ControllerParams:
         s(self, "cp_rate", _finite(self.cp_rate, "cp_rate", nonneg=True))
         s(self, "cp_inset", _finite(self.cp_inset, "cp_inset"))
         s(self, "cp_alpha", _finite(self.cp_alpha, "cp_alpha"))
+        s(self, "cp_hold", _finite(self.cp_hold, "cp_hold", nonneg=True))
         s(self, "fail_margin", _finite(self.fail_margin, "fail_margin"))
         s(self, "fail_horizon", _finite(self.fail_horizon, "fail_horizon", nonneg=True))
         s(self, "fail_zmp", _finite(self.fail_zmp, "fail_zmp", nonneg=True))
@@ -345,7 +350,8 @@ class ControllerParams:
             "lam_q": np.array([self.lam_q]), "lam_v": np.array([self.lam_v]),
             "q_lo": self.q_lo, "q_hi": self.q_hi, "qd_max": self.qd_max, "tau_max": self.tau_max,
             "v_max": self.v_max, "cp_lam": np.array([self.cp_lam]), "cp_rate": np.array([self.cp_rate]),
-            "cp_inset": np.array([self.cp_inset]), "cp_alpha": np.array([self.cp_alpha]), "fail_margin": np.array([self.fail_margin]),
+            "cp_inset": np.array([self.cp_inset]), "cp_alpha": np.array([self.cp_alpha]),
+            "cp_hold": np.array([self.cp_hold]), "fail_margin": np.array([self.fail_margin]),
             "fail_horizon": np.array([self.fail_horizon]), "fail_zmp": np.array([self.fail_zmp]),
         }
 
@@ -377,7 +383,7 @@ class ControllerParams:
         P = split(v, lay)
         kw: dict[str, Any] = {k: P[k] for k in ("KP", "KD", "KA", "w") if k in P}
         for k in ("y_l", "y_u", "dt", "gamma", "sing_tol", "f_min", "mu", "lam_q", "lam_v", "cp_lam", "cp_rate",
-                  "cp_inset", "cp_alpha", "fail_margin", "fail_horizon", "fail_zmp"):
+                  "cp_inset", "cp_alpha", "cp_hold", "fail_margin", "fail_horizon", "fail_zmp"):
             if k in P:
                 kw[k] = float(P[k][0])
         if "law" in P:

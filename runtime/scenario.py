@@ -133,7 +133,7 @@ class ControllerSettings:
 
 #: scenario key under ``controller.capture`` -> ControllerParams field
 CAPTURE_KEYS: dict[str, str] = {"lam": "cp_lam", "rate": "cp_rate", "inset": "cp_inset", "alpha": "cp_alpha",
-                                 "fail_margin": "fail_margin",
+                                 "hold": "cp_hold", "fail_margin": "fail_margin",
                                  "fail_horizon": "fail_horizon"}
 
 
@@ -679,13 +679,13 @@ def load_scenario(
 
     c = _mapping(data.get("controller"), "controller", "law, weights, switching, gamma, sing_tol, capture")
     _unknown(c, {"law", "weights", "switching", "gamma", "sing_tol", "capture"}, "controller")
-    cap_raw = _mapping(c.get("capture"), "controller.capture", "lam, rate, inset, alpha, fail_margin, fail_horizon")
+    cap_raw = _mapping(c.get("capture"), "controller.capture", "lam, rate, inset, alpha, hold, fail_margin, fail_horizon")
     _unknown(cap_raw, set(CAPTURE_KEYS), "controller.capture")
     capture = {}
     for k, v in cap_raw.items():
         capture[k] = _num(v, f"controller.capture.{k}", positive=k == "lam", bound=MAX_GAIN,
                           unit={"lam": "1/s", "rate": "1/s", "fail_horizon": "s", "alpha": ""}.get(k, "m"))
-        if k in ("rate", "fail_horizon") and capture[k] < 0:
+        if k in ("rate", "fail_horizon", "hold") and capture[k] < 0:
             raise ScenarioError(f"must be >= 0, found {capture[k]:g}", f"controller.capture.{k}")
     law = _choice(c.get("law", "weighted"), LAW_CODES, "controller.law", "law")
     switching = _choice(c.get("switching", "predictive"), SWITCHING_CODES, "controller.switching", "switching")

@@ -165,6 +165,43 @@ def test_capture_law_at_mid_foot(h8, midfoot):
     assert c["recovered"] and c["max_violation_mm"] < 0.1
 
 
+def test_held_nominal_blends_the_nominal_with_a_hold_of_the_current_posture():
+    """``s = clip(-cp_y / hold, 0, 1)`` and ``u_hold = -K_A q'' - K_D q'`` (closed form)."""
+    import casadi as ca
+
+    from zmpguard.codegen.capture import held_nominal
+
+    n = 3
+    un, qd, qdd, KD, KA = (ca.SX.sym(k, n) for k in ("un", "qd", "qdd", "KD", "KA"))
+    y, hold, on = ca.SX.sym("y"), ca.SX.sym("hold"), ca.SX.sym("on")
+    u, s = held_nominal(un, qd, qdd, KD, KA, y, hold, on)
+    f = ca.Function("f", [un, qd, qdd, KD, KA, y, hold, on], [u, s])
+    rng = np.random.default_rng(3)
+    a = [rng.normal(size=n) for _ in range(3)] + [np.full(n, 147.0), np.full(n, 21.0)]
+    u_hold = -a[4] * a[2] - a[3] * a[1]
+    for yv, sv in ((-0.05, 1.0), (-0.03, 1.0), (-0.012, 0.4), (0.0, 0.0), (0.2, 0.0)):
+        uo, so = (np.ravel(np.asarray(x, float)) for x in f(*a, yv, 0.03, 1))
+        assert so[0] == pytest.approx(sv)
+        np.testing.assert_allclose(uo, sv * a[0] + (1 - sv) * u_hold, rtol=1e-12, atol=1e-12)
+    for hold_v, on_v in ((0.0, 1), (0.03, 0)):  # off: the nominal unchanged
+        uo, so = (np.ravel(np.asarray(x, float)) for x in f(*a, 0.2, hold_v, on_v))
+        assert so[0] == 1.0
+        np.testing.assert_allclose(uo, a[0], rtol=0, atol=0)
+
+
+def test_holding_the_nominal_raises_the_mid_foot_limit(h8, midfoot):
+    """At 37 N s (above the 34 N s the capture row alone reached at mid-foot) the law recovers
+    with the ZMP inside and no joint position limit crossed only with the nominal held while
+    not captured."""
+    sc = scale_push(midfoot, 0, 37.0).with_law("capture")
+    held = simulate(h8, sc, warn=False).summary
+    assert held["recovered"], held["failure"]
+    assert held["max_violation_mm"] < 0.1 and not held["joints_outside_limits"]
+    free = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, capture={"hold": 0.0}))
+    f = simulate(h8, free, warn=False).summary
+    assert not f["recovered"] or f["joints_outside_limits"]  # without the hold it crosses the shoulder's stop
+
+
 def test_capture_parameters_pack_and_validate(h8, push):
     assert LAWS["capture"] == 4
     sc = dataclasses.replace(push, controller=dataclasses.replace(push.controller, law="capture",
@@ -268,7 +305,7 @@ def test_capture_law_push_limits(h8, push, midfoot):
     from zmpguard.runtime.batch import push_limit
 
     assert push_limit(h8, push, law="capture").limit >= 50.0
-    assert push_limit(h8, midfoot, law="capture").limit == pytest.approx(34.0, abs=0.5)
+    assert push_limit(h8, midfoot, law="capture").limit == pytest.approx(39.0, abs=0.5)
     assert push_limit(h8, midfoot, law="weighted").limit == pytest.approx(25.7, abs=0.5)
 
 
