@@ -41,7 +41,7 @@ from typing import Callable
 
 import casadi as ca
 
-from zmpguard.codegen.capture import capture_rates, ground_clearance_expr
+from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_chain, state_layout
@@ -369,6 +369,12 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     Mq = model.mass_matrix(q)  # the forward dynamics' own factor (CSE merges the two)
     D = _split(des, D_lay)
     u_nom = D["qddd"] + P["KA"] * (D["qdd"] - qdd) + P["KD"] * (D["qd"] - qd) + P["KP"] * (D["q"] - q)
+    # law: capture holds the nominal's posture feedback while the capture point is outside
+    # (zmpguard.codegen.capture.held_nominal); the capture values are needed for that first
+    C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
+                                               P["y_u"] - P["cp_inset"], P["cp_alpha"])))
+    cap_on = ca.logic_and(P["law"] == LAWS["capture"], model.ground_wrench(q, qd, qdd)[2] > 0)
+    u_nom, _ = held_nominal(u_nom, qd, qdd, P["KD"], P["KA"], ca.fmax(C["y_lo"], C["y_hi"]), P["cp_hold"], cap_on)
     # one forward sweep of the RNEA along x' = (q', q'', u_nom): tau' and the ground wrench's rate
     tau_r, rw, tau_r_dot, rw_dot = mrates(q, qd, qdd, u_nom)
     v_nom = tau_r_dot + K * tau_r  # v(u_nom) (Sec. IV-A)
@@ -377,8 +383,6 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     dt, predictive, en, on, loaded = Cm["dt"], Cm["predictive"], Cm["en"], Cm["on"], Cm["loaded"]
     zmp_on = Cm["zmp_on"]
     R = dict(zip(rates.name_out(), rates(q, qd, qdd, P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
-    C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
-                                               P["y_u"] - P["cp_inset"], P["cp_alpha"])))
 
     # Can a row bind? Each condition's one-step prediction under u_nom (predictive) or its
     # value (paper: a row is imposed only from y >= 0 on), against a margin far above the
@@ -643,15 +647,16 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     return ca.Function("controller", [xp_m, des_m, p_m], list(out), ["xp", "des", "p"], ["v", "u", "log"])
 
 
-def _qp_phases(n: int, m: int, levels: list[int]) -> ca.Function:
+def _qp_phases(n: int, m: int, levels: list[int], chain: Callable = qp_chain) -> ca.Function:
     """``qp_phases(need, data) -> res``: the QP and its relaxation phases, nested.
 
     ``res = (z (n), inset (2m), steps, phase)``. Without ``need`` (u0 violates nothing)
     ``res`` is zero and no solver code runs. Phase k (0-3) solves with the rows of the
     lowest k priority levels soft (:data:`_SOFT`); only if it is infeasible does the
     next phase run, inside its branch, so a phase that succeeds returns its short
-    result at once. ``phase`` counts the relaxations used (4: none sufficed)."""
-    run, dims = qp_chain(n, m)
+    result at once. ``phase`` counts the relaxations used (4: none sufficed). ``chain`` is the
+    solver (:func:`zmpguard.codegen.qp.qp_chain` or, same results, ``qp_chain_used``)."""
+    run, dims = chain(n, m)
     S_lay = state_layout(dims)
     nres = n + 2 * m + 2
     ndata = run.size1_in(0)
