@@ -31,6 +31,8 @@ yaw rows and raises ``singular``.
 
 from __future__ import annotations
 
+from functools import partial
+
 import casadi as ca
 
 from zmpguard.codegen.control import _qp_phases, condition_rates, joint_box_bounds, normalised_rows, switching_rule
@@ -185,8 +187,13 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
                      ca.vertcat(*kind_lo), ca.vec(M), v0)
     pre = ca.Function("spatial_controller_rows", [xp, des, p], ca.cse([data, need, aux]))
 
-    # the QP and its relaxation phases (the planar controller's, MX, short-circuit)
-    lean = _qp_phases(n, m, levels, qp_chain_used)
+    # the QP and its relaxation phases (the planar controller's, MX, short-circuit), with the
+    # solver whose steps cost in the active sides (qp_chain_used: the same iterates as qp_chain);
+    # its pick skips the rows' structural zeros (the joint box rows are unit vectors, M has the
+    # zeros of the tree) and the lower sides of the rows that have none
+    pattern = tuple(tuple(c for c in range(n) if not data[i * n + c].is_zero()) for i in range(m))
+    live = tuple(range(m)) + tuple(m + i for i, lo in enumerate(los) if not (isinstance(lo, float) and lo <= -BIG))
+    lean = _qp_phases(n, m, levels, partial(qp_chain_used, pattern=pattern, live=live))
     xp_m, des_m, p_m = ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", layout_size(lay))
     data_m, need_m, aux_m = pre(xp_m, des_m, p_m)
     res_m = lean(need_m, data_m)

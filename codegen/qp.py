@@ -182,6 +182,71 @@ def _pick(d: QPDims) -> ca.Function:
     return ca.Function("qp_pick", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
+def _argmax_first(vals: list, idxs: list) -> tuple[ca.SX, ca.SX]:
+    """``(max, index)`` of ``vals`` by a balanced tree, ties to the earlier entry: the same
+    maximum and the same first maximising index as a left-to-right scan with ``>``, with a
+    dependency chain of log2 length instead of one as long as the list."""
+    pairs = list(zip(vals, idxs))
+    while len(pairs) > 1:
+        nxt = []
+        for k in range(0, len(pairs) - 1, 2):
+            (va, ia), (vb, ib) = pairs[k], pairs[k + 1]
+            better = vb > va
+            nxt.append((_sel(better, vb, va), _sel(better, ib, ia)))
+        if len(pairs) % 2:
+            nxt.append(pairs[-1])
+        pairs = nxt
+    return pairs[0]
+
+
+def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = None) -> ca.Function:
+    """:func:`_pick` with the same result, fewer operations (the used solver's pick).
+
+    ``pattern[i]``: the columns where row ``i`` of ``G`` may be non-zero (the others are
+    exact zeros in every ``data``: their products add exact zeros to ``g_i . z``, so they are
+    left out); ``live``: the sides that can be violated (a side whose bound is ``BIG`` in
+    every ``data`` never is, and never enters). The most violated side is found by
+    :func:`_argmax_first` (same side as ``_pick``'s scan), an active side's violation is
+    replaced by -1 as in ``_pick``, by ``v (1 - a) - a`` (exact for a in {0, 1})."""
+    n, m = d.n, d.m
+    st, data, soft, S, D = _inputs(d)
+    z = S["z"]
+    cols = pattern if pattern is not None else [range(n)] * m
+    sides = sorted(live) if live is not None else range(2 * m)
+    need = sorted({s % m for s in sides})
+    gz = {i: sum((D["G"][i * n + c] * z[c] for c in cols[i]), ca.SX(0)) for i in need}
+    vals, idxs, worst = [], [], []
+    for s in sides:
+        i = s % m
+        if s < m:
+            v = (gz[i] - D["hi"][i]) / (1 + ca.fabs(D["hi"][i]))
+        else:
+            v = (D["lo"][i] - gz[i]) / (1 + ca.fabs(D["lo"][i]))
+        a = S["inset"][s] > 0.5
+        worst.append(_sel(ca.logic_and(a, D["soft"][i] == 0), ca.fabs(v), 0.0))
+        vals.append(v * (1 - a) - a)
+        idxs.append(ca.SX(s))
+    best, idx = _argmax_first(vals, idxs) if sides else (ca.SX(-1.0), ca.SX(-1.0))
+    while len(worst) > 1:  # an active hard side must hold with equality (the max, in any order)
+        worst = [ca.fmax(worst[k], worst[k + 1]) for k in range(0, len(worst) - 1, 2)] + worst[len(worst) - len(worst) % 2:]
+    worst_active = ca.fmax(ca.SX(0.0), worst[0]) if worst else ca.SX(0.0)
+    found = best > TOL_V
+    adding = S["adding"] > 0.5
+    p = _sel(adding, S["p"], _sel(found, idx, -1.0))
+    lam_p = _sel(adding, S["lam_p"], 0.0)
+    done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
+    broken = ca.logic_and(done, worst_active > TOL_A)
+    out = dict(S)
+    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
+    out["infeasible"] = _sel(broken, 1.0, S["infeasible"])
+    was_done = S["done"] > 0.5
+    for k in ("p", "lam_p", "adding", "done", "infeasible"):
+        out[k] = _sel(was_done, S[k], out[k])
+    done = ca.logic_or(was_done, done)
+    vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
+    return ca.Function("qp_pick_lean", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
+
+
 def _step(d: QPDims) -> ca.Function:
     n, m, K = d.n, d.m, d.K
     st, data, soft, S, D = _inputs(d)
@@ -315,8 +380,9 @@ def qp_chain(n: int, m: int) -> tuple[ca.Function, QPDims]:
     return _chain(d, _iterate(d)), d
 
 
-def _chain(d: QPDims, it: ca.Function) -> ca.Function:
-    """The nested chain of :func:`qp_chain` over the iteration ``it(st, data, soft) -> (st, done)``."""
+def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None) -> ca.Function:
+    """The nested chain of :func:`qp_chain` over the iteration ``it(st, data, soft) -> (st, done)``;
+    ``pick`` (default :func:`_pick`) is specialised to the initial state for the first pick."""
     m = d.m
     nst = sum(k for _, k in state_layout(d))
     ndata = sum(k for _, k in _data_layout(d))
@@ -337,7 +403,7 @@ def _chain(d: QPDims, it: ca.Function) -> ca.Function:
         branch = ca.Function.if_else(f"qp_branch{level}", keep, nxt)
         nxt = ca.Function(f"qp_it{level}", [s, dat, sft], [branch(done1, s1, dat, sft)])
     _st, data_s, soft_s, _S, _D = _inputs(d)
-    s0, done0 = _pick(d)(ca.SX(ca.DM(qp_initial_state(d))), data_s, soft_s)
+    s0, done0 = (pick or _pick(d))(ca.SX(ca.DM(qp_initial_state(d))), data_s, soft_s)
     pick0 = ca.Function("qp_pick0", [data_s, soft_s], ca.cse([s0, done0]))
     _s, dat, sft = syms()
     s1, done1 = pick0(dat, sft)
@@ -489,7 +555,7 @@ def _step_used(d: QPDims, j: int) -> ca.Function:
                        ["st_out", "inset_change"])
 
 
-def _post_used(d: QPDims) -> ca.Function:
+def _post_used(d: QPDims, pick: ca.Function) -> ca.Function:
     """``(st, p, change, data, soft) -> (st_out, done)``: the side set after a step of
     :func:`_step_used` (``change = (added, dropped, dropped side)``; ``p`` the side the
     step added), then :func:`_pick`. The same selections as :func:`_step`'s."""
@@ -504,7 +570,7 @@ def _post_used(d: QPDims) -> ca.Function:
     S = dict(S)
     S["inset"] = ca.vertcat(*inset)
     s1 = ca.vertcat(*[S[name] for name, _ in state_layout(d)])
-    s2, done = _pick(d)(s1, data, soft)
+    s2, done = pick(s1, data, soft)
     return ca.Function("qp_post_used", [st, p, change, data, soft], ca.cse([s2, done]),
                        ["st", "p", "change", "data", "soft"], ["st_out", "done"])
 
@@ -519,7 +585,7 @@ def used_tiers(K: int) -> tuple[int, ...]:
     return tuple(t for t in USED_TIERS if t < K) + (K,)
 
 
-def _iterate_used(d: QPDims) -> ca.Function:
+def _iterate_used(d: QPDims, pick: ca.Function) -> ca.Function:
     """One iteration of :func:`qp_chain_used`: the step for the smallest tier of slots
     holding every occupied one (a CasADi ``Switch`` on ``hw``: only that case runs; a
     larger tier than ``hw`` gives the same numbers, its extra slots are free), then the pick."""
@@ -534,12 +600,12 @@ def _iterate_used(d: QPDims) -> ca.Function:
     hw = st[off["hw"][0]]
     case = sum((hw > t for t in tiers[:-1]), ca.MX(0))  # the smallest tier >= hw
     s1, change = sw(case, st, data, soft)
-    s2, done = _post_used(d)(s1, st[off["p"][0]], change, data, soft)
+    s2, done = _post_used(d, pick)(s1, st[off["p"][0]], change, data, soft)
     return ca.Function("qp_iterate_used", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
 @lru_cache(maxsize=32)
-def qp_chain_used(n: int, m: int) -> tuple[ca.Function, QPDims]:
+def qp_chain_used(n: int, m: int, pattern: tuple | None = None, live: tuple | None = None) -> tuple[ca.Function, QPDims]:
     """:func:`qp_chain` with an iteration that costs in the slots in use, not in ``K``.
 
     The same method, the same iterates and the same tests in the same order (so the
@@ -551,17 +617,23 @@ def qp_chain_used(n: int, m: int) -> tuple[ca.Function, QPDims]:
     CasADi ``Switch`` on ``hw`` runs the one case needed. After a push one or two sides
     are active, so a step costs a few hundred operations against ``_step``'s O(K^3 + K m)
     for all K slots, and the state to copy between levels is ``n + 4K + 2m + 8`` numbers
-    against ``_step``'s ``n (K + 1) + K^2 + ...``. The pick (O(m n)) is :func:`_pick`'s."""
+    against ``_step``'s ``n (K + 1) + K^2 + ...``. The pick (O(m n)) is :func:`_pick_lean`:
+    ``_pick``'s result with fewer operations, skipping the structural zeros of ``G``
+    (``pattern``: per row, the columns that may be non-zero) and the sides that can never
+    be violated (``live``: the side indices whose bound is not ``BIG`` in every ``data``).
+    Both are promises about every ``data`` the function will see; None means dense / all."""
     d = qp_dims(n, m, used=True)
-    return _chain(d, _iterate_used(d)), d
+    pick = _pick_lean(d, pattern, live)
+    return _chain(d, _iterate_used(d, pick), pick), d
 
 
 @lru_cache(maxsize=32)
-def qp_solver(n: int, m: int, used: bool = False) -> tuple[ca.Function, QPDims]:
-    """``qp_solve(data) -> st``: :func:`qp_chain` (or with ``used``, :func:`qp_chain_used`)
-    with ``data = (G, hi, lo, soft)`` in one vector (the form the tests use). Returns the
-    function and its dimensions."""
-    run, d = (qp_chain_used if used else qp_chain)(n, m)
+def qp_solver(n: int, m: int, used: bool = False, pattern: tuple | None = None,
+              live: tuple | None = None) -> tuple[ca.Function, QPDims]:
+    """``qp_solve(data) -> st``: :func:`qp_chain` (or with ``used``, :func:`qp_chain_used`
+    with its ``pattern`` and ``live``) with ``data = (G, hi, lo, soft)`` in one vector (the
+    form the tests use). Returns the function and its dimensions."""
+    run, d = qp_chain_used(n, m, pattern, live) if used else qp_chain(n, m)
     ndata = sum(k for _, k in _data_layout(d))
     dat = ca.MX.sym("data", ndata + m)
     f = ca.Function("qp_solve", [dat], [run(dat[:ndata], dat[ndata:])], ["data"], ["st"])

@@ -137,3 +137,40 @@ def test_used_solver_equals_chain_bitwise(n, m, count):
     # hw grows by at most one per step, so a solve ending at hw passed every tier below it:
     # the K-slot case (above the tiers up to 8) runs for n = 22
     assert d1.K in hws and min(hws) <= 3, sorted(hws)
+
+
+def test_used_solver_sparse_pattern_and_dead_sides_bitwise():
+    """qp_chain_used told the structural zeros of G (``pattern``) and the sides that can never
+    be violated (``live``: rows without a lower bound) equals qp_chain to the last bit on
+    problems that honour both promises."""
+    n, m, count = 8, 20, 1500
+    rng = np.random.default_rng(7)
+    keep = rng.random((m, n)) < 0.5
+    keep[np.arange(m), rng.integers(0, n, m)] = True  # no empty row
+    keep[:4] = False
+    keep[np.arange(4), np.arange(4)] = True  # unit rows, as the joint box rows
+    no_lower = np.arange(m) < 6
+    pattern = tuple(tuple(int(c) for c in np.flatnonzero(keep[i])) for i in range(m))
+    live = tuple(range(m)) + tuple(m + i for i in range(m) if not no_lower[i])
+    f0, d0 = qp_solver(n, m)
+    f1, d1 = qp_solver(n, m, True, pattern, live)
+    probs = []
+    for G, hi, lo, soft in _problems(rng, n, m, count):
+        G = np.where(keep, G, 0.0)
+        G /= np.linalg.norm(G, axis=1)[:, None]
+        lo = np.where(no_lower, -BIG, lo)
+        probs.append(np.r_[G.ravel(), hi, lo, soft])
+    data = np.column_stack(probs)
+    o0, o1 = np.array(f0.map(count)(data)), np.array(f1.map(count)(data))
+    steps = []
+    for k in range(count):
+        A, B = split(o0[:, k], state_layout(d0)), split(o1[:, k], state_layout(d1))
+        for key in B:
+            if key != "hw":
+                np.testing.assert_array_equal(A[key], B[key], err_msg=f"problem {k}: {key}")
+        steps.append(B["steps"][0])
+    assert max(steps) >= 4
+    # and the pick did less: about 3/4 of the products and 7/8 of the sides
+    from zmpguard.codegen.qp import _pick, _pick_lean
+
+    assert _pick_lean(d1, pattern, live).n_instructions() < 0.8 * _pick(d0).n_instructions()
