@@ -37,6 +37,7 @@ foot (vertical ground force ``f_z <= 0``), where the ZMP is undefined.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Callable
 
 import casadi as ca
@@ -44,7 +45,7 @@ import casadi as ca
 from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_chain, state_layout
+from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_certificate, qp_chain, state_layout, state_offsets
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import offsets
 from zmpguard.runtime.params import split as _split
@@ -323,15 +324,21 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     ``u0 = 0``, ``W = I`` and the ZMP row is held as the equality ``a^T u = c``;
     otherwise it acts like ``nearest``.
 
-    **Conflicts.** Priority levels: 1 ZMP, contact and friction; 2 joint position and
-    speed limits; 3 motor torque and input limits. If the QP is infeasible it is
-    solved again with level 3 relaxed, then levels 2-3, then every level. A relaxed
-    row may be violated by a slack ``s`` at the cost ``s^2 / soft`` with softness 1e-4
-    (level 3), 1e-7 (level 2), 1e-10 (level 1) against ``|W^-1 (u - u0)|^2`` (rows
-    normalised): the relaxation is the least-squares minimum, lower levels give way
-    first (1000:1 per level), and every level not relaxed holds exactly. The log's
-    ``infeasible`` counts the relaxations used (0-3; 4: no phase succeeded and the
-    control is nominal). No division by a quantity that can vanish is ever formed.
+    **Conflicts.** Priority levels: 1 ZMP, ZMP moment, contact and friction; 2 joint
+    position and speed limits; 3 motor torque and input limits (the capture row is soft
+    at every level). If the QP is infeasible the relaxation is strictly lexicographic
+    (:func:`_qp_lexicographic`): each side of a row may give way by a slack ``s >= 0``
+    (rows normalised, in ``z = W^-1 (u - u0)``); first the least-squares slack of level 1
+    alone is minimised, then that of level 2 with level 1 held at its optimum, then
+    level 3 with levels 1-2 held, each exactly (cutting planes from the solver's Farkas
+    certificates); finally ``|W^-1 (u - u0)|^2`` is minimised with every level held at its
+    optimum. A level gives way only as far as the levels above force it to, at any cost
+    to the levels below. The log's ``infeasible`` is 0 when nothing gives way, else
+    1, 2 or 3 when level 3, 2 or 1 is the highest level that gives way (the former
+    weighted relaxation, 1000:1 per level, is the fallback when ``LEX_CUTS`` cuts per level
+    do not suffice, logged 3); 4: nothing sufficed and the control is nominal. The work is
+    bounded (at most ``3 (LEX_CUTS + 1) + 2`` solves, fixed sizes, no allocation) and no
+    division by a quantity that can vanish is ever formed.
 
     A row whose gradient vanishes (``|W G|^2 < sing_tol``: the relative degree is lost)
     is dropped and flags ``singular`` if ``u0`` violates it; an unloaded foot
@@ -620,7 +627,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     post = _cse_function("controller_apply", [res_s, aux_s, cy_s], [v, u, log])
 
     # ---------------------------------------------- the QP and its phases (MX)
-    lean = _qp_phases(n, m, levels)
+    lean = _qp_lexicographic(n, m, tuple(levels))
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))
@@ -680,6 +687,216 @@ def _qp_phases(n: int, m: int, levels: list[int], chain: Callable = qp_chain) ->
     top = ca.Function.if_else("qp_needed", nxt, none)
     return ca.Function("qp_phases", [need, data_in], [top(need, ca.DM.zeros(nres), data_in)], ["need", "data"],
                        ["res"])
+
+
+#: cuts (infeasibility certificates) per relaxed level in the lexicographic relaxation
+LEX_CUTS = 8
+
+
+def _onehot(size: int, i: int) -> ca.DM:
+    v = ca.DM.zeros(size)
+    v[i] = 1.0
+    return v
+
+
+def _lex_layout(m: int, ns: int) -> list[tuple[str, int]]:
+    """State of the lexicographic relaxation: ``s`` the widening of each side (2m; side i < m
+    raises ``hi_i``, side m + i lowers ``lo_i``), the cuts of the level being relaxed over its
+    ``ns`` sides (``C``, LEX_CUTS x ns row-major, and ``d``), ``relax`` (the log's
+    ``infeasible`` so far), ``steps`` (active-set changes over every solve), ``level`` (the
+    level being relaxed, 4: all done) and ``cuts`` (the cuts it has so far)."""
+    return [("s", 2 * m), ("C", LEX_CUTS * ns), ("d", LEX_CUTS), ("relax", 1), ("steps", 1), ("level", 1),
+            ("cuts", 1)]
+
+
+@lru_cache(maxsize=16)
+def _qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: float = 3.0) -> ca.Function:
+    """``qp_phases(need, data) -> res``: the QP, and if it is infeasible, the strictly
+    lexicographic relaxation of the priority levels (same interface as :func:`_qp_phases`).
+
+    With the rows' bounds widened by slacks ``s >= 0`` (one per side: side ``i < m`` raises
+    ``hi_i``, side ``m + i`` lowers ``lo_i``), level ``k = 1, 2, 3`` in turn:
+    ``s_k = argmin |s_k|^2`` such that the rows of levels ``<= k`` are feasible, levels ``< k``
+    widened by their own optima (fixed) and lower levels left out. Then ``z = argmin |z|^2``
+    subject to every level widened (the capture row soft, as always). So priority 1's
+    least-squares violation is minimal; priority 2's is minimal given priority 1's optimum;
+    then priority 3's; a level gives way only as far as the levels above force it to,
+    whatever that costs the levels below.
+
+    Each ``s_k`` is found exactly by cutting planes. The hard QP of levels ``<= k`` (the dual
+    active-set solver of :mod:`zmpguard.codegen.qp`) is feasible, or it ends with a Farkas
+    certificate ``lam >= 0`` (:func:`~zmpguard.codegen.qp.qp_certificate`): the rows it
+    combines sum to zero, so every widening that makes the QP feasible obeys the cut
+    ``sum_{i in level k} lam_i s_i >= -sum_i lam_i b_i``. The least-norm widening over the cuts
+    found so far (a least-distance problem, by the same solver) widens the bounds and the QP
+    runs again. Every cut holds for every feasible widening, so once the widened QP is
+    feasible its ``s_k`` is the exact minimum. At most ``LEX_CUTS`` cuts per level: if they do not
+    suffice, or a certificate is not clean (iteration limit, near-dependent rows), the step
+    falls back to the weighted relaxation (:data:`_SOFT`, every level soft).
+
+    One step of the relaxation (solve; on infeasibility cut and widen) is one function; the
+    steps are chained with short-circuit branches like the solver's iterations, so an
+    infeasible step costs the solves it needs. ``res = (z, inset, steps, phase)``: ``phase`` 0
+    feasible; 1, 2, 3 when level 3, 2, 1 is the highest level that gives way;
+    ``fallback_phase`` (3) after the fallback; 4 nothing sufficed (nominal control)."""
+    run, dims = qp_chain(n, m)
+    cert = qp_certificate(n, m)
+    S_lay = state_layout(dims)
+    nst = layout_size(S_lay)
+    off = state_offsets(dims)
+    nres = n + 2 * m + 2
+    ndata = run.size1_in(0)
+    lev = list(levels)
+    sides = {k: [i for i in range(2 * m) if lev[i % m] == k] for k in (1, 2, 3)}
+    ns = max(1, max(len(v) for v in sides.values()))
+    lx_lay = _lex_layout(m, ns)
+    nlx = layout_size(lx_lay)
+    LX = offsets(lx_lay)
+    # the least-norm widening over the cuts, min |s|^2 s.t. c_r^T s >= d_r: a least-distance
+    # problem, solved exactly by the same dual active-set method (rows normalised)
+    ldp, ldp_dims = qp_chain(ns, LEX_CUTS)
+    ldp_off = state_offsets(ldp_dims)
+    nldp = layout_size(state_layout(ldp_dims))
+    soft_cap = ca.DM([_SOFT[CAPTURE_LEVEL] if lv == CAPTURE_LEVEL else 0.0 for lv in lev])
+    soft_all = ca.DM([_SOFT[lv] for lv in lev])
+
+    def sx_in() -> tuple[ca.SX, ca.SX, dict, dict]:
+        data = ca.SX.sym("data", ndata)
+        lx = ca.SX.sym("lx", nlx)
+        return data, lx, _split(data, [("G", m * n), ("hi", m), ("lo", m)]), _split(lx, lx_lay)
+
+    # the problem of level k (k = 4: every level, the capture row soft): widened, lower levels out
+    data, lx, D, L = sx_in()
+    k_s = L["level"]
+    hi, lo = [], []
+    for i, lv in enumerate(lev):
+        keep = (k_s > 3.5) if lv == CAPTURE_LEVEL else (lv <= k_s)
+        hi.append(_sel(keep, D["hi"][i] + L["s"][i], BIG))
+        lo.append(_sel(keep, D["lo"][i] - L["s"][m + i], -BIG))
+    data_k = ca.Function("qp_lex_data", [data, lx], ca.cse([ca.vertcat(D["G"], *hi, *lo)]))
+
+    # a cut: the certificate of the infeasible level-k QP as a row of the widening's LDP
+    lam, valid = ca.SX.sym("lam", 2 * m), ca.SX.sym("valid")
+    dk, lx, D, L = sx_in()
+    k_s, it = L["level"], L["cuts"]
+    bnd = ca.vertcat(D["hi"], -D["lo"])
+    on_k = {kk: k_s == kk for kk in (1, 2, 3)}
+
+    def level_coords(v: ca.SX) -> ca.SX:
+        """the entries of the sides of level k, in order, as ns coordinates"""
+        return ca.vertcat(*[sum((_sel(on_k[kk], v[sides[kk][j]], 0.0) for kk in (1, 2, 3) if j < len(sides[kk])),
+                                ca.SX(0)) for j in range(ns)])
+
+    c = level_coords(lam)
+    d_now = -ca.dot(lam, bnd)  # > 0: by how much the current widening falls short
+    Cr = [_sel(it == r, c, L["C"][r * ns:(r + 1) * ns]) for r in range(LEX_CUTS)]
+    dd = [_sel(it == r, d_now + ca.dot(c, level_coords(L["s"])), L["d"][r]) for r in range(LEX_CUTS)]
+    nc = [ca.sqrt(ca.fmax(ca.dot(cr, cr), 1e-300)) for cr in Cr]
+    used = [r <= it for r in range(LEX_CUTS)]
+    G_l = ca.vertcat(*[_sel(used[r], Cr[r] / nc[r], ca.SX.zeros(ns)) for r in range(LEX_CUTS)])
+    lo_l = [_sel(used[r], dd[r] / nc[r], -BIG) for r in range(LEX_CUTS)]
+    ok = ca.logic_and(ca.logic_and(valid > 0.5, d_now > 0), ca.logic_and(ca.dot(c, c) > 0, it < LEX_CUTS - 0.5))
+    lx_c = ca.vertcat(L["s"], *Cr, *dd, ca.fmax(L["relax"], 4 - k_s), L["steps"], k_s, it + 1)
+    prep = ca.Function("qp_lex_cut", [lam, valid, dk, lx], ca.cse([
+        lx_c, ca.vertcat(G_l, ca.SX(BIG) * ca.DM.ones(LEX_CUTS), *lo_l), _sel(ok, 1.0, 0.0)]))
+    # the new widening of level k's sides (no margin: at the optimum the widened rows meet
+    # exactly, and a margin would move the least-norm z along that thin set)
+    lst = ca.SX.sym("lst", nldp)
+    dk, lx, D, L = sx_in()
+    k_s = L["level"]
+    zl = lst[ldp_off["z"][0]:ldp_off["z"][0] + ns]
+    s_new = [L["s"][i] for i in range(2 * m)]
+    for kk in (1, 2, 3):
+        for j, i in enumerate(sides[kk]):
+            s_new[i] = _sel(k_s == kk, ca.fmax(zl[j], 0.0), s_new[i])
+    fine = lst[ldp_off["infeasible"][0]] < 0.5
+    widen = ca.Function("qp_lex_widen", [lst, dk, lx], ca.cse([
+        ca.vertcat(*s_new, lx[2 * m:LX["steps"][0]], L["steps"] + lst[ldp_off["steps"][0]], lx[LX["level"][0]:]),
+        _sel(fine, 1.0, 0.0)]))
+    # bookkeeping of a feasible level-k QP: its steps count, and on to level k + 1 (no cuts)
+    st_s = ca.SX.sym("st", nst)
+    S = _split(st_s, S_lay)
+    lxs = ca.SX.sym("lx", nlx)
+    Ls = _split(lxs, lx_lay)
+    passed = ca.Function("qp_lex_passed", [st_s, lxs], ca.cse([
+        ca.vertcat(lxs[:LX["steps"][0]], Ls["steps"] + S["steps"], Ls["level"] + 1, 0.0)]))
+    counted = ca.Function("qp_lex_counted", [st_s, lxs], ca.cse([
+        ca.vertcat(lxs[:LX["steps"][0]], Ls["steps"] + S["steps"], lxs[LX["level"][0]:])]))
+    bad = S["infeasible"] > 0.5
+    extract_fb = ca.Function("qp_lex_fallback_res", [st_s, lxs], ca.cse([ca.vertcat(
+        _sel(bad, 0.0, 1.0) * ca.vertcat(S["z"], S["inset"]), S["steps"] + Ls["steps"], _sel(bad, 4.0, fallback_phase))]))
+    extract = ca.Function("qp_lex_res", [st_s, lxs], ca.cse([
+        ca.vertcat(S["z"], S["inset"], S["steps"] + Ls["steps"], Ls["relax"])]))
+
+    def mx(*spec: tuple[str, int]) -> list[ca.MX]:
+        return [ca.MX.sym(nm, sz) for nm, sz in spec]
+
+    def branch(name: str, cond: ca.MX, f_true: ca.Function, f_false: ca.Function, *args: ca.MX) -> ca.MX:
+        return ca.Function.if_else(name, f_true, f_false)(cond, *args)
+
+    # one step: solve level k with the current widening; feasible: next level; else cut, widen
+    lx_m, d_m = mx(("lx", nlx), ("data", ndata))
+    dk_m = data_k(d_m, lx_m)
+    st_m = run(dk_m, ca.DM.zeros(m))
+    a_st, a_dk, a_lx = mx(("st", nst), ("dk", ndata), ("lx", nlx))
+    # status: 0 go on, 1 every level done, 2 fallback
+    on_f = ca.Function("qp_lex_on", [a_st, a_dk, a_lx], [ca.vertcat(passed(a_st, a_lx), 0.0)])
+    lam_m, valid_m = cert(a_st, a_dk)
+    lx_cm, ldp_data, ok_m = prep(lam_m, valid_m, a_dk, counted(a_st, a_lx))
+    b_lx, b_dk, b_ld = mx(("lx", nlx), ("dk", ndata), ("ld", ldp_data.shape[0]))
+    lx_w, fine_m = widen(ldp(b_ld, ca.DM.zeros(LEX_CUTS)), b_dk, b_lx)
+    widened = ca.Function("qp_lex_widened", [b_lx, b_dk, b_ld], [ca.vertcat(lx_w, 2.0 * (1 - fine_m))])
+    refused = ca.Function("qp_lex_refused", [b_lx, b_dk, b_ld], [ca.vertcat(b_lx, 2.0)])
+    cut_f = ca.Function("qp_lex_relax", [a_st, a_dk, a_lx], [
+        branch("qp_lex_clean", ok_m, widened, refused, lx_cm, a_dk, ldp_data)])
+    out = branch("qp_lex_feasible", st_m[off["infeasible"][0]], cut_f, on_f, st_m, dk_m, lx_m)
+    # level 4 reached: every level done
+    status = ca.if_else(out[LX["level"][0]] > 3.5, 1.0, out[nlx])
+    step = ca.Function("qp_lex_step", [lx_m, d_m], [out[:nlx], status])
+
+    # the end: the final solve (every level widened, the capture row soft), or the fallback
+    lx_m, d_m = mx(("lx", nlx), ("data", ndata))
+    fallback = ca.Function("qp_lex_fallback", [lx_m, d_m], [extract_fb(run(d_m, soft_all), lx_m)])
+    st_f = run(data_k(d_m, lx_m), soft_cap)
+    f_st, f_lx, f_d = mx(("st", nst), ("lx", nlx), ("data", ndata))
+    keep = ca.Function("qp_lex_final_keep", [f_st, f_lx, f_d], [extract(f_st, f_lx)])
+    fb_f = ca.Function("qp_lex_final_fb", [f_st, f_lx, f_d], [fallback(f_lx, f_d)])
+    final = ca.Function("qp_lex_final", [lx_m, d_m],
+                        [branch("qp_lex_final_ok", st_f[off["infeasible"][0]], fb_f, keep, st_f, lx_m, d_m)])
+    # the chain: at most three levels of LEX_CUTS + 1 solves each
+    lx_m, d_m = mx(("lx", nlx), ("data", ndata))
+    nxt = ca.Function("qp_lex_exhausted", [lx_m, d_m], [fallback(lx_m, d_m)])
+    for j in reversed(range(3 * (LEX_CUTS + 1))):
+        lx_m, d_m = mx(("lx", nlx), ("data", ndata))
+        lx1, status = step(lx_m, d_m)
+        e_lx, e_d = mx(("lx", nlx), ("data", ndata))
+        e_lx = ca.MX.sym("lx", nlx + 1)
+        ended = ca.Function(f"qp_lex_end{j}", [e_lx, e_d], [ca.Function.if_else(
+            f"qp_lex_how{j}", ca.Function(f"qp_lex_fb{j}", [e_lx, e_d], [fallback(e_lx[:nlx], e_d)]),
+            ca.Function(f"qp_lex_fin{j}", [e_lx, e_d], [final(e_lx[:nlx], e_d)]))(e_lx[-1] > 1.5, e_lx, e_d)])
+        go_lx = ca.MX.sym("lx", nlx + 1)
+        go = ca.Function(f"qp_lex_go{j}", [go_lx, e_d], [nxt(go_lx[:nlx], e_d)])
+        nxt = ca.Function(f"qp_lex_{j}", [lx_m, d_m], [
+            branch(f"qp_lex_more{j}", status > 0.5, ended, go, ca.vertcat(lx1, status), d_m)])
+    # phase 0: every level hard (the capture row soft); infeasible: the lexicographic relaxation
+    lx0 = ca.DM.zeros(nlx)
+    lx0[LX["level"][0]] = 1.0
+    first = ca.Function("qp_lex_first", [st_s], ca.cse([
+        ca.vertcat(S["z"], S["inset"], S["steps"], 0.0), lx0 + S["steps"] * _onehot(nlx, LX["steps"][0])]))
+    d_m = ca.MX.sym("data", ndata)
+    st_m = run(d_m, soft_cap)
+    res0, lx_start = first(st_m)
+    p_res, p_lx, p_d = mx(("res", nres), ("lx", nlx), ("data", ndata))
+    lex = ca.Function("qp_lex_relaxed", [p_res, p_lx, p_d], [nxt(p_lx, p_d)])
+    done = ca.Function("qp_lex_feasible0", [p_res, p_lx, p_d], [p_res])
+    solve = ca.Function("qp_lex_solve", [d_m], [branch("qp_lex_phase0", st_m[off["infeasible"][0]], lex, done,
+                                                       res0, lx_start, d_m)])
+    d_n = ca.MX.sym("data", ndata)
+    none = ca.Function("qp_lex_none", [d_n], [ca.DM.zeros(nres)])
+    need = ca.MX.sym("need")
+    data_in = ca.MX.sym("data", ndata)
+    return ca.Function("qp_phases", [need, data_in], [branch("qp_needed", need, solve, none, data_in)],
+                       ["need", "data"], ["res"])
 
 
 def _model_rates(model: PlanarModel) -> ca.Function:

@@ -40,7 +40,7 @@ from functools import lru_cache
 import casadi as ca
 
 __all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain", "qp_chain_used", "qp_solver",
-           "qp_initial_state", "BIG", "TOL_V"]
+           "qp_initial_state", "qp_certificate", "BIG", "TOL_V"]
 
 #: stands for "no bound" (finite: no inf or NaN reaches the generated code)
 BIG = 1.0e15
@@ -638,3 +638,59 @@ def qp_solver(n: int, m: int, used: bool = False, pattern: tuple | None = None,
     dat = ca.MX.sym("data", ndata + m)
     f = ca.Function("qp_solve", [dat], [run(dat[:ndata], dat[ndata:])], ["data"], ["st"])
     return f, d
+
+
+def qp_certificate(n: int, m: int) -> ca.Function:
+    """``qp_certificate(st, data) -> (lam, valid)``: the infeasibility certificate of a state
+    that :func:`qp_chain` ended as infeasible on a dependent side (hard rows only).
+
+    At that end the side ``p`` being added has a normal ``g`` (side ``i < m``: ``G_i``; side
+    ``m + i``: ``-G_i``) in the span of the active hard sides, ``g = sum_k r_k N_k``, with no
+    ``r_k > 0`` left to give way (Goldfarb-Idnani's test). Then ``lam_p = 1`` and
+    ``lam_{sid_k} = -r_k`` (>= 0) combine the sides' normals to zero, so every feasible ``z``
+    would satisfy ``sum_i lam_i b_i >= 0`` with ``b_i`` the side's bound (``hi_i``, or ``-lo_i``
+    for side ``m + i``), which the data violate (Farkas). ``r`` is recomputed from the state's
+    Gram matrix (the step does not store it). ``lam`` has one entry per side (2m);
+    ``valid`` is 0 unless the state is infeasible on a dependent side (not at the iteration
+    limit, nor refused for rounding) and every slot in the combination is hard."""
+    d = qp_dims(n, m)
+    K = d.K
+    st, data, _soft, S, D = _inputs(d)
+    p = S["p"]
+    rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
+    sgn = _sel(p < m, 1.0, -1.0)
+    g = sgn * sum((_sel(ca.logic_or(p == i, p == i + m), rows[i], ca.SX.zeros(n)) for i in range(m)),
+                  ca.SX.zeros(n))
+    N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
+    Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
+    L = [[ca.SX(0)] * K for _ in range(K)]
+    for j in range(K):
+        acc = Q[j][j] - sum((L[j][k] * L[j][k] for k in range(j)), ca.SX(0))
+        L[j][j] = ca.sqrt(ca.fmax(acc, 1e-300))
+        for i in range(j + 1, K):
+            L[i][j] = (Q[i][j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
+    w = [ca.dot(N[k], g) for k in range(K)]
+    y = [ca.SX(0)] * K
+    for i in range(K):
+        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
+    r = [ca.SX(0)] * K
+    for i in reversed(range(K)):
+        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, K)), ca.SX(0))) / L[i][i]
+    lam = []
+    soft_used = ca.SX(0)
+    for s in range(2 * m):
+        v = _sel(p == s, 1.0, 0.0)
+        for k in range(K):
+            hit = ca.logic_and(S["occ"][k] > 0.5, S["sid"][k] == s)
+            v = v + _sel(hit, ca.fmax(-r[k], 0.0), 0.0)
+        lam.append(v)
+    for k in range(K):
+        soft_used = ca.logic_or(soft_used, ca.logic_and(S["occ"][k] > 0.5,
+                                                       ca.logic_and(S["sft"][k] > 0, ca.fabs(r[k]) > TOL_R)))
+    # g in the span (not an overflow of the slots): the projection residual is null
+    dz = g - sum((r[k] * N[k] for k in range(K)), ca.SX.zeros(n))
+    dependent = ca.dot(dz, dz) <= 10 * TOL_D * ca.fmax(ca.dot(g, g), 1e-300)
+    valid = ca.logic_and(ca.logic_and(S["infeasible"] > 0.5, S["iter_limit"] < 0.5),
+                         ca.logic_and(ca.logic_and(p >= 0, dependent), ca.logic_not(soft_used)))
+    return ca.Function("qp_certificate", [st, data], ca.cse([ca.vertcat(*lam), _sel(valid, 1.0, 0.0)]),
+                       ["st", "data"], ["lam", "valid"])

@@ -5,7 +5,9 @@ of what the pushes need), pushed one way and then the other: the condition switc
 on at both edges. On every step the paper's
 rule is checked against the invariance function computed here in closed form from
 the logged state (not the controller's AD): the condition is imposed exactly when
-``y >= 0`` and ``y'(u_nom) >= 0``, and then ``y' = -gamma y``."""
+``y >= 0`` and ``y'(u_nom) >= 0``, and then ``y' = -gamma y``. The same for the speed
+and friction limits (and the motor input limit, which is never switched) on an ankle
+swung fore and back and pushed."""
 
 from __future__ import annotations
 
@@ -122,3 +124,111 @@ def test_paper_switching_of_the_torque_limit_on_both_edges(run):
     np.testing.assert_array_equal(u[~act], u_nom[~act])
     # the paper's law lets the torque pass its limit by about |tau'| dt before it acts
     assert 0.0 < S["max_torque_limit_violation"] < 0.05 * tau_max and S["recovered"]
+
+
+SWING = """
+name: ankle_swing_paper
+robot: single_joint
+duration: 3.0
+dt: 0.001
+postures: {fore: {ankle: 0.06}, back: {ankle: -0.06}, mid: {ankle: 0.0}}
+start: {ankle: 0.0}
+trajectory:
+  - {posture: fore, start: 0.3, duration: 0.25}
+  - {posture: back, start: 0.8, duration: 0.3}
+  - {posture: mid, start: 1.4, duration: 0.25}
+gains: {omega: 10.0}
+controller: {law: nearest, switching: paper, gamma: 50.0}
+bounds: [-0.1, 0.1]
+pushes:
+  - {t: 2.0, point: tip, impulse: [0.05, 0.0]}
+  - {t: 2.5, point: tip, impulse: [-0.05, 0.0]}
+"""
+
+
+@pytest.fixture(scope="module")
+def swing(tmp_path_factory):
+    b = load_build("single_joint")
+    path = tmp_path_factory.mktemp("paper") / "ankle_swing_paper.yaml"
+    path.write_text(SWING)
+    sc = load_scenario(str(path), b.joint_names, b.point_names, tuple(b.support))
+    return b, sc, simulate(b, sc)
+
+
+def _described(b, **joint):
+    """The single-joint description with the ankle's limits replaced (``velocity_limit``,
+    ``input_limit``, ...)."""
+    desc = dict(b.description)
+    desc["links"] = [({**lk, "joint": {**lk["joint"], **joint}} if lk.get("joint") else lk) for lk in desc["links"]]
+    return desc
+
+
+def _wrench_rate(b, q, qd, qdd, u, h=1e-5):
+    """The ground wrench's rate along (q', q'', u) by a central difference of the model (not
+    the controller's AD); (n, 3) for n steps."""
+    W = b.function("ground_wrench")
+    out = np.empty((q.size, 3))
+    for k in range(q.size):
+        wp = np.ravel(W(q[k] + h * qd[k], qd[k] + h * qdd[k], qdd[k] + h * u[k]))
+        wm = np.ravel(W(q[k] - h * qd[k], qd[k] - h * qdd[k], qdd[k] - h * u[k]))
+        out[k] = (wp - wm) / (2 * h)
+    return out
+
+
+@pytest.mark.parametrize("kind", ["velocity", "friction", "input"])
+def test_paper_switching_of_further_conditions(swing, kind):
+    """Speed and friction limits at 70 % of what the free run reaches, paper
+    switching: imposed exactly where rule (12) says (y >= 0 and y'(u_nom) >= 0, away
+    from round-off), and there y' = -gamma y, with y and y' computed here from the logged
+    state (closed forms; the ground forces' rates by central differences of the model).
+    The motor input limit has relative degree 0 (v = v0 + M u bounds u directly): it is
+    never switched, |v| <= v_max holds on every step and binds where it is active.
+    Where nothing is active the control is nominal. A swing of the ankle fore and back,
+    then two pushes, drive each condition on both sides."""
+    b, sc, free = swing
+    gamma = sc.controller.gamma
+    if kind == "velocity":
+        lim = 0.7 * float(np.max(np.abs(free.qd)))
+        b2, sc2 = _WithDescription(b, _described(b, velocity_limit=lim)), sc.with_constraints("velocity_limits=on")
+    elif kind == "input":
+        lim = 0.7 * float(np.max(np.abs(free.v)))
+        b2, sc2 = _WithDescription(b, _described(b, input_limit=lim)), sc.with_constraints("input_limits=on")
+    else:
+        lim = 0.7 * float(np.max(np.abs(free.fx) / free.fz))
+        b2, sc2 = b, sc.with_constraints(f"friction={lim}")
+    res = simulate(b2, sc2)
+    N = res.u.shape[0]
+    assert res.summary["recovered"] and N == free.u.shape[0], res.summary
+    q, qd, qdd = res.q[:N, 0], res.qd[:N, 0], res.qdd[:N, 0]
+    u, u_nom, v = res.u[:, 0], res.u_nom[:, 0], res.v[:, 0]
+    act = res.active[:, KINDS.index(kind)] > 0.5
+    assert act.sum() >= 10, f"the {kind} condition never switched on"
+    quiet = ~np.any(res.active > 0.5, axis=1)
+    np.testing.assert_array_equal(u[quiet], u_nom[quiet])
+    if kind == "input":
+        assert np.all(np.abs(v) <= lim * (1 + 1e-9))
+        np.testing.assert_allclose(np.abs(v[act]), lim, rtol=1e-9)
+        return
+    if kind == "velocity":
+        lam = sc2.constraints.velocity_limit_rate
+        cases = []
+        for sgn in (1.0, -1.0):
+            y = sgn * qd - lim + sgn * qdd / lam  # h = +-q' - qd_max, y = h + h'/lam
+            cases.append((y, sgn * qdd + sgn * u / lam, sgn * qdd + sgn * u_nom / lam))
+    else:
+        Wd, Wd_nom = _wrench_rate(b, q, qd, qdd, u), _wrench_rate(b, q, qd, qdd, u_nom)
+        fz, fx = res.fz, res.fx
+        cases = [(sgn * fx - lim * fz, sgn * Wd[:, 1] - lim * Wd[:, 2], sgn * Wd_nom[:, 1] - lim * Wd_nom[:, 2])
+                 for sgn in (1.0, -1.0)]
+    ys = np.array([c[0] for c in cases])
+    imposed = np.zeros(N, dtype=bool)
+    for j, (y, rate, rate_nom) in enumerate(cases):
+        side = act & (y >= ys.max(axis=0))  # the side nearer to its bound
+        tol = 1e-6 * (1.0 + np.abs(rate_nom))  # the central differences' accuracy
+        clear = (np.abs(y) > 1e-12) & (np.abs(rate_nom) > tol) & (y >= ys.max(axis=0))
+        rule = (y >= 0) & (rate_nom >= 0)
+        assert np.array_equal(side[clear], rule[clear]), kind
+        scale = 1.0 + np.abs(rate[side]).max(initial=0.0)
+        np.testing.assert_allclose(rate[side], -gamma * y[side], rtol=1e-6, atol=1e-6 * scale)
+        imposed |= side
+    assert imposed.sum() >= 10 and res.summary["recovered"]
