@@ -3,8 +3,10 @@
 * generated code: bytes of C per unit, CasADi instructions per function, the
   library's size, and the build's own generate / compile times (its manifest);
 * the closed-loop step (controller + RK4 plant) from the build's C loop, and the
-  controller alone through the zero-copy fast path, at rest and during the
-  frontal push's corrective phase (CPU time, median and spread);
+  controller alone through the zero-copy fast path, at rest, during the frontal
+  push's corrective phase (one edge active: a one-step QP) and at a corner after a
+  diagonal push (two edges: the QP state with the most steps), CPU time, median and
+  spread; the QP's share is the difference to the step at rest;
 * the same model quantities in C++ over Pinocchio from Python on the full
   free-flyer Talos (``pin.aba``, ``pin.rnea``, ``pin.crba``), against our compiled
   forward and inverse dynamics and mass matrix through the same fast path (the
@@ -81,18 +83,44 @@ def spatial(ctx: Context) -> None:
     xk[n:2 * n] = np.asarray(b.function("impulse")(x0[:n], x0[n:2 * n], F), float).ravel()
     xs, logs = b.simulate(xk, des, p, 40)
     xc = np.ascontiguousarray(xs[:, -1])
+    # a corner state: the frontal and the lateral push at once (1.1 times each), and of the
+    # 100 states after it the one whose QP takes the most steps (the toe and the outer edge)
+    lat = spatial_scenario("one_foot_lateral")
+    F2 = np.zeros_like(F)
+    for scn in (sc, lat):
+        _t2, pt2, imp2 = scn["pushes"][0]
+        F2[:, names.index(pt2)] += 1.1 * np.asarray(imp2, float)
+    xk2 = x0.copy()
+    xk2[n:2 * n] = np.asarray(b.function("impulse")(x0[:n], x0[n:2 * n], F2), float).ravel()
+    xs2, logs2 = b.simulate(xk2, des, p, 100)
+    off = 0
+    for name, size in b.log_layout:
+        if name == "qp_steps":
+            break
+        off += size
+    k2 = int(np.argmax(logs2[off]))
+    xcorner = np.ascontiguousarray(xs2[:, k2])
+    R["spatial_qp_steps"] = {"corrective": float(logs[off, -1]), "corner": float(logs2[off, k2])}
     N = int(cfg["spatial_steps"])
     ctx.say("3-D closed-loop step: C loop")
     R["spatial_closed_loop_step"] = stats(_cpu(lambda: b.simulate(x0, des, p, N), reps), 1e6 / N)
     R["spatial_closed_loop_step_us"] = R["spatial_closed_loop_step"]["median"]
     calls = int(cfg["spatial_calls"])
-    for label, x in (("rest", x0), ("corrective", xc)):
+    labels = ("rest", "corrective", "corner")
+    trigs = {}
+    for label, x in zip(labels, (x0, xc, xcorner)):
         xin, din = np.ascontiguousarray(x).copy(), des.copy()
-        ctrl = b.function("controller").bind(xin, din, p)
-        trig = ctrl.trigger
-        R[f"spatial_controller_step_{label}"] = stats(_cpu(lambda: [trig() for _ in range(calls)], reps), 1e6 / calls)
-    R["spatial_controller_step_us"] = max(R["spatial_controller_step_rest"]["median"],
-                                          R["spatial_controller_step_corrective"]["median"])
+        trigs[label] = b.function("controller").bind(xin, din, p).trigger
+    # the three states interleaved repeat by repeat, so a change of the machine's load hits all alike
+    times: dict[str, list[float]] = {label: [] for label in labels}
+    for _ in range(reps):
+        for label in labels:
+            times[label] += _cpu(lambda: [trigs[label]() for _ in range(calls)], 1)
+    for label in labels:
+        R[f"spatial_controller_step_{label}"] = stats(times[label], 1e6 / calls)
+    med = {label: R[f"spatial_controller_step_{label}"]["median"] for label in labels}
+    R["spatial_controller_step_us"] = max(med.values())
+    R["spatial_qp_us"] = {"corrective": med["corrective"] - med["rest"], "corner": med["corner"] - med["rest"]}
     # our model functions through the fast path
     qd = np.linspace(-0.5, 0.5, n)
     ours: dict[str, Any] = {}
