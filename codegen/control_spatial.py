@@ -190,10 +190,12 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
     # the QP and its relaxation phases (the planar controller's, MX, short-circuit), with the
     # solver whose steps cost in the active sides (qp_chain_used: the same iterates as qp_chain);
     # its pick skips the rows' structural zeros (the joint box rows are unit vectors, M has the
-    # zeros of the tree) and the lower sides of the rows that have none
+    # zeros of the tree) and the lower sides of the rows that have none;
     pattern = tuple(tuple(c for c in range(n) if not data[i * n + c].is_zero()) for i in range(m))
     live = tuple(range(m)) + tuple(m + i for i, lo in enumerate(los) if not (isinstance(lo, float) and lo <= -BIG))
-    lean = _qp_phases(n, m, levels, partial(qp_chain_used, pattern=pattern, live=live))
+    # the joint box and motor rows are all off unless a limit is enabled: the QP's picks skip them then
+    optional = tuple(range(n_single, m))
+    lean = _qp_phases(n, m, levels, partial(qp_chain_used, pattern=pattern, live=live, optional=optional))
     xp_m, des_m, p_m = ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", layout_size(lay))
     data_m, need_m, aux_m = pre(xp_m, des_m, p_m)
     res_m = lean(need_m, data_m)

@@ -85,7 +85,7 @@ def state_layout(d: QPDims) -> list[tuple[str, int]]:
     n, K, m = d.n, d.K, d.m
     if d.used:  # qp_chain_used: the normals and the Gram matrix are rebuilt from data; ``hw`` slots in use
         return [("z", n), ("lam", K), ("occ", K), ("sid", K), ("sft", K), ("inset", 2 * m), ("hw", 1),
-                ("p", 1), ("lam_p", 1), ("adding", 1), ("done", 1), ("infeasible", 1), ("iter_limit", 1),
+                ("opt", 1), ("p", 1), ("lam_p", 1), ("adding", 1), ("done", 1), ("infeasible", 1), ("iter_limit", 1),
                 ("steps", 1)]
     return [("z", n), ("N", K * n), ("Q", K * K), ("lam", K), ("occ", K), ("sid", K), ("sft", K),
             ("inset", 2 * m), ("p", 1), ("lam_p", 1), ("adding", 1), ("done", 1), ("infeasible", 1),
@@ -199,7 +199,8 @@ def _argmax_first(vals: list, idxs: list) -> tuple[ca.SX, ca.SX]:
     return pairs[0]
 
 
-def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = None) -> ca.Function:
+def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = None, optional: tuple | None = None,
+               mode: str = "full") -> ca.Function:
     """:func:`_pick` with the same result, fewer operations (the used solver's pick).
 
     ``pattern[i]``: the columns where row ``i`` of ``G`` may be non-zero (the others are
@@ -207,12 +208,19 @@ def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = Non
     left out); ``live``: the sides that can be violated (a side whose bound is ``BIG`` in
     every ``data`` never is, and never enters). The most violated side is found by
     :func:`_argmax_first` (same side as ``_pick``'s scan), an active side's violation is
-    replaced by -1 as in ``_pick``, by ``v (1 - a) - a`` (exact for a in {0, 1})."""
+    replaced by -1 as in ``_pick``, by ``v (1 - a) - a`` (exact for a in {0, 1}).
+
+    ``optional``: rows that are often all off (both bounds ``BIG``); ``mode`` ``first`` (the
+    first pick) also sets the state's ``opt`` to whether any of them has a bound, ``small``
+    leaves their sides out (exact while ``opt`` is 0: such a side is never violated, so never
+    picked nor active), ``full`` checks every live side."""
     n, m = d.n, d.m
     st, data, soft, S, D = _inputs(d)
     z = S["z"]
     cols = pattern if pattern is not None else [range(n)] * m
-    sides = sorted(live) if live is not None else range(2 * m)
+    sides = sorted(live) if live is not None else list(range(2 * m))
+    if mode == "small":
+        sides = [s for s in sides if s % m not in set(optional or ())]
     need = sorted({s % m for s in sides})
     gz = {i: sum((D["G"][i * n + c] * z[c] for c in cols[i]), ca.SX(0)) for i in need}
     vals, idxs, worst = [], [], []
@@ -243,8 +251,13 @@ def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = Non
     for k in ("p", "lam_p", "adding", "done", "infeasible"):
         out[k] = _sel(was_done, S[k], out[k])
     done = ca.logic_or(was_done, done)
+    if mode == "first" and d.used:
+        on = ca.SX(0)
+        for i in optional or ():
+            on = ca.logic_or(on, ca.logic_or(D["hi"][i] < BIG, D["lo"][i] > -BIG))
+        out["opt"] = on
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
-    return ca.Function("qp_pick_lean", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
+    return ca.Function(f"qp_pick_{mode}", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
 def _step(d: QPDims) -> ca.Function:
@@ -585,10 +598,11 @@ def used_tiers(K: int) -> tuple[int, ...]:
     return tuple(t for t in USED_TIERS if t < K) + (K,)
 
 
-def _iterate_used(d: QPDims, pick: ca.Function) -> ca.Function:
+def _iterate_used(d: QPDims, pick: ca.Function, pick_small: ca.Function | None = None) -> ca.Function:
     """One iteration of :func:`qp_chain_used`: the step for the smallest tier of slots
     holding every occupied one (a CasADi ``Switch`` on ``hw``: only that case runs; a
-    larger tier than ``hw`` gives the same numbers, its extra slots are free), then the pick."""
+    larger tier than ``hw`` gives the same numbers, its extra slots are free), then the pick:
+    ``pick_small`` (if given) while the state's ``opt`` is 0, else ``pick``."""
     lay = state_layout(d)
     off = state_offsets(d)
     st = ca.MX.sym("st", sum(k for _, k in lay))
@@ -600,12 +614,17 @@ def _iterate_used(d: QPDims, pick: ca.Function) -> ca.Function:
     hw = st[off["hw"][0]]
     case = sum((hw > t for t in tiers[:-1]), ca.MX(0))  # the smallest tier >= hw
     s1, change = sw(case, st, data, soft)
-    s2, done = _post_used(d, pick)(s1, st[off["p"][0]], change, data, soft)
+    if pick_small is None:
+        s2, done = _post_used(d, pick)(s1, st[off["p"][0]], change, data, soft)
+    else:
+        post = ca.Function.if_else("qp_post_opt", _post_used(d, pick), _post_used(d, pick_small))
+        s2, done = post(st[off["opt"][0]], s1, st[off["p"][0]], change, data, soft)
     return ca.Function("qp_iterate_used", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
 @lru_cache(maxsize=32)
-def qp_chain_used(n: int, m: int, pattern: tuple | None = None, live: tuple | None = None) -> tuple[ca.Function, QPDims]:
+def qp_chain_used(n: int, m: int, pattern: tuple | None = None, live: tuple | None = None,
+                  optional: tuple | None = None) -> tuple[ca.Function, QPDims]:
     """:func:`qp_chain` with an iteration that costs in the slots in use, not in ``K``.
 
     The same method, the same iterates and the same tests in the same order (so the
@@ -616,24 +635,31 @@ def qp_chain_used(n: int, m: int, pattern: tuple | None = None, live: tuple | No
     Gram matrix (O(j^2 n)), factors it (O(j^3)) and updates only slots ``0..j``; a
     CasADi ``Switch`` on ``hw`` runs the one case needed. After a push one or two sides
     are active, so a step costs a few hundred operations against ``_step``'s O(K^3 + K m)
-    for all K slots, and the state to copy between levels is ``n + 4K + 2m + 8`` numbers
+    for all K slots, and the state to copy between levels is ``n + 4K + 2m + 9`` numbers
     against ``_step``'s ``n (K + 1) + K^2 + ...``. The pick (O(m n)) is :func:`_pick_lean`:
     ``_pick``'s result with fewer operations, skipping the structural zeros of ``G``
     (``pattern``: per row, the columns that may be non-zero) and the sides that can never
     be violated (``live``: the side indices whose bound is not ``BIG`` in every ``data``).
-    Both are promises about every ``data`` the function will see; None means dense / all."""
+    Both are promises about every ``data`` the function will see; None means dense / all.
+    ``optional`` names rows that are often all off (e.g. limits not enabled): the first
+    pick notes whether any has a bound, and while none has, the later picks skip them.
+    None of these changes a result."""
     d = qp_dims(n, m, used=True)
     pick = _pick_lean(d, pattern, live)
-    return _chain(d, _iterate_used(d, pick), pick), d
+    if not optional:
+        return _chain(d, _iterate_used(d, pick), pick), d
+    first = _pick_lean(d, pattern, live, optional, "first")
+    small = _pick_lean(d, pattern, live, optional, "small")
+    return _chain(d, _iterate_used(d, pick, small), first), d
 
 
 @lru_cache(maxsize=32)
 def qp_solver(n: int, m: int, used: bool = False, pattern: tuple | None = None,
-              live: tuple | None = None) -> tuple[ca.Function, QPDims]:
+              live: tuple | None = None, optional: tuple | None = None) -> tuple[ca.Function, QPDims]:
     """``qp_solve(data) -> st``: :func:`qp_chain` (or with ``used``, :func:`qp_chain_used`
     with its ``pattern`` and ``live``) with ``data = (G, hi, lo, soft)`` in one vector (the
     form the tests use). Returns the function and its dimensions."""
-    run, d = qp_chain_used(n, m, pattern, live) if used else qp_chain(n, m)
+    run, d = qp_chain_used(n, m, pattern, live, optional) if used else qp_chain(n, m)
     ndata = sum(k for _, k in _data_layout(d))
     dat = ca.MX.sym("data", ndata + m)
     f = ca.Function("qp_solve", [dat], [run(dat[:ndata], dat[ndata:])], ["data"], ["st"])

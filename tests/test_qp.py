@@ -126,7 +126,7 @@ def test_used_solver_equals_chain_bitwise(n, m, count):
     for k in range(count):
         A, B = split(o0[:, k], state_layout(d0)), split(o1[:, k], state_layout(d1))
         for key in B:
-            if key != "hw":
+            if key not in ("hw", "opt"):
                 np.testing.assert_array_equal(A[key], B[key], err_msg=f"problem {k}: {key}")
         occ = np.flatnonzero(B["occ"] > 0.5)
         assert B["hw"][0] == (occ[-1] + 1 if occ.size else 0)
@@ -139,10 +139,12 @@ def test_used_solver_equals_chain_bitwise(n, m, count):
     assert d1.K in hws and min(hws) <= 3, sorted(hws)
 
 
-def test_used_solver_sparse_pattern_and_dead_sides_bitwise():
-    """qp_chain_used told the structural zeros of G (``pattern``) and the sides that can never
-    be violated (``live``: rows without a lower bound) equals qp_chain to the last bit on
-    problems that honour both promises."""
+@pytest.mark.parametrize("with_optional", [False, True], ids=["all", "optional"])
+def test_used_solver_sparse_pattern_and_dead_sides_bitwise(with_optional):
+    """qp_chain_used told the structural zeros of G (``pattern``), the sides that can never
+    be violated (``live``: rows without a lower bound) and rows that are often all off
+    (``optional``: off in half the problems, on in the others) equals qp_chain to the last
+    bit on problems that honour the promises."""
     n, m, count = 8, 20, 1500
     rng = np.random.default_rng(7)
     keep = rng.random((m, n)) < 0.5
@@ -152,13 +154,17 @@ def test_used_solver_sparse_pattern_and_dead_sides_bitwise():
     no_lower = np.arange(m) < 6
     pattern = tuple(tuple(int(c) for c in np.flatnonzero(keep[i])) for i in range(m))
     live = tuple(range(m)) + tuple(m + i for i in range(m) if not no_lower[i])
+    optional = tuple(range(12, m)) if with_optional else None
     f0, d0 = qp_solver(n, m)
-    f1, d1 = qp_solver(n, m, True, pattern, live)
-    probs = []
+    f1, d1 = qp_solver(n, m, True, pattern, live, optional)
+    probs, off = [], []
     for G, hi, lo, soft in _problems(rng, n, m, count):
         G = np.where(keep, G, 0.0)
         G /= np.linalg.norm(G, axis=1)[:, None]
         lo = np.where(no_lower, -BIG, lo)
+        off.append(with_optional and rng.random() < 0.5)
+        if off[-1]:
+            hi[12:], lo[12:] = BIG, -BIG
         probs.append(np.r_[G.ravel(), hi, lo, soft])
     data = np.column_stack(probs)
     o0, o1 = np.array(f0.map(count)(data)), np.array(f1.map(count)(data))
@@ -166,8 +172,10 @@ def test_used_solver_sparse_pattern_and_dead_sides_bitwise():
     for k in range(count):
         A, B = split(o0[:, k], state_layout(d0)), split(o1[:, k], state_layout(d1))
         for key in B:
-            if key != "hw":
+            if key not in ("hw", "opt"):
                 np.testing.assert_array_equal(A[key], B[key], err_msg=f"problem {k}: {key}")
+        if with_optional:
+            assert B["opt"][0] == (0.0 if off[k] else 1.0) or not np.any(np.abs(data[m * n + 12:m * n + m, k]) < BIG)
         steps.append(B["steps"][0])
     assert max(steps) >= 4
     # and the pick did less: about 3/4 of the products and 7/8 of the sides
