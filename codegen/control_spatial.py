@@ -20,11 +20,16 @@ whose rate is affine in u, ``y' = G u + kappa`` (CasADi AD):
 Switching per condition (``p.switching``): predictive imposes ``y + dt y' <= 0``;
 paper imposes ``y' <= -gamma max(y, 0)`` on the conditions with ``y >= 0`` and
 ``y'(u_nom) >= 0``. The corrective control solves one QP ``min |W^-1 (u - u_nom)|^2``
-over the imposed conditions (:mod:`zmpguard.codegen.qp`), with the planar
-controller's priority levels and relaxation phases (1: ZMP, contact, friction,
-yaw; 2: joint limits; 3: motor limits). Laws: ``off`` (0) is the nominal control,
-``nearest`` and ``weighted`` as in the planar controller; ``min-norm`` (14) has no
-polygon form (it holds one ZMP bound as an equality) and acts as ``nearest``.
+over the imposed conditions, with the planar controller's priority levels and
+relaxation phases (1: ZMP, contact, friction, yaw; 2: joint limits; 3: motor
+limits). The solver is :func:`zmpguard.codegen.qp.qp_chain_used`: the planar
+controller's Goldfarb-Idnani iterates to the last bit, at a cost in the sides
+actually active rather than in the 24 slots of a 22-joint robot, skipping the
+rows' structural zeros and, while no limit is enabled, the joint box and motor
+rows. Laws: ``off`` (0) is the nominal control, ``nearest`` and ``weighted`` as
+in the planar controller; ``min-norm`` (14) has no polygon form (it holds one
+ZMP bound as an equality) and is refused by
+:func:`zmpguard.runtime.spatial.pack_spatial_params`, as is ``capture``.
 An unloaded sole (``f_z <= 0``, the ZMP undefined) drops the ZMP, friction and
 yaw rows and raises ``singular``.
 """
