@@ -35,7 +35,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
             as_json) -> None:
     """Push ROBOT at random and compare the compiled failure prediction with the verdict."""
     from zmpguard.runtime.executors import open_executor
-    from zmpguard.runtime.failure import confusion_figure, failure_study, lead_time_figure
+    from zmpguard.runtime.failure import confusion_figure, failure_study, lead_time_figure, study_figure
     from zmpguard.runtime.montecarlo import load_distribution
 
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
@@ -60,6 +60,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
         atomic_write(js, lambda f: json.dump(st.to_dict() | {"records": st.records}, f, indent=1))
         files.append(js)
         if plot:
+            files.append(save_figure(study_figure(st), folder / f"{stem}.png"))
             files.append(save_figure(confusion_figure(st), folder / f"{stem}_confusion.png"))
             files.append(save_figure(lead_time_figure(st), folder / f"{stem}_lead_times.png"))
             files.append(save_figure(lead_time_figure(st, kind="warning"), folder / f"{stem}_warning_times.png"))

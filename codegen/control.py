@@ -78,11 +78,13 @@ def log_layout(n: int) -> list[tuple[str, int]]:
     ``omega0`` its pendulum rate (1/s), ``cp_y`` the larger of its two invariance functions
     (m; > 0: the capture condition is violated), ``cp_act`` 0/1 the capture row active in the
     QP (``law: capture``), ``fail`` 0/1 the failure criterion (see :mod:`zmpguard.runtime.failure`),
-    ``clearance`` the least predicted height of a body point (m, :func:`ground_clearance_expr`)."""
+    ``clearance`` the least predicted height of a body point (m, :func:`ground_clearance_expr`),
+    ``xi_f`` the capture point the criterion watches (m: ``xi`` itself, under ``law: capture`` the
+    law's kept ``xi + cp_alpha L/(m c_z omega0)``)."""
     return [("r", 1), ("rdot", 1), ("mode", 1), ("singular", 1), ("fz", 1),
             ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("fx", 1),
             ("act", len(KINDS)), ("infeasible", 1), ("qp_steps", 1),
-            ("xi", 1), ("omega0", 1), ("cp_y", 1), ("cp_act", 1), ("fail", 1), ("clearance", 1)]
+            ("xi", 1), ("omega0", 1), ("cp_y", 1), ("cp_act", 1), ("fail", 1), ("clearance", 1), ("xi_f", 1)]
 
 
 def corrective_control(
@@ -449,10 +451,12 @@ def controller_function(model: PlanarModel) -> ca.Function:
     # the failure criterion (zmpguard.runtime.failure): the capture point beyond the interval by
     # fail_margin, the ZMP beyond it by fail_zmp (off the real foot: a push threw it out), an
     # unloaded foot, or a body point about to touch the ground
+    # (under law: capture the capture point the law itself keeps, with its share of the momentum)
     d_f = P["fail_margin"]
+    xi_f = _sel(P["law"] == LAWS["capture"], C["xi_a"], xi)
     clearance = ground_clearance_expr(model, P["fail_horizon"])
     clearance = ca.substitute(clearance, ca.vertcat(model.sym["q"], model.sym["qd"]), ca.vertcat(q, qd))
-    fail = _sel(ca.logic_or(ca.logic_or(ca.logic_or(xi < P["y_l"] - d_f, xi > P["y_u"] + d_f),
+    fail = _sel(ca.logic_or(ca.logic_or(ca.logic_or(xi_f < P["y_l"] - d_f, xi_f > P["y_u"] + d_f),
                                         ca.logic_or(r < P["y_l"] - P["fail_zmp"], r > P["y_u"] + P["fail_zmp"])),
                             ca.logic_or(ca.logic_not(loaded), clearance < 0)), 1, 0)
 
@@ -476,10 +480,10 @@ def controller_function(model: PlanarModel) -> ca.Function:
                                            ca.logic_and(on, ca.logic_not(loaded)))
     flags = ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0))
     aux = ca.vertcat(u0, sqd, u_nom, qdd, a, b, r, rw, flags, ca.vertcat(*kind_hi), ca.vertcat(*kind_lo),
-                     ca.vec(R["Mv"]), R["v0"], ca.vertcat(xi, C["omega0"], cp_y, fail, clearance))
+                     ca.vec(R["Mv"]), R["v0"], ca.vertcat(xi, C["omega0"], cp_y, fail, clearance, xi_f))
     pre = _cse_function("controller_rows", [xp, des, p], [data, need, aux])
     aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("qdd", n), ("a", n), ("b", 1), ("r", 1), ("rw", 3),
-               ("flags", 2), ("khi", m), ("klo", m), ("Mv", n * n), ("v0", n), ("cpv", 5)]
+               ("flags", 2), ("khi", m), ("klo", m), ("Mv", n * n), ("v0", n), ("cpv", 6)]
 
     # ---------------------------------------------- the QP and its phases (MX)
     lean = _qp_phases(n, m, levels)
@@ -529,7 +533,7 @@ def controller_function(model: PlanarModel) -> ca.Function:
     cp_act = anyof(act_hi[cp_k], act_lo[cp_k])
     cpv = A["cpv"]
     log = ca.vertcat(A["r"], rdot, mode, sing_s, A["rw"][2], A["qdd"], u, A["unom"], v, A["rw"][1], act, phase_s,
-                     steps_s, cpv[0], cpv[1], cpv[2], cp_act, cpv[3], cpv[4])
+                     steps_s, cpv[0], cpv[1], cpv[2], cp_act, cpv[3], cpv[4], cpv[5])
     post = _cse_function("controller_apply", [res_s, aux_s], [v, u, log])
     v_m, u_m, log_m = post(res_m, aux_m)
     return ca.Function(

@@ -6,7 +6,8 @@ whole-body CoM, ``xi = c_x + c_x' / omega0`` with ``omega0 = sqrt(g / c_z)``
 
     xi < y_l - d     or     xi > y_u + d        (d = ``fail_margin``, m)
 
-with ``[y_l, y_u]`` the controller's ZMP interval. Why: with the ZMP anywhere on the
+with ``[y_l, y_u]`` the controller's ZMP interval (the other parts of the flag: the ZMP off
+the real foot, an unloaded foot, a body point about to touch the ground). Why: with the ZMP anywhere on the
 foot, ``xi' = omega0 (xi - r) - L'/(m c_z omega0)``, so a capture point beyond the
 edge runs away from it at the rate ``omega0`` (the unstable eigenvalue of the zero
 dynamics with the ZMP held at that edge is about ``omega0``, see ``zmpguard phase``);
@@ -14,6 +15,20 @@ only angular momentum (arms, trunk) can bring it back, a bounded reserve that ``
 stands for. The flag is a function of the measured state alone, so it rises in the
 step the push arrives for pushes far beyond the reserve, and as ``xi`` runs away
 for the marginal ones.
+
+**Under law: capture** the law itself spends that reserve: it swings the trunk, arms and
+swing leg to bring the capture point back, and recovers pushes whose ``xi`` went well
+beyond 20 mm. The criterion then watches the quantity the law keeps,
+``xi_f = xi + cp_alpha L / (m c_z omega0)`` (logged ``xi_f``; ``xi`` for the other laws),
+with the law's own margin ``fail_margin`` = 50 mm (``CAPTURE_DEFAULTS["fail_margin_capture"]``;
+a scenario's ``controller.capture.fail_margin`` overrides it for every law). Both were
+chosen on the training seed 1 only (300 pushes per posture): over ``alpha`` in
+{0, 0.25, ..., 1.25} and the 10 mm grid of margins, the smallest margin with precision
+>= 0.96 and recall >= 0.97 in both postures (0.96, not 0.95: room for the sampling
+error of about 0.015 with some 160 failures). That was ``alpha = 0.5``, the law's own
+``cp_alpha``, at 50 mm (precision 0.963 / 0.975, recall 1.000 / 0.981, leaning /
+mid-foot); ``alpha = 0`` needed 70 mm, 0.25 and 0.75 60 mm, 1 80 mm. The held-out
+seed 2 is reported in the README.
 
 ``predicted_failure_at`` (s, or None) is the first time the flag is up (the summary
 and ``--json`` carry it); :class:`~zmpguard.runtime.controller.Controller` calls its
@@ -45,7 +60,7 @@ from zmpguard.runtime.probes import _WHOLE, law_scenarios, probe_scenario
 from zmpguard.runtime.scenario import Scenario
 
 __all__ = ["LATE", "MARGIN_GRID", "predicted_failure_at", "capture_excess", "com_phase", "FailureStudy", "failure_study",
-           "confusion_figure", "lead_time_figure", "capture_figure", "com_phase_figure"]
+           "study_figure", "confusion_figure", "lead_time_figure", "capture_figure", "com_phase_figure"]
 
 log = logging.getLogger(__name__)
 
@@ -70,10 +85,12 @@ def predicted_failure_at(res: Any, after: float | None = None) -> float | None:
 
 
 def capture_excess(res: Any) -> np.ndarray:
-    """Per step, how far the capture point is beyond the controller's ZMP interval (m;
-    negative inside): ``max(y_l - xi, xi - y_u)``. NaN where it is not finite."""
+    """Per step, how far the criterion's capture point is beyond the controller's ZMP interval
+    (m; negative inside): ``max(y_l - xi_f, xi_f - y_u)`` with ``xi_f`` the logged ``xi_f``
+    (``xi`` itself, under ``law: capture`` the law's kept capture point), or ``xi`` for a run
+    that does not carry it. NaN where it is not finite."""
     y_l, y_u = res.scenario.admissible
-    xi = np.asarray(res.capture, float)
+    xi = np.asarray(res.capture_f if getattr(res, "capture_f", None) is not None else res.capture, float)
     return np.maximum(y_l - xi, xi - y_u)
 
 
@@ -217,6 +234,27 @@ class FailureStudy:
             out.append(c)
         return out
 
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "FailureStudy":
+        """The study back from the JSON ``zmpguard failure --out`` writes (``to_dict`` plus
+        ``records``), e.g. to redraw its figures without running it again."""
+        def spec(v: Any) -> tuple[str, tuple[float, ...]]:
+            if isinstance(v, Mapping):
+                (kind, vals), = v.items()
+                return str(kind), tuple(float(x) for x in vals)
+            return "fixed", (float(v),)
+
+        try:
+            d = data["distribution"]
+            dist = Distribution(tuple(d["points"]), tuple(float(w) for w in d["points"].values()),
+                                spec(d["direction_deg"]), spec(d["impulse"]), spec(d["time"]))
+            return cls(str(data["robot"]), str(data["scenario"]), str(data["law"]), int(data["seed"]),
+                       int(data["samples"]), float(data["fail_margin"]), dist, list(data["records"]),
+                       float(data.get("wall_s", 0.0)))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SimulationError(f"not a failure study written by zmpguard failure --out ({exc}); "
+                                  "run the study again") from None
+
     def to_dict(self, sweep: bool = True) -> dict[str, Any]:
         """The ``--json`` object (records left out)."""
         c = self.confusion()
@@ -267,6 +305,20 @@ def _axes(ax: Any, size: tuple[float, float] = (5.0, 4.0)) -> tuple[Any, Any]:
 
     fig = Figure(figsize=size)
     return fig, fig.add_subplot(1, 1, 1)
+
+
+def study_figure(study: FailureStudy, margin: float | None = None) -> Any:
+    """One figure of three panels: :func:`confusion_figure`, the push-to-prediction and the
+    prediction-to-verdict histograms (:func:`lead_time_figure`); returns the figure."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(18.2, 5.2))
+    axes = fig.subplots(1, 3)
+    confusion_figure(study, ax=axes[0], margin=margin)
+    lead_time_figure(study, ax=axes[1], margin=margin)
+    lead_time_figure(study, ax=axes[2], margin=margin, kind="warning")
+    fig.tight_layout()
+    return fig
 
 
 def confusion_figure(study: FailureStudy, ax: Any = None, margin: float | None = None) -> Any:

@@ -87,6 +87,7 @@ NO_LIMIT = 1.0e9
 #: defaults of the capture-point condition (``law: capture``) and the failure criterion
 #: (see zmpguard.codegen.capture and zmpguard.runtime.failure)
 CAPTURE_DEFAULTS: dict[str, float] = {"cp_lam": 20.0, "cp_rate": 45.0, "cp_inset": 0.02, "cp_alpha": 0.5, "cp_hold": 0.03, "fail_margin": 0.02,
+                                      "fail_margin_capture": 0.05,
                                       "fail_horizon": 0.01, "fail_zmp": 1e-4}
 
 
@@ -273,7 +274,7 @@ class ControllerParams:
     cp_inset: float = CAPTURE_DEFAULTS["cp_inset"]
     cp_alpha: float = CAPTURE_DEFAULTS["cp_alpha"]
     cp_hold: float = CAPTURE_DEFAULTS["cp_hold"]
-    fail_margin: float = CAPTURE_DEFAULTS["fail_margin"]
+    fail_margin: float | None = None
     fail_horizon: float = CAPTURE_DEFAULTS["fail_horizon"]
     fail_zmp: float = CAPTURE_DEFAULTS["fail_zmp"]
 
@@ -304,6 +305,8 @@ class ControllerParams:
         s(self, "cp_inset", _finite(self.cp_inset, "cp_inset"))
         s(self, "cp_alpha", _finite(self.cp_alpha, "cp_alpha"))
         s(self, "cp_hold", _finite(self.cp_hold, "cp_hold", nonneg=True))
+        if self.fail_margin is None:  # the criterion's margin is the law's (see CAPTURE_DEFAULTS)
+            s(self, "fail_margin", CAPTURE_DEFAULTS["fail_margin_capture" if self.law == "capture" else "fail_margin"])
         s(self, "fail_margin", _finite(self.fail_margin, "fail_margin"))
         s(self, "fail_horizon", _finite(self.fail_horizon, "fail_horizon", nonneg=True))
         s(self, "fail_zmp", _finite(self.fail_zmp, "fail_zmp", nonneg=True))

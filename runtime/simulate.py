@@ -98,6 +98,7 @@ class SimulationResult:
     capture_active: np.ndarray | None = None
     failure_flag: np.ndarray | None = None
     clearance: np.ndarray | None = None  # per step: least predicted height of a body point (m)
+    capture_f: np.ndarray | None = None  # per step: the capture point the failure criterion watches (m)
 
     @property
     def invariance(self) -> bool:
@@ -358,6 +359,7 @@ def simulate(
         res.capture, res.capture_omega, res.capture_y = L["xi"][0].copy(), L["omega0"][0].copy(), L["cp_y"][0].copy()
         res.capture_active, res.failure_flag = L["cp_act"][0] > 0.5, L["fail"][0] > 0.5
         res.clearance = L["clearance"][0].copy() if "clearance" in L else None
+        res.capture_f = L["xi_f"][0].copy() if "xi_f" in L else None
     res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
     for msg in res.summary["warnings"]:
         log.log(logging.WARNING if warn else logging.DEBUG, "%s: %s", scenario.name, msg)
@@ -365,7 +367,8 @@ def simulate(
 
 
 #: the per-step capture-point fields of SimulationResult that save/load carry when present
-_CAPTURE_FIELDS = ("capture", "capture_omega", "capture_y", "capture_active", "failure_flag", "clearance")
+_CAPTURE_FIELDS = ("capture", "capture_omega", "capture_y", "capture_active", "failure_flag", "clearance",
+                   "capture_f")
 
 
 def check_actuators(build: Any, scenario: Scenario) -> None:

@@ -202,6 +202,41 @@ def test_holding_the_nominal_raises_the_mid_foot_limit(h8, midfoot):
     assert not f["recovered"] or f["joints_outside_limits"]  # without the hold it crosses the shoulder's stop
 
 
+def test_criterion_watches_the_law_s_own_capture_point(h8, push):
+    """Under law capture the flag is on ``xi + cp_alpha L/(m c_z omega0)`` (logged ``xi_f``) at the
+    law's margin (50 mm); under the greedy laws on ``xi`` at 20 mm."""
+    import casadi as ca
+
+    from zmpguard.codegen import build_model
+    from zmpguard.codegen.capture import centroidal_momentum_expr
+    from zmpguard.runtime.failure import capture_excess
+
+    model = build_model("humanoid8")
+    s = model.sym
+    f = ca.Function("L", [s["q"], s["qd"]], [centroidal_momentum_expr(model), s["com"][1]])
+    mass = float(model.description.total_mass)
+    sc = scale_push(push, 0, 50.0)
+    w = simulate(h8, sc, warn=False)
+    np.testing.assert_array_equal(w.capture_f, w.capture)
+    c = simulate(h8, sc.with_law("capture"), warn=False)
+    for k in (1999, 2000, 2100, 3000):
+        L, cz = (float(x) for x in f(c.q[k], c.qd[k]))
+        want = c.capture[k] + CAPTURE_DEFAULTS["cp_alpha"] * L / (mass * cz * c.capture_omega[k])
+        assert c.capture_f[k] == pytest.approx(want, abs=1e-9)
+    # the 50 N s push that law capture recovers stays within the law's margin, and is not flagged
+    assert np.nanmax(capture_excess(c)) < CAPTURE_DEFAULTS["fail_margin_capture"] and not c.failure_flag.any()
+    # a 60 N s push it does not: the flag rises in the step the capture point passes the margin
+    big = simulate(h8, scale_push(push, 0, 60.0).with_law("capture"), warn=False)
+    assert not big.summary["recovered"]
+    k = int(np.flatnonzero(capture_excess(big) > CAPTURE_DEFAULTS["fail_margin_capture"])[0])
+    assert int(np.flatnonzero(big.failure_flag)[0]) == k and big.summary["predicted_failure_at"] == big.t[k]
+    assert ControllerParams(n=2, KP=1, KD=1, KA=1, y_l=0, y_u=1, dt=0.001, law="capture").fail_margin == 0.05
+    assert ControllerParams(n=2, KP=1, KD=1, KA=1, y_l=0, y_u=1, dt=0.001).fail_margin == 0.02
+    assert ControllerParams(n=2, KP=1, KD=1, KA=1, y_l=0, y_u=1, dt=0.001, law="capture",
+                            fail_margin=0.03).fail_margin == 0.03
+    assert sc.with_law("capture").controller_params(h8.description).fail_margin == 0.05
+
+
 def test_capture_parameters_pack_and_validate(h8, push):
     assert LAWS["capture"] == 4
     sc = dataclasses.replace(push, controller=dataclasses.replace(push.controller, law="capture",
@@ -267,7 +302,14 @@ def test_cli_failure_and_capture(h8, tmp_path):
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     c = d["confusion"]
-    assert c["n"] == 4 and c["tp"] + c["fp"] + c["fn"] + c["tn"] == 4 and len(d["files"]) == 4
+    assert c["n"] == 4 and c["tp"] + c["fp"] + c["fn"] + c["tn"] == 4 and len(d["files"]) == 5
+    # the study comes back from its JSON with the same confusion matrix, and redraws
+    from zmpguard.runtime.failure import FailureStudy, study_figure
+
+    js = [f for f in d["files"] if f.endswith(".json")][0]
+    back = FailureStudy.from_dict(json.load(open(js)))
+    assert back.confusion() == {k: v for k, v in c.items()} and back.distribution.to_dict() == d["distribution"]
+    assert len(study_figure(back).axes) == 3
     r = CliRunner().invoke(main, ["capture", "humanoid8", "--impulse", "50", "-o", str(tmp_path / "c.png"),
                                   "--phase", str(tmp_path / "p.png"), "--json"])
     assert r.exit_code == 0, r.output
@@ -284,17 +326,19 @@ def test_cli_failure_and_capture(h8, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("law", ["weighted", "capture"])
 @pytest.mark.parametrize("scenario", ["one_leg_push", "one_leg_push_midfoot"])
-def test_failure_criterion_over_1000_pushes(h8, scenario):
+def test_failure_criterion_over_1000_pushes(h8, scenario, law):
     """The issue's figures: precision and recall of "will not recover" >= 0.95, median push
-    to prediction <= 100 ms, over 1000 random pushes (seed 2; the margins were chosen on seed 1)."""
+    to prediction <= 100 ms, over 1000 random pushes (seed 2; the margins were chosen on seed 1),
+    under the weighted law and under law capture (its own margin and capture point)."""
     from zmpguard.runtime.executors import open_executor
     from zmpguard.runtime.failure import failure_study
     from zmpguard.runtime.scenario import load_scenario
 
     sc = load_scenario(scenario, h8.joint_names, h8.point_names, tuple(h8.support))
     with open_executor("processes", 2) as ex:
-        st = failure_study(h8, sc, 1000, seed=2, executor=ex)
+        st = failure_study(h8, sc, 1000, seed=2, law=law, executor=ex)
     c = st.confusion()
     assert c["precision"] >= 0.95 and c["recall"] >= 0.95
     assert c["lead_median_s"] <= 0.1
