@@ -79,11 +79,13 @@ def log_layout(n: int) -> list[tuple[str, int]]:
     ``omega0`` its pendulum rate (1/s), ``cp_y`` the larger of its two invariance functions
     (m; > 0: the capture condition is violated), ``cp_act`` 0/1 the capture row active in the
     QP (``law: capture``), ``fail`` 0/1 the failure criterion (see :mod:`zmpguard.runtime.failure`),
-    ``clearance`` the least predicted height of a body point (m, :func:`ground_clearance_expr`)."""
+    ``clearance`` the least predicted height of a body point (m, :func:`ground_clearance_expr`),
+    ``xi_f`` the capture point the criterion watches (m: ``xi`` itself, under ``law: capture`` the
+    law's kept ``xi + cp_alpha L/(m c_z omega0)``)."""
     return [("r", 1), ("rdot", 1), ("mode", 1), ("singular", 1), ("fz", 1),
             ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("fx", 1),
             ("act", len(KINDS)), ("infeasible", 1), ("qp_steps", 1),
-            ("xi", 1), ("omega0", 1), ("cp_y", 1), ("cp_act", 1), ("fail", 1), ("clearance", 1)]
+            ("xi", 1), ("omega0", 1), ("cp_y", 1), ("cp_act", 1), ("fail", 1), ("clearance", 1), ("xi_f", 1)]
 
 
 def corrective_control(
@@ -428,16 +430,18 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # the failure criterion (zmpguard.runtime.failure): the capture point beyond the interval by
     # fail_margin, the ZMP beyond it by fail_zmp (off the real foot: a push threw it out), an
     # unloaded foot, or a body point about to touch the ground
+    # (under law: capture the capture point the law itself keeps, with its share of the momentum)
     d_f = P["fail_margin"]
+    xi_f = _sel(P["law"] == LAWS["capture"], C["xi_a"], xi)
     clearance = ground_clearance_expr(model, P["fail_horizon"])
     clearance = ca.substitute(clearance, ca.vertcat(model.sym["q"], model.sym["qd"]), ca.vertcat(q, qd))
-    fail = _sel(ca.logic_or(ca.logic_or(ca.logic_or(xi < P["y_l"] - d_f, xi > P["y_u"] + d_f),
+    fail = _sel(ca.logic_or(ca.logic_or(ca.logic_or(xi_f < P["y_l"] - d_f, xi_f > P["y_u"] + d_f),
                                         ca.logic_or(r < P["y_l"] - P["fail_zmp"], r > P["y_u"] + P["fail_zmp"])),
                             ca.logic_or(ca.logic_not(loaded), clearance < 0)), 1, 0)
     sing0 = _sel(ca.logic_and(on, ca.logic_not(loaded)), 1, 0)
     z1 = ca.SX.zeros(1)
     log_nom = ca.vertcat(r, rdot_nom, z1, sing0, fz, qdd, u_nom, u_nom, v_nom, fx, ca.SX.zeros(len(KINDS)), z1, z1,
-                         xi, C["omega0"], cp_y, z1, fail, clearance)
+                         xi, C["omega0"], cp_y, z1, fail, clearance, xi_f)
     carry = ca.vertcat(log_nom, rw_dot, my, ca.vec(ca.densify(Mq).T))
     nominal = _cse_function("controller_nominal", [xp, des, p], [ca.densify(carry), _sel(maybe, 1, 0)])
 
@@ -616,7 +620,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     cp_k = 4 + 2 * n  # the capture row
     cp_act = anyof(act_hi[cp_k], act_lo[cp_k])
     log = ca.vertcat(LG["r"], rdot, mode, sing_s, LG["fz"], LG["qdd"], u, LG["u_nom"], v, LG["fx"], act, phase_s,
-                     steps_s, LG["xi"], LG["omega0"], LG["cp_y"], cp_act, LG["fail"], LG["clearance"])
+                     steps_s, LG["xi"], LG["omega0"], LG["cp_y"], cp_act, LG["fail"], LG["clearance"], LG["xi_f"])
     post = _cse_function("controller_apply", [res_s, aux_s, cy_s], [v, u, log])
 
     # ---------------------------------------------- the QP and its phases (MX)
