@@ -30,7 +30,8 @@ Layout of ``p`` (:func:`param_layout`, sizes for ``n`` joints, SI units):
 ``cp_alpha``   1     weight of the centroidal angular momentum in the kept capture point (0: the CoM's)
 ``cp_hold``    1     capture law: the nominal's posture feedback fades out over this much of the capture
                      condition's invariance function (m; 0: the nominal is never held)
-``fail_margin`` 1    failure criterion: capture point this far beyond ``[y_l, y_u]`` (m)
+``fail_margin`` 1    failure criterion: capture point this far beyond ``[y_l, y_u]`` (m; default
+                     20 mm, under ``law: capture`` 50 mm on that law's kept capture point)
 ``fail_horizon`` 1   failure criterion: horizon of the predicted ground clearance (s)
 ``fail_zmp``   1     failure criterion: the ZMP this far beyond ``[y_l, y_u]`` (m; scenarios: margin + 0.1 mm)
 =============  ====  ==========================================================
@@ -241,7 +242,11 @@ class ControllerParams:
             ``None``: no limit (packed as :data:`NO_LIMIT`); enabling a condition without
             its limits is refused.
         cp_lam, cp_rate (1/s), cp_inset (m): the capture-point condition of ``law: capture``.
-        fail_margin (m), fail_horizon (s), fail_zmp (m): the failure criterion (every law).
+        fail_margin (m), fail_horizon (s), fail_zmp (m): the failure criterion (every law);
+            ``fail_margin`` None: the law's default (``CAPTURE_DEFAULTS["fail_margin_capture"]``
+            under ``law: capture``, else ``CAPTURE_DEFAULTS["fail_margin"]``).
+        cp_alpha, cp_hold (m): the share of the centroidal momentum in the kept capture point and
+            the fade of the nominal's posture feedback (``zmpguard.codegen.capture.held_nominal``).
 
     Every value is checked when the object is made; a bad one raises
     :class:`~zmpguard.runtime.errors.ParameterError` naming the field.
