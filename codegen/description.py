@@ -46,6 +46,18 @@ from typing import Any, Mapping
 
 import yaml
 
+from zmpguard.codegen import description_fields as _fields
+from zmpguard.codegen.description_fields import (
+    DEFAULT_MOTOR_K,
+    MAX_ANGLE,
+    MAX_GRAVITY,
+    MAX_INERTIA,
+    MAX_K,
+    MAX_LENGTH,
+    MAX_LINKS,
+    MAX_MASS,
+)
+from zmpguard.codegen.description_fields import OPTIONAL_LIMITS as _OPTIONAL_LIMITS
 from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
 from zmpguard.runtime.inputs import excerpt
@@ -67,34 +79,9 @@ __all__ = [
     "MAX_LINKS",
 ]
 
-#: Motor constant K (1/s) used when a source (URDF) has none: a 10 ms time constant.
-DEFAULT_MOTOR_K = 100.0
-
-# Ranges of the numbers a description accepts. Each is orders of magnitude beyond
-# any legged robot (1.9 m and 76 kg for the bundled humanoid) and small enough
-# that every product the model forms (m g r, m r^2, n links deep) stays below
-# about 1e30, far from double overflow (1.8e308): a description that passes
-# cannot overflow M, the bias or the ZMP by its numbers alone.
-#: |coordinate| (joint origins, CoMs, points, support), m
-MAX_LENGTH = 1.0e3
-#: |angle| (joint pitch and limits), rad: 16 turns
-MAX_ANGLE = 100.0
-#: link mass, kg
-MAX_MASS = 1.0e6
-#: rotational inertia about the CoM, kg m^2
-MAX_INERTIA = 1.0e9
-#: motor constant K, 1/s (a 1 microsecond motor time constant)
-MAX_K = 1.0e6
-#: gravity, m/s^2 (100 g)
-MAX_GRAVITY = 1.0e3
-#: number of links; the generated C grows with the tree, 200 is beyond any humanoid
-MAX_LINKS = 200
-
 _TOP_KEYS = {"name", "description", "gravity", "support", "links", "provenance"}
 _LINK_KEYS = {"name", "parent", "joint", "mass", "com", "inertia", "points"}
 _JOINT_KEYS = {"name", "origin", "pitch", "axis", "limits", "K", "velocity_limit", "effort_limit", "input_limit"}
-#: optional per-joint limits the controller can enforce (YAML key -> unit)
-_OPTIONAL_LIMITS = {"velocity_limit": "rad/s", "effort_limit": "N m", "input_limit": "N m/s"}
 
 
 @dataclass(frozen=True)
@@ -294,48 +281,14 @@ class RobotDescription:
 
 
 # ---------------------------------------------------------------- validation
-def _where(path: str, key: str | int) -> str:
-    return f"{path}[{key}]" if isinstance(key, int) else (f"{path}.{key}" if path else key)
-
-
-def _mapping(value: Any, where: str) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise DescriptionError(f"expected a mapping, found {type(value).__name__}", field=where)
-    for k in value:
-        if not isinstance(k, str):
-            raise DescriptionError(f"keys must be strings, found {excerpt(k)}", field=where)
-    return value
-
-
-def _no_unknown(value: Mapping[str, Any], allowed: set[str], where: str) -> None:
-    unknown = sorted(set(value) - allowed)
-    if unknown:
-        shown = ", ".join(excerpt(k, 30) for k in unknown[:5]) + (f" and {len(unknown) - 5} more" if len(unknown) > 5 else "")
-        raise DescriptionError(
-            f"unknown key(s) {shown}; allowed: {', '.join(sorted(allowed))}",
-            field=where or None,
-        )
-
-
-def _required(value: Mapping[str, Any], key: str, where: str) -> Any:
-    if key not in value:
-        raise DescriptionError("missing required field", field=_where(where, key))
-    return value[key]
-
-
-def _number(value: Any, where: str, bound: float | None = None, unit: str = "") -> float:
-    """A finite float, with ``|value| <= bound`` when a bound is given."""
-    return inputs.number(value, where, DescriptionError, lo=None if bound is None else -bound, hi=bound, unit=unit)
-
-
-def _pair(value: Any, where: str, bound: float | None = MAX_LENGTH, unit: str = "m") -> tuple[float, float]:
-    if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise DescriptionError(f"expected a pair [x, z], found {excerpt(value)}", field=where)
-    return (_number(value[0], _where(where, 0), bound, unit), _number(value[1], _where(where, 1), bound, unit))
-
-
-def _name(value: Any, where: str) -> str:
-    return inputs.check_name(value, where, DescriptionError)
+# The checks both layouts share live in codegen/description_fields.py.
+_where = _fields.where
+_mapping = _fields.mapping
+_no_unknown = _fields.no_unknown
+_required = _fields.required
+_number = _fields.number
+_pair = _fields.pair
+_name = _fields.name
 
 
 def _parse_joint(value: Any, where: str) -> Joint:
@@ -362,45 +315,17 @@ def _parse_joint(value: Any, where: str) -> Joint:
             f"joint {name!r} has axis {excerpt(axis_raw)}: only 'y' or '-y' are planar (x-z plane)",
             field=_where(where, "axis"),
         )
-    limits = j.get("limits", [-math.pi, math.pi])
-    lower, upper = _pair(limits, _where(where, "limits"), MAX_ANGLE, "rad")
-    if not lower < upper:
-        raise DescriptionError(
-            f"joint {name!r} has lower limit {lower} >= upper limit {upper}; give [lower, upper]",
-            field=_where(where, "limits"),
-        )
-    K = _number(j.get("K", DEFAULT_MOTOR_K), _where(where, "K"), MAX_K, "1/s")
-    if K <= 0:
-        raise DescriptionError(
-            f"motor constant K must be > 0 (1/s), found {K}", field=_where(where, "K")
-        )
+    lower, upper = _fields.joint_limits(j, name, where)
+    K = _fields.motor_K(j, where)
     return Joint(name=name, origin=origin, pitch=pitch, axis=axis, lower=lower, upper=upper, K=K,
-                 **_parse_optional_limits(j, name, where))
-
-
-def _parse_optional_limits(j: Mapping[str, Any], name: str, where: str) -> dict[str, float | None]:
-    """The optional ``velocity_limit``, ``effort_limit`` and ``input_limit`` (> 0 when given)."""
-    out: dict[str, float | None] = {}
-    for key, unit in _OPTIONAL_LIMITS.items():
-        raw = j.get(key)
-        if raw is None:
-            out[key] = None
-            continue
-        val = _number(raw, _where(where, key))
-        if val <= 0:
-            raise DescriptionError(f"joint {name!r}: {key} must be > 0 ({unit}), found {val}",
-                                   field=_where(where, key))
-        out[key] = val
-    return out
+                 **_fields.optional_limits(j, name, where))
 
 
 def _parse_link(value: Any, where: str) -> Link:
     lk = _mapping(value, where)
     _no_unknown(lk, _LINK_KEYS, where)
     name = _name(_required(lk, "name", where), _where(where, "name"))
-    mass = _number(_required(lk, "mass", where), _where(where, "mass"), MAX_MASS, "kg")
-    if mass <= 0:
-        raise DescriptionError(f"link {name!r} has mass {mass}; masses must be > 0 kg", _where(where, "mass"))
+    mass = _fields.link_mass(lk, name, where)
     com = _pair(_required(lk, "com", where), _where(where, "com"))
     inertia = _number(_required(lk, "inertia", where), _where(where, "inertia"), MAX_INERTIA, "kg m^2")
     if inertia < 0:
@@ -409,21 +334,8 @@ def _parse_link(value: Any, where: str) -> Link:
             "kg m^2 (0 for a point mass)",
             _where(where, "inertia"),
         )
-    parent = lk.get("parent")
-    joint = None
-    if parent is not None:
-        parent = _name(parent, _where(where, "parent"))
-        joint = _parse_joint(_required(lk, "joint", where), _where(where, "joint"))
-    elif "joint" in lk:
-        raise DescriptionError(
-            f"link {name!r} has a joint but no parent; give its parent link", _where(where, "parent")
-        )
-    pts_raw = lk.get("points", {}) or {}
-    pts = _mapping(pts_raw, _where(where, "points"))
-    points = {}
-    for k, v in pts.items():
-        pname = _name(k, _where(where, "points"))
-        points[pname] = _pair(v, _where(_where(where, "points"), pname))
+    parent, joint = _fields.link_parent_joint(lk, name, where, _parse_joint)
+    points = _fields.link_points(lk, where, _pair)
     return Link(name=name, mass=mass, com=com, inertia=inertia, parent=parent, joint=joint, points=points)
 
 
@@ -434,27 +346,15 @@ def _parse(data: Any, source: str) -> RobotDescription:
 
         return parse_spatial(top, source)  # type: ignore[return-value]
     _no_unknown(top, _TOP_KEYS, "")
-    name = inputs.check_name(_required(top, "name", ""), "name", DescriptionError, what="robot name")
-    description = top.get("description", "") or ""
-    if not isinstance(description, str):
-        raise DescriptionError("expected text", field="description")
-    if len(description) > 10_000:
-        raise DescriptionError(f"{len(description):,} characters; at most 10,000", field="description")
-    gravity = _number(top.get("gravity", 9.81), "gravity", MAX_GRAVITY, "m/s^2")
-    if gravity <= 0:
-        raise DescriptionError(f"gravity must be > 0 m/s^2 (it acts along -z), found {gravity}", "gravity")
+    name, description, gravity = _fields.top_fields(top)
     heel, toe = _pair(_required(top, "support", ""), "support")
     if not heel < toe:
         raise DescriptionError(
             f"support interval has heel {heel} >= toe {toe}; give [heel, toe] in world x", "support"
         )
-    raw_links = _required(top, "links", "")
-    if not isinstance(raw_links, (list, tuple)) or not raw_links:
-        raise DescriptionError("expected a non-empty list of links", field="links")
-    if len(raw_links) > MAX_LINKS:
-        raise DescriptionError(f"{len(raw_links)} links; at most {MAX_LINKS}", field="links")
+    raw_links = _fields.link_list(top)
     links = [_parse_link(v, f"links[{i}]") for i, v in enumerate(raw_links)]
-    provenance = _mapping(top.get("provenance", {}) or {}, "provenance")
+    provenance = _fields.provenance(top)
     desc = _assemble(name, links, (heel, toe), gravity, description)
     if provenance:
         desc = dataclasses.replace(desc, provenance=copy.deepcopy(dict(provenance)))
@@ -464,66 +364,9 @@ def _parse(data: Any, source: str) -> RobotDescription:
 def _assemble(
     name: str, links: list[Link], support: tuple[float, float], gravity: float, description: str
 ) -> RobotDescription:
-    """Check the tree (one root, known parents, no cycles, unique names) and order it."""
-    seen: dict[str, int] = {}
-    for i, lk in enumerate(links):
-        if lk.name in seen:
-            raise DescriptionError(
-                f"duplicate link name {lk.name!r} (also links[{seen[lk.name]}])", f"links[{i}].name"
-            )
-        seen[lk.name] = i
-    joints: dict[str, int] = {}
-    points: dict[str, int] = {}
-    for i, lk in enumerate(links):
-        if lk.joint is not None:
-            if lk.joint.name in joints:
-                raise DescriptionError(
-                    f"duplicate joint name {lk.joint.name!r} (also links[{joints[lk.joint.name]}])",
-                    f"links[{i}].joint.name",
-                )
-            joints[lk.joint.name] = i
-        for p in lk.points:
-            if p in points:
-                raise DescriptionError(
-                    f"duplicate point name {p!r} (also on links[{points[p]}])", f"links[{i}].points.{p}"
-                )
-            points[p] = i
-    roots = [i for i, lk in enumerate(links) if lk.parent is None]
-    if len(roots) != 1:
-        raise DescriptionError(
-            f"expected exactly one root link (the stance foot, no parent), found {len(roots)}"
-            + (f": {', '.join(links[i].name for i in roots)}" if roots else ""),
-            field="links",
-        )
-    for i, lk in enumerate(links):
-        if lk.parent is not None and lk.parent not in seen:
-            raise DescriptionError(
-                f"link {lk.name!r} names unknown parent {lk.parent!r}", f"links[{i}].parent"
-            )
-        if lk.parent == lk.name:
-            raise DescriptionError(f"link {lk.name!r} is its own parent", f"links[{i}].parent")
-    # Every link must reach the root; a link that does not sits on a cycle.
-    for i, lk in enumerate(links):
-        trail = [lk.name]
-        cur = lk
-        while cur.parent is not None:
-            if cur.parent in trail:
-                raise DescriptionError(
-                    f"links form a cycle: {' -> '.join(trail + [cur.parent])}", f"links[{i}].parent"
-                )
-            trail.append(cur.parent)
-            cur = links[seen[cur.parent]]
-    # Stable topological order: depth-first from the root, children in file order.
-    children: dict[str, list[Link]] = {lk.name: [] for lk in links}
-    for lk in links:
-        if lk.parent is not None:
-            children[lk.parent].append(lk)
-    order: list[Link] = []
-    stack = [links[roots[0]]]
-    while stack:
-        lk = stack.pop()
-        order.append(lk)
-        stack.extend(reversed(children[lk.name]))
+    """Check the tree (one root, known parents, no cycles, unique names), order it
+    and check the robot's validity (codegen/validity.py)."""
+    order, seen = _fields.tree_order(links, "the stance foot")
     desc = RobotDescription(
         name=name, links=tuple(order), support=support, gravity=gravity, description=description
     )

@@ -50,19 +50,14 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from zmpguard.codegen import description as _planar
-from zmpguard.codegen.description import (
+from zmpguard.codegen import description_fields as _fields
+from zmpguard.codegen.description import RobotDescription
+from zmpguard.codegen.description_fields import (
     DEFAULT_MOTOR_K,
     MAX_ANGLE,
-    MAX_GRAVITY,
     MAX_INERTIA,
-    MAX_K,
     MAX_LENGTH,
-    MAX_LINKS,
-    MAX_MASS,
-    RobotDescription,
 )
-from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
 from zmpguard.runtime.inputs import excerpt
 
@@ -255,12 +250,13 @@ class SpatialDescription:
 
 
 # ---------------------------------------------------------------- validation
-_w = _planar._where
-_number = _planar._number
-_mapping = _planar._mapping
-_no_unknown = _planar._no_unknown
-_required = _planar._required
-_name = _planar._name
+# The checks both layouts share live in codegen/description_fields.py.
+_w = _fields.where
+_number = _fields.number
+_mapping = _fields.mapping
+_no_unknown = _fields.no_unknown
+_required = _fields.required
+_name = _fields.name
 
 
 def _vec(value: Any, n: int, where: str, bound: float = MAX_LENGTH, unit: str = "m") -> tuple[float, ...]:
@@ -295,35 +291,22 @@ def _parse_joint(value: Any, where: str) -> SpatialJoint:
                                field=_w(where, "axis"))
     if abs(norm - 1.0) > 1e-12:  # a unit axis is kept as written, so a description round-trips exactly
         axis = axis / norm
-    lower, upper = _planar._pair(j.get("limits", [-math.pi, math.pi]), _w(where, "limits"), MAX_ANGLE, "rad")
-    if not lower < upper:
-        raise DescriptionError(f"joint {name!r} has lower limit {lower} >= upper limit {upper}; give [lower, upper]",
-                               field=_w(where, "limits"))
-    K = _number(j.get("K", DEFAULT_MOTOR_K), _w(where, "K"), MAX_K, "1/s")
-    if K <= 0:
-        raise DescriptionError(f"motor constant K must be > 0 (1/s), found {K}", field=_w(where, "K"))
+    lower, upper = _fields.joint_limits(j, name, where)
+    K = _fields.motor_K(j, where)
     return SpatialJoint(name=name, origin=origin, rpy=rpy, axis=tuple(float(a) for a in axis),  # type: ignore[arg-type]
-                        lower=lower, upper=upper, K=K, **_planar._parse_optional_limits(j, name, where))
+                        lower=lower, upper=upper, K=K, **_fields.optional_limits(j, name, where))
 
 
 def _parse_link(value: Any, where: str) -> SpatialLink:
     lk = _mapping(value, where)
     _no_unknown(lk, _LINK_KEYS, where)
     name = _name(_required(lk, "name", where), _w(where, "name"))
-    mass = _number(_required(lk, "mass", where), _w(where, "mass"), MAX_MASS, "kg")
-    if mass <= 0:
-        raise DescriptionError(f"link {name!r} has mass {mass}; masses must be > 0 kg", _w(where, "mass"))
+    mass = _fields.link_mass(lk, name, where)
     com = _vec(_required(lk, "com", where), 3, _w(where, "com"))
     inertia = _vec(_required(lk, "inertia", where), 6, _w(where, "inertia"), MAX_INERTIA, "kg m^2")
     _check_inertia(name, inertia, _w(where, "inertia"))
-    parent, joint = lk.get("parent"), None
-    if parent is not None:
-        parent = _name(parent, _w(where, "parent"))
-        joint = _parse_joint(_required(lk, "joint", where), _w(where, "joint"))
-    elif "joint" in lk:
-        raise DescriptionError(f"link {name!r} has a joint but no parent; give its parent link", _w(where, "parent"))
-    pts = _mapping(lk.get("points", {}) or {}, _w(where, "points"))
-    points = {_name(k, _w(where, "points")): _vec(v, 3, _w(_w(where, "points"), k)) for k, v in pts.items()}
+    parent, joint = _fields.link_parent_joint(lk, name, where, _parse_joint)
+    points = _fields.link_points(lk, where, lambda v, w: _vec(v, 3, w))
     return SpatialLink(name=name, mass=mass, com=com, inertia=inertia, parent=parent, joint=joint,  # type: ignore[arg-type]
                        points=points)
 
@@ -358,73 +341,21 @@ def parse_spatial(data: Any, source: str = "description") -> SpatialDescription:
     _no_unknown(top, _TOP_KEYS, "")
     if top.get("model") != "spatial":
         raise DescriptionError(f"expected model: spatial, found {excerpt(top.get('model'))}", field="model")
-    name = inputs.check_name(_required(top, "name", ""), "name", DescriptionError, what="robot name")
-    description = top.get("description", "") or ""
-    if not isinstance(description, str) or len(description) > 10_000:
-        raise DescriptionError("expected text of at most 10,000 characters", field="description")
-    gravity = _number(top.get("gravity", 9.81), "gravity", MAX_GRAVITY, "m/s^2")
-    if gravity <= 0:
-        raise DescriptionError(f"gravity must be > 0 m/s^2 (it acts along -z), found {gravity}", "gravity")
+    name, description, gravity = _fields.top_fields(top)
     raw_support = _required(top, "support", "")
     if not isinstance(raw_support, (list, tuple)):
         raise DescriptionError("expected a list of vertices [x, y] (m, sole frame)", field="support")
     verts = np.array([_vec(v, 2, f"support[{i}]") for i, v in enumerate(raw_support)]).reshape(-1, 2)
     verts = convex_ccw(verts)
-    raw_links = _required(top, "links", "")
-    if not isinstance(raw_links, (list, tuple)) or not raw_links:
-        raise DescriptionError("expected a non-empty list of links", field="links")
-    if len(raw_links) > MAX_LINKS:
-        raise DescriptionError(f"{len(raw_links)} links; at most {MAX_LINKS}", field="links")
+    raw_links = _fields.link_list(top)
     links = [_parse_link(v, f"links[{i}]") for i, v in enumerate(raw_links)]
-    order = _tree_order(links)
+    order, _ = _fields.tree_order(links, "the stance sole")
     desc = SpatialDescription(name=name, links=tuple(order), support=tuple((float(x), float(y)) for x, y in verts),
                               gravity=gravity, description=description)
-    prov = _mapping(top.get("provenance", {}) or {}, "provenance")
+    prov = _fields.provenance(top)
     if prov:
         desc = dataclasses.replace(desc, provenance=copy.deepcopy(dict(prov)))
     return desc
-
-
-def _tree_order(links: list[SpatialLink]) -> list[SpatialLink]:
-    """One root, known parents, unique names, no cycles; depth-first order from the root."""
-    seen: dict[str, int] = {}
-    joints: set[str] = set()
-    points: set[str] = set()
-    for i, lk in enumerate(links):
-        if lk.name in seen:
-            raise DescriptionError(f"duplicate link name {lk.name!r} (also links[{seen[lk.name]}])",
-                                   f"links[{i}].name")
-        seen[lk.name] = i
-        if lk.joint is not None:
-            if lk.joint.name in joints:
-                raise DescriptionError(f"duplicate joint name {lk.joint.name!r}", f"links[{i}].joint.name")
-            joints.add(lk.joint.name)
-        for p in lk.points:
-            if p in points:
-                raise DescriptionError(f"duplicate point name {p!r}", f"links[{i}].points.{p}")
-            points.add(p)
-    roots = [lk for lk in links if lk.parent is None]
-    if len(roots) != 1:
-        raise DescriptionError(f"expected exactly one root link (the stance sole, no parent), found {len(roots)}",
-                               field="links")
-    for i, lk in enumerate(links):
-        if lk.parent is not None and lk.parent not in seen:
-            raise DescriptionError(f"link {lk.name!r} names unknown parent {lk.parent!r}", f"links[{i}].parent")
-    children: dict[str, list[SpatialLink]] = {lk.name: [] for lk in links}
-    for lk in links:
-        if lk.parent is not None:
-            children[lk.parent].append(lk)
-    order: list[SpatialLink] = []
-    stack = [roots[0]]
-    while stack:
-        lk = stack.pop()
-        order.append(lk)
-        stack.extend(reversed(children[lk.name]))
-    if len(order) != len(links):
-        lost = sorted(set(seen) - {lk.name for lk in order})
-        raise DescriptionError(f"links {', '.join(lost)} do not reach the root: their parents form a cycle",
-                               field="links")
-    return order
 
 
 def spatial_from_planar(desc: RobotDescription, half_width: float = 0.05) -> SpatialDescription:
