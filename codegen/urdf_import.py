@@ -86,7 +86,7 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -502,6 +502,156 @@ def _posed_urdf(source: str | Path, stance_link: str, lock: Mapping[str, float] 
                   notes=notes, ref_value=ref_value, children=children, base=base, R_of=R_of, p_of=p_of)
 
 
+# ------------------------------------------- re-rooting (planar and spatial)
+def _to_sole_frame(P: _Posed, stance_link: str, ground_z: float) -> None:
+    """Move every pose in ``P`` from the URDF root frame to the world frame: the
+    stance link's frame shifted down to the sole plane ``z = ground_z`` (in place)."""
+    R_of, p_of = P.R_of, P.p_of
+    Rs_T = R_of[stance_link].T
+    ps = p_of[stance_link]
+    for ln in P.links:
+        R_of[ln] = Rs_T @ R_of[ln]
+        p_of[ln] = Rs_T @ (p_of[ln] - ps) - np.array([0.0, 0.0, ground_z])
+
+
+def _moved_mass(P: _Posed, stance_link: str) -> Callable[[_Joint3], float]:
+    """The mass (kg) each joint moves: its URDF subtree, or the rest of the robot
+    when the stance link is in that subtree (the joint is then traversed reversed)."""
+    children, links = P.children, P.links
+    sub_mass: dict[str, float] = {}
+    sub_links: dict[str, set[str]] = {}
+    for ln in reversed(_topological(P.base, children)):
+        sub_links[ln] = {ln}.union(*(sub_links[j.child] for j in children[ln]))
+        sub_mass[ln] = links[ln].mass + sum(sub_mass[j.child] for j in children[ln])
+    total = sub_mass[P.base]
+
+    def moved(j: _Joint3) -> float:
+        return total - sub_mass[j.child] if stance_link in sub_links[j.child] else sub_mass[j.child]
+
+    return moved
+
+
+#: one body of the re-rooted tree: (head link, joint to its parent body or None
+#: at the stance body, parent body's head or None, joint sign +-1)
+_BodyRow = tuple[str, "_Joint3 | None", "str | None", int]
+
+
+def _bodies(P: _Posed, stance_link: str, kept: set[str],
+            sign: Callable[[_Joint3], int]) -> tuple[dict[str, str], list[_BodyRow], dict[str, np.ndarray]]:
+    """The tree of rigid bodies, breadth-first from the stance link (step "re-rooting").
+
+    Links joined by joints outside ``kept`` form one body, named after its first
+    link reached (its head). A kept joint traversed parent -> child keeps the
+    URDF sense, ``sign(j)``; child -> parent reverses it, ``-sign(j)``.
+
+    Returns ``(body_of, order, origin)``: each link's body head, the bodies in
+    traversal order (parents first) and each body frame's origin, the world
+    position of its joint (zero at the stance body), m. ``P``'s poses must be in
+    the world frame (:func:`_to_sole_frame`).
+    """
+    links, joints, p_of = P.links, P.joints, P.p_of
+    body_of: dict[str, str] = {}
+    adj: dict[str, list[tuple[_Joint3, str]]] = {n: [] for n in links}
+    for j in joints.values():
+        adj[j.parent].append((j, j.child))
+        adj[j.child].append((j, j.parent))
+    order: list[_BodyRow] = []
+    queue: list[_BodyRow] = [(stance_link, None, None, 1)]
+    while queue:
+        head, jt, pb, s = queue.pop(0)
+        order.append((head, jt, pb, s))
+        members = [head]
+        body_of[head] = head
+        k = 0
+        pending: list[_BodyRow] = []
+        while k < len(members):
+            ln = members[k]
+            k += 1
+            for j, other in adj[ln]:
+                if other in body_of:
+                    continue
+                if j.name in kept:
+                    # Traversed parent -> child: URDF sense; child -> parent: reversed.
+                    pending.append((other, j, head, sign(j) if j.parent == ln else -sign(j)))
+                else:
+                    body_of[other] = head
+                    members.append(other)
+        queue.extend(pending)
+    for ln in links:
+        if ln not in body_of:
+            raise DescriptionError(f"link {ln!r} is not connected to the stance link", field="links")
+    origin: dict[str, np.ndarray] = {}
+    for head, jt, _, _ in order:
+        origin[head] = np.zeros(3) if jt is None else p_of[jt.child]
+    return body_of, order, origin
+
+
+def _point_adder(P: _Posed, body_of: Mapping[str, str], origin: Mapping[str, np.ndarray],
+                 pts: dict[str, dict[str, list[float]]],
+                 project: Callable[[np.ndarray], list[float]]) -> Callable[[str, str, np.ndarray], None]:
+    """``add_point(name, link, local)``: store the point ``local`` (m, link frame)
+    as ``project(w)`` of its position ``w`` in its body's frame, in ``pts[body]``;
+    refuses names that are not identifiers and duplicates."""
+    R_of, p_of = P.R_of, P.p_of
+
+    def add_point(pname: str, ln: str, local: np.ndarray) -> None:
+        if not pname or not all(c.isalnum() or c in "_-." for c in pname):
+            raise DescriptionError(f"point name {pname!r} may hold only letters, digits, '_', '-', '.'",
+                                   field="points")
+        if any(pname in d for d in pts.values()):
+            raise DescriptionError(f"duplicate point name {pname!r}", field="points")
+        b = body_of[ln]
+        w = R_of[ln] @ local + p_of[ln] - origin[b]
+        pts[b][pname] = project(w)
+
+    return add_point
+
+
+def _check_motor_K(motor_K: float | Mapping[str, float] | None, kept: set[str]) -> None:
+    """A per-joint ``motor_K`` mapping may name kept joints only."""
+    if isinstance(motor_K, Mapping):
+        unknown = sorted(set(motor_K) - kept)
+        if unknown:
+            raise DescriptionError(f"motor K for joint(s) that are not kept: {', '.join(unknown)}", field="motor_K")
+
+
+def _body_mass_com(P: _Posed, body_of: Mapping[str, str], head: str,
+                   jt: _Joint3 | None) -> tuple[list[str], float, np.ndarray]:
+    """``(members, m, c)``: a body's links (file order), its mass (kg, > 0, else
+    refused naming the joint to lock) and its CoM in the world frame, m."""
+    links, R_of, p_of = P.links, P.R_of, P.p_of
+    members = [ln for ln in links if body_of[ln] == head]
+    m = sum(links[ln].mass for ln in members)
+    if m <= 0.0:
+        via = f"; joint {jt.name!r} moves it: lock that joint (--lock {jt.name}=VALUE)" if jt else ""
+        raise DescriptionError(
+            f"body {head!r} (links {', '.join(members)}) has no mass{via}", field=f"link {head!r}.mass")
+    c = sum(links[ln].mass * (R_of[ln] @ links[ln].com + p_of[ln]) for ln in members) / m
+    return members, m, c
+
+
+def _joint_entry(jt: _Joint3, motor_K: float | Mapping[str, float] | None) -> dict[str, Any]:
+    """The description fields a kept joint takes from the URDF: ``limits`` (rad;
+    +-pi for continuous joints or none given), ``K`` (1/s: ``motor_K`` for all, per
+    joint, or :data:`DEFAULT_MOTOR_K`) and the ``velocity_limit``/``effort_limit``
+    URDF gives (0 or absent means "no limit": the field is left out, as zmpguard's
+    own URDF reader, codegen/urdf.py, reads them)."""
+    lower = -math.pi if jt.lower is None or jt.type == "continuous" else jt.lower
+    upper = math.pi if jt.upper is None or jt.type == "continuous" else jt.upper
+    K = motor_K.get(jt.name, DEFAULT_MOTOR_K) if isinstance(motor_K, Mapping) else (
+        DEFAULT_MOTOR_K if motor_K is None else float(motor_K))
+    entry: dict[str, Any] = {"limits": [float(lower), float(upper)], "K": K}
+    for key, v in (("velocity_limit", jt.velocity), ("effort_limit", jt.effort)):
+        if v is not None and v > 0.0:
+            entry[key] = float(v)
+    return entry
+
+
+def _robot_name(name: str | None, root: ET.Element) -> str:
+    """``name``, else the URDF robot's name with non-identifier characters as ``_``."""
+    return name or "".join(ch if (ch.isalnum() or ch in "_-.") else "_" for ch in (root.get("name") or "robot"))
+
+
 def import_urdf(
     source: str | Path,
     stance_link: str,
@@ -540,9 +690,9 @@ def import_urdf(
     Raises :class:`DescriptionError` naming the link or joint at fault.
     """
     P = _posed_urdf(source, stance_link, lock, keep or ())
-    text, sha, src_name, root = P.text, P.sha, P.src_name, P.root
+    sha, src_name, root = P.sha, P.src_name, P.root
     links, joints, lock, notes = P.links, P.joints, P.lock, P.notes
-    ref_value, children, base, R_of, p_of = P.ref_value, P.children, P.base, P.R_of, P.p_of
+    ref_value, R_of, p_of = P.ref_value, P.R_of, P.p_of
     points = dict(points or {})
     if keep is not None:
         both = sorted(set(keep) & set(lock))
@@ -566,11 +716,7 @@ def import_urdf(
                 "--support HEEL TOE (m along the sole's x; support=(heel, toe))", field="support")
         support = (box_lo, box_hi)
     # World frame = stance frame shifted to the sole plane.
-    Rs_T = R_of[stance_link].T
-    ps = p_of[stance_link]
-    for ln in links:
-        R_of[ln] = Rs_T @ R_of[ln]
-        p_of[ln] = Rs_T @ (p_of[ln] - ps) - np.array([0.0, 0.0, ground_z])
+    _to_sole_frame(P, stance_link, ground_z)
 
     # Kept joints.
     def y_angle(j: _Joint3) -> tuple[float, int]:
@@ -579,14 +725,7 @@ def import_urdf(
 
     followed = {j.mimic[0] for j in joints.values() if j.mimic is not None}
     if keep is None:
-        # Mass each joint moves: its URDF subtree, or the rest of the robot when the
-        # stance link is in that subtree (the joint is then traversed reversed).
-        sub_mass: dict[str, float] = {}
-        sub_links: dict[str, set[str]] = {}
-        for ln in reversed(_topological(base, children)):
-            sub_links[ln] = {ln}.union(*(sub_links[j.child] for j in children[ln]))
-            sub_mass[ln] = links[ln].mass + sum(sub_mass[j.child] for j in children[ln])
-        total = sub_mass[base]
+        moved_mass = _moved_mass(P, stance_link)
         kept_set = set()
         for j in joints.values():
             if j.type not in ("revolute", "continuous") or j.mimic is not None or j.name in lock:
@@ -597,8 +736,7 @@ def import_urdf(
                     notes.append(f"joint {j.name!r} is parallel to y but has mimic joints: locked at "
                                  f"{ref_value(j.name)} (the planar model has no coupled coordinates)")
                     continue
-                moved = total - sub_mass[j.child] if stance_link in sub_links[j.child] else sub_mass[j.child]
-                if moved <= 0.0:
+                if moved_mass(j) <= 0.0:
                     notes.append(f"joint {j.name!r} is parallel to y but moves no mass: locked at 0")
                     continue
                 kept_set.add(j.name)
@@ -640,41 +778,7 @@ def import_urdf(
         _check_inertia(lk, fix_inertia, fixes, notes)
 
     # Bodies: links joined by non-kept joints; then the tree of kept joints.
-    body_of: dict[str, str] = {}
-    adj: dict[str, list[tuple[_Joint3, str]]] = {n: [] for n in links}
-    for j in joints.values():
-        adj[j.parent].append((j, j.child))
-        adj[j.child].append((j, j.parent))
-    order: list[tuple[str, _Joint3 | None, str | None, int]] = []  # (body head, joint, parent body, sign)
-    queue = [(stance_link, None, None, 1)]
-    while queue:
-        head, jt, pb, sign = queue.pop(0)
-        order.append((head, jt, pb, sign))
-        members = [head]
-        body_of[head] = head
-        k = 0
-        pending = []
-        while k < len(members):
-            ln = members[k]
-            k += 1
-            for j, other in adj[ln]:
-                if other in body_of:
-                    continue
-                if j.name in kept_set:
-                    _, s = y_angle(j)
-                    # Traversed parent -> child: URDF sense; child -> parent: reversed.
-                    pending.append((other, j, head, s if j.parent == ln else -s))
-                else:
-                    body_of[other] = head
-                    members.append(other)
-        queue.extend(pending)
-    for ln in links:
-        if ln not in body_of:
-            raise DescriptionError(f"link {ln!r} is not connected to the stance link", field="links")
-
-    origin: dict[str, np.ndarray] = {}
-    for head, jt, _, _ in order:
-        origin[head] = np.zeros(3) if jt is None else p_of[jt.child]
+    body_of, order, origin = _bodies(P, stance_link, kept_set, lambda j: y_angle(j)[1])
 
     # Named points: link origins and user points; names must be unique identifiers.
     pts: dict[str, dict[str, list[float]]] = {h: {} for h, *_ in order}
@@ -682,15 +786,7 @@ def import_urdf(
     pts[stance_link]["heel"] = [heel, 0.0]
     pts[stance_link]["toe"] = [toe, 0.0]
 
-    def add_point(pname: str, ln: str, local: np.ndarray) -> None:
-        if not all(c.isalnum() or c in "_-." for c in pname) or not pname:
-            raise DescriptionError(f"point name {pname!r} may hold only letters, digits, '_', '-', '.'",
-                                   field="points")
-        b = body_of[ln]
-        w = R_of[ln] @ local + p_of[ln] - origin[b]
-        if any(pname in d for d in pts.values()):
-            raise DescriptionError(f"duplicate point name {pname!r}", field="points")
-        pts[b][pname] = [float(w[0]), float(w[2])]
+    add_point = _point_adder(P, body_of, origin, pts, lambda w: [float(w[0]), float(w[2])])
 
     for ln in links:
         if ln in ("heel", "toe"):
@@ -704,20 +800,10 @@ def import_urdf(
     # Merged mass properties and the planar links.
     planar_links: list[dict[str, Any]] = []
     kept_order: list[str] = []
-    K_map = motor_K if isinstance(motor_K, Mapping) else {}
-    if isinstance(motor_K, Mapping):
-        unknown = sorted(set(motor_K) - kept_set)
-        if unknown:
-            raise DescriptionError(f"motor K for joint(s) that are not kept: {', '.join(unknown)}", field="motor_K")
+    _check_motor_K(motor_K, kept_set)
     extra_limits: dict[str, dict[str, float]] = {}
     for head, jt, pb, sign in order:
-        members = [ln for ln in links if body_of[ln] == head]
-        m = sum(links[ln].mass for ln in members)
-        if m <= 0.0:
-            via = f"; joint {jt.name!r} moves it: lock that joint (--lock {jt.name}=VALUE)" if jt else ""
-            raise DescriptionError(
-                f"body {head!r} (links {', '.join(members)}) has no mass{via}", field=f"link {head!r}.mass")
-        c = sum(links[ln].mass * (R_of[ln] @ links[ln].com + p_of[ln]) for ln in members) / m
+        members, m, c = _body_mass_com(P, body_of, head, jt)
         Iyy = 0.0
         for ln in members:
             lk = links[ln]
@@ -728,19 +814,9 @@ def import_urdf(
         entry: dict[str, Any] = {"name": head}
         if jt is not None:
             po = origin[pb]
-            lower = -math.pi if jt.lower is None or jt.type == "continuous" else jt.lower
-            upper = math.pi if jt.upper is None or jt.type == "continuous" else jt.upper
-            K = K_map.get(jt.name, DEFAULT_MOTOR_K) if isinstance(motor_K, Mapping) else (
-                DEFAULT_MOTOR_K if motor_K is None else float(motor_K))
             entry["parent"] = pb
             entry["joint"] = {"name": jt.name, "origin": [float(o[0] - po[0]), float(o[2] - po[2])],
-                              "pitch": 0.0, "axis": "y" if sign > 0 else "-y",
-                              "limits": [float(lower), float(upper)], "K": K}
-            # URDF <limit velocity effort>: 0 or absent means "no limit" (the field is left out),
-            # as zmpguard's own URDF reader (codegen/urdf.py) reads them.
-            for key, v in (("velocity_limit", jt.velocity), ("effort_limit", jt.effort)):
-                if v is not None and v > 0.0:
-                    entry["joint"][key] = float(v)
+                              "pitch": 0.0, "axis": "y" if sign > 0 else "-y", **_joint_entry(jt, motor_K)}
             kept_order.append(jt.name)
             extra_limits[jt.name] = {k: v for k, v in (("velocity", jt.velocity), ("effort", jt.effort))
                                      if v is not None}
@@ -751,7 +827,7 @@ def import_urdf(
         planar_links.append(entry)
 
     locked = {jn: ref_value(jn) for jn in joints if jn not in kept_set}
-    robot_name = name or "".join(ch if (ch.isalnum() or ch in "_-.") else "_" for ch in (root.get("name") or "robot"))
+    robot_name = _robot_name(name, root)
     inertia_fixes: dict[str, list[float]] = {}
     for ln, I in fixes.items():
         # Back into the <inertial> frame of the file, so the fix can be written there.

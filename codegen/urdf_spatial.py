@@ -1,6 +1,6 @@
 """Import a real robot URDF as a spatial (3-D) model re-rooted at its stance sole.
 
-Shares the reading, world-link handling and reference posing with the planar
+Shares the reading, world-link handling, reference posing and the re-rooting traversal with the planar
 importer (:func:`zmpguard.codegen.urdf_import._posed_urdf`), then:
 
 1. **Kept joints.** Every revolute/continuous joint that is neither locked
@@ -35,9 +35,19 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from zmpguard.codegen.description import DEFAULT_MOTOR_K
 from zmpguard.codegen.spatial_description import SpatialDescription, convex_ccw, parse_spatial
-from zmpguard.codegen.urdf_import import _check_inertia, _posed_urdf
+from zmpguard.codegen.urdf_import import (
+    _bodies,
+    _body_mass_com,
+    _check_inertia,
+    _check_motor_K,
+    _joint_entry,
+    _moved_mass,
+    _point_adder,
+    _posed_urdf,
+    _robot_name,
+    _to_sole_frame,
+)
 from zmpguard.runtime.errors import DescriptionError
 
 __all__ = ["SpatialImportResult", "import_urdf_spatial", "parse_vertices", "parse_points3"]
@@ -144,23 +154,11 @@ def import_urdf_spatial(
         support = _hull(np.array([[c[0], c[1]] for c in corners]))
     verts = convex_ccw(np.asarray(support, dtype=float))
 
-    Rs_T = R_of[stance_link].T
-    ps = p_of[stance_link]
-    for ln in links:
-        R_of[ln] = Rs_T @ R_of[ln]
-        p_of[ln] = Rs_T @ (p_of[ln] - ps) - np.array([0.0, 0.0, ground_z])
+    _to_sole_frame(P, stance_link, ground_z)
 
     # Kept joints: every free revolute joint that moves mass.
     followed = {j.mimic[0] for j in joints.values() if j.mimic is not None}
-    children = P.children
-    sub_mass: dict[str, float] = {}
-    sub_links: dict[str, set[str]] = {}
-    from zmpguard.codegen.urdf_import import _topological
-
-    for ln in reversed(_topological(P.base, children)):
-        sub_links[ln] = {ln}.union(*(sub_links[j.child] for j in children[ln]))
-        sub_mass[ln] = links[ln].mass + sum(sub_mass[j.child] for j in children[ln])
-    total = sub_mass[P.base]
+    moved_mass = _moved_mass(P, stance_link)
     kept_set: set[str] = set()
     for j in joints.values():
         if j.type not in ("revolute", "continuous") or j.mimic is not None or j.name in lock:
@@ -169,8 +167,7 @@ def import_urdf_spatial(
             raise DescriptionError(
                 f"joint {j.name!r} has mimic joints; the spatial model has no coupled coordinates: lock it "
                 f"(--lock {j.name}=VALUE)", field="lock")
-        moved = total - sub_mass[j.child] if stance_link in sub_links[j.child] else sub_mass[j.child]
-        if moved <= 0.0:
+        if moved_mass(j) <= 0.0:
             notes.append(f"joint {j.name!r} moves no mass: locked at 0")
             continue
         kept_set.add(j.name)
@@ -181,46 +178,13 @@ def import_urdf_spatial(
     for lk in links.values():
         _check_inertia(lk, fix_inertia, fixes, notes)
 
-    # Bodies and their tree (breadth-first from the stance link).
-    body_of: dict[str, str] = {}
-    adj: dict[str, list] = {n: [] for n in links}
-    for j in joints.values():
-        adj[j.parent].append((j, j.child))
-        adj[j.child].append((j, j.parent))
-    order: list[tuple[str, Any, str | None, int]] = []
-    queue: list[tuple[str, Any, str | None, int]] = [(stance_link, None, None, 1)]
-    while queue:
-        head, jt, pb, sign = queue.pop(0)
-        order.append((head, jt, pb, sign))
-        members = [head]
-        body_of[head] = head
-        k = 0
-        pending = []
-        while k < len(members):
-            ln = members[k]
-            k += 1
-            for j, other in adj[ln]:
-                if other in body_of:
-                    continue
-                if j.name in kept_set:
-                    pending.append((other, j, head, 1 if j.parent == ln else -1))
-                else:
-                    body_of[other] = head
-                    members.append(other)
-        queue.extend(pending)
-    origin = {head: (np.zeros(3) if jt is None else p_of[jt.child]) for head, jt, _, _ in order}
+    # Bodies and their tree (breadth-first from the stance link); the URDF axis
+    # keeps its sense, the sign only records a reversed traversal.
+    body_of, order, origin = _bodies(P, stance_link, kept_set, lambda j: 1)
 
     pts: dict[str, dict[str, list[float]]] = {h: {} for h, *_ in order}
 
-    def add_point(pname: str, ln: str, local: np.ndarray) -> None:
-        if not pname or not all(c.isalnum() or c in "_-." for c in pname):
-            raise DescriptionError(f"point name {pname!r} may hold only letters, digits, '_', '-', '.'",
-                                   field="points")
-        if any(pname in d for d in pts.values()):
-            raise DescriptionError(f"duplicate point name {pname!r}", field="points")
-        b = body_of[ln]
-        w = R_of[ln] @ local + p_of[ln] - origin[b]
-        pts[b][pname] = [float(v) for v in w]
+    add_point = _point_adder(P, body_of, origin, pts, lambda w: [float(v) for v in w])
 
     for ln in links:
         add_point(ln, ln, np.zeros(3))
@@ -229,20 +193,10 @@ def import_urdf_spatial(
             raise DescriptionError(f"point {pname!r} names unknown link {ln!r}", field="--point")
         add_point(pname, ln, np.array([x, y, z]))
 
-    K_map = motor_K if isinstance(motor_K, Mapping) else {}
-    if isinstance(motor_K, Mapping):
-        unknown = sorted(set(motor_K) - kept_set)
-        if unknown:
-            raise DescriptionError(f"motor K for joint(s) that are not kept: {', '.join(unknown)}", field="motor_K")
+    _check_motor_K(motor_K, kept_set)
     out_links: list[dict[str, Any]] = []
     for head, jt, pb, sign in order:
-        members = [ln for ln in links if body_of[ln] == head]
-        m = sum(links[ln].mass for ln in members)
-        if m <= 0.0:
-            via = f"; joint {jt.name!r} moves it: lock that joint (--lock {jt.name}=VALUE)" if jt else ""
-            raise DescriptionError(f"body {head!r} (links {', '.join(members)}) has no mass{via}",
-                                   field=f"link {head!r}.mass")
-        c = sum(links[ln].mass * (R_of[ln] @ links[ln].com + p_of[ln]) for ln in members) / m
+        members, m, c = _body_mass_com(P, body_of, head, jt)
         I = np.zeros((3, 3))
         for ln in members:
             lk = links[ln]
@@ -253,16 +207,9 @@ def import_urdf_spatial(
         entry: dict[str, Any] = {"name": head}
         if jt is not None:
             a = sign * (R_of[jt.child] @ jt.axis)
-            lower = -math.pi if jt.lower is None or jt.type == "continuous" else jt.lower
-            upper = math.pi if jt.upper is None or jt.type == "continuous" else jt.upper
-            K = K_map.get(jt.name, DEFAULT_MOTOR_K) if isinstance(motor_K, Mapping) else (
-                DEFAULT_MOTOR_K if motor_K is None else float(motor_K))
             entry["parent"] = pb
             entry["joint"] = {"name": jt.name, "origin": [float(v) for v in o - origin[pb]],
-                              "axis": [float(v) for v in a], "limits": [float(lower), float(upper)], "K": K}
-            for key, v in (("velocity_limit", jt.velocity), ("effort_limit", jt.effort)):
-                if v is not None and v > 0.0:
-                    entry["joint"][key] = float(v)
+                              "axis": [float(v) for v in a], **_joint_entry(jt, motor_K)}
         entry["mass"] = float(m)
         entry["com"] = [float(v) for v in c - o]
         entry["inertia"] = [float(I[0, 0]), float(I[0, 1]), float(I[0, 2]), float(I[1, 1]), float(I[1, 2]),
@@ -271,8 +218,7 @@ def import_urdf_spatial(
         out_links.append(entry)
 
     locked = {jn: P.ref_value(jn) for jn in joints if jn not in kept_set}
-    robot_name = name or "".join(ch if (ch.isalnum() or ch in "_-.") else "_"
-                                 for ch in (P.root.get("name") or "robot"))
+    robot_name = _robot_name(name, P.root)
     data = {"name": robot_name, "model": "spatial",
             "description": f"spatial model of {P.src_name} about {stance_link} (zmpguard import --spatial)",
             "gravity": gravity, "support": [[float(x), float(y)] for x, y in verts], "links": out_links}
