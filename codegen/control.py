@@ -62,6 +62,8 @@ __all__ = [
     "closed_loop_function",
     "impulse_function",
     "control_functions",
+    "RowList",
+    "closed_loop_with",
 ]
 
 def log_layout(n: int) -> list[tuple[str, int]]:
@@ -633,3 +635,42 @@ def control_functions(model: PlanarModel) -> dict[str, ca.Function]:
            "impulse": impulse_function(model)}
     out.update(plant_functions(model))
     return out
+
+
+# ------------------------------------------------------- shared with control_rigid.py
+class RowList:
+    """The QP's rows as a controller collects them: ``lo <= g^T u <= hi`` at a
+    priority ``level`` (1 highest), with ``kind_hi``/``kind_lo`` 0/1 telling which
+    of two conditions sharing the row (e.g. a joint's position and velocity
+    limits) gives each side. The lists are in the order of :func:`normalised_rows`
+    and :func:`_qp_phases` (``levels``)."""
+
+    def __init__(self) -> None:
+        self.rows: list = []
+        self.his: list = []
+        self.los: list = []
+        self.levels: list[int] = []
+        self.kind_hi: list = []
+        self.kind_lo: list = []
+
+    def add(self, g: ca.SX, hi: ca.SX, lo: ca.SX, level: int, khi: ca.SX = ca.SX(0), klo: ca.SX = ca.SX(0)) -> None:
+        """Append the row ``lo <= g^T u <= hi`` (``BIG``/``-BIG``: no bound on that side)."""
+        self.rows.append(ca.vec(g))
+        self.his.append(hi)
+        self.los.append(lo)
+        self.levels.append(level)
+        self.kind_hi.append(khi)
+        self.kind_lo.append(klo)
+
+
+def closed_loop_with(n: int, ctrl: ca.Function, plant_step: ca.Function) -> ca.Function:
+    """``closed_loop(xp, des, p) -> (xp_next, log)``: ``ctrl(xp, des, p) -> (v, u, log)``,
+    then ``plant_step(xp, v, p.dt)``, the plant's step with the controller's output held
+    over the step (zero-order hold); ``n`` joints, ``p`` of :func:`param_layout`."""
+    xp = ca.MX.sym("xp", 3 * n)
+    des = ca.MX.sym("des", 4 * n)
+    p = ca.MX.sym("p", layout_size(param_layout(n)))
+    P = _split(p, param_layout(n))
+    v, _u, log = ctrl(xp, des, p)
+    xn = plant_step(xp, v, P["dt"])
+    return ca.Function("closed_loop", [xp, des, p], [xn, log], ["xp", "des", "p"], ["xp_next", "log"])

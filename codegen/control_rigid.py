@@ -80,7 +80,16 @@ from __future__ import annotations
 
 import casadi as ca
 
-from zmpguard.codegen.control import _cse_function, _qp_phases, impulse_function, log_layout, normalised_rows
+from zmpguard.codegen.control import (
+    RowList,
+    _cse_function,
+    _qp_phases,
+    closed_loop_with,
+    impulse_function,
+    joint_box_bounds,
+    log_layout,
+    normalised_rows,
+)
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, _sel
@@ -117,6 +126,17 @@ def _affine(y: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
     return G, ca.substitute(y, u, ca.SX.zeros(u.shape[0]))
 
 
+def _held_torque_jerk(model: PlanarModel) -> ca.SX:
+    """``q'''`` (rad/s^3) under a torque held constant, in the model's symbols ``(q, q', q'')``:
+    ``d/dt (M q'' + n) = 0`` gives ``q''' = -M^-1 (M' q'' + n')``, the time derivatives along
+    ``(q', q'')`` by AD."""
+    s = model.sym
+    q, qd, qdd = s["q"], s["qd"], s["qdd"]
+    Mdot_qdd = ca.jtimes(ca.mtimes(s["M"], qdd), q, qd)
+    ndot = ca.jtimes(s["n"], ca.vertcat(q, qd), ca.vertcat(qd, qdd))
+    return -ltdl_solve(s["M"], Mdot_qdd + ndot, model.description.parent_joint_index())
+
+
 def rigid_condition_rows(model: PlanarModel) -> ca.Function:
     """``rigid_rows(q, qd, u, y_l, y_u, f_min, mu, dt) -> (G, kappa, y, ydot)``: the fixed
     conditions of the rigid-mode controller as functions of the acceleration ``u = q''``.
@@ -126,18 +146,13 @@ def rigid_condition_rows(model: PlanarModel) -> ca.Function:
     ``y = G u + kappa`` exactly (``G`` by AD; ``kappa`` at ``u = 0``); ``ydot`` (2) are the
     rates of the two sample ZMP rows under the held torque (N m/s). Units: the ZMP rows in
     N m (multiplied through by f_z), contact and friction in N."""
-    n = model.n
     s = model.sym
     q, qd, qdd = s["q"], s["qd"], s["qdd"]
     y_l, y_u, f_min, mu, dt = (ca.SX.sym(k) for k in ("y_l", "y_u", "f_min", "mu", "dt"))
     w = s["wrench"]  # (n_y, f_x, f_z) at (q, q', q''), affine in q''
     zmp_hi = -w[0] - y_u * w[2]
     zmp_lo = w[0] + y_l * w[2]
-    # q''' at constant torque: d/dt (M q'' + n) = 0, the time derivatives along (q', q'') by AD
-    x2 = ca.vertcat(q, qd)
-    Mdot_qdd = ca.jtimes(ca.mtimes(s["M"], qdd), q, qd)
-    ndot = ca.jtimes(s["n"], x2, ca.vertcat(qd, qdd))
-    qddd = -ltdl_solve(s["M"], Mdot_qdd + ndot, model.description.parent_joint_index())
+    qddd = _held_torque_jerk(model)
     x3, x3dot = ca.vertcat(q, qd, qdd), ca.vertcat(qd, qdd, qddd)
     rate_hi = ca.jtimes(zmp_hi, x3, x3dot)
     rate_lo = ca.jtimes(zmp_lo, x3, x3dot)
@@ -154,12 +169,48 @@ def _zmp_rate(model: PlanarModel) -> ca.Function:
     rate (m/s) under the torque ``M u + n`` held constant, by AD."""
     s = model.sym
     q, qd, qdd = s["q"], s["qd"], s["qdd"]
-    Mdot_qdd = ca.jtimes(ca.mtimes(s["M"], qdd), q, qd)
-    ndot = ca.jtimes(s["n"], ca.vertcat(q, qd), ca.vertcat(qd, qdd))
-    qddd = -ltdl_solve(s["M"], Mdot_qdd + ndot, model.description.parent_joint_index())
+    qddd = _held_torque_jerk(model)
     r = s["r"]
     rdot = ca.jtimes(r, ca.vertcat(q, qd, qdd), ca.vertcat(qd, qdd, qddd))
     return ca.Function("zmp_rate_held", [q, qd, qdd], [r, rdot], ["q", "qd", "u"], ["r", "rdot"])
+
+
+def _joint_invariance(model: PlanarModel, P: dict, q: ca.SX, qd: ca.SX) -> dict[str, list]:
+    """The joint limits' invariance functions at ``(q, q')`` as conditions on the acceleration
+    ``u = q''``, under the keys of :func:`zmpguard.codegen.control.condition_rates` (``yq_hi,
+    gq_hi, kq_hi, ...``, per joint): ``y = g u_j + kappa <= 0`` where the position limit
+    ``h = q - q_hi`` (relative degree 2 in tau) gives ``y = h + 2 h'/lam_q + h''/lam_q^2`` and
+    the speed limit ``h = q' - qd_max`` (relative degree 1) ``y = h + h'/lam_v``;
+    ``g = +-1/lam^k`` and ``kappa`` (``y`` at ``u = 0``, also stored as ``y``) by AD."""
+    n = model.n
+    s = model.sym
+    x2, x2dot = ca.vertcat(s["q"], s["qd"]), ca.vertcat(s["qd"], s["qdd"])
+    uj = s["qdd"]
+    lam_q, lam_v = P["lam_q"], P["lam_v"]
+    R: dict[str, list] = {f"{c}{k}_{side}": [] for c in "ygk" for k in "qv" for side in ("hi", "lo")}
+    for j in range(n):
+        for key, h_hi, h_lo, order in (("q", s["q"][j] - P["q_hi"][j], P["q_lo"][j] - s["q"][j], 2),
+                                       ("v", s["qd"][j] - P["qd_max"][j], -P["qd_max"][j] - s["qd"][j], 1)):
+            for side, h in (("hi", h_hi), ("lo", h_lo)):
+                hd = ca.jtimes(h, x2, x2dot)
+                if order == 2:
+                    yj = h + 2 * ca.substitute(hd, uj, ca.SX.zeros(n)) / lam_q + ca.jtimes(hd, x2, x2dot) / lam_q**2
+                else:
+                    yj = h + hd / lam_v
+                g, kap = _affine(yj, uj)
+                g, kap = (ca.substitute(e, x2, ca.vertcat(q, qd)) for e in (g[j], kap))
+                R[f"y{key}_{side}"].append(kap)
+                R[f"g{key}_{side}"].append(g)
+                R[f"k{key}_{side}"].append(kap)
+    return R
+
+
+def _at_the_sample(y: ca.SX, kappa: ca.SX, g_unom: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """The rigid mode's switching rule for :func:`zmpguard.codegen.control.joint_box_bounds`:
+    ``y = g u + kappa`` is the condition itself at the sample (the invariance function has
+    relative degree 0 in u here, no rate to aim), so the row is ``g u <= -kappa``, always
+    imposed while its condition is on."""
+    return -kappa, ca.SX(1)
 
 
 def rigid_controller_function(model: PlanarModel) -> ca.Function:
@@ -193,20 +244,8 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
     on = P["law"] > 0
 
-    rows: list = []
-    his: list = []
-    los: list = []
-    levels: list = []
-    kind_hi: list = []
-    kind_lo: list = []
-
-    def add(g: ca.SX, hi: ca.SX, lo: ca.SX, level: int, khi: ca.SX = ca.SX(0), klo: ca.SX = ca.SX(0)) -> None:
-        rows.append(ca.vec(g))
-        his.append(hi)
-        los.append(lo)
-        levels.append(level)
-        kind_hi.append(khi)
-        kind_lo.append(klo)
+    Q = RowList()
+    add = Q.add
 
     # ZMP rows (y = G u + kappa <= 0, i.e. G u <= -kappa); which bound u_nom would cross
     act1 = ca.logic_or(y_nom[0] > 0, ca.logic_and(predictive, y_nom[2] > 0))
@@ -232,26 +271,9 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
         add(G[i, :].T, _sel(ca.logic_and(on, en["friction"]), -kappa[i], BIG), -BIG, 1)
     # joint boxes: u_j bounded by the position (relative degree 2) and speed (1) invariance functions
     eye = ca.SX.eye(n)
-    x2, x2dot = ca.vertcat(s["q"], s["qd"]), ca.vertcat(s["qd"], s["qdd"])
-    uj = s["qdd"]
-    lam_q, lam_v = P["lam_q"], P["lam_v"]
-    for j in range(n):
-        cand: dict[str, list] = {"hi": [], "lo": []}
-        for cond, h_hi, h_lo, order in (("position", s["q"][j] - P["q_hi"][j], P["q_lo"][j] - s["q"][j], 2),
-                                        ("velocity", s["qd"][j] - P["qd_max"][j], -P["qd_max"][j] - s["qd"][j], 1)):
-            for side, h in (("hi", h_hi), ("lo", h_lo)):
-                hd = ca.jtimes(h, x2, x2dot)
-                if order == 2:
-                    yj = h + 2 * ca.substitute(hd, uj, ca.SX.zeros(n)) / lam_q + ca.jtimes(hd, x2, x2dot) / lam_q**2
-                else:
-                    yj = h + hd / lam_v
-                g, kap = _affine(yj, uj)
-                g, kap = (ca.substitute(e, x2, ca.vertcat(q, qd)) for e in (g[j], kap))
-                use = ca.logic_and(on, en[cond])
-                # g = +-1/lam^k: g u_j <= -kap bounds u_j from above (g > 0) or from below (g < 0)
-                cand[side].append(_sel(use, -kap / g, BIG if side == "hi" else -BIG))
-        add(eye[j, :], ca.fmin(cand["hi"][0], cand["hi"][1]), ca.fmax(cand["lo"][0], cand["lo"][1]), 2,
-            _sel(cand["hi"][1] < cand["hi"][0], 1, 0), _sel(cand["lo"][1] > cand["lo"][0], 1, 0))
+    R = _joint_invariance(model, P, q, qd)
+    for j, (hi, lo, khi, klo) in enumerate(joint_box_bounds(R, u_nom, on, en, _at_the_sample)):
+        add(eye[j, :], hi, lo, 2, khi, klo)
     # torque limits: the input itself, tau_j = M_j u + n_j
     use_t = ca.logic_and(on, en["torque"])
     for j in range(n):
@@ -262,14 +284,14 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     d = _sel(minnorm, ca.SX.ones(n), d)
     u0 = _sel(minnorm, ca.SX.zeros(n), u_nom)
     sqd = ca.sqrt(d)
-    data, need, singular = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"], ca.SX(0))
-    aux = ca.vertcat(u0, sqd, u_nom, singular, _sel(minnorm, _sel(act1, 1, -1), 0), ca.vertcat(*kind_hi),
-                     ca.vertcat(*kind_lo))
+    data, need, singular = normalised_rows(Q.rows, Q.his, Q.los, u0, sqd, P["sing_tol"], ca.SX(0))
+    aux = ca.vertcat(u0, sqd, u_nom, singular, _sel(minnorm, _sel(act1, 1, -1), 0), ca.vertcat(*Q.kind_hi),
+                     ca.vertcat(*Q.kind_lo))
     aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("flags", 2), ("khi", m), ("klo", m)]
     pre = _cse_function("rigid_controller_rows", [xp, des, p], [data, need, aux])
 
     # ---------------------------------------------- the QP and its relaxation phases (MX)
-    lean = _qp_phases(n, m, levels)
+    lean = _qp_phases(n, m, Q.levels)
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))
@@ -351,16 +373,8 @@ def rigid_plant_functions(model: PlanarModel) -> dict[str, ca.Function]:
 def rigid_closed_loop_function(model: PlanarModel, ctrl: ca.Function | None = None) -> ca.Function:
     """``closed_loop(xp, des, p) -> (xp_next, log)``: the rigid-mode controller, then one RK4
     step of the rigid plant of length ``p.dt`` with the torque held (zero-order hold)."""
-    n = model.n
     ctrl = rigid_controller_function(model) if ctrl is None else ctrl
-    plant = rigid_plant_functions(model)["plant_step"]
-    xp = ca.MX.sym("xp", 3 * n)
-    des = ca.MX.sym("des", 4 * n)
-    p = ca.MX.sym("p", layout_size(param_layout(n)))
-    P = _split(p, param_layout(n))
-    tau, _u, log = ctrl(xp, des, p)
-    xn = plant(xp, tau, P["dt"])
-    return ca.Function("closed_loop", [xp, des, p], [xn, log], ["xp", "des", "p"], ["xp_next", "log"])
+    return closed_loop_with(model.n, ctrl, rigid_plant_functions(model)["plant_step"])
 
 
 def rigid_control_functions(model: PlanarModel) -> dict[str, ca.Function]:
