@@ -47,6 +47,15 @@ from typing import Any, Mapping
 import yaml
 
 from zmpguard.codegen import description_fields as _fields
+from zmpguard.codegen.description_fields import (  # the shared checks, under their local names
+    mapping as _mapping,
+    name as _name,
+    no_unknown as _no_unknown,
+    number as _number,
+    pair as _pair,
+    required as _required,
+    where as _where,
+)
 from zmpguard.codegen.description_fields import (
     DEFAULT_MOTOR_K,
     MAX_ANGLE,
@@ -134,7 +143,7 @@ class Link:
 
 
 @dataclass(frozen=True)
-class RobotDescription:
+class RobotDescription(_fields.TreeViews[Link]):
     """A validated planar robot. ``links[0]`` is the root; links are in
     topological order (each parent before its children), which is also the order
     of the joint coordinates ``q``.
@@ -149,60 +158,7 @@ class RobotDescription:
     #: stance link, kept/locked joints); free-form, no part of the dynamics.
     provenance: Mapping[str, Any] = field(default_factory=dict)
 
-    # ----------------------------------------------------------------- views
-    @property
-    def root(self) -> Link:
-        """The stance-foot link (world frame)."""
-        return self.links[0]
-
-    @property
-    def joint_links(self) -> tuple[Link, ...]:
-        """The links that carry a joint, in the order of q."""
-        return self.links[1:]
-
-    @property
-    def joint_names(self) -> list[str]:
-        """Joint names in the order of q."""
-        return [lk.joint.name for lk in self.joint_links]  # type: ignore[union-attr]
-
-    @property
-    def n_dof(self) -> int:
-        """Number of joints (length of q)."""
-        return len(self.links) - 1
-
-    @property
-    def total_mass(self) -> float:
-        """Total mass including the stance foot, kg."""
-        return float(sum(lk.mass for lk in self.links))
-
-    @property
-    def motor_K(self) -> list[float]:
-        """Motor constants K (1/s) in the order of q."""
-        return [lk.joint.K for lk in self.joint_links]  # type: ignore[union-attr]
-
-    @property
-    def limits(self) -> list[tuple[float, float]]:
-        """Joint limits (lower, upper), rad, in the order of q."""
-        return [(lk.joint.lower, lk.joint.upper) for lk in self.joint_links]  # type: ignore[union-attr]
-
-    def parent_joint_index(self) -> list[int]:
-        """For each joint i, the index of the joint of its parent link (-1 at the root)."""
-        index = {lk.name: i - 1 for i, lk in enumerate(self.links)}
-        return [index[lk.parent] for lk in self.joint_links]  # type: ignore[index]
-
-    def point_names(self) -> list[str]:
-        """All named points, in link order then file order."""
-        return [p for lk in self.links for p in lk.points]
-
-    def point_owner(self, point: str) -> tuple[Link, tuple[float, float]]:
-        """The link carrying ``point`` and its local coordinates."""
-        for lk in self.links:
-            if point in lk.points:
-                return lk, lk.points[point]
-        raise DescriptionError(
-            f"no point named {excerpt(point)}; known points: {', '.join(self.point_names()) or 'none'}",
-            field="points",
-        )
+    # the views (root, joint_names, n_dof, point_owner, ...): description_fields.TreeViews
 
     # ------------------------------------------------------------ conversion
     def to_dict(self) -> dict[str, Any]:
@@ -282,13 +238,6 @@ class RobotDescription:
 
 # ---------------------------------------------------------------- validation
 # The checks both layouts share live in codegen/description_fields.py.
-_where = _fields.where
-_mapping = _fields.mapping
-_no_unknown = _fields.no_unknown
-_required = _fields.required
-_number = _fields.number
-_pair = _fields.pair
-_name = _fields.name
 
 
 def _parse_joint(value: Any, where: str) -> Joint:

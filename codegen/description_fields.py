@@ -17,7 +17,7 @@ This module imports no casadi: numbers and names only.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Mapping, Protocol, Sequence, TypeVar
+from typing import Any, Callable, Generic, Mapping, Protocol, Sequence, TypeVar
 
 from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
@@ -51,6 +51,7 @@ __all__ = [
     "optional_limits",
     "TreeLink",
     "tree_order",
+    "TreeViews",
 ]
 
 #: Motor constant K (1/s) used when a source (URDF) has none: a 10 ms time constant.
@@ -331,3 +332,67 @@ def tree_order(links: Sequence[L], root: str) -> tuple[list[L], dict[str, int]]:
         order.append(lk)
         stack.extend(reversed(children[lk.name]))
     return order, seen
+
+
+# ------------------------------------------------------------------- views
+class TreeViews(Generic[L]):
+    """The views a validated description gives of its link tree, shared by
+    :class:`~zmpguard.codegen.description.RobotDescription` and
+    :class:`~zmpguard.codegen.spatial_description.SpatialDescription` (both hold
+    ``links``: the root first, then topological order, the order of q)."""
+
+    links: tuple[L, ...]
+
+    @property
+    def root(self) -> L:
+        """The stance link (its frame is the world frame)."""
+        return self.links[0]
+
+    @property
+    def joint_links(self) -> tuple[L, ...]:
+        """The links that carry a joint, in the order of q."""
+        return self.links[1:]
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Joint names in the order of q."""
+        return [lk.joint.name for lk in self.joint_links]  # type: ignore[union-attr]
+
+    @property
+    def n_dof(self) -> int:
+        """Number of joints (length of q)."""
+        return len(self.links) - 1
+
+    @property
+    def total_mass(self) -> float:
+        """Total mass including the stance link, kg."""
+        return float(sum(lk.mass for lk in self.links))  # type: ignore[attr-defined]
+
+    @property
+    def motor_K(self) -> list[float]:
+        """Motor constants K (1/s) in the order of q."""
+        return [lk.joint.K for lk in self.joint_links]  # type: ignore[union-attr,attr-defined]
+
+    @property
+    def limits(self) -> list[tuple[float, float]]:
+        """Joint limits (lower, upper), rad, in the order of q."""
+        return [(lk.joint.lower, lk.joint.upper) for lk in self.joint_links]  # type: ignore[union-attr,attr-defined]
+
+    def parent_joint_index(self) -> list[int]:
+        """For each joint i, the index of the joint of its parent link (-1 at the root)."""
+        index = {lk.name: i - 1 for i, lk in enumerate(self.links)}
+        return [index[lk.parent] for lk in self.joint_links]  # type: ignore[index]
+
+    def point_names(self) -> list[str]:
+        """All named points, in link order then file order."""
+        return [p for lk in self.links for p in lk.points]
+
+    def point_owner(self, point: str) -> tuple[L, Any]:
+        """The link carrying ``point`` and its local coordinates (m, link frame)."""
+        for lk in self.links:
+            if point in lk.points:
+                return lk, lk.points[point]
+        raise DescriptionError(
+            f"no point named {excerpt(point)}; known points: {', '.join(self.point_names()) or 'none'}",
+            field="points",
+        )

@@ -51,6 +51,14 @@ import numpy as np
 import yaml
 
 from zmpguard.codegen import description_fields as _fields
+from zmpguard.codegen.description_fields import (  # the shared checks, under their local names
+    mapping as _mapping,
+    name as _name,
+    no_unknown as _no_unknown,
+    number as _number,
+    required as _required,
+    where as _w,
+)
 from zmpguard.codegen.description import RobotDescription
 from zmpguard.codegen.description_fields import (
     DEFAULT_MOTOR_K,
@@ -144,7 +152,7 @@ class SpatialLink:
 
 
 @dataclass(frozen=True)
-class SpatialDescription:
+class SpatialDescription(_fields.TreeViews[SpatialLink]):
     """A validated spatial robot. ``links[0]`` is the root (the stance sole, the
     world frame); links are in topological order, which is the order of q.
     ``support`` holds the support polygon's vertices (x, y), counter-clockwise."""
@@ -160,35 +168,6 @@ class SpatialDescription:
     spatial = True
 
     @property
-    def root(self) -> SpatialLink:
-        return self.links[0]
-
-    @property
-    def joint_links(self) -> tuple[SpatialLink, ...]:
-        return self.links[1:]
-
-    @property
-    def joint_names(self) -> list[str]:
-        """Joint names in the order of q."""
-        return [lk.joint.name for lk in self.joint_links]  # type: ignore[union-attr]
-
-    @property
-    def n_dof(self) -> int:
-        return len(self.links) - 1
-
-    @property
-    def total_mass(self) -> float:
-        return float(sum(lk.mass for lk in self.links))
-
-    @property
-    def motor_K(self) -> list[float]:
-        return [lk.joint.K for lk in self.joint_links]  # type: ignore[union-attr]
-
-    @property
-    def limits(self) -> list[tuple[float, float]]:
-        return [(lk.joint.lower, lk.joint.upper) for lk in self.joint_links]  # type: ignore[union-attr]
-
-    @property
     def support_polygon(self) -> np.ndarray:
         """(V, 2) vertices, counter-clockwise, m (sole frame)."""
         return np.asarray(self.support, dtype=float)
@@ -200,22 +179,6 @@ class SpatialDescription:
 
         return polygon_edges(self.support, margin)
 
-    def parent_joint_index(self) -> list[int]:
-        """For each joint i, the index of the joint of its parent link (-1 at the root)."""
-        index = {lk.name: i - 1 for i, lk in enumerate(self.links)}
-        return [index[lk.parent] for lk in self.joint_links]  # type: ignore[index]
-
-    def point_names(self) -> list[str]:
-        return [p for lk in self.links for p in lk.points]
-
-    def point_owner(self, point: str) -> tuple[SpatialLink, tuple[float, float, float]]:
-        for lk in self.links:
-            if point in lk.points:
-                return lk, lk.points[point]
-        raise DescriptionError(
-            f"no point named {excerpt(point)}; known points: {', '.join(self.point_names()) or 'none'}",
-            field="points")
-
     def to_dict(self) -> dict[str, Any]:
         """A plain dict in the YAML layout (round-trips through :func:`parse_spatial`)."""
         links = []
@@ -226,7 +189,7 @@ class SpatialDescription:
                 d["parent"] = lk.parent
                 d["joint"] = {"name": j.name, "origin": list(j.origin), "rpy": list(j.rpy), "axis": list(j.axis),
                               "limits": [j.lower, j.upper], "K": j.K}
-                for key in ("velocity_limit", "effort_limit", "input_limit"):
+                for key in _fields.OPTIONAL_LIMITS:
                     if getattr(j, key) is not None:
                         d["joint"][key] = getattr(j, key)
             d["mass"] = lk.mass
@@ -251,12 +214,6 @@ class SpatialDescription:
 
 # ---------------------------------------------------------------- validation
 # The checks both layouts share live in codegen/description_fields.py.
-_w = _fields.where
-_number = _fields.number
-_mapping = _fields.mapping
-_no_unknown = _fields.no_unknown
-_required = _fields.required
-_name = _fields.name
 
 
 def _vec(value: Any, n: int, where: str, bound: float = MAX_LENGTH, unit: str = "m") -> tuple[float, ...]:
