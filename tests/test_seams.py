@@ -36,6 +36,8 @@ ALLOWED_BY_NAME = {
     # the input layer (safe YAML/XML/file reading) and the NumPy validity check of a
     # description's mass matrix: neither imports CasADi
     "zmpguard.runtime.inputs", "zmpguard.codegen.validity",
+    # the description parser's field checks, shared with the spatial layout (no CasADi)
+    "zmpguard.codegen.description_fields",
 }
 
 
