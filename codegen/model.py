@@ -25,14 +25,15 @@ Quantities (SI units, world frame):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import casadi as ca
 
 from zmpguard.codegen.description import RobotDescription
 from zmpguard.runtime.errors import DescriptionError
 
-__all__ = ["NamedPoints", "PlanarModel", "build_model", "rnea", "crba", "ltdl_solve", "Kinematics"]
+__all__ = ["NamedPoints", "PlanarModel", "build_model", "rnea", "crba", "ltdl_solve", "Kinematics",
+           "require_joints", "linearised_outputs", "model_functions"]
 
 
 def _rot(theta: ca.SX) -> Callable[[Sequence[ca.SX]], tuple[ca.SX, ca.SX]]:
@@ -231,14 +232,31 @@ def ltdl_solve(M: ca.SX, rhs: ca.SX, parent: Sequence[int]) -> ca.SX:
     return ca.vertcat(*x)
 
 
+@dataclass
 class NamedPoints:
-    """What the planar and the spatial model share: the joint count and names, and each named
-    point's world position and Jacobian as CasADi functions built once and cached.
+    """What the planar and the spatial model share: the functions of :func:`model_functions`,
+    the point names, the symbols, the joint count and names, and each named point's world
+    position and Jacobian as CasADi functions built once and cached.
 
-    A subclass has ``description``, ``sym["q"]``, a ``_point_cache`` dict and
-    ``_point_expr(name)``, the point's world position as an SX column ((x, z) planar,
-    (x, y, z) spatial, m).
+    A subclass narrows ``description`` and gives ``_point_expr(name)``, the point's world
+    position as an SX column ((x, z) planar, (x, y, z) spatial, m).
     """
+
+    description: Any
+    mass_matrix: ca.Function
+    bias: ca.Function
+    inverse_dynamics: ca.Function
+    forward_dynamics: ca.Function
+    ground_wrench: ca.Function
+    zmp: ca.Function
+    zmp_gradients: ca.Function
+    v_of_u: ca.Function
+    com: ca.Function
+    energy: ca.Function
+    points: ca.Function
+    point_names: list[str]
+    sym: dict = field(repr=False, default_factory=dict)
+    _point_cache: dict = field(repr=False, default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -295,20 +313,6 @@ class PlanarModel(NamedPoints):
     """
 
     description: RobotDescription
-    mass_matrix: ca.Function
-    bias: ca.Function
-    inverse_dynamics: ca.Function
-    forward_dynamics: ca.Function
-    ground_wrench: ca.Function
-    zmp: ca.Function
-    zmp_gradients: ca.Function
-    v_of_u: ca.Function
-    com: ca.Function
-    energy: ca.Function
-    points: ca.Function
-    point_names: list[str]
-    sym: dict = field(repr=False, default_factory=dict)
-    _point_cache: dict = field(repr=False, default_factory=dict)
 
     def _point_expr(self, name: str) -> ca.SX:
         return point_expr(self.description, self.sym["kin"], name)
@@ -326,6 +330,51 @@ def point_expr(desc: RobotDescription, kin: Kinematics, name: str) -> ca.SX:
     return ca.vertcat(kin.origin[i][0] + r[0], kin.origin[i][1] + r[1])
 
 
+def require_joints(n: int) -> None:
+    """Refuse a robot without joints (there is no q to build a model of)."""
+    if n < 1:
+        raise DescriptionError("the robot has no joints; add at least one link with a joint", "links")
+
+
+def linearised_outputs(q: ca.SX, qd: ca.SX, qdd: ca.SX, u: ca.SX, zmp: ca.SX, tau: ca.SX,
+                       motor_K: Sequence[float]) -> tuple[ca.SX, ca.SX, ca.SX, ca.DM]:
+    """``(a, b, v, K)`` in the feedback-linearised coordinates x = (q, q', q''), u = q''' (Sec. IV-A).
+
+    ``a = dzmp/dq''`` (transposed: n x dim(zmp)) and ``b = -(dzmp/dq q' + dzmp/dq' q'')``, so
+    that ``zmp' = a^T u - b`` (eq. (22)); ``v = d/dt tau + K tau`` along (q', q'', u), the motor
+    input of ``tau' + K tau = v`` (eq. (2)) that reproduces q''' = u; ``K`` the motor constants
+    (1/s). Every derivative by CasADi AD.
+    """
+    a = ca.jacobian(zmp, qdd).T
+    b = -ca.jtimes(zmp, ca.vertcat(q, qd), ca.vertcat(qd, qdd))
+    x = ca.vertcat(q, qd, qdd)
+    K = ca.DM(motor_K)
+    v = ca.jtimes(tau, x, ca.vertcat(qd, qdd, u)) + K * tau
+    return a, b, v, K
+
+
+def model_functions(q: ca.SX, qd: ca.SX, qdd: ca.SX, u: ca.SX, tau_in: ca.SX, *, M: ca.SX, nb: ca.SX,
+                    tau: ca.SX, qdd_fd: ca.SX, wrench: ca.SX, zmp: ca.SX, zmp_name: str, a: ca.SX, b: ca.SX,
+                    v: ca.SX, com: ca.SX, kinetic: ca.SX, potential: ca.SX,
+                    pts: ca.SX) -> dict[str, ca.Function]:
+    """The model's CasADi functions (the function fields of :class:`NamedPoints`), by name, with
+    their argument and result names; ``zmp_name`` names the ZMP output (``r`` planar, ``p`` spatial)."""
+    F = ca.Function
+    return dict(
+        mass_matrix=F("mass_matrix", [q], [M], ["q"], ["M"]),
+        bias=F("bias", [q, qd], [nb], ["q", "qd"], ["n"]),
+        inverse_dynamics=F("inverse_dynamics", [q, qd, qdd], [tau], ["q", "qd", "qdd"], ["tau"]),
+        forward_dynamics=F("forward_dynamics", [q, qd, tau_in], [qdd_fd], ["q", "qd", "tau"], ["qdd"]),
+        ground_wrench=F("ground_wrench", [q, qd, qdd], [wrench], ["q", "qd", "qdd"], ["wrench"]),
+        zmp=F("zmp", [q, qd, qdd], [zmp], ["q", "qd", "qdd"], [zmp_name]),
+        zmp_gradients=F("zmp_gradients", [q, qd, qdd], [a, b], ["q", "qd", "qdd"], ["a", "b"]),
+        v_of_u=F("v_of_u", [q, qd, qdd, u], [v], ["q", "qd", "qdd", "u"], ["v"]),
+        com=F("com", [q], [com], ["q"], ["com"]),
+        energy=F("energy", [q, qd], [kinetic, potential], ["q", "qd"], ["kinetic", "potential"]),
+        points=F("points", [q], [pts], ["q"], ["p"]),
+    )
+
+
 def build_model(description: RobotDescription | str) -> PlanarModel:
     """Build the symbolic model of a robot (a description, bundled name or path)."""
     from zmpguard.codegen.description import load_description
@@ -336,8 +385,7 @@ def build_model(description: RobotDescription | str) -> PlanarModel:
 
         return build_spatial_model(desc)  # type: ignore[arg-type,return-value]
     n = desc.n_dof
-    if n < 1:
-        raise DescriptionError("the robot has no joints; add at least one link with a joint", "links")
+    require_joints(n)
     q = ca.SX.sym("q", n)
     qd = ca.SX.sym("qd", n)
     qdd = ca.SX.sym("qdd", n)
@@ -351,11 +399,7 @@ def build_model(description: RobotDescription | str) -> PlanarModel:
     qdd_fd = ltdl_solve(M, tau_in - nb, desc.parent_joint_index())
 
     r = -wrench[0] / wrench[2]
-    a = ca.jacobian(r, qdd).T
-    b = -ca.jtimes(r, ca.vertcat(q, qd), ca.vertcat(qd, qdd))
-    x = ca.vertcat(q, qd, qdd)
-    K = ca.DM(desc.motor_K)
-    v = ca.jtimes(tau, x, ca.vertcat(qd, qdd, u)) + K * tau
+    a, b, v, K = linearised_outputs(q, qd, qdd, u, r, tau, desc.motor_K)
 
     mt = desc.total_mass
     com = ca.vertcat(
@@ -369,20 +413,10 @@ def build_model(description: RobotDescription | str) -> PlanarModel:
     cols += [ca.vertcat(kin.origin[i][0], kin.origin[i][1]) for i in range(1, len(desc.links))]
     pts = ca.horzcat(*cols) if cols else ca.SX(2, 0)
 
-    F = ca.Function
     model = PlanarModel(
         description=desc,
-        mass_matrix=F("mass_matrix", [q], [M], ["q"], ["M"]),
-        bias=F("bias", [q, qd], [nb], ["q", "qd"], ["n"]),
-        inverse_dynamics=F("inverse_dynamics", [q, qd, qdd], [tau], ["q", "qd", "qdd"], ["tau"]),
-        forward_dynamics=F("forward_dynamics", [q, qd, tau_in], [qdd_fd], ["q", "qd", "tau"], ["qdd"]),
-        ground_wrench=F("ground_wrench", [q, qd, qdd], [wrench], ["q", "qd", "qdd"], ["wrench"]),
-        zmp=F("zmp", [q, qd, qdd], [r], ["q", "qd", "qdd"], ["r"]),
-        zmp_gradients=F("zmp_gradients", [q, qd, qdd], [a, b], ["q", "qd", "qdd"], ["a", "b"]),
-        v_of_u=F("v_of_u", [q, qd, qdd, u], [v], ["q", "qd", "qdd", "u"], ["v"]),
-        com=F("com", [q], [com], ["q"], ["com"]),
-        energy=F("energy", [q, qd], [kinetic, potential], ["q", "qd"], ["kinetic", "potential"]),
-        points=F("points", [q], [pts], ["q"], ["p"]),
+        **model_functions(q, qd, qdd, u, tau_in, M=M, nb=nb, tau=tau, qdd_fd=qdd_fd, wrench=wrench, zmp=r,
+                          zmp_name="r", a=a, b=b, v=v, com=com, kinetic=kinetic, potential=potential, pts=pts),
         point_names=names + [f"joint:{jn}" for jn in desc.joint_names],
         sym={
             "q": q, "qd": qd, "qdd": qdd, "u": u, "tau_in": tau_in,

@@ -32,13 +32,12 @@ about the ZMP is ``N_0z - p_x F_0y + p_y F_0x``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from zmpguard.codegen.model import NamedPoints, ltdl_solve
+from zmpguard.codegen.model import NamedPoints, linearised_outputs, ltdl_solve, model_functions, require_joints
 from zmpguard.codegen.spatial_description import SpatialDescription, rpy_matrix
-from zmpguard.runtime.errors import DescriptionError
 
 __all__ = ["SpatialModel", "SpatialKinematics", "build_spatial_model", "spatial_rnea", "spatial_crba"]
 
@@ -198,20 +197,6 @@ class SpatialModel(NamedPoints):
     """
 
     description: SpatialDescription
-    mass_matrix: ca.Function
-    bias: ca.Function
-    inverse_dynamics: ca.Function
-    forward_dynamics: ca.Function
-    ground_wrench: ca.Function
-    zmp: ca.Function
-    zmp_gradients: ca.Function
-    v_of_u: ca.Function
-    com: ca.Function
-    energy: ca.Function
-    points: ca.Function
-    point_names: list[str]
-    sym: dict = field(repr=False, default_factory=dict)
-    _point_cache: dict = field(repr=False, default_factory=dict)
 
     spatial = True
 
@@ -229,8 +214,7 @@ def point_expr(desc: SpatialDescription, kin: SpatialKinematics, name: str) -> c
 def build_spatial_model(desc: SpatialDescription) -> SpatialModel:
     """Build the symbolic model of a spatial robot."""
     n = desc.n_dof
-    if n < 1:
-        raise DescriptionError("the robot has no joints; add at least one link with a joint", "links")
+    require_joints(n)
     q, qd, qdd, u = (ca.SX.sym(nm, n) for nm in ("q", "qd", "qdd", "u"))
     tau_in = ca.SX.sym("tau", n)
     tau, wrench, _ = spatial_rnea(desc, q, qd, qdd)
@@ -241,11 +225,7 @@ def build_spatial_model(desc: SpatialDescription) -> SpatialModel:
     qdd_fd = ltdl_solve(M, tau_in - nb, desc.parent_joint_index())
     fz = wrench[2]
     p = ca.vertcat(-wrench[4] / fz, wrench[3] / fz)
-    a = ca.jacobian(p, qdd).T
-    b = -ca.jtimes(p, ca.vertcat(q, qd), ca.vertcat(qd, qdd))
-    x = ca.vertcat(q, qd, qdd)
-    K = ca.DM(desc.motor_K)
-    v = ca.jtimes(tau, x, ca.vertcat(qd, qdd, u)) + K * tau
+    a, b, v, K = linearised_outputs(q, qd, qdd, u, p, tau, desc.motor_K)
     mt = desc.total_mass
     com = sum((lk.mass * kin.com[i] for i, lk in enumerate(desc.links)), ca.SX.zeros(3)) / mt
     kinetic = 0.5 * ca.dot(qd, ca.mtimes(M, qd))
@@ -253,20 +233,10 @@ def build_spatial_model(desc: SpatialDescription) -> SpatialModel:
     names = desc.point_names()
     cols = [point_expr(desc, kin, nm) for nm in names] + [kin.origin[i] for i in range(1, len(desc.links))]
     pts = ca.horzcat(*cols)
-    F = ca.Function
     return SpatialModel(
         description=desc,
-        mass_matrix=F("mass_matrix", [q], [M], ["q"], ["M"]),
-        bias=F("bias", [q, qd], [nb], ["q", "qd"], ["n"]),
-        inverse_dynamics=F("inverse_dynamics", [q, qd, qdd], [tau], ["q", "qd", "qdd"], ["tau"]),
-        forward_dynamics=F("forward_dynamics", [q, qd, tau_in], [qdd_fd], ["q", "qd", "tau"], ["qdd"]),
-        ground_wrench=F("ground_wrench", [q, qd, qdd], [wrench], ["q", "qd", "qdd"], ["wrench"]),
-        zmp=F("zmp", [q, qd, qdd], [p], ["q", "qd", "qdd"], ["p"]),
-        zmp_gradients=F("zmp_gradients", [q, qd, qdd], [a, b], ["q", "qd", "qdd"], ["a", "b"]),
-        v_of_u=F("v_of_u", [q, qd, qdd, u], [v], ["q", "qd", "qdd", "u"], ["v"]),
-        com=F("com", [q], [com], ["q"], ["com"]),
-        energy=F("energy", [q, qd], [kinetic, potential], ["q", "qd"], ["kinetic", "potential"]),
-        points=F("points", [q], [pts], ["q"], ["p"]),
+        **model_functions(q, qd, qdd, u, tau_in, M=M, nb=nb, tau=tau, qdd_fd=qdd_fd, wrench=wrench, zmp=p,
+                          zmp_name="p", a=a, b=b, v=v, com=com, kinetic=kinetic, potential=potential, pts=pts),
         point_names=names + [f"joint:{jn}" for jn in desc.joint_names],
         sym={"q": q, "qd": qd, "qdd": qdd, "u": u, "tau_in": tau_in, "tau": tau, "M": M, "n": nb,
              "qdd_fd": qdd_fd, "wrench": wrench, "p": p, "points": pts, "a": a, "b": b, "v": v, "K": K, "kin": kin, "com": com},
