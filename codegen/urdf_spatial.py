@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -37,6 +37,7 @@ import numpy as np
 
 from zmpguard.codegen.spatial_description import SpatialDescription, convex_ccw, parse_spatial
 from zmpguard.codegen.urdf_import import (
+    ImportResult,
     _bodies,
     _body_mass_com,
     _check_inertia,
@@ -54,19 +55,12 @@ __all__ = ["SpatialImportResult", "import_urdf_spatial", "parse_vertices", "pars
 
 
 @dataclass(frozen=True)
-class SpatialImportResult:
-    """The spatial model of a URDF and how it was obtained (see
-    :class:`zmpguard.codegen.urdf_import.ImportResult`)."""
+class SpatialImportResult(ImportResult):
+    """The spatial model of a URDF and how it was obtained: the fields of
+    :class:`zmpguard.codegen.urdf_import.ImportResult`, with a spatial description
+    (``inertia_fixes``: link -> the fixed 3 x 3 tensor about its CoM, link axes)."""
 
-    description: SpatialDescription
-    provenance: dict[str, Any]
-    kept: list[str]
-    locked: dict[str, float]
-    inertia_fixes: dict[str, list[float]] = field(default_factory=dict)
-    notes: list[str] = field(default_factory=list)
-
-    def to_yaml(self) -> str:
-        return self.description.to_yaml()
+    description: SpatialDescription  # type: ignore[assignment]
 
 
 def parse_vertices(text: str | None) -> list[tuple[float, float]] | None:
