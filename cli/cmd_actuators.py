@@ -8,11 +8,9 @@ import click
 
 from zmpguard.cli.common import (
     LAW_CHOICES,
-    build_dir_option,
     echo_json,
-    json_option,
     load_robot,
-    support_option,
+    robot_options,
     table,
     writable_dir,
 )
@@ -34,9 +32,7 @@ _KEYS = ("recovered", "zmp_min", "zmp_max", "max_violation_mm", "intersample_vio
               help="Sub-steps per step for the inter-sample ZMP check.")
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None,
               help="Write the comparison figures (ZMP, torque, torque rate) and comparison.json here.")
-@build_dir_option()
-@support_option
-@json_option("the comparison")
+@robot_options("the comparison")
 def actuators(robot, scenario, law, limit_laws, substeps, out, build_dir, support, as_json) -> None:
     """Run ROBOT's scenario with the motor model and with rigid actuators; compare."""
     import json

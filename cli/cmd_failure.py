@@ -7,30 +7,24 @@ import json
 
 import click
 
-from zmpguard.cli.common import (LAW_CHOICES, build_dir_option, echo_json, json_option, load_robot_and_scenario,
-                                 support_option, writable_dir)
+from zmpguard.cli.common import (LAW_CHOICES, echo_json, load_robot_and_scenario, robot_options, scenario_option,
+                                 writable_dir)
 from zmpguard.cli.progress import LazyProgress
-from zmpguard.cli.study_options import executor_options
+from zmpguard.cli.study_options import executor_options, output_options, sampling_options
 
 __all__ = ["failure", "capture"]
 
 
 @click.command()
 @click.argument("robot")
-@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
-@click.option("--samples", type=click.IntRange(min=1), required=True, help="Number of random pushes.")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Seed (the same samples as zmpguard montecarlo --seed).")
-@click.option("--distribution", type=click.Path(dir_okay=False), default=None,
-              help="YAML overriding the default push distribution (as for montecarlo).")
+@scenario_option
+@sampling_options(required=True, seed_help="Seed (the same samples as zmpguard montecarlo --seed).",
+                  distribution_help="YAML overriding the default push distribution (as for montecarlo).")
 @click.option("--law", type=click.Choice(LAW_CHOICES), default=None, help="Law (default: the scenario's).")
 @executor_options
-@click.option("--out", type=click.Path(file_okay=False), default=None,
-              help="Write failure_<scenario>_<law>.json (with --plot the confusion matrix and lead-time histogram).")
-@click.option("--plot", is_flag=True, help="Write the figures (default folder: out).")
-@build_dir_option()
-@support_option
-@json_option("the study (confusion matrix, lead times, the margin sweep)")
+@output_options("Write failure_<scenario>_<law>.json (with --plot the confusion matrix and lead-time histogram).",
+                "Write the figures (default folder: out).")
+@robot_options("the study (confusion matrix, lead times, the margin sweep)")
 def failure(robot, scenario, samples, seed, distribution, law, executor, workers, out, plot, build_dir, support,
             as_json) -> None:
     """Push ROBOT at random and compare the compiled failure prediction with the verdict."""
@@ -94,7 +88,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
 
 @click.command()
 @click.argument("robot")
-@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@scenario_option
 @click.option("--push", "index", type=int, default=0, show_default=True, help="Which push of the scenario to scale.")
 @click.option("--impulse", type=float, default=None, help="Its magnitude, N s (default: the scenario's).")
 @click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
@@ -103,9 +97,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
               help="The figure (PNG).")
 @click.option("--phase", "phase_out", type=click.Path(dir_okay=False), default=None,
               help="Also write the CoM phase plane with the zero dynamics' separatrix (PNG).")
-@build_dir_option()
-@support_option
-@json_option("the runs' verdicts, the zero dynamics' eigenvalue and the figure paths")
+@robot_options("the runs' verdicts, the zero dynamics' eigenvalue and the figure paths")
 def capture(robot, scenario, index, impulse, laws, out, phase_out, build_dir, support, as_json) -> None:
     """Plot ZMP, capture point and support against time for one push of ROBOT's scenario, law by law."""
     from pathlib import Path

@@ -6,13 +6,11 @@ import click
 
 from zmpguard.cli.common import (
     LAW_CHOICES,
-    actuators_option,
-    build_dir_option,
     constraints_option,
     echo_json,
-    json_option,
     load_robot_and_scenario,
-    support_option,
+    robot_options,
+    scenario_option,
 )
 
 __all__ = ["limit"]
@@ -20,17 +18,14 @@ __all__ = ["limit"]
 
 @click.command()
 @click.argument("robot")
-@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@scenario_option
 @click.option("--push", "index", type=int, default=0, show_default=True, help="Which push of the scenario to scale.")
 @click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
               help="Laws to compare (repeatable; off = invariance control off; default: the scenario's law and off).")
 @constraints_option
 @click.option("--max", "hi", type=float, default=100.0, show_default=True, help="Upper end of the search, N s.")
 @click.option("--tol", type=float, default=0.1, show_default=True, help="Bracket width, N s.")
-@build_dir_option()
-@support_option
-@actuators_option
-@json_option("the limits")
+@robot_options("the limits", actuators=True)
 def limit(robot, scenario, index, laws, constraints, hi, tol, build_dir, support, actuators, as_json) -> None:
     """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
     from zmpguard.runtime.batch import push_limits

@@ -6,17 +6,17 @@ import json
 
 import click
 
-from zmpguard.cli.common import (LAW_CHOICES, build_dir_option, echo_json, json_option, load_robot_and_scenario,
-                                 support_option, writable_dir)
+from zmpguard.cli.common import (LAW_CHOICES, echo_json, load_robot_and_scenario, robot_options, scenario_option,
+                                 writable_dir)
 from zmpguard.cli.progress import LazyProgress
-from zmpguard.cli.study_options import executor_options, split_floats, split_names
+from zmpguard.cli.study_options import executor_options, output_options, split_floats, split_names
 
 __all__ = ["margins"]
 
 
 @click.command()
 @click.argument("robot")
-@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@scenario_option
 @click.option("--points", default=None, help="Comma-separated named points (default: every pushable point).")
 @click.option("--directions", "n_dirs", type=click.IntRange(min=1), default=16, show_default=True,
               help="Evenly spaced push directions, deg from +x toward +z (180: a push from the front).")
@@ -26,12 +26,9 @@ __all__ = ["margins"]
 @click.option("--tol", type=float, default=0.1, show_default=True, help="Bisection bracket width, N s.")
 @click.option("--max", "hi", type=float, default=100.0, show_default=True, help="Upper end of the search, N s.")
 @executor_options
-@click.option("--out", type=click.Path(file_okay=False), default=None,
-              help="Write margins_<robot>.csv/.json (and with --plot the polar figures) here.")
-@click.option("--plot", is_flag=True, help="Write one polar figure per push time (default folder: out).")
-@build_dir_option()
-@support_option
-@json_option("the margins")
+@output_options("Write margins_<robot>.csv/.json (and with --plot the polar figures) here.",
+                "Write one polar figure per push time (default folder: out).")
+@robot_options("the margins")
 def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, workers, out, plot, build_dir, support,
             as_json) -> None:
     """Map ROBOT's balance margins: bisect the push magnitude for every point x direction x time x law."""

@@ -7,22 +7,20 @@ import json
 
 import click
 
-from zmpguard.cli.common import (LAW_CHOICES, build_dir_option, echo_json, json_option, load_robot_and_scenario,
-                                 support_option, writable_dir)
+from zmpguard.cli.common import (LAW_CHOICES, echo_json, load_robot_and_scenario, robot_options, scenario_option,
+                                 writable_dir)
 from zmpguard.cli.progress import LazyProgress
-from zmpguard.cli.study_options import executor_options
+from zmpguard.cli.study_options import executor_options, output_options, sampling_options
 
 __all__ = ["montecarlo"]
 
 
 @click.command()
 @click.argument("robot")
-@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
-@click.option("--samples", type=click.IntRange(min=1), default=None, help="Number of random pushes.")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Seed: sample i is drawn from SeedSequence(seed, spawn_key=(i,)).")
-@click.option("--distribution", type=click.Path(dir_okay=False), default=None,
-              help="YAML overriding the default push distribution (keys points, direction_deg, impulse, time).")
+@scenario_option
+@sampling_options(required=False, seed_help="Seed: sample i is drawn from SeedSequence(seed, spawn_key=(i,)).",
+                  distribution_help="YAML overriding the default push distribution (keys points, direction_deg, "
+                                    "impulse, time).")
 @click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
               help="Laws to run on the same pushes (repeatable; default: the scenario's law).")
 @click.option("--bins", type=click.IntRange(min=1), default=12, show_default=True,
@@ -32,12 +30,9 @@ __all__ = ["montecarlo"]
 @click.option("--replay", type=click.IntRange(min=0), default=None,
               help="Re-run sample K of --seed exactly (same --distribution and --law) and print its summary.")
 @executor_options
-@click.option("--out", type=click.Path(file_okay=False), default=None,
-              help="Write montecarlo_<robot>.json/.csv (with --plot the figure; with --replay the run) here.")
-@click.option("--plot", is_flag=True, help="Write the recovery curve and scatter figure (default folder: out).")
-@build_dir_option()
-@support_option
-@json_option("the study")
+@output_options("Write montecarlo_<robot>.json/.csv (with --plot the figure; with --replay the run) here.",
+                "Write the recovery curve and scatter figure (default folder: out).")
+@robot_options("the study")
 def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst, replay, executor, workers, out,
                plot, build_dir, support, as_json) -> None:
     """Push ROBOT at random (point, direction, impulse, time) and report how often it recovers."""

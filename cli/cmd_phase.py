@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from zmpguard.cli.common import LAW_CHOICES, build_dir_option, echo_json, json_option, load_robot, support_option
+from zmpguard.cli.common import LAW_CHOICES, echo_json, load_robot, robot_options
 from zmpguard.runtime.defaults import PHASE_GRID, PHASE_HORIZON, PHASE_OMEGA
 
 __all__ = ["phase"]
@@ -35,9 +35,7 @@ log = logging.getLogger(__name__)
 @click.option("--posture", default=None,
               help="n > 1: start the equilibrium search here: 'start', 'final' (the scenario's) or "
                    "comma-separated angles in rad.")
-@build_dir_option()
-@support_option
-@json_option("the analysis (and the figure paths)")
+@robot_options("the analysis (and the figure paths)")
 def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon: float, out: str | None,
           omega: float, law: str, scenario: str | None, posture: str | None, build_dir: str | None,
           support: tuple[float, float] | None, as_json: bool) -> None:

@@ -8,13 +8,11 @@ import click
 
 from zmpguard.cli.common import (
     LAW_CHOICES,
-    actuators_option,
-    build_dir_option,
     constraints_option,
     echo_json,
-    json_option,
     load_robot_and_scenario,
-    support_option,
+    robot_options,
+    scenario_option,
     table,
     writable_dir,
 )
@@ -39,7 +37,7 @@ def _verdict_lines(rows: dict[str, dict]) -> str:
 
 @click.command()
 @click.argument("robot")
-@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@scenario_option
 @click.option("--no-invariance", is_flag=True, help="Nominal control only (the same as --law off).")
 @click.option("--law", type=click.Choice(LAW_CHOICES), default=None,
               help="Corrective law; off = invariance control off (default: the scenario's).")
@@ -49,10 +47,7 @@ def _verdict_lines(rows: dict[str, dict]) -> str:
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write .npz/.csv/summary here.")
 @click.option("--plot", is_flag=True, help="Also write the figures (ZMP, joints, mode, snapshots) to --out.")
 @click.option("--animate", "animate", is_flag=True, help="Also write the animated run (<out>/<run>.gif).")
-@build_dir_option()
-@support_option
-@actuators_option
-@json_option("the summary (and the files written)")
+@robot_options("the summary (and the files written)", actuators=True)
 def simulate(robot, scenario, no_invariance, law, switching, constraints, out, plot, animate, build_dir, support,
              actuators, as_json) -> None:
     """Simulate ROBOT (bundled name or description file) in a scenario."""
@@ -124,9 +119,7 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
               help="Also write both runs side by side as <out>/<scenario>.gif (30 fps, half speed).")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write the one-file HTML report <out>/<scenario>_report.html.")
-@build_dir_option()
-@support_option
-@json_option("the comparison (and the files written)")
+@robot_options("the comparison (and the files written)")
 def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> None:
     """The humanoid push demo: the scenario with and without invariance control."""
     from zmpguard.runtime.demo import COMPARISON_KEYS, run_comparison

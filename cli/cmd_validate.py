@@ -5,11 +5,10 @@ from __future__ import annotations
 import click
 
 from zmpguard.cli.common import (
-    build_dir_option,
     echo_json,
-    json_option,
     load_robot_and_scenario,
-    support_option,
+    robot_options,
+    scenario_option,
     table,
     writable_dir,
 )
@@ -24,7 +23,7 @@ _ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop
 
 @click.command()
 @click.argument("robot")
-@click.option("--scenario", "scenario", default=None, help="Bundled scenario name or YAML file (default: the robot's).")
+@scenario_option
 @click.option("--engine", type=click.Choice(["mujoco"]), default="mujoco", show_default=True, help="Simulator.")
 @click.option("--margin", type=float, default=0.0, show_default=True,
               help="ZMP margin (m): sets the scenario's constraints.zmp_margin (0: keep the scenario's); "
@@ -35,9 +34,7 @@ _ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop
               help="Also write both runs side by side, as MuJoCo moved them, to <out>/<scenario>_mujoco.gif.")
 @click.option("--report", "report", is_flag=True,
               help="Also write the one-file HTML report <out>/<scenario>_mujoco_report.html.")
-@build_dir_option()
-@support_option
-@json_option("the summary")
+@robot_options("the summary")
 def validate(robot, scenario, engine, margin, out, plot, animate, report, build_dir, support, as_json) -> None:
     """Run ROBOT's scenario on MuJoCo with the stance foot free, with and without invariance control."""
     from zmpguard.runtime.validate import require_mujoco, validate as run

@@ -30,6 +30,8 @@ __all__ = [
     "support_option",
     "json_option",
     "actuators_option",
+    "robot_options",
+    "scenario_option",
     "load_robot",
     "load_robot_and_scenario",
     "writable_dir",
@@ -95,6 +97,29 @@ def constraints_option(f: Callable[..., Any]) -> Callable[..., Any]:
 def json_option(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """``--json`` (passed as ``as_json``)."""
     return click.option("--json", "as_json", is_flag=True, help=f"Print {what} as one JSON object.")
+
+
+def robot_options(what: str, *, actuators: bool = False) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """The options of a command that loads ROBOT's build: ``--build-dir``, ``--support``,
+    with ``actuators`` also ``--actuators``, and ``--json`` printing ``what`` (in this order
+    in the help)."""
+
+    def deco(f: Callable[..., Any]) -> Callable[..., Any]:
+        f = json_option(what)(f)
+        if actuators:
+            f = actuators_option(f)
+        return build_dir_option()(support_option(f))
+
+    return deco
+
+
+#: the help of ``--scenario`` where it names the scenario to run
+SCENARIO_HELP = "Bundled scenario name or YAML file (default: the robot's)."
+
+
+def scenario_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    """``--scenario NAME|FILE`` (passed as ``scenario``; default: the robot's bundled scenario)."""
+    return click.option("--scenario", "scenario", default=None, help=SCENARIO_HELP)(f)
 
 
 def load_robot(robot: str, build_dir: str | None, support: Iterable[float] | None = None,

@@ -1,4 +1,5 @@
-"""Options shared by the study commands (``margins``, ``montecarlo``): where they run."""
+"""Options shared by the study commands (``margins``, ``montecarlo``, ``failure``): where they run,
+what they sample and where they write."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from typing import Any, Callable
 
 import click
 
-__all__ = ["executor_options", "split_names", "split_floats"]
+__all__ = ["executor_options", "sampling_options", "output_options", "split_names", "split_floats"]
 
 
 def executor_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -17,6 +18,32 @@ def executor_options(f: Callable[..., Any]) -> Callable[..., Any]:
                      help="serial, threads, processes, dask (a local cluster) or dask=ADDRESS "
                           "(a running scheduler, e.g. dask=tcp://host:8786).")(f)
     return f
+
+
+def sampling_options(*, required: bool, seed_help: str,
+                     distribution_help: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Add ``--samples N`` (``required`` or default None), ``--seed S`` (default 0) and
+    ``--distribution FILE``: the random pushes of a study (``runtime.montecarlo``)."""
+
+    def deco(f: Callable[..., Any]) -> Callable[..., Any]:
+        f = click.option("--distribution", type=click.Path(dir_okay=False), default=None, help=distribution_help)(f)
+        f = click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help=seed_help)(f)
+        # a required --samples has no default at all (click's "unset"), an optional one None
+        extra: dict[str, Any] = {"required": True} if required else {"default": None}
+        return click.option("--samples", type=click.IntRange(min=1), help="Number of random pushes.", **extra)(f)
+
+    return deco
+
+
+def output_options(out_help: str, plot_help: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Add ``--out DIR`` (default None: nothing written) and the ``--plot`` flag (figures;
+    the commands write them to ``out``, default folder ``out``)."""
+
+    def deco(f: Callable[..., Any]) -> Callable[..., Any]:
+        f = click.option("--plot", is_flag=True, help=plot_help)(f)
+        return click.option("--out", type=click.Path(file_okay=False), default=None, help=out_help)(f)
+
+    return deco
 
 
 def split_names(value: str | None) -> list[str] | None:
