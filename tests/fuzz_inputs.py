@@ -39,6 +39,8 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
+from helpers import paths as _paths
+
 __all__ = ["KINDS", "Case", "make_case", "run_api", "run_cli", "check_cli", "Hang", "time_limit", "main"]
 
 KINDS = ("description", "urdf", "scenario")
@@ -145,19 +147,6 @@ def _junk_value(rng: random.Random) -> Any:
     if pick == 14:
         return [1e200, 0.0]
     return rng.choice([0.05, 3.14, -3.14, 100.0, 1e-12])
-
-
-def _paths(node: Any, prefix: tuple = ()) -> list[tuple[Any, Any]]:
-    out: list[tuple[Any, Any]] = []
-    if isinstance(node, dict):
-        for k, v in node.items():
-            out.append((node, k))
-            out.extend(_paths(v, prefix + (k,)))
-    elif isinstance(node, list):
-        for i, v in enumerate(node):
-            out.append((node, i))
-            out.extend(_paths(v, prefix + (i,)))
-    return out
 
 
 def _mutate_data(data: Any, rng: random.Random) -> Any:

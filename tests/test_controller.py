@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
+from helpers import plugin_torques
 from zmpguard.runtime.controller import Controller, gravity_torques, motor_constants
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.library import load_build
@@ -168,11 +169,8 @@ def test_standalone_c_step_matches_the_python_controller(hum, tmp_path):
     b, sc = hum
     sc = _short(sc, 2.2)
     res = simulate(b, sc)
-    N = sc.n_steps
     out = run_standalone(b, sc, res, tmp_path)
-    ctl = Controller(b, sc)
-    ctl.reset(sc.start)
-    taus = np.array([ctl.step(k * sc.dt, res.q[k], res.qd[k]) for k in range(N)])
+    taus, ctl = plugin_torques(b, sc, res)
     scale = np.abs(taus).max()
     assert np.abs(out[:, :b.n] - taus).max() <= 1e-12 * scale
     assert np.abs(out[:, b.n] - ctl.history()["r"]).max() <= 1e-12

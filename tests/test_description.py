@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from helpers import paths as _paths
 from random_trees import random_tree
 from zmpguard.codegen import DEFAULT_MOTOR_K, RobotDescription, bundled_robots, load_description
 from zmpguard.runtime.errors import DescriptionError, ZmpguardError
@@ -325,20 +326,6 @@ _junk = st.recursive(
     ),
     max_leaves=8,
 )
-
-
-def _paths(node, prefix=()):
-    """Every (container, key) pair in a nested dict/list structure."""
-    out = []
-    if isinstance(node, dict):
-        for k, v in node.items():
-            out.append((node, k))
-            out.extend(_paths(v, prefix + (k,)))
-    elif isinstance(node, list):
-        for i, v in enumerate(node):
-            out.append((node, i))
-            out.extend(_paths(v, prefix + (i,)))
-    return out
 
 
 def _containers(node):

@@ -366,7 +366,7 @@ def test_comparison_figures_take_ax(h8, push, h8_rigid, push_rigid):
 def test_standalone_c_controller_of_a_rigid_build_returns_the_held_torque(sj_rigid, tmp_path):
     """The standalone C zmpg_ctrl_step of a rigid build gives the Python plug-in's torques (no motor
     model integrated over the step), bit for bit up to the C compiler's rounding."""
-    from zmpguard.runtime.controller import Controller
+    from helpers import plugin_torques
     from tests.test_controller import run_standalone
 
     b = sj_rigid
@@ -374,9 +374,7 @@ def test_standalone_c_controller_of_a_rigid_build_returns_the_held_torque(sj_rig
     res = simulate(b, sc)
     N = sc.n_steps
     out = run_standalone(b, sc, res, tmp_path)
-    ctl = Controller(b, sc)
-    ctl.reset(sc.start)
-    taus = np.array([ctl.step(k * sc.dt, res.q[k], res.qd[k]) for k in range(N)])
+    taus, ctl = plugin_torques(b, sc, res)
     assert np.abs(taus - res.v[:N]).max() == 0.0  # the plug-in is simulate's held torque
     assert np.abs(out[:, :b.n] - taus).max() <= 1e-12 * np.abs(taus).max()
     assert np.abs(out[:, b.n] - ctl.history()["r"]).max() <= 1e-12

@@ -4,127 +4,53 @@ planar model on planar robots, and the spatial description's validation.
 Reference: Pinocchio loads the *original* URDF with a free-flyer root; for a state
 (q, qd, qdd) of the kept joints the base is solved so that the stance sole is
 held fixed at the world pose with zero velocity and zero spatial acceleration
-(as in tests/test_urdf_import.py), which gives the kept joints' M (N^T M N),
-their torques, the full 6-D ground wrench and both ZMP coordinates.
+(tests/helpers.py: SoleHeldReference, shared with tests/test_urdf_import.py),
+which gives the kept joints' M (N^T M N), their torques, the full 6-D ground
+wrench and both ZMP coordinates.
 """
 
 from __future__ import annotations
 
-import importlib.metadata
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from helpers import TALOS, MaxErrors, SoleHeldReference, random_states
+from helpers import robots_dir as _robots_dir
 from zmpguard.codegen import build_model, load_description
 from zmpguard.codegen.spatial_description import parse_spatial, spatial_from_planar
 from zmpguard.runtime.errors import DescriptionError
 
 FOOT = [(-0.1, -0.065), (0.11, -0.065), (0.11, 0.065), (-0.1, 0.065)]
-ERRORS: dict[str, dict[str, float]] = {}
+ERRORS = MaxErrors()
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _report():
     yield
-    lines = ["", "spatial model vs reference (max abs error):"]
-    for case, d in ERRORS.items():
-        lines.append(f"  {case:26s} " + "  ".join(f"{k} {v:.1e}" for k, v in d.items()))
-    print("\n".join(lines))
-
-
-def _record(case: str, what: str, err: float) -> None:
-    ERRORS.setdefault(case, {})[what] = max(ERRORS.get(case, {}).get(what, 0.0), err)
-
-
-def _robots_dir() -> Path:
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data is not installed")
-    path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
-    if not path.is_dir():
-        pytest.skip("example-robot-data has no robots folder")
-    return path
-
-
-class _Reference:
-    """Pinocchio on the 3-D URDF, free flyer, the stance sole held still."""
-
-    def __init__(self, text: str, stance: str, ground_z: float, kept: list[str], locked: dict[str, float]):
-        pin = pytest.importorskip("pinocchio")
-        self.pin = pin
-        self.m = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
-        self.d = self.m.createData()
-        self.fid = self.m.getFrameId(stance)
-        self.T_ws = pin.SE3(np.eye(3), np.array([0.0, 0.0, -ground_z]))
-        self.q0 = pin.neutral(self.m)
-        for name, v in locked.items():
-            if self.m.existJointName(name):
-                j = self.m.joints[self.m.getJointId(name)]
-                if j.nq == 1:
-                    self.q0[j.idx_q] = v
-        self.iq = np.array([self.m.joints[self.m.getJointId(n)].idx_q for n in kept])
-        self.iv = np.array([self.m.joints[self.m.getJointId(n)].idx_v for n in kept])
-
-    def evaluate(self, q, qd, qdd) -> dict[str, np.ndarray]:
-        pin, m, d = self.pin, self.m, self.d
-        n = len(q)
-        qp = self.q0.copy()
-        qp[self.iq] = q
-        qp[:7] = np.array([0, 0, 0, 0, 0, 0, 1.0])
-        pin.framesForwardKinematics(m, d, qp)
-        qp[:7] = pin.SE3ToXYZQUAT(self.T_ws * d.oMf[self.fid].inverse())
-        pin.computeJointJacobians(m, d, qp)
-        pin.framesForwardKinematics(m, d, qp)
-        J = pin.getFrameJacobian(m, d, self.fid, pin.LOCAL)
-        Jb, Jk = J[:, :6], J[:, self.iv]
-        N = np.zeros((m.nv, n))
-        N[:6] = -np.linalg.solve(Jb, Jk)
-        N[self.iv, np.arange(n)] = 1.0
-        v = N @ qd
-        a = np.zeros(m.nv)
-        a[self.iv] = qdd
-        pin.forwardKinematics(m, d, qp, v, a)
-        pin.updateFramePlacements(m, d)
-        a[:6] = -np.linalg.solve(Jb, pin.getFrameAcceleration(m, d, self.fid, pin.LOCAL).vector)
-        pin.forwardKinematics(m, d, qp, v, a)
-        assert np.abs(pin.getFrameAcceleration(m, d, self.fid, pin.LOCAL).vector).max() < 1e-9
-        tau = pin.rnea(m, d, qp, v, a)
-        f = np.linalg.solve(Jb.T, tau[:6])  # ground wrench on the sole, sole frame, about its origin
-        w0 = self.T_ws.act(pin.Force(f[:3], f[3:]))  # about the world origin (on the ground)
-        M = pin.crba(m, d, qp)
-        M = np.triu(M) + np.triu(M, 1).T
-        wr = np.concatenate([w0.linear, w0.angular])
-        return {"M": N.T @ M @ N, "tau": tau[self.iv] - Jk.T @ f, "wrench": wr,
-                "zmp": np.array([-wr[4] / wr[2], wr[3] / wr[2]])}
+    print(ERRORS.report("spatial model vs reference (max abs error):", 26))
 
 
 def _compare(case: str, res, text: str, n_states: int = 6, tol: float = 1e-9, seed: int = 0) -> dict:
     desc = res.description
     model = build_model(desc)
-    ref = _Reference(text, res.provenance["stance_link"], res.provenance["ground_z"], desc.joint_names, res.locked)
-    rng = np.random.default_rng(seed)
+    ref = SoleHeldReference(text, res.provenance["stance_link"], res.provenance["ground_z"], desc.joint_names,
+                            res.locked)
     last = {}
-    for _ in range(n_states):
-        q = rng.uniform(-0.5, 0.5, desc.n_dof)
-        qd = rng.uniform(-1.5, 1.5, desc.n_dof)
-        qdd = rng.uniform(-4.0, 4.0, desc.n_dof)
+    for q, qd, qdd in random_states(desc.n_dof, n_states, seed):
         r = ref.evaluate(q, qd, qdd)
+        wr = r["wrench"]
+        r["zmp"] = np.array([-wr[4] / wr[2], wr[3] / wr[2]])
         ours = {"M": np.asarray(model.mass_matrix(q)),
                 "tau": np.asarray(model.inverse_dynamics(q, qd, qdd)).ravel(),
                 "wrench": np.asarray(model.ground_wrench(q, qd, qdd)).ravel(),
                 "zmp": np.asarray(model.zmp(q, qd, qdd)).ravel()}
-        for k, v in ours.items():
-            err = float(np.abs(v - r[k]).max())
-            _record(case, k, err)
-            assert err <= tol * (1.0 + float(np.abs(r[k]).max())), (case, k, err)
+        ERRORS.check(case, ours, r, tol)
         last = r
     return last
 
 
-TALOS = "talos_data/robots/talos_reduced.urdf"
 LOCK = {"head_1_joint": 0.0, "head_2_joint": 0.0, "gripper_left_joint": 0.0, "gripper_right_joint": 0.0,
         "arm_left_5_joint": 0.0, "arm_left_6_joint": 0.0, "arm_left_7_joint": 0.0,
         "arm_right_5_joint": 0.0, "arm_right_6_joint": 0.0, "arm_right_7_joint": 0.0}
@@ -175,7 +101,7 @@ def test_planar_robot_as_spatial_description_gives_the_planar_numbers():
                                      ("n", np.abs(n1 - n2).max(), np.abs(n1).max()),
                                      ("zmp x", abs(z1 - z2[0]), abs(z1)),
                                      ("wrench", np.abs(w1 - w2[[4, 0, 2]]).max(), np.abs(w1).max())):
-                _record(f"planar {robot}", what, float(err))
+                ERRORS.record(f"planar {robot}", what, float(err))
                 assert err <= 1e-12 * (1.0 + scale), (robot, what, err)
             # the planar motion has no lateral ZMP, force or roll/yaw moment
             assert abs(z2[1]) < 1e-12 and np.abs(w2[[1, 3, 5]]).max() < 1e-9

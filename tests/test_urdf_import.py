@@ -18,50 +18,28 @@ Measured max errors are collected in ``ERRORS`` (printed with ``pytest -s``).
 
 from __future__ import annotations
 
-import importlib.metadata
 import math
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pin = pytest.importorskip("pinocchio")
 
+from helpers import ROMEO, TALOS, MaxErrors, SoleHeldReference, random_states  # noqa: E402
+from helpers import robots_dir as _robots_dir  # noqa: E402
 from zmpguard.codegen import build_model  # noqa: E402
 from zmpguard.codegen.urdf_import import import_urdf  # noqa: E402
 from zmpguard.runtime.errors import DescriptionError  # noqa: E402
 
 
-def _robots_dir() -> Path:
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data is not installed")
-    path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
-    if not path.is_dir():
-        pytest.skip("example-robot-data has no robots folder")
-    return path
-
-
-TALOS = "talos_data/robots/talos_reduced.urdf"
-ROMEO = "romeo_description/urdf/romeo_small.urdf"
-
-#: case -> quantity -> max abs error
-ERRORS: dict[str, dict[str, float]] = {}
+ERRORS = MaxErrors()
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _report():
     yield
-    lines = ["", "imported planar model vs Pinocchio on the 3-D URDF (max abs error):"]
-    for case, d in ERRORS.items():
-        lines.append(f"  {case:22s} " + "  ".join(f"{k} {v:.1e}" for k, v in d.items()))
-    print("\n".join(lines))
-
-
-def _record(case: str, what: str, err: float) -> None:
-    ERRORS.setdefault(case, {})[what] = max(ERRORS.get(case, {}).get(what, 0.0), err)
+    print(ERRORS.report("imported planar model vs Pinocchio on the 3-D URDF (max abs error):", 22))
 
 
 def _with_inertias(text: str, fixes: dict[str, list[float]]) -> str:
@@ -75,95 +53,30 @@ def _with_inertias(text: str, fixes: dict[str, list[float]]) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-class _Reference:
-    """Pinocchio on the 3-D URDF with the sole held fixed."""
-
-    def __init__(self, text: str, stance: str, ground_z: float, kept: list[str], locked: dict[str, float]):
-        self.m = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
-        self.d = self.m.createData()
-        self.fid = self.m.getFrameId(stance)
-        self.T_ws = pin.SE3(np.eye(3), np.array([0.0, 0.0, -ground_z]))
-        self.q0 = pin.neutral(self.m)
-        for name, v in locked.items():
-            if self.m.existJointName(name):
-                j = self.m.joints[self.m.getJointId(name)]
-                if j.nq == 1:
-                    self.q0[j.idx_q] = v
-        self.iq = np.array([self.m.joints[self.m.getJointId(n)].idx_q for n in kept])
-        self.iv = np.array([self.m.joints[self.m.getJointId(n)].idx_v for n in kept])
-
-    def evaluate(self, q, qd, qdd):
-        m, d = self.m, self.d
-        qp = self.q0.copy()
-        qp[self.iq] = q
-        qp[:7] = np.array([0, 0, 0, 0, 0, 0, 1.0])
-        pin.framesForwardKinematics(m, d, qp)
-        T_bs = d.oMf[self.fid]
-        T_wb = self.T_ws * T_bs.inverse()
-        qp[:7] = pin.SE3ToXYZQUAT(T_wb)
-        pin.computeJointJacobians(m, d, qp)
-        pin.framesForwardKinematics(m, d, qp)
-        J = pin.getFrameJacobian(m, d, self.fid, pin.LOCAL)
-        Jb, Jk = J[:, :6], J[:, self.iv]
-        N = np.zeros((m.nv, len(q)))
-        N[:6] = -np.linalg.solve(Jb, Jk)
-        N[self.iv, np.arange(len(q))] = 1.0
-        v = N @ qd
-        a = np.zeros(m.nv)
-        a[self.iv] = qdd
-        pin.forwardKinematics(m, d, qp, v, a)
-        pin.updateFramePlacements(m, d)
-        acc0 = pin.getFrameAcceleration(m, d, self.fid, pin.LOCAL).vector
-        a[:6] = -np.linalg.solve(Jb, acc0)
-        # Check: the sole is still and unaccelerated.
-        pin.forwardKinematics(m, d, qp, v, a)
-        assert np.abs(pin.getFrameVelocity(m, d, self.fid, pin.LOCAL).vector).max() < 1e-10
-        assert np.abs(pin.getFrameAcceleration(m, d, self.fid, pin.LOCAL).vector).max() < 1e-9
-        tau = pin.rnea(m, d, qp, v, a)
-        f = np.linalg.solve(Jb.T, tau[:6])  # the ground wrench on the sole, sole frame, about its origin
-        # The sole frame is the world frame rotated by nothing: only its origin is
-        # at z = -ground_z; move the moment to the world origin.
-        wr = pin.Force(f[:3], f[3:])
-        w0 = self.T_ws.act(wr)
-        M_full = pin.crba(m, d, qp)
-        M_full = np.triu(M_full) + np.triu(M_full, 1).T
-        return {
-            "M": N.T @ M_full @ N,
-            "tau": tau[self.iv] - Jk.T @ f,
-            "wrench": np.array([w0.angular[1], w0.linear[0], w0.linear[2]]),
-            "n_x": w0.angular[0],
-            "n_z": w0.angular[2],
-            "zmp": -w0.angular[1] / w0.linear[2],
-        }
-
-
 _LAST_REFS: list[dict] = []
 
 
 def _compare(case, res, text, n_states=8, tol=1e-9, seed=0):
     desc = res.description
     model = build_model(desc)
-    ref = _Reference(text, res.provenance["stance_link"], res.provenance["ground_z"], desc.joint_names, res.locked)
-    rng = np.random.default_rng(seed)
+    ref = SoleHeldReference(text, res.provenance["stance_link"], res.provenance["ground_z"], desc.joint_names,
+                            res.locked)
     n_x = 0.0
     refs = _LAST_REFS
     refs.clear()
-    for _ in range(n_states):
-        q = rng.uniform(-0.5, 0.5, desc.n_dof)
-        qd = rng.uniform(-1.5, 1.5, desc.n_dof)
-        qdd = rng.uniform(-4.0, 4.0, desc.n_dof)
-        r = ref.evaluate(q, qd, qdd)
+    for q, qd, qdd in random_states(desc.n_dof, n_states, seed):
+        full = ref.evaluate(q, qd, qdd)
+        wr = full["wrench"]
+        # the planar model's (n_y, f_x, f_z); n_x and n_z are beyond it
+        r = {"M": full["M"], "tau": full["tau"], "wrench": np.array([wr[4], wr[0], wr[2]]), "n_x": wr[3],
+             "n_z": wr[5], "zmp": -wr[4] / wr[2]}
         ours = {
             "M": np.asarray(model.mass_matrix(q)),
             "tau": np.asarray(model.inverse_dynamics(q, qd, qdd)).ravel(),
             "wrench": np.asarray(model.ground_wrench(q, qd, qdd)).ravel(),
             "zmp": float(model.zmp(q, qd, qdd)),
         }
-        for k in ours:
-            err = float(np.abs(np.asarray(ours[k]) - r[k]).max())
-            _record(case, k, err)
-            scale = 1.0 + float(np.abs(r[k]).max())
-            assert err <= tol * scale, (case, k, err)
+        ERRORS.check(case, ours, r, tol)
         n_x = max(n_x, abs(r["n_x"]))
         refs.append(r)
     return n_x
