@@ -56,16 +56,7 @@ from zmpguard.codegen.description_fields import (  # the shared checks, under th
     required as _required,
     where as _where,
 )
-from zmpguard.codegen.description_fields import (
-    DEFAULT_MOTOR_K,
-    MAX_ANGLE,
-    MAX_GRAVITY,
-    MAX_INERTIA,
-    MAX_K,
-    MAX_LENGTH,
-    MAX_LINKS,
-    MAX_MASS,
-)
+from zmpguard.codegen.description_fields import DEFAULT_MOTOR_K, MAX_ANGLE, MAX_INERTIA
 from zmpguard.codegen.description_fields import OPTIONAL_LIMITS as _OPTIONAL_LIMITS
 from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
@@ -79,14 +70,7 @@ __all__ = [
     "bundled_robots",
     "bundled_spatial_robots",
     "DEFAULT_MOTOR_K",
-    "MAX_LENGTH",
-    "MAX_ANGLE",
-    "MAX_MASS",
-    "MAX_INERTIA",
-    "MAX_K",
-    "MAX_GRAVITY",
-    "MAX_LINKS",
-]
+]  # the ranges a description accepts (MAX_LENGTH, MAX_MASS, ...): codegen/description_fields.py
 
 _TOP_KEYS = {"name", "description", "gravity", "support", "links", "provenance"}
 _LINK_KEYS = {"name", "parent", "joint", "mass", "com", "inertia", "points"}
