@@ -336,14 +336,9 @@ def load_description(
     """
     if isinstance(source, RobotDescription) or getattr(source, "spatial", False) is True:
         return source  # type: ignore[return-value]
-    if isinstance(source, Mapping):
-        inputs.check_structure(source, "description", DescriptionError)
-        return _parse(copy.deepcopy(dict(source)), "description")
-    if not isinstance(source, (str, Path)):
-        raise DescriptionError(f"expected a robot name, a file path or a mapping, found {type(source).__name__}")
-    text_source = str(source)
-    if len(text_source) > 4096 or "\x00" in text_source:
-        raise DescriptionError(f"not a robot name or a file path: {excerpt(text_source)}")
+    text_source = inputs.check_source(source, "robot", "description", DescriptionError)
+    if not isinstance(text_source, str):
+        return _parse(text_source, "description")
     path = Path(text_source)
     if not path.suffix and not path.exists() and text_source in bundled_spatial_robots():
         res = resources.files("zmpguard.codegen") / "robots_spatial" / f"{text_source}.yaml"

@@ -39,6 +39,7 @@ would hurt):
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import re
@@ -77,6 +78,7 @@ __all__ = [
     "check_structure",
     "number",
     "check_name",
+    "check_source",
 ]
 
 MAX_YAML_BYTES = 2 * 1024 * 1024
@@ -557,3 +559,22 @@ def check_name(value: Any, where: str, error: ErrorClass = DescriptionError, wha
         raise error(f"{what} {excerpt(value)} may hold only ASCII letters, digits, '_', '-' and '.', and may "
                     "not start with '-'", field=where)
     return value
+
+
+# ------------------------------------------------------------------- sources
+def check_source(source: Any, what: str, where: str, error: ErrorClass = DescriptionError) -> "Mapping[str, Any] | str":
+    """A ``what`` (``"robot"``, ``"scenario"``) given as a bundled name, a file path or a mapping.
+
+    A mapping comes back as a deep copy after :func:`check_structure` (field ``where``); a name
+    or path as its text, refused when it cannot be one (not a string or path, longer than
+    4,096 characters, or holding a NUL byte).
+    """
+    if isinstance(source, Mapping):
+        check_structure(source, where, error)
+        return copy.deepcopy(dict(source))
+    if not isinstance(source, (str, Path)):
+        raise error(f"expected a {what} name, a file path or a mapping, found {type(source).__name__}")
+    text = str(source)
+    if len(text) > 4096 or "\x00" in text:
+        raise error(f"not a {what} name or a file path: {excerpt(text)}")
+    return text

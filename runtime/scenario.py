@@ -35,7 +35,6 @@ piecewise-constant force sampled at the control rate, the same total impulse).
 
 from __future__ import annotations
 
-import copy
 import logging
 import math
 from dataclasses import dataclass, field, replace
@@ -474,14 +473,9 @@ def _bundled_text(name: str) -> str:
 
 
 def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:
-    if isinstance(source, Mapping):
-        inputs.check_structure(source, "scenario", ScenarioError)
-        return copy.deepcopy(dict(source)), "scenario"
-    if not isinstance(source, (str, Path)):
-        raise ScenarioError(f"expected a scenario name, a file path or a mapping, found {type(source).__name__}")
-    text_source = str(source)
-    if len(text_source) > 4096 or "\x00" in text_source:
-        raise ScenarioError(f"not a scenario name or file path: {excerpt(text_source)}")
+    text_source = inputs.check_source(source, "scenario", "scenario", ScenarioError)
+    if not isinstance(text_source, str):
+        return text_source, "scenario"
     path = Path(text_source)
     if path.exists():
         text = inputs.read_text(path, inputs.MAX_YAML_BYTES, ScenarioError, what="scenario file")
