@@ -31,7 +31,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
-from zmpguard.runtime.simulate import SimulationResult
+from zmpguard.runtime.simulate import SimulationResult, read_run_file
 
 __all__ = ["MujocoResult", "from_run", "from_validation", "load_mujoco_result", "foot_to_world", "ENGINE"]
 
@@ -137,15 +137,8 @@ def load_mujoco_result(path: "str | Path") -> MujocoResult:
     """Read a run written by :meth:`~zmpguard.runtime.validate.ValidationResult.save`."""
     from zmpguard.runtime.scenario import load_scenario
 
-    try:
-        with np.load(Path(path), allow_pickle=False) as z:
-            d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard validate --out") from None
-    missing = {"scenario_json", "summary_json", "point_names", "segments"} - set(d)
-    if missing:
-        raise SimulationError(f"{path} lacks {', '.join(sorted(missing))}: a MuJoCo run saved by an older zmpguard; "
-                              "rerun zmpguard validate --out")
+    d = read_run_file(path, {"scenario_json", "summary_json", "point_names", "segments"}, "validate",
+                      "a MuJoCo run saved by an older zmpguard")
     meta = {"joint_names": [str(x) for x in d["joint_names"]], "point_names": [str(x) for x in d["point_names"]],
             "segments": d["segments"].tolist(), "description": json.loads(str(d["description_json"])),
             "provenance": json.loads(str(d["provenance_json"]))}

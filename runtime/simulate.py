@@ -29,7 +29,7 @@ from zmpguard.runtime.scenario import Scenario
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.library import Build
 
-__all__ = ["SimulationResult", "simulate", "check_actuators", "load_result", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL",
+__all__ = ["SimulationResult", "simulate", "check_actuators", "load_result", "read_run_file", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL",
            "POINT_PERIOD", "point_sample_rows", "point_stride", "body_point_indices", "failure_reason",
            "impulse_schedule", "apply_impulse", "compiled_stretches"]
 
@@ -150,19 +150,29 @@ class SimulationResult:
         return paths
 
 
-def load_result(path: "str | Path") -> SimulationResult:
-    """Read a run written by :meth:`SimulationResult.save` (``.npz``) back."""
-    from zmpguard.runtime.scenario import load_scenario
+def read_run_file(path: "str | Path", required: set[str], command: str, lacking: str) -> dict[str, np.ndarray]:
+    """The arrays of a run saved by ``zmpguard COMMAND --out`` (``.npz``), by name.
 
+    Refused in one line (:class:`SimulationError`) when the file cannot be read or lacks one of
+    ``required``; ``lacking`` says what such a file then is. Both say how to make a good one.
+    """
     try:
         with np.load(Path(path), allow_pickle=False) as z:
             d = {k: z[k] for k in z.files}
     except (OSError, ValueError) as exc:
-        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard simulate --out") from None
-    missing = {"scenario_json", "t", "q", "zmp", "fx", "points"} - set(d)
+        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard {command} --out") from None
+    missing = required - set(d)
     if missing:
-        raise SimulationError(f"{path} lacks {', '.join(sorted(missing))}: not a zmpguard result (or an older one); "
-                              "rerun zmpguard simulate --out")
+        raise SimulationError(f"{path} lacks {', '.join(sorted(missing))}: {lacking}; rerun zmpguard {command} --out")
+    return d
+
+
+def load_result(path: "str | Path") -> SimulationResult:
+    """Read a run written by :meth:`SimulationResult.save` (``.npz``) back."""
+    from zmpguard.runtime.scenario import load_scenario
+
+    d = read_run_file(path, {"scenario_json", "t", "q", "zmp", "fx", "points"}, "simulate",
+                      "not a zmpguard result (or an older one)")
     joints = [str(x) for x in d["joint_names"]]
     points = [str(x) for x in d["point_names"]]
     sc = load_scenario(json.loads(str(d["scenario_json"])), joints, points)
