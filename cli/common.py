@@ -114,12 +114,12 @@ def robot_options(what: str, *, actuators: bool = False) -> Callable[[Callable[.
 
 
 #: the help of ``--scenario`` where it names the scenario to run
-SCENARIO_HELP = "Bundled scenario name or YAML file (default: the robot's)."
+_SCENARIO_HELP = "Bundled scenario name or YAML file (default: the robot's)."
 
 
 def scenario_option(f: Callable[..., Any]) -> Callable[..., Any]:
     """``--scenario NAME|FILE`` (passed as ``scenario``; default: the robot's bundled scenario)."""
-    return click.option("--scenario", "scenario", default=None, help=SCENARIO_HELP)(f)
+    return click.option("--scenario", "scenario", default=None, help=_SCENARIO_HELP)(f)
 
 
 def load_robot(robot: str, build_dir: str | None, support: Iterable[float] | None = None,
