@@ -6,14 +6,7 @@ from pathlib import Path
 
 import click
 
-from zmpguard.cli.common import (
-    LAW_CHOICES,
-    echo_json,
-    load_robot,
-    robot_options,
-    table,
-    writable_dir,
-)
+from zmpguard.cli.common import LAW_CHOICES, echo_json, load_robot, robot_options, table, writable_dir
 
 __all__ = ["actuators"]
 

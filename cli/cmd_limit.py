@@ -4,14 +4,8 @@ from __future__ import annotations
 
 import click
 
-from zmpguard.cli.common import (
-    LAW_CHOICES,
-    constraints_option,
-    echo_json,
-    load_robot_and_scenario,
-    robot_options,
-    scenario_option,
-)
+from zmpguard.cli.common import (LAW_CHOICES, constraints_option, echo_json, load_robot_and_scenario, robot_options,
+                                 scenario_option)
 
 __all__ = ["limit"]
 

@@ -6,16 +6,8 @@ from pathlib import Path
 
 import click
 
-from zmpguard.cli.common import (
-    LAW_CHOICES,
-    constraints_option,
-    echo_json,
-    load_robot_and_scenario,
-    robot_options,
-    scenario_option,
-    table,
-    writable_dir,
-)
+from zmpguard.cli.common import (LAW_CHOICES, constraints_option, echo_json, load_robot_and_scenario, robot_options,
+                                 scenario_option, table, writable_dir)
 from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
 

@@ -4,14 +4,8 @@ from __future__ import annotations
 
 import click
 
-from zmpguard.cli.common import (
-    echo_json,
-    load_robot_and_scenario,
-    robot_options,
-    scenario_option,
-    table,
-    writable_dir,
-)
+from zmpguard.cli.common import (echo_json, load_robot_and_scenario, robot_options, scenario_option, table,
+                                 writable_dir)
 from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
 
