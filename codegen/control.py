@@ -872,14 +872,14 @@ def _qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: f
     # the chain: at most three levels of LEX_CUTS + 1 solves each
     lx_m, d_m = mx(("lx", nlx), ("data", ndata))
     nxt = ca.Function("qp_lex_exhausted", [lx_m, d_m], [fallback(lx_m, d_m)])
+    # the end of the chain (the same at every level): the final solve, or the fallback
+    e_lx, e_d = ca.MX.sym("lx", nlx + 1), ca.MX.sym("data", ndata)
+    ended = ca.Function("qp_lex_end", [e_lx, e_d], [ca.Function.if_else(
+        "qp_lex_how", ca.Function("qp_lex_fb", [e_lx, e_d], [fallback(e_lx[:nlx], e_d)]),
+        ca.Function("qp_lex_fin", [e_lx, e_d], [final(e_lx[:nlx], e_d)]))(e_lx[-1] > 1.5, e_lx, e_d)])
     for j in reversed(range(3 * (LEX_CUTS + 1))):
         lx_m, d_m = mx(("lx", nlx), ("data", ndata))
         lx1, status = step(lx_m, d_m)
-        e_lx, e_d = mx(("lx", nlx), ("data", ndata))
-        e_lx = ca.MX.sym("lx", nlx + 1)
-        ended = ca.Function(f"qp_lex_end{j}", [e_lx, e_d], [ca.Function.if_else(
-            f"qp_lex_how{j}", ca.Function(f"qp_lex_fb{j}", [e_lx, e_d], [fallback(e_lx[:nlx], e_d)]),
-            ca.Function(f"qp_lex_fin{j}", [e_lx, e_d], [final(e_lx[:nlx], e_d)]))(e_lx[-1] > 1.5, e_lx, e_d)])
         go_lx = ca.MX.sym("lx", nlx + 1)
         go = ca.Function(f"qp_lex_go{j}", [go_lx, e_d], [nxt(go_lx[:nlx], e_d)])
         nxt = ca.Function(f"qp_lex_{j}", [lx_m, d_m], [
