@@ -164,20 +164,23 @@ def peer_key(tc: Toolchain, source: str | None = None) -> str:
 
 
 def compile_peer(build_root: "str | os.PathLike[str] | None" = None, tc: Toolchain | None = None,
-                 force: bool = False) -> tuple[Path, dict[str, Any]]:
+                 force: bool = False, source: str | None = None, stem: str = "pinocchio-peer",
+                 cpp_name: str = "pinocchio_peer.cpp") -> tuple[Path, dict[str, Any]]:
     """The cached peer executable and its record ``{"key", "compile_s", "cached", ...}``.
 
-    Compiles (minutes) into ``<build_root>/pinocchio-peer-<key[:12]>/`` when
-    missing or ``force``; the folder is published by an atomic rename, so
-    concurrent compilers never see a half-written peer.
+    Compiles (minutes) into ``<build_root>/<stem>-<key[:12]>/`` when missing or
+    ``force``; the folder is published by an atomic rename, so concurrent
+    compilers never see a half-written peer. ``source`` (default: the planar
+    peer's, :func:`peer_source`) is written as ``cpp_name``; the 3-D peer
+    (:mod:`zmpguard.bench.peer3d`) passes its own.
     """
     from zmpguard.runtime.library import default_build_root
 
     tc = tc or toolchain()
-    src = peer_source()
+    src = source if source is not None else peer_source()
     key = peer_key(tc, src)
     root = Path(build_root) if build_root is not None else default_build_root()
-    final = root / f"pinocchio-peer-{key[:12]}"
+    final = root / f"{stem}-{key[:12]}"
     exe = final / "peer"
     rec_path = final / "peer.json"
     if not force and exe.is_file() and rec_path.is_file():
@@ -187,8 +190,8 @@ def compile_peer(build_root: "str | os.PathLike[str] | None" = None, tc: Toolcha
     root.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".peer-tmp-", dir=root))
     try:
-        (tmp / "pinocchio_peer.cpp").write_text(src)
-        argv = tc.argv(tmp / "pinocchio_peer.cpp", tmp / "peer")
+        (tmp / cpp_name).write_text(src)
+        argv = tc.argv(tmp / cpp_name, tmp / "peer")
         log.info("compiling the C++/Pinocchio peer: %s", " ".join(argv))
         t0 = time.perf_counter()
         proc = subprocess.run(argv, capture_output=True, text=True, timeout=3600)

@@ -94,6 +94,33 @@ def _peer(R: Mapping[str, Any], lines: list[str]) -> None:
     lines.append("")
 
 
+def _spatial_peer(R: Mapping[str, Any], lines: list[str]) -> None:
+    d = R.get("spatial_pinocchio_cpp")
+    if d is None:
+        return
+    if "skipped" in d:
+        lines += [f"3-D step in C++ over Pinocchio: {d['skipped']}", ""]
+        return
+    lines.append(f"3-D step in C++ over Pinocchio {d.get('pinocchio', '')} (compile {d['compile_s']:.0f} s"
+                 f"{', cached' if d.get('cached') else ''})   generated us       Pinocchio C++ us    ratio (peer/ours)")
+    for name, c in d.get("checks", {}).items():
+        lines.append(f"  check {name}: {c['states']} states ({c['qp_states']} with the QP), worst rel. error "
+                     f"{c['worst']:.1e}, discrete {'=' if c['discrete_equal'] else '!='}; {c['closed_loop_steps']}-step "
+                     f"loop state error {c['closed_loop_max_state_err']:.1e}  {'ok' if c['ok'] else 'FAILED'}")
+    rows = [("closed-loop step (after the push)", d.get("generated_closed_loop_step_us"), d.get("closed_loop_step_us"),
+             d.get("closed_loop_ratio"))]
+    for label in ("rest", "qp"):
+        for kind in ("controller", "plant_step"):
+            e = d.get(f"{kind}_{label}")
+            if e:
+                what = f"{kind.replace('_', ' ')} ({'at rest' if label == 'rest' else 'QP runs'})"
+                rows.append((what, e["generated_us"], e["pinocchio_us"], e["ratio"]))
+    for what, g, p, r in rows:
+        if g is not None:
+            lines.append(f"  {what:<34} {_st(g):<18} {_st(p):<19} {_st(r, 1, '.2f')}x")
+    lines.append("")
+
+
 def _checks(R: Mapping[str, Any], lines: list[str]) -> None:
     if not R.get("checks"):
         return
@@ -181,7 +208,7 @@ def format_table(R: Mapping[str, Any]) -> str:
     m = R.get("machine", {})
     lines = [f"zmpguard bench: {R['robot']}{' (quick)' if R.get('quick') else ''}; sections "
              f"{', '.join(R.get('sections', []))}; median [min .. max]; {m.get('cpus')} CPUs, {m.get('compiler')}", ""]
-    for part in (_step, _scenario, _peer, _spread, _checks, _builds, _portrait, _chains, _scaling):
+    for part in (_step, _scenario, _peer, _spatial_peer, _spread, _checks, _builds, _portrait, _chains, _scaling):
         part(R, lines)
     if R.get("targets"):
         lines.append("Targets                                measured        target         met")

@@ -37,7 +37,7 @@ from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon
 if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.runtime.library import Build
 
-__all__ = ["SpatialPush", "SpatialResult", "simulate_spatial", "edge_names"]
+__all__ = ["SpatialPush", "SpatialResult", "simulate_spatial", "spatial_inputs", "edge_names"]
 
 log = logging.getLogger(__name__)
 
@@ -130,6 +130,42 @@ class SpatialResult:
         return {"npz": npz, "json": js}
 
 
+def spatial_inputs(
+    build: "Build",
+    q_ref: Sequence[float],
+    *,
+    law: str = "nearest",
+    dt: float = 1e-3,
+    omega: float = 7.0,
+    margin: float = 0.005,
+    enabled: Sequence[str] = ("contact", "friction"),
+    f_min: float = 10.0,
+    mu: float = 0.8,
+    mu_yaw: float = 0.05,
+    switching: str = "predictive",
+    params: ControllerParams | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, ControllerParams]:
+    """The inputs of a run holding ``q_ref`` (rad): the initial state ``xp`` (3n: at
+    rest at the gravity torques), the desired sample ``des`` (4n), the packed
+    parameters ``p`` and the settings (see :func:`simulate_spatial`)."""
+    poly = build.manifest.get("support_polygon")
+    if build.manifest.get("model") != "spatial" or poly is None:
+        raise SimulationError(f"{build.robot} is not a spatial build; use zmpguard.runtime.simulate")
+    V = np.asarray(poly, dtype=float)
+    n = build.n
+    qr = np.asarray(q_ref, dtype=float).ravel()
+    if qr.size != n:
+        raise SimulationError(f"q_ref needs {n} values (the build's joints), got {qr.size}")
+    if params is None:
+        KP, KD, KA = triple_pole_gains(omega, n)
+        params = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=dt, law=law,
+                                  switching=switching, enabled=tuple(enabled), f_min=f_min, mu=mu)
+    p = pack_spatial_params(params, V, margin, mu_yaw, build.param_layout)
+    des = np.concatenate([qr, np.zeros(3 * n)])
+    tau0 = np.asarray(build.function("inverse_dynamics")(qr, np.zeros(n), np.zeros(n)), dtype=float).ravel()
+    return np.concatenate([qr, np.zeros(n), tau0]), des, p, params
+
+
 def simulate_spatial(
     build: "Build",
     q_ref: Sequence[float],
@@ -153,25 +189,14 @@ def simulate_spatial(
     ``params`` overrides the controller settings built from the keyword arguments
     (its ``y_l``, ``y_u`` are unused: the polygon and ``margin`` bound the ZMP).
     """
-    poly = build.manifest.get("support_polygon")
-    if build.manifest.get("model") != "spatial" or poly is None:
-        raise SimulationError(f"{build.robot} is not a spatial build; use zmpguard.runtime.simulate")
-    V = np.asarray(poly, dtype=float)
+    xp, des, p, params = spatial_inputs(build, q_ref, law=law, dt=dt, omega=omega, margin=margin, enabled=enabled,
+                                        f_min=f_min, mu=mu, mu_yaw=mu_yaw, switching=switching, params=params)
+    V = np.asarray(build.manifest["support_polygon"], dtype=float)
     n = build.n
-    qr = np.asarray(q_ref, dtype=float).ravel()
-    if qr.size != n:
-        raise SimulationError(f"q_ref needs {n} values (the build's joints), got {qr.size}")
+    qr = des[:n]
     N = int(round(duration / dt))
     if N < 1:
         raise SimulationError(f"duration {duration} s holds no step of {dt} s")
-    if params is None:
-        KP, KD, KA = triple_pole_gains(omega, n)
-        params = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=dt, law=law,
-                                  switching=switching, enabled=tuple(enabled), f_min=f_min, mu=mu)
-    p = pack_spatial_params(params, V, margin, mu_yaw, build.param_layout)
-    des = np.concatenate([qr, np.zeros(3 * n)])
-    tau0 = np.asarray(build.function("inverse_dynamics")(qr, np.zeros(n), np.zeros(n)), dtype=float).ravel()
-    xp = np.concatenate([qr, np.zeros(n), tau0])
     names = [nm for nm in build.point_names if not nm.startswith("joint:")]
     push_steps: dict[int, list[SpatialPush]] = {}
     for ps in pushes:

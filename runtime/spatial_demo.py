@@ -22,7 +22,7 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.simulate_spatial import SpatialPush, SpatialResult, simulate_spatial
 
 __all__ = ["SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spatial_demo", "validate_spatial_scenario",
-           "check_spatial_scenario"]
+           "check_spatial_scenario", "spatial_posture"]
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +62,8 @@ def check_spatial_scenario(name: str, joint_names: Any) -> dict[str, Any]:
     return sc
 
 
-def _posture(build: Any, posture: Mapping[str, float]) -> np.ndarray:
+def spatial_posture(build: Any, posture: Mapping[str, float]) -> np.ndarray:
+    """The posture (joint -> rad, the others 0) as q in the build's joint order."""
     unknown = sorted(set(posture) - set(build.joint_names))
     if unknown:
         raise ScenarioError(f"posture names joints {', '.join(unknown)} that {build.robot} does not have")
@@ -74,7 +75,7 @@ def run_spatial_scenario(build: Any, name: str, law: str = "nearest", **kw: Any)
     nominal control only); ``kw`` goes to :func:`simulate_spatial`."""
     sc = spatial_scenario(name)
     pushes = [SpatialPush(t, pt, tuple(imp)) for t, pt, imp in sc["pushes"]]
-    return simulate_spatial(build, _posture(build, sc["posture"]), sc["duration"], pushes, law=law,
+    return simulate_spatial(build, spatial_posture(build, sc["posture"]), sc["duration"], pushes, law=law,
                             margin=kw.pop("margin", sc["margin"]), **kw)
 
 
@@ -114,5 +115,8 @@ def validate_spatial_scenario(build: Any, name: str, law: str = "nearest", **kw:
 
     sc = spatial_scenario(name)
     pushes = [SpatialPush(t, pt, tuple(imp)) for t, pt, imp in sc["pushes"]]
-    return validate_spatial(build, _posture(build, sc["posture"]), sc["duration"], pushes, law=law,
+    return validate_spatial(build, spatial_posture(build, sc["posture"]), sc["duration"], pushes, law=law,
                             margin=kw.pop("margin", sc["margin"]), **kw)
+
+
+_posture = spatial_posture  # the older private name (bench/spatial.py)

@@ -1,0 +1,217 @@
+"""The 3-D C++/Pinocchio peer: a spatial build's controller and closed-loop step
+in C++ over Pinocchio.
+
+``cpp/pinocchio_peer3d.cpp`` (package data) implements the spatial controller of
+:mod:`zmpguard.codegen.control_spatial` (the nominal jerk; one QP row per
+support-polygon edge, contact, the friction pyramid, the yaw moment about the
+ZMP, the joint box and the motor rows; the same scaled least-distance QP,
+solved by the same dual active-set method with the same slots, tolerances and
+relaxation phases; the same log) and the RK4 plant (four ``aba`` calls), and
+times them against a build's generated ``controller``, ``plant_step`` and
+``closed_loop`` in the same C++ process.
+
+The plant is Pinocchio's model of the description's tree **welded at the stance
+sole** (a fixed-base model rooted at the sole), not a free flyer with the sole
+constrained: the welded sole is exactly the plant zmpguard integrates (the
+own plant's verdicts are judged on the ZMP against the polygon, MuJoCo
+validates the free sole), so the two steps can agree to rounding; a
+constrained free flyer would add a contact solve per right-hand side and agree
+only to its constraint regularisation. The ground wrench comes from the same
+tree on six base joints (PX, PY, PZ, RX, RY, RZ) held at rest at the sole
+origin: their generalised forces are the wrench that holds the sole still,
+and one ``computeRNEADerivatives`` gives it with its derivatives.
+
+Compiled once per toolchain (about a minute: the algorithms are instantiated
+over a two-joint-type collection) and cached under the build root by the same
+key as the planar peer (:func:`zmpguard.bench.peer.peer_key` over this source).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from zmpguard.bench.peer import Toolchain, compile_peer
+
+__all__ = ["MODEL_FORMAT3", "SOURCE3", "peer3d_source", "compile_peer3d", "model_data3d", "peer3d_params",
+           "qp_constants", "PinocchioCppPeer3d"]
+
+#: first line of the model file read by the 3-D peer
+MODEL_FORMAT3 = "zmpguard-pinpeer3d-model 1"
+#: the C++ source (package data)
+SOURCE3 = "pinocchio_peer3d.cpp"
+
+
+def peer3d_source() -> str:
+    """The C++ source of the 3-D peer."""
+    return (Path(__file__).resolve().parent / "cpp" / SOURCE3).read_text()
+
+
+def compile_peer3d(build_root: "str | os.PathLike[str] | None" = None, tc: Toolchain | None = None,
+                   force: bool = False) -> tuple[Path, dict[str, Any]]:
+    """The cached 3-D peer executable and its record (see :func:`zmpguard.bench.peer.compile_peer`)."""
+    return compile_peer(build_root, tc, force, source=peer3d_source(), stem="pinocchio-peer3d", cpp_name=SOURCE3)
+
+
+def _spatial(description: Any) -> Any:
+    from zmpguard.codegen.description import load_description
+    from zmpguard.runtime.errors import DescriptionError
+
+    desc = description if getattr(description, "spatial", False) is True else load_description(description)
+    if getattr(desc, "spatial", False) is not True:
+        raise DescriptionError("the 3-D peer needs a spatial description (model: spatial)", "model")
+    return desc
+
+
+def model_data3d(description: Any) -> str:
+    """The spatial robot as the peer's model file: ``MODEL_FORMAT3``, the link
+    count and gravity (m/s^2), then one line per link in description order
+    (parents first): ``parent ax ay az ox oy oz roll pitch yaw mass cx cy cz ixx
+    ixy ixz iyy iyz izz K`` -- parent index (-1 for the sole), joint axis (child
+    frame), origin (m, parent frame) and rpy (rad, URDF), mass (kg), CoM (m, link
+    frame), inertia about the CoM (kg m^2, link axes), motor constant (1/s)."""
+    desc = _spatial(description)
+    names = [lk.name for lk in desc.links]
+    lines = [MODEL_FORMAT3, f"{len(desc.links)} {float(desc.gravity)!r}"]
+    for lk in desc.links:
+        if lk.joint is None:
+            head = ["-1"] + ["0.0"] * 9
+            K = 0.0
+        else:
+            j = lk.joint
+            head = [str(names.index(lk.parent))] + [repr(float(v)) for v in (*j.axis, *j.origin, *j.rpy)]
+            K = float(j.K)
+        vals = [float(lk.mass), *map(float, lk.com), *map(float, lk.inertia), K]
+        lines.append(" ".join(head + [repr(v) for v in vals]))
+    return "\n".join(lines) + "\n"
+
+
+def qp_constants() -> list[float]:
+    """``BIG, TOL_V, TOL_D, TOL_A, TOL_R`` of the generated QP and the softness of
+    priority levels 1-3 (one source of truth: :mod:`zmpguard.codegen.qp` and
+    :mod:`zmpguard.codegen.control`)."""
+    from zmpguard.codegen import qp
+    from zmpguard.codegen.control import _SOFT
+
+    return [qp.BIG, qp.TOL_V, qp.TOL_D, qp.TOL_A, qp.TOL_R, _SOFT[1], _SOFT[2], _SOFT[3]]
+
+
+def peer3d_params(p: np.ndarray, layout: Sequence[tuple[str, int]], n: int, V: int) -> np.ndarray:
+    """The peer's parameter block from a spatial build's packed ``p``, by name:
+    KP, KD, KA, w; law, switching, dt, gamma, sing_tol; the enables of contact,
+    friction, position, velocity, torque, input; f_min, mu, lam_q, lam_v; q_lo,
+    q_hi, qd_max, tau_max, v_max; edge_n (2V), edge_d (V), mu_yaw; the QP
+    constants (:func:`qp_constants`). ``9n + 3V + 24`` values."""
+    from zmpguard.runtime.params import CONDITIONS, split
+
+    vals = split(np.asarray(p, dtype=float), [(str(a), int(b)) for a, b in layout])
+    en = np.asarray(vals["enable"], dtype=float)
+    out = [np.broadcast_to(vals[k], (n,)) for k in ("KP", "KD", "KA", "w")]
+    out += [np.atleast_1d(vals[k])[:1] for k in ("law", "switching", "dt", "gamma", "sing_tol")]
+    out.append(np.array([en[CONDITIONS.index(c)] for c in ("contact", "friction", "position", "velocity", "torque",
+                                                           "input")]))
+    out += [np.atleast_1d(vals[k])[:1] for k in ("f_min", "mu", "lam_q", "lam_v")]
+    out += [np.broadcast_to(vals[k], (n,)) for k in ("q_lo", "q_hi", "qd_max", "tau_max", "v_max")]
+    out += [np.asarray(vals["edge_n"]).ravel(), np.asarray(vals["edge_d"]).ravel(), np.atleast_1d(vals["mu_yaw"])[:1]]
+    out.append(np.asarray(qp_constants()))
+    blk = np.concatenate([np.asarray(x, dtype=float).ravel() for x in out])
+    assert blk.size == 9 * n + 3 * V + 24
+    return blk
+
+
+class PinocchioCppPeer3d:
+    """The compiled 3-D peer for one spatial robot.
+
+    Args:
+        exe: the peer executable (:func:`compile_peer3d`).
+        description: the spatial robot (SpatialDescription or its dict).
+        param_layout: the build's parameter layout (to unpack ``p`` by name).
+        workdir: folder for the model and the exchange files.
+    """
+
+    def __init__(self, exe: Path, description: Any, param_layout: Sequence[tuple[str, int]], workdir: Path) -> None:
+        from zmpguard.codegen.qp import qp_dims
+        from zmpguard.runtime.spatial import spatial_log_layout
+
+        desc = _spatial(description)
+        self.exe = Path(exe)
+        self.workdir = Path(workdir)
+        self.layout = [(str(a), int(b)) for a, b in param_layout]
+        self.n = desc.n_dof
+        self.V = len(desc.support)
+        self.model = self.workdir / "model3d.txt"
+        self.model.write_text(model_data3d(desc))
+        self.m = self.V + 7 + 2 * self.n
+        d = qp_dims(self.n, self.m)
+        self.K, self.max_iter = d.K, d.max_iter
+        self.n_log = sum(k for _, k in spatial_log_layout(self.n, self.V))
+
+    def _input(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray,
+               probes: Sequence[tuple[np.ndarray, np.ndarray]], tag: str) -> Path:
+        n = self.n
+        des = np.asarray(des, dtype=float).reshape(4 * n, -1)
+        N = des.shape[1]
+        p = np.asarray(p, dtype=float).ravel()
+        head = np.array([n, N, p.size, self.V, len(probes), self.K, self.max_iter], dtype=float)
+        pr = [np.concatenate([np.asarray(x, float).ravel(), np.asarray(d, float).ravel()]) for x, d in probes]
+        blocks = [head, np.asarray(x0, float).ravel(), des.ravel(order="F"),
+                  peer3d_params(p, self.layout, n, self.V), p, *pr]
+        path = self.workdir / f"in3d.{tag}.bin"
+        np.concatenate(blocks).astype("<f8").tofile(path)
+        return path
+
+    def _call(self, argv: list[str], timeout: float) -> subprocess.CompletedProcess:
+        proc = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+        if proc.returncode != 0:
+            raise RuntimeError(f"3-D peer {argv[1]} failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
+        return proc
+
+    def run(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The closed loop over ``des.shape[1]`` steps from ``x0`` (no pushes):
+        ``(xp (3n, N+1), log (n_log, N))`` in the spatial log layout."""
+        n = self.n
+        N = np.asarray(des).reshape(4 * n, -1).shape[1]
+        inp = self._input(x0, des, p, [], "run")
+        out = self.workdir / "out3d.run.bin"
+        self._call([str(self.exe), "run", str(self.model), str(inp), str(out)], 600)
+        a = np.fromfile(out, dtype="<f8")
+        X = a[:3 * n * (N + 1)].reshape(3 * n, N + 1, order="F")
+        L = a[3 * n * (N + 1):].reshape(self.n_log, N, order="F")
+        return X, L
+
+    def steps(self, probes: Sequence[tuple[np.ndarray, np.ndarray]], p: np.ndarray) -> dict[str, np.ndarray]:
+        """One controller step and one plant step (with the controller's v) at each
+        probe ``(xp, des)``: ``{"v", "u" (K, n), "log" (K, n_log), "xp_next" (K, 3n)}``."""
+        n = self.n
+        x0 = np.asarray(probes[0][0], dtype=float)
+        inp = self._input(x0, np.zeros((4 * n, 1)), p, probes, "steps")
+        out = self.workdir / "out3d.steps.bin"
+        self._call([str(self.exe), "steps", str(self.model), str(inp), str(out)], 600)
+        a = np.fromfile(out, dtype="<f8").reshape(len(probes), -1)
+        nl = self.n_log
+        return {"v": a[:, :n], "u": a[:, n:2 * n], "log": a[:, 2 * n:2 * n + nl], "xp_next": a[:, 2 * n + nl:]}
+
+    def time(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray, repeats: int,
+             probes: Sequence[tuple[np.ndarray, np.ndarray]], library: Path | None = None,
+             cpu: int | None = None) -> dict[str, Any]:
+        """Timings (us, one entry per repeat) of the peer's closed loop over
+        ``des.shape[1]`` steps from ``x0`` and of its controller and plant step at
+        each probe; with ``library`` (a spatial build's shared library) the
+        generated ``closed_loop`` loop and ``controller`` / ``plant_step`` calls
+        interleaved with the peer's, repeat by repeat."""
+        inp = self._input(x0, des, p, probes, "time")
+        argv = [str(self.exe), "time", str(self.model), str(inp), str(int(repeats))]
+        if library is not None:
+            argv.append(str(library))
+        if cpu is not None and shutil.which("taskset"):
+            argv = ["taskset", "-c", str(cpu), *argv]
+        proc = subprocess.run(argv, capture_output=True, text=True, timeout=3600)
+        if proc.returncode != 0:
+            raise RuntimeError(f"3-D peer time failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
+        return json.loads(proc.stdout.strip().splitlines()[-1])
