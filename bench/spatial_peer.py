@@ -80,7 +80,8 @@ def spatial_peer(ctx: Context) -> None:
     from zmpguard.runtime.errors import PeerUnavailableError
     from zmpguard.runtime.library import load_build
     from zmpguard.runtime.simulate_spatial import spatial_inputs
-    from zmpguard.runtime.spatial_demo import run_spatial_scenario, spatial_posture, spatial_scenario
+    from zmpguard.runtime.scenario_spatial import load_spatial_scenario
+    from zmpguard.runtime.spatial_demo import run_spatial_scenario
 
     R, cfg = ctx.R, ctx.cfg
     R["spatial_speedup_vs_pinocchio_cpp"] = None
@@ -107,8 +108,8 @@ def spatial_peer(ctx: Context) -> None:
         peer = PinocchioCppPeer3d(exe, b.description, b.param_layout, Path(td))
         ok = True
         for name in SCENARIOS:
-            sc = spatial_scenario(name)
-            x0, des, p, _ = spatial_inputs(b, spatial_posture(b, sc["posture"]), margin=sc["margin"])
+            sc = load_spatial_scenario(name, b)
+            x0, des, p, _ = spatial_inputs(b, sc.q_ref(b.joint_names), **sc.run_kwargs(b.joint_names))
             ctx.say(f"3-D peer: checking on {name}")
             r = run_spatial_scenario(b, name, "nearest")
             X = np.hstack([r.q, r.qd, r.tau])

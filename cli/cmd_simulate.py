@@ -67,7 +67,7 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
     if is_spatial_robot(robot):  # 3-D: the one-foot scenarios of zmpguard.runtime.spatial_demo
         if out:
             writable_dir(out, "--out")
-        simulate_spatial_cli(robot, scenario, "off" if no_invariance else (law or "nearest"), out, plot,
+        simulate_spatial_cli(robot, scenario, "off" if no_invariance else law, out, plot,
                              build_dir, as_json)
         return
     if out:

@@ -21,20 +21,29 @@ def is_spatial_robot(robot: str) -> bool:
         return False  # the planar path reports the error
 
 
-def simulate_spatial_cli(robot: str, scenario: str | None, law: str, out: str | None, plot: bool,
+def _scenario_for(robot: str, scenario: str | None) -> Any:
+    """The 3-D scenario (bundled name or file; default ``one_foot_frontal``), checked
+    against the robot's description before any build."""
+    from zmpguard.codegen.description import load_description
+    from zmpguard.runtime.spatial_demo import as_spatial_scenario
+
+    return as_spatial_scenario(scenario or "one_foot_frontal", load_description(robot))
+
+
+def simulate_spatial_cli(robot: str, scenario: str | None, law: str | None, out: str | None, plot: bool,
                          build_dir: str | None, as_json: bool) -> None:
     """Run the 3-D scenario and print (or write) its summary and figures."""
     from zmpguard.cli.common import echo_json
     from zmpguard.runtime.library import load_build
     from zmpguard.runtime.spatial_demo import run_spatial_scenario
 
-    from zmpguard.codegen.description import load_description
-    from zmpguard.runtime.spatial_demo import check_spatial_scenario
-
-    name = scenario or "one_foot_frontal"
-    check_spatial_scenario(name, load_description(robot).joint_names)  # before any build
+    sc = _scenario_for(robot, scenario)
+    if law is not None:
+        sc = sc.with_law(law)
+    law = sc.law
+    name = sc.name
     build = load_build(robot, build_root=build_dir)
-    res = run_spatial_scenario(build, name, law)
+    res = run_spatial_scenario(build, sc)
     files: dict[str, Any] = {}
     if out:
         files.update({k: str(v) for k, v in res.save(out, f"{name}_{law}").items()})
@@ -72,12 +81,12 @@ def validate_spatial_cli(robot: str, scenario: str | None, out: str | None, buil
     from zmpguard.codegen.description import load_description
     from zmpguard.runtime.files import atomic_write_text
     from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.spatial_demo import check_spatial_scenario, validate_spatial_scenario
+    from zmpguard.runtime.spatial_demo import validate_spatial_scenario
 
-    name = scenario or "one_foot_frontal"
-    check_spatial_scenario(name, load_description(robot).joint_names)
+    sc = _scenario_for(robot, scenario)
+    name = sc.name
     build = load_build(robot, build_root=build_dir)
-    rows = {law: validate_spatial_scenario(build, name, law).summary for law in ("nearest", "off")}
+    rows = {law: validate_spatial_scenario(build, sc, law).summary for law in ("nearest", "off")}
     if out:
         atomic_write_text(f"{out}/{name}_validate.json", json.dumps(rows, indent=1) + "\n")
     if as_json:

@@ -1,13 +1,14 @@
 """The bundled 3-D demonstration: a humanoid on one foot, pushed from the front
 and from the side, with and without invariance control.
 
-``SPATIAL_SCENARIOS`` holds, per scenario name, the robot, its reference
-posture (joint -> rad; the other joints 0), the pushes and the run's settings.
-The ``talos3d`` posture stands on the left sole with the right leg lifted
-(hip -0.6, knee 1.2, ankle -0.6 rad), the arms slightly spread, and the stance
-hip and ankle roll and pitch solved (Newton on the CoM, CasADi AD, offline) so
-that the CoM is above (5, 0) mm of the sole, the polygon's centre: the
-static ZMP sits mid-foot.
+The scenarios are YAML files (``runtime/scenarios_spatial/*.yaml``, loaded and
+validated by :mod:`zmpguard.runtime.scenario_spatial`); every function here
+takes a bundled name, a file path or a loaded
+:class:`~zmpguard.runtime.scenario_spatial.SpatialScenario`. The ``talos3d``
+posture stands on the left sole with the right leg lifted (hip -0.6, knee 1.2,
+ankle -0.6 rad), the arms slightly spread, and the stance hip and ankle roll and
+pitch solved (Newton on the CoM, CasADi AD, offline) so that the CoM is above
+(5, 0) mm of the sole, the polygon's centre: the static ZMP sits mid-foot.
 """
 
 from __future__ import annotations
@@ -19,47 +20,64 @@ from typing import Any, Mapping
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
-from zmpguard.runtime.simulate_spatial import SpatialPush, SpatialResult, simulate_spatial
+from zmpguard.runtime.scenario_spatial import SpatialScenario, bundled_spatial_scenarios, load_spatial_scenario
+from zmpguard.runtime.simulate_spatial import SpatialResult, simulate_spatial
 
 __all__ = ["SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spatial_demo", "validate_spatial_scenario",
-           "check_spatial_scenario", "spatial_posture"]
+           "check_spatial_scenario", "spatial_posture", "as_spatial_scenario"]
 
 log = logging.getLogger(__name__)
 
-_TALOS_ONE_FOOT = {
-    "leg_left_6_joint": 0.133474, "leg_left_5_joint": -0.235459, "leg_left_4_joint": 0.5,
-    "leg_left_3_joint": -0.264541, "leg_left_2_joint": -0.133474,
-    "arm_left_2_joint": 0.25, "arm_left_4_joint": -0.5, "arm_right_2_joint": -0.25, "arm_right_4_joint": -0.5,
-    "leg_right_3_joint": -0.6, "leg_right_4_joint": 1.2, "leg_right_5_joint": -0.6,
-}
 
-#: name -> robot, posture, pushes (t s, point, impulse N s world x, y, z), duration s, margin m
-SPATIAL_SCENARIOS: dict[str, dict[str, Any]] = {
-    "one_foot_frontal": {"robot": "talos3d", "posture": _TALOS_ONE_FOOT, "duration": 3.0, "margin": 0.005,
-                         "pushes": [(0.2, "torso_2_link", (20.0, 0.0, 0.0))],
-                         "about": "a 20 N s push forward at the torso (1.13 m): the ZMP runs to the toe edge"},
-    "one_foot_lateral": {"robot": "talos3d", "posture": _TALOS_ONE_FOOT, "duration": 3.0, "margin": 0.005,
-                         "pushes": [(0.2, "torso_2_link", (0.0, 13.0, 0.0))],
-                         "about": "a 13 N s push to the left at the torso: the ZMP runs to the outer (left) edge"},
-}
+class _Bundled(Mapping[str, dict]):
+    """name -> the bundled scenario as a dict (robot, posture, duration, margin, pushes
+    as (t, point, impulse), about), read from the YAML files on first use."""
+
+    def __getitem__(self, name: str) -> dict:
+        return _legacy(load_spatial_scenario(name))
+
+    def __iter__(self):  # type: ignore[override]
+        return iter(bundled_spatial_scenarios())
+
+    def __len__(self) -> int:
+        return len(bundled_spatial_scenarios())
 
 
-def spatial_scenario(name: str) -> dict[str, Any]:
-    """The scenario ``name`` of :data:`SPATIAL_SCENARIOS`."""
-    if name not in SPATIAL_SCENARIOS:
-        raise ScenarioError(f"no 3-D scenario {name!r}; bundled: {', '.join(SPATIAL_SCENARIOS)}")
-    return SPATIAL_SCENARIOS[name]
+#: the bundled 3-D scenarios by name (views of the YAML files)
+SPATIAL_SCENARIOS: Mapping[str, dict] = _Bundled()
 
 
-def check_spatial_scenario(name: str, joint_names: Any) -> dict[str, Any]:
-    """The scenario ``name``, checked against a robot's joints (its posture names only them)."""
-    sc = spatial_scenario(name)
-    unknown = sorted(set(sc["posture"]) - set(joint_names))
+def _legacy(sc: SpatialScenario) -> dict[str, Any]:
+    return {"robot": sc.robot, "posture": dict(sc.posture), "duration": sc.duration, "margin": sc.margin,
+            "pushes": [(p.t, p.point, tuple(p.impulse)) for p in sc.pushes], "about": sc.description,
+            "scenario": sc}
+
+
+def as_spatial_scenario(source: Any, robot: Any = None) -> SpatialScenario:
+    """``source`` (a bundled name, a YAML path, a mapping or a SpatialScenario) as a
+    validated scenario, checked against ``robot`` (a description or a build) if given."""
+    if isinstance(source, SpatialScenario):
+        return load_spatial_scenario(source.to_dict(), robot) if robot is not None else source
+    return load_spatial_scenario(source, robot)
+
+
+def spatial_scenario(name: Any) -> dict[str, Any]:
+    """The 3-D scenario ``name`` (bundled name or file) as a dict: robot, posture
+    (joint -> rad), duration (s), margin (m), pushes ``(t, point, impulse)``, about,
+    and the loaded ``scenario``."""
+    return _legacy(as_spatial_scenario(name))
+
+
+def check_spatial_scenario(name: Any, joint_names: Any, robot: Any = None) -> dict[str, Any]:
+    """The scenario ``name``, checked against a robot (its joints, limits and points
+    when ``robot`` is given, else the joint names only)."""
+    sc = as_spatial_scenario(name, robot)
+    unknown = sorted(set(sc.posture) - set(joint_names))
     if unknown:
         shown = ", ".join(unknown[:4]) + (f" and {len(unknown) - 4} more" if len(unknown) > 4 else "")
-        raise ScenarioError(f"scenario {name!r} is for {sc['robot']}: its posture names joints {shown} "
+        raise ScenarioError(f"scenario {sc.name!r} is for {sc.robot}: its posture names joints {shown} "
                             "that this robot does not have")
-    return sc
+    return _legacy(sc)
 
 
 def spatial_posture(build: Any, posture: Mapping[str, float]) -> np.ndarray:
@@ -70,13 +88,17 @@ def spatial_posture(build: Any, posture: Mapping[str, float]) -> np.ndarray:
     return np.array([float(posture.get(j, 0.0)) for j in build.joint_names])
 
 
-def run_spatial_scenario(build: Any, name: str, law: str = "nearest", **kw: Any) -> SpatialResult:
-    """Run the bundled 3-D scenario ``name`` on ``build`` with ``law`` (``off``:
-    nominal control only); ``kw`` goes to :func:`simulate_spatial`."""
-    sc = spatial_scenario(name)
-    pushes = [SpatialPush(t, pt, tuple(imp)) for t, pt, imp in sc["pushes"]]
-    return simulate_spatial(build, spatial_posture(build, sc["posture"]), sc["duration"], pushes, law=law,
-                            margin=kw.pop("margin", sc["margin"]), **kw)
+def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: Any) -> SpatialResult:
+    """Run the 3-D scenario ``name`` (bundled name, file or SpatialScenario) on ``build``
+    with ``law`` (default: the scenario's; ``off``: nominal control only); ``kw``
+    overrides the scenario's settings of :func:`simulate_spatial`."""
+    sc = as_spatial_scenario(name, build)
+    if law is not None:
+        sc = sc.with_law(law)
+    args = {**sc.run_kwargs(build.joint_names), **kw}
+    if set(kw) - {"params"}:
+        args.pop("params")  # an explicit setting rebuilds the controller settings from the keywords
+    return simulate_spatial(build, sc.q_ref(build.joint_names), sc.duration, list(sc.pushes), **args)
 
 
 def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dict[str, SpatialResult]]:
@@ -84,7 +106,7 @@ def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dic
     with ``out_dir`` also the figures (top view, ZMP over time, 3-D snapshots)
     and each run's arrays and summary. Returns scenario -> law -> result."""
     runs: dict[str, dict[str, SpatialResult]] = {}
-    for name in SPATIAL_SCENARIOS:
+    for name in bundled_spatial_scenarios():
         runs[name] = {law: run_spatial_scenario(build, name, law) for law in ("nearest", "off")}
     if out_dir is not None:
         import matplotlib.pyplot as plt
@@ -108,15 +130,18 @@ def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dic
     return runs
 
 
-def validate_spatial_scenario(build: Any, name: str, law: str = "nearest", **kw: Any) -> Any:
-    """The bundled 3-D scenario ``name`` on MuJoCo with the sole free
+def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: Any) -> Any:
+    """The 3-D scenario ``name`` on MuJoCo with the sole free
     (:func:`zmpguard.runtime.validate_spatial.validate_spatial`)."""
     from zmpguard.runtime.validate_spatial import validate_spatial
 
-    sc = spatial_scenario(name)
-    pushes = [SpatialPush(t, pt, tuple(imp)) for t, pt, imp in sc["pushes"]]
-    return validate_spatial(build, spatial_posture(build, sc["posture"]), sc["duration"], pushes, law=law,
-                            margin=kw.pop("margin", sc["margin"]), **kw)
+    sc = as_spatial_scenario(name, build)
+    if law is not None:
+        sc = sc.with_law(law)
+    args = {**sc.run_kwargs(build.joint_names), **kw}
+    if set(kw) - {"params", "contact"}:
+        args.pop("params")
+    return validate_spatial(build, sc.q_ref(build.joint_names), sc.duration, list(sc.pushes), **args)
 
 
 _posture = spatial_posture  # the older private name (bench/spatial.py)

@@ -149,8 +149,10 @@ class SpatialMujocoRun:
 def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes: Sequence[SpatialPush] = (),
                      *, law: str = "nearest", dt: float = 1e-3, omega: float = 7.0, margin: float = 0.005,
                      enabled: Sequence[str] = ("contact", "friction"), f_min: float = 10.0, mu: float = 0.8,
-                     mu_yaw: float = 0.05, contact: ContactSettings = ContactSettings()) -> SpatialMujocoRun:
-    """Run the build's controller on MuJoCo with the sole free (see the module doc)."""
+                     mu_yaw: float = 0.05, contact: ContactSettings = ContactSettings(),
+                     switching: str = "predictive", params: ControllerParams | None = None) -> SpatialMujocoRun:
+    """Run the build's controller on MuJoCo with the sole free (see the module doc).
+    ``params`` overrides the controller settings built from the keywords."""
     from zmpguard.runtime.validate import require_mujoco
 
     mj = require_mujoco()
@@ -186,9 +188,11 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
         worst["gravity"] = max(worst["gravity"], float(np.abs(d.qfrc_bias[va] - gb).max()) / (1 + float(np.abs(gb).max())))
     if max(worst.values()) > MODEL_RTOL:
         raise SimulationError(f"the MuJoCo model differs from the build: {worst} (tolerance {MODEL_RTOL:g})")
-    KP, KD, KA = triple_pole_gains(omega, n)
-    cp = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=dt, law=law, enabled=tuple(enabled),
-                          f_min=f_min, mu=mu)
+    if params is None:
+        KP, KD, KA = triple_pole_gains(omega, n)
+        params = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=dt, law=law,
+                                  switching=switching, enabled=tuple(enabled), f_min=f_min, mu=mu)
+    cp = params
     p = np.ascontiguousarray(pack_spatial_params(cp, build.manifest["support_polygon"], margin, mu_yaw,
                                                  build.param_layout))
     des = np.ascontiguousarray(np.concatenate([qr, np.zeros(3 * n)]))
@@ -283,7 +287,7 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
     quiet = np.isfinite(COP).all(axis=1) & (t[:-1] < (min(ps.t for ps in pushes) if pushes else t[-1] + 1))
     run = SpatialMujocoRun(t=t, q=Q, tilt_deg=TILT, cop=COP, zmp=ZMP, fz=FZ, model_check=worst)
     run.summary = {
-        "robot": build.robot, "law": law, "engine": "mujoco", "tipped": tipped,
+        "robot": build.robot, "law": str(cp.law), "engine": "mujoco", "tipped": tipped,
         "tip_at": float(t[int(np.argmax(TILT > TIP_DEG))]) if tipped else None,
         "rolled": rolled, "rolled_at": float(t[int(np.argmax(LIFT > LIFT_TOL))]) if rolled else None,
         "max_lift_mm": float(np.nanmax(LIFT) * 1e3),

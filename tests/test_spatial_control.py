@@ -218,7 +218,8 @@ def test_cli_simulate_dispatches_a_spatial_robot(tmp_path):
     path.write_text(yaml.safe_dump(MINI3D))
     bd = ["--build-dir", str(tmp_path / "builds")]
     r = CliRunner().invoke(main, ["simulate", str(path), "--scenario", "one_foot_lateral", *bd])
-    assert r.exit_code == 2 and "is for talos3d" in r.output and "Traceback" not in r.output
+    assert r.exit_code == 2 and "the scenario is for talos3d" in r.output and "Traceback" not in r.output
+    assert len(r.output.strip().splitlines()) == 1
     assert not (tmp_path / "builds").exists()  # refused before any build
     r = CliRunner().invoke(main, ["simulate", str(path), "--scenario", "nowhere", *bd])
     assert r.exit_code == 2 and "no 3-D scenario" in r.output

@@ -1,7 +1,8 @@
 """JSON Schemas of zmpguard's input files, for editors and other tools.
 
 * ``description.schema.json``: robot descriptions (``codegen/robots/*.yaml``);
-* ``scenario.schema.json``: scenarios (``runtime/scenarios/*.yaml``).
+* ``scenario.schema.json``: scenarios (``runtime/scenarios/*.yaml``);
+* ``spatial_scenario.schema.json``: 3-D scenarios (``runtime/scenarios_spatial/*.yaml``).
 
 They state the layout, the types and the ranges the loaders accept
 (:mod:`zmpguard.codegen.description`, :mod:`zmpguard.runtime.scenario`; the
@@ -21,7 +22,8 @@ from typing import Any
 __all__ = ["SCHEMAS", "load_schema", "schema_path"]
 
 #: schema name -> file name
-SCHEMAS = {"description": "description.schema.json", "scenario": "scenario.schema.json"}
+SCHEMAS = {"description": "description.schema.json", "scenario": "scenario.schema.json",
+           "spatial_scenario": "spatial_scenario.schema.json"}
 
 
 def schema_path(name: str) -> str:

@@ -1,0 +1,146 @@
+"""3-D scenario files: the bundled ones load and validate against the schema, bad
+input is one line naming the field (and the schema refuses the same layout and
+range errors), the robot's joints, limits and points are checked, and the CLI
+runs a scenario file on a small 3-D robot."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+import yaml
+
+from zmpguard.codegen import load_description
+from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.inputs import load_yaml
+from zmpguard.runtime.scenario_spatial import SpatialScenario, bundled_spatial_scenarios, load_spatial_scenario
+from zmpguard.runtime.schemas import load_schema
+
+from tests.test_spatial_control import MINI3D
+
+_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _schema() -> jsonschema.Draft202012Validator:
+    s = load_schema("spatial_scenario")
+    jsonschema.Draft202012Validator.check_schema(s)
+    return jsonschema.Draft202012Validator(s)
+
+
+def _raw(name: str) -> dict:
+    return load_yaml((_ROOT / "runtime" / "scenarios_spatial" / f"{name}.yaml").read_text(encoding="utf-8"), name)
+
+
+def test_bundled_scenarios_load_for_talos3d_and_validate():
+    assert bundled_spatial_scenarios() == ["one_foot_frontal", "one_foot_lateral"]
+    talos = load_description("talos3d")
+    for name, imp in (("one_foot_frontal", (20.0, 0.0, 0.0)), ("one_foot_lateral", (0.0, 13.0, 0.0))):
+        _schema().validate(_raw(name))
+        sc = load_spatial_scenario(name, talos)
+        assert sc.robot == "talos3d" and sc.duration == 3.0 and sc.margin == 0.005 and sc.law == "nearest"
+        assert [(p.t, p.point, p.impulse) for p in sc.pushes] == [(0.2, "torso_2_link", imp)]
+        q = sc.q_ref(talos.joint_names)
+        assert q.shape == (22,) and q[talos.joint_names.index("leg_right_4_joint")] == 1.2
+        assert np.count_nonzero(q) == 12
+        # the round trip through the YAML layout gives the same scenario
+        again = load_spatial_scenario(sc.to_dict(), talos)
+        assert again == SpatialScenario(**{**again.__dict__, "source": again.source}) and again.to_dict() == sc.to_dict()
+        _schema().validate(sc.to_dict())
+
+
+#: (mutation, the field the loader names, a word of its message); each also fails the schema
+_BAD = [
+    (lambda d: d.__setitem__("extra", 1), "unknown key", "extra"),
+    (lambda d: d.pop("model"), "model", "model: spatial"),
+    (lambda d: d.__setitem__("model", "planar"), "model", "spatial"),
+    (lambda d: d.pop("posture"), "posture", "missing"),
+    (lambda d: d.__setitem__("duration", -1.0), "duration", "> 0"),
+    (lambda d: d.__setitem__("dt", "fast"), "dt", "number"),
+    (lambda d: d["posture"].__setitem__("leg_left_4_joint", "bent"), "posture.leg_left_4_joint", "number"),
+    (lambda d: d.__setitem__("gains", {"omega": 0.0}), "gains.omega", "> 0"),
+    (lambda d: d.__setitem__("gains", {"KP": 1.0}), "gains", "unknown key"),
+    (lambda d: d.__setitem__("controller", {"law": "min-norm"}), "controller.law", "planar robots only"),
+    (lambda d: d.__setitem__("controller", {"switching": "sometimes"}), "controller.switching", "predictive"),
+    (lambda d: d.__setitem__("controller", {"weights": {"leg_left_4_joint": -1.0}}),
+     "controller.weights.leg_left_4_joint", "> 0"),
+    (lambda d: d.__setitem__("constraints", {"margin": -0.01}), "constraints.margin", "below"),
+    (lambda d: d.__setitem__("constraints", {"enabled": ["contact", "zmp_moment"]}), "constraints.enabled[1]",
+     "friction"),
+    (lambda d: d.__setitem__("constraints", {"enabled": ["contact", "contact"]}), "constraints.enabled", "twice"),
+    (lambda d: d.__setitem__("constraints", {"mu": 0}), "constraints.mu", "> 0"),
+    (lambda d: d["pushes"][0].__setitem__("impulse", [20.0, 0.0]), "pushes[0].impulse", "[x, y, z]"),
+    (lambda d: d["pushes"][0].__setitem__("impulse", [20.0, "x", 0.0]), "pushes[0].impulse[1]", "number"),
+    (lambda d: d["pushes"][0].pop("point"), "pushes[0].point", "missing"),
+    (lambda d: d["pushes"][0].__setitem__("force", 1), "pushes[0]", "unknown key"),
+    (lambda d: d.__setitem__("pushes", {"t": 0.2}), "pushes", "list"),
+]
+
+
+@pytest.mark.parametrize("k", range(len(_BAD)))
+def test_bad_scenarios_are_one_line_naming_the_field_and_the_schema_agrees(k):
+    mutate, where, word = _BAD[k]
+    d = copy.deepcopy(_raw("one_foot_frontal"))
+    mutate(d)
+    with pytest.raises(ScenarioError) as ei:
+        load_spatial_scenario(d)
+    msg = str(ei.value)
+    assert "\n" not in msg and where in msg and word in msg, msg
+    assert not _schema().is_valid(d)
+
+
+def test_the_robot_is_checked_joints_limits_points():
+    talos = load_description("talos3d")
+    d = _raw("one_foot_frontal")
+    bad_joint = {**d, "posture": {"knee": 0.3}}
+    with pytest.raises(ScenarioError, match=r"posture: unknown joint 'knee' \(the scenario is for talos3d\)"):
+        load_spatial_scenario(bad_joint, talos)
+    lo, hi = talos.limits[talos.joint_names.index("leg_left_4_joint")]
+    beyond = {**d, "posture": {**d["posture"], "leg_left_4_joint": hi + 0.1}}
+    with pytest.raises(ScenarioError, match=r"posture.leg_left_4_joint: .* outside the joint's limits"):
+        load_spatial_scenario(beyond, talos)
+    bad_point = copy.deepcopy(d)
+    bad_point["pushes"][0]["point"] = "nose"
+    with pytest.raises(ScenarioError, match=r"pushes\[0\].point: unknown point 'nose'"):
+        load_spatial_scenario(bad_point, talos)
+    late = copy.deepcopy(d)
+    late["pushes"][0]["t"] = 5.0
+    with pytest.raises(ScenarioError, match=r"pushes\[0\].t"):
+        load_spatial_scenario(late)
+    # without a robot only the layout is checked
+    assert load_spatial_scenario(bad_joint).posture == {"knee": 0.3}
+
+
+def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path):
+    """`zmpguard simulate ROBOT --scenario FILE`: the file's law and push decide the run
+    (a lateral push: recovered under nearest, tipped over the left edge with --law off),
+    a bad file is one line with exit 2 before any build."""
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+
+    robot = tmp_path / "mini3d.yaml"
+    robot.write_text(yaml.safe_dump(MINI3D))
+    sc = {"name": "mini_lateral", "model": "spatial", "robot": "mini3d", "duration": 2.0, "posture": {},
+          "controller": {"law": "nearest"}, "constraints": {"margin": 0.005},
+          "pushes": [{"t": 0.2, "point": "chest", "impulse": [0.0, 5.0, 0.0]}]}
+    path = tmp_path / "lateral.yaml"
+    path.write_text(yaml.safe_dump(sc))
+    bd = ["--build-dir", str(tmp_path / "builds")]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({**sc, "pushes": [{"t": 0.2, "point": "chest", "impulse": [5.0]}]}))
+    r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(bad), *bd])
+    assert r.exit_code == 2 and "pushes[0].impulse" in r.output and len(r.output.strip().splitlines()) == 1
+    assert not (tmp_path / "builds").exists()
+    r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(path), "--json", *bd])
+    assert r.exit_code == 0, r.output
+    import json
+
+    s = json.loads(r.output)
+    assert s["scenario"] == "mini_lateral" and s["law"] == "nearest" and s["recovered"] and not s["tipped"]
+    assert s["zmp_max_outside_support"] <= -0.005 + 1e-6
+    r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(path), "--law", "off", "--json", *bd])
+    s = json.loads(r.output)
+    assert s["law"] == "off" and s["tipped"] and s["tip_edge"] == "left"
