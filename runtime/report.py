@@ -17,6 +17,10 @@ validate verdict with the contact facts (foot pitch, heel and toe lift, the larg
 ``|CoP - ZMP|``), its summary rows, and the validate figures (CoP against ZMP, the
 foot's pitch and lift, MuJoCo snapshots) in place of the welded-foot ones.
 
+3-D runs (a ZMP in a support polygon) get their own page
+(:mod:`zmpguard.runtime.report_spatial`): the top view, the distance to the
+nearest edge, 3-D snapshots, verdicts judged against the real polygon.
+
 A run that records its constraint conditions (``active``, ``infeasible``) shows
 them over time (:func:`zmpguard.runtime.constraint_plots.plot_active`), and the
 page says at how many steps they conflicted.
@@ -512,8 +516,13 @@ def render_report(
     from zmpguard.runtime.polygon_run import is_top_view
 
     if any(is_top_view(r) for r in runs):
-        raise AnimationError("the report does not take 3-D runs (a ZMP in a support polygon) yet",
-                             fix="animate them instead: zmpguard animate RUN.npz -o run.gif")
+        if not all(is_top_view(r) for r in runs):
+            raise AnimationError("a report shows either 3-D runs (a ZMP in a support polygon) or planar ones",
+                                 fix="write one report per kind")
+        from zmpguard.runtime.report_spatial import render_spatial_report
+
+        return render_spatial_report(runs, command=command, animation=animation, fps=fps, speed=speed,
+                                     progress=progress)
     note = ""
     if animation is None:
         if all(r.segments for r in runs):

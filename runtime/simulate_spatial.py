@@ -37,7 +37,8 @@ from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon
 if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.runtime.library import Build
 
-__all__ = ["SpatialPush", "SpatialResult", "simulate_spatial", "spatial_inputs", "edge_names"]
+__all__ = ["SpatialPush", "SpatialResult", "simulate_spatial", "spatial_inputs", "edge_names", "load_spatial_result",
+           "is_spatial_npz"]
 
 log = logging.getLogger(__name__)
 
@@ -120,6 +121,11 @@ class SpatialResult:
         stem = stem or f"{self.robot}_{self.law}"
         arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "zmp", "wrench", "u", "v", "active",
                                                   "edges_active", "infeasible", "support_polygon", "q_ref")}
+        # the drawing: the sampled rows of points, their names and the stick-figure segments
+        idx = np.flatnonzero(np.isfinite(self.points[:, 0, 0])) if self.points.size else np.zeros(0, int)
+        arrays.update({"points_idx": idx, "points_at": self.points[idx], "point_names": np.array(self.point_names),
+                       "segments": np.asarray(self.segments, dtype=np.int64).reshape(-1, 2),
+                       "joint_names": np.array(self.joint_names)})
         npz, js = out / f"{stem}.npz", out / f"{stem}.json"
 
         def write_npz(f: Any) -> None:
@@ -289,3 +295,51 @@ def summarize_spatial(res: SpatialResult, diverged: bool = False) -> dict[str, A
         "pushes": [{"t": ps.t, "point": ps.point, "impulse": list(ps.impulse)} for ps in res.pushes],
         "margin": res.margin, "support_polygon": res.support_polygon.tolist(),
     }
+
+
+def is_spatial_npz(files: Any) -> bool:
+    """Whether the keys of a saved ``.npz`` are those of :meth:`SpatialResult.save`."""
+    return {"support_polygon", "zmp", "wrench", "q", "active", "edges_active"} <= set(files)
+
+
+def load_spatial_result(path: "str | Path") -> SpatialResult:
+    """A 3-D run saved by :meth:`SpatialResult.save` (``STEM.npz`` and ``STEM.json``).
+
+    Files written before the points were saved load without them (``points`` all
+    NaN, no segments): everything but the snapshots is there.
+
+    Raises:
+        SimulationError: not a readable 3-D run (one line, with what to give instead).
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard simulate --out") from None
+    if not is_spatial_npz(d):
+        raise SimulationError(f"{path} is not a saved 3-D run (it needs zmp, wrench, q, active, edges_active and "
+                              "support_polygon); give a .npz written by zmpguard simulate ROBOT3D --out")
+    js = path.with_suffix(".json")
+    summary: dict[str, Any] = {}
+    if js.is_file():
+        try:
+            summary = json.loads(js.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            summary = {}
+    N1 = len(d["t"])
+    names = [str(x) for x in d.get("point_names", np.array([], dtype=str))]
+    pts = np.full((N1, 3, len(names)), np.nan)
+    if "points_idx" in d and len(names):
+        pts[np.asarray(d["points_idx"], int)] = d["points_at"]
+    pushes = [SpatialPush(float(p["t"]), str(p["point"]), tuple(float(v) for v in p["impulse"]))  # type: ignore[misc]
+              for p in summary.get("pushes", [])]
+    n = d["q"].shape[1]
+    joints = [str(x) for x in d["joint_names"]] if "joint_names" in d else [f"q{i}" for i in range(n)]
+    return SpatialResult(
+        robot=str(summary.get("robot", path.stem)), joint_names=joints, t=d["t"], q=d["q"], qd=d["qd"],
+        tau=d["tau"], zmp=d["zmp"], wrench=d["wrench"], u=d["u"], v=d["v"], active=d["active"],
+        edges_active=d["edges_active"], infeasible=d["infeasible"], support_polygon=d["support_polygon"],
+        margin=float(summary.get("margin", 0.0)), q_ref=d["q_ref"], pushes=pushes, law=str(summary.get("law", "")),
+        points=pts, point_names=names, segments=[list(map(int, s)) for s in d.get("segments", np.zeros((0, 2)))],
+        wall_s=float(summary.get("wall_s", 0.0)), summary=summary)

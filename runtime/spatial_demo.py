@@ -98,7 +98,10 @@ def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: An
     args = {**sc.run_kwargs(build.joint_names), **kw}
     if set(kw) - {"params"}:
         args.pop("params")  # an explicit setting rebuilds the controller settings from the keywords
-    return simulate_spatial(build, sc.q_ref(build.joint_names), sc.duration, list(sc.pushes), **args)
+    res = simulate_spatial(build, sc.q_ref(build.joint_names), sc.duration, list(sc.pushes), **args)
+    res.summary["scenario"] = sc.name
+    res.summary["scenario_spec"] = sc.to_dict()
+    return res
 
 
 def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dict[str, SpatialResult]]:
