@@ -215,3 +215,21 @@ class PinocchioCppPeer3d:
         if proc.returncode != 0:
             raise RuntimeError(f"3-D peer time failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
         return json.loads(proc.stdout.strip().splitlines()[-1])
+
+    def callgrind(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray, n1: int = 20,
+                  n2: int = 120) -> float | None:
+        """Instructions per peer closed-loop step under callgrind, from ``x0`` with the
+        desired sample ``des`` (4n) held (two run lengths, differenced so set-up
+        cancels), or None without valgrind."""
+        from zmpguard.bench.common import callgrind_count
+
+        d = np.asarray(des, dtype=float).reshape(4 * self.n, 1)
+        counts = []
+        for ns in (n1, n2):
+            inp = self._input(x0, np.tile(d, (1, ns)), p, [], f"cg{ns}")
+            out = self.workdir / f"out3d.cg{ns}.bin"
+            counts.append(callgrind_count([str(self.exe), "run", str(self.model), str(inp), str(out)],
+                                          "*cmd_run*", self.workdir, f"peer3d{ns}"))
+        if None in counts:
+            return None
+        return (counts[1] - counts[0]) / (n2 - n1)  # type: ignore[operator]

@@ -118,6 +118,10 @@ def _spatial_peer(R: Mapping[str, Any], lines: list[str]) -> None:
     for what, g, p, r in rows:
         if g is not None:
             lines.append(f"  {what:<34} {_st(g):<18} {_st(p):<19} {_st(r, 1, '.2f')}x")
+    cg = d.get("callgrind_instr_per_step")
+    if cg:
+        lines.append(f"  callgrind instructions per closed-loop step: generated {_f(cg.get('generated'), '.0f')}, "
+                     f"Pinocchio C++ {_f(cg.get('pinocchio_cpp'), '.0f')} ({_f(cg.get('ratio'), '.2f')}x)")
     lines.append("")
 
 

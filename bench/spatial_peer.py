@@ -70,7 +70,7 @@ def check_peer3d(peer: Any, build: Any, states: np.ndarray, des: np.ndarray, p: 
 
 @section("spatial_peer", default=False,
          defaults={"spatial_peer_robot": "talos3d", "spatial_peer_repeats": 7, "spatial_peer_steps": 300,
-                   "spatial_peer_stride": 5, "spatial_peer_tol": 1e-9},
+                   "spatial_peer_stride": 5, "spatial_peer_tol": 1e-9, "spatial_peer_callgrind": True},
          quick={"spatial_peer_repeats": 3, "spatial_peer_steps": 100, "spatial_peer_stride": 20},
          targets={"3-D closed loop: generated vs Pinocchio C++": ("spatial_speedup_vs_pinocchio_cpp", ">=", 1.0, "x")})
 def spatial_peer(ctx: Context) -> None:
@@ -147,6 +147,16 @@ def spatial_peer(ctx: Context) -> None:
                           [(timing["x_rest"], timing["des"]), (timing["x_qp"], timing["des"])],
                           library=Path(b.path) / b.manifest["library"])
         out["pinned_cpu"] = cpu
+        if cfg.get("spatial_peer_callgrind", True):
+            from zmpguard.bench.common import callgrind_per_step
+
+            ctx.say("3-D peer: callgrind instruction counts (the closed loop from the push)")
+            cg = {"pinocchio_cpp": peer.callgrind(timing["x_push"], timing["des"], timing["p"]),
+                  "generated": callgrind_per_step(b, timing["x_push"], timing["des"], timing["p"], Path(td),
+                                                  n1=20, n2=120)}
+            if cg["pinocchio_cpp"] and cg["generated"]:
+                cg["ratio"] = cg["pinocchio_cpp"] / cg["generated"]
+            out["callgrind_instr_per_step"] = cg
     tp, tg = np.array(T["closed_loop_step_us"]), np.array(T["generated_closed_loop_step_us"])
     out.update({"pinocchio": T["pinocchio"], "eigen": T["eigen"], "steps": int(T["steps"]),
                 "closed_loop_step_us": stats(tp), "generated_closed_loop_step_us": stats(tg),
@@ -159,6 +169,7 @@ def spatial_peer(ctx: Context) -> None:
         out[f"plant_step_{label}"] = {"pinocchio_us": stats(pp), "generated_us": stats(gp), "ratio": stats(pp / gp)}
     R["spatial_speedup_vs_pinocchio_cpp"] = out["closed_loop_ratio"]["median"]
     R["spatial_controller_speedup_vs_pinocchio_cpp"] = out["controller_qp"]["ratio"]["median"]
+    R["spatial_callgrind_ratio_vs_pinocchio_cpp"] = (out.get("callgrind_instr_per_step") or {}).get("ratio")
     ctx.notes.append(
         f"spatial_peer: the 3-D controller (polygon edges, contact, friction pyramid, yaw, joint and motor rows; "
         f"the same QP and relaxation phases) and RK4 plant in C++ over Pinocchio {T['pinocchio']} (header-only, "

@@ -6,9 +6,11 @@
 // text file written by zmpguard.bench.peer3d.model_data (the description's joint
 // origins, rpy, axes, inertias and motor constants), so the compile is paid
 // once per toolchain. Pinocchio's algorithms are instantiated over a joint
-// collection of the two joint types used here (revolute and prismatic about an
-// arbitrary axis, plus the mimic joint Pinocchio's model code requires), which
-// keeps the header-only compile near a minute instead of many.
+// collection of the joint types used here (revolute about x, y, z or an
+// arbitrary axis, prismatic along x, y, z, and the mimic joint
+// Pinocchio's model code requires), which keeps the header-only compile near a
+// minute instead of many. A joint about +-x, +-y, +-z uses Pinocchio's revolute
+// joint about that axis, as its URDF parser would.
 //
 // Two models of the same tree, both rooted at the stance sole:
 //  * fixed: the sole is welded to the world (the plant zmpguard integrates);
@@ -42,21 +44,32 @@
 #include <boost/variant.hpp>
 
 namespace zmpg {
-// The joint collection of the peer: revolute and prismatic about an arbitrary axis.
+// The joint collection of the peer: revolute about x, y, z or an arbitrary axis, prismatic
+// along x, y, z (the base), and the mimic joint Pinocchio's model code refers to.
 template <typename _Scalar, int _Options>
 struct Joints3d {
   typedef _Scalar Scalar;
   static constexpr int Options = _Options;
+  typedef pinocchio::JointModelRevoluteTpl<Scalar, Options, 0> JointModelRX;
+  typedef pinocchio::JointModelRevoluteTpl<Scalar, Options, 1> JointModelRY;
+  typedef pinocchio::JointModelRevoluteTpl<Scalar, Options, 2> JointModelRZ;
   typedef pinocchio::JointModelRevoluteUnalignedTpl<Scalar, Options> JointModelRevoluteUnaligned;
-  typedef pinocchio::JointModelPrismaticUnalignedTpl<Scalar, Options> JointModelPrismaticUnaligned;
+  typedef pinocchio::JointModelPrismaticTpl<Scalar, Options, 0> JointModelPX;
+  typedef pinocchio::JointModelPrismaticTpl<Scalar, Options, 1> JointModelPY;
+  typedef pinocchio::JointModelPrismaticTpl<Scalar, Options, 2> JointModelPZ;
   typedef pinocchio::JointModelMimicTpl<Scalar, Options, Joints3d> JointModelMimic;
+  typedef pinocchio::JointDataRevoluteTpl<Scalar, Options, 0> JointDataRX;
+  typedef pinocchio::JointDataRevoluteTpl<Scalar, Options, 1> JointDataRY;
+  typedef pinocchio::JointDataRevoluteTpl<Scalar, Options, 2> JointDataRZ;
   typedef pinocchio::JointDataRevoluteUnalignedTpl<Scalar, Options> JointDataRevoluteUnaligned;
-  typedef pinocchio::JointDataPrismaticUnalignedTpl<Scalar, Options> JointDataPrismaticUnaligned;
+  typedef pinocchio::JointDataPrismaticTpl<Scalar, Options, 0> JointDataPX;
+  typedef pinocchio::JointDataPrismaticTpl<Scalar, Options, 1> JointDataPY;
+  typedef pinocchio::JointDataPrismaticTpl<Scalar, Options, 2> JointDataPZ;
   typedef pinocchio::JointDataMimicTpl<Scalar, Options, Joints3d> JointDataMimic;
-  typedef boost::variant<JointModelRevoluteUnaligned, JointModelPrismaticUnaligned,
-                         boost::recursive_wrapper<JointModelMimic>> JointModelVariant;
-  typedef boost::variant<JointDataRevoluteUnaligned, JointDataPrismaticUnaligned,
-                         boost::recursive_wrapper<JointDataMimic>> JointDataVariant;
+  typedef boost::variant<JointModelRX, JointModelRY, JointModelRZ, JointModelRevoluteUnaligned, JointModelPX,
+                         JointModelPY, JointModelPZ, boost::recursive_wrapper<JointModelMimic>> JointModelVariant;
+  typedef boost::variant<JointDataRX, JointDataRY, JointDataRZ, JointDataRevoluteUnaligned, JointDataPX,
+                         JointDataPY, JointDataPZ, boost::recursive_wrapper<JointDataMimic>> JointDataVariant;
 };
 }  // namespace zmpg
 
@@ -86,7 +99,6 @@ using Eigen::VectorXd;
 typedef pin::ModelTpl<double, 0, zmpg::Joints3d> Model;
 typedef pin::DataTpl<double, 0, zmpg::Joints3d> Data;
 typedef pin::JointModelRevoluteUnalignedTpl<double, 0> Revolute;
-typedef pin::JointModelPrismaticUnalignedTpl<double, 0> Prismatic;
 
 namespace {
 
@@ -136,14 +148,27 @@ Eigen::Matrix3d rpy_matrix(const double* rpy) {
 }
 
 // The joints in description order (parents first): idx_v of link i is (i - 1) + offset.
-void add_tree(Model& m, const std::vector<Link>& links, pin::JointIndex root) {
+// A joint about +-x, +-y or +-z is Pinocchio's revolute joint about that axis (as its URDF
+// parser makes it), any other axis the unaligned one; sign[i - 1] = -1 where the axis is
+// negative (Pinocchio's coordinate is then -q), so q_pin = sign . q, tau_pin = sign . tau.
+void add_tree(Model& m, const std::vector<Link>& links, pin::JointIndex root, VectorXd& sign) {
   std::vector<pin::JointIndex> jid(links.size(), root);
+  sign = VectorXd::Ones(int(links.size()) - 1);
   for (size_t i = 1; i < links.size(); ++i) {
     const Link& l = links[i];
     pin::SE3 place(rpy_matrix(l.rpy), Eigen::Vector3d(l.origin[0], l.origin[1], l.origin[2]));
     Eigen::Vector3d ax(l.axis[0], l.axis[1], l.axis[2]);
     ax.normalize();
-    jid[i] = m.addJoint(jid[l.parent], Revolute(ax), place, "j" + std::to_string(i));
+    int k = -1;
+    for (int c = 0; c < 3; ++c)
+      if (std::fabs(ax[c]) == 1.0 && ax[(c + 1) % 3] == 0.0 && ax[(c + 2) % 3] == 0.0) k = c;
+    const std::string name = "j" + std::to_string(i);
+    const pin::JointIndex parent = jid[l.parent];
+    if (k == 0) jid[i] = m.addJoint(parent, pin::JointModelRevoluteTpl<double, 0, 0>(), place, name);
+    else if (k == 1) jid[i] = m.addJoint(parent, pin::JointModelRevoluteTpl<double, 0, 1>(), place, name);
+    else if (k == 2) jid[i] = m.addJoint(parent, pin::JointModelRevoluteTpl<double, 0, 2>(), place, name);
+    else jid[i] = m.addJoint(parent, Revolute(ax), place, name);
+    if (k >= 0) sign[int(i) - 1] = ax[k];
     m.appendBodyToJoint(jid[i], inertia_of(l), pin::SE3::Identity());
   }
 }
@@ -313,7 +338,7 @@ struct Peer {
   int n, V;
   Model fm, bm;  // welded at the sole; on six base joints at rest
   Data fd, bd;
-  VectorXd K, qf, vf, af, qdd, u, u_nom, v, v0, tau_id;
+  VectorXd K, sg, qf, vf, af, qdd, u, u_nom, v, v0, tau_id, qs, qds, taus;
   MatrixXd Mjj, rows;  // rows: m x n (the QP's rows before scaling)
   VectorXd his, los, khi, klo;
   QP qp;
@@ -323,16 +348,17 @@ struct Peer {
     double g = 9.81;
     std::vector<Link> links = read_model(path, g);
     n = int(links.size()) - 1;
-    add_tree(fm, links, 0);
-    pin::JointIndex b = 0;
-    const char* names[6] = {"base_px", "base_py", "base_pz", "base_rx", "base_ry", "base_rz"};
-    for (int k = 0; k < 6; ++k) {
-      Eigen::Vector3d ax = Eigen::Vector3d::Unit(k % 3);
-      if (k < 3) b = bm.addJoint(b, Prismatic(ax), pin::SE3::Identity(), names[k]);
-      else b = bm.addJoint(b, Revolute(ax), pin::SE3::Identity(), names[k]);
-    }
-    bm.appendBodyToJoint(b, inertia_of(links[0]), pin::SE3::Identity());
-    add_tree(bm, links, b);
+    add_tree(fm, links, 0, sg);
+    const pin::SE3 I = pin::SE3::Identity();
+    pin::JointIndex b = bm.addJoint(0, pin::JointModelPrismaticTpl<double, 0, 0>(), I, "base_px");
+    b = bm.addJoint(b, pin::JointModelPrismaticTpl<double, 0, 1>(), I, "base_py");
+    b = bm.addJoint(b, pin::JointModelPrismaticTpl<double, 0, 2>(), I, "base_pz");
+    b = bm.addJoint(b, pin::JointModelRevoluteTpl<double, 0, 0>(), I, "base_rx");
+    b = bm.addJoint(b, pin::JointModelRevoluteTpl<double, 0, 1>(), I, "base_ry");
+    b = bm.addJoint(b, pin::JointModelRevoluteTpl<double, 0, 2>(), I, "base_rz");
+    bm.appendBodyToJoint(b, inertia_of(links[0]), I);
+    VectorXd sg_b;
+    add_tree(bm, links, b, sg_b);
     fm.gravity.linear(Eigen::Vector3d(0.0, 0.0, -g));
     bm.gravity.linear(Eigen::Vector3d(0.0, 0.0, -g));
     fd = Data(fm);
@@ -340,6 +366,7 @@ struct Peer {
     K.resize(n);
     for (int i = 0; i < n; ++i) K[i] = links[i + 1].K;
     qf = VectorXd::Zero(n + 6); vf = qf; af = qf;
+    qs.resize(n); qds.resize(n); taus.resize(n);
     qdd.resize(n); u.resize(n); u_nom.resize(n); v.resize(n); v0.resize(n); tau_id.resize(n);
     Mjj.resize(n, n);
     const int m = V + 7 + 2 * n;
@@ -365,13 +392,15 @@ struct Peer {
   void controller(const double* xp, const double* des, const Params& P, double* vout, double* uout, double* log) {
     Eigen::Map<const VectorXd> q(xp, n), qd(xp + n, n), tau(xp + 2 * n, n);
     Eigen::Map<const VectorXd> q_d(des, n), qd_d(des + n, n), qdd_d(des + 2 * n, n), qddd_d(des + 3 * n, n);
-    qdd = pin::aba(fm, fd, q, qd, tau);
-    qf.tail(n) = q; vf.tail(n) = qd; af.tail(n) = qdd;
+    qs = sg.cwiseProduct(q); qds = sg.cwiseProduct(qd); taus = sg.cwiseProduct(tau);
+    qdd = sg.cwiseProduct(pin::aba(fm, fd, qs, qds, taus));
+    qf.tail(n) = qs; vf.tail(n) = qds; af.tail(n) = sg.cwiseProduct(qdd);
     pin::computeRNEADerivatives(bm, bd, qf, vf, af);
     const double* wr = bd.tau.data();  // f_x, f_y, f_z, n_x, n_y, n_z about the sole origin
-    // rates of the wrench: dw/dqdd (rows of M, upper part) and kappa_w = dw/dq q' + dw/dq' q''
-    Eigen::Matrix<double, 6, Eigen::Dynamic> Gw = bd.M.topRightCorner(6, n);
-    Eigen::Matrix<double, 6, 1> kw = bd.dtau_dq.topRightCorner(6, n) * qd + bd.dtau_dv.topRightCorner(6, n) * qdd;
+    // rates of the wrench: dw/dqdd (rows of M, upper part; columns to our signs) and
+    // kappa_w = dw/dq q' + dw/dq' q'' (the same in either coordinates)
+    Eigen::Matrix<double, 6, Eigen::Dynamic> Gw = bd.M.topRightCorner(6, n) * sg.asDiagonal();
+    Eigen::Matrix<double, 6, 1> kw = bd.dtau_dq.topRightCorner(6, n) * qds + bd.dtau_dv.topRightCorner(6, n) * af.tail(n);
     const double fx = wr[0], fy = wr[1], fz = wr[2], nx = wr[3], ny = wr[4], nz = wr[5];
     const double px = -ny / fz, py = nx / fz;
     // y6 = (p_x, p_y, f_x, f_y, f_z, n_z') and its differentials (rows of G6, entries of k6)
@@ -444,10 +473,11 @@ struct Peer {
     }
     // motor rows: torque (tau' = v - K tau, v = M u + v0) and input
     Mjj = bd.M.bottomRightCorner(n, n).selfadjointView<Eigen::Upper>();
-    tau_id = bd.tau.tail(n);
-    v0.noalias() = bd.dtau_dq.bottomRightCorner(n, n) * qd;
-    v0.noalias() += bd.dtau_dv.bottomRightCorner(n, n) * qdd;
-    v0 += K.cwiseProduct(tau_id);
+    Mjj = sg.asDiagonal() * Mjj * sg.asDiagonal();
+    tau_id = sg.cwiseProduct(bd.tau.tail(n));
+    v0.noalias() = bd.dtau_dq.bottomRightCorner(n, n) * qds;
+    v0.noalias() += bd.dtau_dv.bottomRightCorner(n, n) * af.tail(n);
+    v0 = sg.cwiseProduct(v0) + K.cwiseProduct(tau_id);
     for (int j = 0; j < n; ++j) {
       const double k_tau = v0[j] - K[j] * tau[j];
       const double Mu = Mjj.row(j).dot(u_nom);
@@ -536,7 +566,8 @@ struct Peer {
   void rhs(const VectorXd& x, const double* vin, VectorXd& out) {
     Eigen::Map<const VectorXd> vv(vin, n);
     out.head(n) = x.segment(n, n);
-    out.segment(n, n) = pin::aba(fm, fd, x.head(n), x.segment(n, n), x.tail(n));
+    qs = sg.cwiseProduct(x.head(n)); qds = sg.cwiseProduct(x.segment(n, n)); taus = sg.cwiseProduct(x.tail(n));
+    out.segment(n, n) = sg.cwiseProduct(pin::aba(fm, fd, qs, qds, taus));
     out.tail(n) = vv - K.cwiseProduct(x.tail(n));
   }
 
