@@ -64,7 +64,7 @@ def _peer(tmp_path, build):
     from zmpguard.bench.peer3d import PinocchioCppPeer3d, compile_peer3d
 
     try:
-        exe, _rec = compile_peer3d(build.path.parent)
+        exe, _rec = compile_peer3d()  # the default build root: compiled once, then cached
     except PeerUnavailableError as exc:
         pytest.skip(str(exc))
     return PinocchioCppPeer3d(exe, build.description, build.param_layout, tmp_path)
