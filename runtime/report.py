@@ -55,7 +55,7 @@ from zmpguard.runtime.runinfo import active_constraints, is_mujoco, not_physical
 from zmpguard.runtime.simulate import SimulationResult
 
 __all__ = ["Report", "write_report", "render_report", "plot_active", "SUMMARY_ROWS", "MUJOCO_ROWS", "STYLE", "SCRIPT",
-           "conflicts"]
+           "conflicts", "page"]
 
 log = logging.getLogger(__name__)
 
@@ -172,6 +172,32 @@ class Report:
 def _e(x: Any) -> str:
     """HTML-escape anything shown on the page."""
     return html.escape(str(x), quote=True)
+
+
+def page(title: str, subtitle: str, sections: Sequence[tuple[str, str, str]]) -> str:
+    """The one-file HTML document around a report's sections: the head with its content
+    security policy, style and script, the title and ``subtitle`` (both escaped here), each
+    ``(id, heading, html)`` section in order and the footer. Planar and 3-D reports share it."""
+    parts = "".join(f'<section id="{sid}"><h2>{head}</h2>{content}</section>\n' for sid, head, content in sections)
+    return f"""<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta http-equiv="Content-Security-Policy" content="{_csp()}">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<meta name="generator" content="zmpguard report">
+<title>{_e(title)} · zmpguard report</title>
+<style>{STYLE}</style>
+<script>{SCRIPT}</script>
+</head>
+<body>
+<p id="broken" class="warn" hidden>Some images of this report did not load.</p>
+<h1>{_e(title)}</h1>
+<p class="sub">{_e(subtitle)}</p>
+{parts}<footer>Written by zmpguard. This file is self-contained: it needs no network access to be viewed.</footer>
+</body>
+</html>
+"""
 
 
 def _png(fig: Figure, dpi: int = 110) -> str:
@@ -560,34 +586,15 @@ def render_report(
         scenarios = _scenario_section(runs[0], files[0])
     else:
         scenarios = "".join(f"<h3>{_e(_title(r))}</h3>{_scenario_section(r, f)}" for r, f in zip(runs, files))
-    body = f"""<!DOCTYPE html>
-<html lang="en">
-<head>
-<meta charset="utf-8">
-<meta http-equiv="Content-Security-Policy" content="{_csp()}">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<meta name="generator" content="zmpguard report">
-<title>{_e(title)} · zmpguard report</title>
-<style>{STYLE}</style>
-<script>{SCRIPT}</script>
-</head>
-<body>
-<p id="broken" class="warn" hidden>Some images of this report did not load.</p>
-<h1>{_e(title)}</h1>
-<p class="sub">{_e(sc.description)}</p>
-<section id="verdicts"><h2>Verdict</h2><div class="verdicts">{verdicts}</div>
-{verdict_note}
-</section>
-<section id="animation-section"><h2>Animation</h2>{anim_html}</section>
-<section id="summary-section"><h2>Summary</h2>{_summary_table(runs)}</section>
-<section id="figures"><h2>Figures</h2>{fig_html}{cons_note}</section>
-<section id="scenario"><h2>Scenario</h2>{scenarios}</section>
-<section id="robot"><h2>Robot</h2>{_robot_section(runs[0])}</section>
-<section id="reproduce"><h2>Reproduce</h2>{_reproduce_section(runs, command, note)}</section>
-<footer>Written by zmpguard. This file is self-contained: it needs no network access to be viewed.</footer>
-</body>
-</html>
-"""
+    body = page(title, sc.description, [
+        ("verdicts", "Verdict", f'<div class="verdicts">{verdicts}</div>\n{verdict_note}\n'),
+        ("animation-section", "Animation", anim_html),
+        ("summary-section", "Summary", _summary_table(runs)),
+        ("figures", "Figures", fig_html + cons_note),
+        ("scenario", "Scenario", scenarios),
+        ("robot", "Robot", _robot_section(runs[0])),
+        ("reproduce", "Reproduce", _reproduce_section(runs, command, note)),
+    ])
     return body, len(animation or b"")
 
 

@@ -32,7 +32,7 @@ import numpy as np
 import yaml
 
 from zmpguard.runtime.errors import AnimationError
-from zmpguard.runtime.report import SCRIPT, STYLE, _csp, _e, _fmt, _png
+from zmpguard.runtime.report import _e, _fmt, _png, page
 from zmpguard.runtime.simulate_spatial import SpatialResult, edge_names, load_spatial_result, summarize_spatial
 
 __all__ = ["render_spatial_report", "load_run", "spatial_verdict", "SPATIAL_ROWS"]
@@ -244,30 +244,14 @@ def render_spatial_report(runs: Sequence[SpatialResult], command: str | None = N
     sc_name = (runs[0].summary or {}).get("scenario") or "3-D run"
     title = f"{sc_name} on {runs[0].robot}"
     scen = "".join(f"<h3>{_e(_title(r))}</h3>{_scenario_section(r)}" for r in runs)
-    body = f"""<!DOCTYPE html>
-<html lang="en">
-<head>
-<meta charset="utf-8">
-<meta http-equiv="Content-Security-Policy" content="{_csp()}">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<meta name="generator" content="zmpguard report">
-<title>{_e(title)} · zmpguard report</title>
-<style>{STYLE}</style>
-<script>{SCRIPT}</script>
-</head>
-<body>
-<p id="broken" class="warn" hidden>Some images of this report did not load.</p>
-<h1>{_e(title)}</h1>
-<p class="sub">3-D: the ZMP in the support polygon of the stance sole. Verdicts are judged against the real polygon.</p>
-<section id="verdicts"><h2>Verdict</h2><div class="verdicts">{verdicts}</div></section>
-<section id="animation-section"><h2>Animation</h2>{anim_html}</section>
-<section id="summary-section"><h2>Summary</h2>{_summary_table([s for _w, _y, s in judged], runs)}</section>
-<section id="figures"><h2>Figures</h2>{fig_html}</section>
-<section id="scenario"><h2>Scenario</h2>{scen}</section>
-<section id="robot"><h2>Robot</h2>{_robot_section(runs[0])}</section>
-<section id="reproduce"><h2>Reproduce</h2>{_reproduce(runs, command, note)}</section>
-<footer>Written by zmpguard. This file is self-contained: it needs no network access to be viewed.</footer>
-</body>
-</html>
-"""
+    body = page(title, "3-D: the ZMP in the support polygon of the stance sole. Verdicts are judged against "
+                "the real polygon.", [
+        ("verdicts", "Verdict", f'<div class="verdicts">{verdicts}</div>'),
+        ("animation-section", "Animation", anim_html),
+        ("summary-section", "Summary", _summary_table([s for _w, _y, s in judged], runs)),
+        ("figures", "Figures", fig_html),
+        ("scenario", "Scenario", scen),
+        ("robot", "Robot", _robot_section(runs[0])),
+        ("reproduce", "Reproduce", _reproduce(runs, command, note)),
+    ])
     return body, len(animation)
