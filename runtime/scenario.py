@@ -128,6 +128,9 @@ class ControllerSettings:
     #: the capture-point condition of ``law: capture`` and the failure criterion
     #: (``lam``, ``rate`` 1/s; ``inset``, ``fail_margin`` m; see zmpguard.runtime.params.CAPTURE_DEFAULTS)
     capture: Mapping[str, float] = field(default_factory=dict)
+    #: ``controller.capture.weights``: the diagonal of W under ``law: capture`` (joint -> weight, 1 where
+    #: not named); empty: the law uses ``weights`` (those of law (17)) like ``weighted``
+    capture_weights: Mapping[str, float] = field(default_factory=dict)
 
 
 #: scenario key under ``controller.capture`` -> ControllerParams field
@@ -384,7 +387,10 @@ class Scenario:
             "controller": {"law": self.controller.law, "weights": dict(self.controller.weights),
                            "switching": self.controller.switching, "gamma": self.controller.gamma,
                            "sing_tol": self.controller.sing_tol}
-                          | ({"capture": dict(self.controller.capture)} if self.controller.capture else {}),
+                          | ({"capture": dict(self.controller.capture)
+                              | ({"weights": dict(self.controller.capture_weights)}
+                                 if self.controller.capture_weights else {})}
+                             if self.controller.capture or self.controller.capture_weights else {}),
             "bounds": [self.bounds[0], self.bounds[1]],
             "constraints": self.constraints.to_dict(),
             "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]}
@@ -393,8 +399,11 @@ class Scenario:
         } | ({"actuators": self.actuators} if self.actuators != "motor" else {})
 
     def weights_vector(self) -> np.ndarray:
-        """Diagonal of W in joint order (1 where not given)."""
-        return np.array([float(self.controller.weights.get(j, 1.0)) for j in self.joint_names])
+        """Diagonal of W in joint order (1 where not given): ``controller.capture.weights`` under
+        ``law: capture`` when the scenario gives them, else ``controller.weights``."""
+        c = self.controller
+        w = c.capture_weights if c.law == "capture" and c.capture_weights else c.weights
+        return np.array([float(w.get(j, 1.0)) for j in self.joint_names])
 
     def controller_params(self, description: Mapping[str, Any] | None = None) -> ControllerParams:
         """The validated controller parameters of this scenario.
@@ -673,8 +682,11 @@ def load_scenario(
 
     c = _mapping(data.get("controller"), "controller", "law, weights, switching, gamma, sing_tol, capture")
     _unknown(c, {"law", "weights", "switching", "gamma", "sing_tol", "capture"}, "controller")
-    cap_raw = _mapping(c.get("capture"), "controller.capture", "lam, rate, inset, alpha, hold, fail_margin, fail_horizon")
-    _unknown(cap_raw, set(CAPTURE_KEYS), "controller.capture")
+    cap_raw = dict(_mapping(c.get("capture"), "controller.capture",
+                            "lam, rate, inset, alpha, hold, weights, fail_margin, fail_horizon"))
+    _unknown(cap_raw, set(CAPTURE_KEYS) | {"weights"}, "controller.capture")
+    cap_w = _mapping(cap_raw.pop("weights", None), "controller.capture.weights", "joint name -> weight")
+    cap_wvec = _posture(cap_w, joints, "controller.capture.weights", MAX_GAIN, "", positive=True) if cap_w else None
     capture = {}
     for k, v in cap_raw.items():
         capture[k] = _num(v, f"controller.capture.{k}", positive=k == "lam", bound=MAX_GAIN,
@@ -689,7 +701,9 @@ def load_scenario(
     settings = ControllerSettings(
         law=law, weights={j: float(wvec[i]) if j in weights else 1.0 for i, j in enumerate(joints)},
         switching=switching, gamma=_num(c.get("gamma", 0.0), "controller.gamma", bound=MAX_GAIN, unit="1/s"),
-        sing_tol=_num(c.get("sing_tol", 1e-12), "controller.sing_tol", positive=True, bound=1.0), capture=capture)
+        sing_tol=_num(c.get("sing_tol", 1e-12), "controller.sing_tol", positive=True, bound=1.0), capture=capture,
+        capture_weights={j: float(cap_wvec[i]) if j in cap_w else 1.0 for i, j in enumerate(joints)}
+        if cap_w else {})
     if settings.gamma < 0:
         raise ScenarioError(f"the recovery gain must be >= 0 1/s, found {settings.gamma:g}", "controller.gamma")
 

@@ -9,6 +9,7 @@
 * :func:`random_states`: the random ``(q, q', q'')`` those comparisons use.
 * :func:`paths`: every ``(container, key)`` of a nested dict/list (fuzzing mutates there).
 * :func:`plugin_torques`: the Python plug-in controller's torques along a simulated run.
+* :func:`flat`: a CasADi or numpy value as a flat float array.
 """
 
 from __future__ import annotations
@@ -21,7 +22,13 @@ import numpy as np
 import pytest
 
 __all__ = ["TALOS", "ROMEO", "robots_dir", "MaxErrors", "SoleHeldReference", "random_states", "paths",
-           "plugin_torques"]
+           "plugin_torques", "flat"]
+
+def flat(x: Any) -> np.ndarray:
+    """``x`` (a CasADi DM, a numpy array or a number) as a flat float64 array. Not ``np.ravel``:
+    numpy functions on CasADi values warn since CasADi 3.8 (its issue #2959)."""
+    return np.asarray(x, dtype=float).ravel()
+
 
 #: Talos (PAL Robotics) with reduced meshes, in example-robot-data's robots folder
 TALOS = "talos_data/robots/talos_reduced.urdf"

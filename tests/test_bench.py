@@ -12,6 +12,7 @@ from zmpguard.bench.common import Scenario, compare, fit_exponent, reference_run
 from zmpguard.bench.numpy_ref import NumpyClosedLoop
 from zmpguard.bench.registry import UnknownSectionError, resolve
 from zmpguard.bench.scenario import python_loop, python_loop_prebound, whole
+from helpers import flat
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +53,7 @@ def test_numpy_impulse_matches_compiled(setup):
     n = build.n
     x = xp[:, 1000]
     for F in S.pushes.values():
-        want = np.ravel(build.function("impulse")(x[:n], x[n:2 * n], F))
+        want = flat(build.function("impulse")(x[:n], x[n:2 * n], F))
         assert np.allclose(ref.impulse(x[:n], x[n:2 * n], F), want, atol=1e-11)
 
 

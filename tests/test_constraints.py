@@ -18,6 +18,7 @@ from zmpguard.runtime.library import load_build
 from zmpguard.runtime.params import KINDS, ControllerParams, param_layout, split
 from zmpguard.runtime.scenario import ConstraintSettings, load_scenario, parse_constraints
 from zmpguard.runtime.simulate import simulate
+from helpers import flat
 
 RNG = np.random.default_rng(11)
 
@@ -181,7 +182,7 @@ def test_torque_limit_binds_and_holds(humanoid):
     desc["links"] = links
     p = sc.params(humanoid.param_layout, desc)
     xs, logs = humanoid.simulate(np.r_[sc.start, np.zeros(humanoid.n),
-                                       np.ravel(humanoid.function("inverse_dynamics")(
+                                       flat(humanoid.function("inverse_dynamics")(
                                            sc.start, np.zeros(humanoid.n), np.zeros(humanoid.n)))],
                                  sc.trajectory.sample(np.arange(1500) * sc.dt), p, 1500)
     tau = xs[2 * humanoid.n]

@@ -11,6 +11,7 @@ from zmpguard.runtime.batch import scale_push
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.params import CAPTURE_DEFAULTS, ControllerParams, LAWS
 from zmpguard.runtime.simulate import simulate
+from helpers import flat
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +23,7 @@ def midfoot(h8):
 
 def _fd_capture(h8, q, qd, g=9.81):
     """xi = c_x + c_x' sqrt(c_z / g) from the compiled CoM and a central-difference c' (independent of AD)."""
-    com = lambda x: np.ravel(np.asarray(h8.function("com")(x), float))  # noqa: E731
+    com = lambda x: flat(np.asarray(h8.function("com")(x), float))  # noqa: E731
     eps = 1e-6
     c = com(q)
     cd = (com(q + eps * qd) - com(q - eps * qd)) / (2 * eps)
@@ -90,9 +91,9 @@ def test_centroidal_momentum_changes_by_the_ground_force_moment():
         qd, qdd = rng.standard_normal(model.n), 5 * rng.standard_normal(model.n)
         h = 1e-6
         Ld = (float(L(q + h * qd, qd + h * qdd)) - float(L(q - h * qd, qd - h * qdd))) / (2 * h)
-        n_y, f_x, f_z = np.ravel(np.asarray(model.ground_wrench(q, qd, qdd), float))
+        n_y, f_x, f_z = flat(np.asarray(model.ground_wrench(q, qd, qdd), float))
         r = -n_y / f_z
-        cx, cz = np.ravel(np.asarray(model.com(q), float))
+        cx, cz = flat(np.asarray(model.com(q), float))
         assert Ld == pytest.approx(-cz * f_x - (r - cx) * f_z, rel=1e-6, abs=1e-6)
 
 
@@ -131,10 +132,10 @@ def test_backup_trigger_of_the_controller_plug_in(h8, push):
             F = np.zeros((2, len(names)), order="F")
             F[:, names.index("shoulder")] = sc.pushes[0].impulse
             out = impulse(xp[:n], xp[n:2 * n], F)
-            xp[n:2 * n] = np.ravel(out[0] if isinstance(out, tuple) else out)
+            xp[n:2 * n] = flat(out[0] if isinstance(out, tuple) else out)
         v = ctl.step_v(k * sc.dt, xp[:n], xp[n:2 * n])
         out = h8.function("plant_step")(xp, v, sc.dt)
-        xp = np.ravel(out[0] if isinstance(out, tuple) else out)
+        xp = flat(out[0] if isinstance(out, tuple) else out)
         xp[2 * n:] = ctl.tau  # the controller's exact motor state (as the plug-in is meant to run)
     assert len(calls) == 1
     t, xi, flag = calls[0]
@@ -180,11 +181,11 @@ def test_held_nominal_blends_the_nominal_with_a_hold_of_the_current_posture():
     a = [rng.normal(size=n) for _ in range(3)] + [np.full(n, 147.0), np.full(n, 21.0)]
     u_hold = -a[4] * a[2] - a[3] * a[1]
     for yv, sv in ((-0.05, 1.0), (-0.03, 1.0), (-0.012, 0.4), (0.0, 0.0), (0.2, 0.0)):
-        uo, so = (np.ravel(np.asarray(x, float)) for x in f(*a, yv, 0.03, 1))
+        uo, so = (flat(np.asarray(x, float)) for x in f(*a, yv, 0.03, 1))
         assert so[0] == pytest.approx(sv)
         np.testing.assert_allclose(uo, sv * a[0] + (1 - sv) * u_hold, rtol=1e-12, atol=1e-12)
     for hold_v, on_v in ((0.0, 1), (0.03, 0)):  # off: the nominal unchanged
-        uo, so = (np.ravel(np.asarray(x, float)) for x in f(*a, 0.2, hold_v, on_v))
+        uo, so = (flat(np.asarray(x, float)) for x in f(*a, 0.2, hold_v, on_v))
         assert so[0] == 1.0
         np.testing.assert_allclose(uo, a[0], rtol=0, atol=0)
 
@@ -250,22 +251,56 @@ def test_capture_parameters_pack_and_validate(h8, push):
         cp.replace(cp_lam=0.0)
 
 
-def test_scenario_capture_block_is_checked(h8, tmp_path):
+def _one_leg_push_with_capture(h8, block: dict):
+    """one_leg_push with its ``controller.capture`` block replaced by ``block``, loaded."""
+    import yaml
+
+    from zmpguard.runtime.scenario import _bundled_text, load_scenario
+
+    d = yaml.safe_load(_bundled_text("one_leg_push"))
+    d["controller"]["capture"] = block
+    return load_scenario(d, h8.joint_names, h8.point_names, tuple(h8.support))
+
+
+def test_scenario_capture_block_is_checked(h8):
+    with pytest.raises(ScenarioError, match="bogus"):
+        _one_leg_push_with_capture(h8, {"inset": 0.02, "bogus": 1})
+    with pytest.raises(ScenarioError, match="rate"):
+        _one_leg_push_with_capture(h8, {"rate": -1})
+    sc = _one_leg_push_with_capture(h8, {"inset": 0.02})
+    assert sc.controller.capture == {"inset": 0.02} and not sc.controller.capture_weights
+    assert sc.to_dict()["controller"]["capture"] == {"inset": 0.02}
+
+
+def test_capture_weights_replace_the_weights_under_law_capture(h8):
+    """``controller.capture.weights`` is the diagonal of W under law capture only (1 where not
+    named); without it the law uses ``controller.weights``; bad joints or values are refused."""
     from zmpguard.runtime.scenario import load_scenario
 
-    text = (tmp_path / "s.yaml")
-    base = open(__import__("zmpguard.runtime.scenario", fromlist=["x"]).__file__.replace("scenario.py",
-                "scenarios/one_leg_push.yaml")).read()
-    text.write_text(base.replace("  gamma: 0.0\n", "  gamma: 0.0\n  capture: {inset: 0.02, bogus: 1}\n"))
-    with pytest.raises(ScenarioError, match="bogus"):
-        load_scenario(str(text), h8.joint_names, h8.point_names, tuple(h8.support))
-    text.write_text(base.replace("  gamma: 0.0\n", "  gamma: 0.0\n  capture: {rate: -1}\n"))
-    with pytest.raises(ScenarioError, match="rate"):
-        load_scenario(str(text), h8.joint_names, h8.point_names, tuple(h8.support))
-    text.write_text(base.replace("  gamma: 0.0\n", "  gamma: 0.0\n  capture: {inset: 0.02}\n"))
-    sc = load_scenario(str(text), h8.joint_names, h8.point_names, tuple(h8.support))
-    assert sc.controller.capture == {"inset": 0.02}
-    assert sc.to_dict()["controller"]["capture"] == {"inset": 0.02}
+    def load(block: dict):
+        return _one_leg_push_with_capture(h8, block)
+
+    sc = load({"weights": {"elbow": 4.0, "stance_knee": 0.5}, "inset": 0.02})
+    i = {j: k for k, j in enumerate(h8.joint_names)}
+    want = np.ones(len(i))
+    want[i["elbow"]], want[i["stance_knee"]] = 4.0, 0.5
+    np.testing.assert_array_equal(sc.with_law("capture").controller_params(h8.description).w, want)
+    np.testing.assert_array_equal(sc.with_law("weighted").controller_params(h8.description).w,
+                                  sc.with_law("weighted").weights_vector())
+    assert sc.with_law("weighted").weights_vector()[i["elbow"]] == 15.0
+    # the run's saved scenario keeps them (zmpguard report, load_result)
+    again = load_scenario(sc.to_dict(), h8.joint_names, h8.point_names, tuple(h8.support))
+    np.testing.assert_array_equal(again.with_law("capture").weights_vector(), want)
+    assert again.controller.capture == {"inset": 0.02}
+    # without capture.weights the law uses the weights of (17)
+    plain = load({"inset": 0.02})
+    assert plain.with_law("capture").weights_vector()[i["elbow"]] == 15.0
+    with pytest.raises(ScenarioError, match=r"controller\.capture\.weights: unknown joint 'elbo'"):
+        load({"weights": {"elbo": 1.0}})
+    with pytest.raises(ScenarioError, match=r"controller\.capture\.weights\.elbow: must be > 0"):
+        load({"weights": {"elbow": 0}})
+    with pytest.raises(ScenarioError, match=r"controller\.capture\.weights"):
+        load({"weights": 3})
 
 
 def test_failure_study_small_batch_and_figures(h8, push):

@@ -16,6 +16,7 @@ import pytest
 from zmpguard.codegen.build import build
 from zmpguard.runtime.errors import LibraryError
 from zmpguard.runtime.library import Build, load_build, validate_build_dir
+from helpers import flat
 
 
 @pytest.fixture(scope="session")
@@ -223,6 +224,6 @@ def test_bare_trigger_keeps_its_buffer_alive(tmp_path):
     gc.collect()
     others = [f.bind(np.zeros(1), np.zeros(1), np.zeros(1), outputs=[np.zeros(1)]) for _ in range(50)]
     trig()
-    assert r[0] == pytest.approx(float(np.ravel(f(q, qd, qdd))[0]), rel=1e-14)
+    assert r[0] == pytest.approx(float(flat(f(q, qd, qdd))[0]), rel=1e-14)
     assert r[0] != 0.0
     del others

@@ -18,6 +18,7 @@ from zmpguard.runtime.library import load_build
 from zmpguard.runtime.params import KINDS
 from zmpguard.runtime.scenario import load_scenario
 from zmpguard.runtime.simulate import simulate
+from helpers import flat
 
 SCENARIO = """
 name: ankle_limit_paper
@@ -110,7 +111,7 @@ def test_paper_switching_of_the_torque_limit_on_both_edges(run):
     K = float(next(lk["joint"]["K"] for lk in desc["links"] if lk.get("joint")))  # the motor's 1/s
     N = res.u.shape[0]
     tau, v, u, u_nom = res.tau[:N, 0], res.v[:, 0], res.u[:, 0], res.u_nom[:, 0]
-    M = np.array([float(np.ravel(b.function("mass_matrix")(q))[0]) for q in res.q[:N, 0]])
+    M = np.array([float(flat(b.function("mass_matrix")(q))[0]) for q in res.q[:N, 0]])
     act = res.active[:, KINDS.index("torque")] > 0.5
     for sgn in (1.0, -1.0):
         y = sgn * tau - tau_max
@@ -169,8 +170,8 @@ def _wrench_rate(b, q, qd, qdd, u, h=1e-5):
     W = b.function("ground_wrench")
     out = np.empty((q.size, 3))
     for k in range(q.size):
-        wp = np.ravel(W(q[k] + h * qd[k], qd[k] + h * qdd[k], qdd[k] + h * u[k]))
-        wm = np.ravel(W(q[k] - h * qd[k], qd[k] - h * qdd[k], qdd[k] - h * u[k]))
+        wp = flat(W(q[k] + h * qd[k], qd[k] + h * qdd[k], qdd[k] + h * u[k]))
+        wm = flat(W(q[k] - h * qd[k], qd[k] - h * qdd[k], qdd[k] - h * u[k]))
         out[k] = (wp - wm) / (2 * h)
     return out
 

@@ -21,6 +21,7 @@ from zmpguard.runtime.phase_plots import (
     switching_figure,
     write_phase_report,
 )
+from helpers import flat
 
 M1, M2, L = SINGLE_JOINT.m1, SINGLE_JOINT.m2, SINGLE_JOINT.l
 
@@ -176,7 +177,7 @@ def test_humanoid_equilibrium_non_minimum_phase(tmp_path) -> None:
     h = make_build("humanoid8")
     e, ex = phase.equilibrium_near(h, 0.15)
     (com,) = phase.call(h, "com", e.q)
-    assert float(np.ravel(com)[0]) == pytest.approx(0.15, abs=1e-9)
+    assert float(flat(com)[0]) == pytest.approx(0.15, abs=1e-9)
     assert ex.exists
     assert np.linalg.norm(e.q) < 0.2  # the posture nearest q = 0, not some far one
     pos_real = [z for z in e.eigenvalues if z.real > 1e-6 and abs(z.imag) < 1e-6]

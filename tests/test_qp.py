@@ -11,6 +11,7 @@ import pytest
 
 from zmpguard.codegen.qp import BIG, qp_solver, state_layout
 from zmpguard.runtime.params import split
+from helpers import flat
 
 qpsolvers = pytest.importorskip("qpsolvers")
 
@@ -106,7 +107,7 @@ def test_no_violation_is_zero_steps():
     G[3] = [1.0, 1.0, 0.0]
     G /= np.linalg.norm(G, axis=1)[:, None]
     data = np.r_[G.ravel(), np.ones(4), -np.ones(4), np.zeros(4)]
-    S = split(np.ravel(f(data)), state_layout(d))
+    S = split(flat(f(data)), state_layout(d))
     assert S["steps"][0] == 0 and np.all(S["z"] == 0) and S["infeasible"][0] == 0
 
 

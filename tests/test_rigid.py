@@ -30,6 +30,7 @@ from zmpguard.runtime.errors import ScenarioError, SimulationError
 from zmpguard.runtime.library import load_build
 from zmpguard.runtime.scenario import load_scenario_for
 from zmpguard.runtime.simulate import initial_state, simulate
+from helpers import flat
 
 
 @pytest.fixture(scope="module")
@@ -71,13 +72,13 @@ def test_rows_in_torque_match_finite_differences_of_the_forward_dynamics(h8_mode
     rng = np.random.default_rng(3)
     q, qd = rng.uniform(-0.4, 0.4, n), rng.uniform(-1, 1, n)
     y_l, y_u, f_min, mu, dt = 0.005, 0.295, 50.0, 0.6, 1e-3
-    tau = np.ravel(m.inverse_dynamics(q, qd, rng.uniform(-2, 2, n)))
+    tau = flat(m.inverse_dynamics(q, qd, rng.uniform(-2, 2, n)))
 
     def conds(t):  # the conditions through the plant's own algebraic loop tau -> q'' -> wrench
-        w = np.ravel(m.ground_wrench(q, qd, np.ravel(m.forward_dynamics(q, qd, t))))
+        w = flat(m.ground_wrench(q, qd, flat(m.forward_dynamics(q, qd, t))))
         return np.array([-w[0] - y_u * w[2], w[0] + y_l * w[2], f_min - w[2], w[1] - mu * w[2], -w[1] - mu * w[2]])
 
-    u = np.ravel(m.forward_dynamics(q, qd, tau))
+    u = flat(m.forward_dynamics(q, qd, tau))
     G, kappa, y, _yd = (np.asarray(x) for x in rows(q, qd, u, y_l, y_u, f_min, mu, dt))
     sample = [0, 1, 4, 5, 6]
     Minv = np.linalg.inv(np.asarray(m.mass_matrix(q)))
@@ -87,12 +88,12 @@ def test_rows_in_torque_match_finite_differences_of_the_forward_dynamics(h8_mode
     scale = np.abs(fd).max(axis=1, keepdims=True)
     assert np.abs(G_tau - fd).max() / scale.max() < 1e-7, np.abs(G_tau - fd).max()
     # the conditions themselves: y = G u + kappa at the applied acceleration
-    np.testing.assert_allclose(np.ravel(y)[sample], conds(tau), rtol=1e-10, atol=1e-8)
-    np.testing.assert_allclose(G @ u + np.ravel(kappa), np.ravel(y), rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(flat(y)[sample], conds(tau), rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(G @ u + flat(kappa), flat(y), rtol=1e-10, atol=1e-8)
     # the ZMP rows hold at the bound exactly where the model's ZMP sits on it
-    r = float(np.ravel(m.zmp(q, qd, u))[0])
-    f_z = float(np.ravel(m.ground_wrench(q, qd, u))[2])
-    assert np.ravel(y)[0] == pytest.approx(f_z * (r - y_u), rel=1e-10)
+    r = float(flat(m.zmp(q, qd, u))[0])
+    f_z = float(flat(m.ground_wrench(q, qd, u))[2])
+    assert flat(y)[0] == pytest.approx(f_z * (r - y_u), rel=1e-10)
 
 
 def test_preview_rows_are_affine_and_are_the_rate_under_held_torque(h8_model):
@@ -107,24 +108,24 @@ def test_preview_rows_are_affine_and_are_the_rate_under_held_torque(h8_model):
     q, qd = rng.uniform(-0.4, 0.4, n), rng.uniform(-1, 1, n)
     args = (0.005, 0.295, 50.0, 0.6, 1e-3)
     ua, ub = rng.uniform(-3, 3, n), rng.uniform(-3, 3, n)
-    ya = np.ravel(rows(q, qd, ua, *args)[2])
-    yb = np.ravel(rows(q, qd, ub, *args)[2])
-    ym = np.ravel(rows(q, qd, 0.5 * (ua + ub), *args)[2])
+    ya = flat(rows(q, qd, ua, *args)[2])
+    yb = flat(rows(q, qd, ub, *args)[2])
+    ym = flat(rows(q, qd, 0.5 * (ua + ub), *args)[2])
     assert np.abs(ya + yb - 2 * ym).max() < 1e-8 * np.abs(ya).max()
     # the rate: integrate the rigid plant with tau held for +-h and difference the sample rows
-    tau = np.ravel(m.inverse_dynamics(q, qd, ua))
+    tau = flat(m.inverse_dynamics(q, qd, ua))
     from zmpguard.codegen.control_rigid import rigid_plant_functions
 
     step = rigid_plant_functions(m)["plant_step"]
     h = 1e-5
 
     def y_at(dt_):
-        x = np.ravel(step(np.r_[q, qd, tau], tau, dt_))
-        uu = np.ravel(m.forward_dynamics(x[:n], x[n:2 * n], tau))
-        return np.ravel(rows(x[:n], x[n:2 * n], uu, *args)[2])[:2]
+        x = flat(step(np.r_[q, qd, tau], tau, dt_))
+        uu = flat(m.forward_dynamics(x[:n], x[n:2 * n], tau))
+        return flat(rows(x[:n], x[n:2 * n], uu, *args)[2])[:2]
 
     rate_fd = (y_at(h) - y_at(-h)) / (2 * h)
-    rate = np.ravel(rows(q, qd, ua, *args)[3])
+    rate = flat(rows(q, qd, ua, *args)[3])
     np.testing.assert_allclose(rate, rate_fd, rtol=1e-5, atol=1e-6 * np.abs(rate).max())
     np.testing.assert_allclose(ya[2:4], ya[:2] + 1e-3 * rate, rtol=1e-10, atol=1e-8)
 
@@ -143,7 +144,7 @@ def test_single_joint_law_is_the_closed_form_of_sec_va(sj_rigid, single_joint_co
     for al in np.linspace(-0.6, 0.4, 6):
         for ald in (-1.0, 0.0, 0.8):
             des = np.array([al + 2.0, 0.0, 0.0, 0.0])  # nominal accelerates forward: ZMP behind the heel
-            tau, u, lg = (np.ravel(x) for x in ctrl(np.array([al, ald, 123.0]), des, p))
+            tau, u, lg = (flat(x) for x in ctrl(np.array([al, ald, 123.0]), des, p))
             L = b.unpack("log", lg)
             assert L["mode"][0] == -1
             # (25) solved from (24) for alpha'' (the paper prints the numerator with the wrong sign, README)
@@ -168,13 +169,13 @@ def test_humanoid_law_matches_a_reference_qp(h8_rigid, push_rigid):
     cp = sc.controller_params(b.description)
     for law in ("nearest", "weighted"):
         p = sc.with_law(law).params(b)
-        tau, u, lg = (np.ravel(x) for x in ctrl(xp, des, p))
+        tau, u, lg = (flat(x) for x in ctrl(xp, des, p))
         u_nom = b.unpack("log", lg)["u_nom"]
         # rows of the affine maps u -> wrench, u -> tau, exact from n + 1 evaluations
-        w0 = np.ravel(wrench(q, qd, np.zeros(n)))
-        Wj = np.column_stack([np.ravel(wrench(q, qd, e)) - w0 for e in np.eye(n)])
-        t0 = np.ravel(idyn(q, qd, np.zeros(n)))
-        Mj = np.column_stack([np.ravel(idyn(q, qd, e)) - t0 for e in np.eye(n)])
+        w0 = flat(wrench(q, qd, np.zeros(n)))
+        Wj = np.column_stack([flat(wrench(q, qd, e)) - w0 for e in np.eye(n)])
+        t0 = flat(idyn(q, qd, np.zeros(n)))
+        Mj = np.column_stack([flat(idyn(q, qd, e)) - t0 for e in np.eye(n)])
         y_l, y_u = sc.admissible
         A = [-Wj[0] - y_u * Wj[2], Wj[0] + y_l * Wj[2], -Wj[2], Wj[1] - cp.mu * Wj[2], -Wj[1] - cp.mu * Wj[2]]
         bb = [w0[0] + y_u * w0[2], -w0[0] - y_l * w0[2], w0[2] - cp.f_min, -w0[1] + cp.mu * w0[2],
@@ -193,7 +194,7 @@ def test_humanoid_law_matches_a_reference_qp(h8_rigid, push_rigid):
         assert ref is not None
         assert b.unpack("log", lg)["mode"][0] == -1  # the heel bound is active
         np.testing.assert_allclose(u, ref, rtol=1e-7, atol=1e-7 * np.abs(ref).max())
-        np.testing.assert_allclose(tau, np.ravel(idyn(q, qd, u)), rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(tau, flat(idyn(q, qd, u)), rtol=1e-12, atol=1e-9)
 
 
 # ------------------------------------------------------------------ the plant
@@ -202,23 +203,23 @@ def test_rigid_plant_conserves_energy_and_records_the_held_torque(sj_rigid, h8_r
         n = b.n
         step, energy = b.function("plant_step"), b.function("energy")
         x = np.r_[np.linspace(0.1, 0.3, n), np.linspace(-0.5, 0.5, n), np.zeros(n)]
-        e0 = sum(float(np.ravel(v)[0]) for v in energy(x[:n], x[n:2 * n]))
+        e0 = sum(float(flat(v)[0]) for v in energy(x[:n], x[n:2 * n]))
         for _ in range(300):
-            x = np.ravel(step(x, np.zeros(n), 1e-3))
-        e1 = sum(float(np.ravel(v)[0]) for v in energy(x[:n], x[n:2 * n]))
+            x = flat(step(x, np.zeros(n), 1e-3))
+        e1 = sum(float(flat(v)[0]) for v in energy(x[:n], x[n:2 * n]))
         assert abs(e1 - e0) < 1e-7 * max(1.0, abs(e0)), (b.robot, e0, e1)
         tau = np.arange(1.0, n + 1)
-        assert np.array_equal(np.ravel(step(x, tau, 1e-3))[2 * n:], tau)
+        assert np.array_equal(flat(step(x, tau, 1e-3))[2 * n:], tau)
 
 
 def test_controller_never_reads_the_torque_block(h8_rigid, push_rigid):
     xp, des, _res = _post_push_state(h8_rigid, push_rigid)
     ctrl, n = h8_rigid.function("controller"), h8_rigid.n
     p = push_rigid.params(h8_rigid)
-    a = [np.ravel(x) for x in ctrl(xp, des, p)]
+    a = [flat(x) for x in ctrl(xp, des, p)]
     xp2 = xp.copy()
     xp2[2 * n:] = 1e3 * np.arange(n)
-    b_ = [np.ravel(x) for x in ctrl(xp2, des, p)]
+    b_ = [flat(x) for x in ctrl(xp2, des, p)]
     for x, y in zip(a, b_):
         assert np.array_equal(x, y)
 
@@ -237,8 +238,8 @@ def test_rigid_controller_at_the_heel_reproduces_the_zero_dynamics_equilibrium(s
 
     def f(x):
         tau, u, lg = ctrl(np.array([x[0], x[1], 0.0]), np.array([x[0] + 2.0, 0, 0, 0]), p)
-        assert b.unpack("log", np.ravel(lg))["mode"][0] == -1
-        return np.array([x[1], float(np.ravel(u)[0])])
+        assert b.unpack("log", flat(lg))["mode"][0] == -1
+        return np.array([x[1], float(flat(u)[0])])
 
     x0 = np.array([float(eq.q[0]), 0.0])
     assert abs(f(x0)[1]) < 1e-10
@@ -285,7 +286,7 @@ def test_rigid_plug_in_controller_reproduces_simulate(sj_rigid):
         assert np.array_equal(tau, res.v[k]) and np.array_equal(ctl.torque(0.0, sc.dt / 3), tau)
         assert ctl.mode == res.mode[k]
         if k < 400:  # free-running before the first push: the controller's torque drives the plant
-            x = np.ravel(step(x, tau, sc.dt))
+            x = flat(step(x, tau, sc.dt))
             assert np.array_equal(x[:2], np.r_[res.q[k + 1], res.qd[k + 1]])
     assert np.array_equal(ctl.tau, res.tau[-1])
     with pytest.raises(SimulationError, match="rigid"):

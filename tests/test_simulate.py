@@ -14,6 +14,7 @@ from zmpguard.runtime.library import load_build
 from zmpguard.runtime.scenario import Push, load_scenario
 from zmpguard.runtime.simulate import simulate
 from zmpguard.runtime.trajectory import PostureTrajectory, Segment, septic_blend
+from helpers import flat
 
 
 @pytest.fixture(scope="session")
@@ -372,7 +373,7 @@ def test_zmp_between_samples_stays_inside(humanoid):
         xs = x
         for _ in range(4):
             xs = step(xs, v, dt / 4)
-            r = float(np.ravel(zmp(xs[:n], xs[n:2 * n], fd(xs[:n], xs[n:2 * n], xs[2 * n:])))[0])
+            r = float(flat(zmp(xs[:n], xs[n:2 * n], fd(xs[:n], xs[n:2 * n], xs[2 * n:])))[0])
             worst = max(worst, r - sc.admissible[1], sc.admissible[0] - r)
         x = step(x, v, dt)
     assert worst <= 1e-4, worst

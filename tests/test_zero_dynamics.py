@@ -22,6 +22,7 @@ from conftest import SINGLE_JOINT
 from zmpguard.codegen.functions import export_functions, rollout_names
 from zmpguard.codegen.model import build_model
 from zmpguard.codegen.zero_dynamics import ROLLOUTS, zero_dynamics_functions
+from helpers import flat
 
 M1, M2, L, G = SINGLE_JOINT.m1, SINGLE_JOINT.m2, SINGLE_JOINT.l, SINGLE_JOINT.g
 
@@ -262,5 +263,5 @@ def test_casadi_stand_in_matches_build() -> None:
         b = ref.rollout(name, x0, np.array(p), 300, stride=3)
         assert np.allclose(a, b, rtol=1e-12, atol=1e-12)
     qdd = build.function("zd_accel")(np.array([0.3]), np.array([0.5]), np.array([-0.1]))
-    assert float(np.ravel(qdd)[0]) == pytest.approx(qdd_by_brentq(0.3, 0.5, -0.1), rel=1e-10)
+    assert float(flat(qdd)[0]) == pytest.approx(qdd_by_brentq(0.3, 0.5, -0.1), rel=1e-10)
     assert isinstance(ca.Function, type)

@@ -23,6 +23,11 @@ controller:
   switching: predictive
   gamma: 0.0
   sing_tol: 1.0e-12
+  # law: capture weighs the joints of its QP by these instead (zmpguard.codegen.capture:
+  # chosen on one_leg_push_train and one_leg_push_midfoot_train only)
+  capture:
+    weights: {stance_ankle: 1.0, stance_knee: 0.36, stance_hip: 2.8, swing_hip: 0.59,
+              swing_knee: 1.8, swing_ankle: 0.4, shoulder: 2.1, elbow: 2.4}
 bounds: [0.0, 0.3]
 # The conditions the controller keeps besides the ZMP (zmpguard.codegen.control):
 # the ZMP 5 mm inside each edge of the foot (a foot that does not rock onto its
