@@ -54,7 +54,14 @@ u; ``G`` and ``kappa`` are CasADi AD derivatives (no formula typed in).
   invariance function is within 30 mm of violated, and is off while it is violated
   (:func:`held_nominal`).
 
-They were chosen on two training scenarios only, ``one_leg_push_midfoot_train`` and
+**The law's weights** (scenario ``controller.capture.weights``, joint -> weight; without them
+the weights of law (17), ``controller.weights``) are the diagonal of W in the QP's
+``z = W^-1 (u - u0)``: a larger weight makes a joint cheaper to use. Law (17)'s (arms 15)
+let the greedy QP spend the elbow's range first and bend the stance knee under the trunk
+until its motor saturates; the bundled one-leg scenarios carry weights chosen like the gains
+(on the training scenarios only, with the gains fixed; see the README).
+
+The gains were chosen on two training scenarios only, ``one_leg_push_midfoot_train`` and
 ``one_leg_push_train`` (the two postures with the push at the head at t = 2.5 s): a
 random search over ``alpha`` in {0.25, 0.5, 0.75, 1}, ``rate`` in {10, ..., 60},
 ``lam`` in {10, ..., 40}, ``inset`` in {0.02, ..., 0.08} and ``hold`` in {0, 0.01, 0.03,
@@ -110,7 +117,8 @@ def centroidal_momentum_expr(model: PlanarModel) -> ca.SX:
 
 
 def capture_rates(model: PlanarModel) -> ca.Function:
-    """``capture_rates(q, qd, qdd, lam_c, lo, hi, alpha) -> (xi, omega0, y_lo, g_lo, k_lo, y_hi, g_hi, k_hi, xi_a)``.
+    """``capture_rates(q, qd, qdd, lam_c, lo, hi, alpha) -> (xi, omega0, y_lo, g_lo, k_lo, y_hi, g_hi, k_hi, xi_a,
+    motion)``.
 
     ``xi`` the capture point (m), ``omega0`` (1/s). The condition is on
     ``xi_a = xi + alpha L / (m c_z omega0)`` (m) with ``L`` the centroidal angular momentum
@@ -120,7 +128,9 @@ def capture_rates(model: PlanarModel) -> ca.Function:
     jump when the limbs are accelerated). For the two sides ``h = lo - xi_a``
     and ``h = xi_a - hi`` the invariance functions ``y = h + h'/lam_c`` (m) and their
     rates ``y' = g^T u + k`` along ``x' = (q', q'', u)`` (g: n, m s^3/rad; k: m/s), in the
-    linearised coordinates ``x = (q, q', q'')``; all derivatives by CasADi AD."""
+    linearised coordinates ``x = (q, q', q'')``; all derivatives by CasADi AD. ``motion`` (m) is
+    ``|xi - c_x| + |L|/(m c_z omega0)``: the capture point's offset from the CoM (its speed
+    ``|c_x'|/omega0``) plus the momentum stored in the limbs, in the same units; 0 at rest."""
     n = model.n
     s = model.sym
     q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
@@ -141,10 +151,13 @@ def capture_rates(model: PlanarModel) -> ca.Function:
         G = ca.jacobian(yd, u)
         kappa = ca.substitute(yd - ca.mtimes(G, u), u, zero)
         outs += [y, G.T, kappa]
-    outs.append(xi_a)
+    # how far the body is from rest, in the capture point's units: the CoM's share
+    # |xi - c_x| = |c_x'|/omega0 and the limbs' |L|/(m c_z omega0) (both 0 at rest)
+    motion = ca.fabs(xi - s["com"][0]) + ca.fabs(centroidal_momentum_expr(model)) / (mass * s["com"][1] * omega0)
+    outs += [xi_a, motion]
     return ca.Function("capture_rates", [q, qd, qdd, lam, lo, hi, alpha], outs,
                        ["q", "qd", "qdd", "lam_c", "lo", "hi", "alpha"],
-                       ["xi", "omega0", "y_lo", "g_lo", "k_lo", "y_hi", "g_hi", "k_hi", "xi_a"])
+                       ["xi", "omega0", "y_lo", "g_lo", "k_lo", "y_hi", "g_hi", "k_hi", "xi_a", "motion"])
 
 
 def ground_clearance_expr(model: PlanarModel, horizon: ca.SX) -> ca.SX:
@@ -178,7 +191,7 @@ def capture_functions(model: PlanarModel) -> dict[str, ca.Function]:
 
 
 def held_nominal(u_nom: ca.SX, qd: ca.SX, qdd: ca.SX, KD: ca.SX, KA: ca.SX, cp_y: ca.SX, hold: ca.SX,
-                 on: ca.SX) -> tuple[ca.SX, ca.SX]:
+                 on: ca.SX, motion: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
     """The nominal jerk of ``law: capture``: ``(u, s)`` with ``u = s u_nom + (1 - s) u_hold``.
 
     ``u_hold = -K_A q'' - K_D q'`` is the jerk-form nominal with the posture target at the
@@ -186,6 +199,11 @@ def held_nominal(u_nom: ca.SX, qd: ca.SX, qdd: ca.SX, KD: ca.SX, KA: ca.SX, cp_y
     are, with the nominal's own damping poles). The blend ``s = clip(-cp_y / hold, 0, 1)``
     (``cp_y`` the capture condition's invariance function, m; ``hold`` m) is 1 while the
     capture point is at least ``hold`` inside its interval and 0 once it is on or beyond it.
+    With ``motion`` (m, :func:`capture_rates`) the hold is also released as the body comes
+    to rest, ``s = max(clip(-cp_y / hold, 0, 1), clip(1 - motion / hold, 0, 1))``: a robot
+    that came to rest with its capture point on the bound is captured, and without the
+    release the frozen posture target would keep it there for good (the soft capture row
+    alone never moves it back inside).
 
     Why: after a push the capture row spends the swinging limbs' range (trunk, arms, swing
     leg) to bring the capture point back; the greedy nominal meanwhile pulls every joint back
@@ -197,6 +215,10 @@ def held_nominal(u_nom: ca.SX, qd: ca.SX, qdd: ca.SX, KD: ca.SX, KA: ca.SX, cp_y
     return to the desired posture then resumes as the capture point comes inside, at the
     pace the capture row allows. ``hold = 0`` (or ``on`` false) leaves ``u_nom`` unchanged.
     ``s`` is a function of the state alone (the compiled step keeps no memory)."""
-    s = ca.if_else(ca.logic_and(on, hold > 0), ca.fmin(ca.fmax(-cp_y / ca.if_else(hold > 0, hold, 1.0), 0), 1), 1)
+    h = ca.if_else(hold > 0, hold, 1.0)
+    blend = ca.fmin(ca.fmax(-cp_y / h, 0), 1)
+    if motion is not None:
+        blend = ca.fmax(blend, ca.fmin(ca.fmax(1 - motion / h, 0), 1))
+    s = ca.if_else(ca.logic_and(on, hold > 0), blend, 1)
     u_hold = -KA * qdd - KD * qd
     return s * u_nom + (1 - s) * u_hold, s

@@ -385,7 +385,8 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
                                                P["y_u"] - P["cp_inset"], P["cp_alpha"])))
     cap_on = ca.logic_and(P["law"] == LAWS["capture"], model.ground_wrench(q, qd, qdd)[2] > 0)
-    u_nom, _ = held_nominal(u_nom, qd, qdd, P["KD"], P["KA"], ca.fmax(C["y_lo"], C["y_hi"]), P["cp_hold"], cap_on)
+    u_nom, _ = held_nominal(u_nom, qd, qdd, P["KD"], P["KA"], ca.fmax(C["y_lo"], C["y_hi"]), P["cp_hold"], cap_on,
+                            C["motion"])
     # one forward sweep of the RNEA along x' = (q', q'', u_nom): tau' and the ground wrench's rate
     tau_r, rw, tau_r_dot, rw_dot = mrates(q, qd, qdd, u_nom)
     v_nom = tau_r_dot + K * tau_r  # v(u_nom) (Sec. IV-A)

@@ -166,6 +166,18 @@ def test_capture_law_at_mid_foot(h8, midfoot):
     assert c["recovered"] and c["max_violation_mm"] < 0.1
 
 
+def test_capture_law_meets_the_mid_foot_target_with_its_own_weights(h8, midfoot):
+    """The issue's mid-foot target: 40 N s at the shoulder recovered with the ZMP inside to
+    0.1 mm and no joint position limit crossed; law (17)'s weights in the same law do not."""
+    sc = scale_push(midfoot, 0, 40.0)
+    c = simulate(h8, sc.with_law("capture"), warn=False).summary
+    assert c["recovered"], c["failure"]
+    assert c["support_violation_mm"] < 0.1 and c["limits_crossed_at"] is None
+    assert not simulate(h8, sc, warn=False).summary["recovered"]  # the weighted law
+    plain = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, capture_weights={}))
+    assert not simulate(h8, plain.with_law("capture"), warn=False).summary["recovered"]
+
+
 def test_held_nominal_blends_the_nominal_with_a_hold_of_the_current_posture():
     """``s = clip(-cp_y / hold, 0, 1)`` and ``u_hold = -K_A q'' - K_D q'`` (closed form)."""
     import casadi as ca
@@ -188,6 +200,39 @@ def test_held_nominal_blends_the_nominal_with_a_hold_of_the_current_posture():
         uo, so = (flat(np.asarray(x, float)) for x in f(*a, 0.2, hold_v, on_v))
         assert so[0] == 1.0
         np.testing.assert_allclose(uo, a[0], rtol=0, atol=0)
+
+
+def test_the_hold_is_released_as_the_body_comes_to_rest():
+    """``s = max(clip(-cp_y/hold, 0, 1), clip(1 - motion/hold, 0, 1))`` (closed form)."""
+    import casadi as ca
+
+    from zmpguard.codegen.capture import held_nominal
+
+    n = 2
+    un, qd, qdd, KD, KA = (ca.SX.sym(k, n) for k in ("un", "qd", "qdd", "KD", "KA"))
+    y, hold, on, motion = ca.SX.sym("y"), ca.SX.sym("hold"), ca.SX.sym("on"), ca.SX.sym("motion")
+    f = ca.Function("f", [un, qd, qdd, KD, KA, y, hold, on, motion],
+                    list(held_nominal(un, qd, qdd, KD, KA, y, hold, on, motion)))
+    a = [np.array([1.0, -2.0]), np.array([0.3, 0.1]), np.array([-1.0, 2.0]), np.full(n, 147.0), np.full(n, 21.0)]
+    u_hold = -a[4] * a[2] - a[3] * a[1]
+    for yv, mv, sv in ((0.0, 0.0, 1.0), (0.0, 0.012, 0.6), (0.0, 0.05, 0.0), (-0.012, 0.05, 0.4),
+                       (-0.012, 0.006, 0.8), (0.2, 0.0, 1.0)):
+        uo, so = (flat(x) for x in f(*a, yv, 0.03, 1, mv))
+        assert so[0] == pytest.approx(sv)
+        np.testing.assert_allclose(uo, sv * a[0] + (1 - sv) * u_hold, rtol=1e-12, atol=1e-12)
+
+
+def test_capture_law_regains_the_posture_after_coming_to_rest_on_the_bound(h8, push):
+    """A 12.3 N s hand push at 3.3 s brings the leaning robot to rest with its capture point on the
+    kept bound (cp_y about 0). Without the release the frozen posture target kept it there (final
+    error 1.07 rad); with it the robot returns to the final posture."""
+    from zmpguard.runtime.scenario import Push
+
+    sc = push.with_pushes([Push(t=3.3, point="hand", impulse=(2.5, 12.0))]).with_law("capture")
+    res = simulate(h8, sc, warn=False)
+    assert res.summary["recovered"], res.summary["failure"]
+    assert res.summary["final_error"] < 0.006
+    assert np.max(res.capture_y[3500:]) > -1e-3  # it did come onto the bound
 
 
 def test_holding_the_nominal_raises_the_mid_foot_limit(h8, midfoot):
@@ -383,8 +428,8 @@ def test_failure_criterion_over_1000_pushes(h8, scenario, law):
 def test_capture_law_push_limits(h8, push, midfoot):
     from zmpguard.runtime.batch import push_limit
 
-    assert push_limit(h8, push, law="capture").limit >= 50.0
-    assert push_limit(h8, midfoot, law="capture").limit == pytest.approx(39.0, abs=0.5)
+    assert push_limit(h8, push, law="capture").limit == pytest.approx(59.0, abs=0.5)
+    assert push_limit(h8, midfoot, law="capture").limit == pytest.approx(41.0, abs=0.5)
     assert push_limit(h8, midfoot, law="weighted").limit == pytest.approx(25.7, abs=0.5)
 
 
