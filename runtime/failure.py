@@ -379,10 +379,22 @@ def capture_figure(res: Any, ax: Any = None, support: Sequence[float] | None = N
         ax.axhspan(heel, toe, color="0.9", zorder=0, label="support")
         ax._zmpguard_support = True
     name = label or res.scenario.controller.law
-    ax.plot(t, res.zmp, color=color, lw=1.2, label=f"ZMP ({name})")
-    if res.capture is not None:
-        xi = np.clip(res.capture, heel - 0.5, toe + 0.5)  # a run that falls leaves the picture
-        ax.plot(t, xi, color=color, lw=1.0, ls="--", label=f"capture point ({name})")
+    # a welded-foot run is physical only until the real foot would tip or a body point reaches
+    # the ground: from there on it is drawn faint over a grey band
+    summ = res.summary or {}
+    ends = [x for x in (summ.get("foot_tips_at"), _failed_at(summ) if "t = " in (summ.get("failure") or "") else None)
+            if x is not None]
+    k = int(np.searchsorted(t, min(ends))) + 1 if ends else len(t)
+    xi = np.clip(res.capture, heel - 0.5, toe + 0.5) if res.capture is not None else None  # a fall leaves the picture
+    ax.plot(t[:k], res.zmp[:k], color=color, lw=1.2, label=f"ZMP ({name})")
+    if xi is not None:
+        ax.plot(t[:k], xi[:k], color=color, lw=1.0, ls="--", label=f"capture point ({name})")
+    if k < len(t):
+        ax.plot(t[k - 1:], res.zmp[k - 1:], color=color, lw=0.6, alpha=0.3)
+        if xi is not None:
+            ax.plot(t[k - 1:], xi[k - 1:], color=color, lw=0.6, ls="--", alpha=0.3)
+        ax.axvspan(t[k - 1], t[-1], color="0.8", alpha=0.35, lw=0, zorder=0,
+                   label=f"{name}: not physical after {t[k - 1]:.3f} s")
     tf = predicted_failure_at(res)
     if tf is not None:
         ax.axvline(tf, color=color, ls=":", lw=1)

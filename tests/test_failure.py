@@ -368,6 +368,15 @@ def test_failure_study_small_batch_and_figures(h8, push):
     fig = Figure()
     ax = fig.add_subplot(1, 1, 1)
     assert capture_figure(res, ax=ax) is fig
+    # a run that falls is drawn in full only until its real foot would tip or it reaches the ground
+    fell = simulate(h8, scale_push(push, 0, 50.0), warn=False)
+    fig2 = capture_figure(fell)
+    ax2 = fig2.axes[0]
+    assert "below the ground at t = 3.370 s" in fell.summary["failure"]  # the weighted law's fall
+    t_end = min(x for x in (fell.summary["foot_tips_at"], 3.37) if x is not None)
+    solid = [ln for ln in ax2.get_lines() if ln.get_label().startswith("ZMP")][0]
+    assert solid.get_xdata()[-1] == pytest.approx(t_end, abs=2e-3)
+    assert any("not physical after" in str(h.get_label()) for h in ax2.patches)
 
 
 def test_cli_failure_and_capture(h8, tmp_path):
