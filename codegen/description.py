@@ -57,7 +57,6 @@ from zmpguard.codegen.description_fields import (  # the shared checks, under th
     where as _where,
 )
 from zmpguard.codegen.description_fields import DEFAULT_MOTOR_K, MAX_ANGLE, MAX_INERTIA
-from zmpguard.codegen.description_fields import OPTIONAL_LIMITS as _OPTIONAL_LIMITS
 from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
 from zmpguard.runtime.inputs import excerpt
@@ -147,38 +146,14 @@ class RobotDescription(_fields.TreeViews[Link]):
     # ------------------------------------------------------------ conversion
     def to_dict(self) -> dict[str, Any]:
         """A plain dict in the YAML layout (round-trips through :meth:`from_dict`)."""
-        links = []
-        for lk in self.links:
-            d: dict[str, Any] = {"name": lk.name}
-            if lk.parent is not None and lk.joint is not None:
-                j = lk.joint
-                d["parent"] = lk.parent
-                d["joint"] = {
-                    "name": j.name,
-                    "origin": [j.origin[0], j.origin[1]],
-                    "pitch": j.pitch,
-                    "axis": "y" if j.axis > 0 else "-y",
-                    "limits": [j.lower, j.upper],
-                    "K": j.K,
-                }
-                for key in _OPTIONAL_LIMITS:
-                    if getattr(j, key) is not None:
-                        d["joint"][key] = getattr(j, key)
-            d["mass"] = lk.mass
-            d["com"] = [lk.com[0], lk.com[1]]
-            d["inertia"] = lk.inertia
-            if lk.points:
-                d["points"] = {k: [v[0], v[1]] for k, v in lk.points.items()}
-            links.append(d)
-        out: dict[str, Any] = {"name": self.name}
-        if self.description:
-            out["description"] = self.description
-        out["gravity"] = self.gravity
-        out["support"] = [self.support[0], self.support[1]]
-        out["links"] = links
-        if self.provenance:
-            out["provenance"] = copy.deepcopy(dict(self.provenance))
-        return out
+        return _fields.tree_dict(
+            self,
+            support=[self.support[0], self.support[1]],
+            joint_geometry=lambda j: {"origin": [j.origin[0], j.origin[1]], "pitch": j.pitch,
+                                      "axis": "y" if j.axis > 0 else "-y"},
+            link_body=lambda lk: {"com": [lk.com[0], lk.com[1]], "inertia": lk.inertia},
+            point=lambda v: [v[0], v[1]],
+        )
 
     def to_yaml(self) -> str:
         """The description as YAML text."""

@@ -11,12 +11,16 @@ naming the field (``links[2].joint.limits``) and how to fix it.
 The ranges (``MAX_*``) are the single source of the numbers a description
 accepts; both layouts re-export them.
 
+The writer goes the other way: :func:`tree_dict` is the YAML layout of either
+description, the parts each layout spells its own way passed in.
+
 This module imports no casadi: numbers and names only.
 """
 
 from __future__ import annotations
 
 import math
+import copy
 from typing import Any, Callable, Generic, Mapping, Protocol, Sequence, TypeVar
 
 from zmpguard.runtime import inputs
@@ -52,6 +56,7 @@ __all__ = [
     "TreeLink",
     "tree_order",
     "TreeViews",
+    "tree_dict",
 ]
 
 #: Motor constant K (1/s) used when a source (URDF) has none: a 10 ms time constant.
@@ -396,3 +401,46 @@ class TreeViews(Generic[L]):
             f"no point named {excerpt(point)}; known points: {', '.join(self.point_names()) or 'none'}",
             field="points",
         )
+
+
+# ------------------------------------------------------------------- writing
+def tree_dict(desc: Any, *, support: Any, joint_geometry: Callable[[Any], Mapping[str, Any]],
+              link_body: Callable[[Any], Mapping[str, Any]], point: Callable[[Any], Any],
+              model: str | None = None) -> dict[str, Any]:
+    """A validated description as a plain dict in its YAML layout (keys in the
+    layout's order, so that the YAML written from it reads like the bundled files).
+
+    The layouts share the top level (name, model, description, gravity, support,
+    links, provenance), the link keys (name, parent, joint, mass, then the body,
+    points) and the joint keys (name, then the geometry, limits, K and the optional
+    limits that are set); what differs is given: ``support`` (the written support),
+    ``joint_geometry(joint)`` (origin, pitch or rpy, axis), ``link_body(link)`` (com,
+    inertia), ``point(coordinates)`` (one named point) and ``model`` (``"spatial"``
+    for the 3-D layout, None for the planar one, which writes no model key).
+    """
+    links = []
+    for lk in desc.links:
+        d: dict[str, Any] = {"name": lk.name}
+        if lk.parent is not None and lk.joint is not None:
+            j = lk.joint
+            d["parent"] = lk.parent
+            d["joint"] = {"name": j.name, **joint_geometry(j), "limits": [j.lower, j.upper], "K": j.K}
+            for key in OPTIONAL_LIMITS:
+                if getattr(j, key) is not None:
+                    d["joint"][key] = getattr(j, key)
+        d["mass"] = lk.mass
+        d.update(link_body(lk))
+        if lk.points:
+            d["points"] = {k: point(v) for k, v in lk.points.items()}
+        links.append(d)
+    out: dict[str, Any] = {"name": desc.name}
+    if model is not None:
+        out["model"] = model
+    if desc.description:
+        out["description"] = desc.description
+    out["gravity"] = desc.gravity
+    out["support"] = support
+    out["links"] = links
+    if desc.provenance:
+        out["provenance"] = copy.deepcopy(dict(desc.provenance))
+    return out

@@ -181,32 +181,14 @@ class SpatialDescription(_fields.TreeViews[SpatialLink]):
 
     def to_dict(self) -> dict[str, Any]:
         """A plain dict in the YAML layout (round-trips through :func:`parse_spatial`)."""
-        links = []
-        for lk in self.links:
-            d: dict[str, Any] = {"name": lk.name}
-            if lk.parent is not None and lk.joint is not None:
-                j = lk.joint
-                d["parent"] = lk.parent
-                d["joint"] = {"name": j.name, "origin": list(j.origin), "rpy": list(j.rpy), "axis": list(j.axis),
-                              "limits": [j.lower, j.upper], "K": j.K}
-                for key in _fields.OPTIONAL_LIMITS:
-                    if getattr(j, key) is not None:
-                        d["joint"][key] = getattr(j, key)
-            d["mass"] = lk.mass
-            d["com"] = list(lk.com)
-            d["inertia"] = list(lk.inertia)
-            if lk.points:
-                d["points"] = {k: list(v) for k, v in lk.points.items()}
-            links.append(d)
-        out: dict[str, Any] = {"name": self.name, "model": "spatial"}
-        if self.description:
-            out["description"] = self.description
-        out["gravity"] = self.gravity
-        out["support"] = [list(v) for v in self.support]
-        out["links"] = links
-        if self.provenance:
-            out["provenance"] = copy.deepcopy(dict(self.provenance))
-        return out
+        return _fields.tree_dict(
+            self,
+            support=[list(v) for v in self.support],
+            joint_geometry=lambda j: {"origin": list(j.origin), "rpy": list(j.rpy), "axis": list(j.axis)},
+            link_body=lambda lk: {"com": list(lk.com), "inertia": list(lk.inertia)},
+            point=list,
+            model="spatial",
+        )
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=120)
