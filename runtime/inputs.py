@@ -46,7 +46,7 @@ import re
 import stat
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import yaml
 from yaml.composer import Composer
@@ -79,6 +79,7 @@ __all__ = [
     "number",
     "check_name",
     "check_source",
+    "load_yaml_source",
 ]
 
 MAX_YAML_BYTES = 2 * 1024 * 1024
@@ -578,3 +579,30 @@ def check_source(source: Any, what: str, where: str, error: ErrorClass = Descrip
     if len(text) > 4096 or "\x00" in text:
         raise error(f"not a {what} name or a file path: {excerpt(text)}")
     return text
+
+
+def load_yaml_source(source: Any, what: str, error: ErrorClass, *, bundled: Callable[[], Sequence[str]],
+                     bundled_text: Callable[[str], str], not_found: str) -> tuple[Mapping[str, Any], str]:
+    """The top-level mapping of a YAML ``what`` (``"scenario"``) and where it came from.
+
+    ``source`` is a mapping (a deep copy, checked by :func:`check_structure`; from
+    ``what``), a YAML file path (from the path), or a name among ``bundled()``
+    without a suffix (its text is ``bundled_text(name)``; from the name). A file
+    wins over a bundled name of the same spelling. Anything else is an ``error``:
+    the source's excerpt, ``not_found`` and the bundled names.
+    """
+    text_source = check_source(source, what, what, error)
+    if not isinstance(text_source, str):
+        return text_source, what
+    path = Path(text_source)
+    if path.exists():
+        text = read_text(path, MAX_YAML_BYTES, error, what=f"{what} file")
+        where = str(path)
+    elif not path.suffix and text_source in bundled():
+        text, where = bundled_text(text_source), text_source
+    else:
+        raise error(f"{excerpt(text_source)}{not_found}; bundled: {', '.join(bundled())}")
+    data = load_yaml(text, where, error)
+    if not isinstance(data, Mapping):
+        raise error(f"{where}: expected a mapping at the top level, found {type(data).__name__}")
+    return data, where

@@ -482,22 +482,9 @@ def _bundled_text(name: str) -> str:
 
 
 def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:
-    text_source = inputs.check_source(source, "scenario", "scenario", ScenarioError)
-    if not isinstance(text_source, str):
-        return text_source, "scenario"
-    path = Path(text_source)
-    if path.exists():
-        text = inputs.read_text(path, inputs.MAX_YAML_BYTES, ScenarioError, what="scenario file")
-        where = str(path)
-    elif not path.suffix and text_source in bundled_scenarios():
-        text, where = _bundled_text(text_source), text_source
-    else:
-        raise ScenarioError(f"{excerpt(text_source)} is neither a scenario file nor a bundled scenario; "
-                            f"bundled: {', '.join(bundled_scenarios())}")
-    data = inputs.load_yaml(text, where, ScenarioError)
-    if not isinstance(data, Mapping):
-        raise ScenarioError(f"{where}: expected a mapping at the top level, found {type(data).__name__}")
-    return data, where
+    return inputs.load_yaml_source(source, "scenario", ScenarioError, bundled=bundled_scenarios,
+                                   bundled_text=_bundled_text,
+                                   not_found=" is neither a scenario file nor a bundled scenario")
 
 
 def _num(v: Any, where: str, positive: bool = False, bound: float | None = None, unit: str = "") -> float:

@@ -33,7 +33,6 @@ robot when it is known (:func:`load_spatial_scenario` with ``robot``).
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, field
 from importlib import resources
@@ -139,31 +138,14 @@ def bundled_spatial_scenarios() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
+def _bundled_text(name: str) -> str:
+    return (resources.files("zmpguard.runtime") / "scenarios_spatial" / f"{name}.yaml").read_text(encoding="utf-8")
+
+
 def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:
-    if isinstance(source, Mapping):
-        inputs.check_structure(source, "scenario", ScenarioError)
-        return copy.deepcopy(dict(source)), "scenario"
-    if not isinstance(source, (str, Path)):
-        raise ScenarioError(f"expected a scenario name, a file path or a mapping, found {type(source).__name__}")
-    text_source = str(source)
-    if len(text_source) > 4096 or "\x00" in text_source:
-        raise ScenarioError(f"not a scenario name or file path: {excerpt(text_source)}")
-    path = Path(text_source)
-    if path.exists():
-        if path.is_dir():
-            raise ScenarioError(f"{excerpt(text_source)} is a folder, not a scenario file")
-        text = inputs.read_text(path, inputs.MAX_YAML_BYTES, ScenarioError, what="scenario file")
-        where = str(path)
-    elif not path.suffix and text_source in bundled_spatial_scenarios():
-        res = resources.files("zmpguard.runtime") / "scenarios_spatial" / f"{text_source}.yaml"
-        text, where = res.read_text(encoding="utf-8"), text_source
-    else:
-        raise ScenarioError(f"{excerpt(text_source)}: no 3-D scenario of that name and no such file; "
-                            f"bundled: {', '.join(bundled_spatial_scenarios())}")
-    data = inputs.load_yaml(text, where, ScenarioError)
-    if not isinstance(data, Mapping):
-        raise ScenarioError(f"{where}: expected a mapping at the top level, found {type(data).__name__}")
-    return data, where
+    return inputs.load_yaml_source(source, "scenario", ScenarioError, bundled=bundled_spatial_scenarios,
+                                   bundled_text=_bundled_text,
+                                   not_found=": no 3-D scenario of that name and no such file")
 
 
 def is_spatial_scenario(source: "str | Path | Mapping[str, Any]") -> bool:
