@@ -60,6 +60,7 @@ __all__ = [
     "normalised_rows",
     "switching_rule",
     "joint_box_bounds",
+    "motor_row_bounds",
     "plant_functions",
     "closed_loop_function",
     "impulse_function",
@@ -239,6 +240,32 @@ def joint_box_bounds(R: dict, u_nom: ca.SX, on: ca.SX, en: dict, bound: Callable
                 cand[side].append(_sel(use, bb / g, BIG if side == "hi" else -BIG))
         out.append((ca.fmin(cand["hi"][0], cand["hi"][1]), ca.fmax(cand["lo"][0], cand["lo"][1]),
                     _sel(cand["hi"][1] < cand["hi"][0], 1, 0), _sel(cand["lo"][1] > cand["lo"][0], 1, 0)))
+    return out
+
+
+def motor_row_bounds(M: ca.SX, v0: ca.SX, K: ca.SX, tau: ca.SX, u_nom: ca.SX, P: dict, on: ca.SX, en: dict,
+                     bound: Callable) -> list[tuple]:
+    """Per joint ``j``: ``(hi, lo, kind_hi, kind_lo)`` of the motor row ``lo <= M_j u <= hi``.
+
+    With ``v = M u + v0`` (``M`` the joint-space inertia, ``v0`` the input at ``u = 0``) the
+    torque has relative degree one through ``tau' = v - K tau``: ``tau_j' = M_j u + k_tau``, so
+    ``|tau_j| <= tau_max`` bounds ``M_j u`` through ``bound``; the input limit ``|v_j| <= v_max``
+    bounds it directly. Of the two, the tighter bound is kept and ``kind_*`` is 1 where it is the
+    input one. Shared by the planar and the spatial controller.
+    """
+    out = []
+    for j in range(u_nom.numel()):
+        k_tau = v0[j] - K[j] * tau[j]  # tau_j' = M_j u + k_tau
+        Mu = ca.dot(M[j, :].T, u_nom)
+        th, timp = bound(tau[j] - P["tau_max"][j], k_tau, Mu)
+        tl, limp = bound(-P["tau_max"][j] - tau[j], -k_tau, -Mu)
+        use_t = ca.logic_and(on, en["torque"])
+        t_hi = _sel(ca.logic_and(use_t, timp), th, BIG)
+        t_lo = _sel(ca.logic_and(use_t, limp), -tl, -BIG)
+        use_i = ca.logic_and(on, en["input"])
+        i_hi = _sel(use_i, P["v_max"][j] - v0[j], BIG)
+        i_lo = _sel(use_i, -P["v_max"][j] - v0[j], -BIG)
+        out.append((ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), _sel(i_hi < t_hi, 1, 0), _sel(i_lo > t_lo, 1, 0)))
     return out
 
 
@@ -530,19 +557,8 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
         add(eye[j, :], hi, lo, 2, khi, klo)
     # motor rows: torque (relative degree one through tau' = v - K tau) and input (v = M u + v0)
     v0 = v_nom - ca.mtimes(Mq, u_nom)
-    for j in range(n):
-        k_tau = v0[j] - K[j] * tau[j]  # tau_j' = M_j u + k_tau
-        Mu = ca.dot(Mq[j, :].T, u_nom)
-        th, timp = bound(tau[j] - P["tau_max"][j], k_tau, Mu)
-        tl, limp = bound(-P["tau_max"][j] - tau[j], -k_tau, -Mu)
-        use_t = ca.logic_and(on, en["torque"])
-        t_hi = _sel(ca.logic_and(use_t, timp), th, BIG)
-        t_lo = _sel(ca.logic_and(use_t, limp), -tl, -BIG)
-        use_i = ca.logic_and(on, en["input"])
-        i_hi = _sel(use_i, P["v_max"][j] - v0[j], BIG)
-        i_lo = _sel(use_i, -P["v_max"][j] - v0[j], -BIG)
-        add(Mq[j, :], ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), 3,
-            _sel(i_hi < t_hi, 1, 0), _sel(i_lo > t_lo, 1, 0))
+    for j, (hi, lo, khi, klo) in enumerate(motor_row_bounds(Mq, v0, K, tau, u_nom, P, on, en, bound)):
+        add(Mq[j, :], hi, lo, 3, khi, klo)
     # capture point (law: capture, zmpguard.codegen.capture): y = h + h'/cp_lam <= 0 on both sides,
     # always soft (CAPTURE_LEVEL: it gives way to every other condition). Inside, the predictive
     # y + dt y' <= 0; outside (after a push) the recovery y' <= -cp_rate y, not -y/dt, which

@@ -40,7 +40,8 @@ from functools import partial
 
 import casadi as ca
 
-from zmpguard.codegen.control import _qp_phases, condition_rates, joint_box_bounds, normalised_rows, switching_rule
+from zmpguard.codegen.control import (_qp_phases, condition_rates, joint_box_bounds, motor_row_bounds, normalised_rows,
+                                      switching_rule)
 from zmpguard.codegen.model import ltdl_solve
 from zmpguard.codegen.qp import BIG, _sel, qp_chain_used
 from zmpguard.codegen.spatial import SpatialModel
@@ -160,24 +161,13 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
     # motor rows: torque (tau' = v - K tau, v = M u + v0) and input
     v0 = ca.substitute(s["v"], ca.vertcat(s["q"], s["qd"], s["qdd"], s["u"]),
                        ca.vertcat(q, qd, qdd, ca.SX.zeros(n)))
-    K = s["K"]
-    for j in range(n):
-        k_tau = v0[j] - K[j] * tau[j]
-        Mu = ca.dot(M[j, :].T, u_nom)
-        th, timp = bound(tau[j] - P["tau_max"][j], k_tau, Mu)
-        tl, limp = bound(-P["tau_max"][j] - tau[j], -k_tau, -Mu)
-        use_t = ca.logic_and(on, en["torque"])
-        t_hi = _sel(ca.logic_and(use_t, timp), th, BIG)
-        t_lo = _sel(ca.logic_and(use_t, limp), -tl, -BIG)
-        use_i = ca.logic_and(on, en["input"])
-        i_hi = _sel(use_i, P["v_max"][j] - v0[j], BIG)
-        i_lo = _sel(use_i, -P["v_max"][j] - v0[j], -BIG)
+    for j, (hi, lo, khi, klo) in enumerate(motor_row_bounds(M, v0, s["K"], tau, u_nom, P, on, en, bound)):
         rows.append(M[j, :].T)
-        his.append(ca.fmin(t_hi, i_hi))
-        los.append(ca.fmax(t_lo, i_lo))
+        his.append(hi)
+        los.append(lo)
         levels.append(3)
-        kind_hi.append(_sel(i_hi < t_hi, 1, 0))
-        kind_lo.append(_sel(i_lo > t_lo, 1, 0))
+        kind_hi.append(khi)
+        kind_lo.append(klo)
     assert len(rows) == m
 
     # scaled, normalised rows in z = W^-1 (u - u_nom)
