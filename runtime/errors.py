@@ -35,7 +35,7 @@ __all__ = [
 
 
 def _rebuild(cls: type, args: tuple, kwargs: dict) -> Exception:
-    """Unpickle an error with its data fields (see ``__reduce__`` below)."""
+    """Unpickle an error with its data fields (see ``_Fields.__reduce__``)."""
     return cls(*args, **kwargs)
 
 
@@ -43,23 +43,51 @@ class ZmpguardError(Exception):
     """Base class of every error raised by zmpguard on purpose."""
 
 
-class DescriptionError(ZmpguardError, ValueError):
+class _FieldError(ZmpguardError):
+    """An error about one entry of an input: ``field`` names it, when known, and leads the message."""
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)
+
+
+class _Fields(ZmpguardError):
+    """An error that keeps its data fields across processes (executors pickle errors):
+    it is rebuilt from the attributes named by ``_args`` (the constructor's positional
+    arguments) and ``_kwargs`` (its keyword arguments)."""
+
+    _args: tuple[str, ...] = ()
+    _kwargs: tuple[str, ...] = ()
+
+    def __reduce__(self):
+        return (_rebuild, (type(self), tuple(getattr(self, a) for a in self._args),
+                           {k: getattr(self, k) for k in self._kwargs}))
+
+
+class _PathFixError(_Fields):
+    """An error about a file or folder (``path``) with how to repair it (``fix``, also
+    appended to the message as ``; fix: ...``)."""
+
+    _args = ("_message",)
+    _kwargs = ("path", "fix")
+
+    def __init__(self, message: str, *, path: "str | os.PathLike[str] | None" = None,
+                 fix: str | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.fix = fix
+        self._message = message
+        super().__init__(f"{message}; fix: {fix}" if fix else message)
+
+
+class DescriptionError(_FieldError, ValueError):
     """A robot description (YAML, URDF or dict) is malformed or not physical.
 
     ``field`` names the offending entry (e.g. ``links[2].mass``) when known.
     """
 
-    def __init__(self, message: str, field: str | None = None) -> None:
-        self.field = field
-        super().__init__(f"{field}: {message}" if field else message)
 
-
-class ScenarioError(ZmpguardError, ValueError):
+class ScenarioError(_FieldError, ValueError):
     """A scenario file is malformed or does not fit the robot."""
-
-    def __init__(self, message: str, field: str | None = None) -> None:
-        self.field = field
-        super().__init__(f"{field}: {message}" if field else message)
 
 
 class BuildError(ZmpguardError, RuntimeError):
@@ -70,7 +98,7 @@ class CompilerNotFoundError(BuildError):
     """No working C compiler was found (``CC`` or ``cc``)."""
 
 
-class LibraryError(ZmpguardError, RuntimeError):
+class LibraryError(_PathFixError, RuntimeError):
     """A compiled build is missing, stale, corrupt or does not match its manifest.
 
     Attributes:
@@ -78,18 +106,8 @@ class LibraryError(ZmpguardError, RuntimeError):
         fix: how to repair it (also appended to the message as ``; fix: ...``).
     """
 
-    def __init__(self, message: str, *, path: "str | os.PathLike[str] | None" = None,
-                 fix: str | None = None) -> None:
-        self.path = Path(path) if path is not None else None
-        self.fix = fix
-        self._message = message
-        super().__init__(f"{message}; fix: {fix}" if fix else message)
 
-    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
-        return (_rebuild, (type(self), (self._message,), {"path": self.path, "fix": self.fix}))
-
-
-class SimulationError(ZmpguardError, RuntimeError):
+class SimulationError(_Fields, RuntimeError):
     """A simulation could not proceed (non-finite state, bad inputs).
 
     Attributes:
@@ -99,34 +117,30 @@ class SimulationError(ZmpguardError, RuntimeError):
         step: the step at which the state became non-finite, else None.
     """
 
+    _args = ("_message",)
+    _kwargs = ("xp", "log", "step")
+
     def __init__(self, message: str, *, xp: "np.ndarray | None" = None, log: "np.ndarray | None" = None,
                  step: int | None = None) -> None:
         self.xp = xp
         self.log = log
         self.step = step
+        self._message = message
         super().__init__(message)
-
-    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
-        return (_rebuild, (type(self), self.args, {"xp": self.xp, "log": self.log, "step": self.step}))
-
 
 
 class AnalysisError(ZmpguardError, RuntimeError):
     """A zero-dynamics or phase-plane analysis could not be carried out."""
 
 
-class ParameterError(ZmpguardError, ValueError):
+class ParameterError(_FieldError, ValueError):
     """A controller parameter is out of range or has an unknown code.
 
     ``field`` names the parameter (e.g. ``law``, ``dt``).
     """
 
-    def __init__(self, message: str, field: str | None = None) -> None:
-        self.field = field
-        super().__init__(f"{field}: {message}" if field else message)
 
-
-class OutputError(ZmpguardError, OSError):
+class OutputError(_PathFixError, OSError):
     """An output file or folder cannot be written (read-only, not a folder, no space).
 
     Attributes:
@@ -134,18 +148,8 @@ class OutputError(ZmpguardError, OSError):
         fix: how to repair it (also appended to the message as ``; fix: ...``).
     """
 
-    def __init__(self, message: str, *, path: "str | os.PathLike[str] | None" = None,
-                 fix: str | None = None) -> None:
-        self.path = Path(path) if path is not None else None
-        self.fix = fix
-        self._message = message
-        super().__init__(f"{message}; fix: {fix}" if fix else message)
-
     def __str__(self) -> str:  # OSError would format (errno, strerror) otherwise
         return f"{self._message}; fix: {self.fix}" if self.fix else self._message
-
-    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
-        return (_rebuild, (type(self), (self._message,), {"path": self.path, "fix": self.fix}))
 
 
 class ExecutorError(ZmpguardError, ValueError):
@@ -159,32 +163,27 @@ class ExecutorError(ZmpguardError, ValueError):
         super().__init__(message)
 
 
-class DistributionError(ZmpguardError, ValueError):
+class DistributionError(_FieldError, ValueError):
     """A Monte-Carlo push distribution (YAML or dict) is malformed.
 
     ``field`` names the offending entry (e.g. ``impulse.uniform``) when known.
     """
 
-    def __init__(self, message: str, field: str | None = None) -> None:
-        self.field = field
-        super().__init__(f"{field}: {message}" if field else message)
 
-
-class PeerUnavailableError(ZmpguardError, RuntimeError):
+class PeerUnavailableError(_Fields, RuntimeError):
     """The C++/Pinocchio benchmark peer cannot be built here: ``missing`` names
     what is absent (a C++ compiler, Pinocchio or Eigen headers) and ``fix`` how
     to provide it."""
+
+    _args = ("missing", "fix")
 
     def __init__(self, missing: str, fix: str) -> None:
         self.missing = missing
         self.fix = fix
         super().__init__(f"C++/Pinocchio peer skipped: {missing}; {fix}")
 
-    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
-        return (_rebuild, (type(self), (self.missing, self.fix), {}))
 
-
-class AnimationError(ZmpguardError, RuntimeError):
+class AnimationError(_Fields, RuntimeError):
     """An animation or report could not be written.
 
     Attributes:
@@ -192,37 +191,35 @@ class AnimationError(ZmpguardError, RuntimeError):
         fix: how to put it right (also appended to the message as ``; fix: ...``).
     """
 
+    _args = ("cause",)
+    _kwargs = ("fix",)
+
     def __init__(self, cause: str, *, fix: str | None = None) -> None:
         self.cause, self.fix = cause, fix
         super().__init__(f"{cause}; fix: {fix}" if fix else cause)
 
-    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
-        return (_rebuild, (type(self), (self.cause,), {"fix": self.fix}))
 
-
-class EngineNotInstalledError(ZmpguardError, ImportError):
+class EngineNotInstalledError(_Fields, ImportError):
     """An optional simulator (``engine``, e.g. ``mujoco``) is not installed; ``install`` says how."""
+
+    _args = ("engine", "install")
 
     def __init__(self, engine: str, install: str) -> None:
         self.engine = engine
         self.install = install
         super().__init__(f"{engine} is not installed; install it with: {install}")
 
-    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
-        return (_rebuild, (type(self), (self.engine, self.install), {}))
 
-
-class ModelMismatchError(ZmpguardError, RuntimeError):
+class ModelMismatchError(_Fields, RuntimeError):
     """An external simulator's model differs from the build's (``quantity``): nothing is run.
 
     Fix: regenerate the build from the same description, or report the exporter bug.
     """
+
+    _args = ("quantity", "detail")
 
     def __init__(self, quantity: str, detail: str) -> None:
         self.quantity = quantity
         self.detail = detail
         super().__init__(f"{quantity}: {detail}; the simulator's model does not match the build, so nothing "
                          "was run (regenerate the build from the same description)")
-
-    def __reduce__(self):  # keep the fields across processes (executors pickle errors)
-        return (_rebuild, (type(self), (self.quantity, self.detail), {}))
