@@ -260,6 +260,57 @@ def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = Non
     return ca.Function(f"qp_pick_{mode}", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
+def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
+                 soft_p: ca.SX, lam_p: ca.SX) -> tuple:
+    """The step along the side ``p`` (signed normal ``g``, bound ``bnd``, softness ``soft_p``,
+    multiplier so far ``lam_p``) on the slots ``N`` (their normals), ``Q`` (their Gram matrix,
+    1 on the diagonal of a free slot), ``occ`` (occupied), ``sft`` and ``lam`` (their softness
+    and multipliers): ``(w, r, dz, gg, full, t, kdrop, infeasible)``.
+
+    ``w = N g``, ``r`` solves ``Q r = w`` (by Cholesky), ``dz = g - N^T r`` is the primal
+    direction; ``full`` says whether the step of length ``t`` adds ``p`` (else it drops the
+    blocking slot ``kdrop``), and ``infeasible`` that neither can be taken. Shared by
+    :func:`_step` (all ``K`` slots) and :func:`_step_used_core` (the slots below ``hw``), so
+    the two chains do the same arithmetic in the same order.
+    """
+    size = len(N)
+    # Cholesky of the slot Gram matrix (free slots hold 1 on the diagonal)
+    L = [[ca.SX(0)] * size for _ in range(size)]
+    for c in range(size):
+        acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
+        L[c][c] = ca.sqrt(ca.fmax(acc, 1e-300))
+        for i in range(c + 1, size):
+            L[i][c] = (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c]
+    w = [ca.dot(N[k], g) for k in range(size)]  # zero for free slots
+    y = [ca.SX(0)] * size
+    for i in range(size):
+        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
+    r = [ca.SX(0)] * size
+    for i in reversed(range(size)):
+        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, size)), ca.SX(0))) / L[i][i]
+    dz = g - sum((r[k] * N[k] for k in range(size)), ca.SX.zeros(n))
+    gg = ca.dot(g, g)
+    denom = ca.dot(g, dz) + soft_p
+    viol = ca.dot(g, z) - bnd - soft_p * lam_p
+    # at most n hard sides can be independent: with n active, a hard p is dependent
+    hard_count = sum((_sel(ca.logic_and(occ[k], sft[k] == 0), 1.0, 0.0) for k in range(size)), ca.SX(0))
+    room = ca.logic_or(hard_count < n - 0.5, soft_p > 0)
+    full_ok = ca.logic_and(denom > TOL_D * (gg + soft_p), room)
+    t1 = _sel(full_ok, viol / _sel(full_ok, denom, 1.0), BIG)
+    t2 = ca.SX(BIG)
+    kdrop = ca.SX(-1.0)
+    for k in range(size):
+        blocks = ca.logic_and(occ[k], r[k] > TOL_R)
+        ratio = _sel(blocks, lam[k] / _sel(blocks, r[k], 1.0), BIG)
+        better = ratio < t2
+        t2 = _sel(better, ratio, t2)
+        kdrop = _sel(better, k, kdrop)
+    infeasible = ca.logic_and(ca.logic_not(full_ok), t2 >= BIG)
+    full = ca.logic_and(full_ok, t1 <= t2)
+    t = _sel(infeasible, 0.0, ca.fmin(t1, t2))
+    return w, r, dz, gg, full, t, kdrop, infeasible
+
+
 def _step(d: QPDims) -> ca.Function:
     n, m, K = d.n, d.m, d.K
     st, data, soft, S, D = _inputs(d)
@@ -275,40 +326,7 @@ def _step(d: QPDims) -> ca.Function:
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
     occ = [S["occ"][k] > 0.5 for k in range(K)]
-    # Cholesky of the slot Gram matrix (free slots hold 1 on the diagonal)
-    L = [[ca.SX(0)] * K for _ in range(K)]
-    for j in range(K):
-        acc = Q[j][j] - sum((L[j][k] * L[j][k] for k in range(j)), ca.SX(0))
-        L[j][j] = ca.sqrt(ca.fmax(acc, 1e-300))
-        for i in range(j + 1, K):
-            L[i][j] = (Q[i][j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
-    w = [ca.dot(N[k], g) for k in range(K)]  # zero for free slots
-    y = [ca.SX(0)] * K
-    for i in range(K):
-        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
-    r = [ca.SX(0)] * K
-    for i in reversed(range(K)):
-        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, K)), ca.SX(0))) / L[i][i]
-    dz = g - sum((r[k] * N[k] for k in range(K)), ca.SX.zeros(n))
-    gg = ca.dot(g, g)
-    denom = ca.dot(g, dz) + soft_p
-    viol = ca.dot(g, z) - bnd - soft_p * lam_p
-    # at most n hard sides can be independent: with n active, a hard p is dependent
-    hard_count = sum((_sel(ca.logic_and(occ[k], S["sft"][k] == 0), 1.0, 0.0) for k in range(K)), ca.SX(0))
-    room = ca.logic_or(hard_count < n - 0.5, soft_p > 0)
-    full_ok = ca.logic_and(denom > TOL_D * (gg + soft_p), room)
-    t1 = _sel(full_ok, viol / _sel(full_ok, denom, 1.0), BIG)
-    t2 = ca.SX(BIG)
-    kdrop = ca.SX(-1.0)
-    for k in range(K):
-        blocks = ca.logic_and(occ[k], r[k] > TOL_R)
-        ratio = _sel(blocks, S["lam"][k] / _sel(blocks, r[k], 1.0), BIG)
-        better = ratio < t2
-        t2 = _sel(better, ratio, t2)
-        kdrop = _sel(better, k, kdrop)
-    infeasible = ca.logic_and(ca.logic_not(full_ok), t2 >= BIG)
-    full = ca.logic_and(full_ok, t1 <= t2)
-    t = _sel(infeasible, 0.0, ca.fmin(t1, t2))
+    w, r, dz, gg, full, t, kdrop, infeasible = _step_length(n, N, Q, occ, S["sft"], S["lam"], g, z, bnd, soft_p, lam_p)
     # the first free slot takes p on a full step
     free_before = ca.SX(1.0)
     ins = []
@@ -451,38 +469,8 @@ def _step_used_core(d: QPDims, j: int) -> ca.Function:
         Q[k][k] = _sel(occ[k], ca.dot(N[k], N[k]) + S["sft"][k], 1.0)
         for l in range(k):
             Q[k][l] = Q[l][k] = ca.dot(N[l], N[k])
-    L = [[ca.SX(0)] * j for _ in range(j)]
-    for c in range(j):
-        acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
-        L[c][c] = ca.sqrt(ca.fmax(acc, 1e-300))
-        for i in range(c + 1, j):
-            L[i][c] = (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c]
-    w = [ca.dot(N[k], g) for k in range(j)]
-    y = [ca.SX(0)] * j
-    for i in range(j):
-        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
-    r = [ca.SX(0)] * j
-    for i in reversed(range(j)):
-        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, j)), ca.SX(0))) / L[i][i]
-    dz = g - sum((r[k] * N[k] for k in range(j)), ca.SX.zeros(n))
-    gg = ca.dot(g, g)
-    denom = ca.dot(g, dz) + soft_p
-    viol = ca.dot(g, z) - bnd - soft_p * lam_p
-    hard_count = sum((_sel(ca.logic_and(occ[k], S["sft"][k] == 0), 1.0, 0.0) for k in range(j)), ca.SX(0))
-    room = ca.logic_or(hard_count < n - 0.5, soft_p > 0)
-    full_ok = ca.logic_and(denom > TOL_D * (gg + soft_p), room)
-    t1 = _sel(full_ok, viol / _sel(full_ok, denom, 1.0), BIG)
-    t2 = ca.SX(BIG)
-    kdrop = ca.SX(-1.0)
-    for k in range(j):
-        blocks = ca.logic_and(occ[k], r[k] > TOL_R)
-        ratio = _sel(blocks, S["lam"][k] / _sel(blocks, r[k], 1.0), BIG)
-        better = ratio < t2
-        t2 = _sel(better, ratio, t2)
-        kdrop = _sel(better, k, kdrop)
-    infeasible = ca.logic_and(ca.logic_not(full_ok), t2 >= BIG)
-    full = ca.logic_and(full_ok, t1 <= t2)
-    t = _sel(infeasible, 0.0, ca.fmin(t1, t2))
+    _w, r, dz, gg, full, t, kdrop, infeasible = _step_length(n, N, Q, occ, S["sft"], S["lam"], g, z, bnd, soft_p,
+                                                             lam_p)
     # the first free slot takes p on a full step: a hole below j, else slot j
     J = min(j + 1, K)  # the slots this step may change
     occ_all = occ + [ca.SX(0)] * (J - j)
