@@ -142,6 +142,32 @@ def _inputs(d: QPDims) -> tuple[ca.SX, ca.SX, ca.SX, dict[str, ca.SX], dict[str,
     return st, data, soft, _split(st, state_layout(d)), D
 
 
+def _picked(S: dict[str, ca.SX], best: ca.SX, idx: ca.SX, worst_active: ca.SX) -> tuple[dict[str, ca.SX], ca.SX]:
+    """The state after a pick that found the most violated side ``idx`` (by ``best``) and
+    ``worst_active``, the largest violation of an active hard side: ``(out, done)``.
+
+    While a side is being added (a partial step was taken) it stays the side; else the side
+    found is, when violated by more than ``TOL_V``, and with none the QP is done, refused as
+    infeasible if an active hard side has drifted off its bound. A state already done passes
+    unchanged. Shared by :func:`_pick` and :func:`_pick_lean`, so both decide alike.
+    """
+    found = best > TOL_V
+    adding = S["adding"] > 0.5
+    p = _sel(adding, S["p"], _sel(found, idx, -1.0))
+    lam_p = _sel(adding, S["lam_p"], 0.0)
+    done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
+    # rounding in a nearly dependent active set shows here: refuse rather than return it
+    broken = ca.logic_and(done, worst_active > TOL_A)
+    out = dict(S)
+    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
+    out["infeasible"] = _sel(broken, 1.0, S["infeasible"])
+    # a state that a refused step marked done passes unchanged
+    was_done = S["done"] > 0.5
+    for k in ("p", "lam_p", "adding", "done", "infeasible"):
+        out[k] = _sel(was_done, S[k], out[k])
+    return out, ca.logic_or(was_done, done)
+
+
 def _pick(d: QPDims) -> ca.Function:
     n, m = d.n, d.m
     st, data, soft, S, D = _inputs(d)
@@ -163,21 +189,7 @@ def _pick(d: QPDims) -> ca.Function:
         better = v > best
         best = _sel(better, v, best)
         idx = _sel(better, s, idx)
-    found = best > TOL_V
-    adding = S["adding"] > 0.5
-    p = _sel(adding, S["p"], _sel(found, idx, -1.0))
-    lam_p = _sel(adding, S["lam_p"], 0.0)
-    done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
-    # rounding in a nearly dependent active set shows here: refuse rather than return it
-    broken = ca.logic_and(done, worst_active > TOL_A)
-    out = dict(S)
-    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
-    out["infeasible"] = _sel(broken, 1.0, S["infeasible"])
-    # a state that a refused step marked done passes unchanged
-    was_done = S["done"] > 0.5
-    for k in ("p", "lam_p", "adding", "done", "infeasible"):
-        out[k] = _sel(was_done, S[k], out[k])
-    done = ca.logic_or(was_done, done)
+    out, done = _picked(S, best, idx, worst_active)
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
     return ca.Function("qp_pick", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
 
@@ -238,19 +250,7 @@ def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = Non
     while len(worst) > 1:  # an active hard side must hold with equality (the max, in any order)
         worst = [ca.fmax(worst[k], worst[k + 1]) for k in range(0, len(worst) - 1, 2)] + worst[len(worst) - len(worst) % 2:]
     worst_active = ca.fmax(ca.SX(0.0), worst[0]) if worst else ca.SX(0.0)
-    found = best > TOL_V
-    adding = S["adding"] > 0.5
-    p = _sel(adding, S["p"], _sel(found, idx, -1.0))
-    lam_p = _sel(adding, S["lam_p"], 0.0)
-    done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
-    broken = ca.logic_and(done, worst_active > TOL_A)
-    out = dict(S)
-    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
-    out["infeasible"] = _sel(broken, 1.0, S["infeasible"])
-    was_done = S["done"] > 0.5
-    for k in ("p", "lam_p", "adding", "done", "infeasible"):
-        out[k] = _sel(was_done, S[k], out[k])
-    done = ca.logic_or(was_done, done)
+    out, done = _picked(S, best, idx, worst_active)
     if mode == "first" and d.used:
         on = ca.SX(0)
         for i in optional or ():
