@@ -40,7 +40,6 @@ import copy
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -58,6 +57,7 @@ from zmpguard.codegen.description_fields import (  # the shared checks, under th
 )
 from zmpguard.codegen.description_fields import DEFAULT_MOTOR_K, MAX_ANGLE, MAX_INERTIA
 from zmpguard.runtime import inputs
+from zmpguard.runtime.bundled import bundled_names, bundled_text
 from zmpguard.runtime.errors import DescriptionError
 from zmpguard.runtime.inputs import excerpt
 
@@ -287,16 +287,12 @@ def _assemble(
 # ------------------------------------------------------------------- loading
 def bundled_robots() -> list[str]:
     """Names of the robots shipped with zmpguard."""
-    root = resources.files("zmpguard.codegen") / "robots"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+    return bundled_names("zmpguard.codegen", "robots")
 
 
 def bundled_spatial_robots() -> list[str]:
     """Names of the spatial (3-D) robots shipped with zmpguard (codegen/robots_spatial)."""
-    root = resources.files("zmpguard.codegen") / "robots_spatial"
-    if not root.is_dir():
-        return []
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+    return bundled_names("zmpguard.codegen", "robots_spatial")
 
 
 def load_description(
@@ -316,16 +312,15 @@ def load_description(
         return _parse(text_source, "description")
     path = Path(text_source)
     if not path.suffix and not path.exists() and text_source in bundled_spatial_robots():
-        res = resources.files("zmpguard.codegen") / "robots_spatial" / f"{text_source}.yaml"
-        return RobotDescription.from_yaml(res.read_text(encoding="utf-8"), source=text_source)
+        return RobotDescription.from_yaml(bundled_text("zmpguard.codegen", "robots_spatial", text_source),
+                                          source=text_source)
     if not path.suffix and not path.exists():
         names = bundled_robots() + bundled_spatial_robots()
         if text_source not in names:
             raise DescriptionError(
                 f"{excerpt(text_source)} is neither a file nor a bundled robot; bundled: {', '.join(names)}"
             )
-        res = resources.files("zmpguard.codegen") / "robots" / f"{text_source}.yaml"
-        return RobotDescription.from_yaml(res.read_text(encoding="utf-8"), source=text_source)
+        return RobotDescription.from_yaml(bundled_text("zmpguard.codegen", "robots", text_source), source=text_source)
     if not path.exists():
         raise DescriptionError(f"no such description file: {path}")
     text = inputs.read_text(path, inputs.MAX_XML_BYTES, DescriptionError, what="description file")

@@ -38,13 +38,13 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from zmpguard.runtime import inputs
+from zmpguard.runtime.bundled import bundled_names, bundled_text
 from zmpguard.runtime.errors import ParameterError, ScenarioError
 from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.params import (
@@ -473,12 +473,11 @@ class Scenario:
 
 def bundled_scenarios() -> list[str]:
     """Names of the scenarios shipped with zmpguard."""
-    root = resources.files("zmpguard.runtime") / "scenarios"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+    return bundled_names("zmpguard.runtime", "scenarios")
 
 
 def _bundled_text(name: str) -> str:
-    return (resources.files("zmpguard.runtime") / "scenarios" / f"{name}.yaml").read_text(encoding="utf-8")
+    return bundled_text("zmpguard.runtime", "scenarios", name)
 
 
 def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:

@@ -35,13 +35,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from zmpguard.runtime import inputs
+from zmpguard.runtime.bundled import bundled_names, bundled_text
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.params import SWITCHING, ControllerParams, triple_pole_gains
@@ -134,12 +134,11 @@ class SpatialScenario:
 
 def bundled_spatial_scenarios() -> list[str]:
     """Names of the 3-D scenarios shipped with zmpguard."""
-    root = resources.files("zmpguard.runtime") / "scenarios_spatial"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+    return bundled_names("zmpguard.runtime", "scenarios_spatial")
 
 
 def _bundled_text(name: str) -> str:
-    return (resources.files("zmpguard.runtime") / "scenarios_spatial" / f"{name}.yaml").read_text(encoding="utf-8")
+    return bundled_text("zmpguard.runtime", "scenarios_spatial", name)
 
 
 def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:
