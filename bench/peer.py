@@ -7,7 +7,8 @@ on a planar PX-PZ-RY base at rest; the switching and corrective laws of
 a build's generated functions in the same C++ loop. It is compiled once per
 toolchain against the pip ``pin`` wheel's headers (header-only Pinocchio, so
 the algorithms are inlined into the peer like the generated code is) and cached
-under the build root by a key over the source, the compiler, the flags and the
+under the build root by a key over the source, the harness header it shares
+with the 3-D peer (``cpp/peer_harness.hpp``), the compiler, the flags and the
 Pinocchio, Eigen and Boost versions. The robot is read at run time from the
 text written by :func:`model_data`, so one binary serves every robot.
 
@@ -34,10 +35,11 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from zmpguard.bench.peer_process import PeerProcess
 from zmpguard.runtime.errors import PeerUnavailableError
 
-__all__ = ["Toolchain", "toolchain", "peer_source", "peer_key", "compile_peer", "model_data", "peer_params",
-           "PinocchioCppPeer", "PEER_DEFINES", "PEER_FLAGS", "MODEL_FORMAT"]
+__all__ = ["Toolchain", "toolchain", "peer_source", "peer_headers", "peer_key", "compile_peer", "model_data",
+           "peer_params", "PinocchioCppPeer", "PEER_DEFINES", "PEER_FLAGS", "PEER_HEADERS", "MODEL_FORMAT"]
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +48,8 @@ PEER_DEFINES = ("BOOST_MPL_LIMIT_LIST_SIZE=30", "BOOST_MPL_LIMIT_VECTOR_SIZE=30"
                 "BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "BOOST_FUSION_INVOKE_MAX_ARITY=12")
 #: optimisation flags of the peer (release build: -O2, asserts off like the generated C)
 PEER_FLAGS = ("-O2", "-DNDEBUG", "-std=c++17")
+#: the headers (package data beside the sources) both peers include by a quoted name
+PEER_HEADERS = ("peer_harness.hpp",)
 #: first line of the model file read by the peer
 MODEL_FORMAT = "zmpguard-pinpeer-model 1"
 _MIN_OFF_PLANE = 1.0e-9  # kg m^2: off-plane inertia of a point mass (only iyy acts in the plane)
@@ -54,6 +58,12 @@ _MIN_OFF_PLANE = 1.0e-9  # kg m^2: off-plane inertia of a point mass (only iyy a
 def peer_source() -> str:
     """The C++ source of the peer."""
     return (Path(__file__).resolve().parent / "cpp" / "pinocchio_peer.cpp").read_text()
+
+
+def peer_headers() -> dict[str, str]:
+    """The text of each of :data:`PEER_HEADERS`, by file name."""
+    cpp = Path(__file__).resolve().parent / "cpp"
+    return {name: (cpp / name).read_text() for name in PEER_HEADERS}
 
 
 @dataclass(frozen=True)
@@ -153,10 +163,13 @@ def toolchain(cxx: str | None = None) -> Toolchain:
     return Toolchain((exe, *cmd[1:]), version, (str(inc), str(eig)), pin_v, eigen_v, boost_v)
 
 
-def peer_key(tc: Toolchain, source: str | None = None) -> str:
-    """sha256 over everything that changes the peer binary: source, compiler
-    (path and version), flags, defines and the header versions."""
+def peer_key(tc: Toolchain, source: str | None = None, headers: Mapping[str, str] | None = None) -> str:
+    """sha256 over everything that changes the peer binary: source, the peers'
+    own headers (``headers``, default :func:`peer_headers`), compiler (path and
+    version), flags, defines and the Pinocchio / Eigen / Boost versions."""
+    hdrs = peer_headers() if headers is None else headers
     payload = {"source": hashlib.sha256((source or peer_source()).encode()).hexdigest(),
+               "headers": {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sorted(hdrs.items())},
                "cxx": [os.path.realpath(tc.cxx[0]), *tc.cxx[1:]], "cxx_version": tc.cxx_version,
                "flags": list(PEER_FLAGS), "defines": list(PEER_DEFINES), "includes": list(tc.includes),
                "pinocchio": tc.pinocchio, "eigen": tc.eigen, "boost": tc.boost}
@@ -171,14 +184,16 @@ def compile_peer(build_root: "str | os.PathLike[str] | None" = None, tc: Toolcha
     Compiles (minutes) into ``<build_root>/<stem>-<key[:12]>/`` when missing or
     ``force``; the folder is published by an atomic rename, so concurrent
     compilers never see a half-written peer. ``source`` (default: the planar
-    peer's, :func:`peer_source`) is written as ``cpp_name``; the 3-D peer
-    (:mod:`zmpguard.bench.peer3d`) passes its own.
+    peer's, :func:`peer_source`) is written as ``cpp_name``, with the shared
+    headers (:func:`peer_headers`) beside it; the 3-D peer
+    (:mod:`zmpguard.bench.peer3d`) passes its own source.
     """
     from zmpguard.runtime.library import default_build_root
 
     tc = tc or toolchain()
     src = source if source is not None else peer_source()
-    key = peer_key(tc, src)
+    headers = peer_headers()
+    key = peer_key(tc, src, headers)
     root = Path(build_root) if build_root is not None else default_build_root()
     final = root / f"{stem}-{key[:12]}"
     exe = final / "peer"
@@ -191,6 +206,8 @@ def compile_peer(build_root: "str | os.PathLike[str] | None" = None, tc: Toolcha
     tmp = Path(tempfile.mkdtemp(prefix=".peer-tmp-", dir=root))
     try:
         (tmp / cpp_name).write_text(src)
+        for name, text in headers.items():  # found by the source's #include "..." (its own folder)
+            (tmp / name).write_text(text)
         argv = tc.argv(tmp / cpp_name, tmp / "peer")
         log.info("compiling the C++/Pinocchio peer: %s", " ".join(argv))
         t0 = time.perf_counter()
@@ -259,7 +276,7 @@ def peer_params(p: np.ndarray, layout: Sequence[tuple[str, int]], n: int) -> np.
     return np.concatenate(out)
 
 
-class PinocchioCppPeer:
+class PinocchioCppPeer(PeerProcess):
     """The compiled peer for one robot.
 
     Args:
@@ -294,18 +311,8 @@ class PinocchioCppPeer:
     def run(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The closed loop over ``des.shape[1]`` steps from ``x0`` (no pushes):
         ``(xp (3n, N+1), log (4n+6, N))`` in the log layout of codegen/control.py."""
-        n = self.n
-        inp = self._input(x0, des, p, None, "run")
-        out = self.workdir / "out.run.bin"
-        proc = subprocess.run([str(self.exe), "run", str(self.model), str(inp), str(out)], capture_output=True,
-                              text=True, timeout=600)
-        if proc.returncode != 0:
-            raise RuntimeError(f"peer run failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
-        N = np.asarray(des).reshape(4 * n, -1).shape[1]
-        a = np.fromfile(out, dtype="<f8")
-        X = a[:3 * n * (N + 1)].reshape(3 * n, N + 1, order="F")
-        L = a[3 * n * (N + 1):].reshape(self.n_log, N, order="F")
-        return X, L
+        N = np.asarray(des).reshape(4 * self.n, -1).shape[1]
+        return self._run(self._input(x0, des, p, None, "run"), N)
 
     def time(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray, repeats: int,
              probe: tuple[np.ndarray, np.ndarray], library: Path | None = None,
@@ -314,29 +321,10 @@ class PinocchioCppPeer:
         ``des.shape[1]`` steps and of its primitives at the ``probe`` state; with
         ``library`` (a build's shared library) the generated ``closed_loop`` loop
         interleaved with the peer's, and the generated functions at the same state."""
-        inp = self._input(x0, des, p, probe, "time")
-        argv = [str(self.exe), "time", str(self.model), str(inp), str(int(repeats))]
-        if library is not None:
-            argv.append(str(library))
-        if cpu is not None and shutil.which("taskset"):
-            argv = ["taskset", "-c", str(cpu), *argv]
-        proc = subprocess.run(argv, capture_output=True, text=True, timeout=1800)
-        if proc.returncode != 0:
-            raise RuntimeError(f"peer time failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
-        return json.loads(proc.stdout.strip().splitlines()[-1])
+        return self._time(self._input(x0, des, p, probe, "time"), repeats, library, cpu, 1800)
 
     def callgrind(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray, n1: int = 20,
                   n2: int = 120) -> float | None:
         """Instructions per peer closed-loop step under callgrind (two run lengths, differenced)."""
-        from zmpguard.bench.common import callgrind_count
-
         des = np.asarray(des, dtype=float).reshape(4 * self.n, -1)
-        counts = []
-        for ns in (n1, n2):
-            inp = self._input(x0, des[:, :ns], p, None, f"cg{ns}")
-            out = self.workdir / f"out.cg{ns}.bin"
-            counts.append(callgrind_count([str(self.exe), "run", str(self.model), str(inp), str(out)],
-                                          "*cmd_run*", self.workdir, f"peer{ns}"))
-        if None in counts:
-            return None
-        return (counts[1] - counts[0]) / (n2 - n1)  # type: ignore[operator]
+        return self._callgrind(lambda ns: self._input(x0, des[:, :ns], p, None, f"cg{ns}"), n1, n2)

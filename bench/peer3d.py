@@ -23,21 +23,20 @@ and one ``computeRNEADerivatives`` gives it with its derivatives.
 
 Compiled once per toolchain (about a minute: the algorithms are instantiated
 over a two-joint-type collection) and cached under the build root by the same
-key as the planar peer (:func:`zmpguard.bench.peer.peer_key` over this source).
+key as the planar peer (:func:`zmpguard.bench.peer.peer_key` over this source and
+the harness header both peers include, ``cpp/peer_harness.hpp``).
 """
 
 from __future__ import annotations
 
-import json
 import os
-import shutil
-import subprocess
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
 from zmpguard.bench.peer import Toolchain, compile_peer
+from zmpguard.bench.peer_process import PeerProcess
 
 __all__ = ["MODEL_FORMAT3", "SOURCE3", "peer3d_source", "compile_peer3d", "model_data3d", "peer3d_params",
            "qp_constants", "PinocchioCppPeer3d"]
@@ -125,7 +124,7 @@ def peer3d_params(p: np.ndarray, layout: Sequence[tuple[str, int]], n: int, V: i
     return blk
 
 
-class PinocchioCppPeer3d:
+class PinocchioCppPeer3d(PeerProcess):
     """The compiled 3-D peer for one spatial robot.
 
     Args:
@@ -134,6 +133,9 @@ class PinocchioCppPeer3d:
         param_layout: the build's parameter layout (to unpack ``p`` by name).
         workdir: folder for the model and the exchange files.
     """
+
+    label = "3-D peer"
+    files = "3d"
 
     def __init__(self, exe: Path, description: Any, param_layout: Sequence[tuple[str, int]], workdir: Path) -> None:
         from zmpguard.codegen.qp import qp_dims
@@ -166,24 +168,11 @@ class PinocchioCppPeer3d:
         np.concatenate(blocks).astype("<f8").tofile(path)
         return path
 
-    def _call(self, argv: list[str], timeout: float) -> subprocess.CompletedProcess:
-        proc = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
-        if proc.returncode != 0:
-            raise RuntimeError(f"3-D peer {argv[1]} failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
-        return proc
-
     def run(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The closed loop over ``des.shape[1]`` steps from ``x0`` (no pushes):
         ``(xp (3n, N+1), log (n_log, N))`` in the spatial log layout."""
-        n = self.n
-        N = np.asarray(des).reshape(4 * n, -1).shape[1]
-        inp = self._input(x0, des, p, [], "run")
-        out = self.workdir / "out3d.run.bin"
-        self._call([str(self.exe), "run", str(self.model), str(inp), str(out)], 600)
-        a = np.fromfile(out, dtype="<f8")
-        X = a[:3 * n * (N + 1)].reshape(3 * n, N + 1, order="F")
-        L = a[3 * n * (N + 1):].reshape(self.n_log, N, order="F")
-        return X, L
+        N = np.asarray(des).reshape(4 * self.n, -1).shape[1]
+        return self._run(self._input(x0, des, p, [], "run"), N)
 
     def steps(self, probes: Sequence[tuple[np.ndarray, np.ndarray]], p: np.ndarray) -> dict[str, np.ndarray]:
         """One controller step and one plant step (with the controller's v) at each
@@ -191,8 +180,8 @@ class PinocchioCppPeer3d:
         n = self.n
         x0 = np.asarray(probes[0][0], dtype=float)
         inp = self._input(x0, np.zeros((4 * n, 1)), p, probes, "steps")
-        out = self.workdir / "out3d.steps.bin"
-        self._call([str(self.exe), "steps", str(self.model), str(inp), str(out)], 600)
+        out = self._out("steps")
+        self._call(["steps", str(self.model), str(inp), str(out)], 600)
         a = np.fromfile(out, dtype="<f8").reshape(len(probes), -1)
         nl = self.n_log
         return {"v": a[:, :n], "u": a[:, n:2 * n], "log": a[:, 2 * n:2 * n + nl], "xp_next": a[:, 2 * n + nl:]}
@@ -205,31 +194,12 @@ class PinocchioCppPeer3d:
         each probe; with ``library`` (a spatial build's shared library) the
         generated ``closed_loop`` loop and ``controller`` / ``plant_step`` calls
         interleaved with the peer's, repeat by repeat."""
-        inp = self._input(x0, des, p, probes, "time")
-        argv = [str(self.exe), "time", str(self.model), str(inp), str(int(repeats))]
-        if library is not None:
-            argv.append(str(library))
-        if cpu is not None and shutil.which("taskset"):
-            argv = ["taskset", "-c", str(cpu), *argv]
-        proc = subprocess.run(argv, capture_output=True, text=True, timeout=3600)
-        if proc.returncode != 0:
-            raise RuntimeError(f"3-D peer time failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
-        return json.loads(proc.stdout.strip().splitlines()[-1])
+        return self._time(self._input(x0, des, p, probes, "time"), repeats, library, cpu, 3600)
 
     def callgrind(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray, n1: int = 20,
                   n2: int = 120) -> float | None:
         """Instructions per peer closed-loop step under callgrind, from ``x0`` with the
         desired sample ``des`` (4n) held (two run lengths, differenced so set-up
         cancels), or None without valgrind."""
-        from zmpguard.bench.common import callgrind_count
-
         d = np.asarray(des, dtype=float).reshape(4 * self.n, 1)
-        counts = []
-        for ns in (n1, n2):
-            inp = self._input(x0, np.tile(d, (1, ns)), p, [], f"cg{ns}")
-            out = self.workdir / f"out3d.cg{ns}.bin"
-            counts.append(callgrind_count([str(self.exe), "run", str(self.model), str(inp), str(out)],
-                                          "*cmd_run*", self.workdir, f"peer3d{ns}"))
-        if None in counts:
-            return None
-        return (counts[1] - counts[0]) / (n2 - n1)  # type: ignore[operator]
+        return self._callgrind(lambda ns: self._input(x0, np.tile(d, (1, ns)), p, [], f"cg{ns}"), n1, n2)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from zmpguard.bench import chain_description, tree_description
-from zmpguard.bench.peer import MODEL_FORMAT, Toolchain, model_data, peer_key, peer_params, peer_source
+from zmpguard.bench.peer import (MODEL_FORMAT, PEER_HEADERS, Toolchain, model_data, peer_headers, peer_key,
+                                 peer_params, peer_source)
 from zmpguard.runtime.errors import PeerUnavailableError
 
 
@@ -72,8 +73,27 @@ def test_peer_key_covers_source_compiler_and_headers():
     base = peer_key(tc)
     assert peer_key(tc) == base and len(base) == 64
     assert peer_key(tc, peer_source() + "\n// changed") != base
+    assert peer_key(tc, headers={name: text + "\n// changed" for name, text in peer_headers().items()}) != base
     for change in ({"cxx_version": "c++ 13"}, {"pinocchio": "4.2.0"}, {"eigen": "3.4.0"}, {"boost": "1_89"}):
         assert peer_key(Toolchain(**{**tc.__dict__, **change})) != base, change
+
+
+def test_the_peers_quoted_includes_are_the_shared_headers():
+    """Each #include "..." of the two peers is one of PEER_HEADERS, which compile_peer writes
+    beside the source and peer_key covers (and pyproject installs as package data)."""
+    import fnmatch
+    import re
+    import tomllib
+    from pathlib import Path
+
+    from zmpguard.bench.peer3d import peer3d_source
+
+    for src in (peer_source(), peer3d_source()):
+        assert set(re.findall(r'^#include "([^"]+)"', src, re.M)) == set(PEER_HEADERS)
+    assert set(peer_headers()) == set(PEER_HEADERS)
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    patterns = pyproject["tool"]["setuptools"]["package-data"]["zmpguard.bench.cpp"]
+    assert all(any(fnmatch.fnmatch(name, pat) for pat in patterns) for name in PEER_HEADERS)
 
 
 def test_missing_compiler_is_a_skip_with_a_fix(monkeypatch):

@@ -19,6 +19,8 @@
 // The control law (nominal jerk, predictive or paper switching, min-norm /
 // nearest / weighted corrective laws, unloaded-foot and singular fallbacks)
 // transcribes zmpguard/codegen/control.py.
+// The harness it shares with the 3-D peer (exchange files, the generated library's
+// functions, timing, the RK4 step) is peer_harness.hpp.
 //
 // Usage:
 //   peer run  MODEL INPUT OUTPUT           closed loop from INPUT's x0, writes (xp, log)
@@ -35,10 +37,9 @@
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea-derivatives.hpp>
 
-#include <dlfcn.h>
+#include "peer_harness.hpp"
 
 #include <algorithm>
-#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -52,9 +53,6 @@ namespace pin = pinocchio;
 using Eigen::VectorXd;
 
 namespace {
-
-template <class T>
-inline void escape(T const& v) { asm volatile("" : : "g"(&v) : "memory"); }
 
 struct Params {
   VectorXd KP, KD, KA, w;
@@ -110,8 +108,7 @@ struct Peer {
   pin::Data fd, bd;
   VectorXd K, qf, vf, af, qdd, u, u_nom, v, rq, rv, a;
   Eigen::MatrixXd Mjj;
-  // RK4 work
-  VectorXd k1, k2, k3, k4, xt;
+  Rk4 rk4;
 
   explicit Peer(const char* path) {
     double g = 9.81;
@@ -132,7 +129,7 @@ struct Peer {
     qf = VectorXd::Zero(n + 3); vf = qf; af = qf;
     qdd.resize(n); u.resize(n); u_nom.resize(n); v.resize(n); rq.resize(n); rv.resize(n); a.resize(n);
     Mjj.resize(n, n);
-    k1.resize(3 * n); k2 = k1; k3 = k1; k4 = k1; xt = k1;
+    rk4.resize(3 * n);
   }
 
   int nlog() const { return 4 * n + 6; }
@@ -217,13 +214,7 @@ struct Peer {
 
   // One RK4 step of length h with v held.
   void plant_step(const double* xp, const double* vin, double h, double* xnext) {
-    Eigen::Map<const VectorXd> x(xp, 3 * n);
-    xt = x;
-    rhs(xt, vin, k1);
-    xt = x + (h / 2) * k1; rhs(xt, vin, k2);
-    xt = x + (h / 2) * k2; rhs(xt, vin, k3);
-    xt = x + h * k3; rhs(xt, vin, k4);
-    Eigen::Map<VectorXd>(xnext, 3 * n) = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4);
+    rk4.step([this](const VectorXd& x, const double* v, VectorXd& out) { rhs(x, v, out); }, xp, vin, h, xnext);
   }
 
   void closed_loop(const double* xp, const double* des, const Params& P, double* xnext, double* log, double* vbuf) {
@@ -240,21 +231,12 @@ struct Input {
 };
 
 Input read_input(const char* path) {
-  std::ifstream f(path, std::ios::binary);
-  f.seekg(0, std::ios::end);
-  const long bytes = long(f.tellg());
-  f.seekg(0);
-  std::vector<double> buf(bytes / sizeof(double));
-  f.read(reinterpret_cast<char*>(buf.data()), long(buf.size() * sizeof(double)));
+  const std::vector<double> buf = read_doubles(path, 3);
   Input in;
-  if (buf.size() < 3) { std::fprintf(stderr, "bad input %s\n", path); std::exit(2); }
   in.n = int(buf[0]); in.N = long(buf[1]); in.P = long(buf[2]);
   const int n = in.n;
   const size_t need = 3 + 3 * n + 4 * n * in.N + (4 * n + 7) + in.P + 3 * n + 4 * n;
-  if (buf.size() != need) {
-    std::fprintf(stderr, "input %s has %zu values, expected %zu\n", path, buf.size(), need);
-    std::exit(2);
-  }
+  check_count(path, buf.size(), need);
   const double* p = buf.data() + 3;
   in.x0.assign(p, p + 3 * n); p += 3 * n;
   in.des.assign(p, p + 4 * n * in.N); p += 4 * n * in.N;
@@ -270,34 +252,6 @@ Input read_input(const char* path) {
   return in;
 }
 
-// ------------------------------------------------------------ generated library
-typedef long long casadi_int;
-typedef int (*cfun_t)(const double**, double**, casadi_int*, double*, int);
-typedef int (*cwork_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
-
-struct GenFun {
-  cfun_t f = nullptr;
-  std::vector<const double*> arg;
-  std::vector<double*> res;
-  std::vector<casadi_int> iw;
-  std::vector<double> w;
-  bool load(void* lib, const std::string& name) {
-    f = reinterpret_cast<cfun_t>(dlsym(lib, name.c_str()));
-    cwork_t wk = reinterpret_cast<cwork_t>(dlsym(lib, (name + "_work").c_str()));
-    if (!f || !wk) return false;
-    casadi_int sa = 0, sr = 0, si = 0, sw = 0;
-    wk(&sa, &sr, &si, &sw);
-    arg.assign(size_t(sa) + 1, nullptr); res.assign(size_t(sr) + 1, nullptr);
-    iw.assign(size_t(si) + 1, 0); w.assign(size_t(sw) + 1, 0.0);
-    return true;
-  }
-  int call() { return f(arg.data(), res.data(), iw.data(), w.data(), 0); }
-};
-
-double now() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
 // Median-ready samples: seconds per call of fn, over `repeats` batches of `calls`.
 template <class F>
 std::vector<double> sample(F&& fn, long calls, int repeats) {
@@ -311,34 +265,22 @@ std::vector<double> sample(F&& fn, long calls, int repeats) {
   return out;
 }
 
-std::string json_list(const std::vector<double>& v, double scale) {
-  std::ostringstream s;
-  s.precision(9);
-  s << "[";
-  for (size_t i = 0; i < v.size(); ++i) s << (i ? ", " : "") << v[i] * scale;
-  s << "]";
-  return s.str();
-}
-
 int cmd_run(const char* model, const char* input, const char* output) {
   Peer peer(model);
   Input in = read_input(input);
-  if (in.n != peer.n) { std::fprintf(stderr, "input n = %d, model n = %d\n", in.n, peer.n); return 2; }
+  if (check_n(in.n, peer.n)) return 2;
   const int n = in.n, nl = peer.nlog();
   std::vector<double> X(size_t(3 * n) * (in.N + 1)), L(size_t(nl) * in.N), vb(n);
   std::copy(in.x0.begin(), in.x0.end(), X.begin());
   for (long k = 0; k < in.N; ++k)
     peer.closed_loop(&X[3 * n * k], &in.des[4 * n * k], in.prm, &X[3 * n * (k + 1)], &L[nl * k], vb.data());
-  std::ofstream f(output, std::ios::binary);
-  f.write(reinterpret_cast<const char*>(X.data()), long(X.size() * sizeof(double)));
-  f.write(reinterpret_cast<const char*>(L.data()), long(L.size() * sizeof(double)));
-  return f ? 0 : 3;
+  return write_doubles(output, {&X, &L});
 }
 
 int cmd_time(const char* model, const char* input, int repeats, const char* libpath) {
   Peer peer(model);
   Input in = read_input(input);
-  if (in.n != peer.n) { std::fprintf(stderr, "input n = %d, model n = %d\n", in.n, peer.n); return 2; }
+  if (check_n(in.n, peer.n)) return 2;
   const int n = in.n, nl = peer.nlog();
   const long N = in.N;
   std::vector<double> X(size_t(3 * n) * (N + 1)), L(size_t(nl) * N), vb(n);
@@ -352,8 +294,8 @@ int cmd_time(const char* model, const char* input, int repeats, const char* libp
   GenFun gcl;
   std::vector<double> GX(size_t(3 * n) * (N + 1)), GL;
   if (libpath) {
-    lib = dlopen(libpath, RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { std::fprintf(stderr, "dlopen %s: %s\n", libpath, dlerror()); return 2; }
+    lib = open_library(libpath);
+    if (!lib) return 2;
     if (!gcl.load(lib, "closed_loop")) { std::fprintf(stderr, "no closed_loop in %s\n", libpath); return 2; }
   }
   // the generated log may have another length: size it from the function's output sparsity
@@ -364,30 +306,9 @@ int cmd_time(const char* model, const char* input, int repeats, const char* libp
     if (sp) glog = long(sp(1)[0]);
   }
   GL.resize(size_t(glog) * N);
-  auto gen_loop = [&]() {
-    std::copy(in.x0.begin(), in.x0.end(), GX.begin());
-    gcl.arg[2] = in.gen_p.data();
-    for (long k = 0; k < N; ++k) {
-      gcl.arg[0] = &GX[3 * n * k]; gcl.arg[1] = &in.des[4 * n * k];
-      gcl.res[0] = &GX[3 * n * (k + 1)]; gcl.res[1] = &GL[glog * k];
-      gcl.call();
-    }
-    escape(GX);
-  };
-  // Closed loop: A/B pairs interleaved, so that drift of the machine's speed hits both.
+  auto gen_loop = [&]() { gen_closed_loop(gcl, in.x0, in.des, in.gen_p, n, N, glog, GX, GL); };
   std::vector<double> tp, tg;
-  peer_loop();
-  if (lib) gen_loop();
-  for (int r = 0; r < repeats; ++r) {
-    double t0 = now();
-    peer_loop();
-    tp.push_back((now() - t0) / double(N));
-    if (lib) {
-      t0 = now();
-      gen_loop();
-      tg.push_back((now() - t0) / double(N));
-    }
-  }
+  time_closed_loops(peer_loop, gen_loop, lib != nullptr, repeats, N, tp, tg);
   // Primitives at the probe state.
   const double* xp = in.probe_xp.data();
   Eigen::Map<const VectorXd> q(xp, n), qd(xp + n, n), tau(xp + 2 * n, n);
@@ -443,10 +364,7 @@ int cmd_time(const char* model, const char* input, int repeats, const char* libp
   }
   std::ostringstream js;
   js << "{\"n\": " << n << ", \"steps\": " << N << ", \"repeats\": " << repeats
-     << ", \"eigen\": \"" << EIGEN_WORLD_VERSION << "." << EIGEN_MAJOR_VERSION << "." << EIGEN_MINOR_VERSION << "\""
-     << ", \"pinocchio\": \"" << PINOCCHIO_VERSION << "\""
-     << ", \"closed_loop_step_us\": " << json_list(tp, 1e6);
-  if (lib) js << ", \"generated_closed_loop_step_us\": " << json_list(tg, 1e6);
+     << closed_loop_json(tp, tg, lib != nullptr);
   js << ", \"primitives_us\": {";
   for (size_t i = 0; i < prim.size(); ++i) js << (i ? ", " : "") << "\"" << prim[i].name << "\": " << json_list(prim[i].s, 1e6);
   js << "}";

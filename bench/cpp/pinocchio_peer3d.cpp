@@ -31,6 +31,8 @@
 // active-set method of Goldfarb and Idnani with the same slots, tolerances and
 // relaxation phases; the log) transcribes zmpguard/codegen/control_spatial.py
 // and zmpguard/codegen/qp.py.
+// The harness it shares with the planar peer (exchange files, the generated library's
+// functions, timing, the RK4 step) is peer_harness.hpp.
 //
 // Usage:
 //   peer3d run   MODEL INPUT OUTPUT          closed loop from INPUT's x0: xp (3n x N+1), log (nlog x N)
@@ -79,10 +81,9 @@ struct Joints3d {
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea-derivatives.hpp>
 
-#include <dlfcn.h>
+#include "peer_harness.hpp"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -101,9 +102,6 @@ typedef pin::DataTpl<double, 0, zmpg::Joints3d> Data;
 typedef pin::JointModelRevoluteUnalignedTpl<double, 0> Revolute;
 
 namespace {
-
-template <class T>
-inline void escape(T const& v) { asm volatile("" : : "g"(&v) : "memory"); }
 
 struct Link {
   int parent;
@@ -342,7 +340,7 @@ struct Peer {
   MatrixXd Mjj, rows;  // rows: m x n (the QP's rows before scaling)
   VectorXd his, los, khi, klo;
   QP qp;
-  VectorXd k1, k2, k3, k4, xt;
+  Rk4 rk4;
 
   Peer(const char* path, int V_) : V(V_) {
     double g = 9.81;
@@ -371,7 +369,7 @@ struct Peer {
     Mjj.resize(n, n);
     const int m = V + 7 + 2 * n;
     rows.resize(m, n); his.resize(m); los.resize(m); khi.resize(m); klo.resize(m);
-    k1.resize(3 * n); k2 = k1; k3 = k1; k4 = k1; xt = k1;
+    rk4.resize(3 * n);
   }
 
   int nrows() const { return V + 7 + 2 * n; }
@@ -573,13 +571,7 @@ struct Peer {
 
   // One RK4 step of length h with v held.
   void plant_step(const double* xp, const double* vin, double h, double* xnext) {
-    Eigen::Map<const VectorXd> x(xp, 3 * n);
-    xt = x;
-    rhs(xt, vin, k1);
-    xt = x + (h / 2) * k1; rhs(xt, vin, k2);
-    xt = x + (h / 2) * k2; rhs(xt, vin, k3);
-    xt = x + h * k3; rhs(xt, vin, k4);
-    Eigen::Map<VectorXd>(xnext, 3 * n) = x + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4);
+    rk4.step([this](const VectorXd& x, const double* v, VectorXd& out) { rhs(x, v, out); }, xp, vin, h, xnext);
   }
 
   void closed_loop(const double* xp, const double* des, const Params& P, double* xnext, double* log, double* vbuf,
@@ -597,23 +589,14 @@ struct Input {
 };
 
 Input read_input(const char* path) {
-  std::ifstream f(path, std::ios::binary);
-  f.seekg(0, std::ios::end);
-  const long bytes = long(f.tellg());
-  f.seekg(0);
-  std::vector<double> buf(bytes / sizeof(double));
-  f.read(reinterpret_cast<char*>(buf.data()), long(buf.size() * sizeof(double)));
+  const std::vector<double> buf = read_doubles(path, 7);
   Input in;
-  if (buf.size() < 7) { std::fprintf(stderr, "bad input %s\n", path); std::exit(2); }
   in.n = int(buf[0]); in.N = long(buf[1]); in.P = long(buf[2]); in.V = int(buf[3]); in.n_probe = int(buf[4]);
   in.K = int(buf[5]); in.max_iter = int(buf[6]);
   const int n = in.n, V = in.V;
   const size_t nprm = size_t(9 * n + 3 * V + 24);
   const size_t need = 7 + 3 * n + 4 * n * in.N + nprm + in.P + size_t(in.n_probe) * 7 * n;
-  if (buf.size() != need) {
-    std::fprintf(stderr, "input %s has %zu values, expected %zu\n", path, buf.size(), need);
-    std::exit(2);
-  }
+  check_count(path, buf.size(), need);
   const double* p = buf.data() + 7;
   in.x0.assign(p, p + 3 * n); p += 3 * n;
   in.des.assign(p, p + 4 * n * in.N); p += 4 * n * in.N;
@@ -634,48 +617,6 @@ Input read_input(const char* path) {
   return in;
 }
 
-// ------------------------------------------------------------ generated library
-typedef long long casadi_int;
-typedef int (*cfun_t)(const double**, double**, casadi_int*, double*, int);
-typedef int (*cwork_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
-
-struct GenFun {
-  cfun_t f = nullptr;
-  std::vector<const double*> arg;
-  std::vector<double*> res;
-  std::vector<casadi_int> iw;
-  std::vector<double> w;
-  bool load(void* lib, const std::string& name) {
-    f = reinterpret_cast<cfun_t>(dlsym(lib, name.c_str()));
-    cwork_t wk = reinterpret_cast<cwork_t>(dlsym(lib, (name + "_work").c_str()));
-    if (!f || !wk) return false;
-    casadi_int sa = 0, sr = 0, si = 0, sw = 0;
-    wk(&sa, &sr, &si, &sw);
-    arg.assign(size_t(sa) + 1, nullptr); res.assign(size_t(sr) + 1, nullptr);
-    iw.assign(size_t(si) + 1, 0); w.assign(size_t(sw) + 1, 0.0);
-    return true;
-  }
-  int call() { return f(arg.data(), res.data(), iw.data(), w.data(), 0); }
-};
-
-double now() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-std::string json_list(const std::vector<double>& v, double scale) {
-  std::ostringstream s;
-  s.precision(9);
-  s << "[";
-  for (size_t i = 0; i < v.size(); ++i) s << (i ? ", " : "") << v[i] * scale;
-  s << "]";
-  return s.str();
-}
-
-int check_n(const Peer& peer, const Input& in) {
-  if (in.n != peer.n) { std::fprintf(stderr, "input n = %d, model n = %d\n", in.n, peer.n); return 2; }
-  return 0;
-}
-
 Peer* make_peer(const char* model, Input& in) {
   Peer* peer = new Peer(model, in.V);
   peer->qp.init(peer->n, peer->nrows(), in.K, in.max_iter, &in.prm);
@@ -685,22 +626,19 @@ Peer* make_peer(const char* model, Input& in) {
 int cmd_run(const char* model, const char* input, const char* output) {
   Input in = read_input(input);
   Peer& peer = *make_peer(model, in);
-  if (check_n(peer, in)) return 2;
+  if (check_n(in.n, peer.n)) return 2;
   const int n = in.n, nl = peer.nlog();
   std::vector<double> X(size_t(3 * n) * (in.N + 1)), L(size_t(nl) * in.N), vb(n), ub(n);
   std::copy(in.x0.begin(), in.x0.end(), X.begin());
   for (long k = 0; k < in.N; ++k)
     peer.closed_loop(&X[3 * n * k], &in.des[4 * n * k], in.prm, &X[3 * n * (k + 1)], &L[nl * k], vb.data(), ub.data());
-  std::ofstream f(output, std::ios::binary);
-  f.write(reinterpret_cast<const char*>(X.data()), long(X.size() * sizeof(double)));
-  f.write(reinterpret_cast<const char*>(L.data()), long(L.size() * sizeof(double)));
-  return f ? 0 : 3;
+  return write_doubles(output, {&X, &L});
 }
 
 int cmd_steps(const char* model, const char* input, const char* output) {
   Input in = read_input(input);
   Peer& peer = *make_peer(model, in);
-  if (check_n(peer, in)) return 2;
+  if (check_n(in.n, peer.n)) return 2;
   const int n = in.n, nl = peer.nlog();
   const size_t row = size_t(2 * n + nl + 3 * n);
   std::vector<double> out(row * in.n_probe);
@@ -710,15 +648,13 @@ int cmd_steps(const char* model, const char* input, const char* output) {
     peer.controller(xp, xp + 3 * n, in.prm, o, o + n, o + 2 * n);
     peer.plant_step(xp, o, in.prm.dt, o + 2 * n + nl);
   }
-  std::ofstream f(output, std::ios::binary);
-  f.write(reinterpret_cast<const char*>(out.data()), long(out.size() * sizeof(double)));
-  return f ? 0 : 3;
+  return write_doubles(output, {&out});
 }
 
 int cmd_time(const char* model, const char* input, int repeats, const char* libpath) {
   Input in = read_input(input);
   Peer& peer = *make_peer(model, in);
-  if (check_n(peer, in)) return 2;
+  if (check_n(in.n, peer.n)) return 2;
   const int n = in.n, nl = peer.nlog();
   const long N = in.N;
   std::vector<double> X(size_t(3 * n) * (N + 1)), L(size_t(nl) * N), vb(n), ub(n);
@@ -732,38 +668,17 @@ int cmd_time(const char* model, const char* input, int repeats, const char* libp
   void* lib = nullptr;
   GenFun gcl, gct, gps;
   if (libpath) {
-    lib = dlopen(libpath, RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { std::fprintf(stderr, "dlopen %s: %s\n", libpath, dlerror()); return 2; }
+    lib = open_library(libpath);
+    if (!lib) return 2;
     if (!gcl.load(lib, "closed_loop") || !gct.load(lib, "controller") || !gps.load(lib, "plant_step")) {
       std::fprintf(stderr, "no closed_loop / controller / plant_step in %s\n", libpath);
       return 2;
     }
   }
   std::vector<double> GX(size_t(3 * n) * (N + 1)), GL(size_t(nl) * N + 64);
-  auto gen_loop = [&]() {
-    std::copy(in.x0.begin(), in.x0.end(), GX.begin());
-    gcl.arg[2] = in.gen_p.data();
-    for (long k = 0; k < N; ++k) {
-      gcl.arg[0] = &GX[3 * n * k]; gcl.arg[1] = &in.des[4 * n * k];
-      gcl.res[0] = &GX[3 * n * (k + 1)]; gcl.res[1] = &GL[nl * k];
-      gcl.call();
-    }
-    escape(GX);
-  };
-  // Closed loop: A/B pairs interleaved, so that drift of the machine's speed hits both.
+  auto gen_loop = [&]() { gen_closed_loop(gcl, in.x0, in.des, in.gen_p, n, N, nl, GX, GL); };
   std::vector<double> tp, tg;
-  peer_loop();
-  if (lib) gen_loop();
-  for (int r = 0; r < repeats; ++r) {
-    double t0 = now();
-    peer_loop();
-    tp.push_back((now() - t0) / double(N));
-    if (lib) {
-      t0 = now();
-      gen_loop();
-      tg.push_back((now() - t0) / double(N));
-    }
-  }
+  time_closed_loops(peer_loop, gen_loop, lib != nullptr, repeats, N, tp, tg);
   // Controller and plant step at each probe state, interleaved per repeat likewise.
   const double step_s = *std::min_element(tp.begin(), tp.end());
   const long calls = std::max(50L, long(0.02 / step_s));
@@ -810,10 +725,7 @@ int cmd_time(const char* model, const char* input, int repeats, const char* libp
   probes << "]";
   std::ostringstream js;
   js << "{\"n\": " << n << ", \"steps\": " << N << ", \"repeats\": " << repeats << ", \"calls\": " << calls
-     << ", \"eigen\": \"" << EIGEN_WORLD_VERSION << "." << EIGEN_MAJOR_VERSION << "." << EIGEN_MINOR_VERSION << "\""
-     << ", \"pinocchio\": \"" << PINOCCHIO_VERSION << "\""
-     << ", \"closed_loop_step_us\": " << json_list(tp, 1e6);
-  if (lib) js << ", \"generated_closed_loop_step_us\": " << json_list(tg, 1e6);
+     << closed_loop_json(tp, tg, lib != nullptr);
   js << ", \"probes\": " << probes.str() << "}";
   std::cout << js.str() << std::endl;
   return 0;
