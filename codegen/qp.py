@@ -260,6 +260,28 @@ def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = Non
     return ca.Function(f"qp_pick_{mode}", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
+def _gram_solve(N: list, Q: list, g: ca.SX) -> tuple[list, list]:
+    """``(w, r)``: ``w = N g`` (one entry per slot; zero for a free slot, whose normal is
+    zero) and ``r`` solving ``Q r = w`` by the Cholesky factor of the slots' Gram matrix
+    ``Q`` (a free slot holds 1 on its diagonal, so ``Q`` stays positive definite; the pivots
+    are floored at 1e-300). Shared by the steps of both chains and the certificate."""
+    size = len(N)
+    L = [[ca.SX(0)] * size for _ in range(size)]
+    for c in range(size):
+        acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
+        L[c][c] = ca.sqrt(ca.fmax(acc, 1e-300))
+        for i in range(c + 1, size):
+            L[i][c] = (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c]
+    w = [ca.dot(N[k], g) for k in range(size)]
+    y = [ca.SX(0)] * size
+    for i in range(size):
+        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
+    r = [ca.SX(0)] * size
+    for i in reversed(range(size)):
+        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, size)), ca.SX(0))) / L[i][i]
+    return w, r
+
+
 def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
                  soft_p: ca.SX, lam_p: ca.SX) -> tuple:
     """The step along the side ``p`` (signed normal ``g``, bound ``bnd``, softness ``soft_p``,
@@ -267,27 +289,14 @@ def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g:
     1 on the diagonal of a free slot), ``occ`` (occupied), ``sft`` and ``lam`` (their softness
     and multipliers): ``(w, r, dz, gg, full, t, kdrop, infeasible)``.
 
-    ``w = N g``, ``r`` solves ``Q r = w`` (by Cholesky), ``dz = g - N^T r`` is the primal
+    ``w = N g``, ``r`` solves ``Q r = w`` (:func:`_gram_solve`), ``dz = g - N^T r`` is the primal
     direction; ``full`` says whether the step of length ``t`` adds ``p`` (else it drops the
     blocking slot ``kdrop``), and ``infeasible`` that neither can be taken. Shared by
     :func:`_step` (all ``K`` slots) and :func:`_step_used_core` (the slots below ``hw``), so
     the two chains do the same arithmetic in the same order.
     """
     size = len(N)
-    # Cholesky of the slot Gram matrix (free slots hold 1 on the diagonal)
-    L = [[ca.SX(0)] * size for _ in range(size)]
-    for c in range(size):
-        acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
-        L[c][c] = ca.sqrt(ca.fmax(acc, 1e-300))
-        for i in range(c + 1, size):
-            L[i][c] = (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c]
-    w = [ca.dot(N[k], g) for k in range(size)]  # zero for free slots
-    y = [ca.SX(0)] * size
-    for i in range(size):
-        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
-    r = [ca.SX(0)] * size
-    for i in reversed(range(size)):
-        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, size)), ca.SX(0))) / L[i][i]
+    w, r = _gram_solve(N, Q, g)
     dz = g - sum((r[k] * N[k] for k in range(size)), ca.SX.zeros(n))
     gg = ca.dot(g, g)
     denom = ca.dot(g, dz) + soft_p
@@ -677,19 +686,7 @@ def qp_certificate(n: int, m: int) -> ca.Function:
                   ca.SX.zeros(n))
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
-    L = [[ca.SX(0)] * K for _ in range(K)]
-    for j in range(K):
-        acc = Q[j][j] - sum((L[j][k] * L[j][k] for k in range(j)), ca.SX(0))
-        L[j][j] = ca.sqrt(ca.fmax(acc, 1e-300))
-        for i in range(j + 1, K):
-            L[i][j] = (Q[i][j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
-    w = [ca.dot(N[k], g) for k in range(K)]
-    y = [ca.SX(0)] * K
-    for i in range(K):
-        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
-    r = [ca.SX(0)] * K
-    for i in reversed(range(K)):
-        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, K)), ca.SX(0))) / L[i][i]
+    _w, r = _gram_solve(N, Q, g)
     lam = []
     soft_used = ca.SX(0)
     for s in range(2 * m):
