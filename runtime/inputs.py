@@ -77,6 +77,7 @@ __all__ = [
     "parse_xml",
     "check_structure",
     "number",
+    "check_text",
     "check_name",
     "check_source",
     "load_yaml_source",
@@ -547,6 +548,15 @@ def number(value: Any, where: str, error: ErrorClass = DescriptionError, *, lo: 
     if hi is not None and out > hi:
         raise error(f"{out:g}{u} is above the largest accepted value {hi:g}{u}", field=where)
     return out
+
+
+def check_text(value: Any, where: str, error: ErrorClass = DescriptionError, limit: int = 10_000) -> str:
+    """``value`` as text of at most ``limit`` characters, else ``error`` at ``where``."""
+    if not isinstance(value, str):
+        raise error(f"expected text, found {excerpt(value)}", where)
+    if len(value) > limit:
+        raise error(f"{len(value):,} characters; at most {limit:,}", where)
+    return value
 
 
 def check_name(value: Any, where: str, error: ErrorClass = DescriptionError, what: str = "name") -> str:

@@ -493,11 +493,7 @@ def _num(v: Any, where: str, positive: bool = False, bound: float | None = None,
 
 
 def _text(v: Any, where: str, limit: int = 10_000) -> str:
-    if not isinstance(v, str):
-        raise ScenarioError(f"expected text, found {excerpt(v)}", where)
-    if len(v) > limit:
-        raise ScenarioError(f"{len(v):,} characters; at most {limit:,}", where)
-    return v
+    return inputs.check_text(v, where, ScenarioError, limit)
 
 
 def _choice(v: Any, choices: Mapping[str, int], where: str, what: str) -> str:
