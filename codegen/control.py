@@ -965,16 +965,8 @@ def plant_functions(model: PlanarModel) -> dict[str, ca.Function]:
 def closed_loop_function(model: PlanarModel, ctrl: ca.Function | None = None) -> ca.Function:
     """``closed_loop(xp, des, p) -> (xp_next, log)``: controller, then one RK4 step
     of the plant of length ``p.dt`` with v held (zero-order hold)."""
-    n = model.n
     ctrl = controller_function(model) if ctrl is None else ctrl
-    plant = plant_functions(model)["plant_step"]
-    xp = ca.MX.sym("xp", 3 * n)
-    des = ca.MX.sym("des", 4 * n)
-    p = ca.MX.sym("p", layout_size(param_layout(n)))
-    P = _split(p, param_layout(n))
-    v, _u, log = ctrl(xp, des, p)
-    xn = plant(xp, v, P["dt"])
-    return ca.Function("closed_loop", [xp, des, p], [xn, log], ["xp", "des", "p"], ["xp_next", "log"])
+    return closed_loop_with(model.n, ctrl, plant_functions(model)["plant_step"])
 
 
 def impulse_function(model: PlanarModel) -> ca.Function:
