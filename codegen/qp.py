@@ -320,6 +320,19 @@ def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g:
     return w, r, dz, gg, full, t, kdrop, infeasible
 
 
+def _insertion(occ: list, full: ca.SX) -> tuple[list, ca.SX]:
+    """``(ins, overflow)``: on a full step the side enters the first free slot of ``occ``
+    (``ins[k]``: it enters slot ``k``); ``overflow``: a full step found no free slot.
+    Shared by the steps of both chains."""
+    free_before = ca.SX(1.0)
+    ins = []
+    for k in range(len(occ)):
+        here = ca.logic_and(ca.logic_not(occ[k]), free_before > 0.5)
+        ins.append(ca.logic_and(full, here))
+        free_before = _sel(here, 0.0, free_before)
+    return ins, ca.logic_and(full, free_before > 0.5)
+
+
 def _step(d: QPDims) -> ca.Function:
     n, m, K = d.n, d.m, d.K
     st, data, soft, S, D = _inputs(d)
@@ -336,14 +349,7 @@ def _step(d: QPDims) -> ca.Function:
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
     occ = [S["occ"][k] > 0.5 for k in range(K)]
     w, r, dz, gg, full, t, kdrop, infeasible = _step_length(n, N, Q, occ, S["sft"], S["lam"], g, z, bnd, soft_p, lam_p)
-    # the first free slot takes p on a full step
-    free_before = ca.SX(1.0)
-    ins = []
-    for k in range(K):
-        here = ca.logic_and(ca.logic_not(occ[k]), free_before > 0.5)
-        ins.append(ca.logic_and(full, here))
-        free_before = _sel(here, 0.0, free_before)
-    overflow = ca.logic_and(full, free_before > 0.5)  # no free slot left
+    ins, overflow = _insertion(occ, full)
     bad = ca.logic_or(infeasible, overflow)
     drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(K)]
     ok = ca.logic_not(bad)
@@ -483,13 +489,7 @@ def _step_used_core(d: QPDims, j: int) -> ca.Function:
     # the first free slot takes p on a full step: a hole below j, else slot j
     J = min(j + 1, K)  # the slots this step may change
     occ_all = occ + [ca.SX(0)] * (J - j)
-    free_before = ca.SX(1.0)
-    ins = []
-    for k in range(J):
-        here = ca.logic_and(ca.logic_not(occ_all[k]), free_before > 0.5)
-        ins.append(ca.logic_and(full, here))
-        free_before = _sel(here, 0.0, free_before)
-    overflow = ca.logic_and(full, free_before > 0.5)  # possible only with j == K
+    ins, overflow = _insertion(occ_all, full)  # an overflow is possible only with j == K
     bad = ca.logic_or(infeasible, overflow)
     drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(j)] + [ca.SX(0)] * (J - j)
     ok = ca.logic_not(bad)
