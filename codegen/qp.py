@@ -333,6 +333,22 @@ def _insertion(occ: list, full: ca.SX) -> tuple[list, ca.SX]:
     return ins, ca.logic_and(full, free_before > 0.5)
 
 
+def _stepped(S: dict[str, ca.SX], ok: ca.SX, bad: ca.SX, full: ca.SX, t: ca.SX) -> dict[str, ca.SX]:
+    """The state's scalars after a step of length ``t`` (taken when ``ok``; ``bad``: refused,
+    which ends the QP as infeasible): a full step has added the side ``p`` (none is being
+    added any more), a partial one has dropped a slot and goes on adding ``p`` with its
+    multiplier grown by ``t``. Shared by the steps of both chains."""
+    p, lam_p = S["p"], S["lam_p"]
+    return {
+        "p": _sel(ca.logic_and(ok, full), -1.0, p),
+        "lam_p": _sel(ca.logic_and(ok, full), 0.0, _sel(ok, lam_p + t, lam_p)),
+        "adding": _sel(ca.logic_or(bad, full), 0.0, 1.0),
+        "done": _sel(bad, 1.0, 0.0),
+        "infeasible": _sel(bad, 1.0, S["infeasible"]),
+        "steps": S["steps"] + _sel(ok, 1.0, 0.0),
+    }
+
+
 def _step(d: QPDims) -> ca.Function:
     n, m, K = d.n, d.m, d.K
     st, data, soft, S, D = _inputs(d)
@@ -390,13 +406,8 @@ def _step(d: QPDims) -> ca.Function:
         "z": z_new, "N": ca.vertcat(*N_new), "Q": ca.vertcat(*Q_new), "lam": ca.vertcat(*lam_new),
         "occ": ca.vertcat(*occ_new), "sid": ca.vertcat(*sid_new), "sft": ca.vertcat(*sft_new),
         "inset": ca.vertcat(*inset_new),
-        "p": _sel(ca.logic_and(ok, full), -1.0, p),
-        "lam_p": _sel(ca.logic_and(ok, full), 0.0, keep(lam_p + t, lam_p)),
-        "adding": _sel(ca.logic_or(bad, full), 0.0, 1.0),
-        "done": _sel(bad, 1.0, 0.0),
-        "infeasible": _sel(bad, 1.0, S["infeasible"]),
-        "steps": S["steps"] + _sel(ok, 1.0, 0.0),
     })
+    out.update(_stepped(S, ok, bad, full, t))
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
     return ca.Function("qp_step", [st, data, soft], [vec, out["done"]], ["st", "data", "soft"], ["st_out", "done"])
 
@@ -520,13 +531,8 @@ def _step_used_core(d: QPDims, j: int) -> ca.Function:
         "z": keep(z - t * dz, z), "lam": slots("lam", lam_new), "occ": slots("occ", occ_new),
         "sid": slots("sid", sid_new), "sft": slots("sft", sft_new),
         "hw": keep(hw, S["hw"]),
-        "p": _sel(ca.logic_and(ok, full), -1.0, p),
-        "lam_p": _sel(ca.logic_and(ok, full), 0.0, keep(lam_p + t, lam_p)),
-        "adding": _sel(ca.logic_or(bad, full), 0.0, 1.0),
-        "done": _sel(bad, 1.0, 0.0),
-        "infeasible": _sel(bad, 1.0, S["infeasible"]),
-        "steps": S["steps"] + _sel(ok, 1.0, 0.0),
     })
+    out.update(_stepped(S, ok, bad, full, t))
     # the side set changes in qp_post_used (one copy of its O(m) code, not one per case)
     inset_change = ca.vertcat(ca.logic_and(ok, full), ca.logic_and(ok, any_drop), dropped_sid)
     vec = ca.vertcat(*[out[name] for name, _ in lay])
