@@ -13,9 +13,9 @@ import os
 import tempfile
 import threading
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
-__all__ = ["atomic_write", "atomic_write_text", "current_umask", "make_temp_dir"]
+__all__ = ["atomic_write", "atomic_write_text", "write_pngs", "current_umask", "make_temp_dir"]
 
 _UMASK_LOCK = threading.Lock()
 
@@ -58,6 +58,17 @@ def atomic_write(path: "str | os.PathLike[str]", write: Callable[[Any], None], b
 def atomic_write_text(path: "str | os.PathLike[str]", text: str) -> None:
     """:func:`atomic_write` of a text."""
     atomic_write(path, lambda f: f.write(text))
+
+
+def write_pngs(figures: Mapping[str, Any], out: Path, stem: str, dpi: int) -> dict[str, Path]:
+    """Publish each matplotlib figure of ``figures`` (name -> figure) atomically as
+    ``<out>/<stem>_<name>.png`` at ``dpi``; returns name -> path, in the figures' order."""
+    paths = {}
+    for name, fig in figures.items():
+        path = out / f"{stem}_{name}.png"
+        atomic_write(path, lambda f, fig=fig: fig.savefig(f, dpi=dpi, format="png"), binary=True)
+        paths[name] = path
+    return paths
 
 
 def make_temp_dir(prefix: str, dir: "str | os.PathLike[str] | None" = None) -> Path:  # noqa: A002

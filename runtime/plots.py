@@ -203,7 +203,7 @@ def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_d
                  reference: SimulationResult | None = None, stem: str | None = None) -> dict[str, Path]:
     """Write the ZMP, snapshot, joint and mode figures of one run (``reference``, if
     given, drawn grey beside it) as ``<stem>_<figure>.png``; returns figure name -> path."""
-    from zmpguard.runtime.files import atomic_write
+    from zmpguard.runtime.files import write_pngs
 
     for r in (res, reference):
         if r is not None and len(r.zmp) == 0:
@@ -219,9 +219,4 @@ def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_d
         from zmpguard.runtime.constraint_plots import plot_active
 
         figs["active"] = plot_active(res)
-    paths = {}
-    for name, fig in figs.items():
-        path = out / f"{stem}_{name}.png"
-        atomic_write(path, lambda f, fig=fig: fig.savefig(f, dpi=130, format="png"), binary=True)
-        paths[name] = path
-    return paths
+    return write_pngs(figs, out, stem, 130)

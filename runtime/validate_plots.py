@@ -140,15 +140,10 @@ def plot_validation_snapshots(res: ValidationResult, segments: Sequence[Sequence
 def save_validation_figures(res: ValidationResult, segments: Sequence[Sequence[int]],
                             out_dir: "str | Path") -> dict[str, Path]:
     """Write ``<scenario>_mujoco_{cop,foot,snapshots}.png``; returns figure name -> path."""
-    from zmpguard.runtime.files import atomic_write
+    from zmpguard.runtime.files import write_pngs
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{res.summary['scenario']}_mujoco"
     figs = {"cop": plot_cop_vs_zmp(res), "foot": plot_foot(res), "snapshots": plot_validation_snapshots(res, segments)}
-    paths = {}
-    for name, fig in figs.items():
-        path = out / f"{stem}_{name}.png"
-        atomic_write(path, lambda f, fig=fig: fig.savefig(f, dpi=120, format="png"), binary=True)
-        paths[name] = path
-    return paths
+    return write_pngs(figs, out, stem, 120)
