@@ -31,7 +31,7 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
-from zmpguard.runtime.simulate import RECOVERY_TOL, ZMP_TOL
+from zmpguard.runtime.simulate import RECOVERY_TOL, ZMP_TOL, read_run_file
 from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -312,11 +312,7 @@ def load_spatial_result(path: "str | Path") -> SpatialResult:
         SimulationError: not a readable 3-D run (one line, with what to give instead).
     """
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard simulate --out") from None
+    d = read_run_file(path, set(), "simulate", "")  # the keys a 3-D run needs are checked next
     if not is_spatial_npz(d):
         raise SimulationError(f"{path} is not a saved 3-D run (it needs zmp, wrench, q, active, edges_active and "
                               "support_polygon); give a .npz written by zmpguard simulate ROBOT3D --out")
