@@ -38,6 +38,8 @@ ALLOWED_BY_NAME = {
     "zmpguard.runtime.inputs", "zmpguard.codegen.validity",
     # the description parser's field checks, shared with the spatial layout (no CasADi)
     "zmpguard.codegen.description_fields",
+    # the names and text of the bundled YAML files (importlib.resources only)
+    "zmpguard.runtime.bundled",
 }
 
 
