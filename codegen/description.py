@@ -40,7 +40,6 @@ import copy
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -57,8 +56,8 @@ from zmpguard.codegen.description_fields import (  # the shared checks, under th
     where as _where,
 )
 from zmpguard.codegen.description_fields import DEFAULT_MOTOR_K, MAX_ANGLE, MAX_INERTIA
-from zmpguard.codegen.description_fields import OPTIONAL_LIMITS as _OPTIONAL_LIMITS
 from zmpguard.runtime import inputs
+from zmpguard.runtime.bundled import bundled_names, bundled_text
 from zmpguard.runtime.errors import DescriptionError
 from zmpguard.runtime.inputs import excerpt
 
@@ -147,38 +146,14 @@ class RobotDescription(_fields.TreeViews[Link]):
     # ------------------------------------------------------------ conversion
     def to_dict(self) -> dict[str, Any]:
         """A plain dict in the YAML layout (round-trips through :meth:`from_dict`)."""
-        links = []
-        for lk in self.links:
-            d: dict[str, Any] = {"name": lk.name}
-            if lk.parent is not None and lk.joint is not None:
-                j = lk.joint
-                d["parent"] = lk.parent
-                d["joint"] = {
-                    "name": j.name,
-                    "origin": [j.origin[0], j.origin[1]],
-                    "pitch": j.pitch,
-                    "axis": "y" if j.axis > 0 else "-y",
-                    "limits": [j.lower, j.upper],
-                    "K": j.K,
-                }
-                for key in _OPTIONAL_LIMITS:
-                    if getattr(j, key) is not None:
-                        d["joint"][key] = getattr(j, key)
-            d["mass"] = lk.mass
-            d["com"] = [lk.com[0], lk.com[1]]
-            d["inertia"] = lk.inertia
-            if lk.points:
-                d["points"] = {k: [v[0], v[1]] for k, v in lk.points.items()}
-            links.append(d)
-        out: dict[str, Any] = {"name": self.name}
-        if self.description:
-            out["description"] = self.description
-        out["gravity"] = self.gravity
-        out["support"] = [self.support[0], self.support[1]]
-        out["links"] = links
-        if self.provenance:
-            out["provenance"] = copy.deepcopy(dict(self.provenance))
-        return out
+        return _fields.tree_dict(
+            self,
+            support=[self.support[0], self.support[1]],
+            joint_geometry=lambda j: {"origin": [j.origin[0], j.origin[1]], "pitch": j.pitch,
+                                      "axis": "y" if j.axis > 0 else "-y"},
+            link_body=lambda lk: {"com": [lk.com[0], lk.com[1]], "inertia": lk.inertia},
+            point=lambda v: [v[0], v[1]],
+        )
 
     def to_yaml(self) -> str:
         """The description as YAML text."""
@@ -312,16 +287,12 @@ def _assemble(
 # ------------------------------------------------------------------- loading
 def bundled_robots() -> list[str]:
     """Names of the robots shipped with zmpguard."""
-    root = resources.files("zmpguard.codegen") / "robots"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+    return bundled_names("zmpguard.codegen", "robots")
 
 
 def bundled_spatial_robots() -> list[str]:
     """Names of the spatial (3-D) robots shipped with zmpguard (codegen/robots_spatial)."""
-    root = resources.files("zmpguard.codegen") / "robots_spatial"
-    if not root.is_dir():
-        return []
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+    return bundled_names("zmpguard.codegen", "robots_spatial")
 
 
 def load_description(
@@ -341,16 +312,15 @@ def load_description(
         return _parse(text_source, "description")
     path = Path(text_source)
     if not path.suffix and not path.exists() and text_source in bundled_spatial_robots():
-        res = resources.files("zmpguard.codegen") / "robots_spatial" / f"{text_source}.yaml"
-        return RobotDescription.from_yaml(res.read_text(encoding="utf-8"), source=text_source)
+        return RobotDescription.from_yaml(bundled_text("zmpguard.codegen", "robots_spatial", text_source),
+                                          source=text_source)
     if not path.suffix and not path.exists():
         names = bundled_robots() + bundled_spatial_robots()
         if text_source not in names:
             raise DescriptionError(
                 f"{excerpt(text_source)} is neither a file nor a bundled robot; bundled: {', '.join(names)}"
             )
-        res = resources.files("zmpguard.codegen") / "robots" / f"{text_source}.yaml"
-        return RobotDescription.from_yaml(res.read_text(encoding="utf-8"), source=text_source)
+        return RobotDescription.from_yaml(bundled_text("zmpguard.codegen", "robots", text_source), source=text_source)
     if not path.exists():
         raise DescriptionError(f"no such description file: {path}")
     text = inputs.read_text(path, inputs.MAX_XML_BYTES, DescriptionError, what="description file")

@@ -142,6 +142,32 @@ def _inputs(d: QPDims) -> tuple[ca.SX, ca.SX, ca.SX, dict[str, ca.SX], dict[str,
     return st, data, soft, _split(st, state_layout(d)), D
 
 
+def _picked(S: dict[str, ca.SX], best: ca.SX, idx: ca.SX, worst_active: ca.SX) -> tuple[dict[str, ca.SX], ca.SX]:
+    """The state after a pick that found the most violated side ``idx`` (by ``best``) and
+    ``worst_active``, the largest violation of an active hard side: ``(out, done)``.
+
+    While a side is being added (a partial step was taken) it stays the side; else the side
+    found is, when violated by more than ``TOL_V``, and with none the QP is done, refused as
+    infeasible if an active hard side has drifted off its bound. A state already done passes
+    unchanged. Shared by :func:`_pick` and :func:`_pick_lean`, so both decide alike.
+    """
+    found = best > TOL_V
+    adding = S["adding"] > 0.5
+    p = _sel(adding, S["p"], _sel(found, idx, -1.0))
+    lam_p = _sel(adding, S["lam_p"], 0.0)
+    done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
+    # rounding in a nearly dependent active set shows here: refuse rather than return it
+    broken = ca.logic_and(done, worst_active > TOL_A)
+    out = dict(S)
+    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
+    out["infeasible"] = _sel(broken, 1.0, S["infeasible"])
+    # a state that a refused step marked done passes unchanged
+    was_done = S["done"] > 0.5
+    for k in ("p", "lam_p", "adding", "done", "infeasible"):
+        out[k] = _sel(was_done, S[k], out[k])
+    return out, ca.logic_or(was_done, done)
+
+
 def _pick(d: QPDims) -> ca.Function:
     n, m = d.n, d.m
     st, data, soft, S, D = _inputs(d)
@@ -163,21 +189,7 @@ def _pick(d: QPDims) -> ca.Function:
         better = v > best
         best = _sel(better, v, best)
         idx = _sel(better, s, idx)
-    found = best > TOL_V
-    adding = S["adding"] > 0.5
-    p = _sel(adding, S["p"], _sel(found, idx, -1.0))
-    lam_p = _sel(adding, S["lam_p"], 0.0)
-    done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
-    # rounding in a nearly dependent active set shows here: refuse rather than return it
-    broken = ca.logic_and(done, worst_active > TOL_A)
-    out = dict(S)
-    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
-    out["infeasible"] = _sel(broken, 1.0, S["infeasible"])
-    # a state that a refused step marked done passes unchanged
-    was_done = S["done"] > 0.5
-    for k in ("p", "lam_p", "adding", "done", "infeasible"):
-        out[k] = _sel(was_done, S[k], out[k])
-    done = ca.logic_or(was_done, done)
+    out, done = _picked(S, best, idx, worst_active)
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
     return ca.Function("qp_pick", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
 
@@ -238,19 +250,7 @@ def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = Non
     while len(worst) > 1:  # an active hard side must hold with equality (the max, in any order)
         worst = [ca.fmax(worst[k], worst[k + 1]) for k in range(0, len(worst) - 1, 2)] + worst[len(worst) - len(worst) % 2:]
     worst_active = ca.fmax(ca.SX(0.0), worst[0]) if worst else ca.SX(0.0)
-    found = best > TOL_V
-    adding = S["adding"] > 0.5
-    p = _sel(adding, S["p"], _sel(found, idx, -1.0))
-    lam_p = _sel(adding, S["lam_p"], 0.0)
-    done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
-    broken = ca.logic_and(done, worst_active > TOL_A)
-    out = dict(S)
-    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
-    out["infeasible"] = _sel(broken, 1.0, S["infeasible"])
-    was_done = S["done"] > 0.5
-    for k in ("p", "lam_p", "adding", "done", "infeasible"):
-        out[k] = _sel(was_done, S[k], out[k])
-    done = ca.logic_or(was_done, done)
+    out, done = _picked(S, best, idx, worst_active)
     if mode == "first" and d.used:
         on = ca.SX(0)
         for i in optional or ():
@@ -258,6 +258,95 @@ def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = Non
         out["opt"] = on
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
     return ca.Function(f"qp_pick_{mode}", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
+
+
+def _gram_solve(N: list, Q: list, g: ca.SX) -> tuple[list, list]:
+    """``(w, r)``: ``w = N g`` (one entry per slot; zero for a free slot, whose normal is
+    zero) and ``r`` solving ``Q r = w`` by the Cholesky factor of the slots' Gram matrix
+    ``Q`` (a free slot holds 1 on its diagonal, so ``Q`` stays positive definite; the pivots
+    are floored at 1e-300). Shared by the steps of both chains and the certificate."""
+    size = len(N)
+    L = [[ca.SX(0)] * size for _ in range(size)]
+    for c in range(size):
+        acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
+        L[c][c] = ca.sqrt(ca.fmax(acc, 1e-300))
+        for i in range(c + 1, size):
+            L[i][c] = (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c]
+    w = [ca.dot(N[k], g) for k in range(size)]
+    y = [ca.SX(0)] * size
+    for i in range(size):
+        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
+    r = [ca.SX(0)] * size
+    for i in reversed(range(size)):
+        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, size)), ca.SX(0))) / L[i][i]
+    return w, r
+
+
+def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
+                 soft_p: ca.SX, lam_p: ca.SX) -> tuple:
+    """The step along the side ``p`` (signed normal ``g``, bound ``bnd``, softness ``soft_p``,
+    multiplier so far ``lam_p``) on the slots ``N`` (their normals), ``Q`` (their Gram matrix,
+    1 on the diagonal of a free slot), ``occ`` (occupied), ``sft`` and ``lam`` (their softness
+    and multipliers): ``(w, r, dz, gg, full, t, kdrop, infeasible)``.
+
+    ``w = N g``, ``r`` solves ``Q r = w`` (:func:`_gram_solve`), ``dz = g - N^T r`` is the primal
+    direction; ``full`` says whether the step of length ``t`` adds ``p`` (else it drops the
+    blocking slot ``kdrop``), and ``infeasible`` that neither can be taken. Shared by
+    :func:`_step` (all ``K`` slots) and :func:`_step_used_core` (the slots below ``hw``), so
+    the two chains do the same arithmetic in the same order.
+    """
+    size = len(N)
+    w, r = _gram_solve(N, Q, g)
+    dz = g - sum((r[k] * N[k] for k in range(size)), ca.SX.zeros(n))
+    gg = ca.dot(g, g)
+    denom = ca.dot(g, dz) + soft_p
+    viol = ca.dot(g, z) - bnd - soft_p * lam_p
+    # at most n hard sides can be independent: with n active, a hard p is dependent
+    hard_count = sum((_sel(ca.logic_and(occ[k], sft[k] == 0), 1.0, 0.0) for k in range(size)), ca.SX(0))
+    room = ca.logic_or(hard_count < n - 0.5, soft_p > 0)
+    full_ok = ca.logic_and(denom > TOL_D * (gg + soft_p), room)
+    t1 = _sel(full_ok, viol / _sel(full_ok, denom, 1.0), BIG)
+    t2 = ca.SX(BIG)
+    kdrop = ca.SX(-1.0)
+    for k in range(size):
+        blocks = ca.logic_and(occ[k], r[k] > TOL_R)
+        ratio = _sel(blocks, lam[k] / _sel(blocks, r[k], 1.0), BIG)
+        better = ratio < t2
+        t2 = _sel(better, ratio, t2)
+        kdrop = _sel(better, k, kdrop)
+    infeasible = ca.logic_and(ca.logic_not(full_ok), t2 >= BIG)
+    full = ca.logic_and(full_ok, t1 <= t2)
+    t = _sel(infeasible, 0.0, ca.fmin(t1, t2))
+    return w, r, dz, gg, full, t, kdrop, infeasible
+
+
+def _insertion(occ: list, full: ca.SX) -> tuple[list, ca.SX]:
+    """``(ins, overflow)``: on a full step the side enters the first free slot of ``occ``
+    (``ins[k]``: it enters slot ``k``); ``overflow``: a full step found no free slot.
+    Shared by the steps of both chains."""
+    free_before = ca.SX(1.0)
+    ins = []
+    for k in range(len(occ)):
+        here = ca.logic_and(ca.logic_not(occ[k]), free_before > 0.5)
+        ins.append(ca.logic_and(full, here))
+        free_before = _sel(here, 0.0, free_before)
+    return ins, ca.logic_and(full, free_before > 0.5)
+
+
+def _stepped(S: dict[str, ca.SX], ok: ca.SX, bad: ca.SX, full: ca.SX, t: ca.SX) -> dict[str, ca.SX]:
+    """The state's scalars after a step of length ``t`` (taken when ``ok``; ``bad``: refused,
+    which ends the QP as infeasible): a full step has added the side ``p`` (none is being
+    added any more), a partial one has dropped a slot and goes on adding ``p`` with its
+    multiplier grown by ``t``. Shared by the steps of both chains."""
+    p, lam_p = S["p"], S["lam_p"]
+    return {
+        "p": _sel(ca.logic_and(ok, full), -1.0, p),
+        "lam_p": _sel(ca.logic_and(ok, full), 0.0, _sel(ok, lam_p + t, lam_p)),
+        "adding": _sel(ca.logic_or(bad, full), 0.0, 1.0),
+        "done": _sel(bad, 1.0, 0.0),
+        "infeasible": _sel(bad, 1.0, S["infeasible"]),
+        "steps": S["steps"] + _sel(ok, 1.0, 0.0),
+    }
 
 
 def _step(d: QPDims) -> ca.Function:
@@ -275,48 +364,8 @@ def _step(d: QPDims) -> ca.Function:
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
     occ = [S["occ"][k] > 0.5 for k in range(K)]
-    # Cholesky of the slot Gram matrix (free slots hold 1 on the diagonal)
-    L = [[ca.SX(0)] * K for _ in range(K)]
-    for j in range(K):
-        acc = Q[j][j] - sum((L[j][k] * L[j][k] for k in range(j)), ca.SX(0))
-        L[j][j] = ca.sqrt(ca.fmax(acc, 1e-300))
-        for i in range(j + 1, K):
-            L[i][j] = (Q[i][j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
-    w = [ca.dot(N[k], g) for k in range(K)]  # zero for free slots
-    y = [ca.SX(0)] * K
-    for i in range(K):
-        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
-    r = [ca.SX(0)] * K
-    for i in reversed(range(K)):
-        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, K)), ca.SX(0))) / L[i][i]
-    dz = g - sum((r[k] * N[k] for k in range(K)), ca.SX.zeros(n))
-    gg = ca.dot(g, g)
-    denom = ca.dot(g, dz) + soft_p
-    viol = ca.dot(g, z) - bnd - soft_p * lam_p
-    # at most n hard sides can be independent: with n active, a hard p is dependent
-    hard_count = sum((_sel(ca.logic_and(occ[k], S["sft"][k] == 0), 1.0, 0.0) for k in range(K)), ca.SX(0))
-    room = ca.logic_or(hard_count < n - 0.5, soft_p > 0)
-    full_ok = ca.logic_and(denom > TOL_D * (gg + soft_p), room)
-    t1 = _sel(full_ok, viol / _sel(full_ok, denom, 1.0), BIG)
-    t2 = ca.SX(BIG)
-    kdrop = ca.SX(-1.0)
-    for k in range(K):
-        blocks = ca.logic_and(occ[k], r[k] > TOL_R)
-        ratio = _sel(blocks, S["lam"][k] / _sel(blocks, r[k], 1.0), BIG)
-        better = ratio < t2
-        t2 = _sel(better, ratio, t2)
-        kdrop = _sel(better, k, kdrop)
-    infeasible = ca.logic_and(ca.logic_not(full_ok), t2 >= BIG)
-    full = ca.logic_and(full_ok, t1 <= t2)
-    t = _sel(infeasible, 0.0, ca.fmin(t1, t2))
-    # the first free slot takes p on a full step
-    free_before = ca.SX(1.0)
-    ins = []
-    for k in range(K):
-        here = ca.logic_and(ca.logic_not(occ[k]), free_before > 0.5)
-        ins.append(ca.logic_and(full, here))
-        free_before = _sel(here, 0.0, free_before)
-    overflow = ca.logic_and(full, free_before > 0.5)  # no free slot left
+    w, r, dz, gg, full, t, kdrop, infeasible = _step_length(n, N, Q, occ, S["sft"], S["lam"], g, z, bnd, soft_p, lam_p)
+    ins, overflow = _insertion(occ, full)
     bad = ca.logic_or(infeasible, overflow)
     drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(K)]
     ok = ca.logic_not(bad)
@@ -357,13 +406,8 @@ def _step(d: QPDims) -> ca.Function:
         "z": z_new, "N": ca.vertcat(*N_new), "Q": ca.vertcat(*Q_new), "lam": ca.vertcat(*lam_new),
         "occ": ca.vertcat(*occ_new), "sid": ca.vertcat(*sid_new), "sft": ca.vertcat(*sft_new),
         "inset": ca.vertcat(*inset_new),
-        "p": _sel(ca.logic_and(ok, full), -1.0, p),
-        "lam_p": _sel(ca.logic_and(ok, full), 0.0, keep(lam_p + t, lam_p)),
-        "adding": _sel(ca.logic_or(bad, full), 0.0, 1.0),
-        "done": _sel(bad, 1.0, 0.0),
-        "infeasible": _sel(bad, 1.0, S["infeasible"]),
-        "steps": S["steps"] + _sel(ok, 1.0, 0.0),
     })
+    out.update(_stepped(S, ok, bad, full, t))
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
     return ca.Function("qp_step", [st, data, soft], [vec, out["done"]], ["st", "data", "soft"], ["st_out", "done"])
 
@@ -451,48 +495,12 @@ def _step_used_core(d: QPDims, j: int) -> ca.Function:
         Q[k][k] = _sel(occ[k], ca.dot(N[k], N[k]) + S["sft"][k], 1.0)
         for l in range(k):
             Q[k][l] = Q[l][k] = ca.dot(N[l], N[k])
-    L = [[ca.SX(0)] * j for _ in range(j)]
-    for c in range(j):
-        acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
-        L[c][c] = ca.sqrt(ca.fmax(acc, 1e-300))
-        for i in range(c + 1, j):
-            L[i][c] = (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c]
-    w = [ca.dot(N[k], g) for k in range(j)]
-    y = [ca.SX(0)] * j
-    for i in range(j):
-        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
-    r = [ca.SX(0)] * j
-    for i in reversed(range(j)):
-        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, j)), ca.SX(0))) / L[i][i]
-    dz = g - sum((r[k] * N[k] for k in range(j)), ca.SX.zeros(n))
-    gg = ca.dot(g, g)
-    denom = ca.dot(g, dz) + soft_p
-    viol = ca.dot(g, z) - bnd - soft_p * lam_p
-    hard_count = sum((_sel(ca.logic_and(occ[k], S["sft"][k] == 0), 1.0, 0.0) for k in range(j)), ca.SX(0))
-    room = ca.logic_or(hard_count < n - 0.5, soft_p > 0)
-    full_ok = ca.logic_and(denom > TOL_D * (gg + soft_p), room)
-    t1 = _sel(full_ok, viol / _sel(full_ok, denom, 1.0), BIG)
-    t2 = ca.SX(BIG)
-    kdrop = ca.SX(-1.0)
-    for k in range(j):
-        blocks = ca.logic_and(occ[k], r[k] > TOL_R)
-        ratio = _sel(blocks, S["lam"][k] / _sel(blocks, r[k], 1.0), BIG)
-        better = ratio < t2
-        t2 = _sel(better, ratio, t2)
-        kdrop = _sel(better, k, kdrop)
-    infeasible = ca.logic_and(ca.logic_not(full_ok), t2 >= BIG)
-    full = ca.logic_and(full_ok, t1 <= t2)
-    t = _sel(infeasible, 0.0, ca.fmin(t1, t2))
+    _w, r, dz, gg, full, t, kdrop, infeasible = _step_length(n, N, Q, occ, S["sft"], S["lam"], g, z, bnd, soft_p,
+                                                             lam_p)
     # the first free slot takes p on a full step: a hole below j, else slot j
     J = min(j + 1, K)  # the slots this step may change
     occ_all = occ + [ca.SX(0)] * (J - j)
-    free_before = ca.SX(1.0)
-    ins = []
-    for k in range(J):
-        here = ca.logic_and(ca.logic_not(occ_all[k]), free_before > 0.5)
-        ins.append(ca.logic_and(full, here))
-        free_before = _sel(here, 0.0, free_before)
-    overflow = ca.logic_and(full, free_before > 0.5)  # possible only with j == K
+    ins, overflow = _insertion(occ_all, full)  # an overflow is possible only with j == K
     bad = ca.logic_or(infeasible, overflow)
     drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(j)] + [ca.SX(0)] * (J - j)
     ok = ca.logic_not(bad)
@@ -523,13 +531,8 @@ def _step_used_core(d: QPDims, j: int) -> ca.Function:
         "z": keep(z - t * dz, z), "lam": slots("lam", lam_new), "occ": slots("occ", occ_new),
         "sid": slots("sid", sid_new), "sft": slots("sft", sft_new),
         "hw": keep(hw, S["hw"]),
-        "p": _sel(ca.logic_and(ok, full), -1.0, p),
-        "lam_p": _sel(ca.logic_and(ok, full), 0.0, keep(lam_p + t, lam_p)),
-        "adding": _sel(ca.logic_or(bad, full), 0.0, 1.0),
-        "done": _sel(bad, 1.0, 0.0),
-        "infeasible": _sel(bad, 1.0, S["infeasible"]),
-        "steps": S["steps"] + _sel(ok, 1.0, 0.0),
     })
+    out.update(_stepped(S, ok, bad, full, t))
     # the side set changes in qp_post_used (one copy of its O(m) code, not one per case)
     inset_change = ca.vertcat(ca.logic_and(ok, full), ca.logic_and(ok, any_drop), dropped_sid)
     vec = ca.vertcat(*[out[name] for name, _ in lay])
@@ -689,19 +692,7 @@ def qp_certificate(n: int, m: int) -> ca.Function:
                   ca.SX.zeros(n))
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
-    L = [[ca.SX(0)] * K for _ in range(K)]
-    for j in range(K):
-        acc = Q[j][j] - sum((L[j][k] * L[j][k] for k in range(j)), ca.SX(0))
-        L[j][j] = ca.sqrt(ca.fmax(acc, 1e-300))
-        for i in range(j + 1, K):
-            L[i][j] = (Q[i][j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
-    w = [ca.dot(N[k], g) for k in range(K)]
-    y = [ca.SX(0)] * K
-    for i in range(K):
-        y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
-    r = [ca.SX(0)] * K
-    for i in reversed(range(K)):
-        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, K)), ca.SX(0))) / L[i][i]
+    _w, r = _gram_solve(N, Q, g)
     lam = []
     soft_used = ca.SX(0)
     for s in range(2 * m):

@@ -38,13 +38,13 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from zmpguard.runtime import inputs
+from zmpguard.runtime.bundled import bundled_names, bundled_text
 from zmpguard.runtime.errors import ParameterError, ScenarioError
 from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.params import (
@@ -473,31 +473,17 @@ class Scenario:
 
 def bundled_scenarios() -> list[str]:
     """Names of the scenarios shipped with zmpguard."""
-    root = resources.files("zmpguard.runtime") / "scenarios"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+    return bundled_names("zmpguard.runtime", "scenarios")
 
 
 def _bundled_text(name: str) -> str:
-    return (resources.files("zmpguard.runtime") / "scenarios" / f"{name}.yaml").read_text(encoding="utf-8")
+    return bundled_text("zmpguard.runtime", "scenarios", name)
 
 
 def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:
-    text_source = inputs.check_source(source, "scenario", "scenario", ScenarioError)
-    if not isinstance(text_source, str):
-        return text_source, "scenario"
-    path = Path(text_source)
-    if path.exists():
-        text = inputs.read_text(path, inputs.MAX_YAML_BYTES, ScenarioError, what="scenario file")
-        where = str(path)
-    elif not path.suffix and text_source in bundled_scenarios():
-        text, where = _bundled_text(text_source), text_source
-    else:
-        raise ScenarioError(f"{excerpt(text_source)} is neither a scenario file nor a bundled scenario; "
-                            f"bundled: {', '.join(bundled_scenarios())}")
-    data = inputs.load_yaml(text, where, ScenarioError)
-    if not isinstance(data, Mapping):
-        raise ScenarioError(f"{where}: expected a mapping at the top level, found {type(data).__name__}")
-    return data, where
+    return inputs.load_yaml_source(source, "scenario", ScenarioError, bundled=bundled_scenarios,
+                                   bundled_text=_bundled_text,
+                                   not_found=" is neither a scenario file nor a bundled scenario")
 
 
 def _num(v: Any, where: str, positive: bool = False, bound: float | None = None, unit: str = "") -> float:
@@ -507,11 +493,7 @@ def _num(v: Any, where: str, positive: bool = False, bound: float | None = None,
 
 
 def _text(v: Any, where: str, limit: int = 10_000) -> str:
-    if not isinstance(v, str):
-        raise ScenarioError(f"expected text, found {excerpt(v)}", where)
-    if len(v) > limit:
-        raise ScenarioError(f"{len(v):,} characters; at most {limit:,}", where)
-    return v
+    return inputs.check_text(v, where, ScenarioError, limit)
 
 
 def _choice(v: Any, choices: Mapping[str, int], where: str, what: str) -> str:
