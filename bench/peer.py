@@ -310,7 +310,9 @@ class PinocchioCppPeer(PeerProcess):
 
     def run(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The closed loop over ``des.shape[1]`` steps from ``x0`` (no pushes):
-        ``(xp (3n, N+1), log (4n+6, N))`` in the log layout of codegen/control.py."""
+        ``(xp (3n, N+1), log (4n+6, N))``: the log is the first ``4n+6`` entries of
+        codegen/control.py's log layout (``r`` to ``fx``; the QP's and the capture point's
+        entries after them are the build's alone)."""
         N = np.asarray(des).reshape(4 * self.n, -1).shape[1]
         return self._run(self._input(x0, des, p, None, "run"), N)
 

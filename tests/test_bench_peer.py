@@ -153,7 +153,8 @@ def test_compiled_peer_reproduces_the_compiled_trajectory(tmp_path):
     xp, lg = whole(b, S)
     peer = PinocchioCppPeer(exe, b.description, b.param_layout, tmp_path)
     X, L = peer.run(S.x0, S.des[:, :200], S.p)
-    assert np.max(np.abs(X - xp[:, :201])) < 1e-9 and np.allclose(L, lg[:, :200], atol=1e-7)
+    assert L.shape[0] == peer.n_log  # the peer logs the first 4n+6 entries of the build's log
+    assert np.max(np.abs(X - xp[:, :201])) < 1e-9 and np.allclose(L, lg[:peer.n_log, :200], atol=1e-7)
     k = min(S.pushes)
     X, L = peer.run(xp[:, k], S.des[:, k:k + 300], S.p)
     assert np.max(np.abs(X - xp[:, k:k + 301])) < 1e-9
