@@ -300,9 +300,10 @@ def _one_leg_push_with_capture(h8, block: dict):
     """one_leg_push with its ``controller.capture`` block replaced by ``block``, loaded."""
     import yaml
 
-    from zmpguard.runtime.scenario import _bundled_text, load_scenario
+    from zmpguard.runtime.bundled import bundled_text
+    from zmpguard.runtime.scenario import load_scenario
 
-    d = yaml.safe_load(_bundled_text("one_leg_push"))
+    d = yaml.safe_load(bundled_text("zmpguard.runtime", "scenarios", "one_leg_push"))
     d["controller"]["capture"] = block
     return load_scenario(d, h8.joint_names, h8.point_names, tuple(h8.support))
 
