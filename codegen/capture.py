@@ -141,7 +141,9 @@ def capture_rates(model: PlanarModel) -> ca.Function:
     alpha = ca.SX.sym("alpha")
     xi, omega0 = capture_point_expr(model)
     mass = float(model.description.total_mass)
-    xi_a = xi + alpha * centroidal_momentum_expr(model) / (mass * s["com"][1] * omega0)
+    # the centroidal momentum L and its scale to a capture-point shift (m): L / (m c_z omega0)
+    L, L_scale = centroidal_momentum_expr(model), mass * s["com"][1] * omega0
+    xi_a = xi + alpha * L / L_scale
     outs: list = [xi, omega0]
     zero = ca.SX.zeros(n)
     for h in (lo - xi_a, xi_a - hi):
@@ -153,7 +155,7 @@ def capture_rates(model: PlanarModel) -> ca.Function:
         outs += [y, G.T, kappa]
     # how far the body is from rest, in the capture point's units: the CoM's share
     # |xi - c_x| = |c_x'|/omega0 and the limbs' |L|/(m c_z omega0) (both 0 at rest)
-    motion = ca.fabs(xi - s["com"][0]) + ca.fabs(centroidal_momentum_expr(model)) / (mass * s["com"][1] * omega0)
+    motion = ca.fabs(xi - s["com"][0]) + ca.fabs(L) / L_scale
     outs += [xi_a, motion]
     return ca.Function("capture_rates", [q, qd, qdd, lam, lo, hi, alpha], outs,
                        ["q", "qd", "qdd", "lam_c", "lo", "hi", "alpha"],
@@ -191,7 +193,7 @@ def capture_functions(model: PlanarModel) -> dict[str, ca.Function]:
 
 
 def held_nominal(u_nom: ca.SX, qd: ca.SX, qdd: ca.SX, KD: ca.SX, KA: ca.SX, cp_y: ca.SX, hold: ca.SX,
-                 on: ca.SX, motion: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
+                 on: ca.SX, motion: ca.SX) -> tuple[ca.SX, ca.SX]:
     """The nominal jerk of ``law: capture``: ``(u, s)`` with ``u = s u_nom + (1 - s) u_hold``.
 
     ``u_hold = -K_A q'' - K_D q'`` is the jerk-form nominal with the posture target at the
@@ -199,8 +201,7 @@ def held_nominal(u_nom: ca.SX, qd: ca.SX, qdd: ca.SX, KD: ca.SX, KA: ca.SX, cp_y
     are, with the nominal's own damping poles). The blend ``s = clip(-cp_y / hold, 0, 1)``
     (``cp_y`` the capture condition's invariance function, m; ``hold`` m) is 1 while the
     capture point is at least ``hold`` inside its interval and 0 once it is on or beyond it.
-    With ``motion`` (m, :func:`capture_rates`) the hold is also released as the body comes
-    to rest, ``s = max(clip(-cp_y / hold, 0, 1), clip(1 - motion / hold, 0, 1))``: a robot
+    The hold is also released as the body comes to rest (``motion``, m, :func:`capture_rates`), ``s = max(clip(-cp_y / hold, 0, 1), clip(1 - motion / hold, 0, 1))``: a robot
     that came to rest with its capture point on the bound is captured, and without the
     release the frozen posture target would keep it there for good (the soft capture row
     alone never moves it back inside).
@@ -216,9 +217,7 @@ def held_nominal(u_nom: ca.SX, qd: ca.SX, qdd: ca.SX, KD: ca.SX, KA: ca.SX, cp_y
     pace the capture row allows. ``hold = 0`` (or ``on`` false) leaves ``u_nom`` unchanged.
     ``s`` is a function of the state alone (the compiled step keeps no memory)."""
     h = ca.if_else(hold > 0, hold, 1.0)
-    blend = ca.fmin(ca.fmax(-cp_y / h, 0), 1)
-    if motion is not None:
-        blend = ca.fmax(blend, ca.fmin(ca.fmax(1 - motion / h, 0), 1))
+    blend = ca.fmax(ca.fmin(ca.fmax(-cp_y / h, 0), 1), ca.fmin(ca.fmax(1 - motion / h, 0), 1))
     s = ca.if_else(ca.logic_and(on, hold > 0), blend, 1)
     u_hold = -KA * qdd - KD * qd
     return s * u_nom + (1 - s) * u_hold, s

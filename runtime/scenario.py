@@ -377,6 +377,8 @@ class Scenario:
         def posture(q: np.ndarray) -> dict[str, float]:
             return {name: float(q[i]) for i, name in enumerate(j)}
 
+        capture = dict(self.controller.capture) | ({"weights": dict(self.controller.capture_weights)}
+                                                   if self.controller.capture_weights else {})
         return {
             "name": self.name, "description": self.description, "robot": self.robot,
             "duration": self.duration, "dt": self.dt,
@@ -387,10 +389,7 @@ class Scenario:
             "controller": {"law": self.controller.law, "weights": dict(self.controller.weights),
                            "switching": self.controller.switching, "gamma": self.controller.gamma,
                            "sing_tol": self.controller.sing_tol}
-                          | ({"capture": dict(self.controller.capture)
-                              | ({"weights": dict(self.controller.capture_weights)}
-                                 if self.controller.capture_weights else {})}
-                             if self.controller.capture or self.controller.capture_weights else {}),
+                          | ({"capture": capture} if capture else {}),
             "bounds": [self.bounds[0], self.bounds[1]],
             "constraints": self.constraints.to_dict(),
             "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]}
@@ -540,6 +539,16 @@ def _posture(v: Any, joints: Sequence[str], where: str, bound: float = _MAX_ANGL
     return out
 
 
+def _weights(v: Any, joints: Sequence[str], where: str) -> dict[str, float]:
+    """A weights mapping (joint name -> weight > 0) as a weight for every joint (1 where not
+    named); an absent or empty mapping gives an empty dict."""
+    named = _mapping(v, where, "joint name -> weight")
+    if not named:
+        return {}
+    w = _posture(named, joints, where, MAX_GAIN, "", positive=True)
+    return {j: float(w[i]) if j in named else 1.0 for i, j in enumerate(joints)}
+
+
 def _gain(v: Any, joints: Sequence[str], where: str) -> np.ndarray:
     if isinstance(v, Mapping):
         return _posture(v, joints, where, MAX_GAIN, "")
@@ -667,8 +676,7 @@ def load_scenario(
     cap_raw = dict(_mapping(c.get("capture"), "controller.capture",
                             "lam, rate, inset, alpha, hold, weights, fail_margin, fail_horizon"))
     _unknown(cap_raw, set(CAPTURE_KEYS) | {"weights"}, "controller.capture")
-    cap_w = _mapping(cap_raw.pop("weights", None), "controller.capture.weights", "joint name -> weight")
-    cap_wvec = _posture(cap_w, joints, "controller.capture.weights", MAX_GAIN, "", positive=True) if cap_w else None
+    capture_weights = _weights(cap_raw.pop("weights", None), joints, "controller.capture.weights")
     capture = {}
     for k, v in cap_raw.items():
         capture[k] = _num(v, f"controller.capture.{k}", positive=k == "lam", bound=MAX_GAIN,
@@ -677,15 +685,11 @@ def load_scenario(
             raise ScenarioError(f"must be >= 0, found {capture[k]:g}", f"controller.capture.{k}")
     law = _choice(c.get("law", "weighted"), LAW_CODES, "controller.law", "law")
     switching = _choice(c.get("switching", "predictive"), SWITCHING_CODES, "controller.switching", "switching")
-    weights = _mapping(c.get("weights"), "controller.weights", "joint name -> weight")
-    wvec = _posture(weights, joints, "controller.weights", MAX_GAIN, "", positive=True) if weights \
-        else np.ones(len(joints))
     settings = ControllerSettings(
-        law=law, weights={j: float(wvec[i]) if j in weights else 1.0 for i, j in enumerate(joints)},
+        law=law, weights=_weights(c.get("weights"), joints, "controller.weights") or {j: 1.0 for j in joints},
         switching=switching, gamma=_num(c.get("gamma", 0.0), "controller.gamma", bound=MAX_GAIN, unit="1/s"),
         sing_tol=_num(c.get("sing_tol", 1e-12), "controller.sing_tol", positive=True, bound=1.0), capture=capture,
-        capture_weights={j: float(cap_wvec[i]) if j in cap_w else 1.0 for i, j in enumerate(joints)}
-        if cap_w else {})
+        capture_weights=capture_weights)
     if settings.gamma < 0:
         raise ScenarioError(f"the recovery gain must be >= 0 1/s, found {settings.gamma:g}", "controller.gamma")
 

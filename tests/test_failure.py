@@ -187,7 +187,7 @@ def test_held_nominal_blends_the_nominal_with_a_hold_of_the_current_posture():
     n = 3
     un, qd, qdd, KD, KA = (ca.SX.sym(k, n) for k in ("un", "qd", "qdd", "KD", "KA"))
     y, hold, on = ca.SX.sym("y"), ca.SX.sym("hold"), ca.SX.sym("on")
-    u, s = held_nominal(un, qd, qdd, KD, KA, y, hold, on)
+    u, s = held_nominal(un, qd, qdd, KD, KA, y, hold, on, ca.SX(1.0))  # far from rest: no release
     f = ca.Function("f", [un, qd, qdd, KD, KA, y, hold, on], [u, s])
     rng = np.random.default_rng(3)
     a = [rng.normal(size=n) for _ in range(3)] + [np.full(n, 147.0), np.full(n, 21.0)]
