@@ -37,6 +37,7 @@ COMMANDS: dict[str, str] = {
     "report": "zmpguard.cli.cmd_report:report",
     "failure": "zmpguard.cli.cmd_failure:failure",
     "capture": "zmpguard.cli.cmd_failure:capture",
+    "robustness": "zmpguard.cli.cmd_robustness:robustness",
 }
 
 

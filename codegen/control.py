@@ -403,7 +403,10 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     p = ca.SX.sym("p", layout_size(lay))
     P = _split(p, lay)
     q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
-    qdd = model.forward_dynamics(q, qd, tau)
+    # the model with the estimated unmodelled joint torques (p.d_hat, 0 without estimation:
+    # then tau + 0 is tau, bit for bit): M q'' + n = tau + d_hat
+    d_hat, w_off = P["d_hat"], P["w_off"]
+    qdd = model.forward_dynamics(q, qd, tau + d_hat)
     Mq = model.mass_matrix(q)  # the forward dynamics' own factor (CSE merges the two)
     D = _split(des, D_lay)
     u_nom = D["qddd"] + P["KA"] * (D["qdd"] - qdd) + P["KD"] * (D["qd"] - qd) + P["KP"] * (D["q"] - q)
@@ -411,12 +414,14 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # (zmpguard.codegen.capture.held_nominal); the capture values are needed for that first
     C = dict(zip(cp_rates.name_out(), cp_rates(q, qd, qdd, P["cp_lam"], P["y_l"] + P["cp_inset"],
                                                P["y_u"] - P["cp_inset"], P["cp_alpha"])))
-    cap_on = ca.logic_and(P["law"] == LAWS["capture"], model.ground_wrench(q, qd, qdd)[2] > 0)
+    cap_on = ca.logic_and(P["law"] == LAWS["capture"], model.ground_wrench(q, qd, qdd)[2] + w_off[2] > 0)
     u_nom, _ = held_nominal(u_nom, qd, qdd, P["KD"], P["KA"], ca.fmax(C["y_lo"], C["y_hi"]), P["cp_hold"], cap_on,
                             C["motion"])
     # one forward sweep of the RNEA along x' = (q', q'', u_nom): tau' and the ground wrench's rate
     tau_r, rw, tau_r_dot, rw_dot = mrates(q, qd, qdd, u_nom)
-    v_nom = tau_r_dot + K * tau_r  # v(u_nom) (Sec. IV-A)
+    rw = rw + w_off  # the estimator's correction of the ground wrench (0 without estimation)
+    # v(u_nom) (Sec. IV-A): tau' + K tau = v with the motor torque tau = ID(q, q', q'') - d_hat
+    v_nom = tau_r_dot + K * (tau_r - d_hat)
     r, rdot_nom, _jr = zw(rw, rw_dot)
     Cm = common(P, rw)
     dt, predictive, en, on, loaded = Cm["dt"], Cm["predictive"], Cm["en"], Cm["on"], Cm["loaded"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import casadi as ca
 
 from zmpguard.codegen.control import control_functions, log_layout, param_layout
+from zmpguard.codegen.estimation import estimation_functions
 from zmpguard.codegen.model import PlanarModel
 from zmpguard.codegen.zero_dynamics import ROLLOUTS as _ZD_ROLLOUTS
 from zmpguard.codegen.zero_dynamics import corrective_mode_functions, zero_dynamics_functions
@@ -42,6 +43,7 @@ def export_functions(model: PlanarModel, actuators: str = "motor") -> dict[str, 
         out.update(rigid_control_functions(model))
     else:
         out.update(control_functions(model))
+        out.update(estimation_functions(model))
     out.update(zero_dynamics_functions(model))
     return out
 

@@ -111,7 +111,8 @@ def _forward(desc: RobotDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> Kinemat
 
 
 def rnea(
-    desc: RobotDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX, gravity: bool = True
+    desc: RobotDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX, gravity: bool = True,
+    transmitted: ca.SX | None = None,
 ) -> tuple[ca.SX, ca.SX]:
     """Planar RNEA with the stance foot held still.
 
@@ -119,6 +120,12 @@ def rnea(
     ``(n_y, f_x, f_z)`` on the root about the world origin (N m, N) needed to
     hold the foot still. The backward pass accumulates, for each link, the force
     and moment its parent exerts on it, so the root's is the ground's.
+
+    ``transmitted`` (n, N m; optional): the moments the joints that sit on the root
+    transmit to it are these joint torques (``axis_j transmitted_j``, the torque the
+    actuator really applies) instead of the ones the model's links above need. The
+    other entries are not used. The wrench then is the ground's when the links above
+    the root differ from the model (see :mod:`zmpguard.codegen.estimation`).
     """
     kin = _forward(desc, q, qd, qdd)
     g = desc.gravity if gravity else 0.0
@@ -137,7 +144,8 @@ def rnea(
                 r = (kin.origin[j][0] - kin.origin[i][0], kin.origin[j][1] - kin.origin[i][1])
                 Fi[0] = Fi[0] + F[j][0]
                 Fi[1] = Fi[1] + F[j][1]
-                Ni = Ni + N[j] + _moment(r, F[j])
+                Nj = N[j] if (i != 0 or transmitted is None) else desc.links[j].joint.axis * transmitted[j - 1]
+                Ni = Ni + Nj + _moment(r, F[j])
         F[i] = Fi
         N[i] = Ni
     # The joint torque is the moment the parent exerts about the joint axis.

@@ -49,6 +49,7 @@ from typing import Any, Callable
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.estimation import Estimator
 from zmpguard.runtime.scenario import Scenario
 
 __all__ = ["Controller", "motor_constants", "gravity_torques"]
@@ -139,6 +140,27 @@ class Controller:
         self._hist: list[np.ndarray] = []
         self._t: list[float] = []
         self.k = 0
+        #: the disturbance estimator (:mod:`zmpguard.runtime.estimation`) when the scenario's
+        #: ``estimation:`` block is on, else None (the controller runs on the model as described)
+        self.estimator: Estimator | None = None
+        est = getattr(scenario, "estimation", None)
+        if est is not None and est.enabled:
+            if self.actuators != "motor":
+                raise SimulationError("estimation is built for the motor model; turn the scenario's estimation "
+                                      "block off for a rigid build")
+            lay = dict(build.param_layout)
+            if "d_hat" not in lay or "w_off" not in lay:
+                raise SimulationError("this build's controller takes no disturbance estimate; regenerate it with "
+                                      "this version of zmpguard (zmpguard generate --force)")
+            at: dict[str, slice] = {}
+            off = 0
+            for name, size in build.param_layout:
+                at[name] = slice(off, off + size)
+                off += size
+            self._p_d, self._p_w = at["d_hat"], at["w_off"]
+            #: the controller's admissible ZMP interval (m), which the observer's learning watches
+            self._y_l, self._y_u = float(self._p[at["y_l"]][0]), float(self._p[at["y_u"]][0])
+            self.estimator = Estimator(build, est, self.dt)
 
     # ---------------------------------------------------------------- state
     @property
@@ -179,16 +201,20 @@ class Controller:
 
     def history(self) -> dict[str, np.ndarray]:
         """Every recorded step: ``t`` (s), ``v``, ``tau`` (motor state at the step start) and
-        each log entry, rows indexed by step."""
+        each log entry, rows indexed by step; with the estimator also ``d_hat`` (N m), ``w_off`` and
+        ``w_model`` (the estimator's model of the ground wrench at the measured sample; N m, N, N)."""
         if not self._hist:
             return {"t": np.zeros(0)}
         H = np.array(self._hist)
         n = self.n
         out = {"t": np.array(self._t), "tau": H[:, :n], "v": H[:, n:2 * n]}
-        L = H[:, 2 * n:]
+        L = H[:, 2 * n:2 * n + self.build.n_log]
         for name, sl in self._slices.items():
             col = L[:, sl]
             out[name] = col[:, 0] if col.shape[1] == 1 else col
+        if self.estimator is not None:
+            E = H[:, 2 * n + self.build.n_log:]
+            out["d_hat"], out["w_off"], out["w_model"] = E[:, :n], E[:, n:n + 3], E[:, n + 3:n + 6]
         return out
 
     # ---------------------------------------------------------------- steps
@@ -206,12 +232,36 @@ class Controller:
         self._t.clear()
         self.k = 0
         self.failure_predicted_at = None
+        if self.estimator is not None:
+            self.estimator.reset(self._tau0, self.K)
+            self._p[self._p_d] = 0.0
+            self._p[self._p_w] = 0.0
 
-    def step_v(self, t: float, q: Any, qd: Any, des: Any = None) -> np.ndarray:
+    def step_v(self, t: float, q: Any, qd: Any, des: Any = None, wrench: Any = None) -> np.ndarray:
         """One controller step at time ``t`` (s) on measured ``q, q'``: the motor input ``v``
-        (held over the step). Advances the internal motor state exactly to ``t + dt``."""
+        (held over the step). Advances the internal motor state exactly to ``t + dt``.
+
+        ``wrench``: the measured ground wrench ``(n_y, f_x, f_z)`` on the stance foot about its frame's
+        origin, in that frame (N m, N, N; e.g. a sole F/T sensor, or a simulator's contact force), the
+        same quantity as the model's ``ground_wrench``; it needs the scenario's ``estimation:`` block,
+        which fuses it (:mod:`zmpguard.codegen.estimation`). With a known delay (``estimation.delay``)
+        ``q``, ``q'`` and ``wrench`` are the measurements of ``delay`` steps ago."""
         n = self.n
         xp = self._xp
+        est = self.estimator
+        if est is not None:
+            k = self.k
+            est.record_tau(k, xp[2 * n:])
+            # the observer learns while the last step's ZMP was clear of the bounds (the foot flat)
+            r_last = self._log[self._slices["r"]][0]
+            learn = k == 0 or (self._y_l + est.settings.learn_inside <= r_last <= self._y_u - est.settings.learn_inside)
+            d, w_off = est.update(k, q, qd, wrench, learn)
+            self._p[self._p_d] = d
+            self._p[self._p_w] = w_off
+            q, qd = est.predict(k, q, qd)
+        elif wrench is not None:
+            raise SimulationError("a measured wrench needs the scenario's estimation block (estimation: "
+                                  "{enabled: true}), which fuses it")
         xp[:n] = q
         xp[n:2 * n] = qd
         if des is None:
@@ -231,7 +281,10 @@ class Controller:
         tau0[:] = tau
         np.multiply(self._v, self._invK, out=vK)
         if self.record:
-            self._hist.append(np.concatenate([tau0, self._v, self._log]))
+            row = [tau0, self._v, self._log]
+            if est is not None:  # what the estimator gave the step: d_hat, w_off and its model's wrench
+                row += [self._p[self._p_d], self._p[self._p_w], est.w_model]
+            self._hist.append(np.concatenate(row))
             self._t.append(float(t))
         if self.actuators == "rigid":  # the command is the torque itself, held over the step
             tau[:] = self._v
@@ -242,6 +295,8 @@ class Controller:
         np.subtract(tau0, vK, out=tmp)
         np.multiply(tmp, self._decay, out=tau)
         tau += vK
+        if est is not None:  # the step's input and its mean torque, for the observer and the prediction
+            est.record_step(self.k, self._v, vK + (tau0 - vK) * self._mean)
         self.k += 1
         if self.failure_predicted_at is None and self.failing:
             self.failure_predicted_at = float(t)
@@ -249,10 +304,11 @@ class Controller:
                 self.on_failure(float(t), self.log)
         return self._v.copy()
 
-    def step(self, t: float, q: Any, qd: Any, des: Any = None) -> np.ndarray:
+    def step(self, t: float, q: Any, qd: Any, des: Any = None, wrench: Any = None) -> np.ndarray:
         """One controller step at time ``t`` (s) on measured ``q`` (rad), ``q'`` (rad/s): the
-        torque command (N m), the mean of the motor torque over the step ``[t, t + dt]``."""
-        self.step_v(t, q, qd, des)
+        torque command (N m), the mean of the motor torque over the step ``[t, t + dt]``.
+        ``wrench``: an optional measured ground wrench (see :meth:`step_v`)."""
+        self.step_v(t, q, qd, des, wrench)
         if self.actuators == "rigid":
             return self._v.copy()
         # the step mean v/K + (tau_k - v/K) (1 - e^{-K h}) / (K h), with the factor precomputed

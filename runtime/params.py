@@ -34,6 +34,12 @@ Layout of ``p`` (:func:`param_layout`, sizes for ``n`` joints, SI units):
                      20 mm, under ``law: capture`` 50 mm on that law's kept capture point)
 ``fail_horizon`` 1   failure criterion: horizon of the predicted ground clearance (s)
 ``fail_zmp``   1     failure criterion: the ZMP this far beyond ``[y_l, y_u]`` (m; scenarios: margin + 0.1 mm)
+``d_hat``      n     estimated unmodelled joint torques (N m): the controller's model is
+                     ``M q'' + n = tau + d_hat`` (0: the model as described; written every step by the
+                     runtime when the scenario's ``estimation:`` block is on, see
+                     :mod:`zmpguard.codegen.estimation`)
+``w_off``      3     added to the model's ground wrench ``(n_y, f_x, f_z)`` (N m, N, N) wherever the
+                     controller uses it (ZMP, contact, friction); 0 without estimation
 =============  ====  ==========================================================
 
 The ZMP condition is on whenever ``law > 0``; the others only when enabled.
@@ -70,6 +76,8 @@ __all__ = [
     "ControllerParams",
     "manifest_codes",
     "check_manifest_codes",
+    "estimator_param_layout",
+    "estimator_state_layout",
 ]
 
 #: corrective-law codes of the parameter ``law`` (0 disables invariance control)
@@ -101,7 +109,26 @@ def param_layout(n: int) -> list[tuple[str, int]]:
         ("enable", len(CONDITIONS)), ("f_min", 1), ("mu", 1), ("lam_q", 1), ("lam_v", 1),
         ("q_lo", n), ("q_hi", n), ("qd_max", n), ("tau_max", n), ("v_max", n),
         ("cp_lam", 1), ("cp_rate", 1), ("cp_inset", 1), ("cp_alpha", 1), ("cp_hold", 1), ("fail_margin", 1), ("fail_horizon", 1), ("fail_zmp", 1),
+        ("d_hat", n), ("w_off", 3),
     ]
+
+
+def estimator_param_layout(n: int) -> list[tuple[str, int]]:
+    """The disturbance estimator's parameters ``ep`` (:mod:`zmpguard.codegen.estimation`), in order:
+    ``alpha`` the observer's gain per step ``1 - exp(-K_O dt)``; ``v_impulse`` (m/s) a step whose
+    unexplained momentum change is worth a larger whole-body speed is an impulse (not integrated); ``alpha_w`` the measured wrench's gain per step ``1 - exp(-K_W dt)``;
+    ``root`` 1 when the ground moment at the root joints is the applied torque (``source: links``),
+    0 when the estimate acts in the joints (``source: joints``); ``dt`` (s); ``has_prev`` 0 on the
+    first sample after a reset, else 1; ``has_wrench`` 1 when ``wrench`` holds a measurement."""
+    return [("alpha", 1), ("v_impulse", 1), ("hold_steps", 1), ("alpha_w", 1), ("root", 1), ("dt", 1), ("has_prev", 1),
+            ("has_wrench", 1), ("clear", 1)]
+
+
+def estimator_state_layout(n: int) -> list[tuple[str, int]]:
+    """The disturbance estimator's state: ``mom`` (n, N m s) the generalised momentum and ``beta``
+    (n, N m) of the last sample, ``d`` (n, N m) the estimated unmodelled joint torques and ``e_w``
+    (3) the estimated error of the model's ground wrench ``(n_y, f_x, f_z)`` (N m, N, N)."""
+    return [("mom", n), ("beta", n), ("d", n), ("e_w", 3), ("hold", 1), ("frozen", 1)]
 
 
 def optional_defaults(n: int) -> dict[str, np.ndarray]:
@@ -115,7 +142,7 @@ def optional_defaults(n: int) -> dict[str, np.ndarray]:
             "fail_margin": np.full(1, CAPTURE_DEFAULTS["fail_margin"]),
             "fail_horizon": np.full(1, CAPTURE_DEFAULTS["fail_horizon"]),
             "fail_zmp": np.full(1, CAPTURE_DEFAULTS["fail_zmp"]), "cp_alpha": np.full(1, CAPTURE_DEFAULTS["cp_alpha"]),
-            "cp_hold": np.full(1, CAPTURE_DEFAULTS["cp_hold"])}
+            "cp_hold": np.full(1, CAPTURE_DEFAULTS["cp_hold"]), "d_hat": np.zeros(n), "w_off": np.zeros(3)}
 
 
 def layout_size(layout: Sequence[tuple[str, int]]) -> int:
@@ -361,6 +388,7 @@ class ControllerParams:
             "cp_inset": np.array([self.cp_inset]), "cp_alpha": np.array([self.cp_alpha]),
             "cp_hold": np.array([self.cp_hold]), "fail_margin": np.array([self.fail_margin]),
             "fail_horizon": np.array([self.fail_horizon]), "fail_zmp": np.array([self.fail_zmp]),
+            "d_hat": np.zeros(self.n), "w_off": np.zeros(3),
         }
 
     def pack(self, layout: Sequence[tuple[str, int]] | None = None) -> np.ndarray:

@@ -46,6 +46,7 @@ import numpy as np
 from zmpguard.runtime import inputs
 from zmpguard.runtime.bundled import bundled_names, bundled_text
 from zmpguard.runtime.errors import ParameterError, ScenarioError
+from zmpguard.runtime.estimation import EstimationSettings, parse_estimation, robust_margin
 from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.params import (
     ACTUATORS,
@@ -93,7 +94,7 @@ _MAX_ANGLE = 100.0
 _MAX_IMPULSE = 1.0e150
 
 _TOP = {"name", "description", "robot", "duration", "dt", "postures", "start", "trajectory",
-        "gains", "controller", "bounds", "pushes", "constraints", "contact", "actuators"}
+        "gains", "controller", "bounds", "pushes", "constraints", "contact", "actuators", "estimation"}
 
 
 @dataclass(frozen=True)
@@ -314,6 +315,9 @@ class Scenario:
     actuators: str = "motor"
     #: ``gains.omega`` (rad/s) when the gains were given that way (None: explicit KP/KD/KA)
     omega: float | None = None
+    #: the ``estimation:`` block (:mod:`zmpguard.runtime.estimation`): the disturbance estimator, the
+    #: measured wrench's fusion, the known delay and the robust margin (off: the model as described)
+    estimation: EstimationSettings = field(default_factory=EstimationSettings)
 
     @property
     def n_steps(self) -> int:
@@ -366,6 +370,27 @@ class Scenario:
         KP, KD, KA = (double_pole_gains if actuators == "rigid" else triple_pole_gains)(self.omega, n)
         return replace(self, actuators=actuators, KP=KP, KD=KD, KA=KA)
 
+    def with_estimation(self, estimation: "EstimationSettings | Mapping[str, Any] | None") -> "Scenario":
+        """The same scenario with another ``estimation:`` block (settings, or a mapping in the YAML
+        layout, checked as the loader checks it; None: off)."""
+        if not isinstance(estimation, EstimationSettings):
+            estimation = parse_estimation(estimation, self.joint_names)
+        return replace(self, estimation=estimation)
+
+    def robust_margins(self, description: Mapping[str, Any] | None) -> tuple[float, float]:
+        """``(m_heel, m_toe)`` (m): the tightening of the ZMP bounds that ``estimation.uncertainty.mass``
+        asks for (:func:`zmpguard.runtime.estimation.robust_margin`; 0 when off), for the robot
+        ``description`` (a build's description dict)."""
+        est = self.estimation
+        if not est.enabled or est.mass_uncertainty <= 0:
+            return 0.0, 0.0
+        if description is None:
+            raise ScenarioError("the robust margin needs the robot description: pass it "
+                                "(scenario.params(build) or controller_params(build.description))",
+                                "estimation.uncertainty")
+        mu = self.constraints.friction if self.constraints.friction is not None else self.friction
+        return robust_margin(description, est.mass_uncertainty, float(mu))
+
     def with_pushes(self, pushes: Sequence[Push]) -> "Scenario":
         """The same scenario with other pushes."""
         return replace(self, pushes=tuple(pushes))
@@ -395,7 +420,8 @@ class Scenario:
             "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]}
                        | ({"duration": p.duration} if p.duration > 0 else {}) for p in self.pushes],
             "contact": {"friction": self.friction},
-        } | ({"actuators": self.actuators} if self.actuators != "motor" else {})
+        } | ({"actuators": self.actuators} if self.actuators != "motor" else {}) \
+            | ({"estimation": self.estimation.to_dict(j)} if self.estimation.enabled else {})
 
     def weights_vector(self) -> np.ndarray:
         """Diagonal of W in joint order (1 where not given): ``controller.capture.weights`` under
@@ -438,6 +464,8 @@ class Scenario:
                                 "(scenario.params(build) or controller_params(build.description))",
                                 "constraints")
         y_l, y_u = self.admissible
+        m_heel, m_toe = self.robust_margins(description)
+        y_l, y_u = y_l + m_heel, y_u - m_toe
         try:
             return ControllerParams(
                 n=n, KP=self.KP, KD=self.KD, KA=self.KA, w=self.weights_vector(), y_l=y_l, y_u=y_u,
@@ -451,6 +479,9 @@ class Scenario:
         except ParameterError as exc:
             where = {"y_l": "constraints.zmp_margin", "qd_max": "constraints.velocity_limits",
                      "tau_max": "constraints.torque_limits", "v_max": "constraints.input_limits"}
+            if exc.field == "y_l" and (m_heel or m_toe):
+                raise ScenarioError(f"{exc} (the robust margin takes {m_heel * 1e3:.3g} mm at the heel, "
+                                    f"{m_toe * 1e3:.3g} mm at the toe)", "estimation.uncertainty.mass") from None
             raise ScenarioError(str(exc), where.get(exc.field or "", None)) from None
 
     def params(self, layout: Any, description: Mapping[str, Any] | None = None) -> np.ndarray:
@@ -748,7 +779,8 @@ def load_scenario(
         duration=duration, dt=dt, start=start, trajectory=traj, KP=KP, KD=KD, KA=KA,
         controller=settings, bounds=bounds, pushes=tuple(sorted(pushes, key=lambda p: p.t)),
         joint_names=joints, description=description, warnings=tuple(warnings),
-        constraints=parse_constraints(data.get("constraints"), joints), actuators=actuators, omega=om)
+        constraints=parse_constraints(data.get("constraints"), joints), actuators=actuators, omega=om,
+        estimation=parse_estimation(data.get("estimation"), joints))
 
 
 def scenario_actuators(source: "str | Path | Mapping[str, Any]") -> str:

@@ -45,6 +45,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -57,7 +58,7 @@ from zmpguard.runtime.mjcf import FLOOR_GEOM, FOOT_JOINTS, SOLE_GEOM, ContactSet
 from zmpguard.runtime.scenario import Scenario
 from zmpguard.runtime.simulate import RECOVERY_TOL, SimulationResult, simulate
 
-__all__ = ["MujocoEngine", "MujocoRun", "ValidationResult", "validate", "static_cop_error", "require_mujoco",
+__all__ = ["MujocoEngine", "MujocoRun", "PlantChange", "ValidationResult", "validate", "run_mujoco", "static_cop_error", "require_mujoco",
            "POST_PUSH_WINDOW", "TIP_PITCH_DEG", "FLAT_LIFT", "END_TOL", "FALL_PITCH_DEG", "MODEL_RTOL", "SETTLE_TIME", "JSON_KEYS"]
 
 log = logging.getLogger(__name__)
@@ -189,12 +190,13 @@ class MujocoEngine:
         without load), its vertical force (N, foot frame), whether any other geom touches the
         floor, and whether the heel and the toe end of the sole carry load (a contact within
         ``END_TOL`` of the end with a positive normal force). Needs the contacts of the
-        current state (after ``mj_forward``)."""
+        current state (after ``mj_forward``). :attr:`wrench` then holds the sole's whole
+        contact wrench."""
         mj, m, d = self.mj, self.model, self.data
         xf, zf, th = self.foot()
         c, s = math.cos(th), math.sin(th)
         f6 = np.zeros(6)
-        fz = mom = 0.0
+        fz = mom = fxs = 0.0
         other = heel_on = toe_on = False
         for i in range(d.ncon):
             con = d.contact[i]
@@ -213,10 +215,14 @@ class MujocoEngine:
             lx, lz = c * px - s * pz, s * px + c * pz
             fx, fzl = c * fw[0] - s * fw[2], s * fw[0] + c * fw[2]
             fz += fzl
+            fxs += fx
             mom += lx * fzl - lz * fx
             if f6[0] > 0:
                 heel_on |= abs(lx - self.heel) < END_TOL
                 toe_on |= abs(lx - self.toe) < END_TOL
+        #: the floor's wrench on the sole ``(n_y, f_x, f_z)`` about the foot frame's origin, in that
+        #: frame (N m, N, N): the model's ``ground_wrench`` as a sole F/T sensor measures it
+        self.wrench = np.array([-mom, fxs, fz])
         return (mom / fz if fz > 1e-9 else float("nan")), fz, other, heel_on, toe_on
 
     def points(self) -> np.ndarray:
@@ -306,9 +312,61 @@ class MujocoRun:
         return self.scenario.controller.law != "off"
 
 
+@dataclass(frozen=True)
+class PlantChange:
+    """How the real robot's sensing and actuation differ from what the controller assumes (SI units):
+
+    * ``noise_q`` (rad), ``noise_qd`` (rad/s): white Gaussian noise on the measured joint angles and rates;
+    * ``delay`` (control steps): the measurements (angles, rates, wrench) reach the controller this late;
+    * ``motor_K`` (1/s per joint, or None: the description's): the real motors' constants, so the real torque
+      follows ``tau' = v - K_real tau`` while the controller integrates its own K;
+    * ``wrench``: give the controller the sole's measured contact wrench each step
+      (:meth:`Controller.step <zmpguard.runtime.controller.Controller.step>`'s ``wrench``);
+    * ``seed``: of the noise.
+    """
+
+    noise_q: float = 0.0
+    noise_qd: float = 0.0
+    delay: int = 0
+    motor_K: tuple[float, ...] | None = None
+    wrench: bool = False
+    seed: int = 0
+
+    @property
+    def none(self) -> bool:
+        """Whether the plant is what the controller assumes."""
+        return (self.noise_q == 0 and self.noise_qd == 0 and self.delay == 0 and self.motor_K is None
+                and not self.wrench)
+
+
+class _Motors:
+    """The real motors of a :class:`PlantChange` with other constants: ``tau' = v - K tau`` integrated
+    exactly with v held, as the controller does with its own (mean torque over any part of the step)."""
+
+    def __init__(self, K: np.ndarray, tau0: np.ndarray) -> None:
+        self.K = np.asarray(K, float)
+        self.tau = np.asarray(tau0, float).copy()
+        self.tau0 = self.tau.copy()
+        self.vK = self.tau.copy()
+
+    def start(self, v: np.ndarray) -> None:
+        self.tau0 = self.tau.copy()
+        self.vK = v / self.K
+
+    def torque(self, s0: float, s1: float) -> np.ndarray:
+        K = self.K
+        if s1 - s0 <= 0.0:
+            return self.vK + (self.tau0 - self.vK) * np.exp(-K * s0)
+        return self.vK + (self.tau0 - self.vK) * (np.exp(-K * s0) - np.exp(-K * s1)) / (K * (s1 - s0))
+
+    def end(self, h: float) -> None:
+        self.tau = self.vK + (self.tau0 - self.vK) * np.exp(-self.K * h)
+
+
 def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int, int], None] | None = None,
-               chunk: int = 500) -> MujocoRun:
-    """Run ``scenario`` with the compiled controller on MuJoCo (see the module docstring)."""
+               chunk: int = 500, plant: PlantChange | None = None) -> MujocoRun:
+    """Run ``scenario`` with the compiled controller on MuJoCo (see the module docstring); ``plant``
+    changes the sensing and the actuation (:class:`PlantChange`; None: as the controller assumes)."""
     mj, m, d, b = engine.mj, engine.model, engine.data, engine.build
     n, N, dt = b.n, scenario.n_steps, scenario.dt
     h = float(m.opt.timestep)
@@ -316,9 +374,15 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
     if S < 1 or abs(S * h - dt) > 1e-9 * dt:
         raise SimulationError(f"the control period dt = {dt} s is not a multiple of MuJoCo's timestep {h} s; "
                               "choose a timestep that divides dt")
+    plant = None if plant is None or plant.none else plant
     ctl = Controller(b, scenario, record=False)
     engine.place(scenario.start)
     ctl.reset(scenario.start)
+    motors = None if plant is None or plant.motor_K is None else _Motors(np.asarray(plant.motor_K), ctl.tau)
+    rng = np.random.default_rng(None if plant is None else plant.seed)
+    # the measurements the controller gets (delayed by plant.delay steps: at first those of the start)
+    D = 0 if plant is None else int(plant.delay)
+    meas: deque[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = deque(maxlen=D + 1)
     # force windows: (first step, steps, point, force N)
     pulses = []
     for p in scenario.pushes:
@@ -349,33 +413,49 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
         Q[k], QD[k] = d.qpos[qa], d.qvel[va]
         FOOT[k] = engine.foot()
         HZ[k], TZ[k] = engine.end_heights()
-        ctl.step_v(t[k], Q[k], QD[k])
+        active = [(pt, F) for (k0, mm, pt, F) in pulses if k0 <= k < k0 + mm]
+
+        def measure(tau_now: np.ndarray) -> None:
+            # the CoP (and the sole's wrench) at t_k, with the motor torque at t_k applied
+            d.qfrc_applied[:] = 0.0
+            TAU[k] = tau_now
+            d.qfrc_applied[va] = TAU[k]
+            if active:
+                mj.mj_kinematics(m, d)
+                for pt, F in active:
+                    engine.apply_force(pt, F)
+            mj.mj_forward(m, d)
+            COP[k], CFZ[k], OTHER[k], ENDS[k, 0], ENDS[k, 1] = engine.cop()
+            if k % stride == 0:
+                pts.append(engine.points())
+                pts_t.append(t[k])
+                coms.append(d.subtree_com[0, [0, 2]].copy())  # the world body's subtree: the whole robot
+
+        if plant is None:
+            ctl.step_v(t[k], Q[k], QD[k])
+            measure(ctl.torque(0.0, 0.0))
+        else:  # measured first: the controller may be given the sole's wrench at t_k
+            measure(ctl.tau if motors is None else motors.tau.copy())
+            qm = Q[k] + (rng.normal(0.0, plant.noise_q, n) if plant.noise_q > 0 else 0.0)
+            qdm = QD[k] + (rng.normal(0.0, plant.noise_qd, n) if plant.noise_qd > 0 else 0.0)
+            meas.append((qm, qdm, engine.wrench.copy() if plant.wrench else None))
+            qm, qdm, wm = meas[0]  # those of step max(0, k - D)
+            ctl.step_v(t[k], qm, qdm, wrench=wm)
+            if motors is not None:
+                motors.start(ctl.v)
         lg = ctl._log  # the bound log vector of the step just taken
         ZMP[k], MODE[k] = lg[i_r], int(lg[i_m])
-        active = [(pt, F) for (k0, mm, pt, F) in pulses if k0 <= k < k0 + mm]
-        # the CoP at t_k, with the motor torque at t_k applied
-        d.qfrc_applied[:] = 0.0
-        TAU[k] = ctl.torque(0.0, 0.0)
-        d.qfrc_applied[va] = TAU[k]
-        if active:
-            mj.mj_kinematics(m, d)
-            for pt, F in active:
-                engine.apply_force(pt, F)
-        mj.mj_forward(m, d)
-        COP[k], CFZ[k], OTHER[k], ENDS[k, 0], ENDS[k, 1] = engine.cop()
-        if k % stride == 0:
-            pts.append(engine.points())
-            pts_t.append(t[k])
-            coms.append(d.subtree_com[0, [0, 2]].copy())  # the world body's subtree: the whole robot
         for j in range(S):
             d.qfrc_applied[:] = 0.0
-            d.qfrc_applied[va] = ctl.torque(j * h, (j + 1) * h)
+            d.qfrc_applied[va] = ctl.torque(j * h, (j + 1) * h) if motors is None else motors.torque(j * h, (j + 1) * h)
             if active:
                 if j:
                     mj.mj_kinematics(m, d)
                 for pt, F in active:
                     engine.apply_force(pt, F)
             mj.mj_step(m, d)
+        if motors is not None:
+            motors.end(dt)
         if d.warning[bad_warn].number > 0 or not np.all(np.isfinite(d.qpos)):
             # MuJoCo resets the state of a bad step: keep the run up to the last good sample
             diverged_at = float(t[k + 1])

@@ -1,0 +1,179 @@
+"""Disturbance estimation from what a robot measures: the generalised-momentum observer (symbolic side).
+
+The controller's model is ``M(q) q'' + n(q, q') = tau`` (eq. (1)) with the stance foot held
+still. A real robot differs: its links' masses, centres of mass and inertias are CAD
+estimates, its joints have friction, its motors deliver another torque than the model's. All
+of it is lumped into an unmodelled joint torque ``d`` (N m, joint order),
+
+    M(q) q'' + n(q, q') = tau + d,
+
+and estimated from the joint angles and rates ``q, q'`` and the torque the motors apply (the
+controller's own motor state: :class:`zmpguard.runtime.controller.Controller` integrates
+``tau' = v - K tau`` exactly, so the mean torque over each control step is known).
+
+**The observer.** The generalised momentum ``p = M(q) q'`` obeys, since
+``d/dt M = C + C^T`` (so ``n - M' q' = g - C^T q'``, no ``q''`` needed),
+
+    p' = tau + d - beta(q, q'),        beta = n(q, q') - M'(q, q') q',
+
+``M' q'`` being the directional derivative of ``M(q) q'`` along ``q'`` with ``q'`` held (CasADi
+``jtimes``; nothing is typed in). Over one control step ``[t_k, t_k+1]`` the momentum's change,
+the exact mean applied torque ``tau_bar_k`` and the trapezoidal mean of ``beta`` give the mean
+disturbance over the step,
+
+    d_raw = (p_k+1 - p_k) / dt - tau_bar_k + (beta_k + beta_k+1) / 2        (error O(dt^2)),
+
+and the estimate follows it through a first-order filter of gain ``K_O`` (1/s), discretised
+exactly for a piecewise-constant input:
+
+    d_k+1 = d_k + alpha (d_raw - d_k),        alpha = 1 - exp(-K_O dt).
+
+This is the classical momentum observer (De Luca et al.): ``d_hat`` is ``d`` through the low-pass
+``K_O / (s + K_O)``, no acceleration is measured, and noise on ``q'`` enters only through the
+momentum, so its differences telescope: the estimate's noise is about ``K_O M dq'``.
+
+**Impulses.** A push is a momentum jump ``J^T F dt`` within one step, which the observer would read
+as a torque ``J^T F`` (thousands of N m for a push of tens of N s) and feed to the controller for
+``1/K_O`` seconds. The step's unexplained momentum change ``e = dt (d_raw - d_k)`` (N m s) is
+therefore measured by the kinetic energy of the joint-velocity jump it would be, as a whole-body
+speed ``v_jump = sqrt(e^T M^-1 e / m)`` (m/s, ``m`` the robot's mass; ``M^-1 e`` by the model's
+L^T D L). A step with ``v_jump > v_impulse`` is an impulse: the estimate is kept, the momentum of the
+new sample becomes the reference, and the estimate is held for ``hold_steps`` (the contact rings for
+about 20 ms after a push) and then until ``ep.clear`` says the ZMP is clear of the controller's
+bounds again (while it is held at a bound the real foot may rock on its edge, a motion of the
+"welded" root that the observer would read as joint torques). Noise does not trip it (the
+threshold is several times the ``v_jump`` of the velocity noise: a re-anchored reference absorbs one
+noise sample, ``K_O M dq'``). The observer is deterministic and allocation-free; its work per step
+is one mass matrix and its factorisation, one bias and one directional derivative (the momentum
+and ``beta`` of the previous sample are carried in its state).
+
+**What the estimate implies for the ground wrench** (the base rows of the stance-rooted model).
+The ground wrench ``w = (n_y, f_x, f_z)`` about the world origin is the root link's row of the
+RNEA: the foot's own inertial terms plus what the joints that sit on the foot transmit to it,
+their reaction forces and the moments about their axes. A joint transmits the torque its
+actuator applies; the model's links above it need ``tau + d`` at the true acceleration. Hence,
+exactly, whatever is wrong with the links above the foot,
+
+    w = w_model(q, q', q'') + E (tau - tau_model),        tau_model = tau + d,
+
+where ``E = dw/dtau_transmitted`` is derived by AD from the RNEA with the root joints' moments
+replaced by the applied torques (:func:`root_torque_map`; for humanoid8 it is ``(axis, 0, 0)``
+in the stance ankle's column, 0 elsewhere). So the ground *moment about the stance ankle* is
+known from the applied ankle torque, and the correction ``-E d`` is exact, **under the
+assumption** that ``d`` comes from the links' inertial parameters (masses, CoMs, inertias: the
+``links`` source of the scenario's ``estimation.source``). If instead ``d`` is a torque acting
+in the joints themselves (joint friction, a motor delivering another torque: ``source: joints``)
+it is transmitted like the actuator's and no correction applies. The ground *force*
+``(f_x, f_z)``, the rate of the whole body's linear momentum, is not observable from joint
+torques: n torques do not determine the inertial parameters' errors that change it (a trunk
+3 % heavier or a CoM 1 cm higher give other forces for the same torques). It stays the model's
+at the corrected acceleration; a measured ground wrench (a sole F/T sensor) corrects it (below),
+and without one the robust margin of :func:`zmpguard.runtime.estimation.robust_margin` bounds
+the ZMP error a mass error causes. ``tests/test_estimation.py`` checks all of this against
+MuJoCo's measured contact forces.
+
+**A measured ground wrench** ``w_meas`` (optional, per step) is fused through the wrench's own
+error: ``e_w`` follows ``w_meas - w_model`` through a first-order filter of gain ``K_W`` (1/s),
+and the controller uses ``w_model + e_w`` for the ZMP, the contact and the friction conditions.
+With ``K_W dt`` near 1 the switching watches the measured centre of pressure itself (paper,
+Sec. IV-D); a smaller gain keeps the contact's ringing out of the deadbeat correction, while
+the model's gradients still give the rates.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from zmpguard.codegen.model import PlanarModel, ltdl_solve, rnea
+from zmpguard.runtime.errors import BuildError
+from zmpguard.runtime.params import estimator_param_layout, estimator_state_layout, layout_size
+from zmpguard.runtime.params import split as _split
+
+__all__ = ["momentum_terms", "root_torque_map", "estimator_function", "estimation_functions"]
+
+
+def momentum_terms(model: PlanarModel) -> ca.Function:
+    """``momentum_terms(q, qd) -> (p, beta)``: the generalised momentum ``p = M(q) q'`` (N m s) and
+    ``beta = n(q, q') - M'(q, q') q'`` (N m), so that ``p' = tau + d - beta`` along the motion
+    (``M' q'`` by a forward AD sweep of ``M(q) q'`` in q along q', q' held)."""
+    s = model.sym
+    q, qd = s["q"], s["qd"]
+    mom = ca.mtimes(s["M"], qd)
+    mdot_qd = ca.jtimes(mom, q, qd)
+    beta = s["n"] - mdot_qd
+    return ca.Function("momentum_terms", [q, qd], [mom, beta], ["q", "qd"], ["p", "beta"])
+
+
+def root_torque_map(model: PlanarModel) -> np.ndarray:
+    """``E`` (3 x n): how the ground wrench ``(n_y, f_x, f_z)`` changes with the torques the joints
+    on the root (the stance foot) transmit, ``dw/dtau_transmitted``, by AD of the RNEA whose root
+    joints transmit given torques (:func:`zmpguard.codegen.model.rnea`, ``transmitted``). It is
+    constant (checked): the moments about the joint axes act on the foot whatever the posture."""
+    desc = model.description
+    s = model.sym
+    t = ca.SX.sym("tau_transmitted", model.n)
+    _, w = rnea(desc, s["q"], s["qd"], s["qdd"], transmitted=t)
+    E = ca.jacobian(w, t)
+    if ca.depends_on(E, ca.vertcat(s["q"], s["qd"], s["qdd"], t)):
+        raise BuildError("the ground wrench's map from the transmitted torques is not constant; "
+                         "the model's root is not the stance foot")
+    return np.array(ca.evalf(E), dtype=float).reshape(3, model.n)
+
+
+def estimator_function(model: PlanarModel) -> ca.Function:
+    """``estimator(q, qd, tau, tau_bar, wrench, state, ep) -> (state_next, w_model, raw, w_off)``: one step of
+    the disturbance estimator (module docstring), after the measurement of a new sample.
+
+    Inputs: the measured ``q`` (rad), ``qd`` (rad/s); ``tau`` (N m) the motor torque at the sample;
+    ``tau_bar`` (N m) the mean torque applied over the step that ended at the sample; ``wrench`` the
+    measured ground wrench ``(n_y, f_x, f_z)`` about the stance foot's origin (N m, N, N; used when
+    ``ep.has_wrench``); ``state`` (:func:`~zmpguard.runtime.params.estimator_state_layout`: ``mom``,
+    ``beta`` of the last sample, the estimate ``d`` (N m), the wrench error ``e_w``); ``ep``
+    (:func:`~zmpguard.runtime.params.estimator_param_layout`). With ``ep.has_prev`` 0 (the first
+    sample) the momentum and ``beta`` are recorded and the estimate is kept.
+
+    Outputs: ``state_next`` the next state; ``w_model`` the model's ground wrench at the sample with the
+    estimate (``w_model(q, q', FD(q, q', tau + d)) - root E d``, ``root`` 1 for ``source: links``);
+    ``raw`` the step's raw disturbance ``d_raw`` (N m); ``w_off`` the correction of the model's wrench
+    the controller applies, ``-root E d + e_w`` (its parameter ``w_off``; ``d`` is its ``d_hat``).
+    """
+    n = model.n
+    s_lay, e_lay = estimator_state_layout(n), estimator_param_layout(n)
+    q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
+    tau, tau_bar = ca.SX.sym("tau", n), ca.SX.sym("tau_bar", n)
+    w_meas = ca.SX.sym("wrench", 3)
+    st = ca.SX.sym("state", layout_size(s_lay))
+    ep = ca.SX.sym("ep", layout_size(e_lay))
+    S, P = _split(st, s_lay), _split(ep, e_lay)
+    mom, beta = momentum_terms(model)(q, qd)
+    dt = P["dt"]
+    raw = (mom - S["mom"]) / dt - tau_bar + 0.5 * (beta + S["beta"])
+    # the step's unexplained momentum change e = dt (d_raw - d) (N m s) and the kinetic energy of the
+    # joint-velocity jump it would be, e^T M^-1 e / 2, as a whole-body speed sqrt(e^T M^-1 e / m)
+    e = dt * (raw - S["d"])
+    Minv_e = ltdl_solve(model.mass_matrix(q), e, model.description.parent_joint_index())
+    v_jump = ca.sqrt(ca.fmax(ca.dot(e, Minv_e), 0.0) / model.description.total_mass)
+    impulse = ca.logic_and(P["has_prev"] > 0.5, v_jump > P["v_impulse"])
+    # after an impulse the estimate is held for at least hold_steps (the contact rings) and then until
+    # ep.clear says the ZMP is clear of the bounds again (while it is held there the foot may rock)
+    hold = ca.if_else(impulse, P["hold_steps"], ca.fmax(S["hold"] - 1.0, 0.0))
+    frozen = ca.logic_or(impulse, ca.logic_and(S["frozen"] > 0.5,
+                                               ca.logic_or(hold > 0.5, P["clear"] < 0.5)))
+    update = ca.logic_and(P["has_prev"] > 0.5, ca.logic_not(frozen))
+    d = ca.if_else(update, S["d"] + P["alpha"] * (raw - S["d"]), S["d"])
+    E = ca.DM(root_torque_map(model))
+    corr = -P["root"] * ca.mtimes(E, d)
+    qdd = model.forward_dynamics(q, qd, tau + d)
+    w_model = model.ground_wrench(q, qd, qdd) + corr
+    e_w = ca.if_else(P["has_wrench"] > 0.5, S["e_w"] + P["alpha_w"] * (w_meas - w_model - S["e_w"]), S["e_w"])
+    state = ca.vertcat(mom, beta, d, e_w, hold, ca.if_else(frozen, 1.0, 0.0))
+    return ca.Function("estimator", [q, qd, tau, tau_bar, w_meas, st, ep],
+                       ca.cse([state, w_model, raw, corr + e_w, v_jump]),
+                       ["q", "qd", "tau", "tau_bar", "wrench", "state", "ep"],
+                       ["state_next", "w_model", "raw", "w_off", "v_jump"])
+
+
+def estimation_functions(model: PlanarModel) -> dict[str, ca.Function]:
+    """The estimation functions a build exports, by name: ``estimator`` and ``momentum_terms``."""
+    return {"estimator": estimator_function(model), "momentum_terms": momentum_terms(model)}
