@@ -48,7 +48,7 @@ def builds(ctx: Context) -> None:
     """Cold generate + compile of the bundled robots; warm loads by name, folder and in a new process."""
     from zmpguard.codegen.build import build as _build
     from zmpguard.codegen.description import bundled_robots
-    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.loading.library import load_build
 
     cfg, R, robot, build_root = ctx.cfg, ctx.R, ctx.robot, ctx.build_root
     reps = ctx.reps
@@ -81,7 +81,7 @@ def builds(ctx: Context) -> None:
         R["warm_load"][robot] = {"by_name": stats(by_name)}
     R["warm_load_s"] = R["warm_load"][robot]["by_name"]["median"]
     if cfg["new_process"]:
-        code = ("import time; t0 = time.perf_counter(); from zmpguard.runtime.library import load_build; "
+        code = ("import time; t0 = time.perf_counter(); from zmpguard.runtime.loading.library import load_build; "
                 "t1 = time.perf_counter(); b = load_build(%r%s); t2 = time.perf_counter(); "
                 "print(t1 - t0, t2 - t1)") % (robot, "" if build_root is None else f", {str(build_root)!r}")
         vals = []

@@ -23,8 +23,8 @@ __all__ = ["chains"]
 def chains(ctx: Context) -> None:
     """Cold builds and C-loop step times of planar chains (default 1, 2, 4, 8, 16 links)."""
     from zmpguard.codegen.build import build as _build
-    from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.simulate import initial_state
+    from zmpguard.runtime.loading.library import load_build
+    from zmpguard.runtime.running.simulate import initial_state
 
     R, cfg = ctx.R, ctx.cfg
     R["chains"] = []

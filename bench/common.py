@@ -56,8 +56,8 @@ class Scenario:
     pushes as ``{step index: F (2, P)}`` impulses (N s) at the named points."""
 
     def __init__(self, build: Any, name: str) -> None:
-        from zmpguard.runtime.scenario import load_scenario
-        from zmpguard.runtime.simulate import impulse_schedule, initial_state
+        from zmpguard.runtime.running.simulate import impulse_schedule, initial_state
+        from zmpguard.runtime.setup.scenario import load_scenario
 
         self.name = name
         self.sc = load_scenario(name, build.joint_names, build.point_names, tuple(build.support))

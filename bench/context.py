@@ -50,7 +50,7 @@ class Context:
     def build(self) -> Any:
         """The robot's warm build (loaded once; records load time and toolchain)."""
         if self._build is None:
-            from zmpguard.runtime.library import load_build
+            from zmpguard.runtime.loading.library import load_build
 
             self.say(f"loading the {self.robot} build")
             t0 = time.perf_counter()
@@ -68,7 +68,7 @@ class Context:
     def scenario(self) -> Scenario:
         """The benchmark scenario: ``one_leg_push`` for humanoid8, else the robot's default."""
         if self._scenario is None:
-            from zmpguard.runtime.scenario import default_scenario
+            from zmpguard.runtime.setup.scenario import default_scenario
 
             name = "one_leg_push" if self.robot == "humanoid8" else default_scenario(self.robot)
             self._scenario = Scenario(self.build(), name)

@@ -188,7 +188,7 @@ def compile_peer(build_root: "str | os.PathLike[str] | None" = None, tc: Toolcha
     headers (:func:`peer_headers`) beside it; the 3-D peer
     (:mod:`zmpguard.bench.peer3d`) passes its own source.
     """
-    from zmpguard.runtime.library import default_build_root
+    from zmpguard.runtime.loading.library import default_build_root
 
     tc = tc or toolchain()
     src = source if source is not None else peer_source()

@@ -157,8 +157,8 @@ def peer(ctx: Context) -> None:
     nc = int(cfg["peer_chain"])
     if nc:
         from zmpguard.codegen.build import build as _build
-        from zmpguard.runtime.library import load_build
-        from zmpguard.runtime.simulate import initial_state
+        from zmpguard.runtime.loading.library import load_build
+        from zmpguard.runtime.running.simulate import initial_state
 
         from zmpguard.bench.robots import chain_description
 

@@ -15,7 +15,7 @@ __all__ = ["portrait"]
          targets={"1000-trajectory portrait": ("phase_portrait_s", "<=", 0.2, "s")})
 def portrait(ctx: Context) -> None:
     """single_joint phase portrait: 1000 trajectories x 2000 RK4 steps on 2 threads."""
-    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.loading.library import load_build
 
     ctx.say("phase portrait: 1000 trajectories x 2000 RK4 steps")
     R = ctx.R

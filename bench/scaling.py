@@ -78,8 +78,8 @@ def fits(rows: list[dict[str, Any]], n_min: int = 4) -> dict[str, Any]:
 
 def _row(ctx: Context, exe: Path, kind: str, n: int) -> dict[str, Any]:
     from zmpguard.codegen.build import build as _build
-    from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.simulate import initial_state
+    from zmpguard.runtime.loading.library import load_build
+    from zmpguard.runtime.running.simulate import initial_state
 
     cfg = ctx.cfg
     t0 = time.perf_counter()
@@ -176,8 +176,8 @@ def _study(ctx: Context, exe: Path, kind: str, n: int) -> dict[str, Any]:
     """Bounding the expression growth on one robot: variants of closed_loop
     compiled alone, each timed in the peer's C++ loop against the peer."""
     from zmpguard.codegen.build import build as _build
-    from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.simulate import initial_state
+    from zmpguard.runtime.loading.library import load_build
+    from zmpguard.runtime.running.simulate import initial_state
 
     from zmpguard.bench.peer import PinocchioCppPeer
 

@@ -20,7 +20,7 @@ def whole(build: Any, S: Scenario) -> tuple[np.ndarray, np.ndarray]:
     compiled impulse between (what ``runtime.simulate`` does, minus chunking and
     post-processing). Returns ``(xp (3n, N+1), log (nlog, N))``."""
     from zmpguard.runtime.errors import SimulationError
-    from zmpguard.runtime.simulate import compiled_stretches
+    from zmpguard.runtime.running.simulate import compiled_stretches
 
     n, N = S.n, S.N
     xp_all = np.empty((3 * n, N + 1), order="F")
@@ -40,7 +40,7 @@ def python_loop(build: Any, S: Scenario) -> tuple[np.ndarray, np.ndarray]:
     calls: one trigger per step, no per-step copies), applying the bound
     ``impulse`` to the live state at the push steps. Setup is included.
     Returns ``(xp (N+1, 3n), log (N, nlog))``."""
-    from zmpguard.runtime.steploop import StepLoop
+    from zmpguard.runtime.running.steploop import StepLoop
 
     n, N = S.n, S.N
     loop = StepLoop(build, S.x0, S.des, S.p)
@@ -133,7 +133,7 @@ def scenario(ctx: Context) -> None:
         R["whole_sim"] = stats(repeat(lambda: whole(build, S), reps))
         R["whole_sim_s"] = R["whole_sim"]["median"]
         R["whole_sim_rtf"] = S.duration / R["whole_sim_s"]
-        from zmpguard.runtime.simulate import simulate as _simulate
+        from zmpguard.runtime.running.simulate import simulate as _simulate
 
         R["simulate_api"] = stats(repeat(lambda: _simulate(build, S.sc), max(1, reps // 2)))
 

@@ -46,10 +46,10 @@ def _cpu(fn: Callable[[], Any], reps: int) -> list[float]:
                   "3-D controller step": ("spatial_controller_step_us", "<=", 20.0, "us")})
 def spatial(ctx: Context) -> None:
     """Code size, build times and step times of the bundled 3-D humanoid."""
-    from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.spatial import pack_spatial_params
-    from zmpguard.runtime.spatial_demo import _posture, spatial_scenario
+    from zmpguard.runtime.loading.library import load_build
     from zmpguard.runtime.params import ControllerParams, triple_pole_gains
+    from zmpguard.runtime.spatial import pack_spatial_params
+    from zmpguard.runtime.studies.spatial_demo import _posture, spatial_scenario
 
     R, cfg, reps = ctx.R, ctx.cfg, int(ctx.cfg["repeats"])
     robot = str(cfg["spatial_robot"])

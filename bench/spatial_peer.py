@@ -75,13 +75,13 @@ def check_peer3d(peer: Any, build: Any, states: np.ndarray, des: np.ndarray, p: 
          targets={"3-D closed loop: generated vs Pinocchio C++": ("spatial_speedup_vs_pinocchio_cpp", ">=", 1.0, "x")})
 def spatial_peer(ctx: Context) -> None:
     """The 3-D controller and closed-loop step in C++ over Pinocchio: checked, then timed against the build."""
-    from zmpguard.bench.peer3d import PinocchioCppPeer3d, compile_peer3d
     from zmpguard.bench.peer import toolchain
+    from zmpguard.bench.peer3d import PinocchioCppPeer3d, compile_peer3d
     from zmpguard.runtime.errors import PeerUnavailableError
-    from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.simulate_spatial import spatial_inputs
-    from zmpguard.runtime.scenario_spatial import load_spatial_scenario
-    from zmpguard.runtime.spatial_demo import run_spatial_scenario
+    from zmpguard.runtime.loading.library import load_build
+    from zmpguard.runtime.running.simulate_spatial import spatial_inputs
+    from zmpguard.runtime.setup.scenario_spatial import load_spatial_scenario
+    from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
 
     R, cfg = ctx.R, ctx.cfg
     R["spatial_speedup_vs_pinocchio_cpp"] = None

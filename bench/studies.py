@@ -57,7 +57,7 @@ def _warm(build: Any) -> int:
 def timed_samples(*args: Any) -> tuple[list[dict[str, Any]], float, float, int]:
     """:func:`~zmpguard.runtime.montecarlo.run_samples` in a worker, with the task's CPU
     time (s, this process's threads), wall time (s) and the worker's pid."""
-    from zmpguard.runtime.montecarlo import run_samples
+    from zmpguard.runtime.studies.montecarlo import run_samples
 
     c0, w0 = time.process_time(), time.perf_counter()
     out = run_samples(*args)
@@ -81,11 +81,11 @@ def _clock(fn: Callable[[], Any]) -> tuple[float, float]:
 def measure_studies(build: Any, scenario: Any, samples: int = 400, pairs: int = 3, task_samples: int = 25,
                     repeats: int = 3, say: Any = None) -> dict[str, Any]:
     """The ratios and scaling figures of the module docstring; returns JSON-ready results."""
-    from zmpguard.runtime.executors import open_executor, run_tasks
-    from zmpguard.runtime.montecarlo import load_distribution, run_samples, sample_chunks, sample_push
-    from zmpguard.runtime.probes import law_scenarios, probe_push, probe_scenario
-    from zmpguard.runtime.simulate import apply_impulse, impulse_schedule, initial_state, simulate
-    from zmpguard.runtime.verdict import Trunk
+    from zmpguard.runtime.running.simulate import apply_impulse, impulse_schedule, initial_state, simulate
+    from zmpguard.runtime.studies.executors import open_executor, run_tasks
+    from zmpguard.runtime.studies.montecarlo import load_distribution, run_samples, sample_chunks, sample_push
+    from zmpguard.runtime.studies.probes import law_scenarios, probe_push, probe_scenario
+    from zmpguard.runtime.studies.verdict import Trunk
 
     say = say or (lambda msg: None)
     load_before = _load()
@@ -203,7 +203,7 @@ def measure_studies(build: Any, scenario: Any, samples: int = 400, pairs: int = 
                   "study 10,000 pushes on 2 workers": ("study_10000_pushes_s", "<=", 120.0, "s")})
 def studies(ctx: Context) -> None:
     """Monte-Carlo study scaling: 2 process workers vs 1, tasks/s, per-trajectory overhead."""
-    from zmpguard.runtime.scenario import load_scenario
+    from zmpguard.runtime.setup.scenario import load_scenario
 
     b = ctx.build()
     sc = load_scenario(ctx.scenario().name, b.joint_names, b.point_names, tuple(b.support))

@@ -30,10 +30,10 @@ def actuators(robot, scenario, law, limit_laws, substeps, out, build_dir, suppor
     """Run ROBOT's scenario with the motor model and with rigid actuators; compare."""
     import json
 
-    from zmpguard.runtime.actuators import compare_actuators, plot_actuator_torque, plot_actuator_zmp
     from zmpguard.runtime.errors import ScenarioError
     from zmpguard.runtime.files import atomic_write_text
-    from zmpguard.runtime.scenario import default_scenario, load_scenario_for
+    from zmpguard.runtime.setup.scenario import default_scenario, load_scenario_for
+    from zmpguard.runtime.studies.actuators import compare_actuators, plot_actuator_torque, plot_actuator_zmp
 
     if out:
         writable_dir(out, "--out")

@@ -14,7 +14,7 @@ __all__ = ["animate", "write_animation"]
 
 def write_animation(runs, out, fps: float = 30.0, speed: float = 0.5, quiet: bool = False):
     """Render ``runs`` side by side to ``out`` with a progress bar; returns the Animation."""
-    from zmpguard.runtime.animate import animate as render
+    from zmpguard.runtime.views.animate import animate as render
 
     bar = LazyProgress("rendering frames", enabled=not quiet)
     try:
@@ -35,7 +35,7 @@ def write_animation(runs, out, fps: float = 30.0, speed: float = 0.5, quiet: boo
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as one JSON object.")
 def animate(result, compare, out, fps, speed, as_json) -> None:
     """Animate RESULT (a .npz from simulate --out or validate --out, or a 3-D run), with --compare side by side."""
-    from zmpguard.runtime.runinfo import load_any
+    from zmpguard.runtime.views.runinfo import load_any
 
     runs = [load_any(result)] + ([load_any(compare)] if compare else [])
     out = out or str(Path(result).with_suffix(".gif"))

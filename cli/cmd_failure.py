@@ -28,9 +28,9 @@ __all__ = ["failure", "capture"]
 def failure(robot, scenario, samples, seed, distribution, law, executor, workers, out, plot, build_dir, support,
             as_json) -> None:
     """Push ROBOT at random and compare the compiled failure prediction with the verdict."""
-    from zmpguard.runtime.executors import open_executor
-    from zmpguard.runtime.failure import confusion_figure, failure_study, lead_time_figure, study_figure
-    from zmpguard.runtime.montecarlo import load_distribution
+    from zmpguard.runtime.studies.executors import open_executor
+    from zmpguard.runtime.studies.failure import confusion_figure, failure_study, lead_time_figure, study_figure
+    from zmpguard.runtime.studies.montecarlo import load_distribution
 
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     dist = load_distribution(distribution, build, sc)
@@ -47,7 +47,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
     files = []
     if folder is not None:
         from zmpguard.runtime.files import atomic_write
-        from zmpguard.runtime.margin_plots import save_figure
+        from zmpguard.runtime.studies.margin_plots import save_figure
 
         stem = f"failure_{st.scenario}_{st.law}"
         js = folder / f"{stem}.json"
@@ -105,10 +105,10 @@ def capture(robot, scenario, index, impulse, laws, out, phase_out, build_dir, su
 
     import numpy as np
 
-    from zmpguard.runtime.batch import scale_push
-    from zmpguard.runtime.failure import capture_figure
-    from zmpguard.runtime.margin_plots import save_figure
-    from zmpguard.runtime.simulate import simulate
+    from zmpguard.runtime.running.batch import scale_push
+    from zmpguard.runtime.running.simulate import simulate
+    from zmpguard.runtime.studies.failure import capture_figure
+    from zmpguard.runtime.studies.margin_plots import save_figure
 
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     if impulse is not None:
@@ -131,8 +131,8 @@ def capture(robot, scenario, index, impulse, laws, out, phase_out, build_dir, su
     files = [save_figure(ax.figure, path)]
     zd = None
     if phase_out:
-        from zmpguard.runtime.failure import com_phase_figure
-        from zmpguard.runtime.phase import equilibrium_near
+        from zmpguard.runtime.studies.failure import com_phase_figure
+        from zmpguard.runtime.studies.phase import equilibrium_near
 
         # the zero dynamics with the ZMP held at the heel bound, at the rest posture on its
         # equilibrium manifold nearest the final posture: a saddle, +-omega

@@ -22,7 +22,7 @@ __all__ = ["limit"]
 @robot_options("the limits", actuators=True)
 def limit(robot, scenario, index, laws, constraints, hi, tol, build_dir, support, actuators, as_json) -> None:
     """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
-    from zmpguard.runtime.batch import push_limits
+    from zmpguard.runtime.running.batch import push_limits
 
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators)
     if constraints:

@@ -32,8 +32,8 @@ __all__ = ["margins"]
 def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, workers, out, plot, build_dir, support,
             as_json) -> None:
     """Map ROBOT's balance margins: bisect the push magnitude for every point x direction x time x law."""
-    from zmpguard.runtime.executors import open_executor
-    from zmpguard.runtime.margins import margin_map
+    from zmpguard.runtime.studies.executors import open_executor
+    from zmpguard.runtime.studies.margins import margin_map
 
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     if plot and not out:
@@ -57,7 +57,7 @@ def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, wor
         atomic_write(js, lambda f: json.dump(mm.to_dict(), f, indent=1))
         written.append(js)
         if plot:
-            from zmpguard.runtime.margin_plots import margins_figure, save_figure
+            from zmpguard.runtime.studies.margin_plots import margins_figure, save_figure
 
             for t in mm.times:
                 written.append(save_figure(margins_figure(mm, t), folder / f"{stem}_t{t:g}.png"))

@@ -36,8 +36,8 @@ __all__ = ["montecarlo"]
 def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst, replay, executor, workers, out,
                plot, build_dir, support, as_json) -> None:
     """Push ROBOT at random (point, direction, impulse, time) and report how often it recovers."""
-    from zmpguard.runtime.montecarlo import load_distribution, monte_carlo
-    from zmpguard.runtime.montecarlo import replay as run_replay
+    from zmpguard.runtime.studies.montecarlo import load_distribution, monte_carlo
+    from zmpguard.runtime.studies.montecarlo import replay as run_replay
 
     if replay is None and samples is None:
         raise click.UsageError("give --samples N (or --replay K to re-run one sample)")
@@ -53,7 +53,7 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         if folder is not None:
             files = list(res.save(folder, stem=f"montecarlo_{build.robot}_seed{seed}_{replay}").values())
             if plot:
-                from zmpguard.runtime.plots import save_figures
+                from zmpguard.runtime.views.plots import save_figures
 
                 files += list(save_figures(res, build.segments, folder,
                                            stem=f"montecarlo_{build.robot}_seed{seed}_{replay}").values())
@@ -70,7 +70,7 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         return
     bar = LazyProgress("monte carlo tasks")
     try:
-        from zmpguard.runtime.executors import open_executor
+        from zmpguard.runtime.studies.executors import open_executor
 
         with open_executor(executor, workers) as ex:
             mc = monte_carlo(build, sc, samples, seed=seed, distribution=dist, laws=list(laws) or None,
@@ -99,7 +99,7 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         atomic_write(cs, write)
         files += [js, cs]
         if plot:
-            from zmpguard.runtime.margin_plots import montecarlo_figure, save_figure
+            from zmpguard.runtime.studies.margin_plots import montecarlo_figure, save_figure
 
             files.append(save_figure(montecarlo_figure(mc), folder / f"{stem}.png"))
     if as_json:

@@ -42,9 +42,9 @@ def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon:
     """Equilibria, their types, singularities and portraits of the zero dynamics of ROBOT
     (a bundled name or a description path) with the ZMP held at --zmp."""
     from zmpguard.cli.common import writable_dir
-    from zmpguard.runtime.phase import controller_params
-    from zmpguard.runtime.phase_plots import write_phase_report
-    from zmpguard.runtime.scenario import load_scenario_for
+    from zmpguard.runtime.setup.scenario import load_scenario_for
+    from zmpguard.runtime.studies.phase import controller_params
+    from zmpguard.runtime.studies.phase_plots import write_phase_report
 
     if scenario and law is not None:
         raise click.UsageError(f"--law {law} contradicts --scenario (the scenario's law is used); give one of them")

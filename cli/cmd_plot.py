@@ -20,8 +20,8 @@ __all__ = ["plot"]
 @json_option("the figure paths")
 def plot(result, compare, out, as_json) -> None:
     """Draw the ZMP, snapshot, joint and mode figures of RESULT (a .npz from simulate --out)."""
-    from zmpguard.runtime.plots import save_figures
-    from zmpguard.runtime.simulate import load_result
+    from zmpguard.runtime.running.simulate import load_result
+    from zmpguard.runtime.views.plots import save_figures
 
     folder = writable_dir(out or Path(result).parent, "--out")
     res = load_result(result)

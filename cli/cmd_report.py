@@ -16,7 +16,7 @@ __all__ = ["report", "write_html_report"]
 def write_html_report(runs, out, animation: bytes | None = None, quiet: bool = False, fps: float = 15.0,
                       speed: float = 0.5):
     """Write the report of ``runs`` to ``out`` with a progress bar; returns the Report."""
-    from zmpguard.runtime.report import write_report
+    from zmpguard.runtime.views.report import write_report
 
     bar = LazyProgress("rendering the report's animation", enabled=not quiet)
     try:
@@ -36,7 +36,7 @@ def write_html_report(runs, out, animation: bytes | None = None, quiet: bool = F
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as one JSON object.")
 def report(results, out, fps, speed, as_json) -> None:
     """Write one self-contained HTML report of RESULTS (.npz files from simulate --out or validate --out), side by side."""
-    from zmpguard.runtime.report_spatial import load_run
+    from zmpguard.runtime.views.report_spatial import load_run
 
     runs = [load_run(r) for r in results]
     rep = write_html_report(runs, out, quiet=as_json, fps=fps, speed=speed)

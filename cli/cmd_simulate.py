@@ -43,7 +43,7 @@ def _verdict_lines(rows: dict[str, dict]) -> str:
 def simulate(robot, scenario, no_invariance, law, switching, constraints, out, plot, animate, build_dir, support,
              actuators, as_json) -> None:
     """Simulate ROBOT (bundled name or description file) in a scenario."""
-    from zmpguard.runtime.simulate import simulate as run
+    from zmpguard.runtime.running.simulate import simulate as run
 
     if no_invariance and law not in (None, "off"):
         raise click.UsageError(f"--no-invariance contradicts --law {law}; give one of them")
@@ -85,7 +85,7 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
         if not as_json:
             click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, {a.seconds:.1f} s)")
     if plot:
-        from zmpguard.runtime.plots import save_figures
+        from zmpguard.runtime.views.plots import save_figures
 
         files.update({f"figure.{k}": str(v) for k, v in save_figures(res, build.segments, out).items()})
     if as_json:
@@ -114,7 +114,7 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
 @robot_options("the comparison (and the files written)")
 def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> None:
     """The humanoid push demo: the scenario with and without invariance control."""
-    from zmpguard.runtime.demo import COMPARISON_KEYS, run_comparison
+    from zmpguard.runtime.studies.demo import COMPARISON_KEYS, run_comparison
 
     writable_dir(out, "--out")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)

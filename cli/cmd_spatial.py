@@ -25,7 +25,7 @@ def _scenario_for(robot: str, scenario: str | None) -> Any:
     """The 3-D scenario (bundled name or file; default ``one_foot_frontal``), checked
     against the robot's description before any build."""
     from zmpguard.codegen.description import load_description
-    from zmpguard.runtime.spatial_demo import as_spatial_scenario
+    from zmpguard.runtime.studies.spatial_demo import as_spatial_scenario
 
     return as_spatial_scenario(scenario or "one_foot_frontal", load_description(robot))
 
@@ -34,8 +34,8 @@ def simulate_spatial_cli(robot: str, scenario: str | None, law: str | None, out:
                          build_dir: str | None, as_json: bool) -> None:
     """Run the 3-D scenario and print (or write) its summary and figures."""
     from zmpguard.cli.common import echo_json
-    from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.spatial_demo import run_spatial_scenario
+    from zmpguard.runtime.loading.library import load_build
+    from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
 
     sc = _scenario_for(robot, scenario)
     if law is not None:
@@ -50,7 +50,7 @@ def simulate_spatial_cli(robot: str, scenario: str | None, law: str | None, out:
     if plot and out:
         import matplotlib.pyplot as plt
 
-        from zmpguard.runtime.spatial_plots import plot_snapshots_3d, plot_zmp_time, plot_zmp_top
+        from zmpguard.runtime.views.spatial_plots import plot_snapshots_3d, plot_zmp_time, plot_zmp_top
 
         for key, fig in (("zmp_top", plot_zmp_top(res)), ("zmp_time", plot_zmp_time(res)),
                          ("snapshots", plot_snapshots_3d(res, [0.0, 0.3, 0.6, 1.5]))):
@@ -80,8 +80,8 @@ def validate_spatial_cli(robot: str, scenario: str | None, out: str | None, buil
     from zmpguard.cli.common import echo_json
     from zmpguard.codegen.description import load_description
     from zmpguard.runtime.files import atomic_write_text
-    from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.spatial_demo import validate_spatial_scenario
+    from zmpguard.runtime.loading.library import load_build
+    from zmpguard.runtime.studies.spatial_demo import validate_spatial_scenario
 
     sc = _scenario_for(robot, scenario)
     name = sc.name

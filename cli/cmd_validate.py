@@ -31,7 +31,7 @@ _ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop
 @robot_options("the summary")
 def validate(robot, scenario, engine, margin, out, plot, animate, report, build_dir, support, as_json) -> None:
     """Run ROBOT's scenario on MuJoCo with the stance foot free, with and without invariance control."""
-    from zmpguard.runtime.validate import require_mujoco, validate as run
+    from zmpguard.runtime.contact.validate import require_mujoco, validate as run
 
     require_mujoco()
     if (plot or animate or report) and not out:
@@ -56,7 +56,7 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
     if animate or report:
         from pathlib import Path
 
-        from zmpguard.runtime.mujoco_result import from_validation
+        from zmpguard.runtime.contact.mujoco_result import from_validation
 
         runs = list(from_validation(res).values())
         stem = Path(out) / f"{sc.name}_mujoco"
@@ -77,7 +77,7 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
             if not as_json:
                 click.echo(f"report: {rep.path} ({rep.bytes / 1e6:.2f} MB)")
     if plot:
-        from zmpguard.runtime.validate_plots import save_validation_figures
+        from zmpguard.runtime.views.validate_plots import save_validation_figures
 
         for path in save_validation_figures(res, build.segments, out).values():
             if not as_json:

@@ -126,7 +126,7 @@ def load_robot(robot: str, build_dir: str | None, support: Iterable[float] | Non
                actuators: str | None = None) -> Any:
     """The build of ROBOT (bundled name, YAML or URDF path) for ``actuators`` (motor or
     rigid; None: motor), generated when missing."""
-    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.loading.library import load_build
 
     source: Any = robot
     if support:
@@ -143,7 +143,7 @@ def load_robot_and_scenario(robot: str, scenario: str | None, build_dir: str | N
     the robot's bundled scenario). ``actuators`` (``--actuators``) picks the build's
     actuator mode and switches the scenario to it; None: the scenario's ``actuators``."""
     from zmpguard.runtime.errors import ScenarioError
-    from zmpguard.runtime.scenario import default_scenario, load_scenario_for, scenario_actuators
+    from zmpguard.runtime.setup.scenario import default_scenario, load_scenario_for, scenario_actuators
 
     mode = actuators or (scenario_actuators(scenario) if scenario is not None else "motor")
     build = load_robot(robot, build_dir, support, actuators=mode)

@@ -32,7 +32,9 @@ PY = sys.executable
 #: evaluates the build's functions through ``casadi.external``.
 ALLOWED_BY_NAME = {
     "zmpguard", "zmpguard.runtime", "zmpguard.runtime.errors", "zmpguard.runtime.manifest",
-    "zmpguard.runtime.library", "zmpguard.runtime.params", "zmpguard.codegen", "zmpguard.codegen.description", "zmpguard.codegen.key",
+    # the loader (and its stage package), under its stage path and under the path the README documents
+    "zmpguard.runtime.loading", "zmpguard.runtime.loading.library", "zmpguard.runtime.library",
+    "zmpguard.runtime.params", "zmpguard.codegen", "zmpguard.codegen.description", "zmpguard.codegen.key",
     # the input layer (safe YAML/XML/file reading) and the NumPy validity check of a
     # description's mass matrix: neither imports CasADi
     "zmpguard.runtime.inputs", "zmpguard.codegen.validity",
@@ -92,7 +94,7 @@ def test_parsing_a_description_does_not_import_casadi():
 def test_no_import_cycle_between_library_and_build():
     """codegen.build depends on the contract (runtime.manifest), never on the loader."""
     mods = _modules_after("import zmpguard.codegen.build")
-    assert "zmpguard.runtime.library" not in mods
+    assert "zmpguard.runtime.loading.library" not in mods
     mods = _modules_after("import zmpguard.runtime.library")
     assert not [m for m in mods if m.startswith("zmpguard.codegen")]
 

@@ -1,0 +1,129 @@
+"""Batch runs: many scenarios at once, and the largest recoverable push.
+
+Each run is a :func:`~zmpguard.runtime.simulate.simulate` call whose stretches
+run in compiled C; ctypes releases the GIL during those calls, so a thread pool
+runs several scenarios in parallel on a multi-core machine.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Callable, Sequence
+
+import numpy as np
+
+from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.running.simulate import SimulationResult, simulate
+from zmpguard.runtime.setup.scenario import Push, Scenario
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from zmpguard.runtime.loading.library import Build
+
+__all__ = ["simulate_many", "PushLimit", "push_limit", "push_limits", "scale_push"]
+
+
+def simulate_many(
+    build: Build,
+    scenarios: Sequence[Scenario],
+    threads: int = 2,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[SimulationResult]:
+    """Simulate every scenario (in order of the input) on ``threads`` threads."""
+    done = 0
+    total = len(scenarios)
+    results: list[SimulationResult | None] = [None] * total
+
+    def one(i: int) -> None:
+        results[i] = simulate(build, scenarios[i])
+
+    with ThreadPoolExecutor(max_workers=max(1, int(threads))) as pool:
+        for _ in pool.map(one, range(total)):
+            done += 1
+            if progress is not None:
+                progress(done, total)
+    return [r for r in results if r is not None]
+
+
+def scale_push(scenario: Scenario, index: int, magnitude: float) -> Scenario:
+    """The scenario with push ``index`` rescaled to ``magnitude`` (N s), same direction."""
+    if not 0 <= index < len(scenario.pushes):
+        raise ScenarioError(f"the scenario has {len(scenario.pushes)} pushes; there is no push {index}", "pushes")
+    p = scenario.pushes[index]
+    d = np.asarray(p.impulse, dtype=float)
+    norm = float(np.linalg.norm(d))
+    if norm == 0:
+        raise ScenarioError(f"push {index} has no direction (zero impulse)", f"pushes[{index}].impulse")
+    new = Push(t=p.t, point=p.point, impulse=tuple(float(x) for x in d / norm * magnitude))  # type: ignore[arg-type]
+    pushes = list(scenario.pushes)
+    pushes[index] = new
+    return scenario.with_pushes(pushes)
+
+
+@dataclass
+class PushLimit:
+    """The largest recoverable magnitude (N s) of one push, bracketed to ``tol``.
+
+    ``limit`` recovered and ``limit + tol`` (or less) did not; ``runs`` holds
+    (magnitude, recovered) pairs in the order tried. ``limit`` is NaN when the
+    scenario is not recovered even with this push at zero (its other pushes, or
+    the motion itself, already lose balance).
+    """
+
+    law: str
+    push: int
+    point: str
+    limit: float
+    tol: float
+    runs: list[tuple[float, bool]] = field(default_factory=list)
+    bracket_hit: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict."""
+        limit = None if np.isnan(self.limit) else self.limit  # JSON has no NaN
+        return {"law": self.law, "push": self.push, "point": self.point, "limit": limit, "tol": self.tol,
+                "bracket_hit": self.bracket_hit, "runs": [[m, r] for m, r in self.runs]}
+
+
+def push_limit(
+    build: Build,
+    scenario: Scenario,
+    index: int = 0,
+    law: str | None = None,
+    hi: float = 100.0,
+    tol: float = 0.1,
+) -> PushLimit:
+    """Bisect the magnitude of push ``index`` for the largest one the robot
+    recovers from (the summary's ``recovered``: ZMP kept inside, final posture
+    reached, no body point below the ground). ``law`` overrides the scenario's
+    (``off`` for nominal control alone). Assumes recovery is monotone in the
+    magnitude over [0, hi]; if ``hi`` itself recovers, ``bracket_hit`` is set.
+    """
+    sc = scenario.with_law(law) if law else scenario
+    runs: list[tuple[float, bool]] = []
+
+    def ok(m: float) -> bool:
+        r = simulate(build, scale_push(sc, index, m), warn=False).summary["recovered"]
+        runs.append((m, bool(r)))
+        return bool(r)
+
+    lo = 0.0
+    if not ok(lo):
+        return PushLimit(sc.controller.law, index, sc.pushes[index].point, float("nan"), tol, runs)
+    if ok(hi):
+        return PushLimit(sc.controller.law, index, sc.pushes[index].point, hi, tol, runs, bracket_hit=True)
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return PushLimit(sc.controller.law, index, sc.pushes[index].point, lo, tol, runs)
+
+
+def push_limits(build: Build, scenario: Scenario, laws: Sequence[str], index: int = 0, hi: float = 100.0,
+                tol: float = 0.1, threads: int = 2) -> list[PushLimit]:
+    """:func:`push_limit` for several laws, one thread each (up to ``threads``)."""
+    with ThreadPoolExecutor(max_workers=max(1, int(threads))) as pool:
+        return list(pool.map(lambda lw: push_limit(build, scenario, index, lw, hi, tol), laws))
+

@@ -1,0 +1,282 @@
+"""The invariance controller as a plug-in for a loop the user owns (any simulator, a real robot).
+
+:class:`Controller` wraps the compiled ``controller`` function of a build (one
+zero-copy bound call per step, no symbolic code at run time). Each control step
+it reads the *measured* joint angles and rates ``q, q'`` (rad, rad/s), forms the
+plant state ``xp = (q, q', tau)`` with its own motor state ``tau`` (N m), and
+returns the torque command for the step.
+
+The motor model ``tau' = v - K tau`` (eq. (2), ``K`` per joint from the
+description, 1/s) lives inside the controller: ``v`` is held over the step of
+length ``h = dt``, so over the step the torque is, exactly,
+
+    tau(s) = v/K + (tau_k - v/K) exp(-K s),      0 <= s <= h,
+
+and ``tau_{k+1} = tau(h)``. :meth:`Controller.step` returns the mean of
+``tau(s)`` over the step (the torque whose impulse over the step equals the
+motor's), the right command for a simulator or drive that holds the torque over
+the control period; :meth:`Controller.torque` gives the mean over any part of
+the step (for a simulator that sub-steps). :meth:`Controller.step_v` returns the
+motor input ``v`` itself, for a plant that integrates the motor model.
+
+With a rigid build (``load_build(robot, actuators="rigid")``, for a torque-controlled
+robot or a simulator that takes torques: no motor model) the controller's output is
+the torque itself, held over the step: :meth:`Controller.step`, :meth:`Controller.step_v`
+and :meth:`Controller.torque` all return it, and :attr:`Controller.tau` is the torque of
+the last step (:attr:`Controller.actuators` says which mode).
+
+Desired samples ``(q_d, q'_d, q''_d, q'''_d)`` come from the scenario's posture
+trajectory (tabulated on the scenario's grid; any other ``t`` is sampled), or
+from the caller (``des=``).
+
+The log of each step (ZMP ``r`` in m, ``mode`` 0/+1/-1, ``singular``, ground
+forces, ``u``, ... by the build's ``log`` layout, including any entries a newer
+controller adds such as active constraints) is :attr:`Controller.log`; with
+``record=True`` every step is kept and :meth:`Controller.history` returns them.
+
+**Backup trigger.** Builds that log the failure criterion (:mod:`zmpguard.runtime.failure`:
+the capture point beyond the support, the ZMP thrown out, an unloaded foot or a body point
+about to touch the ground) raise ``log["fail"]`` in the step it holds. The controller then
+sets :attr:`Controller.failure_predicted_at` (s, the first such step since :meth:`reset`)
+and calls ``on_failure(t, log)`` once, so that a stepping (or any backup) controller can
+take over; :attr:`Controller.failing` is the flag of the last step.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.setup.scenario import Scenario
+
+__all__ = ["Controller", "motor_constants", "gravity_torques"]
+
+
+def motor_constants(build: Any) -> np.ndarray:
+    """Motor constants ``K`` (1/s) in joint order, from the build's description."""
+    return np.array([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
+
+
+def gravity_torques(build: Any, q: np.ndarray) -> np.ndarray:
+    """Joint torques (N m) holding posture ``q`` at rest (the compiled inverse dynamics)."""
+    n = build.n
+    out = build.function("inverse_dynamics")(np.asarray(q, float), np.zeros(n), np.zeros(n))
+    return np.ravel(out[0] if isinstance(out, tuple) else out).copy()
+
+
+class Controller:
+    """One invariance-controller step per call, on measured ``q, q'``.
+
+    Args:
+        build: a loaded build (:func:`zmpguard.runtime.library.load_build`).
+        scenario: the scenario giving gains, law, bounds, dt and the desired trajectory
+            (loaded for this build's joints).
+        record: keep the log (and v, tau) of every step for :meth:`history`.
+        on_failure: the backup trigger, ``on_failure(t, log)`` called once (per :meth:`reset`)
+            at the first step the compiled failure criterion holds (``t`` in s, ``log`` as
+            :attr:`log`).
+
+    Typical loop at the scenario's rate ``dt``::
+
+        ctl = Controller(build, scenario)
+        ctl.reset(q0)                     # tau starts at the gravity torques of q0
+        for k in range(scenario.n_steps):
+            tau = ctl.step(k * scenario.dt, q_measured, qd_measured)
+            ...apply tau for dt...
+
+    Steps must come in order, one per period; ``t`` selects the desired sample.
+    """
+
+    def __init__(self, build: Any, scenario: Scenario, record: bool = True,
+                 on_failure: Callable[[float, dict[str, Any]], None] | None = None) -> None:
+        if list(scenario.joint_names) != list(build.joint_names):
+            raise SimulationError("the scenario was loaded for another robot's joints; "
+                                  "load it with this build's joint_names")
+        n = build.n
+        self.build = build
+        self.scenario = scenario
+        self.n = n
+        self.dt = float(scenario.dt)
+        self.joint_names = list(build.joint_names)
+        #: ``motor`` (the motor model inside the controller) or ``rigid`` (torques are the command)
+        self.actuators = str(getattr(build, "actuators", "motor"))
+        if getattr(scenario, "actuators", "motor") != self.actuators:
+            raise SimulationError(f"the scenario is for {scenario.actuators} actuators, the build for "
+                                  f"{self.actuators}; use scenario.with_actuators({self.actuators!r})")
+        self.K = motor_constants(build)
+        if self.actuators == "motor" and np.any(self.K <= 0):
+            raise SimulationError("motor constants K must be > 0 1/s for the exact motor integration")
+        # exp(-K h) and the step mean factor (1 - exp(-K h)) / (K h), exactly, for the fixed h = dt
+        self._decay = np.exp(-self.K * self.dt)
+        self._mean = -np.expm1(-self.K * self.dt) / (self.K * self.dt)  # (1 - e^{-K h}) / (K h)
+        self._invK = 1.0 / self.K
+        self._tmp = np.zeros(n)
+        self._xp = np.zeros(3 * n)
+        self._des = np.zeros(4 * n)
+        self._p = np.ascontiguousarray(scenario.params(build), dtype=float)
+        self._v = np.zeros(n)
+        self._u = np.zeros(n)
+        self._log = np.zeros(build.n_log)
+        f = build.function("controller")
+        self._call = f.bind(self._xp, self._des, self._p, outputs=[self._v, self._u, self._log])
+        self._trig = self._call.trigger
+        self._table = np.ascontiguousarray(scenario.trajectory.sample(np.arange(scenario.n_steps + 1) * self.dt).T)
+        self._n_table = len(self._table)
+        self._slices = {}
+        k = 0
+        for name, size in build.log_layout:
+            self._slices[name] = slice(k, k + size)
+            k += size
+        self._tau0 = np.zeros(n)  # motor state at the start of the current step
+        self._vK = np.zeros(n)  # v / K of the current step
+        self.record = record
+        self.on_failure = on_failure
+        self._fail = self._slices.get("fail")
+        #: first time (s) the failure criterion held since reset (None: not yet)
+        self.failure_predicted_at: float | None = None
+        self._hist: list[np.ndarray] = []
+        self._t: list[float] = []
+        self.k = 0
+
+    # ---------------------------------------------------------------- state
+    @property
+    def tau(self) -> np.ndarray:
+        """The motor state (N m) the next step starts from (a copy)."""
+        return self._xp[2 * self.n:].copy()
+
+    @property
+    def v(self) -> np.ndarray:
+        """Motor input of the last step (held over it)."""
+        return self._v.copy()
+
+    @property
+    def log(self) -> dict[str, Any]:
+        """What the controller computed in the last step, by the build's log layout
+        (``r`` ZMP in m, ``mode``, ``singular``, ``fz``/``fx`` N, ``qdd``, ``u``, ``u_nom``, ``v``, ...).
+        Scalars as floats, vectors as arrays."""
+        out: dict[str, Any] = {}
+        for name, sl in self._slices.items():
+            val = self._log[sl]
+            out[name] = float(val[0]) if val.size == 1 else val.copy()
+        return out
+
+    @property
+    def zmp(self) -> float:
+        """ZMP (m, world x) the controller computed in the last step."""
+        return float(self._log[self._slices["r"]][0])
+
+    @property
+    def mode(self) -> int:
+        """Switching mode of the last step: 0 nominal, +1 at the upper bound, -1 at the lower."""
+        return int(self._log[self._slices["mode"]][0])
+
+    @property
+    def failing(self) -> bool:
+        """Whether the failure criterion held in the last step (False for builds without it)."""
+        return self._fail is not None and bool(self._log[self._fail][0] > 0.5)
+
+    def history(self) -> dict[str, np.ndarray]:
+        """Every recorded step: ``t`` (s), ``v``, ``tau`` (motor state at the step start) and
+        each log entry, rows indexed by step."""
+        if not self._hist:
+            return {"t": np.zeros(0)}
+        H = np.array(self._hist)
+        n = self.n
+        out = {"t": np.array(self._t), "tau": H[:, :n], "v": H[:, n:2 * n]}
+        L = H[:, 2 * n:]
+        for name, sl in self._slices.items():
+            col = L[:, sl]
+            out[name] = col[:, 0] if col.shape[1] == 1 else col
+        return out
+
+    # ---------------------------------------------------------------- steps
+    def reset(self, q0: Any, qd0: Any = None, tau0: Any = None) -> None:
+        """Start a run at posture ``q0`` (rad). The motor state starts at ``tau0``, by default
+        the torques that hold ``q0`` at rest (so a robot at rest stays at rest)."""
+        n = self.n
+        q0 = self._vec(q0, "q0")
+        self._xp[:n] = q0
+        self._xp[n:2 * n] = 0.0 if qd0 is None else self._vec(qd0, "qd0")
+        self._xp[2 * n:] = gravity_torques(self.build, q0) if tau0 is None else self._vec(tau0, "tau0")
+        self._tau0[:] = self._xp[2 * n:]
+        self._vK[:] = self._tau0
+        self._hist.clear()
+        self._t.clear()
+        self.k = 0
+        self.failure_predicted_at = None
+
+    def step_v(self, t: float, q: Any, qd: Any, des: Any = None) -> np.ndarray:
+        """One controller step at time ``t`` (s) on measured ``q, q'``: the motor input ``v``
+        (held over the step). Advances the internal motor state exactly to ``t + dt``."""
+        n = self.n
+        xp = self._xp
+        xp[:n] = q
+        xp[n:2 * n] = qd
+        if des is None:
+            k = t / self.dt
+            kr = int(k + 0.5)
+            if abs(k - kr) < 1e-6 and 0 <= kr < self._n_table:
+                self._des[:] = self._table[kr]
+            else:
+                self._des[:] = self.scenario.trajectory.sample(float(t))[:, 0]
+        else:
+            self._des[:] = des
+        self._trig()
+        if self._call.status() != 0:
+            raise SimulationError(f"the compiled controller failed at t = {t:.6g} s")
+        tau0, vK, tmp = self._tau0, self._vK, self._tmp
+        tau = xp[2 * n:]
+        tau0[:] = tau
+        np.multiply(self._v, self._invK, out=vK)
+        if self.record:
+            self._hist.append(np.concatenate([tau0, self._v, self._log]))
+            self._t.append(float(t))
+        if self.actuators == "rigid":  # the command is the torque itself, held over the step
+            tau[:] = self._v
+            vK[:] = self._v
+            self.k += 1
+            return self._v.copy()
+        # exact solution of tau' = v - K tau with v held: tau(h) = v/K + (tau_k - v/K) e^{-K h}
+        np.subtract(tau0, vK, out=tmp)
+        np.multiply(tmp, self._decay, out=tau)
+        tau += vK
+        self.k += 1
+        if self.failure_predicted_at is None and self.failing:
+            self.failure_predicted_at = float(t)
+            if self.on_failure is not None:
+                self.on_failure(float(t), self.log)
+        return self._v.copy()
+
+    def step(self, t: float, q: Any, qd: Any, des: Any = None) -> np.ndarray:
+        """One controller step at time ``t`` (s) on measured ``q`` (rad), ``q'`` (rad/s): the
+        torque command (N m), the mean of the motor torque over the step ``[t, t + dt]``."""
+        self.step_v(t, q, qd, des)
+        if self.actuators == "rigid":
+            return self._v.copy()
+        # the step mean v/K + (tau_k - v/K) (1 - e^{-K h}) / (K h), with the factor precomputed
+        out = np.subtract(self._tau0, self._vK)
+        out *= self._mean
+        out += self._vK
+        return out
+
+    def torque(self, s0: float, s1: float) -> np.ndarray:
+        """Mean motor torque (N m) over ``[t_k + s0, t_k + s1]`` of the last step (0 <= s0 < s1 <= dt);
+        ``s0 == s1`` gives the torque at that instant."""
+        K, tau0, vK = self.K, self._tau0, self._vK
+        if self.actuators == "rigid":  # held over the step
+            return vK.copy()
+        if s1 - s0 <= 0.0:
+            return vK + (tau0 - vK) * np.exp(-K * s0)
+        # (1/(s1-s0)) int_{s0}^{s1} e^{-K s} ds = (e^{-K s0} - e^{-K s1}) / (K (s1 - s0))
+        f = (np.exp(-K * s0) - np.exp(-K * s1)) / (K * (s1 - s0))
+        return vK + (tau0 - vK) * f
+
+    def _vec(self, a: Any, what: str) -> np.ndarray:
+        arr = np.asarray(a, dtype=float).ravel()
+        if arr.size != self.n or not np.all(np.isfinite(arr)):
+            raise SimulationError(f"{what} needs {self.n} finite values (joints {', '.join(self.joint_names)}), "
+                                  f"got {arr.size}")
+        return arr
+

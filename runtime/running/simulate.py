@@ -1,0 +1,618 @@
+"""Closed-loop simulation of the invariance-controlled robot, with impulsive pushes.
+
+The plant state is ``xp = (q, q', tau)`` (rad, rad/s, N m). Each step of length
+``dt`` the controller maps the plant state to the motor input ``v`` (held over
+the step) and the plant advances by one RK4 step; both run inside the compiled
+``closed_loop`` function. Between events the whole stretch runs in one C call
+(``Build.simulate``); pushes are applied between stretches as velocity jumps
+``M (q'+ - q'-) = J^T F`` (Sec. V-B) by the compiled ``impulse`` function.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
+
+import numpy as np
+
+from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.files import atomic_write
+from zmpguard.runtime.params import KINDS, NO_LIMIT, split
+from zmpguard.runtime.setup.scenario import Scenario
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    from zmpguard.runtime.loading.library import Build
+
+__all__ = ["SimulationResult", "simulate", "check_actuators", "load_result", "read_run_file", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL",
+           "POINT_PERIOD", "point_sample_rows", "point_stride", "body_point_indices", "failure_reason",
+           "impulse_schedule", "apply_impulse", "compiled_stretches"]
+
+log = logging.getLogger(__name__)
+
+#: final posture error (rad) below which a run counts as recovered
+RECOVERY_TOL = 0.01
+#: a body point more than this far below the ground (m) during a run counts as
+#: penetration (the run is not recovered). Not the rounding allowance of a static
+#: posture check (:data:`zmpguard.runtime.phase.CLEARANCE_TOL`).
+PENETRATION_TOL = 1e-3
+#: the same penetration tolerance under its earlier name (used by :func:`summarize`)
+GROUND_TOL = PENETRATION_TOL
+#: the ZMP more than this far outside its bounds (m) means the foot would tip
+ZMP_TOL = 1e-4
+#: period (s) at which a run's body points are evaluated (:func:`point_sample_rows`)
+POINT_PERIOD = 0.01
+
+
+@dataclass
+class SimulationResult:
+    """Time series of one run (SI units; arrays indexed [time, joint]).
+
+    ``t, q, qd, tau`` have ``n_steps + 1`` rows (states at the sample times);
+    the per-step quantities ``v, u, u_nom, qdd, zmp, zmp_rate, mode, singular,
+    fz, fx`` (ground forces, N) have ``n_steps`` rows and hold what the controller computed at the start
+    of each step. ``mode``: 0 nominal, +1 corrective at the upper bound, -1 at the
+    lower; ``bound`` names it.
+    """
+
+    scenario: Scenario
+    joint_names: list[str]
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    v: np.ndarray
+    u: np.ndarray
+    u_nom: np.ndarray
+    qdd: np.ndarray
+    zmp: np.ndarray
+    zmp_rate: np.ndarray
+    mode: np.ndarray
+    singular: np.ndarray
+    fz: np.ndarray
+    fx: np.ndarray
+    points: np.ndarray  # (n_steps + 1, 2, P) world (x, z) of build.point_names
+    point_names: list[str]
+    wall_s: float = 0.0
+    summary: dict[str, Any] = field(default_factory=dict)
+    segments: list = field(default_factory=list)  # stick-figure segments (index pairs into points)
+    # per step: 0/1 per condition kind active in the controller's QP (params.KINDS order),
+    # the number of priority relaxations (0: none) and the QP's active-set changes
+    active: np.ndarray = field(default_factory=lambda: np.zeros((0, len(KINDS))))
+    infeasible: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    qp_steps: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    com: np.ndarray | None = None  # (n_steps + 1, 2) world (x, z) of the CoM, m; NaN where not stored
+    description: dict[str, Any] = field(default_factory=dict)  # the robot description of the build
+    provenance: dict[str, Any] = field(default_factory=dict)  # zmpguard version, build key, command
+    # per step (builds that log them, zmpguard.codegen.capture): the capture point of the whole-body
+    # CoM (m), its pendulum rate (1/s), the capture condition's invariance function (m; > 0 violated),
+    # the capture row active in the QP (law: capture) and the compiled failure flag (runtime/failure.py)
+    capture: np.ndarray | None = None
+    capture_omega: np.ndarray | None = None
+    capture_y: np.ndarray | None = None
+    capture_active: np.ndarray | None = None
+    failure_flag: np.ndarray | None = None
+    clearance: np.ndarray | None = None  # per step: least predicted height of a body point (m)
+    capture_f: np.ndarray | None = None  # per step: the capture point the failure criterion watches (m)
+
+    @property
+    def invariance(self) -> bool:
+        """Whether invariance control was on."""
+        return self.scenario.controller.law != "off"
+
+    @property
+    def bound(self) -> np.ndarray:
+        """Active bound per step: 'upper', 'lower' or ''."""
+        return np.where(self.mode > 0, "upper", np.where(self.mode < 0, "lower", ""))
+
+    def save(self, out_dir: str | Path, stem: str | None = None) -> dict[str, Path]:
+        """Write ``<stem>.npz``, ``<stem>.csv`` and ``<stem>_summary.json`` atomically."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = stem or f"{self.scenario.name}_{'invariance' if self.invariance else 'nominal'}"
+        paths = {"npz": out / f"{stem}.npz", "csv": out / f"{stem}.csv", "summary": out / f"{stem}_summary.json"}
+        arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "v", "u", "u_nom", "qdd", "zmp",
+                                                 "zmp_rate", "mode", "singular", "fz", "fx", "points",
+                                                 "active", "infeasible", "qp_steps")}
+        arrays["joint_names"] = np.array(self.joint_names)
+        arrays["point_names"] = np.array(self.point_names)
+        # enough to redraw the run later without the build (zmpguard plot)
+        arrays["scenario_json"] = np.array(json.dumps(self.scenario.to_dict()))
+        arrays["summary_json"] = np.array(json.dumps(self.summary))
+        arrays["segments"] = np.array(self.segments, dtype=int).reshape(-1, 2)
+        if self.com is not None:
+            arrays["com"] = self.com
+        for k in _CAPTURE_FIELDS:  # the capture point and the failure flag (builds that log them)
+            if getattr(self, k) is not None:
+                arrays[k] = getattr(self, k)
+        arrays["description_json"] = np.array(json.dumps(self.description))
+        arrays["provenance_json"] = np.array(json.dumps(self.provenance))
+        atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
+
+        def write_csv(f: Any) -> None:
+            w = csv.writer(f)
+            j = self.joint_names
+            w.writerow(["t"] + [f"q_{n}" for n in j] + [f"qd_{n}" for n in j] + [f"tau_{n}" for n in j]
+                       + [f"v_{n}" for n in j] + [f"u_{n}" for n in j] + ["zmp", "zmp_rate", "mode", "bound", "singular"])
+            bound = self.bound
+            for k in range(len(self.zmp)):
+                w.writerow([f"{self.t[k]:.6f}"] + [f"{x:.9g}" for x in np.r_[self.q[k], self.qd[k], self.tau[k],
+                                                                                self.v[k], self.u[k]]]
+                           + [f"{self.zmp[k]:.9g}", f"{self.zmp_rate[k]:.9g}", int(self.mode[k]), bound[k],
+                              int(self.singular[k])])
+
+        atomic_write(paths["csv"], write_csv)
+        atomic_write(paths["summary"], lambda f: json.dump(self.summary, f, indent=2))
+        return paths
+
+
+def read_run_file(path: "str | Path", required: set[str], command: str, lacking: str) -> dict[str, np.ndarray]:
+    """The arrays of a run saved by ``zmpguard COMMAND --out`` (``.npz``), by name.
+
+    Refused in one line (:class:`SimulationError`) when the file cannot be read or lacks one of
+    ``required``; ``lacking`` says what such a file then is. Both say how to make a good one.
+    """
+    try:
+        with np.load(Path(path), allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard {command} --out") from None
+    missing = required - set(d)
+    if missing:
+        raise SimulationError(f"{path} lacks {', '.join(sorted(missing))}: {lacking}; rerun zmpguard {command} --out")
+    return d
+
+
+def load_result(path: "str | Path") -> SimulationResult:
+    """Read a run written by :meth:`SimulationResult.save` (``.npz``) back."""
+    from zmpguard.runtime.setup.scenario import load_scenario
+
+    d = read_run_file(path, {"scenario_json", "t", "q", "zmp", "fx", "points"}, "simulate",
+                      "not a zmpguard result (or an older one)")
+    joints = [str(x) for x in d["joint_names"]]
+    points = [str(x) for x in d["point_names"]]
+    sc = load_scenario(json.loads(str(d["scenario_json"])), joints, points)
+    fields = {k: d[k] for k in ("t", "q", "qd", "tau", "v", "u", "u_nom", "qdd", "zmp", "zmp_rate", "fz", "fx",
+                                "points")}
+    res = SimulationResult(scenario=sc, joint_names=joints, mode=d["mode"].astype(int),
+                           singular=d["singular"].astype(bool),
+                           point_names=points, summary=json.loads(str(d["summary_json"])),
+                           segments=d["segments"].tolist(), com=d.get("com"),
+                           description=json.loads(str(d["description_json"])) if "description_json" in d else {},
+                           provenance=json.loads(str(d["provenance_json"])) if "provenance_json" in d else {},
+                           **fields)
+    for k in ("active", "infeasible", "qp_steps") + _CAPTURE_FIELDS:
+        if k in d:
+            setattr(res, k, d[k])
+    return res
+
+
+def _one(out: Any) -> np.ndarray:
+    """The single output of a compiled call (a bare array, or a 1-tuple)."""
+    return out[0] if isinstance(out, tuple) else out
+
+
+def initial_state(build: Build, q0: np.ndarray) -> np.ndarray:
+    """The plant at rest at posture ``q0``: ``(q0, 0, tau)`` with tau holding gravity."""
+    n = build.n
+    tau = _one(build.function("inverse_dynamics")(q0, np.zeros(n), np.zeros(n)))
+    return np.concatenate([q0, np.zeros(n), np.ravel(tau)])
+
+
+def impulse_schedule(build: Build, scenario: Scenario) -> dict[int, np.ndarray]:
+    """The scenario's pushes per control step: step -> F (2, P), the impulses (N s, world x
+    and z) at the build's non-joint named points (the columns of the compiled ``impulse``
+    function). An impulse acts at its step; a force pulse as equal impulses at the starts of
+    the steps it covers (:meth:`Push.steps`); steps past the run are dropped."""
+    names = [p_ for p_ in build.point_names if not p_.startswith("joint:")]
+    N, dt = scenario.n_steps, scenario.dt
+    out: dict[int, np.ndarray] = {}
+    for push in scenario.pushes:
+        k0, m = push.steps(dt)
+        for j in range(m):
+            if k0 + j < N:
+                F = out.setdefault(k0 + j, np.zeros((2, len(names)), order="F"))
+                F[:, names.index(push.point)] += np.asarray(push.impulse, float) / m
+    return out
+
+
+def apply_impulse(build: Build, x: np.ndarray, F: np.ndarray) -> None:
+    """Apply the impulses ``F`` (2, P; N s) to the plant state ``x`` (3n,) in place: the
+    velocity jump ``M (q'+ - q'-) = J^T F`` of the compiled ``impulse`` function."""
+    n = build.n
+    x[n:2 * n] = np.ravel(_one(build.function("impulse")(x[:n], x[n:2 * n], F)))
+
+
+def compiled_stretches(
+    build: Build, x0: np.ndarray, des: np.ndarray, p: np.ndarray, pushes: dict[int, np.ndarray],
+    start: int = 0, stop: int | None = None, limit: "int | Callable[[int], int] | None" = None,
+    validate: bool = True,
+) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray, bool]]:
+    """Run the steps ``start .. stop - 1`` in compiled calls (``Build.simulate``), the
+    impulses of ``pushes`` (:func:`impulse_schedule`) applied at their steps.
+
+    A stretch ends at the next push step, at ``stop`` (default: every column of ``des``)
+    and at ``limit``: a number of steps per call, or ``limit(k)``, the step before which
+    a stretch starting at ``k`` must end (for callers that look at the run as it goes).
+    Yields ``(k, x, xs, log, ok)`` per call: the stretch starts at step ``k`` from
+    state ``x`` (after any push at ``k``), ``xs``/``log`` are what ``Build.simulate``
+    returned, ``ok`` False when the state became non-finite (the last item then).
+    ``x0`` is not modified. The one stretch loop of the runtime and the benchmarks.
+    """
+    N = des.shape[1] if stop is None else int(stop)
+    k, x = int(start), x0
+    while k < N:
+        if k in pushes:
+            x = x.copy()
+            apply_impulse(build, x, pushes[k])
+        end = N if limit is None else (limit(k) if callable(limit) else k + int(limit))
+        nxt = min([N, max(end, k + 1)] + [s for s in pushes if s > k])
+        xs, lg = build.simulate(x, des[:, k:nxt], p, nxt - k, check=False, validate=validate)
+        ok = lg.shape[1] == nxt - k and bool(np.all(np.isfinite(xs[:, -1])))
+        yield k, x, xs, lg, ok
+        if not ok:
+            return
+        x = xs[:, -1]
+        k = nxt
+
+
+def simulate(
+    build: Build,
+    scenario: Scenario,
+    progress: Callable[[int, int], None] | None = None,
+    chunk: int = 500,
+    driver: str = "c",
+    warn: bool = True,
+) -> SimulationResult:
+    """Run ``scenario`` on a loaded build; returns the time series and a summary.
+
+    ``driver="c"`` runs each push-free stretch in one C call (``Build.simulate``);
+    ``driver="python"`` steps the compiled closed loop from Python
+    (:class:`~zmpguard.runtime.steploop.StepLoop`), the form to start from when
+    Python must act between steps. Both give bit-identical results.
+    ``progress(done_steps, total_steps)`` is called after each chunk of steps.
+    If the state becomes non-finite (the robot fell through a singular
+    configuration, or the gains are too stiff for dt) the run stops there with a
+    warning; the result holds everything up to the last finite state and its
+    summary says ``diverged`` (and ``recovered`` is False). ``warn=False``
+    logs that at debug level (batch runs that probe beyond the limit).
+    """
+    if driver not in ("c", "python"):
+        raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
+    if list(scenario.joint_names) != list(build.joint_names):
+        raise SimulationError("the scenario was loaded for another robot's joints; load it with this build's joint_names")
+    check_actuators(build, scenario)
+    n, N, dt = build.n, scenario.n_steps, scenario.dt
+    t0 = time.perf_counter()
+    t = np.arange(N + 1) * dt
+    des = _desired(scenario.trajectory, t[:-1])
+    p = scenario.params(build)
+    xp_all = np.empty((3 * n, N + 1), order="F")
+    nlog = sum(s for _, s in build.log_layout)
+    log_all = np.empty((nlog, N), order="F")
+    xp = initial_state(build, scenario.start)
+    xp_all[:, 0] = xp
+    # step -> F (2, P): the impulses at each push step (a force pulse spread over its steps)
+    push_steps = impulse_schedule(build, scenario)
+
+    if driver == "python":
+        from zmpguard.runtime.running.steploop import StepLoop
+
+        loop = StepLoop(build, xp, des, p)
+        k = 0
+        while k < N:
+            if k in push_steps:
+                apply_impulse(build, loop.state, push_steps[k])
+            nxt = min([N, k + chunk] + [s for s in push_steps if s > k])
+            loop.run(nxt - k)
+            k = nxt
+            if progress is not None:
+                progress(k, N)
+        xs, logs = loop.result()
+        xp_all[:], log_all[:] = xs, logs
+        bad = ~np.all(np.isfinite(xs), axis=0)
+        n_ok = int(np.argmax(bad)) - 1 if bad.any() else N  # steps with a finite state after them
+    else:
+        n_ok = N
+        for k, x, xs, logs, ok in compiled_stretches(build, xp, des, p, push_steps, 0, N, chunk):
+            xp_all[:, k] = x  # the state after any push at k
+            m = xs.shape[1] - 1
+            xp_all[:, k + 1:k + m + 1] = xs[:, 1:]
+            log_all[:, k:k + m] = logs
+            if not ok:
+                n_ok = k + m - 1  # the state after step k + m - 1 is the last finite one
+                break
+            if progress is not None:
+                progress(k + m, N)
+    diverged = n_ok < N
+    if diverged:
+        # Keep everything up to the last finite state rather than losing the run.
+        log.log(logging.WARNING if warn else logging.DEBUG,
+                "the state became non-finite at t = %.4f s (step %d of %d); the results stop there",
+                (n_ok + 1) * dt, n_ok + 1, N)
+        N = max(n_ok, 0)
+        t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
+    wall = time.perf_counter() - t0
+    L = _split_log(log_all, build.log_layout)
+    points_fn = build.function("points")
+    P = len(build.point_names)
+    pts = np.empty((N + 1, 2, P))
+    idx = point_sample_rows(N, dt)
+    pts[:] = np.nan
+    # One mapped call evaluates the compiled points function at every sample in C
+    # (the same code as one call per sample, bit for bit, without the Python loop).
+    many = points_fn.casadi.map(len(idx))
+    flat = np.asarray(many(np.asfortranarray(xp_all[:n, idx])), dtype=float)  # (2, P * len(idx))
+    pts[idx] = flat.reshape(2, P, len(idx), order="F").transpose(2, 0, 1)
+    com = np.full((N + 1, 2), np.nan)  # the CoM at the same samples (for pictures: its ground projection)
+    if "com" in getattr(build, "function_names", ()):
+        com_many = build.function("com").casadi.map(len(idx))
+        com[idx] = np.asarray(com_many(np.asfortranarray(xp_all[:n, idx])), dtype=float).T
+    res = SimulationResult(
+        scenario=scenario, joint_names=list(build.joint_names), t=t,
+        q=xp_all[:n].T.copy(), qd=xp_all[n:2 * n].T.copy(), tau=xp_all[2 * n:].T.copy(),
+        v=L["v"].T.copy(), u=L["u"].T.copy(), u_nom=L["u_nom"].T.copy(), qdd=L["qdd"].T.copy(),
+        zmp=L["r"][0].copy(), zmp_rate=L["rdot"][0].copy(), mode=L["mode"][0].astype(int),
+        singular=L["singular"][0].astype(bool), fz=L["fz"][0].copy(), fx=L["fx"][0].copy(), points=pts,
+        point_names=list(build.point_names), wall_s=wall,
+        active=L["act"].T.copy() if "act" in L else np.zeros((N, len(KINDS))),
+        infeasible=L["infeasible"][0].copy() if "infeasible" in L else np.zeros(N),
+        qp_steps=L["qp_steps"][0].copy() if "qp_steps" in L else np.zeros(N),
+        segments=[list(sg) for sg in getattr(build, "segments", [])], com=com,
+        description=dict(getattr(build, "description", None) or {}), provenance=_provenance(build))
+    if "xi" in L:
+        res.capture, res.capture_omega, res.capture_y = L["xi"][0].copy(), L["omega0"][0].copy(), L["cp_y"][0].copy()
+        res.capture_active, res.failure_flag = L["cp_act"][0] > 0.5, L["fail"][0] > 0.5
+        res.clearance = L["clearance"][0].copy() if "clearance" in L else None
+        res.capture_f = L["xi_f"][0].copy() if "xi_f" in L else None
+    res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
+    for msg in res.summary["warnings"]:
+        log.log(logging.WARNING if warn else logging.DEBUG, "%s: %s", scenario.name, msg)
+    return res
+
+
+#: the per-step capture-point fields of SimulationResult that save/load carry when present
+_CAPTURE_FIELDS = ("capture", "capture_omega", "capture_y", "capture_active", "failure_flag", "clearance",
+                   "capture_f")
+
+
+def check_actuators(build: Any, scenario: Scenario) -> None:
+    """Refuse a scenario written for the other actuator mode than the build's (a rigid
+    scenario's gains are acceleration gains; a motor build would read them as jerk gains)."""
+    have = getattr(build, "actuators", "motor")
+    want = getattr(scenario, "actuators", "motor")
+    if have != want:
+        raise SimulationError(f"the scenario is for {want} actuators, the build for {have}; load the build with "
+                              f"actuators={want!r} (--actuators {want}) or use scenario.with_actuators({have!r})")
+
+
+#: the last sampled desired trajectory, (trajectory, times, samples): batch runs that vary
+#: only the pushes (limits, margins, Monte Carlo) sample the same trajectory every run
+_LAST_DESIRED: list[Any] = [None]
+
+
+def _desired(traj: Any, t: np.ndarray) -> np.ndarray:
+    """``traj.sample(t)`` as a read-only Fortran array, reused while ``traj`` and ``t`` repeat."""
+    last = _LAST_DESIRED[0]
+    if last is not None and last[0] is traj and last[1].shape == t.shape and np.array_equal(last[1], t):
+        return last[2]
+    des = np.asfortranarray(traj.sample(t))
+    des.flags.writeable = False
+    _LAST_DESIRED[0] = (traj, t.copy(), des)
+    return des
+
+
+@functools.lru_cache(maxsize=1)
+def _zmpguard_version() -> str:
+    # looked up once per process: the metadata scan costs milliseconds, a whole run about ten
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("zmpguard")
+    except PackageNotFoundError:  # a source tree that is not installed
+        return "unknown"
+
+
+def _provenance(build: Any) -> dict[str, Any]:
+    """What produced a run: the zmpguard version, the robot and the build key
+    (the CLI adds the command line)."""
+    return {"zmpguard": _zmpguard_version(), "robot": getattr(build, "robot", None),
+            "build_key": getattr(build, "key", None)}
+
+
+def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
+    return split(log_all, layout)
+
+
+def point_sample_rows(last: int, dt: float) -> np.ndarray:
+    """The state rows (0..``last``) at which a run's body points are evaluated: every
+    ``POINT_PERIOD`` s (100 Hz is plenty to check the ground and draw) and the last row."""
+    return np.unique(np.r_[np.arange(0, last + 1, point_stride(dt)), last])
+
+
+def point_stride(dt: float) -> int:
+    """Steps of length ``dt`` (s) between the rows of :func:`point_sample_rows`."""
+    return max(1, int(round(POINT_PERIOD / dt)))
+
+
+def body_point_indices(build: Any, point_names: Sequence[str], joint_names: Sequence[str]) -> list[int]:
+    """Columns of ``points(q)`` that must stay above the ground: every named point but the
+    stance foot's own and the frame of the first joint (on the foot)."""
+    root_pts = set(build.foot_points)
+    return [i for i, nm in enumerate(point_names) if nm not in root_pts and nm != f"joint:{joint_names[0]}"]
+
+
+def failure_reason(t_div: float | None, t_tip: float | None, t_unl: float | None, t_gnd: float | None,
+                   t_pi: float | None, final_error: float) -> str | None:
+    """Why a run is not recovered (None: it is), from the first time (s) of each failure:
+    non-finite state, ZMP off the foot, no vertical load, a body point below the ground,
+    a joint beyond +-pi; the earliest wins (ties in that order); with none, a final posture
+    error >= :data:`RECOVERY_TOL` (rad). The one place the verdict's reasons are worded
+    (:func:`summarize` and the lean study path :mod:`zmpguard.runtime.verdict` use it)."""
+    reasons: list[tuple[float, str]] = []
+    if t_div is not None:
+        reasons.append((t_div, f"joints diverged (non-finite state) at t = {t_div:.3f} s"))
+    if t_tip is not None:
+        reasons.append((t_tip, f"the foot would tip at t = {t_tip:.3f} s (ZMP off the foot)"))
+    if t_unl is not None:
+        reasons.append((t_unl, f"the foot would lift off at t = {t_unl:.3f} s (no vertical load)"))
+    if t_gnd is not None:
+        reasons.append((t_gnd, f"a body point is below the ground at t = {t_gnd:.3f} s"))
+    if t_pi is not None:
+        reasons.append((t_pi, f"joints diverged (beyond +-pi) at t = {t_pi:.3f} s"))
+    if reasons:
+        return min(reasons, key=lambda r: r[0])[1]
+    if final_error >= RECOVERY_TOL:
+        return f"final posture error {final_error:.3g} rad >= {RECOVERY_TOL} rad"
+    return None
+
+
+def _first_time(res: SimulationResult, mask: np.ndarray) -> float | None:
+    idx = np.flatnonzero(mask)
+    return float(res.t[idx[0]]) if idx.size else None
+
+
+def summarize(res: SimulationResult, build: Build, diverged_at: float | None = None) -> dict[str, Any]:
+    """ZMP range and violation, time in corrective mode, final error, recovery verdict.
+
+    Physical verdicts are judged against the robot's real support, the stance
+    foot's ``[heel, toe]`` from the description (``support``), never against the
+    controller's configured ``bounds`` (which may be narrower, a margin, or wrongly
+    wider than the foot: ``bounds_outside_support`` and ``warnings`` say so).
+
+    ``recovered``: the ZMP stayed on the foot (to ``ZMP_TOL``; beyond that the
+    stance foot would tip and the welded-foot model no longer holds), the vertical
+    ground force stayed positive (``foot_loaded``), the final posture error is
+    below ``RECOVERY_TOL``, no body point went below the ground (``GROUND_TOL``),
+    every joint stayed within +-pi. ``failure`` names the first reason a run is not
+    recovered and when (None if recovered). Joint limits crossed (``joints_outside_limits``,
+    ``limits_crossed_at``) go to ``warnings``: the welded model has no joint stops, so they
+    do not decide recovery. ``foot_tips_at`` is the first time the ZMP left the foot (None if never).
+    ``max_violation`` (m) is the largest excursion past the controller's bounds
+    (what invariance control guarantees), ``support_violation`` past the foot.
+    ``diverged_at`` (s) is when the state became non-finite, if it did.
+    """
+    sc = res.scenario
+    y_l, y_u = sc.admissible  # what the controller keeps: the bounds less any zmp_margin
+    heel, toe = (float(x) for x in build.support)
+    zmp = res.zmp
+    finite = bool(np.all(np.isfinite(res.q)))
+    violation = float(max(0.0, np.max(zmp - y_u), np.max(y_l - zmp))) if zmp.size else 0.0
+    support_violation = float(max(0.0, np.max(zmp - toe), np.max(heel - zmp))) if zmp.size else 0.0
+    final_error = float(np.max(np.abs(res.q[-1] - sc.trajectory.final)))
+    # Body points other than the stance foot's own must stay above the ground.
+    body = body_point_indices(build, res.point_names, res.joint_names)
+    zs = res.points[:, 1, body]
+    min_z = float(np.nanmin(zs)) if zs.size else 0.0
+    # points are sampled at 100 Hz (NaN between): a row is below when any sampled point is
+    below = np.any(zs < -GROUND_TOL, axis=1) if zs.size else np.zeros(len(res.t), bool)
+    within_pi = bool(np.all(np.abs(res.q) <= np.pi))
+    # The model holds the stance foot flat; once the ZMP leaves the real foot the
+    # foot would tip, so such a run cannot count as recovered whatever follows.
+    off_foot = (zmp > toe + ZMP_TOL) | (zmp < heel - ZMP_TOL)
+    zmp_inside = not bool(off_foot.any())
+    # f_z <= 0: the ground would have to pull; the foot lifts off and the ZMP is meaningless.
+    loaded = bool(np.all(res.fz > 0)) if zmp.size else True
+    limits = np.array(build.limits) if build.limits else None
+    out_of_limits: list[str] = []
+    limit_mask = np.zeros(len(res.t), bool)
+    if limits is not None:
+        for j, nm in enumerate(res.joint_names):
+            bad = (res.q[:, j] < limits[j, 0] - 1e-9) | (res.q[:, j] > limits[j, 1] + 1e-9)
+            if bad.any():
+                out_of_limits.append(nm)
+                limit_mask |= bad
+    bounds_outside = bool(sc.bounds[0] < heel - 1e-12 or sc.bounds[1] > toe + 1e-12)
+    warnings: list[str] = []
+    if bounds_outside:
+        warnings.append(f"the scenario's ZMP bounds [{sc.bounds[0]:g}, {sc.bounds[1]:g}] m reach beyond the foot "
+                        f"[{heel:g}, {toe:g}] m: invariance control then lets the foot tip; verdicts use the foot")
+    t_div = diverged_at if diverged_at is not None else (None if finite else float(res.t[-1]))
+    t_tip = _first_time(res, off_foot)
+    t_unl = _first_time(res, ~(res.fz > 0)) if zmp.size else None
+    t_gnd = _first_time(res, below)
+    t_pi = _first_time(res, np.any(np.abs(res.q) > np.pi, axis=1))
+    # The welded model has no joint stops: crossing a limit is reported (a real robot would hit
+    # its stop there) but is not by itself a failure to recover (constraints.joint_limits keeps them).
+    t_lim = _first_time(res, limit_mask)
+    if t_lim is not None:
+        warnings.append(f"joint limits crossed ({', '.join(out_of_limits)}) at t = {t_lim:.3f} s: "
+                        "a real robot would hit its stops")
+    failure = failure_reason(t_div, t_tip, t_unl, t_gnd, t_pi, final_error)
+    recovered = failure is None
+    return {
+        "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
+        "actuators": getattr(sc, "actuators", "motor"),
+        "invariance": sc.controller.law != "off",
+        # None when no step completed (the state was non-finite right after a push at t = 0)
+        "zmp_min": float(np.min(zmp)) if zmp.size else None, "zmp_max": float(np.max(zmp)) if zmp.size else None,
+        "support": [heel, toe], "bounds": [float(y_l), float(y_u)], "bounds_outside_support": bounds_outside,
+        "max_violation": violation, "max_violation_mm": violation * 1e3,
+        "support_violation": support_violation, "support_violation_mm": support_violation * 1e3,
+        "zmp_inside": bool(zmp_inside),
+        "foot_tips_at": t_tip,
+        "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
+        "mode_switches": int(np.count_nonzero(np.diff(res.mode))) if zmp.size > 1 else 0,
+        "singular_steps": int(np.sum(res.singular)),
+        "min_vertical_force": float(np.min(res.fz)) if zmp.size else 0.0, "foot_loaded": loaded,
+        # friction coefficient the stance foot needs so that it does not slip
+        "max_friction_ratio": float(np.max(np.abs(res.fx) / np.maximum(res.fz, 1e-12))) if zmp.size else 0.0,
+        "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,
+        "joints_outside_limits": out_of_limits, "limits_crossed_at": t_lim,
+        "recovered": recovered, "failure": failure,
+        # the failure criterion (zmpguard.runtime.failure): first time the compiled flag is up (s; None: never)
+        "predicted_failure_at": _first_time(res, res.failure_flag) if res.failure_flag is not None else None,
+        "warnings": warnings,
+        "diverged": diverged_at is not None, "diverged_at": diverged_at,
+        "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
+        "real_time_factor": sc.duration / res.wall_s if res.wall_s > 0 else None,
+        "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse), "duration": p.duration}
+                   for p in sc.pushes],
+        **constraint_summary(res, build),
+    }
+
+
+def _excess(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float | None:
+    """Largest amount by which x (steps x joints) leaves [lo, hi] (0 inside; None: no limit)."""
+    finite = (np.abs(lo) < NO_LIMIT) | (np.abs(hi) < NO_LIMIT)
+    if not np.any(finite) or x.size == 0:
+        return None
+    return float(max(0.0, np.max(x[:, finite] - hi[finite]), np.max(lo[finite] - x[:, finite])))
+
+
+def constraint_summary(res: SimulationResult, build: Any) -> dict[str, Any]:
+    """How the run met the controller's conditions (SI units), measured on the states:
+
+    ``max_joint_limit_violation`` (rad) against the joint limits the scenario uses
+    (the description's, overridden by ``constraints.limits``); ``max_velocity_limit_violation``
+    (rad/s), ``max_torque_limit_violation`` (N m) and ``max_input_limit_violation``
+    (N m/s) against the description's ``velocity_limit``, ``effort_limit`` and
+    ``input_limit`` (None where the robot has none); ``infeasible_steps``, the steps
+    whose conditions conflicted (a lower priority was relaxed); ``active_fraction``,
+    the fraction of steps each condition kind was active in the QP; ``zmp_margin`` (m)."""
+    sc = res.scenario
+    desc = build.description if build is not None and getattr(build, "description", None) else None
+    try:
+        cp = sc.controller_params(desc)
+    except Exception:  # noqa: BLE001 - a summary of a run whose limits cannot be read says so
+        cp = None
+    out: dict[str, Any] = {"zmp_margin": sc.constraints.zmp_margin,
+                           "constraints_enabled": list(sc.constraints.enabled)}
+    if cp is None:
+        out.update({"max_joint_limit_violation": None, "max_velocity_limit_violation": None,
+                    "max_torque_limit_violation": None, "max_input_limit_violation": None})
+    else:
+        out["max_joint_limit_violation"] = _excess(res.q, cp.q_lo, cp.q_hi)
+        out["max_velocity_limit_violation"] = _excess(res.qd, -cp.qd_max, cp.qd_max)
+        out["max_torque_limit_violation"] = _excess(res.tau, -cp.tau_max, cp.tau_max)
+        out["max_input_limit_violation"] = _excess(res.v, -cp.v_max, cp.v_max)
+    steps = len(res.zmp)
+    act = res.active if res.active.shape[0] == steps else np.zeros((steps, len(KINDS)))
+    out["infeasible_steps"] = int(np.count_nonzero(res.infeasible)) if res.infeasible.size == steps else 0
+    out["active_fraction"] = {k: (float(np.mean(act[:, i] > 0.5)) if steps else 0.0) for i, k in enumerate(KINDS)}
+    return out

@@ -1,0 +1,333 @@
+"""Closed-loop simulation of a spatial (3-D) robot on one sole, with impulsive pushes.
+
+The same plant as the planar runs (:mod:`zmpguard.runtime.simulate`): the compiled
+``closed_loop`` of a spatial build (controller + RK4 step of ``(q, q', tau)``)
+runs each push-free stretch in one C call (``Build.simulate``); a push is a
+velocity jump ``M (q'+ - q'-) = J^T F`` at a named point (the compiled
+``impulse``, F in world x, y, z, N s).
+
+Verdicts are judged against the real support, not the controller's margin:
+
+* **tipped**: the ZMP left the support polygon by more than :data:`ZMP_TOL`
+  (the sole would rotate about that edge), or the sole unloaded (``f_z <= 0``);
+  ``tip_edge`` names the edge first crossed;
+* **recovered**: not tipped, and the final posture error ``max |q - q_d|`` is
+  below :data:`RECOVERY_TOL` rad;
+* the friction the sole needs, ``max |f_t| / f_z``, and the yaw moment per
+  newton ``max |n_z'| / f_z`` are reported (not verdicts: the plant has no slip).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.files import atomic_write
+from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
+from zmpguard.runtime.running.simulate import RECOVERY_TOL, ZMP_TOL, read_run_file
+from zmpguard.runtime.setup.scenario_spatial import SpatialPush
+from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges
+
+if TYPE_CHECKING:  # pragma: no cover
+    from zmpguard.runtime.loading.library import Build
+
+__all__ = ["SpatialPush", "SpatialResult", "simulate_spatial", "spatial_inputs", "edge_names", "load_spatial_result",
+           "is_spatial_npz"]
+
+log = logging.getLogger(__name__)
+
+
+def edge_names(vertices: np.ndarray) -> list[str]:
+    """A readable name per polygon edge by its outward normal: toe (+x), heel (-x),
+    left (+y), right (-y), or the normal's angle in degrees."""
+    E, _ = polygon_edges(vertices)
+    out = []
+    for ex, ey in E:
+        if ex > 0.9:
+            out.append("toe")
+        elif ex < -0.9:
+            out.append("heel")
+        elif ey > 0.9:
+            out.append("left")
+        elif ey < -0.9:
+            out.append("right")
+        else:
+            out.append(f"edge@{np.degrees(np.arctan2(ey, ex)):.0f}deg")
+    return out
+
+
+@dataclass
+class SpatialResult:
+    """Time series of one 3-D run (SI units).
+
+    ``t, q, qd, tau`` have N + 1 rows (sample times); the per-step ``zmp`` (N, 2),
+    ``wrench`` (N, 6: f_x, f_y, f_z, n_x, n_y, n_z about the sole origin), ``u``,
+    ``v``, ``active`` (N, len(SPATIAL_KINDS)) have N rows. ``support_polygon``
+    (V, 2) is the real support, ``admissible`` (V, 2) the polygon shrunk by the
+    margin; ``points`` (N + 1, 3, P) holds the build's points at 100 Hz (NaN
+    between), for drawing.
+    """
+
+    robot: str
+    joint_names: list[str]
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    zmp: np.ndarray
+    wrench: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    active: np.ndarray
+    edges_active: np.ndarray
+    infeasible: np.ndarray
+    support_polygon: np.ndarray
+    margin: float
+    q_ref: np.ndarray
+    pushes: list[SpatialPush]
+    law: str
+    points: np.ndarray
+    point_names: list[str]
+    segments: list[list[int]]
+    wall_s: float
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def admissible(self) -> np.ndarray:
+        """The polygon shrunk by the margin (its vertices, counter-clockwise)."""
+        E, d = polygon_edges(self.support_polygon, self.margin)
+        V = len(d)
+        return np.array([np.linalg.solve(np.array([E[i - 1], E[i]]), [d[i - 1], d[i]]) for i in range(V)])
+
+    def save(self, out_dir: str | Path, stem: str | None = None) -> dict[str, Path]:
+        """Write ``STEM.npz`` (every array) and ``STEM.json`` (the summary); returns the paths."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = stem or f"{self.robot}_{self.law}"
+        arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "zmp", "wrench", "u", "v", "active",
+                                                  "edges_active", "infeasible", "support_polygon", "q_ref")}
+        # the drawing: the sampled rows of points, their names and the stick-figure segments
+        idx = np.flatnonzero(np.isfinite(self.points[:, 0, 0])) if self.points.size else np.zeros(0, int)
+        arrays.update({"points_idx": idx, "points_at": self.points[idx], "point_names": np.array(self.point_names),
+                       "segments": np.asarray(self.segments, dtype=np.int64).reshape(-1, 2),
+                       "joint_names": np.array(self.joint_names)})
+        npz, js = out / f"{stem}.npz", out / f"{stem}.json"
+
+        def write_npz(f: Any) -> None:
+            np.savez_compressed(f, **arrays)
+
+        atomic_write(npz, write_npz, binary=True)
+        atomic_write(js, lambda f: f.write(json.dumps(self.summary, indent=1) + "\n"))
+        return {"npz": npz, "json": js}
+
+
+def spatial_inputs(
+    build: "Build",
+    q_ref: Sequence[float],
+    *,
+    law: str = "nearest",
+    dt: float = 1e-3,
+    omega: float = 7.0,
+    margin: float = 0.005,
+    enabled: Sequence[str] = ("contact", "friction"),
+    f_min: float = 10.0,
+    mu: float = 0.8,
+    mu_yaw: float = 0.05,
+    switching: str = "predictive",
+    params: ControllerParams | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, ControllerParams]:
+    """The inputs of a run holding ``q_ref`` (rad): the initial state ``xp`` (3n: at
+    rest at the gravity torques), the desired sample ``des`` (4n), the packed
+    parameters ``p`` and the settings (see :func:`simulate_spatial`)."""
+    poly = build.manifest.get("support_polygon")
+    if build.manifest.get("model") != "spatial" or poly is None:
+        raise SimulationError(f"{build.robot} is not a spatial build; use zmpguard.runtime.simulate")
+    V = np.asarray(poly, dtype=float)
+    n = build.n
+    qr = np.asarray(q_ref, dtype=float).ravel()
+    if qr.size != n:
+        raise SimulationError(f"q_ref needs {n} values (the build's joints), got {qr.size}")
+    if params is None:
+        KP, KD, KA = triple_pole_gains(omega, n)
+        params = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=dt, law=law,
+                                  switching=switching, enabled=tuple(enabled), f_min=f_min, mu=mu)
+    p = pack_spatial_params(params, V, margin, mu_yaw, build.param_layout)
+    des = np.concatenate([qr, np.zeros(3 * n)])
+    tau0 = np.asarray(build.function("inverse_dynamics")(qr, np.zeros(n), np.zeros(n)), dtype=float).ravel()
+    return np.concatenate([qr, np.zeros(n), tau0]), des, p, params
+
+
+def simulate_spatial(
+    build: "Build",
+    q_ref: Sequence[float],
+    duration: float,
+    pushes: Sequence[SpatialPush] = (),
+    *,
+    law: str = "nearest",
+    dt: float = 1e-3,
+    omega: float = 7.0,
+    margin: float = 0.005,
+    enabled: Sequence[str] = ("contact", "friction"),
+    f_min: float = 10.0,
+    mu: float = 0.8,
+    mu_yaw: float = 0.05,
+    switching: str = "predictive",
+    params: ControllerParams | None = None,
+) -> SpatialResult:
+    """Hold the posture ``q_ref`` (rad, the build's joint order) for ``duration`` s
+    from rest at gravity torques, with ``pushes``; returns the run and its summary.
+
+    ``params`` overrides the controller settings built from the keyword arguments
+    (its ``y_l``, ``y_u`` are unused: the polygon and ``margin`` bound the ZMP).
+    """
+    xp, des, p, params = spatial_inputs(build, q_ref, law=law, dt=dt, omega=omega, margin=margin, enabled=enabled,
+                                        f_min=f_min, mu=mu, mu_yaw=mu_yaw, switching=switching, params=params)
+    V = np.asarray(build.manifest["support_polygon"], dtype=float)
+    n = build.n
+    qr = des[:n]
+    N = int(round(duration / dt))
+    if N < 1:
+        raise SimulationError(f"duration {duration} s holds no step of {dt} s")
+    names = [nm for nm in build.point_names if not nm.startswith("joint:")]
+    push_steps: dict[int, list[SpatialPush]] = {}
+    for ps in pushes:
+        if ps.point not in names:
+            raise SimulationError(f"push point {ps.point!r} is not a point of {build.robot}; known: "
+                                  f"{', '.join(names[:12])}{', ...' if len(names) > 12 else ''}")
+        push_steps.setdefault(int(round(ps.t / dt)), []).append(ps)
+    impulse = build.function("impulse")
+    t0 = time.perf_counter()
+    xp_all = np.empty((3 * n, N + 1), order="F")
+    log_all = np.empty((build.n_log, N), order="F")
+    xp_all[:, 0] = xp
+    k, n_ok = 0, N
+    while k < N:
+        if k in push_steps:
+            F = np.zeros((3, len(names)), order="F")
+            for ps in push_steps[k]:
+                F[:, names.index(ps.point)] += np.asarray(ps.impulse, dtype=float)
+            xp = xp.copy()
+            xp[n:2 * n] = np.asarray(impulse(xp[:n], xp[n:2 * n], F), dtype=float).ravel()
+            xp_all[:, k] = xp
+        nxt = min([N] + [s for s in push_steps if s > k])
+        xs, logs = build.simulate(xp, des, p, nxt - k, check=False)
+        m = xs.shape[1] - 1
+        xp_all[:, k + 1:k + m + 1] = xs[:, 1:]
+        log_all[:, k:k + m] = logs
+        if m < nxt - k or not np.all(np.isfinite(xs[:, -1])):
+            n_ok = k + m - 1
+            break
+        xp = xs[:, -1]
+        k = nxt
+    wall = time.perf_counter() - t0
+    if n_ok < N:
+        log.warning("the state became non-finite at step %d of %d; the results stop there", n_ok + 1, N)
+        N = max(n_ok, 0)
+        xp_all, log_all = xp_all[:, :N + 1], log_all[:, :N]
+    L = split(log_all, build.log_layout)
+    pts_fn = build.function("points")
+    P = len(build.point_names)
+    stride = max(1, int(round(0.01 / dt)))
+    idx = np.unique(np.r_[np.arange(0, N + 1, stride), N])
+    pts = np.full((N + 1, 3, P), np.nan)
+    flat = np.asarray(pts_fn.casadi.map(len(idx))(np.asfortranarray(xp_all[:n, idx])), dtype=float)
+    pts[idx] = flat.reshape(3, P, len(idx), order="F").transpose(2, 0, 1)
+    res = SpatialResult(
+        robot=build.robot, joint_names=list(build.joint_names), t=np.arange(N + 1) * dt,
+        q=xp_all[:n].T.copy(), qd=xp_all[n:2 * n].T.copy(), tau=xp_all[2 * n:].T.copy(),
+        zmp=L["zmp"].T.copy(), wrench=L["wrench"].T.copy(), u=L["u"].T.copy(), v=L["v"].T.copy(),
+        active=L["act"].T.copy(), edges_active=L["edges"].T.copy(), infeasible=L["infeasible"][0].copy(),
+        support_polygon=V, margin=float(margin), q_ref=qr, pushes=list(pushes), law=str(params.law), points=pts,
+        point_names=list(build.point_names), segments=[list(s) for s in build.segments], wall_s=wall)
+    res.summary = summarize_spatial(res, diverged=n_ok < int(round(duration / dt)))
+    return res
+
+
+def summarize_spatial(res: SpatialResult, diverged: bool = False) -> dict[str, Any]:
+    """The verdicts of a 3-D run (see the module doc) and its extremes."""
+    E, d = polygon_edges(res.support_polygon)
+    fz = res.wrench[:, 2]
+    loaded = fz > 0
+    # signed distance of the ZMP outside each edge (m; <= 0 inside)
+    out = res.zmp @ E.T - d
+    out[~loaded] = np.inf
+    worst = out.max(axis=1) if len(out) else np.zeros(0)
+    tip = np.nonzero(worst > ZMP_TOL)[0]
+    tipped = bool(len(tip)) or diverged
+    names = edge_names(res.support_polygon)
+    tip_at = float(res.t[tip[0]]) if len(tip) else None
+    tip_edge = names[int(np.argmax(out[tip[0]]))] if len(tip) and np.isfinite(out[tip[0]]).all() else (
+        "unloaded" if len(tip) else None)
+    err = float(np.abs(res.q[-1] - res.q_ref).max()) if len(res.q) else float("nan")
+    ft = np.hypot(res.wrench[:, 0], res.wrench[:, 1])
+    pz = res.zmp
+    nz = res.wrench[:, 5] - pz[:, 0] * res.wrench[:, 1] + pz[:, 1] * res.wrench[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        friction = float(np.nanmax(np.where(loaded, ft / fz, np.inf))) if len(fz) else 0.0
+        yaw = float(np.nanmax(np.where(loaded, np.abs(nz) / fz, np.inf))) if len(fz) else 0.0
+    return {
+        "robot": res.robot, "law": res.law, "n_steps": int(len(res.zmp)), "wall_s": res.wall_s,
+        "tipped": tipped, "tip_at": tip_at, "tip_edge": tip_edge, "diverged": bool(diverged),
+        "recovered": (not tipped) and err < RECOVERY_TOL, "final_posture_error": err,
+        "zmp_max_outside_support": float(np.nanmax(np.where(np.isfinite(worst), worst, np.nan)))
+        if len(worst) and np.isfinite(worst).any() else None,
+        "zmp_min_clearance": float(-np.nanmax(worst[np.isfinite(worst)])) if np.isfinite(worst).any() else None,
+        "min_fz": float(fz.min()) if len(fz) else None, "max_friction_ratio": friction,
+        "max_yaw_per_fz": yaw,
+        "active_fraction": {k: float(res.active[:, i].mean()) for i, k in enumerate(SPATIAL_KINDS)}
+        if len(res.active) else {},
+        "relaxed_steps": int(np.sum(res.infeasible > 0)),
+        "pushes": [{"t": ps.t, "point": ps.point, "impulse": list(ps.impulse)} for ps in res.pushes],
+        "margin": res.margin, "support_polygon": res.support_polygon.tolist(),
+    }
+
+
+def is_spatial_npz(files: Any) -> bool:
+    """Whether the keys of a saved ``.npz`` are those of :meth:`SpatialResult.save`."""
+    return {"support_polygon", "zmp", "wrench", "q", "active", "edges_active"} <= set(files)
+
+
+def load_spatial_result(path: "str | Path") -> SpatialResult:
+    """A 3-D run saved by :meth:`SpatialResult.save` (``STEM.npz`` and ``STEM.json``).
+
+    Files written before the points were saved load without them (``points`` all
+    NaN, no segments): everything but the snapshots is there.
+
+    Raises:
+        SimulationError: not a readable 3-D run (one line, with what to give instead).
+    """
+    path = Path(path)
+    d = read_run_file(path, set(), "simulate", "")  # the keys a 3-D run needs are checked next
+    if not is_spatial_npz(d):
+        raise SimulationError(f"{path} is not a saved 3-D run (it needs zmp, wrench, q, active, edges_active and "
+                              "support_polygon); give a .npz written by zmpguard simulate ROBOT3D --out")
+    js = path.with_suffix(".json")
+    summary: dict[str, Any] = {}
+    if js.is_file():
+        try:
+            summary = json.loads(js.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            summary = {}
+    N1 = len(d["t"])
+    names = [str(x) for x in d.get("point_names", np.array([], dtype=str))]
+    pts = np.full((N1, 3, len(names)), np.nan)
+    if "points_idx" in d and len(names):
+        pts[np.asarray(d["points_idx"], int)] = d["points_at"]
+    pushes = [SpatialPush(float(p["t"]), str(p["point"]), tuple(float(v) for v in p["impulse"]))  # type: ignore[misc]
+              for p in summary.get("pushes", [])]
+    n = d["q"].shape[1]
+    joints = [str(x) for x in d["joint_names"]] if "joint_names" in d else [f"q{i}" for i in range(n)]
+    return SpatialResult(
+        robot=str(summary.get("robot", path.stem)), joint_names=joints, t=d["t"], q=d["q"], qd=d["qd"],
+        tau=d["tau"], zmp=d["zmp"], wrench=d["wrench"], u=d["u"], v=d["v"], active=d["active"],
+        edges_active=d["edges_active"], infeasible=d["infeasible"], support_polygon=d["support_polygon"],
+        margin=float(summary.get("margin", 0.0)), q_ref=d["q_ref"], pushes=pushes, law=str(summary.get("law", "")),
+        points=pts, point_names=names, segments=[list(map(int, s)) for s in d.get("segments", np.zeros((0, 2)))],
+        wall_s=float(summary.get("wall_s", 0.0)), summary=summary)

@@ -1,0 +1,312 @@
+"""3-D scenario files: what to simulate on a spatial robot standing on one sole.
+
+YAML layout (``model: spatial`` tells it from a planar scenario; the schema is
+``runtime/schemas/spatial_scenario.schema.json``; see
+``runtime/scenarios_spatial/one_foot_frontal.yaml``)::
+
+    name: one_foot_frontal
+    model: spatial
+    robot: talos3d                  # the robot it is written for (a bundled name)
+    description: a 20 N s push forward at the torso
+    duration: 3.0                   # s
+    dt: 0.001                       # s, controller and RK4 step
+    posture: {leg_left_4_joint: 0.5, ...}   # rad, held from rest; joints left out are 0
+    gains: {omega: 7.0}             # rad/s: a triple pole at -omega
+    controller:
+      law: nearest                  # off | nearest | weighted (min-norm, capture: planar only)
+      weights: {torso_1_joint: 2.0} # weighted: per joint, others 1
+      switching: predictive         # predictive | paper
+      gamma: 0.0                    # 1/s, recovery gain of the paper's rule
+    constraints:
+      margin: 0.005                 # m: the ZMP is kept this far inside every polygon edge
+      enabled: [contact, friction]  # of contact, friction (with the yaw moment), position, velocity, torque, input
+      f_min: 10.0                   # N, contact: f_z >= f_min
+      mu: 0.8                       # friction pyramid |f_x|, |f_y| <= mu f_z
+      mu_yaw: 0.05                  # m: |n_z'| <= mu_yaw f_z about the ZMP
+    pushes:                         # impulses at named points, N s, world (x, y, z)
+      - {t: 0.2, point: torso_2_link, impulse: [20.0, 0.0, 0.0]}
+
+Every error is one line naming the field (``pushes[0].impulse: ...``) and what
+is accepted. Joint names, joint limits and point names are checked against the
+robot when it is known (:func:`load_spatial_scenario` with ``robot``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from zmpguard.runtime import inputs
+from zmpguard.runtime.bundled import bundled_names, bundled_text
+from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.inputs import excerpt
+from zmpguard.runtime.params import SWITCHING, ControllerParams, triple_pole_gains
+from zmpguard.runtime.setup.scenario import MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
+
+__all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "is_spatial_scenario",
+           "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
+
+#: the laws the spatial controller builds (min-norm has no polygon form; capture is planar)
+SPATIAL_LAWS: tuple[str, ...] = ("off", "nearest", "weighted")
+#: the optional conditions of a 3-D scenario (``friction`` also switches the yaw moment)
+SPATIAL_CONDITIONS: tuple[str, ...] = ("contact", "friction", "position", "velocity", "torque", "input")
+
+_TOP = {"name", "model", "robot", "description", "duration", "dt", "posture", "gains", "controller", "constraints",
+        "pushes"}
+_CTRL = {"law", "weights", "switching", "gamma"}
+_CONS = {"margin", "enabled", "f_min", "mu", "mu_yaw"}
+_PUSH = {"t", "point", "impulse"}
+_MAX_ANGLE = 100.0  # rad
+_MAX_IMPULSE = 1.0e6  # N s
+_MAX_LENGTH = 1.0e3  # m
+_MAX_FORCE = 1.0e9  # N
+
+
+@dataclass(frozen=True)
+class SpatialPush:
+    """An impulse ``impulse`` (N s, world x, y, z) at the named point ``point`` at time ``t`` (s)."""
+
+    t: float
+    point: str
+    impulse: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class SpatialScenario:
+    """A validated 3-D scenario (SI units; see the module doc)."""
+
+    name: str
+    robot: str
+    posture: Mapping[str, float]
+    duration: float = 3.0
+    dt: float = 1e-3
+    pushes: tuple[SpatialPush, ...] = ()
+    law: str = "nearest"
+    weights: Mapping[str, float] = field(default_factory=dict)
+    switching: str = "predictive"
+    gamma: float = 0.0
+    omega: float = 7.0
+    margin: float = 0.005
+    enabled: tuple[str, ...] = ("contact", "friction")
+    f_min: float = 10.0
+    mu: float = 0.8
+    mu_yaw: float = 0.05
+    description: str = ""
+    source: str = "scenario"
+
+    def q_ref(self, joint_names: Sequence[str]) -> np.ndarray:
+        """The posture as q in ``joint_names`` order (rad; the others 0)."""
+        unknown = sorted(set(self.posture) - set(joint_names))
+        if unknown:
+            raise ScenarioError(f"unknown joint(s) {', '.join(unknown[:4])} for this robot", "posture")
+        return np.array([float(self.posture.get(j, 0.0)) for j in joint_names])
+
+    def with_law(self, law: str) -> "SpatialScenario":
+        """The same scenario under another law (``off``: nominal control only)."""
+        import dataclasses
+
+        return dataclasses.replace(self, law=_choice(law, SPATIAL_LAWS, "controller.law", "law"))
+
+    def controller_params(self, joint_names: Sequence[str]) -> ControllerParams:
+        """The controller settings (gains, law, weights, switching, conditions) for a
+        robot with these joints; ``y_l``, ``y_u`` are unused (the polygon bounds the ZMP)."""
+        n = len(joint_names)
+        KP, KD, KA = triple_pole_gains(self.omega, n)
+        w = np.array([float(self.weights.get(j, 1.0)) for j in joint_names])
+        return ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=self.dt, w=w, law=self.law,
+                                switching=self.switching, gamma=self.gamma, enabled=tuple(self.enabled),
+                                f_min=self.f_min, mu=self.mu)
+
+    def run_kwargs(self, joint_names: Sequence[str]) -> dict[str, Any]:
+        """Keyword arguments of :func:`~zmpguard.runtime.simulate_spatial.simulate_spatial` and
+        :func:`~zmpguard.runtime.validate_spatial.validate_spatial` after ``(build, q_ref, duration, pushes)``."""
+        return {"law": self.law, "dt": self.dt, "omega": self.omega, "margin": self.margin,
+                "enabled": tuple(self.enabled), "f_min": self.f_min, "mu": self.mu, "mu_yaw": self.mu_yaw,
+                "switching": self.switching, "params": self.controller_params(joint_names)}
+
+    def to_dict(self) -> dict[str, Any]:
+        """The YAML layout (loads back to an equal scenario)."""
+        return {"name": self.name, "model": "spatial", "robot": self.robot, "description": self.description,
+                "duration": self.duration, "dt": self.dt, "posture": dict(self.posture),
+                "gains": {"omega": self.omega},
+                "controller": {"law": self.law, "weights": dict(self.weights), "switching": self.switching,
+                               "gamma": self.gamma},
+                "constraints": {"margin": self.margin, "enabled": list(self.enabled), "f_min": self.f_min,
+                                "mu": self.mu, "mu_yaw": self.mu_yaw},
+                "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse)} for p in self.pushes]}
+
+
+def bundled_spatial_scenarios() -> list[str]:
+    """Names of the 3-D scenarios shipped with zmpguard."""
+    return bundled_names("zmpguard.runtime", "scenarios_spatial")
+
+
+def _bundled_text(name: str) -> str:
+    return bundled_text("zmpguard.runtime", "scenarios_spatial", name)
+
+
+def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:
+    return inputs.load_yaml_source(source, "scenario", ScenarioError, bundled=bundled_spatial_scenarios,
+                                   bundled_text=_bundled_text,
+                                   not_found=": no 3-D scenario of that name and no such file")
+
+
+def is_spatial_scenario(source: "str | Path | Mapping[str, Any]") -> bool:
+    """Whether ``source`` names a bundled 3-D scenario or holds ``model: spatial``
+    (False for anything unreadable: the caller's loader reports it)."""
+    if isinstance(source, str) and not Path(source).suffix and source in bundled_spatial_scenarios():
+        return True
+    try:
+        data, _ = _read(source)
+    except ScenarioError:
+        return False
+    return data.get("model") == "spatial"
+
+
+def _num(v: Any, where: str, *, positive: bool = False, lo: float | None = None, hi: float | None = None,
+         unit: str = "") -> float:
+    return inputs.number(v, where, ScenarioError, positive=positive, lo=lo, hi=hi, unit=unit)
+
+
+def _text(v: Any, where: str, limit: int = 10_000) -> str:
+    return inputs.check_text(v, where, ScenarioError, limit)
+
+
+def _choice(v: Any, choices: Sequence[str], where: str, what: str) -> str:
+    if not isinstance(v, str) or v not in choices:
+        extra = " (min-norm and capture are built for planar robots only)" if v in ("min-norm", "capture") else ""
+        raise ScenarioError(f"unknown {what} {excerpt(v)}{extra}; choose one of {', '.join(choices)}", where)
+    return v
+
+
+def _mapping(v: Any, where: str, allowed: set[str] | None = None) -> Mapping[str, Any]:
+    if v is None:
+        return {}
+    if not isinstance(v, Mapping):
+        raise ScenarioError(f"expected a mapping, found {excerpt(v)}", where)
+    for k in v:
+        if not isinstance(k, str):
+            raise ScenarioError(f"keys must be names, found {excerpt(k)}", where)
+    if allowed is not None:
+        bad = sorted(set(v) - allowed)
+        if bad:
+            raise ScenarioError(f"unknown key(s) {', '.join(excerpt(k, 30) for k in bad[:5])}; allowed: "
+                                f"{', '.join(sorted(allowed))}", where)
+    return v
+
+
+def _joint_values(v: Any, where: str, joints: Sequence[str] | None, *, lo: float, hi: float, positive: bool = False,
+                  unit: str = "rad", written_for: str = "") -> dict[str, float]:
+    m = _mapping(v, where)
+    out = {}
+    for k, val in m.items():
+        if joints is not None and k not in joints:
+            shown = ", ".join(joints[:6]) + (f" and {len(joints) - 6} more" if len(joints) > 6 else "")
+            other = f" (the scenario is for {written_for})" if written_for else ""
+            raise ScenarioError(f"unknown joint {excerpt(k)}{other}; this robot's joints: {shown}", where)
+        out[k] = _num(val, f"{where}.{k}", positive=positive, lo=lo, hi=hi, unit=unit)
+    return out
+
+
+def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any = None) -> SpatialScenario:
+    """Load and validate a 3-D scenario: a bundled name, a YAML path or a mapping.
+
+    ``robot`` (a spatial description, a build or None) checks the posture's and the
+    weights' joint names, the posture against the joint limits and the pushes'
+    points against the robot's named points.
+
+    Raises:
+        ScenarioError: one line naming the field and what it accepts.
+    """
+    data, where = _read(source)
+    bad = sorted(str(k) for k in set(data) - _TOP)
+    if bad:
+        raise ScenarioError(f"unknown key(s) {', '.join(excerpt(k, 30) for k in bad[:5])}; allowed: "
+                            f"{', '.join(sorted(_TOP))}", where)
+    if "model" not in data:
+        raise ScenarioError("missing: a 3-D scenario says 'model: spatial' (planar scenarios: runtime/scenarios)",
+                            "model")
+    model = data["model"]
+    if model != "spatial":
+        raise ScenarioError(f"expected 'spatial' for a 3-D scenario, found {excerpt(model)} (planar scenarios: "
+                            "runtime/scenarios)", "model")
+    joints, limits, points = _robot_facts(robot)
+    name = _text(data.get("name", Path(where).stem if where != "scenario" else "scenario"), "name", 200)
+    rname = _text(data.get("robot", ""), "robot", 200)
+    desc = _text(data.get("description") or "", "description")
+    duration = _num(data.get("duration", 3.0), "duration", positive=True, hi=MAX_DURATION, unit="s")
+    dt = _num(data.get("dt", 1e-3), "dt", positive=True, lo=MIN_DT, hi=1.0, unit="s")
+    if duration / dt > MAX_STEPS:
+        raise ScenarioError(f"duration / dt = {duration / dt:,.0f} steps; at most {MAX_STEPS:,}", "duration")
+    if "posture" not in data:
+        raise ScenarioError("missing: the posture to hold (joint -> rad; {} for all zero)", "posture")
+    posture = _joint_values(data["posture"], "posture", joints, lo=-_MAX_ANGLE, hi=_MAX_ANGLE, written_for=rname)
+    if limits is not None:
+        for j, val in posture.items():
+            lo, hi = limits[j]
+            if not lo <= val <= hi:
+                raise ScenarioError(f"{val:g} rad is outside the joint's limits [{lo:g}, {hi:g}]", f"posture.{j}")
+    g = _mapping(data.get("gains"), "gains", {"omega"})
+    omega = _num(g.get("omega", 7.0), "gains.omega", positive=True, hi=MAX_OMEGA, unit="rad/s")
+    c = _mapping(data.get("controller"), "controller", _CTRL)
+    law = _choice(c.get("law", "nearest"), SPATIAL_LAWS, "controller.law", "law")
+    weights = _joint_values(c.get("weights"), "controller.weights", joints, lo=0.0, hi=MAX_GAIN, positive=True,
+                            unit="")
+    switching = _choice(c.get("switching", "predictive"), tuple(SWITCHING), "controller.switching", "switching")
+    gamma = _num(c.get("gamma", 0.0), "controller.gamma", lo=0.0, hi=MAX_GAIN, unit="1/s")
+    k = _mapping(data.get("constraints"), "constraints", _CONS)
+    margin = _num(k.get("margin", 0.005), "constraints.margin", lo=0.0, hi=_MAX_LENGTH, unit="m")
+    en_raw = k.get("enabled", ["contact", "friction"])
+    if not isinstance(en_raw, list):
+        raise ScenarioError(f"expected a list of conditions, found {excerpt(en_raw)}", "constraints.enabled")
+    enabled = []
+    for i, e in enumerate(en_raw):
+        enabled.append(_choice(e, SPATIAL_CONDITIONS, f"constraints.enabled[{i}]", "condition"))
+    if len(set(enabled)) != len(enabled):
+        raise ScenarioError("a condition is listed twice", "constraints.enabled")
+    f_min = _num(k.get("f_min", 10.0), "constraints.f_min", lo=0.0, hi=_MAX_FORCE, unit="N")
+    mu = _num(k.get("mu", 0.8), "constraints.mu", positive=True, hi=1e3)
+    mu_yaw = _num(k.get("mu_yaw", 0.05), "constraints.mu_yaw", positive=True, hi=_MAX_LENGTH, unit="m")
+    raw = data.get("pushes") or []
+    if not isinstance(raw, list):
+        raise ScenarioError(f"expected a list of pushes, found {excerpt(raw)}", "pushes")
+    pushes = []
+    for i, ps in enumerate(raw):
+        w = f"pushes[{i}]"
+        ps = _mapping(ps, w, _PUSH)
+        for key in ("t", "point", "impulse"):
+            if key not in ps:
+                raise ScenarioError("missing (t s, point name, impulse [x, y, z] N s)", f"{w}.{key}")
+        t = _num(ps["t"], f"{w}.t", lo=0.0, hi=duration, unit="s")
+        point = _text(ps["point"], f"{w}.point", 200)
+        if points is not None and point not in points:
+            shown = ", ".join(points[:8]) + (", ..." if len(points) > 8 else "")
+            raise ScenarioError(f"unknown point {excerpt(point)}; points: {shown}", f"{w}.point")
+        imp = ps["impulse"]
+        if not isinstance(imp, list) or len(imp) != 3:
+            raise ScenarioError(f"expected [x, y, z] (N s, world), found {excerpt(imp)}", f"{w}.impulse")
+        vec = tuple(_num(v, f"{w}.impulse[{j}]", lo=-_MAX_IMPULSE, hi=_MAX_IMPULSE, unit="N s")
+                    for j, v in enumerate(imp))
+        pushes.append(SpatialPush(t, point, vec))  # type: ignore[arg-type]
+    return SpatialScenario(name=name, robot=rname, posture=posture, duration=duration, dt=dt,
+                           pushes=tuple(sorted(pushes, key=lambda p: p.t)), law=law, weights=weights,
+                           switching=switching, gamma=gamma, omega=omega, margin=margin, enabled=tuple(enabled),
+                           f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where)
+
+
+def _robot_facts(robot: Any) -> tuple[list[str] | None, dict[str, tuple[float, float]] | None, list[str] | None]:
+    """Joint names, joint limits and point names of a spatial description or build."""
+    if robot is None:
+        return None, None, None
+    if hasattr(robot, "manifest"):  # a Build
+        links = robot.description["links"][1:]
+        limits = {lk["joint"]["name"]: tuple(map(float, lk["joint"].get("limits", (-math.pi, math.pi))))
+                  for lk in links}
+        names = [nm for nm in robot.point_names if not nm.startswith("joint:")]
+        return list(robot.joint_names), limits, names  # type: ignore[return-value]
+    joints = list(robot.joint_names)
+    return joints, dict(zip(joints, robot.limits)), list(robot.point_names())

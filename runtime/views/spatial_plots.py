@@ -1,0 +1,113 @@
+"""Figures of 3-D runs: the ZMP in the support polygon (top view and over time)
+and 3-D snapshots of the robot. Each function returns a matplotlib Figure and
+accepts ``ax=`` (never shows, never switches the backend)."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from zmpguard.runtime.running.simulate_spatial import SpatialResult, edge_names
+from zmpguard.runtime.spatial import polygon_edges
+
+__all__ = ["plot_zmp_top", "plot_zmp_time", "plot_snapshots_3d"]
+
+
+def _closed(V: np.ndarray) -> np.ndarray:
+    return np.vstack([V, V[:1]])
+
+
+def plot_zmp_top(runs: Sequence[SpatialResult] | SpatialResult, labels: Sequence[str] | None = None,
+                 ax: Any = None) -> Any:
+    """Top view (sole frame, mm): the support polygon, the admissible polygon
+    (shrunk by the margin) and the ZMP path of each run, its pushes marked."""
+    import matplotlib.pyplot as plt
+
+    runs = [runs] if isinstance(runs, SpatialResult) else list(runs)
+    fig = ax.figure if ax is not None else plt.figure(figsize=(5.5, 4.5))
+    ax = ax if ax is not None else fig.add_subplot(111)
+    S = _closed(runs[0].support_polygon) * 1e3
+    A = _closed(runs[0].admissible) * 1e3
+    ax.fill(S[:, 0], S[:, 1], color="0.92", zorder=0)
+    ax.plot(S[:, 0], S[:, 1], "k-", lw=1.5, label="support polygon")
+    ax.plot(A[:, 0], A[:, 1], "k--", lw=0.8, label=f"margin {runs[0].margin * 1e3:g} mm")
+    colors = [f"C{k}" for k in range(len(runs))]
+    for k in reversed(range(len(runs))):  # the first run on top
+        r = runs[k]
+        lab = labels[k] if labels else r.law
+        z = r.zmp * 1e3
+        (line,) = ax.plot(z[:, 0], z[:, 1], lw=2.0 if k == 0 else 1.0, ls="-" if k == 0 else "--",
+                          color=colors[k], label=lab)
+        for ps in r.pushes:
+            i = min(int(round(ps.t / (r.t[1] - r.t[0]))), len(z) - 1)
+            ax.plot(*z[i], "o", color=line.get_color(), ms=4)
+    lo, hi = S.min(axis=0), S.max(axis=0)
+    pad = 0.6 * (hi - lo).max()
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("ZMP x (mm, forward)")
+    ax.set_ylabel("ZMP y (mm, left)")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(f"{runs[0].robot}: ZMP on the sole (top view)", fontsize=9)
+    return fig
+
+
+def plot_zmp_time(runs: Sequence[SpatialResult] | SpatialResult, labels: Sequence[str] | None = None,
+                  ax: Any = None) -> Any:
+    """The ZMP's distance outside the support polygon over time, ``max_i e_i^T p - d_i``
+    (mm; <= 0 inside, the margin dashed), per run."""
+    import matplotlib.pyplot as plt
+
+    runs = [runs] if isinstance(runs, SpatialResult) else list(runs)
+    fig = ax.figure if ax is not None else plt.figure(figsize=(6, 3.2))
+    ax = ax if ax is not None else fig.add_subplot(111)
+    for k, r in enumerate(runs):
+        E, d = polygon_edges(r.support_polygon)
+        out = (r.zmp @ E.T - d).max(axis=1) * 1e3
+        ax.plot(r.t[:len(out)], out, lw=1.2, label=labels[k] if labels else r.law)
+    ax.axhline(0.0, color="k", lw=1.2, label="support boundary")
+    ax.axhline(-runs[0].margin * 1e3, color="k", ls="--", lw=0.8, label="margin")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("ZMP outside the polygon (mm)")
+    ax.legend(fontsize=7)
+    names = ", ".join(edge_names(runs[0].support_polygon))
+    ax.set_title(f"ZMP to the nearest edge ({names})", fontsize=9)
+    return fig
+
+
+def plot_snapshots_3d(res: SpatialResult, times: Sequence[float], views: Sequence[tuple[float, float]] = ((15, -60),
+                      (0, 0)), fig: Any = None) -> Any:
+    """Stick-figure snapshots at ``times`` (s) from each ``(elevation, azimuth)``
+    view (deg), one 3-D axes per view; the support polygon on the ground and the
+    ZMP as a red dot."""
+    import matplotlib.pyplot as plt
+
+    fig = fig if fig is not None else plt.figure(figsize=(4.5 * len(views), 5))
+    idx_ok = np.nonzero(np.isfinite(res.points[:, 0, 0]))[0]
+    S = _closed(res.support_polygon)
+    cmap = plt.get_cmap("viridis")
+    for v, (elev, azim) in enumerate(views):
+        ax = fig.add_subplot(1, len(views), v + 1, projection="3d")
+        ax.plot(S[:, 0], S[:, 1], np.zeros(len(S)), "k-", lw=1.5)
+        for j, t in enumerate(times):
+            i = idx_ok[np.argmin(np.abs(res.t[idx_ok] - t))]
+            P = res.points[i]
+            c = cmap(j / max(1, len(times) - 1))
+            for a, b in res.segments:
+                ax.plot([P[0, a], P[0, b]], [P[1, a], P[1, b]], [P[2, a], P[2, b]], color=c, lw=1.2)
+            if i < len(res.zmp):
+                ax.scatter([res.zmp[i, 0]], [res.zmp[i, 1]], [0.0], color="r", s=8)
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        ax.set_xlim(-0.6, 0.6)
+        ax.set_ylim(-0.6, 0.6)
+        ax.set_zlim(0.0, 1.6)
+        ax.set_box_aspect((1, 1, 1.33))
+        ax.set_title(f"view elev {elev:g}, azim {azim:g}; t = " + ", ".join(f"{t:g}" for t in times) + " s",
+                     fontsize=8)
+    fig.suptitle(f"{res.robot}, {res.law}", fontsize=10)
+    return fig

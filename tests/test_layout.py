@@ -1,0 +1,147 @@
+"""The runtime's layout by stage: the documented import paths resolve, the earlier module
+paths are the very modules of the stage layout (one table, ``zmpguard.runtime.MOVED``), and
+each stage imports only the base and the stages before it (an AST scan, no imports run)."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import re
+from pathlib import Path
+
+import pytest
+
+import zmpguard.runtime as rt
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNTIME = ROOT / "runtime"
+#: the stages in import order: a module may import the base and the stages before its own
+STAGES = ("loading", "setup", "running", "contact", "views", "studies")
+
+
+def _resolve(dotted: str) -> object:
+    """The object a dotted name documents: the longest importable module prefix, then attributes."""
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj: object = importlib.import_module(".".join(parts[:cut]))
+        except ModuleNotFoundError:
+            continue
+        for attr in parts[cut:]:
+            obj = getattr(obj, attr)
+        return obj
+    raise ModuleNotFoundError(dotted)
+
+
+def _documented() -> list[str]:
+    """Every ``zmpguard.runtime.…`` dotted name the README mentions."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    return sorted({m.rstrip(".") for m in re.findall(r"zmpguard\.runtime(?:\.[A-Za-z_][A-Za-z0-9_]*)+", text)})
+
+
+def test_readme_names_paths():
+    names = _documented()
+    assert "zmpguard.runtime.simulate" in names and "zmpguard.runtime.controller.Controller" in names, names
+
+
+@pytest.mark.parametrize("dotted", _documented())
+def test_every_documented_path_resolves(dotted):
+    assert _resolve(dotted) is not None
+
+
+@pytest.mark.parametrize("old, new", sorted(rt.MOVED.items()))
+def test_earlier_module_path_is_the_same_module(old, new):
+    a = importlib.import_module(f"zmpguard.runtime.{old}")
+    b = importlib.import_module(f"zmpguard.runtime.{new}")
+    assert a is b
+    assert a.__name__ == a.__spec__.name == f"zmpguard.runtime.{new}"  # the module keeps its own spec
+    assert getattr(rt, old) is b
+
+
+def test_documented_functions_under_both_paths():
+    from zmpguard.runtime.controller import Controller
+    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.running.controller import Controller as C2
+    from zmpguard.runtime.scenario import load_scenario, load_scenario_for
+    from zmpguard.runtime.simulate import simulate
+
+    assert Controller is C2 and Controller.__module__ == "zmpguard.runtime.running.controller"
+    assert load_build is rt.load_build and load_scenario is rt.load_scenario
+    assert callable(simulate) and callable(load_scenario_for)
+
+
+def test_every_moved_module_exists_once():
+    files = {p.stem: p for p in RUNTIME.glob("*/*.py") if p.stem != "__init__"}
+    for old, new in rt.MOVED.items():
+        stage, name = new.split(".")
+        assert stage in STAGES and name == old
+        assert (RUNTIME / stage / f"{name}.py").is_file()
+        assert not (RUNTIME / f"{old}.py").exists(), f"runtime/{old}.py is back beside runtime/{new}.py"
+    assert set(files) == set(rt.MOVED), sorted(set(files) ^ set(rt.MOVED))
+
+
+def _imports(path: Path) -> list[tuple[int, str]]:
+    """(line, module) of every zmpguard import in a file (top level and inside functions)."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.append((node.lineno, node.module))
+            if node.module == "zmpguard.runtime":
+                out += [(node.lineno, f"zmpguard.runtime.{a.name}") for a in node.names]
+        elif isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+    return [(ln, m) for ln, m in out if m.startswith("zmpguard.")]
+
+
+def _stage(module: str) -> str | None:
+    """The stage of a ``zmpguard.runtime`` module (None: the base, or not the runtime)."""
+    parts = module.split(".")
+    if parts[:2] != ["zmpguard", "runtime"] or len(parts) < 3:
+        return None
+    return parts[2] if parts[2] in STAGES else None
+
+
+def test_stages_import_only_the_base_and_earlier_stages():
+    bad = []
+    for path in sorted(RUNTIME.rglob("*.py")):
+        rel = path.relative_to(RUNTIME)
+        own = rel.parts[0] if len(rel.parts) > 1 and rel.parts[0] in STAGES else None
+        rank = -1 if own is None else STAGES.index(own)
+        for line, mod in _imports(path):
+            st = _stage(mod)
+            if st is not None and STAGES.index(st) > rank:
+                bad.append(f"runtime/{rel}:{line} ({own or 'base'}) imports {mod} ({st})")
+    assert not bad, "\n".join(bad)
+
+
+def test_package_code_imports_moved_modules_by_their_stage_path():
+    """The old paths are for users; zmpguard's own code names the stage path."""
+    bad = []
+    for top in ("runtime", "cli", "bench", "codegen", "benchmarks", "zmpguard_top"):
+        for path in sorted((ROOT / top).rglob("*.py")):
+            for line, mod in _imports(path):
+                parts = mod.split(".")
+                if parts[:2] == ["zmpguard", "runtime"] and len(parts) == 3 and parts[2] in rt.MOVED:
+                    bad.append(f"{path.relative_to(ROOT)}:{line} imports {mod} (now zmpguard.runtime."
+                               f"{rt.MOVED[parts[2]]})")
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_each_stage_says_what_it_holds_and_may_import(stage):
+    mod = importlib.import_module(f"zmpguard.runtime.{stage}")
+    assert mod.__doc__ and "May import" in " ".join(mod.__doc__.split()), stage
+
+
+def test_every_runtime_package_is_installed():
+    """CI installs non-editable: a subpackage missing from pyproject's packages would vanish."""
+    import tomllib
+
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
+    pkgs = set(cfg["packages"])
+    for init in RUNTIME.rglob("__init__.py"):
+        rel = init.parent.relative_to(RUNTIME)
+        name = ".".join(("zmpguard", "runtime", *rel.parts))
+        assert name in pkgs, f"{name} is not in pyproject.toml's packages"
+    for data in ("scenarios", "scenarios_spatial", "schemas"):
+        assert f"zmpguard.runtime.{data}" in pkgs and f"zmpguard.runtime.{data}" in cfg["package-data"]
