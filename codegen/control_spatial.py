@@ -36,20 +36,23 @@ yaw rows and raises ``singular``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import partial
+from typing import Callable
 
 import casadi as ca
 
-from zmpguard.codegen.control import (_qp_phases, condition_rates, joint_box_bounds, motor_row_bounds, normalised_rows,
-                                      switching_rule)
+from zmpguard.codegen.control import (LAZY_TOL, _cse_function, _qp_phases, condition_rates, joint_box_bounds,
+                                      motor_row_bounds, normalised_rows, switching_rule)
 from zmpguard.codegen.model import ltdl_solve
 from zmpguard.codegen.qp import BIG, _sel, qp_chain_used
 from zmpguard.codegen.spatial import SpatialModel
-from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size
+from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size, offsets
 from zmpguard.runtime.params import split as _split
 from zmpguard.runtime.spatial import SPATIAL_KINDS, spatial_log_layout, spatial_param_layout
 
-__all__ = ["spatial_controller_function", "spatial_control_functions", "spatial_row_count", "spatial_layouts"]
+__all__ = ["spatial_controller_function", "spatial_control_functions", "spatial_row_count", "spatial_layouts",
+           "WrenchCondition", "wrench_conditions"]
 
 def spatial_row_count(n: int, n_vertices: int) -> int:
     """QP rows: V edges, contact, friction (4), yaw (2), joint box (n), motor (n)."""
@@ -75,135 +78,292 @@ def _wrench_rates(model: SpatialModel) -> ca.Function:
     return ca.Function("wrench_rates", [q, qd, qdd], [y, G, kappa], ["q", "qd", "qdd"], ["y", "G", "kappa"])
 
 
-def spatial_controller_function(model: SpatialModel) -> ca.Function:
+@dataclass(frozen=True)
+class WrenchCondition:
+    """One condition on the ground wrench, ``y = c . y6 + off <= 0``, with
+    ``y6 = (p_x, p_y, f_x, f_y, f_z, n_z')`` (:func:`_wrench_rates`); so its rate is
+    ``y' = c . (G6 u + kappa6)``, one QP row ``g = G6^T c`` at ``level``, imposed while ``use``.
+    ``coef`` holds the 6 coefficients (0.0 where a component does not enter)."""
+
+    coef: tuple
+    off: ca.SX
+    use: ca.SX
+    level: int
+
+    def value(self, y6: ca.SX) -> ca.SX:
+        """``c . y6 + off``."""
+        return _combine(self.coef, [y6[k] for k in range(6)]) + self.off
+
+    def rate(self, v6: ca.SX) -> ca.SX:
+        """``c . v6`` for a vector of rates (``kappa6``, or ``y6'`` under some u)."""
+        return _combine(self.coef, [v6[k] for k in range(6)])
+
+    def gradient(self, G6: ca.SX) -> ca.SX:
+        """``G6^T c`` (n): the row of ``u``."""
+        return _combine(self.coef, [G6[k, :].T for k in range(6)])
+
+
+def _combine(coef: tuple, parts: list) -> ca.SX:
+    """``sum_k coef_k parts_k`` over the coefficients that are not a Python 0.0, in order."""
+    out = None
+    for c, x in zip(coef, parts):
+        if isinstance(c, float) and c == 0.0:
+            continue
+        term = c * x
+        out = term if out is None else out + term
+    return out if out is not None else ca.SX(0)
+
+
+def wrench_conditions(P: dict, V: int, on: ca.SX, loaded: ca.SX, en: dict) -> list[WrenchCondition]:
+    """The conditions of priority 1, in the QP's row order: the ``V`` polygon edges
+    ``e_i^T p - d_i <= 0``; contact ``f_min - f_z <= 0``; the friction pyramid
+    ``+-f_x - mu f_z``, ``+-f_y - mu f_z <= 0``; the yaw moment about the ZMP ``+-n_z' - mu_yaw f_z <= 0``."""
+    E = ca.reshape(P["edge_n"], 2, V)
+    zmp_on = ca.logic_and(on, loaded)
+    fr_on = ca.logic_and(ca.logic_and(on, loaded), en["friction"])
+    z = 0.0
+    out = [WrenchCondition((E[0, i], E[1, i], z, z, z, z), -P["edge_d"][i], zmp_on, 1) for i in range(V)]
+    out.append(WrenchCondition((z, z, z, z, -1.0, z), P["f_min"], ca.logic_and(on, en["contact"]), 1))
+    for k in (2, 3):
+        for sgn in (1.0, -1.0):
+            c = [z] * 6
+            c[k], c[4] = sgn, -P["mu"]
+            out.append(WrenchCondition(tuple(c), ca.SX(0), fr_on, 1))
+    for sgn in (1.0, -1.0):
+        c = [z] * 6
+        c[5], c[4] = sgn, -P["mu_yaw"]
+        out.append(WrenchCondition(tuple(c), ca.SX(0), fr_on, 1))
+    return out
+
+
+def _carry(named: list[tuple[str, ca.SX]]) -> tuple[ca.SX, Callable[[ca.SX], dict[str, ca.SX]]]:
+    """Pack the entries of expressions that are not constants into one vector.
+
+    Returns ``(values, unpack)``: ``unpack(c)`` rebuilds every matrix from a vector ``c`` of
+    that layout with the constant entries in place, so that an expression built on the
+    unpacked matrices has the same structural zeros and constant folds as one built on the
+    originals, and, fed the values, the same numbers to the last bit."""
+    vals: list = []
+    specs = []
+    for name, X in named:
+        X = ca.SX(X)
+        idx = []
+        for k in range(X.nnz()):
+            e = X.nz[k]
+            if e.is_constant():
+                idx.append(None)
+            else:
+                idx.append(len(vals))
+                vals.append(e)
+        specs.append((name, X, idx))
+
+    def unpack(c: ca.SX) -> dict[str, ca.SX]:
+        out = {}
+        for name, X, idx in specs:
+            nz = [X.nz[k] if i is None else c[i] for k, i in enumerate(idx)]
+            out[name] = ca.SX(X.sparsity(), ca.vertcat(*nz)) if nz else ca.SX(X.sparsity())
+        return out
+
+    return ca.vertcat(*vals), unpack
+
+
+def _could(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
+    """Whether the condition ``y <= 0`` may bind this step: its one-step prediction
+    ``y + dtp y'`` under ``u_nom`` (``dtp = dt`` predictive, 0 paper) within a margin far
+    above the rounding difference to the rows' own evaluation (:data:`LAZY_TOL`)."""
+    t = dtp * yd
+    return ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL)
+
+
+def _any(flags: list) -> ca.SX:
+    out = ca.SX(0)
+    for f in flags:
+        out = ca.logic_or(out, f)
+    return out
+
+
+def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Function:
     """``controller(xp, des, p) -> (v, u, log)``: one step (see the module doc).
 
     Inputs: plant state ``xp = (q, q', tau)`` (3n), desired sample
     ``des = (q_d, q'_d, q''_d, q'''_d)`` (4n), parameters ``p``
     (:func:`zmpguard.runtime.spatial.spatial_param_layout`). Outputs: motor input
     ``v`` (n), jerk ``u`` (n), log (:func:`zmpguard.runtime.spatial.spatial_log_layout`).
+
+    The step is three parts (generated C runs only what a state needs):
+
+    * the **nominal pass** (every step): q'' by L^T D L, the wrench outputs ``y6`` and their
+      rates (``G6``, ``kappa6``), ``v0``, ``u_nom``, and whether any condition could bind
+      (each one's value and one-step prediction under ``u_nom``, :func:`_could`); the joint
+      and motor limits' tests sit behind a branch on their enables, so with none enabled
+      they cost nothing. If nothing could bind, its output is the step's (``u = u_nom``,
+      ``v = v0 + M u_nom``): the QP would see no violated side and return ``z = 0``;
+    * the **rows** (when something could bind), from the nominal pass's values: the
+      conditions of priority 1 (:func:`wrench_conditions`), and, behind the same branch,
+      the joint box and motor rows; scaled and normalised (:func:`normalised_rows`);
+    * the **QP** and its relaxation phases (only if a side is violated at ``z = 0``).
+
+    With every limit disabled, the joint box and motor rows are all off (both bounds
+    ``BIG``): their data are then constants, which the QP reads as it reads the rows
+    themselves (it never picks a side that is not violated). So each part returns what the
+    full computation would, bit for bit (up to the sign of a zero); ``lazy=False`` always
+    takes the rows branch (the tests compare the two).
     """
     n = model.n
     desc = model.description
     V = len(desc.support)
     m = spatial_row_count(n, V)
     lay = spatial_param_layout(n, V)
+    llay = spatial_log_layout(n, V)
+    npar = layout_size(lay)
     jl = condition_rates(model)  # joint-limit invariance functions (the planar controller's own)
     wr = _wrench_rates(model)
-
-    xp = ca.SX.sym("xp", 3 * n)
-    des = ca.SX.sym("des", 4 * n)
-    p = ca.SX.sym("p", layout_size(lay))
-    P = _split(p, lay)
-    q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
+    K = model.sym["K"]
     s = model.sym
+
+    def inputs() -> tuple[ca.SX, ca.SX, ca.SX, dict, ca.SX, ca.SX, ca.SX]:
+        xp, des, p = ca.SX.sym("xp", 3 * n), ca.SX.sym("des", 4 * n), ca.SX.sym("p", npar)
+        return xp, des, p, _split(p, lay), xp[:n], xp[n:2 * n], xp[2 * n:]
+
+    def flags(P: dict, fz: ca.SX) -> dict:
+        en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
+        on = P["law"] > 0
+        lim_on = ca.logic_and(on, _any([en[c] for c in ("position", "velocity", "torque", "input")]))
+        return {"en": en, "on": on, "loaded": fz > 0, "predictive": P["switching"] == SWITCHING["predictive"],
+                "lim_on": lim_on}
+
+    def sqd_of(P: dict) -> ca.SX:
+        return ca.sqrt(_sel(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n)))
+
+    # ------------------------------------------------ the nominal pass (SX)
+    xp, des, p, P, q, qd, tau = inputs()
     M = ca.substitute(s["M"], s["q"], q)
     nb = ca.substitute(s["n"], ca.vertcat(s["q"], s["qd"]), ca.vertcat(q, qd))
     qdd = ltdl_solve(M, tau - nb, desc.parent_joint_index())
     y6, G6, k6 = wr(q, qd, qdd)
     wrench = model.ground_wrench(q, qd, qdd)
-    a, b = G6[0:2, :].T, -k6[0:2]  # p' = a^T u - b
     D = _split(des, [("q", n), ("qd", n), ("qdd", n), ("qddd", n)])
     u_nom = D["qddd"] + P["KA"] * (D["qdd"] - qdd) + P["KD"] * (D["qd"] - qd) + P["KP"] * (D["q"] - q)
-    R = dict(zip(jl.name_out(), jl(q, qd, qdd, P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
-
-    dt = P["dt"]
-    predictive = P["switching"] == SWITCHING["predictive"]
-    en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
-    on = P["law"] > 0
-    fz = y6[4]
-    loaded = fz > 0
-
-    bound = switching_rule(P, predictive, dt)
-
-    rows: list = []
-    his: list = []
-    levels: list = []
-
-    def upper(g: ca.SX, y: ca.SX, kappa: ca.SX, use: ca.SX, level: int) -> None:
-        """The condition y <= 0, y' = g u + kappa, as the row g u <= hi."""
-        hb, imp = bound(y, kappa, ca.dot(g, u_nom))
-        rows.append(ca.vec(g))
-        his.append(_sel(ca.logic_and(use, imp), hb, BIG))
-        levels.append(level)
-
-    rows_lo: dict[int, ca.SX] = {}
-    # ZMP edges: y_i = e_i^T p - d_i
-    E = ca.reshape(P["edge_n"], 2, V)
-    zmp_on = ca.logic_and(on, loaded)
-    for i in range(V):
-        e = E[:, i]
-        upper(ca.mtimes(a, e), ca.dot(e, y6[0:2]) - P["edge_d"][i], ca.dot(e, k6[0:2]), zmp_on, 1)
-    # contact: f_min - f_z <= 0
-    upper(-G6[4, :].T, P["f_min"] - fz, -k6[4], ca.logic_and(on, en["contact"]), 1)
-    # friction pyramid and the yaw moment about the ZMP
-    fr_on = ca.logic_and(ca.logic_and(on, loaded), en["friction"])
-    for k in (2, 3):
-        for sgn in (1.0, -1.0):
-            upper(sgn * G6[k, :].T - P["mu"] * G6[4, :].T, sgn * y6[k] - P["mu"] * fz,
-                  sgn * k6[k] - P["mu"] * k6[4], fr_on, 1)
-    for sgn in (1.0, -1.0):
-        upper(sgn * G6[5, :].T - P["mu_yaw"] * G6[4, :].T, sgn * y6[5] - P["mu_yaw"] * fz,
-              sgn * k6[5] - P["mu_yaw"] * k6[4], fr_on, 1)
-    n_single = len(rows)
-    los = [-BIG] * n_single
-    kind_hi: list = [ca.SX(0)] * n_single
-    kind_lo: list = [ca.SX(0)] * n_single
-    # joint box rows (as the planar controller)
-    eye = ca.SX.eye(n)
-    for j, (hi, lo, khi, klo) in enumerate(joint_box_bounds(R, u_nom, on, en, bound)):
-        rows.append(eye[:, j])
-        his.append(hi)
-        los.append(lo)
-        levels.append(2)
-        kind_hi.append(khi)
-        kind_lo.append(klo)
-    # motor rows: torque (tau' = v - K tau, v = M u + v0) and input
     v0 = ca.substitute(s["v"], ca.vertcat(s["q"], s["qd"], s["qdd"], s["u"]),
                        ca.vertcat(q, qd, qdd, ca.SX.zeros(n)))
-    for j, (hi, lo, khi, klo) in enumerate(motor_row_bounds(M, v0, s["K"], tau, u_nom, P, on, en, bound)):
-        rows.append(M[j, :].T)
-        his.append(hi)
-        los.append(lo)
-        levels.append(3)
-        kind_hi.append(khi)
-        kind_lo.append(klo)
-    assert len(rows) == m
+    v_nom = v0 + ca.mtimes(M, u_nom)  # v(u) = v0 + M u, at u = u_nom
+    F = flags(P, y6[4])
+    dtp = _sel(F["predictive"], P["dt"], 0.0)
+    y6_nom = ca.mtimes(G6, u_nom) + k6  # the wrench outputs' rates under u_nom
+    near = [_could(c.value(y6), c.rate(y6_nom), c.use, dtp)
+            for c in wrench_conditions(P, V, F["on"], F["loaded"], F["en"])]
+    a, b = G6[0:2, :].T, -k6[0:2]  # p' = a^T u - b
+    sing0 = ca.logic_and(F["on"], ca.logic_not(F["loaded"]))
+    prate = ca.mtimes(a.T, u_nom) - b
+    z8 = ca.SX.zeros(len(SPATIAL_KINDS))
+    log_nom = ca.vertcat(y6[0:2], prate, ca.SX.zeros(V), sing0, wrench, qdd, u_nom, u_nom, v_nom, z8, 0, 0)
+    cvals, unpack = _carry([("u_nom", u_nom), ("qdd", qdd), ("M", M), ("v0", v0), ("v_nom", v_nom), ("y6", y6),
+                            ("G6", G6), ("k6", k6), ("wrench", wrench)])
+    ncarry = cvals.shape[0]
+    nominal = _cse_function("spatial_controller_nominal", [xp, des, p], [
+        v_nom, u_nom, log_nom, cvals, _sel(_any(near), 1, 0), _sel(F["lim_on"], 1, 0)])
 
-    # scaled, normalised rows in z = W^-1 (u - u_nom)
-    d = _sel(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n))
-    sqd = ca.sqrt(d)
-    u0 = u_nom
-    data, need, singular = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"],
-                                           ca.logic_and(on, ca.logic_not(loaded)))
-    aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("qdd", n), ("a", 2 * n), ("b", 2), ("p", 2), ("w", 6),
-               ("sing", 1), ("khi", m), ("klo", m), ("M", n * n), ("v0", n)]
-    aux = ca.vertcat(u0, sqd, u_nom, qdd, ca.vec(a), b, y6[0:2], wrench, singular, ca.vertcat(*kind_hi),
-                     ca.vertcat(*kind_lo), ca.vec(M), v0)
-    pre = ca.Function("spatial_controller_rows", [xp, des, p], ca.cse([data, need, aux]))
+    def carried() -> tuple[ca.SX, ca.SX, ca.SX, dict, ca.SX, ca.SX, ca.SX, ca.SX, dict]:
+        xp, des, p, P, q, qd, tau = inputs()
+        cy = ca.SX.sym("carry", ncarry)
+        return xp, des, p, P, q, qd, tau, cy, unpack(cy)
+
+    def limit_rows(P: dict, q: ca.SX, qd: ca.SX, tau: ca.SX, C: dict, F: dict) -> tuple[list, list]:
+        """The joint box and motor rows ``(hi, lo, kind_hi, kind_lo)`` and their gradients."""
+        R = dict(zip(jl.name_out(), jl(q, qd, C["qdd"], P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"],
+                                       P["qd_max"])))
+        bound = switching_rule(P, F["predictive"], P["dt"])
+        eye = ca.SX.eye(n)
+        rows = [eye[:, j] for j in range(n)] + [C["M"][j, :].T for j in range(n)]
+        bnds = (joint_box_bounds(R, C["u_nom"], F["on"], F["en"], bound)
+                + motor_row_bounds(C["M"], C["v0"], K, tau, C["u_nom"], P, F["on"], F["en"], bound))
+        return rows, bnds
+
+    # ------------------------------------------------ the limits' tests (SX; with a limit enabled)
+    xp, des, p, P, q, qd, tau, cy, C = carried()
+    F = flags(P, C["y6"][4])
+    dtp = _sel(F["predictive"], P["dt"], 0.0)
+    R = dict(zip(jl.name_out(), jl(q, qd, C["qdd"], P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
+    near = []
+    for key, cond in (("q", "position"), ("v", "velocity")):
+        for side in ("hi", "lo"):
+            for j in range(n):
+                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
+                near.append(_could(y, g * C["u_nom"][j] + kap, ca.logic_and(F["on"], F["en"][cond]), dtp))
+    vn = C["v_nom"]
+    for j in range(n):
+        yd = vn[j] - K[j] * tau[j]  # tau_j' under u_nom
+        use_t = ca.logic_and(F["on"], F["en"]["torque"])
+        near.append(_could(tau[j] - P["tau_max"][j], yd, use_t, dtp))
+        near.append(_could(-P["tau_max"][j] - tau[j], -yd, use_t, dtp))
+        vm = P["v_max"][j]
+        near.append(ca.logic_and(ca.logic_and(F["on"], F["en"]["input"]),
+                                 ca.fabs(vn[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(vn[j])) > -LAZY_TOL))
+    lim_test = _cse_function("spatial_limits_could", [xp, p, cy], [_sel(_any(near), 1, 0)])
+    lim_none = ca.Function("spatial_limits_off", [xp, p, cy], [ca.SX(0)])
+
+    # ------------------------------------------------ the rows (SX)
+    xp, des, p, P, q, qd, tau, cy, C = carried()
+    F = flags(P, C["y6"][4])
+    bound = switching_rule(P, F["predictive"], P["dt"])
+    sqd = sqd_of(P)
+    G6c, k6c, y6c = C["G6"], C["k6"], C["y6"]
+    rows, his = [], []
+    for c in wrench_conditions(P, V, F["on"], F["loaded"], F["en"]):
+        g = c.gradient(G6c)
+        hb, imp = bound(c.value(y6c), c.rate(k6c), ca.dot(g, C["u_nom"]))
+        rows.append(ca.vec(g))
+        his.append(_sel(ca.logic_and(c.use, imp), hb, BIG))
+    n_single = len(rows)
+    assert n_single == V + 7
+    los = [-BIG] * n_single
+    data_c, need_c, sing_c = normalised_rows(rows, his, los, C["u_nom"], sqd, P["sing_tol"], ca.logic_and(F["on"], ca.logic_not(F["loaded"])))
+    k1 = n_single
+    core = _cse_function("spatial_controller_rows", [xp, des, p, cy], [
+        ca.densify(data_c[:k1 * n]), ca.densify(data_c[k1 * n:k1 * n + k1]), ca.densify(data_c[k1 * n + k1:]),
+        need_c, sing_c])
+    pattern_c = [tuple(c for c in range(n) if not data_c[i * n + c].is_zero()) for i in range(k1)]
+
+    xp, des, p, P, q, qd, tau, cy, C = carried()
+    F = flags(P, C["y6"][4])
+    sqd = sqd_of(P)
+    rows_l, bnds = limit_rows(P, q, qd, tau, C, F)
+    k2 = 2 * n
+    data_l, need_l, sing_l = normalised_rows(rows_l, [bd[0] for bd in bnds], [bd[1] for bd in bnds], C["u_nom"], sqd,
+                                             P["sing_tol"], ca.SX(0))
+    khi_l, klo_l = ca.vertcat(*[bd[2] for bd in bnds]), ca.vertcat(*[bd[3] for bd in bnds])
+    lim_rows = _cse_function("spatial_limit_rows", [xp, des, p, cy], [
+        ca.densify(data_l[:k2 * n]), ca.densify(data_l[k2 * n:k2 * n + k2]), ca.densify(data_l[k2 * n + k2:]),
+        need_l, sing_l, ca.densify(khi_l), ca.densify(klo_l)])
+    pattern_l = [tuple(c for c in range(n) if not data_l[i * n + c].is_zero()) for i in range(k2)]
+    lim_off = ca.Function("spatial_limit_rows_off", [xp, des, p, cy], [
+        ca.SX.zeros(k2 * n), BIG * ca.SX.ones(k2), -BIG * ca.SX.ones(k2), ca.SX(0), ca.SX(0), ca.SX.zeros(k2),
+        ca.SX.zeros(k2)])
+    levels = [1] * n_single + [2] * n + [3] * n
+    assert len(levels) == m
 
     # the QP and its relaxation phases (the planar controller's, MX, short-circuit), with the
     # solver whose steps cost in the active sides (qp_chain_used: the same iterates as qp_chain);
     # its pick skips the rows' structural zeros (the joint box rows are unit vectors, M has the
     # zeros of the tree) and the lower sides of the rows that have none;
-    pattern = tuple(tuple(c for c in range(n) if not data[i * n + c].is_zero()) for i in range(m))
-    live = tuple(range(m)) + tuple(m + i for i, lo in enumerate(los) if not (isinstance(lo, float) and lo <= -BIG))
+    pattern = tuple(pattern_c) + tuple(pattern_l)
+    live = tuple(range(m)) + tuple(m + i for i in range(n_single, m))
     # the joint box and motor rows are all off unless a limit is enabled: the QP's picks skip them then
     optional = tuple(range(n_single, m))
     lean = _qp_phases(n, m, levels, partial(qp_chain_used, pattern=pattern, live=live, optional=optional))
-    xp_m, des_m, p_m = ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", layout_size(lay))
-    data_m, need_m, aux_m = pre(xp_m, des_m, p_m)
-    res_m = lean(need_m, data_m)
 
-    # the applied control and the log (SX): v = v0 + M u
+    # ------------------------------------------------ the applied control and the log (SX): v = v0 + M u
     res_s = ca.SX.sym("res", n + 2 * m + 2)
-    aux_s = ca.SX.sym("aux", layout_size(aux_lay))
-    A = _split(aux_s, aux_lay)
+    p_s = ca.SX.sym("p", npar)
+    cy_s = ca.SX.sym("carry", ncarry)
+    sing_s, khi_l_s, klo_l_s = ca.SX.sym("sing"), ca.SX.sym("khi", k2), ca.SX.sym("klo", k2)
+    Ps, Cs = _split(p_s, lay), unpack(cy_s)
     z_s, ins_s = res_s[:n], res_s[n:n + 2 * m]
     steps_s, phase_s = res_s[n + 2 * m], res_s[n + 2 * m + 1]
-    khi_s, klo_s = A["khi"], A["klo"]
+    khi_s = ca.vertcat(ca.SX.zeros(n_single), khi_l_s)
+    klo_s = ca.vertcat(ca.SX.zeros(n_single), klo_l_s)
     failed_all = phase_s > 3.5
-    u = _sel(failed_all, A["unom"], A["u0"] + A["sqd"] * z_s)
+    u = _sel(failed_all, Cs["u_nom"], Cs["u_nom"] + sqd_of(Ps) * z_s)
     ins = _sel(failed_all, ca.SX.zeros(2 * m), ins_s)
     act_hi, act_lo = ins[:m], ins[m:]
 
@@ -220,20 +380,49 @@ def spatial_controller_function(model: SpatialModel) -> ca.Function:
         anyof(ca.vertcat(act_hi[mot] * khi_s[mot], act_lo[mot] * klo_s[mot])),
     )
     assert act.shape[0] == len(SPATIAL_KINDS)
-    v = A["v0"] + ca.mtimes(ca.reshape(A["M"], n, n), u)
-    prate = ca.mtimes(ca.reshape(A["a"], n, 2).T, u) - A["b"]
-    log = ca.vertcat(A["p"], prate, act_hi[0:V], A["sing"], A["w"], A["qdd"], u, A["unom"], v, act, phase_s,
-                     steps_s)
-    post = ca.Function("spatial_controller_apply", [res_s, aux_s], ca.cse([v, u, log]))
-    v_m, u_m, log_m = post(res_m, aux_m)
-    return ca.Function("controller", [xp_m, des_m, p_m], [v_m, u_m, log_m], ["xp", "des", "p"], ["v", "u", "log"])
+    v = Cs["v0"] + ca.mtimes(Cs["M"], u)
+    a_s, b_s = Cs["G6"][0:2, :].T, -Cs["k6"][0:2]
+    prate = ca.mtimes(a_s.T, u) - b_s
+    log = ca.vertcat(Cs["y6"][0:2], prate, act_hi[0:V], sing_s, Cs["wrench"], Cs["qdd"], u, Cs["u_nom"], v, act,
+                     phase_s, steps_s)
+    assert log.shape[0] == layout_size(llay)
+    post = _cse_function("spatial_controller_apply", [res_s, p_s, cy_s, sing_s, khi_l_s, klo_l_s], [v, u, log])
+
+    # ------------------------------------------------ the step (MX)
+    def mx_in() -> tuple[ca.MX, ca.MX, ca.MX, ca.MX]:
+        return ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", npar), ca.MX.sym("carry", ncarry)
+
+    xp_m, des_m, p_m, cy_m = mx_in()
+    lim_m = ca.MX.sym("lim_on")
+    Gc, hic, loc, needc, singc = core(xp_m, des_m, p_m, cy_m)
+    Gl, hil, lol, needl, singl, khi_m, klo_m = ca.Function.if_else("spatial_limits", lim_rows, lim_off)(
+        lim_m, xp_m, des_m, p_m, cy_m)
+    data_m = ca.vertcat(Gc, Gl, hic, hil, loc, lol)
+    res_m = lean(ca.logic_or(needc, needl), data_m)
+    full = ca.Function("spatial_controller_full", [xp_m, des_m, p_m, cy_m, lim_m],
+                       list(post(res_m, p_m, cy_m, ca.logic_or(singc, singl), khi_m, klo_m)))
+    xp_m, des_m, p_m, cy_m = mx_in()
+    v_s, u_s, log_s = ca.MX.sym("v", n), ca.MX.sym("u", n), ca.MX.sym("log", layout_size(llay))
+    keep = ca.Function("spatial_controller_skip", [xp_m, des_m, p_m, cy_m, lim_m, v_s, u_s, log_s], [v_s, u_s, log_s])
+    xp_m, des_m, p_m, _ = mx_in()
+    v_n, u_n, log_n, cy_n, maybe_n, lim_n = nominal(xp_m, des_m, p_m)
+    if lazy:
+        maybe_l = ca.Function.if_else("spatial_limits_test", lim_test, lim_none)(lim_n, xp_m, p_m, cy_n)
+        full_k = ca.Function("spatial_controller_rows_qp", [xp_m, des_m, p_m, cy_m, lim_m, v_s, u_s, log_s],
+                             full(xp_m, des_m, p_m, cy_m, lim_m))
+        out = ca.Function.if_else("spatial_controller_lazy", full_k, keep)(
+            ca.logic_or(maybe_n, maybe_l), xp_m, des_m, p_m, cy_n, lim_n, v_n, u_n, log_n)
+    else:
+        out = full(xp_m, des_m, p_m, cy_n, lim_n)
+    return ca.Function("controller", [xp_m, des_m, p_m], list(out), ["xp", "des", "p"], ["v", "u", "log"])
 
 
 def _plant_functions(model: SpatialModel) -> dict[str, ca.Function]:
-    """``plant_rhs(xp, v)`` (SX) and its RK4 step ``plant_step(xp, v, dt)`` (MX calling
-    the right-hand side four times: one copy of the forward dynamics in the C)."""
+    """``plant_rhs(xp, v)`` (SX), its RK4 step ``plant_step(xp, v, dt)`` (MX calling the
+    right-hand side four times: one copy of the forward dynamics in the C) and
+    ``plant_rhs_at(xp, v, qdd)``, the right-hand side at a known ``q''`` (the controller's)."""
     n = model.n
-    xp, v = ca.SX.sym("xp", 3 * n), ca.SX.sym("v", n)
+    xp, v, qdd_in = ca.SX.sym("xp", 3 * n), ca.SX.sym("v", n), ca.SX.sym("qdd", n)
     K = model.sym["K"]
     q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
     s = model.sym
@@ -241,14 +430,19 @@ def _plant_functions(model: SpatialModel) -> dict[str, ca.Function]:
     nb = ca.substitute(s["n"], ca.vertcat(s["q"], s["qd"]), ca.vertcat(q, qd))
     qdd = ltdl_solve(M, tau - nb, model.description.parent_joint_index())
     rhs = ca.Function("plant_rhs", [xp, v], ca.cse([ca.vertcat(qd, qdd, v - K * tau)]), ["xp", "v"], ["xpdot"])
+    rhs_at = ca.Function("plant_rhs_at", [xp, v, qdd_in], [ca.vertcat(qd, qdd_in, v - K * tau)])
     xm, vm, h = ca.MX.sym("xp", 3 * n), ca.MX.sym("v", n), ca.MX.sym("dt")
-    k1 = rhs(xm, vm)
-    k2 = rhs(xm + h / 2 * k1, vm)
-    k3 = rhs(xm + h / 2 * k2, vm)
-    k4 = rhs(xm + h * k3, vm)
-    step = ca.Function("plant_step", [xm, vm, h], [xm + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)],
+    step = ca.Function("plant_step", [xm, vm, h], [_rk4(rhs, xm, vm, h, rhs(xm, vm))],
                        ["xp", "v", "dt"], ["xp_next"])
-    return {"plant_rhs": rhs, "plant_step": step}
+    return {"plant_rhs": rhs, "plant_step": step, "plant_rhs_at": rhs_at}
+
+
+def _rk4(rhs: ca.Function, x: ca.MX, v: ca.MX, h: ca.MX, k1: ca.MX) -> ca.MX:
+    """One RK4 step of ``x' = rhs(x, v)`` (v held) of length ``h`` from its first stage ``k1``."""
+    k2 = rhs(x + h / 2 * k1, v)
+    k3 = rhs(x + h / 2 * k2, v)
+    k4 = rhs(x + h * k3, v)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def _impulse_function(model: SpatialModel) -> ca.Function:
@@ -268,13 +462,21 @@ def _impulse_function(model: SpatialModel) -> ca.Function:
 
 
 def spatial_control_functions(model: SpatialModel) -> dict[str, ca.Function]:
-    """Controller, closed loop, plant and impulse of a spatial robot, by name, for export."""
+    """Controller, closed loop, plant and impulse of a spatial robot, by name, for export.
+
+    The closed loop's plant step starts from the controller's own ``q''``: its first RK4
+    stage is the right-hand side at the step's state, whose forward dynamics the controller
+    has just evaluated (the same expression, so the same number), and only the three
+    later stages evaluate it again."""
     n = model.n
     ctrl = spatial_controller_function(model)
     plant = _plant_functions(model)
     lay = spatial_param_layout(n, len(model.description.support))
+    o_qdd = offsets(spatial_log_layout(n, len(model.description.support)))["qdd"][0]
     xp, des, p = ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", layout_size(lay))
     v, _u, log = ctrl(xp, des, p)
-    xn = plant["plant_step"](xp, v, _split(p, lay)["dt"])
+    k1 = plant["plant_rhs_at"](xp, v, log[o_qdd:o_qdd + n])
+    xn = _rk4(plant["plant_rhs"], xp, v, _split(p, lay)["dt"], k1)
     cl = ca.Function("closed_loop", [xp, des, p], [xn, log], ["xp", "des", "p"], ["xp_next", "log"])
+    plant = {k: f for k, f in plant.items() if k != "plant_rhs_at"}
     return {"controller": ctrl, "closed_loop": cl, "impulse": _impulse_function(model), **plant}

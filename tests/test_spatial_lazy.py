@@ -1,0 +1,116 @@
+"""The 3-D controller's nominal pass decides whether the rows and the QP run (issue 31).
+
+The step first evaluates each condition's value and its one-step prediction under
+``u_nom``; only if one could bind does it form the rows and solve the QP, and the joint and
+motor limits' tests and rows sit behind a branch on their enables. These tests check that
+the shortcuts never change the output: the lazy controller against the same controller with
+the rows always formed, bitwise, on states whose bounds sit near the state (so that rows
+switch on and off), in both switching modes and every law; and the closed loop, whose first
+RK4 stage is the controller's own q'', against the controller then the plant step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from zmpguard.codegen import build_model
+from zmpguard.codegen.control_spatial import spatial_control_functions, spatial_controller_function
+from zmpguard.codegen.spatial_description import parse_spatial
+from zmpguard.runtime.params import CONDITIONS, ControllerParams, split, triple_pole_gains
+from zmpguard.runtime.spatial import pack_spatial_params, spatial_log_layout
+
+from test_spatial_control import MINI3D
+
+RNG = np.random.default_rng(31)
+
+
+@pytest.fixture(scope="module")
+def trio():
+    model = build_model(parse_spatial(MINI3D))
+    lazy = spatial_controller_function(model, lazy=True)
+    full = spatial_controller_function(model, lazy=False)
+    inner = {f.name(): f for f in lazy.find_functions()}
+    nom, lim = inner["spatial_controller_nominal"], inner["spatial_limits_could"]
+
+    def maybe(xp, des, p) -> bool:
+        """the nominal pass's verdict: could any row bind (the limits' tests only with a limit on)"""
+        out = nom(xp, des, p)
+        return float(out[4]) > 0.5 or (float(out[5]) > 0.5 and float(lim(xp, p, out[3])) > 0.5)
+
+    return model, lazy, full, maybe
+
+
+def _out(f, *args):
+    return [np.array(x, dtype=float).ravel() for x in f(*args)]
+
+
+def _params(model, q, qd, tau, v, near: bool, law: str, switching: str, limits: bool) -> np.ndarray:
+    n = model.n
+    KP, KD, KA = triple_pole_gains(7.0, n)
+
+    def off(lo, hi, size=n):
+        return RNG.uniform(lo, hi, size) if near else RNG.uniform(5 * hi, 20 * hi, size)
+
+    cp = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=1e-3, law=law, switching=switching,
+                          gamma=5.0, w=RNG.uniform(0.5, 2.0, n),
+                          enabled=CONDITIONS if limits else ("contact", "friction"),
+                          f_min=float(RNG.uniform(5.0, 50.0)), mu=float(RNG.uniform(0.3, 1.0)),
+                          q_lo=q - off(-0.02, 0.2), q_hi=q + 0.03 + off(0.0, 0.2), qd_max=np.maximum(np.abs(qd) + off(-0.1, 1.0), 0.05),
+                          tau_max=np.maximum(np.abs(tau) + off(-5.0, 20.0), 1.0),
+                          v_max=np.maximum(np.abs(v) + off(-20.0, 100.0), 1.0))
+    return pack_spatial_params(cp, MINI3D["support"], float(RNG.uniform(0.0, 0.02)), 0.05)
+
+
+def test_lazy_step_is_the_full_step_bitwise(trio):
+    """Random states (some with the ZMP near or past an edge or a corner, some at rest) and
+    parameters with every limit on near the state, or off: the lazy step and the full step
+    agree bitwise; states that skip the rows, that form them without a QP, and that solve
+    the QP all occur."""
+    model, lazy, full, could = trio
+    n = model.n
+    lay = spatial_log_layout(n, len(MINI3D["support"]))
+    seen = {"skipped": 0, "rows": 0, "qp": 0}
+    for k in range(160):
+        q = RNG.uniform(-0.1, 0.1, n)
+        qd = RNG.normal(scale=0.6 if k % 3 else 0.01, size=n)
+        tau = np.asarray(model.inverse_dynamics(q, np.zeros(n), np.zeros(n))).ravel() + (
+            RNG.uniform(-25, 25, n) if k % 3 else RNG.uniform(-0.1, 0.1, n))
+        xp = np.r_[q, qd, tau]
+        des = np.r_[q + RNG.normal(scale=0.02, size=n), RNG.normal(scale=0.05, size=3 * n)] if k % 4 else \
+            np.r_[q, np.zeros(3 * n)]
+        qdd = np.asarray(model.forward_dynamics(q, qd, tau)).ravel()
+        v = np.asarray(model.v_of_u(q, qd, qdd, np.zeros(n))).ravel()
+        p = _params(model, q, qd, tau, v, near=k % 2 == 0, law=["nearest", "weighted", "off"][k % 3 if k % 7 else 2],
+                    switching="paper" if k % 5 == 0 else "predictive", limits=k % 4 != 1)
+        a, b = _out(lazy, xp, des, p), _out(full, xp, des, p)
+        assert all(np.array_equal(x, y) for x, y in zip(a, b)), k
+        maybe = could(xp, des, p)
+        steps = split(a[2], lay)["qp_steps"][0]
+        seen["qp" if steps > 0 else ("rows" if maybe else "skipped")] += 1
+        if not maybe:
+            # what the nominal pass returns is the step's output: u = u_nom
+            assert np.array_equal(a[1], split(a[2], lay)["u_nom"])
+    assert seen["skipped"] >= 10 and seen["qp"] >= 10 and seen["rows"] >= 1, seen
+
+
+def test_closed_loop_starts_the_plant_from_the_controllers_qdd(trio):
+    """The closed loop reuses the controller's q'' as its first RK4 stage: its next state is
+    the plant step's at the controller's v, bitwise."""
+    model = trio[0]
+    n = model.n
+    F = spatial_control_functions(model)
+    for k in range(12):
+        q = RNG.uniform(-0.1, 0.1, n)
+        qd = RNG.normal(scale=0.5, size=n)
+        tau = np.asarray(model.inverse_dynamics(q, np.zeros(n), np.zeros(n))).ravel() + RNG.uniform(-20, 20, n)
+        xp = np.r_[q, qd, tau]
+        des = np.r_[q, np.zeros(3 * n)]
+        qdd = np.asarray(model.forward_dynamics(q, qd, tau)).ravel()
+        v = np.asarray(model.v_of_u(q, qd, qdd, np.zeros(n))).ravel()
+        p = _params(model, q, qd, tau, v, near=True, law="nearest", switching="predictive", limits=bool(k % 2))
+        v_c, _u, log = _out(F["controller"], xp, des, p)
+        xn, log2 = _out(F["closed_loop"], xp, des, p)
+        assert np.array_equal(log, log2)
+        assert np.array_equal(xn, np.asarray(F["plant_step"](xp, v_c, 1e-3), dtype=float).ravel())
+    # and the plant step itself still runs its four stages from the state alone
+    assert sum(1 for f in F["plant_step"].find_functions() if f.name() == "plant_rhs") == 1
