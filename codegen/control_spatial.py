@@ -25,8 +25,9 @@ relaxation phases (1: ZMP, contact, friction, yaw; 2: joint limits; 3: motor
 limits). The solver is :func:`zmpguard.codegen.qp.qp_chain_used`: the planar
 controller's Goldfarb-Idnani iterates to the last bit, at a cost in the sides
 actually active rather than in the 24 slots of a 22-joint robot, skipping the
-rows' structural zeros and, while no limit is enabled, the joint box and motor
-rows. Laws: ``off`` (0) is the nominal control, ``nearest`` and ``weighted`` as
+rows' structural zeros; while no limit is enabled it runs over the rows of
+priority 1 alone. A nominal pass decides first whether any row could bind
+(:func:`spatial_controller_function`), so a step at rest forms no row. Laws: ``off`` (0) is the nominal control, ``nearest`` and ``weighted`` as
 in the planar controller; ``min-norm`` (14) has no polygon form (it holds one
 ZMP bound as an equality) and is refused by
 :func:`zmpguard.runtime.spatial.pack_spatial_params`, as is ``capture``.
@@ -45,7 +46,7 @@ import casadi as ca
 from zmpguard.codegen.control import (LAZY_TOL, _cse_function, _qp_phases, condition_rates, joint_box_bounds,
                                       motor_row_bounds, normalised_rows, switching_rule)
 from zmpguard.codegen.model import ltdl_solve
-from zmpguard.codegen.qp import BIG, _sel, qp_chain_used
+from zmpguard.codegen.qp import BIG, _sel, qp_chain_used, qp_dims
 from zmpguard.codegen.spatial import SpatialModel
 from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size, offsets
 from zmpguard.runtime.params import split as _split
@@ -66,16 +67,30 @@ def spatial_layouts(model: SpatialModel) -> dict[str, list[tuple[str, int]]]:
 
 
 def _wrench_rates(model: SpatialModel) -> ca.Function:
-    """``(q, qd, qdd) -> (y, G, kappa)`` for ``y = (p_x, p_y, f_x, f_y, f_z, n_z')``:
-    ``y' = G u + kappa`` along ``x' = (q', q'', u)`` (G = dy/dq'', kappa = dy/d(q, q') . (q', q''))."""
+    """``(q, qd, qdd) -> (y, G, kappa, w, v0)``: the outputs ``y = (p_x, p_y, f_x, f_y, f_z, n_z')`` of
+    the ground wrench ``w``, their rates ``y' = G u + kappa`` along ``x' = (q', q'', u)``, and ``v0``,
+    the motor input ``v = d/dt tau + K tau`` at ``u = 0`` (so ``v = v0 + M u``, Sec. IV-A).
+
+    ``y = h(w)`` with ``p = (-n_y / f_z, n_x / f_z)`` and ``n_z' = n_z - p_x f_y + p_y f_x``, so by the
+    chain rule ``G = J_h(w) G_w`` with ``G_w = dw/dq''`` from the composite pass
+    (:func:`zmpguard.codegen.spatial.spatial_composite`), and ``kappa = J_h(w) w'_0`` with
+    ``w'_0 = dw/d(q, q') . (q', q'')``; ``w'_0`` and ``d/dt tau`` at ``u = 0`` come from one forward
+    AD sweep over the inverse dynamics (``J_h`` by AD of ``h``)."""
     s = model.sym
+    n = model.n
     q, qd, qdd = s["q"], s["qd"], s["qdd"]
-    w, p = s["wrench"], s["p"]
-    nz = w[5] - p[0] * w[1] + p[1] * w[0]
-    y = ca.vertcat(p, w[0], w[1], w[2], nz)
-    G = ca.jacobian(y, qdd)
-    kappa = ca.jtimes(y, ca.vertcat(q, qd), ca.vertcat(qd, qdd))
-    return ca.Function("wrench_rates", [q, qd, qdd], [y, G, kappa], ["q", "qd", "qdd"], ["y", "G", "kappa"])
+    tw = ca.vertcat(s["tau"], s["wrench"])
+    tw_dot = ca.jtimes(tw, ca.vertcat(q, qd), ca.vertcat(qd, qdd))
+    ws = ca.SX.sym("w", 6)
+    px, py = -ws[4] / ws[2], ws[3] / ws[2]
+    h = ca.vertcat(px, py, ws[0], ws[1], ws[2], ws[5] - px * ws[1] + py * ws[0])
+    out = ca.Function("zmp_of_wrench6", [ws], [h, ca.jacobian(h, ws)])
+    y, J = out(s["wrench"])
+    G = ca.mtimes(J, s["Gw"])
+    kappa = ca.mtimes(J, tw_dot[n:])
+    v0 = tw_dot[:n] + s["K"] * s["tau"]
+    return ca.Function("wrench_rates", [q, qd, qdd], [y, G, kappa, s["wrench"], v0], ["q", "qd", "qdd"],
+                       ["y", "G", "kappa", "w", "v0"])
 
 
 @dataclass(frozen=True)
@@ -204,10 +219,10 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     * the **QP** and its relaxation phases (only if a side is violated at ``z = 0``).
 
     With every limit disabled, the joint box and motor rows are all off (both bounds
-    ``BIG``): their data are then constants, which the QP reads as it reads the rows
-    themselves (it never picks a side that is not violated). So each part returns what the
-    full computation would, bit for bit (up to the sign of a zero); ``lazy=False`` always
-    takes the rows branch (the tests compare the two).
+    ``BIG``): the QP then runs over the rows of priority 1 alone, with the full QP's iteration
+    limit, which gives the same iterates (a side that is never violated is never picked). So
+    each part returns what the full computation would, bit for bit (up to the sign of a
+    zero); ``lazy=False`` always takes the rows branch (the tests compare the two).
     """
     n = model.n
     desc = model.description
@@ -240,12 +255,9 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     M = ca.substitute(s["M"], s["q"], q)
     nb = ca.substitute(s["n"], ca.vertcat(s["q"], s["qd"]), ca.vertcat(q, qd))
     qdd = ltdl_solve(M, tau - nb, desc.parent_joint_index())
-    y6, G6, k6 = wr(q, qd, qdd)
-    wrench = model.ground_wrench(q, qd, qdd)
+    y6, G6, k6, wrench, v0 = wr(q, qd, qdd)
     D = _split(des, [("q", n), ("qd", n), ("qdd", n), ("qddd", n)])
     u_nom = D["qddd"] + P["KA"] * (D["qdd"] - qdd) + P["KD"] * (D["qd"] - qd) + P["KP"] * (D["q"] - q)
-    v0 = ca.substitute(s["v"], ca.vertcat(s["q"], s["qd"], s["qdd"], s["u"]),
-                       ca.vertcat(q, qd, qdd, ca.SX.zeros(n)))
     v_nom = v0 + ca.mtimes(M, u_nom)  # v(u) = v0 + M u, at u = u_nom
     F = flags(P, y6[4])
     dtp = _sel(F["predictive"], P["dt"], 0.0)
@@ -336,9 +348,6 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         ca.densify(data_l[:k2 * n]), ca.densify(data_l[k2 * n:k2 * n + k2]), ca.densify(data_l[k2 * n + k2:]),
         need_l, sing_l, ca.densify(khi_l), ca.densify(klo_l)])
     pattern_l = [tuple(c for c in range(n) if not data_l[i * n + c].is_zero()) for i in range(k2)]
-    lim_off = ca.Function("spatial_limit_rows_off", [xp, des, p, cy], [
-        ca.SX.zeros(k2 * n), BIG * ca.SX.ones(k2), -BIG * ca.SX.ones(k2), ca.SX(0), ca.SX(0), ca.SX.zeros(k2),
-        ca.SX.zeros(k2)])
     levels = [1] * n_single + [2] * n + [3] * n
     assert len(levels) == m
 
@@ -351,6 +360,10 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     # the joint box and motor rows are all off unless a limit is enabled: the QP's picks skip them then
     optional = tuple(range(n_single, m))
     lean = _qp_phases(n, m, levels, partial(qp_chain_used, pattern=pattern, live=live, optional=optional))
+    # with every limit off, the QP over the rows of priority 1 alone: the same iterates (the other
+    # rows are never violated, so never picked), with the full QP's iteration limit
+    lean_1 = _qp_phases(n, n_single, levels[:n_single], partial(
+        qp_chain_used, pattern=tuple(pattern_c), live=tuple(range(n_single)), max_iter=qp_dims(n, m).max_iter))
 
     # ------------------------------------------------ the applied control and the log (SX): v = v0 + M u
     res_s = ca.SX.sym("res", n + 2 * m + 2)
@@ -392,15 +405,26 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     def mx_in() -> tuple[ca.MX, ca.MX, ca.MX, ca.MX]:
         return ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", npar), ca.MX.sym("carry", ncarry)
 
+    # every row and the full QP (a limit enabled)
+    xp_m, des_m, p_m, cy_m = mx_in()
+    Gc, hic, loc, needc, singc = core(xp_m, des_m, p_m, cy_m)
+    Gl, hil, lol, needl, singl, khi_m, klo_m = lim_rows(xp_m, des_m, p_m, cy_m)
+    res_m = lean(ca.logic_or(needc, needl), ca.vertcat(Gc, Gl, hic, hil, loc, lol))
+    with_limits = ca.Function("spatial_controller_limits", [xp_m, des_m, p_m, cy_m],
+                              list(post(res_m, p_m, cy_m, ca.logic_or(singc, singl), khi_m, klo_m)))
+    # the rows of priority 1 and their QP (no limit enabled: the others are all off)
+    xp_m, des_m, p_m, cy_m = mx_in()
+    Gc, hic, loc, needc, singc = core(xp_m, des_m, p_m, cy_m)
+    r1 = lean_1(needc, ca.vertcat(Gc, hic, loc))
+    z2 = ca.DM.zeros(k2)
+    res_m = ca.vertcat(r1[:n + n_single], z2, r1[n + n_single:n + 2 * n_single], z2, r1[n + 2 * n_single:])
+    z2 = ca.MX(ca.DM.zeros(k2))
+    no_limits = ca.Function("spatial_controller_no_limits", [xp_m, des_m, p_m, cy_m],
+                            list(post(res_m, p_m, cy_m, singc, z2, z2)))
     xp_m, des_m, p_m, cy_m = mx_in()
     lim_m = ca.MX.sym("lim_on")
-    Gc, hic, loc, needc, singc = core(xp_m, des_m, p_m, cy_m)
-    Gl, hil, lol, needl, singl, khi_m, klo_m = ca.Function.if_else("spatial_limits", lim_rows, lim_off)(
-        lim_m, xp_m, des_m, p_m, cy_m)
-    data_m = ca.vertcat(Gc, Gl, hic, hil, loc, lol)
-    res_m = lean(ca.logic_or(needc, needl), data_m)
-    full = ca.Function("spatial_controller_full", [xp_m, des_m, p_m, cy_m, lim_m],
-                       list(post(res_m, p_m, cy_m, ca.logic_or(singc, singl), khi_m, klo_m)))
+    full = ca.Function("spatial_controller_full", [xp_m, des_m, p_m, cy_m, lim_m], list(
+        ca.Function.if_else("spatial_limits", with_limits, no_limits)(lim_m, xp_m, des_m, p_m, cy_m)))
     xp_m, des_m, p_m, cy_m = mx_in()
     v_s, u_s, log_s = ca.MX.sym("v", n), ca.MX.sym("u", n), ca.MX.sym("log", layout_size(llay))
     keep = ca.Function("spatial_controller_skip", [xp_m, des_m, p_m, cy_m, lim_m, v_s, u_s, log_s], [v_s, u_s, log_s])

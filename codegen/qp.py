@@ -66,11 +66,12 @@ class QPDims:
     used: bool = False
 
 
-def qp_dims(n: int, m: int, used: bool = False) -> QPDims:
+def qp_dims(n: int, m: int, used: bool = False, max_iter: int | None = None) -> QPDims:
     """Slots for at most ``n`` hard plus two soft active sides, and enough iterations
-    for every side to enter and leave about once."""
+    for every side to enter and leave about once (or ``max_iter``: a QP over some of a
+    larger problem's rows, the others off, keeps the larger one's limit and so its result)."""
     K = min(n + 2, m)
-    return QPDims(n, m, K, 3 * K + 6, used)
+    return QPDims(n, m, K, 3 * K + 6 if max_iter is None else int(max_iter), used)
 
 
 def state_layout(d: QPDims) -> list[tuple[str, int]]:
@@ -627,7 +628,7 @@ def _iterate_used(d: QPDims, pick: ca.Function, pick_small: ca.Function | None =
 
 @lru_cache(maxsize=32)
 def qp_chain_used(n: int, m: int, pattern: tuple | None = None, live: tuple | None = None,
-                  optional: tuple | None = None) -> tuple[ca.Function, QPDims]:
+                  optional: tuple | None = None, max_iter: int | None = None) -> tuple[ca.Function, QPDims]:
     """:func:`qp_chain` with an iteration that costs in the slots in use, not in ``K``.
 
     The same method, the same iterates and the same tests in the same order (so the
@@ -646,8 +647,8 @@ def qp_chain_used(n: int, m: int, pattern: tuple | None = None, live: tuple | No
     Both are promises about every ``data`` the function will see; None means dense / all.
     ``optional`` names rows that are often all off (e.g. limits not enabled): the first
     pick notes whether any has a bound, and while none has, the later picks skip them.
-    None of these changes a result."""
-    d = qp_dims(n, m, used=True)
+    None of these changes a result; ``max_iter`` is :func:`qp_dims`'s."""
+    d = qp_dims(n, m, used=True, max_iter=max_iter)
     pick = _pick_lean(d, pattern, live)
     if not optional:
         return _chain(d, _iterate_used(d, pick), pick), d

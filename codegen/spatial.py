@@ -39,15 +39,35 @@ import numpy as np
 from zmpguard.codegen.model import NamedPoints, linearised_outputs, ltdl_solve, model_functions, require_joints
 from zmpguard.codegen.spatial_description import SpatialDescription, rpy_matrix
 
-__all__ = ["SpatialModel", "SpatialKinematics", "build_spatial_model", "spatial_rnea", "spatial_crba"]
+__all__ = ["SpatialModel", "SpatialKinematics", "build_spatial_model", "spatial_rnea", "spatial_crba",
+           "spatial_composite"]
 
 
 def _skew_rot(axis: np.ndarray, q: ca.SX) -> ca.SX:
-    """Rodrigues: the rotation by q about the unit (numeric) axis."""
+    """The rotation by q about the unit (numeric) axis: Rodrigues, or for an axis along
+    +-x, +-y, +-z the plane rotation itself (cos q and +-sin q, exact zeros and one)."""
     x, y, z = (float(a) for a in axis)
+    for k in range(3):
+        if abs((x, y, z)[k]) == 1.0 and all((x, y, z)[c] == 0.0 for c in range(3) if c != k):
+            c, s = ca.cos(q), (x, y, z)[k] * ca.sin(q)
+            i, j = (k + 1) % 3, (k + 2) % 3
+            R = ca.SX.eye(3)
+            R[i, i], R[j, j], R[i, j], R[j, i] = c, c, -s, s
+            return R
     K = ca.SX(np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]))
     KK = ca.SX(np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]) @ np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]))
     return ca.SX.eye(3) + ca.sin(q) * K + (1 - ca.cos(q)) * KK
+
+
+def _rotated_inertia(R: ca.SX, I: np.ndarray) -> ca.SX:
+    """``R I R^T`` for a symmetric (numeric) I: the six distinct entries, mirrored."""
+    A = ca.mtimes(R, ca.SX(I))
+    out = ca.SX.zeros(3, 3)
+    for a in range(3):
+        for b in range(a, 3):
+            out[a, b] = ca.dot(A[a, :].T, R[b, :].T)
+            out[b, a] = out[a, b]
+    return out
 
 
 def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
@@ -95,7 +115,7 @@ def _forward(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> Spati
         d = ca.mtimes(R, ca.SX(np.asarray(lk.com, dtype=float)))
         c = o + d
         ac = ao + _cross(al, d) + _cross(w, _cross(w, d))
-        Iw = ca.mtimes(ca.mtimes(R, ca.SX(lk.inertia_matrix)), R.T)
+        Iw = _rotated_inertia(R, lk.inertia_matrix)
         for lst, v in zip((K.R, K.origin, K.axis, K.omega, K.alpha, K.origin_acc, K.com, K.com_acc, K.inertia),
                           (R, o, zax, w, al, ao, c, ac, Iw)):
             lst.append(v)
@@ -106,33 +126,94 @@ def spatial_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
                  gravity: bool = True) -> tuple[ca.SX, ca.SX, SpatialKinematics]:
     """Spatial RNEA with the sole held still: ``(tau (n,), wrench (6,), kinematics)``,
     the wrench ``(f_x, f_y, f_z, n_x, n_y, n_z)`` (N, N m) the ground exerts on the
-    sole, the moment about the world origin."""
-    kin = _forward(desc, q, qd, qdd)
-    g = ca.SX(np.array([0.0, 0.0, desc.gravity if gravity else 0.0]))
+    sole, the moment about the world origin; ``kinematics`` the world-frame forward pass.
+
+    The recursion runs in link frames (:func:`_link_frame_rnea`): each link's rotation to its
+    parent depends on its own coordinate alone and its inertia is a constant there, so the
+    expression (and its time derivative by AD, which the controller's rates need) is far
+    smaller than a world-frame pass, which rotates every inertia tensor into the world."""
+    tau, wrench = _link_frame_rnea(desc, q, qd, qdd, gravity)
+    return tau, wrench, _forward(desc, q, qd, qdd)
+
+
+def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
+                     gravity: bool = True) -> tuple[ca.SX, ca.SX]:
+    """The RNEA of :func:`spatial_rnea` in link frames (Featherstone's form).
+
+    Link i's frame is its parent's moved by the joint origin ``r_i`` and turned by
+    ``E_i = R0_i Rot(a_i, q_i)`` (child to parent axes). Gravity enters as an upward
+    acceleration of the sole. Forward, in link i's axes (angular velocity w, angular
+    acceleration al, origin acceleration ao)::
+
+        w_i  = E_i^T w_p + a_i q'_i
+        al_i = E_i^T al_p + a_i q''_i + (E_i^T w_p) x a_i q'_i
+        ao_i = E_i^T (ao_p + al_p x r_i + w_p x (w_p x r_i))
+
+    and with the constant CoM c_i and inertia I_i (about the CoM, link axes)::
+
+        f_i = m_i (ao_i + al_i x c_i + w_i x (w_i x c_i))
+        n_i = I_i al_i + w_i x I_i w_i + c_i x f_i
+
+    Backward: ``F_i = f_i + sum_j E_j F_j``, ``N_i = n_i + sum_j (E_j N_j + r_j x E_j F_j)`` over
+    the children j, ``tau_i = a_i . N_i``; the sole's frame is the world's, so ``(F_0, N_0)``
+    is the ground wrench about the world origin."""
+    index = {lk.name: i for i, lk in enumerate(desc.links)}
     nl = len(desc.links)
+    z3 = ca.SX.zeros(3)
+    W: list = [None] * nl
+    AL: list = [None] * nl
+    AO: list = [None] * nl
+    E: list = [None] * nl
+    r: list = [None] * nl
     F: list = [None] * nl
     N: list = [None] * nl
-    children: dict[int, list[int]] = {i: [] for i in range(nl)}
-    index = {lk.name: i for i, lk in enumerate(desc.links)}
     for i, lk in enumerate(desc.links):
-        if lk.parent is not None:
-            children[index[lk.parent]].append(i)
-    for i in reversed(range(nl)):
-        lk = desc.links[i]
-        fm = lk.mass * (kin.com_acc[i] + g)
-        w, Iw = kin.omega[i], kin.inertia[i]
-        d = kin.com[i] - kin.origin[i]
-        Fi = fm
-        Ni = ca.mtimes(Iw, kin.alpha[i]) + _cross(w, ca.mtimes(Iw, w)) + _cross(d, fm)
-        for j in children[i]:
-            Fi = Fi + F[j]
-            Ni = Ni + N[j] + _cross(kin.origin[j] - kin.origin[i], F[j])
-        F[i], N[i] = Fi, Ni
-    tau = ca.vertcat(*[ca.dot(kin.axis[i], N[i]) for i in range(1, nl)])
-    return tau, ca.vertcat(F[0], N[0]), kin
+        if lk.parent is None:
+            w, al, ao = z3, z3, ca.SX(np.array([0.0, 0.0, desc.gravity if gravity else 0.0]))
+        else:
+            p, j, k = index[lk.parent], lk.joint, i - 1
+            assert j is not None
+            a = np.asarray(j.axis, dtype=float)
+            E[i] = ca.mtimes(ca.SX(rpy_matrix(j.rpy)), _skew_rot(a, q[k]))
+            r[i] = ca.SX(np.asarray(j.origin, dtype=float))
+            ET = E[i].T
+            wp = ca.mtimes(ET, W[p])
+            aq = ca.SX(a) * qd[k]
+            w = wp + aq
+            al = ca.mtimes(ET, AL[p]) + ca.SX(a) * qdd[k] + _cross(wp, aq)
+            ao = ca.mtimes(ET, AO[p] + _cross(AL[p], r[i]) + _cross(W[p], _cross(W[p], r[i])))
+        c = ca.SX(np.asarray(lk.com, dtype=float))
+        I = ca.SX(lk.inertia_matrix)
+        F[i] = lk.mass * (ao + _cross(al, c) + _cross(w, _cross(w, c)))
+        N[i] = ca.mtimes(I, al) + _cross(w, ca.mtimes(I, w)) + _cross(c, F[i])
+        W[i], AL[i], AO[i] = w, al, ao
+    for i in reversed(range(1, nl)):
+        p = index[desc.links[i].parent]
+        Fi = ca.mtimes(E[i], F[i])
+        F[p] = F[p] + Fi
+        N[p] = N[p] + ca.mtimes(E[i], N[i]) + _cross(r[i], Fi)
+    axes = [np.asarray(lk.joint.axis, dtype=float) for lk in desc.links[1:]]  # type: ignore[union-attr]
+    tau = ca.vertcat(*[ca.dot(ca.SX(a), N[i + 1]) for i, a in enumerate(axes)])
+    return tau, ca.vertcat(F[0], N[0])
+
+
+def _second_moment(Iw: ca.SX, m: float, c: ca.SX) -> ca.SX:
+    """``I_w + m (|c|^2 E - c c^T)``: a body's inertia about the world origin (symmetric)."""
+    cc = ca.dot(c, c)
+    out = ca.SX.zeros(3, 3)
+    for a in range(3):
+        for b in range(a, 3):
+            out[a, b] = Iw[a, b] + m * ((cc if a == b else 0.0) - c[a] * c[b])
+            out[b, a] = out[a, b]
+    return out
 
 
 def spatial_crba(desc: SpatialDescription, kin: SpatialKinematics) -> ca.SX:
+    """The joint-space inertia matrix (:func:`spatial_composite`)."""
+    return spatial_composite(desc, kin)[0]
+
+
+def spatial_composite(desc: SpatialDescription, kin: SpatialKinematics) -> tuple[ca.SX, ca.SX]:
     """Joint-space inertia matrix by composite rigid bodies (world coordinates).
 
     For joint j with composite subtree C_j (mass m, first moment h = sum m_k c_k,
@@ -144,13 +225,15 @@ def spatial_crba(desc: SpatialDescription, kin: SpatialKinematics) -> ca.SX:
 
     with ``J_j`` the inertia of C_j about o_j (parallel-axis shift of J_O). Then
     ``M_ij = z_i . n_ij``, and 0 between joints on different branches.
+
+    Returns ``(M, G_w)``: the same pass gives ``G_w = d wrench / d q''`` (6 x n), the ground
+    wrench about the world origin that a unit acceleration of joint j alone needs,
+    ``(z_j x g_j, n_jj + o_j x (z_j x g_j))`` (the wrench is affine in q'').
     """
     nl = len(desc.links)
-    E = ca.SX.eye(3)
     mass = [ca.SX(lk.mass) for lk in desc.links]
     h = [lk.mass * kin.com[i] for i, lk in enumerate(desc.links)]
-    JO = [kin.inertia[i] + lk.mass * (ca.dot(kin.com[i], kin.com[i]) * E - ca.mtimes(kin.com[i], kin.com[i].T))
-          for i, lk in enumerate(desc.links)]
+    JO = [_second_moment(kin.inertia[i], lk.mass, kin.com[i]) for i, lk in enumerate(desc.links)]
     parent = desc.parent_joint_index()
     for i in reversed(range(1, nl)):
         p = parent[i - 1] + 1
@@ -159,6 +242,10 @@ def spatial_crba(desc: SpatialDescription, kin: SpatialKinematics) -> ca.SX:
         JO[p] = JO[p] + JO[i]
     n = nl - 1
     M = ca.SX.zeros(n, n)
+    Gw = ca.SX.zeros(6, n)
+    # joint i's axis as a line through o_i, (z_i, o_i x z_i): M_ij = z_i . N_j + (o_i x z_i) . F_j
+    # for the wrench (F_j, N_j) about the world origin of joint j's column of G_w
+    moment_arm = [_cross(kin.origin[i + 1], kin.axis[i + 1]) for i in range(n)]
     for j in range(n):
         lj = j + 1
         o, z, m, hj = kin.origin[lj], kin.axis[lj], mass[lj], h[lj]
@@ -169,14 +256,15 @@ def spatial_crba(desc: SpatialDescription, kin: SpatialKinematics) -> ca.SX:
         gj = hj - m * o
         zg = _cross(z, gj)
         M[j, j] = ca.dot(z, nj)
+        Gw[:3, j] = zg
+        Gw[3:, j] = nj + _cross(o, zg)
         i = parent[j]
         while i >= 0:
-            oi = kin.origin[i + 1]
-            val = ca.dot(kin.axis[i + 1], nj + _cross(o - oi, zg))
+            val = ca.dot(kin.axis[i + 1], Gw[3:, j]) + ca.dot(moment_arm[i], zg)
             M[i, j] = val
             M[j, i] = val
             i = parent[i]
-    return M
+    return M, Gw
 
 
 @dataclass
@@ -221,7 +309,7 @@ def build_spatial_model(desc: SpatialDescription) -> SpatialModel:
     zero = ca.SX.zeros(n)
     nb, _, _ = spatial_rnea(desc, q, qd, zero)
     kin = _forward(desc, q, zero, zero)
-    M = spatial_crba(desc, kin)
+    M, Gw = spatial_composite(desc, kin)
     qdd_fd = ltdl_solve(M, tau_in - nb, desc.parent_joint_index())
     fz = wrench[2]
     p = ca.vertcat(-wrench[4] / fz, wrench[3] / fz)
@@ -239,5 +327,5 @@ def build_spatial_model(desc: SpatialDescription) -> SpatialModel:
                           zmp_name="p", a=a, b=b, v=v, com=com, kinetic=kinetic, potential=potential, pts=pts),
         point_names=names + [f"joint:{jn}" for jn in desc.joint_names],
         sym={"q": q, "qd": qd, "qdd": qdd, "u": u, "tau_in": tau_in, "tau": tau, "M": M, "n": nb,
-             "qdd_fd": qdd_fd, "wrench": wrench, "p": p, "points": pts, "a": a, "b": b, "v": v, "K": K, "kin": kin, "com": com},
+             "qdd_fd": qdd_fd, "wrench": wrench, "Gw": Gw, "p": p, "points": pts, "a": a, "b": b, "v": v, "K": K, "kin": kin, "com": com},
     )

@@ -136,12 +136,16 @@ def test_crba_forward_dynamics_and_zmp_rate_are_consistent(small3d):
     m = build_model(small3d)
     s = m.sym
     dtau = ca.Function("j", [s["q"], s["qd"], s["qdd"]], [ca.jacobian(s["tau"], s["qdd"])])
+    dw = ca.Function("jw", [s["q"], s["qd"], s["qdd"]], [ca.jacobian(s["wrench"], s["qdd"])])
+    Gw = ca.Function("Gw", [s["q"]], [s["Gw"]])
     rng = np.random.default_rng(0)
     n = small3d.n_dof
     for _ in range(4):
         q, qd, qdd, u = (rng.uniform(-1, 1, n) for _ in range(4))
         M = np.asarray(m.mass_matrix(q))
         assert np.abs(M - np.asarray(dtau(q, qd, qdd))).max() < 1e-12
+        # the composite pass's dw/dq'' (the wrench per unit joint acceleration) against AD of the RNEA
+        assert np.abs(np.asarray(Gw(q)) - np.asarray(dw(q, qd, qdd))).max() < 1e-12
         assert np.all(np.linalg.eigvalsh(M) > 0)
         tau = np.asarray(m.inverse_dynamics(q, qd, qdd)).ravel()
         assert np.abs(np.asarray(m.forward_dynamics(q, qd, tau)).ravel() - qdd).max() < 1e-10

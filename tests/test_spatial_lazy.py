@@ -114,3 +114,30 @@ def test_closed_loop_starts_the_plant_from_the_controllers_qdd(trio):
         assert np.array_equal(xn, np.asarray(F["plant_step"](xp, v_c, 1e-3), dtype=float).ravel())
     # and the plant step itself still runs its four stages from the state alone
     assert sum(1 for f in F["plant_step"].find_functions() if f.name() == "plant_rhs") == 1
+
+
+def test_the_qp_without_limits_is_the_qp_with_limits_that_never_bind(trio):
+    """With no limit enabled the step solves the QP over the rows of priority 1 alone; with
+    every limit enabled but far from the state (never violated, so never picked) it solves
+    the full QP: the same iterates, so the same output bitwise, while the QP runs."""
+    model, lazy, _full, _could = trio
+    n = model.n
+    lay = spatial_log_layout(n, len(MINI3D["support"]))
+    KP, KD, KA = triple_pole_gains(7.0, n)
+    ran = 0
+    for k in range(40):
+        q = RNG.uniform(-0.1, 0.1, n)
+        qd = RNG.normal(scale=0.8, size=n)
+        tau = np.asarray(model.inverse_dynamics(q, np.zeros(n), np.zeros(n))).ravel() + RNG.uniform(-30, 30, n)
+        xp, des = np.r_[q, qd, tau], np.r_[q, np.zeros(3 * n)]
+        out = []
+        for enabled in (("contact", "friction"), CONDITIONS):
+            cp = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=1e-3,
+                                  law="weighted" if k % 2 else "nearest", w=np.linspace(0.5, 2.0, n),
+                                  switching="paper" if k % 3 == 0 else "predictive", gamma=5.0, enabled=enabled,
+                                  f_min=20.0, mu=0.6, q_lo=q - 50.0, q_hi=q + 50.0, qd_max=np.abs(qd) + 1e3,
+                                  tau_max=np.abs(tau) + 1e6, v_max=np.full(n, 1e9))
+            out.append(_out(lazy, xp, des, pack_spatial_params(cp, MINI3D["support"], 0.01, 0.05)))
+        assert all(np.array_equal(x, y) for x, y in zip(*out)), k
+        ran += split(out[0][2], lay)["qp_steps"][0] > 0
+    assert ran >= 10, ran
