@@ -38,12 +38,12 @@ def robustness(robot, scenario, perturb, modes, law, push_limit, samples, seed, 
                build_dir, support, as_json) -> None:
     """Run ROBOT's scenario on MuJoCo with the world changed (masses, CoMs, motors, noise, delay, ground), the
     controller keeping its model, with and without the disturbance estimator."""
-    from zmpguard.runtime.executors import open_executor
+    from zmpguard.runtime.studies.executors import open_executor
     from zmpguard.runtime.files import atomic_write
-    from zmpguard.runtime.robustness import (DEFAULT_ROWS, MODES, monte_carlo_robustness, parse_perturbation,
+    from zmpguard.runtime.studies.robustness import (DEFAULT_ROWS, MODES, monte_carlo_robustness, parse_perturbation,
                                              plot_robustness)
-    from zmpguard.runtime.robustness import robustness as run
-    from zmpguard.runtime.validate import require_mujoco
+    from zmpguard.runtime.studies.robustness import robustness as run
+    from zmpguard.runtime.contact.validate import require_mujoco
 
     require_mujoco()
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
@@ -92,7 +92,7 @@ def robustness(robot, scenario, perturb, modes, law, push_limit, samples, seed, 
         atomic_write(p, lambda f: json.dump(study.to_dict(), f, indent=1))
         files.append(p)
         if plot:
-            from zmpguard.runtime.margin_plots import save_figure
+            from zmpguard.runtime.studies.margin_plots import save_figure
 
             files.append(save_figure(plot_robustness(study), folder / f"{stem}.png"))
     if as_json:

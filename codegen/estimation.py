@@ -68,7 +68,7 @@ it is transmitted like the actuator's and no correction applies. The ground *for
 torques: n torques do not determine the inertial parameters' errors that change it (a trunk
 3 % heavier or a CoM 1 cm higher give other forces for the same torques). It stays the model's
 at the corrected acceleration; a measured ground wrench (a sole F/T sensor) corrects it (below),
-and without one the robust margin of :func:`zmpguard.runtime.estimation.robust_margin` bounds
+and without one the robust margin of :func:`zmpguard.runtime.setup.estimation.robust_margin` bounds
 the ZMP error a mass error causes. ``tests/test_estimation.py`` checks all of this against
 MuJoCo's measured contact forces.
 
