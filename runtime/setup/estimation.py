@@ -33,11 +33,13 @@ the ZMP of a joint at ``(x_a, z_a)`` on the foot, ``r = x_a - (n_a + z_a f_x) / 
 
     r_true = r + rho e / (1 + e),        rho = x_a - r - z_a f_x / f_z = n_a / f_z.
 
-The controller's ``r`` at the lower bound ``y`` with ``|f_x| <= mu f_z`` then keeps ``r_true >=
-heel`` for every such e exactly when ``y >= heel + eps (x_a - heel + z_a mu)``; at the toe
-likewise. So the bounds are tightened by
+For the real ZMP to stay inside the scenario's interval ``[y_l, y_u]`` (its bounds shrunk by
+``constraints.zmp_margin``), the controller holds its ``r`` at a tightened bound ``y_l + m_l``; with
+``|f_x| <= mu f_z`` the worst case ``e = -eps`` gives ``r_true >= y_l`` for every such e exactly when
+``m_l >= eps (x_a - y_l - m_l + z_a mu) / (1 - eps)``, i.e. ``m_l = eps (x_a - y_l + z_a mu)``; at the
+toe likewise. So the bounds are tightened by
 
-    m_heel = eps (x_a - heel + z_a mu),        m_toe = eps (toe - x_a + z_a mu)
+    m_l = eps (x_a - y_l + z_a mu),        m_u = eps (y_u - x_a + z_a mu)
 
 (the largest over the joints on the foot), with ``mu`` the friction condition's coefficient when
 it is on, else the sole's ``contact.friction``. Errors of the links' centres of mass do not enter
@@ -162,16 +164,17 @@ def root_joints(description: Mapping[str, Any]) -> list[tuple[float, float]]:
 
 
 def robust_margin(description: Mapping[str, Any], eps: float, mu: float,
-                  support: tuple[float, float] | None = None) -> tuple[float, float]:
-    """``(m_heel, m_toe)`` (m): the tightening of the ZMP bounds that keeps the real ZMP on the foot
-    under a relative mass error up to ``eps`` (module docstring): ``eps (x_a - heel + z_a mu)`` and
-    ``eps (toe - x_a + z_a mu)``, the largest over the joints on the foot."""
+                  interval: tuple[float, float] | None = None) -> tuple[float, float]:
+    """``(m_l, m_u)`` (m): the tightening of the ZMP interval ``[y_l, y_u]`` (default the support) that keeps
+    the real ZMP inside it under a relative mass error up to ``eps`` (module docstring):
+    ``eps (x_a - y_l + z_a mu)`` and ``eps (y_u - x_a + z_a mu)``, the largest over the joints on the foot
+    (0 where a joint lies beyond that side)."""
     if eps <= 0:
         return 0.0, 0.0
-    heel, toe = (float(s) for s in (support if support is not None else description["support"]))
+    y_l, y_u = (float(s) for s in (interval if interval is not None else description["support"]))
     js = root_joints(description)
     if not js:
         return 0.0, 0.0
-    m_l = max(eps * (x - heel + abs(z) * mu) for x, z in js)
-    m_u = max(eps * (toe - x + abs(z) * mu) for x, z in js)
+    m_l = max(eps * (x - y_l + abs(z) * mu) for x, z in js)
+    m_u = max(eps * (y_u - x + abs(z) * mu) for x, z in js)
     return max(m_l, 0.0), max(m_u, 0.0)

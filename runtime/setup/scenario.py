@@ -389,7 +389,7 @@ class Scenario:
                                 "(scenario.params(build) or controller_params(build.description))",
                                 "estimation.uncertainty")
         mu = self.constraints.friction if self.constraints.friction is not None else self.friction
-        return robust_margin(description, est.mass_uncertainty, float(mu))
+        return robust_margin(description, est.mass_uncertainty, float(mu), self.admissible)
 
     def with_pushes(self, pushes: Sequence[Push]) -> "Scenario":
         """The same scenario with other pushes."""

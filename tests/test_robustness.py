@@ -1,0 +1,102 @@
+"""``zmpguard robustness`` (runtime/studies/robustness.py): the rows' specs, the changed MuJoCo model, a
+short run of each mode, the Monte-Carlo draws and the command line. The full table is ``pytest -m slow``."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.studies.robustness import (DEFAULT_ROWS, Perturbation, parse_perturbation, perturbed_engine,
+                                                 run_row, sample_perturbation)
+
+pytest.importorskip("mujoco")
+
+
+def test_every_default_row_parses(h8):
+    rows = [parse_perturbation(s, h8) for s in DEFAULT_ROWS]
+    assert rows[0] == Perturbation(name="none")
+    p = parse_perturbation("mass.trunk=-10%;com.trunk=+0.02,-0.01;K=+20%;delay=5ms;wrench;noise=0.002,0.02", h8)
+    assert p.masses == (("trunk", -0.1),) and p.com == (("trunk", 0.02, -0.01),) and p.motor_K == (("*", 0.2),)
+    assert p.delay == pytest.approx(0.005) and p.delay_steps(0.001) == 5 and p.wrench
+    assert (p.noise_q, p.noise_qd) == (0.002, 0.02)
+    assert parse_perturbation("delay=3", h8).delay_steps(0.002) == 3
+
+
+@pytest.mark.parametrize("spec, what", [("mass.torso=+5%", "unknown link"), ("mass=5", "relative change"),
+                                         ("K.knee=+5%", "unknown joint"), ("delay=2.5", "whole number"),
+                                         ("spin=3", "unknown item"), ("noise=1,2,3", "Q or Q,QD"),
+                                         ("ground_friction=0", "> 0"), ("damping=-1", ">= 0")])
+def test_bad_rows_are_one_line_naming_the_item(h8, spec, what):
+    with pytest.raises(ScenarioError, match=what) as e:
+        parse_perturbation(spec, h8)
+    assert "\n" not in str(e.value) and spec in str(e.value)
+
+
+def test_the_engine_carries_the_changes(h8, push):
+    base = perturbed_engine(h8, push, Perturbation())
+    p = parse_perturbation("mass.trunk=+10%;com.trunk=+0.02;inertia.trunk=+20%;damping=0.5;friction=1.0;"
+                           "ground_friction=0.3;ground_stiffness=0.02", h8)
+    eng = perturbed_engine(h8, push, p)
+    m0, m = base.model, eng.model
+    t = m.body("trunk").id
+    assert m.body_mass[t] == pytest.approx(1.1 * m0.body_mass[t])
+    assert m.body_inertia[t][1] == pytest.approx(1.1 * 1.2 * m0.body_inertia[t][1])
+    assert m.body_ipos[t][0] == pytest.approx(m0.body_ipos[t][0] + 0.02)
+    assert np.all(m.dof_damping[eng.vadr] == 0.5) and np.all(m.dof_frictionloss[eng.vadr] == 1.0)
+    assert m.geom_friction[eng.sole][0] == 0.3 and m.geom_solref[eng.sole][0] == 0.02
+    assert float(m.body_subtreemass[0]) == pytest.approx(float(m0.body_subtreemass[0]) + 0.1 * m0.body_mass[t])
+
+
+def test_a_short_row_runs_in_both_modes(h8, push):
+    from zmpguard.runtime.trajectory import PostureTrajectory
+
+    sc = replace(push, duration=0.6, trajectory=PostureTrajectory(push.start, []), pushes=())
+    p = parse_perturbation("mass.trunk=+10%;delay=2;wrench", h8)
+    on, off = run_row(h8, sc, p, "on"), run_row(h8, sc, p, "off")
+    # at rest the heavier trunk bends the unaided controller's posture; the estimator takes it back
+    assert on["final_error"] < off["final_error"]
+    assert not on["tipped"] and not off["tipped"]
+
+
+def test_monte_carlo_draws_depend_on_seed_and_index_only(h8):
+    a, b = sample_perturbation(h8, 11, 7), sample_perturbation(h8, 11, 7)
+    assert a == b and a != sample_perturbation(h8, 11, 8)
+    assert all(abs(r) <= 0.1 for _, r in a.masses) and abs(a.com[0][1]) <= 0.02 and a.com[0][0] == "trunk"
+
+
+def test_the_command_writes_json_and_the_figure(h8, tmp_path):
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+
+    sc = tmp_path / "short.yaml"
+    sc.write_text("name: short\nrobot: humanoid8\nduration: 0.3\npostures: {p: {stance_ankle: 0.1096, "
+                  "stance_knee: -0.15, stance_hip: 0.15, swing_hip: -0.5, swing_knee: 0.9, swing_ankle: -0.5, "
+                  "shoulder: -0.2, elbow: -0.4}}\nstart: p\nestimation: {}\n")
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["robustness", "humanoid8", "--scenario", str(sc), "--perturb", "none",
+                                  "--perturb", "mass=+5%", "--executor", "serial", "--out", str(out), "--plot",
+                                  "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert [row["perturb"] for row in d["rows"]] == ["none", "mass=+5%"]
+    assert d["rows"][0]["on"]["recovered"] and d["estimation"]["enabled"]
+    assert (out / "robustness_humanoid8.png").stat().st_size > 1000
+    bad = CliRunner().invoke(main, ["robustness", "humanoid8", "--scenario", str(sc), "--perturb", "mass.x=1%"])
+    assert bad.exit_code == 2 and bad.output.startswith("error:") and len(bad.output.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_the_issue_rows_on_mujoco(h8, push):
+    """The rows of the issue's targets (no measured wrench) and the delays with it."""
+    for spec in ("none", "mass.trunk=+10%", "mass=+5%", "com.trunk=+0.02"):
+        s = run_row(h8, push.with_estimation({}) if not push.estimation.enabled else push,
+                    parse_perturbation(spec, h8), "on")
+        assert s["recovered"] and s["final_error"] <= 0.01, (spec, s)
+    for spec in ("delay=5ms;wrench", "delay=10ms;wrench"):
+        s = run_row(h8, push, parse_perturbation(spec, h8), "on")
+        assert s["recovered"], (spec, s)
