@@ -70,7 +70,8 @@ from zmpguard.runtime.manifest import (
     sha256_file,
     validate_build_dir,
 )
-from zmpguard.runtime.params import ControllerParams, manifest_codes
+from zmpguard.runtime.params import (ESTIMATOR_MAX_DELAY, ControllerParams, estimator_param_layout,
+                                     estimator_state_layout, layout_size, manifest_codes)
 
 __all__ = [
     "MANIFEST_FORMAT",
@@ -507,12 +508,23 @@ def generate(
     qs = ca.SX.sym("q", n)
     zero = ca.SX.zeros(n)
     cg.add(ca.Function("zmpg_gravity_eval", [qs], [funcs["inverse_dynamics"](qs, zero, zero)], ["q"], ["tau"]))
+    # the disturbance estimator and the plant step its delay prediction takes (motor-model planar builds)
+    has_est = "estimator" in prepared
+    if has_est:
+        for nm, f in (("zmpg_estimator_eval", prepared["estimator"]), ("zmpg_plant_eval", prepared["plant_step"])):
+            xi = f.sx_in() if f.is_a("SXFunction") else f.mx_in()
+            cg.add(ca.Function(nm, xi, f.call(xi), f.name_in(), f.name_out()))
     cg.generate(str(sta) + os.sep)
     example = _example_inputs(n, desc, lay["param"])
+    est_values = {"EST": "1" if has_est else "0", "EST_NEP": 1, "EST_NS": 1, "EST_OFFSETS": ""}
+    if has_est:
+        e_lay, s_lay = estimator_param_layout(n), estimator_state_layout(n)
+        est_values.update(EST_NEP=layout_size(e_lay), EST_NS=layout_size(s_lay),
+                          EST_OFFSETS=_offsets(e_lay, "ZMPG_EP_") + _offsets(s_lay, "ZMPG_ES_"))
     values = {**common, "KEY": (key or "unpublished")[:12], "JOINTS": ", ".join(desc.joint_names),
               "PARAM_OFFSETS": _offsets(lay["param"], "ZMPG_P_"), "LOG_OFFSETS": _offsets(lay["log"], "ZMPG_LOG_"),
               "MOTOR_K": ", ".join(_c_double(k) for k in desc.motor_K),
-              "RIGID": "1" if options.actuators == "rigid" else "0"}
+              "RIGID": "1" if options.actuators == "rigid" else "0", "MAX_DELAY": ESTIMATOR_MAX_DELAY, **est_values}
     atomic_write_text(sta / "controller.h", _render(_template("controller.h.in"), values))
     atomic_write_text(sta / "controller.c", _render(_template("controller.c.in"), values))
     atomic_write_text(sta / "main.c", _render(_template("main.c.in"), {

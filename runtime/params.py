@@ -78,7 +78,12 @@ __all__ = [
     "check_manifest_codes",
     "estimator_param_layout",
     "estimator_state_layout",
+    "ESTIMATOR_MAX_DELAY",
 ]
+
+#: the longest known delay (control steps) the estimator predicts over: the runtime's and the standalone
+#: C controller's history holds this many steps
+ESTIMATOR_MAX_DELAY = 100
 
 #: corrective-law codes of the parameter ``law`` (0 disables invariance control)
 LAWS: dict[str, int] = {"off": 0, "min-norm": 1, "nearest": 2, "weighted": 3, "capture": 4}

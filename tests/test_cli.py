@@ -17,7 +17,7 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.scenario import default_scenario
 
 #: the commands that build or load a compiled build
-LOADS = ["generate", "simulate", "demo", "limit", "phase", "bench", "margins", "montecarlo", "validate",
+LOADS = ["generate", "simulate", "demo", "limit", "phase", "bench", "margins", "montecarlo", "validate", "robustness",
          "failure", "capture", "actuators"]
 
 

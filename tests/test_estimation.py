@@ -279,3 +279,75 @@ def test_the_estimators_ground_moment_against_mujocos_contact(h8, push, source):
     print(f"{source}: ankle moment error {err_m:+.3f} N m (d_hat[0] {est.d_hat[0]:+.2f}), f_z error "
           f"{est.w_model[2] - w_meas[2]:+.1f} N (the extra weight {dW:.1f} N)")
     assert est.w_model[2] - w_meas[2] == pytest.approx(-dW, abs=3.0)  # the weight no joint torque sees
+
+
+_DRIVER = r"""
+#include <stdio.h>
+#include "controller.h"
+int main(int argc, char** argv) {
+  FILE* f = fopen(argv[1], "rb");
+  FILE* g = fopen(argv[2], "wb");
+  double p[ZMPG_CTRL_NP], q0[ZMPG_CTRL_N], set[7], row[2 * ZMPG_CTRL_N + 4 + ZMPG_CTRL_NDES], tau[ZMPG_CTRL_N];
+  long steps, k;
+  static zmpg_ctrl c;
+  if (!f || !g || argc < 3) return 3;
+  if (fread(&steps, sizeof steps, 1, f) != 1 || fread(p, sizeof(double), ZMPG_CTRL_NP, f) != ZMPG_CTRL_NP
+      || fread(q0, sizeof(double), ZMPG_CTRL_N, f) != ZMPG_CTRL_N || fread(set, sizeof(double), 7, f) != 7) return 4;
+  if (zmpg_ctrl_init(&c, p)) return 5;
+  if (zmpg_ctrl_estimation(&c, set[0], set[1], set[2], set[3], set[4], (int)set[5], (int)set[6])) return 8;
+  if (zmpg_ctrl_reset(&c, q0, NULL, NULL)) return 5;
+  for (k = 0; k < steps; ++k) {
+    const long nr = 2 * ZMPG_CTRL_N + 4 + ZMPG_CTRL_NDES;
+    if (fread(row, sizeof(double), nr, f) != (size_t)nr) return 6;
+    if (zmpg_ctrl_step_w(&c, row, row + ZMPG_CTRL_N, row[2 * ZMPG_CTRL_N] > 0.5 ? row + 2 * ZMPG_CTRL_N + 1 : NULL,
+                         row + 2 * ZMPG_CTRL_N + 4, tau)) return 7;
+    fwrite(tau, sizeof(double), ZMPG_CTRL_N, g);
+    fwrite(c.es + ZMPG_ES_D, sizeof(double), ZMPG_CTRL_N, g);
+  }
+  fclose(f);
+  fclose(g);
+  return 0;
+}
+"""
+
+
+def test_the_standalone_c_estimator_matches_the_python_controller(h8, push, tmp_path):
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    sta = Path(h8.path) / "standalone"
+    (tmp_path / "drv.c").write_text(_DRIVER)
+    exe = tmp_path / "drv"
+    subprocess.run([cc, "-std=c99", "-O2", f"-I{sta}", "-o", str(exe), str(tmp_path / "drv.c"), str(sta / "controller.c"),
+                    str(sta / "zmpg_controller_gen.c"), "-lm"], check=True, capture_output=True)
+    sc = replace(push, duration=0.8).with_estimation({"observer_gain": 20.0, "delay": 3, "wrench_gain": 20.0})
+    d0 = np.array([1.0, -0.6, 0.5, 0.15, -0.1, 0.03, 0.12, -0.06])
+    Q, _, _ = _run(h8, sc, d0, sc.n_steps)  # the measured angles of a disturbed run (rates: the plant's own)
+    rng = np.random.default_rng(5)
+    QD = np.vstack([np.zeros(8), np.diff(Q, axis=0) / sc.dt])[:sc.n_steps] + rng.normal(0, 1e-3, (sc.n_steps, 8))
+    W = flat(h8.function("ground_wrench")(sc.start, np.zeros(8), np.zeros(8)))
+    given = (np.arange(sc.n_steps) % 3) != 0  # the wrench on two steps of three
+    des = sc.trajectory.sample(np.arange(sc.n_steps) * sc.dt)
+    e = sc.estimation
+    with open(tmp_path / "in.bin", "wb") as f:
+        np.array([sc.n_steps], dtype=np.int64).tofile(f)
+        sc.params(h8).astype(float).tofile(f)
+        sc.start.astype(float).tofile(f)
+        np.array([e.observer_gain, e.impulse_speed, e.impulse_hold, e.learn_inside, e.wrench_gain, 1.0, e.delay]).tofile(f)
+        rows = np.hstack([Q[:sc.n_steps], QD, given[:, None].astype(float), np.tile(W + [1.0, -2.0, 20.0], (sc.n_steps, 1)),
+                          des.T])
+        rows.astype(float).tofile(f)
+    subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
+    out = np.fromfile(tmp_path / "out.bin").reshape(sc.n_steps, 16)
+    ctl = Controller(h8, sc, record=True)
+    ctl.reset(sc.start)
+    taus = np.array([ctl.step(k * sc.dt, Q[k], QD[k], wrench=(W + [1.0, -2.0, 20.0]) if given[k] else None)
+                     for k in range(sc.n_steps)])
+    H = ctl.history()
+    assert np.abs(out[:, :8] - taus).max() <= 1e-11 * np.abs(taus).max()
+    assert np.abs(out[:, 8:] - H["d_hat"]).max() <= 1e-9  # N m: the estimate each step used
+    assert np.abs(H["d_hat"]).max() > 0.1  # the estimator did work

@@ -60,7 +60,7 @@ class Estimator:
         self.ep = np.zeros(layout_size(e_lay))
         self._set("alpha", -math.expm1(-settings.observer_gain * self.dt))
         self._set("v_impulse", settings.impulse_speed)
-        self._set("hold_steps", float(round(settings.impulse_hold / self.dt)))
+        self._set("hold_steps", float(math.floor(settings.impulse_hold / self.dt + 0.5)))
         self._set("alpha_w", -math.expm1(-settings.wrench_gain * self.dt))
         self._set("root", 1.0 if settings.source == "links" else 0.0)
         self._set("dt", self.dt)

@@ -59,6 +59,7 @@ import numpy as np
 from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.inputs import excerpt
+from zmpguard.runtime.params import ESTIMATOR_MAX_DELAY
 
 __all__ = ["EstimationSettings", "parse_estimation", "robust_margin", "root_joints", "ESTIMATION_DEFAULTS",
            "SOURCES", "MAX_DELAY"]
@@ -67,7 +68,7 @@ __all__ = ["EstimationSettings", "parse_estimation", "robust_margin", "root_join
 #: the root joints is the applied torque) or ``joints`` (torques in the joints: transmitted like the actuator's)
 SOURCES = ("links", "joints")
 #: the largest known delay (steps) the controller predicts over (its history is this long)
-MAX_DELAY = 1000
+MAX_DELAY = ESTIMATOR_MAX_DELAY
 #: defaults of the block's keys (see the module docstring)
 ESTIMATION_DEFAULTS: dict[str, Any] = {"observer_gain": 20.0, "impulse_speed": 0.05, "impulse_hold": 0.03,
                                        "learn_inside": 0.005,
