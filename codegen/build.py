@@ -385,7 +385,7 @@ def generate(
         d.mkdir(parents=True, exist_ok=True)
 
     model = build_model(desc)
-    funcs: dict[str, ca.Function] = dict(export_functions(model, options.actuators))
+    funcs: dict[str, ca.Function] = dict(export_functions(model, options.actuators, options.backup))
     for name, f in (extra_functions or {}).items():
         if name in funcs:
             raise BuildError(f"extra function {name!r} clashes with an exported function; rename it")
@@ -401,7 +401,7 @@ def generate(
     for name in _REQUIRED:
         if name not in funcs:
             raise BuildError(f"the registry exports no {name!r} function; the C driver needs it")
-    lay = layouts(model)
+    lay = layouts(model, options.backup)
     n = model.n
     nxp, ndes = 3 * n, 4 * n
     npar = sum(k for _, k in lay["param"])
@@ -540,6 +540,7 @@ def generate(
         "layouts": {k: [[nm, int(sz)] for nm, sz in v] for k, v in lay.items()},
         "codes": manifest_codes(),
         "actuators": options.actuators,
+        **({"swing_foot": _swing_foot(desc, options.backup)} if options.backup is not None else {}),
         "functions": info,
         "interpreted": interpreted,
         "instructions": instructions,
@@ -560,6 +561,13 @@ def generate(
     _write_manifest(out, manifest)
     log.info("generated %s sources for %s in %.2f s", len(c_files), desc.name, generate_s)
     return GeneratedSources(out, desc.name, c_files, instructions, manifest, options, generate_s, unit_size)
+
+
+def _swing_foot(desc: RobotDescription, backup: str) -> dict[str, Any]:
+    """The manifest's record of the backup's swing foot (link, sole points, dependent joints)."""
+    from zmpguard.codegen.double_support import resolve_swing_foot
+
+    return resolve_swing_foot(desc, None if backup == "auto" else backup).to_dict()
 
 
 # ------------------------------------------------------------------ compile

@@ -22,9 +22,11 @@ _MODEL_FUNCTIONS = (
 )
 
 
-def export_functions(model: PlanarModel, actuators: str = "motor") -> dict[str, ca.Function]:
+def export_functions(model: PlanarModel, actuators: str = "motor", backup: str | None = None) -> dict[str, ca.Function]:
     """Every function of a build, by name (model, controller, plant, zero dynamics);
-    ``actuators="rigid"``: the controller and plant of :mod:`zmpguard.codegen.control_rigid`."""
+    ``actuators="rigid"``: the controller and plant of :mod:`zmpguard.codegen.control_rigid`;
+    ``backup`` (a swing foot link or ``"auto"``): also the stepping backup's functions
+    (:func:`zmpguard.codegen.step_control.step_functions`)."""
     out: dict[str, ca.Function] = {name: getattr(model, name) for name in _MODEL_FUNCTIONS}
     if getattr(model, "spatial", False) and actuators != "motor":
         from zmpguard.runtime.errors import BuildError
@@ -43,7 +45,17 @@ def export_functions(model: PlanarModel, actuators: str = "motor") -> dict[str, 
     else:
         out.update(control_functions(model))
     out.update(zero_dynamics_functions(model))
+    if backup is not None:
+        out.update(_backup_functions(model, backup))
     return out
+
+
+def _backup_functions(model: PlanarModel, backup: str) -> dict[str, ca.Function]:
+    from zmpguard.codegen.double_support import resolve_swing_foot
+    from zmpguard.codegen.step_control import step_functions
+
+    foot = resolve_swing_foot(model.description, None if backup == "auto" else backup)
+    return step_functions(model, foot)
 
 
 def interpreted_functions(model: PlanarModel, actuators: str = "motor") -> dict[str, ca.Function]:
@@ -60,10 +72,17 @@ def rollout_names() -> list[str]:
     return list(_ZD_ROLLOUTS)
 
 
-def layouts(model: PlanarModel) -> dict[str, list[tuple[str, int]]]:
-    """Vector layouts recorded in the manifest (the runtime packs by these names)."""
+def layouts(model: PlanarModel, backup: str | None = None) -> dict[str, list[tuple[str, int]]]:
+    """Vector layouts recorded in the manifest (the runtime packs by these names); with a backup
+    also ``step_param``, ``step_des`` and ``step_log`` (:mod:`zmpguard.codegen.step_control`)."""
     if getattr(model, "spatial", False):
         from zmpguard.codegen.control_spatial import spatial_layouts
 
         return spatial_layouts(model)  # type: ignore[arg-type]
-    return {"param": param_layout(model.n), "log": log_layout(model.n)}
+    out = {"param": param_layout(model.n), "log": log_layout(model.n)}
+    if backup is not None:
+        from zmpguard.codegen.step_control import step_des_layout, step_log_layout, step_param_layout
+
+        out.update(step_param=step_param_layout(model.n), step_des=step_des_layout(model.n),
+                   step_log=step_log_layout(model.n))
+    return out

@@ -51,6 +51,9 @@ class BuildOptions:
         actuators: ``motor`` (the motor model, eq. (2): relative degree 1) or ``rigid``
             (torques are the input: relative degree 0, :mod:`zmpguard.codegen.control_rigid`).
             A separate controller, so a separate key: caches of the two modes never mix.
+        backup: the swing foot of the stepping backup (:mod:`zmpguard.codegen.step_control`): a link
+            name, or ``"auto"`` for the default of :func:`~zmpguard.codegen.double_support.resolve_swing_foot`;
+            None (the default): no backup functions, and the build is exactly the one-foot build.
     """
 
     opt_level: int = 2
@@ -59,6 +62,7 @@ class BuildOptions:
     cse: bool = True
     jobs: int = 2
     actuators: str = "motor"
+    backup: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.opt_level, int) or not 0 <= self.opt_level <= 3:
@@ -68,6 +72,10 @@ class BuildOptions:
             raise BuildError(f"jobs must be >= 1, found {self.jobs}")
         if self.actuators not in ("motor", "rigid"):
             raise BuildError(f"actuators must be 'motor' or 'rigid', found {self.actuators!r}")
+        if self.backup is not None and (not isinstance(self.backup, str) or not self.backup):
+            raise BuildError(f"backup must be a link name or 'auto', found {self.backup!r}")
+        if self.backup is not None and self.actuators != "motor":
+            raise BuildError("the stepping backup is built for the motor model only; use actuators='motor'")
 
     def flags(self, opt_level: int | None = None, extra_flags: Sequence[str] | None = None) -> list[str]:
         """Compiler flags for one translation unit (without ``-c``/``-o``)."""
@@ -85,6 +93,8 @@ class BuildOptions:
         d["extra_flags"] = list(self.extra_flags)
         if self.actuators == "motor":  # the default: motor builds keep the options (and keys) they had
             d.pop("actuators")
+        if self.backup is None:  # no backup: the options (and keys) of the one-foot build
+            d.pop("backup")
         return d
 
 

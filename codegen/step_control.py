@@ -1,0 +1,332 @@
+"""The backup's controllers: the step (swing) and double support, as CasADi functions.
+
+Both are invariance controllers in the paper's linearised coordinates (jerk ``u = q'''``
+with the motor model ``tau' + K tau = v``, Sec. IV-A), with one small QP over the same
+solver as the one-foot controller (:mod:`zmpguard.codegen.qp`, relaxation phases of
+:func:`zmpguard.codegen.control._qp_phases`). The joints split into the *dependent* ones
+``D`` (the three nearest the swing foot, :class:`~zmpguard.codegen.double_support.SwingFoot`)
+and the others ``I``.
+
+**Swing** (``swing_controller``): the stance foot alone carries the robot (the welded plant of
+:mod:`zmpguard.codegen.control`) while the swing sole ``phi = (x_h, z_h, z_t)`` follows a
+trajectory ``phi_d(t)`` exactly: ``phi''' = J u + kappa`` (AD), and the nominal
+
+    phi'''_cmd = phi'''_d + KA_f (phi''_d - phi'') + KD_f (phi'_d - phi') + KP_f (phi_d - phi)
+
+fixes ``u_D = J_D^-1 (phi'''_cmd - kappa - J_I u_I)``; the joints ``I`` track a posture in
+jerk form (Sec. IV-B). The correction moves ``u_I`` only, with ``u_D`` following so that the
+sole's jerk is unchanged: ``u = u_nom + T z``, ``T = d u / d u_I``. Conditions: the stance
+foot's ZMP inside ``[y_l, y_u]`` (as moments, ``r = -n_y / f_z``), its load and friction, the
+joint position limits (the invariance function of relative degree one of
+:func:`zmpguard.codegen.control.condition_rates`), the motor torque limits.
+
+**Double support** (``ds_controller``): the closed chain of
+:mod:`zmpguard.codegen.double_support` (with the plant's Baumgarte rate). Its linearised
+state is ``(q, q', q'', lam)``, its input ``(u, lam')``: ``u`` must keep the constraint's
+acceleration ``c = phi'' + 2 alpha phi' + alpha^2 (phi - phi0)`` at zero (``c' = J u + kappa_c
+= 0`` fixes ``u_D``), and ``lam'`` (3, the load's distribution between the feet, which the
+motion leaves free) is the rest of the 8 motor inputs: ``v = d/dt (tau_RNEA - J^T lam) + K tau``.
+The nominal tracks a posture with ``u_I`` and drives the load toward the static split
+``lam_ref``: the swing sole takes the share ``beta = (c_x - s_c) / (w_c - s_c)`` (clipped to
+``[beta_min, 1 - beta_min]``) of the whole ground force, centred on it (``s_c``, ``w_c`` the
+soles' centres, ``c_x`` the CoM), ``lam'_nom = k_lam (lam_ref - lam)``. Conditions, each
+foot: centre of pressure inside the foot less the margin, vertical load >= ``f_min``,
+``|f_x| <= mu f_z``; the joint position and torque limits. The total centre of pressure
+(logged ``r``) lies in the hull of the soles whenever each foot's does.
+
+Switching is predictive (the condition holds at the next sample, ``y + dt y' <= 0``), as in the
+one-foot controller; priorities: contact (1), joint limits (2), torques (3).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+
+from zmpguard.codegen.capture import capture_point_expr
+from zmpguard.codegen.control import _qp_phases, normalised_rows
+from zmpguard.codegen.double_support import (SwingFoot, constrained_dynamics_expr, double_support_functions,
+                                             sole_expr, swing_wrench_expr)
+from zmpguard.codegen.integrators import rk4_step
+from zmpguard.codegen.model import PlanarModel
+from zmpguard.codegen.qp import BIG, _sel
+from zmpguard.runtime.params import layout_size
+from zmpguard.runtime.params import split as _split
+
+__all__ = ["step_param_layout", "step_log_layout", "step_des_layout", "step_controller_function",
+           "step_functions", "stand_residual_function", "sole_rates_function"]
+
+
+def step_param_layout(n: int) -> list[tuple[str, int]]:
+    """The run-time parameters of both backup controllers (``ps``; SI units):
+    ``KP, KD, KA`` posture gains of the joints ``I`` (1/s^3, 1/s^2, 1/s; entries of ``D`` unused),
+    ``w`` QP weights (diagonal of W, > 0; ``D`` unused), ``w_lam`` the weight of ``lam'``,
+    ``KPf, KDf, KAf`` (3 each) the swing sole's gains, ``y_l, y_u`` the stance foot's admissible
+    ZMP interval (m), ``sw_margin`` (m) the swing sole's centre-of-pressure margin,
+    ``f_min`` (N) the least vertical load of each foot, ``mu`` friction,
+    ``phi0`` (3, m) the held sole, ``alpha`` (1/s) Baumgarte's rate, ``dt`` (s),
+    ``q_lo, q_hi`` (rad), ``tau_max`` (N m), ``lam_q`` (1/s) the joint-limit invariance rate,
+    ``k_lam`` (1/s) and ``beta_min`` the load distribution's nominal, ``sing_tol``, ``on`` (0:
+    nominal only)."""
+    return [("KP", n), ("KD", n), ("KA", n), ("w", n), ("w_lam", 1), ("KPf", 3), ("KDf", 3), ("KAf", 3),
+            ("y_l", 1), ("y_u", 1), ("sw_margin", 1), ("f_min", 1), ("mu", 1), ("phi0", 3), ("alpha", 1),
+            ("dt", 1), ("q_lo", n), ("q_hi", n), ("tau_max", n), ("lam_q", 1), ("k_lam", 1), ("beta_min", 1),
+            ("sing_tol", 1), ("on", 1)]
+
+
+def step_des_layout(n: int) -> list[tuple[str, int]]:
+    """The desired sample of both controllers: the posture ``(q_d, q'_d, q''_d, q'''_d)`` (4n) and
+    the swing sole's ``(phi_d, phi'_d, phi''_d, phi'''_d)`` (12; unused in double support)."""
+    return [("q", n), ("qd", n), ("qdd", n), ("qddd", n), ("phi", 3), ("phid", 3), ("phidd", 3), ("phiddd", 3)]
+
+
+def step_log_layout(n: int) -> list[tuple[str, int]]:
+    """Per step: ``r`` the total centre of pressure (m, world x), ``cop_s``/``cop_sw`` each foot's
+    (m; the swing sole's 0 in the swing), ``fz_s, fz_sw, fx_s, fx_sw`` the feet's ground forces (N),
+    ``phase`` the QP's relaxations (0 none, 4: nominal), ``need`` 1 when a condition was imposed,
+    ``xi`` the capture point (m), ``omega0`` (1/s), ``qdd`` (rad/s^2), ``u`` the applied jerk,
+    ``lam`` the sole's forces (N), ``v`` the motor input, ``phi`` the sole (m)."""
+    return [("r", 1), ("cop_s", 1), ("cop_sw", 1), ("fz_s", 1), ("fz_sw", 1), ("fx_s", 1), ("fx_sw", 1),
+            ("phase", 1), ("need", 1), ("xi", 1), ("omega0", 1), ("qdd", n), ("u", n), ("lam", 3), ("v", n),
+            ("phi", 3)]
+
+
+def _damped_solve(A: ca.SX, b: ca.SX, eps: float = 1e-9) -> ca.SX:
+    """``A^-1 b`` for a square A, as ``A^T (A A^T + eps I)^-1 b``: exact to O(eps) where A is
+    regular, bounded where it is singular (a straight knee), never a division by zero."""
+    k = A.shape[0]
+    return ca.mtimes(A.T, ca.solve(ca.mtimes(A, A.T) + eps * ca.SX.eye(k), b))
+
+
+def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> ca.Function:
+    """``swing_controller`` (``ds`` False) or ``ds_controller`` (True):
+    ``(xp, des, ps) -> (v, log)`` (module docstring; layouts :func:`step_param_layout`,
+    :func:`step_des_layout`, :func:`step_log_layout`)."""
+    n = model.n
+    s = model.sym
+    desc = model.description
+    D = [desc.joint_names.index(j) for j in foot.dependent]
+    I = [j for j in range(n) if j not in D]
+    Q, QD, QDD = s["q"], s["qd"], s["qdd"]
+    TAU = ca.SX.sym("tau", n)
+    LAM = ca.SX.sym("lam", 3)
+    U, LD = ca.SX.sym("u", n), ca.SX.sym("lam_dot", 3)
+    des = ca.SX.sym("des", layout_size(step_des_layout(n)))
+    ps = ca.SX.sym("ps", layout_size(step_param_layout(n)))
+    P = _split(ps, step_param_layout(n))
+    DS = _split(des, step_des_layout(n))
+    X = ca.vertcat(Q, QD, QDD, LAM)
+    Xd = ca.vertcat(QD, QDD, U, LD)
+    K = s["K"]
+
+    def rate(y: ca.SX) -> ca.SX:
+        return ca.jtimes(y, X, Xd)
+
+    phi = sole_expr(model, foot)
+    phi_d1 = rate(phi)
+    phi_d2 = rate(phi_d1)
+    phi_d3 = rate(phi_d2)  # affine in U: J U + kappa
+    zero_u = ca.SX.zeros(n)
+    if ds:
+        alpha = P["alpha"]
+        c3 = phi_d3 + 2 * alpha * phi_d2 + alpha**2 * phi_d1  # c' of c = phi'' + 2 a phi' + a^2 (phi - phi0)
+        target = ca.SX.zeros(3)
+    else:
+        c3 = phi_d3
+        target = (DS["phiddd"] + P["KAf"] * (DS["phidd"] - phi_d2) + P["KDf"] * (DS["phid"] - phi_d1)
+                  + P["KPf"] * (DS["phi"] - phi))
+    Ju = ca.jacobian(c3, U)
+    kap = ca.substitute(c3, U, zero_u)
+    J_D, J_I = Ju[:, D], Ju[:, I]
+    # posture nominal of the joints I (jerk form, Sec. IV-B)
+    e = (DS["qddd"] + P["KA"] * (DS["qdd"] - QDD) + P["KD"] * (DS["qd"] - QD) + P["KP"] * (DS["q"] - Q))
+    uI = ca.SX.sym("uI", len(I))
+
+    def assemble(u_i: ca.SX) -> ca.SX:
+        u_d = _damped_solve(J_D, target - kap - ca.mtimes(J_I, u_i))
+        out = [None] * n
+        for k, j in enumerate(I):
+            out[j] = u_i[k]
+        for k, j in enumerate(D):
+            out[j] = u_d[k]
+        return ca.vertcat(*out)
+
+    u_of = assemble(uI)
+    T = ca.jacobian(u_of, uI)
+    u_nom = ca.substitute(u_of, uI, ca.vertcat(*[e[j] for j in I]))
+    nz = len(I) + (3 if ds else 0)
+    zeta = ca.SX.sym("zeta", nz)
+    u_z = u_nom + ca.mtimes(T, zeta[:len(I)])
+    # the ground wrenches: the welded model's for the whole motion; in double support less the sole's
+    w_total = s["wrench"]
+    if ds:
+        w_sw = swing_wrench_expr(model, foot, LAM)
+        w_st = w_total - w_sw
+        h = sole_expr(model, foot)  # (x_h, z_h, z_t)
+        sole_len = _sole_length(desc, foot)
+        s_c = 0.5 * (float(desc.support[0]) + float(desc.support[1]))
+        w_c = P["phi0"][0] + 0.5 * sole_len
+        cx = s["com"][0]
+        beta = ca.fmin(ca.fmax((cx - s_c) / (w_c - s_c), P["beta_min"]), 1 - P["beta_min"])
+        lam_ref = ca.vertcat(beta * w_total[1], 0.5 * beta * w_total[2], 0.5 * beta * w_total[2])
+        ld_nom = P["k_lam"] * (lam_ref - LAM)
+        ld_z = ld_nom + zeta[len(I):]
+        tau_expr = s["tau"] - ca.mtimes(ca.jacobian(phi, Q).T, LAM)
+    else:
+        w_st = w_total
+        ld_z = ca.SX.zeros(3)
+        tau_expr = s["tau"]
+    sub_in, sub_out = ca.vertcat(U, LD), ca.vertcat(u_z, ld_z)
+    v_z = ca.substitute(rate(tau_expr), sub_in, sub_out) + K * TAU
+
+    dt = P["dt"]
+    rows, his, levels = [], [], []
+
+    def cond(y: ca.SX, level: int, ydot: ca.SX | None = None) -> None:
+        """the condition y <= 0 (relative degree one in zeta): g^T zeta <= -kappa - y/dt"""
+        yd = ca.substitute(rate(y), sub_in, sub_out) if ydot is None else ydot
+        g = ca.jacobian(yd, zeta).T
+        kz = ca.substitute(yd, zeta, ca.SX.zeros(nz))
+        rows.append(g)
+        his.append(_sel(P["on"] > 0.5, -kz - y / dt, BIG))
+        levels.append(level)
+
+    ny, fx, fz = w_st[0], w_st[1], w_st[2]
+    cond(-ny - P["y_u"] * fz, 1)
+    cond(ny + P["y_l"] * fz, 1)
+    cond(P["f_min"] - fz, 1)
+    cond(fx - P["mu"] * fz, 1)
+    cond(-fx - P["mu"] * fz, 1)
+    if ds:
+        fzs = LAM[1] + LAM[2]
+        m_ = P["sw_margin"]
+        cond(m_ * fzs - (sole_len - 0) * LAM[2], 1)  # CoP >= heel + margin
+        cond(m_ * fzs - sole_len * LAM[1], 1)  # CoP <= toe - margin
+        cond(P["f_min"] - fzs, 1)
+        cond(LAM[0] - P["mu"] * fzs, 1)
+        cond(-LAM[0] - P["mu"] * fzs, 1)
+    lam_q = P["lam_q"]
+    for j in range(n):
+        for hq, sg in ((Q[j] - P["q_hi"][j], 1.0), (P["q_lo"][j] - Q[j], -1.0)):
+            y = hq + 2 * sg * QD[j] / lam_q + sg * QDD[j] / lam_q**2
+            cond(y, 2)
+    for j in range(n):
+        tr = v_z[j] - K[j] * TAU[j]  # tau_j'
+        cond(TAU[j] - P["tau_max"][j], 3, tr)
+        cond(-P["tau_max"][j] - TAU[j], 3, -tr)
+    m = len(rows)
+    sqd = ca.vertcat(*[P["w"][j] for j in I], *([P["w_lam"]] * (3 if ds else 0)))
+    data, need, _sing = normalised_rows(rows, his, [-BIG] * m, ca.SX.zeros(nz), sqd, P["sing_tol"], ca.SX(0))
+    # the values the outputs need, then the actual (q'', lam) of the plant state substituted
+    v0 = ca.substitute(v_z, zeta, ca.SX.zeros(nz))
+    Vz = ca.jacobian(v_z, zeta)
+    u0 = ca.substitute(u_z, zeta, ca.SX.zeros(nz))
+    Uz = ca.jacobian(u_z, zeta)
+    xi, omega0 = capture_point_expr(model)
+    w_tot_ny = w_total[0]
+    r = -w_tot_ny / w_total[2]
+    cop_s = -ny / fz
+    if ds:
+        cop_sw = (h[0] * LAM[1] + (h[0] + sole_len) * LAM[2]) / (LAM[1] + LAM[2])
+        fz_sw, fx_sw = LAM[1] + LAM[2], LAM[0]
+    else:
+        cop_sw = fz_sw = fx_sw = ca.SX(0)
+    aux = ca.vertcat(v0, ca.vec(Vz), u0, ca.vec(Uz), sqd)
+    logpre = ca.vertcat(r, cop_s, cop_sw, fz, fz_sw, fx, fx_sw, xi, omega0, QDD, LAM, phi)
+    outs = [ca.densify(data), need, ca.densify(aux), ca.densify(logpre)]
+    if ds:
+        qdd_v, lam_v = constrained_dynamics_expr(model, foot, Q, QD, TAU, P["phi0"], P["alpha"])
+    else:
+        qdd_v, lam_v = model.forward_dynamics(Q, QD, TAU), ca.SX.zeros(3)
+    outs = ca.substitute(outs, [QDD, LAM], [qdd_v, lam_v])
+    xp = ca.vertcat(Q, QD, TAU)
+    name = "ds" if ds else "swing"
+    pre = ca.Function(f"{name}_rows", [xp, des, ps], ca.cse(outs))
+
+    # the applied control (SX), after the QP
+    nres = nz + 2 * m + 2
+    res_s = ca.SX.sym("res", nres)
+    aux_s = ca.SX.sym("aux", aux.shape[0])
+    lp_s = ca.SX.sym("logpre", logpre.shape[0])
+    need_s = ca.SX.sym("need")
+    A = _split(aux_s, [("v0", n), ("Vz", n * nz), ("u0", n), ("Uz", n * nz), ("sqd", nz)])
+    L = _split(lp_s, [("r", 1), ("cop_s", 1), ("cop_sw", 1), ("fz_s", 1), ("fz_sw", 1), ("fx_s", 1), ("fx_sw", 1),
+                      ("xi", 1), ("omega0", 1), ("qdd", n), ("lam", 3), ("phi", 3)])
+    phase = res_s[nres - 1]
+    zz = _sel(phase > 3.5, ca.SX.zeros(nz), A["sqd"] * res_s[:nz])
+    v = A["v0"] + ca.mtimes(ca.reshape(A["Vz"], n, nz), zz)
+    u = A["u0"] + ca.mtimes(ca.reshape(A["Uz"], n, nz), zz)
+    log = ca.vertcat(L["r"], L["cop_s"], L["cop_sw"], L["fz_s"], L["fz_sw"], L["fx_s"], L["fx_sw"], phase, need_s,
+                     L["xi"], L["omega0"], L["qdd"], u, L["lam"], v, L["phi"])
+    post = ca.Function(f"{name}_apply", [res_s, aux_s, lp_s, need_s], ca.cse([v, log]))
+
+    qp = _qp_phases(nz, m, levels)
+    xp_m, des_m, ps_m = ca.MX.sym("xp", 3 * n), ca.MX.sym("des", des.shape[0]), ca.MX.sym("ps", ps.shape[0])
+    data_m, need_m, aux_m, lp_m = pre(xp_m, des_m, ps_m)
+    v_m, log_m = post(qp(need_m, data_m), aux_m, lp_m, need_m)
+    return ca.Function(f"{name}_controller", [xp_m, des_m, ps_m], [v_m, log_m], ["xp", "des", "ps"], ["v", "log"])
+
+
+def _sole_length(desc, foot: SwingFoot) -> float:
+    lk = next(lk for lk in desc.links if lk.name == foot.link)
+    return float(lk.points[foot.toe][0]) - float(lk.points[foot.heel][0])
+
+
+def stand_residual_function(model: PlanarModel, foot: SwingFoot) -> ca.Function:
+    """``stand_residual(q, phi0, cx, q_ref, w_ref, w_up) -> (res, jac)``: the residual of a
+    standing posture in double support and its Jacobian (AD), for a Gauss-Newton solve at run
+    time: ``res = (phi(q) - phi0 (m), c_x(q) - cx (m), w_ref (q - q_ref) (rad), w_up theta_h)``
+    with ``theta_h`` the absolute pitch (rad) of the heaviest link (the trunk: upright at 0)."""
+    n = model.n
+    q = model.sym["q"]
+    desc = model.description
+    phi0, cx = ca.SX.sym("phi0", 3), ca.SX.sym("cx")
+    q_ref, w_ref, w_up = ca.SX.sym("q_ref", n), ca.SX.sym("w_ref", n), ca.SX.sym("w_up")
+    heavy = max(range(len(desc.links)), key=lambda i: desc.links[i].mass)
+    res = ca.vertcat(sole_expr(model, foot) - phi0, model.sym["com"][0] - cx, w_ref * (q - q_ref),
+                     w_up * model.sym["kin"].theta[heavy])
+    return ca.Function("stand_residual", [q, phi0, cx, q_ref, w_ref, w_up], [res, ca.jacobian(res, q)],
+                       ["q", "phi0", "cx", "q_ref", "w_ref", "w_up"], ["res", "jac"])
+
+
+def sole_rates_function(model: PlanarModel, foot: SwingFoot) -> ca.Function:
+    """``sole_rates(q, qd, qdd) -> (phi, phi', phi'')``: the swing sole and its rates (m, m/s, m/s^2),
+    by AD; the start of a swing trajectory."""
+    s = model.sym
+    q, qd, qdd = s["q"], s["qd"], s["qdd"]
+    phi = sole_expr(model, foot)
+    p1 = ca.jtimes(phi, q, qd)
+    p2 = ca.jtimes(p1, ca.vertcat(q, qd), ca.vertcat(qd, qdd))
+    return ca.Function("sole_rates", [q, qd, qdd], [phi, p1, p2], ["q", "qd", "qdd"], ["phi", "phid", "phidd"])
+
+
+def step_functions(model: PlanarModel, foot: SwingFoot) -> dict[str, ca.Function]:
+    """Every backup function of a build, by name: the double-support model
+    (:func:`~zmpguard.codegen.double_support.double_support_functions`), both controllers and
+    their closed loops ``swing_closed_loop(xp, des, ps) -> (xp_next, log)`` (the welded plant) and
+    ``ds_closed_loop`` (the closed chain), and :func:`stand_residual_function`."""
+    from zmpguard.codegen.control import plant_functions
+
+    n = model.n
+    out = dict(double_support_functions(model, foot))
+    sw = step_controller_function(model, foot, ds=False)
+    dsc = step_controller_function(model, foot, ds=True)
+    plant = plant_functions(model)["plant_step"]
+    lay = step_param_layout(n)
+    for name, ctrl, ds in (("swing", sw, False), ("ds", dsc, True)):
+        xp, des, ps = ca.MX.sym("xp", 3 * n), ca.MX.sym("des", layout_size(step_des_layout(n))), \
+            ca.MX.sym("ps", layout_size(lay))
+        P = _split(ps, lay)
+        v, log = ctrl(xp, des, ps)
+        xn = out["ds_plant_step"](xp, v, P["dt"], P["phi0"], P["alpha"]) if ds else plant(xp, v, P["dt"])
+        out[f"{name}_controller"] = ctrl
+        out[f"{name}_closed_loop"] = ca.Function(f"{name}_closed_loop", [xp, des, ps], [xn, log],
+                                                 ["xp", "des", "ps"], ["xp_next", "log"])
+    out["stand_residual"] = stand_residual_function(model, foot)
+    out["sole_rates"] = sole_rates_function(model, foot)
+    out["plant_step_free"] = plant
+    return out
+
+
+_ = (Sequence, rk4_step)  # re-exported helpers stay importable for tests

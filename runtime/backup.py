@@ -1,0 +1,653 @@
+"""The backup the paper asks for (Sec. VI): when ZMP control will not succeed, put the other foot down.
+
+A scenario with a ``backup: {strategy: step}`` block runs as a hybrid system on zmpguard's own
+plant (:func:`simulate_backup`), with the compiled functions of a backup build
+(``BuildOptions(backup=...)``, :mod:`zmpguard.codegen.step_control`):
+
+1. **One foot.** The scenario's own controller on the welded stance foot (the compiled
+   closed loop, the same run as :func:`~zmpguard.runtime.simulate.simulate`).
+2. **Trigger** (``backup_at``): the first step at which the failure criterion's flag is up
+   (:mod:`zmpguard.runtime.failure`; ``trigger: failure``, the default), or at which the capture
+   point ``xi`` leaves the stance foot (``trigger: capture``).
+3. **Plan.** The capture point at touchdown is predicted by the pendulum with the ZMP held at the
+   near edge ``e``: ``xi_td = e + (xi - e) exp(omega0 T)`` (``T`` = ``swing_time``). The swing sole
+   lands centred on it, clipped to ``max_step`` (heel to heel) and at least ``gap`` clear of the
+   stance foot: behind it for a capture point behind the heel, in front for one beyond the toe
+   (``step_length`` = landing heel - stance heel, signed). The standing posture for the two
+   feet (the CoM over the middle between the soles' centres, the trunk upright, the knees bent
+   by ``knee``) is solved by Gauss-Newton on the compiled ``stand_residual`` (AD Jacobian) within
+   the joint limits; a landing it cannot reach is moved toward the stance foot until it can.
+4. **Swing** (``swing_controller``): the stance foot alone, the swing sole on a quintic in each
+   of ``(x_h, z_h, z_t)`` from its state at the trigger to the landing pose in ``T`` (arriving at
+   ``touchdown_speed`` downward, flat), lifted by ``lift`` midway; the other joints move to the
+   standing posture.
+5. **Touchdown** (``touchdown_at``): the first time the sole's heel or toe reaches the ground,
+   found inside the control step by bisection on the plant's RK4 step of partial length; there
+   the plastic impact of the compiled ``touchdown`` (the sole's impulse ``Lambda``, the stance
+   foot's, the energy lost) and the switch to the closed chain for the rest of the step.
+6. **Double support** (``ds_controller``): the closed chain, the standing posture as target,
+   to the end of the run.
+
+**Verdict** (``recovered``), judged against the real feet, never the controller's settings: the
+ZMP of the stance foot stayed on it (to ``ZMP_TOL``) and loaded while it was alone; after
+touchdown each foot's centre of pressure stayed on that foot, each carried a positive vertical
+load (a sole that would be pulled would lift off: the bilateral closed chain is not physical
+then), the touchdown impulse pressed the sole down, no body point other than the soles went
+below the ground, the joints stayed within +-pi, and at the end the robot stands still (joint
+speeds below ``STILL_SPEED``) in the standing posture (error below ``RECOVERY_TOL``), both feet flat
+(the closed chain holds both). A run without a trigger is the one-foot run and its own verdict.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+
+from zmpguard.runtime.errors import ScenarioError, SimulationError
+from zmpguard.runtime.params import split
+
+__all__ = ["TOUCHDOWN_WINDOW", "BackupSettings", "parse_backup", "load_backup_build", "simulate_backup", "BackupResult",
+           "BACKUP_DEFAULTS", "STILL_SPEED", "plan_landing", "standing_posture", "swing_trajectory"]
+
+log = logging.getLogger(__name__)
+
+#: joint speed (rad/s) below which the robot counts as standing still at the end
+STILL_SPEED = 0.01
+#: after touchdown (s), the stepping sole's load is not judged: the motor torques are continuous,
+#: so the closed chain's constraint force right after the impact is the one the swing's torques
+#: imply (it may pull); the double-support controller's load row restores it within one control
+#: step. The summary reports the largest pull and its impulse in this window
+#: (``touchdown_pull_N``, ``touchdown_pull_impulse_Ns``); MuJoCo shows what the real contact does.
+TOUCHDOWN_WINDOW = 0.005
+
+#: the ``backup:`` block's keys and their defaults (SI units; see the module docstring)
+BACKUP_DEFAULTS: dict[str, Any] = {
+    "strategy": "step",
+    "foot": "auto",          # the swing foot link (auto: resolve_swing_foot's default)
+    "trigger": "failure",    # failure (the compiled flag) | capture (xi off the stance foot)
+    "swing_time": 0.3,       # s, trigger to the planned touchdown
+    "max_step": 0.75,        # m, largest |step_length| (heel to heel)
+    "gap": 0.02,             # m, least clearance between the soles along x
+    "lift": 0.03,            # m, extra sole height midway through the swing
+    "touchdown_speed": 0.1,  # m/s, planned downward speed of the sole at touchdown
+    "capture_offset": 0.15,  # m, the predicted capture point this far in front of the landing heel (back step)
+    "plan_iterations": 3,    # model rollouts of the swing that refine the landing
+    "knee": 0.25,            # rad, knee flexion of the stance leg in the standing posture
+    "step_knee": 0.08,       # rad, knee flexion of the stepping leg (nearly straight: it carries the load)
+    "knee_weight": 0.2,      # the stance knee's weight in the backup's QPs, relative to the law's
+    "foot_omega": 25.0,      # rad/s, triple pole of the swing sole's tracking
+    "omega": 7.0,            # rad/s, triple pole of the posture's tracking (swing and double support)
+    "margin": 0.005,         # m, each foot's centre of pressure kept this far inside it
+    "min_normal_force": 30.0,  # N, least vertical load of each foot in double support
+    "friction": 0.6,         # friction coefficient the controller keeps
+    "load_rate": 20.0,       # 1/s, the load distribution's nominal rate (k_lam)
+    "baumgarte": 40.0,       # 1/s, the closed chain's constraint stabilisation
+}
+
+
+@dataclass(frozen=True)
+class BackupSettings:
+    """A scenario's validated ``backup:`` block (keys and defaults: :data:`BACKUP_DEFAULTS`)."""
+
+    strategy: str = "step"
+    foot: str = "auto"
+    trigger: str = "failure"
+    swing_time: float = 0.3
+    max_step: float = 0.75
+    gap: float = 0.02
+    lift: float = 0.03
+    touchdown_speed: float = 0.1
+    capture_offset: float = 0.15
+    plan_iterations: int = 3
+    knee: float = 0.25
+    step_knee: float = 0.08
+    knee_weight: float = 0.2
+    foot_omega: float = 25.0
+    omega: float = 7.0
+    margin: float = 0.005
+    min_normal_force: float = 30.0
+    friction: float = 0.6
+    load_rate: float = 20.0
+    baumgarte: float = 40.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """The block as the scenario file writes it (every key)."""
+        return dataclasses.asdict(self)
+
+
+_RANGES: dict[str, tuple[float, float]] = {
+    "swing_time": (0.05, 2.0), "max_step": (0.05, 3.0), "gap": (0.0, 1.0), "lift": (0.0, 0.5),
+    "touchdown_speed": (0.0, 2.0), "capture_offset": (0.0, 1.0), "plan_iterations": (0, 10), "knee": (0.0, 1.5), "step_knee": (0.0, 1.5), "knee_weight": (1e-3, 1e3), "foot_omega": (0.1, 1e3), "omega": (0.1, 1e3),
+    "margin": (0.0, 0.1), "min_normal_force": (0.0, 1e5), "friction": (1e-3, 10.0), "load_rate": (0.0, 1e3),
+    "baumgarte": (0.0, 1e3),
+}
+
+
+def parse_backup(raw: Any, where: str = "backup") -> BackupSettings | None:
+    """Validate a scenario's ``backup:`` block (None: no backup). Refuses unknown keys, other
+    strategies and numbers out of range in one line naming the key."""
+    if raw is None:
+        return None
+    if not isinstance(raw, Mapping):
+        raise ScenarioError(f"expected a mapping such as {{strategy: step}}, found {type(raw).__name__}", where)
+    bad = sorted(str(k) for k in raw if k not in BACKUP_DEFAULTS)
+    if bad:
+        raise ScenarioError(f"unknown key(s) {', '.join(bad)}; allowed: {', '.join(BACKUP_DEFAULTS)}", where)
+    kw: dict[str, Any] = {}
+    for k, v in raw.items():
+        if k == "strategy":
+            if v != "step":
+                raise ScenarioError(f"unknown strategy {v!r}; the one strategy is 'step'", f"{where}.strategy")
+            kw[k] = v
+        elif k == "trigger":
+            if v not in ("failure", "capture"):
+                raise ScenarioError(f"unknown trigger {v!r}; choose failure or capture", f"{where}.trigger")
+            kw[k] = v
+        elif k == "foot":
+            if not isinstance(v, str) or not v:
+                raise ScenarioError(f"expected a link name or auto, found {v!r}", f"{where}.foot")
+            kw[k] = v
+        else:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+                raise ScenarioError(f"expected a number, found {v!r}", f"{where}.{k}")
+            lo, hi = _RANGES[k]
+            if not lo <= float(v) <= hi:
+                raise ScenarioError(f"must be within [{lo:g}, {hi:g}], found {float(v):g}", f"{where}.{k}")
+            kw[k] = float(v)
+    return BackupSettings(**kw)
+
+
+def load_backup_build(build: Any, settings: BackupSettings | None = None) -> Any:
+    """The backup build of ``build``'s robot (``BuildOptions(backup=foot)``, its own key; generated
+    and compiled once, like any build); ``build`` itself when it already holds the backup."""
+    if "swing_controller" in build.function_names:
+        return build
+    from zmpguard.codegen.key import BuildOptions
+    from zmpguard.runtime.library import load_build
+
+    raw = dict(build.manifest.get("options") or {})
+    raw.pop("jobs", None)
+    opts = BuildOptions(**{k: (tuple(v) if k == "extra_flags" else v) for k, v in raw.items()})
+    opts = dataclasses.replace(opts, backup=(settings.foot if settings is not None else "auto"))
+    return load_build(dict(build.description), build.path.parent, options=opts)
+
+
+# ------------------------------------------------------------------ planning
+def _quintic(t: np.ndarray, T: float, x0: float, v0: float, a0: float, x1: float, v1: float,
+             a1: float) -> np.ndarray:
+    """(4, len(t)): position and its first three derivatives of the quintic from (x0, v0, a0)
+    at 0 to (x1, v1, a1) at T (held at the end state after T)."""
+    A = np.array([[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4], [6 * T, 12 * T**2, 20 * T**3]])
+    b = np.array([x1 - (x0 + v0 * T + a0 * T**2 / 2), v1 - (v0 + a0 * T), a1 - a0])
+    c3, c4, c5 = np.linalg.solve(A, b)
+    s = np.minimum(t, T)
+    p = x0 + v0 * s + a0 * s**2 / 2 + c3 * s**3 + c4 * s**4 + c5 * s**5
+    v = v0 + a0 * s + 3 * c3 * s**2 + 4 * c4 * s**3 + 5 * c5 * s**4
+    a = a0 + 6 * c3 * s + 12 * c4 * s**2 + 20 * c5 * s**3
+    j = 6 * c3 + 24 * c4 * s + 60 * c5 * s**2
+    after = t > T
+    # past T: extrapolate at the final velocity (the sole keeps descending until it touches)
+    p = np.where(after, x1 + v1 * (t - T), p)
+    v = np.where(after, v1, v)
+    a = np.where(after, 0.0, a)
+    j = np.where(after, 0.0, j)
+    return np.vstack([p, v, a, j])
+
+
+def swing_trajectory(t: np.ndarray, T: float, phi: np.ndarray, phid: np.ndarray, phidd: np.ndarray,
+                     x_land: float, speed: float, lift: float) -> np.ndarray:
+    """(12, len(t)): ``(phi_d, phi'_d, phi''_d, phi'''_d)`` of the sole ``(x_h, z_h, z_t)`` (m) at
+    times ``t`` (s from the trigger): quintics from the sole's state to ``(x_land, 0, 0)`` at ``T``
+    with a downward speed ``speed`` and a bump ``lift * 16 s^2 (1 - s)^2`` (``s = t / T``) on both
+    heights."""
+    out = np.zeros((12, len(t)))
+    ends = ((x_land, 0.0), (0.0, -speed), (0.0, -speed))
+    for i, (x1, v1) in enumerate(ends):
+        seg = _quintic(t, T, float(phi[i]), float(phid[i]), float(phidd[i]), x1, v1, 0.0)
+        if i > 0 and lift > 0:
+            s = np.clip(t / T, 0.0, 1.0)
+            bump = lift * 16 * np.vstack([s**2 * (1 - s)**2, (2 * s - 6 * s**2 + 4 * s**3) / T,
+                                          (2 - 12 * s + 12 * s**2) / T**2, (-12 + 24 * s) / T**3])
+            bump[:, t > T] = 0.0
+            seg = seg + bump
+        out[[i, 3 + i, 6 + i, 9 + i], :] = seg
+    return out
+
+
+def _fn(build: Any, name: str) -> Any:
+    return build.function(name)
+
+
+def _vec(x: Any) -> np.ndarray:
+    return np.asarray(x[0] if isinstance(x, tuple) else x, float).ravel()
+
+
+def standing_posture(build: Any, q0: np.ndarray, phi0: np.ndarray, knee: float, step_knee: float | None = None,
+                     iters: int = 40) -> tuple[np.ndarray, float]:
+    """The standing posture in double support for the sole at ``phi0``: Gauss-Newton on the
+    compiled ``stand_residual`` (its Jacobian by AD) from ``q0``, each iterate projected into the
+    joint limits (less 0.02 rad). Targets: the sole held (weight 100), the CoM over the middle of
+    the soles' centres, the trunk upright, the stance knee bent by ``knee`` and the stepping one by
+    ``step_knee`` (default ``knee``), the arm hanging, a light pull toward ``q0``. Returns ``(q, sole error)`` (m; above 1e-6 the pose is not reached)."""
+    n = build.n
+    names = list(build.joint_names)
+    lim = np.array(build.limits, float)
+    lo, hi = lim[:, 0] + 0.02, lim[:, 1] - 0.02
+    f = _fn(build, "stand_residual")
+    sf = build.manifest["swing_foot"]
+    L = _sole_len(build)
+    heel, toe = build.support
+    cx = 0.5 * (0.5 * (heel + toe) + float(phi0[0]) + 0.5 * L)
+    q_ref = np.array(q0, float).copy()
+    w_ref = np.full(n, 0.05)
+    # the knees (the joint bending most when the leg shortens: by name where it says so)
+    dep = set(sf["dependent"])
+    for j, nm in enumerate(names):
+        if "knee" in nm:
+            kk = (knee if step_knee is None else step_knee) if nm in dep else knee
+            q_ref[j] = -kk if hi[j] <= 0.1 else kk
+            w_ref[j] = 0.5
+        if nm in ("shoulder", "elbow"):
+            q_ref[j] = 0.0 if nm == "shoulder" else -0.2
+            w_ref[j] = 0.3
+    for j in (names.index(d) for d in sf["dependent"]):
+        w_ref[j] = 0.0 if "knee" not in names[j] else w_ref[j]
+    q = np.clip(np.array(q0, float), lo, hi)
+    wc = np.r_[np.full(3, 100.0), 1.0, np.ones(n), 1.0]
+    for _ in range(iters):
+        r, J = f(q, phi0, cx, q_ref, w_ref, 0.5)
+        r, J = np.asarray(r, float).ravel() * wc, np.asarray(J, float) * wc[:, None]
+        dq = np.linalg.lstsq(J, -r, rcond=None)[0]
+        q = np.clip(q + dq, lo, hi)
+        if np.abs(dq).max() < 1e-10:
+            break
+    sole = _fn(build, "sole")
+    for _ in range(8):  # onto the constraint exactly: least-norm Newton steps on phi alone
+        ph, Jp = sole(q)
+        e = np.asarray(ph, float).ravel() - phi0
+        if np.abs(e).max() < 1e-12:
+            break
+        q = np.clip(q - np.linalg.lstsq(np.asarray(Jp, float), e, rcond=None)[0], lo, hi)
+    err = float(np.abs(_vec(sole(q)) - phi0).max())
+    return q, err
+
+
+def _sole_len(build: Any) -> float:
+    sf = build.manifest["swing_foot"]
+    lk = next(lk for lk in build.description["links"] if lk["name"] == sf["link"])
+    return float(lk["points"][sf["toe"]][0]) - float(lk["points"][sf["heel"]][0])
+
+
+def landing_heel(build: Any, settings: BackupSettings, xi: float, omega0: float, remaining: float,
+                 y_l: float, y_u: float) -> tuple[float, float]:
+    """``(x_heel, xi_td)`` (m): the landing heel for the capture point ``xi`` (m) and pendulum rate
+    ``omega0`` (1/s) with ``remaining`` s to touchdown, the ZMP held at the near edge of
+    ``[y_l, y_u]``: ``xi_td = e + (xi - e) exp(omega0 remaining)``; the heel ``capture_offset``
+    behind ``xi_td`` for a step back (the toe that far in front of it for a step forward),
+    clipped to ``max_step`` and ``gap`` (module docstring)."""
+    heel, toe = build.support
+    L = _sole_len(build)
+    back = xi < 0.5 * (heel + toe)
+    e = y_l if back else y_u
+    xi_td = e + (xi - e) * math.exp(omega0 * max(remaining, 0.0))
+    if back:
+        x_h = min(max(xi_td - settings.capture_offset, heel - settings.max_step), heel - settings.gap - L)
+    else:
+        x_h = max(min(xi_td + settings.capture_offset - L, heel + settings.max_step), toe + settings.gap)
+    return x_h, xi_td
+
+
+def plan_landing(build: Any, settings: BackupSettings, xi: float, omega0: float, q: np.ndarray,
+                 y_l: float, y_u: float) -> tuple[float, np.ndarray, float]:
+    """``(x_heel, standing posture, predicted xi at touchdown)`` (m, rad, m): :func:`landing_heel`
+    at the trigger, moved toward the stance foot (2 cm at a time) until the standing posture
+    (:func:`standing_posture`) reaches it."""
+    heel, toe = build.support
+    L = _sole_len(build)
+    x_h, xi_td = landing_heel(build, settings, xi, omega0, settings.swing_time, y_l, y_u)
+    back = x_h < heel
+    toward = 1.0 if back else -1.0
+    limit = heel - settings.gap - L if back else toe + settings.gap
+    for _ in range(60):
+        qs, err = standing_posture(build, q, np.array([x_h, 0.0, 0.0]), settings.knee, settings.step_knee)
+        if err < 1e-6:
+            return x_h, qs, xi_td
+        nxt = x_h + toward * 0.02
+        if (back and nxt > limit + 1e-12) or (not back and nxt < limit - 1e-12):
+            break
+        x_h = nxt
+    raise SimulationError(f"no reachable landing for the step (capture point {xi:.3f} m): the standing posture "
+                          "misses the sole; lower backup.max_step or backup.knee")
+
+
+# ------------------------------------------------------------------ the run
+@dataclass
+class BackupResult:
+    """A hybrid run (SI units): ``t`` (N + 1), ``q, qd, tau`` at the samples; per step ``mode``
+    (0 one foot, 1 swing, 2 double support), ``zmp`` (the total centre of pressure), ``cop_s``,
+    ``cop_sw``, ``fz_s``, ``fz_sw``, ``fx_s``, ``fx_sw``, ``xi``; ``points`` (rows, 2, P) at
+    ``point_rows``; the summary (``backup_at``, ``touchdown_at``, ``step_length``, the verdict)."""
+
+    scenario: Any
+    joint_names: list[str]
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    mode: np.ndarray
+    zmp: np.ndarray
+    cop_s: np.ndarray
+    cop_sw: np.ndarray
+    fz_s: np.ndarray
+    fz_sw: np.ndarray
+    fx_s: np.ndarray
+    fx_sw: np.ndarray
+    xi: np.ndarray
+    points: np.ndarray
+    point_names: list[str]
+    final: np.ndarray
+    landing: float | None = None
+    impact: dict[str, Any] = field(default_factory=dict)
+    relax: np.ndarray | None = None  # per step: the QP's relaxations (0 none, 4 nominal), backup phases
+    summary: dict[str, Any] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+def _step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray) -> np.ndarray:
+    n = build.n
+    cp = scenario.controller_params(build.description)
+    om, fo = st.omega, st.foot_omega
+    w = np.asarray(scenario.weights if hasattr(scenario, "weights") else cp.w, float)
+    wts = np.asarray(cp.w, float).copy()
+    for j, nm in enumerate(build.joint_names):  # the stance knee carries the body: dear to the correction
+        if "knee" in nm and nm not in build.manifest["swing_foot"]["dependent"]:
+            wts[j] *= st.knee_weight
+    vals = {"KP": om**3, "KD": 3 * om**2, "KA": 3 * om, "w": wts, "w_lam": 100.0,
+            "KPf": fo**3, "KDf": 3 * fo**2, "KAf": 3 * fo, "y_l": cp.y_l, "y_u": cp.y_u, "sw_margin": st.margin,
+            "f_min": st.min_normal_force, "mu": st.friction, "phi0": phi0, "alpha": st.baumgarte, "dt": scenario.dt,
+            "q_lo": np.array(build.limits)[:, 0], "q_hi": np.array(build.limits)[:, 1],
+            "tau_max": np.asarray(cp.tau_max, float), "lam_q": cp.lam_q, "k_lam": st.load_rate, "beta_min": 0.1,
+            "sing_tol": cp.sing_tol, "on": 1.0}
+    del w
+    lay = [(str(a), int(b)) for a, b in build.manifest["layouts"]["step_param"]]
+    return np.concatenate([np.broadcast_to(np.asarray(vals[k], float).ravel(), (s,)) for k, s in lay])
+
+
+def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None = None) -> BackupResult:
+    """Run ``scenario`` as the hybrid system of the module docstring on a backup build
+    (:func:`load_backup_build`). ``settings`` default to the scenario's ``backup`` block."""
+    from zmpguard.runtime.simulate import (ZMP_TOL, body_point_indices, simulate)
+
+    st = settings or getattr(scenario, "backup", None) or BackupSettings()
+    t0 = time.perf_counter()
+    n, N, dt = build.n, scenario.n_steps, scenario.dt
+    one = simulate(build, scenario, warn=False)
+    fail = one.failure_flag if one.failure_flag is not None else np.zeros(N, bool)
+    heel, toe = (float(x) for x in build.support)
+    if st.trigger == "capture" and one.capture is not None:
+        trig = fail | (one.capture < heel) | (one.capture > toe)
+    else:
+        trig = fail
+    pushes0 = min((p.t for p in scenario.pushes), default=0.0)
+    idx = np.flatnonzero(trig & (one.t[:len(trig)] >= pushes0 - 1e-12))
+    t = np.arange(N + 1) * dt
+    P = len(build.point_names)
+    Q, QD, TAU = np.array(one.q), np.array(one.qd), np.array(one.tau)
+    rec = {"mode": np.zeros(N, int), "zmp": np.array(one.zmp), "cop_s": np.array(one.zmp), "fz_s": np.array(one.fz),
+           "fx_s": np.array(one.fx), "cop_sw": np.zeros(N), "fz_sw": np.zeros(N), "fx_sw": np.zeros(N),
+           "relax": np.zeros(N), "xi": np.array(one.capture) if one.capture is not None else np.full(N, np.nan)}
+    if not idx.size or one.summary.get("diverged"):
+        res = BackupResult(scenario, list(build.joint_names), t, Q, QD, TAU, rec["mode"], rec["zmp"], rec["cop_s"],
+                           rec["cop_sw"], rec["fz_s"], rec["fz_sw"], rec["fx_s"], rec["fx_sw"], rec["xi"], one.points,
+                           list(one.point_names), scenario.trajectory.final, relax=rec["relax"])
+        res.summary = {**one.summary, "backup": True, "backup_at": None, "touchdown_at": None, "step_length": None}
+        res.wall_s = time.perf_counter() - t0
+        return res
+    kb = int(idx[0])
+    x0 = np.r_[Q[kb], QD[kb], TAU[kb]]
+    y_l, y_u = scenario.admissible
+    run = _Hybrid(build, scenario, st, kb, x0)
+    # the landing: the pendulum's guess, then the model's own swing to touchdown, repeated: land where
+    # the capture point is at touchdown in the model (the leg's swing moves it: the ground pays for the
+    # leg's acceleration), capture_offset behind (or in front of) it
+    x_land, q_stand, xi_td = plan_landing(build, st, float(rec["xi"][kb]), float(one.capture_omega[kb]), Q[kb],
+                                          y_l, y_u)
+    back = x_land < heel
+    lo_x, hi_x = (heel - st.max_step, heel - st.gap - _sole_len(build)) if back else \
+        (toe + st.gap, heel + st.max_step)
+    plans = []
+    for _ in range(st.plan_iterations):
+        out = run.swing(x_land, q_stand)
+        if out["t_td"] is None:
+            break
+        xi_td = out["xi_after"]
+        nxt = min(max(xi_td - st.capture_offset if back else xi_td + st.capture_offset - _sole_len(build), lo_x), hi_x)
+        plans.append((x_land, xi_td))
+        if abs(nxt - x_land) < 1e-3:
+            break
+        q_new, err = standing_posture(build, q_stand, np.array([nxt, 0.0, 0.0]), st.knee, st.step_knee)
+        if err > 1e-6:
+            break
+        x_land, q_stand = nxt, q_new
+    out = run.swing(x_land, q_stand, record=rec, Q=Q, QD=QD, TAU=TAU)
+    err_msg = out["error"]
+    k_td, t_td, impact = out["k_td"], out["t_td"], out["impact"]
+    if t_td is not None:
+        phi0 = np.array(impact["sole"])
+        q_stand, serr = standing_posture(build, q_stand, phi0, st.knee, st.step_knee)
+        if serr > 1e-6:
+            err_msg = f"the standing posture misses the landed sole by {serr:.3g} m"
+        err2 = run.double_support(out["x"], k_td + 1, phi0, q_stand, rec, Q, QD, TAU)
+        err_msg = err_msg or err2
+    # body points at 100 Hz (NaN between, as the one-foot run keeps them)
+    pts = np.full((N + 1, 2, P), np.nan)
+    stride = max(1, int(round(0.01 / dt)))
+    fpts = build.function("points")
+    for r in np.unique(np.r_[np.arange(0, N + 1, stride), N]):
+        if np.all(np.isfinite(Q[r])):
+            pts[r] = np.asarray(fpts(Q[r]), float).reshape(2, P)
+    res = BackupResult(scenario, list(build.joint_names), t, Q, QD, TAU, rec["mode"], rec["zmp"], rec["cop_s"],
+                       rec["cop_sw"], rec["fz_s"], rec["fz_sw"], rec["fx_s"], rec["fx_sw"], rec["xi"], pts,
+                       list(build.point_names), q_stand, landing=x_land, impact=impact, relax=rec["relax"])
+    res.summary = _summary(res, build, one, kb, k_td, t_td, x_land, xi_td, err_msg, ZMP_TOL,
+                           body_point_indices(build, build.point_names, build.joint_names))
+    res.summary["plans"] = [[float(a), float(b)] for a, b in plans]
+    res.wall_s = time.perf_counter() - t0
+    res.summary["wall_s"] = res.wall_s
+    return res
+
+
+class _Hybrid:
+    """The swing and the double support of one run, stepped with the compiled closed loops."""
+
+    def __init__(self, build: Any, scenario: Any, st: BackupSettings, kb: int, x0: np.ndarray) -> None:
+        self.b, self.sc, self.st, self.kb, self.x0 = build, scenario, st, kb, x0
+        n = build.n
+        self.n, self.N, self.dt = n, scenario.n_steps, scenario.dt
+        self.t = np.arange(self.N + 1) * self.dt
+        self.lay = [(str(a), int(b)) for a, b in build.manifest["layouts"]["step_log"]]
+        f = build.function
+        self.sw_cl, self.ds_cl = f("swing_closed_loop"), f("ds_closed_loop")
+        self.plant, self.ds_plant, self.sole = f("plant_step_free"), f("ds_plant_step"), f("sole")
+        qdd0 = _vec(f("forward_dynamics")(x0[:n], x0[n:2 * n], x0[2 * n:]))
+        self.phi, self.phid, self.phidd = (_vec(a) for a in f("sole_rates")(x0[:n], x0[n:2 * n], qdd0))
+
+    def _store(self, k: int, L: dict, phase: int, rec: dict | None) -> None:
+        if rec is None:
+            return
+        rec["mode"][k] = phase
+        for key in ("zmp", "cop_s", "cop_sw", "fz_s", "fz_sw", "fx_s", "fx_sw", "xi"):
+            rec[key][k] = L["r" if key == "zmp" else key][0]
+        rec["relax"][k] = L["phase"][0]
+
+    def swing(self, x_land: float, q_stand: np.ndarray, record: dict | None = None, Q: Any = None, QD: Any = None,
+              TAU: Any = None) -> dict[str, Any]:
+        """The swing from the trigger to touchdown (the impact applied): the state after the touchdown
+        step, its step index and time, the impact, and the capture point right after the impact."""
+        b, st, n, kb, dt, t = self.b, self.st, self.n, self.kb, self.dt, self.t
+        tt = t[kb:self.N] - t[kb]
+        sw_des = swing_trajectory(tt, st.swing_time, self.phi, self.phid, self.phidd, x_land, st.touchdown_speed,
+                                  st.lift)
+        ps = _step_params(b, self.sc, st, np.array([x_land, 0.0, 0.0]))
+        des = np.zeros(4 * n + 12)
+        des[:n] = q_stand
+        x = self.x0.copy()
+        out: dict[str, Any] = {"t_td": None, "k_td": None, "impact": {}, "error": None, "x": x, "xi_after": None}
+        for k in range(kb, self.N):
+            des[4 * n:] = sw_des[:, k - kb]
+            xn, lg = self.sw_cl(x, des, ps)
+            xn = _vec(xn)
+            L = split(_vec(lg), self.lay)
+            self._store(k, L, 1, record)
+            if not np.all(np.isfinite(xn)):
+                out["error"] = f"joints diverged (non-finite state) at t = {t[k + 1]:.3f} s"
+                self._nan(k + 1, Q, QD, TAU)
+                return out
+            ph = _vec(self.sole(xn[:n])[0])
+            if min(ph[1], ph[2]) <= 0.0:
+                v = L["v"]
+                a, bb = 0.0, dt
+                for _ in range(40):  # the crossing inside the step, by bisection on the RK4 step length
+                    mid = 0.5 * (a + bb)
+                    pm = _vec(self.sole(_vec(self.plant(x, v, mid))[:n])[0])
+                    a, bb = (mid, bb) if min(pm[1], pm[2]) > 0.0 else (a, mid)
+                s = bb
+                xt = _vec(self.plant(x, v, s))
+                qd_plus, Lam, P_st, dE = (_vec(o) for o in b.function("touchdown")(xt[:n], xt[n:2 * n]))
+                ph_t, J_t = self.sole(xt[:n])
+                pre = _vec(ph_t)
+                out["impact"] = {
+                    "t": float(t[k] + s), "Lambda": Lam.tolist(), "P_stance": P_st.tolist(),
+                    "energy_lost": float(dE[0]), "sole": pre.tolist(),
+                    "pitch_deg": float(np.degrees(np.arctan2(pre[2] - pre[1], _sole_len(b)))),
+                    "sole_speed_before": float(np.abs(np.asarray(J_t, float) @ xt[n:2 * n]).max())}
+                xt[n:2 * n] = qd_plus
+                xn = _vec(self.ds_plant(xt, v, dt - s, pre, st.baumgarte))
+                # the capture point after the impact: the double-support controller's log of that state
+                xi = split(_vec(self.ds_cl(xn, des, _step_params(b, self.sc, st, pre))[1]), self.lay)["xi"][0]
+                out.update(t_td=float(t[k] + s), k_td=k, x=xn, xi_after=float(xi))
+                if Q is not None:
+                    Q[k + 1], QD[k + 1], TAU[k + 1] = xn[:n], xn[n:2 * n], xn[2 * n:]
+                return out
+            if Q is not None:
+                Q[k + 1], QD[k + 1], TAU[k + 1] = xn[:n], xn[n:2 * n], xn[2 * n:]
+            x = xn
+            if t[k + 1] - t[kb] > st.swing_time + 0.5:
+                out["error"] = f"no touchdown within {st.swing_time + 0.5:g} s of the trigger"
+                break
+        out["x"] = x
+        if Q is not None and out["error"]:
+            k = int(round((t[kb] + st.swing_time + 0.5) / dt))
+            self._nan(min(k + 2, self.N), Q, QD, TAU)
+        return out
+
+    def _nan(self, k: int, Q: Any, QD: Any, TAU: Any) -> None:
+        if Q is not None:
+            Q[k:], QD[k:], TAU[k:] = np.nan, np.nan, np.nan
+
+    def double_support(self, x: np.ndarray, k0: int, phi0: np.ndarray, q_stand: np.ndarray, rec: dict, Q: Any,
+                       QD: Any, TAU: Any) -> str | None:
+        """The closed chain from step ``k0`` to the end; an error message or None."""
+        n = self.n
+        ps = _step_params(self.b, self.sc, self.st, phi0)
+        des = np.zeros(4 * n + 12)
+        des[:n] = q_stand
+        for k in range(k0, self.N):
+            xn, lg = self.ds_cl(x, des, ps)
+            xn = _vec(xn)
+            self._store(k, split(_vec(lg), self.lay), 2, rec)
+            if not np.all(np.isfinite(xn)):
+                self._nan(k + 1, Q, QD, TAU)
+                return f"joints diverged (non-finite state) at t = {self.t[k + 1]:.3f} s"
+            Q[k + 1], QD[k + 1], TAU[k + 1] = xn[:n], xn[n:2 * n], xn[2 * n:]
+            x = xn
+        return None
+
+
+def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
+    i = np.flatnonzero(mask)
+    return float(t[i[0]]) if i.size else None
+
+
+def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None, t_td: float | None,
+             x_land: float, xi_td: float, err_msg: str | None, zmp_tol: float, body: list[int]) -> dict[str, Any]:
+    from zmpguard.runtime.simulate import RECOVERY_TOL
+
+    sc = res.scenario
+    heel, toe = (float(x) for x in build.support)
+    L = _sole_len(build)
+    sf = build.manifest["swing_foot"]
+    ts = res.t[:-1]
+    m = res.mode
+    stance_alone = m < 2
+    off_s = stance_alone & ((res.cop_s > toe + zmp_tol) | (res.cop_s < heel - zmp_tol))
+    ds = m == 2
+    x_h = res.impact.get("sole", [x_land])[0] if res.impact else x_land
+    off_ds_s = ds & ((res.cop_s > toe + zmp_tol) | (res.cop_s < heel - zmp_tol))
+    off_ds_sw = ds & ((res.cop_sw > x_h + L + zmp_tol) | (res.cop_sw < x_h - zmp_tol))
+    reasons: list[tuple[float, str]] = []
+
+    def add(tf: float | None, text: str) -> None:
+        if tf is not None:
+            reasons.append((tf, text.format(t=tf)))
+
+    add(_first(ts, off_s), "the stance foot would tip at t = {t:.3f} s (ZMP off the foot)")
+    add(_first(ts, stance_alone & ~(res.fz_s > 0)), "the stance foot would lift off at t = {t:.3f} s (no vertical load)")
+    add(_first(ts, off_ds_s), "the stance foot would tip at t = {t:.3f} s (its centre of pressure off it)")
+    add(_first(ts, ds & ~(res.fz_s > 0)), "the stance foot would lift off at t = {t:.3f} s (no vertical load)")
+    settled = ds & (ts >= (t_td if t_td is not None else 0.0) + TOUCHDOWN_WINDOW - 1e-12)
+    win = ds & ~settled
+    add(_first(ts, off_ds_sw & settled), "the stepping foot would tip at t = {t:.3f} s (its centre of pressure off it)")
+    add(_first(ts, settled & ~(res.fz_sw > 0)), "the stepping foot would lift off at t = {t:.3f} s (pulled by the ground)")
+    if res.impact:
+        lam = res.impact["Lambda"]
+        if lam[1] + lam[2] < 0:
+            add(res.impact["t"], "the touchdown impulse pulls the sole at t = {t:.3f} s")
+    # body points below the ground: not the stance foot's, not the stepping sole's (it lands)
+    sole_pts = {sf["heel"], sf["toe"]}
+    keep = [i for i in body if build.point_names[i] not in sole_pts]
+    zs = res.points[:, 1, keep]
+    below = np.any(zs < -1e-3, axis=1)
+    add(_first(res.t, below), "a body point is below the ground at t = {t:.3f} s")
+    qf = np.isfinite(res.q).all(axis=1)
+    add(_first(res.t, qf & np.any(np.abs(res.q) > np.pi, axis=1)), "joints diverged (beyond +-pi) at t = {t:.3f} s")
+    if err_msg:
+        reasons.append((float(res.t[-1]), err_msg))
+    final_error = float(np.max(np.abs(res.q[-1] - res.final))) if qf[-1] else float("inf")
+    final_speed = float(np.max(np.abs(res.qd[-1]))) if qf[-1] else float("inf")
+    failure = min(reasons, key=lambda r: r[0])[1] if reasons else None
+    if failure is None and k_td is None:
+        failure = "no touchdown"
+    if failure is None and final_error >= RECOVERY_TOL:
+        failure = f"final posture error {final_error:.3g} rad >= {RECOVERY_TOL} rad"
+    if failure is None and final_speed >= STILL_SPEED:
+        failure = f"not standing still at the end (joint speed {final_speed:.3g} rad/s)"
+    out = {
+        "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "backup": True,
+        "backup_at": float(res.t[kb]), "touchdown_at": t_td,
+        "step_length": float(x_h - heel) if k_td is not None else None,
+        "planned_landing": float(x_land), "predicted_capture_at_touchdown": float(xi_td),
+        "one_foot_recovered": bool(one.summary.get("recovered")), "one_foot_failure": one.summary.get("failure"),
+        "predicted_failure_at": one.summary.get("predicted_failure_at"),
+        "zmp_min": float(np.nanmin(res.zmp)), "zmp_max": float(np.nanmax(res.zmp)),
+        "min_vertical_force_stance": float(np.nanmin(res.fz_s)),
+        "min_vertical_force_step": float(np.nanmin(res.fz_sw[ds])) if ds.any() else None,
+        "max_friction_ratio_stance": float(np.nanmax(np.abs(res.fx_s) / np.maximum(res.fz_s, 1e-9))),
+        "max_friction_ratio_step": float(np.nanmax(np.abs(res.fx_sw[ds]) / np.maximum(res.fz_sw[ds], 1e-9)))
+        if ds.any() else None,
+        "impact": res.impact, "touchdown_pull_N": float(max(0.0, -np.min(res.fz_sw[win]))) if win.any() else 0.0,
+        "touchdown_pull_impulse_Ns": float(np.sum(np.maximum(0.0, -res.fz_sw[win])) * sc.dt) if win.any() else 0.0,
+        "final_error": final_error, "final_speed": final_speed,
+        "both_feet_flat": k_td is not None,
+        "recovered": failure is None, "failure": failure,
+        "support": [heel, toe], "duration": sc.duration, "dt": sc.dt,
+        "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse), "duration": p.duration}
+                   for p in sc.pushes],
+    }
+    return out
