@@ -14,8 +14,9 @@ trajectory ``phi_d(t)`` exactly: ``phi''' = J u + kappa`` (AD), and the nominal
     phi'''_cmd = phi'''_d + KA_f (phi''_d - phi'') + KD_f (phi'_d - phi') + KP_f (phi_d - phi)
 
 fixes ``u_D = J_D^-1 (phi'''_cmd - kappa - J_I u_I)``; the joints ``I`` track a posture in
-jerk form (Sec. IV-B). The correction moves ``u_I`` only, with ``u_D`` following so that the
-sole's jerk is unchanged: ``u = u_nom + T z``, ``T = d u / d u_I``. Conditions: the stance
+jerk form (Sec. IV-B). The correction ``u = u_nom + z`` moves every joint (``w`` weighs them, the
+dependent ones included): the sole's task is the nominal's and gives way to the conditions (a
+motor at its limit slows the step rather than tipping the stance foot). Conditions: the stance
 foot's ZMP inside ``[y_l, y_u]`` (as moments, ``r = -n_y / f_z``), its load and friction, the
 joint position limits (the invariance function of relative degree one of
 :func:`zmpguard.codegen.control.condition_rates`), the motor torque limits.
@@ -61,7 +62,7 @@ __all__ = ["step_param_layout", "step_log_layout", "step_des_layout", "step_cont
 def step_param_layout(n: int) -> list[tuple[str, int]]:
     """The run-time parameters of both backup controllers (``ps``; SI units):
     ``KP, KD, KA`` posture gains of the joints ``I`` (1/s^3, 1/s^2, 1/s; entries of ``D`` unused),
-    ``w`` QP weights (diagonal of W, > 0; ``D`` unused), ``w_lam`` the weight of ``lam'``,
+    ``w`` QP weights (diagonal of W, > 0; ``D`` used in the swing only), ``w_lam`` the weight of ``lam'``,
     ``KPf, KDf, KAf`` (3 each) the swing sole's gains, ``y_l, y_u`` the stance foot's admissible
     ZMP interval (m), ``sw_margin`` (m) the swing sole's centre-of-pressure margin,
     ``f_min`` (N) the least vertical load of each foot, ``mu`` friction,
@@ -155,9 +156,11 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
     u_of = assemble(uI)
     T = ca.jacobian(u_of, uI)
     u_nom = ca.substitute(u_of, uI, ca.vertcat(*[e[j] for j in I]))
-    nz = len(I) + (3 if ds else 0)
+    # double support: the correction moves u_I, u_D follows (the chain stays closed exactly); the swing:
+    # the correction moves every joint (the sole's task is the nominal's: it gives way to the conditions)
+    nz = len(I) + 3 if ds else n
     zeta = ca.SX.sym("zeta", nz)
-    u_z = u_nom + ca.mtimes(T, zeta[:len(I)])
+    u_z = u_nom + (ca.mtimes(T, zeta[:len(I)]) if ds else zeta)
     # the ground wrenches: the welded model's for the whole motion; in double support less the sole's
     w_total = s["wrench"]
     if ds:
@@ -216,7 +219,7 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
         cond(TAU[j] - P["tau_max"][j], 3, tr)
         cond(-P["tau_max"][j] - TAU[j], 3, -tr)
     m = len(rows)
-    sqd = ca.vertcat(*[P["w"][j] for j in I], *([P["w_lam"]] * (3 if ds else 0)))
+    sqd = ca.vertcat(*[P["w"][j] for j in I], *([P["w_lam"]] * 3)) if ds else P["w"]
     data, need, _sing = normalised_rows(rows, his, [-BIG] * m, ca.SX.zeros(nz), sqd, P["sing_tol"], ca.SX(0))
     # the values the outputs need, then the actual (q'', lam) of the plant state substituted
     v0 = ca.substitute(v_z, zeta, ca.SX.zeros(nz))

@@ -81,6 +81,7 @@ BACKUP_DEFAULTS: dict[str, Any] = {
     "knee": 0.25,            # rad, knee flexion of the stance leg in the standing posture
     "step_knee": 0.08,       # rad, knee flexion of the stepping leg (nearly straight: it carries the load)
     "knee_weight": 0.2,      # the stance knee's weight in the backup's QPs, relative to the law's
+    "leg_weight": 0.3,       # the stepping leg's joints' weight in the swing's QP
     "foot_omega": 25.0,      # rad/s, triple pole of the swing sole's tracking
     "omega": 7.0,            # rad/s, triple pole of the posture's tracking (swing and double support)
     "margin": 0.005,         # m, each foot's centre of pressure kept this far inside it
@@ -108,6 +109,7 @@ class BackupSettings:
     knee: float = 0.25
     step_knee: float = 0.08
     knee_weight: float = 0.2
+    leg_weight: float = 0.3
     foot_omega: float = 25.0
     omega: float = 7.0
     margin: float = 0.005
@@ -123,7 +125,7 @@ class BackupSettings:
 
 _RANGES: dict[str, tuple[float, float]] = {
     "swing_time": (0.05, 2.0), "max_step": (0.05, 3.0), "gap": (0.0, 1.0), "lift": (0.0, 0.5),
-    "touchdown_speed": (0.0, 2.0), "capture_offset": (0.0, 1.0), "plan_iterations": (0, 10), "knee": (0.0, 1.5), "step_knee": (0.0, 1.5), "knee_weight": (1e-3, 1e3), "foot_omega": (0.1, 1e3), "omega": (0.1, 1e3),
+    "touchdown_speed": (0.0, 2.0), "capture_offset": (0.0, 1.0), "plan_iterations": (0, 10), "knee": (0.0, 1.5), "step_knee": (0.0, 1.5), "knee_weight": (1e-3, 1e3), "leg_weight": (1e-3, 1e3), "foot_omega": (0.1, 1e3), "omega": (0.1, 1e3),
     "margin": (0.0, 0.1), "min_normal_force": (0.0, 1e5), "friction": (1e-3, 10.0), "load_rate": (0.0, 1e3),
     "baumgarte": (0.0, 1e3),
 }
@@ -365,9 +367,12 @@ def _step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray
     om, fo = st.omega, st.foot_omega
     w = np.asarray(scenario.weights if hasattr(scenario, "weights") else cp.w, float)
     wts = np.asarray(cp.w, float).copy()
+    dep = build.manifest["swing_foot"]["dependent"]
     for j, nm in enumerate(build.joint_names):  # the stance knee carries the body: dear to the correction
-        if "knee" in nm and nm not in build.manifest["swing_foot"]["dependent"]:
+        if "knee" in nm and nm not in dep:
             wts[j] *= st.knee_weight
+        if nm in dep:  # the stepping leg: dear, so that the correction keeps the sole on its way
+            wts[j] = st.leg_weight
     vals = {"KP": om**3, "KD": 3 * om**2, "KA": 3 * om, "w": wts, "w_lam": 100.0,
             "KPf": fo**3, "KDf": 3 * fo**2, "KAf": 3 * fo, "y_l": cp.y_l, "y_u": cp.y_u, "sw_margin": st.margin,
             "f_min": st.min_normal_force, "mu": st.friction, "phi0": phi0, "alpha": st.baumgarte, "dt": scenario.dt,

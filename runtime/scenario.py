@@ -93,7 +93,7 @@ _MAX_ANGLE = 100.0
 _MAX_IMPULSE = 1.0e150
 
 _TOP = {"name", "description", "robot", "duration", "dt", "postures", "start", "trajectory",
-        "gains", "controller", "bounds", "pushes", "constraints", "contact", "actuators"}
+        "gains", "controller", "bounds", "pushes", "constraints", "contact", "actuators", "backup"}
 
 
 @dataclass(frozen=True)
@@ -314,6 +314,8 @@ class Scenario:
     actuators: str = "motor"
     #: ``gains.omega`` (rad/s) when the gains were given that way (None: explicit KP/KD/KA)
     omega: float | None = None
+    #: the ``backup:`` block (:class:`zmpguard.runtime.backup.BackupSettings`; None: no backup)
+    backup: Any = None
 
     @property
     def n_steps(self) -> int:
@@ -366,6 +368,14 @@ class Scenario:
         KP, KD, KA = (double_pole_gains if actuators == "rigid" else triple_pole_gains)(self.omega, n)
         return replace(self, actuators=actuators, KP=KP, KD=KD, KA=KA)
 
+    def with_backup(self, backup: Any) -> "Scenario":
+        """The same scenario with another ``backup:`` block (a ``BackupSettings``, a mapping such
+        as ``{"strategy": "step"}``, or None for none)."""
+        from zmpguard.runtime.backup import BackupSettings, parse_backup
+
+        return replace(self, backup=backup if isinstance(backup, BackupSettings) or backup is None
+                       else parse_backup(backup))
+
     def with_pushes(self, pushes: Sequence[Push]) -> "Scenario":
         """The same scenario with other pushes."""
         return replace(self, pushes=tuple(pushes))
@@ -395,7 +405,8 @@ class Scenario:
             "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]}
                        | ({"duration": p.duration} if p.duration > 0 else {}) for p in self.pushes],
             "contact": {"friction": self.friction},
-        } | ({"actuators": self.actuators} if self.actuators != "motor" else {})
+        } | ({"actuators": self.actuators} if self.actuators != "motor" else {}) \
+            | ({"backup": self.backup.to_dict()} if self.backup is not None else {})
 
     def weights_vector(self) -> np.ndarray:
         """Diagonal of W in joint order (1 where not given): ``controller.capture.weights`` under
@@ -748,7 +759,19 @@ def load_scenario(
         duration=duration, dt=dt, start=start, trajectory=traj, KP=KP, KD=KD, KA=KA,
         controller=settings, bounds=bounds, pushes=tuple(sorted(pushes, key=lambda p: p.t)),
         joint_names=joints, description=description, warnings=tuple(warnings),
-        constraints=parse_constraints(data.get("constraints"), joints), actuators=actuators, omega=om)
+        constraints=parse_constraints(data.get("constraints"), joints), actuators=actuators, omega=om,
+        backup=_backup(data.get("backup"), actuators))
+
+
+def _backup(raw: Any, actuators: str) -> Any:
+    """The validated ``backup:`` block (None without one); the backup is built for the motor model."""
+    if raw is None:
+        return None
+    from zmpguard.runtime.backup import parse_backup
+
+    if actuators != "motor":
+        raise ScenarioError("the stepping backup is built for the motor model; leave actuators out", "backup")
+    return parse_backup(raw)
 
 
 def scenario_actuators(source: "str | Path | Mapping[str, Any]") -> str:
