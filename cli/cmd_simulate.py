@@ -68,6 +68,9 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
         sc = sc.with_switching(switching)
     if constraints:
         sc = sc.with_constraints(constraints)
+    if sc.backup is not None:  # the stepping backup: a hybrid run on the backup build
+        _simulate_backup(build, sc, out, plot, as_json)
+        return
     bar = LazyProgress("simulating", enabled=True)
     try:
         res = run(build, sc, progress=bar)
@@ -96,6 +99,37 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
                + (f" actuators={build.actuators}" if build.actuators != "motor" else ""))
     click.echo(table({"run": s}, ("zmp_min", "zmp_max", "max_violation_mm", "zmp_inside", "corrective_fraction",
                                   "final_error", "diverged", "recovered", "steps", "wall_s")))
+    click.echo(_verdict_lines({"run": s}))
+    for key, path in files.items():
+        if key.startswith("figure."):
+            click.echo(f"figure: {path}")
+
+
+#: the rows of the text table of a backup run
+BACKUP_KEYS = ("backup_at", "touchdown_at", "step_length", "zmp_min", "zmp_max", "min_vertical_force_step",
+               "touchdown_pull_impulse_Ns", "final_error", "final_speed", "recovered", "wall_s")
+
+
+def _simulate_backup(build, sc, out, plot, as_json) -> None:
+    """``zmpguard simulate`` for a scenario with a ``backup:`` block (zmpguard.runtime.backup)."""
+    from zmpguard.runtime.backup import load_backup_build, simulate_backup
+
+    bb = load_backup_build(build, sc.backup)
+    res = simulate_backup(bb, sc)
+    res.summary["command"] = command_line()
+    files: dict[str, str] = {}
+    if out:
+        files.update({k: str(v) for k, v in res.save(out).items()})
+    if plot:
+        from zmpguard.runtime.backup_plots import save_backup_figures
+
+        files.update({f"figure.{k}": str(v) for k, v in save_backup_figures(res, bb.segments, out).items()})
+    if as_json:
+        echo_json({**res.summary, "files": files} if files else res.summary)
+        return
+    s = res.summary
+    click.echo(f"{sc.name} on {build.robot}: law={s['law']} backup=step")
+    click.echo(table({"run": s}, BACKUP_KEYS))
     click.echo(_verdict_lines({"run": s}))
     for key, path in files.items():
         if key.startswith("figure."):

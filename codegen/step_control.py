@@ -14,9 +14,11 @@ trajectory ``phi_d(t)`` exactly: ``phi''' = J u + kappa`` (AD), and the nominal
     phi'''_cmd = phi'''_d + KA_f (phi''_d - phi'') + KD_f (phi'_d - phi') + KP_f (phi_d - phi)
 
 fixes ``u_D = J_D^-1 (phi'''_cmd - kappa - J_I u_I)``; the joints ``I`` track a posture in
-jerk form (Sec. IV-B). The correction ``u = u_nom + z`` moves every joint (``w`` weighs them, the
-dependent ones included): the sole's task is the nominal's and gives way to the conditions (a
-motor at its limit slows the step rather than tipping the stance foot). Conditions: the stance
+jerk form (Sec. IV-B). The correction ``u = u_nom + z`` moves every joint but the stepping
+ankle (``w`` weighs them, the stepping leg's included), and the ankle follows so that the sole's pitch
+``z_t - z_h`` keeps its nominal jerk exactly (the sole lands flat); the sole's position is the
+nominal's and gives way to the conditions (a motor at its limit slows the step rather than tipping
+the stance foot). Conditions: the stance
 foot's ZMP inside ``[y_l, y_u]`` (as moments, ``r = -n_y / f_z``), its load and friction, the
 joint position limits (the invariance function of relative degree one of
 :func:`zmpguard.codegen.control.condition_rates`), the motor torque limits.
@@ -93,13 +95,6 @@ def step_log_layout(n: int) -> list[tuple[str, int]]:
             ("phi", 3)]
 
 
-def _damped_solve(A: ca.SX, b: ca.SX, eps: float = 1e-9) -> ca.SX:
-    """``A^-1 b`` for a square A, as ``A^T (A A^T + eps I)^-1 b``: exact to O(eps) where A is
-    regular, bounded where it is singular (a straight knee), never a division by zero."""
-    k = A.shape[0]
-    return ca.mtimes(A.T, ca.solve(ca.mtimes(A, A.T) + eps * ca.SX.eye(k), b))
-
-
 def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> ca.Function:
     """``swing_controller`` (``ds`` False) or ``ds_controller`` (True):
     ``(xp, des, ps) -> (v, log)`` (module docstring; layouts :func:`step_param_layout`,
@@ -108,7 +103,6 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
     s = model.sym
     desc = model.description
     D = [desc.joint_names.index(j) for j in foot.dependent]
-    I = [j for j in range(n) if j not in D]
     Q, QD, QDD = s["q"], s["qd"], s["qdd"]
     TAU = ca.SX.sym("tau", n)
     LAM = ca.SX.sym("lam", 3)
@@ -139,28 +133,22 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
                   + P["KPf"] * (DS["phi"] - phi))
     Ju = ca.jacobian(c3, U)
     kap = ca.substitute(c3, U, zero_u)
-    J_D, J_I = Ju[:, D], Ju[:, I]
-    # posture nominal of the joints I (jerk form, Sec. IV-B)
+    # the posture nominal of every joint (jerk form, Sec. IV-B), projected onto the sole's rows: the
+    # jerk nearest to it in the metric diag(wp)^-2 with c' = target (double support: 0, the chain stays
+    # closed; the swing: the sole's commanded jerk). Well posed while J has full rank, whatever joint
+    # is straight: the whole body shares the sole's task.
     e = (DS["qddd"] + P["KA"] * (DS["qdd"] - QDD) + P["KD"] * (DS["qd"] - QD) + P["KP"] * (DS["q"] - Q))
-    uI = ca.SX.sym("uI", len(I))
-
-    def assemble(u_i: ca.SX) -> ca.SX:
-        u_d = _damped_solve(J_D, target - kap - ca.mtimes(J_I, u_i))
-        out = [None] * n
-        for k, j in enumerate(I):
-            out[j] = u_i[k]
-        for k, j in enumerate(D):
-            out[j] = u_d[k]
-        return ca.vertcat(*out)
-
-    u_of = assemble(uI)
-    T = ca.jacobian(u_of, uI)
-    u_nom = ca.substitute(u_of, uI, ca.vertcat(*[e[j] for j in I]))
-    # double support: the correction moves u_I, u_D follows (the chain stays closed exactly); the swing:
-    # the correction moves every joint (the sole's task is the nominal's: it gives way to the conditions)
-    nz = len(I) + 3 if ds else n
+    wp2 = P["w"] ** 2 if ds else ca.vertcat(*[1.0 if j in D else P["w"][j] ** 2 for j in range(n)])
+    G3 = ca.mtimes(Ju * ca.repmat(wp2.T, 3, 1), Ju.T) + 1e-9 * ca.SX.eye(3)
+    u_nom = e + wp2 * ca.mtimes(Ju.T, ca.solve(G3, target - kap - ca.mtimes(Ju, e)))
+    # the correction: every joint (and in double support the load's rate lam'); the rows that must hold
+    # exactly: the chain's three (double support) or the sole's pitch (the swing: it lands flat; its
+    # position is the nominal's and gives way to the conditions)
+    nz = n + 3 if ds else n
     zeta = ca.SX.sym("zeta", nz)
-    u_z = u_nom + (ca.mtimes(T, zeta[:len(I)]) if ds else zeta)
+    u_z = u_nom + zeta[:n]
+    zw = [P["w"][j] for j in range(n)] + ([P["w_lam"]] * 3 if ds else [])
+    exact = [ca.vertcat(Ju[i, :].T, ca.SX.zeros(3)) for i in range(3)] if ds else [(Ju[2, :] - Ju[1, :]).T]
     # the ground wrenches: the welded model's for the whole motion; in double support less the sole's
     w_total = s["wrench"]
     if ds:
@@ -174,7 +162,7 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
         beta = ca.fmin(ca.fmax((cx - s_c) / (w_c - s_c), P["beta_min"]), 1 - P["beta_min"])
         lam_ref = ca.vertcat(beta * w_total[1], 0.5 * beta * w_total[2], 0.5 * beta * w_total[2])
         ld_nom = P["k_lam"] * (lam_ref - LAM)
-        ld_z = ld_nom + zeta[len(I):]
+        ld_z = ld_nom + zeta[n:]
         tau_expr = s["tau"] - ca.mtimes(ca.jacobian(phi, Q).T, LAM)
     else:
         w_st = w_total
@@ -184,7 +172,12 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
     v_z = ca.substitute(rate(tau_expr), sub_in, sub_out) + K * TAU
 
     dt = P["dt"]
-    rows, his, levels = [], [], []
+    rows, his, los, levels = [], [], [], []
+    for g in exact:  # level 0: never relaxed
+        rows.append(g)
+        his.append(ca.SX(0))
+        los.append(ca.SX(0))
+        levels.append(0)
 
     def cond(y: ca.SX, level: int, ydot: ca.SX | None = None) -> None:
         """the condition y <= 0 (relative degree one in zeta): g^T zeta <= -kappa - y/dt"""
@@ -193,6 +186,7 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
         kz = ca.substitute(yd, zeta, ca.SX.zeros(nz))
         rows.append(g)
         his.append(_sel(P["on"] > 0.5, -kz - y / dt, BIG))
+        los.append(ca.SX(-BIG))
         levels.append(level)
 
     ny, fx, fz = w_st[0], w_st[1], w_st[2]
@@ -219,8 +213,8 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
         cond(TAU[j] - P["tau_max"][j], 3, tr)
         cond(-P["tau_max"][j] - TAU[j], 3, -tr)
     m = len(rows)
-    sqd = ca.vertcat(*[P["w"][j] for j in I], *([P["w_lam"]] * 3)) if ds else P["w"]
-    data, need, _sing = normalised_rows(rows, his, [-BIG] * m, ca.SX.zeros(nz), sqd, P["sing_tol"], ca.SX(0))
+    sqd = ca.vertcat(*zw)
+    data, need, _sing = normalised_rows(rows, his, los, ca.SX.zeros(nz), sqd, P["sing_tol"], ca.SX(0))
     # the values the outputs need, then the actual (q'', lam) of the plant state substituted
     v0 = ca.substitute(v_z, zeta, ca.SX.zeros(nz))
     Vz = ca.jacobian(v_z, zeta)

@@ -52,7 +52,7 @@ import numpy as np
 from zmpguard.runtime.errors import ScenarioError, SimulationError
 from zmpguard.runtime.params import split
 
-__all__ = ["TOUCHDOWN_WINDOW", "BackupSettings", "parse_backup", "load_backup_build", "simulate_backup", "BackupResult",
+__all__ = ["TOUCHDOWN_WINDOW", "FLAT_PITCH_DEG", "BACKUP_KEYS", "backup_schema", "BackupSettings", "parse_backup", "load_backup_build", "simulate_backup", "BackupResult",
            "BACKUP_DEFAULTS", "STILL_SPEED", "plan_landing", "standing_posture", "swing_trajectory"]
 
 log = logging.getLogger(__name__)
@@ -65,73 +65,77 @@ STILL_SPEED = 0.01
 #: step. The summary reports the largest pull and its impulse in this window
 #: (``touchdown_pull_N``, ``touchdown_pull_impulse_Ns``); MuJoCo shows what the real contact does.
 TOUCHDOWN_WINDOW = 0.005
+#: the stepping sole lands flat when its pitch at touchdown is below this (deg): the plastic impact of
+#: :func:`zmpguard.codegen.double_support.impact_function` is that of the whole sole at once
+FLAT_PITCH_DEG = 1.0
 
-#: the ``backup:`` block's keys and their defaults (SI units; see the module docstring)
-BACKUP_DEFAULTS: dict[str, Any] = {
-    "strategy": "step",
-    "foot": "auto",          # the swing foot link (auto: resolve_swing_foot's default)
-    "trigger": "failure",    # failure (the compiled flag) | capture (xi off the stance foot)
-    "swing_time": 0.3,       # s, trigger to the planned touchdown
-    "max_step": 0.75,        # m, largest |step_length| (heel to heel)
-    "gap": 0.02,             # m, least clearance between the soles along x
-    "lift": 0.03,            # m, extra sole height midway through the swing
-    "touchdown_speed": 0.1,  # m/s, planned downward speed of the sole at touchdown
-    "capture_offset": 0.15,  # m, the predicted capture point this far in front of the landing heel (back step)
-    "plan_iterations": 3,    # model rollouts of the swing that refine the landing
-    "knee": 0.25,            # rad, knee flexion of the stance leg in the standing posture
-    "step_knee": 0.08,       # rad, knee flexion of the stepping leg (nearly straight: it carries the load)
-    "knee_weight": 0.2,      # the stance knee's weight in the backup's QPs, relative to the law's
-    "leg_weight": 0.3,       # the stepping leg's joints' weight in the swing's QP
-    "foot_omega": 25.0,      # rad/s, triple pole of the swing sole's tracking
-    "omega": 7.0,            # rad/s, triple pole of the posture's tracking (swing and double support)
-    "margin": 0.005,         # m, each foot's centre of pressure kept this far inside it
-    "min_normal_force": 30.0,  # N, least vertical load of each foot in double support
-    "friction": 0.6,         # friction coefficient the controller keeps
-    "load_rate": 20.0,       # 1/s, the load distribution's nominal rate (k_lam)
-    "baumgarte": 40.0,       # 1/s, the closed chain's constraint stabilisation
+#: the ``backup:`` block, one row per key: (default, allowed range or choices, unit and meaning). The one
+#: source of the settings' defaults, their checks, the JSON schema's block and the README's table.
+BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
+    "strategy": ("step", ("step",), "the backup: put the other foot down"),
+    "foot": ("auto", None, "the stepping foot's link (auto: the one leaf link named *foot other than the stance foot)"),
+    "trigger": ("failure", ("failure", "capture"),
+                "failure: the failure criterion's flag; capture: also the capture point off the stance foot"),
+    "swing_time": (0.35, (0.05, 2.0), "s, from the trigger to the planned touchdown"),
+    "max_step": (0.75, (0.05, 3.0), "m, the largest |step_length| (heel to heel)"),
+    "gap": (0.02, (0.0, 1.0), "m, the least clearance between the soles along x"),
+    "lift": (0.05, (0.0, 0.5), "m, the sole's extra height midway through the swing"),
+    "touchdown_speed": (0.1, (0.0, 2.0), "m/s, the sole's planned downward speed at touchdown"),
+    "capture_offset": (0.2, (0.0, 1.0), "m, the capture point at touchdown this far inside the stepping sole "
+                                        "from its far end"),
+    "plan_iterations": (3, (0, 10), "model rollouts of the swing that refine the landing"),
+    "knee": (0.4, (0.0, 1.5), "rad, the stance knee's flexion in the standing posture"),
+    "step_knee": (0.05, (0.0, 1.5), "rad, the stepping knee's flexion in the standing posture"),
+    "com_share": (0.5, (0.0, 1.0), "the standing posture's CoM this fraction of the way from the stance to the "
+                                   "stepping sole's centre"),
+    "knee_weight": (0.2, (1e-3, 1e3), "the stance knee's weight in the backup's QPs, times the law's"),
+    "leg_weight": (0.05, (1e-3, 1e3), "the stepping leg's weight in the swing's QP"),
+    "foot_omega": (25.0, (0.1, 1e3), "rad/s, the triple pole of the sole's tracking in the swing"),
+    "omega": (7.0, (0.1, 1e3), "rad/s, the triple pole of the posture's tracking in double support"),
+    "swing_omega": (7.0, (0.1, 1e3), "rad/s, the same during the swing"),
+    "margin": (0.005, (0.0, 0.1), "m, each foot's centre of pressure kept this far inside it"),
+    "min_normal_force": (30.0, (0.0, 1e5), "N, the least vertical load of each foot in double support"),
+    "friction": (0.6, (1e-3, 10.0), "the friction coefficient the controllers keep"),
+    "load_rate": (20.0, (0.0, 1e3), "1/s, the rate of the load distribution's nominal"),
+    "baumgarte": (40.0, (0.0, 1e3), "1/s, the closed chain's constraint stabilisation (plant and controller)"),
 }
+#: the defaults of :data:`BACKUP_KEYS`
+BACKUP_DEFAULTS: dict[str, Any] = {k: v[0] for k, v in BACKUP_KEYS.items()}
 
 
-@dataclass(frozen=True)
-class BackupSettings:
-    """A scenario's validated ``backup:`` block (keys and defaults: :data:`BACKUP_DEFAULTS`)."""
+def _settings_class() -> type:
+    fields = [(k, type(v), dataclasses.field(default=v)) for k, v in BACKUP_DEFAULTS.items()]
 
-    strategy: str = "step"
-    foot: str = "auto"
-    trigger: str = "failure"
-    swing_time: float = 0.3
-    max_step: float = 0.75
-    gap: float = 0.02
-    lift: float = 0.03
-    touchdown_speed: float = 0.1
-    capture_offset: float = 0.15
-    plan_iterations: int = 3
-    knee: float = 0.25
-    step_knee: float = 0.08
-    knee_weight: float = 0.2
-    leg_weight: float = 0.3
-    foot_omega: float = 25.0
-    omega: float = 7.0
-    margin: float = 0.005
-    min_normal_force: float = 30.0
-    friction: float = 0.6
-    load_rate: float = 20.0
-    baumgarte: float = 40.0
-
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self: Any) -> dict[str, Any]:
         """The block as the scenario file writes it (every key)."""
         return dataclasses.asdict(self)
 
-
-_RANGES: dict[str, tuple[float, float]] = {
-    "swing_time": (0.05, 2.0), "max_step": (0.05, 3.0), "gap": (0.0, 1.0), "lift": (0.0, 0.5),
-    "touchdown_speed": (0.0, 2.0), "capture_offset": (0.0, 1.0), "plan_iterations": (0, 10), "knee": (0.0, 1.5), "step_knee": (0.0, 1.5), "knee_weight": (1e-3, 1e3), "leg_weight": (1e-3, 1e3), "foot_omega": (0.1, 1e3), "omega": (0.1, 1e3),
-    "margin": (0.0, 0.1), "min_normal_force": (0.0, 1e5), "friction": (1e-3, 10.0), "load_rate": (0.0, 1e3),
-    "baumgarte": (0.0, 1e3),
-}
+    return dataclasses.make_dataclass("BackupSettings", fields, frozen=True, namespace={
+        "to_dict": to_dict, "__doc__": "A scenario's validated ``backup:`` block (keys, defaults and meaning: "
+                                       ":data:`BACKUP_KEYS`)."})
 
 
-def parse_backup(raw: Any, where: str = "backup") -> BackupSettings | None:
+BackupSettings = _settings_class()
+BackupSettings.__module__ = __name__  # pickles (process workers) by this module's name
+
+
+def backup_schema() -> dict[str, Any]:
+    """The JSON schema of the ``backup:`` block (``runtime/schemas/scenario.schema.json`` holds it)."""
+    props: dict[str, Any] = {}
+    for k, (d, allowed, doc) in BACKUP_KEYS.items():
+        if isinstance(allowed, tuple) and allowed and isinstance(allowed[0], str):
+            props[k] = {"enum": list(allowed), "default": d, "description": doc}
+        elif allowed is None:
+            props[k] = {"type": "string", "minLength": 1, "default": d, "description": doc}
+        else:
+            props[k] = {"type": "integer" if isinstance(d, int) else "number", "minimum": allowed[0],
+                        "maximum": allowed[1], "default": d, "description": doc}
+    return {"type": ["object", "null"], "additionalProperties": False, "properties": props,
+            "description": "The stepping backup (zmpguard.runtime.backup): when the failure criterion fires, step; "
+                           "every key has a default."}
+
+
+def parse_backup(raw: Any, where: str = "backup") -> Any:
     """Validate a scenario's ``backup:`` block (None: no backup). Refuses unknown keys, other
     strategies and numbers out of range in one line naming the key."""
     if raw is None:
@@ -143,29 +147,28 @@ def parse_backup(raw: Any, where: str = "backup") -> BackupSettings | None:
         raise ScenarioError(f"unknown key(s) {', '.join(bad)}; allowed: {', '.join(BACKUP_DEFAULTS)}", where)
     kw: dict[str, Any] = {}
     for k, v in raw.items():
-        if k == "strategy":
-            if v != "step":
-                raise ScenarioError(f"unknown strategy {v!r}; the one strategy is 'step'", f"{where}.strategy")
+        d, allowed, _doc = BACKUP_KEYS[k]
+        if isinstance(allowed, tuple) and isinstance(allowed[0], str):
+            if v not in allowed:
+                raise ScenarioError(f"unknown {k} {str(v)[:40]!r}; choose {' or '.join(allowed)}", f"{where}.{k}")
             kw[k] = v
-        elif k == "trigger":
-            if v not in ("failure", "capture"):
-                raise ScenarioError(f"unknown trigger {v!r}; choose failure or capture", f"{where}.trigger")
-            kw[k] = v
-        elif k == "foot":
+        elif allowed is None:
             if not isinstance(v, str) or not v:
-                raise ScenarioError(f"expected a link name or auto, found {v!r}", f"{where}.foot")
+                raise ScenarioError(f"expected a link name or auto, found {str(v)[:40]!r}", f"{where}.{k}")
             kw[k] = v
         else:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-                raise ScenarioError(f"expected a number, found {v!r}", f"{where}.{k}")
-            lo, hi = _RANGES[k]
+                raise ScenarioError(f"expected a number, found {str(v)[:40]!r}", f"{where}.{k}")
+            if isinstance(d, int) and float(v) != int(v):
+                raise ScenarioError(f"expected a whole number, found {v!r}", f"{where}.{k}")
+            lo, hi = allowed
             if not lo <= float(v) <= hi:
                 raise ScenarioError(f"must be within [{lo:g}, {hi:g}], found {float(v):g}", f"{where}.{k}")
-            kw[k] = float(v)
+            kw[k] = int(v) if isinstance(d, int) else float(v)
     return BackupSettings(**kw)
 
 
-def load_backup_build(build: Any, settings: BackupSettings | None = None) -> Any:
+def load_backup_build(build: Any, settings: Any = None) -> Any:
     """The backup build of ``build``'s robot (``BuildOptions(backup=foot)``, its own key; generated
     and compiled once, like any build); ``build`` itself when it already holds the backup."""
     if "swing_controller" in build.function_names:
@@ -231,7 +234,7 @@ def _vec(x: Any) -> np.ndarray:
 
 
 def standing_posture(build: Any, q0: np.ndarray, phi0: np.ndarray, knee: float, step_knee: float | None = None,
-                     iters: int = 40) -> tuple[np.ndarray, float]:
+                     share: float = 0.5, iters: int = 40) -> tuple[np.ndarray, float]:
     """The standing posture in double support for the sole at ``phi0``: Gauss-Newton on the
     compiled ``stand_residual`` (its Jacobian by AD) from ``q0``, each iterate projected into the
     joint limits (less 0.02 rad). Targets: the sole held (weight 100), the CoM over the middle of
@@ -245,7 +248,7 @@ def standing_posture(build: Any, q0: np.ndarray, phi0: np.ndarray, knee: float, 
     sf = build.manifest["swing_foot"]
     L = _sole_len(build)
     heel, toe = build.support
-    cx = 0.5 * (0.5 * (heel + toe) + float(phi0[0]) + 0.5 * L)
+    cx = (1 - share) * 0.5 * (heel + toe) + share * (float(phi0[0]) + 0.5 * L)
     q_ref = np.array(q0, float).copy()
     w_ref = np.full(n, 0.05)
     # the knees (the joint bending most when the leg shortens: by name where it says so)
@@ -317,7 +320,7 @@ def plan_landing(build: Any, settings: BackupSettings, xi: float, omega0: float,
     toward = 1.0 if back else -1.0
     limit = heel - settings.gap - L if back else toe + settings.gap
     for _ in range(60):
-        qs, err = standing_posture(build, q, np.array([x_h, 0.0, 0.0]), settings.knee, settings.step_knee)
+        qs, err = standing_posture(build, q, np.array([x_h, 0.0, 0.0]), settings.knee, settings.step_knee, settings.com_share)
         if err < 1e-6:
             return x_h, qs, xi_td
         nxt = x_h + toward * 0.02
@@ -360,11 +363,35 @@ class BackupResult:
     summary: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
 
+    def save(self, out_dir: "str | Path", stem: str | None = None) -> dict[str, "Path"]:
+        """Write ``<stem>.npz`` (every series, the scenario and the summary) and ``<stem>_summary.json``
+        atomically (``stem`` default ``<scenario>_backup``)."""
+        import json
+        from pathlib import Path
 
-def _step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray) -> np.ndarray:
+        from zmpguard.runtime.files import atomic_write
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = stem or f"{self.scenario.name}_backup"
+        arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "mode", "zmp", "cop_s", "cop_sw", "fz_s",
+                                                 "fz_sw", "fx_s", "fx_sw", "xi", "points", "final")}
+        if self.relax is not None:
+            arrays["relax"] = self.relax
+        arrays["joint_names"] = np.array(self.joint_names)
+        arrays["point_names"] = np.array(self.point_names)
+        arrays["scenario_json"] = np.array(json.dumps(self.scenario.to_dict()))
+        arrays["summary_json"] = np.array(json.dumps(self.summary))
+        paths = {"npz": out / f"{stem}.npz", "summary": out / f"{stem}_summary.json"}
+        atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
+        atomic_write(paths["summary"], lambda f: json.dump(self.summary, f, indent=2))
+        return paths
+
+
+def _step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray, swing: bool = False) -> np.ndarray:
     n = build.n
     cp = scenario.controller_params(build.description)
-    om, fo = st.omega, st.foot_omega
+    om, fo = (st.swing_omega if swing else st.omega), st.foot_omega
     w = np.asarray(scenario.weights if hasattr(scenario, "weights") else cp.w, float)
     wts = np.asarray(cp.w, float).copy()
     dep = build.manifest["swing_foot"]["dependent"]
@@ -436,7 +463,7 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
         plans.append((x_land, xi_td))
         if abs(nxt - x_land) < 1e-3:
             break
-        q_new, err = standing_posture(build, q_stand, np.array([nxt, 0.0, 0.0]), st.knee, st.step_knee)
+        q_new, err = standing_posture(build, q_stand, np.array([nxt, 0.0, 0.0]), st.knee, st.step_knee, st.com_share)
         if err > 1e-6:
             break
         x_land, q_stand = nxt, q_new
@@ -445,7 +472,7 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     k_td, t_td, impact = out["k_td"], out["t_td"], out["impact"]
     if t_td is not None:
         phi0 = np.array(impact["sole"])
-        q_stand, serr = standing_posture(build, q_stand, phi0, st.knee, st.step_knee)
+        q_stand, serr = standing_posture(build, q_stand, phi0, st.knee, st.step_knee, st.com_share)
         if serr > 1e-6:
             err_msg = f"the standing posture misses the landed sole by {serr:.3g} m"
         err2 = run.double_support(out["x"], k_td + 1, phi0, q_stand, rec, Q, QD, TAU)
@@ -499,7 +526,7 @@ class _Hybrid:
         tt = t[kb:self.N] - t[kb]
         sw_des = swing_trajectory(tt, st.swing_time, self.phi, self.phid, self.phidd, x_land, st.touchdown_speed,
                                   st.lift)
-        ps = _step_params(b, self.sc, st, np.array([x_land, 0.0, 0.0]))
+        ps = _step_params(b, self.sc, st, np.array([x_land, 0.0, 0.0]), swing=True)
         des = np.zeros(4 * n + 12)
         des[:n] = q_stand
         x = self.x0.copy()
@@ -575,6 +602,27 @@ class _Hybrid:
         return None
 
 
+def _excursion(res: BackupResult, win: np.ndarray, heel: float, toe: float, x_h: float, L: float) -> float:
+    """Largest distance (m) by which a foot's centre of pressure left that foot in the touchdown window."""
+    if not win.any():
+        return 0.0
+    s = np.maximum(res.cop_s[win] - toe, heel - res.cop_s[win])
+    w = np.maximum(res.cop_sw[win] - (x_h + L), x_h - res.cop_sw[win])
+    return float(max(0.0, np.nanmax(s), np.nanmax(w)))
+
+
+def _torque_excess(res: BackupResult, build: Any, until: float | None = None) -> float | None:
+    """Largest |tau| beyond the description's effort limits (N m; 0 within, None: no limits) up to the
+    first failure ``until`` (s; after it the run is not physical)."""
+    lim = np.array([float((lk.get("joint") or {}).get("effort_limit") or np.inf)
+                    for lk in build.description["links"][1:]])
+    if not np.isfinite(lim).any():
+        return None
+    keep = np.isfinite(res.tau).all(axis=1) & (res.t <= (until if until is not None else np.inf))
+    tau = np.abs(res.tau[keep])
+    return float(max(0.0, np.max(tau - lim))) if tau.size else 0.0
+
+
 def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
     i = np.flatnonzero(mask)
     return float(t[i[0]]) if i.size else None
@@ -594,8 +642,11 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
     off_s = stance_alone & ((res.cop_s > toe + zmp_tol) | (res.cop_s < heel - zmp_tol))
     ds = m == 2
     x_h = res.impact.get("sole", [x_land])[0] if res.impact else x_land
-    off_ds_s = ds & ((res.cop_s > toe + zmp_tol) | (res.cop_s < heel - zmp_tol))
-    off_ds_sw = ds & ((res.cop_sw > x_h + L + zmp_tol) | (res.cop_sw < x_h - zmp_tol))
+    # the touchdown transient: the first TOUCHDOWN_WINDOW of double support is not judged (reported)
+    settled = ds & (ts >= (t_td if t_td is not None else 0.0) + TOUCHDOWN_WINDOW - 1e-12)
+    win = ds & ~settled
+    off_ds_s = settled & ((res.cop_s > toe + zmp_tol) | (res.cop_s < heel - zmp_tol))
+    off_ds_sw = settled & ((res.cop_sw > x_h + L + zmp_tol) | (res.cop_sw < x_h - zmp_tol))
     reasons: list[tuple[float, str]] = []
 
     def add(tf: float | None, text: str) -> None:
@@ -605,15 +656,17 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
     add(_first(ts, off_s), "the stance foot would tip at t = {t:.3f} s (ZMP off the foot)")
     add(_first(ts, stance_alone & ~(res.fz_s > 0)), "the stance foot would lift off at t = {t:.3f} s (no vertical load)")
     add(_first(ts, off_ds_s), "the stance foot would tip at t = {t:.3f} s (its centre of pressure off it)")
-    add(_first(ts, ds & ~(res.fz_s > 0)), "the stance foot would lift off at t = {t:.3f} s (no vertical load)")
-    settled = ds & (ts >= (t_td if t_td is not None else 0.0) + TOUCHDOWN_WINDOW - 1e-12)
-    win = ds & ~settled
-    add(_first(ts, off_ds_sw & settled), "the stepping foot would tip at t = {t:.3f} s (its centre of pressure off it)")
+    add(_first(ts, settled & ~(res.fz_s > 0)), "the stance foot would lift off at t = {t:.3f} s (no vertical load)")
+    add(_first(ts, off_ds_sw), "the stepping foot would tip at t = {t:.3f} s (its centre of pressure off it)")
     add(_first(ts, settled & ~(res.fz_sw > 0)), "the stepping foot would lift off at t = {t:.3f} s (pulled by the ground)")
     if res.impact:
         lam = res.impact["Lambda"]
         if lam[1] + lam[2] < 0:
             add(res.impact["t"], "the touchdown impulse pulls the sole at t = {t:.3f} s")
+        if abs(res.impact["pitch_deg"]) > FLAT_PITCH_DEG:
+            # the impact model is that of a whole sole landing flat: one end first is another event
+            add(res.impact["t"], f"the stepping sole lands on its {'toe' if res.impact['pitch_deg'] < 0 else 'heel'} "
+                f"(pitch {res.impact['pitch_deg']:.2f} deg) at t = {{t:.3f}} s, not flat")
     # body points below the ground: not the stance foot's, not the stepping sole's (it lands)
     sole_pts = {sf["heel"], sf["toe"]}
     keep = [i for i in body if build.point_names[i] not in sole_pts]
@@ -627,6 +680,7 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
     final_error = float(np.max(np.abs(res.q[-1] - res.final))) if qf[-1] else float("inf")
     final_speed = float(np.max(np.abs(res.qd[-1]))) if qf[-1] else float("inf")
     failure = min(reasons, key=lambda r: r[0])[1] if reasons else None
+    first_failure = min(reasons, key=lambda r: r[0])[0] if reasons else None
     if failure is None and k_td is None:
         failure = "no touchdown"
     if failure is None and final_error >= RECOVERY_TOL:
@@ -646,12 +700,14 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
         "max_friction_ratio_stance": float(np.nanmax(np.abs(res.fx_s) / np.maximum(res.fz_s, 1e-9))),
         "max_friction_ratio_step": float(np.nanmax(np.abs(res.fx_sw[ds]) / np.maximum(res.fz_sw[ds], 1e-9)))
         if ds.any() else None,
+        "touchdown_cop_excursion_mm": _excursion(res, win, heel, toe, x_h, L) * 1e3,
         "impact": res.impact, "touchdown_pull_N": float(max(0.0, -np.min(res.fz_sw[win]))) if win.any() else 0.0,
         "touchdown_pull_impulse_Ns": float(np.sum(np.maximum(0.0, -res.fz_sw[win])) * sc.dt) if win.any() else 0.0,
         "final_error": final_error, "final_speed": final_speed,
-        "both_feet_flat": k_td is not None,
+        "both_feet_flat": bool(k_td is not None and abs(res.impact.get("pitch_deg", 90.0)) <= FLAT_PITCH_DEG),
         "recovered": failure is None, "failure": failure,
-        "support": [heel, toe], "duration": sc.duration, "dt": sc.dt,
+        "support": [heel, toe], "sole_length": L, "duration": sc.duration, "dt": sc.dt,
+        "max_torque_limit_violation": _torque_excess(res, build, first_failure),
         "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse), "duration": p.duration}
                    for p in sc.pushes],
     }

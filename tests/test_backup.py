@@ -1,0 +1,195 @@
+"""The stepping backup: its scenario block, its controllers (symbolic, no compile) and, behind ``slow``,
+the hybrid run on humanoid8's backup build.
+
+Oracles: central finite differences of the plant's own trajectory (the jerk the controller says it
+applies is the one the motor model produces; the sole's jerk is the commanded one while no condition
+binds), the closed chain's constraint along the double-support plant, the static load balance.
+"""
+
+from __future__ import annotations
+
+import json
+
+import jsonschema
+import numpy as np
+import pytest
+
+from zmpguard.codegen import build_model, load_description
+from zmpguard.codegen.double_support import resolve_swing_foot
+from zmpguard.codegen.step_control import step_des_layout, step_functions, step_log_layout, step_param_layout
+from zmpguard.runtime.backup import BACKUP_DEFAULTS, BACKUP_KEYS, BackupSettings, backup_schema, parse_backup
+from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.params import layout_size, split
+from zmpguard.runtime.scenario import load_scenario
+from zmpguard.runtime.schemas import load_schema
+
+
+# ------------------------------------------------------------------ the scenario block
+def test_parse_backup_defaults_and_refusals():
+    assert parse_backup(None) is None
+    st = parse_backup({"strategy": "step"})
+    assert st == BackupSettings() and st.to_dict() == BACKUP_DEFAULTS
+    assert parse_backup({"swing_time": 0.4, "plan_iterations": 2}).swing_time == 0.4
+    for raw, where in (({"strategy": "jump"}, "backup.strategy"), ({"swing_time": -1}, "backup.swing_time"),
+                       ({"swing_time": "fast"}, "backup.swing_time"), ({"nope": 1}, "backup"),
+                       ({"plan_iterations": 1.5}, "backup.plan_iterations"), ({"trigger": "x"}, "backup.trigger"),
+                       ({"swing_time": True}, "backup.swing_time"), ("step", "backup")):
+        with pytest.raises(ScenarioError) as e:
+            parse_backup(raw)
+        assert str(e.value).startswith(where + ":")
+        assert "\n" not in str(e.value)
+
+
+def test_scenario_block_round_trips_and_the_schema_is_the_table():
+    d = load_description("humanoid8")
+    sc = load_scenario("one_leg_push", d.joint_names, d.point_names(), tuple(d.support))
+    assert sc.backup is None and "backup" not in sc.to_dict()
+    raw = sc.to_dict() | {"backup": {"strategy": "step", "swing_time": 0.3}}
+    sb = load_scenario(raw, d.joint_names, d.point_names(), tuple(d.support))
+    assert sb.backup.swing_time == 0.3 and sb.backup.knee == BACKUP_DEFAULTS["knee"]
+    again = load_scenario(sb.to_dict(), d.joint_names, d.point_names(), tuple(d.support))
+    assert again.backup == sb.backup
+    assert sc.with_backup({"strategy": "step"}).backup == BackupSettings()
+    schema = load_schema("scenario")
+    assert schema["properties"]["backup"] == backup_schema()
+    v = jsonschema.Draft202012Validator(schema)
+    v.validate(json.loads(json.dumps(sb.to_dict())))
+    assert list(v.iter_errors(raw | {"backup": {"strategy": "jump"}}))
+    assert list(v.iter_errors(raw | {"backup": {"swing_time": 99}}))
+    assert set(BACKUP_KEYS) == set(schema["properties"]["backup"]["properties"])
+    with pytest.raises(ScenarioError, match="motor model"):
+        load_scenario(raw | {"actuators": "rigid", "gains": {"omega": 7.0}}, d.joint_names, d.point_names(),
+                      tuple(d.support))
+
+
+# ------------------------------------------------------------------ the controllers (symbolic)
+@pytest.fixture(scope="module")
+def h8step():
+    desc = load_description("humanoid8")
+    model = build_model(desc)
+    foot = resolve_swing_foot(desc)
+    return desc, model, foot, step_functions(model, foot)
+
+
+def _v(x):
+    return np.asarray(x, float).ravel()
+
+
+def _params(desc, n, phi0, **kw):
+    lim = np.array([(lk.joint.lower, lk.joint.upper) for lk in desc.links[1:]])
+    om, fo = 7.0, 25.0
+    vals = dict(KP=om**3, KD=3 * om**2, KA=3 * om, w=np.ones(n), w_lam=100.0, KPf=fo**3, KDf=3 * fo**2, KAf=3 * fo,
+                y_l=0.005, y_u=0.295, sw_margin=0.005, f_min=30.0, mu=0.6, phi0=phi0, alpha=40.0, dt=1e-3,
+                q_lo=lim[:, 0], q_hi=lim[:, 1], tau_max=np.full(n, 1e4), lam_q=20.0, k_lam=20.0, beta_min=0.1,
+                sing_tol=1e-12, on=1.0) | kw
+    return np.concatenate([np.broadcast_to(np.asarray(vals[k], float).ravel(), (s,)) for k, s in step_param_layout(n)])
+
+
+def test_swing_controller_applies_its_jerk_and_tracks_the_sole(h8step):
+    desc, model, foot, F = h8step
+    n = desc.n_dof
+    q = np.array([0.2, -0.25, 0.35, -0.9, 1.2, -0.6, -0.4, -0.6])
+    qd = np.array([-0.3, 0.1, 0.2, 0.5, -0.4, 0.2, -0.5, 0.3])
+    tau = _v(model.inverse_dynamics(q, qd, np.zeros(n))) + 3.0
+    x = np.r_[q, qd, tau]
+    qdd = _v(model.forward_dynamics(q, qd, tau))
+    phi, phid, phidd = (_v(a) for a in F["sole_rates"](q, qd, qdd))
+    des = np.zeros(layout_size(step_des_layout(n)))
+    D = split(des, step_des_layout(n))
+    D["q"][:] = q
+    D["phi"][:], D["phid"][:], D["phidd"][:] = phi + [0.01, -0.01, 0.0], phid, phidd
+    ps = _params(desc, n, np.zeros(3), y_l=-10.0, y_u=10.0, f_min=0.0, mu=100.0)  # nothing binds
+    v, lg = F["swing_controller"](x, des, ps)
+    L = split(_v(lg), step_log_layout(n))
+    assert L["need"][0] == 0 and L["phase"][0] == 0
+    v = _v(v)
+    h = 1e-4
+    # the plant with v held: q''' at the sample equals the logged jerk u (central differences of q'')
+    xp, xm = _v(F["plant_step_free"](x, v, h)), _v(F["plant_step_free"](x, v, -h))
+    qdd_p = _v(model.forward_dynamics(xp[:n], xp[n:2 * n], xp[2 * n:]))
+    qdd_m = _v(model.forward_dynamics(xm[:n], xm[n:2 * n], xm[2 * n:]))
+    np.testing.assert_allclose((qdd_p - qdd_m) / (2 * h), L["u"], rtol=1e-5, atol=1e-5 * (1 + np.abs(L["u"]).max()))
+    # the sole's jerk is the commanded one
+    ph2 = [_v(F["sole_rates"](y[:n], y[n:2 * n], a)[2]) for y, a in ((xp, qdd_p), (xm, qdd_m))]
+    jerk = (ph2[0] - ph2[1]) / (2 * h)
+    KP, KD, KA = 25.0**3, 3 * 25.0**2, 75.0
+    cmd = KA * (phidd - phidd) + KD * (phid - phid) + KP * (D["phi"] - phi)
+    np.testing.assert_allclose(jerk, cmd, rtol=1e-4, atol=1e-3 * np.abs(cmd).max())
+
+
+def test_double_support_controller_keeps_the_chain_and_shares_the_load(h8step):
+    desc, model, foot, F = h8step
+    n = desc.n_dof
+    q = np.array([-0.1, -0.28, 0.43, 0.09, 0.23, -0.37, -0.02, -0.2])
+    phi0, J = (np.asarray(a, float) for a in F["sole"](q))
+    phi0 = phi0.ravel()
+    lam0 = np.array([0.0, 200.0, 150.0])
+    tau = _v(model.bias(q, np.zeros(n))) - J.T @ lam0
+    x = np.r_[q, np.zeros(n), tau]
+    des = np.zeros(layout_size(step_des_layout(n)))
+    des[:n] = q
+    ps = _params(desc, n, phi0)
+    lay = step_log_layout(n)
+    first = None
+    for k in range(400):
+        xn, lg = F["ds_closed_loop"](x, des, ps)
+        L = split(_v(lg), lay)
+        if first is None:
+            first = L
+            np.testing.assert_allclose(L["lam"], lam0, rtol=1e-9, atol=1e-6)
+        x = _v(xn)
+    # the chain stays closed, the body at rest, the load moved to the static split (each sole's CoP
+    # at its centre), every foot loaded and inside
+    assert np.abs(_v(F["sole"](x[:n])[0]) - phi0).max() < 1e-9
+    assert np.abs(x[n:2 * n]).max() < 1e-3
+    assert abs(L["lam"][1] - L["lam"][2]) < 1.0
+    assert L["fz_s"][0] > 30 and L["fz_sw"][0] > 30
+    c = _v(model.com(x[:n]))[0]
+    w_c = phi0[0] + 0.15
+    beta = np.clip((c - 0.15) / (w_c - 0.15), 0.1, 0.9)
+    assert L["fz_sw"][0] == pytest.approx(beta * desc.total_mass * desc.gravity, rel=2e-3)
+    assert L["r"][0] == pytest.approx(c, abs=1e-3)
+
+
+# ------------------------------------------------------------------ the hybrid run (slow: a backup build)
+@pytest.fixture(scope="module")
+def backup_build(build_root):
+    from zmpguard.codegen.key import BuildOptions
+    from zmpguard.runtime.library import load_build
+
+    return load_build("humanoid8", build_root, options=BuildOptions(backup="auto"))
+
+
+def _pushed(build, impulse, scenario="one_leg_push"):
+    import dataclasses
+
+    sc = load_scenario(scenario, build.joint_names, build.point_names, build.support)
+    ps = tuple(dataclasses.replace(p, impulse=impulse) if p.point == "shoulder" else p for p in sc.pushes)
+    return dataclasses.replace(sc, pushes=ps).with_backup({"strategy": "step"})
+
+
+@pytest.mark.slow
+def test_backup_step_recovers_a_push_the_one_foot_controller_does_not(backup_build):
+    from zmpguard.runtime.backup import simulate_backup
+
+    sc = _pushed(backup_build, (-45.0, 0.0))
+    res = simulate_backup(backup_build, sc)
+    s = res.summary
+    assert not s["one_foot_recovered"]
+    assert s["backup_at"] is not None and s["touchdown_at"] > s["backup_at"]
+    assert s["step_length"] < -0.3  # a step back, behind the stance heel
+    assert abs(s["impact"]["pitch_deg"]) < 1.0 and s["impact"]["energy_lost"] >= 0
+    assert s["recovered"], s["failure"]
+    assert s["final_speed"] < 0.01 and s["final_error"] < 0.01
+
+
+@pytest.mark.slow
+def test_backup_without_trigger_is_the_one_foot_run(backup_build):
+    from zmpguard.runtime.backup import simulate_backup
+    from zmpguard.runtime.simulate import simulate
+
+    sc = _pushed(backup_build, (-20.0, 0.0))
+    res = simulate_backup(backup_build, sc)
+    one = simulate(backup_build, sc, warn=False)
+    assert res.summary["backup_at"] is None and res.summary["recovered"] == one.summary["recovered"]
+    np.testing.assert_array_equal(res.q, one.q)
