@@ -112,7 +112,7 @@ BACKUP_KEYS = ("backup_at", "touchdown_at", "step_length", "zmp_min", "zmp_max",
 
 def _simulate_backup(build, sc, out, plot, as_json) -> None:
     """``zmpguard simulate`` for a scenario with a ``backup:`` block (zmpguard.runtime.backup)."""
-    from zmpguard.runtime.backup import load_backup_build, simulate_backup
+    from zmpguard.runtime.running.backup import load_backup_build, simulate_backup
 
     bb = load_backup_build(build, sc.backup)
     res = simulate_backup(bb, sc)
@@ -121,7 +121,7 @@ def _simulate_backup(build, sc, out, plot, as_json) -> None:
     if out:
         files.update({k: str(v) for k, v in res.save(out).items()})
     if plot:
-        from zmpguard.runtime.backup_plots import save_backup_figures
+        from zmpguard.runtime.views.backup_plots import save_backup_figures
 
         files.update({f"figure.{k}": str(v) for k, v in save_backup_figures(res, bb.segments, out).items()})
     if as_json:

@@ -314,7 +314,7 @@ class Scenario:
     actuators: str = "motor"
     #: ``gains.omega`` (rad/s) when the gains were given that way (None: explicit KP/KD/KA)
     omega: float | None = None
-    #: the ``backup:`` block (:class:`zmpguard.runtime.backup.BackupSettings`; None: no backup)
+    #: the ``backup:`` block (:class:`zmpguard.runtime.setup.backup_settings.BackupSettings`; None: no backup)
     backup: Any = None
 
     @property
@@ -371,7 +371,7 @@ class Scenario:
     def with_backup(self, backup: Any) -> "Scenario":
         """The same scenario with another ``backup:`` block (a ``BackupSettings``, a mapping such
         as ``{"strategy": "step"}``, or None for none)."""
-        from zmpguard.runtime.backup import BackupSettings, parse_backup
+        from zmpguard.runtime.setup.backup_settings import BackupSettings, parse_backup
 
         return replace(self, backup=backup if isinstance(backup, BackupSettings) or backup is None
                        else parse_backup(backup))
@@ -767,7 +767,7 @@ def _backup(raw: Any, actuators: str) -> Any:
     """The validated ``backup:`` block (None without one); the backup is built for the motor model."""
     if raw is None:
         return None
-    from zmpguard.runtime.backup import parse_backup
+    from zmpguard.runtime.setup.backup_settings import parse_backup
 
     if actuators != "motor":
         raise ScenarioError("the stepping backup is built for the motor model; leave actuators out", "backup")

@@ -45,12 +45,14 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
-from zmpguard.runtime.errors import ScenarioError, SimulationError
+from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.params import split
+from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS, BackupSettings, backup_schema,
+                                                     parse_backup)
 
 __all__ = ["TOUCHDOWN_WINDOW", "FLAT_PITCH_DEG", "BACKUP_KEYS", "backup_schema", "BackupSettings", "parse_backup", "load_backup_build", "simulate_backup", "BackupResult",
            "BACKUP_DEFAULTS", "STILL_SPEED", "plan_landing", "standing_posture", "swing_trajectory"]
@@ -69,112 +71,13 @@ TOUCHDOWN_WINDOW = 0.005
 #: :func:`zmpguard.codegen.double_support.impact_function` is that of the whole sole at once
 FLAT_PITCH_DEG = 1.0
 
-#: the ``backup:`` block, one row per key: (default, allowed range or choices, unit and meaning). The one
-#: source of the settings' defaults, their checks, the JSON schema's block and the README's table.
-BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
-    "strategy": ("step", ("step",), "the backup: put the other foot down"),
-    "foot": ("auto", None, "the stepping foot's link (auto: the one leaf link named *foot other than the stance foot)"),
-    "trigger": ("failure", ("failure", "capture"),
-                "failure: the failure criterion's flag; capture: also the capture point off the stance foot"),
-    "swing_time": (0.35, (0.05, 2.0), "s, from the trigger to the planned touchdown"),
-    "max_step": (0.75, (0.05, 3.0), "m, the largest |step_length| (heel to heel)"),
-    "gap": (0.02, (0.0, 1.0), "m, the least clearance between the soles along x"),
-    "lift": (0.05, (0.0, 0.5), "m, the sole's extra height midway through the swing"),
-    "touchdown_speed": (0.1, (0.0, 2.0), "m/s, the sole's planned downward speed at touchdown"),
-    "capture_offset": (0.2, (0.0, 1.0), "m, the capture point at touchdown this far inside the stepping sole "
-                                        "from its far end"),
-    "plan_iterations": (3, (0, 10), "model rollouts of the swing that refine the landing"),
-    "knee": (0.4, (0.0, 1.5), "rad, the stance knee's flexion in the standing posture"),
-    "step_knee": (0.05, (0.0, 1.5), "rad, the stepping knee's flexion in the standing posture"),
-    "com_share": (0.5, (0.0, 1.0), "the standing posture's CoM this fraction of the way from the stance to the "
-                                   "stepping sole's centre"),
-    "knee_weight": (0.2, (1e-3, 1e3), "the stance knee's weight in the backup's QPs, times the law's"),
-    "leg_weight": (0.05, (1e-3, 1e3), "the stepping leg's weight in the swing's QP"),
-    "foot_omega": (25.0, (0.1, 1e3), "rad/s, the triple pole of the sole's tracking in the swing"),
-    "omega": (7.0, (0.1, 1e3), "rad/s, the triple pole of the posture's tracking in double support"),
-    "swing_omega": (7.0, (0.1, 1e3), "rad/s, the same during the swing"),
-    "margin": (0.005, (0.0, 0.1), "m, each foot's centre of pressure kept this far inside it"),
-    "min_normal_force": (30.0, (0.0, 1e5), "N, the least vertical load of each foot in double support"),
-    "friction": (0.6, (1e-3, 10.0), "the friction coefficient the controllers keep"),
-    "load_rate": (20.0, (0.0, 1e3), "1/s, the rate of the load distribution's nominal"),
-    "baumgarte": (40.0, (0.0, 1e3), "1/s, the closed chain's constraint stabilisation (plant and controller)"),
-}
-#: the defaults of :data:`BACKUP_KEYS`
-BACKUP_DEFAULTS: dict[str, Any] = {k: v[0] for k, v in BACKUP_KEYS.items()}
-
-
-def _settings_class() -> type:
-    fields = [(k, type(v), dataclasses.field(default=v)) for k, v in BACKUP_DEFAULTS.items()]
-
-    def to_dict(self: Any) -> dict[str, Any]:
-        """The block as the scenario file writes it (every key)."""
-        return dataclasses.asdict(self)
-
-    return dataclasses.make_dataclass("BackupSettings", fields, frozen=True, namespace={
-        "to_dict": to_dict, "__doc__": "A scenario's validated ``backup:`` block (keys, defaults and meaning: "
-                                       ":data:`BACKUP_KEYS`)."})
-
-
-BackupSettings = _settings_class()
-BackupSettings.__module__ = __name__  # pickles (process workers) by this module's name
-
-
-def backup_schema() -> dict[str, Any]:
-    """The JSON schema of the ``backup:`` block (``runtime/schemas/scenario.schema.json`` holds it)."""
-    props: dict[str, Any] = {}
-    for k, (d, allowed, doc) in BACKUP_KEYS.items():
-        if isinstance(allowed, tuple) and allowed and isinstance(allowed[0], str):
-            props[k] = {"enum": list(allowed), "default": d, "description": doc}
-        elif allowed is None:
-            props[k] = {"type": "string", "minLength": 1, "default": d, "description": doc}
-        else:
-            props[k] = {"type": "integer" if isinstance(d, int) else "number", "minimum": allowed[0],
-                        "maximum": allowed[1], "default": d, "description": doc}
-    return {"type": ["object", "null"], "additionalProperties": False, "properties": props,
-            "description": "The stepping backup (zmpguard.runtime.backup): when the failure criterion fires, step; "
-                           "every key has a default."}
-
-
-def parse_backup(raw: Any, where: str = "backup") -> Any:
-    """Validate a scenario's ``backup:`` block (None: no backup). Refuses unknown keys, other
-    strategies and numbers out of range in one line naming the key."""
-    if raw is None:
-        return None
-    if not isinstance(raw, Mapping):
-        raise ScenarioError(f"expected a mapping such as {{strategy: step}}, found {type(raw).__name__}", where)
-    bad = sorted(str(k) for k in raw if k not in BACKUP_DEFAULTS)
-    if bad:
-        raise ScenarioError(f"unknown key(s) {', '.join(bad)}; allowed: {', '.join(BACKUP_DEFAULTS)}", where)
-    kw: dict[str, Any] = {}
-    for k, v in raw.items():
-        d, allowed, _doc = BACKUP_KEYS[k]
-        if isinstance(allowed, tuple) and isinstance(allowed[0], str):
-            if v not in allowed:
-                raise ScenarioError(f"unknown {k} {str(v)[:40]!r}; choose {' or '.join(allowed)}", f"{where}.{k}")
-            kw[k] = v
-        elif allowed is None:
-            if not isinstance(v, str) or not v:
-                raise ScenarioError(f"expected a link name or auto, found {str(v)[:40]!r}", f"{where}.{k}")
-            kw[k] = v
-        else:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-                raise ScenarioError(f"expected a number, found {str(v)[:40]!r}", f"{where}.{k}")
-            if isinstance(d, int) and float(v) != int(v):
-                raise ScenarioError(f"expected a whole number, found {v!r}", f"{where}.{k}")
-            lo, hi = allowed
-            if not lo <= float(v) <= hi:
-                raise ScenarioError(f"must be within [{lo:g}, {hi:g}], found {float(v):g}", f"{where}.{k}")
-            kw[k] = int(v) if isinstance(d, int) else float(v)
-    return BackupSettings(**kw)
-
-
 def load_backup_build(build: Any, settings: Any = None) -> Any:
     """The backup build of ``build``'s robot (``BuildOptions(backup=foot)``, its own key; generated
     and compiled once, like any build); ``build`` itself when it already holds the backup."""
     if "swing_controller" in build.function_names:
         return build
     from zmpguard.codegen.key import BuildOptions
-    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.loading.library import load_build
 
     raw = dict(build.manifest.get("options") or {})
     raw.pop("jobs", None)
@@ -414,7 +317,7 @@ def _step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray
 def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None = None) -> BackupResult:
     """Run ``scenario`` as the hybrid system of the module docstring on a backup build
     (:func:`load_backup_build`). ``settings`` default to the scenario's ``backup`` block."""
-    from zmpguard.runtime.simulate import (ZMP_TOL, body_point_indices, simulate)
+    from zmpguard.runtime.running.simulate import (ZMP_TOL, body_point_indices, simulate)
 
     st = settings or getattr(scenario, "backup", None) or BackupSettings()
     t0 = time.perf_counter()
@@ -630,7 +533,7 @@ def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
 
 def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None, t_td: float | None,
              x_land: float, xi_td: float, err_msg: str | None, zmp_tol: float, body: list[int]) -> dict[str, Any]:
-    from zmpguard.runtime.simulate import RECOVERY_TOL
+    from zmpguard.runtime.running.simulate import RECOVERY_TOL
 
     sc = res.scenario
     heel, toe = (float(x) for x in build.support)

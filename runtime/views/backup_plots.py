@@ -1,4 +1,4 @@
-"""Figures of a backup run (:class:`zmpguard.runtime.backup.BackupResult`; matplotlib, ``ax=`` accepted,
+"""Figures of a backup run (:class:`zmpguard.runtime.running.backup.BackupResult`; matplotlib, ``ax=`` accepted,
 the figure returned, nothing shown, the backend never changed).
 
 * :func:`plot_support` — the centres of pressure against time over the support: the stance foot alone
@@ -17,7 +17,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from zmpguard.runtime.figures import figure_and_axes
+from zmpguard.runtime.views.figures import figure_and_axes
 from zmpguard.runtime.files import atomic_write
 
 __all__ = ["plot_support", "plot_step_snapshots", "save_backup_figures"]
@@ -75,7 +75,7 @@ def plot_step_snapshots(res: Any, segments: Sequence[Sequence[int]], *, ax: Axes
                         times: Sequence[float] | None = None) -> Figure:
     """Stick figures at ``times`` (default: the push, the trigger, every 0.1 s of the swing, touchdown,
     then every 0.5 s) in world coordinates, darker with time; soles as thick lines on the ground."""
-    from zmpguard.runtime.plots import draw_robot
+    from zmpguard.runtime.views.plots import draw_robot
 
     fig, ax = figure_and_axes(ax, (9, 4.5))
     s = res.summary
