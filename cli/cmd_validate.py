@@ -44,6 +44,9 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
         validate_spatial_cli(robot, scenario, out, build_dir, as_json)
         return
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    if sc.backup is not None:  # the stepping backup on MuJoCo with both feet free
+        _validate_backup(build, sc, out, as_json)
+        return
     bar = LazyProgress("validating on MuJoCo")
     try:
         res = run(build, sc, engine=engine, margin=margin, progress=bar)
@@ -101,3 +104,30 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
             click.echo(f"{label}: not recovered: {s[name]['failure']}")
     if out:
         click.echo(f"data: {out}")
+
+
+#: the rows of the text table of a backup run on MuJoCo
+_BACKUP_ROWS = ("backup_at", "touchdown_at", "step_length", "touchdown_impulse_Ns", "touchdown_peak_force_N",
+                "max_stance_pitch_deg", "max_stance_lift_mm", "max_step_lift_after_touchdown_mm", "step_slip_mm",
+                "final_error", "recovered")
+
+
+def _validate_backup(build, sc, out, as_json) -> None:
+    """``zmpguard validate`` for a scenario with a ``backup:`` block (zmpguard.runtime.contact.validate_backup)."""
+    import json
+    from pathlib import Path
+
+    from zmpguard.runtime.contact.validate_backup import validate_backup
+    from zmpguard.runtime.files import atomic_write
+    from zmpguard.runtime.running.backup import load_backup_build
+
+    s = validate_backup(load_backup_build(build, sc.backup), sc)
+    s["command"] = command_line()
+    if out:
+        atomic_write(Path(out) / f"{sc.name}_mujoco_backup.json", lambda f: json.dump(s, f, indent=2))
+    if as_json:
+        echo_json(s)
+        return
+    click.echo(f"{sc.name} on {build.robot} in MuJoCo (both feet free), backup: step")
+    click.echo(table({"run": s}, _BACKUP_ROWS))
+    click.echo("run: " + ("recovered" if s["recovered"] else f"not recovered: {s['failure']}"))

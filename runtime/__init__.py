@@ -57,6 +57,7 @@ MOVED: dict[str, str] = {
     "validate_spatial": "contact.validate_spatial",
     "mjcf": "contact.mjcf",
     "mujoco_result": "contact.mujoco_result",
+    "validate_backup": "contact.validate_backup",
     "plots": "views.plots",
     "constraint_plots": "views.constraint_plots",
     "spatial_plots": "views.spatial_plots",

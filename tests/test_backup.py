@@ -153,11 +153,11 @@ def test_double_support_controller_keeps_the_chain_and_shares_the_load(h8step):
 
 # ------------------------------------------------------------------ the hybrid run (slow: a backup build)
 @pytest.fixture(scope="module")
-def backup_build(build_root):
+def backup_build():
     from zmpguard.codegen.key import BuildOptions
     from zmpguard.runtime.library import load_build
 
-    return load_build("humanoid8", build_root, options=BuildOptions(backup="auto"))
+    return load_build("humanoid8", options=BuildOptions(backup="auto"))  # the session's build root, as h8
 
 
 def _pushed(build, impulse, scenario="one_leg_push"):
@@ -193,3 +193,31 @@ def test_backup_without_trigger_is_the_one_foot_run(backup_build):
     one = simulate(backup_build, sc, warn=False)
     assert res.summary["backup_at"] is None and res.summary["recovered"] == one.summary["recovered"]
     np.testing.assert_array_equal(res.q, one.q)
+
+
+def test_mjcf_swing_sole_lies_on_the_heel_toe_line():
+    mujoco = pytest.importorskip("mujoco")
+    from zmpguard.runtime.contact.mjcf import SOLE_HALF_HEIGHT, SWING_SOLE_GEOM, to_mjcf
+
+    desc = load_description("humanoid8")
+    foot = resolve_swing_foot(desc)
+    d = desc.to_dict()
+    plain = to_mjcf(d)
+    assert SWING_SOLE_GEOM not in plain and to_mjcf(d, swing_sole=None) == plain
+    m = mujoco.MjModel.from_xml_string(to_mjcf(d, swing_sole=foot.to_dict()))
+    data = mujoco.MjData(m)
+    model = build_model(desc)
+    q = np.array([0.2, -0.3, 0.3, 0.4, 0.5, -0.4, -0.2, -0.3])
+    adr = [m.joint(j).qposadr[0] for j in desc.joint_names]
+    data.qpos[adr] = q
+    mujoco.mj_kinematics(m, data)
+    g = m.geom(SWING_SOLE_GEOM).id
+    R, c = data.geom_xmat[g].reshape(3, 3), data.geom_xpos[g]
+    hx = m.geom_size[g][0]
+    heel, toe = (_v(model.point(p)(q)) for p in (foot.heel, foot.toe))
+    for sx, want in ((-1, heel), (1, toe)):  # the box's bottom edge ends are the sole's points
+        w = c + R @ np.array([sx * hx, 0.0, -SOLE_HALF_HEIGHT])
+        np.testing.assert_allclose([w[0], w[2]], want, atol=1e-12)
+    # no capsules on the stepping foot: its sole is the box
+    names = [m.geom(i).name for i in range(m.ngeom)]
+    assert not any(nm.startswith(f"{foot.link}:") for nm in names)

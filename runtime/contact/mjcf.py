@@ -36,13 +36,15 @@ from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 from xml.sax.saxutils import quoteattr
 
-__all__ = ["ContactSettings", "to_mjcf", "FOOT_JOINTS", "SOLE_GEOM", "FLOOR_GEOM", "POINT_INERTIA",
+__all__ = ["ContactSettings", "to_mjcf", "FOOT_JOINTS", "SOLE_GEOM", "SWING_SOLE_GEOM", "FLOOR_GEOM", "POINT_INERTIA",
            "SOLE_HALF_WIDTH", "SOLE_HALF_HEIGHT", "LINK_RADIUS"]
 
 #: names of the three joints that free the stance foot in the sagittal plane (qpos order)
 FOOT_JOINTS = ("foot_x", "foot_z", "foot_pitch")
 #: geom names of the stance sole and the floor
 SOLE_GEOM, FLOOR_GEOM = "stance_sole", "floor"
+#: geom name of the stepping foot's sole box (``to_mjcf(..., swing_sole=...)``, the stepping backup)
+SWING_SOLE_GEOM = "swing_sole"
 #: inertia (kg m^2) given to a non-root point mass (MuJoCo needs > 0); far below any tolerance
 POINT_INERTIA = 1e-9
 #: stance sole box: half width (y) and half thickness (z), m
@@ -101,9 +103,12 @@ def _quat_y(angle: float) -> str:
 
 
 def to_mjcf(description: Mapping[str, Any], contact: ContactSettings = ContactSettings(),
-            floor_size: float = 5.0) -> str:
+            floor_size: float = 5.0, swing_sole: Mapping[str, Any] | None = None) -> str:
     """The MJCF text of ``description`` (a description dict, e.g. ``build.description``)
-    free on a floor, with the contact settings ``contact``."""
+    free on a floor, with the contact settings ``contact``. ``swing_sole`` (a backup build's
+    ``manifest["swing_foot"]``: link, heel, toe) gives that link a sole box ``SWING_SOLE_GEOM``
+    from its heel to its toe point, bottom face on their line, in place of its point capsules
+    (the stepping backup lands it flat); None (default): the model is unchanged."""
     links = list(description["links"])
     root = links[0]
     heel, toe = (float(s) for s in description["support"])
@@ -137,7 +142,7 @@ def to_mjcf(description: Mapping[str, Any], contact: ContactSettings = ContactSe
     out.append(f'      <geom name="{SOLE_GEOM}" type="box" size="{_v((toe - heel) / 2, SOLE_HALF_WIDTH, SOLE_HALF_HEIGHT)}" '
                f'pos="{_v((heel + toe) / 2, 0.0, SOLE_HALF_HEIGHT)}"/>')
     for lk in children.get(str(root["name"]), []):
-        _body(lk, children, out, "      ", collide=False)
+        _body(lk, children, out, "      ", collide=False, sole=swing_sole)
     out += ['    </body>', '  </worldbody>', '</mujoco>']
     return "\n".join(out) + "\n"
 
@@ -149,7 +154,7 @@ def _inertial(lk: Mapping[str, Any], iyy: float, ind: str) -> str:
 
 
 def _body(lk: Mapping[str, Any], children: Mapping[str, list], out: list[str], ind: str,
-          collide: bool = True) -> None:
+          collide: bool = True, sole: Mapping[str, Any] | None = None) -> None:
     j = lk["joint"]
     ox, oz = (float(c) for c in j["origin"])
     axis = -1.0 if str(j.get("axis", "y")).strip() in ("-y", "-1") else 1.0
@@ -159,7 +164,13 @@ def _body(lk: Mapping[str, Any], children: Mapping[str, list], out: list[str], i
     out.append(f'{ind}  <joint name={quoteattr(str(j["name"]))} type="hinge" axis="{_v(0.0, axis, 0.0)}" '
                f'range="{_v(lo, hi)}" limited="true"/>')
     out.append(_inertial(lk, float(lk["inertia"]), ind + "  "))
-    for pname, (px, pz) in (lk.get("points") or {}).items() if collide else ():
+    is_sole = sole is not None and str(lk["name"]) == str(sole["link"])
+    if is_sole:
+        (hx, hz), (tx, _tz) = (lk["points"][sole["heel"]], lk["points"][sole["toe"]])
+        out.append(f'{ind}  <geom name="{SWING_SOLE_GEOM}" type="box" '
+                   f'size="{_v((float(tx) - float(hx)) / 2, SOLE_HALF_WIDTH, SOLE_HALF_HEIGHT)}" '
+                   f'pos="{_v((float(hx) + float(tx)) / 2, 0.0, float(hz) + SOLE_HALF_HEIGHT)}"/>')
+    for pname, (px, pz) in (lk.get("points") or {}).items() if collide and not is_sole else ():
         px, pz = float(px), float(pz)
         name = quoteattr(f"{lk['name']}:{pname}")
         if math.hypot(px, pz) < 1e-9:
@@ -168,5 +179,5 @@ def _body(lk: Mapping[str, Any], children: Mapping[str, list], out: list[str], i
             out.append(f'{ind}  <geom name={name} type="capsule" size="{_f(LINK_RADIUS)}" '
                        f'fromto="{_v(0.0, 0.0, 0.0, px, 0.0, pz)}"/>')
     for ch in children.get(str(lk["name"]), []):
-        _body(ch, children, out, ind + "  ")
+        _body(ch, children, out, ind + "  ", sole=sole)
     out.append(f"{ind}</body>")

@@ -100,16 +100,18 @@ class MujocoEngine:
         contact: the contact settings (:class:`~zmpguard.runtime.mjcf.ContactSettings`).
         description: the description to export (default ``build.description``; tests pass a
             modified one to see the model check refuse it).
+        swing_sole: a sole box on the stepping foot (``build.manifest["swing_foot"]`` of a backup
+            build, :func:`~zmpguard.runtime.contact.mjcf.to_mjcf`); None: the one-foot model.
     """
 
     def __init__(self, build: Any, contact: ContactSettings = ContactSettings(),
-                 description: Mapping[str, Any] | None = None) -> None:
+                 description: Mapping[str, Any] | None = None, swing_sole: Mapping[str, Any] | None = None) -> None:
         mj = require_mujoco()
         self.mj = mj
         self.build = build
         self.contact = contact
         self.description = dict(description if description is not None else build.description)
-        self.xml = to_mjcf(self.description, contact)
+        self.xml = to_mjcf(self.description, contact, swing_sole=swing_sole)
         self.model = mj.MjModel.from_xml_string(self.xml)
         self.data = mj.MjData(self.model)
         m = self.model

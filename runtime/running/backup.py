@@ -411,6 +411,10 @@ class _Hybrid:
         self.sw_cl, self.ds_cl = f("swing_closed_loop"), f("ds_closed_loop")
         self.plant, self.ds_plant, self.sole = f("plant_step_free"), f("ds_plant_step"), f("sole")
         qdd0 = _vec(f("forward_dynamics")(x0[:n], x0[n:2 * n], x0[2 * n:]))
+        from zmpguard.runtime.running.simulate import impulse_schedule
+
+        self.pushes = impulse_schedule(build, scenario)  # the scenario's pushes after the trigger
+        self.impulse = f("impulse")
         self.phi, self.phid, self.phidd = (_vec(a) for a in f("sole_rates")(x0[:n], x0[n:2 * n], qdd0))
 
     def _store(self, k: int, L: dict, phase: int, rec: dict | None) -> None:
@@ -436,6 +440,9 @@ class _Hybrid:
         out: dict[str, Any] = {"t_td": None, "k_td": None, "impact": {}, "error": None, "x": x, "xi_after": None}
         for k in range(kb, self.N):
             des[4 * n:] = sw_des[:, k - kb]
+            if k in self.pushes and k > kb:  # a push during the swing: the free body's velocity jump
+                x = x.copy()
+                x[n:2 * n] = _vec(self.impulse(x[:n], x[n:2 * n], self.pushes[k]))
             xn, lg = self.sw_cl(x, des, ps)
             xn = _vec(xn)
             L = split(_vec(lg), self.lay)
@@ -494,6 +501,10 @@ class _Hybrid:
         des = np.zeros(4 * n + 12)
         des[:n] = q_stand
         for k in range(k0, self.N):
+            if k in self.pushes:  # a push in double support: the jump with the sole held (its impulse the ground's)
+                x = x.copy()
+                qd1 = _vec(self.impulse(x[:n], x[n:2 * n], self.pushes[k]))
+                x[n:2 * n] = _vec(self.b.function("touchdown")(x[:n], qd1)[0])
             xn, lg = self.ds_cl(x, des, ps)
             xn = _vec(xn)
             self._store(k, split(_vec(lg), self.lay), 2, rec)

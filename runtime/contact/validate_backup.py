@@ -1,0 +1,227 @@
+"""The stepping backup on real contact: MuJoCo with both feet free (:mod:`zmpguard.runtime.running.backup`).
+
+The robot of :mod:`zmpguard.runtime.contact.mjcf` with a sole box on the stepping foot
+(``swing_sole``): the stance foot free in the sagittal plane, the stepping foot a link like any other,
+both soles colliding with the floor. The controllers are the backup build's compiled ones, driven by
+MuJoCo's measured joint angles and rates, the motor state ``tau' = v - K tau`` integrated exactly
+inside (``v`` held over the control step; MuJoCo gets each sub-step's mean torque):
+
+1. the one-foot controller (:class:`~zmpguard.runtime.running.controller.Controller`) until its
+   failure flag rises at or after the first push (the trigger, ``backup_at``);
+2. the landing planned by the model from the measured state (the same planner as the own plant:
+   :func:`~zmpguard.runtime.running.backup.plan_landing` and the model's swing rollouts), then the
+   swing controller;
+3. touchdown (``touchdown_at``) when the stepping sole first carries load in MuJoCo; from then on
+   the double-support controller, its sole held at the measured pose ``phi(q)`` (stance foot frame)
+   of that instant;
+4. to the end.
+
+Per run: the stance foot's pitch and the heel/toe lift of both soles, the stepping sole's slip after
+touchdown (mm), the touchdown impulse (N s, the stepping sole's normal contact force integrated over
+the first 30 ms) and the largest normal force, each sole's centre of pressure, and the verdict:
+``recovered`` when no link other than the two soles touched the floor, the stance foot never pitched
+past ``TIP_PITCH_DEG``, MuJoCo stayed stable, and at the end both soles lie flat (ends within
+``FLAT_LIFT`` of the floor), the joints are still (``STILL_SPEED``) and in the standing posture
+(``RECOVERY_TOL``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SWING_SOLE_GEOM, ContactSettings
+from zmpguard.runtime.contact.validate import FLAT_LIFT, TIP_PITCH_DEG, MujocoEngine
+from zmpguard.runtime.params import split
+from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, _Hybrid, _sole_len, _step_params, _vec,
+                                             plan_landing, standing_posture, swing_trajectory)
+from zmpguard.runtime.running.controller import Controller, motor_constants
+from zmpguard.runtime.running.simulate import RECOVERY_TOL
+
+__all__ = ["validate_backup", "TOUCHDOWN_IMPULSE_WINDOW"]
+
+#: the touchdown impulse is the stepping sole's normal force integrated over this (s) from first contact
+TOUCHDOWN_IMPULSE_WINDOW = 0.03
+
+
+def _mean_torque(tau0: np.ndarray, v: np.ndarray, K: np.ndarray, s0: float, s1: float) -> np.ndarray:
+    """Mean over [s0, s1] of ``tau(s) = v/K + (tau0 - v/K) exp(-K s)`` (N m)."""
+    a = v / K
+    return a + (tau0 - a) * (np.exp(-K * s0) - np.exp(-K * s1)) / (K * (s1 - s0))
+
+
+def validate_backup(build: Any, scenario: Any, settings: Any = None,
+                    contact: ContactSettings | None = None) -> dict[str, Any]:
+    """Run ``scenario`` with the stepping backup on MuJoCo (module docstring); returns the summary."""
+    st = settings or scenario.backup or BackupSettings()
+    contact = contact or ContactSettings(friction=scenario.friction)
+    eng = MujocoEngine(build, contact, swing_sole=build.manifest["swing_foot"])
+    mj, m, d = eng.mj, eng.model, eng.data
+    n, N, dt = build.n, scenario.n_steps, scenario.dt
+    h = float(m.opt.timestep)
+    S = int(round(dt / h))
+    K = motor_constants(build)
+    sw_geom, floor, sole_geom = m.geom(SWING_SOLE_GEOM).id, m.geom(FLOOR_GEOM).id, m.geom(SOLE_GEOM).id
+    sw_body = int(m.geom_bodyid[sw_geom])
+    L = _sole_len(build)
+    sfp = build.manifest["swing_foot"]
+    lk = next(x for x in build.description["links"] if x["name"] == sfp["link"])
+    hx, hz = (float(c) for c in lk["points"][sfp["heel"]])
+    eng.place(scenario.start)
+    ctl = Controller(build, scenario, record=False)
+    ctl.reset(scenario.start)
+    pulses = []
+    for p in scenario.pushes:
+        k0, mm = p.steps(dt)
+        pulses.append((k0, mm, p.point, np.asarray(p.impulse, float) / (mm * dt)))
+    p0 = min((p.t for p in scenario.pushes), default=0.0)
+    lay = [(str(a), int(b)) for a, b in build.manifest["layouts"]["step_log"]]
+    i_fail = sum(sz for nm, sz in build.log_layout[:[nm for nm, _ in build.log_layout].index("fail")])
+    f_sw, f_ds = build.function("swing_controller"), build.function("ds_controller")
+    sole_fn = build.function("sole")
+    phase, tau = 0, None
+    t_b = t_td = None
+    x_land = q_stand = None
+    ps = des = sw_des = None
+    kb = 0
+    pitch, lift_s, lift_w, slip, fz_w = (np.full(N + 1, np.nan) for _ in range(5))
+    other_at = None
+    imp_td, fmax_td = 0.0, 0.0
+    x_td_world = None
+    t0 = time.perf_counter()
+    diverged_at = None
+    for k in range(N):
+        t = k * dt
+        q, qd = d.qpos[eng.qadr].copy(), d.qvel[eng.vadr].copy()
+        xf, zf, th = eng.foot()
+        pitch[k] = abs(math.degrees(th))
+        hzw, tzw = eng.end_heights()
+        lift_s[k] = max(hzw, tzw, 0.0)
+        # the stepping sole's ends in the world (its body pose)
+        R = d.xmat[sw_body].reshape(3, 3)
+        ends = [d.xpos[sw_body] + R @ np.array([x_, 0.0, hz]) for x_ in (hx, hx + L)]
+        lift_w[k] = max(ends[0][2], ends[1][2], 0.0)
+        # contacts: the stepping sole's normal force, any other link on the floor
+        f6 = np.zeros(6)
+        fz = 0.0
+        for i in range(d.ncon):
+            con = d.contact[i]
+            g = {int(con.geom1), int(con.geom2)}
+            if floor not in g:
+                continue
+            if sw_geom in g:
+                mj.mj_contactForce(m, d, i, f6)
+                fz += f6[0]
+            elif sole_geom not in g and other_at is None and t >= 0:
+                other_at = t
+        fz_w[k] = fz
+        if phase == 0:
+            v = None
+            ctl.step_v(t, q, qd)
+            if t >= p0 - 1e-12 and ctl._log[i_fail] > 0.5:
+                phase, t_b, kb = 1, t, k
+                tau = ctl.tau.copy()
+                x0 = np.r_[q, qd, tau]
+                run = _Hybrid(build, scenario, st, k, x0)
+                lg = split(_vec(f_sw(x0, np.zeros(4 * n + 12), _step_params(build, scenario, st, np.zeros(3),
+                                                                               swing=True))[1]), lay)
+                x_land, q_stand, _ = plan_landing(build, st, float(lg["xi"][0]), float(lg["omega0"][0]), q,
+                                                  *scenario.admissible)
+                for _ in range(st.plan_iterations):
+                    out = run.swing(x_land, q_stand)
+                    if out["t_td"] is None:
+                        break
+                    back = x_land < build.support[0]
+                    nxt = out["xi_after"] - st.capture_offset if back else out["xi_after"] + st.capture_offset - L
+                    nxt = min(max(nxt, build.support[0] - st.max_step), build.support[0] - st.gap - L) if back \
+                        else max(min(nxt, build.support[0] + st.max_step), build.support[1] + st.gap)
+                    qn, err = standing_posture(build, q_stand, np.array([nxt, 0.0, 0.0]), st.knee, st.step_knee,
+                                               st.com_share)
+                    if err > 1e-6 or abs(nxt - x_land) < 1e-3:
+                        break
+                    x_land, q_stand = nxt, qn
+                tt = np.arange(N - k + 1) * dt
+                sw_des = swing_trajectory(tt, st.swing_time, run.phi, run.phid, run.phidd, x_land,
+                                          st.touchdown_speed, st.lift)
+                ps = _step_params(build, scenario, st, np.array([x_land, 0.0, 0.0]), swing=True)
+                des = np.zeros(4 * n + 12)
+                des[:n] = q_stand
+        if phase == 1 and fz > 1e-6:  # touchdown: the stepping sole carries load
+            phase, t_td = 2, t
+            phi0 = _vec(sole_fn(q)[0])
+            q_stand, _err = standing_posture(build, q_stand, phi0, st.knee, st.step_knee, st.com_share)
+            ps = _step_params(build, scenario, st, phi0)
+            des = np.zeros(4 * n + 12)
+            des[:n] = q_stand
+            x_td_world = (ends[0][0], ends[0][2])
+        if phase >= 1:
+            if phase == 1:
+                des[4 * n:] = sw_des[:, k - kb]
+                v, _lg = f_sw(np.r_[q, qd, tau], des, ps)
+            else:
+                v, _lg = f_ds(np.r_[q, qd, tau], des, ps)
+            v = _vec(v)
+        if t_td is not None:
+            slip[k] = abs(ends[0][0] - x_td_world[0])
+            if t - t_td < TOUCHDOWN_IMPULSE_WINDOW:
+                imp_td += fz * dt
+                fmax_td = max(fmax_td, fz)
+        active = [(pt, F) for (k0, mm, pt, F) in pulses if k0 <= k < k0 + mm]
+        for j in range(S):
+            d.qfrc_applied[:] = 0.0
+            d.qfrc_applied[eng.vadr] = ctl.torque(j * h, (j + 1) * h) if v is None else \
+                _mean_torque(tau, v, K, j * h, (j + 1) * h)
+            if active:
+                mj.mj_kinematics(m, d)
+                for pt, F in active:
+                    eng.apply_force(pt, F)
+            mj.mj_step(m, d)
+        if v is not None:  # the motor state, exactly, with v held
+            tau = v / K + (tau - v / K) * np.exp(-K * dt)
+        if not np.all(np.isfinite(d.qpos)) or d.warning[int(mj.mjtWarning.mjWARN_BADQACC)].number > 0:
+            diverged_at = float((k + 1) * dt)
+            break
+        if pitch[k] > 15.0:
+            break
+    K_end = k + 1
+    q, qd = d.qpos[eng.qadr], d.qvel[eng.vadr]
+    final = q_stand if q_stand is not None else scenario.trajectory.final
+    final_error = float(np.max(np.abs(q - final)))
+    final_speed = float(np.max(np.abs(qd)))
+    hzw, tzw = eng.end_heights()
+    R = d.xmat[sw_body].reshape(3, 3)
+    ends = [d.xpos[sw_body] + R @ np.array([x_, 0.0, hz]) for x_ in (hx, hx + L)]
+    flat = max(hzw, tzw) < FLAT_LIFT and (t_td is None or max(ends[0][2], ends[1][2]) < FLAT_LIFT)
+    tipped = bool(np.nanmax(pitch[:K_end]) > TIP_PITCH_DEG)
+    reasons = []
+    if diverged_at is not None:
+        reasons.append(f"MuJoCo diverged at t = {diverged_at:.3f} s")
+    if tipped:
+        reasons.append(f"the stance foot tipped (pitch > {TIP_PITCH_DEG:g} deg) at t = "
+                       f"{float(np.flatnonzero(pitch > TIP_PITCH_DEG)[0]) * dt:.3f} s")
+    if other_at is not None:
+        reasons.append(f"a link other than the soles touched the floor at t = {other_at:.3f} s")
+    if not reasons and not flat:
+        reasons.append("a sole is not flat on the floor at the end")
+    if not reasons and final_error >= RECOVERY_TOL:
+        reasons.append(f"final posture error {final_error:.3g} rad >= {RECOVERY_TOL} rad")
+    if not reasons and final_speed >= STILL_SPEED:
+        reasons.append(f"not standing still at the end (joint speed {final_speed:.3g} rad/s)")
+    ds = np.arange(N + 1) * dt >= (t_td if t_td is not None else np.inf)
+    return {
+        "engine": "mujoco", "scenario": scenario.name, "backup_at": t_b, "touchdown_at": t_td,
+        "step_length": float(x_td_world[0] - xf - build.support[0]) if x_td_world is not None else None,
+        "planned_landing": x_land, "touchdown_impulse_Ns": imp_td, "touchdown_peak_force_N": fmax_td,
+        "max_stance_pitch_deg": float(np.nanmax(pitch[:K_end])),
+        "max_stance_lift_mm": float(np.nanmax(lift_s[:K_end])) * 1e3,
+        "max_step_lift_after_touchdown_mm": float(np.nanmax(lift_w[:K_end][ds[:K_end]])) * 1e3 if ds[:K_end].any()
+        else None,
+        "step_slip_mm": float(np.nanmax(slip[:K_end])) * 1e3 if np.isfinite(slip[:K_end]).any() else None,
+        "final_error": final_error, "final_speed": final_speed, "both_feet_flat": bool(flat and t_td is not None),
+        "recovered": not reasons and (t_td is not None or t_b is None), "failure": reasons[0] if reasons else
+        (None if t_td is not None or t_b is None else "no touchdown"), "wall_s": time.perf_counter() - t0,
+        "contact": contact.to_dict(),
+    }
