@@ -77,13 +77,16 @@ def import_from_options(urdf: str, stance_link: str, keep: str | None, lock: str
               help="With --spatial: support polygon vertices (m, sole frame; default: the stance link's boxes).")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), required=True,
               help="The YAML description to write.")
+@click.option("--force", is_flag=True, help="Overwrite an existing -o file.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def import_cmd(urdf, stance_link, keep, lock, ground_z, points, motor_K, fix_inertia, axis_tolerance, support,
-               spatial, support_polygon, output, as_json) -> None:
+               spatial, support_polygon, output, force, as_json) -> None:
     """Reduce the 3-D URDF to its sagittal model about --stance-link (or, with --spatial,
     its 3-D model re-rooted there) and write it as YAML."""
     from zmpguard.runtime.errors import DescriptionError
-    from zmpguard.runtime.files import atomic_write_text
+    from zmpguard.runtime.files import atomic_write_text, check_new_target
+
+    check_new_target(output, force, "-o")  # before the import's work: a bad target fails at once
 
     if not stance_link:
         raise DescriptionError("give --stance-link LINK (the sole the robot stands on)", field="--stance-link")

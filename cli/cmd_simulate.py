@@ -74,20 +74,23 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
     finally:
         bar.close()
     res.provenance["command"] = command_line()
-    files: dict[str, str] = {}
-    if out:
-        files.update({k: str(v) for k, v in res.save(out).items()})
-    if animate:
-        from zmpguard.cli.cmd_animate import write_animation
+    from zmpguard.runtime.files import publish_together
 
-        a = write_animation([res], Path(files["npz"]).with_suffix(".gif"), quiet=as_json)
-        files["animation"] = str(a.path)
-        if not as_json:
-            click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, {a.seconds:.1f} s)")
-    if plot:
-        from zmpguard.runtime.plots import save_figures
+    with publish_together():  # the data, figures and animation appear together or not at all
+        files: dict[str, str] = {}
+        if out:
+            files.update({k: str(v) for k, v in res.save(out).items()})
+        if animate:
+            from zmpguard.cli.cmd_animate import write_animation
 
-        files.update({f"figure.{k}": str(v) for k, v in save_figures(res, build.segments, out).items()})
+            a = write_animation([res], Path(files["npz"]).with_suffix(".gif"), quiet=as_json)
+            files["animation"] = str(a.path)
+            if not as_json:
+                click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, {a.seconds:.1f} s)")
+        if plot:
+            from zmpguard.runtime.plots import save_figures
+
+            files.update({f"figure.{k}": str(v) for k, v in save_figures(res, build.segments, out).items()})
     if as_json:
         echo_json({**res.summary, "files": files} if files else res.summary)
         return

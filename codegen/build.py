@@ -429,6 +429,7 @@ def generate(
     instructions: dict[str, int] = {}
     info: dict[str, Any] = {}
     prepared: dict[str, ca.Function] = {}
+    casadi_sha: dict[str, str] = {}  # every file the runtime may load is hashed in the manifest
     for name, f in funcs.items():
         g = _prepare(name, f, options.cse)
         prepared[name] = g
@@ -437,12 +438,14 @@ def generate(
         except RuntimeError:
             instructions[name] = 0
         g.save(str(cas / f"{name}.casadi"))
+        casadi_sha[name] = sha256_file(cas / f"{name}.casadi")
         info[name] = _io_info(g)
     interpreted: dict[str, Any] = {}
     for name, f in interpreted_functions(model, options.actuators).items():
         if name in funcs:
             raise BuildError(f"interpreted function {name!r} clashes with an exported function; rename it")
         f.save(str(cas / f"{name}.casadi"))
+        casadi_sha[name] = sha256_file(cas / f"{name}.casadi")
         interpreted[name] = _io_info(f)
     # One translation unit per large function, small ones packed together (fewer
     # compiler start-ups); units compile in parallel, largest first.
@@ -542,6 +545,7 @@ def generate(
         "actuators": options.actuators,
         "functions": info,
         "interpreted": interpreted,
+        "casadi_sha256": casadi_sha,
         "instructions": instructions,
         "rollouts": {nm: {"nx": nx, "np": npr} for nm, (nx, npr) in ro_dims.items()},
         "rollout_names": list(ro_dims),
@@ -681,11 +685,27 @@ def key_lock(root: Path, name: str, say: Callable[[str], None] | None = None) ->
         yield
         return
     lock_dir = root / LOCK_DIR
+    nofollow = getattr(os, "O_NOFOLLOW", 0)
     try:
         lock_dir.mkdir(exist_ok=True)
-        fd = os.open(lock_dir / f"{name}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        # never through a link: a planted symlink (the folder or the file) would make the
+        # builder create or truncate a file at its target
+        dfd = os.open(lock_dir, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | nofollow)
     except OSError as exc:
+        if lock_dir.is_symlink():
+            raise BuildError(f"the lock folder {lock_dir} is a symbolic link; fix: remove it (zmpguard "
+                             "opens its locks only inside the build root)") from None
         raise _unwritable(root, exc) from None
+    try:
+        fd = os.open(f"{name}.lock", os.O_RDWR | os.O_CREAT | nofollow | getattr(os, "O_CLOEXEC", 0), 0o666,
+                     dir_fd=dfd)
+    except OSError as exc:
+        if os.path.islink(lock_dir / f"{name}.lock"):
+            raise BuildError(f"the lock file {lock_dir / f'{name}.lock'} is a symbolic link; fix: remove it "
+                             "(zmpguard never opens a lock through a link)") from None
+        raise _unwritable(root, exc) from None
+    finally:
+        os.close(dfd)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -708,7 +728,7 @@ def _publish(tmp: Path, final: Path, force: bool, require_library: bool) -> tupl
             os.rename(tmp, final)
             return final, True
         except OSError:
-            if not final.exists():
+            if not final.exists() and not final.is_symlink():
                 raise
         theirs = _valid(final, require_library)
         if theirs is not None and not force:
@@ -721,7 +741,10 @@ def _publish(tmp: Path, final: Path, force: bool, require_library: bool) -> tupl
             os.rename(final, trash)
         except OSError:
             continue  # someone else moved or replaced it; retry
-        shutil.rmtree(trash, ignore_errors=True)
+        if trash.is_symlink():  # a link moved aside: remove the link, never its target
+            trash.unlink(missing_ok=True)
+        else:
+            shutil.rmtree(trash, ignore_errors=True)
         force = False
     raise BuildError(f"could not publish {tmp} as {final} (concurrent replacements); retry the build")
 
@@ -773,6 +796,10 @@ def build(
     except OSError as exc:
         raise _unwritable(root, exc) from None
     with key_lock(root, final.name, say):
+        if final.is_symlink() and (force or _valid(final, require_library) is None):
+            raise BuildError(f"the build path {final} is a symbolic link (to {os.readlink(final)}) that "
+                             f"{'would be replaced' if force else 'holds no valid build'}; fix: remove the link, "
+                             "or point --build-dir (ZMPGUARD_BUILD_DIR) at the folder it names")
         if final.exists():
             m = _valid(final, require_library)
             if m is not None and not force:

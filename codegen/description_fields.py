@@ -144,10 +144,11 @@ def top_fields(top: Mapping[str, Any]) -> tuple[str, str, float]:
     ``gravity`` (m/s^2, > 0, acting along -z) defaults to 9.81; ``description`` is
     free text of at most 10,000 characters.
     """
-    robot = inputs.check_name(required(top, "name", ""), "name", DescriptionError, what="robot name")
-    description = top.get("description", "") or ""
+    robot = inputs.plain_stem(required(top, "name", ""), "name", DescriptionError, what="robot name")
+    description = top.get("description")
+    description = "" if description is None else description  # `description: []` is not text
     if not isinstance(description, str):
-        raise DescriptionError("expected text", field="description")
+        raise DescriptionError(f"expected text, found {inputs.excerpt(description)}", field="description")
     if len(description) > 10_000:
         raise DescriptionError(f"{len(description):,} characters; at most 10,000", field="description")
     gravity = number(top.get("gravity", 9.81), "gravity", MAX_GRAVITY, "m/s^2")

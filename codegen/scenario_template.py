@@ -304,13 +304,15 @@ def write_template(robot: str, out: str, com_x: float | None = None, joint: str 
     from pathlib import Path
 
     from zmpguard.codegen.description import load_description
-    from zmpguard.runtime.files import atomic_write
+    from zmpguard.runtime.files import atomic_write, check_new_target
+    from zmpguard.runtime.inputs import safe_stem
 
+    check_new_target(out, force, "-o")  # refused before any work
     desc = load_description(robot, support=support)
-    text = scenario_template(desc, com_x=com_x, joint=joint, name=Path(out).stem or None)
+    # the scenario's name becomes a file stem: a plain one, whatever the file is called
+    text = scenario_template(desc, com_x=com_x, joint=joint, name=safe_stem(Path(out).stem, "scenario"))
     path = Path(out)
-    if path.exists() and not force:
-        raise ScenarioError(f"{path} exists; pass --force to overwrite it", "out")
+    check_new_target(path, force, "-o")  # a regular file or a new name; an existing one only with --force
     atomic_write(path, lambda f: f.write(text))
     q = find_com_posture(desc, com_x, joint=joint)
     return {"path": str(path), "robot": desc.name, "com_x": float(center_of_mass(desc, np.round(q, 6))[0]),

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 from zmpguard.runtime.scenario import Scenario
-from zmpguard.runtime.files import atomic_write
+from zmpguard.runtime.files import atomic_write, publish_together, staged
 from zmpguard.runtime.simulate import SimulationResult, simulate
 
 if TYPE_CHECKING:  # pragma: no cover - annotations only
@@ -79,29 +79,30 @@ def run_comparison(
     if command:
         for res in (with_ic, without_ic):
             res.provenance["command"] = command
-    files: dict[str, Path] = {}
-    for res, stem in ((with_ic, f"{scenario.name}_invariance"), (without_ic, f"{scenario.name}_nominal")):
-        for kind, path in res.save(out, stem).items():
-            files[f"{stem}.{kind}"] = path
-    for name, path in save_figures(with_ic, build.segments, out, reference=without_ic, stem=scenario.name).items():
-        files[f"figure.{name}"] = path
-    result = DemoResult(with_ic, without_ic, files)
-    path = out / "comparison.json"
-    atomic_write(path, lambda f: json.dump(result.comparison, f, indent=2))
-    files["comparison"] = path
-    gif = None
-    if animate:
-        from zmpguard.runtime.animate import animate as render
+    with publish_together():  # every file of the demo, or none (a full disk halfway publishes nothing)
+        files: dict[str, Path] = {}
+        for res, stem in ((with_ic, f"{scenario.name}_invariance"), (without_ic, f"{scenario.name}_nominal")):
+            for kind, path in res.save(out, stem).items():
+                files[f"{stem}.{kind}"] = path
+        for name, path in save_figures(with_ic, build.segments, out, reference=without_ic, stem=scenario.name).items():
+            files[f"figure.{name}"] = path
+        result = DemoResult(with_ic, without_ic, files)
+        path = out / "comparison.json"
+        atomic_write(path, lambda f: json.dump(result.comparison, f, indent=2))
+        files["comparison"] = path
+        gif = None
+        if animate:
+            from zmpguard.runtime.animate import animate as render
 
-        anim = render([with_ic, without_ic], out / f"{scenario.name}.gif", progress=frame_progress)
-        files["animation"] = anim.path
-        result.renders["animation"] = anim
-        gif = anim.path.read_bytes()
-    if report:
-        from zmpguard.runtime.report import write_report
+            anim = render([with_ic, without_ic], out / f"{scenario.name}.gif", progress=frame_progress)
+            files["animation"] = anim.path
+            result.renders["animation"] = anim
+            gif = staged(anim.path).read_bytes()  # published with the rest, below
+        if report:
+            from zmpguard.runtime.report import write_report
 
-        rep = write_report([with_ic, without_ic], out / f"{scenario.name}_report.html", command=command,
-                           animation=gif, progress=frame_progress)
-        files["report"] = rep.path
-        result.renders["report"] = rep
+            rep = write_report([with_ic, without_ic], out / f"{scenario.name}_report.html", command=command,
+                               animation=gif, progress=frame_progress)
+            files["report"] = rep.path
+            result.renders["report"] = rep
     return result

@@ -79,6 +79,10 @@ __all__ = [
     "number",
     "check_text",
     "check_name",
+    "plain_stem",
+    "safe_stem",
+    "BIDI_CONTROLS",
+    "neutralise_bidi",
     "check_source",
     "load_yaml_source",
 ]
@@ -570,6 +574,39 @@ def check_name(value: Any, where: str, error: ErrorClass = DescriptionError, wha
         raise error(f"{what} {excerpt(value)} may hold only ASCII letters, digits, '_', '-' and '.', and may "
                     "not start with '-'", field=where)
     return value
+
+
+def plain_stem(value: Any, where: str, error: ErrorClass = DescriptionError, what: str = "name") -> str:
+    """A name that becomes part of a file name (a scenario's ``name``, a robot's): a
+    :func:`check_name` name that is not ``.`` or ``..``, so that ``<out>/<name>_x.npz``
+    stays inside ``<out>`` whatever the name says (no ``/``, no absolute path, no NUL,
+    no bidirectional controls, no matplotlib mathtext ``$``)."""
+    name = check_name(value, where, error, what)
+    if name.strip(".") == "":
+        raise error(f"{what} {excerpt(value)} is not a plain name; use letters, digits, '_', '-' or '.'",
+                    field=where)
+    return name
+
+
+def safe_stem(text: str, fallback: str = "run") -> str:
+    """A plain file stem made from any ``text`` (a file's stem, a derived name): every
+    character outside ``[A-Za-z0-9_.-]`` becomes ``_``, a leading ``-`` or ``.`` is
+    dropped and the result is cut to :data:`MAX_NAME_LENGTH`; ``fallback`` when nothing
+    is left."""
+    stem = re.sub(r"[^A-Za-z0-9_.\-]", "_", str(text)).lstrip("-.")[:MAX_NAME_LENGTH]
+    return stem if stem.strip("._") else fallback
+
+
+#: the Unicode bidirectional controls (embeddings, overrides, isolates, marks) that make
+#: text display in another order than it is stored (the "Trojan Source" characters)
+BIDI_CONTROLS = "\u061c\u200e\u200f\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069"
+_BIDI_RE = re.compile(f"[{BIDI_CONTROLS}]")
+
+
+def neutralise_bidi(text: str) -> str:
+    """``text`` with every bidirectional control shown as its code (``<U+202E>``), so
+    what a page or a terminal shows is what the text holds."""
+    return _BIDI_RE.sub(lambda m: f"<U+{ord(m.group()):04X}>", str(text))
 
 
 # ------------------------------------------------------------------- sources

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import hashlib
 import logging
 import math
 import os
@@ -31,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from zmpguard.runtime.errors import CompilerNotFoundError, LibraryError, SimulationError
+from zmpguard.runtime.inputs import excerpt, read_bytes
 from zmpguard.runtime.manifest import (
     MANIFEST_FORMAT,
     TEMP_PREFIX,
@@ -70,6 +72,10 @@ log = logging.getLogger(__name__)
 #: library (humanoid8, this code base), used in the fallback warning
 INTERPRETER_SLOWDOWN = ("roughly 10-15x slower than the compiled library (humanoid8: about 22-29 us "
                         "instead of 2 us per closed-loop step)")
+
+#: the largest serialized function read (bytes): humanoid8's largest ``.casadi`` is a few MB;
+#: the bound keeps a planted file from filling memory before its hash is refused
+MAX_SERIALIZED_BYTES = 512 * 1024 * 1024
 
 _STATUS = {
     0: "ok", 1: "the state became non-finite", 2: "a CasADi function returned an error",
@@ -402,7 +408,7 @@ class Build:
         interpreted = self.manifest.get("interpreted") or {}
         if name in interpreted:
             # analysis-only: serialized, evaluated by the CasADi interpreter
-            cf = ca.Function.load(str(self.path / "casadi" / f"{name}.casadi"))
+            cf = self._load_serialized(name)
             f = BuildFunction(name, cf, "interpreter")
             self._functions[name] = f
             return f
@@ -411,10 +417,36 @@ class Build:
         if self.backend == "compiled":
             cf = ca.external(name, str(self._lib_path))
         else:
-            cf = ca.Function.load(str(self.path / "casadi" / f"{name}.casadi"))
+            cf = self._load_serialized(name)
         f = BuildFunction(name, cf, self.backend)
         self._functions[name] = f
         return f
+
+    def _load_serialized(self, name: str) -> ca.Function:
+        """``casadi/<name>.casadi``, read once, checked against the manifest's sha256 and
+        deserialized from the bytes that were checked (a ``.casadi`` can hold
+        ``casadi.external`` and so load any library: nothing unhashed is ever loaded)."""
+        path = self.path / "casadi" / f"{name}.casadi"
+        fix = fix_hint(self.path, self.manifest)
+        want = (self.manifest.get("casadi_sha256") or {}).get(name)
+        try:
+            data = read_bytes(path, MAX_SERIALIZED_BYTES, LibraryError, what="serialized CasADi function")
+        except LibraryError as exc:
+            raise LibraryError(f"{self.path}: {exc}", path=self.path, fix=fix) from None
+        digest = hashlib.sha256(data).hexdigest()
+        if digest != want:
+            raise LibraryError(f"{self.path}: casadi/{name}.casadi is corrupt or was modified (sha256 "
+                               f"{digest[:12]}... differs from the manifest's {str(want)[:12]}...); nothing "
+                               "was loaded", path=self.path, fix=fix)
+        try:
+            cf = ca.StringDeserializer(data.decode("ascii")).unpack()
+        except (RuntimeError, UnicodeDecodeError, ValueError) as exc:
+            raise LibraryError(f"{self.path}: casadi/{name}.casadi cannot be read "
+                               f"({excerpt(str(exc).splitlines()[-1] if str(exc) else exc, 120)})",
+                               path=self.path, fix=fix) from None
+        if not isinstance(cf, ca.Function):
+            raise LibraryError(f"{self.path}: casadi/{name}.casadi holds no CasADi function", path=self.path, fix=fix)
+        return cf
 
     def pack(self, layout: str, values: Mapping[str, Any]) -> np.ndarray:
         """Pack ``values`` (name -> scalar or array) by ``layout`` (``"param"``

@@ -217,6 +217,10 @@ def check_manifest(path: "str | os.PathLike[str]", m: Mapping[str, Any]) -> None
     need("interpreted", isinstance(interp, dict) and all(isinstance(k, str) and _FUNC.fullmatch(k) and _io(v)
                                                          for k, v in interp.items()),
          "a dict of function name -> {inputs, outputs}")
+    hashes = m.get("casadi_sha256")
+    need("casadi_sha256", isinstance(hashes, dict) and all(
+        isinstance(hashes.get(k), str) and bool(_SHA.fullmatch(hashes[k])) for k in [*funcs, *interp]),  # type: ignore[list-item]
+        "the sha256 of every casadi/<name>.casadi file (builds of an older zmpguard lack it: regenerate)")
     names = m.get("rollout_names", [])
     rolls = m.get("rollouts", {})
     need("rollout_names", _str_list(names) and all(r in funcs for r in names),  # type: ignore[operator]

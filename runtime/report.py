@@ -40,6 +40,7 @@ import json
 import logging
 import os
 import platform
+import shlex
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +52,7 @@ from matplotlib.figure import Figure
 
 from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.files import atomic_write_text
+from zmpguard.runtime.inputs import neutralise_bidi
 from zmpguard.runtime.runinfo import active_constraints, is_mujoco, not_physical_from, notes, robot_info, verdict
 from zmpguard.runtime.simulate import SimulationResult
 
@@ -170,8 +172,9 @@ class Report:
 
 
 def _e(x: Any) -> str:
-    """HTML-escape anything shown on the page."""
-    return html.escape(str(x), quote=True)
+    """HTML-escape anything shown on the page, bidirectional controls shown as their codes
+    (so a name cannot display in another order than it reads)."""
+    return html.escape(neutralise_bidi(str(x)), quote=True)
 
 
 def page(title: str, subtitle: str, sections: Sequence[tuple[str, str, str]]) -> str:
@@ -457,6 +460,7 @@ def _reproduce_section(runs: Sequence[SimulationResult], command: str | None, an
         rows.append(f"<tr><td>{_e(_title(r))}</td><td>{_e(r.provenance.get('zmpguard', 'unknown'))}</td>"
                     f"<td><code>{_e(made) if made else '— (made from Python)'}</code></td></tr>")
     info = robot_info(runs[0])
+    q = shlex.quote  # every name below came from a file: one shell word each, whatever it holds
     robot = f"{info.name}.yaml" if runs[0].description else info.name
     recipe = [f"# save the robot description ({robot}) and the scenario(s) from the sections above"
               if runs[0].description else "# save the scenario(s) from the section above"]
@@ -466,15 +470,17 @@ def _reproduce_section(runs: Sequence[SimulationResult], command: str | None, an
         if is_mujoco(r):
             # validate runs both laws of its scenario at once
             if name not in validated:
-                recipe.append(f"zmpguard validate {robot} --scenario {name} --out out --animate")
+                recipe.append(f"zmpguard validate {q(robot)} --scenario {q(name)} --out out --animate")
                 validated.add(name)
             continue
-        flag = " --no-invariance" if not r.invariance else f" --law {r.scenario.controller.law}"
-        recipe.append(f"zmpguard simulate {robot} --scenario {name}{flag} --switching "
-                      f"{r.scenario.controller.switching} --out out")
-    stems = " ".join(f"out/{r.scenario.name}_{'mujoco_' if is_mujoco(r) else ''}"
-                     f"{'invariance' if r.invariance else 'nominal'}.npz" for r in runs)
+        flag = " --no-invariance" if not r.invariance else f" --law {q(r.scenario.controller.law)}"
+        recipe.append(f"zmpguard simulate {q(robot)} --scenario {q(name)}{flag} --switching "
+                      f"{q(r.scenario.controller.switching)} --out out")
+    stems = " ".join(q(f"out/{r.scenario.name}_{'mujoco_' if is_mujoco(r) else ''}"
+                       f"{'invariance' if r.invariance else 'nominal'}.npz") for r in runs)
     recipe.append(f"zmpguard report {stems} -o report.html")
+    # a comment line must stay one line: a name with a newline would start a command
+    recipe = [" ".join(line.splitlines()) for line in recipe]
     return f"""
 <table><tr><th>run</th><th>zmpguard</th><th>command that produced it</th></tr>{''.join(rows)}</table>
 <p>This report: <code>{_e(command or '— (made from Python)')}</code>, zmpguard {_e(version)},

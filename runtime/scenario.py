@@ -739,8 +739,12 @@ def load_scenario(
     if not isinstance(contact, Mapping) or set(contact) - {"friction"}:
         raise ScenarioError("expected a mapping with friction (the sole's sliding friction coefficient)", "contact")
     friction = _num(contact.get("friction", 1.5), "contact.friction", positive=True)
-    name = _text(data["name"], "name", 200) if "name" in data else Path(where).stem
-    robot = _text(data["robot"], "robot", 200) if "robot" in data else ""
+    # the name becomes the stem of every file a run writes (<out>/<name>_invariance.npz, the
+    # report, the GIF) and a figure title: a plain name, never a path or mathtext
+    name = (inputs.plain_stem(data["name"], "name", ScenarioError, "scenario name") if "name" in data
+            else inputs.safe_stem(Path(where).stem, "scenario"))
+    robot = (inputs.plain_stem(data["robot"], "robot", ScenarioError, "robot name")
+             if data.get("robot") not in (None, "") else "")
     description = _text(data["description"], "description") if data.get("description") is not None else ""
     return Scenario(
         friction=friction,

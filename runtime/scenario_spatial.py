@@ -227,9 +227,11 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
         raise ScenarioError(f"expected 'spatial' for a 3-D scenario, found {excerpt(model)} (planar scenarios: "
                             "runtime/scenarios)", "model")
     joints, limits, points = _robot_facts(robot)
-    name = _text(data.get("name", Path(where).stem if where != "scenario" else "scenario"), "name", 200)
-    rname = _text(data.get("robot", ""), "robot", 200)
-    desc = _text(data.get("description") or "", "description")
+    name = (inputs.plain_stem(data["name"], "name", ScenarioError, "scenario name") if "name" in data
+            else inputs.safe_stem(Path(where).stem if where != "scenario" else "scenario", "scenario"))
+    rname = (inputs.plain_stem(data["robot"], "robot", ScenarioError, "robot name")
+             if data.get("robot") not in (None, "") else "")
+    desc = _text(data["description"], "description") if data.get("description") is not None else ""
     duration = _num(data.get("duration", 3.0), "duration", positive=True, hi=MAX_DURATION, unit="s")
     dt = _num(data.get("dt", 1e-3), "dt", positive=True, lo=MIN_DT, hi=1.0, unit="s")
     if duration / dt > MAX_STEPS:

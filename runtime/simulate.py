@@ -23,7 +23,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.params import KINDS, NO_LIMIT, split
-from zmpguard.runtime.files import atomic_write
+from zmpguard.runtime.files import atomic_write, publish_together
 from zmpguard.runtime.scenario import Scenario
 
 if TYPE_CHECKING:  # pragma: no cover - annotations only
@@ -132,6 +132,11 @@ class SimulationResult:
                 arrays[k] = getattr(self, k)
         arrays["description_json"] = np.array(json.dumps(self.description))
         arrays["provenance_json"] = np.array(json.dumps(self.provenance))
+        with publish_together():  # the three files appear together or not at all
+            self._write(paths, arrays)
+        return paths
+
+    def _write(self, paths: dict[str, Path], arrays: dict[str, Any]) -> None:
         atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
 
         def write_csv(f: Any) -> None:
@@ -148,7 +153,6 @@ class SimulationResult:
 
         atomic_write(paths["csv"], write_csv)
         atomic_write(paths["summary"], lambda f: json.dump(self.summary, f, indent=2))
-        return paths
 
 
 def read_run_file(path: "str | Path", required: set[str], command: str, lacking: str) -> dict[str, np.ndarray]:

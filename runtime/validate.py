@@ -520,10 +520,14 @@ class ValidationResult:
         animate or report it without the build)."""
         import json
 
-        from zmpguard.runtime.files import atomic_write
+        from zmpguard.runtime.files import atomic_write, publish_together
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
+        with publish_together():  # every run's file and the summary, or none
+            return self._write(out, atomic_write, json)
+
+    def _write(self, out: Path, atomic_write: Any, json: Any) -> dict[str, Path]:
         paths: dict[str, Path] = {}
         for name, r in self.runs.items():
             p = out / f"{r.scenario.name}_mujoco_{name}.npz"
