@@ -85,6 +85,13 @@ __all__ = [
     "neutralise_bidi",
     "check_source",
     "load_yaml_source",
+    "MAX_NPZ_BYTES",
+    "MAX_NPZ_INFLATED",
+    "MAX_NPZ_MEMBERS",
+    "NpzField",
+    "read_npz",
+    "npz_members",
+    "read_summary",
 ]
 
 MAX_YAML_BYTES = 2 * 1024 * 1024
@@ -169,18 +176,7 @@ def read_bytes(path: "str | os.PathLike[str]", max_bytes: int, error: ErrorClass
     file that grows meanwhile cannot smuggle more in).
     """
     p = Path(path)
-    try:
-        st = p.stat()
-    except FileNotFoundError:
-        raise error(f"no such {what}: {p}") from None
-    except OSError as exc:
-        raise error(f"cannot read {what} {p}: {exc.strerror or exc}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise error(f"{p} is a folder, expected a {what}")
-    if not stat.S_ISREG(st.st_mode):
-        raise error(f"{p} is not a regular file (a FIFO, socket or device); give a {what}")
-    if st.st_size > max_bytes:
-        raise error(f"{p} is {st.st_size:,} bytes; a {what} may be at most {max_bytes:,} bytes")
+    _regular_file(p, max_bytes, error, what)
     try:
         with open(p, "rb") as fh:
             data = fh.read(max_bytes + 1)
@@ -653,3 +649,210 @@ def load_yaml_source(source: Any, what: str, error: ErrorClass, *, bundled: Call
     if not isinstance(data, Mapping):
         raise error(f"{where}: expected a mapping at the top level, found {type(data).__name__}")
     return data, where
+
+
+# ---------------------------------------------------------------------- .npz
+#: a saved run's ``.npz`` on disk: a 60 s humanoid run at 1 kHz is about 20 MB
+MAX_NPZ_BYTES = 512 * 1024 * 1024
+#: the bytes its members may inflate to, all together (a zip bomb of a few MB can claim
+#: gigabytes: each member's size is bounded from its header before anything inflates)
+MAX_NPZ_INFLATED = 1024 * 1024 * 1024
+#: members of a saved run (zmpguard writes about 30)
+MAX_NPZ_MEMBERS = 64
+
+
+class NpzField:
+    """What one member of a ``.npz`` must be: ``kind`` (``"f"`` real numbers, also from
+    integers and booleans; ``"i"`` integers (booleans too); ``"b"`` booleans or 0/1
+    integers; ``"U"`` text; ``"json"`` one text holding a JSON object) and ``dims``, a
+    tuple of sizes: an int, ``None`` (any) or a symbol (a str) that must be the same
+    size in every member that names it. ``required`` members must be there."""
+
+    __slots__ = ("kind", "dims", "required")
+
+    def __init__(self, kind: str, dims: tuple = (), required: bool = False) -> None:
+        self.kind, self.dims, self.required = kind, tuple(dims), required
+
+
+def _npz_error(error: ErrorClass, path: Path, text: str, fix: str) -> Exception:
+    return error(f"{path}: {text}; {fix}")
+
+
+def read_npz(path: "str | os.PathLike[str]", spec: Mapping[str, NpzField], error: ErrorClass, *,
+             fix: str = "give a .npz written by zmpguard", max_bytes: int = MAX_NPZ_BYTES,
+             max_inflated: int = MAX_NPZ_INFLATED) -> dict[str, Any]:
+    """The members of a ``.npz`` named in ``spec``, checked, as arrays (``"json"`` members
+    as the parsed object); every other member is left unread.
+
+    The file must be a regular file of at most ``max_bytes`` (a FIFO or a device is refused
+    before it is opened); it must be a zip of at most :data:`MAX_NPZ_MEMBERS` ``.npy``
+    members whose headers' sizes add up to at most ``max_inflated``; arrays of Python
+    objects (pickles: reading one can run code) are refused, never loaded. Each member's
+    dtype, rank and sizes are checked against ``spec`` (shared sizes by symbol) and its
+    data must be whole. Any problem is one ``error`` naming the file, the member and
+    ``fix``.
+    """
+    import json
+    import zipfile
+
+    import numpy as np
+    from numpy.lib import format as npformat
+
+    p = Path(path)
+    _regular_file(p, max_bytes, error, "saved run (.npz)")
+    try:
+        zf = zipfile.ZipFile(p)
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise _npz_error(error, p, f"not a .npz file ({excerpt(str(exc), 80)})", fix) from None
+    with zf:
+        infos = zf.infolist()
+        if len(infos) > MAX_NPZ_MEMBERS:
+            raise _npz_error(error, p, f"{len(infos):,} members; a saved run has at most {MAX_NPZ_MEMBERS}", fix)
+        members: dict[str, Any] = {}
+        for info in infos:
+            key = info.filename[:-4] if info.filename.endswith(".npy") else None
+            if key in spec and key not in members:
+                members[key] = info
+        declared = sum(int(i.file_size) for i in members.values())
+        if declared > max_inflated:
+            raise _npz_error(error, p, f"its members inflate to {declared:,} bytes; at most {max_inflated:,} are "
+                                       "read (a zip bomb?)", fix)
+        for key, f in spec.items():
+            if f.required and key not in members:
+                raise _npz_error(error, p, f"lacks {key!r}", fix)
+        sizes: dict[str, tuple[int, str]] = {}
+        out: dict[str, Any] = {}
+        budget = max_inflated
+        for key, info in members.items():
+            f = spec[key]
+            try:
+                with zf.open(info) as fh:
+                    version = npformat.read_magic(fh)
+                    if version == (1, 0):
+                        shape, fortran, dtype = npformat.read_array_header_1_0(fh)
+                    elif version in ((2, 0), (3, 0)):
+                        shape, fortran, dtype = npformat.read_array_header_2_0(fh)
+                    else:
+                        raise ValueError(f"unknown .npy version {version}")
+                    if dtype.hasobject:
+                        raise _npz_error(error, p, f"{key!r} holds pickled Python objects, which zmpguard refuses "
+                                                   "to load (unpickling untrusted data can run code)", fix)
+                    count = 1
+                    for d in shape:
+                        count *= int(d)
+                    nbytes = count * dtype.itemsize
+                    if nbytes > budget:
+                        raise _npz_error(error, p, f"{key!r} claims {nbytes:,} bytes ({'x'.join(map(str, shape))} "
+                                                   f"of {dtype}); at most {max_inflated:,} are read", fix)
+                    budget -= nbytes
+                    data = fh.read(nbytes)
+            except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError, RuntimeError) as exc:
+                raise _npz_error(error, p, f"{key!r} is damaged ({excerpt(str(exc), 80)})", fix) from None
+            if len(data) != nbytes:
+                raise _npz_error(error, p, f"{key!r} is truncated ({len(data):,} of {nbytes:,} bytes)", fix)
+            arr = np.frombuffer(bytearray(data), dtype=dtype)
+            arr = arr.reshape(shape, order="F" if fortran else "C")
+            out[key] = _npz_value(arr, key, f, p, error, fix, sizes)
+    return out
+
+
+def _regular_file(p: Path, max_bytes: int, error: ErrorClass, what: str) -> int:
+    """The size of ``p``, a regular file of at most ``max_bytes``; else ``error``."""
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise error(f"no such {what}: {p}") from None
+    except OSError as exc:
+        raise error(f"cannot read {what} {p}: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise error(f"{p} is a folder, expected a {what}")
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{p} is not a regular file (a FIFO, socket or device); give a {what}")
+    if st.st_size > max_bytes:
+        raise error(f"{p} is {st.st_size:,} bytes; a {what} may be at most {max_bytes:,} bytes")
+    return int(st.st_size)
+
+
+def _npz_value(arr: Any, key: str, f: NpzField, p: Path, error: ErrorClass, fix: str,
+               sizes: dict[str, tuple[int, str]]) -> Any:
+    import json
+
+    import numpy as np
+
+    kind = arr.dtype.kind
+    if f.kind in ("U", "json"):
+        if kind not in "US":
+            raise _npz_error(error, p, f"{key!r} must be text, found {arr.dtype}", fix)
+        arr = arr.astype(str)
+    elif f.kind == "f":
+        if kind not in "fiub":
+            raise _npz_error(error, p, f"{key!r} must be real numbers, found {arr.dtype}", fix)
+        arr = arr.astype(float, copy=False)
+    elif f.kind in ("i", "b"):
+        if kind == "f" and arr.size and not np.all(np.isfinite(arr) & (arr == np.round(arr))):
+            raise _npz_error(error, p, f"{key!r} must be integers", fix)
+        if kind not in "fiub":
+            raise _npz_error(error, p, f"{key!r} must be integers, found {arr.dtype}", fix)
+        if f.kind == "b" and arr.size and not np.all((arr == 0) | (arr == 1)):
+            raise _npz_error(error, p, f"{key!r} must hold only 0 and 1", fix)
+    if f.kind == "json":
+        if arr.ndim != 0:
+            raise _npz_error(error, p, f"{key!r} must be one JSON text, found shape {arr.shape}", fix)
+        text = str(arr)
+        try:
+            value = json.loads(text)
+        except (ValueError, RecursionError) as exc:
+            raise _npz_error(error, p, f"{key!r} is not valid JSON ({excerpt(str(exc), 60)})", fix) from None
+        if not isinstance(value, dict):
+            raise _npz_error(error, p, f"{key!r} must be a JSON object, found {type(value).__name__}", fix)
+        check_structure(value, key, lambda m, field=None: error(f"{p}: {field}: {m}; {fix}"))
+        return value
+    if f.dims:
+        if arr.ndim != len(f.dims):
+            raise _npz_error(error, p, f"{key!r} has {arr.ndim} dimension(s), expected {len(f.dims)}", fix)
+        for axis, (want, got) in enumerate(zip(f.dims, arr.shape)):
+            if isinstance(want, int) and got != want:
+                raise _npz_error(error, p, f"{key!r} has size {got} along axis {axis}, expected {want}", fix)
+            if isinstance(want, str):
+                seen = sizes.get(want)
+                if seen is None:
+                    sizes[want] = (int(got), key)
+                elif seen[0] != got:
+                    raise _npz_error(error, p, f"{key!r} has {got} along axis {axis} where {seen[1]!r} has "
+                                               f"{seen[0]} (mismatched lengths)", fix)
+    return arr
+
+
+def npz_members(path: "str | os.PathLike[str]", error: ErrorClass, fix: str = "give a .npz written by zmpguard",
+                max_bytes: int = MAX_NPZ_BYTES) -> set[str]:
+    """The member names (without ``.npy``) of a ``.npz``, read from the zip directory only
+    (a regular file of at most ``max_bytes``, at most :data:`MAX_NPZ_MEMBERS` members)."""
+    import zipfile
+
+    p = Path(path)
+    _regular_file(p, max_bytes, error, "saved run (.npz)")
+    try:
+        with zipfile.ZipFile(p) as zf:
+            names = zf.namelist()
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise _npz_error(error, p, f"not a .npz file ({excerpt(str(exc), 80)})", fix) from None
+    if len(names) > MAX_NPZ_MEMBERS:
+        raise _npz_error(error, p, f"{len(names):,} members; a saved run has at most {MAX_NPZ_MEMBERS}", fix)
+    return {n[:-4] for n in names if n.endswith(".npy")}
+
+
+def read_summary(path: "str | os.PathLike[str]") -> dict[str, Any]:
+    """The JSON object of a run's side-car summary (``STEM.json``), or ``{}`` when there is
+    none or it is not one (a regular file of at most :data:`MAX_YAML_BYTES`, bounded depth
+    and size; the run loads without it)."""
+    import json
+
+    p = Path(path)
+    if not p.is_file():
+        return {}
+    try:
+        value = json.loads(read_text(p, MAX_YAML_BYTES, DescriptionError, "run summary (.json)"))
+        check_structure(value, str(p), DescriptionError)
+    except (DescriptionError, ValueError, RecursionError):
+        return {}
+    return value if isinstance(value, dict) else {}

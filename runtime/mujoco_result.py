@@ -31,6 +31,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.inputs import NpzField
 from zmpguard.runtime.simulate import SimulationResult, read_run_file
 
 __all__ = ["MujocoResult", "from_run", "from_validation", "load_mujoco_result", "foot_to_world", "ENGINE"]
@@ -135,12 +136,25 @@ def from_validation(res: Any) -> dict[str, MujocoResult]:
 
 def load_mujoco_result(path: "str | Path") -> MujocoResult:
     """Read a run written by :meth:`~zmpguard.runtime.validate.ValidationResult.save`."""
+    from zmpguard.runtime.errors import ScenarioError
     from zmpguard.runtime.scenario import load_scenario
 
-    d = read_run_file(path, {"scenario_json", "summary_json", "point_names", "segments"}, "validate",
-                      "a MuJoCo run saved by an older zmpguard")
+    F = NpzField
+    spec = {"t": F("f", ("T",), True), "q": F("f", ("T", "n"), True), "qd": F("f", ("T", "n"), True),
+            "foot": F("f", ("T", None), True), "heel_z": F("f", ("T",), True), "toe_z": F("f", ("T",), True),
+            "zmp": F("f", ("N",), True), "mode": F("i", ("N",), True), "cop": F("f", ("N",), True),
+            "cop_fz": F("f", ("N",), True), "tau": F("f", ("N", "n"), True), "other_contact": F("b", (None,), True),
+            "ends": F("b", (None, 2), True), "points": F("f", ("S", 2, "P"), True), "point_t": F("f", ("S",), True),
+            "com": F("f", ("S", 2)), "engine": F("U", ()), "scenario_json": F("json", (), True),
+            "summary_json": F("json", (), True), "validation_json": F("json"), "joint_names": F("U", ("n",), True),
+            "point_names": F("U", ("P",), True), "segments": F("i", (None, 2), True),
+            "description_json": F("json", (), True), "provenance_json": F("json", (), True)}
+    d = read_run_file(path, spec, "validate")
     meta = {"joint_names": [str(x) for x in d["joint_names"]], "point_names": [str(x) for x in d["point_names"]],
-            "segments": d["segments"].tolist(), "description": json.loads(str(d["description_json"])),
-            "provenance": json.loads(str(d["provenance_json"]))}
-    sc = load_scenario(json.loads(str(d["scenario_json"])), meta["joint_names"], meta["point_names"])
-    return _make(sc, d, json.loads(str(d["summary_json"])), json.loads(str(d.get("validation_json", "{}"))), meta)
+            "segments": d["segments"].astype(int).tolist(), "description": d["description_json"],
+            "provenance": d["provenance_json"]}
+    try:
+        sc = load_scenario(d["scenario_json"], meta["joint_names"], meta["point_names"])
+    except ScenarioError as exc:
+        raise SimulationError(f"{path}: scenario_json: {exc}; give a .npz written by zmpguard validate --out") from None
+    return _make(sc, d, d["summary_json"], d.get("validation_json", {}), meta)

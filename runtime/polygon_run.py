@@ -87,21 +87,18 @@ def is_polygon_npz(files: Any) -> bool:
 
 def load_polygon_run(path: "str | Path") -> PolygonRun:
     """Read a saved 3-D run (``STEM.npz``, and its summary ``STEM.json`` when present)."""
+    from zmpguard.runtime.inputs import NpzField, npz_members, read_summary, safe_stem
+    from zmpguard.runtime.simulate import read_run_file
+
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise SimulationError(f"cannot read {path}: {exc}; give a .npz of a saved run") from None
-    if not is_polygon_npz(d) or np.ndim(d["zmp"]) != 2 or np.shape(d["zmp"])[1] != 2:
+    if not is_polygon_npz(npz_members(path, SimulationError)):
         raise SimulationError(f"{path} is not a 3-D run: it needs zmp (N, 2) and support_polygon (V, 2)")
-    summary: dict[str, Any] = {}
-    js = path.with_suffix(".json")
-    if js.is_file():
-        try:
-            summary = json.loads(js.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            summary = {}
+    F = NpzField
+    d = read_run_file(path, {"t": F("f", ("T",), True), "zmp": F("f", ("N", 2), True),
+                             "support_polygon": F("f", ("V", 2), True), "edges_active": F("f", ("N", "V")),
+                             "wrench": F("f", ("N", 6))}, "simulate")
+    summary = read_summary(path.with_suffix(".json"))
     return PolygonRun(t=d["t"], zmp=d["zmp"], support_polygon=d["support_polygon"],
                       edges_active=d.get("edges_active"), wrench=d.get("wrench"),
-                      law=str(summary.get("law", "")), name=str(summary.get("robot", path.stem)), summary=summary)
+                      law=str(summary.get("law", "")),
+                      name=safe_stem(str(summary.get("robot") or path.stem), "robot"), summary=summary)

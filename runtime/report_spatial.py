@@ -64,11 +64,10 @@ def load_run(path: "str | Path") -> Any:
     from zmpguard.runtime.runinfo import load_any
     from zmpguard.runtime.simulate_spatial import is_spatial_npz
 
-    try:
-        with np.load(Path(path), allow_pickle=False) as z:
-            files = set(z.files)
-    except (OSError, ValueError):
-        return load_any(path)  # its one-line error
+    from zmpguard.runtime.errors import SimulationError
+    from zmpguard.runtime.inputs import npz_members
+
+    files = npz_members(path, SimulationError, "give a .npz written by zmpguard simulate or validate --out")
     return load_spatial_result(path) if is_spatial_npz(files) else load_any(path)
 
 

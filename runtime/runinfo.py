@@ -293,13 +293,11 @@ def load_any(path: "str | Path") -> Any:
     from zmpguard.runtime.polygon_run import is_polygon_npz, load_polygon_run
     from zmpguard.runtime.simulate import load_result
 
-    try:
-        with np.load(Path(path), allow_pickle=False) as z:
-            files = set(z.files)
-            engine = str(z["engine"]) if "engine" in files else ""
-    except (OSError, ValueError) as exc:
-        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard simulate or validate --out"
-                              ) from None
+    from zmpguard.runtime.inputs import NpzField, npz_members, read_npz
+
+    fix = "give a .npz written by zmpguard simulate or validate --out"
+    files = npz_members(path, SimulationError, fix)
+    engine = str(read_npz(path, {"engine": NpzField("U", ())}, SimulationError, fix=fix).get("engine", ""))
     if engine == ENGINE or {"cop", "foot"} <= files:
         return load_mujoco_result(path)
     if is_polygon_npz(files):

@@ -14,16 +14,18 @@ import csv
 import functools
 import json
 import logging
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.params import KINDS, NO_LIMIT, split
 from zmpguard.runtime.files import atomic_write, publish_together
+from zmpguard.runtime.inputs import NpzField, excerpt, plain_stem, read_npz
 from zmpguard.runtime.scenario import Scenario
 
 if TYPE_CHECKING:  # pragma: no cover - annotations only
@@ -155,40 +157,97 @@ class SimulationResult:
         atomic_write(paths["summary"], lambda f: json.dump(self.summary, f, indent=2))
 
 
-def read_run_file(path: "str | Path", required: set[str], command: str, lacking: str) -> dict[str, np.ndarray]:
-    """The arrays of a run saved by ``zmpguard COMMAND --out`` (``.npz``), by name.
+#: a joint or point name in a saved run (``joint:ankle`` included)
+_SAVED_NAME = re.compile(r"[A-Za-z0-9_.][A-Za-z0-9_.:\-]{0,63}")
 
-    Refused in one line (:class:`SimulationError`) when the file cannot be read or lacks one of
-    ``required``; ``lacking`` says what such a file then is. Both say how to make a good one.
-    """
-    try:
-        with np.load(Path(path), allow_pickle=False) as z:
-            d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard {command} --out") from None
-    missing = required - set(d)
-    if missing:
-        raise SimulationError(f"{path} lacks {', '.join(sorted(missing))}: {lacking}; rerun zmpguard {command} --out")
+
+#: the members of a saved run (:meth:`SimulationResult.save`): kind and sizes (T samples,
+#: N = T - 1 steps, n joints, P points, K condition kinds)
+def _run_spec() -> dict[str, NpzField]:
+    F = NpzField
+    spec = {k: F("f", ("T",), True) for k in ("t",)}
+    spec.update({k: F("f", ("T", "n"), True) for k in ("q", "qd", "tau")})
+    spec.update({k: F("f", ("N", "n"), True) for k in ("v", "u", "u_nom", "qdd")})
+    spec.update({k: F("f", ("N",), True) for k in ("zmp", "zmp_rate", "fz", "fx")})
+    spec.update(mode=F("i", ("N",), True), singular=F("b", ("N",), True), points=F("f", ("T", 2, "P"), True),
+                joint_names=F("U", ("n",), True), point_names=F("U", ("P",), True),
+                scenario_json=F("json", (), True), summary_json=F("json", (), True),
+                segments=F("i", (None, 2), True), com=F("f", ("T", 2)),
+                description_json=F("json"), provenance_json=F("json"),
+                active=F("f", (None, None)), infeasible=F("f", (None,)), qp_steps=F("f", (None,)))
+    spec.update({k: F("f", ()) for k in _CAPTURE_FIELDS})
+    return spec
+
+
+def read_run_file(path: "str | Path", spec: "Mapping[str, NpzField]", command: str) -> dict[str, Any]:
+    """The members of a run saved by ``zmpguard COMMAND --out`` (``.npz``) that ``spec`` names,
+    checked (:func:`zmpguard.runtime.inputs.read_npz`: a regular file, bounded sizes, no
+    pickles, every member's kind and shape); JSON members come parsed. Then the time axis:
+    ``t`` has at least two samples, finite, increasing, from >= 0 to at most the longest
+    scenario (:data:`~zmpguard.runtime.scenario.MAX_DURATION`), and at most
+    :data:`~zmpguard.runtime.scenario.MAX_STEPS` + 1 samples; ``N = T - 1`` where both are
+    named. Refused in one line (:class:`SimulationError`) that names the file and the member."""
+    from zmpguard.runtime.scenario import MAX_DURATION, MAX_STEPS
+
+    fix = f"give a .npz written by zmpguard {command} --out"
+    d = read_npz(path, spec, SimulationError, fix=fix)
+
+    def bad(text: str) -> SimulationError:
+        return SimulationError(f"{path}: {text}; {fix}")
+
+    if "t" in d:
+        t = d["t"]
+        if t.ndim != 1 or t.size < 2:
+            raise bad(f"'t' has {t.size} sample(s); a run has at least 2")
+        if t.size > MAX_STEPS + 1:
+            raise bad(f"'t' has {t.size:,} samples; at most {MAX_STEPS + 1:,}")
+        if not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0) or t[0] < 0 or t[-1] > MAX_DURATION:
+            raise bad(f"'t' must be finite and increasing from >= 0 to at most {MAX_DURATION:g} s "
+                      f"(found {excerpt(float(t[0]))} .. {excerpt(float(t[-1]))} s)")
+    for per_step in ("zmp", "mode"):
+        if per_step in d and "t" in d and len(d[per_step]) != len(d["t"]) - 1:
+            raise bad(f"{per_step!r} has {len(d[per_step])} steps, 't' {len(d['t'])} samples (one more expected)")
+    if "mode" in d and d["mode"].size and not np.all(np.isin(d["mode"], (-1, 0, 1))):
+        raise bad("'mode' must hold only -1, 0 and +1")
+    for names in ("joint_names", "point_names"):  # legends and titles: never mathtext, controls or paths
+        for i, x in enumerate(d.get(names, ())):
+            if not _SAVED_NAME.fullmatch(str(x)):
+                raise bad(f"{names}[{i}] {excerpt(str(x))} is not a name (ASCII letters, digits, '_', '-', '.', ':')")
+    if "segments" in d and "point_names" in d and d["segments"].size and not (
+            d["segments"].min() >= 0 and d["segments"].max() < len(d["point_names"])):
+        raise bad(f"'segments' must index the {len(d['point_names'])} points")
+    for js in ("description_json", "provenance_json"):
+        name = (d.get(js) or {}).get("name" if js == "description_json" else "robot")
+        if name is not None:
+            plain_stem(name, f"{js}.{'name' if js == 'description_json' else 'robot'}",
+                       lambda m, field=None: bad(f"{field}: {m}" if field else m), "robot name")
     return d
 
 
 def load_result(path: "str | Path") -> SimulationResult:
-    """Read a run written by :meth:`SimulationResult.save` (``.npz``) back."""
+    """Read a run written by :meth:`SimulationResult.save` (``.npz``) back, every member checked
+    (:func:`read_run_file`)."""
+    from zmpguard.runtime.errors import ScenarioError
     from zmpguard.runtime.scenario import load_scenario
 
-    d = read_run_file(path, {"scenario_json", "t", "q", "zmp", "fx", "points"}, "simulate",
-                      "not a zmpguard result (or an older one)")
+    d = read_run_file(path, _run_spec(), "simulate")
     joints = [str(x) for x in d["joint_names"]]
     points = [str(x) for x in d["point_names"]]
-    sc = load_scenario(json.loads(str(d["scenario_json"])), joints, points)
+    try:
+        sc = load_scenario(d["scenario_json"], joints, points)
+    except ScenarioError as exc:
+        raise SimulationError(f"{path}: scenario_json: {exc}; give a .npz written by zmpguard simulate --out") from None
+    if sc.n_steps != len(d["zmp"]) or abs(sc.dt * sc.n_steps - float(d["t"][-1] - d["t"][0])) > 1e-6 * sc.duration:
+        raise SimulationError(f"{path}: the scenario's {sc.n_steps} steps of {sc.dt:g} s do not match the saved "
+                              f"{len(d['zmp'])} steps over {float(d['t'][-1] - d['t'][0]):g} s; give a .npz written "
+                              "by zmpguard simulate --out")
     fields = {k: d[k] for k in ("t", "q", "qd", "tau", "v", "u", "u_nom", "qdd", "zmp", "zmp_rate", "fz", "fx",
                                 "points")}
     res = SimulationResult(scenario=sc, joint_names=joints, mode=d["mode"].astype(int),
                            singular=d["singular"].astype(bool),
-                           point_names=points, summary=json.loads(str(d["summary_json"])),
-                           segments=d["segments"].tolist(), com=d.get("com"),
-                           description=json.loads(str(d["description_json"])) if "description_json" in d else {},
-                           provenance=json.loads(str(d["provenance_json"])) if "provenance_json" in d else {},
+                           point_names=points, summary=d["summary_json"],
+                           segments=d["segments"].astype(int).tolist(), com=d.get("com"),
+                           description=d.get("description_json", {}), provenance=d.get("provenance_json", {}),
                            **fields)
     for k in ("active", "infeasible", "qp_steps") + _CAPTURE_FIELDS:
         if k in d:

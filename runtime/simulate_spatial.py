@@ -31,6 +31,7 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
+from zmpguard.runtime.inputs import NpzField, npz_members, read_summary, safe_stem
 from zmpguard.runtime.simulate import RECOVERY_TOL, ZMP_TOL, read_run_file
 from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges
 
@@ -312,17 +313,26 @@ def load_spatial_result(path: "str | Path") -> SpatialResult:
         SimulationError: not a readable 3-D run (one line, with what to give instead).
     """
     path = Path(path)
-    d = read_run_file(path, set(), "simulate", "")  # the keys a 3-D run needs are checked next
-    if not is_spatial_npz(d):
+    F = NpzField
+    spec = {"t": F("f", ("T",), True), "q": F("f", ("T", "n"), True), "qd": F("f", ("T", "n"), True),
+            "tau": F("f", ("T", "n"), True), "zmp": F("f", ("N", 2), True), "wrench": F("f", ("N", 6), True),
+            "u": F("f", ("N", "n"), True), "v": F("f", ("N", "n"), True), "active": F("f", ("N", None), True),
+            "edges_active": F("f", ("N", "V"), True), "infeasible": F("f", ("N",), True),
+            "support_polygon": F("f", ("V", 2), True), "q_ref": F("f", ("n",), True),
+            "points_idx": F("i", ("S",)), "points_at": F("f", ("S", 3, "P")), "point_names": F("U", ("P",)),
+            "segments": F("i", (None, 2)), "joint_names": F("U", ("n",))}
+    if not is_spatial_npz(npz_members(path, SimulationError)):
         raise SimulationError(f"{path} is not a saved 3-D run (it needs zmp, wrench, q, active, edges_active and "
                               "support_polygon); give a .npz written by zmpguard simulate ROBOT3D --out")
-    js = path.with_suffix(".json")
-    summary: dict[str, Any] = {}
-    if js.is_file():
-        try:
-            summary = json.loads(js.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            summary = {}
+    d = read_run_file(path, spec, "simulate")
+    if len(d["zmp"]) != len(d["t"]) - 1:
+        raise SimulationError(f"{path}: 'zmp' has {len(d['zmp'])} steps, 't' {len(d['t'])} samples (one more "
+                              "expected); give a .npz written by zmpguard simulate ROBOT3D --out")
+    if "points_idx" in d and d["points_idx"].size and not (0 <= d["points_idx"].min()
+                                                           and d["points_idx"].max() < len(d["t"])):
+        raise SimulationError(f"{path}: 'points_idx' must index the {len(d['t'])} samples; give a .npz written "
+                              "by zmpguard simulate ROBOT3D --out")
+    summary = read_summary(path.with_suffix(".json"))
     N1 = len(d["t"])
     names = [str(x) for x in d.get("point_names", np.array([], dtype=str))]
     pts = np.full((N1, 3, len(names)), np.nan)
@@ -333,7 +343,7 @@ def load_spatial_result(path: "str | Path") -> SpatialResult:
     n = d["q"].shape[1]
     joints = [str(x) for x in d["joint_names"]] if "joint_names" in d else [f"q{i}" for i in range(n)]
     return SpatialResult(
-        robot=str(summary.get("robot", path.stem)), joint_names=joints, t=d["t"], q=d["q"], qd=d["qd"],
+        robot=safe_stem(str(summary.get("robot") or path.stem), "robot"), joint_names=joints, t=d["t"], q=d["q"], qd=d["qd"],
         tau=d["tau"], zmp=d["zmp"], wrench=d["wrench"], u=d["u"], v=d["v"], active=d["active"],
         edges_active=d["edges_active"], infeasible=d["infeasible"], support_polygon=d["support_polygon"],
         margin=float(summary.get("margin", 0.0)), q_ref=d["q_ref"], pushes=pushes, law=str(summary.get("law", "")),

@@ -315,7 +315,7 @@ def test_cli_import_generate_simulate(tmp_path, monkeypatch):
     assert run.exit_code == 0, run.output
     assert load_description(out).motor_K == [100.0, 70.0]
     run = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--point", "knee=leg:0,-0.4",
-                                    "--motor-K", "50", "-o", str(out), "--json"])
+                                    "--motor-K", "50", "-o", str(out), "--force", "--json"])
     assert run.exit_code == 0, run.output
     info = json.loads(run.output)
     # The hip turns about -x in a frame yawed by 90 deg: about -y in the sole frame.
