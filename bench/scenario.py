@@ -43,7 +43,7 @@ def python_loop(build: Any, S: Scenario) -> tuple[np.ndarray, np.ndarray]:
     from zmpguard.runtime.steploop import StepLoop
 
     n, N = S.n, S.N
-    loop = StepLoop(build, S.x0, S.des, S.p)
+    loop = StepLoop(build, S.x0, S.des, S.p, check=False)  # the fast path: one trigger per step
     qb, qdb, qdp = np.zeros(n), np.zeros(n), np.zeros(n)
     Fb = np.zeros_like(next(iter(S.pushes.values()))) if S.pushes else np.zeros((2, 1), order="F")
     imp = build.function("impulse").bind(qb, qdb, Fb, outputs=[qdp]) if S.pushes else None

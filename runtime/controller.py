@@ -32,7 +32,21 @@ from the caller (``des=``).
 The log of each step (ZMP ``r`` in m, ``mode`` 0/+1/-1, ``singular``, ground
 forces, ``u``, ... by the build's ``log`` layout, including any entries a newer
 controller adds such as active constraints) is :attr:`Controller.log`; with
-``record=True`` every step is kept and :meth:`Controller.history` returns them.
+``record=True`` the steps are kept and :meth:`Controller.history` returns them. The
+record is a ring of the last ``max(scenario steps, RECORD_STEPS)`` steps (a run of the
+scenario is kept whole; a loop that runs for hours keeps its last minute or more,
+never growing: about 0.7 kB a step for humanoid8); ``record=N`` keeps the last N.
+
+**Input checks and the fast path.** By default every call checks what it is given:
+``t`` a finite real number later than the previous step's, ``q``, ``q'`` (and ``des``)
+real, finite, of the right size and within :data:`MAX_ANGLE` rad and :data:`MAX_RATE`
+rad/s, and the controller's output finite; a violation is one
+:class:`~zmpguard.runtime.errors.SimulationError` naming the input, before anything
+changes. These checks cost about 5-10 us a step. A real-time loop that builds its
+inputs itself can pass ``check=False`` (to the constructor, or set
+:attr:`Controller.check`): then only the copy into the controller's buffers remains,
+which still refuses a wrong size (NumPy's broadcast error becomes a SimulationError
+only with checks on).
 
 **Backup trigger.** Builds that log the failure criterion (:mod:`zmpguard.runtime.failure`:
 the capture point beyond the support, the ZMP thrown out, an unloaded foot or a body point
@@ -44,6 +58,8 @@ take over; :attr:`Controller.failing` is the flag of the last step.
 
 from __future__ import annotations
 
+import collections
+import math
 from typing import Any, Callable
 
 import numpy as np
@@ -51,7 +67,15 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.scenario import Scenario
 
-__all__ = ["Controller", "motor_constants", "gravity_torques"]
+__all__ = ["Controller", "motor_constants", "gravity_torques", "RECORD_STEPS", "MAX_ANGLE", "MAX_RATE"]
+
+#: the fewest steps the default record keeps (60 s at 1 kHz)
+RECORD_STEPS = 60_000
+#: the largest joint angle (rad) a measurement may hold: 1000 rad is 159 turns, far beyond
+#: any joint; beyond it the trigonometry of the model has lost all its digits
+MAX_ANGLE = 1.0e3
+#: the largest joint rate (rad/s) a measurement may hold (and a desired sample's entries)
+MAX_RATE = 1.0e5
 
 
 def motor_constants(build: Any) -> np.ndarray:
@@ -73,10 +97,13 @@ class Controller:
         build: a loaded build (:func:`zmpguard.runtime.library.load_build`).
         scenario: the scenario giving gains, law, bounds, dt and the desired trajectory
             (loaded for this build's joints).
-        record: keep the log (and v, tau) of every step for :meth:`history`.
+        record: keep the log (and v, tau) of the steps for :meth:`history`: True keeps the
+            last ``max(scenario.n_steps, RECORD_STEPS)`` steps, an int N the last N, False none.
         on_failure: the backup trigger, ``on_failure(t, log)`` called once (per :meth:`reset`)
             at the first step the compiled failure criterion holds (``t`` in s, ``log`` as
             :attr:`log`).
+        check: check every input of every step (see the module docstring); False is the
+            fast path for a real-time loop.
 
     Typical loop at the scenario's rate ``dt``::
 
@@ -89,8 +116,8 @@ class Controller:
     Steps must come in order, one per period; ``t`` selects the desired sample.
     """
 
-    def __init__(self, build: Any, scenario: Scenario, record: bool = True,
-                 on_failure: Callable[[float, dict[str, Any]], None] | None = None) -> None:
+    def __init__(self, build: Any, scenario: Scenario, record: "bool | int" = True,
+                 on_failure: Callable[[float, dict[str, Any]], None] | None = None, check: bool = True) -> None:
         if list(scenario.joint_names) != list(build.joint_names):
             raise SimulationError("the scenario was loaded for another robot's joints; "
                                   "load it with this build's joint_names")
@@ -131,13 +158,23 @@ class Controller:
             k += size
         self._tau0 = np.zeros(n)  # motor state at the start of the current step
         self._vK = np.zeros(n)  # v / K of the current step
-        self.record = record
+        if isinstance(record, bool) or record is None:
+            keep = max(scenario.n_steps + 1, RECORD_STEPS) if record else 0
+        elif isinstance(record, (int, np.integer)) and record >= 0:
+            keep = int(record)
+        else:
+            raise SimulationError(f"record must be True, False or a number of steps >= 0, found {record!r}")
+        self.record = keep > 0
+        #: the most steps :meth:`history` holds (the oldest are dropped)
+        self.record_steps = keep
+        self.check = bool(check)
         self.on_failure = on_failure
         self._fail = self._slices.get("fail")
         #: first time (s) the failure criterion held since reset (None: not yet)
         self.failure_predicted_at: float | None = None
-        self._hist: list[np.ndarray] = []
-        self._t: list[float] = []
+        self._hist: collections.deque[np.ndarray] = collections.deque(maxlen=max(keep, 1))
+        self._t: collections.deque[float] = collections.deque(maxlen=max(keep, 1))
+        self._last_t = -math.inf
         self.k = 0
 
     # ---------------------------------------------------------------- state
@@ -178,8 +215,8 @@ class Controller:
         return self._fail is not None and bool(self._log[self._fail][0] > 0.5)
 
     def history(self) -> dict[str, np.ndarray]:
-        """Every recorded step: ``t`` (s), ``v``, ``tau`` (motor state at the step start) and
-        each log entry, rows indexed by step."""
+        """The recorded steps (the last :attr:`record_steps`): ``t`` (s), ``v``, ``tau`` (motor
+        state at the step start) and each log entry, rows indexed by step."""
         if not self._hist:
             return {"t": np.zeros(0)}
         H = np.array(self._hist)
@@ -196,7 +233,7 @@ class Controller:
         """Start a run at posture ``q0`` (rad). The motor state starts at ``tau0``, by default
         the torques that hold ``q0`` at rest (so a robot at rest stays at rest)."""
         n = self.n
-        q0 = self._vec(q0, "q0")
+        q0 = self._vec(q0, "q0", MAX_ANGLE)
         self._xp[:n] = q0
         self._xp[n:2 * n] = 0.0 if qd0 is None else self._vec(qd0, "qd0")
         self._xp[2 * n:] = gravity_torques(self.build, q0) if tau0 is None else self._vec(tau0, "tau0")
@@ -204,6 +241,7 @@ class Controller:
         self._vK[:] = self._tau0
         self._hist.clear()
         self._t.clear()
+        self._last_t = -math.inf
         self.k = 0
         self.failure_predicted_at = None
 
@@ -212,6 +250,11 @@ class Controller:
         (held over the step). Advances the internal motor state exactly to ``t + dt``."""
         n = self.n
         xp = self._xp
+        if self.check:
+            t = self._check_step(t, q, qd, des)
+            q, qd = self._vec(q, "q", MAX_ANGLE), self._vec(qd, "qd", MAX_RATE)
+            if des is not None:
+                des = self._vec(des, "des", MAX_RATE, 4 * n)
         xp[:n] = q
         xp[n:2 * n] = qd
         if des is None:
@@ -226,6 +269,10 @@ class Controller:
         self._trig()
         if self._call.status() != 0:
             raise SimulationError(f"the compiled controller failed at t = {t:.6g} s")
+        if self.check and not np.all(np.isfinite(self._v)):
+            raise SimulationError(f"the controller's command is not finite at t = {t:.6g} s (the measured state "
+                                  "is beyond what the model can balance); nothing was applied")
+        self._last_t = float(t)
         tau0, vK, tmp = self._tau0, self._vK, self._tmp
         tau = xp[2 * n:]
         tau0[:] = tau
@@ -264,6 +311,13 @@ class Controller:
     def torque(self, s0: float, s1: float) -> np.ndarray:
         """Mean motor torque (N m) over ``[t_k + s0, t_k + s1]`` of the last step (0 <= s0 < s1 <= dt);
         ``s0 == s1`` gives the torque at that instant."""
+        if self.check:
+            for name, s in (("s0", s0), ("s1", s1)):
+                if not self._real(s) or not -1e-12 * self.dt <= float(s) <= self.dt * (1 + 1e-12):
+                    raise SimulationError(f"torque: {name} must be a time in [0, dt = {self.dt:g}] s within the "
+                                          f"step, found {s!r}")
+            if float(s0) > float(s1):
+                raise SimulationError(f"torque: s0 {s0!r} s is after s1 {s1!r} s; give 0 <= s0 <= s1 <= dt")
         K, tau0, vK = self.K, self._tau0, self._vK
         if self.actuators == "rigid":  # held over the step
             return vK.copy()
@@ -273,10 +327,39 @@ class Controller:
         f = (np.exp(-K * s0) - np.exp(-K * s1)) / (K * (s1 - s0))
         return vK + (tau0 - vK) * f
 
-    def _vec(self, a: Any, what: str) -> np.ndarray:
-        arr = np.asarray(a, dtype=float).ravel()
-        if arr.size != self.n or not np.all(np.isfinite(arr)):
-            raise SimulationError(f"{what} needs {self.n} finite values (joints {', '.join(self.joint_names)}), "
-                                  f"got {arr.size}")
+    @staticmethod
+    def _real(x: Any) -> bool:
+        return (isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+                and math.isfinite(float(x)))
+
+    def _check_step(self, t: Any, q: Any, qd: Any, des: Any) -> float:
+        if not self._real(t):
+            raise SimulationError(f"t must be a finite real number of seconds, found {t!r}")
+        t = float(t)
+        if t <= self._last_t:
+            raise SimulationError(f"t = {t:.9g} s does not come after the previous step's t = {self._last_t:.9g} s; "
+                                  "steps must come in order, one per period (call reset() to start again)")
+        return t
+
+    def _vec(self, a: Any, what: str, bound: float = MAX_RATE, size: int | None = None) -> np.ndarray:
+        size = self.n if size is None else size
+        want = (f"{size} real values (joints {', '.join(self.joint_names)})" if size == self.n
+                else f"{size} real values")
+        if a is None or isinstance(a, (str, bytes)):
+            raise SimulationError(f"{what} needs {want}, found {type(a).__name__}")
+        try:
+            raw = np.asarray(a)
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"{what} needs {want}: {exc}") from None
+        if raw.dtype.kind not in "fiu" or raw.dtype.kind == "b":
+            raise SimulationError(f"{what} needs {want}, found {raw.dtype} values")
+        if raw.ndim > 1 or raw.size != size:  # a scalar only for a one-joint robot
+            raise SimulationError(f"{what} needs {want} as a vector, found shape {raw.shape}")
+        arr = raw.astype(float).ravel()
+        bad = np.flatnonzero(~np.isfinite(arr) | (np.abs(arr) > bound))
+        if bad.size:
+            i = int(bad[0])
+            raise SimulationError(f"{what}[{i}] = {arr[i]!r} is not finite or beyond +-{bound:g}; "
+                                  f"{bad.size} of {size} entries are")
         return arr
 

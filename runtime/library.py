@@ -44,7 +44,7 @@ from zmpguard.runtime.manifest import (
     sha256_file,
     validate_build_dir,
 )
-from zmpguard.runtime.params import check_manifest_codes, optional_defaults, split
+from zmpguard.runtime.params import check_manifest_codes, check_vector, optional_defaults, split
 
 if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.codegen.key import BuildOptions
@@ -365,6 +365,7 @@ class Build:
         self.n_param = sum(k for _, k in self.param_layout)
         self.n_log = sum(k for _, k in self.log_layout)
         self._functions: dict[str, BuildFunction] = {}
+        self._checked_p = b""  # the last parameter vector check_params passed
         self._lib: ctypes.CDLL | None = None
         self._lib_path: Path | None = None
         if backend == "compiled":
@@ -524,6 +525,8 @@ class Build:
         if pv.size != self.n_param:
             raise SimulationError(f"p needs {self.n_param} entries ({', '.join(n for n, _ in self.param_layout)}), "
                                   f"got {pv.size}")
+        if validate:
+            self.check_params(pv)
         xp = np.empty((nxp, n_steps + 1), order="F")
         lg = np.empty((self.n_log, n_steps), order="F")
         if self._lib is not None:
@@ -544,6 +547,15 @@ class Build:
                 xp=xp[:, :n_done + 1], log=lg[:, :n_done], step=n_done,
             )
         return xp[:, :n_done + 1], lg[:, :n_done]
+
+    def check_params(self, pv: np.ndarray) -> None:
+        """Refuse a parameter vector ``ControllerParams`` would refuse (unknown law or
+        switching codes, ``y_l >= y_u``, ``dt <= 0``, ...: :func:`~zmpguard.runtime.params.check_vector`);
+        the last vector that passed is remembered, so a loop of calls checks it once."""
+        key = pv.tobytes()
+        if key != self._checked_p:
+            check_vector(pv, self.param_layout)
+            self._checked_p = key
 
     def _dt_index(self) -> int:
         k = 0

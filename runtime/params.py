@@ -63,6 +63,7 @@ __all__ = [
     "layout_size",
     "optional_defaults",
     "split",
+    "check_vector",
     "offsets",
     "triple_pole_gains",
     "double_pole_gains",
@@ -404,6 +405,41 @@ class ControllerParams:
             if k in P:
                 kw[k] = P[k]
         return cls(n=n, **kw)
+
+
+def check_vector(vec: Any, layout: Sequence[tuple[str, int]], where: str = "p") -> None:
+    """Refuse a packed parameter vector (``layout``, a build's ``param_layout``) that
+    :class:`ControllerParams` would refuse: an unknown law or switching code, an empty ZMP
+    interval (``y_l >= y_u``), ``dt <= 0``, negative gains of the recovery and the limits,
+    weights ``w <= 0``, enable flags other than 0/1. Only the entries the layout has are
+    checked (a 3-D build's vector too). :class:`ParameterError` names the entry."""
+    v = np.asarray(vec, dtype=float).ravel()
+    P = split(v, layout)
+
+    def one(k: str) -> float:
+        return float(P[k][0])
+
+    for k, codes in (("law", LAWS), ("switching", SWITCHING)):
+        if k in P and one(k) not in set(map(float, codes.values())):
+            raise ParameterError(f"unknown {k} code {one(k):g} in {where}; choose one of "
+                                 f"{', '.join(f'{n} ({c})' for n, c in codes.items())}", k)
+    if "y_l" in P and "y_u" in P and not one("y_l") < one("y_u"):
+        raise ParameterError(f"y_l {one('y_l'):g} m must be below y_u {one('y_u'):g} m (an empty ZMP interval)", "y_l")
+    for k in ("dt", "sing_tol", "mu", "lam_q", "lam_v", "cp_lam"):
+        if k in P and not one(k) > 0:
+            raise ParameterError(f"must be > 0, found {one(k):g}", k)
+    for k in ("gamma", "f_min", "cp_rate", "cp_hold", "fail_horizon", "fail_zmp"):
+        if k in P and not one(k) >= 0:
+            raise ParameterError(f"must be >= 0, found {one(k):g}", k)
+    if "w" in P and not np.all(P["w"] > 0):
+        raise ParameterError("weights must be > 0", "w")
+    if "enable" in P and not np.all(np.isin(P["enable"], (0.0, 1.0))):
+        raise ParameterError("enable flags must be 0 or 1", "enable")
+    for k in ("qd_max", "tau_max", "v_max"):
+        if k in P and not np.all(P[k] > 0):
+            raise ParameterError("limits must be > 0", k)
+    if "q_lo" in P and "q_hi" in P and np.any(P["q_lo"] >= P["q_hi"]):
+        raise ParameterError("a lower joint limit is not below its upper one", "q_lo")
 
 
 def manifest_codes() -> dict[str, Any]:

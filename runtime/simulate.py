@@ -366,7 +366,7 @@ def simulate(
     if driver == "python":
         from zmpguard.runtime.steploop import StepLoop
 
-        loop = StepLoop(build, xp, des, p)
+        loop = StepLoop(build, xp, des, p, check=False)  # divergence is handled below, keeping the run
         k = 0
         while k < N:
             if k in push_steps:

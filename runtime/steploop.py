@@ -10,6 +10,13 @@ into the trajectory arrays once per ``ring`` steps.
 
 Between steps, :attr:`StepLoop.state` is the live plant state ``(q, q', tau)``
 (rad, rad/s, N m) that the next step reads: modify it in place to apply an event.
+
+The inputs are checked once, at construction (shapes, real finite values, the parameter
+codes as ``ControllerParams`` checks them); each :meth:`StepLoop.run` refuses to step past
+``n_steps`` and, with ``check`` (the default), stops with a
+:class:`~zmpguard.runtime.errors.SimulationError` at the first step whose state is not
+finite (its ``xp``/``log``/``step`` hold the run so far) instead of running on with NaN.
+``check=False`` is the fast path (one bound-call trigger a step, nothing else).
 """
 
 from __future__ import annotations
@@ -17,6 +24,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from zmpguard.runtime.errors import SimulationError
 
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.library import Build
@@ -33,14 +42,23 @@ class StepLoop:
         des: desired samples (4n, n_steps), column k for step k.
         p: controller parameters by ``build.param_layout``.
         ring: number of bound calls in the ring (steps between copies).
+        check: stop at a non-finite state (see the module docstring).
 
     After ``n_steps`` calls of :meth:`step`, :meth:`result` returns
     ``(xp, log)`` shaped like ``Build.simulate``'s: (3n, n_steps + 1) and
     (n_log, n_steps).
     """
 
-    def __init__(self, build: Build, xp0: np.ndarray, des: np.ndarray, p: np.ndarray, ring: int = 16) -> None:
+    def __init__(self, build: Build, xp0: np.ndarray, des: np.ndarray, p: np.ndarray, ring: int = 16,
+                 check: bool = True) -> None:
         n = build.n
+        xp0 = _real(xp0, "xp0", (3 * n,))
+        des = _real(des, "des", (4 * n, None))
+        p = _real(p, "p", (int(build.n_param),))
+        build.check_params(p)
+        if isinstance(ring, bool) or not isinstance(ring, (int, np.integer)) or ring < 1:
+            raise SimulationError(f"ring must be an integer >= 1, found {ring!r}")
+        self.check = bool(check)
         self.n_steps = int(np.shape(des)[1])
         self._nx, self._nlog = 3 * n, int(build.n_log)
         self._R = max(1, min(int(ring), max(self.n_steps, 1)))
@@ -97,16 +115,33 @@ class StepLoop:
 
     def run(self, n: int) -> None:
         """Advance ``n`` steps with no events in between, one bound call each."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise SimulationError(f"run needs a number of steps >= 0, found {n!r}")
+        if self.k + n > self.n_steps:
+            raise SimulationError(f"cannot step past the {self.n_steps} steps the desired samples cover (at step "
+                                  f"{self.k}, {n} more asked); give des with more columns")
+        if self.check and not np.all(np.isfinite(self._X[self._j])):
+            self._stop(self.k)
         trig, R = self._trig, self._R
         j = self._j
+        check = self.check
         for _ in range(n):
             trig[j]()
             j += 1
+            if check and not np.isfinite(self._X[j]).all():
+                self._j = j
+                self._stop(self._k0 + j)
             if j == R:
                 self._j = j
                 self._wrap()
                 j = 0
         self._j = j
+
+    def _stop(self, k: int) -> None:
+        xp, lg = self.result()
+        raise SimulationError(f"the state is not finite at step {k} of {self.n_steps}; the loop stops there "
+                              "(reduce dt, soften the gains or check the state an event wrote)",
+                              xp=xp, log=lg, step=k)
 
     def result(self) -> tuple[np.ndarray, np.ndarray]:
         """``(xp (3n, k + 1), log (n_log, k))`` for the ``k`` steps taken so far.
@@ -116,3 +151,21 @@ class StepLoop:
         self._flush(self._j)  # with no step since the last wrap this records an edited row 0
         k = self.k
         return np.asfortranarray(self.xp[:k + 1].T), np.asfortranarray(self.log[:k].T)
+
+
+def _real(a: object, what: str, shape: tuple) -> np.ndarray:
+    """``a`` as a float64 array of ``shape`` (None: any size) with finite real values,
+    else a :class:`SimulationError` naming ``what``."""
+    try:
+        raw = np.asarray(a)
+    except (TypeError, ValueError) as exc:
+        raise SimulationError(f"{what}: {exc}") from None
+    if raw.dtype.kind not in "fiu":
+        raise SimulationError(f"{what} must hold real numbers, found {raw.dtype}")
+    if raw.ndim != len(shape) or any(w is not None and g != w for g, w in zip(raw.shape, shape)):
+        want = "x".join("N" if w is None else str(w) for w in shape)
+        raise SimulationError(f"{what} must have shape ({want}), found {raw.shape}")
+    arr = raw.astype(float)
+    if not np.all(np.isfinite(arr)):
+        raise SimulationError(f"{what} holds {int(np.sum(~np.isfinite(arr)))} non-finite value(s)")
+    return arr
