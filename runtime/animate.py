@@ -98,13 +98,30 @@ class Animation:
     cpu_seconds: float = 0.0
 
 
+#: the highest frame rate (1/s) of a video: no display shows more
+MAX_FPS = 240.0
+#: the most frames of one video: a GIF holds every frame in memory (about 0.5 MB each at
+#: the default size) and each takes about 20 ms to draw, so 10,000 frames are about 5 GB
+#: and 3 minutes; a 6 s run at half speed and 30 fps is 360
+MAX_FRAMES = 10_000
+
+
 def frame_times(duration: float, fps: float, speed: float) -> np.ndarray:
-    """Simulated times (s) of the frames: ``k * speed / fps`` up to ``duration``."""
-    if not (fps > 0 and np.isfinite(fps)):
-        raise AnimationError(f"--fps must be > 0, found {fps}", fix="give e.g. --fps 30")
-    if not (speed > 0 and np.isfinite(speed)):
-        raise AnimationError(f"--speed must be > 0, found {speed}", fix="give e.g. --speed 0.5 (slow motion) or 1")
+    """Simulated times (s) of the frames: ``k * speed / fps`` up to ``duration``; at most
+    :data:`MAX_FRAMES` of them, refused up front (one line) from the count they imply."""
+    if not (isinstance(fps, (int, float)) and 0 < fps <= MAX_FPS):
+        raise AnimationError(f"--fps must be in (0, {MAX_FPS:g}] frames per second, found {fps!r}",
+                             fix="give e.g. --fps 30")
+    if not (isinstance(speed, (int, float)) and 1e-3 <= speed <= 1e3):
+        raise AnimationError(f"--speed must be in [0.001, 1000] simulated seconds per video second, found {speed!r}",
+                             fix="give e.g. --speed 0.5 (slow motion) or 1")
     step = speed / fps
+    frames = duration / step + 1
+    if not frames <= MAX_FRAMES:
+        raise AnimationError(f"{duration:g} s of run at --speed {speed:g} and --fps {fps:g} make {frames:.3g} frames; "
+                             f"at most {MAX_FRAMES:,} (about 0.5 MB and 20 ms each)",
+                             fix=f"raise --speed or lower --fps (--fps {max(1.0, (MAX_FRAMES - 1) * speed / duration):.3g} "
+                                 "or less at this speed)")
     n = int(np.floor(duration / step + 1e-9)) + 1
     return np.arange(n) * step
 

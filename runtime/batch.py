@@ -37,6 +37,9 @@ def simulate_many(
     def one(i: int) -> None:
         results[i] = simulate(build, scenarios[i])
 
+    from zmpguard.runtime.probes import check_bracket
+
+    check_bracket(hi, tol)  # before any thread starts: one line, not one per law
     with ThreadPoolExecutor(max_workers=max(1, int(threads))) as pool:
         for _ in pool.map(one, range(total)):
             done += 1
@@ -99,6 +102,12 @@ def push_limit(
     (``off`` for nominal control alone). Assumes recovery is monotone in the
     magnitude over [0, hi]; if ``hi`` itself recovers, ``bracket_hit`` is set.
     """
+    from zmpguard.runtime.probes import check_bracket
+
+    hi, tol = check_bracket(hi, tol)
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < len(scenario.pushes):
+        raise ScenarioError(f"push {index!r} is not one of the scenario's {len(scenario.pushes)} push(es) "
+                            f"(0..{len(scenario.pushes) - 1})", "--push")
     sc = scenario.with_law(law) if law else scenario
     runs: list[tuple[float, bool]] = []
 
@@ -124,6 +133,9 @@ def push_limit(
 def push_limits(build: Build, scenario: Scenario, laws: Sequence[str], index: int = 0, hi: float = 100.0,
                 tol: float = 0.1, threads: int = 2) -> list[PushLimit]:
     """:func:`push_limit` for several laws, one thread each (up to ``threads``)."""
+    from zmpguard.runtime.probes import check_bracket
+
+    check_bracket(hi, tol)  # before any thread starts: one line, not one per law
     with ThreadPoolExecutor(max_workers=max(1, int(threads))) as pool:
         return list(pool.map(lambda lw: push_limit(build, scenario, index, lw, hi, tol), laws))
 

@@ -703,7 +703,7 @@ def read_npz(path: "str | os.PathLike[str]", spec: Mapping[str, NpzField], error
     try:
         zf = zipfile.ZipFile(p)
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise _npz_error(error, p, f"not a .npz file ({excerpt(str(exc), 80)})", fix) from None
+        raise _npz_error(error, p, f"cannot read it: not a .npz file ({excerpt(str(exc), 80)})", fix) from None
     with zf:
         infos = zf.infolist()
         if len(infos) > MAX_NPZ_MEMBERS:
@@ -835,7 +835,7 @@ def npz_members(path: "str | os.PathLike[str]", error: ErrorClass, fix: str = "g
         with zipfile.ZipFile(p) as zf:
             names = zf.namelist()
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise _npz_error(error, p, f"not a .npz file ({excerpt(str(exc), 80)})", fix) from None
+        raise _npz_error(error, p, f"cannot read it: not a .npz file ({excerpt(str(exc), 80)})", fix) from None
     if len(names) > MAX_NPZ_MEMBERS:
         raise _npz_error(error, p, f"{len(names):,} members; a saved run has at most {MAX_NPZ_MEMBERS}", fix)
     return {n[:-4] for n in names if n.endswith(".npy")}

@@ -34,7 +34,7 @@ import numpy as np
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.executors import default_chunk, run_tasks
 from zmpguard.runtime.files import atomic_write
-from zmpguard.runtime.probes import check_points, check_times, finite_or_none, law_scenarios, probe_verdict
+from zmpguard.runtime.probes import check_bracket, check_points, check_times, finite_or_none, law_scenarios, probe_verdict
 from zmpguard.runtime.scenario import Scenario
 
 __all__ = ["Margin", "MarginMap", "margin_map", "directions", "bisect_cases", "CSV_COLUMNS"]
@@ -212,11 +212,7 @@ def margin_map(
             overrides the cases per task.
         progress: ``progress(tasks_done, tasks_total)``.
     """
-    tol, hi = float(tol), float(hi)
-    if not (tol > 0 and math.isfinite(tol)):
-        raise ScenarioError(f"the tolerance must be > 0 N s, found {tol:g}", "tol")
-    if not (hi > tol and math.isfinite(hi)):
-        raise ScenarioError(f"the search bound must exceed the tolerance ({tol:g} N s), found {hi:g}", "max")
+    hi, tol = check_bracket(hi, tol)
     pts = check_points(build, points)
     ts = check_times(scenario, times)
     lws = list(dict.fromkeys(laws or [scenario.corrective_law, "off"]))

@@ -498,6 +498,7 @@ def portrait(
     the range width), integrated for ``horizon`` s by the compiled RK4 ``zd_step``
     with step ``dt`` (s), saved every ``stride`` steps.
     """
+    check_phase_inputs(rstar, grid, horizon, dt)
     _need_one_joint(build, "portrait")
     eqs, _ = equilibria(build, rstar)
     q_range = primary_interval(meaningful_range(build))
@@ -709,6 +710,39 @@ def corrective_linearisation(build: Build, q_eq: Sequence[float], p: np.ndarray)
     return lam[order], vec[:, order]
 
 
+#: the longest horizon (s) of a phase analysis: the zero dynamics' time constants are 0.1-1 s
+MAX_PHASE_HORIZON = 100.0
+#: the most integration steps of one analysis (grid x grid initial conditions x horizon / dt):
+#: at about 1 us a compiled step, 10^9 steps are some 20 minutes
+MAX_PHASE_STEPS = 1_000_000_000
+
+
+def check_phase_inputs(rstar: Any, grid: Any = PHASE_GRID, horizon: Any = PHASE_HORIZON, dt: Any = PHASE_DT,
+                       switch_at: Any = None) -> None:
+    """Refuse, before any work, a held ZMP, grid, horizon or step that is not finite or whose
+    run would be unbounded (:data:`MAX_PHASE_HORIZON`, :data:`MAX_PHASE_STEPS`); the error
+    names the option (``--zmp``, ``--grid``, ``--horizon``, ``--switch-at``)."""
+    from zmpguard.runtime.inputs import number
+
+    number(rstar, "--zmp", _analysis_error, lo=-100.0, hi=100.0, unit="m")
+    if switch_at is not None:
+        number(switch_at, "--switch-at", _analysis_error, lo=-100.0, hi=100.0, unit="rad")
+    h = number(horizon, "--horizon", _analysis_error, positive=True, hi=MAX_PHASE_HORIZON, unit="s")
+    step = number(dt, "dt", _analysis_error, positive=True, hi=1.0, unit="s")
+    if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)) or not 1 <= grid <= 10_000:
+        raise _analysis_error(f"expected a grid size in [1, 10000], found {grid!r}", "--grid")
+    steps = float(grid) ** 2 * h / step
+    if steps > MAX_PHASE_STEPS:
+        raise _analysis_error(f"{grid} x {grid} initial conditions over {h:g} s at dt = {step:g} s are {steps:.3g} "
+                                 f"integration steps; at most {MAX_PHASE_STEPS:.0e} (about 20 min): shorten the "
+                                 "horizon or the grid", "--horizon")
+
+
+def _analysis_error(message: str, field: str | None = None) -> AnalysisError:
+    """An :class:`AnalysisError` whose message leads with the option at fault."""
+    return AnalysisError(f"{field}: {message}" if field else message)
+
+
 def analyse(
     build: Build, rstar: float, switch_at: float | None = None, grid: int = PHASE_GRID,
     horizon: float = PHASE_HORIZON, dt: float = PHASE_DT, posture: Sequence[float] | None = None, controller: np.ndarray | None = None,
@@ -724,6 +758,7 @@ def analyse(
     controller held in corrective mode at the (first) equilibrium, with the
     parameters ``controller`` (default :func:`controller_params`).
     """
+    check_phase_inputs(rstar, grid, horizon, dt, switch_at)
     p = controller_params(build) if controller is None else np.asarray(controller, dtype=float)
     name = str(build.description.get("name", "robot")) if build.description else "robot"
     if build.n == 1:

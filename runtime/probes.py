@@ -22,7 +22,7 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.scenario import LAW_CODES, Push, Scenario
 from zmpguard.runtime.simulate import simulate
 
-__all__ = ["direction_vector", "pushable_points", "check_points", "check_times", "probe_push", "probe_scenario",
+__all__ = ["check_bracket", "MAX_SEARCH_IMPULSE", "MAX_BISECTIONS", "direction_vector", "pushable_points", "check_points", "check_times", "probe_push", "probe_scenario",
            "probe_verdict", "run_probe",
            "law_scenarios", "finite_or_none", "LAWS"]
 
@@ -31,6 +31,37 @@ LAWS = tuple(LAW_CODES)
 
 #: one C call per push-free stretch: studies need no progress inside a run
 _WHOLE = 1 << 30
+
+
+#: the largest upper end of an impulse search (N s): 10^4 N s stops a 100 t truck at 0.1 m/s,
+#: far beyond any push a legged robot survives
+MAX_SEARCH_IMPULSE = 1.0e4
+#: the most bisection steps of one bracket: 50 halvings take [0, hi] to hi * 9e-16,
+#: the spacing of doubles near hi; a smaller tol could never be reached
+MAX_BISECTIONS = 50
+
+
+def check_bracket(hi: Any, tol: Any) -> tuple[float, float]:
+    """``(hi, tol)`` of an impulse bisection on ``[0, hi]`` N s to a bracket of ``tol`` N s,
+    checked before any run: both finite, ``0 < tol < hi <= MAX_SEARCH_IMPULSE`` and at most
+    :data:`MAX_BISECTIONS` halvings (``log2(hi / tol)``, each one a simulation per case).
+    :class:`ScenarioError` names the option (``--max``, ``--tol``)."""
+    for name, v in (("--max", hi), ("--tol", tol)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+            raise ScenarioError(f"expected a finite number of N s, found {v!r}", name)
+    hi, tol = float(hi), float(tol)
+    if not 0 < hi <= MAX_SEARCH_IMPULSE:
+        raise ScenarioError(f"the search's upper end must be in (0, {MAX_SEARCH_IMPULSE:g}] N s, found {hi:g}", "--max")
+    if not tol > 0:
+        raise ScenarioError(f"the bracket width must be > 0 N s, found {tol:g} (a bisection to 0 never ends)", "--tol")
+    if not tol < hi:
+        raise ScenarioError(f"the bracket width {tol:g} N s must be below the search's upper end --max {hi:g} N s",
+                            "--tol")
+    steps = math.ceil(math.log2(hi / tol))
+    if steps > MAX_BISECTIONS:
+        raise ScenarioError(f"{tol:g} N s needs {steps} halvings of [0, {hi:g}] N s, at most {MAX_BISECTIONS} (the "
+                            f"spacing of doubles); give --tol {hi / 2 ** MAX_BISECTIONS:.2g} or more", "--tol")
+    return hi, tol
 
 
 def direction_vector(direction_deg: float) -> tuple[float, float]:

@@ -250,10 +250,11 @@ def test_cli_import_spatial(tmp_path):
     c = np.asarray(build_model(desc).com(np.zeros(22))).ravel()
     assert np.abs(z - c[:2]).max() < 1e-12
     # no box collision on the sole: one line naming the option
-    r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial", "-o", str(out)])
+    r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial", "-o", str(out),
+                                 "--force"])
     assert r.exit_code == 2 and "--support-polygon" in r.output and "Traceback" not in r.output
     r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial",
-                                 "--support-polygon", "0,0;1,x", "-o", str(out)])
+                                 "--support-polygon", "0,0;1,x", "-o", str(out), "--force"])
     assert r.exit_code == 2 and "support-polygon" in r.output
     assert math.isfinite(desc.total_mass)
 

@@ -351,7 +351,8 @@ def test_cli_import_generate_simulate(tmp_path, monkeypatch):
     ph = CliRunner().invoke(main, ["phase", str(out), "--zmp", "0.0", "--grid", "3", "--horizon", "0.2",
                                    "--out", str(tmp_path / "ph.png"), "--json"])
     assert ph.exit_code == 0, ph.output
-    bad = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--keep", "imu", "-o", str(out)])
+    bad = CliRunner().invoke(main, ["import", str(urdf), "--stance-link", "foot", "--keep", "imu", "-o", str(out),
+                                    "--force"])
     assert bad.exit_code == 2 and "joint 'imu' is 'fixed'" in bad.output
     bad = CliRunner().invoke(main, ["generate", str(urdf), "--keep", "hip"])
     assert bad.exit_code == 2 and "--stance-link" in bad.output
