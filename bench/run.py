@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import os
 import time
 from typing import Any, Callable, Iterable, Mapping
@@ -29,11 +31,57 @@ def config_for(quick: bool, config: Mapping[str, Any] | None = None) -> dict[str
     """Every section's configuration (``--quick`` values when ``quick``) with
     ``config`` overrides; unknown keys raise :class:`UnknownConfigKeyError`."""
     cfg = defaults(quick)
+    full = defaults(False)
     for k, v in (config or {}).items():
         if k not in cfg:
             raise UnknownConfigKeyError(k, cfg)
-        cfg[k] = v
+        cfg[k] = check_setting(k, v, full.get(k, cfg[k]))
     return cfg
+
+
+#: an override's count may be at most this many times the full run's default (its time
+#: grows with it): step_calls=1e12 would run for days
+MAX_SETTING_SCALE = 1000
+
+
+def check_setting(key: str, value: Any, default: Any) -> Any:
+    """``value`` of the bench setting ``key`` checked against its ``default``: the same kind
+    (a whole number for a count, a finite number for a tolerance, true/false, a list of
+    such), counts >= 1 and at most :data:`MAX_SETTING_SCALE` times the default (the time the
+    section takes grows with them). Raises ValueError naming the key."""
+    def one(v: Any, d: Any) -> Any:
+        if isinstance(d, bool):
+            if not isinstance(v, bool):
+                raise ValueError(f"--set {key}: expected true or false, found {v!r}")
+            return v
+        if isinstance(d, int):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v != int(v):
+                raise ValueError(f"--set {key}: expected a whole number, found {v!r}")
+            v = int(v)
+            cap = max(int(d), 1) * MAX_SETTING_SCALE
+            if not 1 <= v <= cap:
+                raise ValueError(f"--set {key}: {v} is outside [1, {cap:,}] (at most {MAX_SETTING_SCALE}x the "
+                                 f"default {d}: the section's time grows with it)")
+            return v
+        if isinstance(d, float):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"--set {key}: expected a finite number >= 0, found {v!r}")
+            if v > d * MAX_SETTING_SCALE:
+                raise ValueError(f"--set {key}: {v:g} is above {d * MAX_SETTING_SCALE:g} ({MAX_SETTING_SCALE}x the "
+                                 f"default {d:g})")
+            return float(v)
+        if isinstance(d, str) or d is None:
+            if v is not None and not isinstance(v, str):
+                raise ValueError(f"--set {key}: expected a name, found {v!r}")
+            return v
+        return v
+
+    if isinstance(default, tuple):
+        items = value if isinstance(value, tuple) else (value,)
+        if not items or len(items) > 64:
+            raise ValueError(f"--set {key}: expected a list of 1 to 64 values, found {len(items)}")
+        return tuple(one(v, default[0]) if default else v for v in items)
+    return one(value, default)
 
 
 def check_targets(R: Mapping[str, Any]) -> list[dict[str, Any]]:

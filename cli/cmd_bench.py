@@ -45,7 +45,9 @@ def bench(robot: str, as_json: bool, quick: bool, sections: str | None, settings
 
             resolve(names)
     except (ValueError, UnknownConfigKeyError, UnknownSectionError) as exc:
-        raise click.UsageError(str(exc)) from None
+        from zmpguard.runtime.errors import ParameterError
+
+        raise ParameterError(str(exc)) from None  # one line and exit 2, like every refusal
     t0 = time.perf_counter()
 
     def progress(msg: str) -> None:

@@ -74,10 +74,9 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
 
         with open_executor(executor, workers) as ex:
             mc = monte_carlo(build, sc, samples, seed=seed, distribution=dist, laws=list(laws) or None,
-                             executor=ex, workers=workers, progress=bar)
+                             executor=ex, workers=workers, progress=bar, bins=bins)
     finally:
         bar.close()
-    mc.bins = bins
     mc.extra = {"executor": executor, "workers": workers}
     files = []
     if folder is not None:

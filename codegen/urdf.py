@@ -384,7 +384,13 @@ def description_from_urdf(
         if not lname:
             raise DescriptionError("a <link> has no name", field=f"link[{k}]")
         inputs.check_name(lname, f"link[{k}].name", DescriptionError, what="link name")
+        if lname in link_names:
+            raise DescriptionError(f"two <link> elements are named {lname!r} (links {link_names.index(lname)} and "
+                                   f"{k}); give each link its own name", field=f"link[{k}].name")
         link_names.append(lname)
+    if not joints_xml:
+        raise DescriptionError(f"the URDF has {len(links_xml)} link(s) and no <joint>: a robot to balance needs at "
+                               "least one revolute joint about y", field="joint")
 
     # Joints: parse and check planarity; map child link -> (parent, joint dict).
     parent_of: dict[str, tuple[str, dict[str, Any]]] = {}

@@ -351,9 +351,12 @@ def parse_assignments(text: str | None, what: str) -> dict[str, float]:
         try:
             if not sep:
                 raise ValueError
-            out[name.strip()] = float(value)
+            x = float(value)
         except ValueError:
             raise DescriptionError(f"expected NAME=VALUE, found {item!r}", field=what) from None
+        # a joint value (rad, or m for a prismatic joint; a motor constant 1/s): finite and
+        # within 1e6 (beyond that the pose, or the motor, has lost every digit)
+        out[name.strip()] = inputs.number(x, f"{what} {name.strip()}", DescriptionError, lo=-1e6, hi=1e6)
     return out
 
 
@@ -405,8 +408,7 @@ def _posed_urdf(source: str | Path, stance_link: str, lock: Mapping[str, float] 
         text, raw, src_name = source, source.encode("utf-8"), "<text>"
     else:
         path = Path(source)
-        if not path.is_file():
-            raise DescriptionError(f"no such URDF file: {path}", field="urdf")
+        # the input layer says which: missing, a folder, a FIFO or device, too large
         raw = inputs.read_bytes(path, inputs.MAX_XML_BYTES, DescriptionError, what="URDF file")
         text, src_name = inputs.decode_text(raw, str(path), DescriptionError), path.name
     # The hash is over the file's bytes, so `sha256sum FILE` gives the same value.
@@ -689,6 +691,10 @@ def import_urdf(
 
     Raises :class:`DescriptionError` naming the link or joint at fault.
     """
+    if ground_z is not None:
+        ground_z = inputs.number(ground_z, "--ground-z", DescriptionError, lo=-100.0, hi=100.0, unit="m")
+    axis_tolerance = inputs.number(axis_tolerance, "--axis-tolerance", DescriptionError, lo=0.0, hi=math.pi / 2,
+                                   unit="rad")
     P = _posed_urdf(source, stance_link, lock, keep or ())
     sha, src_name, root = P.sha, P.src_name, P.root
     links, joints, lock, notes = P.links, P.joints, P.lock, P.notes

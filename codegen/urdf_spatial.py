@@ -49,6 +49,7 @@ from zmpguard.codegen.urdf_import import (
     _robot_name,
     _to_sole_frame,
 )
+from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
 
 __all__ = ["SpatialImportResult", "import_urdf_spatial", "parse_vertices", "parse_points3"]
@@ -140,6 +141,7 @@ def import_urdf_spatial(
                     box_z = min(box_z, float(c[2]))
     if ground_z is None:
         ground_z = box_z if math.isfinite(box_z) else 0.0
+    ground_z = inputs.number(ground_z, "--ground-z", DescriptionError, lo=-100.0, hi=100.0, unit="m")
     if support is None:
         if not corners:
             raise DescriptionError(

@@ -49,9 +49,15 @@ def simulate_many(
 
 
 def scale_push(scenario: Scenario, index: int, magnitude: float) -> Scenario:
-    """The scenario with push ``index`` rescaled to ``magnitude`` (N s), same direction."""
-    if not 0 <= index < len(scenario.pushes):
-        raise ScenarioError(f"the scenario has {len(scenario.pushes)} pushes; there is no push {index}", "pushes")
+    """The scenario with push ``index`` rescaled to ``magnitude`` (N s, finite, at most
+    :data:`~zmpguard.runtime.probes.MAX_SEARCH_IMPULSE`), same direction."""
+    from zmpguard.runtime.inputs import number
+    from zmpguard.runtime.probes import MAX_SEARCH_IMPULSE
+
+    magnitude = number(magnitude, "--impulse", ScenarioError, lo=-MAX_SEARCH_IMPULSE, hi=MAX_SEARCH_IMPULSE,
+                       unit="N s")
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < len(scenario.pushes):
+        raise ScenarioError(f"the scenario has {len(scenario.pushes)} pushes; there is no push {index!r}", "--push")
     p = scenario.pushes[index]
     d = np.asarray(p.impulse, dtype=float)
     norm = float(np.linalg.norm(d))

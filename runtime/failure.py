@@ -53,7 +53,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.errors import DistributionError, SimulationError
 from zmpguard.runtime.executors import default_chunk, run_tasks
 from zmpguard.runtime.montecarlo import Distribution, load_distribution, sample_push
 from zmpguard.runtime.probes import _WHOLE, law_scenarios, probe_scenario
@@ -279,9 +279,11 @@ def failure_study(
     """Run ``samples`` random pushes (the Monte-Carlo distribution and seeds) under ``law``
     (default: the scenario's corrective law) and record prediction and verdict.
     ``executor``: any ``concurrent.futures.Executor`` (None: serially here)."""
-    samples = int(samples)
-    if samples < 1:
-        raise SimulationError(f"need at least 1 sample, found {samples}")
+    from zmpguard.runtime.montecarlo import MAX_SAMPLES
+    from zmpguard.runtime.probes import check_count, check_study_steps
+
+    samples = check_count(samples, "--samples", MAX_SAMPLES, "each sample is a run and a record", DistributionError)
+    check_study_steps(samples, scenario.n_steps, "--samples", DistributionError)
     dist = distribution if isinstance(distribution, Distribution) else load_distribution(distribution, build,
                                                                                          scenario)
     lw = law or scenario.corrective_law

@@ -34,7 +34,7 @@ import numpy as np
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.executors import default_chunk, run_tasks
 from zmpguard.runtime.files import atomic_write
-from zmpguard.runtime.probes import check_bracket, check_points, check_times, finite_or_none, law_scenarios, probe_verdict
+from zmpguard.runtime.probes import check_bracket, check_count, check_points, check_study_steps, check_times, finite_or_none, law_scenarios, probe_verdict
 from zmpguard.runtime.scenario import Scenario
 
 __all__ = ["Margin", "MarginMap", "margin_map", "directions", "bisect_cases", "CSV_COLUMNS"]
@@ -47,9 +47,7 @@ CSV_COLUMNS = ("point", "direction_deg", "time", "law", "impulse_limit", "bracke
 
 def directions(n: int) -> list[float]:
     """``n`` evenly spaced sagittal directions (deg from +x toward +z), starting at 0."""
-    n = int(n)
-    if n < 1:
-        raise ScenarioError(f"need at least 1 direction, found {n}", "directions")
+    n = check_count(n, "--directions", 3600, "a tenth of a degree apart at most; each is a bisection of runs")
     return [360.0 * k / n for k in range(n)]
 
 
@@ -217,6 +215,8 @@ def margin_map(
     ts = check_times(scenario, times)
     lws = list(dict.fromkeys(laws or [scenario.corrective_law, "off"]))
     dirs = directions(n_directions)
+    n_cases = len(pts) * len(ts) * len(lws) * len(dirs)
+    check_study_steps(n_cases * (2 + math.ceil(math.log2(hi / tol))), scenario.n_steps, "--directions")
     bases = law_scenarios(scenario, lws)
     t0 = _time.perf_counter()
     baseline = {lw: _baseline(build, bases[lw]) for lw in lws}

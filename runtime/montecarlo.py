@@ -41,11 +41,11 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
-import yaml
 
+from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DistributionError, ScenarioError
 from zmpguard.runtime.executors import default_chunk, run_tasks
-from zmpguard.runtime.probes import _WHOLE, check_points, law_scenarios, probe_scenario, probe_verdict
+from zmpguard.runtime.probes import _WHOLE, check_count, check_points, check_study_steps, law_scenarios, probe_scenario, probe_verdict
 from zmpguard.runtime.scenario import Scenario
 
 __all__ = ["Distribution", "default_distribution", "load_distribution", "sample_push", "wilson",
@@ -57,6 +57,10 @@ log = logging.getLogger(__name__)
 Z95 = 1.959963984540054
 #: largest distribution file read (bytes)
 _MAX_FILE = 64 * 1024
+#: the most samples of one study (a record of about 1 kB each is kept)
+MAX_SAMPLES = 1_000_000
+#: the most bins of a recovery curve
+MAX_BINS = 10_000
 _KEYS = ("points", "direction_deg", "impulse", "time")
 _KINDS = ("uniform", "normal", "choice")
 
@@ -161,17 +165,11 @@ def load_distribution(source: "str | Path | Mapping[str, Any] | None", build: An
         if isinstance(source, Mapping):
             user: Any = source
         else:
+            # the input layer: a regular file (never a FIFO or /dev/zero) of at most _MAX_FILE bytes,
+            # UTF-8, YAML 1.2 scalars (5e1 is a number), duplicate keys and alias bombs refused
             path = Path(source)
-            try:
-                if path.stat().st_size > _MAX_FILE:
-                    raise DistributionError(f"{path} is larger than {_MAX_FILE // 1024} KiB; a distribution is a "
-                                            "few lines")
-                user = yaml.safe_load(path.read_text(encoding="utf-8"))
-            except OSError as exc:
-                raise DistributionError(f"cannot read {path}: {exc.strerror or exc}; give a YAML file") from None
-            except (yaml.YAMLError, UnicodeDecodeError) as exc:
-                first = str(exc).strip().splitlines()[0]
-                raise DistributionError(f"{path} is not valid YAML ({first})") from None
+            text = inputs.read_text(path, _MAX_FILE, DistributionError, what="distribution file")
+            user = inputs.load_yaml(text, str(path), DistributionError, max_bytes=_MAX_FILE)
         if user is None:
             user = {}
         if not isinstance(user, Mapping):
@@ -297,7 +295,7 @@ class MonteCarlo:
     def curve(self, law: str, bins: int | None = None) -> list[dict[str, Any]]:
         """Recovery against impulse: equal-width bins over [0, the distribution's top]
         with counts, rate and Wilson interval (an empty bin has rate NaN)."""
-        nb = int(bins or self.bins)
+        nb = check_count(bins or self.bins, "--bins", MAX_BINS, "one row each", DistributionError)
         top = max([self.distribution.impulse_max()] + [r["impulse"] for r in self.records]) or 1.0
         edges = np.linspace(0.0, top, nb + 1)
         rows = []
@@ -344,6 +342,7 @@ def monte_carlo(
     chunk: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     full_runs: bool = False,
+    bins: int = 12,
 ) -> MonteCarlo:
     """Run ``samples`` random pushes under each law (default: the scenario's corrective law).
 
@@ -354,9 +353,11 @@ def monte_carlo(
     up to ``decided_at`` (s): a failed run stops once it has failed (nothing later
     can change its verdict), unless ``full_runs`` runs every push to the end.
     """
-    samples = int(samples)
-    if samples < 1:
-        raise DistributionError(f"need at least 1 sample, found {samples}", "samples")
+    bins = check_count(bins, "--bins", MAX_BINS, "one row of the recovery curve each", DistributionError)
+    samples = check_count(samples, "--samples", MAX_SAMPLES, "each sample is a run per law and a record of about "
+                          "1 kB", DistributionError)
+    check_study_steps(samples * len(laws or [scenario.corrective_law]), scenario.n_steps, "--samples",
+                      DistributionError)
     dist = distribution if isinstance(distribution, Distribution) else load_distribution(distribution, build,
                                                                                          scenario)
     lws = list(dict.fromkeys(laws or [scenario.corrective_law]))
@@ -367,7 +368,9 @@ def monte_carlo(
     wall = _time.perf_counter() - t0
     recs = sorted((r for part in out for r in part), key=lambda r: (r["index"], lws.index(r["law"])))
     log.info("monte carlo: %d samples x %d laws in %d tasks, %.1f s", samples, len(lws), len(tasks), wall)
-    return MonteCarlo(build.robot, scenario.name, int(seed), samples, lws, dist, recs, wall, len(tasks))
+    mc = MonteCarlo(build.robot, scenario.name, int(seed), samples, lws, dist, recs, wall, len(tasks))
+    mc.bins = bins
+    return mc
 
 
 def replay(build: Any, scenario: Scenario, seed: int, index: int,

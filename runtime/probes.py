@@ -22,7 +22,7 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.scenario import LAW_CODES, Push, Scenario
 from zmpguard.runtime.simulate import simulate
 
-__all__ = ["check_bracket", "MAX_SEARCH_IMPULSE", "MAX_BISECTIONS", "direction_vector", "pushable_points", "check_points", "check_times", "probe_push", "probe_scenario",
+__all__ = ["check_bracket", "check_count", "MAX_SEARCH_IMPULSE", "MAX_BISECTIONS", "MAX_STUDY_STEPS", "direction_vector", "pushable_points", "check_points", "check_times", "probe_push", "probe_scenario",
            "probe_verdict", "run_probe",
            "law_scenarios", "finite_or_none", "LAWS"]
 
@@ -62,6 +62,31 @@ def check_bracket(hi: Any, tol: Any) -> tuple[float, float]:
         raise ScenarioError(f"{tol:g} N s needs {steps} halvings of [0, {hi:g}] N s, at most {MAX_BISECTIONS} (the "
                             f"spacing of doubles); give --tol {hi / 2 ** MAX_BISECTIONS:.2g} or more", "--tol")
     return hi, tol
+
+
+#: the most controller steps one study may run (cases x laws x steps per run): at about
+#: 2 us a compiled humanoid8 step on one core that is some 10 hours
+MAX_STUDY_STEPS = 2.0e10
+
+
+def check_count(value: Any, option: str, hi: int, why: str, error: Any = ScenarioError) -> int:
+    """``value`` as a whole number in ``[1, hi]``, else ``error`` naming ``option`` and ``why``
+    the bound is there (the memory or time it implies)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(value) or value != int(value):
+        raise error(f"expected a whole number, found {value!r}", option)
+    v = int(value)
+    if not 1 <= v <= hi:
+        raise error(f"{v:,} is outside [1, {hi:,}] ({why})", option)
+    return v
+
+
+def check_study_steps(runs: float, steps_per_run: int, option: str, error: Any = ScenarioError) -> None:
+    """Refuse a study of ``runs`` runs of ``steps_per_run`` steps beyond :data:`MAX_STUDY_STEPS`."""
+    total = float(runs) * float(steps_per_run)
+    if total > MAX_STUDY_STEPS:
+        raise error(f"{runs:,.0f} runs of {steps_per_run:,} steps are {total:.3g} controller steps; at most "
+                    f"{MAX_STUDY_STEPS:.0e} (about 10 hours on one core): lower it", option)
 
 
 def direction_vector(direction_deg: float) -> tuple[float, float]:

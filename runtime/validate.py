@@ -314,8 +314,10 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
     h = float(m.opt.timestep)
     S = int(round(dt / h))
     if S < 1 or abs(S * h - dt) > 1e-9 * dt:
-        raise SimulationError(f"the control period dt = {dt} s is not a multiple of MuJoCo's timestep {h} s; "
-                              "choose a timestep that divides dt")
+        # the scenario's dt is what a user sets (MuJoCo's step is zmpguard's contact setting)
+        near = max(1, S) * h
+        raise ScenarioError(f"the control period {dt:g} s is not a multiple of MuJoCo's timestep {h:g} s; set the "
+                            f"scenario's dt to a multiple of {h:g} s (e.g. {near:g} s)", "dt")
     ctl = Controller(b, scenario, record=False)
     engine.place(scenario.start)
     ctl.reset(scenario.start)
@@ -573,11 +575,16 @@ def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: Co
     if engine != "mujoco":
         raise SimulationError(f"unknown engine {engine!r}; the only engine is 'mujoco'")
     if margin:
+        from zmpguard.runtime.inputs import number
+
+        margin = number(margin, "--margin", ScenarioError, lo=0.0, unit="m")  # a margin moves the bounds inward
         try:
             scenario = scenario.with_constraints(replace(scenario.constraints, zmp_margin=float(margin)))
             scenario.params(build)  # validates the margin against the bounds
         except ScenarioError as exc:
-            raise ScenarioError(f"{exc}; choose a smaller --margin", "margin") from None
+            y_l, y_u = scenario.bounds
+            raise ScenarioError(f"{exc}; the bounds [{y_l:g}, {y_u:g}] m leave room for a margin below "
+                                f"{(y_u - y_l) / 2:g} m: choose a smaller --margin", "--margin") from None
     contact = contact or ContactSettings(friction=scenario.friction)
     eng = MujocoEngine(build, contact)
     static = static_cop_error(build, scenario.start, engine=eng)
