@@ -65,8 +65,9 @@ class _LazyGroup(click.Group):
             _fail(f"text is not valid UTF-8: {exc}; save the file as UTF-8")
         except RecursionError:
             _fail("input nested too deeply to process")
-        except MemoryError:
-            _fail("out of memory; reduce the duration, the grid or the batch size")
+        except MemoryError:  # sizes are bounded up front; this is a machine with less memory than they allow
+            _fail("ran out of memory: this machine cannot hold what the command was asked to compute; ask for less "
+                  "(a shorter run, a smaller grid, fewer samples or workers)")
 
 
 #: the longest error line the CLI prints (characters)

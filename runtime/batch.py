@@ -37,9 +37,6 @@ def simulate_many(
     def one(i: int) -> None:
         results[i] = simulate(build, scenarios[i])
 
-    from zmpguard.runtime.probes import check_bracket
-
-    check_bracket(hi, tol)  # before any thread starts: one line, not one per law
     with ThreadPoolExecutor(max_workers=max(1, int(threads))) as pool:
         for _ in pool.map(one, range(total)):
             done += 1

@@ -65,9 +65,10 @@ from typing import Any, Callable
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.scenario import Scenario
 
-__all__ = ["Controller", "motor_constants", "gravity_torques", "RECORD_STEPS", "MAX_ANGLE", "MAX_RATE"]
+__all__ = ["Controller", "motor_constants", "gravity_torques", "RECORD_STEPS", "MAX_ANGLE", "MAX_RATE", "MAX_TIME"]
 
 #: the fewest steps the default record keeps (60 s at 1 kHz)
 RECORD_STEPS = 60_000
@@ -76,6 +77,8 @@ RECORD_STEPS = 60_000
 MAX_ANGLE = 1.0e3
 #: the largest joint rate (rad/s) a measurement may hold (and a desired sample's entries)
 MAX_RATE = 1.0e5
+#: the largest |t| (s) of a step: a wall clock in seconds since 1970 is about 2e9
+MAX_TIME = 1.0e12
 
 
 def motor_constants(build: Any) -> np.ndarray:
@@ -315,7 +318,7 @@ class Controller:
             for name, s in (("s0", s0), ("s1", s1)):
                 if not self._real(s) or not -1e-12 * self.dt <= float(s) <= self.dt * (1 + 1e-12):
                     raise SimulationError(f"torque: {name} must be a time in [0, dt = {self.dt:g}] s within the "
-                                          f"step, found {s!r}")
+                                          f"step, found {excerpt(s)}")
             if float(s0) > float(s1):
                 raise SimulationError(f"torque: s0 {s0!r} s is after s1 {s1!r} s; give 0 <= s0 <= s1 <= dt")
         K, tau0, vK = self.K, self._tau0, self._vK
@@ -329,12 +332,17 @@ class Controller:
 
     @staticmethod
     def _real(x: Any) -> bool:
-        return (isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
-                and math.isfinite(float(x)))
+        if not isinstance(x, (int, float, np.integer, np.floating)) or isinstance(x, (bool, np.bool_)):
+            return False
+        try:
+            return math.isfinite(float(x))
+        except OverflowError:  # an int beyond any float
+            return False
 
     def _check_step(self, t: Any, q: Any, qd: Any, des: Any) -> float:
-        if not self._real(t):
-            raise SimulationError(f"t must be a finite real number of seconds, found {t!r}")
+        if not self._real(t) or abs(float(t)) > MAX_TIME:
+            raise SimulationError(f"t must be a finite real number of seconds within +-{MAX_TIME:g}, found "
+                                  f"{excerpt(t)}")
         t = float(t)
         if t <= self._last_t:
             raise SimulationError(f"t = {t:.9g} s does not come after the previous step's t = {self._last_t:.9g} s; "

@@ -46,10 +46,9 @@ def check_bracket(hi: Any, tol: Any) -> tuple[float, float]:
     checked before any run: both finite, ``0 < tol < hi <= MAX_SEARCH_IMPULSE`` and at most
     :data:`MAX_BISECTIONS` halvings (``log2(hi / tol)``, each one a simulation per case).
     :class:`ScenarioError` names the option (``--max``, ``--tol``)."""
-    for name, v in (("--max", hi), ("--tol", tol)):
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
-            raise ScenarioError(f"expected a finite number of N s, found {v!r}", name)
-    hi, tol = float(hi), float(tol)
+    from zmpguard.runtime.inputs import number
+
+    hi, tol = number(hi, "--max", ScenarioError, unit="N s"), number(tol, "--tol", ScenarioError, unit="N s")
     if not 0 < hi <= MAX_SEARCH_IMPULSE:
         raise ScenarioError(f"the search's upper end must be in (0, {MAX_SEARCH_IMPULSE:g}] N s, found {hi:g}", "--max")
     if not tol > 0:
@@ -72,10 +71,12 @@ MAX_STUDY_STEPS = 2.0e10
 def check_count(value: Any, option: str, hi: int, why: str, error: Any = ScenarioError) -> int:
     """``value`` as a whole number in ``[1, hi]``, else ``error`` naming ``option`` and ``why``
     the bound is there (the memory or time it implies)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(value) or value != int(value):
-        raise error(f"expected a whole number, found {value!r}", option)
-    v = int(value)
+    from zmpguard.runtime.inputs import excerpt, number
+
+    x = number(value, option, error)
+    if x != int(x):
+        raise error(f"expected a whole number, found {excerpt(value)}", option)
+    v = int(x)
     if not 1 <= v <= hi:
         raise error(f"{v:,} is outside [1, {hi:,}] ({why})", option)
     return v

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
-from zmpguard.runtime.files import atomic_write
+from zmpguard.runtime.files import atomic_write, publish_together
 from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
 from zmpguard.runtime.inputs import NpzField, npz_members, read_summary, safe_stem
 from zmpguard.runtime.simulate import RECOVERY_TOL, ZMP_TOL, read_run_file
@@ -132,8 +132,9 @@ class SpatialResult:
         def write_npz(f: Any) -> None:
             np.savez_compressed(f, **arrays)
 
-        atomic_write(npz, write_npz, binary=True)
-        atomic_write(js, lambda f: f.write(json.dumps(self.summary, indent=1) + "\n"))
+        with publish_together():  # the arrays and the summary, or neither
+            atomic_write(npz, write_npz, binary=True)
+            atomic_write(js, lambda f: f.write(json.dumps(self.summary, indent=1) + "\n"))
         return {"npz": npz, "json": js}
 
 

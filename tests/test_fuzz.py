@@ -22,6 +22,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from fuzz_inputs import LIMIT_S, check_cli, make_case, run_api, run_cli
+from fuzz_surfaces import SURFACES, Failure, run_case
 
 _FAST = dict(deadline=None, derandomize=True, database=None,
              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
@@ -73,6 +74,36 @@ def test_cli_one_error_line(kind, n, fuzz_dir, fuzz_builds):
     @given(rnd=st.randoms(use_true_random=False))
     def run(rnd):
         event(run_cli(make_case(kind, rnd), fuzz_dir, fuzz_builds))
+
+    run()
+
+
+@pytest.mark.parametrize("surface", list(SURFACES))
+def test_hardened_surfaces(surface):
+    """Issue 29's surfaces (saved runs, the plug-in controller, raw parameter vectors, option
+    checks, distributions, scenario names): refused in one line or sound, never a traceback
+    or a hang (tests/fuzz_surfaces.py; 40 derandomised cases each here, thousands with -m slow)."""
+    @settings(max_examples=40, **_FAST)
+    @given(rnd=st.randoms(use_true_random=False))
+    def run(rnd):
+        try:
+            event(run_case(surface, rnd))
+        except Failure as exc:
+            raise AssertionError(str(exc)) from exc
+
+    run()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("surface", list(SURFACES))
+def test_hardened_surfaces_thousands(surface):
+    @settings(max_examples=1000, **_SLOW)
+    @given(rnd=st.randoms(use_true_random=False))
+    def run(rnd):
+        try:
+            event(run_case(surface, rnd))
+        except Failure as exc:
+            raise AssertionError(str(exc)) from exc
 
     run()
 
