@@ -42,7 +42,8 @@ never growing: about 0.7 kB a step for humanoid8); ``record=N`` keeps the last N
 real, finite, of the right size and within :data:`MAX_ANGLE` rad and :data:`MAX_RATE`
 rad/s, and the controller's output finite; a violation is one
 :class:`~zmpguard.runtime.errors.SimulationError` naming the input, before anything
-changes. These checks cost about 5-10 us a step. A real-time loop that builds its
+changes. A measurement that is a float64 vector of the right size is checked in one BLAS
+call; the checks cost a few microseconds a step. A real-time loop that builds its
 inputs itself can pass ``check=False`` (to the constructor, or set
 :attr:`Controller.check`): then only the copy into the controller's buffers remains,
 which still refuses a wrong size (NumPy's broadcast error becomes a SimulationError
@@ -272,7 +273,7 @@ class Controller:
         self._trig()
         if self._call.status() != 0:
             raise SimulationError(f"the compiled controller failed at t = {t:.6g} s")
-        if self.check and not np.all(np.isfinite(self._v)):
+        if self.check and not math.isfinite(float(self._v @ self._v)):
             raise SimulationError(f"the controller's command is not finite at t = {t:.6g} s (the measured state "
                                   "is beyond what the model can balance); nothing was applied")
         self._last_t = float(t)
@@ -351,6 +352,15 @@ class Controller:
 
     def _vec(self, a: Any, what: str, bound: float = MAX_RATE, size: int | None = None) -> np.ndarray:
         size = self.n if size is None else size
+        # the common case in one BLAS call: a float64 vector whose sum of squares is finite and
+        # at most bound^2 (so every entry is within +-bound); anything else takes the full check
+        if type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (size,):
+            ss = float(a @ a)
+            if ss <= bound * bound:
+                return a
+        return self._vec_checked(a, what, bound, size)
+
+    def _vec_checked(self, a: Any, what: str, bound: float, size: int) -> np.ndarray:
         want = (f"{size} real values (joints {', '.join(self.joint_names)})" if size == self.n
                 else f"{size} real values")
         if a is None or isinstance(a, (str, bytes)):

@@ -78,34 +78,30 @@ def test_cli_one_error_line(kind, n, fuzz_dir, fuzz_builds):
     run()
 
 
+def _surface(surface: str, **cfg) -> None:
+    @settings(**cfg)
+    @given(rnd=st.randoms(use_true_random=False))
+    def run(rnd):
+        try:
+            event(run_case(surface, rnd))
+        except Failure as exc:
+            raise AssertionError(str(exc)) from exc
+
+    run()
+
+
 @pytest.mark.parametrize("surface", list(SURFACES))
 def test_hardened_surfaces(surface):
     """Issue 29's surfaces (saved runs, the plug-in controller, raw parameter vectors, option
     checks, distributions, scenario names): refused in one line or sound, never a traceback
     or a hang (tests/fuzz_surfaces.py; 40 derandomised cases each here, thousands with -m slow)."""
-    @settings(max_examples=40, **_FAST)
-    @given(rnd=st.randoms(use_true_random=False))
-    def run(rnd):
-        try:
-            event(run_case(surface, rnd))
-        except Failure as exc:
-            raise AssertionError(str(exc)) from exc
-
-    run()
+    _surface(surface, max_examples=40, **_FAST)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("surface", list(SURFACES))
 def test_hardened_surfaces_thousands(surface):
-    @settings(max_examples=1000, **_SLOW)
-    @given(rnd=st.randoms(use_true_random=False))
-    def run(rnd):
-        try:
-            event(run_case(surface, rnd))
-        except Failure as exc:
-            raise AssertionError(str(exc)) from exc
-
-    run()
+    _surface(surface, max_examples=1000, **_SLOW)
 
 
 @pytest.mark.parametrize("seed", range(4))
