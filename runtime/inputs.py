@@ -176,9 +176,8 @@ def read_bytes(path: "str | os.PathLike[str]", max_bytes: int, error: ErrorClass
     file that grows meanwhile cannot smuggle more in).
     """
     p = Path(path)
-    _regular_file(p, max_bytes, error, what)
     try:
-        with open(p, "rb") as fh:
+        with _open_regular(p, max_bytes, error, what) as fh:
             data = fh.read(max_bytes + 1)
     except OSError as exc:
         raise error(f"cannot read {what} {p}: {exc.strerror or exc}") from None
@@ -692,19 +691,19 @@ def read_npz(path: "str | os.PathLike[str]", spec: Mapping[str, NpzField], error
     data must be whole. Any problem is one ``error`` naming the file, the member and
     ``fix``.
     """
-    import json
     import zipfile
 
     import numpy as np
     from numpy.lib import format as npformat
 
     p = Path(path)
-    _regular_file(p, max_bytes, error, "saved run (.npz)")
+    fh = _open_regular(p, max_bytes, error, "saved run (.npz)")
     try:
-        zf = zipfile.ZipFile(p)
+        zf = zipfile.ZipFile(fh)
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        fh.close()
         raise _npz_error(error, p, f"cannot read it: not a .npz file ({excerpt(str(exc), 80)})", fix) from None
-    with zf:
+    with fh, zf:
         infos = zf.infolist()
         if len(infos) > MAX_NPZ_MEMBERS:
             raise _npz_error(error, p, f"{len(infos):,} members; a saved run has at most {MAX_NPZ_MEMBERS}", fix)
@@ -754,6 +753,23 @@ def read_npz(path: "str | os.PathLike[str]", spec: Mapping[str, NpzField], error
             arr = arr.reshape(shape, order="F" if fortran else "C")
             out[key] = _npz_value(arr, key, f, p, error, fix, sizes)
     return out
+
+
+def _open_regular(p: Path, max_bytes: int, error: ErrorClass, what: str) -> Any:
+    """``p`` opened for reading (binary), checked on the open descriptor to be a regular
+    file of at most ``max_bytes``: opened non-blocking, so a FIFO swapped in after a check
+    on the name cannot block, and ``fstat`` judges the file actually opened."""
+    _regular_file(p, max_bytes, error, what)  # the clear messages (missing, a folder, ...)
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise error(f"cannot read {what} {p}: {exc.strerror or exc}") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode) or st.st_size > max_bytes:
+        os.close(fd)
+        raise error(f"{p} changed while it was opened (not a regular file of at most {max_bytes:,} bytes); "
+                    f"give a {what}")
+    return os.fdopen(fd, "rb")
 
 
 def _regular_file(p: Path, max_bytes: int, error: ErrorClass, what: str) -> int:
@@ -830,9 +846,8 @@ def npz_members(path: "str | os.PathLike[str]", error: ErrorClass, fix: str = "g
     import zipfile
 
     p = Path(path)
-    _regular_file(p, max_bytes, error, "saved run (.npz)")
     try:
-        with zipfile.ZipFile(p) as zf:
+        with _open_regular(p, max_bytes, error, "saved run (.npz)") as fh, zipfile.ZipFile(fh) as zf:
             names = zf.namelist()
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
         raise _npz_error(error, p, f"cannot read it: not a .npz file ({excerpt(str(exc), 80)})", fix) from None

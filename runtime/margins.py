@@ -31,7 +31,6 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.executors import default_chunk, run_tasks
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.probes import check_bracket, check_count, check_points, check_study_steps, check_times, finite_or_none, law_scenarios, probe_verdict

@@ -16,7 +16,6 @@ outside an edge or whose vertical force is not positive.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any

@@ -28,7 +28,6 @@ import math
 import random
 import sys
 import tempfile
-import zipfile
 from collections import Counter
 from pathlib import Path
 from typing import Any, Callable
