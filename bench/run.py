@@ -49,14 +49,24 @@ def check_setting(key: str, value: Any, default: Any) -> Any:
     (a whole number for a count, a finite number for a tolerance, true/false, a list of
     such), counts >= 1 and at most :data:`MAX_SETTING_SCALE` times the default (the time the
     section takes grows with them). Raises ValueError naming the key."""
+    from zmpguard.runtime.inputs import excerpt
+
+    def finite(v: Any) -> bool:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return False
+        try:
+            return math.isfinite(float(v))
+        except OverflowError:  # an integer beyond any float
+            return False
+
     def one(v: Any, d: Any) -> Any:
         if isinstance(d, bool):
             if not isinstance(v, bool):
-                raise ValueError(f"--set {key}: expected true or false, found {v!r}")
+                raise ValueError(f"--set {key}: expected true or false, found {excerpt(v)}")
             return v
         if isinstance(d, int):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v != int(v):
-                raise ValueError(f"--set {key}: expected a whole number, found {v!r}")
+            if not finite(v) or v != int(v):
+                raise ValueError(f"--set {key}: expected a whole number, found {excerpt(v)}")
             v = int(v)
             cap = max(int(d), 1) * MAX_SETTING_SCALE
             if not 1 <= v <= cap:
@@ -64,15 +74,15 @@ def check_setting(key: str, value: Any, default: Any) -> Any:
                                  f"default {d}: the section's time grows with it)")
             return v
         if isinstance(d, float):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"--set {key}: expected a finite number >= 0, found {v!r}")
+            if not finite(v) or v < 0:
+                raise ValueError(f"--set {key}: expected a finite number >= 0, found {excerpt(v)}")
             if v > d * MAX_SETTING_SCALE:
                 raise ValueError(f"--set {key}: {v:g} is above {d * MAX_SETTING_SCALE:g} ({MAX_SETTING_SCALE}x the "
                                  f"default {d:g})")
             return float(v)
         if isinstance(d, str) or d is None:
             if v is not None and not isinstance(v, str):
-                raise ValueError(f"--set {key}: expected a name, found {v!r}")
+                raise ValueError(f"--set {key}: expected a name, found {excerpt(v)}")
             return v
         return v
 
