@@ -80,9 +80,10 @@ def check_setting(key: str, value: Any, default: Any) -> Any:
                 raise ValueError(f"--set {key}: {v:g} is above {d * MAX_SETTING_SCALE:g} ({MAX_SETTING_SCALE}x the "
                                  f"default {d:g})")
             return float(v)
-        if isinstance(d, str) or d is None:
-            if v is not None and not isinstance(v, str):
-                raise ValueError(f"--set {key}: expected a name, found {excerpt(v)}")
+        if isinstance(d, str) or d is None:  # a name, or a list of names (cold_robots=[a, b])
+            names = v if isinstance(v, tuple) else (v,)
+            if len(names) > 64 or not all(x is None or isinstance(x, str) for x in names):
+                raise ValueError(f"--set {key}: expected a name or a list of names, found {excerpt(v)}")
             return v
         return v
 

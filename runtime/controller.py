@@ -361,8 +361,8 @@ class Controller:
         return self._vec_checked(a, what, bound, size)
 
     def _vec_checked(self, a: Any, what: str, bound: float, size: int) -> np.ndarray:
-        want = (f"{size} real values (joints {', '.join(self.joint_names)})" if size == self.n
-                else f"{size} real values")
+        want = (f"{size} finite values (joints {', '.join(self.joint_names)})" if size == self.n
+                else f"{size} finite values")
         if a is None or isinstance(a, (str, bytes)):
             raise SimulationError(f"{what} needs {want}, found {type(a).__name__}")
         try:

@@ -187,12 +187,14 @@ def atomic_write_text(path: "str | os.PathLike[str]", text: str) -> None:
 
 def write_pngs(figures: Mapping[str, Any], out: Path, stem: str, dpi: int) -> dict[str, Path]:
     """Publish each matplotlib figure of ``figures`` (name -> figure) atomically as
-    ``<out>/<stem>_<name>.png`` at ``dpi``; returns name -> path, in the figures' order."""
+    ``<out>/<stem>_<name>.png`` at ``dpi``, all of them or none (:func:`publish_together`);
+    returns name -> path, in the figures' order."""
     paths = {}
-    for name, fig in figures.items():
-        path = out / f"{stem}_{name}.png"
-        atomic_write(path, lambda f, fig=fig: fig.savefig(f, dpi=dpi, format="png"), binary=True)
-        paths[name] = path
+    with publish_together():  # every figure, or none
+        for name, fig in figures.items():
+            path = out / f"{stem}_{name}.png"
+            atomic_write(path, lambda f, fig=fig: fig.savefig(f, dpi=dpi, format="png"), binary=True)
+            paths[name] = path
     return paths
 
 

@@ -301,8 +301,13 @@ def test_atomic_write_refuses_non_regular_targets(tmp_path, kind):
         os.symlink(victim, p)
     elif kind == "dangling symlink":
         os.symlink(tmp_path / "nowhere", p)
-    elif kind == "device":
-        p = Path("/dev/null")
+    elif kind == "device":  # a device node of its own: a broken writer must never replace /dev/null
+        import stat as _stat
+
+        try:
+            os.mknod(p, _stat.S_IFCHR | 0o666, os.makedev(1, 3))
+        except (PermissionError, OSError):
+            pytest.skip("cannot make a device node here (not root)")
     elif kind == "fifo":
         os.mkfifo(p)
     elif kind == "folder":
@@ -315,6 +320,8 @@ def test_atomic_write_refuses_non_regular_targets(tmp_path, kind):
     assert victim.read_text() == "keep"
     if kind == "symlink":
         assert p.is_symlink()
+    if kind == "device":
+        assert p.is_char_device()
     assert not list(tmp_path.glob(".*.tmp"))
 
 

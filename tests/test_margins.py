@@ -29,7 +29,7 @@ def test_direction_convention():
     ux, uz = direction_vector(30)
     assert (ux, uz) == pytest.approx((math.sqrt(3) / 2, 0.5)) and math.hypot(ux, uz) == pytest.approx(1.0)
     assert directions(4) == [0.0, 90.0, 180.0, 270.0]
-    with pytest.raises(ScenarioError, match="at least 1"):
+    with pytest.raises(ScenarioError, match=r"--directions: 0 is outside \[1"):
         directions(0)
 
 
@@ -107,7 +107,7 @@ def test_bad_settings(h8, push):
         margin_map(h8, push, points=["hip"], times=[7.0])
     with pytest.raises(ScenarioError, match="unknown law"):
         margin_map(h8, push, points=["hip"], laws=["fancy"])
-    with pytest.raises(ScenarioError, match="tolerance"):
+    with pytest.raises(ScenarioError, match="--tol: the bracket width must be > 0"):
         margin_map(h8, push, points=["hip"], tol=0)
 
 

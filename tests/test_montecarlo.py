@@ -110,9 +110,9 @@ def test_distribution_files(h8, push, tmp_path):
         load_distribution(bad, h8, push)
     big = tmp_path / "big.yaml"
     big.write_text("#" * 70_000)
-    with pytest.raises(DistributionError, match="larger than 64 KiB"):
+    with pytest.raises(DistributionError, match="at most 65,536 bytes"):
         load_distribution(big, h8, push)
-    with pytest.raises(DistributionError, match="cannot read"):
+    with pytest.raises(DistributionError, match="no such distribution file"):
         load_distribution(tmp_path / "missing.yaml", h8, push)
 
 
@@ -138,6 +138,6 @@ def test_cli_json_replay_and_errors(tmp_path):
     bad.write_text("impulse: {uniform: [9, 1]}\n")
     for args, what in ((["--samples", "3", "--distribution", str(bad)], "impulse.uniform: lower end 9"),
                        ([], "give --samples N"),
-                       (["--samples", "3", "--executor", "dask=bogus://x"], "cannot reach the Dask scheduler at bogus://x")):
+                       (["--samples", "3", "--executor", "dask=bogus://x"], "cannot reach a Dask scheduler at bogus://x")):
         r = CliRunner().invoke(main, ["montecarlo", "humanoid8", *args])
         assert r.exit_code == 2 and what in r.output and "Traceback" not in r.output, r.output
