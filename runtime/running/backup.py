@@ -272,7 +272,7 @@ class BackupResult:
         import json
         from pathlib import Path
 
-        from zmpguard.runtime.files import atomic_write
+        from zmpguard.runtime.files import atomic_write, publish_together
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -286,8 +286,9 @@ class BackupResult:
         arrays["scenario_json"] = np.array(json.dumps(self.scenario.to_dict()))
         arrays["summary_json"] = np.array(json.dumps(self.summary))
         paths = {"npz": out / f"{stem}.npz", "summary": out / f"{stem}_summary.json"}
-        atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
-        atomic_write(paths["summary"], lambda f: json.dump(self.summary, f, indent=2))
+        with publish_together():  # both files, or neither
+            atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
+            atomic_write(paths["summary"], lambda f: json.dump(self.summary, f, indent=2))
         return paths
 
 
