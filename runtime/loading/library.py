@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import hashlib
 import logging
 import math
 import os
@@ -31,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from zmpguard.runtime.errors import CompilerNotFoundError, LibraryError, SimulationError
+from zmpguard.runtime.inputs import excerpt, read_bytes
 from zmpguard.runtime.manifest import (
     MANIFEST_FORMAT,
     TEMP_PREFIX,
@@ -42,7 +44,7 @@ from zmpguard.runtime.manifest import (
     sha256_file,
     validate_build_dir,
 )
-from zmpguard.runtime.params import check_manifest_codes, optional_defaults, split
+from zmpguard.runtime.params import check_manifest_codes, check_vector, optional_defaults, split
 
 if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.codegen.key import BuildOptions
@@ -70,6 +72,10 @@ log = logging.getLogger(__name__)
 #: library (humanoid8, this code base), used in the fallback warning
 INTERPRETER_SLOWDOWN = ("roughly 10-15x slower than the compiled library (humanoid8: about 22-29 us "
                         "instead of 2 us per closed-loop step)")
+
+#: the largest serialized function read (bytes): humanoid8's largest ``.casadi`` is a few MB;
+#: the bound keeps a planted file from filling memory before its hash is refused
+MAX_SERIALIZED_BYTES = 512 * 1024 * 1024
 
 _STATUS = {
     0: "ok", 1: "the state became non-finite", 2: "a CasADi function returned an error",
@@ -359,6 +365,7 @@ class Build:
         self.n_param = sum(k for _, k in self.param_layout)
         self.n_log = sum(k for _, k in self.log_layout)
         self._functions: dict[str, BuildFunction] = {}
+        self._checked_p = b""  # the last parameter vector check_params passed
         self._lib: ctypes.CDLL | None = None
         self._lib_path: Path | None = None
         if backend == "compiled":
@@ -402,7 +409,7 @@ class Build:
         interpreted = self.manifest.get("interpreted") or {}
         if name in interpreted:
             # analysis-only: serialized, evaluated by the CasADi interpreter
-            cf = ca.Function.load(str(self.path / "casadi" / f"{name}.casadi"))
+            cf = self._load_serialized(name)
             f = BuildFunction(name, cf, "interpreter")
             self._functions[name] = f
             return f
@@ -411,10 +418,36 @@ class Build:
         if self.backend == "compiled":
             cf = ca.external(name, str(self._lib_path))
         else:
-            cf = ca.Function.load(str(self.path / "casadi" / f"{name}.casadi"))
+            cf = self._load_serialized(name)
         f = BuildFunction(name, cf, self.backend)
         self._functions[name] = f
         return f
+
+    def _load_serialized(self, name: str) -> ca.Function:
+        """``casadi/<name>.casadi``, read once, checked against the manifest's sha256 and
+        deserialized from the bytes that were checked (a ``.casadi`` can hold
+        ``casadi.external`` and so load any library: nothing unhashed is ever loaded)."""
+        path = self.path / "casadi" / f"{name}.casadi"
+        fix = fix_hint(self.path, self.manifest)
+        want = (self.manifest.get("casadi_sha256") or {}).get(name)
+        try:
+            data = read_bytes(path, MAX_SERIALIZED_BYTES, LibraryError, what="serialized CasADi function")
+        except LibraryError as exc:
+            raise LibraryError(f"{self.path}: {exc}", path=self.path, fix=fix) from None
+        digest = hashlib.sha256(data).hexdigest()
+        if digest != want:
+            raise LibraryError(f"{self.path}: casadi/{name}.casadi is corrupt or was modified (sha256 "
+                               f"{digest[:12]}... differs from the manifest's {str(want)[:12]}...); nothing "
+                               "was loaded", path=self.path, fix=fix)
+        try:
+            cf = ca.StringDeserializer(data.decode("ascii")).unpack()
+        except (RuntimeError, UnicodeDecodeError, ValueError) as exc:
+            raise LibraryError(f"{self.path}: casadi/{name}.casadi cannot be read "
+                               f"({excerpt(str(exc).splitlines()[-1] if str(exc) else exc, 120)})",
+                               path=self.path, fix=fix) from None
+        if not isinstance(cf, ca.Function):
+            raise LibraryError(f"{self.path}: casadi/{name}.casadi holds no CasADi function", path=self.path, fix=fix)
+        return cf
 
     def pack(self, layout: str, values: Mapping[str, Any]) -> np.ndarray:
         """Pack ``values`` (name -> scalar or array) by ``layout`` (``"param"``
@@ -492,6 +525,8 @@ class Build:
         if pv.size != self.n_param:
             raise SimulationError(f"p needs {self.n_param} entries ({', '.join(n for n, _ in self.param_layout)}), "
                                   f"got {pv.size}")
+        if validate:
+            self.check_params(pv)
         xp = np.empty((nxp, n_steps + 1), order="F")
         lg = np.empty((self.n_log, n_steps), order="F")
         if self._lib is not None:
@@ -512,6 +547,15 @@ class Build:
                 xp=xp[:, :n_done + 1], log=lg[:, :n_done], step=n_done,
             )
         return xp[:, :n_done + 1], lg[:, :n_done]
+
+    def check_params(self, pv: np.ndarray) -> None:
+        """Refuse a parameter vector ``ControllerParams`` would refuse (unknown law or
+        switching codes, ``y_l >= y_u``, ``dt <= 0``, ...: :func:`~zmpguard.runtime.params.check_vector`);
+        the last vector that passed is remembered, so a loop of calls checks it once."""
+        key = pv.tobytes()
+        if key != self._checked_p:
+            check_vector(pv, self.param_layout)
+            self._checked_p = key
 
     def _dt_index(self) -> int:
         k = 0

@@ -22,7 +22,7 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.running.simulate import simulate
 from zmpguard.runtime.setup.scenario import LAW_CODES, Push, Scenario
 
-__all__ = ["direction_vector", "pushable_points", "check_points", "check_times", "probe_push", "probe_scenario",
+__all__ = ["check_bracket", "check_count", "MAX_SEARCH_IMPULSE", "MAX_BISECTIONS", "MAX_STUDY_STEPS", "direction_vector", "pushable_points", "check_points", "check_times", "probe_push", "probe_scenario",
            "probe_verdict", "run_probe",
            "law_scenarios", "finite_or_none", "LAWS"]
 
@@ -31,6 +31,63 @@ LAWS = tuple(LAW_CODES)
 
 #: one C call per push-free stretch: studies need no progress inside a run
 _WHOLE = 1 << 30
+
+
+#: the largest upper end of an impulse search (N s): 10^4 N s stops a 100 t truck at 0.1 m/s,
+#: far beyond any push a legged robot survives
+MAX_SEARCH_IMPULSE = 1.0e4
+#: the most bisection steps of one bracket: 50 halvings take [0, hi] to hi * 9e-16,
+#: the spacing of doubles near hi; a smaller tol could never be reached
+MAX_BISECTIONS = 50
+
+
+def check_bracket(hi: Any, tol: Any) -> tuple[float, float]:
+    """``(hi, tol)`` of an impulse bisection on ``[0, hi]`` N s to a bracket of ``tol`` N s,
+    checked before any run: both finite, ``0 < tol < hi <= MAX_SEARCH_IMPULSE`` and at most
+    :data:`MAX_BISECTIONS` halvings (``log2(hi / tol)``, each one a simulation per case).
+    :class:`ScenarioError` names the option (``--max``, ``--tol``)."""
+    from zmpguard.runtime.inputs import number
+
+    hi, tol = number(hi, "--max", ScenarioError, unit="N s"), number(tol, "--tol", ScenarioError, unit="N s")
+    if not 0 < hi <= MAX_SEARCH_IMPULSE:
+        raise ScenarioError(f"the search's upper end must be in (0, {MAX_SEARCH_IMPULSE:g}] N s, found {hi:g}", "--max")
+    if not tol > 0:
+        raise ScenarioError(f"the bracket width must be > 0 N s, found {tol:g} (a bisection to 0 never ends)", "--tol")
+    if not tol < hi:
+        raise ScenarioError(f"the bracket width {tol:g} N s must be below the search's upper end --max {hi:g} N s",
+                            "--tol")
+    steps = math.ceil(math.log2(hi / tol))
+    if steps > MAX_BISECTIONS:
+        raise ScenarioError(f"{tol:g} N s needs {steps} halvings of [0, {hi:g}] N s, at most {MAX_BISECTIONS} (the "
+                            f"spacing of doubles); give --tol {hi / 2 ** MAX_BISECTIONS:.2g} or more", "--tol")
+    return hi, tol
+
+
+#: the most controller steps one study may run (cases x laws x steps per run): at about
+#: 2 us a compiled humanoid8 step on one core that is some 10 hours
+MAX_STUDY_STEPS = 2.0e10
+
+
+def check_count(value: Any, option: str, hi: int, why: str, error: Any = ScenarioError) -> int:
+    """``value`` as a whole number in ``[1, hi]``, else ``error`` naming ``option`` and ``why``
+    the bound is there (the memory or time it implies)."""
+    from zmpguard.runtime.inputs import excerpt, number
+
+    x = number(value, option, error)
+    if x != int(x):
+        raise error(f"expected a whole number, found {excerpt(value)}", option)
+    v = int(x)
+    if not 1 <= v <= hi:
+        raise error(f"{v:,} is outside [1, {hi:,}] ({why})", option)
+    return v
+
+
+def check_study_steps(runs: float, steps_per_run: int, option: str, error: Any = ScenarioError) -> None:
+    """Refuse a study of ``runs`` runs of ``steps_per_run`` steps beyond :data:`MAX_STUDY_STEPS`."""
+    total = float(runs) * float(steps_per_run)
+    if total > MAX_STUDY_STEPS:
+        raise error(f"{runs:,.0f} runs of {steps_per_run:,} steps are {total:.3g} controller steps; at most "
+                    f"{MAX_STUDY_STEPS:.0e} (about 10 hours on one core): lower it", option)
 
 
 def direction_vector(direction_deg: float) -> tuple[float, float]:
