@@ -7,6 +7,7 @@ runs several scenarios in parallel on a multi-core machine.
 
 from __future__ import annotations
 
+import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable, Sequence
@@ -20,7 +21,37 @@ from zmpguard.runtime.setup.scenario import Push, Scenario
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.loading.library import Build
 
-__all__ = ["simulate_many", "PushLimit", "push_limit", "push_limits", "scale_push"]
+__all__ = ["simulate_many", "PushLimit", "push_limit", "push_limits", "scale_push", "check_bracket",
+           "MAX_SEARCH_IMPULSE", "MAX_BISECTIONS"]
+
+#: the largest upper end of an impulse search (N s): 10^4 N s stops a 100 t truck at 0.1 m/s,
+#: far beyond any push a legged robot survives
+MAX_SEARCH_IMPULSE = 1.0e4
+#: the most bisection steps of one bracket: 50 halvings take [0, hi] to hi * 9e-16,
+#: the spacing of doubles near hi; a smaller tol could never be reached
+MAX_BISECTIONS = 50
+
+
+def check_bracket(hi: Any, tol: Any) -> tuple[float, float]:
+    """``(hi, tol)`` of an impulse bisection on ``[0, hi]`` N s to a bracket of ``tol`` N s,
+    checked before any run: both finite, ``0 < tol < hi <= MAX_SEARCH_IMPULSE`` and at most
+    :data:`MAX_BISECTIONS` halvings (``log2(hi / tol)``, each one a simulation per case).
+    :class:`ScenarioError` names the option (``--max``, ``--tol``)."""
+    from zmpguard.runtime.inputs import number
+
+    hi, tol = number(hi, "--max", ScenarioError, unit="N s"), number(tol, "--tol", ScenarioError, unit="N s")
+    if not 0 < hi <= MAX_SEARCH_IMPULSE:
+        raise ScenarioError(f"the search's upper end must be in (0, {MAX_SEARCH_IMPULSE:g}] N s, found {hi:g}", "--max")
+    if not tol > 0:
+        raise ScenarioError(f"the bracket width must be > 0 N s, found {tol:g} (a bisection to 0 never ends)", "--tol")
+    if not tol < hi:
+        raise ScenarioError(f"the bracket width {tol:g} N s must be below the search's upper end --max {hi:g} N s",
+                            "--tol")
+    steps = math.ceil(math.log2(hi / tol))
+    if steps > MAX_BISECTIONS:
+        raise ScenarioError(f"{tol:g} N s needs {steps} halvings of [0, {hi:g}] N s, at most {MAX_BISECTIONS} (the "
+                            f"spacing of doubles); give --tol {hi / 2 ** MAX_BISECTIONS:.2g} or more", "--tol")
+    return hi, tol
 
 
 def simulate_many(
@@ -47,9 +78,8 @@ def simulate_many(
 
 def scale_push(scenario: Scenario, index: int, magnitude: float) -> Scenario:
     """The scenario with push ``index`` rescaled to ``magnitude`` (N s, finite, at most
-    :data:`~zmpguard.runtime.probes.MAX_SEARCH_IMPULSE`), same direction."""
+    :data:`MAX_SEARCH_IMPULSE`), same direction."""
     from zmpguard.runtime.inputs import number
-    from zmpguard.runtime.studies.probes import MAX_SEARCH_IMPULSE
 
     magnitude = number(magnitude, "--impulse", ScenarioError, lo=-MAX_SEARCH_IMPULSE, hi=MAX_SEARCH_IMPULSE,
                        unit="N s")
@@ -105,7 +135,6 @@ def push_limit(
     (``off`` for nominal control alone). Assumes recovery is monotone in the
     magnitude over [0, hi]; if ``hi`` itself recovers, ``bracket_hit`` is set.
     """
-    from zmpguard.runtime.studies.probes import check_bracket
 
     hi, tol = check_bracket(hi, tol)
     if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < len(scenario.pushes):
@@ -136,7 +165,6 @@ def push_limit(
 def push_limits(build: Build, scenario: Scenario, laws: Sequence[str], index: int = 0, hi: float = 100.0,
                 tol: float = 0.1, threads: int = 2) -> list[PushLimit]:
     """:func:`push_limit` for several laws, one thread each (up to ``threads``)."""
-    from zmpguard.runtime.studies.probes import check_bracket
 
     check_bracket(hi, tol)  # before any thread starts: one line, not one per law
     with ThreadPoolExecutor(max_workers=max(1, int(threads))) as pool:

@@ -33,34 +33,9 @@ LAWS = tuple(LAW_CODES)
 _WHOLE = 1 << 30
 
 
-#: the largest upper end of an impulse search (N s): 10^4 N s stops a 100 t truck at 0.1 m/s,
-#: far beyond any push a legged robot survives
-MAX_SEARCH_IMPULSE = 1.0e4
-#: the most bisection steps of one bracket: 50 halvings take [0, hi] to hi * 9e-16,
-#: the spacing of doubles near hi; a smaller tol could never be reached
-MAX_BISECTIONS = 50
-
-
-def check_bracket(hi: Any, tol: Any) -> tuple[float, float]:
-    """``(hi, tol)`` of an impulse bisection on ``[0, hi]`` N s to a bracket of ``tol`` N s,
-    checked before any run: both finite, ``0 < tol < hi <= MAX_SEARCH_IMPULSE`` and at most
-    :data:`MAX_BISECTIONS` halvings (``log2(hi / tol)``, each one a simulation per case).
-    :class:`ScenarioError` names the option (``--max``, ``--tol``)."""
-    from zmpguard.runtime.inputs import number
-
-    hi, tol = number(hi, "--max", ScenarioError, unit="N s"), number(tol, "--tol", ScenarioError, unit="N s")
-    if not 0 < hi <= MAX_SEARCH_IMPULSE:
-        raise ScenarioError(f"the search's upper end must be in (0, {MAX_SEARCH_IMPULSE:g}] N s, found {hi:g}", "--max")
-    if not tol > 0:
-        raise ScenarioError(f"the bracket width must be > 0 N s, found {tol:g} (a bisection to 0 never ends)", "--tol")
-    if not tol < hi:
-        raise ScenarioError(f"the bracket width {tol:g} N s must be below the search's upper end --max {hi:g} N s",
-                            "--tol")
-    steps = math.ceil(math.log2(hi / tol))
-    if steps > MAX_BISECTIONS:
-        raise ScenarioError(f"{tol:g} N s needs {steps} halvings of [0, {hi:g}] N s, at most {MAX_BISECTIONS} (the "
-                            f"spacing of doubles); give --tol {hi / 2 ** MAX_BISECTIONS:.2g} or more", "--tol")
-    return hi, tol
+# the bisection's bracket checks live with the bisection (running/batch.py: a running stage
+# may not import a study); re-exported here for the studies
+from zmpguard.runtime.running.batch import MAX_BISECTIONS, MAX_SEARCH_IMPULSE, check_bracket  # noqa: E402
 
 
 #: the most controller steps one study may run (cases x laws x steps per run): at about
