@@ -112,6 +112,16 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         r = mc.rate(lw)
         click.echo(f"  {lw:>9s}: recovered {r['recovered']}/{r['n']} = {100 * r['rate']:.1f} % "
                    f"(95 % Wilson {100 * r['ci'][0]:.1f}-{100 * r['ci'][1]:.1f} %)")
+    if "off" in mc.laws:
+        for lw in mc.laws:
+            if lw == "off":
+                continue
+            nw = mc.never_worse(lw)
+            click.echo(f"  never worse than nominal: {lw} misses {len(nw['worse'])} pushes that off recovers"
+                       + (f" ({', '.join(map(str, nw['worse'][:10]))}{', ...' if len(nw['worse']) > 10 else ''})"
+                          if nw["worse"] else "")
+                       + f"; {len(nw['worse_within_limits'])} of them with nominal control's joints within their "
+                         f"limits (off recovers {nw['off_recovered_past_limits']} pushes only past a joint's limit)")
     click.echo("recovered fraction by impulse (N s): " + "  ".join(mc.laws))
     rows = {lw: mc.curve(lw) for lw in mc.laws}
     for b in range(bins):

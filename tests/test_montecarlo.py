@@ -141,3 +141,24 @@ def test_cli_json_replay_and_errors(tmp_path):
                        (["--samples", "3", "--executor", "dask=bogus://x"], "cannot reach a Dask scheduler at bogus://x")):
         r = CliRunner().invoke(main, ["montecarlo", "humanoid8", *args])
         assert r.exit_code == 2 and what in r.output and "Traceback" not in r.output, r.output
+
+
+def test_never_worse_separates_nominal_recoveries_past_a_joint_limit(h8, push):
+    """Seed 11, sample 995 (8.7 N s down at the swing ankle): nominal control 'recovers' only by
+    straightening the swing knee 0.08 rad past its stop; law (17) holds the knee at its limit and the
+    swing toe touches the ground. The paired count tells the two apart."""
+    from zmpguard.runtime.studies.montecarlo import MonteCarlo
+
+    s_w, r_w = replay(h8, push, 11, 995, law="weighted")
+    s_o, r_o = replay(h8, push, 11, 995, law="off")
+    assert not r_w.summary["recovered"] and "below the ground" in r_w.summary["failure"]
+    assert r_w.summary["limits_crossed_at"] is None
+    assert r_o.summary["recovered"] and r_o.summary["limits_crossed_at"] is not None
+    assert "swing_knee" in r_o.summary["joints_outside_limits"]
+    recs = [{"index": 995, "law": "weighted", "recovered": False, "limits_crossed_at": None, "impulse": 8.7},
+            {"index": 995, "law": "off", "recovered": True, "limits_crossed_at": 2.4, "impulse": 8.7},
+            {"index": 7, "law": "weighted", "recovered": False, "limits_crossed_at": None, "impulse": 3.0},
+            {"index": 7, "law": "off", "recovered": True, "limits_crossed_at": None, "impulse": 3.0}]
+    mc = MonteCarlo("humanoid8", "one_leg_push", 11, 2, ["weighted", "off"], load_distribution(None, h8, push), recs)
+    assert mc.never_worse("weighted") == {"worse": [7, 995], "worse_within_limits": [7], "off_recovered_past_limits": 1}
+    assert mc.to_dict()["never_worse"]["weighted"]["worse_within_limits"] == [7]

@@ -14,7 +14,7 @@ from zmpguard.runtime.verdict import Trunk, verdict
 
 #: the fields a verdict shares with the summary (equal whenever the run went to its end)
 FIELDS = ("recovered", "failure", "max_violation_mm", "foot_tips_at", "final_error", "min_body_z", "diverged",
-          "foot_loaded")
+          "foot_loaded", "limits_crossed_at")
 
 
 def summary(build, sc):

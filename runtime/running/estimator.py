@@ -10,7 +10,6 @@ measured state forward through the model with the estimate.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -20,19 +19,6 @@ from zmpguard.runtime.params import estimator_param_layout, estimator_state_layo
 from zmpguard.runtime.setup.estimation import EstimationSettings
 
 __all__ = ["Estimator"]
-
-
-@dataclass
-class _History:
-    """The last ``size`` control steps' motor states (at the sample), inputs and mean torques."""
-
-    tau: np.ndarray
-    v: np.ndarray
-    tau_bar: np.ndarray
-    k0: int = 0  # the step index of row 0 of the ring
-
-    def row(self, k: int) -> int:
-        return k % len(self.tau)
 
 
 class Estimator:
@@ -78,10 +64,21 @@ class Estimator:
         f = build.function("estimator")
         self._call = f.bind(self.q, self.qd, self.tau, self.tau_bar, self.wrench, self.state, self.ep,
                             outputs=[self._state_next, self.w_model, self.raw, self.w_off, self.v_jump])
-        size = self.delay + 2
-        self.hist = _History(np.zeros((size, n)), np.zeros((size, n)), np.zeros((size, n)))
-        self._plant = build.function("plant_step") if self.delay else None
-        self.K = None
+        self._trig = self._call.trigger
+        # the history of the last delay + 2 steps (a ring): motor state at the samples, inputs, mean torques
+        self._size = self.delay + 2
+        self.h_tau = np.zeros((self._size, n))
+        self.h_v = np.zeros((self._size, n))
+        self.h_tbar = np.zeros((self._size, n))
+        self._i = {name: self._eo[name][0] for name in ("has_prev", "has_wrench", "clear")}
+        o, k = self._so["d"]
+        self._d = self.state[o:o + k]  # views: the estimate and the wrench error in the state
+        o, k = self._so["e_w"]
+        self._e_w = self.state[o:o + k]
+        self.K = np.zeros(n)
+        if self.delay:  # the model's RK4 step, zero-copy, in place over the prediction
+            self._xp, self._xp1, self._v, self._h = np.zeros(3 * n), np.zeros(3 * n), np.zeros(n), np.array([self.dt])
+            self._plant = build.function("plant_step").bind(self._xp, self._v, self._h, outputs=[self._xp1]).trigger
 
     def _set(self, name: str, value: Any) -> None:
         o, k = self._eo[name]
@@ -89,57 +86,56 @@ class Estimator:
 
     @property
     def d_hat(self) -> np.ndarray:
-        """The estimated unmodelled joint torques (N m)."""
-        o, k = self._so["d"]
-        return self.state[o:o + k]
+        """The estimated unmodelled joint torques (N m; a view, updated in place each step)."""
+        return self._d
 
     @property
     def e_w(self) -> np.ndarray:
         """The estimated error of the model's ground wrench ``(n_y, f_x, f_z)`` (from a measured wrench)."""
-        o, k = self._so["e_w"]
-        return self.state[o:o + k]
+        return self._e_w
 
     def reset(self, tau0: np.ndarray, K: np.ndarray) -> None:
         """Forget everything: the estimate 0, the history of the steps before the start at rest with the
         motor state ``tau0`` (N m) held (``v = K tau0``)."""
         self.state[:] = 0.0
-        self.K = np.asarray(K, float)
-        self.hist.tau[:] = tau0
-        self.hist.v[:] = self.K * tau0
-        self.hist.tau_bar[:] = tau0
-        self._set("has_prev", 0.0)
+        self.K[:] = K
+        self.h_tau[:] = tau0
+        self.h_v[:] = self.K * tau0
+        self.h_tbar[:] = tau0
+        self.ep[self._i["has_prev"]] = 0.0
 
     def record_tau(self, k: int, tau: np.ndarray) -> None:
         """The motor state (N m) at the sample of step ``k`` (before the step is taken)."""
-        self.hist.tau[self.hist.row(k)] = tau
+        self.h_tau[k % self._size] = tau
 
     def record_step(self, k: int, v: np.ndarray, tau_bar: np.ndarray) -> None:
         """Step ``k``'s motor input (held over it) and its mean torque (N m/s, N m)."""
-        i = self.hist.row(k)
-        self.hist.v[i] = v
-        self.hist.tau_bar[i] = tau_bar
+        i = k % self._size
+        self.h_v[i] = v
+        self.h_tbar[i] = tau_bar
 
     def update(self, k: int, q: np.ndarray, qd: np.ndarray, wrench: Any, learn: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """At control step ``k``: take the measurement of step ``k - delay`` (``q`` rad, ``q'`` rad/s and the
-        ground wrench ``(n_y, f_x, f_z)`` or None) and update the estimate (the joint torques only when
-        ``learn``). Returns ``(d_hat, w_off)``."""
-        self._set("clear", 1.0 if learn else 0.0)
+        ground wrench ``(n_y, f_x, f_z)`` or None) and update the estimate (after an impulse the joint
+        torques are learnt again only with ``learn``). Returns ``(d_hat, w_off)``."""
+        ep, i = self.ep, self._i
+        ep[i["clear"]] = 1.0 if learn else 0.0
         j = k - self.delay  # the step the measurement belongs to
         self.q[:] = q
         self.qd[:] = qd
-        self.tau[:] = self.hist.tau[self.hist.row(j)]
-        self.tau_bar[:] = self.hist.tau_bar[self.hist.row(j - 1)]
+        self.tau[:] = self.h_tau[j % self._size]
+        self.tau_bar[:] = self.h_tbar[(j - 1) % self._size]
         if wrench is None:
-            self._set("has_wrench", 0.0)
+            ep[i["has_wrench"]] = 0.0
         else:
             self.wrench[:] = wrench
-            self._set("has_wrench", 1.0)
-        self._call()
+            ep[i["has_wrench"]] = 1.0
+        self._trig()
         if self._call.status() != 0:
             raise SimulationError(f"the compiled estimator failed at step {k}")
         self.state[:] = self._state_next
-        self._set("has_prev", 1.0)
-        return self.d_hat, self.w_off
+        ep[i["has_prev"]] = 1.0
+        return self._d, self.w_off
 
     def predict(self, k: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(q, q')`` at step ``k`` predicted from the measurement of step ``k - delay`` through the model
@@ -148,10 +144,13 @@ class Estimator:
         predicted: it is the controller's own."""
         if not self.delay:
             return q, qd
-        n = self.n
-        d = self.d_hat
-        xp = np.concatenate([q, qd, self.hist.tau[self.hist.row(k - self.delay)] + d])
+        n, d, xp, x1, v = self.n, self._d, self._xp, self._xp1, self._v
+        xp[:n] = q
+        xp[n:2 * n] = qd
+        np.add(self.h_tau[(k - self.delay) % self._size], d, out=xp[2 * n:])
+        Kd = self.K * d
         for j in range(k - self.delay, k):
-            out = self._plant(xp, self.hist.v[self.hist.row(j)] + self.K * d, self.dt)
-            xp = np.ravel(out[0] if isinstance(out, tuple) else out).copy()
+            np.add(self.h_v[j % self._size], Kd, out=v)
+            self._plant()
+            xp[:] = x1
         return xp[:n], xp[n:2 * n]

@@ -510,6 +510,14 @@ def body_point_indices(build: Any, point_names: Sequence[str], joint_names: Sequ
     return [i for i, nm in enumerate(point_names) if nm not in root_pts and nm != f"joint:{joint_names[0]}"]
 
 
+def outside_limits(build: Any, q: np.ndarray) -> np.ndarray:
+    """``(n, k)`` booleans: each joint of the columns of ``q`` (n, k; rad) beyond its limits (the
+    description's, ``build.limits``) by more than 1e-9 rad: the joints a real robot's stops would
+    have stopped (:func:`summarize`'s ``limits_crossed_at``, the lean verdict's likewise)."""
+    lim = np.asarray(build.limits, dtype=float)
+    return (q < lim[:, :1] - 1e-9) | (q > lim[:, 1:] + 1e-9)
+
+
 def failure_reason(t_div: float | None, t_tip: float | None, t_unl: float | None, t_gnd: float | None,
                    t_pi: float | None, final_error: float) -> str | None:
     """Why a run is not recovered (None: it is), from the first time (s) of each failure:
@@ -581,15 +589,12 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     zmp_inside = not bool(off_foot.any())
     # f_z <= 0: the ground would have to pull; the foot lifts off and the ZMP is meaningless.
     loaded = bool(np.all(res.fz > 0)) if zmp.size else True
-    limits = np.array(build.limits) if build.limits else None
     out_of_limits: list[str] = []
     limit_mask = np.zeros(len(res.t), bool)
-    if limits is not None:
-        for j, nm in enumerate(res.joint_names):
-            bad = (res.q[:, j] < limits[j, 0] - 1e-9) | (res.q[:, j] > limits[j, 1] + 1e-9)
-            if bad.any():
-                out_of_limits.append(nm)
-                limit_mask |= bad
+    if build.limits:
+        bad = outside_limits(build, res.q.T)  # (n, rows)
+        out_of_limits = [nm for j, nm in enumerate(res.joint_names) if bad[j].any()]
+        limit_mask = bad.any(axis=0)
     bounds_outside = bool(sc.bounds[0] < heel - 1e-12 or sc.bounds[1] > toe + 1e-12)
     warnings: list[str] = []
     if bounds_outside:

@@ -233,7 +233,8 @@ def sample_push(dist: Distribution, seed: int, index: int, duration: float, dt: 
 
 #: summary fields kept per sample (besides the verdict ``recovered`` and ``failure``), over
 #: ``[0, decided_at]`` s (see :class:`~zmpguard.runtime.verdict.Verdict`)
-_KEEP = ("max_violation_mm", "foot_tips_at", "final_error", "min_body_z", "diverged", "foot_loaded", "decided_at")
+_KEEP = ("max_violation_mm", "foot_tips_at", "final_error", "min_body_z", "diverged", "foot_loaded", "decided_at",
+         "limits_crossed_at")
 
 
 def run_samples(build: Any, bases: Mapping[str, Scenario], dist: Distribution, seed: int,
@@ -318,6 +319,22 @@ class MonteCarlo:
                        key=lambda r: (r["impulse"], r["index"]))
         return [dict(r, seed=self.seed) for r in fails[:count]]
 
+    def never_worse(self, law: str) -> dict[str, Any]:
+        """The paired comparison with nominal control (needs ``off`` among the laws): the samples that
+        ``off`` recovers and ``law`` does not (``worse``), and of those the ones nominal control recovers
+        without any joint passing its limits (``worse_within_limits``): on the welded plant a joint may
+        pass its stop, which a real robot's stop would not let it, so only those are physical."""
+        if "off" not in self.laws or law == "off":
+            raise DistributionError("the paired comparison needs --law off and another law", "law")
+        by: dict[int, dict[str, dict[str, Any]]] = {}
+        for r in self.records:
+            by.setdefault(int(r["index"]), {})[r["law"]] = r
+        worse = sorted(i for i, d in by.items() if d["off"]["recovered"] and not d[law]["recovered"])
+        phys = [i for i in worse if by[i]["off"].get("limits_crossed_at") is None]
+        return {"worse": worse, "worse_within_limits": phys,
+                "off_recovered_past_limits": sum(1 for d in by.values() if d["off"]["recovered"]
+                                                 and d["off"].get("limits_crossed_at") is not None)}
+
     def to_dict(self, worst: int = 10) -> dict[str, Any]:
         """The ``--json`` object (records left out; see :attr:`records`)."""
         def clean(x: Any) -> Any:
@@ -325,8 +342,10 @@ class MonteCarlo:
 
         curves = {lw: [{k: clean(v) for k, v in row.items()} for row in self.curve(lw)] for lw in self.laws}
         rates = {lw: {k: clean(v) for k, v in self.rate(lw).items()} for lw in self.laws}
+        paired = ({lw: self.never_worse(lw) for lw in self.laws if lw != "off"} if "off" in self.laws else {})
         return {"robot": self.robot, "scenario": self.scenario, "seed": self.seed, "samples": self.samples,
                 "laws": self.laws, "distribution": self.distribution.to_dict(), "recovery": rates,
+                "never_worse": paired,
                 "curve": curves, "worst": {lw: self.worst(lw, worst) for lw in self.laws},
                 "wall_s": self.wall_s, "tasks": self.tasks, **self.extra}
 

@@ -45,8 +45,8 @@ from zmpguard.runtime.params import offsets
 from zmpguard.runtime.setup.scenario import Push, Scenario
 from zmpguard.runtime.running.simulate import (GROUND_TOL, ZMP_TOL, _desired, body_point_indices, check_actuators,
                                        compiled_stretches,
-                                       failure_reason, impulse_schedule, initial_state, point_sample_rows,
-                                       point_stride)
+                                       failure_reason, impulse_schedule, initial_state, outside_limits,
+                                       point_sample_rows, point_stride)
 
 __all__ = ["Trunk", "Verdict", "verdict", "FIRST_CHECK_S", "MAX_CHECK_S"]
 
@@ -77,6 +77,9 @@ class Verdict:
     diverged: bool
     foot_loaded: bool
     steps_run: int
+    #: first time (s) a joint was beyond its limits (the summary's ``limits_crossed_at``: not a failure,
+    #: the welded model has no stops, but a real robot would have hit them), over what ran
+    limits_crossed_at: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a dict (JSON-ready)."""
@@ -134,6 +137,9 @@ class Trunk:
         self.off_foot = self._off_foot(zmp)
         self.unloaded = ~(fz > 0)
         self.beyond_pi = np.any(np.abs(xs[:n]) > np.pi, axis=0)
+        self.has_limits = bool(build.limits)
+        self.beyond_limits = (outside_limits(build, xs[:n]).any(axis=0) if self.has_limits
+                              else np.zeros(xs.shape[1], bool))
         self.over = np.maximum.accumulate(np.maximum(zmp - self.y_u, self.y_l - zmp)) if zmp.size else zmp
         diverged = self.n_ok < N
         last = max(self.n_ok, 0) if diverged else N
@@ -239,6 +245,9 @@ class Trunk:
         t_pi = self._t(_first(self.beyond_pi[:pre_rows]), 0)
         if t_pi is None and q_post.shape[1]:
             t_pi = self._t(_first(np.any(np.abs(q_post) > np.pi, axis=0)), k0)
+        t_lim = self._t(_first(self.beyond_limits[:pre_rows]), 0)
+        if t_lim is None and q_post.shape[1] and self.has_limits:
+            t_lim = self._t(_first(outside_limits(self.build, q_post).any(axis=0)), k0)
         # body points at simulate()'s sampled rows (with the last row when the run ran to its end)
         rows = point_sample_rows(last, dt) if to_end else np.arange(0, last + 1, self.stride)
         r_pre, r_post = rows[rows < k0], rows[rows >= k0]
@@ -263,7 +272,7 @@ class Trunk:
                        decided_at=float(self.base.duration) if to_end and not diverged else float(last * dt),
                        max_violation_mm=max(0.0, over) * 1e3 if n_steps else 0.0, foot_tips_at=t_tip,
                        final_error=final_error, min_body_z=float(np.nanmin(bz)) if bz.size else 0.0,
-                       diverged=diverged, foot_loaded=loaded, steps_run=steps)
+                       diverged=diverged, foot_loaded=loaded, steps_run=steps, limits_crossed_at=t_lim)
 
     # ------------------------------------------------------------ public
     def verdict(self, pushes: Sequence[Push], stop_at_failure: bool = True) -> Verdict:
