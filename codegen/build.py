@@ -527,7 +527,10 @@ def generate(
     values = {**common, "KEY": (key or "unpublished")[:12], "JOINTS": ", ".join(desc.joint_names),
               "PARAM_OFFSETS": _offsets(lay["param"], "ZMPG_P_"), "LOG_OFFSETS": _offsets(lay["log"], "ZMPG_LOG_"),
               "MOTOR_K": ", ".join(_c_double(k) for k in desc.motor_K),
-              "RIGID": "1" if options.actuators == "rigid" else "0", "MAX_DELAY": ESTIMATOR_MAX_DELAY, **est_values}
+              "RIGID": "1" if options.actuators == "rigid" else "0", "MAX_DELAY": ESTIMATOR_MAX_DELAY,
+              "SUPPORT": ", ".join(_c_double(x) for x in ([min(v[0] for v in desc.support), max(v[0] for v in desc.support)]
+                                                         if getattr(desc, "spatial", False) else desc.support)),
+              **est_values}
     atomic_write_text(sta / "controller.h", _render(_template("controller.h.in"), values))
     atomic_write_text(sta / "controller.c", _render(_template("controller.c.in"), values))
     atomic_write_text(sta / "main.c", _render(_template("main.c.in"), {

@@ -38,10 +38,12 @@ as a torque ``J^T F`` (thousands of N m for a push of tens of N s) and feed to t
 therefore measured by the kinetic energy of the joint-velocity jump it would be, as a whole-body
 speed ``v_jump = sqrt(e^T M^-1 e / m)`` (m/s, ``m`` the robot's mass; ``M^-1 e`` by the model's
 L^T D L). A step with ``v_jump > v_impulse`` is an impulse: the estimate is kept, the momentum of the
-new sample becomes the reference, and the estimate is held for ``hold_steps`` (the contact rings for
-about 20 ms after a push) and then until ``ep.clear`` says the ZMP is clear of the controller's
-bounds again (while it is held at a bound the real foot may rock on its edge, a motion of the
-"welded" root that the observer would read as joint torques). Noise does not trip it (the
+new sample becomes the reference, and the estimate is held for ``hold_steps`` (0.1 s by default: the
+contact rings for about 20 ms after a push, and the corrective episode that follows it starts within
+that time) and then until ``ep.clear`` says the ZMP is clear of the controller's bounds again (while
+it is held at a bound the real foot may rock on its edge, a motion of the "welded" root that the
+observer would read as joint torques). It learns only while ``ep.valid`` says the model's own ZMP is
+on the foot and the foot loaded (otherwise the welded-foot model does not hold by its own account). Noise does not trip it (the
 threshold is several times the ``v_jump`` of the velocity noise: a re-anchored reference absorbs one
 noise sample, ``K_O M dq'``). The observer is deterministic and allocation-free; its work per step
 is one mass matrix and its factorisation, one bias and one directional derivative (the momentum
@@ -74,7 +76,12 @@ MuJoCo's measured contact forces.
 
 **A measured ground wrench** ``w_meas`` (optional, per step) is fused through the wrench's own
 error: ``e_w`` follows ``w_meas - w_model`` through a first-order filter of gain ``K_W`` (1/s),
-and the controller uses ``w_model + e_w`` for the ZMP, the contact and the friction conditions.
+and the controller uses ``w_model + e_w`` for the ZMP, the contact and the friction conditions. It is
+fused under the observer's conditions (not while held after a push, not while the model's ZMP is off
+the foot) and not from a sample whose error jumps by more than ``w_jump`` of the robot's weight (the
+moment over the support's length): a push's force acts on the body during that sample, which the
+model does not see (measured: fusing that one sample biased the wrench by 46 N for the whole hold and
+tipped the foot after a 26-30 N s push with 5 ms of delay).
 With ``K_W dt`` near 1 the switching watches the measured centre of pressure itself (paper,
 Sec. IV-D); a smaller gain keeps the contact's ringing out of the deadbeat correction, while
 the model's gradients still give the rates.
@@ -160,13 +167,25 @@ def estimator_function(model: PlanarModel) -> ca.Function:
     hold = ca.if_else(impulse, P["hold_steps"], ca.fmax(S["hold"] - 1.0, 0.0))
     frozen = ca.logic_or(impulse, ca.logic_and(S["frozen"] > 0.5,
                                                ca.logic_or(hold > 0.5, P["clear"] < 0.5)))
-    update = ca.logic_and(P["has_prev"] > 0.5, ca.logic_not(frozen))
+    # and only while the model itself says the foot is flat (ep.valid: its ZMP on the foot, the foot loaded)
+    update = ca.logic_and(ca.logic_and(P["has_prev"] > 0.5, ca.logic_not(frozen)), P["valid"] > 0.5)
     d = ca.if_else(update, S["d"] + P["alpha"] * (raw - S["d"]), S["d"])
     E = ca.DM(root_torque_map(model))
     corr = -P["root"] * ca.mtimes(E, d)
     qdd = model.forward_dynamics(q, qd, tau + d)
     w_model = model.ground_wrench(q, qd, qdd) + corr
-    e_w = ca.if_else(P["has_wrench"] > 0.5, S["e_w"] + P["alpha_w"] * (w_meas - w_model - S["e_w"]), S["e_w"])
+    # the wrench's error is fused under the same conditions as the torques are learnt (not while the contact
+    # rings after a push, nor while the model's own ZMP is off the foot)
+    # and not a sample whose error jumps by more than w_jump (a push's force acts on the body during that
+    # sample, which the model does not see: an outlier, not a model error). The jump is measured as a share
+    # of the robot's weight: |df| / (m g) and |dn_y| / (m g L), L the support's length
+    innov = w_meas - w_model - S["e_w"]
+    mg = model.description.total_mass * model.description.gravity
+    heel, toe = (float(x) for x in model.description.support)
+    jump = ca.fmax(ca.fmax(ca.fabs(innov[1]), ca.fabs(innov[2])) / mg, ca.fabs(innov[0]) / (mg * (toe - heel)))
+    fuse = ca.logic_and(ca.logic_and(P["has_wrench"] > 0.5, jump <= P["w_jump"]),
+                        ca.logic_and(ca.logic_not(frozen), P["valid"] > 0.5))
+    e_w = ca.if_else(fuse, S["e_w"] + P["alpha_w"] * innov, S["e_w"])
     state = ca.vertcat(mom, beta, d, e_w, hold, ca.if_else(frozen, 1.0, 0.0))
     return ca.Function("estimator", [q, qd, tau, tau_bar, w_meas, st, ep],
                        ca.cse([state, w_model, raw, corr + e_w, v_jump]),

@@ -125,9 +125,13 @@ def estimator_param_layout(n: int) -> list[tuple[str, int]]:
     unexplained momentum change is worth a larger whole-body speed is an impulse (not integrated); ``alpha_w`` the measured wrench's gain per step ``1 - exp(-K_W dt)``;
     ``root`` 1 when the ground moment at the root joints is the applied torque (``source: links``),
     0 when the estimate acts in the joints (``source: joints``); ``dt`` (s); ``has_prev`` 0 on the
-    first sample after a reset, else 1; ``has_wrench`` 1 when ``wrench`` holds a measurement."""
+    first sample after a reset, else 1; ``has_wrench`` 1 when ``wrench`` holds a measurement; ``clear`` 1 when
+    the last step's ZMP was clear of the controller's bounds (after an impulse the estimate is held until it
+    is); ``valid`` 1 when the last step's model ZMP was on the foot and the foot loaded (the welded-foot model
+    holds: the observer learns only then); ``w_jump`` a measured wrench whose error jumps by more than this
+    share of the robot's weight (forces; the moment over the support's length) is not fused."""
     return [("alpha", 1), ("v_impulse", 1), ("hold_steps", 1), ("alpha_w", 1), ("root", 1), ("dt", 1), ("has_prev", 1),
-            ("has_wrench", 1), ("clear", 1)]
+            ("has_wrench", 1), ("clear", 1), ("valid", 1), ("w_jump", 1)]
 
 
 def estimator_state_layout(n: int) -> list[tuple[str, int]]:

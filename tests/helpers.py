@@ -168,6 +168,8 @@ def plugin_torques(build: Any, sc: Any, res: Any) -> tuple[np.ndarray, Any]:
     otherwise) at the run's samples, ``(n_steps, n)``, and the controller (its history)."""
     from zmpguard.runtime.controller import Controller
 
-    ctl = Controller(build, sc)
+    # the own plant is the model itself: the plug-in without the estimator (which would read the RK4
+    # plant's integration error as a disturbance) reproduces the compiled loop
+    ctl = Controller(build, sc.with_estimation(None))
     ctl.reset(sc.start)
     return np.array([ctl.step(k * sc.dt, res.q[k], res.qd[k]) for k in range(sc.n_steps)]), ctl

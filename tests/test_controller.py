@@ -30,7 +30,8 @@ from zmpguard.runtime.simulate import simulate
 @pytest.fixture(scope="module")
 def hum():
     b = load_build("humanoid8")
-    sc = load_scenario("one_leg_push", b.joint_names, b.point_names, b.support)
+    # the plug-in against the welded plant's own runs: without the bundled estimator (tests/test_estimation.py)
+    sc = load_scenario("one_leg_push", b.joint_names, b.point_names, b.support).with_estimation(None)
     return b, sc
 
 

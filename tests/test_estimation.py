@@ -114,7 +114,7 @@ def _run(build, sc, d0, steps, delay=0, impulse_at=None):
 
 @pytest.fixture(scope="module")
 def held(h8, push):
-    return _held(push, 3.5)
+    return _held(push, 3.5).with_estimation(None)  # the bundled scenario carries estimation: {}
 
 
 def test_posture_offset_is_the_closed_form_without_and_vanishes_with_the_estimator(h8, held):
@@ -143,7 +143,7 @@ def test_an_impulse_does_not_move_the_estimate(h8, held):
 
 
 def test_the_prediction_over_a_known_delay_reproduces_the_undelayed_commands(h8, push):
-    sc = replace(push, duration=1.0, pushes=())  # the posture move starts at 0.3 s
+    sc = replace(push, duration=1.0, pushes=()).with_estimation(None)  # the posture move starts at 0.3 s
     est = sc.with_estimation({"observer_gain": 0.0})
     _, V0, _ = _run(h8, est, np.zeros(8), 1000)
     _, V5, _ = _run(h8, est.with_estimation(replace(est.estimation, delay=5)), np.zeros(8), 1000, delay=5)
@@ -156,7 +156,7 @@ def test_the_prediction_over_a_known_delay_reproduces_the_undelayed_commands(h8,
 def test_estimation_off_or_inert_gives_todays_commands_bit_for_bit(h8, push):
     from zmpguard.runtime.simulate import simulate
 
-    sc = replace(push, duration=2.2)  # through the push's corrective episode (the QP runs)
+    sc = replace(push, duration=2.2).with_estimation(None)  # through the push's corrective episode (the QP runs)
     res = simulate(h8, sc)
     outs = []
     for s in (sc, sc.with_estimation({"observer_gain": 0.0, "wrench_gain": 0.0})):
@@ -168,8 +168,10 @@ def test_estimation_off_or_inert_gives_todays_commands_bit_for_bit(h8, push):
 
 
 def test_a_measured_wrench_needs_the_block(h8, push):
-    ctl = Controller(h8, push)
-    ctl.reset(push.start)
+    assert push.estimation.enabled  # the bundled scenario carries it
+    off = push.with_estimation(None)
+    ctl = Controller(h8, off)
+    ctl.reset(off.start)
     with pytest.raises(SimulationError, match="estimation"):
         ctl.step(0.0, push.start, np.zeros(8), wrench=[0.0, 0.0, 700.0])
 
@@ -211,7 +213,7 @@ def test_the_block_round_trips_and_validates_against_the_schema(h8, push):
     jsonschema.validate(d, load_schema("scenario"))
     back = load_scenario(d, h8.joint_names, h8.point_names, h8.support)
     assert back.estimation == sc.estimation
-    assert "estimation" not in push.to_dict()
+    assert "estimation" not in push.with_estimation(None).to_dict()
 
 
 def test_robust_margin_is_the_derivation_and_tightens_the_bounds(h8, push):
@@ -237,7 +239,7 @@ def test_robust_margin_is_the_derivation_and_tightens_the_bounds(h8, push):
 def _mujoco_at_rest(h8, push, pert: str, est: dict, seconds: float = 1.0):
     from zmpguard.runtime.studies.robustness import parse_perturbation, perturbed_engine
 
-    sc = _held(push, seconds).with_estimation(est)
+    sc = _held(push, seconds).with_estimation(est)  # (the bundled block replaced)
     eng = perturbed_engine(h8, sc, parse_perturbation(pert, h8))
     m, d = eng.model, eng.data
     ctl = Controller(h8, sc, record=False)
@@ -287,14 +289,14 @@ _DRIVER = r"""
 int main(int argc, char** argv) {
   FILE* f = fopen(argv[1], "rb");
   FILE* g = fopen(argv[2], "wb");
-  double p[ZMPG_CTRL_NP], q0[ZMPG_CTRL_N], set[7], row[2 * ZMPG_CTRL_N + 4 + ZMPG_CTRL_NDES], tau[ZMPG_CTRL_N];
+  double p[ZMPG_CTRL_NP], q0[ZMPG_CTRL_N], set[8], row[2 * ZMPG_CTRL_N + 4 + ZMPG_CTRL_NDES], tau[ZMPG_CTRL_N];
   long steps, k;
   static zmpg_ctrl c;
   if (!f || !g || argc < 3) return 3;
   if (fread(&steps, sizeof steps, 1, f) != 1 || fread(p, sizeof(double), ZMPG_CTRL_NP, f) != ZMPG_CTRL_NP
-      || fread(q0, sizeof(double), ZMPG_CTRL_N, f) != ZMPG_CTRL_N || fread(set, sizeof(double), 7, f) != 7) return 4;
+      || fread(q0, sizeof(double), ZMPG_CTRL_N, f) != ZMPG_CTRL_N || fread(set, sizeof(double), 8, f) != 8) return 4;
   if (zmpg_ctrl_init(&c, p)) return 5;
-  if (zmpg_ctrl_estimation(&c, set[0], set[1], set[2], set[3], set[4], (int)set[5], (int)set[6])) return 8;
+  if (zmpg_ctrl_estimation(&c, set[0], set[1], set[2], set[3], set[4], set[5], (int)set[6], (int)set[7])) return 8;
   if (zmpg_ctrl_reset(&c, q0, NULL, NULL)) return 5;
   for (k = 0; k < steps; ++k) {
     const long nr = 2 * ZMPG_CTRL_N + 4 + ZMPG_CTRL_NDES;
@@ -337,7 +339,8 @@ def test_the_standalone_c_estimator_matches_the_python_controller(h8, push, tmp_
         np.array([sc.n_steps], dtype=np.int64).tofile(f)
         sc.params(h8).astype(float).tofile(f)
         sc.start.astype(float).tofile(f)
-        np.array([e.observer_gain, e.impulse_speed, e.impulse_hold, e.learn_inside, e.wrench_gain, 1.0, e.delay]).tofile(f)
+        np.array([e.observer_gain, e.impulse_speed, e.impulse_hold, e.learn_inside, e.wrench_gain, e.wrench_jump, 1.0,
+                  e.delay]).tofile(f)
         rows = np.hstack([Q[:sc.n_steps], QD, given[:, None].astype(float), np.tile(W + [1.0, -2.0, 20.0], (sc.n_steps, 1)),
                           des.T])
         rows.astype(float).tofile(f)

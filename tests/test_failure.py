@@ -118,7 +118,7 @@ def test_backup_trigger_of_the_controller_plug_in(h8, push):
     from zmpguard.runtime.controller import Controller
     from zmpguard.runtime.simulate import initial_state
 
-    sc = scale_push(push, 0, 52.0)
+    sc = scale_push(push, 0, 52.0).with_estimation(None)  # the plug-in on the welded plant: its model exactly
     calls = []
     ctl = Controller(h8, sc, record=False, on_failure=lambda t, log: calls.append((t, log["xi"], log["fail"])))
     ctl.reset(sc.start)

@@ -71,7 +71,9 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     lk = next(x for x in build.description["links"] if x["name"] == sfp["link"])
     hx, hz = (float(c) for c in lk["points"][sfp["heel"]])
     eng.place(scenario.start)
-    ctl = Controller(build, scenario, record=False)
+    # the estimator's model is the welded single stance, which the step leaves: the backup's runs are those
+    # of the model as described (zmpguard.runtime.setup.estimation)
+    ctl = Controller(build, scenario.with_estimation(None), record=False)
     ctl.reset(scenario.start)
     pulses = []
     for p in scenario.pushes:

@@ -201,6 +201,8 @@ class Controller:
             self._p_d, self._p_w = at["d_hat"], at["w_off"]
             #: the controller's admissible ZMP interval (m), which the observer's learning watches
             self._y_l, self._y_u = float(self._p[at["y_l"]][0]), float(self._p[at["y_u"]][0])
+            self._heel, self._toe = (float(x) for x in build.support)
+            self._i_r, self._i_fz = self._slices["r"].start, self._slices["fz"].start
             self.estimator = Estimator(build, est, self.dt)
 
     # ---------------------------------------------------------------- state
@@ -302,10 +304,13 @@ class Controller:
         if est is not None:
             k = self.k
             est.record_tau(k, xp[2 * n:])
-            # the observer learns while the last step's ZMP was clear of the bounds (the foot flat)
-            r_last = self._log[self._slices["r"]][0]
-            learn = k == 0 or (self._y_l + est.settings.learn_inside <= r_last <= self._y_u - est.settings.learn_inside)
-            d, w_off = est.update(k, q, qd, wrench, learn)
+            # the observer learns while the last step's model ZMP was on the foot with the foot loaded (the
+            # welded-foot model holds) and, after a push, again once that ZMP is clear of the bounds
+            r_last, fz_last = self._log[self._i_r], self._log[self._i_fz]
+            inside = est.settings.learn_inside
+            valid = k == 0 or (self._heel <= r_last <= self._toe and fz_last > 0)
+            clear = k == 0 or (self._y_l + inside <= r_last <= self._y_u - inside)
+            d, w_off = est.update(k, q, qd, wrench, clear, valid)
             self._p[self._p_d] = d
             self._p[self._p_w] = w_off
             q, qd = est.predict(k, q, qd)

@@ -50,6 +50,7 @@ class Estimator:
         self._set("alpha_w", -math.expm1(-settings.wrench_gain * self.dt))
         self._set("root", 1.0 if settings.source == "links" else 0.0)
         self._set("dt", self.dt)
+        self._set("w_jump", settings.wrench_jump)
         self.state = np.zeros(layout_size(s_lay))
         self._state_next = np.zeros(layout_size(s_lay))  # the call's output (never aliases an input)
         self.q = np.zeros(n)
@@ -70,7 +71,7 @@ class Estimator:
         self.h_tau = np.zeros((self._size, n))
         self.h_v = np.zeros((self._size, n))
         self.h_tbar = np.zeros((self._size, n))
-        self._i = {name: self._eo[name][0] for name in ("has_prev", "has_wrench", "clear")}
+        self._i = {name: self._eo[name][0] for name in ("has_prev", "has_wrench", "clear", "valid")}
         o, k = self._so["d"]
         self._d = self.state[o:o + k]  # views: the estimate and the wrench error in the state
         o, k = self._so["e_w"]
@@ -114,12 +115,15 @@ class Estimator:
         self.h_v[i] = v
         self.h_tbar[i] = tau_bar
 
-    def update(self, k: int, q: np.ndarray, qd: np.ndarray, wrench: Any, learn: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, k: int, q: np.ndarray, qd: np.ndarray, wrench: Any, clear: bool = True,
+               valid: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """At control step ``k``: take the measurement of step ``k - delay`` (``q`` rad, ``q'`` rad/s and the
-        ground wrench ``(n_y, f_x, f_z)`` or None) and update the estimate (after an impulse the joint
-        torques are learnt again only with ``learn``). Returns ``(d_hat, w_off)``."""
+        ground wrench ``(n_y, f_x, f_z)`` or None) and update the estimate: the joint torques only while
+        ``valid`` (the model's last ZMP on the foot, the foot loaded) and, after an impulse, once ``clear``
+        (the ZMP clear of the bounds). Returns ``(d_hat, w_off)``."""
         ep, i = self.ep, self._i
-        ep[i["clear"]] = 1.0 if learn else 0.0
+        ep[i["clear"]] = 1.0 if clear else 0.0
+        ep[i["valid"]] = 1.0 if valid else 0.0
         j = k - self.delay  # the step the measurement belongs to
         self.q[:] = q
         self.qd[:] = qd

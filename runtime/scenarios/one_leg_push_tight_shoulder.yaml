@@ -40,3 +40,9 @@ constraints: {zmp_margin: 0.005, friction: 0.6, min_normal_force: 50.0, joint_li
 pushes:
   - {t: 2.0, point: shoulder, impulse: [-42.0, 0.0]}
   - {t: 4.0, point: swing_heel, impulse: [4.2, 0.0]}
+# On a real robot (zmpguard.runtime.setup.estimation): the generalised-momentum observer of the
+# unmodelled joint torques (masses, CoMs, inertias that differ from the description), a measured ground
+# wrench fused when the Controller is given one, no known delay, no robust margin. The defaults:
+# observer_gain 20 1/s, impulse_speed 0.05 m/s, impulse_hold 0.1 s, wrench_gain 20 1/s, source links.
+# zmpguard's own plant is the model itself: simulate and the studies on it do not use the block.
+estimation: {}

@@ -70,12 +70,13 @@ SOURCES = ("links", "joints")
 #: the largest known delay (steps) the controller predicts over (its history is this long)
 MAX_DELAY = ESTIMATOR_MAX_DELAY
 #: defaults of the block's keys (see the module docstring)
-ESTIMATION_DEFAULTS: dict[str, Any] = {"observer_gain": 20.0, "impulse_speed": 0.05, "impulse_hold": 0.03,
+ESTIMATION_DEFAULTS: dict[str, Any] = {"observer_gain": 20.0, "impulse_speed": 0.05, "impulse_hold": 0.1,
+                                       "wrench_jump": 0.1,
                                        "learn_inside": 0.005,
                                        "wrench_gain": 20.0,
                                        "source": "links", "delay": 0, "uncertainty": {"mass": 0.0}}
-_KEYS = {"enabled", "observer_gain", "impulse_speed", "impulse_hold", "learn_inside", "wrench_gain", "source", "delay",
-         "uncertainty"}
+_KEYS = {"enabled", "observer_gain", "impulse_speed", "impulse_hold", "learn_inside", "wrench_gain", "wrench_jump",
+         "source", "delay", "uncertainty"}
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,7 @@ class EstimationSettings:
     impulse_speed: float = ESTIMATION_DEFAULTS["impulse_speed"]
     impulse_hold: float = ESTIMATION_DEFAULTS["impulse_hold"]
     learn_inside: float = ESTIMATION_DEFAULTS["learn_inside"]
+    wrench_jump: float = ESTIMATION_DEFAULTS["wrench_jump"]
     wrench_gain: float = ESTIMATION_DEFAULTS["wrench_gain"]
     source: str = "links"
     delay: int = 0
@@ -100,7 +102,7 @@ class EstimationSettings:
     def to_dict(self, joints: Sequence[str] | None = None) -> dict[str, Any]:
         """The block in the YAML layout."""
         return {"enabled": self.enabled, "observer_gain": self.observer_gain, "impulse_speed": self.impulse_speed,
-                "impulse_hold": self.impulse_hold, "learn_inside": self.learn_inside,
+                "impulse_hold": self.impulse_hold, "learn_inside": self.learn_inside, "wrench_jump": self.wrench_jump,
                 "wrench_gain": self.wrench_gain, "source": self.source, "delay": self.delay,
                 "uncertainty": {"mass": self.mass_uncertainty}}
 
@@ -131,6 +133,8 @@ def parse_estimation(raw: Any, joints: Sequence[str]) -> EstimationSettings:
                  lo=0.0, hi=1e6, unit="1/s")
     vimp = _num(raw.get("impulse_speed", ESTIMATION_DEFAULTS["impulse_speed"]), "estimation.impulse_speed",
                 hi=1e3, unit="m/s", positive=True)
+    wjump = _num(raw.get("wrench_jump", ESTIMATION_DEFAULTS["wrench_jump"]), "estimation.wrench_jump",
+                 hi=1e3, positive=True)
     inside = _num(raw.get("learn_inside", ESTIMATION_DEFAULTS["learn_inside"]), "estimation.learn_inside",
                   lo=0.0, hi=1e3, unit="m")
     vhold = _num(raw.get("impulse_hold", ESTIMATION_DEFAULTS["impulse_hold"]), "estimation.impulse_hold",
@@ -151,7 +155,7 @@ def parse_estimation(raw: Any, joints: Sequence[str]) -> EstimationSettings:
     eps = _num(unc.get("mass", 0.0), "estimation.uncertainty.mass", lo=0.0, hi=0.5)
     if eps >= 0.5:
         raise ScenarioError(f"must be below 0.5 (a relative mass error), found {eps:g}", "estimation.uncertainty.mass")
-    return EstimationSettings(enabled=on, observer_gain=gain, impulse_speed=vimp, impulse_hold=vhold, learn_inside=inside,
+    return EstimationSettings(enabled=on, observer_gain=gain, impulse_speed=vimp, impulse_hold=vhold, learn_inside=inside, wrench_jump=wjump,
                               wrench_gain=wgain,
                               source=str(source), delay=int(delay), mass_uncertainty=eps)
 

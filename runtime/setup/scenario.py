@@ -370,7 +370,9 @@ class Scenario:
                                 f"actuators: {actuators} with its own gains", "gains")
         n = len(self.joint_names)
         KP, KD, KA = (double_pole_gains if actuators == "rigid" else triple_pole_gains)(self.omega, n)
-        return replace(self, actuators=actuators, KP=KP, KD=KD, KA=KA)
+        # the disturbance estimator is built for the motor model: a rigid scenario runs without it
+        est = self.estimation if actuators == "motor" else EstimationSettings()
+        return replace(self, actuators=actuators, KP=KP, KD=KD, KA=KA, estimation=est)
 
     def with_estimation(self, estimation: "EstimationSettings | Mapping[str, Any] | None") -> "Scenario":
         """The same scenario with another ``estimation:`` block (settings, or a mapping in the YAML
@@ -795,8 +797,17 @@ def load_scenario(
         controller=settings, bounds=bounds, pushes=tuple(sorted(pushes, key=lambda p: p.t)),
         joint_names=joints, description=description, warnings=tuple(warnings),
         constraints=parse_constraints(data.get("constraints"), joints), actuators=actuators, omega=om,
-        estimation=parse_estimation(data.get("estimation"), joints),
+        estimation=_estimation(data.get("estimation"), joints, actuators),
         backup=_backup(data.get("backup"), actuators))
+
+
+def _estimation(raw: Any, joints: Sequence[str], actuators: str) -> EstimationSettings:
+    """The validated ``estimation:`` block; the estimator is built for the motor model."""
+    est = parse_estimation(raw, joints)
+    if est.enabled and actuators != "motor":
+        raise ScenarioError("the disturbance estimator is built for the motor model; leave actuators out or "
+                            "set estimation: {enabled: false}", "estimation")
+    return est
 
 
 def _backup(raw: Any, actuators: str) -> Any:
