@@ -49,7 +49,7 @@ def spatial(ctx: Context) -> None:
     from zmpguard.runtime.loading.library import load_build
     from zmpguard.runtime.params import ControllerParams, triple_pole_gains
     from zmpguard.runtime.spatial import pack_spatial_params
-    from zmpguard.runtime.studies.spatial_demo import _posture, spatial_scenario
+    from zmpguard.runtime.studies.spatial_demo import spatial_posture, spatial_scenario
 
     R, cfg, reps = ctx.R, ctx.cfg, int(ctx.cfg["repeats"])
     robot = str(cfg["spatial_robot"])
@@ -66,7 +66,7 @@ def spatial(ctx: Context) -> None:
     }
     n = b.n
     sc = spatial_scenario("one_foot_frontal")
-    q0 = _posture(b, sc["posture"])
+    q0 = spatial_posture(b, sc["posture"])
     KP, KD, KA = triple_pole_gains(7.0, n)
     cp = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1, y_u=1, dt=1e-3, law="nearest",
                           enabled=("contact", "friction"), f_min=10.0, mu=0.8)

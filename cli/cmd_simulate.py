@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from zmpguard.cli.common import (LAW_CHOICES, constraints_option, echo_json, load_robot_and_scenario, robot_options,
+from zmpguard.cli.common import (LAW_CHOICES, SWITCHING_CHOICES, constraints_option, echo_json, load_robot_and_scenario, robot_options,
                                  scenario_option, table, writable_dir)
 from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
@@ -33,7 +33,7 @@ def _verdict_lines(rows: dict[str, dict]) -> str:
 @click.option("--no-invariance", is_flag=True, help="Nominal control only (the same as --law off).")
 @click.option("--law", type=click.Choice(LAW_CHOICES), default=None,
               help="Corrective law; off = invariance control off (default: the scenario's).")
-@click.option("--switching", type=click.Choice(["predictive", "paper"]), default=None,
+@click.option("--switching", type=click.Choice(SWITCHING_CHOICES), default=None,
               help="Sampled-time switching (predictive) or the paper's law (12) exactly.")
 @constraints_option
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None, help="Write .npz/.csv/summary here.")

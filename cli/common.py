@@ -23,8 +23,12 @@ from typing import Any, Callable, Iterable
 
 import click
 
+from zmpguard.runtime.params import ACTUATORS, LAWS, SWITCHING
+
 __all__ = [
     "LAW_CHOICES",
+    "SWITCHING_CHOICES",
+    "ACTUATOR_CHOICES",
     "build_dir_option",
     "constraints_option",
     "support_option",
@@ -39,8 +43,12 @@ __all__ = [
     "table",
 ]
 
-#: the corrective laws a command accepts; ``off`` means invariance control off
-LAW_CHOICES = ("off", "min-norm", "nearest", "weighted", "capture")
+#: the corrective laws a command accepts (the parameter module's codes); ``off`` means invariance control off
+LAW_CHOICES: tuple[str, ...] = tuple(LAWS)
+#: the switching laws (``predictive``: sampled-time; ``paper``: the paper's law (12) exactly)
+SWITCHING_CHOICES: tuple[str, ...] = tuple(SWITCHING)
+#: the actuator modes (``motor``: the motor model; ``rigid``: the torques are the input)
+ACTUATOR_CHOICES: tuple[str, ...] = tuple(ACTUATORS)
 
 _BUILD_HELP = ("Root folder of compiled builds (default: $ZMPGUARD_BUILD_DIR, the checkout's generated/, "
                "or the user cache).")
@@ -78,7 +86,7 @@ def support_option(f: Callable[..., Any]) -> Callable[..., Any]:
 
 def actuators_option(f: Callable[..., Any]) -> Callable[..., Any]:
     """``--actuators motor|rigid`` (passed as ``actuators``; default: the scenario's, else motor)."""
-    return click.option("--actuators", type=click.Choice(["motor", "rigid"]), default=None,
+    return click.option("--actuators", type=click.Choice(ACTUATOR_CHOICES), default=None,
                         help="motor: the motor model tau' + K tau = v (the ZMP of relative degree 1); rigid: the "
                              "torques are the input (relative degree 0, its own build). Default: the scenario's, "
                              "else motor.")(f)

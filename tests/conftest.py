@@ -1,7 +1,8 @@
 """Test configuration and shared fixtures.
 
-* ``tests/`` is importable so test modules can share ``random_trees`` and the
-  single-joint constants below (``from conftest import SINGLE_JOINT``).
+* ``tests/`` is importable so test modules can share ``helpers`` (the single-joint
+  constants, the small 3-D robot, ...) and ``random_trees``; test modules never import
+  one another.
 * Under CI (``CI`` set) hypothesis runs derandomised, so a run is reproducible;
   locally it explores new examples each time.
 * Figures are drawn headless (Agg). This is the test run's choice; the library
@@ -12,7 +13,6 @@
 
 import os
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -24,28 +24,11 @@ from hypothesis import settings  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from helpers import SINGLE_JOINT, SingleJointConstants  # noqa: E402,F401
+
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
-
-
-@dataclass(frozen=True)
-class SingleJointConstants:
-    """The paper's single-joint robot (Sec. V-A, Fig. 4), typed once here so the
-    closed forms the tests check are independent of ``single_joint.yaml``.
-
-    m1: foot mass, kg; m2: point mass at the link tip, kg; l: link length, m;
-    g: gravity, m/s^2; support: (heel, toe) of the 0.2 m foot, m.
-    """
-
-    m1: float = 0.3
-    m2: float = 0.6
-    l: float = 0.4  # noqa: E741 - the paper's symbol
-    g: float = 9.81
-    support: tuple[float, float] = (-0.1, 0.1)
-
-
-SINGLE_JOINT = SingleJointConstants()
 
 
 @pytest.fixture(scope="session")
@@ -55,7 +38,7 @@ def build_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def single_joint_constants() -> SingleJointConstants:
+def single_joint_constants() -> "SingleJointConstants":
     """:data:`SINGLE_JOINT` as a fixture."""
     return SINGLE_JOINT
 

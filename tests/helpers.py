@@ -10,11 +10,26 @@
 * :func:`paths`: every ``(container, key)`` of a nested dict/list (fuzzing mutates there).
 * :func:`plugin_torques`: the Python plug-in controller's torques along a simulated run.
 * :func:`flat`: a CasADi or numpy value as a flat float array.
+* :data:`SINGLE_JOINT`: the paper's single-joint robot's constants, typed independently of its YAML.
+* :data:`MINI3D`: a small 3-D robot on one sole; :func:`spatial_params` its controller settings.
+* :func:`make_short_runs`: humanoid8 standing, pushed, with and without invariance control.
+* :func:`chromium` (:data:`CHROMIUM`, :data:`needs_chromium`): a page in headless Chromium.
+* :func:`run_standalone`: a build's standalone C controller on a run's measured states.
+* :func:`make_build`, :func:`qdd_by_brentq`: the phase and zero-dynamics tests' build and reference.
+
+Test modules import from here (and ``random_trees``), never from one another.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
+import os
+import re
+import shutil
+import subprocess
+import uuid
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -22,7 +37,9 @@ import numpy as np
 import pytest
 
 __all__ = ["TALOS", "ROMEO", "robots_dir", "MaxErrors", "SoleHeldReference", "random_states", "paths",
-           "plugin_torques", "flat"]
+           "plugin_torques", "flat", "SingleJointConstants", "SINGLE_JOINT", "MINI3D", "MINI3D_FOOT", "spatial_params",
+           "make_short_runs", "CHROMIUM", "needs_chromium", "chromium", "console_lines", "root_attrs", "c_compiler",
+           "STANDALONE_DRIVER", "run_standalone", "make_build", "zmp_numeric", "qdd_by_brentq"]
 
 def flat(x: Any) -> np.ndarray:
     """``x`` (a CasADi DM, a numpy array or a number) as a flat float64 array. Not ``np.ravel``:
@@ -171,3 +188,192 @@ def plugin_torques(build: Any, sc: Any, res: Any) -> tuple[np.ndarray, Any]:
     ctl = Controller(build, sc)
     ctl.reset(sc.start)
     return np.array([ctl.step(k * sc.dt, res.q[k], res.qd[k]) for k in range(sc.n_steps)]), ctl
+
+
+@dataclass(frozen=True)
+class SingleJointConstants:
+    """The paper's single-joint robot (Sec. V-A, Fig. 4), typed once here so the
+    closed forms the tests check are independent of ``single_joint.yaml``.
+
+    m1: foot mass, kg; m2: point mass at the link tip, kg; l: link length, m;
+    g: gravity, m/s^2; support: (heel, toe) of the 0.2 m foot, m.
+    """
+
+    m1: float = 0.3
+    m2: float = 0.6
+    l: float = 0.4  # noqa: E741 - the paper's symbol
+    g: float = 9.81
+    support: tuple[float, float] = (-0.1, 0.1)
+
+
+SINGLE_JOINT = SingleJointConstants()
+
+
+
+
+#: the mini3d sole, m (sole frame, counter-clockwise)
+MINI3D_FOOT = [[-0.1, -0.065], [0.11, -0.065], [0.11, 0.065], [-0.1, 0.065]]
+#: a 43 kg single-support robot: ankle roll and pitch, hip roll and pitch, a torso
+MINI3D = {
+    "name": "mini3d", "model": "spatial", "support": MINI3D_FOOT,
+    "links": [
+        {"name": "sole", "mass": 1.0, "com": [0.0, 0.0, 0.03], "inertia": [0.002, 0, 0, 0.004, 0, 0.005]},
+        {"name": "ankle", "parent": "sole", "mass": 0.5, "com": [0, 0, 0], "inertia": [5e-4, 0, 0, 5e-4, 0, 5e-4],
+         "joint": {"name": "ankle_roll", "origin": [0, 0, 0.08], "axis": [1, 0, 0], "limits": [-0.5, 0.5]}},
+        {"name": "leg", "parent": "ankle", "mass": 10.0, "com": [0.0, 0.0, 0.4], "inertia": [0.6, 0, 0, 0.6, 0, 0.02],
+         "joint": {"name": "ankle_pitch", "origin": [0, 0, 0], "axis": [0, 1, 0], "limits": [-1, 1]}},
+        {"name": "pelvis", "parent": "leg", "mass": 1.0, "com": [0, 0, 0], "inertia": [1e-3, 0, 0, 1e-3, 0, 1e-3],
+         "joint": {"name": "hip_roll", "origin": [0, 0, 0.8], "axis": [1, 0, 0], "limits": [-1, 1]}},
+        {"name": "torso", "parent": "pelvis", "mass": 30.0, "com": [0.0, 0.0, 0.3], "inertia": [1.0, 0, 0, 0.9, 0, 0.3],
+         "points": {"chest": [0.0, 0.0, 0.4]},
+         "joint": {"name": "hip_pitch", "origin": [0, 0, 0], "axis": [0, 1, 0], "limits": [-1.5, 1.5]}},
+    ],
+}
+
+
+def spatial_params(n: int, law: str = "nearest", **kw: Any) -> Any:
+    """Controller settings for an n-joint 3-D robot: a triple pole at -7 rad/s, dt 1 ms, ``law``."""
+    from zmpguard.runtime.params import ControllerParams, triple_pole_gains
+
+    KP, KD, KA = triple_pole_gains(7.0, n)
+    kw = {"y_l": -1.0, "y_u": 1.0, **kw}
+    return ControllerParams(n=n, KP=KP, KD=KD, KA=KA, dt=1e-3, law=law, **kw)
+
+
+
+
+def make_short_runs(humanoid):
+    """On the humanoid8 build: 1.8 s of the demo robot standing in its initial posture, pushed by 15 N s at the
+    shoulder at 0.3 s: with invariance control the ZMP is held at the heel and the robot
+    recovers, without it the foot tips."""
+    import dataclasses
+
+    from zmpguard.runtime.scenario import Push, load_scenario
+    from zmpguard.runtime.simulate import simulate
+    from zmpguard.runtime.trajectory import PostureTrajectory
+
+    sc = load_scenario("one_leg_push", humanoid.joint_names, humanoid.point_names, tuple(humanoid.support))
+    sc = dataclasses.replace(sc, duration=1.8, trajectory=PostureTrajectory(sc.start),
+                             pushes=(Push(0.3, "shoulder", (-15.0, 0.0)),))
+    return simulate(humanoid, sc), simulate(humanoid, sc.with_law("off"))
+
+
+
+
+CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if os.access("/usr/bin/chromium", os.X_OK) else None)
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--enable-logging=stderr", "--v=0", "--virtual-time-budget=15000", "--hide-scrollbars"]
+needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (Debian: apt-get install "
+                                    "chromium): the report is not checked in a browser")
+
+
+def chromium(tmp_path: Path, page: Path, *args: str) -> subprocess.CompletedProcess:
+    profile = tmp_path / f"profile-{uuid.uuid4().hex}"  # a fresh profile each time
+    return subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", *args, page.resolve().as_uri()],
+                          capture_output=True, text=True, timeout=180)
+
+
+def console_lines(stderr: str) -> list[str]:
+    """Messages the page wrote to the console (errors, CSP violations), as chromium logs them."""
+    return [line for line in stderr.splitlines() if ":CONSOLE" in line]
+
+
+def root_attrs(dom: str) -> dict[str, str]:
+    tag = re.search(r"<html\b[^>]*>", dom).group(0)
+    return dict(re.findall(r'([\w-]+)="([^"]*)"', tag))
+
+
+
+
+def c_compiler() -> str | None:
+    return shutil.which("cc") or shutil.which("gcc")
+
+
+STANDALONE_DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "controller.h"
+int main(int argc, char** argv) {
+  FILE* f = fopen(argv[1], "rb");
+  FILE* g = fopen(argv[2], "wb");
+  double p[ZMPG_CTRL_NP], q0[ZMPG_CTRL_N], row[2 * ZMPG_CTRL_N + ZMPG_CTRL_NDES], tau[ZMPG_CTRL_N];
+  long steps, k;
+  zmpg_ctrl c;
+  if (!f || !g || argc < 3) return 3;
+  if (fread(&steps, sizeof steps, 1, f) != 1 || fread(p, sizeof(double), ZMPG_CTRL_NP, f) != ZMPG_CTRL_NP
+      || fread(q0, sizeof(double), ZMPG_CTRL_N, f) != ZMPG_CTRL_N) return 4;
+  if (zmpg_ctrl_init(&c, p) || zmpg_ctrl_reset(&c, q0, NULL, NULL)) return 5;
+  for (k = 0; k < steps; ++k) {
+    if (fread(row, sizeof(double), 2 * ZMPG_CTRL_N + ZMPG_CTRL_NDES, f) != 2 * ZMPG_CTRL_N + ZMPG_CTRL_NDES) return 6;
+    if (zmpg_ctrl_step(&c, row, row + ZMPG_CTRL_N, row + 2 * ZMPG_CTRL_N, tau)) return 7;
+    fwrite(tau, sizeof(double), ZMPG_CTRL_N, g);
+    fwrite(&c.log[ZMPG_LOG_R], sizeof(double), 1, g);
+  }
+  fclose(f);
+  fclose(g);
+  return 0;
+}
+"""
+
+
+def run_standalone(b, sc, res, tmp_path: Path) -> np.ndarray:
+    """Compile the build's standalone C controller with ``STANDALONE_DRIVER`` and run it on the measured
+    (q, q') of ``res``; returns one row per step: the torque command and the logged ZMP r."""
+    sta = Path(b.path) / "standalone"
+    (tmp_path / "drv.c").write_text(STANDALONE_DRIVER)
+    exe = tmp_path / "drv"
+    subprocess.run([c_compiler(), "-std=c99", "-O2", f"-I{sta}", "-o", str(exe), str(tmp_path / "drv.c"),
+                    str(sta / "controller.c"), str(sta / "zmpg_controller_gen.c"), "-lm"], check=True,
+                   capture_output=True)
+    N = sc.n_steps
+    des = sc.trajectory.sample(np.arange(N) * sc.dt)
+    with open(tmp_path / "in.bin", "wb") as f:
+        np.array([N], dtype=np.int64).tofile(f)
+        sc.params(b).astype(float).tofile(f)
+        sc.start.astype(float).tofile(f)
+        np.hstack([res.q[:N], res.qd[:N], des.T]).astype(float).tofile(f)
+    subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
+    return np.fromfile(tmp_path / "out.bin").reshape(N, b.n + 1)
+
+
+@functools.lru_cache(maxsize=None)
+def make_build(robot: str) -> Any:
+    """The compiled build of a bundled robot, loaded once per session."""
+    from zmpguard.runtime.library import load_build
+
+    return load_build(robot)
+
+
+@functools.lru_cache(maxsize=None)
+def _symbolic_model(robot: str) -> Any:
+    from zmpguard.codegen.model import build_model
+
+    return build_model(robot)
+
+
+def zmp_numeric(q: float, qd: float, qdd: float) -> float:
+    """The single-joint robot's ZMP (m) from the symbolic model, evaluated numerically."""
+    return float(_symbolic_model("single_joint").zmp([q], [qd], [qdd]))
+
+
+def qdd_by_brentq(q: float, qd: float, rstar: float) -> float:
+    """Solve r(q, q', q'') = r* for q'' with the numerically evaluated model ZMP."""
+    from scipy.optimize import brentq
+
+    # r(q'') is a ratio of affine functions with a pole where f_z = 0; bracket on the
+    # physical side (f_z > 0, foot pressed onto the ground), where it is monotone.
+    wrench = _symbolic_model("single_joint").ground_wrench
+    fz0 = float(wrench([q], [qd], [0.0])[2])
+    slope = float(wrench([q], [qd], [1.0])[2]) - fz0
+    g = lambda a: zmp_numeric(q, qd, a) - rstar  # noqa: E731
+    if abs(slope) <= 1e-12:
+        return brentq(g, -1e4, 1e4, xtol=1e-13, rtol=1e-14)
+    pole = -fz0 / slope
+    eps = 1e-9 * (1 + abs(pole))
+    up, down = (pole + eps, pole + 1e5), (pole - 1e5, pole - eps)
+    # The far side (f_z < 0, the foot would lift) is only reached by fallen states.
+    for lo, hi in ((up, down) if slope > 0 else (down, up)):
+        if g(lo) * g(hi) < 0:
+            return brentq(g, lo, hi, xtol=1e-13, rtol=1e-14)
+    raise AssertionError(f"no q'' with r = {rstar} at q = {q}, q' = {qd}")

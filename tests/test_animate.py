@@ -11,23 +11,12 @@ import pytest
 from click.testing import CliRunner
 from PIL import Image, ImageColor
 
+from helpers import make_short_runs
 from zmpguard.runtime import animate as animate_mod
 from zmpguard.runtime.animate import animate, frame_times
 from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.runinfo import not_physical_from, real_support, robot_info, verdict
-from zmpguard.runtime.scenario import Push, load_scenario
-from zmpguard.runtime.simulate import ZMP_TOL, load_result, simulate
-from zmpguard.runtime.trajectory import PostureTrajectory
-
-
-def make_short_runs(humanoid):
-    """On the humanoid8 build: 1.8 s of the demo robot standing in its initial posture, pushed by 15 N s at the
-    shoulder at 0.3 s: with invariance control the ZMP is held at the heel and the robot
-    recovers, without it the foot tips."""
-    sc = load_scenario("one_leg_push", humanoid.joint_names, humanoid.point_names, tuple(humanoid.support))
-    sc = dataclasses.replace(sc, duration=1.8, trajectory=PostureTrajectory(sc.start),
-                             pushes=(Push(0.3, "shoulder", (-15.0, 0.0)),))
-    return simulate(humanoid, sc), simulate(humanoid, sc.with_law("off"))
+from zmpguard.runtime.simulate import ZMP_TOL, load_result
 
 
 @pytest.fixture(scope="module")

@@ -193,13 +193,13 @@ def test_cli_validate_animate_report(hum, tmp_path):
                    "--animate", "out/short_push_mujoco_invariance.npz out/short_push_mujoco_nominal.npz"):
         assert needle in text, needle
     # as a browser shows it: every image loads, no policy violation, no console message
-    from test_report import CHROMIUM, _chromium, _console, _root_attrs
+    from helpers import CHROMIUM, chromium, console_lines, root_attrs
 
     if CHROMIUM is not None:
-        p = _chromium(tmp_path, html_path, "--dump-dom")
-        root = _root_attrs(p.stdout)
+        p = chromium(tmp_path, html_path, "--dump-dom")
+        root = root_attrs(p.stdout)
         assert root.get("data-images-loaded") == "6/6" and root.get("data-csp-violations") == "0", root
-        assert _console(p.stderr) == []
+        assert console_lines(p.stderr) == []
     # the saved runs animate and report again, without the build
     inv, nom = out / "short_push_mujoco_invariance.npz", out / "short_push_mujoco_nominal.npz"
     r = CliRunner().invoke(main, ["animate", str(nom), "--compare", str(inv), "-o", str(tmp_path / "a.gif"),

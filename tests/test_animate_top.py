@@ -112,7 +112,7 @@ def test_a_spatial_run_from_above(build_root, tmp_path):
     """A real 3-D run (the small 3-D robot of the spatial tests, pushed into the toe-left
     corner): the grey starts at the spatial summary's own tip, the marker is red while
     the controller holds the ZMP on an edge."""
-    from test_spatial_control import MINI3D
+    from helpers import MINI3D
 
     from zmpguard.runtime.library import load_build
     from zmpguard.runtime.simulate_spatial import SpatialPush, simulate_spatial

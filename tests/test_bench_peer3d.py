@@ -11,7 +11,7 @@ from zmpguard.bench.peer3d import MODEL_FORMAT3, model_data3d, peer3d_params, qp
 from zmpguard.codegen.spatial_description import parse_spatial
 from zmpguard.runtime.errors import PeerUnavailableError
 
-from tests.test_spatial_control import MINI3D, _params
+from helpers import MINI3D, spatial_params
 
 
 def test_model_file_holds_the_description_in_description_order():
@@ -34,7 +34,7 @@ def test_peer_params_by_name():
 
     n, V = 4, 4
     lay = spatial_param_layout(n, V)
-    cp = _params(n, "weighted", w=np.arange(1.0, 5.0), enabled=("friction", "torque"), f_min=7.0, mu=0.6,
+    cp = spatial_params(n, "weighted", w=np.arange(1.0, 5.0), enabled=("friction", "torque"), f_min=7.0, mu=0.6,
                  tau_max=np.full(n, 55.0))
     p = pack_spatial_params(cp, MINI3D["support"], 0.004, 0.03, lay)
     blk = peer3d_params(p, lay, n, V)
@@ -87,13 +87,13 @@ def test_compiled_peer3d_matches_the_generated_controller_and_plant_on_mini3d(tm
                q_lo=np.full(n, -0.04), q_hi=np.full(n, 0.04), qd_max=np.full(n, 0.3), tau_max=np.full(n, 30.0),
                v_max=np.full(n, 3e4))
     cases = {
-        "nearest corner": (_params(n, "nearest", enabled=("contact", "friction"), f_min=10.0, mu=0.8), (7.0, 4.0, 0.0)),
-        "weighted lateral": (_params(n, "weighted", w=np.array([1.0, 2.0, 0.5, 3.0]), enabled=("contact",),
+        "nearest corner": (spatial_params(n, "nearest", enabled=("contact", "friction"), f_min=10.0, mu=0.8), (7.0, 4.0, 0.0)),
+        "weighted lateral": (spatial_params(n, "weighted", w=np.array([1.0, 2.0, 0.5, 3.0]), enabled=("contact",),
                                      f_min=10.0), (0.0, 5.0, 0.0)),
-        "paper switching": (_params(n, "nearest", switching="paper", gamma=40.0, enabled=("contact", "friction"),
+        "paper switching": (spatial_params(n, "nearest", switching="paper", gamma=40.0, enabled=("contact", "friction"),
                                     f_min=10.0, mu=0.8), (7.0, 4.0, 0.0)),
-        "limits, relaxed": (_params(n, "nearest", **lim), (12.0, 5.0, 0.0)),
-        "off": (_params(n, "off"), (7.0, 0.0, 0.0)),
+        "limits, relaxed": (spatial_params(n, "nearest", **lim), (12.0, 5.0, 0.0)),
+        "off": (spatial_params(n, "off"), (7.0, 0.0, 0.0)),
     }
     seen = {"qp": 0, "corner": 0, "relaxed": 0, "box": 0, "motor": 0}
     for label, (cp, imp) in cases.items():

@@ -11,15 +11,11 @@
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from helpers import plugin_torques
+from helpers import c_compiler, plugin_torques, run_standalone
 from zmpguard.runtime.controller import Controller, gravity_torques, motor_constants
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.library import load_build
@@ -113,58 +109,7 @@ def test_off_grid_time_samples_the_trajectory(hum):
     assert np.array_equal(a.step_v(t, sc.start, np.zeros(b.n)), c.step_v(t, sc.start, np.zeros(b.n), des=des))
 
 
-def _cc() -> str | None:
-    return shutil.which("cc") or shutil.which("gcc")
-
-
-_DRIVER = r"""
-#include <stdio.h>
-#include <stdlib.h>
-#include "controller.h"
-int main(int argc, char** argv) {
-  FILE* f = fopen(argv[1], "rb");
-  FILE* g = fopen(argv[2], "wb");
-  double p[ZMPG_CTRL_NP], q0[ZMPG_CTRL_N], row[2 * ZMPG_CTRL_N + ZMPG_CTRL_NDES], tau[ZMPG_CTRL_N];
-  long steps, k;
-  zmpg_ctrl c;
-  if (!f || !g || argc < 3) return 3;
-  if (fread(&steps, sizeof steps, 1, f) != 1 || fread(p, sizeof(double), ZMPG_CTRL_NP, f) != ZMPG_CTRL_NP
-      || fread(q0, sizeof(double), ZMPG_CTRL_N, f) != ZMPG_CTRL_N) return 4;
-  if (zmpg_ctrl_init(&c, p) || zmpg_ctrl_reset(&c, q0, NULL, NULL)) return 5;
-  for (k = 0; k < steps; ++k) {
-    if (fread(row, sizeof(double), 2 * ZMPG_CTRL_N + ZMPG_CTRL_NDES, f) != 2 * ZMPG_CTRL_N + ZMPG_CTRL_NDES) return 6;
-    if (zmpg_ctrl_step(&c, row, row + ZMPG_CTRL_N, row + 2 * ZMPG_CTRL_N, tau)) return 7;
-    fwrite(tau, sizeof(double), ZMPG_CTRL_N, g);
-    fwrite(&c.log[ZMPG_LOG_R], sizeof(double), 1, g);
-  }
-  fclose(f);
-  fclose(g);
-  return 0;
-}
-"""
-
-
-def run_standalone(b, sc, res, tmp_path: Path) -> np.ndarray:
-    """Compile the build's standalone C controller with ``_DRIVER`` and run it on the measured
-    (q, q') of ``res``; returns one row per step: the torque command and the logged ZMP r."""
-    sta = Path(b.path) / "standalone"
-    (tmp_path / "drv.c").write_text(_DRIVER)
-    exe = tmp_path / "drv"
-    subprocess.run([_cc(), "-std=c99", "-O2", f"-I{sta}", "-o", str(exe), str(tmp_path / "drv.c"),
-                    str(sta / "controller.c"), str(sta / "zmpg_controller_gen.c"), "-lm"], check=True,
-                   capture_output=True)
-    N = sc.n_steps
-    des = sc.trajectory.sample(np.arange(N) * sc.dt)
-    with open(tmp_path / "in.bin", "wb") as f:
-        np.array([N], dtype=np.int64).tofile(f)
-        sc.params(b).astype(float).tofile(f)
-        sc.start.astype(float).tofile(f)
-        np.hstack([res.q[:N], res.qd[:N], des.T]).astype(float).tofile(f)
-    subprocess.run([str(exe), str(tmp_path / "in.bin"), str(tmp_path / "out.bin")], check=True)
-    return np.fromfile(tmp_path / "out.bin").reshape(N, b.n + 1)
-
-
-@pytest.mark.skipif(_cc() is None, reason="no C compiler")
+@pytest.mark.skipif(c_compiler() is None, reason="no C compiler")
 def test_standalone_c_step_matches_the_python_controller(hum, tmp_path):
     b, sc = hum
     sc = _short(sc, 2.2)

@@ -80,8 +80,9 @@ def test_every_moved_module_exists_once():
     assert set(files) == set(rt.MOVED), sorted(set(files) ^ set(rt.MOVED))
 
 
-def _imports(path: Path) -> list[tuple[int, str]]:
-    """(line, module) of every zmpguard import in a file (top level and inside functions)."""
+def _imports(path: Path, prefix: str = "zmpguard.") -> list[tuple[int, str]]:
+    """(line, module) of every import of a module starting with ``prefix`` in a file (top level
+    and inside functions)."""
     out = []
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -90,7 +91,7 @@ def _imports(path: Path) -> list[tuple[int, str]]:
                 out += [(node.lineno, f"zmpguard.runtime.{a.name}") for a in node.names]
         elif isinstance(node, ast.Import):
             out += [(node.lineno, a.name) for a in node.names]
-    return [(ln, m) for ln, m in out if m.startswith("zmpguard.")]
+    return [(ln, m) for ln, m in out if m.startswith(prefix)]
 
 
 def _stage(module: str) -> str | None:
@@ -145,3 +146,46 @@ def test_every_runtime_package_is_installed():
         assert name in pkgs, f"{name} is not in pyproject.toml's packages"
     for data in ("scenarios", "scenarios_spatial", "schemas"):
         assert f"zmpguard.runtime.{data}" in pkgs and f"zmpguard.runtime.{data}" in cfg["package-data"]
+
+
+def test_test_modules_do_not_import_one_another():
+    """Shared cases live in tests/helpers.py (and random_trees.py), never in a test module or conftest."""
+    tests = ROOT / "tests"
+    names = {p.stem for p in tests.glob("*.py")}
+    bad = []
+    for path in sorted(tests.glob("*.py")):
+        for line, mod in _imports(path, prefix=""):
+            top = mod.split(".")
+            if top[0] == "tests" or (top[0] in names and (top[0].startswith("test_") or top[0] == "conftest")):
+                bad.append(f"tests/{path.name}:{line} imports {mod}")
+    assert not bad, "\n".join(bad)
+
+
+#: private names codegen still imports across its modules: codegen/control*.py, qp.py and the URDF
+#: importers are being edited in parallel (issues 25, 28, 31); renamed once those land
+_CODEGEN_PENDING = {"_sel", "_qp_phases", "_cse_function", "_SOFT", "_floats", "_parse_xml", "_rotation",
+                    "_bodies", "_body_mass_com", "_check_inertia", "_check_motor_K", "_joint_entry",
+                    "_moved_mass", "_point_adder", "_posed_urdf", "_robot_name", "_to_sole_frame"}
+
+
+def test_no_private_name_is_imported_across_modules():
+    """A name with a leading underscore is its module's own: no other module imports it (or
+    reaches it as ``module._name``)."""
+    bad = []
+    for top in ("runtime", "cli", "bench", "codegen", "benchmarks", "zmpguard_top"):
+        for path in sorted((ROOT / top).rglob("*.py")):
+            tree = ast.parse(path.read_text(encoding="utf-8"))
+            modules = set()
+            for node in ast.walk(tree):
+                if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("zmpguard"):
+                    for a in node.names:
+                        modules.add(a.asname or a.name)
+                        if a.name.startswith("_") and not a.name.startswith("__") and a.name not in _CODEGEN_PENDING:
+                            bad.append(f"{path.relative_to(ROOT)}:{node.lineno} imports {a.name} from {node.module}")
+                elif isinstance(node, ast.Import):
+                    modules.update((a.asname or a.name.split(".")[0]) for a in node.names if a.name.startswith("zmpguard"))
+            for node in ast.walk(tree):
+                if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in modules
+                        and node.attr.startswith("_") and not node.attr.startswith("__")):
+                    bad.append(f"{path.relative_to(ROOT)}:{node.lineno} uses {node.value.id}.{node.attr}")
+    assert not bad, "\n".join(bad)

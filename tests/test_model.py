@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from conftest import SINGLE_JOINT
+from helpers import SINGLE_JOINT
 from random_trees import random_state, random_tree
 from zmpguard.codegen import RobotDescription, build_model, load_description
 

@@ -9,8 +9,7 @@ import math
 import numpy as np
 import pytest
 from matplotlib.figure import Figure
-from conftest import SINGLE_JOINT
-from test_zero_dynamics import have_library, make_build, qdd_by_brentq
+from helpers import SINGLE_JOINT, make_build, qdd_by_brentq
 
 from zmpguard.runtime import phase
 from zmpguard.runtime.errors import AnalysisError
@@ -196,7 +195,6 @@ def test_humanoid_equilibrium_non_minimum_phase(tmp_path) -> None:
         phase.equilibrium_near(h, 5.0)
 
 
-@pytest.mark.skipif(not have_library(), reason="runtime/library.py (load_build) not written yet")
 def test_cli_json(tmp_path) -> None:
     from click.testing import CliRunner
 

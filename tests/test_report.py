@@ -9,18 +9,14 @@ import io
 import json
 import os
 import re
-import shutil
-import subprocess
-import uuid
 from html.parser import HTMLParser
-from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 from PIL import Image
 
-from test_animate import make_short_runs
+from helpers import chromium, console_lines, make_short_runs, needs_chromium, root_attrs
 from zmpguard.runtime.report import SCRIPT, STYLE, plot_active, render_report, write_report
 from zmpguard.runtime.runinfo import verdict
 
@@ -212,56 +208,32 @@ def test_cli_report(tmp_path, short_runs, monkeypatch):
 
 
 # ------------------------------------------------------------------ in a real browser
-CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if os.access("/usr/bin/chromium", os.X_OK) else None)
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--enable-logging=stderr", "--v=0", "--virtual-time-budget=15000", "--hide-scrollbars"]
-needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (Debian: apt-get install "
-                                    "chromium): the report is not checked in a browser")
-
-
-def _chromium(tmp_path: Path, page: Path, *args: str) -> subprocess.CompletedProcess:
-    profile = tmp_path / f"profile-{uuid.uuid4().hex}"  # a fresh profile each time
-    return subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", *args, page.resolve().as_uri()],
-                          capture_output=True, text=True, timeout=180)
-
-
-def _console(stderr: str) -> list[str]:
-    """Messages the page wrote to the console (errors, CSP violations), as chromium logs them."""
-    return [line for line in stderr.splitlines() if ":CONSOLE" in line]
-
-
-def _root_attrs(dom: str) -> dict[str, str]:
-    tag = re.search(r"<html\b[^>]*>", dom).group(0)
-    return dict(re.findall(r'([\w-]+)="([^"]*)"', tag))
-
-
 @needs_chromium
 def test_report_in_chromium_loads_every_image_without_console_errors(tmp_path, report_file):
     n = report_file.read_text(encoding="utf-8").count("<img ")
-    p = _chromium(tmp_path, report_file, "--dump-dom")
+    p = chromium(tmp_path, report_file, "--dump-dom")
     assert p.returncode == 0, p.stderr[-2000:]
-    root = _root_attrs(p.stdout)
+    root = root_attrs(p.stdout)
     assert root.get("data-images-loaded") == f"{n}/{n}" and root.get("data-images") == "ok", root
     assert root.get("data-csp-violations") == "0"
-    assert _console(p.stderr) == []
+    assert console_lines(p.stderr) == []
     # the same checks catch a broken page: a corrupt image and one from the network
     text = report_file.read_text(encoding="utf-8")
     bad = tmp_path / "bad.html"
     bad.write_text(text.replace("data:image/png;base64,iVBOR", "data:image/png;base64,AAAA", 1)
                    .replace("</footer>", '</footer><img alt="net" src="http://127.0.0.1:9/x.png">', 1),
                    encoding="utf-8")
-    p = _chromium(tmp_path, bad, "--dump-dom")
-    root = _root_attrs(p.stdout)
+    p = chromium(tmp_path, bad, "--dump-dom")
+    root = root_attrs(p.stdout)
     assert root.get("data-images") == "broken" and root.get("data-images-loaded") == f"{n - 1}/{n + 1}", root
     assert int(root.get("data-csp-violations", "0")) >= 1
-    assert any("Content Security Policy" in line for line in _console(p.stderr))
+    assert any("Content Security Policy" in line for line in console_lines(p.stderr))
 
 
 @needs_chromium
 def test_report_screenshot(tmp_path, report_file):
     shot = tmp_path / "report.png"
-    p = _chromium(tmp_path, report_file, "--window-size=1000,1400", f"--screenshot={shot}")
+    p = chromium(tmp_path, report_file, "--window-size=1000,1400", f"--screenshot={shot}")
     assert p.returncode == 0 and shot.is_file(), p.stderr[-2000:]
     im = Image.open(shot).convert("RGB")
     assert im.size == (1000, 1400)

@@ -11,7 +11,7 @@ import re
 import numpy as np
 import pytest
 
-from tests.test_spatial_control import MINI3D
+from helpers import MINI3D
 
 _SC = {"name": "mini_corner", "model": "spatial", "robot": "mini3d", "duration": 1.2, "posture": {},
        "constraints": {"margin": 0.005}, "pushes": [{"t": 0.2, "point": "chest", "impulse": [7.0, 4.0, 0.0]}]}

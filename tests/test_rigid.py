@@ -367,8 +367,7 @@ def test_comparison_figures_take_ax(h8, push, h8_rigid, push_rigid):
 def test_standalone_c_controller_of_a_rigid_build_returns_the_held_torque(sj_rigid, tmp_path):
     """The standalone C zmpg_ctrl_step of a rigid build gives the Python plug-in's torques (no motor
     model integrated over the step), bit for bit up to the C compiler's rounding."""
-    from helpers import plugin_torques
-    from tests.test_controller import run_standalone
+    from helpers import plugin_torques, run_standalone
 
     b = sj_rigid
     sc = load_scenario_for(b, "single_joint_push").with_actuators("rigid")

@@ -19,7 +19,7 @@ from zmpguard.runtime.inputs import load_yaml
 from zmpguard.runtime.scenario_spatial import SpatialScenario, bundled_spatial_scenarios, load_spatial_scenario
 from zmpguard.runtime.schemas import load_schema
 
-from tests.test_spatial_control import MINI3D
+from helpers import MINI3D
 
 _ROOT = Path(__file__).resolve().parent.parent
 

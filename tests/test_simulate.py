@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import SINGLE_JOINT
+from helpers import SINGLE_JOINT
 
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.library import load_build

@@ -8,35 +8,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers import MINI3D, spatial_params
 from zmpguard.codegen import build_model, load_description
 from zmpguard.codegen.spatial_description import parse_spatial, spatial_from_planar
-from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
+from zmpguard.runtime.params import split
 from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges, spatial_log_layout
-
-FOOT = [[-0.1, -0.065], [0.11, -0.065], [0.11, 0.065], [-0.1, 0.065]]
-#: a 43 kg single-support robot: ankle roll and pitch, hip roll and pitch, a torso
-MINI3D = {
-    "name": "mini3d", "model": "spatial", "support": FOOT,
-    "links": [
-        {"name": "sole", "mass": 1.0, "com": [0.0, 0.0, 0.03], "inertia": [0.002, 0, 0, 0.004, 0, 0.005]},
-        {"name": "ankle", "parent": "sole", "mass": 0.5, "com": [0, 0, 0], "inertia": [5e-4, 0, 0, 5e-4, 0, 5e-4],
-         "joint": {"name": "ankle_roll", "origin": [0, 0, 0.08], "axis": [1, 0, 0], "limits": [-0.5, 0.5]}},
-        {"name": "leg", "parent": "ankle", "mass": 10.0, "com": [0.0, 0.0, 0.4], "inertia": [0.6, 0, 0, 0.6, 0, 0.02],
-         "joint": {"name": "ankle_pitch", "origin": [0, 0, 0], "axis": [0, 1, 0], "limits": [-1, 1]}},
-        {"name": "pelvis", "parent": "leg", "mass": 1.0, "com": [0, 0, 0], "inertia": [1e-3, 0, 0, 1e-3, 0, 1e-3],
-         "joint": {"name": "hip_roll", "origin": [0, 0, 0.8], "axis": [1, 0, 0], "limits": [-1, 1]}},
-        {"name": "torso", "parent": "pelvis", "mass": 30.0, "com": [0.0, 0.0, 0.3], "inertia": [1.0, 0, 0, 0.9, 0, 0.3],
-         "points": {"chest": [0.0, 0.0, 0.4]},
-         "joint": {"name": "hip_pitch", "origin": [0, 0, 0], "axis": [0, 1, 0], "limits": [-1.5, 1.5]}},
-    ],
-}
-
-
-def _params(n: int, law: str = "nearest", **kw) -> ControllerParams:
-    KP, KD, KA = triple_pole_gains(7.0, n)
-    kw = {"y_l": -1.0, "y_u": 1.0, **kw}
-    return ControllerParams(n=n, KP=KP, KD=KD, KA=KA, dt=1e-3, law=law, **kw)
-
 
 @pytest.fixture(scope="module")
 def mini_model():
@@ -54,7 +30,7 @@ def test_qp_matches_a_reference_solver_at_an_edge_and_a_corner(mini_model):
     n = m.n
     ctrl = spatial_controller_function(m)
     desc = m.description
-    cp = _params(n)
+    cp = spatial_params(n)
     margin = 0.005
     p = pack_spatial_params(cp, desc.support, margin)
     E, d = polygon_edges(desc.support, margin)
@@ -99,7 +75,7 @@ def test_planar_robot_as_spatial_gives_the_planar_controller_output():
     n = planar.n_dof
     margin = 0.01
     heel, toe = planar.support
-    cp = _params(n, y_l=heel + margin, y_u=toe - margin)
+    cp = spatial_params(n, y_l=heel + margin, y_u=toe - margin)
     pp = cp.pack()
     ps = pack_spatial_params(cp, sm.description.support, margin)
     cpl, csp = controller_function(pm), spatial_controller_function(sm)

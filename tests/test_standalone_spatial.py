@@ -13,7 +13,7 @@ import pytest
 
 from zmpguard.codegen.key import compiler_identity
 
-from tests.test_spatial_control import MINI3D
+from helpers import MINI3D
 
 _DRIVER = r"""
 #include <stdio.h>

@@ -1,9 +1,8 @@
 """Zero dynamics for a constant ZMP (codegen/zero_dynamics.py), checked against
 independent numerics on the model (not against the paper's printed eq. (25)).
 
-Also home of :func:`make_build`, the build used by the phase tests: the real compiled
-library (``zmpguard.runtime.library.load_build``) when it exists, otherwise
-:class:`CasadiBuild`, a stand-in with the same API that evaluates the CasADi functions.
+:class:`CasadiBuild` is the ``Build`` API over the CasADi functions (no C), to compare the
+compiled build with.
 """
 
 from __future__ import annotations
@@ -17,12 +16,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
-from conftest import SINGLE_JOINT
+from helpers import SINGLE_JOINT
 
 from zmpguard.codegen.functions import export_functions, rollout_names
 from zmpguard.codegen.model import build_model
 from zmpguard.codegen.zero_dynamics import ROLLOUTS, zero_dynamics_functions
-from helpers import flat
+from helpers import flat, make_build, qdd_by_brentq, zmp_numeric
 
 M1, M2, L, G = SINGLE_JOINT.m1, SINGLE_JOINT.m2, SINGLE_JOINT.l, SINGLE_JOINT.g
 
@@ -78,24 +77,6 @@ class CasadiBuild:
         return out
 
 
-def have_library() -> bool:
-    try:
-        import zmpguard.runtime.library  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-@functools.lru_cache(maxsize=None)
-def make_build(robot: str):
-    """The compiled build of a bundled robot (or the CasADi stand-in before the loader exists)."""
-    if have_library():
-        from zmpguard.runtime.library import load_build
-
-        return load_build(robot)
-    return CasadiBuild(robot)
-
-
 @functools.lru_cache(maxsize=None)
 def _model(robot: str):
     return build_model(robot)
@@ -104,30 +85,6 @@ def _model(robot: str):
 @functools.lru_cache(maxsize=None)
 def _zd(robot: str):
     return zero_dynamics_functions(_model(robot))
-
-
-def zmp_numeric(q: float, qd: float, qdd: float) -> float:
-    return float(_model("single_joint").zmp([q], [qd], [qdd]))
-
-
-def qdd_by_brentq(q: float, qd: float, rstar: float) -> float:
-    """Solve r(q, q', q'') = r* for q'' with the numerically evaluated model ZMP."""
-    # r(q'') is a ratio of affine functions with a pole where f_z = 0; bracket on the
-    # physical side (f_z > 0, foot pressed onto the ground), where it is monotone.
-    wrench = _model("single_joint").ground_wrench
-    fz0 = float(wrench([q], [qd], [0.0])[2])
-    slope = float(wrench([q], [qd], [1.0])[2]) - fz0
-    g = lambda a: zmp_numeric(q, qd, a) - rstar  # noqa: E731
-    if abs(slope) <= 1e-12:
-        return brentq(g, -1e4, 1e4, xtol=1e-13, rtol=1e-14)
-    pole = -fz0 / slope
-    eps = 1e-9 * (1 + abs(pole))
-    up, down = (pole + eps, pole + 1e5), (pole - 1e5, pole - eps)
-    # The far side (f_z < 0, the foot would lift) is only reached by fallen states.
-    for lo, hi in ((up, down) if slope > 0 else (down, up)):
-        if g(lo) * g(hi) < 0:
-            return brentq(g, lo, hi, xtol=1e-13, rtol=1e-14)
-    raise AssertionError(f"no q'' with r = {rstar} at q = {q}, q' = {qd}")
 
 
 # ---------------------------------------------------------------------------- tests

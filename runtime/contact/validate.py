@@ -350,7 +350,7 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
         FOOT[k] = engine.foot()
         HZ[k], TZ[k] = engine.end_heights()
         ctl.step_v(t[k], Q[k], QD[k])
-        lg = ctl._log  # the bound log vector of the step just taken
+        lg = ctl.log_vector  # the step's log, the controller's own buffer (no copy)
         ZMP[k], MODE[k] = lg[i_r], int(lg[i_m])
         active = [(pt, F) for (k0, mm, pt, F) in pulses if k0 <= k < k0 + mm]
         # the CoP at t_k, with the motor torque at t_k applied
@@ -600,9 +600,9 @@ def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: Co
         runs[name] = run_mujoco(eng, sc, progress=prog)
         runs[name].summary = summarize_run(runs[name], own[name], heel, toe, eng.lower, eng.upper)
         summary[name] = runs[name].summary
-    from zmpguard.runtime.running.simulate import _provenance  # the version lookup, in one place
+    from zmpguard.runtime.running.simulate import provenance  # the version lookup, in one place
 
     meta = {"joint_names": list(build.joint_names), "point_names": list(build.point_names),
             "segments": [list(sg) for sg in getattr(build, "segments", [])],
-            "description": dict(build.description), "provenance": _provenance(build)}
+            "description": dict(build.description), "provenance": provenance(build)}
     return ValidationResult(runs, own, summary, meta)

@@ -163,6 +163,14 @@ class Controller:
         return out
 
     @property
+    def log_vector(self) -> np.ndarray:
+        """The last step's log as one vector by the build's log layout: the controller's own
+        buffer, read-only and overwritten by the next step (:attr:`log` copies it into a dict)."""
+        out = self._log.view()
+        out.flags.writeable = False
+        return out
+
+    @property
     def zmp(self) -> float:
         """ZMP (m, world x) the controller computed in the last step."""
         return float(self._log[self._slices["r"]][0])

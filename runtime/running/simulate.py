@@ -29,7 +29,7 @@ from zmpguard.runtime.setup.scenario import Scenario
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.loading.library import Build
 
-__all__ = ["SimulationResult", "simulate", "check_actuators", "load_result", "read_run_file", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL",
+__all__ = ["SimulationResult", "simulate", "provenance", "desired_samples", "WHOLE_RUN", "check_actuators", "load_result", "read_run_file", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL",
            "POINT_PERIOD", "point_sample_rows", "point_stride", "body_point_indices", "failure_reason",
            "impulse_schedule", "apply_impulse", "compiled_stretches"]
 
@@ -290,7 +290,7 @@ def simulate(
     n, N, dt = build.n, scenario.n_steps, scenario.dt
     t0 = time.perf_counter()
     t = np.arange(N + 1) * dt
-    des = _desired(scenario.trajectory, t[:-1])
+    des = desired_samples(scenario.trajectory, t[:-1])
     p = scenario.params(build)
     xp_all = np.empty((3 * n, N + 1), order="F")
     nlog = sum(s for _, s in build.log_layout)
@@ -364,7 +364,7 @@ def simulate(
         infeasible=L["infeasible"][0].copy() if "infeasible" in L else np.zeros(N),
         qp_steps=L["qp_steps"][0].copy() if "qp_steps" in L else np.zeros(N),
         segments=[list(sg) for sg in getattr(build, "segments", [])], com=com,
-        description=dict(getattr(build, "description", None) or {}), provenance=_provenance(build))
+        description=dict(getattr(build, "description", None) or {}), provenance=provenance(build))
     if "xi" in L:
         res.capture, res.capture_omega, res.capture_y = L["xi"][0].copy(), L["omega0"][0].copy(), L["cp_y"][0].copy()
         res.capture_active, res.failure_flag = L["cp_act"][0] > 0.5, L["fail"][0] > 0.5
@@ -391,12 +391,15 @@ def check_actuators(build: Any, scenario: Scenario) -> None:
                               f"actuators={want!r} (--actuators {want}) or use scenario.with_actuators({have!r})")
 
 
+#: a ``chunk`` of :func:`simulate` no run reaches: every push-free stretch in one C call
+WHOLE_RUN = 1 << 30
+
 #: the last sampled desired trajectory, (trajectory, times, samples): batch runs that vary
 #: only the pushes (limits, margins, Monte Carlo) sample the same trajectory every run
 _LAST_DESIRED: list[Any] = [None]
 
 
-def _desired(traj: Any, t: np.ndarray) -> np.ndarray:
+def desired_samples(traj: Any, t: np.ndarray) -> np.ndarray:
     """``traj.sample(t)`` as a read-only Fortran array, reused while ``traj`` and ``t`` repeat."""
     last = _LAST_DESIRED[0]
     if last is not None and last[0] is traj and last[1].shape == t.shape and np.array_equal(last[1], t):
@@ -418,7 +421,7 @@ def _zmpguard_version() -> str:
         return "unknown"
 
 
-def _provenance(build: Any) -> dict[str, Any]:
+def provenance(build: Any) -> dict[str, Any]:
     """What produced a run: the zmpguard version, the robot and the build key
     (the CLI adds the command line)."""
     return {"zmpguard": _zmpguard_version(), "robot": getattr(build, "robot", None),

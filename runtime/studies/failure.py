@@ -57,7 +57,7 @@ from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
 from zmpguard.runtime.studies.montecarlo import Distribution, load_distribution, sample_push
-from zmpguard.runtime.studies.probes import _WHOLE, law_scenarios, probe_scenario
+from zmpguard.runtime.studies.probes import law_scenarios, probe_scenario
 
 __all__ = ["LATE", "MARGIN_GRID", "predicted_failure_at", "capture_excess", "com_phase", "FailureStudy", "failure_study",
            "study_figure", "confusion_figure", "lead_time_figure", "capture_figure", "com_phase_figure"]
@@ -118,13 +118,13 @@ def _failed_at(summary: Mapping[str, Any]) -> float | None:
 
 def _run(build: Any, base: Scenario, dist: Distribution, seed: int, indices: Sequence[int]) -> list[dict[str, Any]]:
     """One task: simulate the samples, one record each."""
-    from zmpguard.runtime.running.simulate import simulate
+    from zmpguard.runtime.running.simulate import WHOLE_RUN, simulate
 
     out = []
     for i in indices:
         s = sample_push(dist, seed, i, base.duration, base.dt)
         sc = probe_scenario(base, s["point"], s["direction_deg"], s["impulse"], s["time"])
-        res = simulate(build, sc, chunk=_WHOLE, warn=False)
+        res = simulate(build, sc, chunk=WHOLE_RUN, warn=False)
         if res.capture is None:
             raise SimulationError("this build does not log the capture point; regenerate it "
                                   "(zmpguard generate --force)")

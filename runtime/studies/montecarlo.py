@@ -46,7 +46,7 @@ import yaml
 from zmpguard.runtime.errors import DistributionError, ScenarioError
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
-from zmpguard.runtime.studies.probes import _WHOLE, check_points, law_scenarios, probe_scenario, probe_verdict
+from zmpguard.runtime.studies.probes import check_points, law_scenarios, probe_scenario, probe_verdict
 
 __all__ = ["Distribution", "default_distribution", "load_distribution", "sample_push", "wilson",
            "MonteCarlo", "monte_carlo", "replay", "run_samples", "sample_chunks", "Z95"]
@@ -374,7 +374,7 @@ def replay(build: Any, scenario: Scenario, seed: int, index: int,
            distribution: "str | Path | Mapping[str, Any] | Distribution | None" = None,
            law: str | None = None) -> tuple[dict[str, Any], Any]:
     """Re-run sample ``index`` of seed ``seed`` exactly: ``(push, SimulationResult)``."""
-    from zmpguard.runtime.running.simulate import simulate
+    from zmpguard.runtime.running.simulate import WHOLE_RUN, simulate
 
     dist = distribution if isinstance(distribution, Distribution) else load_distribution(distribution, build,
                                                                                          scenario)
@@ -382,4 +382,4 @@ def replay(build: Any, scenario: Scenario, seed: int, index: int,
     base = law_scenarios(scenario, [lw])[lw]
     s = sample_push(dist, seed, index, base.duration, base.dt)
     sc = probe_scenario(base, s["point"], s["direction_deg"], s["impulse"], s["time"])
-    return s, simulate(build, sc, chunk=_WHOLE, warn=False)
+    return s, simulate(build, sc, chunk=WHOLE_RUN, warn=False)

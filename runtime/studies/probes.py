@@ -19,7 +19,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
-from zmpguard.runtime.running.simulate import simulate
+from zmpguard.runtime.running.simulate import WHOLE_RUN, simulate
 from zmpguard.runtime.setup.scenario import LAW_CODES, Push, Scenario
 
 __all__ = ["direction_vector", "pushable_points", "check_points", "check_times", "probe_push", "probe_scenario",
@@ -28,10 +28,6 @@ __all__ = ["direction_vector", "pushable_points", "check_points", "check_times",
 
 #: corrective laws a study can compare (``off``: nominal control only)
 LAWS = tuple(LAW_CODES)
-
-#: one C call per push-free stretch: studies need no progress inside a run
-_WHOLE = 1 << 30
-
 
 def direction_vector(direction_deg: float) -> tuple[float, float]:
     """Unit (x, z) of a sagittal direction in degrees from +x toward +z; exact on multiples of 90."""
@@ -99,7 +95,7 @@ def run_probe(build: Any, base: Scenario, point: str, direction_deg: float, impu
               time: float) -> dict[str, Any]:
     """Simulate one probe; returns the run's summary (``summary["recovered"]`` is the verdict)."""
     sc = probe_scenario(base, point, direction_deg, impulse, time)
-    return simulate(build, sc, chunk=_WHOLE, warn=False).summary
+    return simulate(build, sc, chunk=WHOLE_RUN, warn=False).summary
 
 
 def law_scenarios(scenario: Scenario, laws: Sequence[str]) -> dict[str, Scenario]:

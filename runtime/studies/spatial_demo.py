@@ -146,5 +146,3 @@ def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **k
         args.pop("params")
     return validate_spatial(build, sc.q_ref(build.joint_names), sc.duration, list(sc.pushes), **args)
 
-
-_posture = spatial_posture  # the older private name (bench/spatial.py)

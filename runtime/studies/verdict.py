@@ -43,7 +43,7 @@ from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.loading.library import BoundCall
 from zmpguard.runtime.params import offsets
 from zmpguard.runtime.setup.scenario import Push, Scenario
-from zmpguard.runtime.running.simulate import (GROUND_TOL, ZMP_TOL, _desired, body_point_indices, check_actuators,
+from zmpguard.runtime.running.simulate import (GROUND_TOL, ZMP_TOL, desired_samples, body_point_indices, check_actuators,
                                        compiled_stretches,
                                        failure_reason, impulse_schedule, initial_state, point_sample_rows,
                                        point_stride)
@@ -112,7 +112,7 @@ class Trunk:
         self.n, self.N, self.dt = n, N, dt
         self.first_check = max(1, int(round(float(first_check) / dt)))
         self.max_check = max(self.first_check, int(round(float(max_check) / dt)))
-        self.des = _desired(self.base.trajectory, np.arange(N) * dt)
+        self.des = desired_samples(self.base.trajectory, np.arange(N) * dt)
         self.p = self.base.params(build)
         self.x0 = initial_state(build, self.base.start)
         off = offsets(build.log_layout)

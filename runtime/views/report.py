@@ -55,7 +55,7 @@ from zmpguard.runtime.running.simulate import SimulationResult
 from zmpguard.runtime.views.runinfo import active_constraints, is_mujoco, not_physical_from, notes, robot_info, verdict
 
 __all__ = ["Report", "write_report", "render_report", "plot_active", "SUMMARY_ROWS", "MUJOCO_ROWS", "STYLE", "SCRIPT",
-           "conflicts", "page"]
+           "conflicts", "page", "escape", "fmt_value", "png_data_uri"]
 
 log = logging.getLogger(__name__)
 
@@ -169,7 +169,7 @@ class Report:
     cpu_seconds: float = 0.0
 
 
-def _e(x: Any) -> str:
+def escape(x: Any) -> str:
     """HTML-escape anything shown on the page."""
     return html.escape(str(x), quote=True)
 
@@ -186,27 +186,29 @@ def page(title: str, subtitle: str, sections: Sequence[tuple[str, str, str]]) ->
 <meta http-equiv="Content-Security-Policy" content="{_csp()}">
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <meta name="generator" content="zmpguard report">
-<title>{_e(title)} · zmpguard report</title>
+<title>{escape(title)} · zmpguard report</title>
 <style>{STYLE}</style>
 <script>{SCRIPT}</script>
 </head>
 <body>
 <p id="broken" class="warn" hidden>Some images of this report did not load.</p>
-<h1>{_e(title)}</h1>
-<p class="sub">{_e(subtitle)}</p>
+<h1>{escape(title)}</h1>
+<p class="sub">{escape(subtitle)}</p>
 {parts}<footer>Written by zmpguard. This file is self-contained: it needs no network access to be viewed.</footer>
 </body>
 </html>
 """
 
 
-def _png(fig: Figure, dpi: int = 110) -> str:
+def png_data_uri(fig: Figure, dpi: int = 110) -> str:
+    """``fig`` as an inline PNG (a ``data:`` URI) at ``dpi``."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
-def _fmt(v: Any) -> str:
+def fmt_value(v: Any) -> str:
+    """A summary value as a table cell: "—" for None or non-finite, yes/no, 4 significant digits."""
     if v is None:
         return "—"
     if isinstance(v, bool):
@@ -214,7 +216,7 @@ def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return "—" if not np.isfinite(v) else f"{v:.4g}"
     if isinstance(v, (list, tuple)):
-        return ", ".join(_fmt(x) for x in v)
+        return ", ".join(fmt_value(x) for x in v)
     if isinstance(v, dict):
         return json.dumps(v)
     return str(v)
@@ -331,7 +333,7 @@ def _figures(runs: Sequence[SimulationResult]) -> list[tuple[str, str, str]]:
                           lambda: plot_validation_snapshots(vres, main.segments)))
         for key, caption, make in specs:
             fig = make()
-            out.append((key, caption, _png(fig)))
+            out.append((key, caption, png_data_uri(fig)))
             plt.close(fig)
         return out
     specs = [
@@ -346,7 +348,7 @@ def _figures(runs: Sequence[SimulationResult]) -> list[tuple[str, str, str]]:
                                    "pushes.", lambda: plot_snapshots(main, main.segments, ref)))
     for key, caption, make in specs:
         fig = make()
-        out.append((key, caption, _png(fig)))
+        out.append((key, caption, png_data_uri(fig)))
         plt.close(fig)  # figures from pyplot.subplots stay registered until closed
     return out
 
@@ -354,9 +356,9 @@ def _figures(runs: Sequence[SimulationResult]) -> list[tuple[str, str, str]]:
 def _verdict_block(res: SimulationResult) -> str:
     word, reasons = verdict(res)
     cls = "ok" if word == "recovered" else "bad"
-    items = "".join(f"<li>{_e(r)}</li>" for r in reasons)
-    warn = "".join(f"<li>note: {_e(n)}</li>" for n in notes(res))
-    return (f'<div class="verdict {cls}"><h3>{_e(_title(res))}: <span class="badge">{_e(word)}</span></h3>'
+    items = "".join(f"<li>{escape(r)}</li>" for r in reasons)
+    warn = "".join(f"<li>note: {escape(n)}</li>" for n in notes(res))
+    return (f'<div class="verdict {cls}"><h3>{escape(_title(res))}: <span class="badge">{escape(word)}</span></h3>'
             f"<ul>{items}{warn}</ul></div>")
 
 
@@ -365,17 +367,17 @@ def _rows(runs: Sequence[SimulationResult]) -> tuple[tuple[str, str, str], ...]:
 
 
 def _summary_table(runs: Sequence[SimulationResult]) -> str:
-    heads = "".join(f"<th>{_e(_title(r))}</th>" for r in runs)
-    rows = [f"<tr><th>verdict</th>{''.join(f'<td>{_e(verdict(r)[0])}</td>' for r in runs)}</tr>"]
+    heads = "".join(f"<th>{escape(_title(r))}</th>" for r in runs)
+    rows = [f"<tr><th>verdict</th>{''.join(f'<td>{escape(verdict(r)[0])}</td>' for r in runs)}</tr>"]
     for key, label, unit in _rows(runs):
         if not any(key in r.summary for r in runs):
             continue
-        cells = "".join(f'<td class="num">{_e(_fmt(r.summary.get(key)))}</td>' for r in runs)
-        rows.append(f"<tr><th>{_e(label)}{f' [{_e(unit)}]' if unit else ''}</th>{cells}</tr>")
+        cells = "".join(f'<td class="num">{escape(fmt_value(r.summary.get(key)))}</td>' for r in runs)
+        rows.append(f"<tr><th>{escape(label)}{f' [{escape(unit)}]' if unit else ''}</th>{cells}</tr>")
     shown = {k for k, _, _ in _rows(runs)}
     more = sorted({k for r in runs for k in r.summary} - shown)
-    extra = "".join(f"<tr><th><code>{_e(k)}</code></th>"
-                    + "".join(f'<td class="num">{_e(_fmt(r.summary.get(k)))}</td>' for r in runs) + "</tr>"
+    extra = "".join(f"<tr><th><code>{escape(k)}</code></th>"
+                    + "".join(f'<td class="num">{escape(fmt_value(r.summary.get(k)))}</td>' for r in runs) + "</tr>"
                     for k in more)
     return (f'<table id="summary"><tr><th></th>{heads}</tr>{"".join(rows)}</table>'
             f"<details><summary>every summary field</summary><table><tr><th></th>{heads}</tr>{extra}</table>"
@@ -402,24 +404,24 @@ def _scenario_section(res: SimulationResult, filename: str | None = None) -> str
     text = yaml.safe_dump(d, sort_keys=False)
     filename = filename or f"{sc.name}.yaml"
     uri = "data:application/x-yaml;base64," + base64.b64encode(text.encode("utf-8")).decode("ascii")
-    pushes = "".join(f"<tr><td class=\"num\">{p.t:g}</td><td>{_e(p.point)}</td>"
+    pushes = "".join(f"<tr><td class=\"num\">{p.t:g}</td><td>{escape(p.point)}</td>"
                      f"<td class=\"num\">{p.impulse[0]:g}, {p.impulse[1]:g}</td>"
                      f"<td class=\"num\">{np.hypot(*p.impulse):g}</td></tr>" for p in sc.pushes)
-    weights = ", ".join(f"{_e(k)} = {v:g}" for k, v in sc.controller.weights.items()) or "all 1"
+    weights = ", ".join(f"{escape(k)} = {v:g}" for k, v in sc.controller.weights.items()) or "all 1"
     return f"""
 <table>
-<tr><th>name</th><td>{_e(sc.name)}</td></tr>
-<tr><th>description</th><td>{_e(sc.description) or '—'}</td></tr>
+<tr><th>name</th><td>{escape(sc.name)}</td></tr>
+<tr><th>description</th><td>{escape(sc.description) or '—'}</td></tr>
 <tr><th>duration, step</th><td>{sc.duration:g} s at dt = {sc.dt * 1e3:g} ms ({sc.n_steps} steps)</td></tr>
 <tr><th>ZMP bounds [y_l, y_u]</th><td>[{sc.bounds[0]:g}, {sc.bounds[1]:g}] m</td></tr>
-<tr><th>controller</th><td>law {_e(sc.controller.law)} (this run), switching {_e(sc.controller.switching)},
+<tr><th>controller</th><td>law {escape(sc.controller.law)} (this run), switching {escape(sc.controller.switching)},
   gamma {sc.controller.gamma:g} 1/s; weights: {weights}</td></tr>
 <tr><th>posture segments</th><td>{len(sc.trajectory.segments)}</td></tr>
 </table>
 <h3>Pushes</h3>
 <table><tr><th>t [s]</th><th>point</th><th>impulse (x, z) [N s]</th><th>|impulse| [N s]</th></tr>{pushes}</table>
-<details><summary>the scenario as YAML (<a download="{_e(filename)}" href="{uri}">download {_e(filename)}</a>)</summary>
-<pre><code>{_e(text)}</code></pre></details>"""
+<details><summary>the scenario as YAML (<a download="{escape(filename)}" href="{uri}">download {escape(filename)}</a>)</summary>
+<pre><code>{escape(text)}</code></pre></details>"""
 
 
 def _robot_section(res: SimulationResult) -> str:
@@ -427,35 +429,35 @@ def _robot_section(res: SimulationResult) -> str:
     sup = f"heel {info.support[0]:g} m, toe {info.support[1]:g} m" if info.support else "unknown (older result)"
     mass = f"{info.mass:.3f} kg" if info.mass is not None else "unknown (older result)"
     joints = "".join(
-        f"<tr><td>{_e(n)}</td><td class=\"num\">{_fmt(lo)}</td><td class=\"num\">{_fmt(hi)}</td>"
-        f"<td class=\"num\">{_fmt(K)}</td></tr>" for n, lo, hi, K in info.joints)
+        f"<tr><td>{escape(n)}</td><td class=\"num\">{fmt_value(lo)}</td><td class=\"num\">{fmt_value(hi)}</td>"
+        f"<td class=\"num\">{fmt_value(K)}</td></tr>" for n, lo, hi, K in info.joints)
     dl = ""
     if res.description:
         text = yaml.safe_dump(res.description, sort_keys=False)
         uri = "data:application/x-yaml;base64," + base64.b64encode(text.encode("utf-8")).decode("ascii")
         dl = (f'<p>The robot description this run was built from: '
-              f'<a download="{_e(info.name)}.yaml" href="{uri}">download (YAML)</a>.</p>')
+              f'<a download="{escape(info.name)}.yaml" href="{uri}">download (YAML)</a>.</p>')
     return f"""
 <table>
-<tr><th>name</th><td>{_e(info.name)}</td></tr>
-<tr><th>description</th><td>{_e(info.text) or '—'}</td></tr>
+<tr><th>name</th><td>{escape(info.name)}</td></tr>
+<tr><th>description</th><td>{escape(info.text) or '—'}</td></tr>
 <tr><th>mass</th><td>{mass}</td></tr>
 <tr><th>joints</th><td>{len(info.joints)}{f' ({info.links} links)' if info.links else ''}</td></tr>
-<tr><th>support (stance foot, world x)</th><td>{_e(sup)}</td></tr>
-<tr><th>build key</th><td><code>{_e(res.provenance.get('build_key') or '—')}</code></td></tr>
+<tr><th>support (stance foot, world x)</th><td>{escape(sup)}</td></tr>
+<tr><th>build key</th><td><code>{escape(res.provenance.get('build_key') or '—')}</code></td></tr>
 </table>
 <table><tr><th>joint</th><th>lower limit [rad]</th><th>upper limit [rad]</th><th>K [1/s]</th></tr>{joints}</table>{dl}"""
 
 
 def _reproduce_section(runs: Sequence[SimulationResult], command: str | None, animation_note: str) -> str:
-    from zmpguard.runtime.running.simulate import _provenance  # the version lookup, in one place
+    from zmpguard.runtime.running.simulate import provenance  # the version lookup, in one place
 
-    version = _provenance(None)["zmpguard"]
+    version = provenance(None)["zmpguard"]
     rows = []
     for r in runs:
         made = r.provenance.get("command")
-        rows.append(f"<tr><td>{_e(_title(r))}</td><td>{_e(r.provenance.get('zmpguard', 'unknown'))}</td>"
-                    f"<td><code>{_e(made) if made else '— (made from Python)'}</code></td></tr>")
+        rows.append(f"<tr><td>{escape(_title(r))}</td><td>{escape(r.provenance.get('zmpguard', 'unknown'))}</td>"
+                    f"<td><code>{escape(made) if made else '— (made from Python)'}</code></td></tr>")
     info = robot_info(runs[0])
     robot = f"{info.name}.yaml" if runs[0].description else info.name
     recipe = [f"# save the robot description ({robot}) and the scenario(s) from the sections above"
@@ -477,11 +479,11 @@ def _reproduce_section(runs: Sequence[SimulationResult], command: str | None, an
     recipe.append(f"zmpguard report {stems} -o report.html")
     return f"""
 <table><tr><th>run</th><th>zmpguard</th><th>command that produced it</th></tr>{''.join(rows)}</table>
-<p>This report: <code>{_e(command or '— (made from Python)')}</code>, zmpguard {_e(version)},
-Python {_e(platform.python_version())} on {_e(platform.system())} {_e(platform.machine())},
-{_e(_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))}. {_e(animation_note)}</p>
+<p>This report: <code>{escape(command or '— (made from Python)')}</code>, zmpguard {escape(version)},
+Python {escape(platform.python_version())} on {escape(platform.system())} {escape(platform.machine())},
+{escape(_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))}. {escape(animation_note)}</p>
 <p>To reproduce the runs:</p>
-<pre><code>{_e(chr(10).join(recipe))}</code></pre>"""
+<pre><code>{escape(chr(10).join(recipe))}</code></pre>"""
 
 
 def _constraints_note(runs: Sequence[SimulationResult]) -> str:
@@ -498,10 +500,10 @@ def _constraints_note(runs: Sequence[SimulationResult]) -> str:
     for r in recorded:
         n, t0 = conflicts(r)
         if n:
-            items.append(f'<li class="conflict">{_e(_title(r))}: the conditions conflicted at {n} of {len(r.zmp)} '
+            items.append(f'<li class="conflict">{escape(_title(r))}: the conditions conflicted at {n} of {len(r.zmp)} '
                          f"steps (first at t = {t0:.3f} s); the controller relaxed the lower priorities there.</li>")
         else:
-            items.append(f"<li>{_e(_title(r))}: no conflicts, every condition could be met at every step.</li>")
+            items.append(f"<li>{escape(_title(r))}: no conflicts, every condition could be met at every step.</li>")
     return f'<div id="conflicts"><p>Conflicting constraints:</p><ul>{"".join(items)}</ul></div>'
 
 
@@ -516,7 +518,7 @@ def _verdict_note(runs: Sequence[SimulationResult]) -> str:
         v = mj[0].validation
         tip = v.get("tip_pitch_deg")
         text += ("<p>MuJoCo runs are judged by <code>zmpguard validate</code> on the free foot with real contact: the "
-                 "foot counts as tipped once it pitches" + (f" beyond {_e(f'{tip:g}')} deg" if tip else "")
+                 "foot counts as tipped once it pitches" + (f" beyond {escape(f'{tip:g}')} deg" if tip else "")
                  + "; the CoP is measured from the sole's contact forces and compared with the controller's ZMP "
                  "while heel and toe both carry load.</p>")
     return text
@@ -566,7 +568,7 @@ def render_report(
     verdicts = "".join(_verdict_block(r) for r in runs)
     tips = [(r, not_physical_from(r)) for r in runs]
     grey = "; ".join(f"{_title(r)} is drawn grey from {np_.t:.2f} s ({np_.short})" for r, np_ in tips if np_)
-    fig_html = "".join(f'<figure id="fig-{k}"><img alt="{_e(k)} figure" src="{uri}"><figcaption>{_e(cap)}'
+    fig_html = "".join(f'<figure id="fig-{k}"><img alt="{escape(k)} figure" src="{uri}"><figcaption>{escape(cap)}'
                        f"</figcaption></figure>" for k, cap, uri in figs)
     if animation:
         anim_uri = "data:image/gif;base64," + base64.b64encode(animation).decode("ascii")
@@ -575,9 +577,9 @@ def render_report(
                      f"holds it at a bound), CoM and its ground projection (orange), pushes as red arrows. "
                      + ("MuJoCo runs: the sole drawn where it lies, the measured CoP as a purple diamond under it. "
                         if any(is_mujoco(r) for r in runs) else "") +
-                     f"{_e(grey[:1].upper() + grey[1:] + '.' if grey else '')}</figcaption></figure>")
+                     f"{escape(grey[:1].upper() + grey[1:] + '.' if grey else '')}</figcaption></figure>")
     else:
-        anim_html = f"<p>{_e(note)}</p>"
+        anim_html = f"<p>{escape(note)}</p>"
     cons_note = _constraints_note(runs)
     verdict_note = _verdict_note(runs)
     title = f"{sc.name} on {robot.name}"
@@ -585,7 +587,7 @@ def render_report(
     if len(set(files)) == 1:
         scenarios = _scenario_section(runs[0], files[0])
     else:
-        scenarios = "".join(f"<h3>{_e(_title(r))}</h3>{_scenario_section(r, f)}" for r, f in zip(runs, files))
+        scenarios = "".join(f"<h3>{escape(_title(r))}</h3>{_scenario_section(r, f)}" for r, f in zip(runs, files))
     body = page(title, sc.description, [
         ("verdicts", "Verdict", f'<div class="verdicts">{verdicts}</div>\n{verdict_note}\n'),
         ("animation-section", "Animation", anim_html),

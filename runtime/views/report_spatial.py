@@ -33,7 +33,7 @@ import yaml
 
 from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.running.simulate_spatial import SpatialResult, edge_names, load_spatial_result, summarize_spatial
-from zmpguard.runtime.views.report import _e, _fmt, _png, page
+from zmpguard.runtime.views.report import escape, fmt_value, page, png_data_uri
 
 __all__ = ["render_spatial_report", "load_run", "spatial_verdict", "SPATIAL_ROWS"]
 
@@ -133,13 +133,13 @@ def _figures(runs: Sequence[SpatialResult]) -> list[tuple[str, str, str]]:
     out = []
     for key, caption, make in specs:
         fig = make()
-        out.append((key, caption, _png(fig)))
+        out.append((key, caption, png_data_uri(fig)))
         plt.close(fig)
     return out
 
 
 def _summary_table(rows: Sequence[dict[str, Any]], runs: Sequence[SpatialResult]) -> str:
-    head = "".join(f"<th>{_e(_title(r))}</th>" for r in runs)
+    head = "".join(f"<th>{escape(_title(r))}</th>" for r in runs)
     body = []
     for key, label, unit, scale in SPATIAL_ROWS:
         cells = []
@@ -147,18 +147,18 @@ def _summary_table(rows: Sequence[dict[str, Any]], runs: Sequence[SpatialResult]
             v = s.get(key)
             if isinstance(v, float) and scale != 1.0:
                 v = v * scale
-            cells.append(f'<td class="num">{_e(_fmt(v))}</td>')
-        body.append(f"<tr><th>{_e(label)}{f' [{unit}]' if unit else ''}</th>{''.join(cells)}</tr>")
+            cells.append(f'<td class="num">{escape(fmt_value(v))}</td>')
+        body.append(f"<tr><th>{escape(label)}{f' [{unit}]' if unit else ''}</th>{''.join(cells)}</tr>")
     kinds = sorted({k for s in rows for k in (s.get("active_fraction") or {})})
     for k in kinds:
-        cells = "".join(f'<td class="num">{_fmt((s.get("active_fraction") or {}).get(k))}</td>' for s in rows)
-        body.append(f"<tr><th>time the {_e(k)} condition was active [fraction]</th>{cells}</tr>")
+        cells = "".join(f'<td class="num">{fmt_value((s.get("active_fraction") or {}).get(k))}</td>' for s in rows)
+        body.append(f"<tr><th>time the {escape(k)} condition was active [fraction]</th>{cells}</tr>")
     return f"<table><tr><th></th>{head}</tr>{''.join(body)}</table>"
 
 
 def _scenario_section(r: SpatialResult) -> str:
     spec = (r.summary or {}).get("scenario_spec")
-    pushes = "".join(f"<tr><td class=\"num\">{p.t:g}</td><td>{_e(p.point)}</td>"
+    pushes = "".join(f"<tr><td class=\"num\">{p.t:g}</td><td>{escape(p.point)}</td>"
                      f"<td class=\"num\">{', '.join(f'{v:g}' for v in p.impulse)}</td>"
                      f"<td class=\"num\">{float(np.linalg.norm(p.impulse)):g}</td></tr>" for p in r.pushes)
     dt = float(r.t[1] - r.t[0]) if len(r.t) > 1 else float("nan")
@@ -167,13 +167,13 @@ def _scenario_section(r: SpatialResult) -> str:
         text = yaml.safe_dump(spec, sort_keys=False)
         name = f"{spec.get('name', 'scenario')}.yaml"
         uri = "data:application/x-yaml;base64," + base64.b64encode(text.encode("utf-8")).decode("ascii")
-        txt = (f'<details><summary>the scenario as YAML (<a download="{_e(name)}" href="{uri}">download '
-               f"{_e(name)}</a>)</summary><pre><code>{_e(text)}</code></pre></details>")
+        txt = (f'<details><summary>the scenario as YAML (<a download="{escape(name)}" href="{uri}">download '
+               f"{escape(name)}</a>)</summary><pre><code>{escape(text)}</code></pre></details>")
     return f"""
 <table>
-<tr><th>scenario</th><td>{_e((r.summary or {}).get('scenario') or '—')}</td></tr>
+<tr><th>scenario</th><td>{escape((r.summary or {}).get('scenario') or '—')}</td></tr>
 <tr><th>duration, step</th><td>{float(r.t[-1]):g} s at dt = {dt * 1e3:g} ms ({len(r.zmp)} steps)</td></tr>
-<tr><th>law</th><td>{_e(r.law)}</td></tr>
+<tr><th>law</th><td>{escape(r.law)}</td></tr>
 </table>
 <h3>Pushes</h3>
 <table><tr><th>t [s]</th><th>point</th><th>impulse (x, y, z) [N s]</th><th>|impulse| [N s]</th></tr>{pushes}</table>
@@ -184,21 +184,21 @@ def _robot_section(r: SpatialResult) -> str:
     V = np.asarray(r.support_polygon, float)
     names = edge_names(V)
     verts = "".join(f"<tr><td class=\"num\">{i}</td><td class=\"num\">{x * 1e3:.1f}</td><td class=\"num\">"
-                    f"{y * 1e3:.1f}</td><td>{_e(names[i])} (to vertex {(i + 1) % len(V)})</td></tr>"
+                    f"{y * 1e3:.1f}</td><td>{escape(names[i])} (to vertex {(i + 1) % len(V)})</td></tr>"
                     for i, (x, y) in enumerate(V))
     return f"""
 <table>
-<tr><th>name</th><td>{_e(r.robot)}</td></tr>
-<tr><th>joints</th><td>{len(r.joint_names)}: {_e(', '.join(r.joint_names))}</td></tr>
+<tr><th>name</th><td>{escape(r.robot)}</td></tr>
+<tr><th>joints</th><td>{len(r.joint_names)}: {escape(', '.join(r.joint_names))}</td></tr>
 </table>
 <h3>Support polygon (sole frame, counter-clockwise; the real support the verdicts use)</h3>
 <table><tr><th>vertex</th><th>x [mm]</th><th>y [mm]</th><th>edge from it</th></tr>{verts}</table>"""
 
 
 def _reproduce(runs: Sequence[SpatialResult], command: str | None, note: str) -> str:
-    from zmpguard.runtime.running.simulate import _provenance
+    from zmpguard.runtime.running.simulate import provenance
 
-    version = _provenance(None)["zmpguard"]
+    version = provenance(None)["zmpguard"]
     recipe = []
     for r in runs:
         sc = (r.summary or {}).get("scenario") or "SCENARIO"
@@ -206,11 +206,11 @@ def _reproduce(runs: Sequence[SpatialResult], command: str | None, note: str) ->
     recipe.append("zmpguard report " + " ".join(f"out/{(r.summary or {}).get('scenario') or 'SCENARIO'}_{r.law}.npz"
                                                  for r in runs) + " -o report.html")
     return f"""
-<p>This report: <code>{_e(command or '— (made from Python)')}</code>, zmpguard {_e(version)},
-Python {_e(platform.python_version())} on {_e(platform.system())} {_e(platform.machine())},
-{_e(_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))}. {_e(note)}</p>
+<p>This report: <code>{escape(command or '— (made from Python)')}</code>, zmpguard {escape(version)},
+Python {escape(platform.python_version())} on {escape(platform.system())} {escape(platform.machine())},
+{escape(_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC'))}. {escape(note)}</p>
 <p>To reproduce the runs:</p>
-<pre><code>{_e(chr(10).join(recipe))}</code></pre>"""
+<pre><code>{escape(chr(10).join(recipe))}</code></pre>"""
 
 
 def render_spatial_report(runs: Sequence[SpatialResult], command: str | None = None, animation: bytes | None = None,
@@ -232,10 +232,10 @@ def render_spatial_report(runs: Sequence[SpatialResult], command: str | None = N
         note = f"Animation: {anim.frames} frames at {fps:g} fps, {speed:g}x speed."
     figs = _figures(runs)
     verdicts = "".join(
-        f'<div class="verdict {"ok" if w == "recovered" else "bad"}"><h3>{_e(_title(r))}: <span class="badge">'
-        f'{_e(w)}</span></h3><ul>{"".join(f"<li>{_e(x)}</li>" for x in why)}</ul></div>'
+        f'<div class="verdict {"ok" if w == "recovered" else "bad"}"><h3>{escape(_title(r))}: <span class="badge">'
+        f'{escape(w)}</span></h3><ul>{"".join(f"<li>{escape(x)}</li>" for x in why)}</ul></div>'
         for r, (w, why, _s) in zip(runs, judged))
-    fig_html = "".join(f'<figure id="fig-{k}"><img alt="{_e(k)} figure" src="{uri}"><figcaption>{_e(cap)}'
+    fig_html = "".join(f'<figure id="fig-{k}"><img alt="{escape(k)} figure" src="{uri}"><figcaption>{escape(cap)}'
                        f"</figcaption></figure>" for k, cap, uri in figs)
     anim_uri = "data:image/gif;base64," + base64.b64encode(animation).decode("ascii")
     anim_html = (f'<figure id="animation"><img alt="animation of the runs" src="{anim_uri}"><figcaption>The runs '
@@ -243,7 +243,7 @@ def render_spatial_report(runs: Sequence[SpatialResult], command: str | None = N
                  "holds it on an edge).</figcaption></figure>")
     sc_name = (runs[0].summary or {}).get("scenario") or "3-D run"
     title = f"{sc_name} on {runs[0].robot}"
-    scen = "".join(f"<h3>{_e(_title(r))}</h3>{_scenario_section(r)}" for r in runs)
+    scen = "".join(f"<h3>{escape(_title(r))}</h3>{_scenario_section(r)}" for r in runs)
     body = page(title, "3-D: the ZMP in the support polygon of the stance sole. Verdicts are judged against "
                 "the real polygon.", [
         ("verdicts", "Verdict", f'<div class="verdicts">{verdicts}</div>'),
