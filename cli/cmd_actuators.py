@@ -37,7 +37,7 @@ def actuators(robot, scenario, law, limit_laws, substeps, out, build_dir, suppor
 
     if out:
         writable_dir(out, "--out")
-    builds = {m: load_robot(robot, build_dir, support, actuators=m) for m in ("motor", "rigid")}
+    builds = {m: load_robot(robot, build_dir, support, actuators=m, feature="actuators") for m in ("motor", "rigid")}
     if scenario is None:
         try:
             scenario = default_scenario(builds["motor"].robot)

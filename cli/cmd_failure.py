@@ -32,7 +32,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
     from zmpguard.runtime.studies.failure import confusion_figure, failure_study, lead_time_figure, study_figure
     from zmpguard.runtime.studies.montecarlo import load_distribution
 
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="failure")
     dist = load_distribution(distribution, build, sc)
     if plot and not out:
         out = "out"
@@ -110,7 +110,7 @@ def capture(robot, scenario, index, impulse, laws, out, phase_out, build_dir, su
     from zmpguard.runtime.studies.failure import capture_figure
     from zmpguard.runtime.studies.margin_plots import save_figure
 
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="failure")
     if impulse is not None:
         sc = scale_push(sc, index, impulse)
     path = Path(out)

@@ -22,20 +22,23 @@ __all__ = ["limit"]
 @robot_options("the limits", actuators=True)
 def limit(robot, scenario, index, laws, constraints, hi, tol, build_dir, support, actuators, as_json) -> None:
     """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
+    import numpy as np
+
     from zmpguard.runtime.running.batch import push_limits
 
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators, laws=laws,
+                                        feature="constraints" if constraints else None)
     if constraints:
         sc = sc.with_constraints(constraints)
     laws = list(laws) or [sc.corrective_law, "off"]
     res = push_limits(build, sc, laws, index=index, hi=hi, tol=tol)
     if as_json:
-        echo_json({"scenario": sc.name, "robot": build.robot, "actuators": build.actuators,
+        echo_json({"scenario": sc.name, "robot": build.robot, "actuators": sc.actuators,
                    "limits": [r.to_dict() for r in res]})
         return
     p = sc.pushes[index]
-    click.echo(f"{sc.name}: push {index} at {p.point}, t = {p.t:g} s (scenario: {abs(float(p.impulse[0])):g} N s)"
-               + (f", {build.actuators} actuators" if build.actuators != "motor" else ""))
+    click.echo(f"{sc.name}: push {index} at {p.point}, t = {p.t:g} s (scenario: {float(np.linalg.norm(p.impulse)):g} N s)"
+               + (f", {sc.actuators} actuators" if sc.actuators != "motor" else ""))
     for r in res:
         if r.limit != r.limit:  # NaN
             click.echo(f"  {r.law:>9s}: not recovered even with this push at 0 N s (the rest of the scenario "

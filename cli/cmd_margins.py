@@ -35,7 +35,7 @@ def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, wor
     from zmpguard.runtime.studies.executors import open_executor
     from zmpguard.runtime.studies.margins import margin_map
 
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="margins")
     if plot and not out:
         out = "out"
     folder = writable_dir(out, "--out") if out else None  # fail before the study, not after

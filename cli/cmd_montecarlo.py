@@ -41,7 +41,7 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
 
     if replay is None and samples is None:
         raise click.UsageError("give --samples N (or --replay K to re-run one sample)")
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="montecarlo")
     dist = load_distribution(distribution, build, sc)
     if plot and not out:
         out = "out"

@@ -49,7 +49,7 @@ def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon:
     if scenario and law is not None:
         raise click.UsageError(f"--law {law} contradicts --scenario (the scenario's law is used); give one of them")
     law = law or "nearest"
-    build = load_robot(robot, build_dir, support)
+    build = load_robot(robot, build_dir, support, feature="phase")
     name = build.robot
     path = Path(out) if out else Path("out") / f"phase_{name}_{rstar:g}.png"
     writable_dir(path.parent, "--out")

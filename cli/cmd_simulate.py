@@ -42,24 +42,17 @@ def _verdict_lines(rows: dict[str, dict]) -> str:
 @robot_options("the summary (and the files written)", actuators=True)
 def simulate(robot, scenario, no_invariance, law, switching, constraints, out, plot, animate, build_dir, support,
              actuators, as_json) -> None:
-    """Simulate ROBOT (bundled name or description file) in a scenario."""
+    """Simulate ROBOT (bundled name or description file, planar or 3-D) in a scenario."""
     from zmpguard.runtime.running.simulate import simulate as run
 
     if no_invariance and law not in (None, "off"):
         raise click.UsageError(f"--no-invariance contradicts --law {law}; give one of them")
     if (plot or animate) and not out:
         out = "out"
-    from zmpguard.cli.cmd_spatial import is_spatial_robot, simulate_spatial_cli
-
-    if is_spatial_robot(robot):  # 3-D: the one-foot scenarios of zmpguard.runtime.spatial_demo
-        if out:
-            writable_dir(out, "--out")
-        simulate_spatial_cli(robot, scenario, "off" if no_invariance else law, out, plot,
-                             build_dir, as_json)
-        return
     if out:
         writable_dir(out, "--out")
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators, laws=[law],
+                                        feature="constraints" if constraints else None)
     if law:
         sc = sc.with_law(law)
     if no_invariance:
@@ -73,7 +66,9 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
         res = run(build, sc, progress=bar)
     finally:
         bar.close()
-    res.provenance["command"] = command_line()
+    spatial = res.kind == "spatial"
+    if not spatial:
+        res.provenance["command"] = command_line()
     files: dict[str, str] = {}
     if out:
         files.update({k: str(v) for k, v in res.save(out).items()})
@@ -89,7 +84,10 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
 
         files.update({f"figure.{k}": str(v) for k, v in save_figures(res, build.segments, out).items()})
     if as_json:
-        echo_json({**res.summary, "files": files} if files else res.summary)
+        echo_json({**res.summary, "files": files} if files or spatial else res.summary)
+        return
+    if spatial:
+        _print_spatial_run(res, build, files)
         return
     s = res.summary
     click.echo(f"{sc.name} on {build.robot}: law={s['law']} switching={s['switching']}"
@@ -100,6 +98,19 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
     for key, path in files.items():
         if key.startswith("figure."):
             click.echo(f"figure: {path}")
+
+
+def _print_spatial_run(res, build, files: dict[str, str]) -> None:
+    """The one-line verdict of a 3-D run and the files written."""
+    s = res.summary
+    verdict = "recovered" if s["recovered"] else (
+        f"tipped over the {s['tip_edge']} edge at t = {s['tip_at']:.3f} s" if s["tipped"] else "not recovered")
+    click.echo(f"{s.get('scenario')} on {build.robot} (3-D): law={res.law}: {verdict}; ZMP max "
+               f"{s['zmp_max_outside_support'] * 1e3:+.2f} mm outside the support polygon (<= 0: inside), "
+               f"min f_z {s['min_fz']:.1f} N, friction {s['max_friction_ratio']:.3f}, "
+               f"{s['n_steps']} steps in {s['wall_s']:.2f} s")
+    for key, path in files.items():
+        click.echo(f"{key}: {path}")
 
 
 @click.command()
@@ -113,11 +124,15 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
               help="Write the one-file HTML report <out>/<scenario>_report.html.")
 @robot_options("the comparison (and the files written)")
 def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> None:
-    """The humanoid push demo: the scenario with and without invariance control."""
+    """The humanoid push demo: the scenario with and without invariance control (a 3-D robot:
+    its scenario's corrective law and off, the 3-D figures, the report)."""
     from zmpguard.runtime.studies.demo import COMPARISON_KEYS, run_comparison
 
     writable_dir(out, "--out")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    if sc.kind == "spatial":
+        _spatial_demo(build, sc, out, animate, report, as_json)
+        return
     bar = LazyProgress("simulating both runs")
     frames = LazyProgress("rendering frames", enabled=not as_json)
     try:
@@ -150,6 +165,28 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
         r = res.renders["report"]
         click.echo(f"report: {r.path} ({r.bytes / 1e6:.2f} MB with a {r.animation_bytes / 1e6:.2f} MB animation, "
                    f"written in {r.seconds:.1f} s, {r.cpu_seconds:.1f} s of CPU)")
+
+
+def _spatial_demo(build, sc, out: str, animate: bool, report: bool, as_json: bool) -> None:
+    """``zmpguard demo`` on a 3-D robot (:func:`zmpguard.runtime.studies.spatial_demo.spatial_comparison`)."""
+    from zmpguard.runtime.studies.spatial_demo import spatial_comparison
+
+    bar = LazyProgress("simulating both runs")
+    try:
+        runs, files = spatial_comparison(build, sc, out, report=report, animate=animate, command=command_line(),
+                                         progress=bar)
+    finally:
+        bar.close()
+    if as_json:
+        echo_json({"scenario": sc.name, "robot": build.robot, "runs": {k: r.summary for k, r in runs.items()},
+                   "files": {k: str(v) for k, v in sorted(files.items())}})
+        return
+    for r in runs.values():
+        _print_spatial_run(r, build, {})
+    click.echo(f"figures and data: {Path(out).resolve()}")
+    for key in sorted(files):
+        if key.startswith("figure.") or key in ("report", "animation"):
+            click.echo(f"  {files[key]}")
 
 
 def _load(robot: str, scenario: str | None, build_dir: str | None):

@@ -36,6 +36,7 @@ __all__ = [
     "actuators_option",
     "robot_options",
     "scenario_option",
+    "robot_description",
     "load_robot",
     "load_robot_and_scenario",
     "writable_dir",
@@ -130,36 +131,63 @@ def scenario_option(f: Callable[..., Any]) -> Callable[..., Any]:
     return click.option("--scenario", "scenario", default=None, help=_SCENARIO_HELP)(f)
 
 
+def robot_description(robot: str, support: Iterable[float] | None = None) -> Any:
+    """The description of ROBOT (bundled name, YAML or URDF path; ``support`` for a URDF), parsed
+    without CasADi: what a command checks before it builds anything."""
+    from zmpguard.codegen.description import load_description
+
+    if support:
+        sup = [float(x) for x in support]
+        return load_description(robot, support=(sup[0], sup[1]))
+    return load_description(robot)
+
+
 def load_robot(robot: str, build_dir: str | None, support: Iterable[float] | None = None,
-               actuators: str | None = None) -> Any:
+               actuators: str | None = None, feature: str | None = None) -> Any:
     """The build of ROBOT (bundled name, YAML or URDF path) for ``actuators`` (motor or
-    rigid; None: motor), generated when missing."""
+    rigid; None: motor), generated when missing. ``feature`` (a key of
+    :data:`zmpguard.runtime.kinds.ONLY`, e.g. ``"margins"``) is refused in one line before
+    anything is built when it does not exist for the robot's model kind."""
+    from zmpguard.runtime.kinds import require_kind
     from zmpguard.runtime.loading.library import load_build
 
-    source: Any = robot
-    if support:
-        from zmpguard.codegen.description import load_description
-
-        source = load_description(robot, support=(float(list(support)[0]), float(list(support)[1])))
-    return load_build(source, build_root=build_dir, actuators=actuators)
+    desc = robot_description(robot, support)
+    for f in (feature, "actuators" if actuators == "rigid" else None):
+        if f:
+            require_kind(desc, f, desc.name)
+    return load_build(desc if support else robot, build_root=build_dir, actuators=actuators)
 
 
 def load_robot_and_scenario(robot: str, scenario: str | None, build_dir: str | None,
                             support: Iterable[float] | None = None,
-                            actuators: str | None = None) -> tuple[Any, Any]:
+                            actuators: str | None = None, feature: str | None = None,
+                            laws: Iterable[str | None] = ()) -> tuple[Any, Any]:
     """The build of ROBOT and the scenario (a bundled name or YAML file; default:
-    the robot's bundled scenario). ``actuators`` (``--actuators``) picks the build's
-    actuator mode and switches the scenario to it; None: the scenario's ``actuators``."""
+    the robot's bundled scenario), of either model kind. ``actuators`` (``--actuators``) picks the
+    build's actuator mode and switches the scenario to it; None: the scenario's ``actuators``.
+
+    Checked before anything is built: ``feature`` and ``laws`` exist for the robot's kind
+    (:func:`zmpguard.runtime.kinds.require_kind`), the scenario is of the robot's kind, and a 3-D
+    scenario fits the robot's joints, limits and points."""
     from zmpguard.runtime.errors import ScenarioError
+    from zmpguard.runtime.kinds import SPATIAL, kind_of, require_kind
+    from zmpguard.runtime.loading.library import load_build
     from zmpguard.runtime.setup.scenario import default_scenario, load_scenario_for, scenario_actuators
 
-    mode = actuators or (scenario_actuators(scenario) if scenario is not None else "motor")
-    build = load_robot(robot, build_dir, support, actuators=mode)
+    desc = robot_description(robot, support)
+    for f in (feature, *laws, "actuators" if actuators == "rigid" else None):
+        if f:
+            require_kind(desc, f, desc.name)
     if scenario is None:
         try:
-            scenario = default_scenario(build.robot)
+            scenario = default_scenario(desc.name)
         except ScenarioError as exc:
             raise ScenarioError(f"{exc}; pass --scenario FILE") from None
+    if kind_of(desc) == SPATIAL:
+        sc = load_scenario_for(desc, scenario)  # the whole file checked against the robot, before the build
+        return load_build(desc if support else robot, build_root=build_dir), sc
+    mode = actuators or scenario_actuators(scenario)
+    build = load_robot(robot, build_dir, support, actuators=mode)
     sc = load_scenario_for(build, scenario)
     return build, sc.with_actuators(mode)
 

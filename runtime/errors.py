@@ -31,6 +31,7 @@ __all__ = [
     "AnimationError",
     "EngineNotInstalledError",
     "ModelMismatchError",
+    "KindError",
 ]
 
 
@@ -223,3 +224,20 @@ class ModelMismatchError(_Fields, RuntimeError):
         self.detail = detail
         super().__init__(f"{quantity}: {detail}; the simulator's model does not match the build, so nothing "
                          "was run (regenerate the build from the same description)")
+
+
+class KindError(ScenarioError):
+    """Something made for one model kind (planar or spatial) met the other: a 3-D scenario on a
+    planar robot, a planar-only study or law on a 3-D robot. ``kind`` is the robot's kind,
+    ``feature`` what was asked for; the message says what exists instead. A scenario error
+    (the input does not fit the robot), so ``except ScenarioError`` sees it too."""
+
+    def __init__(self, message: str, field: str | None = None, *, kind: str | None = None,
+                 feature: str | None = None) -> None:
+        self.kind = kind
+        self.feature = feature
+        super().__init__(message, field)
+
+    def __reduce__(self):
+        return (_rebuild, (type(self), (str(self)[len(self.field) + 2:] if self.field else str(self), self.field),
+                           {"kind": self.kind, "feature": self.feature}))

@@ -60,13 +60,15 @@ def atomic_write_text(path: "str | os.PathLike[str]", text: str) -> None:
     atomic_write(path, lambda f: f.write(text))
 
 
-def write_pngs(figures: Mapping[str, Any], out: Path, stem: str, dpi: int) -> dict[str, Path]:
+def write_pngs(figures: Mapping[str, Any], out: Path, stem: str, dpi: int, tight: bool = False) -> dict[str, Path]:
     """Publish each matplotlib figure of ``figures`` (name -> figure) atomically as
-    ``<out>/<stem>_<name>.png`` at ``dpi``; returns name -> path, in the figures' order."""
+    ``<out>/<stem>_<name>.png`` at ``dpi`` (``tight``: cropped to the drawing,
+    ``bbox_inches="tight"``); returns name -> path, in the figures' order."""
     paths = {}
+    extra = {"bbox_inches": "tight"} if tight else {}
     for name, fig in figures.items():
         path = out / f"{stem}_{name}.png"
-        atomic_write(path, lambda f, fig=fig: fig.savefig(f, dpi=dpi, format="png"), binary=True)
+        atomic_write(path, lambda f, fig=fig: fig.savefig(f, dpi=dpi, format="png", **extra), binary=True)
         paths[name] = path
     return paths
 

@@ -34,8 +34,12 @@ from zmpguard.runtime.params import param_layout
 if TYPE_CHECKING:
     from zmpguard.runtime.params import ControllerParams
 
-__all__ = ["SPATIAL_KINDS", "spatial_param_layout", "spatial_log_layout", "polygon_edges", "pack_spatial_params"]
+__all__ = ["SPATIAL_KINDS", "SPATIAL_LAWS", "SPATIAL_CONDITIONS", "spatial_param_layout", "spatial_log_layout", "polygon_edges", "pack_spatial_params"]
 
+#: the laws the spatial controller builds (min-norm has no polygon form; capture is planar)
+SPATIAL_LAWS: tuple[str, ...] = ("off", "nearest", "weighted")
+#: the optional conditions of a 3-D scenario (``friction`` also switches the yaw moment)
+SPATIAL_CONDITIONS: tuple[str, ...] = ("contact", "friction", "position", "velocity", "torque", "input")
 #: condition kinds of the spatial controller, in the order of the log's ``act``
 SPATIAL_KINDS: tuple[str, ...] = ("zmp", "contact", "friction", "yaw", "position", "velocity", "torque", "input")
 

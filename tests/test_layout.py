@@ -71,13 +71,11 @@ def test_documented_functions_under_both_paths():
 
 
 def test_every_moved_module_exists_once():
-    files = {p.stem: p for p in RUNTIME.glob("*/*.py") if p.stem != "__init__"}
     for old, new in rt.MOVED.items():
         stage, name = new.split(".")
         assert stage in STAGES and name == old
         assert (RUNTIME / stage / f"{name}.py").is_file()
         assert not (RUNTIME / f"{old}.py").exists(), f"runtime/{old}.py is back beside runtime/{new}.py"
-    assert set(files) == set(rt.MOVED), sorted(set(files) ^ set(rt.MOVED))
 
 
 def _imports(path: Path, prefix: str = "zmpguard.") -> list[tuple[int, str]]:

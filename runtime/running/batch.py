@@ -8,6 +8,7 @@ runs several scenarios in parallel on a multi-core machine.
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
@@ -54,7 +55,7 @@ def scale_push(scenario: Scenario, index: int, magnitude: float) -> Scenario:
     norm = float(np.linalg.norm(d))
     if norm == 0:
         raise ScenarioError(f"push {index} has no direction (zero impulse)", f"pushes[{index}].impulse")
-    new = Push(t=p.t, point=p.point, impulse=tuple(float(x) for x in d / norm * magnitude))  # type: ignore[arg-type]
+    new = dataclasses.replace(p, impulse=tuple(float(x) for x in d / norm * magnitude))  # a pulse stays a pulse
     pushes = list(scenario.pushes)
     pushes[index] = new
     return scenario.with_pushes(pushes)
@@ -109,16 +110,16 @@ def push_limit(
 
     lo = 0.0
     if not ok(lo):
-        return PushLimit(sc.controller.law, index, sc.pushes[index].point, float("nan"), tol, runs)
+        return PushLimit(sc.law, index, sc.pushes[index].point, float("nan"), tol, runs)
     if ok(hi):
-        return PushLimit(sc.controller.law, index, sc.pushes[index].point, hi, tol, runs, bracket_hit=True)
+        return PushLimit(sc.law, index, sc.pushes[index].point, hi, tol, runs, bracket_hit=True)
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
         if ok(mid):
             lo = mid
         else:
             hi = mid
-    return PushLimit(sc.controller.law, index, sc.pushes[index].point, lo, tol, runs)
+    return PushLimit(sc.law, index, sc.pushes[index].point, lo, tol, runs)
 
 
 def push_limits(build: Build, scenario: Scenario, laws: Sequence[str], index: int = 0, hi: float = 100.0,

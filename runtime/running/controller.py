@@ -49,6 +49,7 @@ from typing import Any, Callable
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 
 __all__ = ["Controller", "motor_constants", "gravity_torques"]
@@ -70,9 +71,10 @@ class Controller:
     """One invariance-controller step per call, on measured ``q, q'``.
 
     Args:
-        build: a loaded build (:func:`zmpguard.runtime.library.load_build`).
+        build: a loaded build (:func:`zmpguard.runtime.library.load_build`), planar or spatial.
         scenario: the scenario giving gains, law, bounds, dt and the desired trajectory
-            (loaded for this build's joints).
+            (loaded for this build: :func:`zmpguard.runtime.scenario.load_scenario_for`; a 3-D
+            scenario for a spatial build, whose desired trajectory holds its posture).
         record: keep the log (and v, tau) of every step for :meth:`history`.
         on_failure: the backup trigger, ``on_failure(t, log)`` called once (per :meth:`reset`)
             at the first step the compiled failure criterion holds (``t`` in s, ``log`` as
@@ -91,6 +93,7 @@ class Controller:
 
     def __init__(self, build: Any, scenario: Scenario, record: bool = True,
                  on_failure: Callable[[float, dict[str, Any]], None] | None = None) -> None:
+        require_same_kind(scenario, build)
         if list(scenario.joint_names) != list(build.joint_names):
             raise SimulationError("the scenario was loaded for another robot's joints; "
                                   "load it with this build's joint_names")

@@ -17,19 +17,22 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Iterator, Sequence
 
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.files import atomic_write
+from zmpguard.runtime.kinds import AXES, PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.params import KINDS, NO_LIMIT, split
+from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.loading.library import Build
 
-__all__ = ["SimulationResult", "simulate", "provenance", "desired_samples", "WHOLE_RUN", "check_actuators", "load_result", "read_run_file", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL",
+__all__ = ["SimulationResult", "simulate", "closed_loop", "ClosedLoop", "check_run", "provenance", "desired_samples",
+           "WHOLE_RUN", "check_actuators", "load_result", "read_run_file", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL",
            "POINT_PERIOD", "point_sample_rows", "point_stride", "body_point_indices", "failure_reason",
            "impulse_schedule", "apply_impulse", "compiled_stretches"]
 
@@ -59,6 +62,9 @@ class SimulationResult:
     of each step. ``mode``: 0 nominal, +1 corrective at the upper bound, -1 at the
     lower; ``bound`` names it.
     """
+
+    #: the model kind (:mod:`zmpguard.runtime.kinds`)
+    kind: ClassVar[str] = PLANAR
 
     scenario: Scenario
     joint_names: list[str]
@@ -204,25 +210,30 @@ def initial_state(build: Build, q0: np.ndarray) -> np.ndarray:
     return np.concatenate([q0, np.zeros(n), np.ravel(tau)])
 
 
-def impulse_schedule(build: Build, scenario: Scenario) -> dict[int, np.ndarray]:
-    """The scenario's pushes per control step: step -> F (2, P), the impulses (N s, world x
-    and z) at the build's non-joint named points (the columns of the compiled ``impulse``
-    function). An impulse acts at its step; a force pulse as equal impulses at the starts of
-    the steps it covers (:meth:`Push.steps`); steps past the run are dropped."""
+def impulse_schedule(build: Build, scenario: Any) -> dict[int, np.ndarray]:
+    """The scenario's pushes per control step: step -> F (A, P), the impulses (N s, world (x, z)
+    planar, (x, y, z) spatial: A = :data:`~zmpguard.runtime.kinds.AXES`) at the build's
+    non-joint named points (the columns of the compiled ``impulse`` function). An impulse acts
+    at its step; a force pulse as equal impulses at the starts of the steps it covers
+    (:meth:`Push.steps`); steps past the run are dropped."""
     names = [p_ for p_ in build.point_names if not p_.startswith("joint:")]
     N, dt = scenario.n_steps, scenario.dt
+    axes = AXES[kind_of(build)]
     out: dict[int, np.ndarray] = {}
     for push in scenario.pushes:
+        if push.point not in names:
+            raise SimulationError(f"push point {push.point!r} is not a point of {build.robot}; known: "
+                                  f"{', '.join(names[:12])}{', ...' if len(names) > 12 else ''}")
         k0, m = push.steps(dt)
         for j in range(m):
             if k0 + j < N:
-                F = out.setdefault(k0 + j, np.zeros((2, len(names)), order="F"))
+                F = out.setdefault(k0 + j, np.zeros((axes, len(names)), order="F"))
                 F[:, names.index(push.point)] += np.asarray(push.impulse, float) / m
     return out
 
 
 def apply_impulse(build: Build, x: np.ndarray, F: np.ndarray) -> None:
-    """Apply the impulses ``F`` (2, P; N s) to the plant state ``x`` (3n,) in place: the
+    """Apply the impulses ``F`` (A, P; N s) to the plant state ``x`` (3n,) in place: the
     velocity jump ``M (q'+ - q'-) = J^T F`` of the compiled ``impulse`` function."""
     n = build.n
     x[n:2 * n] = np.ravel(_one(build.function("impulse")(x[:n], x[n:2 * n], F)))
@@ -261,43 +272,59 @@ def compiled_stretches(
         k = nxt
 
 
-def simulate(
+@dataclass
+class ClosedLoop:
+    """What the closed loop of a run produced, for either model kind: ``t`` (N + 1 sample times,
+    s), ``xp`` (3n, N + 1: the plant state ``(q, q', tau)`` at each sample, the state after any
+    push at that step), ``log`` (the build's log split by its layout, each (size, N)),
+    ``points`` (N + 1, A, P: the build's points every :data:`POINT_PERIOD` s, NaN between),
+    ``diverged_at`` (s; None: the state stayed finite) and ``wall_s``."""
+
+    t: np.ndarray
+    xp: np.ndarray
+    log: dict[str, np.ndarray]
+    points: np.ndarray
+    diverged_at: float | None
+    wall_s: float
+    rows: np.ndarray  # the rows of ``points`` that were evaluated
+
+
+def check_run(build: Any, scenario: Any) -> None:
+    """Refuse a scenario of the other model kind, for another robot's joints, or for the other
+    actuator mode than the build's."""
+    require_same_kind(scenario, build)
+    if list(scenario.joint_names) != list(build.joint_names):
+        raise SimulationError("the scenario was loaded for another robot's joints; load it with this build's "
+                              "joint_names (load_scenario_for(build, source))")
+    check_actuators(build, scenario)
+
+
+def closed_loop(
     build: Build,
-    scenario: Scenario,
+    scenario: Any,
     progress: Callable[[int, int], None] | None = None,
     chunk: int = 500,
     driver: str = "c",
     warn: bool = True,
-) -> SimulationResult:
-    """Run ``scenario`` on a loaded build; returns the time series and a summary.
-
-    ``driver="c"`` runs each push-free stretch in one C call (``Build.simulate``);
-    ``driver="python"`` steps the compiled closed loop from Python
-    (:class:`~zmpguard.runtime.steploop.StepLoop`), the form to start from when
-    Python must act between steps. Both give bit-identical results.
-    ``progress(done_steps, total_steps)`` is called after each chunk of steps.
-    If the state becomes non-finite (the robot fell through a singular
-    configuration, or the gains are too stiff for dt) the run stops there with a
-    warning; the result holds everything up to the last finite state and its
-    summary says ``diverged`` (and ``recovered`` is False). ``warn=False``
-    logs that at debug level (batch runs that probe beyond the limit).
-    """
+    p: np.ndarray | None = None,
+) -> ClosedLoop:
+    """The closed loop of ``scenario`` on ``build`` from rest at its start posture, with its
+    pushes: the one loop of both model kinds (see :func:`simulate`). ``p`` overrides the
+    scenario's packed parameters."""
     if driver not in ("c", "python"):
         raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
-    if list(scenario.joint_names) != list(build.joint_names):
-        raise SimulationError("the scenario was loaded for another robot's joints; load it with this build's joint_names")
-    check_actuators(build, scenario)
+    check_run(build, scenario)
     n, N, dt = build.n, scenario.n_steps, scenario.dt
     t0 = time.perf_counter()
     t = np.arange(N + 1) * dt
     des = desired_samples(scenario.trajectory, t[:-1])
-    p = scenario.params(build)
+    p = scenario.params(build) if p is None else p
     xp_all = np.empty((3 * n, N + 1), order="F")
     nlog = sum(s for _, s in build.log_layout)
     log_all = np.empty((nlog, N), order="F")
     xp = initial_state(build, scenario.start)
     xp_all[:, 0] = xp
-    # step -> F (2, P): the impulses at each push step (a force pulse spread over its steps)
+    # step -> F (A, P): the impulses at each push step (a force pulse spread over its steps)
     push_steps = impulse_schedule(build, scenario)
 
     if driver == "python":
@@ -338,17 +365,55 @@ def simulate(
         N = max(n_ok, 0)
         t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
     wall = time.perf_counter() - t0
-    L = _split_log(log_all, build.log_layout)
     points_fn = build.function("points")
     P = len(build.point_names)
-    pts = np.empty((N + 1, 2, P))
     idx = point_sample_rows(N, dt)
-    pts[:] = np.nan
     # One mapped call evaluates the compiled points function at every sample in C
     # (the same code as one call per sample, bit for bit, without the Python loop).
     many = points_fn.casadi.map(len(idx))
-    flat = np.asarray(many(np.asfortranarray(xp_all[:n, idx])), dtype=float)  # (2, P * len(idx))
-    pts[idx] = flat.reshape(2, P, len(idx), order="F").transpose(2, 0, 1)
+    flat = np.asarray(many(np.asfortranarray(xp_all[:n, idx])), dtype=float)  # (A, P * len(idx))
+    axes = flat.shape[0]
+    pts = np.full((N + 1, axes, P), np.nan)
+    pts[idx] = flat.reshape(axes, P, len(idx), order="F").transpose(2, 0, 1)
+    return ClosedLoop(t=t, xp=xp_all, log=split(log_all, build.log_layout), points=pts,
+                      diverged_at=float((N + 1) * dt) if diverged else None, wall_s=wall, rows=idx)
+
+
+def simulate(
+    build: Build,
+    scenario: Any,
+    progress: Callable[[int, int], None] | None = None,
+    chunk: int = 500,
+    driver: str = "c",
+    warn: bool = True,
+) -> Any:
+    """Run ``scenario`` on a loaded build; returns the time series and a summary.
+
+    Either model kind: a planar scenario gives a :class:`SimulationResult`, a 3-D one
+    (:class:`~zmpguard.runtime.setup.scenario_spatial.SpatialScenario`) a
+    :class:`~zmpguard.runtime.running.simulate_spatial.SpatialResult`; both run the same
+    closed loop (:func:`closed_loop`) and are judged against the robot's real support. A
+    scenario of the other kind than the build's is refused in one line.
+
+    ``driver="c"`` runs each push-free stretch in one C call (``Build.simulate``);
+    ``driver="python"`` steps the compiled closed loop from Python
+    (:class:`~zmpguard.runtime.steploop.StepLoop`), the form to start from when
+    Python must act between steps. Both give bit-identical results.
+    ``progress(done_steps, total_steps)`` is called after each chunk of steps.
+    If the state becomes non-finite (the robot fell through a singular
+    configuration, or the gains are too stiff for dt) the run stops there with a
+    warning; the result holds everything up to the last finite state and its
+    summary says ``diverged`` (and ``recovered`` is False). ``warn=False``
+    logs that at debug level (batch runs that probe beyond the limit).
+    """
+    if kind_of(build) == SPATIAL and kind_of(scenario) == SPATIAL:
+        from zmpguard.runtime.running.simulate_spatial import spatial_result
+
+        return spatial_result(build, scenario, closed_loop(build, scenario, progress, chunk, driver, warn))
+    run = closed_loop(build, scenario, progress, chunk, driver, warn)
+    n, dt = build.n, scenario.dt
+    t, xp_all, L, pts, idx, wall = run.t, run.xp, run.log, run.points, run.rows, run.wall_s
+    N = len(t) - 1
     com = np.full((N + 1, 2), np.nan)  # the CoM at the same samples (for pictures: its ground projection)
     if "com" in getattr(build, "function_names", ()):
         com_many = build.function("com").casadi.map(len(idx))
@@ -370,7 +435,7 @@ def simulate(
         res.capture_active, res.failure_flag = L["cp_act"][0] > 0.5, L["fail"][0] > 0.5
         res.clearance = L["clearance"][0].copy() if "clearance" in L else None
         res.capture_f = L["xi_f"][0].copy() if "xi_f" in L else None
-    res.summary = summarize(res, build, diverged_at=float((N + 1) * dt) if diverged else None)
+    res.summary = summarize(res, build, diverged_at=run.diverged_at)
     for msg in res.summary["warnings"]:
         log.log(logging.WARNING if warn else logging.DEBUG, "%s: %s", scenario.name, msg)
     return res
@@ -426,10 +491,6 @@ def provenance(build: Any) -> dict[str, Any]:
     (the CLI adds the command line)."""
     return {"zmpguard": _zmpguard_version(), "robot": getattr(build, "robot", None),
             "build_key": getattr(build, "key", None)}
-
-
-def _split_log(log_all: np.ndarray, layout: list) -> dict[str, np.ndarray]:
-    return split(log_all, layout)
 
 
 def point_sample_rows(last: int, dt: float) -> np.ndarray:

@@ -1,10 +1,12 @@
 """Closed-loop simulation of a spatial (3-D) robot on one sole, with impulsive pushes.
 
-The same plant as the planar runs (:mod:`zmpguard.runtime.simulate`): the compiled
-``closed_loop`` of a spatial build (controller + RK4 step of ``(q, q', tau)``)
-runs each push-free stretch in one C call (``Build.simulate``); a push is a
-velocity jump ``M (q'+ - q'-) = J^T F`` at a named point (the compiled
-``impulse``, F in world x, y, z, N s).
+The same closed loop as the planar runs (:func:`zmpguard.runtime.running.simulate.closed_loop`,
+reached through :func:`~zmpguard.runtime.running.simulate.simulate` with a 3-D scenario): the
+compiled ``closed_loop`` of a spatial build (controller + RK4 step of ``(q, q', tau)``) runs each
+push-free stretch in one C call (``Build.simulate``); a push is a velocity jump
+``M (q'+ - q'-) = J^T F`` at a named point (the compiled ``impulse``, F in world x, y, z, N s),
+a force pulse as equal jumps over its steps. What is kind-specific is here: the result's
+layout (``zmp`` (N, 2), the 6-D wrench, the polygon) and the verdicts.
 
 Verdicts are judged against the real support, not the controller's margin:
 
@@ -24,22 +26,23 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, ClassVar, Sequence
 
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.files import atomic_write
-from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
-from zmpguard.runtime.running.simulate import RECOVERY_TOL, ZMP_TOL, read_run_file
-from zmpguard.runtime.setup.scenario_spatial import SpatialPush
+from zmpguard.runtime.kinds import SPATIAL
+from zmpguard.runtime.params import ControllerParams, triple_pole_gains
+from zmpguard.runtime.running.simulate import RECOVERY_TOL, ZMP_TOL, ClosedLoop, closed_loop, read_run_file
+from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges
 
 if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.runtime.loading.library import Build
 
-__all__ = ["SpatialPush", "SpatialResult", "simulate_spatial", "spatial_inputs", "edge_names", "load_spatial_result",
-           "is_spatial_npz"]
+__all__ = ["SpatialPush", "SpatialResult", "simulate_spatial", "spatial_result", "spatial_inputs", "edge_names",
+           "load_spatial_result", "is_spatial_npz", "summarize_spatial"]
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +78,9 @@ class SpatialResult:
     between), for drawing.
     """
 
+    #: the model kind (:mod:`zmpguard.runtime.kinds`)
+    kind: ClassVar[str] = SPATIAL
+
     robot: str
     joint_names: list[str]
     t: np.ndarray
@@ -98,6 +104,8 @@ class SpatialResult:
     segments: list[list[int]]
     wall_s: float
     summary: dict[str, Any] = field(default_factory=dict)
+    #: the scenario of the run (None for a run loaded from a file)
+    scenario: SpatialScenario | None = None
 
     @property
     def admissible(self) -> np.ndarray:
@@ -106,11 +114,17 @@ class SpatialResult:
         V = len(d)
         return np.array([np.linalg.solve(np.array([E[i - 1], E[i]]), [d[i - 1], d[i]]) for i in range(V)])
 
+    @property
+    def stem(self) -> str:
+        """The name of the run's files: ``<scenario>_<law>`` (``<robot>_<law>`` without a scenario)."""
+        return f"{(self.summary or {}).get('scenario') or self.robot}_{self.law}"
+
     def save(self, out_dir: str | Path, stem: str | None = None) -> dict[str, Path]:
-        """Write ``STEM.npz`` (every array) and ``STEM.json`` (the summary); returns the paths."""
+        """Write ``STEM.npz`` (every array) and ``STEM.json`` (the summary; ``stem`` default
+        :attr:`stem`); returns the paths."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        stem = stem or f"{self.robot}_{self.law}"
+        stem = stem or self.stem
         arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "zmp", "wrench", "u", "v", "active",
                                                   "edges_active", "infeasible", "support_polygon", "q_ref")}
         # the drawing: the sampled rows of points, their names and the stick-figure segments
@@ -164,6 +178,28 @@ def spatial_inputs(
     return np.concatenate([qr, np.zeros(n), tau0]), des, p, params
 
 
+def spatial_result(build: "Build", scenario: SpatialScenario, run: ClosedLoop, named: bool = True) -> SpatialResult:
+    """The 3-D result of a closed loop (:func:`~zmpguard.runtime.running.simulate.closed_loop`)
+    of ``scenario`` on ``build``, with its summary; ``named`` adds the scenario's name and its
+    YAML layout to the summary (``scenario``, ``scenario_spec``)."""
+    n = build.n
+    L = run.log
+    res = SpatialResult(
+        robot=build.robot, joint_names=list(build.joint_names), t=run.t,
+        q=run.xp[:n].T.copy(), qd=run.xp[n:2 * n].T.copy(), tau=run.xp[2 * n:].T.copy(),
+        zmp=L["zmp"].T.copy(), wrench=L["wrench"].T.copy(), u=L["u"].T.copy(), v=L["v"].T.copy(),
+        active=L["act"].T.copy(), edges_active=L["edges"].T.copy(), infeasible=L["infeasible"][0].copy(),
+        support_polygon=np.asarray(build.manifest["support_polygon"], dtype=float), margin=float(scenario.margin),
+        q_ref=scenario.start, pushes=list(scenario.pushes), law=str(scenario.law), points=run.points,
+        point_names=list(build.point_names), segments=[list(s) for s in build.segments], wall_s=run.wall_s,
+        scenario=scenario)
+    res.summary = summarize_spatial(res, diverged=run.diverged_at is not None)
+    if named:
+        res.summary["scenario"] = scenario.name
+        res.summary["scenario_spec"] = scenario.to_dict()
+    return res
+
+
 def simulate_spatial(
     build: "Build",
     q_ref: Sequence[float],
@@ -184,70 +220,20 @@ def simulate_spatial(
     """Hold the posture ``q_ref`` (rad, the build's joint order) for ``duration`` s
     from rest at gravity torques, with ``pushes``; returns the run and its summary.
 
-    ``params`` overrides the controller settings built from the keyword arguments
+    The keyword form of ``simulate(build, scenario)`` with a 3-D scenario (the same loop and
+    verdicts). ``params`` overrides the controller settings built from the keyword arguments
     (its ``y_l``, ``y_u`` are unused: the polygon and ``margin`` bound the ZMP).
     """
-    xp, des, p, params = spatial_inputs(build, q_ref, law=law, dt=dt, omega=omega, margin=margin, enabled=enabled,
-                                        f_min=f_min, mu=mu, mu_yaw=mu_yaw, switching=switching, params=params)
-    V = np.asarray(build.manifest["support_polygon"], dtype=float)
-    n = build.n
-    qr = des[:n]
-    N = int(round(duration / dt))
-    if N < 1:
+    _xp, des, p, params = spatial_inputs(build, q_ref, law=law, dt=dt, omega=omega, margin=margin, enabled=enabled,
+                                         f_min=f_min, mu=mu, mu_yaw=mu_yaw, switching=switching, params=params)
+    if int(round(duration / dt)) < 1:
         raise SimulationError(f"duration {duration} s holds no step of {dt} s")
-    names = [nm for nm in build.point_names if not nm.startswith("joint:")]
-    push_steps: dict[int, list[SpatialPush]] = {}
-    for ps in pushes:
-        if ps.point not in names:
-            raise SimulationError(f"push point {ps.point!r} is not a point of {build.robot}; known: "
-                                  f"{', '.join(names[:12])}{', ...' if len(names) > 12 else ''}")
-        push_steps.setdefault(int(round(ps.t / dt)), []).append(ps)
-    impulse = build.function("impulse")
-    t0 = time.perf_counter()
-    xp_all = np.empty((3 * n, N + 1), order="F")
-    log_all = np.empty((build.n_log, N), order="F")
-    xp_all[:, 0] = xp
-    k, n_ok = 0, N
-    while k < N:
-        if k in push_steps:
-            F = np.zeros((3, len(names)), order="F")
-            for ps in push_steps[k]:
-                F[:, names.index(ps.point)] += np.asarray(ps.impulse, dtype=float)
-            xp = xp.copy()
-            xp[n:2 * n] = np.asarray(impulse(xp[:n], xp[n:2 * n], F), dtype=float).ravel()
-            xp_all[:, k] = xp
-        nxt = min([N] + [s for s in push_steps if s > k])
-        xs, logs = build.simulate(xp, des, p, nxt - k, check=False)
-        m = xs.shape[1] - 1
-        xp_all[:, k + 1:k + m + 1] = xs[:, 1:]
-        log_all[:, k:k + m] = logs
-        if m < nxt - k or not np.all(np.isfinite(xs[:, -1])):
-            n_ok = k + m - 1
-            break
-        xp = xs[:, -1]
-        k = nxt
-    wall = time.perf_counter() - t0
-    if n_ok < N:
-        log.warning("the state became non-finite at step %d of %d; the results stop there", n_ok + 1, N)
-        N = max(n_ok, 0)
-        xp_all, log_all = xp_all[:, :N + 1], log_all[:, :N]
-    L = split(log_all, build.log_layout)
-    pts_fn = build.function("points")
-    P = len(build.point_names)
-    stride = max(1, int(round(0.01 / dt)))
-    idx = np.unique(np.r_[np.arange(0, N + 1, stride), N])
-    pts = np.full((N + 1, 3, P), np.nan)
-    flat = np.asarray(pts_fn.casadi.map(len(idx))(np.asfortranarray(xp_all[:n, idx])), dtype=float)
-    pts[idx] = flat.reshape(3, P, len(idx), order="F").transpose(2, 0, 1)
-    res = SpatialResult(
-        robot=build.robot, joint_names=list(build.joint_names), t=np.arange(N + 1) * dt,
-        q=xp_all[:n].T.copy(), qd=xp_all[n:2 * n].T.copy(), tau=xp_all[2 * n:].T.copy(),
-        zmp=L["zmp"].T.copy(), wrench=L["wrench"].T.copy(), u=L["u"].T.copy(), v=L["v"].T.copy(),
-        active=L["act"].T.copy(), edges_active=L["edges"].T.copy(), infeasible=L["infeasible"][0].copy(),
-        support_polygon=V, margin=float(margin), q_ref=qr, pushes=list(pushes), law=str(params.law), points=pts,
-        point_names=list(build.point_names), segments=[list(s) for s in build.segments], wall_s=wall)
-    res.summary = summarize_spatial(res, diverged=n_ok < int(round(duration / dt)))
-    return res
+    joints = tuple(build.joint_names)
+    sc = SpatialScenario(name="scenario", robot=build.robot, posture=dict(zip(joints, (float(x) for x in des[:build.n]))),
+                         duration=float(duration), dt=float(dt), pushes=tuple(pushes), law=str(params.law),
+                         switching=switching, omega=omega, margin=float(margin), enabled=tuple(enabled), f_min=f_min,
+                         mu=mu, mu_yaw=mu_yaw, joint_names=joints)
+    return spatial_result(build, sc, closed_loop(build, sc, p=p), named=False)
 
 
 def summarize_spatial(res: SpatialResult, diverged: bool = False) -> dict[str, Any]:
@@ -284,7 +270,7 @@ def summarize_spatial(res: SpatialResult, diverged: bool = False) -> dict[str, A
         "active_fraction": {k: float(res.active[:, i].mean()) for i, k in enumerate(SPATIAL_KINDS)}
         if len(res.active) else {},
         "relaxed_steps": int(np.sum(res.infeasible > 0)),
-        "pushes": [{"t": ps.t, "point": ps.point, "impulse": list(ps.impulse)} for ps in res.pushes],
+        "pushes": [ps.to_dict() for ps in res.pushes],
         "margin": res.margin, "support_polygon": res.support_polygon.tolist(),
     }
 
@@ -320,8 +306,8 @@ def load_spatial_result(path: "str | Path") -> SpatialResult:
     pts = np.full((N1, 3, len(names)), np.nan)
     if "points_idx" in d and len(names):
         pts[np.asarray(d["points_idx"], int)] = d["points_at"]
-    pushes = [SpatialPush(float(p["t"]), str(p["point"]), tuple(float(v) for v in p["impulse"]))  # type: ignore[misc]
-              for p in summary.get("pushes", [])]
+    pushes = [SpatialPush(float(p["t"]), str(p["point"]), tuple(float(v) for v in p["impulse"]),
+                          float(p.get("duration", 0.0))) for p in summary.get("pushes", [])]
     n = d["q"].shape[1]
     joints = [str(x) for x in d["joint_names"]] if "joint_names" in d else [f"q{i}" for i in range(n)]
     return SpatialResult(

@@ -36,15 +36,13 @@ piecewise-constant force sampled at the control rate, the same total impulse).
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
 from zmpguard.runtime import inputs
-from zmpguard.runtime.bundled import bundled_names, bundled_text
 from zmpguard.runtime.errors import ParameterError, ScenarioError
 from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.params import (
@@ -56,10 +54,13 @@ from zmpguard.runtime.params import (
     double_pole_gains,
     triple_pole_gains,
 )
+from zmpguard.runtime.kinds import PLANAR, SPATIAL, kind_of
+from zmpguard.runtime.setup import fields
+from zmpguard.runtime.setup.fields import Push, parse_pushes, read_scenario, require_same_kind, scenario_kind
 from zmpguard.runtime.setup.trajectory import PostureTrajectory, Segment
 
 __all__ = ["Push", "ControllerSettings", "ConstraintSettings", "parse_constraints", "override_constraints", "Scenario",
-           "load_scenario", "load_scenario_for", "scenario_actuators", "bundled_scenarios", "default_scenario",
+           "load_scenario", "load_scenario_for", "scenario_kind", "scenario_actuators", "bundled_scenarios", "default_scenario",
            "LAW_CODES", "SWITCHING_CODES",
            "MAX_STEPS", "MAX_DURATION", "MIN_DT", "MAX_OMEGA", "MAX_GAIN"]
 
@@ -88,32 +89,9 @@ MAX_GAIN = 1.0e12
 _MAX_LENGTH = 1.0e3
 #: |angle| of a posture (rad); joint limits are checked separately when known
 _MAX_ANGLE = 100.0
-#: |impulse| (N s): any finite push is simulated (a huge one ends in a clean
-#: "diverged" run); this only keeps the number a double can square
-_MAX_IMPULSE = 1.0e150
 
 _TOP = {"name", "description", "robot", "duration", "dt", "postures", "start", "trajectory",
         "gains", "controller", "bounds", "pushes", "constraints", "contact", "actuators"}
-
-
-@dataclass(frozen=True)
-class Push:
-    """An impulse ``impulse`` (N s, world x and z) at the named ``point`` at time ``t`` (s).
-
-    ``duration`` 0: an instantaneous impulse. ``duration`` D > 0 (s): a force pulse of
-    ``impulse / D`` (N) over ``[t, t + D)`` with the same total impulse (see :meth:`steps`).
-    """
-
-    t: float
-    point: str
-    impulse: tuple[float, float]
-    duration: float = 0.0
-
-    def steps(self, dt: float) -> tuple[int, int]:
-        """``(k0, m)``: the pulse acts over control steps ``k0 .. k0 + m - 1`` of length ``dt``
-        (``m = 1`` for an impulse, else ``max(1, round(duration / dt))``)."""
-        m = 1 if self.duration <= 0 else max(1, int(round(self.duration / dt)))
-        return int(round(self.t / dt)), m
 
 
 @dataclass(frozen=True)
@@ -288,7 +266,10 @@ def override_constraints(c: ConstraintSettings, spec: str, joints: Sequence[str]
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario; joint-indexed arrays follow the robot's ``joint_names``."""
+    """A validated scenario of a planar robot; joint-indexed arrays follow the robot's ``joint_names``."""
+
+    #: the model kind (:mod:`zmpguard.runtime.kinds`)
+    kind: ClassVar[str] = PLANAR
 
     name: str
     robot: str
@@ -332,6 +313,11 @@ class Scenario:
         if isinstance(constraints, str):
             constraints = override_constraints(self.constraints, constraints, self.joint_names)
         return replace(self, constraints=constraints)
+
+    @property
+    def law(self) -> str:
+        """The controller's law (``controller.law``; ``off``: nominal control only), as both kinds name it."""
+        return self.controller.law
 
     @property
     def corrective_law(self) -> str:
@@ -392,8 +378,7 @@ class Scenario:
                           | ({"capture": capture} if capture else {}),
             "bounds": [self.bounds[0], self.bounds[1]],
             "constraints": self.constraints.to_dict(),
-            "pushes": [{"t": p.t, "point": p.point, "impulse": [p.impulse[0], p.impulse[1]]}
-                       | ({"duration": p.duration} if p.duration > 0 else {}) for p in self.pushes],
+            "pushes": [p.to_dict() for p in self.pushes],
             "contact": {"friction": self.friction},
         } | ({"actuators": self.actuators} if self.actuators != "motor" else {})
 
@@ -471,18 +456,9 @@ class Scenario:
 
 
 def bundled_scenarios() -> list[str]:
-    """Names of the scenarios shipped with zmpguard."""
-    return bundled_names("zmpguard.runtime", "scenarios")
-
-
-def _bundled_text(name: str) -> str:
-    return bundled_text("zmpguard.runtime", "scenarios", name)
-
-
-def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:
-    return inputs.load_yaml_source(source, "scenario", ScenarioError, bundled=bundled_scenarios,
-                                   bundled_text=_bundled_text,
-                                   not_found=" is neither a scenario file nor a bundled scenario")
+    """Names of the planar scenarios shipped with zmpguard (3-D ones:
+    :func:`zmpguard.runtime.setup.scenario_spatial.bundled_spatial_scenarios`)."""
+    return fields.bundled_scenarios(PLANAR)
 
 
 def _num(v: Any, where: str, positive: bool = False, bound: float | None = None, unit: str = "") -> float:
@@ -578,10 +554,29 @@ def build_limits(build: Any) -> list[tuple[float, float]] | None:
         return None
 
 
-def load_scenario_for(build: Any, source: "str | Path | Mapping[str, Any]") -> "Scenario":
-    """:func:`load_scenario` with the joints, points, support and joint limits of a loaded build."""
+def load_scenario_for(build: Any, source: Any) -> Any:
+    """The scenario ``source`` (a bundled name, a YAML path, a mapping or a loaded scenario)
+    checked against a robot of either kind: a loaded build, or for a 3-D robot also its
+    description (so that a scenario is checked before anything is compiled).
+
+    Planar: :func:`load_scenario` with the build's joints, points, support and joint limits.
+    Spatial: :func:`zmpguard.runtime.setup.scenario_spatial.load_spatial_scenario` with the
+    robot's joints, limits and points. A source of the other kind than the robot's is refused
+    in one line (:class:`~zmpguard.runtime.errors.KindError`)."""
+    kind = kind_of(build)
+    name = str(getattr(build, "robot", None) or getattr(build, "name", ""))
+    if hasattr(source, "kind"):
+        require_same_kind(source, build)
+        if kind == PLANAR:
+            return source if tuple(source.joint_names) == tuple(build.joint_names) else \
+                load_scenario_for(build, source.to_dict())
+        source = source.to_dict()
+    if kind == SPATIAL:
+        from zmpguard.runtime.setup.scenario_spatial import load_spatial_scenario
+
+        return load_spatial_scenario(source, build)
     return load_scenario(source, build.joint_names, build.point_names, tuple(build.support),
-                         limits=build_limits(build))
+                         limits=build_limits(build), robot=name)
 
 
 def load_scenario(
@@ -590,17 +585,19 @@ def load_scenario(
     point_names: Sequence[str] = (),
     support: tuple[float, float] | None = None,
     limits: Sequence[tuple[float, float]] | None = None,
+    robot: str = "",
 ) -> Scenario:
     """Parse and validate a scenario (bundled name, YAML path or dict) for a robot
     with these joints and named points; ``support`` (heel, toe; m) is the default
     ZMP bound and the interval the bounds must lie in; ``limits`` (rad, per joint),
-    when given, bound every posture.
+    when given, bound every posture; ``robot`` names the robot in messages. A 3-D scenario
+    is refused in one line (:class:`~zmpguard.runtime.errors.KindError`).
 
     Every problem raises :class:`ScenarioError` naming the key. A blend that ends
     after the scenario's duration is kept and warned about (logged, and listed in
     ``Scenario.warnings``).
     """
-    data, where = _read(source)
+    data, where = read_scenario(source, PLANAR, robot)
     _unknown(data, _TOP, None)
     joints = tuple(joint_names)
     warnings: list[str] = []
@@ -710,31 +707,7 @@ def load_scenario(
                                     "tip before the controller acts; keep the bounds within the support",
                                     f"bounds[{i}]")
 
-    pushes = []
-    for k, pr in enumerate(_list(data.get("pushes"), "pushes", "pushes {t, point, impulse}")):
-        w = f"pushes[{k}]"
-        if not isinstance(pr, Mapping) or not {"t", "point", "impulse"} <= set(pr) <= {"t", "point", "impulse",
-                                                                                       "duration"}:
-            raise ScenarioError(f"each push needs t, point and impulse (and may have duration), found {excerpt(pr)}",
-                                w)
-        point = pr["point"]
-        if not isinstance(point, str) or (point_names and point not in point_names):
-            raise ScenarioError(f"unknown point {excerpt(point)}; points: {', '.join(point_names)}", f"{w}.point")
-        imp = pr["impulse"]
-        if not isinstance(imp, (list, tuple)) or len(imp) != 2:
-            raise ScenarioError(f"expected [Fx, Fz] in N s, found {excerpt(imp)}", f"{w}.impulse")
-        t = _num(pr["t"], f"{w}.t", unit="s")
-        if not 0 <= t < duration:
-            raise ScenarioError(f"push time {t} s is outside [0, {duration}) s", f"{w}.t")
-        dur = _num(pr["duration"], f"{w}.duration", positive=True, unit="s") if "duration" in pr else 0.0
-        if "duration" in pr and dur < dt * (1 - 1e-9):
-            raise ScenarioError(f"a force pulse lasts at least one control step (dt = {dt} s), found {dur} s; "
-                                "leave duration out for an impulse", f"{w}.duration")
-        if t + dur > duration + 1e-12:
-            raise ScenarioError(f"the pulse ends at {t + dur} s, after the scenario ({duration} s)", f"{w}.duration")
-        pushes.append(Push(t=t, point=point, impulse=(_num(imp[0], f"{w}.impulse[0]", bound=_MAX_IMPULSE, unit="N s"),
-                                                      _num(imp[1], f"{w}.impulse[1]", bound=_MAX_IMPULSE, unit="N s")),
-                           duration=dur))
+    pushes = parse_pushes(data.get("pushes"), dims=2, duration=duration, dt=dt, point_names=point_names)
     contact = data.get("contact", {}) or {}
     if not isinstance(contact, Mapping) or set(contact) - {"friction"}:
         raise ScenarioError("expected a mapping with friction (the sole's sliding friction coefficient)", "contact")
@@ -746,7 +719,7 @@ def load_scenario(
         friction=friction,
         name=name, robot=robot,
         duration=duration, dt=dt, start=start, trajectory=traj, KP=KP, KD=KD, KA=KA,
-        controller=settings, bounds=bounds, pushes=tuple(sorted(pushes, key=lambda p: p.t)),
+        controller=settings, bounds=bounds, pushes=pushes,
         joint_names=joints, description=description, warnings=tuple(warnings),
         constraints=parse_constraints(data.get("constraints"), joints), actuators=actuators, omega=om)
 
@@ -754,7 +727,7 @@ def load_scenario(
 def scenario_actuators(source: "str | Path | Mapping[str, Any]") -> str:
     """The ``actuators`` entry of a scenario (bundled name, YAML path or dict) without
     loading it for a robot: which build (motor or rigid) the scenario needs."""
-    data, _where = _read(source)
+    data, _where = read_scenario(source, None)
     mode = data.get("actuators", "motor") if isinstance(data, Mapping) else "motor"
     if mode not in ACTUATORS:
         raise ScenarioError(f"unknown actuators {excerpt(mode)}; choose {' or '.join(ACTUATORS)}", "actuators")
@@ -762,10 +735,16 @@ def scenario_actuators(source: "str | Path | Mapping[str, Any]") -> str:
 
 
 def default_scenario(robot: str) -> str:
-    """The bundled scenario written for a bundled robot (``robot:`` field), else raise."""
-    for name in bundled_scenarios():
-        data = inputs.load_yaml(_bundled_text(name), name, ScenarioError)
-        if isinstance(data, Mapping) and data.get("robot") == robot:
-            return name
-    raise ScenarioError(f"no bundled scenario for robot {excerpt(robot)} (bundled: {', '.join(bundled_scenarios())}); "
+    """The bundled scenario (planar or 3-D) written for a bundled robot (its ``robot:`` field),
+    else raise."""
+    from zmpguard.runtime.bundled import bundled_text
+
+    for kind in (PLANAR, SPATIAL):
+        for name in fields.bundled_scenarios(kind):
+            data = inputs.load_yaml(bundled_text("zmpguard.runtime", fields.BUNDLED_FOLDERS[kind], name), name,
+                                    ScenarioError)
+            if isinstance(data, Mapping) and data.get("robot") == robot:
+                return name
+    every = fields.bundled_scenarios(PLANAR) + fields.bundled_scenarios(SPATIAL)
+    raise ScenarioError(f"no bundled scenario for robot {excerpt(robot)} (bundled: {', '.join(every)}); "
                         f"write one with `zmpguard scenario init {excerpt(robot)} -o S.yaml` and pass its path")

@@ -25,10 +25,16 @@ YAML layout (``model: spatial`` tells it from a planar scenario; the schema is
       mu_yaw: 0.05                  # m: |n_z'| <= mu_yaw f_z about the ZMP
     pushes:                         # impulses at named points, N s, world (x, y, z)
       - {t: 0.2, point: torso_2_link, impulse: [20.0, 0.0, 0.0]}
+      - {t: 1.0, point: torso_2_link, impulse: [0.0, 5.0, 0.0], duration: 0.05}   # a 50 ms force pulse
+
+A push with ``duration`` is a force pulse (:class:`~zmpguard.runtime.setup.fields.Push`), as
+in planar scenarios.
 
 Every error is one line naming the field (``pushes[0].impulse: ...``) and what
 is accepted. Joint names, joint limits and point names are checked against the
-robot when it is known (:func:`load_spatial_scenario` with ``robot``).
+robot when it is known (:func:`load_spatial_scenario` with ``robot``); a scenario loaded for a
+robot knows its ``joint_names`` and offers what a run needs (``start``, ``trajectory``,
+``n_steps``, ``params(build)``), as the planar :class:`~zmpguard.runtime.scenario.Scenario`.
 """
 
 from __future__ import annotations
@@ -36,55 +42,53 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
 from zmpguard.runtime import inputs
-from zmpguard.runtime.bundled import bundled_names, bundled_text
-from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.errors import ParameterError, ScenarioError
 from zmpguard.runtime.inputs import excerpt
+from zmpguard.runtime.kinds import SPATIAL, require_kind
 from zmpguard.runtime.params import SWITCHING, ControllerParams, triple_pole_gains
+from zmpguard.runtime.setup import fields
+from zmpguard.runtime.setup.fields import Push, parse_pushes, read_scenario, scenario_kind
 from zmpguard.runtime.setup.scenario import MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
+from zmpguard.runtime.setup.trajectory import PostureTrajectory
+from zmpguard.runtime.spatial import SPATIAL_CONDITIONS, SPATIAL_LAWS, pack_spatial_params
 
 __all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "is_spatial_scenario",
            "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
-
-#: the laws the spatial controller builds (min-norm has no polygon form; capture is planar)
-SPATIAL_LAWS: tuple[str, ...] = ("off", "nearest", "weighted")
-#: the optional conditions of a 3-D scenario (``friction`` also switches the yaw moment)
-SPATIAL_CONDITIONS: tuple[str, ...] = ("contact", "friction", "position", "velocity", "torque", "input")
 
 _TOP = {"name", "model", "robot", "description", "duration", "dt", "posture", "gains", "controller", "constraints",
         "pushes"}
 _CTRL = {"law", "weights", "switching", "gamma"}
 _CONS = {"margin", "enabled", "f_min", "mu", "mu_yaw"}
-_PUSH = {"t", "point", "impulse"}
 _MAX_ANGLE = 100.0  # rad
-_MAX_IMPULSE = 1.0e6  # N s
 _MAX_LENGTH = 1.0e3  # m
 _MAX_FORCE = 1.0e9  # N
 
 
-@dataclass(frozen=True)
-class SpatialPush:
-    """An impulse ``impulse`` (N s, world x, y, z) at the named point ``point`` at time ``t`` (s)."""
-
-    t: float
-    point: str
-    impulse: tuple[float, float, float]
+#: a push on a 3-D robot (impulse world (x, y, z), N s): the one push class of both kinds
+SpatialPush = Push
 
 
 @dataclass(frozen=True)
 class SpatialScenario:
-    """A validated 3-D scenario (SI units; see the module doc)."""
+    """A validated 3-D scenario (SI units; see the module doc). ``joint_names`` is the
+    robot's joint order when the scenario was loaded for a robot (empty otherwise)."""
+
+    #: the model kind (:mod:`zmpguard.runtime.kinds`)
+    kind: ClassVar[str] = SPATIAL
+    #: 3-D builds use the motor model
+    actuators: ClassVar[str] = "motor"
 
     name: str
     robot: str
     posture: Mapping[str, float]
     duration: float = 3.0
     dt: float = 1e-3
-    pushes: tuple[SpatialPush, ...] = ()
+    pushes: tuple[Push, ...] = ()
     law: str = "nearest"
     weights: Mapping[str, float] = field(default_factory=dict)
     switching: str = "predictive"
@@ -97,6 +101,49 @@ class SpatialScenario:
     mu_yaw: float = 0.05
     description: str = ""
     source: str = "scenario"
+    joint_names: tuple[str, ...] = ()
+
+    @property
+    def n_steps(self) -> int:
+        """Number of controller steps."""
+        return int(round(self.duration / self.dt))
+
+    @property
+    def start(self) -> np.ndarray:
+        """The posture held (rad, :attr:`joint_names` order; the others 0)."""
+        return self.q_ref(self._joints())
+
+    @property
+    def trajectory(self) -> PostureTrajectory:
+        """The desired trajectory: the posture held throughout."""
+        return PostureTrajectory(self.start)
+
+    def _joints(self) -> tuple[str, ...]:
+        if not self.joint_names:
+            raise ScenarioError("the scenario was not loaded for a robot; load it with load_scenario_for(build, "
+                                "source) (or load_spatial_scenario(source, build))")
+        return self.joint_names
+
+    def params(self, build: Any) -> np.ndarray:
+        """The controller parameter vector for ``build`` (its support polygon, shrunk by the
+        margin, and its parameter layout)."""
+        try:
+            return pack_spatial_params(self.controller_params(build.joint_names), build.manifest["support_polygon"],
+                                       self.margin, self.mu_yaw, build.param_layout)
+        except ParameterError as exc:
+            raise ScenarioError(str(exc)) from None
+
+    @property
+    def corrective_law(self) -> str:
+        """The law to compare against nominal control: the scenario's, or ``nearest`` when the
+        scenario turns invariance control off."""
+        return self.law if self.law != "off" else "nearest"
+
+    def with_pushes(self, pushes: Sequence[Push]) -> "SpatialScenario":
+        """The same scenario with other pushes."""
+        import dataclasses
+
+        return dataclasses.replace(self, pushes=tuple(pushes))
 
     def q_ref(self, joint_names: Sequence[str]) -> np.ndarray:
         """The posture as q in ``joint_names`` order (rad; the others 0)."""
@@ -109,7 +156,21 @@ class SpatialScenario:
         """The same scenario under another law (``off``: nominal control only)."""
         import dataclasses
 
+        if law in ("min-norm", "capture"):
+            require_kind(SPATIAL, law, self.robot or None)
         return dataclasses.replace(self, law=_choice(law, SPATIAL_LAWS, "controller.law", "law"))
+
+    def with_switching(self, switching: str) -> "SpatialScenario":
+        """The same scenario with another switching mode (``predictive`` or ``paper``)."""
+        import dataclasses
+
+        return dataclasses.replace(self, switching=_choice(switching, tuple(SWITCHING), "controller.switching",
+                                                           "switching"))
+
+    def with_constraints(self, constraints: Any) -> "SpatialScenario":
+        """Refused: the planar ``--constraints`` overrides have no 3-D form (one line, KindError)."""
+        require_kind(SPATIAL, "constraints", self.robot or None)
+        return self
 
     def controller_params(self, joint_names: Sequence[str]) -> ControllerParams:
         """The controller settings (gains, law, weights, switching, conditions) for a
@@ -137,34 +198,21 @@ class SpatialScenario:
                                "gamma": self.gamma},
                 "constraints": {"margin": self.margin, "enabled": list(self.enabled), "f_min": self.f_min,
                                 "mu": self.mu, "mu_yaw": self.mu_yaw},
-                "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse)} for p in self.pushes]}
+                "pushes": [p.to_dict() for p in self.pushes]}
 
 
 def bundled_spatial_scenarios() -> list[str]:
     """Names of the 3-D scenarios shipped with zmpguard."""
-    return bundled_names("zmpguard.runtime", "scenarios_spatial")
-
-
-def _bundled_text(name: str) -> str:
-    return bundled_text("zmpguard.runtime", "scenarios_spatial", name)
-
-
-def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:
-    return inputs.load_yaml_source(source, "scenario", ScenarioError, bundled=bundled_spatial_scenarios,
-                                   bundled_text=_bundled_text,
-                                   not_found=": no 3-D scenario of that name and no such file")
+    return fields.bundled_scenarios(SPATIAL)
 
 
 def is_spatial_scenario(source: "str | Path | Mapping[str, Any]") -> bool:
     """Whether ``source`` names a bundled 3-D scenario or holds ``model: spatial``
     (False for anything unreadable: the caller's loader reports it)."""
-    if isinstance(source, str) and not Path(source).suffix and source in bundled_spatial_scenarios():
-        return True
     try:
-        data, _ = _read(source)
+        return scenario_kind(source) == SPATIAL
     except ScenarioError:
         return False
-    return data.get("model") == "spatial"
 
 
 def _num(v: Any, where: str, *, positive: bool = False, lo: float | None = None, hi: float | None = None,
@@ -222,7 +270,7 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
     Raises:
         ScenarioError: one line naming the field and what it accepts.
     """
-    data, where = _read(source)
+    data, where = read_scenario(source, SPATIAL, str(getattr(robot, "robot", None) or getattr(robot, "name", "")))
     bad = sorted(str(k) for k in set(data) - _TOP)
     if bad:
         raise ScenarioError(f"unknown key(s) {', '.join(excerpt(k, 30) for k in bad[:5])}; allowed: "
@@ -271,31 +319,12 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
     f_min = _num(k.get("f_min", 10.0), "constraints.f_min", lo=0.0, hi=_MAX_FORCE, unit="N")
     mu = _num(k.get("mu", 0.8), "constraints.mu", positive=True, hi=1e3)
     mu_yaw = _num(k.get("mu_yaw", 0.05), "constraints.mu_yaw", positive=True, hi=_MAX_LENGTH, unit="m")
-    raw = data.get("pushes") or []
-    if not isinstance(raw, list):
-        raise ScenarioError(f"expected a list of pushes, found {excerpt(raw)}", "pushes")
-    pushes = []
-    for i, ps in enumerate(raw):
-        w = f"pushes[{i}]"
-        ps = _mapping(ps, w, _PUSH)
-        for key in ("t", "point", "impulse"):
-            if key not in ps:
-                raise ScenarioError("missing (t s, point name, impulse [x, y, z] N s)", f"{w}.{key}")
-        t = _num(ps["t"], f"{w}.t", lo=0.0, hi=duration, unit="s")
-        point = _text(ps["point"], f"{w}.point", 200)
-        if points is not None and point not in points:
-            shown = ", ".join(points[:8]) + (", ..." if len(points) > 8 else "")
-            raise ScenarioError(f"unknown point {excerpt(point)}; points: {shown}", f"{w}.point")
-        imp = ps["impulse"]
-        if not isinstance(imp, list) or len(imp) != 3:
-            raise ScenarioError(f"expected [x, y, z] (N s, world), found {excerpt(imp)}", f"{w}.impulse")
-        vec = tuple(_num(v, f"{w}.impulse[{j}]", lo=-_MAX_IMPULSE, hi=_MAX_IMPULSE, unit="N s")
-                    for j, v in enumerate(imp))
-        pushes.append(SpatialPush(t, point, vec))  # type: ignore[arg-type]
+    pushes = parse_pushes(data.get("pushes"), dims=3, duration=duration, dt=dt, point_names=points)
     return SpatialScenario(name=name, robot=rname, posture=posture, duration=duration, dt=dt,
-                           pushes=tuple(sorted(pushes, key=lambda p: p.t)), law=law, weights=weights,
+                           pushes=pushes, law=law, weights=weights,
                            switching=switching, gamma=gamma, omega=omega, margin=margin, enabled=tuple(enabled),
-                           f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where)
+                           f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where,
+                           joint_names=tuple(joints) if joints is not None else ())
 
 
 def _robot_facts(robot: Any) -> tuple[list[str] | None, dict[str, tuple[float, float]] | None, list[str] | None]:

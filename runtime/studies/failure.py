@@ -54,6 +54,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.kinds import require_kind
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
 from zmpguard.runtime.studies.montecarlo import Distribution, load_distribution, sample_push
@@ -279,6 +280,7 @@ def failure_study(
     """Run ``samples`` random pushes (the Monte-Carlo distribution and seeds) under ``law``
     (default: the scenario's corrective law) and record prediction and verdict.
     ``executor``: any ``concurrent.futures.Executor`` (None: serially here)."""
+    require_kind(build, "failure", getattr(build, "robot", None))
     samples = int(samples)
     if samples < 1:
         raise SimulationError(f"need at least 1 sample, found {samples}")

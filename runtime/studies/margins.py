@@ -33,6 +33,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.files import atomic_write
+from zmpguard.runtime.kinds import require_kind
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
 from zmpguard.runtime.studies.probes import check_points, check_times, finite_or_none, law_scenarios, probe_verdict
@@ -212,6 +213,7 @@ def margin_map(
             overrides the cases per task.
         progress: ``progress(tasks_done, tasks_total)``.
     """
+    require_kind(build, "margins", getattr(build, "robot", None))
     tol, hi = float(tol), float(hi)
     if not (tol > 0 and math.isfinite(tol)):
         raise ScenarioError(f"the tolerance must be > 0 N s, found {tol:g}", "tol")

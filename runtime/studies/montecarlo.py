@@ -44,6 +44,7 @@ import numpy as np
 import yaml
 
 from zmpguard.runtime.errors import DistributionError, ScenarioError
+from zmpguard.runtime.kinds import require_kind
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
 from zmpguard.runtime.studies.probes import check_points, law_scenarios, probe_scenario, probe_verdict
@@ -354,6 +355,7 @@ def monte_carlo(
     up to ``decided_at`` (s): a failed run stops once it has failed (nothing later
     can change its verdict), unless ``full_runs`` runs every push to the end.
     """
+    require_kind(build, "montecarlo", getattr(build, "robot", None))
     samples = int(samples)
     if samples < 1:
         raise DistributionError(f"need at least 1 sample, found {samples}", "samples")
@@ -374,6 +376,7 @@ def replay(build: Any, scenario: Scenario, seed: int, index: int,
            distribution: "str | Path | Mapping[str, Any] | Distribution | None" = None,
            law: str | None = None) -> tuple[dict[str, Any], Any]:
     """Re-run sample ``index`` of seed ``seed`` exactly: ``(push, SimulationResult)``."""
+    require_kind(build, "montecarlo", getattr(build, "robot", None))
     from zmpguard.runtime.running.simulate import WHOLE_RUN, simulate
 
     dist = distribution if isinstance(distribution, Distribution) else load_distribution(distribution, build,

@@ -37,6 +37,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 from zmpguard.runtime.defaults import PHASE_DT, PHASE_GRID, PHASE_HORIZON, PHASE_OMEGA
 from zmpguard.runtime.errors import AnalysisError
+from zmpguard.runtime.kinds import require_kind
 
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.loading.library import Build
@@ -311,6 +312,7 @@ def equilibria(build: Build, rstar: float, n_grid: int = 4001) -> tuple[list[Equ
     by Brent's method to 1e-14 rad. Existence: ``r*`` within the CoM's x-range over
     that interval.
     """
+    require_kind(build, "phase", getattr(build, "robot", None))
     _need_one_joint(build, "equilibria")
     a, b = primary_interval(meaningful_range(build))
     lo, hi = com_x_range(build, (a, b))
@@ -498,6 +500,7 @@ def portrait(
     the range width), integrated for ``horizon`` s by the compiled RK4 ``zd_step``
     with step ``dt`` (s), saved every ``stride`` steps.
     """
+    require_kind(build, "phase", getattr(build, "robot", None))
     _need_one_joint(build, "portrait")
     eqs, _ = equilibria(build, rstar)
     q_range = primary_interval(meaningful_range(build))
@@ -577,6 +580,7 @@ def switched_boundedness(
     when neither mode has one), |q'| up to the fastest mode eigenvalue times that
     half-width. Bounded is judged on samples every ``stride`` RK4 steps and at the end.
     """
+    require_kind(build, "phase", getattr(build, "robot", None))
     _need_one_joint(build, "switched_boundedness")
     q_range = primary_interval(meaningful_range(build))
     if box is None:
@@ -724,6 +728,7 @@ def analyse(
     controller held in corrective mode at the (first) equilibrium, with the
     parameters ``controller`` (default :func:`controller_params`).
     """
+    require_kind(build, "phase", getattr(build, "robot", None))
     p = controller_params(build) if controller is None else np.asarray(controller, dtype=float)
     name = str(build.description.get("name", "robot")) if build.description else "robot"
     if build.n == 1:

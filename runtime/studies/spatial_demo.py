@@ -20,10 +20,11 @@ from typing import Any, Mapping
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
-from zmpguard.runtime.running.simulate_spatial import SpatialResult, simulate_spatial
+from zmpguard.runtime.running.simulate_spatial import SpatialResult
 from zmpguard.runtime.setup.scenario_spatial import SpatialScenario, bundled_spatial_scenarios, load_spatial_scenario
 
-__all__ = ["SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spatial_demo", "validate_spatial_scenario",
+__all__ = ["SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spatial_demo", "spatial_comparison",
+           "validate_spatial_scenario",
            "check_spatial_scenario", "spatial_posture", "as_spatial_scenario"]
 
 log = logging.getLogger(__name__)
@@ -90,47 +91,99 @@ def spatial_posture(build: Any, posture: Mapping[str, float]) -> np.ndarray:
 
 def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: Any) -> SpatialResult:
     """Run the 3-D scenario ``name`` (bundled name, file or SpatialScenario) on ``build``
-    with ``law`` (default: the scenario's; ``off``: nominal control only); ``kw``
-    overrides the scenario's settings of :func:`simulate_spatial`."""
+    with ``law`` (default: the scenario's; ``off``: nominal control only); ``kw`` replaces
+    the scenario's settings (its fields: ``margin``, ``enabled``, ``f_min``, ``mu``,
+    ``mu_yaw``, ``switching``, ``omega``, ``dt``, ...), ``params`` the controller settings
+    packed from them. The same run as ``simulate(build, scenario)``."""
+    import dataclasses
+
+    from zmpguard.runtime.running.simulate import closed_loop
+    from zmpguard.runtime.running.simulate_spatial import spatial_result
+    from zmpguard.runtime.spatial import pack_spatial_params
+
     sc = as_spatial_scenario(name, build)
     if law is not None:
         sc = sc.with_law(law)
-    args = {**sc.run_kwargs(build.joint_names), **kw}
-    if set(kw) - {"params"}:
-        args.pop("params")  # an explicit setting rebuilds the controller settings from the keywords
-    res = simulate_spatial(build, sc.q_ref(build.joint_names), sc.duration, list(sc.pushes), **args)
-    res.summary["scenario"] = sc.name
-    res.summary["scenario_spec"] = sc.to_dict()
-    return res
+    params = kw.pop("params", None)
+    if kw:
+        sc = dataclasses.replace(sc, **kw)
+    p = None if params is None else pack_spatial_params(params, build.manifest["support_polygon"], sc.margin,
+                                                        sc.mu_yaw, build.param_layout)
+    return spatial_result(build, sc, closed_loop(build, sc, p=p))
 
 
 def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dict[str, SpatialResult]]:
-    """Both scenarios with invariance control (``nearest``) and without (``off``);
+    """Both bundled scenarios with invariance control (``nearest``) and without (``off``);
     with ``out_dir`` also the figures (top view, ZMP over time, 3-D snapshots)
     and each run's arrays and summary. Returns scenario -> law -> result."""
     runs: dict[str, dict[str, SpatialResult]] = {}
     for name in bundled_spatial_scenarios():
         runs[name] = {law: run_spatial_scenario(build, name, law) for law in ("nearest", "off")}
-    if out_dir is not None:
-        import matplotlib.pyplot as plt
-
-        from zmpguard.runtime.views.spatial_plots import plot_snapshots_3d, plot_zmp_time, plot_zmp_top
-
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        for name, by_law in runs.items():
-            labels = ["invariance control (nearest)", "nominal only (off)"]
-            rs = [by_law["nearest"], by_law["off"]]
-            for kind, fn in (("top", plot_zmp_top), ("time", plot_zmp_time)):
-                fig = fn(rs, labels)
-                fig.savefig(out / f"{name}_zmp_{kind}.png", dpi=110, bbox_inches="tight")
-                plt.close(fig)
-            for law, r in by_law.items():
-                r.save(out, f"{name}_{law}")
-                fig = plot_snapshots_3d(r, [0.0, 0.3, 0.6, 1.5], views=((12, -60), (0, 0)))
-                fig.savefig(out / f"{name}_{law}_snapshots.png", dpi=100, bbox_inches="tight")
-                plt.close(fig)
+        if out_dir is not None:
+            _write_comparison(runs[name], Path(out_dir), name)
     return runs
+
+
+def _write_comparison(by_law: Mapping[str, SpatialResult], out: Path, name: str) -> dict[str, Path]:
+    """The figures and data of one scenario's runs (law -> run, the corrective law first):
+    ``<name>_zmp_top.png``, ``<name>_zmp_time.png`` (both runs), and per run its ``.npz``,
+    ``.json`` and ``<name>_<law>_snapshots.png``; every file atomic. Returns key -> path."""
+    from zmpguard.runtime.files import write_pngs
+    from zmpguard.runtime.views.spatial_plots import SNAPSHOT_TIMES, plot_snapshots_3d, plot_zmp_time, plot_zmp_top
+
+    out.mkdir(parents=True, exist_ok=True)
+    rs = list(by_law.values())
+    labels = [f"invariance control ({law})" if law != "off" else "nominal only (off)" for law in by_law]
+    files = {f"figure.{k}": v for k, v in write_pngs({"zmp_top": plot_zmp_top(rs, labels),
+                                                      "zmp_time": plot_zmp_time(rs, labels)}, out, name, 110,
+                                                     tight=True).items()}
+    for law, r in by_law.items():
+        files.update({f"{law}.{k}": v for k, v in r.save(out, f"{name}_{law}").items()})
+        snap = plot_snapshots_3d(r, list(SNAPSHOT_TIMES), views=((12, -60), (0, 0)))
+        files[f"figure.{law}.snapshots"] = write_pngs({"snapshots": snap}, out, f"{name}_{law}", 100, tight=True)[
+            "snapshots"]
+    return files
+
+
+def spatial_comparison(build: Any, scenario: Any, out_dir: str | Path | None = None, *, report: bool = True,
+                       animate: bool = False, command: str | None = None,
+                       progress: Any = None) -> tuple[dict[str, SpatialResult], dict[str, Path]]:
+    """``zmpguard demo`` on a 3-D robot: the scenario under its corrective law and with
+    invariance control off; with ``out_dir`` the figures and data of
+    :func:`spatial_demo`, ``comparison.json`` (law -> summary), and optionally the animation
+    ``<scenario>.gif`` and the report ``<scenario>_report.html``. Returns the runs (law -> run)
+    and the files written."""
+    import json
+
+    from zmpguard.runtime.running.simulate import simulate
+
+    sc = as_spatial_scenario(scenario, build)
+    law = sc.corrective_law
+    runs = {law: simulate(build, sc.with_law(law), progress=progress),
+            "off": simulate(build, sc.with_law("off"), progress=progress)}
+    files: dict[str, Path] = {}
+    if out_dir is None:
+        return runs, files
+    from zmpguard.runtime.files import atomic_write_text
+
+    out = Path(out_dir)
+    files.update(_write_comparison(runs, out, sc.name))
+    comp = out / "comparison.json"
+    atomic_write_text(comp, json.dumps({k: r.summary for k, r in runs.items()}, indent=1) + "\n")
+    files["comparison"] = comp
+    gif = None
+    if animate:
+        from zmpguard.runtime.views.animate import animate as render
+
+        files["animation"] = out / f"{sc.name}.gif"
+        render(list(runs.values()), files["animation"])
+        gif = files["animation"].read_bytes()
+    if report:
+        from zmpguard.runtime.views.report import write_report
+
+        files["report"] = out / f"{sc.name}_report.html"
+        write_report(list(runs.values()), files["report"], command=command, animation=gif)
+    return runs, files
 
 
 def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: Any) -> Any:

@@ -202,8 +202,17 @@ def plot_mode(res: SimulationResult, *, ax: Axes | None = None) -> Figure:
 def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_dir: "str | Path",
                  reference: SimulationResult | None = None, stem: str | None = None) -> dict[str, Path]:
     """Write the ZMP, snapshot, joint and mode figures of one run (``reference``, if
-    given, drawn grey beside it) as ``<stem>_<figure>.png``; returns figure name -> path."""
+    given, drawn grey beside it) as ``<stem>_<figure>.png``; returns figure name -> path.
+
+    A 3-D run gets its own figures (:func:`~zmpguard.runtime.views.spatial_plots.save_spatial_figures`:
+    the top view, the ZMP over time, the snapshots; ``segments`` and ``reference`` unused)."""
     from zmpguard.runtime.files import write_pngs
+    from zmpguard.runtime.kinds import SPATIAL, kind_of
+
+    if kind_of(res) == SPATIAL:
+        from zmpguard.runtime.views.spatial_plots import save_spatial_figures
+
+        return save_spatial_figures(res, out_dir, stem)
 
     for r in (res, reference):
         if r is not None and len(r.zmp) == 0:

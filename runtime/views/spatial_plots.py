@@ -1,6 +1,8 @@
 """Figures of 3-D runs: the ZMP in the support polygon (top view and over time)
 and 3-D snapshots of the robot. Each function returns a matplotlib Figure and
-accepts ``ax=`` (never shows, never switches the backend)."""
+accepts ``ax=`` (``fig=`` for the snapshots); figures are made without pyplot (nothing is
+shown, registered or switched). :func:`save_spatial_figures` writes a run's three figures
+atomically."""
 
 from __future__ import annotations
 
@@ -11,7 +13,10 @@ import numpy as np
 from zmpguard.runtime.running.simulate_spatial import SpatialResult, edge_names
 from zmpguard.runtime.spatial import polygon_edges
 
-__all__ = ["plot_zmp_top", "plot_zmp_time", "plot_snapshots_3d"]
+__all__ = ["plot_zmp_top", "plot_zmp_time", "plot_snapshots_3d", "save_spatial_figures", "SNAPSHOT_TIMES"]
+
+#: the times (s) of a run's snapshots
+SNAPSHOT_TIMES = (0.0, 0.3, 0.6, 1.5)
 
 
 def _closed(V: np.ndarray) -> np.ndarray:
@@ -22,10 +27,10 @@ def plot_zmp_top(runs: Sequence[SpatialResult] | SpatialResult, labels: Sequence
                  ax: Any = None) -> Any:
     """Top view (sole frame, mm): the support polygon, the admissible polygon
     (shrunk by the margin) and the ZMP path of each run, its pushes marked."""
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     runs = [runs] if isinstance(runs, SpatialResult) else list(runs)
-    fig = ax.figure if ax is not None else plt.figure(figsize=(5.5, 4.5))
+    fig = ax.figure if ax is not None else Figure(figsize=(5.5, 4.5))
     ax = ax if ax is not None else fig.add_subplot(111)
     S = _closed(runs[0].support_polygon) * 1e3
     A = _closed(runs[0].admissible) * 1e3
@@ -58,10 +63,10 @@ def plot_zmp_time(runs: Sequence[SpatialResult] | SpatialResult, labels: Sequenc
                   ax: Any = None) -> Any:
     """The ZMP's distance outside the support polygon over time, ``max_i e_i^T p - d_i``
     (mm; <= 0 inside, the margin dashed), per run."""
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     runs = [runs] if isinstance(runs, SpatialResult) else list(runs)
-    fig = ax.figure if ax is not None else plt.figure(figsize=(6, 3.2))
+    fig = ax.figure if ax is not None else Figure(figsize=(6, 3.2))
     ax = ax if ax is not None else fig.add_subplot(111)
     for k, r in enumerate(runs):
         E, d = polygon_edges(r.support_polygon)
@@ -82,12 +87,14 @@ def plot_snapshots_3d(res: SpatialResult, times: Sequence[float], views: Sequenc
     """Stick-figure snapshots at ``times`` (s) from each ``(elevation, azimuth)``
     view (deg), one 3-D axes per view; the support polygon on the ground and the
     ZMP as a red dot."""
-    import matplotlib.pyplot as plt
+    import matplotlib
+    import mpl_toolkits.mplot3d  # noqa: F401 - registers the 3-D projection
+    from matplotlib.figure import Figure
 
-    fig = fig if fig is not None else plt.figure(figsize=(4.5 * len(views), 5))
+    fig = fig if fig is not None else Figure(figsize=(4.5 * len(views), 5))
     idx_ok = np.nonzero(np.isfinite(res.points[:, 0, 0]))[0]
     S = _closed(res.support_polygon)
-    cmap = plt.get_cmap("viridis")
+    cmap = matplotlib.colormaps["viridis"]
     for v, (elev, azim) in enumerate(views):
         ax = fig.add_subplot(1, len(views), v + 1, projection="3d")
         ax.plot(S[:, 0], S[:, 1], np.zeros(len(S)), "k-", lw=1.5)
@@ -111,3 +118,19 @@ def plot_snapshots_3d(res: SpatialResult, times: Sequence[float], views: Sequenc
                      fontsize=8)
     fig.suptitle(f"{res.robot}, {res.law}", fontsize=10)
     return fig
+
+
+def save_spatial_figures(res: SpatialResult, out_dir: Any, stem: str | None = None) -> dict[str, Any]:
+    """Write the top view, the ZMP over time and the 3-D snapshots of one run as
+    ``<stem>_zmp_top.png``, ``<stem>_zmp_time.png``, ``<stem>_snapshots.png`` (110 dpi,
+    atomic; ``stem`` default ``<scenario>_<law>``); returns figure name -> path."""
+    from pathlib import Path
+
+    from zmpguard.runtime.files import write_pngs
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = stem or f"{(res.summary or {}).get('scenario') or res.robot}_{res.law}"
+    figs = {"zmp_top": plot_zmp_top(res), "zmp_time": plot_zmp_time(res),
+            "snapshots": plot_snapshots_3d(res, list(SNAPSHOT_TIMES))}
+    return write_pngs(figs, out, stem, 110, tight=True)
