@@ -19,7 +19,7 @@ from zmpguard.codegen.spatial_description import parse_spatial
 from zmpguard.runtime.params import CONDITIONS, ControllerParams, split, triple_pole_gains
 from zmpguard.runtime.spatial import pack_spatial_params, spatial_log_layout
 
-from test_spatial_control import MINI3D
+from helpers import MINI3D
 
 RNG = np.random.default_rng(31)
 
