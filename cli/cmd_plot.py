@@ -19,14 +19,16 @@ __all__ = ["plot"]
               help="Folder for the PNG files (default: beside RESULT).")
 @json_option("the figure paths")
 def plot(result, compare, out, as_json) -> None:
-    """Draw the ZMP, snapshot, joint and mode figures of RESULT (a .npz from simulate --out)."""
-    from zmpguard.runtime.running.simulate import load_result
+    """Draw the figures of RESULT (a .npz from simulate --out or validate --out, planar or 3-D):
+    planar, the ZMP, snapshot, joint and mode figures; 3-D, the top view, the ZMP over time and
+    the snapshots."""
     from zmpguard.runtime.views.plots import save_figures
+    from zmpguard.runtime.views.runinfo import load_any
 
     folder = writable_dir(out or Path(result).parent, "--out")
-    res = load_result(result)
-    ref = load_result(compare) if compare else None
-    figs = save_figures(res, res.segments, folder, reference=ref, stem=Path(result).stem)
+    res = load_any(result)
+    ref = load_any(compare) if compare else None
+    figs = save_figures(res, getattr(res, "segments", []), folder, reference=ref, stem=Path(result).stem)
     if as_json:
         echo_json({"figures": {k: str(v) for k, v in figs.items()}})
         return

@@ -36,9 +36,9 @@ def write_html_report(runs, out, animation: bytes | None = None, quiet: bool = F
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as one JSON object.")
 def report(results, out, fps, speed, as_json) -> None:
     """Write one self-contained HTML report of RESULTS (.npz files from simulate --out or validate --out), side by side."""
-    from zmpguard.runtime.views.report_spatial import load_run
+    from zmpguard.runtime.views.runinfo import load_any
 
-    runs = [load_run(r) for r in results]
+    runs = [load_any(r) for r in results]
     rep = write_html_report(runs, out, quiet=as_json, fps=fps, speed=speed)
     if as_json:
         click.echo(json.dumps({"path": str(rep.path), "bytes": rep.bytes, "animation_bytes": rep.animation_bytes,

@@ -30,7 +30,8 @@ _ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop
               help="Also write the one-file HTML report <out>/<scenario>_mujoco_report.html.")
 @robot_options("the summary")
 def validate(robot, scenario, engine, margin, out, plot, animate, report, build_dir, support, as_json) -> None:
-    """Run ROBOT's scenario on MuJoCo with the stance foot free, with and without invariance control."""
+    """Run ROBOT's scenario on MuJoCo with the stance foot free (a 3-D robot: the sole on a free
+    joint), with and without invariance control."""
     from zmpguard.runtime.contact.validate import require_mujoco, validate as run
 
     require_mujoco()
@@ -38,27 +39,27 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
         out = "out"
     if out:
         writable_dir(out, "--out")
-    from zmpguard.cli.cmd_spatial import is_spatial_robot, validate_spatial_cli
-
-    if is_spatial_robot(robot):  # 3-D: the sole on a free joint (runtime/validate_spatial.py)
-        validate_spatial_cli(robot, scenario, out, build_dir, as_json)
-        return
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    spatial = sc.kind == "spatial"
     bar = LazyProgress("validating on MuJoCo")
     try:
         res = run(build, sc, engine=engine, margin=margin, progress=bar)
     finally:
         bar.close()
-    res.meta.setdefault("provenance", {})["command"] = command_line()
+    if not spatial:
+        res.meta.setdefault("provenance", {})["command"] = command_line()
     if out:
         res.save(out)
     renders = {}
     if animate or report:
         from pathlib import Path
 
-        from zmpguard.runtime.contact.mujoco_result import from_validation
+        if spatial:
+            runs = list(res.runs.values())
+        else:
+            from zmpguard.runtime.contact.mujoco_result import from_validation
 
-        runs = list(from_validation(res).values())
+            runs = list(from_validation(res).values())
         stem = Path(out) / f"{sc.name}_mujoco"
         gif = None
         if animate:
@@ -82,6 +83,9 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
         for path in save_validation_figures(res, build.segments, out).values():
             if not as_json:
                 click.echo(f"figure: {path}")
+    if spatial:
+        _print_spatial(res, build, as_json, renders)
+        return
     s = res.summary
     if as_json:
         echo_json({**s, **({"files": renders} if renders else {})})
@@ -101,3 +105,17 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
             click.echo(f"{label}: not recovered: {s[name]['failure']}")
     if out:
         click.echo(f"data: {out}")
+
+
+def _print_spatial(res, build, as_json: bool, renders: dict) -> None:
+    """The verdict of each 3-D MuJoCo run, one line each (or the JSON object)."""
+    rows = res.summary
+    if as_json:
+        echo_json({"scenario": res.scenario.name, "runs": rows, **({"files": renders} if renders else {})})
+        return
+    for law, s in rows.items():
+        verdict = "recovered" if s["recovered"] else (
+            f"the sole rolled about an edge at t = {s['rolled_at']:.3f} s" if s["rolled"] else "not recovered")
+        click.echo(f"{res.scenario.name} on {build.robot} (MuJoCo, sole free): law={law}: {verdict}; sole lift max "
+                   f"{s['max_lift_mm']:.2f} mm, tilt max {s['max_tilt_deg']:.2f} deg, CoP - ZMP at rest "
+                   f"{s['cop_vs_zmp_before_push_mm']:.2g} mm")

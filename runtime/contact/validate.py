@@ -53,11 +53,14 @@ import numpy as np
 
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, FOOT_JOINTS, SOLE_GEOM, ContactSettings, to_mjcf
 from zmpguard.runtime.errors import EngineNotInstalledError, ModelMismatchError, ScenarioError, SimulationError
+from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.running.controller import Controller, gravity_torques
 from zmpguard.runtime.running.simulate import RECOVERY_TOL, SimulationResult, simulate
+from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 
 __all__ = ["MujocoEngine", "MujocoRun", "ValidationResult", "validate", "static_cop_error", "require_mujoco",
+           "control_substeps",
            "POST_PUSH_WINDOW", "TIP_PITCH_DEG", "FLAT_LIFT", "END_TOL", "FALL_PITCH_DEG", "MODEL_RTOL", "SETTLE_TIME", "JSON_KEYS"]
 
 log = logging.getLogger(__name__)
@@ -312,10 +315,7 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
     mj, m, d, b = engine.mj, engine.model, engine.data, engine.build
     n, N, dt = b.n, scenario.n_steps, scenario.dt
     h = float(m.opt.timestep)
-    S = int(round(dt / h))
-    if S < 1 or abs(S * h - dt) > 1e-9 * dt:
-        raise SimulationError(f"the control period dt = {dt} s is not a multiple of MuJoCo's timestep {h} s; "
-                              "choose a timestep that divides dt")
+    S = control_substeps(dt, h)
     ctl = Controller(b, scenario, record=False)
     engine.place(scenario.start)
     ctl.reset(scenario.start)
@@ -407,6 +407,16 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
                      cop=COP, cop_fz=CFZ, tau=TAU, other_contact=OTHER, ends=ENDS, points=np.array(pts),
                      point_t=np.array(pts_t), wall_s=time.perf_counter() - t0, diverged_at=diverged_at,
                      fallen_at=fallen_at, com=np.array(coms).reshape(-1, 2))
+
+
+def control_substeps(dt: float, timestep: float) -> int:
+    """MuJoCo steps of ``timestep`` (s) per control step ``dt`` (s); refused (one line) unless
+    ``dt`` is a whole multiple of the timestep."""
+    S = int(round(dt / timestep))
+    if S < 1 or abs(S * timestep - dt) > 1e-9 * dt:
+        raise SimulationError(f"the control period dt = {dt} s is not a multiple of MuJoCo's timestep {timestep} s; "
+                              "choose a timestep that divides dt")
+    return S
 
 
 def _log_index(build: Any, name: str) -> int:
@@ -555,9 +565,14 @@ def _redraw_arrays(run: MujocoRun, summary: Mapping[str, Any], meta: Mapping[str
             "provenance_json": np.array(json.dumps(meta.get("provenance", {})))}
 
 
-def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: ContactSettings | None = None,
-             margin: float = 0.0, progress: Callable[[int, int], None] | None = None) -> ValidationResult:
+def validate(build: Any, scenario: Any, engine: str = "mujoco", contact: ContactSettings | None = None,
+             margin: float = 0.0, progress: Callable[[int, int], None] | None = None) -> Any:
     """Run ``scenario`` with and without invariance control on MuJoCo and on zmpguard's own plant.
+
+    Either model kind: a 3-D scenario runs with the sole on a free joint
+    (:func:`zmpguard.runtime.contact.validate_spatial.spatial_validation`, its
+    :class:`~zmpguard.runtime.contact.validate_spatial.SpatialValidation`; no own-plant
+    comparison yet); the rest of this docstring is the planar one.
 
     ``margin`` (m), when not 0, sets the scenario's ``constraints.zmp_margin`` for these runs
     (the controller keeps the ZMP that far inside the bounds: with the bound exactly on the
@@ -568,6 +583,11 @@ def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: Co
     """
     if engine != "mujoco":
         raise SimulationError(f"unknown engine {engine!r}; the only engine is 'mujoco'")
+    if kind_of(build) == SPATIAL:
+        from zmpguard.runtime.contact.validate_spatial import spatial_validation
+
+        require_same_kind(scenario, build)
+        return spatial_validation(build, scenario, contact, margin, progress)
     if margin:
         try:
             scenario = scenario.with_constraints(replace(scenario.constraints, zmp_margin=float(margin)))

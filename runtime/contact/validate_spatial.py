@@ -10,10 +10,18 @@ box over the support polygon (which must be an axis-aligned rectangle) with its
 bottom face on the sole frame's z = 0; only the sole collides (with the floor).
 Contact settings are the planar validation's (:class:`~zmpguard.runtime.mjcf.ContactSettings`).
 
-Loop, per control step of ``dt``: the controller reads MuJoCo's joint angles and
-rates and its own motor state ``tau`` and returns ``v``; ``tau' = v - K tau`` is
-integrated exactly over each MuJoCo substep and applied as joint torques; a push
-is a force ``impulse / dt`` at its point over one control step.
+Loop, per control step of ``dt`` (a whole number of MuJoCo steps, else refused): the
+controller reads MuJoCo's joint angles and rates and its own motor state ``tau`` and
+returns ``v``; ``tau' = v - K tau`` is integrated exactly over each MuJoCo substep and
+applied as joint torques; a push of impulse ``I`` and duration D is the force ``I / D``
+at its point over ``[t, t + D)`` (one control step, ``I / dt``, for an impulse), as in
+the planar validation. A step MuJoCo flags as unstable (``mjWARN_BADQACC``) or a
+non-finite state ends the run (``diverged_at`` in the summary); a sole tilted past 45 deg
+has fallen and ends it too.
+
+At start-up the MuJoCo model is checked against the build (joints by name, the mass
+matrix and the gravity torques at several postures, :data:`MODEL_RTOL`); a mismatch raises
+:class:`~zmpguard.runtime.errors.ModelMismatchError` and nothing runs.
 
 Verdicts against the real contact: **rolled** when a corner of the sole lifts more
 than :data:`LIFT_TOL` above the lowest one (the sole rotates about an edge: what
@@ -26,21 +34,26 @@ the controller's ZMP.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from pathlib import Path
+from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SOLE_HALF_HEIGHT, ContactSettings
-from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.errors import ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
 from zmpguard.runtime.running.simulate import RECOVERY_TOL
-from zmpguard.runtime.setup.scenario_spatial import SpatialPush
+from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import pack_spatial_params
 
-__all__ = ["to_mjcf_spatial", "validate_spatial", "SpatialMujocoRun", "TIP_DEG", "LIFT_TOL", "MODEL_RTOL"]
+__all__ = ["to_mjcf_spatial", "validate_spatial", "validate_spatial_run", "SpatialMujocoRun", "SpatialValidation",
+           "load_spatial_mujoco", "is_spatial_mujoco_npz", "spatial_validation", "TIP_DEG", "LIFT_TOL", "MODEL_RTOL"]
+
+log = logging.getLogger(__name__)
 
 #: sole tilt (deg) beyond which the robot falls over an edge: tipped
 TIP_DEG = 5.0
@@ -132,9 +145,16 @@ def to_mjcf_spatial(description: Mapping[str, Any], contact: ContactSettings = C
 
 @dataclass
 class SpatialMujocoRun:
-    """One MuJoCo run: ``t`` (N + 1), ``q`` (N + 1, n), ``tilt_deg`` (N + 1, the sole's
-    tilt from the floor), ``cop`` (N, 2; sole frame, NaN unloaded), ``zmp`` (N, 2, the
-    controller's), ``fz`` (N, the sole's normal force), ``summary``."""
+    """One MuJoCo run of a 3-D robot: ``t`` (N + 1), ``q`` (N + 1, n), ``tilt_deg`` (N + 1,
+    the sole's tilt from the floor), ``lift`` (N + 1, m: the highest sole corner above the
+    lowest), ``cop`` (N, 2; sole frame, NaN unloaded), ``zmp`` (N, 2, the controller's),
+    ``fz`` (N, the sole's normal force), ``points`` (N + 1, 3, P: the build's points, world
+    frame, every 10 ms, NaN between), ``summary``. ``support_polygon``, ``margin``, ``law``,
+    ``pushes``, ``robot``, ``point_names`` and ``segments`` describe it for figures and reports."""
+
+    #: the model kind (:mod:`zmpguard.runtime.kinds`) and the engine
+    kind: ClassVar[str] = "spatial"
+    engine: ClassVar[str] = "mujoco"
 
     t: np.ndarray
     q: np.ndarray
@@ -144,31 +164,124 @@ class SpatialMujocoRun:
     fz: np.ndarray
     model_check: dict[str, float]
     summary: dict[str, Any] = field(default_factory=dict)
+    lift: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 0)))
+    support_polygon: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    margin: float = 0.0
+    law: str = ""
+    pushes: list = field(default_factory=list)
+    robot: str = ""
+    joint_names: list[str] = field(default_factory=list)
+    point_names: list[str] = field(default_factory=list)
+    segments: list[list[int]] = field(default_factory=list)
+    scenario_name: str = ""
+
+    @property
+    def admissible(self) -> np.ndarray:
+        """The polygon shrunk by the controller's margin (its vertices, counter-clockwise)."""
+        from zmpguard.runtime.spatial import polygon_edges
+
+        E, d = polygon_edges(self.support_polygon, self.margin)
+        return np.array([np.linalg.solve(np.array([E[i - 1], E[i]]), [d[i - 1], d[i]]) for i in range(len(d))])
+
+    @property
+    def stem(self) -> str:
+        """The name of the run's file: ``<scenario>_mujoco_<law>``."""
+        return f"{self.scenario_name or self.robot}_mujoco_{self.law}"
+
+    def save(self, out_dir: Any, stem: str | None = None) -> Path:
+        """Write ``<stem>.npz`` (atomic): the arrays, the summary and what a figure, an
+        animation or a report needs without the build (:func:`load_spatial_mujoco`)."""
+        import json
+
+        from zmpguard.runtime.files import atomic_write
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"{stem or self.stem}.npz"
+        idx = np.flatnonzero(np.isfinite(self.points[:, 0, 0])) if self.points.size else np.zeros(0, int)
+        arrays = {"engine": np.array("mujoco"), "t": self.t, "q": self.q, "tilt_deg": self.tilt_deg, "lift": self.lift,
+                  "cop": self.cop, "zmp": self.zmp, "fz": self.fz, "support_polygon": self.support_polygon,
+                  "joint_names": np.array(self.joint_names),
+                  "points_idx": idx, "points_at": self.points[idx], "point_names": np.array(self.point_names),
+                  "segments": np.asarray(self.segments, dtype=np.int64).reshape(-1, 2),
+                  "summary_json": np.array(json.dumps(self.summary)),
+                  "meta_json": np.array(json.dumps({"margin": self.margin, "law": self.law, "robot": self.robot,
+                                                    "scenario": self.scenario_name,
+                                                    "model_check": self.model_check,
+                                                    "pushes": [p.to_dict() for p in self.pushes]}))}
+        atomic_write(path, lambda f: np.savez_compressed(f, **arrays), binary=True)
+        return path
 
 
-def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes: Sequence[SpatialPush] = (),
-                     *, law: str = "nearest", dt: float = 1e-3, omega: float = 7.0, margin: float = 0.005,
-                     enabled: Sequence[str] = ("contact", "friction"), f_min: float = 10.0, mu: float = 0.8,
-                     mu_yaw: float = 0.05, contact: ContactSettings = ContactSettings(),
-                     switching: str = "predictive", params: ControllerParams | None = None) -> SpatialMujocoRun:
-    """Run the build's controller on MuJoCo with the sole free (see the module doc).
-    ``params`` overrides the controller settings built from the keywords."""
-    from zmpguard.runtime.contact.validate import require_mujoco
+def is_spatial_mujoco_npz(files: Any) -> bool:
+    """Whether the keys of a saved ``.npz`` are those of :meth:`SpatialMujocoRun.save`."""
+    return {"engine", "support_polygon", "cop", "lift", "meta_json"} <= set(files)
 
-    mj = require_mujoco()
-    if build.manifest.get("model") != "spatial":
-        raise SimulationError(f"{build.robot} is not a spatial build; use zmpguard.runtime.validate")
-    m = mj.MjModel.from_xml_string(to_mjcf_spatial(build.description, contact))
-    d = mj.MjData(m)
+
+def load_spatial_mujoco(path: Any) -> SpatialMujocoRun:
+    """A MuJoCo run of a 3-D robot saved by :meth:`SpatialMujocoRun.save`.
+
+    Raises:
+        SimulationError: not such a file (one line, with what to give instead).
+    """
+    import json
+
+    from zmpguard.runtime.running.simulate import read_run_file
+
+    d = read_run_file(path, set(), "validate", "")
+    if not is_spatial_mujoco_npz(d):
+        raise SimulationError(f"{path} is not a saved 3-D MuJoCo run; give a .npz written by zmpguard validate "
+                              "ROBOT3D --out")
+    meta = json.loads(str(d["meta_json"]))
+    names = [str(x) for x in d["point_names"]]
+    pts = np.full((len(d["t"]), 3, len(names)), np.nan)
+    if len(names):
+        pts[np.asarray(d["points_idx"], int)] = d["points_at"]
+    return SpatialMujocoRun(
+        t=d["t"], q=d["q"], tilt_deg=d["tilt_deg"], cop=d["cop"], zmp=d["zmp"], fz=d["fz"],
+        model_check=dict(meta.get("model_check", {})), summary=json.loads(str(d["summary_json"])), lift=d["lift"],
+        points=pts, support_polygon=d["support_polygon"], margin=float(meta.get("margin", 0.0)),
+        law=str(meta.get("law", "")), robot=str(meta.get("robot", "")), point_names=names,
+        joint_names=[str(x) for x in d["joint_names"]] if "joint_names" in d else [],
+        segments=[list(map(int, s)) for s in d["segments"]], scenario_name=str(meta.get("scenario", "")),
+        pushes=[SpatialPush(float(p["t"]), str(p["point"]), tuple(float(v) for v in p["impulse"]),
+                            float(p.get("duration", 0.0))) for p in meta.get("pushes", [])])
+
+
+@dataclass
+class SpatialValidation:
+    """Both MuJoCo runs of a 3-D scenario (the corrective law and ``off``): ``runs`` law -> run.
+    ``summary`` is law -> the run's summary (the layout of ``<scenario>_validate.json``)."""
+
+    kind: ClassVar[str] = "spatial"
+
+    scenario: SpatialScenario
+    runs: dict[str, SpatialMujocoRun]
+
+    @property
+    def summary(self) -> dict[str, dict[str, Any]]:
+        return {law: r.summary for law, r in self.runs.items()}
+
+    def save(self, out_dir: Any) -> dict[str, Path]:
+        """Write ``<scenario>_validate.json`` (the summaries) and each run's
+        ``<scenario>_mujoco_<law>.npz``; returns key -> path."""
+        import json
+
+        from zmpguard.runtime.files import atomic_write_text
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = {law: r.save(out) for law, r in self.runs.items()}
+        paths["summary"] = out / f"{self.scenario.name}_validate.json"
+        atomic_write_text(paths["summary"], json.dumps(self.summary, indent=1) + "\n")
+        return paths
+
+
+def _check_model(mj: Any, m: Any, d: Any, build: Any, qa: np.ndarray, va: np.ndarray, qr: np.ndarray) -> dict[str, float]:
+    """MuJoCo's joint-space inertia and gravity torques against the build's at the posture, zero
+    and three postures near it, sole fixed; :class:`ModelMismatchError` beyond :data:`MODEL_RTOL`."""
     n = build.n
-    names = list(build.joint_names)
-    qa = np.array([m.joint(j).qposadr[0] for j in names])
-    va = np.array([m.joint(j).dofadr[0] for j in names])
-    sole = m.geom(SOLE_GEOM).id
-    floor = m.geom(FLOOR_GEOM).id
-    root_id = m.body(str(build.description["links"][0]["name"])).id
-    qr = np.asarray(q_ref, dtype=float).ravel()
-    # the model check: MuJoCo's joint-space inertia and gravity torques at the posture, sole fixed
     inv = build.function("inverse_dynamics")
     Mf = build.function("mass_matrix")
     worst = {"mass_matrix": 0.0, "gravity": 0.0}
@@ -186,19 +299,43 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
                                    / (1 + float(np.abs(Mb).max())))
         gb = np.asarray(inv(q, np.zeros(n), np.zeros(n)), float).ravel()
         worst["gravity"] = max(worst["gravity"], float(np.abs(d.qfrc_bias[va] - gb).max()) / (1 + float(np.abs(gb).max())))
-    if max(worst.values()) > MODEL_RTOL:
-        raise SimulationError(f"the MuJoCo model differs from the build: {worst} (tolerance {MODEL_RTOL:g})")
-    if params is None:
-        KP, KD, KA = triple_pole_gains(omega, n)
-        params = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=dt, law=law,
-                                  switching=switching, enabled=tuple(enabled), f_min=f_min, mu=mu)
-    cp = params
-    p = np.ascontiguousarray(pack_spatial_params(cp, build.manifest["support_polygon"], margin, mu_yaw,
-                                                 build.param_layout))
+    bad = {k: v for k, v in worst.items() if v > MODEL_RTOL}
+    if bad:
+        k, v = max(bad.items(), key=lambda kv: kv[1])
+        raise ModelMismatchError(k, f"MuJoCo and the build differ by {v:.3g} (relative, tolerance {MODEL_RTOL:g})")
+    return worst
+
+
+def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: ContactSettings = ContactSettings(),
+                         p: np.ndarray | None = None, progress: Any = None, chunk: int = 500) -> SpatialMujocoRun:
+    """Run ``scenario`` (loaded for ``build``) with the build's controller on MuJoCo with the
+    sole free (see the module doc); ``p`` overrides the scenario's packed parameters."""
+    from zmpguard.runtime.contact.validate import control_substeps, require_mujoco
+    from zmpguard.runtime.running.simulate import check_run
+
+    mj = require_mujoco()
+    check_run(build, scenario)
+    m = mj.MjModel.from_xml_string(to_mjcf_spatial(build.description, contact))
+    d = mj.MjData(m)
+    n = build.n
+    names = list(build.joint_names)
+    for j in names:
+        if mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, j) < 0:
+            raise ModelMismatchError(f"joint {j!r}", "missing from the MuJoCo model")
+    qa = np.array([m.joint(j).qposadr[0] for j in names])
+    va = np.array([m.joint(j).dofadr[0] for j in names])
+    sole = m.geom(SOLE_GEOM).id
+    floor = m.geom(FLOOR_GEOM).id
+    root_id = m.body(str(build.description["links"][0]["name"])).id
+    qr = scenario.start
+    dt = float(scenario.dt)
+    worst = _check_model(mj, m, d, build, qa, va, qr)
+    p = np.ascontiguousarray(scenario.params(build) if p is None else p)
     des = np.ascontiguousarray(np.concatenate([qr, np.zeros(3 * n)]))
     K = np.asarray([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
     h = float(m.opt.timestep)
-    S = int(round(dt / h))
+    S = control_substeps(dt, h)
+    inv = build.function("inverse_dynamics")
     tau = np.asarray(inv(qr, np.zeros(n), np.zeros(n)), float).ravel()
     # settle: joints held at the posture with their gravity torques
     mj.mj_resetData(m, d)
@@ -212,7 +349,7 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
     d.qvel[:] = 0.0
     mj.mj_forward(m, d)
     ctrl = build.function("controller")
-    N = int(round(duration / dt))
+    N = scenario.n_steps
     t = np.arange(N + 1) * dt
     Q = np.full((N + 1, n), np.nan)
     TILT = np.full(N + 1, np.nan)
@@ -221,23 +358,45 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
     FZ = np.full(N, np.nan)
     lay = build.log_layout
     off = dict(zip([nm for nm, _ in lay], np.cumsum([0] + [s for _, s in lay])[:-1]))
-    push_at = {int(round(ps.t / dt)): ps for ps in pushes}
+    # force windows: (first step, steps, point, force N); an impulse is one control step of I / dt
+    pulses = []
+    for ps in scenario.pushes:
+        k0, mm = ps.steps(dt)
+        pulses.append((k0, mm, ps.point, np.asarray(ps.impulse, float) / (mm * dt)))
     body_of = {}
     for lk in build.description["links"]:
         for pn, loc in (lk.get("points") or {}).items():
             body_of[pn] = (m.body(str(lk["name"])).id, np.asarray(loc, float))
+    for lk in build.description["links"][1:]:
+        body_of.setdefault(f"joint:{lk['joint']['name']}", (m.body(str(lk["name"])).id, np.zeros(3)))
+    pnames = list(build.point_names)
+    stride = max(1, int(round(0.01 / dt)))
+    PTS = np.full((N + 1, 3, len(pnames)), np.nan)
+
+    def sample_points(row: int) -> None:
+        for c, pn in enumerate(pnames):
+            if pn in body_of:
+                bid, loc = body_of[pn]
+                PTS[row, :, c] = d.xpos[bid] + d.xmat[bid].reshape(3, 3) @ loc
+            elif pn == str(build.description["links"][0]["name"]):
+                PTS[row, :, c] = d.xpos[root_id]
+
     f6 = np.zeros(6)
     Vs = np.asarray(build.manifest["support_polygon"], float)
     corners = np.array([[x, y, 0.0] for x, y in Vs])  # the sole box's bottom corners, sole frame
     LIFT = np.full(N + 1, np.nan)
+    bad_warn = int(mj.mjtWarning.mjWARN_BADQACC)
     t0 = time.perf_counter()
     K_end = N
+    diverged_at = None
     for k in range(N):
         Q[k] = d.qpos[qa]
         Rs = d.xmat[root_id].reshape(3, 3)
         TILT[k] = math.degrees(math.acos(max(-1.0, min(1.0, Rs[2, 2]))))
         cz = (corners @ Rs.T)[:, 2]
         LIFT[k] = float(cz.max() - cz.min())
+        if k % stride == 0:
+            sample_points(k)
         xp = np.concatenate([d.qpos[qa], d.qvel[va], tau])
         v, _u, lg = (np.asarray(x, float).ravel() for x in ctrl(xp, des, p))
         ZMP[k] = lg[off["zmp"]:off["zmp"] + 2]
@@ -258,42 +417,107 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
         FZ[k] = fz
         if fz > 1e-9:
             COP[k] = (-my / fz, mx / fz)
-        ps = push_at.get(k)
+        active = [(pt, F) for (k0, mm, pt, F) in pulses if k0 <= k < k0 + mm]
         for j in range(S):
             e = np.exp(-K * h)
             tau = e * tau + (1.0 - e) / K * v
             d.qfrc_applied[:] = 0.0
             d.qfrc_applied[va] = tau
-            if ps is not None:
-                bid, loc = body_of[ps.point]
+            for pt, F in active:
+                bid, loc = body_of[pt]
                 w = d.xpos[bid] + d.xmat[bid].reshape(3, 3) @ loc
-                mj.mj_applyFT(m, d, np.asarray(ps.impulse, float) / dt, np.zeros(3), w, bid, d.qfrc_applied)
+                mj.mj_applyFT(m, d, F, np.zeros(3), w, bid, d.qfrc_applied)
             mj.mj_step(m, d)
-        if not np.all(np.isfinite(d.qpos)):
+        if d.warning[bad_warn].number > 0 or not np.all(np.isfinite(d.qpos)):
+            # MuJoCo resets the state of a bad step: keep the run up to the last good sample
+            diverged_at = float(t[k + 1])
             K_end = k
+            log.warning("MuJoCo became unstable at t = %.4f s; the run stops there", diverged_at)
             break
         if math.degrees(math.acos(max(-1.0, min(1.0, d.xmat[root_id].reshape(3, 3)[2, 2])))) > 45.0:
             K_end = k + 1  # fallen: stop
             break
-    Q[K_end] = d.qpos[qa]
-    TILT[K_end] = math.degrees(math.acos(max(-1.0, min(1.0, d.xmat[root_id].reshape(3, 3)[2, 2]))))
-    cz = (corners @ d.xmat[root_id].reshape(3, 3).T)[:, 2]
-    LIFT[K_end] = float(cz.max() - cz.min())
-    t, Q, TILT, LIFT = t[:K_end + 1], Q[:K_end + 1], TILT[:K_end + 1], LIFT[:K_end + 1]
+        if progress is not None and (k + 1) % chunk == 0:
+            progress(k + 1, N)
+    if diverged_at is None:
+        Q[K_end] = d.qpos[qa]
+        TILT[K_end] = math.degrees(math.acos(max(-1.0, min(1.0, d.xmat[root_id].reshape(3, 3)[2, 2]))))
+        cz = (corners @ d.xmat[root_id].reshape(3, 3).T)[:, 2]
+        LIFT[K_end] = float(cz.max() - cz.min())
+        sample_points(K_end)
+    if progress is not None:
+        progress(N, N)
+    t, Q, TILT, LIFT, PTS = t[:K_end + 1], Q[:K_end + 1], TILT[:K_end + 1], LIFT[:K_end + 1], PTS[:K_end + 1]
     COP, ZMP, FZ = COP[:K_end], ZMP[:K_end], FZ[:K_end]
     tipped = bool(np.nanmax(TILT) > TIP_DEG)
     rolled = bool(np.nanmax(LIFT) > LIFT_TOL)
     err = float(np.abs(Q[-1] - qr).max())
+    pushes = list(scenario.pushes)
     quiet = np.isfinite(COP).all(axis=1) & (t[:-1] < (min(ps.t for ps in pushes) if pushes else t[-1] + 1))
-    run = SpatialMujocoRun(t=t, q=Q, tilt_deg=TILT, cop=COP, zmp=ZMP, fz=FZ, model_check=worst)
+    law = str(scenario.law)
+    run = SpatialMujocoRun(t=t, q=Q, tilt_deg=TILT, cop=COP, zmp=ZMP, fz=FZ, model_check=worst, lift=LIFT,
+                           points=PTS, support_polygon=Vs, margin=float(scenario.margin), law=law, pushes=pushes,
+                           robot=build.robot, joint_names=names, point_names=pnames,
+                           segments=[list(sg) for sg in build.segments],
+                           scenario_name=scenario.name)
     run.summary = {
-        "robot": build.robot, "law": str(cp.law), "engine": "mujoco", "tipped": tipped,
+        "robot": build.robot, "law": law, "engine": "mujoco", "tipped": tipped,
         "tip_at": float(t[int(np.argmax(TILT > TIP_DEG))]) if tipped else None,
         "rolled": rolled, "rolled_at": float(t[int(np.argmax(LIFT > LIFT_TOL))]) if rolled else None,
         "max_lift_mm": float(np.nanmax(LIFT) * 1e3),
-        "max_tilt_deg": float(np.nanmax(TILT)), "recovered": (not rolled) and err < RECOVERY_TOL,
+        "max_tilt_deg": float(np.nanmax(TILT)),
+        "recovered": (not rolled) and err < RECOVERY_TOL and diverged_at is None,
         "final_posture_error": err, "model_check": worst,
         "cop_vs_zmp_before_push_mm": float(np.abs(COP[quiet] - ZMP[quiet]).max() * 1e3) if quiet.any() else None,
         "wall_s": time.perf_counter() - t0, "steps": int(K_end),
+        # present when MuJoCo became unstable (the run stops there and is not recovered)
+        **({"diverged_at": diverged_at} if diverged_at is not None else {}),
     }
     return run
+
+
+def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes: Sequence[SpatialPush] = (),
+                     *, law: str = "nearest", dt: float = 1e-3, omega: float = 7.0, margin: float = 0.005,
+                     enabled: Sequence[str] = ("contact", "friction"), f_min: float = 10.0, mu: float = 0.8,
+                     mu_yaw: float = 0.05, contact: ContactSettings = ContactSettings(),
+                     switching: str = "predictive", params: ControllerParams | None = None) -> SpatialMujocoRun:
+    """Run the build's controller on MuJoCo with the sole free (see the module doc): the keyword
+    form of :func:`validate_spatial_run`. ``params`` overrides the controller settings built
+    from the keywords."""
+    if build.manifest.get("model") != "spatial":
+        raise SimulationError(f"{build.robot} is not a spatial build; use zmpguard.runtime.validate")
+    n = build.n
+    if params is None:
+        KP, KD, KA = triple_pole_gains(omega, n)
+        params = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=dt, law=law,
+                                  switching=switching, enabled=tuple(enabled), f_min=f_min, mu=mu)
+    p = pack_spatial_params(params, build.manifest["support_polygon"], margin, mu_yaw, build.param_layout)
+    joints = tuple(build.joint_names)
+    qr = np.asarray(q_ref, dtype=float).ravel()
+    sc = SpatialScenario(name="scenario", robot=build.robot, posture=dict(zip(joints, (float(x) for x in qr))),
+                         duration=float(duration), dt=float(dt), pushes=tuple(pushes), law=str(params.law),
+                         switching=switching, omega=omega, margin=float(margin), enabled=tuple(enabled), f_min=f_min,
+                         mu=mu, mu_yaw=mu_yaw, joint_names=joints)
+    return validate_spatial_run(build, sc, contact, p=p)
+
+
+def spatial_validation(build: Any, scenario: SpatialScenario, contact: ContactSettings | None = None,
+                              margin: float = 0.0, progress: Any = None) -> SpatialValidation:
+    """``scenario`` on MuJoCo under its corrective law and with invariance control off
+    (:func:`zmpguard.runtime.contact.validate.validate` with a 3-D scenario). ``margin`` (m),
+    when not 0, replaces the scenario's ``constraints.margin``."""
+    import dataclasses
+
+    if margin:
+        scenario = dataclasses.replace(scenario, margin=float(margin))
+        try:
+            scenario.params(build)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc}; choose a smaller --margin", "margin") from None
+    law = scenario.corrective_law
+    runs = {}
+    N = scenario.n_steps
+    for i, lw in enumerate((law, "off")):
+        prog = None if progress is None else (lambda k, _n, o=i * N: progress(o + k, 2 * N))
+        runs[lw] = validate_spatial_run(build, scenario.with_law(lw), contact or ContactSettings(), progress=prog)
+    return SpatialValidation(scenario, runs)

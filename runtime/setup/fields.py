@@ -152,8 +152,10 @@ def read_scenario(source: Any, kind: str | None, robot: str = "") -> tuple[Mappi
     def text(name: str) -> str:
         return bundled_text("zmpguard.runtime", BUNDLED_FOLDERS[_bundled_kind(name) or PLANAR], name)
 
+    missing = (": no 3-D scenario of that name and no such file" if kind == SPATIAL
+               else " is neither a scenario file nor a bundled scenario")
     data, where = inputs.load_yaml_source(source, "scenario", ScenarioError, bundled=names, bundled_text=text,
-                                          not_found=" is neither a scenario file nor a bundled scenario")
+                                          not_found=missing)
     if kind is not None:
         have = kind_of(data) if not isinstance(data.get("model"), str) or data["model"] in (PLANAR, SPATIAL) \
             else kind

@@ -187,15 +187,23 @@ def spatial_comparison(build: Any, scenario: Any, out_dir: str | Path | None = N
 
 
 def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: Any) -> Any:
-    """The 3-D scenario ``name`` on MuJoCo with the sole free
-    (:func:`zmpguard.runtime.validate_spatial.validate_spatial`)."""
-    from zmpguard.runtime.contact.validate_spatial import validate_spatial
+    """The 3-D scenario ``name`` on MuJoCo with the sole free under one law (default: the
+    scenario's), :func:`zmpguard.runtime.contact.validate_spatial.validate_spatial_run`; ``kw``
+    replaces the scenario's settings, ``params`` the controller settings packed from them,
+    ``contact`` the MuJoCo settings."""
+    import dataclasses
+
+    from zmpguard.runtime.contact.mjcf import ContactSettings
+    from zmpguard.runtime.contact.validate_spatial import validate_spatial_run
+    from zmpguard.runtime.spatial import pack_spatial_params
 
     sc = as_spatial_scenario(name, build)
     if law is not None:
         sc = sc.with_law(law)
-    args = {**sc.run_kwargs(build.joint_names), **kw}
-    if set(kw) - {"params", "contact"}:
-        args.pop("params")
-    return validate_spatial(build, sc.q_ref(build.joint_names), sc.duration, list(sc.pushes), **args)
-
+    params = kw.pop("params", None)
+    contact = kw.pop("contact", None) or ContactSettings()
+    if kw:
+        sc = dataclasses.replace(sc, **kw)
+    p = None if params is None else pack_spatial_params(params, build.manifest["support_polygon"], sc.margin,
+                                                        sc.mu_yaw, build.param_layout)
+    return validate_spatial_run(build, sc, contact, p=p)

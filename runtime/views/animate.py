@@ -397,6 +397,8 @@ def _top_view(runs: Sequence[Any], times: np.ndarray, H: int, dpi: float) -> tup
         label = str(getattr(r, "law", "") or "")
         title = ("without invariance control" if label == "off" else f"with invariance control ({label})"
                  if label else "3-D run")
+        if getattr(r, "engine", "") == "mujoco":
+            title = f"MuJoCo, {title}"
         panels.append(_TopPanel(fig, [left, 0.1, 0.84 * panel_w / W, 0.76], r, times, title, lim))
     legend = [Line2D([], [], ls="", marker="o", mfc=_ZMP_NOMINAL, mec="k", label="ZMP"),
               Line2D([], [], ls="", marker="o", mfc=_ZMP_ACTIVE, mec="k", label="ZMP on an edge"),

@@ -205,14 +205,14 @@ def save_figures(res: SimulationResult, segments: Sequence[Sequence[int]], out_d
     given, drawn grey beside it) as ``<stem>_<figure>.png``; returns figure name -> path.
 
     A 3-D run gets its own figures (:func:`~zmpguard.runtime.views.spatial_plots.save_spatial_figures`:
-    the top view, the ZMP over time, the snapshots; ``segments`` and ``reference`` unused)."""
+    the top view, the ZMP over time (``reference`` beside it), the snapshots; ``segments`` unused)."""
     from zmpguard.runtime.files import write_pngs
     from zmpguard.runtime.kinds import SPATIAL, kind_of
 
     if kind_of(res) == SPATIAL:
         from zmpguard.runtime.views.spatial_plots import save_spatial_figures
 
-        return save_spatial_figures(res, out_dir, stem)
+        return save_spatial_figures(res, out_dir, stem, reference=reference)
 
     for r in (res, reference):
         if r is not None and len(r.zmp) == 0:

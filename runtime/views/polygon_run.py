@@ -19,11 +19,12 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.errors import KindError, SimulationError
+from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.running.simulate import ZMP_TOL
 
 __all__ = ["PolygonRun", "is_top_view", "polygon_tip", "outside", "load_polygon_run", "is_polygon_npz"]
@@ -32,6 +33,9 @@ __all__ = ["PolygonRun", "is_top_view", "polygon_tip", "outside", "load_polygon_
 @dataclass
 class PolygonRun:
     """A saved 3-D run, as much of it as a top view needs (see the module docstring)."""
+
+    #: the model kind (:mod:`zmpguard.runtime.kinds`)
+    kind: ClassVar[str] = SPATIAL
 
     t: np.ndarray
     zmp: np.ndarray
@@ -44,9 +48,11 @@ class PolygonRun:
 
 
 def is_top_view(res: Any) -> bool:
-    """Whether ``res`` is a 3-D run: a (N, 2) ZMP and a (V, 2) support polygon."""
-    z, V = getattr(res, "zmp", None), getattr(res, "support_polygon", None)
-    return z is not None and V is not None and np.ndim(z) == 2 and np.shape(z)[1] == 2 and np.ndim(V) == 2
+    """Whether ``res`` is drawn from above: a 3-D run (:func:`zmpguard.runtime.kinds.kind_of`)."""
+    try:
+        return kind_of(res) == SPATIAL
+    except KindError:
+        return False
 
 
 def outside(zmp: np.ndarray, polygon: np.ndarray) -> np.ndarray:
@@ -62,9 +68,14 @@ def outside(zmp: np.ndarray, polygon: np.ndarray) -> np.ndarray:
 
 
 def polygon_tip(res: Any) -> tuple[float, str] | None:
-    """``(t, why)`` from when the real foot of 3-D run ``res`` would tip, or None."""
+    """``(t, why)`` from when the real foot of 3-D run ``res`` would tip, or None. A MuJoCo run
+    (``engine`` mujoco) is judged by its validation: when the sole first rolled about an edge."""
     V = np.asarray(res.support_polygon, float)
     s = getattr(res, "summary", None) or {}
+    if getattr(res, "engine", "") == "mujoco":
+        if s.get("rolled_at") is None:
+            return None
+        return float(s["rolled_at"]), "the sole rolled about an edge (MuJoCo, a corner lifted)"
     if "tip_at" in s and s.get("support_polygon") is not None and np.shape(s["support_polygon"]) == V.shape \
             and np.allclose(np.asarray(s["support_polygon"], float), V, atol=1e-12, rtol=0):
         if s["tip_at"] is None:

@@ -541,10 +541,11 @@ def render_report(
     """
     if not runs:
         raise AnimationError("no results to report", fix="give at least one .npz written by zmpguard simulate --out")
-    from zmpguard.runtime.views.polygon_run import is_top_view
+    from zmpguard.runtime.kinds import SPATIAL, kind_of
 
-    if any(is_top_view(r) for r in runs):
-        if not all(is_top_view(r) for r in runs):
+    kinds = {kind_of(r) for r in runs}
+    if SPATIAL in kinds:
+        if len(kinds) > 1:
             raise AnimationError("a report shows either 3-D runs (a ZMP in a support polygon) or planar ones",
                                  fix="write one report per kind")
         from zmpguard.runtime.views.report_spatial import render_spatial_report

@@ -1,7 +1,12 @@
 """The one-file HTML report of 3-D runs (a ZMP in a support polygon), side by side.
 
 The same page as :mod:`zmpguard.runtime.report` (inline figures and animation,
-the same style, script and Content-Security-Policy), with the 3-D content:
+the same style, script and Content-Security-Policy), with the 3-D content. Runs on
+zmpguard's own plant (:class:`~zmpguard.runtime.running.simulate_spatial.SpatialResult`) and
+on MuJoCo with the sole free (:class:`~zmpguard.runtime.contact.validate_spatial.SpatialMujocoRun`,
+``zmpguard validate ROBOT3D --report``) may share a report; a MuJoCo run's verdict is its
+validation's (the sole rolled when a corner lifted more than ``LIFT_TOL``, tipped past
+``TIP_DEG``), measured on real contact and never decided again here:
 
 * the verdict of each run, **judged again here against the real support polygon**
   from the run's own arrays (:func:`zmpguard.runtime.simulate_spatial.summarize_spatial`:
@@ -35,7 +40,7 @@ from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.running.simulate_spatial import SpatialResult, edge_names, load_spatial_result, summarize_spatial
 from zmpguard.runtime.views.report import escape, fmt_value, page, png_data_uri
 
-__all__ = ["render_spatial_report", "load_run", "spatial_verdict", "SPATIAL_ROWS"]
+__all__ = ["render_spatial_report", "spatial_verdict", "SPATIAL_ROWS", "SPATIAL_MUJOCO_ROWS"]
 
 #: summary rows of a 3-D run: (key, label, unit, scale)
 SPATIAL_ROWS = (
@@ -55,30 +60,60 @@ SPATIAL_ROWS = (
     ("diverged", "diverged", "", 1.0),
     ("n_steps", "steps", "", 1.0),
 )
+#: summary rows of a 3-D MuJoCo run (the sole free on real contact): (key, label, unit, scale)
+SPATIAL_MUJOCO_ROWS = (
+    ("recovered", "recovered (MuJoCo, sole free)", "", 1.0),
+    ("law", "corrective law", "", 1.0),
+    ("rolled", "sole rolls (a corner lifts)", "", 1.0),
+    ("rolled_at", "rolls at", "s", 1.0),
+    ("max_lift_mm", "largest corner lift", "mm", 1.0),
+    ("tipped", "sole tips (tilt past the limit)", "", 1.0),
+    ("max_tilt_deg", "largest sole tilt", "deg", 1.0),
+    ("cop_vs_zmp_before_push_mm", "|CoP - ZMP| before the push", "mm", 1.0),
+    ("final_posture_error", "final posture error", "rad", 1.0),
+    ("diverged_at", "MuJoCo unstable at", "s", 1.0),
+    ("steps", "steps", "", 1.0),
+)
 
 
-def load_run(path: "str | Path") -> Any:
-    """A saved run for the report: a full 3-D run when the file is one
-    (:func:`~zmpguard.runtime.simulate_spatial.load_spatial_result`), else what
-    :func:`~zmpguard.runtime.runinfo.load_any` reads."""
-    from zmpguard.runtime.running.simulate_spatial import is_spatial_npz
-    from zmpguard.runtime.views.runinfo import load_any
-
-    try:
-        with np.load(Path(path), allow_pickle=False) as z:
-            files = set(z.files)
-    except (OSError, ValueError):
-        return load_any(path)  # its one-line error
-    return load_spatial_result(path) if is_spatial_npz(files) else load_any(path)
+def _mujoco(r: Any) -> bool:
+    return getattr(r, "engine", "") == "mujoco"
 
 
-def _title(r: SpatialResult) -> str:
-    return f"with invariance control ({r.law})" if r.law != "off" else "without invariance control"
+def _title(r: Any) -> str:
+    what = f"with invariance control ({r.law})" if r.law != "off" else "without invariance control"
+    return f"MuJoCo, {what}" if _mujoco(r) else what
+
+
+def _mujoco_verdict(r: Any) -> tuple[str, list[str], dict[str, Any]]:
+    """A MuJoCo run's verdict, as its validation measured it on real contact."""
+    s = dict(r.summary or {})
+    reasons = []
+    if s.get("diverged_at") is not None:
+        reasons.append(f"MuJoCo became unstable at t = {s['diverged_at']:.3f} s; the run stops there")
+    if s.get("rolled"):
+        word = "tipped" if s.get("tipped") else "rolled"
+        reasons.append(f"a sole corner lifted {s['max_lift_mm']:.2f} mm (the sole rolled about an edge) from t = "
+                       f"{s['rolled_at']:.3f} s")
+        if s.get("tipped"):
+            reasons.append(f"the sole tilted {s['max_tilt_deg']:.1f} deg (past the fall limit) at t = {s['tip_at']:.3f} s")
+    else:
+        word = "recovered" if s.get("recovered") else "not recovered"
+        reasons.append(f"the sole stayed flat on the floor (corners within {s.get('max_lift_mm', 0.0):.2f} mm)")
+    if s.get("final_posture_error") is not None:
+        reasons.append(f"the final posture error is {s['final_posture_error']:.2g} rad")
+    if s.get("cop_vs_zmp_before_push_mm") is not None:
+        reasons.append(f"before the push the measured CoP was within {s['cop_vs_zmp_before_push_mm']:.2g} mm of the "
+                       "controller's ZMP")
+    return word, reasons, s
 
 
 def spatial_verdict(r: SpatialResult) -> tuple[str, list[str], dict[str, Any]]:
     """``(word, reasons, summary)``: the run judged against its real support polygon
-    from its arrays (the summary saved with it is not trusted for the verdict)."""
+    from its arrays (the summary saved with it is not trusted for the verdict); a MuJoCo run
+    by its validation."""
+    if _mujoco(r):
+        return _mujoco_verdict(r)
     s = summarize_spatial(r, diverged=bool((r.summary or {}).get("diverged", False)))
     s = {**(r.summary or {}), **s}
     out = s["zmp_max_outside_support"]
@@ -109,9 +144,7 @@ def spatial_verdict(r: SpatialResult) -> tuple[str, list[str], dict[str, Any]]:
     return word, reasons, s
 
 
-def _figures(runs: Sequence[SpatialResult]) -> list[tuple[str, str, str]]:
-    import matplotlib.pyplot as plt
-
+def _figures(runs: Sequence[Any]) -> list[tuple[str, str, str]]:
     from zmpguard.runtime.views.spatial_plots import plot_snapshots_3d, plot_zmp_time, plot_zmp_top
 
     labels = [_title(r) for r in runs]
@@ -122,6 +155,13 @@ def _figures(runs: Sequence[SpatialResult]) -> list[tuple[str, str, str]]:
         ("edge", "The ZMP's distance outside the support polygon over time, max over the edges of e_i^T p - d_i "
                  "(mm; <= 0 inside, the margin dashed).", lambda: plot_zmp_time(list(runs), labels)),
     ]
+    mj = [r for r in runs if _mujoco(r)]
+    if mj:
+        from zmpguard.runtime.views.validate_plots import plot_sole_lift
+
+        specs.append(("lift", "MuJoCo, the sole free: the highest sole corner above the lowest (mm; the run rolls "
+                              "past the dashed limit) and the sole's tilt (deg).",
+                      lambda: plot_sole_lift(mj, [_title(r) for r in mj])))
     for k, r in enumerate(runs):
         if r.segments and np.isfinite(r.points[:, 0, 0]).any():
             T = float(r.t[-1])
@@ -130,18 +170,16 @@ def _figures(runs: Sequence[SpatialResult]) -> list[tuple[str, str, str]]:
                                            + ", ".join(f"{t:g}" for t in times) + " s from two views; the polygon "
                                            "on the ground, the ZMP red.",
                           lambda r=r, times=times: plot_snapshots_3d(r, times, views=((12, -60), (0, 0)))))
-    out = []
-    for key, caption, make in specs:
-        fig = make()
-        out.append((key, caption, png_data_uri(fig)))
-        plt.close(fig)
-    return out
+    return [(key, caption, png_data_uri(make())) for key, caption, make in specs]
 
 
-def _summary_table(rows: Sequence[dict[str, Any]], runs: Sequence[SpatialResult]) -> str:
+def _summary_table(rows: Sequence[dict[str, Any]], runs: Sequence[Any]) -> str:
     head = "".join(f"<th>{escape(_title(r))}</th>" for r in runs)
     body = []
-    for key, label, unit, scale in SPATIAL_ROWS:
+    table = (() if all(_mujoco(r) for r in runs) else SPATIAL_ROWS) + (
+        SPATIAL_MUJOCO_ROWS[2:] if any(_mujoco(r) for r in runs) and not all(_mujoco(r) for r in runs)
+        else SPATIAL_MUJOCO_ROWS if any(_mujoco(r) for r in runs) else ())
+    for key, label, unit, scale in table:
         cells = []
         for s in rows:
             v = s.get(key)
@@ -156,7 +194,11 @@ def _summary_table(rows: Sequence[dict[str, Any]], runs: Sequence[SpatialResult]
     return f"<table><tr><th></th>{head}</tr>{''.join(body)}</table>"
 
 
-def _scenario_section(r: SpatialResult) -> str:
+def _scenario_name(r: Any) -> str:
+    return str((r.summary or {}).get("scenario") or getattr(r, "scenario_name", "") or "")
+
+
+def _scenario_section(r: Any) -> str:
     spec = (r.summary or {}).get("scenario_spec")
     pushes = "".join(f"<tr><td class=\"num\">{p.t:g}</td><td>{escape(p.point)}</td>"
                      f"<td class=\"num\">{', '.join(f'{v:g}' for v in p.impulse)}</td>"
@@ -171,7 +213,7 @@ def _scenario_section(r: SpatialResult) -> str:
                f"{escape(name)}</a>)</summary><pre><code>{escape(text)}</code></pre></details>")
     return f"""
 <table>
-<tr><th>scenario</th><td>{escape((r.summary or {}).get('scenario') or '—')}</td></tr>
+<tr><th>scenario</th><td>{escape(_scenario_name(r) or '—')}</td></tr>
 <tr><th>duration, step</th><td>{float(r.t[-1]):g} s at dt = {dt * 1e3:g} ms ({len(r.zmp)} steps)</td></tr>
 <tr><th>law</th><td>{escape(r.law)}</td></tr>
 </table>
@@ -201,10 +243,10 @@ def _reproduce(runs: Sequence[SpatialResult], command: str | None, note: str) ->
     version = provenance(None)["zmpguard"]
     recipe = []
     for r in runs:
-        sc = (r.summary or {}).get("scenario") or "SCENARIO"
-        recipe.append(f"zmpguard simulate {r.robot} --scenario {sc} --law {r.law} --out out")
-    recipe.append("zmpguard report " + " ".join(f"out/{(r.summary or {}).get('scenario') or 'SCENARIO'}_{r.law}.npz"
-                                                 for r in runs) + " -o report.html")
+        sc = _scenario_name(r) or "SCENARIO"
+        recipe.append(f"zmpguard validate {r.robot} --scenario {sc} --out out --report" if _mujoco(r) else
+                      f"zmpguard simulate {r.robot} --scenario {sc} --law {r.law} --out out")
+    recipe.append("zmpguard report " + " ".join(f"out/{r.stem}.npz" for r in runs) + " -o report.html")
     return f"""
 <p>This report: <code>{escape(command or '— (made from Python)')}</code>, zmpguard {escape(version)},
 Python {escape(platform.python_version())} on {escape(platform.system())} {escape(platform.machine())},
@@ -217,10 +259,10 @@ def render_spatial_report(runs: Sequence[SpatialResult], command: str | None = N
                           fps: float = 15.0, speed: float = 0.5,
                           progress: Callable[[int, int], None] | None = None) -> tuple[str, int]:
     """The 3-D report's HTML text and the size (bytes) of its animation (see the module doc)."""
-    bad = [type(r).__name__ for r in runs if not isinstance(r, SpatialResult)]
+    bad = [type(r).__name__ for r in runs if not (isinstance(r, SpatialResult) or _mujoco(r))]
     if bad:
         raise AnimationError(f"the 3-D report needs full 3-D runs, got {', '.join(sorted(set(bad)))}",
-                             fix="give the .npz files written by zmpguard simulate ROBOT3D --out")
+                             fix="give the .npz files written by zmpguard simulate ROBOT3D --out or validate --out")
     judged = [spatial_verdict(r) for r in runs]
     note = ""
     if animation is None:
@@ -241,11 +283,12 @@ def render_spatial_report(runs: Sequence[SpatialResult], command: str | None = N
     anim_html = (f'<figure id="animation"><img alt="animation of the runs" src="{anim_uri}"><figcaption>The runs '
                  "side by side from above: the support polygon, the ZMP's path and the ZMP (red while the controller "
                  "holds it on an edge).</figcaption></figure>")
-    sc_name = (runs[0].summary or {}).get("scenario") or "3-D run"
+    sc_name = _scenario_name(runs[0]) or "3-D run"
     title = f"{sc_name} on {runs[0].robot}"
     scen = "".join(f"<h3>{escape(_title(r))}</h3>{_scenario_section(r)}" for r in runs)
     body = page(title, "3-D: the ZMP in the support polygon of the stance sole. Verdicts are judged against "
-                "the real polygon.", [
+                "the real polygon" + (" and, on MuJoCo, the sole's real contact." if any(_mujoco(r) for r in runs)
+                                      else "."), [
         ("verdicts", "Verdict", f'<div class="verdicts">{verdicts}</div>'),
         ("animation-section", "Animation", anim_html),
         ("summary-section", "Summary", _summary_table([s for _w, _y, s in judged], runs)),

@@ -284,14 +284,18 @@ def active_constraints(res: SimulationResult) -> list[tuple[str, np.ndarray]]:
 
 
 def load_any(path: "str | Path") -> Any:
-    """A saved run of any kind: ``zmpguard simulate --out`` (a
-    :class:`~zmpguard.runtime.simulate.SimulationResult`), ``zmpguard validate --out``
-    (a :class:`~zmpguard.runtime.mujoco_result.MujocoResult`) or a 3-D run (a
-    :class:`~zmpguard.runtime.polygon_run.PolygonRun`), told apart by its keys."""
+    """A saved run of either model kind, told apart by its keys (:func:`zmpguard.runtime.kinds.kind_of`):
+    planar, ``zmpguard simulate --out`` (a :class:`~zmpguard.runtime.simulate.SimulationResult`)
+    or ``zmpguard validate --out`` (a :class:`~zmpguard.runtime.mujoco_result.MujocoResult`);
+    3-D, ``zmpguard simulate --out`` (a
+    :class:`~zmpguard.runtime.running.simulate_spatial.SpatialResult`), ``zmpguard validate
+    --out`` (a :class:`~zmpguard.runtime.contact.validate_spatial.SpatialMujocoRun`) or an
+    older or partial 3-D file (a :class:`~zmpguard.runtime.polygon_run.PolygonRun`)."""
     from zmpguard.runtime.contact.mujoco_result import ENGINE, load_mujoco_result
     from zmpguard.runtime.errors import SimulationError
+    from zmpguard.runtime.kinds import SPATIAL, kind_of
     from zmpguard.runtime.running.simulate import load_result
-    from zmpguard.runtime.views.polygon_run import is_polygon_npz, load_polygon_run
+    from zmpguard.runtime.views.polygon_run import load_polygon_run
 
     try:
         with np.load(Path(path), allow_pickle=False) as z:
@@ -300,8 +304,13 @@ def load_any(path: "str | Path") -> Any:
     except (OSError, ValueError) as exc:
         raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard simulate or validate --out"
                               ) from None
+    if kind_of(dict.fromkeys(files)) == SPATIAL:  # the arrays' names decide
+        from zmpguard.runtime.contact.validate_spatial import is_spatial_mujoco_npz, load_spatial_mujoco
+        from zmpguard.runtime.running.simulate_spatial import is_spatial_npz, load_spatial_result
+
+        if is_spatial_mujoco_npz(files):
+            return load_spatial_mujoco(path)
+        return load_spatial_result(path) if is_spatial_npz(files) else load_polygon_run(path)
     if engine == ENGINE or {"cop", "foot"} <= files:
         return load_mujoco_result(path)
-    if is_polygon_npz(files):
-        return load_polygon_run(path)
     return load_result(path)

@@ -23,13 +23,14 @@ def _closed(V: np.ndarray) -> np.ndarray:
     return np.vstack([V, V[:1]])
 
 
-def plot_zmp_top(runs: Sequence[SpatialResult] | SpatialResult, labels: Sequence[str] | None = None,
+def plot_zmp_top(runs: Sequence[Any] | Any, labels: Sequence[str] | None = None,
                  ax: Any = None) -> Any:
     """Top view (sole frame, mm): the support polygon, the admissible polygon
-    (shrunk by the margin) and the ZMP path of each run, its pushes marked."""
+    (shrunk by the margin) and the ZMP path of each run, its pushes marked; a MuJoCo run
+    (the sole free) also its measured centre of pressure, dotted."""
     from matplotlib.figure import Figure
 
-    runs = [runs] if isinstance(runs, SpatialResult) else list(runs)
+    runs = list(runs) if isinstance(runs, (list, tuple)) else [runs]
     fig = ax.figure if ax is not None else Figure(figsize=(5.5, 4.5))
     ax = ax if ax is not None else fig.add_subplot(111)
     S = _closed(runs[0].support_polygon) * 1e3
@@ -47,6 +48,10 @@ def plot_zmp_top(runs: Sequence[SpatialResult] | SpatialResult, labels: Sequence
         for ps in r.pushes:
             i = min(int(round(ps.t / (r.t[1] - r.t[0]))), len(z) - 1)
             ax.plot(*z[i], "o", color=line.get_color(), ms=4)
+        cop = getattr(r, "cop", None)
+        if cop is not None and np.ndim(cop) == 2:
+            c = np.asarray(cop, float) * 1e3
+            ax.plot(c[:, 0], c[:, 1], ":", lw=1.0, color=line.get_color(), label=f"{lab}: measured CoP")
     lo, hi = S.min(axis=0), S.max(axis=0)
     pad = 0.6 * (hi - lo).max()
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
@@ -59,13 +64,13 @@ def plot_zmp_top(runs: Sequence[SpatialResult] | SpatialResult, labels: Sequence
     return fig
 
 
-def plot_zmp_time(runs: Sequence[SpatialResult] | SpatialResult, labels: Sequence[str] | None = None,
+def plot_zmp_time(runs: Sequence[Any] | Any, labels: Sequence[str] | None = None,
                   ax: Any = None) -> Any:
     """The ZMP's distance outside the support polygon over time, ``max_i e_i^T p - d_i``
     (mm; <= 0 inside, the margin dashed), per run."""
     from matplotlib.figure import Figure
 
-    runs = [runs] if isinstance(runs, SpatialResult) else list(runs)
+    runs = list(runs) if isinstance(runs, (list, tuple)) else [runs]
     fig = ax.figure if ax is not None else Figure(figsize=(6, 3.2))
     ax = ax if ax is not None else fig.add_subplot(111)
     for k, r in enumerate(runs):
@@ -82,7 +87,7 @@ def plot_zmp_time(runs: Sequence[SpatialResult] | SpatialResult, labels: Sequenc
     return fig
 
 
-def plot_snapshots_3d(res: SpatialResult, times: Sequence[float], views: Sequence[tuple[float, float]] = ((15, -60),
+def plot_snapshots_3d(res: Any, times: Sequence[float], views: Sequence[tuple[float, float]] = ((15, -60),
                       (0, 0)), fig: Any = None) -> Any:
     """Stick-figure snapshots at ``times`` (s) from each ``(elevation, azimuth)``
     view (deg), one 3-D axes per view; the support polygon on the ground and the
@@ -120,17 +125,19 @@ def plot_snapshots_3d(res: SpatialResult, times: Sequence[float], views: Sequenc
     return fig
 
 
-def save_spatial_figures(res: SpatialResult, out_dir: Any, stem: str | None = None) -> dict[str, Any]:
-    """Write the top view, the ZMP over time and the 3-D snapshots of one run as
-    ``<stem>_zmp_top.png``, ``<stem>_zmp_time.png``, ``<stem>_snapshots.png`` (110 dpi,
-    atomic; ``stem`` default ``<scenario>_<law>``); returns figure name -> path."""
+def save_spatial_figures(res: Any, out_dir: Any, stem: str | None = None, reference: Any = None) -> dict[str, Any]:
+    """Write the top view, the ZMP over time (``reference``, another run, beside it) and the 3-D
+    snapshots of one run as ``<stem>_zmp_top.png``, ``<stem>_zmp_time.png``,
+    ``<stem>_snapshots.png`` (110 dpi, atomic; ``stem`` default the run's); returns figure
+    name -> path."""
     from pathlib import Path
 
     from zmpguard.runtime.files import write_pngs
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    stem = stem or f"{(res.summary or {}).get('scenario') or res.robot}_{res.law}"
-    figs = {"zmp_top": plot_zmp_top(res), "zmp_time": plot_zmp_time(res),
+    stem = stem or res.stem
+    runs = [res] if reference is None else [res, reference]
+    figs = {"zmp_top": plot_zmp_top(runs), "zmp_time": plot_zmp_time(runs),
             "snapshots": plot_snapshots_3d(res, list(SNAPSHOT_TIMES))}
     return write_pngs(figs, out, stem, 110, tight=True)

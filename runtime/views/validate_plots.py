@@ -5,7 +5,11 @@
   moment the foot tipped marked and what follows greyed out;
 * :func:`plot_foot` — foot pitch (deg) and heel/toe lift (mm) against time;
 * :func:`plot_validation_snapshots` — stick figures from MuJoCo's body poses (the foot
-  drawn as it really lies), without invariance control grey, with it black.
+  drawn as it really lies), without invariance control grey, with it black;
+* 3-D robots (the sole on a free joint): :func:`plot_sole_lift` — the highest sole corner
+  above the lowest (mm, the rolling limit dashed) and the sole's tilt (deg) against time, and
+  the top view (:func:`~zmpguard.runtime.views.spatial_plots.plot_zmp_top`, the measured CoP
+  beside the controller's ZMP) and 3-D snapshots from MuJoCo's poses.
 
 Each accepts ``ax=`` (or ``axes=``) to draw into the caller's axes.
 """
@@ -20,7 +24,7 @@ from matplotlib.figure import Figure
 
 from zmpguard.runtime.contact.validate import POST_PUSH_WINDOW, TIP_PITCH_DEG, MujocoRun, ValidationResult
 
-__all__ = ["plot_cop_vs_zmp", "plot_foot", "plot_validation_snapshots", "save_validation_figures"]
+__all__ = ["plot_cop_vs_zmp", "plot_foot", "plot_validation_snapshots", "save_validation_figures", "plot_sole_lift"]
 
 
 def _new(ax: Any, figsize: tuple[float, float], nrows: int = 1) -> tuple[Figure, Any]:
@@ -137,13 +141,48 @@ def plot_validation_snapshots(res: ValidationResult, segments: Sequence[Sequence
     return fig
 
 
-def save_validation_figures(res: ValidationResult, segments: Sequence[Sequence[int]],
+def plot_sole_lift(runs: Sequence[Any], labels: Sequence[str] | None = None, axes: Any = None) -> Figure:
+    """3-D MuJoCo runs: the highest sole corner above the lowest (mm; the sole rolls about an
+    edge past ``LIFT_TOL``, dashed) and the sole's tilt from the floor (deg), against time."""
+    from zmpguard.runtime.contact.validate_spatial import LIFT_TOL
+
+    fig, (a1, a2) = _new(axes, (7.0, 4.2), nrows=2)
+    for k, r in enumerate(runs):
+        lab = labels[k] if labels else r.law
+        a1.plot(r.t, np.asarray(r.lift) * 1e3, color=f"C{k}", lw=1.5 if k == 0 else 1.0, label=lab)
+        a2.plot(r.t, r.tilt_deg, color=f"C{k}", lw=1.5 if k == 0 else 1.0, label=lab)
+    a1.axhline(LIFT_TOL * 1e3, color="0.4", ls="--", lw=0.8, label=f"rolls beyond {LIFT_TOL * 1e3:g} mm")
+    a1.set_ylabel("corner lift (mm)")
+    a2.set_ylabel("sole tilt (deg)")
+    a2.set_xlabel("t (s)")
+    a1.legend(fontsize=7, loc="upper right")
+    a1.set_title(f"{runs[0].robot} on MuJoCo, the sole free", fontsize=9)
+    return fig
+
+
+def save_validation_figures(res: Any, segments: Sequence[Sequence[int]],
                             out_dir: "str | Path") -> dict[str, Path]:
-    """Write ``<scenario>_mujoco_{cop,foot,snapshots}.png``; returns figure name -> path."""
+    """Write ``<scenario>_mujoco_{cop,foot,snapshots}.png`` (a 3-D validation:
+    ``<scenario>_mujoco_{top,lift}.png`` and ``<scenario>_mujoco_<law>_snapshots.png``);
+    returns figure name -> path."""
     from zmpguard.runtime.files import write_pngs
+    from zmpguard.runtime.kinds import SPATIAL, kind_of
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if kind_of(res) == SPATIAL:
+        from zmpguard.runtime.views.spatial_plots import SNAPSHOT_TIMES, plot_snapshots_3d, plot_zmp_top
+
+        runs = list(res.runs.values())
+        labels = [f"{r.law}, MuJoCo" for r in runs]
+        stem = f"{res.scenario.name}_mujoco"
+        paths = write_pngs({"top": plot_zmp_top(runs, labels), "lift": plot_sole_lift(runs, labels)}, out, stem, 110,
+                           tight=True)
+        for r in runs:
+            paths[f"{r.law}_snapshots"] = write_pngs(
+                {"snapshots": plot_snapshots_3d(r, list(SNAPSHOT_TIMES), views=((12, -60), (0, 0)))}, out,
+                f"{stem}_{r.law}", 100, tight=True)["snapshots"]
+        return paths
     stem = f"{res.summary['scenario']}_mujoco"
     figs = {"cop": plot_cop_vs_zmp(res), "foot": plot_foot(res), "snapshots": plot_validation_snapshots(res, segments)}
     return write_pngs(figs, out, stem, 120)
