@@ -61,9 +61,10 @@ def compile_peer3d(build_root: "str | os.PathLike[str] | None" = None, tc: Toolc
 def _spatial(description: Any) -> Any:
     from zmpguard.codegen.description import load_description
     from zmpguard.runtime.errors import DescriptionError
+    from zmpguard.runtime.kinds import SPATIAL, kind_of
 
-    desc = description if getattr(description, "spatial", False) is True else load_description(description)
-    if getattr(desc, "spatial", False) is not True:
+    desc = description if hasattr(description, "joint_names") else load_description(description)
+    if kind_of(desc) != SPATIAL:
         raise DescriptionError("the 3-D peer needs a spatial description (model: spatial)", "model")
     return desc
 

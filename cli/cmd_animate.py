@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from zmpguard.cli.common import output_file_option
 from zmpguard.cli.progress import LazyProgress
 
 __all__ = ["animate", "write_animation"]
@@ -27,8 +28,7 @@ def write_animation(runs, out, fps: float = 30.0, speed: float = 0.5, quiet: boo
 @click.argument("result", type=click.Path(exists=True, dir_okay=False))
 @click.option("--compare", type=click.Path(exists=True, dir_okay=False), default=None,
               help="A second saved run shown beside it (e.g. without invariance control).")
-@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
-              help="run.gif or run.mp4 (MP4 needs ffmpeg); default: RESULT with .gif.")
+@output_file_option("run.gif or run.mp4 (MP4 needs ffmpeg); default: RESULT with .gif.")
 @click.option("--fps", type=float, default=30.0, show_default=True, help="Frames per second of the video.")
 @click.option("--speed", type=float, default=0.5, show_default=True,
               help="Simulated seconds per video second (0.5: half speed).")

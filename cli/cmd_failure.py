@@ -7,8 +7,8 @@ import json
 
 import click
 
-from zmpguard.cli.common import (LAW_CHOICES, echo_json, load_robot_and_scenario, robot_options, scenario_option,
-                                 writable_dir)
+from zmpguard.cli.common import (LAW_CHOICES, echo_json, load_robot_and_scenario, output_file_option, robot_options,
+                                 scenario_option, writable_dir)
 from zmpguard.cli.progress import LazyProgress
 from zmpguard.cli.study_options import executor_options, output_options, sampling_options
 
@@ -94,8 +94,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
 @click.option("--impulse", type=float, default=None, help="Its magnitude, N s (default: the scenario's).")
 @click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
               help="Laws to overlay (repeatable; default: weighted and capture).")
-@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default="capture.png", show_default=True,
-              help="The figure (PNG).")
+@output_file_option("The figure (PNG).", default="capture.png")
 @click.option("--phase", "phase_out", type=click.Path(dir_okay=False), default=None,
               help="Also write the CoM phase plane with the zero dynamics' separatrix (PNG).")
 @robot_options("the runs' verdicts, the zero dynamics' eigenvalue and the figure paths")
@@ -114,7 +113,7 @@ def capture(robot, scenario, index, impulse, laws, out, phase_out, build_dir, su
     if impulse is not None:
         sc = scale_push(sc, index, impulse)
     path = Path(out)
-    writable_dir(path.parent if str(path.parent) else ".", "--out")
+    writable_dir(path.parent if str(path.parent) else ".", "-o/--output")
     ax = None
     runs = []
     results = []

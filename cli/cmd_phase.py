@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from zmpguard.cli.common import LAW_CHOICES, echo_json, load_robot, robot_options
+from zmpguard.cli.common import LAW_CHOICES, echo_json, load_robot, output_file_option, robot_options
 from zmpguard.runtime.defaults import PHASE_GRID, PHASE_HORIZON, PHASE_OMEGA
 
 __all__ = ["phase"]
@@ -24,8 +24,7 @@ log = logging.getLogger(__name__)
               help="Grid size N (N x N initial conditions of the switched analysis).")
 @click.option("--horizon", type=click.FloatRange(min=0.0, min_open=True), default=PHASE_HORIZON, show_default=True,
               help="Integration horizon (s).")
-@click.option("--out", type=click.Path(dir_okay=False), default=None,
-              help="Figure path (default out/phase_<robot>_<zmp>.png; switching/equilibrium figures beside it).")
+@output_file_option("Figure path (default out/phase_<robot>_<zmp>.png; switching/equilibrium figures beside it).")
 @click.option("--omega", type=float, default=PHASE_OMEGA, show_default=True,
               help="Nominal gains (triple pole at -omega, 1/s) for the corrective-mode eigenvalues.")
 @click.option("--law", type=click.Choice(LAW_CHOICES), default=None,
@@ -52,7 +51,7 @@ def phase(robot: str, rstar: float, switch_at: float | None, grid: int, horizon:
     build = load_robot(robot, build_dir, support, feature="phase")
     name = build.robot
     path = Path(out) if out else Path("out") / f"phase_{name}_{rstar:g}.png"
-    writable_dir(path.parent, "--out")
+    writable_dir(path.parent, "-o/--output")
     sc = load_scenario_for(build, scenario) if scenario else None
     # law off: the nominal controller never enters corrective mode; the gains still
     # define the controller, the corrective-mode eigenvalues are left out

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from zmpguard.cli.common import output_file_option
 from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
 
@@ -28,8 +29,7 @@ def write_html_report(runs, out, animation: bytes | None = None, quiet: bool = F
 
 @click.command()
 @click.argument("results", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
-@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default="report.html", show_default=True,
-              help="The HTML file to write.")
+@output_file_option("The HTML file to write.", default="report.html")
 @click.option("--fps", type=float, default=15.0, show_default=True, help="Frames per second of the embedded animation.")
 @click.option("--speed", type=float, default=0.5, show_default=True,
               help="Simulated seconds per video second of the embedded animation.")

@@ -6,7 +6,7 @@ import json
 
 import click
 
-from zmpguard.cli.common import json_option, support_option
+from zmpguard.cli.common import json_option, output_file_option, support_option
 
 __all__ = ["scenario"]
 
@@ -18,8 +18,7 @@ def scenario() -> None:
 
 @scenario.command("init")
 @click.argument("robot")
-@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), required=True,
-              help="The scenario file to write (YAML).")
+@output_file_option("The scenario file to write (YAML); required.")
 @click.option("--com-x", type=float, default=None,
               help="World x (m) the start posture's CoM stands over (default: mid-foot).")
 @click.option("--joint", default=None, help="The joint turned to balance (default: the heaviest at the foot).")
@@ -28,7 +27,9 @@ def scenario() -> None:
 @json_option("what was written")
 def init(robot: str, out: str, com_x: float | None, joint: str | None, force: bool,
          support: tuple[float, float] | None, as_json: bool) -> None:
-    """Write a commented scenario for ROBOT (bundled name, YAML or URDF) to --out."""
+    """Write a commented scenario for ROBOT (bundled name, YAML or URDF) to -o/--output."""
+    if out is None:
+        raise click.UsageError("missing option '-o' / '--output' FILE: the scenario file to write")
     from zmpguard.codegen.scenario_template import write_template
 
     info = write_template(robot, out, com_x=com_x, joint=joint, force=force,

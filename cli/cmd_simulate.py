@@ -10,6 +10,7 @@ from zmpguard.cli.common import (LAW_CHOICES, SWITCHING_CHOICES, constraints_opt
                                  scenario_option, table, writable_dir)
 from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
+from zmpguard.runtime.kinds import SPATIAL, kind_of
 
 __all__ = ["simulate", "demo"]
 
@@ -66,7 +67,7 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
         res = run(build, sc, progress=bar)
     finally:
         bar.close()
-    spatial = res.kind == "spatial"
+    spatial = kind_of(res) == SPATIAL
     if not spatial:
         res.provenance["command"] = command_line()
     files: dict[str, str] = {}
@@ -130,7 +131,7 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
 
     writable_dir(out, "--out")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
-    if sc.kind == "spatial":
+    if kind_of(sc) == SPATIAL:
         _spatial_demo(build, sc, out, animate, report, as_json)
         return
     bar = LazyProgress("simulating both runs")

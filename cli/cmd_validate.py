@@ -8,6 +8,7 @@ from zmpguard.cli.common import (echo_json, load_robot_and_scenario, robot_optio
                                  writable_dir)
 from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
+from zmpguard.runtime.kinds import SPATIAL, kind_of
 
 __all__ = ["validate"]
 
@@ -40,7 +41,7 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
     if out:
         writable_dir(out, "--out")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
-    spatial = sc.kind == "spatial"
+    spatial = kind_of(sc) == SPATIAL
     bar = LazyProgress("validating on MuJoCo")
     try:
         res = run(build, sc, engine=engine, margin=margin, progress=bar)

@@ -10,6 +10,12 @@ one thing everywhere.
 * ``--law``: ``off`` is nominal control only (invariance control off) on every
   command; ``min-norm``, ``nearest``, ``weighted`` are the paper's laws (14), (15), (17).
 * ``--json``: every command prints one JSON object (or list) instead of text.
+* ``--out DIR`` is always a folder: where a command that writes several files puts them
+  (simulate, validate, demo, margins, montecarlo, failure, actuators, plot).
+  ``-o/--output FILE`` is always the one file a command writes (animate, report, capture,
+  phase, import, scenario init). The earlier ``--out FILE`` of the one-file commands still
+  works, hidden; ``generate``'s hidden ``-o/--output`` is the deprecated spelling of
+  ``--build-dir``, the one exception, kept for old scripts.
 
 No logic lives here beyond parsing: the commands call the library.
 """
@@ -30,6 +36,7 @@ __all__ = [
     "SWITCHING_CHOICES",
     "ACTUATOR_CHOICES",
     "build_dir_option",
+    "output_file_option",
     "constraints_option",
     "support_option",
     "json_option",
@@ -75,6 +82,30 @@ def build_dir_option(*legacy: str) -> Callable[[Callable[..., Any]], Callable[..
                              hidden=True, expose_value=False, callback=old)(f)
         return click.option("--build-dir", "_build_dir", type=click.Path(file_okay=False), default=None,
                             expose_value=False, callback=keep, help=_BUILD_HELP)(f)
+
+    return deco
+
+
+def output_file_option(help: str, default: str | None = None) -> Callable[[Callable[..., Any]], Callable[..., Any]]:  # noqa: A002
+    """``-o/--output FILE`` (passed to the command as ``out``; ``default`` when not given), plus
+    the hidden earlier spelling ``--out FILE`` of the same option."""
+
+    def keep(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+        if value is not None:
+            ctx.params["out"] = value
+        else:
+            ctx.params.setdefault("out", default)
+
+    def old(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+        if value is not None:  # silent: scripts written for the old name keep working
+            ctx.params["out"] = value
+
+    def deco(f: Callable[..., Any]) -> Callable[..., Any]:
+        f = click.option("--out", "_legacy_output", type=click.Path(dir_okay=False), default=None, hidden=True,
+                         expose_value=False, callback=old)(f)
+        shown = f" [default: {default}]" if default else ""
+        return click.option("-o", "--output", "_output", type=click.Path(dir_okay=False), default=None,
+                            expose_value=False, callback=keep, metavar="FILE", help=help + shown)(f)
 
     return deco
 

@@ -57,7 +57,8 @@ def kind_of(x: Any) -> str:
 
     Asked in this order: a kind name itself; an object's ``kind`` (scenarios, results); a
     build's ``manifest`` (its ``model``); a description's ``spatial`` flag; a mapping's
-    ``model`` key (a description or scenario as YAML data, a manifest), else whether it holds a
+    ``model`` key (a description or scenario as YAML data, a manifest; an unknown one is refused),
+    else whether it holds a
     ``support_polygon`` (the arrays of a saved run); an ``np.load`` file's names likewise;
     else its ``to_dict()`` (a planar description).
     A mapping with neither is planar (planar files never said ``model``).
@@ -80,7 +81,9 @@ def kind_of(x: Any) -> str:
         return SPATIAL if flag else PLANAR
     if isinstance(x, Mapping):
         if "model" in x:
-            return SPATIAL if x["model"] == SPATIAL else PLANAR
+            if x["model"] in KINDS:
+                return str(x["model"])
+            raise KindError(f"unknown model kind {x['model']!r}; the kinds are {', '.join(KINDS)}", "model")
         return SPATIAL if "support_polygon" in x else PLANAR
     files = getattr(x, "files", None)  # an np.load(...) of a saved run
     if isinstance(files, (list, tuple)):

@@ -87,7 +87,7 @@ def test_law_off_is_no_invariance(tmp_path):
 
 @pytest.mark.parametrize("args", [
     ["simulate", "single_joint", "--out"],
-    ["phase", "single_joint", "--zmp", "0.05", "--out"],
+    ["phase", "single_joint", "--zmp", "0.05", "-o"],
 ])
 def test_unwritable_out_is_one_line(tmp_path, args):
     blocker = tmp_path / "a_file"
@@ -96,7 +96,8 @@ def test_unwritable_out_is_one_line(tmp_path, args):
     r = CliRunner().invoke(main, args + [str(target)])
     assert r.exit_code == 2, r.output
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: --out") and "fix:" in lines[0], r.output
+    option = "-o/--output" if args[0] == "phase" else "--out"
+    assert len(lines) == 1 and lines[0].startswith(f"error: {option}") and "fix:" in lines[0], r.output
 
 
 def test_simulate_json_lists_files(tmp_path):

@@ -187,3 +187,32 @@ def test_no_private_name_is_imported_across_modules():
                         and node.attr.startswith("_") and not node.attr.startswith("__")):
                     bad.append(f"{path.relative_to(ROOT)}:{node.lineno} uses {node.value.id}.{node.attr}")
     assert not bad, "\n".join(bad)
+
+
+#: the modules that may read the word "spatial" as a model kind: the one decision, and the
+#: parsers of the YAML that carries it (a 3-D scenario's ``model: spatial``)
+_KIND_READERS = {"runtime/kinds.py", "runtime/setup/scenario_spatial.py"}
+
+
+def test_is_it_spatial_is_decided_in_one_place():
+    """runtime/, cli/ and bench/ ask zmpguard.runtime.kinds.kind_of: no other module compares
+    with "spatial", reads a ``spatial`` flag or a ``model`` entry."""
+    bad = []
+    for top in ("runtime", "cli", "bench"):
+        for path in sorted((ROOT / top).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            if rel in _KIND_READERS:
+                continue
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.Compare) and any(
+                        isinstance(c, ast.Constant) and c.value == "spatial" for c in [node.left, *node.comparators]):
+                    bad.append(f"{rel}:{node.lineno} compares with 'spatial'")
+                if isinstance(node, ast.Call) and node.args and isinstance(node.args[-1 if isinstance(
+                        node.func, ast.Name) and node.func.id == "getattr" else 0], ast.Constant):
+                    arg = node.args[1] if isinstance(node.func, ast.Name) and node.func.id == "getattr" and \
+                        len(node.args) > 1 else node.args[0]
+                    name = node.func.id if isinstance(node.func, ast.Name) else getattr(node.func, "attr", "")
+                    if isinstance(arg, ast.Constant) and ((name == "getattr" and arg.value == "spatial")
+                                                          or (name == "get" and arg.value == "model")):
+                        bad.append(f"{rel}:{node.lineno} reads {arg.value!r} itself")
+    assert not bad, "\n".join(bad)

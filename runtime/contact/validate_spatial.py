@@ -45,6 +45,7 @@ import numpy as np
 
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SOLE_HALF_HEIGHT, ContactSettings
 from zmpguard.runtime.errors import ModelMismatchError, ScenarioError, SimulationError
+from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
 from zmpguard.runtime.running.simulate import RECOVERY_TOL
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
@@ -153,7 +154,7 @@ class SpatialMujocoRun:
     ``pushes``, ``robot``, ``point_names`` and ``segments`` describe it for figures and reports."""
 
     #: the model kind (:mod:`zmpguard.runtime.kinds`) and the engine
-    kind: ClassVar[str] = "spatial"
+    kind: ClassVar[str] = SPATIAL
     engine: ClassVar[str] = "mujoco"
 
     t: np.ndarray
@@ -254,7 +255,7 @@ class SpatialValidation:
     """Both MuJoCo runs of a 3-D scenario (the corrective law and ``off``): ``runs`` law -> run.
     ``summary`` is law -> the run's summary (the layout of ``<scenario>_validate.json``)."""
 
-    kind: ClassVar[str] = "spatial"
+    kind: ClassVar[str] = SPATIAL
 
     scenario: SpatialScenario
     runs: dict[str, SpatialMujocoRun]
@@ -484,7 +485,7 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
     """Run the build's controller on MuJoCo with the sole free (see the module doc): the keyword
     form of :func:`validate_spatial_run`. ``params`` overrides the controller settings built
     from the keywords."""
-    if build.manifest.get("model") != "spatial":
+    if kind_of(build) != SPATIAL:
         raise SimulationError(f"{build.robot} is not a spatial build; use zmpguard.runtime.validate")
     n = build.n
     if params is None:

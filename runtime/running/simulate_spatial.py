@@ -32,7 +32,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.files import atomic_write
-from zmpguard.runtime.kinds import SPATIAL
+from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import ControllerParams, triple_pole_gains
 from zmpguard.runtime.running.simulate import RECOVERY_TOL, ZMP_TOL, ClosedLoop, closed_loop, read_run_file
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
@@ -161,7 +161,7 @@ def spatial_inputs(
     rest at the gravity torques), the desired sample ``des`` (4n), the packed
     parameters ``p`` and the settings (see :func:`simulate_spatial`)."""
     poly = build.manifest.get("support_polygon")
-    if build.manifest.get("model") != "spatial" or poly is None:
+    if kind_of(build) != SPATIAL or poly is None:
         raise SimulationError(f"{build.robot} is not a spatial build; use zmpguard.runtime.simulate")
     V = np.asarray(poly, dtype=float)
     n = build.n

@@ -157,8 +157,10 @@ def read_scenario(source: Any, kind: str | None, robot: str = "") -> tuple[Mappi
     data, where = inputs.load_yaml_source(source, "scenario", ScenarioError, bundled=names, bundled_text=text,
                                           not_found=missing)
     if kind is not None:
-        have = kind_of(data) if not isinstance(data.get("model"), str) or data["model"] in (PLANAR, SPATIAL) \
-            else kind
+        try:
+            have = kind_of(data)
+        except KindError:  # an unknown model: the loader names the field and what it accepts
+            have = kind
         if have != kind:
             raise _refusal(have, kind, where, data.get("robot"), robot)
     return data, where
