@@ -298,19 +298,42 @@ def scenario_template(desc: "RobotDescription", com_x: float | None = None, join
 
 
 def write_template(robot: str, out: str, com_x: float | None = None, joint: str | None = None,
-                   force: bool = False, support: "tuple[float, float] | None" = None) -> dict:
+                   force: bool = False, support: "tuple[float, float] | None" = None,
+                   com_y: float | None = None) -> dict:
     """Write :func:`scenario_template` for ``robot`` (name or description file) to
-    ``out`` (atomically; an existing file only with ``force``); returns what was written."""
+    ``out`` (atomically; an existing file only with ``force``); returns what was written.
+
+    A spatial robot gets the 3-D template of
+    :func:`zmpguard.codegen.spatial_posture.spatial_scenario_template`, its CoM over
+    ``(com_x, com_y)`` (m, sole frame; default the support polygon's centroid); ``joint`` is
+    planar only (the one balance joint)."""
     from pathlib import Path
 
     from zmpguard.codegen.description import load_description
     from zmpguard.runtime.files import atomic_write
+    from zmpguard.runtime.kinds import SPATIAL, kind_of
 
     desc = load_description(robot, support=support)
-    text = scenario_template(desc, com_x=com_x, joint=joint, name=Path(out).stem or None)
     path = Path(out)
     if path.exists() and not force:
         raise ScenarioError(f"{path} exists; pass --force to overwrite it", "out")
+    if kind_of(desc) == SPATIAL:
+        from zmpguard.codegen.spatial_posture import find_spatial_posture, spatial_scenario_template
+
+        if joint is not None:
+            raise ScenarioError("--joint is planar (the one balance joint); a 3-D posture moves every joint "
+                                "within its limits: give --com-x and --com-y", "joint")
+        target = None
+        if com_x is not None or com_y is not None:
+            V = np.asarray(desc.support, dtype=float)
+            c = V.mean(axis=0)
+            target = (c[0] if com_x is None else com_x, c[1] if com_y is None else com_y)
+        text, info = spatial_scenario_template(desc, target, name=path.stem or None)
+        atomic_write(path, lambda f: f.write(text))
+        return {"path": str(path), **info, "support_polygon": [list(v) for v in desc.support]}
+    if com_y is not None:
+        raise ScenarioError("--com-y is for 3-D robots; a planar robot's CoM is placed along x (--com-x)", "com_y")
+    text = scenario_template(desc, com_x=com_x, joint=joint, name=Path(out).stem or None)
     atomic_write(path, lambda f: f.write(text))
     q = find_com_posture(desc, com_x, joint=joint)
     return {"path": str(path), "robot": desc.name, "com_x": float(center_of_mass(desc, np.round(q, 6))[0]),

@@ -46,7 +46,7 @@ import numpy as np
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SOLE_HALF_HEIGHT, ContactSettings
 from zmpguard.runtime.errors import ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.kinds import SPATIAL, kind_of
-from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
+from zmpguard.runtime.params import ControllerParams, triple_pole_gains
 from zmpguard.runtime.running.simulate import RECOVERY_TOL
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import pack_spatial_params
