@@ -318,7 +318,7 @@ def write_template(robot: str, out: str, com_x: float | None = None, joint: str 
     if path.exists() and not force:
         raise ScenarioError(f"{path} exists; pass --force to overwrite it", "out")
     if kind_of(desc) == SPATIAL:
-        from zmpguard.codegen.spatial_posture import find_spatial_posture, spatial_scenario_template
+        from zmpguard.codegen.spatial_posture import spatial_scenario_template
 
         if joint is not None:
             raise ScenarioError("--joint is planar (the one balance joint); a 3-D posture moves every joint "
