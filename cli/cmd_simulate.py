@@ -62,6 +62,9 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
         sc = sc.with_switching(switching)
     if constraints:
         sc = sc.with_constraints(constraints)
+    if sc.backup is not None:  # the stepping backup: a hybrid run on the backup build
+        _simulate_backup(build, sc, out, plot, as_json)
+        return
     bar = LazyProgress("simulating", enabled=True)
     try:
         res = run(build, sc, progress=bar)
@@ -70,20 +73,23 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
     spatial = kind_of(res) == SPATIAL
     if not spatial:
         res.provenance["command"] = command_line()
-    files: dict[str, str] = {}
-    if out:
-        files.update({k: str(v) for k, v in res.save(out).items()})
-    if animate:
-        from zmpguard.cli.cmd_animate import write_animation
+    from zmpguard.runtime.files import publish_together
 
-        a = write_animation([res], Path(files["npz"]).with_suffix(".gif"), quiet=as_json)
-        files["animation"] = str(a.path)
-        if not as_json:
-            click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, {a.seconds:.1f} s)")
-    if plot:
-        from zmpguard.runtime.views.plots import save_figures
+    with publish_together():  # the data, figures and animation appear together or not at all
+        files: dict[str, str] = {}
+        if out:
+            files.update({k: str(v) for k, v in res.save(out).items()})
+        if animate:
+            from zmpguard.cli.cmd_animate import write_animation
 
-        files.update({f"figure.{k}": str(v) for k, v in save_figures(res, build.segments, out).items()})
+            a = write_animation([res], Path(files["npz"]).with_suffix(".gif"), quiet=as_json)
+            files["animation"] = str(a.path)
+            if not as_json:
+                click.echo(f"animation: {a.path} ({a.frames} frames, {a.bytes / 1e6:.2f} MB, {a.seconds:.1f} s)")
+        if plot:
+            from zmpguard.runtime.views.plots import save_figures
+
+            files.update({f"figure.{k}": str(v) for k, v in save_figures(res, build.segments, out).items()})
     if as_json:
         echo_json({**res.summary, "files": files} if files or spatial else res.summary)
         return
@@ -112,6 +118,37 @@ def _print_spatial_run(res, build, files: dict[str, str]) -> None:
                f"{s['n_steps']} steps in {s['wall_s']:.2f} s")
     for key, path in files.items():
         click.echo(f"{key}: {path}")
+
+
+#: the rows of the text table of a backup run
+BACKUP_KEYS = ("backup_at", "touchdown_at", "step_length", "zmp_min", "zmp_max", "min_vertical_force_step",
+               "touchdown_pull_impulse_Ns", "final_error", "final_speed", "recovered", "wall_s")
+
+
+def _simulate_backup(build, sc, out, plot, as_json) -> None:
+    """``zmpguard simulate`` for a scenario with a ``backup:`` block (zmpguard.runtime.backup)."""
+    from zmpguard.runtime.running.backup import load_backup_build, simulate_backup
+
+    bb = load_backup_build(build, sc.backup)
+    res = simulate_backup(bb, sc)
+    res.summary["command"] = command_line()
+    files: dict[str, str] = {}
+    if out:
+        files.update({k: str(v) for k, v in res.save(out).items()})
+    if plot:
+        from zmpguard.runtime.views.backup_plots import save_backup_figures
+
+        files.update({f"figure.{k}": str(v) for k, v in save_backup_figures(res, bb.segments, out).items()})
+    if as_json:
+        echo_json({**res.summary, "files": files} if files else res.summary)
+        return
+    s = res.summary
+    click.echo(f"{sc.name} on {build.robot}: law={s['law']} backup=step")
+    click.echo(table({"run": s}, BACKUP_KEYS))
+    click.echo(_verdict_lines({"run": s}))
+    for key, path in files.items():
+        if key.startswith("figure."):
+            click.echo(f"figure: {path}")
 
 
 @click.command()

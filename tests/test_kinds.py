@@ -184,7 +184,6 @@ def test_3d_validation_saves_plots_animates_and_reports(mini_build, mini_sc, tmp
     pytest.importorskip("mujoco")
     from zmpguard.runtime.contact.mjcf import ContactSettings
     from zmpguard.runtime.contact.validate_spatial import SpatialMujocoRun, validate_spatial_run
-    from zmpguard.runtime.errors import SimulationError
     from zmpguard.runtime.report import write_report
     from zmpguard.runtime.runinfo import load_any
     from zmpguard.runtime.validate import validate
@@ -202,5 +201,5 @@ def test_3d_validation_saves_plots_animates_and_reports(mini_build, mini_sc, tmp
     rep = write_report([back, load_any(files["off"])], tmp_path / "r.html", fps=5, speed=2.0)
     html = rep.path.read_text(encoding="utf-8")
     assert "MuJoCo, with invariance control (nearest)" in html and "largest corner lift" in html
-    with pytest.raises(SimulationError, match="not a multiple of MuJoCo's timestep"):
+    with pytest.raises(ScenarioError, match="dt: the control period 0.001 s is not a multiple of MuJoCo's timestep"):
         validate_spatial_run(mini_build, sc, ContactSettings(timestep=0.0007))

@@ -103,16 +103,18 @@ class MujocoEngine:
         contact: the contact settings (:class:`~zmpguard.runtime.mjcf.ContactSettings`).
         description: the description to export (default ``build.description``; tests pass a
             modified one to see the model check refuse it).
+        swing_sole: a sole box on the stepping foot (``build.manifest["swing_foot"]`` of a backup
+            build, :func:`~zmpguard.runtime.contact.mjcf.to_mjcf`); None: the one-foot model.
     """
 
     def __init__(self, build: Any, contact: ContactSettings = ContactSettings(),
-                 description: Mapping[str, Any] | None = None) -> None:
+                 description: Mapping[str, Any] | None = None, swing_sole: Mapping[str, Any] | None = None) -> None:
         mj = require_mujoco()
         self.mj = mj
         self.build = build
         self.contact = contact
         self.description = dict(description if description is not None else build.description)
-        self.xml = to_mjcf(self.description, contact)
+        self.xml = to_mjcf(self.description, contact, swing_sole=swing_sole)
         self.model = mj.MjModel.from_xml_string(self.xml)
         self.data = mj.MjData(self.model)
         m = self.model
@@ -410,12 +412,14 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
 
 
 def control_substeps(dt: float, timestep: float) -> int:
-    """MuJoCo steps of ``timestep`` (s) per control step ``dt`` (s); refused (one line) unless
-    ``dt`` is a whole multiple of the timestep."""
+    """MuJoCo steps of ``timestep`` (s) per control step ``dt`` (s); refused (one line naming the
+    scenario's ``dt``) unless ``dt`` is a whole multiple of the timestep."""
     S = int(round(dt / timestep))
     if S < 1 or abs(S * timestep - dt) > 1e-9 * dt:
-        raise SimulationError(f"the control period dt = {dt} s is not a multiple of MuJoCo's timestep {timestep} s; "
-                              "choose a timestep that divides dt")
+        # the scenario's dt is what a user sets (MuJoCo's step is zmpguard's contact setting)
+        near = max(1, S) * timestep
+        raise ScenarioError(f"the control period {dt:g} s is not a multiple of MuJoCo's timestep {timestep:g} s; set "
+                            f"the scenario's dt to a multiple of {timestep:g} s (e.g. {near:g} s)", "dt")
     return S
 
 
@@ -530,10 +534,14 @@ class ValidationResult:
         animate or report it without the build)."""
         import json
 
-        from zmpguard.runtime.files import atomic_write
+        from zmpguard.runtime.files import atomic_write, publish_together
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
+        with publish_together():  # every run's file and the summary, or none
+            return self._write(out, atomic_write, json)
+
+    def _write(self, out: Path, atomic_write: Any, json: Any) -> dict[str, Path]:
         paths: dict[str, Path] = {}
         for name, r in self.runs.items():
             p = out / f"{r.scenario.name}_mujoco_{name}.npz"
@@ -589,11 +597,16 @@ def validate(build: Any, scenario: Any, engine: str = "mujoco", contact: Contact
         require_same_kind(scenario, build)
         return spatial_validation(build, scenario, contact, margin, progress)
     if margin:
+        from zmpguard.runtime.inputs import number
+
+        margin = number(margin, "--margin", ScenarioError, lo=0.0, unit="m")  # a margin moves the bounds inward
         try:
             scenario = scenario.with_constraints(replace(scenario.constraints, zmp_margin=float(margin)))
             scenario.params(build)  # validates the margin against the bounds
         except ScenarioError as exc:
-            raise ScenarioError(f"{exc}; choose a smaller --margin", "margin") from None
+            y_l, y_u = scenario.bounds
+            raise ScenarioError(f"{exc}; the bounds [{y_l:g}, {y_u:g}] m leave room for a margin below "
+                                f"{(y_u - y_l) / 2:g} m: choose a smaller --margin", "--margin") from None
     contact = contact or ContactSettings(friction=scenario.friction)
     eng = MujocoEngine(build, contact)
     static = static_cop_error(build, scenario.start, engine=eng)

@@ -221,33 +221,52 @@ def is_spatial_mujoco_npz(files: Any) -> bool:
 
 
 def load_spatial_mujoco(path: Any) -> SpatialMujocoRun:
-    """A MuJoCo run of a 3-D robot saved by :meth:`SpatialMujocoRun.save`.
+    """A MuJoCo run of a 3-D robot saved by :meth:`SpatialMujocoRun.save`, read through the
+    checked reader (:func:`zmpguard.runtime.inputs.read_npz`: sizes, kinds and shapes).
 
     Raises:
         SimulationError: not such a file (one line, with what to give instead).
     """
-    import json
-
+    from zmpguard.runtime.inputs import NpzField, npz_members, safe_stem
     from zmpguard.runtime.running.simulate import read_run_file
 
-    d = read_run_file(path, set(), "validate", "")
-    if not is_spatial_mujoco_npz(d):
-        raise SimulationError(f"{path} is not a saved 3-D MuJoCo run; give a .npz written by zmpguard validate "
-                              "ROBOT3D --out")
-    meta = json.loads(str(d["meta_json"]))
-    names = [str(x) for x in d["point_names"]]
+    fix = "give a .npz written by zmpguard validate ROBOT3D --out"
+    if not is_spatial_mujoco_npz(npz_members(path, SimulationError, fix)):
+        raise SimulationError(f"{path} is not a saved 3-D MuJoCo run; {fix}")
+    F = NpzField
+    spec = {"t": F("f", ("T",), True), "q": F("f", ("T", "n"), True), "tilt_deg": F("f", ("T",), True),
+            "lift": F("f", ("T",), True), "cop": F("f", ("N", 2), True), "zmp": F("f", ("N", 2), True),
+            "fz": F("f", ("N",), True), "support_polygon": F("f", ("V", 2), True), "points_idx": F("i", ("S",)),
+            "points_at": F("f", ("S", 3, "P")), "point_names": F("U", ("P",)), "segments": F("i", (None, 2)),
+            "joint_names": F("U", ("n",)), "summary_json": F("json", (), True), "meta_json": F("json", (), True)}
+    d = read_run_file(path, spec, "validate")
+    if len(d["zmp"]) != len(d["t"]) - 1:
+        raise SimulationError(f"{path}: 'zmp' has {len(d['zmp'])} steps, 't' {len(d['t'])} samples (one more "
+                              f"expected); {fix}")
+    meta = d["meta_json"]
+    names = [str(x) for x in d.get("point_names", [])]
     pts = np.full((len(d["t"]), 3, len(names)), np.nan)
-    if len(names):
-        pts[np.asarray(d["points_idx"], int)] = d["points_at"]
+    idx = np.asarray(d.get("points_idx", np.zeros(0, int)), int)
+    if len(names) and idx.size:
+        if idx.min() < 0 or idx.max() >= len(d["t"]):
+            raise SimulationError(f"{path}: 'points_idx' must index the {len(d['t'])} samples; {fix}")
+        pts[idx] = d["points_at"]
+    pushes = []
+    for ps in meta.get("pushes", []) if isinstance(meta.get("pushes"), list) else []:
+        try:
+            pushes.append(SpatialPush(float(ps["t"]), str(ps["point"]), tuple(float(v) for v in ps["impulse"]),
+                                      float(ps.get("duration", 0.0))))
+        except (KeyError, TypeError, ValueError):
+            raise SimulationError(f"{path}: 'meta_json' holds a malformed push; {fix}") from None
     return SpatialMujocoRun(
         t=d["t"], q=d["q"], tilt_deg=d["tilt_deg"], cop=d["cop"], zmp=d["zmp"], fz=d["fz"],
-        model_check=dict(meta.get("model_check", {})), summary=json.loads(str(d["summary_json"])), lift=d["lift"],
-        points=pts, support_polygon=d["support_polygon"], margin=float(meta.get("margin", 0.0)),
-        law=str(meta.get("law", "")), robot=str(meta.get("robot", "")), point_names=names,
-        joint_names=[str(x) for x in d["joint_names"]] if "joint_names" in d else [],
-        segments=[list(map(int, s)) for s in d["segments"]], scenario_name=str(meta.get("scenario", "")),
-        pushes=[SpatialPush(float(p["t"]), str(p["point"]), tuple(float(v) for v in p["impulse"]),
-                            float(p.get("duration", 0.0))) for p in meta.get("pushes", [])])
+        model_check={str(k): float(v) for k, v in dict(meta.get("model_check") or {}).items()},
+        summary=dict(d["summary_json"]), lift=d["lift"], points=pts, support_polygon=d["support_polygon"],
+        margin=float(meta.get("margin", 0.0)), law=str(meta.get("law", "")),
+        robot=safe_stem(str(meta.get("robot") or "robot"), "robot"), point_names=names,
+        joint_names=[str(x) for x in d.get("joint_names", [])],
+        segments=[list(map(int, sg)) for sg in d.get("segments", np.zeros((0, 2), int))],
+        scenario_name=safe_stem(str(meta.get("scenario") or "scenario"), "scenario"), pushes=pushes)
 
 
 @dataclass

@@ -31,12 +31,12 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.kinds import require_kind
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
-from zmpguard.runtime.studies.probes import check_points, check_times, finite_or_none, law_scenarios, probe_verdict
+from zmpguard.runtime.studies.probes import (check_bracket, check_count, check_points, check_study_steps, check_times,
+                                            finite_or_none, law_scenarios, probe_verdict)
 
 __all__ = ["Margin", "MarginMap", "margin_map", "directions", "bisect_cases", "CSV_COLUMNS"]
 
@@ -48,9 +48,7 @@ CSV_COLUMNS = ("point", "direction_deg", "time", "law", "impulse_limit", "bracke
 
 def directions(n: int) -> list[float]:
     """``n`` evenly spaced sagittal directions (deg from +x toward +z), starting at 0."""
-    n = int(n)
-    if n < 1:
-        raise ScenarioError(f"need at least 1 direction, found {n}", "directions")
+    n = check_count(n, "--directions", 3600, "a tenth of a degree apart at most; each is a bisection of runs")
     return [360.0 * k / n for k in range(n)]
 
 
@@ -214,15 +212,13 @@ def margin_map(
         progress: ``progress(tasks_done, tasks_total)``.
     """
     require_kind(build, "margins", getattr(build, "robot", None))
-    tol, hi = float(tol), float(hi)
-    if not (tol > 0 and math.isfinite(tol)):
-        raise ScenarioError(f"the tolerance must be > 0 N s, found {tol:g}", "tol")
-    if not (hi > tol and math.isfinite(hi)):
-        raise ScenarioError(f"the search bound must exceed the tolerance ({tol:g} N s), found {hi:g}", "max")
+    hi, tol = check_bracket(hi, tol)
     pts = check_points(build, points)
     ts = check_times(scenario, times)
     lws = list(dict.fromkeys(laws or [scenario.corrective_law, "off"]))
     dirs = directions(n_directions)
+    n_cases = len(pts) * len(ts) * len(lws) * len(dirs)
+    check_study_steps(n_cases * (2 + math.ceil(math.log2(hi / tol))), scenario.n_steps, "--directions")
     bases = law_scenarios(scenario, lws)
     t0 = _time.perf_counter()
     baseline = {lw: _baseline(build, bases[lw]) for lw in lws}

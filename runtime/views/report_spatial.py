@@ -37,7 +37,7 @@ import numpy as np
 import yaml
 
 from zmpguard.runtime.errors import AnimationError
-from zmpguard.runtime.running.simulate_spatial import SpatialResult, edge_names, load_spatial_result, summarize_spatial
+from zmpguard.runtime.running.simulate_spatial import SpatialResult, edge_names, summarize_spatial
 from zmpguard.runtime.views.report import escape, fmt_value, page, png_data_uri
 
 __all__ = ["render_spatial_report", "spatial_verdict", "SPATIAL_ROWS", "SPATIAL_MUJOCO_ROWS"]

@@ -297,13 +297,10 @@ def load_any(path: "str | Path") -> Any:
     from zmpguard.runtime.running.simulate import load_result
     from zmpguard.runtime.views.polygon_run import load_polygon_run
 
-    try:
-        with np.load(Path(path), allow_pickle=False) as z:
-            files = set(z.files)
-            engine = str(z["engine"]) if "engine" in files else ""
-    except (OSError, ValueError) as exc:
-        raise SimulationError(f"cannot read {path}: {exc}; give a .npz written by zmpguard simulate or validate --out"
-                              ) from None
+    from zmpguard.runtime.inputs import NpzField, npz_members, read_npz
+
+    fix = "give a .npz written by zmpguard simulate or validate --out"
+    files = npz_members(path, SimulationError, fix)
     if kind_of(dict.fromkeys(files)) == SPATIAL:  # the arrays' names decide
         from zmpguard.runtime.contact.validate_spatial import is_spatial_mujoco_npz, load_spatial_mujoco
         from zmpguard.runtime.running.simulate_spatial import is_spatial_npz, load_spatial_result
@@ -311,6 +308,7 @@ def load_any(path: "str | Path") -> Any:
         if is_spatial_mujoco_npz(files):
             return load_spatial_mujoco(path)
         return load_spatial_result(path) if is_spatial_npz(files) else load_polygon_run(path)
+    engine = str(read_npz(path, {"engine": NpzField("U", ())}, SimulationError, fix=fix).get("engine", ""))
     if engine == ENGINE or {"cop", "foot"} <= files:
         return load_mujoco_result(path)
     return load_result(path)
