@@ -203,3 +203,19 @@ def test_3d_validation_saves_plots_animates_and_reports(mini_build, mini_sc, tmp
     assert "MuJoCo, with invariance control (nearest)" in html and "largest corner lift" in html
     with pytest.raises(ScenarioError, match="dt: the control period 0.001 s is not a multiple of MuJoCo's timestep"):
         validate_spatial_run(mini_build, sc, ContactSettings(timestep=0.0007))
+
+
+def test_the_push_limit_bisects_a_3d_push_and_invariance_control_raises_it(mini_build, mini_sc, tmp_path):
+    """zmpguard limit on a 3-D robot: the same bisection (batch.push_limit) over the 3-D verdict;
+    invariance control recovers from a larger lateral push than nominal control."""
+    from zmpguard.runtime.batch import push_limits
+
+    on, off = push_limits(mini_build, mini_sc, ["nearest", "off"], hi=16.0, tol=0.5)
+    assert on.law == "nearest" and off.law == "off" and on.limit > off.limit > 0, (on, off)
+    assert all(isinstance(m, float) for m, _ in on.runs) and not on.bracket_hit
+    robot = tmp_path / "mini3d.yaml"
+    robot.write_text(yaml.safe_dump(MINI3D))
+    sc = tmp_path / "lateral.yaml"
+    sc.write_text(yaml.safe_dump(MINI_SCENARIO))
+    code, out = _cli("limit", str(robot), "--scenario", str(sc), "--law", "capture", "--build-dir", str(tmp_path / "b"))
+    assert code == 2 and "capture law" in out and len(out.strip().splitlines()) == 1
