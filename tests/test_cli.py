@@ -36,8 +36,10 @@ def test_every_command_has_json_and_one_build_flag(cmd):
     assert "--json" in text
     assert ("--build-dir" in text) == (cmd in LOADS)
     if cmd in LOADS:
-        for old in ("--build-root", "--output"):
-            assert old not in text  # deprecated spellings of --build-dir are hidden
+        assert "--build-root" not in text  # deprecated spellings of --build-dir are hidden
+        # -o/--output is the one file a command writes (tests/test_cli_out.py); generate's
+        # deprecated -o/--output (= --build-dir) stays hidden
+        assert cmd != "generate" or "--output" not in text
 
 
 def test_deprecated_build_flag_spellings_still_work(tmp_path):

@@ -283,9 +283,9 @@ def test_reproduce_block_quotes_every_word(short_run, name):
 
 
 def test_bidi_controls_are_shown_as_codes():
-    from zmpguard.runtime.report import _e
+    from zmpguard.runtime.report import escape
 
-    out = _e("evil\u202etxt.exe\u2066")
+    out = escape("evil\u202etxt.exe\u2066")
     assert "\u202e" not in out and "\u2066" not in out and "&lt;U+202E&gt;" in out
 
 

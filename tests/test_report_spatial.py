@@ -84,7 +84,8 @@ def test_report_renders_a_3d_pair_with_verdicts_against_the_real_polygon(saved, 
 
 def test_report_judges_a_run_whose_saved_summary_lies(saved, tmp_path):
     """The verdict comes from the ZMP against the polygon, not the summary in the file."""
-    from zmpguard.runtime.report_spatial import load_run, spatial_verdict
+    from zmpguard.runtime.report_spatial import spatial_verdict
+    from zmpguard.runtime.runinfo import load_any as load_run
 
     runs, paths = saved
     js = paths["off"].with_suffix(".json")

@@ -47,13 +47,13 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, ClassVar, Mapping
 
 import numpy as np
 
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, FOOT_JOINTS, SOLE_GEOM, ContactSettings, to_mjcf
 from zmpguard.runtime.errors import EngineNotInstalledError, ModelMismatchError, ScenarioError, SimulationError
-from zmpguard.runtime.kinds import SPATIAL, kind_of
+from zmpguard.runtime.kinds import PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.running.controller import Controller, gravity_torques
 from zmpguard.runtime.running.simulate import RECOVERY_TOL, SimulationResult, simulate
 from zmpguard.runtime.setup.fields import require_same_kind
@@ -522,6 +522,9 @@ class ValidationResult:
     """Both MuJoCo runs, zmpguard's own runs of the same scenario, and the summary. ``meta``
     holds what a saved run needs to be redrawn without the build (joint and point names,
     stick-figure segments, the robot description, the provenance)."""
+
+    #: the model kind (:mod:`zmpguard.runtime.kinds`; a 3-D validation is a SpatialValidation)
+    kind: ClassVar[str] = PLANAR
 
     runs: dict[str, MujocoRun]
     own: dict[str, SimulationResult]
