@@ -24,8 +24,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from conftest import SINGLE_JOINT
-from helpers import flat
+from helpers import SINGLE_JOINT, flat
 from zmpguard.codegen import build_model
 from zmpguard.codegen.estimation import momentum_terms, root_torque_map
 from zmpguard.codegen.model import rnea
