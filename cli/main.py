@@ -41,6 +41,26 @@ COMMANDS: dict[str, str] = {
 
 
 class _LazyGroup(click.Group):
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,  # type: ignore[override]
+             **extra):
+        # click's standalone mode prints a usage error as a usage line, a hint and the message (three
+        # lines and a blank); bad input gets one line here, like every other refusal, so click runs
+        # non-standalone and this method does the standalone part (exit statuses as click's)
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except click.UsageError as exc:
+            where = exc.ctx.command_path if exc.ctx is not None else "zmpguard"
+            _fail(f"{exc.format_message()} (see '{where} --help')")
+        except click.exceptions.Abort:
+            click.echo("Aborted!", err=True)
+            sys.exit(1)
+        except click.ClickException as exc:  # a file click itself could not open, ...
+            _fail(exc.format_message())
+        # non-standalone click returns an Exit's code (--help, --version: 0) or the command's value
+        sys.exit(rv if isinstance(rv, int) else 0)
+
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted(COMMANDS)
 

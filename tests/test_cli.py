@@ -64,6 +64,30 @@ def test_python_dash_m_zmpguard():
     assert {r["name"] for r in json.loads(out)} >= {"single_joint", "humanoid8"}
 
 
+@pytest.mark.parametrize("args, says", [
+    (["plot", "/"], "Invalid value for 'RESULT'"),
+    (["simulate", "single_joint", "--law", "bogus"], "'bogus' is not one of"),
+    (["nosuch"], "No such command 'nosuch'"),
+    (["simulate"], "Missing argument 'ROBOT'"),
+    (["robots", "--bogus"], "No such option '--bogus'"),
+    (["scenario", "init"], "Missing argument"),
+])
+def test_usage_errors_are_one_line(args, says):
+    """click's own usage errors (a bad choice, a missing argument, an unknown option) are one
+    line naming the cause and the command's help, exit status 2, like every other refusal."""
+    r = subprocess.run([sys.executable, "-m", "zmpguard", *args], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and says in lines[0], r.stderr
+    assert "--help" in lines[0]
+
+
+def test_help_and_version_exit_zero():
+    for args in (["--help"], ["simulate", "--help"], ["--version"]):
+        r = subprocess.run([sys.executable, "-m", "zmpguard", *args], capture_output=True, text=True)
+        assert r.returncode == 0 and r.stdout and r.stderr == ""
+
+
 def test_contradictory_flags_refused():
     r = CliRunner().invoke(main, ["simulate", "single_joint", "--no-invariance", "--law", "nearest"])
     assert r.exit_code == 2 and "--no-invariance contradicts --law nearest" in r.output
