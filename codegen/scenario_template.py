@@ -298,20 +298,45 @@ def scenario_template(desc: "RobotDescription", com_x: float | None = None, join
 
 
 def write_template(robot: str, out: str, com_x: float | None = None, joint: str | None = None,
-                   force: bool = False, support: "tuple[float, float] | None" = None) -> dict:
+                   force: bool = False, support: "tuple[float, float] | None" = None,
+                   com_y: float | None = None) -> dict:
     """Write :func:`scenario_template` for ``robot`` (name or description file) to
-    ``out`` (atomically; an existing file only with ``force``); returns what was written."""
+    ``out`` (atomically; an existing file only with ``force``); returns what was written.
+
+    A spatial robot gets the 3-D template of
+    :func:`zmpguard.codegen.spatial_posture.spatial_scenario_template`, its CoM over
+    ``(com_x, com_y)`` (m, sole frame; default the support polygon's centroid); ``joint`` is
+    planar only (the one balance joint)."""
     from pathlib import Path
 
     from zmpguard.codegen.description import load_description
     from zmpguard.runtime.files import atomic_write, check_new_target
     from zmpguard.runtime.inputs import safe_stem
+    from zmpguard.runtime.kinds import SPATIAL, kind_of
 
     check_new_target(out, force, "-o")  # refused before any work
     desc = load_description(robot, support=support)
-    # the scenario's name becomes a file stem: a plain one, whatever the file is called
-    text = scenario_template(desc, com_x=com_x, joint=joint, name=safe_stem(Path(out).stem, "scenario"))
     path = Path(out)
+    # the scenario's name becomes a file stem: a plain one, whatever the file is called
+    name = safe_stem(path.stem, "scenario")
+    if kind_of(desc) == SPATIAL:
+        from zmpguard.codegen.spatial_posture import spatial_scenario_template
+
+        if joint is not None:
+            raise ScenarioError("--joint is planar (the one balance joint); a 3-D posture moves every joint "
+                                "within its limits: give --com-x and --com-y", "joint")
+        target = None
+        if com_x is not None or com_y is not None:
+            V = np.asarray(desc.support, dtype=float)
+            c = V.mean(axis=0)
+            target = (c[0] if com_x is None else com_x, c[1] if com_y is None else com_y)
+        text, info = spatial_scenario_template(desc, target, name=name)
+        check_new_target(path, force, "-o")  # a regular file or a new name; an existing one only with --force
+        atomic_write(path, lambda f: f.write(text))
+        return {"path": str(path), **info, "support_polygon": [list(v) for v in desc.support]}
+    if com_y is not None:
+        raise ScenarioError("--com-y is for 3-D robots; a planar robot's CoM is placed along x (--com-x)", "com_y")
+    text = scenario_template(desc, com_x=com_x, joint=joint, name=name)
     check_new_target(path, force, "-o")  # a regular file or a new name; an existing one only with --force
     atomic_write(path, lambda f: f.write(text))
     q = find_com_posture(desc, com_x, joint=joint)

@@ -48,17 +48,20 @@ import time
 from collections import deque
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, ClassVar, Mapping
 
 import numpy as np
 
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, FOOT_JOINTS, SOLE_GEOM, ContactSettings, to_mjcf
 from zmpguard.runtime.errors import EngineNotInstalledError, ModelMismatchError, ScenarioError, SimulationError
+from zmpguard.runtime.kinds import PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.running.controller import Controller, gravity_torques
 from zmpguard.runtime.running.simulate import RECOVERY_TOL, SimulationResult, simulate
+from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 
 __all__ = ["MujocoEngine", "MujocoRun", "PlantChange", "ValidationResult", "validate", "run_mujoco", "static_cop_error", "require_mujoco",
+           "control_substeps",
            "POST_PUSH_WINDOW", "TIP_PITCH_DEG", "FLAT_LIFT", "END_TOL", "FALL_PITCH_DEG", "MODEL_RTOL", "SETTLE_TIME", "JSON_KEYS"]
 
 log = logging.getLogger(__name__)
@@ -372,12 +375,7 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
     mj, m, d, b = engine.mj, engine.model, engine.data, engine.build
     n, N, dt = b.n, scenario.n_steps, scenario.dt
     h = float(m.opt.timestep)
-    S = int(round(dt / h))
-    if S < 1 or abs(S * h - dt) > 1e-9 * dt:
-        # the scenario's dt is what a user sets (MuJoCo's step is zmpguard's contact setting)
-        near = max(1, S) * h
-        raise ScenarioError(f"the control period {dt:g} s is not a multiple of MuJoCo's timestep {h:g} s; set the "
-                            f"scenario's dt to a multiple of {h:g} s (e.g. {near:g} s)", "dt")
+    S = control_substeps(dt, h)
     plant = None if plant is None or plant.none else plant
     ctl = Controller(b, scenario, record=False)
     engine.place(scenario.start)
@@ -447,7 +445,7 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
             ctl.step_v(t[k], qm, qdm, wrench=wm)
             if motors is not None:
                 motors.start(ctl.v)
-        lg = ctl._log  # the bound log vector of the step just taken
+        lg = ctl.log_vector  # the step's log, the controller's own buffer (no copy)
         ZMP[k], MODE[k] = lg[i_r], int(lg[i_m])
         for j in range(S):
             d.qfrc_applied[:] = 0.0
@@ -491,6 +489,18 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
                      cop=COP, cop_fz=CFZ, tau=TAU, other_contact=OTHER, ends=ENDS, points=np.array(pts),
                      point_t=np.array(pts_t), wall_s=time.perf_counter() - t0, diverged_at=diverged_at,
                      fallen_at=fallen_at, com=np.array(coms).reshape(-1, 2))
+
+
+def control_substeps(dt: float, timestep: float) -> int:
+    """MuJoCo steps of ``timestep`` (s) per control step ``dt`` (s); refused (one line naming the
+    scenario's ``dt``) unless ``dt`` is a whole multiple of the timestep."""
+    S = int(round(dt / timestep))
+    if S < 1 or abs(S * timestep - dt) > 1e-9 * dt:
+        # the scenario's dt is what a user sets (MuJoCo's step is zmpguard's contact setting)
+        near = max(1, S) * timestep
+        raise ScenarioError(f"the control period {dt:g} s is not a multiple of MuJoCo's timestep {timestep:g} s; set "
+                            f"the scenario's dt to a multiple of {timestep:g} s (e.g. {near:g} s)", "dt")
+    return S
 
 
 def _log_index(build: Any, name: str) -> int:
@@ -593,6 +603,9 @@ class ValidationResult:
     holds what a saved run needs to be redrawn without the build (joint and point names,
     stick-figure segments, the robot description, the provenance)."""
 
+    #: the model kind (:mod:`zmpguard.runtime.kinds`; a 3-D validation is a SpatialValidation)
+    kind: ClassVar[str] = PLANAR
+
     runs: dict[str, MujocoRun]
     own: dict[str, SimulationResult]
     summary: dict[str, Any]
@@ -643,9 +656,14 @@ def _redraw_arrays(run: MujocoRun, summary: Mapping[str, Any], meta: Mapping[str
             "provenance_json": np.array(json.dumps(meta.get("provenance", {})))}
 
 
-def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: ContactSettings | None = None,
-             margin: float = 0.0, progress: Callable[[int, int], None] | None = None) -> ValidationResult:
+def validate(build: Any, scenario: Any, engine: str = "mujoco", contact: ContactSettings | None = None,
+             margin: float = 0.0, progress: Callable[[int, int], None] | None = None) -> Any:
     """Run ``scenario`` with and without invariance control on MuJoCo and on zmpguard's own plant.
+
+    Either model kind: a 3-D scenario runs with the sole on a free joint
+    (:func:`zmpguard.runtime.contact.validate_spatial.spatial_validation`, its
+    :class:`~zmpguard.runtime.contact.validate_spatial.SpatialValidation`; no own-plant
+    comparison yet); the rest of this docstring is the planar one.
 
     ``margin`` (m), when not 0, sets the scenario's ``constraints.zmp_margin`` for these runs
     (the controller keeps the ZMP that far inside the bounds: with the bound exactly on the
@@ -656,6 +674,11 @@ def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: Co
     """
     if engine != "mujoco":
         raise SimulationError(f"unknown engine {engine!r}; the only engine is 'mujoco'")
+    if kind_of(build) == SPATIAL:
+        from zmpguard.runtime.contact.validate_spatial import spatial_validation
+
+        require_same_kind(scenario, build)
+        return spatial_validation(build, scenario, contact, margin, progress)
     if margin:
         from zmpguard.runtime.inputs import number
 
@@ -693,9 +716,9 @@ def validate(build: Any, scenario: Scenario, engine: str = "mujoco", contact: Co
         runs[name] = run_mujoco(eng, sc, progress=prog)
         runs[name].summary = summarize_run(runs[name], own[name], heel, toe, eng.lower, eng.upper)
         summary[name] = runs[name].summary
-    from zmpguard.runtime.running.simulate import _provenance  # the version lookup, in one place
+    from zmpguard.runtime.running.simulate import provenance  # the version lookup, in one place
 
     meta = {"joint_names": list(build.joint_names), "point_names": list(build.point_names),
             "segments": [list(sg) for sg in getattr(build, "segments", [])],
-            "description": dict(build.description), "provenance": _provenance(build)}
+            "description": dict(build.description), "provenance": provenance(build)}
     return ValidationResult(runs, own, summary, meta)

@@ -68,6 +68,7 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.running.estimator import Estimator
+from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 
 __all__ = ["Controller", "motor_constants", "gravity_torques", "RECORD_STEPS", "MAX_ANGLE", "MAX_RATE", "MAX_TIME"]
@@ -99,9 +100,10 @@ class Controller:
     """One invariance-controller step per call, on measured ``q, q'``.
 
     Args:
-        build: a loaded build (:func:`zmpguard.runtime.library.load_build`).
+        build: a loaded build (:func:`zmpguard.runtime.library.load_build`), planar or spatial.
         scenario: the scenario giving gains, law, bounds, dt and the desired trajectory
-            (loaded for this build's joints).
+            (loaded for this build: :func:`zmpguard.runtime.scenario.load_scenario_for`; a 3-D
+            scenario for a spatial build, whose desired trajectory holds its posture).
         record: keep the log (and v, tau) of the steps for :meth:`history`: True keeps the
             last ``max(scenario.n_steps, RECORD_STEPS)`` steps, an int N the last N, False none.
         on_failure: the backup trigger, ``on_failure(t, log)`` called once (per :meth:`reset`)
@@ -123,6 +125,7 @@ class Controller:
 
     def __init__(self, build: Any, scenario: Scenario, record: "bool | int" = True,
                  on_failure: Callable[[float, dict[str, Any]], None] | None = None, check: bool = True) -> None:
+        require_same_kind(scenario, build)
         if list(scenario.joint_names) != list(build.joint_names):
             raise SimulationError("the scenario was loaded for another robot's joints; "
                                   "load it with this build's joint_names")
@@ -225,6 +228,14 @@ class Controller:
         for name, sl in self._slices.items():
             val = self._log[sl]
             out[name] = float(val[0]) if val.size == 1 else val.copy()
+        return out
+
+    @property
+    def log_vector(self) -> np.ndarray:
+        """The last step's log as one vector by the build's log layout: the controller's own
+        buffer, read-only and overwritten by the next step (:attr:`log` copies it into a dict)."""
+        out = self._log.view()
+        out.flags.writeable = False
         return out
 
     @property

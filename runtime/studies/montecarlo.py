@@ -44,9 +44,10 @@ import numpy as np
 
 from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DistributionError, ScenarioError
+from zmpguard.runtime.kinds import require_kind
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
-from zmpguard.runtime.studies.probes import (_WHOLE, check_count, check_points, check_study_steps, law_scenarios,
+from zmpguard.runtime.studies.probes import (check_count, check_points, check_study_steps, law_scenarios,
                                             probe_scenario, probe_verdict)
 
 __all__ = ["Distribution", "default_distribution", "load_distribution", "sample_push", "wilson",
@@ -373,6 +374,7 @@ def monte_carlo(
     up to ``decided_at`` (s): a failed run stops once it has failed (nothing later
     can change its verdict), unless ``full_runs`` runs every push to the end.
     """
+    require_kind(build, "montecarlo", getattr(build, "robot", None))
     bins = check_count(bins, "--bins", MAX_BINS, "one row of the recovery curve each", DistributionError)
     samples = check_count(samples, "--samples", MAX_SAMPLES, "each sample is a run per law and a record of about "
                           "1 kB", DistributionError)
@@ -397,7 +399,8 @@ def replay(build: Any, scenario: Scenario, seed: int, index: int,
            distribution: "str | Path | Mapping[str, Any] | Distribution | None" = None,
            law: str | None = None) -> tuple[dict[str, Any], Any]:
     """Re-run sample ``index`` of seed ``seed`` exactly: ``(push, SimulationResult)``."""
-    from zmpguard.runtime.running.simulate import simulate
+    require_kind(build, "montecarlo", getattr(build, "robot", None))
+    from zmpguard.runtime.running.simulate import WHOLE_RUN, simulate
 
     dist = distribution if isinstance(distribution, Distribution) else load_distribution(distribution, build,
                                                                                          scenario)
@@ -405,4 +408,4 @@ def replay(build: Any, scenario: Scenario, seed: int, index: int,
     base = law_scenarios(scenario, [lw])[lw]
     s = sample_push(dist, seed, index, base.duration, base.dt)
     sc = probe_scenario(base, s["point"], s["direction_deg"], s["impulse"], s["time"])
-    return s, simulate(build, sc, chunk=_WHOLE, warn=False)
+    return s, simulate(build, sc, chunk=WHOLE_RUN, warn=False)
