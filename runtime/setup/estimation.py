@@ -12,8 +12,11 @@ the defaults)::
     estimation:
       enabled: true
       observer_gain: 20        # 1/s, K_O: the estimate follows the disturbance as K_O / (s + K_O)
-      impulse_speed: 0.02      # m/s: a step whose unexplained momentum change is worth more is an impulse
-      wrench_gain: 200         # 1/s, K_W: fusion of a measured ground wrench (Controller.step(wrench=...))
+      impulse_speed: 0.05      # m/s: a step whose unexplained momentum change is worth more is an impulse
+      impulse_hold: 0.1        # s: after an impulse the estimate is held this long (then until the ZMP is clear)
+      learn_inside: 0.005      # m: "clear" means this far inside the controller's ZMP bounds
+      wrench_gain: 20          # 1/s, K_W: fusion of a measured ground wrench (Controller.step(wrench=...))
+      wrench_jump: 0.1         # a measured wrench whose error jumps by more than this share of the weight is not fused
       source: links            # links | joints: where the unmodelled torques act (the ground moment)
       delay: 0                 # steps: the measurements are this old when the controller gets them
       uncertainty: {mass: 0.0} # relative bound on the total mass error: the robust ZMP margin
