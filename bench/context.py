@@ -27,6 +27,8 @@ class Context:
         say: progress callback (one short message per stage).
         R: the result dict (JSON-ready values only).
         notes: method notes printed under the report.
+        native: the ``--native`` variant: builds with ``-O3 -march=native`` and the C++ peers with
+            :data:`zmpguard.bench.peer.PEER_FLAGS_NATIVE` (portable flags otherwise).
     """
 
     robot: str
@@ -36,11 +38,24 @@ class Context:
     say: Callable[[str], None] = lambda msg: None
     R: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    native: bool = False
     _build: Any = None
     _scenario: Scenario | None = None
     _reference: tuple[np.ndarray, np.ndarray] | None = None
     #: the compiled C++ peer of this run, ``(executable or None, record)`` (see ``peer_section``)
     peer: Any = None
+
+    def build_options(self) -> Any:
+        """The build options of this run's builds (``--native``: ``-O3 -march=native``)."""
+        from zmpguard.codegen.key import BuildOptions
+
+        return BuildOptions(opt_level=3, native=True) if self.native else BuildOptions()
+
+    def load(self, robot: Any) -> Any:
+        """A warm build of ``robot`` with this run's options (built when missing)."""
+        from zmpguard.runtime.library import load_build
+
+        return load_build(robot, self.build_root, options=self.build_options())
 
     @property
     def reps(self) -> int:
@@ -54,7 +69,7 @@ class Context:
 
             self.say(f"loading the {self.robot} build")
             t0 = time.perf_counter()
-            self._build = load_build(self.robot, self.build_root)
+            self._build = load_build(self.robot, self.build_root, options=self.build_options())
             self.R["first_load_s"] = time.perf_counter() - t0
             self.R["build_path"] = str(self._build.path)
             import casadi as ca

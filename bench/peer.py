@@ -39,7 +39,8 @@ from zmpguard.bench.peer_process import PeerProcess
 from zmpguard.runtime.errors import PeerUnavailableError
 
 __all__ = ["Toolchain", "toolchain", "peer_source", "peer_headers", "peer_key", "compile_peer", "model_data",
-           "peer_params", "PinocchioCppPeer", "PEER_DEFINES", "PEER_FLAGS", "PEER_HEADERS", "MODEL_FORMAT"]
+           "peer_params", "PinocchioCppPeer", "PEER_DEFINES", "PEER_FLAGS", "PEER_FLAGS_NATIVE", "PEER_HEADERS",
+           "MODEL_FORMAT", "VARIANTS"]
 
 log = logging.getLogger(__name__)
 
@@ -48,10 +49,15 @@ PEER_DEFINES = ("BOOST_MPL_LIMIT_LIST_SIZE=30", "BOOST_MPL_LIMIT_VECTOR_SIZE=30"
                 "BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "BOOST_FUSION_INVOKE_MAX_ARITY=12")
 #: optimisation flags of the peer (release build: -O2, asserts off like the generated C)
 PEER_FLAGS = ("-O2", "-DNDEBUG", "-std=c++17")
+#: the ``--native`` variant of the bench: both sides compiled for this CPU
+PEER_FLAGS_NATIVE = ("-O3", "-march=native", "-DNDEBUG", "-std=c++17")
 #: the headers (package data beside the sources) both peers include by a quoted name
-PEER_HEADERS = ("peer_harness.hpp",)
+PEER_HEADERS = ("peer_harness.hpp", "peer_expert.hpp")
 #: first line of the model file read by the peer
 MODEL_FORMAT = "zmpguard-pinpeer-model 1"
+#: the implementations in each peer executable: the project's first peer, and the one written as
+#: Pinocchio's experts would (aba's data, crba, one time-derivative sweep, q'' reused by the plant)
+VARIANTS = ("project", "expert")
 _MIN_OFF_PLANE = 1.0e-9  # kg m^2: off-plane inertia of a point mass (only iyy acts in the plane)
 
 
@@ -77,17 +83,18 @@ class Toolchain:
     pinocchio: str
     eigen: str
     boost: str
+    flags: tuple[str, ...] = PEER_FLAGS
 
     def argv(self, src: Path, out: Path) -> list[str]:
         """The compile command of ``src`` into the executable ``out``."""
-        return [*self.cxx, *PEER_FLAGS, *(f"-D{d}" for d in PEER_DEFINES),
+        return [*self.cxx, *self.flags, *(f"-D{d}" for d in PEER_DEFINES),
                 *(f"-I{i}" for i in self.includes), str(src), "-o", str(out), "-ldl"]
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
         return {"cxx": list(self.cxx), "cxx_version": self.cxx_version, "includes": list(self.includes),
                 "pinocchio": self.pinocchio, "eigen": self.eigen, "boost": self.boost,
-                "flags": list(PEER_FLAGS), "defines": list(PEER_DEFINES)}
+                "flags": list(self.flags), "defines": list(PEER_DEFINES)}
 
 
 def _pinocchio_prefix() -> Path | None:
@@ -120,11 +127,11 @@ def _header_version(path: Path, patterns: Sequence[str]) -> str | None:
     return ".".join(parts)
 
 
-def toolchain(cxx: str | None = None) -> Toolchain:
+def toolchain(cxx: str | None = None, native: bool = False) -> Toolchain:
     """Find the C++ compiler (``cxx``, else ``$CXX``, else ``c++`` / ``g++``) and
     the headers: Pinocchio and Boost from the pip ``pin`` wheel (or
     ``$ZMPGUARD_PINOCCHIO_PREFIX``), Eigen from the same prefix, else
-    ``/usr/include/eigen3``.
+    ``/usr/include/eigen3``; ``native``: the flags :data:`PEER_FLAGS_NATIVE`.
 
     Raises:
         PeerUnavailableError: something is missing (the message says what to install).
@@ -160,7 +167,8 @@ def toolchain(cxx: str | None = None) -> Toolchain:
     eigen_v = _header_version(eig / "Eigen" / "src" / "Core" / "util" / "Macros.h",
                               [r"#define EIGEN_WORLD_VERSION (\d+)", r"#define EIGEN_MAJOR_VERSION (\d+)",
                                r"#define EIGEN_MINOR_VERSION (\d+)"]) or "unknown"
-    return Toolchain((exe, *cmd[1:]), version, (str(inc), str(eig)), pin_v, eigen_v, boost_v)
+    return Toolchain((exe, *cmd[1:]), version, (str(inc), str(eig)), pin_v, eigen_v, boost_v,
+                     PEER_FLAGS_NATIVE if native else PEER_FLAGS)
 
 
 def peer_key(tc: Toolchain, source: str | None = None, headers: Mapping[str, str] | None = None) -> str:
@@ -171,7 +179,7 @@ def peer_key(tc: Toolchain, source: str | None = None, headers: Mapping[str, str
     payload = {"source": hashlib.sha256((source or peer_source()).encode()).hexdigest(),
                "headers": {name: hashlib.sha256(text.encode()).hexdigest() for name, text in sorted(hdrs.items())},
                "cxx": [os.path.realpath(tc.cxx[0]), *tc.cxx[1:]], "cxx_version": tc.cxx_version,
-               "flags": list(PEER_FLAGS), "defines": list(PEER_DEFINES), "includes": list(tc.includes),
+               "flags": list(tc.flags), "defines": list(PEER_DEFINES), "includes": list(tc.includes),
                "pinocchio": tc.pinocchio, "eigen": tc.eigen, "boost": tc.boost}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
@@ -284,9 +292,15 @@ class PinocchioCppPeer(PeerProcess):
         description: the robot (RobotDescription or dict).
         param_layout: the build's parameter layout (to unpack ``p`` by name).
         workdir: folder for the model and the exchange files.
+        variant: ``project`` or ``expert`` (:data:`VARIANTS`) for ``run`` and ``callgrind``;
+            ``time`` times both.
     """
 
-    def __init__(self, exe: Path, description: Any, param_layout: Sequence[tuple[str, int]], workdir: Path) -> None:
+    def __init__(self, exe: Path, description: Any, param_layout: Sequence[tuple[str, int]], workdir: Path,
+                 variant: str = "project") -> None:
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, found {variant!r}")
+        self.variant_args = [] if variant == "project" else [variant]
         self.exe = Path(exe)
         self.workdir = Path(workdir)
         self.layout = list(param_layout)

@@ -35,10 +35,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from zmpguard.bench.peer import Toolchain, compile_peer
+from zmpguard.bench.peer import VARIANTS, Toolchain, compile_peer
 from zmpguard.bench.peer_process import PeerProcess
 
-__all__ = ["MODEL_FORMAT3", "SOURCE3", "peer3d_source", "compile_peer3d", "model_data3d", "peer3d_params",
+__all__ = ["MODEL_FORMAT3", "SOURCE3", "VARIANTS", "peer3d_source", "compile_peer3d", "model_data3d", "peer3d_params",
            "qp_constants", "PinocchioCppPeer3d"]
 
 #: first line of the model file read by the 3-D peer
@@ -132,12 +132,19 @@ class PinocchioCppPeer3d(PeerProcess):
         description: the spatial robot (SpatialDescription or its dict).
         param_layout: the build's parameter layout (to unpack ``p`` by name).
         workdir: folder for the model and the exchange files.
+        variant: ``project`` (the peer over ``computeRNEADerivatives``) or ``expert`` (aba's data,
+            crba, one time-derivative sweep, the lean QP, q'' reused by the plant) for ``run``,
+            ``steps`` and ``callgrind``; ``time`` times both.
     """
 
     label = "3-D peer"
     files = "3d"
 
-    def __init__(self, exe: Path, description: Any, param_layout: Sequence[tuple[str, int]], workdir: Path) -> None:
+    def __init__(self, exe: Path, description: Any, param_layout: Sequence[tuple[str, int]], workdir: Path,
+                 variant: str = "project") -> None:
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, found {variant!r}")
+        self.variant_args = [] if variant == "project" else [variant]
         from zmpguard.codegen.qp import qp_dims
         from zmpguard.runtime.spatial import spatial_log_layout
 
@@ -181,7 +188,7 @@ class PinocchioCppPeer3d(PeerProcess):
         x0 = np.asarray(probes[0][0], dtype=float)
         inp = self._input(x0, np.zeros((4 * n, 1)), p, probes, "steps")
         out = self._out("steps")
-        self._call(["steps", str(self.model), str(inp), str(out)], 600)
+        self._call(["steps", str(self.model), str(inp), str(out), *self.variant_args], 600)
         a = np.fromfile(out, dtype="<f8").reshape(len(probes), -1)
         nl = self.n_log
         return {"v": a[:, :n], "u": a[:, n:2 * n], "log": a[:, 2 * n:2 * n + nl], "xp_next": a[:, 2 * n + nl:]}

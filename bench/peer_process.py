@@ -43,6 +43,9 @@ class PeerProcess:
     model: Path
     n: int
     n_log: int
+    #: the arguments after ``run`` / ``steps`` ``MODEL INPUT OUTPUT`` that pick the implementation
+    #: (``["expert"]`` for a peer's expert variant)
+    variant_args: list[str] = []
 
     def _call(self, args: list[str], timeout: float, cpu: int | None = None) -> subprocess.CompletedProcess:
         """Run ``exe args`` (pinned to ``cpu`` with taskset where it exists); a failure is a
@@ -63,7 +66,7 @@ class PeerProcess:
         """``run`` over the input ``inp`` of N steps: ``(xp (3n, N+1), log (n_log, N))``."""
         n = self.n
         out = self._out("run")
-        self._call(["run", str(self.model), str(inp), str(out)], 600)
+        self._call(["run", str(self.model), str(inp), str(out), *self.variant_args], 600)
         a = np.fromfile(out, dtype="<f8")
         X = a[:3 * n * (N + 1)].reshape(3 * n, N + 1, order="F")
         L = a[3 * n * (N + 1):].reshape(self.n_log, N, order="F")
@@ -88,7 +91,8 @@ class PeerProcess:
         for ns in (n1, n2):
             inp = input_of(ns)
             out = self._out(f"cg{ns}")
-            counts.append(callgrind_count([str(self.exe), "run", str(self.model), str(inp), str(out)],
+            counts.append(callgrind_count([str(self.exe), "run", str(self.model), str(inp), str(out),
+                                           *self.variant_args],
                                           "*cmd_run*", self.workdir, f"peer{self.files}{ns}"))
         if None in counts:
             return None

@@ -55,6 +55,7 @@ def run_bench(
     build_root: "str | os.PathLike[str] | None" = None,
     config: Mapping[str, Any] | None = None,
     sections: Iterable[str] | None = None,
+    native: bool = False,
 ) -> dict[str, Any]:
     """Run the benchmark sections; returns one JSON-ready dict.
 
@@ -67,13 +68,16 @@ def run_bench(
         config: overrides of section settings (see ``zmpguard.bench.registry.defaults``).
         sections: names to run (None: every default section); their requirements
             are added.
+        native: compile both sides for this CPU (builds ``-O3 -march=native``, the C++ peers
+            likewise); portable flags otherwise.
     """
     todo = resolve(None if sections is None else list(sections))
     cfg = config_for(quick, config)
-    ctx = Context(robot=robot, quick=bool(quick), cfg=cfg, build_root=build_root, say=progress or (lambda m: None))
+    ctx = Context(robot=robot, quick=bool(quick), cfg=cfg, build_root=build_root, say=progress or (lambda m: None),
+                  native=bool(native))
     R = ctx.R
     t_start = time.perf_counter()
-    R.update({"robot": robot, "quick": bool(quick), "sections": [s.name for s in todo],
+    R.update({"robot": robot, "quick": bool(quick), "native": bool(native), "sections": [s.name for s in todo],
               "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items()}})
     R["machine"] = machine()
     ctx.build()

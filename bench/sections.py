@@ -17,5 +17,6 @@ from zmpguard.bench import scaling  # noqa: F401  (chains and trees 1..32 vs the
 from zmpguard.bench import studies  # noqa: F401  (batch studies: executors and scaling; on demand)
 from zmpguard.bench import spatial  # noqa: F401  (the 3-D humanoid: code size, build and step times; on demand)
 from zmpguard.bench import spatial_peer  # noqa: F401  (the 3-D step vs C++ over Pinocchio; on demand)
+from zmpguard.bench import tail  # noqa: F401  (p99.9 and maximum of the controller step; on demand)
 
 __all__: list[str] = []

@@ -26,7 +26,7 @@ from zmpguard.bench.common import stats
 from zmpguard.bench.context import Context
 from zmpguard.bench.registry import section
 
-__all__ = ["spatial"]
+__all__ = ["spatial", "spatial_states"]
 
 
 def _cpu(fn: Callable[[], Any], reps: int) -> list[float]:
@@ -46,15 +46,11 @@ def _cpu(fn: Callable[[], Any], reps: int) -> list[float]:
                   "3-D controller step": ("spatial_controller_step_us", "<=", 20.0, "us")})
 def spatial(ctx: Context) -> None:
     """Code size, build times and step times of the bundled 3-D humanoid."""
-    from zmpguard.runtime.library import load_build
-    from zmpguard.runtime.spatial import pack_spatial_params
-    from zmpguard.runtime.spatial_demo import _posture, spatial_scenario
-    from zmpguard.runtime.params import ControllerParams, triple_pole_gains
 
     R, cfg, reps = ctx.R, ctx.cfg, int(ctx.cfg["repeats"])
     robot = str(cfg["spatial_robot"])
     ctx.say(f"loading (or building) the {robot} build")
-    b = load_build(robot, ctx.build_root)
+    b = ctx.load(robot)
     m = b.manifest
     src = Path(b.path) / "src"
     units = {p.name: p.stat().st_size for p in sorted(src.glob("*.c"))}
@@ -65,42 +61,10 @@ def spatial(ctx: Context) -> None:
         "instructions": dict(m.get("instructions") or {}),
     }
     n = b.n
-    sc = spatial_scenario("one_foot_frontal")
-    q0 = _posture(b, sc["posture"])
-    KP, KD, KA = triple_pole_gains(7.0, n)
-    cp = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1, y_u=1, dt=1e-3, law="nearest",
-                          enabled=("contact", "friction"), f_min=10.0, mu=0.8)
-    p = np.ascontiguousarray(pack_spatial_params(cp, m["support_polygon"], sc["margin"], 0.05, b.param_layout))
-    tau0 = np.asarray(b.function("inverse_dynamics")(q0, np.zeros(n), np.zeros(n)), float).ravel()
-    x0 = np.concatenate([q0, np.zeros(n), tau0])
-    des = np.concatenate([q0, np.zeros(3 * n)])
-    # a corrective state: 40 ms after the frontal push (the toe edge active)
-    names = [nm for nm in b.point_names if not nm.startswith("joint:")]
-    _t, pt, imp = sc["pushes"][0]
-    F = np.zeros((3, len(names)), order="F")
-    F[:, names.index(pt)] = imp
-    xk = x0.copy()
-    xk[n:2 * n] = np.asarray(b.function("impulse")(x0[:n], x0[n:2 * n], F), float).ravel()
-    xs, logs = b.simulate(xk, des, p, 40)
-    xc = np.ascontiguousarray(xs[:, -1])
-    # a corner state: the frontal and the lateral push at once (1.1 times each), and of the
-    # 100 states after it the one whose QP takes the most steps (the toe and the outer edge)
-    lat = spatial_scenario("one_foot_lateral")
-    F2 = np.zeros_like(F)
-    for scn in (sc, lat):
-        _t2, pt2, imp2 = scn["pushes"][0]
-        F2[:, names.index(pt2)] += 1.1 * np.asarray(imp2, float)
-    xk2 = x0.copy()
-    xk2[n:2 * n] = np.asarray(b.function("impulse")(x0[:n], x0[n:2 * n], F2), float).ravel()
-    xs2, logs2 = b.simulate(xk2, des, p, 100)
-    off = 0
-    for name, size in b.log_layout:
-        if name == "qp_steps":
-            break
-        off += size
-    k2 = int(np.argmax(logs2[off]))
-    xcorner = np.ascontiguousarray(xs2[:, k2])
-    R["spatial_qp_steps"] = {"corrective": float(logs[off, -1]), "corner": float(logs2[off, k2])}
+    St = spatial_states(b)
+    x0, xc, xcorner, des, p = St["rest"], St["corrective"], St["corner"], St["des"], St["p"]
+    q0, tau0 = x0[:n], x0[2 * n:]
+    R["spatial_qp_steps"] = St["qp_steps"]
     N = int(cfg["spatial_steps"])
     ctx.say("3-D closed-loop step: C loop")
     R["spatial_closed_loop_step"] = stats(_cpu(lambda: b.simulate(x0, des, p, N), reps), 1e6 / N)
@@ -150,3 +114,48 @@ def spatial(ctx: Context) -> None:
     ctx.notes.append("spatial step times are CPU times (time.process_time) of the build's C loop and of "
                      "the zero-copy fast path; Pinocchio's are its Python bindings on the 30-joint "
                      "free-flyer talos_reduced (model functions only, no controller)")
+
+
+def spatial_states(b: Any) -> dict[str, Any]:
+    """The 3-D benchmark states of a spatial build (the bundled frontal scenario's posture,
+    contact and friction on, law nearest): ``rest``; ``corrective``, 40 ms after the frontal
+    push (the toe edge active, a one-step QP); ``corner``, of the 100 states after the frontal
+    and the lateral push at once (1.1 times each) the one whose QP takes the most steps (the toe
+    and the outer edge); with ``des``, ``p`` and the QP steps of the last two."""
+    from zmpguard.runtime.params import ControllerParams, triple_pole_gains
+    from zmpguard.runtime.spatial import pack_spatial_params
+    from zmpguard.runtime.spatial_demo import _posture, spatial_scenario
+
+    n, m = b.n, b.manifest
+    sc = spatial_scenario("one_foot_frontal")
+    q0 = _posture(b, sc["posture"])
+    KP, KD, KA = triple_pole_gains(7.0, n)
+    cp = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1, y_u=1, dt=1e-3, law="nearest",
+                          enabled=("contact", "friction"), f_min=10.0, mu=0.8)
+    p = np.ascontiguousarray(pack_spatial_params(cp, m["support_polygon"], sc["margin"], 0.05, b.param_layout))
+    tau0 = np.asarray(b.function("inverse_dynamics")(q0, np.zeros(n), np.zeros(n)), float).ravel()
+    x0 = np.concatenate([q0, np.zeros(n), tau0])
+    des = np.concatenate([q0, np.zeros(3 * n)])
+    names = [nm for nm in b.point_names if not nm.startswith("joint:")]
+
+    def pushed(scale: float, *scenarios: dict) -> np.ndarray:
+        F = np.zeros((3, len(names)), order="F")
+        for scn in scenarios:
+            _t, pt, imp = scn["pushes"][0]
+            F[:, names.index(pt)] += scale * np.asarray(imp, float)
+        xk = x0.copy()
+        xk[n:2 * n] = np.asarray(b.function("impulse")(x0[:n], x0[n:2 * n], F), float).ravel()
+        return xk
+
+    off = dict((name, k) for k, name in enumerate(_log_names(b.log_layout)))["qp_steps"]
+    xs, logs = b.simulate(pushed(1.0, sc), des, p, 40)
+    xs2, logs2 = b.simulate(pushed(1.1, sc, spatial_scenario("one_foot_lateral")), des, p, 100)
+    k2 = int(np.argmax(logs2[off]))
+    return {"rest": x0, "corrective": np.ascontiguousarray(xs[:, -1]), "corner": np.ascontiguousarray(xs2[:, k2]),
+            "after_corner_push": xs2, "des": des, "p": p,
+            "qp_steps": {"corrective": float(logs[off, -1]), "corner": float(logs2[off, k2])}}
+
+
+def _log_names(layout: Any) -> list[str]:
+    """One name per entry of a log of this layout (a vector entry repeats its name)."""
+    return [name for name, size in layout for _ in range(int(size))]

@@ -22,10 +22,12 @@ __all__ = ["bench"]
               help="Override one section setting, e.g. --set repeats=3 --set chains=[1,2] (repeatable).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write the scaling figure (PNG/PDF/SVG) when the scaling section ran.")
+@click.option("--native", is_flag=True,
+              help="Compile both sides for this CPU (-O3 -march=native builds and C++ peers); portable flags otherwise.")
 @click.option("--list-sections", is_flag=True, help="List the sections and exit.")
 @build_dir_option("--build-root")
 def bench(robot: str, as_json: bool, quick: bool, sections: str | None, settings: tuple[str, ...],
-          plot_path: str | None, list_sections: bool, build_dir: str | None) -> None:
+          plot_path: str | None, native: bool, list_sections: bool, build_dir: str | None) -> None:
     """Benchmark the compiled closed loop: per-step times, the push scenario against a Python loop,
     CasADi's interpreter, NumPy and Pinocchio from Python, the same loop in C++ over Pinocchio,
     cold builds and warm loads, the phase-portrait rollout and scaling."""
@@ -52,7 +54,7 @@ def bench(robot: str, as_json: bool, quick: bool, sections: str | None, settings
         click.echo(f"[{time.perf_counter() - t0:6.1f} s] {msg}", err=True)
 
     result = run_bench(robot=robot, quick=quick, progress=progress, build_root=build_dir, config=config,
-                       sections=names)
+                       sections=names, native=native)
     if plot_path:
         if not result.get("scaling"):
             raise click.UsageError("--plot needs the scaling section (add --section scaling)")

@@ -43,7 +43,7 @@ from typing import Callable
 import casadi as ca
 
 from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal
-from zmpguard.codegen.integrators import rk4_step
+from zmpguard.codegen.integrators import rk4_from, rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_certificate, qp_chain, state_layout, state_offsets
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
@@ -957,17 +957,24 @@ def plant_functions(model: PlanarModel) -> dict[str, ca.Function]:
         return ca.vertcat(qd, model.forward_dynamics(q, qd, tau), v - K * tau)
 
     f_rhs = ca.Function("plant_rhs", [xp, v], [rhs(xp)], ["xp", "v"], ["xpdot"])
+    qdd = ca.SX.sym("qdd", n)
+    rhs_at = ca.Function("plant_rhs_at", [xp, v, qdd], [ca.vertcat(xp[n:2 * n], qdd, v - K * xp[2 * n:])],
+                         ["xp", "v", "qdd"], ["xpdot"])
     return {
         "plant_rhs": f_rhs,
         "plant_step": ca.Function("plant_step", [xp, v, h], [rk4_step(rhs, xp, h)], ["xp", "v", "dt"], ["xp_next"]),
+        "plant_rhs_at": rhs_at,
     }
 
 
 def closed_loop_function(model: PlanarModel, ctrl: ca.Function | None = None) -> ca.Function:
     """``closed_loop(xp, des, p) -> (xp_next, log)``: controller, then one RK4 step
-    of the plant of length ``p.dt`` with v held (zero-order hold)."""
+    of the plant of length ``p.dt`` with v held (zero-order hold), whose first stage is the
+    right-hand side at the controller's own q'' (the same forward dynamics, so the same step)."""
     ctrl = controller_function(model) if ctrl is None else ctrl
-    return closed_loop_with(model.n, ctrl, plant_functions(model)["plant_step"])
+    plant = plant_functions(model)
+    return closed_loop_with(model.n, ctrl, plant["plant_step"],
+                            first_stage=(plant["plant_rhs"], plant["plant_rhs_at"], offsets(log_layout(model.n))["qdd"][0]))
 
 
 def impulse_function(model: PlanarModel) -> ca.Function:
@@ -993,7 +1000,7 @@ def control_functions(model: PlanarModel) -> dict[str, ca.Function]:
     ctrl = controller_function(model)
     out = {"controller": ctrl, "closed_loop": closed_loop_function(model, ctrl),
            "impulse": impulse_function(model)}
-    out.update(plant_functions(model))
+    out.update({k: f for k, f in plant_functions(model).items() if k != "plant_rhs_at"})
     return out
 
 
@@ -1023,14 +1030,26 @@ class RowList:
         self.kind_lo.append(klo)
 
 
-def closed_loop_with(n: int, ctrl: ca.Function, plant_step: ca.Function) -> ca.Function:
+def closed_loop_with(n: int, ctrl: ca.Function, plant_step: ca.Function,
+                     param_lay: list[tuple[str, int]] | None = None,
+                     first_stage: tuple[ca.Function, ca.Function, int] | None = None) -> ca.Function:
     """``closed_loop(xp, des, p) -> (xp_next, log)``: ``ctrl(xp, des, p) -> (v, u, log)``,
-    then ``plant_step(xp, v, p.dt)``, the plant's step with the controller's output held
-    over the step (zero-order hold); ``n`` joints, ``p`` of :func:`param_layout`."""
+    then the plant's step with the controller's output held over the step (zero-order hold);
+    ``n`` joints, ``p`` of ``param_lay`` (default :func:`param_layout`).
+
+    ``first_stage = (rhs, rhs_at, o)``: the step is RK4 (:func:`~zmpguard.codegen.integrators.rk4_from`)
+    over ``rhs(xp, v)``, its first stage ``rhs_at(xp, v, q'')`` at the q'' the controller logs at
+    offset ``o`` (the controller has just evaluated the same forward dynamics at xp: the same
+    number, one forward dynamics less per step); else ``plant_step(xp, v, p.dt)``."""
+    lay = param_layout(n) if param_lay is None else param_lay
     xp = ca.MX.sym("xp", 3 * n)
     des = ca.MX.sym("des", 4 * n)
-    p = ca.MX.sym("p", layout_size(param_layout(n)))
-    P = _split(p, param_layout(n))
+    p = ca.MX.sym("p", layout_size(lay))
+    dt = _split(p, lay)["dt"]
     v, _u, log = ctrl(xp, des, p)
-    xn = plant_step(xp, v, P["dt"])
+    if first_stage is None:
+        xn = plant_step(xp, v, dt)
+    else:
+        rhs, rhs_at, o = first_stage
+        xn = rk4_from(lambda x: rhs(x, v), xp, rhs_at(xp, v, log[o:o + n]), dt)
     return ca.Function("closed_loop", [xp, des, p], [xn, log], ["xp", "des", "p"], ["xp_next", "log"])

@@ -43,8 +43,9 @@ from typing import Callable
 
 import casadi as ca
 
-from zmpguard.codegen.control import (LAZY_TOL, _cse_function, _qp_phases, condition_rates, joint_box_bounds,
-                                      motor_row_bounds, normalised_rows, switching_rule)
+from zmpguard.codegen.control import (LAZY_TOL, _cse_function, _qp_phases, closed_loop_with, condition_rates,
+                                      joint_box_bounds, motor_row_bounds, normalised_rows, switching_rule)
+from zmpguard.codegen.integrators import rk4_from
 from zmpguard.codegen.model import ltdl_solve
 from zmpguard.codegen.qp import BIG, _sel, qp_chain_used, qp_dims
 from zmpguard.codegen.spatial import SpatialModel
@@ -456,17 +457,9 @@ def _plant_functions(model: SpatialModel) -> dict[str, ca.Function]:
     rhs = ca.Function("plant_rhs", [xp, v], ca.cse([ca.vertcat(qd, qdd, v - K * tau)]), ["xp", "v"], ["xpdot"])
     rhs_at = ca.Function("plant_rhs_at", [xp, v, qdd_in], [ca.vertcat(qd, qdd_in, v - K * tau)])
     xm, vm, h = ca.MX.sym("xp", 3 * n), ca.MX.sym("v", n), ca.MX.sym("dt")
-    step = ca.Function("plant_step", [xm, vm, h], [_rk4(rhs, xm, vm, h, rhs(xm, vm))],
+    step = ca.Function("plant_step", [xm, vm, h], [rk4_from(lambda x: rhs(x, vm), xm, rhs(xm, vm), h)],
                        ["xp", "v", "dt"], ["xp_next"])
     return {"plant_rhs": rhs, "plant_step": step, "plant_rhs_at": rhs_at}
-
-
-def _rk4(rhs: ca.Function, x: ca.MX, v: ca.MX, h: ca.MX, k1: ca.MX) -> ca.MX:
-    """One RK4 step of ``x' = rhs(x, v)`` (v held) of length ``h`` from its first stage ``k1``."""
-    k2 = rhs(x + h / 2 * k1, v)
-    k3 = rhs(x + h / 2 * k2, v)
-    k4 = rhs(x + h * k3, v)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def _impulse_function(model: SpatialModel) -> ca.Function:
@@ -493,14 +486,10 @@ def spatial_control_functions(model: SpatialModel) -> dict[str, ca.Function]:
     has just evaluated (the same expression, so the same number), and only the three
     later stages evaluate it again."""
     n = model.n
+    V = len(model.description.support)
     ctrl = spatial_controller_function(model)
     plant = _plant_functions(model)
-    lay = spatial_param_layout(n, len(model.description.support))
-    o_qdd = offsets(spatial_log_layout(n, len(model.description.support)))["qdd"][0]
-    xp, des, p = ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", layout_size(lay))
-    v, _u, log = ctrl(xp, des, p)
-    k1 = plant["plant_rhs_at"](xp, v, log[o_qdd:o_qdd + n])
-    xn = _rk4(plant["plant_rhs"], xp, v, _split(p, lay)["dt"], k1)
-    cl = ca.Function("closed_loop", [xp, des, p], [xn, log], ["xp", "des", "p"], ["xp_next", "log"])
+    cl = closed_loop_with(n, ctrl, plant["plant_step"], spatial_param_layout(n, V),
+                          (plant["plant_rhs"], plant["plant_rhs_at"], offsets(spatial_log_layout(n, V))["qdd"][0]))
     plant = {k: f for k, f in plant.items() if k != "plant_rhs_at"}
     return {"controller": ctrl, "closed_loop": cl, "impulse": _impulse_function(model), **plant}

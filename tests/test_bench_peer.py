@@ -74,7 +74,10 @@ def test_peer_key_covers_source_compiler_and_headers():
     assert peer_key(tc) == base and len(base) == 64
     assert peer_key(tc, peer_source() + "\n// changed") != base
     assert peer_key(tc, headers={name: text + "\n// changed" for name, text in peer_headers().items()}) != base
-    for change in ({"cxx_version": "c++ 13"}, {"pinocchio": "4.2.0"}, {"eigen": "3.4.0"}, {"boost": "1_89"}):
+    from zmpguard.bench.peer import PEER_FLAGS_NATIVE
+
+    for change in ({"cxx_version": "c++ 13"}, {"pinocchio": "4.2.0"}, {"eigen": "3.4.0"}, {"boost": "1_89"},
+                   {"flags": PEER_FLAGS_NATIVE}):
         assert peer_key(Toolchain(**{**tc.__dict__, **change})) != base, change
 
 

@@ -22,6 +22,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <functional>
 #include <initializer_list>
 #include <sstream>
 #include <string>
@@ -140,6 +141,40 @@ void time_closed_loops(PeerLoop&& peer_loop, GenLoop&& gen_loop, bool gen, int r
   }
 }
 
+// Several closed loops of N steps each, timed in turn within every repeat (so drift of the
+// machine's speed hits all alike): T[k] holds loop k's seconds per step, one entry a repeat.
+inline void time_interleaved(const std::vector<std::function<void()>>& loops, int repeats, long N,
+                             std::vector<std::vector<double>>& T) {
+  T.assign(loops.size(), {});
+  for (const auto& f : loops) f();
+  for (int r = 0; r < repeats; ++r)
+    for (size_t k = 0; k < loops.size(); ++k) {
+      const double t0 = now();
+      loops[k]();
+      T[k].push_back((now() - t0) / double(N));
+    }
+}
+
+// Per-call seconds of the controllers `ctrl` and plant steps `plant` at one state, each timed
+// over `calls` calls in turn within every repeat (after a warm-up): C[k], Pl[k].
+inline void time_calls(const std::vector<std::function<void()>>& ctrl, const std::vector<std::function<void()>>& plant,
+                       int repeats, long calls, std::vector<std::vector<double>>& C,
+                       std::vector<std::vector<double>>& Pl) {
+  C.assign(ctrl.size(), {});
+  Pl.assign(plant.size(), {});
+  for (long i = 0; i < calls / 10; ++i)
+    for (const auto& f : ctrl) f();
+  auto batch = [&](const std::function<void()>& f) {
+    const double t0 = now();
+    for (long i = 0; i < calls; ++i) f();
+    return (now() - t0) / double(calls);
+  };
+  for (int r = 0; r < repeats; ++r) {
+    for (size_t k = 0; k < ctrl.size(); ++k) C[k].push_back(batch(ctrl[k]));
+    for (size_t k = 0; k < plant.size(); ++k) Pl[k].push_back(batch(plant[k]));
+  }
+}
+
 // A JSON list of v scaled by `scale` (9 significant digits).
 std::string json_list(const std::vector<double>& v, double scale) {
   std::ostringstream s;
@@ -174,6 +209,13 @@ struct Rk4 {
     Eigen::Map<const Eigen::VectorXd> x(xp, xt.size());
     xt = x;
     rhs(xt, vin, k1);
+    from_k1(rhs, xp, vin, h, xnext);
+  }
+
+  // The same step with the first stage k1 already set (e.g. from the controller's own q'').
+  template <class Rhs>
+  void from_k1(Rhs&& rhs, const double* xp, const double* vin, double h, double* xnext) {
+    Eigen::Map<const Eigen::VectorXd> x(xp, xt.size());
     xt = x + (h / 2) * k1; rhs(xt, vin, k2);
     xt = x + (h / 2) * k2; rhs(xt, vin, k3);
     xt = x + h * k3; rhs(xt, vin, k4);

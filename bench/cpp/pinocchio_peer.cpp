@@ -31,6 +31,8 @@
 //   p_gen[P] (the build's packed parameters), probe_xp[3n], probe_des[4n].
 // OUTPUT (float64): xp[3n x (N+1)], log[(4n + 6) x N], column-major.
 
+#include "peer_expert.hpp"
+
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
@@ -44,6 +46,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <sstream>
 #include <string>
@@ -223,6 +226,115 @@ struct Peer {
   }
 };
 
+// ------------------------------------------------------------------- the expert peer
+// The same controller and closed loop as a Pinocchio expert would write them, on the welded
+// model alone (the small joint collection of peer_expert.hpp): zmpg::ExpertDynamics gives q''
+// (aba), the ground wrench from aba's forces, M and dw/dq'' (crba) and the rates at q''' = 0 of
+// the torques and of the wrench (one O(n) sweep); then r = -n_y / f_z, a = dr/dq'' and
+// b = -dr/dt at q''' = 0 by the chain rule, v(u) = v0 + M u, and the plant's first RK4 stage is
+// the controller's q''. No heap allocation after construction.
+struct ExpertPeer {
+  int n;
+  zmpg::SmallModel fm;
+  zmpg::SmallData pd;  // the plant's
+  zmpg::ExpertDynamics dyn;
+  VectorXd K, qdd, u, u_nom, v, a, d, u0;
+  Rk4 rk4;
+
+  explicit ExpertPeer(const char* path) {
+    double g = 9.81;
+    std::vector<Link> links = read_model(path, g);
+    n = int(links.size()) - 1;
+    std::vector<pin::JointIndex> jid(links.size(), 0);
+    for (size_t i = 1; i < links.size(); ++i) {
+      const Link& l = links[i];
+      pin::SE3 place(Eigen::AngleAxisd(l.pitch, Eigen::Vector3d::UnitY()).toRotationMatrix(),
+                     Eigen::Vector3d(l.ox, 0.0, l.oz));
+      const std::string name = "j" + std::to_string(i);
+      if (l.axis > 0) jid[i] = fm.addJoint(jid[l.parent], pin::JointModelRevoluteTpl<double, 0, 1>(), place, name);
+      else jid[i] = fm.addJoint(jid[l.parent], pin::JointModelRevoluteUnalignedTpl<double, 0>(0.0, -1.0, 0.0), place, name);
+      fm.appendBodyToJoint(jid[i], inertia_of(l), pin::SE3::Identity());
+    }
+    fm.gravity.linear(Eigen::Vector3d(0.0, 0.0, -g));
+    pd = zmpg::SmallData(fm);
+    dyn.init(fm, inertia_of(links[0]));
+    K.resize(n);
+    for (int i = 0; i < n; ++i) K[i] = links[i + 1].K;
+    for (VectorXd* x : {&qdd, &u, &u_nom, &v, &a, &d, &u0}) x->resize(n);
+    rk4.resize(3 * n);
+  }
+
+  int nlog() const { return 4 * n + 6; }
+
+  // One controller step: v (n) and the log (4n + 6) of codegen/control.py.
+  void controller(const double* xp, const double* des, const Params& P, double* vout, double* log) {
+    Eigen::Map<const VectorXd> q(xp, n), qd(xp + n, n), tau(xp + 2 * n, n);
+    Eigen::Map<const VectorXd> q_d(des, n), qd_d(des + n, n), qdd_d(des + 2 * n, n), qddd_d(des + 3 * n, n);
+    dyn.run(fm, q, qd, tau);
+    qdd = dyn.fd.ddq;
+    const double fx = dyn.w.linear()[0], fz = dyn.w.linear()[2], ny = dyn.w.angular()[1];
+    const double r = -ny / fz, s = -1.0 / (fz * fz);
+    a = s * (dyn.Gw.row(4).transpose() * fz - ny * dyn.Gw.row(2).transpose());
+    const double b = -s * (dyn.wdot.angular()[1] * fz - ny * dyn.wdot.linear()[2]);
+    u_nom = qddd_d + P.KA.cwiseProduct(qdd_d - qdd) + P.KD.cwiseProduct(qd_d - qd) + P.KP.cwiseProduct(q_d - q);
+    const double rdot_nom = a.dot(u_nom) - b;
+    const double dt = P.dt;
+    const bool predictive = P.switching == 1.0;
+    const double y1 = r - P.y_u, y2 = P.y_l - r;
+    bool act1 = predictive ? (y1 + dt * rdot_nom >= 0) : (y1 >= 0 && rdot_nom >= 0);
+    bool act2 = predictive ? (y2 - dt * rdot_nom >= 0) : (y2 >= 0 && -rdot_nom >= 0);
+    act2 = act2 && !act1;
+    const bool loaded = fz > 0, on = P.law > 0;
+    act1 = on && loaded && act1;
+    act2 = on && loaded && act2;
+    const double target1 = predictive ? -y1 / dt : -P.gamma * std::max(y1, 0.0);
+    const double target2 = predictive ? -y2 / dt : -P.gamma * std::max(y2, 0.0);
+    const double c = b + (act1 ? target1 : -target2);
+    const bool active = act1 || act2;
+    bool singular_cor = false;
+    u = u_nom;
+    if (active) {
+      const bool weighted = P.law == 3.0, min_norm = P.law == 1.0;
+      if (weighted) d = P.w.cwiseProduct(P.w); else d.setOnes();
+      if (min_norm) u0.setZero(); else u0 = u_nom;
+      const double ada = a.dot(d.cwiseProduct(a));
+      singular_cor = ada < P.sing_tol;
+      if (!singular_cor) u = u0 + d.cwiseProduct(a) * ((c - a.dot(u0)) / ada);
+    }
+    const bool singular = (active && singular_cor) || (on && !loaded);
+    const double mode = singular ? 0.0 : (act1 ? 1.0 : (act2 ? -1.0 : 0.0));
+    v = dyn.tdot + K.cwiseProduct(tau);
+    v.noalias() += dyn.M * u;
+    std::memcpy(vout, v.data(), sizeof(double) * n);
+    log[0] = r; log[1] = a.dot(u) - b; log[2] = mode; log[3] = singular ? 1.0 : 0.0; log[4] = fz;
+    std::memcpy(log + 5, qdd.data(), sizeof(double) * n);
+    std::memcpy(log + 5 + n, u.data(), sizeof(double) * n);
+    std::memcpy(log + 5 + 2 * n, u_nom.data(), sizeof(double) * n);
+    std::memcpy(log + 5 + 3 * n, v.data(), sizeof(double) * n);
+    log[5 + 4 * n] = fx;
+  }
+
+  // Plant right-hand side (q', q'', v - K tau).
+  void rhs(const VectorXd& x, const double* vin, VectorXd& out) {
+    Eigen::Map<const VectorXd> vv(vin, n);
+    out.head(n) = x.segment(n, n);
+    out.segment(n, n) = pin::aba(fm, pd, x.head(n), x.segment(n, n), x.tail(n));
+    out.tail(n) = vv - K.cwiseProduct(x.tail(n));
+  }
+
+  void plant_step(const double* xp, const double* vin, double h, double* xnext) {
+    rk4.step([this](const VectorXd& x, const double* vv, VectorXd& out) { rhs(x, vv, out); }, xp, vin, h, xnext);
+  }
+
+  // The controller, then the plant from its own q'' (the first RK4 stage needs no aba).
+  void closed_loop(const double* xp, const double* des, const Params& P, double* xnext, double* log, double* vbuf) {
+    controller(xp, des, P, vbuf, log);
+    Eigen::Map<const VectorXd> qd(xp + n, n), tau(xp + 2 * n, n), vv(vbuf, n);
+    rk4.k1.head(n) = qd; rk4.k1.segment(n, n) = qdd; rk4.k1.tail(n) = vv - K.cwiseProduct(tau);
+    rk4.from_k1([this](const VectorXd& x, const double* w, VectorXd& out) { rhs(x, w, out); }, xp, vbuf, P.dt, xnext);
+  }
+};
+
 struct Input {
   int n = 0;
   long N = 0, P = 0;
@@ -265,9 +377,8 @@ std::vector<double> sample(F&& fn, long calls, int repeats) {
   return out;
 }
 
-int cmd_run(const char* model, const char* input, const char* output) {
-  Peer peer(model);
-  Input in = read_input(input);
+template <class P>
+int run_with(P& peer, const Input& in, const char* output) {
   if (check_n(in.n, peer.n)) return 2;
   const int n = in.n, nl = peer.nlog();
   std::vector<double> X(size_t(3 * n) * (in.N + 1)), L(size_t(nl) * in.N), vb(n);
@@ -277,8 +388,19 @@ int cmd_run(const char* model, const char* input, const char* output) {
   return write_doubles(output, {&X, &L});
 }
 
+int cmd_run(const char* model, const char* input, const char* output, bool expert) {
+  Input in = read_input(input);
+  if (expert) {
+    ExpertPeer peer(model);
+    return run_with(peer, in, output);
+  }
+  Peer peer(model);
+  return run_with(peer, in, output);
+}
+
 int cmd_time(const char* model, const char* input, int repeats, const char* libpath) {
   Peer peer(model);
+  ExpertPeer expert(model);
   Input in = read_input(input);
   if (check_n(in.n, peer.n)) return 2;
   const int n = in.n, nl = peer.nlog();
@@ -306,9 +428,18 @@ int cmd_time(const char* model, const char* input, int repeats, const char* libp
     if (sp) glog = long(sp(1)[0]);
   }
   GL.resize(size_t(glog) * N);
-  auto gen_loop = [&]() { gen_closed_loop(gcl, in.x0, in.des, in.gen_p, n, N, glog, GX, GL); };
-  std::vector<double> tp, tg;
-  time_closed_loops(peer_loop, gen_loop, lib != nullptr, repeats, N, tp, tg);
+  auto expert_loop = [&]() {
+    std::copy(in.x0.begin(), in.x0.end(), X.begin());
+    for (long k = 0; k < N; ++k)
+      expert.closed_loop(&X[3 * n * k], &in.des[4 * n * k], in.prm, &X[3 * n * (k + 1)], &L[nl * k], vb.data());
+    escape(X);
+  };
+  std::vector<std::function<void()>> loops = {peer_loop, expert_loop};
+  if (lib) loops.push_back([&]() { gen_closed_loop(gcl, in.x0, in.des, in.gen_p, n, N, glog, GX, GL); });
+  std::vector<std::vector<double>> T;
+  time_interleaved(loops, repeats, N, T);
+  const std::vector<double>& tp = T[0];
+  const std::vector<double> tg = lib ? T[2] : std::vector<double>();
   // Primitives at the probe state.
   const double* xp = in.probe_xp.data();
   Eigen::Map<const VectorXd> q(xp, n), qd(xp + n, n), tau(xp + 2 * n, n);
@@ -330,6 +461,10 @@ int cmd_time(const char* model, const char* input, int repeats, const char* libp
   prim.push_back({"zmp_and_gradients", sample([&] { peer.zmp_gradients(q, qd, qddp, r, b); escape(r); escape(b); }, calls_for(0.4), repeats)});
   prim.push_back({"controller", sample([&] { peer.controller(xp, in.probe_des.data(), in.prm, vb.data(), lg.data()); escape(lg); }, calls_for(0.5), repeats)});
   prim.push_back({"plant_step", sample([&] { peer.plant_step(xp, vb.data(), in.prm.dt, xn.data()); escape(xn); }, calls_for(0.6), repeats)});
+  std::vector<Row> eprim;
+  eprim.push_back({"dynamics", sample([&] { expert.dyn.run(expert.fm, q, qd, tau); escape(expert.dyn.tdot); }, calls_for(0.3), repeats)});
+  eprim.push_back({"controller", sample([&] { expert.controller(xp, in.probe_des.data(), in.prm, vb.data(), lg.data()); escape(lg); }, calls_for(0.4), repeats)});
+  eprim.push_back({"plant_step", sample([&] { expert.plant_step(xp, vb.data(), in.prm.dt, xn.data()); escape(xn); }, calls_for(0.6), repeats)});
   std::vector<Row> gprim;
   if (lib) {
     // generated functions at the same probe state, each with its own buffers
@@ -364,9 +499,11 @@ int cmd_time(const char* model, const char* input, int repeats, const char* libp
   }
   std::ostringstream js;
   js << "{\"n\": " << n << ", \"steps\": " << N << ", \"repeats\": " << repeats
-     << closed_loop_json(tp, tg, lib != nullptr);
+     << closed_loop_json(tp, tg, lib != nullptr) << ", \"expert_closed_loop_step_us\": " << json_list(T[1], 1e6);
   js << ", \"primitives_us\": {";
   for (size_t i = 0; i < prim.size(); ++i) js << (i ? ", " : "") << "\"" << prim[i].name << "\": " << json_list(prim[i].s, 1e6);
+  js << "}, \"expert_primitives_us\": {";
+  for (size_t i = 0; i < eprim.size(); ++i) js << (i ? ", " : "") << "\"" << eprim[i].name << "\": " << json_list(eprim[i].s, 1e6);
   js << "}";
   if (lib) {
     js << ", \"generated_primitives_us\": {";
@@ -381,9 +518,10 @@ int cmd_time(const char* model, const char* input, int repeats, const char* libp
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc >= 5 && std::strcmp(argv[1], "run") == 0) return cmd_run(argv[2], argv[3], argv[4]);
+  if (argc >= 5 && std::strcmp(argv[1], "run") == 0)
+    return cmd_run(argv[2], argv[3], argv[4], argc >= 6 && std::strcmp(argv[5], "expert") == 0);
   if (argc >= 5 && std::strcmp(argv[1], "time") == 0)
     return cmd_time(argv[2], argv[3], std::atoi(argv[4]), argc >= 6 ? argv[5] : nullptr);
-  std::fprintf(stderr, "usage: %s run MODEL INPUT OUTPUT | time MODEL INPUT REPEATS [LIB]\n", argv[0]);
+  std::fprintf(stderr, "usage: %s run MODEL INPUT OUTPUT [expert] | time MODEL INPUT REPEATS [LIB]\n", argv[0]);
   return 2;
 }

@@ -1,0 +1,227 @@
+"""Section ``tail`` (on demand): the controller step's worst case, not only its median.
+
+A small C program (compiled here once per run) opens a build's library and calls its
+generated ``controller`` at one state, ``tail_steps`` times (10^6 by default) after a warm-up,
+reading the monotonic clock around every call; it runs pinned to one CPU. Per state it
+reports the median, p99, p99.9 and the maximum of the per-call times (microseconds), and
+p99.9 / median. The states:
+
+* planar (the bench robot, humanoid8): ``rest`` (the push scenario's start), ``one edge``
+  (the first step after the push whose ZMP row is active), ``every limit on`` (every joint
+  and motor limit enabled, the description's where it gives them, at the state after the push
+  whose QP takes the most steps) and ``limits binding, relaxed`` (every bound just inside what
+  the run reaches: many bind at once, the QP relaxes priorities; the costliest step there is);
+* 3-D (talos3d, :func:`zmpguard.bench.spatial.spatial_states`): ``rest``, ``one edge`` (40 ms
+  after the frontal push), ``corner`` (two edges, after a diagonal push), and the two limit
+  states likewise after the diagonal push.
+
+The maximum of a million calls on a shared machine includes whatever preempted the process
+(other jobs, interrupts): the section records the load average next to it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from zmpguard.bench.common import pinned_cpu
+from zmpguard.bench.context import Context
+from zmpguard.bench.registry import section
+
+__all__ = ["tail", "tail_times", "planar_tail_states", "spatial_tail_states"]
+
+_HARNESS = r"""
+#define _POSIX_C_SOURCE 200809L
+#include <dlfcn.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+typedef long long casadi_int;
+typedef int (*f_t)(const double**, double**, casadi_int*, double*, int);
+typedef int (*w_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
+typedef const casadi_int* (*s_t)(casadi_int);
+/* argv: LIB INPUT OUTPUT N; INPUT = nx, nd, np, xp[nx], des[nd], p[np] (float64);
+   OUTPUT: N uint32 nanoseconds, one per call of the library's controller */
+int main(int argc, char** argv) {
+  void* h = dlopen(argv[1], RTLD_NOW); if (!h) return 3;
+  f_t f = (f_t)dlsym(h, "controller"); w_t w = (w_t)dlsym(h, "controller_work");
+  s_t so = (s_t)dlsym(h, "controller_sparsity_out");
+  if (!f || !w || !so) return 4;
+  FILE* fp = fopen(argv[2], "rb"); double hd[3]; if (!fp || fread(hd, 8, 3, fp) != 3) return 5;
+  long nx = (long)hd[0], nd = (long)hd[1], np = (long)hd[2], N = atol(argv[4]), k;
+  double* x = malloc(8 * nx); double* d = malloc(8 * nd); double* p = malloc(8 * np);
+  if (fread(x, 8, nx, fp) != (size_t)nx || fread(d, 8, nd, fp) != (size_t)nd || fread(p, 8, np, fp) != (size_t)np)
+    return 6;
+  fclose(fp);
+  casadi_int sa, sr, si, sw; w(&sa, &sr, &si, &sw);
+  const double** arg = calloc(sa + 1, sizeof(double*)); double** res = calloc(sr + 1, sizeof(double*));
+  casadi_int* iw = calloc(si + 1, sizeof(casadi_int)); double* wk = calloc(sw + 1, 8);
+  for (k = 0; k < 3; ++k) res[k] = calloc(so(k)[0] * so(k)[1] + 1, 8);
+  arg[0] = x; arg[1] = d; arg[2] = p;
+  uint32_t* ns = malloc(4 * N);
+  struct timespec t0, t1;
+  for (k = 0; k < N / 20 + 100; ++k) if (f(arg, res, iw, wk, 0)) return 7;  /* warm-up */
+  for (k = 0; k < N; ++k) {
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    f(arg, res, iw, wk, 0);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    long long dt = (long long)(t1.tv_sec - t0.tv_sec) * 1000000000LL + (t1.tv_nsec - t0.tv_nsec);
+    ns[k] = (uint32_t)(dt > 4000000000LL ? 4000000000LL : dt);
+  }
+  FILE* fo = fopen(argv[3], "wb"); if (!fo || fwrite(ns, 4, N, fo) != (size_t)N) return 8;
+  fclose(fo);
+  return 0;
+}
+"""
+
+
+def _harness(workdir: Path) -> Path:
+    exe = workdir / "tail_harness"
+    if not exe.exists():
+        src = workdir / "tail_harness.c"
+        src.write_text(_HARNESS)
+        cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or "cc"
+        subprocess.run([cc, "-O2", "-std=c99", str(src), "-o", str(exe), "-ldl"], check=True, capture_output=True,
+                       timeout=120)
+    return exe
+
+
+def tail_times(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path,
+               cpu: int | None = None) -> np.ndarray:
+    """Per-call times (s) of the build's compiled ``controller`` at one state, over ``steps``
+    calls in a C loop (pinned to ``cpu`` with taskset where it exists)."""
+    exe = _harness(workdir)
+    inp, out = workdir / "tail_in.bin", workdir / "tail_out.bin"
+    x, d, pv = (np.ascontiguousarray(a, dtype=float).ravel() for a in (xp, des, p))
+    np.concatenate([[x.size, d.size, pv.size], x, d, pv]).astype("<f8").tofile(inp)
+    lib = Path(build.path) / build.manifest["library"]
+    argv = [str(exe), str(lib), str(inp), str(out), str(int(steps))]
+    if cpu is not None and shutil.which("taskset"):
+        argv = ["taskset", "-c", str(cpu), *argv]
+    subprocess.run(argv, check=True, capture_output=True, timeout=3600)
+    return np.fromfile(out, dtype="<u4").astype(float) * 1e-9
+
+
+def _summary(t: np.ndarray) -> dict[str, Any]:
+    med = float(np.median(t))
+    q99, q999 = (float(x) for x in np.quantile(t, [0.99, 0.999]))
+    return {"calls": int(t.size), "median_us": med * 1e6, "p99_us": q99 * 1e6, "p999_us": q999 * 1e6,
+            "max_us": float(t.max()) * 1e6, "p999_over_median": q999 / med if med > 0 else None}
+
+
+def _limits_params(build: Any, X: np.ndarray, base: Any, tight: bool = False) -> Any:
+    """``base`` (ControllerParams) with every joint and motor limit enabled: the description's
+    joint range and its speed, torque and input limits where it gives them, else bounds with
+    room around what the states ``X`` (3n x N) reach (1.5 times, plus a margin); ``tight``:
+    every bound just inside that reach, so that many bind at once and the QP must relax."""
+    from zmpguard.runtime.params import CONDITIONS
+
+    n = build.n
+    q, qd, tau = X[:n], X[n:2 * n], X[2 * n:]
+    if tight:
+        return base.replace(enabled=CONDITIONS, q_lo=q.min(1) - 0.01, q_hi=q.max(1) + 0.01,
+                            qd_max=np.abs(qd).max(1) * 0.9 + 0.05, tau_max=np.abs(tau).max(1) * 0.95 + 1.0,
+                            v_max=np.full(n, 5e3))
+    joints = [lk["joint"] for lk in build.description["links"][1:]]
+
+    def given(key: str, fallback: np.ndarray) -> np.ndarray:
+        return np.array([float(j[key]) if j.get(key) is not None else f for j, f in zip(joints, fallback)])
+
+    lim = np.array([j.get("limits", (j.get("lower", -np.pi), j.get("upper", np.pi))) for j in joints], dtype=float)
+    return base.replace(enabled=CONDITIONS, q_lo=np.minimum(lim[:, 0], q.min(1) - 0.05),
+                        q_hi=np.maximum(lim[:, 1], q.max(1) + 0.05),
+                        qd_max=given("velocity_limit", 1.5 * np.abs(qd).max(1) + 0.5),
+                        tau_max=given("effort_limit", 1.5 * np.abs(tau).max(1) + 10.0),
+                        v_max=given("input_limit", np.full(n, 1e5)))
+
+
+def _most_steps(build: Any, X: np.ndarray, des: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, float]:
+    """The state (a column of X) whose controller step takes the most QP steps, and that count."""
+    ctrl = build.function("controller")
+    best, steps = X[:, 0], -1.0
+    for k in range(X.shape[1]):
+        log = build.unpack("log", np.asarray(ctrl(X[:, k], des, p)[2]).ravel())
+        if float(log["qp_steps"][0]) > steps:
+            best, steps = X[:, k], float(log["qp_steps"][0])
+    return np.ascontiguousarray(best), steps
+
+
+def planar_tail_states(ctx: Context) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``label -> (xp, des, p)`` of the planar robot (see the module doc)."""
+    from zmpguard.runtime.params import ControllerParams
+
+    b, S = ctx.build(), ctx.scenario()
+    X, L = ctx.reference()
+    mode = L[[name for name, size in b.log_layout for _ in range(int(size))].index("mode")]
+    k_push = min(S.pushes) if S.pushes else 0
+    k_edge = next((k for k in range(k_push, S.N) if mode[k] != 0), k_push)
+    heel, toe = b.support
+    base = ControllerParams.with_omega(b.n, 7.0, y_l=heel + 0.01, y_u=toe - 0.01, dt=S.dt, law="nearest")
+    win = X[:, k_push:k_push + 300]
+    out = {"rest": (X[:, 0], S.des[:, 0], S.p), "one edge": (X[:, k_edge], S.des[:, k_edge], S.p)}
+    for label, tight in (("every limit on", False), ("limits binding, relaxed", True)):
+        p_lim = _limits_params(b, win, base, tight).pack(b.param_layout)
+        x_lim, _ = _most_steps(b, win[:, ::3], S.des[:, k_push], p_lim)
+        out[label] = (x_lim, S.des[:, k_push], p_lim)
+    return out
+
+
+def spatial_tail_states(b: Any) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``label -> (xp, des, p)`` of a spatial build (see the module doc)."""
+    from zmpguard.bench.spatial import spatial_states
+    from zmpguard.runtime.params import ControllerParams, triple_pole_gains
+    from zmpguard.runtime.spatial import pack_spatial_params
+    from zmpguard.runtime.spatial_demo import spatial_scenario
+
+    St = spatial_states(b)
+    des, p = St["des"], St["p"]
+    KP, KD, KA = triple_pole_gains(7.0, b.n)
+    base = ControllerParams(n=b.n, KP=KP, KD=KD, KA=KA, y_l=-1, y_u=1, dt=1e-3, law="nearest",
+                            enabled=("contact", "friction"), f_min=10.0, mu=0.8)
+    win = St["after_corner_push"]
+    out = {"rest": (St["rest"], des, p), "one edge": (St["corrective"], des, p), "corner": (St["corner"], des, p)}
+    for label, tight in (("every limit on", False), ("limits binding, relaxed", True)):
+        p_lim = pack_spatial_params(_limits_params(b, win, base, tight), b.manifest["support_polygon"],
+                                    spatial_scenario("one_foot_frontal")["margin"], 0.05, b.param_layout)
+        x_lim, _ = _most_steps(b, win[:, ::2], des, p_lim)
+        out[label] = (x_lim, des, p_lim)
+    return out
+
+
+@section("tail", default=False, defaults={"tail_steps": 1_000_000, "tail_spatial_robot": "talos3d"},
+         quick={"tail_steps": 100_000},
+         targets={"controller step p99.9 / median, worst state": ("tail_p999_over_median", "<=", 2.0, "x")})
+def tail(ctx: Context) -> None:
+    """p99.9 and maximum of the controller step over a million pinned calls, planar and 3-D."""
+
+    R, steps = ctx.R, int(ctx.cfg["tail_steps"])
+    out: dict[str, Any] = {"steps": steps, "load_before": list(os.getloadavg())}
+    robots = {ctx.robot: (ctx.build(), planar_tail_states(ctx))}
+    spatial_robot = str(ctx.cfg["tail_spatial_robot"])
+    ctx.say(f"tail: loading (or building) the {spatial_robot} build")
+    b3 = ctx.load(spatial_robot)
+    robots[spatial_robot] = (b3, spatial_tail_states(b3))
+    with tempfile.TemporaryDirectory(prefix="zmpg-tail-") as td, pinned_cpu() as cpu:
+        for robot, (b, states) in robots.items():
+            out[robot] = {}
+            for label, (xp, des, p) in states.items():
+                ctx.say(f"tail: {robot} {label}, {steps} calls")
+                t = tail_times(b, xp, des, p, steps, Path(td), cpu)
+                log = b.unpack("log", np.asarray(b.function("controller")(xp, des, p)[2]).ravel())
+                out[robot][label] = {**_summary(t), "qp_steps": float(log["qp_steps"][0])}
+        out["pinned_cpu"] = cpu
+    out["load_after"] = list(os.getloadavg())
+    R["tail"] = out
+    ratios = [v["p999_over_median"] for r in robots for v in out[r].values() if v["p999_over_median"]]
+    R["tail_p999_over_median"] = max(ratios) if ratios else None
+    ctx.notes.append(
+        f"tail: per-call times of the compiled controller at fixed states, {steps} calls each in a C loop after a "
+        "warm-up, pinned to one CPU, clock_gettime(CLOCK_MONOTONIC) around every call; the maximum includes "
+        f"preemption by other jobs (load average {out['load_before'][0]:.1f} before, {out['load_after'][0]:.1f} after)")
