@@ -117,17 +117,25 @@ def spatial(ctx: Context) -> None:
 
 
 def spatial_states(b: Any) -> dict[str, Any]:
-    """The 3-D benchmark states of a spatial build (the bundled frontal scenario's posture,
-    contact and friction on, law nearest): ``rest``; ``corrective``, 40 ms after the frontal
-    push (the toe edge active, a one-step QP); ``corner``, of the 100 states after the frontal
-    and the lateral push at once (1.1 times each) the one whose QP takes the most steps (the toe
-    and the outer edge); with ``des``, ``p`` and the QP steps of the last two."""
+    """The 3-D benchmark states of a spatial build (the posture of the robot's bundled frontal
+    scenario, contact and friction on, law nearest): ``rest``; ``corrective``, 40 ms after the
+    frontal push (the toe edge active, a one-step QP); ``corner``, of the 100 states after the
+    frontal and the lateral push at once (1.1 times each) the one whose QP takes the most steps
+    (the toe and the outer edge); with ``des``, ``p`` and the QP steps of the last two."""
     from zmpguard.runtime.params import ControllerParams, triple_pole_gains
     from zmpguard.runtime.spatial import pack_spatial_params
     from zmpguard.runtime.spatial_demo import _posture, spatial_scenario
 
+    from zmpguard.runtime.errors import ScenarioError
+    from zmpguard.runtime.scenario_spatial import bundled_spatial_scenarios
+
     n, m = b.n, b.manifest
-    sc = spatial_scenario("one_foot_frontal")
+    own = bundled_spatial_scenarios(b.robot)
+    pick = {kind: next((nm for nm in own if kind in nm), None) for kind in ("frontal", "lateral")}
+    if None in pick.values():
+        raise ScenarioError(f"the 3-D benchmark needs a frontal and a lateral bundled scenario for {b.robot}; "
+                            f"found {', '.join(own) or 'none'}")
+    sc = spatial_scenario(pick["frontal"])
     q0 = _posture(b, sc["posture"])
     KP, KD, KA = triple_pole_gains(7.0, n)
     cp = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1, y_u=1, dt=1e-3, law="nearest",
@@ -149,10 +157,10 @@ def spatial_states(b: Any) -> dict[str, Any]:
 
     off = dict((name, k) for k, name in enumerate(_log_names(b.log_layout)))["qp_steps"]
     xs, logs = b.simulate(pushed(1.0, sc), des, p, 40)
-    xs2, logs2 = b.simulate(pushed(1.1, sc, spatial_scenario("one_foot_lateral")), des, p, 100)
+    xs2, logs2 = b.simulate(pushed(1.1, sc, spatial_scenario(pick["lateral"])), des, p, 100)
     k2 = int(np.argmax(logs2[off]))
     return {"rest": x0, "corrective": np.ascontiguousarray(xs[:, -1]), "corner": np.ascontiguousarray(xs2[:, k2]),
-            "after_corner_push": xs2, "des": des, "p": p,
+            "after_corner_push": xs2, "des": des, "p": p, "margin": float(sc["margin"]),
             "qp_steps": {"corrective": float(logs[off, -1]), "corner": float(logs2[off, k2])}}
 
 

@@ -178,7 +178,6 @@ def spatial_tail_states(b: Any) -> dict[str, tuple[np.ndarray, np.ndarray, np.nd
     from zmpguard.bench.spatial import spatial_states
     from zmpguard.runtime.params import ControllerParams, triple_pole_gains
     from zmpguard.runtime.spatial import pack_spatial_params
-    from zmpguard.runtime.spatial_demo import spatial_scenario
 
     St = spatial_states(b)
     des, p = St["des"], St["p"]
@@ -189,7 +188,7 @@ def spatial_tail_states(b: Any) -> dict[str, tuple[np.ndarray, np.ndarray, np.nd
     out = {"rest": (St["rest"], des, p), "one edge": (St["corrective"], des, p), "corner": (St["corner"], des, p)}
     for label, tight in (("every limit on", False), ("limits binding, relaxed", True)):
         p_lim = pack_spatial_params(_limits_params(b, win, base, tight), b.manifest["support_polygon"],
-                                    spatial_scenario("one_foot_frontal")["margin"], 0.05, b.param_layout)
+                                    St["margin"], 0.05, b.param_layout)
         x_lim, _ = _most_steps(b, win[:, ::2], des, p_lim)
         out[label] = (x_lim, des, p_lim)
     return out

@@ -40,7 +40,24 @@ from zmpguard.codegen.model import NamedPoints, linearised_outputs, ltdl_solve, 
 from zmpguard.codegen.spatial_description import SpatialDescription, rpy_matrix
 
 __all__ = ["SpatialModel", "SpatialKinematics", "build_spatial_model", "spatial_rnea", "spatial_crba",
-           "spatial_composite"]
+           "spatial_composite", "joint_axis", "AXIS_SNAP"]
+
+
+#: a joint axis this close to +-x, +-y or +-z (each other component below it) is taken as that axis
+AXIS_SNAP = 1e-14
+
+
+def joint_axis(axis: "tuple[float, float, float] | np.ndarray") -> np.ndarray:
+    """A joint's unit axis as the model uses it: exactly +-x, +-y or +-z when it is one of them
+    to :data:`AXIS_SNAP` (an importer's re-rooting leaves residues like 4e-18), so that the
+    rotation and its products keep their exact zeros; else as given."""
+    a = np.asarray(axis, dtype=float)
+    for k in range(3):
+        if abs(abs(a[k]) - 1.0) < AXIS_SNAP and all(abs(a[c]) < AXIS_SNAP for c in range(3) if c != k):
+            out = np.zeros(3)
+            out[k] = np.sign(a[k])
+            return out
+    return a
 
 
 def _skew_rot(axis: np.ndarray, q: ca.SX) -> ca.SX:
@@ -102,7 +119,7 @@ def _forward(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> Spati
             assert j is not None
             k = i - 1
             R0 = rpy_matrix(j.rpy)
-            a = np.asarray(j.axis, dtype=float)
+            a = joint_axis(j.axis)
             Rp = K.R[p]
             R = ca.mtimes(ca.mtimes(Rp, ca.SX(R0)), _skew_rot(a, q[k]))
             r = ca.mtimes(Rp, ca.SX(np.asarray(j.origin, dtype=float)))
@@ -173,7 +190,7 @@ def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
         else:
             p, j, k = index[lk.parent], lk.joint, i - 1
             assert j is not None
-            a = np.asarray(j.axis, dtype=float)
+            a = joint_axis(j.axis)
             E[i] = ca.mtimes(ca.SX(rpy_matrix(j.rpy)), _skew_rot(a, q[k]))
             r[i] = ca.SX(np.asarray(j.origin, dtype=float))
             ET = E[i].T
@@ -192,7 +209,7 @@ def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
         Fi = ca.mtimes(E[i], F[i])
         F[p] = F[p] + Fi
         N[p] = N[p] + ca.mtimes(E[i], N[i]) + _cross(r[i], Fi)
-    axes = [np.asarray(lk.joint.axis, dtype=float) for lk in desc.links[1:]]  # type: ignore[union-attr]
+    axes = [joint_axis(lk.joint.axis) for lk in desc.links[1:]]  # type: ignore[union-attr]
     tau = ca.vertcat(*[ca.dot(ca.SX(a), N[i + 1]) for i, a in enumerate(axes)])
     return tau, ca.vertcat(F[0], N[0])
 

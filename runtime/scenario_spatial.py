@@ -132,9 +132,12 @@ class SpatialScenario:
                 "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse)} for p in self.pushes]}
 
 
-def bundled_spatial_scenarios() -> list[str]:
-    """Names of the 3-D scenarios shipped with zmpguard."""
-    return bundled_names("zmpguard.runtime", "scenarios_spatial")
+def bundled_spatial_scenarios(robot: str | None = None) -> list[str]:
+    """Names of the 3-D scenarios shipped with zmpguard (those written for ``robot`` only, when given)."""
+    names = bundled_names("zmpguard.runtime", "scenarios_spatial")
+    if robot is None:
+        return names
+    return [nm for nm in names if (inputs.load_yaml(_bundled_text(nm), nm) or {}).get("robot") == robot]
 
 
 def _bundled_text(name: str) -> str:

@@ -105,11 +105,11 @@ def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: An
 
 
 def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dict[str, SpatialResult]]:
-    """Both scenarios with invariance control (``nearest``) and without (``off``);
-    with ``out_dir`` also the figures (top view, ZMP over time, 3-D snapshots)
-    and each run's arrays and summary. Returns scenario -> law -> result."""
+    """The bundled scenarios of the build's robot with invariance control (``nearest``) and
+    without (``off``); with ``out_dir`` also the figures (top view, ZMP over time, 3-D
+    snapshots) and each run's arrays and summary. Returns scenario -> law -> result."""
     runs: dict[str, dict[str, SpatialResult]] = {}
-    for name in bundled_spatial_scenarios():
+    for name in bundled_spatial_scenarios(build.robot):
         runs[name] = {law: run_spatial_scenario(build, name, law) for law in ("nearest", "off")}
     if out_dir is not None:
         import matplotlib.pyplot as plt

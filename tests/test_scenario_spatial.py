@@ -35,7 +35,8 @@ def _raw(name: str) -> dict:
 
 
 def test_bundled_scenarios_load_for_talos3d_and_validate():
-    assert bundled_spatial_scenarios() == ["one_foot_frontal", "one_foot_lateral"]
+    assert bundled_spatial_scenarios("talos3d") == ["one_foot_frontal", "one_foot_lateral"]
+    assert bundled_spatial_scenarios("g1") == ["g1_one_foot_frontal", "g1_one_foot_lateral"]
     talos = load_description("talos3d")
     for name, imp in (("one_foot_frontal", (20.0, 0.0, 0.0)), ("one_foot_lateral", (0.0, 13.0, 0.0))):
         _schema().validate(_raw(name))
@@ -144,3 +145,23 @@ def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path):
     r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(path), "--law", "off", "--json", *bd])
     s = json.loads(r.output)
     assert s["law"] == "off" and s["tipped"] and s["tip_edge"] == "left"
+
+
+def test_bundled_g1_scenarios_load_for_g1_and_stand_over_the_polygon():
+    """The G1 scenarios check against the bundled g1 and their posture puts the CoM over the
+    polygon's centre with the right foot off the ground (the stance posture solved offline)."""
+    from zmpguard.codegen import build_model
+
+    g1 = load_description("g1")
+    m = build_model(g1)
+    centre = np.mean(np.asarray(g1.support), axis=0)
+    for name, imp in (("g1_one_foot_frontal", (6.0, 0.0, 0.0)), ("g1_one_foot_lateral", (0.0, 3.0, 0.0))):
+        _schema().validate(_raw(name))
+        sc = load_spatial_scenario(name, g1)
+        assert sc.robot == "g1" and [(p.t, p.point, p.impulse) for p in sc.pushes] == [(0.2, "torso_link", imp)]
+        q = sc.q_ref(g1.joint_names)
+        assert q.shape == (29,)
+        assert np.abs(np.asarray(m.com(q)).ravel()[:2] - centre).max() < 1e-5
+        pts = np.asarray(m.points(q))
+        right_foot = [i for i, nm in enumerate(m.point_names) if nm.startswith("right_ankle")]
+        assert pts[2, right_foot].min() > 0.1

@@ -276,3 +276,34 @@ def test_robots_lists_the_bundled_3d_humanoid():
     assert t["support_m"] == [-0.1, 0.11] and "humanoid8" in rows
     r = CliRunner().invoke(cli, ["robots"])
     assert r.exit_code == 0 and any(ln.startswith("talos3d") for ln in r.output.splitlines())
+
+
+def test_bundled_g1_matches_pinocchio_on_its_urdf():
+    """The bundled g1 (every one of the G1's 29 joints kept, on its left foot) against Pinocchio
+    on example-robot-data's original URDF: M, torques, the 6-D ground wrench and the ZMP."""
+    desc = load_description("g1")
+    assert desc.n_dof == 29
+    text = (_robots_dir() / "g1_description/urdf/g1_29dof_rev_1_0.urdf").read_text()
+    ref = SoleHeldReference(text, "left_ankle_roll_link", -0.035, desc.joint_names, {})
+    model = build_model(desc)
+    for q, qd, qdd in random_states(desc.n_dof, 3, 1):
+        r = ref.evaluate(q, qd, qdd)
+        wr = r["wrench"]
+        r["zmp"] = np.array([-wr[4] / wr[2], wr[3] / wr[2]])
+        ours = {"M": np.asarray(model.mass_matrix(q)), "tau": np.asarray(model.inverse_dynamics(q, qd, qdd)).ravel(),
+                "wrench": np.asarray(model.ground_wrench(q, qd, qdd)).ravel(),
+                "zmp": np.asarray(model.zmp(q, qd, qdd)).ravel()}
+        ERRORS.check("g1 29 dof (bundled)", ours, r, 1e-9)
+
+
+def test_joint_axis_snaps_importer_residues_only():
+    """An axis within AXIS_SNAP of +-x, +-y or +-z becomes exactly that axis (the residues a
+    re-rooting leaves); any other axis is kept as given."""
+    from zmpguard.codegen.spatial import AXIS_SNAP, joint_axis
+
+    assert joint_axis((-1.0, -0.0, 4.3e-18)).tolist() == [-1.0, 0.0, 0.0]
+    assert joint_axis((2e-17, 1.0 - 1e-16, 0.0)).tolist() == [0.0, 1.0, 0.0]
+    oblique = (0.0, 10 * AXIS_SNAP, 1.0)
+    assert joint_axis(oblique).tolist() == list(oblique)
+    c = math.sqrt(0.5)
+    assert joint_axis((c, 0.0, c)).tolist() == [c, 0.0, c]
