@@ -53,7 +53,7 @@ class Context:
 
     def load(self, robot: Any) -> Any:
         """A warm build of ``robot`` with this run's options (built when missing)."""
-        from zmpguard.runtime.library import load_build
+        from zmpguard.runtime.loading.library import load_build
 
         return load_build(robot, self.build_root, options=self.build_options())
 
@@ -65,7 +65,7 @@ class Context:
     def build(self) -> Any:
         """The robot's warm build (loaded once; records load time and toolchain)."""
         if self._build is None:
-            from zmpguard.runtime.library import load_build
+            from zmpguard.runtime.loading.library import load_build
 
             self.say(f"loading the {self.robot} build")
             t0 = time.perf_counter()
@@ -83,7 +83,7 @@ class Context:
     def scenario(self) -> Scenario:
         """The benchmark scenario: ``one_leg_push`` for humanoid8, else the robot's default."""
         if self._scenario is None:
-            from zmpguard.runtime.scenario import default_scenario
+            from zmpguard.runtime.setup.scenario import default_scenario
 
             name = "one_leg_push" if self.robot == "humanoid8" else default_scenario(self.robot)
             self._scenario = Scenario(self.build(), name)

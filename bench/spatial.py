@@ -124,10 +124,10 @@ def spatial_states(b: Any) -> dict[str, Any]:
     (the toe and the outer edge); with ``des``, ``p`` and the QP steps of the last two."""
     from zmpguard.runtime.params import ControllerParams, triple_pole_gains
     from zmpguard.runtime.spatial import pack_spatial_params
-    from zmpguard.runtime.spatial_demo import _posture, spatial_scenario
+    from zmpguard.runtime.studies.spatial_demo import spatial_posture, spatial_scenario
 
     from zmpguard.runtime.errors import ScenarioError
-    from zmpguard.runtime.scenario_spatial import bundled_spatial_scenarios
+    from zmpguard.runtime.setup.scenario_spatial import bundled_spatial_scenarios
 
     n, m = b.n, b.manifest
     own = bundled_spatial_scenarios(b.robot)
@@ -136,7 +136,7 @@ def spatial_states(b: Any) -> dict[str, Any]:
         raise ScenarioError(f"the 3-D benchmark needs a frontal and a lateral bundled scenario for {b.robot}; "
                             f"found {', '.join(own) or 'none'}")
     sc = spatial_scenario(pick["frontal"])
-    q0 = _posture(b, sc["posture"])
+    q0 = spatial_posture(b, sc["posture"])
     KP, KD, KA = triple_pole_gains(7.0, n)
     cp = ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1, y_u=1, dt=1e-3, law="nearest",
                           enabled=("contact", "friction"), f_min=10.0, mu=0.8)

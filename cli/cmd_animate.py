@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from zmpguard.cli.common import output_file_option
 from zmpguard.cli.progress import LazyProgress
 
 __all__ = ["animate", "write_animation"]
@@ -14,7 +15,7 @@ __all__ = ["animate", "write_animation"]
 
 def write_animation(runs, out, fps: float = 30.0, speed: float = 0.5, quiet: bool = False):
     """Render ``runs`` side by side to ``out`` with a progress bar; returns the Animation."""
-    from zmpguard.runtime.animate import animate as render
+    from zmpguard.runtime.views.animate import animate as render
 
     bar = LazyProgress("rendering frames", enabled=not quiet)
     try:
@@ -27,15 +28,14 @@ def write_animation(runs, out, fps: float = 30.0, speed: float = 0.5, quiet: boo
 @click.argument("result", type=click.Path(exists=True, dir_okay=False))
 @click.option("--compare", type=click.Path(exists=True, dir_okay=False), default=None,
               help="A second saved run shown beside it (e.g. without invariance control).")
-@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default=None,
-              help="run.gif or run.mp4 (MP4 needs ffmpeg); default: RESULT with .gif.")
+@output_file_option("run.gif or run.mp4 (MP4 needs ffmpeg); default: RESULT with .gif.")
 @click.option("--fps", type=float, default=30.0, show_default=True, help="Frames per second of the video.")
 @click.option("--speed", type=float, default=0.5, show_default=True,
               help="Simulated seconds per video second (0.5: half speed).")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as one JSON object.")
 def animate(result, compare, out, fps, speed, as_json) -> None:
     """Animate RESULT (a .npz from simulate --out or validate --out, or a 3-D run), with --compare side by side."""
-    from zmpguard.runtime.runinfo import load_any
+    from zmpguard.runtime.views.runinfo import load_any
 
     runs = [load_any(result)] + ([load_any(compare)] if compare else [])
     out = out or str(Path(result).with_suffix(".gif"))

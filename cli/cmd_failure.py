@@ -7,8 +7,8 @@ import json
 
 import click
 
-from zmpguard.cli.common import (LAW_CHOICES, echo_json, load_robot_and_scenario, robot_options, scenario_option,
-                                 writable_dir)
+from zmpguard.cli.common import (LAW_CHOICES, echo_json, load_robot_and_scenario, output_file_option, robot_options,
+                                 scenario_option, writable_dir)
 from zmpguard.cli.progress import LazyProgress
 from zmpguard.cli.study_options import executor_options, output_options, sampling_options
 
@@ -28,11 +28,11 @@ __all__ = ["failure", "capture"]
 def failure(robot, scenario, samples, seed, distribution, law, executor, workers, out, plot, build_dir, support,
             as_json) -> None:
     """Push ROBOT at random and compare the compiled failure prediction with the verdict."""
-    from zmpguard.runtime.executors import open_executor
-    from zmpguard.runtime.failure import confusion_figure, failure_study, lead_time_figure, study_figure
-    from zmpguard.runtime.montecarlo import load_distribution
+    from zmpguard.runtime.studies.executors import open_executor
+    from zmpguard.runtime.studies.failure import confusion_figure, failure_study, lead_time_figure, study_figure
+    from zmpguard.runtime.studies.montecarlo import load_distribution
 
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="failure")
     dist = load_distribution(distribution, build, sc)
     if plot and not out:
         out = "out"
@@ -47,7 +47,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
     files = []
     if folder is not None:
         from zmpguard.runtime.files import atomic_write
-        from zmpguard.runtime.margin_plots import save_figure
+        from zmpguard.runtime.studies.margin_plots import save_figure
 
         stem = f"failure_{st.scenario}_{st.law}"
         js = folder / f"{stem}.json"
@@ -94,8 +94,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
 @click.option("--impulse", type=float, default=None, help="Its magnitude, N s (default: the scenario's).")
 @click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
               help="Laws to overlay (repeatable; default: weighted and capture).")
-@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default="capture.png", show_default=True,
-              help="The figure (PNG).")
+@output_file_option("The figure (PNG).", default="capture.png")
 @click.option("--phase", "phase_out", type=click.Path(dir_okay=False), default=None,
               help="Also write the CoM phase plane with the zero dynamics' separatrix (PNG).")
 @robot_options("the runs' verdicts, the zero dynamics' eigenvalue and the figure paths")
@@ -105,16 +104,16 @@ def capture(robot, scenario, index, impulse, laws, out, phase_out, build_dir, su
 
     import numpy as np
 
-    from zmpguard.runtime.batch import scale_push
-    from zmpguard.runtime.failure import capture_figure
-    from zmpguard.runtime.margin_plots import save_figure
-    from zmpguard.runtime.simulate import simulate
+    from zmpguard.runtime.running.batch import scale_push
+    from zmpguard.runtime.running.simulate import simulate
+    from zmpguard.runtime.studies.failure import capture_figure
+    from zmpguard.runtime.studies.margin_plots import save_figure
 
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="failure")
     if impulse is not None:
         sc = scale_push(sc, index, impulse)
     path = Path(out)
-    writable_dir(path.parent if str(path.parent) else ".", "--out")
+    writable_dir(path.parent if str(path.parent) else ".", "-o/--output")
     ax = None
     runs = []
     results = []
@@ -131,8 +130,8 @@ def capture(robot, scenario, index, impulse, laws, out, phase_out, build_dir, su
     files = [save_figure(ax.figure, path)]
     zd = None
     if phase_out:
-        from zmpguard.runtime.failure import com_phase_figure
-        from zmpguard.runtime.phase import equilibrium_near
+        from zmpguard.runtime.studies.failure import com_phase_figure
+        from zmpguard.runtime.studies.phase import equilibrium_near
 
         # the zero dynamics with the ZMP held at the heel bound, at the rest posture on its
         # equilibrium manifold nearest the final posture: a saddle, +-omega

@@ -36,12 +36,12 @@ __all__ = ["montecarlo"]
 def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst, replay, executor, workers, out,
                plot, build_dir, support, as_json) -> None:
     """Push ROBOT at random (point, direction, impulse, time) and report how often it recovers."""
-    from zmpguard.runtime.montecarlo import load_distribution, monte_carlo
-    from zmpguard.runtime.montecarlo import replay as run_replay
+    from zmpguard.runtime.studies.montecarlo import load_distribution, monte_carlo
+    from zmpguard.runtime.studies.montecarlo import replay as run_replay
 
     if replay is None and samples is None:
         raise click.UsageError("give --samples N (or --replay K to re-run one sample)")
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="montecarlo")
     dist = load_distribution(distribution, build, sc)
     if plot and not out:
         out = "out"
@@ -53,7 +53,7 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         if folder is not None:
             files = list(res.save(folder, stem=f"montecarlo_{build.robot}_seed{seed}_{replay}").values())
             if plot:
-                from zmpguard.runtime.plots import save_figures
+                from zmpguard.runtime.views.plots import save_figures
 
                 files += list(save_figures(res, build.segments, folder,
                                            stem=f"montecarlo_{build.robot}_seed{seed}_{replay}").values())
@@ -70,14 +70,13 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         return
     bar = LazyProgress("monte carlo tasks")
     try:
-        from zmpguard.runtime.executors import open_executor
+        from zmpguard.runtime.studies.executors import open_executor
 
         with open_executor(executor, workers) as ex:
             mc = monte_carlo(build, sc, samples, seed=seed, distribution=dist, laws=list(laws) or None,
-                             executor=ex, workers=workers, progress=bar)
+                             executor=ex, workers=workers, progress=bar, bins=bins)
     finally:
         bar.close()
-    mc.bins = bins
     mc.extra = {"executor": executor, "workers": workers}
     files = []
     if folder is not None:
@@ -99,7 +98,7 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         atomic_write(cs, write)
         files += [js, cs]
         if plot:
-            from zmpguard.runtime.margin_plots import montecarlo_figure, save_figure
+            from zmpguard.runtime.studies.margin_plots import montecarlo_figure, save_figure
 
             files.append(save_figure(montecarlo_figure(mc), folder / f"{stem}.png"))
     if as_json:
@@ -113,6 +112,16 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         r = mc.rate(lw)
         click.echo(f"  {lw:>9s}: recovered {r['recovered']}/{r['n']} = {100 * r['rate']:.1f} % "
                    f"(95 % Wilson {100 * r['ci'][0]:.1f}-{100 * r['ci'][1]:.1f} %)")
+    if "off" in mc.laws:
+        for lw in mc.laws:
+            if lw == "off":
+                continue
+            nw = mc.never_worse(lw)
+            click.echo(f"  never worse than nominal: {lw} misses {len(nw['worse'])} pushes that off recovers"
+                       + (f" ({', '.join(map(str, nw['worse'][:10]))}{', ...' if len(nw['worse']) > 10 else ''})"
+                          if nw["worse"] else "")
+                       + f"; {len(nw['worse_within_limits'])} of them with nominal control's joints within their "
+                         f"limits (off recovers {nw['off_recovered_past_limits']} pushes only past a joint's limit)")
     click.echo("recovered fraction by impulse (N s): " + "  ".join(mc.laws))
     rows = {lw: mc.curve(lw) for lw in mc.laws}
     for b in range(bins):

@@ -10,6 +10,12 @@ one thing everywhere.
 * ``--law``: ``off`` is nominal control only (invariance control off) on every
   command; ``min-norm``, ``nearest``, ``weighted`` are the paper's laws (14), (15), (17).
 * ``--json``: every command prints one JSON object (or list) instead of text.
+* ``--out DIR`` is always a folder: where a command that writes several files puts them
+  (simulate, validate, demo, margins, montecarlo, failure, actuators, plot).
+  ``-o/--output FILE`` is always the one file a command writes (animate, report, capture,
+  phase, import, scenario init). The earlier ``--out FILE`` of the one-file commands still
+  works, hidden; ``generate``'s hidden ``-o/--output`` is the deprecated spelling of
+  ``--build-dir``, the one exception, kept for old scripts.
 
 No logic lives here beyond parsing: the commands call the library.
 """
@@ -23,15 +29,21 @@ from typing import Any, Callable, Iterable
 
 import click
 
+from zmpguard.runtime.params import ACTUATORS, LAWS, SWITCHING
+
 __all__ = [
     "LAW_CHOICES",
+    "SWITCHING_CHOICES",
+    "ACTUATOR_CHOICES",
     "build_dir_option",
+    "output_file_option",
     "constraints_option",
     "support_option",
     "json_option",
     "actuators_option",
     "robot_options",
     "scenario_option",
+    "robot_description",
     "load_robot",
     "load_robot_and_scenario",
     "writable_dir",
@@ -39,8 +51,12 @@ __all__ = [
     "table",
 ]
 
-#: the corrective laws a command accepts; ``off`` means invariance control off
-LAW_CHOICES = ("off", "min-norm", "nearest", "weighted", "capture")
+#: the corrective laws a command accepts (the parameter module's codes); ``off`` means invariance control off
+LAW_CHOICES: tuple[str, ...] = tuple(LAWS)
+#: the switching laws (``predictive``: sampled-time; ``paper``: the paper's law (12) exactly)
+SWITCHING_CHOICES: tuple[str, ...] = tuple(SWITCHING)
+#: the actuator modes (``motor``: the motor model; ``rigid``: the torques are the input)
+ACTUATOR_CHOICES: tuple[str, ...] = tuple(ACTUATORS)
 
 _BUILD_HELP = ("Root folder of compiled builds (default: $ZMPGUARD_BUILD_DIR, the checkout's generated/, "
                "or the user cache).")
@@ -70,6 +86,30 @@ def build_dir_option(*legacy: str) -> Callable[[Callable[..., Any]], Callable[..
     return deco
 
 
+def output_file_option(help: str, default: str | None = None) -> Callable[[Callable[..., Any]], Callable[..., Any]]:  # noqa: A002
+    """``-o/--output FILE`` (passed to the command as ``out``; ``default`` when not given), plus
+    the hidden earlier spelling ``--out FILE`` of the same option."""
+
+    def keep(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+        if value is not None:
+            ctx.params["out"] = value
+        else:
+            ctx.params.setdefault("out", default)
+
+    def old(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+        if value is not None:  # silent: scripts written for the old name keep working
+            ctx.params["out"] = value
+
+    def deco(f: Callable[..., Any]) -> Callable[..., Any]:
+        f = click.option("--out", "_legacy_output", type=click.Path(dir_okay=False), default=None, hidden=True,
+                         expose_value=False, callback=old)(f)
+        shown = f" [default: {default}]" if default else ""
+        return click.option("-o", "--output", "_output", type=click.Path(dir_okay=False), default=None,
+                            expose_value=False, callback=keep, metavar="FILE", help=help + shown)(f)
+
+    return deco
+
+
 def support_option(f: Callable[..., Any]) -> Callable[..., Any]:
     """``--support HEEL TOE`` (m, foot frame x) for a URDF robot, passed as ``support``."""
     return click.option("--support", nargs=2, type=float, default=None, metavar="HEEL TOE",
@@ -78,7 +118,7 @@ def support_option(f: Callable[..., Any]) -> Callable[..., Any]:
 
 def actuators_option(f: Callable[..., Any]) -> Callable[..., Any]:
     """``--actuators motor|rigid`` (passed as ``actuators``; default: the scenario's, else motor)."""
-    return click.option("--actuators", type=click.Choice(["motor", "rigid"]), default=None,
+    return click.option("--actuators", type=click.Choice(ACTUATOR_CHOICES), default=None,
                         help="motor: the motor model tau' + K tau = v (the ZMP of relative degree 1); rigid: the "
                              "torques are the input (relative degree 0, its own build). Default: the scenario's, "
                              "else motor.")(f)
@@ -122,36 +162,63 @@ def scenario_option(f: Callable[..., Any]) -> Callable[..., Any]:
     return click.option("--scenario", "scenario", default=None, help=_SCENARIO_HELP)(f)
 
 
-def load_robot(robot: str, build_dir: str | None, support: Iterable[float] | None = None,
-               actuators: str | None = None) -> Any:
-    """The build of ROBOT (bundled name, YAML or URDF path) for ``actuators`` (motor or
-    rigid; None: motor), generated when missing."""
-    from zmpguard.runtime.library import load_build
+def robot_description(robot: str, support: Iterable[float] | None = None) -> Any:
+    """The description of ROBOT (bundled name, YAML or URDF path; ``support`` for a URDF), parsed
+    without CasADi: what a command checks before it builds anything."""
+    from zmpguard.codegen.description import load_description
 
-    source: Any = robot
     if support:
-        from zmpguard.codegen.description import load_description
+        sup = [float(x) for x in support]
+        return load_description(robot, support=(sup[0], sup[1]))
+    return load_description(robot)
 
-        source = load_description(robot, support=(float(list(support)[0]), float(list(support)[1])))
-    return load_build(source, build_root=build_dir, actuators=actuators)
+
+def load_robot(robot: str, build_dir: str | None, support: Iterable[float] | None = None,
+               actuators: str | None = None, feature: str | None = None) -> Any:
+    """The build of ROBOT (bundled name, YAML or URDF path) for ``actuators`` (motor or
+    rigid; None: motor), generated when missing. ``feature`` (a key of
+    :data:`zmpguard.runtime.kinds.ONLY`, e.g. ``"margins"``) is refused in one line before
+    anything is built when it does not exist for the robot's model kind."""
+    from zmpguard.runtime.kinds import require_kind
+    from zmpguard.runtime.loading.library import load_build
+
+    desc = robot_description(robot, support)
+    for f in (feature, "actuators" if actuators == "rigid" else None):
+        if f:
+            require_kind(desc, f, desc.name)
+    return load_build(desc if support else robot, build_root=build_dir, actuators=actuators)
 
 
 def load_robot_and_scenario(robot: str, scenario: str | None, build_dir: str | None,
                             support: Iterable[float] | None = None,
-                            actuators: str | None = None) -> tuple[Any, Any]:
+                            actuators: str | None = None, feature: str | None = None,
+                            laws: Iterable[str | None] = ()) -> tuple[Any, Any]:
     """The build of ROBOT and the scenario (a bundled name or YAML file; default:
-    the robot's bundled scenario). ``actuators`` (``--actuators``) picks the build's
-    actuator mode and switches the scenario to it; None: the scenario's ``actuators``."""
-    from zmpguard.runtime.errors import ScenarioError
-    from zmpguard.runtime.scenario import default_scenario, load_scenario_for, scenario_actuators
+    the robot's bundled scenario), of either model kind. ``actuators`` (``--actuators``) picks the
+    build's actuator mode and switches the scenario to it; None: the scenario's ``actuators``.
 
-    mode = actuators or (scenario_actuators(scenario) if scenario is not None else "motor")
-    build = load_robot(robot, build_dir, support, actuators=mode)
+    Checked before anything is built: ``feature`` and ``laws`` exist for the robot's kind
+    (:func:`zmpguard.runtime.kinds.require_kind`), the scenario is of the robot's kind, and a 3-D
+    scenario fits the robot's joints, limits and points."""
+    from zmpguard.runtime.errors import ScenarioError
+    from zmpguard.runtime.kinds import SPATIAL, kind_of, require_kind
+    from zmpguard.runtime.loading.library import load_build
+    from zmpguard.runtime.setup.scenario import default_scenario, load_scenario_for, scenario_actuators
+
+    desc = robot_description(robot, support)
+    for f in (feature, *laws, "actuators" if actuators == "rigid" else None):
+        if f:
+            require_kind(desc, f, desc.name)
     if scenario is None:
         try:
-            scenario = default_scenario(build.robot)
+            scenario = default_scenario(desc.name)
         except ScenarioError as exc:
             raise ScenarioError(f"{exc}; pass --scenario FILE") from None
+    if kind_of(desc) == SPATIAL:
+        sc = load_scenario_for(desc, scenario)  # the whole file checked against the robot, before the build
+        return load_build(desc if support else robot, build_root=build_dir), sc
+    mode = actuators or scenario_actuators(scenario)
+    build = load_robot(robot, build_dir, support, actuators=mode)
     sc = load_scenario_for(build, scenario)
     return build, sc.with_actuators(mode)
 

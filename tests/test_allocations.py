@@ -18,7 +18,7 @@ import pytest
 from zmpguard.codegen.key import compiler_identity
 from zmpguard.runtime.params import CONDITIONS, ControllerParams, triple_pole_gains
 
-from tests.test_spatial_control import MINI3D
+from helpers import MINI3D
 
 pytestmark = pytest.mark.skipif(platform.system() != "Linux", reason="counts glibc's allocator entry points")
 

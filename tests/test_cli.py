@@ -17,7 +17,7 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.scenario import default_scenario
 
 #: the commands that build or load a compiled build
-LOADS = ["generate", "simulate", "demo", "limit", "phase", "bench", "margins", "montecarlo", "validate",
+LOADS = ["generate", "simulate", "demo", "limit", "phase", "bench", "margins", "montecarlo", "validate", "robustness",
          "failure", "capture", "actuators"]
 
 
@@ -36,8 +36,10 @@ def test_every_command_has_json_and_one_build_flag(cmd):
     assert "--json" in text
     assert ("--build-dir" in text) == (cmd in LOADS)
     if cmd in LOADS:
-        for old in ("--build-root", "--output"):
-            assert old not in text  # deprecated spellings of --build-dir are hidden
+        assert "--build-root" not in text  # deprecated spellings of --build-dir are hidden
+        # -o/--output is the one file a command writes (tests/test_cli_out.py); generate's
+        # deprecated -o/--output (= --build-dir) stays hidden
+        assert cmd != "generate" or "--output" not in text
 
 
 def test_deprecated_build_flag_spellings_still_work(tmp_path):
@@ -64,6 +66,30 @@ def test_python_dash_m_zmpguard():
     assert {r["name"] for r in json.loads(out)} >= {"single_joint", "humanoid8"}
 
 
+@pytest.mark.parametrize("args, says", [
+    (["plot", "/"], "Invalid value for 'RESULT'"),
+    (["simulate", "single_joint", "--law", "bogus"], "'bogus' is not one of"),
+    (["nosuch"], "No such command 'nosuch'"),
+    (["simulate"], "Missing argument 'ROBOT'"),
+    (["robots", "--bogus"], "No such option '--bogus'"),
+    (["scenario", "init"], "Missing argument"),
+])
+def test_usage_errors_are_one_line(args, says):
+    """click's own usage errors (a bad choice, a missing argument, an unknown option) are one
+    line naming the cause and the command's help, exit status 2, like every other refusal."""
+    r = subprocess.run([sys.executable, "-m", "zmpguard", *args], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and says in lines[0], r.stderr
+    assert "--help" in lines[0]
+
+
+def test_help_and_version_exit_zero():
+    for args in (["--help"], ["simulate", "--help"], ["--version"]):
+        r = subprocess.run([sys.executable, "-m", "zmpguard", *args], capture_output=True, text=True)
+        assert r.returncode == 0 and r.stdout and r.stderr == ""
+
+
 def test_contradictory_flags_refused():
     r = CliRunner().invoke(main, ["simulate", "single_joint", "--no-invariance", "--law", "nearest"])
     assert r.exit_code == 2 and "--no-invariance contradicts --law nearest" in r.output
@@ -87,7 +113,7 @@ def test_law_off_is_no_invariance(tmp_path):
 
 @pytest.mark.parametrize("args", [
     ["simulate", "single_joint", "--out"],
-    ["phase", "single_joint", "--zmp", "0.05", "--out"],
+    ["phase", "single_joint", "--zmp", "0.05", "-o"],
 ])
 def test_unwritable_out_is_one_line(tmp_path, args):
     blocker = tmp_path / "a_file"
@@ -96,7 +122,8 @@ def test_unwritable_out_is_one_line(tmp_path, args):
     r = CliRunner().invoke(main, args + [str(target)])
     assert r.exit_code == 2, r.output
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: --out") and "fix:" in lines[0], r.output
+    option = "-o/--output" if args[0] == "phase" else "--out"
+    assert len(lines) == 1 and lines[0].startswith(f"error: {option}") and "fix:" in lines[0], r.output
 
 
 def test_simulate_json_lists_files(tmp_path):
