@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import platform
 import subprocess
+from typing import Callable
 
 import numpy as np
 import pytest
@@ -78,18 +79,25 @@ int main(void) {
 """
 
 
-def _count(build, states: np.ndarray, des: np.ndarray, p: np.ndarray, tmp_path) -> tuple[int, int, int]:
-    """(allocations the counter saw when asked to, allocations in the steps, steps with the QP)"""
+def _counter(build, tmp_path) -> Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[int, int, int]]:
+    """The build's standalone step compiled with the counting driver (once per test): a function
+    ``(states, des, p) -> (allocations the counter saw when asked to, allocations in the steps,
+    steps with the QP)``."""
     sta = build.path / "standalone"
     src, exe = tmp_path / "count.c", tmp_path / f"count_{build.robot}"
     src.write_text(_DRIVER)
     cc = compiler_identity()
-    # -O1: a compiler never adds an allocation, and the generated units compile in half the time
-    subprocess.run([*cc.command, "-O1", "-std=c99", f"-I{sta}", "-o", str(exe), str(src), str(sta / "controller.c"),
-                    str(sta / "zmpg_controller_gen.c"), "-lm"], check=True, capture_output=True)
-    text = " ".join([str(len(states)), *(f"{v:.17g}" for v in np.concatenate([p, des, states.ravel()]))])
-    out = subprocess.run([str(exe)], input=text, check=True, capture_output=True, text=True).stdout.split()
-    return int(out[0]), int(out[1]), int(out[2])
+    # -O0: a compiler never adds an allocation, and the generated units compile several times faster
+    subprocess.run([*cc.command, "-O0", "-std=c99", f"-I{sta}", "-o", str(exe), str(src), str(sta / "controller.c"),
+                    str(sta / "zmpg_controller_gen.c"), "-lm"], check=True, capture_output=True, timeout=600)
+
+    def count(states: np.ndarray, des: np.ndarray, p: np.ndarray) -> tuple[int, int, int]:
+        text = " ".join([str(len(states)), *(f"{v:.17g}" for v in np.concatenate([p, des, states.ravel()]))])
+        out = subprocess.run([str(exe)], input=text, check=True, capture_output=True, text=True,
+                             timeout=120).stdout.split()
+        return int(out[0]), int(out[1]), int(out[2])
+
+    return count
 
 
 def _limits_on(n: int, X: np.ndarray, **kw) -> ControllerParams:
@@ -110,9 +118,10 @@ def test_spatial_step_makes_no_heap_allocation(build_root, tmp_path):
     r = simulate_spatial(mini, np.zeros(4), 0.6, [SpatialPush(0.2, "chest", (7.0, 4.0, 0.0))])
     _x0, des, p, _ = spatial_inputs(mini, np.zeros(4))
     X = np.hstack([r.q, r.qd, r.tau])[150:600:5]
+    count = _counter(mini, tmp_path)
     for params in (p, pack_spatial_params(_limits_on(mini.n, X, y_l=-1.0, y_u=1.0, f_min=10.0, mu=0.8),
                                           MINI3D["support"], 0.005, 0.05)):
-        control, calls, qp = _count(mini, X, des, params, tmp_path)
+        control, calls, qp = count(X, des, params)
         assert control == 1 and calls == 0 and qp > 10, (control, calls, qp)
 
 
@@ -124,6 +133,7 @@ def test_planar_step_makes_no_heap_allocation(h8, push, tmp_path):
     des = np.concatenate([res.q[0], np.zeros(3 * h8.n)])
     heel, toe = h8.support
     limited = _limits_on(h8.n, X, y_l=heel + 0.01, y_u=toe - 0.01).pack(h8.param_layout)
+    count = _counter(h8, tmp_path)
     for p in (push.params(h8), limited):
-        control, calls, qp = _count(h8, X, des, p, tmp_path)
+        control, calls, qp = count(X, des, p)
         assert control == 1 and calls == 0 and qp > 5, (control, calls, qp)
