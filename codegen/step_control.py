@@ -47,8 +47,8 @@ from typing import Sequence
 
 import casadi as ca
 
-from zmpguard.codegen.capture import capture_point_expr
-from zmpguard.codegen.control import _qp_phases, normalised_rows
+from zmpguard.codegen.capture import capture_point_expr, centroidal_momentum_expr, held_nominal
+from zmpguard.codegen.control import CAPTURE_LEVEL, _qp_phases, normalised_rows
 from zmpguard.codegen.double_support import (SwingFoot, constrained_dynamics_expr, double_support_functions,
                                              sole_expr, swing_wrench_expr)
 from zmpguard.codegen.integrators import rk4_step
@@ -57,8 +57,44 @@ from zmpguard.codegen.qp import BIG, _sel
 from zmpguard.runtime.params import layout_size
 from zmpguard.runtime.params import split as _split
 
-__all__ = ["step_param_layout", "step_log_layout", "step_des_layout", "step_controller_function",
+__all__ = ["step_param_layout", "step_log_layout", "step_des_layout", "step_controller_function", "step_controller_parts", "EQ_BAND", "capture_terms",
            "step_functions", "stand_residual_function", "sole_rates_function"]
+
+
+#: an equality row ``g^T z = 0`` enters the QP as the band ``|g_hat^T z| <= EQ_BAND`` (``g_hat`` the unit
+#: row in the QP's scaled variables): with ``lo = hi`` the dual active-set method, once one side is
+#: active, can find the opposite side violated by round-off (1e-10 with large multipliers), whose normal
+#: is dependent on the active one, and end as infeasible; the band keeps the two sides apart. Its
+#: effect on the constraint's jerk is below 1e-7 of a unit correction
+EQ_BAND = 1.0e-7
+
+def capture_terms(model: PlanarModel, omega: ca.SX, alpha: ca.SX, lo: ca.SX, hi: ca.SX, lam: ca.SX) -> dict[str, ca.SX]:
+    """The backup's capture point and its condition, as SX in the model's ``(q, q', q'')``:
+
+    ``xi_a = c_x + c_x'/omega + alpha L omega / (m g)`` (m), the capture point of the pendulum of
+    constant rate ``omega`` (1/s; height ``g / omega^2``) with the share ``alpha`` of the centroidal
+    angular momentum ``L`` (:func:`zmpguard.codegen.capture.centroidal_momentum_expr`), and for the
+    sides ``h = lo - xi_a``, ``h = xi_a - hi`` the invariance functions ``y = h + h'/lam`` (``y_lo``,
+    ``y_hi``, m; relative degree one in the jerk). ``motion = |c_x'|/omega + |L| omega/(m g)`` (m, 0
+    at rest).
+
+    Why a constant rate: ``law: capture`` uses ``omega0 = sqrt(g / c_z)`` at the current height,
+    whose capture point improves as the CoM drops (``d xi / d c_z = c_x' / (2 c_z omega0)``) and,
+    through the condition's rates, as it accelerates downward. Driven hard (a step's capture point
+    far outside the foot), the condition then bends the stance knee until the foot unloads. With
+    ``omega`` fixed, falling earns nothing; the height is the posture's business."""
+    s = model.sym
+    q, qd, qdd = s["q"], s["qd"], s["qdd"]
+    x, xdot = ca.vertcat(q, qd), ca.vertcat(qd, qdd)
+    cx = s["com"][0]
+    cxd = ca.jtimes(cx, q, qd)
+    mg = float(model.description.total_mass) * float(model.description.gravity)
+    L = centroidal_momentum_expr(model)
+    xi_a = cx + cxd / omega + alpha * L * omega / mg
+    out = {"xi_a": xi_a, "motion": ca.fabs(cxd) / omega + ca.fabs(L) * omega / mg}
+    for name, h in (("y_lo", lo - xi_a), ("y_hi", xi_a - hi)):
+        out[name] = h + ca.jtimes(h, x, xdot) / lam  # h(q, q'): h' is affine in q''
+    return out
 
 
 def step_param_layout(n: int) -> list[tuple[str, int]]:
@@ -70,12 +106,20 @@ def step_param_layout(n: int) -> list[tuple[str, int]]:
     ``f_min`` (N) the least vertical load of each foot, ``mu`` friction,
     ``phi0`` (3, m) the held sole, ``alpha`` (1/s) Baumgarte's rate, ``dt`` (s),
     ``q_lo, q_hi`` (rad), ``tau_max`` (N m), ``lam_q`` (1/s) the joint-limit invariance rate,
+    ``qd_max`` (rad/s) and ``lam_v`` (1/s) the speed limits and their rate,
     ``k_lam`` (1/s) and ``beta_min`` the load distribution's nominal, ``sing_tol``, ``on`` (0:
-    nominal only)."""
+    nominal only); ``wf`` the metric of the nominal's projection onto the sole's rows (the joints
+    that move the sole there: the stepping leg in the swing), ``held`` (n, 0 or 1) the joints whose
+    posture nominal is held while the capture point is not kept; the capture point's condition
+    (``cp_lam``, ``cp_rate`` 1/s, ``cp_alpha``, ``cp_hold`` m, as in ``law: capture``) on
+    ``[cp_lo, cp_hi]`` (m: the stance foot in the swing, the hull of both soles in double
+    support, each less the inset), with the pendulum rate ``cp_omega`` (1/s) held constant
+    (:func:`capture_terms`)."""
     return [("KP", n), ("KD", n), ("KA", n), ("w", n), ("w_lam", 1), ("KPf", 3), ("KDf", 3), ("KAf", 3),
             ("y_l", 1), ("y_u", 1), ("sw_margin", 1), ("f_min", 1), ("mu", 1), ("phi0", 3), ("alpha", 1),
-            ("dt", 1), ("q_lo", n), ("q_hi", n), ("tau_max", n), ("lam_q", 1), ("k_lam", 1), ("beta_min", 1),
-            ("sing_tol", 1), ("on", 1)]
+            ("dt", 1), ("q_lo", n), ("q_hi", n), ("tau_max", n), ("lam_q", 1), ("qd_max", n), ("lam_v", 1), ("k_lam", 1), ("beta_min", 1),
+            ("sing_tol", 1), ("on", 1), ("wf", n), ("held", n), ("cp_lam", 1), ("cp_rate", 1), ("cp_alpha", 1), ("cp_hold", 1),
+            ("cp_lo", 1), ("cp_hi", 1), ("cp_omega", 1)]
 
 
 def step_des_layout(n: int) -> list[tuple[str, int]]:
@@ -89,16 +133,36 @@ def step_log_layout(n: int) -> list[tuple[str, int]]:
     (m; the swing sole's 0 in the swing), ``fz_s, fz_sw, fx_s, fx_sw`` the feet's ground forces (N),
     ``phase`` the QP's relaxations (0 none, 4: nominal), ``need`` 1 when a condition was imposed,
     ``xi`` the capture point (m), ``omega0`` (1/s), ``qdd`` (rad/s^2), ``u`` the applied jerk,
-    ``lam`` the sole's forces (N), ``v`` the motor input, ``phi`` the sole (m)."""
+    ``lam`` the sole's forces (N), ``v`` the motor input, ``phi`` the sole (m), ``xi_f`` the kept
+    capture point ``xi + cp_alpha L / (m c_z omega0)`` (m), ``cp_y`` its condition's invariance
+    function (m, > 0: violated), ``hold`` the nominal's blend (1: the posture, 0: held)."""
     return [("r", 1), ("cop_s", 1), ("cop_sw", 1), ("fz_s", 1), ("fz_sw", 1), ("fx_s", 1), ("fx_sw", 1),
             ("phase", 1), ("need", 1), ("xi", 1), ("omega0", 1), ("qdd", n), ("u", n), ("lam", 3), ("v", n),
-            ("phi", 3)]
+            ("phi", 3), ("xi_f", 1), ("cp_y", 1), ("hold", 1)]
 
 
 def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> ca.Function:
     """``swing_controller`` (``ds`` False) or ``ds_controller`` (True):
     ``(xp, des, ps) -> (v, log)`` (module docstring; layouts :func:`step_param_layout`,
     :func:`step_des_layout`, :func:`step_log_layout`)."""
+    n = model.n
+    pre, post, nz, levels = step_controller_parts(model, foot, ds)
+    m = len(levels)
+    name = "ds" if ds else "swing"
+    qp = _qp_phases(nz, m, levels)
+    xp_m = ca.MX.sym("xp", 3 * n)
+    des_m = ca.MX.sym("des", layout_size(step_des_layout(n)))
+    ps_m = ca.MX.sym("ps", layout_size(step_param_layout(n)))
+    data_m, need_m, aux_m, lp_m = pre(xp_m, des_m, ps_m)
+    v_m, log_m = post(qp(need_m, data_m), aux_m, lp_m, need_m)
+    return ca.Function(f"{name}_controller", [xp_m, des_m, ps_m], [v_m, log_m], ["xp", "des", "ps"], ["v", "log"])
+
+
+def step_controller_parts(model: PlanarModel, foot: SwingFoot, ds: bool) -> tuple[ca.Function, ca.Function, int, list[int]]:
+    """The pieces of :func:`step_controller_function`: ``rows(xp, des, ps) -> (data, need, aux, logpre)``
+    (the QP's normalised rows in the solver's layout, whether ``z = 0`` violates one, and what the
+    output needs), ``apply(res, aux, logpre, need) -> (v, log)`` (the control from the QP's result),
+    the number of QP variables and each row's priority level (0: exact, never relaxed)."""
     n = model.n
     s = model.sym
     desc = model.description
@@ -138,7 +202,14 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
     # closed; the swing: the sole's commanded jerk). Well posed while J has full rank, whatever joint
     # is straight: the whole body shares the sole's task.
     e = (DS["qddd"] + P["KA"] * (DS["qdd"] - QDD) + P["KD"] * (DS["qd"] - QD) + P["KP"] * (DS["q"] - Q))
-    wp2 = P["w"] ** 2 if ds else ca.vertcat(*[1.0 if j in D else P["w"][j] ** 2 for j in range(n)])
+    # the capture point kept on [cp_lo, cp_hi] (zmpguard.codegen.capture): while it is not, the
+    # posture part of the nominal is held (the joints brought to rest where they are), so that no
+    # posture motion spends the momentum the capture row needs (law: capture's held nominal)
+    C = capture_terms(model, P["cp_omega"], P["cp_alpha"], P["cp_lo"], P["cp_hi"], P["cp_lam"])
+    cp_y = ca.fmax(C["y_lo"], C["y_hi"])
+    e_held, hold = held_nominal(e, QD, QDD, P["KD"], P["KA"], cp_y, P["cp_hold"], P["on"] > 0.5, C["motion"])
+    e = P["held"] * e_held + (1 - P["held"]) * e  # the joints that keep tracking (the stance knee lowers the hip)
+    wp2 = P["wf"] ** 2
     G3 = ca.mtimes(Ju * ca.repmat(wp2.T, 3, 1), Ju.T) + 1e-9 * ca.SX.eye(3)
     u_nom = e + wp2 * ca.mtimes(Ju.T, ca.solve(G3, target - kap - ca.mtimes(Ju, e)))
     # the correction: every joint (and in double support the load's rate lam'); the rows that must hold
@@ -148,7 +219,12 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
     zeta = ca.SX.sym("zeta", nz)
     u_z = u_nom + zeta[:n]
     zw = [P["w"][j] for j in range(n)] + ([P["w_lam"]] * 3 if ds else [])
-    exact = [ca.vertcat(Ju[i, :].T, ca.SX.zeros(3)) for i in range(3)] if ds else [(Ju[2, :] - Ju[1, :]).T]
+    # (level 0) and, in the swing, the sole's position as the nominal has it (level 3, with the torques:
+    # a joint limit or the stance foot's contact comes first, and the step then slows or shortens)
+    if ds:
+        exact = [(ca.vertcat(Ju[i, :].T, ca.SX.zeros(3)), 0) for i in range(3)]
+    else:
+        exact = [((Ju[2, :] - Ju[1, :]).T, 0), (Ju[0, :].T, 3), (Ju[1, :].T, 3)]
     # the ground wrenches: the welded model's for the whole motion; in double support less the sole's
     w_total = s["wrench"]
     if ds:
@@ -173,19 +249,23 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
 
     dt = P["dt"]
     rows, his, los, levels = [], [], [], []
-    for g in exact:  # level 0: never relaxed
+    sqd = ca.vertcat(*zw)
+    for g, level in exact:  # equalities, as a band of EQ_BAND (normalised): see EQ_BAND
+        band = EQ_BAND * ca.norm_2(g * sqd)
         rows.append(g)
-        his.append(ca.SX(0))
-        los.append(ca.SX(0))
-        levels.append(0)
+        his.append(band)
+        los.append(-band)
+        levels.append(level)
 
-    def cond(y: ca.SX, level: int, ydot: ca.SX | None = None) -> None:
-        """the condition y <= 0 (relative degree one in zeta): g^T zeta <= -kappa - y/dt"""
+    def cond(y: ca.SX, level: int, ydot: ca.SX | None = None, outside: ca.SX | None = None) -> None:
+        """the condition y <= 0 (relative degree one in zeta): g^T zeta <= -kappa - y/dt; with
+        ``outside`` (1/s) a violated condition asks only y' <= -outside y (the capture row)"""
         yd = ca.substitute(rate(y), sub_in, sub_out) if ydot is None else ydot
         g = ca.jacobian(yd, zeta).T
         kz = ca.substitute(yd, zeta, ca.SX.zeros(nz))
         rows.append(g)
-        his.append(_sel(P["on"] > 0.5, -kz - y / dt, BIG))
+        gain = 1 / dt if outside is None else _sel(y <= 0, 1 / dt, outside)
+        his.append(_sel(P["on"] > 0.5, -kz - y * gain, BIG))
         los.append(ca.SX(-BIG))
         levels.append(level)
 
@@ -208,12 +288,16 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
         for hq, sg in ((Q[j] - P["q_hi"][j], 1.0), (P["q_lo"][j] - Q[j], -1.0)):
             y = hq + 2 * sg * QD[j] / lam_q + sg * QDD[j] / lam_q**2
             cond(y, 2)
+        for hv, sg in ((QD[j] - P["qd_max"][j], 1.0), (-P["qd_max"][j] - QD[j], -1.0)):
+            cond(hv + sg * QDD[j] / P["lam_v"], 2)  # the speed limit, y = h + h'/lam_v (relative degree 2)
     for j in range(n):
         tr = v_z[j] - K[j] * TAU[j]  # tau_j'
         cond(TAU[j] - P["tau_max"][j], 3, tr)
         cond(-P["tau_max"][j] - TAU[j], 3, -tr)
+    # the capture point (always soft: it gives way to every other condition)
+    for y in (C["y_lo"], C["y_hi"]):
+        cond(y, CAPTURE_LEVEL, outside=P["cp_rate"])
     m = len(rows)
-    sqd = ca.vertcat(*zw)
     data, need, _sing = normalised_rows(rows, his, los, ca.SX.zeros(nz), sqd, P["sing_tol"], ca.SX(0))
     # the values the outputs need, then the actual (q'', lam) of the plant state substituted
     v0 = ca.substitute(v_z, zeta, ca.SX.zeros(nz))
@@ -230,7 +314,7 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
     else:
         cop_sw = fz_sw = fx_sw = ca.SX(0)
     aux = ca.vertcat(v0, ca.vec(Vz), u0, ca.vec(Uz), sqd)
-    logpre = ca.vertcat(r, cop_s, cop_sw, fz, fz_sw, fx, fx_sw, xi, omega0, QDD, LAM, phi)
+    logpre = ca.vertcat(r, cop_s, cop_sw, fz, fz_sw, fx, fx_sw, xi, omega0, QDD, LAM, phi, C["xi_a"], cp_y, hold)
     outs = [ca.densify(data), need, ca.densify(aux), ca.densify(logpre)]
     if ds:
         qdd_v, lam_v = constrained_dynamics_expr(model, foot, Q, QD, TAU, P["phi0"], P["alpha"])
@@ -249,20 +333,16 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
     need_s = ca.SX.sym("need")
     A = _split(aux_s, [("v0", n), ("Vz", n * nz), ("u0", n), ("Uz", n * nz), ("sqd", nz)])
     L = _split(lp_s, [("r", 1), ("cop_s", 1), ("cop_sw", 1), ("fz_s", 1), ("fz_sw", 1), ("fx_s", 1), ("fx_sw", 1),
-                      ("xi", 1), ("omega0", 1), ("qdd", n), ("lam", 3), ("phi", 3)])
+                      ("xi", 1), ("omega0", 1), ("qdd", n), ("lam", 3), ("phi", 3), ("xi_f", 1), ("cp_y", 1),
+                      ("hold", 1)])
     phase = res_s[nres - 1]
     zz = _sel(phase > 3.5, ca.SX.zeros(nz), A["sqd"] * res_s[:nz])
     v = A["v0"] + ca.mtimes(ca.reshape(A["Vz"], n, nz), zz)
     u = A["u0"] + ca.mtimes(ca.reshape(A["Uz"], n, nz), zz)
     log = ca.vertcat(L["r"], L["cop_s"], L["cop_sw"], L["fz_s"], L["fz_sw"], L["fx_s"], L["fx_sw"], phase, need_s,
-                     L["xi"], L["omega0"], L["qdd"], u, L["lam"], v, L["phi"])
+                     L["xi"], L["omega0"], L["qdd"], u, L["lam"], v, L["phi"], L["xi_f"], L["cp_y"], L["hold"])
     post = ca.Function(f"{name}_apply", [res_s, aux_s, lp_s, need_s], ca.cse([v, log]))
-
-    qp = _qp_phases(nz, m, levels)
-    xp_m, des_m, ps_m = ca.MX.sym("xp", 3 * n), ca.MX.sym("des", des.shape[0]), ca.MX.sym("ps", ps.shape[0])
-    data_m, need_m, aux_m, lp_m = pre(xp_m, des_m, ps_m)
-    v_m, log_m = post(qp(need_m, data_m), aux_m, lp_m, need_m)
-    return ca.Function(f"{name}_controller", [xp_m, des_m, ps_m], [v_m, log_m], ["xp", "des", "ps"], ["v", "log"])
+    return pre, post, nz, levels
 
 
 def _sole_length(desc, foot: SwingFoot) -> float:

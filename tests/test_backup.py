@@ -81,7 +81,8 @@ def _params(desc, n, phi0, **kw):
     vals = dict(KP=om**3, KD=3 * om**2, KA=3 * om, w=np.ones(n), w_lam=100.0, KPf=fo**3, KDf=3 * fo**2, KAf=3 * fo,
                 y_l=0.005, y_u=0.295, sw_margin=0.005, f_min=30.0, mu=0.6, phi0=phi0, alpha=40.0, dt=1e-3,
                 q_lo=lim[:, 0], q_hi=lim[:, 1], tau_max=np.full(n, 1e4), lam_q=20.0, k_lam=20.0, beta_min=0.1,
-                sing_tol=1e-12, on=1.0) | kw
+                sing_tol=1e-12, on=1.0, qd_max=np.full(n, 1e6), lam_v=20.0, wf=np.ones(n), held=np.ones(n),
+                cp_lam=20.0, cp_rate=0.0, cp_alpha=0.0, cp_hold=0.0, cp_lo=-1e6, cp_hi=1e6, cp_omega=3.0) | kw
     return np.concatenate([np.broadcast_to(np.asarray(vals[k], float).ravel(), (s,)) for k, s in step_param_layout(n)])
 
 

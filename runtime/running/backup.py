@@ -292,11 +292,15 @@ class BackupResult:
         return paths
 
 
-def _step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray, swing: bool = False) -> np.ndarray:
+def _step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray, swing: bool = False,
+                 omega: float = 3.0) -> np.ndarray:
+    """The backup controllers' parameters (:func:`zmpguard.codegen.step_control.step_param_layout`) for
+    the held sole ``phi0`` (m; in the swing the planned landing): the law's gains and limits, the
+    backup's settings, and the capture point's interval (the stance foot in the swing, the hull of
+    both soles in double support, each ``cp_inset`` inside the admissible interval)."""
     n = build.n
     cp = scenario.controller_params(build.description)
     om, fo = (st.swing_omega if swing else st.omega), st.foot_omega
-    w = np.asarray(scenario.weights if hasattr(scenario, "weights") else cp.w, float)
     wts = np.asarray(cp.w, float).copy()
     dep = build.manifest["swing_foot"]["dependent"]
     for j, nm in enumerate(build.joint_names):  # the stance knee carries the body: dear to the correction
@@ -304,15 +308,43 @@ def _step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray
             wts[j] *= st.knee_weight
         if nm in dep:  # the stepping leg: dear, so that the correction keeps the sole on its way
             wts[j] = st.leg_weight
+    # the projection onto the sole's rows: in the swing the stepping leg moves the sole, the body
+    # (trunk, stance leg) as little as it can; in double support every joint by the law's weights
+    wf = np.array([1.0 if nm in dep else st.swing_body for nm in build.joint_names]) if swing else wts
+    # held while the capture point is not kept: every joint but, in the swing, the stance knee (it lowers
+    # the hip, which the step's reach needs)
+    held = np.array([0.0 if (swing and "knee" in nm and nm not in dep) else 1.0 for nm in build.joint_names])
+    L = _sole_len(build)
+    heel, toe = (float(x) for x in build.support)
+    inset = cp.cp_inset
+    if swing:
+        cp_lo, cp_hi = cp.y_l + inset, cp.y_u - inset
+    else:
+        m = st.margin
+        cp_lo, cp_hi = min(heel, float(phi0[0])) + m + inset, max(toe, float(phi0[0]) + L) - m - inset
     vals = {"KP": om**3, "KD": 3 * om**2, "KA": 3 * om, "w": wts, "w_lam": 100.0,
             "KPf": fo**3, "KDf": 3 * fo**2, "KAf": 3 * fo, "y_l": cp.y_l, "y_u": cp.y_u, "sw_margin": st.margin,
             "f_min": st.min_normal_force, "mu": st.friction, "phi0": phi0, "alpha": st.baumgarte, "dt": scenario.dt,
             "q_lo": np.array(build.limits)[:, 0], "q_hi": np.array(build.limits)[:, 1],
-            "tau_max": np.asarray(cp.tau_max, float), "lam_q": cp.lam_q, "k_lam": st.load_rate, "beta_min": 0.1,
-            "sing_tol": cp.sing_tol, "on": 1.0}
-    del w
+            "tau_max": np.asarray(cp.tau_max, float), "lam_q": cp.lam_q,
+            "qd_max": _speed_limits(build), "lam_v": cp.lam_v, "k_lam": st.load_rate, "beta_min": 0.1,
+            "sing_tol": cp.sing_tol, "on": 1.0, "wf": wf, "held": held, "cp_lam": cp.cp_lam,
+            "cp_rate": cp.cp_rate if st.capture == "on" else 0.0, "cp_alpha": cp.cp_alpha,
+            "cp_hold": cp.cp_hold if st.capture == "on" else 0.0,
+            "cp_lo": cp_lo if st.capture == "on" else -BIG_M, "cp_hi": cp_hi if st.capture == "on" else BIG_M,
+            "cp_omega": omega}
     lay = [(str(a), int(b)) for a, b in build.manifest["layouts"]["step_param"]]
     return np.concatenate([np.broadcast_to(np.asarray(vals[k], float).ravel(), (s,)) for k, s in lay])
+
+
+def _speed_limits(build: Any) -> np.ndarray:
+    """The joints' speed limits (rad/s) of the description (1e6 where it has none)."""
+    return np.array([float((lk.get("joint") or {}).get("velocity_limit") or 1e6)
+                     for lk in build.description["links"][1:]])
+
+
+#: a capture interval this wide (m) is no condition (``capture: off``)
+BIG_M = 1.0e6
 
 
 def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None = None) -> BackupResult:
@@ -348,7 +380,7 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     kb = int(idx[0])
     x0 = np.r_[Q[kb], QD[kb], TAU[kb]]
     y_l, y_u = scenario.admissible
-    run = _Hybrid(build, scenario, st, kb, x0)
+    run = _Hybrid(build, scenario, st, kb, x0, float(one.capture_omega[kb]))
     # the landing: the pendulum's guess, then the model's own swing to touchdown, repeated: land where
     # the capture point is at touchdown in the model (the leg's swing moves it: the ground pays for the
     # leg's acceleration), capture_offset behind (or in front of) it
@@ -360,7 +392,7 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     plans = []
     for _ in range(st.plan_iterations):
         out = run.swing(x_land, q_stand)
-        if out["t_td"] is None:
+        if out["t_td"] is None or not np.isfinite(out["xi_after"]):
             break
         xi_td = out["xi_after"]
         nxt = min(max(xi_td - st.capture_offset if back else xi_td + st.capture_offset - _sole_len(build), lo_x), hi_x)
@@ -402,8 +434,8 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
 class _Hybrid:
     """The swing and the double support of one run, stepped with the compiled closed loops."""
 
-    def __init__(self, build: Any, scenario: Any, st: BackupSettings, kb: int, x0: np.ndarray) -> None:
-        self.b, self.sc, self.st, self.kb, self.x0 = build, scenario, st, kb, x0
+    def __init__(self, build: Any, scenario: Any, st: BackupSettings, kb: int, x0: np.ndarray, omega: float) -> None:
+        self.b, self.sc, self.st, self.kb, self.x0, self.omega = build, scenario, st, kb, x0, float(omega)
         n = build.n
         self.n, self.N, self.dt = n, scenario.n_steps, scenario.dt
         self.t = np.arange(self.N + 1) * self.dt
@@ -434,7 +466,7 @@ class _Hybrid:
         tt = t[kb:self.N] - t[kb]
         sw_des = swing_trajectory(tt, st.swing_time, self.phi, self.phid, self.phidd, x_land, st.touchdown_speed,
                                   st.lift)
-        ps = _step_params(b, self.sc, st, np.array([x_land, 0.0, 0.0]), swing=True)
+        ps = _step_params(b, self.sc, st, np.array([x_land, 0.0, 0.0]), swing=True, omega=self.omega)
         des = np.zeros(4 * n + 12)
         des[:n] = q_stand
         x = self.x0.copy()
@@ -473,7 +505,8 @@ class _Hybrid:
                 xt[n:2 * n] = qd_plus
                 xn = _vec(self.ds_plant(xt, v, dt - s, pre, st.baumgarte))
                 # the capture point after the impact: the double-support controller's log of that state
-                xi = split(_vec(self.ds_cl(xn, des, _step_params(b, self.sc, st, pre))[1]), self.lay)["xi"][0]
+                xi = split(_vec(self.ds_cl(xn, des, _step_params(b, self.sc, st, pre, omega=self.omega))[1]),
+                           self.lay)["xi"][0]
                 out.update(t_td=float(t[k] + s), k_td=k, x=xn, xi_after=float(xi))
                 if Q is not None:
                     Q[k + 1], QD[k + 1], TAU[k + 1] = xn[:n], xn[n:2 * n], xn[2 * n:]
@@ -498,7 +531,7 @@ class _Hybrid:
                        QD: Any, TAU: Any) -> str | None:
         """The closed chain from step ``k0`` to the end; an error message or None."""
         n = self.n
-        ps = _step_params(self.b, self.sc, self.st, phi0)
+        ps = _step_params(self.b, self.sc, self.st, phi0, omega=self.omega)
         des = np.zeros(4 * n + 12)
         des[:n] = q_stand
         for k in range(k0, self.N):

@@ -23,6 +23,10 @@ BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
     "foot": ("auto", None, "the stepping foot's link (auto: the one leaf link named *foot other than the stance foot)"),
     "trigger": ("failure", ("failure", "capture"),
                 "failure: the failure criterion's flag; capture: also the capture point off the stance foot"),
+    "capture": ("on", ("on", "off"), "on: both controllers keep the capture point (over the stance foot in the swing, "
+                                     "over both soles after touchdown) as law: capture does, the posture held meanwhile"),
+    "swing_body": (0.05, (1e-3, 1.0), "the weight of the joints other than the stepping leg's in moving the sole "
+                                      "(the stepping leg's: 1)"),
     "swing_time": (0.35, (0.05, 2.0), "s, from the trigger to the planned touchdown"),
     "max_step": (0.75, (0.05, 3.0), "m, the largest |step_length| (heel to heel)"),
     "gap": (0.02, (0.0, 1.0), "m, the least clearance between the soles along x"),
