@@ -8,6 +8,7 @@ from zmpguard.cli.common import (echo_json, load_robot_and_scenario, robot_optio
                                  writable_dir)
 from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
+from zmpguard.runtime.kinds import SPATIAL, kind_of
 
 __all__ = ["validate"]
 
@@ -30,7 +31,8 @@ _ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop
               help="Also write the one-file HTML report <out>/<scenario>_mujoco_report.html.")
 @robot_options("the summary")
 def validate(robot, scenario, engine, margin, out, plot, animate, report, build_dir, support, as_json) -> None:
-    """Run ROBOT's scenario on MuJoCo with the stance foot free, with and without invariance control."""
+    """Run ROBOT's scenario on MuJoCo with the stance foot free (a 3-D robot: the sole on a free
+    joint), with and without invariance control."""
     from zmpguard.runtime.contact.validate import require_mujoco, validate as run
 
     require_mujoco()
@@ -38,30 +40,30 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
         out = "out"
     if out:
         writable_dir(out, "--out")
-    from zmpguard.cli.cmd_spatial import is_spatial_robot, validate_spatial_cli
-
-    if is_spatial_robot(robot):  # 3-D: the sole on a free joint (runtime/validate_spatial.py)
-        validate_spatial_cli(robot, scenario, out, build_dir, as_json)
-        return
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     if sc.backup is not None:  # the stepping backup on MuJoCo with both feet free
         _validate_backup(build, sc, out, as_json)
         return
+    spatial = kind_of(sc) == SPATIAL
     bar = LazyProgress("validating on MuJoCo")
     try:
         res = run(build, sc, engine=engine, margin=margin, progress=bar)
     finally:
         bar.close()
-    res.meta.setdefault("provenance", {})["command"] = command_line()
+    if not spatial:
+        res.meta.setdefault("provenance", {})["command"] = command_line()
     if out:
         res.save(out)
     renders = {}
     if animate or report:
         from pathlib import Path
 
-        from zmpguard.runtime.contact.mujoco_result import from_validation
+        if spatial:
+            runs = list(res.runs.values())
+        else:
+            from zmpguard.runtime.contact.mujoco_result import from_validation
 
-        runs = list(from_validation(res).values())
+            runs = list(from_validation(res).values())
         stem = Path(out) / f"{sc.name}_mujoco"
         gif = None
         if animate:
@@ -85,6 +87,9 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
         for path in save_validation_figures(res, build.segments, out).values():
             if not as_json:
                 click.echo(f"figure: {path}")
+    if spatial:
+        _print_spatial(res, build, as_json, renders)
+        return
     s = res.summary
     if as_json:
         echo_json({**s, **({"files": renders} if renders else {})})
@@ -104,6 +109,20 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
             click.echo(f"{label}: not recovered: {s[name]['failure']}")
     if out:
         click.echo(f"data: {out}")
+
+
+def _print_spatial(res, build, as_json: bool, renders: dict) -> None:
+    """The verdict of each 3-D MuJoCo run, one line each (or the JSON object)."""
+    rows = res.summary
+    if as_json:
+        echo_json({"scenario": res.scenario.name, "runs": rows, **({"files": renders} if renders else {})})
+        return
+    for law, s in rows.items():
+        verdict = "recovered" if s["recovered"] else (
+            f"the sole rolled about an edge at t = {s['rolled_at']:.3f} s" if s["rolled"] else "not recovered")
+        click.echo(f"{res.scenario.name} on {build.robot} (MuJoCo, sole free): law={law}: {verdict}; sole lift max "
+                   f"{s['max_lift_mm']:.2f} mm, tilt max {s['max_tilt_deg']:.2f} deg, CoP - ZMP at rest "
+                   f"{s['cop_vs_zmp_before_push_mm']:.2g} mm")
 
 
 #: the rows of the text table of a backup run on MuJoCo
