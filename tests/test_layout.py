@@ -163,9 +163,7 @@ def test_test_modules_do_not_import_one_another():
 #: the backup modules are being edited in parallel (issues 25, 28, 31); renamed once those land
 _CODEGEN_PENDING = {"_sel", "_qp_phases", "_cse_function", "_SOFT", "_floats", "_parse_xml", "_rotation",
                     "_bodies", "_body_mass_com", "_check_inertia", "_check_motor_K", "_joint_entry",
-                    "_moved_mass", "_point_adder", "_posed_urdf", "_robot_name", "_to_sole_frame",
-                    # runtime/running/backup.py's, used by contact/validate_backup.py (issue 28, in progress)
-                    "_Hybrid", "_sole_len", "_step_params", "_vec"}
+                    "_moved_mass", "_point_adder", "_posed_urdf", "_robot_name", "_to_sole_frame"}
 
 
 def test_no_private_name_is_imported_across_modules():

@@ -36,8 +36,9 @@ import numpy as np
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SWING_SOLE_GEOM, ContactSettings
 from zmpguard.runtime.contact.validate import FLAT_LIFT, TIP_PITCH_DEG, MujocoEngine
 from zmpguard.runtime.params import split
-from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, _Hybrid, _sole_len, _step_params, _vec,
-                                             plan_landing, standing_posture, swing_trajectory)
+from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, HybridRun, as_vector, plan_landing,
+                                             refine_landing, sole_length, standing_posture, step_params,
+                                             swing_trajectory)
 from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.simulate import RECOVERY_TOL
 
@@ -66,7 +67,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     K = motor_constants(build)
     sw_geom, floor, sole_geom = m.geom(SWING_SOLE_GEOM).id, m.geom(FLOOR_GEOM).id, m.geom(SOLE_GEOM).id
     sw_body = int(m.geom_bodyid[sw_geom])
-    L = _sole_len(build)
+    L = sole_length(build)
     sfp = build.manifest["swing_foot"]
     lk = next(x for x in build.description["links"] if x["name"] == sfp["link"])
     hx, hz = (float(c) for c in lk["points"][sfp["heel"]])
@@ -79,7 +80,6 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         pulses.append((k0, mm, p.point, np.asarray(p.impulse, float) / (mm * dt)))
     p0 = min((p.t for p in scenario.pushes), default=0.0)
     lay = [(str(a), int(b)) for a, b in build.manifest["layouts"]["step_log"]]
-    i_fail = sum(sz for nm, sz in build.log_layout[:[nm for nm, _ in build.log_layout].index("fail")])
     f_sw, f_ds = build.function("swing_controller"), build.function("ds_controller")
     sole_fn = build.function("sole")
     phase, tau = 0, None
@@ -121,39 +121,28 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         if phase == 0:
             v = None
             ctl.step_v(t, q, qd)
-            if t >= p0 - 1e-12 and ctl._log[i_fail] > 0.5:
+            if t >= p0 - 1e-12 and ctl.failing:
                 phase, t_b, kb = 1, t, k
                 tau = ctl.tau.copy()
                 x0 = np.r_[q, qd, tau]
-                run = _Hybrid(build, scenario, st, k, x0)
-                lg = split(_vec(f_sw(x0, np.zeros(4 * n + 12), _step_params(build, scenario, st, np.zeros(3),
-                                                                               swing=True))[1]), lay)
-                x_land, q_stand, _ = plan_landing(build, st, float(lg["xi"][0]), float(lg["omega0"][0]), q,
-                                                  *scenario.admissible)
-                for _ in range(st.plan_iterations):
-                    out = run.swing(x_land, q_stand)
-                    if out["t_td"] is None:
-                        break
-                    back = x_land < build.support[0]
-                    nxt = out["xi_after"] - st.capture_offset if back else out["xi_after"] + st.capture_offset - L
-                    nxt = min(max(nxt, build.support[0] - st.max_step), build.support[0] - st.gap - L) if back \
-                        else max(min(nxt, build.support[0] + st.max_step), build.support[1] + st.gap)
-                    qn, err = standing_posture(build, q_stand, np.array([nxt, 0.0, 0.0]), st.knee, st.step_knee,
-                                               st.com_share)
-                    if err > 1e-6 or abs(nxt - x_land) < 1e-3:
-                        break
-                    x_land, q_stand = nxt, qn
+                lg = split(as_vector(f_sw(x0, np.zeros(4 * n + 12), step_params(build, scenario, st, np.zeros(3),
+                                                                                 swing=True, omega=1.0))[1]), lay)
+                # (the log's xi and omega0 do not depend on the parameters' cp_omega)
+                omega = float(lg["omega0"][0])  # the pendulum rate at the trigger, as the own plant's run holds it
+                run = HybridRun(build, scenario, st, k, x0, omega)
+                x_land, q_stand, _ = plan_landing(build, st, float(lg["xi"][0]), omega, q, *scenario.admissible)
+                x_land, q_stand, _xi, _plans = refine_landing(run, x_land, q_stand, float(lg["xi"][0]))
                 tt = np.arange(N - k + 1) * dt
                 sw_des = swing_trajectory(tt, st.swing_time, run.phi, run.phid, run.phidd, x_land,
                                           st.touchdown_speed, st.lift)
-                ps = _step_params(build, scenario, st, np.array([x_land, 0.0, 0.0]), swing=True)
+                ps = step_params(build, scenario, st, np.array([x_land, 0.0, 0.0]), swing=True, omega=omega)
                 des = np.zeros(4 * n + 12)
                 des[:n] = q_stand
         if phase == 1 and fz > 1e-6:  # touchdown: the stepping sole carries load
             phase, t_td = 2, t
-            phi0 = _vec(sole_fn(q)[0])
+            phi0 = as_vector(sole_fn(q)[0])
             q_stand, _err = standing_posture(build, q_stand, phi0, st.knee, st.step_knee, st.com_share)
-            ps = _step_params(build, scenario, st, phi0)
+            ps = step_params(build, scenario, st, phi0, omega=omega)
             des = np.zeros(4 * n + 12)
             des[:n] = q_stand
             x_td_world = (ends[0][0], ends[0][2])
@@ -163,7 +152,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                 v, _lg = f_sw(np.r_[q, qd, tau], des, ps)
             else:
                 v, _lg = f_ds(np.r_[q, qd, tau], des, ps)
-            v = _vec(v)
+            v = as_vector(v)
         if t_td is not None:
             slip[k] = abs(ends[0][0] - x_td_world[0])
             if t - t_td < TOUCHDOWN_IMPULSE_WINDOW:

@@ -54,8 +54,10 @@ from zmpguard.runtime.params import split
 from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS, BackupSettings, backup_schema,
                                                      parse_backup)
 
-__all__ = ["TOUCHDOWN_WINDOW", "FLAT_PITCH_DEG", "BACKUP_KEYS", "backup_schema", "BackupSettings", "parse_backup", "load_backup_build", "simulate_backup", "BackupResult",
-           "BACKUP_DEFAULTS", "STILL_SPEED", "plan_landing", "standing_posture", "swing_trajectory"]
+__all__ = ["TOUCHDOWN_WINDOW", "FLAT_PITCH_DEG", "BACKUP_KEYS", "backup_schema", "BackupSettings", "parse_backup",
+           "load_backup_build", "simulate_backup", "BackupResult", "BACKUP_DEFAULTS", "STILL_SPEED", "plan_landing",
+           "refine_landing", "standing_posture", "swing_trajectory", "step_params", "sole_length", "as_vector",
+           "HybridRun"]
 
 log = logging.getLogger(__name__)
 
@@ -132,7 +134,8 @@ def _fn(build: Any, name: str) -> Any:
     return build.function(name)
 
 
-def _vec(x: Any) -> np.ndarray:
+def as_vector(x: Any) -> np.ndarray:
+    """A compiled function's output (or the first of several) as a flat float array."""
     return np.asarray(x[0] if isinstance(x, tuple) else x, float).ravel()
 
 
@@ -149,7 +152,7 @@ def standing_posture(build: Any, q0: np.ndarray, phi0: np.ndarray, knee: float, 
     lo, hi = lim[:, 0] + 0.02, lim[:, 1] - 0.02
     f = _fn(build, "stand_residual")
     sf = build.manifest["swing_foot"]
-    L = _sole_len(build)
+    L = sole_length(build)
     heel, toe = build.support
     cx = (1 - share) * 0.5 * (heel + toe) + share * (float(phi0[0]) + 0.5 * L)
     q_ref = np.array(q0, float).copy()
@@ -182,11 +185,12 @@ def standing_posture(build: Any, q0: np.ndarray, phi0: np.ndarray, knee: float, 
         if np.abs(e).max() < 1e-12:
             break
         q = np.clip(q - np.linalg.lstsq(np.asarray(Jp, float), e, rcond=None)[0], lo, hi)
-    err = float(np.abs(_vec(sole(q)) - phi0).max())
+    err = float(np.abs(as_vector(sole(q)) - phi0).max())
     return q, err
 
 
-def _sole_len(build: Any) -> float:
+def sole_length(build: Any) -> float:
+    """The stepping sole's length heel to toe (m) of a backup build."""
     sf = build.manifest["swing_foot"]
     lk = next(lk for lk in build.description["links"] if lk["name"] == sf["link"])
     return float(lk["points"][sf["toe"]][0]) - float(lk["points"][sf["heel"]][0])
@@ -200,7 +204,7 @@ def landing_heel(build: Any, settings: BackupSettings, xi: float, omega0: float,
     behind ``xi_td`` for a step back (the toe that far in front of it for a step forward),
     clipped to ``max_step`` and ``gap`` (module docstring)."""
     heel, toe = build.support
-    L = _sole_len(build)
+    L = sole_length(build)
     back = xi < 0.5 * (heel + toe)
     e = y_l if back else y_u
     xi_td = e + (xi - e) * math.exp(omega0 * max(remaining, 0.0))
@@ -217,7 +221,7 @@ def plan_landing(build: Any, settings: BackupSettings, xi: float, omega0: float,
     at the trigger, moved toward the stance foot (2 cm at a time) until the standing posture
     (:func:`standing_posture`) reaches it."""
     heel, toe = build.support
-    L = _sole_len(build)
+    L = sole_length(build)
     x_h, xi_td = landing_heel(build, settings, xi, omega0, settings.swing_time, y_l, y_u)
     back = x_h < heel
     toward = 1.0 if back else -1.0
@@ -292,12 +296,13 @@ class BackupResult:
         return paths
 
 
-def _step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray, swing: bool = False,
-                 omega: float = 3.0) -> np.ndarray:
+def step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray, swing: bool = False, *,
+                omega: float) -> np.ndarray:
     """The backup controllers' parameters (:func:`zmpguard.codegen.step_control.step_param_layout`) for
     the held sole ``phi0`` (m; in the swing the planned landing): the law's gains and limits, the
     backup's settings, and the capture point's interval (the stance foot in the swing, the hull of
-    both soles in double support, each ``cp_inset`` inside the admissible interval)."""
+    both soles in double support, each ``cp_inset`` inside the admissible interval); ``omega`` (1/s)
+    the capture point's pendulum rate, held constant (:func:`zmpguard.codegen.step_control.capture_terms`)."""
     n = build.n
     cp = scenario.controller_params(build.description)
     om, fo = (st.swing_omega if swing else st.omega), st.foot_omega
@@ -314,7 +319,7 @@ def _step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray
     # held while the capture point is not kept: every joint but, in the swing, the stance knee (it lowers
     # the hip, which the step's reach needs)
     held = np.array([0.0 if (swing and "knee" in nm and nm not in dep) else 1.0 for nm in build.joint_names])
-    L = _sole_len(build)
+    L = sole_length(build)
     heel, toe = (float(x) for x in build.support)
     inset = cp.cp_inset
     if swing:
@@ -380,29 +385,13 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     kb = int(idx[0])
     x0 = np.r_[Q[kb], QD[kb], TAU[kb]]
     y_l, y_u = scenario.admissible
-    run = _Hybrid(build, scenario, st, kb, x0, float(one.capture_omega[kb]))
+    run = HybridRun(build, scenario, st, kb, x0, float(one.capture_omega[kb]))
     # the landing: the pendulum's guess, then the model's own swing to touchdown, repeated: land where
     # the capture point is at touchdown in the model (the leg's swing moves it: the ground pays for the
     # leg's acceleration), capture_offset behind (or in front of) it
     x_land, q_stand, xi_td = plan_landing(build, st, float(rec["xi"][kb]), float(one.capture_omega[kb]), Q[kb],
                                           y_l, y_u)
-    back = x_land < heel
-    lo_x, hi_x = (heel - st.max_step, heel - st.gap - _sole_len(build)) if back else \
-        (toe + st.gap, heel + st.max_step)
-    plans = []
-    for _ in range(st.plan_iterations):
-        out = run.swing(x_land, q_stand)
-        if out["t_td"] is None or not np.isfinite(out["xi_after"]):
-            break
-        xi_td = out["xi_after"]
-        nxt = min(max(xi_td - st.capture_offset if back else xi_td + st.capture_offset - _sole_len(build), lo_x), hi_x)
-        plans.append((x_land, xi_td))
-        if abs(nxt - x_land) < 1e-3:
-            break
-        q_new, err = standing_posture(build, q_stand, np.array([nxt, 0.0, 0.0]), st.knee, st.step_knee, st.com_share)
-        if err > 1e-6:
-            break
-        x_land, q_stand = nxt, q_new
+    x_land, q_stand, xi_td, plans = refine_landing(run, x_land, q_stand, xi_td)
     out = run.swing(x_land, q_stand, record=rec, Q=Q, QD=QD, TAU=TAU)
     err_msg = out["error"]
     k_td, t_td, impact = out["k_td"], out["t_td"], out["impact"]
@@ -431,8 +420,39 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     return res
 
 
-class _Hybrid:
-    """The swing and the double support of one run, stepped with the compiled closed loops."""
+def refine_landing(run: "HybridRun", x_land: float, q_stand: np.ndarray,
+                   xi_td: float) -> tuple[float, np.ndarray, float, list[tuple[float, float]]]:
+    """The landing refined by the model's own swing (``plan_iterations`` rollouts of
+    :meth:`HybridRun.swing`): land where the capture point is right after the modelled touchdown
+    (the leg's swing moves it: the ground pays for the leg's acceleration), ``capture_offset`` inside
+    the sole from its far end, within ``max_step`` and ``gap``, and only where the standing posture
+    reaches. Returns ``(x_heel, standing posture, xi at touchdown, [(x_heel, xi_td)] per rollout)``
+    (m, rad, m)."""
+    build, st = run.b, run.st
+    heel, toe = (float(x) for x in build.support)
+    L = sole_length(build)
+    back = x_land < heel
+    lo_x, hi_x = (heel - st.max_step, heel - st.gap - L) if back else (toe + st.gap, heel + st.max_step)
+    plans: list[tuple[float, float]] = []
+    for _ in range(st.plan_iterations):
+        out = run.swing(x_land, q_stand)
+        if out["t_td"] is None or not np.isfinite(out["xi_after"]):
+            break
+        xi_td = out["xi_after"]
+        nxt = min(max(xi_td - st.capture_offset if back else xi_td + st.capture_offset - L, lo_x), hi_x)
+        plans.append((x_land, xi_td))
+        if abs(nxt - x_land) < 1e-3:
+            break
+        q_new, err = standing_posture(build, q_stand, np.array([nxt, 0.0, 0.0]), st.knee, st.step_knee, st.com_share)
+        if err > 1e-6:
+            break
+        x_land, q_stand = nxt, q_new
+    return x_land, q_stand, xi_td, plans
+
+
+class HybridRun:
+    """The swing and the double support of one run from the trigger (step ``kb``, state ``x0``), stepped
+    with the compiled closed loops; ``omega`` (1/s) the pendulum rate the capture conditions hold."""
 
     def __init__(self, build: Any, scenario: Any, st: BackupSettings, kb: int, x0: np.ndarray, omega: float) -> None:
         self.b, self.sc, self.st, self.kb, self.x0, self.omega = build, scenario, st, kb, x0, float(omega)
@@ -443,12 +463,12 @@ class _Hybrid:
         f = build.function
         self.sw_cl, self.ds_cl = f("swing_closed_loop"), f("ds_closed_loop")
         self.plant, self.ds_plant, self.sole = f("plant_step_free"), f("ds_plant_step"), f("sole")
-        qdd0 = _vec(f("forward_dynamics")(x0[:n], x0[n:2 * n], x0[2 * n:]))
+        qdd0 = as_vector(f("forward_dynamics")(x0[:n], x0[n:2 * n], x0[2 * n:]))
         from zmpguard.runtime.running.simulate import impulse_schedule
 
         self.pushes = impulse_schedule(build, scenario)  # the scenario's pushes after the trigger
         self.impulse = f("impulse")
-        self.phi, self.phid, self.phidd = (_vec(a) for a in f("sole_rates")(x0[:n], x0[n:2 * n], qdd0))
+        self.phi, self.phid, self.phidd = (as_vector(a) for a in f("sole_rates")(x0[:n], x0[n:2 * n], qdd0))
 
     def _store(self, k: int, L: dict, phase: int, rec: dict | None) -> None:
         if rec is None:
@@ -466,7 +486,7 @@ class _Hybrid:
         tt = t[kb:self.N] - t[kb]
         sw_des = swing_trajectory(tt, st.swing_time, self.phi, self.phid, self.phidd, x_land, st.touchdown_speed,
                                   st.lift)
-        ps = _step_params(b, self.sc, st, np.array([x_land, 0.0, 0.0]), swing=True, omega=self.omega)
+        ps = step_params(b, self.sc, st, np.array([x_land, 0.0, 0.0]), swing=True, omega=self.omega)
         des = np.zeros(4 * n + 12)
         des[:n] = q_stand
         x = self.x0.copy()
@@ -475,37 +495,37 @@ class _Hybrid:
             des[4 * n:] = sw_des[:, k - kb]
             if k in self.pushes and k > kb:  # a push during the swing: the free body's velocity jump
                 x = x.copy()
-                x[n:2 * n] = _vec(self.impulse(x[:n], x[n:2 * n], self.pushes[k]))
+                x[n:2 * n] = as_vector(self.impulse(x[:n], x[n:2 * n], self.pushes[k]))
             xn, lg = self.sw_cl(x, des, ps)
-            xn = _vec(xn)
-            L = split(_vec(lg), self.lay)
+            xn = as_vector(xn)
+            L = split(as_vector(lg), self.lay)
             self._store(k, L, 1, record)
             if not np.all(np.isfinite(xn)):
                 out["error"] = f"joints diverged (non-finite state) at t = {t[k + 1]:.3f} s"
                 self._nan(k + 1, Q, QD, TAU)
                 return out
-            ph = _vec(self.sole(xn[:n])[0])
+            ph = as_vector(self.sole(xn[:n])[0])
             if min(ph[1], ph[2]) <= 0.0:
                 v = L["v"]
                 a, bb = 0.0, dt
                 for _ in range(40):  # the crossing inside the step, by bisection on the RK4 step length
                     mid = 0.5 * (a + bb)
-                    pm = _vec(self.sole(_vec(self.plant(x, v, mid))[:n])[0])
+                    pm = as_vector(self.sole(as_vector(self.plant(x, v, mid))[:n])[0])
                     a, bb = (mid, bb) if min(pm[1], pm[2]) > 0.0 else (a, mid)
                 s = bb
-                xt = _vec(self.plant(x, v, s))
-                qd_plus, Lam, P_st, dE = (_vec(o) for o in b.function("touchdown")(xt[:n], xt[n:2 * n]))
+                xt = as_vector(self.plant(x, v, s))
+                qd_plus, Lam, P_st, dE = (as_vector(o) for o in b.function("touchdown")(xt[:n], xt[n:2 * n]))
                 ph_t, J_t = self.sole(xt[:n])
-                pre = _vec(ph_t)
+                pre = as_vector(ph_t)
                 out["impact"] = {
                     "t": float(t[k] + s), "Lambda": Lam.tolist(), "P_stance": P_st.tolist(),
                     "energy_lost": float(dE[0]), "sole": pre.tolist(),
-                    "pitch_deg": float(np.degrees(np.arctan2(pre[2] - pre[1], _sole_len(b)))),
+                    "pitch_deg": float(np.degrees(np.arctan2(pre[2] - pre[1], sole_length(b)))),
                     "sole_speed_before": float(np.abs(np.asarray(J_t, float) @ xt[n:2 * n]).max())}
                 xt[n:2 * n] = qd_plus
-                xn = _vec(self.ds_plant(xt, v, dt - s, pre, st.baumgarte))
+                xn = as_vector(self.ds_plant(xt, v, dt - s, pre, st.baumgarte))
                 # the capture point after the impact: the double-support controller's log of that state
-                xi = split(_vec(self.ds_cl(xn, des, _step_params(b, self.sc, st, pre, omega=self.omega))[1]),
+                xi = split(as_vector(self.ds_cl(xn, des, step_params(b, self.sc, st, pre, omega=self.omega))[1]),
                            self.lay)["xi"][0]
                 out.update(t_td=float(t[k] + s), k_td=k, x=xn, xi_after=float(xi))
                 if Q is not None:
@@ -531,17 +551,17 @@ class _Hybrid:
                        QD: Any, TAU: Any) -> str | None:
         """The closed chain from step ``k0`` to the end; an error message or None."""
         n = self.n
-        ps = _step_params(self.b, self.sc, self.st, phi0, omega=self.omega)
+        ps = step_params(self.b, self.sc, self.st, phi0, omega=self.omega)
         des = np.zeros(4 * n + 12)
         des[:n] = q_stand
         for k in range(k0, self.N):
             if k in self.pushes:  # a push in double support: the jump with the sole held (its impulse the ground's)
                 x = x.copy()
-                qd1 = _vec(self.impulse(x[:n], x[n:2 * n], self.pushes[k]))
-                x[n:2 * n] = _vec(self.b.function("touchdown")(x[:n], qd1)[0])
+                qd1 = as_vector(self.impulse(x[:n], x[n:2 * n], self.pushes[k]))
+                x[n:2 * n] = as_vector(self.b.function("touchdown")(x[:n], qd1)[0])
             xn, lg = self.ds_cl(x, des, ps)
-            xn = _vec(xn)
-            self._store(k, split(_vec(lg), self.lay), 2, rec)
+            xn = as_vector(xn)
+            self._store(k, split(as_vector(lg), self.lay), 2, rec)
             if not np.all(np.isfinite(xn)):
                 self._nan(k + 1, Q, QD, TAU)
                 return f"joints diverged (non-finite state) at t = {self.t[k + 1]:.3f} s"
@@ -582,7 +602,7 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
 
     sc = res.scenario
     heel, toe = (float(x) for x in build.support)
-    L = _sole_len(build)
+    L = sole_length(build)
     sf = build.manifest["swing_foot"]
     ts = res.t[:-1]
     m = res.mode
