@@ -20,8 +20,10 @@ __all__ = ["robustness"]
               help="One row (repeatable): items joined by ';', e.g. 'mass.trunk=-10%', 'com.trunk=+0.02', "
                    "'K=-20%', 'damping=0.5', 'noise=0.002,0.02', 'delay=5ms;wrench', 'ground_friction=0.3', "
                    "'ground_stiffness=0.02', 'none'. Default: the bundled set of rows.")
-@click.option("--mode", "modes", multiple=True, type=click.Choice(["on", "off"]),
-              help="Run with the scenario's disturbance estimator (on) and/or without it (off); default both.")
+@click.option("--mode", "modes", multiple=True, type=click.Choice(["on", "off", "exact"]),
+              help="Run with the scenario's disturbance estimator (on), without it (off), and/or with the "
+                   "controller built for the changed robot itself (exact: the reference, one more build per row "
+                   "that changes masses, CoMs, inertias or K); default on and off.")
 @click.option("--law", type=click.Choice(LAW_CHOICES), default=None, help="Corrective law (default: the scenario's).")
 @click.option("--push-limit", "push_limit", is_flag=True,
               help="Also bisect the largest multiple of the scenario's first push each row recovers (slow).")

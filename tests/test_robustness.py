@@ -100,3 +100,29 @@ def test_the_issue_rows_on_mujoco(h8, push):
     for spec in ("delay=5ms;wrench", "delay=10ms;wrench"):
         s = run_row(h8, push, parse_perturbation(spec, h8), "on")
         assert s["recovered"], (spec, s)
+
+
+def test_the_exact_reference_describes_the_changed_world(h8, push):
+    """``exact``'s description, through the MJCF writer, is the MuJoCo model every mode runs in (masses,
+    inertias, CoMs, motor K), and a row that changes no description item keeps the build."""
+    import mujoco
+
+    from zmpguard.runtime.contact.mjcf import to_mjcf
+    from zmpguard.runtime.studies.robustness import exact_build
+
+    p = parse_perturbation("mass.trunk=-10%;mass=+5%;com.trunk=+0.02,-0.01;inertia.trunk=+20%;K.shoulder=-20%", h8)
+    assert p.changes_model and not parse_perturbation("delay=5ms;noise=0.002;damping=0.5", h8).changes_model
+    desc = p.described(h8.description)
+    world = perturbed_engine(h8, push, p).model
+    mine = mujoco.MjModel.from_xml_string(to_mjcf(desc))
+    for name in [str(lk["name"]) for lk in h8.description["links"]]:
+        a, b = world.body(name), mine.body(name)
+        assert b.mass[0] == pytest.approx(a.mass[0], rel=1e-12) and b.ipos == pytest.approx(a.ipos, abs=1e-12)
+        assert b.inertia == pytest.approx(a.inertia, rel=1e-12)
+    trunk = next(lk for lk in desc["links"] if lk["name"] == "trunk")
+    assert trunk["mass"] == pytest.approx(43.928 * 0.9 * 1.05)
+    K = {lk["joint"]["name"]: lk["joint"]["K"] for lk in desc["links"][1:]}
+    assert K["shoulder"] == pytest.approx(80.0) and K["elbow"] == 100.0
+    # the build's own description is untouched
+    assert next(lk for lk in h8.description["links"] if lk["name"] == "trunk")["mass"] == 43.928
+    assert exact_build(h8, parse_perturbation("delay=2", h8)) is h8

@@ -369,15 +369,17 @@ class _Motors:
 
 
 def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int, int], None] | None = None,
-               chunk: int = 500, plant: PlantChange | None = None) -> MujocoRun:
+               chunk: int = 500, plant: PlantChange | None = None, controller_build: Any = None) -> MujocoRun:
     """Run ``scenario`` with the compiled controller on MuJoCo (see the module docstring); ``plant``
-    changes the sensing and the actuation (:class:`PlantChange`; None: as the controller assumes)."""
+    changes the sensing and the actuation (:class:`PlantChange`; None: as the controller assumes);
+    ``controller_build`` is the controller's build when it is not the engine's (a robot with the same
+    joints whose masses differ: the reference of ``zmpguard robustness``)."""
     mj, m, d, b = engine.mj, engine.model, engine.data, engine.build
     n, N, dt = b.n, scenario.n_steps, scenario.dt
     h = float(m.opt.timestep)
     S = control_substeps(dt, h)
     plant = None if plant is None or plant.none else plant
-    ctl = Controller(b, scenario, record=False)
+    ctl = Controller(b if controller_build is None else controller_build, scenario, record=False)
     engine.place(scenario.start)
     ctl.reset(scenario.start)
     motors = None if plant is None or plant.motor_K is None else _Motors(np.asarray(plant.motor_K), ctl.tau)

@@ -5,8 +5,10 @@ masses, centres of mass and inertias, the motors' constant K, joint damping and 
 measurement noise, a transport delay, the ground's friction and stiffness, and whether the
 controller is given the sole's measured contact wrench. A row runs the scenario on MuJoCo
 (:func:`zmpguard.runtime.validate.run_mujoco`, the stance foot free on the floor) with the
-disturbance estimator of the scenario's ``estimation:`` block (``on``) and without it (``off``),
-and reports the verdict judged on MuJoCo's real contact (:func:`~zmpguard.runtime.validate.summarize_run`:
+disturbance estimator of the scenario's ``estimation:`` block (``on``), without it (``off``) and,
+as the reference of what a perfect model achieves in that world, with the controller built for the
+changed robot itself and no estimator (``exact``: the row's masses, CoMs, inertias and motor
+constants written into the description, one more build per such row), and reports the verdict judged on MuJoCo's real contact (:func:`~zmpguard.runtime.validate.summarize_run`:
 recovered, foot pitch, heel and toe lift, ``|CoP - ZMP|``, the final posture error) and, on request,
 the largest shoulder push it recovers (the scenario's first push scaled, bisected on MuJoCo).
 A delay in the world is known to the estimator (``estimation.delay``): the ``on`` runs predict over
@@ -54,18 +56,20 @@ from zmpguard.runtime.contact.validate import MujocoEngine, PlantChange, run_muj
 
 __all__ = ["Perturbation", "parse_perturbation", "DEFAULT_ROWS", "perturbed_engine", "run_row", "Robustness",
            "robustness", "push_limit_mujoco", "monte_carlo_robustness", "sample_perturbation", "MODES",
-           "plot_robustness", "MC_DEFAULTS"]
+           "plot_robustness", "MC_DEFAULTS", "ALL_MODES", "exact_build"]
 
 log = logging.getLogger(__name__)
 
-#: the estimator of the scenario on / off
+#: the modes ``zmpguard robustness`` runs by default: the scenario's estimator on / off
 MODES = ("on", "off")
+#: every mode: also ``exact``, the controller built for the changed robot (the reference; module docstring)
+ALL_MODES = ("on", "off", "exact")
 #: the rows ``zmpguard robustness`` runs without ``--perturb`` (the issue's table)
 DEFAULT_ROWS: tuple[str, ...] = (
     "none", "noise=0.0005", "noise=0.002", "noise=0.002,0.02", "ground_friction=0.5", "ground_friction=0.3",
     "ground_stiffness=0.02", "delay=1ms", "delay=2ms", "delay=5ms", "delay=10ms", "delay=5ms;wrench",
-    "delay=10ms;wrench", "wrench", "mass.trunk=+10%", "mass.trunk=-10%", "mass.trunk=-5%", "mass=+5%",
-    "com.trunk=+0.02", "com.trunk=-0.02", "inertia=+20%", "K=-20%", "K=+20%", "damping=0.5", "friction=1.0",
+    "delay=10ms;wrench", "wrench", "mass.trunk=+10%", "mass.trunk=+5%", "mass.trunk=-5%", "mass.trunk=-10%",
+    "mass=+10%", "mass=+5%", "mass=-5%", "mass=-10%", "com.trunk=+0.02", "com.trunk=-0.02", "inertia=+20%", "K=-20%", "K=+20%", "damping=0.5", "friction=1.0",
 )
 #: half-widths of the Monte-Carlo draws (relative, except ``com`` in m)
 MC_DEFAULTS: dict[str, float] = {"mass": 0.10, "com": 0.02, "inertia": 0.20, "K": 0.20}
@@ -95,6 +99,39 @@ class Perturbation:
     ground_friction: float | None = None
     ground_stiffness: float | None = None
     wrench: bool = False
+
+    @property
+    def changes_model(self) -> bool:
+        """Whether the row changes what the description holds (masses, CoMs, inertias, motor K)."""
+        return bool(self.masses or self.com or self.inertias or self.motor_K)
+
+    def described(self, description: Mapping[str, Any]) -> dict[str, Any]:
+        """The robot description with the row's masses, CoMs, inertias and motor constants applied exactly as
+        :func:`perturbed_engine` applies them to MuJoCo's model (a mass change scales the link's inertia
+        too; a CoM moves in the link's frame), so that a build of it is the changed robot's exact model."""
+        import copy
+
+        desc = copy.deepcopy(dict(description))
+        links = desc["links"]
+
+        def pick(name: str) -> list[dict[str, Any]]:
+            return list(links) if name == "*" else [lk for lk in links if str(lk["name"]) == name]
+
+        for name, rel in self.masses:
+            for lk in pick(name):
+                lk["mass"] = float(lk["mass"]) * (1.0 + rel)
+                lk["inertia"] = float(lk["inertia"]) * (1.0 + rel)
+        for name, rel in self.inertias:
+            for lk in pick(name):
+                lk["inertia"] = float(lk["inertia"]) * (1.0 + rel)
+        for name, dx, dz in self.com:
+            for lk in pick(name):
+                lk["com"] = [float(lk["com"][0]) + dx, float(lk["com"][1]) + dz]
+        for name, rel in self.motor_K:
+            for lk in links[1:]:
+                if name == "*" or str(lk["joint"]["name"]) == name:
+                    lk["joint"]["K"] = float(lk["joint"]["K"]) * (1.0 + rel)
+        return desc
 
     def delay_steps(self, dt: float) -> int:
         """The delay in control steps of ``dt`` s."""
@@ -237,25 +274,47 @@ def perturbed_engine(build: Any, scenario: Scenario, pert: Perturbation) -> Mujo
     return eng
 
 
+def exact_build(build: Any, pert: Perturbation) -> Any:
+    """The build of the changed robot itself (:meth:`Perturbation.described`), next to ``build`` and with its
+    options: generated and compiled once per row (cached by its key). ``build`` when the row leaves the
+    description as it is."""
+    if not pert.changes_model:
+        return build
+    from pathlib import Path
+
+    from zmpguard.codegen.build import BuildOptions  # lazy: code generation, only for the reference mode
+    from zmpguard.runtime.loading.library import load_build
+
+    raw = dict(build.manifest.get("options") or {})
+    opts = BuildOptions(**{k: (tuple(v) if k == "extra_flags" else v) for k, v in raw.items()})
+    return load_build(pert.described(build.description), build_root=Path(build.path).parent, options=opts)
+
+
 def _scenario_for(scenario: Scenario, mode: str, pert: Perturbation) -> Scenario:
     """The scenario of one mode: ``on`` the scenario's estimation block (its defaults if it has none)
-    knowing the row's delay; ``off`` no estimation."""
-    if mode == "off":
+    knowing the row's delay; ``off`` and ``exact`` no estimation."""
+    if mode in ("off", "exact"):
         return scenario.with_estimation(EstimationSettings())
     est = scenario.estimation if scenario.estimation.enabled else replace(EstimationSettings(), enabled=True)
     return scenario.with_estimation(replace(est, delay=pert.delay_steps(scenario.dt)))
 
 
 def run_row(build: Any, scenario: Scenario, pert: Perturbation, mode: str, seed: int = 0,
-            engine: MujocoEngine | None = None) -> dict[str, Any]:
-    """One MuJoCo run of ``scenario`` in the world ``pert`` with the estimator ``on`` or ``off``: the
+            engine: MujocoEngine | None = None, controller_build: Any = None) -> dict[str, Any]:
+    """One MuJoCo run of ``scenario`` in the world ``pert`` with the estimator ``on``, ``off``, or the
+    controller of the changed robot (``exact``; ``controller_build``, default :func:`exact_build`): the
     summary of :func:`~zmpguard.runtime.validate.summarize_run` (verdicts on the real contact)."""
+    if mode not in ALL_MODES:
+        raise ScenarioError(f"unknown mode {mode!r}; choose {', '.join(ALL_MODES)}", "modes")
     eng = engine or perturbed_engine(build, scenario, pert)
     sc = _scenario_for(scenario, mode, pert)
     plant = pert.plant(build, scenario.dt, seed)
-    if mode == "off":  # today's controller takes no measured wrench
+    if mode != "on":  # today's controller takes no measured wrench
         plant = replace(plant, wrench=False)
-    run = run_mujoco(eng, sc, plant=plant)
+    ctl = None
+    if mode == "exact":
+        ctl = controller_build if controller_build is not None else exact_build(build, pert)
+    run = run_mujoco(eng, sc, plant=plant, controller_build=ctl)
     return summarize_run(run, None, *(float(x) for x in build.support), eng.lower, eng.upper)
 
 
@@ -272,11 +331,12 @@ def push_limit_mujoco(build: Any, scenario: Scenario, pert: Perturbation, mode: 
         raise ScenarioError("the first push has no impulse", "pushes[0].impulse")
     u = (p0.impulse[0] / mag, p0.impulse[1] / mag)
     eng = perturbed_engine(build, scenario, pert)
+    ctl = exact_build(build, pert) if mode == "exact" else None
 
     def ok(imp: float) -> bool:
         push = Push(t=p0.t, point=p0.point, impulse=(u[0] * imp, u[1] * imp), duration=p0.duration)
         sc = scenario.with_pushes((push,) + tuple(scenario.pushes[1:]))
-        return bool(run_row(build, sc, pert, mode, seed, engine=eng)["recovered"])
+        return bool(run_row(build, sc, pert, mode, seed, engine=eng, controller_build=ctl)["recovered"])
 
     lo, hi = 0.0, float(top if top is not None else 1.5 * mag)
     if not ok(lo):
@@ -336,11 +396,12 @@ class Robustness:
 def robustness(build: Any, scenario: Scenario, perturbations: Sequence[Perturbation], modes: Sequence[str] = MODES,
                push_limit: bool = False, executor: Executor | None = None, seed: int = 0,
                progress: Callable[[int, int], None] | None = None) -> Robustness:
-    """Run every row under every mode (``on``: the scenario's estimator, ``off``: none) on ``executor``
-    (any ``concurrent.futures.Executor``; None: here). ``push_limit`` also bisects the first push."""
+    """Run every row under every mode (``on``: the scenario's estimator, ``off``: none, ``exact``: the
+    changed robot's own controller) on ``executor`` (any ``concurrent.futures.Executor``; None: here).
+    ``push_limit`` also bisects the first push."""
     for m in modes:
-        if m not in MODES:
-            raise ScenarioError(f"unknown mode {m!r}; choose on or off", "modes")
+        if m not in ALL_MODES:
+            raise ScenarioError(f"unknown mode {m!r}; choose {', '.join(ALL_MODES)}", "modes")
     perts = list(perturbations)
     tasks = [(build, scenario, p, m, bool(push_limit), int(seed)) for p in perts for m in modes]
     t0 = time.perf_counter()
@@ -391,6 +452,8 @@ def monte_carlo_robustness(build: Any, scenario: Scenario, samples: int, seed: i
     from zmpguard.runtime.studies.montecarlo import wilson
 
     n = int(samples)
+    if "exact" in modes:
+        raise ScenarioError("the exact mode builds one controller per robot; sample with on and off", "modes")
     if n < 1:
         raise ScenarioError(f"need at least 1 sample, found {n}", "samples")
     size = default_chunk(n, workers, per_worker=4)
@@ -423,7 +486,8 @@ def plot_robustness(study: Robustness, fig: Any = None) -> Any:
         fig = Figure(figsize=(4.0 * ncol + 2.5, 0.34 * nrow + 1.6), layout="constrained")
     axes = fig.subplots(1, ncol, sharey=True)
     y = np.arange(nrow)[::-1]
-    style = {"on": ("tab:blue", "o", "estimator on"), "off": ("tab:gray", "s", "estimator off")}
+    style = {"on": ("tab:blue", "o", "estimator on"), "off": ("tab:gray", "s", "estimator off"),
+             "exact": ("tab:green", "^", "exact model (reference)")}
     cols = [("final_error", "final posture error (rad)", True), ("cop_vs_zmp_mm", "max |CoP - ZMP| (mm)", False)]
     if has_limit:
         cols.append(("push_limit", "push limit (N s)", False))
@@ -432,7 +496,7 @@ def plot_robustness(study: Robustness, fig: Any = None) -> Any:
             color, marker, lab = style[m]
             xs = np.array([r[m].get(key) if r[m].get(key) is not None else np.nan for r in study.rows], float)
             rec = np.array([bool(r[m].get("recovered")) for r in study.rows])
-            yy = y + (0.15 if k == 0 else -0.15)
+            yy = y + 0.3 * (0.5 - k / max(1, len(study.modes) - 1)) if len(study.modes) > 1 else y
             ax.scatter(xs[rec], yy[rec], color=color, marker=marker, label=lab)
             ax.scatter(xs[~rec], yy[~rec], facecolors="none", edgecolors=color, marker=marker)
         if logx:
