@@ -367,9 +367,10 @@ def _row_task(build: Any, scenario: Scenario, pert: Perturbation, mode: str, lim
 
 @dataclass
 class Robustness:
-    """The rows of a study: ``rows[i] = {"perturb": spec, "on": summary, "off": summary}`` (each
+    """The rows of a study: ``rows[i] = {"perturb": spec, MODE: summary, ...}`` for each mode run (each
     summary: recovered, failure, pitch, lift, ``|CoP - ZMP|``, final posture error, optional
-    ``push_limit``)."""
+    ``push_limit``; ``exact`` of a row that changes no description item is the ``off`` run, marked
+    ``same_as: off``)."""
 
     robot: str
     scenario: str
@@ -403,14 +404,20 @@ def robustness(build: Any, scenario: Scenario, perturbations: Sequence[Perturbat
         if m not in ALL_MODES:
             raise ScenarioError(f"unknown mode {m!r}; choose {', '.join(ALL_MODES)}", "modes")
     perts = list(perturbations)
-    tasks = [(build, scenario, p, m, bool(push_limit), int(seed)) for p in perts for m in modes]
+
+    def same_as_off(p: Perturbation, m: str) -> bool:
+        # a row that changes no description item: the exact controller is the off one, the same run
+        return m == "exact" and "off" in modes and not p.changes_model
+
+    todo = [(i, m) for i, p in enumerate(perts) for m in modes if not same_as_off(p, m)]
+    tasks = [(build, scenario, perts[i], m, bool(push_limit), int(seed)) for i, m in todo]
     t0 = time.perf_counter()
-    res = run_tasks(executor, _row_task, tasks, progress)
+    done = dict(zip(todo, run_tasks(executor, _row_task, tasks, progress)))
     rows = []
     for i, p in enumerate(perts):
         row: dict[str, Any] = {"perturb": p.name}
-        for j, m in enumerate(modes):
-            row[m] = res[i * len(modes) + j]
+        for m in modes:
+            row[m] = dict(done[(i, "off")], same_as="off") if same_as_off(p, m) else done[(i, m)]
         rows.append(row)
     est = _scenario_for(scenario, "on", Perturbation()).estimation
     return Robustness(build.robot, scenario.name, list(modes), rows, est.to_dict(scenario.joint_names),
