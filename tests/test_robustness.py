@@ -126,3 +126,21 @@ def test_the_exact_reference_describes_the_changed_world(h8, push):
     # the build's own description is untouched
     assert next(lk for lk in h8.description["links"] if lk["name"] == "trunk")["mass"] == 43.928
     assert exact_build(h8, parse_perturbation("delay=2", h8)) is h8
+
+
+def test_a_lighter_trunk_is_recovered_with_the_estimator_and_not_without(h8, push):
+    """The headline on MuJoCo (free foot): the trunk 10 % lighter than the model (4.4 kg), 38 N s at the
+    shoulder (95 % of the 40.2 N s that the lighter robot's own exact model recovers on its own plant; the
+    bundled 42 N s is beyond it, docs/robustness). With the estimator the foot stays flat and the posture
+    returns; without it the foot stays flat too but the posture ends 0.19 rad off, the gravity-torque
+    error's offset -(KA/KP) M^-1 dg."""
+    from zmpguard.runtime.setup.scenario import Push
+
+    p0 = push.pushes[0]
+    sc = replace(push, duration=4.5).with_pushes((Push(t=p0.t, point=p0.point, impulse=(-38.0, 0.0)),))
+    pert = parse_perturbation("mass.trunk=-10%", h8)
+    on, off = run_row(h8, sc, pert, "on"), run_row(h8, sc, pert, "off")
+    assert on["recovered"] and on["final_error"] < 0.005, on
+    assert max(on["max_heel_lift_mm"], on["max_toe_lift_mm"]) < 0.5 and not on["tipped"]
+    assert not off["recovered"] and not off["tipped"] and 0.15 < off["final_error"] < 0.25, off
+    assert "posture" in off["failure"]

@@ -276,8 +276,9 @@ def perturbed_engine(build: Any, scenario: Scenario, pert: Perturbation) -> Mujo
 
 def exact_build(build: Any, pert: Perturbation) -> Any:
     """The build of the changed robot itself (:meth:`Perturbation.described`), next to ``build`` and with its
-    options: generated and compiled once per row (cached by its key). ``build`` when the row leaves the
-    description as it is."""
+    options, generated once per row (cached by its key) and run by the CasADi interpreter: no compile (a
+    reference run on MuJoCo spends its time in MuJoCo; the interpreter's controller step costs tens of
+    microseconds against MuJoCo's milliseconds). ``build`` when the row leaves the description as it is."""
     if not pert.changes_model:
         return build
     from pathlib import Path
@@ -287,7 +288,8 @@ def exact_build(build: Any, pert: Perturbation) -> Any:
 
     raw = dict(build.manifest.get("options") or {})
     opts = BuildOptions(**{k: (tuple(v) if k == "extra_flags" else v) for k, v in raw.items()})
-    return load_build(pert.described(build.description), build_root=Path(build.path).parent, options=opts)
+    return load_build(pert.described(build.description), build_root=Path(build.path).parent, options=opts,
+                      backend="interpreter")
 
 
 def _scenario_for(scenario: Scenario, mode: str, pert: Perturbation) -> Scenario:
