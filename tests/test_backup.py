@@ -196,6 +196,21 @@ def test_backup_without_trigger_is_the_one_foot_run(backup_build):
     np.testing.assert_array_equal(res.q, one.q)
 
 
+@pytest.mark.slow
+def test_backup_step_recovers_on_mujoco_with_both_feet_free(backup_build):
+    """Real contact (MuJoCo, both soles free): the 45 N s push is recovered by the step, the stance
+    foot stays flat (pitch and lift against the real floor) and both feet end flat, at the default
+    closed-chain rate (with 40 1/s the stance foot tipped after touchdown: the note of issue 28)."""
+    pytest.importorskip("mujoco")
+    from zmpguard.runtime.contact.validate_backup import validate_backup
+
+    sc = _pushed(backup_build, (-45.0, 0.0))
+    m = validate_backup(backup_build, sc)
+    assert m["touchdown_at"] is not None and m["step_length"] < -0.3
+    assert m["recovered"], m["failure"]
+    assert m["both_feet_flat"] and m["max_stance_pitch_deg"] < 1.0 and m["max_stance_lift_mm"] < 1.0
+
+
 def test_mjcf_swing_sole_lies_on_the_heel_toe_line():
     mujoco = pytest.importorskip("mujoco")
     from zmpguard.runtime.contact.mjcf import SOLE_HALF_HEIGHT, SWING_SOLE_GEOM, to_mjcf

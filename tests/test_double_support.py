@@ -175,3 +175,28 @@ def test_plant_step_keeps_the_chain_closed(h8ds):
     assert np.abs(phi - phi0).max() < 1e-6
     J = np.asarray(F["sole"](x[:n])[1])
     assert np.abs(J @ x[n:2 * n]).max() < 1e-5
+
+
+def test_baumgarte_terms_move_the_predicted_sole_forces_by_the_operational_inertia(h8ds):
+    """The closed chain's predicted forces respond to the measured sole motion by exactly
+    ``lam(alpha) - lam(0) = -Lambda (2 alpha J q' + alpha^2 (phi - phi0))``, ``Lambda = (J M^-1 J^T)^-1``
+    (Pinocchio's crba): the sensitivity from which the default ``backup.baumgarte`` is chosen
+    (on compliant contact the measured ``J q'`` and ``phi - phi0`` are not zero)."""
+    desc, model, foot, F = h8ds
+    pm, pd, ids, idx = _pin_model(desc, foot)
+    rng = np.random.default_rng(5)
+    n = desc.n_dof
+    for _ in range(4):
+        q, qd, tau = rng.uniform(-0.5, 0.5, n), rng.uniform(-1, 1, n), rng.uniform(-60, 60, n)
+        qp = np.zeros(pm.nq)
+        qp[idx] = q
+        M = pin.crba(pm, pd, qp)
+        M = (np.triu(M) + np.triu(M, 1).T)[np.ix_(idx, idx)]
+        phi, J = (np.asarray(a, float) for a in F["sole"](q))
+        phi0 = phi.ravel() + rng.uniform(-1e-3, 1e-3, 3)
+        Lam = np.linalg.inv(J @ np.linalg.solve(M, J.T))
+        lam0 = _np(F["ds_dynamics"](q, qd, tau, phi0, 0.0)[1])
+        for alpha in (10.0, 40.0):
+            lam = _np(F["ds_dynamics"](q, qd, tau, phi0, alpha)[1])
+            want = -Lam @ (2 * alpha * J @ qd + alpha**2 * (phi.ravel() - phi0))
+            np.testing.assert_allclose(lam - lam0, want, rtol=1e-8, atol=1e-8 * np.abs(want).max())

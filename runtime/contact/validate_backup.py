@@ -55,8 +55,15 @@ def _mean_torque(tau0: np.ndarray, v: np.ndarray, K: np.ndarray, s0: float, s1: 
 
 
 def validate_backup(build: Any, scenario: Any, settings: Any = None,
-                    contact: ContactSettings | None = None) -> dict[str, Any]:
-    """Run ``scenario`` with the stepping backup on MuJoCo (module docstring); returns the summary."""
+                    contact: ContactSettings | None = None, series: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """Run ``scenario`` with the stepping backup on MuJoCo (module docstring); returns the summary.
+
+    ``series``, when given a dict, receives per control step (N rows, NaN after the run stopped):
+    ``t`` (s), ``mode`` (0 one foot, 1 swing, 2 double support), ``pitch`` (deg, the stance foot's,
+    signed: > 0 the toe down), MuJoCo's ``cop_s``, ``fz_s`` (the stance sole's centre of pressure, m
+    in its frame, and normal force, N) and ``cop_sw``, ``fz_sw`` (the stepping sole's, m in the world
+    and N), and the controller's model of the same (``model_cop_s``, ``model_fz_s``, ``model_cop_sw``,
+    ``model_fz_sw``; NaN on one foot), the stepping sole's heel ``sole_x``, ``sole_z`` (m, world)."""
     st = settings or scenario.backup or BackupSettings()
     contact = contact or ContactSettings(friction=scenario.friction)
     eng = MujocoEngine(build, contact, swing_sole=build.manifest["swing_foot"])
@@ -85,6 +92,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     phase, tau = 0, None
     t_b = t_td = None
     x_land = q_stand = None
+    plans: list[tuple[float, float]] = []
     ps = des = sw_des = None
     kb = 0
     pitch, lift_s, lift_w, slip, fz_w = (np.full(N + 1, np.nan) for _ in range(5))
@@ -93,6 +101,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     x_td_world = None
     t0 = time.perf_counter()
     diverged_at = None
+    rows = {key: np.full(N, np.nan) for key in ("t", "mode", "pitch", "cop_s", "fz_s", "cop_sw", "fz_sw", "model_cop_s",
+                                                 "model_fz_s", "model_cop_sw", "model_fz_sw", "sole_x", "sole_z")}
     for k in range(N):
         t = k * dt
         q, qd = d.qpos[eng.qadr].copy(), d.qvel[eng.vadr].copy()
@@ -106,7 +116,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         lift_w[k] = max(ends[0][2], ends[1][2], 0.0)
         # contacts: the stepping sole's normal force, any other link on the floor
         f6 = np.zeros(6)
-        fz = 0.0
+        fz = mom_w = 0.0
         for i in range(d.ncon):
             con = d.contact[i]
             g = {int(con.geom1), int(con.geom2)}
@@ -115,9 +125,16 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
             if sw_geom in g:
                 mj.mj_contactForce(m, d, i, f6)
                 fz += f6[0]
+                mom_w += float(con.pos[0]) * f6[0]
             elif sole_geom not in g and other_at is None and t >= 0:
                 other_at = t
         fz_w[k] = fz
+        if series is not None:
+            cs, fs, *_ = eng.cop()
+            rows["t"][k], rows["mode"][k], rows["pitch"][k] = t, phase, math.degrees(th)
+            rows["cop_s"][k], rows["fz_s"][k], rows["fz_sw"][k] = cs, fs, fz
+            rows["cop_sw"][k] = mom_w / fz if fz > 1e-9 else np.nan
+            rows["sole_x"][k], rows["sole_z"][k] = ends[0][0], ends[0][2]
         if phase == 0:
             v = None
             ctl.step_v(t, q, qd)
@@ -131,7 +148,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                 omega = float(lg["omega0"][0])  # the pendulum rate at the trigger, as the own plant's run holds it
                 run = HybridRun(build, scenario, st, k, x0, omega)
                 x_land, q_stand, _ = plan_landing(build, st, float(lg["xi"][0]), omega, q, *scenario.admissible)
-                x_land, q_stand, _xi, _plans = refine_landing(run, x_land, q_stand, float(lg["xi"][0]))
+                x_land, q_stand, _xi, plans = refine_landing(run, x_land, q_stand, float(lg["xi"][0]))
                 tt = np.arange(N - k + 1) * dt
                 sw_des = swing_trajectory(tt, st.swing_time, run.phi, run.phid, run.phidd, x_land,
                                           st.touchdown_speed, st.lift)
@@ -149,9 +166,13 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         if phase >= 1:
             if phase == 1:
                 des[4 * n:] = sw_des[:, k - kb]
-                v, _lg = f_sw(np.r_[q, qd, tau], des, ps)
+                v, lg_k = f_sw(np.r_[q, qd, tau], des, ps)
             else:
-                v, _lg = f_ds(np.r_[q, qd, tau], des, ps)
+                v, lg_k = f_ds(np.r_[q, qd, tau], des, ps)
+            if series is not None:
+                Lk = split(as_vector(lg_k), lay)
+                for key in ("cop_s", "fz_s", "cop_sw", "fz_sw"):
+                    rows["model_" + key][k] = Lk[key][0]
             v = as_vector(v)
         if t_td is not None:
             slip[k] = abs(ends[0][0] - x_td_world[0])
@@ -176,6 +197,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         if pitch[k] > 15.0:
             break
     K_end = k + 1
+    if series is not None:
+        series.update(rows)
     q, qd = d.qpos[eng.qadr], d.qvel[eng.vadr]
     final = q_stand if q_stand is not None else scenario.trajectory.final
     final_error = float(np.max(np.abs(q - final)))
@@ -203,7 +226,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     return {
         "engine": "mujoco", "scenario": scenario.name, "backup_at": t_b, "touchdown_at": t_td,
         "step_length": float(x_td_world[0] - xf - build.support[0]) if x_td_world is not None else None,
-        "planned_landing": x_land, "touchdown_impulse_Ns": imp_td, "touchdown_peak_force_N": fmax_td,
+        "planned_landing": x_land, "plans": [[float(a), float(b)] for a, b in plans], "touchdown_impulse_Ns": imp_td, "touchdown_peak_force_N": fmax_td,
         "max_stance_pitch_deg": float(np.nanmax(pitch[:K_end])),
         "max_stance_lift_mm": float(np.nanmax(lift_s[:K_end])) * 1e3,
         "max_step_lift_after_touchdown_mm": float(np.nanmax(lift_w[:K_end][ds[:K_end]])) * 1e3 if ds[:K_end].any()

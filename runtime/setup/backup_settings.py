@@ -48,7 +48,13 @@ BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
     "min_normal_force": (30.0, (0.0, 1e5), "N, the least vertical load of each foot in double support"),
     "friction": (0.6, (1e-3, 10.0), "the friction coefficient the controllers keep"),
     "load_rate": (20.0, (0.0, 1e3), "1/s, the rate of the load distribution's nominal"),
-    "baumgarte": (40.0, (0.0, 1e3), "1/s, the closed chain's constraint stabilisation (plant and controller)"),
+    # the controller's closed chain predicts the sole's forces lam = Lambda (... - 2 alpha J q' - alpha^2 (phi -
+    # phi0)) (Lambda = (J M^-1 J^T)^-1): on real (compliant) contact the measured sole moves, and the spurious
+    # force it predicts feeds back through the torques. With both contacts of time constant tc in series the
+    # loop gain is about 4 alpha tc: MuJoCo's tc = 5 ms tips the stance foot at 40 (0.8) and at 200, and
+    # recovers at 0, 5 and 10 (0.2), marginal at 20 (issue 28's note)
+    "baumgarte": (10.0, (0.0, 1e3), "1/s, the closed chain's constraint stabilisation (plant and controller); "
+                                    "keep 4 baumgarte t_c well below 1 for a contact of time constant t_c"),
 }
 #: the defaults of :data:`BACKUP_KEYS`
 BACKUP_DEFAULTS: dict[str, Any] = {k: v[0] for k, v in BACKUP_KEYS.items()}
