@@ -203,9 +203,12 @@ class SpatialScenario:
                 "pushes": [p.to_dict() for p in self.pushes]}
 
 
-def bundled_spatial_scenarios() -> list[str]:
-    """Names of the 3-D scenarios shipped with zmpguard."""
-    return fields.bundled_scenarios(SPATIAL)
+def bundled_spatial_scenarios(robot: str | None = None) -> list[str]:
+    """Names of the 3-D scenarios shipped with zmpguard (those written for ``robot`` only, when given)."""
+    names = fields.bundled_scenarios(SPATIAL)
+    if robot is None:
+        return names
+    return [nm for nm in names if read_scenario(nm, SPATIAL)[0].get("robot") == robot]
 
 
 def is_spatial_scenario(source: "str | Path | Mapping[str, Any]") -> bool:
