@@ -6,8 +6,10 @@
   locally it explores new examples each time.
 * Figures are drawn headless (Agg). This is the test run's choice; the library
   itself never switches the backend.
-* ``build_root``: one build folder for the whole session, so each robot is
-  compiled once and every module reuses it.
+* ``build_root``: the run's one build folder (``$ZMPGUARD_BUILD_DIR``, else a fresh
+  temporary one), so each robot is compiled once and every module reuses it.
+* The test tiers (markers that name what a test needs, ``-m fast``) and their checks
+  live in ``tiers.py``; its hooks are imported here.
 """
 
 import os
@@ -23,6 +25,14 @@ matplotlib.use("Agg")
 from hypothesis import settings  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from tiers import (  # noqa: E402,F401 - pytest finds the hooks by name here
+    pytest_collection_modifyitems,
+    pytest_configure,
+    pytest_runtest_protocol,
+    pytest_unconfigure,
+    run_build_root,
+)
 
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
@@ -49,9 +59,9 @@ SINGLE_JOINT = SingleJointConstants()
 
 
 @pytest.fixture(scope="session")
-def build_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One build root for the session; every test module builds into it."""
-    return tmp_path_factory.getbasetemp() / "zmpg_builds"
+def build_root() -> Path:
+    """The run's one build folder; every test module, and every build by name, uses it."""
+    return run_build_root()
 
 
 @pytest.fixture(scope="session")

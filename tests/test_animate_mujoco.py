@@ -22,6 +22,7 @@ from click.testing import CliRunner
 from PIL import Image, ImageColor
 
 mujoco = pytest.importorskip("mujoco")
+pytestmark = pytest.mark.mujoco
 
 from zmpguard.cli.main import main  # noqa: E402
 from zmpguard.runtime import animate as animate_mod  # noqa: E402
@@ -168,6 +169,7 @@ def _text(html_text: str) -> str:
     return re.sub(r"\s+", " ", html.unescape(re.sub(r"<[^>]+>", " ", html_text)))
 
 
+@pytest.mark.browser
 def test_cli_validate_animate_report(hum, tmp_path):
     b, sc = hum
     scen = tmp_path / "short_push.yaml"

@@ -195,6 +195,7 @@ def test_backup_without_trigger_is_the_one_foot_run(backup_build):
     np.testing.assert_array_equal(res.q, one.q)
 
 
+@pytest.mark.mujoco
 def test_mjcf_swing_sole_lies_on_the_heel_toe_line():
     mujoco = pytest.importorskip("mujoco")
     from zmpguard.runtime.contact.mjcf import SOLE_HALF_HEIGHT, SWING_SOLE_GEOM, to_mjcf

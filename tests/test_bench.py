@@ -57,6 +57,7 @@ def test_numpy_impulse_matches_compiled(setup):
         assert np.allclose(ref.impulse(x[:n], x[n:2 * n], F), want, atol=1e-11)
 
 
+@pytest.mark.pinocchio
 def test_pinocchio_matches_compiled(setup):
     pytest.importorskip("pinocchio")
     from zmpguard.bench.pinocchio_ref import PinocchioClosedLoop

@@ -22,6 +22,7 @@ def _parse(text: str) -> tuple[int, float, np.ndarray]:
     return int(nl), float(g), rows
 
 
+@pytest.mark.pinocchio
 @pytest.mark.parametrize("desc", ["humanoid8", tree_description(5), chain_description(3)],
                          ids=["humanoid8", "tree5", "chain3"])
 def test_model_file_matches_pinocchio_urdf_model(desc):

@@ -28,13 +28,6 @@ ROBOTS = ["single_joint", "humanoid8"]
 PY = sys.executable
 
 
-@pytest.fixture(scope="session")
-def build_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One build root for the session; every test module builds into it, so each
-    robot is compiled once and later builds are reused."""
-    return tmp_path_factory.getbasetemp() / "zmpg_builds"
-
-
 @pytest.fixture(scope="module")
 def builds(build_root: Path) -> dict:
     return {r: build(r, build_root) for r in ROBOTS}

@@ -21,6 +21,7 @@ from zmpguard.codegen.double_support import double_support_functions, resolve_sw
 from zmpguard.runtime.errors import DescriptionError
 
 pin = pytest.importorskip("pinocchio")
+pytestmark = pytest.mark.pinocchio
 
 
 @pytest.fixture(scope="module")

@@ -181,12 +181,14 @@ def test_urdf_real_cause_named(case):
     assert word in str(ei.value) and "support interval" not in str(ei.value)
 
 
+@pytest.mark.mujoco
 def test_validate_margin_advice():
     pytest.importorskip("mujoco")
     line = refused(["validate", *SJ, "--margin", "-1"], "--margin")
     assert "smaller" not in line
 
 
+@pytest.mark.mujoco
 def test_validate_dt_advice():
     pytest.importorskip("mujoco")
     from zmpguard.runtime.errors import ScenarioError

@@ -19,12 +19,6 @@ from zmpguard.runtime.library import Build, load_build, validate_build_dir
 from helpers import flat
 
 
-@pytest.fixture(scope="session")
-def build_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Shared with test_build.py: same folder, so builds are reused across modules."""
-    return tmp_path_factory.getbasetemp() / "zmpg_builds"
-
-
 @pytest.fixture(scope="module")
 def sj(build_root: Path):
     return build("single_joint", build_root)

@@ -36,6 +36,7 @@ import numpy as np
 import pytest
 
 mujoco = pytest.importorskip("mujoco")
+pytestmark = pytest.mark.mujoco
 
 from random_trees import random_state, random_tree  # noqa: E402
 from zmpguard.codegen import RobotDescription, build_model, load_description  # noqa: E402

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 pin = pytest.importorskip("pinocchio")
+pytestmark = pytest.mark.pinocchio
 
 from random_trees import random_state, random_tree  # noqa: E402
 from zmpguard.codegen import RobotDescription, build_model, load_description  # noqa: E402

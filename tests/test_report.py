@@ -216,8 +216,13 @@ CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if os.access("/usr/b
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--enable-logging=stderr", "--v=0", "--virtual-time-budget=15000", "--hide-scrollbars"]
-needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (Debian: apt-get install "
-                                    "chromium): the report is not checked in a browser")
+_skip_without_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (Debian: apt-get "
+                                            "install chromium): the report is not checked in a browser")
+
+
+def needs_chromium(func):
+    """A browser test: marked ``browser`` (the fast tier leaves it out), skipped without Chromium."""
+    return pytest.mark.browser(_skip_without_chromium(func))
 
 
 def _chromium(tmp_path: Path, page: Path, *args: str) -> subprocess.CompletedProcess:

@@ -18,11 +18,6 @@ from helpers import flat
 
 
 @pytest.fixture(scope="session")
-def build_root(tmp_path_factory):
-    return tmp_path_factory.mktemp("builds")
-
-
-@pytest.fixture(scope="session")
 def humanoid(build_root):
     return load_build("humanoid8", build_root=build_root)
 

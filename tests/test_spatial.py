@@ -56,6 +56,7 @@ LOCK = {"head_1_joint": 0.0, "head_2_joint": 0.0, "gripper_left_joint": 0.0, "gr
         "arm_right_5_joint": 0.0, "arm_right_6_joint": 0.0, "arm_right_7_joint": 0.0}
 
 
+@pytest.mark.pinocchio
 def test_talos_spatial_matches_pinocchio():
     from zmpguard.codegen.urdf_spatial import import_urdf_spatial
 
@@ -72,6 +73,7 @@ def test_talos_spatial_matches_pinocchio():
     assert abs(r["zmp"][1]) > 1e-3 and abs(r["wrench"][3]) > 1.0
 
 
+@pytest.mark.pinocchio
 def test_talos_right_foot_locked_posture_and_ground_offset():
     """Another stance sole, locks at non-zero angles (wrists, head), the sole plane
     1 cm below the sole frame: still exact."""

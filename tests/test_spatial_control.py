@@ -177,6 +177,7 @@ def test_talos3d_one_foot_demo(tmp_path):
     assert (tmp_path / "one_foot_lateral_zmp_top.png").is_file()
 
 
+@pytest.mark.mujoco
 @pytest.mark.parametrize("impulse", [(9.0, 0.0, 0.0), (0.0, 6.0, 0.0)])
 def test_mujoco_free_sole_rolls_without_and_stays_flat_with_invariance_control(mini_build, impulse):
     """MuJoCo, the sole on a free joint on a floor: the model agrees with the build,
@@ -225,6 +226,7 @@ def test_cli_simulate_dispatches_a_spatial_robot(tmp_path):
     assert r.exit_code == 2 and "no 3-D scenario" in r.output
 
 
+@pytest.mark.mujoco
 @pytest.mark.slow
 def test_talos3d_mujoco_free_sole():
     """The bundled humanoid on MuJoCo: both pushes roll the sole about an edge under

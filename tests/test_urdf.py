@@ -238,6 +238,7 @@ def test_load_description_reads_urdf_file(tmp_path):
     assert load_description(p2, motor_K=5.0).motor_K == [5.0] * 8
 
 
+@pytest.mark.mujoco
 @pytest.mark.parametrize("desc", _descs(), ids=lambda d: d.name)
 def test_mujoco_total_mass(desc):
     mujoco = pytest.importorskip("mujoco")

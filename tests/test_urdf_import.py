@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 pin = pytest.importorskip("pinocchio")
+pytestmark = pytest.mark.pinocchio
 
 from helpers import ROMEO, TALOS, MaxErrors, SoleHeldReference, random_states  # noqa: E402
 from helpers import robots_dir as _robots_dir  # noqa: E402

@@ -22,6 +22,7 @@ import pytest
 from click.testing import CliRunner
 
 mujoco = pytest.importorskip("mujoco")
+pytestmark = pytest.mark.mujoco
 
 from zmpguard.cli.main import main  # noqa: E402
 from zmpguard.runtime.errors import ModelMismatchError  # noqa: E402

@@ -1,0 +1,153 @@
+"""Test tiers: markers that name what a test needs, the fast tier, one build folder per run.
+
+Hooks imported by ``conftest.py``. The markers are registered in ``pyproject.toml``:
+
+* ``build``: the test compiles or loads the build of a big robot (humanoid8, the
+  imported Talos, the small 3-D robot, ...): a cold compile takes tens of seconds.
+* ``mujoco``: the test runs MuJoCo. ``pinocchio``: it checks against Pinocchio.
+* ``browser``: it renders the HTML report in headless Chromium.
+* ``slow``: long studies and large fuzz batches, run on demand.
+* ``fast``: given here to every test with none of ``build``, ``mujoco``,
+  ``browser`` and ``slow``.
+
+The tiers (each command from the checkout):
+
+* fast: ``python -m pytest -q tests -m fast`` (a developer's loop, about a minute);
+* CI: ``python -m pytest -q tests`` (everything but ``slow``; what ``.ci/run`` runs);
+* slow studies: ``python -m pytest -q tests -m slow``; all: ``-m ""``.
+
+Markers are kept honest at run time: a test without ``build`` that asks for the build
+of a big robot (more than :data:`BIG_BUILD` CasADi instructions, compiled or reused),
+or a test without ``mujoco`` that starts MuJoCo through zmpguard, fails and says to
+mark it, so the fast tier never compiles a big robot nor runs MuJoCo.
+
+One build folder per run: ``$ZMPGUARD_BUILD_DIR`` when set (a developer's warm folder),
+else a fresh temporary folder removed at the end. The ``build_root`` fixture and every
+build by name (``load_build("humanoid8")``, the CLI in process or in a subprocess) use
+it, so each robot is compiled once per run.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import pytest
+
+__all__ = ["BIG_BUILD", "FIXTURE_MARKS", "pytest_configure", "pytest_unconfigure",
+           "pytest_collection_modifyitems", "pytest_runtest_protocol", "run_build_root"]
+
+#: CasADi instructions (all functions of a build, after CSE) above which a build counts as
+#: big: single_joint has about 1,300, the small 3-D robot 6,700, humanoid8 14,000 to 27,000
+BIG_BUILD = 3000
+
+#: fixtures that hand a test a big robot's build (or a scenario on one): the test needs ``build``
+FIXTURE_MARKS: Mapping[str, str] = {name: "build" for name in (
+    # conftest: humanoid8 and its bundled push
+    "h8", "push",
+    # module fixtures that load a big robot's build (fixtures built on these need no entry:
+    # a test's fixture names are the closure)
+    "hum", "humanoid", "h8step", "h8_rigid", "backup_build", "setup", "builds", "fuzz_builds", "demo_runs",
+    "push_json", "mini_build", "mini", "saved",
+)}
+
+#: what the fast tier leaves out
+NOT_FAST = ("build", "mujoco", "browser", "slow")
+
+_state: dict[str, Any] = {"item": None, "tmp": None}
+
+
+def run_build_root() -> Path:
+    """The run's one build folder (``$ZMPGUARD_BUILD_DIR``, set by :func:`pytest_configure`)."""
+    return Path(os.environ["ZMPGUARD_BUILD_DIR"])
+
+
+def _check_build(robot: str, instructions: Mapping[str, int], what: str) -> None:
+    item = _state["item"]
+    n = sum(int(v) for v in instructions.values())
+    if item is None or n <= BIG_BUILD or item.get_closest_marker("build") is not None:
+        return
+    pytest.fail(f"{item.nodeid} {what} the build of {robot} ({n} CasADi instructions) without the `build` "
+                "marker: mark it @pytest.mark.build (the fast tier leaves such tests out), or use a small "
+                "robot", pytrace=False)
+
+
+def _check_mujoco() -> None:
+    item = _state["item"]
+    if item is not None and item.get_closest_marker("mujoco") is None:
+        pytest.fail(f"{item.nodeid} runs MuJoCo without the `mujoco` marker: mark it @pytest.mark.mujoco",
+                    pytrace=False)
+
+
+def _guard_mujoco() -> None:
+    """Wrap zmpguard's one way into MuJoCo (``require_mujoco``) with the check."""
+    from zmpguard.runtime.contact import validate as zv
+
+    require = zv.require_mujoco
+    if getattr(require, "_tier_guard", False):
+        return
+
+    def guarded_require():
+        _check_mujoco()
+        return require()
+
+    guarded_require._tier_guard = True  # type: ignore[attr-defined]
+    zv.require_mujoco = guarded_require
+
+
+def _guard_builds() -> None:
+    """Wrap the build step's two exits (a fresh generation, a reused build) with the check."""
+    from zmpguard.codegen import build as zb
+
+    generate, reused = zb.generate, zb._reused
+    if getattr(generate, "_tier_guard", False):
+        return
+
+    def guarded_generate(desc, *args, **kwargs):
+        src = generate(desc, *args, **kwargs)
+        _check_build(src.robot, src.instructions, "generates")
+        return src
+
+    def guarded_reused(final, key, robot, m):
+        _check_build(robot, m.get("instructions", {}), "loads")
+        return reused(final, key, robot, m)
+
+    guarded_generate._tier_guard = True  # type: ignore[attr-defined]
+    zb.generate, zb._reused = guarded_generate, guarded_reused
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if not os.environ.get("ZMPGUARD_BUILD_DIR"):
+        tmp = tempfile.mkdtemp(prefix="zmpguard-tests-")
+        _state["tmp"] = tmp
+        os.environ["ZMPGUARD_BUILD_DIR"] = tmp
+    _guard_builds()
+    _guard_mujoco()
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    tmp = _state.pop("tmp", None)
+    if tmp:
+        os.environ.pop("ZMPGUARD_BUILD_DIR", None)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        for fixture, marker in FIXTURE_MARKS.items():
+            if fixture in getattr(item, "fixturenames", ()) and item.get_closest_marker(marker) is None:
+                item.add_marker(marker)
+        if not any(item.get_closest_marker(m) is not None for m in NOT_FAST):
+            item.add_marker("fast")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):
+    _state["item"] = item
+    try:
+        yield
+    finally:
+        _state["item"] = None
