@@ -15,6 +15,14 @@ links that do not move. ``d_x cos a + d_z sin a = rho cos(a - beta)`` with
 ``rho = |d|`` and ``beta = atan2(d_z, d_x)``, so ``a = beta +- acos(target /
 rho)``; of the two, the one within the joint limits and nearest the base posture
 is taken, and a posture that puts a body point below the ground is refused.
+
+Every joint of the posture stays :data:`LIMIT_MARGIN` inside its limits (or a
+quarter of its range, when that is smaller; :func:`inner_limits`): the other
+joints start at the point of that inner range nearest 0 (a knee whose range
+starts at 0 is bent by the margin, off its stop), and the balance joint's
+angle must lie in it too. A joint on its stop could not move away from it in
+the first step of a push, and a controller that keeps the joints inside their
+limits would have nothing left to act with.
 The kinematics are the NumPy ones of :mod:`zmpguard.codegen.validity` (no
 CasADi); tests check the CoM against the symbolic model.
 """
@@ -32,10 +40,28 @@ from zmpguard.runtime.errors import ScenarioError
 if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.codegen.description import RobotDescription
 
-__all__ = ["solve_com_posture", "find_com_posture", "point_positions", "scenario_template", "write_template"]
+__all__ = ["solve_com_posture", "find_com_posture", "point_positions", "scenario_template", "write_template",
+           "LIMIT_MARGIN", "inner_limits"]
 
 #: a body point may sit this far below z = 0 (m) and still count as above the ground
 _GROUND_TOL = 1e-9
+#: every joint of a template's posture stays this far (rad) inside its limits
+LIMIT_MARGIN = 0.05
+
+
+def inner_limits(lower: "Sequence[float] | np.ndarray", upper: "Sequence[float] | np.ndarray",
+                 margin: float = LIMIT_MARGIN) -> tuple[np.ndarray, np.ndarray]:
+    """The limits moved inwards by ``margin`` (rad), or by a quarter of the range when
+    that is smaller (a narrow joint keeps half its range): ``(lower', upper')``."""
+    lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    m = np.minimum(margin, 0.25 * (hi - lo))
+    return lo + m, hi - m
+
+
+def _base_posture(desc: "RobotDescription", margin: float) -> np.ndarray:
+    """Each joint at the point of its inner range (:func:`inner_limits`) nearest 0."""
+    lo, hi = inner_limits(*np.array(desc.limits, dtype=float).reshape(-1, 2).T, margin)
+    return np.clip(np.zeros(desc.n_dof), lo, hi)
 
 
 def point_positions(desc: "RobotDescription", q: "np.ndarray | Sequence[float]") -> dict[str, np.ndarray]:
@@ -73,20 +99,23 @@ def solve_com_posture(
     com_x: float | None = None,
     base: "Mapping[str, float] | None" = None,
     joint: str | None = None,
+    margin: float = LIMIT_MARGIN,
 ) -> np.ndarray:
     """A posture (rad, order of q) whose whole-robot CoM is at world x = ``com_x`` (m).
 
-    ``base`` (joint name -> rad; others 0) fixes every joint but the balance
-    joint ``joint`` (default: the joint at the stance foot carrying the most
-    mass), which is solved in closed form (see the module docstring).
-    ``com_x`` defaults to the middle of the support and must lie within it.
+    ``base`` (joint name -> rad; the others at the point of their inner range
+    nearest 0, :func:`inner_limits`) fixes every joint but the balance joint
+    ``joint`` (default: the joint at the stance foot carrying the most mass),
+    which is solved in closed form (see the module docstring) within its limits
+    less ``margin``. ``com_x`` defaults to the middle of the support and must
+    lie within it.
     """
     heel, toe = desc.support
     target = 0.5 * (heel + toe) if com_x is None else float(com_x)
     if not math.isfinite(target) or not heel <= target <= toe:
         raise ScenarioError(f"{target:g} m is outside the foot [{heel:g}, {toe:g}] m; the CoM must stand over "
                             "the support", "com_x")
-    q = np.zeros(desc.n_dof)
+    q = _base_posture(desc, margin)
     for name, v in (base or {}).items():
         if name not in desc.joint_names:
             raise ScenarioError(f"unknown joint {name!r}; joints: {', '.join(desc.joint_names)}", "base")
@@ -112,7 +141,8 @@ def solve_com_posture(
     # d_x cos a + d_z sin a = rho cos(a - beta).
     want = (target * m_total - rest_x) / m_s - o[0]
     rho, beta = math.hypot(d[0], d[1]), math.atan2(d[1], d[0])
-    lo, hi = lk.joint.lower, lk.joint.upper  # type: ignore[union-attr]
+    lo_in, hi_in = inner_limits([lk.joint.lower], [lk.joint.upper], margin)  # type: ignore[union-attr]
+    lo, hi = float(lo_in[0]), float(hi_in[0])
     name = desc.joint_names[j]
     if rho == 0.0 or abs(want) > rho:
         raise ScenarioError(f"no angle of joint {name!r} puts the CoM over x = {target:g} m (the part it turns "
@@ -127,8 +157,8 @@ def solve_com_posture(
         if lo <= qj <= hi:
             candidates.append(qj)
     if not candidates:
-        raise ScenarioError(f"joint {name!r} would have to leave its limits [{lo:g}, {hi:g}] rad to put the CoM "
-                            f"over x = {target:g} m; choose another --com-x", "com_x")
+        raise ScenarioError(f"joint {name!r} would have to leave its limits less {margin:g} rad, [{lo:.4g}, "
+                            f"{hi:.4g}] rad, to put the CoM over x = {target:g} m; choose another --com-x", "com_x")
     below = None
     for qj in sorted(candidates, key=abs):
         q[j] = qj
@@ -190,20 +220,23 @@ def _com_x_and_gradient(desc: "RobotDescription", q: np.ndarray) -> tuple[float,
 CLEARANCE = 0.02
 
 
-def find_com_posture(desc: "RobotDescription", com_x: float | None = None, joint: str | None = None) -> np.ndarray:
-    """A posture with the CoM over world x = ``com_x`` (m) and every body point above the ground.
+def find_com_posture(desc: "RobotDescription", com_x: float | None = None, joint: str | None = None,
+                     margin: float = LIMIT_MARGIN) -> np.ndarray:
+    """A posture with the CoM over world x = ``com_x`` (m), every body point above the
+    ground and every joint ``margin`` rad inside its limits (:func:`inner_limits`).
 
-    First the closed form of :func:`solve_com_posture` from q = 0. When that puts
-    a body point below the ground (a leg hanging beside the stance leg touches it
-    once the body leans), the smallest posture (least squares in q) with the CoM
-    at ``com_x``, every body point at least ``CLEARANCE`` above the ground and
-    every joint within its limits, by SLSQP with the exact gradients above,
-    started from the closed-form posture.
+    First the closed form of :func:`solve_com_posture` from the base posture (each
+    joint nearest 0 within its inner range). When that puts a body point below the
+    ground (a leg hanging beside the stance leg touches it once the body leans) or
+    needs the balance joint outside its inner range, the posture nearest the base
+    one (least squares in q) with the CoM at ``com_x``, every body point at least
+    ``CLEARANCE`` above the ground and every joint within its inner range, by SLSQP
+    with the exact gradients above.
     """
     try:
-        return solve_com_posture(desc, com_x, joint=joint)
+        return solve_com_posture(desc, com_x, joint=joint, margin=margin)
     except ScenarioError as exc:
-        if exc.field != "com_x" or "below the ground" not in str(exc):
+        if exc.field != "com_x" or ("below the ground" not in str(exc) and "leave its limits" not in str(exc)):
             raise
         first = exc
     from scipy.optimize import minimize
@@ -211,11 +244,11 @@ def find_com_posture(desc: "RobotDescription", com_x: float | None = None, joint
     heel, toe = desc.support
     target = 0.5 * (heel + toe) if com_x is None else float(com_x)
     j = _balance_joint(desc, joint)
-    q0 = np.zeros(desc.n_dof)
-    lk = desc.joint_links[j]
-    lo, hi = lk.joint.lower, lk.joint.upper  # type: ignore[union-attr]
+    base = _base_posture(desc, margin)
+    q0 = base.copy()
+    lo_v, hi_v = inner_limits(*np.array(desc.limits, dtype=float).reshape(-1, 2).T, margin)
     # start from the closed form ignoring the ground: the same solve, points unchecked
-    for qj in np.linspace(lo, hi, 201):
+    for qj in np.linspace(lo_v[j], hi_v[j], 201):
         q0[j] = qj
         if abs(_com_x_and_gradient(desc, q0)[0] - target) < 1e-3:
             break
@@ -225,15 +258,15 @@ def find_com_posture(desc: "RobotDescription", com_x: float | None = None, joint
         {"type": "ineq", "fun": lambda q: _points_and_jacobians(desc, q)[1] - CLEARANCE,
          "jac": lambda q: _points_and_jacobians(desc, q)[2]},
     ]
-    res = minimize(lambda q: float(q @ q), q0, jac=lambda q: 2 * q, method="SLSQP", constraints=cons,
-                   bounds=list(desc.limits), options={"maxiter": 200, "ftol": 1e-12})
+    res = minimize(lambda q: float((q - base) @ (q - base)), q0, jac=lambda q: 2 * (q - base), method="SLSQP",
+                   constraints=cons, bounds=list(zip(lo_v, hi_v)), options={"maxiter": 200, "ftol": 1e-12})
     q = np.asarray(res.x, dtype=float)
     names, z, _ = _points_and_jacobians(desc, q)
     ok = (abs(_com_x_and_gradient(desc, q)[0] - target) < 1e-6 and np.all(z >= -_GROUND_TOL)
-          and all(a - 1e-9 <= v <= b + 1e-9 for v, (a, b) in zip(q, desc.limits)))
+          and bool(np.all((lo_v - 1e-9 <= q) & (q <= hi_v + 1e-9))))
     if not ok:
         raise first
-    return np.clip(q, [a for a, _ in desc.limits], [b for _, b in desc.limits])
+    return np.clip(q, lo_v, hi_v)
 
 
 def _f(x: float) -> str:
@@ -267,7 +300,8 @@ def scenario_template(desc: "RobotDescription", com_x: float | None = None, join
         "# unless marked; see the README section \"Scenario files\" for the full format.",
         "#",
         f"# The start posture has the robot's CoM over x = {com[0]:.4f} m (the support is",
-        f"# [{heel:g}, {toe:g}] m), solved in closed form for joint {balance}.",
+        f"# [{heel:g}, {toe:g}] m), balanced with joint {balance}; every joint is at least",
+        f"# {LIMIT_MARGIN:g} rad inside its limits (or a quarter of its range), off its stops.",
         f"name: {sc_name}",
         f"robot: {desc.name}",
         "description: A template; edit the postures, the trajectory and the pushes.",

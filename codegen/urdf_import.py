@@ -83,6 +83,7 @@ import dataclasses
 import hashlib
 import logging
 import math
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -101,6 +102,7 @@ __all__ = [
     "import_urdf",
     "parse_points",
     "parse_assignments",
+    "point_links",
 ]
 
 log = logging.getLogger(__name__)
@@ -127,6 +129,8 @@ class _Link3:
     inertia: np.ndarray  # (3, 3) about the CoM, link-frame axes
     has_inertial: bool
     collisions: list[tuple[np.ndarray, np.ndarray, np.ndarray]]  # boxes: (R, p, size)
+    #: meshes: (collision | visual, R, p, filename, scale), in file order
+    meshes: list[tuple[str, np.ndarray, np.ndarray, str, np.ndarray]] = field(default_factory=list)
 
 
 @dataclass
@@ -160,6 +164,8 @@ class ImportResult:
         inertia_fixes: link -> the fixed inertia ``(ixx, ixy, ixz, iyy, iyz,
             izz)`` in the link's ``<inertial>`` frame (only with fix_inertia).
         notes: human-readable remarks (point masses, snapped axes, ...).
+        warnings: what the user should check (a defaulted ground, a mesh not
+            found); also logged as warnings.
     """
 
     description: RobotDescription
@@ -168,6 +174,7 @@ class ImportResult:
     locked: dict[str, float]
     inertia_fixes: dict[str, list[float]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     def to_yaml(self) -> str:
         """The description in the YAML layout, with its ``provenance`` block."""
@@ -212,7 +219,7 @@ def _parse_links(root: ET.Element) -> dict[str, _Link3]:
                              [v["ixy"], v["iyy"], v["iyz"]],
                              [v["ixz"], v["iyz"], v["izz"]]])
             com, inertia = p, R @ I_in @ R.T
-        cols = []
+        cols, meshes = [], []
         for c, col in enumerate(lx.findall("collision")):
             box = col.find("geometry/box")
             if box is None:
@@ -220,7 +227,15 @@ def _parse_links(root: ET.Element) -> dict[str, _Link3]:
             size = np.array(_floats(box.get("size"), 3, (0.0, 0.0, 0.0), f"{where}.collision[{c}].box.size"))
             R, p = _origin3(col.find("origin"), f"{where}.collision[{c}].origin")
             cols.append((R, p, np.abs(size)))
-        links[name] = _Link3(name, mass, com, inertia, has, cols)
+        for kind in ("collision", "visual"):
+            for c, el in enumerate(lx.findall(kind)):
+                mesh = el.find("geometry/mesh")
+                if mesh is None or not mesh.get("filename"):
+                    continue
+                R, p = _origin3(el.find("origin"), f"{where}.{kind}[{c}].origin")
+                scale = np.array(_floats(mesh.get("scale"), 3, (1.0, 1.0, 1.0), f"{where}.{kind}[{c}].mesh.scale"))
+                meshes.append((kind, R, p, str(mesh.get("filename")), scale))
+        links[name] = _Link3(name, mass, com, inertia, has, cols, meshes)
     return links
 
 
@@ -384,6 +399,7 @@ class _Posed:
     text: str
     sha: str
     src_name: str
+    path: Path | None  # the URDF file (None for text): meshes are found relative to it
     root: ET.Element
     links: dict[str, _Link3]
     joints: dict[str, _Joint3]
@@ -405,12 +421,12 @@ def _posed_urdf(source: str | Path, stance_link: str, lock: Mapping[str, float] 
     are further joint names that must exist (``keep``). Poses are in the URDF root
     frame; the caller moves them to the sole frame."""
     if isinstance(source, str) and source.lstrip().startswith("<"):
-        text, raw, src_name = source, source.encode("utf-8"), "<text>"
+        text, raw, src_name, src_path = source, source.encode("utf-8"), "<text>", None
     else:
         path = Path(source)
         # the input layer says which: missing, a folder, a FIFO or device, too large
         raw = inputs.read_bytes(path, inputs.MAX_XML_BYTES, DescriptionError, what="URDF file")
-        text, src_name = inputs.decode_text(raw, str(path), DescriptionError), path.name
+        text, src_name, src_path = inputs.decode_text(raw, str(path), DescriptionError), path.name, path
     # The hash is over the file's bytes, so `sha256sum FILE` gives the same value.
     sha = hashlib.sha256(raw).hexdigest()
     root = _parse_xml(text)
@@ -500,8 +516,87 @@ def _posed_urdf(source: str | Path, stance_link: str, lock: Mapping[str, float] 
             R_of[j.child], p_of[j.child] = R, p
             stack.append(j.child)
 
-    return _Posed(text=text, sha=sha, src_name=src_name, root=root, links=links, joints=joints, lock=lock,
+    return _Posed(text=text, sha=sha, src_name=src_name, path=src_path, root=root, links=links, joints=joints, lock=lock,
                   notes=notes, ref_value=ref_value, children=children, base=base, R_of=R_of, p_of=p_of)
+
+
+# ------------------------------------------ the sole (planar and spatial)
+@dataclass(frozen=True)
+class _Sole:
+    """Where the stance link meets the ground, in its own frame (m).
+
+    ``ground_z``: the sole plane (None when nothing gives it); ``contact``: points
+    (K x 3) on that plane whose extent is the support; ``source``: what they came
+    from (for the provenance and the messages)."""
+
+    ground_z: float | None
+    contact: np.ndarray
+    source: str
+
+
+def _sole(P: _Posed, stance_link: str, package_dirs: Mapping[str, str] | None,
+          warnings: list[str]) -> _Sole:
+    """The stance link's sole from its box collisions (every corner), else from its
+    collision meshes, else its visual meshes (the lowest vertex is the sole plane,
+    the vertices within :data:`~zmpguard.codegen.meshes.SOLE_BAND` of it the contact).
+    A mesh named but not found or not readable is reported in ``warnings``."""
+    from zmpguard.codegen import meshes as M
+
+    st = P.links[stance_link]
+    corners = [p + R @ (size * np.array([sx, sy, sz]))
+               for R, p, size in st.collisions
+               for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (-0.5, 0.5)]
+    if corners:
+        c = np.array(corners)
+        return _Sole(float(c[:, 2].min()), c, "box collision")
+    for kind in ("collision", "visual"):
+        pts, names = [], []
+        for k, R, p, filename, scale in st.meshes:
+            if k != kind:
+                continue
+            path = M.resolve_mesh(filename, P.path, package_dirs)
+            if path is None:
+                warnings.append(f"the {kind} mesh {filename} of {stance_link!r} was not found (relative to the "
+                                "URDF, its ancestors and $ROS_PACKAGE_PATH); pass --package-dir PKG=DIR")
+                continue
+            try:
+                v = M.read_vertices(path)
+            except DescriptionError as exc:
+                warnings.append(f"the {kind} mesh of {stance_link!r}: {exc}")
+                continue
+            pts.append(M.transformed(v, R, p, scale))
+            names.append(path.name)
+        if pts:
+            z0, contact = M.sole_from_vertices(np.vstack(pts))
+            return _Sole(z0, contact, f"{kind} mesh {', '.join(names)}")
+    return _Sole(None, np.zeros((0, 3)), "none")
+
+
+def _ground(sole: _Sole, ground_z: float | None, stance_link: str, warnings: list[str]) -> float:
+    """The sole plane (m, stance link frame): the given one, else the sole's, else 0 with a warning."""
+    if ground_z is not None:
+        return ground_z
+    if sole.ground_z is not None:
+        return sole.ground_z
+    warnings.append(f"the ground is defaulted to the stance link's frame (z = 0 in {stance_link!r}): it has no box "
+                    "collision and no mesh that could be read; if the sole is elsewhere pass --ground-z Z")
+    return 0.0
+
+
+#: link names that play a role (feet, hands, head, torso) and get a named point without mass
+ROLE_RE = re.compile(r"foot|feet|sole|toe|heel|hand|palm|gripper|wrist|head|torso|chest|trunk|pelvis|waist",
+                     re.IGNORECASE)
+#: ... unless they are a sensor's frame
+SENSOR_RE = re.compile(r"imu|sensor|camera|cam_|_cam|lidar|laser|depth|rgb|optical|_ft|ft_|force|gyro|accel",
+                       re.IGNORECASE)
+
+
+def point_links(links: "Mapping[str, Any]", all_points: bool = False) -> list[str]:
+    """The links that get a named point at their origin: every link with ``all_points``,
+    else those with mass and the massless ones whose name names a role (feet, hands,
+    head, torso: :data:`ROLE_RE`) and not a sensor frame (:data:`SENSOR_RE`)."""
+    return [ln for ln, lk in links.items()
+            if all_points or lk.mass > 0.0 or (ROLE_RE.search(ln) and not SENSOR_RE.search(ln))]
 
 
 # ------------------------------------------- re-rooting (planar and spatial)
@@ -668,6 +763,8 @@ def import_urdf(
     axis_tolerance: float = AXIS_TOLERANCE,
     name: str | None = None,
     gravity: float = 9.81,
+    all_points: bool = False,
+    package_dirs: Mapping[str, str] | None = None,
 ) -> ImportResult:
     """The sagittal planar model of a URDF about ``stance_link`` (see the module doc).
 
@@ -679,11 +776,17 @@ def import_urdf(
             y within ``axis_tolerance`` that is neither locked nor mimicked).
         lock: joint -> value (rad; m for prismatic) for locked joints (default 0).
         support: (heel, toe), m along the sole's x; default: the x-extent of the
-            stance link's box collision(s).
+            stance link's box collision(s), else of its mesh's vertices on the
+            sole plane (collision mesh, else visual; see :func:`_sole`).
         ground_z: the sole plane, z in the stance link's frame (m); default: the
-            bottom of its box collision(s), else 0.
+            bottom of its box collision(s), else of its mesh, else 0 with a
+            warning (``ImportResult.warnings``).
         points: extra named points ``name -> (link, x, z)`` in that link's frame
             (y = 0).
+        all_points: a named point at every link's origin; by default only at
+            links with mass or a role (:func:`point_links`).
+        package_dirs: ``package://`` name -> folder, for meshes outside the
+            URDF's own tree.
         motor_K: one K (1/s) for every joint or a mapping joint -> K (default
             ``DEFAULT_MOTOR_K``).
         fix_inertia: repair non-physical inertias instead of refusing them.
@@ -706,21 +809,17 @@ def import_urdf(
             raise DescriptionError(f"joint(s) {', '.join(both)} both kept and locked", field="keep")
 
 
-    # Ground plane and support from the stance link's boxes (in its own frame).
-    st = links[stance_link]
-    box_lo, box_hi, box_z = math.inf, -math.inf, math.inf
-    for R, p, size in st.collisions:
-        half = np.abs(R) @ (size / 2.0)
-        box_lo, box_hi = min(box_lo, p[0] - half[0]), max(box_hi, p[0] + half[0])
-        box_z = min(box_z, p[2] - half[2])
-    if ground_z is None:
-        ground_z = box_z if math.isfinite(box_z) else 0.0
+    # Ground plane and support from the stance link's boxes, else its meshes (its own frame).
+    warnings: list[str] = []
+    sole = _sole(P, stance_link, package_dirs, warnings)
+    ground_z_given = ground_z is not None
+    ground_z = _ground(sole, ground_z, stance_link, warnings)
     if support is None:
-        if not math.isfinite(box_lo):
+        if sole.contact.size == 0:
             raise DescriptionError(
-                f"stance link {stance_link!r} has no box collision to take the support from; pass "
+                f"stance link {stance_link!r} has no box collision or mesh to take the support from; pass "
                 "--support HEEL TOE (m along the sole's x; support=(heel, toe))", field="support")
-        support = (box_lo, box_hi)
+        support = (float(sole.contact[:, 0].min()), float(sole.contact[:, 0].max()))
     # World frame = stance frame shifted to the sole plane.
     _to_sole_frame(P, stance_link, ground_z)
 
@@ -794,7 +893,7 @@ def import_urdf(
 
     add_point = _point_adder(P, body_of, origin, pts, lambda w: [float(w[0]), float(w[2])])
 
-    for ln in links:
+    for ln in point_links(links, all_points):
         if ln in ("heel", "toe"):
             continue
         add_point(ln, ln, np.zeros(3))
@@ -847,6 +946,7 @@ def import_urdf(
         "sha256": sha,
         "stance_link": stance_link,
         "ground_z": float(ground_z),
+        "sole_from": "--ground-z" if ground_z_given else sole.source,
         "axis_tolerance": float(axis_tolerance),
         "kept": kept_order,
         "locked": {jn: float(v) for jn, v in locked.items() if joints[jn].type != "fixed"},
@@ -854,6 +954,7 @@ def import_urdf(
         "limits": extra_limits,
         "inertia_fixes": inertia_fixes,
         "notes": notes,
+        "warnings": warnings,
     }
     data = {
         "name": robot_name,
@@ -868,4 +969,6 @@ def import_urdf(
     desc = dataclasses.replace(desc, provenance=provenance)
     for n in notes:
         log.info("%s", n)
-    return ImportResult(desc, provenance, kept_order, locked, inertia_fixes, notes)
+    for w in warnings:
+        log.warning("%s", w)
+    return ImportResult(desc, provenance, kept_order, locked, inertia_fixes, notes, warnings)

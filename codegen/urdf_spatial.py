@@ -3,11 +3,12 @@
 Shares the reading, world-link handling, reference posing and the re-rooting traversal with the planar
 importer (:func:`zmpguard.codegen.urdf_import._posed_urdf`), then:
 
-1. **Kept joints.** Every revolute/continuous joint that is neither locked
-   (``lock``), mimicking another joint, nor moving no mass. Fixed joints,
-   prismatic joints (at their lock value, default 0 m) and mimic joints (at
-   ``multiplier * master + offset``) are locked; a mimic joint whose master is
-   kept is refused (no coupled coordinates).
+1. **Kept joints.** The joints named in ``keep``; by default every
+   revolute/continuous joint that is neither locked (``lock``), mimicking another
+   joint, followed by mimic joints, nor moving no mass. Fixed joints, prismatic
+   joints (at their lock value, default 0 m), mimic joints (at ``multiplier *
+   master + offset``) and, by default, their masters (at their lock value, with
+   a note) are locked; keeping a master is refused (no coupled coordinates).
 2. **Re-rooting.** Links joined by locked joints form rigid bodies; the kept
    joints form a tree of bodies traversed from the stance body. Each body's frame
    sits at its joint with the sole frame's orientation at the reference posture
@@ -19,7 +20,8 @@ importer (:func:`zmpguard.codegen.urdf_import._posed_urdf`), then:
 3. **Merging.** A body's mass, CoM and full inertia tensor (sole-frame axes,
    about its CoM) combine its links' exactly (parallel-axis theorem).
 4. **Support.** The polygon from given vertices, else the convex hull of the
-   stance link's box collisions projected on the ground.
+   stance link's box collisions projected on the ground, else of its mesh's
+   vertices on the sole plane (collision mesh, else visual).
 
 The world frame is the stance link's frame moved down to the sole plane
 (``ground_z``). Units SI.
@@ -28,7 +30,7 @@ The world frame is the stance link's frame moved down to the sole plane
 from __future__ import annotations
 
 import dataclasses
-import math
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -39,6 +41,8 @@ from zmpguard.codegen.spatial_description import SpatialDescription, convex_ccw,
 from zmpguard.codegen.urdf_import import (
     ImportResult,
     _bodies,
+    _ground,
+    _sole,
     _body_mass_com,
     _check_inertia,
     _check_motor_K,
@@ -48,11 +52,14 @@ from zmpguard.codegen.urdf_import import (
     _posed_urdf,
     _robot_name,
     _to_sole_frame,
+    point_links,
 )
 from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
 
 __all__ = ["SpatialImportResult", "import_urdf_spatial", "parse_vertices", "parse_points3"]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -101,6 +108,7 @@ def import_urdf_spatial(
     source: str | Path,
     stance_link: str,
     *,
+    keep: Sequence[str] | None = None,
     lock: Mapping[str, float] | None = None,
     support: Sequence[Sequence[float]] | None = None,
     ground_z: float | None = None,
@@ -109,64 +117,81 @@ def import_urdf_spatial(
     fix_inertia: bool = False,
     name: str | None = None,
     gravity: float = 9.81,
+    all_points: bool = False,
+    package_dirs: Mapping[str, str] | None = None,
 ) -> SpatialImportResult:
     """The spatial model of a URDF about ``stance_link`` (see the module doc).
 
     Args:
+        keep: the joints to keep (revolute or continuous; every other joint is
+            locked at its ``lock`` value, default 0); default: every revolute
+            joint that is free (see the module doc).
         lock: joint -> value (rad; m for prismatic) for locked joints.
         support: polygon vertices (x, y) in the sole frame, m; default: the hull
-            of the stance link's box collisions.
+            of the stance link's box collisions, else of its mesh's sole vertices.
         ground_z: the sole plane, z in the stance link's frame (m); default: the
-            bottom of its box collision(s), else 0.
+            bottom of its box collision(s), else of its mesh, else 0 with a warning.
         points: extra named points ``name -> (link, x, y, z)`` in that link's frame.
         motor_K: one K (1/s) for every joint or joint -> K (default ``DEFAULT_MOTOR_K``).
+        all_points: a named point at every link's origin (default: links with mass or a role).
+        package_dirs: ``package://`` name -> folder, for meshes outside the URDF's tree.
 
     Raises :class:`DescriptionError` naming the link or joint at fault.
     """
-    P = _posed_urdf(source, stance_link, lock)
+    P = _posed_urdf(source, stance_link, lock, keep or ())
     links, joints, lock, notes = P.links, P.joints, P.lock, P.notes
+    if keep is not None:
+        both = sorted(set(keep) & set(lock))
+        if both:
+            raise DescriptionError(f"joint(s) {', '.join(both)} both kept and locked", field="keep")
     R_of, p_of = P.R_of, P.p_of
     points = dict(points or {})
 
-    # Ground plane and support from the stance link's boxes (its own frame).
-    st = links[stance_link]
-    corners = []
-    box_z = math.inf
-    for R, p, size in st.collisions:
-        for sx in (-0.5, 0.5):
-            for sy in (-0.5, 0.5):
-                for sz in (-0.5, 0.5):
-                    c = p + R @ (size * np.array([sx, sy, sz]))
-                    corners.append(c)
-                    box_z = min(box_z, float(c[2]))
-    if ground_z is None:
-        ground_z = box_z if math.isfinite(box_z) else 0.0
+    # Ground plane and support from the stance link's boxes, else its meshes (its own frame).
+    warnings: list[str] = []
+    sole = _sole(P, stance_link, package_dirs, warnings)
+    ground_z_given = ground_z is not None
+    ground_z = _ground(sole, ground_z, stance_link, warnings)
     ground_z = inputs.number(ground_z, "--ground-z", DescriptionError, lo=-100.0, hi=100.0, unit="m")
     if support is None:
-        if not corners:
+        if sole.contact.size == 0:
             raise DescriptionError(
-                f"stance link {stance_link!r} has no box collision to take the support polygon from; pass "
+                f"stance link {stance_link!r} has no box collision or mesh to take the support polygon from; pass "
                 "--support-polygon 'x,y;x,y;x,y' (m, sole frame)", field="support")
-        support = _hull(np.array([[c[0], c[1]] for c in corners]))
+        support = _hull(sole.contact[:, :2])
     verts = convex_ccw(np.asarray(support, dtype=float))
 
     _to_sole_frame(P, stance_link, ground_z)
 
-    # Kept joints: every free revolute joint that moves mass.
+    # Kept joints: the given ones, else every free revolute joint that moves mass.
     followed = {j.mimic[0] for j in joints.values() if j.mimic is not None}
     moved_mass = _moved_mass(P, stance_link)
     kept_set: set[str] = set()
-    for j in joints.values():
-        if j.type not in ("revolute", "continuous") or j.mimic is not None or j.name in lock:
-            continue
-        if j.name in followed:
-            raise DescriptionError(
-                f"joint {j.name!r} has mimic joints; the spatial model has no coupled coordinates: lock it "
-                f"(--lock {j.name}=VALUE)", field="lock")
-        if moved_mass(j) <= 0.0:
-            notes.append(f"joint {j.name!r} moves no mass: locked at 0")
-            continue
-        kept_set.add(j.name)
+    if keep is not None:
+        for jn in keep:
+            j = joints[jn]
+            if j.type not in ("revolute", "continuous"):
+                raise DescriptionError(f"joint {jn!r} is {j.type!r}; only revolute joints can be kept", field="keep")
+            if j.mimic is not None:
+                raise DescriptionError(f"joint {jn!r} mimics {j.mimic[0]!r}; it cannot be an independent "
+                                       "coordinate: keep neither or lock its master", field="keep")
+            if jn in followed:
+                raise DescriptionError(
+                    f"joint {jn!r} has mimic joints; the spatial model has no coupled coordinates: leave it out of "
+                    "--keep (it is then locked, its mimic joints following it)", field="keep")
+            kept_set.add(jn)
+    else:
+        for j in joints.values():
+            if j.type not in ("revolute", "continuous") or j.mimic is not None or j.name in lock:
+                continue
+            if j.name in followed:
+                notes.append(f"joint {j.name!r} has mimic joints: locked at {P.ref_value(j.name)} with them (the "
+                             "spatial model has no coupled coordinates; --lock sets its value)")
+                continue
+            if moved_mass(j) <= 0.0:
+                notes.append(f"joint {j.name!r} moves no mass: locked at 0")
+                continue
+            kept_set.add(j.name)
     if not kept_set:
         raise DescriptionError("no joint is kept: every revolute joint is locked (check --lock)", field="lock")
 
@@ -182,7 +207,7 @@ def import_urdf_spatial(
 
     add_point = _point_adder(P, body_of, origin, pts, lambda w: [float(v) for v in w])
 
-    for ln in links:
+    for ln in point_links(links, all_points):
         add_point(ln, ln, np.zeros(3))
     for pname, (ln, x, y, z) in points.items():
         if ln not in links:
@@ -221,15 +246,19 @@ def import_urdf_spatial(
     desc = parse_spatial(data, source=P.src_name)
     provenance: dict[str, Any] = {
         "source": P.src_name, "sha256": P.sha, "stance_link": stance_link, "ground_z": float(ground_z),
+        "sole_from": "--ground-z" if ground_z_given else sole.source,
         "kept": desc.joint_names,
         "locked": {jn: float(v) for jn, v in locked.items() if joints[jn].type != "fixed"},
         "fixed_merged": sorted(jn for jn in joints if joints[jn].type == "fixed"),
         "inertia_fixes": {ln: I.tolist() for ln, I in fixes.items()},
         "notes": notes,
+        "warnings": warnings,
     }
     desc = dataclasses.replace(desc, provenance=provenance)
+    for w in warnings:
+        log.warning("%s", w)
     return SpatialImportResult(desc, provenance, desc.joint_names, locked,
-                               {ln: I.tolist() for ln, I in fixes.items()}, notes)
+                               {ln: I.tolist() for ln, I in fixes.items()}, notes, warnings)
 
 
 def _hull(pts: np.ndarray) -> np.ndarray:

@@ -328,12 +328,15 @@ def test_blend_past_the_end_is_warned(caplog):
 @pytest.mark.parametrize("name, com_x", [("single_joint", None), ("single_joint", 0.05), ("humanoid8", 0.2),
                                          ("humanoid8", None)])
 def test_template_posture_stands_over_com_x(name, com_x):
+    from zmpguard.codegen.scenario_template import inner_limits
+
     desc = load_description(name)
     q = find_com_posture(desc, com_x)
     target = 0.5 * sum(desc.support) if com_x is None else com_x
     # checked against the symbolic model's CoM, independently of the NumPy kinematics used to solve
     assert float(np.array(build_model(desc).com(q)).ravel()[0]) == pytest.approx(target, abs=1e-9)
-    assert all(lo <= v <= hi for v, (lo, hi) in zip(q, desc.limits))
+    lo, hi = inner_limits(*np.array(desc.limits).T)
+    assert np.all((lo - 1e-12 <= q) & (q <= hi + 1e-12))
     low = [p for p, xz in point_positions(desc, q).items() if p not in desc.root.points and xz[1] < -1e-9]
     assert not low
     text = scenario_template(desc, com_x)
@@ -341,6 +344,31 @@ def test_template_posture_stands_over_com_x(name, com_x):
                        limits=desc.limits)
     assert float(np.array(build_model(desc).com(sc.start)).ravel()[0]) == pytest.approx(target, abs=1e-5)
     assert sc.bounds == desc.support and sc.robot == desc.name and len(sc.pushes) == 1
+
+
+def test_template_posture_keeps_every_joint_off_its_stops():
+    """A leg whose knee range starts at 0 (IHMC Alexander's) and an ankle whose range ends
+    near the balanced angle: the posture is bent off both stops by the margin, the CoM
+    over mid-foot (the symbolic model's CoM, independent of the NumPy solve)."""
+    from zmpguard.codegen.scenario_template import LIMIT_MARGIN, inner_limits
+
+    d = _chain([{"com": [0.02, 0.2], "mass": 3.0}, {"com": [0.0, 0.2], "origin": [0.0, 0.4], "mass": 3.0},
+                {"com": [0.0, 0.3], "origin": [0.0, 0.4], "mass": 10.0}])
+    d["links"][2]["joint"]["limits"] = [0.0, 2.4]  # the knee: its stop at the straight leg
+    d["links"][3]["joint"]["limits"] = [-0.02, 0.1]  # a narrow hip range: a quarter of it is under the margin
+    desc = RobotDescription.from_dict(d)
+    q = find_com_posture(desc)
+    lo, hi = inner_limits(*np.array(desc.limits).T)
+    assert np.all((lo - 1e-12 <= q) & (q <= hi + 1e-12)), (q, lo, hi)
+    assert q[1] == pytest.approx(LIMIT_MARGIN) and lo[2] == pytest.approx(-0.02 + 0.25 * 0.12) and q[2] >= lo[2] > 0
+    assert float(np.array(build_model(desc).com(q)).ravel()[0]) == pytest.approx(0.0, abs=1e-9)
+    # a balance joint that would need its stop: the posture search moves the others instead
+    d["links"][1]["joint"]["limits"] = [-0.05, 0.05]
+    desc = RobotDescription.from_dict(d)
+    q = find_com_posture(desc, com_x=0.06)
+    lo, hi = inner_limits(*np.array(desc.limits).T)
+    assert np.all((lo - 1e-9 <= q) & (q <= hi + 1e-9)), (q, lo, hi)
+    assert float(np.array(build_model(desc).com(q)).ravel()[0]) == pytest.approx(0.06, abs=1e-6)
 
 
 def test_template_refuses_com_outside_the_foot(tmp_path):

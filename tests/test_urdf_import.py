@@ -329,7 +329,8 @@ def test_cli_import_generate_simulate(tmp_path, monkeypatch):
     # The support box is yawed: its x-extent is the 0.25 m side; its bottom is the ground.
     assert desc.support == pytest.approx((-0.125, 0.125))
     assert desc.root.joint is None and desc.motor_K == [50.0, 50.0]
-    assert "knee" in desc.point_names() and "imu_link" in desc.point_names()
+    # a massless sensor frame gets no named point (it would clutter every drawing); --all-points gives it one
+    assert "knee" in desc.point_names() and "imu_link" not in desc.point_names()
     # The planar model equals Pinocchio on the 3-D file.
     res = import_urdf(urdf, "foot")
     _compare("small", res, _SMALL, n_states=4)
