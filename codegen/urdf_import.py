@@ -534,38 +534,66 @@ class _Sole:
     source: str
 
 
+def _rigid_group(P: _Posed, stance_link: str) -> list[str]:
+    """The stance link and every link joined to it by fixed joints (a sole frame is
+    often a massless child of the ankle link that carries the foot's geometry)."""
+    group, stack = [stance_link], [stance_link]
+    while stack:
+        ln = stack.pop()
+        for j in P.joints.values():
+            if j.type != "fixed" or ln not in (j.parent, j.child):
+                continue
+            other = j.child if j.parent == ln else j.parent
+            if other not in group:
+                group.append(other)
+                stack.append(other)
+    return group
+
+
 def _sole(P: _Posed, stance_link: str, package_dirs: Mapping[str, str] | None,
           warnings: list[str]) -> _Sole:
-    """The stance link's sole from its box collisions (every corner), else from its
-    collision meshes, else its visual meshes (the lowest vertex is the sole plane,
-    the vertices within :data:`~zmpguard.codegen.meshes.SOLE_BAND` of it the contact).
-    A mesh named but not found or not readable is reported in ``warnings``."""
+    """The stance link's sole from the box collisions (every corner) of its rigid group
+    (:func:`_rigid_group`), else from their collision meshes, else their visual meshes
+    (the lowest vertex is the sole plane, the vertices within
+    :data:`~zmpguard.codegen.meshes.SOLE_BAND` of it the contact), all in the stance
+    link's frame. A mesh named but not found or not readable is reported in ``warnings``."""
     from zmpguard.codegen import meshes as M
 
-    st = P.links[stance_link]
-    corners = [p + R @ (size * np.array([sx, sy, sz]))
-               for R, p, size in st.collisions
-               for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (-0.5, 0.5)]
+    Rs_T, ps = P.R_of[stance_link].T, P.p_of[stance_link]
+    group = _rigid_group(P, stance_link)
+
+    def to_stance(ln: str, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A pose in link ``ln``'s frame -> the same pose in the stance link's frame."""
+        return Rs_T @ P.R_of[ln] @ R, Rs_T @ (P.R_of[ln] @ p + P.p_of[ln] - ps)
+
+    corners = []
+    for ln in group:
+        for R0, p0, size in P.links[ln].collisions:
+            R, p = to_stance(ln, R0, p0)
+            corners += [p + R @ (size * np.array([sx, sy, sz]))
+                        for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (-0.5, 0.5)]
     if corners:
         c = np.array(corners)
         return _Sole(float(c[:, 2].min()), c, "box collision")
     for kind in ("collision", "visual"):
         pts, names = [], []
-        for k, R, p, filename, scale in st.meshes:
-            if k != kind:
-                continue
-            path = M.resolve_mesh(filename, P.path, package_dirs)
-            if path is None:
-                warnings.append(f"the {kind} mesh {filename} of {stance_link!r} was not found (relative to the "
-                                "URDF, its ancestors and $ROS_PACKAGE_PATH); pass --package-dir PKG=DIR")
-                continue
-            try:
-                v = M.read_vertices(path)
-            except DescriptionError as exc:
-                warnings.append(f"the {kind} mesh of {stance_link!r}: {exc}")
-                continue
-            pts.append(M.transformed(v, R, p, scale))
-            names.append(path.name)
+        for ln in group:
+            for k, R0, p0, filename, scale in P.links[ln].meshes:
+                if k != kind:
+                    continue
+                path = M.resolve_mesh(filename, P.path, package_dirs)
+                if path is None:
+                    warnings.append(f"the {kind} mesh {filename} of {ln!r} was not found (relative to the "
+                                    "URDF, its ancestors and $ROS_PACKAGE_PATH); pass --package-dir PKG=DIR")
+                    continue
+                try:
+                    v = M.read_vertices(path)
+                except DescriptionError as exc:
+                    warnings.append(f"the {kind} mesh of {ln!r}: {exc}")
+                    continue
+                R, p = to_stance(ln, R0, p0)
+                pts.append(M.transformed(v, R, p, scale))
+                names.append(path.name)
         if pts:
             z0, contact = M.sole_from_vertices(np.vstack(pts))
             return _Sole(z0, contact, f"{kind} mesh {', '.join(names)}")

@@ -268,3 +268,20 @@ def test_alexander_sole_from_its_foot_mesh():
     assert res.description.support == pytest.approx((sole[:, 0].min(), sole[:, 0].max()), abs=1e-9)
     assert res.provenance["ground_z"] == pytest.approx(-0.072, abs=5e-4) and not res.warnings
     assert not any("IMU" in p for p in res.description.point_names())
+
+
+def test_talos_sole_from_the_ankle_mesh_through_the_fixed_sole_frame():
+    """Talos's left_sole_link is a massless frame 0.107 m below leg_left_6_link, which
+    carries the foot's collision mesh: the import takes the sole from that mesh, moved
+    into the sole frame (checked against trimesh's reading), within a millimetre of the
+    support measured by hand for the bundled model."""
+    trimesh = pytest.importorskip("trimesh")
+    path = robots_dir() / TALOS
+    res = import_urdf(path, "left_sole_link", keep=["leg_left_4_joint"])
+    stl = robots_dir() / "talos_data/meshes/v2/ankle_X_collision.stl"
+    ref = np.asarray(trimesh.load(stl, force="mesh", process=False).vertices) + [0.0, 0.0, 0.107]
+    assert res.provenance["ground_z"] == pytest.approx(ref[:, 2].min(), abs=1e-9)
+    assert res.provenance["sole_from"] == "collision mesh ankle_X_collision.stl" and not res.warnings
+    sole = ref[ref[:, 2] <= ref[:, 2].min() + SOLE_BAND]
+    assert res.description.support == pytest.approx((sole[:, 0].min(), sole[:, 0].max()), abs=1e-9)
+    assert res.description.support == pytest.approx((-0.107, 0.096), abs=1e-3)

@@ -255,10 +255,15 @@ def test_cli_import_spatial(tmp_path):
     z = np.asarray(build_model(desc).zmp(np.zeros(22), np.zeros(22), np.zeros(22))).ravel()
     c = np.asarray(build_model(desc).com(np.zeros(22))).ravel()
     assert np.abs(z - c[:2]).max() < 1e-12
-    # no box collision on the sole: one line naming the option
-    r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial", "-o", str(out),
-                                 "--force"])
-    assert r.exit_code == 2 and "--support-polygon" in r.output and "Traceback" not in r.output
+    # no box collision on the sole frame: the polygon from the ankle link's collision mesh (fixed to it),
+    # its x-extent within a millimetre of the one measured by hand for the bundled planar talos
+    r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial", "--lock", lock,
+                                 "-o", str(out), "--force", "--json"])
+    assert r.exit_code == 0, r.output
+    info = json.loads(r.stdout)
+    assert info["sole_from"] == "collision mesh ankle_X_collision.stl" and not info["warnings"]
+    got = np.array(info["support_polygon"])
+    assert (got[:, 0].min(), got[:, 0].max()) == pytest.approx((-0.107, 0.096), abs=1e-3)
     r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial",
                                  "--support-polygon", "0,0;1,x", "-o", str(out), "--force"])
     assert r.exit_code == 2 and "support-polygon" in r.output

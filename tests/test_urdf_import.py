@@ -181,7 +181,9 @@ def test_mimic_joints_follow_their_master_when_locked():
 
 def test_points_and_provenance():
     path = _robots_dir() / TALOS
-    res = import_urdf(path, "left_sole_link", support=(-0.1, 0.1), points={"hand": ("arm_left_7_link", 0.0, -0.2)})
+    # the sole frame is the ground (Pinocchio's frames below are in it; by default the sole is its mesh, 0.4 mm lower)
+    res = import_urdf(path, "left_sole_link", support=(-0.1, 0.1), ground_z=0.0,
+                      points={"hand": ("arm_left_7_link", 0.0, -0.2)})
     desc = res.description
     names = desc.point_names()
     for p in ("heel", "toe", "base_link", "right_sole_link", "rgbd_link", "hand", "imu_link"):
@@ -372,7 +374,8 @@ def test_bundled_talos_is_the_documented_import():
     text = (resources.files("zmpguard.codegen") / "robots" / "talos.yaml").read_text()
     cmd = " ".join(line.strip("# \\") for line in text.splitlines() if line.startswith("#   ") or line.startswith("#     "))
     keep = cmd.split("--keep ")[1].split()[0].split(",")
-    res = import_urdf(_robots_dir() / TALOS, "left_sole_link", support=(-0.107, 0.096), keep=keep)
+    ground_z = float(cmd.split("--ground-z ")[1].split()[0])
+    res = import_urdf(_robots_dir() / TALOS, "left_sole_link", support=(-0.107, 0.096), keep=keep, ground_z=ground_z)
     bundled = load_description("talos")
     assert yaml.safe_load(text) == res.description.to_dict()
     assert bundled.provenance["sha256"] == res.provenance["sha256"]
@@ -412,6 +415,7 @@ def test_imported_velocity_and_effort_limits_are_the_urdfs():
     assert small["ankle"].velocity_limit == 5.0 and small["ankle"].effort_limit == 50.0
 
 
+@pytest.mark.build
 def test_bundled_talos_push_recovers_only_with_invariance(tmp_path):
     from zmpguard.codegen.build import BuildOptions
     from zmpguard.runtime.library import load_build

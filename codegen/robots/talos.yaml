@@ -7,12 +7,14 @@
 # lateral offsets projected out). Regenerate with:
 #
 #   zmpguard import talos_reduced.urdf --stance-link left_sole_link \
-#     --support -0.107 0.096 --keep leg_left_5_joint,leg_left_4_joint,leg_left_3_joint,torso_2_joint,arm_left_4_joint,arm_right_4_joint,leg_right_3_joint,leg_right_4_joint,leg_right_5_joint \
+#     --support -0.107 0.096 --ground-z 0 --keep leg_left_5_joint,leg_left_4_joint,leg_left_3_joint,torso_2_joint,arm_left_4_joint,arm_right_4_joint,leg_right_3_joint,leg_right_4_joint,leg_right_5_joint \
 #     -o talos.yaml
 #
 # The support [-0.107, 0.096] m is the flat bottom of the foot's collision mesh
-# (meshes/v2/ankle_X_collision.stl) along the sole's x. q = the URDF joint
-# values (signs and zeros as in the URDF); velocity_limit (rad/s) and
+# (meshes/v2/ankle_X_collision.stl) along the sole's x; without --support and
+# --ground-z the import reads that mesh itself and finds [-0.1077, 0.0965] m,
+# its lowest vertex 0.4 mm below the sole frame (the sole plane kept here).
+# q = the URDF joint values (signs and zeros as in the URDF); velocity_limit (rad/s) and
 # effort_limit (N m) are the URDF's <limit>; the provenance block records the
 # rest. Masses kg, lengths m, inertias kg m^2 (about y at the CoM).
 name: talos
@@ -168,18 +170,6 @@ links:
     - 0.066
     - 0.5142
     rgbd_optical_frame:
-    - 0.066
-    - 0.5142
-    rgbd_depth_frame:
-    - 0.066
-    - 0.5142
-    rgbd_depth_optical_frame:
-    - 0.066
-    - 0.5142
-    rgbd_rgb_frame:
-    - 0.066
-    - 0.5142
-    rgbd_rgb_optical_frame:
     - 0.066
     - 0.5142
     arm_left_1_link:
@@ -409,6 +399,7 @@ provenance:
   sha256: dd03ab48128523f7ffd93452ff9361e01dfd23c099540010e1ca200595bf13e9
   stance_link: left_sole_link
   ground_z: 0.0
+  sole_from: --ground-z
   axis_tolerance: 1.0e-05
   kept:
   - leg_left_5_joint
@@ -509,3 +500,4 @@ provenance:
   - 'link ''wrist_left_ft_link'' (0.1 kg) has zero inertia: taken as a point mass'
   - 'link ''wrist_left_ft_tool_link'' (0.1 kg) has zero inertia: taken as a point
     mass'
+  warnings: []
