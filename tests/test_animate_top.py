@@ -108,6 +108,7 @@ def _planar_stub():
     return Planar()
 
 
+@pytest.mark.build
 def test_a_spatial_run_from_above(build_root, tmp_path):
     """A real 3-D run (the small 3-D robot of the spatial tests, pushed into the toe-left
     corner): the grey starts at the spatial summary's own tip, the marker is red while

@@ -137,6 +137,7 @@ def test_real_time_factor_follows_the_scenario():
     assert R["sections"] == ["step", "scenario"] and "numpy" not in R
 
 
+@pytest.mark.build
 def test_bench_cli_sections_json():
     from click.testing import CliRunner
 

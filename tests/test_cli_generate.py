@@ -58,6 +58,7 @@ def _run(*args: str, env: dict | None = None):
     return CliRunner().invoke(main, list(args), env=env, catch_exceptions=False)
 
 
+@pytest.mark.build
 def test_generate_yaml_json_and_reuse(yaml_robot, tmp_path):
     root = tmp_path / "root"
     res = _run("generate", str(yaml_robot), "-o", str(root), "--json")
@@ -79,6 +80,7 @@ def test_generate_yaml_json_and_reuse(yaml_robot, tmp_path):
     assert np.isfinite(xp).all()
 
 
+@pytest.mark.build
 def test_generate_force_and_opt_level(yaml_robot, tmp_path):
     root = tmp_path / "root"
     a = json.loads(_run("generate", str(yaml_robot), "-o", str(root), "--json", "--opt-level", "1").output)
@@ -102,6 +104,7 @@ def test_generate_bad_description(tmp_path):
 
 
 @pytest.mark.skipif(importlib.util.find_spec("zmpguard.codegen.urdf") is None, reason="URDF import not available")
+@pytest.mark.build
 def test_generate_urdf(yaml_robot, tmp_path):
     from zmpguard.codegen.description import load_description
 

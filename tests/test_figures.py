@@ -96,6 +96,7 @@ def test_phase_portrait_has_direction_arrows(build_root):
     assert (x1, y1) != (x0, y0)
 
 
+@pytest.mark.build
 def test_slice_has_units_and_names_the_held_joints(build_root):
     from zmpguard.runtime import phase
     from zmpguard.runtime.phase_plots import slice_figure

@@ -111,6 +111,7 @@ def test_bad_settings(h8, push):
         margin_map(h8, push, points=["hip"], tol=0)
 
 
+@pytest.mark.build
 def test_cli_json_csv_and_plot(tmp_path):
     from zmpguard.cli.main import main
 
@@ -129,6 +130,7 @@ def test_cli_json_csv_and_plot(tmp_path):
     assert (tmp_path / "margins_humanoid8_t2.png").stat().st_size > 10_000
 
 
+@pytest.mark.build
 def test_cli_bad_input_is_one_line():
     from zmpguard.cli.main import main
 

@@ -116,6 +116,7 @@ def test_distribution_files(h8, push, tmp_path):
         load_distribution(tmp_path / "missing.yaml", h8, push)
 
 
+@pytest.mark.build
 def test_cli_json_replay_and_errors(tmp_path):
     from zmpguard.cli.main import main
 

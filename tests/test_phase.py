@@ -173,6 +173,7 @@ def test_write_report(sj, tmp_path) -> None:
     assert d["bounded_fraction"] > 0
 
 
+@pytest.mark.build
 def test_humanoid_equilibrium_non_minimum_phase(tmp_path) -> None:
     h = make_build("humanoid8")
     e, ex = phase.equilibrium_near(h, 0.15)
@@ -232,6 +233,7 @@ def test_corrective_mode_linearisation_single_joint():
         np.testing.assert_allclose(lam, [lam_zd[0], 0.0, lam_zd[1]], atol=1e-8)
 
 
+@pytest.mark.build
 def test_corrective_mode_linearisation_humanoid():
     """humanoid8 at r* = 0.15: held in corrective mode the loop has the conserved ZMP
     level (0), one saddle pair and the nominal triple pole at -omega on the other

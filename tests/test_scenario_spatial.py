@@ -113,6 +113,7 @@ def test_the_robot_is_checked_joints_limits_points():
     assert load_spatial_scenario(bad_joint).posture == {"knee": 0.3}
 
 
+@pytest.mark.build
 def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path):
     """`zmpguard simulate ROBOT --scenario FILE`: the file's law and push decide the run
     (a lateral push: recovered under nearest, tipped over the left edge with --law off),

@@ -173,6 +173,7 @@ def test_results_save(tmp_path, demo_runs):
     assert json.loads(paths["summary"].read_text())["recovered"] is True
 
 
+@pytest.mark.build
 def test_cli_simulate_and_demo(tmp_path, build_root, monkeypatch):
     from zmpguard.cli.main import main
 
