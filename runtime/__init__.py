@@ -46,11 +46,13 @@ MOVED: dict[str, str] = {
     "scenario": "setup.scenario",
     "scenario_spatial": "setup.scenario_spatial",
     "trajectory": "setup.trajectory",
+    "estimation": "setup.estimation",
     "backup_settings": "setup.backup_settings",
     "simulate": "running.simulate",
     "simulate_spatial": "running.simulate_spatial",
     "steploop": "running.steploop",
     "controller": "running.controller",
+    "estimator": "running.estimator",
     "batch": "running.batch",
     "backup": "running.backup",
     "validate": "contact.validate",
@@ -81,6 +83,7 @@ MOVED: dict[str, str] = {
     "phase_plots": "studies.phase_plots",
     "demo": "studies.demo",
     "spatial_demo": "studies.spatial_demo",
+    "robustness": "studies.robustness",
 }
 
 _LAZY = {

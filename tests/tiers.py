@@ -18,8 +18,9 @@ The tiers (each command from the checkout):
 
 Markers are kept honest at run time: a test without ``build`` that asks for the build
 of a big robot (more than :data:`BIG_BUILD` CasADi instructions, compiled or reused),
-or a test without ``mujoco`` that starts MuJoCo through zmpguard, fails and says to
-mark it, so the fast tier never compiles a big robot nor runs MuJoCo.
+or a test without ``mujoco`` that starts MuJoCo through zmpguard, fails in the fast
+tier and says to mark it, so the fast tier never compiles a big robot nor runs MuJoCo;
+in the other tiers it is a :class:`TierWarning` (``ZMPGUARD_STRICT_TIERS=1``: a failure).
 
 One build folder per run: ``$ZMPGUARD_BUILD_DIR`` when set (a developer's warm folder),
 else a fresh temporary folder removed at the end. The ``build_root`` fixture and every
@@ -37,7 +38,7 @@ from typing import Any, Mapping
 
 import pytest
 
-__all__ = ["BIG_BUILD", "FIXTURE_MARKS", "pytest_configure", "pytest_unconfigure",
+__all__ = ["BIG_BUILD", "FIXTURE_MARKS", "TierWarning", "pytest_configure", "pytest_unconfigure",
            "pytest_collection_modifyitems", "pytest_runtest_protocol", "run_build_root"]
 
 #: CasADi instructions (all functions of a build, after CSE) above which a build counts as
@@ -70,16 +71,29 @@ def _check_build(robot: str, instructions: Mapping[str, int], what: str) -> None
     n = sum(int(v) for v in instructions.values())
     if item is None or n <= BIG_BUILD or item.get_closest_marker("build") is not None:
         return
-    pytest.fail(f"{item.nodeid} {what} the build of {robot} ({n} CasADi instructions) without the `build` "
-                "marker: mark it @pytest.mark.build (the fast tier leaves such tests out), or use a small "
-                "robot", pytrace=False)
+    _misses(f"{item.nodeid} {what} the build of {robot} ({n} CasADi instructions) without the `build` "
+            "marker: mark it @pytest.mark.build (the fast tier leaves such tests out), or use a small robot")
 
 
 def _check_mujoco() -> None:
     item = _state["item"]
     if item is not None and item.get_closest_marker("mujoco") is None:
-        pytest.fail(f"{item.nodeid} runs MuJoCo without the `mujoco` marker: mark it @pytest.mark.mujoco",
-                    pytrace=False)
+        _misses(f"{item.nodeid} runs MuJoCo without the `mujoco` marker: mark it @pytest.mark.mujoco")
+
+
+class TierWarning(UserWarning):
+    """A test outside the fast tier does what its markers do not say."""
+
+
+def _misses(message: str) -> None:
+    """A missing marker fails the test in the fast tier (it would slow the developer's loop
+    down) and is a warning in the other tiers (the test still belongs to them); with
+    ``ZMPGUARD_STRICT_TIERS=1`` it fails everywhere."""
+    if _state.get("strict"):
+        pytest.fail(message, pytrace=False)
+    import warnings
+
+    warnings.warn(message, TierWarning, stacklevel=3)
 
 
 def _guard_mujoco() -> None:
@@ -120,6 +134,8 @@ def _guard_builds() -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    expr = config.getoption("markexpr", "") or ""
+    _state["strict"] = "fast" in expr.split() or os.environ.get("ZMPGUARD_STRICT_TIERS") == "1"
     if not os.environ.get("ZMPGUARD_BUILD_DIR"):
         tmp = tempfile.mkdtemp(prefix="zmpguard-tests-")
         _state["tmp"] = tmp

@@ -32,6 +32,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from zmpguard.runtime.files import atomic_write
+from zmpguard.runtime.kinds import require_kind
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
 from zmpguard.runtime.studies.probes import (check_bracket, check_count, check_points, check_study_steps, check_times,
@@ -210,6 +211,7 @@ def margin_map(
             overrides the cases per task.
         progress: ``progress(tasks_done, tasks_total)``.
     """
+    require_kind(build, "margins", getattr(build, "robot", None))
     hi, tol = check_bracket(hi, tol)
     pts = check_points(build, points)
     ts = check_times(scenario, times)
