@@ -103,6 +103,8 @@ __all__ = [
     "parse_points",
     "parse_assignments",
     "point_links",
+    "stance_sole",
+    "sole_plane",
 ]
 
 log = logging.getLogger(__name__)
@@ -550,7 +552,7 @@ def _rigid_group(P: _Posed, stance_link: str) -> list[str]:
     return group
 
 
-def _sole(P: _Posed, stance_link: str, package_dirs: Mapping[str, str] | None,
+def stance_sole(P: _Posed, stance_link: str, package_dirs: Mapping[str, str] | None,
           warnings: list[str]) -> _Sole:
     """The stance link's sole from the box collisions (every corner) of its rigid group
     (:func:`_rigid_group`), else from their collision meshes, else their visual meshes
@@ -600,7 +602,7 @@ def _sole(P: _Posed, stance_link: str, package_dirs: Mapping[str, str] | None,
     return _Sole(None, np.zeros((0, 3)), "none")
 
 
-def _ground(sole: _Sole, ground_z: float | None, stance_link: str, warnings: list[str]) -> float:
+def sole_plane(sole: _Sole, ground_z: float | None, stance_link: str, warnings: list[str]) -> float:
     """The sole plane (m, stance link frame): the given one, else the sole's, else 0 with a warning."""
     if ground_z is not None:
         return ground_z
@@ -805,7 +807,7 @@ def import_urdf(
         lock: joint -> value (rad; m for prismatic) for locked joints (default 0).
         support: (heel, toe), m along the sole's x; default: the x-extent of the
             stance link's box collision(s), else of its mesh's vertices on the
-            sole plane (collision mesh, else visual; see :func:`_sole`).
+            sole plane (collision mesh, else visual; see :func:`stance_sole`).
         ground_z: the sole plane, z in the stance link's frame (m); default: the
             bottom of its box collision(s), else of its mesh, else 0 with a
             warning (``ImportResult.warnings``).
@@ -839,9 +841,9 @@ def import_urdf(
 
     # Ground plane and support from the stance link's boxes, else its meshes (its own frame).
     warnings: list[str] = []
-    sole = _sole(P, stance_link, package_dirs, warnings)
+    sole = stance_sole(P, stance_link, package_dirs, warnings)
     ground_z_given = ground_z is not None
-    ground_z = _ground(sole, ground_z, stance_link, warnings)
+    ground_z = sole_plane(sole, ground_z, stance_link, warnings)
     if support is None:
         if sole.contact.size == 0:
             raise DescriptionError(

@@ -41,8 +41,8 @@ from zmpguard.codegen.spatial_description import SpatialDescription, convex_ccw,
 from zmpguard.codegen.urdf_import import (
     ImportResult,
     _bodies,
-    _ground,
-    _sole,
+    sole_plane,
+    stance_sole,
     _body_mass_com,
     _check_inertia,
     _check_motor_K,
@@ -149,9 +149,9 @@ def import_urdf_spatial(
 
     # Ground plane and support from the stance link's boxes, else its meshes (its own frame).
     warnings: list[str] = []
-    sole = _sole(P, stance_link, package_dirs, warnings)
+    sole = stance_sole(P, stance_link, package_dirs, warnings)
     ground_z_given = ground_z is not None
-    ground_z = _ground(sole, ground_z, stance_link, warnings)
+    ground_z = sole_plane(sole, ground_z, stance_link, warnings)
     ground_z = inputs.number(ground_z, "--ground-z", DescriptionError, lo=-100.0, hi=100.0, unit="m")
     if support is None:
         if sole.contact.size == 0:

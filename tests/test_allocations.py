@@ -109,6 +109,7 @@ def _limits_on(n: int, X: np.ndarray, **kw) -> ControllerParams:
                             tau_max=np.abs(tau).max(0) * 0.95 + 1.0, v_max=np.full(n, 5e3), **kw)
 
 
+@pytest.mark.build
 def test_spatial_step_makes_no_heap_allocation(build_root, tmp_path):
     from zmpguard.runtime.library import load_build
     from zmpguard.runtime.simulate_spatial import SpatialPush, simulate_spatial, spatial_inputs
