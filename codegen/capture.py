@@ -72,12 +72,15 @@ position limit crossed); the reported scenarios ``one_leg_push`` and
 
 from __future__ import annotations
 
+from typing import Any
+
 import casadi as ca
 
 from zmpguard.codegen.model import PlanarModel
 
 __all__ = ["capture_point_expr", "centroidal_momentum_expr", "capture_functions", "capture_rates", "held_nominal",
-           "ground_clearance_expr"]
+           "ground_clearance_expr", "spatial_momentum_expr", "spatial_capture_of_momentum", "spatial_capture_functions",
+           "body_point_heights"]
 
 
 def capture_point_expr(model: PlanarModel, q: ca.SX | None = None, qd: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
@@ -221,3 +224,94 @@ def held_nominal(u_nom: ca.SX, qd: ca.SX, qdd: ca.SX, KD: ca.SX, KA: ca.SX, cp_y
     s = ca.if_else(ca.logic_and(on, hold > 0), blend, 1)
     u_hold = -KA * qdd - KD * qd
     return s * u_nom + (1 - s) * u_hold, s
+
+
+# ----------------------------------------------------------------------------- 3-D
+#
+# The same construction for a spatial robot on one sole (zmpguard.codegen.spatial), with the capture
+# point a 2-vector on the ground. With c the CoM, P = m c' the linear momentum and L = H_O - c x P the
+# angular momentum about the CoM (H_O about the world origin), the moment balance about the ZMP p
+# (c_z about constant) gives c_x'' = omega0^2 (c_x - p_x) - L_y'/(m c_z) and
+# c_y'' = omega0^2 (c_y - p_y) + L_x'/(m c_z), so the kept capture point is
+#
+#     xi_a = c_xy + P_xy / (m omega0) + alpha (L_y, -L_x) / (m c_z omega0),
+#
+# the planar law's xi + alpha L/(m c_z omega0) on each horizontal axis (L_y turns +z toward +x, as
+# the planar L does). Every quantity comes from the momentum and the ground wrench the model already
+# has: (P, H_O) = A_O(q) q' with A_O = d wrench / d q'' (the ground wrench is the rate of the momentum
+# plus gravity, so its sensitivity to q'' is the momentum matrix; model.sym["Gw"]), and the momentum's
+# own rates are the wrench's: P' = f - m g e_z, H_O' = n_O - m g c x e_z (Newton-Euler of the whole
+# body, the ground the only contact). The capture condition's rates follow by AD through these.
+
+
+def spatial_momentum_expr(model: Any) -> tuple[ca.SX, ca.SX]:
+    """``(P, H_O)`` as SX in the model's ``q, qd``: the linear momentum (kg m/s, world) and the
+    angular momentum about the world origin (kg m^2/s), ``A_O(q) q'`` with ``A_O`` the ground
+    wrench's gradient in ``q''`` (the composite pass's ``G_w``)."""
+    h = ca.mtimes(model.sym["Gw"], model.sym["qd"])
+    return h[:3], h[3:]
+
+
+def spatial_capture_of_momentum(mass: float, gravity: float) -> ca.Function:
+    """``capture_of_momentum(c, h, w, w_dot0, lam_c, alpha) -> (xi, omega0, xi_a, Y, J_w, k, motion, L)``.
+
+    Inputs: the CoM ``c`` (3, m), the momentum ``h = (P, H_O)`` (6), the ground wrench
+    ``w = (f, n_O)`` (6, about the world origin), its rate at ``u = 0`` ``w_dot0`` (6), the pole
+    ``lam_c`` (1/s) and ``alpha``. Outputs: the capture point ``xi = c_xy + P_xy/(m omega0)`` (2, m),
+    ``omega0 = sqrt(g / c_z)`` (1/s), the kept ``xi_a`` (2, m, see above), ``Y = xi_a + xi_a'/lam_c``
+    (2, m; the per-edge invariance functions are ``e_i . Y - b_i``), and the rate
+    ``Y' = J_w w' + k`` along the motion: ``J_w = dY/dw`` (2 x 6) and ``k`` (2, m/s) the rest with
+    ``w' = w_dot0`` (so with ``w' = G_w u + w_dot0``, ``Y' = (J_w G_w) u + (J_w w_dot0 + k0)``; ``k``
+    already includes ``J_w w_dot0``). ``motion`` (m): ``|xi - c_xy| + |L_xy|/(m c_z omega0)``, 0 at
+    rest; ``L`` (3) the angular momentum about the CoM. Every derivative by CasADi AD."""
+    m, g = float(mass), float(gravity)
+    c, h, w, wd = ca.SX.sym("c", 3), ca.SX.sym("h", 6), ca.SX.sym("w", 6), ca.SX.sym("w_dot0", 6)
+    lam, alpha = ca.SX.sym("lam_c"), ca.SX.sym("alpha")
+    P, H = h[:3], h[3:]
+    ez = ca.SX([0.0, 0.0, 1.0])
+    L = H - _cross3(c, P)
+    omega0 = ca.sqrt(g / c[2])
+    scale = m * c[2] * omega0
+    xi = c[:2] + P[:2] / (m * omega0)
+    xi_a = xi + alpha * ca.vertcat(L[1], -L[0]) / scale
+    z = ca.vertcat(c, h)
+    zdot = ca.vertcat(P / m, w[:3] - m * g * ez, w[3:] - m * g * _cross3(c, ez))
+    Y = xi_a + ca.mtimes(ca.jacobian(xi_a, z), zdot) / lam
+    J_w = ca.jacobian(Y, w)
+    k = ca.mtimes(ca.jacobian(Y, z), zdot) + ca.mtimes(J_w, wd)
+    motion = ca.norm_2(xi - c[:2]) + ca.norm_2(L[:2]) / scale
+    return ca.Function("capture_of_momentum", [c, h, w, wd, lam, alpha],
+                       [xi, omega0, xi_a, Y, J_w, k, motion, L],
+                       ["c", "h", "w", "w_dot0", "lam_c", "alpha"],
+                       ["xi", "omega0", "xi_a", "Y", "J_w", "k", "motion", "L"])
+
+
+def _cross3(a: ca.SX, b: ca.SX) -> ca.SX:
+    return ca.vertcat(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def body_point_heights(model: Any) -> ca.SX:
+    """The heights z (m) of a spatial robot's body points off the sole, as SX in the model's ``q``:
+    the named points but the sole's own, and the joint origins but the first joint's (fixed on the
+    sole). The failure criterion's ground clearance is ``min (z + horizon z')`` over them (the
+    planar :func:`ground_clearance_expr`); empty (0 x 1) when there is none."""
+    desc = model.description
+    names = desc.point_names()
+    root = set(desc.links[0].points or {})
+    pts = model.sym["points"]
+    cols = [k for k, nm in enumerate(names) if nm not in root]
+    cols += [len(names) + i for i in range(1, len(desc.links) - 1)]
+    return ca.vertcat(*[pts[2, k] for k in cols]) if cols else ca.SX(0, 1)
+
+
+def spatial_capture_functions(model: Any) -> dict[str, ca.Function]:
+    """Functions for export of a spatial build: ``capture_point(q, qd) -> (xi (2), omega0, L (3))``
+    (m, 1/s, kg m^2/s: the capture point of the whole-body CoM and the angular momentum about it)."""
+    s = model.sym
+    q, qd = s["q"], s["qd"]
+    P, H = spatial_momentum_expr(model)
+    f = spatial_capture_of_momentum(model.description.total_mass, model.description.gravity)
+    z6 = ca.SX.zeros(6)
+    out = f(s["com"], ca.vertcat(P, H), z6, z6, 1.0, 0.0)
+    return {"capture_point": ca.Function("capture_point", [q, qd], [out[0], out[1], out[7]], ["q", "qd"],
+                                         ["xi", "omega0", "L"])}

@@ -38,15 +38,17 @@ yaw rows and raises ``singular``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 from typing import Callable
 
 import casadi as ca
 
-from zmpguard.codegen.control import (LAZY_TOL, _cse_function, _qp_phases, condition_rates, joint_box_bounds,
-                                      motor_row_bounds, normalised_rows, switching_rule)
+from zmpguard.codegen.capture import (body_point_heights, held_nominal, spatial_capture_functions,
+                                      spatial_capture_of_momentum)
+from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, _cse_function, _qp_lexicographic,
+                                      condition_rates, joint_box_bounds, motor_row_bounds, normalised_rows,
+                                      switching_rule)
 from zmpguard.codegen.model import ltdl_solve
-from zmpguard.codegen.qp import BIG, _sel, qp_chain_used, qp_dims
+from zmpguard.codegen.qp import BIG, _sel, qp_chain_used, qp_dims, state_layout
 from zmpguard.codegen.spatial import SpatialModel
 from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size, offsets
 from zmpguard.runtime.params import split as _split
@@ -56,8 +58,9 @@ __all__ = ["spatial_controller_function", "spatial_control_functions", "spatial_
            "WrenchCondition", "wrench_conditions"]
 
 def spatial_row_count(n: int, n_vertices: int) -> int:
-    """QP rows: V edges, contact, friction (4), yaw (2), joint box (n), motor (n)."""
-    return n_vertices + 7 + 2 * n
+    """QP rows: V edges, contact, friction (4), yaw (2), the capture point (V, ``law: capture``),
+    joint box (n), motor (n)."""
+    return 2 * n_vertices + 7 + 2 * n
 
 
 def spatial_layouts(model: SpatialModel) -> dict[str, list[tuple[str, int]]]:
@@ -67,7 +70,7 @@ def spatial_layouts(model: SpatialModel) -> dict[str, list[tuple[str, int]]]:
 
 
 def _wrench_rates(model: SpatialModel) -> ca.Function:
-    """``(q, qd, qdd) -> (y, G, kappa, w, v0)``: the outputs ``y = (p_x, p_y, f_x, f_y, f_z, n_z')`` of
+    """``(q, qd, qdd) -> (y, G, kappa, w, v0, Gw, w_dot0, com, zs, zs_dot)``: the outputs ``y = (p_x, p_y, f_x, f_y, f_z, n_z')`` of
     the ground wrench ``w``, their rates ``y' = G u + kappa`` along ``x' = (q', q'', u)``, and ``v0``,
     the motor input ``v = d/dt tau + K tau`` at ``u = 0`` (so ``v = v0 + M u``, Sec. IV-A).
 
@@ -75,7 +78,10 @@ def _wrench_rates(model: SpatialModel) -> ca.Function:
     chain rule ``G = J_h(w) G_w`` with ``G_w = dw/dq''`` from the composite pass
     (:func:`zmpguard.codegen.spatial.spatial_composite`), and ``kappa = J_h(w) w'_0`` with
     ``w'_0 = dw/d(q, q') . (q', q'')``; ``w'_0`` and ``d/dt tau`` at ``u = 0`` come from one forward
-    AD sweep over the inverse dynamics (``J_h`` by AD of ``h``)."""
+    AD sweep over the inverse dynamics (``J_h`` by AD of ``h``). Also ``Gw`` (6 x n, which is the
+    momentum matrix: ``(P, H_O) = Gw q'``), the wrench's own rate ``w_dot0`` at ``u = 0``, the CoM, and
+    the heights ``zs`` of the body points off the sole and their rates (the failure criterion's
+    ground clearance): one function, so that all share the kinematics of one pass."""
     s = model.sym
     n = model.n
     q, qd, qdd = s["q"], s["qd"], s["qdd"]
@@ -89,8 +95,10 @@ def _wrench_rates(model: SpatialModel) -> ca.Function:
     G = ca.mtimes(J, s["Gw"])
     kappa = ca.mtimes(J, tw_dot[n:])
     v0 = tw_dot[:n] + s["K"] * s["tau"]
-    return ca.Function("wrench_rates", [q, qd, qdd], [y, G, kappa, s["wrench"], v0], ["q", "qd", "qdd"],
-                       ["y", "G", "kappa", "w", "v0"])
+    zs = body_point_heights(model)
+    return ca.Function("wrench_rates", [q, qd, qdd],
+                       [y, G, kappa, s["wrench"], v0, s["Gw"], tw_dot[n:], s["com"], zs, ca.jtimes(zs, q, qd)],
+                       ["q", "qd", "qdd"], ["y", "G", "kappa", "w", "v0", "Gw", "w_dot0", "com", "zs", "zs_dot"])
 
 
 @dataclass(frozen=True)
@@ -190,6 +198,59 @@ def _could(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
     return ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL)
 
 
+def _maxof(vals: list) -> ca.SX:
+    out = vals[0]
+    for v in vals[1:]:
+        out = ca.fmax(out, v)
+    return out
+
+
+def _minof(v: ca.SX) -> ca.SX:
+    out = v[0]
+    for i in range(1, v.shape[0]):
+        out = ca.fmin(out, v[i])
+    return out
+
+
+def _spatial_qp(n: int, m: int, levels: tuple, pattern: tuple, live: tuple, optional: tuple,
+                rows: int | None = None) -> ca.Function:
+    """``qp(need, data) -> res``: the QP over the first ``rows`` (default all ``m``) rows of the
+    controller's and, if it is infeasible, the strictly lexicographic relaxation of the priority
+    levels over all ``m`` rows (:func:`zmpguard.codegen.control._qp_lexicographic`; the rows left
+    out are padded, off). ``res = (z, inset (2m), steps, phase)`` as :func:`_qp_lexicographic`'s.
+
+    The QP is :func:`zmpguard.codegen.qp.qp_chain_used` with ``pattern``, ``live`` and
+    ``optional`` (the same iterates as the lexicographic relaxation's own first solve, cheaper),
+    the iteration limit of the ``m``-row problem; the capture rows are soft, every other row hard.
+    Only when that solve is infeasible does the relaxation run (it solves again, then widens)."""
+    k = m if rows is None else int(rows)
+    run, dims = qp_chain_used(n, k, pattern, live, optional or None, max_iter=qp_dims(n, m).max_iter)
+    lex = _qp_lexicographic(n, m, tuple(levels))
+    nres = n + 2 * m + 2
+    soft0 = ca.DM([_SOFT[CAPTURE_LEVEL] if lv == CAPTURE_LEVEL else 0.0 for lv in levels[:k]])
+    lay = state_layout(dims)
+    st = ca.SX.sym("st", layout_size(lay))
+    S = _split(st, lay)
+    zk = ca.SX.zeros(m - k)
+    ins = ca.vertcat(S["inset"][:k], zk, S["inset"][k:], zk)
+    extract = ca.Function("spatial_qp_res0", [st], [ca.vertcat(S["z"], ins, S["steps"], 0.0), S["infeasible"]])
+    ndata = k * n + 2 * k
+    r_in, d_in = ca.MX.sym("res", nres), ca.MX.sym("data", ndata)
+    padded = ca.vertcat(d_in[:k * n], ca.DM.zeros((m - k) * n), d_in[k * n:k * n + k], BIG * ca.DM.ones(m - k),
+                        d_in[k * n + k:], -BIG * ca.DM.ones(m - k))
+    relax = ca.Function("spatial_qp_relax", [r_in, d_in], [lex(1.0, padded)])
+    keep = ca.Function("spatial_qp_keep", [r_in, d_in], [r_in])
+    d_in = ca.MX.sym("data", ndata)
+    res0, inf0 = extract(run(d_in, soft0))
+    solve = ca.Function("spatial_qp_solve", [d_in], [
+        ca.Function.if_else("spatial_qp_infeasible", relax, keep)(inf0, res0, d_in)])
+    d_in = ca.MX.sym("data", ndata)
+    none = ca.Function("spatial_qp_none", [d_in], [ca.DM.zeros(nres)])
+    need, d_in = ca.MX.sym("need"), ca.MX.sym("data", ndata)
+    return ca.Function("spatial_qp", [need, d_in], [ca.Function.if_else("spatial_qp_needed", solve, none)(need, d_in)],
+                       ["need", "data"], ["res"])
+
+
 def _any(flags: list) -> ca.SX:
     out = ca.SX(0)
     for f in flags:
@@ -208,21 +269,31 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     The step is three parts (generated C runs only what a state needs):
 
     * the **nominal pass** (every step): q'' by L^T D L, the wrench outputs ``y6`` and their
-      rates (``G6``, ``kappa6``), ``v0``, ``u_nom``, and whether any condition could bind
-      (each one's value and one-step prediction under ``u_nom``, :func:`_could`); the joint
+      rates (``G6``, ``kappa6``), ``v0``, the capture point and the failure criterion
+      (:func:`_capture_pass`), ``u_nom`` (under ``law: capture`` held while the robot is not
+      captured, :func:`zmpguard.codegen.capture.held_nominal`), and whether any condition could
+      bind (each one's value and one-step prediction under ``u_nom``, :func:`_could`); the joint
       and motor limits' tests sit behind a branch on their enables, so with none enabled
       they cost nothing. If nothing could bind, its output is the step's (``u = u_nom``,
       ``v = v0 + M u_nom``): the QP would see no violated side and return ``z = 0``;
     * the **rows** (when something could bind), from the nominal pass's values: the
-      conditions of priority 1 (:func:`wrench_conditions`), and, behind the same branch,
-      the joint box and motor rows; scaled and normalised (:func:`normalised_rows`);
-    * the **QP** and its relaxation phases (only if a side is violated at ``z = 0``).
+      conditions of priority 1 (:func:`wrench_conditions`), the capture rows (one per edge,
+      soft, ``law: capture``), and, behind the same branch, the joint box and motor rows;
+      scaled and normalised (:func:`normalised_rows`);
+    * the **QP** (only if a side is violated at ``z = 0``) and, if it is infeasible, the
+      planar controller's strictly lexicographic relaxation of the priority levels
+      (:func:`zmpguard.codegen.control._qp_lexicographic`).
 
     With every limit disabled, the joint box and motor rows are all off (both bounds
-    ``BIG``): the QP then runs over the rows of priority 1 alone, with the full QP's iteration
-    limit, which gives the same iterates (a side that is never violated is never picked). So
-    each part returns what the full computation would, bit for bit (up to the sign of a
-    zero); ``lazy=False`` always takes the rows branch (the tests compare the two).
+    ``BIG``): the QP then runs over the rows of priority 1 and the capture rows alone, with the
+    full QP's iteration limit, which gives the same iterates (a side that is never violated is
+    never picked). So each part returns what the full computation would, bit for bit (up to
+    the sign of a zero); ``lazy=False`` always takes the rows branch (the tests compare the two).
+
+    ``min-norm`` (14): when an edge switches on (u_nom would take the ZMP past it), the control
+    is the least-norm jerk (``u0 = 0``, ``W = I``) that holds every switched-on edge as an
+    equality (``e_i^T p`` reaches ``d_i`` at the next sample) and the others as inequalities;
+    otherwise it acts like ``nearest``.
     """
     n = model.n
     desc = model.description
@@ -233,6 +304,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     npar = layout_size(lay)
     jl = condition_rates(model)  # joint-limit invariance functions (the planar controller's own)
     wr = _wrench_rates(model)
+    cap = spatial_capture_of_momentum(desc.total_mass, desc.gravity)
     K = model.sym["K"]
     s = model.sym
 
@@ -244,33 +316,69 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
         on = P["law"] > 0
         lim_on = ca.logic_and(on, _any([en[c] for c in ("position", "velocity", "torque", "input")]))
-        return {"en": en, "on": on, "loaded": fz > 0, "predictive": P["switching"] == SWITCHING["predictive"],
-                "lim_on": lim_on}
+        loaded = fz > 0
+        return {"en": en, "on": on, "loaded": loaded, "predictive": P["switching"] == SWITCHING["predictive"],
+                "lim_on": lim_on, "cap_on": ca.logic_and(P["law"] == LAWS["capture"], loaded)}
 
     def sqd_of(P: dict) -> ca.SX:
-        return ca.sqrt(_sel(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n)))
+        weighted = ca.logic_or(P["law"] == LAWS["weighted"], P["law"] == LAWS["capture"])
+        return ca.sqrt(_sel(weighted, P["w"] * P["w"], ca.SX.ones(n)))
+
+    def edges(P: dict) -> tuple[ca.SX, list]:
+        return ca.reshape(P["edge_n"], 2, V), [P["edge_d"][i] for i in range(V)]
+
+    def capture_values(P: dict, Y: ca.SX) -> list:
+        """The capture condition per edge, ``e_i . Y - (d_i - cp_inset)`` (m)."""
+        E, d = edges(P)
+        return [E[0, i] * Y[0] + E[1, i] * Y[1] - (d[i] - P["cp_inset"]) for i in range(V)]
+
+    def capture_rate(P: dict, i: int, v2: ca.SX) -> ca.SX:
+        E, _ = edges(P)
+        return E[0, i] * v2[0] + E[1, i] * v2[1]
 
     # ------------------------------------------------ the nominal pass (SX)
     xp, des, p, P, q, qd, tau = inputs()
     M = ca.substitute(s["M"], s["q"], q)
     nb = ca.substitute(s["n"], ca.vertcat(s["q"], s["qd"]), ca.vertcat(q, qd))
     qdd = ltdl_solve(M, tau - nb, desc.parent_joint_index())
-    y6, G6, k6, wrench, v0 = wr(q, qd, qdd)
+    y6, G6, k6, wrench, v0, Gw, wd0, com, zs, zs_dot = wr(q, qd, qdd)
+    F = flags(P, y6[4])
+    C = dict(zip(cap.name_out(), cap(com, ca.mtimes(Gw, qd), wrench, wd0, P["cp_lam"], P["cp_alpha"])))
+    C["GY"], C["kY"] = ca.mtimes(C["J_w"], Gw), C["k"]  # Y' = GY u + kY
+    C["clearance"] = _minof(zs + P["fail_horizon"] * zs_dot) if zs.shape[0] else ca.SX(1e9)
+    ycap = capture_values(P, C["Y"])
+    cp_y = _maxof(ycap)
     D = _split(des, [("q", n), ("qd", n), ("qdd", n), ("qddd", n)])
     u_nom = D["qddd"] + P["KA"] * (D["qdd"] - qdd) + P["KD"] * (D["qd"] - qd) + P["KP"] * (D["q"] - q)
+    # law: capture holds the nominal's posture feedback while the capture point is not captured
+    u_nom, _ = held_nominal(u_nom, qd, qdd, P["KD"], P["KA"], cp_y, P["cp_hold"], F["cap_on"], C["motion"])
     v_nom = v0 + ca.mtimes(M, u_nom)  # v(u) = v0 + M u, at u = u_nom
-    F = flags(P, y6[4])
     dtp = _sel(F["predictive"], P["dt"], 0.0)
     y6_nom = ca.mtimes(G6, u_nom) + k6  # the wrench outputs' rates under u_nom
     near = [_could(c.value(y6), c.rate(y6_nom), c.use, dtp)
             for c in wrench_conditions(P, V, F["on"], F["loaded"], F["en"])]
+    # the capture rows are always predictive inside (y + dt y' <= 0) and ask for less outside
+    Y_nom = ca.mtimes(C["GY"], u_nom) + C["kY"]
+    near += [_could(ycap[i], capture_rate(P, i, Y_nom), F["cap_on"], P["dt"]) for i in range(V)]
     a, b = G6[0:2, :].T, -k6[0:2]  # p' = a^T u - b
     sing0 = ca.logic_and(F["on"], ca.logic_not(F["loaded"]))
     prate = ca.mtimes(a.T, u_nom) - b
+    # the failure criterion (zmpguard.runtime.studies.failure): the capture point beyond the admissible
+    # polygon by fail_margin, the ZMP off the real sole (fail_zmp past the admissible polygon), an
+    # unloaded sole, or a body point about to touch the ground (under law: capture the capture point
+    # the law keeps, with its share of the momentum)
+    E, d = edges(P)
+    xi_f = _sel(P["law"] == LAWS["capture"], C["xi_a"], C["xi"])
+    out_f = _maxof([E[0, i] * xi_f[0] + E[1, i] * xi_f[1] - d[i] for i in range(V)])
+    out_p = _maxof([E[0, i] * y6[0] + E[1, i] * y6[1] - d[i] for i in range(V)])
+    fail = _sel(ca.logic_or(ca.logic_or(out_f > P["fail_margin"], out_p > P["fail_zmp"]),
+                            ca.logic_or(ca.logic_not(F["loaded"]), C["clearance"] < 0)), 1, 0)
+    cap_log = ca.vertcat(C["xi"], C["omega0"], cp_y, 0, fail, C["clearance"], xi_f)
     z8 = ca.SX.zeros(len(SPATIAL_KINDS))
-    log_nom = ca.vertcat(y6[0:2], prate, ca.SX.zeros(V), sing0, wrench, qdd, u_nom, u_nom, v_nom, z8, 0, 0)
+    log_nom = ca.vertcat(y6[0:2], prate, ca.SX.zeros(V), sing0, wrench, qdd, u_nom, u_nom, v_nom, z8, 0, 0, cap_log)
     cvals, unpack = _carry([("u_nom", u_nom), ("qdd", qdd), ("M", M), ("v0", v0), ("v_nom", v_nom), ("y6", y6),
-                            ("G6", G6), ("k6", k6), ("wrench", wrench)])
+                            ("G6", G6), ("k6", k6), ("wrench", wrench), ("Y", C["Y"]), ("GY", C["GY"]),
+                            ("kY", C["kY"]), ("cap_log", cap_log)])
     ncarry = cvals.shape[0]
     nominal = _cse_function("spatial_controller_nominal", [xp, des, p], [
         v_nom, u_nom, log_nom, cvals, _sel(_any(near), 1, 0), _sel(F["lim_on"], 1, 0)])
@@ -318,22 +426,45 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     xp, des, p, P, q, qd, tau, cy, C = carried()
     F = flags(P, C["y6"][4])
     bound = switching_rule(P, F["predictive"], P["dt"])
-    sqd = sqd_of(P)
     G6c, k6c, y6c = C["G6"], C["k6"], C["y6"]
-    rows, his = [], []
+    rows, his, acts = [], [], []
     for c in wrench_conditions(P, V, F["on"], F["loaded"], F["en"]):
         g = c.gradient(G6c)
         hb, imp = bound(c.value(y6c), c.rate(k6c), ca.dot(g, C["u_nom"]))
         rows.append(ca.vec(g))
         his.append(_sel(ca.logic_and(c.use, imp), hb, BIG))
+        # switched on: the one-step prediction under u_nom reaches the bound (predictive), or
+        # on or beyond it and not decreasing (paper)
+        yv, yr = c.value(y6c), c.rate(k6c) + ca.dot(g, C["u_nom"])
+        acts.append(ca.logic_and(c.use, _sel(F["predictive"], yv + P["dt"] * yr >= 0,
+                                             ca.logic_and(yv >= 0, yr >= 0))))
+    n_wrench = len(rows)
+    assert n_wrench == V + 7
+    # min-norm (14): the switched-on edges held as equalities, u0 = 0, W = I
+    mn = ca.logic_and(P["law"] == LAWS["min-norm"], _any(acts[:V]))
+    los: list = [_sel(ca.logic_and(mn, acts[i]), his[i], -BIG) for i in range(V)] + [-BIG] * 7
+    # the capture point (law: capture): y = e_i . Y - (d_i - cp_inset) <= 0 per edge, always soft
+    # (CAPTURE_LEVEL). Inside, the predictive y + dt y' <= 0; outside (after a push) the recovery
+    # y' <= -cp_rate y, not -y/dt, which would ask for an impulsive correction.
+    ycap = capture_values(P, C["Y"])
+    E, _d = edges(P)
+    for i in range(V):
+        g = E[0, i] * C["GY"][0, :].T + E[1, i] * C["GY"][1, :].T
+        kap = capture_rate(P, i, C["kY"])
+        hb = -kap - ycap[i] * _sel(ycap[i] <= 0, 1 / P["dt"], P["cp_rate"])
+        rows.append(ca.vec(g))
+        his.append(_sel(F["cap_on"], hb, BIG))
+        los.append(-BIG)
     n_single = len(rows)
-    assert n_single == V + 7
-    los = [-BIG] * n_single
-    data_c, need_c, sing_c = normalised_rows(rows, his, los, C["u_nom"], sqd, P["sing_tol"], ca.logic_and(F["on"], ca.logic_not(F["loaded"])))
+    assert n_single == 2 * V + 7
+    u0 = _sel(mn, 0, C["u_nom"])
+    sqd = _sel(mn, 1, sqd_of(P))
+    data_c, need_c, sing_c = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"],
+                                             ca.logic_and(F["on"], ca.logic_not(F["loaded"])))
     k1 = n_single
     core = _cse_function("spatial_controller_rows", [xp, des, p, cy], [
         ca.densify(data_c[:k1 * n]), ca.densify(data_c[k1 * n:k1 * n + k1]), ca.densify(data_c[k1 * n + k1:]),
-        need_c, sing_c])
+        need_c, sing_c, _sel(mn, 1, 0)])
     pattern_c = [tuple(c for c in range(n) if not data_c[i * n + c].is_zero()) for i in range(k1)]
 
     xp, des, p, P, q, qd, tau, cy, C = carried()
@@ -348,45 +479,50 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         ca.densify(data_l[:k2 * n]), ca.densify(data_l[k2 * n:k2 * n + k2]), ca.densify(data_l[k2 * n + k2:]),
         need_l, sing_l, ca.densify(khi_l), ca.densify(klo_l)])
     pattern_l = [tuple(c for c in range(n) if not data_l[i * n + c].is_zero()) for i in range(k2)]
-    levels = [1] * n_single + [2] * n + [3] * n
+    levels = [1] * n_wrench + [CAPTURE_LEVEL] * V + [2] * n + [3] * n
     assert len(levels) == m
 
-    # the QP and its relaxation phases (the planar controller's, MX, short-circuit), with the
-    # solver whose steps cost in the active sides (qp_chain_used: the same iterates as qp_chain);
-    # its pick skips the rows' structural zeros (the joint box rows are unit vectors, M has the
-    # zeros of the tree) and the lower sides of the rows that have none;
+    # the QP (qp_chain_used: the planar controller's Goldfarb-Idnani iterates to the last bit, at
+    # a cost in the sides actually active) and, if it is infeasible, the strictly lexicographic
+    # relaxation; the pick skips the rows' structural zeros (the joint box rows are unit vectors,
+    # M has the zeros of the tree) and the lower sides of the rows that have none (the edges'
+    # are live for min-norm's equalities)
     pattern = tuple(pattern_c) + tuple(pattern_l)
-    live = tuple(range(m)) + tuple(m + i for i in range(n_single, m))
-    # the joint box and motor rows are all off unless a limit is enabled: the QP's picks skip them then
-    optional = tuple(range(n_single, m))
-    lean = _qp_phases(n, m, levels, partial(qp_chain_used, pattern=pattern, live=live, optional=optional))
-    # with every limit off, the QP over the rows of priority 1 alone: the same iterates (the other
-    # rows are never violated, so never picked), with the full QP's iteration limit
-    lean_1 = _qp_phases(n, n_single, levels[:n_single], partial(
-        qp_chain_used, pattern=tuple(pattern_c), live=tuple(range(n_single)), max_iter=qp_dims(n, m).max_iter))
+    live = tuple(range(m)) + tuple(m + i for i in range(V)) + tuple(m + i for i in range(n_single, m))
+    # the capture rows are off unless law: capture, the joint box and motor rows unless a limit is
+    # enabled: the QP's picks skip them then
+    cap_rows = tuple(range(n_wrench, n_single))
+    lean = _spatial_qp(n, m, tuple(levels), tuple(pattern), live, cap_rows + tuple(range(n_single, m)))
+    # with every limit off, the QP over the rows of priority 1 and the capture rows alone: the same
+    # iterates (the other rows are never violated, so never picked), with the full QP's iteration
+    # limit; its relaxation pads the limit rows (off) and runs the full one's
+    live_1 = tuple(range(n_single)) + tuple(n_single + i for i in range(V))
+    lean_1 = _spatial_qp(n, m, tuple(levels), tuple(pattern_c), live_1, cap_rows, rows=n_single)
 
     # ------------------------------------------------ the applied control and the log (SX): v = v0 + M u
     res_s = ca.SX.sym("res", n + 2 * m + 2)
     p_s = ca.SX.sym("p", npar)
     cy_s = ca.SX.sym("carry", ncarry)
-    sing_s, khi_l_s, klo_l_s = ca.SX.sym("sing"), ca.SX.sym("khi", k2), ca.SX.sym("klo", k2)
+    sing_s, khi_l_s, klo_l_s, mn_s = ca.SX.sym("sing"), ca.SX.sym("khi", k2), ca.SX.sym("klo", k2), ca.SX.sym("mn")
     Ps, Cs = _split(p_s, lay), unpack(cy_s)
     z_s, ins_s = res_s[:n], res_s[n:n + 2 * m]
     steps_s, phase_s = res_s[n + 2 * m], res_s[n + 2 * m + 1]
     khi_s = ca.vertcat(ca.SX.zeros(n_single), khi_l_s)
     klo_s = ca.vertcat(ca.SX.zeros(n_single), klo_l_s)
     failed_all = phase_s > 3.5
-    u = _sel(failed_all, Cs["u_nom"], Cs["u_nom"] + sqd_of(Ps) * z_s)
+    mn_on = mn_s > 0.5
+    u = _sel(failed_all, Cs["u_nom"], _sel(mn_on, 0, Cs["u_nom"]) + _sel(mn_on, 1, sqd_of(Ps)) * z_s)
     ins = _sel(failed_all, ca.SX.zeros(2 * m), ins_s)
     act_hi, act_lo = ins[:m], ins[m:]
 
     def anyof(v: ca.SX) -> ca.SX:
         return _sel(ca.sum1(v) > 0.5, 1, 0)
 
-    box = slice(V + 7, V + 7 + n)
-    mot = slice(V + 7 + n, V + 7 + 2 * n)
+    box = slice(n_single, n_single + n)
+    mot = slice(n_single + n, n_single + 2 * n)
+    edge_act = act_hi[0:V] + act_lo[0:V]  # min-norm's equalities may hold at either side
     act = ca.vertcat(
-        anyof(act_hi[0:V]), act_hi[V], anyof(act_hi[V + 1:V + 5]), anyof(act_hi[V + 5:V + 7]),
+        anyof(edge_act), act_hi[V], anyof(act_hi[V + 1:V + 5]), anyof(act_hi[V + 5:V + 7]),
         anyof(ca.vertcat(act_hi[box] * (1 - khi_s[box]), act_lo[box] * (1 - klo_s[box]))),
         anyof(ca.vertcat(act_hi[box] * khi_s[box], act_lo[box] * klo_s[box])),
         anyof(ca.vertcat(act_hi[mot] * (1 - khi_s[mot]), act_lo[mot] * (1 - klo_s[mot]))),
@@ -396,10 +532,12 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     v = Cs["v0"] + ca.mtimes(Cs["M"], u)
     a_s, b_s = Cs["G6"][0:2, :].T, -Cs["k6"][0:2]
     prate = ca.mtimes(a_s.T, u) - b_s
-    log = ca.vertcat(Cs["y6"][0:2], prate, act_hi[0:V], sing_s, Cs["wrench"], Cs["qdd"], u, Cs["u_nom"], v, act,
-                     phase_s, steps_s)
+    cl = Cs["cap_log"]
+    cap_log = ca.vertcat(cl[:4], anyof(act_hi[V + 7:n_single]), cl[5:])
+    log = ca.vertcat(Cs["y6"][0:2], prate, _sel(edge_act > 0.5, 1, 0), sing_s, Cs["wrench"], Cs["qdd"], u,
+                     Cs["u_nom"], v, act, phase_s, steps_s, cap_log)
     assert log.shape[0] == layout_size(llay)
-    post = _cse_function("spatial_controller_apply", [res_s, p_s, cy_s, sing_s, khi_l_s, klo_l_s], [v, u, log])
+    post = _cse_function("spatial_controller_apply", [res_s, p_s, cy_s, sing_s, khi_l_s, klo_l_s, mn_s], [v, u, log])
 
     # ------------------------------------------------ the step (MX)
     def mx_in() -> tuple[ca.MX, ca.MX, ca.MX, ca.MX]:
@@ -407,20 +545,18 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
 
     # every row and the full QP (a limit enabled)
     xp_m, des_m, p_m, cy_m = mx_in()
-    Gc, hic, loc, needc, singc = core(xp_m, des_m, p_m, cy_m)
+    Gc, hic, loc, needc, singc, mnc = core(xp_m, des_m, p_m, cy_m)
     Gl, hil, lol, needl, singl, khi_m, klo_m = lim_rows(xp_m, des_m, p_m, cy_m)
     res_m = lean(ca.logic_or(needc, needl), ca.vertcat(Gc, Gl, hic, hil, loc, lol))
     with_limits = ca.Function("spatial_controller_limits", [xp_m, des_m, p_m, cy_m],
-                              list(post(res_m, p_m, cy_m, ca.logic_or(singc, singl), khi_m, klo_m)))
-    # the rows of priority 1 and their QP (no limit enabled: the others are all off)
+                              list(post(res_m, p_m, cy_m, ca.logic_or(singc, singl), khi_m, klo_m, mnc)))
+    # the rows of priority 1 and the capture rows, and their QP (no limit enabled: the others are all off)
     xp_m, des_m, p_m, cy_m = mx_in()
-    Gc, hic, loc, needc, singc = core(xp_m, des_m, p_m, cy_m)
-    r1 = lean_1(needc, ca.vertcat(Gc, hic, loc))
-    z2 = ca.DM.zeros(k2)
-    res_m = ca.vertcat(r1[:n + n_single], z2, r1[n + n_single:n + 2 * n_single], z2, r1[n + 2 * n_single:])
+    Gc, hic, loc, needc, singc, mnc = core(xp_m, des_m, p_m, cy_m)
+    res_m = lean_1(needc, ca.vertcat(Gc, hic, loc))
     z2 = ca.MX(ca.DM.zeros(k2))
     no_limits = ca.Function("spatial_controller_no_limits", [xp_m, des_m, p_m, cy_m],
-                            list(post(res_m, p_m, cy_m, singc, z2, z2)))
+                            list(post(res_m, p_m, cy_m, singc, z2, z2, mnc)))
     xp_m, des_m, p_m, cy_m = mx_in()
     lim_m = ca.MX.sym("lim_on")
     full = ca.Function("spatial_controller_full", [xp_m, des_m, p_m, cy_m, lim_m], list(
@@ -503,4 +639,5 @@ def spatial_control_functions(model: SpatialModel) -> dict[str, ca.Function]:
     xn = _rk4(plant["plant_rhs"], xp, v, _split(p, lay)["dt"], k1)
     cl = ca.Function("closed_loop", [xp, des, p], [xn, log], ["xp", "des", "p"], ["xp_next", "log"])
     plant = {k: f for k, f in plant.items() if k != "plant_rhs_at"}
-    return {"controller": ctrl, "closed_loop": cl, "impulse": _impulse_function(model), **plant}
+    return {"controller": ctrl, "closed_loop": cl, "impulse": _impulse_function(model), **plant,
+            **spatial_capture_functions(model)}

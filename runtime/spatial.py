@@ -20,7 +20,13 @@ Log per step (:func:`spatial_log_layout`): ``zmp`` (x, y; m), ``zmp_rate``
 ``singular``, ``wrench`` (f_x, f_y, f_z, n_x, n_y, n_z about the sole origin; N,
 N m), ``qdd``, ``u``, ``u_nom``, ``v``, ``act`` 0/1 per kind of
 :data:`SPATIAL_KINDS`, ``infeasible`` (relaxations used, 4: none sufficed),
-``qp_steps``.
+``qp_steps``; then the capture point and the failure criterion (as the planar log's):
+``xi`` (x, y; m) the capture point of the whole-body CoM, ``omega0`` (1/s), ``cp_y`` the largest
+of the capture condition's invariance functions over the edges (m; > 0: violated), ``cp_act`` 0/1 a
+capture row active in the QP (``law: capture``), ``fail`` 0/1 the failure criterion,
+``clearance`` the least predicted height of a body point (m), ``xi_f`` (x, y; m) the capture point
+the criterion watches (under ``law: capture`` the law's kept ``xi_a``, with its share of the
+centroidal angular momentum).
 """
 
 from __future__ import annotations
@@ -49,7 +55,8 @@ def spatial_log_layout(n: int, n_vertices: int) -> list[tuple[str, int]]:
     """The spatial controller's per-step log (see the module doc)."""
     return [("zmp", 2), ("zmp_rate", 2), ("edges", n_vertices), ("singular", 1), ("wrench", 6),
             ("qdd", n), ("u", n), ("u_nom", n), ("v", n), ("act", len(SPATIAL_KINDS)), ("infeasible", 1),
-            ("qp_steps", 1)]
+            ("qp_steps", 1), ("xi", 2), ("omega0", 1), ("cp_y", 1), ("cp_act", 1), ("fail", 1), ("clearance", 1),
+            ("xi_f", 2)]
 
 
 def polygon_edges(vertices: Sequence[Sequence[float]], margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -79,11 +86,6 @@ def pack_spatial_params(params: "ControllerParams", vertices: Sequence[Sequence[
                              "margin")
     if not np.isfinite(mu_yaw) or mu_yaw <= 0:
         raise ParameterError(f"must be > 0 m, found {mu_yaw}", "mu_yaw")
-    # the spatial controller has no min-norm equality form and no capture-point row: refuse
-    # them rather than run another law under their name
-    if params.law in ("min-norm", "capture"):
-        raise ParameterError(f"law {params.law} is not built for spatial (3-D) robots; use nearest, weighted or off",
-                             "law")
     vals = dict(params.values())
     vals.update({"edge_n": E.ravel(), "edge_d": d, "mu_yaw": np.array([float(mu_yaw)])})
     lay = spatial_param_layout(params.n, len(V)) if layout is None else [(str(a), int(b)) for a, b in layout]

@@ -133,8 +133,12 @@ class SoleHeldReference:
         w0 = self.T_ws.act(pin.Force(f[:3], f[3:]))
         M = pin.crba(m, d, qp)
         M = np.triu(M) + np.triu(M, 1).T
+        # the centroidal momentum (Pinocchio's own algorithm): about the CoM, world axes
+        hg = pin.computeCentroidalMomentum(m, d, qp, v)
+        com = np.asarray(d.com[0]) - self.T_ws.translation  # in the sole frame (the world's axes)
         return {"M": N.T @ M @ N, "tau": tau[self.iv] - Jk.T @ f,
-                "wrench": np.concatenate([w0.linear, w0.angular])}
+                "wrench": np.concatenate([w0.linear, w0.angular]), "com": com,
+                "momentum": np.asarray(hg.linear).copy(), "angular_momentum": np.asarray(hg.angular).copy()}
 
 
 def random_states(n_dof: int, n_states: int, seed: int) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:

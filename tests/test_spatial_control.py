@@ -253,12 +253,12 @@ def test_paper_switching_keeps_the_zmp_inside_with_its_sampled_overshoot(mini_bu
     assert -0.005 < s["zmp_max_outside_support"] < -0.003  # past the 5 mm margin, inside the sole
 
 
-def test_laws_the_spatial_controller_does_not_build_are_refused(mini_build):
-    """min-norm and capture have no spatial form: one ParameterError naming the law, never another
-    law run under their name."""
-    from zmpguard.runtime.errors import ParameterError
+def test_every_law_runs_on_a_spatial_build(mini_build):
+    """Every law of the planar controller has its 3-D form (min-norm and capture included): a
+    short unpushed run holds the posture under each."""
+    from zmpguard.runtime.params import LAWS
     from zmpguard.runtime.simulate_spatial import simulate_spatial
 
-    for law in ("min-norm", "capture"):
-        with pytest.raises(ParameterError, match=f"law {law} is not built for spatial"):
-            simulate_spatial(mini_build, np.zeros(4), 0.01, (), law=law)
+    for law in LAWS:
+        s = simulate_spatial(mini_build, np.zeros(4), 0.2, (), law=law).summary
+        assert s["recovered"] and s["law"] == law and s["predicted_failure_at"] is None, s

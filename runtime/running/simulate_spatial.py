@@ -11,8 +11,14 @@ Verdicts are judged against the real support, not the controller's margin:
 * **tipped**: the ZMP left the support polygon by more than :data:`ZMP_TOL`
   (the sole would rotate about that edge), or the sole unloaded (``f_z <= 0``);
   ``tip_edge`` names the edge first crossed;
-* **recovered**: not tipped, and the final posture error ``max |q - q_d|`` is
-  below :data:`RECOVERY_TOL` rad;
+* **below the ground**: a body point off the sole (the named points but the sole's,
+  the joint origins but the first joint's) more than :data:`GROUND_TOL` below the
+  ground at a sampled row (100 Hz, as the planar summary): the welded-sole model has
+  no other contact, so the run is not physical from there;
+* **recovered**: not tipped, nothing below the ground, and the final posture error
+  ``max |q - q_d|`` is below :data:`RECOVERY_TOL` rad;
+* ``predicted_failure_at``: the first time the controller's failure criterion
+  (the log's ``fail``, :mod:`zmpguard.runtime.studies.failure`) rose, or None;
 * the friction the sole needs, ``max |f_t| / f_z``, and the yaw moment per
   newton ``max |n_z'| / f_z`` are reported (not verdicts: the plant has no slip).
 """
@@ -31,7 +37,7 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
-from zmpguard.runtime.running.simulate import RECOVERY_TOL, ZMP_TOL, read_run_file
+from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL, ZMP_TOL, read_run_file
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush
 from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges
 
@@ -98,6 +104,13 @@ class SpatialResult:
     segments: list[list[int]]
     wall_s: float
     summary: dict[str, Any] = field(default_factory=dict)
+    #: per step: the capture point (N, 2; m), the one the failure criterion watches (N, 2),
+    #: the criterion's flag (N,) and whether a capture row was active (N,); empty when a saved
+    #: run predates them
+    xi: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    xi_f: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    fail: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cp_active: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def admissible(self) -> np.ndarray:
@@ -112,7 +125,8 @@ class SpatialResult:
         out.mkdir(parents=True, exist_ok=True)
         stem = stem or f"{self.robot}_{self.law}"
         arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "zmp", "wrench", "u", "v", "active",
-                                                  "edges_active", "infeasible", "support_polygon", "q_ref")}
+                                                  "edges_active", "infeasible", "support_polygon", "q_ref",
+                                                  "xi", "xi_f", "fail", "cp_active")}
         # the drawing: the sampled rows of points, their names and the stick-figure segments
         idx = np.flatnonzero(np.isfinite(self.points[:, 0, 0])) if self.points.size else np.zeros(0, int)
         arrays.update({"points_idx": idx, "points_at": self.points[idx], "point_names": np.array(self.point_names),
@@ -245,13 +259,35 @@ def simulate_spatial(
         zmp=L["zmp"].T.copy(), wrench=L["wrench"].T.copy(), u=L["u"].T.copy(), v=L["v"].T.copy(),
         active=L["act"].T.copy(), edges_active=L["edges"].T.copy(), infeasible=L["infeasible"][0].copy(),
         support_polygon=V, margin=float(margin), q_ref=qr, pushes=list(pushes), law=str(params.law), points=pts,
-        point_names=list(build.point_names), segments=[list(s) for s in build.segments], wall_s=wall)
-    res.summary = summarize_spatial(res, diverged=n_ok < int(round(duration / dt)))
+        point_names=list(build.point_names), segments=[list(s) for s in build.segments], wall_s=wall,
+        **_capture_arrays(L))
+    res.summary = summarize_spatial(res, diverged=n_ok < int(round(duration / dt)),
+                                    body=body_columns(build.description, build.point_names))
     return res
 
 
-def summarize_spatial(res: SpatialResult, diverged: bool = False) -> dict[str, Any]:
-    """The verdicts of a 3-D run (see the module doc) and its extremes."""
+def _capture_arrays(L: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The capture point and the failure criterion's entries of a split log (none in a build
+    generated before them)."""
+    if "xi" not in L:
+        return {}
+    return {"xi": L["xi"].T.copy(), "xi_f": L["xi_f"].T.copy(), "fail": L["fail"][0].copy(),
+            "cp_active": L["cp_act"][0].copy()}
+
+
+def body_columns(description: Any, point_names: Sequence[str]) -> list[int]:
+    """The columns of ``points(q)`` that must stay above the ground: every named point but the
+    sole's own, every joint origin but the first joint's (fixed on the sole)."""
+    root = set((description or {}).get("links", [{}])[0].get("points") or {}) if description else set()
+    first = None
+    if description and len(description.get("links", [])) > 1:
+        first = f"joint:{description['links'][1]['joint']['name']}"
+    return [k for k, nm in enumerate(point_names) if nm not in root and nm != first]
+
+
+def summarize_spatial(res: SpatialResult, diverged: bool = False, body: Sequence[int] | None = None) -> dict[str, Any]:
+    """The verdicts of a 3-D run (see the module doc) and its extremes; ``body``: the columns of
+    ``res.points`` that must stay above the ground (default: none checked)."""
     E, d = polygon_edges(res.support_polygon)
     fz = res.wrench[:, 2]
     loaded = fz > 0
@@ -266,6 +302,15 @@ def summarize_spatial(res: SpatialResult, diverged: bool = False) -> dict[str, A
     tip_edge = names[int(np.argmax(out[tip[0]]))] if len(tip) and np.isfinite(out[tip[0]]).all() else (
         "unloaded" if len(tip) else None)
     err = float(np.abs(res.q[-1] - res.q_ref).max()) if len(res.q) else float("nan")
+    # body points below the ground at the sampled rows
+    rows = np.flatnonzero(np.isfinite(res.points[:, 2, 0])) if res.points.size else np.zeros(0, int)
+    min_z, below_at = None, None
+    if body and len(rows):
+        zs = res.points[np.ix_(rows, [2], list(body))][:, 0, :]
+        min_z = float(zs.min())
+        below = np.flatnonzero((zs < -GROUND_TOL).any(axis=1))
+        below_at = float(res.t[rows[below[0]]]) if len(below) else None
+    fails = np.flatnonzero(res.fail > 0.5) if len(res.fail) else np.zeros(0, int)
     ft = np.hypot(res.wrench[:, 0], res.wrench[:, 1])
     pz = res.zmp
     nz = res.wrench[:, 5] - pz[:, 0] * res.wrench[:, 1] + pz[:, 1] * res.wrench[:, 0]
@@ -275,7 +320,9 @@ def summarize_spatial(res: SpatialResult, diverged: bool = False) -> dict[str, A
     return {
         "robot": res.robot, "law": res.law, "n_steps": int(len(res.zmp)), "wall_s": res.wall_s,
         "tipped": tipped, "tip_at": tip_at, "tip_edge": tip_edge, "diverged": bool(diverged),
-        "recovered": (not tipped) and err < RECOVERY_TOL, "final_posture_error": err,
+        "recovered": (not tipped) and below_at is None and err < RECOVERY_TOL, "final_posture_error": err,
+        "min_body_z": min_z, "below_ground_at": below_at,
+        "predicted_failure_at": float(res.t[fails[0]]) if len(fails) else None,
         "zmp_max_outside_support": float(np.nanmax(np.where(np.isfinite(worst), worst, np.nan)))
         if len(worst) and np.isfinite(worst).any() else None,
         "zmp_min_clearance": float(-np.nanmax(worst[np.isfinite(worst)])) if np.isfinite(worst).any() else None,
@@ -324,10 +371,11 @@ def load_spatial_result(path: "str | Path") -> SpatialResult:
               for p in summary.get("pushes", [])]
     n = d["q"].shape[1]
     joints = [str(x) for x in d["joint_names"]] if "joint_names" in d else [f"q{i}" for i in range(n)]
+    extra = {k: d[k] for k in ("xi", "xi_f", "fail", "cp_active") if k in d}
     return SpatialResult(
         robot=str(summary.get("robot", path.stem)), joint_names=joints, t=d["t"], q=d["q"], qd=d["qd"],
         tau=d["tau"], zmp=d["zmp"], wrench=d["wrench"], u=d["u"], v=d["v"], active=d["active"],
         edges_active=d["edges_active"], infeasible=d["infeasible"], support_polygon=d["support_polygon"],
         margin=float(summary.get("margin", 0.0)), q_ref=d["q_ref"], pushes=pushes, law=str(summary.get("law", "")),
         points=pts, point_names=names, segments=[list(map(int, s)) for s in d.get("segments", np.zeros((0, 2)))],
-        wall_s=float(summary.get("wall_s", 0.0)), summary=summary)
+        wall_s=float(summary.get("wall_s", 0.0)), summary=summary, **extra)

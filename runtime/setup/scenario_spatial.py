@@ -13,8 +13,11 @@ YAML layout (``model: spatial`` tells it from a planar scenario; the schema is
     posture: {leg_left_4_joint: 0.5, ...}   # rad, held from rest; joints left out are 0
     gains: {omega: 7.0}             # rad/s: a triple pole at -omega
     controller:
-      law: nearest                  # off | nearest | weighted (min-norm, capture: planar only)
+      law: nearest                  # off | min-norm | nearest | weighted | capture
       weights: {torso_1_joint: 2.0} # weighted: per joint, others 1
+      capture:                      # law capture and the failure criterion (as in planar scenarios)
+        inset: 0.02                 # m, lam / rate 1/s, alpha, hold m, fail_margin m, fail_horizon s
+        weights: {arm_left_4_joint: 2.0}   # law capture's W (others 1; default: weights)
       switching: predictive         # predictive | paper
       gamma: 0.0                    # 1/s, recovery gain of the paper's rule
     constraints:
@@ -44,20 +47,20 @@ from zmpguard.runtime import inputs
 from zmpguard.runtime.bundled import bundled_names, bundled_text
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.inputs import excerpt
-from zmpguard.runtime.params import SWITCHING, ControllerParams, triple_pole_gains
-from zmpguard.runtime.setup.scenario import MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
+from zmpguard.runtime.params import NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
+from zmpguard.runtime.setup.scenario import CAPTURE_KEYS, MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
 
 __all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "is_spatial_scenario",
            "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
 
-#: the laws the spatial controller builds (min-norm has no polygon form; capture is planar)
-SPATIAL_LAWS: tuple[str, ...] = ("off", "nearest", "weighted")
+#: the laws the spatial controller builds
+SPATIAL_LAWS: tuple[str, ...] = ("off", "min-norm", "nearest", "weighted", "capture")
 #: the optional conditions of a 3-D scenario (``friction`` also switches the yaw moment)
 SPATIAL_CONDITIONS: tuple[str, ...] = ("contact", "friction", "position", "velocity", "torque", "input")
 
 _TOP = {"name", "model", "robot", "description", "duration", "dt", "posture", "gains", "controller", "constraints",
         "pushes"}
-_CTRL = {"law", "weights", "switching", "gamma"}
+_CTRL = {"law", "weights", "switching", "gamma", "capture"}
 _CONS = {"margin", "enabled", "f_min", "mu", "mu_yaw"}
 _PUSH = {"t", "point", "impulse"}
 _MAX_ANGLE = 100.0  # rad
@@ -97,6 +100,12 @@ class SpatialScenario:
     mu_yaw: float = 0.05
     description: str = ""
     source: str = "scenario"
+    #: ``controller.capture``: the capture condition of ``law: capture`` and the failure criterion
+    #: (keys of :data:`~zmpguard.runtime.setup.scenario.CAPTURE_KEYS`, SI units)
+    capture: Mapping[str, float] = field(default_factory=dict)
+    #: ``controller.capture.weights``: W under ``law: capture`` (joint -> weight, 1 where not named;
+    #: empty: the law uses ``weights``)
+    capture_weights: Mapping[str, float] = field(default_factory=dict)
 
     def q_ref(self, joint_names: Sequence[str]) -> np.ndarray:
         """The posture as q in ``joint_names`` order (rad; the others 0)."""
@@ -111,22 +120,54 @@ class SpatialScenario:
 
         return dataclasses.replace(self, law=_choice(law, SPATIAL_LAWS, "controller.law", "law"))
 
-    def controller_params(self, joint_names: Sequence[str]) -> ControllerParams:
-        """The controller settings (gains, law, weights, switching, conditions) for a
-        robot with these joints; ``y_l``, ``y_u`` are unused (the polygon bounds the ZMP)."""
+    def controller_params(self, joint_names: Sequence[str],
+                          description: Mapping[str, Any] | None = None) -> ControllerParams:
+        """The controller settings (gains, law, weights, switching, conditions, the capture
+        block) for a robot with these joints; ``y_l``, ``y_u`` are unused (the polygon bounds
+        the ZMP). ``description`` (a build's description dict) supplies the joint position,
+        speed and torque limits that ``constraints.enabled`` switches on (``position``,
+        ``velocity``, ``torque``, ``input``); without it those limits are not packed.
+        The failure criterion's ZMP part is the real sole (``margin`` + 0.1 mm past the
+        admissible polygon)."""
         n = len(joint_names)
         KP, KD, KA = triple_pole_gains(self.omega, n)
-        w = np.array([float(self.weights.get(j, 1.0)) for j in joint_names])
+        wts = self.capture_weights if self.law == "capture" and self.capture_weights else self.weights
+        w = np.array([float(wts.get(j, 1.0)) for j in joint_names])
         return ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=self.dt, w=w, law=self.law,
                                 switching=self.switching, gamma=self.gamma, enabled=tuple(self.enabled),
-                                f_min=self.f_min, mu=self.mu)
+                                f_min=self.f_min, mu=self.mu, fail_zmp=self.margin + 1e-4,
+                                **{CAPTURE_KEYS[k]: v for k, v in self.capture.items()},
+                                **self._limits(joint_names, description))
 
-    def run_kwargs(self, joint_names: Sequence[str]) -> dict[str, Any]:
+    def _limits(self, joint_names: Sequence[str], description: Mapping[str, Any] | None) -> dict[str, np.ndarray]:
+        """The description's joint limits the scenario enables, in ``joint_names`` order."""
+        wanted = {"position", "velocity", "torque", "input"} & set(self.enabled)
+        if not wanted:
+            return {}
+        if description is None:
+            raise ScenarioError(f"the scenario enables {', '.join(sorted(wanted))} limits of the robot description: "
+                                "pass it (controller_params(names, build.description))", "constraints.enabled")
+        joints = {lk["joint"]["name"]: lk["joint"] for lk in description["links"][1:]}
+        out: dict[str, np.ndarray] = {}
+        out["q_lo"] = np.array([float(joints[j]["limits"][0]) for j in joint_names])
+        out["q_hi"] = np.array([float(joints[j]["limits"][1]) for j in joint_names])
+        for key, name, cond in (("velocity_limit", "qd_max", "velocity"), ("effort_limit", "tau_max", "torque"),
+                                ("input_limit", "v_max", "input")):
+            vals = [joints[j].get(key) for j in joint_names]
+            if any(v is not None for v in vals):
+                out[name] = np.array([float(v) if v is not None else NO_LIMIT for v in vals])
+            elif cond in wanted:
+                raise ScenarioError(f"the robot description gives no joint a {key}; add {key} to its joints or "
+                                    f"drop {cond} from the enabled conditions", "constraints.enabled")
+        return out
+
+    def run_kwargs(self, joint_names: Sequence[str], description: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """Keyword arguments of :func:`~zmpguard.runtime.simulate_spatial.simulate_spatial` and
-        :func:`~zmpguard.runtime.validate_spatial.validate_spatial` after ``(build, q_ref, duration, pushes)``."""
+        :func:`~zmpguard.runtime.validate_spatial.validate_spatial` after ``(build, q_ref, duration, pushes)``
+        (``description``: a build's, for the limits the scenario enables)."""
         return {"law": self.law, "dt": self.dt, "omega": self.omega, "margin": self.margin,
                 "enabled": tuple(self.enabled), "f_min": self.f_min, "mu": self.mu, "mu_yaw": self.mu_yaw,
-                "switching": self.switching, "params": self.controller_params(joint_names)}
+                "switching": self.switching, "params": self.controller_params(joint_names, description)}
 
     def to_dict(self) -> dict[str, Any]:
         """The YAML layout (loads back to an equal scenario)."""
@@ -134,7 +175,11 @@ class SpatialScenario:
                 "duration": self.duration, "dt": self.dt, "posture": dict(self.posture),
                 "gains": {"omega": self.omega},
                 "controller": {"law": self.law, "weights": dict(self.weights), "switching": self.switching,
-                               "gamma": self.gamma},
+                               "gamma": self.gamma,
+                               **({"capture": {**dict(self.capture),
+                                               **({"weights": dict(self.capture_weights)}
+                                                  if self.capture_weights else {})}}
+                                  if self.capture or self.capture_weights else {})},
                 "constraints": {"margin": self.margin, "enabled": list(self.enabled), "f_min": self.f_min,
                                 "mu": self.mu, "mu_yaw": self.mu_yaw},
                 "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse)} for p in self.pushes]}
@@ -178,8 +223,7 @@ def _text(v: Any, where: str, limit: int = 10_000) -> str:
 
 def _choice(v: Any, choices: Sequence[str], where: str, what: str) -> str:
     if not isinstance(v, str) or v not in choices:
-        extra = " (min-norm and capture are built for planar robots only)" if v in ("min-norm", "capture") else ""
-        raise ScenarioError(f"unknown {what} {excerpt(v)}{extra}; choose one of {', '.join(choices)}", where)
+        raise ScenarioError(f"unknown {what} {excerpt(v)}; choose one of {', '.join(choices)}", where)
     return v
 
 
@@ -258,6 +302,14 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
                             unit="")
     switching = _choice(c.get("switching", "predictive"), tuple(SWITCHING), "controller.switching", "switching")
     gamma = _num(c.get("gamma", 0.0), "controller.gamma", lo=0.0, hi=MAX_GAIN, unit="1/s")
+    cap_raw = dict(_mapping(c.get("capture"), "controller.capture", set(CAPTURE_KEYS) | {"weights"}))
+    capture_weights = _joint_values(cap_raw.pop("weights", None), "controller.capture.weights", joints, lo=0.0,
+                                    hi=MAX_GAIN, positive=True, unit="")
+    capture = {}
+    for ck, cv in cap_raw.items():
+        unit = {"lam": "1/s", "rate": "1/s", "fail_horizon": "s", "alpha": ""}.get(ck, "m")
+        capture[ck] = _num(cv, f"controller.capture.{ck}", positive=ck == "lam",
+                           lo=0.0 if ck in ("rate", "fail_horizon", "hold") else -MAX_GAIN, hi=MAX_GAIN, unit=unit)
     k = _mapping(data.get("constraints"), "constraints", _CONS)
     margin = _num(k.get("margin", 0.005), "constraints.margin", lo=0.0, hi=_MAX_LENGTH, unit="m")
     en_raw = k.get("enabled", ["contact", "friction"])
@@ -295,7 +347,8 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
     return SpatialScenario(name=name, robot=rname, posture=posture, duration=duration, dt=dt,
                            pushes=tuple(sorted(pushes, key=lambda p: p.t)), law=law, weights=weights,
                            switching=switching, gamma=gamma, omega=omega, margin=margin, enabled=tuple(enabled),
-                           f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where)
+                           f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where, capture=capture,
+                           capture_weights=capture_weights)
 
 
 def _robot_facts(robot: Any) -> tuple[list[str] | None, dict[str, tuple[float, float]] | None, list[str] | None]:

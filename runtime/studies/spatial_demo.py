@@ -95,7 +95,7 @@ def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: An
     sc = as_spatial_scenario(name, build)
     if law is not None:
         sc = sc.with_law(law)
-    args = {**sc.run_kwargs(build.joint_names), **kw}
+    args = {**sc.run_kwargs(build.joint_names, build.description), **kw}
     if set(kw) - {"params"}:
         args.pop("params")  # an explicit setting rebuilds the controller settings from the keywords
     res = simulate_spatial(build, sc.q_ref(build.joint_names), sc.duration, list(sc.pushes), **args)
@@ -141,7 +141,7 @@ def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **k
     sc = as_spatial_scenario(name, build)
     if law is not None:
         sc = sc.with_law(law)
-    args = {**sc.run_kwargs(build.joint_names), **kw}
+    args = {**sc.run_kwargs(build.joint_names, build.description), **kw}
     if set(kw) - {"params", "contact"}:
         args.pop("params")
     return validate_spatial(build, sc.q_ref(build.joint_names), sc.duration, list(sc.pushes), **args)

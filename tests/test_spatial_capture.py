@@ -1,0 +1,229 @@
+"""The capture law, the failure criterion, min-norm and the lexicographic relaxation in 3-D
+(issue 27).
+
+Every derived quantity against something independent: the capture point and the centroidal
+angular momentum against Pinocchio's ``computeCentroidalMomentum`` on the full Talos URDF; the
+capture condition's rates, which the controller forms by the chain rule through the ground wrench
+and the momentum, against CasADi AD of the capture point written directly from the kinematics;
+min-norm's jerk against its closed form; the lexicographic relaxation's level 1 held on a real
+conflict; and the law and the criterion in closed loop on the small 3-D robot (mini3d)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from helpers import TALOS, SoleHeldReference, random_states
+from helpers import robots_dir as _robots_dir
+from test_spatial_control import MINI3D
+from zmpguard.codegen import build_model
+from zmpguard.codegen.spatial_description import parse_spatial
+from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
+from zmpguard.runtime.spatial import pack_spatial_params, polygon_edges, spatial_log_layout
+
+FOOT = [(-0.1, -0.065), (0.11, -0.065), (0.11, 0.065), (-0.1, 0.065)]
+#: talos3d's locked joints (its bundled description)
+TALOS_LOCK = {"head_1_joint": 0.0, "head_2_joint": 0.0, "gripper_left_joint": 0.0, "gripper_right_joint": 0.0,
+              "arm_left_5_joint": 0.0, "arm_left_6_joint": 0.0, "arm_left_7_joint": 0.0,
+              "arm_right_5_joint": 0.0, "arm_right_6_joint": 0.0, "arm_right_7_joint": 0.0}
+
+
+@pytest.fixture(scope="module")
+def mini():
+    from zmpguard.codegen.control_spatial import spatial_controller_function
+
+    model = build_model(parse_spatial(MINI3D))
+    return model, spatial_controller_function(model)
+
+
+def _params(n: int, law: str, **kw) -> ControllerParams:
+    KP, KD, KA = triple_pole_gains(7.0, n)
+    return ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=1e-3, law=law, **kw)
+
+
+def test_capture_point_and_centroidal_momentum_match_pinocchio():
+    """Talos (example-robot-data), 22 joints, the sole held still: the CoM, the linear momentum
+    and the angular momentum about the CoM of the build's capture function against Pinocchio's
+    centroidal momentum, and the capture point c_xy + c'_xy / sqrt(g / c_z) from them."""
+    from zmpguard.codegen.capture import spatial_capture_functions
+    from zmpguard.codegen.urdf_spatial import import_urdf_spatial
+
+    path = _robots_dir() / TALOS
+    res = import_urdf_spatial(path, "left_sole_link", support=FOOT, lock=TALOS_LOCK)
+    desc = res.description
+    model = build_model(desc)
+    cap = spatial_capture_functions(model)["capture_point"]
+    ref = SoleHeldReference(path.read_text(), res.provenance["stance_link"], res.provenance["ground_z"],
+                            desc.joint_names, res.locked)
+    m, g = desc.total_mass, desc.gravity
+    worst = 0.0
+    for q, qd, qdd in random_states(desc.n_dof, 5, 3):
+        r = ref.evaluate(q, qd, qdd)
+        c = np.asarray(model.com(q)).ravel()
+        assert np.allclose(c, r["com"], atol=1e-12)
+        xi, om, L = (np.asarray(x).ravel() for x in cap(q, qd))
+        assert np.abs(L).max() > 1.0  # a real test: the limbs carry momentum
+        err_L = np.abs(L - r["angular_momentum"]).max() / (1 + np.abs(r["angular_momentum"]).max())
+        om_ref = np.sqrt(g / r["com"][2])
+        xi_ref = r["com"][:2] + r["momentum"][:2] / (m * om_ref)
+        worst = max(worst, err_L, float(np.abs(xi - xi_ref).max()), abs(float(om[0]) - om_ref))
+    assert worst < 1e-10, worst
+
+
+def _direct_capture(model, lam: float, alpha: float):
+    """``Y = xi_a + xi_a'/lam`` and its rate ``Y' = G u + k``, written from the kinematics and
+    differentiated by CasADi AD directly (no wrench, no momentum matrix): the reference."""
+    from zmpguard.codegen.spatial import _forward
+
+    desc = model.description
+    s = model.sym
+    q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
+    n = model.n
+    kin = _forward(desc, q, qd, ca.SX.zeros(n))
+    m = desc.total_mass
+    c = sum((lk.mass * kin.com[i] for i, lk in enumerate(desc.links)), ca.SX.zeros(3)) / m
+    cd = ca.jtimes(c, q, qd)
+    L = ca.SX.zeros(3)
+    for i, lk in enumerate(desc.links):
+        ci = kin.com[i]
+        L += ca.mtimes(kin.inertia[i], kin.omega[i]) + lk.mass * ca.cross(ci - c, ca.jtimes(ci, q, qd))
+    om = ca.sqrt(desc.gravity / c[2])
+    xi_a = c[:2] + cd[:2] / om + alpha * ca.vertcat(L[1], -L[0]) / (m * c[2] * om)
+    x, xdot = ca.vertcat(q, qd, qdd), ca.vertcat(qd, qdd, u)
+    Y = xi_a + ca.jtimes(xi_a, ca.vertcat(q, qd), ca.vertcat(qd, qdd)) / lam
+    Yd = ca.jtimes(Y, x, xdot)
+    G = ca.jacobian(Yd, u)
+    k = ca.substitute(Yd - ca.mtimes(G, u), u, ca.SX.zeros(n))
+    return ca.Function("direct", [q, qd, qdd], [Y, G, k, L])
+
+
+def test_capture_rates_through_the_wrench_equal_direct_ad(mini):
+    """The controller's capture condition (the momentum from the wrench's q''-gradient, its rates
+    from the wrench by Newton-Euler, AD through them) against AD of the capture point written
+    directly from the link kinematics: Y, G and k to rounding, on random states."""
+    from zmpguard.codegen.capture import spatial_capture_of_momentum
+    from zmpguard.codegen.control_spatial import _wrench_rates
+
+    model, _ = mini
+    desc = model.description
+    lam, alpha = 20.0, 0.7
+    ref = _direct_capture(model, lam, alpha)
+    wr = _wrench_rates(model)
+    cap = spatial_capture_of_momentum(desc.total_mass, desc.gravity)
+    rng = np.random.default_rng(5)
+    n = model.n
+    for _ in range(20):
+        q, qd, qdd = rng.uniform(-0.3, 0.3, n), rng.uniform(-2, 2, n), rng.uniform(-20, 20, n)
+        o = dict(zip(wr.name_out(), wr(q, qd, qdd)))
+        C = dict(zip(cap.name_out(), cap(o["com"], ca.mtimes(o["Gw"], qd), o["w"], o["w_dot0"], lam, alpha)))
+        Y, G, k, L = (np.asarray(x) for x in ref(q, qd, qdd))
+        GY = np.asarray(C["J_w"]) @ np.asarray(o["Gw"])
+        assert np.allclose(np.asarray(C["Y"]).ravel(), Y.ravel(), atol=1e-12, rtol=1e-12)
+        assert np.allclose(GY, G, atol=1e-11, rtol=1e-12)
+        assert np.allclose(np.asarray(C["k"]).ravel(), k.ravel(), atol=1e-10, rtol=1e-11)
+        assert np.allclose(np.asarray(C["L"]).ravel(), L.ravel(), atol=1e-12)
+        assert np.abs(G).max() > 1e-3 and np.abs(L).max() > 0.1
+
+
+def test_min_norm_is_the_least_norm_jerk_holding_the_edge(mini):
+    """min-norm (14) at a state where one edge switches on: u is the least-norm jerk that puts
+    the ZMP on that edge at the next sample, u = g c / (g . g) with g = a e_i,
+    c = -(e_i . p - d_i)/dt + e_i . b (closed form); elsewhere it is nearest's u_nom."""
+    model, ctrl = mini
+    n = model.n
+    desc = model.description
+    p = pack_spatial_params(_params(n, "min-norm"), desc.support, 0.005)
+    E, d = polygon_edges(desc.support, 0.005)
+    lay = spatial_log_layout(n, len(d))
+    rng = np.random.default_rng(7)
+    seen = 0
+    for _ in range(200):
+        q, qd = rng.uniform(-0.05, 0.05, n), rng.uniform(-1, 1, n)
+        tau = np.asarray(model.inverse_dynamics(q, np.zeros(n), np.zeros(n))).ravel() + rng.uniform(-30, 30, n)
+        xp = np.concatenate([q, qd, tau])
+        v, u, log = (np.asarray(x).ravel() for x in ctrl(xp, np.zeros(4 * n), p))
+        L = split(log, lay)
+        qdd = np.asarray(model.forward_dynamics(q, qd, tau)).ravel()
+        a, b = (np.asarray(x) for x in model.zmp_gradients(q, qd, qdd))
+        pz = np.asarray(model.zmp(q, qd, qdd)).ravel()
+        y = E @ pz - d
+        rate_nom = E @ (a.T @ L["u_nom"] - b.ravel())
+        on = y + 1e-3 * rate_nom >= 0
+        if on.sum() != 1:
+            continue
+        i = int(np.flatnonzero(on)[0])
+        g = a @ E[i]
+        c = -y[i] / 1e-3 + E[i] @ b.ravel()
+        u_ref = g * c / (g @ g)
+        # the other edges must not bind at the closed form (a single-edge case)
+        if np.any(np.delete(y + 1e-3 * (E @ (a.T @ u_ref - b.ravel())), i) > 0):
+            continue
+        seen += 1
+        assert np.allclose(u, u_ref, rtol=1e-9, atol=1e-9 * (1 + np.abs(u_ref).max()))
+        assert L["edges"][i] == 1
+    assert seen >= 10
+
+
+@pytest.fixture(scope="module")
+def mini_build(build_root):
+    from zmpguard.runtime.loading.library import load_build
+
+    return load_build(MINI3D, build_root=build_root)
+
+
+@pytest.mark.parametrize("impulse, edge", [((12.0, 0.0, 0.0), "toe"), ((0.0, 8.0, 0.0), "left")])
+def test_capture_law_recovers_what_the_greedy_law_cannot_and_the_criterion_warns(mini_build, impulse, edge):
+    """mini3d at the chest: a push that law nearest cannot recover (the ZMP is held at the edge
+    while the CoM falls over it) is recovered by law capture, which swings the torso (the hip's
+    momentum) to keep the capture point inside; the failure criterion predicts nearest's fall
+    long before its ZMP leaves the sole, and raises nothing under capture."""
+    from zmpguard.runtime.running.simulate_spatial import SpatialPush, simulate_spatial
+
+    push = [SpatialPush(0.2, "chest", impulse)]
+    near = simulate_spatial(mini_build, np.zeros(4), 3.0, push, law="nearest").summary
+    cap = simulate_spatial(mini_build, np.zeros(4), 3.0, push, law="capture").summary
+    assert not near["recovered"] and near["tip_edge"] == edge
+    assert near["predicted_failure_at"] is not None and near["predicted_failure_at"] < near["tip_at"] - 0.5
+    assert cap["recovered"] and cap["predicted_failure_at"] is None, cap
+    assert cap["zmp_max_outside_support"] <= -0.005 + 1e-4  # the sampled-time guarantee (0.1 mm)
+    assert cap["min_body_z"] > 0
+
+
+def test_lexicographic_relaxation_keeps_the_zmp_when_a_speed_limit_must_give_way(mini_build):
+    """A push that throws the joints past a tight speed limit (0.05 rad/s): the speed rows and the
+    ZMP rows cannot both hold, the QP is infeasible, and the strictly lexicographic relaxation gives
+    way at level 2 (the joint limits) only (phase 2): the ZMP stays in its admissible polygon."""
+    from zmpguard.runtime.running.simulate_spatial import SpatialPush, simulate_spatial
+
+    n = mini_build.n
+    cp = _params(n, "nearest", enabled=("contact", "friction", "velocity"), f_min=10.0, mu=0.8,
+                 qd_max=np.full(n, 0.05))
+    r = simulate_spatial(mini_build, np.zeros(n), 1.0, [SpatialPush(0.2, "chest", (9.0, 0.0, 0.0))], params=cp)
+    s = r.summary
+    assert s["relaxed_steps"] > 50
+    assert set(np.unique(r.infeasible[r.infeasible > 0])) == {2.0}  # level 2 gave way, nothing above it
+    assert s["zmp_max_outside_support"] <= -0.005 + 1e-6 and not s["tipped"]
+
+
+def test_spatial_scenario_capture_block(mini_build):
+    """A 3-D scenario's controller.capture block: its gains reach the packed parameters, its
+    weights are W under law capture (and only then), the criterion's ZMP part is the real sole;
+    an unknown key is one line naming the field."""
+    from zmpguard.runtime.errors import ScenarioError
+    from zmpguard.runtime.setup.scenario_spatial import load_spatial_scenario
+
+    raw = {"name": "cap", "model": "spatial", "posture": {}, "duration": 1.0,
+           "controller": {"law": "capture", "weights": {"hip_pitch": 3.0},
+                          "capture": {"inset": 0.03, "alpha": 0.25, "fail_margin": 0.04, "weights": {"hip_pitch": 2.0}}},
+           "constraints": {"margin": 0.004}}
+    sc = load_spatial_scenario(raw, mini_build)
+    assert load_spatial_scenario(sc.to_dict(), mini_build) == sc
+    cp = sc.controller_params(mini_build.joint_names, mini_build.description)
+    j = mini_build.joint_names.index("hip_pitch")
+    assert (cp.cp_inset, cp.cp_alpha, cp.fail_margin) == (0.03, 0.25, 0.04) and cp.w[j] == 2.0
+    assert cp.fail_zmp == pytest.approx(0.004 + 1e-4)
+    assert sc.with_law("weighted").controller_params(mini_build.joint_names).w[j] == 3.0
+    bad = {**raw, "controller": {"law": "capture", "capture": {"insett": 0.1}}}
+    with pytest.raises(ScenarioError, match="controller.capture"):
+        load_spatial_scenario(bad, mini_build)
