@@ -32,16 +32,26 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
     from zmpguard.runtime.studies.failure import confusion_figure, failure_study, lead_time_figure, study_figure
     from zmpguard.runtime.studies.montecarlo import load_distribution
 
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
-    dist = load_distribution(distribution, build, sc)
+    from zmpguard.cli.cmd_spatial import is_spatial_robot, spatial_robot_and_scenario
+
+    spatial = is_spatial_robot(robot)
+    if spatial:
+        from zmpguard.runtime.studies.spatial_studies import spatial_distribution, spatial_failure_study
+
+        build, sc = spatial_robot_and_scenario(robot, scenario, build_dir)
+        dist = spatial_distribution(distribution, build, sc)
+    else:
+        build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+        dist = load_distribution(distribution, build, sc)
     if plot and not out:
         out = "out"
     folder = writable_dir(out, "--out") if out else None
     bar = LazyProgress("failure study tasks")
     try:
         with open_executor(executor, workers) as ex:
-            st = failure_study(build, sc, samples, seed=seed, distribution=dist, law=law, executor=ex,
-                               workers=workers, progress=bar)
+            run = spatial_failure_study if spatial else failure_study
+            st = run(build, sc, samples, seed=seed, distribution=dist, law=law, executor=ex, workers=workers,
+                     progress=bar)
     finally:
         bar.close()
     files = []

@@ -19,11 +19,23 @@ __all__ = ["limit"]
 @constraints_option
 @click.option("--max", "hi", type=float, default=100.0, show_default=True, help="Upper end of the search, N s.")
 @click.option("--tol", type=float, default=0.1, show_default=True, help="Bracket width, N s.")
+@click.option("--engine", "engines", multiple=True, type=click.Choice(["own", "mujoco"]),
+              help="3-D robots: judge on the own plant (sole welded) and/or on MuJoCo with the sole free "
+                   "(repeatable; default own).")
 @robot_options("the limits", actuators=True)
-def limit(robot, scenario, index, laws, constraints, hi, tol, build_dir, support, actuators, as_json) -> None:
+def limit(robot, scenario, index, laws, constraints, hi, tol, engines, build_dir, support, actuators,
+          as_json) -> None:
     """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
+    from zmpguard.cli.cmd_spatial import is_spatial_robot, limit_spatial_cli
     from zmpguard.runtime.running.batch import push_limits
 
+    if is_spatial_robot(robot):
+        if constraints:
+            raise click.UsageError("--constraints is for planar robots; edit the 3-D scenario's constraints: block")
+        limit_spatial_cli(robot, scenario, index, list(laws), list(engines) or ["own"], hi, tol, build_dir, as_json)
+        return
+    if engines:
+        raise click.UsageError("--engine is for 3-D robots; planar robots: zmpguard validate ROBOT for MuJoCo")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators)
     if constraints:
         sc = sc.with_constraints(constraints)

@@ -19,7 +19,8 @@ __all__ = ["margins"]
 @scenario_option
 @click.option("--points", default=None, help="Comma-separated named points (default: every pushable point).")
 @click.option("--directions", "n_dirs", type=click.IntRange(min=1), default=16, show_default=True,
-              help="Evenly spaced push directions, deg from +x toward +z (180: a push from the front).")
+              help="Evenly spaced push directions, deg from +x toward +z (180: a push from the front); 3-D robots: "
+                   "azimuths from +x toward +y, horizontal.")
 @click.option("--times", default=None, help="Comma-separated push times, s (default: the scenario's first push).")
 @click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
               help="Laws to compare (repeatable; off = invariance control off; default: the scenario's law and off).")
@@ -35,7 +36,15 @@ def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, wor
     from zmpguard.runtime.studies.executors import open_executor
     from zmpguard.runtime.studies.margins import margin_map
 
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    from zmpguard.cli.cmd_spatial import is_spatial_robot, spatial_robot_and_scenario
+
+    spatial = is_spatial_robot(robot)
+    if spatial:  # directions are azimuths in the horizontal plane
+        from zmpguard.runtime.studies.spatial_studies import spatial_margin_map as margin_map  # noqa: F811
+
+        build, sc = spatial_robot_and_scenario(robot, scenario, build_dir)
+    else:
+        build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     if plot and not out:
         out = "out"
     folder = writable_dir(out, "--out") if out else None  # fail before the study, not after

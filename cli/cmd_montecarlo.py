@@ -39,10 +39,22 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
     from zmpguard.runtime.studies.montecarlo import load_distribution, monte_carlo
     from zmpguard.runtime.studies.montecarlo import replay as run_replay
 
+    from zmpguard.cli.cmd_spatial import is_spatial_robot, spatial_robot_and_scenario
+
     if replay is None and samples is None:
         raise click.UsageError("give --samples N (or --replay K to re-run one sample)")
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
-    dist = load_distribution(distribution, build, sc)
+    spatial = is_spatial_robot(robot)
+    if spatial:
+        from zmpguard.runtime.studies.spatial_studies import spatial_distribution, spatial_monte_carlo
+
+        if replay is not None:
+            raise click.UsageError("--replay is for planar robots; a 3-D sample: zmpguard simulate ROBOT "
+                                   "--scenario FILE with its push")
+        build, sc = spatial_robot_and_scenario(robot, scenario, build_dir)
+        dist = spatial_distribution(distribution, build, sc)
+    else:
+        build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+        dist = load_distribution(distribution, build, sc)
     if plot and not out:
         out = "out"
     folder = writable_dir(out, "--out") if out else None
@@ -73,8 +85,9 @@ def montecarlo(robot, scenario, samples, seed, distribution, laws, bins, n_worst
         from zmpguard.runtime.studies.executors import open_executor
 
         with open_executor(executor, workers) as ex:
-            mc = monte_carlo(build, sc, samples, seed=seed, distribution=dist, laws=list(laws) or None,
-                             executor=ex, workers=workers, progress=bar)
+            run = spatial_monte_carlo if spatial else monte_carlo
+            mc = run(build, sc, samples, seed=seed, distribution=dist, laws=list(laws) or None,
+                     executor=ex, workers=workers, progress=bar)
     finally:
         bar.close()
     mc.bins = bins

@@ -35,7 +35,8 @@ def _raw(name: str) -> dict:
 
 
 def test_bundled_scenarios_load_for_talos3d_and_validate():
-    assert bundled_spatial_scenarios() == ["one_foot_frontal", "one_foot_lateral"]
+    assert bundled_spatial_scenarios() == ["one_foot_frontal", "one_foot_frontal_train", "one_foot_lateral",
+                                           "one_foot_lateral_train"]
     talos = load_description("talos3d")
     for name, imp in (("one_foot_frontal", (20.0, 0.0, 0.0)), ("one_foot_lateral", (0.0, 13.0, 0.0))):
         _schema().validate(_raw(name))

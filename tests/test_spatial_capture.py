@@ -227,3 +227,40 @@ def test_spatial_scenario_capture_block(mini_build):
     bad = {**raw, "controller": {"law": "capture", "capture": {"insett": 0.1}}}
     with pytest.raises(ScenarioError, match="controller.capture"):
         load_spatial_scenario(bad, mini_build)
+
+
+@pytest.fixture(scope="module")
+def mini_scenario(mini_build):
+    from zmpguard.runtime.setup.scenario_spatial import load_spatial_scenario
+
+    return load_spatial_scenario({"name": "mini", "model": "spatial", "posture": {}, "duration": 2.0,
+                                  "pushes": [{"t": 0.2, "point": "chest", "impulse": [5.0, 0.0, 0.0]}]}, mini_build)
+
+
+def test_spatial_studies_agree_with_each_other_and_any_executor(mini_build, mini_scenario):
+    """3-D studies on mini3d: the margin map's bisection is the push limit's (same number along
+    the same horizontal direction); the Monte Carlo is the same on any executor and its verdicts
+    are the runs' own; the failure study's confusion is over the same records."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from zmpguard.runtime.studies.spatial_limits import spatial_push_limit
+    from zmpguard.runtime.studies.spatial_studies import (spatial_failure_study, spatial_margin_map,
+                                                          spatial_monte_carlo, spatial_probe)
+    from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
+
+    b, sc = mini_build, mini_scenario
+    mm = spatial_margin_map(b, sc, n_directions=4, laws=["nearest"], tol=0.5, hi=30)
+    lim = spatial_push_limit(b, sc, "nearest", hi=30, tol=0.5)  # the scenario's push points along +x: azimuth 0
+    assert mm.limit("chest", 0.0, 0.2, "nearest") == lim.limit and 8 < lim.limit < 14
+    assert mm.limit("chest", 90.0, 0.2, "nearest") < lim.limit  # the sole is narrower than long
+    serial = spatial_monte_carlo(b, sc, 6, seed=4, laws=["nearest", "capture"])
+    with ThreadPoolExecutor(2) as ex:
+        threads = spatial_monte_carlo(b, sc, 6, seed=4, laws=["nearest", "capture"], executor=ex, workers=2)
+    assert serial.records == threads.records and len(serial.records) == 12
+    r = serial.records[0]
+    one = run_spatial_scenario(b, spatial_probe(sc.with_law(r["law"]), r["point"], r["direction_deg"], r["impulse"],
+                                                r["time"])).summary
+    assert one["recovered"] == r["recovered"] and one["predicted_failure_at"] == r["predicted_at"]
+    st = spatial_failure_study(b, sc, 6, law="nearest", mc=serial)
+    c = st.confusion()
+    assert c["tp"] + c["fp"] + c["fn"] + c["tn"] == 6 and len(st.sweep()) > 10

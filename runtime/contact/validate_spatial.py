@@ -19,9 +19,12 @@ Verdicts against the real contact: **rolled** when a corner of the sole lifts mo
 than :data:`LIFT_TOL` above the lowest one (the sole rotates about an edge: what
 the ZMP leaving the polygon means), **tipped** when the sole tilts more than
 :data:`TIP_DEG` (the robot falls over that edge), **recovered** when it never
-rolled and the final posture error is below :data:`RECOVERY_TOL`; the sole's
-centre of pressure (from MuJoCo's contact forces, sole frame) is compared with
-the controller's ZMP.
+rolled, no body point went below the floor (the named points but the sole's and
+the joint origins but the first joint's, at 100 Hz: only the sole collides, so a
+limb in the floor is not physical) and the final posture error is below
+:data:`RECOVERY_TOL`; the sole's centre of pressure (from MuJoCo's contact forces,
+sole frame) is compared with the controller's ZMP; ``predicted_failure_at`` is the
+first step the controller's failure criterion rose.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import numpy as np
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SOLE_HALF_HEIGHT, ContactSettings
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
-from zmpguard.runtime.running.simulate import RECOVERY_TOL
+from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush
 from zmpguard.runtime.spatial import pack_spatial_params
 
@@ -226,6 +229,16 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
     for lk in build.description["links"]:
         for pn, loc in (lk.get("points") or {}).items():
             body_of[pn] = (m.body(str(lk["name"])).id, np.asarray(loc, float))
+    # the body points that must stay above the floor: named points off the sole, joint origins
+    # (MuJoCo's body frames) but the first joint's
+    root_pts = set(build.description["links"][0].get("points") or {})
+    watch = [body_of[pn] for pn in body_of if pn not in root_pts]
+    watch += [(m.body(str(lk["name"])).id, np.zeros(3)) for lk in build.description["links"][2:]]
+    w_ids = np.array([b for b, _ in watch], dtype=int)
+    w_loc = np.array([loc for _, loc in watch], dtype=float).reshape(-1, 3)
+    stride = max(1, int(round(0.01 / dt)))
+    min_z, below_at = math.inf, None
+    FAIL = np.zeros(N)
     f6 = np.zeros(6)
     Vs = np.asarray(build.manifest["support_polygon"], float)
     corners = np.array([[x, y, 0.0] for x, y in Vs])  # the sole box's bottom corners, sole frame
@@ -241,6 +254,14 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
         xp = np.concatenate([d.qpos[qa], d.qvel[va], tau])
         v, _u, lg = (np.asarray(x, float).ravel() for x in ctrl(xp, des, p))
         ZMP[k] = lg[off["zmp"]:off["zmp"] + 2]
+        if "fail" in off:
+            FAIL[k] = lg[off["fail"]]
+        if k % stride == 0 and len(w_ids):
+            zs = d.xpos[w_ids, 2] + np.einsum("kj,kj->k", d.xmat[w_ids].reshape(-1, 3, 3)[:, 2, :], w_loc)
+            zmin = float(zs.min())
+            min_z = min(min_z, zmin)
+            if below_at is None and zmin < -GROUND_TOL:
+                below_at = float(k * dt)
         # the sole's centre of pressure, sole frame
         os_, fz, mx, my = d.xpos[root_id], 0.0, 0.0, 0.0
         for i in range(d.ncon):
@@ -280,7 +301,7 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
     cz = (corners @ d.xmat[root_id].reshape(3, 3).T)[:, 2]
     LIFT[K_end] = float(cz.max() - cz.min())
     t, Q, TILT, LIFT = t[:K_end + 1], Q[:K_end + 1], TILT[:K_end + 1], LIFT[:K_end + 1]
-    COP, ZMP, FZ = COP[:K_end], ZMP[:K_end], FZ[:K_end]
+    COP, ZMP, FZ, FAIL = COP[:K_end], ZMP[:K_end], FZ[:K_end], FAIL[:K_end]
     tipped = bool(np.nanmax(TILT) > TIP_DEG)
     rolled = bool(np.nanmax(LIFT) > LIFT_TOL)
     err = float(np.abs(Q[-1] - qr).max())
@@ -291,7 +312,10 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
         "tip_at": float(t[int(np.argmax(TILT > TIP_DEG))]) if tipped else None,
         "rolled": rolled, "rolled_at": float(t[int(np.argmax(LIFT > LIFT_TOL))]) if rolled else None,
         "max_lift_mm": float(np.nanmax(LIFT) * 1e3),
-        "max_tilt_deg": float(np.nanmax(TILT)), "recovered": (not rolled) and err < RECOVERY_TOL,
+        "max_tilt_deg": float(np.nanmax(TILT)),
+        "recovered": (not rolled) and below_at is None and K_end == N and err < RECOVERY_TOL,
+        "min_body_z": min_z if math.isfinite(min_z) else None, "below_ground_at": below_at,
+        "predicted_failure_at": float(t[int(np.argmax(FAIL > 0.5))]) if np.any(FAIL > 0.5) else None,
         "final_posture_error": err, "model_check": worst,
         "cop_vs_zmp_before_push_mm": float(np.abs(COP[quiet] - ZMP[quiet]).max() * 1e3) if quiet.any() else None,
         "wall_s": time.perf_counter() - t0, "steps": int(K_end),

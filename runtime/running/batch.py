@@ -20,7 +20,7 @@ from zmpguard.runtime.setup.scenario import Push, Scenario
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.loading.library import Build
 
-__all__ = ["simulate_many", "PushLimit", "push_limit", "push_limits", "scale_push"]
+__all__ = ["bisect_largest", "simulate_many", "PushLimit", "push_limit", "push_limits", "scale_push"]
 
 
 def simulate_many(
@@ -107,18 +107,27 @@ def push_limit(
         runs.append((m, bool(r)))
         return bool(r)
 
+    limit, hit = bisect_largest(ok, hi, tol)
+    return PushLimit(sc.controller.law, index, sc.pushes[index].point, limit, tol, runs, bracket_hit=hit)
+
+
+def bisect_largest(ok: Callable[[float], bool], hi: float, tol: float) -> tuple[float, bool]:
+    """The largest magnitude on ``[0, hi]`` for which ``ok`` holds, by bisection to ``tol``
+    (recovery assumed monotone): ``(limit, bracket_hit)``; NaN when 0 itself fails, ``(hi, True)``
+    when ``hi`` holds. The midpoints are those of every push-limit study (:func:`push_limit`,
+    the margins), so where two overlap they give the same number."""
     lo = 0.0
     if not ok(lo):
-        return PushLimit(sc.controller.law, index, sc.pushes[index].point, float("nan"), tol, runs)
+        return float("nan"), False
     if ok(hi):
-        return PushLimit(sc.controller.law, index, sc.pushes[index].point, hi, tol, runs, bracket_hit=True)
+        return float(hi), True
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
         if ok(mid):
             lo = mid
         else:
             hi = mid
-    return PushLimit(sc.controller.law, index, sc.pushes[index].point, lo, tol, runs)
+    return lo, False
 
 
 def push_limits(build: Build, scenario: Scenario, laws: Sequence[str], index: int = 0, hi: float = 100.0,

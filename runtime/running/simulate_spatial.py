@@ -111,6 +111,8 @@ class SpatialResult:
     xi_f: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     fail: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cp_active: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: per step: the least predicted height of a body point (m; the criterion's ground part)
+    clearance: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def admissible(self) -> np.ndarray:
@@ -126,7 +128,7 @@ class SpatialResult:
         stem = stem or f"{self.robot}_{self.law}"
         arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "zmp", "wrench", "u", "v", "active",
                                                   "edges_active", "infeasible", "support_polygon", "q_ref",
-                                                  "xi", "xi_f", "fail", "cp_active")}
+                                                  "xi", "xi_f", "fail", "cp_active", "clearance")}
         # the drawing: the sampled rows of points, their names and the stick-figure segments
         idx = np.flatnonzero(np.isfinite(self.points[:, 0, 0])) if self.points.size else np.zeros(0, int)
         arrays.update({"points_idx": idx, "points_at": self.points[idx], "point_names": np.array(self.point_names),
@@ -272,7 +274,7 @@ def _capture_arrays(L: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     if "xi" not in L:
         return {}
     return {"xi": L["xi"].T.copy(), "xi_f": L["xi_f"].T.copy(), "fail": L["fail"][0].copy(),
-            "cp_active": L["cp_act"][0].copy()}
+            "cp_active": L["cp_act"][0].copy(), "clearance": L["clearance"][0].copy()}
 
 
 def body_columns(description: Any, point_names: Sequence[str]) -> list[int]:
@@ -371,7 +373,7 @@ def load_spatial_result(path: "str | Path") -> SpatialResult:
               for p in summary.get("pushes", [])]
     n = d["q"].shape[1]
     joints = [str(x) for x in d["joint_names"]] if "joint_names" in d else [f"q{i}" for i in range(n)]
-    extra = {k: d[k] for k in ("xi", "xi_f", "fail", "cp_active") if k in d}
+    extra = {k: d[k] for k in ("xi", "xi_f", "fail", "cp_active", "clearance") if k in d}
     return SpatialResult(
         robot=str(summary.get("robot", path.stem)), joint_names=joints, t=d["t"], q=d["q"], qd=d["qd"],
         tau=d["tau"], zmp=d["zmp"], wrench=d["wrench"], u=d["u"], v=d["v"], active=d["active"],

@@ -23,10 +23,13 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.running.simulate_spatial import SpatialResult, simulate_spatial
 from zmpguard.runtime.setup.scenario_spatial import SpatialScenario, bundled_spatial_scenarios, load_spatial_scenario
 
-__all__ = ["SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spatial_demo", "validate_spatial_scenario",
+__all__ = ["DEMO_SCENARIOS", "SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spatial_demo", "validate_spatial_scenario",
            "check_spatial_scenario", "spatial_posture", "as_spatial_scenario"]
 
 log = logging.getLogger(__name__)
+
+#: the reported 3-D scenarios (the ``*_train`` ones are for choosing the capture law's weights only)
+DEMO_SCENARIOS: tuple[str, ...] = ("one_foot_frontal", "one_foot_lateral")
 
 
 class _Bundled(Mapping[str, dict]):
@@ -109,7 +112,7 @@ def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dic
     with ``out_dir`` also the figures (top view, ZMP over time, 3-D snapshots)
     and each run's arrays and summary. Returns scenario -> law -> result."""
     runs: dict[str, dict[str, SpatialResult]] = {}
-    for name in bundled_spatial_scenarios():
+    for name in DEMO_SCENARIOS:
         runs[name] = {law: run_spatial_scenario(build, name, law) for law in ("nearest", "off")}
     if out_dir is not None:
         import matplotlib.pyplot as plt

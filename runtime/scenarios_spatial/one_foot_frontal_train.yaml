@@ -1,0 +1,28 @@
+# yaml-language-server: $schema=../schemas/spatial_scenario.schema.json
+# talos3d on its left sole (the posture of one_foot_frontal): a TRAINING scenario for the capture law's weights and the 3-D failure criterion, distinct from the reported one_foot_frontal (push at the head, not the torso, at 0.3 s, not 0.2 s).
+# The stance hip and ankle roll and pitch were solved (Newton on the CoM, CasADi AD,
+# offline) so that the CoM stands over (5, 0) mm of the sole, the polygon's centre.
+name: one_foot_frontal_train
+model: spatial
+robot: talos3d
+description: 'training only (law capture): a push forward at the head at 0.3 s; the reported scenario is one_foot_frontal'
+duration: 3.0
+dt: 0.001
+posture:
+  leg_left_6_joint: 0.133474
+  leg_left_5_joint: -0.235459
+  leg_left_4_joint: 0.5
+  leg_left_3_joint: -0.264541
+  leg_left_2_joint: -0.133474
+  arm_left_2_joint: 0.25
+  arm_left_4_joint: -0.5
+  arm_right_2_joint: -0.25
+  arm_right_4_joint: -0.5
+  leg_right_3_joint: -0.6
+  leg_right_4_joint: 1.2
+  leg_right_5_joint: -0.6
+gains: {omega: 7.0}
+controller: {law: nearest, switching: predictive}
+constraints: {margin: 0.005, enabled: [contact, friction], f_min: 10.0, mu: 0.8, mu_yaw: 0.05}
+pushes:
+  - {t: 0.3, point: head_1_link, impulse: [20.0, 0.0, 0.0]}
