@@ -114,9 +114,13 @@ def simulate(robot, scenario, no_invariance, law, switching, constraints, out, p
 @robot_options("the comparison (and the files written)")
 def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> None:
     """The humanoid push demo: the scenario with and without invariance control."""
+    from zmpguard.cli.cmd_spatial import demo_spatial_cli, is_spatial_robot
     from zmpguard.runtime.studies.demo import COMPARISON_KEYS, run_comparison
 
     writable_dir(out, "--out")
+    if is_spatial_robot(robot):
+        demo_spatial_cli(out, robot, None if scenario == "one_leg_push" else scenario, report, build_dir, as_json)
+        return
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     bar = LazyProgress("simulating both runs")
     frames = LazyProgress("rendering frames", enabled=not as_json)

@@ -8,7 +8,7 @@ from typing import Any
 import click
 
 __all__ = ["is_spatial_robot", "simulate_spatial_cli", "validate_spatial_cli", "limit_spatial_cli",
-           "spatial_robot_and_scenario"]
+           "spatial_robot_and_scenario", "demo_spatial_cli"]
 
 
 def is_spatial_robot(robot: str) -> bool:
@@ -134,3 +134,37 @@ def limit_spatial_cli(robot: str, scenario: str | None, index: int, laws: list[s
         note = " (the search bound itself recovered)" if r.bracket_hit else ""
         click.echo(f"  {r.law:>9s} {r.engine:>6s}: largest recoverable {r.limit:7.2f} N s (+-{r.tol:g}, "
                    f"{len(r.runs)} runs){note}")
+
+
+def demo_spatial_cli(out: str, robot: str, scenario: str | None, report: bool, build_dir: str | None,
+                     as_json: bool) -> None:
+    """``demo --robot ROBOT3D``: the bundled frontal and lateral pushes (or ``scenario``) under the
+    capture law, nearest and nominal control only, with figures, data and the HTML reports."""
+    from pathlib import Path
+
+    from zmpguard.cli.common import echo_json
+    from zmpguard.cli.invocation import command_line
+    from zmpguard.codegen.description import load_description
+    from zmpguard.runtime.loading.library import load_build
+    from zmpguard.runtime.studies.spatial_demo import DEMO_SCENARIOS, as_spatial_scenario, spatial_demo
+
+    desc = load_description(robot)
+    scs = [as_spatial_scenario(s, desc) for s in ([scenario] if scenario else DEMO_SCENARIOS)]
+    build = load_build(robot, build_root=build_dir)
+    runs = spatial_demo(build, out, scenarios=scs, report=report, command=command_line())
+    rows = {name: {law: r.summary for law, r in by_law.items()} for name, by_law in runs.items()}
+    if as_json:
+        echo_json({"robot": build.robot, "runs": rows, "out": str(Path(out).resolve())})
+        return
+    for name, by_law in rows.items():
+        sc = next(s for s in scs if s.name == name)
+        pushes = ", ".join(f"{sum(x * x for x in p.impulse) ** 0.5:g} N s at {p.point} t={p.t:g} s" for p in sc.pushes)
+        click.echo(f"{name} on {build.robot} (3-D, {sc.duration:g} s; {pushes}):")
+        for law, s in by_law.items():
+            verdict = "recovered" if s["recovered"] else (
+                f"tipped over the {s['tip_edge']} edge at t = {s['tip_at']:.3f} s" if s["tipped"] else "not recovered")
+            pred = s.get("predicted_failure_at")
+            click.echo(f"  {law:>8s}: {verdict}; ZMP max {s['zmp_max_outside_support'] * 1e3:+.2f} mm outside the "
+                       f"polygon, final posture error {s['final_posture_error']:.2g} rad"
+                       + (f", failure predicted at t = {pred:.3f} s" if pred is not None else ""))
+    click.echo(f"figures, data{' and reports' if report else ''}: {Path(out).resolve()}")

@@ -147,6 +147,8 @@ class SpatialMujocoRun:
     fz: np.ndarray
     model_check: dict[str, float]
     summary: dict[str, Any] = field(default_factory=dict)
+    #: (N + 1,) the height of the sole's highest corner above its lowest one (m; a rolling sole)
+    lift: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes: Sequence[SpatialPush] = (),
@@ -306,7 +308,7 @@ def validate_spatial(build: Any, q_ref: Sequence[float], duration: float, pushes
     rolled = bool(np.nanmax(LIFT) > LIFT_TOL)
     err = float(np.abs(Q[-1] - qr).max())
     quiet = np.isfinite(COP).all(axis=1) & (t[:-1] < (min(ps.t for ps in pushes) if pushes else t[-1] + 1))
-    run = SpatialMujocoRun(t=t, q=Q, tilt_deg=TILT, cop=COP, zmp=ZMP, fz=FZ, model_check=worst)
+    run = SpatialMujocoRun(t=t, q=Q, tilt_deg=TILT, cop=COP, zmp=ZMP, fz=FZ, model_check=worst, lift=LIFT)
     run.summary = {
         "robot": build.robot, "law": str(cp.law), "engine": "mujoco", "tipped": tipped,
         "tip_at": float(t[int(np.argmax(TILT > TIP_DEG))]) if tipped else None,

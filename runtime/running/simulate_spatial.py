@@ -37,6 +37,7 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains
+from zmpguard.runtime.params import offsets as _offsets_of
 from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL, ZMP_TOL, read_run_file
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush
 from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges
@@ -196,12 +197,18 @@ def simulate_spatial(
     mu_yaw: float = 0.05,
     switching: str = "predictive",
     params: ControllerParams | None = None,
+    stop_at_failure: bool = False,
 ) -> SpatialResult:
     """Hold the posture ``q_ref`` (rad, the build's joint order) for ``duration`` s
     from rest at gravity torques, with ``pushes``; returns the run and its summary.
 
     ``params`` overrides the controller settings built from the keyword arguments
     (its ``y_l``, ``y_u`` are unused: the polygon and ``margin`` bound the ZMP).
+    ``stop_at_failure`` (the studies'): after the last push the run goes in stretches of 10 ms,
+    doubling up to 250 ms, and stops once the ZMP has left the real polygon (or the sole
+    unloaded): the verdict is decided then (not recovered), and the failure criterion, which
+    rises at the latest at that step, has spoken. The summary's ``decided_at`` says where the run
+    stopped (the duration when it ran to the end).
     """
     xp, des, p, params = spatial_inputs(build, q_ref, law=law, dt=dt, omega=omega, margin=margin, enabled=enabled,
                                         f_min=f_min, mu=mu, mu_yaw=mu_yaw, switching=switching, params=params)
@@ -224,6 +231,10 @@ def simulate_spatial(
     log_all = np.empty((build.n_log, N), order="F")
     xp_all[:, 0] = xp
     k, n_ok = 0, N
+    E_real, d_real = polygon_edges(V)
+    o_z, o_w = (_offsets_of(build.log_layout)[key][0] for key in ("zmp", "wrench"))
+    last_push = max(push_steps) if push_steps else 0
+    stretch, stopped = 10, None
     while k < N:
         if k in push_steps:
             F = np.zeros((3, len(names)), order="F")
@@ -233,6 +244,9 @@ def simulate_spatial(
             xp[n:2 * n] = np.asarray(impulse(xp[:n], xp[n:2 * n], F), dtype=float).ravel()
             xp_all[:, k] = xp
         nxt = min([N] + [s for s in push_steps if s > k])
+        if stop_at_failure and k >= last_push:
+            nxt = min(N, k + stretch)
+            stretch = min(2 * stretch, 250)
         xs, logs = build.simulate(xp, des, p, nxt - k, check=False)
         m = xs.shape[1] - 1
         xp_all[:, k + 1:k + m + 1] = xs[:, 1:]
@@ -241,8 +255,17 @@ def simulate_spatial(
             n_ok = k + m - 1
             break
         xp = xs[:, -1]
+        if stop_at_failure and k >= last_push:
+            fz = logs[o_w + 2]
+            out = (E_real @ logs[o_z:o_z + 2] - d_real[:, None]).max(axis=0)
+            if np.any(~(fz > 0) | (out > ZMP_TOL)) and nxt < N:
+                stopped = nxt
+                break
         k = nxt
     wall = time.perf_counter() - t0
+    if stopped is not None:
+        N = n_ok = stopped
+        xp_all, log_all = xp_all[:, :N + 1], log_all[:, :N]
     if n_ok < N:
         log.warning("the state became non-finite at step %d of %d; the results stop there", n_ok + 1, N)
         N = max(n_ok, 0)
@@ -263,8 +286,9 @@ def simulate_spatial(
         support_polygon=V, margin=float(margin), q_ref=qr, pushes=list(pushes), law=str(params.law), points=pts,
         point_names=list(build.point_names), segments=[list(s) for s in build.segments], wall_s=wall,
         **_capture_arrays(L))
-    res.summary = summarize_spatial(res, diverged=n_ok < int(round(duration / dt)),
+    res.summary = summarize_spatial(res, diverged=stopped is None and n_ok < int(round(duration / dt)),
                                     body=body_columns(build.description, build.point_names))
+    res.summary["decided_at"] = float(N * dt)
     return res
 
 

@@ -23,6 +23,6 @@ posture:
   leg_right_5_joint: -0.6
 gains: {omega: 7.0}
 controller: {law: nearest, switching: predictive}
-constraints: {margin: 0.005, enabled: [contact, friction], f_min: 10.0, mu: 0.8, mu_yaw: 0.05}
+constraints: {margin: 0.005, enabled: [contact, friction, position, torque], f_min: 10.0, mu: 0.8, mu_yaw: 0.05}
 pushes:
   - {t: 0.3, point: head_1_link, impulse: [0.0, 13.0, 0.0]}

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -99,7 +99,7 @@ def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: An
     if law is not None:
         sc = sc.with_law(law)
     args = {**sc.run_kwargs(build.joint_names, build.description), **kw}
-    if set(kw) - {"params"}:
+    if set(kw) - {"params", "stop_at_failure"}:
         args.pop("params")  # an explicit setting rebuilds the controller settings from the keywords
     res = simulate_spatial(build, sc.q_ref(build.joint_names), sc.duration, list(sc.pushes), **args)
     res.summary["scenario"] = sc.name
@@ -107,23 +107,28 @@ def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: An
     return res
 
 
-def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dict[str, SpatialResult]]:
-    """Both scenarios with invariance control (``nearest``) and without (``off``);
-    with ``out_dir`` also the figures (top view, ZMP over time, 3-D snapshots)
-    and each run's arrays and summary. Returns scenario -> law -> result."""
+def spatial_demo(build: Any, out_dir: str | Path | None = None, laws: Sequence[str] = ("capture", "nearest", "off"),
+                 scenarios: Sequence[Any] = DEMO_SCENARIOS, report: bool = False,
+                 command: str | None = None) -> dict[str, dict[str, SpatialResult]]:
+    """Each scenario (default: the two bundled pushes, frontal and lateral) under each law (default:
+    the capture law, nearest and nominal control only); with ``out_dir`` also the figures (top view,
+    ZMP over time, 3-D snapshots), each run's arrays and summary, and with ``report`` the one-file
+    HTML report of each scenario's runs (``<scenario>_report.html``). Returns scenario -> law -> result."""
     runs: dict[str, dict[str, SpatialResult]] = {}
-    for name in DEMO_SCENARIOS:
-        runs[name] = {law: run_spatial_scenario(build, name, law) for law in ("nearest", "off")}
+    for src in scenarios:
+        sc = as_spatial_scenario(src, build)
+        runs[sc.name] = {law: run_spatial_scenario(build, sc, law) for law in laws}
     if out_dir is not None:
         import matplotlib.pyplot as plt
 
+        from zmpguard.runtime.files import atomic_write_text
         from zmpguard.runtime.views.spatial_plots import plot_snapshots_3d, plot_zmp_time, plot_zmp_top
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         for name, by_law in runs.items():
-            labels = ["invariance control (nearest)", "nominal only (off)"]
-            rs = [by_law["nearest"], by_law["off"]]
+            labels = [_LABELS.get(law, law) for law in by_law]
+            rs = list(by_law.values())
             for kind, fn in (("top", plot_zmp_top), ("time", plot_zmp_time)):
                 fig = fn(rs, labels)
                 fig.savefig(out / f"{name}_zmp_{kind}.png", dpi=110, bbox_inches="tight")
@@ -133,7 +138,17 @@ def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dic
                 fig = plot_snapshots_3d(r, [0.0, 0.3, 0.6, 1.5], views=((12, -60), (0, 0)))
                 fig.savefig(out / f"{name}_{law}_snapshots.png", dpi=100, bbox_inches="tight")
                 plt.close(fig)
+            if report:
+                from zmpguard.runtime.views.report_spatial import render_spatial_report
+
+                html, _ = render_spatial_report(rs, command=command)
+                atomic_write_text(out / f"{name}_report.html", html)
     return runs
+
+
+#: how the demo's figures name each law
+_LABELS = {"capture": "capture law", "nearest": "invariance control (nearest)", "weighted": "invariance control (weighted)",
+           "min-norm": "invariance control (min-norm)", "off": "nominal only (off)"}
 
 
 def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: Any) -> Any:

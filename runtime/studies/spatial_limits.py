@@ -81,8 +81,8 @@ def spatial_verdict(build: Any, scenario: SpatialScenario, engine: str = "own", 
     """The summary of one run of ``scenario`` on ``engine`` (its ``recovered`` is the verdict)."""
     from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario, validate_spatial_scenario
 
-    if engine == "own":
-        return run_spatial_scenario(build, scenario, **kw).summary
+    if engine == "own":  # stopped once the ZMP has left the polygon: decided
+        return run_spatial_scenario(build, scenario, stop_at_failure=True, **kw).summary
     if engine == "mujoco":
         return validate_spatial_scenario(build, scenario, **kw).summary
     raise ScenarioError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}", "engine")

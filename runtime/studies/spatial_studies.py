@@ -15,7 +15,8 @@ left), horizontal. It replaces the scenario's own pushes.
 
 **Verdict**: the run's own ``recovered`` on the welded-sole plant
 (:func:`~zmpguard.runtime.running.simulate_spatial.summarize_spatial`: the ZMP inside the real
-polygon, no body point below the ground, the final posture within 0.01 rad), every run to its end.
+polygon, no body point below the ground, the final posture within 0.01 rad); a run stops once the
+ZMP has left the polygon (``stop_at_failure``: the verdict and the criterion are decided then).
 
 **Default distribution** (:func:`spatial_default_distribution`): the point uniform over the
 pushable points (every named point off the sole), the azimuth uniform on [0, 360) deg, the impulse
@@ -104,9 +105,10 @@ def _laws(scenario: SpatialScenario, laws: Sequence[str] | None) -> dict[str, Sp
 
 
 def _run(build: Any, sc: SpatialScenario) -> Any:
+    """The run of a study: stopped once the ZMP has left the real polygon (decided)."""
     from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
 
-    return run_spatial_scenario(build, sc)
+    return run_spatial_scenario(build, sc, stop_at_failure=True)
 
 
 def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[str, Any]:
