@@ -178,7 +178,7 @@ def _check_spatial(build: Any) -> None:
 def spatial_monte_carlo(build: Any, scenario: SpatialScenario, samples: int, seed: int = 0,
                         distribution: "str | Mapping[str, Any] | Distribution | None" = None,
                         laws: Sequence[str] | None = None, executor: Executor | None = None, workers: int = 2,
-                        progress: Callable[[int, int], None] | None = None) -> MonteCarlo:
+                        progress: Callable[[int, int], None] | None = None, bins: int = 12) -> MonteCarlo:
     """``samples`` random horizontal pushes under each law (paired: every law runs the same
     pushes); see the module doc. ``MonteCarlo.curve`` is the recovery curve against impulse."""
     _check_spatial(build)
@@ -194,7 +194,8 @@ def spatial_monte_carlo(build: Any, scenario: SpatialScenario, samples: int, see
     recs = [r for part in parts for r in part]
     wall = _time.perf_counter() - t0
     log.info("3-D Monte Carlo: %d samples x %d laws in %.1f s", samples, len(bases), wall)
-    return MonteCarlo(build.robot, scenario.name, int(seed), samples, list(bases), dist, recs, wall, len(tasks))
+    return MonteCarlo(build.robot, scenario.name, int(seed), samples, list(bases), dist, recs, wall, len(tasks),
+                      bins=int(bins))
 
 
 def spatial_failure_study(build: Any, scenario: SpatialScenario, samples: int, seed: int = 0,
