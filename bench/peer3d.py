@@ -152,7 +152,10 @@ class PinocchioCppPeer3d(PeerProcess):
         self.m = self.V + 7 + 2 * self.n
         d = qp_dims(self.n, self.m)
         self.K, self.max_iter = d.K, d.max_iter
-        self.n_log = sum(k for _, k in spatial_log_layout(self.n, self.V))
+        # the entries the peer computes: the spatial log up to qp_steps (the capture point and the
+        # failure criterion that follow it, issue 27, are not in the peer)
+        lay = spatial_log_layout(self.n, self.V)
+        self.n_log = sum(k for _, k in lay[:[nm for nm, _ in lay].index("qp_steps") + 1])
 
     def _input(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray,
                probes: Sequence[tuple[np.ndarray, np.ndarray]], tag: str) -> Path:

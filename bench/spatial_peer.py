@@ -59,7 +59,7 @@ def check_peer3d(peer: Any, build: Any, states: np.ndarray, des: np.ndarray, p: 
         for name, a, b in (("v", S["v"][i], v), ("u", S["u"][i], u), ("xp_next", S["xp_next"][i], xn)):
             err[name] = max(err.get(name, 0.0), _rel(a, b))
         L1, L2 = split(S["log"][i], build.log_layout), split(lg, build.log_layout)
-        for name in L2:
+        for name in [nm for nm in L2 if L1[nm].size == L2[nm].size]:  # the peer's entries (up to qp_steps)
             err[f"log.{name}"] = max(err.get(f"log.{name}", 0.0), _rel(L1[name], L2[name]))
         for name in ("edges", "act", "infeasible", "qp_steps", "singular"):
             discrete = discrete and bool(np.array_equal(L1[name], L2[name]))
@@ -109,7 +109,9 @@ def spatial_peer(ctx: Context) -> None:
         ok = True
         for name in SCENARIOS:
             sc = load_spatial_scenario(name, b)
-            x0, des, p, _ = spatial_inputs(b, sc.q_ref(b.joint_names), **sc.run_kwargs(b.joint_names))
+            # law nearest, the peer's (it has no capture rows); the scenario's limits from the description
+            sc = sc.with_law("nearest")
+            x0, des, p, _ = spatial_inputs(b, sc.q_ref(b.joint_names), **sc.run_kwargs(b.joint_names, b.description))
             ctx.say(f"3-D peer: checking on {name}")
             r = run_spatial_scenario(b, name, "nearest")
             X = np.hstack([r.q, r.qd, r.tau])

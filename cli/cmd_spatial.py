@@ -95,7 +95,8 @@ def validate_spatial_cli(robot: str, scenario: str | None, out: str | None, buil
     sc = _scenario_for(robot, scenario)
     name = sc.name
     build = load_build(robot, build_root=build_dir)
-    rows = {law: validate_spatial_scenario(build, sc, law).summary for law in ("nearest", "off")}
+    # the scenario's own law (capture, nearest, ...) against nominal control only
+    rows = {law: validate_spatial_scenario(build, sc, law).summary for law in dict.fromkeys((sc.law, "off"))}
     if out:
         atomic_write_text(f"{out}/{name}_validate.json", json.dumps(rows, indent=1) + "\n")
     if as_json:
@@ -103,7 +104,9 @@ def validate_spatial_cli(robot: str, scenario: str | None, out: str | None, buil
         return
     for law, s in rows.items():
         verdict = "recovered" if s["recovered"] else (
-            f"the sole rolled about an edge at t = {s['rolled_at']:.3f} s" if s["rolled"] else "not recovered")
+            f"the sole rolled about an edge at t = {s['rolled_at']:.3f} s" if s["rolled"] else
+            f"a body point went into the floor at t = {s['below_ground_at']:.3f} s"
+            if s.get("below_ground_at") is not None else "not recovered")
         click.echo(f"{name} on {build.robot} (MuJoCo, sole free): law={law}: {verdict}; sole lift max "
                    f"{s['max_lift_mm']:.2f} mm, tilt max {s['max_tilt_deg']:.2f} deg, CoP - ZMP at rest "
                    f"{s['cop_vs_zmp_before_push_mm']:.2g} mm")

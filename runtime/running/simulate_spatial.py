@@ -131,7 +131,7 @@ class SpatialResult:
         arrays = {k: getattr(self, k) for k in ("t", "q", "qd", "tau", "zmp", "wrench", "u", "v", "active",
                                                   "edges_active", "infeasible", "support_polygon", "q_ref",
                                                   "xi", "xi_f", "fail", "cp_active", "clearance")
-                  if len(getattr(self, k)) or k in ("t", "q", "zmp")}
+                  if len(getattr(self, k)) or k not in ("xi", "xi_f", "fail", "cp_active", "clearance")}
         # the drawing: the sampled rows of points, their names and the stick-figure segments
         idx = np.flatnonzero(np.isfinite(self.points[:, 0, 0])) if self.points.size else np.zeros(0, int)
         arrays.update({"points_idx": idx, "points_at": self.points[idx], "point_names": np.array(self.point_names),

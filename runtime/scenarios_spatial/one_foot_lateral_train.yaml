@@ -22,7 +22,15 @@ posture:
   leg_right_4_joint: 1.2
   leg_right_5_joint: -0.6
 gains: {omega: 7.0}
-controller: {law: nearest, switching: predictive}
+controller:
+  law: capture
+  switching: predictive
+  # law capture's joint weights (the diagonal of W), chosen on the training scenarios
+  # one_foot_{frontal,lateral}_train only: the best of 24 random log-uniform vectors (seed 1; legs and
+  # torso 0.2-5, arms 0.5-30) by the sum of the two training push limits (own plant, +-1 N s):
+  # 57 N s against 51 N s with W = I
+  capture:
+    weights: {leg_left_6_joint: 3.27, leg_left_5_joint: 0.23, leg_left_4_joint: 1.79, leg_left_3_joint: 0.82, leg_left_2_joint: 0.76, leg_left_1_joint: 1.95, torso_1_joint: 0.54, torso_2_joint: 1.04, arm_left_1_joint: 1.45, arm_left_2_joint: 2.48, arm_left_3_joint: 4.44, arm_left_4_joint: 0.95, arm_right_1_joint: 1.55, arm_right_2_joint: 2.8, arm_right_3_joint: 3.46, arm_right_4_joint: 13.23, leg_right_1_joint: 1.58, leg_right_2_joint: 1.22, leg_right_3_joint: 3.29, leg_right_4_joint: 0.38, leg_right_5_joint: 0.28, leg_right_6_joint: 0.71}
 constraints: {margin: 0.005, enabled: [contact, friction, position, torque], f_min: 10.0, mu: 0.8, mu_yaw: 0.05}
 pushes:
   - {t: 0.3, point: head_1_link, impulse: [0.0, 13.0, 0.0]}
