@@ -70,6 +70,8 @@ MOVED: dict[str, str] = {
     "polygon_run": "views.polygon_run",
     "backup_plots": "views.backup_plots",
     "margins": "studies.margins",
+    "spatial_limits": "studies.spatial_limits",
+    "spatial_studies": "studies.spatial_studies",
     "montecarlo": "studies.montecarlo",
     "failure": "studies.failure",
     "phase": "studies.phase",
