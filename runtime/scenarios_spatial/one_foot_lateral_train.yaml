@@ -25,12 +25,12 @@ gains: {omega: 7.0}
 controller:
   law: capture
   switching: predictive
-  # law capture's joint weights (the diagonal of W), chosen on the training scenarios
-  # one_foot_{frontal,lateral}_train only: the best of 24 random log-uniform vectors (seed 1; legs and
-  # torso 0.2-5, arms 0.5-30) by the sum of the two training push limits (own plant, +-1 N s):
-  # 57 N s against 51 N s with W = I
-  capture:
-    weights: {leg_left_6_joint: 3.27, leg_left_5_joint: 0.23, leg_left_4_joint: 1.79, leg_left_3_joint: 0.82, leg_left_2_joint: 0.76, leg_left_1_joint: 1.95, torso_1_joint: 0.54, torso_2_joint: 1.04, arm_left_1_joint: 1.45, arm_left_2_joint: 2.48, arm_left_3_joint: 4.44, arm_left_4_joint: 0.95, arm_right_1_joint: 1.55, arm_right_2_joint: 2.8, arm_right_3_joint: 3.46, arm_right_4_joint: 13.23, leg_right_1_joint: 1.58, leg_right_2_joint: 1.22, leg_right_3_joint: 3.29, leg_right_4_joint: 0.38, leg_right_5_joint: 0.28, leg_right_6_joint: 0.71}
+  # law capture with W = I: chosen on the training scenarios one_foot_{frontal,lateral}_train only,
+  # by the summed training push limits on MuJoCo (sole free, the verdict of the targets): W = I
+  # 21.75 + 17.25 = 39.0 N s against 20.25 + 12.0 = 32.25 N s for the best of 24 random weight
+  # vectors on the own plant (57 against 51 N s there). fail_margin: the failure criterion's
+  # margin, chosen on the training seed 1 (200 pushes): the best min(precision, recall) on the 5 mm grid.
+  capture: {fail_margin: 0.02}
 constraints: {margin: 0.005, enabled: [contact, friction, position, torque], f_min: 10.0, mu: 0.8, mu_yaw: 0.05}
 pushes:
   - {t: 0.3, point: head_1_link, impulse: [0.0, 13.0, 0.0]}
