@@ -7,8 +7,8 @@ import json
 
 import click
 
-from zmpguard.cli.common import (LAW_CHOICES, echo_json, load_robot_and_scenario, robot_options, scenario_option,
-                                 writable_dir)
+from zmpguard.cli.common import (LAW_CHOICES, echo_json, load_robot_and_scenario, output_file_option, robot_options,
+                                 scenario_option, writable_dir)
 from zmpguard.cli.progress import LazyProgress
 from zmpguard.cli.study_options import executor_options, output_options, sampling_options
 
@@ -41,7 +41,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
         build, sc = spatial_robot_and_scenario(robot, scenario, build_dir)
         dist = spatial_distribution(distribution, build, sc)
     else:
-        build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+        build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="failure")
         dist = load_distribution(distribution, build, sc)
     if plot and not out:
         out = "out"
@@ -104,8 +104,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
 @click.option("--impulse", type=float, default=None, help="Its magnitude, N s (default: the scenario's).")
 @click.option("--law", "laws", multiple=True, type=click.Choice(LAW_CHOICES),
               help="Laws to overlay (repeatable; default: weighted and capture).")
-@click.option("-o", "--out", "out", type=click.Path(dir_okay=False), default="capture.png", show_default=True,
-              help="The figure (PNG).")
+@output_file_option("The figure (PNG).", default="capture.png")
 @click.option("--phase", "phase_out", type=click.Path(dir_okay=False), default=None,
               help="Also write the CoM phase plane with the zero dynamics' separatrix (PNG).")
 @robot_options("the runs' verdicts, the zero dynamics' eigenvalue and the figure paths")
@@ -120,11 +119,11 @@ def capture(robot, scenario, index, impulse, laws, out, phase_out, build_dir, su
     from zmpguard.runtime.studies.failure import capture_figure
     from zmpguard.runtime.studies.margin_plots import save_figure
 
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="failure")
     if impulse is not None:
         sc = scale_push(sc, index, impulse)
     path = Path(out)
-    writable_dir(path.parent if str(path.parent) else ".", "--out")
+    writable_dir(path.parent if str(path.parent) else ".", "-o/--output")
     ax = None
     runs = []
     results = []

@@ -26,28 +26,31 @@ __all__ = ["limit"]
 def limit(robot, scenario, index, laws, constraints, hi, tol, engines, build_dir, support, actuators,
           as_json) -> None:
     """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
+    import numpy as np
+
     from zmpguard.cli.cmd_spatial import is_spatial_robot, limit_spatial_cli
     from zmpguard.runtime.running.batch import push_limits
 
-    if is_spatial_robot(robot):
+    if engines:  # 3-D robots on their own plant and/or on MuJoCo with the sole free
+        if not is_spatial_robot(robot):
+            raise click.UsageError("--engine is for 3-D robots; planar robots: zmpguard validate ROBOT for MuJoCo")
         if constraints:
             raise click.UsageError("--constraints is for planar robots; edit the 3-D scenario's constraints: block")
-        limit_spatial_cli(robot, scenario, index, list(laws), list(engines) or ["own"], hi, tol, build_dir, as_json)
+        limit_spatial_cli(robot, scenario, index, list(laws), list(engines), hi, tol, build_dir, as_json)
         return
-    if engines:
-        raise click.UsageError("--engine is for 3-D robots; planar robots: zmpguard validate ROBOT for MuJoCo")
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators, laws=laws,
+                                        feature="constraints" if constraints else None)
     if constraints:
         sc = sc.with_constraints(constraints)
     laws = list(laws) or [sc.corrective_law, "off"]
     res = push_limits(build, sc, laws, index=index, hi=hi, tol=tol)
     if as_json:
-        echo_json({"scenario": sc.name, "robot": build.robot, "actuators": build.actuators,
+        echo_json({"scenario": sc.name, "robot": build.robot, "actuators": sc.actuators,
                    "limits": [r.to_dict() for r in res]})
         return
     p = sc.pushes[index]
-    click.echo(f"{sc.name}: push {index} at {p.point}, t = {p.t:g} s (scenario: {abs(float(p.impulse[0])):g} N s)"
-               + (f", {build.actuators} actuators" if build.actuators != "motor" else ""))
+    click.echo(f"{sc.name}: push {index} at {p.point}, t = {p.t:g} s (scenario: {float(np.linalg.norm(p.impulse)):g} N s)"
+               + (f", {sc.actuators} actuators" if sc.actuators != "motor" else ""))
     for r in res:
         if r.limit != r.limit:  # NaN
             click.echo(f"  {r.law:>9s}: not recovered even with this push at 0 N s (the rest of the scenario "

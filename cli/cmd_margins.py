@@ -44,7 +44,7 @@ def margins(robot, scenario, points, n_dirs, times, laws, tol, hi, executor, wor
 
         build, sc = spatial_robot_and_scenario(robot, scenario, build_dir)
     else:
-        build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+        build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="margins")
     if plot and not out:
         out = "out"
     folder = writable_dir(out, "--out") if out else None  # fail before the study, not after

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import ThreadPoolExecutor
+import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
@@ -90,7 +91,7 @@ def scale_push(scenario: Scenario, index: int, magnitude: float) -> Scenario:
     norm = float(np.linalg.norm(d))
     if norm == 0:
         raise ScenarioError(f"push {index} has no direction (zero impulse)", f"pushes[{index}].impulse")
-    new = Push(t=p.t, point=p.point, impulse=tuple(float(x) for x in d / norm * magnitude))  # type: ignore[arg-type]
+    new = dataclasses.replace(p, impulse=tuple(float(x) for x in d / norm * magnitude))  # a pulse stays a pulse
     pushes = list(scenario.pushes)
     pushes[index] = new
     return scenario.with_pushes(pushes)
@@ -149,14 +150,14 @@ def push_limit(
         return bool(r)
 
     limit, hit = bisect_largest(ok, hi, tol)
-    return PushLimit(sc.controller.law, index, sc.pushes[index].point, limit, tol, runs, bracket_hit=hit)
+    return PushLimit(sc.law, index, sc.pushes[index].point, limit, tol, runs, bracket_hit=hit)
 
 
 def bisect_largest(ok: Callable[[float], bool], hi: float, tol: float) -> tuple[float, bool]:
     """The largest magnitude on ``[0, hi]`` for which ``ok`` holds, by bisection to ``tol``
     (recovery assumed monotone): ``(limit, bracket_hit)``; NaN when 0 itself fails, ``(hi, True)``
     when ``hi`` holds. The midpoints are those of every push-limit study (:func:`push_limit`,
-    the margins), so where two overlap they give the same number."""
+    the margins, the 3-D limits on MuJoCo), so where two overlap they give the same number."""
     lo = 0.0
     if not ok(lo):
         return float("nan"), False

@@ -14,10 +14,10 @@ YAML layout (``model: spatial`` tells it from a planar scenario; the schema is
     gains: {omega: 7.0}             # rad/s: a triple pole at -omega
     controller:
       law: nearest                  # off | min-norm | nearest | weighted | capture
-      weights: {torso_1_joint: 2.0} # weighted: per joint, others 1
-      capture:                      # law capture and the failure criterion (as in planar scenarios)
-        inset: 0.02                 # m, lam / rate 1/s, alpha, hold m, fail_margin m, fail_horizon s
+      capture:                      # law capture and the failure criterion (as in planar scenarios):
+        fail_margin: 0.02           # inset, fail_margin m; lam, rate 1/s; alpha; hold m; fail_horizon s
         weights: {arm_left_4_joint: 2.0}   # law capture's W (others 1; default: weights)
+      weights: {torso_1_joint: 2.0} # weighted: per joint, others 1
       switching: predictive         # predictive | paper
       gamma: 0.0                    # 1/s, recovery gain of the paper's rule
     constraints:
@@ -28,10 +28,16 @@ YAML layout (``model: spatial`` tells it from a planar scenario; the schema is
       mu_yaw: 0.05                  # m: |n_z'| <= mu_yaw f_z about the ZMP
     pushes:                         # impulses at named points, N s, world (x, y, z)
       - {t: 0.2, point: torso_2_link, impulse: [20.0, 0.0, 0.0]}
+      - {t: 1.0, point: torso_2_link, impulse: [0.0, 5.0, 0.0], duration: 0.05}   # a 50 ms force pulse
+
+A push with ``duration`` is a force pulse (:class:`~zmpguard.runtime.setup.fields.Push`), as
+in planar scenarios.
 
 Every error is one line naming the field (``pushes[0].impulse: ...``) and what
 is accepted. Joint names, joint limits and point names are checked against the
-robot when it is known (:func:`load_spatial_scenario` with ``robot``).
+robot when it is known (:func:`load_spatial_scenario` with ``robot``); a scenario loaded for a
+robot knows its ``joint_names`` and offers what a run needs (``start``, ``trajectory``,
+``n_steps``, ``params(build)``), as the planar :class:`~zmpguard.runtime.scenario.Scenario`.
 """
 
 from __future__ import annotations
@@ -39,55 +45,55 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
 from zmpguard.runtime import inputs
-from zmpguard.runtime.bundled import bundled_names, bundled_text
-from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.errors import ParameterError, ScenarioError
 from zmpguard.runtime.inputs import excerpt
+from zmpguard.runtime.kinds import SPATIAL, require_kind
 from zmpguard.runtime.params import NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
+from zmpguard.runtime.setup import fields
+from zmpguard.runtime.setup.fields import Push, parse_pushes, read_scenario, scenario_kind
 from zmpguard.runtime.setup.scenario import CAPTURE_KEYS, MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
+from zmpguard.runtime.setup.trajectory import PostureTrajectory
+from zmpguard.runtime.spatial import SPATIAL_CONDITIONS, SPATIAL_LAWS, pack_spatial_params
 
 __all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "is_spatial_scenario",
            "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
-
-#: the laws the spatial controller builds
-SPATIAL_LAWS: tuple[str, ...] = ("off", "min-norm", "nearest", "weighted", "capture")
-#: the optional conditions of a 3-D scenario (``friction`` also switches the yaw moment)
-SPATIAL_CONDITIONS: tuple[str, ...] = ("contact", "friction", "position", "velocity", "torque", "input")
 
 _TOP = {"name", "model", "robot", "description", "duration", "dt", "posture", "gains", "controller", "constraints",
         "pushes"}
 _CTRL = {"law", "weights", "switching", "gamma", "capture"}
 _CONS = {"margin", "enabled", "f_min", "mu", "mu_yaw"}
-_PUSH = {"t", "point", "impulse"}
 _MAX_ANGLE = 100.0  # rad
-_MAX_IMPULSE = 1.0e6  # N s
 _MAX_LENGTH = 1.0e3  # m
 _MAX_FORCE = 1.0e9  # N
 
 
-@dataclass(frozen=True)
-class SpatialPush:
-    """An impulse ``impulse`` (N s, world x, y, z) at the named point ``point`` at time ``t`` (s)."""
-
-    t: float
-    point: str
-    impulse: tuple[float, float, float]
+#: a push on a 3-D robot (impulse world (x, y, z), N s): the one push class of both kinds
+SpatialPush = Push
 
 
 @dataclass(frozen=True)
 class SpatialScenario:
-    """A validated 3-D scenario (SI units; see the module doc)."""
+    """A validated 3-D scenario (SI units; see the module doc). ``joint_names`` is the
+    robot's joint order when the scenario was loaded for a robot (empty otherwise)."""
+
+    #: the model kind (:mod:`zmpguard.runtime.kinds`)
+    kind: ClassVar[str] = SPATIAL
+    #: 3-D builds use the motor model
+    actuators: ClassVar[str] = "motor"
+    #: the stepping backup (``backup:``) is planar only: a 3-D scenario has none
+    backup: ClassVar[Any] = None
 
     name: str
     robot: str
     posture: Mapping[str, float]
     duration: float = 3.0
     dt: float = 1e-3
-    pushes: tuple[SpatialPush, ...] = ()
+    pushes: tuple[Push, ...] = ()
     law: str = "nearest"
     weights: Mapping[str, float] = field(default_factory=dict)
     switching: str = "predictive"
@@ -100,12 +106,56 @@ class SpatialScenario:
     mu_yaw: float = 0.05
     description: str = ""
     source: str = "scenario"
+    joint_names: tuple[str, ...] = ()
     #: ``controller.capture``: the capture condition of ``law: capture`` and the failure criterion
     #: (keys of :data:`~zmpguard.runtime.setup.scenario.CAPTURE_KEYS`, SI units)
     capture: Mapping[str, float] = field(default_factory=dict)
     #: ``controller.capture.weights``: W under ``law: capture`` (joint -> weight, 1 where not named;
     #: empty: the law uses ``weights``)
     capture_weights: Mapping[str, float] = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of controller steps."""
+        return int(round(self.duration / self.dt))
+
+    @property
+    def start(self) -> np.ndarray:
+        """The posture held (rad, :attr:`joint_names` order; the others 0)."""
+        return self.q_ref(self._joints())
+
+    @property
+    def trajectory(self) -> PostureTrajectory:
+        """The desired trajectory: the posture held throughout."""
+        return PostureTrajectory(self.start)
+
+    def _joints(self) -> tuple[str, ...]:
+        if not self.joint_names:
+            raise ScenarioError("the scenario was not loaded for a robot; load it with load_scenario_for(build, "
+                                "source) (or load_spatial_scenario(source, build))")
+        return self.joint_names
+
+    def params(self, build: Any) -> np.ndarray:
+        """The controller parameter vector for ``build`` (its support polygon, shrunk by the
+        margin, and its parameter layout)."""
+        try:
+            return pack_spatial_params(self.controller_params(build.joint_names, getattr(build, "description", None)),
+                                       build.manifest["support_polygon"],
+                                       self.margin, self.mu_yaw, build.param_layout)
+        except ParameterError as exc:
+            raise ScenarioError(str(exc)) from None
+
+    @property
+    def corrective_law(self) -> str:
+        """The law to compare against nominal control: the scenario's, or ``nearest`` when the
+        scenario turns invariance control off."""
+        return self.law if self.law != "off" else "nearest"
+
+    def with_pushes(self, pushes: Sequence[Push]) -> "SpatialScenario":
+        """The same scenario with other pushes."""
+        import dataclasses
+
+        return dataclasses.replace(self, pushes=tuple(pushes))
 
     def q_ref(self, joint_names: Sequence[str]) -> np.ndarray:
         """The posture as q in ``joint_names`` order (rad; the others 0)."""
@@ -120,15 +170,26 @@ class SpatialScenario:
 
         return dataclasses.replace(self, law=_choice(law, SPATIAL_LAWS, "controller.law", "law"))
 
+    def with_switching(self, switching: str) -> "SpatialScenario":
+        """The same scenario with another switching mode (``predictive`` or ``paper``)."""
+        import dataclasses
+
+        return dataclasses.replace(self, switching=_choice(switching, tuple(SWITCHING), "controller.switching",
+                                                           "switching"))
+
+    def with_constraints(self, constraints: Any) -> "SpatialScenario":
+        """Refused: the planar ``--constraints`` overrides have no 3-D form (one line, KindError)."""
+        require_kind(SPATIAL, "constraints", self.robot or None)
+        return self
+
     def controller_params(self, joint_names: Sequence[str],
                           description: Mapping[str, Any] | None = None) -> ControllerParams:
         """The controller settings (gains, law, weights, switching, conditions, the capture
         block) for a robot with these joints; ``y_l``, ``y_u`` are unused (the polygon bounds
         the ZMP). ``description`` (a build's description dict) supplies the joint position,
         speed and torque limits that ``constraints.enabled`` switches on (``position``,
-        ``velocity``, ``torque``, ``input``); without it those limits are not packed.
-        The failure criterion's ZMP part is the real sole (``margin`` + 0.1 mm past the
-        admissible polygon)."""
+        ``velocity``, ``torque``, ``input``). The failure criterion's ZMP part is the real sole
+        (``margin`` + 0.1 mm past the admissible polygon)."""
         n = len(joint_names)
         KP, KD, KA = triple_pole_gains(self.omega, n)
         wts = self.capture_weights if self.law == "capture" and self.capture_weights else self.weights
@@ -182,34 +243,21 @@ class SpatialScenario:
                                   if self.capture or self.capture_weights else {})},
                 "constraints": {"margin": self.margin, "enabled": list(self.enabled), "f_min": self.f_min,
                                 "mu": self.mu, "mu_yaw": self.mu_yaw},
-                "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse)} for p in self.pushes]}
+                "pushes": [p.to_dict() for p in self.pushes]}
 
 
 def bundled_spatial_scenarios() -> list[str]:
     """Names of the 3-D scenarios shipped with zmpguard."""
-    return bundled_names("zmpguard.runtime", "scenarios_spatial")
-
-
-def _bundled_text(name: str) -> str:
-    return bundled_text("zmpguard.runtime", "scenarios_spatial", name)
-
-
-def _read(source: "str | Path | Mapping[str, Any]") -> tuple[Mapping[str, Any], str]:
-    return inputs.load_yaml_source(source, "scenario", ScenarioError, bundled=bundled_spatial_scenarios,
-                                   bundled_text=_bundled_text,
-                                   not_found=": no 3-D scenario of that name and no such file")
+    return fields.bundled_scenarios(SPATIAL)
 
 
 def is_spatial_scenario(source: "str | Path | Mapping[str, Any]") -> bool:
     """Whether ``source`` names a bundled 3-D scenario or holds ``model: spatial``
     (False for anything unreadable: the caller's loader reports it)."""
-    if isinstance(source, str) and not Path(source).suffix and source in bundled_spatial_scenarios():
-        return True
     try:
-        data, _ = _read(source)
+        return scenario_kind(source) == SPATIAL
     except ScenarioError:
         return False
-    return data.get("model") == "spatial"
 
 
 def _num(v: Any, where: str, *, positive: bool = False, lo: float | None = None, hi: float | None = None,
@@ -223,7 +271,8 @@ def _text(v: Any, where: str, limit: int = 10_000) -> str:
 
 def _choice(v: Any, choices: Sequence[str], where: str, what: str) -> str:
     if not isinstance(v, str) or v not in choices:
-        raise ScenarioError(f"unknown {what} {excerpt(v)}; choose one of {', '.join(choices)}", where)
+        extra = ""
+        raise ScenarioError(f"unknown {what} {excerpt(v)}{extra}; choose one of {', '.join(choices)}", where)
     return v
 
 
@@ -266,7 +315,7 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
     Raises:
         ScenarioError: one line naming the field and what it accepts.
     """
-    data, where = _read(source)
+    data, where = read_scenario(source, SPATIAL, str(getattr(robot, "robot", None) or getattr(robot, "name", "")))
     bad = sorted(str(k) for k in set(data) - _TOP)
     if bad:
         raise ScenarioError(f"unknown key(s) {', '.join(excerpt(k, 30) for k in bad[:5])}; allowed: "
@@ -325,31 +374,12 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
     f_min = _num(k.get("f_min", 10.0), "constraints.f_min", lo=0.0, hi=_MAX_FORCE, unit="N")
     mu = _num(k.get("mu", 0.8), "constraints.mu", positive=True, hi=1e3)
     mu_yaw = _num(k.get("mu_yaw", 0.05), "constraints.mu_yaw", positive=True, hi=_MAX_LENGTH, unit="m")
-    raw = data.get("pushes") or []
-    if not isinstance(raw, list):
-        raise ScenarioError(f"expected a list of pushes, found {excerpt(raw)}", "pushes")
-    pushes = []
-    for i, ps in enumerate(raw):
-        w = f"pushes[{i}]"
-        ps = _mapping(ps, w, _PUSH)
-        for key in ("t", "point", "impulse"):
-            if key not in ps:
-                raise ScenarioError("missing (t s, point name, impulse [x, y, z] N s)", f"{w}.{key}")
-        t = _num(ps["t"], f"{w}.t", lo=0.0, hi=duration, unit="s")
-        point = _text(ps["point"], f"{w}.point", 200)
-        if points is not None and point not in points:
-            shown = ", ".join(points[:8]) + (", ..." if len(points) > 8 else "")
-            raise ScenarioError(f"unknown point {excerpt(point)}; points: {shown}", f"{w}.point")
-        imp = ps["impulse"]
-        if not isinstance(imp, list) or len(imp) != 3:
-            raise ScenarioError(f"expected [x, y, z] (N s, world), found {excerpt(imp)}", f"{w}.impulse")
-        vec = tuple(_num(v, f"{w}.impulse[{j}]", lo=-_MAX_IMPULSE, hi=_MAX_IMPULSE, unit="N s")
-                    for j, v in enumerate(imp))
-        pushes.append(SpatialPush(t, point, vec))  # type: ignore[arg-type]
+    pushes = parse_pushes(data.get("pushes"), dims=3, duration=duration, dt=dt, point_names=points)
     return SpatialScenario(name=name, robot=rname, posture=posture, duration=duration, dt=dt,
-                           pushes=tuple(sorted(pushes, key=lambda p: p.t)), law=law, weights=weights,
+                           pushes=pushes, law=law, weights=weights,
                            switching=switching, gamma=gamma, omega=omega, margin=margin, enabled=tuple(enabled),
-                           f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where, capture=capture,
+                           f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where,
+                           joint_names=tuple(joints) if joints is not None else (), capture=capture,
                            capture_weights=capture_weights)
 
 

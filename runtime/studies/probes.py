@@ -19,7 +19,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
-from zmpguard.runtime.running.simulate import simulate
+from zmpguard.runtime.running.simulate import WHOLE_RUN, simulate
 from zmpguard.runtime.setup.scenario import LAW_CODES, Push, Scenario
 
 __all__ = ["check_bracket", "check_count", "MAX_SEARCH_IMPULSE", "MAX_BISECTIONS", "MAX_STUDY_STEPS", "direction_vector", "pushable_points", "check_points", "check_times", "probe_push", "probe_scenario",
@@ -28,10 +28,6 @@ __all__ = ["check_bracket", "check_count", "MAX_SEARCH_IMPULSE", "MAX_BISECTIONS
 
 #: corrective laws a study can compare (``off``: nominal control only)
 LAWS = tuple(LAW_CODES)
-
-#: one C call per push-free stretch: studies need no progress inside a run
-_WHOLE = 1 << 30
-
 
 # the bisection's bracket checks live with the bisection (running/batch.py: a running stage
 # may not import a study); re-exported here for the studies
@@ -131,7 +127,7 @@ def run_probe(build: Any, base: Scenario, point: str, direction_deg: float, impu
               time: float) -> dict[str, Any]:
     """Simulate one probe; returns the run's summary (``summary["recovered"]`` is the verdict)."""
     sc = probe_scenario(base, point, direction_deg, impulse, time)
-    return simulate(build, sc, chunk=_WHOLE, warn=False).summary
+    return simulate(build, sc, chunk=WHOLE_RUN, warn=False).summary
 
 
 def law_scenarios(scenario: Scenario, laws: Sequence[str]) -> dict[str, Scenario]:
