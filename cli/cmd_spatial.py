@@ -14,9 +14,10 @@ def is_spatial_robot(robot: str) -> bool:
     """Whether ``robot`` (a bundled name or a description file) is a spatial description."""
     from zmpguard.codegen.description import load_description
     from zmpguard.runtime.errors import ZmpguardError
+    from zmpguard.runtime.kinds import is_spatial
 
     try:
-        return bool(getattr(load_description(robot), "spatial", False))
+        return is_spatial(load_description(robot))
     except ZmpguardError:
         return False  # the planar path reports the error
 

@@ -67,6 +67,7 @@ __all__ = [
     "control_functions",
     "RowList",
     "closed_loop_with",
+    "qp_lexicographic",
 ]
 
 def log_layout(n: int) -> list[tuple[str, int]]:
@@ -358,7 +359,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     **Conflicts.** Priority levels: 1 ZMP, ZMP moment, contact and friction; 2 joint
     position and speed limits; 3 motor torque and input limits (the capture row is soft
     at every level). If the QP is infeasible the relaxation is strictly lexicographic
-    (:func:`_qp_lexicographic`): each side of a row may give way by a slack ``s >= 0``
+    (:func:`qp_lexicographic`): each side of a row may give way by a slack ``s >= 0``
     (rows normalised, in ``z = W^-1 (u - u0)``); first the least-squares slack of level 1
     alone is minimised, then that of level 2 with level 1 held at its optimum, then
     level 3 with levels 1-2 held, each exactly (cutting planes from the solver's Farkas
@@ -655,7 +656,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     post = _cse_function("controller_apply", [res_s, aux_s, cy_s], [v, u, log])
 
     # ---------------------------------------------- the QP and its phases (MX)
-    lean = _qp_lexicographic(n, m, tuple(levels))
+    lean = qp_lexicographic(n, m, tuple(levels))
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))
@@ -738,7 +739,7 @@ def _lex_layout(m: int, ns: int) -> list[tuple[str, int]]:
 
 
 @lru_cache(maxsize=16)
-def _qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: float = 3.0) -> ca.Function:
+def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: float = 3.0) -> ca.Function:
     """``qp_phases(need, data) -> res``: the QP, and if it is infeasible, the strictly
     lexicographic relaxation of the priority levels (same interface as :func:`_qp_phases`).
 

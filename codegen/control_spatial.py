@@ -44,7 +44,7 @@ import casadi as ca
 
 from zmpguard.codegen.capture import (body_point_heights, held_nominal, spatial_capture_functions,
                                       spatial_capture_of_momentum)
-from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, _cse_function, _qp_lexicographic,
+from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, _cse_function, qp_lexicographic,
                                       condition_rates, joint_box_bounds, motor_row_bounds, normalised_rows,
                                       switching_rule)
 from zmpguard.codegen.model import ltdl_solve
@@ -216,8 +216,8 @@ def _spatial_qp(n: int, m: int, levels: tuple, pattern: tuple, live: tuple, opti
                 rows: int | None = None) -> ca.Function:
     """``qp(need, data) -> res``: the QP over the first ``rows`` (default all ``m``) rows of the
     controller's and, if it is infeasible, the strictly lexicographic relaxation of the priority
-    levels over all ``m`` rows (:func:`zmpguard.codegen.control._qp_lexicographic`; the rows left
-    out are padded, off). ``res = (z, inset (2m), steps, phase)`` as :func:`_qp_lexicographic`'s.
+    levels over all ``m`` rows (:func:`zmpguard.codegen.control.qp_lexicographic`; the rows left
+    out are padded, off). ``res = (z, inset (2m), steps, phase)`` as :func:`qp_lexicographic`'s.
 
     The QP is :func:`zmpguard.codegen.qp.qp_chain_used` with ``pattern``, ``live`` and
     ``optional`` (the same iterates as the lexicographic relaxation's own first solve, cheaper),
@@ -225,7 +225,7 @@ def _spatial_qp(n: int, m: int, levels: tuple, pattern: tuple, live: tuple, opti
     Only when that solve is infeasible does the relaxation run (it solves again, then widens)."""
     k = m if rows is None else int(rows)
     run, dims = qp_chain_used(n, k, pattern, live, optional or None, max_iter=qp_dims(n, m).max_iter)
-    lex = _qp_lexicographic(n, m, tuple(levels))
+    lex = qp_lexicographic(n, m, tuple(levels))
     nres = n + 2 * m + 2
     soft0 = ca.DM([_SOFT[CAPTURE_LEVEL] if lv == CAPTURE_LEVEL else 0.0 for lv in levels[:k]])
     lay = state_layout(dims)
@@ -282,7 +282,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
       scaled and normalised (:func:`normalised_rows`);
     * the **QP** (only if a side is violated at ``z = 0``) and, if it is infeasible, the
       planar controller's strictly lexicographic relaxation of the priority levels
-      (:func:`zmpguard.codegen.control._qp_lexicographic`).
+      (:func:`zmpguard.codegen.control.qp_lexicographic`).
 
     With every limit disabled, the joint box and motor rows are all off (both bounds
     ``BIG``): the QP then runs over the rows of priority 1 and the capture rows alone, with the

@@ -2,7 +2,7 @@
 
 When the QP is infeasible, level 1's least-squares violation is minimised first, then
 level 2's given level 1's optimum, then level 3's, then |z|^2 with every level held
-(zmpguard.codegen.control._qp_lexicographic). Checked against an independent reference:
+(zmpguard.codegen.control.qp_lexicographic). Checked against an independent reference:
 the same sequence of QPs in (z, s) solved by daqp (through qpsolvers), on random
 infeasible problems: the solution z and each level's violation to 1e-9."""
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from zmpguard.codegen.control import _qp_lexicographic
+from zmpguard.codegen.control import qp_lexicographic
 from zmpguard.codegen.qp import BIG
 
 qpsolvers = pytest.importorskip("qpsolvers")
@@ -87,7 +87,7 @@ def test_lexicographic_matches_the_staged_reference(n, m, count):
     to 1e-9; no NaN; the fallback is rare."""
     rng = np.random.default_rng(40 + n)
     levels = tuple(int(v) for v in rng.integers(1, 4, size=m))
-    f = _qp_lexicographic(n, m, levels, FALLBACK)
+    f = qp_lexicographic(n, m, levels, FALLBACK)
     stats = {"feasible": 0, "lexicographic": 0, "fallback": 0, "compared": 0}
     worst = 0.0
     for _ in range(count):
@@ -126,7 +126,7 @@ def test_a_level_gives_way_only_as_far_as_the_levels_above_force_it():
     violation is its own minimum (the level-2 row gives way entirely if it must), where the
     weighted relaxation would trade a little of level 1 for level 2."""
     n, m = 2, 3
-    f = _qp_lexicographic(n, m, (1, 1, 2), FALLBACK)
+    f = qp_lexicographic(n, m, (1, 1, 2), FALLBACK)
     # level 1: z_1 <= -1 and z_1 >= 1 (conflict: the least-squares compromise is z_1 = 0,
     # each side violated by 1); level 2: z_1 >= 0.5 (would pull z_1 up)
     G = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])

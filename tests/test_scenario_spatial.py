@@ -116,10 +116,11 @@ def test_the_robot_is_checked_joints_limits_points():
     assert load_spatial_scenario(bad_joint).posture == {"knee": 0.3}
 
 
-def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path):
+def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path, build_root):
     """`zmpguard simulate ROBOT --scenario FILE`: the file's law and push decide the run
     (a lateral push: recovered under nearest, tipped over the left edge with --law off),
-    a bad file is one line with exit 2 before any build."""
+    a bad file is one line with exit 2 before any build. (The runs share the session's
+    build folder: mini3d is compiled once per session.)"""
     from click.testing import CliRunner
 
     from zmpguard.cli.main import main
@@ -131,10 +132,10 @@ def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path):
           "pushes": [{"t": 0.2, "point": "chest", "impulse": [0.0, 5.0, 0.0]}]}
     path = tmp_path / "lateral.yaml"
     path.write_text(yaml.safe_dump(sc))
-    bd = ["--build-dir", str(tmp_path / "builds")]
+    bd = ["--build-dir", str(build_root)]
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({**sc, "pushes": [{"t": 0.2, "point": "chest", "impulse": [5.0]}]}))
-    r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(bad), *bd])
+    r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(bad), "--build-dir", str(tmp_path / "builds")])
     assert r.exit_code == 2 and "pushes[0].impulse" in r.output and len(r.output.strip().splitlines()) == 1
     assert not (tmp_path / "builds").exists()
     r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(path), "--json", *bd])

@@ -14,9 +14,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from helpers import TALOS, SoleHeldReference, random_states
+from helpers import MINI3D, TALOS, SoleHeldReference, random_states
 from helpers import robots_dir as _robots_dir
-from test_spatial_control import MINI3D
 from zmpguard.codegen import build_model
 from zmpguard.codegen.spatial_description import parse_spatial
 from zmpguard.runtime.params import ControllerParams, split, triple_pole_gains

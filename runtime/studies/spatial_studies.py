@@ -35,6 +35,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError, SimulationError
+from zmpguard.runtime.kinds import is_spatial
 from zmpguard.runtime.running.batch import bisect_largest
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import polygon_edges
@@ -170,7 +171,7 @@ def _mc_task(build: Any, bases: Mapping[str, SpatialScenario], dist: Distributio
 
 
 def _check_spatial(build: Any) -> None:
-    if build.manifest.get("model") != "spatial":
+    if not is_spatial(build):
         raise SimulationError(f"{build.robot} is not a spatial build; use the planar studies")
 
 
