@@ -60,7 +60,7 @@ from zmpguard.runtime.setup.scenario import CAPTURE_KEYS, MAX_DURATION, MAX_GAIN
 from zmpguard.runtime.setup.trajectory import PostureTrajectory
 from zmpguard.runtime.spatial import SPATIAL_CONDITIONS, SPATIAL_LAWS, pack_spatial_params
 
-__all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "is_spatial_scenario",
+__all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "TRAINING_SUFFIX", "is_spatial_scenario",
            "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
 
 _TOP = {"name", "model", "robot", "description", "duration", "dt", "posture", "gains", "controller", "constraints",
@@ -246,9 +246,18 @@ class SpatialScenario:
                 "pushes": [p.to_dict() for p in self.pushes]}
 
 
-def bundled_spatial_scenarios() -> list[str]:
-    """Names of the 3-D scenarios shipped with zmpguard."""
-    return fields.bundled_scenarios(SPATIAL)
+#: how a bundled training scenario's name ends (the capture law's weights and the failure
+#: criterion's margin are chosen on these only; studies and figures report the others)
+TRAINING_SUFFIX = "_train"
+
+
+def bundled_spatial_scenarios(robot: str | None = None, *, training: bool = False) -> list[str]:
+    """Names of the 3-D scenarios shipped with zmpguard (those written for ``robot`` only, when
+    given); the training scenarios (names ending in :data:`TRAINING_SUFFIX`) only if ``training``."""
+    names = [nm for nm in fields.bundled_scenarios(SPATIAL) if training or not nm.endswith(TRAINING_SUFFIX)]
+    if robot is None:
+        return names
+    return [nm for nm in names if read_scenario(nm, SPATIAL)[0].get("robot") == robot]
 
 
 def is_spatial_scenario(source: "str | Path | Mapping[str, Any]") -> bool:

@@ -23,14 +23,12 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.running.simulate_spatial import SpatialResult
 from zmpguard.runtime.setup.scenario_spatial import SpatialScenario, bundled_spatial_scenarios, load_spatial_scenario
 
-__all__ = ["DEMO_SCENARIOS", "SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spatial_demo", "spatial_comparison",
+__all__ = ["SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spatial_demo", "spatial_comparison",
            "validate_spatial_scenario",
            "check_spatial_scenario", "spatial_posture", "as_spatial_scenario"]
 
 log = logging.getLogger(__name__)
 
-#: the reported 3-D scenarios (the ``*_train`` ones are for choosing the capture law's settings only)
-DEMO_SCENARIOS: tuple[str, ...] = ("one_foot_frontal", "one_foot_lateral")
 
 
 class _Bundled(Mapping[str, dict]):
@@ -41,10 +39,10 @@ class _Bundled(Mapping[str, dict]):
         return _legacy(load_spatial_scenario(name))
 
     def __iter__(self):  # type: ignore[override]
-        return iter(bundled_spatial_scenarios())
+        return iter(bundled_spatial_scenarios(training=True))
 
     def __len__(self) -> int:
-        return len(bundled_spatial_scenarios())
+        return len(bundled_spatial_scenarios(training=True))
 
 
 #: the bundled 3-D scenarios by name (views of the YAML files)
@@ -116,11 +114,11 @@ def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: An
 
 
 def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dict[str, SpatialResult]]:
-    """Both bundled scenarios with invariance control (``nearest``) and without (``off``);
-    with ``out_dir`` also the figures (top view, ZMP over time, 3-D snapshots)
-    and each run's arrays and summary. Returns scenario -> law -> result."""
+    """The bundled scenarios of the build's robot with invariance control (``nearest``) and
+    without (``off``); with ``out_dir`` also the figures (top view, ZMP over time, 3-D
+    snapshots) and each run's arrays and summary. Returns scenario -> law -> result."""
     runs: dict[str, dict[str, SpatialResult]] = {}
-    for name in DEMO_SCENARIOS:
+    for name in bundled_spatial_scenarios(build.robot):
         runs[name] = {law: run_spatial_scenario(build, name, law) for law in ("nearest", "off")}
         if out_dir is not None:
             _write_comparison(runs[name], Path(out_dir), name)
