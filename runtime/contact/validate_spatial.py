@@ -47,7 +47,7 @@ from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SOLE_HALF_HEIGH
 from zmpguard.runtime.errors import ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import ControllerParams, triple_pole_gains
-from zmpguard.runtime.running.simulate import RECOVERY_TOL
+from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import pack_spatial_params
 
@@ -405,6 +405,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     Vs = np.asarray(build.manifest["support_polygon"], float)
     corners = np.array([[x, y, 0.0] for x, y in Vs])  # the sole box's bottom corners, sole frame
     LIFT = np.full(N + 1, np.nan)
+    FAIL = np.zeros(N)  # the controller's failure criterion per step
     bad_warn = int(mj.mjtWarning.mjWARN_BADQACC)
     t0 = time.perf_counter()
     K_end = N
@@ -420,6 +421,8 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         xp = np.concatenate([d.qpos[qa], d.qvel[va], tau])
         v, _u, lg = (np.asarray(x, float).ravel() for x in ctrl(xp, des, p))
         ZMP[k] = lg[off["zmp"]:off["zmp"] + 2]
+        if "fail" in off:
+            FAIL[k] = lg[off["fail"]]
         # the sole's centre of pressure, sole frame
         os_, fz, mx, my = d.xpos[root_id], 0.0, 0.0, 0.0
         for i in range(d.ncon):
@@ -468,7 +471,19 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     if progress is not None:
         progress(N, N)
     t, Q, TILT, LIFT, PTS = t[:K_end + 1], Q[:K_end + 1], TILT[:K_end + 1], LIFT[:K_end + 1], PTS[:K_end + 1]
-    COP, ZMP, FZ = COP[:K_end], ZMP[:K_end], FZ[:K_end]
+    COP, ZMP, FZ, FAIL = COP[:K_end], ZMP[:K_end], FZ[:K_end], FAIL[:K_end]
+    # a body point in the floor (only the sole collides): the named points off the sole and the
+    # joint origins but the first joint's, at the 100 Hz rows
+    from zmpguard.runtime.running.simulate_spatial import body_columns
+
+    cols = body_columns(build.description, pnames)
+    rows = np.flatnonzero(np.isfinite(PTS[:, 2, 0])) if PTS.size else np.zeros(0, int)
+    min_z, below_at = None, None
+    if cols and len(rows):
+        zs = PTS[np.ix_(rows, [2], cols)][:, 0, :]
+        min_z = float(np.nanmin(zs))
+        below = np.flatnonzero((zs < -GROUND_TOL).any(axis=1))
+        below_at = float(t[rows[below[0]]]) if len(below) else None
     tipped = bool(np.nanmax(TILT) > TIP_DEG)
     rolled = bool(np.nanmax(LIFT) > LIFT_TOL)
     err = float(np.abs(Q[-1] - qr).max())
@@ -486,7 +501,9 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         "rolled": rolled, "rolled_at": float(t[int(np.argmax(LIFT > LIFT_TOL))]) if rolled else None,
         "max_lift_mm": float(np.nanmax(LIFT) * 1e3),
         "max_tilt_deg": float(np.nanmax(TILT)),
-        "recovered": (not rolled) and err < RECOVERY_TOL and diverged_at is None,
+        "recovered": (not rolled) and err < RECOVERY_TOL and diverged_at is None and below_at is None and K_end == N,
+        "min_body_z": min_z, "below_ground_at": below_at,
+        "predicted_failure_at": float(t[int(np.argmax(FAIL > 0.5))]) if np.any(FAIL > 0.5) else None,
         "final_posture_error": err, "model_check": worst,
         "cop_vs_zmp_before_push_mm": float(np.abs(COP[quiet] - ZMP[quiet]).max() * 1e3) if quiet.any() else None,
         "wall_s": time.perf_counter() - t0, "steps": int(K_end),

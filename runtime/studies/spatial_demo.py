@@ -30,6 +30,7 @@ __all__ = ["SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spa
 log = logging.getLogger(__name__)
 
 
+
 class _Bundled(Mapping[str, dict]):
     """name -> the bundled scenario as a dict (robot, posture, duration, margin, pushes
     as (t, point, impulse), about), read from the YAML files on first use."""
@@ -38,10 +39,10 @@ class _Bundled(Mapping[str, dict]):
         return _legacy(load_spatial_scenario(name))
 
     def __iter__(self):  # type: ignore[override]
-        return iter(bundled_spatial_scenarios())
+        return iter(bundled_spatial_scenarios(training=True))
 
     def __len__(self) -> int:
-        return len(bundled_spatial_scenarios())
+        return len(bundled_spatial_scenarios(training=True))
 
 
 #: the bundled 3-D scenarios by name (views of the YAML files)
