@@ -150,8 +150,12 @@ class SoleHeldReference:
         w0 = self.T_ws.act(pin.Force(f[:3], f[3:]))
         M = pin.crba(m, d, qp)
         M = np.triu(M) + np.triu(M, 1).T
+        # the centroidal momentum (Pinocchio's own algorithm): about the CoM, world axes
+        hg = pin.computeCentroidalMomentum(m, d, qp, v)
+        com = np.asarray(d.com[0]) - self.T_ws.translation  # in the sole frame (the world's axes)
         return {"M": N.T @ M @ N, "tau": tau[self.iv] - Jk.T @ f,
-                "wrench": np.concatenate([w0.linear, w0.angular])}
+                "wrench": np.concatenate([w0.linear, w0.angular]), "com": com,
+                "momentum": np.asarray(hg.linear).copy(), "angular_momentum": np.asarray(hg.angular).copy()}
 
 
 def random_states(n_dof: int, n_states: int, seed: int) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -266,8 +270,13 @@ CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if os.access("/usr/b
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--enable-logging=stderr", "--v=0", "--virtual-time-budget=15000", "--hide-scrollbars"]
-needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (Debian: apt-get install "
-                                    "chromium): the report is not checked in a browser")
+_skip_without_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (Debian: apt-get "
+                                            "install chromium): the report is not checked in a browser")
+
+
+def needs_chromium(func):
+    """A browser test: marked ``browser`` (the fast tier leaves it out), skipped without Chromium."""
+    return pytest.mark.browser(_skip_without_chromium(func))
 
 
 def chromium(tmp_path: Path, page: Path, *args: str) -> subprocess.CompletedProcess:

@@ -196,6 +196,7 @@ def test_backup_without_trigger_is_the_one_foot_run(backup_build):
     np.testing.assert_array_equal(res.q, one.q)
 
 
+@pytest.mark.mujoco
 @pytest.mark.slow
 def test_backup_step_recovers_on_mujoco_with_both_feet_free(backup_build):
     """Real contact (MuJoCo, both soles free): the 45 N s push is recovered by the step, the stance
@@ -211,6 +212,7 @@ def test_backup_step_recovers_on_mujoco_with_both_feet_free(backup_build):
     assert m["both_feet_flat"] and m["max_stance_pitch_deg"] < 1.0 and m["max_stance_lift_mm"] < 1.0
 
 
+@pytest.mark.mujoco
 def test_mjcf_swing_sole_lies_on_the_heel_toe_line():
     mujoco = pytest.importorskip("mujoco")
     from zmpguard.runtime.contact.mjcf import SOLE_HALF_HEIGHT, SWING_SOLE_GEOM, to_mjcf

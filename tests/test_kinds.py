@@ -53,11 +53,11 @@ def test_kind_of_reads_every_carrier():
 
 def test_require_kind_names_the_kind_and_what_exists_instead():
     with pytest.raises(KindError) as ei:
-        require_kind(load_description("talos3d"), "margins", "talos3d")
+        require_kind(load_description("talos3d"), "phase", "talos3d")
     msg = str(ei.value)
     assert "\n" not in msg and "spatial (3-D)" in msg and "planar robots only" in msg and "instead" in msg
-    assert (ei.value.kind, ei.value.feature) == (SPATIAL, "margins")
-    require_kind(load_description("humanoid8"), "margins")  # planar: no refusal
+    assert (ei.value.kind, ei.value.feature) == (SPATIAL, "phase")
+    require_kind(load_description("humanoid8"), "phase")  # planar: no refusal
     for feature, (kind, what, instead) in ONLY.items():
         assert kind in (PLANAR, SPATIAL) and what.split()[-1] in ("is", "are") and instead, feature
 
@@ -77,8 +77,7 @@ def _cli(*args: str) -> tuple[int, str]:
 
 
 @pytest.mark.parametrize("command", [
-    ["margins"], ["montecarlo", "--samples", "2"], ["failure", "--samples", "2"], ["capture"],
-    ["phase", "--zmp", "0.0"], ["actuators"], ["simulate", "--law", "capture"], ["simulate", "--law", "min-norm"],
+    ["capture"], ["phase", "--zmp", "0.0"], ["actuators"],
     ["simulate", "--constraints", "zmp_margin=0"], ["simulate", "--actuators", "rigid"],
 ])
 def test_planar_only_commands_refuse_a_3d_robot_before_any_build(tmp_path, command):
@@ -104,8 +103,7 @@ def test_3d_scenario_loaded_for_a_robot_offers_what_a_run_needs(mini_sc):
     des = mini_sc.trajectory.sample(np.arange(3) * 1e-3)
     assert des.shape == (4 * n, 3) and not np.any(des)  # the zero posture held, its rates 0
     assert mini_sc.corrective_law == "nearest" and mini_sc.with_law("off").corrective_law == "nearest"
-    with pytest.raises(KindError, match="min-norm law"):
-        mini_sc.with_law("min-norm")
+    assert mini_sc.with_law("min-norm").law == "min-norm" and mini_sc.with_law("capture").law == "capture"
 
 
 def test_3d_pushes_take_a_duration_and_the_planar_checks():
@@ -213,9 +211,6 @@ def test_the_push_limit_bisects_a_3d_push_and_invariance_control_raises_it(mini_
     on, off = push_limits(mini_build, mini_sc, ["nearest", "off"], hi=16.0, tol=0.5)
     assert on.law == "nearest" and off.law == "off" and on.limit > off.limit > 0, (on, off)
     assert all(isinstance(m, float) for m, _ in on.runs) and not on.bracket_hit
-    robot = tmp_path / "mini3d.yaml"
-    robot.write_text(yaml.safe_dump(MINI3D))
-    sc = tmp_path / "lateral.yaml"
-    sc.write_text(yaml.safe_dump(MINI_SCENARIO))
-    code, out = _cli("limit", str(robot), "--scenario", str(sc), "--law", "capture", "--build-dir", str(tmp_path / "b"))
-    assert code == 2 and "capture law" in out and len(out.strip().splitlines()) == 1
+    # the 3-D capture law (issue 27) takes a larger lateral push than the greedy law
+    cap, = push_limits(mini_build, mini_sc, ["capture"], hi=16.0, tol=0.5)
+    assert cap.limit > on.limit, (cap, on)
