@@ -34,21 +34,15 @@ AXES: dict[str, int] = {PLANAR: 2, SPATIAL: 3}
 
 #: feature -> (the kind it exists for, what it is (with its verb), what a robot of the other kind can do instead)
 ONLY: dict[str, tuple[str, str, str]] = {
-    "margins": (PLANAR, "balance margins (zmpguard margins) are",
-                "push a 3-D robot with a scenario's pushes: zmpguard simulate ROBOT --scenario FILE, then "
-                "zmpguard validate ROBOT --scenario FILE on MuJoCo"),
-    "montecarlo": (PLANAR, "Monte-Carlo push studies (zmpguard montecarlo) are",
-                   "run 3-D scenarios one by one with zmpguard simulate ROBOT --scenario FILE"),
-    "failure": (PLANAR, "the failure criterion (zmpguard failure, zmpguard capture) is",
-                "judge a 3-D run by its own verdict: zmpguard simulate ROBOT --scenario FILE --json"),
+    "failure": (PLANAR, "the capture figure (zmpguard capture: ZMP and capture point against time, the phase plane) is",
+                "read a 3-D run's criterion (predicted_failure_at) from zmpguard simulate ROBOT --scenario FILE --json, "
+                "or run zmpguard failure ROBOT"),
     "phase": (PLANAR, "the zero-dynamics phase plane (zmpguard phase) is",
               "look at a 3-D run's ZMP over time: zmpguard simulate ROBOT --plot"),
     "actuators": (PLANAR, "rigid actuators (relative degree 0, zmpguard actuators) are",
                   "3-D builds use the motor model: zmpguard simulate ROBOT"),
     "constraints": (PLANAR, "--constraints overrides (KEY=VALUE on the planar constraints: block) are",
                     "edit the 3-D scenario's constraints: block (margin, enabled, f_min, mu, mu_yaw)"),
-    "min-norm": (PLANAR, "the min-norm law (14) is", "use --law nearest or weighted"),
-    "capture": (PLANAR, "the capture law is", "use --law nearest or weighted"),
 }
 
 

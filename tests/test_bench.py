@@ -57,6 +57,7 @@ def test_numpy_impulse_matches_compiled(setup):
         assert np.allclose(ref.impulse(x[:n], x[n:2 * n], F), want, atol=1e-11)
 
 
+@pytest.mark.pinocchio
 def test_pinocchio_matches_compiled(setup):
     pytest.importorskip("pinocchio")
     from zmpguard.bench.pinocchio_ref import PinocchioClosedLoop
@@ -136,6 +137,7 @@ def test_real_time_factor_follows_the_scenario():
     assert R["sections"] == ["step", "scenario"] and "numpy" not in R
 
 
+@pytest.mark.build
 def test_bench_cli_sections_json():
     from click.testing import CliRunner
 

@@ -36,12 +36,15 @@ def _raw(name: str) -> dict:
 
 def test_bundled_scenarios_load_for_talos3d_and_validate():
     assert bundled_spatial_scenarios("talos3d") == ["one_foot_frontal", "one_foot_lateral"]
+    assert bundled_spatial_scenarios("talos3d", training=True) == ["one_foot_frontal", "one_foot_frontal_train",
+                                                                   "one_foot_lateral", "one_foot_lateral_train"]
     assert bundled_spatial_scenarios("g1") == ["g1_one_foot_frontal", "g1_one_foot_lateral"]
     talos = load_description("talos3d")
     for name, imp in (("one_foot_frontal", (20.0, 0.0, 0.0)), ("one_foot_lateral", (0.0, 13.0, 0.0))):
         _schema().validate(_raw(name))
         sc = load_spatial_scenario(name, talos)
-        assert sc.robot == "talos3d" and sc.duration == 3.0 and sc.margin == 0.005 and sc.law == "nearest"
+        assert sc.robot == "talos3d" and sc.duration == 3.0 and sc.margin == 0.005 and sc.law == "capture"
+        assert set(sc.enabled) == {"contact", "friction", "position", "torque"} and sc.capture == {"fail_margin": 0.02}
         assert [(p.t, p.point, p.impulse) for p in sc.pushes] == [(0.2, "torso_2_link", imp)]
         q = sc.q_ref(talos.joint_names)
         assert q.shape == (22,) and q[talos.joint_names.index("leg_right_4_joint")] == 1.2
@@ -63,7 +66,8 @@ _BAD = [
     (lambda d: d["posture"].__setitem__("leg_left_4_joint", "bent"), "posture.leg_left_4_joint", "number"),
     (lambda d: d.__setitem__("gains", {"omega": 0.0}), "gains.omega", "> 0"),
     (lambda d: d.__setitem__("gains", {"KP": 1.0}), "gains", "unknown key"),
-    (lambda d: d.__setitem__("controller", {"law": "min-norm"}), "controller.law", "planar robots only"),
+    (lambda d: d.__setitem__("controller", {"law": "capture", "capture": {"lamb": 3}}), "controller.capture",
+     "unknown key"),
     (lambda d: d.__setitem__("controller", {"switching": "sometimes"}), "controller.switching", "predictive"),
     (lambda d: d.__setitem__("controller", {"weights": {"leg_left_4_joint": -1.0}}),
      "controller.weights.leg_left_4_joint", "> 0"),
@@ -114,10 +118,12 @@ def test_the_robot_is_checked_joints_limits_points():
     assert load_spatial_scenario(bad_joint).posture == {"knee": 0.3}
 
 
-def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path):
+@pytest.mark.build
+def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path, build_root):
     """`zmpguard simulate ROBOT --scenario FILE`: the file's law and push decide the run
     (a lateral push: recovered under nearest, tipped over the left edge with --law off),
-    a bad file is one line with exit 2 before any build."""
+    a bad file is one line with exit 2 before any build. (The runs share the session's
+    build folder: mini3d is compiled once per session.)"""
     from click.testing import CliRunner
 
     from zmpguard.cli.main import main
@@ -129,10 +135,10 @@ def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path):
           "pushes": [{"t": 0.2, "point": "chest", "impulse": [0.0, 5.0, 0.0]}]}
     path = tmp_path / "lateral.yaml"
     path.write_text(yaml.safe_dump(sc))
-    bd = ["--build-dir", str(tmp_path / "builds")]
+    bd = ["--build-dir", str(build_root)]
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({**sc, "pushes": [{"t": 0.2, "point": "chest", "impulse": [5.0]}]}))
-    r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(bad), *bd])
+    r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(bad), "--build-dir", str(tmp_path / "builds")])
     assert r.exit_code == 2 and "pushes[0].impulse" in r.output and len(r.output.strip().splitlines()) == 1
     assert not (tmp_path / "builds").exists()
     r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(path), "--json", *bd])

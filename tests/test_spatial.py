@@ -56,6 +56,7 @@ LOCK = {"head_1_joint": 0.0, "head_2_joint": 0.0, "gripper_left_joint": 0.0, "gr
         "arm_right_5_joint": 0.0, "arm_right_6_joint": 0.0, "arm_right_7_joint": 0.0}
 
 
+@pytest.mark.pinocchio
 def test_talos_spatial_matches_pinocchio():
     from zmpguard.codegen.urdf_spatial import import_urdf_spatial
 
@@ -72,6 +73,7 @@ def test_talos_spatial_matches_pinocchio():
     assert abs(r["zmp"][1]) > 1e-3 and abs(r["wrench"][3]) > 1.0
 
 
+@pytest.mark.pinocchio
 def test_talos_right_foot_locked_posture_and_ground_offset():
     """Another stance sole, locks at non-zero angles (wrists, head), the sole plane
     1 cm below the sole frame: still exact."""
@@ -253,10 +255,15 @@ def test_cli_import_spatial(tmp_path):
     z = np.asarray(build_model(desc).zmp(np.zeros(22), np.zeros(22), np.zeros(22))).ravel()
     c = np.asarray(build_model(desc).com(np.zeros(22))).ravel()
     assert np.abs(z - c[:2]).max() < 1e-12
-    # no box collision on the sole: one line naming the option
-    r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial", "-o", str(out),
-                                 "--force"])
-    assert r.exit_code == 2 and "--support-polygon" in r.output and "Traceback" not in r.output
+    # no box collision on the sole frame: the polygon from the ankle link's collision mesh (fixed to it),
+    # its x-extent within a millimetre of the one measured by hand for the bundled planar talos
+    r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial", "--lock", lock,
+                                 "-o", str(out), "--force", "--json"])
+    assert r.exit_code == 0, r.output
+    info = json.loads(r.stdout)
+    assert info["sole_from"] == "collision mesh ankle_X_collision.stl" and not info["warnings"]
+    got = np.array(info["support_polygon"])
+    assert (got[:, 0].min(), got[:, 0].max()) == pytest.approx((-0.107, 0.096), abs=1e-3)
     r = CliRunner().invoke(cli, ["import", str(path), "--stance-link", "left_sole_link", "--spatial",
                                  "--support-polygon", "0,0;1,x", "-o", str(out), "--force"])
     assert r.exit_code == 2 and "support-polygon" in r.output

@@ -13,7 +13,10 @@ YAML layout (``model: spatial`` tells it from a planar scenario; the schema is
     posture: {leg_left_4_joint: 0.5, ...}   # rad, held from rest; joints left out are 0
     gains: {omega: 7.0}             # rad/s: a triple pole at -omega
     controller:
-      law: nearest                  # off | nearest | weighted (min-norm, capture: planar only)
+      law: nearest                  # off | min-norm | nearest | weighted | capture
+      capture:                      # law capture and the failure criterion (as in planar scenarios):
+        fail_margin: 0.02           # inset, fail_margin m; lam, rate 1/s; alpha; hold m; fail_horizon s
+        weights: {arm_left_4_joint: 2.0}   # law capture's W (others 1; default: weights)
       weights: {torso_1_joint: 2.0} # weighted: per joint, others 1
       switching: predictive         # predictive | paper
       gamma: 0.0                    # 1/s, recovery gain of the paper's rule
@@ -50,19 +53,19 @@ from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import ParameterError, ScenarioError
 from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.kinds import SPATIAL, require_kind
-from zmpguard.runtime.params import SWITCHING, ControllerParams, triple_pole_gains
+from zmpguard.runtime.params import NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
 from zmpguard.runtime.setup import fields
 from zmpguard.runtime.setup.fields import Push, parse_pushes, read_scenario, scenario_kind
-from zmpguard.runtime.setup.scenario import MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
+from zmpguard.runtime.setup.scenario import CAPTURE_KEYS, MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
 from zmpguard.runtime.setup.trajectory import PostureTrajectory
 from zmpguard.runtime.spatial import SPATIAL_CONDITIONS, SPATIAL_LAWS, pack_spatial_params
 
-__all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "is_spatial_scenario",
+__all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "TRAINING_SUFFIX", "is_spatial_scenario",
            "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
 
 _TOP = {"name", "model", "robot", "description", "duration", "dt", "posture", "gains", "controller", "constraints",
         "pushes"}
-_CTRL = {"law", "weights", "switching", "gamma"}
+_CTRL = {"law", "weights", "switching", "gamma", "capture"}
 _CONS = {"margin", "enabled", "f_min", "mu", "mu_yaw"}
 _MAX_ANGLE = 100.0  # rad
 _MAX_LENGTH = 1.0e3  # m
@@ -104,6 +107,12 @@ class SpatialScenario:
     description: str = ""
     source: str = "scenario"
     joint_names: tuple[str, ...] = ()
+    #: ``controller.capture``: the capture condition of ``law: capture`` and the failure criterion
+    #: (keys of :data:`~zmpguard.runtime.setup.scenario.CAPTURE_KEYS`, SI units)
+    capture: Mapping[str, float] = field(default_factory=dict)
+    #: ``controller.capture.weights``: W under ``law: capture`` (joint -> weight, 1 where not named;
+    #: empty: the law uses ``weights``)
+    capture_weights: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def n_steps(self) -> int:
@@ -130,7 +139,8 @@ class SpatialScenario:
         """The controller parameter vector for ``build`` (its support polygon, shrunk by the
         margin, and its parameter layout)."""
         try:
-            return pack_spatial_params(self.controller_params(build.joint_names), build.manifest["support_polygon"],
+            return pack_spatial_params(self.controller_params(build.joint_names, getattr(build, "description", None)),
+                                       build.manifest["support_polygon"],
                                        self.margin, self.mu_yaw, build.param_layout)
         except ParameterError as exc:
             raise ScenarioError(str(exc)) from None
@@ -158,8 +168,6 @@ class SpatialScenario:
         """The same scenario under another law (``off``: nominal control only)."""
         import dataclasses
 
-        if law in ("min-norm", "capture"):
-            require_kind(SPATIAL, law, self.robot or None)
         return dataclasses.replace(self, law=_choice(law, SPATIAL_LAWS, "controller.law", "law"))
 
     def with_switching(self, switching: str) -> "SpatialScenario":
@@ -174,22 +182,53 @@ class SpatialScenario:
         require_kind(SPATIAL, "constraints", self.robot or None)
         return self
 
-    def controller_params(self, joint_names: Sequence[str]) -> ControllerParams:
-        """The controller settings (gains, law, weights, switching, conditions) for a
-        robot with these joints; ``y_l``, ``y_u`` are unused (the polygon bounds the ZMP)."""
+    def controller_params(self, joint_names: Sequence[str],
+                          description: Mapping[str, Any] | None = None) -> ControllerParams:
+        """The controller settings (gains, law, weights, switching, conditions, the capture
+        block) for a robot with these joints; ``y_l``, ``y_u`` are unused (the polygon bounds
+        the ZMP). ``description`` (a build's description dict) supplies the joint position,
+        speed and torque limits that ``constraints.enabled`` switches on (``position``,
+        ``velocity``, ``torque``, ``input``). The failure criterion's ZMP part is the real sole
+        (``margin`` + 0.1 mm past the admissible polygon)."""
         n = len(joint_names)
         KP, KD, KA = triple_pole_gains(self.omega, n)
-        w = np.array([float(self.weights.get(j, 1.0)) for j in joint_names])
+        wts = self.capture_weights if self.law == "capture" and self.capture_weights else self.weights
+        w = np.array([float(wts.get(j, 1.0)) for j in joint_names])
         return ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=self.dt, w=w, law=self.law,
                                 switching=self.switching, gamma=self.gamma, enabled=tuple(self.enabled),
-                                f_min=self.f_min, mu=self.mu)
+                                f_min=self.f_min, mu=self.mu, fail_zmp=self.margin + 1e-4,
+                                **{CAPTURE_KEYS[k]: v for k, v in self.capture.items()},
+                                **self._limits(joint_names, description))
 
-    def run_kwargs(self, joint_names: Sequence[str]) -> dict[str, Any]:
+    def _limits(self, joint_names: Sequence[str], description: Mapping[str, Any] | None) -> dict[str, np.ndarray]:
+        """The description's joint limits the scenario enables, in ``joint_names`` order."""
+        wanted = {"position", "velocity", "torque", "input"} & set(self.enabled)
+        if not wanted:
+            return {}
+        if description is None:
+            raise ScenarioError(f"the scenario enables {', '.join(sorted(wanted))} limits of the robot description: "
+                                "pass it (controller_params(names, build.description))", "constraints.enabled")
+        joints = {lk["joint"]["name"]: lk["joint"] for lk in description["links"][1:]}
+        out: dict[str, np.ndarray] = {}
+        out["q_lo"] = np.array([float(joints[j]["limits"][0]) for j in joint_names])
+        out["q_hi"] = np.array([float(joints[j]["limits"][1]) for j in joint_names])
+        for key, name, cond in (("velocity_limit", "qd_max", "velocity"), ("effort_limit", "tau_max", "torque"),
+                                ("input_limit", "v_max", "input")):
+            vals = [joints[j].get(key) for j in joint_names]
+            if any(v is not None for v in vals):
+                out[name] = np.array([float(v) if v is not None else NO_LIMIT for v in vals])
+            elif cond in wanted:
+                raise ScenarioError(f"the robot description gives no joint a {key}; add {key} to its joints or "
+                                    f"drop {cond} from the enabled conditions", "constraints.enabled")
+        return out
+
+    def run_kwargs(self, joint_names: Sequence[str], description: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """Keyword arguments of :func:`~zmpguard.runtime.simulate_spatial.simulate_spatial` and
-        :func:`~zmpguard.runtime.validate_spatial.validate_spatial` after ``(build, q_ref, duration, pushes)``."""
+        :func:`~zmpguard.runtime.validate_spatial.validate_spatial` after ``(build, q_ref, duration, pushes)``
+        (``description``: a build's, for the limits the scenario enables)."""
         return {"law": self.law, "dt": self.dt, "omega": self.omega, "margin": self.margin,
                 "enabled": tuple(self.enabled), "f_min": self.f_min, "mu": self.mu, "mu_yaw": self.mu_yaw,
-                "switching": self.switching, "params": self.controller_params(joint_names)}
+                "switching": self.switching, "params": self.controller_params(joint_names, description)}
 
     def to_dict(self) -> dict[str, Any]:
         """The YAML layout (loads back to an equal scenario)."""
@@ -197,15 +236,25 @@ class SpatialScenario:
                 "duration": self.duration, "dt": self.dt, "posture": dict(self.posture),
                 "gains": {"omega": self.omega},
                 "controller": {"law": self.law, "weights": dict(self.weights), "switching": self.switching,
-                               "gamma": self.gamma},
+                               "gamma": self.gamma,
+                               **({"capture": {**dict(self.capture),
+                                               **({"weights": dict(self.capture_weights)}
+                                                  if self.capture_weights else {})}}
+                                  if self.capture or self.capture_weights else {})},
                 "constraints": {"margin": self.margin, "enabled": list(self.enabled), "f_min": self.f_min,
                                 "mu": self.mu, "mu_yaw": self.mu_yaw},
                 "pushes": [p.to_dict() for p in self.pushes]}
 
 
-def bundled_spatial_scenarios(robot: str | None = None) -> list[str]:
-    """Names of the 3-D scenarios shipped with zmpguard (those written for ``robot`` only, when given)."""
-    names = fields.bundled_scenarios(SPATIAL)
+#: how a bundled training scenario's name ends (the capture law's weights and the failure
+#: criterion's margin are chosen on these only; studies and figures report the others)
+TRAINING_SUFFIX = "_train"
+
+
+def bundled_spatial_scenarios(robot: str | None = None, *, training: bool = False) -> list[str]:
+    """Names of the 3-D scenarios shipped with zmpguard (those written for ``robot`` only, when
+    given); the training scenarios (names ending in :data:`TRAINING_SUFFIX`) only if ``training``."""
+    names = [nm for nm in fields.bundled_scenarios(SPATIAL) if training or not nm.endswith(TRAINING_SUFFIX)]
     if robot is None:
         return names
     return [nm for nm in names if read_scenario(nm, SPATIAL)[0].get("robot") == robot]
@@ -231,7 +280,7 @@ def _text(v: Any, where: str, limit: int = 10_000) -> str:
 
 def _choice(v: Any, choices: Sequence[str], where: str, what: str) -> str:
     if not isinstance(v, str) or v not in choices:
-        extra = " (min-norm and capture are built for planar robots only)" if v in ("min-norm", "capture") else ""
+        extra = ""
         raise ScenarioError(f"unknown {what} {excerpt(v)}{extra}; choose one of {', '.join(choices)}", where)
     return v
 
@@ -313,6 +362,14 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
                             unit="")
     switching = _choice(c.get("switching", "predictive"), tuple(SWITCHING), "controller.switching", "switching")
     gamma = _num(c.get("gamma", 0.0), "controller.gamma", lo=0.0, hi=MAX_GAIN, unit="1/s")
+    cap_raw = dict(_mapping(c.get("capture"), "controller.capture", set(CAPTURE_KEYS) | {"weights"}))
+    capture_weights = _joint_values(cap_raw.pop("weights", None), "controller.capture.weights", joints, lo=0.0,
+                                    hi=MAX_GAIN, positive=True, unit="")
+    capture = {}
+    for ck, cv in cap_raw.items():
+        unit = {"lam": "1/s", "rate": "1/s", "fail_horizon": "s", "alpha": ""}.get(ck, "m")
+        capture[ck] = _num(cv, f"controller.capture.{ck}", positive=ck == "lam",
+                           lo=0.0 if ck in ("rate", "fail_horizon", "hold") else -MAX_GAIN, hi=MAX_GAIN, unit=unit)
     k = _mapping(data.get("constraints"), "constraints", _CONS)
     margin = _num(k.get("margin", 0.005), "constraints.margin", lo=0.0, hi=_MAX_LENGTH, unit="m")
     en_raw = k.get("enabled", ["contact", "friction"])
@@ -331,7 +388,8 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
                            pushes=pushes, law=law, weights=weights,
                            switching=switching, gamma=gamma, omega=omega, margin=margin, enabled=tuple(enabled),
                            f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where,
-                           joint_names=tuple(joints) if joints is not None else ())
+                           joint_names=tuple(joints) if joints is not None else (), capture=capture,
+                           capture_weights=capture_weights)
 
 
 def _robot_facts(robot: Any) -> tuple[list[str] | None, dict[str, tuple[float, float]] | None, list[str] | None]:
