@@ -259,6 +259,7 @@ def _mujoco_at_rest(h8, push, pert: str, est: dict, seconds: float = 1.0):
     return eng.wrench, ctl
 
 
+@pytest.mark.mujoco
 @pytest.mark.parametrize("source", ["links", "joints"])
 def test_the_estimators_ground_moment_against_mujocos_contact(h8, push, source):
     pytest.importorskip("mujoco")

@@ -14,6 +14,7 @@ from zmpguard.runtime.studies.robustness import (DEFAULT_ROWS, Perturbation, par
                                                  run_row, sample_perturbation)
 
 pytest.importorskip("mujoco")
+pytestmark = pytest.mark.mujoco  # every row runs (or builds) a MuJoCo model
 
 
 def test_every_default_row_parses(h8):
