@@ -102,7 +102,8 @@ def robustness(robot, scenario, perturb, modes, law, push_limit, samples, seed, 
         return
     click.echo(f"{sc.name} on {build.robot}, MuJoCo (free foot), law {sc.controller.law}; estimator "
                f"{', '.join(modes)}; {len(perts)} rows in {study.wall_s:.1f} s")
-    head = f"{'change':24s}" + "".join(f" | {'estimator ' + m:^52s}" for m in modes)
+    label = {"on": "estimator on", "off": "estimator off", "exact": "exact model (reference)"}
+    head = f"{'change':24s}" + "".join(f" | {label[m]:^52s}" for m in modes)
     click.echo(head)
     click.echo(f"{'':24s}" + " | recovered pitch deg lift mm |CoP-ZMP| mm posture rad" * len(modes)
                + ("  push limit N s" if push_limit else ""))

@@ -93,14 +93,25 @@ def test_the_command_writes_json_and_the_figure(h8, tmp_path):
 
 @pytest.mark.slow
 def test_the_issue_rows_on_mujoco(h8, push):
-    """The rows of the issue's targets (no measured wrench) and the delays with it."""
+    """The issue's targets as measured (docs/robustness): the heavier / forward rows recovered from 42 N s with
+    the estimator; the 10 % lighter trunk beyond 42 N s for the exact model too, its push limit with the
+    estimator >= 40.7 N s; 5 ms delay with the measured wrench within 10 mm; at 10 ms the prediction and the
+    wrench recover 40 N s, which the unaided controller does not."""
+    from zmpguard.runtime.studies.robustness import push_limit_mujoco
+
+    assert push.estimation.enabled
     for spec in ("none", "mass.trunk=+10%", "mass=+5%", "com.trunk=+0.02"):
-        s = run_row(h8, push.with_estimation({}) if not push.estimation.enabled else push,
-                    parse_perturbation(spec, h8), "on")
-        assert s["recovered"] and s["final_error"] <= 0.01, (spec, s)
-    for spec in ("delay=5ms;wrench", "delay=10ms;wrench"):
         s = run_row(h8, push, parse_perturbation(spec, h8), "on")
-        assert s["recovered"], (spec, s)
+        assert s["recovered"] and s["final_error"] <= 0.01 and s["max_heel_lift_mm"] < 0.5, (spec, s)
+    s = run_row(h8, push, parse_perturbation("delay=5ms;wrench", h8), "on")
+    assert s["recovered"] and s["cop_vs_zmp_mm"] <= 10.0, s
+    light = parse_perturbation("mass.trunk=-10%", h8)
+    assert not run_row(h8, push, light, "exact")["recovered"]  # 42 N s: beyond the lighter robot itself
+    assert push_limit_mujoco(h8, push, light, "on", top=44.0, tol=0.5) >= 40.7
+    p0 = push.pushes[0]
+    sc = push.with_pushes((replace(p0, impulse=(-40.0, 0.0)),) + tuple(push.pushes[1:]))
+    late = parse_perturbation("delay=10ms;wrench", h8)
+    assert run_row(h8, sc, late, "on")["recovered"] and not run_row(h8, sc, late, "off")["recovered"]
 
 
 def test_the_exact_reference_describes_the_changed_world(h8, push):

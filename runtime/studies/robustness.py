@@ -497,7 +497,7 @@ def plot_robustness(study: Robustness, fig: Any = None) -> Any:
     y = np.arange(nrow)[::-1]
     style = {"on": ("tab:blue", "o", "estimator on"), "off": ("tab:gray", "s", "estimator off"),
              "exact": ("tab:green", "^", "exact model (reference)")}
-    cols = [("final_error", "final posture error (rad)", True), ("cop_vs_zmp_mm", "max |CoP - ZMP| (mm)", False)]
+    cols = [("final_error", "final posture error (rad)", True), ("cop_vs_zmp_mm", "max |CoP - ZMP| (mm)", True)]
     if has_limit:
         cols.append(("push_limit", "push limit (N s)", False))
     for ax, (key, label, logx) in zip(axes, cols):
@@ -510,10 +510,12 @@ def plot_robustness(study: Robustness, fig: Any = None) -> Any:
             ax.scatter(xs[~rec], yy[~rec], facecolors="none", edgecolors=color, marker=marker)
         if logx:
             ax.set_xscale("log")
+        if key == "final_error":  # the recovery criterion's bound
             ax.axvline(0.01, color="tab:red", lw=0.8, ls="--")
         ax.set_xlabel(label)
         ax.grid(True, axis="x", alpha=0.3)
     axes[0].set_yticks(y, [r["perturb"] for r in study.rows])
-    axes[0].legend(loc="lower right", fontsize="small")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(study.modes), fontsize="small")
     fig.suptitle(f"{study.robot}, {study.scenario} on MuJoCo (free foot): filled = recovered")
     return fig
