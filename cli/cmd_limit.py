@@ -22,8 +22,11 @@ __all__ = ["limit"]
 @click.option("--engine", "engines", multiple=True, type=click.Choice(["own", "mujoco"]),
               help="3-D robots: judge on the own plant (sole welded) and/or on MuJoCo with the sole free "
                    "(repeatable; default own).")
+@click.option("--verdict", type=click.Choice(["recovered", "flat"]), default="recovered", show_default=True,
+              help="3-D robots on MuJoCo: recovered (not tipped, the sole flat and the posture back at the end) "
+                   "or flat (recovered and no sole corner ever 0.5 mm above the floor).")
 @robot_options("the limits", actuators=True)
-def limit(robot, scenario, index, laws, constraints, hi, tol, engines, build_dir, support, actuators,
+def limit(robot, scenario, index, laws, constraints, hi, tol, engines, verdict, build_dir, support, actuators,
           as_json) -> None:
     """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
     import numpy as np
@@ -36,8 +39,10 @@ def limit(robot, scenario, index, laws, constraints, hi, tol, engines, build_dir
             raise click.UsageError("--engine is for 3-D robots; planar robots: zmpguard validate ROBOT for MuJoCo")
         if constraints:
             raise click.UsageError("--constraints is for planar robots; edit the 3-D scenario's constraints: block")
-        limit_spatial_cli(robot, scenario, index, list(laws), list(engines), hi, tol, build_dir, as_json)
+        limit_spatial_cli(robot, scenario, index, list(laws), list(engines), hi, tol, build_dir, as_json, verdict)
         return
+    if verdict != "recovered":
+        raise click.UsageError("--verdict is for 3-D robots (with --engine); planar robots: zmpguard validate ROBOT")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, actuators, laws=laws,
                                         feature="constraints" if constraints else None)
     if constraints:

@@ -40,7 +40,7 @@ def spatial_robot_and_scenario(robot: str, scenario: str | None, build_dir: str 
 
 
 def limit_spatial_cli(robot: str, scenario: str | None, index: int, laws: list[str], engines: list[str], hi: float,
-                      tol: float, build_dir: str | None, as_json: bool) -> None:
+                      tol: float, build_dir: str | None, as_json: bool, verdict: str = "recovered") -> None:
     """``limit`` of a 3-D robot: one push of its scenario bisected per law and engine."""
     from zmpguard.cli.common import echo_json
     from zmpguard.runtime.loading.library import load_build
@@ -50,9 +50,10 @@ def limit_spatial_cli(robot: str, scenario: str | None, index: int, laws: list[s
     scaled_push(sc, index, 1.0)  # a push that does not exist is one line before any build
     laws = laws or [sc.law, "off"]
     build = load_build(robot, build_root=build_dir)
-    res = spatial_push_limits(build, sc, laws, engines, index=index, hi=hi, tol=tol)
+    res = spatial_push_limits(build, sc, laws, engines, index=index, hi=hi, tol=tol, verdict=verdict)
     if as_json:
-        echo_json({"scenario": sc.name, "robot": build.robot, "limits": [r.to_dict() for r in res]})
+        echo_json({"scenario": sc.name, "robot": build.robot, "verdict": verdict,
+                   "limits": [r.to_dict() for r in res]})
         return
     p = sc.pushes[index]
     click.echo(f"{sc.name}: push {index} at {p.point}, t = {p.t:g} s, direction {tuple(round(x, 3) for x in res[0].direction)}"

@@ -198,7 +198,7 @@ def test_3d_validation_saves_plots_animates_and_reports(mini_build, mini_sc, tmp
     assert {"top", "lift", "nearest_snapshots", "off_snapshots"} <= set(figs) and all(p.is_file() for p in figs.values())
     rep = write_report([back, load_any(files["off"])], tmp_path / "r.html", fps=5, speed=2.0)
     html = rep.path.read_text(encoding="utf-8")
-    assert "MuJoCo, with invariance control (nearest)" in html and "largest corner lift" in html
+    assert "MuJoCo, with invariance control (nearest)" in html and "largest corner height above the floor" in html
     with pytest.raises(ScenarioError, match="dt: the control period 0.001 s is not a multiple of MuJoCo's timestep"):
         validate_spatial_run(mini_build, sc, ContactSettings(timestep=0.0007))
 

@@ -172,6 +172,37 @@ def test_mujoco_free_sole_rolls_without_and_stays_flat_with_invariance_control(m
     assert not on.summary["rolled"] and on.summary["recovered"], on.summary
 
 
+def test_sole_lift_is_the_corners_height_above_the_floor_as_mujoco_measures_it(mini_build):
+    """The 3-D verdict's lift: the sole's bottom corners' heights above the floor equal MuJoCo's
+    signed contact distances at the corners it finds in contact (a tilted, sunk sole), the others
+    are above the floor; the verdicts read it as the planar validation does (rolled: a corner more
+    than 0.5 mm above the floor at any time; recovered: flat at the end)."""
+    mj = pytest.importorskip("mujoco")
+    from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM
+    from zmpguard.runtime.contact.validate import FLAT_LIFT
+    from zmpguard.runtime.contact.validate_spatial import LIFT_TOL, sole_corner_heights, to_mjcf_spatial
+    from zmpguard.runtime.studies.spatial_limits import verdict_of
+
+    assert LIFT_TOL == FLAT_LIFT == 0.5e-3
+    m = mj.MjModel.from_xml_string(to_mjcf_spatial(mini_build.description))
+    d = mj.MjData(m)
+    root = m.body(str(mini_build.description["links"][0]["name"])).id
+    corners = np.array([[x, y, 0.0] for x, y in mini_build.manifest["support_polygon"]])
+    for tilt, axis in ((0.004, (0.0, 1.0, 0.0)), (-0.006, (1.0, 0.0, 0.0)), (0.003, (0.6, 0.8, 0.0))):
+        d.qpos[:] = 0.0
+        d.qpos[2] = -2e-4  # pressed into the floor, then turned about a horizontal axis
+        d.qpos[3:7] = [np.cos(tilt / 2), *(np.sin(tilt / 2) * np.asarray(axis))]
+        mj.mj_forward(m, d)
+        z = sole_corner_heights(d.xpos[root], d.xmat[root], corners)
+        sole, floor = m.geom(SOLE_GEOM).id, m.geom(FLOOR_GEOM).id
+        dist = [float(c.dist) for c in d.contact[:d.ncon] if {int(c.geom1), int(c.geom2)} == {sole, floor}]
+        assert len(dist) == int((z < 0).sum()) >= 1
+        assert np.allclose(sorted(dist), np.sort(z[z < 0]), atol=1e-12, rtol=0)
+        assert z.max() > 0  # the raised corners: no contact there
+    assert verdict_of({"recovered": True, "rolled": True}) and not verdict_of({"recovered": True, "rolled": True}, "flat")
+    assert verdict_of({"recovered": True}, "flat") and not verdict_of({"recovered": False}, "flat")
+
+
 def test_mjcf_spatial_refuses_a_non_rectangular_sole():
     from zmpguard.runtime.errors import SimulationError
     from zmpguard.runtime.validate_spatial import to_mjcf_spatial

@@ -23,13 +23,18 @@ At start-up the MuJoCo model is checked against the build (joints by name, the m
 matrix and the gravity torques at several postures, :data:`MODEL_RTOL`); a mismatch raises
 :class:`~zmpguard.runtime.errors.ModelMismatchError` and nothing runs.
 
-Verdicts against the real contact: **rolled** when a corner of the sole lifts more
-than :data:`LIFT_TOL` above the lowest one (the sole rotates about an edge: what
-the ZMP leaving the polygon means), **tipped** when the sole tilts more than
-:data:`TIP_DEG` (the robot falls over that edge), **recovered** when it never
-rolled and the final posture error is below :data:`RECOVERY_TOL`; the sole's
-centre of pressure (from MuJoCo's contact forces, sole frame) is compared with
-the controller's ZMP.
+Verdicts against the real contact, as the planar validation's: the **lift** is the height of
+the sole's highest bottom corner above the floor (0 while every corner touches; the settled
+sole sinks about 0.16 mm into the soft contact, and a loaded edge sinks further, which is not
+lift); **rolled** when the lift exceeds :data:`LIFT_TOL` (the planar ``FLAT_LIFT``, 0.5 mm) at
+any time: a corner has left the floor, the sole turns about an edge, what the ZMP leaving the
+polygon means; **tipped** when the sole tilts more than :data:`TIP_DEG`; **recovered** when it
+did not tip, no body point went into the floor, MuJoCo stayed stable, and at the end the sole
+is flat (lift below :data:`LIFT_TOL`) and the posture error below :data:`RECOVERY_TOL`; a run
+that recovered after rolling says so (``rolled`` and ``recovered`` both true; ``held_flat``
+is ``not rolled``: the sole never lifted, the guarantee kept on real contact). The sole's
+centre of pressure (from MuJoCo's contact forces, sole frame) is compared with the
+controller's ZMP.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ from typing import Any, ClassVar, Mapping, Sequence
 import numpy as np
 
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SOLE_HALF_HEIGHT, ContactSettings
+from zmpguard.runtime.contact.validate import FLAT_LIFT
 from zmpguard.runtime.errors import ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import ControllerParams, triple_pole_gains
@@ -52,14 +58,15 @@ from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import pack_spatial_params
 
 __all__ = ["to_mjcf_spatial", "validate_spatial", "validate_spatial_run", "SpatialMujocoRun", "SpatialValidation",
-           "load_spatial_mujoco", "is_spatial_mujoco_npz", "spatial_validation", "TIP_DEG", "LIFT_TOL", "MODEL_RTOL"]
+           "load_spatial_mujoco", "is_spatial_mujoco_npz", "sole_corner_heights", "spatial_validation", "TIP_DEG", "LIFT_TOL", "MODEL_RTOL"]
 
 log = logging.getLogger(__name__)
 
 #: sole tilt (deg) beyond which the robot falls over an edge: tipped
 TIP_DEG = 5.0
-#: lift (m) of a sole corner above the lowest one beyond which the sole rotates about an edge
-LIFT_TOL = 0.5e-3
+#: height (m) of a sole corner above the floor beyond which the sole has rolled about an edge
+#: (the planar validation's FLAT_LIFT: one threshold for both kinds)
+LIFT_TOL = FLAT_LIFT
 #: relative agreement of MuJoCo's mass matrix and gravity torques with the build's
 MODEL_RTOL = 1e-6
 #: time the robot is held at its posture while the sole settles into the contact, s
@@ -148,7 +155,7 @@ def to_mjcf_spatial(description: Mapping[str, Any], contact: ContactSettings = C
 class SpatialMujocoRun:
     """One MuJoCo run of a 3-D robot: ``t`` (N + 1), ``q`` (N + 1, n), ``tilt_deg`` (N + 1,
     the sole's tilt from the floor), ``lift`` (N + 1, m: the highest sole corner above the
-    lowest), ``cop`` (N, 2; sole frame, NaN unloaded), ``zmp`` (N, 2, the controller's),
+    floor, 0 while all touch), ``cop`` (N, 2; sole frame, NaN unloaded), ``zmp`` (N, 2, the controller's),
     ``fz`` (N, the sole's normal force), ``points`` (N + 1, 3, P: the build's points, world
     frame, every 10 ms, NaN between), ``summary``. ``support_polygon``, ``margin``, ``law``,
     ``pushes``, ``robot``, ``point_names`` and ``segments`` describe it for figures and reports."""
@@ -298,6 +305,14 @@ class SpatialValidation:
         return paths
 
 
+def sole_corner_heights(origin: np.ndarray, rotation: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Heights (m) above the floor (world z = 0) of the sole's bottom corners ``corners`` (K, 3;
+    sole frame), the sole frame at ``origin`` (3) turned by ``rotation`` (3x3 or its 9 entries,
+    row-major, MuJoCo's ``xmat``): negative while a corner is pressed into the soft floor."""
+    R = np.asarray(rotation, float).reshape(3, 3)
+    return (np.asarray(origin, float) + np.asarray(corners, float) @ R.T)[:, 2]
+
+
 def _check_model(mj: Any, m: Any, d: Any, build: Any, qa: np.ndarray, va: np.ndarray, qr: np.ndarray) -> dict[str, float]:
     """MuJoCo's joint-space inertia and gravity torques against the build's at the posture, zero
     and three postures near it, sole fixed; :class:`ModelMismatchError` beyond :data:`MODEL_RTOL`."""
@@ -405,6 +420,10 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     Vs = np.asarray(build.manifest["support_polygon"], float)
     corners = np.array([[x, y, 0.0] for x, y in Vs])  # the sole box's bottom corners, sole frame
     LIFT = np.full(N + 1, np.nan)
+    sink = 0.0  # the deepest a sole corner went into the floor (m): the soft contact's compression
+
+    def corner_heights() -> np.ndarray:
+        return sole_corner_heights(d.xpos[root_id], d.xmat[root_id], corners)
     FAIL = np.zeros(N)  # the controller's failure criterion per step
     bad_warn = int(mj.mjtWarning.mjWARN_BADQACC)
     t0 = time.perf_counter()
@@ -414,8 +433,9 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         Q[k] = d.qpos[qa]
         Rs = d.xmat[root_id].reshape(3, 3)
         TILT[k] = math.degrees(math.acos(max(-1.0, min(1.0, Rs[2, 2]))))
-        cz = (corners @ Rs.T)[:, 2]
-        LIFT[k] = float(cz.max() - cz.min())
+        cz = corner_heights()
+        LIFT[k] = max(0.0, float(cz.max()))
+        sink = max(sink, -float(cz.min()))
         if k % stride == 0:
             sample_points(k)
         xp = np.concatenate([d.qpos[qa], d.qvel[va], tau])
@@ -465,8 +485,9 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     if diverged_at is None:
         Q[K_end] = d.qpos[qa]
         TILT[K_end] = math.degrees(math.acos(max(-1.0, min(1.0, d.xmat[root_id].reshape(3, 3)[2, 2]))))
-        cz = (corners @ d.xmat[root_id].reshape(3, 3).T)[:, 2]
-        LIFT[K_end] = float(cz.max() - cz.min())
+        cz = corner_heights()
+        LIFT[K_end] = max(0.0, float(cz.max()))
+        sink = max(sink, -float(cz.min()))
         sample_points(K_end)
     if progress is not None:
         progress(N, N)
@@ -487,6 +508,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     tipped = bool(np.nanmax(TILT) > TIP_DEG)
     rolled = bool(np.nanmax(LIFT) > LIFT_TOL)
     err = float(np.abs(Q[-1] - qr).max())
+    flat_at_end = bool(LIFT[-1] < LIFT_TOL)
     pushes = list(scenario.pushes)
     quiet = np.isfinite(COP).all(axis=1) & (t[:-1] < (min(ps.t for ps in pushes) if pushes else t[-1] + 1))
     law = str(scenario.law)
@@ -499,9 +521,12 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         "robot": build.robot, "law": law, "engine": "mujoco", "tipped": tipped,
         "tip_at": float(t[int(np.argmax(TILT > TIP_DEG))]) if tipped else None,
         "rolled": rolled, "rolled_at": float(t[int(np.argmax(LIFT > LIFT_TOL))]) if rolled else None,
-        "max_lift_mm": float(np.nanmax(LIFT) * 1e3),
+        "held_flat": not rolled,
+        "max_lift_mm": float(np.nanmax(LIFT) * 1e3), "final_lift_mm": float(LIFT[-1] * 1e3),
+        "max_sink_mm": sink * 1e3,
         "max_tilt_deg": float(np.nanmax(TILT)),
-        "recovered": (not rolled) and err < RECOVERY_TOL and diverged_at is None and below_at is None and K_end == N,
+        "recovered": (not tipped) and flat_at_end and err < RECOVERY_TOL and diverged_at is None
+        and below_at is None and K_end == N,
         "min_body_z": min_z, "below_ground_at": below_at,
         "predicted_failure_at": float(t[int(np.argmax(FAIL > 0.5))]) if np.any(FAIL > 0.5) else None,
         "final_posture_error": err, "model_check": worst,

@@ -2,15 +2,18 @@
 
 One push of a 3-D scenario (its point, time and direction) is scaled: its magnitude is bisected
 on ``[0, hi]`` N s to ``tol`` (:func:`zmpguard.runtime.running.batch.bisect_largest`, the midpoints
-of the planar ``zmpguard limit``), the scenario's other pushes kept. The verdict is the run's own
-``recovered``, judged against the real support:
+of the planar ``zmpguard limit``), the scenario's other pushes kept. The verdict (``verdict``) is
+judged against the real support:
 
 * ``engine="own"``: the welded-sole plant (:func:`~zmpguard.runtime.running.simulate_spatial.simulate_spatial`):
-  the ZMP inside the support polygon, no body point below the ground, the final posture within
-  0.01 rad;
+  the run's ``recovered``: the ZMP inside the support polygon, no body point below the ground,
+  the final posture within 0.01 rad (the sole cannot lift there, so both verdicts agree);
 * ``engine="mujoco"``: MuJoCo with the sole on a free joint
-  (:func:`~zmpguard.runtime.contact.validate_spatial.validate_spatial`): no sole corner lifted more
-  than 0.5 mm, no body point in the floor, the final posture within 0.01 rad.
+  (:func:`~zmpguard.runtime.contact.validate_spatial.validate_spatial`): ``"recovered"`` (the
+  default, the planar validation's): not tipped, no body point in the floor, and at the end
+  the sole flat (no corner more than 0.5 mm above the floor) and the posture within 0.01 rad;
+  ``"flat"``: recovered and the sole never rolled (no corner ever more than 0.5 mm above the
+  floor: the ZMP guarantee kept on real contact throughout).
 
 Recovery is assumed monotone in the magnitude along the direction (``bracket_hit``: ``hi`` itself
 recovered; NaN: the scenario fails even with this push at 0).
@@ -31,12 +34,22 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.running.batch import bisect_largest
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 
-__all__ = ["SpatialLimit", "ENGINES", "scaled_push", "spatial_verdict", "spatial_push_limit", "spatial_push_limits"]
+__all__ = ["SpatialLimit", "ENGINES", "VERDICTS", "verdict_of", "scaled_push", "spatial_verdict", "spatial_push_limit", "spatial_push_limits"]
 
 log = logging.getLogger(__name__)
 
 #: where a 3-D push is judged
 ENGINES: tuple[str, ...] = ("own", "mujoco")
+#: what counts as recovered (see the module doc)
+VERDICTS: tuple[str, ...] = ("recovered", "flat")
+
+
+def verdict_of(summary: dict[str, Any], verdict: str = "recovered") -> bool:
+    """Whether a run's summary passes ``verdict`` (one of :data:`VERDICTS`)."""
+    if verdict not in VERDICTS:
+        raise ScenarioError(f"unknown verdict {verdict!r}; choose one of {', '.join(VERDICTS)}", "verdict")
+    ok = bool(summary["recovered"])
+    return ok and not summary.get("rolled", False) if verdict == "flat" else ok
 
 
 @dataclass(frozen=True)
@@ -53,11 +66,13 @@ class SpatialLimit:
     tol: float
     runs: list[tuple[float, bool]] = field(default_factory=list)
     bracket_hit: bool = False
+    verdict: str = "recovered"
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (NaN becomes None)."""
-        return {"law": self.law, "engine": self.engine, "index": self.index, "point": self.point,
-                "direction": list(self.direction), "limit": None if math.isnan(self.limit) else self.limit,
+        return {"law": self.law, "engine": self.engine, "verdict": self.verdict, "index": self.index,
+                "point": self.point, "direction": list(self.direction),
+                "limit": None if math.isnan(self.limit) else self.limit,
                 "tol": self.tol, "bracket_hit": self.bracket_hit, "runs": [list(r) for r in self.runs]}
 
 
@@ -89,39 +104,41 @@ def spatial_verdict(build: Any, scenario: SpatialScenario, engine: str = "own", 
 
 
 def spatial_push_limit(build: Any, scenario: SpatialScenario, law: str | None = None, *, index: int = 0,
-                       engine: str = "own", hi: float = 80.0, tol: float = 0.5,
+                       engine: str = "own", hi: float = 80.0, tol: float = 0.5, verdict: str = "recovered",
                        progress: Callable[[float, bool], None] | None = None, **kw: Any) -> SpatialLimit:
     """Bisect push ``index`` of ``scenario`` under ``law`` (default: the scenario's) on ``engine``
-    for the largest magnitude the robot recovers from (see the module doc); ``kw`` goes to the run
-    (e.g. ``contact=`` MuJoCo's settings)."""
+    for the largest magnitude the robot recovers from under ``verdict`` (see the module doc);
+    ``kw`` goes to the run (e.g. ``contact=`` MuJoCo's settings)."""
+    verdict_of({"recovered": True}, verdict)  # an unknown verdict is one line before any run
     sc = scenario.with_law(law) if law else scenario
     ps = scaled_push(sc, index, 1.0).pushes[index]
     runs: list[tuple[float, bool]] = []
 
     def ok(mag: float) -> bool:
-        r = bool(spatial_verdict(build, scaled_push(sc, index, mag), engine, **kw)["recovered"])
+        r = verdict_of(spatial_verdict(build, scaled_push(sc, index, mag), engine, **kw), verdict)
         runs.append((float(mag), r))
         if progress is not None:
             progress(float(mag), r)
         return r
 
     limit, hit = bisect_largest(ok, float(hi), float(tol))
-    log.info("%s %s on %s: push %d limit %.2f N s (%d runs)", build.robot, sc.law, engine, index, limit, len(runs))
+    log.info("%s %s on %s (%s): push %d limit %.2f N s (%d runs)", build.robot, sc.law, engine, verdict, index, limit,
+             len(runs))
     return SpatialLimit(sc.law, engine, index, ps.point, tuple(float(x) for x in ps.impulse),  # type: ignore[arg-type]
-                        limit, float(tol), runs, hit)
+                        limit, float(tol), runs, hit, verdict)
 
 
 def _one(args: tuple) -> SpatialLimit:
-    build, scenario, law, index, engine, hi, tol = args
-    return spatial_push_limit(build, scenario, law, index=index, engine=engine, hi=hi, tol=tol)
+    build, scenario, law, index, engine, hi, tol, verdict = args
+    return spatial_push_limit(build, scenario, law, index=index, engine=engine, hi=hi, tol=tol, verdict=verdict)
 
 
 def spatial_push_limits(build: Any, scenario: SpatialScenario, laws: Sequence[str], engines: Sequence[str] = ("own",),
-                        *, index: int = 0, hi: float = 80.0, tol: float = 0.5,
+                        *, index: int = 0, hi: float = 80.0, tol: float = 0.5, verdict: str = "recovered",
                         executor: Executor | None = None) -> list[SpatialLimit]:
     """:func:`spatial_push_limit` for every law x engine (law-major), on ``executor`` (any
     ``concurrent.futures.Executor``; None: here, serially). Results are in task order."""
     from zmpguard.runtime.studies.executors import run_tasks
 
-    tasks = [(build, scenario, law, index, engine, hi, tol) for law in laws for engine in engines]
+    tasks = [(build, scenario, law, index, engine, hi, tol, verdict) for law in laws for engine in engines]
     return list(run_tasks(executor, _one, [(t,) for t in tasks], None))

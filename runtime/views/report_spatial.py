@@ -5,8 +5,9 @@ the same style, script and Content-Security-Policy), with the 3-D content. Runs 
 zmpguard's own plant (:class:`~zmpguard.runtime.running.simulate_spatial.SpatialResult`) and
 on MuJoCo with the sole free (:class:`~zmpguard.runtime.contact.validate_spatial.SpatialMujocoRun`,
 ``zmpguard validate ROBOT3D --report``) may share a report; a MuJoCo run's verdict is its
-validation's (the sole rolled when a corner lifted more than ``LIFT_TOL``, tipped past
-``TIP_DEG``), measured on real contact and never decided again here:
+validation's (the sole rolled when a corner rose more than ``LIFT_TOL`` above the floor,
+tipped past ``TIP_DEG``; recovered when it did not tip and ended flat at its posture),
+measured on real contact and never decided again here:
 
 * the verdict of each run, **judged again here against the real support polygon**
   from the run's own arrays (:func:`zmpguard.runtime.simulate_spatial.summarize_spatial`:
@@ -64,9 +65,11 @@ SPATIAL_ROWS = (
 SPATIAL_MUJOCO_ROWS = (
     ("recovered", "recovered (MuJoCo, sole free)", "", 1.0),
     ("law", "corrective law", "", 1.0),
-    ("rolled", "sole rolls (a corner lifts)", "", 1.0),
+    ("rolled", "sole rolls (a corner leaves the floor)", "", 1.0),
     ("rolled_at", "rolls at", "s", 1.0),
-    ("max_lift_mm", "largest corner lift", "mm", 1.0),
+    ("max_lift_mm", "largest corner height above the floor", "mm", 1.0),
+    ("final_lift_mm", "corner height at the end", "mm", 1.0),
+    ("max_sink_mm", "deepest corner into the soft floor", "mm", 1.0),
     ("tipped", "sole tips (tilt past the limit)", "", 1.0),
     ("max_tilt_deg", "largest sole tilt", "deg", 1.0),
     ("cop_vs_zmp_before_push_mm", "|CoP - ZMP| before the push", "mm", 1.0),
@@ -92,11 +95,13 @@ def _mujoco_verdict(r: Any) -> tuple[str, list[str], dict[str, Any]]:
     if s.get("diverged_at") is not None:
         reasons.append(f"MuJoCo became unstable at t = {s['diverged_at']:.3f} s; the run stops there")
     if s.get("rolled"):
-        word = "tipped" if s.get("tipped") else "rolled"
-        reasons.append(f"a sole corner lifted {s['max_lift_mm']:.2f} mm (the sole rolled about an edge) from t = "
-                       f"{s['rolled_at']:.3f} s")
+        word = "tipped" if s.get("tipped") else ("recovered after rolling" if s.get("recovered") else "rolled")
+        reasons.append(f"a sole corner rose {s['max_lift_mm']:.2f} mm above the floor (the sole rolled about an "
+                       f"edge) from t = {s['rolled_at']:.3f} s")
         if s.get("tipped"):
             reasons.append(f"the sole tilted {s['max_tilt_deg']:.1f} deg (past the fall limit) at t = {s['tip_at']:.3f} s")
+        elif s.get("final_lift_mm") is not None:
+            reasons.append(f"at the end the highest corner is {s['final_lift_mm']:.2f} mm above the floor")
     else:
         word = "recovered" if s.get("recovered") else "not recovered"
         reasons.append(f"the sole stayed flat on the floor (corners within {s.get('max_lift_mm', 0.0):.2f} mm)")
@@ -159,7 +164,7 @@ def _figures(runs: Sequence[Any]) -> list[tuple[str, str, str]]:
     if mj:
         from zmpguard.runtime.views.validate_plots import plot_sole_lift
 
-        specs.append(("lift", "MuJoCo, the sole free: the highest sole corner above the lowest (mm; the run rolls "
+        specs.append(("lift", "MuJoCo, the sole free: the highest sole corner above the floor (mm; the sole rolls "
                               "past the dashed limit) and the sole's tilt (deg).",
                       lambda: plot_sole_lift(mj, [_title(r) for r in mj])))
     for k, r in enumerate(runs):

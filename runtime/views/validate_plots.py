@@ -7,7 +7,7 @@
 * :func:`plot_validation_snapshots` — stick figures from MuJoCo's body poses (the foot
   drawn as it really lies), without invariance control grey, with it black;
 * 3-D robots (the sole on a free joint): :func:`plot_sole_lift` — the highest sole corner
-  above the lowest (mm, the rolling limit dashed) and the sole's tilt (deg) against time, and
+  above the floor (mm, the rolling limit dashed) and the sole's tilt (deg) against time, and
   the top view (:func:`~zmpguard.runtime.views.spatial_plots.plot_zmp_top`, the measured CoP
   beside the controller's ZMP) and 3-D snapshots from MuJoCo's poses.
 
@@ -142,8 +142,8 @@ def plot_validation_snapshots(res: ValidationResult, segments: Sequence[Sequence
 
 
 def plot_sole_lift(runs: Sequence[Any], labels: Sequence[str] | None = None, axes: Any = None) -> Figure:
-    """3-D MuJoCo runs: the highest sole corner above the lowest (mm; the sole rolls about an
-    edge past ``LIFT_TOL``, dashed) and the sole's tilt from the floor (deg), against time."""
+    """3-D MuJoCo runs: the highest sole corner above the floor (mm, 0 while every corner
+    touches; the sole rolls about an edge past ``LIFT_TOL``, dashed) and the sole's tilt from the floor (deg), against time."""
     from zmpguard.runtime.contact.validate_spatial import LIFT_TOL
 
     fig, (a1, a2) = _new(axes, (7.0, 4.2), nrows=2)
@@ -152,7 +152,7 @@ def plot_sole_lift(runs: Sequence[Any], labels: Sequence[str] | None = None, axe
         a1.plot(r.t, np.asarray(r.lift) * 1e3, color=f"C{k}", lw=1.5 if k == 0 else 1.0, label=lab)
         a2.plot(r.t, r.tilt_deg, color=f"C{k}", lw=1.5 if k == 0 else 1.0, label=lab)
     a1.axhline(LIFT_TOL * 1e3, color="0.4", ls="--", lw=0.8, label=f"rolls beyond {LIFT_TOL * 1e3:g} mm")
-    a1.set_ylabel("corner lift (mm)")
+    a1.set_ylabel("corner above floor (mm)")
     a2.set_ylabel("sole tilt (deg)")
     a2.set_xlabel("t (s)")
     a1.legend(fontsize=7, loc="upper right")
