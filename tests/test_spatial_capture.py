@@ -263,3 +263,25 @@ def test_spatial_studies_agree_with_each_other_and_any_executor(mini_build, mini
     st = spatial_failure_study(b, sc, 6, law="nearest", mc=serial)
     c = st.confusion()
     assert c["tp"] + c["fp"] + c["fn"] + c["tn"] == 6 and len(st.sweep()) > 10
+
+
+def test_push_sweep_records_the_runs_own_verdicts_and_brackets_the_limit(mini_build, mini_scenario):
+    """spatial_push_sweep on mini3d's own plant: each record is that run's own summary, the
+    bisected limit lies between the sweep's last recovered and first failed magnitude, and the
+    figure draws one line per sweep on each of its two axes (axes given are drawn on)."""
+    from matplotlib.figure import Figure
+
+    from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
+    from zmpguard.runtime.studies.spatial_limits import scaled_push, spatial_push_limit, spatial_push_sweep
+    from zmpguard.runtime.views.spatial_plots import plot_push_sweep
+
+    recs = spatial_push_sweep(mini_build, mini_scenario, [6.0, 10.0, 16.0], "nearest", engine="own")
+    assert [r["magnitude"] for r in recs] == [6.0, 10.0, 16.0] and recs[0]["recovered"] and not recs[-1]["recovered"]
+    s = run_spatial_scenario(mini_build, scaled_push(mini_scenario.with_law("nearest"), 0, 16.0)).summary
+    assert recs[-1]["final_posture_error"] == s["final_posture_error"] and recs[-1]["max_lift_mm"] is None
+    lim = spatial_push_limit(mini_build, mini_scenario, "nearest", hi=30, tol=0.5).limit
+    ok = [r["magnitude"] for r in recs if r["recovered"]]
+    assert max(ok) <= lim + 0.5 and lim < min(r["magnitude"] for r in recs if not r["recovered"])
+    axes = Figure().subplots(2, 1)
+    fig = plot_push_sweep({"nearest": recs, "again": recs}, axes=axes)
+    assert fig is axes[0].figure and all(len(ax.lines) == 2 * 3 + 1 for ax in axes)

@@ -34,7 +34,7 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.running.batch import bisect_largest
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 
-__all__ = ["SpatialLimit", "ENGINES", "VERDICTS", "verdict_of", "scaled_push", "spatial_verdict", "spatial_push_limit", "spatial_push_limits"]
+__all__ = ["SpatialLimit", "ENGINES", "VERDICTS", "SWEEP_KEYS", "verdict_of", "spatial_push_sweep", "scaled_push", "spatial_verdict", "spatial_push_limit", "spatial_push_limits"]
 
 log = logging.getLogger(__name__)
 
@@ -126,6 +126,32 @@ def spatial_push_limit(build: Any, scenario: SpatialScenario, law: str | None = 
              len(runs))
     return SpatialLimit(sc.law, engine, index, ps.point, tuple(float(x) for x in ps.impulse),  # type: ignore[arg-type]
                         limit, float(tol), runs, hit, verdict)
+
+
+#: what :func:`spatial_push_sweep` keeps of each run's summary (the MuJoCo ones are None on the own plant)
+SWEEP_KEYS: tuple[str, ...] = ("recovered", "rolled", "max_lift_mm", "final_lift_mm", "max_tilt_deg", "tipped",
+                               "final_posture_error", "below_ground_at", "diverged_at", "predicted_failure_at")
+
+
+def _sweep_one(args: tuple) -> dict[str, Any]:
+    build, scenario, index, engine, mag = args
+    s = spatial_verdict(build, scaled_push(scenario, index, mag), engine)
+    return {"magnitude": float(mag), **{k: s.get(k) for k in SWEEP_KEYS},
+            "flat": verdict_of(s, "flat"), "recovered": verdict_of(s, "recovered")}
+
+
+def spatial_push_sweep(build: Any, scenario: SpatialScenario, magnitudes: Sequence[float], law: str | None = None, *,
+                       index: int = 0, engine: str = "mujoco", executor: Executor | None = None) -> list[dict[str, Any]]:
+    """Push ``index`` of ``scenario`` (under ``law``, default the scenario's) at every magnitude
+    (N s, along its direction) on ``engine``: per magnitude the run's :data:`SWEEP_KEYS` and both
+    verdicts. What a bisection assumes (recovery monotone in the magnitude) is checked here: the
+    conservative limit is the largest magnitude below the first failure."""
+    from zmpguard.runtime.studies.executors import run_tasks
+
+    sc = scenario.with_law(law) if law else scenario
+    scaled_push(sc, index, 1.0)  # a push that does not exist is one line before any run
+    tasks = [((build, sc, index, engine, float(m)),) for m in magnitudes]
+    return list(run_tasks(executor, _sweep_one, tasks, None))
 
 
 def _one(args: tuple) -> SpatialLimit:

@@ -13,7 +13,8 @@ import numpy as np
 from zmpguard.runtime.running.simulate_spatial import SpatialResult, edge_names
 from zmpguard.runtime.spatial import polygon_edges
 
-__all__ = ["plot_zmp_top", "plot_zmp_time", "plot_snapshots_3d", "save_spatial_figures", "SNAPSHOT_TIMES"]
+__all__ = ["plot_zmp_top", "plot_zmp_time", "plot_snapshots_3d", "save_spatial_figures", "plot_push_sweep",
+           "SNAPSHOT_TIMES"]
 
 #: the times (s) of a run's snapshots
 SNAPSHOT_TIMES = (0.0, 0.3, 0.6, 1.5)
@@ -141,3 +142,41 @@ def save_spatial_figures(res: Any, out_dir: Any, stem: str | None = None, refere
     figs = {"zmp_top": plot_zmp_top(runs), "zmp_time": plot_zmp_time(runs),
             "snapshots": plot_snapshots_3d(res, list(SNAPSHOT_TIMES))}
     return write_pngs(figs, out, stem, 110, tight=True)
+
+
+def plot_push_sweep(sweeps: "dict[str, Sequence[dict]]", axes: Any = None, title: str = "") -> Any:
+    """Push sweeps (label -> the records of
+    :func:`~zmpguard.runtime.studies.spatial_limits.spatial_push_sweep`) against the magnitude
+    (N s): the highest sole corner above the floor (mm; rolled past 0.5 mm, dashed) and the final
+    posture error (rad, log; recovered below 0.01 rad, dashed); a filled marker is recovered, an
+    open one not (tipped or fallen runs sit at the axes' top). ``axes``: two axes to draw on."""
+    from matplotlib.figure import Figure
+
+    from zmpguard.runtime.contact.validate_spatial import LIFT_TOL
+    from zmpguard.runtime.running.simulate import RECOVERY_TOL
+
+    if axes is None:
+        fig = Figure(figsize=(7.0, 5.0), layout="constrained")
+        axes = fig.subplots(2, 1, sharex=True)
+    fig = axes[0].figure
+    for k, (label, recs) in enumerate(sweeps.items()):
+        m = np.array([r["magnitude"] for r in recs], float)
+        lift = np.array([np.nan if r.get("max_lift_mm") is None else min(max(r["max_lift_mm"], 0.01), 20.0) for r in recs])
+        err = np.array([min(float(r["final_posture_error"]), 1.0) for r in recs])
+        ok = np.array([bool(r["recovered"]) for r in recs])
+        c = f"C{k}"
+        for ax, y in ((axes[0], lift), (axes[1], err)):
+            ax.plot(m, y, color=c, lw=1.0, label=label)
+            ax.plot(m[ok], y[ok], "o", color=c, ms=4)
+            ax.plot(m[~ok], y[~ok], "o", mfc="none", color=c, ms=4)
+    axes[0].axhline(LIFT_TOL * 1e3, color="0.4", ls="--", lw=0.8)
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel("sole corner above floor, max (mm)")
+    axes[1].axhline(RECOVERY_TOL, color="0.4", ls="--", lw=0.8)
+    axes[1].set_yscale("log")
+    axes[1].set_ylabel("final posture error (rad)")
+    axes[1].set_xlabel("push magnitude (N s)")
+    axes[0].legend(fontsize=7, loc="upper left")
+    if title:
+        axes[0].set_title(title, fontsize=9)
+    return fig
