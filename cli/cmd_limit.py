@@ -25,15 +25,30 @@ __all__ = ["limit"]
 @click.option("--verdict", type=click.Choice(["recovered", "flat"]), default="recovered", show_default=True,
               help="3-D robots on MuJoCo: recovered (not tipped, the sole flat and the posture back at the end) "
                    "or flat (recovered and no sole corner ever 0.5 mm above the floor).")
+@click.option("--sweep", metavar="START:STOP:STEP",
+              help="3-D robots: instead of bisecting, run the push at every magnitude START, START + STEP, ... "
+                   "<= STOP (N s) per law and engine (checks that recovery is monotone in the magnitude).")
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="With --sweep: write sweep_<robot>_<scenario>.json and .png (the figure) here.")
 @robot_options("the limits", actuators=True)
-def limit(robot, scenario, index, laws, constraints, hi, tol, engines, verdict, build_dir, support, actuators,
-          as_json) -> None:
+def limit(robot, scenario, index, laws, constraints, hi, tol, engines, verdict, sweep, out, build_dir, support,
+          actuators, as_json) -> None:
     """Bisect the magnitude of one push of ROBOT's scenario for the largest recoverable one."""
     import numpy as np
 
     from zmpguard.cli.cmd_spatial import is_spatial_robot, limit_spatial_cli
     from zmpguard.runtime.running.batch import push_limits
 
+    if sweep is not None or out is not None:
+        from zmpguard.cli.cmd_spatial import parse_sweep, sweep_spatial_cli
+
+        if sweep is None:
+            raise click.UsageError("--out is for --sweep (a 3-D robot's push sweep)")
+        if not is_spatial_robot(robot):
+            raise click.UsageError("--sweep is for 3-D robots; planar robots: zmpguard limit ROBOT bisects")
+        sweep_spatial_cli(robot, scenario, index, list(laws), list(engines) or ["mujoco"], parse_sweep(sweep), out,
+                          build_dir, as_json)
+        return
     if engines:  # 3-D robots on their own plant and/or on MuJoCo with the sole free
         if not is_spatial_robot(robot):
             raise click.UsageError("--engine is for 3-D robots; planar robots: zmpguard validate ROBOT for MuJoCo")

@@ -150,6 +150,16 @@ def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path, build_root):
     r = CliRunner().invoke(main, ["simulate", str(robot), "--scenario", str(path), "--law", "off", "--json", *bd])
     s = json.loads(r.output)
     assert s["law"] == "off" and s["tipped"] and s["tip_edge"] == "left"
+    # zmpguard limit --sweep: the push at each magnitude, the runs' own verdicts, the figure
+    sw = ["limit", str(robot), "--scenario", str(path), "--law", "nearest", "--engine", "own"]
+    r = CliRunner().invoke(main, [*sw, "--sweep", "5:1:1", *bd])
+    assert r.exit_code == 2 and "--sweep" in r.output and len(r.output.strip().splitlines()) == 1
+    r = CliRunner().invoke(main, [*sw, "--sweep", "1:9:4", "--out", str(tmp_path / "sw"), "--json", *bd])
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.output)
+    recs = s["sweeps"]["nearest own"]
+    assert [x["magnitude"] for x in recs] == [1.0, 5.0, 9.0] and recs[1]["recovered"] and recs[1]["flat"]
+    assert recs[1]["final_posture_error"] < 0.01 and all(Path(f).is_file() for f in s["files"]) and len(s["files"]) == 2
 
 
 def test_bundled_g1_scenarios_load_for_g1_and_stand_over_the_polygon():
