@@ -239,3 +239,35 @@ def test_mjcf_swing_sole_lies_on_the_heel_toe_line():
     # no capsules on the stepping foot: its sole is the box
     names = [m.geom(i).name for i in range(m.ngeom)]
     assert not any(nm.startswith(f"{foot.link}:") for nm in names)
+
+
+@pytest.mark.mujoco
+@pytest.mark.slow
+def test_foot_stopped_rates_is_the_plastic_stop_of_the_stance_foot(backup_build):
+    """The planner's start state on MuJoCo: the stance foot's three free coordinates brought to rest
+    by a plastic impact with MuJoCo's own inertia. The generalised momentum changes only in the
+    foot's coordinates, the foot ends at rest, and kinetic energy is lost, never gained."""
+    mujoco = pytest.importorskip("mujoco")
+    from zmpguard.runtime.contact.mjcf import ContactSettings
+    from zmpguard.runtime.contact.validate import MujocoEngine
+    from zmpguard.runtime.contact.validate_backup import foot_stopped_rates
+
+    eng = MujocoEngine(backup_build, ContactSettings(), swing_sole=backup_build.manifest["swing_foot"])
+    m, d = eng.model, eng.data
+    rng = np.random.default_rng(0)
+    d.qpos[eng.qadr] = rng.uniform(-0.3, 0.3, len(eng.qadr))
+    d.qpos[eng.fq] = [0.0, 0.2, 0.05]
+    d.qvel[:] = rng.uniform(-1, 1, m.nv)
+    v = d.qvel.copy()
+    vj = foot_stopped_rates(eng)
+    M = np.zeros((m.nv, m.nv))
+    if hasattr(d, "qM"):
+        mujoco.mj_fullM(m, M, d.qM)
+    else:
+        mujoco.mj_fullM(m, d, M)
+    vp = v.copy()
+    vp[eng.fv] = 0.0
+    vp[eng.vadr] = vj
+    others = np.setdiff1d(np.arange(m.nv), eng.fv)
+    np.testing.assert_allclose((M @ (vp - v))[others], 0.0, atol=1e-10)
+    assert 0.5 * v @ M @ v - 0.5 * vp @ M @ vp > 0

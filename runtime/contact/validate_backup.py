@@ -7,7 +7,8 @@ MuJoCo's measured joint angles and rates, the motor state ``tau' = v - K tau`` i
 inside (``v`` held over the control step; MuJoCo gets each sub-step's mean torque):
 
 1. the one-foot controller (:class:`~zmpguard.runtime.running.controller.Controller`) until its
-   failure flag rises at or after the first push (the trigger, ``backup_at``);
+   failure flag rises at or after the first push (the trigger, ``backup_at``; with ``trigger:
+   capture`` also when its capture point leaves the stance foot, as in the own plant's run);
 2. the landing planned by the model from the measured state (the same planner as the own plant:
    :func:`~zmpguard.runtime.running.backup.plan_landing` and the model's swing rollouts), then the
    swing controller;
@@ -42,7 +43,7 @@ from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, Hybrid
 from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.simulate import RECOVERY_TOL
 
-__all__ = ["validate_backup", "TOUCHDOWN_IMPULSE_WINDOW"]
+__all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW"]
 
 #: the touchdown impulse is the stepping sole's normal force integrated over this (s) from first contact
 TOUCHDOWN_IMPULSE_WINDOW = 0.03
@@ -54,6 +55,31 @@ def _mean_torque(tau0: np.ndarray, v: np.ndarray, K: np.ndarray, s0: float, s1: 
     return a + (tau0 - a) * (np.exp(-K * s0) - np.exp(-K * s1)) / (K * (s1 - s0))
 
 
+def foot_stopped_rates(eng: MujocoEngine) -> np.ndarray:
+    """The joint rates (rad/s, the build's joint order) once the ground has stopped the stance foot:
+    the plastic impact on the foot's three free coordinates, ``M (v+ - v) = J^T Lambda``, ``J v+ = 0``
+    (``J`` selects them; ``M`` MuJoCo's joint-space inertia of the present state).
+
+    Why: the planner's model welds the stance foot. Right after a short push on real (soft)
+    contact the foot still moves (at 55 N s over 1 ms, mid-foot: 0.085 rad/s of pitch, 3 cm of
+    capture point at a 1 m CoM height), and the measured joint rates leave that motion out. The
+    ground takes it out of the foot within about 10 ms and hands it to the body, which is the state
+    the step has to catch."""
+    mj, m, d = eng.mj, eng.model, eng.data
+    mj.mj_forward(m, d)  # the inertia of the present state (no time step)
+    M = np.zeros((m.nv, m.nv))
+    if hasattr(d, "qM"):  # MuJoCo < 3.3: mj_fullM(m, dst, qM)
+        mj.mj_fullM(m, M, d.qM)
+    else:
+        mj.mj_fullM(m, d, M)
+    J = np.zeros((len(eng.fv), m.nv))
+    J[np.arange(len(eng.fv)), eng.fv] = 1.0
+    MiJt = np.linalg.solve(M, J.T)
+    v = d.qvel.copy()
+    v_plus = v - MiJt @ np.linalg.solve(J @ MiJt, J @ v)
+    return v_plus[eng.vadr]
+
+
 def validate_backup(build: Any, scenario: Any, settings: Any = None,
                     contact: ContactSettings | None = None, series: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
     """Run ``scenario`` with the stepping backup on MuJoCo (module docstring); returns the summary.
@@ -63,7 +89,9 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     signed: > 0 the toe down), MuJoCo's ``cop_s``, ``fz_s`` (the stance sole's centre of pressure, m
     in its frame, and normal force, N) and ``cop_sw``, ``fz_sw`` (the stepping sole's, m in the world
     and N), and the controller's model of the same (``model_cop_s``, ``model_fz_s``, ``model_cop_sw``,
-    ``model_fz_sw``; NaN on one foot), the stepping sole's heel ``sole_x``, ``sole_z`` (m, world)."""
+    ``model_fz_sw``; NaN on one foot), the stepping sole's heel ``sole_x``, ``sole_z`` (m, world), and
+    the stance foot's velocity ``foot_vx``, ``foot_vz``, ``foot_w`` (m/s, m/s, rad/s; the welded
+    model's controllers assume 0)."""
     st = settings or scenario.backup or BackupSettings()
     contact = contact or ContactSettings(friction=scenario.friction)
     eng = MujocoEngine(build, contact, swing_sole=build.manifest["swing_foot"])
@@ -89,6 +117,10 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         pulses.append((k0, mm, p.point, np.asarray(p.impulse, float) / (mm * dt)))
     p0 = min((p.t for p in scenario.pushes), default=0.0)
     lay = [(str(a), int(b)) for a, b in build.manifest["layouts"]["step_log"]]
+    # trigger: capture also fires on the capture point off the stance foot, as in the own plant's run
+    names = [nm for nm, _ in build.log_layout]
+    i_xi = sum(sz for _, sz in build.log_layout[:names.index("xi")]) if "xi" in names else None
+    heel, toe = (float(x) for x in build.support)
     f_sw, f_ds = build.function("swing_controller"), build.function("ds_controller")
     sole_fn = build.function("sole")
     phase, tau = 0, None
@@ -104,7 +136,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     t0 = time.perf_counter()
     diverged_at = None
     rows = {key: np.full(N, np.nan) for key in ("t", "mode", "pitch", "cop_s", "fz_s", "cop_sw", "fz_sw", "model_cop_s",
-                                                 "model_fz_s", "model_cop_sw", "model_fz_sw", "sole_x", "sole_z")}
+                                                 "model_fz_s", "model_cop_sw", "model_fz_sw", "sole_x", "sole_z",
+                                                 "foot_vx", "foot_vz", "foot_w")}
     for k in range(N):
         t = k * dt
         q, qd = d.qpos[eng.qadr].copy(), d.qvel[eng.vadr].copy()
@@ -137,13 +170,17 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
             rows["cop_s"][k], rows["fz_s"][k], rows["fz_sw"][k] = cs, fs, fz
             rows["cop_sw"][k] = mom_w / fz if fz > 1e-9 else np.nan
             rows["sole_x"][k], rows["sole_z"][k] = ends[0][0], ends[0][2]
+            rows["foot_vx"][k], rows["foot_vz"][k], rows["foot_w"][k] = d.qvel[eng.fv]
         if phase == 0:
             v = None
             ctl.step_v(t, q, qd)
-            if t >= p0 - 1e-12 and ctl.failing:
+            xi_now = float(ctl.log_vector[i_xi]) if i_xi is not None else 0.5 * (heel + toe)
+            off = st.trigger == "capture" and not heel <= xi_now <= toe
+            if t >= p0 - 1e-12 and (ctl.failing or off):
                 phase, t_b, kb = 1, t, k
                 tau = ctl.tau.copy()
-                x0 = np.r_[q, qd, tau]
+                # the plan starts from the state the ground brings the body to (foot_stopped_rates)
+                x0 = np.r_[q, foot_stopped_rates(eng), tau]
                 lg = split(as_vector(f_sw(x0, np.zeros(4 * n + 12), step_params(build, scenario, st, np.zeros(3),
                                                                                  swing=True, omega=1.0))[1]), lay)
                 # (the log's xi and omega0 do not depend on the parameters' cp_omega)
