@@ -152,7 +152,7 @@ class SoleHeldReference:
         M = np.triu(M) + np.triu(M, 1).T
         # the centroidal momentum (Pinocchio's own algorithm): about the CoM, world axes
         hg = pin.computeCentroidalMomentum(m, d, qp, v)
-        com = np.asarray(d.com[0]) - self.T_ws.translation  # in the sole frame (the world's axes)
+        com = np.asarray(d.com[0]).copy()  # world = the description's frame: origin on the sole plane
         return {"M": N.T @ M @ N, "tau": tau[self.iv] - Jk.T @ f,
                 "wrench": np.concatenate([w0.linear, w0.angular]), "com": com,
                 "momentum": np.asarray(hg.linear).copy(), "angular_momentum": np.asarray(hg.angular).copy()}

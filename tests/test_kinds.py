@@ -176,6 +176,7 @@ def test_the_controller_runs_a_3d_build_and_matches_the_compiled_loop(mini_build
         Controller(mini_build, planar)
 
 
+@pytest.mark.mujoco
 def test_3d_validation_saves_plots_animates_and_reports(mini_build, mini_sc, tmp_path):
     """validate(build, 3-D scenario): both laws on MuJoCo (the sole free), saved as npz that
     report, animate and plot read back; a timestep that does not divide dt is refused."""

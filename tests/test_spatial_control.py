@@ -173,6 +173,7 @@ def test_mujoco_free_sole_rolls_without_and_stays_flat_with_invariance_control(m
     assert not on.summary["rolled"] and on.summary["recovered"], on.summary
 
 
+@pytest.mark.mujoco
 def test_sole_lift_is_the_corners_height_above_the_floor_as_mujoco_measures_it(mini_build):
     """The 3-D verdict's lift: the sole's bottom corners' heights above the floor equal MuJoCo's
     signed contact distances at the corners it finds in contact (a tilted, sunk sole), the others
