@@ -7,6 +7,8 @@
   locally it explores new examples each time.
 * Figures are drawn headless (Agg). This is the test run's choice; the library
   itself never switches the backend.
+* ``hang_guard``: every test phase has a time limit (``$ZMPGUARD_TEST_TIMEOUT``), so a test
+  that blocks fails with every thread's stack instead of eating CI's budget.
 * ``build_root``: one build folder for the whole session, so each robot is
   compiled once and every module reuses it.
 """
@@ -25,6 +27,8 @@ from hypothesis import settings  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from helpers import SINGLE_JOINT, SingleJointConstants  # noqa: E402,F401
+
+pytest_plugins = ["hang_guard"]
 
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):

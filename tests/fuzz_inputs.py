@@ -56,7 +56,10 @@ class Hang(BaseException):
 
 
 class time_limit:
-    """``with time_limit(s):`` raises :class:`Hang` after ``s`` seconds (main thread, POSIX)."""
+    """``with time_limit(s):`` raises :class:`Hang` after ``s`` seconds (main thread, POSIX).
+
+    An outer timer (the per-test guard of ``hang_guard.py``) is put back on exit with what is
+    left of it, so nesting does not switch the outer limit off."""
 
     def __init__(self, seconds: float) -> None:
         self.seconds = seconds
@@ -66,6 +69,8 @@ class time_limit:
         if self.armed:
             def fire(signum: int, frame: Any) -> None:
                 raise Hang(f"over {self.seconds} s")
+            self.outer_left = signal.getitimer(signal.ITIMER_REAL)[0]
+            self.started = time.monotonic()
             self.old = signal.signal(signal.SIGALRM, fire)
             signal.setitimer(signal.ITIMER_REAL, self.seconds)
         return self
@@ -74,6 +79,9 @@ class time_limit:
         if self.armed:
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, self.old)
+            if self.outer_left > 0:  # the outer timer, less the time spent here (at least 1 ms: 0 disarms)
+                signal.setitimer(signal.ITIMER_REAL,
+                                 max(self.outer_left - (time.monotonic() - self.started), 1e-3))
 
 
 # ------------------------------------------------------------------ bases
