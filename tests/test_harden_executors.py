@@ -103,10 +103,28 @@ def test_cli_workers_bound_is_one_line():
     assert r.exit_code == 2 and len(lines) == 1 and "--workers" in lines[0]
 
 
-def test_local_dask_cluster_requires_credentials():
+_INTRUDER = textwrap.dedent("""
+    import os, sys
+    from pathlib import Path
+    from distributed import Client
+    address, marker = sys.argv[1], sys.argv[2]
+    try:
+        c = Client(address, timeout=3)
+    except Exception as exc:  # refused: what the test wants
+        print("refused:", type(exc).__name__, str(exc)[:200])
+        sys.exit(0)
+    c.run(lambda: Path(marker).write_text(str(os.getpid())))
+    print("connected")
+""")
+
+
+@pytest.mark.timeout(300)
+def test_local_dask_cluster_requires_credentials(tmp_path):
+    """Another local process without the run's credentials cannot run code on the cluster,
+    over tls:// or tcp://. It is a separate interpreter (what an intruder is); whether it is
+    refused at once or its handshake never completes, what counts is that its code never ran."""
     pytest.importorskip("distributed")
     pytest.importorskip("cryptography")
-    from distributed import Client
 
     from zmpguard.runtime.executors import open_executor
 
@@ -114,12 +132,16 @@ def test_local_dask_cluster_requires_credentials():
         addr = ex._client.scheduler.address
         assert addr.startswith("tls://127.0.0.1:")
         assert ex.submit(pow, 3, 2).result(timeout=30) == 9
-        # a local process without the run's credentials cannot connect (and so cannot run code)
         for plain in (addr, addr.replace("tls://", "tcp://")):
-            with pytest.raises(Exception):
-                c = Client(plain, timeout=3)
-                c.run(os.getpid)
-                c.close()
+            marker = tmp_path / f"ran-{plain.split(':')[0]}"
+            try:
+                r = subprocess.run([sys.executable, "-c", _INTRUDER, plain, str(marker)],
+                                   capture_output=True, text=True, timeout=60)
+                said = r.stdout + r.stderr
+            except subprocess.TimeoutExpired:
+                said = "(its connection never completed in 60 s)"
+            assert not marker.exists(), f"a client without credentials ran code on {plain}: {said}"
+            assert "connected" not in said, said
 
 
 def test_dask_address_answered_by_a_non_dask_server():
