@@ -18,5 +18,6 @@ from zmpguard.bench import studies  # noqa: F401  (batch studies: executors and 
 from zmpguard.bench import spatial  # noqa: F401  (the 3-D humanoid: code size, build and step times; on demand)
 from zmpguard.bench import spatial_peer  # noqa: F401  (the 3-D step vs C++ over Pinocchio; on demand)
 from zmpguard.bench import estimation  # noqa: F401  (the disturbance estimator's cost per step; on demand)
+from zmpguard.bench import tail  # noqa: F401  (p99.9 and maximum of the controller step; on demand)
 
 __all__: list[str] = []

@@ -81,7 +81,8 @@ def _params(desc, n, phi0, **kw):
     vals = dict(KP=om**3, KD=3 * om**2, KA=3 * om, w=np.ones(n), w_lam=100.0, KPf=fo**3, KDf=3 * fo**2, KAf=3 * fo,
                 y_l=0.005, y_u=0.295, sw_margin=0.005, f_min=30.0, mu=0.6, phi0=phi0, alpha=40.0, dt=1e-3,
                 q_lo=lim[:, 0], q_hi=lim[:, 1], tau_max=np.full(n, 1e4), lam_q=20.0, k_lam=20.0, beta_min=0.1,
-                sing_tol=1e-12, on=1.0) | kw
+                sing_tol=1e-12, on=1.0, qd_max=np.full(n, 1e6), lam_v=20.0, wf=np.ones(n), held=np.ones(n),
+                cp_lam=20.0, cp_rate=0.0, cp_alpha=0.0, cp_hold=0.0, cp_lo=-1e6, cp_hi=1e6, cp_omega=3.0) | kw
     return np.concatenate([np.broadcast_to(np.asarray(vals[k], float).ravel(), (s,)) for k, s in step_param_layout(n)])
 
 
@@ -193,6 +194,21 @@ def test_backup_without_trigger_is_the_one_foot_run(backup_build):
     one = simulate(backup_build, sc, warn=False)
     assert res.summary["backup_at"] is None and res.summary["recovered"] == one.summary["recovered"]
     np.testing.assert_array_equal(res.q, one.q)
+
+
+@pytest.mark.slow
+def test_backup_step_recovers_on_mujoco_with_both_feet_free(backup_build):
+    """Real contact (MuJoCo, both soles free): the 45 N s push is recovered by the step, the stance
+    foot stays flat (pitch and lift against the real floor) and both feet end flat, at the default
+    closed-chain rate (with 40 1/s the stance foot tipped after touchdown: the note of issue 28)."""
+    pytest.importorskip("mujoco")
+    from zmpguard.runtime.contact.validate_backup import validate_backup
+
+    sc = _pushed(backup_build, (-45.0, 0.0))
+    m = validate_backup(backup_build, sc)
+    assert m["touchdown_at"] is not None and m["step_length"] < -0.3
+    assert m["recovered"], m["failure"]
+    assert m["both_feet_flat"] and m["max_stance_pitch_deg"] < 1.0 and m["max_stance_lift_mm"] < 1.0
 
 
 def test_mjcf_swing_sole_lies_on_the_heel_toe_line():

@@ -30,6 +30,7 @@ __all__ = ["SPATIAL_SCENARIOS", "spatial_scenario", "run_spatial_scenario", "spa
 log = logging.getLogger(__name__)
 
 
+
 class _Bundled(Mapping[str, dict]):
     """name -> the bundled scenario as a dict (robot, posture, duration, margin, pushes
     as (t, point, impulse), about), read from the YAML files on first use."""
@@ -38,10 +39,10 @@ class _Bundled(Mapping[str, dict]):
         return _legacy(load_spatial_scenario(name))
 
     def __iter__(self):  # type: ignore[override]
-        return iter(bundled_spatial_scenarios())
+        return iter(bundled_spatial_scenarios(training=True))
 
     def __len__(self) -> int:
-        return len(bundled_spatial_scenarios())
+        return len(bundled_spatial_scenarios(training=True))
 
 
 #: the bundled 3-D scenarios by name (views of the YAML files)
@@ -113,11 +114,11 @@ def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: An
 
 
 def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dict[str, SpatialResult]]:
-    """Both bundled scenarios with invariance control (``nearest``) and without (``off``);
-    with ``out_dir`` also the figures (top view, ZMP over time, 3-D snapshots)
-    and each run's arrays and summary. Returns scenario -> law -> result."""
+    """The bundled scenarios of the build's robot with invariance control (``nearest``) and
+    without (``off``); with ``out_dir`` also the figures (top view, ZMP over time, 3-D
+    snapshots) and each run's arrays and summary. Returns scenario -> law -> result."""
     runs: dict[str, dict[str, SpatialResult]] = {}
-    for name in bundled_spatial_scenarios():
+    for name in bundled_spatial_scenarios(build.robot):
         runs[name] = {law: run_spatial_scenario(build, name, law) for law in ("nearest", "off")}
         if out_dir is not None:
             _write_comparison(runs[name], Path(out_dir), name)
