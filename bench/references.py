@@ -47,7 +47,7 @@ def _compiled_impulse(build: Any) -> Callable:
 
 
 @section("references", requires=("scenario",),
-         defaults={"ref_steps": 300, "check_steps": 100, "interp_steps": 1000, "tol": 1e-6},
+         defaults={"ref_steps": 300, "check_steps": 100, "interp_steps": 1000, "tol": 1e-6, "interpreter": True},
          quick={"ref_steps": 60, "check_steps": 50, "interp_steps": 200},
          targets={"speed-up vs NumPy": ("speedup_vs_numpy", ">=", 300.0, "x"),
                   "speed-up vs Pinocchio (Python)": ("speedup_vs_pinocchio", ">=", 20.0, "x")})
@@ -107,17 +107,23 @@ def references(ctx: Context) -> None:
             R["speedup_vs_pinocchio"] = None
             ctx.notes.append(f"Pinocchio variant skipped: {why}")
 
-        ctx.say("push scenario: CasADi interpreter")
-        from zmpguard.codegen.control import closed_loop_function
-        from zmpguard.codegen.model import build_model
+        m_int = int(cfg["interp_steps"]) if cfg["interpreter"] else 0
+        if cfg["interpreter"]:
+            ctx.say("push scenario: CasADi interpreter")
+            from zmpguard.codegen.control import closed_loop_function
+            from zmpguard.codegen.model import build_model
 
-        fi = closed_loop_function(build_model(build.description))
-        interp = Interp(fi, n, build.n_log)
-        m_int = int(cfg["interp_steps"])
-        R["interpreter"] = timed("casadi interpreter", interp.step, _compiled_impulse(build), m_int,
-                                 max(10, m_int // 8))
-        R["interpreter"]["instructions"] = int(fi.n_instructions())
-        R["speedup_vs_interpreter"] = R["interpreter"]["speedup"]
+            fi = closed_loop_function(build_model(build.description))
+            interp = Interp(fi, n, build.n_log)
+            R["interpreter"] = timed("casadi interpreter", interp.step, _compiled_impulse(build), m_int,
+                                     max(10, m_int // 8))
+            R["interpreter"]["instructions"] = int(fi.n_instructions())
+            R["speedup_vs_interpreter"] = R["interpreter"]["speedup"]
+        else:
+            # the interpreter needs the whole symbolic closed loop without CSE: for humanoid8 that
+            # graph holds about 3.8 GB (measured with /usr/bin/time), so a run can leave it out
+            R["interpreter"] = {"skipped": "--set interpreter=false"}
+            R["speedup_vs_interpreter"] = None
     ctx.notes.append(
         f"NumPy, Pinocchio and interpreter runs are short ({m_ref}, {m_ref}, {m_int} steps starting "
         f"{k0 * S.dt:g} s, across the first push) plus {n_check} checked steps from t = 0; their per-step "

@@ -62,11 +62,16 @@ def python_loop(build: Any, S: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return xp.T, log.T
 
 
-def python_loop_prebound(build: Any, S: Scenario) -> tuple[Callable[[], None], np.ndarray, np.ndarray]:
+def python_loop_prebound(build: Any, S: Scenario,
+                         steps: int | None = None) -> tuple[Callable[[], None], np.ndarray, np.ndarray]:
     """Zero-copy throughout: one CasADi buffer per step bound to column k of the
     desired trajectory and to rows k / k+1 of the state record and row k of the
-    log. Returns ``(run, X, L)``; building the buffers is the setup."""
-    n, N = S.n, S.N
+    log, for the first ``steps`` steps (all ``S.N`` when None; the pushes among them
+    applied). Returns ``(run, X (steps+1, 3n), L (steps, nlog))``; building the buffers
+    is the setup. Each buffer holds the function's own work vector (``sz_w`` doubles:
+    620 kB for humanoid8), so the whole 6,000-step scenario would hold 3.7 GB."""
+    n = S.n
+    N = S.N if steps is None else max(1, min(int(steps), S.N))
     cf = build.function("closed_loop").casadi
     X = np.empty((N + 1, 3 * n))
     L = np.empty((N, build.n_log))
@@ -86,6 +91,8 @@ def python_loop_prebound(build: Any, S: Scenario) -> tuple[Callable[[], None], n
     imp = build.function("impulse")
     qdp = np.zeros(n)
     for k, F in S.pushes.items():
+        if k >= N:
+            continue
         bc = imp.bind(X[k, :n], X[k, n:2 * n], np.asfortranarray(F), outputs=[qdp])
         keep.append(bc)
 
@@ -121,7 +128,7 @@ def python_loop_ratio(build: Any, S: Scenario, pairs: int) -> tuple[list[float],
     return tws, tls, ratios
 
 
-@section("scenario", targets={"Python loop / whole trajectory": ("python_loop_ratio", "<=", 1.3, "x")})
+@section("scenario", defaults={"prebound_steps": 1000}, quick={"prebound_steps": 300}, targets={"Python loop / whole trajectory": ("python_loop_ratio", "<=", 1.3, "x")})
 def scenario(ctx: Context) -> None:
     """The push scenario: compiled, runtime.simulate(), Python-driven loops."""
     build, S = ctx.build(), ctx.scenario()
@@ -145,11 +152,15 @@ def scenario(ctx: Context) -> None:
         R["python_loop_ratio_pairs"] = stats(pair_ratios)
         R["python_loop_ratio"] = R["python_loop_ratio_pairs"]["median"]
         t0 = time.perf_counter()
-        run_pb, Xp, Lp = python_loop_prebound(build, S)
+        m_pb = min(int(ctx.cfg["prebound_steps"]), S.N)
+        run_pb, Xp, Lp = python_loop_prebound(build, S, m_pb)
         setup = time.perf_counter() - t0
-        R["python_loop_prebound"] = stats(repeat(run_pb, reps))
+        # per step, scaled to the whole scenario (the buffers of all N steps would not fit: see the function)
+        R["python_loop_prebound"] = stats([t * S.N / m_pb for t in repeat(run_pb, reps)])
         R["python_loop_prebound"]["setup_s"] = setup
-        R["python_loop_prebound_check"] = compare("python_loop_prebound", Xp, Lp, xp_ref, log_ref, 1e-12)
+        R["python_loop_prebound"]["steps_run"] = m_pb
+        R["python_loop_prebound_check"] = compare("python_loop_prebound", Xp, Lp, xp_ref[:, :m_pb + 1],
+                                                  log_ref[:, :m_pb], 1e-12)
         R["python_loop_prebound_ratio"] = R["python_loop_prebound"]["median"] / R["whole_sim_s"]
         del run_pb
     ctx.check(R["python_loop_check"])
@@ -163,4 +174,5 @@ def scenario(ctx: Context) -> None:
         "python_loop: runtime.steploop.StepLoop, one bound-call trigger per step from Python (a ring of "
         "zero-copy bound calls, copied out once per ring; setup included), the bound impulse applied "
         "to the live state at the pushes. python_loop_prebound: one CasADi buffer per step bound straight into the "
-        "trajectory arrays (no copies; its one-off setup_s excluded from the ratio).")
+        "trajectory arrays (no copies; its one-off setup_s excluded from the ratio), over the first "
+        f"{min(int(ctx.cfg['prebound_steps']), S.N)} steps scaled to the scenario (each buffer holds its own work vector).")

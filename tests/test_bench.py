@@ -73,9 +73,10 @@ def test_python_loops_reproduce_whole_trajectory(setup):
     build, S, xp, lg = setup
     X, L = python_loop(build, S)
     assert np.array_equal(X, xp.T) and np.array_equal(L, lg.T)
-    run, X2, L2 = python_loop_prebound(build, S)
+    m = 300  # each step's buffer holds 620 kB of work (the pushes: python_loop above)
+    run, X2, L2 = python_loop_prebound(build, S, m)
     run()
-    assert np.array_equal(X2, xp.T) and np.array_equal(L2, lg.T)
+    assert X2.shape == (m + 1, 3 * S.n) and np.array_equal(X2, xp.T[:m + 1]) and np.array_equal(L2, lg.T[:m])
 
 
 def test_chain_description_builds_a_valid_robot():
@@ -143,7 +144,7 @@ def test_bench_cli_sections_json():
 
     args = ["bench", "--quick", "--json", "--section", "step,references,builds,portrait,chains",
             "--set", "repeats=2", "--set", "step_calls=500", "--set", "ref_steps=12", "--set", "check_steps=10",
-            "--set", "interp_steps=20", "--set", "chains=[1]", "--set", "chain_steps=200",
+            "--set", "interpreter=false", "--set", "chains=[1]", "--set", "chain_steps=200",
             "--set", "portrait_repeats=1", "--set", "new_process=false", "--set", "cold_robots=[single_joint]"]
     res = CliRunner().invoke(main, args)
     assert res.exit_code == 0, res.output
@@ -159,6 +160,23 @@ def test_bench_cli_sections_json():
     assert data["sections"] == ["step", "scenario", "references", "builds", "portrait", "chains"]
     assert {t["key"] for t in data["targets"]} >= {"closed_loop_step_us", "python_loop_ratio"}
     assert "speedup_vs_pinocchio_cpp" not in data  # the peer section did not run
+    # the interpreter reference is left out here: its symbolic closed loop of humanoid8 holds ~3.8 GB
+    assert data["interpreter"] == {"skipped": "--set interpreter=false"} and data["speedup_vs_interpreter"] is None
+
+
+@pytest.mark.slow
+def test_bench_interpreter_reference_matches_the_compiled_loop():
+    """On demand: the CasADi interpreter reference (about 3.8 GB for humanoid8's symbolic closed loop)."""
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+
+    res = CliRunner().invoke(main, ["bench", "--quick", "--json", "--section", "references", "--set", "repeats=1",
+                                    "--set", "ref_steps=12", "--set", "check_steps=10", "--set", "interp_steps=20",
+                                    "--set", "new_process=false"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.stdout.strip().splitlines()[-1])
+    assert data["interpreter"]["ok"] is True and data["speedup_vs_interpreter"] > 1
 
 
 def test_bench_cli_rejects_bad_sections_and_settings():
