@@ -18,11 +18,6 @@ from helpers import flat
 
 
 @pytest.fixture(scope="session")
-def build_root(tmp_path_factory):
-    return tmp_path_factory.mktemp("builds")
-
-
-@pytest.fixture(scope="session")
 def humanoid(build_root):
     return load_build("humanoid8", build_root=build_root)
 
@@ -178,6 +173,7 @@ def test_results_save(tmp_path, demo_runs):
     assert json.loads(paths["summary"].read_text())["recovered"] is True
 
 
+@pytest.mark.build
 def test_cli_simulate_and_demo(tmp_path, build_root, monkeypatch):
     from zmpguard.cli.main import main
 
