@@ -1,8 +1,10 @@
 """Helpers shared by the benchmark sections: statistics, timing loops, the push
 scenario unpacked for the loops, trajectory comparison and CPU pinning.
 
-Times are seconds unless a name says otherwise; statistics are medians with min
-and max over repeats (``{"median", "min", "max", "n"}``).
+Times are seconds unless a name says otherwise; statistics are medians over repeats
+with their spread: the interquartile range and the 10-90 % range (``p25``/``p75``,
+``p10``/``p90``) besides ``min``/``max`` (``{"median", "p10", "p25", "p75", "p90", "min",
+"max", "n"}``). Quote the median with a range, never the best run.
 """
 
 from __future__ import annotations
@@ -23,9 +25,12 @@ __all__ = ["stats", "repeat", "Scenario", "compare", "reference_run", "chain_par
 
 
 def stats(samples: Sequence[float], scale: float = 1.0) -> dict[str, Any]:
-    """Median, min, max and count of ``samples * scale``."""
+    """Median, the 10/25/75/90 % quantiles (linear interpolation), min, max and count of
+    ``samples * scale``."""
     a = np.asarray(samples, dtype=float) * scale
-    return {"median": float(np.median(a)), "min": float(np.min(a)), "max": float(np.max(a)), "n": int(a.size)}
+    p10, p25, p50, p75, p90 = (float(x) for x in np.quantile(a, [0.1, 0.25, 0.5, 0.75, 0.9]))
+    return {"median": p50, "p10": p10, "p25": p25, "p75": p75, "p90": p90, "min": float(np.min(a)),
+            "max": float(np.max(a)), "n": int(a.size)}
 
 
 def repeat(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> list[float]:

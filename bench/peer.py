@@ -344,3 +344,9 @@ class PinocchioCppPeer(PeerProcess):
         """Instructions per peer closed-loop step under callgrind (two run lengths, differenced)."""
         des = np.asarray(des, dtype=float).reshape(4 * self.n, -1)
         return self._callgrind(lambda ns: self._input(x0, des[:, :ns], p, None, f"cg{ns}"), n1, n2)
+
+    def allocations(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray, n1: int = 20,
+                    n2: int = 120) -> float | None:
+        """Heap allocations per peer closed-loop step (two run lengths, differenced)."""
+        des = np.asarray(des, dtype=float).reshape(4 * self.n, -1)
+        return self._allocations(lambda ns: self._input(x0, des[:, :ns], p, None, f"al{ns}"), n1, n2)

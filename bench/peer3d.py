@@ -211,3 +211,30 @@ class PinocchioCppPeer3d(PeerProcess):
         cancels), or None without valgrind."""
         d = np.asarray(des, dtype=float).reshape(4 * self.n, 1)
         return self._callgrind(lambda ns: self._input(x0, np.tile(d, (1, ns)), p, [], f"cg{ns}"), n1, n2)
+
+    def allocations(self, x0: np.ndarray, des: np.ndarray, p: np.ndarray, n1: int = 20,
+                    n2: int = 120) -> float | None:
+        """Heap allocations per peer closed-loop step from ``x0`` with ``des`` (4n) held (two
+        run lengths, differenced), or None where the counter cannot be preloaded."""
+        d = np.asarray(des, dtype=float).reshape(4 * self.n, 1)
+        return self._allocations(lambda ns: self._input(x0, np.tile(d, (1, ns)), p, [], f"al{ns}"), n1, n2)
+
+    def callgrind_controller(self, xp: np.ndarray, des: np.ndarray, p: np.ndarray, n1: int = 5,
+                             n2: int = 25) -> float | None:
+        """Instructions per call of the peer's controller at one state ``(xp, des)`` under
+        callgrind (``steps`` over ``n1`` and ``n2`` copies of the probe, only the instructions
+        inside the controller method collected, differenced so that set-up cancels), or None
+        without valgrind (or where the compiler inlined the method: nothing collected)."""
+        from zmpguard.bench.common import callgrind_count
+
+        counts = []
+        for ns in (n1, n2):
+            inp = self._input(np.asarray(xp, float), np.zeros((4 * self.n, 1)), p, [(xp, des)] * ns, f"cgc{ns}")
+            out = self._out(f"cgc{ns}")
+            counts.append(callgrind_count([str(self.exe), "steps", str(self.model), str(inp), str(out),
+                                           *self.variant_args], "*Peer::controller(*", self.workdir,
+                                          f"peerc{self.files}{ns}"))
+        if None in counts or not counts[1]:
+            return None
+        return (counts[1] - counts[0]) / (n2 - n1)  # type: ignore[operator]
+

@@ -6,12 +6,15 @@ A peer executable is driven through files in a work folder: its model file,
 a float64 input written by the peer class (``_input``) and, for ``run``, a
 float64 output of the states ``xp`` (3n x N+1) and the log (n_log x N), both
 column-major; ``time`` prints one JSON line. This module runs those commands,
-reads the closed loop back, and counts instructions per step under callgrind.
+reads the closed loop back, counts instructions per step under callgrind and heap
+allocations per step (an ``LD_PRELOAD`` counter of glibc's allocator entry points).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -20,6 +23,25 @@ from typing import Any, Callable
 import numpy as np
 
 __all__ = ["PeerProcess"]
+
+#: an LD_PRELOAD library counting the process's calls of glibc's allocator entry points,
+#: printed to stderr at exit
+_ALLOC_COUNTER = r"""
+#include <stddef.h>
+#include <stdio.h>
+extern void* __libc_malloc(size_t);
+extern void* __libc_calloc(size_t, size_t);
+extern void* __libc_realloc(void*, size_t);
+extern void* __libc_memalign(size_t, size_t);
+static long calls = 0;
+void* malloc(size_t n) { ++calls; return __libc_malloc(n); }
+void* calloc(size_t a, size_t b) { ++calls; return __libc_calloc(a, b); }
+void* realloc(void* p, size_t n) { ++calls; return __libc_realloc(p, n); }
+void* memalign(size_t a, size_t n) { ++calls; return __libc_memalign(a, n); }
+void* aligned_alloc(size_t a, size_t n) { ++calls; return __libc_memalign(a, n); }
+int posix_memalign(void** o, size_t a, size_t n) { ++calls; *o = __libc_memalign(a, n); return *o ? 0 : 12; }
+__attribute__((destructor)) static void report(void) { fprintf(stderr, "ZMPG_ALLOCATIONS %ld\n", calls); }
+"""
 
 
 class PeerProcess:
@@ -97,3 +119,32 @@ class PeerProcess:
         if None in counts:
             return None
         return (counts[1] - counts[0]) / (n2 - n1)  # type: ignore[operator]
+
+    def _allocations(self, input_of: Callable[[int], Path], n1: int, n2: int) -> float | None:
+        """Heap allocations per closed-loop step of ``run``: the process's allocator calls
+        (``malloc``, ``calloc``, ``realloc`` and the aligned ones) at two run lengths, differenced
+        so that set-up cancels; None where the counter cannot be built or preloaded (not glibc)."""
+        cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+        if cc is None:
+            return None
+        lib = self.workdir / "alloc_counter.so"
+        try:
+            if not lib.exists():
+                src = self.workdir / "alloc_counter.c"
+                src.write_text(_ALLOC_COUNTER)
+                subprocess.run([cc, "-O1", "-shared", "-fPIC", str(src), "-o", str(lib)], check=True,
+                               capture_output=True, timeout=120)
+            counts = []
+            for ns in (n1, n2):
+                inp, out = input_of(ns), self._out(f"al{ns}")
+                proc = subprocess.run([str(self.exe), "run", str(self.model), str(inp), str(out), *self.variant_args],
+                                      capture_output=True, text=True, timeout=600,
+                                      env={**os.environ, "LD_PRELOAD": str(lib)})
+                m = re.search(r"ZMPG_ALLOCATIONS (\d+)", proc.stderr)
+                if proc.returncode != 0 or m is None:
+                    return None
+                counts.append(int(m.group(1)))
+        except (subprocess.SubprocessError, OSError):
+            return None
+        return (counts[1] - counts[0]) / (n2 - n1)
+

@@ -116,6 +116,7 @@ def compare_with_peer(ctx: Context, exe: Path, build: Any, x0: np.ndarray, des: 
         out["side_by_side"] = _table(T["generated_primitives_us"], T["primitives_us"])
         out["pinocchio"] = T["pinocchio"]
         out["eigen"] = T["eigen"]
+        out["allocations_per_step"] = {v: pr.allocations(x0, des, p) for v, pr in peers.items()}
         if callgrind:
             from zmpguard.bench.common import callgrind_per_step
 
@@ -132,7 +133,8 @@ def compare_with_peer(ctx: Context, exe: Path, build: Any, x0: np.ndarray, des: 
     return out
 
 
-@section("peer", defaults={"peer_repeats": 7, "peer_check_steps": 300, "peer_chain": 16, "peer_chain_steps": 2000},
+@section("peer", defaults={"peer_repeats": 15, "peer_check_steps": 300, "peer_chain": 16, "peer_chain_steps": 2000,
+                           "peer_with_chain": True},
          quick={"peer_repeats": 3, "peer_check_steps": 100, "peer_chain_steps": 1000},
          targets={"speed-up vs Pinocchio C++": ("speedup_vs_pinocchio_cpp", ">=", 5.0, "x"),
                   "speed-up vs the expert Pinocchio C++ peer": ("speedup_vs_pinocchio_cpp_expert", ">=", 7.0, "x")})
@@ -170,7 +172,7 @@ def peer(ctx: Context) -> None:
     if res["ok"]:
         R["speedup_vs_pinocchio_cpp"] = res["speedup"]
         R["speedup_vs_pinocchio_cpp_expert"] = res["speedup_expert"]
-    nc = int(cfg["peer_chain"])
+    nc = int(cfg["peer_chain"]) if cfg.get("peer_with_chain", True) else 0
     if nc:
         from zmpguard.codegen.build import build as _build
         from zmpguard.runtime.loading.library import load_build

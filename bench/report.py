@@ -19,9 +19,11 @@ def _f(x: Any, spec: str = ".3g") -> str:
 
 
 def _st(d: Mapping[str, Any] | None, scale: float = 1.0, spec: str = ".3g") -> str:
+    """``median [p10 .. p90]`` (``[min .. max]`` for records written before the quantiles)."""
     if not d or "median" not in d:
         return "-"
-    return f"{d['median'] * scale:{spec}} [{d['min'] * scale:{spec}} .. {d['max'] * scale:{spec}}]"
+    lo, hi = ("p10", "p90") if "p10" in d else ("min", "max")
+    return f"{d['median'] * scale:{spec}} [{d[lo] * scale:{spec}} .. {d[hi] * scale:{spec}}]"
 
 
 def _step(R: Mapping[str, Any], lines: list[str]) -> None:
@@ -69,13 +71,17 @@ def _peer_block(label: str, d: Mapping[str, Any], lines: list[str]) -> None:
         return
     lines.append(f"  {label}: closed-loop step  generated {_st(d['generated_closed_loop_step_us'])} us   "
                  f"Pinocchio C++ {_st(d['closed_loop_step_us'])} us   ratio {_st(d['ratio_pairs'], 1, '.2f')}x")
+    if "expert_closed_loop_step_us" in d:
+        lines.append(f"  {' ' * len(label)}  expert peer {_st(d['expert_closed_loop_step_us'])} us   "
+                     f"ratio {_st(d.get('expert_ratio_pairs'), 1, '.2f')}x")
     for row in d.get("side_by_side", []):
         lines.append(f"    {row['what']:<42} {row['generated_us']:8.3f} us  {row['pinocchio_us']:8.3f} us "
                      f"({row['pinocchio']})  {row['ratio']:6.2f}x")
     cg = d.get("callgrind_instr_per_step")
     if cg:
         lines.append(f"    callgrind instructions per step: generated {_f(cg.get('generated'), '.0f')}, "
-                     f"Pinocchio C++ {_f(cg.get('pinocchio_cpp'), '.0f')} ({_f(cg.get('ratio'), '.2f')}x)")
+                     f"Pinocchio C++ {_f(cg.get('pinocchio_cpp'), '.0f')} ({_f(cg.get('ratio'), '.2f')}x), expert "
+                     f"{_f(cg.get('pinocchio_cpp_expert'), '.0f')} ({_f(cg.get('ratio_expert'), '.2f')}x)")
 
 
 def _peer(R: Mapping[str, Any], lines: list[str]) -> None:
@@ -108,20 +114,44 @@ def _spatial_peer(R: Mapping[str, Any], lines: list[str]) -> None:
                      f"{c['worst']:.1e}, discrete {'=' if c['discrete_equal'] else '!='}; {c['closed_loop_steps']}-step "
                      f"loop state error {c['closed_loop_max_state_err']:.1e}  {'ok' if c['ok'] else 'FAILED'}")
     rows = [("closed-loop step (after the push)", d.get("generated_closed_loop_step_us"), d.get("closed_loop_step_us"),
-             d.get("closed_loop_ratio"))]
+             d.get("closed_loop_ratio"), d.get("expert_closed_loop_step_us"), d.get("expert_closed_loop_ratio"))]
     for label in ("rest", "qp"):
         for kind in ("controller", "plant_step"):
             e = d.get(f"{kind}_{label}")
             if e:
                 what = f"{kind.replace('_', ' ')} ({'at rest' if label == 'rest' else 'QP runs'})"
-                rows.append((what, e["generated_us"], e["pinocchio_us"], e["ratio"]))
-    for what, g, p, r in rows:
+                rows.append((what, e["generated_us"], e["pinocchio_us"], e["ratio"], e.get("expert_us"),
+                             e.get("expert_ratio")))
+    for what, g, p, r, e, er in rows:
         if g is not None:
-            lines.append(f"  {what:<34} {_st(g):<18} {_st(p):<19} {_st(r, 1, '.2f')}x")
+            lines.append(f"  {what:<34} {_st(g):<18} {_st(p):<19} {_st(r, 1, '.2f')}x   expert {_st(e)} us "
+                         f"{_st(er, 1, '.2f')}x")
     cg = d.get("callgrind_instr_per_step")
     if cg:
         lines.append(f"  callgrind instructions per closed-loop step: generated {_f(cg.get('generated'), '.0f')}, "
-                     f"Pinocchio C++ {_f(cg.get('pinocchio_cpp'), '.0f')} ({_f(cg.get('ratio'), '.2f')}x)")
+                     f"Pinocchio C++ {_f(cg.get('pinocchio_cpp'), '.0f')} ({_f(cg.get('ratio'), '.2f')}x), expert "
+                     f"{_f(cg.get('pinocchio_cpp_expert'), '.0f')} ({_f(cg.get('ratio_expert'), '.2f')}x)")
+    for label in ("rest", "qp"):
+        c = d.get(f"callgrind_instr_per_controller_call_{label}")
+        if c:
+            lines.append(f"  callgrind instructions per controller call ({label}): generated "
+                         f"{_f(c.get('generated'), '.0f')}, Pinocchio C++ {_f(c.get('pinocchio_cpp'), '.0f')} "
+                         f"({_f(c.get('ratio'), '.2f')}x), expert {_f(c.get('pinocchio_cpp_expert'), '.0f')} "
+                         f"({_f(c.get('ratio_expert'), '.2f')}x)")
+    lines.append("")
+
+
+def _tail(R: Mapping[str, Any], lines: list[str]) -> None:
+    if not R.get("tail"):
+        return
+    lines.append("Controller step tail      state                      QP steps  calls      median   p99.9    max us"
+                 "   p99.9/med  instr/call")
+    from zmpguard.bench.tail import tail_records
+
+    for robot, label, v in tail_records(R):
+        lines.append(f"  {robot:<23} {label:<26} {v.get('qp_steps', 0):8g}  {v['calls']:<9d} {v['median_us']:8.2f} "
+                     f"{v['p999_us']:8.2f} {v['max_us']:9.0f}   {_f(v.get('p999_over_median'), '.2f'):>8}x  "
+                     f"{_f(v.get('callgrind_instr_per_call'), '.0f')}")
     lines.append("")
 
 
@@ -211,8 +241,9 @@ def format_table(R: Mapping[str, Any]) -> str:
     """A plain-text report of a ``run_bench`` result (measured sections only)."""
     m = R.get("machine", {})
     lines = [f"zmpguard bench: {R['robot']}{' (quick)' if R.get('quick') else ''}; sections "
-             f"{', '.join(R.get('sections', []))}; median [min .. max]; {m.get('cpus')} CPUs, {m.get('compiler')}", ""]
-    for part in (_step, _scenario, _peer, _spatial_peer, _spread, _checks, _builds, _portrait, _chains, _scaling):
+             f"{', '.join(R.get('sections', []))}; median [p10 .. p90]; {m.get('cpus')} CPUs, {m.get('compiler')}; "
+             f"load average {_f((m.get('loadavg_start') or [None])[0], '.1f')} at the start", ""]
+    for part in (_step, _scenario, _peer, _spatial_peer, _tail, _spread, _checks, _builds, _portrait, _chains, _scaling):
         part(R, lines)
     if R.get("targets"):
         lines.append("Targets                                measured        target         met")

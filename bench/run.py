@@ -12,7 +12,7 @@ from zmpguard.bench import sections as _sections  # noqa: F401  (registers every
 from zmpguard.bench.context import Context, machine
 from zmpguard.bench.registry import defaults, resolve, targets
 
-__all__ = ["run_bench", "check_targets", "config_for", "parse_setting", "UnknownConfigKeyError"]
+__all__ = ["run_bench", "busy_machine", "check_targets", "config_for", "parse_setting", "UnknownConfigKeyError"]
 
 
 class UnknownConfigKeyError(KeyError):
@@ -138,21 +138,52 @@ def run_bench(
     t_start = time.perf_counter()
     R.update({"robot": robot, "quick": bool(quick), "native": bool(native), "sections": [s.name for s in todo],
               "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items()}})
+    R["measured_at"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     R["machine"] = machine()
+    R["machine"]["loadavg_start"] = _loadavg()
     ctx.build()
     ctx.scenario()
     R.setdefault("checks", [])
-    timings = {}
+    timings, loads = {}, {}
     for s in todo:
-        t0 = time.perf_counter()
+        t0, l0 = time.perf_counter(), _loadavg()
         s.fn(ctx)
         timings[s.name] = time.perf_counter() - t0
+        loads[s.name] = {"before": l0, "after": _loadavg()}
     R["section_s"] = timings
+    R["section_load"] = loads
+    R["machine"]["loadavg_end"] = _loadavg()
+    busy = busy_machine(R)
+    R["machine"]["busy"] = busy
+    if busy:
+        ctx.notes.append(
+            f"the machine was busy (1-minute load average up to {busy:.1f} on {R['machine']['cpus']} CPUs): wall-clock "
+            "times are inflated and spread by preemption; ratios interleaved in one process are less affected, and "
+            "the callgrind instruction counts (deterministic) are the figures to compare")
     R["all_checks_ok"] = bool(all(c["ok"] for c in R["checks"]))
     R["targets"] = check_targets(R)
     R["notes"] = ctx.notes
     R["total_s"] = time.perf_counter() - t_start
     return R
+
+
+def _loadavg() -> list[float] | None:
+    """The 1, 5 and 15-minute load averages, or None where the platform has none."""
+    try:
+        return [float(x) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def busy_machine(R: Mapping[str, Any]) -> float | None:
+    """The highest 1-minute load average seen by the run ``R`` when it exceeded half the CPU
+    count (other jobs then share the cores the timings ran on), else None."""
+    m = R.get("machine") or {}
+    seen = [m.get("loadavg_start"), m.get("loadavg_end")]
+    seen += [v.get(k) for v in (R.get("section_load") or {}).values() for k in ("before", "after")]
+    worst = max((x[0] for x in seen if x), default=None)
+    cpus = m.get("cpus") or 1
+    return worst if worst is not None and worst > 0.5 * cpus else None
 
 
 def parse_setting(text: str) -> tuple[str, Any]:

@@ -73,7 +73,7 @@ def check_peer3d(peer: Any, build: Any, states: np.ndarray, des: np.ndarray, p: 
 
 
 @section("spatial_peer", default=False,
-         defaults={"spatial_peer_robot": "talos3d", "spatial_peer_repeats": 7, "spatial_peer_steps": 300,
+         defaults={"spatial_peer_robot": "talos3d", "spatial_peer_repeats": 21, "spatial_peer_steps": 300,
                    "spatial_peer_stride": 5, "spatial_peer_tol": 1e-9, "spatial_peer_callgrind": True},
          quick={"spatial_peer_repeats": 3, "spatial_peer_steps": 100, "spatial_peer_stride": 20},
          targets={"3-D closed loop: generated vs the expert Pinocchio C++ peer":
@@ -147,6 +147,9 @@ def spatial_peer(ctx: Context) -> None:
         if not ok:
             ctx.notes.append("3-D peer: the check failed; not timed")
             return
+        ctx.say("3-D peers: heap allocations per closed-loop step (LD_PRELOAD counter)")
+        out["allocations_per_step"] = {v: pr.allocations(timing["x_push"], timing["des"], timing["p"])
+                                       for v, pr in peers.items()}
         ctx.say(f"3-D peer: timing ({cfg['spatial_peer_repeats']} repeats, interleaved)")
         D = np.tile(timing["des"][:, None], (1, M))
         with pinned_cpu() as cpu:
@@ -167,6 +170,18 @@ def spatial_peer(ctx: Context) -> None:
             if cg["pinocchio_cpp_expert"] and cg["generated"]:
                 cg["ratio_expert"] = cg["pinocchio_cpp_expert"] / cg["generated"]
             out["callgrind_instr_per_step"] = cg
+            from zmpguard.bench.tail import callgrind_per_call
+
+            ctx.say("3-D peer: callgrind instructions per controller call (at rest, while the QP runs)")
+            for label, key in (("rest", "x_rest"), ("qp", "x_qp")):
+                x, d_, p_ = timing[key], timing["des"], timing["p"]
+                c = {"generated": callgrind_per_call(b, x, d_, p_, Path(td)),
+                     "pinocchio_cpp": peer.callgrind_controller(x, d_, p_),
+                     "pinocchio_cpp_expert": peers["expert"].callgrind_controller(x, d_, p_)}
+                for k, ratio in (("pinocchio_cpp", "ratio"), ("pinocchio_cpp_expert", "ratio_expert")):
+                    if c[k] and c["generated"]:
+                        c[ratio] = c[k] / c["generated"]
+                out[f"callgrind_instr_per_controller_call_{label}"] = c
     tp, tg = np.array(T["closed_loop_step_us"]), np.array(T["generated_closed_loop_step_us"])
     te = np.array(T["expert_closed_loop_step_us"])
     out.update({"pinocchio": T["pinocchio"], "eigen": T["eigen"], "steps": int(T["steps"]),
@@ -193,5 +208,5 @@ def spatial_peer(ctx: Context) -> None:
         "computeRNEADerivatives on six base joints at rest for the wrench and its rates. The expert peer: aba's "
         "data for the wrench, crba for M and dw/dq'', one O(n) time-derivative sweep, the QP over occupied slots "
         "and bounded sides, no heap allocation, q'' reused as the plant's first RK4 stage. All run in one C++ "
-        "process, interleaved per repeat; ratios are peer / generated, median [min .. max] over the repeats "
+        "process, interleaved per repeat; ratios are peer / generated, median [p10 .. p90] over the repeats "
         "(wall time, shared machine).")

@@ -16,7 +16,11 @@ p99.9 / median. The states:
   states likewise after the diagonal push.
 
 The maximum of a million calls on a shared machine includes whatever preempted the process
-(other jobs, interrupts): the section records the load average next to it.
+(other jobs, interrupts): the section records the load average next to it. A state whose call
+is slow (the relaxed QP takes milliseconds) gets fewer calls, as many as ``tail_budget_s``
+allows (at least 1000; the count is reported). Under callgrind the same harness gives each
+state's instructions per call (``callgrind_instr_per_call``), which no other job changes: the
+deterministic cost of that state, and with the states' QP steps what bounds the worst case.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
@@ -34,7 +38,7 @@ from zmpguard.bench.common import pinned_cpu
 from zmpguard.bench.context import Context
 from zmpguard.bench.registry import section
 
-__all__ = ["tail", "tail_times", "planar_tail_states", "spatial_tail_states"]
+__all__ = ["tail", "tail_times", "callgrind_per_call", "tail_records", "planar_tail_states", "spatial_tail_states"]
 
 _HARNESS = r"""
 #define _POSIX_C_SOURCE 200809L
@@ -93,20 +97,45 @@ def _harness(workdir: Path) -> Path:
     return exe
 
 
-def tail_times(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path,
-               cpu: int | None = None) -> np.ndarray:
-    """Per-call times (s) of the build's compiled ``controller`` at one state, over ``steps``
-    calls in a C loop (pinned to ``cpu`` with taskset where it exists)."""
+def _argv(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path) -> list[str]:
     exe = _harness(workdir)
     inp, out = workdir / "tail_in.bin", workdir / "tail_out.bin"
     x, d, pv = (np.ascontiguousarray(a, dtype=float).ravel() for a in (xp, des, p))
     np.concatenate([[x.size, d.size, pv.size], x, d, pv]).astype("<f8").tofile(inp)
     lib = Path(build.path) / build.manifest["library"]
-    argv = [str(exe), str(lib), str(inp), str(out), str(int(steps))]
+    return [str(exe), str(lib), str(inp), str(out), str(int(steps))]
+
+
+def tail_times(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path,
+               cpu: int | None = None) -> np.ndarray:
+    """Per-call times (s) of the build's compiled ``controller`` at one state, over ``steps``
+    calls in a C loop (pinned to ``cpu`` with taskset where it exists)."""
+    argv = _argv(build, xp, des, p, steps, workdir)
+    out = workdir / "tail_out.bin"
     if cpu is not None and shutil.which("taskset"):
         argv = ["taskset", "-c", str(cpu), *argv]
     subprocess.run(argv, check=True, capture_output=True, timeout=3600)
     return np.fromfile(out, dtype="<u4").astype(float) * 1e-9
+
+
+def callgrind_per_call(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, workdir: Path,
+                       calls: int = 20) -> float | None:
+    """Machine instructions per call of the build's compiled ``controller`` at one state
+    (callgrind, only the instructions inside ``controller``; every call takes the same path),
+    or None without valgrind."""
+    from zmpguard.bench.common import callgrind_count
+
+    argv = _argv(build, xp, des, p, calls, workdir)
+    total = callgrind_count(argv, "controller", workdir, "tail")
+    return None if total is None else total / (calls + calls // 20 + 100)  # the harness's warm-up calls too
+
+
+def tail_records(R: Mapping[str, Any]) -> Iterator[tuple[str, str, Mapping[str, Any]]]:
+    """``(robot, state, record)`` of a run's tail section (``R["tail"]``), in measured order."""
+    for robot, states in (R.get("tail") or {}).items():
+        if isinstance(states, Mapping):  # the other entries are the run's settings and loads
+            for label, rec in states.items():
+                yield robot, label, rec
 
 
 def _summary(t: np.ndarray) -> dict[str, Any]:
@@ -194,13 +223,15 @@ def spatial_tail_states(b: Any) -> dict[str, tuple[np.ndarray, np.ndarray, np.nd
     return out
 
 
-@section("tail", default=False, defaults={"tail_steps": 1_000_000, "tail_spatial_robot": "talos3d"},
-         quick={"tail_steps": 100_000},
+@section("tail", default=False, defaults={"tail_steps": 1_000_000, "tail_spatial_robot": "talos3d",
+                                         "tail_budget_s": 60.0, "tail_callgrind": True},
+         quick={"tail_steps": 100_000, "tail_budget_s": 5.0, "tail_callgrind": False},
          targets={"controller step p99.9 / median, worst state": ("tail_p999_over_median", "<=", 2.0, "x")})
 def tail(ctx: Context) -> None:
     """p99.9 and maximum of the controller step over a million pinned calls, planar and 3-D."""
 
     R, steps = ctx.R, int(ctx.cfg["tail_steps"])
+    budget, use_cg = float(ctx.cfg["tail_budget_s"]), bool(ctx.cfg["tail_callgrind"])
     out: dict[str, Any] = {"steps": steps, "load_before": list(os.getloadavg())}
     robots = {ctx.robot: (ctx.build(), planar_tail_states(ctx))}
     spatial_robot = str(ctx.cfg["tail_spatial_robot"])
@@ -211,16 +242,23 @@ def tail(ctx: Context) -> None:
         for robot, (b, states) in robots.items():
             out[robot] = {}
             for label, (xp, des, p) in states.items():
-                ctx.say(f"tail: {robot} {label}, {steps} calls")
-                t = tail_times(b, xp, des, p, steps, Path(td), cpu)
+                # as many calls as the budget allows at this state's median (at least 1000)
+                probe = float(np.median(tail_times(b, xp, des, p, 200, Path(td), cpu)))
+                calls = int(min(steps, max(1000, budget / max(probe, 1e-9))))
+                ctx.say(f"tail: {robot} {label}, {calls} calls")
+                t = tail_times(b, xp, des, p, calls, Path(td), cpu)
                 log = b.unpack("log", np.asarray(b.function("controller")(xp, des, p)[2]).ravel())
-                out[robot][label] = {**_summary(t), "qp_steps": float(log["qp_steps"][0])}
+                out[robot][label] = {**_summary(t), "qp_steps": float(log["qp_steps"][0]),
+                                     "load_after": list(os.getloadavg()),
+                                     "callgrind_instr_per_call": (callgrind_per_call(b, xp, des, p, Path(td))
+                                                                  if use_cg else None)}
         out["pinned_cpu"] = cpu
     out["load_after"] = list(os.getloadavg())
     R["tail"] = out
     ratios = [v["p999_over_median"] for r in robots for v in out[r].values() if v["p999_over_median"]]
     R["tail_p999_over_median"] = max(ratios) if ratios else None
     ctx.notes.append(
-        f"tail: per-call times of the compiled controller at fixed states, {steps} calls each in a C loop after a "
+        f"tail: per-call times of the compiled controller at fixed states, up to {steps} calls each (at most "
+        f"{budget:g} s of calls per state) in a C loop after a "
         "warm-up, pinned to one CPU, clock_gettime(CLOCK_MONOTONIC) around every call; the maximum includes "
         f"preemption by other jobs (load average {out['load_before'][0]:.1f} before, {out['load_after'][0]:.1f} after)")

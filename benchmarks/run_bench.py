@@ -1,9 +1,11 @@
 """Run the zmpguard benchmark suite and write ``benchmarks/results.json``.
 
-Usage: ``python benchmarks/run_bench.py [--robot humanoid8] [--quick] [--section a,b] [--out FILE]
-[--plot FILE]`` (the same measurements as ``zmpguard bench --json``; the table goes to stdout).
-With ``--section scaling`` the scaling figure is written to ``--plot`` (default
-``benchmarks/scaling.png``).
+Usage: ``python benchmarks/run_bench.py [--robot humanoid8] [--quick] [--section a,b] [--set KEY=VALUE]
+[--native] [--out FILE] [--plot FILE] [--readme README.md]`` (the same measurements as ``zmpguard bench
+--json``; the table goes to stdout). With ``--section scaling`` the scaling figure is written to
+``--plot`` (default ``benchmarks/scaling.png``). With ``--readme`` the file's speed block is
+rewritten from the result (``zmpguard.bench.speed_table``; the speed figures'
+command is ``zmpguard.bench.speed_table.COMMAND``).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from zmpguard.bench import dump_json, format_table, run_bench
+from zmpguard.bench import dump_json, format_table, parse_setting, run_bench
 from zmpguard.runtime.files import atomic_write_text
 
 HERE = Path(__file__).resolve().parent
@@ -26,9 +28,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--section", default=None, help="comma-separated sections (default: the default set)")
     ap.add_argument("--out", default=str(HERE / "results.json"))
     ap.add_argument("--plot", default=str(HERE / "scaling.png"))
+    ap.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--native", action="store_true")
+    ap.add_argument("--readme", default=None, help="rewrite this file's speed block from the result")
     args = ap.parse_args(argv)
+    try:
+        config = dict(parse_setting(s) for s in args.settings)
+    except ValueError as exc:
+        ap.error(str(exc))
     t0 = time.perf_counter()
     res = run_bench(args.robot, quick=args.quick, sections=None if args.section is None else args.section.split(","),
+                    config=config, native=args.native,
                     progress=lambda m: print(f"[{time.perf_counter() - t0:6.1f} s] {m}", file=sys.stderr, flush=True))
     if res.get("scaling"):
         from zmpguard.bench.plots import save_scaling_plot
@@ -39,6 +49,11 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(out, dump_json(res) + "\n")
     print(format_table(res))
     print(f"wrote {out}")
+    if args.readme:
+        from zmpguard.bench.speed_table import update_readme
+
+        update_readme(args.readme, res)
+        print(f"updated the speed block of {args.readme}")
     return 0
 
 
