@@ -12,8 +12,11 @@ the defaults)::
     estimation:
       enabled: true
       observer_gain: 20        # 1/s, K_O: the estimate follows the disturbance as K_O / (s + K_O)
-      impulse_speed: 0.02      # m/s: a step whose unexplained momentum change is worth more is an impulse
-      wrench_gain: 200         # 1/s, K_W: fusion of a measured ground wrench (Controller.step(wrench=...))
+      impulse_speed: 0.05      # m/s: a step whose unexplained momentum change is worth more is an impulse
+      impulse_hold: 0.1        # s: after an impulse the estimate is held this long (then until the ZMP is clear)
+      learn_inside: 0.005      # m: "clear" means this far inside the controller's ZMP bounds
+      wrench_gain: 20          # 1/s, K_W: fusion of a measured ground wrench (Controller.step(wrench=...))
+      wrench_jump: 0.1         # a measured wrench whose error jumps by more than this share of the weight is not fused
       source: links            # links | joints: where the unmodelled torques act (the ground moment)
       delay: 0                 # steps: the measurements are this old when the controller gets them
       uncertainty: {mass: 0.0} # relative bound on the total mass error: the robust ZMP margin
@@ -70,12 +73,13 @@ SOURCES = ("links", "joints")
 #: the largest known delay (steps) the controller predicts over (its history is this long)
 MAX_DELAY = ESTIMATOR_MAX_DELAY
 #: defaults of the block's keys (see the module docstring)
-ESTIMATION_DEFAULTS: dict[str, Any] = {"observer_gain": 20.0, "impulse_speed": 0.05, "impulse_hold": 0.03,
+ESTIMATION_DEFAULTS: dict[str, Any] = {"observer_gain": 20.0, "impulse_speed": 0.05, "impulse_hold": 0.1,
+                                       "wrench_jump": 0.1,
                                        "learn_inside": 0.005,
                                        "wrench_gain": 20.0,
                                        "source": "links", "delay": 0, "uncertainty": {"mass": 0.0}}
-_KEYS = {"enabled", "observer_gain", "impulse_speed", "impulse_hold", "learn_inside", "wrench_gain", "source", "delay",
-         "uncertainty"}
+_KEYS = {"enabled", "observer_gain", "impulse_speed", "impulse_hold", "learn_inside", "wrench_gain", "wrench_jump",
+         "source", "delay", "uncertainty"}
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,7 @@ class EstimationSettings:
     impulse_speed: float = ESTIMATION_DEFAULTS["impulse_speed"]
     impulse_hold: float = ESTIMATION_DEFAULTS["impulse_hold"]
     learn_inside: float = ESTIMATION_DEFAULTS["learn_inside"]
+    wrench_jump: float = ESTIMATION_DEFAULTS["wrench_jump"]
     wrench_gain: float = ESTIMATION_DEFAULTS["wrench_gain"]
     source: str = "links"
     delay: int = 0
@@ -100,7 +105,7 @@ class EstimationSettings:
     def to_dict(self, joints: Sequence[str] | None = None) -> dict[str, Any]:
         """The block in the YAML layout."""
         return {"enabled": self.enabled, "observer_gain": self.observer_gain, "impulse_speed": self.impulse_speed,
-                "impulse_hold": self.impulse_hold, "learn_inside": self.learn_inside,
+                "impulse_hold": self.impulse_hold, "learn_inside": self.learn_inside, "wrench_jump": self.wrench_jump,
                 "wrench_gain": self.wrench_gain, "source": self.source, "delay": self.delay,
                 "uncertainty": {"mass": self.mass_uncertainty}}
 
@@ -131,6 +136,8 @@ def parse_estimation(raw: Any, joints: Sequence[str]) -> EstimationSettings:
                  lo=0.0, hi=1e6, unit="1/s")
     vimp = _num(raw.get("impulse_speed", ESTIMATION_DEFAULTS["impulse_speed"]), "estimation.impulse_speed",
                 hi=1e3, unit="m/s", positive=True)
+    wjump = _num(raw.get("wrench_jump", ESTIMATION_DEFAULTS["wrench_jump"]), "estimation.wrench_jump",
+                 hi=1e3, positive=True)
     inside = _num(raw.get("learn_inside", ESTIMATION_DEFAULTS["learn_inside"]), "estimation.learn_inside",
                   lo=0.0, hi=1e3, unit="m")
     vhold = _num(raw.get("impulse_hold", ESTIMATION_DEFAULTS["impulse_hold"]), "estimation.impulse_hold",
@@ -151,7 +158,7 @@ def parse_estimation(raw: Any, joints: Sequence[str]) -> EstimationSettings:
     eps = _num(unc.get("mass", 0.0), "estimation.uncertainty.mass", lo=0.0, hi=0.5)
     if eps >= 0.5:
         raise ScenarioError(f"must be below 0.5 (a relative mass error), found {eps:g}", "estimation.uncertainty.mass")
-    return EstimationSettings(enabled=on, observer_gain=gain, impulse_speed=vimp, impulse_hold=vhold, learn_inside=inside,
+    return EstimationSettings(enabled=on, observer_gain=gain, impulse_speed=vimp, impulse_hold=vhold, learn_inside=inside, wrench_jump=wjump,
                               wrench_gain=wgain,
                               source=str(source), delay=int(delay), mass_uncertainty=eps)
 
