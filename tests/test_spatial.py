@@ -286,6 +286,7 @@ def test_robots_lists_the_bundled_3d_humanoid():
     assert r.exit_code == 0 and any(ln.startswith("talos3d") for ln in r.output.splitlines())
 
 
+@pytest.mark.pinocchio
 def test_bundled_g1_matches_pinocchio_on_its_urdf():
     """The bundled g1 (every one of the G1's 29 joints kept, on its left foot) against Pinocchio
     on example-robot-data's original URDF: M, torques, the 6-D ground wrench and the ZMP."""
