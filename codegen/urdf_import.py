@@ -104,6 +104,7 @@ __all__ = [
     "parse_assignments",
     "point_links",
     "stance_sole",
+    "upright_warning",
     "sole_plane",
 ]
 
@@ -641,6 +642,24 @@ def _to_sole_frame(P: _Posed, stance_link: str, ground_z: float) -> None:
         p_of[ln] = Rs_T @ (p_of[ln] - ps) - np.array([0.0, 0.0, ground_z])
 
 
+def upright_warning(P: _Posed, stance_link: str) -> str | None:
+    """A warning when the robot does not stand up along the sole frame's z (in the world
+    frame of :func:`_to_sole_frame`, at the reference posture): the whole robot's CoM
+    lower than its horizontal distance from the sole. URDF frames are z up (REP 103); a
+    model in another convention (an ISB human model is y up) would be reduced about the
+    wrong plane, so the user hears of it before trusting the result."""
+    m = sum(lk.mass for lk in P.links.values())
+    if m <= 0.0:
+        return None
+    c = sum(lk.mass * (P.R_of[ln] @ lk.com + P.p_of[ln]) for ln, lk in P.links.items()) / m
+    if c[2] >= math.hypot(c[0], c[1]):
+        return None
+    return (f"the robot's CoM at the reference posture is at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m in the sole "
+            f"frame of {stance_link!r}: it does not stand up along the frame's z. The importer takes z as up (URDF, "
+            "REP 103); if this model uses another convention (y up), the reduction is about the wrong plane: "
+            "choose a stance link whose frame has z up, or re-orient the model")
+
+
 def _moved_mass(P: _Posed, stance_link: str) -> Callable[[_Joint3], float]:
     """The mass (kg) each joint moves: its URDF subtree, or the rest of the robot
     when the stance link is in that subtree (the joint is then traversed reversed)."""
@@ -852,6 +871,9 @@ def import_urdf(
         support = (float(sole.contact[:, 0].min()), float(sole.contact[:, 0].max()))
     # World frame = stance frame shifted to the sole plane.
     _to_sole_frame(P, stance_link, ground_z)
+    up = upright_warning(P, stance_link)
+    if up:
+        warnings.append(up)
 
     # Kept joints.
     def y_angle(j: _Joint3) -> tuple[float, int]:

@@ -43,6 +43,7 @@ from zmpguard.codegen.urdf_import import (
     _bodies,
     sole_plane,
     stance_sole,
+    upright_warning,
     _body_mass_com,
     _check_inertia,
     _check_motor_K,
@@ -162,6 +163,9 @@ def import_urdf_spatial(
     verts = convex_ccw(np.asarray(support, dtype=float))
 
     _to_sole_frame(P, stance_link, ground_z)
+    up = upright_warning(P, stance_link)
+    if up:
+        warnings.append(up)
 
     # Kept joints: the given ones, else every free revolute joint that moves mass.
     followed = {j.mimic[0] for j in joints.values() if j.mimic is not None}

@@ -285,3 +285,24 @@ def test_talos_sole_from_the_ankle_mesh_through_the_fixed_sole_frame():
     sole = ref[ref[:, 2] <= ref[:, 2].min() + SOLE_BAND]
     assert res.description.support == pytest.approx((sole[:, 0].min(), sole[:, 0].max()), abs=1e-9)
     assert res.description.support == pytest.approx((-0.107, 0.096), abs=1e-3)
+
+
+def _leg(axis_up: str) -> str:
+    """A foot with a box sole and a 1 m leg standing along ``axis_up`` of the foot's frame."""
+    up = {"z": "0 0 0.5", "y": "0 0.5 0"}[axis_up]
+    return f"""<robot name="leg">
+  <link name="foot"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin xyz="0 0 -0.02"/><geometry><box size="0.2 0.1 0.04"/></geometry></collision></link>
+  <link name="shank"><inertial><origin xyz="{up}"/><mass value="10"/>
+    <inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="ankle" type="revolute"><parent link="foot"/><child link="shank"/><axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" effort="100" velocity="5"/></joint>
+</robot>"""
+
+
+def test_a_robot_that_does_not_stand_up_along_z_is_warned():
+    """URDF frames are z up: a model whose CoM lies along the sole frame's y (an ISB human
+    model is y up) is reduced about the wrong plane, so the import says so; upright, nothing."""
+    assert not import_urdf(_leg("z"), "foot").warnings
+    res = import_urdf(_leg("y"), "foot")
+    assert any("does not stand up along the frame's z" in w and "(0.000, 0.455, 0.040)" in w for w in res.warnings)

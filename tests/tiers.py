@@ -4,10 +4,12 @@ Hooks imported by ``conftest.py``. The markers are registered in ``pyproject.tom
 
 * ``build``: the test compiles or loads the build of a big robot (humanoid8, the
   imported Talos, the small 3-D robot, ...): a cold compile takes tens of seconds.
+* ``compile``: the test compiles generated C outside the run's shared build folder (a
+  forced or concurrent rebuild, a killed compiler, its own folder): seconds each, every run.
 * ``mujoco``: the test runs MuJoCo. ``pinocchio``: it checks against Pinocchio.
 * ``browser``: it renders the HTML report in headless Chromium.
 * ``slow``: long studies and large fuzz batches, run on demand.
-* ``fast``: given here to every test with none of ``build``, ``mujoco``,
+* ``fast``: given here to every test with none of ``build``, ``compile``, ``mujoco``,
   ``browser`` and ``slow``.
 
 The tiers (each command from the checkout):
@@ -56,7 +58,7 @@ FIXTURE_MARKS: Mapping[str, str] = {name: "build" for name in (
 )}
 
 #: what the fast tier leaves out
-NOT_FAST = ("build", "mujoco", "browser", "slow")
+NOT_FAST = ("build", "compile", "mujoco", "browser", "slow")
 
 _state: dict[str, Any] = {"item": None, "tmp": None}
 
@@ -133,6 +135,31 @@ def _guard_builds() -> None:
     zb.generate, zb._reused = guarded_generate, guarded_reused
 
 
+def _guard_compiles() -> None:
+    """Wrap the C compiler's one call site (``codegen.build._run_cc``): a test without
+    ``compile`` or ``build`` that compiles generated C outside the run's build folder (its
+    own folder, a forced rebuild, ...) pays a cold compile every run, so it is marked."""
+    from zmpguard.codegen import build as zb
+
+    run_cc = zb._run_cc
+    if getattr(run_cc, "_tier_guard", False):
+        return
+
+    def guarded_run_cc(argv, what):
+        item = _state["item"]
+        if item is not None and not any(item.get_closest_marker(m) is not None for m in ("compile", "build")):
+            root = str(run_build_root().resolve())
+            outside = [a for a in argv if a.startswith("/") and a.endswith((".so", ".dylib", ".o"))
+                       and not str(Path(a).resolve()).startswith(root)]
+            if outside:
+                _misses(f"{item.nodeid} compiles generated C outside the run's build folder ({outside[0]}) "
+                        "without the `compile` marker: mark it @pytest.mark.compile, or build into build_root")
+        return run_cc(argv, what)
+
+    guarded_run_cc._tier_guard = True  # type: ignore[attr-defined]
+    zb._run_cc = guarded_run_cc
+
+
 def pytest_configure(config: pytest.Config) -> None:
     expr = config.getoption("markexpr", "") or ""
     _state["strict"] = "fast" in expr.split() or os.environ.get("ZMPGUARD_STRICT_TIERS") == "1"
@@ -141,6 +168,7 @@ def pytest_configure(config: pytest.Config) -> None:
         _state["tmp"] = tmp
         os.environ["ZMPGUARD_BUILD_DIR"] = tmp
     _guard_builds()
+    _guard_compiles()
     _guard_mujoco()
 
 
