@@ -306,7 +306,8 @@ class PlanarModel(NamedPoints):
     ``casadi.DM`` (use ``np.asarray(...)``). ``sym`` holds the underlying SX
     symbols and expressions for building further functions (controllers).
 
-    Functions:
+    The functions::
+
         mass_matrix(q) -> M (n x n), kg m^2
         bias(q, qd) -> n (n,), N m: Coriolis, centrifugal and gravity terms
         inverse_dynamics(q, qd, qdd) -> tau (n,), N m

@@ -34,8 +34,8 @@ def _resolve(dotted: str) -> object:
 
 
 def _documented() -> list[str]:
-    """Every ``zmpguard.runtime.…`` dotted name the README mentions."""
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    """Every ``zmpguard.runtime.…`` dotted name the README and the documentation site mention."""
+    text = "\n".join(p.read_text(encoding="utf-8") for p in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))])
     return sorted({m.rstrip(".") for m in re.findall(r"zmpguard\.runtime(?:\.[A-Za-z_][A-Za-z0-9_]*)+", text)})
 
 

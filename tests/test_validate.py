@@ -5,7 +5,7 @@
 * the one_leg_push targets (with the 5 mm ZMP margin stand-in ``--margin 0.005``): with
   invariance control pitch < 0.5 deg, heel and toe lift < 0.2 mm, never tipped, recovered,
   |CoP - ZMP| < 1 mm outside the post-push window; without, the foot tips (> 5 deg);
-* the README's plug-in example runs as written;
+* the plug-in example of docs/loop.md runs as written (settled, no failure at rest);
 * without mujoco the command says how to install it.
 """
 
@@ -31,7 +31,7 @@ from zmpguard.runtime.mjcf import to_mjcf  # noqa: E402
 from zmpguard.runtime.scenario import load_scenario  # noqa: E402
 from zmpguard.runtime.validate import JSON_KEYS, MujocoEngine, static_cop_error  # noqa: E402
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+LOOP_PAGE = Path(__file__).resolve().parent.parent / "docs" / "loop.md"
 
 
 @pytest.fixture(scope="module")
@@ -120,13 +120,16 @@ def test_validate_writes_figures_and_data(push_json):
         assert f"one_leg_push_mujoco_{fig}.png" in names
 
 
-def test_readme_plug_in_example_runs(hum, capsys):
-    text = README.read_text(encoding="utf-8")
-    blocks = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "Controller(build, sc)" in b]
+def test_docs_plug_in_example_runs_and_never_fails_at_rest(hum, capsys):
+    """The plug-in loop of docs/loop.md, as written: the robot settled on the floor before the
+    controller starts, so the failure criterion never fires on the robot at rest (started
+    unsettled it fired at t = 1 ms), the foot flat and the ZMP on the foot."""
+    text = LOOP_PAGE.read_text(encoding="utf-8")
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "Controller(build, sc" in b]
     assert len(blocks) == 1
-    exec(compile(blocks[0], "README-example", "exec"), {"__name__": "readme"})
+    exec(compile(blocks[0], "docs-loop-example", "exec"), {"__name__": "docs_loop"})
     out = capsys.readouterr().out
-    m = re.search(r"ZMP ([-\d.]+) m, mode (-?\d), foot pitch ([-\d.]+) deg", out)
+    m = re.search(r"ZMP ([-\d.]+) m, mode (-?\d), foot pitch ([-\d.]+) deg, failures \[\]", out)
     assert m, out
     assert 0.0 < float(m.group(1)) < 0.3 and abs(float(m.group(3))) < 0.5
 

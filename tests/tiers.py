@@ -8,9 +8,10 @@ Hooks imported by ``conftest.py``. The markers are registered in ``pyproject.tom
   forced or concurrent rebuild, a killed compiler, its own folder): seconds each, every run.
 * ``mujoco``: the test runs MuJoCo. ``pinocchio``: it checks against Pinocchio.
 * ``browser``: it renders the HTML report in headless Chromium.
+* ``docs``: it builds the documentation site (``mkdocs build --strict``, tens of seconds).
 * ``slow``: long studies and large fuzz batches, run on demand.
 * ``fast``: given here to every test with none of ``build``, ``compile``, ``mujoco``,
-  ``browser`` and ``slow``.
+  ``browser``, ``docs`` and ``slow``.
 
 The tiers (each command from the checkout):
 
@@ -58,7 +59,7 @@ FIXTURE_MARKS: Mapping[str, str] = {name: "build" for name in (
 )}
 
 #: what the fast tier leaves out
-NOT_FAST = ("build", "compile", "mujoco", "browser", "slow")
+NOT_FAST = ("build", "compile", "mujoco", "browser", "docs", "slow")
 
 _state: dict[str, Any] = {"item": None, "tmp": None}
 

@@ -326,14 +326,23 @@ class Build:
     before a ``Build`` is made, so every attribute below is present and typed.
 
     Attributes:
-        manifest: the manifest dict; path: the build directory;
-        backend: ``"compiled"`` or ``"interpreter"``;
-        robot, key, n, joint_names, point_names (columns of ``points(q)``),
-        support (heel, toe; m, foot frame x), description (dict),
-        limits: per joint (lower, upper), rad (the description's, else +-pi),
-        foot_points: the foot's named points (e.g. ``heel``, ``toe``) -> (x, z), m, foot frame,
-        param_layout, log_layout (lists of (name, size)), segments (pairs of
-        ``points`` columns), function_names, rollout_names.
+        manifest: the manifest dict.
+        path: the build directory.
+        backend: ``"compiled"`` or ``"interpreter"``.
+        robot: the robot's name.
+        key: the build key (sha256 hex).
+        n: the number of joints.
+        joint_names: the joints, in the order of ``q``.
+        point_names: the named points (columns of ``points(q)``).
+        support: (heel, toe), m, foot frame x.
+        description: the robot description (dict).
+        limits: per joint (lower, upper), rad (the description's, else +-pi).
+        foot_points: the foot's named points (e.g. ``heel``, ``toe``) -> (x, z), m, foot frame.
+        param_layout: the parameter vector's layout, a list of (name, size).
+        log_layout: the log vector's layout, a list of (name, size).
+        segments: pairs of ``points`` columns drawn as links.
+        function_names: the exported functions.
+        rollout_names: the step functions with a batched rollout loop.
     """
 
     def __init__(self, path: Path, manifest: dict[str, Any], backend: str) -> None:
