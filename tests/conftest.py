@@ -7,6 +7,8 @@
   locally it explores new examples each time.
 * Figures are drawn headless (Agg). This is the test run's choice; the library
   itself never switches the backend.
+* ``hang_guard``: every test phase has a time limit (``$ZMPGUARD_TEST_TIMEOUT``), so a test
+  that blocks fails with every thread's stack instead of eating CI's budget.
 * ``build_root``: the run's one build folder (``$ZMPGUARD_BUILD_DIR``, else a fresh
   temporary one), so each robot is compiled once and every module reuses it.
 * The test tiers (markers that name what a test needs, ``-m fast``) and their checks
@@ -34,6 +36,8 @@ from tiers import (  # noqa: E402,F401 - pytest finds the hooks by name here
     pytest_unconfigure,
     run_build_root,
 )
+
+pytest_plugins = ["hang_guard"]
 
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):

@@ -14,6 +14,7 @@ from zmpguard.runtime.studies.robustness import (DEFAULT_ROWS, Perturbation, par
                                                  run_row, sample_perturbation)
 
 pytest.importorskip("mujoco")
+pytestmark = pytest.mark.mujoco  # every row runs (or builds) a MuJoCo model
 
 
 def test_every_default_row_parses(h8):
@@ -100,3 +101,47 @@ def test_the_issue_rows_on_mujoco(h8, push):
     for spec in ("delay=5ms;wrench", "delay=10ms;wrench"):
         s = run_row(h8, push, parse_perturbation(spec, h8), "on")
         assert s["recovered"], (spec, s)
+
+
+def test_the_exact_reference_describes_the_changed_world(h8, push):
+    """``exact``'s description, through the MJCF writer, is the MuJoCo model every mode runs in (masses,
+    inertias, CoMs, motor K), and a row that changes no description item keeps the build."""
+    import mujoco
+
+    from zmpguard.runtime.contact.mjcf import to_mjcf
+    from zmpguard.runtime.studies.robustness import exact_build
+
+    p = parse_perturbation("mass.trunk=-10%;mass=+5%;com.trunk=+0.02,-0.01;inertia.trunk=+20%;K.shoulder=-20%", h8)
+    assert p.changes_model and not parse_perturbation("delay=5ms;noise=0.002;damping=0.5", h8).changes_model
+    desc = p.described(h8.description)
+    world = perturbed_engine(h8, push, p).model
+    mine = mujoco.MjModel.from_xml_string(to_mjcf(desc))
+    for name in [str(lk["name"]) for lk in h8.description["links"]]:
+        a, b = world.body(name), mine.body(name)
+        assert b.mass[0] == pytest.approx(a.mass[0], rel=1e-12) and b.ipos == pytest.approx(a.ipos, abs=1e-12)
+        assert b.inertia == pytest.approx(a.inertia, rel=1e-12)
+    trunk = next(lk for lk in desc["links"] if lk["name"] == "trunk")
+    assert trunk["mass"] == pytest.approx(43.928 * 0.9 * 1.05)
+    K = {lk["joint"]["name"]: lk["joint"]["K"] for lk in desc["links"][1:]}
+    assert K["shoulder"] == pytest.approx(80.0) and K["elbow"] == 100.0
+    # the build's own description is untouched
+    assert next(lk for lk in h8.description["links"] if lk["name"] == "trunk")["mass"] == 43.928
+    assert exact_build(h8, parse_perturbation("delay=2", h8)) is h8
+
+
+def test_a_lighter_trunk_is_recovered_with_the_estimator_and_not_without(h8, push):
+    """The headline on MuJoCo (free foot): the trunk 10 % lighter than the model (4.4 kg), 38 N s at the
+    shoulder (95 % of the 40.2 N s that the lighter robot's own exact model recovers on its own plant; the
+    bundled 42 N s is beyond it, docs/robustness). With the estimator the foot stays flat and the posture
+    returns; without it the foot stays flat too but the posture ends 0.19 rad off, the gravity-torque
+    error's offset -(KA/KP) M^-1 dg."""
+    from zmpguard.runtime.setup.scenario import Push
+
+    p0 = push.pushes[0]
+    sc = replace(push, duration=4.5).with_pushes((Push(t=p0.t, point=p0.point, impulse=(-38.0, 0.0)),))
+    pert = parse_perturbation("mass.trunk=-10%", h8)
+    on, off = run_row(h8, sc, pert, "on"), run_row(h8, sc, pert, "off")
+    assert on["recovered"] and on["final_error"] < 0.005, on
+    assert max(on["max_heel_lift_mm"], on["max_toe_lift_mm"]) < 0.5 and not on["tipped"]
+    assert not off["recovered"] and not off["tipped"] and 0.15 < off["final_error"] < 0.25, off
+    assert "posture" in off["failure"]
