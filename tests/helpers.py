@@ -22,12 +22,15 @@ Test modules import from here (and ``random_trees``), never from one another.
 
 from __future__ import annotations
 
+import atexit
 import functools
+import hashlib
 import importlib.metadata
 import os
 import re
 import shutil
 import subprocess
+import tempfile
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +42,7 @@ import pytest
 __all__ = ["TALOS", "ROMEO", "robots_dir", "MaxErrors", "SoleHeldReference", "random_states", "paths",
            "plugin_torques", "flat", "SingleJointConstants", "SINGLE_JOINT", "MINI3D", "MINI3D_FOOT", "spatial_params",
            "make_short_runs", "CHROMIUM", "needs_chromium", "chromium", "console_lines", "root_attrs", "c_compiler",
-           "STANDALONE_DRIVER", "run_standalone", "make_build", "zmp_numeric", "qdd_by_brentq"]
+           "STANDALONE_DRIVER", "run_standalone", "standalone_objects", "make_build", "zmp_numeric", "qdd_by_brentq"]
 
 def flat(x: Any) -> np.ndarray:
     """``x`` (a CasADi DM, a numpy array or a number) as a flat float64 array. Not ``np.ravel``:
@@ -301,6 +304,37 @@ def c_compiler() -> str | None:
     return shutil.which("cc") or shutil.which("gcc")
 
 
+_OBJECT_DIR: list[Path] = []
+
+
+def standalone_objects(sta: Path, opt: str = "-O2") -> list[str]:
+    """The standalone C controller of a build (``controller.c`` and the generated
+    ``zmpg_controller_gen.c`` in the folder ``sta``) compiled once per test run with
+    ``cc -std=c99 <opt>``, keyed by the sources' sha256 and the flags: tests link their own
+    drivers against these objects instead of compiling the generated unit again (1 MB of C
+    for humanoid8, about 18 s of CPU at -O2). The objects live in a temporary folder
+    removed when the run ends."""
+    cc = c_compiler()
+    if cc is None:
+        pytest.skip("no C compiler")
+    if not _OBJECT_DIR:
+        _OBJECT_DIR.append(Path(tempfile.mkdtemp(prefix="zmpguard-standalone-")))
+        atexit.register(shutil.rmtree, _OBJECT_DIR[0], True)
+    out = []
+    for name in ("controller.c", "zmpg_controller_gen.c"):
+        src = Path(sta) / name
+        key = hashlib.sha256(src.read_bytes() + (Path(sta) / "controller.h").read_bytes()
+                             + opt.encode()).hexdigest()[:20]
+        obj = _OBJECT_DIR[0] / f"{src.stem}-{key}.o"
+        if not obj.exists():
+            tmp = obj.with_suffix(f".{os.getpid()}.tmp.o")
+            subprocess.run([cc, "-std=c99", opt, f"-I{sta}", "-c", str(src), "-o", str(tmp)], check=True,
+                           capture_output=True, timeout=900)
+            os.replace(tmp, obj)
+        out.append(str(obj))
+    return out
+
+
 STANDALONE_DRIVER = r"""
 #include <stdio.h>
 #include <stdlib.h>
@@ -335,8 +369,7 @@ def run_standalone(b, sc, res, tmp_path: Path) -> np.ndarray:
     (tmp_path / "drv.c").write_text(STANDALONE_DRIVER)
     exe = tmp_path / "drv"
     subprocess.run([c_compiler(), "-std=c99", "-O2", f"-I{sta}", "-o", str(exe), str(tmp_path / "drv.c"),
-                    str(sta / "controller.c"), str(sta / "zmpg_controller_gen.c"), "-lm"], check=True,
-                   capture_output=True)
+                    *standalone_objects(sta), "-lm"], check=True, capture_output=True, timeout=300)
     N = sc.n_steps
     des = sc.trajectory.sample(np.arange(N) * sc.dt)
     with open(tmp_path / "in.bin", "wb") as f:

@@ -24,6 +24,8 @@ from zmpguard.runtime.errors import BuildError, CompilerNotFoundError, LibraryEr
 from zmpguard.runtime.library import load_build, validate_build_dir
 from zmpguard.runtime.manifest import LOCK_DIR, TEMP_PREFIX
 
+from helpers import standalone_objects
+
 ROBOTS = ["single_joint", "humanoid8"]
 PY = sys.executable
 
@@ -210,8 +212,10 @@ def test_standalone_controller_example(builds):
     sta = r.path / "standalone"
     exe = sta.parent / "example_test_bin"
     cc = compiler_identity()
-    subprocess.run([*cc.command, "-O2", "-std=c99", "-o", str(exe), "main.c", "controller.c",
-                    "zmpg_controller_gen.c", "-lm"], cwd=sta, check=True, capture_output=True)
+    # the README's command (cc -O2 -std=c99 main.c controller.c zmpg_controller_gen.c -lm), with the two
+    # controller units compiled once per test run by those flags (helpers.standalone_objects)
+    subprocess.run([*cc.command, "-O2", "-std=c99", "-o", str(exe), "main.c", *standalone_objects(sta),
+                    "-lm"], cwd=sta, check=True, capture_output=True, timeout=300)
     out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
     exe.unlink()
     lines = dict(line.split(":", 1) for line in out.strip().splitlines())
@@ -226,10 +230,12 @@ def test_standalone_controller_example(builds):
     assert "Python.h" not in text and "casadi/" not in text
 
 
+# -O0: what these tests check (the lock, the publication, the temporary folders) does not depend on
+# the optimisation level, and the generated units compile several times faster
 _BUILD_SCRIPT = textwrap.dedent("""
     import json, sys
-    from zmpguard.codegen.build import build
-    r = build(sys.argv[1], sys.argv[2])
+    from zmpguard.codegen.build import BuildOptions, build
+    r = build(sys.argv[1], sys.argv[2], BuildOptions(opt_level=0))
     print(json.dumps({"path": str(r.path), "reused": r.reused}))
 """)
 
@@ -286,7 +292,7 @@ def test_killed_compile_leaves_no_build(tmp_path):
         with pytest.raises(LibraryError):
             load_build(e)
     # a later build with the real compiler works; old temp dirs can be swept
-    b = load_build("single_joint", build_root=root)
+    b = load_build(build("single_joint", root, BuildOptions(opt_level=0)).path)
     assert b.backend == "compiled"
     assert sweep_temp_dirs(root, max_age_s=0.0) == entries
     assert [e.name for e in root.iterdir() if e.name != LOCK_DIR] == [b.path.name]
@@ -314,9 +320,11 @@ def test_generate_rejects_bad_rollout(tmp_path):
 
 
 def test_large_leaf_functions_compile_in_units_of_their_own(builds, tmp_path):
-    """The controller's unit is split: its QP iteration, rows and plant step move to
+    """The controller's unit is split: its nominal pass, rows and QP iteration move to
     files of their own (compiled in parallel; the library equals CasADi, see
-    test_compiled_equals_casadi); a small or unrecognised file is left whole."""
+    test_compiled_equals_casadi); a small or unrecognised file is left whole. (The closed
+    loop no longer calls plant_step: its RK4 starts from the controller's q'' through
+    plant_rhs / plant_rhs_at, which stay in the closed loop's unit.)"""
     from zmpguard.codegen.build import split_unit
 
     src = builds["humanoid8"].path / "src"
@@ -330,7 +338,7 @@ def test_large_leaf_functions_compile_in_units_of_their_own(builds, tmp_path):
         moved.add(names[0])
         main = (src / (part.stem.rsplit("_", 1)[0] + ".c")).read_text()
         assert f"/* {names[0]}:(" not in main
-    assert {"qp_iterate", "controller_rows", "plant_step"} <= moved
+    assert {"qp_iterate", "controller_rows", "controller_nominal"} <= moved
     # a unit that is one large function stays whole (nothing would compile beside it)
     assert (src / "f_plant_step.c").is_file() and not (src / "f_plant_step_0.c").exists()
     # a function below the threshold stays; text CasADi did not write is left alone

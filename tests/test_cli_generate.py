@@ -58,19 +58,24 @@ def _run(*args: str, env: dict | None = None):
     return CliRunner().invoke(main, list(args), env=env, catch_exceptions=False)
 
 
+#: what these tests check (the JSON, the reuse, --force, the URDF path) does not depend on the
+#: optimisation level, and -O0 compiles the generated units several times faster
+O0 = ("--opt-level", "0")
+
+
 @pytest.mark.build
 def test_generate_yaml_json_and_reuse(yaml_robot, tmp_path):
     root = tmp_path / "root"
-    res = _run("generate", str(yaml_robot), "-o", str(root), "--json")
+    res = _run("generate", str(yaml_robot), "-o", str(root), "--json", *O0)
     assert res.exit_code == 0, res.output
     data = json.loads(res.output)
     assert set(data) >= {"path", "key", "reused", "generate_s", "compile_s", "robot", "functions"}
     assert data["robot"] == "three_link" and data["reused"] is False and data["compile_s"] > 0
     assert "closed_loop" in data["functions"]
     assert Path(data["path"]) == root / f"three_link-{data['key'][:12]}"
-    again = json.loads(_run("generate", str(yaml_robot), "-o", str(root), "--json").output)
+    again = json.loads(_run("generate", str(yaml_robot), "-o", str(root), "--json", *O0).output)
     assert again["reused"] is True and again["path"] == data["path"] and again["compile_s"] == 0
-    text = _run("generate", str(yaml_robot), "-o", str(root)).output
+    text = _run("generate", str(yaml_robot), "-o", str(root), *O0).output
     assert data["key"][:12] in text and "reused" in text and data["path"] in text
     b = load_build(data["path"])
     assert b.n == 3 and b.joint_names == ["ankle", "knee", "hip"]
@@ -83,12 +88,11 @@ def test_generate_yaml_json_and_reuse(yaml_robot, tmp_path):
 @pytest.mark.build
 def test_generate_force_and_opt_level(yaml_robot, tmp_path):
     root = tmp_path / "root"
-    a = json.loads(_run("generate", str(yaml_robot), "-o", str(root), "--json", "--opt-level", "1").output)
-    b = json.loads(_run("generate", str(yaml_robot), "-o", str(root), "--json", "--opt-level", "1",
-                        "--force").output)
+    a = json.loads(_run("generate", str(yaml_robot), "-o", str(root), "--json", *O0).output)
+    b = json.loads(_run("generate", str(yaml_robot), "-o", str(root), "--json", *O0, "--force").output)
     assert a["key"] == b["key"] and b["reused"] is False
     assert [p.name for p in root.iterdir() if p.name != LOCK_DIR] == [Path(a["path"]).name]
-    assert "-O1" in load_build(a["path"]).manifest["flags"]
+    assert "-O0" in load_build(a["path"]).manifest["flags"]
 
 
 def test_generate_missing_compiler(yaml_robot, tmp_path):
@@ -112,7 +116,7 @@ def test_generate_urdf(yaml_robot, tmp_path):
     urdf = tmp_path / "three_link.urdf"
     urdf.write_text(desc.to_urdf())
     root = tmp_path / "root"
-    res = _run("generate", str(urdf), "-o", str(root), "--json", "--support", "-0.08", "0.12")
+    res = _run("generate", str(urdf), "-o", str(root), "--json", "--support", "-0.08", "0.12", *O0)
     assert res.exit_code == 0, res.output
     data = json.loads(res.output)
     b = load_build(data["path"])

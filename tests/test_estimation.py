@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from helpers import SINGLE_JOINT, flat
+from helpers import SINGLE_JOINT, flat, standalone_objects
 from zmpguard.codegen import build_model
 from zmpguard.codegen.estimation import momentum_terms, root_torque_map
 from zmpguard.codegen.model import rnea
@@ -324,8 +324,8 @@ def test_the_standalone_c_estimator_matches_the_python_controller(h8, push, tmp_
     sta = Path(h8.path) / "standalone"
     (tmp_path / "drv.c").write_text(_DRIVER)
     exe = tmp_path / "drv"
-    subprocess.run([cc, "-std=c99", "-O2", f"-I{sta}", "-o", str(exe), str(tmp_path / "drv.c"), str(sta / "controller.c"),
-                    str(sta / "zmpg_controller_gen.c"), "-lm"], check=True, capture_output=True)
+    subprocess.run([cc, "-std=c99", "-O2", f"-I{sta}", "-o", str(exe), str(tmp_path / "drv.c"), *standalone_objects(sta),
+                    "-lm"], check=True, capture_output=True, timeout=300)
     sc = replace(push, duration=0.8).with_estimation({"observer_gain": 20.0, "delay": 3, "wrench_gain": 20.0})
     d0 = np.array([1.0, -0.6, 0.5, 0.15, -0.1, 0.03, 0.12, -0.06])
     Q, _, _ = _run(h8, sc, d0, sc.n_steps)  # the measured angles of a disturbed run (rates: the plant's own)

@@ -13,7 +13,7 @@ import pytest
 
 from zmpguard.codegen.key import compiler_identity
 
-from helpers import MINI3D
+from helpers import MINI3D, standalone_objects
 
 _DRIVER = r"""
 #include <stdio.h>
@@ -45,8 +45,8 @@ def mini(build_root):
 
 def _cc(sta, exe, *sources):
     cc = compiler_identity()
-    subprocess.run([*cc.command, "-O2", "-std=c99", "-o", str(exe), *sources, "controller.c", "zmpg_controller_gen.c",
-                    "-lm"], cwd=sta, check=True, capture_output=True)
+    subprocess.run([*cc.command, "-O2", "-std=c99", "-o", str(exe), *sources, *standalone_objects(sta),
+                    "-lm"], cwd=sta, check=True, capture_output=True, timeout=300)
 
 
 def test_spatial_standalone_example_prints_what_the_runtime_computes(mini, tmp_path):
@@ -74,8 +74,7 @@ def test_spatial_standalone_step_matches_the_build_while_the_qp_runs(mini, tmp_p
     exe = tmp_path / "driver"
     cc = compiler_identity()
     subprocess.run([*cc.command, "-O2", "-std=c99", f"-I{sta}", "-o", str(exe), str(tmp_path / "driver.c"),
-                    str(sta / "controller.c"), str(sta / "zmpg_controller_gen.c"), "-lm"], check=True,
-                   capture_output=True)
+                    *standalone_objects(sta), "-lm"], check=True, capture_output=True, timeout=300)
     r = simulate_spatial(mini, np.zeros(4), 0.6, [SpatialPush(0.2, "chest", (7.0, 4.0, 0.0))])
     _x0, des, p, _ = spatial_inputs(mini, np.zeros(4))
     X = np.hstack([r.q, r.qd, r.tau])[150:600:5]
