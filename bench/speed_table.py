@@ -1,8 +1,8 @@
-"""The speed figures as the README quotes them, rendered from one results file.
+"""The speed figures as docs/performance.md quotes them, rendered from one results file.
 
-``benchmarks/run_bench.py --out benchmarks/speed.json --readme README.md`` (see
+``benchmarks/run_bench.py --out benchmarks/speed.json --readme docs/performance.md`` (see
 :data:`COMMAND`) runs the peer, 3-D peer and tail sections and writes their result; the
-README's block between :data:`BEGIN` and :data:`END` is :func:`speed_markdown` of that file,
+docs/performance.md's block between :data:`BEGIN` and :data:`END` is :func:`speed_markdown` of that file,
 so that every figure there has one source (``tests/test_speed_figures.py`` checks it).
 
 Wall-clock figures are medians with their spread over interleaved repeats in one process
@@ -22,9 +22,9 @@ __all__ = ["speed_markdown", "replace_block", "readme_block", "update_readme", "
 BEGIN = "<!-- speed figures: generated from benchmarks/speed.json by zmpguard.bench.speed_table; do not edit -->"
 END = "<!-- end of speed figures -->"
 
-#: the command that writes benchmarks/speed.json and the README block
+#: the command that writes benchmarks/speed.json and the block in docs/performance.md
 COMMAND = ("python benchmarks/run_bench.py --section peer,spatial_peer,tail --set callgrind=true "
-           "--set peer_with_chain=false --out benchmarks/speed.json --readme README.md")
+           "--set peer_with_chain=false --out benchmarks/speed.json --readme docs/performance.md")
 
 
 def _q(d: Mapping[str, Any] | None, spec: str, unit: str = "") -> str:

@@ -1,4 +1,4 @@
-"""The README's speed figures have one source: benchmarks/speed.json, the file the bench wrote
+"""The speed figures (docs/performance.md) have one source: benchmarks/speed.json, the file the bench wrote
 (zmpguard.bench.speed_table renders the block; these tests read files only, no timing)."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_readme_speed_block_is_the_rendering_of_the_results_file():
     R = json.loads((ROOT / "benchmarks" / "speed.json").read_text())
-    assert readme_block((ROOT / "README.md").read_text()) == speed_markdown(R)
+    assert readme_block((ROOT / "docs" / "performance.md").read_text()) == speed_markdown(R)
     # the file holds what the block quotes: both peers of both closed loops, the tail
     sp, pl = R["spatial_pinocchio_cpp"], R["pinocchio_cpp"]
     for rec in (sp["expert_closed_loop_ratio"], sp["closed_loop_ratio"], pl["expert_ratio_pairs"], pl["ratio_pairs"]):
