@@ -108,6 +108,6 @@ def _fail(message: str) -> None:
 @click.version_option(package_name="zmpguard", prog_name="zmpguard", message="%(prog)s %(version)s")
 @click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
 def main(verbose: int) -> None:
-    """zmpguard: invariance-controlled ZMP balance for planar legged robots."""
+    """zmpguard: invariance-controlled ZMP balance for legged robots, planar and 3-D."""
     level = logging.WARNING - 10 * min(verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")

@@ -614,6 +614,10 @@ def sole_plane(sole: _Sole, ground_z: float | None, stance_link: str, warnings: 
     return 0.0
 
 
+#: a joint this close to parallel to y (rad) but above the axis tolerance is locked with a note
+#: (a URDF's round-off can put a pitch joint, even the stance hip, just above the tolerance)
+NEAR_PARALLEL = 1e-3
+
 #: link names that play a role (feet, hands, head, torso) and get a named point without mass
 ROLE_RE = re.compile(r"foot|feet|sole|toe|heel|hand|palm|gripper|wrist|head|torso|chest|trunk|pelvis|waist",
                      re.IGNORECASE)
@@ -888,6 +892,10 @@ def import_urdf(
             if j.type not in ("revolute", "continuous") or j.mimic is not None or j.name in lock:
                 continue
             ang, _ = y_angle(j)
+            if axis_tolerance < ang <= NEAR_PARALLEL and moved_mass(j) > 0.0:
+                notes.append(f"joint {j.name!r} is {ang:.2g} rad off y, above the axis tolerance "
+                             f"{axis_tolerance:g} rad: locked at {ref_value(j.name)} (--axis-tolerance "
+                             f"{10 ** math.ceil(math.log10(ang)):g} keeps it, or --keep it)")
             if ang <= axis_tolerance:
                 if j.name in followed:
                     notes.append(f"joint {j.name!r} is parallel to y but has mimic joints: locked at "

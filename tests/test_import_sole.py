@@ -306,3 +306,13 @@ def test_a_robot_that_does_not_stand_up_along_z_is_warned():
     assert not import_urdf(_leg("z"), "foot").warnings
     res = import_urdf(_leg("y"), "foot")
     assert any("does not stand up along the frame's z" in w and "(0.000, 0.455, 0.040)" in w for w in res.warnings)
+
+
+def test_a_pitch_joint_just_above_the_axis_tolerance_is_locked_with_a_note():
+    """iCub's full URDF has its stance hip 1.1e-5 rad off y: above the default tolerance (1e-5) it
+    is locked, which the import now says, with the tolerance that keeps it."""
+    text = _leg("z").replace('<axis xyz="0 1 0"/>', '<axis xyz="0 1 2e-5"/>')
+    with pytest.raises(DescriptionError, match="no joint is kept.*'ankle' is 2e-05 rad off y, above the axis "
+                                               r"tolerance 1e-05 rad: locked at 0.0 \(--axis-tolerance 0.0001"):
+        import_urdf(text, "foot")
+    assert import_urdf(text, "foot", axis_tolerance=1e-4).kept == ["ankle"]
