@@ -8,6 +8,7 @@ convention: the direction the impulse points, from +x (forward, right) toward +z
 
 from __future__ import annotations
 
+import textwrap
 from typing import Any, Sequence
 
 import numpy as np
@@ -41,9 +42,10 @@ def polar_margins(mmap: Any, point: str, time: float | None = None, laws: Sequen
         color = _STYLE.get(law, None)
         ax.plot(th, r, "-o", ms=3, color=color, label=law)
         ax.fill(th, np.nan_to_num(r), color=color, alpha=0.08)
-    ax.set_title(f"{point}, t = {t:g} s", fontsize=10)
+    ax.set_title(f"{point}, t = {t:g} s", fontsize=10, pad=16)  # clear of the 90 deg label
     ax.set_rlabel_position(90)
-    ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.12), fontsize=8, frameon=False, ncol=2)
+    # below the 270 deg label; constrained layout makes room for it inside the figure
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, frameon=False, ncol=4)
     return fig
 
 
@@ -55,10 +57,13 @@ def margins_figure(mmap: Any, time: float | None = None) -> Any:
     cols = min(n, 4)
     rows = -(-n // cols)
     fig = Figure(figsize=(4.2 * cols, 4.4 * rows), layout="constrained")
-    for k, p in enumerate(mmap.points):
-        polar_margins(mmap, p, time, ax=fig.add_subplot(rows, cols, k + 1, projection="polar"))
-    fig.suptitle(f"{mmap.robot} / {mmap.scenario}: largest recoverable impulse (N s, +-{mmap.tol:g}) by the "
-                 "direction it points (180 deg: a push from the front)")
+    axes = [fig.add_subplot(rows, cols, k + 1, projection="polar") for k in range(n)]
+    for ax, p in zip(axes, mmap.points):
+        polar_margins(mmap, p, time, ax=ax)
+    _one_legend(fig, axes)
+    title = (f"{mmap.robot} / {mmap.scenario}: largest recoverable impulse (N s, +-{mmap.tol:g}) by the "
+             "direction it points (180 deg: a push from the front)")
+    fig.suptitle(textwrap.fill(title, width=46 * cols), fontsize=11)  # wrapped to the panels' width
     return fig
 
 
@@ -95,9 +100,19 @@ def pushes_scatter(mc: Any, law: str | None = None, ax: Any = None) -> Any:
     ok = np.array([r["recovered"] for r in rec], dtype=bool)
     ax.scatter(th[~ok], m[~ok], s=4, color="C3", alpha=0.4, label="not recovered")
     ax.scatter(th[ok], m[ok], s=4, color="C0", alpha=0.6, label="recovered")  # on top: the rarer outcome
-    ax.set_title(f"{law}: pushes by direction and impulse (N s)", fontsize=10)
-    ax.legend(loc="lower left", bbox_to_anchor=(-0.1, -0.12), fontsize=8, frameon=False, ncol=2)
+    ax.set_title(f"{law}: pushes by direction and impulse (N s)", fontsize=10, pad=16)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, frameon=False, ncol=2)
     return fig
+
+
+def _one_legend(fig: Any, axes: Sequence[Any]) -> None:
+    """The panels share their legend: drop each panel's and put one below them all."""
+    handles, labels = axes[0].get_legend_handles_labels() if axes else ([], [])
+    for ax in axes:
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=9, frameon=False)
 
 
 def montecarlo_figure(mc: Any) -> Any:
