@@ -113,3 +113,18 @@ def test_run_figures_have_no_clipped_or_overlapping_labels(build_root):
                "mode": plot_mode(with_ic), "snapshots": plot_snapshots(with_ic, b.segments, without_ic)}
     problems = {k: layout_problems(f) for k, f in figures.items()}
     assert not any(problems.values()), problems
+
+
+def test_phase_figures_have_no_clipped_or_overlapping_labels(build_root):
+    from zmpguard.runtime import load_build
+    from zmpguard.runtime.studies import phase
+    from zmpguard.runtime.studies.phase_plots import equilibrium_figure, portrait_figure, switching_figure
+
+    sj = load_build("single_joint", build_root=build_root)
+    sw = phase.switched_boundedness(sj, -0.1, 0.1, 0.0, grid=7, horizon=1.0)
+    left = phase.portrait(sj, -0.1, grid=5, horizon=1.0, box=sw.box)
+    right = phase.portrait(sj, 0.1, grid=5, horizon=1.0, box=sw.box)
+    figures = {"portrait": portrait_figure(left), "switching": switching_figure(left, right, sw),
+               "equilibrium": equilibrium_figure(sj, phase.equilibria(sj, -0.1)[0][0])}
+    problems = {k: layout_problems(f) for k, f in figures.items()}
+    assert not any(problems.values()), problems
