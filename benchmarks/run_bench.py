@@ -1,7 +1,7 @@
 """Run the zmpguard benchmark suite and write ``benchmarks/results.json``.
 
 Usage: ``python benchmarks/run_bench.py [--robot humanoid8] [--quick] [--section a,b] [--set KEY=VALUE]
-[--native] [--out FILE] [--plot FILE] [--readme README.md]`` (the same measurements as ``zmpguard bench
+[--native] [--out FILE] [--plot FILE] [--readme docs/performance.md]`` (the same measurements as ``zmpguard bench
 --json``; the table goes to stdout). With ``--section scaling`` the scaling figure is written to
 ``--plot`` (default ``benchmarks/scaling.png``). With ``--readme`` the file's speed block is
 rewritten from the result (``zmpguard.bench.speed_table``; the speed figures'
