@@ -44,10 +44,11 @@ def test_every_command_has_json_and_one_build_flag(cmd):
 
 def test_deprecated_build_flag_spellings_still_work(tmp_path):
     root = tmp_path / "root"
-    r = CliRunner().invoke(main, ["generate", "single_joint", "-o", str(root), "--json"])
+    # -O0: the spellings do not depend on it, and it compiles several times faster
+    r = CliRunner().invoke(main, ["generate", "single_joint", "-o", str(root), "--json", "--opt-level", "0"])
     assert r.exit_code == 0, r.output
     a = json.loads(r.output)
-    r = CliRunner().invoke(main, ["generate", "single_joint", "--build-dir", str(root), "--json"])
+    r = CliRunner().invoke(main, ["generate", "single_joint", "--build-dir", str(root), "--json", "--opt-level", "0"])
     b = json.loads(r.output)
     assert Path(a["path"]).parent == root and b["path"] == a["path"] and b["reused"]
 

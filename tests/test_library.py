@@ -203,15 +203,13 @@ def test_unknown_function_and_rollout(sj):
         b.rollout("nope", np.zeros(2), np.zeros(2), 3)
 
 
-def test_bare_trigger_keeps_its_buffer_alive(tmp_path):
+def test_bare_trigger_keeps_its_buffer_alive(sj):
     """A caller that keeps only ``BoundCall.trigger`` must still write into its own arrays."""
     import gc
 
     import numpy as np
 
-    from zmpguard.runtime.library import load_build
-
-    b = load_build("single_joint", build_root=tmp_path)
+    b = load_build(sj.path)
     f = b.function("zmp")
     q, qd, qdd, r = np.array([0.2]), np.array([0.1]), np.array([0.3]), np.zeros(1)
     trig = f.bind(q, qd, qdd, outputs=[r]).trigger
