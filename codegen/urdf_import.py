@@ -104,6 +104,7 @@ __all__ = [
     "parse_assignments",
     "point_links",
     "stance_sole",
+    "upright_warning",
     "sole_plane",
 ]
 
@@ -613,6 +614,10 @@ def sole_plane(sole: _Sole, ground_z: float | None, stance_link: str, warnings: 
     return 0.0
 
 
+#: a joint this close to parallel to y (rad) but above the axis tolerance is locked with a note
+#: (a URDF's round-off can put a pitch joint, even the stance hip, just above the tolerance)
+NEAR_PARALLEL = 1e-3
+
 #: link names that play a role (feet, hands, head, torso) and get a named point without mass
 ROLE_RE = re.compile(r"foot|feet|sole|toe|heel|hand|palm|gripper|wrist|head|torso|chest|trunk|pelvis|waist",
                      re.IGNORECASE)
@@ -639,6 +644,24 @@ def _to_sole_frame(P: _Posed, stance_link: str, ground_z: float) -> None:
     for ln in P.links:
         R_of[ln] = Rs_T @ R_of[ln]
         p_of[ln] = Rs_T @ (p_of[ln] - ps) - np.array([0.0, 0.0, ground_z])
+
+
+def upright_warning(P: _Posed, stance_link: str) -> str | None:
+    """A warning when the robot does not stand up along the sole frame's z (in the world
+    frame of :func:`_to_sole_frame`, at the reference posture): the whole robot's CoM
+    lower than its horizontal distance from the sole. URDF frames are z up (REP 103); a
+    model in another convention (an ISB human model is y up) would be reduced about the
+    wrong plane, so the user hears of it before trusting the result."""
+    m = sum(lk.mass for lk in P.links.values())
+    if m <= 0.0:
+        return None
+    c = sum(lk.mass * (P.R_of[ln] @ lk.com + P.p_of[ln]) for ln, lk in P.links.items()) / m
+    if c[2] >= math.hypot(c[0], c[1]):
+        return None
+    return (f"the robot's CoM at the reference posture is at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m in the sole "
+            f"frame of {stance_link!r}: it does not stand up along the frame's z. The importer takes z as up (URDF, "
+            "REP 103); if this model uses another convention (y up), the reduction is about the wrong plane: "
+            "choose a stance link whose frame has z up, or re-orient the model")
 
 
 def _moved_mass(P: _Posed, stance_link: str) -> Callable[[_Joint3], float]:
@@ -852,6 +875,9 @@ def import_urdf(
         support = (float(sole.contact[:, 0].min()), float(sole.contact[:, 0].max()))
     # World frame = stance frame shifted to the sole plane.
     _to_sole_frame(P, stance_link, ground_z)
+    up = upright_warning(P, stance_link)
+    if up:
+        warnings.append(up)
 
     # Kept joints.
     def y_angle(j: _Joint3) -> tuple[float, int]:
@@ -866,6 +892,10 @@ def import_urdf(
             if j.type not in ("revolute", "continuous") or j.mimic is not None or j.name in lock:
                 continue
             ang, _ = y_angle(j)
+            if axis_tolerance < ang <= NEAR_PARALLEL and moved_mass(j) > 0.0:
+                notes.append(f"joint {j.name!r} is {ang:.2g} rad off y, above the axis tolerance "
+                             f"{axis_tolerance:g} rad: locked at {ref_value(j.name)} (--axis-tolerance "
+                             f"{10 ** math.ceil(math.log10(ang)):g} keeps it, or --keep it)")
             if ang <= axis_tolerance:
                 if j.name in followed:
                     notes.append(f"joint {j.name!r} is parallel to y but has mimic joints: locked at "

@@ -285,3 +285,34 @@ def test_talos_sole_from_the_ankle_mesh_through_the_fixed_sole_frame():
     sole = ref[ref[:, 2] <= ref[:, 2].min() + SOLE_BAND]
     assert res.description.support == pytest.approx((sole[:, 0].min(), sole[:, 0].max()), abs=1e-9)
     assert res.description.support == pytest.approx((-0.107, 0.096), abs=1e-3)
+
+
+def _leg(axis_up: str) -> str:
+    """A foot with a box sole and a 1 m leg standing along ``axis_up`` of the foot's frame."""
+    up = {"z": "0 0 0.5", "y": "0 0.5 0"}[axis_up]
+    return f"""<robot name="leg">
+  <link name="foot"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin xyz="0 0 -0.02"/><geometry><box size="0.2 0.1 0.04"/></geometry></collision></link>
+  <link name="shank"><inertial><origin xyz="{up}"/><mass value="10"/>
+    <inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="ankle" type="revolute"><parent link="foot"/><child link="shank"/><axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" effort="100" velocity="5"/></joint>
+</robot>"""
+
+
+def test_a_robot_that_does_not_stand_up_along_z_is_warned():
+    """URDF frames are z up: a model whose CoM lies along the sole frame's y (an ISB human
+    model is y up) is reduced about the wrong plane, so the import says so; upright, nothing."""
+    assert not import_urdf(_leg("z"), "foot").warnings
+    res = import_urdf(_leg("y"), "foot")
+    assert any("does not stand up along the frame's z" in w and "(0.000, 0.455, 0.040)" in w for w in res.warnings)
+
+
+def test_a_pitch_joint_just_above_the_axis_tolerance_is_locked_with_a_note():
+    """iCub's full URDF has its stance hip 1.1e-5 rad off y: above the default tolerance (1e-5) it
+    is locked, which the import now says, with the tolerance that keeps it."""
+    text = _leg("z").replace('<axis xyz="0 1 0"/>', '<axis xyz="0 1 2e-5"/>')
+    with pytest.raises(DescriptionError, match="no joint is kept.*'ankle' is 2e-05 rad off y, above the axis "
+                                               r"tolerance 1e-05 rad: locked at 0.0 \(--axis-tolerance 0.0001"):
+        import_urdf(text, "foot")
+    assert import_urdf(text, "foot", axis_tolerance=1e-4).kept == ["ankle"]
