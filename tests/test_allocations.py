@@ -109,6 +109,8 @@ def _limits_on(n: int, X: np.ndarray, **kw) -> ControllerParams:
                             tau_max=np.abs(tau).max(0) * 0.95 + 1.0, v_max=np.full(n, 5e3), **kw)
 
 
+# on demand: 37 s under load; the CI tier keeps the planar step (the same generated QP and driver code)
+@pytest.mark.slow
 @pytest.mark.build
 def test_spatial_step_makes_no_heap_allocation(build_root, tmp_path):
     from zmpguard.runtime.library import load_build

@@ -76,6 +76,9 @@ def _open_cold(blob: bytes, gate: str, n: int) -> tuple[str, str, int]:
     return str(b.path), str(b.key), os.getpid()
 
 
+# on demand: four cold interpreters (42 s under load); one compile per key among concurrent builders stays in
+# the CI tier through test_seams::test_concurrent_cold_builders_compile_once and test_build::test_concurrent_builders
+@pytest.mark.slow
 def test_cold_process_workers_build_once(tmp_path, monkeypatch):
     # the sender's folder does not exist on the workers (as on another machine): each of
     # 4 cold workers must find or make the build in its own root, and the cache lets one compile

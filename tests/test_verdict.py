@@ -41,6 +41,8 @@ def trunks(h8, push):
     return {lw: Trunk(h8, b) for lw, b in law_scenarios(push, ["weighted", "off"]).items()}
 
 
+# on demand: 38 s under load; the CI tier keeps the borderline and unpushed cases of the same check
+@pytest.mark.slow
 def test_random_pushes_match_the_summary(h8, push, trunks):
     base = trunks["weighted"].base
     dist = load_distribution(None, h8, push)
