@@ -138,7 +138,9 @@ def test_python_blocks_compile(block):
 
 
 #: python blocks that take more than a few seconds (rendering an animation): the slow tier runs them
-SLOW_BLOCKS = ("animate(",)
+#: blocks run on demand only: an animation, and anything on talos3d (its cold compile takes minutes: 11-21 min
+#: of one core under load here, more than the whole CI tier's budget)
+SLOW_BLOCKS = ("animate(", 'load_build("talos3d")')
 
 
 @pytest.mark.build
