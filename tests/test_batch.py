@@ -16,8 +16,8 @@ from zmpguard.runtime.simulate import simulate
 
 
 @pytest.fixture(scope="module")
-def single(tmp_path_factory):
-    return load_build("single_joint", build_root=tmp_path_factory.mktemp("b"))
+def single(build_root):
+    return load_build("single_joint", build_root=build_root)
 
 
 @pytest.fixture(scope="module")

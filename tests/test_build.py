@@ -263,6 +263,7 @@ def test_concurrent_builders(tmp_path, registry):
     assert_close(xn, np.array(want.full())[:, 0])
 
 
+@pytest.mark.compile  # its own folder: it compiles (or rebuilds) on purpose
 def test_killed_compile_leaves_no_build(tmp_path):
     root = tmp_path / "root"
     slow = tmp_path / "slowcc"
@@ -305,6 +306,7 @@ def test_missing_compiler(tmp_path, monkeypatch):
     assert not any(p.name.startswith("single_joint-") for p in tmp_path.iterdir())
 
 
+@pytest.mark.compile  # its own folder: it compiles (or rebuilds) on purpose
 def test_compile_error_reports_stderr(tmp_path):
     src = generate("single_joint", tmp_path / "g")
     assert (tmp_path / "g" / "manifest.json").is_file() and (tmp_path / "g" / "standalone" / "main.c").is_file()

@@ -42,6 +42,7 @@ def test_every_command_has_json_and_one_build_flag(cmd):
         assert cmd != "generate" or "--output" not in text
 
 
+@pytest.mark.compile  # its own folder: it compiles (or rebuilds) on purpose
 def test_deprecated_build_flag_spellings_still_work(tmp_path):
     root = tmp_path / "root"
     # -O0: the spellings do not depend on it, and it compiles several times faster

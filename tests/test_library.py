@@ -95,6 +95,7 @@ def test_bind_fast_path_matches_call(h8):
     assert M.shape == (n, n) and np.allclose(M, M.T)
 
 
+@pytest.mark.compile  # its own folder: it compiles (or rebuilds) on purpose
 def test_corrupt_library(sj, tmp_path, caplog):
     d = _copy(sj.path, tmp_path)
     m = json.loads((d / "manifest.json").read_text())
@@ -126,6 +127,7 @@ def test_truncated_library_and_missing_manifest(sj, tmp_path):
         load_build(d)
 
 
+@pytest.mark.compile  # its own folder: it compiles (or rebuilds) on purpose
 def test_stale_manifest_casadi_version(sj, tmp_path):
     root = tmp_path / "root"
     root.mkdir()

@@ -134,6 +134,7 @@ def test_manifest_schema_refuses_partial_or_foreign(sj, tmp_path, field, value, 
         load_build(d, rebuild="never")
 
 
+@pytest.mark.compile  # its own folder: it compiles (or rebuilds) on purpose
 def test_partial_manifest_is_rebuilt_not_keyerror(sj, tmp_path):
     d = _copy(sj.path, tmp_path)
     mf = d / "manifest.json"
