@@ -53,6 +53,7 @@ from zmpguard.runtime.contact.validate import FLAT_LIFT
 from zmpguard.runtime.errors import ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import ControllerParams, triple_pole_gains
+from zmpguard.runtime.running.criterion import sustained_onset
 from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import pack_spatial_params
@@ -183,6 +184,10 @@ class SpatialMujocoRun:
     point_names: list[str] = field(default_factory=list)
     segments: list[list[int]] = field(default_factory=list)
     scenario_name: str = ""
+    #: the controller's failure-criterion terms per control step (N): ``fail`` (its flag),
+    #: ``xi_f`` (N, 2, the capture point it watches), ``clearance`` (m), ``fz`` (N, the normal force
+    #: of its model); empty for a run loaded from a file (the studies read them from a fresh run)
+    criterion: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def admissible(self) -> np.ndarray:
@@ -424,7 +429,10 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
 
     def corner_heights() -> np.ndarray:
         return sole_corner_heights(d.xpos[root_id], d.xmat[root_id], corners)
-    FAIL = np.zeros(N)  # the controller's failure criterion per step
+    FAIL = np.zeros(N)  # the controller's failure criterion per step, and its terms
+    XIF = np.full((N, 2), np.nan)
+    CLR = np.full(N, np.nan)
+    FZC = np.full(N, np.nan)
     bad_warn = int(mj.mjtWarning.mjWARN_BADQACC)
     t0 = time.perf_counter()
     K_end = N
@@ -443,6 +451,9 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         ZMP[k] = lg[off["zmp"]:off["zmp"] + 2]
         if "fail" in off:
             FAIL[k] = lg[off["fail"]]
+            XIF[k] = lg[off["xi_f"]:off["xi_f"] + 2]
+            CLR[k] = lg[off["clearance"]]
+            FZC[k] = lg[off["wrench"] + 2]
         # the sole's centre of pressure, sole frame
         os_, fz, mx, my = d.xpos[root_id], 0.0, 0.0, 0.0
         for i in range(d.ncon):
@@ -493,6 +504,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         progress(N, N)
     t, Q, TILT, LIFT, PTS = t[:K_end + 1], Q[:K_end + 1], TILT[:K_end + 1], LIFT[:K_end + 1], PTS[:K_end + 1]
     COP, ZMP, FZ, FAIL = COP[:K_end], ZMP[:K_end], FZ[:K_end], FAIL[:K_end]
+    XIF, CLR, FZC = XIF[:K_end], CLR[:K_end], FZC[:K_end]
     # a body point in the floor (only the sole collides): the named points off the sole and the
     # joint origins but the first joint's, at the 100 Hz rows
     from zmpguard.runtime.running.simulate_spatial import body_columns
@@ -516,7 +528,8 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
                            points=PTS, support_polygon=Vs, margin=float(scenario.margin), law=law, pushes=pushes,
                            robot=build.robot, joint_names=names, point_names=pnames,
                            segments=[list(sg) for sg in build.segments],
-                           scenario_name=scenario.name)
+                           scenario_name=scenario.name,
+                           criterion={"fail": FAIL, "xi_f": XIF, "clearance": CLR, "fz": FZC} if "fail" in off else {})
     run.summary = {
         "robot": build.robot, "law": law, "engine": "mujoco", "tipped": tipped,
         "tip_at": float(t[int(np.argmax(TILT > TIP_DEG))]) if tipped else None,
@@ -528,7 +541,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         "recovered": (not tipped) and flat_at_end and err < RECOVERY_TOL and diverged_at is None
         and below_at is None and K_end == N,
         "min_body_z": min_z, "below_ground_at": below_at,
-        "predicted_failure_at": float(t[int(np.argmax(FAIL > 0.5))]) if np.any(FAIL > 0.5) else None,
+        "predicted_failure_at": sustained_onset(t, FAIL > 0.5, dt),
         "final_posture_error": err, "model_check": worst,
         "cop_vs_zmp_before_push_mm": float(np.abs(COP[quiet] - ZMP[quiet]).max() * 1e3) if quiet.any() else None,
         "wall_s": time.perf_counter() - t0, "steps": int(K_end),

@@ -51,10 +51,13 @@ only with checks on).
 
 **Backup trigger.** Builds that log the failure criterion (:mod:`zmpguard.runtime.failure`:
 the capture point beyond the support, the ZMP thrown out, an unloaded foot or a body point
-about to touch the ground) raise ``log["fail"]`` in the step it holds. The controller then
-sets :attr:`Controller.failure_predicted_at` (s, the first such step since :meth:`reset`)
-and calls ``on_failure(t, log)`` once, so that a stepping (or any backup) controller can
-take over; :attr:`Controller.failing` is the flag of the last step.
+about to touch the ground) raise ``log["fail"]`` in the step it holds. Once the flag has held
+at every step over :data:`~zmpguard.runtime.running.criterion.FAIL_DWELL` (5 ms: a one-step
+transient of an impulse the contact takes predicts nothing; see
+:mod:`zmpguard.runtime.running.criterion`), the controller sets
+:attr:`Controller.failure_predicted_at` (s, that step, the first since :meth:`reset`) and calls
+``on_failure(t, log)`` once, so that a stepping (or any backup) controller can take over;
+:attr:`Controller.failing` is the flag of the last step.
 """
 
 from __future__ import annotations
@@ -67,6 +70,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.inputs import excerpt
+from zmpguard.runtime.running.criterion import dwell_steps
 from zmpguard.runtime.running.estimator import Estimator
 from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
@@ -178,7 +182,9 @@ class Controller:
         self.check = bool(check)
         self.on_failure = on_failure
         self._fail = self._slices.get("fail")
-        #: first time (s) the failure criterion held since reset (None: not yet)
+        self._fail_k = dwell_steps(self.dt)  # steps the flag must hold (criterion.FAIL_DWELL)
+        self._fail_run = 0  # consecutive steps the flag has been up
+        #: first time (s) the failure criterion had held for FAIL_DWELL since reset (None: not yet)
         self.failure_predicted_at: float | None = None
         self._hist: collections.deque[np.ndarray] = collections.deque(maxlen=max(keep, 1))
         self._t: collections.deque[float] = collections.deque(maxlen=max(keep, 1))
@@ -288,6 +294,7 @@ class Controller:
         self._last_t = -math.inf
         self.k = 0
         self.failure_predicted_at = None
+        self._fail_run = 0
         if self.estimator is not None:
             self.estimator.reset(self._tau0, self.K)
             self._p[self._p_d] = 0.0
@@ -368,7 +375,8 @@ class Controller:
         if est is not None:  # the step's input and its mean torque, for the observer and the prediction
             est.record_step(self.k, self._v, vK + (tau0 - vK) * self._mean)
         self.k += 1
-        if self.failure_predicted_at is None and self.failing:
+        self._fail_run = self._fail_run + 1 if self.failing else 0
+        if self.failure_predicted_at is None and self._fail_run >= self._fail_k:
             self.failure_predicted_at = float(t)
             if self.on_failure is not None:
                 self.on_failure(float(t), self.log)

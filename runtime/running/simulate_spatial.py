@@ -41,6 +41,7 @@ from zmpguard.runtime.files import atomic_write, publish_together
 from zmpguard.runtime.inputs import NpzField, npz_members, read_summary, safe_stem
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import ControllerParams, triple_pole_gains
+from zmpguard.runtime.running.criterion import sustained_onset
 from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL, ZMP_TOL, ClosedLoop, closed_loop, read_run_file
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges
@@ -299,7 +300,6 @@ def summarize_spatial(res: SpatialResult, diverged: bool = False, body: Sequence
         min_z = float(zs.min())
         below = np.flatnonzero((zs < -GROUND_TOL).any(axis=1))
         below_at = float(res.t[rows[below[0]]]) if len(below) else None
-    fails = np.flatnonzero(res.fail > 0.5) if len(res.fail) else np.zeros(0, int)
     ft = np.hypot(res.wrench[:, 0], res.wrench[:, 1])
     pz = res.zmp
     nz = res.wrench[:, 5] - pz[:, 0] * res.wrench[:, 1] + pz[:, 1] * res.wrench[:, 0]
@@ -311,7 +311,7 @@ def summarize_spatial(res: SpatialResult, diverged: bool = False, body: Sequence
         "tipped": tipped, "tip_at": tip_at, "tip_edge": tip_edge, "diverged": bool(diverged),
         "recovered": (not tipped) and below_at is None and err < RECOVERY_TOL, "final_posture_error": err,
         "min_body_z": min_z, "below_ground_at": below_at,
-        "predicted_failure_at": float(res.t[fails[0]]) if len(fails) else None,
+        "predicted_failure_at": sustained_onset(res.t, res.fail > 0.5) if len(res.fail) else None,
         "zmp_max_outside_support": float(np.nanmax(np.where(np.isfinite(worst), worst, np.nan)))
         if len(worst) and np.isfinite(worst).any() else None,
         "zmp_min_clearance": float(-np.nanmax(worst[np.isfinite(worst)])) if np.isfinite(worst).any() else None,

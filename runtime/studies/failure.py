@@ -30,9 +30,11 @@ error of about 0.015 with some 160 failures). That was ``alpha = 0.5``, the law'
 mid-foot); ``alpha = 0`` needed 70 mm, 0.25 and 0.75 60 mm, 1 80 mm. The held-out
 seed 2 is reported in the README.
 
-``predicted_failure_at`` (s, or None) is the first time the flag is up (the summary
-and ``--json`` carry it); :class:`~zmpguard.runtime.controller.Controller` calls its
-``on_failure`` callback at that step (the backup trigger for a stepping controller).
+``predicted_failure_at`` (s, or None) is the first time the flag has held at every step over
+``FAIL_DWELL`` = 5 ms (:mod:`zmpguard.runtime.running.criterion`: a one-step transient of an
+impulse the contact takes predicts nothing; the summary and ``--json`` carry it);
+:class:`~zmpguard.runtime.controller.Controller` calls its ``on_failure`` callback at that
+step (the backup trigger for a stepping controller).
 
 **Evaluation.** :func:`failure_study` runs random pushes (the Monte-Carlo
 distribution of :mod:`zmpguard.runtime.montecarlo`, same seeds and samples) and
@@ -55,6 +57,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import DistributionError, SimulationError
 from zmpguard.runtime.kinds import require_kind
+from zmpguard.runtime.running.criterion import FAIL_DWELL, sustained_onset
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
 from zmpguard.runtime.studies.montecarlo import Distribution, load_distribution, sample_push
@@ -71,18 +74,15 @@ LATE = 0.05
 MARGIN_GRID: tuple[float, ...] = tuple(round(0.005 * k, 3) for k in range(0, 31))
 
 
-def predicted_failure_at(res: Any, after: float | None = None) -> float | None:
-    """First time (s) the compiled failure flag of a run is up (at or after ``after``), or None.
+def predicted_failure_at(res: Any, after: float | None = None, dwell: float = FAIL_DWELL) -> float | None:
+    """First time (s) the compiled failure flag of a run has held over ``dwell`` s (counted at or
+    after ``after``; :func:`~zmpguard.runtime.running.criterion.sustained_onset`), or None.
     None too for a build that does not log the flag."""
     flag = getattr(res, "failure_flag", None)
     if flag is None or len(flag) == 0:
         return None
-    t = np.asarray(res.t[:len(flag)])
-    mask = np.asarray(flag, bool)
-    if after is not None:
-        mask = mask & (t >= after - 1e-12)
-    idx = np.flatnonzero(mask)
-    return float(t[idx[0]]) if idx.size else None
+    return sustained_onset(res.t, flag, res.scenario.dt if getattr(res, "scenario", None) is not None else None,
+                           dwell, after)
 
 
 def capture_excess(res: Any) -> np.ndarray:
@@ -95,11 +95,10 @@ def capture_excess(res: Any) -> np.ndarray:
     return np.maximum(y_l - xi, xi - y_u)
 
 
-def _first_over(t: np.ndarray, ex: np.ndarray, d: float, after: float) -> float | None:
-    # a non-finite capture point (the state blew up) counts as beyond every margin
-    mask = ((ex > d) | ~np.isfinite(ex)) & (t >= after - 1e-12)
-    idx = np.flatnonzero(mask)
-    return float(t[idx[0]]) if idx.size else None
+def _first_over(t: np.ndarray, ex: np.ndarray, d: float, after: float, dt: float) -> float | None:
+    # a non-finite capture point (the state blew up) counts as beyond every margin; the flag
+    # must hold for FAIL_DWELL, as the summary's prediction
+    return sustained_onset(t, (ex > d) | ~np.isfinite(ex), dt, FAIL_DWELL, after)
 
 
 def _failed_at(summary: Mapping[str, Any]) -> float | None:
@@ -144,8 +143,8 @@ def _run(build: Any, base: Scenario, dist: Distribution, seed: int, indices: Seq
         ex_all = np.where(other, np.inf, ex)
         rec = dict(s, recovered=bool(summ["recovered"]), failure=summ.get("failure"),
                    failed_at=_failed_at(summ), predicted_at=summ.get("predicted_failure_at"), t_push=t_push,
-                   over=[_first_over(t, ex_all, d, 0.0) for d in MARGIN_GRID],
-                   over_cp=[_first_over(t, ex, d, 0.0) for d in MARGIN_GRID])
+                   over=[_first_over(t, ex_all, d, 0.0, base.dt) for d in MARGIN_GRID],
+                   over_cp=[_first_over(t, ex, d, 0.0, base.dt) for d in MARGIN_GRID])
         out.append(rec)
     return out
 

@@ -37,6 +37,7 @@ import numpy as np
 from zmpguard.runtime.errors import ScenarioError, SimulationError
 from zmpguard.runtime.kinds import is_spatial
 from zmpguard.runtime.running.batch import bisect_largest
+from zmpguard.runtime.running.criterion import DWELL_GRID, sustained_onset
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import polygon_edges
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
@@ -104,11 +105,30 @@ def _laws(scenario: SpatialScenario, laws: Sequence[str] | None) -> dict[str, Sp
     return out
 
 
-def _run(build: Any, sc: SpatialScenario) -> Any:
-    """The run of a study (to its end)."""
-    from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
+def _run(build: Any, sc: SpatialScenario, engine: str = "own") -> Any:
+    """The run of a study (to its end) on ``engine``: ``own`` (the welded-sole plant) or
+    ``mujoco`` (the sole free, :func:`~zmpguard.runtime.studies.spatial_demo.validate_spatial_scenario`)."""
+    from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario, validate_spatial_scenario
 
-    return run_spatial_scenario(build, sc)
+    if engine == "own":
+        return run_spatial_scenario(build, sc)
+    if engine == "mujoco":
+        return validate_spatial_scenario(build, sc)
+    raise ScenarioError(f"unknown engine {engine!r}; choose own or mujoco", "engine")
+
+
+def _criterion_terms(res: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per control step of a run (own plant or MuJoCo): ``t``, the watched capture point ``xi_f``
+    (N, 2), the controller's ZMP (N, 2), its model's normal force (N) and the ground clearance (m;
+    empty when not logged)."""
+    crit = getattr(res, "criterion", None)
+    if crit is not None:  # a MuJoCo run: the controller's own log
+        if not crit:
+            return (np.zeros(0),) * 5  # type: ignore[return-value]
+        k = len(crit["xi_f"])
+        return res.t[:k], crit["xi_f"], res.zmp[:k], crit["fz"], crit["clearance"]
+    k = len(res.xi_f)
+    return res.t[:k], res.xi_f, res.zmp[:k], res.wrench[:k, 2], res.clearance[:k] if len(res.clearance) else res.clearance
 
 
 def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[str, Any]:
@@ -116,8 +136,11 @@ def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[s
     sole tipping, a body point below the ground, divergence; the run's end for a final-posture
     failure), the criterion's prediction, and per margin of
     :data:`~zmpguard.runtime.studies.failure.MARGIN_GRID` the first time the criterion would rise
-    (``over``; ``over_cp`` its capture-point part alone), so that a margin can be chosen on one
-    seed and checked on another."""
+    (``over``, with the flag held for :data:`~zmpguard.runtime.running.criterion.FAIL_DWELL`;
+    ``over_cp`` its capture-point part alone; ``over_dwell``: ``over`` per dwell of
+    :data:`~zmpguard.runtime.running.criterion.DWELL_GRID`, keyed by the dwell in ms), so that a
+    margin and a dwell can be chosen on one seed and checked on another. ``res``: a run on its
+    own plant or on MuJoCo (the verdicts of its summary, the criterion from the controller's log)."""
     s = res.summary
     failed_at = None
     if not s["recovered"]:
@@ -126,22 +149,20 @@ def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[s
     rec = {"recovered": bool(s["recovered"]), "failure": _reason(s), "failed_at": failed_at,
            "predicted_at": s.get("predicted_failure_at"), "t_push": float(t_push),
            "final_error": s.get("final_posture_error")}
-    if len(res.xi_f):
+    t, xi_f, zmp, fz, clearance = _criterion_terms(res)
+    if len(xi_f):
         E, d = polygon_edges(res.support_polygon, scenario.margin)
-        t = res.t[:len(res.xi_f)]
-        ex = (res.xi_f @ E.T - d).max(axis=1)
-        out_p = (res.zmp @ E.T - d).max(axis=1)
-        other = (res.wrench[:len(t), 2] <= 0) | (out_p > scenario.margin + 1e-4) | ~np.isfinite(ex)
-        if len(res.clearance):
-            other |= res.clearance < 0
-        rec["over"] = [_first(t, (ex > dd) | other) for dd in MARGIN_GRID]
-        rec["over_cp"] = [_first(t, (ex > dd) | ~np.isfinite(ex)) for dd in MARGIN_GRID]
+        ex = (xi_f @ E.T - d).max(axis=1)
+        out_p = (zmp @ E.T - d).max(axis=1)
+        other = (fz <= 0) | (out_p > scenario.margin + 1e-4) | ~np.isfinite(ex)
+        if len(clearance):
+            other |= clearance < 0
+        dt = scenario.dt
+        rec["over"] = [sustained_onset(t, (ex > dd) | other, dt) for dd in MARGIN_GRID]
+        rec["over_cp"] = [sustained_onset(t, (ex > dd) | ~np.isfinite(ex), dt) for dd in MARGIN_GRID]
+        rec["over_dwell"] = {f"{1e3 * w:g}": [sustained_onset(t, (ex > dd) | other, dt, w) for dd in MARGIN_GRID]
+                             for w in DWELL_GRID}
     return rec
-
-
-def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
-    idx = np.flatnonzero(mask)
-    return float(t[idx[0]]) if idx.size else None
 
 
 def _reason(s: Mapping[str, Any]) -> str | None:
@@ -157,7 +178,7 @@ def _reason(s: Mapping[str, Any]) -> str | None:
 
 
 def _mc_task(build: Any, bases: Mapping[str, SpatialScenario], dist: Distribution, seed: int,
-             indices: Sequence[int]) -> list[dict[str, Any]]:
+             indices: Sequence[int], engine: str = "own") -> list[dict[str, Any]]:
     out = []
     for i in indices:
         base0 = next(iter(bases.values()))
@@ -165,8 +186,8 @@ def _mc_task(build: Any, bases: Mapping[str, SpatialScenario], dist: Distributio
         t_push = round(smp["time"] / base0.dt) * base0.dt
         for law, base in bases.items():
             sc = spatial_probe(base, smp["point"], smp["direction_deg"], smp["impulse"], smp["time"])
-            res = _run(build, sc)
-            out.append(dict(smp, law=law, **spatial_record(res, sc, t_push)))
+            res = _run(build, sc, engine)
+            out.append(dict(smp, law=law, engine=engine, **spatial_record(res, sc, t_push)))
     return out
 
 
@@ -178,17 +199,24 @@ def _check_spatial(build: Any) -> None:
 def spatial_monte_carlo(build: Any, scenario: SpatialScenario, samples: int, seed: int = 0,
                         distribution: "str | Mapping[str, Any] | Distribution | None" = None,
                         laws: Sequence[str] | None = None, executor: Executor | None = None, workers: int = 2,
-                        progress: Callable[[int, int], None] | None = None, bins: int = 12) -> MonteCarlo:
+                        progress: Callable[[int, int], None] | None = None, bins: int = 12,
+                        engine: str = "own") -> MonteCarlo:
     """``samples`` random horizontal pushes under each law (paired: every law runs the same
-    pushes); see the module doc. ``MonteCarlo.curve`` is the recovery curve against impulse."""
+    pushes); see the module doc. ``MonteCarlo.curve`` is the recovery curve against impulse.
+    ``engine``: ``own`` (the welded-sole plant, its verdict) or ``mujoco`` (the sole free on
+    MuJoCo, the verdict of ``zmpguard validate``: not tipped, no body point in the floor, at the
+    end flat and back at the posture)."""
     _check_spatial(build)
+    if engine not in ("own", "mujoco"):
+        raise ScenarioError(f"unknown engine {engine!r}; choose own or mujoco", "engine")
     samples = int(samples)
     if samples < 1:
         raise SimulationError(f"need at least 1 sample, found {samples}")
     dist = spatial_distribution(distribution, build, scenario)
     bases = _laws(scenario, laws)
     size = default_chunk(samples, workers, per_worker=8, at_least=5)
-    tasks = [(build, bases, dist, int(seed), list(range(a, min(samples, a + size)))) for a in range(0, samples, size)]
+    tasks = [(build, bases, dist, int(seed), list(range(a, min(samples, a + size))), engine)
+             for a in range(0, samples, size)]
     t0 = _time.perf_counter()
     parts = run_tasks(executor, _mc_task, tasks, progress)
     recs = [r for part in parts for r in part]
@@ -202,13 +230,15 @@ def spatial_failure_study(build: Any, scenario: SpatialScenario, samples: int, s
                           distribution: "str | Mapping[str, Any] | Distribution | None" = None,
                           law: str | None = None, executor: Executor | None = None, workers: int = 2,
                           progress: Callable[[int, int], None] | None = None,
-                          mc: MonteCarlo | None = None) -> FailureStudy:
+                          mc: MonteCarlo | None = None, engine: str = "own") -> FailureStudy:
     """The failure criterion against the verdict on random pushes under ``law`` (default the
-    scenario's): the planar study's confusion matrix, lead times and margin sweep. ``mc``: the
-    records of a Monte Carlo already run (its law's), instead of running the pushes again."""
+    scenario's): the planar study's confusion matrix, lead times and margin sweep, on ``engine``
+    (:func:`spatial_monte_carlo`). ``mc``: the records of a Monte Carlo already run (its law's),
+    instead of running the pushes again."""
     lw = law or scenario.law
     if mc is None:
-        mc = spatial_monte_carlo(build, scenario, samples, seed, distribution, [lw], executor, workers, progress)
+        mc = spatial_monte_carlo(build, scenario, samples, seed, distribution, [lw], executor, workers, progress,
+                                 engine=engine)
     recs = sorted((r for r in mc.records if r["law"] == lw), key=lambda r: r["index"])
     if not recs:
         raise SimulationError(f"the Monte Carlo has no run under law {lw}")
