@@ -21,11 +21,14 @@ __all__ = ["failure", "capture"]
 @sampling_options(required=True, seed_help="Seed (the same samples as zmpguard montecarlo --seed).",
                   distribution_help="YAML overriding the default push distribution (as for montecarlo).")
 @click.option("--law", type=click.Choice(LAW_CHOICES), default=None, help="Law (default: the scenario's).")
+@click.option("--engine", type=click.Choice(["own", "mujoco"]), default=None,
+              help="3-D robots: judge each push on the own plant (default) or on MuJoCo with the sole free "
+                   "(the verdict of zmpguard validate).")
 @executor_options
 @output_options("Write failure_<scenario>_<law>.json (with --plot the confusion matrix and lead-time histogram).",
                 "Write the figures (default folder: out).")
 @robot_options("the study (confusion matrix, lead times, the margin sweep)")
-def failure(robot, scenario, samples, seed, distribution, law, executor, workers, out, plot, build_dir, support,
+def failure(robot, scenario, samples, seed, distribution, law, engine, executor, workers, out, plot, build_dir, support,
             as_json) -> None:
     """Push ROBOT at random and compare the compiled failure prediction with the verdict."""
     from zmpguard.runtime.studies.executors import open_executor
@@ -41,6 +44,8 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
         build, sc = spatial_robot_and_scenario(robot, scenario, build_dir)
         dist = spatial_distribution(distribution, build, sc)
     else:
+        if engine is not None:
+            raise click.UsageError("--engine is for 3-D robots; planar robots: zmpguard validate ROBOT for MuJoCo")
         build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, feature="failure")
         dist = load_distribution(distribution, build, sc)
     if plot and not out:
@@ -49,9 +54,10 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
     bar = LazyProgress("failure study tasks")
     try:
         with open_executor(executor, workers) as ex:
+            kw = {"engine": engine or "own"} if spatial else {}
             run = spatial_failure_study if spatial else failure_study
             st = run(build, sc, samples, seed=seed, distribution=dist, law=law, executor=ex, workers=workers,
-                     progress=bar)
+                     progress=bar, **kw)
     finally:
         bar.close()
     files = []
@@ -59,7 +65,7 @@ def failure(robot, scenario, samples, seed, distribution, law, executor, workers
         from zmpguard.runtime.files import atomic_write
         from zmpguard.runtime.studies.margin_plots import save_figure
 
-        stem = f"failure_{st.scenario}_{st.law}"
+        stem = f"failure_{st.scenario}_{st.law}" + ("_mujoco" if engine == "mujoco" else "")
         js = folder / f"{stem}.json"
         atomic_write(js, lambda f: json.dump(st.to_dict() | {"records": st.records}, f, indent=1))
         files.append(js)

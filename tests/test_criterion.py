@@ -19,6 +19,8 @@ def _brute(mask: list[bool], k: int) -> list[bool]:
 @given(st.lists(st.booleans(), max_size=60), st.integers(1, 8))
 def test_sustained_is_the_run_length_rule(mask, k):
     assert sustained(np.array(mask, bool), k).tolist() == _brute(mask, k)
+    end = sustained(np.array(mask, bool), k, open_end=True).tolist()
+    assert end[:-1] == _brute(mask, k)[:-1] and (not mask or end[-1] == mask[-1])
 
 
 def test_dwell_steps_and_onset():
@@ -36,5 +38,11 @@ def test_dwell_steps_and_onset():
     m[26:40] = True
     assert sustained_onset(t, m, 0.001, after=0.027) == pytest.approx(0.032)
     assert sustained_onset(t[:0], m[:0], 0.001) is None
+    # a record that stops while the flag is up (the run diverged or fell): held at its last step
+    assert sustained_onset(t[:12], m[:12], 0.001) is None
+    m[:] = False
+    m[37:] = True
+    assert sustained_onset(t, m, 0.001) == pytest.approx(0.039)
+    assert sustained_onset(t, m, 0.001, open_end=False) is None
     with pytest.raises(ValueError, match="dwell"):
         dwell_steps(0.001, -1.0)

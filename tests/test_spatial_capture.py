@@ -285,3 +285,31 @@ def test_push_sweep_records_the_runs_own_verdicts_and_brackets_the_limit(mini_bu
     axes = Figure().subplots(2, 1)
     fig = plot_push_sweep({"nearest": recs, "again": recs}, axes=axes)
     assert fig is axes[0].figure and all(len(ax.lines) == 2 * 3 + 1 for ax in axes)
+
+
+@pytest.mark.mujoco
+def test_failure_study_on_mujoco_reads_the_controllers_own_criterion(mini_build, mini_scenario):
+    """The 3-D Monte Carlo with ``engine="mujoco"`` (the sole free): each record's verdict and
+    prediction are that MuJoCo run's own summary, and the criterion recomputed from the
+    controller's logged terms at the scenario's margin and dwell is the compiled flag's
+    prediction (the margin sweep is the criterion the controller computes); a dwell of 0 never
+    predicts later than the 5 ms dwell."""
+    from zmpguard.runtime.running.criterion import FAIL_DWELL
+    from zmpguard.runtime.studies.failure import MARGIN_GRID
+    from zmpguard.runtime.studies.spatial_demo import validate_spatial_scenario
+    from zmpguard.runtime.studies.spatial_studies import spatial_failure_study, spatial_probe
+
+    b, sc = mini_build, mini_scenario.with_law("nearest")
+    dist = {"points": {"chest": 1.0}, "impulse": {"uniform": [2.0, 14.0]}}
+    st = spatial_failure_study(b, sc, 3, seed=2, distribution=dist, law="nearest", engine="mujoco")
+    margin = sc.controller_params(b.joint_names).fail_margin
+    k = int(np.argmin(np.abs(np.asarray(MARGIN_GRID) - margin)))
+    assert abs(MARGIN_GRID[k] - margin) < 1e-12 and len(st.records) == 3
+    for r in st.records:
+        one = validate_spatial_scenario(b, spatial_probe(sc, r["point"], r["direction_deg"], r["impulse"],
+                                                         r["time"])).summary
+        assert r["engine"] == "mujoco" and one["recovered"] == r["recovered"]
+        assert one["predicted_failure_at"] == r["predicted_at"] == r["over"][k] == r["over_dwell"][f"{1e3 * FAIL_DWELL:g}"][k]
+        if r["over_dwell"]["0"][k] is not None:
+            assert r["over"][k] is None or r["over_dwell"]["0"][k] <= r["over"][k]
+    assert {r["recovered"] for r in st.records} == {True, False}  # both outcomes drawn

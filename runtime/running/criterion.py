@@ -10,7 +10,8 @@ the next, in pushes the robot recovers from.
 
 A failure is therefore **predicted at the step where the flag has been up at every step over the
 last** :data:`FAIL_DWELL` **seconds** (``k = 1 + ceil(dwell / dt)`` consecutive steps; a dwell of
-0 is the flag itself). The time scale of a failure is ``1 / omega0`` (about 0.3 s on talos3d and
+0 is the flag itself). A recorded run that stops while the flag is up (MuJoCo's state diverged, the
+robot fell) counts as held at its last step: nothing says the flag would have dropped. The time scale of a failure is ``1 / omega0`` (about 0.3 s on talos3d and
 humanoid8, the rate at which a capture point beyond the edge runs away), so a 5 ms dwell costs at
 most 5 ms of warning, while a one-step transient never predicts a failure. Every place that turns
 the flag into a prediction goes through :func:`sustained_onset` (the summaries'
@@ -41,22 +42,28 @@ def dwell_steps(dt: float, dwell: float = FAIL_DWELL) -> int:
     return 1 + math.ceil(float(dwell) / float(dt) - 1e-9)
 
 
-def sustained(mask: np.ndarray, k: int) -> np.ndarray:
-    """Per step, whether ``mask`` was True at this step and the ``k - 1`` before it."""
+def sustained(mask: np.ndarray, k: int, open_end: bool = False) -> np.ndarray:
+    """Per step, whether ``mask`` was True at this step and the ``k - 1`` before it. With
+    ``open_end``, a run of True that reaches the last step also counts there (a record that
+    ends while the flag is up: the run was stopped, nothing says the flag would have dropped)."""
     m = np.asarray(mask, bool).ravel()
     if k <= 1 or not m.size:
         return m.copy()
     # run lengths of True ending at each step, by the cumulative count since the last False
     idx = np.arange(m.size)
     last_false = np.maximum.accumulate(np.where(m, -1, idx))
-    return (idx - last_false) >= k
+    out = (idx - last_false) >= k
+    if open_end and m[-1]:
+        out[-1] = True
+    return out
 
 
 def sustained_onset(t: np.ndarray, mask: np.ndarray, dt: float | None = None, dwell: float = FAIL_DWELL,
-                    after: float | None = None) -> float | None:
+                    after: float | None = None, open_end: bool = True) -> float | None:
     """The first time (s) at which ``mask`` (per step, at the times ``t``) has held over the last
     ``dwell`` s (:func:`dwell_steps` steps of ``dt``, default the spacing of ``t``; counted at or
-    after ``after`` when given), or None."""
+    after ``after`` when given), or None. ``open_end`` (default): a flag still up at the record's
+    last step counts there (a run stopped by a fall or a diverged state, the flag up since)."""
     m = np.asarray(mask, bool).ravel()
     tt = np.asarray(t, float).ravel()[:m.size]
     m = m[:tt.size]
@@ -64,5 +71,5 @@ def sustained_onset(t: np.ndarray, mask: np.ndarray, dt: float | None = None, dw
         dt = float(tt[1] - tt[0]) if tt.size > 1 else 1.0
     if after is not None:
         m = m & (tt >= after - 1e-12)
-    idx = np.flatnonzero(sustained(m, dwell_steps(dt, dwell)))
+    idx = np.flatnonzero(sustained(m, dwell_steps(dt, dwell), open_end))
     return float(tt[idx[0]]) if idx.size else None

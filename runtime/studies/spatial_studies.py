@@ -169,11 +169,15 @@ def _reason(s: Mapping[str, Any]) -> str | None:
     if s["recovered"]:
         return None
     if s.get("tip_at") is not None:
+        if s.get("tip_edge") is None:  # MuJoCo: the sole itself tipped
+            return f"the sole tipped at t = {s['tip_at']:.3f} s"
         return f"the ZMP left the sole over the {s.get('tip_edge')} edge at t = {s['tip_at']:.3f} s"
     if s.get("below_ground_at") is not None:
         return f"a body point went below the ground at t = {s['below_ground_at']:.3f} s"
-    if s.get("diverged"):
+    if s.get("diverged") or s.get("diverged_at") is not None:
         return "the state diverged"
+    if s.get("final_lift_mm") is not None and s["final_lift_mm"] >= 0.5:
+        return f"the sole is not flat at the end (a corner {s['final_lift_mm']:.2f} mm above the floor)"
     return f"final posture error {s.get('final_posture_error', float('nan')):.3g} rad"
 
 
@@ -243,8 +247,9 @@ def spatial_failure_study(build: Any, scenario: SpatialScenario, samples: int, s
     if not recs:
         raise SimulationError(f"the Monte Carlo has no run under law {lw}")
     margin = float(scenario.with_law(lw).controller_params(build.joint_names, build.description).fail_margin)
+    eng = str(recs[0].get("engine", engine))
     return FailureStudy(build.robot, scenario.name, lw, mc.seed, mc.samples, margin, mc.distribution, recs,
-                        mc.wall_s)
+                        mc.wall_s, extra={"engine": eng})
 
 
 def _bisect_task(build: Any, bases: Mapping[str, SpatialScenario], cases: Sequence[tuple[str, float, float, str]],
