@@ -46,3 +46,12 @@ def test_dwell_steps_and_onset():
     assert sustained_onset(t, m, 0.001, open_end=False) is None
     with pytest.raises(ValueError, match="dwell"):
         dwell_steps(0.001, -1.0)
+
+
+def test_failure_cli_engine_is_for_3d_robots():
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+
+    r = CliRunner().invoke(main, ["failure", "humanoid8", "--samples", "1", "--engine", "mujoco"])
+    assert r.exit_code == 2 and "--engine is for 3-D robots" in r.output and "Traceback" not in r.output
