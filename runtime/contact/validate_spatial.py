@@ -347,9 +347,12 @@ def _check_model(mj: Any, m: Any, d: Any, build: Any, qa: np.ndarray, va: np.nda
 
 
 def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: ContactSettings = ContactSettings(),
-                         p: np.ndarray | None = None, progress: Any = None, chunk: int = 500) -> SpatialMujocoRun:
+                         p: np.ndarray | None = None, progress: Any = None, chunk: int = 500,
+                         stop_after_tip: float | None = None) -> SpatialMujocoRun:
     """Run ``scenario`` (loaded for ``build``) with the build's controller on MuJoCo with the
-    sole free (see the module doc); ``p`` overrides the scenario's packed parameters."""
+    sole free (see the module doc); ``p`` overrides the scenario's packed parameters.
+    ``stop_after_tip`` (s): end the run that long after the sole first tilted past the tipping
+    angle (studies whose verdict is decided there; the run is then not recovered)."""
     from zmpguard.runtime.contact.validate import control_substeps, require_mujoco
     from zmpguard.runtime.running.simulate import check_run
 
@@ -437,6 +440,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     t0 = time.perf_counter()
     K_end = N
     diverged_at = None
+    tipped_k = None
     for k in range(N):
         Q[k] = d.qpos[qa]
         Rs = d.xmat[root_id].reshape(3, 3)
@@ -488,9 +492,16 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
             K_end = k
             log.warning("MuJoCo became unstable at t = %.4f s; the run stops there", diverged_at)
             break
-        if math.degrees(math.acos(max(-1.0, min(1.0, d.xmat[root_id].reshape(3, 3)[2, 2])))) > 45.0:
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, d.xmat[root_id].reshape(3, 3)[2, 2]))))
+        if tilt > 45.0:
             K_end = k + 1  # fallen: stop
             break
+        if stop_after_tip is not None:
+            if tipped_k is None and tilt > TIP_DEG:
+                tipped_k = k
+            if tipped_k is not None and (k + 1 - tipped_k) * dt >= stop_after_tip - 1e-12 and k + 1 < N:
+                K_end = k + 1  # tipped, the verdict decided: stop (asked for)
+                break
         if progress is not None and (k + 1) % chunk == 0:
             progress(k + 1, N)
     if diverged_at is None:

@@ -371,10 +371,14 @@ def closed_loop(
     driver: str = "c",
     warn: bool = True,
     p: np.ndarray | None = None,
+    stop: Callable[[int, np.ndarray], bool] | None = None,
 ) -> ClosedLoop:
     """The closed loop of ``scenario`` on ``build`` from rest at its start posture, with its
     pushes: the one loop of both model kinds (see :func:`simulate`). ``p`` overrides the
-    scenario's packed parameters."""
+    scenario's packed parameters. ``stop(k, log)`` (C driver): asked after each compiled
+    stretch (at most ``chunk`` steps) with the steps done and their log (the build's layout,
+    ``(n_log, k)``); True ends the run there (its arrays stop at step ``k``, not diverged): for
+    studies whose verdict is decided before the end."""
     if driver not in ("c", "python"):
         raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
     check_run(build, scenario)
@@ -420,6 +424,11 @@ def closed_loop(
                 break
             if progress is not None:
                 progress(k + m, N)
+            if stop is not None and k + m < N and stop(k + m, log_all[:, :k + m]):
+                N = k + m  # stopped by the caller: the run is kept to here, not diverged
+                t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
+                n_ok = N
+                break
     diverged = n_ok < N
     if diverged:
         # Keep everything up to the last finite state rather than losing the run.

@@ -191,7 +191,8 @@ def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **k
     """The 3-D scenario ``name`` on MuJoCo with the sole free under one law (default: the
     scenario's), :func:`zmpguard.runtime.contact.validate_spatial.validate_spatial_run`; ``kw``
     replaces the scenario's settings, ``params`` the controller settings packed from them,
-    ``contact`` the MuJoCo settings."""
+    ``contact`` the MuJoCo settings, ``stop_after_tip`` (s) ends the run that long after the sole
+    tipped (:func:`~zmpguard.runtime.contact.validate_spatial.validate_spatial_run`)."""
     import dataclasses
 
     from zmpguard.runtime.contact.mjcf import ContactSettings
@@ -203,8 +204,9 @@ def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **k
         sc = sc.with_law(law)
     params = kw.pop("params", None)
     contact = kw.pop("contact", None) or ContactSettings()
+    stop_after_tip = kw.pop("stop_after_tip", None)
     if kw:
         sc = dataclasses.replace(sc, **kw)
     p = None if params is None else pack_spatial_params(params, build.manifest["support_polygon"], sc.margin,
                                                         sc.mu_yaw, build.param_layout)
-    return validate_spatial_run(build, sc, contact, p=p)
+    return validate_spatial_run(build, sc, contact, p=p, stop_after_tip=stop_after_tip)
