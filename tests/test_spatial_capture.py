@@ -313,3 +313,34 @@ def test_failure_study_on_mujoco_reads_the_controllers_own_criterion(mini_build,
         if r["over_dwell"]["0"][k] is not None:
             assert r["over"][k] is None or r["over_dwell"]["0"][k] <= r["over"][k]
     assert {r["recovered"] for r in st.records} == {True, False}  # both outcomes drawn
+
+
+def test_study_runs_stop_after_their_verdict_bit_for_bit(mini_build, mini_scenario):
+    """closed_loop's stop hook ends a run at a stretch boundary with the full run's prefix, bit
+    for bit; a study's own-plant run of a failing push stops STOP_AFTER_FAILURE s after it tipped
+    (within one check) with the full run's verdict, tipping time and prediction."""
+    from zmpguard.runtime.running.simulate import closed_loop
+    from zmpguard.runtime.studies import spatial_studies as S
+    from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
+
+    b = mini_build
+    sc = S.spatial_probe(mini_scenario.with_law("nearest"), "chest", 0.0, 16.0, 0.2)
+    full = closed_loop(b, sc)
+    part = closed_loop(b, sc, chunk=100, stop=lambda k, lg: k >= 700)
+    assert part.t.shape == (701,) and part.diverged_at is None
+    np.testing.assert_array_equal(part.xp, full.xp[:, :701])
+    for name, arr in part.log.items():
+        np.testing.assert_array_equal(arr, full.log[name][:, :700])
+    whole = run_spatial_scenario(b, sc).summary
+    short = S._run(b, sc)
+    s = short.summary
+    assert not whole["recovered"] and not s["recovered"] and s["tip_at"] == whole["tip_at"]
+    assert s["predicted_failure_at"] == whole["predicted_failure_at"] is not None
+    # mini3d's welded plant diverges 14 ms after this tip, before the grace: the stopped run ends
+    # there too; the rule itself: up STOP_AFTER_FAILURE s after the first step off the polygon
+    assert short.t[-1] == full.t[-1] and full.diverged_at is not None
+    raw = np.vstack([full.log[name] for name, _ in b.log_layout])
+    k_tip, grace = int(round(s["tip_at"] / sc.dt)), int(round(S.STOP_AFTER_FAILURE / sc.dt))
+    stop = S._decided_stop(b, sc)
+    assert not stop(k_tip, raw[:, :k_tip]) and stop(k_tip + 1, raw[:, :k_tip + 1]) is False
+    assert not stop(k_tip + grace - 1, raw[:, :k_tip + 1]) and stop(k_tip + grace, raw[:, :k_tip + 1])
