@@ -111,12 +111,14 @@ def _planar_stub():
 @pytest.mark.build
 def test_a_spatial_run_from_above(build_root, tmp_path):
     """A real 3-D run (the small 3-D robot of the spatial tests, pushed into the toe-left
-    corner): the grey starts at the spatial summary's own tip, the marker is red while
-    the controller holds the ZMP on an edge."""
+    corner), one row per run: the grey starts at the spatial summary's own tip, the marker is
+    red while the controller holds the ZMP on an edge (counted in the view from above, where
+    no push arrow is drawn)."""
     from helpers import MINI3D
 
     from zmpguard.runtime.library import load_build
     from zmpguard.runtime.simulate_spatial import SpatialPush, simulate_spatial
+    from zmpguard.runtime.views.animate import compose, frame_times
 
     b = load_build(MINI3D, build_root=build_root)
     push = [SpatialPush(0.2, "chest", (7.0, 4.0, 0.0))]
@@ -127,12 +129,25 @@ def test_a_spatial_run_from_above(build_root, tmp_path):
     a = animate([on, off], tmp_path / "sp.gif", fps=10, speed=1.0)
     im = Image.open(tmp_path / "sp.gif")
     W, H = a.size
+    # the pixel boxes of the two views from above and of the two rows' robot views (same layout)
+    fig, panels, size = compose([on, off], frame_times(1.0, 10, 1.0))
+    assert size == (W, H)
+
+    def box(ax):
+        x0, y0, x1, y1 = ax.get_window_extent().extents
+        return slice(int(H - y1), int(H - y0)), slice(int(x0), int(x1))
+
+    top_on, top_off = box(panels[0].top.ax), box(panels[1].top.ax)
+    body_off = box(panels[1].views["side"].ax)
     held = [k for k in range(a.frames) if on.edges_active[min(int(round(k * 0.1 / 1e-3)), len(on.zmp) - 1)].any()]
     assert held
     im.seek(held[0])
-    f = np.asarray(im.convert("RGB"))[: H - 20]
-    assert _count(f[:, : W // 2], animate_mod._ZMP_ACTIVE) > 20
+    f = np.asarray(im.convert("RGB"))
+    assert _count(f[top_on], animate_mod._ZMP_ACTIVE) > 20
     im.seek(a.frames - 1)  # after the tip at ~0.26 s
-    f = np.asarray(im.convert("RGB"))[: H - 20]
-    assert _count(f[:, W // 2:], animate_mod._ZMP_NOMINAL) == 0 and _count(f[:, W // 2:], animate_mod._GREY) > 50
-    assert _count(f[:, : W // 2], animate_mod._ZMP_NOMINAL) > 20
+    f = np.asarray(im.convert("RGB"))
+    assert _count(f[top_off], animate_mod._ZMP_NOMINAL) == 0 and _count(f[top_off], animate_mod._GREY) > 50
+    assert _count(f[top_on], animate_mod._ZMP_NOMINAL) > 20
+    # the robot of the run without control is grey too, that of the run with control is not
+    assert _count(f[body_off], animate_mod._ROBOT) == 0 and _count(f[body_off], animate_mod._GREY) > 100
+    assert _count(f[box(panels[0].views["side"].ax)], animate_mod._ROBOT) > 100

@@ -120,3 +120,54 @@ def test_animate_writes_a_3d_run(saved, tmp_path):
                                   "--fps", "5", "--speed", "2"])
     assert r.exit_code == 0, r.output
     assert gif.read_bytes()[:4] == b"GIF8" and gif.stat().st_size > 1000
+
+
+def _rot(axis: int, a: float) -> np.ndarray:
+    """The rotation by ``a`` (rad) about the x (0) or y (1) axis."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]]) if axis == 0 else np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def test_the_3d_animation_draws_the_robot_where_the_build_puts_it(saved, mini_build):
+    """Issue 30: the 3-D animation shows the robot from the side and the front. At a frame after
+    the push (t = 0.3 s, a 100 Hz sample) the drawn links of each view are the projections of the
+    build's compiled points(q) at the run's q, the chest where forward kinematics by hand puts it
+    (mini3d: ankle roll-pitch at 8 cm, hip roll-pitch 0.8 m above, chest 0.4 m above the hip); the
+    ZMP and the capture point sit on the ground at the run's logged values; the run without
+    control is grey from its tip (0.26 s), the run with control is not."""
+    from zmpguard.runtime.views import animate as anim
+    from zmpguard.runtime.views.animate import compose, frame_times
+
+    runs, _paths = saved
+    on, off = runs["nearest"], runs["off"]
+    times = frame_times(float(on.t[-1]), 10, 1.0)
+    fig, panels, (W, H) = compose([on, off], times)
+    assert len(panels) == 2 and H > 1.8 * 480 - 100  # one row per run
+    f, k = 3, 300
+    assert times[f] == pytest.approx(on.t[k]) and np.isfinite(on.points[k]).all()
+    q = on.q[k]
+    assert np.abs(q).max() > 1e-3  # the push has moved the robot
+    P = np.asarray(mini_build.function("points")(q), float)  # (3, P), sole frame
+    R1 = _rot(0, q[0]) @ _rot(1, q[1])
+    chest = np.array([0, 0, 0.08]) + R1 @ (np.array([0, 0, 0.8]) + _rot(0, q[2]) @ _rot(1, q[3]) @ [0, 0, 0.4])
+    np.testing.assert_allclose(P[:, on.point_names.index("chest")], chest, atol=1e-12)
+    seg = np.asarray(on.segments)
+    for row, run in zip(panels, (on, off)):
+        row.update(f, float(times[f]))
+        for name, (h, v) in (("side", (0, 2)), ("front", (1, 2))):
+            view = row.views[name]
+            drawn = np.asarray(view.robot.get_segments())  # (S, 2 ends, 2 coordinates)
+            Pr = np.asarray(mini_build.function("points")(run.q[k]), float)
+            expect = np.stack([Pr[[h, v]][:, seg[:, 0]].T, Pr[[h, v]][:, seg[:, 1]].T], axis=1)
+            np.testing.assert_allclose(drawn, expect, atol=1e-12, err_msg=name)
+            np.testing.assert_allclose(np.ravel(view.zmp.get_data()), [run.zmp[k, h], 0.0], atol=1e-15)
+            np.testing.assert_allclose(np.ravel(view.xi.get_data()), [run.xi[k, h], 0.0], atol=1e-15)
+    from matplotlib.colors import to_rgba
+
+    assert tuple(panels[0].views["side"].robot.get_color()[0]) == to_rgba(anim._ROBOT)
+    assert off.summary["tip_at"] < times[f] and tuple(panels[1].views["front"].robot.get_color()[0]) == to_rgba(anim._GREY)
+    # the chest is drawn at the hand-computed point: the top end of the last segment in both views
+    side = np.asarray(panels[0].views["side"].robot.get_segments())
+    i = [j for j, (a, b) in enumerate(on.segments) if on.point_names.index("chest") in (a, b)][0]
+    end = 0 if on.segments[i][0] == on.point_names.index("chest") else 1
+    np.testing.assert_allclose(side[i][end], chest[[0, 2]], atol=1e-12)

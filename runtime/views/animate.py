@@ -18,9 +18,11 @@ foot tipped (``tipped_at``, judged on the real contact).
 
 A 3-D run (``zmp`` of shape (N, 2): x, y in the sole frame, and a
 ``support_polygon`` of shape (V, 2); see :mod:`~zmpguard.runtime.polygon_run`) is
-drawn from above: the support polygon, the ZMP's path so far and the ZMP marker
-(red while the controller holds it on an edge), greyed from the moment the ZMP
-left the real polygon (:func:`~zmpguard.runtime.polygon_run.polygon_tip`).
+drawn in one row of three views (:mod:`~zmpguard.runtime.views.animate_spatial`): the
+robot from the side and from the front, with the support polygon, the ZMP, the capture
+point and the measured CoP on the ground, and the sole from above with the ZMP's path;
+greyed from the moment the real foot would tip
+(:func:`~zmpguard.runtime.polygon_run.polygon_tip`).
 
 Frames are sampled at ``t_k = k * speed / fps`` seconds of simulated time
 (``speed`` < 1 is slow motion). Points are stored at about 100 Hz; a frame
@@ -43,6 +45,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import IO, Any, Callable, Sequence
 
 import numpy as np
@@ -57,10 +60,12 @@ from zmpguard.runtime.contact.mujoco_result import foot_to_world
 from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.running.simulate import SimulationResult
-from zmpguard.runtime.views.polygon_run import is_top_view, polygon_tip
+from zmpguard.runtime.views.polygon_run import is_top_view
 from zmpguard.runtime.views.runinfo import is_mujoco, not_physical_from, real_support
 
-__all__ = ["Animation", "animate", "frame_times", "FORMATS", "PUSH_SHOWN_S"]
+__all__ = ["Animation", "animate", "compose", "frame_times", "interpolated_points", "even_px", "push_arrow",
+           "place_push_arrow", "FORMATS", "PUSH_SHOWN_S",
+           "COLOURS", "ARROW_HEIGHTS"]
 
 log = logging.getLogger(__name__)
 
@@ -69,7 +74,7 @@ FORMATS = {".gif": "gif", ".mp4": "mp4"}
 #: how long (s of simulated time) a push arrow stays on screen after the push
 PUSH_SHOWN_S = 0.25
 #: push arrow length, in standing heights of the robot
-_ARROW = 0.18
+ARROW_HEIGHTS = _ARROW = 0.18
 
 _ROBOT = "#1f3b5c"
 _GREY = "#b4b4b4"
@@ -79,6 +84,10 @@ _COM = "#e08a00"
 _PUSH = "#d62728"
 _SUPPORT = "#2a8f3c"
 _COP = "#8e24aa"
+_CAPTURE = "#00897b"
+#: the animation's colours by what they show (the GIF palette keeps each exact)
+COLOURS = MappingProxyType({"robot": _ROBOT, "grey": _GREY, "zmp": _ZMP_NOMINAL, "zmp_held": _ZMP_ACTIVE, "com": _COM,
+                            "push": _PUSH, "support": _SUPPORT, "cop": _COP, "capture": _CAPTURE})
 
 
 @dataclass(frozen=True)
@@ -124,6 +133,43 @@ def frame_times(duration: float, fps: float, speed: float) -> np.ndarray:
                                  "or less at this speed)")
     n = int(np.floor(duration / step + 1e-9)) + 1
     return np.arange(n) * step
+
+
+def interpolated_points(points: np.ndarray, times: np.ndarray, dt: float
+                        ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The stored points ``(N + 1, A, P)`` (NaN rows between the evaluated ones) at ``times``
+    (s; sample ``k`` is at ``k dt``), linearly between the two evaluated rows around each time
+    and held at the first and last; returns ``(F, A, P)`` and ``(i0, i1, w)``, the rows and
+    the weight of ``i1`` (to interpolate other per-sample arrays the same way)."""
+    stored = np.flatnonzero(np.all(np.isfinite(points.reshape(len(points), -1)), axis=1))
+    s = np.clip(times / dt, stored[0], stored[-1])
+    j = np.clip(np.searchsorted(stored, s, side="right") - 1, 0, len(stored) - 1)
+    j1 = np.minimum(j + 1, len(stored) - 1)
+    i0, i1 = stored[j], stored[j1]
+    w = np.where(i1 > i0, (s - i0) / np.maximum(i1 - i0, 1), 0.0)
+    return points[i0] * (1 - w)[:, None, None] + points[i1] * w[:, None, None], (i0, i1, w)
+
+
+def push_arrow(ax: Any, magnitude: float, fontsize: float = 8.0, size: float = 14.0,
+               lw: float = 2.0) -> tuple[FancyArrowPatch, Any]:
+    """A push's animated arrow and its label (``magnitude`` in N s) on ``ax``, both hidden until
+    :func:`place_push_arrow` puts them at a frame."""
+    arrow = FancyArrowPatch((0, 0), (0, 0), arrowstyle="-|>", mutation_scale=size, color=_PUSH, lw=lw, zorder=9,
+                            animated=True)
+    ax.add_patch(arrow)
+    text = ax.text(0, 0, f"{magnitude:.3g} N s", color=_PUSH, fontsize=fontsize, ha="center", va="bottom", zorder=9,
+                   animated=True)
+    return arrow, text
+
+
+def place_push_arrow(arrow: FancyArrowPatch, text: Any, tip: np.ndarray, direction: np.ndarray, length: float,
+                     lift: float) -> None:
+    """Point ``arrow`` at ``tip`` (the push's point, data units) along ``direction`` (the impulse,
+    in the view's two coordinates), ``length`` long, its label ``lift`` above the tail."""
+    d = np.asarray(direction, float)[:2]
+    d = d / max(float(np.linalg.norm(d)), 1e-12) * length
+    arrow.set_positions((tip[0] - d[0], tip[1] - d[1]), (tip[0], tip[1]))
+    text.set_position((tip[0] - d[0], tip[1] - d[1] + lift))
 
 
 def _label(res: SimulationResult) -> str:
@@ -184,24 +230,13 @@ class _Panel:
         self.arrows = []
         self.arrow = arrow
         for p in res.scenario.pushes:
-            arrow = FancyArrowPatch((0, 0), (0, 0), arrowstyle="-|>", mutation_scale=14, color=_PUSH, lw=2.0,
-                                    zorder=9, animated=True)
-            ax.add_patch(arrow)
-            text = ax.text(0, 0, f"{np.hypot(*p.impulse):g} N s", color=_PUSH, fontsize=8, ha="center",
-                           va="bottom", zorder=9, animated=True)
-            self.arrows.append((p, arrow, text))
+            self.arrows.append((p, *push_arrow(ax, float(np.linalg.norm(p.impulse)))))
 
     def _frames(self, times: np.ndarray) -> None:
         """Per-frame geometry and controller state, computed once, vectorised."""
         res = self.res
         dt = res.scenario.dt
-        stored = np.flatnonzero(np.all(np.isfinite(res.points.reshape(len(res.points), -1)), axis=1))
-        s = np.clip(times / dt, stored[0], stored[-1])
-        j = np.clip(np.searchsorted(stored, s, side="right") - 1, 0, len(stored) - 1)
-        j1 = np.minimum(j + 1, len(stored) - 1)
-        i0, i1 = stored[j], stored[j1]
-        w = np.where(i1 > i0, (s - i0) / np.maximum(i1 - i0, 1), 0.0)
-        pts = res.points[i0] * (1 - w)[:, None, None] + res.points[i1] * w[:, None, None]  # (F, 2, P)
+        pts, (i0, i1, w) = interpolated_points(res.points, times, dt)  # (F, 2, P)
         seg = np.asarray(res.segments, dtype=int).reshape(-1, 2)
         self.segs = np.stack([pts[:, :, seg[:, 0]], pts[:, :, seg[:, 1]]], axis=-1).transpose(0, 2, 3, 1)  # F,S,2,2
         jcols = [k for k, nm in enumerate(res.point_names) if nm.startswith("joint:")]
@@ -263,10 +298,7 @@ class _Panel:
         for p, arrow, text in self.arrows:
             if p.t <= t < p.t + PUSH_SHOWN_S and p.point in self.res.point_names:
                 P = self.pts[f, :, self.res.point_names.index(p.point)]
-                vec = np.asarray(p.impulse, float)
-                vec = vec / max(np.linalg.norm(vec), 1e-12) * self.arrow
-                arrow.set_positions((P[0] - vec[0], P[1] - vec[1]), (P[0], P[1]))
-                text.set_position((P[0] - vec[0], P[1] - vec[1] + 0.03))
+                place_push_arrow(arrow, text, P, np.asarray(p.impulse, float), self.arrow, 0.03)
                 arts += [arrow, text]
         return arts
 
@@ -324,106 +356,6 @@ class _Clock:
             x += self.w
 
 
-class _TopPanel:
-    """One 3-D run seen from above (sole frame x forward, y to the left, m): the
-    support polygon, the ZMP's path and the ZMP marker."""
-
-    def __init__(self, fig: Figure, rect: Sequence[float], res: Any, times: np.ndarray, title: str,
-                 lim: tuple[tuple[float, float], tuple[float, float]]) -> None:
-        self.res = res
-        self.ax = ax = fig.add_axes(rect)
-        ax.set_xlim(*lim[0])
-        ax.set_ylim(*lim[1])
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_title(title, fontsize=9)
-        ax.set_xlabel("x forward [m]", fontsize=7)
-        ax.set_ylabel("y left [m]", fontsize=7)
-        ax.tick_params(labelsize=6)
-        V = np.asarray(res.support_polygon, float)
-        closed = np.vstack([V, V[:1]])
-        ax.fill(closed[:, 0], closed[:, 1], color="0.93", zorder=0)
-        ax.plot(closed[:, 0], closed[:, 1], "-", color=_SUPPORT, lw=2.5, zorder=1)
-        adm = getattr(res, "admissible", None)
-        if adm is not None and len(adm) >= 3:
-            A = np.vstack([adm, adm[:1]])
-            ax.plot(A[:, 0], A[:, 1], "--", color="0.45", lw=0.8, zorder=1)
-        t = np.asarray(res.t, float)
-        dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
-        z = np.asarray(res.zmp, float)
-        n = len(z)
-        k = np.clip(np.floor(times / dt + 1e-9).astype(int), 0, max(n - 1, 0))
-        self.xy = z[k]
-        # the path through every 5 ms of the run up to the frame's step, then the step itself
-        self.stride = max(1, int(round(0.005 / dt)))
-        self.path = z[::self.stride]
-        self.k = k
-        ea = getattr(res, "edges_active", None)
-        held = (np.asarray(ea).reshape(n, -1).any(axis=1) if ea is not None and len(ea) == n else np.zeros(n, bool))
-        cum = np.r_[0, np.cumsum(held)]
-        k_prev = np.minimum(np.r_[k[:1], k[:-1] + 1], k)
-        self.active = (cum[np.minimum(k + 1, n)] - cum[np.minimum(k_prev, n)]) > 0
-        self.held = held[k]
-        self.ended = times > t[-1] + 1e-9
-        self.t_end = float(t[-1])
-        self.tip = polygon_tip(res)
-        self.trace, = ax.plot([], [], "-", color=_ZMP_NOMINAL, lw=1.0, zorder=3, animated=True)
-        self.zmp, = ax.plot([], [], "o", ms=7, mec="k", mew=0.6, zorder=5, animated=True)
-        self.status = ax.text(0.02, 0.98, "", transform=ax.transAxes, ha="left", va="top", fontsize=8,
-                              animated=True)
-
-    def update(self, f: int, t: float) -> list:
-        grey = self.tip is not None and t >= self.tip[0]
-        m = int(self.k[f]) // self.stride + 1
-        path = np.vstack([self.path[:m], self.xy[f:f + 1]])
-        self.trace.set_data(path[:, 0], path[:, 1])
-        self.trace.set_color(_GREY if grey else _ZMP_NOMINAL)
-        self.zmp.set_data(self.xy[f, :1], self.xy[f, 1:])
-        self.zmp.set_markerfacecolor(_GREY if grey else (_ZMP_ACTIVE if self.active[f] else _ZMP_NOMINAL))
-        return [self.trace, self.zmp]
-
-    def status_at(self, f: int, t: float) -> tuple[str, str]:
-        grey = self.tip is not None and t >= self.tip[0]
-        if self.ended[f]:
-            msg = f"run ended at {self.t_end:.2f} s"
-        elif grey:
-            msg = f"{self.tip[0]:.2f} s: {self.tip[1]}\n(greyed: the foot would tip)"
-        elif self.held[f]:
-            msg = "corrective: ZMP held on an edge"
-        else:
-            msg = "nominal control"
-        return msg, ("0.45" if grey else ("k" if not self.held[f] else _ZMP_ACTIVE))
-
-
-def _top_limits(runs: Sequence[Any]) -> tuple[tuple[float, float], tuple[float, float]]:
-    """A common top view (m): the polygons with a third of their size around them."""
-    V = np.vstack([np.asarray(r.support_polygon, float) for r in runs])
-    lo, hi = V.min(axis=0), V.max(axis=0)
-    pad = 0.35 * float(np.max(hi - lo))
-    return (lo[0] - pad, hi[0] + pad), (lo[1] - pad, hi[1] + pad)
-
-
-def _top_view(runs: Sequence[Any], times: np.ndarray, H: int, dpi: float) -> tuple[Figure, list, int, list]:
-    """The figure, panels, width (px) and legend of 3-D runs seen from above."""
-    (x0, x1), (y0, y1) = lim = _top_limits(runs)
-    panel_w = max(H * 0.78 * (x1 - x0) / (y1 - y0), 0.62 * H)
-    W = _even(len(runs) * panel_w + 20)
-    fig = Figure(figsize=(W / dpi, H / dpi), dpi=dpi, facecolor="white")
-    panels = []
-    for i, r in enumerate(runs):
-        left = (10 + i * panel_w + 0.12 * panel_w) / W
-        label = str(getattr(r, "law", "") or "")
-        title = ("without invariance control" if label == "off" else f"with invariance control ({label})"
-                 if label else "3-D run")
-        if getattr(r, "engine", "") == "mujoco":
-            title = f"MuJoCo, {title}"
-        panels.append(_TopPanel(fig, [left, 0.1, 0.84 * panel_w / W, 0.76], r, times, title, lim))
-    legend = [Line2D([], [], ls="", marker="o", mfc=_ZMP_NOMINAL, mec="k", label="ZMP"),
-              Line2D([], [], ls="", marker="o", mfc=_ZMP_ACTIVE, mec="k", label="ZMP on an edge"),
-              Line2D([], [], color=_ZMP_NOMINAL, lw=1, label="ZMP path"),
-              Line2D([], [], color=_SUPPORT, lw=2.5, label="support polygon")]
-    return fig, panels, W, legend
-
-
 def _limits(runs: Sequence[SimulationResult]) -> tuple[tuple[float, float], tuple[float, float], float]:
     """A common view of all runs (m): the body's reach over the runs and the feet,
     clipped to a few standing heights around the foot (a run that diverges would
@@ -441,7 +373,8 @@ def _limits(runs: Sequence[SimulationResult]) -> tuple[tuple[float, float], tupl
             arrow)
 
 
-def _even(v: float) -> int:
+def even_px(v: float) -> int:
+    """``v`` (px) rounded to an even number (yuv420p video needs even sizes)."""
     return int(round(v / 2.0)) * 2
 
 
@@ -455,7 +388,8 @@ def animate(
     height_px: int = 480,
     dpi: float = 100.0,
 ) -> Animation:
-    """Render ``runs`` side by side (the first on the left) as an animation.
+    """Render ``runs`` side by side (the first on the left; 3-D runs one row each, the first on top)
+    as an animation.
 
     ``out`` is a path ending in ``.gif`` or ``.mp4`` (MP4 needs ``ffmpeg`` on
     PATH), or a binary stream (``format`` then says which; default GIF).
@@ -481,6 +415,18 @@ def animate(
     if fmt == "mp4" and ffmpeg is None:
         raise AnimationError("writing .mp4 needs ffmpeg, which is not on PATH",
                              fix="install ffmpeg, or write a GIF instead (-o run.gif)")
+    duration = max(float(r.t[-1]) for r in runs)
+    times = frame_times(duration, fps, speed)
+    fig, panels, (W, H) = compose(runs, times, height_px, dpi)
+    return _render(fig, FigureCanvasAgg(fig), panels, times, W, H, fps, fmt, ffmpeg, out, path, progress, dpi, t0,
+                   c0)
+
+
+def compose(runs: Sequence[Any], times: np.ndarray, height_px: int = 480, dpi: float = 100.0
+            ) -> tuple[Figure, list, tuple[int, int]]:
+    """The animation's static figure of ``runs`` (title, panels, legend) and its panels, whose
+    ``update(f, t)`` sets frame ``f`` (at ``times[f]``, s) on the animated artists and returns
+    them; and the pixel size (even: yuv420p needs it). :func:`animate` draws every frame of it."""
     top = [is_top_view(r) for r in runs]
     if any(top) and not all(top):
         raise AnimationError("cannot show a 3-D run beside a planar one",
@@ -489,15 +435,24 @@ def animate(
         if not top[0] and not r.segments:
             raise AnimationError(f"the result of {r.scenario.name!r} has no stick-figure segments",
                                  fix="rerun zmpguard simulate --out with this version to save them")
-    duration = max(float(r.t[-1]) for r in runs)
-    times = frame_times(duration, fps, speed)
-    H = _even(height_px)
+    H = even_px(height_px)
     if top[0]:
-        fig, panels, W, legend = _top_view(runs, times, H, dpi)
-        canvas = FigureCanvasAgg(fig)
+        from zmpguard.runtime.views.animate_spatial import has_body, spatial_figure
+
+        fig, panels, W, H, legend = spatial_figure(runs, times, H, dpi)
         name = getattr(runs[0], "name", "") or getattr(runs[0], "robot", "")
-        fig.text(0.5, 0.985, f"{name} · top view, sole frame", ha="center", va="top", fontsize=10)
-        return _render(fig, canvas, panels, legend, times, W, H, fps, fmt, ffmpeg, out, path, progress, dpi, t0, c0)
+        what = "side, front and from above" if all(has_body(r) for r in runs) else "from above"
+        fig.text(0.5, 1 - 4 / H, f"{name} · {what}, sole frame", ha="center", va="top", fontsize=10)
+    else:
+        fig, panels, W, legend = _planar_figure(runs, times, H, dpi)
+    fig.legend(handles=legend, loc="lower center", ncol=len(legend), fontsize=7, frameon=False,
+               bbox_to_anchor=(0.5, 0.0))
+    return fig, panels, (W, H)
+
+
+def _planar_figure(runs: Sequence[SimulationResult], times: np.ndarray, H: int, dpi: float
+                   ) -> tuple[Figure, list, int, list]:
+    """The figure, panels, width (px) and legend of planar runs side by side."""
     xlim, zlim, arrow = _limits(runs)
     # panel size from the view's aspect; the pixel size is kept even (yuv420p needs it)
     aspect = (xlim[1] - xlim[0]) / (zlim[1] - zlim[0])
@@ -505,9 +460,8 @@ def animate(
     if panel_w > H * 0.86 * aspect:  # a wider panel shows more ground on both sides
         grow = (panel_w / (H * 0.86) * (zlim[1] - zlim[0]) - (xlim[1] - xlim[0])) / 2
         xlim = (xlim[0] - grow, xlim[1] + grow)
-    W = _even(len(runs) * panel_w + 20)
+    W = even_px(len(runs) * panel_w + 20)
     fig = Figure(figsize=(W / dpi, H / dpi), dpi=dpi, facecolor="white")
-    canvas = FigureCanvasAgg(fig)
     panels = []
     for i, r in enumerate(runs):
         left = (10 + i * panel_w) / W
@@ -520,14 +474,13 @@ def animate(
               Line2D([], [], color=_SUPPORT, lw=4, label="support")]
     if any(is_mujoco(r) for r in runs):
         legend.insert(2, Line2D([], [], ls="", marker="D", mfc=_COP, mec="k", label="CoP (measured)"))
-    return _render(fig, canvas, panels, legend, times, W, H, fps, fmt, ffmpeg, out, path, progress, dpi, t0, c0)
+    return fig, panels, W, legend
 
 
-def _render(fig: Figure, canvas: FigureCanvasAgg, panels: list, legend: list, times: np.ndarray, W: int, H: int,
+def _render(fig: Figure, canvas: FigureCanvasAgg, panels: list, times: np.ndarray, W: int, H: int,
             fps: float, fmt: str, ffmpeg: str | None, out: Any, path: Path | None,
             progress: Callable[[int, int], None] | None, dpi: float, t0: float, c0: float) -> Animation:
     """Draw every frame of ``panels`` over the static background and write the animation."""
-    fig.legend(handles=legend, loc="lower center", ncol=len(legend), fontsize=7, frameon=False, bbox_to_anchor=(0.5, 0.0))
     canvas.draw()
     base = canvas.copy_from_bbox(fig.bbox)
     clock = _Clock(10, dpi)
@@ -565,7 +518,7 @@ def _render(fig: Figure, canvas: FigureCanvasAgg, panels: list, legend: list, ti
 
 
 #: colours kept exact in the GIF palette (the rest are anti-aliasing blends)
-_EXACT = ("#ffffff", "#000000", _ROBOT, _GREY, _ZMP_NOMINAL, _ZMP_ACTIVE, _COM, _SUPPORT, _COP, "#595959", "#737373",
+_EXACT = ("#ffffff", "#000000", _ROBOT, _GREY, _ZMP_NOMINAL, _ZMP_ACTIVE, _COM, _SUPPORT, _COP, _CAPTURE, "#595959", "#737373",
           "#ededed")
 
 

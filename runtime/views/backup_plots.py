@@ -53,11 +53,14 @@ def plot_support(res: Any, *, ax: Axes | None = None) -> Figure:
     ax.plot(t, np.where(ds, res.cop_sw, np.nan), color="tab:blue", lw=0.9, label="stepping foot's")
     if np.isfinite(res.xi).any():
         ax.plot(t, res.xi, color="tab:purple", lw=0.9, ls=":", label="capture point")
-    for key, name, col in (("backup_at", "backup", "tab:red"), ("touchdown_at", "touchdown", "tab:blue")):
+    # the trigger's name left of its line, the touchdown's right of its own (the trigger comes first),
+    # in the space between the axes and the title
+    for key, name, col, ha in (("backup_at", "backup", "tab:red", "right"),
+                               ("touchdown_at", "touchdown", "tab:blue", "left")):
         if s.get(key) is not None:
             ax.axvline(s[key], color=col, lw=0.8, ls=":")
-            ax.text(s[key], 1.0, f" {name} {s[key]:.3f} s", transform=ax.get_xaxis_transform(), fontsize=7,
-                    color=col, va="bottom")
+            ax.text(s[key], 1.0, f" {name} {s[key]:.3f} s ", transform=ax.get_xaxis_transform(), fontsize=7,
+                    color=col, va="bottom", ha=ha)
     lo = min(heel, sole[0] if sole else heel) - 0.3
     hi = max(toe, sole[1] if sole else toe) + 0.3
     ax.set_ylim(lo, hi)
@@ -66,7 +69,7 @@ def plot_support(res: Any, *, ax: Axes | None = None) -> Figure:
     verdict = "recovered" if s.get("recovered") else f"not recovered: {s.get('failure')}"
     step = s.get("step_length")
     ax.set_title(f"{res.scenario.name}: backup step"
-                 + (f" {step:+.2f} m" if step is not None else "") + f" ({verdict})", fontsize=9)
+                 + (f" {step:+.2f} m" if step is not None else "") + f" ({verdict})", fontsize=9, pad=14)
     ax.legend(loc="lower left", fontsize=7, ncol=2)
     return fig
 

@@ -45,8 +45,9 @@ def plot_zmp(with_ic: SimulationResult, without_ic: SimulationResult | None = No
     ax.axhspan(y_l, y_u, color="tab:green", alpha=0.08, label="admissible ZMP region")
     ax.axhline(y_l, color="k", lw=0.8)
     ax.axhline(y_u, color="k", lw=0.8)
+    # the bounds' names at the left, before the first push (the legend is at the lower right)
     for y, name, va in ((y_l, "heel side", "top"), (y_u, "toe side", "bottom")):
-        ax.text(1.0, y, f"{name} {y:g} m ", transform=ax.get_yaxis_transform(), ha="right", va=va, fontsize=7,
+        ax.text(0.005, y, f"{name} {y:g} m", transform=ax.get_yaxis_transform(), ha="left", va=va, fontsize=7,
                 gid="bound_label")
     t = with_ic.t[:-1]
     if without_ic is not None:
@@ -131,8 +132,9 @@ def plot_snapshots(
                 vec = np.array(p.impulse) / max(np.linalg.norm(p.impulse), 1e-12) * 0.3
                 ax.annotate("", xy=(P[0, j], P[1, j]), xytext=(P[0, j] - vec[0], P[1, j] - vec[1]),
                             arrowprops=dict(arrowstyle="->", color="tab:red", lw=1.8))
-                ax.text(P[0, j] - vec[0], P[1, j] - vec[1] + 0.04, f"{np.linalg.norm(p.impulse):g} N s",
-                        color="tab:red", fontsize=7, ha="center")
+                # under the arrow's tail: above it sits the snapshot's time
+                ax.text(P[0, j] - vec[0], P[1, j] - vec[1] - 0.04, f"{np.linalg.norm(p.impulse):g} N s",
+                        color="tab:red", fontsize=7, ha="center", va="top")
     lo = min(ax.get_ylim()[0], -0.05)
     ax.set_ylim(lo, top + 0.3)  # room for the time labels inside the axes
     ax.set_aspect("equal")

@@ -18,7 +18,8 @@ measured on real contact and never decided again here:
   sole needs, relaxed steps, time each condition kind was active);
 * figures: the top view with the polygon and the ZMP paths, the ZMP's distance
   to the nearest edge over time, and 3-D snapshots from two views per run;
-* the top-view animation (:mod:`zmpguard.runtime.animate`);
+* the animation (:mod:`zmpguard.runtime.views.animate_spatial`): one row per run, the robot from the
+  right and from the front, the sole from above;
 * the scenario (as YAML, a download) when the run was made from one, the support
   polygon, and how to reproduce the runs.
 
@@ -39,6 +40,7 @@ import yaml
 
 from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.running.simulate_spatial import SpatialResult, edge_names, summarize_spatial
+from zmpguard.runtime.views.animate_spatial import has_body
 from zmpguard.runtime.views.report import escape, fmt_value, page, png_data_uri
 
 __all__ = ["render_spatial_report", "spatial_verdict", "SPATIAL_ROWS", "SPATIAL_MUJOCO_ROWS"]
@@ -285,9 +287,15 @@ def render_spatial_report(runs: Sequence[SpatialResult], command: str | None = N
     fig_html = "".join(f'<figure id="fig-{k}"><img alt="{escape(k)} figure" src="{uri}"><figcaption>{escape(cap)}'
                        f"</figcaption></figure>" for k, cap, uri in figs)
     anim_uri = "data:image/gif;base64," + base64.b64encode(animation).decode("ascii")
-    anim_html = (f'<figure id="animation"><img alt="animation of the runs" src="{anim_uri}"><figcaption>The runs '
-                 "side by side from above: the support polygon, the ZMP's path and the ZMP (red while the controller "
-                 "holds it on an edge).</figcaption></figure>")
+    body = all(has_body(r) for r in runs)
+    anim_html = (f'<figure id="animation"><img alt="animation of the runs" src="{anim_uri}"><figcaption>'
+                 + ("One row per run: the robot seen from the right and from the front (its links where the build's "
+                    "kinematics put them), with the support polygon's extent, the ZMP, the capture point"
+                    + (" and the measured CoP" if any(_mujoco(r) for r in runs) else "")
+                    + " on the ground, and the sole from above with the ZMP's path; " if body else
+                    "The runs side by side from above: the support polygon, the ZMP's path and the ZMP; ")
+                 + "the ZMP red while the controller holds it on an edge, a run grey from when its real foot would "
+                   "tip.</figcaption></figure>")
     sc_name = _scenario_name(runs[0]) or "3-D run"
     title = f"{sc_name} on {runs[0].robot}"
     scen = "".join(f"<h3>{escape(_title(r))}</h3>{_scenario_section(r)}" for r in runs)

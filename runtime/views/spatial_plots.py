@@ -32,7 +32,7 @@ def plot_zmp_top(runs: Sequence[Any] | Any, labels: Sequence[str] | None = None,
     from matplotlib.figure import Figure
 
     runs = list(runs) if isinstance(runs, (list, tuple)) else [runs]
-    fig = ax.figure if ax is not None else Figure(figsize=(5.5, 4.5))
+    fig = ax.figure if ax is not None else Figure(figsize=(5.5, 4.5), layout="constrained")
     ax = ax if ax is not None else fig.add_subplot(111)
     S = _closed(runs[0].support_polygon) * 1e3
     A = _closed(runs[0].admissible) * 1e3
@@ -72,7 +72,7 @@ def plot_zmp_time(runs: Sequence[Any] | Any, labels: Sequence[str] | None = None
     from matplotlib.figure import Figure
 
     runs = list(runs) if isinstance(runs, (list, tuple)) else [runs]
-    fig = ax.figure if ax is not None else Figure(figsize=(6, 3.2))
+    fig = ax.figure if ax is not None else Figure(figsize=(6, 3.2), layout="constrained")
     ax = ax if ax is not None else fig.add_subplot(111)
     for k, r in enumerate(runs):
         E, d = polygon_edges(r.support_polygon)
