@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from zmpguard.runtime.running.criterion import DWELL_GRID, FAIL_DWELL, dwell_steps, sustained, sustained_onset
+from zmpguard.runtime.running.criterion import (DWELL_GRID, FAIL_DWELL, OWN_PLANT_DWELL, dwell_steps, sustained,
+                                                sustained_onset)
 
 
 def _brute(mask: list[bool], k: int) -> list[bool]:
@@ -25,7 +26,7 @@ def test_sustained_is_the_run_length_rule(mask, k):
 
 def test_dwell_steps_and_onset():
     assert dwell_steps(0.001) == 6 and dwell_steps(0.001, 0.0) == 1 and dwell_steps(0.002, 0.005) == 4
-    assert FAIL_DWELL == 0.005 and FAIL_DWELL in DWELL_GRID and 0.0 in DWELL_GRID
+    assert FAIL_DWELL == 0.005 and OWN_PLANT_DWELL == 0.0 and {FAIL_DWELL, OWN_PLANT_DWELL} <= set(DWELL_GRID)
     t = np.arange(40) * 0.001
     m = np.zeros(40, bool)
     m[10] = True  # one step: the MuJoCo push transient

@@ -10,7 +10,7 @@ import pytest
 from zmpguard.runtime.batch import scale_push
 from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.params import CAPTURE_DEFAULTS, ControllerParams, LAWS
-from zmpguard.runtime.running.criterion import FAIL_DWELL, dwell_steps, sustained_onset
+from zmpguard.runtime.running.criterion import FAIL_DWELL, sustained_onset
 from zmpguard.runtime.simulate import simulate
 from helpers import flat
 
@@ -105,16 +105,15 @@ def test_failure_prediction_on_real_pushes(h8, push):
     assert not bad["recovered"]
     t = bad["predicted_failure_at"]
     # a marginal failure (the weighted law's limit is 43.8 N s): the capture point crosses the heel
-    # bound less the 20 mm margin 111 ms after the push, 1.2 s before the run's own verdict; the
-    # prediction comes once the flag has held for FAIL_DWELL = 5 ms
-    assert FAIL_DWELL == 0.005
-    assert t == pytest.approx(2.116, abs=0.002)
+    # bound less the 20 mm margin 111 ms after the push, 1.2 s before the run's own verdict (the own
+    # plant's rule: the flag itself)
+    assert t == pytest.approx(2.111, abs=0.002)
     assert bad["failure"] and float(bad["failure"].split("t = ")[1].split(" s")[0]) > t + 1.0
     # a 52 N s push from behind at the head: the capture point leaves over the toe at once
     from zmpguard.runtime.probes import probe_scenario
 
     fwd = simulate(h8, probe_scenario(push.with_pushes([]), "head", 0.0, 30.0, 2.0), warn=False).summary
-    assert not fwd["recovered"] and fwd["predicted_failure_at"] == pytest.approx(2.0 + FAIL_DWELL, abs=1e-9)
+    assert not fwd["recovered"] and fwd["predicted_failure_at"] == pytest.approx(2.0, abs=1e-9)
 
 
 def test_backup_trigger_of_the_controller_plug_in(h8, push):
@@ -122,32 +121,40 @@ def test_backup_trigger_of_the_controller_plug_in(h8, push):
     from zmpguard.runtime.simulate import initial_state
 
     sc = scale_push(push, 0, 52.0).with_estimation(None)  # the plug-in on the welded plant: its model exactly
-    calls, flags = [], []
-    ctl = Controller(h8, sc, record=False, on_failure=lambda t, log: calls.append((t, log["xi"], log["fail"])))
-    ctl.reset(sc.start)
     n = h8.n
-    xp = initial_state(h8, sc.start)
     impulse = h8.function("impulse")
     names = [p for p in h8.point_names if not p.startswith("joint:")]
     ref = simulate(h8, sc, warn=False)
-    for k in range(2150):
-        if k == 2000:
-            F = np.zeros((2, len(names)), order="F")
-            F[:, names.index("shoulder")] = sc.pushes[0].impulse
-            out = impulse(xp[:n], xp[n:2 * n], F)
-            xp[n:2 * n] = flat(out[0] if isinstance(out, tuple) else out)
-        v = ctl.step_v(k * sc.dt, xp[:n], xp[n:2 * n])
-        flags.append(ctl.failing)
-        out = h8.function("plant_step")(xp, v, sc.dt)
-        xp = flat(out[0] if isinstance(out, tuple) else out)
-        xp[2 * n:] = ctl.tau  # the controller's exact motor state (as the plug-in is meant to run)
+
+    def drive(ctl: Controller) -> list[bool]:
+        """The plug-in on the welded plant, the push at step 2000; its flag per step."""
+        ctl.reset(sc.start)
+        xp, flags = initial_state(h8, sc.start), []
+        for k in range(2150):
+            if k == 2000:
+                F = np.zeros((2, len(names)), order="F")
+                F[:, names.index("shoulder")] = sc.pushes[0].impulse
+                out = impulse(xp[:n], xp[n:2 * n], F)
+                xp[n:2 * n] = flat(out[0] if isinstance(out, tuple) else out)
+            v = ctl.step_v(k * sc.dt, xp[:n], xp[n:2 * n])
+            flags.append(ctl.failing)
+            out = h8.function("plant_step")(xp, v, sc.dt)
+            xp = flat(out[0] if isinstance(out, tuple) else out)
+            xp[2 * n:] = ctl.tau  # the controller's exact motor state (as the plug-in is meant to run)
+        return flags
+
+    calls = []
+    ctl = Controller(h8, sc, record=False, on_failure=lambda t, log: calls.append((t, log["xi"], log["fail"])))
+    flags = drive(ctl)
     assert len(calls) == 1
     t, xi, flag = calls[0]
     assert flag == 1.0 and ctl.failure_predicted_at == t
-    # the plug-in calls back where its own flag has held for FAIL_DWELL (the summaries' rule), not at
-    # the flag's first step
+    # the plug-in calls back where its own flag has held for FAIL_DWELL (on measured states), not at
+    # the flag's first step; with fail_dwell=0 at that first step (the own plant's rule)
     tt = np.arange(len(flags)) * sc.dt
-    assert t == sustained_onset(tt, np.array(flags), sc.dt) and t > sustained_onset(tt, np.array(flags), sc.dt, 0.0)
+    assert t == sustained_onset(tt, np.array(flags), sc.dt, FAIL_DWELL) and t > sustained_onset(tt, np.array(flags), sc.dt, 0.0)
+    raw = Controller(h8, sc, record=False, fail_dwell=0.0)
+    assert drive(raw) == flags and raw.failure_predicted_at == sustained_onset(tt, np.array(flags), sc.dt, 0.0)
     # the same step as the compiled closed loop predicts (RK4 vs the exact motor: within a few steps)
     assert t == pytest.approx(ref.summary["predicted_failure_at"], abs=0.005)
     assert xi < push.admissible[0] - CAPTURE_DEFAULTS["fail_margin"]
@@ -283,8 +290,7 @@ def test_criterion_watches_the_law_s_own_capture_point(h8, push):
     big = simulate(h8, scale_push(push, 0, 60.0).with_law("capture"), warn=False)
     assert not big.summary["recovered"]
     k = int(np.flatnonzero(capture_excess(big) > CAPTURE_DEFAULTS["fail_margin_capture"])[0])
-    assert int(np.flatnonzero(big.failure_flag)[0]) == k and big.failure_flag[k:k + dwell_steps(big.scenario.dt)].all()
-    assert big.summary["predicted_failure_at"] == big.t[k + dwell_steps(big.scenario.dt) - 1]
+    assert int(np.flatnonzero(big.failure_flag)[0]) == k and big.summary["predicted_failure_at"] == big.t[k]
     assert ControllerParams(n=2, KP=1, KD=1, KA=1, y_l=0, y_u=1, dt=0.001, law="capture").fail_margin == 0.05
     assert ControllerParams(n=2, KP=1, KD=1, KA=1, y_l=0, y_u=1, dt=0.001).fail_margin == 0.02
     assert ControllerParams(n=2, KP=1, KD=1, KA=1, y_l=0, y_u=1, dt=0.001, law="capture",
@@ -414,7 +420,7 @@ def test_cli_failure_and_capture(h8, tmp_path):
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     assert [x["recovered"] for x in d["runs"]] == [False, True]
-    assert d["runs"][0]["predicted_failure_at"] == pytest.approx(2.147 + FAIL_DWELL, abs=0.002)
+    assert d["runs"][0]["predicted_failure_at"] == pytest.approx(2.147, abs=0.002)
     zd = d["zero_dynamics"]
     # the zero dynamics with the ZMP at the heel bound: a saddle whose rate is near the pendulum's
     assert "saddle" in zd["type"] and zd["unstable_eigenvalue"] == pytest.approx(2.709, abs=0.005)

@@ -53,7 +53,7 @@ from zmpguard.runtime.contact.validate import FLAT_LIFT
 from zmpguard.runtime.errors import ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import ControllerParams, triple_pole_gains
-from zmpguard.runtime.running.criterion import sustained_onset
+from zmpguard.runtime.running.criterion import FAIL_DWELL, sustained_onset
 from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import pack_spatial_params
@@ -552,7 +552,8 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         "recovered": (not tipped) and flat_at_end and err < RECOVERY_TOL and diverged_at is None
         and below_at is None and K_end == N,
         "min_body_z": min_z, "below_ground_at": below_at,
-        "predicted_failure_at": sustained_onset(t, FAIL > 0.5, dt),
+        # a real contact: the flag held for FAIL_DWELL (zmpguard.runtime.running.criterion)
+        "predicted_failure_at": sustained_onset(t, FAIL > 0.5, dt, FAIL_DWELL),
         "final_posture_error": err, "model_check": worst,
         "cop_vs_zmp_before_push_mm": float(np.abs(COP[quiet] - ZMP[quiet]).max() * 1e3) if quiet.any() else None,
         "wall_s": time.perf_counter() - t0, "steps": int(K_end),

@@ -52,9 +52,10 @@ only with checks on).
 **Backup trigger.** Builds that log the failure criterion (:mod:`zmpguard.runtime.failure`:
 the capture point beyond the support, the ZMP thrown out, an unloaded foot or a body point
 about to touch the ground) raise ``log["fail"]`` in the step it holds. Once the flag has held
-at every step over :data:`~zmpguard.runtime.running.criterion.FAIL_DWELL` (5 ms: a one-step
-transient of an impulse the contact takes predicts nothing; see
-:mod:`zmpguard.runtime.running.criterion`), the controller sets
+at every step over ``fail_dwell`` (default :data:`~zmpguard.runtime.running.criterion.FAIL_DWELL`
+= 5 ms: on measured states a one-step transient of an impulse the contact takes predicts
+nothing; ``fail_dwell=0`` is the own plant's rule, see :mod:`zmpguard.runtime.running.criterion`),
+the controller sets
 :attr:`Controller.failure_predicted_at` (s, that step, the first since :meth:`reset`) and calls
 ``on_failure(t, log)`` once, so that a stepping (or any backup) controller can take over;
 :attr:`Controller.failing` is the flag of the last step.
@@ -70,7 +71,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.inputs import excerpt
-from zmpguard.runtime.running.criterion import dwell_steps
+from zmpguard.runtime.running.criterion import FAIL_DWELL, dwell_steps
 from zmpguard.runtime.running.estimator import Estimator
 from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
@@ -111,10 +112,12 @@ class Controller:
         record: keep the log (and v, tau) of the steps for :meth:`history`: True keeps the
             last ``max(scenario.n_steps, RECORD_STEPS)`` steps, an int N the last N, False none.
         on_failure: the backup trigger, ``on_failure(t, log)`` called once (per :meth:`reset`)
-            at the first step the compiled failure criterion holds (``t`` in s, ``log`` as
-            :attr:`log`).
+            at the first step the compiled failure criterion has held for ``fail_dwell`` (``t`` in
+            s, ``log`` as :attr:`log`).
         check: check every input of every step (see the module docstring); False is the
             fast path for a real-time loop.
+        fail_dwell: how long (s) the flag must hold before ``on_failure`` (default
+            :data:`~zmpguard.runtime.running.criterion.FAIL_DWELL`; 0: the own plant's rule).
 
     Typical loop at the scenario's rate ``dt``::
 
@@ -128,7 +131,8 @@ class Controller:
     """
 
     def __init__(self, build: Any, scenario: Scenario, record: "bool | int" = True,
-                 on_failure: Callable[[float, dict[str, Any]], None] | None = None, check: bool = True) -> None:
+                 on_failure: Callable[[float, dict[str, Any]], None] | None = None, check: bool = True,
+                 fail_dwell: float = FAIL_DWELL) -> None:
         require_same_kind(scenario, build)
         if list(scenario.joint_names) != list(build.joint_names):
             raise SimulationError("the scenario was loaded for another robot's joints; "
@@ -182,7 +186,7 @@ class Controller:
         self.check = bool(check)
         self.on_failure = on_failure
         self._fail = self._slices.get("fail")
-        self._fail_k = dwell_steps(self.dt)  # steps the flag must hold (criterion.FAIL_DWELL)
+        self._fail_k = dwell_steps(self.dt, fail_dwell)  # steps the flag must hold (s; criterion.FAIL_DWELL)
         self._fail_run = 0  # consecutive steps the flag has been up
         #: first time (s) the failure criterion had held for FAIL_DWELL since reset (None: not yet)
         self.failure_predicted_at: float | None = None

@@ -8,10 +8,19 @@ within one control step can raise it for that step alone: on MuJoCo the 1 ms tor
 talos3d puts the controller's ZMP 0.12 mm past the real corner for one step, back 10 mm inside at
 the next, in pushes the robot recovers from.
 
-A failure is therefore **predicted at the step where the flag has been up at every step over the
-last** :data:`FAIL_DWELL` **seconds** (``k = 1 + ceil(dwell / dt)`` consecutive steps; a dwell of
-0 is the flag itself). A recorded run that stops while the flag is up (MuJoCo's state diverged, the
-robot fell) counts as held at its last step: nothing says the flag would have dropped. The time scale of a failure is ``1 / omega0`` (about 0.3 s on talos3d and
+On a real contact a failure is therefore **predicted at the step where the flag has been up at
+every step over the last** :data:`FAIL_DWELL` **seconds** (``k = 1 + ceil(dwell / dt)``
+consecutive steps; a dwell of 0 is the flag itself): the MuJoCo runs with the sole free
+(``predicted_failure_at`` of ``zmpguard validate``, the studies with ``engine="mujoco"``) and the
+:class:`~zmpguard.runtime.running.controller.Controller` plug-in, which runs on measured states.
+A recorded run that stops while the flag is up (MuJoCo's state diverged, the robot fell) counts as
+held at its last step: nothing says the flag would have dropped.
+
+On the **own plant** (the welded foot, an exact impulse) the prediction is the flag itself
+(:data:`OWN_PLANT_DWELL` = 0): there the verdict is the same rule as the flag's ZMP term (the ZMP
+off the real support at any step is a tip, one step included), and no contact takes the impulse,
+so a one-step excursion is a failure of that verdict, not a transient to ignore (a 52 N s
+humanoid8 shoulder push: the ZMP off the foot at the push step only, "the foot would tip"). The time scale of a failure is ``1 / omega0`` (about 0.3 s on talos3d and
 humanoid8, the rate at which a capture point beyond the edge runs away), so a 5 ms dwell costs at
 most 5 ms of warning, while a one-step transient never predicts a failure. Every place that turns
 the flag into a prediction goes through :func:`sustained_onset` (the summaries'
@@ -25,10 +34,12 @@ import math
 
 import numpy as np
 
-__all__ = ["FAIL_DWELL", "DWELL_GRID", "dwell_steps", "sustained", "sustained_onset"]
+__all__ = ["FAIL_DWELL", "OWN_PLANT_DWELL", "DWELL_GRID", "dwell_steps", "sustained", "sustained_onset"]
 
-#: how long (s) the compiled failure flag must hold before a failure is predicted (module doc)
+#: how long (s) the compiled failure flag must hold on a real contact before a failure is predicted
 FAIL_DWELL: float = 0.005
+#: the same on the own plant, whose verdict counts a one-step ZMP excursion as a tip (module doc)
+OWN_PLANT_DWELL: float = 0.0
 #: dwell times (s) at which the 3-D studies record the prediction, so that the dwell can be
 #: checked on a training seed like the margin
 DWELL_GRID: tuple[float, ...] = (0.0, 0.001, 0.002, 0.005, 0.01, 0.02)

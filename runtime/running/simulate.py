@@ -27,7 +27,7 @@ from zmpguard.runtime.files import atomic_write, publish_together
 from zmpguard.runtime.inputs import NpzField, excerpt, plain_stem, read_npz
 from zmpguard.runtime.kinds import AXES, PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.params import KINDS, NO_LIMIT, split
-from zmpguard.runtime.running.criterion import sustained_onset
+from zmpguard.runtime.running.criterion import OWN_PLANT_DWELL, sustained_onset
 from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 
@@ -707,9 +707,9 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
         "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,
         "joints_outside_limits": out_of_limits, "limits_crossed_at": t_lim,
         "recovered": recovered, "failure": failure,
-        # the failure criterion (zmpguard.runtime.failure): first time the compiled flag has held for
-        # FAIL_DWELL (zmpguard.runtime.running.criterion; s; None: never)
-        "predicted_failure_at": sustained_onset(res.t, res.failure_flag, sc.dt)
+        # the failure criterion (zmpguard.runtime.failure): on the own plant the first time the compiled
+        # flag is up (OWN_PLANT_DWELL, zmpguard.runtime.running.criterion; s; None: never)
+        "predicted_failure_at": sustained_onset(res.t, res.failure_flag, sc.dt, OWN_PLANT_DWELL)
         if res.failure_flag is not None else None,
         "warnings": warnings,
         "diverged": diverged_at is not None, "diverged_at": diverged_at,

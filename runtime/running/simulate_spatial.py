@@ -20,7 +20,8 @@ Verdicts are judged against the real support, not the controller's margin:
 * **recovered**: not tipped, nothing below the ground, and the final posture error
   ``max |q - q_d|`` is below :data:`RECOVERY_TOL` rad;
 * ``predicted_failure_at``: the first time the controller's failure criterion
-  (the log's ``fail``) rose, or None;
+  (the log's ``fail``) rose, or None (the own plant's rule, see
+  :mod:`zmpguard.runtime.running.criterion`);
 * the friction the sole needs, ``max |f_t| / f_z``, and the yaw moment per
   newton ``max |n_z'| / f_z`` are reported (not verdicts: the plant has no slip).
 """
@@ -41,7 +42,7 @@ from zmpguard.runtime.files import atomic_write, publish_together
 from zmpguard.runtime.inputs import NpzField, npz_members, read_summary, safe_stem
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import ControllerParams, triple_pole_gains
-from zmpguard.runtime.running.criterion import sustained_onset
+from zmpguard.runtime.running.criterion import OWN_PLANT_DWELL, sustained_onset
 from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL, ZMP_TOL, ClosedLoop, closed_loop, read_run_file
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges
@@ -311,7 +312,8 @@ def summarize_spatial(res: SpatialResult, diverged: bool = False, body: Sequence
         "tipped": tipped, "tip_at": tip_at, "tip_edge": tip_edge, "diverged": bool(diverged),
         "recovered": (not tipped) and below_at is None and err < RECOVERY_TOL, "final_posture_error": err,
         "min_body_z": min_z, "below_ground_at": below_at,
-        "predicted_failure_at": sustained_onset(res.t, res.fail > 0.5) if len(res.fail) else None,
+        # own plant: the flag itself (OWN_PLANT_DWELL; zmpguard.runtime.running.criterion)
+        "predicted_failure_at": sustained_onset(res.t, res.fail > 0.5, None, OWN_PLANT_DWELL) if len(res.fail) else None,
         "zmp_max_outside_support": float(np.nanmax(np.where(np.isfinite(worst), worst, np.nan)))
         if len(worst) and np.isfinite(worst).any() else None,
         "zmp_min_clearance": float(-np.nanmax(worst[np.isfinite(worst)])) if np.isfinite(worst).any() else None,

@@ -30,9 +30,10 @@ error of about 0.015 with some 160 failures). That was ``alpha = 0.5``, the law'
 mid-foot); ``alpha = 0`` needed 70 mm, 0.25 and 0.75 60 mm, 1 80 mm. The held-out
 seed 2 is reported in the README.
 
-``predicted_failure_at`` (s, or None) is the first time the flag has held at every step over
-``FAIL_DWELL`` = 5 ms (:mod:`zmpguard.runtime.running.criterion`: a one-step transient of an
-impulse the contact takes predicts nothing; the summary and ``--json`` carry it);
+``predicted_failure_at`` (s, or None) is the first time the flag is up on the own plant (the
+summary and ``--json`` carry it), and on a real contact the first time it has held at every
+step over ``FAIL_DWELL`` = 5 ms (:mod:`zmpguard.runtime.running.criterion`: a one-step
+transient of an impulse the contact takes predicts nothing);
 :class:`~zmpguard.runtime.controller.Controller` calls its ``on_failure`` callback at that
 step (the backup trigger for a stepping controller).
 
@@ -57,7 +58,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import DistributionError, SimulationError
 from zmpguard.runtime.kinds import require_kind
-from zmpguard.runtime.running.criterion import FAIL_DWELL, sustained_onset
+from zmpguard.runtime.running.criterion import OWN_PLANT_DWELL, sustained_onset
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
 from zmpguard.runtime.studies.montecarlo import Distribution, load_distribution, sample_push
@@ -74,10 +75,10 @@ LATE = 0.05
 MARGIN_GRID: tuple[float, ...] = tuple(round(0.005 * k, 3) for k in range(0, 31))
 
 
-def predicted_failure_at(res: Any, after: float | None = None, dwell: float = FAIL_DWELL) -> float | None:
+def predicted_failure_at(res: Any, after: float | None = None, dwell: float = OWN_PLANT_DWELL) -> float | None:
     """First time (s) the compiled failure flag of a run has held over ``dwell`` s (counted at or
-    after ``after``; :func:`~zmpguard.runtime.running.criterion.sustained_onset`), or None.
-    None too for a build that does not log the flag."""
+    after ``after``; :func:`~zmpguard.runtime.running.criterion.sustained_onset`; default the own
+    plant's rule, the flag itself), or None. None too for a build that does not log the flag."""
     flag = getattr(res, "failure_flag", None)
     if flag is None or len(flag) == 0:
         return None
@@ -96,9 +97,9 @@ def capture_excess(res: Any) -> np.ndarray:
 
 
 def _first_over(t: np.ndarray, ex: np.ndarray, d: float, after: float, dt: float) -> float | None:
-    # a non-finite capture point (the state blew up) counts as beyond every margin; the flag
-    # must hold for FAIL_DWELL, as the summary's prediction
-    return sustained_onset(t, (ex > d) | ~np.isfinite(ex), dt, FAIL_DWELL, after)
+    # a non-finite capture point (the state blew up) counts as beyond every margin; the own
+    # plant's rule, as the summary's prediction
+    return sustained_onset(t, (ex > d) | ~np.isfinite(ex), dt, OWN_PLANT_DWELL, after)
 
 
 def _failed_at(summary: Mapping[str, Any]) -> float | None:

@@ -37,7 +37,7 @@ import numpy as np
 from zmpguard.runtime.errors import ScenarioError, SimulationError
 from zmpguard.runtime.kinds import is_spatial
 from zmpguard.runtime.running.batch import bisect_largest
-from zmpguard.runtime.running.criterion import DWELL_GRID, sustained_onset
+from zmpguard.runtime.running.criterion import DWELL_GRID, FAIL_DWELL, OWN_PLANT_DWELL, sustained_onset
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import polygon_edges
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
@@ -171,7 +171,8 @@ def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[s
     sole tipping, a body point below the ground, divergence; the run's end for a final-posture
     failure), the criterion's prediction, and per margin of
     :data:`~zmpguard.runtime.studies.failure.MARGIN_GRID` the first time the criterion would rise
-    (``over``, with the flag held for :data:`~zmpguard.runtime.running.criterion.FAIL_DWELL`;
+    (``over``, by the summary's rule: the flag itself on the own plant, held for
+    :data:`~zmpguard.runtime.running.criterion.FAIL_DWELL` on MuJoCo;
     ``over_cp`` its capture-point part alone; ``over_dwell``: ``over`` per dwell of
     :data:`~zmpguard.runtime.running.criterion.DWELL_GRID`, keyed by the dwell in ms), so that a
     margin and a dwell can be chosen on one seed and checked on another. ``res``: a run on its
@@ -193,8 +194,9 @@ def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[s
         if len(clearance):
             other |= clearance < 0
         dt = scenario.dt
-        rec["over"] = [sustained_onset(t, (ex > dd) | other, dt) for dd in MARGIN_GRID]
-        rec["over_cp"] = [sustained_onset(t, (ex > dd) | ~np.isfinite(ex), dt) for dd in MARGIN_GRID]
+        dw = OWN_PLANT_DWELL if getattr(res, "criterion", None) is None else FAIL_DWELL  # as the summary's
+        rec["over"] = [sustained_onset(t, (ex > dd) | other, dt, dw) for dd in MARGIN_GRID]
+        rec["over_cp"] = [sustained_onset(t, (ex > dd) | ~np.isfinite(ex), dt, dw) for dd in MARGIN_GRID]
         rec["over_dwell"] = {f"{1e3 * w:g}": [sustained_onset(t, (ex > dd) | other, dt, w) for dd in MARGIN_GRID]
                              for w in DWELL_GRID}
     return rec
