@@ -344,3 +344,28 @@ def test_study_runs_stop_after_their_verdict_bit_for_bit(mini_build, mini_scenar
     stop = S._decided_stop(b, sc)
     assert not stop(k_tip, raw[:, :k_tip]) and stop(k_tip + 1, raw[:, :k_tip + 1]) is False
     assert not stop(k_tip + grace - 1, raw[:, :k_tip + 1]) and stop(k_tip + grace, raw[:, :k_tip + 1])
+
+
+@pytest.mark.mujoco
+def test_mujoco_sole_of_a_trapezoid_is_the_prism_over_it(mini_build):
+    """A support polygon that is no axis-aligned rectangle (g1's trapezoid) becomes the prism over
+    it: MuJoCo's contacts with the floor sit at its four bottom corners; the rectangle stays the
+    box; a polygon that is not convex and counter-clockwise is one line."""
+    import mujoco
+
+    from zmpguard.runtime.contact.validate_spatial import to_mjcf_spatial
+    from zmpguard.runtime.errors import SimulationError
+
+    trap = [[-0.05, -0.025], [0.12, -0.03], [0.12, 0.03], [-0.05, 0.025]]
+    desc = {**mini_build.description, "links": [mini_build.description["links"][0]], "support": trap}
+    xml = to_mjcf_spatial(desc)
+    assert 'type="mesh"' in xml
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    for _ in range(400):
+        mujoco.mj_step(m, d)
+    pts = sorted((round(float(d.contact[i].pos[0]), 3), round(float(d.contact[i].pos[1]), 3)) for i in range(d.ncon))
+    assert d.ncon == 4 and np.allclose(pts, sorted(map(tuple, trap)), atol=1e-3)
+    assert 'type="box"' in to_mjcf_spatial(mini_build.description)
+    with pytest.raises(SimulationError, match="convex support polygon"):
+        to_mjcf_spatial({**desc, "support": [trap[0], trap[2], trap[1], trap[3]]})

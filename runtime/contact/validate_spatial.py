@@ -6,8 +6,9 @@ the root link hangs from the world by a free joint (at ``qpos`` = identity its
 frame is the world frame); every other link is a body at its joint ``origin``
 turned by ``rpy`` (URDF order) with a hinge about ``axis``, limited to its
 limits; ``<inertial>`` carries the full tensor (``fullinertia``). The sole is a
-box over the support polygon (which must be an axis-aligned rectangle) with its
-bottom face on the sole frame's z = 0; only the sole collides (with the floor).
+box over the support polygon when that is an axis-aligned rectangle, else the prism over
+the (convex) polygon, a mesh; its bottom face on the sole frame's z = 0; only the sole
+collides (with the floor).
 Contact settings are the planar validation's (:class:`~zmpguard.runtime.mjcf.ContactSettings`).
 
 Loop, per control step of ``dt`` (a whole number of MuJoCo steps, else refused): the
@@ -104,6 +105,19 @@ def _inertial(lk: Mapping[str, Any], ind: str) -> str:
             f'fullinertia="{_v(a + eps, d + eps, f + eps, b, c, e)}"/>')
 
 
+def _polygon_area(V: np.ndarray) -> float:
+    """Signed area (m^2) of a polygon, positive counter-clockwise."""
+    x, y = V[:, 0], V[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def _is_convex_ccw(V: np.ndarray) -> bool:
+    """Every turn of the polygon left (strictly convex, counter-clockwise)."""
+    e = np.roll(V, -1, axis=0) - V
+    f = np.roll(e, -1, axis=0)
+    return bool(np.all(e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0] > 0))
+
+
 def to_mjcf_spatial(description: Mapping[str, Any], contact: ContactSettings = ContactSettings()) -> str:
     """The MJCF text of a spatial description dict (see the module doc)."""
     links = list(description["links"])
@@ -111,17 +125,28 @@ def to_mjcf_spatial(description: Mapping[str, Any], contact: ContactSettings = C
     V = np.asarray(description["support"], dtype=float)
     lo, hi = V.min(axis=0), V.max(axis=0)
     corners = {(x, y) for x in (lo[0], hi[0]) for y in (lo[1], hi[1])}
-    if len(V) != 4 or {(float(x), float(y)) for x, y in V} != {(float(x), float(y)) for x, y in corners}:
-        raise SimulationError("MuJoCo validation needs a support polygon that is an axis-aligned rectangle "
-                              "(the sole is a box); give the rectangle's four corners")
+    box = len(V) == 4 and {(float(x), float(y)) for x, y in V} == {(float(x), float(y)) for x, y in corners}
+    if not box and (len(V) < 3 or _polygon_area(V) <= 0 or not _is_convex_ccw(V)):
+        raise SimulationError("MuJoCo validation needs a convex support polygon, vertices counter-clockwise "
+                              "(the sole is a prism over it); fix the description's support")
     g = float(description.get("gravity", 9.81))
     children: dict[str, list] = {}
     for lk in links[1:]:
         children.setdefault(str(lk["parent"]), []).append(lk)
     solref, solimp = _v(*contact.solref), _v(*contact.solimp)
+    if box:  # an axis-aligned rectangle: a box (MuJoCo's box-plane contact at its four corners)
+        shape = (f'type="box" size="{_v((hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, SOLE_HALF_HEIGHT)}" '
+                 f'pos="{_v((hi[0] + lo[0]) / 2, (hi[1] + lo[1]) / 2, SOLE_HALF_HEIGHT)}"')
+        asset: list[str] = []
+    else:  # any other convex polygon: the prism over it, 2 SOLE_HALF_HEIGHT thick (a convex mesh)
+        verts = [(x, y, z) for z in (0.0, 2 * SOLE_HALF_HEIGHT) for x, y in V]
+        shape = 'type="mesh" mesh="sole_prism"'
+        asset = ['  <asset>', f'    <mesh name="sole_prism" vertex="{_v(*[c for p in verts for c in p])}"/>',
+                 '  </asset>']
     out = [
         f'<mujoco model="{description["name"]}_free_sole">',
         '  <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>',
+        *asset,
         f'  <option timestep="{contact.timestep!r}" integrator="{contact.integrator}" cone="{contact.cone}" '
         f'solver="{contact.solver}" iterations="{int(contact.iterations)}" tolerance="{contact.tolerance!r}" '
         f'gravity="0 0 {-g!r}"/>',
@@ -131,8 +156,7 @@ def to_mjcf_spatial(description: Mapping[str, Any], contact: ContactSettings = C
         f'    <body name="{root["name"]}" pos="0 0 0">',
         '      <freejoint name="sole_free"/>',
         _inertial(root, "      "),
-        f'      <geom name="{SOLE_GEOM}" type="box" size="{_v((hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, SOLE_HALF_HEIGHT)}" '
-        f'pos="{_v((hi[0] + lo[0]) / 2, (hi[1] + lo[1]) / 2, SOLE_HALF_HEIGHT)}" contype="2" conaffinity="1" '
+        f'      <geom name="{SOLE_GEOM}" {shape} contype="2" conaffinity="1" '
         f'condim="3" friction="{contact.friction!r} 0 0" solref="{solref}" solimp="{solimp}" density="0"/>',
     ]
 
