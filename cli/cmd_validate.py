@@ -42,7 +42,10 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
         writable_dir(out, "--out")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     if sc.backup is not None:  # the stepping backup on MuJoCo with both feet free
-        _validate_backup(build, sc, out, as_json)
+        if animate or report:
+            raise click.UsageError("--animate and --report are not built for a backup run on MuJoCo yet; "
+                                   "--out DIR --plot writes its data (.npz) and figures")
+        _validate_backup(build, sc, out, plot, as_json)
         return
     spatial = kind_of(sc) == SPATIAL
     bar = LazyProgress("validating on MuJoCo")
@@ -131,22 +134,36 @@ _BACKUP_ROWS = ("backup_at", "touchdown_at", "step_length", "touchdown_impulse_N
                 "final_error", "recovered")
 
 
-def _validate_backup(build, sc, out, as_json) -> None:
-    """``zmpguard validate`` for a scenario with a ``backup:`` block (zmpguard.runtime.contact.validate_backup)."""
-    import json
-    from pathlib import Path
+def _validate_backup(build, sc, out, plot, as_json) -> None:
+    """``zmpguard validate`` for a scenario with a ``backup:`` block (zmpguard.runtime.contact.validate_backup):
+    with ``--out`` the series and summary (``<scenario>_mujoco_backup.npz``/``.json``), with ``--plot`` the
+    figures."""
+    from zmpguard.runtime.contact.validate_backup import save_mujoco_backup, validate_backup
+    from zmpguard.runtime.running.backup import load_backup_build, sole_length
 
-    from zmpguard.runtime.contact.validate_backup import validate_backup
-    from zmpguard.runtime.files import atomic_write
-    from zmpguard.runtime.running.backup import load_backup_build
-
-    s = validate_backup(load_backup_build(build, sc.backup), sc)
+    bb = load_backup_build(build, sc.backup)
+    series: dict = {}
+    bar = LazyProgress("validating the backup on MuJoCo")
+    try:
+        s = validate_backup(bb, sc, series=series, progress=bar)
+    finally:
+        bar.close()
     s["command"] = command_line()
+    files = {}
     if out:
-        atomic_write(Path(out) / f"{sc.name}_mujoco_backup.json", lambda f: json.dump(s, f, indent=2))
+        stem = f"{sc.name}_mujoco_backup"
+        files = {k: str(v) for k, v in save_mujoco_backup(out, stem, series, s, sc).items()}
+        if plot:
+            from zmpguard.runtime.views.backup_plots import save_mujoco_backup_figures
+
+            files.update({f"figure.{k}": str(v) for k, v in
+                          save_mujoco_backup_figures(series, s, bb.support, sole_length(bb), out, stem).items()})
+        s["files"] = files
     if as_json:
         echo_json(s)
         return
     click.echo(f"{sc.name} on {build.robot} in MuJoCo (both feet free), backup: step")
     click.echo(table({"run": s}, _BACKUP_ROWS))
     click.echo("run: " + ("recovered" if s["recovered"] else f"not recovered: {s['failure']}"))
+    for v in files.values():
+        click.echo(f"wrote {v}")

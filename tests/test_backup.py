@@ -271,3 +271,110 @@ def test_foot_stopped_rates_is_the_plastic_stop_of_the_stance_foot(backup_build)
     others = np.setdiff1d(np.arange(m.nv), eng.fv)
     np.testing.assert_allclose((M @ (vp - v))[others], 0.0, atol=1e-10)
     assert 0.5 * v @ M @ v - 0.5 * vp @ M @ vp > 0
+
+
+# ------------------------------------------------------------------ session 3: from behind, the study, the views
+def test_montecarlo_backup_refuses_a_spatial_robot_in_one_line():
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+
+    r = CliRunner().invoke(main, ["montecarlo", "talos3d", "--samples", "1", "--backup"])
+    assert r.exit_code == 2 and "--backup is for planar robots" in r.output and "Traceback" not in r.output
+
+
+@pytest.mark.slow
+def test_backup_steps_forward_from_a_push_from_behind(backup_build):
+    """30 N s from behind (the one-foot capture law falls, 15 N s is its limit): the step goes forward,
+    beyond the toe, and lands; in the swing the capture point may run swing_reach of the way toward
+    the landing (kept over the stance foot alone, the swing's QP failed at 2.21 s: issue 28's note)."""
+    from zmpguard.runtime.backup import simulate_backup
+
+    sc = _pushed(backup_build, (30.0, 0.0)).with_law("capture")
+    s = simulate_backup(backup_build, sc).summary
+    assert not s["one_foot_recovered"]
+    assert s["step_length"] > 0.3 + 0.02  # in front of the stance toe (0.3 m), gap included
+    assert s["recovered"], s["failure"]
+    assert s["both_feet_flat"] and s["final_speed"] < 0.01
+    kept = simulate_backup(backup_build, sc, BackupSettings(swing_reach=0.0)).summary
+    assert not kept["recovered"]  # the former behaviour, for the record
+
+
+@pytest.mark.mujoco
+@pytest.mark.slow
+def test_backup_steps_forward_on_mujoco_when_the_stopped_capture_point_leaves_the_toe(backup_build):
+    """MuJoCo, both feet free, 30 N s from behind, trigger: capture: the capture point of the
+    foot-stopped state leaves the toe at the push, so the step starts at once (the measured joint
+    rates alone put it on the foot, and the failure flag rose 0.5 s later); recovered, both feet flat."""
+    pytest.importorskip("mujoco")
+    from zmpguard.runtime.contact.validate_backup import validate_backup
+
+    sc = _pushed(backup_build, (30.0, 0.0)).with_law("capture").with_backup({"strategy": "step",
+                                                                             "trigger": "capture"})
+    ser: dict = {}
+    m = validate_backup(backup_build, sc, series=ser)
+    assert m["backup_at"] == pytest.approx(2.0, abs=0.005)
+    k = int(round(m["backup_at"] / sc.dt))
+    assert ser["xi_stopped"][k] > 0.3 and ser["xi"][k] < ser["xi_stopped"][k]
+    assert m["step_length"] > 0.3 and m["recovered"], m["failure"]
+    assert m["both_feet_flat"] and m["max_stance_pitch_deg"] < 1.0
+
+
+@pytest.mark.slow
+def test_montecarlo_with_backup_pairs_each_push_with_its_step_run(backup_build):
+    """``monte_carlo(..., backup=)``: every sample twice, ``weighted`` (the lean one-foot verdict) and
+    ``weighted+step`` (the hybrid run); the two one-foot verdicts of a sample, by independent paths
+    (the lean trunk of the study and the backup run's full one-foot simulation), agree, and a sample
+    whose trigger never fired has the one-foot verdict; ``replay(..., backup=)`` re-runs one exactly."""
+    from zmpguard.runtime.studies.montecarlo import monte_carlo, replay
+
+    sc = load_scenario("one_leg_push", backup_build.joint_names, backup_build.point_names, backup_build.support)
+    st = BackupSettings()
+    mc = monte_carlo(backup_build, sc, 6, seed=0, backup=st)
+    assert mc.laws == ["weighted", "weighted+step"]
+    by = {}
+    for r in mc.records:
+        by.setdefault(r["index"], {})[r["law"]] = r
+    assert sorted(by) == list(range(6))
+    for i, d in by.items():
+        one, step = d["weighted"], d["weighted+step"]
+        assert step["one_foot_recovered"] == one["recovered"], i
+        if not step["stepped"]:
+            assert step["recovered"] == one["recovered"] and step["touchdown_at"] is None
+    i = next(i for i, d in by.items() if d["weighted+step"]["stepped"])
+    push, res = replay(backup_build, sc, 0, i, backup=st)
+    assert push["index"] == i and res.summary["recovered"] == by[i]["weighted+step"]["recovered"]
+    assert res.summary["backup_at"] == by[i]["weighted+step"]["backup_at"]
+    assert mc.rate("weighted+step")["n"] == 6
+
+
+def test_mujoco_backup_run_saves_round_trips_and_plots(tmp_path):
+    """The MuJoCo backup run's file (``validate --out``): every series and the summary back exactly;
+    the figures draw on a given axes and return its figure (a synthetic run: no MuJoCo here)."""
+    from matplotlib.figure import Figure
+
+    from zmpguard.runtime.contact.validate_backup import load_mujoco_backup, save_mujoco_backup
+    from zmpguard.runtime.views.backup_plots import plot_mujoco_feet, plot_mujoco_support
+
+    d = load_description("humanoid8")
+    sc = load_scenario("one_leg_push", d.joint_names, d.point_names(), tuple(d.support))
+    N = 200
+    t = np.arange(N) * 1e-3
+    rng = np.random.default_rng(1)
+    ser = {k: rng.uniform(0, 0.3, N) for k in ("cop_s", "fz_s", "cop_sw", "fz_sw", "model_cop_s", "model_fz_s",
+                                                 "model_cop_sw", "model_fz_sw", "sole_x", "sole_z", "pitch")}
+    ser["t"], ser["mode"] = t, np.r_[np.zeros(50), np.ones(50), 2 * np.ones(100)]
+    ser["t"][-10:] = np.nan  # the run stopped: NaN after
+    summ = {"scenario": sc.name, "backup_at": 0.05, "touchdown_at": 0.1, "step_length": -0.4, "recovered": False,
+            "failure": "the stance foot tipped", "max_stance_pitch_deg": 0.3}
+    paths = save_mujoco_backup(tmp_path, "run", ser, summ, sc)
+    back, s2 = load_mujoco_backup(paths["npz"])
+    assert s2 == summ and json.loads(paths["summary"].read_text()) == summ
+    assert set(back) == set(ser)
+    for k, v in ser.items():
+        np.testing.assert_array_equal(back[k], v)
+    fig = Figure()
+    ax = fig.add_subplot()
+    assert plot_mujoco_support(back, s2, d.support, 0.3, ax=ax) is fig
+    assert ax.get_ylim()[0] < min(d.support[0], float(back["sole_x"][100])) and "step -0.40 m" in ax.get_title()
+    assert isinstance(plot_mujoco_feet(back, s2), Figure)

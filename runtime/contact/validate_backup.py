@@ -8,7 +8,10 @@ inside (``v`` held over the control step; MuJoCo gets each sub-step's mean torqu
 
 1. the one-foot controller (:class:`~zmpguard.runtime.running.controller.Controller`) until its
    failure flag rises at or after the first push (the trigger, ``backup_at``; with ``trigger:
-   capture`` also when its capture point leaves the stance foot, as in the own plant's run);
+   capture`` also when the capture point leaves the stance foot, as in the own plant's run: the
+   capture point of the state the ground brings the body to, :func:`foot_stopped_rates`, since the
+   measured joint rates leave out the stance foot's own motion right after a push, and with them
+   about 3 cm of capture point per 0.1 rad/s of foot pitch rate);
 2. the landing planned by the model from the measured state (the same planner as the own plant:
    :func:`~zmpguard.runtime.running.backup.plan_landing` and the model's swing rollouts), then the
    swing controller;
@@ -43,7 +46,8 @@ from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, Hybrid
 from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.simulate import RECOVERY_TOL
 
-__all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW"]
+__all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW", "save_mujoco_backup",
+           "load_mujoco_backup"]
 
 #: the touchdown impulse is the stepping sole's normal force integrated over this (s) from first contact
 TOUCHDOWN_IMPULSE_WINDOW = 0.03
@@ -81,7 +85,8 @@ def foot_stopped_rates(eng: MujocoEngine) -> np.ndarray:
 
 
 def validate_backup(build: Any, scenario: Any, settings: Any = None,
-                    contact: ContactSettings | None = None, series: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+                    contact: ContactSettings | None = None, series: dict[str, np.ndarray] | None = None,
+                    progress: Any = None) -> dict[str, Any]:
     """Run ``scenario`` with the stepping backup on MuJoCo (module docstring); returns the summary.
 
     ``series``, when given a dict, receives per control step (N rows, NaN after the run stopped):
@@ -91,7 +96,10 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     and N), and the controller's model of the same (``model_cop_s``, ``model_fz_s``, ``model_cop_sw``,
     ``model_fz_sw``; NaN on one foot), the stepping sole's heel ``sole_x``, ``sole_z`` (m, world), and
     the stance foot's velocity ``foot_vx``, ``foot_vz``, ``foot_w`` (m/s, m/s, rad/s; the welded
-    model's controllers assume 0)."""
+    model's controllers assume 0), the one-foot controller's capture point ``xi`` (m, from the
+    measured joint rates) and, with ``trigger: capture`` after the first push, ``xi_stopped`` (m, the
+    one the trigger watches: of the state the ground brings the body to, :func:`foot_stopped_rates`).
+    ``progress(done, total)`` is called every 100 control steps."""
     st = settings or scenario.backup or BackupSettings()
     contact = contact or ContactSettings(friction=scenario.friction)
     eng = MujocoEngine(build, contact, swing_sole=build.manifest["swing_foot"])
@@ -137,9 +145,12 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     diverged_at = None
     rows = {key: np.full(N, np.nan) for key in ("t", "mode", "pitch", "cop_s", "fz_s", "cop_sw", "fz_sw", "model_cop_s",
                                                  "model_fz_s", "model_cop_sw", "model_fz_sw", "sole_x", "sole_z",
-                                                 "foot_vx", "foot_vz", "foot_w")}
+                                                 "foot_vx", "foot_vz", "foot_w", "xi", "xi_stopped")}
+    ps0 = step_params(build, scenario, st, np.zeros(3), swing=True, omega=1.0)  # (xi does not depend on them)
     for k in range(N):
         t = k * dt
+        if progress is not None and k % 100 == 0:
+            progress(k, N)
         q, qd = d.qpos[eng.qadr].copy(), d.qvel[eng.vadr].copy()
         xf, zf, th = eng.foot()
         pitch[k] = abs(math.degrees(th))
@@ -174,8 +185,16 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         if phase == 0:
             v = None
             ctl.step_v(t, q, qd)
-            xi_now = float(ctl.log_vector[i_xi]) if i_xi is not None else 0.5 * (heel + toe)
-            off = st.trigger == "capture" and not heel <= xi_now <= toe
+            off = False
+            if st.trigger == "capture" and t >= p0 - 1e-12:
+                # the capture point of the state the ground brings the body to (foot_stopped_rates): the
+                # measured joint rates leave out the stance foot's own motion after a push
+                xs = np.r_[q, foot_stopped_rates(eng), ctl.tau]
+                xi_now = float(split(as_vector(f_sw(xs, np.zeros(4 * n + 12), ps0)[1]), lay)["xi"][0])
+                off = not heel <= xi_now <= toe
+                rows["xi_stopped"][k] = xi_now
+            if series is not None and i_xi is not None:
+                rows["xi"][k] = float(ctl.log_vector[i_xi])
             if t >= p0 - 1e-12 and (ctl.failing or off):
                 phase, t_b, kb = 1, t, k
                 tau = ctl.tau.copy()
@@ -276,3 +295,35 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         (None if t_td is not None or t_b is None else "no touchdown"), "wall_s": time.perf_counter() - t0,
         "contact": contact.to_dict(),
     }
+
+
+def save_mujoco_backup(out_dir: "str | Path", stem: str, series: dict[str, np.ndarray], summary: dict[str, Any],
+                       scenario: Any) -> dict[str, "Path"]:
+    """Write ``<stem>.npz`` (every series of :func:`validate_backup`, the scenario and the summary as
+    JSON; ``engine`` = ``mujoco_backup``) and ``<stem>.json`` (the summary), both or neither."""
+    import json
+    from pathlib import Path
+
+    from zmpguard.runtime.files import atomic_write, publish_together
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    arrays = {k: np.asarray(v) for k, v in series.items()}
+    arrays["engine"] = np.array("mujoco_backup")
+    arrays["scenario_json"] = np.array(json.dumps(scenario.to_dict()))
+    arrays["summary_json"] = np.array(json.dumps(summary))
+    paths = {"npz": out / f"{stem}.npz", "summary": out / f"{stem}.json"}
+    with publish_together():
+        atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
+        atomic_write(paths["summary"], lambda f: json.dump(summary, f, indent=2))
+    return paths
+
+
+def load_mujoco_backup(path: "str | Path") -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """``(series, summary)`` of a file of :func:`save_mujoco_backup`."""
+    import json
+
+    with np.load(path, allow_pickle=False) as z:
+        series = {k: z[k] for k in z.files if k not in ("engine", "scenario_json", "summary_json")}
+        summary = json.loads(str(z["summary_json"]))
+    return series, summary

@@ -323,12 +323,18 @@ def step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray,
     heel, toe = (float(x) for x in build.support)
     inset = cp.cp_inset
     if swing:
-        cp_lo, cp_hi = cp.y_l + inset, cp.y_u - inset
+        # the stance foot, widened toward the planned landing by swing_reach of the way to its far end
+        far_lo = min(cp.y_l, float(phi0[0]) + st.margin)
+        far_hi = max(cp.y_u, float(phi0[0]) + L - st.margin)
+        cp_lo = cp.y_l + inset + st.swing_reach * (far_lo - cp.y_l)
+        cp_hi = cp.y_u - inset + st.swing_reach * (far_hi - cp.y_u)
     else:
         m = st.margin
         cp_lo, cp_hi = min(heel, float(phi0[0])) + m + inset, max(toe, float(phi0[0]) + L) - m - inset
+    # the stance foot's centre of pressure: the scenario's interval, in double support also margin inside the foot
+    y_lo, y_hi = (cp.y_l, cp.y_u) if swing else (max(cp.y_l, heel + st.margin), min(cp.y_u, toe - st.margin))
     vals = {"KP": om**3, "KD": 3 * om**2, "KA": 3 * om, "w": wts, "w_lam": 100.0,
-            "KPf": fo**3, "KDf": 3 * fo**2, "KAf": 3 * fo, "y_l": cp.y_l, "y_u": cp.y_u, "sw_margin": st.margin,
+            "KPf": fo**3, "KDf": 3 * fo**2, "KAf": 3 * fo, "y_l": y_lo, "y_u": y_hi, "sw_margin": st.margin,
             "f_min": st.min_normal_force, "mu": st.friction, "phi0": phi0, "alpha": st.baumgarte, "dt": scenario.dt,
             "q_lo": np.array(build.limits)[:, 0], "q_hi": np.array(build.limits)[:, 1],
             "tau_max": np.asarray(cp.tau_max, float), "lam_q": cp.lam_q,

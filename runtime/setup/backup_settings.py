@@ -22,9 +22,14 @@ BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
     "strategy": ("step", ("step",), "the backup: put the other foot down"),
     "foot": ("auto", None, "the stepping foot's link (auto: the one leaf link named *foot other than the stance foot)"),
     "trigger": ("failure", ("failure", "capture"),
-                "failure: the failure criterion's flag; capture: also the capture point off the stance foot"),
-    "capture": ("on", ("on", "off"), "on: both controllers keep the capture point (over the stance foot in the swing, "
-                                     "over both soles after touchdown) as law: capture does, the posture held meanwhile"),
+                "failure: the failure criterion's flag; capture: also the capture point off the stance foot (on "
+                "MuJoCo that of the state the ground brings the body to)"),
+    "capture": ("on", ("on", "off"), "on: both controllers keep the capture point (in the swing over the stance foot "
+                                     "widened by swing_reach toward the landing, over both soles after touchdown) as "
+                                     "law: capture does, the posture held meanwhile"),
+    "swing_reach": (0.3, (0.0, 1.0), "how far the capture point may run toward the planned landing in the swing: "
+                                      "0 kept over the stance foot, 1 over the hull of the stance foot and the "
+                                      "landing sole"),
     "swing_body": (0.05, (1e-3, 1.0), "the weight of the joints other than the stepping leg's in moving the sole "
                                       "(the stepping leg's: 1)"),
     "swing_time": (0.35, (0.05, 2.0), "s, from the trigger to the planned touchdown"),

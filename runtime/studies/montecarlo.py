@@ -51,7 +51,7 @@ from zmpguard.runtime.studies.probes import (check_count, check_points, check_st
                                             probe_scenario, probe_verdict)
 
 __all__ = ["Distribution", "default_distribution", "load_distribution", "sample_push", "wilson",
-           "MonteCarlo", "monte_carlo", "replay", "run_samples", "sample_chunks", "Z95"]
+           "MonteCarlo", "monte_carlo", "replay", "run_samples", "sample_chunks", "Z95", "STEP_SUFFIX"]
 
 log = logging.getLogger(__name__)
 
@@ -238,12 +238,24 @@ _KEEP = ("max_violation_mm", "foot_tips_at", "final_error", "min_body_z", "diver
          "limits_crossed_at")
 
 
+#: the law name of a study's runs with the stepping backup (``--backup``): ``<law>+step``
+STEP_SUFFIX = "+step"
+#: the backup run's summary fields kept per sample (``<law>+step`` records)
+_KEEP_STEP = ("backup_at", "touchdown_at", "step_length", "final_error", "max_torque_limit_violation")
+
+
 def run_samples(build: Any, bases: Mapping[str, Scenario], dist: Distribution, seed: int,
-                indices: Sequence[int], full_runs: bool = False) -> list[dict[str, Any]]:
+                indices: Sequence[int], full_runs: bool = False, backup: Any = None) -> list[dict[str, Any]]:
     """One task: every sample of ``indices`` under every law (law-major order: one
     :class:`~zmpguard.runtime.verdict.Trunk` per law, shared by the task's samples);
     one record per sample and law. ``recovered`` and ``failure`` are the simulation
-    summary's; a failed run stops once it failed unless ``full_runs``."""
+    summary's; a failed run stops once it failed unless ``full_runs``.
+
+    With ``backup`` (a :class:`~zmpguard.runtime.setup.backup_settings.BackupSettings`; ``build`` a
+    backup build) each sample also runs as the hybrid run of
+    :func:`~zmpguard.runtime.running.backup.simulate_backup` (the whole run: its verdict needs the
+    end state), recorded under the law ``<law>+step`` with ``stepped`` (the trigger fired),
+    :data:`_KEEP_STEP` and ``one_foot_recovered`` (the one-foot verdict of the same run)."""
     from zmpguard.runtime.studies.verdict import Trunk
 
     out = []
@@ -257,7 +269,27 @@ def run_samples(build: Any, bases: Mapping[str, Scenario], dist: Distribution, s
             rec = dict(s, law=law, recovered=v.recovered, failure=v.failure)
             rec.update({k: getattr(v, k) for k in _KEEP})
             out.append(rec)
+        if backup is not None:
+            out += [_step_record(build, base, backup, s, law) for s in pushes]
     return out
+
+
+def _step_record(build: Any, base: Scenario, backup: Any, s: Mapping[str, Any], law: str) -> dict[str, Any]:
+    """The record of sample ``s`` run with the stepping backup (:func:`run_samples`)."""
+    from zmpguard.runtime.errors import ZmpguardError
+    from zmpguard.runtime.running.backup import simulate_backup
+
+    sc = probe_scenario(base, s["point"], s["direction_deg"], s["impulse"], s["time"])
+    rec = dict(s, law=law + STEP_SUFFIX)
+    try:
+        r = simulate_backup(build, sc, backup).summary
+    except ZmpguardError as exc:  # e.g. no reachable landing: the step failed, the sample is not lost
+        return dict(rec, recovered=False, failure=f"backup: {exc}", stepped=True, one_foot_recovered=None,
+                    **{k: None for k in _KEEP_STEP})
+    rec.update(recovered=bool(r["recovered"]), failure=r.get("failure"), stepped=r.get("backup_at") is not None,
+               one_foot_recovered=r.get("one_foot_recovered", r.get("recovered")))
+    rec.update({k: r.get(k) for k in _KEEP_STEP})
+    return rec
 
 
 #: tasks per worker (balance, progress) and the fewest samples per task: each task runs
@@ -364,8 +396,14 @@ def monte_carlo(
     progress: Callable[[int, int], None] | None = None,
     full_runs: bool = False,
     bins: int = 12,
+    backup: Any = None,
 ) -> MonteCarlo:
     """Run ``samples`` random pushes under each law (default: the scenario's corrective law).
+
+    ``backup`` (:class:`~zmpguard.runtime.setup.backup_settings.BackupSettings`, with ``build`` a
+    backup build: :func:`~zmpguard.runtime.running.backup.load_backup_build`): each law also
+    runs every push with the stepping backup, as the law ``<law>+step`` on the same pushes
+    (:func:`run_samples`), so the rates and curves compare the one foot with the step.
 
     ``executor``: any ``concurrent.futures.Executor`` (None: serially here);
     ``workers`` sizes the tasks, ``chunk`` overrides the samples per task;
@@ -384,10 +422,16 @@ def monte_carlo(
                                                                                          scenario)
     lws = list(dict.fromkeys(laws or [scenario.corrective_law]))
     bases = law_scenarios(scenario, lws)
-    tasks = [(build, bases, dist, int(seed), idx, bool(full_runs)) for idx in sample_chunks(samples, workers, chunk)]
+    if backup is not None:
+        if "swing_controller" not in getattr(build, "function_names", ()):
+            raise DistributionError("the backup runs need a backup build (load_backup_build)", "backup")
+    tasks = [(build, bases, dist, int(seed), idx, bool(full_runs), backup)
+             for idx in sample_chunks(samples, workers, chunk)]
     t0 = _time.perf_counter()
     out = run_tasks(executor, run_samples, tasks, progress)
     wall = _time.perf_counter() - t0
+    if backup is not None:
+        lws = [x for lw in lws for x in (lw, lw + STEP_SUFFIX)]
     recs = sorted((r for part in out for r in part), key=lambda r: (r["index"], lws.index(r["law"])))
     log.info("monte carlo: %d samples x %d laws in %d tasks, %.1f s", samples, len(lws), len(tasks), wall)
     mc = MonteCarlo(build.robot, scenario.name, int(seed), samples, lws, dist, recs, wall, len(tasks))
@@ -397,8 +441,9 @@ def monte_carlo(
 
 def replay(build: Any, scenario: Scenario, seed: int, index: int,
            distribution: "str | Path | Mapping[str, Any] | Distribution | None" = None,
-           law: str | None = None) -> tuple[dict[str, Any], Any]:
-    """Re-run sample ``index`` of seed ``seed`` exactly: ``(push, SimulationResult)``."""
+           law: str | None = None, backup: Any = None) -> tuple[dict[str, Any], Any]:
+    """Re-run sample ``index`` of seed ``seed`` exactly: ``(push, SimulationResult)``; with ``backup``
+    (``BackupSettings``, ``build`` a backup build) the hybrid run with the step, ``(push, BackupResult)``."""
     require_kind(build, "montecarlo", getattr(build, "robot", None))
     from zmpguard.runtime.running.simulate import WHOLE_RUN, simulate
 
@@ -408,4 +453,8 @@ def replay(build: Any, scenario: Scenario, seed: int, index: int,
     base = law_scenarios(scenario, [lw])[lw]
     s = sample_push(dist, seed, index, base.duration, base.dt)
     sc = probe_scenario(base, s["point"], s["direction_deg"], s["impulse"], s["time"])
+    if backup is not None:
+        from zmpguard.runtime.running.backup import simulate_backup
+
+        return s, simulate_backup(build, sc, backup)
     return s, simulate(build, sc, chunk=WHOLE_RUN, warn=False)

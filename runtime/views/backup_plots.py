@@ -6,6 +6,10 @@ the figure returned, nothing shown, the backend never changed).
   pressure, each foot's, the capture point; the trigger and the touchdown marked.
 * :func:`plot_step_snapshots` — stick figures from the push to the end, side by side in time as the
   robot moves, the soles drawn where they stand (the stepping sole from touchdown on), the push arrow.
+* :func:`plot_mujoco_support` and :func:`plot_mujoco_feet` — the same run on MuJoCo (both feet free;
+  the per-step series of :func:`~zmpguard.runtime.contact.validate_backup.validate_backup`): each
+  sole's measured centre of pressure beside the controller model's, over the support that grows at
+  touchdown; the stance foot's pitch and the stepping sole's height.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from matplotlib.figure import Figure
 from zmpguard.runtime.views.figures import figure_and_axes
 from zmpguard.runtime.files import atomic_write
 
-__all__ = ["plot_support", "plot_step_snapshots", "save_backup_figures"]
+__all__ = ["plot_support", "plot_step_snapshots", "save_backup_figures", "plot_mujoco_support", "plot_mujoco_feet",
+           "save_mujoco_backup_figures"]
 
 
 def _sole(res: Any) -> tuple[float, float] | None:
@@ -28,6 +33,15 @@ def _sole(res: Any) -> tuple[float, float] | None:
         return None
     x_h = float(res.impact["sole"][0])
     return x_h, x_h + float(res.summary.get("sole_length", 0.3))
+
+
+def _events(ax: Axes, summary: dict[str, Any]) -> None:
+    """The trigger and the touchdown as dotted vertical lines, labelled."""
+    for i, (key, name, col) in enumerate((("backup_at", "backup", "tab:red"), ("touchdown_at", "touchdown", "tab:blue"))):
+        if summary.get(key) is not None:  # (the labels one above the other: the two are often 0.3 s apart)
+            ax.axvline(summary[key], color=col, lw=0.8, ls=":")
+            ax.text(summary[key], 0.98 - 0.07 * i, f" {name} {summary[key]:.3f} s", transform=ax.get_xaxis_transform(),
+                    fontsize=7, color=col, va="top")
 
 
 def plot_support(res: Any, *, ax: Axes | None = None) -> Figure:
@@ -53,22 +67,21 @@ def plot_support(res: Any, *, ax: Axes | None = None) -> Figure:
     ax.plot(t, np.where(ds, res.cop_sw, np.nan), color="tab:blue", lw=0.9, label="stepping foot's")
     if np.isfinite(res.xi).any():
         ax.plot(t, res.xi, color="tab:purple", lw=0.9, ls=":", label="capture point")
-    for key, name, col in (("backup_at", "backup", "tab:red"), ("touchdown_at", "touchdown", "tab:blue")):
-        if s.get(key) is not None:
-            ax.axvline(s[key], color=col, lw=0.8, ls=":")
-            ax.text(s[key], 1.0, f" {name} {s[key]:.3f} s", transform=ax.get_xaxis_transform(), fontsize=7,
-                    color=col, va="bottom")
-    lo = min(heel, sole[0] if sole else heel) - 0.3
-    hi = max(toe, sole[1] if sole else toe) + 0.3
+    _finish(ax, s, min(heel, sole[0] if sole else heel) - 0.3, max(toe, sole[1] if sole else toe) + 0.3,
+            f"{res.scenario.name}: backup step")
+    return fig
+
+
+def _finish(ax: Axes, s: dict[str, Any], lo: float, hi: float, title: str) -> None:
+    """The events, the x range ``[lo, hi]`` (m), the labels, and the title with the step and the verdict."""
+    _events(ax, s)
     ax.set_ylim(lo, hi)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("x [m]")
     verdict = "recovered" if s.get("recovered") else f"not recovered: {s.get('failure')}"
     step = s.get("step_length")
-    ax.set_title(f"{res.scenario.name}: backup step"
-                 + (f" {step:+.2f} m" if step is not None else "") + f" ({verdict})", fontsize=9)
+    ax.set_title(title + (f" {step:+.2f} m" if step is not None else " not taken") + f" ({verdict})", fontsize=9)
     ax.legend(loc="lower left", fontsize=7, ncol=2)
-    return fig
 
 
 def plot_step_snapshots(res: Any, segments: Sequence[Sequence[int]], *, ax: Axes | None = None,
@@ -113,13 +126,86 @@ def plot_step_snapshots(res: Any, segments: Sequence[Sequence[int]], *, ax: Axes
     return fig
 
 
-def save_backup_figures(res: Any, segments: Sequence[Sequence[int]], out_dir: "str | Path") -> dict[str, Path]:
-    """Write ``<scenario>_backup_support.png`` and ``<scenario>_backup_snapshots.png`` atomically."""
+def save_backup_figures(res: Any, segments: Sequence[Sequence[int]], out_dir: "str | Path",
+                        stem: str | None = None) -> dict[str, Path]:
+    """Write ``<stem>_support.png`` and ``<stem>_snapshots.png`` atomically (``stem`` default
+    ``<scenario>_backup``)."""
+    stem = stem or f"{res.scenario.name}_backup"
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
     for key, fig in (("support", plot_support(res)), ("snapshots", plot_step_snapshots(res, segments))):
-        p = out / f"{res.scenario.name}_backup_{key}.png"
+        p = out / f"{stem}_{key}.png"
+        atomic_write(p, lambda f, fig=fig: fig.savefig(f, format="png", dpi=130, bbox_inches="tight"), binary=True)
+        paths[key] = p
+    return paths
+
+
+def plot_mujoco_support(series: dict[str, np.ndarray], summary: dict[str, Any], support: Sequence[float],
+                        sole_length: float, *, ax: Axes | None = None) -> Figure:
+    """MuJoCo's centre of pressure of each sole (m, x; the stance sole's in its own frame, the stepping
+    sole's in the world: the stance foot's slip is below a few mm on a recovered run) against time (s),
+    solid, beside the controller model's (dotted), over the support: the stance sole, from touchdown
+    the hull of both soles (the stepping sole where MuJoCo landed it)."""
+    fig, ax = figure_and_axes(ax, (8, 3.8))
+    t = series["t"]
+    ok = np.isfinite(t)
+    t, m = t[ok], series["mode"][ok]
+    heel, toe = (float(x) for x in support)
+    t_td = summary.get("touchdown_at")
+    t_end = float(t[-1]) if t.size else 0.0
+    if t_td is None:
+        ax.fill_between([0, t_end], heel, toe, color="tab:green", alpha=0.1, label="support: stance foot")
+        x_h = None
+    else:
+        k = int(np.searchsorted(t, t_td))
+        x_h = float(series["sole_x"][ok][min(k, t.size - 1)])
+        ax.fill_between([0, t_td], heel, toe, color="tab:green", alpha=0.1, label="support: stance foot")
+        ax.fill_between([t_td, t_end], min(heel, x_h), max(toe, x_h + sole_length), color="tab:green", alpha=0.2,
+                        label="support: hull of both soles")
+        ax.fill_between([t_td, t_end], x_h, x_h + sole_length, color="tab:blue", alpha=0.08, label="stepping sole")
+    ax.plot(t, series["cop_s"][ok], color="tab:orange", lw=1.0, label="stance sole (MuJoCo)")
+    ax.plot(t, np.where(m >= 1, series["model_cop_s"][ok], np.nan), color="tab:orange", lw=0.9, ls=":",
+            label="stance sole (controller's model)")
+    ax.plot(t, np.where(m == 2, series["cop_sw"][ok], np.nan), color="tab:blue", lw=1.0, label="stepping sole (MuJoCo)")
+    ax.plot(t, np.where(m == 2, series["model_cop_sw"][ok], np.nan), color="tab:blue", lw=0.9, ls=":",
+            label="stepping sole (controller's model)")
+    _finish(ax, summary, min(heel, x_h if x_h is not None else heel) - 0.2,
+            max(toe, x_h + sole_length if x_h is not None else toe) + 0.2,
+            f"{summary.get('scenario', '')} on MuJoCo (both feet free): step")
+    return fig
+
+
+def plot_mujoco_feet(series: dict[str, np.ndarray], summary: dict[str, Any], *, ax: Axes | None = None) -> Figure:
+    """MuJoCo's stance foot pitch (deg, > 0 toe down; left axis) and the stepping sole's heel height
+    (mm, world; right axis) against time (s)."""
+    fig, ax = figure_and_axes(ax, (8, 3.4))
+    t = series["t"]
+    ok = np.isfinite(t)
+    ax.plot(t[ok], series["pitch"][ok], color="k", lw=1.0, label="stance foot pitch [deg]")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("stance foot pitch [deg]")
+    ax2 = ax.twinx()
+    ax2.plot(t[ok], 1e3 * series["sole_z"][ok], color="tab:blue", lw=1.0, label="stepping heel height [mm]")
+    ax2.set_ylabel("stepping heel height [mm]")
+    _events(ax, summary)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=7)
+    ax.set_title(f"{summary.get('scenario', '')} on MuJoCo: the feet (largest pitch "
+                 f"{summary.get('max_stance_pitch_deg', float('nan')):.2f} deg)", fontsize=9)
+    return fig
+
+
+def save_mujoco_backup_figures(series: dict[str, np.ndarray], summary: dict[str, Any], support: Sequence[float],
+                               sole_length: float, out_dir: "str | Path", stem: str) -> dict[str, Path]:
+    """Write ``<stem>_support.png`` and ``<stem>_feet.png`` atomically."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for key, fig in (("support", plot_mujoco_support(series, summary, support, sole_length)),
+                     ("feet", plot_mujoco_feet(series, summary))):
+        p = out / f"{stem}_{key}.png"
         atomic_write(p, lambda f, fig=fig: fig.savefig(f, format="png", dpi=130, bbox_inches="tight"), binary=True)
         paths[key] = p
     return paths
