@@ -7,7 +7,8 @@ MuJoCo's measured joint angles and rates, the motor state ``tau' = v - K tau`` i
 inside (``v`` held over the control step; MuJoCo gets each sub-step's mean torque):
 
 1. the one-foot controller (:class:`~zmpguard.runtime.running.controller.Controller`) until its
-   failure flag rises at or after the first push (the trigger, ``backup_at``; with ``trigger:
+   failure criterion predicts a failure (the flag held for ``FAIL_DWELL``) at or after the first
+   push (the trigger, ``backup_at``; with ``trigger:
    capture`` also when the capture point leaves the stance foot, as in the own plant's run: the
    capture point of the state the ground brings the body to, :func:`foot_stopped_rates`, since the
    measured joint rates leave out the stance foot's own motion right after a push, and with them
@@ -44,6 +45,7 @@ from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, Hybrid
                                              refine_landing, sole_length, standing_posture, step_params,
                                              swing_trajectory)
 from zmpguard.runtime.running.controller import Controller, motor_constants
+from zmpguard.runtime.running.criterion import dwell_steps
 from zmpguard.runtime.running.simulate import RECOVERY_TOL
 
 __all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW", "save_mujoco_backup",
@@ -132,6 +134,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     f_sw, f_ds = build.function("swing_controller"), build.function("ds_controller")
     sole_fn = build.function("sole")
     phase, tau = 0, None
+    fail_run, fail_k = 0, dwell_steps(dt)
     t_b = t_td = None
     x_land = q_stand = None
     plans: list[tuple[float, float]] = []
@@ -195,7 +198,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                 rows["xi_stopped"][k] = xi_now
             if series is not None and i_xi is not None:
                 rows["xi"][k] = float(ctl.log_vector[i_xi])
-            if t >= p0 - 1e-12 and (ctl.failing or off):
+            fail_run = fail_run + 1 if ctl.failing else 0  # the criterion's prediction: held FAIL_DWELL
+            if t >= p0 - 1e-12 and (fail_run >= fail_k or off):
                 phase, t_b, kb = 1, t, k
                 tau = ctl.tau.copy()
                 # the plan starts from the state the ground brings the body to (foot_stopped_rates)

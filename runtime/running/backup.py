@@ -6,9 +6,10 @@ plant (:func:`simulate_backup`), with the compiled functions of a backup build
 
 1. **One foot.** The scenario's own controller on the welded stance foot (the compiled
    closed loop, the same run as :func:`~zmpguard.runtime.simulate.simulate`).
-2. **Trigger** (``backup_at``): the first step at which the failure criterion's flag is up
-   (:mod:`zmpguard.runtime.failure`; ``trigger: failure``, the default), or at which the capture
-   point ``xi`` leaves the stance foot (``trigger: capture``).
+2. **Trigger** (``backup_at``): the first step at or after the first push at which the failure
+   criterion predicts a failure (its flag held for ``FAIL_DWELL``, :mod:`zmpguard.runtime.running.criterion`;
+   ``trigger: failure``, the default), or at which the capture point ``xi`` leaves the stance foot
+   (``trigger: capture``).
 3. **Plan.** The capture point at touchdown is predicted by the pendulum with the ZMP held at the
    near edge ``e``: ``xi_td = e + (xi - e) exp(omega0 T)`` (``T`` = ``swing_time``). The swing sole
    lands centred on it, clipped to ``max_step`` (heel to heel) and at least ``gap`` clear of the
@@ -367,7 +368,10 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     t0 = time.perf_counter()
     n, N, dt = build.n, scenario.n_steps, scenario.dt
     one = simulate(build, scenario, warn=False)
-    fail = one.failure_flag if one.failure_flag is not None else np.zeros(N, bool)
+    from zmpguard.runtime.running.criterion import dwell_steps, sustained
+
+    # the criterion's prediction: its flag held for FAIL_DWELL (zmpguard.runtime.running.criterion)
+    fail = (sustained(one.failure_flag, dwell_steps(dt)) if one.failure_flag is not None else np.zeros(N, bool))
     heel, toe = (float(x) for x in build.support)
     if st.trigger == "capture" and one.capture is not None:
         trig = fail | (one.capture < heel) | (one.capture > toe)

@@ -37,6 +37,7 @@ import numpy as np
 from zmpguard.runtime.errors import ScenarioError, SimulationError
 from zmpguard.runtime.kinds import is_spatial
 from zmpguard.runtime.running.batch import bisect_largest
+from zmpguard.runtime.running.criterion import DWELL_GRID, sustained_onset
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import polygon_edges
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
@@ -45,10 +46,17 @@ from zmpguard.runtime.studies.margins import Margin, MarginMap, directions
 from zmpguard.runtime.studies.montecarlo import Distribution, MonteCarlo, load_distribution, sample_push
 from zmpguard.runtime.studies.probes import pushable_points
 
-__all__ = ["azimuth_vector", "spatial_probe", "spatial_default_distribution", "spatial_distribution",
+__all__ = ["STOP_AFTER_FAILURE", "STOP_CHECK", "azimuth_vector", "spatial_probe", "spatial_default_distribution", "spatial_distribution",
            "spatial_margin_map", "spatial_monte_carlo", "spatial_failure_study", "spatial_record"]
 
 log = logging.getLogger(__name__)
+
+#: a study's own-plant run stops this long (s) after its verdict failed (the ZMP off the real
+#: polygon or the sole unloaded): past the tipping the welded plant is no robot, its steps the
+#: costliest of the run (every QP relaxed), and a prediction later than that warns of nothing
+STOP_AFTER_FAILURE: float = 0.2
+#: how often (steps) the stop rule looks at a running study
+STOP_CHECK: int = 50
 
 
 def azimuth_vector(direction_deg: float) -> tuple[float, float, float]:
@@ -104,11 +112,58 @@ def _laws(scenario: SpatialScenario, laws: Sequence[str] | None) -> dict[str, Sp
     return out
 
 
-def _run(build: Any, sc: SpatialScenario) -> Any:
-    """The run of a study (to its end)."""
-    from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
+def _decided_stop(build: Any, sc: SpatialScenario) -> Callable[[int, np.ndarray], bool]:
+    """The stop rule of a study's own-plant run: True once :data:`STOP_AFTER_FAILURE` s have
+    passed since its ZMP first left the real polygon by more than ``ZMP_TOL`` or its sole
+    unloaded (the summary's ``tipped``: the verdict is decided, and a prediction later than
+    that is no warning)."""
+    from zmpguard.runtime.running.simulate import ZMP_TOL
 
-    return run_spatial_scenario(build, sc)
+    E, d = polygon_edges(build.manifest["support_polygon"])
+    off, at = 0, {}
+    for name, size in build.log_layout:
+        at[name] = off
+        off += size
+    iz, fz = at["zmp"], at["wrench"] + 2
+    grace = int(round(STOP_AFTER_FAILURE / sc.dt))
+
+    def stop(k: int, lg: np.ndarray) -> bool:
+        out = (E @ lg[iz:iz + 2] - d[:, None]).max(axis=0)
+        bad = np.flatnonzero((out > ZMP_TOL) | ~(lg[fz] > 0))
+        return bool(bad.size) and k - int(bad[0]) >= grace
+
+    return stop
+
+
+def _run(build: Any, sc: SpatialScenario, engine: str = "own") -> Any:
+    """The run of a study on ``engine``: ``own`` (the welded-sole plant, to its end, or
+    :data:`STOP_AFTER_FAILURE` s after it tipped) or ``mujoco`` (the sole free,
+    :func:`~zmpguard.runtime.studies.spatial_demo.validate_spatial_scenario`: to its end, or
+    :data:`STOP_AFTER_FAILURE` s after the sole tipped)."""
+    from zmpguard.runtime.running.simulate import closed_loop
+    from zmpguard.runtime.running.simulate_spatial import spatial_result
+    from zmpguard.runtime.studies.spatial_demo import validate_spatial_scenario
+
+    if engine == "own":
+        return spatial_result(build, sc, closed_loop(build, sc, chunk=STOP_CHECK, warn=False,
+                                                     stop=_decided_stop(build, sc)))
+    if engine == "mujoco":
+        return validate_spatial_scenario(build, sc, stop_after_tip=STOP_AFTER_FAILURE)
+    raise ScenarioError(f"unknown engine {engine!r}; choose own or mujoco", "engine")
+
+
+def _criterion_terms(res: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per control step of a run (own plant or MuJoCo): ``t``, the watched capture point ``xi_f``
+    (N, 2), the controller's ZMP (N, 2), its model's normal force (N) and the ground clearance (m;
+    empty when not logged)."""
+    crit = getattr(res, "criterion", None)
+    if crit is not None:  # a MuJoCo run: the controller's own log
+        if not crit:
+            return (np.zeros(0),) * 5  # type: ignore[return-value]
+        k = len(crit["xi_f"])
+        return res.t[:k], crit["xi_f"], res.zmp[:k], crit["fz"], crit["clearance"]
+    k = len(res.xi_f)
+    return res.t[:k], res.xi_f, res.zmp[:k], res.wrench[:k, 2], res.clearance[:k] if len(res.clearance) else res.clearance
 
 
 def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[str, Any]:
@@ -116,8 +171,11 @@ def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[s
     sole tipping, a body point below the ground, divergence; the run's end for a final-posture
     failure), the criterion's prediction, and per margin of
     :data:`~zmpguard.runtime.studies.failure.MARGIN_GRID` the first time the criterion would rise
-    (``over``; ``over_cp`` its capture-point part alone), so that a margin can be chosen on one
-    seed and checked on another."""
+    (``over``, with the flag held for :data:`~zmpguard.runtime.running.criterion.FAIL_DWELL`;
+    ``over_cp`` its capture-point part alone; ``over_dwell``: ``over`` per dwell of
+    :data:`~zmpguard.runtime.running.criterion.DWELL_GRID`, keyed by the dwell in ms), so that a
+    margin and a dwell can be chosen on one seed and checked on another. ``res``: a run on its
+    own plant or on MuJoCo (the verdicts of its summary, the criterion from the controller's log)."""
     s = res.summary
     failed_at = None
     if not s["recovered"]:
@@ -126,38 +184,40 @@ def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[s
     rec = {"recovered": bool(s["recovered"]), "failure": _reason(s), "failed_at": failed_at,
            "predicted_at": s.get("predicted_failure_at"), "t_push": float(t_push),
            "final_error": s.get("final_posture_error")}
-    if len(res.xi_f):
+    t, xi_f, zmp, fz, clearance = _criterion_terms(res)
+    if len(xi_f):
         E, d = polygon_edges(res.support_polygon, scenario.margin)
-        t = res.t[:len(res.xi_f)]
-        ex = (res.xi_f @ E.T - d).max(axis=1)
-        out_p = (res.zmp @ E.T - d).max(axis=1)
-        other = (res.wrench[:len(t), 2] <= 0) | (out_p > scenario.margin + 1e-4) | ~np.isfinite(ex)
-        if len(res.clearance):
-            other |= res.clearance < 0
-        rec["over"] = [_first(t, (ex > dd) | other) for dd in MARGIN_GRID]
-        rec["over_cp"] = [_first(t, (ex > dd) | ~np.isfinite(ex)) for dd in MARGIN_GRID]
+        ex = (xi_f @ E.T - d).max(axis=1)
+        out_p = (zmp @ E.T - d).max(axis=1)
+        other = (fz <= 0) | (out_p > scenario.margin + 1e-4) | ~np.isfinite(ex)
+        if len(clearance):
+            other |= clearance < 0
+        dt = scenario.dt
+        rec["over"] = [sustained_onset(t, (ex > dd) | other, dt) for dd in MARGIN_GRID]
+        rec["over_cp"] = [sustained_onset(t, (ex > dd) | ~np.isfinite(ex), dt) for dd in MARGIN_GRID]
+        rec["over_dwell"] = {f"{1e3 * w:g}": [sustained_onset(t, (ex > dd) | other, dt, w) for dd in MARGIN_GRID]
+                             for w in DWELL_GRID}
     return rec
-
-
-def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
-    idx = np.flatnonzero(mask)
-    return float(t[idx[0]]) if idx.size else None
 
 
 def _reason(s: Mapping[str, Any]) -> str | None:
     if s["recovered"]:
         return None
     if s.get("tip_at") is not None:
+        if s.get("tip_edge") is None:  # MuJoCo: the sole itself tipped
+            return f"the sole tipped at t = {s['tip_at']:.3f} s"
         return f"the ZMP left the sole over the {s.get('tip_edge')} edge at t = {s['tip_at']:.3f} s"
     if s.get("below_ground_at") is not None:
         return f"a body point went below the ground at t = {s['below_ground_at']:.3f} s"
-    if s.get("diverged"):
+    if s.get("diverged") or s.get("diverged_at") is not None:
         return "the state diverged"
+    if s.get("final_lift_mm") is not None and s["final_lift_mm"] >= 0.5:
+        return f"the sole is not flat at the end (a corner {s['final_lift_mm']:.2f} mm above the floor)"
     return f"final posture error {s.get('final_posture_error', float('nan')):.3g} rad"
 
 
 def _mc_task(build: Any, bases: Mapping[str, SpatialScenario], dist: Distribution, seed: int,
-             indices: Sequence[int]) -> list[dict[str, Any]]:
+             indices: Sequence[int], engine: str = "own") -> list[dict[str, Any]]:
     out = []
     for i in indices:
         base0 = next(iter(bases.values()))
@@ -165,8 +225,8 @@ def _mc_task(build: Any, bases: Mapping[str, SpatialScenario], dist: Distributio
         t_push = round(smp["time"] / base0.dt) * base0.dt
         for law, base in bases.items():
             sc = spatial_probe(base, smp["point"], smp["direction_deg"], smp["impulse"], smp["time"])
-            res = _run(build, sc)
-            out.append(dict(smp, law=law, **spatial_record(res, sc, t_push)))
+            res = _run(build, sc, engine)
+            out.append(dict(smp, law=law, engine=engine, **spatial_record(res, sc, t_push)))
     return out
 
 
@@ -178,17 +238,24 @@ def _check_spatial(build: Any) -> None:
 def spatial_monte_carlo(build: Any, scenario: SpatialScenario, samples: int, seed: int = 0,
                         distribution: "str | Mapping[str, Any] | Distribution | None" = None,
                         laws: Sequence[str] | None = None, executor: Executor | None = None, workers: int = 2,
-                        progress: Callable[[int, int], None] | None = None, bins: int = 12) -> MonteCarlo:
+                        progress: Callable[[int, int], None] | None = None, bins: int = 12,
+                        engine: str = "own") -> MonteCarlo:
     """``samples`` random horizontal pushes under each law (paired: every law runs the same
-    pushes); see the module doc. ``MonteCarlo.curve`` is the recovery curve against impulse."""
+    pushes); see the module doc. ``MonteCarlo.curve`` is the recovery curve against impulse.
+    ``engine``: ``own`` (the welded-sole plant, its verdict) or ``mujoco`` (the sole free on
+    MuJoCo, the verdict of ``zmpguard validate``: not tipped, no body point in the floor, at the
+    end flat and back at the posture)."""
     _check_spatial(build)
+    if engine not in ("own", "mujoco"):
+        raise ScenarioError(f"unknown engine {engine!r}; choose own or mujoco", "engine")
     samples = int(samples)
     if samples < 1:
         raise SimulationError(f"need at least 1 sample, found {samples}")
     dist = spatial_distribution(distribution, build, scenario)
     bases = _laws(scenario, laws)
     size = default_chunk(samples, workers, per_worker=8, at_least=5)
-    tasks = [(build, bases, dist, int(seed), list(range(a, min(samples, a + size)))) for a in range(0, samples, size)]
+    tasks = [(build, bases, dist, int(seed), list(range(a, min(samples, a + size))), engine)
+             for a in range(0, samples, size)]
     t0 = _time.perf_counter()
     parts = run_tasks(executor, _mc_task, tasks, progress)
     recs = [r for part in parts for r in part]
@@ -202,19 +269,22 @@ def spatial_failure_study(build: Any, scenario: SpatialScenario, samples: int, s
                           distribution: "str | Mapping[str, Any] | Distribution | None" = None,
                           law: str | None = None, executor: Executor | None = None, workers: int = 2,
                           progress: Callable[[int, int], None] | None = None,
-                          mc: MonteCarlo | None = None) -> FailureStudy:
+                          mc: MonteCarlo | None = None, engine: str = "own") -> FailureStudy:
     """The failure criterion against the verdict on random pushes under ``law`` (default the
-    scenario's): the planar study's confusion matrix, lead times and margin sweep. ``mc``: the
-    records of a Monte Carlo already run (its law's), instead of running the pushes again."""
+    scenario's): the planar study's confusion matrix, lead times and margin sweep, on ``engine``
+    (:func:`spatial_monte_carlo`). ``mc``: the records of a Monte Carlo already run (its law's),
+    instead of running the pushes again."""
     lw = law or scenario.law
     if mc is None:
-        mc = spatial_monte_carlo(build, scenario, samples, seed, distribution, [lw], executor, workers, progress)
+        mc = spatial_monte_carlo(build, scenario, samples, seed, distribution, [lw], executor, workers, progress,
+                                 engine=engine)
     recs = sorted((r for r in mc.records if r["law"] == lw), key=lambda r: r["index"])
     if not recs:
         raise SimulationError(f"the Monte Carlo has no run under law {lw}")
     margin = float(scenario.with_law(lw).controller_params(build.joint_names, build.description).fail_margin)
+    eng = str(recs[0].get("engine", engine))
     return FailureStudy(build.robot, scenario.name, lw, mc.seed, mc.samples, margin, mc.distribution, recs,
-                        mc.wall_s)
+                        mc.wall_s, extra={"engine": eng})
 
 
 def _bisect_task(build: Any, bases: Mapping[str, SpatialScenario], cases: Sequence[tuple[str, float, float, str]],

@@ -36,12 +36,14 @@ def _sole(res: Any) -> tuple[float, float] | None:
 
 
 def _events(ax: Axes, summary: dict[str, Any]) -> None:
-    """The trigger and the touchdown as dotted vertical lines, labelled."""
-    for i, (key, name, col) in enumerate((("backup_at", "backup", "tab:red"), ("touchdown_at", "touchdown", "tab:blue"))):
-        if summary.get(key) is not None:  # (the labels one above the other: the two are often 0.3 s apart)
+    """The trigger and the touchdown as dotted vertical lines; the trigger's name left of its line, the
+    touchdown's right of its own (the trigger comes first), between the axes and the title."""
+    for key, name, col, ha in (("backup_at", "backup", "tab:red", "right"),
+                               ("touchdown_at", "touchdown", "tab:blue", "left")):
+        if summary.get(key) is not None:
             ax.axvline(summary[key], color=col, lw=0.8, ls=":")
-            ax.text(summary[key], 0.98 - 0.07 * i, f" {name} {summary[key]:.3f} s", transform=ax.get_xaxis_transform(),
-                    fontsize=7, color=col, va="top")
+            ax.text(summary[key], 1.0, f" {name} {summary[key]:.3f} s ", transform=ax.get_xaxis_transform(),
+                    fontsize=7, color=col, va="bottom", ha=ha)
 
 
 def plot_support(res: Any, *, ax: Axes | None = None) -> Figure:
@@ -80,7 +82,7 @@ def _finish(ax: Axes, s: dict[str, Any], lo: float, hi: float, title: str) -> No
     ax.set_ylabel("x [m]")
     verdict = "recovered" if s.get("recovered") else f"not recovered: {s.get('failure')}"
     step = s.get("step_length")
-    ax.set_title(title + (f" {step:+.2f} m" if step is not None else " not taken") + f" ({verdict})", fontsize=9)
+    ax.set_title(title + (f" {step:+.2f} m" if step is not None else " not taken") + f" ({verdict})", fontsize=9, pad=14)
     ax.legend(loc="lower left", fontsize=7, ncol=2)
 
 
@@ -193,7 +195,7 @@ def plot_mujoco_feet(series: dict[str, np.ndarray], summary: dict[str, Any], *, 
     h2, l2 = ax2.get_legend_handles_labels()
     ax.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=7)
     ax.set_title(f"{summary.get('scenario', '')} on MuJoCo: the feet (largest pitch "
-                 f"{summary.get('max_stance_pitch_deg', float('nan')):.2f} deg)", fontsize=9)
+                 f"{summary.get('max_stance_pitch_deg', float('nan')):.2f} deg)", fontsize=9, pad=14)
     return fig
 
 
