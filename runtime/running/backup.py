@@ -8,8 +8,11 @@ plant (:func:`simulate_backup`), with the compiled functions of a backup build
    closed loop, the same run as :func:`~zmpguard.runtime.simulate.simulate`).
 2. **Trigger** (``backup_at``): the first step at or after the first push at which the failure
    criterion predicts a failure (its flag held for ``FAIL_DWELL``, :mod:`zmpguard.runtime.running.criterion`;
-   ``trigger: failure``, the default), or at which the capture point ``xi`` leaves the stance foot
-   (``trigger: capture``).
+   ``trigger: failure``), or also at which the capture point ``xi`` leaves the stance foot
+   (``trigger: capture``, the default: the issue's "when the criterion fires, or the capture point
+   leaves what the stance foot can hold"; on the first 97 Monte-Carlo pushes both triggers recover
+   the same pushes, and from behind the flag rises intermittently, so the step starts 70 ms later
+   and 30 N s falls).
 3. **Plan.** The capture point at touchdown is predicted by the pendulum with the ZMP held at the
    near edge ``e``: ``xi_td = e + (xi - e) exp(omega0 T)`` (``T`` = ``swing_time``). The swing sole
    lands centred on it, clipped to ``max_step`` (heel to heel) and at least ``gap`` clear of the

@@ -21,9 +21,9 @@ __all__ = ["BACKUP_KEYS", "BACKUP_DEFAULTS", "BackupSettings", "parse_backup", "
 BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
     "strategy": ("step", ("step",), "the backup: put the other foot down"),
     "foot": ("auto", None, "the stepping foot's link (auto: the one leaf link named *foot other than the stance foot)"),
-    "trigger": ("failure", ("failure", "capture"),
-                "failure: the failure criterion's flag; capture: also the capture point off the stance foot (on "
-                "MuJoCo that of the state the ground brings the body to)"),
+    "trigger": ("capture", ("failure", "capture"),
+                "failure: the failure criterion's prediction; capture: also the capture point off the stance "
+                "foot (on MuJoCo that of the state the ground brings the body to)"),
     "capture": ("on", ("on", "off"), "on: both controllers keep the capture point (in the swing over the stance foot "
                                      "widened by swing_reach toward the landing, over both soles after touchdown) as "
                                      "law: capture does, the posture held meanwhile"),
