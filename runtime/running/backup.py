@@ -7,12 +7,14 @@ plant (:func:`simulate_backup`), with the compiled functions of a backup build
 1. **One foot.** The scenario's own controller on the welded stance foot (the compiled
    closed loop, the same run as :func:`~zmpguard.runtime.simulate.simulate`).
 2. **Trigger** (``backup_at``): the first step at or after the first push at which the failure
-   criterion predicts a failure (its flag held for ``FAIL_DWELL``, :mod:`zmpguard.runtime.running.criterion`;
+   criterion predicts a failure (on the own plant its flag itself, ``OWN_PLANT_DWELL``; on MuJoCo held
+   for ``FAIL_DWELL``: :mod:`zmpguard.runtime.running.criterion`;
    ``trigger: failure``), or also at which the capture point ``xi`` leaves the stance foot
    (``trigger: capture``, the default: the issue's "when the criterion fires, or the capture point
    leaves what the stance foot can hold"; on the first 97 Monte-Carlo pushes both triggers recover
-   the same pushes, and from behind the flag rises intermittently, so the step starts 70 ms later
-   and 30 N s falls).
+   the same pushes; from behind the flag rises intermittently after the push, so a dwell of 5 ms
+   starts the step 70 ms later and 30 N s falls, and on MuJoCo, whose prediction needs the dwell,
+   the flag rose 0.5 s late).
 3. **Plan.** The capture point at touchdown is predicted by the pendulum with the ZMP held at the
    near edge ``e``: ``xi_td = e + (xi - e) exp(omega0 T)`` (``T`` = ``swing_time``). The swing sole
    lands centred on it, clipped to ``max_step`` (heel to heel) and at least ``gap`` clear of the
@@ -371,10 +373,11 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     t0 = time.perf_counter()
     n, N, dt = build.n, scenario.n_steps, scenario.dt
     one = simulate(build, scenario, warn=False)
-    from zmpguard.runtime.running.criterion import dwell_steps, sustained
+    from zmpguard.runtime.running.criterion import OWN_PLANT_DWELL, dwell_steps, sustained
 
-    # the criterion's prediction: its flag held for FAIL_DWELL (zmpguard.runtime.running.criterion)
-    fail = (sustained(one.failure_flag, dwell_steps(dt)) if one.failure_flag is not None else np.zeros(N, bool))
+    # the criterion's prediction on the own plant: the flag itself (OWN_PLANT_DWELL, zmpguard.runtime.running.criterion)
+    fail = (sustained(one.failure_flag, dwell_steps(dt, OWN_PLANT_DWELL)) if one.failure_flag is not None
+            else np.zeros(N, bool))
     heel, toe = (float(x) for x in build.support)
     if st.trigger == "capture" and one.capture is not None:
         trig = fail | (one.capture < heel) | (one.capture > toe)
