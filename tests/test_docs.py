@@ -171,3 +171,18 @@ def test_site_builds_with_warnings_as_errors(tmp_path):
         assert f"zmpguard {command}" in html, command
     api = (tmp_path / "site" / "reference" / "api" / "index.html").read_text(encoding="utf-8")
     assert "Controller" in api and "load_description" in api
+
+
+def test_the_api_reference_lists_every_runtime_module():
+    """Every module of ``zmpguard.runtime`` (the stage layout: ``runtime/<stage>/<name>.py``) has
+    its section in the API reference, so a module a helper adds is documented when it lands."""
+    root = Path(__file__).resolve().parents[1]
+    api = (root / "docs" / "reference" / "api.md").read_text(encoding="utf-8")
+    listed = set(re.findall(r"^::: (zmpguard\.[\w.]+)$", api, flags=re.M))
+    modules = {"zmpguard.runtime." + ".".join(p.relative_to(root / "runtime").with_suffix("").parts)
+               for p in (root / "runtime").rglob("*.py") if p.name != "__init__.py"}
+    assert not modules - listed, f"add to docs/reference/api.md: {sorted(modules - listed)}"
+    import importlib
+
+    for name in sorted(listed):
+        importlib.import_module(name)  # no section names a module that is gone

@@ -9,9 +9,12 @@ Hooks imported by ``conftest.py``. The markers are registered in ``pyproject.tom
 * ``mujoco``: the test runs MuJoCo. ``pinocchio``: it checks against Pinocchio.
 * ``browser``: it renders the HTML report in headless Chromium.
 * ``docs``: it builds the documentation site (``mkdocs build --strict``, tens of seconds).
+* ``heavy``: it takes more than about a second of one core on its own though it needs none
+  of the above (an end-to-end CLI run, a numerical sweep, a fuzz batch, a local Dask cluster,
+  a child pytest): the CI tier runs it, the fast tier leaves it out. Registered here.
 * ``slow``: long studies and large fuzz batches, run on demand.
 * ``fast``: given here to every test with none of ``build``, ``compile``, ``mujoco``,
-  ``browser``, ``docs`` and ``slow``.
+  ``browser``, ``docs``, ``heavy`` and ``slow``.
 
 The tiers (each command from the checkout):
 
@@ -25,6 +28,11 @@ or a test without ``mujoco`` that starts MuJoCo through zmpguard, fails in the f
 tier and says to mark it, so the fast tier never compiles a big robot nor runs MuJoCo;
 in the other tiers it is a :class:`TierWarning` (``ZMPGUARD_STRICT_TIERS=1``: a failure).
 
+Each test's CPU time (its process and the child processes it waited for, so it does not grow
+with the machine's load as wall time does) is measured: a fast-tier run lists the tests above
+:data:`FAST_CPU_S` at its end (mark them ``heavy``), and ``$ZMPGUARD_TIER_TIMES=FILE`` writes
+every test's CPU and wall seconds and markers there as JSON (to choose the markers from).
+
 One build folder per run: ``$ZMPGUARD_BUILD_DIR`` when set (a developer's warm folder),
 else a fresh temporary folder removed at the end. The ``build_root`` fixture and every
 build by name (``load_build("humanoid8")``, the CLI in process or in a subprocess) use
@@ -33,15 +41,17 @@ it, so each robot is compiled once per run.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Mapping
 
 import pytest
 
-__all__ = ["BIG_BUILD", "FIXTURE_MARKS", "TierWarning", "pytest_configure", "pytest_unconfigure",
+__all__ = ["BIG_BUILD", "FAST_CPU_S", "FIXTURE_MARKS", "TierWarning", "pytest_configure", "pytest_unconfigure",
            "pytest_collection_modifyitems", "pytest_runtest_protocol", "run_build_root"]
 
 #: CasADi instructions (all functions of a build, after CSE) above which a build counts as
@@ -59,9 +69,27 @@ FIXTURE_MARKS: Mapping[str, str] = {name: "build" for name in (
 )}
 
 #: what the fast tier leaves out
-NOT_FAST = ("build", "compile", "mujoco", "browser", "docs", "slow")
+NOT_FAST = ("build", "compile", "mujoco", "browser", "docs", "heavy", "slow")
 
-_state: dict[str, Any] = {"item": None, "tmp": None}
+#: CPU seconds (setup, call and teardown, child processes included) above which a test of the
+#: fast tier is listed at the end of a fast-tier run, to be marked ``heavy``: about 1,000 tests
+#: share the tier's minute
+FAST_CPU_S = 1.0
+
+_HEAVY = ("heavy: takes more than about a second of one core on its own (an end-to-end CLI run, a sweep, a fuzz "
+          "batch, a Dask cluster, a child pytest): in the CI tier, not the fast tier (tests/tiers.py)")
+
+_state: dict[str, Any] = {"item": None, "tmp": None, "times": {}}
+
+
+def _cpu() -> float:
+    """CPU seconds used so far by this process and the children it has waited for."""
+    try:
+        import resource
+    except ImportError:  # not on Windows: the process time only
+        return time.process_time()
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def run_build_root() -> Path:
@@ -162,8 +190,11 @@ def _guard_compiles() -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", _HEAVY)
     expr = config.getoption("markexpr", "") or ""
-    _state["strict"] = "fast" in expr.split() or os.environ.get("ZMPGUARD_STRICT_TIERS") == "1"
+    _state["fast"] = "fast" in expr.split()
+    _state["strict"] = _state["fast"] or os.environ.get("ZMPGUARD_STRICT_TIERS") == "1"
+    _state["config"] = config
     if not os.environ.get("ZMPGUARD_BUILD_DIR"):
         tmp = tempfile.mkdtemp(prefix="zmpguard-tests-")
         _state["tmp"] = tmp
@@ -173,7 +204,31 @@ def pytest_configure(config: pytest.Config) -> None:
     _guard_mujoco()
 
 
+def _report_times(config: pytest.Config) -> None:
+    """Write the tests' times (``$ZMPGUARD_TIER_TIMES``) and, in a fast-tier run, list its tests
+    above :data:`FAST_CPU_S` of CPU."""
+    times = _state.get("times") or {}
+    path = os.environ.get("ZMPGUARD_TIER_TIMES")
+    if path and times:
+        tmp = f"{path}.{os.getpid()}.tmp"
+        with open(tmp, "w") as f:
+            json.dump(times, f, indent=1, sort_keys=True)
+        os.replace(tmp, path)
+    if not _state.get("fast"):
+        return
+    over = sorted(((v["cpu_s"], k) for k, v in times.items() if "fast" in v["markers"] and v["cpu_s"] > FAST_CPU_S),
+                  reverse=True)
+    rep = config.pluginmanager.get_plugin("terminalreporter")
+    if over and rep is not None:
+        total = sum(v["cpu_s"] for v in times.values())
+        rep.write_line(f"tiers: {len(over)} fast-tier tests took more than {FAST_CPU_S:g} s of CPU each "
+                       f"({sum(c for c, _ in over):.0f} of the run's {total:.0f} s): mark them heavy")
+        for c, k in over[:30]:
+            rep.write_line(f"  {c:6.1f} s  {k}")
+
+
 def pytest_unconfigure(config: pytest.Config) -> None:
+    _report_times(config)
     tmp = _state.pop("tmp", None)
     if tmp:
         os.environ.pop("ZMPGUARD_BUILD_DIR", None)
@@ -192,7 +247,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):
     _state["item"] = item
+    c0, t0 = _cpu(), time.perf_counter()
     try:
         yield
     finally:
         _state["item"] = None
+        _state["times"][item.nodeid] = {"cpu_s": round(_cpu() - c0, 3), "wall_s": round(time.perf_counter() - t0, 3),
+                                        "markers": sorted({m.name for m in item.iter_markers()})}
