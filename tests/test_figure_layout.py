@@ -332,3 +332,55 @@ def _robustness():
 ])
 def test_validation_backup_constraint_and_robustness_figures_have_no_clipped_or_overlapping_labels(name, make):
     assert layout_problems(make()) == []
+
+
+class _FailureStudy:
+    """What the failure criterion's figures read of a study: its names and the confusion matrix."""
+
+    robot, scenario, law = "humanoid8", "one_leg_push", "weighted"
+
+    def confusion(self, margin=None):
+        rng = np.random.default_rng(1)
+        return {"tp": 412, "fn": 5, "fp": 9, "tn": 574, "precision": 0.979, "recall": 0.988, "n": 1000,
+                "margin": 0.01 if margin is None else margin, "lead_times_s": rng.exponential(0.05, 412),
+                "warning_times_s": rng.exponential(0.2, 412)}
+
+
+def _capture_run(law="weighted", fails=False):
+    n = 2000
+    t = np.arange(n + 1) * _DT
+    ts = t[:-1]
+    zmp = 0.05 * np.sin(3 * ts)
+    xi = zmp + (0.3 * ts if fails else 0.02 * np.sin(5 * ts))
+    com = np.full((n + 1, 2), np.nan)
+    com[::10, 0] = 0.02 * np.sin(3 * t[::10]) - (0.1 * t[::10] if fails else 0.0)
+    flag = np.zeros(n, bool)
+    if fails:
+        flag[700:] = True
+    return SimpleNamespace(t=t, zmp=zmp, capture=xi, capture_omega=np.full(n, 3.2), com=com, failure_flag=flag,
+                           summary={"recovered": not fails, "support": (-0.07, 0.2)},
+                           scenario=SimpleNamespace(name="one_leg_push", controller=SimpleNamespace(law=law),
+                                                    bounds=(-0.065, 0.195), admissible=(-0.065, 0.195)))
+
+
+def _capture_pair():
+    from zmpguard.runtime.studies.failure import capture_figure
+
+    fig = capture_figure(_capture_run(), support=(-0.07, 0.2), label="weighted")
+    return capture_figure(_capture_run("off", fails=True), ax=fig.axes[0], support=(-0.07, 0.2), label="off",
+                          color="C1")
+
+
+@pytest.mark.parametrize("name, make", [
+    ("study_figure", lambda: __import__("zmpguard.runtime.studies.failure", fromlist=["x"]).study_figure(
+        _FailureStudy())),
+    ("confusion_figure", lambda: __import__("zmpguard.runtime.studies.failure", fromlist=["x"]).confusion_figure(
+        _FailureStudy())),
+    ("lead_time_figure", lambda: __import__("zmpguard.runtime.studies.failure", fromlist=["x"]).lead_time_figure(
+        _FailureStudy(), kind="warning")),
+    ("capture_figure, two runs", _capture_pair),
+    ("com_phase_figure", lambda: __import__("zmpguard.runtime.studies.failure", fromlist=["x"]).com_phase_figure(
+        [_capture_run(), _capture_run("off", fails=True)], edge=-0.065, inset=0.01)),
+])
+def test_failure_figures_have_no_clipped_or_overlapping_labels(name, make):
+    assert layout_problems(make()) == []
