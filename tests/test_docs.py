@@ -186,3 +186,20 @@ def test_the_api_reference_lists_every_runtime_module():
 
     for name in sorted(listed):
         importlib.import_module(name)  # no section names a module that is gone
+
+
+def test_every_command_is_shown_on_a_guide_page():
+    """Each command and subcommand of the CLI appears as ``zmpguard <command>`` on a page of the
+    guide (the generated reference aside), so a command a helper adds is explained where users read."""
+    root = Path(__file__).resolve().parents[1]
+    pages = "\n".join(p.read_text(encoding="utf-8") for p in (root / "docs").rglob("*.md")
+                      if "reference" not in p.relative_to(root / "docs").parts)
+    ctx = click.Context(main)
+    names = []
+    for c in main.list_commands(ctx):
+        cmd = main.get_command(ctx, c)
+        names.append(c)
+        if isinstance(cmd, click.Group):
+            names += [f"{c} {s}" for s in cmd.list_commands(ctx)]
+    missing = [n for n in names if not re.search(rf"zmpguard {re.escape(n)}\b", pages)]
+    assert not missing, f"no guide page shows: {missing}"
