@@ -240,6 +240,7 @@ _BUILD_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.compile  # in its own folder (subprocesses or its own build root): a cold compile every run
 def test_concurrent_builders(tmp_path, registry):
     root = tmp_path / "root"
     root.mkdir()

@@ -59,6 +59,7 @@ def test_version():
     assert r.exit_code == 0 and r.output.startswith("zmpguard ") and r.output.split()[1][0].isdigit()
 
 
+@pytest.mark.heavy
 def test_python_dash_m_zmpguard():
     out = subprocess.run([sys.executable, "-m", "zmpguard", "--version"], capture_output=True, text=True,
                          check=True, cwd=os.path.expanduser("~")).stdout
@@ -100,6 +101,7 @@ def test_contradictory_flags_refused():
     assert r.exit_code == 2 and "contradicts --scenario" in r.output
 
 
+@pytest.mark.heavy
 def test_law_off_is_no_invariance(tmp_path):
     r1 = CliRunner().invoke(main, ["simulate", "single_joint", "--law", "off", "--json"])
     r2 = CliRunner().invoke(main, ["simulate", "single_joint", "--no-invariance", "--json"])
@@ -128,6 +130,7 @@ def test_unwritable_out_is_one_line(tmp_path, args):
     assert len(lines) == 1 and lines[0].startswith(f"error: {option}") and "fix:" in lines[0], r.output
 
 
+@pytest.mark.heavy
 def test_simulate_json_lists_files(tmp_path):
     r = CliRunner().invoke(main, ["simulate", "single_joint", "--out", str(tmp_path), "--plot", "--json"])
     assert r.exit_code == 0, r.output
@@ -146,6 +149,7 @@ def test_library_messages_name_no_cli_flag():
     assert "--" not in str(ei.value)
 
 
+@pytest.mark.heavy
 def test_demo_json_includes_figure_paths(tmp_path):
     r = CliRunner().invoke(main, ["demo", "--robot", "single_joint", "--scenario", "single_joint_push",
                                   "--out", str(tmp_path), "--json"])

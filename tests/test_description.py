@@ -341,6 +341,7 @@ def _containers(node):
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
+@pytest.mark.heavy
 def test_mutated_dicts_never_crash(data):
     d = copy.deepcopy(data.draw(st.sampled_from(_BASES)))
     for _ in range(data.draw(st.integers(1, 4))):
@@ -388,6 +389,7 @@ _URDF_JUNK = st.one_of(
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
+@pytest.mark.heavy
 def test_mangled_urdf_never_crashes(data):
     text = data.draw(st.sampled_from(_URDFS))
     strip = data.draw(st.booleans())

@@ -128,6 +128,7 @@ def test_run_figures_have_no_clipped_or_overlapping_labels(build_root):
     assert not any(problems.values()), problems
 
 
+@pytest.mark.heavy
 def test_phase_figures_have_no_clipped_or_overlapping_labels(build_root):
     from zmpguard.runtime import load_build
     from zmpguard.runtime.studies import phase

@@ -18,6 +18,7 @@ from zmpguard.runtime.scenario import load_scenario
 from zmpguard.runtime.simulate import simulate
 
 
+@pytest.mark.heavy
 def test_importing_plot_modules_keeps_the_backend():
     code = ("import json, matplotlib; matplotlib.use('svg'); "
             "import zmpguard.runtime.plots, zmpguard.runtime.phase_plots, zmpguard.runtime.figures; "

@@ -59,6 +59,7 @@ def _api(kind: str, rnd: random.Random, folder: Path) -> None:
 
 
 @pytest.mark.parametrize("kind, n", [("description", 150), ("urdf", 100), ("scenario", 150)])
+@pytest.mark.heavy
 def test_api_never_crashes(kind, n, fuzz_dir):
     @settings(max_examples=n, **_FAST)
     @given(rnd=st.randoms(use_true_random=False))

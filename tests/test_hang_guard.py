@@ -8,6 +8,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -19,6 +21,7 @@ def _run(tmp_path: Path, body: str, limit: str) -> subprocess.CompletedProcess:
                            str(tmp_path)], capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path)
 
 
+@pytest.mark.heavy
 def test_a_blocked_test_fails_and_the_next_one_runs(tmp_path):
     r = _run(tmp_path, """
         import socket, threading, time

@@ -34,6 +34,7 @@ def _always_die(i: int) -> int:
     return i
 
 
+@pytest.mark.heavy
 def test_killed_worker_keeps_finished_results_and_reruns_the_lost(tmp_path):
     from zmpguard.runtime.executors import open_executor, run_tasks
 
@@ -46,6 +47,7 @@ def test_killed_worker_keeps_finished_results_and_reruns_the_lost(tmp_path):
     assert seen == list(range(1, 9))  # each task counted once
 
 
+@pytest.mark.heavy
 def test_a_task_that_always_kills_its_worker_is_named(tmp_path):
     from zmpguard.runtime.executors import RETRIES, open_executor, run_tasks
 
@@ -56,6 +58,7 @@ def test_a_task_that_always_kills_its_worker_is_named(tmp_path):
     assert "1 of 1 tasks were lost" in msg and f"{RETRIES + 1} times" in msg and "\n" not in msg
 
 
+@pytest.mark.heavy
 def test_workers_exit_when_the_parent_is_killed(tmp_path):
     pidfile = tmp_path / "worker.pid"
     script = textwrap.dedent(f"""
@@ -119,6 +122,7 @@ _INTRUDER = textwrap.dedent("""
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.heavy
 def test_local_dask_cluster_requires_credentials(tmp_path):
     """Another local process without the run's credentials cannot run code on the cluster,
     over tls:// or tcp://. It is a separate interpreter (what an intruder is); whether it is

@@ -331,6 +331,7 @@ def test_atomic_write_refuses_non_regular_targets(tmp_path, kind):
     ["report", "RUN", "-o"],
     ["animate", "RUN", "-o"],
 ])
+@pytest.mark.heavy
 def test_cli_o_onto_a_symlink_refused(tmp_path, cmd, short_run):
     if "RUN" in cmd:
         cmd = [str(short_run.save(tmp_path, "run")["npz"]) if c == "RUN" else c for c in cmd]

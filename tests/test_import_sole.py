@@ -97,6 +97,7 @@ def test_collada_transforms_units_and_up_axis(tmp_path):
     np.testing.assert_allclose(np.sort(read_vertices(tmp_path / "b.dae"), axis=0), np.sort(CORNERS, axis=0))
 
 
+@pytest.mark.heavy
 def test_real_meshes_match_trimesh_and_pycollada():
     trimesh = pytest.importorskip("trimesh")
     collada = pytest.importorskip("collada")

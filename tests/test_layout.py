@@ -113,6 +113,7 @@ def test_stages_import_only_the_base_and_earlier_stages():
     assert not bad, "\n".join(bad)
 
 
+@pytest.mark.heavy
 def test_package_code_imports_moved_modules_by_their_stage_path():
     """The old paths are for users; zmpguard's own code names the stage path."""
     bad = []
@@ -166,6 +167,7 @@ _CODEGEN_PENDING = {"_sel", "_qp_phases", "_cse_function", "_SOFT", "_floats", "
                     "_moved_mass", "_point_adder", "_posed_urdf", "_robot_name", "_to_sole_frame"}
 
 
+@pytest.mark.heavy
 def test_no_private_name_is_imported_across_modules():
     """A name with a leading underscore is its module's own: no other module imports it (or
     reaches it as ``module._name``)."""

@@ -36,6 +36,7 @@ def _same(a, b):
 
 
 @pytest.mark.parametrize("switching", ["predictive", "paper"])
+@pytest.mark.heavy
 def test_lazy_step_is_the_full_step_on_random_states(pair, switching):
     """Random states with every bound a little inside or outside them: the lazy step and the
     full step agree bitwise, and both QP-solving and QP-free steps occur."""

@@ -81,6 +81,7 @@ def _violation(G, hi, lo, z):
 
 
 @pytest.mark.parametrize("n, m, count", [(3, 10, 300), (8, 20, 300)])
+@pytest.mark.heavy
 def test_lexicographic_matches_the_staged_reference(n, m, count):
     """Random problems (most of them infeasible, random priority levels): every result
     that is not the fallback equals daqp's staged solution, z and each level's violation

@@ -104,6 +104,7 @@ def test_classify(eig, kind: str) -> None:
     assert phase.classify(eig) == kind
 
 
+@pytest.mark.heavy
 def test_switched_bounded_near_origin_and_swapped_empty(sj) -> None:
     """Heel ZMP for q < 0 and toe ZMP for q >= 0 push the link back to upright
     (q'' > 0 between q*_heel and 0, q'' < 0 between 0 and q*_toe), so orbits around
@@ -142,6 +143,7 @@ def test_portrait_figure(sj) -> None:
     assert (s[1, 1] - e.qd[0]) / (s[0, 1] - e.q[0]) == pytest.approx(max(e.eigenvalues.real), rel=1e-2)
 
 
+@pytest.mark.heavy
 def test_switching_and_equilibrium_figures(sj) -> None:
     sw = phase.switched_boundedness(sj, -0.1, 0.1, 0.0, grid=11, horizon=1.5)
     left = phase.portrait(sj, -0.1, grid=5, horizon=1.5, box=sw.box)
@@ -163,6 +165,7 @@ def test_switching_and_equilibrium_figures(sj) -> None:
     assert len(_lines(fig5, "segment")) >= 2
 
 
+@pytest.mark.heavy
 def test_write_report(sj, tmp_path) -> None:
     res, paths = write_phase_report(sj, -0.1, tmp_path / "p.png", switch_at=0.0, grid=9, horizon=1.0)
     assert [p.name for p in paths] == ["p.png", "p_switching.png", "p_equilibrium.png"]
@@ -196,6 +199,7 @@ def test_humanoid_equilibrium_non_minimum_phase(tmp_path) -> None:
         phase.equilibrium_near(h, 5.0)
 
 
+@pytest.mark.heavy
 def test_cli_json(tmp_path) -> None:
     from click.testing import CliRunner
 

@@ -112,6 +112,7 @@ def test_no_violation_is_zero_steps():
 
 
 @pytest.mark.parametrize("n, m, count", CASES + [(22, 55, 300)])
+@pytest.mark.heavy
 def test_used_solver_equals_chain_bitwise(n, m, count):
     """qp_chain_used takes the same steps as qp_chain (same picks, ratio tests, slots and
     arithmetic; only the stored normals and Gram matrix are rebuilt from the rows): every
@@ -141,6 +142,7 @@ def test_used_solver_equals_chain_bitwise(n, m, count):
 
 
 @pytest.mark.parametrize("with_optional", [False, True], ids=["all", "optional"])
+@pytest.mark.heavy
 def test_used_solver_sparse_pattern_and_dead_sides_bitwise(with_optional):
     """qp_chain_used told the structural zeros of G (``pattern``), the sides that can never
     be violated (``live``: rows without a lower bound) and rows that are often all off

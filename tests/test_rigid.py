@@ -364,6 +364,7 @@ def test_comparison_figures_take_ax(h8, push, h8_rigid, push_rigid):
 
 
 @pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None, reason="no C compiler")
+@pytest.mark.compile  # in its own folder (subprocesses or its own build root): a cold compile every run
 def test_standalone_c_controller_of_a_rigid_build_returns_the_held_torque(sj_rigid, tmp_path):
     """The standalone C zmpg_ctrl_step of a rigid build gives the Python plug-in's torques (no motor
     model integrated over the step), bit for bit up to the C compiler's rounding."""

@@ -163,6 +163,7 @@ def test_cli_runs_a_scenario_file_on_a_small_3d_robot(tmp_path, build_root):
     assert recs[1]["final_posture_error"] < 0.01 and all(Path(f).is_file() for f in s["files"]) and len(s["files"]) == 2
 
 
+@pytest.mark.heavy
 def test_bundled_g1_scenarios_load_for_g1_and_stand_over_the_polygon():
     """The G1 scenarios check against the bundled g1 and their posture puts the CoM over the
     polygon's centre with the right foot off the ground (the stance posture solved offline)."""

@@ -166,6 +166,7 @@ _BUILD = textwrap.dedent("""
 """)
 
 
+@pytest.mark.compile  # in its own folder (subprocesses or its own build root): a cold compile every run
 def test_concurrent_cold_builders_compile_once(tmp_path, monkeypatch):
     """Four processes build the same key into an empty root: one compiles (one
     link), three wait on the lock and reuse it. The robot is called ``.tmp-x``:

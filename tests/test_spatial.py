@@ -234,6 +234,7 @@ def test_spatial_description_errors_name_the_field(small3d, patch, match):
     assert "\n" not in str(exc.value)
 
 
+@pytest.mark.heavy
 def test_cli_import_spatial(tmp_path):
     import json
 
@@ -287,6 +288,7 @@ def test_robots_lists_the_bundled_3d_humanoid():
 
 
 @pytest.mark.pinocchio
+@pytest.mark.heavy
 def test_bundled_g1_matches_pinocchio_on_its_urdf():
     """The bundled g1 (every one of the G1's 29 joints kept, on its left foot) against Pinocchio
     on example-robot-data's original URDF: M, torques, the 6-D ground wrench and the ZMP."""

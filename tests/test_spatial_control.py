@@ -19,6 +19,7 @@ def mini_model():
     return build_model(parse_spatial(MINI3D))
 
 
+@pytest.mark.heavy
 def test_qp_matches_a_reference_solver_at_an_edge_and_a_corner(mini_model):
     """With the ZMP conditions only (law nearest, W = I) the controller's u is the
     minimiser of |u - u_nom|^2 subject to e_i^T (a^T u - b) <= -(e_i^T p - d_i)/dt
@@ -64,6 +65,7 @@ def test_qp_matches_a_reference_solver_at_an_edge_and_a_corner(mini_model):
     assert seen[1] > 3 and seen[2] > 0, seen  # single edges and corners both exercised
 
 
+@pytest.mark.heavy
 def test_planar_robot_as_spatial_gives_the_planar_controller_output():
     """humanoid8 written as a spatial description, the polygon its support interval
     widened laterally: the controller's v and u equal the planar controller's."""

@@ -26,6 +26,7 @@ def talos():
     return load_description("talos3d")
 
 
+@pytest.mark.heavy
 def test_kinematics_equal_the_symbolic_model_and_its_ad_jacobians(talos):
     model = build_model(talos)
     q = ca.SX.sym("q", talos.n_dof)

@@ -299,6 +299,7 @@ _SMALL = """<robot name="small">
 """
 
 
+@pytest.mark.compile  # in its own folder (subprocesses or its own build root): a cold compile every run
 def test_cli_import_generate_simulate(tmp_path, monkeypatch):
     """import -> YAML with provenance -> generate and one-step generate --stance-link."""
     import json

@@ -189,6 +189,7 @@ def _rhs(r: float):
     return rhs
 
 
+@pytest.mark.heavy
 def test_batch_rollout_matches_solve_ivp() -> None:
     """1000 initial conditions x 2000 RK4 steps (dt = 1 ms) through the build's rollout;
     a few trajectories against solve_ivp on the brentq-solved model ZMP."""

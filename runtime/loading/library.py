@@ -807,7 +807,10 @@ def load_build(
                                f"{source if isinstance(source, (str, os.PathLike)) else desc.name}`")
     from zmpguard.codegen import build as _b
 
-    log.warning("generating the %s build in %s (takes a few seconds)", desc.name, final)
+    # a cold compile is seconds for a one-joint robot and minutes for a humanoid (a 3-D one on a
+    # loaded machine: tens of minutes): the user is told which and that it happens once per key
+    log.warning("generating and compiling the %s build in %s, once for this description and these options "
+                "(seconds for a small robot, minutes for a humanoid)", desc.name, final)
     t0 = time.perf_counter()
     res = _b.build(desc, root, opts, force=(rebuild == "always"), interpreter_only=interpreter)
     log.info("build %s ready in %.1f s", res.path, time.perf_counter() - t0)
