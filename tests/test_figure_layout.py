@@ -360,7 +360,7 @@ def _capture_run(law="weighted", fails=False):
         flag[700:] = True
     return SimpleNamespace(t=t, zmp=zmp, capture=xi, capture_omega=np.full(n, 3.2), com=com, failure_flag=flag,
                            summary={"recovered": not fails, "support": (-0.07, 0.2)},
-                           scenario=SimpleNamespace(name="one_leg_push", controller=SimpleNamespace(law=law),
+                           scenario=SimpleNamespace(name="one_leg_push", controller=SimpleNamespace(law=law), dt=_DT,
                                                     bounds=(-0.065, 0.195), admissible=(-0.065, 0.195)))
 
 
