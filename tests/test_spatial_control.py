@@ -207,14 +207,17 @@ def test_sole_lift_is_the_corners_height_above_the_floor_as_mujoco_measures_it(m
     assert verdict_of({"recovered": True}, "flat") and not verdict_of({"recovered": False}, "flat")
 
 
-def test_mjcf_spatial_refuses_a_non_rectangular_sole():
+def test_mjcf_spatial_sole_is_a_box_or_the_prism_over_a_convex_polygon():
     from zmpguard.runtime.errors import SimulationError
     from zmpguard.runtime.validate_spatial import to_mjcf_spatial
 
-    d = parse_spatial({**MINI3D, "support": [[-0.1, -0.05], [0.1, -0.05], [0.0, 0.05]]}).to_dict()
-    with pytest.raises(SimulationError, match="axis-aligned rectangle"):
-        to_mjcf_spatial(d)
-    assert "freejoint" in to_mjcf_spatial(parse_spatial(MINI3D).to_dict())
+    tri = [[-0.1, -0.05], [0.1, -0.05], [0.0, 0.05]]
+    d = parse_spatial({**MINI3D, "support": tri}).to_dict()
+    assert 'mesh="sole_prism"' in to_mjcf_spatial(d)
+    with pytest.raises(SimulationError, match="convex support polygon"):
+        to_mjcf_spatial({**d, "support": tri[::-1]})  # clockwise
+    box = to_mjcf_spatial(parse_spatial(MINI3D).to_dict())
+    assert "freejoint" in box and 'type="box"' in box and "sole_prism" not in box
 
 
 def test_cli_simulate_dispatches_a_spatial_robot(tmp_path):
