@@ -378,3 +378,28 @@ def test_mujoco_backup_run_saves_round_trips_and_plots(tmp_path):
     assert plot_mujoco_support(back, s2, d.support, 0.3, ax=ax) is fig
     assert ax.get_ylim()[0] < min(d.support[0], float(back["sole_x"][100])) and "step -0.40 m" in ax.get_title()
     assert isinstance(plot_mujoco_feet(back, s2), Figure)
+
+
+@pytest.mark.slow
+def test_saved_backup_run_loads_back_and_animates_the_step(backup_build, tmp_path):
+    """``simulate --out`` of a backup run: :func:`load_any` reads it back as the run (every series
+    equal), the animation draws it (the stepping sole on the ground from touchdown), and ``report``
+    refuses it in one line (not built for backup runs)."""
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+    from zmpguard.runtime.backup import simulate_backup
+    from zmpguard.runtime.views.animate import animate
+    from zmpguard.runtime.views.runinfo import load_any
+
+    res = simulate_backup(backup_build, _pushed(backup_build, (-45.0, 0.0)))
+    path = res.save(tmp_path)["npz"]
+    back = load_any(path)
+    for k in ("t", "q", "mode", "zmp", "cop_sw", "fz_sw", "points", "com"):
+        np.testing.assert_array_equal(getattr(back, k), getattr(res, k))
+    assert back.summary == json.loads(json.dumps(res.summary)) and back.segments == res.segments
+    assert back.summary["touchdown_at"] is not None and back.description["support"] == list(backup_build.support)
+    a = animate([back], tmp_path / "step.gif", fps=2.0, speed=1.0)
+    assert a.frames == 13 and a.bytes > 0
+    r = CliRunner().invoke(main, ["report", str(path), "-o", str(tmp_path / "r.html")])
+    assert r.exit_code == 2 and "backup step" in r.output and "Traceback" not in r.output

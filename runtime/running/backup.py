@@ -63,7 +63,7 @@ from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS
 __all__ = ["TOUCHDOWN_WINDOW", "FLAT_PITCH_DEG", "BACKUP_KEYS", "backup_schema", "BackupSettings", "parse_backup",
            "load_backup_build", "simulate_backup", "BackupResult", "BACKUP_DEFAULTS", "STILL_SPEED", "plan_landing",
            "refine_landing", "standing_posture", "swing_trajectory", "step_params", "sole_length", "as_vector",
-           "HybridRun"]
+           "HybridRun", "load_backup_result", "is_backup_npz"]
 
 log = logging.getLogger(__name__)
 
@@ -275,6 +275,14 @@ class BackupResult:
     relax: np.ndarray | None = None  # per step: the QP's relaxations (0 none, 4 nominal), backup phases
     summary: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
+    segments: list = field(default_factory=list)  # stick-figure segments (index pairs into points)
+    com: np.ndarray | None = None  # (N + 1, 2) world (x, z) of the CoM where points are stored (m), NaN between
+    description: dict[str, Any] = field(default_factory=dict)  # the robot description of the build
+
+    @property
+    def fz(self) -> np.ndarray:
+        """The stance foot's vertical load per step (N; the views' name for it)."""
+        return self.fz_s
 
     def save(self, out_dir: "str | Path", stem: str | None = None) -> dict[str, "Path"]:
         """Write ``<stem>.npz`` (every series, the scenario and the summary) and ``<stem>_summary.json``
@@ -291,6 +299,10 @@ class BackupResult:
                                                  "fz_sw", "fx_s", "fx_sw", "xi", "points", "final")}
         if self.relax is not None:
             arrays["relax"] = self.relax
+        if self.com is not None:
+            arrays["com"] = self.com
+        arrays["segments"] = np.asarray(self.segments, int).reshape(-1, 2)
+        arrays["description_json"] = np.array(json.dumps(self.description))
         arrays["joint_names"] = np.array(self.joint_names)
         arrays["point_names"] = np.array(self.point_names)
         arrays["scenario_json"] = np.array(json.dumps(self.scenario.to_dict()))
@@ -300,6 +312,42 @@ class BackupResult:
             atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
             atomic_write(paths["summary"], lambda f: json.dump(self.summary, f, indent=2))
         return paths
+
+
+def is_backup_npz(files: Any) -> bool:
+    """Whether an ``.npz``'s member names are those of :meth:`BackupResult.save`."""
+    return {"cop_sw", "fz_sw", "mode", "summary_json"} <= set(files)
+
+
+def load_backup_result(path: "str | Path") -> BackupResult:
+    """A run written by :meth:`BackupResult.save` (``zmpguard simulate --out`` of a scenario with a
+    ``backup:`` block) read back; a file from before the views (no segments) loads without them."""
+    import json
+
+    from zmpguard.runtime.setup.scenario import load_scenario
+
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise SimulationError(f"{path}: not a readable .npz ({exc}); give a file of zmpguard simulate --out") from None
+    with z:
+        if not is_backup_npz(z.files):
+            raise SimulationError(f"{path}: not a backup run; give a file of zmpguard simulate --out for a scenario "
+                                  "with a backup: block")
+        joints = [str(x) for x in z["joint_names"]]
+        points = [str(x) for x in z["point_names"]]
+        sc = load_scenario(json.loads(str(z["scenario_json"])), joints, points)
+        arr = {k: np.asarray(z[k]) for k in ("t", "q", "qd", "tau", "zmp", "cop_s", "cop_sw", "fz_s", "fz_sw", "fx_s",
+                                             "fx_sw", "xi", "points", "final")}
+        summary = json.loads(str(z["summary_json"]))
+        res = BackupResult(sc, joints, mode=np.asarray(z["mode"]).astype(int), point_names=points,
+                           relax=np.asarray(z["relax"]) if "relax" in z.files else None, summary=summary,
+                           impact=summary.get("impact") or {}, landing=summary.get("planned_landing"),
+                           segments=np.asarray(z["segments"]).astype(int).tolist() if "segments" in z.files else [],
+                           com=np.asarray(z["com"]) if "com" in z.files else None,
+                           description=json.loads(str(z["description_json"])) if "description_json" in z.files
+                           else {}, **arr)
+    return res
 
 
 def step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray, swing: bool = False, *,
@@ -395,7 +443,9 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
         res = BackupResult(scenario, list(build.joint_names), t, Q, QD, TAU, rec["mode"], rec["zmp"], rec["cop_s"],
                            rec["cop_sw"], rec["fz_s"], rec["fz_sw"], rec["fx_s"], rec["fx_sw"], rec["xi"], one.points,
                            list(one.point_names), scenario.trajectory.final, relax=rec["relax"])
-        res.summary = {**one.summary, "backup": True, "backup_at": None, "touchdown_at": None, "step_length": None}
+        res.summary = {**one.summary, "backup": True, "backup_at": None, "touchdown_at": None, "step_length": None,
+                       "failed_at": _failed_at(one.summary)}
+        res.segments, res.com, res.description = list(one.segments), one.com, dict(one.description)
         res.wall_s = time.perf_counter() - t0
         return res
     kb = int(idx[0])
@@ -425,9 +475,16 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     for r in np.unique(np.r_[np.arange(0, N + 1, stride), N]):
         if np.all(np.isfinite(Q[r])):
             pts[r] = np.asarray(fpts(Q[r]), float).reshape(2, P)
+    com = np.full((N + 1, 2), np.nan)
+    if "com" in getattr(build, "function_names", ()):
+        fcom = build.function("com")
+        for r in np.flatnonzero(np.isfinite(pts[:, 0, 0])):
+            com[r] = as_vector(fcom(Q[r]))[:2]
     res = BackupResult(scenario, list(build.joint_names), t, Q, QD, TAU, rec["mode"], rec["zmp"], rec["cop_s"],
                        rec["cop_sw"], rec["fz_s"], rec["fz_sw"], rec["fx_s"], rec["fx_sw"], rec["xi"], pts,
-                       list(build.point_names), q_stand, landing=x_land, impact=impact, relax=rec["relax"])
+                       list(build.point_names), q_stand, landing=x_land, impact=impact, relax=rec["relax"],
+                       segments=[list(sg) for sg in getattr(build, "segments", [])], com=com,
+                       description=dict(getattr(build, "description", None) or {}))
     res.summary = _summary(res, build, one, kb, k_td, t_td, x_land, xi_td, err_msg, ZMP_TOL,
                            body_point_indices(build, build.point_names, build.joint_names))
     res.summary["plans"] = [[float(a), float(b)] for a, b in plans]
@@ -607,6 +664,13 @@ def _torque_excess(res: BackupResult, build: Any, until: float | None = None) ->
     return float(max(0.0, np.max(tau - lim))) if tau.size else 0.0
 
 
+def _failed_at(summary: dict[str, Any]) -> float | None:
+    """When a one-foot run's verdict failed (s; None: recovered): its foot's tip or lift, else its end."""
+    if summary.get("recovered"):
+        return None
+    return summary.get("foot_tips_at") or summary.get("decided_at") or summary.get("diverged_at")
+
+
 def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
     i = np.flatnonzero(mask)
     return float(t[i[0]]) if i.size else None
@@ -689,7 +753,7 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
         "touchdown_pull_impulse_Ns": float(np.sum(np.maximum(0.0, -res.fz_sw[win])) * sc.dt) if win.any() else 0.0,
         "final_error": final_error, "final_speed": final_speed,
         "both_feet_flat": bool(k_td is not None and abs(res.impact.get("pitch_deg", 90.0)) <= FLAT_PITCH_DEG),
-        "recovered": failure is None, "failure": failure,
+        "recovered": failure is None, "failure": failure, "failed_at": first_failure,
         "support": [heel, toe], "sole_length": L, "duration": sc.duration, "dt": sc.dt,
         "max_torque_limit_violation": _torque_excess(res, build, first_failure),
         "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse), "duration": p.duration}

@@ -61,7 +61,7 @@ from zmpguard.runtime.errors import AnimationError
 from zmpguard.runtime.files import atomic_write
 from zmpguard.runtime.running.simulate import SimulationResult
 from zmpguard.runtime.views.polygon_run import is_top_view
-from zmpguard.runtime.views.runinfo import is_mujoco, not_physical_from, real_support
+from zmpguard.runtime.views.runinfo import NotPhysical, is_mujoco, not_physical_from, real_support
 
 __all__ = ["Animation", "animate", "compose", "frame_times", "interpolated_points", "even_px", "push_arrow",
            "place_push_arrow", "FORMATS", "PUSH_SHOWN_S",
@@ -175,7 +175,12 @@ def place_push_arrow(arrow: FancyArrowPatch, text: Any, tip: np.ndarray, directi
 def _label(res: SimulationResult) -> str:
     law = res.scenario.controller.law
     text = f"with invariance control ({law})" if law != "off" else "without invariance control"
-    return text + (", MuJoCo" if is_mujoco(res) else "")
+    return text + (", MuJoCo" if is_mujoco(res) else "") + (", backup step" if _is_step(res) else "")
+
+
+def _is_step(res: Any) -> bool:
+    """Whether ``res`` is a run with the stepping backup (:class:`~zmpguard.runtime.running.backup.BackupResult`)."""
+    return hasattr(res, "cop_sw") and hasattr(res, "fz_sw")
 
 
 class _Panel:
@@ -319,6 +324,56 @@ class _Panel:
         else:
             msg = "nominal control"
         return msg, ("0.45" if grey else ("k" if self.mode[f] == 0 else _ZMP_ACTIVE))
+
+
+class _StepPanel(_Panel):
+    """A run with the stepping backup: the stepping sole drawn on the ground from touchdown (the support
+    grows to both soles), the marker the total centre of pressure, the status the phase (one foot, swing,
+    double support); greyed from the first failure of its verdict (``failed_at``)."""
+
+    _PHASES = ("one foot", "swing: stepping", "double support")
+
+    def __init__(self, fig: Figure, rect: Sequence[float], res: Any, times: np.ndarray, xlim: tuple[float, float],
+                 zlim: tuple[float, float], title: str, arrow: float) -> None:
+        super().__init__(fig, rect, res, times, xlim, zlim, title, arrow)
+        s = res.summary
+        self.t_td = s.get("touchdown_at")
+        imp = s.get("impact") or {}
+        self.step_x = None
+        if self.t_td is not None and imp.get("sole"):
+            x_h = float(imp["sole"][0])
+            self.step_x = [x_h, x_h + float(s.get("sole_length", 0.0))]
+        below = offset_copy(self.ax.transData, fig=fig, y=-3.5, units="points")
+        self.step_sole, = self.ax.plot([], [], "-", color=_SUPPORT, lw=4, solid_capstyle="butt", zorder=2,
+                                       animated=True, transform=below)
+
+    def _frames(self, times: np.ndarray) -> None:
+        super()._frames(times)
+        res = self.res
+        self.active = np.zeros(len(times), bool)  # (which bound binds is not logged by the backup's controllers)
+        t_f = (res.summary or {}).get("failed_at")
+        self.np_ = (None if t_f is None else
+                    NotPhysical(float(t_f), str(res.summary.get("failure")), "not recovered",
+                                grey_note="the verdict failed here"))
+
+    def update(self, f: int, t: float) -> list:
+        arts = super().update(f, t)
+        if self.step_x is not None and t >= self.t_td:
+            grey = self.np_ is not None and t >= self.np_.t
+            self.step_sole.set_data(self.step_x, [0.0, 0.0])
+            self.step_sole.set_color(_GREY if grey else _SUPPORT)
+            arts.insert(0, self.step_sole)
+        return arts
+
+    def status_at(self, f: int, t: float) -> tuple[str, str]:
+        """The status line at frame ``f``: the phase, or the failure once it happened."""
+        grey = self.np_ is not None and t >= self.np_.t
+        if grey:
+            return f"{self.np_.t:.2f} s: {self.np_.short}\n{self.np_.reason[:60]}", "0.45"
+        if self.ended[f]:
+            return f"run ended at {self.t_end:.2f} s", "k"
+        m = int(np.clip(self.mode[f], 0, 2))
+        return self._PHASES[m], ("k" if m == 0 else _ZMP_ACTIVE)
 
 
 class _Clock:
@@ -465,7 +520,8 @@ def _planar_figure(runs: Sequence[SimulationResult], times: np.ndarray, H: int, 
     panels = []
     for i, r in enumerate(runs):
         left = (10 + i * panel_w) / W
-        panels.append(_Panel(fig, [left, 0.02, panel_w / W, 0.86], r, times, xlim, zlim, _label(r), arrow))
+        kind = _StepPanel if _is_step(r) else _Panel
+        panels.append(kind(fig, [left, 0.02, panel_w / W, 0.86], r, times, xlim, zlim, _label(r), arrow))
     sc = runs[0].scenario
     fig.text(0.5, 0.985, f"{sc.name} · {runs[0].scenario.robot}", ha="center", va="top", fontsize=10)
     legend = [Line2D([], [], ls="", marker="^", mfc=_ZMP_NOMINAL, mec="k", label="ZMP"),

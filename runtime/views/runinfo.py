@@ -285,7 +285,8 @@ def active_constraints(res: SimulationResult) -> list[tuple[str, np.ndarray]]:
 
 def load_any(path: "str | Path") -> Any:
     """A saved run of either model kind, told apart by its keys (:func:`zmpguard.runtime.kinds.kind_of`):
-    planar, ``zmpguard simulate --out`` (a :class:`~zmpguard.runtime.simulate.SimulationResult`)
+    planar, ``zmpguard simulate --out`` (a :class:`~zmpguard.runtime.simulate.SimulationResult`, or for a
+    scenario with a ``backup:`` block a :class:`~zmpguard.runtime.running.backup.BackupResult`)
     or ``zmpguard validate --out`` (a :class:`~zmpguard.runtime.mujoco_result.MujocoResult`);
     3-D, ``zmpguard simulate --out`` (a
     :class:`~zmpguard.runtime.running.simulate_spatial.SpatialResult`), ``zmpguard validate
@@ -308,6 +309,10 @@ def load_any(path: "str | Path") -> Any:
         if is_spatial_mujoco_npz(files):
             return load_spatial_mujoco(path)
         return load_spatial_result(path) if is_spatial_npz(files) else load_polygon_run(path)
+    from zmpguard.runtime.running.backup import is_backup_npz, load_backup_result
+
+    if is_backup_npz(files):  # a run with the stepping backup (zmpguard.runtime.running.backup)
+        return load_backup_result(path)
     engine = str(read_npz(path, {"engine": NpzField("U", ())}, SimulationError, fix=fix).get("engine", ""))
     if engine == ENGINE or {"cop", "foot"} <= files:
         return load_mujoco_result(path)
