@@ -39,10 +39,6 @@ def report(results, out, fps, speed, as_json) -> None:
     from zmpguard.runtime.views.runinfo import load_any
 
     runs = [load_any(r) for r in results]
-    for path, r in zip(results, runs):
-        if hasattr(r, "cop_sw"):  # zmpguard.runtime.running.backup.BackupResult
-            raise click.UsageError(f"{path} is a run with the backup step, whose report is not built yet: its "
-                                   "figures come with zmpguard simulate --plot, its animation with zmpguard animate")
     rep = write_html_report(runs, out, quiet=as_json, fps=fps, speed=speed)
     if as_json:
         click.echo(json.dumps({"path": str(rep.path), "bytes": rep.bytes, "animation_bytes": rep.animation_bytes,

@@ -383,8 +383,8 @@ def test_mujoco_backup_run_saves_round_trips_and_plots(tmp_path):
 @pytest.mark.slow
 def test_saved_backup_run_loads_back_and_animates_the_step(backup_build, tmp_path):
     """``simulate --out`` of a backup run: :func:`load_any` reads it back as the run (every series
-    equal), the animation draws it (the stepping sole on the ground from touchdown), and ``report``
-    refuses it in one line (not built for backup runs)."""
+    equal), the animation draws it (the stepping sole on the ground from touchdown), ``report``
+    writes its page (both figures, the animation) and refuses it beside another run in one line."""
     from click.testing import CliRunner
 
     from zmpguard.cli.main import main
@@ -401,5 +401,10 @@ def test_saved_backup_run_loads_back_and_animates_the_step(backup_build, tmp_pat
     assert back.summary["touchdown_at"] is not None and back.description["support"] == list(backup_build.support)
     a = animate([back], tmp_path / "step.gif", fps=2.0, speed=1.0)
     assert a.frames == 13 and a.bytes > 0
-    r = CliRunner().invoke(main, ["report", str(path), "-o", str(tmp_path / "r.html")])
-    assert r.exit_code == 2 and "backup step" in r.output and "Traceback" not in r.output
+    r = CliRunner().invoke(main, ["report", str(path), "-o", str(tmp_path / "r.html"), "--fps", "2", "--speed", "1"])
+    assert r.exit_code == 0, r.output
+    html = (tmp_path / "r.html").read_text()
+    assert "the backup step" in html and "touchdown at" in html and html.count("data:image/png;base64,") == 2
+    assert "data:image/gif;base64," in html
+    r = CliRunner().invoke(main, ["report", str(path), str(path), "-o", str(tmp_path / "r2.html")])
+    assert r.exit_code == 2 and "alone" in r.output and "Traceback" not in r.output

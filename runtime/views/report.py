@@ -549,6 +549,14 @@ def render_report(
         raise AnimationError("no results to report", fix="give at least one .npz written by zmpguard simulate --out")
     from zmpguard.runtime.kinds import SPATIAL, kind_of
 
+    steps = [r for r in runs if hasattr(r, "cop_sw")]  # zmpguard.runtime.running.backup.BackupResult
+    if steps:
+        if len(runs) > 1:
+            raise AnimationError("a report of a run with the backup step shows that run alone",
+                                 fix="write one report per backup run")
+        from zmpguard.runtime.views.report_backup import render_backup_report
+
+        return render_backup_report(runs[0], command=command, fps=fps, speed=speed, progress=progress)
     kinds = {kind_of(r) for r in runs}
     if SPATIAL in kinds:
         if len(kinds) > 1:
