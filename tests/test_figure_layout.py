@@ -385,3 +385,28 @@ def _capture_pair():
 ])
 def test_failure_figures_have_no_clipped_or_overlapping_labels(name, make):
     assert layout_problems(make()) == []
+
+
+def _mujoco_backup_series():
+    """The per-step series of a MuJoCo backup run (validate_backup): touchdown at 0.7 s, 0.3 m ahead."""
+    n = 2500
+    t = np.arange(n) * _DT
+    mode = np.where(t < 0.35, 0, np.where(t < 0.7, 1, 2))
+    cop = 0.05 + 0.1 * np.sin(4 * t)
+    return {"t": t, "mode": mode, "cop_s": cop, "model_cop_s": cop + 0.002, "cop_sw": np.full(n, 0.4),
+            "model_cop_sw": np.full(n, 0.41), "sole_x": np.full(n, 0.3), "pitch": 0.3 * np.sin(6 * t),
+            "sole_z": np.where((t > 0.35) & (t < 0.7), 0.04 * np.sin(np.pi * (t - 0.35) / 0.35), 0.0)}
+
+
+_BACKUP_SUMMARY = {"scenario": "one_leg_push_hard", "backup_at": 0.35, "touchdown_at": 0.7, "recovered": True,
+                   "step_length": 0.3, "max_stance_pitch_deg": 0.42}
+
+
+@pytest.mark.parametrize("name, make", [
+    ("plot_mujoco_support", lambda: __import__("zmpguard.runtime.views.backup_plots", fromlist=["x"])
+     .plot_mujoco_support(_mujoco_backup_series(), _BACKUP_SUMMARY, (-0.07, 0.2), 0.27)),
+    ("plot_mujoco_feet", lambda: __import__("zmpguard.runtime.views.backup_plots", fromlist=["x"])
+     .plot_mujoco_feet(_mujoco_backup_series(), _BACKUP_SUMMARY)),
+])
+def test_mujoco_backup_figures_have_no_clipped_or_overlapping_labels(name, make):
+    assert layout_problems(make()) == []
