@@ -330,8 +330,9 @@ def spatial_figure(runs: Sequence[Any], times: np.ndarray, height_px: int, dpi: 
     legend = [Line2D([], [], color=_ROBOT, lw=3, label="links"),
               Line2D([], [], ls="", marker="^", mfc=_ZMP_NOMINAL, mec="k", label="ZMP"),
               Line2D([], [], ls="", marker="^", mfc=_ZMP_ACTIVE, mec="k", label="ZMP on an edge"),
-              Line2D([], [], ls="", marker="*", ms=9, mfc=_CAPTURE, mec="k", label="capture point"),
               Line2D([], [], color=_SUPPORT, lw=3, label="support polygon")]
+    if any(np.ndim(getattr(r, "xi", None)) == 2 and len(r.xi) for r in runs):  # a build that logs it
+        legend.insert(3, Line2D([], [], ls="", marker="*", ms=9, mfc=_CAPTURE, mec="k", label="capture point"))
     if any(getattr(r, "engine", "") == "mujoco" for r in runs):
         legend.insert(3, Line2D([], [], ls="", marker="D", mfc=_COP, mec="k", label="CoP (measured)"))
     return fig, panels, W, H, legend
