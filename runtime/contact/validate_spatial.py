@@ -112,8 +112,11 @@ def to_mjcf_spatial(description: Mapping[str, Any], contact: ContactSettings = C
     lo, hi = V.min(axis=0), V.max(axis=0)
     corners = {(x, y) for x in (lo[0], hi[0]) for y in (lo[1], hi[1])}
     if len(V) != 4 or {(float(x), float(y)) for x, y in V} != {(float(x), float(y)) for x, y in corners}:
-        raise SimulationError("MuJoCo validation needs a support polygon that is an axis-aligned rectangle "
-                              "(the sole is a box); give the rectangle's four corners")
+        box = ";".join(f"{x:.4g},{y:.4g}" for x, y in ((lo[0], lo[1]), (hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1])))
+        raise SimulationError(f"MuJoCo validation needs a support polygon that is an axis-aligned rectangle (the sole "
+                              f"is a box), found {len(V)} vertices; give the rectangle's four corners, e.g. re-import "
+                              f"with --support-polygon '{box}' (the rectangle around this polygon: the controller "
+                              "then holds the ZMP in it)")
     g = float(description.get("gravity", 9.81))
     children: dict[str, list] = {}
     for lk in links[1:]:
