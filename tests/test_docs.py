@@ -182,10 +182,8 @@ def test_the_api_reference_lists_every_runtime_module():
     modules = {"zmpguard.runtime." + ".".join(p.relative_to(root / "runtime").with_suffix("").parts)
                for p in (root / "runtime").rglob("*.py") if p.name != "__init__.py"}
     assert not modules - listed, f"add to docs/reference/api.md: {sorted(modules - listed)}"
-    import importlib
-
-    for name in sorted(listed):
-        importlib.import_module(name)  # no section names a module that is gone
+    gone = [name for name in sorted(listed) if importlib.util.find_spec(name) is None]
+    assert not gone, f"docs/reference/api.md names modules that do not exist: {gone}"
 
 
 def test_every_command_is_shown_on_a_guide_page():
