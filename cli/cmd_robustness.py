@@ -100,7 +100,7 @@ def robustness(robot, scenario, perturb, modes, law, push_limit, samples, seed, 
     if as_json:
         echo_json(dict(study.to_dict(), files=[str(p) for p in files]))
         return
-    click.echo(f"{sc.name} on {build.robot}, MuJoCo (free foot), law {sc.controller.law}; estimator "
+    click.echo(f"{sc.name} on {build.robot}, MuJoCo (free foot), law {sc.controller.law if hasattr(sc, 'controller') else sc.law}; estimator "
                f"{', '.join(modes)}; {len(perts)} rows in {study.wall_s:.1f} s")
     label = {"on": "estimator on", "off": "estimator off", "exact": "exact model (reference)"}
     head = f"{'change':24s}" + "".join(f" | {label[m]:^52s}" for m in modes)

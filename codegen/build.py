@@ -511,8 +511,9 @@ def generate(
     qs = ca.SX.sym("q", n)
     zero = ca.SX.zeros(n)
     cg.add(ca.Function("zmpg_gravity_eval", [qs], [funcs["inverse_dynamics"](qs, zero, zero)], ["q"], ["tau"]))
-    # the disturbance estimator and the plant step its delay prediction takes (motor-model planar builds)
-    has_est = "estimator" in prepared
+    # the disturbance estimator and the plant step its delay prediction takes (motor-model planar builds;
+    # a spatial build's estimator runs in the library, not yet in the standalone C)
+    has_est = "estimator" in prepared and not getattr(desc, "spatial", False)
     if has_est:
         for nm, f in (("zmpg_estimator_eval", prepared["estimator"]), ("zmpg_plant_eval", prepared["plant_step"])):
             xi = f.sx_in() if f.is_a("SXFunction") else f.mx_in()

@@ -31,8 +31,13 @@ priority 1 alone. A nominal pass decides first whether any row could bind
 in the planar controller; ``min-norm`` (14) has no polygon form (it holds one
 ZMP bound as an equality) and is refused by
 :func:`zmpguard.runtime.spatial.pack_spatial_params`, as is ``capture``.
-An unloaded sole (``f_z <= 0``, the ZMP undefined) drops the ZMP, friction and
-yaw rows and raises ``singular``.
+An unloaded sole (``f_z <= 0``, the ZMP undefined) drops the ZMP, friction, yaw and
+contact rows and raises ``singular``: the welded-sole model no longer holds, and
+the contact row's deadbeat recovery from ``f_z << 0`` would ask for an unbounded
+jerk (an upward push on IHMC's Alexander on MuJoCo: the real sole lifts off, the
+model's ``f_z`` reaches -5.7 kN within 3 ms and the contact row's jerk
+``8.6e5`` against nominal's ``3e4`` blew the contact up; with the row dropped the
+push limit went from 11.0 to 29.2 N s, nominal control's being 13.2 N s).
 """
 
 from __future__ import annotations
@@ -53,7 +58,7 @@ from zmpguard.codegen.qp import BIG, _sel, qp_chain_used, qp_dims, state_layout
 from zmpguard.codegen.spatial import SpatialModel
 from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size, offsets
 from zmpguard.runtime.params import split as _split
-from zmpguard.runtime.spatial import SPATIAL_KINDS, spatial_log_layout, spatial_param_layout
+from zmpguard.runtime.spatial import SPATIAL_KINDS, SPATIAL_WRENCH, spatial_log_layout, spatial_param_layout
 
 __all__ = ["spatial_controller_function", "spatial_control_functions", "spatial_row_count", "spatial_layouts",
            "WrenchCondition", "wrench_conditions"]
@@ -71,9 +76,16 @@ def spatial_layouts(model: SpatialModel) -> dict[str, list[tuple[str, int]]]:
 
 
 def _wrench_rates(model: SpatialModel) -> ca.Function:
-    """``(q, qd, qdd) -> (y, G, kappa, w, v0, Gw, w_dot0, com, zs, zs_dot)``: the outputs ``y = (p_x, p_y, f_x, f_y, f_z, n_z')`` of
-    the ground wrench ``w``, their rates ``y' = G u + kappa`` along ``x' = (q', q'', u)``, and ``v0``,
-    the motor input ``v = d/dt tau + K tau`` at ``u = 0`` (so ``v = v0 + M u``, Sec. IV-A).
+    """``(q, qd, qdd, d_hat, w_off) -> (y, G, kappa, w, v0, Gw, w_dot0, com, zs, zs_dot)``: the outputs
+    ``y = (p_x, p_y, f_x, f_y, f_z, n_z')`` of the ground wrench ``w``, their rates ``y' = G u + kappa``
+    along ``x' = (q', q'', u)``, and ``v0``, the motor input ``v = d/dt tau + K tau`` at ``u = 0`` (so
+    ``v = v0 + M u``, Sec. IV-A).
+
+    With the disturbance estimate (:mod:`zmpguard.codegen.estimation`; both 0 without it, and then every
+    output is the same number, ``x + 0`` being ``x``) the model is ``M q'' + n = tau + d_hat``: the
+    motor torque is ``ID(q, q', q'') - d_hat`` (``v0 = d/dt ID + K (ID - d_hat)``, ``d_hat`` held over
+    the step) and the ground wrench is the model's plus the estimator's correction ``w_off`` (held
+    too, so its rate and gradients are the model's, evaluated at the corrected wrench).
 
     ``y = h(w)`` with ``p = (-n_y / f_z, n_x / f_z)`` and ``n_z' = n_z - p_x f_y + p_y f_x``, so by the
     chain rule ``G = J_h(w) G_w`` with ``G_w = dw/dq''`` from the composite pass
@@ -88,18 +100,21 @@ def _wrench_rates(model: SpatialModel) -> ca.Function:
     q, qd, qdd = s["q"], s["qd"], s["qdd"]
     tw = ca.vertcat(s["tau"], s["wrench"])
     tw_dot = ca.jtimes(tw, ca.vertcat(q, qd), ca.vertcat(qd, qdd))
-    ws = ca.SX.sym("w", 6)
+    ws = ca.SX.sym("w", SPATIAL_WRENCH)
     px, py = -ws[4] / ws[2], ws[3] / ws[2]
     h = ca.vertcat(px, py, ws[0], ws[1], ws[2], ws[5] - px * ws[1] + py * ws[0])
     out = ca.Function("zmp_of_wrench6", [ws], [h, ca.jacobian(h, ws)])
-    y, J = out(s["wrench"])
+    d_hat, w_off = ca.SX.sym("d_hat", n), ca.SX.sym("w_off", SPATIAL_WRENCH)
+    wrench = s["wrench"] + w_off
+    y, J = out(wrench)
     G = ca.mtimes(J, s["Gw"])
     kappa = ca.mtimes(J, tw_dot[n:])
-    v0 = tw_dot[:n] + s["K"] * s["tau"]
+    v0 = tw_dot[:n] + s["K"] * (s["tau"] - d_hat)
     zs = body_point_heights(model)
-    return ca.Function("wrench_rates", [q, qd, qdd],
-                       [y, G, kappa, s["wrench"], v0, s["Gw"], tw_dot[n:], s["com"], zs, ca.jtimes(zs, q, qd)],
-                       ["q", "qd", "qdd"], ["y", "G", "kappa", "w", "v0", "Gw", "w_dot0", "com", "zs", "zs_dot"])
+    return ca.Function("wrench_rates", [q, qd, qdd, d_hat, w_off],
+                       [y, G, kappa, wrench, v0, s["Gw"], tw_dot[n:], s["com"], zs, ca.jtimes(zs, q, qd)],
+                       ["q", "qd", "qdd", "d_hat", "w_off"],
+                       ["y", "G", "kappa", "w", "v0", "Gw", "w_dot0", "com", "zs", "zs_dot"])
 
 
 @dataclass(frozen=True)
@@ -147,7 +162,11 @@ def wrench_conditions(P: dict, V: int, on: ca.SX, loaded: ca.SX, en: dict) -> li
     fr_on = ca.logic_and(ca.logic_and(on, loaded), en["friction"])
     z = 0.0
     out = [WrenchCondition((E[0, i], E[1, i], z, z, z, z), -P["edge_d"][i], zmp_on, 1) for i in range(V)]
-    out.append(WrenchCondition((z, z, z, z, -1.0, z), P["f_min"], ca.logic_and(on, en["contact"]), 1))
+    # contact too only while the model's sole is loaded: once its f_z <= 0 the welded-sole model no longer
+    # describes the robot (the real sole has lifted: an upward push on IHMC's Alexander), and the deadbeat
+    # recovery of f_min - f_z >> 0 would ask for a jerk without bound (measured: 4e5 against the nominal's 3e4,
+    # MuJoCo's contact blew up); nominal control holds the posture until the sole is loaded again
+    out.append(WrenchCondition((z, z, z, z, -1.0, z), P["f_min"], ca.logic_and(zmp_on, en["contact"]), 1))
     for k in (2, 3):
         for sgn in (1.0, -1.0):
             c = [z] * 6
@@ -341,8 +360,10 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     xp, des, p, P, q, qd, tau = inputs()
     M = ca.substitute(s["M"], s["q"], q)
     nb = ca.substitute(s["n"], ca.vertcat(s["q"], s["qd"]), ca.vertcat(q, qd))
-    qdd = ltdl_solve(M, tau - nb, desc.parent_joint_index())
-    y6, G6, k6, wrench, v0, Gw, wd0, com, zs, zs_dot = wr(q, qd, qdd)
+    # the model with the estimated unmodelled joint torques (p.d_hat, 0 without estimation: then
+    # tau + 0 is tau, bit for bit): M q'' + n = tau + d_hat; the ground wrench corrected by p.w_off
+    qdd = ltdl_solve(M, tau + P["d_hat"] - nb, desc.parent_joint_index())
+    y6, G6, k6, wrench, v0, Gw, wd0, com, zs, zs_dot = wr(q, qd, qdd, P["d_hat"], P["w_off"])
     F = flags(P, y6[4])
     C = dict(zip(cap.name_out(), cap(com, ca.mtimes(Gw, qd), wrench, wd0, P["cp_lam"], P["cp_alpha"])))
     C["GY"], C["kY"] = ca.mtimes(C["J_w"], Gw), C["k"]  # Y' = GY u + kY

@@ -74,6 +74,20 @@ and without one the robust margin of :func:`zmpguard.runtime.setup.estimation.ro
 the ZMP error a mass error causes. ``tests/test_estimation.py`` checks all of this against
 MuJoCo's measured contact forces.
 
+**Spatial (3-D) builds.** The same observer on the spatial model (``p = M q'``, ``beta`` by ``jtimes``),
+and the same correction of the 6-entry ground wrench ``(f_x, f_y, f_z, n_x, n_y, n_z)`` about the sole
+origin, with ``E(q)`` the RNEA's map from the torques transmitted by the joint on the sole and, for a
+two-axis ankle (roll on the sole, then a pitch joint on a light intermediate link: Talos, G1, IHMC's
+Alexander, mini3d), by that second joint as well
+(:func:`zmpguard.codegen.spatial.transmitting_joints`): the moment about both ankle axes is then the
+applied torques', so the ZMP's correction holds in x and y (up to the intermediate link's own inertial
+terms, which stay the model's; the pitch axis turns with the roll angle, hence ``E(q)``). The spatial
+controller takes ``d_hat`` (n) and ``w_off`` (6) like the planar one: ``q'' = FD(q, q', tau + d_hat)``,
+the wrench ``+ w_off`` in every wrench condition (ZMP per polygon edge, contact, friction, yaw) and the
+capture point, ``v = d/dt ID + K (ID - d_hat)``; with both 0 every output is today's to the last bit.
+The impulse test and the fusion's outlier test are the planar ones, the moments' jump measured over the
+polygon's diameter.
+
 **A measured ground wrench** ``w_meas`` (optional, per step) is fused through the wrench's own
 error: ``e_w`` follows ``w_meas - w_model`` through a first-order filter of gain ``K_W`` (1/s),
 and the controller uses ``w_model + e_w`` for the ZMP, the contact and the friction conditions. It is
@@ -92,15 +106,20 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from typing import TYPE_CHECKING
+
 from zmpguard.codegen.model import PlanarModel, ltdl_solve, rnea
 from zmpguard.runtime.errors import BuildError
 from zmpguard.runtime.params import estimator_param_layout, estimator_state_layout, layout_size
 from zmpguard.runtime.params import split as _split
 
-__all__ = ["momentum_terms", "root_torque_map", "estimator_function", "estimation_functions"]
+if TYPE_CHECKING:
+    from zmpguard.codegen.spatial import SpatialModel
+
+__all__ = ["momentum_terms", "root_torque_map", "transmitted_torque_map", "estimator_function", "estimation_functions"]
 
 
-def momentum_terms(model: PlanarModel) -> ca.Function:
+def momentum_terms(model: "PlanarModel | SpatialModel") -> ca.Function:
     """``momentum_terms(q, qd) -> (p, beta)``: the generalised momentum ``p = M(q) q'`` (N m s) and
     ``beta = n(q, q') - M'(q, q') q'`` (N m), so that ``p' = tau + d - beta`` along the motion
     (``M' q'`` by a forward AD sweep of ``M(q) q'`` in q along q', q' held)."""
@@ -112,29 +131,60 @@ def momentum_terms(model: PlanarModel) -> ca.Function:
     return ca.Function("momentum_terms", [q, qd], [mom, beta], ["q", "qd"], ["p", "beta"])
 
 
-def root_torque_map(model: PlanarModel) -> np.ndarray:
-    """``E`` (3 x n): how the ground wrench ``(n_y, f_x, f_z)`` changes with the torques the joints
-    on the root (the stance foot) transmit, ``dw/dtau_transmitted``, by AD of the RNEA whose root
-    joints transmit given torques (:func:`zmpguard.codegen.model.rnea`, ``transmitted``). It is
-    constant (checked): the moments about the joint axes act on the foot whatever the posture."""
+def _wrench_parts(model: "PlanarModel | SpatialModel") -> tuple[int, tuple[int, ...], tuple[int, ...], float]:
+    """``(size, forces, moments, L)`` of the model's ground wrench: planar ``(n_y, f_x, f_z)``, spatial
+    ``(f_x, f_y, f_z, n_x, n_y, n_z)``; the indices of its forces and moments, and the support's length
+    ``L`` (m; spatial: the polygon's diameter), the moment arm that makes a moment a force."""
+    desc = model.description
+    if getattr(model, "spatial", False):
+        V = np.asarray(desc.support, dtype=float)
+        L = float(max(np.linalg.norm(a - b) for a in V for b in V))
+        return 6, (0, 1, 2), (3, 4, 5), L
+    heel, toe = (float(x) for x in desc.support)
+    return 3, (1, 2), (0,), toe - heel
+
+
+def transmitted_torque_map(model: "PlanarModel | SpatialModel") -> ca.SX:
+    """``E(q)`` (3 x n planar, 6 x n spatial, in the model's ``q``): how the ground wrench (the model's
+    ``ground_wrench``) changes with the torques the joints next to the foot transmit,
+    ``dw/dtau_transmitted``, by AD of the RNEA whose joints on the root (planar; spatial also the second
+    axis of a two-axis ankle, :func:`zmpguard.codegen.spatial.transmitting_joints`) transmit given torques
+    (:func:`zmpguard.codegen.model.rnea`, :func:`zmpguard.codegen.spatial.spatial_rnea`, ``transmitted``).
+    The wrench is affine in those torques, so ``E`` depends on neither them nor the rates (checked); it is
+    constant for the joints on the root, and the second ankle axis turns with the first joint's angle."""
     desc = model.description
     s = model.sym
     t = ca.SX.sym("tau_transmitted", model.n)
-    _, w = rnea(desc, s["q"], s["qd"], s["qdd"], transmitted=t)
+    if getattr(model, "spatial", False):
+        from zmpguard.codegen.spatial import spatial_rnea
+
+        _, w, _ = spatial_rnea(desc, s["q"], s["qd"], s["qdd"], transmitted=t)
+    else:
+        _, w = rnea(desc, s["q"], s["qd"], s["qdd"], transmitted=t)
     E = ca.jacobian(w, t)
-    if ca.depends_on(E, ca.vertcat(s["q"], s["qd"], s["qdd"], t)):
-        raise BuildError("the ground wrench's map from the transmitted torques is not constant; "
+    if ca.depends_on(E, ca.vertcat(s["qd"], s["qdd"], t)):
+        raise BuildError("the ground wrench's map from the transmitted torques depends on the rates; "
                          "the model's root is not the stance foot")
-    return np.array(ca.evalf(E), dtype=float).reshape(3, model.n)
+    return E
 
 
-def estimator_function(model: PlanarModel) -> ca.Function:
+def root_torque_map(model: "PlanarModel | SpatialModel", q: "np.ndarray | None" = None) -> np.ndarray:
+    """``E`` of :func:`transmitted_torque_map` as numbers, at ``q`` (rad; default 0: the planar map is
+    constant, the axis of the stance ankle in its column)."""
+    E = transmitted_torque_map(model)
+    qv = np.zeros(model.n) if q is None else np.asarray(q, dtype=float)
+    val = ca.Function("E", [model.sym["q"]], [E])(qv)
+    return np.array(val, dtype=float).reshape(E.shape[0], model.n)
+
+
+def estimator_function(model: "PlanarModel | SpatialModel") -> ca.Function:
     """``estimator(q, qd, tau, tau_bar, wrench, state, ep) -> (state_next, w_model, raw, w_off)``: one step of
     the disturbance estimator (module docstring), after the measurement of a new sample.
 
     Inputs: the measured ``q`` (rad), ``qd`` (rad/s); ``tau`` (N m) the motor torque at the sample;
     ``tau_bar`` (N m) the mean torque applied over the step that ended at the sample; ``wrench`` the
-    measured ground wrench ``(n_y, f_x, f_z)`` about the stance foot's origin (N m, N, N; used when
+    measured ground wrench about the stance foot's origin (planar ``(n_y, f_x, f_z)`` N m, N, N; spatial
+    ``(f_x, f_y, f_z, n_x, n_y, n_z)``; used when
     ``ep.has_wrench``); ``state`` (:func:`~zmpguard.runtime.params.estimator_state_layout`: ``mom``,
     ``beta`` of the last sample, the estimate ``d`` (N m), the wrench error ``e_w``); ``ep``
     (:func:`~zmpguard.runtime.params.estimator_param_layout`). With ``ep.has_prev`` 0 (the first
@@ -146,10 +196,11 @@ def estimator_function(model: PlanarModel) -> ca.Function:
     the controller applies, ``-root E d + e_w`` (its parameter ``w_off``; ``d`` is its ``d_hat``).
     """
     n = model.n
-    s_lay, e_lay = estimator_state_layout(n), estimator_param_layout(n)
+    nw, forces, moments, length = _wrench_parts(model)
+    s_lay, e_lay = estimator_state_layout(n, nw), estimator_param_layout(n)
     q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
     tau, tau_bar = ca.SX.sym("tau", n), ca.SX.sym("tau_bar", n)
-    w_meas = ca.SX.sym("wrench", 3)
+    w_meas = ca.SX.sym("wrench", nw)
     st = ca.SX.sym("state", layout_size(s_lay))
     ep = ca.SX.sym("ep", layout_size(e_lay))
     S, P = _split(st, s_lay), _split(ep, e_lay)
@@ -170,7 +221,11 @@ def estimator_function(model: PlanarModel) -> ca.Function:
     # and only while the model itself says the foot is flat (ep.valid: its ZMP on the foot, the foot loaded)
     update = ca.logic_and(ca.logic_and(P["has_prev"] > 0.5, ca.logic_not(frozen)), P["valid"] > 0.5)
     d = ca.if_else(update, S["d"] + P["alpha"] * (raw - S["d"]), S["d"])
-    E = ca.DM(root_torque_map(model))
+    Eq = transmitted_torque_map(model)
+    if ca.depends_on(Eq, model.sym["q"]):  # the second ankle axis of a 3-D robot turns with the first joint
+        E = ca.substitute(Eq, model.sym["q"], q)
+    else:  # planar, and a 3-D robot with one joint on the sole: a constant
+        E = ca.DM(root_torque_map(model))
     corr = -P["root"] * ca.mtimes(E, d)
     qdd = model.forward_dynamics(q, qd, tau + d)
     w_model = model.ground_wrench(q, qd, qdd) + corr
@@ -181,8 +236,11 @@ def estimator_function(model: PlanarModel) -> ca.Function:
     # of the robot's weight: |df| / (m g) and |dn_y| / (m g L), L the support's length
     innov = w_meas - w_model - S["e_w"]
     mg = model.description.total_mass * model.description.gravity
-    heel, toe = (float(x) for x in model.description.support)
-    jump = ca.fmax(ca.fmax(ca.fabs(innov[1]), ca.fabs(innov[2])) / mg, ca.fabs(innov[0]) / (mg * (toe - heel)))
+    jump = ca.SX(0)
+    for i in forces:
+        jump = ca.fmax(jump, ca.fabs(innov[i]) / mg)
+    for i in moments:
+        jump = ca.fmax(jump, ca.fabs(innov[i]) / (mg * length))
     fuse = ca.logic_and(ca.logic_and(P["has_wrench"] > 0.5, jump <= P["w_jump"]),
                         ca.logic_and(ca.logic_not(frozen), P["valid"] > 0.5))
     e_w = ca.if_else(fuse, S["e_w"] + P["alpha_w"] * innov, S["e_w"])
@@ -193,6 +251,6 @@ def estimator_function(model: PlanarModel) -> ca.Function:
                        ["state_next", "w_model", "raw", "w_off", "v_jump"])
 
 
-def estimation_functions(model: PlanarModel) -> dict[str, ca.Function]:
+def estimation_functions(model: "PlanarModel | SpatialModel") -> dict[str, ca.Function]:
     """The estimation functions a build exports, by name: ``estimator`` and ``momentum_terms``."""
     return {"estimator": estimator_function(model), "momentum_terms": momentum_terms(model)}

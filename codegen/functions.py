@@ -38,6 +38,7 @@ def export_functions(model: PlanarModel, actuators: str = "motor", backup: str |
         from zmpguard.codegen.control_spatial import spatial_control_functions
 
         out.update(spatial_control_functions(model))  # type: ignore[arg-type]
+        out.update(estimation_functions(model))  # type: ignore[arg-type]
         return out
     if actuators == "rigid":
         from zmpguard.codegen.control_rigid import rigid_control_functions

@@ -40,7 +40,7 @@ from zmpguard.codegen.model import NamedPoints, linearised_outputs, ltdl_solve, 
 from zmpguard.codegen.spatial_description import SpatialDescription, rpy_matrix
 
 __all__ = ["SpatialModel", "SpatialKinematics", "build_spatial_model", "spatial_rnea", "spatial_crba",
-           "spatial_composite", "joint_axis", "AXIS_SNAP"]
+           "spatial_composite", "joint_axis", "transmitting_joints", "AXIS_SNAP"]
 
 
 #: a joint axis this close to +-x, +-y or +-z (each other component below it) is taken as that axis
@@ -140,21 +140,27 @@ def _forward(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX) -> Spati
 
 
 def spatial_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
-                 gravity: bool = True) -> tuple[ca.SX, ca.SX, SpatialKinematics]:
+                 gravity: bool = True, transmitted: ca.SX | None = None) -> tuple[ca.SX, ca.SX, SpatialKinematics]:
     """Spatial RNEA with the sole held still: ``(tau (n,), wrench (6,), kinematics)``,
     the wrench ``(f_x, f_y, f_z, n_x, n_y, n_z)`` (N, N m) the ground exerts on the
     sole, the moment about the world origin; ``kinematics`` the world-frame forward pass.
+
+    ``transmitted`` (n, N m; optional): the joints of :func:`transmitting_joints` (the sole's joint and
+    the second axis of a two-axis ankle) transmit these torques about their axes (the torque the
+    actuator really applies) instead of the moment the model's links above need; their other moment
+    components and their forces are the model's. The other entries are not used (the planar
+    :func:`zmpguard.codegen.model.rnea`'s argument; see :mod:`zmpguard.codegen.estimation`).
 
     The recursion runs in link frames (:func:`_link_frame_rnea`): each link's rotation to its
     parent depends on its own coordinate alone and its inertia is a constant there, so the
     expression (and its time derivative by AD, which the controller's rates need) is far
     smaller than a world-frame pass, which rotates every inertia tensor into the world."""
-    tau, wrench = _link_frame_rnea(desc, q, qd, qdd, gravity)
+    tau, wrench = _link_frame_rnea(desc, q, qd, qdd, gravity, transmitted)
     return tau, wrench, _forward(desc, q, qd, qdd)
 
 
 def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
-                     gravity: bool = True) -> tuple[ca.SX, ca.SX]:
+                     gravity: bool = True, transmitted: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
     """The RNEA of :func:`spatial_rnea` in link frames (Featherstone's form).
 
     Link i's frame is its parent's moved by the joint origin ``r_i`` and turned by
@@ -204,14 +210,44 @@ def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
         F[i] = lk.mass * (ao + _cross(al, c) + _cross(w, _cross(w, c)))
         N[i] = ca.mtimes(I, al) + _cross(w, ca.mtimes(I, w)) + _cross(c, F[i])
         W[i], AL[i], AO[i] = w, al, ao
+    axes = [joint_axis(lk.joint.axis) for lk in desc.links[1:]]  # type: ignore[union-attr]
+    through = set(transmitting_joints(desc)) if transmitted is not None else set()
     for i in reversed(range(1, nl)):
         p = index[desc.links[i].parent]
         Fi = ca.mtimes(E[i], F[i])
         F[p] = F[p] + Fi
-        N[p] = N[p] + ca.mtimes(E[i], N[i]) + _cross(r[i], Fi)
-    axes = [joint_axis(lk.joint.axis) for lk in desc.links[1:]]  # type: ignore[union-attr]
+        Ni = N[i]
+        if transmitted is not None and i - 1 in through:  # its moment about the axis is the applied torque
+            a = ca.SX(axes[i - 1])
+            Ni = Ni + a * (transmitted[i - 1] - ca.dot(a, Ni))
+        N[p] = N[p] + ca.mtimes(E[i], Ni) + _cross(r[i], Fi)
     tau = ca.vertcat(*[ca.dot(ca.SX(a), N[i + 1]) for i, a in enumerate(axes)])
     return tau, ca.vertcat(F[0], N[0])
+
+
+def transmitting_joints(desc: SpatialDescription) -> list[int]:
+    """The joints (indices into q) whose applied torques give the ground moment: each joint on the
+    root (the sole), and, when such a joint's link carries exactly one joint whose axis is not
+    parallel to its own (a two-axis ankle: roll on the sole, then pitch, as on Talos, G1 and IHMC's
+    Alexander), that joint too. Between them the moment about both ankle axes is the applied
+    torques', up to the small intermediate link's own inertial terms (the model's)."""
+    index = {lk.name: i for i, lk in enumerate(desc.links)}
+    root = desc.links[0].name
+    out: list[int] = []
+    for i, lk in enumerate(desc.links[1:], start=1):
+        if lk.parent != root:
+            continue
+        out.append(i - 1)
+        kids = [j for j, c in enumerate(desc.links) if c.parent == lk.name]
+        if len(kids) != 1:
+            continue
+        c = desc.links[kids[0]]
+        assert c.joint is not None and lk.joint is not None
+        a1 = joint_axis(lk.joint.axis)
+        a2 = rpy_matrix(c.joint.rpy) @ joint_axis(c.joint.axis)  # in the first joint's link frame
+        if np.linalg.norm(np.cross(a1, a2)) > 1e-6:
+            out.append(index[c.name] - 1)
+    return sorted(out)
 
 
 def _second_moment(Iw: ca.SX, m: float, c: ca.SX) -> ca.SX:

@@ -39,7 +39,8 @@ Layout of ``p`` (:func:`param_layout`, sizes for ``n`` joints, SI units):
                      runtime when the scenario's ``estimation:`` block is on, see
                      :mod:`zmpguard.codegen.estimation`)
 ``w_off``      3     added to the model's ground wrench ``(n_y, f_x, f_z)`` (N m, N, N) wherever the
-                     controller uses it (ZMP, contact, friction); 0 without estimation
+                     controller uses it (ZMP, contact, friction); 0 without estimation (a spatial
+                     build's has 6 entries, its wrench ``(f_x, f_y, f_z, n_x, n_y, n_z)``)
 =============  ====  ==========================================================
 
 The ZMP condition is on whenever ``law > 0``; the others only when enabled.
@@ -134,11 +135,12 @@ def estimator_param_layout(n: int) -> list[tuple[str, int]]:
             ("has_wrench", 1), ("clear", 1), ("valid", 1), ("w_jump", 1)]
 
 
-def estimator_state_layout(n: int) -> list[tuple[str, int]]:
+def estimator_state_layout(n: int, n_wrench: int = 3) -> list[tuple[str, int]]:
     """The disturbance estimator's state: ``mom`` (n, N m s) the generalised momentum and ``beta``
     (n, N m) of the last sample, ``d`` (n, N m) the estimated unmodelled joint torques and ``e_w``
-    (3) the estimated error of the model's ground wrench ``(n_y, f_x, f_z)`` (N m, N, N)."""
-    return [("mom", n), ("beta", n), ("d", n), ("e_w", 3), ("hold", 1), ("frozen", 1)]
+    (``n_wrench``) the estimated error of the model's ground wrench: planar ``(n_y, f_x, f_z)`` (N m, N,
+    N), spatial (``n_wrench`` 6) ``(f_x, f_y, f_z, n_x, n_y, n_z)`` (N, N m)."""
+    return [("mom", n), ("beta", n), ("d", n), ("e_w", int(n_wrench)), ("hold", 1), ("frozen", 1)]
 
 
 def optional_defaults(n: int) -> dict[str, np.ndarray]:

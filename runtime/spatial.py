@@ -15,6 +15,9 @@ Parameters: the planar layout (:func:`zmpguard.runtime.params.param_layout`;
                      ``|n_z'| <= mu_yaw f_z`` about the ZMP (m; with ``friction``)
 =============  ====  ==========================================================
 
+The planar layout's ``w_off`` has 6 entries here, the correction of the 6-entry
+ground wrench (``d_hat`` and ``w_off``: :mod:`zmpguard.codegen.estimation`).
+
 Log per step (:func:`spatial_log_layout`): ``zmp`` (x, y; m), ``zmp_rate``
 (m/s), ``edges`` 0/1 per polygon edge active in the QP's solution,
 ``singular``, ``wrench`` (f_x, f_y, f_z, n_x, n_y, n_z about the sole origin; N,
@@ -40,19 +43,24 @@ from zmpguard.runtime.params import param_layout
 if TYPE_CHECKING:
     from zmpguard.runtime.params import ControllerParams
 
-__all__ = ["SPATIAL_KINDS", "SPATIAL_LAWS", "SPATIAL_CONDITIONS", "spatial_param_layout", "spatial_log_layout", "polygon_edges", "pack_spatial_params"]
+__all__ = ["SPATIAL_KINDS", "SPATIAL_WRENCH", "SPATIAL_LAWS", "SPATIAL_CONDITIONS", "spatial_param_layout", "spatial_log_layout", "polygon_edges", "pack_spatial_params"]
 
 #: the laws the spatial controller builds (every law of the planar one)
 SPATIAL_LAWS: tuple[str, ...] = ("off", "min-norm", "nearest", "weighted", "capture")
 #: the optional conditions of a 3-D scenario (``friction`` also switches the yaw moment)
 SPATIAL_CONDITIONS: tuple[str, ...] = ("contact", "friction", "position", "velocity", "torque", "input")
+#: entries of the spatial ground wrench ``(f_x, f_y, f_z, n_x, n_y, n_z)`` (the model's, its correction
+#: ``w_off`` and a measured one)
+SPATIAL_WRENCH = 6
 #: condition kinds of the spatial controller, in the order of the log's ``act``
 SPATIAL_KINDS: tuple[str, ...] = ("zmp", "contact", "friction", "yaw", "position", "velocity", "torque", "input")
 
 
 def spatial_param_layout(n: int, n_vertices: int) -> list[tuple[str, int]]:
-    """The spatial controller's parameter layout (see the module doc)."""
-    return param_layout(n) + [("edge_n", 2 * n_vertices), ("edge_d", n_vertices), ("mu_yaw", 1)]
+    """The spatial controller's parameter layout (see the module doc): the planar one with ``w_off``
+    the correction of the 6-entry ground wrench, then the polygon."""
+    base = [(name, SPATIAL_WRENCH if name == "w_off" else size) for name, size in param_layout(n)]
+    return base + [("edge_n", 2 * n_vertices), ("edge_d", n_vertices), ("mu_yaw", 1)]
 
 
 def spatial_log_layout(n: int, n_vertices: int) -> list[tuple[str, int]]:
@@ -91,7 +99,8 @@ def pack_spatial_params(params: "ControllerParams", vertices: Sequence[Sequence[
     if not np.isfinite(mu_yaw) or mu_yaw <= 0:
         raise ParameterError(f"must be > 0 m, found {mu_yaw}", "mu_yaw")
     vals = dict(params.values())
-    vals.update({"edge_n": E.ravel(), "edge_d": d, "mu_yaw": np.array([float(mu_yaw)])})
+    vals.update({"edge_n": E.ravel(), "edge_d": d, "mu_yaw": np.array([float(mu_yaw)]),
+                 "w_off": np.zeros(SPATIAL_WRENCH)})
     lay = spatial_param_layout(params.n, len(V)) if layout is None else [(str(a), int(b)) for a, b in layout]
     parts = []
     for name, size in lay:

@@ -114,7 +114,7 @@ def test_capture_rates_through_the_wrench_equal_direct_ad(mini):
     n = model.n
     for _ in range(20):
         q, qd, qdd = rng.uniform(-0.3, 0.3, n), rng.uniform(-2, 2, n), rng.uniform(-20, 20, n)
-        o = dict(zip(wr.name_out(), wr(q, qd, qdd)))
+        o = dict(zip(wr.name_out(), wr(q, qd, qdd, np.zeros(n), np.zeros(6))))
         C = dict(zip(cap.name_out(), cap(o["com"], ca.mtimes(o["Gw"], qd), o["w"], o["w_dot0"], lam, alpha)))
         Y, G, k, L = (np.asarray(x) for x in ref(q, qd, qdd))
         GY = np.asarray(C["J_w"]) @ np.asarray(o["Gw"])

@@ -272,3 +272,30 @@ def test_every_law_runs_on_a_spatial_build(mini_build):
     for law in LAWS:
         s = simulate_spatial(mini_build, np.zeros(4), 0.2, (), law=law).summary
         assert s["recovered"] and s["law"] == law and s["predicted_failure_at"] is None, s
+
+
+def test_an_unloaded_sole_takes_nominal_control_with_the_contact_row_dropped(mini_model):
+    """The model's sole unloaded (f_z < 0: the hip's rate swings the torso round, its centripetal
+    acceleration exceeds g): the welded-sole model no longer holds, so with the contact condition on
+    no wrench row is imposed, ``singular`` is raised and the jerk is the nominal one (the contact row's
+    deadbeat recovery from f_z << 0 asked for an unbounded jerk; an upward push on IHMC's Alexander on
+    MuJoCo, docs/robustness.md)."""
+    from zmpguard.codegen.control_spatial import spatial_controller_function
+
+    m = mini_model
+    n = m.n
+    ctrl = spatial_controller_function(m)
+    lay = spatial_log_layout(n, 4)
+    p = pack_spatial_params(spatial_params(n, enabled=("contact", "friction"), f_min=10.0, mu=0.8),
+                            MINI3D["support"], 0.005)
+    # leaning (the contact row's gradient is not zero there), the hip turning at 10 rad/s
+    q, qd = np.array([0.0, -0.3, 0.0, 0.6]), np.array([0.0, 0.0, 0.0, 10.0])
+    tau = np.ravel(np.array(m.inverse_dynamics(q, np.zeros(n), np.zeros(n))))
+    fz = float(np.ravel(np.array(m.ground_wrench(q, qd, m.forward_dynamics(q, qd, tau))))[2])
+    assert fz < -10.0  # N: the model's sole would have to pull (before the fix the contact row acted here)
+    des = np.concatenate([np.zeros(n), np.zeros(3 * n)])
+    _v, u, log = (np.ravel(np.array(x)) for x in ctrl(np.concatenate([q, qd, tau]), des, p))
+    L = split(log, lay)
+    assert L["singular"][0] == 1.0 and not np.any(L["act"][:4])
+    assert np.array_equal(L["u"], L["u_nom"]) and np.array_equal(u, L["u_nom"])
+    assert np.abs(L["u_nom"]).max() > 1.0  # the nominal jerk itself is not zero

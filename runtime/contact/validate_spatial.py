@@ -342,15 +342,28 @@ def _check_model(mj: Any, m: Any, d: Any, build: Any, qa: np.ndarray, va: np.nda
 
 
 def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: ContactSettings = ContactSettings(),
-                         p: np.ndarray | None = None, progress: Any = None, chunk: int = 500) -> SpatialMujocoRun:
+                         p: np.ndarray | None = None, progress: Any = None, chunk: int = 500,
+                         world: Mapping[str, Any] | None = None, measured_wrench: bool = False) -> SpatialMujocoRun:
     """Run ``scenario`` (loaded for ``build``) with the build's controller on MuJoCo with the
-    sole free (see the module doc); ``p`` overrides the scenario's packed parameters."""
+    sole free (see the module doc); ``p`` overrides the scenario's packed parameters.
+
+    ``world``: the description of the robot MuJoCo simulates (default the build's), e.g. with a link's
+    mass changed while the controller keeps its model (the model check is then skipped: the two differ
+    on purpose). With the scenario's ``estimation:`` block on, the controller is the plug-in
+    :class:`~zmpguard.runtime.running.controller.Controller` with its disturbance estimator, and
+    ``measured_wrench`` feeds it the sole's contact wrench ``(f_x, f_y, f_z, n_x, n_y, n_z)`` about the
+    sole origin (sole frame; MuJoCo's contact forces of the last physics step, 0.5 ms old)."""
     from zmpguard.runtime.contact.validate import control_substeps, require_mujoco
+    from zmpguard.runtime.running.controller import Controller
     from zmpguard.runtime.running.simulate import check_run
 
     mj = require_mujoco()
     check_run(build, scenario)
-    m = mj.MjModel.from_xml_string(to_mjcf_spatial(build.description, contact))
+    est_on = bool(getattr(scenario, "estimation", None) is not None and scenario.estimation.enabled)
+    if measured_wrench and not est_on:
+        raise ScenarioError("a measured wrench needs the scenario's estimation block (estimation: {enabled: true}), "
+                            "which fuses it", "estimation")
+    m = mj.MjModel.from_xml_string(to_mjcf_spatial(build.description if world is None else world, contact))
     d = mj.MjData(m)
     n = build.n
     names = list(build.joint_names)
@@ -364,8 +377,14 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     root_id = m.body(str(build.description["links"][0]["name"])).id
     qr = scenario.start
     dt = float(scenario.dt)
-    worst = _check_model(mj, m, d, build, qa, va, qr)
+    worst = _check_model(mj, m, d, build, qa, va, qr) if world is None else {}
     p = np.ascontiguousarray(scenario.params(build) if p is None else p)
+    ctl = None
+    if est_on:
+        if p is not None and not np.array_equal(p, scenario.params(build)):
+            raise ScenarioError("the estimator runs in the plug-in controller, which packs the scenario's own "
+                                "parameters: leave p out", "estimation")
+        ctl = Controller(build, scenario, record=False, check=False)
     des = np.ascontiguousarray(np.concatenate([qr, np.zeros(3 * n)]))
     K = np.asarray([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
     h = float(m.opt.timestep)
@@ -384,6 +403,8 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     d.qvel[:] = 0.0
     mj.mj_forward(m, d)
     ctrl = build.function("controller")
+    if ctl is not None:
+        ctl.reset(qr, tau0=tau)
     N = scenario.n_steps
     t = np.arange(N + 1) * dt
     Q = np.full((N + 1, n), np.nan)
@@ -417,6 +438,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
                 PTS[row, :, c] = d.xpos[root_id]
 
     f6 = np.zeros(6)
+    W_last = np.zeros(6)
     Vs = np.asarray(build.manifest["support_polygon"], float)
     corners = np.array([[x, y, 0.0] for x, y in Vs])  # the sole box's bottom corners, sole frame
     LIFT = np.full(N + 1, np.nan)
@@ -438,13 +460,9 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         sink = max(sink, -float(cz.min()))
         if k % stride == 0:
             sample_points(k)
-        xp = np.concatenate([d.qpos[qa], d.qvel[va], tau])
-        v, _u, lg = (np.asarray(x, float).ravel() for x in ctrl(xp, des, p))
-        ZMP[k] = lg[off["zmp"]:off["zmp"] + 2]
-        if "fail" in off:
-            FAIL[k] = lg[off["fail"]]
-        # the sole's centre of pressure, sole frame
-        os_, fz, mx, my = d.xpos[root_id], 0.0, 0.0, 0.0
+        # the sole's contact wrench about its origin, sole frame, and its centre of pressure
+        os_ = d.xpos[root_id]
+        W6 = np.zeros(6)
         for i in range(d.ncon):
             con = d.contact[i]
             if {int(con.geom1), int(con.geom2)} != {sole, floor}:
@@ -454,12 +472,22 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
             if int(con.geom1) == sole:
                 fw = -fw
             pl, fl = Rs.T @ (con.pos - os_), Rs.T @ fw
-            fz += fl[2]
-            mx += pl[1] * fl[2] - pl[2] * fl[1]
-            my += pl[2] * fl[0] - pl[0] * fl[2]
+            W6[:3] += fl
+            W6[3:] += np.cross(pl, fl)
+        fz, mx, my = float(W6[2]), float(W6[3]), float(W6[4])
         FZ[k] = fz
         if fz > 1e-9:
             COP[k] = (-my / fz, mx / fz)
+        W_last = W6
+        if ctl is None:
+            xp = np.concatenate([d.qpos[qa], d.qvel[va], tau])
+            v, _u, lg = (np.asarray(x, float).ravel() for x in ctrl(xp, des, p))
+        else:
+            v = ctl.step_v(k * dt, d.qpos[qa].copy(), d.qvel[va].copy(), wrench=W6 if measured_wrench else None)
+            lg = ctl.log_vector
+        ZMP[k] = lg[off["zmp"]:off["zmp"] + 2]
+        if "fail" in off:
+            FAIL[k] = lg[off["fail"]]
         active = [(pt, F) for (k0, mm, pt, F) in pulses if k0 <= k < k0 + mm]
         for j in range(S):
             e = np.exp(-K * h)
@@ -532,6 +560,11 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         "final_posture_error": err, "model_check": worst,
         "cop_vs_zmp_before_push_mm": float(np.abs(COP[quiet] - ZMP[quiet]).max() * 1e3) if quiet.any() else None,
         "wall_s": time.perf_counter() - t0, "steps": int(K_end),
+        # the estimator at the last step (the sample's measured contact wrench beside its model's)
+        **({"estimator": {"d_hat": ctl.estimator.d_hat.tolist(), "w_model": ctl.estimator.w_model.tolist(),
+                          "w_off": ctl.estimator.w_off.tolist(), "e_w": ctl.estimator.e_w.tolist(),
+                          "wrench_measured": W_last.tolist(), "measured_wrench": bool(measured_wrench)}}
+           if ctl is not None else {}),
         # present when MuJoCo became unstable (the run stops there and is not recovered)
         **({"diverged_at": diverged_at} if diverged_at is not None else {}),
     }

@@ -67,9 +67,11 @@ import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.inputs import excerpt
+from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.running.estimator import Estimator
 from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
+from zmpguard.runtime.spatial import polygon_edges
 
 __all__ = ["Controller", "motor_constants", "gravity_torques", "RECORD_STEPS", "MAX_ANGLE", "MAX_RATE", "MAX_TIME"]
 
@@ -202,10 +204,21 @@ class Controller:
                 at[name] = slice(off, off + size)
                 off += size
             self._p_d, self._p_w = at["d_hat"], at["w_off"]
-            #: the controller's admissible ZMP interval (m), which the observer's learning watches
-            self._y_l, self._y_u = float(self._p[at["y_l"]][0]), float(self._p[at["y_u"]][0])
-            self._heel, self._toe = (float(x) for x in build.support)
-            self._i_r, self._i_fz = self._slices["r"].start, self._slices["fz"].start
+            self._spatial = kind_of(build) == SPATIAL
+            if self._spatial:
+                # the real sole (the model holds while its ZMP is on it) and the admissible polygon (the
+                # controller's, shrunk by the margin), as E p <= d, which the observer's learning watches
+                self._sole_E, self._sole_d = polygon_edges(build.manifest["support_polygon"])
+                V = len(self._sole_d)
+                self._adm_E = self._p[at["edge_n"]].reshape(V, 2).copy()
+                self._adm_d = self._p[at["edge_d"]].copy()
+                self._zmp = self._slices["zmp"]
+                self._i_fz = self._slices["wrench"].start + 2
+            else:
+                #: the controller's admissible ZMP interval (m), which the observer's learning watches
+                self._y_l, self._y_u = float(self._p[at["y_l"]][0]), float(self._p[at["y_u"]][0])
+                self._heel, self._toe = (float(x) for x in build.support)
+                self._i_r, self._i_fz = self._slices["r"].start, self._slices["fz"].start
             self.estimator = Estimator(build, est, self.dt)
 
     # ---------------------------------------------------------------- state
@@ -269,7 +282,8 @@ class Controller:
             out[name] = col[:, 0] if col.shape[1] == 1 else col
         if self.estimator is not None:
             E = H[:, 2 * n + self.build.n_log:]
-            out["d_hat"], out["w_off"], out["w_model"] = E[:, :n], E[:, n:n + 3], E[:, n + 3:n + 6]
+            nw = self.estimator.n_wrench
+            out["d_hat"], out["w_off"], out["w_model"] = E[:, :n], E[:, n:n + nw], E[:, n + nw:n + 2 * nw]
         return out
 
     # ---------------------------------------------------------------- steps
@@ -297,9 +311,9 @@ class Controller:
         """One controller step at time ``t`` (s) on measured ``q, q'``: the motor input ``v``
         (held over the step). Advances the internal motor state exactly to ``t + dt``.
 
-        ``wrench``: the measured ground wrench ``(n_y, f_x, f_z)`` on the stance foot about its frame's
-        origin, in that frame (N m, N, N; e.g. a sole F/T sensor, or a simulator's contact force), the
-        same quantity as the model's ``ground_wrench``; it needs the scenario's ``estimation:`` block,
+        ``wrench``: the measured ground wrench on the stance foot about its frame's origin, in that frame
+        (planar ``(n_y, f_x, f_z)`` in N m, N, N; spatial ``(f_x, f_y, f_z, n_x, n_y, n_z)`` in N, N m; e.g.
+        a sole F/T sensor, or a simulator's contact force), the same quantity as the model's ``ground_wrench``; it needs the scenario's ``estimation:`` block,
         which fuses it (:mod:`zmpguard.codegen.estimation`). With a known delay (``estimation.delay``)
         ``q``, ``q'`` and ``wrench`` are the measurements of ``delay`` steps ago."""
         n = self.n
@@ -309,18 +323,15 @@ class Controller:
             q, qd = self._vec(q, "q", MAX_ANGLE), self._vec(qd, "qd", MAX_RATE)
             if des is not None:
                 des = self._vec(des, "des", MAX_RATE, 4 * n)
-            if wrench is not None:
-                wrench = self._vec(wrench, "wrench", 1.0e9, 3)
+            if wrench is not None and self.estimator is not None:
+                wrench = self._vec(wrench, "wrench", 1.0e9, self.estimator.n_wrench)
         est = self.estimator
         if est is not None:
             k = self.k
             est.record_tau(k, xp[2 * n:])
             # the observer learns while the last step's model ZMP was on the foot with the foot loaded (the
             # welded-foot model holds) and, after a push, again once that ZMP is clear of the bounds
-            r_last, fz_last = self._log[self._i_r], self._log[self._i_fz]
-            inside = est.settings.learn_inside
-            valid = k == 0 or (self._heel <= r_last <= self._toe and fz_last > 0)
-            clear = k == 0 or (self._y_l + inside <= r_last <= self._y_u - inside)
+            valid, clear = (True, True) if k == 0 else self._zmp_on_foot(est.settings.learn_inside)
             d, w_off = est.update(k, q, qd, wrench, clear, valid)
             self._p[self._p_d] = d
             self._p[self._p_w] = w_off
@@ -373,6 +384,18 @@ class Controller:
             if self.on_failure is not None:
                 self.on_failure(float(t), self.log)
         return self._v.copy()
+
+    def _zmp_on_foot(self, inside: float) -> tuple[bool, bool]:
+        """``(valid, clear)`` of the last step's model ZMP: on the real foot with the foot loaded (the
+        welded-foot model holds), and at least ``inside`` m inside the controller's bounds."""
+        fz = self._log[self._i_fz]
+        if self._spatial:
+            p = self._log[self._zmp]
+            valid = bool(fz > 0 and np.all(self._sole_E @ p <= self._sole_d))
+            return valid, bool(np.all(self._adm_E @ p <= self._adm_d - inside))
+        r = self._log[self._i_r]
+        return (bool(self._heel <= r <= self._toe and fz > 0),
+                bool(self._y_l + inside <= r <= self._y_u - inside))
 
     def step(self, t: float, q: Any, qd: Any, des: Any = None, wrench: Any = None) -> np.ndarray:
         """One controller step at time ``t`` (s) on measured ``q`` (rad), ``q'`` (rad/s): the

@@ -15,8 +15,10 @@ from typing import Any
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import estimator_param_layout, estimator_state_layout, layout_size, offsets
 from zmpguard.runtime.setup.estimation import EstimationSettings
+from zmpguard.runtime.spatial import SPATIAL_WRENCH
 
 __all__ = ["Estimator"]
 
@@ -27,21 +29,23 @@ class Estimator:
     bound call of the generated ``estimator`` per step, plus ``delay`` calls of the plant step.
 
     Args:
-        build: a loaded build with an ``estimator`` function (motor-model planar builds).
+        build: a loaded build with an ``estimator`` function (motor-model builds, planar or spatial).
         settings: the scenario's :class:`EstimationSettings` (``enabled``).
         dt: the control period (s).
     """
 
     def __init__(self, build: Any, settings: EstimationSettings, dt: float) -> None:
         if "estimator" not in getattr(build, "function_names", []):
-            raise SimulationError("this build has no disturbance estimator (it is built for motor-model planar "
-                                  "robots); regenerate it with this version of zmpguard, or turn estimation off")
+            raise SimulationError("this build has no disturbance estimator (it is built for motor-model robots); "
+                                  "regenerate it with this version of zmpguard, or turn estimation off")
         n = build.n
         self.n = n
+        #: entries of the ground wrench: 3 planar ``(n_y, f_x, f_z)``, 6 spatial ``(f_x, f_y, f_z, n_x, n_y, n_z)``
+        self.n_wrench = SPATIAL_WRENCH if kind_of(build) == SPATIAL else 3
         self.settings = settings
         self.dt = float(dt)
         self.delay = int(settings.delay)
-        e_lay, s_lay = estimator_param_layout(n), estimator_state_layout(n)
+        e_lay, s_lay = estimator_param_layout(n), estimator_state_layout(n, self.n_wrench)
         self._eo, self._so = offsets(e_lay), offsets(s_lay)
         self.ep = np.zeros(layout_size(e_lay))
         self._set("alpha", -math.expm1(-settings.observer_gain * self.dt))
@@ -57,10 +61,10 @@ class Estimator:
         self.qd = np.zeros(n)
         self.tau = np.zeros(n)
         self.tau_bar = np.zeros(n)
-        self.wrench = np.zeros(3)
-        self.w_model = np.zeros(3)
+        self.wrench = np.zeros(self.n_wrench)
+        self.w_model = np.zeros(self.n_wrench)
         self.raw = np.zeros(n)
-        self.w_off = np.zeros(3)
+        self.w_off = np.zeros(self.n_wrench)
         self.v_jump = np.zeros(1)
         f = build.function("estimator")
         self._call = f.bind(self.q, self.qd, self.tau, self.tau_bar, self.wrench, self.state, self.ep,
@@ -92,7 +96,8 @@ class Estimator:
 
     @property
     def e_w(self) -> np.ndarray:
-        """The estimated error of the model's ground wrench ``(n_y, f_x, f_z)`` (from a measured wrench)."""
+        """The estimated error of the model's ground wrench (from a measured wrench; planar ``(n_y, f_x,
+        f_z)``, spatial ``(f_x, f_y, f_z, n_x, n_y, n_z)``)."""
         return self._e_w
 
     def reset(self, tau0: np.ndarray, K: np.ndarray) -> None:
@@ -118,7 +123,7 @@ class Estimator:
     def update(self, k: int, q: np.ndarray, qd: np.ndarray, wrench: Any, clear: bool = True,
                valid: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """At control step ``k``: take the measurement of step ``k - delay`` (``q`` rad, ``q'`` rad/s and the
-        ground wrench ``(n_y, f_x, f_z)`` or None) and update the estimate: the joint torques only while
+        ground wrench, :attr:`n_wrench` entries, or None) and update the estimate: the joint torques only while
         ``valid`` (the model's last ZMP on the foot, the foot loaded) and, after an impulse, once ``clear``
         (the ZMP clear of the bounds). Returns ``(d_hat, w_off)``."""
         ep, i = self.ep, self._i

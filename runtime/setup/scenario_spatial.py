@@ -29,6 +29,14 @@ YAML layout (``model: spatial`` tells it from a planar scenario; the schema is
     pushes:                         # impulses at named points, N s, world (x, y, z)
       - {t: 0.2, point: torso_2_link, impulse: [20.0, 0.0, 0.0]}
       - {t: 1.0, point: torso_2_link, impulse: [0.0, 5.0, 0.0], duration: 0.05}   # a 50 ms force pulse
+    estimation: {enabled: true}     # the disturbance estimator, as in planar scenarios
+
+The ``estimation:`` block is the planar one (:mod:`zmpguard.runtime.setup.estimation`: the
+generalised-momentum observer, the measured ground wrench, now the 6-entry
+``(f_x, f_y, f_z, n_x, n_y, n_z)`` about the sole origin, and the known delay). Its
+``uncertainty.mass`` (the robust margin) is planar only: a 3-D scenario refuses it (in 3-D the
+applied torque gives the ground moment about the sole joint's axis alone, and the margin's
+derivation for a polygon is not written yet).
 
 A push with ``duration`` is a force pulse (:class:`~zmpguard.runtime.setup.fields.Push`), as
 in planar scenarios.
@@ -55,6 +63,7 @@ from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.kinds import SPATIAL, require_kind
 from zmpguard.runtime.params import NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
 from zmpguard.runtime.setup import fields
+from zmpguard.runtime.setup.estimation import EstimationSettings, parse_estimation
 from zmpguard.runtime.setup.fields import Push, parse_pushes, read_scenario, scenario_kind
 from zmpguard.runtime.setup.scenario import CAPTURE_KEYS, MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
 from zmpguard.runtime.setup.trajectory import PostureTrajectory
@@ -64,7 +73,7 @@ __all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_s
            "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
 
 _TOP = {"name", "model", "robot", "description", "duration", "dt", "posture", "gains", "controller", "constraints",
-        "pushes"}
+        "pushes", "estimation"}
 _CTRL = {"law", "weights", "switching", "gamma", "capture"}
 _CONS = {"margin", "enabled", "f_min", "mu", "mu_yaw"}
 _MAX_ANGLE = 100.0  # rad
@@ -113,6 +122,8 @@ class SpatialScenario:
     #: ``controller.capture.weights``: W under ``law: capture`` (joint -> weight, 1 where not named;
     #: empty: the law uses ``weights``)
     capture_weights: Mapping[str, float] = field(default_factory=dict)
+    #: the ``estimation:`` block (:mod:`zmpguard.runtime.setup.estimation`); off: the model as described
+    estimation: EstimationSettings = field(default_factory=EstimationSettings)
 
     @property
     def n_steps(self) -> int:
@@ -144,6 +155,14 @@ class SpatialScenario:
                                        self.margin, self.mu_yaw, build.param_layout)
         except ParameterError as exc:
             raise ScenarioError(str(exc)) from None
+
+    def with_estimation(self, estimation: "EstimationSettings | Mapping[str, Any] | None") -> "SpatialScenario":
+        """The same scenario with another ``estimation:`` block (settings, or a mapping in the YAML layout)."""
+        import dataclasses
+
+        if not isinstance(estimation, EstimationSettings):
+            estimation = parse_estimation(estimation, self.joint_names)
+        return dataclasses.replace(self, estimation=estimation)
 
     @property
     def corrective_law(self) -> str:
@@ -243,7 +262,8 @@ class SpatialScenario:
                                   if self.capture or self.capture_weights else {})},
                 "constraints": {"margin": self.margin, "enabled": list(self.enabled), "f_min": self.f_min,
                                 "mu": self.mu, "mu_yaw": self.mu_yaw},
-                "pushes": [p.to_dict() for p in self.pushes]}
+                "pushes": [p.to_dict() for p in self.pushes],
+                **({"estimation": self.estimation.to_dict()} if self.estimation.enabled else {})}
 
 
 #: how a bundled training scenario's name ends (the capture law's weights and the failure
@@ -384,7 +404,12 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
     mu = _num(k.get("mu", 0.8), "constraints.mu", positive=True, hi=1e3)
     mu_yaw = _num(k.get("mu_yaw", 0.05), "constraints.mu_yaw", positive=True, hi=_MAX_LENGTH, unit="m")
     pushes = parse_pushes(data.get("pushes"), dims=3, duration=duration, dt=dt, point_names=points)
-    return SpatialScenario(name=name, robot=rname, posture=posture, duration=duration, dt=dt,
+    estimation = parse_estimation(data.get("estimation"), joints or ())
+    if estimation.mass_uncertainty > 0:
+        raise ScenarioError("the robust margin is planar only (a 3-D scenario's polygon has no derivation of it "
+                            "yet); leave uncertainty out and shrink the polygon with constraints.margin",
+                            "estimation.uncertainty.mass")
+    return SpatialScenario(name=name, robot=rname, posture=posture, duration=duration, dt=dt, estimation=estimation,
                            pushes=pushes, law=law, weights=weights,
                            switching=switching, gamma=gamma, omega=omega, margin=margin, enabled=tuple(enabled),
                            f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where,

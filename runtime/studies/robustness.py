@@ -49,6 +49,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.setup.estimation import EstimationSettings
 from zmpguard.runtime.studies.executors import run_tasks
 from zmpguard.runtime.setup.scenario import Push, Scenario
@@ -117,16 +118,20 @@ class Perturbation:
         def pick(name: str) -> list[dict[str, Any]]:
             return list(links) if name == "*" else [lk for lk in links if str(lk["name"]) == name]
 
+        def scaled(inertia: Any, f: float) -> Any:  # planar: one number; spatial: the six entries
+            return [float(x) * f for x in inertia] if isinstance(inertia, (list, tuple)) else float(inertia) * f
+
         for name, rel in self.masses:
             for lk in pick(name):
                 lk["mass"] = float(lk["mass"]) * (1.0 + rel)
-                lk["inertia"] = float(lk["inertia"]) * (1.0 + rel)
+                lk["inertia"] = scaled(lk["inertia"], 1.0 + rel)
         for name, rel in self.inertias:
             for lk in pick(name):
-                lk["inertia"] = float(lk["inertia"]) * (1.0 + rel)
+                lk["inertia"] = scaled(lk["inertia"], 1.0 + rel)
         for name, dx, dz in self.com:
             for lk in pick(name):
-                lk["com"] = [float(lk["com"][0]) + dx, float(lk["com"][1]) + dz]
+                c = [float(x) for x in lk["com"]]  # x and the vertical: (x, z) planar, (x, y, z) spatial
+                lk["com"] = [c[0] + dx, c[1] + dz] if len(c) == 2 else [c[0] + dx, c[1], c[2] + dz]
         for name, rel in self.motor_K:
             for lk in links[1:]:
                 if name == "*" or str(lk["joint"]["name"]) == name:
@@ -308,6 +313,8 @@ def run_row(build: Any, scenario: Scenario, pert: Perturbation, mode: str, seed:
     summary of :func:`~zmpguard.runtime.validate.summarize_run` (verdicts on the real contact)."""
     if mode not in ALL_MODES:
         raise ScenarioError(f"unknown mode {mode!r}; choose {', '.join(ALL_MODES)}", "modes")
+    if kind_of(build) == SPATIAL:
+        return _spatial_row(build, scenario, pert, mode)
     eng = engine or perturbed_engine(build, scenario, pert)
     sc = _scenario_for(scenario, mode, pert)
     plant = pert.plant(build, scenario.dt, seed)
@@ -320,11 +327,50 @@ def run_row(build: Any, scenario: Scenario, pert: Perturbation, mode: str, seed:
     return summarize_run(run, None, *(float(x) for x in build.support), eng.lower, eng.upper)
 
 
+#: what a row of a 3-D robot may change (MuJoCo's spatial model: the links' inertial parameters) and give
+SPATIAL_ITEMS = ("mass", "com", "inertia", "wrench")
+
+
+def _spatial_row(build: Any, scenario: Any, pert: Perturbation, mode: str) -> dict[str, Any]:
+    """One row of a 3-D robot: :func:`~zmpguard.runtime.contact.validate_spatial.validate_spatial_run` with
+    MuJoCo's robot the description changed by the row (``pert.described``) and the estimator ``on`` (with
+    the sole's measured wrench when the row says ``wrench``) or ``off``; the summary in the planar row's
+    keys (``max_pitch_deg`` the sole's tilt, ``max_heel_lift_mm`` its highest corner's lift)."""
+    from zmpguard.runtime.contact.validate_spatial import validate_spatial_run
+
+    other = [k for k, v in (("K", pert.motor_K), ("damping", pert.damping), ("friction", pert.friction),
+                            ("noise", pert.noise_q or pert.noise_qd), ("delay", pert.delay or pert.delay_in_steps),
+                            ("ground_friction", pert.ground_friction is not None),
+                            ("ground_stiffness", pert.ground_stiffness is not None)) if v]
+    if other or mode == "exact":
+        what = f"the item(s) {', '.join(other)}" if other else "mode exact"
+        raise ScenarioError(f"a 3-D robot's row takes {', '.join(SPATIAL_ITEMS)} and modes on/off; {what} are "
+                            "planar only so far", "perturb")
+    sc = _scenario_for(scenario, mode, pert)
+    world = pert.described(build.description) if pert.changes_model else None
+    run = validate_spatial_run(build, sc, world=world, measured_wrench=bool(pert.wrench and mode == "on"))
+    s = run.summary
+    both = np.isfinite(run.cop).all(axis=1) & np.isfinite(run.zmp).all(axis=1)
+    cz = float(np.linalg.norm(run.cop[both] - run.zmp[both], axis=1).max() * 1e3) if both.any() else float("nan")
+    failure = None
+    if not s["recovered"]:
+        failure = ("tipped" if s["tipped"] else "body on floor" if s["below_ground_at"] is not None
+                   else "diverged" if "diverged_at" in s else "posture" if s["final_posture_error"] >= 0.01
+                   else "sole not flat")
+    return {"recovered": bool(s["recovered"]), "failure": failure, "max_pitch_deg": s["max_tilt_deg"],
+            "max_heel_lift_mm": s["max_lift_mm"], "max_toe_lift_mm": s["max_lift_mm"], "cop_vs_zmp_mm": cz,
+            "final_error": s["final_posture_error"], "slip_mm": None, "partial_contact_fraction": None,
+            **({"estimator": s["estimator"]} if "estimator" in s else {})}
+
+
 def push_limit_mujoco(build: Any, scenario: Scenario, pert: Perturbation, mode: str, top: float | None = None,
                       tol: float = 0.1, seed: int = 0) -> float:
     """The largest multiple of the scenario's first push (N s, its direction, point and time kept, the
     other pushes as they are) that the robot recovers from on MuJoCo in the world ``pert``: bisection
     on ``[0, top]`` (default 1.5 x the push) to ``tol`` N s. Returns 0 when even no push fails."""
+    if kind_of(build) == SPATIAL:
+        raise ScenarioError("the push limit of a 3-D robot in a changed world is not built yet; zmpguard limit "
+                            "--engine mujoco bisects it for the robot as modelled", "push_limit")
     if not scenario.pushes:
         raise ScenarioError("the scenario has no push to scale; add one under pushes", "pushes")
     p0 = scenario.pushes[0]
@@ -405,6 +451,9 @@ def robustness(build: Any, scenario: Scenario, perturbations: Sequence[Perturbat
     for m in modes:
         if m not in ALL_MODES:
             raise ScenarioError(f"unknown mode {m!r}; choose {', '.join(ALL_MODES)}", "modes")
+    if push_limit and kind_of(build) == SPATIAL:  # one line before any run
+        raise ScenarioError("the push limit of a 3-D robot in a changed world is not built yet; zmpguard limit "
+                            "--engine mujoco bisects it for the robot as modelled", "push_limit")
     perts = list(perturbations)
 
     def same_as_off(p: Perturbation, m: str) -> bool:

@@ -1,0 +1,199 @@
+"""The disturbance estimator of spatial (3-D) builds, on mini3d (cheap), against independent checks.
+
+* ``beta = n - M' q'`` against central finite differences of ``M(q)``;
+* the ground wrench with the two ankle joints transmitting given torques: the RNEA's wrench plus
+  ``E(q) (tau - tau_model)`` at random states, ``E`` the roll axis and the rolled pitch axis in the
+  moment rows;
+* the observer on the model's own RK4 plant with a known constant joint torque ``d0``: the estimate
+  converges to ``d0``; the posture offset is the closed form ``(K_A/K_P) M^-1 d0`` without it and
+  vanishes with it;
+* estimation on with every gain 0 gives the commands of estimation off, bit for bit (a pushed run);
+* on MuJoCo with a 10 % heavier torso: the estimator's moment about both ankle axes (roll, pitch)
+  equals the sole's measured contact moment (the force differs by the extra weight, which no joint torque sees),
+  and with the measured wrench fused the corrected normal force is MuJoCo's;
+* the ``estimation:`` block of a 3-D scenario: parsed, round-tripped, valid against the schema, and
+  its planar-only robust margin refused in one line naming the key.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from helpers import MINI3D, flat
+from zmpguard.codegen.estimation import momentum_terms, root_torque_map
+from zmpguard.codegen.spatial import build_spatial_model, spatial_rnea, transmitting_joints
+from zmpguard.codegen.spatial_description import parse_spatial
+from zmpguard.runtime.controller import Controller
+from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.scenario import load_scenario_for
+
+#: mini3d standing upright (CoM over the ankle), pushed forward at the chest at 0.3 s
+HELD = {"name": "mini_held", "model": "spatial", "robot": "mini3d", "duration": 3.0, "posture": {},
+        "controller": {"law": "nearest"}, "constraints": {"margin": 0.005}, "pushes": []}
+
+
+@pytest.fixture(scope="module")
+def mini_model():
+    return build_spatial_model(parse_spatial(MINI3D))
+
+
+@pytest.fixture(scope="module")
+def mini_build(build_root):
+    from zmpguard.runtime.library import load_build
+
+    return load_build(MINI3D, build_root=build_root)
+
+
+def _scenario(build, est=None, **kw):
+    d = {**HELD, **kw}
+    if est is not None:
+        d["estimation"] = est
+    return load_scenario_for(build, d)
+
+
+def test_spatial_beta_against_finite_differences_of_the_mass_matrix(mini_model):
+    m = mini_model
+    f = momentum_terms(m)
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        q, qd = rng.uniform(-0.6, 0.6, m.n), rng.uniform(-2, 2, m.n)
+        p, beta = (flat(x) for x in f(q, qd))
+        M = lambda x: np.array(m.mass_matrix(x))  # noqa: E731
+        h = 1e-6
+        Mdot = (M(q + h * qd) - M(q - h * qd)) / (2 * h)
+        assert np.allclose(p, M(q) @ qd, rtol=1e-12, atol=1e-12)
+        ref = flat(m.bias(q, qd)) - Mdot @ qd
+        assert np.abs(beta - ref).max() < 1e-6 * (1 + np.abs(ref).max())
+
+
+def test_the_spatial_transmitted_torque_map_is_the_two_ankle_axes(mini_model):
+    m = mini_model
+    n = m.n
+    assert transmitting_joints(m.description) == [0, 1]  # ankle roll on the sole, then ankle pitch
+    th = 0.3
+    E = root_torque_map(m, [th, -0.4, 0.2, 0.5])
+    want = np.zeros((6, n))
+    want[3, 0] = 1.0  # ankle_roll (axis +x) sits on the sole: its torque is the ground's moment n_x
+    want[4:, 1] = (np.cos(th), np.sin(th))  # ankle_pitch's axis (+y of the rolled ankle link)
+    assert np.allclose(E, want, rtol=0, atol=1e-15)
+    q, qd, qdd, t = (ca.SX.sym(s, n) for s in ("q", "qd", "qdd", "t"))
+    _, w_t, _ = spatial_rnea(m.description, q, qd, qdd, transmitted=t)
+    f = ca.Function("w_t", [q, qd, qdd, t], [w_t])
+    rng = np.random.default_rng(4)
+    for _ in range(4):
+        x = [rng.uniform(-1, 1, n) for _ in range(3)]
+        tau = rng.uniform(-50, 50, n)
+        tau_m = flat(m.inverse_dynamics(*x))
+        w = flat(m.ground_wrench(*x))
+        E = root_torque_map(m, x[0])
+        assert np.allclose(flat(f(*x, tau)), w + E @ (tau - tau_m), rtol=1e-12, atol=1e-9)
+        assert np.abs(tau - tau_m)[0] > 1.0  # the check is not vacuous
+
+
+def _run(build, sc, d0, steps, push_at=None):
+    """The plug-in controller on the model's own RK4 plant with the constant unmodelled joint torque ``d0``
+    (the plant steps ``(q, q', tau + d0)`` with ``v + K d0``). Returns the true joint angles and the commands."""
+    n = build.n
+    ctl = Controller(build, sc, record=False)
+    ctl.reset(sc.start)
+    plant = build.function("plant_step")
+    K = np.array([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
+    xp = np.concatenate([sc.start, np.zeros(n), ctl.tau + d0])
+    Q, V = [xp[:n].copy()], []
+    for k in range(steps):
+        v = ctl.step_v(k * sc.dt, xp[:n].copy(), xp[n:2 * n].copy())
+        V.append(v)
+        xp = flat(plant(xp, v + K * d0, sc.dt))
+        if push_at == k:  # a push: the ankle pitch's and the hip pitch's rates jump
+            xp[n + 1] += 0.15
+            xp[n + 3] -= 0.3
+        Q.append(xp[:n].copy())
+    return np.array(Q), np.array(V), ctl
+
+
+def test_the_observer_recovers_an_injected_joint_torque_and_the_posture_converges(mini_build):
+    b = mini_build
+    n = b.n
+    d0 = np.array([1.5, -2.0, 0.8, 1.2])  # N m, a few % of the gravity torques
+    off = _scenario(b)
+    Q, _, _ = _run(b, off, d0, 3000)
+    M = np.array(b.function("mass_matrix")(Q[-1])).reshape(n, n)
+    KP, KA = off.controller_params(b.joint_names).KP, off.controller_params(b.joint_names).KA
+    offset = (KA / KP) * np.linalg.solve(M, d0)
+    assert np.abs((Q[-1] - off.start) - offset).max() < 1e-3 * np.abs(offset).max()
+    assert np.abs(Q[-1] - off.start).max() > 5e-3
+    on = _scenario(b, {"observer_gain": 20.0, "source": "joints"})
+    Q2, _, ctl = _run(b, on, d0, 3000)
+    assert np.abs(Q2[-1] - on.start).max() < 1e-5
+    assert np.allclose(ctl.estimator.d_hat, d0, rtol=0, atol=1e-4)
+    # the model's wrench with the estimate (source joints: no correction) is the plant's own
+    qdd = flat(b.function("forward_dynamics")(Q2[-1], np.zeros(n), ctl.tau + d0))
+    assert np.allclose(ctl.estimator.w_model, flat(b.function("ground_wrench")(Q2[-1], np.zeros(n), qdd)),
+                       atol=1e-3)
+
+
+def test_estimation_with_every_gain_zero_gives_todays_commands_bit_for_bit(mini_build):
+    b = mini_build
+    pushes = [{"t": 0.3, "point": "chest", "impulse": [6.0, 2.0, 0.0]}]
+    off = _scenario(b, pushes=pushes)
+    inert = _scenario(b, {"observer_gain": 0.0, "wrench_gain": 0.0}, pushes=pushes)
+    _, V0, _ = _run(b, off, np.zeros(b.n), 800, push_at=300)
+    _, V1, ctl = _run(b, inert, np.zeros(b.n), 800, push_at=300)
+    assert np.array_equal(V0, V1) and ctl.estimator is not None
+    assert np.abs(V0).max() > 10.0
+
+
+def test_the_3d_block_parses_round_trips_and_refuses_the_planar_margin(mini_build):
+    import jsonschema
+
+    from zmpguard.runtime.schemas import load_schema
+
+    b = mini_build
+    sc = _scenario(b, {"observer_gain": 15.0, "delay": 2})
+    assert sc.estimation.enabled and sc.estimation.observer_gain == 15.0 and sc.estimation.delay == 2
+    back = load_scenario_for(b, sc.to_dict())
+    assert back.estimation == sc.estimation
+    jsonschema.validate(sc.to_dict(), load_schema("spatial_scenario"))
+    assert "estimation" not in _scenario(b).to_dict()
+    with pytest.raises(ScenarioError, match=r"estimation\.uncertainty\.mass.*planar only"):
+        _scenario(b, {"uncertainty": {"mass": 0.05}})
+    with pytest.raises(ScenarioError, match=r"estimation\.observer_gain"):
+        _scenario(b, {"observer_gain": -1})
+
+
+@pytest.mark.mujoco
+def test_the_estimators_ground_wrench_against_mujocos_contact_with_a_heavier_torso(mini_build):
+    pytest.importorskip("mujoco")
+    import copy
+
+    from zmpguard.runtime.contact.validate_spatial import validate_spatial_run
+
+    b = mini_build
+    world = copy.deepcopy(b.description)
+    torso = next(lk for lk in world["links"] if lk["name"] == "torso")
+    dW = 0.1 * float(torso["mass"]) * 9.81
+    torso["mass"] = 1.1 * float(torso["mass"])
+    z_a = 0.08  # the ankle-roll joint's height on the sole
+
+    def ankle_moment(w):  # (n_x, n_y) about the ankle (0, 0, z_a) from the wrench about the sole origin
+        return np.array([w[3] + z_a * w[1], w[4] - z_a * w[0]])
+
+    lean = {"ankle_pitch": -0.05, "hip_pitch": 0.15}  # the torso's weight has a lever at the hip and the ankle
+    sc = _scenario(b, {"observer_gain": 20.0}, duration=1.5, posture=lean)
+    off = validate_spatial_run(b, _scenario(b, duration=1.5, posture=lean), world=world).summary
+    on = validate_spatial_run(b, sc, world=world).summary
+    est = on["estimator"]
+    w_m, w_meas = np.array(est["w_model"]), np.array(est["wrench_measured"])
+    # N m: the moment about both ankle axes from the applied torques (the light ankle link's terms the model's)
+    assert np.abs(ankle_moment(w_m) - ankle_moment(w_meas)).max() < 0.05
+    assert abs(ankle_moment(w_meas)[1]) > 2.0  # the leaning posture's pitch moment: the check is not vacuous
+    assert w_m[2] - w_meas[2] == pytest.approx(-dW, abs=2.0)  # the weight no joint torque sees
+    assert on["recovered"] and on["final_posture_error"] < 1e-3 < off["final_posture_error"]
+    print(f"ankle moment error {ankle_moment(w_m) - ankle_moment(w_meas)} N m, f_z error "
+          f"{w_m[2] - w_meas[2]:+.2f} N (the extra weight {dW:.2f} N), posture error {on['final_posture_error']:.2e} "
+          f"rad (without the estimator {off['final_posture_error']:.4f})")
+    fused = validate_spatial_run(b, sc, world=world, measured_wrench=True).summary["estimator"]
+    w_f = np.array(fused["w_model"]) + np.array(fused["e_w"])
+    assert abs(w_f[2] - fused["wrench_measured"][2]) < 0.5  # N: the measured force fused
