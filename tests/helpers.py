@@ -13,6 +13,7 @@
 * :data:`SINGLE_JOINT`: the paper's single-joint robot's constants, typed independently of its YAML.
 * :data:`MINI3D`: a small 3-D robot on one sole; :func:`spatial_params` its controller settings.
 * :func:`make_short_runs`: humanoid8 standing, pushed, with and without invariance control.
+* :func:`run_with_disturbance`: the plug-in controller on the model's own plant with a known joint torque.
 * :func:`chromium` (:data:`CHROMIUM`, :data:`needs_chromium`): a page in headless Chromium.
 * :func:`run_standalone`: a build's standalone C controller on a run's measured states.
 * :func:`make_build`, :func:`qdd_by_brentq`: the phase and zero-dynamics tests' build and reference.
@@ -40,7 +41,7 @@ import numpy as np
 import pytest
 
 __all__ = ["TALOS", "ROMEO", "robots_dir", "MaxErrors", "SoleHeldReference", "random_states", "paths",
-           "plugin_torques", "flat", "SingleJointConstants", "SINGLE_JOINT", "MINI3D", "MINI3D_FOOT", "spatial_params",
+           "plugin_torques", "flat", "SingleJointConstants", "SINGLE_JOINT", "MINI3D", "MINI3D_FOOT", "spatial_params", "run_with_disturbance",
            "make_short_runs", "CHROMIUM", "needs_chromium", "chromium", "console_lines", "root_attrs", "c_compiler",
            "STANDALONE_DRIVER", "run_standalone", "standalone_objects", "make_build", "zmp_numeric", "qdd_by_brentq"]
 
@@ -421,3 +422,31 @@ def qdd_by_brentq(q: float, qd: float, rstar: float) -> float:
         if g(lo) * g(hi) < 0:
             return brentq(g, lo, hi, xtol=1e-13, rtol=1e-14)
     raise AssertionError(f"no q'' with r = {rstar} at q = {q}, q' = {qd}")
+
+
+def run_with_disturbance(build, sc, d0, steps, delay=0, kick_at=None, kick=None):
+    """The plug-in :class:`~zmpguard.runtime.controller.Controller` on the model's own RK4 plant with the
+    constant unmodelled joint torque ``d0`` (``M q'' + n = tau + d0``: the plant steps ``(q, q', tau + d0)``
+    with ``v + K d0``), the measurements ``delay`` steps old; after step ``kick_at`` the joint rates jump by
+    ``kick`` (rad/s, a push). Returns the true joint angles (steps + 1, n), the commands and the controller."""
+    import numpy as np
+
+    from zmpguard.runtime.controller import Controller
+
+    n = build.n
+    ctl = Controller(build, sc, record=True)
+    ctl.reset(sc.start)
+    plant = build.function("plant_step")
+    K = np.array([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
+    xp = np.concatenate([sc.start, np.zeros(n), ctl.tau + d0])
+    Q, V, meas = [xp[:n].copy()], [], [(xp[:n].copy(), xp[n:2 * n].copy())] * (delay + 1)
+    for k in range(steps):
+        meas = meas[1:] + [(xp[:n].copy(), xp[n:2 * n].copy())]
+        q, qd = meas[0]
+        v = ctl.step_v(k * sc.dt, q, qd)
+        V.append(v)
+        xp = flat(plant(xp, v + K * d0, sc.dt))
+        if kick_at == k:
+            xp[n:2 * n] += kick
+        Q.append(xp[:n].copy())
+    return np.array(Q), np.array(V), ctl

@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from helpers import SINGLE_JOINT, flat, standalone_objects
+from helpers import SINGLE_JOINT, flat, run_with_disturbance, standalone_objects
 from zmpguard.codegen import build_model
 from zmpguard.codegen.estimation import momentum_terms, root_torque_map
 from zmpguard.codegen.model import rnea
@@ -49,17 +49,27 @@ def test_beta_is_the_closed_form_on_the_single_joint_robot():
         assert beta[0] == pytest.approx(-c.m2 * c.g * c.l * np.sin(a), rel=1e-12, abs=1e-12)
 
 
-def test_beta_against_finite_differences_of_the_mass_matrix(model8):
-    f = momentum_terms(model8)
+@pytest.mark.parametrize("robot", ["humanoid8", "mini3d"])
+def test_beta_against_finite_differences_of_the_mass_matrix(model8, robot):
+    """Planar humanoid8 and the spatial mini3d (the 3-D estimator's observer is the same construction)."""
+    if robot == "mini3d":
+        from helpers import MINI3D
+        from zmpguard.codegen.spatial import build_spatial_model
+        from zmpguard.codegen.spatial_description import parse_spatial
+
+        model = build_spatial_model(parse_spatial(MINI3D))
+    else:
+        model = model8
+    f = momentum_terms(model)
     rng = np.random.default_rng(3)
     for _ in range(4):
-        q, qd = rng.uniform(-0.6, 0.6, 8), rng.uniform(-2, 2, 8)
+        q, qd = rng.uniform(-0.6, 0.6, model.n), rng.uniform(-2, 2, model.n)
         p, beta = (flat(x) for x in f(q, qd))
-        M = lambda x: np.array(model8.mass_matrix(x))  # noqa: E731
+        M = lambda x: np.array(model.mass_matrix(x))  # noqa: E731
         h = 1e-6
         Mdot = (M(q + h * qd) - M(q - h * qd)) / (2 * h)
         assert np.allclose(p, M(q) @ qd, rtol=1e-12, atol=1e-12)
-        ref = flat(model8.bias(q, qd)) - Mdot @ qd
+        ref = flat(model.bias(q, qd)) - Mdot @ qd
         assert np.abs(beta - ref).max() < 1e-6 * (1 + np.abs(ref).max())
 
 
@@ -89,26 +99,10 @@ def _held(sc, duration=2.0):
 
 
 def _run(build, sc, d0, steps, delay=0, impulse_at=None):
-    """The plug-in controller on the model's own RK4 plant with the constant unmodelled torque ``d0``
-    (``M q'' + n = tau + d0``: the plant steps ``(q, q', tau + d0)`` with ``v + K d0``), the measurements
-    ``delay`` steps old. Returns the true joint angles (steps + 1, n), the commands and the controller."""
-    n = build.n
-    ctl = Controller(build, sc, record=True)
-    ctl.reset(sc.start)
-    plant = build.function("plant_step")
-    K = np.array([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
-    xp = np.concatenate([sc.start, np.zeros(n), ctl.tau + d0])
-    Q, V, meas = [xp[:n].copy()], [], [(xp[:n].copy(), xp[n:2 * n].copy())] * (delay + 1)
-    for k in range(steps):
-        meas = meas[1:] + [(xp[:n].copy(), xp[n:2 * n].copy())]
-        q, qd = meas[0]
-        v = ctl.step_v(k * sc.dt, q, qd)
-        V.append(v)
-        xp = flat(plant(xp, v + K * d0, sc.dt))
-        if impulse_at == k:  # a push: the stance ankle's rate jumps by 0.2 rad/s
-            xp[n] += 0.2
-        Q.append(xp[:n].copy())
-    return np.array(Q), np.array(V), ctl
+    """:func:`helpers.run_with_disturbance`; a push at ``impulse_at``: the stance ankle's rate jumps by 0.2 rad/s."""
+    kick = np.zeros(build.n)
+    kick[0] = 0.2
+    return run_with_disturbance(build, sc, d0, steps, delay, impulse_at, kick)
 
 
 @pytest.fixture(scope="module")

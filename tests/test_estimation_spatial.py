@@ -1,6 +1,6 @@
 """The disturbance estimator of spatial (3-D) builds, on mini3d (cheap), against independent checks.
 
-* ``beta = n - M' q'`` against central finite differences of ``M(q)``;
+* ``beta = n - M' q'`` against central finite differences of ``M(q)``: in tests/test_estimation.py (both kinds);
 * the ground wrench with the two ankle joints transmitting given torques: the RNEA's wrench plus
   ``E(q) (tau - tau_model)`` at random states, ``E`` the roll axis and the rolled pitch axis in the
   moment rows;
@@ -21,8 +21,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from helpers import MINI3D, flat
-from zmpguard.codegen.estimation import momentum_terms, root_torque_map
+from helpers import MINI3D, flat, run_with_disturbance
+from zmpguard.codegen.estimation import root_torque_map
 from zmpguard.codegen.spatial import build_spatial_model, spatial_rnea, transmitting_joints
 from zmpguard.codegen.spatial_description import parse_spatial
 from zmpguard.runtime.controller import Controller
@@ -53,21 +53,6 @@ def _scenario(build, est=None, **kw):
     return load_scenario_for(build, d)
 
 
-def test_spatial_beta_against_finite_differences_of_the_mass_matrix(mini_model):
-    m = mini_model
-    f = momentum_terms(m)
-    rng = np.random.default_rng(3)
-    for _ in range(4):
-        q, qd = rng.uniform(-0.6, 0.6, m.n), rng.uniform(-2, 2, m.n)
-        p, beta = (flat(x) for x in f(q, qd))
-        M = lambda x: np.array(m.mass_matrix(x))  # noqa: E731
-        h = 1e-6
-        Mdot = (M(q + h * qd) - M(q - h * qd)) / (2 * h)
-        assert np.allclose(p, M(q) @ qd, rtol=1e-12, atol=1e-12)
-        ref = flat(m.bias(q, qd)) - Mdot @ qd
-        assert np.abs(beta - ref).max() < 1e-6 * (1 + np.abs(ref).max())
-
-
 def test_the_spatial_transmitted_torque_map_is_the_two_ankle_axes(mini_model):
     m = mini_model
     n = m.n
@@ -93,24 +78,8 @@ def test_the_spatial_transmitted_torque_map_is_the_two_ankle_axes(mini_model):
 
 
 def _run(build, sc, d0, steps, push_at=None):
-    """The plug-in controller on the model's own RK4 plant with the constant unmodelled joint torque ``d0``
-    (the plant steps ``(q, q', tau + d0)`` with ``v + K d0``). Returns the true joint angles and the commands."""
-    n = build.n
-    ctl = Controller(build, sc, record=False)
-    ctl.reset(sc.start)
-    plant = build.function("plant_step")
-    K = np.array([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
-    xp = np.concatenate([sc.start, np.zeros(n), ctl.tau + d0])
-    Q, V = [xp[:n].copy()], []
-    for k in range(steps):
-        v = ctl.step_v(k * sc.dt, xp[:n].copy(), xp[n:2 * n].copy())
-        V.append(v)
-        xp = flat(plant(xp, v + K * d0, sc.dt))
-        if push_at == k:  # a push: the ankle pitch's and the hip pitch's rates jump
-            xp[n + 1] += 0.15
-            xp[n + 3] -= 0.3
-        Q.append(xp[:n].copy())
-    return np.array(Q), np.array(V), ctl
+    """:func:`helpers.run_with_disturbance`; a push at ``push_at``: the ankle pitch's and the hip pitch's rates jump."""
+    return run_with_disturbance(build, sc, d0, steps, 0, push_at, np.array([0.0, 0.15, 0.0, -0.3]))
 
 
 def test_the_observer_recovers_an_injected_joint_torque_and_the_posture_converges(mini_build):
@@ -165,16 +134,15 @@ def test_the_3d_block_parses_round_trips_and_refuses_the_planar_margin(mini_buil
 
 @pytest.mark.mujoco
 def test_the_estimators_ground_wrench_against_mujocos_contact_with_a_heavier_torso(mini_build):
+    """Through the robustness rows of a 3-D robot (MuJoCo's robot the description with the torso's mass and
+    inertia 10 % up, the controller keeping its model): the estimator's moment about both ankle axes is the
+    sole's measured one, its force is off by the extra weight, and the posture converges (not without it)."""
     pytest.importorskip("mujoco")
-    import copy
-
-    from zmpguard.runtime.contact.validate_spatial import validate_spatial_run
+    from zmpguard.runtime.studies.robustness import parse_perturbation, run_row
 
     b = mini_build
-    world = copy.deepcopy(b.description)
-    torso = next(lk for lk in world["links"] if lk["name"] == "torso")
+    torso = next(lk for lk in b.description["links"] if lk["name"] == "torso")
     dW = 0.1 * float(torso["mass"]) * 9.81
-    torso["mass"] = 1.1 * float(torso["mass"])
     z_a = 0.08  # the ankle-roll joint's height on the sole
 
     def ankle_moment(w):  # (n_x, n_y) about the ankle (0, 0, z_a) from the wrench about the sole origin
@@ -182,18 +150,19 @@ def test_the_estimators_ground_wrench_against_mujocos_contact_with_a_heavier_tor
 
     lean = {"ankle_pitch": -0.05, "hip_pitch": 0.15}  # the torso's weight has a lever at the hip and the ankle
     sc = _scenario(b, {"observer_gain": 20.0}, duration=1.5, posture=lean)
-    off = validate_spatial_run(b, _scenario(b, duration=1.5, posture=lean), world=world).summary
-    on = validate_spatial_run(b, sc, world=world).summary
+    heavy = parse_perturbation("mass.torso=+10%", b)
+    off = run_row(b, sc, heavy, "off")
+    on = run_row(b, sc, heavy, "on")
     est = on["estimator"]
     w_m, w_meas = np.array(est["w_model"]), np.array(est["wrench_measured"])
     # N m: the moment about both ankle axes from the applied torques (the light ankle link's terms the model's)
     assert np.abs(ankle_moment(w_m) - ankle_moment(w_meas)).max() < 0.05
     assert abs(ankle_moment(w_meas)[1]) > 2.0  # the leaning posture's pitch moment: the check is not vacuous
     assert w_m[2] - w_meas[2] == pytest.approx(-dW, abs=2.0)  # the weight no joint torque sees
-    assert on["recovered"] and on["final_posture_error"] < 1e-3 < off["final_posture_error"]
+    assert on["recovered"] and on["final_error"] < 1e-3 < 0.01 < off["final_error"] and "estimator" not in off
     print(f"ankle moment error {ankle_moment(w_m) - ankle_moment(w_meas)} N m, f_z error "
-          f"{w_m[2] - w_meas[2]:+.2f} N (the extra weight {dW:.2f} N), posture error {on['final_posture_error']:.2e} "
-          f"rad (without the estimator {off['final_posture_error']:.4f})")
-    fused = validate_spatial_run(b, sc, world=world, measured_wrench=True).summary["estimator"]
+          f"{w_m[2] - w_meas[2]:+.2f} N (the extra weight {dW:.2f} N), posture error {on['final_error']:.2e} "
+          f"rad (without the estimator {off['final_error']:.4f})")
+    fused = run_row(b, sc, parse_perturbation("mass.torso=+10%;wrench", b), "on")["estimator"]
     w_f = np.array(fused["w_model"]) + np.array(fused["e_w"])
-    assert abs(w_f[2] - fused["wrench_measured"][2]) < 0.5  # N: the measured force fused
+    assert fused["measured_wrench"] and abs(w_f[2] - fused["wrench_measured"][2]) < 0.5  # N: the measured force fused
