@@ -6,9 +6,13 @@ plant (:func:`simulate_backup`), with the compiled functions of a backup build
 
 1. **One foot.** The scenario's own controller on the welded stance foot (the compiled
    closed loop, the same run as :func:`~zmpguard.runtime.simulate.simulate`).
-2. **Trigger** (``backup_at``): the first step at which the failure criterion's flag is up
-   (:mod:`zmpguard.runtime.failure`; ``trigger: failure``, the default), or at which the capture
-   point ``xi`` leaves the stance foot (``trigger: capture``).
+2. **Trigger** (``backup_at``): the first step at or after the first push at which the failure
+   criterion predicts a failure (its flag held for ``FAIL_DWELL``, :mod:`zmpguard.runtime.running.criterion`;
+   ``trigger: failure``), or also at which the capture point ``xi`` leaves the stance foot
+   (``trigger: capture``, the default: the issue's "when the criterion fires, or the capture point
+   leaves what the stance foot can hold"; on the first 97 Monte-Carlo pushes both triggers recover
+   the same pushes, and from behind the flag rises intermittently, so the step starts 70 ms later
+   and 30 N s falls).
 3. **Plan.** The capture point at touchdown is predicted by the pendulum with the ZMP held at the
    near edge ``e``: ``xi_td = e + (xi - e) exp(omega0 T)`` (``T`` = ``swing_time``). The swing sole
    lands centred on it, clipped to ``max_step`` (heel to heel) and at least ``gap`` clear of the
@@ -323,12 +327,18 @@ def step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray,
     heel, toe = (float(x) for x in build.support)
     inset = cp.cp_inset
     if swing:
-        cp_lo, cp_hi = cp.y_l + inset, cp.y_u - inset
+        # the stance foot, widened toward the planned landing by swing_reach of the way to its far end
+        far_lo = min(cp.y_l, float(phi0[0]) + st.margin)
+        far_hi = max(cp.y_u, float(phi0[0]) + L - st.margin)
+        cp_lo = cp.y_l + inset + st.swing_reach * (far_lo - cp.y_l)
+        cp_hi = cp.y_u - inset + st.swing_reach * (far_hi - cp.y_u)
     else:
         m = st.margin
         cp_lo, cp_hi = min(heel, float(phi0[0])) + m + inset, max(toe, float(phi0[0]) + L) - m - inset
+    # the stance foot's centre of pressure: the scenario's interval, in double support also margin inside the foot
+    y_lo, y_hi = (cp.y_l, cp.y_u) if swing else (max(cp.y_l, heel + st.margin), min(cp.y_u, toe - st.margin))
     vals = {"KP": om**3, "KD": 3 * om**2, "KA": 3 * om, "w": wts, "w_lam": 100.0,
-            "KPf": fo**3, "KDf": 3 * fo**2, "KAf": 3 * fo, "y_l": cp.y_l, "y_u": cp.y_u, "sw_margin": st.margin,
+            "KPf": fo**3, "KDf": 3 * fo**2, "KAf": 3 * fo, "y_l": y_lo, "y_u": y_hi, "sw_margin": st.margin,
             "f_min": st.min_normal_force, "mu": st.friction, "phi0": phi0, "alpha": st.baumgarte, "dt": scenario.dt,
             "q_lo": np.array(build.limits)[:, 0], "q_hi": np.array(build.limits)[:, 1],
             "tau_max": np.asarray(cp.tau_max, float), "lam_q": cp.lam_q,
@@ -361,7 +371,10 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     t0 = time.perf_counter()
     n, N, dt = build.n, scenario.n_steps, scenario.dt
     one = simulate(build, scenario, warn=False)
-    fail = one.failure_flag if one.failure_flag is not None else np.zeros(N, bool)
+    from zmpguard.runtime.running.criterion import dwell_steps, sustained
+
+    # the criterion's prediction: its flag held for FAIL_DWELL (zmpguard.runtime.running.criterion)
+    fail = (sustained(one.failure_flag, dwell_steps(dt)) if one.failure_flag is not None else np.zeros(N, bool))
     heel, toe = (float(x) for x in build.support)
     if st.trigger == "capture" and one.capture is not None:
         trig = fail | (one.capture < heel) | (one.capture > toe)
