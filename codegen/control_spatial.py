@@ -160,10 +160,13 @@ def wrench_conditions(P: dict, V: int, on: ca.SX, loaded: ca.SX, en: dict) -> li
     return out
 
 
-def _carry(named: list[tuple[str, ca.SX]]) -> tuple[ca.SX, Callable[[ca.SX], dict[str, ca.SX]]]:
+def _carry(named: list[tuple[str, ca.SX]]) -> tuple[ca.SX, Callable[[ca.SX], dict[str, ca.SX]],
+                                                   Callable[[list[tuple[str, ca.SX]]], ca.SX]]:
     """Pack the entries of expressions that are not constants into one vector.
 
-    Returns ``(values, unpack)``: ``unpack(c)`` rebuilds every matrix from a vector ``c`` of
+    Returns ``(values, unpack, pack)``: ``pack(other)`` is the vector of this layout for other
+    expressions of the same names and shapes (their entries at this layout's slots); ``unpack(c)``
+    rebuilds every matrix from a vector ``c`` of
     that layout with the constant entries in place, so that an expression built on the
     unpacked matrices has the same structural zeros and constant folds as one built on the
     originals, and, fed the values, the same numbers to the last bit."""
@@ -188,7 +191,15 @@ def _carry(named: list[tuple[str, ca.SX]]) -> tuple[ca.SX, Callable[[ca.SX], dic
             out[name] = ca.SX(X.sparsity(), ca.vertcat(*nz)) if nz else ca.SX(X.sparsity())
         return out
 
-    return ca.vertcat(*vals), unpack
+    def pack(other: list[tuple[str, ca.SX]]) -> ca.SX:
+        got = dict(other)
+        vals_o: list = []
+        for name, X, idx in specs:
+            Y = ca.project(ca.SX(got[name]), X.sparsity())
+            vals_o += [Y.nz[k] for k, i in enumerate(idx) if i is not None]
+        return ca.vertcat(*vals_o)
+
+    return ca.vertcat(*vals), unpack, pack
 
 
 def _could(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
@@ -338,51 +349,72 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         return E[0, i] * v2[0] + E[1, i] * v2[1]
 
     # ------------------------------------------------ the nominal pass (SX)
-    xp, des, p, P, q, qd, tau = inputs()
-    M = ca.substitute(s["M"], s["q"], q)
-    nb = ca.substitute(s["n"], ca.vertcat(s["q"], s["qd"]), ca.vertcat(q, qd))
-    qdd = ltdl_solve(M, tau - nb, desc.parent_joint_index())
-    y6, G6, k6, wrench, v0, Gw, wd0, com, zs, zs_dot = wr(q, qd, qdd)
-    F = flags(P, y6[4])
-    C = dict(zip(cap.name_out(), cap(com, ca.mtimes(Gw, qd), wrench, wd0, P["cp_lam"], P["cp_alpha"])))
-    C["GY"], C["kY"] = ca.mtimes(C["J_w"], Gw), C["k"]  # Y' = GY u + kY
-    C["clearance"] = _minof(zs + P["fail_horizon"] * zs_dot) if zs.shape[0] else ca.SX(1e9)
-    ycap = capture_values(P, C["Y"])
-    cp_y = _maxof(ycap)
-    D = _split(des, [("q", n), ("qd", n), ("qdd", n), ("qddd", n)])
-    u_nom = D["qddd"] + P["KA"] * (D["qdd"] - qdd) + P["KD"] * (D["qd"] - qd) + P["KP"] * (D["q"] - q)
-    # law: capture holds the nominal's posture feedback while the capture point is not captured
-    u_nom, _ = held_nominal(u_nom, qd, qdd, P["KD"], P["KA"], cp_y, P["cp_hold"], F["cap_on"], C["motion"])
-    v_nom = v0 + ca.mtimes(M, u_nom)  # v(u) = v0 + M u, at u = u_nom
-    dtp = _sel(F["predictive"], P["dt"], 0.0)
-    y6_nom = ca.mtimes(G6, u_nom) + k6  # the wrench outputs' rates under u_nom
-    near = [_could(c.value(y6), c.rate(y6_nom), c.use, dtp)
-            for c in wrench_conditions(P, V, F["on"], F["loaded"], F["en"])]
-    # the capture rows are always predictive inside (y + dt y' <= 0) and ask for less outside
-    Y_nom = ca.mtimes(C["GY"], u_nom) + C["kY"]
-    near += [_could(ycap[i], capture_rate(P, i, Y_nom), F["cap_on"], P["dt"]) for i in range(V)]
-    a, b = G6[0:2, :].T, -k6[0:2]  # p' = a^T u - b
-    sing0 = ca.logic_and(F["on"], ca.logic_not(F["loaded"]))
-    prate = ca.mtimes(a.T, u_nom) - b
-    # the failure criterion (zmpguard.runtime.studies.failure): the capture point beyond the admissible
-    # polygon by fail_margin, the ZMP off the real sole (fail_zmp past the admissible polygon), an
-    # unloaded sole, or a body point about to touch the ground (under law: capture the capture point
-    # the law keeps, with its share of the momentum)
-    E, d = edges(P)
-    xi_f = _sel(P["law"] == LAWS["capture"], C["xi_a"], C["xi"])
-    out_f = _maxof([E[0, i] * xi_f[0] + E[1, i] * xi_f[1] - d[i] for i in range(V)])
-    out_p = _maxof([E[0, i] * y6[0] + E[1, i] * y6[1] - d[i] for i in range(V)])
-    fail = _sel(ca.logic_or(ca.logic_or(out_f > P["fail_margin"], out_p > P["fail_zmp"]),
-                            ca.logic_or(ca.logic_not(F["loaded"]), C["clearance"] < 0)), 1, 0)
-    cap_log = ca.vertcat(C["xi"], C["omega0"], cp_y, 0, fail, C["clearance"], xi_f)
-    z8 = ca.SX.zeros(len(SPATIAL_KINDS))
-    log_nom = ca.vertcat(y6[0:2], prate, ca.SX.zeros(V), sing0, wrench, qdd, u_nom, u_nom, v_nom, z8, 0, 0, cap_log)
-    cvals, unpack = _carry([("u_nom", u_nom), ("qdd", qdd), ("M", M), ("v0", v0), ("v_nom", v_nom), ("y6", y6),
-                            ("G6", G6), ("k6", k6), ("wrench", wrench), ("Y", C["Y"]), ("GY", C["GY"]),
-                            ("kY", C["kY"]), ("cap_log", cap_log)])
+    def nominal_pass(capture: bool) -> tuple[list, list, list, list]:
+        """The nominal pass's ``(inputs, (v, u, log), carried, (maybe, lim_on))``; ``capture``: the whole
+        pass, run under ``law: capture`` (the held nominal, the capture rows' rates and their tests).
+        Another law skips those: its ``s = 1`` leaves ``u_nom`` as it is and its ``xi_f`` is ``xi``, so
+        the other pass gives the whole one's numbers (up to the sign of a zero; the tests compare the
+        two), and its capture rows are off (their rates are carried as zeros)."""
+        xp, des, p, P, q, qd, tau = inputs()
+        M = ca.substitute(s["M"], s["q"], q)
+        nb = ca.substitute(s["n"], ca.vertcat(s["q"], s["qd"]), ca.vertcat(q, qd))
+        qdd = ltdl_solve(M, tau - nb, desc.parent_joint_index())
+        y6, G6, k6, wrench, v0, Gw, wd0, com, zs, zs_dot = wr(q, qd, qdd)
+        F = flags(P, y6[4])
+        C = dict(zip(cap.name_out(), cap(com, ca.mtimes(Gw, qd), wrench, wd0, P["cp_lam"], P["cp_alpha"])))
+        # Y' = GY u + kY: only law: capture forms its rows (another law carries zeros, its rows are off)
+        C["GY"], C["kY"] = (ca.mtimes(C["J_w"], Gw), C["k"]) if capture else (ca.SX.zeros(2, n), ca.SX.zeros(2))
+        C["clearance"] = _minof(zs + P["fail_horizon"] * zs_dot) if zs.shape[0] else ca.SX(1e9)
+        ycap = capture_values(P, C["Y"])
+        cp_y = _maxof(ycap)
+        D = _split(des, [("q", n), ("qd", n), ("qdd", n), ("qddd", n)])
+        u_nom = D["qddd"] + P["KA"] * (D["qdd"] - qdd) + P["KD"] * (D["qd"] - qd) + P["KP"] * (D["q"] - q)
+        # law: capture holds the nominal's posture feedback while the capture point is not captured
+        if capture:
+            u_nom, _ = held_nominal(u_nom, qd, qdd, P["KD"], P["KA"], cp_y, P["cp_hold"], F["cap_on"], C["motion"])
+        v_nom = v0 + ca.mtimes(M, u_nom)  # v(u) = v0 + M u, at u = u_nom
+        dtp = _sel(F["predictive"], P["dt"], 0.0)
+        y6_nom = ca.mtimes(G6, u_nom) + k6  # the wrench outputs' rates under u_nom
+        near = [_could(c.value(y6), c.rate(y6_nom), c.use, dtp)
+                for c in wrench_conditions(P, V, F["on"], F["loaded"], F["en"])]
+        # the capture rows are always predictive inside (y + dt y' <= 0) and ask for less outside
+        if capture:
+            Y_nom = ca.mtimes(C["GY"], u_nom) + C["kY"]
+            near += [_could(ycap[i], capture_rate(P, i, Y_nom), F["cap_on"], P["dt"]) for i in range(V)]
+        a, b = G6[0:2, :].T, -k6[0:2]  # p' = a^T u - b
+        sing0 = ca.logic_and(F["on"], ca.logic_not(F["loaded"]))
+        prate = ca.mtimes(a.T, u_nom) - b
+        # the failure criterion (zmpguard.runtime.studies.failure): the capture point beyond the admissible
+        # polygon by fail_margin, the ZMP off the real sole (fail_zmp past the admissible polygon), an
+        # unloaded sole, or a body point about to touch the ground (under law: capture the capture point
+        # the law keeps, with its share of the momentum)
+        E, d = edges(P)
+        xi_f = _sel(P["law"] == LAWS["capture"], C["xi_a"], C["xi"]) if capture else C["xi"]
+        out_f = _maxof([E[0, i] * xi_f[0] + E[1, i] * xi_f[1] - d[i] for i in range(V)])
+        out_p = _maxof([E[0, i] * y6[0] + E[1, i] * y6[1] - d[i] for i in range(V)])
+        fail = _sel(ca.logic_or(ca.logic_or(out_f > P["fail_margin"], out_p > P["fail_zmp"]),
+                                ca.logic_or(ca.logic_not(F["loaded"]), C["clearance"] < 0)), 1, 0)
+        cap_log = ca.vertcat(C["xi"], C["omega0"], cp_y, 0, fail, C["clearance"], xi_f)
+        z8 = ca.SX.zeros(len(SPATIAL_KINDS))
+        log_nom = ca.vertcat(y6[0:2], prate, ca.SX.zeros(V), sing0, wrench, qdd, u_nom, u_nom, v_nom, z8, 0, 0, cap_log)
+        named = [("u_nom", u_nom), ("qdd", qdd), ("M", M), ("v0", v0), ("v_nom", v_nom), ("y6", y6),
+                 ("G6", G6), ("k6", k6), ("wrench", wrench), ("Y", C["Y"]), ("GY", C["GY"]),
+                 ("kY", C["kY"]), ("cap_log", cap_log)]
+        return [xp, des, p], [v_nom, u_nom, log_nom], named, [_sel(_any(near), 1, 0), _sel(F["lim_on"], 1, 0)]
+
+    ins_c, out_c, named_c, flags_c = nominal_pass(True)
+    cvals, unpack, pack = _carry(named_c)
     ncarry = cvals.shape[0]
-    nominal = _cse_function("spatial_controller_nominal", [xp, des, p], [
-        v_nom, u_nom, log_nom, cvals, _sel(_any(near), 1, 0), _sel(F["lim_on"], 1, 0)])
+    nominal_capture = _cse_function("spatial_controller_nominal_capture", ins_c, out_c + [cvals] + flags_c)
+    ins_o, out_o, named_o, flags_o = nominal_pass(False)
+    nominal_other = _cse_function("spatial_controller_nominal", ins_o, out_o + [pack(named_o)] + flags_o)
+    by_law = ca.Function.if_else("spatial_nominal_capture", nominal_capture, nominal_other)
+    o_law = offsets(lay)["law"][0]
+
+    def nominal(xp_m: ca.MX, des_m: ca.MX, p_m: ca.MX) -> list:
+        # the switch called in the step's own graph: it writes straight into the step's work
+        # (an MX function around it would copy its 800 outputs on every call)
+        return by_law(p_m[o_law] == LAWS["capture"], xp_m, des_m, p_m)
 
     def carried() -> tuple[ca.SX, ca.SX, ca.SX, dict, ca.SX, ca.SX, ca.SX, ca.SX, dict]:
         xp, des, p, P, q, qd, tau = inputs()

@@ -16,8 +16,8 @@ import pytest
 from zmpguard.codegen import build_model
 from zmpguard.codegen.control_spatial import spatial_control_functions, spatial_controller_function
 from zmpguard.codegen.spatial_description import parse_spatial
-from zmpguard.runtime.params import CONDITIONS, ControllerParams, split, triple_pole_gains
-from zmpguard.runtime.spatial import pack_spatial_params, spatial_log_layout
+from zmpguard.runtime.params import CONDITIONS, LAWS, ControllerParams, offsets, split, triple_pole_gains
+from zmpguard.runtime.spatial import pack_spatial_params, spatial_log_layout, spatial_param_layout
 
 from helpers import MINI3D
 
@@ -30,11 +30,13 @@ def trio():
     lazy = spatial_controller_function(model, lazy=True)
     full = spatial_controller_function(model, lazy=False)
     inner = {f.name(): f for f in lazy.find_functions()}
-    nom, lim = inner["spatial_controller_nominal"], inner["spatial_limits_could"]
+    lim = inner["spatial_limits_could"]
+    o_law = offsets(spatial_param_layout(model.n, len(MINI3D["support"])))["law"][0]
 
     def maybe(xp, des, p) -> bool:
         """the nominal pass's verdict: could any row bind (the limits' tests only with a limit on)"""
-        out = nom(xp, des, p)
+        capture = p[int(o_law)] == LAWS["capture"]
+        out = inner["spatial_controller_nominal_capture" if capture else "spatial_controller_nominal"](xp, des, p)
         return float(out[4]) > 0.5 or (float(out[5]) > 0.5 and float(lim(xp, p, out[3])) > 0.5)
 
     return model, lazy, full, maybe
@@ -80,7 +82,8 @@ def test_lazy_step_is_the_full_step_bitwise(trio):
             np.r_[q, np.zeros(3 * n)]
         qdd = np.asarray(model.forward_dynamics(q, qd, tau)).ravel()
         v = np.asarray(model.v_of_u(q, qd, qdd, np.zeros(n))).ravel()
-        p = _params(model, q, qd, tau, v, near=k % 2 == 0, law=["nearest", "weighted", "off"][k % 3 if k % 7 else 2],
+        p = _params(model, q, qd, tau, v, near=k % 2 == 0,
+                    law=["nearest", "weighted", "capture", "min-norm", "off"][k % 5 if k % 7 else 4],
                     switching="paper" if k % 5 == 0 else "predictive", limits=k % 4 != 1)
         a, b = _out(lazy, xp, des, p), _out(full, xp, des, p)
         assert all(np.array_equal(x, y) for x, y in zip(a, b)), k
@@ -141,3 +144,32 @@ def test_the_qp_without_limits_is_the_qp_with_limits_that_never_bind(trio):
         assert all(np.array_equal(x, y) for x, y in zip(*out)), k
         ran += split(out[0][2], lay)["qp_steps"][0] > 0
     assert ran >= 10, ran
+
+
+def test_the_nominal_pass_of_the_other_laws_is_the_capture_pass_without_its_rows(trio):
+    """The step runs one of two nominal passes by the law: ``law: capture``'s (the held nominal,
+    the capture rows' rates and tests) or the others' without them. Under any other law the two
+    give the same step output and carried values bitwise, but the capture rows' rates, which
+    the other pass carries as zeros (those rows are off)."""
+    model, lazy, _full, _could = trio
+    n = model.n
+    inner = {f.name(): f for f in lazy.find_functions()}
+    cap, other = inner["spatial_controller_nominal_capture"], inner["spatial_controller_nominal"]
+    differ = np.zeros(cap.size1_out(3), dtype=bool)
+    for k in range(60):
+        q = RNG.uniform(-0.1, 0.1, n)
+        qd = RNG.normal(scale=0.6, size=n)
+        tau = np.asarray(model.inverse_dynamics(q, np.zeros(n), np.zeros(n))).ravel() + RNG.uniform(-25, 25, n)
+        xp = np.r_[q, qd, tau]
+        des = np.r_[q + RNG.normal(scale=0.02, size=n), RNG.normal(scale=0.05, size=3 * n)]
+        qdd = np.asarray(model.forward_dynamics(q, qd, tau)).ravel()
+        v = np.asarray(model.v_of_u(q, qd, qdd, np.zeros(n))).ravel()
+        p = _params(model, q, qd, tau, v, near=True, law=["nearest", "weighted", "min-norm", "off"][k % 4],
+                    switching="predictive", limits=k % 2 == 0)
+        a, b = _out(cap, xp, des, p), _out(other, xp, des, p)
+        for i in (0, 1, 2, 4, 5):  # v, u, log, could bind, limits on
+            assert np.array_equal(a[i], b[i]), (k, i)
+        differ |= a[3] != b[3]
+        assert np.all(b[3][a[3] != b[3]] == 0)
+    # what differs is the capture rows' rates alone (GY, kY: 2 n + 2 entries at most)
+    assert 0 < differ.sum() <= 2 * n + 2
