@@ -45,7 +45,8 @@ import casadi as ca
 from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal
 from zmpguard.codegen.integrators import rk4_from, rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_certificate, qp_chain, state_layout, state_offsets
+from zmpguard.codegen.qp import (BIG, TOL_V, _sel, qp_certificate, qp_chain, qp_chain_from, qp_warm, state_layout,
+                                  state_offsets)
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import offsets
 from zmpguard.runtime.params import split as _split
@@ -369,8 +370,9 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     1, 2 or 3 when level 3, 2 or 1 is the highest level that gives way (the former
     weighted relaxation, 1000:1 per level, is the fallback when ``LEX_CUTS`` cuts per level
     do not suffice, logged 3); 4: nothing sufficed and the control is nominal. The work is
-    bounded (at most ``3 (LEX_CUTS + 1) + 2`` solves, fixed sizes, no allocation) and no
-    division by a quantity that can vanish is ever formed.
+    bounded (at most ``3 (LEX_CUTS + 1) + 2`` solves, fixed sizes, no allocation; every solve
+    after the first starts from the previous one's active set) and no division by a quantity
+    that can vanish is ever formed.
 
     A row whose gradient vanishes (``|W G|^2 < sing_tol``: the relative degree is lost)
     is dropped and flags ``singular`` if ``u0`` violates it; an unloaded foot
@@ -739,7 +741,8 @@ def _lex_layout(m: int, ns: int) -> list[tuple[str, int]]:
 
 
 @lru_cache(maxsize=16)
-def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: float = 3.0) -> ca.Function:
+def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: float = 3.0,
+                     warm: bool = True) -> ca.Function:
     """``qp_phases(need, data) -> res``: the QP, and if it is infeasible, the strictly
     lexicographic relaxation of the priority levels (same interface as :func:`_qp_phases`).
 
@@ -767,8 +770,18 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: fl
     steps are chained with short-circuit branches like the solver's iterations, so an
     infeasible step costs the solves it needs. ``res = (z, inset, steps, phase)``: ``phase`` 0
     feasible; 1, 2, 3 when level 3, 2, 1 is the highest level that gives way;
-    ``fallback_phase`` (3) after the fallback; 4 nothing sufficed (nominal control)."""
+    ``fallback_phase`` (3) after the fallback; 4 nothing sufficed (nominal control).
+
+    ``warm``: every solve after the first starts from the active set the previous solve ended
+    with (:func:`~zmpguard.codegen.qp.qp_warm`: kept when it is dual feasible for the new
+    bounds and softness, else the cold start). The next level's problem holds the previous
+    one's rows at the same bounds, so its optimum is such a start; after a widening the start
+    is re-checked. Each solve still ends at its problem's optimum or with a certificate of its
+    own, so a level's widening and the final ``z`` are the exact ones either way; only the
+    steps (and, on an infeasible solve, which certificate is found) change."""
     run, dims = qp_chain(n, m)
+    run_from, _ = qp_chain_from(n, m)
+    warm_f = qp_warm(n, m)
     cert = qp_certificate(n, m)
     S_lay = state_layout(dims)
     nst = layout_size(S_lay)
@@ -863,10 +876,14 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: fl
     def branch(name: str, cond: ca.MX, f_true: ca.Function, f_false: ca.Function, *args: ca.MX) -> ca.MX:
         return ca.Function.if_else(name, f_true, f_false)(cond, *args)
 
+    def solve_from(st_prev: ca.MX, dat: ca.MX, soft: ca.DM) -> ca.MX:
+        """a solve of ``(dat, soft)``, warm from the state ``st_prev`` of the previous solve"""
+        return run_from(warm_f(st_prev, dat, soft), dat, soft) if warm else run(dat, soft)
+
     # one step: solve level k with the current widening; feasible: next level; else cut, widen
-    lx_m, d_m = mx(("lx", nlx), ("data", ndata))
+    lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
     dk_m = data_k(d_m, lx_m)
-    st_m = run(dk_m, ca.DM.zeros(m))
+    st_m = solve_from(sp_m, dk_m, ca.DM.zeros(m))
     a_st, a_dk, a_lx = mx(("st", nst), ("dk", ndata), ("lx", nlx))
     # status: 0 go on, 1 every level done, 2 fallback
     on_f = ca.Function("qp_lex_on", [a_st, a_dk, a_lx], [ca.vertcat(passed(a_st, a_lx), 0.0)])
@@ -881,32 +898,34 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: fl
     out = branch("qp_lex_feasible", st_m[off["infeasible"][0]], cut_f, on_f, st_m, dk_m, lx_m)
     # level 4 reached: every level done
     status = ca.if_else(out[LX["level"][0]] > 3.5, 1.0, out[nlx])
-    step = ca.Function("qp_lex_step", [lx_m, d_m], [out[:nlx], status])
+    step = ca.Function("qp_lex_step", [lx_m, d_m, sp_m], [out[:nlx], status, st_m])
 
     # the end: the final solve (every level widened, the capture row soft), or the fallback
-    lx_m, d_m = mx(("lx", nlx), ("data", ndata))
-    fallback = ca.Function("qp_lex_fallback", [lx_m, d_m], [extract_fb(run(d_m, soft_all), lx_m)])
-    st_f = run(data_k(d_m, lx_m), soft_cap)
-    f_st, f_lx, f_d = mx(("st", nst), ("lx", nlx), ("data", ndata))
-    keep = ca.Function("qp_lex_final_keep", [f_st, f_lx, f_d], [extract(f_st, f_lx)])
-    fb_f = ca.Function("qp_lex_final_fb", [f_st, f_lx, f_d], [fallback(f_lx, f_d)])
-    final = ca.Function("qp_lex_final", [lx_m, d_m],
-                        [branch("qp_lex_final_ok", st_f[off["infeasible"][0]], fb_f, keep, st_f, lx_m, d_m)])
+    lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
+    fallback = ca.Function("qp_lex_fallback", [lx_m, d_m, sp_m],
+                           [extract_fb(solve_from(sp_m, d_m, soft_all), lx_m)])
+    st_f = solve_from(sp_m, data_k(d_m, lx_m), soft_cap)
+    f_st, f_lx, f_d, f_sp = mx(("st", nst), ("lx", nlx), ("data", ndata), ("st_prev", nst))
+    keep = ca.Function("qp_lex_final_keep", [f_st, f_lx, f_d, f_sp], [extract(f_st, f_lx)])
+    fb_f = ca.Function("qp_lex_final_fb", [f_st, f_lx, f_d, f_sp], [fallback(f_lx, f_d, f_sp)])
+    final = ca.Function("qp_lex_final", [lx_m, d_m, sp_m], [
+        branch("qp_lex_final_ok", st_f[off["infeasible"][0]], fb_f, keep, st_f, lx_m, d_m, sp_m)])
     # the chain: at most three levels of LEX_CUTS + 1 solves each
-    lx_m, d_m = mx(("lx", nlx), ("data", ndata))
-    nxt = ca.Function("qp_lex_exhausted", [lx_m, d_m], [fallback(lx_m, d_m)])
+    lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
+    nxt = ca.Function("qp_lex_exhausted", [lx_m, d_m, sp_m], [fallback(lx_m, d_m, sp_m)])
     # the end of the chain (the same at every level): the final solve, or the fallback
-    e_lx, e_d = ca.MX.sym("lx", nlx + 1), ca.MX.sym("data", ndata)
-    ended = ca.Function("qp_lex_end", [e_lx, e_d], [ca.Function.if_else(
-        "qp_lex_how", ca.Function("qp_lex_fb", [e_lx, e_d], [fallback(e_lx[:nlx], e_d)]),
-        ca.Function("qp_lex_fin", [e_lx, e_d], [final(e_lx[:nlx], e_d)]))(e_lx[-1] > 1.5, e_lx, e_d)])
+    e_lx, e_d, e_sp = ca.MX.sym("lx", nlx + 1), ca.MX.sym("data", ndata), ca.MX.sym("st", nst)
+    ended = ca.Function("qp_lex_end", [e_lx, e_d, e_sp], [ca.Function.if_else(
+        "qp_lex_how", ca.Function("qp_lex_fb", [e_lx, e_d, e_sp], [fallback(e_lx[:nlx], e_d, e_sp)]),
+        ca.Function("qp_lex_fin", [e_lx, e_d, e_sp], [final(e_lx[:nlx], e_d, e_sp)]))(
+            e_lx[-1] > 1.5, e_lx, e_d, e_sp)])
     for j in reversed(range(3 * (LEX_CUTS + 1))):
-        lx_m, d_m = mx(("lx", nlx), ("data", ndata))
-        lx1, status = step(lx_m, d_m)
+        lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
+        lx1, status, st1 = step(lx_m, d_m, sp_m)
         go_lx = ca.MX.sym("lx", nlx + 1)
-        go = ca.Function(f"qp_lex_go{j}", [go_lx, e_d], [nxt(go_lx[:nlx], e_d)])
-        nxt = ca.Function(f"qp_lex_{j}", [lx_m, d_m], [
-            branch(f"qp_lex_more{j}", status > 0.5, ended, go, ca.vertcat(lx1, status), d_m)])
+        go = ca.Function(f"qp_lex_go{j}", [go_lx, e_d, e_sp], [nxt(go_lx[:nlx], e_d, e_sp)])
+        nxt = ca.Function(f"qp_lex_{j}", [lx_m, d_m, sp_m], [
+            branch(f"qp_lex_more{j}", status > 0.5, ended, go, ca.vertcat(lx1, status), d_m, st1)])
     # phase 0: every level hard (the capture row soft); infeasible: the lexicographic relaxation
     lx0 = ca.DM.zeros(nlx)
     lx0[LX["level"][0]] = 1.0
@@ -915,11 +934,11 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: fl
     d_m = ca.MX.sym("data", ndata)
     st_m = run(d_m, soft_cap)
     res0, lx_start = first(st_m)
-    p_res, p_lx, p_d = mx(("res", nres), ("lx", nlx), ("data", ndata))
-    lex = ca.Function("qp_lex_relaxed", [p_res, p_lx, p_d], [nxt(p_lx, p_d)])
-    done = ca.Function("qp_lex_feasible0", [p_res, p_lx, p_d], [p_res])
+    p_res, p_lx, p_d, p_st = mx(("res", nres), ("lx", nlx), ("data", ndata), ("st", nst))
+    lex = ca.Function("qp_lex_relaxed", [p_res, p_lx, p_d, p_st], [nxt(p_lx, p_d, p_st)])
+    done = ca.Function("qp_lex_feasible0", [p_res, p_lx, p_d, p_st], [p_res])
     solve = ca.Function("qp_lex_solve", [d_m], [branch("qp_lex_phase0", st_m[off["infeasible"][0]], lex, done,
-                                                       res0, lx_start, d_m)])
+                                                       res0, lx_start, d_m, st_m)])
     d_n = ca.MX.sym("data", ndata)
     none = ca.Function("qp_lex_none", [d_n], [ca.DM.zeros(nres)])
     need = ca.MX.sym("need")

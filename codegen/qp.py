@@ -30,6 +30,11 @@ active set). ``solve`` chains them in MX with short-circuit ``if_else``
 found: the cost is that of the iterations actually taken, there is no
 allocation, and at most ``max_iter`` iterations run (the state then says
 ``infeasible`` with ``iter_limit``).
+
+Warm start (:func:`qp_warm`, :func:`qp_chain_from`): a sequence of problems over the same rows
+(the lexicographic relaxation's levels and widenings) starts each solve from the active set the
+previous one ended with, re-solved for the new bounds and softness and kept only where it is
+dual feasible, so the method and its guarantees are unchanged: only the number of steps is.
 """
 
 from __future__ import annotations
@@ -39,7 +44,8 @@ from functools import lru_cache
 
 import casadi as ca
 
-__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain", "qp_chain_used", "qp_solver",
+__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain", "qp_chain_from", "qp_warm",
+           "qp_chain_used", "qp_solver",
            "qp_initial_state", "qp_certificate", "BIG", "TOL_V"]
 
 #: stands for "no bound" (finite: no inf or NaN reaches the generated code)
@@ -52,6 +58,8 @@ TOL_D = 1.0e-9
 TOL_A = 1.0e-7
 #: a dual component below this does not block a step
 TOL_R = 1.0e-12
+#: a warm start (:func:`qp_warm`) drops the sides with a negative multiplier at most this often
+WARM_ROUNDS = 2
 
 
 @dataclass(frozen=True)
@@ -266,21 +274,29 @@ def _gram_solve(N: list, Q: list, g: ca.SX) -> tuple[list, list]:
     zero) and ``r`` solving ``Q r = w`` by the Cholesky factor of the slots' Gram matrix
     ``Q`` (a free slot holds 1 on its diagonal, so ``Q`` stays positive definite; the pivots
     are floored at 1e-300). Shared by the steps of both chains and the certificate."""
-    size = len(N)
+    w = [ca.dot(N[k], g) for k in range(len(N))]
+    return w, _cholesky_solve(Q, w)[0]
+
+
+def _cholesky_solve(Q: list, w: list) -> tuple[list, list]:
+    """``(r, acc)``: ``r`` solving ``Q r = w`` by the Cholesky factor of ``Q`` (pivots floored at
+    1e-300), ``acc`` the squared pivots before the floor (a Schur complement each)."""
+    size = len(w)
     L = [[ca.SX(0)] * size for _ in range(size)]
+    pivots = []
     for c in range(size):
         acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
+        pivots.append(acc)
         L[c][c] = ca.sqrt(ca.fmax(acc, 1e-300))
         for i in range(c + 1, size):
             L[i][c] = (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c]
-    w = [ca.dot(N[k], g) for k in range(size)]
     y = [ca.SX(0)] * size
     for i in range(size):
         y[i] = (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
     r = [ca.SX(0)] * size
     for i in reversed(range(size)):
         r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, size)), ca.SX(0))) / L[i][i]
-    return w, r
+    return r, pivots
 
 
 def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
@@ -413,6 +429,7 @@ def _step(d: QPDims) -> ca.Function:
     return ca.Function("qp_step", [st, data, soft], [vec, out["done"]], ["st", "data", "soft"], ["st_out", "done"])
 
 
+@lru_cache(maxsize=32)
 def _iterate(d: QPDims) -> ca.Function:
     """One iteration as one SX function: the step along the side being added, then the
     pick of the next side (the pick passes a state the step refused unchanged)."""
@@ -438,9 +455,109 @@ def qp_chain(n: int, m: int) -> tuple[ca.Function, QPDims]:
     return _chain(d, _iterate(d)), d
 
 
-def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None) -> ca.Function:
+@lru_cache(maxsize=32)
+def qp_chain_from(n: int, m: int) -> tuple[ca.Function, QPDims]:
+    """``qp_run_from(st0, data, soft) -> st``: :func:`qp_chain` started from a given state
+    ``st0`` instead of :func:`qp_initial_state` (a warm start, :func:`qp_warm`): the same
+    iteration and limit (``max_iter`` further iterations)."""
+    d = qp_dims(n, m)
+    return _chain(d, _iterate(d), start=True), d
+
+
+@lru_cache(maxsize=32)
+def qp_warm(n: int, m: int) -> ca.Function:
+    """``qp_warm(st, data, soft) -> st0``: a dual-feasible start for the problem ``(data, soft)``
+    from the active set of a state ``st`` of :func:`qp_chain` over another problem with the
+    same rows (other bounds or softness), else :func:`qp_initial_state`.
+
+    Goldfarb-Idnani's iterates are the minima on their active sets with multipliers
+    ``lam >= 0``; a warm start must be one. On the slots of ``st`` (normals ``N``, Gram
+    ``Q = N N^T + diag(soft)`` with the new softness) the minimum of ``1/2 |z|^2 + soft terms``
+    with the active sides at their new bounds ``b`` (``hi_i``, or ``-lo_i`` for side ``m + i``)
+    has ``lam = -Q^-1 b`` and ``z = -N^T lam``. It is the start when every ``lam_k >= 0`` and
+    every active side has a bound (not ``BIG``); the solver then goes on from it with the same
+    picks and steps, to the same optimum (the problem is strictly convex) or, infeasible, a
+    certificate of its own. Otherwise (or from a state with nothing active) the cold start:
+    the result is the optimum either way, the start only changes how many steps reach it."""
+    d = qp_dims(n, m)
+    K = d.K
+    lay = state_layout(d)
+    nst = sum(k for _, k in lay)
+    # the core (SX): the slots' multipliers for the bounds b and softness sf of their sides
+    st = ca.SX.sym("st", nst)
+    S = _split(st, lay)
+    b, sf = ca.SX.sym("b", K), ca.SX.sym("sf", K)
+    N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
+    occ = [S["occ"][k] > 0.5 for k in range(K)]
+    finite = ca.SX(1)
+    for k in range(K):
+        finite = ca.logic_and(finite, ca.logic_or(ca.logic_not(occ[k]), ca.fabs(b[k]) < 0.5 * BIG))
+    Q0 = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
+    for k in range(K):
+        Q0[k][k] = Q0[k][k] - S["sft"][k] + sf[k]
+    # the sides whose multiplier the new bounds make negative leave, and the rest is solved again
+    # (WARM_ROUNDS times at most: what is left must then be dual feasible as it stands)
+    act = list(occ)
+    for rnd in range(WARM_ROUNDS + 1):
+        Q = [[_sel(ca.logic_and(act[k], act[l]), Q0[k][l], 1.0 if k == l else 0.0) for l in range(K)]
+             for k in range(K)]
+        r, piv = _cholesky_solve(Q, [_sel(act[k], b[k], 0.0) for k in range(K)])  # lam = -r
+        if rnd < WARM_ROUNDS:
+            act = [ca.logic_and(act[k], r[k] <= 0) for k in range(K)]
+    # dual feasible (lam >= 0, finite) on an active set that stays independent (every pivot as
+    # large as the solver asks of a side it adds, with the new softness)
+    dual = ca.SX(1)
+    for k in range(K):
+        good = ca.logic_and(ca.logic_and(r[k] <= 0, r[k] > -0.5 * BIG), piv[k] > TOL_D)
+        dual = ca.logic_and(dual, ca.logic_or(ca.logic_not(act[k]), good))
+    any_occ = sum((_sel(act[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
+    ok = ca.logic_and(ca.logic_and(dual, finite), any_occ)
+    z = sum((_sel(act[k], r[k], 0.0) * N[k] for k in range(K)), ca.SX.zeros(n))  # -N^T lam
+    warm = dict(S)
+    warm.update({"z": z, "N": ca.vertcat(*[_sel(act[k], 1.0, 0.0) * N[k] for k in range(K)]),
+                 "Q": ca.vertcat(*[Q[k][l] for k in range(K) for l in range(K)]),
+                 "lam": ca.vertcat(*[_sel(act[k], -r[k], 0.0) for k in range(K)]),
+                 "occ": ca.vertcat(*[_sel(act[k], 1.0, 0.0) for k in range(K)]),
+                 "sid": ca.vertcat(*[_sel(act[k], S["sid"][k], -1.0) for k in range(K)]),
+                 "sft": ca.vertcat(*[_sel(act[k], sf[k], 0.0) for k in range(K)]),
+                 "p": ca.SX(-1.0), "lam_p": ca.SX(0), "adding": ca.SX(0), "done": ca.SX(0), "infeasible": ca.SX(0),
+                 "iter_limit": ca.SX(0), "steps": ca.SX(0)})
+    left = ca.vertcat(*[_sel(ca.logic_and(occ[k], ca.logic_not(act[k])), 1.0, 0.0) for k in range(K)])
+    core = ca.Function("qp_warm_core", [st, b, sf], ca.cse([ca.vertcat(*[warm[name] for name, _ in lay]), left,
+                                                             _sel(ok, 1.0, 0.0)]))
+    # the gathers and the side set (MX: loops in the C, not O(m K) unrolled selections)
+    off = state_offsets(d)
+    st_m = ca.MX.sym("st", nst)
+    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    soft = ca.MX.sym("soft", m)
+    sid = st_m[off["sid"][0]:off["sid"][0] + K]
+    side = ca.fmin(ca.fmax(sid, 0), 2 * m - 1)
+    row = side - m * (side >= m)
+    bnd = data[m * n + side]  # hi_i, or lo_i for the side m + i (the data hold hi then lo)
+    b_m = ca.if_else(sid < m, bnd, -bnd)
+    out, gone, ok_m = core(st_m, b_m, soft[row])
+    # a side whose slot left is no longer in the set: inset -= E gone, E_sk = (sid_k == s)
+    E = ca.repmat(ca.DM(list(range(2 * m))), 1, K) == ca.repmat(sid.T, 2 * m, 1)
+    o_in, n_in = off["inset"]
+    inset = st_m[o_in:o_in + n_in] * (1 - (ca.mtimes(E, gone) > 0.5))
+    out = ca.vertcat(out[:o_in], inset, out[o_in + n_in:])
+    # a true selection: a refused start may hold inf or NaN, which c x + (1 - c) y would pass on
+    vec = ca.if_else(ok_m > 0.5, out, ca.DM(qp_initial_state(d)))
+    return ca.Function("qp_warm", [st_m, data, soft], [vec], ["st", "data", "soft"], ["st0"])
+
+
+def _starts(d: QPDims) -> list[int]:
+    out, o = [], 0
+    for _name, size in state_layout(d):
+        out.append(o)
+        o += size
+    return out
+
+
+def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: bool = False) -> ca.Function:
     """The nested chain of :func:`qp_chain` over the iteration ``it(st, data, soft) -> (st, done)``;
-    ``pick`` (default :func:`_pick`) is specialised to the initial state for the first pick."""
+    ``pick`` (default :func:`_pick`) is specialised to the initial state for the first pick, or with
+    ``start`` applied to a given state: ``qp_run_from(st0, data, soft) -> st``."""
     m = d.m
     nst = sum(k for _, k in state_layout(d))
     ndata = sum(k for _, k in _data_layout(d))
@@ -460,12 +577,17 @@ def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None) -> ca.Fu
         s1, done1 = it(s, dat, sft)
         branch = ca.Function.if_else(f"qp_branch{level}", keep, nxt)
         nxt = ca.Function(f"qp_it{level}", [s, dat, sft], [branch(done1, s1, dat, sft)])
+    first = ca.Function.if_else("qp_first", keep, nxt)
+    if start:
+        s0, dat, sft = syms()
+        s1, done1 = (pick or _pick(d))(s0, dat, sft)
+        return ca.Function("qp_run_from", [s0, dat, sft], [first(done1, s1, dat, sft)], ["st0", "data", "soft"],
+                           ["st"])
     _st, data_s, soft_s, _S, _D = _inputs(d)
     s0, done0 = (pick or _pick(d))(ca.SX(ca.DM(qp_initial_state(d))), data_s, soft_s)
     pick0 = ca.Function("qp_pick0", [data_s, soft_s], ca.cse([s0, done0]))
     _s, dat, sft = syms()
     s1, done1 = pick0(dat, sft)
-    first = ca.Function.if_else("qp_first", keep, nxt)
     return ca.Function("qp_run", [dat, sft], [first(done1, s1, dat, sft)], ["data", "soft"], ["st"])
 
 

@@ -136,3 +136,31 @@ def test_a_level_gives_way_only_as_far_as_the_levels_above_force_it():
     z, phase = res[:n], res[-1]
     assert phase == 3.0  # level 1 gives way
     assert z == pytest.approx([0.0, 0.0], abs=1e-12)  # level 1's own optimum, not nudged by level 2
+
+
+def test_warm_started_relaxation_gives_the_cold_ones_result_in_fewer_steps():
+    """The relaxation with every solve warm from the previous one's active set (the default) and
+    with cold solves: where both are lexicographic they agree to 1e-9 (the exact widening and z
+    do not depend on the start), the warm one falls back no more often and takes fewer steps."""
+    n, m = 8, 20
+    rng = np.random.default_rng(48)
+    levels = tuple(int(v) for v in rng.integers(1, 4, size=m))
+    warm, cold = qp_lexicographic(n, m, levels, FALLBACK), qp_lexicographic(n, m, levels, FALLBACK, warm=False)
+    steps = {"warm": 0.0, "cold": 0.0}
+    fallbacks = {"warm": 0, "cold": 0}
+    both = 0
+    for _ in range(150):
+        G, hi, lo = _problem(rng, n, m)
+        data = np.r_[G.ravel(), hi, lo]
+        rw, rc = (np.array(f(1, data), dtype=float).ravel() for f in (warm, cold))
+        for key, r in (("warm", rw), ("cold", rc)):
+            steps[key] += r[-2]
+            fallbacks[key] += r[-1] in (FALLBACK, 4.0)
+        if rw[-1] not in (FALLBACK, 4.0) and rc[-1] not in (FALLBACK, 4.0):
+            both += 1
+            assert rw[-1] == rc[-1]
+            assert np.max(np.abs(rw[:n] - rc[:n])) < 1e-9 * (1 + np.max(np.abs(rc[:n])))
+    print(f"\nsteps {steps}, fallbacks {fallbacks}, both lexicographic {both}")
+    assert both > 100
+    assert fallbacks["warm"] <= fallbacks["cold"]
+    assert steps["warm"] < 0.7 * steps["cold"]

@@ -183,3 +183,52 @@ def test_used_solver_sparse_pattern_and_dead_sides_bitwise(with_optional):
     from zmpguard.codegen.qp import _pick, _pick_lean
 
     assert _pick_lean(d1, pattern, live).n_instructions() < 0.8 * _pick(d0).n_instructions()
+
+
+def test_warm_start_reaches_the_reference_in_fewer_steps():
+    """qp_warm + qp_chain_from: a problem solved, then its bounds widened or tightened and its
+    softness changed, and solved again from the first solve's active set. The warm solve ends
+    feasible exactly when daqp finds the new problem feasible, at daqp's optimum (1e-6 like the
+    cold solver's test) and the cold solve's (1e-9); it takes fewer steps overall, and a start
+    it refuses is the cold start to the last bit."""
+    from zmpguard.codegen.qp import qp_chain, qp_chain_from, qp_initial_state, qp_warm
+
+    n, m, count = 8, 20, 300
+    rng = np.random.default_rng(7)
+    run, d = qp_chain(n, m)
+    run_from, _ = qp_chain_from(n, m)
+    warm = qp_warm(n, m)
+    lay = state_layout(d)
+    cold0 = np.array(qp_initial_state(d))
+    steps = {"cold": 0, "warm": 0}
+    used = refused = feasible = 0
+    for G, hi, lo, soft in _problems(rng, n, m, count):
+        st1 = np.array(run(np.r_[G.ravel(), hi, lo], soft)).ravel()
+        shift = rng.uniform(-0.3, 0.5, size=m) * (rng.random(m) < 0.4)
+        hi2 = np.where(hi < BIG, hi + shift, hi)
+        lo2 = np.where(lo > -BIG, np.minimum(lo - shift, hi2), lo)  # lo <= hi, as the solver assumes
+        # at most two soft rows, as in the cold test (the slots hold n hard and two soft sides)
+        soft2 = soft if rng.random() < 0.5 else np.where(np.isin(np.arange(m), rng.choice(m, 2)), 1e-4, 0.0)
+        d2 = np.r_[G.ravel(), hi2, lo2]
+        s0 = np.array(warm(st1, d2, soft2)).ravel()
+        S0 = split(s0, lay)
+        if S0["occ"].sum() > 0:
+            used += 1
+        else:
+            refused += 1
+            assert np.array_equal(s0, cold0)
+        Sw = split(np.array(run_from(s0, d2, soft2)).ravel(), lay)
+        Sc = split(np.array(run(d2, soft2)).ravel(), lay)
+        ref = _reference(G, hi2, lo2, soft2)
+        assert (Sw["infeasible"][0] > 0.5) == (ref is None), (Sw["infeasible"], Sc["infeasible"], Sw["steps"])
+        assert (Sc["infeasible"][0] > 0.5) == (ref is None)
+        assert Sw["iter_limit"][0] == 0
+        if ref is not None:
+            feasible += 1
+            assert np.max(np.abs(Sw["z"] - ref)) < 1e-6 * (1 + np.max(np.abs(ref)))
+            assert np.max(np.abs(Sw["z"] - Sc["z"])) < 1e-9 * (1 + np.max(np.abs(Sc["z"])))
+            steps["cold"] += Sc["steps"][0]
+            steps["warm"] += Sw["steps"][0]
+    print(f"warm starts used {used}, refused {refused}, feasible {feasible}, steps {steps}")
+    assert used > count // 2 and refused > 0 and feasible > count // 3
+    assert steps["warm"] < 0.7 * steps["cold"]
