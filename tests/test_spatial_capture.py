@@ -285,3 +285,62 @@ def test_push_sweep_records_the_runs_own_verdicts_and_brackets_the_limit(mini_bu
     axes = Figure().subplots(2, 1)
     fig = plot_push_sweep({"nearest": recs, "again": recs}, axes=axes)
     assert fig is axes[0].figure and all(len(ax.lines) == 2 * 3 + 1 for ax in axes)
+
+
+@pytest.mark.mujoco
+def test_failure_study_on_mujoco_reads_the_controllers_own_criterion(mini_build, mini_scenario):
+    """The 3-D Monte Carlo with ``engine="mujoco"`` (the sole free): each record's verdict and
+    prediction are that MuJoCo run's own summary, and the criterion recomputed from the
+    controller's logged terms at the scenario's margin and dwell is the compiled flag's
+    prediction (the margin sweep is the criterion the controller computes); a dwell of 0 never
+    predicts later than the 5 ms dwell."""
+    from zmpguard.runtime.running.criterion import FAIL_DWELL
+    from zmpguard.runtime.studies.failure import MARGIN_GRID
+    from zmpguard.runtime.studies.spatial_demo import validate_spatial_scenario
+    from zmpguard.runtime.studies.spatial_studies import spatial_failure_study, spatial_probe
+
+    b, sc = mini_build, mini_scenario.with_law("nearest")
+    dist = {"points": {"chest": 1.0}, "impulse": {"uniform": [2.0, 14.0]}}
+    st = spatial_failure_study(b, sc, 3, seed=2, distribution=dist, law="nearest", engine="mujoco")
+    margin = sc.controller_params(b.joint_names).fail_margin
+    k = int(np.argmin(np.abs(np.asarray(MARGIN_GRID) - margin)))
+    assert abs(MARGIN_GRID[k] - margin) < 1e-12 and len(st.records) == 3
+    for r in st.records:
+        one = validate_spatial_scenario(b, spatial_probe(sc, r["point"], r["direction_deg"], r["impulse"],
+                                                         r["time"])).summary
+        assert r["engine"] == "mujoco" and one["recovered"] == r["recovered"]
+        assert one["predicted_failure_at"] == r["predicted_at"] == r["over"][k] == r["over_dwell"][f"{1e3 * FAIL_DWELL:g}"][k]
+        if r["over_dwell"]["0"][k] is not None:
+            assert r["over"][k] is None or r["over_dwell"]["0"][k] <= r["over"][k]
+    assert {r["recovered"] for r in st.records} == {True, False}  # both outcomes drawn
+
+
+def test_study_runs_stop_after_their_verdict_bit_for_bit(mini_build, mini_scenario):
+    """closed_loop's stop hook ends a run at a stretch boundary with the full run's prefix, bit
+    for bit; a study's own-plant run of a failing push stops STOP_AFTER_FAILURE s after it tipped
+    (within one check) with the full run's verdict, tipping time and prediction."""
+    from zmpguard.runtime.running.simulate import closed_loop
+    from zmpguard.runtime.studies import spatial_studies as S
+    from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
+
+    b = mini_build
+    sc = S.spatial_probe(mini_scenario.with_law("nearest"), "chest", 0.0, 16.0, 0.2)
+    full = closed_loop(b, sc)
+    part = closed_loop(b, sc, chunk=100, stop=lambda k, lg: k >= 700)
+    assert part.t.shape == (701,) and part.diverged_at is None
+    np.testing.assert_array_equal(part.xp, full.xp[:, :701])
+    for name, arr in part.log.items():
+        np.testing.assert_array_equal(arr, full.log[name][:, :700])
+    whole = run_spatial_scenario(b, sc).summary
+    short = S._run(b, sc)
+    s = short.summary
+    assert not whole["recovered"] and not s["recovered"] and s["tip_at"] == whole["tip_at"]
+    assert s["predicted_failure_at"] == whole["predicted_failure_at"] is not None
+    # mini3d's welded plant diverges 14 ms after this tip, before the grace: the stopped run ends
+    # there too; the rule itself: up STOP_AFTER_FAILURE s after the first step off the polygon
+    assert short.t[-1] == full.t[-1] and full.diverged_at is not None
+    raw = np.vstack([full.log[name] for name, _ in b.log_layout])
+    k_tip, grace = int(round(s["tip_at"] / sc.dt)), int(round(S.STOP_AFTER_FAILURE / sc.dt))
+    stop = S._decided_stop(b, sc)
+    assert not stop(k_tip, raw[:, :k_tip]) and stop(k_tip + 1, raw[:, :k_tip + 1]) is False
+    assert not stop(k_tip + grace - 1, raw[:, :k_tip + 1]) and stop(k_tip + grace, raw[:, :k_tip + 1])

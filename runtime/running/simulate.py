@@ -27,6 +27,7 @@ from zmpguard.runtime.files import atomic_write, publish_together
 from zmpguard.runtime.inputs import NpzField, excerpt, plain_stem, read_npz
 from zmpguard.runtime.kinds import AXES, PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.params import KINDS, NO_LIMIT, split
+from zmpguard.runtime.running.criterion import OWN_PLANT_DWELL, sustained_onset
 from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 
@@ -370,10 +371,14 @@ def closed_loop(
     driver: str = "c",
     warn: bool = True,
     p: np.ndarray | None = None,
+    stop: Callable[[int, np.ndarray], bool] | None = None,
 ) -> ClosedLoop:
     """The closed loop of ``scenario`` on ``build`` from rest at its start posture, with its
     pushes: the one loop of both model kinds (see :func:`simulate`). ``p`` overrides the
-    scenario's packed parameters."""
+    scenario's packed parameters. ``stop(k, log)`` (C driver): asked after each compiled
+    stretch (at most ``chunk`` steps) with the steps done and their log (the build's layout,
+    ``(n_log, k)``); True ends the run there (its arrays stop at step ``k``, not diverged): for
+    studies whose verdict is decided before the end."""
     if driver not in ("c", "python"):
         raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
     check_run(build, scenario)
@@ -419,6 +424,11 @@ def closed_loop(
                 break
             if progress is not None:
                 progress(k + m, N)
+            if stop is not None and k + m < N and stop(k + m, log_all[:, :k + m]):
+                N = k + m  # stopped by the caller: the run is kept to here, not diverged
+                t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
+                n_ok = N
+                break
     diverged = n_ok < N
     if diverged:
         # Keep everything up to the last finite state rather than losing the run.
@@ -697,8 +707,10 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
         "final_error": final_error, "min_body_z": min_z, "joints_within_pi": within_pi,
         "joints_outside_limits": out_of_limits, "limits_crossed_at": t_lim,
         "recovered": recovered, "failure": failure,
-        # the failure criterion (zmpguard.runtime.failure): first time the compiled flag is up (s; None: never)
-        "predicted_failure_at": _first_time(res, res.failure_flag) if res.failure_flag is not None else None,
+        # the failure criterion (zmpguard.runtime.failure): on the own plant the first time the compiled
+        # flag is up (OWN_PLANT_DWELL, zmpguard.runtime.running.criterion; s; None: never)
+        "predicted_failure_at": sustained_onset(res.t, res.failure_flag, sc.dt, OWN_PLANT_DWELL)
+        if res.failure_flag is not None else None,
         "warnings": warnings,
         "diverged": diverged_at is not None, "diverged_at": diverged_at,
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
