@@ -169,9 +169,12 @@ def _carry(named: list[tuple[str, ca.SX]]) -> tuple[ca.SX, Callable[[ca.SX], dic
     rebuilds every matrix from a vector ``c`` of
     that layout with the constant entries in place, so that an expression built on the
     unpacked matrices has the same structural zeros and constant folds as one built on the
-    originals, and, fed the values, the same numbers to the last bit."""
+    originals, and, fed the values, the same numbers to the last bit. An entry that is the
+    same expression node as an earlier one (the two halves of the symmetric M) takes that
+    one's slot: the same number, stored once."""
     vals: list = []
     specs = []
+    slot: dict[int, int] = {}
     for name, X in named:
         X = ca.SX(X)
         idx = []
@@ -179,7 +182,10 @@ def _carry(named: list[tuple[str, ca.SX]]) -> tuple[ca.SX, Callable[[ca.SX], dic
             e = X.nz[k]
             if e.is_constant():
                 idx.append(None)
+            elif e.element_hash() in slot:  # node identity: the very same value
+                idx.append(slot[e.element_hash()])
             else:
+                slot[e.element_hash()] = len(vals)
                 idx.append(len(vals))
                 vals.append(e)
         specs.append((name, X, idx))
@@ -193,11 +199,17 @@ def _carry(named: list[tuple[str, ca.SX]]) -> tuple[ca.SX, Callable[[ca.SX], dic
 
     def pack(other: list[tuple[str, ca.SX]]) -> ca.SX:
         got = dict(other)
-        vals_o: list = []
+        vals_o: list = [None] * len(vals)
         for name, X, idx in specs:
             Y = ca.project(ca.SX(got[name]), X.sparsity())
-            vals_o += [Y.nz[k] for k, i in enumerate(idx) if i is not None]
-        return ca.vertcat(*vals_o)
+            for k, i in enumerate(idx):
+                if i is None:
+                    continue
+                if vals_o[i] is None:
+                    vals_o[i] = Y.nz[k]
+                elif vals_o[i].element_hash() != Y.nz[k].element_hash():
+                    raise ValueError(f"pack: {name}'s entry {k} shares a slot but not the value")
+        return ca.vertcat(*[ca.SX(0) if v is None else v for v in vals_o])
 
     return ca.vertcat(*vals), unpack, pack
 
