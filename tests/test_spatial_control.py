@@ -19,6 +19,7 @@ def mini_model():
     return build_model(parse_spatial(MINI3D))
 
 
+@pytest.mark.heavy
 def test_qp_matches_a_reference_solver_at_an_edge_and_a_corner(mini_model):
     """With the ZMP conditions only (law nearest, W = I) the controller's u is the
     minimiser of |u - u_nom|^2 subject to e_i^T (a^T u - b) <= -(e_i^T p - d_i)/dt
@@ -64,6 +65,7 @@ def test_qp_matches_a_reference_solver_at_an_edge_and_a_corner(mini_model):
     assert seen[1] > 3 and seen[2] > 0, seen  # single edges and corners both exercised
 
 
+@pytest.mark.heavy
 def test_planar_robot_as_spatial_gives_the_planar_controller_output():
     """humanoid8 written as a spatial description, the polygon its support interval
     widened laterally: the controller's v and u equal the planar controller's."""
@@ -205,14 +207,17 @@ def test_sole_lift_is_the_corners_height_above_the_floor_as_mujoco_measures_it(m
     assert verdict_of({"recovered": True}, "flat") and not verdict_of({"recovered": False}, "flat")
 
 
-def test_mjcf_spatial_refuses_a_non_rectangular_sole():
+def test_mjcf_spatial_sole_is_a_box_or_the_prism_over_a_convex_polygon():
     from zmpguard.runtime.errors import SimulationError
     from zmpguard.runtime.validate_spatial import to_mjcf_spatial
 
-    d = parse_spatial({**MINI3D, "support": [[-0.1, -0.05], [0.1, -0.05], [0.0, 0.05]]}).to_dict()
-    with pytest.raises(SimulationError, match="axis-aligned rectangle"):
-        to_mjcf_spatial(d)
-    assert "freejoint" in to_mjcf_spatial(parse_spatial(MINI3D).to_dict())
+    tri = [[-0.1, -0.05], [0.1, -0.05], [0.0, 0.05]]
+    d = parse_spatial({**MINI3D, "support": tri}).to_dict()
+    assert 'mesh="sole_prism"' in to_mjcf_spatial(d)
+    with pytest.raises(SimulationError, match="convex support polygon"):
+        to_mjcf_spatial({**d, "support": tri[::-1]})  # clockwise
+    box = to_mjcf_spatial(parse_spatial(MINI3D).to_dict())
+    assert "freejoint" in box and 'type="box"' in box and "sole_prism" not in box
 
 
 def test_cli_simulate_dispatches_a_spatial_robot(tmp_path):
@@ -272,3 +277,30 @@ def test_every_law_runs_on_a_spatial_build(mini_build):
     for law in LAWS:
         s = simulate_spatial(mini_build, np.zeros(4), 0.2, (), law=law).summary
         assert s["recovered"] and s["law"] == law and s["predicted_failure_at"] is None, s
+
+
+def test_an_unloaded_sole_takes_nominal_control_with_the_contact_row_dropped(mini_model):
+    """The model's sole unloaded (f_z < 0: the hip's rate swings the torso round, its centripetal
+    acceleration exceeds g): the welded-sole model no longer holds, so with the contact condition on
+    no wrench row is imposed, ``singular`` is raised and the jerk is the nominal one (the contact row's
+    deadbeat recovery from f_z << 0 asked for an unbounded jerk; an upward push on IHMC's Alexander on
+    MuJoCo, docs/robustness.md)."""
+    from zmpguard.codegen.control_spatial import spatial_controller_function
+
+    m = mini_model
+    n = m.n
+    ctrl = spatial_controller_function(m)
+    lay = spatial_log_layout(n, 4)
+    p = pack_spatial_params(spatial_params(n, enabled=("contact", "friction"), f_min=10.0, mu=0.8),
+                            MINI3D["support"], 0.005)
+    # leaning (the contact row's gradient is not zero there), the hip turning at 10 rad/s
+    q, qd = np.array([0.0, -0.3, 0.0, 0.6]), np.array([0.0, 0.0, 0.0, 10.0])
+    tau = np.ravel(np.array(m.inverse_dynamics(q, np.zeros(n), np.zeros(n))))
+    fz = float(np.ravel(np.array(m.ground_wrench(q, qd, m.forward_dynamics(q, qd, tau))))[2])
+    assert fz < -10.0  # N: the model's sole would have to pull (before the fix the contact row acted here)
+    des = np.concatenate([np.zeros(n), np.zeros(3 * n)])
+    _v, u, log = (np.ravel(np.array(x)) for x in ctrl(np.concatenate([q, qd, tau]), des, p))
+    L = split(log, lay)
+    assert L["singular"][0] == 1.0 and not np.any(L["act"][:4])
+    assert np.array_equal(L["u"], L["u_nom"]) and np.array_equal(u, L["u_nom"])
+    assert np.abs(L["u_nom"]).max() > 1.0  # the nominal jerk itself is not zero
