@@ -53,7 +53,8 @@ from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.setup.estimation import EstimationSettings
 from zmpguard.runtime.studies.executors import run_tasks
 from zmpguard.runtime.setup.scenario import Push, Scenario
-from zmpguard.runtime.contact.validate import MujocoEngine, PlantChange, run_mujoco, summarize_run
+from zmpguard.runtime.contact.validate import (FLAT_LIFT, POST_PUSH_WINDOW, MujocoEngine, PlantChange, run_mujoco,
+                                               summarize_run)
 
 __all__ = ["Perturbation", "parse_perturbation", "DEFAULT_ROWS", "perturbed_engine", "run_row", "Robustness",
            "robustness", "push_limit_mujoco", "monte_carlo_robustness", "sample_perturbation", "MODES",
@@ -350,8 +351,14 @@ def _spatial_row(build: Any, scenario: Any, pert: Perturbation, mode: str) -> di
     world = pert.described(build.description) if pert.changes_model else None
     run = validate_spatial_run(build, sc, world=world, measured_wrench=bool(pert.wrench and mode == "on"))
     s = run.summary
-    both = np.isfinite(run.cop).all(axis=1) & np.isfinite(run.zmp).all(axis=1)
-    cz = float(np.linalg.norm(run.cop[both] - run.zmp[both], axis=1).max() * 1e3) if both.any() else float("nan")
+    # |CoP - ZMP| as the planar rows measure it: the sole flat, outside each push's window
+    ts = run.t[:len(run.cop)]
+    keep = (np.isfinite(run.cop).all(axis=1) & np.isfinite(run.zmp).all(axis=1)
+            & (run.lift[:len(run.cop)] < FLAT_LIFT))
+    for ps in sc.pushes:
+        k0, mm = ps.steps(sc.dt)
+        keep &= ~((ts >= k0 * sc.dt - 1e-12) & (ts < (k0 + mm) * sc.dt + POST_PUSH_WINDOW))
+    cz = float(np.linalg.norm(run.cop[keep] - run.zmp[keep], axis=1).max() * 1e3) if keep.any() else float("nan")
     failure = None
     if not s["recovered"]:
         failure = ("tipped" if s["tipped"] else "body on floor" if s["below_ground_at"] is not None
