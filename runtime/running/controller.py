@@ -218,11 +218,13 @@ class Controller:
             if self._spatial:
                 # the real sole (the model holds while its ZMP is on it) and the admissible polygon (the
                 # controller's, shrunk by the margin), as E p <= d, which the observer's learning watches
-                self._sole_E, self._sole_d = polygon_edges(build.manifest["support_polygon"])
-                V = len(self._sole_d)
-                self._adm_E = self._p[at["edge_n"]].reshape(V, 2).copy()
-                self._adm_d = self._p[at["edge_d"]].copy()
-                self._zmp = self._slices["zmp"]
+                E, d = polygon_edges(build.manifest["support_polygon"])
+                V = len(d)
+                A = self._p[at["edge_n"]].reshape(V, 2)
+                # as plain floats (a few edges: a Python loop is faster than NumPy's call overhead)
+                self._sole_edges = [(float(E[i, 0]), float(E[i, 1]), float(d[i])) for i in range(V)]
+                self._adm_edges = [(float(A[i, 0]), float(A[i, 1]), float(self._p[at["edge_d"]][i])) for i in range(V)]
+                self._i_zmp = self._slices["zmp"].start
                 self._i_fz = self._slices["wrench"].start + 2
             else:
                 #: the controller's admissible ZMP interval (m), which the observer's learning watches
@@ -400,12 +402,13 @@ class Controller:
     def _zmp_on_foot(self, inside: float) -> tuple[bool, bool]:
         """``(valid, clear)`` of the last step's model ZMP: on the real foot with the foot loaded (the
         welded-foot model holds), and at least ``inside`` m inside the controller's bounds."""
-        fz = self._log[self._i_fz]
+        lg = self._log
+        fz = float(lg[self._i_fz])
         if self._spatial:
-            p = self._log[self._zmp]
-            valid = bool(fz > 0 and np.all(self._sole_E @ p <= self._sole_d))
-            return valid, bool(np.all(self._adm_E @ p <= self._adm_d - inside))
-        r = self._log[self._i_r]
+            px, py = float(lg[self._i_zmp]), float(lg[self._i_zmp + 1])
+            valid = fz > 0 and all(ex * px + ey * py <= dd for ex, ey, dd in self._sole_edges)
+            return valid, all(ex * px + ey * py <= dd - inside for ex, ey, dd in self._adm_edges)
+        r = float(lg[self._i_r])
         return (bool(self._heel <= r <= self._toe and fz > 0),
                 bool(self._y_l + inside <= r <= self._y_u - inside))
 
