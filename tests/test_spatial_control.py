@@ -304,3 +304,38 @@ def test_an_unloaded_sole_takes_nominal_control_with_the_contact_row_dropped(min
     assert L["singular"][0] == 1.0 and not np.any(L["act"][:4])
     assert np.array_equal(L["u"], L["u_nom"]) and np.array_equal(u, L["u_nom"])
     assert np.abs(L["u_nom"]).max() > 1.0  # the nominal jerk itself is not zero
+
+
+#: the start posture ``zmpguard scenario init`` writes for the 3-D Alexander (CoM over mid-foot)
+ALEXANDER_POSTURE = {"LEFT_ANKLE_X": 0.180984, "LEFT_ANKLE_Y": -0.106196, "LEFT_KNEE_Y": 0.05, "LEFT_HIP_Y": 0.011362,
+                     "LEFT_HIP_Z": -0.042802, "LEFT_HIP_X": -0.038961, "SPINE_Z": -0.000443, "RIGHT_HIP_X": 0.045485,
+                     "RIGHT_HIP_Z": 0.011615, "RIGHT_HIP_Y": -0.022382, "RIGHT_KNEE_Y": 0.05,
+                     "RIGHT_ANKLE_Y": -0.000345, "RIGHT_ANKLE_X": 0.000343}
+
+
+@pytest.mark.slow
+@pytest.mark.mujoco
+@pytest.mark.build
+def test_an_upward_torso_push_on_alexander_is_recovered_beyond_nominal_control(build_root):
+    """IHMC's Alexander (example-robot-data, 3-D about LEFT_FOOT, the foot mesh's bounding rectangle as the
+    sole), pushed straight up at TORSO_LINK on MuJoCo: the robot leaves the floor, the welded-sole model's
+    f_z goes negative, and with the contact row kept there invariance control recovered less than nominal
+    control (11.0 against 13.2 N s). With the row dropped on an unloaded sole it recovers more (29.2 N s,
+    bisected to 0.1 N s). Cold-compiles Alexander (about 20 min of one core under load)."""
+    pytest.importorskip("mujoco")
+    from helpers import robots_dir
+    from zmpguard.codegen.urdf_spatial import import_urdf_spatial
+    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.scenario import load_scenario_for
+    from zmpguard.runtime.studies.spatial_limits import spatial_push_limit
+
+    path = robots_dir() / "alexander_description/urdf/alexander_v1.lowerBodyOnly.urdf"
+    rect = [(-0.051224, -0.044258), (0.149203, -0.044258), (0.149203, 0.044258), (-0.051224, 0.044258)]
+    b = load_build(import_urdf_spatial(path, "LEFT_FOOT", support=rect).description, build_root=build_root)
+    sc = load_scenario_for(b, {"name": "alexander_up", "model": "spatial", "robot": "Alexander", "duration": 3.0,
+                               "posture": ALEXANDER_POSTURE, "controller": {"law": "nearest"},
+                               "constraints": {"margin": 0.005, "enabled": ["contact", "friction"], "f_min": 10.0},
+                               "pushes": [{"t": 0.5, "point": "TORSO_LINK", "impulse": [0.0, 0.0, 20.0]}]})
+    lim = {law: spatial_push_limit(b, sc, law, engine="mujoco", hi=40.0, tol=0.5).limit for law in ("nearest", "off")}
+    assert lim["off"] == pytest.approx(13.2, abs=1.0)
+    assert lim["nearest"] > lim["off"] + 5.0, lim
