@@ -33,6 +33,7 @@ def _flat(x):
     return np.array(x, dtype=float).ravel()
 
 
+@pytest.mark.heavy
 def test_rows_hold_at_the_next_sample_to_first_order(sym8):
     """With every condition on and random states, the applied jerk meets each imposed
     condition to first order (y + dt y' <= 0), each rate measured by a finite difference

@@ -139,6 +139,7 @@ def test_a_level_gives_way_only_as_far_as_the_levels_above_force_it():
     assert z == pytest.approx([0.0, 0.0], abs=1e-12)  # level 1's own optimum, not nudged by level 2
 
 
+@pytest.mark.heavy
 def test_warm_started_relaxation_gives_the_cold_ones_result_in_fewer_steps():
     """The relaxation with every solve warm from the previous one's active set (the default) and
     with cold solves: where both are lexicographic they agree to 1e-9 (the exact widening and z

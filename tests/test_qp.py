@@ -53,6 +53,7 @@ def _reference(G, hi, lo, soft):
 
 @pytest.mark.parametrize("used", [False, True], ids=["chain", "used"])
 @pytest.mark.parametrize("n, m, count", CASES)
+@pytest.mark.heavy
 def test_qp_matches_reference_and_kkt(n, m, count, used):
     rng = np.random.default_rng(100 + n)
     f, d = qp_solver(n, m, used)

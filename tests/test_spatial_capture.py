@@ -41,6 +41,7 @@ def _params(n: int, law: str, **kw) -> ControllerParams:
     return ControllerParams(n=n, KP=KP, KD=KD, KA=KA, y_l=-1.0, y_u=1.0, dt=1e-3, law=law, **kw)
 
 
+@pytest.mark.heavy
 def test_capture_point_and_centroidal_momentum_match_pinocchio():
     """Talos (example-robot-data), 22 joints, the sole held still: the CoM, the linear momentum
     and the angular momentum about the CoM of the build's capture function against Pinocchio's

@@ -279,6 +279,7 @@ def test_every_law_runs_on_a_spatial_build(mini_build):
         assert s["recovered"] and s["law"] == law and s["predicted_failure_at"] is None, s
 
 
+@pytest.mark.heavy
 def test_an_unloaded_sole_takes_nominal_control_with_the_contact_row_dropped(mini_model):
     """The model's sole unloaded (f_z < 0: the hip's rate swings the torso round, its centripetal
     acceleration exceeds g): the welded-sole model no longer holds, so with the contact condition on

@@ -63,6 +63,7 @@ def _params(model, q, qd, tau, v, near: bool, law: str, switching: str, limits: 
     return pack_spatial_params(cp, MINI3D["support"], float(RNG.uniform(0.0, 0.02)), 0.05)
 
 
+@pytest.mark.heavy
 def test_lazy_step_is_the_full_step_bitwise(trio):
     """Random states (some with the ZMP near or past an edge or a corner, some at rest) and
     parameters with every limit on near the state, or off: the lazy step and the full step
