@@ -171,6 +171,9 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
     if kind_of(sc) == SPATIAL:
         _spatial_demo(build, sc, out, animate, report, as_json)
         return
+    if sc.backup is not None:  # the one foot alone beside the step
+        _backup_demo(build, sc, out, animate, report, as_json)
+        return
     bar = LazyProgress("simulating both runs")
     frames = LazyProgress("rendering frames", enabled=not as_json)
     try:
@@ -203,6 +206,30 @@ def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> 
         r = res.renders["report"]
         click.echo(f"report: {r.path} ({r.bytes / 1e6:.2f} MB with a {r.animation_bytes / 1e6:.2f} MB animation, "
                    f"written in {r.seconds:.1f} s, {r.cpu_seconds:.1f} s of CPU)")
+
+
+def _backup_demo(build, sc, out: str, animate: bool, report: bool, as_json: bool) -> None:
+    """``zmpguard demo --scenario S`` for a scenario with a ``backup:`` block
+    (:func:`zmpguard.runtime.studies.demo.run_backup_comparison`)."""
+    from zmpguard.runtime.studies.demo import BACKUP_COMPARISON_KEYS, run_backup_comparison
+
+    frames = LazyProgress("rendering frames", enabled=not as_json)
+    try:
+        runs, files = run_backup_comparison(build, sc, out, animate=animate, report=report, command=command_line(),
+                                            frame_progress=frames)
+    finally:
+        frames.close()
+    sums = {"one foot": runs["one_foot"].summary, "with the step": runs["step"].summary}
+    if as_json:
+        echo_json({"one_foot": sums["one foot"], "step": sums["with the step"],
+                   "files": {k: str(v) for k, v in sorted(files.items())}})
+        return
+    click.echo(f"{sc.name} on {build.robot}: the one foot alone and with the backup step")
+    click.echo(table(sums, BACKUP_COMPARISON_KEYS))
+    click.echo(_verdict_lines(sums))
+    for key in sorted(files):
+        if key.startswith("figure.") or key in ("report", "animation"):
+            click.echo(f"  {files[key]}")
 
 
 def _spatial_demo(build, sc, out: str, animate: bool, report: bool, as_json: bool) -> None:

@@ -408,3 +408,28 @@ def test_saved_backup_run_loads_back_and_animates_the_step(backup_build, tmp_pat
     assert "data:image/gif;base64," in html
     r = CliRunner().invoke(main, ["report", str(path), str(path), "-o", str(tmp_path / "r2.html")])
     assert r.exit_code == 2 and "alone" in r.output and "Traceback" not in r.output
+
+
+@pytest.mark.slow
+def test_demo_of_a_backup_scenario_shows_the_one_foot_beside_the_step(backup_build, tmp_path):
+    """``zmpguard demo --scenario S`` with a ``backup:`` block: both runs (the one foot alone falls at
+    45 N s, the step recovers), their data and figures, both side by side in the animation, and the
+    step run's report."""
+    import yaml
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+    from zmpguard.runtime.views.runinfo import load_any
+
+    path = tmp_path / "step45.yaml"
+    sc = _pushed(backup_build, (-45.0, 0.0))
+    path.write_text(yaml.safe_dump(json.loads(json.dumps(sc.to_dict()))))
+    r = CliRunner().invoke(main, ["demo", "--scenario", str(path), "--out", str(tmp_path / "d"), "--animate",
+                                  "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output[r.output.index("{"):])
+    assert not d["one_foot"]["recovered"] and d["step"]["recovered"] and d["step"]["touchdown_at"] is not None
+    files = d["files"]
+    for k in ("animation", "report", "figure.step_support", "figure.step_snapshots", "step.npz", "one_foot.npz"):
+        assert (tmp_path / "d").joinpath(files[k]).exists(), k
+    assert load_any(files["step.npz"]).summary["step_length"] == d["step"]["step_length"]

@@ -22,7 +22,7 @@ from zmpguard.runtime.setup.scenario import Scenario
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.loading.library import Build
 
-__all__ = ["DemoResult", "run_comparison", "COMPARISON_KEYS"]
+__all__ = ["DemoResult", "run_comparison", "COMPARISON_KEYS", "run_backup_comparison", "BACKUP_COMPARISON_KEYS"]
 
 log = logging.getLogger(__name__)
 
@@ -106,3 +106,44 @@ def run_comparison(
             files["report"] = rep.path
             result.renders["report"] = rep
     return result
+
+
+#: summary entries of the backup demo, one foot alone beside the step
+BACKUP_COMPARISON_KEYS = ("recovered", "failure", "backup_at", "touchdown_at", "step_length", "zmp_min", "zmp_max",
+                          "final_error", "wall_s")
+
+
+def run_backup_comparison(build: Build, scenario: Scenario, out_dir: str | Path, animate: bool = False,
+                          report: bool = False, command: str | None = None,
+                          frame_progress: Callable[[int, int], None] | None = None) -> tuple[dict[str, Any], dict[str, Path]]:
+    """The demo of a scenario with a ``backup:`` block: the one foot alone (the scenario's law on the
+    welded stance foot) beside the run with the step (:func:`~zmpguard.runtime.running.backup.simulate_backup`,
+    on the backup build). Writes both runs' data, the one foot's figures and the step's two figures, with
+    ``animate`` both side by side (``<scenario>.gif``), with ``report`` the step run's page
+    (``<scenario>_report.html``). Returns ``({"one_foot": result, "step": result}, files)``."""
+    from zmpguard.runtime.running.backup import load_backup_build, simulate_backup
+    from zmpguard.runtime.views.backup_plots import save_backup_figures
+    from zmpguard.runtime.views.plots import save_figures
+
+    out = Path(out_dir)
+    bb = load_backup_build(build, scenario.backup)
+    one = simulate(bb, scenario, warn=False)
+    step = simulate_backup(bb, scenario)
+    if command:
+        step.summary["command"] = command
+    files: dict[str, Path] = {}
+    files.update({f"one_foot.{k}": v for k, v in one.save(out, stem=f"{scenario.name}_one_foot").items()})
+    files.update({f"step.{k}": v for k, v in step.save(out).items()})
+    files.update({f"figure.one_foot_{k}": v for k, v in
+                  save_figures(one, bb.segments, out, stem=f"{scenario.name}_one_foot").items()})
+    files.update({f"figure.step_{k}": v for k, v in save_backup_figures(step, bb.segments, out).items()})
+    if animate:
+        from zmpguard.runtime.views.animate import animate as render
+
+        files["animation"] = render([one, step], out / f"{scenario.name}.gif", progress=frame_progress).path
+    if report:
+        from zmpguard.runtime.views.report import write_report
+
+        files["report"] = write_report([step], out / f"{scenario.name}_report.html", command=command,
+                                       progress=frame_progress).path
+    return {"one_foot": one, "step": step}, files

@@ -78,8 +78,10 @@ def recovery_curve(mc: Any, ax: Any = None) -> Any:
         p = np.array([np.nan if r["n"] == 0 else r["rate"] for r in rows])
         lo = np.array([r["ci"][0] for r in rows])
         hi = np.array([r["ci"][1] for r in rows])
-        color = _STYLE.get(law, None)
-        ax.plot(mid, p, "-o", ms=3, color=color, label=law)
+        # a law's runs with the backup step (montecarlo --backup: "<law>+step"): its own colour, dashed
+        step = law.endswith("+step")
+        color = "C1" if step else _STYLE.get(law, None)
+        ax.plot(mid, p, "--s" if step else "-o", ms=3, color=color, label=law)
         ax.fill_between(mid, lo, hi, color=color, alpha=0.2, linewidth=0)
     ax.set_xlabel("impulse (N s)")
     ax.set_ylabel("recovered fraction")
