@@ -410,3 +410,29 @@ _BACKUP_SUMMARY = {"scenario": "one_leg_push_hard", "backup_at": 0.35, "touchdow
 ])
 def test_mujoco_backup_figures_have_no_clipped_or_overlapping_labels(name, make):
     assert layout_problems(make()) == []
+
+
+def _actuator_runs():
+    """The same push under the motor model and rigid actuators (what the actuator figures read)."""
+    from zmpguard.runtime.setup.fields import Push
+
+    n = 2000
+    t = np.arange(n + 1) * _DT
+    sc = SimpleNamespace(name="one_leg_push", dt=_DT, admissible=(0.005, 0.295), bounds=(0.0, 0.3),
+                         pushes=(Push(0.3, "shoulder", (42.0, 0.0)),), controller=SimpleNamespace(law="weighted"))
+    runs = {}
+    for k, mode in enumerate(("motor", "rigid")):
+        tau = np.stack([40 * np.sin(3 * t + k), 20 * np.cos(2 * t)], axis=1)
+        runs[mode] = SimpleNamespace(t=t, zmp=0.15 + 0.1 * np.sin(4 * t[:-1] + k), tau=tau, scenario=sc,
+                                     joint_names=["ankle", "hip"])
+    return runs
+
+
+@pytest.mark.parametrize("name, make", [
+    ("plot_actuator_zmp", lambda: __import__("zmpguard.runtime.studies.actuators", fromlist=["x"])
+     .plot_actuator_zmp(_actuator_runs())),
+    ("plot_actuator_torque", lambda: __import__("zmpguard.runtime.studies.actuators", fromlist=["x"])
+     .plot_actuator_torque(_actuator_runs(), "ankle", rate=True)),
+])
+def test_actuator_figures_have_no_clipped_or_overlapping_labels(name, make):
+    assert layout_problems(make()) == []
