@@ -92,7 +92,7 @@ def _per_frame(res: Any, times: np.ndarray) -> dict[str, np.ndarray]:
         a = np.asarray(getattr(res, name, np.zeros((0, 2))), float)
         return a[np.minimum(k, len(a) - 1)] if a.ndim == 2 and len(a) == n and n else np.full((len(times), 2), np.nan)
 
-    return {"k": k, "zmp": z[k] if n else np.full((len(times), 2), np.nan),
+    return {"k": k, "zmp": z[k] if n else np.full((len(times), 2), np.nan), "has_mode": ea is not None and len(ea) == n,
             "active": (cum[np.minimum(k + 1, n)] - cum[np.minimum(k_prev, n)]) > 0, "held": held[k],
             "xi": at("xi"), "cop": at("cop"), "ended": times > t[-1] + 1e-9}
 
@@ -166,8 +166,10 @@ class TopPanel:
             msg = f"{self.tip[0]:.2f} s: {self.tip[1]}\n(greyed: the foot would tip)"
         elif self.held[f]:
             msg = "corrective: ZMP held on an edge"
-        else:
+        elif self.st["has_mode"]:
             msg = "nominal control"
+        else:  # a run that did not record the controller's mode (a MuJoCo run): no claim either way
+            msg = ""
         return msg, ("0.45" if grey else ("k" if not self.held[f] else _ZMP_ACTIVE))
 
 
