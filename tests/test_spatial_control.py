@@ -256,6 +256,29 @@ def test_talos3d_mujoco_free_sole():
         assert off["rolled"] and not on["rolled"] and on["recovered"], (name, on, off)
 
 
+@pytest.mark.slow
+@pytest.mark.mujoco
+def test_talos3d_mujoco_criterion_ignores_the_one_step_push_transient():
+    """A 21 N s frontal torso push under law capture on MuJoCo: recovered, and the controller's
+    flag rose for the one step after the 1 ms push force (its ZMP a fraction of a mm past the real
+    corner as MuJoCo's contact takes the push) and not again: with the 5 ms dwell no failure is
+    predicted (the raw flag alone predicted one at 0.202 s)."""
+    from zmpguard.runtime.library import load_build
+    from zmpguard.runtime.running.criterion import sustained_onset
+    from zmpguard.runtime.spatial_demo import validate_spatial_scenario
+    from zmpguard.runtime.studies.spatial_limits import scaled_push
+    from zmpguard.runtime.studies.spatial_demo import as_spatial_scenario
+
+    b = load_build("talos3d")
+    sc = scaled_push(as_spatial_scenario("one_foot_frontal", b).with_law("capture"), 0, 21.0)
+    run = validate_spatial_scenario(b, sc)
+    s, flag = run.summary, run.criterion["fail"] > 0.5
+    assert s["recovered"] and not s["tipped"] and s["predicted_failure_at"] is None, s
+    up = np.flatnonzero(flag)
+    assert 1 <= len(up) <= 2 and abs(run.t[up[0]] - 0.202) < 0.0015
+    assert sustained_onset(run.t[:len(flag)], flag, sc.dt, 0.0) == pytest.approx(run.t[up[0]])
+
+
 def test_paper_switching_keeps_the_zmp_inside_with_its_sampled_overshoot(mini_build):
     """Law (12) exactly (paper switching): the ZMP overshoots the margin by about
     |p'| dt at a corner but stays inside the real polygon, and the robot recovers."""
