@@ -36,8 +36,9 @@ contact rows and raises ``singular``: the welded-sole model no longer holds, and
 the contact row's deadbeat recovery from ``f_z << 0`` would ask for an unbounded
 jerk (an upward push on IHMC's Alexander on MuJoCo: the real sole lifts off, the
 model's ``f_z`` reaches -5.7 kN within 3 ms and the contact row's jerk
-``8.6e5`` against nominal's ``3e4`` blew the contact up; with the row dropped the
-push limit went from 11.0 to 29.2 N s, nominal control's being 13.2 N s).
+``8.6e5`` against nominal's ``3e4`` blew the contact up; with the row kept the
+bisected push limit was 11.0 N s, nominal control's 13.2; with it dropped every push
+to 19 N s is recovered, docs/robustness.md).
 """
 
 from __future__ import annotations
@@ -164,7 +165,7 @@ def wrench_conditions(P: dict, V: int, on: ca.SX, loaded: ca.SX, en: dict) -> li
     out = [WrenchCondition((E[0, i], E[1, i], z, z, z, z), -P["edge_d"][i], zmp_on, 1) for i in range(V)]
     # contact too only while the model's sole is loaded: once its f_z <= 0 the welded-sole model no longer
     # describes the robot (the real sole has lifted: an upward push on IHMC's Alexander), and the deadbeat
-    # recovery of f_min - f_z >> 0 would ask for a jerk without bound (measured: 4e5 against the nominal's 3e4,
+    # recovery of f_min - f_z >> 0 would ask for a jerk without bound (measured: 8.6e5 against the nominal's 3e4,
     # MuJoCo's contact blew up); nominal control holds the posture until the sole is loaded again
     out.append(WrenchCondition((z, z, z, z, -1.0, z), P["f_min"], ca.logic_and(zmp_on, en["contact"]), 1))
     for k in (2, 3):

@@ -321,14 +321,14 @@ def test_an_upward_torso_push_on_alexander_is_recovered_beyond_nominal_control(b
     """IHMC's Alexander (example-robot-data, 3-D about LEFT_FOOT, the foot mesh's bounding rectangle as the
     sole), pushed straight up at TORSO_LINK on MuJoCo: the robot leaves the floor, the welded-sole model's
     f_z goes negative, and with the contact row kept there invariance control recovered less than nominal
-    control (11.0 against 13.2 N s). With the row dropped on an unloaded sole it recovers more (29.2 N s,
-    bisected to 0.1 N s). Cold-compiles Alexander (about 20 min of one core under load)."""
+    control (bisected: 11.0 against 13.2 N s). With the row dropped on an unloaded sole it recovers every
+    push to 19 N s, nominal control none above 13 N s. Cold-compiles Alexander (3-20 min, with the load)."""
     pytest.importorskip("mujoco")
     from helpers import robots_dir
     from zmpguard.codegen.urdf_spatial import import_urdf_spatial
     from zmpguard.runtime.library import load_build
     from zmpguard.runtime.scenario import load_scenario_for
-    from zmpguard.runtime.studies.spatial_limits import spatial_push_limit
+    from zmpguard.runtime.studies.spatial_limits import spatial_push_sweep
 
     path = robots_dir() / "alexander_description/urdf/alexander_v1.lowerBodyOnly.urdf"
     rect = [(-0.051224, -0.044258), (0.149203, -0.044258), (0.149203, 0.044258), (-0.051224, 0.044258)]
@@ -337,6 +337,9 @@ def test_an_upward_torso_push_on_alexander_is_recovered_beyond_nominal_control(b
                                "posture": ALEXANDER_POSTURE, "controller": {"law": "nearest"},
                                "constraints": {"margin": 0.005, "enabled": ["contact", "friction"], "f_min": 10.0},
                                "pushes": [{"t": 0.5, "point": "TORSO_LINK", "impulse": [0.0, 0.0, 20.0]}]})
-    lim = {law: spatial_push_limit(b, sc, law, engine="mujoco", hi=40.0, tol=0.5).limit for law in ("nearest", "off")}
-    assert lim["off"] == pytest.approx(13.2, abs=1.0)
-    assert lim["nearest"] > lim["off"] + 5.0, lim
+    # a sweep, not a bisection: above 19 N s the corrective law's success set is not an interval (a 1 N s
+    # sweep from 8 to 30 N s: every push to 19 recovered, 20-22 not, 23-24 again, ...; nominal to 13 N s)
+    inv = spatial_push_sweep(b, sc, [10.0, 13.0, 16.0, 19.0], "nearest", engine="mujoco")
+    nom = spatial_push_sweep(b, sc, [13.0, 16.0], "off", engine="mujoco")
+    assert all(r["recovered"] for r in inv), inv
+    assert [r["recovered"] for r in nom] == [True, False], nom
