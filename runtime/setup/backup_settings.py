@@ -27,7 +27,7 @@ BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
     "capture": ("on", ("on", "off"), "on: both controllers keep the capture point (in the swing over the stance foot "
                                      "widened by swing_reach toward the landing, over both soles after touchdown) as "
                                      "law: capture does, the posture held meanwhile"),
-    "swing_reach": (0.3, (0.0, 1.0), "how far the capture point may run toward the planned landing in the swing: "
+    "swing_reach": (0.35, (0.0, 1.0), "how far the capture point may run toward the planned landing in the swing: "
                                       "0 kept over the stance foot, 1 over the hull of the stance foot and the "
                                       "landing sole"),
     "swing_body": (0.05, (1e-3, 1.0), "the weight of the joints other than the stepping leg's in moving the sole "
