@@ -86,6 +86,7 @@ def test_rows_hold_at_the_next_sample_to_first_order(sym8):
         (checked, getattr(test_rows_hold_at_the_next_sample_to_first_order, "skipped", 0))
 
 
+@pytest.mark.heavy
 def test_single_condition_cases_agree_with_the_law(sym8):
     """With only the ZMP condition, switching the optional limits on far away changes nothing."""
     model, ctrl = sym8

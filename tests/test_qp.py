@@ -188,6 +188,7 @@ def test_used_solver_sparse_pattern_and_dead_sides_bitwise(with_optional):
     assert _pick_lean(d1, pattern, live).n_instructions() < 0.8 * _pick(d0).n_instructions()
 
 
+@pytest.mark.heavy
 def test_warm_start_reaches_the_reference_in_fewer_steps():
     """qp_warm + qp_chain_from: a problem solved, then its bounds widened or tightened and its
     softness changed, and solved again from the first solve's active set. The warm solve ends

@@ -97,6 +97,7 @@ def test_lazy_step_is_the_full_step_bitwise(trio):
     assert seen["skipped"] >= 10 and seen["qp"] >= 10 and seen["rows"] >= 1, seen
 
 
+@pytest.mark.heavy
 def test_closed_loop_starts_the_plant_from_the_controllers_qdd(trio):
     """The closed loop reuses the controller's q'' as its first RK4 stage: its next state is
     the plant step's at the controller's v, bitwise."""
