@@ -3,6 +3,8 @@
 A pytest plugin (``pytest_plugins`` in ``conftest.py``). Each test (its setup, call and
 teardown phases, each on its own clock) gets ``$ZMPGUARD_TEST_TIMEOUT`` seconds (default
 :data:`DEFAULT_S`; ``0`` turns the guard off), or what its ``@pytest.mark.timeout(S)`` says.
+Tests marked ``slow`` (the on-demand studies, which cold-compile talos3d or g1: 11-21 min of one
+core under load) get ``$ZMPGUARD_SLOW_TEST_TIMEOUT`` seconds instead (default :data:`SLOW_S`).
 
 Two layers, because a blocked test can be blocked in two ways:
 
@@ -29,10 +31,12 @@ from typing import Iterator
 
 import pytest
 
-__all__ = ["DEFAULT_S", "GRACE_S", "TestTimeout", "limit_for"]
+__all__ = ["DEFAULT_S", "GRACE_S", "SLOW_S", "TestTimeout", "limit_for"]
 
 #: seconds a test phase may take (the slowest default-tier test takes about a minute here)
 DEFAULT_S = 600.0
+#: seconds a phase of a ``slow`` test may take (a cold talos3d or g1 compile under load is over 600)
+SLOW_S = 3600.0
 #: seconds after the limit at which a test whose main thread cannot take the signal ends the run
 GRACE_S = 60.0
 
@@ -53,7 +57,10 @@ def limit_for(item: pytest.Item) -> float:
     mark = item.get_closest_marker("timeout")
     if mark is not None and mark.args:
         return float(mark.args[0])
-    return float(os.environ.get("ZMPGUARD_TEST_TIMEOUT", DEFAULT_S))
+    limit = float(os.environ.get("ZMPGUARD_TEST_TIMEOUT", DEFAULT_S))
+    if limit > 0 and item.get_closest_marker("slow") is not None:
+        return max(limit, float(os.environ.get("ZMPGUARD_SLOW_TEST_TIMEOUT", SLOW_S)))
+    return limit
 
 
 def _guarded(item: pytest.Item, phase: str) -> Iterator[None]:

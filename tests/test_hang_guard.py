@@ -58,3 +58,21 @@ def test_the_guard_is_off_with_zero(tmp_path):
             time.sleep(1.5)
     """, "0")
     assert r.returncode == 0 and "1 passed" in r.stdout, r.stdout + r.stderr
+
+
+def test_slow_tests_get_the_slow_limit(tmp_path):
+    # a slow study may cold-compile a big robot for longer than the default tier's limit
+    r = _run(tmp_path, """
+        import time
+        import pytest
+
+        @pytest.mark.slow
+        def test_slow_study():
+            time.sleep(1.5)
+
+        def test_default_tier():
+            time.sleep(1.5)
+    """, "1")
+    out = r.stdout + r.stderr
+    assert r.returncode == 1 and "1 failed, 1 passed" in out, out
+    assert "test_default_tier: call ran past 1 s" in out and "test_slow_study: call ran past" not in out, out
