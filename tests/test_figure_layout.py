@@ -6,8 +6,9 @@ labels, legends (the axes' and the figure's) and the tick labels inside the view
 inside the figure; titles, axis labels and legends must not overlap one another, and a title or a
 legend must not overlap its own axes' tick labels. Texts placed in an axes (names, values, annotations)
 must lie inside the figure and overlap neither one another nor those labels. The study, 3-D,
-validation, backup, constraint and
-robustness figures are drawn from small stand-in results (the plot functions read only these
+validation, backup, constraint,
+robustness, failure and actuator figures, the phase slice (n > 1) and the bench's scaling figure are
+drawn from small stand-in results (the plot functions read only these
 attributes, made up here so that no big build or MuJoCo run is needed), the run and phase figures
 from a single-joint run. The 3-D animation's figure is checked at a frame, its moving artists set.
 """
@@ -435,4 +436,48 @@ def _actuator_runs():
      .plot_actuator_torque(_actuator_runs(), "ankle", rate=True)),
 ])
 def test_actuator_figures_have_no_clipped_or_overlapping_labels(name, make):
+    assert layout_problems(make()) == []
+
+
+# -- the phase slice (n > 1) and the bench's scaling figure, from stand-ins --
+
+def _slice():
+    from zmpguard.runtime.studies.phase import Equilibrium, SliceField
+
+    n = 8  # humanoid8's slice: the note names the other seven joints
+    eq = Equilibrium(q=np.full(n, 0.1), qd=np.zeros(n), rstar=0.1, eigenvalues=np.array([3.2, -3.2, -1.0 + 2.0j]),
+                     eigenvectors=np.eye(2 * n)[:, :3], type="saddle", com_x=0.1, denominator=1.0)
+    axes = (np.linspace(-0.2, 0.4, 25), np.linspace(-1.5, 1.5, 25))
+    X, Y = np.meshgrid(*axes)
+    return SliceField(equilibrium=eq, coords=(0, n), labels=("q[ankle]", "qd[ankle]"), axes=axes,
+                      U=Y, V=10.0 * (X - 0.1), c1sq=np.ones_like(X))
+
+
+def _scaling():
+    rows = [{"kind": kind, "n": n, "compile_s": 2.0 * n ** 1.6,
+             "callgrind_instr_per_step": {"generated": 900.0 * n ** 1.3, "pinocchio_cpp": 3000.0 * n ** 1.1},
+             "generated_step_us": 0.4 * n ** 1.3, "pinocchio_step_us": 1.2 * n ** 1.1}
+            for kind in ("chain", "tree") for n in (2, 4, 8, 16, 32)]
+    fits = {kind: {"generated_callgrind": 1.3, "pinocchio_callgrind": 1.1, "generated_step": 1.31,
+                   "pinocchio_step": 1.12, "generated_compile": 1.6} for kind in ("chain", "tree")}
+    return {"rows": rows, "fits": fits, "peer_compile_s": 95.0}
+
+
+def _scaling_figure():
+    from matplotlib.figure import Figure
+
+    from zmpguard.bench.plots import plot_scaling
+
+    fig = Figure(figsize=(15, 4.2))
+    return plot_scaling(_scaling(), ax=fig.subplots(1, 3))
+
+
+def _slice_figure():
+    from zmpguard.runtime.studies.phase_plots import slice_figure
+
+    return slice_figure(_slice())
+
+
+@pytest.mark.parametrize("name, make", [("slice_figure", _slice_figure), ("plot_scaling", _scaling_figure)])
+def test_slice_and_scaling_figures_have_no_clipped_or_overlapping_labels(name, make):
     assert layout_problems(make()) == []
