@@ -1,5 +1,6 @@
 """The failure criterion's dwell (zmpguard.runtime.running.criterion): a prediction needs the
-compiled flag up at every step over FAIL_DWELL, so a one-step transient predicts nothing."""
+compiled flag up at every step over FAIL_DWELL, so a one-step transient predicts nothing; the 3-D
+prediction's capture-point dwell and posture term."""
 
 from __future__ import annotations
 
@@ -8,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from zmpguard.runtime.running.criterion import (DWELL_GRID, FAIL_DWELL, OWN_PLANT_DWELL, dwell_steps, sustained,
-                                                sustained_onset)
+from zmpguard.runtime.running.criterion import (CP_DWELL, CP_DWELL_GRID, DWELL_GRID, FAIL_DWELL, OWN_PLANT_DWELL,
+                                                POSTURE_RATE, POSTURE_RATE_GRID, dwell_steps, posture_out_of_reach,
+                                                spatial_criterion_terms, spatial_onset, sustained, sustained_onset)
 
 
 def _brute(mask: list[bool], k: int) -> list[bool]:
@@ -56,3 +58,63 @@ def test_failure_cli_engine_is_for_3d_robots():
 
     r = CliRunner().invoke(main, ["failure", "humanoid8", "--samples", "1", "--engine", "mujoco"])
     assert r.exit_code == 2 and "--engine is for 3-D robots" in r.output and "Traceback" not in r.output
+
+
+def test_posture_term_is_the_verdict_at_the_end_and_an_exponential_reach_before():
+    """posture_out_of_reach: at the horizon it is the verdict's own rule (error > tol); before it,
+    an error decaying exactly at the rate stays within reach (onset nowhere), one decaying at a
+    fifth of the rate is out of reach from the closed-form time on."""
+    tol, end, r = 0.01, 3.0, POSTURE_RATE
+    t = np.arange(0, 3.001, 0.001)
+    assert posture_out_of_reach(t[-1:], np.array([0.0101]), end, tol).tolist() == [True]
+    assert posture_out_of_reach(t[-1:], np.array([0.0099]), end, tol).tolist() == [False]
+    e0 = 1.0
+    exact = 0.999 * e0 * np.exp(-r * t)  # reaches tol at t = ln(100)/r (0.92 s), well before the end
+    assert not posture_out_of_reach(t, exact, end, tol).any()
+    a = 0.2 * r  # decaying at a: out of reach once ln(e0/tol) - a t > r (end - t)
+    slow = e0 * np.exp(-a * t)
+    m = posture_out_of_reach(t, slow, end, tol)
+    t_on = (r * end - np.log(e0 / tol)) / (r - a)
+    assert 0 < t_on < end and slow[-1] > tol
+    assert t[np.argmax(m)] == pytest.approx(t_on, abs=2e-3) and m[t > t_on + 2e-3].all()
+    assert not posture_out_of_reach(t, np.zeros_like(t), end, tol).any()  # no error, no prediction
+    assert POSTURE_RATE in POSTURE_RATE_GRID
+
+
+def test_spatial_onset_holds_the_capture_term_longer_than_the_others():
+    """spatial_onset: the capture-point term predicts once held for max(dwell, cp_dwell), the
+    ZMP/unloaded/clearance terms for dwell, the posture mask at once; the earliest wins."""
+    t = np.arange(200) * 0.001
+    ex, other = np.full(200, -0.01), np.zeros(200, bool)
+    assert spatial_onset(t, ex, other, 0.02, 0.001, 0.0) is None
+    ex[10:10 + 40] = 0.03  # 40 steps past the margin: one short of a 40 ms dwell (41 steps)
+    assert spatial_onset(t, ex, other, 0.02, 0.001, 0.0, cp_dwell=0.04) is None
+    assert spatial_onset(t, ex, other, 0.02, 0.001, 0.0, cp_dwell=0.0) == pytest.approx(0.010)
+    assert spatial_onset(t, ex, other, 0.04, 0.001, 0.0, cp_dwell=0.0) is None  # below a larger margin
+    ex[50] = 0.03  # now 41 steps
+    assert spatial_onset(t, ex, other, 0.02, 0.001, 0.0, cp_dwell=0.04) == pytest.approx(0.050)
+    other[30] = True  # the ZMP off the sole for one step: the own plant's flag itself predicts it
+    assert spatial_onset(t, ex, other, 0.02, 0.001, OWN_PLANT_DWELL, cp_dwell=0.04) == pytest.approx(0.030)
+    assert spatial_onset(t, ex, other, 0.02, 0.001, FAIL_DWELL, cp_dwell=0.04) == pytest.approx(0.050)
+    post = np.zeros(200, bool)
+    post[20:] = True
+    assert spatial_onset(t, ex, other, 0.02, 0.001, FAIL_DWELL, posture=post) == pytest.approx(0.020)
+    ex[:] = np.nan  # a diverged state counts as out, held to the open end
+    assert spatial_onset(t[:3], np.where(np.isfinite(ex), ex, np.inf)[:3], other[:3], 0.02, 0.001, 0.0, 0.04) == \
+        pytest.approx(0.002)
+    assert CP_DWELL in CP_DWELL_GRID and 0.0 in CP_DWELL_GRID
+
+
+def test_spatial_criterion_terms_measure_from_the_admissible_polygon():
+    """The capture point's excess is its signed distance past the polygon shrunk by the margin
+    (closed form on a square); the other terms: the ZMP past fail_zmp, an unloaded sole, a body
+    point at the ground; a non-finite capture point is out (+inf)."""
+    sq = np.array([[-0.1, -0.05], [0.1, -0.05], [0.1, 0.05], [-0.1, 0.05]])
+    xi = np.array([[0.0, 0.0], [0.12, 0.0], [0.0, -0.08], [np.nan, 0.0]])
+    zmp = np.array([[0.0, 0.0], [0.1002, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    ex, other = spatial_criterion_terms(xi, zmp, np.array([100.0, 100.0, 0.0, 100.0]), np.array([0.1, 0.1, 0.1, -1e-3]),
+                                        sq, 0.005, 0.005 + 1e-4)
+    np.testing.assert_allclose(ex[:3], [-0.045, 0.025, 0.035], atol=1e-12)
+    assert ex[3] == np.inf and other.tolist() == [False, True, True, True]
+    ex2, other2 = spatial_criterion_terms(xi, zmp, np.full(4, 100.0), np.zeros(0), sq, 0.005, 0.005 + 1e-4)
+    assert other2.tolist() == [False, True, False, False]

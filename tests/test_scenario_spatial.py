@@ -44,7 +44,7 @@ def test_bundled_scenarios_load_for_talos3d_and_validate():
         _schema().validate(_raw(name))
         sc = load_spatial_scenario(name, talos)
         assert sc.robot == "talos3d" and sc.duration == 3.0 and sc.margin == 0.005 and sc.law == "capture"
-        assert set(sc.enabled) == {"contact", "friction", "position", "torque"} and sc.capture == {"fail_margin": 0.02}
+        assert set(sc.enabled) == {"contact", "friction", "position", "torque"} and sc.capture == {"fail_margin": 0.04}
         assert [(p.t, p.point, p.impulse) for p in sc.pushes] == [(0.2, "torso_2_link", imp)]
         q = sc.q_ref(talos.joint_names)
         assert q.shape == (22,) and q[talos.joint_names.index("leg_right_4_joint")] == 1.2

@@ -178,12 +178,21 @@ def test_capture_law_recovers_what_the_greedy_law_cannot_and_the_criterion_warns
     while the CoM falls over it) is recovered by law capture, which swings the torso (the hip's
     momentum) to keep the capture point inside; the failure criterion predicts nearest's fall
     long before its ZMP leaves the sole, and raises nothing under capture."""
+    from zmpguard.runtime.running.criterion import spatial_criterion_terms
     from zmpguard.runtime.running.simulate_spatial import SpatialPush, simulate_spatial
 
     push = [SpatialPush(0.2, "chest", impulse)]
-    near = simulate_spatial(mini_build, np.zeros(4), 3.0, push, law="nearest").summary
-    cap = simulate_spatial(mini_build, np.zeros(4), 3.0, push, law="capture").summary
+    runs = [simulate_spatial(mini_build, np.zeros(4), 3.0, push, law=law) for law in ("nearest", "capture")]
+    for res in runs:  # the runtime's two parts of the criterion are the compiled flag, step for step
+        fm, fz = res.scenario.criterion_settings()
+        ex, other = spatial_criterion_terms(res.xi_f, res.zmp, res.wrench[:, 2], res.clearance, res.support_polygon,
+                                            res.margin, fz)
+        np.testing.assert_array_equal((ex > fm) | other, res.fail > 0.5)
+        assert res.fail.any() == (res.law == "nearest")
+    near, cap = (res.summary for res in runs)
     assert not near["recovered"] and near["tip_edge"] == edge
+    # the balance part warns first (the posture term follows the fall: the error grows with it)
+    assert near["predicted_fall_at"] == near["predicted_failure_at"] < (near["predicted_posture_at"] or np.inf)
     assert near["predicted_failure_at"] is not None and near["predicted_failure_at"] < near["tip_at"] - 0.5
     assert cap["recovered"] and cap["predicted_failure_at"] is None, cap
     assert cap["zmp_max_outside_support"] <= -0.005 + 1e-4  # the sampled-time guarantee (0.1 mm)
@@ -292,10 +301,10 @@ def test_push_sweep_records_the_runs_own_verdicts_and_brackets_the_limit(mini_bu
 def test_failure_study_on_mujoco_reads_the_controllers_own_criterion(mini_build, mini_scenario):
     """The 3-D Monte Carlo with ``engine="mujoco"`` (the sole free): each record's verdict and
     prediction are that MuJoCo run's own summary, and the criterion recomputed from the
-    controller's logged terms at the scenario's margin and dwell is the compiled flag's
-    prediction (the margin sweep is the criterion the controller computes); a dwell of 0 never
-    predicts later than the 5 ms dwell."""
-    from zmpguard.runtime.running.criterion import FAIL_DWELL
+    controller's logged terms at the scenario's margin, dwells and posture rate is the summary's
+    prediction (the margin sweep is the criterion the runs report); the flag's dwell of 0 never
+    predicts later than its 5 ms dwell."""
+    from zmpguard.runtime.running.criterion import CP_DWELL, FAIL_DWELL, POSTURE_RATE
     from zmpguard.runtime.studies.failure import MARGIN_GRID
     from zmpguard.runtime.studies.spatial_demo import validate_spatial_scenario
     from zmpguard.runtime.studies.spatial_studies import spatial_failure_study, spatial_probe
@@ -310,9 +319,13 @@ def test_failure_study_on_mujoco_reads_the_controllers_own_criterion(mini_build,
         one = validate_spatial_scenario(b, spatial_probe(sc, r["point"], r["direction_deg"], r["impulse"],
                                                          r["time"])).summary
         assert r["engine"] == "mujoco" and one["recovered"] == r["recovered"]
-        assert one["predicted_failure_at"] == r["predicted_at"] == r["over"][k] == r["over_dwell"][f"{1e3 * FAIL_DWELL:g}"][k]
-        if r["over_dwell"]["0"][k] is not None:
-            assert r["over"][k] is None or r["over_dwell"]["0"][k] <= r["over"][k]
+        assert one["predicted_failure_at"] == r["predicted_at"] == r["over"][k]
+        # the capture point's own dwell and the posture term's rate at their defaults are the summary's rule
+        assert r["over_cp_dwell"][f"{1e3 * CP_DWELL:g}"][k] == one["predicted_fall_at"]  # MuJoCo: CP_DWELL
+        assert r["posture_at"][f"{POSTURE_RATE:g}"] == one["predicted_posture_at"]
+        if r["over_dwell"]["0"][k] is not None:  # every term held alike: the flag's dwell sweep
+            fl = r["over_dwell"][f"{1e3 * FAIL_DWELL:g}"][k]
+            assert fl is None or r["over_dwell"]["0"][k] <= fl
     assert {r["recovered"] for r in st.records} == {True, False}  # both outcomes drawn
 
 

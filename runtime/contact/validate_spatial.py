@@ -54,7 +54,7 @@ from zmpguard.runtime.contact.validate import FLAT_LIFT
 from zmpguard.runtime.errors import ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import ControllerParams, triple_pole_gains
-from zmpguard.runtime.running.criterion import FAIL_DWELL, sustained_onset
+from zmpguard.runtime.running.criterion import CP_DWELL, FAIL_DWELL
 from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import pack_spatial_params
@@ -570,7 +570,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     XIF, CLR, FZC = XIF[:K_end], CLR[:K_end], FZC[:K_end]
     # a body point in the floor (only the sole collides): the named points off the sole and the
     # joint origins but the first joint's, at the 100 Hz rows
-    from zmpguard.runtime.running.simulate_spatial import body_columns
+    from zmpguard.runtime.running.simulate_spatial import body_columns, predictions
 
     cols = body_columns(build.description, pnames)
     rows = np.flatnonzero(np.isfinite(PTS[:, 2, 0])) if PTS.size else np.zeros(0, int)
@@ -604,8 +604,9 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         "recovered": (not tipped) and flat_at_end and err < RECOVERY_TOL and diverged_at is None
         and below_at is None and K_end == N,
         "min_body_z": min_z, "below_ground_at": below_at,
-        # a real contact: the flag held for FAIL_DWELL (zmpguard.runtime.running.criterion)
-        "predicted_failure_at": sustained_onset(t, FAIL > 0.5, dt, FAIL_DWELL),
+        # a real contact: the ZMP terms held for FAIL_DWELL, the capture point's for CP_DWELL, the
+        # posture term (zmpguard.runtime.running.criterion)
+        **predictions(t, XIF, ZMP, FZC, CLR, FAIL, Vs, scenario, np.abs(Q - qr).max(axis=1), FAIL_DWELL, CP_DWELL),
         "final_posture_error": err, "model_check": worst,
         "cop_vs_zmp_before_push_mm": float(np.abs(COP[quiet] - ZMP[quiet]).max() * 1e3) if quiet.any() else None,
         "wall_s": time.perf_counter() - t0, "steps": int(K_end),

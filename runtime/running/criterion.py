@@ -34,7 +34,9 @@ import math
 
 import numpy as np
 
-__all__ = ["FAIL_DWELL", "OWN_PLANT_DWELL", "DWELL_GRID", "dwell_steps", "sustained", "sustained_onset"]
+__all__ = ["FAIL_DWELL", "OWN_PLANT_DWELL", "DWELL_GRID", "CP_DWELL", "OWN_PLANT_CP_DWELL", "CP_DWELL_GRID",
+           "POSTURE_RATE", "POSTURE_RATE_GRID", "dwell_steps", "sustained", "sustained_onset", "spatial_criterion_terms",
+           "posture_out_of_reach", "spatial_onset"]
 
 #: how long (s) the compiled failure flag must hold on a real contact before a failure is predicted
 FAIL_DWELL: float = 0.005
@@ -43,6 +45,21 @@ OWN_PLANT_DWELL: float = 0.0
 #: dwell times (s) at which the 3-D studies record the prediction, so that the dwell can be
 #: checked on a training seed like the margin
 DWELL_GRID: tuple[float, ...] = (0.0, 0.001, 0.002, 0.005, 0.01, 0.02)
+#: 3-D, on a real contact: how long (s) the capture-point term alone must hold before it predicts
+#: a failure (the ZMP, unloaded and clearance terms keep the flag's own dwell); chosen on the
+#: MuJoCo training seed 1 of talos3d's Monte Carlo only (docs/spatial.md)
+CP_DWELL: float = 0.04
+#: the same on the own plant (its exact impulse leaves no contact transient in the capture point);
+#: chosen on the own plant's training seed 1 with the margin
+OWN_PLANT_CP_DWELL: float = 0.0
+#: the capture-point dwells (s) at which the 3-D studies record the prediction
+CP_DWELL_GRID: tuple[float, ...] = (0.0, 0.01, 0.02, 0.04, 0.08, 0.16)
+#: 3-D: the posture term's rate (1/s): a failure is predicted once the posture error could not
+#: fall to the verdict's tolerance by the run's end even at this exponential rate; chosen on the
+#: own plant's training seed 1 only (docs/spatial.md)
+POSTURE_RATE: float = 4.0
+#: the posture rates (1/s) at which the 3-D studies record the posture term's onset
+POSTURE_RATE_GRID: tuple[float, ...] = (2.0, 3.0, 4.0, 5.0, 6.0, 8.0)
 
 
 def dwell_steps(dt: float, dwell: float = FAIL_DWELL) -> int:
@@ -83,4 +100,76 @@ def sustained_onset(t: np.ndarray, mask: np.ndarray, dt: float | None = None, dw
     if after is not None:
         m = m & (tt >= after - 1e-12)
     idx = np.flatnonzero(sustained(m, dwell_steps(dt, dwell), open_end))
+    return float(tt[idx[0]]) if idx.size else None
+
+
+def spatial_criterion_terms(xi_f: np.ndarray, zmp: np.ndarray, fz: np.ndarray, clearance: np.ndarray,
+                            polygon: np.ndarray, margin: float, fail_zmp: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 3-D criterion's two parts per control step, from the terms the controller logs (the
+    compiled flag ``fail`` is ``excess > fail_margin | other`` step for step):
+
+    * ``excess`` (m): how far the watched capture point ``xi_f`` (N, 2) lies beyond the admissible
+      polygon (``polygon`` (V, 2) shrunk by ``margin``; <= 0 inside; +inf where not finite);
+    * ``other`` (bool): the ZMP (N, 2) more than ``fail_zmp`` past the admissible polygon, the
+      model's sole unloaded (``fz <= 0``, N) or a body point about to touch the ground
+      (``clearance < 0``, m; empty when not logged).
+    """
+    from zmpguard.runtime.spatial import polygon_edges
+
+    E, d = polygon_edges(np.asarray(polygon, float), float(margin))
+    xi_f, zmp = np.asarray(xi_f, float).reshape(-1, 2), np.asarray(zmp, float).reshape(-1, 2)
+    ex = (xi_f @ E.T - d).max(axis=1) if len(xi_f) else np.zeros(0)
+    ex = np.where(np.isfinite(ex), ex, np.inf)
+    out_p = (zmp[:len(ex)] @ E.T - d).max(axis=1) if len(ex) else np.zeros(0)
+    other = (np.asarray(fz, float)[:len(ex)] <= 0) | (out_p > fail_zmp)
+    clr = np.asarray(clearance, float)
+    if clr.size:
+        other |= clr[:len(ex)] < 0
+    return ex, other
+
+
+def posture_out_of_reach(t: np.ndarray, error: np.ndarray, end: float, tol: float,
+                         rate: float = POSTURE_RATE) -> np.ndarray:
+    """Per step, whether the posture error ``error`` (rad, ``max |q - q_d|`` at the times ``t``)
+    could not fall below ``tol`` (rad) by ``end`` (s, the verdict's horizon) even decaying as
+    ``exp(-rate (end - t))``: ``log(error / tol) > rate (end - t)``. At ``end`` it is the
+    verdict's own posture rule (``error > tol``); earlier it asks for more. Why an exponential
+    rate: the nominal returns the posture through a triple pole at ``-omega`` (7 1/s on talos3d),
+    whose free response from rest falls at an average rate of 3.5-4.6 1/s over 1-2 s; limbs swung
+    by a push come back faster (they already move back), slower while the capture law holds the
+    nominal."""
+    tt = np.asarray(t, float).ravel()
+    e = np.asarray(error, float).ravel()[:tt.size]
+    with np.errstate(divide="ignore"):
+        return np.log(np.maximum(e, 1e-300) / tol) > rate * np.maximum(end - tt[:e.size], 0.0)
+
+
+def spatial_onset(t: np.ndarray, excess: np.ndarray, other: np.ndarray, fail_margin: float, dt: float | None,
+                  dwell: float, cp_dwell: float = CP_DWELL, posture: np.ndarray | None = None) -> float | None:
+    """When the 3-D criterion predicts a failure (s, or None): the first step at which the
+    capture-point term (``excess > fail_margin``) has held for ``max(dwell, cp_dwell)`` s, the
+    other terms (``other``) for ``dwell`` s (the flag's rule: :data:`OWN_PLANT_DWELL` on the own
+    plant, :data:`FAIL_DWELL` on a real contact), or the posture term (``posture``, per step, the
+    :func:`posture_out_of_reach` mask; None: not watched) holds. A run that ends with a term up
+    counts it held there (the open end of :func:`sustained`).
+
+    Why the capture-point term has its own dwell: that term is a sufficient condition for a fall
+    only for a point mass. Under ``law: capture`` the robot spends its limbs' momentum reserve and
+    brings back pushes whose capture point went past the margin for a few tens of ms (the training
+    seed's false alarms, docs/spatial.md), and on a real contact the state right after a push
+    carries the contact's own transient (MuJoCo's soft contact takes the impulse over its 5 ms time
+    constant); a capture point that stays out diverges at ``omega0`` (about 3 1/s), so a 40 ms
+    dwell costs 40 ms of a warning whose scale is 0.3 s."""
+    tt = np.asarray(t, float).ravel()
+    ex = np.asarray(excess, float).ravel()
+    if not ex.size:
+        return None
+    tt = tt[:ex.size]
+    if dt is None:
+        dt = float(tt[1] - tt[0]) if tt.size > 1 else 1.0
+    m = sustained(ex > fail_margin, dwell_steps(dt, max(dwell, cp_dwell)), True)
+    m |= sustained(np.asarray(other, bool).ravel()[:ex.size], dwell_steps(dt, dwell), True)
+    if posture is not None:
+        m |= np.asarray(posture, bool).ravel()[:ex.size]
+    idx = np.flatnonzero(m)
     return float(tt[idx[0]]) if idx.size else None

@@ -42,7 +42,8 @@ from zmpguard.runtime.files import atomic_write, publish_together
 from zmpguard.runtime.inputs import NpzField, npz_members, read_summary, safe_stem
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import ControllerParams, triple_pole_gains
-from zmpguard.runtime.running.criterion import OWN_PLANT_DWELL, sustained_onset
+from zmpguard.runtime.running.criterion import (OWN_PLANT_CP_DWELL, OWN_PLANT_DWELL, posture_out_of_reach,
+                                                spatial_criterion_terms, spatial_onset, sustained_onset)
 from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL, ZMP_TOL, ClosedLoop, closed_loop, read_run_file
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges
@@ -50,7 +51,7 @@ from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon
 if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.runtime.loading.library import Build
 
-__all__ = ["SpatialPush", "SpatialResult", "simulate_spatial", "spatial_result", "spatial_inputs", "edge_names",
+__all__ = ["SpatialPush", "SpatialResult", "simulate_spatial", "spatial_result", "spatial_inputs", "edge_names", "predictions",
            "load_spatial_result", "is_spatial_npz", "summarize_spatial"]
 
 log = logging.getLogger(__name__)
@@ -312,8 +313,11 @@ def summarize_spatial(res: SpatialResult, diverged: bool = False, body: Sequence
         "tipped": tipped, "tip_at": tip_at, "tip_edge": tip_edge, "diverged": bool(diverged),
         "recovered": (not tipped) and below_at is None and err < RECOVERY_TOL, "final_posture_error": err,
         "min_body_z": min_z, "below_ground_at": below_at,
-        # own plant: the flag itself (OWN_PLANT_DWELL; zmpguard.runtime.running.criterion)
-        "predicted_failure_at": sustained_onset(res.t, res.fail > 0.5, None, OWN_PLANT_DWELL) if len(res.fail) else None,
+        # own plant: the ZMP terms' flag itself (OWN_PLANT_DWELL), the capture point's for OWN_PLANT_CP_DWELL,
+        # the posture term (zmpguard.runtime.running.criterion)
+        **predictions(res.t, res.xi_f, res.zmp, res.wrench[:, 2], res.clearance, res.fail, res.support_polygon,
+                      res.scenario, np.abs(res.q - res.q_ref).max(axis=1) if len(res.q) else np.zeros(0),
+                      OWN_PLANT_DWELL, OWN_PLANT_CP_DWELL),
         "zmp_max_outside_support": float(np.nanmax(np.where(np.isfinite(worst), worst, np.nan)))
         if len(worst) and np.isfinite(worst).any() else None,
         "zmp_min_clearance": float(-np.nanmax(worst[np.isfinite(worst)])) if np.isfinite(worst).any() else None,
@@ -325,6 +329,29 @@ def summarize_spatial(res: SpatialResult, diverged: bool = False, body: Sequence
         "pushes": [ps.to_dict() for ps in res.pushes],
         "margin": res.margin, "support_polygon": res.support_polygon.tolist(),
     }
+
+
+def predictions(t: np.ndarray, xi_f: np.ndarray, zmp: np.ndarray, fz: np.ndarray, clearance: np.ndarray,
+                fail: np.ndarray, polygon: np.ndarray, scenario: SpatialScenario | None, error: np.ndarray,
+                dwell: float, cp_dwell: float) -> dict[str, float | None]:
+    """The 3-D run's predictions (s, or None) from its controller's logged criterion terms, at the
+    times ``t`` of its control steps (:func:`~zmpguard.runtime.running.criterion.spatial_onset`):
+    ``predicted_fall_at`` (the capture point held past ``fail_margin`` for ``cp_dwell``, the ZMP
+    off the sole, unloaded, a body point at the ground, for ``dwell``; s), ``predicted_posture_at``
+    (the posture error ``error`` per step out of reach of the verdict by the scenario's end) and
+    ``predicted_failure_at``, the first of the two. Without the scenario (a run read from a file)
+    or the terms: the compiled flag held for ``dwell``, no posture term."""
+    n = len(fail)
+    if scenario is None or not n or len(xi_f) < n:
+        return {"predicted_failure_at": sustained_onset(t, np.asarray(fail) > 0.5, None, dwell) if n else None}
+    fail_margin, fail_zmp = scenario.criterion_settings()
+    ex, other = spatial_criterion_terms(xi_f[:n], zmp[:n], fz[:n], clearance[:n] if len(clearance) else clearance,
+                                        polygon, scenario.margin, fail_zmp)
+    post = posture_out_of_reach(t[:n], error[:n], scenario.duration, RECOVERY_TOL)
+    fall = spatial_onset(t[:n], ex, other, fail_margin, scenario.dt, dwell, cp_dwell)
+    pos = float(t[:n][int(np.argmax(post))]) if post.any() else None
+    first = min((x for x in (fall, pos) if x is not None), default=None)
+    return {"predicted_failure_at": first, "predicted_fall_at": fall, "predicted_posture_at": pos}
 
 
 def is_spatial_npz(files: Any) -> bool:

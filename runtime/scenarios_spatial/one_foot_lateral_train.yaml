@@ -29,8 +29,10 @@ controller:
   # by the summed training push limits on MuJoCo (sole free, the verdict of the targets): W = I
   # 21.75 + 17.25 = 39.0 N s against 20.25 + 12.0 = 32.25 N s for the best of 24 random weight
   # vectors on the own plant (57 against 51 N s there). fail_margin: the failure criterion's
-  # margin, chosen on the training seed 1 (200 pushes): the best min(precision, recall) on the 5 mm grid.
-  capture: {fail_margin: 0.02}
+  # margin, chosen with its capture-point dwell and posture rate (zmpguard.runtime.running.criterion)
+  # on the Monte Carlo's training seed 1 only (620 pushes, own plant): of the settings with precision
+  # >= 0.96 and recall >= 0.97 there, the longest median warning before late falls (docs/spatial.md).
+  capture: {fail_margin: 0.04}
 constraints: {margin: 0.005, enabled: [contact, friction, position, torque], f_min: 10.0, mu: 0.8, mu_yaw: 0.05}
 pushes:
   - {t: 0.3, point: head_1_link, impulse: [0.0, 13.0, 0.0]}

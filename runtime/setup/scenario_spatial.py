@@ -61,7 +61,7 @@ from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import ParameterError, ScenarioError
 from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.kinds import SPATIAL, require_kind
-from zmpguard.runtime.params import NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
+from zmpguard.runtime.params import CAPTURE_DEFAULTS, NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
 from zmpguard.runtime.setup import fields
 from zmpguard.runtime.setup.estimation import EstimationSettings, parse_estimation
 from zmpguard.runtime.setup.fields import Push, parse_pushes, read_scenario, scenario_kind
@@ -218,6 +218,16 @@ class SpatialScenario:
                                 f_min=self.f_min, mu=self.mu, fail_zmp=self.margin + 1e-4,
                                 **{CAPTURE_KEYS[k]: v for k, v in self.capture.items()},
                                 **self._limits(joint_names, description))
+
+    def criterion_settings(self) -> tuple[float, float]:
+        """The failure criterion's ``(fail_margin, fail_zmp)`` (m) that :meth:`controller_params`
+        gives the controller: the capture point's margin past the admissible polygon (the
+        scenario's ``controller.capture.fail_margin``, else the law's default) and the ZMP's
+        (``margin`` + 0.1 mm past it: the real sole)."""
+        fm = self.capture.get("fail_margin")
+        if fm is None:
+            fm = CAPTURE_DEFAULTS["fail_margin_capture" if self.law == "capture" else "fail_margin"]
+        return float(fm), float(self.margin + 1e-4)
 
     def _limits(self, joint_names: Sequence[str], description: Mapping[str, Any] | None) -> dict[str, np.ndarray]:
         """The description's joint limits the scenario enables, in ``joint_names`` order."""

@@ -37,7 +37,9 @@ import numpy as np
 from zmpguard.runtime.errors import ScenarioError, SimulationError
 from zmpguard.runtime.kinds import is_spatial
 from zmpguard.runtime.running.batch import bisect_largest
-from zmpguard.runtime.running.criterion import DWELL_GRID, FAIL_DWELL, OWN_PLANT_DWELL, sustained_onset
+from zmpguard.runtime.running.criterion import (CP_DWELL, CP_DWELL_GRID, DWELL_GRID, FAIL_DWELL, OWN_PLANT_CP_DWELL,
+                                                OWN_PLANT_DWELL, POSTURE_RATE_GRID, posture_out_of_reach, spatial_criterion_terms,
+                                                spatial_onset, sustained_onset)
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import polygon_edges
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
@@ -169,36 +171,49 @@ def _criterion_terms(res: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
 def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[str, Any]:
     """What a study keeps of a run: the verdict, when it failed (``failed_at``: the first of the
     sole tipping, a body point below the ground, divergence; the run's end for a final-posture
-    failure), the criterion's prediction, and per margin of
+    failure), the criterion's prediction (``predicted_at``, the summary's; ``predicted_fall_at``,
+    ``predicted_posture_at`` its two parts), and per margin of
     :data:`~zmpguard.runtime.studies.failure.MARGIN_GRID` the first time the criterion would rise
-    (``over``, by the summary's rule: the flag itself on the own plant, held for
-    :data:`~zmpguard.runtime.running.criterion.FAIL_DWELL` on MuJoCo;
-    ``over_cp`` its capture-point part alone; ``over_dwell``: ``over`` per dwell of
-    :data:`~zmpguard.runtime.running.criterion.DWELL_GRID`, keyed by the dwell in ms), so that a
-    margin and a dwell can be chosen on one seed and checked on another. ``res``: a run on its
-    own plant or on MuJoCo (the verdicts of its summary, the criterion from the controller's log)."""
+    (``over``, by the summary's rule: :func:`~zmpguard.runtime.running.criterion.spatial_onset`
+    with the engine's dwells, ``OWN_PLANT_DWELL`` / ``OWN_PLANT_CP_DWELL`` on the own plant,
+    ``FAIL_DWELL`` / ``CP_DWELL`` on MuJoCo, and the posture term), so that a margin,
+    a dwell and a rate can be chosen on one seed and checked on another: ``over_cp`` the
+    capture-point part alone (the engine's dwell); ``over_dwell``: the compiled flag's rule (every
+    term held alike) per dwell of :data:`~zmpguard.runtime.running.criterion.DWELL_GRID`, keyed by
+    the dwell in ms; ``over_cp_dwell``: the balance part (no posture term) per capture-point dwell
+    of :data:`~zmpguard.runtime.running.criterion.CP_DWELL_GRID` (ms); ``posture_at``: the
+    posture term's onset per rate of
+    :data:`~zmpguard.runtime.running.criterion.POSTURE_RATE_GRID` (1/s, keyed ``f"{rate:g}"``).
+    ``res``: a run on its own plant or on MuJoCo (the verdicts of its summary, the criterion from
+    the controller's log)."""
+    from zmpguard.runtime.running.simulate import RECOVERY_TOL
+
     s = res.summary
     failed_at = None
     if not s["recovered"]:
         times = [x for x in (s.get("tip_at"), s.get("below_ground_at")) if x is not None]
         failed_at = min(times) if times else float(res.t[-1]) if len(res.t) else 0.0
     rec = {"recovered": bool(s["recovered"]), "failure": _reason(s), "failed_at": failed_at,
-           "predicted_at": s.get("predicted_failure_at"), "t_push": float(t_push),
+           "predicted_at": s.get("predicted_failure_at"), "predicted_fall_at": s.get("predicted_fall_at"),
+           "predicted_posture_at": s.get("predicted_posture_at"), "t_push": float(t_push),
            "final_error": s.get("final_posture_error")}
     t, xi_f, zmp, fz, clearance = _criterion_terms(res)
     if len(xi_f):
-        E, d = polygon_edges(res.support_polygon, scenario.margin)
-        ex = (xi_f @ E.T - d).max(axis=1)
-        out_p = (zmp @ E.T - d).max(axis=1)
-        other = (fz <= 0) | (out_p > scenario.margin + 1e-4) | ~np.isfinite(ex)
-        if len(clearance):
-            other |= clearance < 0
+        _fm, fail_zmp = scenario.criterion_settings()
+        ex, other = spatial_criterion_terms(xi_f, zmp, fz, clearance, res.support_polygon, scenario.margin, fail_zmp)
+        err = np.abs(np.asarray(res.q)[:len(t)] - scenario.start).max(axis=1)
         dt = scenario.dt
-        dw = OWN_PLANT_DWELL if getattr(res, "criterion", None) is None else FAIL_DWELL  # as the summary's
-        rec["over"] = [sustained_onset(t, (ex > dd) | other, dt, dw) for dd in MARGIN_GRID]
-        rec["over_cp"] = [sustained_onset(t, (ex > dd) | ~np.isfinite(ex), dt, dw) for dd in MARGIN_GRID]
+        own = getattr(res, "criterion", None) is None
+        dw, cw = (OWN_PLANT_DWELL, OWN_PLANT_CP_DWELL) if own else (FAIL_DWELL, CP_DWELL)  # as the summary's
+        post = {f"{r:g}": posture_out_of_reach(t, err, scenario.duration, RECOVERY_TOL, r) for r in POSTURE_RATE_GRID}
+        here = posture_out_of_reach(t, err, scenario.duration, RECOVERY_TOL)
+        rec["over"] = [spatial_onset(t, ex, other, dd, dt, dw, cw, posture=here) for dd in MARGIN_GRID]
+        rec["over_cp"] = [sustained_onset(t, ex > dd, dt, dw) for dd in MARGIN_GRID]
         rec["over_dwell"] = {f"{1e3 * w:g}": [sustained_onset(t, (ex > dd) | other, dt, w) for dd in MARGIN_GRID]
                              for w in DWELL_GRID}
+        rec["over_cp_dwell"] = {f"{1e3 * c:g}": [spatial_onset(t, ex, other, dd, dt, dw, c) for dd in MARGIN_GRID]
+                                for c in CP_DWELL_GRID}
+        rec["posture_at"] = {k: (float(t[int(np.argmax(m))]) if m.any() else None) for k, m in post.items()}
     return rec
 
 
