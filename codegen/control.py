@@ -45,8 +45,8 @@ import casadi as ca
 from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal
 from zmpguard.codegen.integrators import rk4_from, rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.codegen.qp import (BIG, TOL_V, _sel, qp_certificate, qp_chain, qp_chain_from, qp_warm, state_layout,
-                                  state_offsets)
+from zmpguard.codegen.qp import (BIG, TOL_V, _sel, qp_chain, qp_chain_from, qp_dims, qp_initial_state, qp_warm,
+                                  state_layout, state_offsets)
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import offsets
 from zmpguard.runtime.params import split as _split
@@ -363,15 +363,16 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     (:func:`qp_lexicographic`): each side of a row may give way by a slack ``s >= 0``
     (rows normalised, in ``z = W^-1 (u - u0)``); first the least-squares slack of level 1
     alone is minimised, then that of level 2 with level 1 held at its optimum, then
-    level 3 with levels 1-2 held, each exactly (cutting planes from the solver's Farkas
-    certificates); finally ``|W^-1 (u - u0)|^2`` is minimised with every level held at its
+    level 3 with levels 1-2 held (proximal least-distance solves on the problem scaled by
+    its largest bound); finally ``|W^-1 (u - u0)|^2`` is minimised with every level held at its
     optimum. A level gives way only as far as the levels above force it to, at any cost
     to the levels below. The log's ``infeasible`` is 0 when nothing gives way, else
-    1, 2 or 3 when level 3, 2 or 1 is the highest level that gives way (the former
-    weighted relaxation, 1000:1 per level, is the fallback when ``LEX_CUTS`` cuts per level
-    do not suffice, logged 3); 4: nothing sufficed and the control is nominal. The work is
-    bounded (at most ``3 (LEX_CUTS + 1) + 2`` solves, fixed sizes, no allocation; every solve
-    after the first starts from the previous one's active set) and no division by a quantity
+    1, 2 or 3 when level 3, 2 or 1 is the highest level that gives way; 4 (the control is
+    nominal) is kept in the log's meaning but the relaxation never gives it: every level is
+    relaxable and each level's iterate satisfies every later problem. The work is
+    bounded (phase 0, then at most ``3 LEX_ITERS + 1`` solves of at most ``3 K + 6`` steps each,
+    fixed sizes, no allocation; every solve after the first starts from the previous one's
+    active set) and no division by a quantity
     that can vanish is ever formed.
 
     A row whose gradient vanishes (``|W G|^2 < sing_tol``: the relative degree is lost)
@@ -720,29 +721,49 @@ def _qp_phases(n: int, m: int, levels: list[int], chain: Callable = qp_chain) ->
                        ["res"])
 
 
-#: cuts (infeasibility certificates) per relaxed level in the lexicographic relaxation
-LEX_CUTS = 8
+#: the proximal weight of a level's problem (in the units of the problem scaled by its largest
+#: bound): each solve minimises |s|^2 + LEX_PROX |z - z_j|^2, so a solve shrinks the distance of
+#: the level's violation from its optimum by LEX_PROX / (sigma^2 + LEX_PROX) (sigma: the least
+#: non-zero singular value of the level's active rows on the hard rows' null space)
+LEX_PROX = 1.0e-6
+#: after a solve that ends without an optimum (its multipliers grow like 1 / LEX_PROX, and a nearly
+#: dependent active set then loses the active sides' equality to rounding), the next solve of the
+#: level has LEX_PROX_UP times the weight, up to LEX_PROX_MAX
+LEX_PROX_UP = 100.0
+LEX_PROX_MAX = 1.0e-2
+#: proximal solves per priority level at most (a level ends sooner when a solve moves z by less
+#: than LEX_STILL (1 + |z|), relative, in the scaled units)
+LEX_ITERS = 10
+LEX_STILL = 1.0e-12
+#: at a level's end every side kept so far is widened to the iterate's violation plus this (scaled
+#: units): the iterate is then inside every later problem by this much, which so has an interior
+#: point however the rounding falls (no dependent set of sides meets exactly at the iterate)
+LEX_MARGIN = 1.0e-9
+#: a level "gives way" (the log's ``infeasible``) when a side's violation exceeds this (scaled)
+LEX_GIVE = 1.0e-9
 
 
-def _onehot(size: int, i: int) -> ca.DM:
-    v = ca.DM.zeros(size)
-    v[i] = 1.0
-    return v
+def lex_slots(n: int, m: int, levels: tuple[int, ...]) -> int:
+    """Active-set slots of the relaxation's solves: ``n`` hard sides, one soft side per row of the
+    largest level, the capture rows, and two for a row whose bounds cross (``lo > hi``, both sides
+    violated at once); at most ``m``."""
+    per = max([sum(1 for lv in levels if lv == k) for k in (1, 2, 3)] + [0])
+    return min(m, n + per + sum(1 for lv in levels if lv == CAPTURE_LEVEL) + 2)
 
 
-def _lex_layout(m: int, ns: int) -> list[tuple[str, int]]:
-    """State of the lexicographic relaxation: ``s`` the widening of each side (2m; side i < m
-    raises ``hi_i``, side m + i lowers ``lo_i``), the cuts of the level being relaxed over its
-    ``ns`` sides (``C``, LEX_CUTS x ns row-major, and ``d``), ``relax`` (the log's
-    ``infeasible`` so far), ``steps`` (active-set changes over every solve), ``level`` (the
-    level being relaxed, 4: all done) and ``cuts`` (the cuts it has so far)."""
-    return [("s", 2 * m), ("C", LEX_CUTS * ns), ("d", LEX_CUTS), ("relax", 1), ("steps", 1), ("level", 1),
-            ("cuts", 1)]
+def _lex_layout(n: int, m: int) -> list[tuple[str, int]]:
+    """State of the lexicographic relaxation: ``z`` the iterate (scaled units), ``w`` the widening
+    of each side (2m; side i < m raises ``hi_i``, side m + i lowers ``lo_i``; scaled), ``c`` the
+    scale (the largest finite bound), ``steps`` (active-set changes over every solve), ``top`` the
+    highest level that gave way (4: none), ``level`` the level being solved (4: all done), ``it``
+    its solves so far, ``short`` the solves that ended without an optimum (iteration limit or a
+    refused step; the iterate is then kept), ``prox`` the proximal weight of the next solve."""
+    return [("z", n), ("w", 2 * m), ("c", 1), ("steps", 1), ("top", 1), ("level", 1), ("it", 1), ("short", 1),
+            ("prox", 1)]
 
 
 @lru_cache(maxsize=16)
-def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: float = 3.0,
-                     warm: bool = True) -> ca.Function:
+def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = True) -> ca.Function:
     """``qp_phases(need, data) -> res``: the QP, and if it is infeasible, the strictly
     lexicographic relaxation of the priority levels (same interface as :func:`_qp_phases`).
 
@@ -755,120 +776,145 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: fl
     then priority 3's; a level gives way only as far as the levels above force it to,
     whatever that costs the levels below.
 
-    Each ``s_k`` is found exactly by cutting planes. The hard QP of levels ``<= k`` (the dual
-    active-set solver of :mod:`zmpguard.codegen.qp`) is feasible, or it ends with a Farkas
-    certificate ``lam >= 0`` (:func:`~zmpguard.codegen.qp.qp_certificate`): the rows it
-    combines sum to zero, so every widening that makes the QP feasible obeys the cut
-    ``sum_{i in level k} lam_i s_i >= -sum_i lam_i b_i``. The least-norm widening over the cuts
-    found so far (a least-distance problem, by the same solver) widens the bounds and the QP
-    runs again. Every cut holds for every feasible widening, so once the widened QP is
-    feasible its ``s_k`` is the exact minimum. At most ``LEX_CUTS`` cuts per level: if they do not
-    suffice, or a certificate is not clean (iteration limit, near-dependent rows), the step
-    falls back to the weighted relaxation (:data:`_SOFT`, every level soft).
+    **Method.** The relaxation works on the problem scaled by its largest finite bound ``c``
+    (bounds are ~1e5 in jerk units; the solver's tolerances are relative to ``1 + |bound|``, and
+    the scaled problem's solution is the original's over ``c``, every objective being
+    homogeneous). A level's problem ``min |s|^2`` over ``(z, s)`` is only semidefinite in ``z``;
+    it is solved by proximal iterations ``z_{j+1} = argmin |s|^2 + LEX_PROX |z - z_j|^2``, each a
+    least-distance problem in ``z - z_j`` with the level's rows soft (softness ``LEX_PROX``) and
+    the higher levels hard: the solver of :mod:`zmpguard.codegen.qp` with the bounds shifted by
+    ``G z_j``, warm from the previous solve's active set. Each iteration is exact, the iterates
+    converge to a minimiser of the level (the proximal point method; on the final active set the
+    violation's distance from its optimum shrinks by ``LEX_PROX / (sigma^2 + LEX_PROX)`` per
+    solve), and at most :data:`LEX_ITERS` run (fewer when ``z`` stops moving). The level's sides
+    are then widened by their violation at the last iterate (plus :data:`LEX_MARGIN`), so that
+    iterate satisfies every widened level: the next level's problem, and the final one, are
+    always feasible, whatever the rounding. Nothing is ever dropped: the relaxation has no hard
+    rows left to be infeasible, so the nominal control (phase 4) is never its result. A solve that
+    ends without an optimum (its iteration limit, or a step refused for rounding) keeps the
+    previous iterate (still consistent; counted in ``short``), and if the final solve does, the
+    result is the last iterate.
 
-    One step of the relaxation (solve; on infeasibility cut and widen) is one function; the
-    steps are chained with short-circuit branches like the solver's iterations, so an
-    infeasible step costs the solves it needs. ``res = (z, inset, steps, phase)``: ``phase`` 0
-    feasible; 1, 2, 3 when level 3, 2, 1 is the highest level that gives way;
-    ``fallback_phase`` (3) after the fallback; 4 nothing sufficed (nominal control).
+    Slots: :func:`lex_slots` (a soft side of the level needs a slot of its own while active).
+    Work: phase 0, then at most ``L LEX_ITERS + 1`` solves (``L`` the levels present), each of at
+    most ``3 K + 6`` active-set changes (:func:`~zmpguard.codegen.qp.qp_dims`): fixed sizes, no
+    allocation, deterministic; the chain is nested with short-circuit branches, so an infeasible
+    step costs the solves it needs.
 
-    ``warm``: every solve after the first starts from the active set the previous solve ended
-    with (:func:`~zmpguard.codegen.qp.qp_warm`: kept when it is dual feasible for the new
-    bounds and softness, else the cold start). The next level's problem holds the previous
-    one's rows at the same bounds, so its optimum is such a start; after a widening the start
-    is re-checked. Each solve still ends at its problem's optimum or with a certificate of its
-    own, so a level's widening and the final ``z`` are the exact ones either way; only the
-    steps (and, on an infeasible solve, which certificate is found) change."""
-    run, dims = qp_chain(n, m)
-    run_from, _ = qp_chain_from(n, m)
-    warm_f = qp_warm(n, m)
-    cert = qp_certificate(n, m)
-    S_lay = state_layout(dims)
-    nst = layout_size(S_lay)
+    ``res = (z, inset, steps, phase)``: ``phase`` 0 feasible; 1, 2, 3 when level 3, 2, 1 is the
+    highest level that gives way (by more than :data:`LEX_GIVE` of ``c``). ``phase0`` False: the
+    caller has found the QP infeasible already (the relaxation starts at once)."""
+    lev = list(levels)
+    K0 = qp_dims(n, m).K
+    run0, dims0 = qp_chain(n, m)
+    Kr = max(lex_slots(n, m, levels), K0)
+    run_from, dims = qp_chain_from(n, m, Kr)
+    warm_f = qp_warm(n, m, Kr)
+    S_lay, S0_lay = state_layout(dims), state_layout(dims0)
+    nst, nst0 = layout_size(S_lay), layout_size(S0_lay)
     off = state_offsets(dims)
     nres = n + 2 * m + 2
-    ndata = run.size1_in(0)
-    lev = list(levels)
-    sides = {k: [i for i in range(2 * m) if lev[i % m] == k] for k in (1, 2, 3)}
-    ns = max(1, max(len(v) for v in sides.values()))
-    lx_lay = _lex_layout(m, ns)
+    ndata = m * n + 2 * m
+    lx_lay = _lex_layout(n, m)
     nlx = layout_size(lx_lay)
     LX = offsets(lx_lay)
-    # the least-norm widening over the cuts, min |s|^2 s.t. c_r^T s >= d_r: a least-distance
-    # problem, solved exactly by the same dual active-set method (rows normalised)
-    ldp, ldp_dims = qp_chain(ns, LEX_CUTS)
-    ldp_off = state_offsets(ldp_dims)
-    nldp = layout_size(state_layout(ldp_dims))
-    soft_cap = ca.DM([_SOFT[CAPTURE_LEVEL] if lv == CAPTURE_LEVEL else 0.0 for lv in lev])
-    soft_all = ca.DM([_SOFT[lv] for lv in lev])
+    present = [k for k in (1, 2, 3) if k in lev]
+    cap = [lv == CAPTURE_LEVEL for lv in lev]
+    soft_cap = ca.DM([_SOFT[CAPTURE_LEVEL] if c else 0.0 for c in cap])
 
     def sx_in() -> tuple[ca.SX, ca.SX, dict, dict]:
         data = ca.SX.sym("data", ndata)
         lx = ca.SX.sym("lx", nlx)
         return data, lx, _split(data, [("G", m * n), ("hi", m), ("lo", m)]), _split(lx, lx_lay)
 
-    # the problem of level k (k = 4: every level, the capture row soft): widened, lower levels out
+    def scaled(D: dict, c: ca.SX) -> tuple[list, list, list, list]:
+        """the scaled bounds and whether each is finite"""
+        fh = [D["hi"][i] < 0.5 * BIG for i in range(m)]
+        fl = [D["lo"][i] > -0.5 * BIG for i in range(m)]
+        return [D["hi"][i] / c for i in range(m)], [D["lo"][i] / c for i in range(m)], fh, fl
+
+    # the problem of the level being solved, shifted to the iterate: higher levels hard and
+    # widened, the level's rows soft (LEX_PROX), lower levels and the capture rows out
     data, lx, D, L = sx_in()
-    k_s = L["level"]
-    hi, lo = [], []
+    k_s, z = L["level"], L["z"]
+    hs, ls, fh, fl = scaled(D, L["c"])
+    G = [D["G"][i * n:(i + 1) * n] for i in range(m)]
+    gz = [ca.dot(G[i], z) for i in range(m)]
+    hi, lo, soft = [], [], []
     for i, lv in enumerate(lev):
-        keep = (k_s > 3.5) if lv == CAPTURE_LEVEL else (lv <= k_s)
-        hi.append(_sel(keep, D["hi"][i] + L["s"][i], BIG))
-        lo.append(_sel(keep, D["lo"][i] - L["s"][m + i], -BIG))
-    data_k = ca.Function("qp_lex_data", [data, lx], ca.cse([ca.vertcat(D["G"], *hi, *lo)]))
+        above = ca.SX(0) if lv == CAPTURE_LEVEL else (lv < k_s)
+        here = ca.SX(0) if lv == CAPTURE_LEVEL else (lv == k_s)
+        keep = ca.logic_or(above, here)
+        hi.append(_sel(ca.logic_and(keep, fh[i]), hs[i] + _sel(above, L["w"][i], 0.0) - gz[i], BIG))
+        lo.append(_sel(ca.logic_and(keep, fl[i]), ls[i] - _sel(above, L["w"][m + i], 0.0) - gz[i], -BIG))
+        soft.append(_sel(here, L["prox"], 0.0))
+    level_data = ca.Function("qp_lex_level", [data, lx], ca.cse([ca.vertcat(D["G"], *hi, *lo), ca.vertcat(*soft)]))
 
-    # a cut: the certificate of the infeasible level-k QP as a row of the widening's LDP
-    lam, valid = ca.SX.sym("lam", 2 * m), ca.SX.sym("valid")
-    dk, lx, D, L = sx_in()
-    k_s, it = L["level"], L["cuts"]
-    bnd = ca.vertcat(D["hi"], -D["lo"])
-    on_k = {kk: k_s == kk for kk in (1, 2, 3)}
+    # after a solve: move the iterate (a solve without an optimum keeps it and the next one is
+    # better conditioned, LEX_PROX_UP times the proximal weight); at the level's end widen its sides
+    st = ca.SX.sym("st", nst)
+    S = _split(st, S_lay)
+    data, lx, D, L = sx_in()
+    k_s, z, it, prox = L["level"], L["z"], L["it"], L["prox"]
+    ok = S["infeasible"] < 0.5
+    y = S["z"]
+    z1 = _sel(ok, z + y, z)
+    ymax = ca.mmax(ca.fabs(y)) if n else ca.SX(0)
+    still = ca.logic_and(ok, ymax <= LEX_STILL * (1 + ca.mmax(ca.fabs(z1))))
+    gave_up = ca.logic_and(ca.logic_not(ok), prox > 0.5 * LEX_PROX_MAX)
+    it1 = it + 1
+    end = ca.logic_or(ca.logic_or(still, gave_up), it1 > LEX_ITERS - 0.5)
+    hs, ls, fh, fl = scaled(D, L["c"])
+    G = [D["G"][i * n:(i + 1) * n] for i in range(m)]
+    gz = [ca.dot(G[i], z1) for i in range(m)]
+    w = [L["w"][s] for s in range(2 * m)]
+    gave = ca.SX(0)
+    for i, lv in enumerate(lev):
+        if lv == CAPTURE_LEVEL:
+            continue
+        # every side kept so far holds at the iterate with LEX_MARGIN to spare: the later problems
+        # have an interior point however the rounding falls; a side of the level widens by its violation
+        kept = ca.logic_and(end, lv <= k_s)
+        for s, v, f in ((i, gz[i] - hs[i], fh[i]), (m + i, ls[i] - gz[i], fl[i])):
+            v = ca.fmax(v, 0.0)
+            w[s] = _sel(ca.logic_and(kept, f), ca.fmax(w[s], v + LEX_MARGIN), w[s])
+            gave = ca.logic_or(gave, ca.logic_and(ca.logic_and(ca.logic_and(end, lv == k_s), f), v > LEX_GIVE))
+    nxt_level = ca.SX(4.0)
+    for a, b in zip(present[::-1][1:], present[::-1]):
+        nxt_level = _sel(k_s == a, b, nxt_level)  # the next level present (4: done)
+    level1 = _sel(end, nxt_level, k_s)
+    prox1 = _sel(end, LEX_PROX, _sel(ok, prox, ca.fmin(prox * LEX_PROX_UP, LEX_PROX_MAX)))
+    lx1 = ca.vertcat(z1, *w, L["c"], L["steps"] + S["steps"], _sel(gave, ca.fmin(L["top"], k_s), L["top"]), level1,
+                     _sel(end, 0.0, it1), L["short"] + _sel(ok, 0.0, 1.0), prox1)
+    advance = ca.Function("qp_lex_advance", [st, data, lx], ca.cse([lx1, _sel(level1 > 3.5, 1.0, 0.0)]))
 
-    def level_coords(v: ca.SX) -> ca.SX:
-        """the entries of the sides of level k, in order, as ns coordinates"""
-        return ca.vertcat(*[sum((_sel(on_k[kk], v[sides[kk][j]], 0.0) for kk in (1, 2, 3) if j < len(sides[kk])),
-                                ca.SX(0)) for j in range(ns)])
-
-    c = level_coords(lam)
-    d_now = -ca.dot(lam, bnd)  # > 0: by how much the current widening falls short
-    Cr = [_sel(it == r, c, L["C"][r * ns:(r + 1) * ns]) for r in range(LEX_CUTS)]
-    dd = [_sel(it == r, d_now + ca.dot(c, level_coords(L["s"])), L["d"][r]) for r in range(LEX_CUTS)]
-    nc = [ca.sqrt(ca.fmax(ca.dot(cr, cr), 1e-300)) for cr in Cr]
-    used = [r <= it for r in range(LEX_CUTS)]
-    G_l = ca.vertcat(*[_sel(used[r], Cr[r] / nc[r], ca.SX.zeros(ns)) for r in range(LEX_CUTS)])
-    lo_l = [_sel(used[r], dd[r] / nc[r], -BIG) for r in range(LEX_CUTS)]
-    ok = ca.logic_and(ca.logic_and(valid > 0.5, d_now > 0), ca.logic_and(ca.dot(c, c) > 0, it < LEX_CUTS - 0.5))
-    lx_c = ca.vertcat(L["s"], *Cr, *dd, ca.fmax(L["relax"], 4 - k_s), L["steps"], k_s, it + 1)
-    prep = ca.Function("qp_lex_cut", [lam, valid, dk, lx], ca.cse([
-        lx_c, ca.vertcat(G_l, ca.SX(BIG) * ca.DM.ones(LEX_CUTS), *lo_l), _sel(ok, 1.0, 0.0)]))
-    # the new widening of level k's sides (no margin: at the optimum the widened rows meet
-    # exactly, and a margin would move the least-norm z along that thin set)
-    lst = ca.SX.sym("lst", nldp)
-    dk, lx, D, L = sx_in()
-    k_s = L["level"]
-    zl = lst[ldp_off["z"][0]:ldp_off["z"][0] + ns]
-    s_new = [L["s"][i] for i in range(2 * m)]
-    for kk in (1, 2, 3):
-        for j, i in enumerate(sides[kk]):
-            s_new[i] = _sel(k_s == kk, ca.fmax(zl[j], 0.0), s_new[i])
-    fine = lst[ldp_off["infeasible"][0]] < 0.5
-    widen = ca.Function("qp_lex_widen", [lst, dk, lx], ca.cse([
-        ca.vertcat(*s_new, lx[2 * m:LX["steps"][0]], L["steps"] + lst[ldp_off["steps"][0]], lx[LX["level"][0]:]),
-        _sel(fine, 1.0, 0.0)]))
-    # bookkeeping of a feasible level-k QP: its steps count, and on to level k + 1 (no cuts)
-    st_s = ca.SX.sym("st", nst)
-    S = _split(st_s, S_lay)
+    # the final problem: every level widened, the capture rows soft, in the scaled units
+    data, lx, D, L = sx_in()
+    hs, ls, fh, fl = scaled(D, L["c"])
+    hi = [_sel(fh[i], hs[i] + (0.0 if cap[i] else L["w"][i]), BIG) for i in range(m)]
+    lo = [_sel(fl[i], ls[i] - (0.0 if cap[i] else L["w"][m + i]), -BIG) for i in range(m)]
+    final_data = ca.Function("qp_lex_final_data", [data, lx], ca.cse([ca.vertcat(D["G"], *hi, *lo)]))
+    st = ca.SX.sym("st", nst)
+    S = _split(st, S_lay)
     lxs = ca.SX.sym("lx", nlx)
     Ls = _split(lxs, lx_lay)
-    passed = ca.Function("qp_lex_passed", [st_s, lxs], ca.cse([
-        ca.vertcat(lxs[:LX["steps"][0]], Ls["steps"] + S["steps"], Ls["level"] + 1, 0.0)]))
-    counted = ca.Function("qp_lex_counted", [st_s, lxs], ca.cse([
-        ca.vertcat(lxs[:LX["steps"][0]], Ls["steps"] + S["steps"], lxs[LX["level"][0]:])]))
-    bad = S["infeasible"] > 0.5
-    extract_fb = ca.Function("qp_lex_fallback_res", [st_s, lxs], ca.cse([ca.vertcat(
-        _sel(bad, 0.0, 1.0) * ca.vertcat(S["z"], S["inset"]), S["steps"] + Ls["steps"], _sel(bad, 4.0, fallback_phase))]))
-    extract = ca.Function("qp_lex_res", [st_s, lxs], ca.cse([
-        ca.vertcat(S["z"], S["inset"], S["steps"] + Ls["steps"], Ls["relax"])]))
+    okf = S["infeasible"] < 0.5
+    phase = _sel(Ls["top"] > 3.5, 0.0, 4.0 - Ls["top"])
+    result = ca.Function("qp_lex_res", [st, lxs], ca.cse([ca.vertcat(
+        Ls["c"] * _sel(okf, S["z"], Ls["z"]), _sel(okf, 1.0, 0.0) * S["inset"], Ls["steps"] + S["steps"], phase)]))
+
+    # the start: the scale, the first level present, nothing widened
+    data, lx, D, L = sx_in()
+    fin = [ca.SX(1.0)]
+    for i in range(m):
+        fin.append(_sel(D["hi"][i] < 0.5 * BIG, ca.fabs(D["hi"][i]), 0.0))
+        fin.append(_sel(D["lo"][i] > -0.5 * BIG, ca.fabs(D["lo"][i]), 0.0))
+    c0 = fin[0]
+    for v in fin[1:]:
+        c0 = ca.fmax(c0, v)
+    steps0 = ca.SX.sym("steps0")
+    lx0 = ca.vertcat(ca.SX.zeros(n + 2 * m), c0, steps0, 4.0, float(present[0]) if present else 4.0, 0.0, 0.0, LEX_PROX)
+    start = ca.Function("qp_lex_start", [data, steps0], ca.cse([lx0]))
 
     def mx(*spec: tuple[str, int]) -> list[ca.MX]:
         return [ca.MX.sym(nm, sz) for nm, sz in spec]
@@ -876,73 +922,50 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], fallback_phase: fl
     def branch(name: str, cond: ca.MX, f_true: ca.Function, f_false: ca.Function, *args: ca.MX) -> ca.MX:
         return ca.Function.if_else(name, f_true, f_false)(cond, *args)
 
-    def solve_from(st_prev: ca.MX, dat: ca.MX, soft: ca.DM) -> ca.MX:
-        """a solve of ``(dat, soft)``, warm from the state ``st_prev`` of the previous solve"""
-        return run_from(warm_f(st_prev, dat, soft), dat, soft) if warm else run(dat, soft)
+    def solve_from(st_prev: ca.MX, dat: ca.MX, sft: ca.MX) -> ca.MX:
+        """a solve of ``(dat, sft)``, warm from the state ``st_prev`` of the previous solve"""
+        return run_from(warm_f(st_prev, dat, sft), dat, sft)
 
-    # one step: solve level k with the current widening; feasible: next level; else cut, widen
+    # one step: a proximal solve of the current level; then move, and maybe on to the next level
     lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
-    dk_m = data_k(d_m, lx_m)
-    st_m = solve_from(sp_m, dk_m, ca.DM.zeros(m))
-    a_st, a_dk, a_lx = mx(("st", nst), ("dk", ndata), ("lx", nlx))
-    # status: 0 go on, 1 every level done, 2 fallback
-    on_f = ca.Function("qp_lex_on", [a_st, a_dk, a_lx], [ca.vertcat(passed(a_st, a_lx), 0.0)])
-    lam_m, valid_m = cert(a_st, a_dk)
-    lx_cm, ldp_data, ok_m = prep(lam_m, valid_m, a_dk, counted(a_st, a_lx))
-    b_lx, b_dk, b_ld = mx(("lx", nlx), ("dk", ndata), ("ld", ldp_data.shape[0]))
-    lx_w, fine_m = widen(ldp(b_ld, ca.DM.zeros(LEX_CUTS)), b_dk, b_lx)
-    widened = ca.Function("qp_lex_widened", [b_lx, b_dk, b_ld], [ca.vertcat(lx_w, 2.0 * (1 - fine_m))])
-    refused = ca.Function("qp_lex_refused", [b_lx, b_dk, b_ld], [ca.vertcat(b_lx, 2.0)])
-    cut_f = ca.Function("qp_lex_relax", [a_st, a_dk, a_lx], [
-        branch("qp_lex_clean", ok_m, widened, refused, lx_cm, a_dk, ldp_data)])
-    out = branch("qp_lex_feasible", st_m[off["infeasible"][0]], cut_f, on_f, st_m, dk_m, lx_m)
-    # level 4 reached: every level done
-    status = ca.if_else(out[LX["level"][0]] > 3.5, 1.0, out[nlx])
-    step = ca.Function("qp_lex_step", [lx_m, d_m, sp_m], [out[:nlx], status, st_m])
-
-    # the end: the final solve (every level widened, the capture row soft), or the fallback
+    dk_m, soft_m = level_data(d_m, lx_m)
+    st_m = solve_from(sp_m, dk_m, soft_m)
+    lx1_m, status_m = advance(st_m, d_m, lx_m)
+    step = ca.Function("qp_lex_step", [lx_m, d_m, sp_m], [lx1_m, status_m, st_m])
+    # the end: the final solve (or the last iterate)
     lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
-    fallback = ca.Function("qp_lex_fallback", [lx_m, d_m, sp_m],
-                           [extract_fb(solve_from(sp_m, d_m, soft_all), lx_m)])
-    st_f = solve_from(sp_m, data_k(d_m, lx_m), soft_cap)
-    f_st, f_lx, f_d, f_sp = mx(("st", nst), ("lx", nlx), ("data", ndata), ("st_prev", nst))
-    keep = ca.Function("qp_lex_final_keep", [f_st, f_lx, f_d, f_sp], [extract(f_st, f_lx)])
-    fb_f = ca.Function("qp_lex_final_fb", [f_st, f_lx, f_d, f_sp], [fallback(f_lx, f_d, f_sp)])
-    final = ca.Function("qp_lex_final", [lx_m, d_m, sp_m], [
-        branch("qp_lex_final_ok", st_f[off["infeasible"][0]], fb_f, keep, st_f, lx_m, d_m, sp_m)])
-    # the chain: at most three levels of LEX_CUTS + 1 solves each
-    lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
-    nxt = ca.Function("qp_lex_exhausted", [lx_m, d_m, sp_m], [fallback(lx_m, d_m, sp_m)])
-    # the end of the chain (the same at every level): the final solve, or the fallback
-    e_lx, e_d, e_sp = ca.MX.sym("lx", nlx + 1), ca.MX.sym("data", ndata), ca.MX.sym("st", nst)
-    ended = ca.Function("qp_lex_end", [e_lx, e_d, e_sp], [ca.Function.if_else(
-        "qp_lex_how", ca.Function("qp_lex_fb", [e_lx, e_d, e_sp], [fallback(e_lx[:nlx], e_d, e_sp)]),
-        ca.Function("qp_lex_fin", [e_lx, e_d, e_sp], [final(e_lx[:nlx], e_d, e_sp)]))(
-            e_lx[-1] > 1.5, e_lx, e_d, e_sp)])
-    for j in reversed(range(3 * (LEX_CUTS + 1))):
+    df_m = final_data(d_m, lx_m)
+    final = ca.Function("qp_lex_final", [lx_m, d_m, sp_m], [result(solve_from(sp_m, df_m, soft_cap), lx_m)])
+    nxt = final
+    for j in reversed(range(len(present) * LEX_ITERS)):
         lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
         lx1, status, st1 = step(lx_m, d_m, sp_m)
-        go_lx = ca.MX.sym("lx", nlx + 1)
-        go = ca.Function(f"qp_lex_go{j}", [go_lx, e_d, e_sp], [nxt(go_lx[:nlx], e_d, e_sp)])
         nxt = ca.Function(f"qp_lex_{j}", [lx_m, d_m, sp_m], [
-            branch(f"qp_lex_more{j}", status > 0.5, ended, go, ca.vertcat(lx1, status), d_m, st1)])
-    # phase 0: every level hard (the capture row soft); infeasible: the lexicographic relaxation
-    lx0 = ca.DM.zeros(nlx)
-    lx0[LX["level"][0]] = 1.0
-    first = ca.Function("qp_lex_first", [st_s], ca.cse([
-        ca.vertcat(S["z"], S["inset"], S["steps"], 0.0), lx0 + S["steps"] * _onehot(nlx, LX["steps"][0])]))
-    d_m = ca.MX.sym("data", ndata)
-    st_m = run(d_m, soft_cap)
-    res0, lx_start = first(st_m)
-    p_res, p_lx, p_d, p_st = mx(("res", nres), ("lx", nlx), ("data", ndata), ("st", nst))
-    lex = ca.Function("qp_lex_relaxed", [p_res, p_lx, p_d, p_st], [nxt(p_lx, p_d, p_st)])
-    done = ca.Function("qp_lex_feasible0", [p_res, p_lx, p_d, p_st], [p_res])
-    solve = ca.Function("qp_lex_solve", [d_m], [branch("qp_lex_phase0", st_m[off["infeasible"][0]], lex, done,
-                                                       res0, lx_start, d_m, st_m)])
+            branch(f"qp_lex_more{j}", status > 0.5, final, nxt, lx1, d_m, st1)])
+    st_init = ca.DM(qp_initial_state(dims))
+    d_m, s0 = ca.MX.sym("data", ndata), ca.MX.sym("steps0")
+    relax = ca.Function("qp_lex_relax", [d_m, s0], [nxt(start(d_m, s0), d_m, st_init)])
     d_n = ca.MX.sym("data", ndata)
     none = ca.Function("qp_lex_none", [d_n], [ca.DM.zeros(nres)])
     need = ca.MX.sym("need")
     data_in = ca.MX.sym("data", ndata)
+    if not phase0:
+        d_m = ca.MX.sym("data", ndata)
+        solve = ca.Function("qp_lex_solve", [d_m], [relax(d_m, 0.0)])
+        return ca.Function("qp_phases", [need, data_in], [branch("qp_needed", need, solve, none, data_in)],
+                           ["need", "data"], ["res"])
+    # phase 0: every level hard (the capture row soft); infeasible: the lexicographic relaxation
+    st0 = ca.SX.sym("st", nst0)
+    S0 = _split(st0, S0_lay)
+    first = ca.Function("qp_lex_first", [st0], ca.cse([ca.vertcat(S0["z"], S0["inset"], S0["steps"], 0.0), S0["steps"]]))
+    d_m = ca.MX.sym("data", ndata)
+    st_m = run0(d_m, soft_cap)
+    res0, steps0_m = first(st_m)
+    p_res, p_d, p_s = mx(("res", nres), ("data", ndata), ("steps", 1))
+    lex = ca.Function("qp_lex_relaxed", [p_res, p_d, p_s], [relax(p_d, p_s)])
+    done = ca.Function("qp_lex_feasible0", [p_res, p_d, p_s], [p_res])
+    solve = ca.Function("qp_lex_solve", [d_m], [branch("qp_lex_phase0", st_m[state_offsets(dims0)["infeasible"][0]],
+                                                       lex, done, res0, d_m, steps0_m)])
     return ca.Function("qp_phases", [need, data_in], [branch("qp_needed", need, solve, none, data_in)],
                        ["need", "data"], ["res"])
 

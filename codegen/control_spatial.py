@@ -266,10 +266,10 @@ def _spatial_qp(n: int, m: int, levels: tuple, pattern: tuple, live: tuple, opti
     The QP is :func:`zmpguard.codegen.qp.qp_chain_used` with ``pattern``, ``live`` and
     ``optional`` (the same iterates as the lexicographic relaxation's own first solve, cheaper),
     the iteration limit of the ``m``-row problem; the capture rows are soft, every other row hard.
-    Only when that solve is infeasible does the relaxation run (it solves again, then widens)."""
+    Only when that solve is infeasible does the relaxation run (at once, without a phase 0 of its own)."""
     k = m if rows is None else int(rows)
     run, dims = qp_chain_used(n, k, pattern, live, optional or None, max_iter=qp_dims(n, m).max_iter)
-    lex = qp_lexicographic(n, m, tuple(levels))
+    lex = qp_lexicographic(n, m, tuple(levels), phase0=False)
     nres = n + 2 * m + 2
     soft0 = ca.DM([_SOFT[CAPTURE_LEVEL] if lv == CAPTURE_LEVEL else 0.0 for lv in levels[:k]])
     lay = state_layout(dims)
@@ -282,7 +282,9 @@ def _spatial_qp(n: int, m: int, levels: tuple, pattern: tuple, live: tuple, opti
     r_in, d_in = ca.MX.sym("res", nres), ca.MX.sym("data", ndata)
     padded = ca.vertcat(d_in[:k * n], ca.DM.zeros((m - k) * n), d_in[k * n:k * n + k], BIG * ca.DM.ones(m - k),
                         d_in[k * n + k:], -BIG * ca.DM.ones(m - k))
-    relax = ca.Function("spatial_qp_relax", [r_in, d_in], [lex(1.0, padded)])
+    # the relaxation at once (this QP was its phase 0), its steps counted after this QP's
+    r_lex = lex(1.0, padded)
+    relax = ca.Function("spatial_qp_relax", [r_in, d_in], [ca.vertcat(r_lex[:-2], r_lex[-2] + r_in[-2], r_lex[-1])])
     keep = ca.Function("spatial_qp_keep", [r_in, d_in], [r_in])
     d_in = ca.MX.sym("data", ndata)
     res0, inf0 = extract(run(d_in, soft0))

@@ -74,11 +74,12 @@ class QPDims:
     used: bool = False
 
 
-def qp_dims(n: int, m: int, used: bool = False, max_iter: int | None = None) -> QPDims:
-    """Slots for at most ``n`` hard plus two soft active sides, and enough iterations
-    for every side to enter and leave about once (or ``max_iter``: a QP over some of a
-    larger problem's rows, the others off, keeps the larger one's limit and so its result)."""
-    K = min(n + 2, m)
+def qp_dims(n: int, m: int, used: bool = False, max_iter: int | None = None, K: int | None = None) -> QPDims:
+    """Slots for at most ``n`` hard plus two soft active sides (or ``K``: a problem with more soft
+    sides, at most one active side per row, so ``K <= m``), and enough iterations for every side to
+    enter and leave about once (or ``max_iter``: a QP over some of a larger problem's rows, the
+    others off, keeps the larger one's limit and so its result)."""
+    K = min(n + 2, m) if K is None else min(int(K), m)
     return QPDims(n, m, K, 3 * K + 6 if max_iter is None else int(max_iter), used)
 
 
@@ -441,7 +442,7 @@ def _iterate(d: QPDims) -> ca.Function:
 
 
 @lru_cache(maxsize=32)
-def qp_chain(n: int, m: int) -> tuple[ca.Function, QPDims]:
+def qp_chain(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]:
     """``qp_run(data, soft) -> st``: the solver from :func:`qp_initial_state`, the chained
     iterations in MX with short-circuit branches.
 
@@ -450,22 +451,23 @@ def qp_chain(n: int, m: int) -> tuple[ca.Function, QPDims]:
     arithmetic folds away). The chain is nested: level k is
     ``s, done = iterate(s); done ? s : level_{k+1}(s)``, so the generated C runs only
     the iterations needed and copies the state once per level on return. After
-    ``max_iter`` steps a state not done is marked ``infeasible`` and ``iter_limit``."""
-    d = qp_dims(n, m)
+    ``max_iter`` steps a state not done is marked ``infeasible`` and ``iter_limit``. ``K``: the
+    slots (:func:`qp_dims`)."""
+    d = qp_dims(n, m, K=K)
     return _chain(d, _iterate(d)), d
 
 
 @lru_cache(maxsize=32)
-def qp_chain_from(n: int, m: int) -> tuple[ca.Function, QPDims]:
+def qp_chain_from(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]:
     """``qp_run_from(st0, data, soft) -> st``: :func:`qp_chain` started from a given state
     ``st0`` instead of :func:`qp_initial_state` (a warm start, :func:`qp_warm`): the same
     iteration and limit (``max_iter`` further iterations)."""
-    d = qp_dims(n, m)
+    d = qp_dims(n, m, K=K)
     return _chain(d, _iterate(d), start=True), d
 
 
 @lru_cache(maxsize=32)
-def qp_warm(n: int, m: int) -> ca.Function:
+def qp_warm(n: int, m: int, K: int | None = None) -> ca.Function:
     """``qp_warm(st, data, soft) -> st0``: a dual-feasible start for the problem ``(data, soft)``
     from the active set of a state ``st`` of :func:`qp_chain` over another problem with the
     same rows (other bounds or softness), else :func:`qp_initial_state`.
@@ -479,7 +481,7 @@ def qp_warm(n: int, m: int) -> ca.Function:
     picks and steps, to the same optimum (the problem is strictly convex) or, infeasible, a
     certificate of its own. Otherwise (or from a state with nothing active) the cold start:
     the result is the optimum either way, the start only changes how many steps reach it."""
-    d = qp_dims(n, m)
+    d = qp_dims(n, m, K=K)
     K = d.K
     lay = state_layout(d)
     nst = sum(k for _, k in lay)

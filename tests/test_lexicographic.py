@@ -1,23 +1,27 @@
-"""The strictly lexicographic relaxation of the priority levels (issue 9).
+"""The strictly lexicographic relaxation of the priority levels (issues 9, 27, 31).
 
 When the QP is infeasible, level 1's least-squares violation is minimised first, then
 level 2's given level 1's optimum, then level 3's, then |z|^2 with every level held
 (zmpguard.codegen.control.qp_lexicographic). Checked against an independent reference:
-the same sequence of QPs in (z, s) solved by daqp (through qpsolvers), on random
-infeasible problems: the solution z and each level's violation to 1e-9."""
+the same sequence of QPs in (z, s) solved by daqp (through qpsolvers), on the problem scaled
+by its largest bound (daqp fails on the controller's unscaled ones, bounds ~1e5 in jerk units):
+each level's optimal violation, the final z, and that the nominal control (phase 4) never
+replaces an answer. On random infeasible problems and on problems captured from the
+controllers in a tight-limit window after a push (planar humanoid8; talos3d behind ``slow``)."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from zmpguard.codegen.control import qp_lexicographic
+from zmpguard.codegen.control import CAPTURE_LEVEL, LEX_GIVE, qp_lexicographic
 from zmpguard.codegen.qp import BIG
 
 qpsolvers = pytest.importorskip("qpsolvers")
 
-#: the phase the tests give the weighted fallback, to tell it from a lexicographic result
-FALLBACK = 9.0
+DATA = Path(__file__).parent / "data"
 
 
 def _problem(rng, n, m):
@@ -31,6 +35,16 @@ def _problem(rng, n, m):
     return G, hi, lo
 
 
+def _split(data, n, m):
+    return data[:m * n].reshape(m, n), data[m * n:m * n + m], data[m * n + m:]
+
+
+def _scale(hi, lo):
+    """the largest finite bound (at least 1): the reference solves the problem divided by it"""
+    fin = np.r_[np.abs(hi[hi < BIG / 10]), np.abs(lo[lo > -BIG / 10])]
+    return max(1.0, fin.max()) if fin.size else 1.0
+
+
 def _sides(G, hi, lo, rows):
     """(normal, bound, (row, side)) of the finite sides of the given rows: g^T z <= b."""
     out = []
@@ -42,12 +56,26 @@ def _sides(G, hi, lo, rows):
     return out
 
 
+def _least_norm(G, hi, lo, w, rows, **tol):
+    """min 1/2 |z|^2 over the given rows widened by w, by daqp (None if it fails)."""
+    every = [(g, b + w[i, s]) for g, b, (i, s) in _sides(G, hi, lo, rows)]
+    if not every:
+        return np.zeros(G.shape[1])
+    return qpsolvers.solve_qp(np.eye(G.shape[1]), np.zeros(G.shape[1]), np.array([g for g, _ in every]),
+                              np.array([b for _, b in every]), solver="daqp", **tol)
+
+
 def _reference(G, hi, lo, levels):
-    """The lexicographic sequence by daqp: for k = 1, 2, 3, min 1/2 |s|^2 over (z, s) with
-    the rows of levels < k held at their widened bounds and level k's sides widened by s
-    (lower levels left out; daqp's proximal iterations for the semidefinite Hessian); then
-    min 1/2 |z|^2 with every level widened. Returns z, or None if daqp fails."""
+    """The lexicographic sequence by daqp on the problem scaled by its largest bound: for
+    k = 1, 2, 3, min 1/2 |s|^2 over (z, s) with the rows of levels < k held at their widened
+    bounds and level k's sides widened by s (lower levels and the capture rows left out; daqp's
+    proximal iterations for the semidefinite Hessian); then min 1/2 |z|^2 with every level
+    widened (capture rows left out: the tests' problems have none on). Returns (z, w) in the
+    problem's units (w: the widening per row and side), or None if daqp fails."""
     m, n = G.shape
+    c = _scale(hi, lo)
+    hi = np.where(hi < BIG / 10, hi / c, BIG)
+    lo = np.where(lo > -BIG / 10, lo / c, -BIG)
     w = np.zeros((m, 2))
     lv = np.asarray(levels)
     for k in (1, 2, 3):
@@ -69,57 +97,87 @@ def _reference(G, hi, lo, levels):
             return None
         for j, (_g, _b, (i, s)) in enumerate(soft):
             w[i, s] = max(x[n + j], 0.0)
-    every = [(g, b + w[i, s]) for g, b, (i, s) in _sides(G, hi, lo, range(m))]
-    return qpsolvers.solve_qp(np.eye(n), np.zeros(n), np.array([g for g, _ in every]),
-                              np.array([b for _, b in every]), solver="daqp")
+    z = _least_norm(G, hi, lo, w, np.flatnonzero(lv != CAPTURE_LEVEL))
+    return None if z is None else (z * c, w * c)
 
 
 def _violation(G, hi, lo, z):
+    """per row, the violation of its upper and lower side (m x 2)"""
     gz = G @ z
-    return np.r_[np.where(hi < BIG / 10, np.maximum(gz - hi, 0.0), 0.0),
+    return np.c_[np.where(hi < BIG / 10, np.maximum(gz - hi, 0.0), 0.0),
                  np.where(lo > -BIG / 10, np.maximum(lo - gz, 0.0), 0.0)]
 
 
-@pytest.mark.parametrize("n, m, count", [(3, 10, 300), (8, 20, 300)])
-@pytest.mark.heavy
-def test_lexicographic_matches_the_staged_reference(n, m, count):
-    """Random problems (most of them infeasible, random priority levels): every result
-    that is not the fallback equals daqp's staged solution, z and each level's violation
-    to 1e-9; no NaN; the fallback is rare."""
-    rng = np.random.default_rng(40 + n)
-    levels = tuple(int(v) for v in rng.integers(1, 4, size=m))
-    f = qp_lexicographic(n, m, levels, FALLBACK)
-    stats = {"feasible": 0, "lexicographic": 0, "fallback": 0, "compared": 0}
-    worst = 0.0
-    for _ in range(count):
-        G, hi, lo = _problem(rng, n, m)
-        res = np.array(f(1, np.r_[G.ravel(), hi, lo]), dtype=float).ravel()
+def _level_norms(G, hi, lo, levels, z):
+    v = _violation(G, hi, lo, z)
+    lv = np.asarray(levels)
+    return np.array([np.linalg.norm(v[lv == k]) for k in (1, 2, 3)])
+
+
+def _check(f, n, m, levels, datas, level_tol, z_tol):
+    """Every relaxed result against daqp: no phase 4; each level's violation (norm) within
+    ``level_tol`` of the reference's, relative to the problem's scale (never larger than the
+    reference's by more: the lexicographic optimum is the least); the final |z|^2 equal to that of
+    daqp's least-norm z over the same widened rows to ``z_tol`` (the final stage; scaled units);
+    the phase names the highest level that gives way. Returns the counts and the worst
+    differences (``z``: from the staged reference's z, relative to the scale)."""
+    stats = {"feasible": 0, "relaxed": 0, "compared": 0, "phase4": 0}
+    worst = {"level": 0.0, "final": 0.0, "z": 0.0}
+    steps = []
+    lv = np.asarray(levels)
+    for data in datas:
+        G, hi, lo = _split(data, n, m)
+        res = np.array(f(1, data), dtype=float).ravel()
         assert np.all(np.isfinite(res))
         z, phase = res[:n], res[-1]
         if phase == 0:
             stats["feasible"] += 1
             continue
-        if phase in (FALLBACK, 4.0):
-            stats["fallback"] += 1
-            continue
-        stats["lexicographic"] += 1
-        zr = _reference(G, hi, lo, levels)
-        if zr is None:
+        stats["relaxed"] += 1
+        steps.append(res[-2])
+        stats["phase4"] += phase == 4.0
+        ref = _reference(G, hi, lo, levels)
+        if ref is None:
             continue
         stats["compared"] += 1
-        scale = 1.0 + np.max(np.abs(zr))
-        dz = np.max(np.abs(z - zr)) / scale
-        dv = np.max(np.abs(_violation(G, hi, lo, z) - _violation(G, hi, lo, zr))) / scale
-        worst = max(worst, dz, dv)
-        # the phase names the highest level that gives way
-        v = _violation(G, hi, lo, z)
-        lv = np.r_[levels, levels]
-        top = min((lv[i] for i in np.flatnonzero(v > 1e-9)), default=4)
-        assert phase == 4 - top
-    print(f"\nn={n} m={m}: {stats}, max difference from daqp {worst:.1e}")
-    assert worst < 1e-9
-    assert stats["compared"] > 0.5 * count
-    assert stats["fallback"] < 0.2 * (count - stats["feasible"])
+        c = _scale(hi, lo)
+        zr, _wr = ref
+        dv = (_level_norms(G, hi, lo, levels, z) - _level_norms(G, hi, lo, levels, zr)) / c
+        worst["level"] = max(worst["level"], float(np.max(dv)))
+        assert np.all(dv < level_tol), (dv, level_tol)
+        # the final stage: daqp's least-norm z over the rows widened by this result's own violations
+        w = _violation(G, hi, lo, z) / c
+        zf = _least_norm(G, np.where(hi < BIG / 10, hi / c, BIG), np.where(lo > -BIG / 10, lo / c, -BIG), w,
+                         np.flatnonzero(lv != CAPTURE_LEVEL), primal_tol=1e-12)
+        if zf is not None:  # the objective (z itself is only as well determined as its square root)
+            worst["final"] = max(worst["final"], float(abs(np.dot(z / c, z / c) - np.dot(zf, zf))))
+        worst["z"] = max(worst["z"], float(np.max(np.abs(z - zr)) / c))
+        v = _violation(G, hi, lo, z) / c
+        top = min((lv[i] for i in range(m) if v[i].max() > 10 * LEX_GIVE), default=4)
+        assert phase == 4 - top or (top == 4 and phase > 0) or v[lv == 4 - phase].max() > 0.1 * LEX_GIVE
+    print(f"\n{stats}, steps median {np.median(steps) if steps else 0:.0f} max {max(steps, default=0):.0f}, "
+          f"worst differences from daqp (relative to the scale): {worst}")
+    assert stats["phase4"] == 0
+    assert worst["final"] < z_tol, worst
+    return stats, worst
+
+
+@pytest.mark.parametrize("n, m, count", [(3, 10, 300), (8, 20, 300)])
+@pytest.mark.heavy
+def test_lexicographic_matches_the_staged_reference(n, m, count):
+    """Random problems (most of them infeasible, random priority levels): every relaxed result
+    equals daqp's staged solution: each level's violation to 5e-8 and the final |z|^2 to 1e-8, z to 1e-4;
+    never phase 4."""
+    rng = np.random.default_rng(40 + n)
+    levels = tuple(int(v) for v in rng.integers(1, 4, size=m))
+    f = qp_lexicographic(n, m, levels)
+    datas = []
+    for _ in range(count):
+        G, hi, lo = _problem(rng, n, m)
+        datas.append(np.r_[G.ravel(), hi, lo])
+    stats, worst = _check(f, n, m, levels, datas, 5e-8, 1e-8)
+    assert stats["compared"] > 0.9 * stats["relaxed"] > 0.3 * count
+    assert worst["z"] < 1e-4  # daqp's own widenings are good to about 1e-7 of the scale, z to its square root
 
 
 def test_a_level_gives_way_only_as_far_as_the_levels_above_force_it():
@@ -127,7 +185,7 @@ def test_a_level_gives_way_only_as_far_as_the_levels_above_force_it():
     violation is its own minimum (the level-2 row gives way entirely if it must), where the
     weighted relaxation would trade a little of level 1 for level 2."""
     n, m = 2, 3
-    f = qp_lexicographic(n, m, (1, 1, 2), FALLBACK)
+    f = qp_lexicographic(n, m, (1, 1, 2))
     # level 1: z_1 <= -1 and z_1 >= 1 (conflict: the least-squares compromise is z_1 = 0,
     # each side violated by 1); level 2: z_1 >= 0.5 (would pull z_1 up)
     G = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
@@ -136,33 +194,45 @@ def test_a_level_gives_way_only_as_far_as_the_levels_above_force_it():
     res = np.array(f(1, np.r_[G.ravel(), hi, lo]), dtype=float).ravel()
     z, phase = res[:n], res[-1]
     assert phase == 3.0  # level 1 gives way
-    assert z == pytest.approx([0.0, 0.0], abs=1e-12)  # level 1's own optimum, not nudged by level 2
+    assert z == pytest.approx([0.0, 0.0], abs=1e-8)  # level 1's own optimum, not nudged by level 2
+
+
+def test_the_relaxation_never_applies_the_nominal_control_on_a_priority_conflict():
+    """More conflicting sides of level 1 than the solver's default slots (n + 2): every one is
+    soft in level 1's problem, so each needs a slot while active. The relaxation finds level 1's
+    least-squares optimum (the mean of the bounds, by symmetry) instead of phase 4."""
+    n, m = 2, 8
+    f = qp_lexicographic(n, m, (1,) * m)
+    G = np.array([[1.0, 0.0]] * 4 + [[0.0, 1.0]] * 4)
+    hi = np.array([-1.0, -2.0, BIG, BIG, -1.0, -3.0, BIG, BIG])
+    lo = np.array([-BIG, -BIG, 1.0, 2.0, -BIG, -BIG, 1.0, 3.0])
+    res = np.array(f(1, np.r_[G.ravel(), hi, lo]), dtype=float).ravel()
+    z, phase = res[:n], res[-1]
+    assert phase == 3.0
+    # min (z+1)^2 + (z+2)^2 + (z-1)^2 + (z-2)^2 at z = 0; likewise for the second coordinate
+    assert z == pytest.approx([0.0, 0.0], abs=1e-8)
+
+
+def _captured(name):
+    f = np.load(DATA / f"lex_{name}_window.npz")
+    return int(f["n"]), int(f["m"]), tuple(int(v) for v in f["levels"]), list(f["data"])
 
 
 @pytest.mark.heavy
-def test_warm_started_relaxation_gives_the_cold_ones_result_in_fewer_steps():
-    """The relaxation with every solve warm from the previous one's active set (the default) and
-    with cold solves: where both are lexicographic they agree to 1e-9 (the exact widening and z
-    do not depend on the start), the warm one falls back no more often and takes fewer steps."""
-    n, m = 8, 20
-    rng = np.random.default_rng(48)
-    levels = tuple(int(v) for v in rng.integers(1, 4, size=m))
-    warm, cold = qp_lexicographic(n, m, levels, FALLBACK), qp_lexicographic(n, m, levels, FALLBACK, warm=False)
-    steps = {"warm": 0.0, "cold": 0.0}
-    fallbacks = {"warm": 0, "cold": 0}
-    both = 0
-    for _ in range(150):
-        G, hi, lo = _problem(rng, n, m)
-        data = np.r_[G.ravel(), hi, lo]
-        rw, rc = (np.array(f(1, data), dtype=float).ravel() for f in (warm, cold))
-        for key, r in (("warm", rw), ("cold", rc)):
-            steps[key] += r[-2]
-            fallbacks[key] += r[-1] in (FALLBACK, 4.0)
-        if rw[-1] not in (FALLBACK, 4.0) and rc[-1] not in (FALLBACK, 4.0):
-            both += 1
-            assert rw[-1] == rc[-1]
-            assert np.max(np.abs(rw[:n] - rc[:n])) < 1e-9 * (1 + np.max(np.abs(rc[:n])))
-    print(f"\nsteps {steps}, fallbacks {fallbacks}, both lexicographic {both}")
-    assert both > 100
-    assert fallbacks["warm"] <= fallbacks["cold"]
-    assert steps["warm"] < 0.7 * steps["cold"]
+def test_captured_planar_window_is_lexicographic():
+    """humanoid8, the QP data of a tight-limit window after a push (the 32 relaxed states of
+    100, captured from the controller; before this relaxation 23 of the 100 ended in phase 4):
+    none in phase 4, each level's violation within 5e-8 of daqp's (relative to the largest bound),
+    the final |z|^2 daqp's over the same widening to 1e-8 (scaled units)."""
+    n, m, levels, datas = _captured("humanoid8")
+    stats, _ = _check(qp_lexicographic(n, m, levels), n, m, levels, datas, 5e-8, 1e-8)
+    assert stats["relaxed"] == len(datas) and stats["compared"] == len(datas)
+
+
+@pytest.mark.slow
+def test_captured_talos3d_window_is_lexicographic():
+    """talos3d (n = 22, m = 59), every fifth state of a tight-limit window after a diagonal push
+    (before this relaxation 86 of the 101 ended in phase 4): as the planar window."""
+    n, m, levels, datas = _captured("talos3d")
+    stats, _ = _check(qp_lexicographic(n, m, levels), n, m, levels, datas, 5e-8, 1e-8)
+    assert stats["compared"] == len(datas)
