@@ -320,6 +320,32 @@ def test_backup_steps_forward_on_mujoco_when_the_stopped_capture_point_leaves_th
     assert m["both_feet_flat"] and m["max_stance_pitch_deg"] < 1.0
 
 
+@pytest.mark.mujoco
+@pytest.mark.slow
+def test_backup_from_behind_40_on_mujoco_stands_for_the_soles_where_they_came_to_rest(backup_build):
+    """MuJoCo, 40 N s from behind (the issue's target): the step goes forward and the robot comes to
+    rest on both flat feet. The soft contact settles and the soles slip apart by a few mm under the
+    load, so the standing posture of the pose first touched is out of the chain's reach (it ended
+    0.0106 rad off, still); at rest the double support holds the sole where it is and stands for it
+    (ANCHOR_TOL). Checked against the measured kinematics: the final target's sole pose is the
+    measured one, and the run ends in that posture."""
+    pytest.importorskip("mujoco")
+    from zmpguard.runtime.contact.validate_backup import ANCHOR_TOL, validate_backup
+
+    sc = _pushed(backup_build, (40.0, 0.0)).with_law("capture")
+    ser: dict = {}
+    m = validate_backup(backup_build, sc, series=ser)
+    assert m["step_length"] > 0.3 and m["reanchored"] >= 1
+    assert m["recovered"], m["failure"]
+    assert m["both_feet_flat"] and m["final_speed"] < 0.01 and m["max_stance_pitch_deg"] < 1.0
+    sole = backup_build.function("sole")
+    k = int(np.flatnonzero(np.isfinite(ser["q"][:, 0]))[-1])
+    phi_end = np.asarray(sole(ser["q"][k])[0], float).ravel()
+    phi_target = np.asarray(sole(np.array(m["final_posture"]))[0], float).ravel()
+    assert np.abs(phi_end - phi_target).max() < ANCHOR_TOL + 1e-4
+    assert np.abs(ser["q"][k] - m["final_posture"]).max() < 0.01
+
+
 @pytest.mark.slow
 def test_montecarlo_with_backup_pairs_each_push_with_its_step_run(backup_build):
     """``monte_carlo(..., backup=)``: every sample twice, ``weighted`` (the lean one-foot verdict) and

@@ -48,11 +48,19 @@ from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.criterion import dwell_steps
 from zmpguard.runtime.running.simulate import RECOVERY_TOL
 
-__all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW", "save_mujoco_backup",
+__all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW", "ANCHOR_TOL", "ANCHOR_SPEED",
+           "save_mujoco_backup",
            "load_mujoco_backup"]
 
 #: the touchdown impulse is the stepping sole's normal force integrated over this (s) from first contact
 TOUCHDOWN_IMPULSE_WINDOW = 0.03
+#: in double support the held sole pose follows the measured one once they differ by this (m, rad): the
+#: soft contact settles about 3 mm after first contact and the soles slip a few mm apart under the load;
+#: the standing posture of the pose first touched is then out of the closed chain's reach (at 40 N s
+#: from behind it ended 0.0106 rad from it, still, both feet flat)
+ANCHOR_TOL = 5e-4
+#: ... and the joints are this still (rad/s)
+ANCHOR_SPEED = 0.05
 
 
 def _mean_torque(tau0: np.ndarray, v: np.ndarray, K: np.ndarray, s0: float, s1: float) -> np.ndarray:
@@ -98,7 +106,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     and N), and the controller's model of the same (``model_cop_s``, ``model_fz_s``, ``model_cop_sw``,
     ``model_fz_sw``; NaN on one foot), the stepping sole's heel ``sole_x``, ``sole_z`` (m, world), and
     the stance foot's velocity ``foot_vx``, ``foot_vz``, ``foot_w`` (m/s, m/s, rad/s; the welded
-    model's controllers assume 0), the one-foot controller's capture point ``xi`` (m, from the
+    model's controllers assume 0) and pose ``foot`` (N, 3: x, z, pitch; m, m, rad, world), the joint
+    angles ``q`` (N, n; rad, the build's joint order), the one-foot controller's capture point ``xi`` (m, from the
     measured joint rates) and, with ``trigger: capture`` after the first push, ``xi_stopped`` (m, the
     one the trigger watches: of the state the ground brings the body to, :func:`foot_stopped_rates`).
     ``progress(done, total)`` is called every 100 control steps."""
@@ -140,6 +149,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     plans: list[tuple[float, float]] = []
     ps = des = sw_des = None
     kb = 0
+    anchors = 0
     pitch, lift_s, lift_w, slip, fz_w = (np.full(N + 1, np.nan) for _ in range(5))
     other_at = None
     imp_td, fmax_td = 0.0, 0.0
@@ -149,6 +159,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     rows = {key: np.full(N, np.nan) for key in ("t", "mode", "pitch", "cop_s", "fz_s", "cop_sw", "fz_sw", "model_cop_s",
                                                  "model_fz_s", "model_cop_sw", "model_fz_sw", "sole_x", "sole_z",
                                                  "foot_vx", "foot_vz", "foot_w", "xi", "xi_stopped")}
+    rows["q"] = np.full((N, n), np.nan)
+    rows["foot"] = np.full((N, 3), np.nan)
     ps0 = step_params(build, scenario, st, np.zeros(3), swing=True, omega=1.0)  # (xi does not depend on them)
     for k in range(N):
         t = k * dt
@@ -185,6 +197,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
             rows["cop_sw"][k] = mom_w / fz if fz > 1e-9 else np.nan
             rows["sole_x"][k], rows["sole_z"][k] = ends[0][0], ends[0][2]
             rows["foot_vx"][k], rows["foot_vz"][k], rows["foot_w"][k] = d.qvel[eng.fv]
+            rows["q"][k], rows["foot"][k] = q, (xf, zf, th)
         if phase == 0:
             v = None
             ctl.step_v(t, q, qd)
@@ -230,6 +243,18 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                 des[4 * n:] = sw_des[:, k - kb]
                 v, lg_k = f_sw(np.r_[q, qd, tau], des, ps)
             else:
+                # the sole is where the ground holds it: once the robot has come to rest (joint speeds below
+                # ANCHOR_SPEED) with the measured pose ANCHOR_TOL from the held one (the soft contact settled,
+                # slip), hold it there and stand for it (the posture for the old pose is out of the closed
+                # chain's reach). Not during the transient: the stance foot's compliance moves the measured
+                # pose then, and a target that follows it tipped the stance foot at 40 N s from behind
+                phi_m = as_vector(sole_fn(q)[0])
+                if np.abs(qd).max() < ANCHOR_SPEED and np.abs(phi_m - phi0).max() > ANCHOR_TOL:
+                    phi0 = phi_m
+                    q_stand, _err = standing_posture(build, q_stand, phi0, st.knee, st.step_knee, st.com_share)
+                    ps = step_params(build, scenario, st, phi0, omega=omega)
+                    des[:n] = q_stand
+                    anchors += 1
                 v, lg_k = f_ds(np.r_[q, qd, tau], des, ps)
             if series is not None:
                 Lk = split(as_vector(lg_k), lay)
@@ -294,7 +319,9 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         "max_step_lift_after_touchdown_mm": float(np.nanmax(lift_w[:K_end][ds[:K_end]])) * 1e3 if ds[:K_end].any()
         else None,
         "step_slip_mm": float(np.nanmax(slip[:K_end])) * 1e3 if np.isfinite(slip[:K_end]).any() else None,
-        "final_error": final_error, "final_speed": final_speed, "both_feet_flat": bool(flat and t_td is not None),
+        "final_error": final_error, "final_speed": final_speed, "final_posture": [float(x) for x in final],
+        "reanchored": anchors,
+        "both_feet_flat": bool(flat and t_td is not None),
         "recovered": not reasons and (t_td is not None or t_b is None), "failure": reasons[0] if reasons else
         (None if t_td is not None or t_b is None else "no touchdown"), "wall_s": time.perf_counter() - t0,
         "contact": contact.to_dict(),
