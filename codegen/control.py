@@ -753,13 +753,14 @@ def lex_slots(n: int, m: int, levels: tuple[int, ...]) -> int:
 
 def _lex_layout(n: int, m: int) -> list[tuple[str, int]]:
     """State of the lexicographic relaxation: ``z`` the iterate (scaled units), ``w`` the widening
-    of each side (2m; side i < m raises ``hi_i``, side m + i lowers ``lo_i``; scaled), ``c`` the
+    of each side (2m; side i < m raises ``hi_i``, side m + i lowers ``lo_i``; scaled; every side
+    kept so far has LEX_MARGIN), ``wg`` the widening of the sides that gave way only, ``c`` the
     scale (the largest finite bound), ``steps`` (active-set changes over every solve), ``top`` the
     highest level that gave way (4: none), ``level`` the level being solved (4: all done), ``it``
     its solves so far, ``short`` the solves that ended without an optimum (iteration limit or a
     refused step; the iterate is then kept), ``prox`` the proximal weight of the next solve."""
-    return [("z", n), ("w", 2 * m), ("c", 1), ("steps", 1), ("top", 1), ("level", 1), ("it", 1), ("short", 1),
-            ("prox", 1)]
+    return [("z", n), ("w", 2 * m), ("wg", 2 * m), ("c", 1), ("steps", 1), ("top", 1), ("level", 1), ("it", 1),
+            ("short", 1), ("prox", 1)]
 
 
 @lru_cache(maxsize=16)
@@ -789,7 +790,9 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     solve), and at most :data:`LEX_ITERS` run (fewer when ``z`` stops moving). The level's sides
     are then widened by their violation at the last iterate (plus :data:`LEX_MARGIN`), so that
     iterate satisfies every widened level: the next level's problem, and the final one, are
-    always feasible, whatever the rounding. Nothing is ever dropped: the relaxation has no hard
+    always feasible, whatever the rounding. The final solve widens only the sides that gave way
+    (the others, priority 1 when it holds, at their own bounds); should it end without an optimum
+    it is repeated with every kept side's margin. Nothing is ever dropped: the relaxation has no hard
     rows left to be infeasible, so the nominal control (phase 4) is never its result. A solve that
     ends without an optimum (its iteration limit, or a step refused for rounding) keeps the
     previous iterate (still consistent; counted in ``short``), and if the final solve does, the
@@ -868,6 +871,7 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     G = [D["G"][i * n:(i + 1) * n] for i in range(m)]
     gz = [ca.dot(G[i], z1) for i in range(m)]
     w = [L["w"][s] for s in range(2 * m)]
+    wg = [L["wg"][s] for s in range(2 * m)]
     gave = ca.SX(0)
     for i, lv in enumerate(lev):
         if lv == CAPTURE_LEVEL:
@@ -878,22 +882,29 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
         for s, v, f in ((i, gz[i] - hs[i], fh[i]), (m + i, ls[i] - gz[i], fl[i])):
             v = ca.fmax(v, 0.0)
             w[s] = _sel(ca.logic_and(kept, f), ca.fmax(w[s], v + LEX_MARGIN), w[s])
-            gave = ca.logic_or(gave, ca.logic_and(ca.logic_and(ca.logic_and(end, lv == k_s), f), v > LEX_GIVE))
+            here = ca.logic_and(ca.logic_and(end, lv == k_s), f)
+            wg[s] = _sel(here, _sel(v > 0, v + LEX_MARGIN, 0.0), wg[s])
+            gave = ca.logic_or(gave, ca.logic_and(here, v > LEX_GIVE))
     nxt_level = ca.SX(4.0)
     for a, b in zip(present[::-1][1:], present[::-1]):
         nxt_level = _sel(k_s == a, b, nxt_level)  # the next level present (4: done)
     level1 = _sel(end, nxt_level, k_s)
     prox1 = _sel(end, LEX_PROX, _sel(ok, prox, ca.fmin(prox * LEX_PROX_UP, LEX_PROX_MAX)))
-    lx1 = ca.vertcat(z1, *w, L["c"], L["steps"] + S["steps"], _sel(gave, ca.fmin(L["top"], k_s), L["top"]), level1,
+    lx1 = ca.vertcat(z1, *w, *wg, L["c"], L["steps"] + S["steps"], _sel(gave, ca.fmin(L["top"], k_s), L["top"]), level1,
                      _sel(end, 0.0, it1), L["short"] + _sel(ok, 0.0, 1.0), prox1)
     advance = ca.Function("qp_lex_advance", [st, data, lx], ca.cse([lx1, _sel(level1 > 3.5, 1.0, 0.0)]))
 
-    # the final problem: every level widened, the capture rows soft, in the scaled units
+    # the final problem: every level widened, the capture rows soft, in the scaled units: first with
+    # only the sides that gave way widened (the others at their bounds), and if that solve ends
+    # without an optimum (a dependent set meeting at the iterate, to rounding), with every kept side's
+    # LEX_MARGIN as the level problems had it
     data, lx, D, L = sx_in()
     hs, ls, fh, fl = scaled(D, L["c"])
-    hi = [_sel(fh[i], hs[i] + (0.0 if cap[i] else L["w"][i]), BIG) for i in range(m)]
-    lo = [_sel(fl[i], ls[i] - (0.0 if cap[i] else L["w"][m + i]), -BIG) for i in range(m)]
-    final_data = ca.Function("qp_lex_final_data", [data, lx], ca.cse([ca.vertcat(D["G"], *hi, *lo)]))
+    finals = []
+    for key in ("wg", "w"):
+        hi = [_sel(fh[i], hs[i] + (0.0 if cap[i] else L[key][i]), BIG) for i in range(m)]
+        lo = [_sel(fl[i], ls[i] - (0.0 if cap[i] else L[key][m + i]), -BIG) for i in range(m)]
+        finals.append(ca.Function(f"qp_lex_final_data_{key}", [data, lx], ca.cse([ca.vertcat(D["G"], *hi, *lo)])))
     st = ca.SX.sym("st", nst)
     S = _split(st, S_lay)
     lxs = ca.SX.sym("lx", nlx)
@@ -913,7 +924,7 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     for v in fin[1:]:
         c0 = ca.fmax(c0, v)
     steps0 = ca.SX.sym("steps0")
-    lx0 = ca.vertcat(ca.SX.zeros(n + 2 * m), c0, steps0, 4.0, float(present[0]) if present else 4.0, 0.0, 0.0, LEX_PROX)
+    lx0 = ca.vertcat(ca.SX.zeros(n + 4 * m), c0, steps0, 4.0, float(present[0]) if present else 4.0, 0.0, 0.0, LEX_PROX)
     start = ca.Function("qp_lex_start", [data, steps0], ca.cse([lx0]))
 
     def mx(*spec: tuple[str, int]) -> list[ca.MX]:
@@ -932,10 +943,16 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     st_m = solve_from(sp_m, dk_m, soft_m)
     lx1_m, status_m = advance(st_m, d_m, lx_m)
     step = ca.Function("qp_lex_step", [lx_m, d_m, sp_m], [lx1_m, status_m, st_m])
-    # the end: the final solve (or the last iterate)
+    # the end: the final solve (again with the margins if it fails; then the last iterate)
     lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
-    df_m = final_data(d_m, lx_m)
-    final = ca.Function("qp_lex_final", [lx_m, d_m, sp_m], [result(solve_from(sp_m, df_m, soft_cap), lx_m)])
+    final_w = ca.Function("qp_lex_final_w", [lx_m, d_m, sp_m], [result(solve_from(sp_m, finals[1](d_m, lx_m), soft_cap),
+                                                                      lx_m)])
+    st_g = solve_from(sp_m, finals[0](d_m, lx_m), soft_cap)
+    f_st, f_lx, f_d, f_sp = mx(("st", nst), ("lx", nlx), ("data", ndata), ("st_prev", nst))
+    keep_g = ca.Function("qp_lex_final_keep", [f_st, f_lx, f_d, f_sp], [result(f_st, f_lx)])
+    retry = ca.Function("qp_lex_final_retry", [f_st, f_lx, f_d, f_sp], [final_w(f_lx, f_d, f_sp)])
+    final = ca.Function("qp_lex_final", [lx_m, d_m, sp_m], [
+        branch("qp_lex_final_ok", st_g[off["infeasible"][0]], retry, keep_g, st_g, lx_m, d_m, sp_m)])
     nxt = final
     for j in reversed(range(len(present) * LEX_ITERS)):
         lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
