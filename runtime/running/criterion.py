@@ -47,8 +47,8 @@ OWN_PLANT_DWELL: float = 0.0
 DWELL_GRID: tuple[float, ...] = (0.0, 0.001, 0.002, 0.005, 0.01, 0.02)
 #: 3-D, on a real contact: how long (s) the capture-point term alone must hold before it predicts
 #: a failure (the ZMP, unloaded and clearance terms keep the flag's own dwell); chosen on the
-#: MuJoCo training seed 1 of talos3d's Monte Carlo only (docs/spatial.md)
-CP_DWELL: float = 0.04
+#: MuJoCo training seed 1 of talos3d's Monte Carlo only, at the own plant's margin (docs/spatial.md)
+CP_DWELL: float = 0.02
 #: the same on the own plant (its exact impulse leaves no contact transient in the capture point);
 #: chosen on the own plant's training seed 1 with the margin
 OWN_PLANT_CP_DWELL: float = 0.0
@@ -158,8 +158,8 @@ def spatial_onset(t: np.ndarray, excess: np.ndarray, other: np.ndarray, fail_mar
     brings back pushes whose capture point went past the margin for a few tens of ms (the training
     seed's false alarms, docs/spatial.md), and on a real contact the state right after a push
     carries the contact's own transient (MuJoCo's soft contact takes the impulse over its 5 ms time
-    constant); a capture point that stays out diverges at ``omega0`` (about 3 1/s), so a 40 ms
-    dwell costs 40 ms of a warning whose scale is 0.3 s."""
+    constant); a capture point that stays out diverges at ``omega0`` (about 3 1/s), so a 20 ms
+    dwell costs 20 ms of a warning whose scale is 0.3 s."""
     tt = np.asarray(t, float).ravel()
     ex = np.asarray(excess, float).ravel()
     if not ex.size:
