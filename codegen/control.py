@@ -376,7 +376,8 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
 
     A row whose gradient vanishes (``|W G|^2 < sing_tol``: the relative degree is lost)
     is dropped and flags ``singular`` if ``u0`` violates it; an unloaded foot
-    (``f_z <= 0``) drops the ZMP and friction rows (the ZMP is undefined) and flags it.
+    (``f_z <= 0``) drops the ZMP, friction and contact rows (the ZMP is undefined and the
+    welded-foot model no longer holds) and flags it.
     """
     n = model.n
     m = _row_count(n)
@@ -446,7 +447,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     fz_d, fx_d, my_d = rw_dot[2], rw_dot[1], rw_dot[0]
     could(r - P["y_u"], rdot_nom, zmp_on)
     could(P["y_l"] - r, -rdot_nom, zmp_on)
-    could(P["f_min"] - fz, -fz_d, ca.logic_and(on, en["contact"]))
+    could(P["f_min"] - fz, -fz_d, ca.logic_and(zmp_on, en["contact"]))
     for sgn in (1.0, -1.0):
         could(sgn * fx - P["mu"] * fz, sgn * fx_d - P["mu"] * fz_d, ca.logic_and(zmp_on, en["friction"]))
     use_m = ca.logic_and(ca.logic_and(zmp_on, predictive), en["zmp_moment"])
@@ -551,8 +552,12 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # contact: f_min - f_z <= 0 with y' = -(g_fz u + k_fz)
     g_my, g_fx, g_fz = G_w[0, :].T, G_w[1, :].T, G_w[2, :].T
     k_my, k_fx, k_fz = k_w[0], k_w[1], k_w[2]
+    # imposed only while the model's foot is loaded, like the ZMP and friction rows: once its f_z <= 0
+    # the welded-foot model no longer holds, and the row's deadbeat recovery from f_z << 0 asks for an
+    # unbounded jerk (the 3-D controller's defect on IHMC's Alexander, docs/robustness.md); nominal
+    # control holds the posture until the foot is loaded again
     cb, cimp = bound(P["f_min"] - rw[2], -k_fz, -ca.dot(g_fz, u_nom))
-    add(g_fz, BIG, _sel(ca.logic_and(on, ca.logic_and(en["contact"], cimp)), -cb, -BIG), 1)
+    add(g_fz, BIG, _sel(ca.logic_and(zmp_on, ca.logic_and(en["contact"], cimp)), -cb, -BIG), 1)
     # friction: +-f_x - mu f_z <= 0
     for sgn in (1.0, -1.0):
         g = sgn * g_fx - P["mu"] * g_fz

@@ -227,3 +227,35 @@ def test_unloaded_foot_falls_back_to_nominal():
         np.testing.assert_array_equal(_flat(u), L["u_nom"])
     _, _, log = ctrl(xp, des, _params(n, law="off", y_l=r - 1.0, y_u=r - 1e-3))
     assert _log(model, log)["singular"] == 0  # invariance control off: nothing flagged
+
+
+@pytest.mark.parametrize("switching", ["paper", "predictive"])
+def test_an_unloaded_foot_drops_the_contact_row_too(switching):
+    """With the contact condition on (f_min = 10 N) and the model's f_z < 0, the welded-foot model no
+    longer holds: no row is imposed, ``singular`` is raised and the jerk is the nominal one. Before
+    this, the contact row's recovery from f_z << 0 stayed (the planar twin of the 3-D defect found on
+    IHMC's Alexander, docs/robustness.md). With the foot loaded the row still acts."""
+    model = cg.build_model("single_joint")
+    ctrl = controller_function(model)
+    n = model.n
+    q, qd = np.array([0.3]), np.array([0.0])
+
+    def run(qdd, q_d=0.0):
+        xp = np.r_[q, qd, _flat(model.inverse_dynamics(q, qd, qdd))]
+        fz = float(_flat(model.ground_wrench(q, qd, qdd))[2])
+        p = ControllerParams.with_omega(n, 7.0, y_l=-10.0, y_u=10.0, law=LAWS["nearest"],
+                                        switching=SWITCHING[switching], dt=1e-3, enabled=("contact",),
+                                        f_min=10.0).pack(param_layout(n))
+        des = np.r_[q_d, np.zeros(3 * n)]
+        _, u, log = ctrl(xp, des, p)
+        return fz, _flat(u), _log(model, log)
+
+    fz, u, L = run(np.array([300.0]))
+    assert fz < -10.0  # N: the ground would have to pull
+    assert L["singular"] == 1 and L["mode"] == 0
+    np.testing.assert_array_equal(u, L["u_nom"])
+    assert abs(L["u_nom"][0]) > 1.0  # the nominal jerk itself is not zero
+    # loaded but below f_min, u_nom (toward q_d = 1.3) lowering f_z further: the contact row acts
+    fz, u, L = run(np.array([-2.0]), q_d=1.3)
+    assert 0.0 < fz < 10.0 and L["singular"] == 0
+    assert abs(u[0] - L["u_nom"][0]) > 1.0
