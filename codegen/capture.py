@@ -75,11 +75,12 @@ from __future__ import annotations
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
 from zmpguard.codegen.model import PlanarModel
 
 __all__ = ["capture_point_expr", "centroidal_momentum_expr", "capture_functions", "capture_rates", "held_nominal",
-           "ground_clearance_expr", "spatial_momentum_expr", "spatial_capture_of_momentum", "spatial_capture_functions",
+           "ground_clearance_expr", "planar_body_point_heights", "spatial_momentum_expr", "spatial_capture_of_momentum", "spatial_capture_functions",
            "body_point_heights"]
 
 
@@ -165,20 +166,38 @@ def capture_rates(model: PlanarModel) -> ca.Function:
                        ["xi", "omega0", "y_lo", "g_lo", "k_lo", "y_hi", "g_hi", "k_hi", "xi_a", "motion"])
 
 
-def ground_clearance_expr(model: PlanarModel, horizon: ca.SX) -> ca.SX:
-    """The least predicted height (m) over the body points off the stance foot,
-    ``min_p (z_p + horizon z_p')`` (``horizon`` in s): below 0, a point is about to touch
-    the ground (a failure of the welded-foot model, judged by the run's summary).
-    The points are the named points and joint origins except the stance foot's and the
-    stance joint's (as in the summary's ground check)."""
+def planar_body_point_heights(model: PlanarModel) -> list[ca.SX]:
+    """Heights ``z_p(q)`` (m, world) of the body points off the stance foot, each point once:
+    the named points and the joint origins except the stance foot's and the stance joint's
+    (as in the summary's ground check). A joint origin that is also a named point of its
+    parent link (a knee that is the thigh's ``knee`` point) is listed once. Used by the
+    failure criterion (:func:`ground_clearance_expr`) and the controller's ground-clearance
+    rows (:mod:`zmpguard.codegen.control`)."""
     from zmpguard.codegen.model import point_expr
 
     desc = model.description
-    s = model.sym
-    q, qd, kin = s["q"], s["qd"], s["kin"]
+    kin = model.sym["kin"]
     root = set((desc.links[0].points or {}).keys()) if hasattr(desc.links[0], "points") else set()
     zs = [point_expr(desc, kin, p)[1] for p in desc.point_names() if p not in root]
-    zs += [kin.origin[i][1] for i in range(2, len(desc.links))]
+    for i in range(2, len(desc.links)):
+        lk = desc.links[i]
+        parent = next((pl for pl in desc.links if pl.name == lk.parent), None)
+        org = np.asarray(lk.joint.origin, float) if lk.joint is not None else None
+        named = [np.asarray(c, float) for c in (parent.points or {}).values()] if parent is not None else []
+        if org is not None and any(np.allclose(org, c, rtol=0.0, atol=1e-12) for c in named):
+            continue  # the parent's named point at this joint is in the list already
+        zs.append(kin.origin[i][1])
+    return zs
+
+
+def ground_clearance_expr(model: PlanarModel, horizon: ca.SX) -> ca.SX:
+    """The least predicted height (m) over the body points off the stance foot
+    (:func:`planar_body_point_heights`), ``min_p (z_p + horizon z_p')`` (``horizon`` in s): below 0,
+    a point is about to touch the ground (a failure of the welded-foot model, judged by the
+    run's summary)."""
+    s = model.sym
+    q, qd = s["q"], s["qd"]
+    zs = planar_body_point_heights(model)
     if not zs:
         return ca.SX(1e9)
     pred = [z + horizon * ca.jtimes(z, q, qd) for z in zs]

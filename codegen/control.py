@@ -41,8 +41,9 @@ from functools import lru_cache
 from typing import Callable
 
 import casadi as ca
+import numpy as np
 
-from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal
+from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal, planar_body_point_heights
 from zmpguard.codegen.integrators import rk4_from, rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import (BIG, TOL_V, _sel, qp_certificate, qp_chain, qp_chain_from, qp_warm, state_layout,
@@ -60,6 +61,11 @@ __all__ = [
     "controller_function",
     "normalised_rows",
     "switching_rule",
+    "clearance_rates",
+    "limb_joints",
+    "nearest_to_ground",
+    "CLEARANCE",
+    "CLEARANCE_ROWS",
     "joint_box_bounds",
     "motor_row_bounds",
     "plant_functions",
@@ -138,9 +144,18 @@ def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
 def _row_count(n: int) -> int:
     """QP rows: ZMP, contact, friction (2), joint box (n: position and speed limits
     of joint j act on u_j), motor rows (n: torque and input limits act on (M u)_j), the
-    capture point (1, ``law: capture``) and the two ZMP moment rows (predictive switching;
+    capture point (1, ``law: capture``), the ground clearance (``CLEARANCE_ROWS``: the body
+    points nearest to the ground) and the two ZMP moment rows (predictive switching;
     the last two)."""
-    return 7 + 2 * n
+    return 7 + CLEARANCE_ROWS + 2 * n
+
+
+#: least height (m) the controller keeps a body point off the stance foot above the ground
+#: (the link capsules of the MuJoCo model are 5 mm thick; 5 mm more to spare)
+CLEARANCE = 0.01
+#: ground-clearance rows in the QP: the body points nearest to breaking ``z_p >= CLEARANCE``
+#: under nominal control (two: a swing sole's heel and toe can near the ground together)
+CLEARANCE_ROWS = 2
 
 
 #: slack (m) of the ZMP moment rows beyond the bounds (see controller_function)
@@ -203,6 +218,79 @@ def condition_rates(model: PlanarModel) -> ca.Function:
              "yq_hi", "gq_hi", "kq_hi", "yq_lo", "gq_lo", "kq_lo", "yv_hi", "gv_hi", "kv_hi", "yv_lo", "gv_lo", "kv_lo"]
     return ca.Function("condition_rates", [q, qd, qdd, lam_q, lam_v, q_lo, q_hi, qd_max], outs,
                        ["q", "qd", "qdd", "lam_q", "lam_v", "q_lo", "q_hi", "qd_max"], names)
+
+
+def limb_joints(model: PlanarModel) -> np.ndarray:
+    """Which joints (in the order of q) move a limb: a joint whose subtree does not hold the
+    heaviest link (the trunk). The others (the stance leg's joints up to the trunk) carry the
+    whole body: the ground-clearance rows leave them at their nominal jerk."""
+    desc = model.description
+    heavy = max(desc.links, key=lambda lk: lk.mass)
+    parent = {lk.name: lk.parent for lk in desc.links}
+    body, name = set(), heavy.name
+    while name is not None:
+        body.add(name)
+        name = parent[name]
+    return np.array([lk.name not in body for lk in desc.joint_links])
+
+
+def clearance_rates(model: PlanarModel) -> ca.Function:
+    """``clearance_rates(q, qd, qdd, lam) -> (y, G, kappa)``: the ground-clearance condition of
+    the body points a limb moves (those of
+    :func:`~zmpguard.codegen.capture.planar_body_point_heights` whose height depends on a
+    :func:`limb_joints` joint: a swing foot, a hand; not the trunk's points).
+
+    ``h_p = CLEARANCE - z_p(q) <= 0`` has relative degree 3 in the jerk ``u``, like a joint
+    position limit, and gets the same invariance function (see :func:`controller_function`):
+    ``y_p = h_p + 2 h_p' / lam + h_p'' / lam^2``, kept ``<= 0``: a point may approach the ground
+    only at a speed it can still shed (braking starts about ``2 |z_p'| / lam`` above the
+    clearance). ``y' = G u + kappa`` with ``G = -J_z / lam^2`` (``J_z = dz_p/dq``) and ``kappa``,
+    both by AD. Outputs: ``y`` (P), ``G`` (P x n), ``kappa`` (P)."""
+    n = model.n
+    s = model.sym
+    q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
+    x = ca.vertcat(q, qd, qdd)
+    xdot = ca.vertcat(qd, qdd, u)
+    lam = ca.SX.sym("lam")
+    zero = ca.SX.zeros(n)
+    limb = limb_joints(model)
+    ys, Gs, ks = [], [], []
+    for z in planar_body_point_heights(model):
+        if not any(ca.depends_on(z, q[j]) for j in range(n) if limb[j]):
+            continue  # only the stance leg moves it: the trunk's points (a fall, not a clearance)
+        h = CLEARANCE - z
+        hd = ca.jtimes(h, x, xdot)
+        hdd = ca.substitute(ca.jtimes(hd, x, xdot), u, zero)
+        y = h + 2 * hd / lam + hdd / lam**2
+        G, kappa = _ad_rates(y, x, xdot, u)
+        ys.append(y)
+        Gs.append(G)
+        ks.append(kappa)
+    y_all = ca.vertcat(*ys) if ys else ca.SX(0, 1)
+    G_all = ca.vertcat(*Gs) if Gs else ca.SX(0, n)
+    k_all = ca.vertcat(*ks) if ks else ca.SX(0, 1)
+    return ca.Function("clearance_rates", [q, qd, qdd, lam], [y_all, G_all, k_all], ["q", "qd", "qdd", "lam"],
+                       ["y", "G", "kappa"])
+
+
+def nearest_to_ground(y: ca.SX, G: ca.SX, kappa: ca.SX, u_nom: ca.SX, dt: ca.SX,
+                      k: int) -> list[tuple[ca.SX, ca.SX, ca.SX]]:
+    """The ``k`` clearance conditions nearest to breaking (largest ``y + dt y'(u_nom)``, the
+    first index on ties), best first: ``k`` triples ``(y, G (n), kappa)``. A slot with no
+    point left has ``y = -BIG`` and ``G = 0`` (it never binds)."""
+    n = G.shape[1]
+    slots = [(ca.SX(-ca.inf), ca.SX(-BIG), ca.SX.zeros(n), ca.SX(0)) for _ in range(k)]
+    for p in range(y.shape[0]):
+        g = G[p, :].T
+        item = (y[p] + dt * (ca.dot(g, u_nom) + kappa[p]), y[p], g, kappa[p])
+        # an insertion into the sorted slots: a slot takes the item if it is nearer to breaking
+        # and hands its own on to the next slot
+        for j in range(k):
+            better = item[0] > slots[j][0]
+            taken = tuple(ca.if_else(better, a, b) for a, b in zip(item, slots[j]))
+            item = tuple(ca.if_else(better, b, a) for a, b in zip(item, slots[j]))
+            slots[j] = taken
+    return [(sl[1], sl[2], sl[3]) for sl in slots]
 
 
 def switching_rule(P: dict, predictive: ca.SX, dt: ca.SX) -> Callable[[ca.SX, ca.SX, ca.SX], tuple[ca.SX, ca.SX]]:
@@ -329,6 +417,12 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
       (omega = 7 rad/s) so that nominal motions toward a limit are not slowed early;
     * joint speed limits: ``h = q' - qd_max`` (relative degree 2), ``y = h + h'/lam_v``
       (``lam_v`` default 20 1/s, the same argument with one pole);
+    * ground clearance (with the position limits, ``joint_limits``): every body point a limb
+      moves (a swing foot, a hand) keeps ``z_p >= CLEARANCE`` (1 cm) through the same invariance
+      function with ``lam_q`` (:func:`clearance_rates`); the ``CLEARANCE_ROWS`` points nearest to
+      breaking it under ``u_nom`` get a row each (priority 2, reported as ``position``), only
+      while the foot is loaded. The row moves the limb's joints only (:func:`limb_joints`): the
+      stance leg's jerk enters at its nominal value, so the clearance never pitches the body;
     * motor torque limits ``|tau| <= tau_max``: ``tau' = v - K tau`` has relative degree one;
     * motor input limits ``|v| <= v_max``: ``v = M u + v0`` bounds u directly.
     * ZMP moment rows (``zmp_moment``, predictive switching): the ZMP bounds once more as
@@ -384,6 +478,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     lay = param_layout(n)
     llay = log_layout(n)
     rates = condition_rates(model)
+    crates = clearance_rates(model)
     cp_rates = capture_rates(model)
     mrates = _model_rates(model)
     zw = _zmp_of_wrench()
@@ -458,6 +553,10 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
             for j in range(n):
                 y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
                 could(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]))
+    # ground clearance of the body points (with the position limits; only on a loaded foot)
+    CL = dict(zip(crates.name_out(), crates(q, qd, qdd, P["lam_q"])))
+    for i in range(CL["y"].shape[0]):
+        could(CL["y"][i], ca.dot(CL["G"][i, :].T, u_nom) + CL["kappa"][i], ca.logic_and(zmp_on, en["position"]))
     for j in range(n):
         yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
         could(tau[j] - P["tau_max"][j], yd, ca.logic_and(on, en["torque"]))
@@ -592,6 +691,22 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     add(g_cp, _sel(cap_on, cp_bound(C["y_hi"], k_hi), BIG),
         _sel(cap_on, -cp_bound(C["y_lo"], k_lo), -BIG), CAPTURE_LEVEL)
 
+    # ground clearance (level 2, with the joint limits): the CLEARANCE_ROWS body points nearest to
+    # breaking z_p >= CLEARANCE under u_nom. Without it, braking a swing leg short of its joint
+    # limits after a push at the swing foot could sweep the foot through the floor where nominal
+    # control, stopped by the real joint stop, kept it up (the never-worse samples of issue 25)
+    # The row acts on the limb's joints only (limb_joints): the stance leg's joints, which carry the
+    # trunk, keep their jerk from the other rows (nominal here, y' = G_limb u + G_body u_nom + kappa);
+    # lifting a swing toe by pitching the whole body threw the ZMP from heel to toe on MuJoCo
+    CL = dict(zip(crates.name_out(), crates(q, qd, qdd, P["lam_q"])))
+    use_c = ca.logic_and(ca.logic_and(on, loaded), en["position"])
+    limb = ca.DM(limb_joints(model).astype(float))
+    for y_c, g_c, k_c in nearest_to_ground(CL["y"], CL["G"], CL["kappa"], u_nom, dt, CLEARANCE_ROWS):
+        g_l = g_c * limb
+        k_l = k_c + ca.dot(g_c - g_l, u_nom)
+        clb, climp = bound(y_c, k_l, ca.dot(g_l, u_nom))
+        add(g_l, _sel(ca.logic_and(ca.logic_and(use_c, climp), y_c > -0.5 * BIG), clb, BIG), -BIG, 2)
+
     # the ZMP as a moment, r <= y  <=>  -(M_y + y f_z) <= 0 (f_z > 0): affine in q'', so its
     # one-step prediction has no term quadratic in u (the ratio r has); a slack keeps these
     # rows off while the ZMP row's own prediction is good to second order
@@ -632,6 +747,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     act_hi, act_lo = ins[:m], ins[m:]
     box = slice(4, 4 + n)
     mot = slice(4 + n, 4 + 2 * n)
+    clr = slice(5 + 2 * n, 5 + 2 * n + CLEARANCE_ROWS)  # the ground-clearance rows (kind: position)
 
     def anyof(*v: ca.SX) -> ca.SX:
         return _sel(ca.sum1(ca.vertcat(*v)) > 0.5, 1, 0)
@@ -640,7 +756,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
         anyof(act_hi[0], act_lo[0]),
         act_lo[1],
         anyof(act_hi[2], act_hi[3]),
-        anyof(act_hi[box] * (1 - khi_s[box]), act_lo[box] * (1 - klo_s[box])),
+        anyof(act_hi[box] * (1 - khi_s[box]), act_lo[box] * (1 - klo_s[box]), act_hi[clr]),
         anyof(act_hi[box] * khi_s[box], act_lo[box] * klo_s[box]),
         anyof(act_hi[mot] * (1 - khi_s[mot]), act_lo[mot] * (1 - klo_s[mot])),
         anyof(act_hi[mot] * khi_s[mot], act_lo[mot] * klo_s[mot]),

@@ -88,12 +88,22 @@ def test_rows_hold_at_the_next_sample_to_first_order(sym8):
 
 @pytest.mark.heavy
 def test_single_condition_cases_agree_with_the_law(sym8):
-    """With only the ZMP condition, switching the optional limits on far away changes nothing."""
+    """With only the ZMP condition, switching the optional limits on far away changes nothing. (The
+    position limits bring the limbs' ground clearance with them: the postures are drawn about
+    one_leg_push's, whose swing foot is lifted, and a state where a limb point nears the ground is
+    drawn again.)"""
+    from zmpguard.codegen.control import clearance_rates
+
     model, ctrl = sym8
     n = model.n
+    crates = clearance_rates(model)
+    q0 = np.array([0.2002, -0.25, 0.35, -0.9, 1.2, -0.6, -0.4, -0.6])
     for _ in range(20):
-        q = RNG.normal(scale=0.2, size=n)
-        qd, qdd = RNG.normal(size=n), RNG.normal(scale=2.0, size=n)
+        while True:
+            q = q0 + RNG.normal(scale=0.2, size=n)
+            qd, qdd = RNG.normal(size=n), RNG.normal(scale=2.0, size=n)
+            if _flat(crates(q, qd, qdd, 20.0)[0]).max() < -0.02:
+                break
         xp = np.r_[q, qd, _flat(model.inverse_dynamics(q, qd, qdd))]
         des = RNG.normal(size=4 * n)
         r = float(model.zmp(q, qd, qdd))

@@ -388,8 +388,9 @@ def test_failure_study_small_batch_and_figures(h8, push):
     fell = simulate(h8, scale_push(push, 0, 50.0), warn=False)
     fig2 = capture_figure(fell)
     ax2 = fig2.axes[0]
-    assert "below the ground at t = 3.370 s" in fell.summary["failure"]  # the weighted law's fall
-    t_end = min(x for x in (fell.summary["foot_tips_at"], 3.37) if x is not None)
+    # the weighted law's fall (3.370 s before the limbs' ground-clearance rows, issue 25)
+    assert "below the ground at t = 3.380 s" in fell.summary["failure"]
+    t_end = min(x for x in (fell.summary["foot_tips_at"], 3.38) if x is not None)
     solid = [ln for ln in ax2.get_lines() if ln.get_label().startswith("ZMP")][0]
     assert solid.get_xdata()[-1] == pytest.approx(t_end, abs=2e-3)
     assert any("not physical after" in str(h.get_label()) for h in ax2.patches)

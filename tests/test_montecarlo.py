@@ -146,14 +146,14 @@ def test_cli_json_replay_and_errors(tmp_path):
 
 def test_never_worse_separates_nominal_recoveries_past_a_joint_limit(h8, push):
     """Seed 11, sample 995 (8.7 N s down at the swing ankle): nominal control 'recovers' only by
-    straightening the swing knee 0.08 rad past its stop; law (17) holds the knee at its limit and the
-    swing toe touches the ground. The paired count tells the two apart."""
+    straightening the swing knee 0.08 rad past its stop. Law (17) holds the knee at its limit; before the
+    limbs' ground-clearance rows its swing toe then touched the ground, now it recovers within every
+    limit. The paired count tells a recovery past a limit from one within them (records below)."""
     from zmpguard.runtime.studies.montecarlo import MonteCarlo
 
     s_w, r_w = replay(h8, push, 11, 995, law="weighted")
     s_o, r_o = replay(h8, push, 11, 995, law="off")
-    assert not r_w.summary["recovered"] and "below the ground" in r_w.summary["failure"]
-    assert r_w.summary["limits_crossed_at"] is None
+    assert r_w.summary["recovered"] and r_w.summary["limits_crossed_at"] is None
     assert r_o.summary["recovered"] and r_o.summary["limits_crossed_at"] is not None
     assert "swing_knee" in r_o.summary["joints_outside_limits"]
     recs = [{"index": 995, "law": "weighted", "recovered": False, "limits_crossed_at": None, "impulse": 8.7},

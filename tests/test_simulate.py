@@ -155,10 +155,17 @@ def test_paper_switching_overshoots_more(humanoid, demo_runs):
     assert paper.summary["max_violation"] < 0.02  # about |r'| dt, millimetres
 
 
-def test_min_norm_law_does_not_recover(humanoid, demo_runs):
+def test_min_norm_law_recovers_less_than_the_weighted_law(humanoid, demo_runs):
+    """Law (14) is the weakest of the three (the paper: it does not recover from the scenario's push).
+    With the limbs' ground clearance kept (the position limits' condition) its swing foot no longer
+    goes through the floor and it recovers 42 N s; its limit is 42.0 N s against the weighted law's
+    42.9 N s (docs/demo.md), so at 42.5 N s only the weighted law recovers."""
+    from zmpguard.runtime.running.batch import scale_push
+
     _, _, sc = demo_runs
-    mn = simulate(humanoid, sc.with_law("min-norm"))
-    assert not mn.summary["recovered"]
+    mn = simulate(humanoid, scale_push(sc.with_law("min-norm"), 0, 42.5), warn=False)
+    wt = simulate(humanoid, scale_push(sc, 0, 42.5), warn=False)
+    assert not mn.summary["recovered"] and wt.summary["recovered"]
 
 
 def test_results_save(tmp_path, demo_runs):
