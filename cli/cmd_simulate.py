@@ -123,6 +123,8 @@ def _print_spatial_run(res, build, files: dict[str, str]) -> None:
 #: the rows of the text table of a backup run
 BACKUP_KEYS = ("backup_at", "touchdown_at", "step_length", "zmp_min", "zmp_max", "min_vertical_force_step",
                "touchdown_pull_impulse_Ns", "final_error", "final_speed", "recovered", "wall_s")
+#: ... and of one that returned to one leg (backup.return_after)
+RETURN_KEYS = ("return_at", "liftoff_at", "returned_at")
 
 
 def _simulate_backup(build, sc, out, plot, as_json) -> None:
@@ -144,7 +146,7 @@ def _simulate_backup(build, sc, out, plot, as_json) -> None:
         return
     s = res.summary
     click.echo(f"{sc.name} on {build.robot}: law={s['law']} backup=step")
-    click.echo(table({"run": s}, BACKUP_KEYS))
+    click.echo(table({"run": s}, BACKUP_KEYS + (RETURN_KEYS if s.get("liftoff_at") is not None else ())))
     click.echo(_verdict_lines({"run": s}))
     for key, path in files.items():
         if key.startswith("figure."):

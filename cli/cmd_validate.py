@@ -163,7 +163,8 @@ def _validate_backup(build, sc, out, plot, as_json) -> None:
         echo_json(s)
         return
     click.echo(f"{sc.name} on {build.robot} in MuJoCo (both feet free), backup: step")
-    click.echo(table({"run": s}, _BACKUP_ROWS))
+    click.echo(table({"run": s}, _BACKUP_ROWS + (("return_at", "liftoff_at", "returned_at")
+                                                  if s.get("liftoff_at") is not None else ())))
     click.echo("run: " + ("recovered" if s["recovered"] else f"not recovered: {s['failure']}"))
     for v in files.values():
         click.echo(f"wrote {v}")

@@ -62,6 +62,29 @@ def test_scenario_block_round_trips_and_the_schema_is_the_table():
                       tuple(d.support))
 
 
+def test_lift_trajectory_rises_from_the_sole_state_to_the_target_at_rest():
+    """The return's sole path (:func:`lift_trajectory`): at 0 the sole's state, at T the target at rest,
+    held after T; each row the derivative of the one above (central differences, independent of the
+    quintics' closed form); both heights above the start's while the bump lifts them."""
+    from zmpguard.runtime.running.backup import lift_trajectory
+
+    dt, T = 1e-4, 0.6
+    t = np.arange(0, 0.8, dt)
+    phi, phid, phidd = np.array([-0.4, 0.0, 0.001]), np.array([0.02, 0.0, 0.0]), np.zeros(3)
+    target = np.array([-0.05, 0.15, 0.16])
+    tr = lift_trajectory(t, T, phi, phid, phidd, target, 0.05)
+    np.testing.assert_allclose(tr[:3, 0], phi, atol=1e-12)
+    np.testing.assert_allclose(tr[3:6, 0], phid, atol=1e-12)
+    kT = int(round(T / dt))
+    np.testing.assert_allclose(tr[:3, kT], target, atol=1e-9)
+    np.testing.assert_allclose(tr[3:9, kT], 0.0, atol=1e-9)  # at rest: rate and acceleration
+    np.testing.assert_allclose(tr[:3, -1], target, atol=1e-12)
+    for r in range(9):  # rows 3..11 are the derivatives of rows 0..8
+        d = np.gradient(tr[r, :kT], dt)[2:-2]
+        np.testing.assert_allclose(d, tr[r + 3, 2:kT - 2], atol=2e-3 * max(1.0, np.abs(tr[r + 3]).max()))
+    assert (tr[1:3, 1:kT] > phi[1:3, None] - 1e-12).all()
+
+
 # ------------------------------------------------------------------ the controllers (symbolic)
 @pytest.fixture(scope="module")
 def h8step():
@@ -344,6 +367,57 @@ def test_backup_from_behind_40_on_mujoco_stands_for_the_soles_where_they_came_to
     phi_target = np.asarray(sole(np.array(m["final_posture"]))[0], float).ravel()
     assert np.abs(phi_end - phi_target).max() < ANCHOR_TOL + 1e-4
     assert np.abs(ser["q"][k] - m["final_posture"]).max() < 0.01
+
+
+@pytest.mark.slow
+def test_backup_returns_to_one_leg_when_the_scenario_asks(backup_build):
+    """``return_after``: 60 N s leaning, the step, 2 s of double support, then the weight shifts onto
+    the stance foot, the stepping sole lifts off once it carries less than ``liftoff_load`` (the
+    closed chain's own force: the event), rises to its pose in the scenario's final posture and the
+    scenario's one-foot controller ends the run in that posture. Judged as one foot after lift-off:
+    the stance ZMP on the foot, the lifted sole above the ground."""
+    import dataclasses
+
+    from zmpguard.runtime.backup import simulate_backup
+
+    sc = dataclasses.replace(_pushed(backup_build, (-60.0, 0.0)).with_law("capture"), duration=9.0)
+    st = BackupSettings(return_after=2.0)
+    res = simulate_backup(backup_build, sc, st)
+    s = res.summary
+    assert s["recovered"], s["failure"]
+    assert s["returned"] and not s["both_feet_flat"]
+    assert s["return_at"] == pytest.approx(s["touchdown_at"] + 2.0, abs=2e-3)
+    assert s["return_at"] < s["liftoff_at"] < s["returned_at"] == pytest.approx(s["liftoff_at"] + st.return_time,
+                                                                                abs=2e-3)
+    k_lo = int(round(s["liftoff_at"] / sc.dt))
+    assert st.liftoff_load < res.fz_sw[k_lo - 1] < st.liftoff_load + 1.0  # the event: the load crossing it
+    assert (res.fz_sw[k_lo:] == 0).all() and (res.mode[k_lo:] != 2).all()
+    np.testing.assert_allclose(res.final, sc.trajectory.final)
+    assert s["final_error"] < 0.01 and s["final_speed"] < 0.01
+    heel, toe = backup_build.support
+    assert ((res.zmp[k_lo:] >= heel) & (res.zmp[k_lo:] <= toe)).all()
+
+
+@pytest.mark.mujoco
+@pytest.mark.slow
+def test_backup_returns_to_one_leg_on_mujoco(backup_build):
+    """The same return on MuJoCo, both feet free: lift-off by the model's load of the stepping sole,
+    the sole off the floor from then on (MuJoCo's contact), the stance foot flat, the scenario's final
+    posture reached."""
+    import dataclasses
+
+    pytest.importorskip("mujoco")
+    from zmpguard.runtime.contact.validate_backup import validate_backup
+
+    sc = dataclasses.replace(_pushed(backup_build, (-60.0, 0.0)).with_law("capture"), duration=9.0)
+    ser: dict = {}
+    m = validate_backup(backup_build, sc, BackupSettings(return_after=2.0), series=ser)
+    assert m["recovered"], m["failure"]
+    assert m["returned"] and m["liftoff_at"] > m["return_at"] > m["touchdown_at"]
+    after = ser["t"] >= m["liftoff_at"] + 0.02
+    assert np.nanmax(ser["fz_sw"][after]) == 0.0 and np.nanmin(ser["sole_z"][after]) > 0.0
+    assert m["max_stance_pitch_deg"] < 1.0 and m["final_error"] < 0.01
+    np.testing.assert_allclose(m["final_posture"], sc.trajectory.final)
 
 
 @pytest.mark.slow

@@ -32,6 +32,7 @@ past ``TIP_PITCH_DEG``, MuJoCo stayed stable, and at the end both soles lie flat
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import Any
@@ -41,14 +42,14 @@ import numpy as np
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SWING_SOLE_GEOM, ContactSettings
 from zmpguard.runtime.contact.validate import FLAT_LIFT, TIP_PITCH_DEG, MujocoEngine
 from zmpguard.runtime.params import split
-from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, HybridRun, as_vector, plan_landing,
-                                             refine_landing, sole_length, standing_posture, step_params,
-                                             swing_trajectory)
+from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, HybridRun, as_vector, lift_trajectory,
+                                             plan_landing, refine_landing, shift_params, sole_length,
+                                             standing_posture, step_params, swing_trajectory)
 from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.criterion import dwell_steps
 from zmpguard.runtime.running.simulate import RECOVERY_TOL
 
-__all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW", "ANCHOR_TOL", "ANCHOR_SPEED",
+__all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW", "ANCHOR_TOL", "ANCHOR_SPEED", "LIFT_CLEAR",
            "save_mujoco_backup",
            "load_mujoco_backup"]
 
@@ -61,6 +62,8 @@ TOUCHDOWN_IMPULSE_WINDOW = 0.03
 ANCHOR_TOL = 5e-4
 #: ... and the joints are this still (rad/s)
 ANCHOR_SPEED = 0.05
+#: after the return's lift-off (s) the stepping sole must be off the floor (its contact may linger this long)
+LIFT_CLEAR = 0.02
 
 
 def _mean_torque(tau0: np.ndarray, v: np.ndarray, K: np.ndarray, s0: float, s1: float) -> np.ndarray:
@@ -150,6 +153,9 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     ps = des = sw_des = None
     kb = 0
     anchors = 0
+    t_ret = t_lo = t_one = again_at = None
+    k_lo = 0
+    lift_des = None
     pitch, lift_s, lift_w, slip, fz_w = (np.full(N + 1, np.nan) for _ in range(5))
     other_at = None
     imp_td, fmax_td = 0.0, 0.0
@@ -192,12 +198,31 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         fz_w[k] = fz
         if series is not None:
             cs, fs, *_ = eng.cop()
-            rows["t"][k], rows["mode"][k], rows["pitch"][k] = t, phase, math.degrees(th)
+            rows["t"][k], rows["mode"][k], rows["pitch"][k] = t, (0 if phase == 4 else phase), math.degrees(th)
             rows["cop_s"][k], rows["fz_s"][k], rows["fz_sw"][k] = cs, fs, fz
             rows["cop_sw"][k] = mom_w / fz if fz > 1e-9 else np.nan
             rows["sole_x"][k], rows["sole_z"][k] = ends[0][0], ends[0][2]
             rows["foot_vx"][k], rows["foot_vz"][k], rows["foot_w"][k] = d.qvel[eng.fv]
             rows["q"][k], rows["foot"][k] = q, (xf, zf, th)
+        if phase == 1 and fz > 1e-6:  # touchdown: the stepping sole carries load
+            phase, t_td = 2, t
+            phi0 = as_vector(sole_fn(q)[0])
+            q_stand, _err = standing_posture(build, q_stand, phi0, st.knee, st.step_knee, st.com_share)
+            ps = step_params(build, scenario, st, phi0, omega=omega)
+            des = np.zeros(4 * n + 12)
+            des[:n] = q_stand
+            x_td_world = (ends[0][0], ends[0][2])
+        if phase == 2 and st.return_after > 0 and t_ret is None and t >= t_td + st.return_after - 1e-12:
+            # the return: shift the weight onto the stance foot (shift_params)
+            ps, des[:n] = shift_params(build, scenario, st, phi0, q_stand, omega)
+            t_ret = t
+        if phase == 3 and t >= t_lo + st.return_time - 1e-12:
+            # back on one leg: the scenario's own controller from the measured state and the motor state
+            phase, t_one = 4, t
+            ctl.reset(q, qd, tau)
+        if phase == 4:
+            v = None
+            ctl.step_v(t, q, qd)
         if phase == 0:
             v = None
             ctl.step_v(t, q, qd)
@@ -230,17 +255,12 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                 ps = step_params(build, scenario, st, np.array([x_land, 0.0, 0.0]), swing=True, omega=omega)
                 des = np.zeros(4 * n + 12)
                 des[:n] = q_stand
-        if phase == 1 and fz > 1e-6:  # touchdown: the stepping sole carries load
-            phase, t_td = 2, t
-            phi0 = as_vector(sole_fn(q)[0])
-            q_stand, _err = standing_posture(build, q_stand, phi0, st.knee, st.step_knee, st.com_share)
-            ps = step_params(build, scenario, st, phi0, omega=omega)
-            des = np.zeros(4 * n + 12)
-            des[:n] = q_stand
-            x_td_world = (ends[0][0], ends[0][2])
-        if phase >= 1:
+        if 1 <= phase <= 3:
             if phase == 1:
                 des[4 * n:] = sw_des[:, k - kb]
+                v, lg_k = f_sw(np.r_[q, qd, tau], des, ps)
+            elif phase == 3:
+                des[4 * n:] = lift_des[:, k - k_lo]
                 v, lg_k = f_sw(np.r_[q, qd, tau], des, ps)
             else:
                 # the sole is where the ground holds it: once the robot has come to rest (joint speeds below
@@ -249,19 +269,35 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                 # chain's reach). Not during the transient: the stance foot's compliance moves the measured
                 # pose then, and a target that follows it tipped the stance foot at 40 N s from behind
                 phi_m = as_vector(sole_fn(q)[0])
-                if np.abs(qd).max() < ANCHOR_SPEED and np.abs(phi_m - phi0).max() > ANCHOR_TOL:
+                if t_ret is None and np.abs(qd).max() < ANCHOR_SPEED and np.abs(phi_m - phi0).max() > ANCHOR_TOL:
                     phi0 = phi_m
                     q_stand, _err = standing_posture(build, q_stand, phi0, st.knee, st.step_knee, st.com_share)
                     ps = step_params(build, scenario, st, phi0, omega=omega)
                     des[:n] = q_stand
                     anchors += 1
                 v, lg_k = f_ds(np.r_[q, qd, tau], des, ps)
+                if t_ret is not None and split(as_vector(lg_k), lay)["fz_sw"][0] <= st.liftoff_load:
+                    # lift-off: the model's stepping sole carries (about) nothing; the swing controller lifts it
+                    # from the measured state to its pose in the scenario's final posture (as the own plant)
+                    phase, t_lo, k_lo = 3, t, k
+                    q_fin = np.asarray(scenario.trajectory.final, float)
+                    qdd0 = as_vector(build.function("forward_dynamics")(q, qd, tau))
+                    phi, phid, phidd = (as_vector(a) for a in build.function("sole_rates")(q, qd, qdd0))
+                    lift_des = lift_trajectory(np.arange(N - k + 1) * dt, st.return_time, phi, phid, phidd,
+                                               as_vector(sole_fn(q_fin)[0]), st.lift)
+                    ps = step_params(build, scenario, dataclasses.replace(st, swing_reach=0.0),
+                                     as_vector(sole_fn(q_fin)[0]), swing=True, omega=omega)
+                    des[:n] = q_fin
+                    des[4 * n:] = lift_des[:, 0]
+                    v, lg_k = f_sw(np.r_[q, qd, tau], des, ps)
             if series is not None:
                 Lk = split(as_vector(lg_k), lay)
                 for key in ("cop_s", "fz_s", "cop_sw", "fz_sw"):
                     rows["model_" + key][k] = Lk[key][0]
             v = as_vector(v)
-        if t_td is not None:
+        if t_lo is not None and t >= t_lo + LIFT_CLEAR and fz > 1e-6 and again_at is None:
+            again_at = t
+        if t_td is not None and t_lo is None:
             slip[k] = abs(ends[0][0] - x_td_world[0])
             if t - t_td < TOUCHDOWN_IMPULSE_WINDOW:
                 imp_td += fz * dt
@@ -287,13 +323,15 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     if series is not None:
         series.update(rows)
     q, qd = d.qpos[eng.qadr], d.qvel[eng.vadr]
-    final = q_stand if q_stand is not None else scenario.trajectory.final
+    final = q_stand if q_stand is not None and t_lo is None else scenario.trajectory.final
     final_error = float(np.max(np.abs(q - final)))
     final_speed = float(np.max(np.abs(qd)))
     hzw, tzw = eng.end_heights()
     R = d.xmat[sw_body].reshape(3, 3)
     ends = [d.xpos[sw_body] + R @ np.array([x_, 0.0, hz]) for x_ in (hx, hx + L)]
-    flat = max(hzw, tzw) < FLAT_LIFT and (t_td is None or max(ends[0][2], ends[1][2]) < FLAT_LIFT)
+    # both soles flat on the floor; after a return the stance sole flat and the stepping one off the floor
+    flat = max(hzw, tzw) < FLAT_LIFT and (t_td is None or max(ends[0][2], ends[1][2]) < FLAT_LIFT
+                                          or (t_lo is not None and min(ends[0][2], ends[1][2]) > FLAT_LIFT))
     tipped = bool(np.nanmax(pitch[:K_end]) > TIP_PITCH_DEG)
     reasons = []
     if diverged_at is not None:
@@ -303,13 +341,18 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                        f"{float(np.flatnonzero(pitch > TIP_PITCH_DEG)[0]) * dt:.3f} s")
     if other_at is not None:
         reasons.append(f"a link other than the soles touched the floor at t = {other_at:.3f} s")
+    if again_at is not None:
+        reasons.append(f"the lifted stepping sole touched the floor again at t = {again_at:.3f} s")
+    if t_ret is not None and t_lo is None:
+        reasons.append("no lift-off in the return: the stepping sole still carried load at the end")
     if not reasons and not flat:
         reasons.append("a sole is not flat on the floor at the end")
     if not reasons and final_error >= RECOVERY_TOL:
         reasons.append(f"final posture error {final_error:.3g} rad >= {RECOVERY_TOL} rad")
     if not reasons and final_speed >= STILL_SPEED:
         reasons.append(f"not standing still at the end (joint speed {final_speed:.3g} rad/s)")
-    ds = np.arange(N + 1) * dt >= (t_td if t_td is not None else np.inf)
+    tt_ = np.arange(N + 1) * dt  # double support: from touchdown to the return's lift-off
+    ds = (tt_ >= (t_td if t_td is not None else np.inf)) & (tt_ < (t_lo if t_lo is not None else np.inf))
     return {
         "engine": "mujoco", "scenario": scenario.name, "backup_at": t_b, "touchdown_at": t_td,
         "step_length": float(x_td_world[0] - xf - build.support[0]) if x_td_world is not None else None,
@@ -320,8 +363,9 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         else None,
         "step_slip_mm": float(np.nanmax(slip[:K_end])) * 1e3 if np.isfinite(slip[:K_end]).any() else None,
         "final_error": final_error, "final_speed": final_speed, "final_posture": [float(x) for x in final],
-        "reanchored": anchors,
-        "both_feet_flat": bool(flat and t_td is not None),
+        "reanchored": anchors, "return_at": t_ret, "liftoff_at": t_lo, "returned_at": t_one,
+        "returned": t_lo is not None,
+        "both_feet_flat": bool(flat and t_td is not None and t_lo is None),
         "recovered": not reasons and (t_td is not None or t_b is None), "failure": reasons[0] if reasons else
         (None if t_td is not None or t_b is None else "no touchdown"), "wall_s": time.perf_counter() - t0,
         "contact": contact.to_dict(),

@@ -63,7 +63,7 @@ from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS
 __all__ = ["TOUCHDOWN_WINDOW", "FLAT_PITCH_DEG", "BACKUP_KEYS", "backup_schema", "BackupSettings", "parse_backup",
            "load_backup_build", "simulate_backup", "BackupResult", "BACKUP_DEFAULTS", "STILL_SPEED", "plan_landing",
            "refine_landing", "standing_posture", "swing_trajectory", "step_params", "sole_length", "as_vector",
-           "HybridRun", "load_backup_result", "is_backup_npz"]
+           "HybridRun", "load_backup_result", "is_backup_npz", "lift_trajectory", "shift_params", "SHIFT_COM_WEIGHT"]
 
 log = logging.getLogger(__name__)
 
@@ -122,8 +122,36 @@ def swing_trajectory(t: np.ndarray, T: float, phi: np.ndarray, phid: np.ndarray,
     times ``t`` (s from the trigger): quintics from the sole's state to ``(x_land, 0, 0)`` at ``T``
     with a downward speed ``speed`` and a bump ``lift * 16 s^2 (1 - s)^2`` (``s = t / T``) on both
     heights."""
+    return _sole_quintics(t, T, phi, phid, phidd, ((x_land, 0.0), (0.0, -speed), (0.0, -speed)), lift)
+
+
+def lift_trajectory(t: np.ndarray, T: float, phi: np.ndarray, phid: np.ndarray, phidd: np.ndarray,
+                    target: np.ndarray, lift: float) -> np.ndarray:
+    """(12, len(t)): the return's sole ``(x_h, z_h, z_t)`` (m) from its state at lift-off to the pose
+    ``target`` at rest at ``T`` (s, rate and acceleration 0 there: the one-foot controller takes over),
+    quintics as :func:`swing_trajectory`'s with the bump ``lift (3125/108) s^2 (1 - s)^3`` (``s = t / T``,
+    peak ``lift`` at ``s = 0.4``) on both heights: it lifts at once (a positive acceleration at 0; with
+    ``s^3 (1 - s)^3`` the heel dipped 1 mm below the ground after the lift-off) and ends at rest; held at
+    ``target`` after ``T``."""
+    out = _sole_quintics(t, T, phi, phid, phidd, tuple((float(x), 0.0) for x in target), 0.0)
+    if lift > 0:
+        s = np.clip(t / T, 0.0, 1.0)
+        bump = lift * 3125 / 108 * np.vstack([s**2 - 3 * s**3 + 3 * s**4 - s**5,
+                                              (2 * s - 9 * s**2 + 12 * s**3 - 5 * s**4) / T,
+                                              (2 - 18 * s + 36 * s**2 - 20 * s**3) / T**2,
+                                              (-18 + 72 * s - 60 * s**2) / T**3])
+        bump[:, t > T] = 0.0
+        for i in (1, 2):
+            out[[i, 3 + i, 6 + i, 9 + i], :] += bump
+    out[:3, t > T] = np.asarray(target, float)[:, None]
+    return out
+
+
+def _sole_quintics(t: np.ndarray, T: float, phi: np.ndarray, phid: np.ndarray, phidd: np.ndarray,
+                   ends: tuple, lift: float) -> np.ndarray:
+    """(12, len(t)), rows position, rate, acceleration and jerk of each coordinate: the quintic from
+    ``(phi, phid, phidd)`` to ``(x1, v1, 0)`` at ``T`` of ``ends[i] = (x1, v1)``, the bump on the heights."""
     out = np.zeros((12, len(t)))
-    ends = ((x_land, 0.0), (0.0, -speed), (0.0, -speed))
     for i, (x1, v1) in enumerate(ends):
         seg = _quintic(t, T, float(phi[i]), float(phid[i]), float(phidd[i]), x1, v1, 0.0)
         if i > 0 and lift > 0:
@@ -146,12 +174,13 @@ def as_vector(x: Any) -> np.ndarray:
 
 
 def standing_posture(build: Any, q0: np.ndarray, phi0: np.ndarray, knee: float, step_knee: float | None = None,
-                     share: float = 0.5, iters: int = 40) -> tuple[np.ndarray, float]:
+                     share: float = 0.5, iters: int = 40, com_weight: float = 1.0) -> tuple[np.ndarray, float]:
     """The standing posture in double support for the sole at ``phi0``: Gauss-Newton on the
     compiled ``stand_residual`` (its Jacobian by AD) from ``q0``, each iterate projected into the
     joint limits (less 0.02 rad). Targets: the sole held (weight 100), the CoM over the middle of
     the soles' centres, the trunk upright, the stance knee bent by ``knee`` and the stepping one by
-    ``step_knee`` (default ``knee``), the arm hanging, a light pull toward ``q0``. Returns ``(q, sole error)`` (m; above 1e-6 the pose is not reached)."""
+    ``step_knee`` (default ``knee``), the arm hanging, a light pull toward ``q0``; the CoM's row
+    weighs ``com_weight`` (1/m) against the joints' (1/rad). Returns ``(q, sole error)`` (m; above 1e-6 the pose is not reached)."""
     n = build.n
     names = list(build.joint_names)
     lim = np.array(build.limits, float)
@@ -176,7 +205,7 @@ def standing_posture(build: Any, q0: np.ndarray, phi0: np.ndarray, knee: float, 
     for j in (names.index(d) for d in sf["dependent"]):
         w_ref[j] = 0.0 if "knee" not in names[j] else w_ref[j]
     q = np.clip(np.array(q0, float), lo, hi)
-    wc = np.r_[np.full(3, 100.0), 1.0, np.ones(n), 1.0]
+    wc = np.r_[np.full(3, 100.0), com_weight, np.ones(n), 1.0]
     for _ in range(iters):
         r, J = f(q, phi0, cx, q_ref, w_ref, 0.5)
         r, J = np.asarray(r, float).ravel() * wc, np.asarray(J, float) * wc[:, None]
@@ -351,12 +380,13 @@ def load_backup_result(path: "str | Path") -> BackupResult:
 
 
 def step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray, swing: bool = False, *,
-                omega: float) -> np.ndarray:
+                omega: float, beta_min: float = 0.1) -> np.ndarray:
     """The backup controllers' parameters (:func:`zmpguard.codegen.step_control.step_param_layout`) for
     the held sole ``phi0`` (m; in the swing the planned landing): the law's gains and limits, the
     backup's settings, and the capture point's interval (the stance foot in the swing, the hull of
     both soles in double support, each ``cp_inset`` inside the admissible interval); ``omega`` (1/s)
-    the capture point's pendulum rate, held constant (:func:`zmpguard.codegen.step_control.capture_terms`)."""
+    the capture point's pendulum rate, held constant (:func:`zmpguard.codegen.step_control.capture_terms`);
+    ``beta_min`` the floor of each sole's share in the load split's nominal (0 in the return's shift)."""
     n = build.n
     cp = scenario.controller_params(build.description)
     om, fo = (st.swing_omega if swing else st.omega), st.foot_omega
@@ -392,7 +422,7 @@ def step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray,
             "f_min": st.min_normal_force, "mu": st.friction, "phi0": phi0, "alpha": st.baumgarte, "dt": scenario.dt,
             "q_lo": np.array(build.limits)[:, 0], "q_hi": np.array(build.limits)[:, 1],
             "tau_max": np.asarray(cp.tau_max, float), "lam_q": cp.lam_q,
-            "qd_max": _speed_limits(build), "lam_v": cp.lam_v, "k_lam": st.load_rate, "beta_min": 0.1,
+            "qd_max": _speed_limits(build), "lam_v": cp.lam_v, "k_lam": st.load_rate, "beta_min": beta_min,
             "sing_tol": cp.sing_tol, "on": 1.0, "wf": wf, "held": held, "cp_lam": cp.cp_lam,
             "cp_rate": cp.cp_rate if st.capture == "on" else 0.0, "cp_alpha": cp.cp_alpha,
             "cp_hold": cp.cp_hold if st.capture == "on" else 0.0,
@@ -468,6 +498,8 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
             err_msg = f"the standing posture misses the landed sole by {serr:.3g} m"
         err2 = run.double_support(out["x"], k_td + 1, phi0, q_stand, rec, Q, QD, TAU)
         err_msg = err_msg or err2
+        if "liftoff_at" in run.events:  # back on one leg: the scenario's own final posture is the target
+            q_stand = np.asarray(scenario.trajectory.final, float)
     # body points at 100 Hz (NaN between, as the one-foot run keeps them)
     pts = np.full((N + 1, 2, P), np.nan)
     stride = max(1, int(round(0.01 / dt)))
@@ -488,6 +520,7 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     res.summary = _summary(res, build, one, kb, k_td, t_td, x_land, xi_td, err_msg, ZMP_TOL,
                            body_point_indices(build, build.point_names, build.joint_names))
     res.summary["plans"] = [[float(a), float(b)] for a, b in plans]
+    res.summary.update({k: run.events.get(k) for k in ("return_at", "liftoff_at", "returned_at")})
     res.wall_s = time.perf_counter() - t0
     res.summary["wall_s"] = res.wall_s
     return res
@@ -542,6 +575,7 @@ class HybridRun:
         self.pushes = impulse_schedule(build, scenario)  # the scenario's pushes after the trigger
         self.impulse = f("impulse")
         self.phi, self.phid, self.phidd = (as_vector(a) for a in f("sole_rates")(x0[:n], x0[n:2 * n], qdd0))
+        self.events: dict[str, float] = {}
 
     def _store(self, k: int, L: dict, phase: int, rec: dict | None) -> None:
         if rec is None:
@@ -622,25 +656,105 @@ class HybridRun:
 
     def double_support(self, x: np.ndarray, k0: int, phi0: np.ndarray, q_stand: np.ndarray, rec: dict, Q: Any,
                        QD: Any, TAU: Any) -> str | None:
-        """The closed chain from step ``k0`` to the end; an error message or None."""
-        n = self.n
-        ps = step_params(self.b, self.sc, self.st, phi0, omega=self.omega)
+        """The closed chain from step ``k0`` to the end, or, with ``return_after`` set, to the lift-off
+        of the return (:meth:`return_to_one_leg`); an error message or None. The return's events land
+        in :attr:`events` (``return_at``, ``liftoff_at``, ``returned_at``; s)."""
+        n, st, dt = self.n, self.st, self.dt
+        ps = step_params(self.b, self.sc, st, phi0, omega=self.omega)
         des = np.zeros(4 * n + 12)
         des[:n] = q_stand
+        k_ret = k0 + int(round(st.return_after / dt)) if st.return_after > 0 else None
+        shifting = False
         for k in range(k0, self.N):
+            if k_ret is not None and k == k_ret:
+                ps, des[:n] = shift_params(self.b, self.sc, st, phi0, q_stand, self.omega)
+                shifting = True
+                self.events["return_at"] = float(self.t[k])
             if k in self.pushes:  # a push in double support: the jump with the sole held (its impulse the ground's)
                 x = x.copy()
                 qd1 = as_vector(self.impulse(x[:n], x[n:2 * n], self.pushes[k]))
                 x[n:2 * n] = as_vector(self.b.function("touchdown")(x[:n], qd1)[0])
             xn, lg = self.ds_cl(x, des, ps)
+            L = split(as_vector(lg), self.lay)
+            if shifting and L["fz_sw"][0] <= st.liftoff_load:
+                # lift-off: the sole carries (about) nothing; from this step on it is free
+                self.events["liftoff_at"] = float(self.t[k])
+                return self.return_to_one_leg(x, k, rec, Q, QD, TAU)
             xn = as_vector(xn)
-            self._store(k, split(as_vector(lg), self.lay), 2, rec)
+            self._store(k, L, 2, rec)
             if not np.all(np.isfinite(xn)):
                 self._nan(k + 1, Q, QD, TAU)
                 return f"joints diverged (non-finite state) at t = {self.t[k + 1]:.3f} s"
             Q[k + 1], QD[k + 1], TAU[k + 1] = xn[:n], xn[n:2 * n], xn[2 * n:]
             x = xn
+        if shifting:
+            return f"no lift-off in the return: the stepping sole still carried {L['fz_sw'][0]:.3g} N at the end"
         return None
+
+    def return_to_one_leg(self, x: np.ndarray, k0: int, rec: dict, Q: Any, QD: Any, TAU: Any) -> str | None:
+        """From the lift-off at step ``k0``: the swing controller lifts the sole to its pose in the
+        scenario's final posture in ``return_time`` (:func:`lift_trajectory`; the capture point kept
+        over the stance foot, ``swing_reach`` 0), then the scenario's own one-foot controller
+        (:class:`~zmpguard.runtime.running.controller.Controller`, started from the state there) to the
+        end. Modes: 3 while the sole rises, 0 on one foot again. An error message or None."""
+        from zmpguard.runtime.running.controller import Controller
+
+        b, st, n, dt, t = self.b, self.st, self.n, self.dt, self.t
+        q_fin = np.asarray(self.sc.trajectory.final, float)
+        target = as_vector(self.sole(q_fin)[0])
+        qdd0 = as_vector(b.function("forward_dynamics")(x[:n], x[n:2 * n], x[2 * n:]))
+        phi, phid, phidd = (as_vector(a) for a in b.function("sole_rates")(x[:n], x[n:2 * n], qdd0))
+        traj = lift_trajectory(t[k0:self.N] - t[k0], st.return_time, phi, phid, phidd, target, st.lift)
+        ps = step_params(b, self.sc, dataclasses.replace(st, swing_reach=0.0), target, swing=True, omega=self.omega)
+        des = np.zeros(4 * n + 12)
+        des[:n] = q_fin
+        k_one = k0 + int(round(st.return_time / dt))
+        ctl = None
+        for k in range(k0, self.N):
+            if k in self.pushes and k > k0:  # the free body's velocity jump, as in the swing
+                x = x.copy()
+                x[n:2 * n] = as_vector(self.impulse(x[:n], x[n:2 * n], self.pushes[k]))
+            if k < k_one:
+                des[4 * n:] = traj[:, k - k0]
+                xn, lg = self.sw_cl(x, des, ps)
+                self._store(k, split(as_vector(lg), self.lay), 3, rec)
+                xn = as_vector(xn)
+            else:
+                if ctl is None:
+                    self.events["returned_at"] = float(t[k])
+                    ctl = Controller(b, self.sc.with_estimation(None), record=False)
+                    ctl.reset(x[:n], x[n:2 * n], x[2 * n:])
+                v = ctl.step_v(float(t[k]), x[:n], x[n:2 * n])
+                xn = as_vector(self.plant(x, v, dt))
+                lg1 = ctl.log
+                if rec is not None:
+                    rec["mode"][k] = 0
+                    rec["zmp"][k] = rec["cop_s"][k] = lg1["r"]
+                    rec["fz_s"][k], rec["fx_s"][k], rec["xi"][k] = lg1["fz"], lg1["fx"], lg1.get("xi", np.nan)
+                    rec["cop_sw"][k] = rec["fz_sw"][k] = rec["fx_sw"][k] = 0.0
+                    rec["relax"][k] = 0.0
+            if not np.all(np.isfinite(xn)):
+                self._nan(k + 1, Q, QD, TAU)
+                return f"joints diverged (non-finite state) at t = {t[k + 1]:.3f} s"
+            Q[k + 1], QD[k + 1], TAU[k + 1] = xn[:n], xn[n:2 * n], xn[2 * n:]
+            x = xn
+        return None
+
+
+#: the weight (1/m) of the CoM's row in the return's shift posture (:func:`standing_posture`)
+SHIFT_COM_WEIGHT = 30.0
+
+
+def shift_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray, q0: np.ndarray,
+                 omega: float) -> tuple[np.ndarray, np.ndarray]:
+    """The double support's parameters and posture target of the return's weight shift: the standing
+    posture with the CoM over the stance foot's centre (``com_share`` 0), the least load of each foot 0
+    and the load split's floor 0, so that the stepping sole's share of the nominal goes to 0 as the CoM
+    reaches the stance foot (lift-off at ``liftoff_load``)."""
+    # the CoM firmly over the stance foot (at weight 1 the joint references held it 0.15 m short, at its heel)
+    q_shift, _err = standing_posture(build, q0, phi0, st.knee, st.step_knee, 0.0, com_weight=SHIFT_COM_WEIGHT)
+    ps = step_params(build, scenario, dataclasses.replace(st, min_normal_force=0.0), phi0, omega=omega, beta_min=0.0)
+    return ps, q_shift
 
 
 def _excursion(res: BackupResult, win: np.ndarray, heel: float, toe: float, x_h: float, L: float) -> float:
@@ -686,7 +800,7 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
     sf = build.manifest["swing_foot"]
     ts = res.t[:-1]
     m = res.mode
-    stance_alone = m < 2
+    stance_alone = m != 2  # one foot, the swing, and the return's lift (mode 3) and one foot again
     off_s = stance_alone & ((res.cop_s > toe + zmp_tol) | (res.cop_s < heel - zmp_tol))
     ds = m == 2
     x_h = res.impact.get("sole", [x_land])[0] if res.impact else x_land
@@ -720,6 +834,10 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
     keep = [i for i in body if build.point_names[i] not in sole_pts]
     zs = res.points[:, 1, keep]
     below = np.any(zs < -1e-3, axis=1)
+    lifted = np.r_[False, np.maximum.accumulate(m == 3)] if (m == 3).any() else np.zeros(len(res.t), bool)
+    if lifted.any():  # after the return's lift-off the stepping sole is a body point like any other
+        sole_i = [i for i in range(len(build.point_names)) if build.point_names[i] in sole_pts]
+        below |= lifted & np.any(res.points[:, 1, sole_i] < -1e-3, axis=1)
     add(_first(res.t, below), "a body point is below the ground at t = {t:.3f} s")
     qf = np.isfinite(res.q).all(axis=1)
     add(_first(res.t, qf & np.any(np.abs(res.q) > np.pi, axis=1)), "joints diverged (beyond +-pi) at t = {t:.3f} s")
@@ -752,7 +870,9 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
         "impact": res.impact, "touchdown_pull_N": float(max(0.0, -np.min(res.fz_sw[win]))) if win.any() else 0.0,
         "touchdown_pull_impulse_Ns": float(np.sum(np.maximum(0.0, -res.fz_sw[win])) * sc.dt) if win.any() else 0.0,
         "final_error": final_error, "final_speed": final_speed,
-        "both_feet_flat": bool(k_td is not None and abs(res.impact.get("pitch_deg", 90.0)) <= FLAT_PITCH_DEG),
+        "both_feet_flat": bool(k_td is not None and not lifted.any()
+                               and abs(res.impact.get("pitch_deg", 90.0)) <= FLAT_PITCH_DEG),
+        "returned": bool(lifted.any()),
         "recovered": failure is None, "failure": failure, "failed_at": first_failure,
         "support": [heel, toe], "sole_length": L, "duration": sc.duration, "dt": sc.dt,
         "max_torque_limit_violation": _torque_excess(res, build, first_failure),

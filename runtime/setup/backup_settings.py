@@ -53,6 +53,12 @@ BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
     "min_normal_force": (30.0, (0.0, 1e5), "N, the least vertical load of each foot in double support"),
     "friction": (0.6, (1e-3, 10.0), "the friction coefficient the controllers keep"),
     "load_rate": (20.0, (0.0, 1e3), "1/s, the rate of the load distribution's nominal"),
+    "return_after": (0.0, (0.0, 60.0), "s after touchdown at which the robot shifts its weight onto the stance foot, "
+                                       "lifts the stepping foot once it carries less than liftoff_load and goes back "
+                                       "to the scenario's one-foot controller (0: it stays in double support)"),
+    "return_time": (0.6, (0.1, 5.0), "s, the lifted sole's travel from lift-off to its pose in the scenario's final "
+                                     "posture"),
+    "liftoff_load": (5.0, (0.0, 1e3), "N, the stepping sole's load below which the return lifts it"),
     # the controller's closed chain predicts the sole's forces lam = Lambda (... - 2 alpha J q' - alpha^2 (phi -
     # phi0)) (Lambda = (J M^-1 J^T)^-1): on real (compliant) contact the measured sole moves, and the spurious
     # force it predicts feeds back through the torques. With both contacts of time constant tc in series the

@@ -329,15 +329,16 @@ class _Panel:
 class _StepPanel(_Panel):
     """A run with the stepping backup: the stepping sole drawn on the ground from touchdown (the support
     grows to both soles), the marker the total centre of pressure, the status the phase (one foot, swing,
-    double support); greyed from the first failure of its verdict (``failed_at``)."""
+    double support, the return's lift); greyed from the first failure of its verdict (``failed_at``)."""
 
-    _PHASES = ("one foot", "swing: stepping", "double support")
+    _PHASES = ("one foot", "swing: stepping", "double support", "return: lifting the stepping foot")
 
     def __init__(self, fig: Figure, rect: Sequence[float], res: Any, times: np.ndarray, xlim: tuple[float, float],
                  zlim: tuple[float, float], title: str, arrow: float) -> None:
         super().__init__(fig, rect, res, times, xlim, zlim, title, arrow)
         s = res.summary
         self.t_td = s.get("touchdown_at")
+        self.t_lo = s.get("liftoff_at")  # the return to one leg lifts the sole again
         imp = s.get("impact") or {}
         self.step_x = None
         if self.t_td is not None and imp.get("sole"):
@@ -358,7 +359,7 @@ class _StepPanel(_Panel):
 
     def update(self, f: int, t: float) -> list:
         arts = super().update(f, t)
-        if self.step_x is not None and t >= self.t_td:
+        if self.step_x is not None and t >= self.t_td and (self.t_lo is None or t < self.t_lo):
             grey = self.np_ is not None and t >= self.np_.t
             self.step_sole.set_data(self.step_x, [0.0, 0.0])
             self.step_sole.set_color(_GREY if grey else _SUPPORT)
@@ -372,7 +373,7 @@ class _StepPanel(_Panel):
             return f"{self.np_.t:.2f} s: {self.np_.short}\n{self.np_.reason[:60]}", "0.45"
         if self.ended[f]:
             return f"run ended at {self.t_end:.2f} s", "k"
-        m = int(np.clip(self.mode[f], 0, 2))
+        m = int(np.clip(self.mode[f], 0, 3))
         return self._PHASES[m], ("k" if m == 0 else _ZMP_ACTIVE)
 
 

@@ -60,10 +60,14 @@ def plot_support(res: Any, *, ax: Axes | None = None) -> Figure:
     else:
         ax.fill_between([0, t_td], heel, toe, color="tab:green", alpha=0.1, label="support: stance foot")
         lo, hi = min(heel, sole[0]), max(toe, sole[1])
-        ax.fill_between([t_td, t_end], lo, hi, color="tab:green", alpha=0.2, label="support: hull of both soles")
-        ax.fill_between([t_td, t_end], sole[0], sole[1], color="tab:blue", alpha=0.08, label="stepping sole")
+        t_lo = s.get("liftoff_at")  # the return to one leg: the support shrinks back at lift-off
+        t_ds = t_lo if t_lo is not None else t_end
+        ax.fill_between([t_td, t_ds], lo, hi, color="tab:green", alpha=0.2, label="support: hull of both soles")
+        ax.fill_between([t_td, t_ds], sole[0], sole[1], color="tab:blue", alpha=0.08, label="stepping sole")
+        if t_lo is not None:
+            ax.fill_between([t_lo, t_end], heel, toe, color="tab:green", alpha=0.1)
     ds = res.mode == 2
-    ax.plot(t, np.where(res.mode < 2, res.cop_s, np.nan), color="k", lw=1.2, label="ZMP, stance foot alone")
+    ax.plot(t, np.where(~ds, res.cop_s, np.nan), color="k", lw=1.2, label="ZMP, stance foot alone")
     ax.plot(t, np.where(ds, res.zmp, np.nan), color="k", lw=1.6, ls="--", label="total centre of pressure")
     ax.plot(t, np.where(ds, res.cop_s, np.nan), color="tab:orange", lw=0.9, label="stance foot's")
     ax.plot(t, np.where(ds, res.cop_sw, np.nan), color="tab:blue", lw=0.9, label="stepping foot's")
