@@ -158,3 +158,22 @@ def test_a_lighter_trunk_is_recovered_with_the_estimator_and_not_without(h8, pus
     assert max(on["max_heel_lift_mm"], on["max_toe_lift_mm"]) < 0.5 and not on["tipped"]
     assert not off["recovered"] and not off["tipped"] and 0.15 < off["final_error"] < 0.25, off
     assert "posture" in off["failure"]
+
+
+def test_the_push_limit_panel_marks_95_percent_of_the_exact_limit():
+    """With the exact mode, the push-limit panel puts a red tick at 0.95 x each row's exact-model limit
+    (the fair target of a model row: the changed robot's own limit, not the nominal robot's)."""
+    from types import SimpleNamespace
+
+    from zmpguard.runtime.studies.robustness import plot_robustness
+
+    rows = [{"perturb": p, "on": {"final_error": 1e-3, "cop_vs_zmp_mm": 1.0, "push_limit": lim_on, "recovered": True},
+             "exact": {"final_error": 1e-3, "cop_vs_zmp_mm": 1.0, "push_limit": lim_ex, "recovered": True}}
+            for p, lim_on, lim_ex in (("none", 42.9, 42.9), ("mass.trunk=-10%", 40.9, 40.3))]
+    fig = plot_robustness(SimpleNamespace(robot="humanoid8", scenario="one_leg_push", modes=["on", "exact"], rows=rows))
+    ax = fig.axes[2]
+    ticks = [c for c in ax.collections if c.get_label() == "95 % of the exact model's limit"]
+    assert len(ticks) == 1
+    xy = ticks[0].get_offsets()
+    np.testing.assert_allclose(sorted(xy[:, 0]), sorted([0.95 * 42.9, 0.95 * 40.3]))
+    assert "95 % of the exact model's limit" in [t.get_text() for t in fig.legends[0].get_texts()]

@@ -541,7 +541,8 @@ def monte_carlo_robustness(build: Any, scenario: Scenario, samples: int, seed: i
 def plot_robustness(study: Robustness, fig: Any = None) -> Any:
     """One row per perturbation: the final posture error (rad, log scale), the largest ``|CoP - ZMP|``
     (mm) and, when measured, the push limit (N s), with the estimator on and off; a filled marker is a
-    recovered run (judged on MuJoCo's contact), a hollow one a failed run. Returns the figure."""
+    recovered run (judged on MuJoCo's contact), a hollow one a failed run. With the ``exact`` mode the
+    push-limit panel marks 95 % of each row's exact-model limit (a red tick). Returns the figure."""
     from matplotlib.figure import Figure
 
     has_limit = any("push_limit" in r.get(m, {}) for r in study.rows for m in study.modes)
@@ -568,10 +569,18 @@ def plot_robustness(study: Robustness, fig: Any = None) -> Any:
             ax.set_xscale("log")
         if key == "final_error":  # the recovery criterion's bound
             ax.axvline(0.01, color="tab:red", lw=0.8, ls="--")
+        if key == "push_limit" and "exact" in study.modes:
+            # 95 % of the changed robot's own exact-model limit: the fair target for a model row
+            ref = np.array([r["exact"].get("push_limit") if r["exact"].get("push_limit") is not None else np.nan
+                            for r in study.rows], float)
+            ax.scatter(0.95 * ref, y, color="tab:red", marker="|", s=120, label="95 % of the exact model's limit")
         ax.set_xlabel(label)
         ax.grid(True, axis="x", alpha=0.3)
     axes[0].set_yticks(y, [r["perturb"] for r in study.rows])
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=len(study.modes), fontsize="small")
+    seen: dict[str, Any] = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(lab, h)
+    fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncols=len(seen), fontsize="small")
     fig.suptitle(f"{study.robot}, {study.scenario} on MuJoCo (free foot): filled = recovered")
     return fig
