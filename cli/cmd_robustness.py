@@ -27,6 +27,9 @@ __all__ = ["robustness"]
 @click.option("--law", type=click.Choice(LAW_CHOICES), default=None, help="Corrective law (default: the scenario's).")
 @click.option("--push-limit", "push_limit", is_flag=True,
               help="Also bisect the largest multiple of the scenario's first push each row recovers (slow).")
+@click.option("--verdict", type=click.Choice(["recovered", "standing"]), default="recovered", show_default=True,
+              help="What a --push-limit run must achieve: recovered (the posture back within 0.01 rad too) or "
+                   "standing (no tip, no body point on the floor; the posture not judged).")
 @click.option("--samples", type=click.IntRange(min=1), default=None,
               help="Monte-Carlo mode: this many random robots (every link mass, the heaviest link's CoM, every "
                    "inertia and motor K drawn at random) instead of the rows.")
@@ -36,8 +39,8 @@ __all__ = ["robustness"]
 @output_options("Write robustness_<robot>.json (with --plot the figure) here.",
                 "Write the figure of the rows (default folder: out).")
 @robot_options("the study")
-def robustness(robot, scenario, perturb, modes, law, push_limit, samples, seed, executor, workers, out, plot,
-               build_dir, support, as_json) -> None:
+def robustness(robot, scenario, perturb, modes, law, push_limit, verdict, samples, seed, executor, workers, out,
+               plot, build_dir, support, as_json) -> None:
     """Run ROBOT's scenario on MuJoCo with the world changed (masses, CoMs, motors, noise, delay, ground), the
     controller keeping its model, with and without the disturbance estimator."""
     from zmpguard.runtime.studies.executors import open_executor
@@ -86,7 +89,8 @@ def robustness(robot, scenario, perturb, modes, law, push_limit, samples, seed, 
     perts = [parse_perturbation(s, build) for s in (perturb or DEFAULT_ROWS)]
     try:
         with open_executor(executor, workers) as ex:
-            study = run(build, sc, perts, modes=modes, push_limit=push_limit, executor=ex, seed=seed, progress=bar)
+            study = run(build, sc, perts, modes=modes, push_limit=push_limit, executor=ex, seed=seed, progress=bar,
+                        verdict=verdict)
     finally:
         bar.close()
     if folder is not None:

@@ -177,3 +177,17 @@ def test_the_push_limit_panel_marks_95_percent_of_the_exact_limit():
     xy = ticks[0].get_offsets()
     np.testing.assert_allclose(sorted(xy[:, 0]), sorted([0.95 * 42.9, 0.95 * 40.3]))
     assert "95 % of the exact model's limit" in [t.get_text() for t in fig.legends[0].get_texts()]
+
+
+def test_the_standing_verdict_ignores_only_the_posture():
+    """``standing``: a run that keeps its foot and body off the floor passes with its posture still off;
+    any tip or body contact fails it; ``recovered`` is the run's own verdict; an unknown one is refused."""
+    from zmpguard.runtime.studies.robustness import limit_verdict
+
+    slow = {"recovered": False, "failure": None, "final_error": 0.057}
+    fell = {"recovered": False, "failure": "the foot tipped (pitch > 5 deg) at t = 2.187 s", "final_error": 0.4}
+    ok = {"recovered": True, "failure": None, "final_error": 0.0004}
+    assert [limit_verdict(s, "standing") for s in (slow, fell, ok)] == [True, False, True]
+    assert [limit_verdict(s) for s in (slow, fell, ok)] == [False, False, True]
+    with pytest.raises(ScenarioError, match="unknown verdict 'flat'; choose one of recovered, standing"):
+        limit_verdict(ok, "flat")

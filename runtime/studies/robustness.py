@@ -57,7 +57,7 @@ from zmpguard.runtime.contact.validate import (FLAT_LIFT, POST_PUSH_WINDOW, Mujo
                                                summarize_run)
 
 __all__ = ["Perturbation", "parse_perturbation", "DEFAULT_ROWS", "perturbed_engine", "run_row", "Robustness",
-           "robustness", "push_limit_mujoco", "monte_carlo_robustness", "sample_perturbation", "MODES",
+           "robustness", "push_limit_mujoco", "limit_verdict", "LIMIT_VERDICTS", "monte_carlo_robustness", "sample_perturbation", "MODES",
            "plot_robustness", "MC_DEFAULTS", "ALL_MODES", "exact_build"]
 
 log = logging.getLogger(__name__)
@@ -370,11 +370,29 @@ def _spatial_row(build: Any, scenario: Any, pert: Perturbation, mode: str) -> di
             **({"estimator": s["estimator"]} if "estimator" in s else {})}
 
 
+#: what a push-limit run must achieve (:func:`limit_verdict`)
+LIMIT_VERDICTS: tuple[str, ...] = ("recovered", "standing")
+
+
+def limit_verdict(summary: Mapping[str, Any], verdict: str = "recovered") -> bool:
+    """Whether a MuJoCo run passes a push-limit verdict: ``"recovered"`` (the run's own verdict: no tip, no
+    body point on the floor, the foot flat at the end and the final posture within 0.01 rad) or
+    ``"standing"`` (balance alone: no tip and no body point on the floor, the posture not judged; the
+    fair measure where the posture converges slowly, e.g. without the estimator in a changed world or
+    with joint losses)."""
+    if verdict not in LIMIT_VERDICTS:
+        raise ScenarioError(f"unknown verdict {verdict!r}; choose one of {', '.join(LIMIT_VERDICTS)}", "verdict")
+    if verdict == "standing":
+        return summary.get("failure") is None
+    return bool(summary["recovered"])
+
+
 def push_limit_mujoco(build: Any, scenario: Scenario, pert: Perturbation, mode: str, top: float | None = None,
-                      tol: float = 0.1, seed: int = 0) -> float:
+                      tol: float = 0.1, seed: int = 0, verdict: str = "recovered") -> float:
     """The largest multiple of the scenario's first push (N s, its direction, point and time kept, the
-    other pushes as they are) that the robot recovers from on MuJoCo in the world ``pert``: bisection
-    on ``[0, top]`` (default 1.5 x the push) to ``tol`` N s. Returns 0 when even no push fails."""
+    other pushes as they are) that passes ``verdict`` (:func:`limit_verdict`) on MuJoCo in the world
+    ``pert``: bisection on ``[0, top]`` (default 1.5 x the push) to ``tol`` N s. Returns 0 when even no
+    push fails."""
     if kind_of(build) == SPATIAL:
         raise ScenarioError("the push limit of a 3-D robot in a changed world is not built yet; zmpguard limit "
                             "--engine mujoco bisects it for the robot as modelled", "push_limit")
@@ -391,7 +409,7 @@ def push_limit_mujoco(build: Any, scenario: Scenario, pert: Perturbation, mode: 
     def ok(imp: float) -> bool:
         push = Push(t=p0.t, point=p0.point, impulse=(u[0] * imp, u[1] * imp), duration=p0.duration)
         sc = scenario.with_pushes((push,) + tuple(scenario.pushes[1:]))
-        return bool(run_row(build, sc, pert, mode, seed, engine=eng, controller_build=ctl)["recovered"])
+        return limit_verdict(run_row(build, sc, pert, mode, seed, engine=eng, controller_build=ctl), verdict)
 
     lo, hi = 0.0, float(top if top is not None else 1.5 * mag)
     if not ok(lo):
@@ -409,13 +427,13 @@ _KEYS = ("recovered", "failure", "max_pitch_deg", "max_heel_lift_mm", "max_toe_l
 
 
 def _row_task(build: Any, scenario: Scenario, pert: Perturbation, mode: str, limit: bool,
-              seed: int) -> dict[str, Any]:
+              seed: int, verdict: str = "recovered") -> dict[str, Any]:
     t0 = time.perf_counter()
     s = run_row(build, scenario, pert, mode, seed)
     out = {k: s.get(k) for k in _KEYS}
     out["lift_mm"] = max(s["max_heel_lift_mm"], s["max_toe_lift_mm"])
     if limit:
-        out["push_limit"] = push_limit_mujoco(build, scenario, pert, mode, seed=seed)
+        out["push_limit"] = push_limit_mujoco(build, scenario, pert, mode, seed=seed, verdict=verdict)
     out["wall_s"] = time.perf_counter() - t0
     return out
 
@@ -451,10 +469,11 @@ class Robustness:
 
 def robustness(build: Any, scenario: Scenario, perturbations: Sequence[Perturbation], modes: Sequence[str] = MODES,
                push_limit: bool = False, executor: Executor | None = None, seed: int = 0,
-               progress: Callable[[int, int], None] | None = None) -> Robustness:
+               progress: Callable[[int, int], None] | None = None, verdict: str = "recovered") -> Robustness:
     """Run every row under every mode (``on``: the scenario's estimator, ``off``: none, ``exact``: the
     changed robot's own controller) on ``executor`` (any ``concurrent.futures.Executor``; None: here).
-    ``push_limit`` also bisects the first push."""
+    ``push_limit`` also bisects the first push under ``verdict`` (:func:`limit_verdict`)."""
+    limit_verdict({"recovered": True}, verdict)  # an unknown verdict: one line before any run
     for m in modes:
         if m not in ALL_MODES:
             raise ScenarioError(f"unknown mode {m!r}; choose {', '.join(ALL_MODES)}", "modes")
@@ -468,7 +487,7 @@ def robustness(build: Any, scenario: Scenario, perturbations: Sequence[Perturbat
         return m == "exact" and "off" in modes and not p.changes_model
 
     todo = [(i, m) for i, p in enumerate(perts) for m in modes if not same_as_off(p, m)]
-    tasks = [(build, scenario, perts[i], m, bool(push_limit), int(seed)) for i, m in todo]
+    tasks = [(build, scenario, perts[i], m, bool(push_limit), int(seed), verdict) for i, m in todo]
     t0 = time.perf_counter()
     done = dict(zip(todo, run_tasks(executor, _row_task, tasks, progress)))
     rows = []
@@ -479,7 +498,7 @@ def robustness(build: Any, scenario: Scenario, perturbations: Sequence[Perturbat
         rows.append(row)
     est = _scenario_for(scenario, "on", Perturbation()).estimation
     return Robustness(build.robot, scenario.name, list(modes), rows, est.to_dict(scenario.joint_names),
-                      time.perf_counter() - t0)
+                      time.perf_counter() - t0, extra={"verdict": verdict} if push_limit else {})
 
 
 def sample_perturbation(build: Any, seed: int, index: int, widths: Mapping[str, float] | None = None) -> Perturbation:
