@@ -184,10 +184,14 @@ def test_the_standing_verdict_ignores_only_the_posture():
     any tip or body contact fails it; ``recovered`` is the run's own verdict; an unknown one is refused."""
     from zmpguard.runtime.studies.robustness import limit_verdict
 
-    slow = {"recovered": False, "failure": None, "final_error": 0.057}
-    fell = {"recovered": False, "failure": "the foot tipped (pitch > 5 deg) at t = 2.187 s", "final_error": 0.4}
-    ok = {"recovered": True, "failure": None, "final_error": 0.0004}
-    assert [limit_verdict(s, "standing") for s in (slow, fell, ok)] == [True, False, True]
-    assert [limit_verdict(s) for s in (slow, fell, ok)] == [False, False, True]
+    base = {"diverged_at": None, "tipped": False, "tipped_at": None, "body_contact_at": None, "end_flat": True}
+    slow = dict(base, recovered=False, failure="final posture error 0.057 rad >= 0.01 rad", final_error=0.057)
+    tipped = dict(base, recovered=False, tipped=True, tipped_at=2.187, failure="the foot tipped (pitch > 5 deg)")
+    touched = dict(base, recovered=False, body_contact_at=4.03, failure="a link other than the sole touched the floor")
+    rocked = dict(base, recovered=False, end_flat=False, failure="the foot is not flat on the floor at the end")
+    ok = dict(base, recovered=True, failure=None, final_error=0.0004)
+    runs = (slow, tipped, touched, rocked, ok)
+    assert [limit_verdict(s, "standing") for s in runs] == [True, False, False, False, True]
+    assert [limit_verdict(s) for s in runs] == [False, False, False, False, True]
     with pytest.raises(ScenarioError, match="unknown verdict 'flat'; choose one of recovered, standing"):
         limit_verdict(ok, "flat")

@@ -580,7 +580,7 @@ def summarize_run(run: MujocoRun, own: SimulationResult | None, heel: float, toe
         "body_contact_at": body_contact_at, "joint_limit_at": limit_at,
         "diverged_at": run.diverged_at, "final_error": final_error,
         "recovered": failure is None, "failure": failure,
-        "flat_until": _first(t, ~flat),
+        "flat_until": _first(t, ~flat), "end_flat": end_flat,
         "wall_s": run.wall_s,
     }
     if own is not None:

@@ -377,13 +377,14 @@ LIMIT_VERDICTS: tuple[str, ...] = ("recovered", "standing")
 def limit_verdict(summary: Mapping[str, Any], verdict: str = "recovered") -> bool:
     """Whether a MuJoCo run passes a push-limit verdict: ``"recovered"`` (the run's own verdict: no tip, no
     body point on the floor, the foot flat at the end and the final posture within 0.01 rad) or
-    ``"standing"`` (balance alone: no tip and no body point on the floor, the posture not judged; the
-    fair measure where the posture converges slowly, e.g. without the estimator in a changed world or
-    with joint losses)."""
+    ``"standing"`` (balance alone: not diverged, no tip, no body point on the floor and the foot flat at
+    the end; the posture not judged: the fair measure where the posture converges slowly, e.g. without
+    the estimator in a changed world or with joint losses)."""
     if verdict not in LIMIT_VERDICTS:
         raise ScenarioError(f"unknown verdict {verdict!r}; choose one of {', '.join(LIMIT_VERDICTS)}", "verdict")
     if verdict == "standing":
-        return summary.get("failure") is None
+        return (summary.get("diverged_at") is None and not summary.get("tipped") and summary.get("body_contact_at") is None
+                and bool(summary.get("end_flat", True)))
     return bool(summary["recovered"])
 
 
