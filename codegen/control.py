@@ -135,6 +135,22 @@ def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
     return ca.Function(name, ins, ca.cse(outs))
 
 
+def _could(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
+    """Whether the condition ``y <= 0`` may bind this step: its one-step prediction
+    ``y + dtp y'`` under ``u_nom`` (``dtp = dt`` predictive, 0 paper) within a margin far
+    above the rounding difference to the rows' own evaluation (:data:`LAZY_TOL`)."""
+    t = dtp * yd
+    return ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL)
+
+
+def _any(flags: list) -> ca.SX:
+    """The logical or of ``flags`` (0 for none), folded left to right."""
+    out = ca.SX(0)
+    for f in flags:
+        out = ca.logic_or(out, f)
+    return out
+
+
 def _row_count(n: int) -> int:
     """QP rows: ZMP, contact, friction (2), joint box (n: position and speed limits
     of joint j act on u_j), motor rows (n: torque and input limits act on (M u)_j), the
@@ -429,7 +445,6 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     Cm = common(P, rw)
     dt, predictive, en, on, loaded = Cm["dt"], Cm["predictive"], Cm["en"], Cm["on"], Cm["loaded"]
     zmp_on = Cm["zmp_on"]
-    R = dict(zip(rates.name_out(), rates(q, qd, qdd, P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
 
     # Can a row bind? Each condition's one-step prediction under u_nom (predictive) or its
     # value (paper: a row is imposed only from y >= 0 on), against a margin far above the
@@ -439,8 +454,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     dtp = _sel(predictive, dt, 0.0)  # paper switching: y itself decides
 
     def could(y: ca.SX, yd: ca.SX, use: ca.SX) -> None:
-        t = dtp * yd
-        near.append(ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL))
+        near.append(_could(y, yd, use, dtp))
 
     fz, fx, my = rw[2], rw[1], rw[0]
     fz_d, fx_d, my_d = rw_dot[2], rw_dot[1], rw_dot[0]
@@ -452,23 +466,12 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     use_m = ca.logic_and(ca.logic_and(zmp_on, predictive), en["zmp_moment"])
     for yb, sgn in ((P["y_u"] + ZMP_MOMENT_SLACK, -1.0), (P["y_l"] - ZMP_MOMENT_SLACK, 1.0)):
         could(sgn * (my + yb * fz), sgn * (my_d + yb * fz_d), use_m)
-    for key, cond in (("q", "position"), ("v", "velocity")):
-        for side in ("hi", "lo"):
-            for j in range(n):
-                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
-                could(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]))
-    for j in range(n):
-        yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
-        could(tau[j] - P["tau_max"][j], yd, ca.logic_and(on, en["torque"]))
-        could(-P["tau_max"][j] - tau[j], -yd, ca.logic_and(on, en["torque"]))
-        vm = P["v_max"][j]
-        near.append(ca.logic_and(ca.logic_and(on, en["input"]),
-                                 ca.fabs(v_nom[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(v_nom[j])) > -LAZY_TOL))
+    # the joint and motor limits' tests run behind a branch on their enables (limit_could below)
+    lim_on = ca.logic_and(on, ca.logic_or(ca.logic_or(en["position"], en["velocity"]),
+                                          ca.logic_or(en["torque"], en["input"])))
     # law: capture always takes the rows (its row is soft and its recovery rule differs)
     near.append(ca.logic_and(P["law"] == LAWS["capture"], loaded))
-    maybe = ca.SX(0)
-    for c in near:
-        maybe = ca.logic_or(maybe, c)
+    maybe = _any(near)
 
     xi = C["xi"]
     cp_y = ca.fmax(C["y_lo"], C["y_hi"])
@@ -488,7 +491,36 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     log_nom = ca.vertcat(r, rdot_nom, z1, sing0, fz, qdd, u_nom, u_nom, v_nom, fx, ca.SX.zeros(len(KINDS)), z1, z1,
                          xi, C["omega0"], cp_y, z1, fail, clearance, xi_f)
     carry = ca.vertcat(log_nom, rw_dot, my, ca.vec(ca.densify(Mq).T))
-    nominal = _cse_function("controller_nominal", [xp, des, p], [ca.densify(carry), _sel(maybe, 1, 0)])
+    nominal = _cse_function("controller_nominal", [xp, des, p], [ca.densify(carry), _sel(maybe, 1, 0),
+                                                                 _sel(lim_on, 1, 0)])
+
+    # ------------------------------------------ the limits' tests (SX; with a limit enabled)
+    xp = ca.SX.sym("xp", 3 * n)
+    p = ca.SX.sym("p", layout_size(lay))
+    cy = ca.SX.sym("carry", layout_size(c_lay))
+    P = _split(p, lay)
+    LG = _split(_split(cy, c_lay)["log"], llay)
+    q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
+    u_nom, v_nom = LG["u_nom"], LG["v"]
+    on = P["law"] > 0
+    en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
+    dtp = _sel(P["switching"] == SWITCHING["predictive"], P["dt"], 0.0)
+    R = dict(zip(rates.name_out(), rates(q, qd, LG["qdd"], P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
+    near_l = []
+    for key, cond in (("q", "position"), ("v", "velocity")):
+        for side in ("hi", "lo"):
+            for j in range(n):
+                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
+                near_l.append(_could(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]), dtp))
+    for j in range(n):
+        yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
+        near_l.append(_could(tau[j] - P["tau_max"][j], yd, ca.logic_and(on, en["torque"]), dtp))
+        near_l.append(_could(-P["tau_max"][j] - tau[j], -yd, ca.logic_and(on, en["torque"]), dtp))
+        vm = P["v_max"][j]
+        near_l.append(ca.logic_and(ca.logic_and(on, en["input"]),
+                                   ca.fabs(v_nom[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(v_nom[j])) > -LAZY_TOL))
+    limit_could = _cse_function("controller_limits_could", [xp, p, cy], [_sel(_any(near_l), 1, 0)])
+    limit_off = ca.Function("controller_limits_off", [xp, p, cy], [ca.SX(0)])
 
     # ---------------------------------------------------------- the rows (SX)
     xp = ca.SX.sym("xp", 3 * n)
@@ -666,20 +698,22 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     data_m, need_m, aux_m = pre(xp_m, des_m, p_m, cy_m)
     v_m, u_m, log_m = post(lean(need_m, data_m), aux_m, cy_m)
     full = ca.Function("controller_full", [xp_m, des_m, p_m, cy_m], [v_m, u_m, log_m])
-    xp_m = ca.MX.sym("xp", 3 * n)
-    des_m = ca.MX.sym("des", 4 * n)
-    p_m = ca.MX.sym("p", layout_size(lay))
-    cy_m = ca.MX.sym("carry", layout_size(c_lay))
     lo_ = offsets(llay)
     (ov, nv), (ou, nu_) = lo_["v"], lo_["u_nom"]
-    skip = ca.Function("controller_skip", [xp_m, des_m, p_m, cy_m],
-                       [cy_m[ov:ov + nv], cy_m[ou:ou + nu_], cy_m[:layout_size(llay)]])
+    # SX: the switch's branch writes the step's outputs from the carry in place (an MX slice would
+    # copy them once more)
+    cy_s = ca.SX.sym("carry", layout_size(c_lay))
+    skip = ca.Function("controller_skip", [ca.SX.sym("xp", 3 * n), ca.SX.sym("des", 4 * n),
+                                           ca.SX.sym("p", layout_size(lay)), cy_s],
+                       [cy_s[ov:ov + nv], cy_s[ou:ou + nu_], cy_s[:layout_size(llay)]])
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))
-    carry_m, maybe_m = nominal(xp_m, des_m, p_m)
+    carry_m, maybe_m, lim_m = nominal(xp_m, des_m, p_m)
     if lazy:
-        out = ca.Function.if_else("controller_lazy", full, skip)(maybe_m, xp_m, des_m, p_m, carry_m)
+        maybe_l = ca.Function.if_else("controller_limits_test", limit_could, limit_off)(lim_m, xp_m, p_m, carry_m)
+        out = ca.Function.if_else("controller_lazy", full, skip)(ca.logic_or(maybe_m, maybe_l), xp_m, des_m, p_m,
+                                                                 carry_m)
     else:
         out = full(xp_m, des_m, p_m, carry_m)
     return ca.Function("controller", [xp_m, des_m, p_m], list(out), ["xp", "des", "p"], ["v", "u", "log"])
@@ -981,7 +1015,8 @@ def plant_functions(model: PlanarModel) -> dict[str, ca.Function]:
         q, qd, tau = x[:n], x[n:2 * n], x[2 * n:]
         return ca.vertcat(qd, model.forward_dynamics(q, qd, tau), v - K * tau)
 
-    f_rhs = ca.Function("plant_rhs", [xp, v], [rhs(xp)], ["xp", "v"], ["xpdot"])
+    # never_inline: the closed loop's SX step calls it (one copy of the forward dynamics in the C)
+    f_rhs = ca.Function("plant_rhs", [xp, v], [rhs(xp)], ["xp", "v"], ["xpdot"], {"never_inline": True})
     qdd = ca.SX.sym("qdd", n)
     rhs_at = ca.Function("plant_rhs_at", [xp, v, qdd], [ca.vertcat(xp[n:2 * n], qdd, v - K * xp[2 * n:])],
                          ["xp", "v", "qdd"], ["xpdot"])
@@ -1071,10 +1106,17 @@ def closed_loop_with(n: int, ctrl: ca.Function, plant_step: ca.Function,
     des = ca.MX.sym("des", 4 * n)
     p = ca.MX.sym("p", layout_size(lay))
     dt = _split(p, lay)["dt"]
-    v, _u, log = ctrl(xp, des, p)
     if first_stage is None:
+        v, _u, log = ctrl(xp, des, p)
         xn = plant_step(xp, v, dt)
     else:
-        rhs, rhs_at, o = first_stage
-        xn = rk4_from(lambda x: rhs(x, v), xp, rhs_at(xp, v, log[o:o + n]), dt)
+        # the controller's graph inlined (its outputs land in the loop's work, not copied out of a
+        # call) and the RK4 step as SX over three calls of rhs (the stage arithmetic in registers,
+        # not one loop over the work vector per vector operation; one copy of rhs in the C)
+        v, _u, log = ctrl.call([xp, des, p], True, False)
+        rhs, rhs_at, o = first_stage  # rhs never_inline: SX calls it
+        xs, vs, ls, hs = ca.SX.sym("xp", 3 * n), ca.SX.sym("v", n), ca.SX.sym("log", log.shape[0]), ca.SX.sym("dt")
+        step = ca.Function("plant_step_from", [xs, vs, ls, hs],
+                           [rk4_from(lambda x: rhs(x, vs), xs, rhs_at(xs, vs, ls[o:o + n]), hs)])
+        xn = step(xp, v, log, dt)
     return ca.Function("closed_loop", [xp, des, p], [xn, log], ["xp", "des", "p"], ["xp_next", "log"])

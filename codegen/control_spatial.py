@@ -50,7 +50,7 @@ import casadi as ca
 
 from zmpguard.codegen.capture import (body_point_heights, held_nominal, spatial_capture_functions,
                                       spatial_capture_of_momentum)
-from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, _cse_function, closed_loop_with,
+from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, _any, _could, _cse_function, closed_loop_with,
                                       condition_rates, joint_box_bounds, motor_row_bounds, normalised_rows,
                                       qp_lexicographic, switching_rule)
 from zmpguard.codegen.integrators import rk4_from
@@ -234,14 +234,6 @@ def _carry(named: list[tuple[str, ca.SX]]) -> tuple[ca.SX, Callable[[ca.SX], dic
     return ca.vertcat(*vals), unpack, pack
 
 
-def _could(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
-    """Whether the condition ``y <= 0`` may bind this step: its one-step prediction
-    ``y + dtp y'`` under ``u_nom`` (``dtp = dt`` predictive, 0 paper) within a margin far
-    above the rounding difference to the rows' own evaluation (:data:`LAZY_TOL`)."""
-    t = dtp * yd
-    return ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL)
-
-
 def _maxof(vals: list) -> ca.SX:
     out = vals[0]
     for v in vals[1:]:
@@ -257,9 +249,9 @@ def _minof(v: ca.SX) -> ca.SX:
 
 
 def _spatial_qp(n: int, m: int, levels: tuple, pattern: tuple, live: tuple, optional: tuple,
-                rows: int | None = None) -> ca.Function:
-    """``qp(need, data) -> res``: the QP over the first ``rows`` (default all ``m``) rows of the
-    controller's and, if it is infeasible, the strictly lexicographic relaxation of the priority
+                rows: int | None = None) -> Callable[[ca.MX, ca.MX], ca.MX]:
+    """``qp(need, data) -> res``, built in the caller's MX graph: the QP over the first ``rows``
+    (default all ``m``) rows of the controller's and, if it is infeasible, the strictly lexicographic relaxation of the priority
     levels over all ``m`` rows (:func:`zmpguard.codegen.control.qp_lexicographic`; the rows left
     out are padded, off). ``res = (z, inset (2m), steps, phase)`` as :func:`qp_lexicographic`'s.
 
@@ -270,36 +262,34 @@ def _spatial_qp(n: int, m: int, levels: tuple, pattern: tuple, live: tuple, opti
     k = m if rows is None else int(rows)
     run, dims = qp_chain_used(n, k, pattern, live, optional or None, max_iter=qp_dims(n, m).max_iter)
     lex = qp_lexicographic(n, m, tuple(levels))
-    nres = n + 2 * m + 2
     soft0 = ca.DM([_SOFT[CAPTURE_LEVEL] if lv == CAPTURE_LEVEL else 0.0 for lv in levels[:k]])
     lay = state_layout(dims)
     st = ca.SX.sym("st", layout_size(lay))
     S = _split(st, lay)
     zk = ca.SX.zeros(m - k)
     ins = ca.vertcat(S["inset"][:k], zk, S["inset"][k:], zk)
-    extract = ca.Function("spatial_qp_res0", [st], [ca.vertcat(S["z"], ins, S["steps"], 0.0), S["infeasible"]])
+    # the result of a feasible solve (SX: written in place by the switch's branch)
+    extract = ca.Function("spatial_qp_res0", [st, ca.SX.sym("data", k * n + 2 * k)],
+                          [ca.vertcat(S["z"], ins, S["steps"], 0.0)])
+    o_inf = offsets(lay)["infeasible"][0]
     ndata = k * n + 2 * k
-    r_in, d_in = ca.MX.sym("res", nres), ca.MX.sym("data", ndata)
+    r_in, d_in = ca.MX.sym("st", layout_size(lay)), ca.MX.sym("data", ndata)
     padded = ca.vertcat(d_in[:k * n], ca.DM.zeros((m - k) * n), d_in[k * n:k * n + k], BIG * ca.DM.ones(m - k),
                         d_in[k * n + k:], -BIG * ca.DM.ones(m - k))
     relax = ca.Function("spatial_qp_relax", [r_in, d_in], [lex(1.0, padded)])
-    keep = ca.Function("spatial_qp_keep", [r_in, d_in], [r_in])
-    d_in = ca.MX.sym("data", ndata)
-    res0, inf0 = extract(run(d_in, soft0))
-    solve = ca.Function("spatial_qp_solve", [d_in], [
-        ca.Function.if_else("spatial_qp_infeasible", relax, keep)(inf0, res0, d_in)])
-    d_in = ca.MX.sym("data", ndata)
-    none = ca.Function("spatial_qp_none", [d_in], [ca.DM.zeros(nres)])
-    need, d_in = ca.MX.sym("need"), ca.MX.sym("data", ndata)
-    return ca.Function("spatial_qp", [need, d_in], [ca.Function.if_else("spatial_qp_needed", solve, none)(need, d_in)],
-                       ["need", "data"], ["res"])
+    d_in, s_in = ca.MX.sym("data", ndata), ca.MX.sym("soft", k)
+    # the state of a QP that does not run: z = 0, no side, feasible (its result is zeros)
+    none = ca.Function("spatial_qp_none", [d_in, s_in], [ca.DM.zeros(layout_size(lay))])
+    needed = ca.Function.if_else("spatial_qp_needed", run, none)
+    infeasible = ca.Function.if_else("spatial_qp_infeasible", relax, extract)
 
+    def qp(need: ca.MX, data: ca.MX) -> ca.MX:
+        # the two switches called in the caller's graph: each writes straight into its work (a
+        # function around them would copy the state and the result once more)
+        st0 = needed(need, data, soft0)
+        return infeasible(st0[o_inf], st0, data)
 
-def _any(flags: list) -> ca.SX:
-    out = ca.SX(0)
-    for f in flags:
-        out = ca.logic_or(out, f)
-    return out
+    return qp
 
 
 def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Function:
@@ -431,24 +421,32 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         cap_log = ca.vertcat(C["xi"], C["omega0"], cp_y, 0, fail, C["clearance"], xi_f)
         z8 = ca.SX.zeros(len(SPATIAL_KINDS))
         log_nom = ca.vertcat(y6[0:2], prate, ca.SX.zeros(V), sing0, wrench, qdd, u_nom, u_nom, v_nom, z8, 0, 0, cap_log)
+        # the carry holds every value of the nominal's output (v, u, log): the step's skip branch writes
+        # them from it (the nominal itself writes no output that the rows branch would overwrite)
         named = [("u_nom", u_nom), ("qdd", qdd), ("M", M), ("v0", v0), ("v_nom", v_nom), ("y6", y6),
                  ("G6", G6), ("k6", k6), ("wrench", wrench), ("Y", C["Y"]), ("GY", C["GY"]),
-                 ("kY", C["kY"]), ("cap_log", cap_log)]
+                 ("kY", C["kY"]), ("cap_log", cap_log), ("log_nom", log_nom)]
         return [xp, des, p], [v_nom, u_nom, log_nom], named, [_sel(_any(near), 1, 0), _sel(F["lim_on"], 1, 0)]
 
     ins_c, out_c, named_c, flags_c = nominal_pass(True)
     cvals, unpack, pack = _carry(named_c)
     ncarry = cvals.shape[0]
-    nominal_capture = _cse_function("spatial_controller_nominal_capture", ins_c, out_c + [cvals] + flags_c)
+    nominal_capture = _cse_function("spatial_controller_nominal_capture", ins_c, [cvals] + flags_c)
     ins_o, out_o, named_o, flags_o = nominal_pass(False)
-    nominal_other = _cse_function("spatial_controller_nominal", ins_o, out_o + [pack(named_o)] + flags_o)
+    nominal_other = _cse_function("spatial_controller_nominal", ins_o, [pack(named_o)] + flags_o)
     by_law = ca.Function.if_else("spatial_nominal_capture", nominal_capture, nominal_other)
     o_law = offsets(lay)["law"][0]
 
-    def nominal(xp_m: ca.MX, des_m: ca.MX, p_m: ca.MX) -> list:
+    def nominal(xp_m: ca.MX, des_m: ca.MX, p_m: ca.MX, capture_m: ca.MX) -> list:
         # the switch called in the step's own graph: it writes straight into the step's work
         # (an MX function around it would copy its 800 outputs on every call)
-        return by_law(p_m[o_law] == LAWS["capture"], xp_m, des_m, p_m)
+        return by_law(capture_m, xp_m, des_m, p_m)
+
+    # the nominal's step output (v, u, log) from its carry: the skip branch (SX, it writes the
+    # step's outputs in place; the same values, so bitwise the nominal's)
+    cy_k = ca.SX.sym("carry", ncarry)
+    Cn = unpack(cy_k)
+    skip_out = [Cn["v_nom"], Cn["u_nom"], Cn["log_nom"]]
 
     def carried() -> tuple[ca.SX, ca.SX, ca.SX, dict, ca.SX, ca.SX, ca.SX, ca.SX, dict]:
         xp, des, p, P, q, qd, tau = inputs()
@@ -490,48 +488,60 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     lim_none = ca.Function("spatial_limits_off", [xp, p, cy], [ca.SX(0)])
 
     # ------------------------------------------------ the rows (SX)
-    xp, des, p, P, q, qd, tau, cy, C = carried()
-    F = flags(P, C["y6"][4])
-    bound = switching_rule(P, F["predictive"], P["dt"])
-    G6c, k6c, y6c = C["G6"], C["k6"], C["y6"]
-    rows, his, acts = [], [], []
-    for c in wrench_conditions(P, V, F["on"], F["loaded"], F["en"]):
-        g = c.gradient(G6c)
-        hb, imp = bound(c.value(y6c), c.rate(k6c), ca.dot(g, C["u_nom"]))
-        rows.append(ca.vec(g))
-        his.append(_sel(ca.logic_and(c.use, imp), hb, BIG))
-        # switched on: the one-step prediction under u_nom reaches the bound (predictive), or
-        # on or beyond it and not decreasing (paper)
-        yv, yr = c.value(y6c), c.rate(k6c) + ca.dot(g, C["u_nom"])
-        acts.append(ca.logic_and(c.use, _sel(F["predictive"], yv + P["dt"] * yr >= 0,
-                                             ca.logic_and(yv >= 0, yr >= 0))))
-    n_wrench = len(rows)
-    assert n_wrench == V + 7
-    # min-norm (14): the switched-on edges held as equalities, u0 = 0, W = I
-    mn = ca.logic_and(P["law"] == LAWS["min-norm"], _any(acts[:V]))
-    los: list = [_sel(ca.logic_and(mn, acts[i]), his[i], -BIG) for i in range(V)] + [-BIG] * 7
-    # the capture point (law: capture): y = e_i . Y - (d_i - cp_inset) <= 0 per edge, always soft
-    # (CAPTURE_LEVEL). Inside, the predictive y + dt y' <= 0; outside (after a push) the recovery
-    # y' <= -cp_rate y, not -y/dt, which would ask for an impulsive correction.
-    ycap = capture_values(P, C["Y"])
-    E, _d = edges(P)
-    for i in range(V):
-        g = E[0, i] * C["GY"][0, :].T + E[1, i] * C["GY"][1, :].T
-        kap = capture_rate(P, i, C["kY"])
-        hb = -kap - ycap[i] * _sel(ycap[i] <= 0, 1 / P["dt"], P["cp_rate"])
-        rows.append(ca.vec(g))
-        his.append(_sel(F["cap_on"], hb, BIG))
-        los.append(-BIG)
-    n_single = len(rows)
-    assert n_single == 2 * V + 7
-    u0 = _sel(mn, 0, C["u_nom"])
-    sqd = _sel(mn, 1, sqd_of(P))
-    data_c, need_c, sing_c = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"],
-                                             ca.logic_and(F["on"], ca.logic_not(F["loaded"])))
+    def rows_pass(capture: bool) -> tuple[ca.Function, ca.SX, int, int]:
+        """The rows of priority 1 and the capture rows, normalised: ``(function, data, n_wrench, rows)``.
+        ``capture``: as run under ``law: capture``; another law's capture rows are off (``hi = BIG``,
+        ``g = 0``: what its carried zero rates give, folded), so it forms no capture row."""
+        xp, des, p, P, q, qd, tau, cy, C = carried()
+        F = flags(P, C["y6"][4])
+        bound = switching_rule(P, F["predictive"], P["dt"])
+        G6c, k6c, y6c = C["G6"], C["k6"], C["y6"]
+        rows, his, acts = [], [], []
+        for c in wrench_conditions(P, V, F["on"], F["loaded"], F["en"]):
+            g = c.gradient(G6c)
+            hb, imp = bound(c.value(y6c), c.rate(k6c), ca.dot(g, C["u_nom"]))
+            rows.append(ca.vec(g))
+            his.append(_sel(ca.logic_and(c.use, imp), hb, BIG))
+            # switched on: the one-step prediction under u_nom reaches the bound (predictive), or
+            # on or beyond it and not decreasing (paper)
+            yv, yr = c.value(y6c), c.rate(k6c) + ca.dot(g, C["u_nom"])
+            acts.append(ca.logic_and(c.use, _sel(F["predictive"], yv + P["dt"] * yr >= 0,
+                                                 ca.logic_and(yv >= 0, yr >= 0))))
+        n_wrench = len(rows)
+        assert n_wrench == V + 7
+        # min-norm (14): the switched-on edges held as equalities, u0 = 0, W = I
+        mn = ca.logic_and(P["law"] == LAWS["min-norm"], _any(acts[:V]))
+        los: list = [_sel(ca.logic_and(mn, acts[i]), his[i], -BIG) for i in range(V)] + [-BIG] * 7
+        # the capture point (law: capture): y = e_i . Y - (d_i - cp_inset) <= 0 per edge, always soft
+        # (CAPTURE_LEVEL). Inside, the predictive y + dt y' <= 0; outside (after a push) the recovery
+        # y' <= -cp_rate y, not -y/dt, which would ask for an impulsive correction.
+        ycap = capture_values(P, C["Y"])
+        E, _d = edges(P)
+        for i in range(V):
+            if capture:
+                g = E[0, i] * C["GY"][0, :].T + E[1, i] * C["GY"][1, :].T
+                kap = capture_rate(P, i, C["kY"])
+                hb = -kap - ycap[i] * _sel(ycap[i] <= 0, 1 / P["dt"], P["cp_rate"])
+                rows.append(ca.vec(g))
+                his.append(_sel(F["cap_on"], hb, BIG))
+            else:
+                rows.append(ca.SX.zeros(n))
+                his.append(ca.SX(BIG))
+            los.append(-BIG)
+        n_single = len(rows)
+        assert n_single == 2 * V + 7
+        u0 = _sel(mn, 0, C["u_nom"])
+        sqd = _sel(mn, 1, sqd_of(P))
+        data, need, sing = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"],
+                                           ca.logic_and(F["on"], ca.logic_not(F["loaded"])))
+        # the data in one piece: the QP of the rows of priority 1 takes it as it is
+        f = _cse_function("spatial_controller_rows" + ("_capture" if capture else ""), [xp, des, p, cy],
+                          [ca.densify(data), need, sing, _sel(mn, 1, 0)])
+        return f, data, n_wrench, n_single
+
+    core, data_c, n_wrench, n_single = rows_pass(True)
+    core_other = rows_pass(False)[0]
     k1 = n_single
-    core = _cse_function("spatial_controller_rows", [xp, des, p, cy], [
-        ca.densify(data_c[:k1 * n]), ca.densify(data_c[k1 * n:k1 * n + k1]), ca.densify(data_c[k1 * n + k1:]),
-        need_c, sing_c, _sel(mn, 1, 0)])
     pattern_c = [tuple(c for c in range(n) if not data_c[i * n + c].is_zero()) for i in range(k1)]
 
     xp, des, p, P, q, qd, tau, cy, C = carried()
@@ -607,40 +617,45 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     post = _cse_function("spatial_controller_apply", [res_s, p_s, cy_s, sing_s, khi_l_s, klo_l_s, mn_s], [v, u, log])
 
     # ------------------------------------------------ the step (MX)
+    # Three branches of one switch on the nominal pass's verdict, each writing the step's outputs
+    # (a nested MX function would copy the 166 outputs once per level): the nominal's output from
+    # its carry (nothing could bind), the rows of priority 1 and the capture rows with their QP (no
+    # limit enabled: the others are all off), every row and the full QP (a limit enabled).
     def mx_in() -> tuple[ca.MX, ca.MX, ca.MX, ca.MX]:
         return ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", npar), ca.MX.sym("carry", ncarry)
 
-    # every row and the full QP (a limit enabled)
+    kn = k1 * n
     xp_m, des_m, p_m, cy_m = mx_in()
-    Gc, hic, loc, needc, singc, mnc = core(xp_m, des_m, p_m, cy_m)
+    dc, needc, singc, mnc = core(xp_m, des_m, p_m, cy_m)
     Gl, hil, lol, needl, singl, khi_m, klo_m = lim_rows(xp_m, des_m, p_m, cy_m)
-    res_m = lean(ca.logic_or(needc, needl), ca.vertcat(Gc, Gl, hic, hil, loc, lol))
+    res_m = lean(ca.logic_or(needc, needl),
+                 ca.vertcat(dc[:kn], Gl, dc[kn:kn + k1], hil, dc[kn + k1:], lol))
     with_limits = ca.Function("spatial_controller_limits", [xp_m, des_m, p_m, cy_m],
                               list(post(res_m, p_m, cy_m, ca.logic_or(singc, singl), khi_m, klo_m, mnc)))
-    # the rows of priority 1 and the capture rows, and their QP (no limit enabled: the others are all off)
-    xp_m, des_m, p_m, cy_m = mx_in()
-    Gc, hic, loc, needc, singc, mnc = core(xp_m, des_m, p_m, cy_m)
-    res_m = lean_1(needc, ca.vertcat(Gc, hic, loc))
     z2 = ca.MX(ca.DM.zeros(k2))
-    no_limits = ca.Function("spatial_controller_no_limits", [xp_m, des_m, p_m, cy_m],
-                            list(post(res_m, p_m, cy_m, singc, z2, z2, mnc)))
-    xp_m, des_m, p_m, cy_m = mx_in()
-    lim_m = ca.MX.sym("lim_on")
-    full = ca.Function("spatial_controller_full", [xp_m, des_m, p_m, cy_m, lim_m], list(
-        ca.Function.if_else("spatial_limits", with_limits, no_limits)(lim_m, xp_m, des_m, p_m, cy_m)))
-    xp_m, des_m, p_m, cy_m = mx_in()
-    v_s, u_s, log_s = ca.MX.sym("v", n), ca.MX.sym("u", n), ca.MX.sym("log", layout_size(llay))
-    keep = ca.Function("spatial_controller_skip", [xp_m, des_m, p_m, cy_m, lim_m, v_s, u_s, log_s], [v_s, u_s, log_s])
+
+    def no_limits_of(rows_f: ca.Function, name: str) -> ca.Function:
+        xp_m, des_m, p_m, cy_m = mx_in()
+        dc, needc, singc, mnc = rows_f(xp_m, des_m, p_m, cy_m)
+        return ca.Function(name, [xp_m, des_m, p_m, cy_m], list(post(lean_1(needc, dc), p_m, cy_m, singc, z2, z2, mnc)))
+
+    no_limits_capture = no_limits_of(core, "spatial_controller_no_limits_capture")
+    no_limits = no_limits_of(core_other, "spatial_controller_no_limits")
+    keep = ca.Function("spatial_controller_skip", [ca.SX.sym("xp", 3 * n), ca.SX.sym("des", 4 * n),
+                                                   ca.SX.sym("p", npar), cy_k], skip_out)
     xp_m, des_m, p_m, _ = mx_in()
-    v_n, u_n, log_n, cy_n, maybe_n, lim_n = nominal(xp_m, des_m, p_m)
+    capture_m = p_m[o_law] == LAWS["capture"]
+    cy_n, maybe_n, lim_n = nominal(xp_m, des_m, p_m, capture_m)
     if lazy:
         maybe_l = ca.Function.if_else("spatial_limits_test", lim_test, lim_none)(lim_n, xp_m, p_m, cy_n)
-        full_k = ca.Function("spatial_controller_rows_qp", [xp_m, des_m, p_m, cy_m, lim_m, v_s, u_s, log_s],
-                             full(xp_m, des_m, p_m, cy_m, lim_m))
-        out = ca.Function.if_else("spatial_controller_lazy", full_k, keep)(
-            ca.logic_or(maybe_n, maybe_l), xp_m, des_m, p_m, cy_n, lim_n, v_n, u_n, log_n)
+        # 0: skip; 1 (another law) or 2 (law: capture): the rows of priority 1 and the capture rows and
+        # their QP; 3: every row
+        which = ca.if_else(ca.logic_or(maybe_n, maybe_l), ca.if_else(lim_n, 3, 1 + capture_m), 0)
+        out = ca.Function.conditional("spatial_controller_lazy", [keep, no_limits, no_limits_capture], with_limits)(
+            which, xp_m, des_m, p_m, cy_n)
     else:
-        out = full(xp_m, des_m, p_m, cy_n, lim_n)
+        out = ca.Function.conditional("spatial_limits", [no_limits, no_limits_capture], with_limits)(
+            ca.if_else(lim_n, 2, capture_m), xp_m, des_m, p_m, cy_n)
     return ca.Function("controller", [xp_m, des_m, p_m], list(out), ["xp", "des", "p"], ["v", "u", "log"])
 
 
@@ -656,7 +671,9 @@ def _plant_functions(model: SpatialModel) -> dict[str, ca.Function]:
     M = ca.substitute(s["M"], s["q"], q)
     nb = ca.substitute(s["n"], ca.vertcat(s["q"], s["qd"]), ca.vertcat(q, qd))
     qdd = ltdl_solve(M, tau - nb, model.description.parent_joint_index())
-    rhs = ca.Function("plant_rhs", [xp, v], ca.cse([ca.vertcat(qd, qdd, v - K * tau)]), ["xp", "v"], ["xpdot"])
+    # never_inline: the closed loop's SX step calls it (one copy of the forward dynamics in the C)
+    rhs = ca.Function("plant_rhs", [xp, v], ca.cse([ca.vertcat(qd, qdd, v - K * tau)]), ["xp", "v"], ["xpdot"],
+                      {"never_inline": True})
     rhs_at = ca.Function("plant_rhs_at", [xp, v, qdd_in], [ca.vertcat(qd, qdd_in, v - K * tau)])
     xm, vm, h = ca.MX.sym("xp", 3 * n), ca.MX.sym("v", n), ca.MX.sym("dt")
     step = ca.Function("plant_step", [xm, vm, h], [rk4_from(lambda x: rhs(x, vm), xm, rhs(xm, vm), h)],

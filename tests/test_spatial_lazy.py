@@ -37,7 +37,7 @@ def trio():
         """the nominal pass's verdict: could any row bind (the limits' tests only with a limit on)"""
         capture = p[int(o_law)] == LAWS["capture"]
         out = inner["spatial_controller_nominal_capture" if capture else "spatial_controller_nominal"](xp, des, p)
-        return float(out[4]) > 0.5 or (float(out[5]) > 0.5 and float(lim(xp, p, out[3])) > 0.5)
+        return float(out[1]) > 0.5 or (float(out[2]) > 0.5 and float(lim(xp, p, out[0])) > 0.5)
 
     return model, lazy, full, maybe
 
@@ -157,7 +157,8 @@ def test_the_nominal_pass_of_the_other_laws_is_the_capture_pass_without_its_rows
     n = model.n
     inner = {f.name(): f for f in lazy.find_functions()}
     cap, other = inner["spatial_controller_nominal_capture"], inner["spatial_controller_nominal"]
-    differ = np.zeros(cap.size1_out(3), dtype=bool)
+    skip = inner["spatial_controller_skip"]  # the step's output (v, u, log) from a carry
+    differ = np.zeros(cap.size1_out(0), dtype=bool)
     for k in range(60):
         q = RNG.uniform(-0.1, 0.1, n)
         qd = RNG.normal(scale=0.6, size=n)
@@ -169,9 +170,11 @@ def test_the_nominal_pass_of_the_other_laws_is_the_capture_pass_without_its_rows
         p = _params(model, q, qd, tau, v, near=True, law=["nearest", "weighted", "min-norm", "off"][k % 4],
                     switching="predictive", limits=k % 2 == 0)
         a, b = _out(cap, xp, des, p), _out(other, xp, des, p)
-        for i in (0, 1, 2, 4, 5):  # v, u, log, could bind, limits on
+        for i in (1, 2):  # could bind, limits on
             assert np.array_equal(a[i], b[i]), (k, i)
-        differ |= a[3] != b[3]
-        assert np.all(b[3][a[3] != b[3]] == 0)
+        for x, y in zip(_out(skip, xp, des, p, a[0]), _out(skip, xp, des, p, b[0])):  # v, u, log
+            assert np.array_equal(x, y), k
+        differ |= a[0] != b[0]
+        assert np.all(b[0][a[0] != b[0]] == 0)
     # what differs is the capture rows' rates alone (GY, kY: 2 n + 2 entries at most)
     assert 0 < differ.sum() <= 2 * n + 2
