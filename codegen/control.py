@@ -563,8 +563,12 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     use_m = ca.logic_and(ca.logic_and(zmp_on, predictive), en["zmp_moment"])
     for yb, sgn in ((P["y_u"] + ZMP_MOMENT_SLACK, -1.0), (P["y_l"] - ZMP_MOMENT_SLACK, 1.0)):
         could(sgn * (my + yb * fz), sgn * (my_d + yb * fz_d), use_m)
-    # the joint and motor limits' tests (and the body points' ground clearance, with the position
-    # limits) run behind a branch on their enables (limit_could below)
+    # ground clearance of the body points (with the position limits; only on a loaded foot): here, where
+    # the trigonometry it needs is at hand
+    CL = dict(zip(crates.name_out(), crates(q, qd, qdd, P["lam_q"])))
+    for i in range(CL["y"].shape[0]):
+        could(CL["y"][i], ca.dot(CL["G"][i, :].T, u_nom) + CL["kappa"][i], ca.logic_and(zmp_on, en["position"]))
+    # the joint and motor limits' tests run behind a branch on their enables (limit_could below)
     lim_on = ca.logic_and(on, ca.logic_or(ca.logic_or(en["position"], en["velocity"]),
                                           ca.logic_or(en["torque"], en["input"])))
     # law: capture always takes the rows (its row is soft and its recovery rule differs)
@@ -610,12 +614,6 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
             for j in range(n):
                 y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
                 near_l.append(_could(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]), dtp))
-    # ground clearance of the body points (with the position limits; only on a loaded foot)
-    zmp_on = ca.logic_and(on, LG["fz"] > 0)
-    CL = dict(zip(crates.name_out(), crates(q, qd, LG["qdd"], P["lam_q"])))
-    for i in range(CL["y"].shape[0]):
-        near_l.append(_could(CL["y"][i], ca.dot(CL["G"][i, :].T, u_nom) + CL["kappa"][i],
-                             ca.logic_and(zmp_on, en["position"]), dtp))
     for j in range(n):
         yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
         near_l.append(_could(tau[j] - P["tau_max"][j], yd, ca.logic_and(on, en["torque"]), dtp))
@@ -836,7 +834,9 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     p_m = ca.MX.sym("p", layout_size(lay))
     carry_m, maybe_m, lim_m = nominal(xp_m, des_m, p_m)
     if lazy:
-        maybe_l = ca.Function.if_else("controller_limits_test", limit_could, limit_off)(lim_m, xp_m, p_m, carry_m)
+        # the limits' tests only while a limit is enabled and nothing else could bind already
+        maybe_l = ca.Function.if_else("controller_limits_test", limit_could, limit_off)(
+            ca.logic_and(lim_m, ca.logic_not(maybe_m)), xp_m, p_m, carry_m)
         out = ca.Function.if_else("controller_lazy", full, skip)(ca.logic_or(maybe_m, maybe_l), xp_m, des_m, p_m,
                                                                  carry_m)
     else:

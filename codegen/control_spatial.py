@@ -651,7 +651,9 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     capture_m = p_m[o_law] == LAWS["capture"]
     cy_n, maybe_n, lim_n = nominal(xp_m, des_m, p_m, capture_m)
     if lazy:
-        maybe_l = ca.Function.if_else("spatial_limits_test", lim_test, lim_none)(lim_n, xp_m, p_m, cy_n)
+        # the limits' tests only while a limit is enabled and nothing else could bind already
+        maybe_l = ca.Function.if_else("spatial_limits_test", lim_test, lim_none)(
+            ca.logic_and(lim_n, ca.logic_not(maybe_n)), xp_m, p_m, cy_n)
         # 0: skip; 1 (another law) or 2 (law: capture): the rows of priority 1 and the capture rows and
         # their QP; 3: every row
         which = ca.if_else(ca.logic_or(maybe_n, maybe_l), ca.if_else(lim_n, 3, 1 + capture_m), 0)
