@@ -42,10 +42,7 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
         writable_dir(out, "--out")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     if sc.backup is not None:  # the stepping backup on MuJoCo with both feet free
-        if animate or report:
-            raise click.UsageError("--animate and --report are not built for a backup run on MuJoCo yet; "
-                                   "--out DIR --plot writes its data (.npz) and figures")
-        _validate_backup(build, sc, out, plot, as_json)
+        _validate_backup(build, sc, out, plot, as_json, animate, report)
         return
     spatial = kind_of(sc) == SPATIAL
     bar = LazyProgress("validating on MuJoCo")
@@ -134,11 +131,11 @@ _BACKUP_ROWS = ("backup_at", "touchdown_at", "step_length", "touchdown_impulse_N
                 "final_error", "recovered")
 
 
-def _validate_backup(build, sc, out, plot, as_json) -> None:
+def _validate_backup(build, sc, out, plot, as_json, animate=False, report=False) -> None:
     """``zmpguard validate`` for a scenario with a ``backup:`` block (zmpguard.runtime.contact.validate_backup):
     with ``--out`` the series and summary (``<scenario>_mujoco_backup.npz``/``.json``), with ``--plot`` the
-    figures."""
-    from zmpguard.runtime.contact.validate_backup import save_mujoco_backup, validate_backup
+    figures, with ``--animate``/``--report`` the animation and the report of the MuJoCo run."""
+    from zmpguard.runtime.contact.validate_backup import mujoco_backup_result, save_mujoco_backup, validate_backup
     from zmpguard.runtime.running.backup import load_backup_build, sole_length
 
     bb = load_backup_build(build, sc.backup)
@@ -152,7 +149,23 @@ def _validate_backup(build, sc, out, plot, as_json) -> None:
     files = {}
     if out:
         stem = f"{sc.name}_mujoco_backup"
-        files = {k: str(v) for k, v in save_mujoco_backup(out, stem, series, s, sc).items()}
+        files = {k: str(v) for k, v in save_mujoco_backup(out, stem, series, s, sc, bb).items()}
+        if animate or report:
+            from pathlib import Path
+
+            run = mujoco_backup_result(series, s, sc, bb.joint_names, bb.point_names, bb.segments, bb.description)
+            gif = None
+            if animate:
+                from zmpguard.cli.cmd_animate import write_animation
+
+                a = write_animation([run], Path(out) / f"{stem}.gif", quiet=as_json)
+                files["animation"] = str(a.path)
+                gif = a.path.read_bytes() if report else None
+            if report:
+                from zmpguard.cli.cmd_report import write_html_report
+
+                files["report"] = str(write_html_report([run], Path(out) / f"{stem}_report.html", animation=gif,
+                                                        quiet=as_json).path)
         if plot:
             from zmpguard.runtime.views.backup_plots import save_mujoco_backup_figures
 

@@ -421,6 +421,29 @@ def test_backup_returns_to_one_leg_on_mujoco(backup_build):
 
 
 @pytest.mark.slow
+def test_backup_steps_even_when_the_one_foot_run_diverges_later(backup_build):
+    """Monte-Carlo sample 53 of seed 0 (30 N s at the shoulder, 56 deg): the one-foot run falls and its
+    state becomes non-finite at 4.13 s, long after the trigger (2.51 s). The step starts from the
+    state at the trigger and recovers (a guard on the one-foot run's ``diverged`` flag skipped the step
+    for every such push, about 3 % of the Monte Carlo)."""
+    from zmpguard.runtime.studies.montecarlo import load_distribution, sample_push
+    from zmpguard.runtime.studies.probes import law_scenarios, probe_scenario
+    from zmpguard.runtime.backup import simulate_backup
+
+    base = load_scenario("one_leg_push", backup_build.joint_names, backup_build.point_names, backup_build.support)
+    b0 = law_scenarios(base, ["weighted"])["weighted"]
+    s = sample_push(load_distribution(None, backup_build, base), 0, 53, b0.duration, b0.dt)
+    sc = probe_scenario(b0, s["point"], s["direction_deg"], s["impulse"], s["time"])
+    r = simulate_backup(backup_build, sc, BackupSettings())
+    assert r.summary["backup_at"] == pytest.approx(s["time"], abs=2e-3)
+    assert r.summary["recovered"], r.summary["failure"]
+    from zmpguard.runtime.simulate import simulate
+
+    one = simulate(backup_build, sc, warn=False).summary
+    assert one["diverged"] and one["diverged_at"] > r.summary["backup_at"] + 1.0
+
+
+@pytest.mark.slow
 def test_montecarlo_with_backup_pairs_each_push_with_its_step_run(backup_build):
     """``monte_carlo(..., backup=)``: every sample twice, ``weighted`` (the lean one-foot verdict) and
     ``weighted+step`` (the hybrid run); the two one-foot verdicts of a sample, by independent paths
@@ -478,6 +501,54 @@ def test_mujoco_backup_run_saves_round_trips_and_plots(tmp_path):
     assert plot_mujoco_support(back, s2, d.support, 0.3, ax=ax) is fig
     assert ax.get_ylim()[0] < min(d.support[0], float(back["sole_x"][100])) and "step -0.40 m" in ax.get_title()
     assert isinstance(plot_mujoco_feet(back, s2), Figure)
+
+
+def test_mujoco_backup_run_reads_back_as_a_step_run_for_the_views(tmp_path):
+    """``validate --out`` of a backup scenario written with the build: ``load_any`` gives the
+    :class:`BackupResult` the views draw (animate, report), with MuJoCo's world points, the stance
+    sole's CoP carried to the world by the foot pose, the total CoP the load-weighted mean of the
+    soles', the landed sole where the summary says, and ``failed_at`` the verdict's time (a synthetic
+    run: no MuJoCo, no compile)."""
+    from types import SimpleNamespace
+
+    from zmpguard.runtime.contact.validate_backup import save_mujoco_backup
+    from zmpguard.runtime.views.animate import animate
+    from zmpguard.runtime.views.runinfo import load_any
+
+    d = load_description("humanoid8")
+    sc = load_scenario("one_leg_push", d.joint_names, d.point_names(), tuple(d.support))
+    N, P, n = 300, len(d.point_names()), len(d.joint_names)
+    rng = np.random.default_rng(2)
+    ser = {k: np.full(N, np.nan) for k in ("cop_sw", "model_cop_s", "model_fz_s", "model_cop_sw", "model_fz_sw",
+                                            "sole_x", "sole_z", "pitch", "xi", "xi_stopped")}
+    ser["t"] = np.arange(N) * sc.dt
+    ser["mode"] = np.r_[np.zeros(100), np.ones(100), 2 * np.ones(100)]
+    ser["foot"] = np.c_[np.full(N, 0.002), np.zeros(N), np.full(N, 0.01)]
+    ser["cop_s"], ser["fz_s"] = rng.uniform(0.05, 0.25, N), rng.uniform(200, 700, N)
+    ser["fz_sw"] = np.where(ser["mode"] == 2, 300.0, 0.0)
+    ser["cop_sw"] = np.where(ser["mode"] == 2, -0.3, np.nan)
+    ser["q"] = np.tile(np.asarray(sc.start, float), (N, 1))
+    pts = np.full((N, 2, P), np.nan)
+    pts[::10] = rng.uniform(0.0, 1.0, (N // 10, 2, P))
+    ser["points"] = pts
+    summ = {"scenario": sc.name, "backup_at": 0.1, "touchdown_at": 0.2, "step_length": -0.5, "recovered": False,
+            "failure": "the stance foot tipped (pitch > 5 deg) at t = 0.250 s", "final_posture": list(sc.start),
+            "landed_heel": -0.5, "sole_length": 0.3, "support": list(d.support)}
+    segs = [[0, 1], [1, 2]]
+    build = SimpleNamespace(joint_names=d.joint_names, point_names=d.point_names(), segments=segs,
+                            description={"robot": "humanoid8"})
+    paths = save_mujoco_backup(tmp_path, "run", ser, summ, sc, build)
+    res = load_any(paths["npz"])
+    assert res.engine == "mujoco" and res.summary["failed_at"] == 0.25 and res.segments == segs
+    assert res.points.shape == (N + 1, 2, P) and res.q.shape == (N + 1, n) and np.isnan(res.qd).all()
+    np.testing.assert_array_equal(res.points[:N:10], pts[::10])
+    cop_w = 0.002 + ser["cop_s"] * np.cos(0.01)
+    np.testing.assert_allclose(res.cop_s, cop_w)
+    k = 250
+    assert res.zmp[k] == pytest.approx((cop_w[k] * ser["fz_s"][k] - 0.3 * 300.0) / (ser["fz_s"][k] + 300.0))
+    assert res.summary["impact"]["sole"][0] == -0.5
+    a = animate([res], tmp_path / "run.gif", fps=10, speed=1.0)
+    assert a.frames >= 3 and (tmp_path / "run.gif").stat().st_size > 0
 
 
 @pytest.mark.slow

@@ -47,9 +47,10 @@ from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, Hybrid
                                              standing_posture, step_params, swing_trajectory)
 from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.criterion import dwell_steps
-from zmpguard.runtime.running.simulate import RECOVERY_TOL
+from zmpguard.runtime.running.simulate import POINT_PERIOD, RECOVERY_TOL
 
-__all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW", "ANCHOR_TOL", "ANCHOR_SPEED", "LIFT_CLEAR",
+__all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW", "ANCHOR_TOL", "ANCHOR_SPEED", "LIFT_CLEAR", "mujoco_backup_result",
+           "load_mujoco_backup_result", "is_mujoco_backup_npz",
            "save_mujoco_backup",
            "load_mujoco_backup"]
 
@@ -110,7 +111,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     ``model_fz_sw``; NaN on one foot), the stepping sole's heel ``sole_x``, ``sole_z`` (m, world), and
     the stance foot's velocity ``foot_vx``, ``foot_vz``, ``foot_w`` (m/s, m/s, rad/s; the welded
     model's controllers assume 0) and pose ``foot`` (N, 3: x, z, pitch; m, m, rad, world), the joint
-    angles ``q`` (N, n; rad, the build's joint order), the one-foot controller's capture point ``xi`` (m, from the
+    angles ``q`` (N, n; rad, the build's joint order), the named points ``points`` (N, 2, P; m, world (x, z),
+    every ``POINT_PERIOD``, NaN between), the one-foot controller's capture point ``xi`` (m, from the
     measured joint rates) and, with ``trigger: capture`` after the first push, ``xi_stopped`` (m, the
     one the trigger watches: of the state the ground brings the body to, :func:`foot_stopped_rates`).
     ``progress(done, total)`` is called every 100 control steps."""
@@ -167,6 +169,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                                                  "foot_vx", "foot_vz", "foot_w", "xi", "xi_stopped")}
     rows["q"] = np.full((N, n), np.nan)
     rows["foot"] = np.full((N, 3), np.nan)
+    rows["points"] = np.full((N, 2, len(build.point_names)), np.nan)  # world, every POINT_PERIOD (NaN between)
+    stride = max(1, int(round(POINT_PERIOD / dt)))
     ps0 = step_params(build, scenario, st, np.zeros(3), swing=True, omega=1.0)  # (xi does not depend on them)
     for k in range(N):
         t = k * dt
@@ -204,6 +208,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
             rows["sole_x"][k], rows["sole_z"][k] = ends[0][0], ends[0][2]
             rows["foot_vx"][k], rows["foot_vz"][k], rows["foot_w"][k] = d.qvel[eng.fv]
             rows["q"][k], rows["foot"][k] = q, (xf, zf, th)
+            if k % stride == 0:
+                rows["points"][k] = eng.points()
         if phase == 1 and fz > 1e-6:  # touchdown: the stepping sole carries load
             phase, t_td = 2, t
             phi0 = as_vector(sole_fn(q)[0])
@@ -368,14 +374,17 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         "both_feet_flat": bool(flat and t_td is not None and t_lo is None),
         "recovered": not reasons and (t_td is not None or t_b is None), "failure": reasons[0] if reasons else
         (None if t_td is not None or t_b is None else "no touchdown"), "wall_s": time.perf_counter() - t0,
-        "contact": contact.to_dict(),
+        "contact": contact.to_dict(), "sole_length": L, "support": [heel, toe],
+        "landed_heel": float(x_td_world[0]) if x_td_world is not None else None,
     }
 
 
 def save_mujoco_backup(out_dir: "str | Path", stem: str, series: dict[str, np.ndarray], summary: dict[str, Any],
-                       scenario: Any) -> dict[str, "Path"]:
+                       scenario: Any, build: Any = None) -> dict[str, "Path"]:
     """Write ``<stem>.npz`` (every series of :func:`validate_backup`, the scenario and the summary as
-    JSON; ``engine`` = ``mujoco_backup``) and ``<stem>.json`` (the summary), both or neither."""
+    JSON; ``engine`` = ``mujoco_backup``; with ``build`` also its joint and point names, stick-figure
+    segments and description, which :func:`mujoco_backup_result` needs) and ``<stem>.json`` (the
+    summary), both or neither."""
     import json
     from pathlib import Path
 
@@ -387,6 +396,11 @@ def save_mujoco_backup(out_dir: "str | Path", stem: str, series: dict[str, np.nd
     arrays["engine"] = np.array("mujoco_backup")
     arrays["scenario_json"] = np.array(json.dumps(scenario.to_dict()))
     arrays["summary_json"] = np.array(json.dumps(summary))
+    if build is not None:
+        arrays["joint_names"] = np.array(list(build.joint_names))
+        arrays["point_names"] = np.array(list(build.point_names))
+        arrays["segments"] = np.asarray(getattr(build, "segments", []), int).reshape(-1, 2)
+        arrays["description_json"] = np.array(json.dumps(dict(build.description)))
     paths = {"npz": out / f"{stem}.npz", "summary": out / f"{stem}.json"}
     with publish_together():
         atomic_write(paths["npz"], lambda f: np.savez_compressed(f, **arrays), binary=True)
@@ -402,3 +416,70 @@ def load_mujoco_backup(path: "str | Path") -> tuple[dict[str, np.ndarray], dict[
         series = {k: z[k] for k in z.files if k not in ("engine", "scenario_json", "summary_json")}
         summary = json.loads(str(z["summary_json"]))
     return series, summary
+
+
+def is_mujoco_backup_npz(path: "str | Path") -> bool:
+    """Whether ``path`` is a file of :func:`save_mujoco_backup` (its ``engine``)."""
+    with np.load(path, allow_pickle=False) as z:
+        return "engine" in z.files and str(z["engine"]) == "mujoco_backup"
+
+
+def mujoco_backup_result(series: dict[str, np.ndarray], summary: dict[str, Any], scenario: Any,
+                         joint_names: Any, point_names: Any, segments: Any = (),
+                         description: dict[str, Any] | None = None) -> Any:
+    """A MuJoCo backup run (:func:`validate_backup`'s ``series`` and summary) as a
+    :class:`~zmpguard.runtime.running.backup.BackupResult`, for the views (``animate``, ``report``):
+    MuJoCo's measured world points and soles' centres of pressure (the stance sole's carried to the
+    world by the foot pose), the total centre of pressure their load-weighted mean, the joint angles;
+    rates and torques are not recorded (NaN). ``failed_at`` is the time the verdict names."""
+    import re
+
+    from zmpguard.runtime.running.backup import BackupResult
+
+    N = len(series["t"])
+    t = np.arange(N + 1) * scenario.dt
+    pad = lambda a: np.concatenate([a, a[-1:]], axis=0)  # noqa: E731 (the end sample: the last step's)
+    foot = series["foot"]
+    cop_s_w = foot[:, 0] + series["cop_s"] * np.cos(foot[:, 2])
+    fz_s, fz_sw = np.nan_to_num(series["fz_s"]), np.nan_to_num(series["fz_sw"])
+    cop_sw = np.where(fz_sw > 1e-9, series["cop_sw"], 0.0)
+    tot = fz_s + fz_sw
+    zmp = np.where(tot > 1e-9, (np.nan_to_num(cop_s_w) * fz_s + np.nan_to_num(cop_sw) * fz_sw) / np.maximum(tot, 1e-9),
+                   np.nan)
+    q = pad(series["q"])
+    nanq = np.full_like(q, np.nan)
+    nan = np.full(N, np.nan)
+    fail = summary.get("failure") or ""
+    m = re.search(r"t = ([0-9.]+) s", fail)
+    summ = {**summary, "failed_at": float(m.group(1)) if m else (float(series["t"][-1]) if fail else None)}
+    imp = {"sole": [summary["landed_heel"], 0.0, 0.0]} if summary.get("landed_heel") is not None else {}
+    summ["impact"] = imp  # where the views draw the landed sole (world x of its heel)
+    res = BackupResult(scenario, [str(x) for x in joint_names], t, q, nanq.copy(), nanq.copy(),
+                        np.asarray(series["mode"], float).astype(int), zmp, cop_s_w, cop_sw, series["fz_s"],
+                        series["fz_sw"], nan.copy(), nan.copy(), series.get("xi_stopped", nan.copy()),
+                        pad(series["points"]), [str(x) for x in point_names], np.asarray(summary["final_posture"]),
+                        landing=summary.get("planned_landing"), impact=imp, summary=summ,
+                        segments=[list(map(int, sg)) for sg in segments], description=dict(description or {}))
+    res.engine = "mujoco"  # the views' titles say so; the points are already in the world (no foot pose to apply)
+    return res
+
+
+def load_mujoco_backup_result(path: "str | Path") -> Any:
+    """A file of :func:`save_mujoco_backup` (written with the build) as :func:`mujoco_backup_result`'s
+    :class:`~zmpguard.runtime.running.backup.BackupResult`."""
+    import json
+
+    from zmpguard.runtime.errors import SimulationError
+    from zmpguard.runtime.setup.scenario import load_scenario
+
+    series, summary = load_mujoco_backup(path)
+    if "point_names" not in series or "points" not in series:
+        raise SimulationError(f"{path}: a MuJoCo backup run without its points (written before they were "
+                              "recorded); run zmpguard validate --out again")
+    with np.load(path, allow_pickle=False) as z:
+        sc_raw = json.loads(str(z["scenario_json"]))
+    joints, points = [str(x) for x in series.pop("joint_names")], [str(x) for x in series.pop("point_names")]
+    sc = load_scenario(sc_raw, joints, points)
+    segs = series.pop("segments", np.zeros((0, 2), int))
+    desc = json.loads(str(series.pop("description_json"))) if "description_json" in series else {}
+    return mujoco_backup_result(series, summary, sc, joints, points, segs, desc)

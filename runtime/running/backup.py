@@ -463,13 +463,21 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
         trig = fail
     pushes0 = min((p.t for p in scenario.pushes), default=0.0)
     idx = np.flatnonzero(trig & (one.t[:len(trig)] >= pushes0 - 1e-12))
+    div_at = one.summary.get("diverged_at")
+    if div_at is not None:  # a one-foot run that fell may diverge later: the step starts before that
+        idx = idx[one.t[idx] < div_at - 1e-12]
+        idx = idx[np.all(np.isfinite(np.c_[one.q[idx], one.qd[idx], one.tau[idx]]), axis=1)]
     t = np.arange(N + 1) * dt
     P = len(build.point_names)
-    Q, QD, TAU = np.array(one.q), np.array(one.qd), np.array(one.tau)
-    rec = {"mode": np.zeros(N, int), "zmp": np.array(one.zmp), "cop_s": np.array(one.zmp), "fz_s": np.array(one.fz),
-           "fx_s": np.array(one.fx), "cop_sw": np.zeros(N), "fz_sw": np.zeros(N), "fx_sw": np.zeros(N),
-           "relax": np.zeros(N), "xi": np.array(one.capture) if one.capture is not None else np.full(N, np.nan)}
-    if not idx.size or one.summary.get("diverged"):
+    def full(a: Any, rows: int) -> np.ndarray:  # a one-foot run that diverged stops early: NaN to the end
+        a = np.asarray(a, float)
+        return a if len(a) >= rows else np.concatenate([a, np.full((rows - len(a),) + a.shape[1:], np.nan)])
+
+    Q, QD, TAU = full(one.q, N + 1), full(one.qd, N + 1), full(one.tau, N + 1)
+    rec = {"mode": np.zeros(N, int), "zmp": full(one.zmp, N), "cop_s": full(one.zmp, N), "fz_s": full(one.fz, N),
+           "fx_s": full(one.fx, N), "cop_sw": np.zeros(N), "fz_sw": np.zeros(N), "fx_sw": np.zeros(N),
+           "relax": np.zeros(N), "xi": full(one.capture, N) if one.capture is not None else np.full(N, np.nan)}
+    if not idx.size:
         res = BackupResult(scenario, list(build.joint_names), t, Q, QD, TAU, rec["mode"], rec["zmp"], rec["cop_s"],
                            rec["cop_sw"], rec["fz_s"], rec["fz_sw"], rec["fx_s"], rec["fx_sw"], rec["xi"], one.points,
                            list(one.point_names), scenario.trajectory.final, relax=rec["relax"])

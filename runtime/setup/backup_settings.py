@@ -42,7 +42,10 @@ BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
     "plan_iterations": (3, (0, 10), "model rollouts of the swing that refine the landing"),
     "knee": (0.4, (0.0, 1.5), "rad, the stance knee's flexion in the standing posture"),
     "step_knee": (0.05, (0.0, 1.5), "rad, the stepping knee's flexion in the standing posture"),
-    "com_share": (0.5, (0.0, 1.0), "the standing posture's CoM this fraction of the way from the stance to the "
+    # 0.7 (0.5 until session 4): the CoM settles nearer the sole that caught it; leaning 75 N s is then recovered
+    # on the own plant (0.5: the rear knee at its 100 N m limit and the stance CoP off at 3.52 s), every other
+    # point of the grid the same and the first 150 Monte-Carlo pushes the same (issue 28's note)
+    "com_share": (0.7, (0.0, 1.0), "the standing posture's CoM this fraction of the way from the stance to the "
                                    "stepping sole's centre"),
     "knee_weight": (0.2, (1e-3, 1e3), "the stance knee's weight in the backup's QPs, times the law's"),
     "leg_weight": (0.05, (1e-3, 1e3), "the stepping leg's weight in the swing's QP"),

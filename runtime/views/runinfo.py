@@ -312,7 +312,10 @@ def load_any(path: "str | Path") -> Any:
     from zmpguard.runtime.running.backup import is_backup_npz, load_backup_result
 
     if is_backup_npz(files):  # a run with the stepping backup (zmpguard.runtime.running.backup)
-        return load_backup_result(path)
+        from zmpguard.runtime.contact.validate_backup import is_mujoco_backup_npz, load_mujoco_backup_result
+
+        # ... on MuJoCo (zmpguard validate --out), or on the own plant (zmpguard simulate --out)
+        return load_mujoco_backup_result(path) if is_mujoco_backup_npz(path) else load_backup_result(path)
     engine = str(read_npz(path, {"engine": NpzField("U", ())}, SimulationError, fix=fix).get("engine", ""))
     if engine == ENGINE or {"cop", "foot"} <= files:
         return load_mujoco_result(path)
