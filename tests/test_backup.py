@@ -372,8 +372,8 @@ def test_backup_from_behind_40_on_mujoco_stands_for_the_soles_where_they_came_to
 @pytest.mark.slow
 def test_backup_returns_to_one_leg_when_the_scenario_asks(backup_build):
     """``return_after``: 60 N s leaning, the step, 2 s of double support, then the weight shifts onto
-    the stance foot, the stepping sole lifts off once it carries less than ``liftoff_load`` (the
-    closed chain's own force: the event), rises to its pose in the scenario's final posture and the
+    the stance foot (``shift_time``), the stepping sole lifts off once the shift is done and it carries
+    less than ``liftoff_load`` (the closed chain's own force: the event), rises to its pose in the scenario's final posture and the
     scenario's one-foot controller ends the run in that posture. Judged as one foot after lift-off:
     the stance ZMP on the foot, the lifted sole above the ground."""
     import dataclasses
@@ -390,7 +390,9 @@ def test_backup_returns_to_one_leg_when_the_scenario_asks(backup_build):
     assert s["return_at"] < s["liftoff_at"] < s["returned_at"] == pytest.approx(s["liftoff_at"] + st.return_time,
                                                                                 abs=2e-3)
     k_lo = int(round(s["liftoff_at"] / sc.dt))
-    assert st.liftoff_load < res.fz_sw[k_lo - 1] < st.liftoff_load + 1.0  # the event: the load crossing it
+    # the event: the shift done and the sole's load at most liftoff_load (the closed chain's own force)
+    assert s["liftoff_at"] >= s["return_at"] + st.shift_time - 1e-9
+    assert 0.0 <= res.fz_sw[k_lo - 1] <= st.liftoff_load + 1.0
     assert (res.fz_sw[k_lo:] == 0).all() and (res.mode[k_lo:] != 2).all()
     np.testing.assert_allclose(res.final, sc.trajectory.final)
     assert s["final_error"] < 0.01 and s["final_speed"] < 0.01

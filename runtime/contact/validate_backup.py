@@ -43,7 +43,7 @@ from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SWING_SOLE_GEOM
 from zmpguard.runtime.contact.validate import FLAT_LIFT, TIP_PITCH_DEG, MujocoEngine
 from zmpguard.runtime.params import split
 from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, HybridRun, as_vector, lift_trajectory,
-                                             plan_landing, refine_landing, shift_params, sole_length,
+                                             plan_landing, refine_landing, shift_params, shift_reference, sole_length,
                                              standing_posture, step_params, swing_trajectory)
 from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.criterion import dwell_steps
@@ -219,9 +219,11 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
             des[:n] = q_stand
             x_td_world = (ends[0][0], ends[0][2])
         if phase == 2 and st.return_after > 0 and t_ret is None and t >= t_td + st.return_after - 1e-12:
-            # the return: shift the weight onto the stance foot (shift_params)
-            ps, des[:n] = shift_params(build, scenario, st, phi0, q_stand, omega)
+            # the return: shift the weight onto the stance foot (shift_params, on shift_reference's quintic)
+            ps, q_shift = shift_params(build, scenario, st, phi0, q_stand, omega)
             t_ret = t
+        if phase == 2 and t_ret is not None:
+            des[:4 * n] = shift_reference(q_stand, q_shift, st.shift_time, t - t_ret)
         if phase == 3 and t >= t_lo + st.return_time - 1e-12:
             # back on one leg: the scenario's own controller from the measured state and the motor state
             phase, t_one = 4, t
@@ -282,7 +284,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                     des[:n] = q_stand
                     anchors += 1
                 v, lg_k = f_ds(np.r_[q, qd, tau], des, ps)
-                if t_ret is not None and split(as_vector(lg_k), lay)["fz_sw"][0] <= st.liftoff_load:
+                if (t_ret is not None and t - t_ret >= st.shift_time - 1e-12
+                        and split(as_vector(lg_k), lay)["fz_sw"][0] <= st.liftoff_load):
                     # lift-off: the model's stepping sole carries (about) nothing; the swing controller lifts it
                     # from the measured state to its pose in the scenario's final posture (as the own plant)
                     phase, t_lo, k_lo = 3, t, k
@@ -293,7 +296,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                                                as_vector(sole_fn(q_fin)[0]), st.lift)
                     ps = step_params(build, scenario, dataclasses.replace(st, swing_reach=0.0),
                                      as_vector(sole_fn(q_fin)[0]), swing=True, omega=omega)
-                    des[:n] = q_fin
+                    des[:n], des[n:4 * n] = q_fin, 0.0
                     des[4 * n:] = lift_des[:, 0]
                     v, lg_k = f_sw(np.r_[q, qd, tau], des, ps)
             if series is not None:

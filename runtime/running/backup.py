@@ -63,7 +63,8 @@ from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS
 __all__ = ["TOUCHDOWN_WINDOW", "FLAT_PITCH_DEG", "BACKUP_KEYS", "backup_schema", "BackupSettings", "parse_backup",
            "load_backup_build", "simulate_backup", "BackupResult", "BACKUP_DEFAULTS", "STILL_SPEED", "plan_landing",
            "refine_landing", "standing_posture", "swing_trajectory", "step_params", "sole_length", "as_vector",
-           "HybridRun", "load_backup_result", "is_backup_npz", "lift_trajectory", "shift_params", "SHIFT_COM_WEIGHT"]
+           "HybridRun", "load_backup_result", "is_backup_npz", "lift_trajectory", "shift_params", "SHIFT_COM_WEIGHT",
+           "shift_reference"]
 
 log = logging.getLogger(__name__)
 
@@ -675,17 +676,20 @@ class HybridRun:
         shifting = False
         for k in range(k0, self.N):
             if k_ret is not None and k == k_ret:
-                ps, des[:n] = shift_params(self.b, self.sc, st, phi0, q_stand, self.omega)
+                ps, q_shift = shift_params(self.b, self.sc, st, phi0, q_stand, self.omega)
                 shifting = True
                 self.events["return_at"] = float(self.t[k])
+            if shifting:
+                des[:4 * n] = shift_reference(q_stand, q_shift, st.shift_time, float(self.t[k] - self.t[k_ret]))
             if k in self.pushes:  # a push in double support: the jump with the sole held (its impulse the ground's)
                 x = x.copy()
                 qd1 = as_vector(self.impulse(x[:n], x[n:2 * n], self.pushes[k]))
                 x[n:2 * n] = as_vector(self.b.function("touchdown")(x[:n], qd1)[0])
             xn, lg = self.ds_cl(x, des, ps)
             L = split(as_vector(lg), self.lay)
-            if shifting and L["fz_sw"][0] <= st.liftoff_load:
-                # lift-off: the sole carries (about) nothing; from this step on it is free
+            if shifting and self.t[k] - self.t[k_ret] >= st.shift_time - 1e-12 and L["fz_sw"][0] <= st.liftoff_load:
+                # lift-off, once the shift has brought the posture to rest (lifted during it, the sole dipped
+                # below the ground 30 ms later): the sole carries (about) nothing; from this step on it is free
                 self.events["liftoff_at"] = float(self.t[k])
                 return self.return_to_one_leg(x, k, rec, Q, QD, TAU)
             xn = as_vector(xn)
@@ -753,6 +757,16 @@ class HybridRun:
 SHIFT_COM_WEIGHT = 30.0
 
 
+def shift_reference(q0: np.ndarray, q1: np.ndarray, T: float, s: float) -> np.ndarray:
+    """(4n,): the posture and its first three rates (rad, rad/s, ...; the layout of the controllers'
+    desired sample) ``s`` seconds into the return's shift, a quintic from ``q0`` at rest to ``q1`` at rest
+    in ``T`` (held after): a step in the target threw the stance foot's centre of pressure off it 45 ms
+    into the shift."""
+    t = np.array([float(s)])
+    rows = np.array([_quintic(t, T, float(a), 0.0, 0.0, float(b), 0.0, 0.0)[:, 0] for a, b in zip(q0, q1)])
+    return rows.T.ravel()
+
+
 def shift_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray, q0: np.ndarray,
                  omega: float) -> tuple[np.ndarray, np.ndarray]:
     """The double support's parameters and posture target of the return's weight shift: the standing
@@ -793,6 +807,11 @@ def _failed_at(summary: dict[str, Any]) -> float | None:
     return summary.get("foot_tips_at") or summary.get("decided_at") or summary.get("diverged_at")
 
 
+def _weight(description: dict[str, Any]) -> float:
+    """The robot's weight (N) from its description's link masses and gravity."""
+    return float(sum(float(lk.get("mass", 0.0)) for lk in description["links"])) * float(description.get("gravity", 9.81))
+
+
 def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
     i = np.flatnonzero(mask)
     return float(t[i[0]]) if i.size else None
@@ -815,8 +834,15 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
     # the touchdown transient: the first TOUCHDOWN_WINDOW of double support is not judged (reported)
     settled = ds & (ts >= (t_td if t_td is not None else 0.0) + TOUCHDOWN_WINDOW - 1e-12)
     win = ds & ~settled
-    off_ds_s = settled & ((res.cop_s > toe + zmp_tol) | (res.cop_s < heel - zmp_tol))
-    off_ds_sw = settled & ((res.cop_sw > x_h + L + zmp_tol) | (res.cop_sw < x_h - zmp_tol))
+    # in double support a foot tips when the moment about its edge that it cannot carry, its load times
+    # its centre of pressure's distance beyond the edge, exceeds zmp_tol times the robot's weight: the same
+    # bound as zmp_tol on a foot carrying the robot, and no verdict on the centre of pressure of a sole
+    # that carries nothing (0.01 N before the return's lift-off: there the ratio is round-off)
+    W = _weight(res.description) if res.description else float(np.nanmax(np.abs(res.fz_s) + np.abs(res.fz_sw)))
+    ex_s = np.maximum(0.0, np.maximum(res.cop_s - toe, heel - res.cop_s)) * np.abs(res.fz_s)
+    ex_sw = np.maximum(0.0, np.maximum(res.cop_sw - (x_h + L), x_h - res.cop_sw)) * np.abs(res.fz_sw)
+    off_ds_s = settled & (ex_s > zmp_tol * W)
+    off_ds_sw = settled & (ex_sw > zmp_tol * W)
     reasons: list[tuple[float, str]] = []
 
     def add(tf: float | None, text: str) -> None:

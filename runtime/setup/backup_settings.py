@@ -59,6 +59,7 @@ BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
     "return_after": (0.0, (0.0, 60.0), "s after touchdown at which the robot shifts its weight onto the stance foot, "
                                        "lifts the stepping foot once it carries less than liftoff_load and goes back "
                                        "to the scenario's one-foot controller (0: it stays in double support)"),
+    "shift_time": (1.0, (0.1, 10.0), "s, the return's weight shift onto the stance foot (the posture on a quintic)"),
     "return_time": (0.6, (0.1, 5.0), "s, the lifted sole's travel from lift-off to its pose in the scenario's final "
                                      "posture"),
     "liftoff_load": (5.0, (0.0, 1e3), "N, the stepping sole's load below which the return lifts it"),
