@@ -811,7 +811,7 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     K0 = qp_dims(n, m).K
     run0, dims0 = qp_chain(n, m)
     Kr = max(lex_slots(n, m, levels), K0)
-    run_from, dims = qp_chain_from(n, m, Kr)
+    run_from, dims = qp_chain_from(n, m, Kr, tiered=True)
     warm_f = qp_warm(n, m, Kr)
     S_lay, S0_lay = state_layout(dims), state_layout(dims0)
     nst, nst0 = layout_size(S_lay), layout_size(S0_lay)

@@ -300,6 +300,31 @@ def _cholesky_solve(Q: list, w: list) -> tuple[list, list]:
     return r, pivots
 
 
+def _cholesky_keep(Q: list, w: list, act: list, sft: ca.SX) -> tuple[list, list]:
+    """``(r, keep)``: the Cholesky factor of ``Q`` restricted to the slots ``act`` that are
+    independent of the kept slots before them (``keep[c]``: active and its pivot, the Schur
+    complement on the kept slots before it, above ``TOL_D (1 + sft_c)``, the solver's test for a
+    side it adds), and ``r`` solving that restricted system for ``w`` (zero on the other slots).
+    A left-out slot's column is zero and its pivot one, so it changes nothing for the kept ones."""
+    size = len(w)
+    L = [[ca.SX(0)] * size for _ in range(size)]
+    keep = []
+    for c in range(size):
+        acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
+        kc = ca.logic_and(act[c], acc > TOL_D * (1 + sft[c]))
+        keep.append(kc)
+        L[c][c] = _sel(kc, ca.sqrt(ca.fmax(acc, 1e-300)), 1.0)
+        for i in range(c + 1, size):
+            L[i][c] = _sel(kc, (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c], 0.0)
+    y = [ca.SX(0)] * size
+    for i in range(size):
+        y[i] = _sel(keep[i], (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i], 0.0)
+    r = [ca.SX(0)] * size
+    for i in reversed(range(size)):
+        r[i] = _sel(keep[i], (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, size)), ca.SX(0))) / L[i][i], 0.0)
+    return r, keep
+
+
 def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
                  soft_p: ca.SX, lam_p: ca.SX) -> tuple:
     """The step along the side ``p`` (signed normal ``g``, bound ``bnd``, softness ``soft_p``,
@@ -367,8 +392,17 @@ def _stepped(S: dict[str, ca.SX], ok: ca.SX, bad: ca.SX, full: ca.SX, t: ca.SX) 
     }
 
 
-def _step(d: QPDims) -> ca.Function:
+def _step(d: QPDims, j: int | None = None) -> ca.Function:
+    """One step of :func:`qp_chain`'s solver: ``(st, data, soft) -> (st_out, done)``.
+
+    ``j`` (default ``K``): the step for a state whose occupied slots all lie below ``j``; it reads
+    and writes only slots ``0..j`` (``j`` where a full step may insert). The slots from ``j`` on
+    are free (zero normal, unit Gram diagonal, no multiplier), so every value they would add to
+    the full step's sums is an exact zero: the same numbers as the full step, for O(j^3) instead
+    of O(K^3) (:func:`_iterate_tiered`)."""
     n, m, K = d.n, d.m, d.K
+    j = K if j is None else int(j)
+    J = min(j + 1, K)  # the slots this step may change
     st, data, soft, S, D = _inputs(d)
     z, p, lam_p = S["z"], S["p"], S["lam_p"]
     rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
@@ -382,10 +416,13 @@ def _step(d: QPDims) -> ca.Function:
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
     occ = [S["occ"][k] > 0.5 for k in range(K)]
-    w, r, dz, gg, full, t, kdrop, infeasible = _step_length(n, N, Q, occ, S["sft"], S["lam"], g, z, bnd, soft_p, lam_p)
-    ins, overflow = _insertion(occ, full)
+    w, r, dz, gg, full, t, kdrop, infeasible = _step_length(n, N[:j], [row[:j] for row in Q[:j]], occ[:j], S["sft"],
+                                                            S["lam"], g, z, bnd, soft_p, lam_p)
+    w, r = w + [ca.SX(0)] * (J - j), r + [ca.SX(0)] * (J - j)
+    occ_J = occ[:j] + [ca.SX(0)] * (J - j)  # slot j (if any) is free
+    ins, overflow = _insertion(occ_J, full)  # an overflow is possible only with j == K
     bad = ca.logic_or(infeasible, overflow)
-    drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(K)]
+    drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(j)] + [ca.SX(0)] * (J - j)
     ok = ca.logic_not(bad)
 
     def keep(new: ca.SX, old: ca.SX) -> ca.SX:
@@ -393,41 +430,87 @@ def _step(d: QPDims) -> ca.Function:
 
     z_new = keep(z - t * dz, z)
     lam_new, N_new, occ_new, sid_new, sft_new = [], [], [], [], []
-    for k in range(K):
-        lk = _sel(occ[k], S["lam"][k] - t * r[k], 0.0)
+    for k in range(J):
+        lk = _sel(occ_J[k], S["lam"][k] - t * r[k], 0.0)
         lk = _sel(ins[k], lam_p + t, _sel(drop[k], 0.0, ca.fmax(lk, 0.0)))
         lam_new.append(keep(lk, S["lam"][k]))
         N_new.append(keep(_sel(ins[k], g, _sel(drop[k], ca.SX.zeros(n), N[k])), N[k]))
         occ_new.append(keep(_sel(ins[k], 1.0, _sel(drop[k], 0.0, S["occ"][k])), S["occ"][k]))
         sid_new.append(keep(_sel(ins[k], p, _sel(drop[k], -1.0, S["sid"][k])), S["sid"][k]))
         sft_new.append(keep(_sel(ins[k], soft_p, _sel(drop[k], 0.0, S["sft"][k])), S["sft"][k]))
-    Q_new = []
-    for k in range(K):
-        for l in range(K):
+    # Q stays symmetric to the last bit (both halves are the same numbers), so the upper half is the
+    # lower half's values: half the selections; slots from J on are unchanged
+    Qn = [[Q[k][l] for l in range(K)] for k in range(K)]
+    for k in range(J):
+        for l in range(k + 1):
             if k == l:
                 val = _sel(ins[k], gg + soft_p, _sel(drop[k], 1.0, Q[k][l]))
             else:
                 # the inserted slot's row and column are g . N_l (w; zero for free slots)
                 val = _sel(ins[k], w[l], _sel(ins[l], w[k], Q[k][l]))
                 val = _sel(ca.logic_or(drop[k], drop[l]), 0.0, val)
-            Q_new.append(keep(val, Q[k][l]))
+            Qn[k][l] = Qn[l][k] = keep(val, Q[k][l])
+    Q_new = [Qn[k][l] for k in range(K) for l in range(K)]
     inset_new = []
-    dropped_sid = sum((_sel(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
-    any_drop = sum((_sel(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
+    dropped_sid = sum((_sel(drop[k], S["sid"][k], 0.0) for k in range(j)), ca.SX(0))
+    any_drop = sum((_sel(drop[k], 1.0, 0.0) for k in range(j)), ca.SX(0)) > 0.5
     for s in range(2 * m):
         v = S["inset"][s]
         v = _sel(ca.logic_and(full, p == s), 1.0, v)
         v = _sel(ca.logic_and(any_drop, dropped_sid == s), 0.0, v)
         inset_new.append(keep(v, S["inset"][s]))
+
+    def slots(name: str, new: list) -> ca.SX:
+        return ca.vertcat(*new, S[name][J:])
+
     out = dict(S)
     out.update({
-        "z": z_new, "N": ca.vertcat(*N_new), "Q": ca.vertcat(*Q_new), "lam": ca.vertcat(*lam_new),
-        "occ": ca.vertcat(*occ_new), "sid": ca.vertcat(*sid_new), "sft": ca.vertcat(*sft_new),
+        "z": z_new, "N": ca.vertcat(*N_new, S["N"][J * n:]), "Q": ca.vertcat(*Q_new), "lam": slots("lam", lam_new),
+        "occ": slots("occ", occ_new), "sid": slots("sid", sid_new), "sft": slots("sft", sft_new),
         "inset": ca.vertcat(*inset_new),
     })
     out.update(_stepped(S, ok, bad, full, t))
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
-    return ca.Function("qp_step", [st, data, soft], [vec, out["done"]], ["st", "data", "soft"], ["st_out", "done"])
+    return ca.Function("qp_step" if j == K else f"qp_step{j}", [st, data, soft], [vec, out["done"]],
+                       ["st", "data", "soft"], ["st_out", "done"])
+
+
+#: the slot counts the tiered iteration (:func:`_iterate_tiered`) has a step for, below ``K``
+DENSE_TIERS = (4, 8, 12, 16, 24, 32, 40)
+
+
+def dense_tiers(K: int) -> tuple[int, ...]:
+    """The steps of :func:`_iterate_tiered` for ``K`` slots: :data:`DENSE_TIERS` below ``K``, and ``K``."""
+    return tuple(t for t in DENSE_TIERS if t < K) + (K,)
+
+
+@lru_cache(maxsize=32)
+def _iterate_tiered(d: QPDims) -> ca.Function:
+    """:func:`_iterate` with the step for the smallest tier of slots holding every occupied one
+    (:func:`dense_tiers`; a CasADi ``Switch`` on the highest occupied slot, so only that case runs):
+    the same numbers (:func:`_step` with ``j``), a step that costs in the slots in use. For the
+    relaxation's solves, whose ``K`` has a slot for every soft side of a level."""
+    K = d.K
+    tiers = dense_tiers(K)
+    if len(tiers) == 1:
+        return _iterate(d)
+    lay = state_layout(d)
+    off = state_offsets(d)
+    st = ca.MX.sym("st", sum(k for _, k in lay))
+    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    soft = ca.MX.sym("soft", d.m)
+    cases = []
+    for j in tiers:
+        st_s, data_s, soft_s, _S, _D = _inputs(d)
+        s1, _ = _step(d, j)(st_s, data_s, soft_s)
+        cases.append(ca.Function(f"qp_step_tier{j}", [st_s, data_s, soft_s], ca.cse([s1])))
+    sw = ca.Function.conditional("qp_step_tiers", cases[:-1], cases[-1])
+    o_occ = off["occ"][0]
+    hw = ca.mmax(st[o_occ:o_occ + K] * ca.DM(list(range(1, K + 1))))  # one past the highest occupied slot
+    case = sum((hw > t for t in tiers[:-1]), ca.MX(0))
+    s1 = sw(case, st, data, soft)
+    s2, done = _pick(d)(s1, data, soft)
+    return ca.Function("qp_iterate_tiered", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
 @lru_cache(maxsize=32)
@@ -442,7 +525,7 @@ def _iterate(d: QPDims) -> ca.Function:
 
 
 @lru_cache(maxsize=32)
-def qp_chain(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]:
+def qp_chain(n: int, m: int, K: int | None = None, tiered: bool = False) -> tuple[ca.Function, QPDims]:
     """``qp_run(data, soft) -> st``: the solver from :func:`qp_initial_state`, the chained
     iterations in MX with short-circuit branches.
 
@@ -452,18 +535,18 @@ def qp_chain(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]
     ``s, done = iterate(s); done ? s : level_{k+1}(s)``, so the generated C runs only
     the iterations needed and copies the state once per level on return. After
     ``max_iter`` steps a state not done is marked ``infeasible`` and ``iter_limit``. ``K``: the
-    slots (:func:`qp_dims`)."""
+    slots (:func:`qp_dims`); ``tiered``: the iteration of :func:`_iterate_tiered` (same numbers)."""
     d = qp_dims(n, m, K=K)
-    return _chain(d, _iterate(d)), d
+    return _chain(d, _iterate_tiered(d) if tiered else _iterate(d)), d
 
 
 @lru_cache(maxsize=32)
-def qp_chain_from(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]:
+def qp_chain_from(n: int, m: int, K: int | None = None, tiered: bool = False) -> tuple[ca.Function, QPDims]:
     """``qp_run_from(st0, data, soft) -> st``: :func:`qp_chain` started from a given state
     ``st0`` instead of :func:`qp_initial_state` (a warm start, :func:`qp_warm`): the same
     iteration and limit (``max_iter`` further iterations)."""
     d = qp_dims(n, m, K=K)
-    return _chain(d, _iterate(d), start=True), d
+    return _chain(d, _iterate_tiered(d) if tiered else _iterate(d), start=True), d
 
 
 @lru_cache(maxsize=32)
@@ -499,18 +582,19 @@ def qp_warm(n: int, m: int, K: int | None = None) -> ca.Function:
         Q0[k][k] = Q0[k][k] - S["sft"][k] + sf[k]
     # the sides whose multiplier the new bounds make negative leave, and the rest is solved again
     # (WARM_ROUNDS times at most: what is left must then be dual feasible as it stands)
+    # A side that the new softness makes dependent on the slots before it (a soft side turned hard
+    # beyond n independent ones: its pivot, a Schur complement, below what the solver asks of a side
+    # it adds) leaves as well, in slot order, so the rest stays independent.
     act = list(occ)
     for rnd in range(WARM_ROUNDS + 1):
-        Q = [[_sel(ca.logic_and(act[k], act[l]), Q0[k][l], 1.0 if k == l else 0.0) for l in range(K)]
-             for k in range(K)]
-        r, piv = _cholesky_solve(Q, [_sel(act[k], b[k], 0.0) for k in range(K)])  # lam = -r
+        r, act = _cholesky_keep(Q0, [_sel(act[k], b[k], 0.0) for k in range(K)], act, sf)  # lam = -r
         if rnd < WARM_ROUNDS:
             act = [ca.logic_and(act[k], r[k] <= 0) for k in range(K)]
-    # dual feasible (lam >= 0, finite) on an active set that stays independent (every pivot as
-    # large as the solver asks of a side it adds, with the new softness)
+    Q = [[_sel(ca.logic_and(act[k], act[l]), Q0[k][l], 1.0 if k == l else 0.0) for l in range(K)] for k in range(K)]
+    # dual feasible (lam >= 0, finite) on that independent set
     dual = ca.SX(1)
     for k in range(K):
-        good = ca.logic_and(ca.logic_and(r[k] <= 0, r[k] > -0.5 * BIG), piv[k] > TOL_D)
+        good = ca.logic_and(r[k] <= 0, r[k] > -0.5 * BIG)
         dual = ca.logic_and(dual, ca.logic_or(ca.logic_not(act[k]), good))
     any_occ = sum((_sel(act[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
     ok = ca.logic_and(ca.logic_and(dual, finite), any_occ)

@@ -236,3 +236,30 @@ def test_warm_start_reaches_the_reference_in_fewer_steps():
     print(f"warm starts used {used}, refused {refused}, feasible {feasible}, steps {steps}")
     assert used > count // 2 and refused > 0 and feasible > count // 3
     assert steps["warm"] < 0.7 * steps["cold"]
+
+
+@pytest.mark.heavy
+def test_tiered_iteration_gives_the_dense_iterates_to_the_last_bit():
+    """The relaxation's solver (many slots: one per soft side of a level) steps with only the slots
+    below the highest occupied one (_iterate_tiered): the same states as the dense step to the last
+    bit, on problems whose active sets fill several tiers (more soft sides active than n)."""
+    from zmpguard.codegen.qp import dense_tiers, qp_chain
+
+    n, m, K = 8, 24, 20
+    dense, d = qp_chain(n, m, K)
+    tiered, _ = qp_chain(n, m, K, tiered=True)
+    assert len(dense_tiers(K)) > 3
+    rng = np.random.default_rng(3)
+    lay = state_layout(d)
+    occupied = []
+    for _ in range(120):
+        G = rng.normal(size=(m, n))
+        G /= np.linalg.norm(G, axis=1)[:, None]
+        hi = rng.normal(size=m) - 0.3
+        lo = np.where(rng.random(m) < 0.5, hi - rng.uniform(0, 2, m), -BIG)
+        soft = np.where(rng.random(m) < 0.6, 1e-6, 0.0)
+        data = np.r_[G.ravel(), hi, lo]
+        a, b = (np.array(f(data, soft)).ravel() for f in (dense, tiered))
+        assert np.array_equal(a, b)
+        occupied.append(split(a, lay)["occ"].sum())
+    assert max(occupied) > 12  # the upper tiers ran
