@@ -744,11 +744,11 @@ LEX_GIVE = 1.0e-9
 
 
 def lex_slots(n: int, m: int, levels: tuple[int, ...]) -> int:
-    """Active-set slots of the relaxation's solves: ``n`` hard sides, one soft side per row of the
-    largest level, the capture rows, and two for a row whose bounds cross (``lo > hi``, both sides
-    violated at once); at most ``m``."""
+    """Active-set slots of the relaxation's solves: ``n`` hard sides and one soft side per row of
+    the largest level (a level's problem), or the capture rows (the final one), and two for a row
+    whose bounds cross (``lo > hi``: both sides violated at once); at most ``m``."""
     per = max([sum(1 for lv in levels if lv == k) for k in (1, 2, 3)] + [0])
-    return min(m, n + per + sum(1 for lv in levels if lv == CAPTURE_LEVEL) + 2)
+    return min(m, n + max(per, sum(1 for lv in levels if lv == CAPTURE_LEVEL)) + 2)
 
 
 def _lex_layout(n: int, m: int) -> list[tuple[str, int]]:

@@ -475,8 +475,9 @@ def _step(d: QPDims, j: int | None = None) -> ca.Function:
                        ["st", "data", "soft"], ["st_out", "done"])
 
 
-#: the slot counts the tiered iteration (:func:`_iterate_tiered`) has a step for, below ``K``
-DENSE_TIERS = (4, 8, 12, 16, 24, 32, 40)
+#: the slot counts the tiered iteration (:func:`_iterate_tiered`) has a step for, below ``K`` (a
+#: step's code grows like j^3; a few tiers: the code of four steps, not of every count)
+DENSE_TIERS = (12, 24, 36)
 
 
 def dense_tiers(K: int) -> tuple[int, ...]:

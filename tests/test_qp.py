@@ -246,9 +246,9 @@ def test_tiered_iteration_gives_the_dense_iterates_to_the_last_bit():
     from zmpguard.codegen.qp import dense_tiers, qp_chain
 
     n, m, K = 8, 24, 20
-    dense, d = qp_chain(n, m, K)
+    dense, d = qp_chain(n, m, K)  # tiers 12 and K
     tiered, _ = qp_chain(n, m, K, tiered=True)
-    assert len(dense_tiers(K)) > 3
+    assert len(dense_tiers(K)) > 1
     rng = np.random.default_rng(3)
     lay = state_layout(d)
     occupied = []
