@@ -735,6 +735,9 @@ LEX_PROX_MAX = 1.0e-2
 #: than LEX_STILL (1 + |z|), relative, in the scaled units)
 LEX_ITERS = 10
 LEX_STILL = 1.0e-12
+#: the warm starts' rounds of dropping sides with a negative multiplier (qp_warm; each round is a
+#: factorisation of the K x K Gram matrix, the largest piece of the relaxation's code)
+LEX_WARM_ROUNDS = 1
 #: at a level's end every side kept so far is widened to the iterate's violation plus this (scaled
 #: units): the iterate is then inside every later problem by this much, which so has an interior
 #: point however the rounding falls (no dependent set of sides meets exactly at the iterate)
@@ -812,7 +815,7 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     run0, dims0 = qp_chain(n, m)
     Kr = max(lex_slots(n, m, levels), K0)
     run_from, dims = qp_chain_from(n, m, Kr, tiered=True)
-    warm_f = qp_warm(n, m, Kr)
+    warm_f = qp_warm(n, m, Kr, LEX_WARM_ROUNDS)
     S_lay, S0_lay = state_layout(dims), state_layout(dims0)
     nst, nst0 = layout_size(S_lay), layout_size(S0_lay)
     off = state_offsets(dims)

@@ -551,7 +551,7 @@ def qp_chain_from(n: int, m: int, K: int | None = None, tiered: bool = False) ->
 
 
 @lru_cache(maxsize=32)
-def qp_warm(n: int, m: int, K: int | None = None) -> ca.Function:
+def qp_warm(n: int, m: int, K: int | None = None, rounds: int = WARM_ROUNDS) -> ca.Function:
     """``qp_warm(st, data, soft) -> st0``: a dual-feasible start for the problem ``(data, soft)``
     from the active set of a state ``st`` of :func:`qp_chain` over another problem with the
     same rows (other bounds or softness), else :func:`qp_initial_state`.
@@ -587,9 +587,9 @@ def qp_warm(n: int, m: int, K: int | None = None) -> ca.Function:
     # beyond n independent ones: its pivot, a Schur complement, below what the solver asks of a side
     # it adds) leaves as well, in slot order, so the rest stays independent.
     act = list(occ)
-    for rnd in range(WARM_ROUNDS + 1):
+    for rnd in range(rounds + 1):
         r, act = _cholesky_keep(Q0, [_sel(act[k], b[k], 0.0) for k in range(K)], act, sf)  # lam = -r
-        if rnd < WARM_ROUNDS:
+        if rnd < rounds:
             act = [ca.logic_and(act[k], r[k] <= 0) for k in range(K)]
     Q = [[_sel(ca.logic_and(act[k], act[l]), Q0[k][l], 1.0 if k == l else 0.0) for l in range(K)] for k in range(K)]
     # dual feasible (lam >= 0, finite) on that independent set
