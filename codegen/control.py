@@ -41,8 +41,9 @@ from functools import lru_cache
 from typing import Callable
 
 import casadi as ca
+import numpy as np
 
-from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal
+from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal, planar_body_point_heights
 from zmpguard.codegen.integrators import rk4_from, rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import (BIG, TOL_V, _sel, qp_chain, qp_chain_from, qp_dims, qp_initial_state, qp_warm,
@@ -60,6 +61,11 @@ __all__ = [
     "controller_function",
     "normalised_rows",
     "switching_rule",
+    "clearance_rates",
+    "limb_joints",
+    "nearest_to_ground",
+    "CLEARANCE",
+    "CLEARANCE_ROWS",
     "joint_box_bounds",
     "motor_row_bounds",
     "plant_functions",
@@ -135,12 +141,37 @@ def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
     return ca.Function(name, ins, ca.cse(outs))
 
 
+def _could(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
+    """Whether the condition ``y <= 0`` may bind this step: its one-step prediction
+    ``y + dtp y'`` under ``u_nom`` (``dtp = dt`` predictive, 0 paper) within a margin far
+    above the rounding difference to the rows' own evaluation (:data:`LAZY_TOL`)."""
+    t = dtp * yd
+    return ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL)
+
+
+def _any(flags: list) -> ca.SX:
+    """The logical or of ``flags`` (0 for none), folded left to right."""
+    out = ca.SX(0)
+    for f in flags:
+        out = ca.logic_or(out, f)
+    return out
+
+
 def _row_count(n: int) -> int:
     """QP rows: ZMP, contact, friction (2), joint box (n: position and speed limits
     of joint j act on u_j), motor rows (n: torque and input limits act on (M u)_j), the
-    capture point (1, ``law: capture``) and the two ZMP moment rows (predictive switching;
+    capture point (1, ``law: capture``), the ground clearance (``CLEARANCE_ROWS``: the body
+    points nearest to the ground) and the two ZMP moment rows (predictive switching;
     the last two)."""
-    return 7 + 2 * n
+    return 7 + CLEARANCE_ROWS + 2 * n
+
+
+#: least height (m) the controller keeps a body point off the stance foot above the ground
+#: (the link capsules of the MuJoCo model are 5 mm thick; 5 mm more to spare)
+CLEARANCE = 0.01
+#: ground-clearance rows in the QP: the body points nearest to breaking ``z_p >= CLEARANCE``
+#: under nominal control (two: a swing sole's heel and toe can near the ground together)
+CLEARANCE_ROWS = 2
 
 
 #: slack (m) of the ZMP moment rows beyond the bounds (see controller_function)
@@ -203,6 +234,79 @@ def condition_rates(model: PlanarModel) -> ca.Function:
              "yq_hi", "gq_hi", "kq_hi", "yq_lo", "gq_lo", "kq_lo", "yv_hi", "gv_hi", "kv_hi", "yv_lo", "gv_lo", "kv_lo"]
     return ca.Function("condition_rates", [q, qd, qdd, lam_q, lam_v, q_lo, q_hi, qd_max], outs,
                        ["q", "qd", "qdd", "lam_q", "lam_v", "q_lo", "q_hi", "qd_max"], names)
+
+
+def limb_joints(model: PlanarModel) -> np.ndarray:
+    """Which joints (in the order of q) move a limb: a joint whose subtree does not hold the
+    heaviest link (the trunk). The others (the stance leg's joints up to the trunk) carry the
+    whole body: the ground-clearance rows leave them at their nominal jerk."""
+    desc = model.description
+    heavy = max(desc.links, key=lambda lk: lk.mass)
+    parent = {lk.name: lk.parent for lk in desc.links}
+    body, name = set(), heavy.name
+    while name is not None:
+        body.add(name)
+        name = parent[name]
+    return np.array([lk.name not in body for lk in desc.joint_links])
+
+
+def clearance_rates(model: PlanarModel) -> ca.Function:
+    """``clearance_rates(q, qd, qdd, lam) -> (y, G, kappa)``: the ground-clearance condition of
+    the body points a limb moves (those of
+    :func:`~zmpguard.codegen.capture.planar_body_point_heights` whose height depends on a
+    :func:`limb_joints` joint: a swing foot, a hand; not the trunk's points).
+
+    ``h_p = CLEARANCE - z_p(q) <= 0`` has relative degree 3 in the jerk ``u``, like a joint
+    position limit, and gets the same invariance function (see :func:`controller_function`):
+    ``y_p = h_p + 2 h_p' / lam + h_p'' / lam^2``, kept ``<= 0``: a point may approach the ground
+    only at a speed it can still shed (braking starts about ``2 |z_p'| / lam`` above the
+    clearance). ``y' = G u + kappa`` with ``G = -J_z / lam^2`` (``J_z = dz_p/dq``) and ``kappa``,
+    both by AD. Outputs: ``y`` (P), ``G`` (P x n), ``kappa`` (P)."""
+    n = model.n
+    s = model.sym
+    q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
+    x = ca.vertcat(q, qd, qdd)
+    xdot = ca.vertcat(qd, qdd, u)
+    lam = ca.SX.sym("lam")
+    zero = ca.SX.zeros(n)
+    limb = limb_joints(model)
+    ys, Gs, ks = [], [], []
+    for z in planar_body_point_heights(model):
+        if not any(ca.depends_on(z, q[j]) for j in range(n) if limb[j]):
+            continue  # only the stance leg moves it: the trunk's points (a fall, not a clearance)
+        h = CLEARANCE - z
+        hd = ca.jtimes(h, x, xdot)
+        hdd = ca.substitute(ca.jtimes(hd, x, xdot), u, zero)
+        y = h + 2 * hd / lam + hdd / lam**2
+        G, kappa = _ad_rates(y, x, xdot, u)
+        ys.append(y)
+        Gs.append(G)
+        ks.append(kappa)
+    y_all = ca.vertcat(*ys) if ys else ca.SX(0, 1)
+    G_all = ca.vertcat(*Gs) if Gs else ca.SX(0, n)
+    k_all = ca.vertcat(*ks) if ks else ca.SX(0, 1)
+    return ca.Function("clearance_rates", [q, qd, qdd, lam], [y_all, G_all, k_all], ["q", "qd", "qdd", "lam"],
+                       ["y", "G", "kappa"])
+
+
+def nearest_to_ground(y: ca.SX, G: ca.SX, kappa: ca.SX, u_nom: ca.SX, dt: ca.SX,
+                      k: int) -> list[tuple[ca.SX, ca.SX, ca.SX]]:
+    """The ``k`` clearance conditions nearest to breaking (largest ``y + dt y'(u_nom)``, the
+    first index on ties), best first: ``k`` triples ``(y, G (n), kappa)``. A slot with no
+    point left has ``y = -BIG`` and ``G = 0`` (it never binds)."""
+    n = G.shape[1]
+    slots = [(ca.SX(-ca.inf), ca.SX(-BIG), ca.SX.zeros(n), ca.SX(0)) for _ in range(k)]
+    for p in range(y.shape[0]):
+        g = G[p, :].T
+        item = (y[p] + dt * (ca.dot(g, u_nom) + kappa[p]), y[p], g, kappa[p])
+        # an insertion into the sorted slots: a slot takes the item if it is nearer to breaking
+        # and hands its own on to the next slot
+        for j in range(k):
+            better = item[0] > slots[j][0]
+            taken = tuple(ca.if_else(better, a, b) for a, b in zip(item, slots[j]))
+            item = tuple(ca.if_else(better, b, a) for a, b in zip(item, slots[j]))
+            slots[j] = taken
+    return [(sl[1], sl[2], sl[3]) for sl in slots]
 
 
 def switching_rule(P: dict, predictive: ca.SX, dt: ca.SX) -> Callable[[ca.SX, ca.SX, ca.SX], tuple[ca.SX, ca.SX]]:
@@ -329,6 +433,12 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
       (omega = 7 rad/s) so that nominal motions toward a limit are not slowed early;
     * joint speed limits: ``h = q' - qd_max`` (relative degree 2), ``y = h + h'/lam_v``
       (``lam_v`` default 20 1/s, the same argument with one pole);
+    * ground clearance (with the position limits, ``joint_limits``): every body point a limb
+      moves (a swing foot, a hand) keeps ``z_p >= CLEARANCE`` (1 cm) through the same invariance
+      function with ``lam_q`` (:func:`clearance_rates`); the ``CLEARANCE_ROWS`` points nearest to
+      breaking it under ``u_nom`` get a row each (priority 2, reported as ``position``), only
+      while the foot is loaded. The row moves the limb's joints only (:func:`limb_joints`): the
+      stance leg's jerk enters at its nominal value, so the clearance never pitches the body;
     * motor torque limits ``|tau| <= tau_max``: ``tau' = v - K tau`` has relative degree one;
     * motor input limits ``|v| <= v_max``: ``v = M u + v0`` bounds u directly.
     * ZMP moment rows (``zmp_moment``, predictive switching): the ZMP bounds once more as
@@ -377,13 +487,15 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
 
     A row whose gradient vanishes (``|W G|^2 < sing_tol``: the relative degree is lost)
     is dropped and flags ``singular`` if ``u0`` violates it; an unloaded foot
-    (``f_z <= 0``) drops the ZMP and friction rows (the ZMP is undefined) and flags it.
+    (``f_z <= 0``) drops the ZMP, friction and contact rows (the ZMP is undefined and the
+    welded-foot model no longer holds) and flags it.
     """
     n = model.n
     m = _row_count(n)
     lay = param_layout(n)
     llay = log_layout(n)
     rates = condition_rates(model)
+    crates = clearance_rates(model)
     cp_rates = capture_rates(model)
     mrates = _model_rates(model)
     zw = _zmp_of_wrench()
@@ -430,7 +542,6 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     Cm = common(P, rw)
     dt, predictive, en, on, loaded = Cm["dt"], Cm["predictive"], Cm["en"], Cm["on"], Cm["loaded"]
     zmp_on = Cm["zmp_on"]
-    R = dict(zip(rates.name_out(), rates(q, qd, qdd, P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
 
     # Can a row bind? Each condition's one-step prediction under u_nom (predictive) or its
     # value (paper: a row is imposed only from y >= 0 on), against a margin far above the
@@ -440,36 +551,25 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     dtp = _sel(predictive, dt, 0.0)  # paper switching: y itself decides
 
     def could(y: ca.SX, yd: ca.SX, use: ca.SX) -> None:
-        t = dtp * yd
-        near.append(ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL))
+        near.append(_could(y, yd, use, dtp))
 
     fz, fx, my = rw[2], rw[1], rw[0]
     fz_d, fx_d, my_d = rw_dot[2], rw_dot[1], rw_dot[0]
     could(r - P["y_u"], rdot_nom, zmp_on)
     could(P["y_l"] - r, -rdot_nom, zmp_on)
-    could(P["f_min"] - fz, -fz_d, ca.logic_and(on, en["contact"]))
+    could(P["f_min"] - fz, -fz_d, ca.logic_and(zmp_on, en["contact"]))
     for sgn in (1.0, -1.0):
         could(sgn * fx - P["mu"] * fz, sgn * fx_d - P["mu"] * fz_d, ca.logic_and(zmp_on, en["friction"]))
     use_m = ca.logic_and(ca.logic_and(zmp_on, predictive), en["zmp_moment"])
     for yb, sgn in ((P["y_u"] + ZMP_MOMENT_SLACK, -1.0), (P["y_l"] - ZMP_MOMENT_SLACK, 1.0)):
         could(sgn * (my + yb * fz), sgn * (my_d + yb * fz_d), use_m)
-    for key, cond in (("q", "position"), ("v", "velocity")):
-        for side in ("hi", "lo"):
-            for j in range(n):
-                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
-                could(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]))
-    for j in range(n):
-        yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
-        could(tau[j] - P["tau_max"][j], yd, ca.logic_and(on, en["torque"]))
-        could(-P["tau_max"][j] - tau[j], -yd, ca.logic_and(on, en["torque"]))
-        vm = P["v_max"][j]
-        near.append(ca.logic_and(ca.logic_and(on, en["input"]),
-                                 ca.fabs(v_nom[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(v_nom[j])) > -LAZY_TOL))
+    # the joint and motor limits' tests (and the body points' ground clearance, with the position
+    # limits) run behind a branch on their enables (limit_could below)
+    lim_on = ca.logic_and(on, ca.logic_or(ca.logic_or(en["position"], en["velocity"]),
+                                          ca.logic_or(en["torque"], en["input"])))
     # law: capture always takes the rows (its row is soft and its recovery rule differs)
     near.append(ca.logic_and(P["law"] == LAWS["capture"], loaded))
-    maybe = ca.SX(0)
-    for c in near:
-        maybe = ca.logic_or(maybe, c)
+    maybe = _any(near)
 
     xi = C["xi"]
     cp_y = ca.fmax(C["y_lo"], C["y_hi"])
@@ -489,7 +589,42 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     log_nom = ca.vertcat(r, rdot_nom, z1, sing0, fz, qdd, u_nom, u_nom, v_nom, fx, ca.SX.zeros(len(KINDS)), z1, z1,
                          xi, C["omega0"], cp_y, z1, fail, clearance, xi_f)
     carry = ca.vertcat(log_nom, rw_dot, my, ca.vec(ca.densify(Mq).T))
-    nominal = _cse_function("controller_nominal", [xp, des, p], [ca.densify(carry), _sel(maybe, 1, 0)])
+    nominal = _cse_function("controller_nominal", [xp, des, p], [ca.densify(carry), _sel(maybe, 1, 0),
+                                                                 _sel(lim_on, 1, 0)])
+
+    # ------------------------------------------ the limits' tests (SX; with a limit enabled)
+    xp = ca.SX.sym("xp", 3 * n)
+    p = ca.SX.sym("p", layout_size(lay))
+    cy = ca.SX.sym("carry", layout_size(c_lay))
+    P = _split(p, lay)
+    LG = _split(_split(cy, c_lay)["log"], llay)
+    q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
+    u_nom, v_nom = LG["u_nom"], LG["v"]
+    on = P["law"] > 0
+    en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
+    dtp = _sel(P["switching"] == SWITCHING["predictive"], P["dt"], 0.0)
+    R = dict(zip(rates.name_out(), rates(q, qd, LG["qdd"], P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
+    near_l = []
+    for key, cond in (("q", "position"), ("v", "velocity")):
+        for side in ("hi", "lo"):
+            for j in range(n):
+                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
+                near_l.append(_could(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]), dtp))
+    # ground clearance of the body points (with the position limits; only on a loaded foot)
+    zmp_on = ca.logic_and(on, LG["fz"] > 0)
+    CL = dict(zip(crates.name_out(), crates(q, qd, LG["qdd"], P["lam_q"])))
+    for i in range(CL["y"].shape[0]):
+        near_l.append(_could(CL["y"][i], ca.dot(CL["G"][i, :].T, u_nom) + CL["kappa"][i],
+                             ca.logic_and(zmp_on, en["position"]), dtp))
+    for j in range(n):
+        yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
+        near_l.append(_could(tau[j] - P["tau_max"][j], yd, ca.logic_and(on, en["torque"]), dtp))
+        near_l.append(_could(-P["tau_max"][j] - tau[j], -yd, ca.logic_and(on, en["torque"]), dtp))
+        vm = P["v_max"][j]
+        near_l.append(ca.logic_and(ca.logic_and(on, en["input"]),
+                                   ca.fabs(v_nom[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(v_nom[j])) > -LAZY_TOL))
+    limit_could = _cse_function("controller_limits_could", [xp, p, cy], [_sel(_any(near_l), 1, 0)])
+    limit_off = ca.Function("controller_limits_off", [xp, p, cy], [ca.SX(0)])
 
     # ---------------------------------------------------------- the rows (SX)
     xp = ca.SX.sym("xp", 3 * n)
@@ -552,8 +687,12 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # contact: f_min - f_z <= 0 with y' = -(g_fz u + k_fz)
     g_my, g_fx, g_fz = G_w[0, :].T, G_w[1, :].T, G_w[2, :].T
     k_my, k_fx, k_fz = k_w[0], k_w[1], k_w[2]
+    # imposed only while the model's foot is loaded, like the ZMP and friction rows: once its f_z <= 0
+    # the welded-foot model no longer holds, and the row's deadbeat recovery from f_z << 0 asks for an
+    # unbounded jerk (the 3-D controller's defect on IHMC's Alexander, docs/robustness.md); nominal
+    # control holds the posture until the foot is loaded again
     cb, cimp = bound(P["f_min"] - rw[2], -k_fz, -ca.dot(g_fz, u_nom))
-    add(g_fz, BIG, _sel(ca.logic_and(on, ca.logic_and(en["contact"], cimp)), -cb, -BIG), 1)
+    add(g_fz, BIG, _sel(ca.logic_and(zmp_on, ca.logic_and(en["contact"], cimp)), -cb, -BIG), 1)
     # friction: +-f_x - mu f_z <= 0
     for sgn in (1.0, -1.0):
         g = sgn * g_fx - P["mu"] * g_fz
@@ -587,6 +726,22 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # the two sides share one gradient up to sign (h_hi = -h_lo + const): one row g^T u in [lo, hi]
     add(g_cp, _sel(cap_on, cp_bound(C["y_hi"], k_hi), BIG),
         _sel(cap_on, -cp_bound(C["y_lo"], k_lo), -BIG), CAPTURE_LEVEL)
+
+    # ground clearance (level 2, with the joint limits): the CLEARANCE_ROWS body points nearest to
+    # breaking z_p >= CLEARANCE under u_nom. Without it, braking a swing leg short of its joint
+    # limits after a push at the swing foot could sweep the foot through the floor where nominal
+    # control, stopped by the real joint stop, kept it up (the never-worse samples of issue 25)
+    # The row acts on the limb's joints only (limb_joints): the stance leg's joints, which carry the
+    # trunk, keep their jerk from the other rows (nominal here, y' = G_limb u + G_body u_nom + kappa);
+    # lifting a swing toe by pitching the whole body threw the ZMP from heel to toe on MuJoCo
+    CL = dict(zip(crates.name_out(), crates(q, qd, qdd, P["lam_q"])))
+    use_c = ca.logic_and(ca.logic_and(on, loaded), en["position"])
+    limb = ca.DM(limb_joints(model).astype(float))
+    for y_c, g_c, k_c in nearest_to_ground(CL["y"], CL["G"], CL["kappa"], u_nom, dt, CLEARANCE_ROWS):
+        g_l = g_c * limb
+        k_l = k_c + ca.dot(g_c - g_l, u_nom)
+        clb, climp = bound(y_c, k_l, ca.dot(g_l, u_nom))
+        add(g_l, _sel(ca.logic_and(ca.logic_and(use_c, climp), y_c > -0.5 * BIG), clb, BIG), -BIG, 2)
 
     # the ZMP as a moment, r <= y  <=>  -(M_y + y f_z) <= 0 (f_z > 0): affine in q'', so its
     # one-step prediction has no term quadratic in u (the ratio r has); a slack keeps these
@@ -628,6 +783,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     act_hi, act_lo = ins[:m], ins[m:]
     box = slice(4, 4 + n)
     mot = slice(4 + n, 4 + 2 * n)
+    clr = slice(5 + 2 * n, 5 + 2 * n + CLEARANCE_ROWS)  # the ground-clearance rows (kind: position)
 
     def anyof(*v: ca.SX) -> ca.SX:
         return _sel(ca.sum1(ca.vertcat(*v)) > 0.5, 1, 0)
@@ -636,7 +792,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
         anyof(act_hi[0], act_lo[0]),
         act_lo[1],
         anyof(act_hi[2], act_hi[3]),
-        anyof(act_hi[box] * (1 - khi_s[box]), act_lo[box] * (1 - klo_s[box])),
+        anyof(act_hi[box] * (1 - khi_s[box]), act_lo[box] * (1 - klo_s[box]), act_hi[clr]),
         anyof(act_hi[box] * khi_s[box], act_lo[box] * klo_s[box]),
         anyof(act_hi[mot] * (1 - khi_s[mot]), act_lo[mot] * (1 - klo_s[mot])),
         anyof(act_hi[mot] * khi_s[mot], act_lo[mot] * klo_s[mot]),
@@ -667,20 +823,22 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     data_m, need_m, aux_m = pre(xp_m, des_m, p_m, cy_m)
     v_m, u_m, log_m = post(lean(need_m, data_m), aux_m, cy_m)
     full = ca.Function("controller_full", [xp_m, des_m, p_m, cy_m], [v_m, u_m, log_m])
-    xp_m = ca.MX.sym("xp", 3 * n)
-    des_m = ca.MX.sym("des", 4 * n)
-    p_m = ca.MX.sym("p", layout_size(lay))
-    cy_m = ca.MX.sym("carry", layout_size(c_lay))
     lo_ = offsets(llay)
     (ov, nv), (ou, nu_) = lo_["v"], lo_["u_nom"]
-    skip = ca.Function("controller_skip", [xp_m, des_m, p_m, cy_m],
-                       [cy_m[ov:ov + nv], cy_m[ou:ou + nu_], cy_m[:layout_size(llay)]])
+    # SX: the switch's branch writes the step's outputs from the carry in place (an MX slice would
+    # copy them once more)
+    cy_s = ca.SX.sym("carry", layout_size(c_lay))
+    skip = ca.Function("controller_skip", [ca.SX.sym("xp", 3 * n), ca.SX.sym("des", 4 * n),
+                                           ca.SX.sym("p", layout_size(lay)), cy_s],
+                       [cy_s[ov:ov + nv], cy_s[ou:ou + nu_], cy_s[:layout_size(llay)]])
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))
-    carry_m, maybe_m = nominal(xp_m, des_m, p_m)
+    carry_m, maybe_m, lim_m = nominal(xp_m, des_m, p_m)
     if lazy:
-        out = ca.Function.if_else("controller_lazy", full, skip)(maybe_m, xp_m, des_m, p_m, carry_m)
+        maybe_l = ca.Function.if_else("controller_limits_test", limit_could, limit_off)(lim_m, xp_m, p_m, carry_m)
+        out = ca.Function.if_else("controller_lazy", full, skip)(ca.logic_or(maybe_m, maybe_l), xp_m, des_m, p_m,
+                                                                 carry_m)
     else:
         out = full(xp_m, des_m, p_m, carry_m)
     return ca.Function("controller", [xp_m, des_m, p_m], list(out), ["xp", "des", "p"], ["v", "u", "log"])
@@ -735,6 +893,9 @@ LEX_PROX_MAX = 1.0e-2
 #: than LEX_STILL (1 + |z|), relative, in the scaled units)
 LEX_ITERS = 10
 LEX_STILL = 1.0e-12
+#: the warm starts' rounds of dropping sides with a negative multiplier (qp_warm; each round is a
+#: factorisation of the K x K Gram matrix, the largest piece of the relaxation's code)
+LEX_WARM_ROUNDS = 1
 #: at a level's end every side kept so far is widened to the iterate's violation plus this (scaled
 #: units): the iterate is then inside every later problem by this much, which so has an interior
 #: point however the rounding falls (no dependent set of sides meets exactly at the iterate)
@@ -744,11 +905,11 @@ LEX_GIVE = 1.0e-9
 
 
 def lex_slots(n: int, m: int, levels: tuple[int, ...]) -> int:
-    """Active-set slots of the relaxation's solves: ``n`` hard sides, one soft side per row of the
-    largest level, the capture rows, and two for a row whose bounds cross (``lo > hi``, both sides
-    violated at once); at most ``m``."""
+    """Active-set slots of the relaxation's solves: ``n`` hard sides and one soft side per row of
+    the largest level (a level's problem), or the capture rows (the final one), and two for a row
+    whose bounds cross (``lo > hi``: both sides violated at once); at most ``m``."""
     per = max([sum(1 for lv in levels if lv == k) for k in (1, 2, 3)] + [0])
-    return min(m, n + per + sum(1 for lv in levels if lv == CAPTURE_LEVEL) + 2)
+    return min(m, n + max(per, sum(1 for lv in levels if lv == CAPTURE_LEVEL)) + 2)
 
 
 def _lex_layout(n: int, m: int) -> list[tuple[str, int]]:
@@ -811,8 +972,8 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     K0 = qp_dims(n, m).K
     run0, dims0 = qp_chain(n, m)
     Kr = max(lex_slots(n, m, levels), K0)
-    run_from, dims = qp_chain_from(n, m, Kr)
-    warm_f = qp_warm(n, m, Kr)
+    run_from, dims = qp_chain_from(n, m, Kr, tiered=True)
+    warm_f = qp_warm(n, m, Kr, LEX_WARM_ROUNDS)
     S_lay, S0_lay = state_layout(dims), state_layout(dims0)
     nst, nst0 = layout_size(S_lay), layout_size(S0_lay)
     off = state_offsets(dims)
@@ -1021,7 +1182,8 @@ def plant_functions(model: PlanarModel) -> dict[str, ca.Function]:
         q, qd, tau = x[:n], x[n:2 * n], x[2 * n:]
         return ca.vertcat(qd, model.forward_dynamics(q, qd, tau), v - K * tau)
 
-    f_rhs = ca.Function("plant_rhs", [xp, v], [rhs(xp)], ["xp", "v"], ["xpdot"])
+    # never_inline: the closed loop's SX step calls it (one copy of the forward dynamics in the C)
+    f_rhs = ca.Function("plant_rhs", [xp, v], [rhs(xp)], ["xp", "v"], ["xpdot"], {"never_inline": True})
     qdd = ca.SX.sym("qdd", n)
     rhs_at = ca.Function("plant_rhs_at", [xp, v, qdd], [ca.vertcat(xp[n:2 * n], qdd, v - K * xp[2 * n:])],
                          ["xp", "v", "qdd"], ["xpdot"])
@@ -1111,10 +1273,17 @@ def closed_loop_with(n: int, ctrl: ca.Function, plant_step: ca.Function,
     des = ca.MX.sym("des", 4 * n)
     p = ca.MX.sym("p", layout_size(lay))
     dt = _split(p, lay)["dt"]
-    v, _u, log = ctrl(xp, des, p)
     if first_stage is None:
+        v, _u, log = ctrl(xp, des, p)
         xn = plant_step(xp, v, dt)
     else:
-        rhs, rhs_at, o = first_stage
-        xn = rk4_from(lambda x: rhs(x, v), xp, rhs_at(xp, v, log[o:o + n]), dt)
+        # the controller's graph inlined (its outputs land in the loop's work, not copied out of a
+        # call) and the RK4 step as SX over three calls of rhs (the stage arithmetic in registers,
+        # not one loop over the work vector per vector operation; one copy of rhs in the C)
+        v, _u, log = ctrl.call([xp, des, p], True, False)
+        rhs, rhs_at, o = first_stage  # rhs never_inline: SX calls it
+        xs, vs, ls, hs = ca.SX.sym("xp", 3 * n), ca.SX.sym("v", n), ca.SX.sym("log", log.shape[0]), ca.SX.sym("dt")
+        step = ca.Function("plant_step_from", [xs, vs, ls, hs],
+                           [rk4_from(lambda x: rhs(x, vs), xs, rhs_at(xs, vs, ls[o:o + n]), hs)])
+        xn = step(xp, v, log, dt)
     return ca.Function("closed_loop", [xp, des, p], [xn, log], ["xp", "des", "p"], ["xp_next", "log"])

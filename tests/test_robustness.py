@@ -158,3 +158,40 @@ def test_a_lighter_trunk_is_recovered_with_the_estimator_and_not_without(h8, pus
     assert max(on["max_heel_lift_mm"], on["max_toe_lift_mm"]) < 0.5 and not on["tipped"]
     assert not off["recovered"] and not off["tipped"] and 0.15 < off["final_error"] < 0.25, off
     assert "posture" in off["failure"]
+
+
+def test_the_push_limit_panel_marks_95_percent_of_the_exact_limit():
+    """With the exact mode, the push-limit panel puts a red tick at 0.95 x each row's exact-model limit
+    (the fair target of a model row: the changed robot's own limit, not the nominal robot's)."""
+    from types import SimpleNamespace
+
+    from zmpguard.runtime.studies.robustness import plot_robustness
+
+    rows = [{"perturb": p, "on": {"final_error": 1e-3, "cop_vs_zmp_mm": 1.0, "push_limit": lim_on, "recovered": True},
+             "exact": {"final_error": 1e-3, "cop_vs_zmp_mm": 1.0, "push_limit": lim_ex, "recovered": True}}
+            for p, lim_on, lim_ex in (("none", 42.9, 42.9), ("mass.trunk=-10%", 40.9, 40.3))]
+    fig = plot_robustness(SimpleNamespace(robot="humanoid8", scenario="one_leg_push", modes=["on", "exact"], rows=rows))
+    ax = fig.axes[2]
+    ticks = [c for c in ax.collections if c.get_label() == "95 % of the exact model's limit"]
+    assert len(ticks) == 1
+    xy = ticks[0].get_offsets()
+    np.testing.assert_allclose(sorted(xy[:, 0]), sorted([0.95 * 42.9, 0.95 * 40.3]))
+    assert "95 % of the exact model's limit" in [t.get_text() for t in fig.legends[0].get_texts()]
+
+
+def test_the_standing_verdict_ignores_only_the_posture():
+    """``standing``: a run that keeps its foot and body off the floor passes with its posture still off;
+    any tip or body contact fails it; ``recovered`` is the run's own verdict; an unknown one is refused."""
+    from zmpguard.runtime.studies.robustness import limit_verdict
+
+    base = {"diverged_at": None, "tipped": False, "tipped_at": None, "body_contact_at": None, "end_flat": True}
+    slow = dict(base, recovered=False, failure="final posture error 0.057 rad >= 0.01 rad", final_error=0.057)
+    tipped = dict(base, recovered=False, tipped=True, tipped_at=2.187, failure="the foot tipped (pitch > 5 deg)")
+    touched = dict(base, recovered=False, body_contact_at=4.03, failure="a link other than the sole touched the floor")
+    rocked = dict(base, recovered=False, end_flat=False, failure="the foot is not flat on the floor at the end")
+    ok = dict(base, recovered=True, failure=None, final_error=0.0004)
+    runs = (slow, tipped, touched, rocked, ok)
+    assert [limit_verdict(s, "standing") for s in runs] == [True, False, False, False, True]
+    assert [limit_verdict(s) for s in runs] == [False, False, False, False, True]
+    with pytest.raises(ScenarioError, match="unknown verdict 'flat'; choose one of recovered, standing"):
+        limit_verdict(ok, "flat")
