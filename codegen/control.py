@@ -893,6 +893,9 @@ LEX_PROX_MAX = 1.0e-2
 #: than LEX_STILL (1 + |z|), relative, in the scaled units)
 LEX_ITERS = 10
 LEX_STILL = 1.0e-12
+#: the warm starts' rounds of dropping sides with a negative multiplier (qp_warm; each round is a
+#: factorisation of the K x K Gram matrix, the largest piece of the relaxation's code)
+LEX_WARM_ROUNDS = 1
 #: at a level's end every side kept so far is widened to the iterate's violation plus this (scaled
 #: units): the iterate is then inside every later problem by this much, which so has an interior
 #: point however the rounding falls (no dependent set of sides meets exactly at the iterate)
@@ -902,11 +905,11 @@ LEX_GIVE = 1.0e-9
 
 
 def lex_slots(n: int, m: int, levels: tuple[int, ...]) -> int:
-    """Active-set slots of the relaxation's solves: ``n`` hard sides, one soft side per row of the
-    largest level, the capture rows, and two for a row whose bounds cross (``lo > hi``, both sides
-    violated at once); at most ``m``."""
+    """Active-set slots of the relaxation's solves: ``n`` hard sides and one soft side per row of
+    the largest level (a level's problem), or the capture rows (the final one), and two for a row
+    whose bounds cross (``lo > hi``: both sides violated at once); at most ``m``."""
     per = max([sum(1 for lv in levels if lv == k) for k in (1, 2, 3)] + [0])
-    return min(m, n + per + sum(1 for lv in levels if lv == CAPTURE_LEVEL) + 2)
+    return min(m, n + max(per, sum(1 for lv in levels if lv == CAPTURE_LEVEL)) + 2)
 
 
 def _lex_layout(n: int, m: int) -> list[tuple[str, int]]:
@@ -969,8 +972,8 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     K0 = qp_dims(n, m).K
     run0, dims0 = qp_chain(n, m)
     Kr = max(lex_slots(n, m, levels), K0)
-    run_from, dims = qp_chain_from(n, m, Kr)
-    warm_f = qp_warm(n, m, Kr)
+    run_from, dims = qp_chain_from(n, m, Kr, tiered=True)
+    warm_f = qp_warm(n, m, Kr, LEX_WARM_ROUNDS)
     S_lay, S0_lay = state_layout(dims), state_layout(dims0)
     nst, nst0 = layout_size(S_lay), layout_size(S0_lay)
     off = state_offsets(dims)
