@@ -351,6 +351,37 @@ def test_saved_run_loads_back_and_replots(tmp_path, demo_runs, humanoid):
     assert r.exit_code == 2 and "cannot read" in r.output
 
 
+def _cut(res, m):
+    """``res`` as if it had ended after step ``m`` (the arrays a diverged or stopped run keeps)."""
+    import dataclasses
+
+    N = len(res.zmp)
+    cut = {}
+    for f in dataclasses.fields(res):
+        x = getattr(res, f.name)
+        if isinstance(x, np.ndarray) and x.ndim and len(x) in (N, N + 1):
+            cut[f.name] = x[:m + (len(x) - N)]
+    return dataclasses.replace(res, summary={**res.summary, "steps": m, "diverged": True}, **cut)
+
+
+def test_a_run_that_ended_early_loads_back(tmp_path, demo_runs):
+    """A run kept up to where it diverged (or was stopped) saves and loads back with its steps;
+    a file whose arrays disagree with its summary's steps is refused, naming both counts."""
+    import dataclasses
+
+    from zmpguard.runtime.errors import SimulationError
+    from zmpguard.runtime.simulate import load_result
+
+    with_ic = demo_runs[0]
+    short = _cut(with_ic, 1234)
+    back = load_result(short.save(tmp_path / "short")["npz"])
+    assert len(back.zmp) == 1234 and len(back.t) == 1235 and back.summary["diverged"]
+    np.testing.assert_array_equal(back.q, with_ic.q[:1235])
+    lying = dataclasses.replace(short, summary={**short.summary, "steps": len(with_ic.zmp)})
+    with pytest.raises(SimulationError, match="saved 1234 steps .* summary's 6000 steps"):
+        load_result(lying.save(tmp_path / "lying")["npz"])
+
+
 def test_zmp_between_samples_stays_inside(humanoid):
     """The bound holds between the 1 kHz samples too: with v held, the plant is
     re-integrated in 4 sub-steps per step and the ZMP checked at each."""

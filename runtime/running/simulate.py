@@ -244,10 +244,15 @@ def load_result(path: "str | Path") -> SimulationResult:
         sc = load_scenario(d["scenario_json"], joints, points)
     except ScenarioError as exc:
         raise SimulationError(f"{path}: scenario_json: {exc}; give a .npz written by zmpguard simulate --out") from None
-    if sc.n_steps != len(d["zmp"]) or abs(sc.dt * sc.n_steps - float(d["t"][-1] - d["t"][0])) > 1e-6 * sc.duration:
-        raise SimulationError(f"{path}: the scenario's {sc.n_steps} steps of {sc.dt:g} s do not match the saved "
-                              f"{len(d['zmp'])} steps over {float(d['t'][-1] - d['t'][0]):g} s; give a .npz written "
-                              "by zmpguard simulate --out")
+    # a run that diverged or was stopped keeps its steps up to there: the summary's ``steps`` says how many
+    N = len(d["zmp"])
+    summary = d["summary_json"] if isinstance(d["summary_json"], dict) else {}
+    steps = summary.get("steps", sc.n_steps)
+    if (not isinstance(steps, int) or N != steps or N > sc.n_steps
+            or abs(sc.dt * N - float(d["t"][-1] - d["t"][0])) > 1e-6 * sc.duration):
+        raise SimulationError(f"{path}: the saved {N} steps over {float(d['t'][-1] - d['t'][0]):g} s do not match the "
+                              f"summary's {steps} steps of the scenario's {sc.dt:g} s ({sc.n_steps} in all); give a "
+                              ".npz written by zmpguard simulate --out")
     fields = {k: d[k] for k in ("t", "q", "qd", "tau", "v", "u", "u_nom", "qdd", "zmp", "zmp_rate", "fz", "fx",
                                 "points")}
     res = SimulationResult(scenario=sc, joint_names=joints, mode=d["mode"].astype(int),
