@@ -890,9 +890,9 @@ LEX_PROX = 1.0e-6
 LEX_PROX_UP = 100.0
 LEX_PROX_MAX = 1.0e-2
 #: proximal solves per priority level at most (a level ends sooner when a solve moves z by less
-#: than LEX_STILL (1 + |z|), relative, in the scaled units)
+#: than LEX_STILL (1 + |z|), relative, in the scaled units: a tenth of LEX_MARGIN)
 LEX_ITERS = 10
-LEX_STILL = 1.0e-12
+LEX_STILL = 1.0e-10
 #: the warm starts' rounds of dropping sides with a negative multiplier (qp_warm; each round is a
 #: factorisation of the K x K Gram matrix, the largest piece of the relaxation's code)
 LEX_WARM_ROUNDS = 1

@@ -609,10 +609,19 @@ def qp_warm(n: int, m: int, K: int | None = None, rounds: int = WARM_ROUNDS) -> 
                  "sft": ca.vertcat(*[_sel(act[k], sf[k], 0.0) for k in range(K)]),
                  "p": ca.SX(-1.0), "lam_p": ca.SX(0), "adding": ca.SX(0), "done": ca.SX(0), "infeasible": ca.SX(0),
                  "iter_limit": ca.SX(0), "steps": ca.SX(0)})
-    left = ca.vertcat(*[_sel(ca.logic_and(occ[k], ca.logic_not(act[k])), 1.0, 0.0) for k in range(K)])
-    core = ca.Function("qp_warm_core", [st, b, sf], ca.cse([ca.vertcat(*[warm[name] for name, _ in lay]), left,
+    # a side whose slot left is no longer in the set (in the core: the MX form of this, a 2m x K
+    # comparison matrix and a product, cost more per call than the whole factorisation)
+    left = [ca.logic_and(occ[k], ca.logic_not(act[k])) for k in range(K)]
+    inset = []
+    for sd in range(2 * m):
+        gone = ca.SX(0)
+        for k in range(K):
+            gone = ca.logic_or(gone, ca.logic_and(left[k], S["sid"][k] == sd))
+        inset.append(_sel(gone, 0.0, S["inset"][sd]))
+    warm["inset"] = ca.vertcat(*inset)
+    core = ca.Function("qp_warm_core", [st, b, sf], ca.cse([ca.vertcat(*[warm[name] for name, _ in lay]),
                                                              _sel(ok, 1.0, 0.0)]))
-    # the gathers and the side set (MX: loops in the C, not O(m K) unrolled selections)
+    # the gathers (MX)
     off = state_offsets(d)
     st_m = ca.MX.sym("st", nst)
     data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
@@ -622,12 +631,7 @@ def qp_warm(n: int, m: int, K: int | None = None, rounds: int = WARM_ROUNDS) -> 
     row = side - m * (side >= m)
     bnd = data[m * n + side]  # hi_i, or lo_i for the side m + i (the data hold hi then lo)
     b_m = ca.if_else(sid < m, bnd, -bnd)
-    out, gone, ok_m = core(st_m, b_m, soft[row])
-    # a side whose slot left is no longer in the set: inset -= E gone, E_sk = (sid_k == s)
-    E = ca.repmat(ca.DM(list(range(2 * m))), 1, K) == ca.repmat(sid.T, 2 * m, 1)
-    o_in, n_in = off["inset"]
-    inset = st_m[o_in:o_in + n_in] * (1 - (ca.mtimes(E, gone) > 0.5))
-    out = ca.vertcat(out[:o_in], inset, out[o_in + n_in:])
+    out, ok_m = core(st_m, b_m, soft[row])
     # a true selection: a refused start may hold inf or NaN, which c x + (1 - c) y would pass on
     vec = ca.if_else(ok_m > 0.5, out, ca.DM(qp_initial_state(d)))
     return ca.Function("qp_warm", [st_m, data, soft], [vec], ["st", "data", "soft"], ["st0"])
