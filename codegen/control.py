@@ -890,9 +890,11 @@ LEX_PROX = 1.0e-6
 LEX_PROX_UP = 100.0
 LEX_PROX_MAX = 1.0e-2
 #: proximal solves per priority level at most (a level ends sooner when a solve moves z by less
-#: than LEX_STILL (1 + |z|), relative, in the scaled units: a tenth of LEX_MARGIN)
+#: than LEX_STILL (1 + |z|), relative, in the scaled units; 1e-10 ends levels sooner, but the
+#: looser iterate then makes the final solve without margins fail more often, and the retry lets
+#: priority 1 past its bound by the margin: 2.7e-9 m of ZMP in test_constraints' conflict)
 LEX_ITERS = 10
-LEX_STILL = 1.0e-10
+LEX_STILL = 1.0e-12
 #: the warm starts' rounds of dropping sides with a negative multiplier (qp_warm; each round is a
 #: factorisation of the K x K Gram matrix, the largest piece of the relaxation's code)
 LEX_WARM_ROUNDS = 1
