@@ -54,6 +54,8 @@ from zmpguard.runtime.params import split as _split
 
 __all__ = [
     "LAWS",
+    "any_flag",
+    "could_bind",
     "SWITCHING",
     "param_layout",
     "log_layout",
@@ -141,7 +143,7 @@ def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
     return ca.Function(name, ins, ca.cse(outs))
 
 
-def _could(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
+def could_bind(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
     """Whether the condition ``y <= 0`` may bind this step: its one-step prediction
     ``y + dtp y'`` under ``u_nom`` (``dtp = dt`` predictive, 0 paper) within a margin far
     above the rounding difference to the rows' own evaluation (:data:`LAZY_TOL`)."""
@@ -149,7 +151,7 @@ def _could(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
     return ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL)
 
 
-def _any(flags: list) -> ca.SX:
+def any_flag(flags: list) -> ca.SX:
     """The logical or of ``flags`` (0 for none), folded left to right."""
     out = ca.SX(0)
     for f in flags:
@@ -551,7 +553,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     dtp = _sel(predictive, dt, 0.0)  # paper switching: y itself decides
 
     def could(y: ca.SX, yd: ca.SX, use: ca.SX) -> None:
-        near.append(_could(y, yd, use, dtp))
+        near.append(could_bind(y, yd, use, dtp))
 
     fz, fx, my = rw[2], rw[1], rw[0]
     fz_d, fx_d, my_d = rw_dot[2], rw_dot[1], rw_dot[0]
@@ -573,7 +575,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
                                           ca.logic_or(en["torque"], en["input"])))
     # law: capture always takes the rows (its row is soft and its recovery rule differs)
     near.append(ca.logic_and(P["law"] == LAWS["capture"], loaded))
-    maybe = _any(near)
+    maybe = any_flag(near)
 
     xi = C["xi"]
     cp_y = ca.fmax(C["y_lo"], C["y_hi"])
@@ -613,15 +615,15 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
         for side in ("hi", "lo"):
             for j in range(n):
                 y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
-                near_l.append(_could(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]), dtp))
+                near_l.append(could_bind(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]), dtp))
     for j in range(n):
         yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
-        near_l.append(_could(tau[j] - P["tau_max"][j], yd, ca.logic_and(on, en["torque"]), dtp))
-        near_l.append(_could(-P["tau_max"][j] - tau[j], -yd, ca.logic_and(on, en["torque"]), dtp))
+        near_l.append(could_bind(tau[j] - P["tau_max"][j], yd, ca.logic_and(on, en["torque"]), dtp))
+        near_l.append(could_bind(-P["tau_max"][j] - tau[j], -yd, ca.logic_and(on, en["torque"]), dtp))
         vm = P["v_max"][j]
         near_l.append(ca.logic_and(ca.logic_and(on, en["input"]),
                                    ca.fabs(v_nom[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(v_nom[j])) > -LAZY_TOL))
-    limit_could = _cse_function("controller_limits_could", [xp, p, cy], [_sel(_any(near_l), 1, 0)])
+    limit_could = _cse_function("controller_limits_could", [xp, p, cy], [_sel(any_flag(near_l), 1, 0)])
     limit_off = ca.Function("controller_limits_off", [xp, p, cy], [ca.SX(0)])
 
     # ---------------------------------------------------------- the rows (SX)

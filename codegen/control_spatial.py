@@ -50,7 +50,7 @@ import casadi as ca
 
 from zmpguard.codegen.capture import (body_point_heights, held_nominal, spatial_capture_functions,
                                       spatial_capture_of_momentum)
-from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, _any, _could, _cse_function, closed_loop_with,
+from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, any_flag, could_bind, _cse_function, closed_loop_with,
                                       condition_rates, joint_box_bounds, motor_row_bounds, normalised_rows,
                                       qp_lexicographic, switching_rule)
 from zmpguard.codegen.integrators import rk4_from
@@ -310,7 +310,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
       rates (``G6``, ``kappa6``), ``v0``, the capture point and the failure criterion
       (:func:`_capture_pass`), ``u_nom`` (under ``law: capture`` held while the robot is not
       captured, :func:`zmpguard.codegen.capture.held_nominal`), and whether any condition could
-      bind (each one's value and one-step prediction under ``u_nom``, :func:`_could`); the joint
+      bind (each one's value and one-step prediction under ``u_nom``, :func:`could_bind`); the joint
       and motor limits' tests sit behind a branch on their enables, so with none enabled
       they cost nothing. If nothing could bind, its output is the step's (``u = u_nom``,
       ``v = v0 + M u_nom``): the QP would see no violated side and return ``z = 0``;
@@ -353,7 +353,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     def flags(P: dict, fz: ca.SX) -> dict:
         en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
         on = P["law"] > 0
-        lim_on = ca.logic_and(on, _any([en[c] for c in ("position", "velocity", "torque", "input")]))
+        lim_on = ca.logic_and(on, any_flag([en[c] for c in ("position", "velocity", "torque", "input")]))
         loaded = fz > 0
         return {"en": en, "on": on, "loaded": loaded, "predictive": P["switching"] == SWITCHING["predictive"],
                 "lim_on": lim_on, "cap_on": ca.logic_and(P["law"] == LAWS["capture"], loaded)}
@@ -403,12 +403,12 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         v_nom = v0 + ca.mtimes(M, u_nom)  # v(u) = v0 + M u, at u = u_nom
         dtp = _sel(F["predictive"], P["dt"], 0.0)
         y6_nom = ca.mtimes(G6, u_nom) + k6  # the wrench outputs' rates under u_nom
-        near = [_could(c.value(y6), c.rate(y6_nom), c.use, dtp)
+        near = [could_bind(c.value(y6), c.rate(y6_nom), c.use, dtp)
                 for c in wrench_conditions(P, V, F["on"], F["loaded"], F["en"])]
         # the capture rows are always predictive inside (y + dt y' <= 0) and ask for less outside
         if capture:
             Y_nom = ca.mtimes(C["GY"], u_nom) + C["kY"]
-            near += [_could(ycap[i], capture_rate(P, i, Y_nom), F["cap_on"], P["dt"]) for i in range(V)]
+            near += [could_bind(ycap[i], capture_rate(P, i, Y_nom), F["cap_on"], P["dt"]) for i in range(V)]
         a, b = G6[0:2, :].T, -k6[0:2]  # p' = a^T u - b
         sing0 = ca.logic_and(F["on"], ca.logic_not(F["loaded"]))
         prate = ca.mtimes(a.T, u_nom) - b
@@ -430,7 +430,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         named = [("u_nom", u_nom), ("qdd", qdd), ("M", M), ("v0", v0), ("v_nom", v_nom), ("y6", y6),
                  ("G6", G6), ("k6", k6), ("wrench", wrench), ("Y", C["Y"]), ("GY", C["GY"]),
                  ("kY", C["kY"]), ("cap_log", cap_log), ("log_nom", log_nom)]
-        return [xp, des, p], [v_nom, u_nom, log_nom], named, [_sel(_any(near), 1, 0), _sel(F["lim_on"], 1, 0)]
+        return [xp, des, p], [v_nom, u_nom, log_nom], named, [_sel(any_flag(near), 1, 0), _sel(F["lim_on"], 1, 0)]
 
     ins_c, out_c, named_c, flags_c = nominal_pass(True)
     cvals, unpack, pack = _carry(named_c)
@@ -478,17 +478,17 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         for side in ("hi", "lo"):
             for j in range(n):
                 y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
-                near.append(_could(y, g * C["u_nom"][j] + kap, ca.logic_and(F["on"], F["en"][cond]), dtp))
+                near.append(could_bind(y, g * C["u_nom"][j] + kap, ca.logic_and(F["on"], F["en"][cond]), dtp))
     vn = C["v_nom"]
     for j in range(n):
         yd = vn[j] - K[j] * tau[j]  # tau_j' under u_nom
         use_t = ca.logic_and(F["on"], F["en"]["torque"])
-        near.append(_could(tau[j] - P["tau_max"][j], yd, use_t, dtp))
-        near.append(_could(-P["tau_max"][j] - tau[j], -yd, use_t, dtp))
+        near.append(could_bind(tau[j] - P["tau_max"][j], yd, use_t, dtp))
+        near.append(could_bind(-P["tau_max"][j] - tau[j], -yd, use_t, dtp))
         vm = P["v_max"][j]
         near.append(ca.logic_and(ca.logic_and(F["on"], F["en"]["input"]),
                                  ca.fabs(vn[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(vn[j])) > -LAZY_TOL))
-    lim_test = _cse_function("spatial_limits_could", [xp, p, cy], [_sel(_any(near), 1, 0)])
+    lim_test = _cse_function("spatial_limits_could", [xp, p, cy], [_sel(any_flag(near), 1, 0)])
     lim_none = ca.Function("spatial_limits_off", [xp, p, cy], [ca.SX(0)])
 
     # ------------------------------------------------ the rows (SX)
@@ -514,7 +514,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         n_wrench = len(rows)
         assert n_wrench == V + 7
         # min-norm (14): the switched-on edges held as equalities, u0 = 0, W = I
-        mn = ca.logic_and(P["law"] == LAWS["min-norm"], _any(acts[:V]))
+        mn = ca.logic_and(P["law"] == LAWS["min-norm"], any_flag(acts[:V]))
         los: list = [_sel(ca.logic_and(mn, acts[i]), his[i], -BIG) for i in range(V)] + [-BIG] * 7
         # the capture point (law: capture): y = e_i . Y - (d_i - cp_inset) <= 0 per edge, always soft
         # (CAPTURE_LEVEL). Inside, the predictive y + dt y' <= 0; outside (after a push) the recovery
