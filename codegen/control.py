@@ -482,7 +482,8 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     1, 2 or 3 when level 3, 2 or 1 is the highest level that gives way; 4 (the control is
     nominal) is kept in the log's meaning but the relaxation never gives it: every level is
     relaxable and each level's iterate satisfies every later problem. The work is
-    bounded (phase 0, then at most ``3 LEX_ITERS + 1`` solves of at most ``3 K + 6`` steps each,
+    bounded (phase 0, then at most ``3 LEX_ITERS + 2`` solves, the final one and its retry
+    included, of at most ``3 K + 6`` steps each,
     fixed sizes, no allocation; every solve after the first starts from the previous one's
     active set) and no division by a quantity
     that can vanish is ever formed.
@@ -964,7 +965,8 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     result is the last iterate.
 
     Slots: :func:`lex_slots` (a soft side of the level needs a slot of its own while active).
-    Work: phase 0, then at most ``L LEX_ITERS + 1`` solves (``L`` the levels present), each of at
+    Work: phase 0, then at most ``L LEX_ITERS + 2`` solves (``L`` the levels present; the final
+    solve and its retry), each of at
     most ``3 K + 6`` active-set changes (:func:`~zmpguard.codegen.qp.qp_dims`): fixed sizes, no
     allocation, deterministic; the chain is nested with short-circuit branches, so an infeasible
     step costs the solves it needs.

@@ -223,7 +223,7 @@ posture:                        # rad, held from rest; joints left out are 0
 {posture}
 gains: {{omega: 7.0}}             # rad/s: a triple pole at -omega
 controller:
-  law: nearest                  # off | nearest | weighted (min-norm, capture: planar only)
+  law: nearest                  # off | nearest | weighted | min-norm | capture
   weights: {{}}                   # weighted: joint -> weight, others 1
   switching: predictive         # predictive | paper
   gamma: 0.0                    # 1/s, recovery gain of the paper's rule
