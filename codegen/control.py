@@ -56,6 +56,7 @@ __all__ = [
     "LAWS",
     "any_flag",
     "could_bind",
+    "limits_could_bind",
     "SWITCHING",
     "param_layout",
     "log_layout",
@@ -149,6 +150,32 @@ def could_bind(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
     above the rounding difference to the rows' own evaluation (:data:`LAZY_TOL`)."""
     t = dtp * yd
     return ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL)
+
+
+def limits_could_bind(R: dict, u_nom: ca.SX, v_nom: ca.SX, tau: ca.SX, K: ca.SX, P: dict, on: ca.SX,
+                      en: dict, dtp: ca.SX) -> list:
+    """The flags of the joint and motor limits that may bind this step (:func:`could_bind`), for
+    the planar and the 3-D controller alike: joint position and speed limits from the
+    ``condition_rates`` outputs ``R`` (their ``y``, ``g``, ``k`` per side and joint, under
+    ``u_nom``), the torque limits (``tau_j' = v_j - K_j tau_j`` under ``v_nom``, N m/s) and the
+    input limits (``|v_nom| <= v_max``). ``on``: invariance control on; ``en``: condition ->
+    enabled flag; ``P`` the split parameters (``tau_max``, ``v_max``)."""
+    n = tau.shape[0]
+    near = []
+    for key, cond in (("q", "position"), ("v", "velocity")):
+        for side in ("hi", "lo"):
+            for j in range(n):
+                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
+                near.append(could_bind(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]), dtp))
+    for j in range(n):
+        yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
+        use_t = ca.logic_and(on, en["torque"])
+        near.append(could_bind(tau[j] - P["tau_max"][j], yd, use_t, dtp))
+        near.append(could_bind(-P["tau_max"][j] - tau[j], -yd, use_t, dtp))
+        vm = P["v_max"][j]
+        near.append(ca.logic_and(ca.logic_and(on, en["input"]),
+                                 ca.fabs(v_nom[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(v_nom[j])) > -LAZY_TOL))
+    return near
 
 
 def any_flag(flags: list) -> ca.SX:
@@ -611,19 +638,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
     dtp = _sel(P["switching"] == SWITCHING["predictive"], P["dt"], 0.0)
     R = dict(zip(rates.name_out(), rates(q, qd, LG["qdd"], P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
-    near_l = []
-    for key, cond in (("q", "position"), ("v", "velocity")):
-        for side in ("hi", "lo"):
-            for j in range(n):
-                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
-                near_l.append(could_bind(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]), dtp))
-    for j in range(n):
-        yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
-        near_l.append(could_bind(tau[j] - P["tau_max"][j], yd, ca.logic_and(on, en["torque"]), dtp))
-        near_l.append(could_bind(-P["tau_max"][j] - tau[j], -yd, ca.logic_and(on, en["torque"]), dtp))
-        vm = P["v_max"][j]
-        near_l.append(ca.logic_and(ca.logic_and(on, en["input"]),
-                                   ca.fabs(v_nom[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(v_nom[j])) > -LAZY_TOL))
+    near_l = limits_could_bind(R, u_nom, v_nom, tau, K, P, on, en, dtp)
     limit_could = _cse_function("controller_limits_could", [xp, p, cy], [_sel(any_flag(near_l), 1, 0)])
     limit_off = ca.Function("controller_limits_off", [xp, p, cy], [ca.SX(0)])
 

@@ -52,7 +52,7 @@ from zmpguard.codegen.capture import (body_point_heights, held_nominal, spatial_
                                       spatial_capture_of_momentum)
 from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, any_flag, could_bind, _cse_function, closed_loop_with,
                                       condition_rates, joint_box_bounds, motor_row_bounds, normalised_rows,
-                                      qp_lexicographic, switching_rule)
+                                      limits_could_bind, qp_lexicographic, switching_rule)
 from zmpguard.codegen.integrators import rk4_from
 from zmpguard.codegen.model import ltdl_solve
 from zmpguard.codegen.qp import BIG, _sel, qp_chain_used, qp_dims, state_layout
@@ -473,21 +473,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     F = flags(P, C["y6"][4])
     dtp = _sel(F["predictive"], P["dt"], 0.0)
     R = dict(zip(jl.name_out(), jl(q, qd, C["qdd"], P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
-    near = []
-    for key, cond in (("q", "position"), ("v", "velocity")):
-        for side in ("hi", "lo"):
-            for j in range(n):
-                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
-                near.append(could_bind(y, g * C["u_nom"][j] + kap, ca.logic_and(F["on"], F["en"][cond]), dtp))
-    vn = C["v_nom"]
-    for j in range(n):
-        yd = vn[j] - K[j] * tau[j]  # tau_j' under u_nom
-        use_t = ca.logic_and(F["on"], F["en"]["torque"])
-        near.append(could_bind(tau[j] - P["tau_max"][j], yd, use_t, dtp))
-        near.append(could_bind(-P["tau_max"][j] - tau[j], -yd, use_t, dtp))
-        vm = P["v_max"][j]
-        near.append(ca.logic_and(ca.logic_and(F["on"], F["en"]["input"]),
-                                 ca.fabs(vn[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(vn[j])) > -LAZY_TOL))
+    near = limits_could_bind(R, C["u_nom"], C["v_nom"], tau, K, P, F["on"], F["en"], dtp)
     lim_test = _cse_function("spatial_limits_could", [xp, p, cy], [_sel(any_flag(near), 1, 0)])
     lim_none = ca.Function("spatial_limits_off", [xp, p, cy], [ca.SX(0)])
 
