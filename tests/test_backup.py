@@ -606,3 +606,26 @@ def test_demo_of_a_backup_scenario_shows_the_one_foot_beside_the_step(backup_bui
     for k in ("animation", "report", "figure.step_support", "figure.step_snapshots", "step.npz", "one_foot.npz"):
         assert (tmp_path / "d").joinpath(files[k]).exists(), k
     assert load_any(files["step.npz"]).summary["step_length"] == d["step"]["step_length"]
+
+
+@pytest.mark.mujoco
+@pytest.mark.slow
+def test_the_sample_after_a_hard_push_tips_no_foot_on_mujoco_nor_by_the_pivot_bound(backup_build):
+    """Leaning, 78 N s: right after the push the welded foot's ZMP is 2.8 mm past the toe for one sample
+    (the torques are continuous, the load drops). The pivot bound lifts the heel by microns, and MuJoCo's
+    free foot, under the same push as a one-step force, stays flat through it (pitch below FLAT_LIFT / L)."""
+    from zmpguard.runtime.backup import simulate_backup
+    from zmpguard.runtime.contact.validate_backup import validate_backup
+    from zmpguard.runtime.running.tipping import FLAT_LIFT
+
+    sc = _pushed(backup_build, (-78.0, 0.0)).with_law("capture")
+    s = simulate_backup(backup_build, sc).summary
+    t_push = sc.pushes[0].t
+    assert s["stance_zmp_left_at"] == pytest.approx(t_push)  # the sample-wise test would call it a tip
+    assert s["stance_pivot_lift_mm"] < 0.05 * FLAT_LIFT * 1e3
+    assert s["failed_at"] is None or s["failed_at"] > t_push + 0.1
+    ser: dict = {}
+    validate_backup(backup_build, sc, series=ser)
+    win = (ser["t"] >= t_push - 1e-9) & (ser["t"] < t_push + 0.05)
+    heel, toe = backup_build.support
+    assert np.nanmax(np.abs(ser["pitch"][win])) < np.degrees(FLAT_LIFT / (toe - heel))

@@ -57,6 +57,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.params import split
+from zmpguard.runtime.running.tipping import edge_inertias, tips_at
 from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS, BackupSettings, backup_schema,
                                                      parse_backup)
 
@@ -446,12 +447,15 @@ BIG_M = 1.0e6
 def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None = None) -> BackupResult:
     """Run ``scenario`` as the hybrid system of the module docstring on a backup build
     (:func:`load_backup_build`). ``settings`` default to the scenario's ``backup`` block."""
-    from zmpguard.runtime.running.simulate import (ZMP_TOL, body_point_indices, simulate)
+    from zmpguard.runtime.running.simulate import ZMP_TOL, body_point_indices, simulate, summarize
 
     st = settings or getattr(scenario, "backup", None) or BackupSettings()
     t0 = time.perf_counter()
     n, N, dt = build.n, scenario.n_steps, scenario.dt
     one = simulate(build, scenario, warn=False)
+    # the one-foot run under the backup's own verdict (the stance foot by the pivot bound): the comparison
+    # with the step is then the step's, not a difference of verdicts
+    one_summary = summarize(one, build, one.summary.get("diverged_at"), tip="pivot")
     from zmpguard.runtime.running.criterion import OWN_PLANT_DWELL, dwell_steps, sustained
 
     # the criterion's prediction on the own plant: the flag itself (OWN_PLANT_DWELL, zmpguard.runtime.running.criterion)
@@ -482,8 +486,8 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
         res = BackupResult(scenario, list(build.joint_names), t, Q, QD, TAU, rec["mode"], rec["zmp"], rec["cop_s"],
                            rec["cop_sw"], rec["fz_s"], rec["fz_sw"], rec["fx_s"], rec["fx_sw"], rec["xi"], one.points,
                            list(one.point_names), scenario.trajectory.final, relax=rec["relax"])
-        res.summary = {**one.summary, "backup": True, "backup_at": None, "touchdown_at": None, "step_length": None,
-                       "failed_at": _failed_at(one.summary)}
+        res.summary = {**one_summary, "backup": True, "backup_at": None, "touchdown_at": None, "step_length": None,
+                       "failed_at": _failed_at(one_summary), "one_foot_recovered": bool(one_summary["recovered"])}
         res.segments, res.com, res.description = list(one.segments), one.com, dict(one.description)
         res.wall_s = time.perf_counter() - t0
         return res
@@ -526,7 +530,7 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
                        list(build.point_names), q_stand, landing=x_land, impact=impact, relax=rec["relax"],
                        segments=[list(sg) for sg in getattr(build, "segments", [])], com=com,
                        description=dict(getattr(build, "description", None) or {}))
-    res.summary = _summary(res, build, one, kb, k_td, t_td, x_land, xi_td, err_msg, ZMP_TOL,
+    res.summary = _summary(res, build, one_summary, kb, k_td, t_td, x_land, xi_td, err_msg, ZMP_TOL,
                            body_point_indices(build, build.point_names, build.joint_names))
     res.summary["plans"] = [[float(a), float(b)] for a, b in plans]
     res.summary.update({k: run.events.get(k) for k in ("return_at", "liftoff_at", "returned_at")})
@@ -817,7 +821,7 @@ def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
     return float(t[i[0]]) if i.size else None
 
 
-def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None, t_td: float | None,
+def _summary(res: BackupResult, build: Any, one: dict[str, Any], kb: int, k_td: int | None, t_td: float | None,
              x_land: float, xi_td: float, err_msg: str | None, zmp_tol: float, body: list[int]) -> dict[str, Any]:
     from zmpguard.runtime.running.simulate import RECOVERY_TOL
 
@@ -828,7 +832,11 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
     ts = res.t[:-1]
     m = res.mode
     stance_alone = m != 2  # one foot, the swing, and the return's lift (mode 3) and one foot again
-    off_s = stance_alone & ((res.cop_s > toe + zmp_tol) | (res.cop_s < heel - zmp_tol))
+    zmp_left = stance_alone & ((res.cop_s > toe + zmp_tol) | (res.cop_s < heel - zmp_tol))
+    # alone on the ground the stance foot tips when the pivot bound on its far end's lift reaches FLAT_LIFT
+    # (zmpguard.runtime.running.tipping: a one-sample excursion right after a push lifts it by microns)
+    t_tip, pivot_lift = tips_at(ts, res.cop_s, res.fz_s, heel, toe, sc.dt,
+                                edge_inertias(build.description, heel, toe), stance_alone)
     ds = m == 2
     x_h = res.impact.get("sole", [x_land])[0] if res.impact else x_land
     # the touchdown transient: the first TOUCHDOWN_WINDOW of double support is not judged (reported)
@@ -849,7 +857,7 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
         if tf is not None:
             reasons.append((tf, text.format(t=tf)))
 
-    add(_first(ts, off_s), "the stance foot would tip at t = {t:.3f} s (ZMP off the foot)")
+    add(t_tip, "the stance foot would tip at t = {t:.3f} s (ZMP off the foot)")
     add(_first(ts, stance_alone & ~(res.fz_s > 0)), "the stance foot would lift off at t = {t:.3f} s (no vertical load)")
     add(_first(ts, off_ds_s), "the stance foot would tip at t = {t:.3f} s (its centre of pressure off it)")
     add(_first(ts, settled & ~(res.fz_s > 0)), "the stance foot would lift off at t = {t:.3f} s (no vertical load)")
@@ -892,9 +900,10 @@ def _summary(res: BackupResult, build: Any, one: Any, kb: int, k_td: int | None,
         "backup_at": float(res.t[kb]), "touchdown_at": t_td,
         "step_length": float(x_h - heel) if k_td is not None else None,
         "planned_landing": float(x_land), "predicted_capture_at_touchdown": float(xi_td),
-        "one_foot_recovered": bool(one.summary.get("recovered")), "one_foot_failure": one.summary.get("failure"),
-        "predicted_failure_at": one.summary.get("predicted_failure_at"),
+        "one_foot_recovered": bool(one.get("recovered")), "one_foot_failure": one.get("failure"),
+        "predicted_failure_at": one.get("predicted_failure_at"),
         "zmp_min": float(np.nanmin(res.zmp)), "zmp_max": float(np.nanmax(res.zmp)),
+        "stance_zmp_left_at": _first(ts, zmp_left), "stance_pivot_lift_mm": pivot_lift * 1e3,
         "min_vertical_force_stance": float(np.nanmin(res.fz_s)),
         "min_vertical_force_step": float(np.nanmin(res.fz_sw[ds])) if ds.any() else None,
         "max_friction_ratio_stance": float(np.nanmax(np.abs(res.fx_s) / np.maximum(res.fz_s, 1e-9))),

@@ -627,7 +627,8 @@ def _first_time(res: SimulationResult, mask: np.ndarray) -> float | None:
     return float(res.t[idx[0]]) if idx.size else None
 
 
-def summarize(res: SimulationResult, build: Build, diverged_at: float | None = None) -> dict[str, Any]:
+def summarize(res: SimulationResult, build: Build, diverged_at: float | None = None, *,
+              tip: str = "zmp") -> dict[str, Any]:
     """ZMP range and violation, time in corrective mode, final error, recovery verdict.
 
     Physical verdicts are judged against the robot's real support, the stance
@@ -646,6 +647,11 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     ``max_violation`` (m) is the largest excursion past the controller's bounds
     (what invariance control guarantees), ``support_violation`` past the foot.
     ``diverged_at`` (s) is when the state became non-finite, if it did.
+
+    ``tip="pivot"`` judges the foot by the pivot bound of :mod:`zmpguard.runtime.running.tipping`
+    instead (it tips when the bound on its far end's lift reaches ``FLAT_LIFT``: a one-sample excursion
+    right after a push lifts nothing; the backup's verdict uses it), ``foot_tips_at`` then that time and
+    ``foot_pivot_lift_mm`` the bound's largest lift; ``zmp_inside`` stays the sample-wise test.
     """
     sc = res.scenario
     y_l, y_u = sc.admissible  # what the controller keeps: the bounds less any zmp_margin
@@ -681,6 +687,15 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
                         f"[{heel:g}, {toe:g}] m: invariance control then lets the foot tip; verdicts use the foot")
     t_div = diverged_at if diverged_at is not None else (None if finite else float(res.t[-1]))
     t_tip = _first_time(res, off_foot)
+    pivot_lift_mm = None
+    if tip == "pivot":
+        from zmpguard.runtime.running.tipping import edge_inertias, tips_at
+
+        t_tip, lift = tips_at(res.t[:len(zmp)], zmp, res.fz, heel, toe, sc.dt,
+                              edge_inertias(build.description, heel, toe))
+        pivot_lift_mm = lift * 1e3
+    elif tip != "zmp":
+        raise ValueError(f"tip must be 'zmp' or 'pivot', not {tip!r}")
     t_unl = _first_time(res, ~(res.fz > 0)) if zmp.size else None
     t_gnd = _first_time(res, below)
     t_pi = _first_time(res, np.any(np.abs(res.q) > np.pi, axis=1))
@@ -702,7 +717,7 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
         "max_violation": violation, "max_violation_mm": violation * 1e3,
         "support_violation": support_violation, "support_violation_mm": support_violation * 1e3,
         "zmp_inside": bool(zmp_inside),
-        "foot_tips_at": t_tip,
+        "foot_tips_at": t_tip, **({"tip_rule": tip, "foot_pivot_lift_mm": pivot_lift_mm} if tip == "pivot" else {}),
         "corrective_fraction": float(np.mean(res.mode != 0)) if zmp.size else 0.0,
         "mode_switches": int(np.count_nonzero(np.diff(res.mode))) if zmp.size > 1 else 0,
         "singular_steps": int(np.sum(res.singular)),
