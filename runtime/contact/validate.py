@@ -57,6 +57,7 @@ from zmpguard.runtime.errors import EngineNotInstalledError, ModelMismatchError,
 from zmpguard.runtime.kinds import PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.running.controller import Controller, gravity_torques
 from zmpguard.runtime.running.simulate import RECOVERY_TOL, SimulationResult, simulate
+from zmpguard.runtime.running.tipping import FLAT_LIFT
 from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 
@@ -71,8 +72,8 @@ log = logging.getLogger(__name__)
 POST_PUSH_WINDOW = 0.03
 #: the foot counts as tipped beyond this pitch (deg)
 TIP_PITCH_DEG = 5.0
-#: the foot counts as flat while heel and toe are less than this above the floor (m)
-FLAT_LIFT = 0.5e-3
+#: the foot counts as flat while heel and toe are less than ``FLAT_LIFT`` above the floor (m; defined with the
+#: own plant's pivot bound, :mod:`zmpguard.runtime.running.tipping`, whose tip threshold it is too)
 #: a sole contact this close to the heel or toe (m, along the foot) loads that end; the CoP is
 #: compared with the ZMP only while both ends carry load (full contact)
 END_TOL = 1e-3

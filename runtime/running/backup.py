@@ -35,13 +35,16 @@ plant (:func:`simulate_backup`), with the compiled functions of a backup build
    to the end of the run.
 
 **Verdict** (``recovered``), judged against the real feet, never the controller's settings: the
-ZMP of the stance foot stayed on it (to ``ZMP_TOL``) and loaded while it was alone; after
+stance foot did not tip (the pivot bound of :mod:`zmpguard.runtime.running.tipping` on its far end's
+lift stayed below ``FLAT_LIFT``; ``stance_pivot_lift_mm``, and ``stance_zmp_left_at`` the first sample
+with the ZMP off it) and stayed loaded while it was alone; after
 touchdown each foot's centre of pressure stayed on that foot, each carried a positive vertical
 load (a sole that would be pulled would lift off: the bilateral closed chain is not physical
 then), the touchdown impulse pressed the sole down, no body point other than the soles went
 below the ground, the joints stayed within +-pi, and at the end the robot stands still (joint
 speeds below ``STILL_SPEED``) in the standing posture (error below ``RECOVERY_TOL``), both feet flat
-(the closed chain holds both). A run without a trigger is the one-foot run and its own verdict.
+(the closed chain holds both). A run without a trigger is the one-foot run, judged by the same rule
+(``summarize(..., tip="pivot")``), as is ``one_foot_recovered``.
 """
 
 from __future__ import annotations
