@@ -1,8 +1,9 @@
 """The pivot bound on a welded foot's tipping (:mod:`zmpguard.runtime.running.tipping`), on arrays (no build).
 
 Oracles: the continuous pivot under a constant moment and under an impulse followed by a constant restoring
-moment (closed forms the bound must not fall below and must stay near), the parallel-axis theorem on
-humanoid8's foot, and the sample-wise test it replaces for a sustained excursion.
+moment (closed forms the Euler pivot must not fall below and must stay near), the parallel-axis theorem on
+humanoid8's foot, the compiled CoM for the description's kinematics, and MuJoCo's joint-space inertia of the
+free foot (its foot joints and the robot's) for the articulated inertia about an edge.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 from zmpguard.codegen import load_description
-from zmpguard.runtime.running.tipping import FLAT_LIFT, edge_inertias, pivot_lift, tips_at
+from zmpguard.runtime.running.tipping import FLAT_LIFT, edge_inertias, link_frames, pivot_inertia, pivot_lift, tips_at
 
 HEEL, TOE, DT = 0.0, 0.3, 1e-3
 L = TOE - HEEL
@@ -73,3 +74,56 @@ def test_behind_the_heel_lifts_the_toe_and_unjudged_steps_reset_the_pivot():
     assert full[-1] > lift.max()
     # a foot without load is not pivoted here (it lifts off: its own verdict)
     assert pivot_lift(zmp, np.full(60, -1.0), HEEL, TOE, DT, inert).max() == 0.0
+
+
+@pytest.fixture(scope="module")
+def h8_symbolic():
+    """humanoid8's symbolic model as a build-like object (``description``, ``function``): no compile."""
+    from types import SimpleNamespace
+
+    from zmpguard.codegen import build_model
+
+    desc = load_description("humanoid8")
+    model = build_model(desc)
+    return SimpleNamespace(description=desc.to_dict(), function=lambda name: getattr(model, name), model=model,
+                           n=desc.n_dof, joint_names=[lk.joint.name for lk in desc.links[1:]])
+
+
+def test_link_frames_are_the_models_kinematics(h8_symbolic):
+    b = h8_symbolic
+    m = np.array([lk["mass"] for lk in b.description["links"]])
+    for q in np.random.default_rng(0).uniform(-1.0, 1.0, (5, b.n)):
+        _, com = link_frames(b.description, q)
+        np.testing.assert_allclose((m[:, None] * com).sum(0) / m.sum(), np.asarray(b.model.com(q), float).ravel()[:2],
+                                   rtol=0, atol=1e-12)
+
+
+@pytest.mark.mujoco
+def test_pivot_inertia_is_mujocos_articulated_inertia_about_the_edge(h8_symbolic):
+    """MuJoCo's model has the foot free (slide x, slide z, hinge about the heel): the pivot about a sole
+    point ``e`` is the foot velocity ``(0, e w, w)``; with the joints free its inertia is
+    ``1 / [(G^T M G)^-1]_00``, ``M`` MuJoCo's full joint-space inertia."""
+    mujoco = pytest.importorskip("mujoco")
+    from zmpguard.runtime.contact.mjcf import FOOT_JOINTS, to_mjcf
+
+    b = h8_symbolic
+    m = mujoco.MjModel.from_xml_string(to_mjcf(b.description))
+    d = mujoco.MjData(m)
+    qadr = [m.joint(j).qposadr[0] for j in b.joint_names]
+    vadr = [m.joint(j).dofadr[0] for j in b.joint_names]
+    fv = [m.joint(j).dofadr[0] for j in FOOT_JOINTS]
+    full = np.zeros((m.nv, m.nv))
+    i_heel, i_toe = edge_inertias(b.description, HEEL, TOE)
+    for q in np.random.default_rng(1).uniform(-0.6, 0.6, (4, b.n)):
+        d.qpos[:] = 0.0
+        d.qpos[qadr] = q
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, full)
+        for e, lower in ((HEEL, i_heel), (TOE, i_toe)):
+            G = np.zeros((m.nv, 1 + b.n))
+            G[fv[1], 0], G[fv[2], 0] = e, 1.0
+            G[vadr, 1 + np.arange(b.n)] = 1.0
+            ref = 1.0 / np.linalg.inv(G.T @ full @ G)[0, 0]
+            ia = pivot_inertia(b, q, e)
+            assert ia == pytest.approx(ref, rel=1e-9)
+            assert ia > lower  # the foot's own inertia is a lower bound (articulated-body recursion)

@@ -60,7 +60,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.params import split
-from zmpguard.runtime.running.tipping import edge_inertias, tips_at
+from zmpguard.runtime.running.tipping import articulated_inertias, tips_at
 from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS, BackupSettings, backup_schema,
                                                      parse_backup)
 
@@ -839,7 +839,7 @@ def _summary(res: BackupResult, build: Any, one: dict[str, Any], kb: int, k_td: 
     # alone on the ground the stance foot tips when the pivot bound on its far end's lift reaches FLAT_LIFT
     # (zmpguard.runtime.running.tipping: a one-sample excursion right after a push lifts it by microns)
     t_tip, pivot_lift = tips_at(ts, res.cop_s, res.fz_s, heel, toe, sc.dt,
-                                edge_inertias(build.description, heel, toe), stance_alone)
+                                articulated_inertias(build, res.q, heel, toe), stance_alone)
     ds = m == 2
     x_h = res.impact.get("sole", [x_land])[0] if res.impact else x_land
     # the touchdown transient: the first TOUCHDOWN_WINDOW of double support is not judged (reported)

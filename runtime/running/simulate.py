@@ -689,10 +689,10 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     t_tip = _first_time(res, off_foot)
     pivot_lift_mm = None
     if tip == "pivot":
-        from zmpguard.runtime.running.tipping import edge_inertias, tips_at
+        from zmpguard.runtime.running.tipping import articulated_inertias, tips_at
 
         t_tip, lift = tips_at(res.t[:len(zmp)], zmp, res.fz, heel, toe, sc.dt,
-                              edge_inertias(build.description, heel, toe))
+                              articulated_inertias(build, res.q, heel, toe))
         pivot_lift_mm = lift * 1e3
     elif tip != "zmp":
         raise ValueError(f"tip must be 'zmp' or 'pivot', not {tip!r}")
