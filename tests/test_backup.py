@@ -622,7 +622,7 @@ def test_the_sample_after_a_hard_push_tips_no_foot_on_mujoco_nor_by_the_pivot_bo
     s = simulate_backup(backup_build, sc).summary
     t_push = sc.pushes[0].t
     assert s["stance_zmp_left_at"] == pytest.approx(t_push)  # the sample-wise test would call it a tip
-    assert s["stance_pivot_lift_mm"] < 0.05 * FLAT_LIFT * 1e3
+    assert s["stance_pivot_lift_mm"] < 0.01 * FLAT_LIFT * 1e3
     assert s["failed_at"] is None or s["failed_at"] > t_push + 0.1
     ser: dict = {}
     validate_backup(backup_build, sc, series=ser)
