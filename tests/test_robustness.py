@@ -63,6 +63,53 @@ def test_a_short_row_runs_in_both_modes(h8, push):
     assert not on["tipped"] and not off["tipped"]
 
 
+def test_the_ideal_prediction_over_a_delay_is_the_truth_except_while_a_push_is_unseen(h8, push, monkeypatch):
+    """``PlantChange.ideal`` (the ``exact`` reference of a delay row): the controller gets MuJoCo's current
+    state except within ``delay`` steps of a push; there, the model's prediction from the measurement of step
+    ``k - delay``, which (checked against a second MuJoCo run without the push) is the state the robot would
+    have had without it: no measurement has shown the push yet. Up to the push the run is the undelayed one,
+    bit for bit."""
+    import zmpguard.runtime.contact.validate as V
+    from zmpguard.runtime.setup.estimation import EstimationSettings
+    from zmpguard.runtime.setup.fields import Push
+    from zmpguard.runtime.trajectory import PostureTrajectory
+
+    k0, D = 100, 10
+    sc = replace(push, duration=0.2, trajectory=PostureTrajectory(push.start, []),
+                 pushes=(Push(t=k0 * push.dt, point="shoulder", impulse=(-8.0, 0.0)),)).with_estimation(
+        EstimationSettings())
+    fed: list[np.ndarray] = []
+    step_v = V.Controller.step_v
+
+    def spy(self, t, q, qd, des=None, wrench=None):
+        fed.append(np.r_[q, qd])
+        return step_v(self, t, q, qd, des, wrench)
+
+    monkeypatch.setattr(V.Controller, "step_v", spy)
+    eng = perturbed_engine(h8, sc, Perturbation())
+
+    def run(scenario, plant=None):
+        fed.clear()
+        r = V.run_mujoco(eng, scenario, plant=plant)
+        return r, np.array(fed)
+
+    now, _ = run(sc)
+    calm, _ = run(sc.with_pushes(()))
+    ideal, F = run(sc, V.PlantChange(delay=D, ideal=True))
+    truth = np.c_[ideal.q[:-1], ideal.qd[:-1]]
+    win = np.arange(k0 + 1, k0 + D + 1)  # the steps whose last D steps saw the push act
+    out = np.setdiff1d(np.arange(len(F)), win)
+    assert np.array_equal(F[out], truth[out])  # the newest measurement
+    assert np.array_equal(ideal.q[:k0 + 2], now.q[:k0 + 2])
+    assert np.abs(F[win] - truth[win]).max() > 0.5  # the push's velocity jump (rad/s), not shown yet
+    calm_x = np.c_[calm.q[win], calm.qd[win]]
+    assert np.abs(F[win] - calm_x)[:, :h8.n].max() < 1e-8 and np.abs(F[win] - calm_x).max() < 1e-6  # 2e-10, 4e-8
+    assert not np.array_equal(ideal.q, now.q)  # 10 ms late, the push's answer differs
+    with pytest.raises(V.SimulationError, match="without an estimator"):
+        V.run_mujoco(eng, replace(sc, estimation=replace(EstimationSettings(), enabled=True)),
+                     plant=V.PlantChange(delay=D, ideal=True))
+
+
 def test_monte_carlo_draws_depend_on_seed_and_index_only(h8):
     a, b = sample_perturbation(h8, 11, 7), sample_perturbation(h8, 11, 7)
     assert a == b and a != sample_perturbation(h8, 11, 8)

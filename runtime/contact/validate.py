@@ -327,6 +327,12 @@ class PlantChange:
       follows ``tau' = v - K_real tau`` while the controller integrates its own K;
     * ``wrench``: give the controller the sole's measured contact wrench each step
       (:meth:`Controller.step <zmpguard.runtime.controller.Controller.step>`'s ``wrench``);
+    * ``ideal``: the reference of a delay (with ``delay`` > 0, for a controller without an estimator): the best
+      any prediction over the delay can do. The controller gets the newest measurement (of step ``k``)
+      whenever no push acted within the last ``delay`` steps, which an exact model predicts exactly from the
+      measurement of step ``k - delay`` and the inputs sent since; within ``delay`` steps of a push, which no
+      measurement has shown yet, that prediction (the controller's model, its RK4 ``plant_step`` from the
+      measured state and its own motor state of step ``k - delay`` with the inputs sent since);
     * ``seed``: of the noise.
     """
 
@@ -335,6 +341,7 @@ class PlantChange:
     delay: int = 0
     motor_K: tuple[float, ...] | None = None
     wrench: bool = False
+    ideal: bool = False
     seed: int = 0
 
     @property
@@ -368,6 +375,36 @@ class _Motors:
         self.tau = self.vK + (self.tau0 - self.vK) * np.exp(-self.K * h)
 
 
+class _IdealPrediction:
+    """The reference of a delay (:class:`PlantChange`'s ``ideal``): what the controller would get from a
+    perfect prediction over ``D`` steps."""
+
+    def __init__(self, ctl: Controller, D: int) -> None:
+        if ctl.estimator is not None:
+            raise SimulationError("the ideal prediction over a delay is the reference for a controller without an "
+                                  "estimator (it replaces the estimator's own prediction)")
+        self.ctl, self.D, self.n = ctl, D, ctl.n
+        self._step = ctl.build.function("plant_step")
+        self._h = np.array([ctl.dt])
+        self._tau: deque[np.ndarray] = deque(maxlen=D + 1)  # the controller's motor state at each step's start
+        self._v: deque[np.ndarray] = deque(maxlen=D)  # and the input it sent
+
+    def state(self, k: int, meas: deque, pushed: bool) -> tuple[np.ndarray, np.ndarray]:
+        """``(q, q')`` for step ``k``: the newest measurement, or (a push within the delay) the model's
+        prediction from the oldest one held, of step ``max(0, k - D)``."""
+        self._tau.append(self.ctl.tau)
+        if not pushed:
+            return meas[-1][0], meas[-1][1]
+        x = np.concatenate([meas[0][0], meas[0][1], self._tau[0]])
+        for v in self._v:  # the inputs of steps max(0, k - D) .. k - 1
+            x = np.asarray(self._step(x, v, self._h), float).ravel()
+        return x[:self.n], x[self.n:2 * self.n]
+
+    def record(self, k: int) -> None:
+        """The input step ``k`` sent."""
+        self._v.append(self.ctl.v)
+
+
 def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int, int], None] | None = None,
                chunk: int = 500, plant: PlantChange | None = None, controller_build: Any = None) -> MujocoRun:
     """Run ``scenario`` with the compiled controller on MuJoCo (see the module docstring); ``plant``
@@ -389,9 +426,12 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
     meas: deque[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = deque(maxlen=D + 1)
     # force windows: (first step, steps, point, force N)
     pulses = []
+    pushed = np.zeros(N, bool)  # the steps a push acts in
     for p in scenario.pushes:
         k0, mm = p.steps(dt)
         pulses.append((k0, mm, p.point, np.asarray(p.impulse, float) / (mm * dt)))
+        pushed[k0:k0 + mm] = True
+    ideal = _IdealPrediction(ctl, D) if plant is not None and plant.ideal and D > 0 else None
     qa, va = engine.qadr, engine.vadr
     t = np.arange(N + 1) * dt
     Q = np.full((N + 1, n), np.nan)
@@ -444,7 +484,11 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
             qdm = QD[k] + (rng.normal(0.0, plant.noise_qd, n) if plant.noise_qd > 0 else 0.0)
             meas.append((qm, qdm, engine.wrench.copy() if plant.wrench else None))
             qm, qdm, wm = meas[0]  # those of step max(0, k - D)
+            if ideal is not None:
+                qm, qdm = ideal.state(k, meas, pushed[max(0, k - D):k].any())
             ctl.step_v(t[k], qm, qdm, wrench=wm)
+            if ideal is not None:
+                ideal.record(k)
             if motors is not None:
                 motors.start(ctl.v)
         lg = ctl.log_vector  # the step's log, the controller's own buffer (no copy)

@@ -8,7 +8,9 @@ controller is given the sole's measured contact wrench. A row runs the scenario 
 disturbance estimator of the scenario's ``estimation:`` block (``on``), without it (``off``) and,
 as the reference of what a perfect model achieves in that world, with the controller built for the
 changed robot itself and no estimator (``exact``: the row's masses, CoMs, inertias and motor
-constants written into the description, one more build per such row), and reports the verdict judged on MuJoCo's real contact (:func:`~zmpguard.runtime.validate.summarize_run`:
+constants written into the description, one more build per such row; for a row with a delay, that
+controller given the ideal prediction over it: the true state except within the delay after a push,
+:class:`~zmpguard.runtime.validate.PlantChange`'s ``ideal``), and reports the verdict judged on MuJoCo's real contact (:func:`~zmpguard.runtime.validate.summarize_run`:
 recovered, foot pitch, heel and toe lift, ``|CoP - ZMP|``, the final posture error) and, on request,
 the largest shoulder push it recovers (the scenario's first push scaled, bisected on MuJoCo).
 A delay in the world is known to the estimator (``estimation.delay``): the ``on`` runs predict over
@@ -321,6 +323,8 @@ def run_row(build: Any, scenario: Scenario, pert: Perturbation, mode: str, seed:
     plant = pert.plant(build, scenario.dt, seed)
     if mode != "on":  # today's controller takes no measured wrench
         plant = replace(plant, wrench=False)
+    if mode == "exact":  # the reference of a delay: the ideal prediction over it (PlantChange.ideal)
+        plant = replace(plant, ideal=plant.delay > 0)
     ctl = None
     if mode == "exact":
         ctl = controller_build if controller_build is not None else exact_build(build, pert)
@@ -484,8 +488,9 @@ def robustness(build: Any, scenario: Scenario, perturbations: Sequence[Perturbat
     perts = list(perturbations)
 
     def same_as_off(p: Perturbation, m: str) -> bool:
-        # a row that changes no description item: the exact controller is the off one, the same run
-        return m == "exact" and "off" in modes and not p.changes_model
+        # a row that changes no description item and has no delay (whose reference is the ideal prediction over
+        # it): the exact controller is the off one, the same run
+        return m == "exact" and "off" in modes and not p.changes_model and not p.delay_steps(scenario.dt)
 
     todo = [(i, m) for i, p in enumerate(perts) for m in modes if not same_as_off(p, m)]
     tasks = [(build, scenario, perts[i], m, bool(push_limit), int(seed), verdict) for i, m in todo]
