@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from zmpguard.runtime.running.criterion import (CP_DWELL, CP_DWELL_GRID, DWELL_GRID, FAIL_DWELL, OWN_PLANT_DWELL,
-                                                POSTURE_RATE, POSTURE_RATE_GRID, dwell_steps, posture_out_of_reach,
+                                                POSTURE_RATE_GRID, dwell_steps, posture_out_of_reach,
                                                 spatial_criterion_terms, spatial_onset, sustained, sustained_onset)
 
 
@@ -64,21 +64,46 @@ def test_posture_term_is_the_verdict_at_the_end_and_an_exponential_reach_before(
     """posture_out_of_reach: at the horizon it is the verdict's own rule (error > tol); before it,
     an error decaying exactly at the rate stays within reach (onset nowhere), one decaying at a
     fifth of the rate is out of reach from the closed-form time on."""
-    tol, end, r = 0.01, 3.0, POSTURE_RATE
+    tol, end, r = 0.01, 3.0, 7.0
     t = np.arange(0, 3.001, 0.001)
-    assert posture_out_of_reach(t[-1:], np.array([0.0101]), end, tol).tolist() == [True]
-    assert posture_out_of_reach(t[-1:], np.array([0.0099]), end, tol).tolist() == [False]
+    assert posture_out_of_reach(t[-1:], np.array([0.0101]), end, tol, r).tolist() == [True]
+    assert posture_out_of_reach(t[-1:], np.array([0.0099]), end, tol, r).tolist() == [False]
     e0 = 1.0
-    exact = 0.999 * e0 * np.exp(-r * t)  # reaches tol at t = ln(100)/r (0.92 s), well before the end
-    assert not posture_out_of_reach(t, exact, end, tol).any()
+    exact = 0.999 * e0 * np.exp(-r * t)  # reaches tol at t = ln(100)/r (0.66 s), well before the end
+    assert not posture_out_of_reach(t, exact, end, tol, r).any()
     a = 0.2 * r  # decaying at a: out of reach once ln(e0/tol) - a t > r (end - t)
     slow = e0 * np.exp(-a * t)
-    m = posture_out_of_reach(t, slow, end, tol)
+    m = posture_out_of_reach(t, slow, end, tol, r)
     t_on = (r * end - np.log(e0 / tol)) / (r - a)
     assert 0 < t_on < end and slow[-1] > tol
     assert t[np.argmax(m)] == pytest.approx(t_on, abs=2e-3) and m[t > t_on + 2e-3].all()
-    assert not posture_out_of_reach(t, np.zeros_like(t), end, tol).any()  # no error, no prediction
-    assert POSTURE_RATE in POSTURE_RATE_GRID
+    assert not posture_out_of_reach(t, np.zeros_like(t), end, tol, r).any()  # no error, no prediction
+    assert r in POSTURE_RATE_GRID
+
+
+def test_posture_term_at_the_nominal_pole_never_flags_an_error_the_nominal_brings_back():
+    """The summaries' posture rate is the scenario's omega: the nominal's error dynamics
+    ``e''' + KA e'' + KD e' + KP e = 0`` (triple_pole_gains, the gains the controller packs), integrated
+    here from rest by scipy, never fall faster than ``exp(-omega s)``. So an error at rest that the
+    term flags is still above tol at the end under the nominal."""
+    from scipy.integrate import solve_ivp
+
+    from zmpguard.runtime.params import triple_pole_gains
+
+    omega, tol, end = 7.0, 0.01, 3.0
+    KP, KD, KA = (float(g[0]) for g in triple_pole_gains(omega))
+    s = np.linspace(0.0, 2.5, 251)
+    sol = solve_ivp(lambda _t, x: [x[1], x[2], -KP * x[0] - KD * x[1] - KA * x[2]], (0.0, 2.5), [1.0, 0.0, 0.0],
+                    t_eval=s, rtol=1e-10, atol=1e-14)
+    ratio = sol.y[0]  # e(t0 + s) / e(t0) from rest
+    assert np.all(ratio >= np.exp(-omega * s) * (1 - 1e-9))
+    assert ratio[-1] == pytest.approx((1 + 17.5 + 17.5**2 / 2) * np.exp(-17.5), rel=1e-6)  # closed form
+    for t0, e0 in ((0.5, 3.0), (2.0, 0.5), (2.0, 2000.0), (2.8, 0.02), (2.8, 0.05)):
+        flagged = bool(posture_out_of_reach(np.array([t0]), np.array([e0]), end, tol, omega)[0])
+        final = e0 * np.interp(end - t0, s, ratio)
+        assert (not flagged) or final > tol  # flagged => the nominal cannot bring it back in time
+    assert posture_out_of_reach(np.array([2.0]), np.array([2000.0]), end, tol, omega)[0]  # ln 2e5 = 12.2 > 7
+    assert not posture_out_of_reach(np.array([2.0]), np.array([0.5]), end, tol, omega)[0]  # ln 50 = 3.9 < 7
 
 
 def test_spatial_onset_holds_the_capture_term_longer_than_the_others():

@@ -304,7 +304,7 @@ def test_failure_study_on_mujoco_reads_the_controllers_own_criterion(mini_build,
     controller's logged terms at the scenario's margin, dwells and posture rate is the summary's
     prediction (the margin sweep is the criterion the runs report); the flag's dwell of 0 never
     predicts later than its 5 ms dwell."""
-    from zmpguard.runtime.running.criterion import CP_DWELL, FAIL_DWELL, POSTURE_RATE
+    from zmpguard.runtime.running.criterion import CP_DWELL, FAIL_DWELL
     from zmpguard.runtime.studies.failure import MARGIN_GRID
     from zmpguard.runtime.studies.spatial_demo import validate_spatial_scenario
     from zmpguard.runtime.studies.spatial_studies import spatial_failure_study, spatial_probe
@@ -322,7 +322,7 @@ def test_failure_study_on_mujoco_reads_the_controllers_own_criterion(mini_build,
         assert one["predicted_failure_at"] == r["predicted_at"] == r["over"][k]
         # the capture point's own dwell and the posture term's rate at their defaults are the summary's rule
         assert r["over_cp_dwell"][f"{1e3 * CP_DWELL:g}"][k] == one["predicted_fall_at"]  # MuJoCo: CP_DWELL
-        assert r["posture_at"][f"{POSTURE_RATE:g}"] == one["predicted_posture_at"]
+        assert r["posture_at"][f"{sc.omega:g}"] == one["predicted_posture_at"]  # the nominal's pole
         if r["over_dwell"]["0"][k] is not None:  # every term held alike: the flag's dwell sweep
             fl = r["over_dwell"][f"{1e3 * FAIL_DWELL:g}"][k]
             assert fl is None or r["over_dwell"]["0"][k] <= fl

@@ -35,7 +35,7 @@ import math
 import numpy as np
 
 __all__ = ["FAIL_DWELL", "OWN_PLANT_DWELL", "DWELL_GRID", "CP_DWELL", "OWN_PLANT_CP_DWELL", "CP_DWELL_GRID",
-           "POSTURE_RATE", "POSTURE_RATE_GRID", "dwell_steps", "sustained", "sustained_onset", "spatial_criterion_terms",
+           "POSTURE_RATE_GRID", "dwell_steps", "sustained", "sustained_onset", "spatial_criterion_terms",
            "posture_out_of_reach", "spatial_onset"]
 
 #: how long (s) the compiled failure flag must hold on a real contact before a failure is predicted
@@ -54,12 +54,8 @@ CP_DWELL: float = 0.02
 OWN_PLANT_CP_DWELL: float = 0.0
 #: the capture-point dwells (s) at which the 3-D studies record the prediction
 CP_DWELL_GRID: tuple[float, ...] = (0.0, 0.01, 0.02, 0.04, 0.08, 0.16)
-#: 3-D: the posture term's rate (1/s): a failure is predicted once the posture error could not
-#: fall to the verdict's tolerance by the run's end even at this exponential rate; chosen on the
-#: own plant's training seed 1 only (docs/spatial.md)
-POSTURE_RATE: float = 4.0
 #: the posture rates (1/s) at which the 3-D studies record the posture term's onset
-POSTURE_RATE_GRID: tuple[float, ...] = (2.0, 3.0, 4.0, 5.0, 6.0, 8.0)
+POSTURE_RATE_GRID: tuple[float, ...] = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
 
 
 def dwell_steps(dt: float, dwell: float = FAIL_DWELL) -> int:
@@ -128,16 +124,21 @@ def spatial_criterion_terms(xi_f: np.ndarray, zmp: np.ndarray, fz: np.ndarray, c
     return ex, other
 
 
-def posture_out_of_reach(t: np.ndarray, error: np.ndarray, end: float, tol: float,
-                         rate: float = POSTURE_RATE) -> np.ndarray:
+def posture_out_of_reach(t: np.ndarray, error: np.ndarray, end: float, tol: float, rate: float) -> np.ndarray:
     """Per step, whether the posture error ``error`` (rad, ``max |q - q_d|`` at the times ``t``)
     could not fall below ``tol`` (rad) by ``end`` (s, the verdict's horizon) even decaying as
     ``exp(-rate (end - t))``: ``log(error / tol) > rate (end - t)``. At ``end`` it is the
-    verdict's own posture rule (``error > tol``); earlier it asks for more. Why an exponential
-    rate: the nominal returns the posture through a triple pole at ``-omega`` (7 1/s on talos3d),
-    whose free response from rest falls at an average rate of 3.5-4.6 1/s over 1-2 s; limbs swung
-    by a push come back faster (they already move back), slower while the capture law holds the
-    nominal."""
+    verdict's own posture rule (``error > tol``); earlier it asks for more.
+
+    The 3-D summaries and studies pass the scenario's ``gains.omega`` (1/s): the nominal returns
+    the posture through a triple pole at ``-omega``, whose free response from rest,
+    ``(1 + x + x^2 / 2) e^-x`` with ``x = omega s``, never falls faster than ``e^-x``. So an error
+    at rest that this test puts out of reach cannot be back within ``tol`` by ``end`` under the
+    nominal; no rate is fitted. (An error already on its way back can be faster; the capture law,
+    holding the nominal, is slower.) The rate used to be 4 1/s, fitted on the own plant's training
+    seed. The recovered training runs closest to that rule are late pushes, 0.2-0.4 rad off at
+    2.0-2.4 s and back within 0.01 rad by 3 s; they show that the fitted rate sat at the edge of what
+    the nominal does (docs/spatial.md)."""
     tt = np.asarray(t, float).ravel()
     e = np.asarray(error, float).ravel()[:tt.size]
     with np.errstate(divide="ignore"):

@@ -347,7 +347,7 @@ def predictions(t: np.ndarray, xi_f: np.ndarray, zmp: np.ndarray, fz: np.ndarray
     fail_margin, fail_zmp = scenario.criterion_settings()
     ex, other = spatial_criterion_terms(xi_f[:n], zmp[:n], fz[:n], clearance[:n] if len(clearance) else clearance,
                                         polygon, scenario.margin, fail_zmp)
-    post = posture_out_of_reach(t[:n], error[:n], scenario.duration, RECOVERY_TOL)
+    post = posture_out_of_reach(t[:n], error[:n], scenario.duration, RECOVERY_TOL, scenario.omega)
     fall = spatial_onset(t[:n], ex, other, fail_margin, scenario.dt, dwell, cp_dwell)
     pos = float(t[:n][int(np.argmax(post))]) if post.any() else None
     first = min((x for x in (fall, pos) if x is not None), default=None)

@@ -183,7 +183,8 @@ def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[s
     the dwell in ms; ``over_cp_dwell``: the balance part (no posture term) per capture-point dwell
     of :data:`~zmpguard.runtime.running.criterion.CP_DWELL_GRID` (ms); ``posture_at``: the
     posture term's onset per rate of
-    :data:`~zmpguard.runtime.running.criterion.POSTURE_RATE_GRID` (1/s, keyed ``f"{rate:g}"``).
+    :data:`~zmpguard.runtime.running.criterion.POSTURE_RATE_GRID` and at the scenario's
+    ``omega``, the summary's rate (1/s, keyed ``f"{rate:g}"``).
     ``res``: a run on its own plant or on MuJoCo (the verdicts of its summary, the criterion from
     the controller's log)."""
     from zmpguard.runtime.running.simulate import RECOVERY_TOL
@@ -205,8 +206,9 @@ def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[s
         dt = scenario.dt
         own = getattr(res, "criterion", None) is None
         dw, cw = (OWN_PLANT_DWELL, OWN_PLANT_CP_DWELL) if own else (FAIL_DWELL, CP_DWELL)  # as the summary's
-        post = {f"{r:g}": posture_out_of_reach(t, err, scenario.duration, RECOVERY_TOL, r) for r in POSTURE_RATE_GRID}
-        here = posture_out_of_reach(t, err, scenario.duration, RECOVERY_TOL)
+        post = {f"{r:g}": posture_out_of_reach(t, err, scenario.duration, RECOVERY_TOL, r)
+                for r in sorted(set(POSTURE_RATE_GRID) | {float(scenario.omega)})}
+        here = post[f"{float(scenario.omega):g}"]  # the summary's rate: the nominal's pole
         rec["over"] = [spatial_onset(t, ex, other, dd, dt, dw, cw, posture=here) for dd in MARGIN_GRID]
         rec["over_cp"] = [sustained_onset(t, ex > dd, dt, dw) for dd in MARGIN_GRID]
         rec["over_dwell"] = {f"{1e3 * w:g}": [sustained_onset(t, (ex > dd) | other, dt, w) for dd in MARGIN_GRID]
