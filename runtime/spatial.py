@@ -43,7 +43,7 @@ from zmpguard.runtime.params import param_layout
 if TYPE_CHECKING:
     from zmpguard.runtime.params import ControllerParams
 
-__all__ = ["SPATIAL_KINDS", "SPATIAL_WRENCH", "SPATIAL_LAWS", "SPATIAL_CONDITIONS", "spatial_param_layout", "spatial_log_layout", "polygon_edges", "pack_spatial_params"]
+__all__ = ["SPATIAL_KINDS", "SPATIAL_WRENCH", "SPATIAL_LAWS", "SPATIAL_CONDITIONS", "spatial_param_layout", "spatial_log_layout", "polygon_edges", "ankle_scaled_margins", "pack_spatial_params"]
 
 #: the laws the spatial controller builds (every law of the planar one)
 SPATIAL_LAWS: tuple[str, ...] = ("off", "min-norm", "nearest", "weighted", "capture")
@@ -71,27 +71,55 @@ def spatial_log_layout(n: int, n_vertices: int) -> list[tuple[str, int]]:
             ("xi_f", 2)]
 
 
-def polygon_edges(vertices: Sequence[Sequence[float]], margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def polygon_edges(vertices: Sequence[Sequence[float]], margin: "float | Sequence[float]" = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """``(E (V x 2), d (V,))`` with ``E p <= d`` the counter-clockwise convex polygon
-    shrunk by ``margin`` m (unit outward normals; edge i joins vertex i to i + 1)."""
+    shrunk by ``margin`` m (unit outward normals; edge i joins vertex i to i + 1): one margin
+    for every edge, or one per edge (V values, in edge order)."""
     V = np.asarray(vertices, dtype=float)
     t = np.roll(V, -1, axis=0) - V
     nrm = np.stack([t[:, 1], -t[:, 0]], axis=1)
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    return nrm, np.einsum("ij,ij->i", nrm, V) - margin
+    m = np.asarray(margin, dtype=float)
+    if m.ndim and m.shape != (len(V),):
+        raise ValueError(f"a per-edge margin needs {len(V)} values (one per polygon edge), found {m.size}")
+    return nrm, np.einsum("ij,ij->i", nrm, V) - m
 
 
-def pack_spatial_params(params: "ControllerParams", vertices: Sequence[Sequence[float]], margin: float = 0.0,
-                        mu_yaw: float = 0.05, layout: Sequence[tuple[str, int]] | None = None) -> np.ndarray:
+def ankle_scaled_margins(vertices: Sequence[Sequence[float]], margin: float, ratio: float) -> np.ndarray:
+    """Per-edge ZMP margins (m, V): ``max(margin, ratio r_i)`` with ``r_i`` edge i's distance from
+    the sole origin, the stance ankle's point on the ground (the polygon must hold it inside).
+
+    Why the ankle: the controller sets the moment about the ankle through the ankle torque, and
+    a soft contact passes that moment on within the control step (the foot is light), while the
+    normal force follows the contact's own compression. On g1 in MuJoCo during a 5 N s forward
+    push the real and model moments about the sole origin agree within 2 %, the normal forces by
+    up to 20 %. The real CoP is ``O + (p - O) f_model / f_real``: an error of the normal force
+    moves it along the ray from the ankle, by its share of that distance, so the margin an edge
+    needs grows with its distance from the ankle. A uniform margin is a larger share across a
+    narrow sole than along it (docs/spatial.md, the g1 section)."""
+    E, d0 = polygon_edges(vertices, 0.0)
+    if not np.all(d0 > 0):
+        raise ValueError("the sole origin (the stance ankle's point) is not inside the support polygon: "
+                         "margin_ratio needs it inside")
+    return np.maximum(float(margin), float(ratio) * d0)
+
+
+def pack_spatial_params(params: "ControllerParams", vertices: Sequence[Sequence[float]],
+                        margin: "float | Sequence[float]" = 0.0, mu_yaw: float = 0.05,
+                        layout: Sequence[tuple[str, int]] | None = None) -> np.ndarray:
     """The spatial parameter vector: ``params`` (its ``y_l``, ``y_u`` are unused) plus
-    the polygon shrunk by ``margin`` m and ``mu_yaw`` m, packed by ``layout`` (a
-    build's; default :func:`spatial_param_layout`)."""
+    the polygon shrunk by ``margin`` m (one value, or one per edge) and ``mu_yaw`` m, packed by
+    ``layout`` (a build's; default :func:`spatial_param_layout`)."""
     from zmpguard.runtime.errors import ParameterError
 
     V = np.asarray(vertices, dtype=float)
-    E, d = polygon_edges(V, margin)
-    if not np.isfinite(margin) or margin < 0:
+    m = np.asarray(margin, dtype=float)
+    if not np.all(np.isfinite(m)) or np.any(m < 0):
         raise ParameterError(f"must be >= 0 m, found {margin}", "margin")
+    try:
+        E, d = polygon_edges(V, margin)
+    except ValueError as exc:
+        raise ParameterError(str(exc), "margin") from None
     # the shrunk polygon must keep an interior: some point strictly inside every edge
     if _empty(E, d):
         raise ParameterError(f"a margin of {margin} m leaves no admissible ZMP in the support polygon; reduce it",

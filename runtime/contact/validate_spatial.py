@@ -212,13 +212,15 @@ class SpatialMujocoRun:
     #: ``xi_f`` (N, 2, the capture point it watches), ``clearance`` (m), ``fz`` (N, the normal force
     #: of its model); empty for a run loaded from a file (the studies read them from a fresh run)
     criterion: dict[str, np.ndarray] = field(default_factory=dict)
+    #: the margin of each polygon edge when they differ (``constraints.margin_ratio``; m); empty: ``margin``
+    edge_margin: list = field(default_factory=list)
 
     @property
     def admissible(self) -> np.ndarray:
         """The polygon shrunk by the controller's margin (its vertices, counter-clockwise)."""
         from zmpguard.runtime.spatial import polygon_edges
 
-        E, d = polygon_edges(self.support_polygon, self.margin)
+        E, d = polygon_edges(self.support_polygon, self.edge_margin if len(self.edge_margin) else self.margin)
         return np.array([np.linalg.solve(np.array([E[i - 1], E[i]]), [d[i - 1], d[i]]) for i in range(len(d))])
 
     @property
@@ -243,7 +245,7 @@ class SpatialMujocoRun:
                   "points_idx": idx, "points_at": self.points[idx], "point_names": np.array(self.point_names),
                   "segments": np.asarray(self.segments, dtype=np.int64).reshape(-1, 2),
                   "summary_json": np.array(json.dumps(self.summary)),
-                  "meta_json": np.array(json.dumps({"margin": self.margin, "law": self.law, "robot": self.robot,
+                  "meta_json": np.array(json.dumps({"margin": self.margin, "edge_margin": list(self.edge_margin), "law": self.law, "robot": self.robot,
                                                     "scenario": self.scenario_name,
                                                     "model_check": self.model_check,
                                                     "pushes": [p.to_dict() for p in self.pushes]}))}
@@ -299,6 +301,7 @@ def load_spatial_mujoco(path: Any) -> SpatialMujocoRun:
         model_check={str(k): float(v) for k, v in dict(meta.get("model_check") or {}).items()},
         summary=dict(d["summary_json"]), lift=d["lift"], points=pts, support_polygon=d["support_polygon"],
         margin=float(meta.get("margin", 0.0)), law=str(meta.get("law", "")),
+        edge_margin=[float(x) for x in meta.get("edge_margin") or []],
         robot=safe_stem(str(meta.get("robot") or "robot"), "robot"), point_names=names,
         joint_names=[str(x) for x in d.get("joint_names", [])],
         segments=[list(map(int, sg)) for sg in d.get("segments", np.zeros((0, 2), int))],
@@ -589,6 +592,8 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     law = str(scenario.law)
     run = SpatialMujocoRun(t=t, q=Q, tilt_deg=TILT, cop=COP, zmp=ZMP, fz=FZ, model_check=worst, lift=LIFT,
                            points=PTS, support_polygon=Vs, margin=float(scenario.margin), law=law, pushes=pushes,
+                           edge_margin=[float(x) for x in np.atleast_1d(scenario.edge_margin(Vs))]
+                           if getattr(scenario, "margin_ratio", 0.0) else [],
                            robot=build.robot, joint_names=names, point_names=pnames,
                            segments=[list(sg) for sg in build.segments],
                            scenario_name=scenario.name,

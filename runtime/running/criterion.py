@@ -100,19 +100,20 @@ def sustained_onset(t: np.ndarray, mask: np.ndarray, dt: float | None = None, dw
 
 
 def spatial_criterion_terms(xi_f: np.ndarray, zmp: np.ndarray, fz: np.ndarray, clearance: np.ndarray,
-                            polygon: np.ndarray, margin: float, fail_zmp: float) -> tuple[np.ndarray, np.ndarray]:
+                            polygon: np.ndarray, margin: "float | np.ndarray", fail_zmp: float) -> tuple[np.ndarray, np.ndarray]:
     """The 3-D criterion's two parts per control step, from the terms the controller logs (the
     compiled flag ``fail`` is ``excess > fail_margin | other`` step for step):
 
     * ``excess`` (m): how far the watched capture point ``xi_f`` (N, 2) lies beyond the admissible
-      polygon (``polygon`` (V, 2) shrunk by ``margin``; <= 0 inside; +inf where not finite);
+      polygon (``polygon`` (V, 2) shrunk by ``margin``, one value or one per edge; <= 0 inside;
+      +inf where not finite);
     * ``other`` (bool): the ZMP (N, 2) more than ``fail_zmp`` past the admissible polygon, the
       model's sole unloaded (``fz <= 0``, N) or a body point about to touch the ground
       (``clearance < 0``, m; empty when not logged).
     """
     from zmpguard.runtime.spatial import polygon_edges
 
-    E, d = polygon_edges(np.asarray(polygon, float), float(margin))
+    E, d = polygon_edges(np.asarray(polygon, float), margin)
     xi_f, zmp = np.asarray(xi_f, float).reshape(-1, 2), np.asarray(zmp, float).reshape(-1, 2)
     ex = (xi_f @ E.T - d).max(axis=1) if len(xi_f) else np.zeros(0)
     ex = np.where(np.isfinite(ex), ex, np.inf)

@@ -124,11 +124,13 @@ class SpatialResult:
     fail: np.ndarray = field(default_factory=lambda: np.zeros(0))
     cp_active: np.ndarray = field(default_factory=lambda: np.zeros(0))
     clearance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: the margin of each polygon edge when they differ (``constraints.margin_ratio``; m); empty: ``margin``
+    edge_margin: list = field(default_factory=list)
 
     @property
     def admissible(self) -> np.ndarray:
-        """The polygon shrunk by the margin (its vertices, counter-clockwise)."""
-        E, d = polygon_edges(self.support_polygon, self.margin)
+        """The polygon shrunk by the margin of each edge (its vertices, counter-clockwise)."""
+        E, d = polygon_edges(self.support_polygon, self.edge_margin if len(self.edge_margin) else self.margin)
         V = len(d)
         return np.array([np.linalg.solve(np.array([E[i - 1], E[i]]), [d[i - 1], d[i]]) for i in range(V)])
 
@@ -199,6 +201,11 @@ def spatial_inputs(
     return np.concatenate([qr, np.zeros(n), tau0]), des, p, params
 
 
+def _edge_margin(scenario: SpatialScenario, polygon: Any) -> list:
+    """The scenario's per-edge margins (m) when they differ from its ``margin``, else []."""
+    return [float(x) for x in np.atleast_1d(scenario.edge_margin(polygon))] if scenario.margin_ratio else []
+
+
 def spatial_result(build: "Build", scenario: SpatialScenario, run: ClosedLoop, named: bool = True) -> SpatialResult:
     """The 3-D result of a closed loop (:func:`~zmpguard.runtime.running.simulate.closed_loop`)
     of ``scenario`` on ``build``, with its summary; ``named`` adds the scenario's name and its
@@ -211,6 +218,7 @@ def spatial_result(build: "Build", scenario: SpatialScenario, run: ClosedLoop, n
         zmp=L["zmp"].T.copy(), wrench=L["wrench"].T.copy(), u=L["u"].T.copy(), v=L["v"].T.copy(),
         active=L["act"].T.copy(), edges_active=L["edges"].T.copy(), infeasible=L["infeasible"][0].copy(),
         support_polygon=np.asarray(build.manifest["support_polygon"], dtype=float), margin=float(scenario.margin),
+        edge_margin=_edge_margin(scenario, build.manifest["support_polygon"]),
         q_ref=scenario.start, pushes=list(scenario.pushes), law=str(scenario.law), points=run.points,
         point_names=list(build.point_names), segments=[list(s) for s in build.segments], wall_s=run.wall_s,
         scenario=scenario, **_capture_arrays(L))
@@ -328,6 +336,7 @@ def summarize_spatial(res: SpatialResult, diverged: bool = False, body: Sequence
         "relaxed_steps": int(np.sum(res.infeasible > 0)),
         "pushes": [ps.to_dict() for ps in res.pushes],
         "margin": res.margin, "support_polygon": res.support_polygon.tolist(),
+        **({"edge_margin": list(res.edge_margin)} if len(res.edge_margin) else {}),
     }
 
 
@@ -346,7 +355,7 @@ def predictions(t: np.ndarray, xi_f: np.ndarray, zmp: np.ndarray, fz: np.ndarray
         return {"predicted_failure_at": sustained_onset(t, np.asarray(fail) > 0.5, None, dwell) if n else None}
     fail_margin, fail_zmp = scenario.criterion_settings()
     ex, other = spatial_criterion_terms(xi_f[:n], zmp[:n], fz[:n], clearance[:n] if len(clearance) else clearance,
-                                        polygon, scenario.margin, fail_zmp)
+                                        polygon, scenario.edge_margin(polygon), fail_zmp)
     post = posture_out_of_reach(t[:n], error[:n], scenario.duration, RECOVERY_TOL, scenario.omega)
     fall = spatial_onset(t[:n], ex, other, fail_margin, scenario.dt, dwell, cp_dwell)
     pos = float(t[:n][int(np.argmax(post))]) if post.any() else None
@@ -405,6 +414,7 @@ def load_spatial_result(path: "str | Path") -> SpatialResult:
         robot=safe_stem(str(summary.get("robot") or path.stem), "robot"), joint_names=joints, t=d["t"], q=d["q"], qd=d["qd"],
         tau=d["tau"], zmp=d["zmp"], wrench=d["wrench"], u=d["u"], v=d["v"], active=d["active"],
         edges_active=d["edges_active"], infeasible=d["infeasible"], support_polygon=d["support_polygon"],
-        margin=float(summary.get("margin", 0.0)), q_ref=d["q_ref"], pushes=pushes, law=str(summary.get("law", "")),
+        margin=float(summary.get("margin", 0.0)), edge_margin=[float(x) for x in summary.get("edge_margin", [])],
+        q_ref=d["q_ref"], pushes=pushes, law=str(summary.get("law", "")),
         points=pts, point_names=names, segments=[list(map(int, s)) for s in d.get("segments", np.zeros((0, 2)))],
         wall_s=float(summary.get("wall_s", 0.0)), summary=summary, **extra)

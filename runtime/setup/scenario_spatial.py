@@ -67,7 +67,7 @@ from zmpguard.runtime.setup.estimation import EstimationSettings, parse_estimati
 from zmpguard.runtime.setup.fields import Push, parse_pushes, read_scenario, scenario_kind
 from zmpguard.runtime.setup.scenario import CAPTURE_KEYS, MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
 from zmpguard.runtime.setup.trajectory import PostureTrajectory
-from zmpguard.runtime.spatial import SPATIAL_CONDITIONS, SPATIAL_LAWS, pack_spatial_params
+from zmpguard.runtime.spatial import SPATIAL_CONDITIONS, SPATIAL_LAWS, ankle_scaled_margins, pack_spatial_params
 
 __all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "TRAINING_SUFFIX", "is_spatial_scenario",
            "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
@@ -75,7 +75,7 @@ __all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_s
 _TOP = {"name", "model", "robot", "description", "duration", "dt", "posture", "gains", "controller", "constraints",
         "pushes", "estimation"}
 _CTRL = {"law", "weights", "switching", "gamma", "capture"}
-_CONS = {"margin", "enabled", "f_min", "mu", "mu_yaw"}
+_CONS = {"margin", "margin_ratio", "enabled", "f_min", "mu", "mu_yaw"}
 _MAX_ANGLE = 100.0  # rad
 _MAX_LENGTH = 1.0e3  # m
 _MAX_FORCE = 1.0e9  # N
@@ -109,6 +109,10 @@ class SpatialScenario:
     gamma: float = 0.0
     omega: float = 7.0
     margin: float = 0.005
+    #: ``constraints.margin_ratio``: the margin of edge i is ``max(margin, margin_ratio r_i)``, r_i the
+    #: edge's distance from the stance ankle's point (:func:`~zmpguard.runtime.spatial.ankle_scaled_margins`);
+    #: 0: ``margin`` on every edge
+    margin_ratio: float = 0.0
     enabled: tuple[str, ...] = ("contact", "friction")
     f_min: float = 10.0
     mu: float = 0.8
@@ -146,13 +150,24 @@ class SpatialScenario:
                                 "source) (or load_spatial_scenario(source, build))")
         return self.joint_names
 
+    def edge_margin(self, polygon: Any) -> "float | np.ndarray":
+        """The ZMP margin (m) of each edge of ``polygon`` (V, 2; the build's support polygon):
+        ``margin`` itself when ``margin_ratio`` is 0, else
+        :func:`~zmpguard.runtime.spatial.ankle_scaled_margins` (V values)."""
+        if not self.margin_ratio:
+            return float(self.margin)
+        try:
+            return ankle_scaled_margins(polygon, self.margin, self.margin_ratio)
+        except ValueError as exc:
+            raise ScenarioError(str(exc), "constraints.margin_ratio") from None
+
     def params(self, build: Any) -> np.ndarray:
         """The controller parameter vector for ``build`` (its support polygon, shrunk by the
-        margin, and its parameter layout)."""
+        margin of each edge, :meth:`edge_margin`, and its parameter layout)."""
+        poly = build.manifest["support_polygon"]
         try:
             return pack_spatial_params(self.controller_params(build.joint_names, getattr(build, "description", None)),
-                                       build.manifest["support_polygon"],
-                                       self.margin, self.mu_yaw, build.param_layout)
+                                       poly, self.edge_margin(poly), self.mu_yaw, build.param_layout)
         except ParameterError as exc:
             raise ScenarioError(str(exc)) from None
 
@@ -208,7 +223,8 @@ class SpatialScenario:
         the ZMP). ``description`` (a build's description dict) supplies the joint position,
         speed and torque limits that ``constraints.enabled`` switches on (``position``,
         ``velocity``, ``torque``, ``input``). The failure criterion's ZMP part is the real sole
-        (``margin`` + 0.1 mm past the admissible polygon)."""
+        (``margin`` + 0.1 mm past the admissible polygon; with ``margin_ratio`` the edges whose
+        margin is larger are watched that much inside the real sole)."""
         n = len(joint_names)
         KP, KD, KA = triple_pole_gains(self.omega, n)
         wts = self.capture_weights if self.law == "capture" and self.capture_weights else self.weights
@@ -270,7 +286,8 @@ class SpatialScenario:
                                                **({"weights": dict(self.capture_weights)}
                                                   if self.capture_weights else {})}}
                                   if self.capture or self.capture_weights else {})},
-                "constraints": {"margin": self.margin, "enabled": list(self.enabled), "f_min": self.f_min,
+                "constraints": {"margin": self.margin, **({"margin_ratio": self.margin_ratio} if self.margin_ratio else {}),
+                                "enabled": list(self.enabled), "f_min": self.f_min,
                                 "mu": self.mu, "mu_yaw": self.mu_yaw},
                 "pushes": [p.to_dict() for p in self.pushes],
                 **({"estimation": self.estimation.to_dict()} if self.estimation.enabled else {})}
@@ -402,6 +419,7 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
                            lo=0.0 if ck in ("rate", "fail_horizon", "hold") else -MAX_GAIN, hi=MAX_GAIN, unit=unit)
     k = _mapping(data.get("constraints"), "constraints", _CONS)
     margin = _num(k.get("margin", 0.005), "constraints.margin", lo=0.0, hi=_MAX_LENGTH, unit="m")
+    margin_ratio = _num(k.get("margin_ratio", 0.0), "constraints.margin_ratio", lo=0.0, hi=0.99, unit="")
     en_raw = k.get("enabled", ["contact", "friction"])
     if not isinstance(en_raw, list):
         raise ScenarioError(f"expected a list of conditions, found {excerpt(en_raw)}", "constraints.enabled")
@@ -421,7 +439,8 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
                             "estimation.uncertainty.mass")
     return SpatialScenario(name=name, robot=rname, posture=posture, duration=duration, dt=dt, estimation=estimation,
                            pushes=pushes, law=law, weights=weights,
-                           switching=switching, gamma=gamma, omega=omega, margin=margin, enabled=tuple(enabled),
+                           switching=switching, gamma=gamma, omega=omega, margin=margin, margin_ratio=margin_ratio,
+                           enabled=tuple(enabled),
                            f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where,
                            joint_names=tuple(joints) if joints is not None else (), capture=capture,
                            capture_weights=capture_weights)

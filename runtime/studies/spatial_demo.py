@@ -108,8 +108,8 @@ def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: An
     params = kw.pop("params", None)
     if kw:
         sc = dataclasses.replace(sc, **kw)
-    p = None if params is None else pack_spatial_params(params, build.manifest["support_polygon"], sc.margin,
-                                                        sc.mu_yaw, build.param_layout)
+    poly = build.manifest["support_polygon"]
+    p = None if params is None else pack_spatial_params(params, poly, sc.edge_margin(poly), sc.mu_yaw, build.param_layout)
     return spatial_result(build, sc, closed_loop(build, sc, p=p))
 
 
@@ -207,6 +207,6 @@ def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **k
     stop_after_tip = kw.pop("stop_after_tip", None)
     if kw:
         sc = dataclasses.replace(sc, **kw)
-    p = None if params is None else pack_spatial_params(params, build.manifest["support_polygon"], sc.margin,
-                                                        sc.mu_yaw, build.param_layout)
+    poly = build.manifest["support_polygon"]
+    p = None if params is None else pack_spatial_params(params, poly, sc.edge_margin(poly), sc.mu_yaw, build.param_layout)
     return validate_spatial_run(build, sc, contact, p=p, stop_after_tip=stop_after_tip)

@@ -201,7 +201,8 @@ def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[s
     t, xi_f, zmp, fz, clearance = _criterion_terms(res)
     if len(xi_f):
         _fm, fail_zmp = scenario.criterion_settings()
-        ex, other = spatial_criterion_terms(xi_f, zmp, fz, clearance, res.support_polygon, scenario.margin, fail_zmp)
+        ex, other = spatial_criterion_terms(xi_f, zmp, fz, clearance, res.support_polygon,
+                                            scenario.edge_margin(res.support_polygon), fail_zmp)
         err = np.abs(np.asarray(res.q)[:len(t)] - scenario.start).max(axis=1)
         dt = scenario.dt
         own = getattr(res, "criterion", None) is None
