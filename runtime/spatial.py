@@ -89,14 +89,16 @@ def ankle_scaled_margins(vertices: Sequence[Sequence[float]], margin: float, rat
     """Per-edge ZMP margins (m, V): ``max(margin, ratio r_i)`` with ``r_i`` edge i's distance from
     the sole origin, the stance ankle's point on the ground (the polygon must hold it inside).
 
-    Why the ankle: the controller sets the moment about the ankle through the ankle torque, and
-    a soft contact passes that moment on within the control step (the foot is light), while the
-    normal force follows the contact's own compression. On g1 in MuJoCo during a 5 N s forward
-    push the real and model moments about the sole origin agree within 2 %, the normal forces by
-    up to 20 %. The real CoP is ``O + (p - O) f_model / f_real``: an error of the normal force
-    moves it along the ray from the ankle, by its share of that distance, so the margin an edge
-    needs grows with its distance from the ankle. A uniform margin is a larger share across a
-    narrow sole than along it (docs/spatial.md, the g1 section)."""
+    Why the ankle: the controller sets the moment about the ankle through the ankle torque, and the
+    soft contact passes that moment on at once (the foot is light), while the normal force follows
+    the contact's own compression. On g1 in MuJoCo, in the 12-30 ms after a 3-5 N s forward push and
+    before the sole rolls, the real moment about the sole origin is the model's within 2 %, the real
+    normal force 0-19 % off the model's, and 24 % below it once the sole rolls (docs/spatial.md,
+    the g1 section). The real CoP is
+    ``O + (p - O) f_model / f_real``: a share ``s`` of error in the normal force moves it along the ray
+    from the ankle ``O`` by ``s`` of its distance, so the margin that covers it is a share of each
+    edge's distance from the ankle, ``ratio`` being that share. A uniform margin is a larger share
+    across a narrow sole than along it."""
     E, d0 = polygon_edges(vertices, 0.0)
     if not np.all(d0 > 0):
         raise ValueError("the sole origin (the stance ankle's point) is not inside the support polygon: "
