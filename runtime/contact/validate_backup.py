@@ -42,8 +42,8 @@ import numpy as np
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SWING_SOLE_GEOM, ContactSettings
 from zmpguard.runtime.contact.validate import FLAT_LIFT, TIP_PITCH_DEG, MujocoEngine
 from zmpguard.runtime.params import split
-from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, HybridRun, as_vector, lift_trajectory,
-                                             plan_landing, refine_landing, shift_params, shift_reference, sole_length,
+from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, HybridRun, as_vector, beyond_effort, effort_limits,
+                                             lift_trajectory, plan_landing, refine_landing, shift_params, shift_reference, sole_length,
                                              standing_posture, step_params, swing_trajectory)
 from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.criterion import dwell_steps
@@ -148,6 +148,8 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     f_sw, f_ds = build.function("swing_controller"), build.function("ds_controller")
     sole_fn = build.function("sole")
     phase, tau = 0, None
+    motor = np.full((N, n), np.nan)
+    effort = effort_limits(build.description)
     fail_run, fail_k = 0, dwell_steps(dt)
     t_b = t_td = None
     x_land = q_stand = None
@@ -312,10 +314,12 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
                 imp_td += fz * dt
                 fmax_td = max(fmax_td, fz)
         active = [(pt, F) for (k0, mm, pt, F) in pulses if k0 <= k < k0 + mm]
+        motor[k] = ctl.tau if v is None else tau  # the motors' torque at the step's start
         for j in range(S):
             d.qfrc_applied[:] = 0.0
-            d.qfrc_applied[eng.vadr] = ctl.torque(j * h, (j + 1) * h) if v is None else \
-                _mean_torque(tau, v, K, j * h, (j + 1) * h)
+            # the motors saturate at their effort limits: MuJoCo gets at most what a motor gives
+            d.qfrc_applied[eng.vadr] = np.clip(ctl.torque(j * h, (j + 1) * h) if v is None else
+                                               _mean_torque(tau, v, K, j * h, (j + 1) * h), -effort, effort)
             if active:
                 mj.mj_kinematics(m, d)
                 for pt, F in active:
@@ -354,6 +358,9 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         reasons.append(f"the lifted stepping sole touched the floor again at t = {again_at:.3f} s")
     if t_ret is not None and t_lo is None:
         reasons.append("no lift-off in the return: the stepping sole still carried load at the end")
+    # the motors saturated (MuJoCo applied their limit, not what the controller asked): reported, its consequence
+    # is what the verdict judges
+    t_motor, _text = beyond_effort(np.arange(N) * dt, motor[:K_end], build.description, list(build.joint_names))
     if not reasons and not flat:
         reasons.append("a sole is not flat on the floor at the end")
     if not reasons and final_error >= RECOVERY_TOL:
@@ -378,8 +385,9 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
         "recovered": not reasons and (t_td is not None or t_b is None), "failure": reasons[0] if reasons else
         (None if t_td is not None or t_b is None else "no touchdown"), "wall_s": time.perf_counter() - t0,
         "contact": contact.to_dict(), "sole_length": L, "support": [heel, toe],
-        "landed_heel": float(x_td_world[0]) if x_td_world is not None else None,
+        "landed_heel": float(x_td_world[0]) if x_td_world is not None else None, "motor_saturated_at": t_motor,
     }
+
 
 
 def save_mujoco_backup(out_dir: "str | Path", stem: str, series: dict[str, np.ndarray], summary: dict[str, Any],

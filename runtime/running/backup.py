@@ -43,8 +43,10 @@ load (a sole that would be pulled would lift off: the bilateral closed chain is 
 then), the touchdown impulse pressed the sole down, no body point other than the soles went
 below the ground, the joints stayed within +-pi, and at the end the robot stands still (joint
 speeds below ``STILL_SPEED``) in the standing posture (error below ``RECOVERY_TOL``), both feet flat
-(the closed chain holds both). A run without a trigger is the one-foot run, judged by the same rule
-(``summarize(..., tip="pivot")``), as is ``one_foot_recovered``.
+(the closed chain holds both), and no motor needed more than its effort limit (by ``TORQUE_TOL``;
+``motor_beyond_effort_at``: a real motor saturates, and neither the own plant nor MuJoCo clips the
+torque the controller asks). A run without a trigger is the one-foot run, judged by the same rules
+(``summarize(..., tip="pivot")`` and the motors), as is ``one_foot_recovered``.
 """
 
 from __future__ import annotations
@@ -68,7 +70,7 @@ __all__ = ["TOUCHDOWN_WINDOW", "FLAT_PITCH_DEG", "BACKUP_KEYS", "backup_schema",
            "load_backup_build", "simulate_backup", "BackupResult", "BACKUP_DEFAULTS", "STILL_SPEED", "plan_landing",
            "refine_landing", "standing_posture", "swing_trajectory", "step_params", "sole_length", "as_vector",
            "HybridRun", "load_backup_result", "is_backup_npz", "lift_trajectory", "shift_params", "SHIFT_COM_WEIGHT",
-           "shift_reference"]
+           "shift_reference", "TORQUE_TOL", "effort_limits", "beyond_effort"]
 
 log = logging.getLogger(__name__)
 
@@ -458,7 +460,8 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     one = simulate(build, scenario, warn=False)
     # the one-foot run under the backup's own verdict (the stance foot by the pivot bound): the comparison
     # with the step is then the step's, not a difference of verdicts
-    one_summary = summarize(one, build, one.summary.get("diverged_at"), tip="pivot")
+    one_summary = _with_motors(summarize(one, build, one.summary.get("diverged_at"), tip="pivot"), one.t, one.tau,
+                               build)
     from zmpguard.runtime.running.criterion import OWN_PLANT_DWELL, dwell_steps, sustained
 
     # the criterion's prediction on the own plant: the flag itself (OWN_PLANT_DWELL, zmpguard.runtime.running.criterion)
@@ -592,6 +595,7 @@ class HybridRun:
         self.impulse = f("impulse")
         self.phi, self.phid, self.phidd = (as_vector(a) for a in f("sole_rates")(x0[:n], x0[n:2 * n], qdd0))
         self.events: dict[str, float] = {}
+        self.effort = effort_limits(build.description)
 
     def _store(self, k: int, L: dict, phase: int, rec: dict | None) -> None:
         if rec is None:
@@ -621,6 +625,7 @@ class HybridRun:
                 x[n:2 * n] = as_vector(self.impulse(x[:n], x[n:2 * n], self.pushes[k]))
             xn, lg = self.sw_cl(x, des, ps)
             xn = as_vector(xn)
+            self._saturate(xn)
             L = split(as_vector(lg), self.lay)
             self._store(k, L, 1, record)
             if not np.all(np.isfinite(xn)):
@@ -647,6 +652,7 @@ class HybridRun:
                     "sole_speed_before": float(np.abs(np.asarray(J_t, float) @ xt[n:2 * n]).max())}
                 xt[n:2 * n] = qd_plus
                 xn = as_vector(self.ds_plant(xt, v, dt - s, pre, st.baumgarte))
+                self._saturate(xn)
                 # the capture point after the impact: the double-support controller's log of that state
                 xi = split(as_vector(self.ds_cl(xn, des, step_params(b, self.sc, st, pre, omega=self.omega))[1]),
                            self.lay)["xi"][0]
@@ -665,6 +671,12 @@ class HybridRun:
             k = int(round((t[kb] + st.swing_time + 0.5) / dt))
             self._nan(min(k + 2, self.N), Q, QD, TAU)
         return out
+
+    def _saturate(self, x: np.ndarray) -> None:
+        """The motors saturate: the torques of the state ``x`` (in place) held within the effort limits
+        (a motor gives at most its limit, whatever the controller asks; at the sample, so within one step)."""
+        n = self.n
+        np.clip(x[2 * n:3 * n], -self.effort - 1e-6, self.effort + 1e-6, out=x[2 * n:3 * n])
 
     def _nan(self, k: int, Q: Any, QD: Any, TAU: Any) -> None:
         if Q is not None:
@@ -700,6 +712,7 @@ class HybridRun:
                 self.events["liftoff_at"] = float(self.t[k])
                 return self.return_to_one_leg(x, k, rec, Q, QD, TAU)
             xn = as_vector(xn)
+            self._saturate(xn)
             self._store(k, L, 2, rec)
             if not np.all(np.isfinite(xn)):
                 self._nan(k + 1, Q, QD, TAU)
@@ -738,6 +751,7 @@ class HybridRun:
                 xn, lg = self.sw_cl(x, des, ps)
                 self._store(k, split(as_vector(lg), self.lay), 3, rec)
                 xn = as_vector(xn)
+                self._saturate(xn)
             else:
                 if ctl is None:
                     self.events["returned_at"] = float(t[k])
@@ -745,6 +759,7 @@ class HybridRun:
                     ctl.reset(x[:n], x[n:2 * n], x[2 * n:])
                 v = ctl.step_v(float(t[k]), x[:n], x[n:2 * n])
                 xn = as_vector(self.plant(x, v, dt))
+                self._saturate(xn)
                 lg1 = ctl.log
                 if rec is not None:
                     rec["mode"][k] = 0
@@ -795,11 +810,51 @@ def _excursion(res: BackupResult, win: np.ndarray, heel: float, toe: float, x_h:
     return float(max(0.0, np.nanmax(s), np.nanmax(w)))
 
 
+#: a motor counts as beyond its effort limit when |tau| exceeds it by more than this (N m; the QPs' own
+#: round-off stays below 0.5 N m on the Monte-Carlo pushes)
+TORQUE_TOL = 1.0
+
+
+def effort_limits(description: dict[str, Any]) -> np.ndarray:
+    """(n,) each joint's motor effort limit (N m; inf where the description gives none)."""
+    return np.array([float((lk.get("joint") or {}).get("effort_limit") or np.inf) for lk in description["links"][1:]])
+
+
+def beyond_effort(t: np.ndarray, tau: np.ndarray, description: dict[str, Any],
+                  joint_names: list[str]) -> tuple[float | None, str]:
+    """``(t_first, text)``: the first time (s, of ``t`` per row of ``tau``) a motor's torque exceeds its
+    effort limit by more than :data:`TORQUE_TOL` and the verdict's words for it (None, "": never). A real
+    motor saturates there, so a run that needs more is not the physical one: the backup's verdict fails it
+    (the own plant and MuJoCo apply whatever torque the controller asks)."""
+    lim = effort_limits(description)
+    tau = np.asarray(tau, float)
+    with np.errstate(invalid="ignore"):
+        over = np.abs(tau) - lim > TORQUE_TOL
+    rows = np.flatnonzero(over.any(axis=1))
+    if not rows.size:
+        return None, ""
+    k = int(rows[0])
+    j = int(np.flatnonzero(over[k])[0])
+    return float(t[k]), (f"the {joint_names[j]} motor would need {abs(tau[k, j]):.0f} N m, beyond its "
+                         f"{lim[j]:g} N m, at t = {float(t[k]):.3f} s")
+
+
+def _with_motors(summary: dict[str, Any], t: np.ndarray, tau: np.ndarray, build: Any) -> dict[str, Any]:
+    """A one-foot summary with the motors' effort limits judged as :func:`beyond_effort` does (the earliest
+    failure wins; a recovered run that needs more than a motor gives is not recovered)."""
+    t_m, text = beyond_effort(t, tau, build.description, list(build.joint_names))
+    if t_m is None:
+        return summary
+    t_f = _failed_at(summary)
+    if summary.get("recovered") or (t_f is not None and t_m < t_f):
+        return {**summary, "recovered": False, "failure": text, "motor_beyond_effort_at": t_m}
+    return {**summary, "motor_beyond_effort_at": t_m}
+
+
 def _torque_excess(res: BackupResult, build: Any, until: float | None = None) -> float | None:
     """Largest |tau| beyond the description's effort limits (N m; 0 within, None: no limits) up to the
     first failure ``until`` (s; after it the run is not physical)."""
-    lim = np.array([float((lk.get("joint") or {}).get("effort_limit") or np.inf)
-                    for lk in build.description["links"][1:]])
+    lim = effort_limits(build.description)
     if not np.isfinite(lim).any():
         return None
     keep = np.isfinite(res.tau).all(axis=1) & (res.t <= (until if until is not None else np.inf))
@@ -886,6 +941,11 @@ def _summary(res: BackupResult, build: Any, one: dict[str, Any], kb: int, k_td: 
     add(_first(res.t, below), "a body point is below the ground at t = {t:.3f} s")
     qf = np.isfinite(res.q).all(axis=1)
     add(_first(res.t, qf & np.any(np.abs(res.q) > np.pi, axis=1)), "joints diverged (beyond +-pi) at t = {t:.3f} s")
+    # the one-foot run up to the trigger applies what its controller asks; from the trigger on the motors
+    # saturate (HybridRun._saturate), so only the part before is judged by what it asked
+    t_motor, motor_text = beyond_effort(res.t[:kb + 1], res.tau[:kb + 1], build.description, list(build.joint_names))
+    if t_motor is not None:
+        reasons.append((t_motor, motor_text))
     if err_msg:
         reasons.append((float(res.t[-1]), err_msg))
     final_error = float(np.max(np.abs(res.q[-1] - res.final))) if qf[-1] else float("inf")
@@ -921,7 +981,7 @@ def _summary(res: BackupResult, build: Any, one: dict[str, Any], kb: int, k_td: 
         "returned": bool(lifted.any()),
         "recovered": failure is None, "failure": failure, "failed_at": first_failure,
         "support": [heel, toe], "sole_length": L, "duration": sc.duration, "dt": sc.dt,
-        "max_torque_limit_violation": _torque_excess(res, build, first_failure),
+        "max_torque_limit_violation": _torque_excess(res, build, first_failure), "motor_beyond_effort_at": t_motor,
         "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse), "duration": p.duration}
                    for p in sc.pushes],
     }
