@@ -345,9 +345,9 @@ def test_backup_steps_forward_on_mujoco_when_the_stopped_capture_point_leaves_th
 
 @pytest.mark.mujoco
 @pytest.mark.slow
-def test_backup_from_behind_40_on_mujoco_stands_for_the_soles_where_they_came_to_rest(backup_build):
-    """MuJoCo, 40 N s from behind (the issue's target): the step goes forward and the robot comes to
-    rest on both flat feet. The soft contact settles and the soles slip apart by a few mm under the
+def test_backup_from_behind_35_on_mujoco_stands_for_the_soles_where_they_came_to_rest(backup_build):
+    """MuJoCo, 35 N s from behind (40, the issue's target, needs 293 N m of the stepping hip's 150: with
+    saturating motors it tips): the step goes forward and the robot comes to rest on both flat feet. The soft contact settles and the soles slip apart by a few mm under the
     load, so the standing posture of the pose first touched is out of the chain's reach (it ended
     0.0106 rad off, still); at rest the double support holds the sole where it is and stands for it
     (ANCHOR_TOL). Checked against the measured kinematics: the final target's sole pose is the
@@ -355,7 +355,7 @@ def test_backup_from_behind_40_on_mujoco_stands_for_the_soles_where_they_came_to
     pytest.importorskip("mujoco")
     from zmpguard.runtime.contact.validate_backup import ANCHOR_TOL, validate_backup
 
-    sc = _pushed(backup_build, (40.0, 0.0)).with_law("capture")
+    sc = _pushed(backup_build, (35.0, 0.0)).with_law("capture")
     ser: dict = {}
     m = validate_backup(backup_build, sc, series=ser)
     assert m["step_length"] > 0.3 and m["reanchored"] >= 1
@@ -629,3 +629,39 @@ def test_the_sample_after_a_hard_push_tips_no_foot_on_mujoco_nor_by_the_pivot_bo
     win = (ser["t"] >= t_push - 1e-9) & (ser["t"] < t_push + 0.05)
     heel, toe = backup_build.support
     assert np.nanmax(np.abs(ser["pitch"][win])) < np.degrees(FLAT_LIFT / (toe - heel))
+
+
+def test_beyond_effort_names_the_first_motor_past_its_limit_by_the_tolerance():
+    from zmpguard.runtime.running.backup import TORQUE_TOL, beyond_effort, effort_limits
+
+    desc = load_description("humanoid8").to_dict()
+    lim = effort_limits(desc)
+    names = [lk["joint"]["name"] for lk in desc["links"][1:]]
+    t = np.arange(5) * 1e-3
+    tau = np.zeros((5, len(lim)))
+    tau[1, 3] = lim[3] + 0.5 * TORQUE_TOL  # within the tolerance: round-off of the QPs
+    tau[3, 4] = -(lim[4] + 2 * TORQUE_TOL)
+    tau[4, 0] = lim[0] + 10.0
+    t_m, text = beyond_effort(t, tau, desc, names)
+    assert t_m == pytest.approx(3e-3) and names[4] in text and f"{lim[4]:g} N m" in text
+    assert beyond_effort(t, np.zeros_like(tau), desc, names) == (None, "")
+
+
+@pytest.mark.mujoco
+@pytest.mark.slow
+def test_backup_from_behind_40_needs_more_than_the_stepping_hip_gives_and_tips_on_both(backup_build):
+    """40 N s from behind: the double support asks the stepping hip for about 290 N m (its motor gives
+    150). With the motors saturating, as real ones do, the stance foot tips on the own plant and on
+    MuJoCo; 30 N s needs no motor past its limit and is recovered on both."""
+    pytest.importorskip("mujoco")
+    from zmpguard.runtime.backup import simulate_backup
+    from zmpguard.runtime.contact.validate_backup import validate_backup
+
+    sc = _pushed(backup_build, (40.0, 0.0)).with_law("capture")
+    own = simulate_backup(backup_build, sc).summary
+    assert not own["recovered"] and "stance foot would tip" in own["failure"]
+    assert own["max_torque_limit_violation"] <= 1e-5  # saturated: never past the limit
+    mj = validate_backup(backup_build, sc)
+    assert not mj["recovered"] and mj["motor_saturated_at"] is not None
+    ok = simulate_backup(backup_build, _pushed(backup_build, (30.0, 0.0)).with_law("capture")).summary
+    assert ok["recovered"] and ok["motor_beyond_effort_at"] is None

@@ -42,8 +42,9 @@ import numpy as np
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SWING_SOLE_GEOM, ContactSettings
 from zmpguard.runtime.contact.validate import FLAT_LIFT, TIP_PITCH_DEG, MujocoEngine
 from zmpguard.runtime.params import split
-from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, HybridRun, as_vector, beyond_effort, effort_limits,
-                                             lift_trajectory, plan_landing, refine_landing, shift_params, shift_reference, sole_length,
+from zmpguard.runtime.running.backup import (STILL_SPEED, TORQUE_TOL, BackupSettings, HybridRun, as_vector,
+                                             beyond_effort, effort_limits, lift_trajectory, plan_landing,
+                                             refine_landing, shift_params, shift_reference, sole_length,
                                              standing_posture, step_params, swing_trajectory)
 from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.criterion import dwell_steps
@@ -247,7 +248,9 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
             if series is not None and i_xi is not None:
                 rows["xi"][k] = float(ctl.log_vector[i_xi])
             fail_run = fail_run + 1 if ctl.failing else 0  # the criterion's prediction: held FAIL_DWELL
-            if t >= p0 - 1e-12 and (fail_run >= fail_k or off):
+            # or the one-foot controller would drive a motor past its limit within this step (as the own plant's)
+            sat = bool(np.any(np.abs(ctl.torque(dt, dt)) > effort + TORQUE_TOL))
+            if t >= p0 - 1e-12 and (fail_run >= fail_k or off or sat):
                 phase, t_b, kb = 1, t, k
                 tau = ctl.tau.copy()
                 # the plan starts from the state the ground brings the body to (foot_stopped_rates)

@@ -472,8 +472,16 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
         trig = fail | (one.capture < heel) | (one.capture > toe)
     else:
         trig = fail
-    pushes0 = min((p.t for p in scenario.pushes), default=0.0)
-    idx = np.flatnonzero(trig & (one.t[:len(trig)] >= pushes0 - 1e-12))
+    # and before the one-foot controller would drive a motor past its effort limit: its run applies whatever
+    # it asks, a real motor saturates; the step starts from the last state within the limits (its motors
+    # saturate from then on: HybridRun._saturate)
+    tau1 = np.asarray(one.tau, float)
+    with np.errstate(invalid="ignore"):
+        over = np.any(np.abs(tau1) - effort_limits(build.description) > TORQUE_TOL, axis=1)
+    trig = trig | np.r_[over[1:len(trig) + 1], np.zeros(max(0, len(trig) + 1 - len(over)), bool)][:len(trig)]
+    # from the first push's step on (its row holds the state right after the jump, a push between samples too)
+    k_push = min((int(p.steps(dt)[0]) for p in scenario.pushes), default=0)
+    idx = np.flatnonzero(trig & (np.arange(len(trig)) >= k_push))
     div_at = one.summary.get("diverged_at")
     if div_at is not None:  # a one-foot run that fell may diverge later: the step starts before that
         idx = idx[one.t[idx] < div_at - 1e-12]
