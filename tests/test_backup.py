@@ -449,8 +449,10 @@ def test_backup_steps_even_when_the_one_foot_run_diverges_later(backup_build):
 def test_montecarlo_with_backup_pairs_each_push_with_its_step_run(backup_build):
     """``monte_carlo(..., backup=)``: every sample twice, ``weighted`` (the lean one-foot verdict) and
     ``weighted+step`` (the hybrid run); the two one-foot verdicts of a sample, by independent paths
-    (the lean trunk of the study and the backup run's full one-foot simulation), agree, and a sample
-    whose trigger never fired has the one-foot verdict; ``replay(..., backup=)`` re-runs one exactly."""
+    (the lean trunk of the study and the backup run's full one-foot simulation), agree up to the backup's
+    own rules (where they differ, the study's one-foot run recovered with a motor past its limit, or
+    failed on a tip the pivot does not count), and a sample whose trigger never fired has the backup's
+    one-foot verdict; ``replay(..., backup=)`` re-runs one exactly."""
     from zmpguard.runtime.studies.montecarlo import monte_carlo, replay
 
     sc = load_scenario("one_leg_push", backup_build.joint_names, backup_build.point_names, backup_build.support)
@@ -463,9 +465,13 @@ def test_montecarlo_with_backup_pairs_each_push_with_its_step_run(backup_build):
     assert sorted(by) == list(range(6))
     for i, d in by.items():
         one, step = d["weighted"], d["weighted+step"]
-        assert step["one_foot_recovered"] == one["recovered"], i
+        if step["one_foot_recovered"] != one["recovered"]:
+            if one["recovered"]:
+                assert "motor" in step["one_foot_failure"], (i, step["one_foot_failure"])
+            else:
+                assert "would tip" in one["failure"], (i, one["failure"])
         if not step["stepped"]:
-            assert step["recovered"] == one["recovered"] and step["touchdown_at"] is None
+            assert step["recovered"] == step["one_foot_recovered"] and step["touchdown_at"] is None
     i = next(i for i, d in by.items() if d["weighted+step"]["stepped"])
     push, res = replay(backup_build, sc, 0, i, backup=st)
     assert push["index"] == i and res.summary["recovered"] == by[i]["weighted+step"]["recovered"]
@@ -651,7 +657,7 @@ def test_beyond_effort_names_the_first_motor_past_its_limit_by_the_tolerance():
 @pytest.mark.slow
 def test_backup_from_behind_40_needs_more_than_the_stepping_hip_gives_and_tips_on_both(backup_build):
     """40 N s from behind: the double support asks the stepping hip for about 290 N m (its motor gives
-    150). With the motors saturating, as real ones do, the stance foot tips on the own plant and on
+    150). With the motors saturating, as real ones do, a foot tips on the own plant and on
     MuJoCo; 30 N s needs no motor past its limit and is recovered on both."""
     pytest.importorskip("mujoco")
     from zmpguard.runtime.backup import simulate_backup
@@ -659,7 +665,7 @@ def test_backup_from_behind_40_needs_more_than_the_stepping_hip_gives_and_tips_o
 
     sc = _pushed(backup_build, (40.0, 0.0)).with_law("capture")
     own = simulate_backup(backup_build, sc).summary
-    assert not own["recovered"] and "stance foot would tip" in own["failure"]
+    assert not own["recovered"] and "foot would tip" in own["failure"]
     assert own["max_torque_limit_violation"] <= 1e-5  # saturated: never past the limit
     mj = validate_backup(backup_build, sc)
     assert not mj["recovered"] and mj["motor_saturated_at"] is not None

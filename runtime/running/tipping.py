@@ -84,14 +84,11 @@ def _pivot(moment: np.ndarray, inertia: Callable[[int], float], dt: float) -> np
     return th
 
 
-Inertias = "tuple[float | Callable[[int], float], float | Callable[[int], float]]"
-
-
 def _as_fn(i: Any) -> Callable[[int], float]:
     return i if callable(i) else (lambda k, v=float(i): v)
 
 
-def pivot_lift(zmp: np.ndarray, fz: np.ndarray, heel: float, toe: float, dt: float, inertias: Inertias,
+def pivot_lift(zmp: np.ndarray, fz: np.ndarray, heel: float, toe: float, dt: float, inertias: tuple[Any, Any],
                judged: np.ndarray | None = None) -> np.ndarray:
     """(N,) the pivot's lift (m) of the foot's far end after each step (module docstring): the heel's
     when the foot pivots about its toe, the toe's about the heel, whichever is larger. ``zmp`` (m, foot
@@ -116,7 +113,7 @@ def pivot_lift(zmp: np.ndarray, fz: np.ndarray, heel: float, toe: float, dt: flo
 
 
 def tips_at(t: np.ndarray, zmp: np.ndarray, fz: np.ndarray, heel: float, toe: float, dt: float,
-            inertias: Inertias, judged: np.ndarray | None = None) -> tuple[float | None, float]:
+            inertias: tuple[Any, Any], judged: np.ndarray | None = None) -> tuple[float | None, float]:
     """``(t_tip, max_lift)``: the first time (s, of ``t`` per step) the lift of :func:`pivot_lift`
     reaches :data:`FLAT_LIFT` (None: never) and the largest lift (m)."""
     lift = pivot_lift(zmp, fz, heel, toe, dt, inertias, judged)
@@ -124,7 +121,7 @@ def tips_at(t: np.ndarray, zmp: np.ndarray, fz: np.ndarray, heel: float, toe: fl
     return (float(t[idx[0]]) if idx.size else None), float(np.max(lift)) if lift.size else 0.0
 
 
-def articulated_inertias(build: Any, q: np.ndarray, heel: float, toe: float) -> Inertias:
+def articulated_inertias(build: Any, q: np.ndarray, heel: float, toe: float) -> tuple[Callable[[int], float], Callable[[int], float]]:
     """``(I_heel, I_toe)`` as functions of the step ``k``: :func:`pivot_inertia` about each edge at the
     joint angles ``q[k]`` (rows per step of a run), evaluated only where the foot pivots."""
     q = np.asarray(q, float)

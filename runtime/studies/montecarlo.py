@@ -241,7 +241,8 @@ _KEEP = ("max_violation_mm", "foot_tips_at", "final_error", "min_body_z", "diver
 #: the law name of a study's runs with the stepping backup (``--backup``): ``<law>+step``
 STEP_SUFFIX = "+step"
 #: the backup run's summary fields kept per sample (``<law>+step`` records)
-_KEEP_STEP = ("backup_at", "touchdown_at", "step_length", "final_error", "max_torque_limit_violation")
+_KEEP_STEP = ("backup_at", "touchdown_at", "step_length", "final_error", "max_torque_limit_violation",
+              "one_foot_failure")
 
 
 def run_samples(build: Any, bases: Mapping[str, Scenario], dist: Distribution, seed: int,
@@ -255,7 +256,9 @@ def run_samples(build: Any, bases: Mapping[str, Scenario], dist: Distribution, s
     backup build) each sample also runs as the hybrid run of
     :func:`~zmpguard.runtime.running.backup.simulate_backup` (the whole run: its verdict needs the
     end state), recorded under the law ``<law>+step`` with ``stepped`` (the trigger fired),
-    :data:`_KEEP_STEP` and ``one_foot_recovered`` (the one-foot verdict of the same run)."""
+    :data:`_KEEP_STEP` and ``one_foot_recovered`` (the one-foot verdict of the same run, by the backup's rules:
+    the stance foot by the pivot, the motors within their limits; the plain law's record keeps the
+    study's own one-foot verdict)."""
     from zmpguard.runtime.studies.verdict import Trunk
 
     out = []
