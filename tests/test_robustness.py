@@ -142,8 +142,9 @@ def test_the_command_writes_json_and_the_figure(h8, tmp_path):
 def test_the_issue_rows_on_mujoco(h8, push):
     """The issue's targets as measured (docs/robustness): the heavier / forward rows recovered from 42 N s with
     the estimator; the 10 % lighter trunk beyond 42 N s for the exact model too, its push limit with the
-    estimator >= 40.7 N s; 5 ms delay with the measured wrench within 10 mm; at 10 ms the prediction and the
-    wrench bring the posture back after 36 N s, which the unaided controller does not within the run."""
+    estimator >= 40.7 N s; 5 ms delay with the measured wrench within 10 mm; 42 N s at 10 ms beyond the ideal
+    prediction over the delay too; at 10 ms the prediction and the wrench bring the posture back after 36 N s,
+    which the unaided controller does not within the run."""
     from zmpguard.runtime.studies.robustness import push_limit_mujoco
 
     assert push.estimation.enabled
@@ -155,9 +156,12 @@ def test_the_issue_rows_on_mujoco(h8, push):
     light = parse_perturbation("mass.trunk=-10%", h8)
     assert not run_row(h8, push, light, "exact")["recovered"]  # 42 N s: beyond the lighter robot itself
     assert push_limit_mujoco(h8, push, light, "on", top=44.0, tol=0.1) >= 40.7  # 40.85 (docs/robustness)
+    late = parse_perturbation("delay=10ms;wrench", h8)
+    # 42 N s with 10 ms of delay: beyond this law even with the ideal prediction over the delay (limit 41.94 N s,
+    # the estimator's too: docs/robustness)
+    assert not run_row(h8, push, late, "exact")["recovered"]
     p0 = push.pushes[0]
     sc = push.with_pushes((replace(p0, impulse=(-36.0, 0.0)),) + tuple(push.pushes[1:]))
-    late = parse_perturbation("delay=10ms;wrench", h8)
     on, off = run_row(h8, sc, late, "on"), run_row(h8, sc, late, "off")
     # without the prediction the foot stays flat but the posture is still 0.024 rad off at 6 s
     assert on["recovered"] and not off["recovered"] and "posture" in off["failure"] and not off["tipped"]
