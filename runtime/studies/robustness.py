@@ -578,7 +578,7 @@ def plot_robustness(study: Robustness, fig: Any = None) -> Any:
     axes = fig.subplots(1, ncol, sharey=True)
     y = np.arange(nrow)[::-1]
     style = {"on": ("tab:blue", "o", "estimator on"), "off": ("tab:gray", "s", "estimator off"),
-             "exact": ("tab:green", "^", "exact model (reference)")}
+             "exact": ("tab:green", "^", "exact model; delay rows: ideal prediction (reference)")}
     cols = [("final_error", "final posture error (rad)", True), ("cop_vs_zmp_mm", "max |CoP - ZMP| (mm)", True)]
     if has_limit:
         cols.append(("push_limit", "push limit (N s)", False))
