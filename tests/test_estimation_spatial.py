@@ -12,7 +12,8 @@
   equals the sole's measured contact moment (the force differs by the extra weight, which no joint torque sees),
   and with the measured wrench fused the corrected normal force is MuJoCo's;
 * the ``estimation:`` block of a 3-D scenario: parsed, round-tripped, valid against the schema, and
-  its planar-only robust margin refused in one line naming the key.
+  the robust margin per polygon edge: the two-axis ankle's axes, the derivation's worst case by the moment
+  balance about both axes, the packed edge offsets, one-line refusals.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from helpers import MINI3D, flat, run_with_disturbance
+from helpers import MINI3D, MINI3D_FOOT, flat, run_with_disturbance
 from zmpguard.codegen.estimation import root_torque_map
 from zmpguard.codegen.spatial import build_spatial_model, spatial_rnea, transmitting_joints
 from zmpguard.codegen.spatial_description import parse_spatial
@@ -114,7 +115,7 @@ def test_estimation_with_every_gain_zero_gives_todays_commands_bit_for_bit(mini_
     assert np.abs(V0).max() > 10.0
 
 
-def test_the_3d_block_parses_round_trips_and_refuses_the_planar_margin(mini_build):
+def test_the_3d_block_parses_and_round_trips(mini_build):
     import jsonschema
 
     from zmpguard.runtime.schemas import load_schema
@@ -126,10 +127,88 @@ def test_the_3d_block_parses_round_trips_and_refuses_the_planar_margin(mini_buil
     assert back.estimation == sc.estimation
     jsonschema.validate(sc.to_dict(), load_schema("spatial_scenario"))
     assert "estimation" not in _scenario(b).to_dict()
-    with pytest.raises(ScenarioError, match=r"estimation\.uncertainty\.mass.*planar only"):
-        _scenario(b, {"uncertainty": {"mass": 0.05}})
     with pytest.raises(ScenarioError, match=r"estimation\.observer_gain"):
         _scenario(b, {"observer_gain": -1})
+
+
+def test_the_ankle_axes_of_a_two_axis_ankle_and_the_refusals():
+    from zmpguard.runtime.setup.estimation import ankle_axes
+
+    assert ankle_axes(MINI3D) == ((0.0, 0.0), (0.08, 0.08))
+    links = [dict(lk) for lk in MINI3D["links"]]
+    # the roll joint off the sole origin and turned by 90 deg about z (its x axis now the sole's y: pitch),
+    # the second joint 1 cm up and along its link's y (the sole's -x: roll)
+    links[1] = {**links[1], "joint": {**links[1]["joint"], "origin": [0.01, 0.02, 0.08], "rpy": [0, 0, np.pi / 2]}}
+    links[2] = {**links[2], "joint": {**links[2]["joint"], "origin": [0.0, 0.005, 0.01], "axis": [0, 1, 0]}}
+    (ax, ay), (zx, zy) = ankle_axes({**MINI3D, "links": links})
+    # pitch (the first joint): x 0.01, z 0.08; roll (the second, at (0.01 - 0.005, 0.02, 0.09)): y 0.02, z 0.09
+    assert (ax, ay, zx, zy) == pytest.approx((0.01, 0.02, 0.08, 0.09), abs=1e-12)
+    one_axis = {**MINI3D, "links": MINI3D["links"][:2] + [{**MINI3D["links"][3], "parent": "ankle"}]}
+    one_axis["links"][2] = {**one_axis["links"][2], "joint": {**one_axis["links"][2]["joint"], "axis": [1, 0, 0]}}
+    with pytest.raises(ScenarioError, match="axes along the sole") as e:
+        ankle_axes(one_axis)
+    assert e.value.field == "estimation.uncertainty.mass" and "\n" not in str(e.value)
+
+
+def test_the_3d_robust_margin_keeps_the_real_zmp_inside_every_edge(mini_build):
+    """At the tightened edge, any wrench with the friction pyramid's force and a robot up to eps lighter or heavier
+    (the moments about both ankle axes the applied torques', the force scaled): the real ZMP, solved from the
+    moment balance about the two axes (cross products, not the margin's formula), stays inside the edge; the
+    worst case reaches it. The scenario packs the margins into the controller's edge offsets."""
+    import jsonschema
+
+    from zmpguard.runtime.schemas import load_schema
+    from zmpguard.runtime.setup.estimation import ankle_axes, robust_edge_margins
+    from zmpguard.runtime.spatial import polygon_edges
+
+    rng = np.random.default_rng(5)
+    eps, mu = 0.05, 0.8
+    links = [dict(lk) for lk in MINI3D["links"]]
+    links[1] = {**links[1], "joint": {**links[1]["joint"], "origin": [0.012, -0.01, 0.08]}}
+    links[2] = {**links[2], "joint": {**links[2]["joint"], "origin": [0.006, 0.0, 0.015]}}
+    axes = ankle_axes({**MINI3D, "links": links})
+    a_r, a_p = np.array([0.012, -0.01, 0.08]), np.array([0.018, -0.01, 0.095])  # roll (x), pitch (y) axis points
+    E, d = polygon_edges(np.asarray(MINI3D_FOOT), 0.005)
+    m = robust_edge_margins(axes, E, d, eps, mu)
+    worst = np.full(len(d), -np.inf)
+    for i, (n, di) in enumerate(zip(E, d)):
+        t = np.array([-n[1], n[0]])
+        for _ in range(400):
+            p = n * (di - m[i]) + t * rng.uniform(-0.05, 0.05)  # the model's ZMP on the tightened edge
+            f = np.array([*(rng.choice([-1.0, 1.0], 2) * mu * rng.uniform(0.7, 1.0, 2)), 1.0]) * 400.0
+            P = np.array([p[0], p[1], 0.0])
+            tau_r = np.cross(P - a_r, f)[0]  # the applied torques: the moments about the two axes
+            tau_p = np.cross(P - a_p, f)[1]
+            for e in (-eps, eps):
+                g = (1 + e) * f
+
+                def balance(x, g=g):  # the moments of the ground wrench about the two axes, ZMP at x
+                    X = np.array([x[0], x[1], 0.0])
+                    return np.array([np.cross(X - a_r, g)[0], np.cross(X - a_p, g)[1]])
+
+                F0 = balance(np.zeros(2))
+                J = np.column_stack([balance(np.eye(2)[k]) - F0 for k in range(2)])
+                q = np.linalg.solve(J, np.array([tau_r, tau_p]) - F0)  # the real ZMP
+                worst[i] = max(worst[i], n @ q - di)
+    assert np.all(worst <= 1e-12), worst
+    assert np.all(worst > -0.01 * m), (worst, m)  # reached within 1 % of the margin (3 um): not loose
+    sc = _scenario(mini_build, {"uncertainty": {"mass": eps}}, constraints={"margin": 0.005})
+    assert sc.ankle == ((0.0, 0.0), (0.08, 0.08))
+    _, d_ctl = polygon_edges(np.asarray(MINI3D_FOOT), sc.edge_margin(MINI3D_FOOT))
+    m0 = robust_edge_margins(sc.ankle, E, d, eps, sc.mu)
+    np.testing.assert_allclose(d_ctl, d - m0, atol=1e-15)
+    assert np.all(m0 > 0.006)
+    from zmpguard.runtime.params import offsets
+
+    o, k = offsets(mini_build.param_layout)["edge_d"]
+    np.testing.assert_allclose(sc.params(mini_build)[o:o + k], d - m0, atol=1e-15)  # what the controller gets
+    jsonschema.validate(sc.to_dict(), load_schema("spatial_scenario"))
+    back = load_scenario_for(mini_build, sc.to_dict())
+    np.testing.assert_array_equal(back.edge_margin(MINI3D_FOOT), sc.edge_margin(MINI3D_FOOT))
+    with pytest.raises(ScenarioError, match="friction condition") as e:
+        _scenario(mini_build, {"uncertainty": {"mass": eps}}, constraints={"enabled": ["contact"]}).edge_margin(
+            MINI3D_FOOT)
+    assert e.value.field == "estimation.uncertainty.mass"
 
 
 @pytest.mark.mujoco

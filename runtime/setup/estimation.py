@@ -49,6 +49,24 @@ it is on, else the sole's ``contact.friction``. Errors of the links' centres of 
 the quasi-static ZMP at all: with the moment taken from the applied torque, ``r`` is the true
 CoM's ground projection at rest. They enter only through the dynamic terms, which a measured
 wrench removes.
+
+**Robust margin of a 3-D sole** (:func:`robust_edge_margins`). A two-axis ankle (a joint on the sole and one
+on its light intermediate link, :func:`zmpguard.codegen.spatial.transmitting_joints`) makes the ground moment
+about both axes the applied torques'. With the roll axis along the sole's x through ``a_r`` and the pitch
+axis along y through ``a_p`` (sole frame, the ground at z = 0), the moment balance about each axis gives the ZMP
+
+    p_x = a_p,x - (tau_p + a_p,z f_x) / f_z,        p_y = a_r,y + (tau_r - a_r,z f_y) / f_z,
+
+so with the torques exact and the force ``(1 + e)`` times the model's (quasi-static), ``p_true - p = rho e / (1 + e)``
+with ``rho = a - p - Z f_xy / f_z``, ``a = (a_p,x, a_r,y)``, ``Z = diag(a_p,z, a_r,z)``: the planar case per axis.
+For edge ``i`` (outward normal ``n``, offset ``d``: ``n^T p <= d``) and ``|f_x|, |f_y| <= mu f_z`` (the friction
+pyramid), the worst cases ``e = -eps`` and ``e = +eps`` hold the real ZMP inside exactly when the controller keeps
+``n^T p <= d - m`` with
+
+    m = eps (max(d - n^T a, n^T a - d) + mu (|n_x| a_p,z + |n_y| a_r,z))
+
+(planar: ``m_l = eps (x_a - y_l + z_a mu)``). The pitch axis turns with the roll angle; the margin takes the axes
+at q = 0, and the intermediate link's own inertial terms stay the model's.
 """
 
 from __future__ import annotations
@@ -65,7 +83,7 @@ from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.params import ESTIMATOR_MAX_DELAY
 
 __all__ = ["EstimationSettings", "parse_estimation", "robust_margin", "root_joints", "ESTIMATION_DEFAULTS",
-           "SOURCES", "MAX_DELAY"]
+           "SOURCES", "MAX_DELAY", "ankle_axes", "robust_edge_margins"]
 
 #: where the estimated torques act: ``links`` (the links' inertial parameters: the ground moment about
 #: the root joints is the applied torque) or ``joints`` (torques in the joints: transmitted like the actuator's)
@@ -186,3 +204,54 @@ def robust_margin(description: Mapping[str, Any], eps: float, mu: float,
     m_l = max(eps * (x - y_l + abs(z) * mu) for x, z in js)
     m_u = max(eps * (y_u - x + abs(z) * mu) for x, z in js)
     return max(m_l, 0.0), max(m_u, 0.0)
+
+
+def ankle_axes(description: Mapping[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """A 3-D description's two-axis ankle (module docstring): ``(a, z)`` with ``a = (a_p,x, a_r,y)`` (m, sole
+    frame) the pitch axis' x and the roll axis' y, ``z = (a_p,z, a_r,z)`` their heights above the sole, at q = 0.
+
+    Raises:
+        ScenarioError: the sole does not carry exactly one joint with one joint on its link whose axes are the
+            sole's x and y (in either order).
+    """
+    from zmpguard.codegen.spatial_description import rpy_matrix  # numpy only, no casadi
+
+    links = list(description["links"])
+    root = str(links[0]["name"])
+    on_root = [lk for lk in links[1:] if str(lk["parent"]) == root]
+    kids = [lk for lk in links if on_root and str(lk.get("parent")) == str(on_root[0]["name"])]
+    if len(on_root) != 1 or len(kids) != 1:
+        raise ScenarioError("the robust margin of a 3-D robot needs a two-axis ankle: one joint on the sole and one "
+                            "joint on its link; this robot has another structure, leave uncertainty.mass out",
+                            "estimation.uncertainty.mass")
+    j1, j2 = on_root[0]["joint"], kids[0]["joint"]
+    R1 = rpy_matrix(j1.get("rpy", (0.0, 0.0, 0.0)))
+    p1 = np.asarray(j1["origin"], float)
+    u1 = R1 @ np.asarray(j1["axis"], float)
+    p2 = p1 + R1 @ np.asarray(j2["origin"], float)
+    u2 = R1 @ rpy_matrix(j2.get("rpy", (0.0, 0.0, 0.0))) @ np.asarray(j2["axis"], float)
+    roll = pitch = None
+    for p, u in ((p1, u1), (p2, u2)):
+        u = u / np.linalg.norm(u)
+        if abs(u[0]) > 1.0 - 1e-9:
+            roll = p
+        elif abs(u[1]) > 1.0 - 1e-9:
+            pitch = p
+    if roll is None or pitch is None:
+        raise ScenarioError("the robust margin of a 3-D robot needs the ankle's axes along the sole's x and y (roll "
+                            "and pitch); this ankle's are not, leave uncertainty.mass out", "estimation.uncertainty.mass")
+    return (float(pitch[0]), float(roll[1])), (float(pitch[2]), float(roll[2]))
+
+
+def robust_edge_margins(axes: tuple[tuple[float, float], tuple[float, float]], edges: np.ndarray,
+                        offsets: np.ndarray, eps: float, mu: float) -> np.ndarray:
+    """Per-edge tightening (m) of a 3-D admissible polygon ``n_i^T p <= d_i`` (``edges`` (V, 2) unit outward
+    normals, ``offsets`` (V,) the ``d_i``, sole frame) that keeps the real ZMP inside it under a relative mass
+    error up to ``eps``, with the friction pyramid's ``mu`` (module docstring), for the ankle ``axes``
+    (:func:`ankle_axes`); 0 when ``eps`` is 0."""
+    E, d = np.asarray(edges, float).reshape(-1, 2), np.asarray(offsets, float).ravel()
+    if eps <= 0:
+        return np.zeros(len(d))
+    (ax, ay), (zx, zy) = axes
+    s = E @ np.array([ax, ay])
+    return eps * (np.abs(d - s) + mu * (np.abs(E[:, 0]) * zx + np.abs(E[:, 1]) * zy))

@@ -34,9 +34,10 @@ YAML layout (``model: spatial`` tells it from a planar scenario; the schema is
 The ``estimation:`` block is the planar one (:mod:`zmpguard.runtime.setup.estimation`: the
 generalised-momentum observer, the measured ground wrench, now the 6-entry
 ``(f_x, f_y, f_z, n_x, n_y, n_z)`` about the sole origin, and the known delay). Its
-``uncertainty.mass`` (the robust margin) is planar only: a 3-D scenario refuses it (in 3-D the
-applied torque gives the ground moment about the sole joint's axis alone, and the margin's
-derivation for a polygon is not written yet).
+``uncertainty.mass`` (the robust margin) tightens each polygon edge by
+:func:`~zmpguard.runtime.setup.estimation.robust_edge_margins` on top of its own margin (the
+derivation for a two-axis ankle is in that module's docstring); it needs the scenario loaded for
+the robot and the friction condition on.
 
 A push with ``duration`` is a force pulse (:class:`~zmpguard.runtime.setup.fields.Push`), as
 in planar scenarios.
@@ -63,11 +64,13 @@ from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.kinds import SPATIAL, require_kind
 from zmpguard.runtime.params import CAPTURE_DEFAULTS, NO_LIMIT, SWITCHING, ControllerParams, triple_pole_gains
 from zmpguard.runtime.setup import fields
-from zmpguard.runtime.setup.estimation import EstimationSettings, parse_estimation
+from zmpguard.runtime.setup.estimation import (EstimationSettings, ankle_axes, parse_estimation,
+                                             robust_edge_margins)
 from zmpguard.runtime.setup.fields import Push, parse_pushes, read_scenario, scenario_kind
 from zmpguard.runtime.setup.scenario import CAPTURE_KEYS, MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
 from zmpguard.runtime.setup.trajectory import PostureTrajectory
-from zmpguard.runtime.spatial import SPATIAL_CONDITIONS, SPATIAL_LAWS, ankle_scaled_margins, pack_spatial_params
+from zmpguard.runtime.spatial import (SPATIAL_CONDITIONS, SPATIAL_LAWS, ankle_scaled_margins, pack_spatial_params,
+                                      polygon_edges)
 
 __all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "TRAINING_SUFFIX", "is_spatial_scenario",
            "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
@@ -128,6 +131,10 @@ class SpatialScenario:
     capture_weights: Mapping[str, float] = field(default_factory=dict)
     #: the ``estimation:`` block (:mod:`zmpguard.runtime.setup.estimation`); off: the model as described
     estimation: EstimationSettings = field(default_factory=EstimationSettings)
+    #: the robot's two-axis ankle for the robust margin, :func:`~zmpguard.runtime.setup.estimation.ankle_axes`
+    #: ``((a_p,x, a_r,y), (a_p,z, a_r,z))`` (m); None: the scenario was loaded without a robot, or its ankle has
+    #: another structure (``estimation.uncertainty.mass`` is then refused)
+    ankle: "tuple[tuple[float, float], tuple[float, float]] | None" = None
 
     @property
     def n_steps(self) -> int:
@@ -154,12 +161,26 @@ class SpatialScenario:
         """The ZMP margin (m) of each edge of ``polygon`` (V, 2; the build's support polygon):
         ``margin`` itself when ``margin_ratio`` is 0, else
         :func:`~zmpguard.runtime.spatial.ankle_scaled_margins` (V values)."""
-        if not self.margin_ratio:
-            return float(self.margin)
-        try:
-            return ankle_scaled_margins(polygon, self.margin, self.margin_ratio)
-        except ValueError as exc:
-            raise ScenarioError(str(exc), "constraints.margin_ratio") from None
+        base: "float | np.ndarray" = float(self.margin)
+        if self.margin_ratio:
+            try:
+                base = ankle_scaled_margins(polygon, self.margin, self.margin_ratio)
+            except ValueError as exc:
+                raise ScenarioError(str(exc), "constraints.margin_ratio") from None
+        eps = self.estimation.mass_uncertainty if self.estimation.enabled else 0.0
+        if eps <= 0:
+            return base
+        # the robust margin (runtime/setup/estimation.py): on top of each edge's own, from the shrunk polygon
+        if self.ankle is None:
+            raise ScenarioError("the robust margin needs the robot's two-axis ankle: load the scenario for its build "
+                                "(load_scenario_for(build, source)), or leave uncertainty.mass out",
+                                "estimation.uncertainty.mass")
+        if "friction" not in self.enabled:
+            raise ScenarioError("the robust margin bounds the ground's horizontal force by the friction condition: "
+                                "enable friction in constraints.enabled, or leave uncertainty.mass out",
+                                "estimation.uncertainty.mass")
+        E, d = polygon_edges(polygon, base)
+        return base + robust_edge_margins(self.ankle, E, d, eps, self.mu)
 
     def params(self, build: Any) -> np.ndarray:
         """The controller parameter vector for ``build`` (its support polygon, shrunk by the
@@ -433,17 +454,27 @@ def load_spatial_scenario(source: "str | Path | Mapping[str, Any]", robot: Any =
     mu_yaw = _num(k.get("mu_yaw", 0.05), "constraints.mu_yaw", positive=True, hi=_MAX_LENGTH, unit="m")
     pushes = parse_pushes(data.get("pushes"), dims=3, duration=duration, dt=dt, point_names=points)
     estimation = parse_estimation(data.get("estimation"), joints or ())
-    if estimation.mass_uncertainty > 0:
-        raise ScenarioError("the robust margin is planar only (a 3-D scenario's polygon has no derivation of it "
-                            "yet); leave uncertainty out and shrink the polygon with constraints.margin",
-                            "estimation.uncertainty.mass")
-    return SpatialScenario(name=name, robot=rname, posture=posture, duration=duration, dt=dt, estimation=estimation,
+    ankle = _ankle(robot, strict=estimation.enabled and estimation.mass_uncertainty > 0)
+    return SpatialScenario(ankle=ankle, name=name, robot=rname, posture=posture, duration=duration, dt=dt, estimation=estimation,
                            pushes=pushes, law=law, weights=weights,
                            switching=switching, gamma=gamma, omega=omega, margin=margin, margin_ratio=margin_ratio,
                            enabled=tuple(enabled),
                            f_min=f_min, mu=mu, mu_yaw=mu_yaw, description=desc, source=where,
                            joint_names=tuple(joints) if joints is not None else (), capture=capture,
                            capture_weights=capture_weights)
+
+
+def _ankle(robot: Any, strict: bool) -> "tuple[tuple[float, float], tuple[float, float]] | None":
+    """The robust margin's ankle axes of a spatial description or build (None: no robot, or another ankle,
+    which ``strict`` refuses in one line)."""
+    if robot is None:
+        return None
+    try:
+        return ankle_axes(robot.description if hasattr(robot, "manifest") else robot.to_dict())
+    except ScenarioError:
+        if strict:
+            raise
+        return None
 
 
 def _robot_facts(robot: Any) -> tuple[list[str] | None, dict[str, tuple[float, float]] | None, list[str] | None]:
