@@ -212,6 +212,31 @@ def test_the_3d_robust_margin_keeps_the_real_zmp_inside_every_edge(mini_build):
 
 
 @pytest.mark.mujoco
+def test_the_3d_robust_margin_keeps_mujocos_cop_inside_with_every_link_10_percent_lighter(mini_build):
+    """MuJoCo's mini3d 10 % lighter than the controller's model, pushed forward at the chest (8 N s) so that the
+    ZMP is held at the toe edge: with no margin the real CoP runs to the sole's edge (5 mm past the admissible
+    polygon) and the sole rocks; with ``uncertainty.mass = 0.1`` it stays inside the admissible polygon."""
+    pytest.importorskip("mujoco")
+    from zmpguard.runtime.contact.validate_spatial import validate_spatial_run
+    from zmpguard.runtime.spatial import polygon_edges
+    from zmpguard.runtime.studies.robustness import parse_perturbation
+
+    b = mini_build
+    world = parse_perturbation("mass=-10%", b).described(b.description)
+    E, d_adm = polygon_edges(np.asarray(MINI3D_FOOT), 0.005)
+    out = {}
+    for eps in (0.0, 0.1):
+        sc = _scenario(b, {"uncertainty": {"mass": eps}}, duration=1.0,
+                       pushes=[{"t": 0.3, "point": "chest", "impulse": [8.0, 0.0, 0.0]}])
+        run = validate_spatial_run(b, sc, world=world)
+        t = run.t[:len(run.cop)]
+        keep = np.isfinite(run.cop).all(axis=1) & (t > 0.33)  # after the push's window
+        out[eps] = (float((run.cop[keep] @ E.T - d_adm).max()), run.summary["max_tilt_deg"])
+    assert out[0.0][0] > 4e-3 and out[0.0][1] > 0.5, out  # 5.0 mm: the CoP on the sole's toe edge, 1.1 deg
+    assert out[0.1][0] < 0.0 and out[0.1][1] < 0.1, out  # 6.9 mm inside the admissible polygon, 0.05 deg
+
+
+@pytest.mark.mujoco
 def test_the_estimators_ground_wrench_against_mujocos_contact_with_a_heavier_torso(mini_build):
     """Through the robustness rows of a 3-D robot (MuJoCo's robot the description with the torso's mass and
     inertia 10 % up, the controller keeping its model): the estimator's moment about both ankle axes is the
