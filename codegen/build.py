@@ -28,6 +28,7 @@ Layout of a build directory::
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import datetime
 import json
@@ -293,7 +294,7 @@ def static_helpers(path: Path) -> int:
     changes no symbol another unit uses; the arithmetic is the same, only inlined."""
     text = path.read_text(encoding="utf-8")
     new, k = _C_HELPER.subn("static ", text)
-    new = _block_copies(new)
+    new = _direct_inputs(_block_copies(new))
     if new != text:
         atomic_write_text(path, new)
     return k
@@ -327,6 +328,74 @@ def _block_copies(text: str) -> str:
     text = text.replace(_C_CLEAR_LOOP, f"    if ({block}) memset(x, 0, (size_t) n * sizeof(*x));\n"
                                        f"    else{_C_CLEAR_LOOP[3:]}")
     return text.replace("#include <math.h>\n", "#include <math.h>\n#include <string.h>\n", 1)
+
+
+#: one element of an input as CasADi's SX code reads it: a null input reads as zeros
+_C_INPUT_READ = re.compile(r"\barg\[(\d+)\]\? (arg\[\1\]\[\d+\]) : 0\b")
+#: the opening line of a generated function's definition (static or not)
+_C_DEF = re.compile(r"^(?:static )?int (casadi_f\d+)\(const casadi_real\*\* arg, casadi_real\*\* res, "
+                    r"casadi_int\* iw, casadi_real\* w, int mem\) \{\n", re.M)
+#: a call of a generated function: its argument array, the caller's own (``arg``, ``arg+k``) or a new one
+_C_CALL_ARGS = re.compile(r"\b(casadi_f\d+)\((arg1|arg|arg\+\d+), ")
+#: a null input passed in a new argument array
+_C_NULL_ARG = re.compile(r"\barg1\[\d+\]=0;")
+
+
+def _direct_inputs(text: str) -> str:
+    """Input elements of generated SX functions read without the null test where no
+    caller can pass a null input.
+
+    CasADi's SX code reads every input element as ``arg[i]? arg[i][k] : 0`` (a null input
+    reads as zeros): a test and a branch per read, and so many small blocks that the
+    compiler no longer pairs ``sin``/``cos`` into ``sincos`` or schedules across them (the
+    reads are 3 % of the planar closed-loop step). A function called only from the file's
+    own MX code gets pointers to work vectors (non-null) unless the call sets an argument to
+    ``0``; a function called with its caller's own argument array (a switch's branches) is
+    as safe as the caller. The others (an exported entry point, whose caller may pass null,
+    and any function some call gives a null argument, or that such a function passes its
+    array on to) keep the tests. The arithmetic is the same, so are the bits. Returns the
+    text with the tests removed where that holds (the text itself when nothing changes)."""
+    if not _C_INPUT_READ.search(text):
+        return text
+    defs = {}
+    for m in _C_DEF.finditer(text):
+        end = text.find("\n}\n", m.end())
+        if end < 0:
+            return text
+        defs[m.group(1)] = (m.end(), end)
+    spans = sorted((a, b, sym) for sym, (a, b) in defs.items())
+    starts = [a for a, _, _ in spans]
+
+    def caller(pos: int) -> str | None:
+        k = bisect.bisect_right(starts, pos) - 1
+        return spans[k][2] if k >= 0 and pos < spans[k][1] else None
+
+    nullable: set[str] = set()
+    passes: dict[str, set[str]] = {}  # caller -> the functions it passes its own array to
+    for c in _C_CALL_ARGS.finditer(text):
+        callee, how, who = c.group(1), c.group(2), caller(c.start())
+        if who is None:
+            nullable.add(callee)  # an exported entry point: its caller may pass null
+        elif how == "arg1":
+            a, b = defs[who]
+            if _C_NULL_ARG.search(text, a, b):
+                nullable.add(callee)
+        else:
+            passes.setdefault(who, set()).add(callee)
+    todo = list(nullable)
+    while todo:
+        for callee in passes.get(todo.pop(), ()):
+            if callee not in nullable:
+                nullable.add(callee)
+                todo.append(callee)
+    out, k0 = [], 0
+    for a, b, sym in spans:
+        if sym in nullable:
+            continue
+        out += [text[k0:a], _C_INPUT_READ.sub(r"\2", text[a:b])]
+        k0 = b
+    out.append(text[k0:])
+    return "".join(out)
 
 
 def split_unit(path: Path, min_lines: int = _SPLIT_LINES) -> list[Path]:

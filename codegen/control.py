@@ -57,6 +57,8 @@ __all__ = [
     "any_flag",
     "could_bind",
     "limits_could_bind",
+    "box_could_bind",
+    "shared_carry",
     "SWITCHING",
     "param_layout",
     "log_layout",
@@ -152,38 +154,105 @@ def could_bind(y: ca.SX, yd: ca.SX, use: ca.SX, dtp: ca.SX) -> ca.SX:
     return ca.logic_and(use, y + t + LAZY_TOL * (ca.fabs(y) + ca.fabs(t)) > -LAZY_TOL)
 
 
+def box_could_bind(p_hi: ca.SX, half: ca.SX) -> ca.SX:
+    """Whether either side of a box condition may bind this step (:func:`could_bind` for both
+    sides at once): ``p_hi`` is the upper side's one-step prediction ``y_hi + dtp y_hi'`` and
+    the lower side's is its mirror ``-p_hi - 2 half`` (``half``: half the box's width, so that
+    ``y_lo = -y_hi - 2 half`` and ``y_lo' = -y_hi'``). The larger of the two is
+    ``|p_hi + half| - half``; the margin is :data:`LAZY_TOL` relative to ``|p_hi + half| +
+    |half|`` (the size of what is compared) and absolute, far above the rounding difference to
+    the rows' own evaluation of either side."""
+    c = ca.fabs(p_hi + half)
+    return c - half + LAZY_TOL * (c + ca.fabs(half)) > -LAZY_TOL
+
+
 def limits_could_bind(R: dict, u_nom: ca.SX, v_nom: ca.SX, tau: ca.SX, K: ca.SX, P: dict, on: ca.SX,
                       en: dict, dtp: ca.SX) -> list:
-    """The flags of the joint and motor limits that may bind this step (:func:`could_bind`), for
-    the planar and the 3-D controller alike: joint position and speed limits from the
-    ``condition_rates`` outputs ``R`` (their ``y``, ``g``, ``k`` per side and joint, under
-    ``u_nom``), the torque limits (``tau_j' = v_j - K_j tau_j`` under ``v_nom``, N m/s) and the
-    input limits (``|v_nom| <= v_max``). ``on``: invariance control on; ``en``: condition ->
-    enabled flag; ``P`` the split parameters (``tau_max``, ``v_max``)."""
+    """The flags of the joint and motor limits that may bind this step, one per kind (a kind's
+    flag is its enable and any joint's test), for the planar and the 3-D controller alike:
+    joint position and speed limits from the ``condition_rates`` outputs ``R`` (the upper side's
+    ``y``, ``g``, ``k`` per joint, under ``u_nom``; the lower side is the mirror, see
+    :func:`box_could_bind`), the torque limits (``tau_j' = v_j - K_j tau_j`` under ``v_nom``,
+    N m/s) and the input limits (``|v_nom| <= v_max``). ``on``: invariance control on; ``en``:
+    condition -> enabled flag; ``P`` the split parameters (``q_lo``, ``q_hi``, ``qd_max``,
+    ``tau_max``, ``v_max``)."""
     n = tau.shape[0]
-    near = []
+    half = {"q": 0.5 * (P["q_hi"] - P["q_lo"]), "v": P["qd_max"]}
+    tests: dict[str, list] = {"position": [], "velocity": [], "torque": [], "input": []}
     for key, cond in (("q", "position"), ("v", "velocity")):
-        for side in ("hi", "lo"):
-            for j in range(n):
-                y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
-                near.append(could_bind(y, g * u_nom[j] + kap, ca.logic_and(on, en[cond]), dtp))
+        for j in range(n):
+            y, g, kap = R[f"y{key}_hi"][j], R[f"g{key}_hi"][j], R[f"k{key}_hi"][j]
+            tests[cond].append(box_could_bind(y + dtp * (g * u_nom[j] + kap), half[key][j]))
     for j in range(n):
-        yd = v_nom[j] - K[j] * tau[j]  # tau_j' under u_nom
-        use_t = ca.logic_and(on, en["torque"])
-        near.append(could_bind(tau[j] - P["tau_max"][j], yd, use_t, dtp))
-        near.append(could_bind(-P["tau_max"][j] - tau[j], -yd, use_t, dtp))
+        tm = P["tau_max"][j]
+        tests["torque"].append(box_could_bind(tau[j] - tm + dtp * (v_nom[j] - K[j] * tau[j]), tm))
         vm = P["v_max"][j]
-        near.append(ca.logic_and(ca.logic_and(on, en["input"]),
-                                 ca.fabs(v_nom[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(v_nom[j])) > -LAZY_TOL))
-    return near
+        tests["input"].append(ca.fabs(v_nom[j]) - vm + LAZY_TOL * (ca.fabs(vm) + ca.fabs(v_nom[j])) > -LAZY_TOL)
+    return [ca.logic_and(ca.logic_and(on, en[cond]), any_flag(ts)) for cond, ts in tests.items()]
 
 
 def any_flag(flags: list) -> ca.SX:
     """The logical or of ``flags`` (0 for none), folded left to right."""
-    out = ca.SX(0)
-    for f in flags:
+    if not flags:
+        return ca.SX(0)
+    out = flags[0]
+    for f in flags[1:]:
         out = ca.logic_or(out, f)
     return out
+
+
+def shared_carry(named: list[tuple[str, ca.SX]]) -> tuple[ca.SX, Callable[[ca.SX], dict[str, ca.SX]],
+                                                        Callable[[list[tuple[str, ca.SX]]], ca.SX]]:
+    """Pack the entries of expressions that are not constants into one vector.
+
+    Returns ``(values, unpack, pack)``: ``pack(other)`` is the vector of this layout for other
+    expressions of the same names and shapes (their entries at this layout's slots); ``unpack(c)``
+    rebuilds every matrix from a vector ``c`` of
+    that layout with the constant entries in place, so that an expression built on the
+    unpacked matrices has the same structural zeros and constant folds as one built on the
+    originals, and, fed the values, the same numbers to the last bit. An entry that is the
+    same expression node as an earlier one (the two halves of the symmetric M) takes that
+    one's slot: the same number, stored once."""
+    vals: list = []
+    specs = []
+    slot: dict[int, int] = {}
+    for name, X in named:
+        X = ca.SX(X)
+        idx = []
+        for k in range(X.nnz()):
+            e = X.nz[k]
+            if e.is_constant():
+                idx.append(None)
+            elif e.element_hash() in slot:  # node identity: the very same value
+                idx.append(slot[e.element_hash()])
+            else:
+                slot[e.element_hash()] = len(vals)
+                idx.append(len(vals))
+                vals.append(e)
+        specs.append((name, X, idx))
+
+    def unpack(c: ca.SX) -> dict[str, ca.SX]:
+        out = {}
+        for name, X, idx in specs:
+            nz = [X.nz[k] if i is None else c[i] for k, i in enumerate(idx)]
+            out[name] = ca.SX(X.sparsity(), ca.vertcat(*nz)) if nz else ca.SX(X.sparsity())
+        return out
+
+    def pack(other: list[tuple[str, ca.SX]]) -> ca.SX:
+        got = dict(other)
+        vals_o: list = [None] * len(vals)
+        for name, X, idx in specs:
+            Y = ca.project(ca.SX(got[name]), X.sparsity())
+            for k, i in enumerate(idx):
+                if i is None:
+                    continue
+                if vals_o[i] is None:
+                    vals_o[i] = Y.nz[k]
+                elif vals_o[i].element_hash() != Y.nz[k].element_hash():
+                    raise ValueError(f"pack: {name}'s entry {k} shares a slot but not the value")
+        return ca.vertcat(*[ca.SX(0) if v is None else v for v in vals_o])
+
+    return ca.vertcat(*vals), unpack, pack
 
 
 def _row_count(n: int) -> int:
@@ -531,9 +600,6 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     zw = _zmp_of_wrench()
     K = model.sym["K"]
     D_lay = [("q", n), ("qd", n), ("qdd", n), ("qddd", n)]
-    # the carry from the nominal pass to the rows: the nominal log, then the wrench's rate
-    # under u_nom, the ground moment and the inertia matrix (dense, row-major)
-    c_lay = [("log", layout_size(llay)), ("w_dot", 3), ("my", 1), ("M", n * n)]
 
     def common(P: dict, rw: ca.SX) -> dict:
         en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
@@ -585,14 +651,18 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
 
     fz, fx, my = rw[2], rw[1], rw[0]
     fz_d, fx_d, my_d = rw_dot[2], rw_dot[1], rw_dot[0]
-    could(r - P["y_u"], rdot_nom, zmp_on)
-    could(P["y_l"] - r, -rdot_nom, zmp_on)
+    # two-sided conditions as one box test each (box_could_bind: the lower side is the upper
+    # one's mirror): the ZMP in [y_l, y_u], |f_x| <= mu f_z, and the ZMP moment rows
+    # -(m_y + y_b f_z) <= 0 at y_b = y_u + slack and (m_y + y_b f_z) <= 0 at y_b = y_l - slack
+    near.append(ca.logic_and(zmp_on, box_could_bind(r - P["y_u"] + dtp * rdot_nom, 0.5 * (P["y_u"] - P["y_l"]))))
     could(P["f_min"] - fz, -fz_d, ca.logic_and(zmp_on, en["contact"]))
-    for sgn in (1.0, -1.0):
-        could(sgn * fx - P["mu"] * fz, sgn * fx_d - P["mu"] * fz_d, ca.logic_and(zmp_on, en["friction"]))
+    fz_p = fz + dtp * fz_d  # f_z predicted one step on
+    near.append(ca.logic_and(ca.logic_and(zmp_on, en["friction"]),
+                             box_could_bind(fx - P["mu"] * fz + dtp * (fx_d - P["mu"] * fz_d), P["mu"] * fz_p)))
     use_m = ca.logic_and(ca.logic_and(zmp_on, predictive), en["zmp_moment"])
-    for yb, sgn in ((P["y_u"] + ZMP_MOMENT_SLACK, -1.0), (P["y_l"] - ZMP_MOMENT_SLACK, 1.0)):
-        could(sgn * (my + yb * fz), sgn * (my_d + yb * fz_d), use_m)
+    yb_u, yb_l = P["y_u"] + ZMP_MOMENT_SLACK, P["y_l"] - ZMP_MOMENT_SLACK
+    near.append(ca.logic_and(use_m, box_could_bind(-(my + yb_u * fz) - dtp * (my_d + yb_u * fz_d),
+                                                   0.5 * (yb_u - yb_l) * fz_p)))
     # ground clearance of the body points (with the position limits; only on a loaded foot): here, where
     # the trigonometry it needs is at hand
     CL = dict(zip(crates.name_out(), crates(q, qd, qdd, P["lam_q"])))
@@ -622,16 +692,19 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     z1 = ca.SX.zeros(1)
     log_nom = ca.vertcat(r, rdot_nom, z1, sing0, fz, qdd, u_nom, u_nom, v_nom, fx, ca.SX.zeros(len(KINDS)), z1, z1,
                          xi, C["omega0"], cp_y, z1, fail, clearance, xi_f)
-    carry = ca.vertcat(log_nom, rw_dot, my, ca.vec(ca.densify(Mq).T))
-    nominal = _cse_function("controller_nominal", [xp, des, p], [ca.densify(carry), _sel(maybe, 1, 0),
-                                                                 _sel(lim_on, 1, 0)])
+    # the carry from the nominal pass to the rows: the nominal log, the wrench's rate under u_nom,
+    # the ground moment and the inertia matrix; each entry that is not a constant once (u and u_nom are one node, M's halves
+    # too; M's zeros between branches and the log's constant entries are not stored)
+    carry, unpack, _pack = shared_carry([("log", log_nom), ("w_dot", rw_dot), ("my", my), ("M", Mq)])
+    ncarry = carry.numel()
+    nominal = _cse_function("controller_nominal", [xp, des, p], [carry, _sel(maybe, 1, 0), _sel(lim_on, 1, 0)])
 
     # ------------------------------------------ the limits' tests (SX; with a limit enabled)
     xp = ca.SX.sym("xp", 3 * n)
     p = ca.SX.sym("p", layout_size(lay))
-    cy = ca.SX.sym("carry", layout_size(c_lay))
+    cy = ca.SX.sym("carry", ncarry)
     P = _split(p, lay)
-    LG = _split(_split(cy, c_lay)["log"], llay)
+    LG = _split(unpack(cy)["log"], llay)
     q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
     u_nom, v_nom = LG["u_nom"], LG["v"]
     on = P["law"] > 0
@@ -646,14 +719,14 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     xp = ca.SX.sym("xp", 3 * n)
     des = ca.SX.sym("des", 4 * n)
     p = ca.SX.sym("p", layout_size(lay))
-    cy = ca.SX.sym("carry", layout_size(c_lay))
+    cy = ca.SX.sym("carry", ncarry)
     P = _split(p, lay)
-    CY = _split(cy, c_lay)
+    CY = unpack(cy)
     LG = _split(CY["log"], llay)
     q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
     qdd, u_nom, v_nom, r, rdot_nom = LG["qdd"], LG["u_nom"], LG["v"], LG["r"], LG["rdot"]
     rw = ca.vertcat(CY["my"], LG["fx"], LG["fz"])
-    Mq = ca.reshape(CY["M"], n, n).T
+    Mq = CY["M"]
     # the ground wrench is affine in q'': its gradient (by AD) and its rate without u
     G_w = ca.jacobian(model.ground_wrench(q, qd, qdd), qdd)
     k_w = CY["w_dot"] - ca.mtimes(G_w, u_nom)
@@ -785,9 +858,9 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # ------------------------------------------------ the applied control (SX)
     res_s = ca.SX.sym("res", n + 2 * m + 2)
     aux_s = ca.SX.sym("aux", layout_size(aux_lay))
-    cy_s = ca.SX.sym("carry", layout_size(c_lay))
+    cy_s = ca.SX.sym("carry", ncarry)
     A = _split(aux_s, aux_lay)
-    CY = _split(cy_s, c_lay)
+    CY = unpack(cy_s)
     LG = _split(CY["log"], llay)
     z_s, ins_s = res_s[:n], res_s[n:n + 2 * m]
     steps_s, phase_s = res_s[n + 2 * m], res_s[n + 2 * m + 1]
@@ -822,7 +895,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # v is affine in u (Sec. IV-A): v = v(u_nom) + M (u - u_nom), and r' likewise; at
     # u = u_nom both are the nominal pass's values exactly
     du = u - LG["u_nom"]
-    v = LG["v"] + ca.mtimes(ca.reshape(CY["M"], n, n).T, du)
+    v = LG["v"] + ca.mtimes(CY["M"], du)
     rdot = LG["rdot"] + ca.dot(A["a"], du)
     cp_k = 4 + 2 * n  # the capture row
     cp_act = anyof(act_hi[cp_k], act_lo[cp_k])
@@ -835,7 +908,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))
-    cy_m = ca.MX.sym("carry", layout_size(c_lay))
+    cy_m = ca.MX.sym("carry", ncarry)
     data_m, need_m, aux_m = pre(xp_m, des_m, p_m, cy_m)
     v_m, u_m, log_m = post(lean(need_m, data_m), aux_m, cy_m)
     full = ca.Function("controller_full", [xp_m, des_m, p_m, cy_m], [v_m, u_m, log_m])
@@ -843,10 +916,11 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     (ov, nv), (ou, nu_) = lo_["v"], lo_["u_nom"]
     # SX: the switch's branch writes the step's outputs from the carry in place (an MX slice would
     # copy them once more)
-    cy_s = ca.SX.sym("carry", layout_size(c_lay))
+    cy_s = ca.SX.sym("carry", ncarry)
+    log_s = unpack(cy_s)["log"]
     skip = ca.Function("controller_skip", [ca.SX.sym("xp", 3 * n), ca.SX.sym("des", 4 * n),
                                            ca.SX.sym("p", layout_size(lay)), cy_s],
-                       [cy_s[ov:ov + nv], cy_s[ou:ou + nu_], cy_s[:layout_size(llay)]])
+                       [log_s[ov:ov + nv], log_s[ou:ou + nu_], log_s])
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))

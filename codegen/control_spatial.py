@@ -52,7 +52,8 @@ from zmpguard.codegen.capture import (body_point_heights, held_nominal, spatial_
                                       spatial_capture_of_momentum)
 from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, any_flag, could_bind, _cse_function, closed_loop_with,
                                       condition_rates, joint_box_bounds, motor_row_bounds, normalised_rows,
-                                      limits_could_bind, qp_lexicographic, switching_rule)
+                                      limits_could_bind, qp_lexicographic, shared_carry,
+                                      switching_rule)
 from zmpguard.codegen.integrators import rk4_from
 from zmpguard.codegen.model import ltdl_solve
 from zmpguard.codegen.qp import BIG, _sel, qp_chain_used, qp_dims, state_layout
@@ -178,60 +179,6 @@ def wrench_conditions(P: dict, V: int, on: ca.SX, loaded: ca.SX, en: dict) -> li
         c[5], c[4] = sgn, -P["mu_yaw"]
         out.append(WrenchCondition(tuple(c), ca.SX(0), fr_on, 1))
     return out
-
-
-def _carry(named: list[tuple[str, ca.SX]]) -> tuple[ca.SX, Callable[[ca.SX], dict[str, ca.SX]],
-                                                   Callable[[list[tuple[str, ca.SX]]], ca.SX]]:
-    """Pack the entries of expressions that are not constants into one vector.
-
-    Returns ``(values, unpack, pack)``: ``pack(other)`` is the vector of this layout for other
-    expressions of the same names and shapes (their entries at this layout's slots); ``unpack(c)``
-    rebuilds every matrix from a vector ``c`` of
-    that layout with the constant entries in place, so that an expression built on the
-    unpacked matrices has the same structural zeros and constant folds as one built on the
-    originals, and, fed the values, the same numbers to the last bit. An entry that is the
-    same expression node as an earlier one (the two halves of the symmetric M) takes that
-    one's slot: the same number, stored once."""
-    vals: list = []
-    specs = []
-    slot: dict[int, int] = {}
-    for name, X in named:
-        X = ca.SX(X)
-        idx = []
-        for k in range(X.nnz()):
-            e = X.nz[k]
-            if e.is_constant():
-                idx.append(None)
-            elif e.element_hash() in slot:  # node identity: the very same value
-                idx.append(slot[e.element_hash()])
-            else:
-                slot[e.element_hash()] = len(vals)
-                idx.append(len(vals))
-                vals.append(e)
-        specs.append((name, X, idx))
-
-    def unpack(c: ca.SX) -> dict[str, ca.SX]:
-        out = {}
-        for name, X, idx in specs:
-            nz = [X.nz[k] if i is None else c[i] for k, i in enumerate(idx)]
-            out[name] = ca.SX(X.sparsity(), ca.vertcat(*nz)) if nz else ca.SX(X.sparsity())
-        return out
-
-    def pack(other: list[tuple[str, ca.SX]]) -> ca.SX:
-        got = dict(other)
-        vals_o: list = [None] * len(vals)
-        for name, X, idx in specs:
-            Y = ca.project(ca.SX(got[name]), X.sparsity())
-            for k, i in enumerate(idx):
-                if i is None:
-                    continue
-                if vals_o[i] is None:
-                    vals_o[i] = Y.nz[k]
-                elif vals_o[i].element_hash() != Y.nz[k].element_hash():
-                    raise ValueError(f"pack: {name}'s entry {k} shares a slot but not the value")
-        return ca.vertcat(*[ca.SX(0) if v is None else v for v in vals_o])
-
-    return ca.vertcat(*vals), unpack, pack
 
 
 def _maxof(vals: list) -> ca.SX:
@@ -433,7 +380,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         return [xp, des, p], [v_nom, u_nom, log_nom], named, [_sel(any_flag(near), 1, 0), _sel(F["lim_on"], 1, 0)]
 
     ins_c, out_c, named_c, flags_c = nominal_pass(True)
-    cvals, unpack, pack = _carry(named_c)
+    cvals, unpack, pack = shared_carry(named_c)
     ncarry = cvals.shape[0]
     nominal_capture = _cse_function("spatial_controller_nominal_capture", ins_c, [cvals] + flags_c)
     ins_o, out_o, named_o, flags_o = nominal_pass(False)

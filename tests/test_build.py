@@ -354,3 +354,42 @@ def test_large_leaf_functions_compile_in_units_of_their_own(builds, tmp_path):
     assert split_unit(tmp_path / "small.c", min_lines=0) != []
     (tmp_path / "other.c").write_text("int f(void) { return 0; }\n")
     assert split_unit(tmp_path / "other.c", min_lines=0) == []
+
+
+def test_inputs_read_without_null_tests_only_where_no_caller_passes_null(tmp_path):
+    """``_direct_inputs``: an SX function that only the file's MX code calls (directly, or
+    through a switch that passes its own argument array on) reads its inputs without CasADi's
+    per-element null test; an exported function keeps the tests (its caller may pass null), and
+    so does every function a call could hand a null argument (directly or through a switch).
+    (The library with it equals CasADi: test_compiled_equals_casadi.)"""
+    import re
+
+    from zmpguard.codegen.build import _direct_inputs
+
+    x, y = ca.SX.sym("x", 3), ca.SX.sym("y", 2)
+    inner = ca.Function("inner", [x, y], [ca.sin(x) * y[0] + y[1]])
+    other = ca.Function("other", [x, y], [x * 2 + y[0]])
+    sw = ca.Function.conditional("sw", [inner], other)
+    X, Y, c = ca.MX.sym("X", 3), ca.MX.sym("Y", 2), ca.MX.sym("c")
+    outer = ca.Function("outer", [c, X, Y], [sw(c, X, Y) + inner(2 * X, Y)])
+    cg = ca.CodeGenerator("t.c")
+    cg.add(outer)
+    cg.add(other)  # exported: its own entry point
+    cg.generate(str(tmp_path) + os.sep)
+    text = (tmp_path / "t.c").read_text()
+    tested = re.compile(r"arg\[\d\]\? arg\[\d\]\[\d\] : 0")
+
+    def body(t: str, name: str) -> str:
+        return t[t.index(f"/* {name}:("):].split("\n}\n", 1)[0]
+
+    new = _direct_inputs(text)
+    assert tested.search(body(text, "inner")) and not tested.search(body(new, "inner"))
+    assert "a0=arg[0][0];" in body(new, "inner")
+    assert body(new, "other") == body(text, "other")
+    assert body(new, "outer") == body(text, "outer") and body(new, "sw") == body(text, "sw")
+    # a call that passes a null argument: its callee, and what the switch passes it on to, keep the tests
+    at = text.index("\n", text.index("/* outer:(")) + 1
+    at = text.index("\n", text.index("{", at)) + 1
+    nulled = text[:at] + "  arg1[1]=0;\n" + text[at:]
+    assert _direct_inputs(nulled) == nulled
+    assert _direct_inputs("int f(void) { return 0; }\n") == "int f(void) { return 0; }\n"

@@ -95,3 +95,50 @@ def test_lazy_step_is_the_full_step_along_the_push(pair, h8):
             assert _same(a, _out(full, *args)), k
             solved += split(a[2], log_layout(model.n))["qp_steps"][0] > 0
     assert solved > 10
+
+
+def test_limit_rates_mirror_the_box():
+    """The screen tests both sides of a joint box at once (``box_could_bind``): it needs the
+    lower side's invariance function to be the upper one's mirror, ``y_lo = -y_hi - 2 half``
+    and ``y_lo' = -y_hi'`` (position: ``half = (q_hi - q_lo)/2``; speed: ``half = qd_max``).
+    Checked on ``condition_rates`` (the planar and the 3-D controller's) at random states."""
+    from zmpguard.codegen.control import condition_rates
+
+    model = cg.build_model("humanoid8")
+    n = model.n
+    rates = condition_rates(model)
+    for _ in range(20):
+        q, qd, qdd = RNG.normal(size=n), RNG.normal(scale=2.0, size=n), RNG.normal(scale=5.0, size=n)
+        q_lo, q_hi = q - RNG.uniform(0, 1, n), q + RNG.uniform(-0.2, 1, n)
+        qd_max = RNG.uniform(0.1, 3.0, n)
+        R = dict(zip(rates.name_out(), rates(q, qd, qdd, 7.0, 11.0, q_lo, q_hi, qd_max)))
+        R = {k: np.array(v, dtype=float).ravel() for k, v in R.items()}
+        for key, half in (("q", 0.5 * (q_hi - q_lo)), ("v", qd_max)):
+            np.testing.assert_allclose(R[f"y{key}_lo"], -R[f"y{key}_hi"] - 2 * half, rtol=0, atol=1e-12)
+            np.testing.assert_array_equal(R[f"g{key}_lo"], -R[f"g{key}_hi"])
+            np.testing.assert_allclose(R[f"k{key}_lo"], -R[f"k{key}_hi"], rtol=0, atol=1e-12)
+
+
+def test_box_test_is_both_sides_test():
+    """``box_could_bind`` says a box may bind wherever either side's one-step prediction is
+    above minus the absolute margin (a row that binds has a prediction >= 0, up to rounding),
+    and says no where both sides are clearly inside (by more than twice the margin); between
+    the two it agrees with the one-sided tests of ``could_bind`` on most draws."""
+    import casadi as ca
+
+    from zmpguard.codegen.control import LAZY_TOL, box_could_bind, could_bind
+
+    rng = np.random.default_rng(5)
+    y, yd, half, dtp = (ca.SX.sym(s) for s in ("y", "yd", "half", "dtp"))
+    one = ca.SX(1)
+    f = ca.Function("f", [y, yd, half, dtp], [box_could_bind(y + dtp * yd, half),
+                                              ca.logic_or(could_bind(y, yd, one, dtp),
+                                                          could_bind(-y - 2 * half, -yd, one, dtp)),
+                                              ca.fmax(y + dtp * yd, -y - dtp * yd - 2 * half)])
+    N = 4000
+    s = 10.0 ** rng.uniform(-8, 3, N)
+    args = (s * rng.normal(size=N), s * rng.normal(size=N), s * rng.uniform(0, 2, N), np.tile([1e-3, 0.0], N // 2))
+    box, sides, worst = (np.array(v, dtype=float).ravel() for v in f.map(N)(*args))
+    assert box[worst > -LAZY_TOL].all()
+    assert not box[worst < -2 * LAZY_TOL * (1 + np.abs(worst) + 2 * args[2])].any()
+    assert 500 < box.sum() < 3500 and (box == sides).sum() > 3900
