@@ -46,8 +46,8 @@ import numpy as np
 from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal, planar_body_point_heights
 from zmpguard.codegen.integrators import rk4_from, rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.codegen.qp import (BIG, TOL_V, _sel, qp_chain, qp_chain_from, qp_dims, qp_initial_state, qp_warm,
-                                  state_layout, state_offsets)
+from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_chain, qp_dims, qp_initial_state, state_layout, state_offsets
+from zmpguard.codegen.qp_factor import qp_chain_factored_from, qp_warm_factored
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import offsets
 from zmpguard.runtime.params import split as _split
@@ -993,8 +993,8 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     K0 = qp_dims(n, m).K
     run0, dims0 = qp_chain(n, m)
     Kr = max(lex_slots(n, m, levels), K0)
-    run_from, dims = qp_chain_from(n, m, Kr, tiered=True)
-    warm_f = qp_warm(n, m, Kr, LEX_WARM_ROUNDS)
+    run_from, dims = qp_chain_factored_from(n, m, Kr)
+    warm_f = qp_warm_factored(n, m, Kr, LEX_WARM_ROUNDS)
     S_lay, S0_lay = state_layout(dims), state_layout(dims0)
     nst, nst0 = layout_size(S_lay), layout_size(S0_lay)
     off = state_offsets(dims)

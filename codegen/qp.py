@@ -41,6 +41,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Callable
 
 import casadi as ca
 
@@ -65,29 +66,33 @@ WARM_ROUNDS = 2
 @dataclass(frozen=True)
 class QPDims:
     """``n`` variables, ``m`` rows, ``K`` active-set slots, ``max_iter`` iterations;
-    ``used``: the state of :func:`qp_chain_used` (no stored normals or Gram matrix)."""
+    ``used``: the state of :func:`qp_chain_used` (no stored normals or Gram matrix); ``factored``: the
+    state of :mod:`zmpguard.codegen.qp_factor` (the Gram matrix's Cholesky factor instead of it)."""
 
     n: int
     m: int
     K: int
     max_iter: int
     used: bool = False
+    factored: bool = False
 
 
-def qp_dims(n: int, m: int, used: bool = False, max_iter: int | None = None, K: int | None = None) -> QPDims:
+def qp_dims(n: int, m: int, used: bool = False, max_iter: int | None = None, K: int | None = None,
+            factored: bool = False) -> QPDims:
     """Slots for at most ``n`` hard plus two soft active sides (or ``K``: a problem with more soft
     sides, at most one active side per row, so ``K <= m``), and enough iterations for every side to
     enter and leave about once (or ``max_iter``: a QP over some of a larger problem's rows, the
     others off, keeps the larger one's limit and so its result)."""
     K = min(n + 2, m) if K is None else min(int(K), m)
-    return QPDims(n, m, K, 3 * K + 6 if max_iter is None else int(max_iter), used)
+    return QPDims(n, m, K, 3 * K + 6 if max_iter is None else int(max_iter), used, factored)
 
 
 def state_layout(d: QPDims) -> list[tuple[str, int]]:
     """Layout of the solver state vector.
 
     ``z`` the iterate; ``N`` the active normals (slot k: entries ``k*n .. k*n+n-1``);
-    ``Q`` the Gram matrix of the slots (row-major K x K); ``lam`` multipliers, ``occ`` slot
+    ``Q`` the Gram matrix of the slots (row-major K x K; ``factored``: ``L`` its lower Cholesky factor,
+    rows packed, ``L_ic`` at ``i (i + 1) / 2 + c``); ``lam`` multipliers, ``occ`` slot
     used, ``sid`` side index (-1 when free), ``sft`` softness of the slots;
     ``inset`` side is active (2m); ``p`` the side being added (-1 none), ``lam_p``
     its multiplier; flags ``adding``, ``done``, ``infeasible``, ``iter_limit``; ``steps``
@@ -97,7 +102,8 @@ def state_layout(d: QPDims) -> list[tuple[str, int]]:
         return [("z", n), ("lam", K), ("occ", K), ("sid", K), ("sft", K), ("inset", 2 * m), ("hw", 1),
                 ("opt", 1), ("p", 1), ("lam_p", 1), ("adding", 1), ("done", 1), ("infeasible", 1), ("iter_limit", 1),
                 ("steps", 1)]
-    return [("z", n), ("N", K * n), ("Q", K * K), ("lam", K), ("occ", K), ("sid", K), ("sft", K),
+    gram = ("L", K * (K + 1) // 2) if d.factored else ("Q", K * K)
+    return [("z", n), ("N", K * n), gram, ("lam", K), ("occ", K), ("sid", K), ("sft", K),
             ("inset", 2 * m), ("p", 1), ("lam_p", 1), ("adding", 1), ("done", 1), ("infeasible", 1),
             ("iter_limit", 1), ("steps", 1)]
 
@@ -121,6 +127,8 @@ def qp_initial_state(d: QPDims) -> list[float]:
     for name, size in state_layout(d):
         if name == "Q":
             out += [1.0 if i % (d.K + 1) == 0 else 0.0 for i in range(size)]
+        elif name == "L":
+            out += [1.0 if c == i else 0.0 for i in range(d.K) for c in range(i + 1)]
         elif name in ("sid", "p"):
             out += [-1.0] * size
         else:
@@ -325,8 +333,8 @@ def _cholesky_keep(Q: list, w: list, act: list, sft: ca.SX) -> tuple[list, list]
     return r, keep
 
 
-def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
-                 soft_p: ca.SX, lam_p: ca.SX) -> tuple:
+def _step_length(n: int, N: list, Q: list | None, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
+                 soft_p: ca.SX, lam_p: ca.SX, solve: Callable | None = None) -> tuple:
     """The step along the side ``p`` (signed normal ``g``, bound ``bnd``, softness ``soft_p``,
     multiplier so far ``lam_p``) on the slots ``N`` (their normals), ``Q`` (their Gram matrix,
     1 on the diagonal of a free slot), ``occ`` (occupied), ``sft`` and ``lam`` (their softness
@@ -336,10 +344,11 @@ def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g:
     direction; ``full`` says whether the step of length ``t`` adds ``p`` (else it drops the
     blocking slot ``kdrop``), and ``infeasible`` that neither can be taken. Shared by
     :func:`_step` (all ``K`` slots) and :func:`_step_used_core` (the slots below ``hw``), so
-    the two chains do the same arithmetic in the same order.
+    the two chains do the same arithmetic in the same order. ``solve``: ``g -> (w, r)`` in place of
+    :func:`_gram_solve` on ``Q`` (the factored solver's, :mod:`zmpguard.codegen.qp_factor`).
     """
     size = len(N)
-    w, r = _gram_solve(N, Q, g)
+    w, r = _gram_solve(N, Q, g) if solve is None else solve(g)
     dz = g - sum((r[k] * N[k] for k in range(size)), ca.SX.zeros(n))
     gg = ca.dot(g, g)
     denom = ca.dot(g, dz) + soft_p
@@ -392,6 +401,19 @@ def _stepped(S: dict[str, ca.SX], ok: ca.SX, bad: ca.SX, full: ca.SX, t: ca.SX) 
     }
 
 
+def _side(D: dict[str, ca.SX], p: ca.SX, n: int, m: int) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """``(g, bnd, soft_p)``: the signed normal, bound and softness of the side ``p`` of the data ``D``
+    (side ``i < m``: ``g_i^T z <= hi_i``; side ``m + i``: ``-g_i^T z <= -lo_i``)."""
+    rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
+    sel = [ca.logic_or(p == i, p == i + m) for i in range(m)]
+    sgn = _sel(p < m, 1.0, -1.0)
+    g = sgn * sum((_sel(sel[i], rows[i], ca.SX.zeros(n)) for i in range(m)), ca.SX.zeros(n))
+    bnd = sum((_sel(p == i, D["hi"][i], 0.0) + _sel(p == i + m, -D["lo"][i], 0.0) for i in range(m)),
+              ca.SX(0))
+    soft_p = sum((_sel(sel[i], D["soft"][i], 0.0) for i in range(m)), ca.SX(0))
+    return g, bnd, soft_p
+
+
 def _step(d: QPDims, j: int | None = None) -> ca.Function:
     """One step of :func:`qp_chain`'s solver: ``(st, data, soft) -> (st_out, done)``.
 
@@ -405,14 +427,7 @@ def _step(d: QPDims, j: int | None = None) -> ca.Function:
     J = min(j + 1, K)  # the slots this step may change
     st, data, soft, S, D = _inputs(d)
     z, p, lam_p = S["z"], S["p"], S["lam_p"]
-    rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
-    # the side p: its signed normal, bound and softness
-    sel = [ca.logic_or(p == i, p == i + m) for i in range(m)]
-    sgn = _sel(p < m, 1.0, -1.0)
-    g = sgn * sum((_sel(sel[i], rows[i], ca.SX.zeros(n)) for i in range(m)), ca.SX.zeros(n))
-    bnd = sum((_sel(p == i, D["hi"][i], 0.0) + _sel(p == i + m, -D["lo"][i], 0.0) for i in range(m)),
-              ca.SX(0))
-    soft_p = sum((_sel(sel[i], D["soft"][i], 0.0) for i in range(m)), ca.SX(0))
+    g, bnd, soft_p = _side(D, p, n, m)
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
     occ = [S["occ"][k] > 0.5 for k in range(K)]
