@@ -186,6 +186,7 @@ def _picked(S: dict[str, ca.SX], best: ca.SX, idx: ca.SX, worst_active: ca.SX) -
     return out, ca.logic_or(was_done, done)
 
 
+@lru_cache(maxsize=32)
 def _pick(d: QPDims) -> ca.Function:
     n, m = d.n, d.m
     st, data, soft, S, D = _inputs(d)
@@ -660,10 +661,17 @@ def _starts(d: QPDims) -> list[int]:
     return out
 
 
-def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: bool = False) -> ca.Function:
+def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: bool = False,
+           block: int | None = None) -> ca.Function:
     """The nested chain of :func:`qp_chain` over the iteration ``it(st, data, soft) -> (st, done)``;
     ``pick`` (default :func:`_pick`) is specialised to the initial state for the first pick, or with
-    ``start`` applied to a given state: ``qp_run_from(st0, data, soft) -> st``."""
+    ``start`` applied to a given state: ``qp_run_from(st0, data, soft) -> st``.
+
+    ``block``: the chain nested in two levels, blocks of ``block`` iterations (each returning when
+    done, or after its last iteration) inside a chain of blocks (returning when a block ends done):
+    the same iterations in the same order, so the same result to the last bit, with about
+    ``2 sqrt(max_iter)`` nested functions instead of ``max_iter`` (less code, and a work vector
+    ``block + max_iter / block`` states deep instead of ``max_iter``)."""
     m = d.m
     nst = sum(k for _, k in state_layout(d))
     ndata = sum(k for _, k in _data_layout(d))
@@ -677,12 +685,28 @@ def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: b
     lim = ca.DM.zeros(nst)
     for name in ("infeasible", "iter_limit", "done"):
         lim[off[name][0]] = 1.0
-    nxt = ca.Function("qp_limit", [s, dat, sft], [s * (ca.DM.ones(nst) - lim) + lim])
-    for level in reversed(range(d.max_iter)):
-        s, dat, sft = syms()
-        s1, done1 = it(s, dat, sft)
-        branch = ca.Function.if_else(f"qp_branch{level}", keep, nxt)
-        nxt = ca.Function(f"qp_it{level}", [s, dat, sft], [branch(done1, s1, dat, sft)])
+    limit = ca.Function("qp_limit", [s, dat, sft], [s * (ca.DM.ones(nst) - lim) + lim])
+
+    def nested(count: int, tail: ca.Function, tag: str) -> ca.Function:
+        nxt = tail
+        for level in reversed(range(count)):
+            s, dat, sft = syms()
+            s1, done1 = it(s, dat, sft)
+            branch = ca.Function.if_else(f"qp_branch{tag}{level}", keep, nxt)
+            nxt = ca.Function(f"qp_it{tag}{level}", [s, dat, sft], [branch(done1, s1, dat, sft)])
+        return nxt
+
+    if block is None or block >= d.max_iter:
+        nxt = nested(d.max_iter, limit, "")
+    else:
+        sizes = [block] * (d.max_iter // block) + ([d.max_iter % block] if d.max_iter % block else [])
+        inner = {b: nested(b, keep, f"_b{b}_") for b in set(sizes)}
+        nxt = limit
+        for j in reversed(range(len(sizes))):
+            s, dat, sft = syms()
+            s1 = inner[sizes[j]](s, dat, sft)
+            branch = ca.Function.if_else(f"qp_block_branch{j}", keep, nxt)
+            nxt = ca.Function(f"qp_block{j}", [s, dat, sft], [branch(s1[off["done"][0]], s1, dat, sft)])
     first = ca.Function.if_else("qp_first", keep, nxt)
     if start:
         s0, dat, sft = syms()

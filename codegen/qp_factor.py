@@ -32,7 +32,10 @@ from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, _chain, _data_layout, _inse
                                  _split, _step_length, _stepped, qp_dims, qp_initial_state, state_layout,
                                  state_offsets)
 
-__all__ = ["factored_dims", "qp_chain_factored_from", "qp_warm_factored"]
+__all__ = ["factored_dims", "qp_chain_factored_from", "qp_warm_factored", "CHAIN_BLOCK"]
+
+#: the chain's iterations per block (:func:`zmpguard.codegen.qp._chain`'s ``block``)
+CHAIN_BLOCK = 12
 
 
 def factored_dims(n: int, m: int, K: int | None = None) -> QPDims:
@@ -84,14 +87,23 @@ def _rank_one_update(L: list[list[ca.SX]], x: list) -> list[list[ca.SX]]:
     return L
 
 
+def _decision_layout(d: QPDims) -> list[tuple[str, int]]:
+    """What a step decides (:func:`_decide`): ``t`` its length, ``full`` (``p`` enters) or a partial
+    step (``kdrop`` leaves), ``ok`` (not refused), ``r = Q^-1 N g`` and the forward solve's
+    ``y = L^-1 N g``, the side's normal ``g``, softness ``soft_p`` and pivot ``piv``, the direction
+    ``dz``."""
+    K, n = d.K, d.n
+    return [("t", 1), ("full", 1), ("ok", 1), ("kdrop", 1), ("r", K), ("y", K), ("g", n), ("soft_p", 1),
+            ("piv", 1), ("dz", n)]
+
+
 @lru_cache(maxsize=32)
-def _step_factored(d: QPDims) -> ca.Function:
-    """One step on the factored state: ``(st, data, soft) -> (st_out, done)``, the decisions of
-    :func:`zmpguard.codegen.qp._step` (shared step length, insertion into the first free slot)."""
+def _decide(d: QPDims) -> ca.Function:
+    """``(st, data, soft) -> dec``: the step's length and kind (:func:`~zmpguard.codegen.qp._step_length`
+    with the solve by ``L``; O(K^2 + K n + m n))."""
     n, m, K = d.n, d.m, d.K
     st, data, soft, S, D = _inputs(d)
-    z, p, lam_p = S["z"], S["p"], S["lam_p"]
-    g, bnd, soft_p = _side(D, p, n, m)
+    g, bnd, soft_p = _side(D, S["p"], n, m)
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     L = _lower(S["L"], K)
     occ = [S["occ"][k] > 0.5 for k in range(K)]
@@ -102,95 +114,133 @@ def _step_factored(d: QPDims) -> ca.Function:
         fwd["y"] = _forward(L, w)  # zero on a free slot (unit row)
         return w, _backward(L, fwd["y"])
 
-    w, r, dz, gg, full, t, kdrop, infeasible = _step_length(n, N, None, occ, S["sft"], S["lam"], g, z, bnd, soft_p,
-                                                            lam_p, solve=solve)
-    y = fwd["y"]
-    ins, overflow = _insertion(occ, full)
-    bad = ca.logic_or(infeasible, overflow)
-    ok = ca.logic_not(bad)
-    drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(K)]
+    _w, r, dz, _gg, full, t, kdrop, infeasible = _step_length(n, N, None, occ, S["sft"], S["lam"], g, S["z"], bnd,
+                                                              soft_p, S["lam_p"], solve=solve)
+    overflow = ca.logic_and(full, S["occ"][K - 1] > 0.5)  # no free slot (the slots are contiguous)
+    ok = ca.logic_not(ca.logic_or(infeasible, overflow))
+    piv = ca.sqrt(ca.fmax(ca.dot(g, dz) + soft_p, 1e-300))  # the step's denominator: the Schur complement
+    dec = {"t": t, "full": full, "ok": ok, "kdrop": kdrop, "r": ca.vertcat(*r), "y": ca.vertcat(*fwd["y"]), "g": g,
+           "soft_p": soft_p, "piv": piv, "dz": dz}
+    return ca.Function("qpf_decide", [st, data, soft],
+                       ca.cse([ca.vertcat(*[dec[k] for k, _ in _decision_layout(d)])]))
 
-    # the slots after the step, in place (as _step), then the dropped one closed up
-    lam1, N1, occ1, sid1, sft1 = [], [], [], [], []
-    for k in range(K):
-        lk = _sel(occ[k], S["lam"][k] - t * r[k], 0.0)
-        lam1.append(_sel(ins[k], lam_p + t, _sel(drop[k], 0.0, ca.fmax(lk, 0.0))))
-        N1.append(_sel(ins[k], g, _sel(drop[k], ca.SX.zeros(n), N[k])))
-        occ1.append(_sel(ins[k], 1.0, _sel(drop[k], 0.0, S["occ"][k])))
-        sid1.append(_sel(ins[k], p, _sel(drop[k], -1.0, S["sid"][k])))
-        sft1.append(_sel(ins[k], soft_p, _sel(drop[k], 0.0, S["sft"][k])))
-    # a full step's row of L: y on the slots before it (zero after), the Schur complement's root
-    piv = ca.sqrt(ca.fmax(ca.dot(g, dz) + soft_p, 1e-300))
-    La = [[_sel(ins[i], piv if c == i else y[c], L[i][c]) for c in range(i + 1)] for i in range(K)]
-    # a drop: slot i >= kdrop takes slot i + 1 (past the end: a free slot)
-    moved = []
-    after = ca.SX(0)
-    for k in range(K):
-        after = ca.logic_or(after, drop[k])
-        moved.append(after)  # moved[i]: kdrop <= i (and a partial step)
 
-    def up(vals: list, free) -> list:
-        return [_sel(moved[i], vals[i + 1] if i + 1 < K else free, vals[i]) for i in range(K)]
-
-    def at(i: int, c: int) -> ca.SX:
-        if i >= K:
-            return ca.SX(0)
-        return La[i][c]
-
-    free_row = [[ca.SX(1.0) if c == K else ca.SX(0)] for c in range(K + 1)]  # row K (a free slot)
-    Lb = []
-    for i in range(K):
-        row = []
-        for c in range(i + 1):
-            nxt_ic = at(i + 1, c) if i + 1 < K else ca.SX(0)
-            nxt_diag = (La[i + 1][c + 1] if i + 1 < K else free_row[c + 1][0]) if c + 1 <= i + 1 else ca.SX(0)
-            row.append(_sel(moved[c], nxt_diag, _sel(moved[i], nxt_ic, La[i][c])))
-        Lb.append(row)
-    # the dropped column's part below it, moved up with its rows: added back by a rank-one update
-    colk = []
-    for rr in range(K):
-        v = ca.SX(0)
-        for c in range(rr + 1):
-            v = _sel(drop[c], La[rr][c], v)
-        colk.append(v)
-    x = [_sel(moved[i], colk[i + 1], 0.0) if i + 1 < K else ca.SX(0) for i in range(K)]
-    Lc = _rank_one_update(Lb, x)
-    lam2, occ2, sid2, sft2 = up(lam1, 0.0), up(occ1, 0.0), up(sid1, -1.0), up(sft1, 0.0)
-    N2 = up(N1, ca.SX.zeros(n))
+def _moved(d: QPDims, S: dict, Dc: dict, drop: list) -> dict:
+    """The state's ``z``, multipliers, side set and scalars after the step (``drop[k]``: slot ``k``
+    leaves); a refused step (``ok`` 0) leaves them as they were (and the slots stay: a refused step
+    neither inserts nor drops)."""
+    K, m = d.K, d.m
+    ok, full, t, r = Dc["ok"] > 0.5, Dc["full"] > 0.5, Dc["t"], Dc["r"]
+    p = S["p"]
 
     def keep(new: ca.SX, old: ca.SX) -> ca.SX:
         return _sel(ok, new, old)
 
-    inset_new = []
+    occ = [S["occ"][k] > 0.5 for k in range(K)]
+    lam = [keep(_sel(drop[k], 0.0, ca.fmax(_sel(occ[k], S["lam"][k] - t * r[k], 0.0), 0.0)), S["lam"][k])
+           for k in range(K)]
     dropped_sid = sum((_sel(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
-    any_drop = moved[-1]
+    any_drop = sum((_sel(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
+    inset = []
     for s in range(2 * m):
-        v = S["inset"][s]
-        v = _sel(ca.logic_and(full, p == s), 1.0, v)
-        v = _sel(ca.logic_and(any_drop, dropped_sid == s), 0.0, v)
-        inset_new.append(keep(v, S["inset"][s]))
+        v = _sel(ca.logic_and(full, p == s), 1.0, S["inset"][s])
+        inset.append(keep(_sel(ca.logic_and(any_drop, dropped_sid == s), 0.0, v), S["inset"][s]))
     out = dict(S)
-    out.update({
-        "z": keep(z - t * dz, z), "N": ca.vertcat(*[keep(N2[k], N[k]) for k in range(K)]),
-        "L": _packed([[keep(Lc[i][c], L[i][c]) for c in range(i + 1)] for i in range(K)]),
-        "lam": ca.vertcat(*[keep(lam2[k], S["lam"][k]) for k in range(K)]),
-        "occ": ca.vertcat(*[keep(occ2[k], S["occ"][k]) for k in range(K)]),
-        "sid": ca.vertcat(*[keep(sid2[k], S["sid"][k]) for k in range(K)]),
-        "sft": ca.vertcat(*[keep(sft2[k], S["sft"][k]) for k in range(K)]),
-        "inset": ca.vertcat(*inset_new),
-    })
-    out.update(_stepped(S, ok, bad, full, t))
-    vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
-    return ca.Function("qpf_step", [st, data, soft], [vec, out["done"]], ["st", "data", "soft"], ["st_out", "done"])
+    out.update({"z": keep(S["z"] - t * Dc["dz"], S["z"]), "lam": lam, "inset": ca.vertcat(*inset)})
+    out.update(_stepped(S, ok, ca.logic_not(ok), full, t))
+    return out
+
+
+def _state_out(d: QPDims, out: dict) -> ca.SX:
+    return ca.vertcat(*[ca.vertcat(*out[k]) if isinstance(out[k], list) else out[k] for k, _ in state_layout(d)])
+
+
+def _step_inputs(d: QPDims) -> tuple[ca.SX, ca.SX, dict, dict]:
+    st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
+    dec = ca.SX.sym("dec", sum(k for _, k in _decision_layout(d)))
+    return st, dec, _split(st, state_layout(d)), _split(dec, _decision_layout(d))
+
+
+@lru_cache(maxsize=32)
+def _add(d: QPDims) -> ca.Function:
+    """``(st, dec) -> st``: a full step (``p`` enters the first free slot ``cnt``; the new row of ``L``
+    is ``y`` and the pivot) or a refused one: O(K^2 + K n) selections, no arithmetic on ``L``."""
+    n, K = d.n, d.K
+    st, dec, S, Dc = _step_inputs(d)
+    occ = [S["occ"][k] > 0.5 for k in range(K)]
+    ins, _overflow = _insertion(occ, ca.logic_and(Dc["full"] > 0.5, Dc["ok"] > 0.5))
+    out = _moved(d, S, Dc, [ca.SX(0)] * K)
+    out["lam"] = [_sel(ins[k], S["lam_p"] + Dc["t"], out["lam"][k]) for k in range(K)]
+    L = _lower(S["L"], K)
+    y, g = Dc["y"], Dc["g"]
+    out["L"] = _packed([[_sel(ins[i], Dc["piv"] if c == i else y[c], L[i][c]) for c in range(i + 1)]
+                        for i in range(K)])
+    out["N"] = [_sel(ins[k], g, S["N"][k * n:(k + 1) * n]) for k in range(K)]
+    out["occ"] = [_sel(ins[k], 1.0, S["occ"][k]) for k in range(K)]
+    out["sid"] = [_sel(ins[k], S["p"], S["sid"][k]) for k in range(K)]
+    out["sft"] = [_sel(ins[k], Dc["soft_p"], S["sft"][k]) for k in range(K)]
+    return ca.Function("qpf_add", [st, dec], ca.cse([_state_out(d, out)]))
+
+
+@lru_cache(maxsize=32)
+def _drop(d: QPDims) -> ca.Function:
+    """``(st, dec) -> st``: a partial step, slot ``kdrop`` leaves. The slots after it move down one
+    (``L`` loses row and column ``kdrop``) and the rows below gain back that column's part by a
+    rank-one update (:func:`_rank_one_update`): ``L' L'^T`` is the Gram matrix of the slots left."""
+    n, K = d.n, d.K
+    st, dec, S, Dc = _step_inputs(d)
+    drop = [Dc["kdrop"] == k for k in range(K)]
+    out = _moved(d, S, Dc, drop)
+    moved = [Dc["kdrop"] <= i for i in range(K)]  # slot i takes slot i + 1 (past the end: a free slot)
+
+    def up(vals: list, free) -> list:
+        return [_sel(moved[i], vals[i + 1] if i + 1 < K else free, vals[i]) for i in range(K)]
+
+    L = _lower(S["L"], K)
+
+    def at(i: int, c: int) -> ca.SX:  # L and a free row K after it
+        return L[i][c] if i < K else ca.SX(1.0 if c == K else 0.0)
+
+    Lb = [[_sel(moved[c], at(i + 1, c + 1), _sel(moved[i], at(i + 1, c), L[i][c])) for c in range(i + 1)]
+          for i in range(K)]
+    colk = []  # column kdrop of L
+    for rr in range(K):
+        v = ca.SX(0)
+        for c in range(rr + 1):
+            v = _sel(drop[c], L[rr][c], v)
+        colk.append(v)
+    x = [_sel(moved[i], colk[i + 1], 0.0) if i + 1 < K else ca.SX(0) for i in range(K)]
+    out["L"] = _packed(_rank_one_update(Lb, x))
+    out["lam"] = up(out["lam"], 0.0)
+    out["N"] = up([S["N"][k * n:(k + 1) * n] for k in range(K)], ca.SX.zeros(n))
+    out["occ"] = up([S["occ"][k] for k in range(K)], 0.0)
+    out["sid"] = up([S["sid"][k] for k in range(K)], -1.0)
+    out["sft"] = up([S["sft"][k] for k in range(K)], 0.0)
+    return ca.Function("qpf_drop", [st, dec], ca.cse([_state_out(d, out)]))
 
 
 @lru_cache(maxsize=32)
 def _iterate_factored(d: QPDims) -> ca.Function:
-    st, data, soft, _S, _D = _inputs(d)
-    s1, _ = _step_factored(d)(st, data, soft)
+    """One iteration: :func:`_decide`, then :func:`_drop` (a partial step) or :func:`_add` (a full or a
+    refused one; a CasADi ``Switch``: only that one runs), then the pick of the next side."""
+    lay = state_layout(d)
+    st = ca.MX.sym("st", sum(k for _, k in lay))
+    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    soft = ca.MX.sym("soft", d.m)
+    dec = _decide(d)(st, data, soft)
+    off = dict(zip([k for k, _ in _decision_layout(d)], _offsets(_decision_layout(d))))
+    partial = ca.logic_and(dec[off["ok"]] > 0.5, dec[off["full"]] < 0.5)
+    s1 = ca.Function.if_else("qpf_kind", _drop(d), _add(d))(partial, st, dec)
     s2, done = _pick(d)(s1, data, soft)
-    return ca.Function("qpf_iterate", [st, data, soft], ca.cse([s2, done]), ["st", "data", "soft"],
-                       ["st_out", "done"])
+    return ca.Function("qpf_iterate", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"])
+
+
+def _offsets(lay: list[tuple[str, int]]) -> list[int]:
+    out, o = [], 0
+    for _k, size in lay:
+        out.append(o)
+        o += size
+    return out
 
 
 @lru_cache(maxsize=32)
@@ -199,7 +249,7 @@ def qp_chain_factored_from(n: int, m: int, K: int | None = None) -> tuple[ca.Fun
     factored state (:func:`factored_dims`), from a state of :func:`qp_warm_factored` or
     :func:`~zmpguard.codegen.qp.qp_initial_state`."""
     d = factored_dims(n, m, K)
-    return _chain(d, _iterate_factored(d), start=True), d
+    return _chain(d, _iterate_factored(d), start=True, block=CHAIN_BLOCK), d
 
 
 def _set_layout(d: QPDims) -> list[tuple[str, int]]:
@@ -211,18 +261,19 @@ def _set_layout(d: QPDims) -> list[tuple[str, int]]:
 
 @lru_cache(maxsize=32)
 def _append(d: QPDims) -> ca.Function:
-    """``(set, slot) -> set``: one slot of a previous active set offered to the set being rebuilt,
-    ``slot = (normal (n), side, softness, bound, candidate, occupied)``. A candidate joins at slot
-    ``cnt`` when its pivot, the Schur complement ``|g|^2 + soft - |L^-1 N g|^2``, exceeds
-    ``TOL_D (1 + soft)`` (the test of :func:`zmpguard.codegen.qp._cholesky_keep`: a side that the new
-    softness makes dependent on the ones before it leaves); an occupied slot that does not join
-    leaves the set of active sides."""
+    """``(set, g, sid, sf, b, cand, was) -> set``: one slot of a previous active set offered to the set
+    being rebuilt (its normal, side, softness, bound; ``cand``: it may join, ``was``: it was active).
+    A candidate joins at slot ``cnt`` when its pivot, the Schur complement
+    ``|g|^2 + sf - |L^-1 N g|^2``, exceeds ``TOL_D (1 + sf)`` (the test of
+    :func:`zmpguard.codegen.qp._cholesky_keep`: a side that the new softness makes dependent on the
+    ones before it leaves); a side that was active and does not join leaves the set of active sides."""
     K, n, m = d.K, d.n, d.m
     lay = _set_layout(d)
     sv = ca.SX.sym("set", sum(k for _, k in lay))
     A = _split(sv, lay)
-    sl = ca.SX.sym("slot", n + 5)
-    g, sid, sf, b, cand, was = sl[:n], sl[n], sl[n + 1], sl[n + 2], sl[n + 3] > 0.5, sl[n + 4] > 0.5
+    g = ca.SX.sym("g", n)
+    sid, sf, b, cand_v, was_v = (ca.SX.sym(nm) for nm in ("sid", "sf", "b", "cand", "was"))
+    cand, was = cand_v > 0.5, was_v > 0.5
     L = _lower(A["L"], K)
     N = [A["N"][k * n:(k + 1) * n] for k in range(K)]
     y = _forward(L, [ca.dot(N[k], g) for k in range(K)])
@@ -240,27 +291,24 @@ def _append(d: QPDims) -> ca.Function:
         "cnt": A["cnt"] + _sel(join, 1.0, 0.0),
         "inset": ca.vertcat(*[_sel(ca.logic_and(gone, sid == s), 0.0, A["inset"][s]) for s in range(2 * m)]),
     }
-    return ca.Function("qpf_append", [sv, sl], ca.cse([ca.vertcat(*[out[k] for k, _ in lay])]))
-
-
-def _empty_set(d: QPDims, inset: ca.MX) -> ca.MX:
-    K, n = d.K, d.n
-    L0 = ca.DM([1.0 if c == i else 0.0 for i in range(K) for c in range(i + 1)])
-    return ca.vertcat(L0, ca.DM.zeros(K * n), -ca.DM.ones(K), ca.DM.zeros(2 * K + 1), inset)
+    return ca.Function("qpf_append", [sv, g, sid, sf, b, cand_v, was_v],
+                       ca.cse([ca.vertcat(*[out[k] for k, _ in lay])]))
 
 
 @lru_cache(maxsize=32)
 def _rebuild(d: QPDims) -> ca.Function:
-    """``(slots (n + 5) x K, inset) -> set``: the set rebuilt from the previous slots in their order
-    (:func:`_append` called ``K`` times in the generated loop)."""
-    K, n = d.K, d.n
+    """``(N, sid, sf, b, cand, was, inset) -> set``: the set rebuilt from the previous slots in their
+    order (:func:`_append` once per slot; the slot vectors ``K`` long, ``N`` slot-major)."""
+    K, n, m = d.K, d.n, d.m
     app = _append(d)
-    slots = ca.MX.sym("slots", n + 5, K)
-    inset = ca.MX.sym("inset", 2 * d.m)
-    acc = _empty_set(d, inset)
+    N, sid, sf, b, cand, was = (ca.MX.sym(nm, size) for nm, size in
+                                (("N", K * n), ("sid", K), ("sf", K), ("b", K), ("cand", K), ("was", K)))
+    inset = ca.MX.sym("inset", 2 * m)
+    L0 = ca.DM([1.0 if c == i else 0.0 for i in range(K) for c in range(i + 1)])
+    acc = ca.vertcat(L0, ca.DM.zeros(K * n), -ca.DM.ones(K), ca.DM.zeros(2 * K + 1), inset)
     for k in range(K):
-        acc = app(acc, slots[:, k])
-    return ca.Function("qpf_rebuild", [slots, inset], [acc])
+        acc = app(acc, N[k * n:(k + 1) * n], sid[k], sf[k], b[k], cand[k], was[k])
+    return ca.Function("qpf_rebuild", [N, sid, sf, b, cand, was, inset], [acc])
 
 
 @lru_cache(maxsize=32)
@@ -282,74 +330,78 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
     nset = sum(k for _, k in slay)
     rebuild = _rebuild(d)
 
-    # the state's slots as the set (softness unchanged), and whether the new softness is the old one
-    st = ca.SX.sym("st", nst)
-    S = _split(st, lay)
-    b, sf = ca.SX.sym("b", K), ca.SX.sym("sf", K)
-    occ = [S["occ"][k] > 0.5 for k in range(K)]
+    # whether the new softness of every active side is its old one; the bounds of the active slots
+    occ_s, sft_s, sf_s, b_s = (ca.SX.sym(nm, K) for nm in ("occ", "sft", "sf", "b"))
+    occ = [occ_s[k] > 0.5 for k in range(K)]
     same = ca.SX(1)
     for k in range(K):
-        same = ca.logic_and(same, ca.logic_or(ca.logic_not(occ[k]), sf[k] == S["sft"][k]))
-    as_set = ca.vertcat(S["L"], S["N"], S["sid"], S["sft"], ca.vertcat(*[_sel(occ[k], b[k], 0.0) for k in range(K)]),
-                        sum((_sel(occ[k], 1.0, 0.0) for k in range(K)), ca.SX(0)), S["inset"])
-    slots = ca.vertcat(ca.reshape(S["N"], n, K), S["sid"].T, sf.T, b.T,
-                       ca.horzcat(*[_sel(occ[k], 1.0, 0.0) for k in range(K)]),
-                       ca.horzcat(*[_sel(occ[k], 1.0, 0.0) for k in range(K)]))
-    prep = ca.Function("qpf_warm_prep", [st, b, sf], ca.cse([as_set, slots, _sel(same, 1.0, 0.0)]))
+        same = ca.logic_and(same, ca.logic_or(ca.logic_not(occ[k]), sf_s[k] == sft_s[k]))
+    flags = ca.Function("qpf_warm_flags", [occ_s, sft_s, sf_s, b_s], ca.cse([
+        _sel(same, 1.0, 0.0), ca.vertcat(*[_sel(occ[k], b_s[k], 0.0) for k in range(K)]),
+        sum((_sel(occ[k], 1.0, 0.0) for k in range(K)), ca.SX(0))]))
 
-    # on a set: the multipliers, the slots with a negative one offered again without them
-    sv = ca.SX.sym("set", nset)
-    A = _split(sv, slay)
-    L = _lower(A["L"], K)
-    r = _backward(L, _forward(L, [A["b"][k] for k in range(K)]))  # lam = -r; zero on a free slot
-    act = [A["cnt"] > k for k in range(K)]
+    # on a set: the multipliers, which are negative, and the start (z, lam) with whether it is one
+    # (dual feasible, finite bounds, something active)
+    lp, Nv, bv, cnt = ca.SX.sym("L", K * (K + 1) // 2), ca.SX.sym("N", K * n), ca.SX.sym("b", K), ca.SX.sym("cnt")
+    L = _lower(lp, K)
+    r = _backward(L, _forward(L, [bv[k] for k in range(K)]))  # lam = -r; zero on a free slot
+    act = [cnt > k for k in range(K)]
     neg = [ca.logic_and(act[k], r[k] > 0) for k in range(K)]
     any_neg = sum((_sel(neg[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
-    one = lambda c: _sel(c, 1.0, 0.0)  # noqa: E731
-    again = ca.vertcat(ca.reshape(A["N"], n, K), A["sid"].T, A["sft"].T, A["b"].T,
-                       ca.horzcat(*[one(ca.logic_and(act[k], ca.logic_not(neg[k]))) for k in range(K)]),
-                       ca.horzcat(*[one(act[k]) for k in range(K)]))
-    # the start on the set, and whether it is one (dual feasible, finite bounds, something active)
     good = ca.SX(1)
     for k in range(K):
-        fine = ca.logic_and(ca.logic_and(r[k] <= 0, r[k] > -0.5 * BIG), ca.fabs(A["b"][k]) < 0.5 * BIG)
+        fine = ca.logic_and(ca.logic_and(r[k] <= 0, r[k] > -0.5 * BIG), ca.fabs(bv[k]) < 0.5 * BIG)
         good = ca.logic_and(good, ca.logic_or(ca.logic_not(act[k]), fine))
-    good = ca.logic_and(good, A["cnt"] > 0.5)
-    N = [A["N"][k * n:(k + 1) * n] for k in range(K)]
-    z = sum((_sel(act[k], r[k], 0.0) * N[k] for k in range(K)), ca.SX.zeros(n))  # -N^T lam
-    warm = {"z": z, "N": A["N"], "L": A["L"], "lam": ca.vertcat(*[_sel(act[k], -r[k], 0.0) for k in range(K)]),
-            "occ": ca.vertcat(*[one(act[k]) for k in range(K)]), "sid": A["sid"], "sft": A["sft"],
-            "inset": A["inset"], "p": ca.SX(-1.0), "lam_p": ca.SX(0), "adding": ca.SX(0), "done": ca.SX(0),
-            "infeasible": ca.SX(0), "iter_limit": ca.SX(0), "steps": ca.SX(0)}
-    start = ca.Function("qpf_warm_start", [sv], ca.cse([ca.vertcat(*[warm[k] for k, _ in lay]), one(good),
-                                                         one(any_neg), again]))
+    good = ca.logic_and(good, cnt > 0.5)
+    z = sum((_sel(act[k], r[k], 0.0) * Nv[k * n:(k + 1) * n] for k in range(K)), ca.SX.zeros(n))  # -N^T lam
+    one = lambda c: _sel(c, 1.0, 0.0)  # noqa: E731
+    start = ca.Function("qpf_warm_start", [lp, Nv, bv, cnt], ca.cse([
+        z, ca.vertcat(*[_sel(act[k], -r[k], 0.0) for k in range(K)]), ca.vertcat(*[one(a) for a in act]),
+        ca.vertcat(*[one(ca.logic_and(act[k], ca.logic_not(neg[k]))) for k in range(K)]), one(any_neg), one(good)]))
 
     # the gathers and branches (MX)
     off = state_offsets(d)
+    so = _offsets(slay)
     st_m = ca.MX.sym("st", nst)
     data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
     soft = ca.MX.sym("soft", m)
-    sid = st_m[off["sid"][0]:off["sid"][0] + K]
+
+    def part(v: ca.MX, o: int, size: int) -> ca.MX:
+        return v[o:o + size]
+
+    def of_state(name: str) -> ca.MX:
+        return part(st_m, off[name][0], off[name][1])
+
+    def of_set(v: ca.MX, name: str) -> ca.MX:
+        return part(v, so[[k for k, _ in slay].index(name)], dict(slay)[name])
+
+    sid = of_state("sid")
     side = ca.fmin(ca.fmax(sid, 0), 2 * m - 1)
     row = side - m * (side >= m)
     bnd = data[m * n + side]  # hi_i, or lo_i for the side m + i (the data hold hi then lo)
     b_m = ca.if_else(sid < m, bnd, -bnd)
-    set0, slots0, same_m = prep(st_m, b_m, soft[row])
-    ins_m = st_m[off["inset"][0]:off["inset"][0] + 2 * m]
-    s_set, s_slots, s_ins = ca.MX.sym("set", nset), ca.MX.sym("slots", n + 5, K), ca.MX.sym("inset", 2 * m)
-    keep_set = ca.Function("qpf_keep_set", [s_set, s_slots, s_ins], [s_set])
-    redo = ca.Function("qpf_redo_set", [s_set, s_slots, s_ins], [rebuild(s_slots, s_ins)])
-    set1 = ca.Function.if_else("qpf_same_soft", keep_set, redo)(same_m, set0, slots0, ins_m)
-    out = None
-    cur = set1
+    sf_m = soft[row]
+    same_m, bocc_m, cnt_m = flags(of_state("occ"), of_state("sft"), sf_m, b_m)
+    set0 = ca.vertcat(of_state("L"), of_state("N"), sid, of_state("sft"), bocc_m, cnt_m, of_state("inset"))
+    args = [ca.MX.sym("set", nset), ca.MX.sym("N", K * n), ca.MX.sym("sid", K), ca.MX.sym("sf", K),
+            ca.MX.sym("b", K), ca.MX.sym("cand", K), ca.MX.sym("was", K), ca.MX.sym("inset", 2 * m)]
+    keep_set = ca.Function("qpf_keep_set", args, [args[0]])
+    redo = ca.Function("qpf_redo_set", args, [rebuild(*args[1:])])
+    occ_m = of_state("occ")
+    cur = ca.Function.if_else("qpf_same_soft", keep_set, redo)(same_m, set0, of_state("N"), sid, sf_m, b_m, occ_m,
+                                                              occ_m, of_state("inset"))
     for rnd in range(rounds + 1):
-        vec, good_m, neg_m, again_m = start(cur)
+        z_m, lam_m, act_m, cand_m, neg_m, good_m = start(of_set(cur, "L"), of_set(cur, "N"), of_set(cur, "b"),
+                                                         of_set(cur, "cnt"))
         if rnd == rounds:
-            out = (vec, good_m)
             break
-        ins_c = cur[nset - 2 * m:]
-        cur = ca.Function.if_else(f"qpf_drop{rnd}", redo, keep_set)(neg_m, cur, again_m, ins_c)
-    vec, good_m = out
+        cur = ca.Function.if_else(f"qpf_drop{rnd}", redo, keep_set)(
+            neg_m, cur, of_set(cur, "N"), of_set(cur, "sid"), of_set(cur, "sft"), of_set(cur, "b"), cand_m, act_m,
+            of_set(cur, "inset"))
+    parts = {"z": z_m, "N": of_set(cur, "N"), "L": of_set(cur, "L"), "lam": lam_m, "occ": act_m,
+             "sid": of_set(cur, "sid"), "sft": of_set(cur, "sft"), "inset": of_set(cur, "inset")}
+    tail = {"p": -1.0}
+    vec = ca.vertcat(*[parts[k] if k in parts else ca.DM([tail.get(k, 0.0)] * size) for k, size in lay])
     # a true selection: a refused start may hold inf or NaN, which c x + (1 - c) y would pass on
     res = ca.if_else(good_m > 0.5, vec, ca.DM(qp_initial_state(d)))
     return ca.Function("qpf_warm", [st_m, data, soft], [res], ["st", "data", "soft"], ["st0"])
