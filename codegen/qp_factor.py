@@ -232,7 +232,9 @@ def _iterate_factored(d: QPDims) -> ca.Function:
     partial = ca.logic_and(dec[off["ok"]] > 0.5, dec[off["full"]] < 0.5)
     s1 = ca.Function.if_else("qpf_kind", _drop(d), _add(d))(partial, st, dec)
     s2, done = _pick(d)(s1, data, soft)
-    return ca.Function("qpf_iterate", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"])
+    # inlined into the chain's levels: no copy of the state on the way out
+    return ca.Function("qpf_iterate", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"],
+                       {"always_inline": True})
 
 
 def _offsets(lay: list[tuple[str, int]]) -> list[int]:
@@ -297,18 +299,48 @@ def _append(d: QPDims) -> ca.Function:
 
 @lru_cache(maxsize=32)
 def _rebuild(d: QPDims) -> ca.Function:
-    """``(N, sid, sf, b, cand, was, inset) -> set``: the set rebuilt from the previous slots in their
-    order (:func:`_append` once per slot; the slot vectors ``K`` long, ``N`` slot-major)."""
+    """``(set, N, sid, sf, b, cand, was, cnt, j) -> set``: the set rebuilt from its slot ``j`` on: the
+    slots before ``j`` kept as they are (their rows of ``L`` do not depend on the later ones), the rest
+    cleared, then the previous slots ``j .. cnt - 1`` offered again in their order (:func:`_append`;
+    ``N, sid, sf, b, cand, was`` the previous slots' data, slot-major). A nested chain entered at
+    level ``j`` (a ``Switch``), so only the appends needed run."""
     K, n, m = d.K, d.n, d.m
+    lay = _set_layout(d)
+    nset = sum(k for _, k in lay)
     app = _append(d)
-    N, sid, sf, b, cand, was = (ca.MX.sym(nm, size) for nm, size in
-                                (("N", K * n), ("sid", K), ("sf", K), ("b", K), ("cand", K), ("was", K)))
-    inset = ca.MX.sym("inset", 2 * m)
-    L0 = ca.DM([1.0 if c == i else 0.0 for i in range(K) for c in range(i + 1)])
-    acc = ca.vertcat(L0, ca.DM.zeros(K * n), -ca.DM.ones(K), ca.DM.zeros(2 * K + 1), inset)
-    for k in range(K):
-        acc = app(acc, N[k * n:(k + 1) * n], sid[k], sf[k], b[k], cand[k], was[k])
-    return ca.Function("qpf_rebuild", [N, sid, sf, b, cand, was, inset], [acc])
+    # the set cut at slot j (SX)
+    sv, jv = ca.SX.sym("set", nset), ca.SX.sym("j")
+    A = _split(sv, lay)
+    L = _lower(A["L"], K)
+    cut = [jv <= i for i in range(K)]
+    out = {"L": _packed([[_sel(cut[i], 1.0 if c == i else 0.0, L[i][c]) for c in range(i + 1)] for i in range(K)]),
+           "N": ca.vertcat(*[_sel(cut[k], ca.SX.zeros(n), A["N"][k * n:(k + 1) * n]) for k in range(K)]),
+           "sid": ca.vertcat(*[_sel(cut[k], -1.0, A["sid"][k]) for k in range(K)]),
+           "sft": ca.vertcat(*[_sel(cut[k], 0.0, A["sft"][k]) for k in range(K)]),
+           "b": ca.vertcat(*[_sel(cut[k], 0.0, A["b"][k]) for k in range(K)]),
+           "cnt": ca.fmin(jv, A["cnt"]), "inset": A["inset"]}
+    cut_f = ca.Function("qpf_cut", [sv, jv], ca.cse([ca.vertcat(*[out[k] for k, _ in lay])]))
+
+    def syms() -> list[ca.MX]:
+        return [ca.MX.sym("set", nset)] + [ca.MX.sym(nm, size) for nm, size in
+                                           (("N", K * n), ("sid", K), ("sf", K), ("b", K), ("cand", K),
+                                            ("was", K), ("cnt", 1))]
+
+    args = syms()
+    done = ca.Function("qpf_set_done", args, [args[0]])
+    levels = [done]  # levels[K - k]: slots k .. cnt - 1 still to offer
+    for k in reversed(range(K)):
+        args = syms()
+        acc, N, sid, sf, b, cand, was, _cnt = args
+        more = ca.Function(f"qpf_append{k}", args, [levels[-1](app(acc, N[k * n:(k + 1) * n], sid[k], sf[k], b[k],
+                                                                       cand[k], was[k]), *args[1:])])
+        args = syms()
+        levels.append(ca.Function(f"qpf_from{k}", args,
+                                  [ca.Function.if_else(f"qpf_more{k}", more, done)(args[-1] > k, *args)]))
+    entry = ca.Function.conditional("qpf_enter", levels[:0:-1], done)  # case k: levels[K - k]
+    args = syms()
+    jm = ca.MX.sym("j")
+    return ca.Function("qpf_rebuild", [args[0], *args[1:], jm], [entry(jm, cut_f(args[0], jm), *args[1:])])
 
 
 @lru_cache(maxsize=32)
@@ -336,13 +368,18 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
     same = ca.SX(1)
     for k in range(K):
         same = ca.logic_and(same, ca.logic_or(ca.logic_not(occ[k]), sf_s[k] == sft_s[k]))
+    first = ca.SX(K)  # the first slot whose softness changes
+    for k in reversed(range(K)):
+        first = _sel(ca.logic_and(occ[k], sf_s[k] != sft_s[k]), k, first)
     flags = ca.Function("qpf_warm_flags", [occ_s, sft_s, sf_s, b_s], ca.cse([
         _sel(same, 1.0, 0.0), ca.vertcat(*[_sel(occ[k], b_s[k], 0.0) for k in range(K)]),
-        sum((_sel(occ[k], 1.0, 0.0) for k in range(K)), ca.SX(0))]))
+        sum((_sel(occ[k], 1.0, 0.0) for k in range(K)), ca.SX(0)), first]))
 
     # on a set: the multipliers, which are negative, and the start (z, lam) with whether it is one
     # (dual feasible, finite bounds, something active)
-    lp, Nv, bv, cnt = ca.SX.sym("L", K * (K + 1) // 2), ca.SX.sym("N", K * n), ca.SX.sym("b", K), ca.SX.sym("cnt")
+    sv = ca.SX.sym("set", nset)
+    A = _split(sv, slay)
+    lp, Nv, bv, cnt = A["L"], A["N"], A["b"], A["cnt"]
     L = _lower(lp, K)
     r = _backward(L, _forward(L, [bv[k] for k in range(K)]))  # lam = -r; zero on a free slot
     act = [cnt > k for k in range(K)]
@@ -355,9 +392,13 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
     good = ca.logic_and(good, cnt > 0.5)
     z = sum((_sel(act[k], r[k], 0.0) * Nv[k * n:(k + 1) * n] for k in range(K)), ca.SX.zeros(n))  # -N^T lam
     one = lambda c: _sel(c, 1.0, 0.0)  # noqa: E731
-    start = ca.Function("qpf_warm_start", [lp, Nv, bv, cnt], ca.cse([
+    first_neg = ca.SX(K)
+    for k in reversed(range(K)):
+        first_neg = _sel(neg[k], k, first_neg)
+    start = ca.Function("qpf_warm_start", [sv], ca.cse([
         z, ca.vertcat(*[_sel(act[k], -r[k], 0.0) for k in range(K)]), ca.vertcat(*[one(a) for a in act]),
-        ca.vertcat(*[one(ca.logic_and(act[k], ca.logic_not(neg[k]))) for k in range(K)]), one(any_neg), one(good)]))
+        ca.vertcat(*[one(ca.logic_and(act[k], ca.logic_not(neg[k]))) for k in range(K)]), one(any_neg), one(good),
+        first_neg]))
 
     # the gathers and branches (MX)
     off = state_offsets(d)
@@ -381,23 +422,22 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
     bnd = data[m * n + side]  # hi_i, or lo_i for the side m + i (the data hold hi then lo)
     b_m = ca.if_else(sid < m, bnd, -bnd)
     sf_m = soft[row]
-    same_m, bocc_m, cnt_m = flags(of_state("occ"), of_state("sft"), sf_m, b_m)
+    same_m, bocc_m, cnt_m, first_m = flags(of_state("occ"), of_state("sft"), sf_m, b_m)
     set0 = ca.vertcat(of_state("L"), of_state("N"), sid, of_state("sft"), bocc_m, cnt_m, of_state("inset"))
     args = [ca.MX.sym("set", nset), ca.MX.sym("N", K * n), ca.MX.sym("sid", K), ca.MX.sym("sf", K),
-            ca.MX.sym("b", K), ca.MX.sym("cand", K), ca.MX.sym("was", K), ca.MX.sym("inset", 2 * m)]
+            ca.MX.sym("b", K), ca.MX.sym("cand", K), ca.MX.sym("was", K), ca.MX.sym("cnt"), ca.MX.sym("j")]
     keep_set = ca.Function("qpf_keep_set", args, [args[0]])
-    redo = ca.Function("qpf_redo_set", args, [rebuild(*args[1:])])
+    redo = ca.Function("qpf_redo_set", args, [rebuild(*args)])
     occ_m = of_state("occ")
     cur = ca.Function.if_else("qpf_same_soft", keep_set, redo)(same_m, set0, of_state("N"), sid, sf_m, b_m, occ_m,
-                                                              occ_m, of_state("inset"))
+                                                              occ_m, cnt_m, first_m)
     for rnd in range(rounds + 1):
-        z_m, lam_m, act_m, cand_m, neg_m, good_m = start(of_set(cur, "L"), of_set(cur, "N"), of_set(cur, "b"),
-                                                         of_set(cur, "cnt"))
+        z_m, lam_m, act_m, cand_m, neg_m, good_m, jneg_m = start(cur)
         if rnd == rounds:
             break
         cur = ca.Function.if_else(f"qpf_drop{rnd}", redo, keep_set)(
             neg_m, cur, of_set(cur, "N"), of_set(cur, "sid"), of_set(cur, "sft"), of_set(cur, "b"), cand_m, act_m,
-            of_set(cur, "inset"))
+            of_set(cur, "cnt"), jneg_m)
     parts = {"z": z_m, "N": of_set(cur, "N"), "L": of_set(cur, "L"), "lam": lam_m, "occ": act_m,
              "sid": of_set(cur, "sid"), "sft": of_set(cur, "sft"), "inset": of_set(cur, "inset")}
     tail = {"p": -1.0}
