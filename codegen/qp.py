@@ -31,10 +31,8 @@ found: the cost is that of the iterations actually taken, there is no
 allocation, and at most ``max_iter`` iterations run (the state then says
 ``infeasible`` with ``iter_limit``).
 
-Warm start (:func:`qp_warm`, :func:`qp_chain_from`): a sequence of problems over the same rows
-(the lexicographic relaxation's levels and widenings) starts each solve from the active set the
-previous one ended with, re-solved for the new bounds and softness and kept only where it is
-dual feasible, so the method and its guarantees are unchanged: only the number of steps is.
+The lexicographic relaxation's sequence of problems over the same rows uses the same method on an
+updated Cholesky factor, with warm starts (:mod:`zmpguard.codegen.qp_factor`).
 """
 
 from __future__ import annotations
@@ -45,7 +43,7 @@ from typing import Callable
 
 import casadi as ca
 
-__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain", "qp_chain_from", "qp_warm",
+__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain",
            "qp_chain_used", "qp_solver",
            "qp_initial_state", "qp_certificate", "BIG", "TOL_V"]
 
@@ -59,8 +57,6 @@ TOL_D = 1.0e-9
 TOL_A = 1.0e-7
 #: a dual component below this does not block a step
 TOL_R = 1.0e-12
-#: a warm start (:func:`qp_warm`) drops the sides with a negative multiplier at most this often
-WARM_ROUNDS = 2
 
 
 @dataclass(frozen=True)
@@ -309,31 +305,6 @@ def _cholesky_solve(Q: list, w: list) -> tuple[list, list]:
     return r, pivots
 
 
-def _cholesky_keep(Q: list, w: list, act: list, sft: ca.SX) -> tuple[list, list]:
-    """``(r, keep)``: the Cholesky factor of ``Q`` restricted to the slots ``act`` that are
-    independent of the kept slots before them (``keep[c]``: active and its pivot, the Schur
-    complement on the kept slots before it, above ``TOL_D (1 + sft_c)``, the solver's test for a
-    side it adds), and ``r`` solving that restricted system for ``w`` (zero on the other slots).
-    A left-out slot's column is zero and its pivot one, so it changes nothing for the kept ones."""
-    size = len(w)
-    L = [[ca.SX(0)] * size for _ in range(size)]
-    keep = []
-    for c in range(size):
-        acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
-        kc = ca.logic_and(act[c], acc > TOL_D * (1 + sft[c]))
-        keep.append(kc)
-        L[c][c] = _sel(kc, ca.sqrt(ca.fmax(acc, 1e-300)), 1.0)
-        for i in range(c + 1, size):
-            L[i][c] = _sel(kc, (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c], 0.0)
-    y = [ca.SX(0)] * size
-    for i in range(size):
-        y[i] = _sel(keep[i], (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i], 0.0)
-    r = [ca.SX(0)] * size
-    for i in reversed(range(size)):
-        r[i] = _sel(keep[i], (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, size)), ca.SX(0))) / L[i][i], 0.0)
-    return r, keep
-
-
 def _step_length(n: int, N: list, Q: list | None, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
                  soft_p: ca.SX, lam_p: ca.SX, solve: Callable | None = None) -> tuple:
     """The step along the side ``p`` (signed normal ``g``, bound ``bnd``, softness ``soft_p``,
@@ -415,17 +386,10 @@ def _side(D: dict[str, ca.SX], p: ca.SX, n: int, m: int) -> tuple[ca.SX, ca.SX, 
     return g, bnd, soft_p
 
 
-def _step(d: QPDims, j: int | None = None) -> ca.Function:
-    """One step of :func:`qp_chain`'s solver: ``(st, data, soft) -> (st_out, done)``.
-
-    ``j`` (default ``K``): the step for a state whose occupied slots all lie below ``j``; it reads
-    and writes only slots ``0..j`` (``j`` where a full step may insert). The slots from ``j`` on
-    are free (zero normal, unit Gram diagonal, no multiplier), so every value they would add to
-    the full step's sums is an exact zero: the same numbers as the full step, for O(j^3) instead
-    of O(K^3) (:func:`_iterate_tiered`)."""
+def _step(d: QPDims) -> ca.Function:
+    """One step of :func:`qp_chain`'s solver: ``(st, data, soft) -> (st_out, done)``."""
     n, m, K = d.n, d.m, d.K
-    j = K if j is None else int(j)
-    J = min(j + 1, K)  # the slots this step may change
+    j = J = K  # the slots the step reads, and those it may change
     st, data, soft, S, D = _inputs(d)
     z, p, lam_p = S["z"], S["p"], S["lam_p"]
     g, bnd, soft_p = _side(D, p, n, m)
@@ -487,47 +451,8 @@ def _step(d: QPDims, j: int | None = None) -> ca.Function:
     })
     out.update(_stepped(S, ok, bad, full, t))
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
-    return ca.Function("qp_step" if j == K else f"qp_step{j}", [st, data, soft], [vec, out["done"]],
+    return ca.Function("qp_step", [st, data, soft], [vec, out["done"]],
                        ["st", "data", "soft"], ["st_out", "done"])
-
-
-#: the slot counts the tiered iteration (:func:`_iterate_tiered`) has a step for, below ``K`` (a
-#: step's code grows like j^3; a few tiers: the code of four steps, not of every count)
-DENSE_TIERS = (12, 24, 36)
-
-
-def dense_tiers(K: int) -> tuple[int, ...]:
-    """The steps of :func:`_iterate_tiered` for ``K`` slots: :data:`DENSE_TIERS` below ``K``, and ``K``."""
-    return tuple(t for t in DENSE_TIERS if t < K) + (K,)
-
-
-@lru_cache(maxsize=32)
-def _iterate_tiered(d: QPDims) -> ca.Function:
-    """:func:`_iterate` with the step for the smallest tier of slots holding every occupied one
-    (:func:`dense_tiers`; a CasADi ``Switch`` on the highest occupied slot, so only that case runs):
-    the same numbers (:func:`_step` with ``j``), a step that costs in the slots in use. For the
-    relaxation's solves, whose ``K`` has a slot for every soft side of a level."""
-    K = d.K
-    tiers = dense_tiers(K)
-    if len(tiers) == 1:
-        return _iterate(d)
-    lay = state_layout(d)
-    off = state_offsets(d)
-    st = ca.MX.sym("st", sum(k for _, k in lay))
-    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
-    soft = ca.MX.sym("soft", d.m)
-    cases = []
-    for j in tiers:
-        st_s, data_s, soft_s, _S, _D = _inputs(d)
-        s1, _ = _step(d, j)(st_s, data_s, soft_s)
-        cases.append(ca.Function(f"qp_step_tier{j}", [st_s, data_s, soft_s], ca.cse([s1])))
-    sw = ca.Function.conditional("qp_step_tiers", cases[:-1], cases[-1])
-    o_occ = off["occ"][0]
-    hw = ca.mmax(st[o_occ:o_occ + K] * ca.DM(list(range(1, K + 1))))  # one past the highest occupied slot
-    case = sum((hw > t for t in tiers[:-1]), ca.MX(0))
-    s1 = sw(case, st, data, soft)
-    s2, done = _pick(d)(s1, data, soft)
-    return ca.Function("qp_iterate_tiered", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
 @lru_cache(maxsize=32)
@@ -542,7 +467,7 @@ def _iterate(d: QPDims) -> ca.Function:
 
 
 @lru_cache(maxsize=32)
-def qp_chain(n: int, m: int, K: int | None = None, tiered: bool = False) -> tuple[ca.Function, QPDims]:
+def qp_chain(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]:
     """``qp_run(data, soft) -> st``: the solver from :func:`qp_initial_state`, the chained
     iterations in MX with short-circuit branches.
 
@@ -552,105 +477,9 @@ def qp_chain(n: int, m: int, K: int | None = None, tiered: bool = False) -> tupl
     ``s, done = iterate(s); done ? s : level_{k+1}(s)``, so the generated C runs only
     the iterations needed and copies the state once per level on return. After
     ``max_iter`` steps a state not done is marked ``infeasible`` and ``iter_limit``. ``K``: the
-    slots (:func:`qp_dims`); ``tiered``: the iteration of :func:`_iterate_tiered` (same numbers)."""
+    slots (:func:`qp_dims`)."""
     d = qp_dims(n, m, K=K)
-    return _chain(d, _iterate_tiered(d) if tiered else _iterate(d)), d
-
-
-@lru_cache(maxsize=32)
-def qp_chain_from(n: int, m: int, K: int | None = None, tiered: bool = False) -> tuple[ca.Function, QPDims]:
-    """``qp_run_from(st0, data, soft) -> st``: :func:`qp_chain` started from a given state
-    ``st0`` instead of :func:`qp_initial_state` (a warm start, :func:`qp_warm`): the same
-    iteration and limit (``max_iter`` further iterations)."""
-    d = qp_dims(n, m, K=K)
-    return _chain(d, _iterate_tiered(d) if tiered else _iterate(d), start=True), d
-
-
-@lru_cache(maxsize=32)
-def qp_warm(n: int, m: int, K: int | None = None, rounds: int = WARM_ROUNDS) -> ca.Function:
-    """``qp_warm(st, data, soft) -> st0``: a dual-feasible start for the problem ``(data, soft)``
-    from the active set of a state ``st`` of :func:`qp_chain` over another problem with the
-    same rows (other bounds or softness), else :func:`qp_initial_state`.
-
-    Goldfarb-Idnani's iterates are the minima on their active sets with multipliers
-    ``lam >= 0``; a warm start must be one. On the slots of ``st`` (normals ``N``, Gram
-    ``Q = N N^T + diag(soft)`` with the new softness) the minimum of ``1/2 |z|^2 + soft terms``
-    with the active sides at their new bounds ``b`` (``hi_i``, or ``-lo_i`` for side ``m + i``)
-    has ``lam = -Q^-1 b`` and ``z = -N^T lam``. It is the start when every ``lam_k >= 0`` and
-    every active side has a bound (not ``BIG``); the solver then goes on from it with the same
-    picks and steps, to the same optimum (the problem is strictly convex) or, infeasible, a
-    certificate of its own. Otherwise (or from a state with nothing active) the cold start:
-    the result is the optimum either way, the start only changes how many steps reach it."""
-    d = qp_dims(n, m, K=K)
-    K = d.K
-    lay = state_layout(d)
-    nst = sum(k for _, k in lay)
-    # the core (SX): the slots' multipliers for the bounds b and softness sf of their sides
-    st = ca.SX.sym("st", nst)
-    S = _split(st, lay)
-    b, sf = ca.SX.sym("b", K), ca.SX.sym("sf", K)
-    N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
-    occ = [S["occ"][k] > 0.5 for k in range(K)]
-    finite = ca.SX(1)
-    for k in range(K):
-        finite = ca.logic_and(finite, ca.logic_or(ca.logic_not(occ[k]), ca.fabs(b[k]) < 0.5 * BIG))
-    Q0 = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
-    for k in range(K):
-        Q0[k][k] = Q0[k][k] - S["sft"][k] + sf[k]
-    # the sides whose multiplier the new bounds make negative leave, and the rest is solved again
-    # (WARM_ROUNDS times at most: what is left must then be dual feasible as it stands)
-    # A side that the new softness makes dependent on the slots before it (a soft side turned hard
-    # beyond n independent ones: its pivot, a Schur complement, below what the solver asks of a side
-    # it adds) leaves as well, in slot order, so the rest stays independent.
-    act = list(occ)
-    for rnd in range(rounds + 1):
-        r, act = _cholesky_keep(Q0, [_sel(act[k], b[k], 0.0) for k in range(K)], act, sf)  # lam = -r
-        if rnd < rounds:
-            act = [ca.logic_and(act[k], r[k] <= 0) for k in range(K)]
-    Q = [[_sel(ca.logic_and(act[k], act[l]), Q0[k][l], 1.0 if k == l else 0.0) for l in range(K)] for k in range(K)]
-    # dual feasible (lam >= 0, finite) on that independent set
-    dual = ca.SX(1)
-    for k in range(K):
-        good = ca.logic_and(r[k] <= 0, r[k] > -0.5 * BIG)
-        dual = ca.logic_and(dual, ca.logic_or(ca.logic_not(act[k]), good))
-    any_occ = sum((_sel(act[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
-    ok = ca.logic_and(ca.logic_and(dual, finite), any_occ)
-    z = sum((_sel(act[k], r[k], 0.0) * N[k] for k in range(K)), ca.SX.zeros(n))  # -N^T lam
-    warm = dict(S)
-    warm.update({"z": z, "N": ca.vertcat(*[_sel(act[k], 1.0, 0.0) * N[k] for k in range(K)]),
-                 "Q": ca.vertcat(*[Q[k][l] for k in range(K) for l in range(K)]),
-                 "lam": ca.vertcat(*[_sel(act[k], -r[k], 0.0) for k in range(K)]),
-                 "occ": ca.vertcat(*[_sel(act[k], 1.0, 0.0) for k in range(K)]),
-                 "sid": ca.vertcat(*[_sel(act[k], S["sid"][k], -1.0) for k in range(K)]),
-                 "sft": ca.vertcat(*[_sel(act[k], sf[k], 0.0) for k in range(K)]),
-                 "p": ca.SX(-1.0), "lam_p": ca.SX(0), "adding": ca.SX(0), "done": ca.SX(0), "infeasible": ca.SX(0),
-                 "iter_limit": ca.SX(0), "steps": ca.SX(0)})
-    # a side whose slot left is no longer in the set (in the core: the MX form of this, a 2m x K
-    # comparison matrix and a product, cost more per call than the whole factorisation)
-    left = [ca.logic_and(occ[k], ca.logic_not(act[k])) for k in range(K)]
-    inset = []
-    for sd in range(2 * m):
-        gone = ca.SX(0)
-        for k in range(K):
-            gone = ca.logic_or(gone, ca.logic_and(left[k], S["sid"][k] == sd))
-        inset.append(_sel(gone, 0.0, S["inset"][sd]))
-    warm["inset"] = ca.vertcat(*inset)
-    core = ca.Function("qp_warm_core", [st, b, sf], ca.cse([ca.vertcat(*[warm[name] for name, _ in lay]),
-                                                             _sel(ok, 1.0, 0.0)]))
-    # the gathers (MX)
-    off = state_offsets(d)
-    st_m = ca.MX.sym("st", nst)
-    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
-    soft = ca.MX.sym("soft", m)
-    sid = st_m[off["sid"][0]:off["sid"][0] + K]
-    side = ca.fmin(ca.fmax(sid, 0), 2 * m - 1)
-    row = side - m * (side >= m)
-    bnd = data[m * n + side]  # hi_i, or lo_i for the side m + i (the data hold hi then lo)
-    b_m = ca.if_else(sid < m, bnd, -bnd)
-    out, ok_m = core(st_m, b_m, soft[row])
-    # a true selection: a refused start may hold inf or NaN, which c x + (1 - c) y would pass on
-    vec = ca.if_else(ok_m > 0.5, out, ca.DM(qp_initial_state(d)))
-    return ca.Function("qp_warm", [st_m, data, soft], [vec], ["st", "data", "soft"], ["st0"])
+    return _chain(d, _iterate(d)), d
 
 
 def _starts(d: QPDims) -> list[int]:

@@ -188,26 +188,35 @@ def test_used_solver_sparse_pattern_and_dead_sides_bitwise(with_optional):
     assert _pick_lean(d1, pattern, live).n_instructions() < 0.8 * _pick(d0).n_instructions()
 
 
+def _factor(S, K):
+    """L (K x K) from the factored state's packed rows."""
+    L = np.zeros((K, K))
+    L[np.tril_indices(K)] = S["L"]
+    return L
+
+
 @pytest.mark.heavy
 def test_warm_start_reaches_the_reference_in_fewer_steps():
-    """qp_warm + qp_chain_from: a problem solved, then its bounds widened or tightened and its
-    softness changed, and solved again from the first solve's active set. The warm solve ends
-    feasible exactly when daqp finds the new problem feasible, at daqp's optimum (1e-6 like the
-    cold solver's test) and the cold solve's (1e-9); it takes fewer steps overall, and a start
-    it refuses is the cold start to the last bit."""
-    from zmpguard.codegen.qp import qp_chain, qp_chain_from, qp_initial_state, qp_warm
+    """qp_warm_factored + qp_chain_factored_from (the relaxation's solver): a problem solved, then
+    its bounds widened or tightened and its softness changed, and solved again from the first
+    solve's active set. The warm solve ends feasible exactly when daqp finds the new problem
+    feasible, at daqp's optimum (1e-6 like the cold solver's test) and the cold dense solver's
+    (qp_chain, 1e-9); it takes fewer steps overall, and a start it refuses is the cold start to
+    the last bit."""
+    from zmpguard.codegen.qp import qp_chain, qp_initial_state
+    from zmpguard.codegen.qp_factor import qp_chain_factored_from, qp_warm_factored
 
     n, m, count = 8, 20, 300
     rng = np.random.default_rng(7)
     run, d = qp_chain(n, m)
-    run_from, _ = qp_chain_from(n, m)
-    warm = qp_warm(n, m)
-    lay = state_layout(d)
-    cold0 = np.array(qp_initial_state(d))
+    run_from, df = qp_chain_factored_from(n, m)
+    warm = qp_warm_factored(n, m)
+    lay = state_layout(df)
+    cold0 = np.array(qp_initial_state(df))
     steps = {"cold": 0, "warm": 0}
     used = refused = feasible = 0
     for G, hi, lo, soft in _problems(rng, n, m, count):
-        st1 = np.array(run(np.r_[G.ravel(), hi, lo], soft)).ravel()
+        st1 = np.array(run_from(cold0, np.r_[G.ravel(), hi, lo], soft)).ravel()
         shift = rng.uniform(-0.3, 0.5, size=m) * (rng.random(m) < 0.4)
         hi2 = np.where(hi < BIG, hi + shift, hi)
         lo2 = np.where(lo > -BIG, np.minimum(lo - shift, hi2), lo)  # lo <= hi, as the solver assumes
@@ -222,7 +231,7 @@ def test_warm_start_reaches_the_reference_in_fewer_steps():
             refused += 1
             assert np.array_equal(s0, cold0)
         Sw = split(np.array(run_from(s0, d2, soft2)).ravel(), lay)
-        Sc = split(np.array(run(d2, soft2)).ravel(), lay)
+        Sc = split(np.array(run(d2, soft2)).ravel(), state_layout(d))
         ref = _reference(G, hi2, lo2, soft2)
         assert (Sw["infeasible"][0] > 0.5) == (ref is None), (Sw["infeasible"], Sc["infeasible"], Sw["steps"])
         assert (Sc["infeasible"][0] > 0.5) == (ref is None)
@@ -239,19 +248,25 @@ def test_warm_start_reaches_the_reference_in_fewer_steps():
 
 
 @pytest.mark.heavy
-def test_tiered_iteration_gives_the_dense_iterates_to_the_last_bit():
-    """The relaxation's solver (many slots: one per soft side of a level) steps with only the slots
-    below the highest occupied one (_iterate_tiered): the same states as the dense step to the last
-    bit, on problems whose active sets fill several tiers (more soft sides active than n)."""
-    from zmpguard.codegen.qp import dense_tiers, qp_chain
+def test_factored_solver_keeps_its_factor_and_the_dense_optimum():
+    """The relaxation's solver (many slots: one per soft side of a level) on problems whose active
+    sets hold more soft sides than n, with drops: the same feasibility and optimum as the dense
+    solver (qp_chain with the same slots), the occupied slots contiguous, and the state's factor L
+    with L L^T equal to the Gram matrix of its slots N N^T + diag(soft) (a free slot: 1) to 1e-12
+    after every solve (appends and rank-one updates, never refactorised: measured 3e-14). The
+    softness 1e-6 makes Q's condition number up to 1e10, so the two solvers' z agree to 1e-6 of
+    |z| (measured 3e-7), the rounding of either times that condition; at that conditioning the
+    factored solver refuses (TOL_A) a few end states the dense one accepts (3 of 120 here; 126
+    against 113 of 400 such problems at softness 1e-6, 101 against 100 at 1e-4)."""
+    from zmpguard.codegen.qp import qp_chain, qp_initial_state
+    from zmpguard.codegen.qp_factor import qp_chain_factored_from
 
     n, m, K = 8, 24, 20
-    dense, d = qp_chain(n, m, K)  # tiers 12 and K
-    tiered, _ = qp_chain(n, m, K, tiered=True)
-    assert len(dense_tiers(K)) > 1
+    dense, d = qp_chain(n, m, K)
+    run_from, df = qp_chain_factored_from(n, m, K)
+    cold0 = np.array(qp_initial_state(df))
     rng = np.random.default_rng(3)
-    lay = state_layout(d)
-    occupied = []
+    occupied, drops, refused_more = [], 0, 0
     for _ in range(120):
         G = rng.normal(size=(m, n))
         G /= np.linalg.norm(G, axis=1)[:, None]
@@ -259,7 +274,43 @@ def test_tiered_iteration_gives_the_dense_iterates_to_the_last_bit():
         lo = np.where(rng.random(m) < 0.5, hi - rng.uniform(0, 2, m), -BIG)
         soft = np.where(rng.random(m) < 0.6, 1e-6, 0.0)
         data = np.r_[G.ravel(), hi, lo]
-        a, b = (np.array(f(data, soft)).ravel() for f in (dense, tiered))
-        assert np.array_equal(a, b)
-        occupied.append(split(a, lay)["occ"].sum())
-    assert max(occupied) > 12  # the upper tiers ran
+        A = split(np.array(dense(data, soft)).ravel(), state_layout(d))
+        B = split(np.array(run_from(cold0, data, soft)).ravel(), state_layout(df))
+        # the factored solver may refuse a nearly dependent end state the dense one accepts (an
+        # active hard side off its bound by TOL_A): a few of the problems conditioned to 1e10
+        assert B["infeasible"][0] >= A["infeasible"][0]
+        refused_more += int(B["infeasible"][0] > A["infeasible"][0])
+        if B["infeasible"][0] < 0.5:
+            assert np.max(np.abs(A["z"] - B["z"])) < 1e-6 * (1 + np.max(np.abs(A["z"])))
+        occ = B["occ"] > 0.5
+        cnt = int(occ.sum())
+        assert occ[:cnt].all() and not occ[cnt:].any()
+        L = _factor(B, K)
+        N = B["N"].reshape(K, n)
+        Q = N @ N.T + np.diag(np.where(occ, B["sft"], 1.0))
+        assert np.max(np.abs(L @ L.T - Q)) < 1e-12
+        occupied.append(cnt)
+        drops += int(B["steps"][0]) - cnt  # every step adds or drops a side
+    assert max(occupied) > n and drops > 50 and refused_more <= 6
+
+
+def test_rank_one_update_is_exact_and_leaves_columns_before_x_bitwise():
+    """The drop's update L' L'^T = L L^T + x x^T (1e-12); where x is zero (the columns before the
+    dropped slot, and every column when nothing drops) L' is L to the last bit."""
+    import casadi as ca
+
+    from zmpguard.codegen.qp_factor import _rank_one_update
+
+    K = 7
+    Ls, xs = ca.SX.sym("L", K, K), ca.SX.sym("x", K)
+    Lr = _rank_one_update([[Ls[i, c] for c in range(i + 1)] for i in range(K)], [xs[i] for i in range(K)])
+    f = ca.Function("upd", [Ls, xs], [ca.vertcat(*[v for row in Lr for v in row])])
+    rng = np.random.default_rng(1)
+    for first in range(K + 1):
+        A = rng.normal(size=(K, K))
+        L = np.linalg.cholesky(A @ A.T + 0.1 * np.eye(K))
+        x = np.r_[np.zeros(first), rng.normal(size=K - first)]
+        out = np.zeros((K, K))
+        out[np.tril_indices(K)] = np.array(f(L, x)).ravel()
+        assert np.max(np.abs(out @ out.T - (L @ L.T + np.outer(x, x)))) < 1e-12 * np.max(np.abs(L @ L.T))
+        assert np.array_equal(out[:, :first], L[:, :first])
