@@ -28,7 +28,7 @@ from functools import lru_cache
 
 import casadi as ca
 
-from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, _chain, _data_layout, _insertion, _inputs, _pick, _sel, _side,
+from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, _chain, _data_layout, _insertion, _pick, _sel,
                                  _split, _step_length, _stepped, qp_dims, qp_initial_state, state_layout,
                                  state_offsets)
 
@@ -99,11 +99,14 @@ def _decision_layout(d: QPDims) -> list[tuple[str, int]]:
 
 @lru_cache(maxsize=32)
 def _decide(d: QPDims) -> ca.Function:
-    """``(st, data, soft) -> dec``: the step's length and kind (:func:`~zmpguard.codegen.qp._step_length`
-    with the solve by ``L``; O(K^2 + K n + m n))."""
-    n, m, K = d.n, d.m, d.K
-    st, data, soft, S, D = _inputs(d)
-    g, bnd, soft_p = _side(D, S["p"], n, m)
+    """``(st, side) -> dec``: the step's length and kind (:func:`~zmpguard.codegen.qp._step_length`
+    with the solve by ``L``; O(K^2 + K n)); ``side = (g, bnd, soft_p)`` the side being added, as
+    :func:`_side_of` gathers it."""
+    n, K = d.n, d.K
+    st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
+    S = _split(st, state_layout(d))
+    side = ca.SX.sym("side", n + 2)
+    g, bnd, soft_p = side[:n], side[n], side[n + 1]
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     L = _lower(S["L"], K)
     occ = [S["occ"][k] > 0.5 for k in range(K)]
@@ -121,8 +124,20 @@ def _decide(d: QPDims) -> ca.Function:
     piv = ca.sqrt(ca.fmax(ca.dot(g, dz) + soft_p, 1e-300))  # the step's denominator: the Schur complement
     dec = {"t": t, "full": full, "ok": ok, "kdrop": kdrop, "r": ca.vertcat(*r), "y": ca.vertcat(*fwd["y"]), "g": g,
            "soft_p": soft_p, "piv": piv, "dz": dz}
-    return ca.Function("qpf_decide", [st, data, soft],
-                       ca.cse([ca.vertcat(*[dec[k] for k, _ in _decision_layout(d)])]))
+    return ca.Function("qpf_decide", [st, side], ca.cse([ca.vertcat(*[dec[k] for k, _ in _decision_layout(d)])]))
+
+
+def _side_of(d: QPDims, st: ca.MX, data: ca.MX, soft: ca.MX) -> ca.MX:
+    """``(g, bnd, soft_p)`` of the side ``p`` being added (side ``i < m``: ``g_i^T z <= hi_i``; side
+    ``m + i``: ``-g_i^T z <= -lo_i``), gathered by index (MX): the numbers of
+    :func:`zmpguard.codegen.qp._side`, which selects them by arithmetic over every row (O(m n))."""
+    n, m = d.n, d.m
+    p = ca.fmin(ca.fmax(st[state_offsets(d)["p"][0]], 0), 2 * m - 1)
+    row = p - m * (p >= m)
+    upper = p < m
+    g_row = data[row * n + ca.DM(list(range(n)))]
+    bnd = ca.if_else(upper, data[m * n + row], -data[m * n + m + row])
+    return ca.vertcat(ca.if_else(upper, g_row, -g_row), bnd, soft[row])
 
 
 def _moved(d: QPDims, S: dict, Dc: dict, drop: list) -> dict:
@@ -227,7 +242,7 @@ def _iterate_factored(d: QPDims) -> ca.Function:
     st = ca.MX.sym("st", sum(k for _, k in lay))
     data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
     soft = ca.MX.sym("soft", d.m)
-    dec = _decide(d)(st, data, soft)
+    dec = _decide(d)(st, _side_of(d, st, data, soft))
     off = dict(zip([k for k, _ in _decision_layout(d)], _offsets(_decision_layout(d))))
     partial = ca.logic_and(dec[off["ok"]] > 0.5, dec[off["full"]] < 0.5)
     s1 = ca.Function.if_else("qpf_kind", _drop(d), _add(d))(partial, st, dec)
