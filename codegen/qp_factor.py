@@ -1,23 +1,24 @@
 """The relaxation's solver: :mod:`zmpguard.codegen.qp`'s Goldfarb-Idnani method on an updated factor.
 
-The same method, picks and step lengths as :func:`zmpguard.codegen.qp.qp_chain_from` (the shared
+The same method, picks and step lengths as :func:`zmpguard.codegen.qp.qp_chain` (the shared
 :func:`~zmpguard.codegen.qp._pick` and :func:`~zmpguard.codegen.qp._step_length`), over a state that
 holds the lower Cholesky factor ``L`` of the active set's Gram matrix ``Q = N N^T + diag(soft)``
 instead of ``Q``, with the occupied slots kept contiguous (slots ``0 .. cnt-1``; a free slot has a
 zero normal and a unit row of ``L``). So no step factorises anything:
 
-* a step solves ``Q r = N g`` by two triangular solves with ``L`` (O(K^2));
-* a full step appends the side: the new row of ``L`` is the forward solve's ``y = L^-1 N g`` and the
-  pivot ``g . dz + soft_p`` (the step's own denominator, the Schur complement of the new side);
-* a partial step drops slot ``k``: the slots after it move down one (``L`` loses row and column
-  ``k``), and the rows below gain back column ``k``'s contribution by a rank-one update
-  (``L' L'^T + x x^T``, Givens rotations; with ``x = 0``, as in a full step, every rotation is the
-  identity to the last bit).
+* a step solves ``Q r = N g`` by two triangular solves with ``L`` (O(K^2), :func:`_decide`);
+* a full step appends the side (:func:`_add`): the new row of ``L`` is the forward solve's
+  ``y = L^-1 N g`` and the pivot ``sqrt(g . dz + soft_p)`` (the step's own denominator, the Schur
+  complement of the new side);
+* a partial step drops slot ``k`` (:func:`_drop`): the slots after it move down one (``L`` loses row
+  and column ``k``), and the rows below gain back column ``k``'s part by a rank-one update
+  (``L' L'^T = L L^T + x x^T``, Givens rotations, :func:`_rank_one_update`).
 
-Every step is the same straight-line code whatever the number of active sides: the generated C is
-O(K^2 + K n + m n) for the step (against O(K^3) for a step that factorises ``Q``, or the tiers of
-such steps) and so is the warm start (:func:`qp_warm_factored`), whose re-factorisation is one
-append per slot called in a loop. Used by the lexicographic relaxation
+Each of these is straight-line code of O(K^2 + K n) whatever the number of active sides, against
+O(K^3) for a step that factorises ``Q``; the warm start (:func:`qp_warm_factored`) keeps ``L`` when
+the softness is unchanged and otherwise re-factorises from the first slot that changed, one append
+per slot in a nested chain. The chain of iterations is nested in blocks
+(:data:`CHAIN_BLOCK`). Used by the lexicographic relaxation
 (:func:`zmpguard.codegen.control.qp_lexicographic`); the feasible QP (phase 0) keeps
 :func:`~zmpguard.codegen.qp.qp_chain`, so the controller's feasible steps are unchanged.
 """
