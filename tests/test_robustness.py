@@ -63,6 +63,53 @@ def test_a_short_row_runs_in_both_modes(h8, push):
     assert not on["tipped"] and not off["tipped"]
 
 
+def test_the_ideal_prediction_over_a_delay_is_the_truth_except_while_a_push_is_unseen(h8, push, monkeypatch):
+    """``PlantChange.ideal`` (the ``exact`` reference of a delay row): the controller gets MuJoCo's current
+    state except within ``delay`` steps of a push; there, the model's prediction from the measurement of step
+    ``k - delay``, which (checked against a second MuJoCo run without the push) is the state the robot would
+    have had without it: no measurement has shown the push yet. Up to the push the run is the undelayed one,
+    bit for bit."""
+    import zmpguard.runtime.contact.validate as V
+    from zmpguard.runtime.setup.estimation import EstimationSettings
+    from zmpguard.runtime.setup.fields import Push
+    from zmpguard.runtime.trajectory import PostureTrajectory
+
+    k0, D = 100, 10
+    sc = replace(push, duration=0.2, trajectory=PostureTrajectory(push.start, []),
+                 pushes=(Push(t=k0 * push.dt, point="shoulder", impulse=(-8.0, 0.0)),)).with_estimation(
+        EstimationSettings())
+    fed: list[np.ndarray] = []
+    step_v = V.Controller.step_v
+
+    def spy(self, t, q, qd, des=None, wrench=None):
+        fed.append(np.r_[q, qd])
+        return step_v(self, t, q, qd, des, wrench)
+
+    monkeypatch.setattr(V.Controller, "step_v", spy)
+    eng = perturbed_engine(h8, sc, Perturbation())
+
+    def run(scenario, plant=None):
+        fed.clear()
+        r = V.run_mujoco(eng, scenario, plant=plant)
+        return r, np.array(fed)
+
+    now, _ = run(sc)
+    calm, _ = run(sc.with_pushes(()))
+    ideal, F = run(sc, V.PlantChange(delay=D, ideal=True))
+    truth = np.c_[ideal.q[:-1], ideal.qd[:-1]]
+    win = np.arange(k0 + 1, k0 + D + 1)  # the steps whose last D steps saw the push act
+    out = np.setdiff1d(np.arange(len(F)), win)
+    assert np.array_equal(F[out], truth[out])  # the newest measurement
+    assert np.array_equal(ideal.q[:k0 + 2], now.q[:k0 + 2])
+    assert np.abs(F[win] - truth[win]).max() > 0.5  # the push's velocity jump (rad/s), not shown yet
+    calm_x = np.c_[calm.q[win], calm.qd[win]]
+    assert np.abs(F[win] - calm_x)[:, :h8.n].max() < 1e-8 and np.abs(F[win] - calm_x).max() < 1e-6  # 2e-10, 4e-8
+    assert not np.array_equal(ideal.q, now.q)  # 10 ms late, the push's answer differs
+    with pytest.raises(V.SimulationError, match="without an estimator"):
+        V.run_mujoco(eng, replace(sc, estimation=replace(EstimationSettings(), enabled=True)),
+                     plant=V.PlantChange(delay=D, ideal=True))
+
+
 def test_monte_carlo_draws_depend_on_seed_and_index_only(h8):
     a, b = sample_perturbation(h8, 11, 7), sample_perturbation(h8, 11, 7)
     assert a == b and a != sample_perturbation(h8, 11, 8)
@@ -95,8 +142,9 @@ def test_the_command_writes_json_and_the_figure(h8, tmp_path):
 def test_the_issue_rows_on_mujoco(h8, push):
     """The issue's targets as measured (docs/robustness): the heavier / forward rows recovered from 42 N s with
     the estimator; the 10 % lighter trunk beyond 42 N s for the exact model too, its push limit with the
-    estimator >= 40.7 N s; 5 ms delay with the measured wrench within 10 mm; at 10 ms the prediction and the
-    wrench bring the posture back after 36 N s, which the unaided controller does not within the run."""
+    estimator >= 40.7 N s; 5 ms delay with the measured wrench within 10 mm; 42 N s at 10 ms beyond the ideal
+    prediction over the delay too; at 10 ms the prediction and the wrench bring the posture back after 36 N s,
+    which the unaided controller does not within the run."""
     from zmpguard.runtime.studies.robustness import push_limit_mujoco
 
     assert push.estimation.enabled
@@ -108,9 +156,12 @@ def test_the_issue_rows_on_mujoco(h8, push):
     light = parse_perturbation("mass.trunk=-10%", h8)
     assert not run_row(h8, push, light, "exact")["recovered"]  # 42 N s: beyond the lighter robot itself
     assert push_limit_mujoco(h8, push, light, "on", top=44.0, tol=0.1) >= 40.7  # 40.85 (docs/robustness)
+    late = parse_perturbation("delay=10ms;wrench", h8)
+    # 42 N s with 10 ms of delay: beyond this law even with the ideal prediction over the delay (limit 41.94 N s,
+    # the estimator's too: docs/robustness)
+    assert not run_row(h8, push, late, "exact")["recovered"]
     p0 = push.pushes[0]
     sc = push.with_pushes((replace(p0, impulse=(-36.0, 0.0)),) + tuple(push.pushes[1:]))
-    late = parse_perturbation("delay=10ms;wrench", h8)
     on, off = run_row(h8, sc, late, "on"), run_row(h8, sc, late, "off")
     # without the prediction the foot stays flat but the posture is still 0.024 rad off at 6 s
     assert on["recovered"] and not off["recovered"] and "posture" in off["failure"] and not off["tipped"]
