@@ -31,20 +31,19 @@ found: the cost is that of the iterations actually taken, there is no
 allocation, and at most ``max_iter`` iterations run (the state then says
 ``infeasible`` with ``iter_limit``).
 
-Warm start (:func:`qp_warm`, :func:`qp_chain_from`): a sequence of problems over the same rows
-(the lexicographic relaxation's levels and widenings) starts each solve from the active set the
-previous one ended with, re-solved for the new bounds and softness and kept only where it is
-dual feasible, so the method and its guarantees are unchanged: only the number of steps is.
+The lexicographic relaxation's sequence of problems over the same rows uses the same method on an
+updated Cholesky factor, with warm starts (:mod:`zmpguard.codegen.qp_factor`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Callable
 
 import casadi as ca
 
-__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain", "qp_chain_from", "qp_warm",
+__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain",
            "qp_chain_used", "qp_solver",
            "qp_initial_state", "qp_certificate", "BIG", "TOL_V"]
 
@@ -58,36 +57,38 @@ TOL_D = 1.0e-9
 TOL_A = 1.0e-7
 #: a dual component below this does not block a step
 TOL_R = 1.0e-12
-#: a warm start (:func:`qp_warm`) drops the sides with a negative multiplier at most this often
-WARM_ROUNDS = 2
 
 
 @dataclass(frozen=True)
 class QPDims:
     """``n`` variables, ``m`` rows, ``K`` active-set slots, ``max_iter`` iterations;
-    ``used``: the state of :func:`qp_chain_used` (no stored normals or Gram matrix)."""
+    ``used``: the state of :func:`qp_chain_used` (no stored normals or Gram matrix); ``factored``: the
+    state of :mod:`zmpguard.codegen.qp_factor` (the Gram matrix's Cholesky factor instead of it)."""
 
     n: int
     m: int
     K: int
     max_iter: int
     used: bool = False
+    factored: bool = False
 
 
-def qp_dims(n: int, m: int, used: bool = False, max_iter: int | None = None, K: int | None = None) -> QPDims:
+def qp_dims(n: int, m: int, used: bool = False, max_iter: int | None = None, K: int | None = None,
+            factored: bool = False) -> QPDims:
     """Slots for at most ``n`` hard plus two soft active sides (or ``K``: a problem with more soft
     sides, at most one active side per row, so ``K <= m``), and enough iterations for every side to
     enter and leave about once (or ``max_iter``: a QP over some of a larger problem's rows, the
     others off, keeps the larger one's limit and so its result)."""
     K = min(n + 2, m) if K is None else min(int(K), m)
-    return QPDims(n, m, K, 3 * K + 6 if max_iter is None else int(max_iter), used)
+    return QPDims(n, m, K, 3 * K + 6 if max_iter is None else int(max_iter), used, factored)
 
 
 def state_layout(d: QPDims) -> list[tuple[str, int]]:
     """Layout of the solver state vector.
 
     ``z`` the iterate; ``N`` the active normals (slot k: entries ``k*n .. k*n+n-1``);
-    ``Q`` the Gram matrix of the slots (row-major K x K); ``lam`` multipliers, ``occ`` slot
+    ``Q`` the Gram matrix of the slots (row-major K x K; ``factored``: ``L`` its lower Cholesky factor,
+    rows packed, ``L_ic`` at ``i (i + 1) / 2 + c``); ``lam`` multipliers, ``occ`` slot
     used, ``sid`` side index (-1 when free), ``sft`` softness of the slots;
     ``inset`` side is active (2m); ``p`` the side being added (-1 none), ``lam_p``
     its multiplier; flags ``adding``, ``done``, ``infeasible``, ``iter_limit``; ``steps``
@@ -97,7 +98,8 @@ def state_layout(d: QPDims) -> list[tuple[str, int]]:
         return [("z", n), ("lam", K), ("occ", K), ("sid", K), ("sft", K), ("inset", 2 * m), ("hw", 1),
                 ("opt", 1), ("p", 1), ("lam_p", 1), ("adding", 1), ("done", 1), ("infeasible", 1), ("iter_limit", 1),
                 ("steps", 1)]
-    return [("z", n), ("N", K * n), ("Q", K * K), ("lam", K), ("occ", K), ("sid", K), ("sft", K),
+    gram = ("L", K * (K + 1) // 2) if d.factored else ("Q", K * K)
+    return [("z", n), ("N", K * n), gram, ("lam", K), ("occ", K), ("sid", K), ("sft", K),
             ("inset", 2 * m), ("p", 1), ("lam_p", 1), ("adding", 1), ("done", 1), ("infeasible", 1),
             ("iter_limit", 1), ("steps", 1)]
 
@@ -121,6 +123,8 @@ def qp_initial_state(d: QPDims) -> list[float]:
     for name, size in state_layout(d):
         if name == "Q":
             out += [1.0 if i % (d.K + 1) == 0 else 0.0 for i in range(size)]
+        elif name == "L":
+            out += [1.0 if c == i else 0.0 for i in range(d.K) for c in range(i + 1)]
         elif name in ("sid", "p"):
             out += [-1.0] * size
         else:
@@ -178,6 +182,7 @@ def _picked(S: dict[str, ca.SX], best: ca.SX, idx: ca.SX, worst_active: ca.SX) -
     return out, ca.logic_or(was_done, done)
 
 
+@lru_cache(maxsize=32)
 def _pick(d: QPDims) -> ca.Function:
     n, m = d.n, d.m
     st, data, soft, S, D = _inputs(d)
@@ -300,33 +305,8 @@ def _cholesky_solve(Q: list, w: list) -> tuple[list, list]:
     return r, pivots
 
 
-def _cholesky_keep(Q: list, w: list, act: list, sft: ca.SX) -> tuple[list, list]:
-    """``(r, keep)``: the Cholesky factor of ``Q`` restricted to the slots ``act`` that are
-    independent of the kept slots before them (``keep[c]``: active and its pivot, the Schur
-    complement on the kept slots before it, above ``TOL_D (1 + sft_c)``, the solver's test for a
-    side it adds), and ``r`` solving that restricted system for ``w`` (zero on the other slots).
-    A left-out slot's column is zero and its pivot one, so it changes nothing for the kept ones."""
-    size = len(w)
-    L = [[ca.SX(0)] * size for _ in range(size)]
-    keep = []
-    for c in range(size):
-        acc = Q[c][c] - sum((L[c][k] * L[c][k] for k in range(c)), ca.SX(0))
-        kc = ca.logic_and(act[c], acc > TOL_D * (1 + sft[c]))
-        keep.append(kc)
-        L[c][c] = _sel(kc, ca.sqrt(ca.fmax(acc, 1e-300)), 1.0)
-        for i in range(c + 1, size):
-            L[i][c] = _sel(kc, (Q[i][c] - sum((L[i][k] * L[c][k] for k in range(c)), ca.SX(0))) / L[c][c], 0.0)
-    y = [ca.SX(0)] * size
-    for i in range(size):
-        y[i] = _sel(keep[i], (w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i], 0.0)
-    r = [ca.SX(0)] * size
-    for i in reversed(range(size)):
-        r[i] = _sel(keep[i], (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, size)), ca.SX(0))) / L[i][i], 0.0)
-    return r, keep
-
-
-def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
-                 soft_p: ca.SX, lam_p: ca.SX) -> tuple:
+def _step_length(n: int, N: list, Q: list | None, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
+                 soft_p: ca.SX, lam_p: ca.SX, solve: Callable | None = None) -> tuple:
     """The step along the side ``p`` (signed normal ``g``, bound ``bnd``, softness ``soft_p``,
     multiplier so far ``lam_p``) on the slots ``N`` (their normals), ``Q`` (their Gram matrix,
     1 on the diagonal of a free slot), ``occ`` (occupied), ``sft`` and ``lam`` (their softness
@@ -336,10 +316,11 @@ def _step_length(n: int, N: list, Q: list, occ: list, sft: ca.SX, lam: ca.SX, g:
     direction; ``full`` says whether the step of length ``t`` adds ``p`` (else it drops the
     blocking slot ``kdrop``), and ``infeasible`` that neither can be taken. Shared by
     :func:`_step` (all ``K`` slots) and :func:`_step_used_core` (the slots below ``hw``), so
-    the two chains do the same arithmetic in the same order.
+    the two chains do the same arithmetic in the same order. ``solve``: ``g -> (w, r)`` in place of
+    :func:`_gram_solve` on ``Q`` (the factored solver's, :mod:`zmpguard.codegen.qp_factor`).
     """
     size = len(N)
-    w, r = _gram_solve(N, Q, g)
+    w, r = _gram_solve(N, Q, g) if solve is None else solve(g)
     dz = g - sum((r[k] * N[k] for k in range(size)), ca.SX.zeros(n))
     gg = ca.dot(g, g)
     denom = ca.dot(g, dz) + soft_p
@@ -392,27 +373,26 @@ def _stepped(S: dict[str, ca.SX], ok: ca.SX, bad: ca.SX, full: ca.SX, t: ca.SX) 
     }
 
 
-def _step(d: QPDims, j: int | None = None) -> ca.Function:
-    """One step of :func:`qp_chain`'s solver: ``(st, data, soft) -> (st_out, done)``.
-
-    ``j`` (default ``K``): the step for a state whose occupied slots all lie below ``j``; it reads
-    and writes only slots ``0..j`` (``j`` where a full step may insert). The slots from ``j`` on
-    are free (zero normal, unit Gram diagonal, no multiplier), so every value they would add to
-    the full step's sums is an exact zero: the same numbers as the full step, for O(j^3) instead
-    of O(K^3) (:func:`_iterate_tiered`)."""
-    n, m, K = d.n, d.m, d.K
-    j = K if j is None else int(j)
-    J = min(j + 1, K)  # the slots this step may change
-    st, data, soft, S, D = _inputs(d)
-    z, p, lam_p = S["z"], S["p"], S["lam_p"]
+def _side(D: dict[str, ca.SX], p: ca.SX, n: int, m: int) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """``(g, bnd, soft_p)``: the signed normal, bound and softness of the side ``p`` of the data ``D``
+    (side ``i < m``: ``g_i^T z <= hi_i``; side ``m + i``: ``-g_i^T z <= -lo_i``)."""
     rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
-    # the side p: its signed normal, bound and softness
     sel = [ca.logic_or(p == i, p == i + m) for i in range(m)]
     sgn = _sel(p < m, 1.0, -1.0)
     g = sgn * sum((_sel(sel[i], rows[i], ca.SX.zeros(n)) for i in range(m)), ca.SX.zeros(n))
     bnd = sum((_sel(p == i, D["hi"][i], 0.0) + _sel(p == i + m, -D["lo"][i], 0.0) for i in range(m)),
               ca.SX(0))
     soft_p = sum((_sel(sel[i], D["soft"][i], 0.0) for i in range(m)), ca.SX(0))
+    return g, bnd, soft_p
+
+
+def _step(d: QPDims) -> ca.Function:
+    """One step of :func:`qp_chain`'s solver: ``(st, data, soft) -> (st_out, done)``."""
+    n, m, K = d.n, d.m, d.K
+    j = J = K  # the slots the step reads, and those it may change
+    st, data, soft, S, D = _inputs(d)
+    z, p, lam_p = S["z"], S["p"], S["lam_p"]
+    g, bnd, soft_p = _side(D, p, n, m)
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
     occ = [S["occ"][k] > 0.5 for k in range(K)]
@@ -471,47 +451,8 @@ def _step(d: QPDims, j: int | None = None) -> ca.Function:
     })
     out.update(_stepped(S, ok, bad, full, t))
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
-    return ca.Function("qp_step" if j == K else f"qp_step{j}", [st, data, soft], [vec, out["done"]],
+    return ca.Function("qp_step", [st, data, soft], [vec, out["done"]],
                        ["st", "data", "soft"], ["st_out", "done"])
-
-
-#: the slot counts the tiered iteration (:func:`_iterate_tiered`) has a step for, below ``K`` (a
-#: step's code grows like j^3; a few tiers: the code of four steps, not of every count)
-DENSE_TIERS = (12, 24, 36)
-
-
-def dense_tiers(K: int) -> tuple[int, ...]:
-    """The steps of :func:`_iterate_tiered` for ``K`` slots: :data:`DENSE_TIERS` below ``K``, and ``K``."""
-    return tuple(t for t in DENSE_TIERS if t < K) + (K,)
-
-
-@lru_cache(maxsize=32)
-def _iterate_tiered(d: QPDims) -> ca.Function:
-    """:func:`_iterate` with the step for the smallest tier of slots holding every occupied one
-    (:func:`dense_tiers`; a CasADi ``Switch`` on the highest occupied slot, so only that case runs):
-    the same numbers (:func:`_step` with ``j``), a step that costs in the slots in use. For the
-    relaxation's solves, whose ``K`` has a slot for every soft side of a level."""
-    K = d.K
-    tiers = dense_tiers(K)
-    if len(tiers) == 1:
-        return _iterate(d)
-    lay = state_layout(d)
-    off = state_offsets(d)
-    st = ca.MX.sym("st", sum(k for _, k in lay))
-    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
-    soft = ca.MX.sym("soft", d.m)
-    cases = []
-    for j in tiers:
-        st_s, data_s, soft_s, _S, _D = _inputs(d)
-        s1, _ = _step(d, j)(st_s, data_s, soft_s)
-        cases.append(ca.Function(f"qp_step_tier{j}", [st_s, data_s, soft_s], ca.cse([s1])))
-    sw = ca.Function.conditional("qp_step_tiers", cases[:-1], cases[-1])
-    o_occ = off["occ"][0]
-    hw = ca.mmax(st[o_occ:o_occ + K] * ca.DM(list(range(1, K + 1))))  # one past the highest occupied slot
-    case = sum((hw > t for t in tiers[:-1]), ca.MX(0))
-    s1 = sw(case, st, data, soft)
-    s2, done = _pick(d)(s1, data, soft)
-    return ca.Function("qp_iterate_tiered", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"])
 
 
 @lru_cache(maxsize=32)
@@ -526,7 +467,7 @@ def _iterate(d: QPDims) -> ca.Function:
 
 
 @lru_cache(maxsize=32)
-def qp_chain(n: int, m: int, K: int | None = None, tiered: bool = False) -> tuple[ca.Function, QPDims]:
+def qp_chain(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]:
     """``qp_run(data, soft) -> st``: the solver from :func:`qp_initial_state`, the chained
     iterations in MX with short-circuit branches.
 
@@ -536,105 +477,9 @@ def qp_chain(n: int, m: int, K: int | None = None, tiered: bool = False) -> tupl
     ``s, done = iterate(s); done ? s : level_{k+1}(s)``, so the generated C runs only
     the iterations needed and copies the state once per level on return. After
     ``max_iter`` steps a state not done is marked ``infeasible`` and ``iter_limit``. ``K``: the
-    slots (:func:`qp_dims`); ``tiered``: the iteration of :func:`_iterate_tiered` (same numbers)."""
+    slots (:func:`qp_dims`)."""
     d = qp_dims(n, m, K=K)
-    return _chain(d, _iterate_tiered(d) if tiered else _iterate(d)), d
-
-
-@lru_cache(maxsize=32)
-def qp_chain_from(n: int, m: int, K: int | None = None, tiered: bool = False) -> tuple[ca.Function, QPDims]:
-    """``qp_run_from(st0, data, soft) -> st``: :func:`qp_chain` started from a given state
-    ``st0`` instead of :func:`qp_initial_state` (a warm start, :func:`qp_warm`): the same
-    iteration and limit (``max_iter`` further iterations)."""
-    d = qp_dims(n, m, K=K)
-    return _chain(d, _iterate_tiered(d) if tiered else _iterate(d), start=True), d
-
-
-@lru_cache(maxsize=32)
-def qp_warm(n: int, m: int, K: int | None = None, rounds: int = WARM_ROUNDS) -> ca.Function:
-    """``qp_warm(st, data, soft) -> st0``: a dual-feasible start for the problem ``(data, soft)``
-    from the active set of a state ``st`` of :func:`qp_chain` over another problem with the
-    same rows (other bounds or softness), else :func:`qp_initial_state`.
-
-    Goldfarb-Idnani's iterates are the minima on their active sets with multipliers
-    ``lam >= 0``; a warm start must be one. On the slots of ``st`` (normals ``N``, Gram
-    ``Q = N N^T + diag(soft)`` with the new softness) the minimum of ``1/2 |z|^2 + soft terms``
-    with the active sides at their new bounds ``b`` (``hi_i``, or ``-lo_i`` for side ``m + i``)
-    has ``lam = -Q^-1 b`` and ``z = -N^T lam``. It is the start when every ``lam_k >= 0`` and
-    every active side has a bound (not ``BIG``); the solver then goes on from it with the same
-    picks and steps, to the same optimum (the problem is strictly convex) or, infeasible, a
-    certificate of its own. Otherwise (or from a state with nothing active) the cold start:
-    the result is the optimum either way, the start only changes how many steps reach it."""
-    d = qp_dims(n, m, K=K)
-    K = d.K
-    lay = state_layout(d)
-    nst = sum(k for _, k in lay)
-    # the core (SX): the slots' multipliers for the bounds b and softness sf of their sides
-    st = ca.SX.sym("st", nst)
-    S = _split(st, lay)
-    b, sf = ca.SX.sym("b", K), ca.SX.sym("sf", K)
-    N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
-    occ = [S["occ"][k] > 0.5 for k in range(K)]
-    finite = ca.SX(1)
-    for k in range(K):
-        finite = ca.logic_and(finite, ca.logic_or(ca.logic_not(occ[k]), ca.fabs(b[k]) < 0.5 * BIG))
-    Q0 = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
-    for k in range(K):
-        Q0[k][k] = Q0[k][k] - S["sft"][k] + sf[k]
-    # the sides whose multiplier the new bounds make negative leave, and the rest is solved again
-    # (WARM_ROUNDS times at most: what is left must then be dual feasible as it stands)
-    # A side that the new softness makes dependent on the slots before it (a soft side turned hard
-    # beyond n independent ones: its pivot, a Schur complement, below what the solver asks of a side
-    # it adds) leaves as well, in slot order, so the rest stays independent.
-    act = list(occ)
-    for rnd in range(rounds + 1):
-        r, act = _cholesky_keep(Q0, [_sel(act[k], b[k], 0.0) for k in range(K)], act, sf)  # lam = -r
-        if rnd < rounds:
-            act = [ca.logic_and(act[k], r[k] <= 0) for k in range(K)]
-    Q = [[_sel(ca.logic_and(act[k], act[l]), Q0[k][l], 1.0 if k == l else 0.0) for l in range(K)] for k in range(K)]
-    # dual feasible (lam >= 0, finite) on that independent set
-    dual = ca.SX(1)
-    for k in range(K):
-        good = ca.logic_and(r[k] <= 0, r[k] > -0.5 * BIG)
-        dual = ca.logic_and(dual, ca.logic_or(ca.logic_not(act[k]), good))
-    any_occ = sum((_sel(act[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
-    ok = ca.logic_and(ca.logic_and(dual, finite), any_occ)
-    z = sum((_sel(act[k], r[k], 0.0) * N[k] for k in range(K)), ca.SX.zeros(n))  # -N^T lam
-    warm = dict(S)
-    warm.update({"z": z, "N": ca.vertcat(*[_sel(act[k], 1.0, 0.0) * N[k] for k in range(K)]),
-                 "Q": ca.vertcat(*[Q[k][l] for k in range(K) for l in range(K)]),
-                 "lam": ca.vertcat(*[_sel(act[k], -r[k], 0.0) for k in range(K)]),
-                 "occ": ca.vertcat(*[_sel(act[k], 1.0, 0.0) for k in range(K)]),
-                 "sid": ca.vertcat(*[_sel(act[k], S["sid"][k], -1.0) for k in range(K)]),
-                 "sft": ca.vertcat(*[_sel(act[k], sf[k], 0.0) for k in range(K)]),
-                 "p": ca.SX(-1.0), "lam_p": ca.SX(0), "adding": ca.SX(0), "done": ca.SX(0), "infeasible": ca.SX(0),
-                 "iter_limit": ca.SX(0), "steps": ca.SX(0)})
-    # a side whose slot left is no longer in the set (in the core: the MX form of this, a 2m x K
-    # comparison matrix and a product, cost more per call than the whole factorisation)
-    left = [ca.logic_and(occ[k], ca.logic_not(act[k])) for k in range(K)]
-    inset = []
-    for sd in range(2 * m):
-        gone = ca.SX(0)
-        for k in range(K):
-            gone = ca.logic_or(gone, ca.logic_and(left[k], S["sid"][k] == sd))
-        inset.append(_sel(gone, 0.0, S["inset"][sd]))
-    warm["inset"] = ca.vertcat(*inset)
-    core = ca.Function("qp_warm_core", [st, b, sf], ca.cse([ca.vertcat(*[warm[name] for name, _ in lay]),
-                                                             _sel(ok, 1.0, 0.0)]))
-    # the gathers (MX)
-    off = state_offsets(d)
-    st_m = ca.MX.sym("st", nst)
-    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
-    soft = ca.MX.sym("soft", m)
-    sid = st_m[off["sid"][0]:off["sid"][0] + K]
-    side = ca.fmin(ca.fmax(sid, 0), 2 * m - 1)
-    row = side - m * (side >= m)
-    bnd = data[m * n + side]  # hi_i, or lo_i for the side m + i (the data hold hi then lo)
-    b_m = ca.if_else(sid < m, bnd, -bnd)
-    out, ok_m = core(st_m, b_m, soft[row])
-    # a true selection: a refused start may hold inf or NaN, which c x + (1 - c) y would pass on
-    vec = ca.if_else(ok_m > 0.5, out, ca.DM(qp_initial_state(d)))
-    return ca.Function("qp_warm", [st_m, data, soft], [vec], ["st", "data", "soft"], ["st0"])
+    return _chain(d, _iterate(d)), d
 
 
 def _starts(d: QPDims) -> list[int]:
@@ -645,10 +490,17 @@ def _starts(d: QPDims) -> list[int]:
     return out
 
 
-def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: bool = False) -> ca.Function:
+def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: bool = False,
+           block: int | None = None) -> ca.Function:
     """The nested chain of :func:`qp_chain` over the iteration ``it(st, data, soft) -> (st, done)``;
     ``pick`` (default :func:`_pick`) is specialised to the initial state for the first pick, or with
-    ``start`` applied to a given state: ``qp_run_from(st0, data, soft) -> st``."""
+    ``start`` applied to a given state: ``qp_run_from(st0, data, soft) -> st``.
+
+    ``block``: the chain nested in two levels, blocks of ``block`` iterations (each returning when
+    done, or after its last iteration) inside a chain of blocks (returning when a block ends done):
+    the same iterations in the same order, so the same result to the last bit, with about
+    ``2 sqrt(max_iter)`` nested functions instead of ``max_iter`` (less code, and a work vector
+    ``block + max_iter / block`` states deep instead of ``max_iter``)."""
     m = d.m
     nst = sum(k for _, k in state_layout(d))
     ndata = sum(k for _, k in _data_layout(d))
@@ -662,12 +514,28 @@ def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: b
     lim = ca.DM.zeros(nst)
     for name in ("infeasible", "iter_limit", "done"):
         lim[off[name][0]] = 1.0
-    nxt = ca.Function("qp_limit", [s, dat, sft], [s * (ca.DM.ones(nst) - lim) + lim])
-    for level in reversed(range(d.max_iter)):
-        s, dat, sft = syms()
-        s1, done1 = it(s, dat, sft)
-        branch = ca.Function.if_else(f"qp_branch{level}", keep, nxt)
-        nxt = ca.Function(f"qp_it{level}", [s, dat, sft], [branch(done1, s1, dat, sft)])
+    limit = ca.Function("qp_limit", [s, dat, sft], [s * (ca.DM.ones(nst) - lim) + lim])
+
+    def nested(count: int, tail: ca.Function, tag: str) -> ca.Function:
+        nxt = tail
+        for level in reversed(range(count)):
+            s, dat, sft = syms()
+            s1, done1 = it(s, dat, sft)
+            branch = ca.Function.if_else(f"qp_branch{tag}{level}", keep, nxt)
+            nxt = ca.Function(f"qp_it{tag}{level}", [s, dat, sft], [branch(done1, s1, dat, sft)])
+        return nxt
+
+    if block is None or block >= d.max_iter:
+        nxt = nested(d.max_iter, limit, "")
+    else:
+        sizes = [block] * (d.max_iter // block) + ([d.max_iter % block] if d.max_iter % block else [])
+        inner = {b: nested(b, keep, f"_b{b}_") for b in set(sizes)}
+        nxt = limit
+        for j in reversed(range(len(sizes))):
+            s, dat, sft = syms()
+            s1 = inner[sizes[j]](s, dat, sft)
+            branch = ca.Function.if_else(f"qp_block_branch{j}", keep, nxt)
+            nxt = ca.Function(f"qp_block{j}", [s, dat, sft], [branch(s1[off["done"][0]], s1, dat, sft)])
     first = ca.Function.if_else("qp_first", keep, nxt)
     if start:
         s0, dat, sft = syms()
