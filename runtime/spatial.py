@@ -43,7 +43,7 @@ from zmpguard.runtime.params import param_layout
 if TYPE_CHECKING:
     from zmpguard.runtime.params import ControllerParams
 
-__all__ = ["SPATIAL_KINDS", "SPATIAL_WRENCH", "SPATIAL_LAWS", "SPATIAL_CONDITIONS", "spatial_param_layout", "spatial_log_layout", "polygon_edges", "ankle_scaled_margins", "pack_spatial_params"]
+__all__ = ["SPATIAL_KINDS", "SPATIAL_WRENCH", "SPATIAL_LAWS", "SPATIAL_CONDITIONS", "spatial_param_layout", "spatial_log_layout", "polygon_edges", "polygon_centroid", "scaled_margins", "pack_spatial_params"]
 
 #: the laws the spatial controller builds (every law of the planar one)
 SPATIAL_LAWS: tuple[str, ...] = ("off", "min-norm", "nearest", "weighted", "capture")
@@ -85,25 +85,31 @@ def polygon_edges(vertices: Sequence[Sequence[float]], margin: "float | Sequence
     return nrm, np.einsum("ij,ij->i", nrm, V) - m
 
 
-def ankle_scaled_margins(vertices: Sequence[Sequence[float]], margin: float, ratio: float) -> np.ndarray:
-    """Per-edge ZMP margins (m, V): ``max(margin, ratio r_i)`` with ``r_i`` edge i's distance from
-    the sole origin, the stance ankle's point on the ground (the polygon must hold it inside).
+def polygon_centroid(vertices: Sequence[Sequence[float]]) -> np.ndarray:
+    """The area centroid (m, 2) of the counter-clockwise polygon ``vertices``."""
+    V = np.asarray(vertices, dtype=float)
+    W = np.roll(V, -1, axis=0)
+    cr = V[:, 0] * W[:, 1] - W[:, 0] * V[:, 1]
+    area = cr.sum() / 2
+    return ((V + W) * cr[:, None]).sum(axis=0) / (6 * area)
 
-    Why the ankle: the controller sets the moment about the ankle through the ankle torque, and the
-    soft contact passes that moment on at once (the foot is light), while the normal force follows
-    the contact's own compression. On g1 in MuJoCo, in the 12-30 ms after a 3-5 N s forward push and
-    before the sole rolls, the real moment about the sole origin is the model's within 2 %, the real
-    normal force 0-19 % off the model's, and 24 % below it once the sole rolls (docs/spatial.md,
-    the g1 section). The real CoP is
-    ``O + (p - O) f_model / f_real``: a share ``s`` of error in the normal force moves it along the ray
-    from the ankle ``O`` by ``s`` of its distance, so the margin that covers it is a share of each
-    edge's distance from the ankle, ``ratio`` being that share. A uniform margin is a larger share
-    across a narrow sole than along it."""
+
+def scaled_margins(vertices: Sequence[Sequence[float]], margin: float, ratio: float) -> np.ndarray:
+    """Per-edge ZMP margins (m, V): ``max(margin, ratio D_i)`` with ``D_i`` edge i's distance from
+    the polygon's centroid, where a posture that stands the CoM over the sole's centre (the
+    bundled g1 scenarios) rests its CoP: the admissible polygon is the sole scaled about its
+    centre, at least ``margin`` inside.
+
+    Why a share of the distance: a push moves the ZMP from where it rested to an edge within a
+    few control steps, and the soft contact's CoP answers that step with a transient of its own;
+    for a linear contact the transient scales with the step, so the margin it needs is a share of
+    the ZMP's excursion. A uniform margin is a larger share across a narrow sole than along it. On
+    g1 in MuJoCo (docs/spatial.md, the g1 section) a 5 N s push forward needs about 20 mm at the
+    toe and one backward as much at the heel (both 85 mm from the centre; the heel is 50 mm from
+    the ankle, the toe 120 mm), while 5 mm suffices across the 27.5 mm to either side."""
     E, d0 = polygon_edges(vertices, 0.0)
-    if not np.all(d0 > 0):
-        raise ValueError("the sole origin (the stance ankle's point) is not inside the support polygon: "
-                         "margin_ratio needs it inside")
-    return np.maximum(float(margin), float(ratio) * d0)
+    D = d0 - E @ polygon_centroid(vertices)
+    return np.maximum(float(margin), float(ratio) * D)
 
 
 def pack_spatial_params(params: "ControllerParams", vertices: Sequence[Sequence[float]],

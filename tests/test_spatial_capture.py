@@ -386,14 +386,14 @@ def test_mujoco_sole_of_a_trapezoid_is_the_prism_over_it(mini_build):
 
 
 def test_per_edge_margins_reach_the_controller_and_its_criterion(mini_build):
-    """``constraints.margin_ratio``: edge i keeps max(margin, ratio r_i), r_i its distance from the
-    sole origin (closed form on mini3d's rectangle); the generated controller holds the ZMP inside
+    """``constraints.margin_ratio``: edge i keeps max(margin, ratio D_i), D_i its distance from the
+    polygon's centroid (closed form on mini3d's rectangle); the generated controller holds the ZMP inside
     that polygon (a push that takes it to the toe stops at the toe's own bound, not the uniform
     one), and the runtime's criterion terms at those margins are the compiled flag step for step."""
     from zmpguard.runtime.errors import ScenarioError
     from zmpguard.runtime.running.criterion import spatial_criterion_terms
     from zmpguard.runtime.setup.scenario_spatial import load_spatial_scenario
-    from zmpguard.runtime.spatial import ankle_scaled_margins, polygon_edges
+    from zmpguard.runtime.spatial import polygon_centroid, polygon_edges, scaled_margins
     from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
 
     raw = {"name": "edges", "model": "spatial", "posture": {}, "duration": 1.0,
@@ -402,9 +402,12 @@ def test_per_edge_margins_reach_the_controller_and_its_criterion(mini_build):
     sc = load_spatial_scenario(raw, mini_build)
     assert load_spatial_scenario(sc.to_dict(), mini_build) == sc
     poly = np.asarray(mini_build.manifest["support_polygon"], float)
-    # edges in order: y = -0.065, x = 0.11, y = 0.065, x = -0.1 (distances from the origin)
-    np.testing.assert_allclose(sc.edge_margin(poly), [0.013, 0.022, 0.013, 0.02], atol=1e-12)
-    np.testing.assert_allclose(ankle_scaled_margins(poly, 0.015, 0.2), [0.015, 0.022, 0.015, 0.02], atol=1e-12)
+    # the rectangle x in [-0.1, 0.11], y in [-0.065, 0.065]: centroid (0.005, 0); edges in order
+    # y = -0.065, x = 0.11, y = 0.065, x = -0.1, at 0.065, 0.105, 0.065, 0.105 from it
+    np.testing.assert_allclose(polygon_centroid(poly), [0.005, 0.0], atol=1e-12)
+    np.testing.assert_allclose(polygon_centroid([[0, 0], [3, 0], [0, 3]]), [1.0, 1.0], atol=1e-12)  # a triangle
+    np.testing.assert_allclose(sc.edge_margin(poly), [0.013, 0.021, 0.013, 0.021], atol=1e-12)
+    np.testing.assert_allclose(scaled_margins(poly, 0.015, 0.2), [0.015, 0.021, 0.015, 0.021], atol=1e-12)
     runs = {}
     for ratio in (0.0, 0.2):
         import dataclasses
@@ -420,10 +423,8 @@ def test_per_edge_margins_reach_the_controller_and_its_criterion(mini_build):
         np.testing.assert_array_equal((ex > fm) | other, res.fail > 0.5)
         runs[ratio] = res.zmp[:, 0].max()
     assert runs[0.0] == pytest.approx(0.11 - 0.005, abs=1e-3)  # at the toe's uniform bound
-    assert runs[0.2] == pytest.approx(0.11 - 0.022, abs=1e-3)  # at its own, 17 mm further in
+    assert runs[0.2] == pytest.approx(0.11 - 0.021, abs=1e-3)  # at its own, 16 mm further in
     with pytest.raises(ScenarioError, match="constraints.margin_ratio"):
         load_spatial_scenario({**raw, "constraints": {"margin_ratio": 1.5}}, mini_build)
-    with pytest.raises(ValueError, match="not inside"):
-        ankle_scaled_margins(poly + [0.2, 0.0], 0.005, 0.2)
     with pytest.raises(ValueError, match="one per polygon edge"):
         polygon_edges(poly, [0.01, 0.02])

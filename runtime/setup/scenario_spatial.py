@@ -67,7 +67,7 @@ from zmpguard.runtime.setup.estimation import EstimationSettings, parse_estimati
 from zmpguard.runtime.setup.fields import Push, parse_pushes, read_scenario, scenario_kind
 from zmpguard.runtime.setup.scenario import CAPTURE_KEYS, MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
 from zmpguard.runtime.setup.trajectory import PostureTrajectory
-from zmpguard.runtime.spatial import SPATIAL_CONDITIONS, SPATIAL_LAWS, ankle_scaled_margins, pack_spatial_params
+from zmpguard.runtime.spatial import SPATIAL_CONDITIONS, SPATIAL_LAWS, pack_spatial_params, scaled_margins
 
 __all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "TRAINING_SUFFIX", "is_spatial_scenario",
            "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
@@ -109,8 +109,8 @@ class SpatialScenario:
     gamma: float = 0.0
     omega: float = 7.0
     margin: float = 0.005
-    #: ``constraints.margin_ratio``: the margin of edge i is ``max(margin, margin_ratio r_i)``, r_i the
-    #: edge's distance from the stance ankle's point (:func:`~zmpguard.runtime.spatial.ankle_scaled_margins`);
+    #: ``constraints.margin_ratio``: the margin of edge i is ``max(margin, margin_ratio D_i)``, D_i the
+    #: edge's distance from the polygon's centroid (:func:`~zmpguard.runtime.spatial.scaled_margins`);
     #: 0: ``margin`` on every edge
     margin_ratio: float = 0.0
     enabled: tuple[str, ...] = ("contact", "friction")
@@ -153,13 +153,10 @@ class SpatialScenario:
     def edge_margin(self, polygon: Any) -> "float | np.ndarray":
         """The ZMP margin (m) of each edge of ``polygon`` (V, 2; the build's support polygon):
         ``margin`` itself when ``margin_ratio`` is 0, else
-        :func:`~zmpguard.runtime.spatial.ankle_scaled_margins` (V values)."""
+        :func:`~zmpguard.runtime.spatial.scaled_margins` (V values)."""
         if not self.margin_ratio:
             return float(self.margin)
-        try:
-            return ankle_scaled_margins(polygon, self.margin, self.margin_ratio)
-        except ValueError as exc:
-            raise ScenarioError(str(exc), "constraints.margin_ratio") from None
+        return scaled_margins(polygon, self.margin, self.margin_ratio)
 
     def params(self, build: Any) -> np.ndarray:
         """The controller parameter vector for ``build`` (its support polygon, shrunk by the
