@@ -104,9 +104,10 @@ def scaled_margins(vertices: Sequence[Sequence[float]], margin: float, ratio: fl
     few control steps, and the soft contact's CoP answers that step with a transient of its own;
     for a linear contact the transient scales with the step, so the margin it needs is a share of
     the ZMP's excursion. A uniform margin is a larger share across a narrow sole than along it. On
-    g1 in MuJoCo (docs/spatial.md, the g1 section) a 5 N s push forward needs about 20 mm at the
-    toe and one backward as much at the heel (both 85 mm from the centre; the heel is 50 mm from
-    the ankle, the toe 120 mm), while 5 mm suffices across the 27.5 mm to either side."""
+    g1 in MuJoCo (docs/spatial.md, the g1 section) a 5 N s push forward lifts the heel 1.8 mm at a
+    5 mm toe margin and 0.5 mm at 20 mm; one backward still lifts the toe 1.4 mm at a 10 mm heel
+    margin (the heel is 50 mm from the ankle but, like the toe, 85 mm from the centre), while
+    5 mm keeps the sole flat under the pushes to the sides, 27.5 mm from the centre."""
     E, d0 = polygon_edges(vertices, 0.0)
     D = d0 - E @ polygon_centroid(vertices)
     return np.maximum(float(margin), float(ratio) * D)
