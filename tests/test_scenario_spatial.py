@@ -179,6 +179,8 @@ def test_bundled_g1_scenarios_load_for_g1_and_stand_over_the_polygon():
         q = sc.q_ref(g1.joint_names)
         assert q.shape == (29,)
         assert np.abs(np.asarray(m.com(q)).ravel()[:2] - centre).max() < 1e-5
+        # per-edge margins: 0.25 of each edge's distance from the sole's centroid, at least 5 mm
+        np.testing.assert_allclose(1e3 * sc.edge_margin(np.asarray(g1.support)), [6.89, 20.61, 6.89, 21.89], atol=0.01)
         pts = np.asarray(m.points(q))
         right_foot = [i for i, nm in enumerate(m.point_names) if nm.startswith("right_ankle")]
         assert pts[2, right_foot].min() > 0.1

@@ -23,6 +23,10 @@ posture:
   right_elbow_joint: 0.5
 gains: {omega: 7.0}
 controller: {law: nearest, switching: predictive}
-constraints: {margin: 0.005, enabled: [contact, friction], f_min: 5.0, mu: 0.8, mu_yaw: 0.05}
+# margin_ratio: each edge keeps max(5 mm, 0.25 x its distance from the sole's centroid): toe 20.6 mm,
+# heel 21.9 mm, sides 6.9 mm. MuJoCo's soft contact answers the ZMP's excursion with a transient that
+# scales with it (docs/spatial.md, the g1 section); 0.25 is the smallest of 0.15..0.35 that kept the sole
+# flat in every recovered TRAINING push (torso at 180, -45 and 45 deg, 1-8 N s, nearest and capture).
+constraints: {margin: 0.005, margin_ratio: 0.25, enabled: [contact, friction], f_min: 5.0, mu: 0.8, mu_yaw: 0.05}
 pushes:
   - {t: 0.2, point: torso_link, impulse: [6.0, 0.0, 0.0]}
