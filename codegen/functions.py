@@ -10,17 +10,23 @@ from __future__ import annotations
 import casadi as ca
 
 from zmpguard.codegen.control import control_functions, log_layout, param_layout
-from zmpguard.codegen.estimation import estimation_functions
+from zmpguard.codegen.estimation import estimation_functions, momentum_terms
 from zmpguard.codegen.model import PlanarModel
 from zmpguard.codegen.zero_dynamics import ROLLOUTS as _ZD_ROLLOUTS
 from zmpguard.codegen.zero_dynamics import corrective_mode_functions, zero_dynamics_functions
 
-__all__ = ["export_functions", "interpreted_functions", "rollout_names", "layouts"]
+__all__ = ["export_functions", "interpreted_functions", "rollout_names", "layouts", "SPATIAL_INTERPRETED"]
 
 _MODEL_FUNCTIONS = (
     "mass_matrix", "bias", "inverse_dynamics", "forward_dynamics", "ground_wrench",
     "zmp", "zmp_gradients", "v_of_u", "com", "energy", "points",
 )
+
+
+#: the functions a 3-D build keeps for the CasADi interpreter instead of compiling them: no step
+#: evaluates them (the controller and the estimator inline what they need), and compiled they were a
+#: tenth of the 29-joint G1's compile time (84 of 910 CPU seconds, measured)
+SPATIAL_INTERPRETED = ("zmp_gradients", "v_of_u", "energy", "bias", "momentum_terms", "capture_point")
 
 
 def export_functions(model: PlanarModel, actuators: str = "motor", backup: str | None = None) -> dict[str, ca.Function]:
@@ -39,7 +45,7 @@ def export_functions(model: PlanarModel, actuators: str = "motor", backup: str |
 
         out.update(spatial_control_functions(model))  # type: ignore[arg-type]
         out.update(estimation_functions(model))  # type: ignore[arg-type]
-        return out
+        return {k: f for k, f in out.items() if k not in SPATIAL_INTERPRETED}
     if actuators == "rigid":
         from zmpguard.codegen.control_rigid import rigid_control_functions
 
@@ -64,8 +70,16 @@ def _backup_functions(model: PlanarModel, backup: str) -> dict[str, ca.Function]
 def interpreted_functions(model: PlanarModel, actuators: str = "motor") -> dict[str, ca.Function]:
     """Analysis-only functions a build keeps serialized for the CasADi interpreter
     (too large to be worth compiling, evaluated a handful of times). The corrective-mode
-    linearisation is that of the motor-model controller; a rigid build has none."""
-    if getattr(model, "spatial", False) or actuators != "motor":
+    linearisation is that of the motor-model controller; a rigid build has none. A 3-D build's
+    are :data:`SPATIAL_INTERPRETED`."""
+    if getattr(model, "spatial", False):
+        from zmpguard.codegen.capture import spatial_capture_functions
+
+        out = {name: getattr(model, name) for name in ("zmp_gradients", "v_of_u", "energy", "bias")}
+        out["momentum_terms"] = momentum_terms(model)
+        out.update(spatial_capture_functions(model))
+        return out
+    if actuators != "motor":
         return {}
     return dict(corrective_mode_functions(model))
 
