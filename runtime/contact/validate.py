@@ -384,15 +384,16 @@ class _IdealPrediction:
         if ctl.estimator is not None:
             raise SimulationError("the ideal prediction over a delay is the reference for a controller without an "
                                   "estimator (it replaces the estimator's own prediction)")
-        self.ctl, self.D, self.n = ctl, D, ctl.n
+        self.ctl, self.n = ctl, ctl.n
         self._step = ctl.build.function("plant_step")
         self._h = np.array([ctl.dt])
         self._tau: deque[np.ndarray] = deque(maxlen=D + 1)  # the controller's motor state at each step's start
         self._v: deque[np.ndarray] = deque(maxlen=D)  # and the input it sent
 
-    def state(self, k: int, meas: deque, pushed: bool) -> tuple[np.ndarray, np.ndarray]:
-        """``(q, q')`` for step ``k``: the newest measurement, or (a push within the delay) the model's
-        prediction from the oldest one held, of step ``max(0, k - D)``."""
+    def state(self, meas: deque, pushed: bool) -> tuple[np.ndarray, np.ndarray]:
+        """``(q, q')`` for this step ``k``: the newest of ``meas`` (the measurements of steps
+        ``max(0, k - D) .. k``), or, when ``pushed`` (a push acted within the last D steps), the model's
+        prediction from the oldest, of step ``max(0, k - D)``."""
         self._tau.append(self.ctl.tau)
         if not pushed:
             return meas[-1][0], meas[-1][1]
@@ -401,8 +402,8 @@ class _IdealPrediction:
             x = np.asarray(self._step(x, v, self._h), float).ravel()
         return x[:self.n], x[self.n:2 * self.n]
 
-    def record(self, k: int) -> None:
-        """The input step ``k`` sent."""
+    def record(self) -> None:
+        """The input this step sent."""
         self._v.append(self.ctl.v)
 
 
@@ -486,10 +487,10 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
             meas.append((qm, qdm, engine.wrench.copy() if plant.wrench else None))
             qm, qdm, wm = meas[0]  # those of step max(0, k - D)
             if ideal is not None:
-                qm, qdm = ideal.state(k, meas, pushed[max(0, k - D):k].any())
+                qm, qdm = ideal.state(meas, bool(pushed[max(0, k - D):k].any()))
             ctl.step_v(t[k], qm, qdm, wrench=wm)
             if ideal is not None:
-                ideal.record(k)
+                ideal.record()
             if motors is not None:
                 motors.start(ctl.v)
         lg = ctl.log_vector  # the step's log, the controller's own buffer (no copy)
