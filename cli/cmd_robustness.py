@@ -23,7 +23,8 @@ __all__ = ["robustness"]
 @click.option("--mode", "modes", multiple=True, type=click.Choice(["on", "off", "exact"]),
               help="Run with the scenario's disturbance estimator (on), without it (off), and/or with the "
                    "controller built for the changed robot itself (exact: the reference, one more build per row "
-                   "that changes masses, CoMs, inertias or K); default on and off.")
+                   "that changes masses, CoMs, inertias or K; for a row with a delay, the ideal prediction over "
+                   "it); default on and off.")
 @click.option("--law", type=click.Choice(LAW_CHOICES), default=None, help="Corrective law (default: the scenario's).")
 @click.option("--push-limit", "push_limit", is_flag=True,
               help="Also bisect the largest multiple of the scenario's first push each row recovers (slow).")
