@@ -69,8 +69,8 @@ from zmpguard.runtime.setup.estimation import (EstimationSettings, ankle_axes, p
 from zmpguard.runtime.setup.fields import Push, parse_pushes, read_scenario, scenario_kind
 from zmpguard.runtime.setup.scenario import CAPTURE_KEYS, MAX_DURATION, MAX_GAIN, MAX_OMEGA, MAX_STEPS, MIN_DT
 from zmpguard.runtime.setup.trajectory import PostureTrajectory
-from zmpguard.runtime.spatial import (SPATIAL_CONDITIONS, SPATIAL_LAWS, ankle_scaled_margins, pack_spatial_params,
-                                      polygon_edges)
+from zmpguard.runtime.spatial import (SPATIAL_CONDITIONS, SPATIAL_LAWS, pack_spatial_params, polygon_edges,
+                                      scaled_margins)
 
 __all__ = ["SpatialPush", "SpatialScenario", "load_spatial_scenario", "bundled_spatial_scenarios", "TRAINING_SUFFIX", "is_spatial_scenario",
            "SPATIAL_LAWS", "SPATIAL_CONDITIONS"]
@@ -112,8 +112,8 @@ class SpatialScenario:
     gamma: float = 0.0
     omega: float = 7.0
     margin: float = 0.005
-    #: ``constraints.margin_ratio``: the margin of edge i is ``max(margin, margin_ratio r_i)``, r_i the
-    #: edge's distance from the stance ankle's point (:func:`~zmpguard.runtime.spatial.ankle_scaled_margins`);
+    #: ``constraints.margin_ratio``: the margin of edge i is ``max(margin, margin_ratio D_i)``, D_i the
+    #: edge's distance from the polygon's centroid (:func:`~zmpguard.runtime.spatial.scaled_margins`);
     #: 0: ``margin`` on every edge
     margin_ratio: float = 0.0
     enabled: tuple[str, ...] = ("contact", "friction")
@@ -160,13 +160,10 @@ class SpatialScenario:
     def edge_margin(self, polygon: Any) -> "float | np.ndarray":
         """The ZMP margin (m) of each edge of ``polygon`` (V, 2; the build's support polygon):
         ``margin`` itself when ``margin_ratio`` is 0, else
-        :func:`~zmpguard.runtime.spatial.ankle_scaled_margins` (V values)."""
+        :func:`~zmpguard.runtime.spatial.scaled_margins` (V values)."""
         base: "float | np.ndarray" = float(self.margin)
         if self.margin_ratio:
-            try:
-                base = ankle_scaled_margins(polygon, self.margin, self.margin_ratio)
-            except ValueError as exc:
-                raise ScenarioError(str(exc), "constraints.margin_ratio") from None
+            base = scaled_margins(polygon, self.margin, self.margin_ratio)
         eps = self.estimation.mass_uncertainty if self.estimation.enabled else 0.0
         if eps <= 0:
             return base
