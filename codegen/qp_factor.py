@@ -1,0 +1,463 @@
+"""The relaxation's solver: :mod:`zmpguard.codegen.qp`'s Goldfarb-Idnani method on an updated factor.
+
+The same method, picks and step lengths as :func:`zmpguard.codegen.qp.qp_chain` (the shared
+:func:`~zmpguard.codegen.qp._pick` and :func:`~zmpguard.codegen.qp._step_length`), over a state that
+holds the lower Cholesky factor ``L`` of the active set's Gram matrix ``Q = N N^T + diag(soft)``
+instead of ``Q``, with the occupied slots kept contiguous (slots ``0 .. cnt-1``; a free slot has a
+zero normal and a unit row of ``L``). So no step factorises anything:
+
+* a step solves ``Q r = N g`` by two triangular solves with ``L`` (O(K^2), :func:`_decide`);
+* a full step appends the side (:func:`_add`): the new row of ``L`` is the forward solve's
+  ``y = L^-1 N g`` and the pivot ``sqrt(g . dz + soft_p)`` (the step's own denominator, the Schur
+  complement of the new side);
+* a partial step drops slot ``k`` (:func:`_drop`): the slots after it move down one (``L`` loses row
+  and column ``k``), and the rows below gain back column ``k``'s part by a rank-one update
+  (``L' L'^T = L L^T + x x^T``, Givens rotations, :func:`_rank_one_update`).
+
+Each of these is straight-line code of O(K^2 + K n) whatever the number of active sides, against
+O(K^3) for a step that factorises ``Q``; the warm start (:func:`qp_warm_factored`) keeps ``L`` when
+the softness is unchanged and otherwise re-factorises from the first slot that changed, one append
+per slot in a nested chain. The chain of iterations is nested in blocks
+(:data:`CHAIN_BLOCK`). Used by the lexicographic relaxation
+(:func:`zmpguard.codegen.control.qp_lexicographic`); the feasible QP (phase 0) keeps
+:func:`~zmpguard.codegen.qp.qp_chain`, so the controller's feasible steps are unchanged.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+
+from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, _chain, _data_layout, _insertion, _pick, _sel,
+                                 _split, _step_length, _stepped, qp_dims, qp_initial_state, state_layout,
+                                 state_offsets)
+
+__all__ = ["factored_dims", "qp_chain_factored_from", "qp_warm_factored", "CHAIN_BLOCK"]
+
+#: the chain's iterations per block (:func:`zmpguard.codegen.qp._chain`'s ``block``)
+CHAIN_BLOCK = 12
+
+
+def factored_dims(n: int, m: int, K: int | None = None) -> QPDims:
+    """:func:`~zmpguard.codegen.qp.qp_dims` for the factored state (``L`` packed, ``K (K + 1) / 2``)."""
+    return qp_dims(n, m, K=K, factored=True)
+
+
+def _lower(v: ca.SX, K: int) -> list[list[ca.SX]]:
+    """The packed lower factor as rows: ``L[i][c]`` for ``c <= i``."""
+    return [[v[i * (i + 1) // 2 + c] for c in range(i + 1)] for i in range(K)]
+
+
+def _packed(L: list[list[ca.SX]]) -> ca.SX:
+    return ca.vertcat(*[x for row in L for x in row])
+
+
+def _forward(L: list[list[ca.SX]], w: list) -> list:
+    """``y = L^-1 w``."""
+    y: list = []
+    for i in range(len(w)):
+        y.append((w[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i])
+    return y
+
+
+def _backward(L: list[list[ca.SX]], y: list) -> list:
+    """``r = L^-T y``."""
+    K = len(y)
+    r: list = [None] * K
+    for i in reversed(range(K)):
+        r[i] = (y[i] - sum((L[k][i] * r[k] for k in range(i + 1, K)), ca.SX(0))) / L[i][i]
+    return r
+
+
+def _rank_one_update(L: list[list[ca.SX]], x: list) -> list[list[ca.SX]]:
+    """``L'`` with ``L' L'^T = L L^T + x x^T`` (column by column, the rotation that zeroes ``x_c``
+    against ``L_cc``). Where ``x_c = 0`` exactly the rotation is ``(1, 0)``: ``sqrt(a^2) = a`` in
+    binary floating point, so the column stays the same to the last bit."""
+    L = [list(row) for row in L]
+    x = list(x)
+    for c in range(len(L)):
+        a, b = L[c][c], x[c]
+        rr = ca.sqrt(a * a + b * b)
+        cs, sn = a / rr, b / rr
+        L[c][c] = rr
+        for i in range(c + 1, len(L)):
+            lic = cs * L[i][c] + sn * x[i]
+            x[i] = cs * x[i] - sn * L[i][c]
+            L[i][c] = lic
+    return L
+
+
+def _decision_layout(d: QPDims) -> list[tuple[str, int]]:
+    """What a step decides (:func:`_decide`): ``t`` its length, ``full`` (``p`` enters) or a partial
+    step (``kdrop`` leaves), ``ok`` (not refused), ``r = Q^-1 N g`` and the forward solve's
+    ``y = L^-1 N g``, the side's normal ``g``, softness ``soft_p`` and pivot ``piv``, the direction
+    ``dz``."""
+    K, n = d.K, d.n
+    return [("t", 1), ("full", 1), ("ok", 1), ("kdrop", 1), ("r", K), ("y", K), ("g", n), ("soft_p", 1),
+            ("piv", 1), ("dz", n)]
+
+
+@lru_cache(maxsize=32)
+def _decide(d: QPDims) -> ca.Function:
+    """``(st, side) -> dec``: the step's length and kind (:func:`~zmpguard.codegen.qp._step_length`
+    with the solve by ``L``; O(K^2 + K n)); ``side = (g, bnd, soft_p)`` the side being added, as
+    :func:`_side_of` gathers it."""
+    n, K = d.n, d.K
+    st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
+    S = _split(st, state_layout(d))
+    side = ca.SX.sym("side", n + 2)
+    g, bnd, soft_p = side[:n], side[n], side[n + 1]
+    N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
+    L = _lower(S["L"], K)
+    occ = [S["occ"][k] > 0.5 for k in range(K)]
+    fwd: dict = {}
+
+    def solve(gv: ca.SX) -> tuple[list, list]:
+        w = [ca.dot(N[k], gv) for k in range(K)]  # zero on a free slot (zero normal)
+        fwd["y"] = _forward(L, w)  # zero on a free slot (unit row)
+        return w, _backward(L, fwd["y"])
+
+    _w, r, dz, _gg, full, t, kdrop, infeasible = _step_length(n, N, None, occ, S["sft"], S["lam"], g, S["z"], bnd,
+                                                              soft_p, S["lam_p"], solve=solve)
+    overflow = ca.logic_and(full, S["occ"][K - 1] > 0.5)  # no free slot (the slots are contiguous)
+    ok = ca.logic_not(ca.logic_or(infeasible, overflow))
+    piv = ca.sqrt(ca.fmax(ca.dot(g, dz) + soft_p, 1e-300))  # the step's denominator: the Schur complement
+    dec = {"t": t, "full": full, "ok": ok, "kdrop": kdrop, "r": ca.vertcat(*r), "y": ca.vertcat(*fwd["y"]), "g": g,
+           "soft_p": soft_p, "piv": piv, "dz": dz}
+    return ca.Function("qpf_decide", [st, side], ca.cse([ca.vertcat(*[dec[k] for k, _ in _decision_layout(d)])]))
+
+
+def _side_of(d: QPDims, st: ca.MX, data: ca.MX, soft: ca.MX) -> ca.MX:
+    """``(g, bnd, soft_p)`` of the side ``p`` being added (side ``i < m``: ``g_i^T z <= hi_i``; side
+    ``m + i``: ``-g_i^T z <= -lo_i``), gathered by index (MX): the numbers of
+    :func:`zmpguard.codegen.qp._side`, which selects them by arithmetic over every row (O(m n))."""
+    n, m = d.n, d.m
+    p = ca.fmin(ca.fmax(st[state_offsets(d)["p"][0]], 0), 2 * m - 1)
+    row = p - m * (p >= m)
+    upper = p < m
+    g_row = data[row * n + ca.DM(list(range(n)))]
+    bnd = ca.if_else(upper, data[m * n + row], -data[m * n + m + row])
+    return ca.vertcat(ca.if_else(upper, g_row, -g_row), bnd, soft[row])
+
+
+def _moved(d: QPDims, S: dict, Dc: dict, drop: list) -> dict:
+    """The state's ``z``, multipliers, side set and scalars after the step (``drop[k]``: slot ``k``
+    leaves); a refused step (``ok`` 0) leaves them as they were (and the slots stay: a refused step
+    neither inserts nor drops)."""
+    K, m = d.K, d.m
+    ok, full, t, r = Dc["ok"] > 0.5, Dc["full"] > 0.5, Dc["t"], Dc["r"]
+    p = S["p"]
+
+    def keep(new: ca.SX, old: ca.SX) -> ca.SX:
+        return _sel(ok, new, old)
+
+    occ = [S["occ"][k] > 0.5 for k in range(K)]
+    lam = [keep(_sel(drop[k], 0.0, ca.fmax(_sel(occ[k], S["lam"][k] - t * r[k], 0.0), 0.0)), S["lam"][k])
+           for k in range(K)]
+    dropped_sid = sum((_sel(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
+    any_drop = sum((_sel(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
+    inset = []
+    for s in range(2 * m):
+        v = _sel(ca.logic_and(full, p == s), 1.0, S["inset"][s])
+        inset.append(keep(_sel(ca.logic_and(any_drop, dropped_sid == s), 0.0, v), S["inset"][s]))
+    out = dict(S)
+    out.update({"z": keep(S["z"] - t * Dc["dz"], S["z"]), "lam": lam, "inset": ca.vertcat(*inset)})
+    out.update(_stepped(S, ok, ca.logic_not(ok), full, t))
+    return out
+
+
+def _state_out(d: QPDims, out: dict) -> ca.SX:
+    return ca.vertcat(*[ca.vertcat(*out[k]) if isinstance(out[k], list) else out[k] for k, _ in state_layout(d)])
+
+
+def _step_inputs(d: QPDims) -> tuple[ca.SX, ca.SX, dict, dict]:
+    st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
+    dec = ca.SX.sym("dec", sum(k for _, k in _decision_layout(d)))
+    return st, dec, _split(st, state_layout(d)), _split(dec, _decision_layout(d))
+
+
+@lru_cache(maxsize=32)
+def _add(d: QPDims) -> ca.Function:
+    """``(st, dec) -> st``: a full step (``p`` enters the first free slot ``cnt``; the new row of ``L``
+    is ``y`` and the pivot) or a refused one: O(K^2 + K n) selections, no arithmetic on ``L``."""
+    n, K = d.n, d.K
+    st, dec, S, Dc = _step_inputs(d)
+    occ = [S["occ"][k] > 0.5 for k in range(K)]
+    ins, _overflow = _insertion(occ, ca.logic_and(Dc["full"] > 0.5, Dc["ok"] > 0.5))
+    out = _moved(d, S, Dc, [ca.SX(0)] * K)
+    out["lam"] = [_sel(ins[k], S["lam_p"] + Dc["t"], out["lam"][k]) for k in range(K)]
+    L = _lower(S["L"], K)
+    y, g = Dc["y"], Dc["g"]
+    out["L"] = _packed([[_sel(ins[i], Dc["piv"] if c == i else y[c], L[i][c]) for c in range(i + 1)]
+                        for i in range(K)])
+    out["N"] = [_sel(ins[k], g, S["N"][k * n:(k + 1) * n]) for k in range(K)]
+    out["occ"] = [_sel(ins[k], 1.0, S["occ"][k]) for k in range(K)]
+    out["sid"] = [_sel(ins[k], S["p"], S["sid"][k]) for k in range(K)]
+    out["sft"] = [_sel(ins[k], Dc["soft_p"], S["sft"][k]) for k in range(K)]
+    return ca.Function("qpf_add", [st, dec], ca.cse([_state_out(d, out)]))
+
+
+@lru_cache(maxsize=32)
+def _drop(d: QPDims) -> ca.Function:
+    """``(st, dec) -> st``: a partial step, slot ``kdrop`` leaves. The slots after it move down one
+    (``L`` loses row and column ``kdrop``) and the rows below gain back that column's part by a
+    rank-one update (:func:`_rank_one_update`): ``L' L'^T`` is the Gram matrix of the slots left."""
+    n, K = d.n, d.K
+    st, dec, S, Dc = _step_inputs(d)
+    drop = [Dc["kdrop"] == k for k in range(K)]
+    out = _moved(d, S, Dc, drop)
+    moved = [Dc["kdrop"] <= i for i in range(K)]  # slot i takes slot i + 1 (past the end: a free slot)
+
+    def up(vals: list, free) -> list:
+        return [_sel(moved[i], vals[i + 1] if i + 1 < K else free, vals[i]) for i in range(K)]
+
+    L = _lower(S["L"], K)
+
+    def at(i: int, c: int) -> ca.SX:  # L and a free row K after it
+        return L[i][c] if i < K else ca.SX(1.0 if c == K else 0.0)
+
+    Lb = [[_sel(moved[c], at(i + 1, c + 1), _sel(moved[i], at(i + 1, c), L[i][c])) for c in range(i + 1)]
+          for i in range(K)]
+    colk = []  # column kdrop of L
+    for rr in range(K):
+        v = ca.SX(0)
+        for c in range(rr + 1):
+            v = _sel(drop[c], L[rr][c], v)
+        colk.append(v)
+    x = [_sel(moved[i], colk[i + 1], 0.0) if i + 1 < K else ca.SX(0) for i in range(K)]
+    out["L"] = _packed(_rank_one_update(Lb, x))
+    out["lam"] = up(out["lam"], 0.0)
+    out["N"] = up([S["N"][k * n:(k + 1) * n] for k in range(K)], ca.SX.zeros(n))
+    out["occ"] = up([S["occ"][k] for k in range(K)], 0.0)
+    out["sid"] = up([S["sid"][k] for k in range(K)], -1.0)
+    out["sft"] = up([S["sft"][k] for k in range(K)], 0.0)
+    return ca.Function("qpf_drop", [st, dec], ca.cse([_state_out(d, out)]))
+
+
+@lru_cache(maxsize=32)
+def _iterate_factored(d: QPDims) -> ca.Function:
+    """One iteration: :func:`_decide`, then :func:`_drop` (a partial step) or :func:`_add` (a full or a
+    refused one; a CasADi ``Switch``: only that one runs), then the pick of the next side."""
+    lay = state_layout(d)
+    st = ca.MX.sym("st", sum(k for _, k in lay))
+    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    soft = ca.MX.sym("soft", d.m)
+    dec = _decide(d)(st, _side_of(d, st, data, soft))
+    off = dict(zip([k for k, _ in _decision_layout(d)], _offsets(_decision_layout(d))))
+    partial = ca.logic_and(dec[off["ok"]] > 0.5, dec[off["full"]] < 0.5)
+    s1 = ca.Function.if_else("qpf_kind", _drop(d), _add(d))(partial, st, dec)
+    s2, done = _pick(d)(s1, data, soft)
+    # inlined into the chain's levels: no copy of the state on the way out
+    return ca.Function("qpf_iterate", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"],
+                       {"always_inline": True})
+
+
+def _offsets(lay: list[tuple[str, int]]) -> list[int]:
+    out, o = [], 0
+    for _k, size in lay:
+        out.append(o)
+        o += size
+    return out
+
+
+@lru_cache(maxsize=32)
+def qp_chain_factored_from(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]:
+    """``qp_run_from(st0, data, soft) -> st``: :func:`zmpguard.codegen.qp.qp_chain_from` on the
+    factored state (:func:`factored_dims`), from a state of :func:`qp_warm_factored` or
+    :func:`~zmpguard.codegen.qp.qp_initial_state`."""
+    d = factored_dims(n, m, K)
+    return _chain(d, _iterate_factored(d), start=True, block=CHAIN_BLOCK), d
+
+
+def _set_layout(d: QPDims) -> list[tuple[str, int]]:
+    """The warm start's active set while it is rebuilt: ``L`` (packed), the normals ``N``, the sides
+    ``sid``, softness ``sft`` and bounds ``b`` of the slots, ``cnt`` slots in use, ``inset``."""
+    K, n, m = d.K, d.n, d.m
+    return [("L", K * (K + 1) // 2), ("N", K * n), ("sid", K), ("sft", K), ("b", K), ("cnt", 1), ("inset", 2 * m)]
+
+
+@lru_cache(maxsize=32)
+def _append(d: QPDims) -> ca.Function:
+    """``(set, g, sid, sf, b, cand, was) -> set``: one slot of a previous active set offered to the set
+    being rebuilt (its normal, side, softness, bound; ``cand``: it may join, ``was``: it was active).
+    A candidate joins at slot ``cnt`` when its pivot, the Schur complement
+    ``|g|^2 + sf - |L^-1 N g|^2``, exceeds ``TOL_D (1 + sf)`` (the test of
+    :func:`zmpguard.codegen.qp._cholesky_keep`: a side that the new softness makes dependent on the
+    ones before it leaves); a side that was active and does not join leaves the set of active sides."""
+    K, n, m = d.K, d.n, d.m
+    lay = _set_layout(d)
+    sv = ca.SX.sym("set", sum(k for _, k in lay))
+    A = _split(sv, lay)
+    g = ca.SX.sym("g", n)
+    sid, sf, b, cand_v, was_v = (ca.SX.sym(nm) for nm in ("sid", "sf", "b", "cand", "was"))
+    cand, was = cand_v > 0.5, was_v > 0.5
+    L = _lower(A["L"], K)
+    N = [A["N"][k * n:(k + 1) * n] for k in range(K)]
+    y = _forward(L, [ca.dot(N[k], g) for k in range(K)])
+    acc = ca.dot(g, g) + sf - sum((yk * yk for yk in y), ca.SX(0))
+    join = ca.logic_and(cand, acc > TOL_D * (1 + sf))
+    here = [ca.logic_and(join, A["cnt"] == i) for i in range(K)]
+    root = ca.sqrt(ca.fmax(acc, 1e-300))
+    L1 = [[_sel(here[i], root if c == i else y[c], L[i][c]) for c in range(i + 1)] for i in range(K)]
+    gone = ca.logic_and(was, ca.logic_not(join))
+    out = {
+        "L": _packed(L1), "N": ca.vertcat(*[_sel(here[k], g, N[k]) for k in range(K)]),
+        "sid": ca.vertcat(*[_sel(here[k], sid, A["sid"][k]) for k in range(K)]),
+        "sft": ca.vertcat(*[_sel(here[k], sf, A["sft"][k]) for k in range(K)]),
+        "b": ca.vertcat(*[_sel(here[k], b, A["b"][k]) for k in range(K)]),
+        "cnt": A["cnt"] + _sel(join, 1.0, 0.0),
+        "inset": ca.vertcat(*[_sel(ca.logic_and(gone, sid == s), 0.0, A["inset"][s]) for s in range(2 * m)]),
+    }
+    return ca.Function("qpf_append", [sv, g, sid, sf, b, cand_v, was_v],
+                       ca.cse([ca.vertcat(*[out[k] for k, _ in lay])]))
+
+
+@lru_cache(maxsize=32)
+def _rebuild(d: QPDims) -> ca.Function:
+    """``(set, N, sid, sf, b, cand, was, cnt, j) -> set``: the set rebuilt from its slot ``j`` on: the
+    slots before ``j`` kept as they are (their rows of ``L`` do not depend on the later ones), the rest
+    cleared, then the previous slots ``j .. cnt - 1`` offered again in their order (:func:`_append`;
+    ``N, sid, sf, b, cand, was`` the previous slots' data, slot-major). A nested chain entered at
+    level ``j`` (a ``Switch``), so only the appends needed run."""
+    K, n, m = d.K, d.n, d.m
+    lay = _set_layout(d)
+    nset = sum(k for _, k in lay)
+    app = _append(d)
+    # the set cut at slot j (SX)
+    sv, jv = ca.SX.sym("set", nset), ca.SX.sym("j")
+    A = _split(sv, lay)
+    L = _lower(A["L"], K)
+    cut = [jv <= i for i in range(K)]
+    out = {"L": _packed([[_sel(cut[i], 1.0 if c == i else 0.0, L[i][c]) for c in range(i + 1)] for i in range(K)]),
+           "N": ca.vertcat(*[_sel(cut[k], ca.SX.zeros(n), A["N"][k * n:(k + 1) * n]) for k in range(K)]),
+           "sid": ca.vertcat(*[_sel(cut[k], -1.0, A["sid"][k]) for k in range(K)]),
+           "sft": ca.vertcat(*[_sel(cut[k], 0.0, A["sft"][k]) for k in range(K)]),
+           "b": ca.vertcat(*[_sel(cut[k], 0.0, A["b"][k]) for k in range(K)]),
+           "cnt": ca.fmin(jv, A["cnt"]), "inset": A["inset"]}
+    cut_f = ca.Function("qpf_cut", [sv, jv], ca.cse([ca.vertcat(*[out[k] for k, _ in lay])]))
+
+    def syms() -> list[ca.MX]:
+        return [ca.MX.sym("set", nset)] + [ca.MX.sym(nm, size) for nm, size in
+                                           (("N", K * n), ("sid", K), ("sf", K), ("b", K), ("cand", K),
+                                            ("was", K), ("cnt", 1))]
+
+    args = syms()
+    done = ca.Function("qpf_set_done", args, [args[0]])
+    levels = [done]  # levels[K - k]: slots k .. cnt - 1 still to offer
+    for k in reversed(range(K)):
+        args = syms()
+        acc, N, sid, sf, b, cand, was, _cnt = args
+        more = ca.Function(f"qpf_append{k}", args, [levels[-1](app(acc, N[k * n:(k + 1) * n], sid[k], sf[k], b[k],
+                                                                       cand[k], was[k]), *args[1:])])
+        args = syms()
+        levels.append(ca.Function(f"qpf_from{k}", args,
+                                  [ca.Function.if_else(f"qpf_more{k}", more, done)(args[-1] > k, *args)]))
+    entry = ca.Function.conditional("qpf_enter", levels[:0:-1], done)  # case k: levels[K - k]
+    args = syms()
+    jm = ca.MX.sym("j")
+    return ca.Function("qpf_rebuild", [args[0], *args[1:], jm], [entry(jm, cut_f(args[0], jm), *args[1:])])
+
+
+@lru_cache(maxsize=32)
+def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> ca.Function:
+    """``qp_warm(st, data, soft) -> st0``: :func:`zmpguard.codegen.qp.qp_warm` for the factored state.
+
+    The previous active set's multipliers for the new bounds ``b`` are ``lam = -Q^-1 b`` (two
+    triangular solves with the state's ``L`` when the new softness of every active side is its old
+    one; else ``L`` is rebuilt first, :func:`_rebuild`, a side the new softness makes dependent
+    leaving). The sides with a negative multiplier leave (``rounds`` times at most, each a rebuild);
+    the start is the minimum on what is left when every multiplier is then ``>= 0`` and every active
+    side has a bound, else :func:`~zmpguard.codegen.qp.qp_initial_state`: the solver reaches the same
+    optimum either way (see ``qp_warm``)."""
+    d = factored_dims(n, m, K)
+    K = d.K
+    lay = state_layout(d)
+    nst = sum(k for _, k in lay)
+    slay = _set_layout(d)
+    nset = sum(k for _, k in slay)
+    rebuild = _rebuild(d)
+
+    # whether the new softness of every active side is its old one; the bounds of the active slots
+    occ_s, sft_s, sf_s, b_s = (ca.SX.sym(nm, K) for nm in ("occ", "sft", "sf", "b"))
+    occ = [occ_s[k] > 0.5 for k in range(K)]
+    same = ca.SX(1)
+    for k in range(K):
+        same = ca.logic_and(same, ca.logic_or(ca.logic_not(occ[k]), sf_s[k] == sft_s[k]))
+    first = ca.SX(K)  # the first slot whose softness changes
+    for k in reversed(range(K)):
+        first = _sel(ca.logic_and(occ[k], sf_s[k] != sft_s[k]), k, first)
+    flags = ca.Function("qpf_warm_flags", [occ_s, sft_s, sf_s, b_s], ca.cse([
+        _sel(same, 1.0, 0.0), ca.vertcat(*[_sel(occ[k], b_s[k], 0.0) for k in range(K)]),
+        sum((_sel(occ[k], 1.0, 0.0) for k in range(K)), ca.SX(0)), first]))
+
+    # on a set: the multipliers, which are negative, and the start (z, lam) with whether it is one
+    # (dual feasible, finite bounds, something active)
+    sv = ca.SX.sym("set", nset)
+    A = _split(sv, slay)
+    lp, Nv, bv, cnt = A["L"], A["N"], A["b"], A["cnt"]
+    L = _lower(lp, K)
+    r = _backward(L, _forward(L, [bv[k] for k in range(K)]))  # lam = -r; zero on a free slot
+    act = [cnt > k for k in range(K)]
+    neg = [ca.logic_and(act[k], r[k] > 0) for k in range(K)]
+    any_neg = sum((_sel(neg[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
+    good = ca.SX(1)
+    for k in range(K):
+        fine = ca.logic_and(ca.logic_and(r[k] <= 0, r[k] > -0.5 * BIG), ca.fabs(bv[k]) < 0.5 * BIG)
+        good = ca.logic_and(good, ca.logic_or(ca.logic_not(act[k]), fine))
+    good = ca.logic_and(good, cnt > 0.5)
+    z = sum((_sel(act[k], r[k], 0.0) * Nv[k * n:(k + 1) * n] for k in range(K)), ca.SX.zeros(n))  # -N^T lam
+    one = lambda c: _sel(c, 1.0, 0.0)  # noqa: E731
+    first_neg = ca.SX(K)
+    for k in reversed(range(K)):
+        first_neg = _sel(neg[k], k, first_neg)
+    start = ca.Function("qpf_warm_start", [sv], ca.cse([
+        z, ca.vertcat(*[_sel(act[k], -r[k], 0.0) for k in range(K)]), ca.vertcat(*[one(a) for a in act]),
+        ca.vertcat(*[one(ca.logic_and(act[k], ca.logic_not(neg[k]))) for k in range(K)]), one(any_neg), one(good),
+        first_neg]))
+
+    # the gathers and branches (MX)
+    off = state_offsets(d)
+    so = _offsets(slay)
+    st_m = ca.MX.sym("st", nst)
+    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    soft = ca.MX.sym("soft", m)
+
+    def part(v: ca.MX, o: int, size: int) -> ca.MX:
+        return v[o:o + size]
+
+    def of_state(name: str) -> ca.MX:
+        return part(st_m, off[name][0], off[name][1])
+
+    def of_set(v: ca.MX, name: str) -> ca.MX:
+        return part(v, so[[k for k, _ in slay].index(name)], dict(slay)[name])
+
+    sid = of_state("sid")
+    side = ca.fmin(ca.fmax(sid, 0), 2 * m - 1)
+    row = side - m * (side >= m)
+    bnd = data[m * n + side]  # hi_i, or lo_i for the side m + i (the data hold hi then lo)
+    b_m = ca.if_else(sid < m, bnd, -bnd)
+    sf_m = soft[row]
+    same_m, bocc_m, cnt_m, first_m = flags(of_state("occ"), of_state("sft"), sf_m, b_m)
+    set0 = ca.vertcat(of_state("L"), of_state("N"), sid, of_state("sft"), bocc_m, cnt_m, of_state("inset"))
+    args = [ca.MX.sym("set", nset), ca.MX.sym("N", K * n), ca.MX.sym("sid", K), ca.MX.sym("sf", K),
+            ca.MX.sym("b", K), ca.MX.sym("cand", K), ca.MX.sym("was", K), ca.MX.sym("cnt"), ca.MX.sym("j")]
+    keep_set = ca.Function("qpf_keep_set", args, [args[0]])
+    redo = ca.Function("qpf_redo_set", args, [rebuild(*args)])
+    occ_m = of_state("occ")
+    cur = ca.Function.if_else("qpf_same_soft", keep_set, redo)(same_m, set0, of_state("N"), sid, sf_m, b_m, occ_m,
+                                                              occ_m, cnt_m, first_m)
+    for rnd in range(rounds + 1):
+        z_m, lam_m, act_m, cand_m, neg_m, good_m, jneg_m = start(cur)
+        if rnd == rounds:
+            break
+        cur = ca.Function.if_else(f"qpf_drop{rnd}", redo, keep_set)(
+            neg_m, cur, of_set(cur, "N"), of_set(cur, "sid"), of_set(cur, "sft"), of_set(cur, "b"), cand_m, act_m,
+            of_set(cur, "cnt"), jneg_m)
+    parts = {"z": z_m, "N": of_set(cur, "N"), "L": of_set(cur, "L"), "lam": lam_m, "occ": act_m,
+             "sid": of_set(cur, "sid"), "sft": of_set(cur, "sft"), "inset": of_set(cur, "inset")}
+    tail = {"p": -1.0}
+    vec = ca.vertcat(*[parts[k] if k in parts else ca.DM([tail.get(k, 0.0)] * size) for k, size in lay])
+    # a true selection: a refused start may hold inf or NaN, which c x + (1 - c) y would pass on
+    res = ca.if_else(good_m > 0.5, vec, ca.DM(qp_initial_state(d)))
+    return ca.Function("qpf_warm", [st_m, data, soft], [res], ["st", "data", "soft"], ["st0"])
