@@ -160,11 +160,14 @@ def test_test_modules_do_not_import_one_another():
     assert not bad, "\n".join(bad)
 
 
-#: private names still imported across modules: codegen/control*.py, qp.py, the URDF importers and
-#: the backup modules are being edited in parallel (issues 25, 28, 31); renamed once those land
+#: private names still imported across modules: codegen/control*.py, qp.py (and qp_factor.py, the
+#: updated-factor relaxation built on qp.py's step pieces), the URDF importers and the backup modules
+#: are being edited in parallel (issues 25, 28, 31); renamed once those land. Renaming changes every
+#: build key (the key hashes codegen/*.py), so it waits for a session with no study running.
 _CODEGEN_PENDING = {"_sel", "_qp_phases", "_cse_function", "_SOFT", "_floats", "_parse_xml", "_rotation",
                     "_bodies", "_body_mass_com", "_check_inertia", "_check_motor_K", "_joint_entry",
-                    "_moved_mass", "_point_adder", "_posed_urdf", "_robot_name", "_to_sole_frame"}
+                    "_moved_mass", "_point_adder", "_posed_urdf", "_robot_name", "_to_sole_frame",
+                    "_chain", "_data_layout", "_insertion", "_pick", "_split", "_step_length", "_stepped"}
 
 
 @pytest.mark.heavy
