@@ -114,6 +114,16 @@ def test_monte_carlo_draws_depend_on_seed_and_index_only(h8):
     a, b = sample_perturbation(h8, 11, 7), sample_perturbation(h8, 11, 7)
     assert a == b and a != sample_perturbation(h8, 11, 8)
     assert all(abs(r) <= 0.1 for _, r in a.masses) and abs(a.com[0][1]) <= 0.02 and a.com[0][0] == "trunk"
+    from zmpguard.runtime.studies.robustness import parse_widths
+
+    w = parse_widths(["K=0", "mass=0.05"])
+    assert w == {"K": 0.0, "mass": 0.05}
+    c = sample_perturbation(h8, 11, 7, w)
+    assert all(r == 0.0 for _, r in c.motor_K) and all(abs(r) <= 0.05 for _, r in c.masses) and c.com == a.com
+    for bad, what in (("K", "KEY=VALUE"), ("spin=1", "KEY=VALUE"), ("mass=1.5", r"\[0, 1\)"), ("com=x", "m")):
+        with pytest.raises(ScenarioError, match=what) as e:
+            parse_widths([bad])
+        assert "\n" not in str(e.value) and e.value.field == "width"
 
 
 def test_the_command_writes_json_and_the_figure(h8, tmp_path):
@@ -136,6 +146,13 @@ def test_the_command_writes_json_and_the_figure(h8, tmp_path):
     assert (out / "robustness_humanoid8.png").stat().st_size > 1000
     bad = CliRunner().invoke(main, ["robustness", "humanoid8", "--scenario", str(sc), "--perturb", "mass.x=1%"])
     assert bad.exit_code == 2 and bad.output.startswith("error:") and len(bad.output.strip().splitlines()) == 1
+    bad = CliRunner().invoke(main, ["robustness", "humanoid8", "--scenario", str(sc), "--samples", "1", "--width",
+                                    "K=2"])
+    assert bad.exit_code == 2 and "K=2" in bad.output and len(bad.output.strip().splitlines()) == 1
+    r = CliRunner().invoke(main, ["robustness", "humanoid8", "--scenario", str(sc), "--samples", "1", "--width",
+                                  "K=0", "--mode", "on", "--executor", "serial", "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["widths"]["K"] == 0.0
 
 
 @pytest.mark.slow

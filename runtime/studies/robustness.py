@@ -60,7 +60,7 @@ from zmpguard.runtime.contact.validate import (FLAT_LIFT, POST_PUSH_WINDOW, Mujo
 
 __all__ = ["Perturbation", "parse_perturbation", "DEFAULT_ROWS", "perturbed_engine", "run_row", "Robustness",
            "robustness", "push_limit_mujoco", "limit_verdict", "LIMIT_VERDICTS", "monte_carlo_robustness", "sample_perturbation", "MODES",
-           "plot_robustness", "MC_DEFAULTS", "ALL_MODES", "exact_build"]
+           "plot_robustness", "MC_DEFAULTS", "ALL_MODES", "exact_build", "parse_widths"]
 
 log = logging.getLogger(__name__)
 
@@ -519,6 +519,31 @@ def sample_perturbation(build: Any, seed: int, index: int, widths: Mapping[str, 
     com = ((str(heavy), float(rng.uniform(-w["com"], w["com"])), float(rng.uniform(-w["com"], w["com"]))),)
     K = tuple((j, float(rng.uniform(-w["K"], w["K"]))) for j in build.joint_names)
     return Perturbation(name=f"sample {index}", masses=masses, com=com, inertias=inertias, motor_K=K)
+
+
+def parse_widths(items: Sequence[str]) -> dict[str, float]:
+    """``KEY=VALUE`` items (``zmpguard robustness --samples N --width K=0``) as Monte-Carlo widths over
+    :data:`MC_DEFAULTS`: ``mass``, ``inertia``, ``K`` relative (in [0, 1)), ``com`` in m (in [0, 0.5]).
+
+    Raises:
+        ScenarioError: one line naming the item and what it accepts.
+    """
+    out: dict[str, float] = {}
+    for item in items:
+        key, sep, val = str(item).partition("=")
+        key = key.strip()
+        if not sep or key not in MC_DEFAULTS:
+            raise ScenarioError(f"{item!r}: expected KEY=VALUE with KEY one of {', '.join(MC_DEFAULTS)}", "width")
+        hi, unit = (0.5, " m") if key == "com" else (1.0, "")
+        try:
+            v = float(val)
+        except ValueError:
+            v = math.nan
+        if not (0.0 <= v < hi or (key == "com" and v == hi)):
+            raise ScenarioError(f"{item!r}: the width of {key} is a number in [0, {hi:g}{')' if key != 'com' else ']'}"
+                                f"{unit}", "width")
+        out[key] = v
+    return out
 
 
 def _mc_task(build: Any, scenario: Scenario, seed: int, indices: Sequence[int], modes: Sequence[str],
