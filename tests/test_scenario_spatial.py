@@ -172,7 +172,7 @@ def test_bundled_g1_scenarios_load_for_g1_and_stand_over_the_polygon():
     g1 = load_description("g1")
     m = build_model(g1)
     centre = np.mean(np.asarray(g1.support), axis=0)
-    for name, imp in (("g1_one_foot_frontal", (6.0, 0.0, 0.0)), ("g1_one_foot_lateral", (0.0, 3.0, 0.0))):
+    for name, imp in (("g1_one_foot_frontal", (4.0, 0.0, 0.0)), ("g1_one_foot_lateral", (0.0, 1.5, 0.0))):
         _schema().validate(_raw(name))
         sc = load_spatial_scenario(name, g1)
         assert sc.robot == "g1" and [(p.t, p.point, p.impulse) for p in sc.pushes] == [(0.2, "torso_link", imp)]

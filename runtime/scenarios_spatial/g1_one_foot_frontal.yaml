@@ -1,11 +1,14 @@
 # yaml-language-server: $schema=../schemas/spatial_scenario.schema.json
-# g1 (Unitree G1 29-DoF) on its left foot, the right leg lifted; a 6 N s push forward at the torso: the ZMP runs to the toe edge.
+# g1 (Unitree G1 29-DoF) on its left foot, the right leg lifted; a 4 N s push forward at the torso: the ZMP runs to the toe edge.
+# 4 N s lies inside the bundled law's limits with the per-edge margins (nearest: 4.2 N s own plant, 4.7 on
+# MuJoCo; docs/spatial.md, the g1 section): invariance control recovers it with the sole flat on both,
+# nominal control alone tips on MuJoCo. (6 N s, the push before the margins, is beyond nearest's limit.)
 # The stance ankle and hip roll and pitch were solved (Newton on the CoM, offline) so that
 # the CoM stands over (35, 0) mm of the sole, the polygon's centre, the torso upright.
 name: g1_one_foot_frontal
 model: spatial
 robot: g1
-description: 'a 6 N s push forward at the torso: the ZMP runs to the toe edge'
+description: 'a 4 N s push forward at the torso: the ZMP runs to the toe edge'
 duration: 3.0
 dt: 0.001
 posture:
@@ -29,4 +32,4 @@ controller: {law: nearest, switching: predictive}
 # flat in every recovered TRAINING push (torso at 180, -45 and 45 deg, 1-8 N s, nearest and capture).
 constraints: {margin: 0.005, margin_ratio: 0.25, enabled: [contact, friction], f_min: 5.0, mu: 0.8, mu_yaw: 0.05}
 pushes:
-  - {t: 0.2, point: torso_link, impulse: [6.0, 0.0, 0.0]}
+  - {t: 0.2, point: torso_link, impulse: [4.0, 0.0, 0.0]}

@@ -1,11 +1,13 @@
 # yaml-language-server: $schema=../schemas/spatial_scenario.schema.json
-# g1 (Unitree G1 29-DoF) on its left foot, the right leg lifted; a 3 N s push to the left at the torso: the ZMP runs to the outer edge.
+# g1 (Unitree G1 29-DoF) on its left foot, the right leg lifted; a 1.5 N s push to the left at the torso: the ZMP runs to the outer edge.
+# 1.5 N s lies inside the bundled law's limits with the per-edge margins (nearest: 1.9 N s on the own plant
+# and on MuJoCo; docs/spatial.md, the g1 section). (3 N s, the push before the margins, is beyond them.)
 # The stance ankle and hip roll and pitch were solved (Newton on the CoM, offline) so that
 # the CoM stands over (35, 0) mm of the sole, the polygon's centre, the torso upright.
 name: g1_one_foot_lateral
 model: spatial
 robot: g1
-description: 'a 3 N s push to the left at the torso: the ZMP runs to the outer edge'
+description: 'a 1.5 N s push to the left at the torso: the ZMP runs to the outer edge'
 duration: 3.0
 dt: 0.001
 posture:
@@ -29,4 +31,4 @@ controller: {law: nearest, switching: predictive}
 # flat in every recovered TRAINING push (torso at 180, -45 and 45 deg, 1-8 N s, nearest and capture).
 constraints: {margin: 0.005, margin_ratio: 0.25, enabled: [contact, friction], f_min: 5.0, mu: 0.8, mu_yaw: 0.05}
 pushes:
-  - {t: 0.2, point: torso_link, impulse: [0.0, 3.0, 0.0]}
+  - {t: 0.2, point: torso_link, impulse: [0.0, 1.5, 0.0]}
