@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
-from zmpguard.runtime.spatial import polygon_edges
+from zmpguard.runtime.spatial import polygon_centroid, polygon_edges
 
 if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.codegen.spatial_description import SpatialDescription
@@ -132,7 +132,7 @@ def find_spatial_posture(desc: "SpatialDescription", com_xy: Sequence[float] | N
     from scipy.optimize import minimize
 
     V = np.asarray(desc.support, dtype=float)
-    target = _centroid(V) if com_xy is None else np.asarray(com_xy, dtype=float).ravel()
+    target = polygon_centroid(V) if com_xy is None else np.asarray(com_xy, dtype=float).ravel()
     E, d = polygon_edges(V, _INSIDE)
     if target.shape != (2,) or not np.all(np.isfinite(target)):
         raise ScenarioError(f"expected the CoM target as x, y (m), found {com_xy!r}", "com")
@@ -183,15 +183,6 @@ def find_spatial_posture(desc: "SpatialDescription", com_xy: Sequence[float] | N
                             f"the body clear of the ground and the joints {margin:g} rad inside their limits ({why}); "
                             "choose a point nearer the polygon's centre, or write the posture yourself", "com")
     return q
-
-
-def _centroid(V: np.ndarray) -> np.ndarray:
-    """The area centroid of a convex polygon (V, 2)."""
-    x, y = V[:, 0], V[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cross = x * yn - xn * y
-    a = 0.5 * cross.sum()
-    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * a)
 
 
 def spatial_scenario_template(desc: "SpatialDescription", com_xy: Sequence[float] | None = None,
