@@ -97,9 +97,9 @@ def qp_constants() -> list[float]:
     priority levels 1-3 (one source of truth: :mod:`zmpguard.codegen.qp` and
     :mod:`zmpguard.codegen.control`)."""
     from zmpguard.codegen import qp
-    from zmpguard.codegen.control import _SOFT
+    from zmpguard.codegen.control import LEVEL_SOFTNESS
 
-    return [qp.BIG, qp.TOL_V, qp.TOL_D, qp.TOL_A, qp.TOL_R, _SOFT[1], _SOFT[2], _SOFT[3]]
+    return [qp.BIG, qp.TOL_V, qp.TOL_D, qp.TOL_A, qp.TOL_R, LEVEL_SOFTNESS[1], LEVEL_SOFTNESS[2], LEVEL_SOFTNESS[3]]
 
 
 def peer3d_params(p: np.ndarray, layout: Sequence[tuple[str, int]], n: int, V: int) -> np.ndarray:

@@ -46,7 +46,7 @@ import numpy as np
 from zmpguard.codegen.capture import capture_rates, ground_clearance_expr, held_nominal, planar_body_point_heights
 from zmpguard.codegen.integrators import rk4_from, rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_chain, qp_dims, qp_initial_state, state_layout, state_offsets
+from zmpguard.codegen.qp import BIG, TOL_V, select, qp_chain, qp_dims, qp_initial_state, state_layout, state_offsets
 from zmpguard.codegen.qp_factor import qp_chain_factored_from, qp_warm_factored
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import offsets
@@ -80,6 +80,10 @@ __all__ = [
     "RowList",
     "closed_loop_with",
     "qp_lexicographic",
+    "qp_phases",
+    "cse_function",
+    "LEVEL_SOFTNESS",
+    "CAPTURE_LEVEL",
 ]
 
 def log_layout(n: int) -> list[tuple[str, int]]:
@@ -134,13 +138,13 @@ def corrective_control(
 
 #: softness of a relaxed row in the conflict phases, by priority level (1 highest):
 #: phase 1 relaxes level 3, phase 2 levels 2-3, phase 3 every level (see controller_function)
-_SOFT = {1: 1e-10, 2: 1e-7, 3: 1e-4, 4: 1e-4}
+LEVEL_SOFTNESS = {1: 1e-10, 2: 1e-7, 3: 1e-4, 4: 1e-4}
 #: the priority level of the capture-point row (law: capture): soft in every phase, so it gives
 #: way to every other condition and never makes the QP infeasible
 CAPTURE_LEVEL = 4
 
 
-def _cse_function(name: str, ins: list, outs: list) -> ca.Function:
+def cse_function(name: str, ins: list, outs: list) -> ca.Function:
     """An SX function with common subexpressions merged (the build applies CSE only
     to the functions it exports, not to the ones they call)."""
     return ca.Function(name, ins, ca.cse(outs))
@@ -419,8 +423,8 @@ def switching_rule(P: dict, predictive: ca.SX, dt: ca.SX) -> Callable[[ca.SX, ca
     def bound(y: ca.SX, kappa: ca.SX, g_unom: ca.SX) -> tuple[ca.SX, ca.SX]:
         pred = -kappa - y / dt
         paper = -kappa - P["gamma"] * ca.fmax(y, 0)
-        imposed = _sel(predictive, 1, ca.logic_and(y >= 0, g_unom + kappa >= 0))
-        return _sel(predictive, pred, paper), imposed
+        imposed = select(predictive, 1, ca.logic_and(y >= 0, g_unom + kappa >= 0))
+        return select(predictive, pred, paper), imposed
 
     return bound
 
@@ -441,9 +445,9 @@ def joint_box_bounds(R: dict, u_nom: ca.SX, on: ca.SX, en: dict, bound: Callable
                 y, g, kap = R[f"y{key}_{side}"][j], R[f"g{key}_{side}"][j], R[f"k{key}_{side}"][j]
                 bb, imp = bound(y, kap, g * u_nom[j])
                 use = ca.logic_and(on, ca.logic_and(en[cond], imp))
-                cand[side].append(_sel(use, bb / g, BIG if side == "hi" else -BIG))
+                cand[side].append(select(use, bb / g, BIG if side == "hi" else -BIG))
         out.append((ca.fmin(cand["hi"][0], cand["hi"][1]), ca.fmax(cand["lo"][0], cand["lo"][1]),
-                    _sel(cand["hi"][1] < cand["hi"][0], 1, 0), _sel(cand["lo"][1] > cand["lo"][0], 1, 0)))
+                    select(cand["hi"][1] < cand["hi"][0], 1, 0), select(cand["lo"][1] > cand["lo"][0], 1, 0)))
     return out
 
 
@@ -464,12 +468,12 @@ def motor_row_bounds(M: ca.SX, v0: ca.SX, K: ca.SX, tau: ca.SX, u_nom: ca.SX, P:
         th, timp = bound(tau[j] - P["tau_max"][j], k_tau, Mu)
         tl, limp = bound(-P["tau_max"][j] - tau[j], -k_tau, -Mu)
         use_t = ca.logic_and(on, en["torque"])
-        t_hi = _sel(ca.logic_and(use_t, timp), th, BIG)
-        t_lo = _sel(ca.logic_and(use_t, limp), -tl, -BIG)
+        t_hi = select(ca.logic_and(use_t, timp), th, BIG)
+        t_lo = select(ca.logic_and(use_t, limp), -tl, -BIG)
         use_i = ca.logic_and(on, en["input"])
-        i_hi = _sel(use_i, P["v_max"][j] - v0[j], BIG)
-        i_lo = _sel(use_i, -P["v_max"][j] - v0[j], -BIG)
-        out.append((ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), _sel(i_hi < t_hi, 1, 0), _sel(i_lo > t_lo, 1, 0)))
+        i_hi = select(use_i, P["v_max"][j] - v0[j], BIG)
+        i_lo = select(use_i, -P["v_max"][j] - v0[j], -BIG)
+        out.append((ca.fmin(t_hi, i_hi), ca.fmax(t_lo, i_lo), select(i_hi < t_hi, 1, 0), select(i_lo > t_lo, 1, 0)))
     return out
 
 
@@ -491,13 +495,13 @@ def normalised_rows(rows: list, his: list, los: list, u0: ca.SX, sqd: ca.SX, sin
         gs = g * sqd
         nu2 = ca.dot(gs, gs)
         degenerate = nu2 < sing_tol
-        nu = ca.sqrt(_sel(degenerate, 1.0, nu2))
+        nu = ca.sqrt(select(degenerate, 1.0, nu2))
         gu0 = ca.dot(g, u0)
         wanted = ca.logic_or(ca.logic_and(hi < BIG, gu0 > hi), ca.logic_and(lo > -BIG, gu0 < lo))
         singular = ca.logic_or(singular, ca.logic_and(degenerate, wanted))
         G_hat.append(ca.densify(gs / nu))
-        hi_hat.append(_sel(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
-        lo_hat.append(_sel(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
+        hi_hat.append(select(ca.logic_or(degenerate, hi >= BIG), BIG, (hi - gu0) / nu))
+        lo_hat.append(select(ca.logic_or(degenerate, lo <= -BIG), -BIG, (lo - gu0) / nu))
     need = ca.SX(0)
     for hi, lo in zip(hi_hat, lo_hat):
         need = ca.logic_or(need, ca.logic_or(-hi / (1 + ca.fabs(hi)) > TOL_V, lo / (1 + ca.fabs(lo)) > TOL_V))
@@ -644,7 +648,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # rounding difference between this evaluation and the rows' (see the docstring).
     near: list = []
 
-    dtp = _sel(predictive, dt, 0.0)  # paper switching: y itself decides
+    dtp = select(predictive, dt, 0.0)  # paper switching: y itself decides
 
     def could(y: ca.SX, yd: ca.SX, use: ca.SX) -> None:
         near.append(could_bind(y, yd, use, dtp))
@@ -682,13 +686,13 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # unloaded foot, or a body point about to touch the ground
     # (under law: capture the capture point the law itself keeps, with its share of the momentum)
     d_f = P["fail_margin"]
-    xi_f = _sel(P["law"] == LAWS["capture"], C["xi_a"], xi)
+    xi_f = select(P["law"] == LAWS["capture"], C["xi_a"], xi)
     clearance = ground_clearance_expr(model, P["fail_horizon"])
     clearance = ca.substitute(clearance, ca.vertcat(model.sym["q"], model.sym["qd"]), ca.vertcat(q, qd))
-    fail = _sel(ca.logic_or(ca.logic_or(ca.logic_or(xi_f < P["y_l"] - d_f, xi_f > P["y_u"] + d_f),
+    fail = select(ca.logic_or(ca.logic_or(ca.logic_or(xi_f < P["y_l"] - d_f, xi_f > P["y_u"] + d_f),
                                         ca.logic_or(r < P["y_l"] - P["fail_zmp"], r > P["y_u"] + P["fail_zmp"])),
                             ca.logic_or(ca.logic_not(loaded), clearance < 0)), 1, 0)
-    sing0 = _sel(ca.logic_and(on, ca.logic_not(loaded)), 1, 0)
+    sing0 = select(ca.logic_and(on, ca.logic_not(loaded)), 1, 0)
     z1 = ca.SX.zeros(1)
     log_nom = ca.vertcat(r, rdot_nom, z1, sing0, fz, qdd, u_nom, u_nom, v_nom, fx, ca.SX.zeros(len(KINDS)), z1, z1,
                          xi, C["omega0"], cp_y, z1, fail, clearance, xi_f)
@@ -697,7 +701,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # too; M's zeros between branches and the log's constant entries are not stored)
     carry, unpack, _pack = shared_carry([("log", log_nom), ("w_dot", rw_dot), ("my", my), ("M", Mq)])
     ncarry = carry.numel()
-    nominal = _cse_function("controller_nominal", [xp, des, p], [carry, _sel(maybe, 1, 0), _sel(lim_on, 1, 0)])
+    nominal = cse_function("controller_nominal", [xp, des, p], [carry, select(maybe, 1, 0), select(lim_on, 1, 0)])
 
     # ------------------------------------------ the limits' tests (SX; with a limit enabled)
     xp = ca.SX.sym("xp", 3 * n)
@@ -709,10 +713,10 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     u_nom, v_nom = LG["u_nom"], LG["v"]
     on = P["law"] > 0
     en = {c: P["enable"][i] > 0.5 for i, c in enumerate(CONDITIONS)}
-    dtp = _sel(P["switching"] == SWITCHING["predictive"], P["dt"], 0.0)
+    dtp = select(P["switching"] == SWITCHING["predictive"], P["dt"], 0.0)
     R = dict(zip(rates.name_out(), rates(q, qd, LG["qdd"], P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
     near_l = limits_could_bind(R, u_nom, v_nom, tau, K, P, on, en, dtp)
-    limit_could = _cse_function("controller_limits_could", [xp, p, cy], [_sel(any_flag(near_l), 1, 0)])
+    limit_could = cse_function("controller_limits_could", [xp, p, cy], [select(any_flag(near_l), 1, 0)])
     limit_off = ca.Function("controller_limits_off", [xp, p, cy], [ca.SX(0)])
 
     # ---------------------------------------------------------- the rows (SX)
@@ -757,21 +761,21 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # ZMP: exactly the switching of the single-constraint controller
     y1 = r - P["y_u"]
     y2 = P["y_l"] - r
-    act1 = _sel(predictive, y1 + dt * rdot_nom >= 0, ca.logic_and(y1 >= 0, rdot_nom >= 0))
-    act2 = _sel(predictive, y2 + dt * (-rdot_nom) >= 0, ca.logic_and(y2 >= 0, -rdot_nom >= 0))
+    act1 = select(predictive, y1 + dt * rdot_nom >= 0, ca.logic_and(y1 >= 0, rdot_nom >= 0))
+    act2 = select(predictive, y2 + dt * (-rdot_nom) >= 0, ca.logic_and(y2 >= 0, -rdot_nom >= 0))
     act2 = ca.logic_and(act2, ca.logic_not(act1))
     zmp_on = Cm["zmp_on"]
-    target1 = _sel(predictive, -y1 / dt, -P["gamma"] * ca.fmax(y1, 0))
-    target2 = _sel(predictive, -y2 / dt, -P["gamma"] * ca.fmax(y2, 0))
+    target1 = select(predictive, -y1 / dt, -P["gamma"] * ca.fmax(y1, 0))
+    target2 = select(predictive, -y2 / dt, -P["gamma"] * ca.fmax(y2, 0))
     c1, c2 = b + target1, b - target2  # a^T u <= c1 (upper), a^T u >= c2 (lower)
     imp1 = ca.logic_and(zmp_on, ca.logic_or(predictive, act1))
     imp2 = ca.logic_and(zmp_on, ca.logic_or(predictive, act2))
     minnorm = ca.logic_and(P["law"] == LAWS["min-norm"], ca.logic_and(zmp_on, ca.logic_or(act1, act2)))
-    zhi = _sel(imp1, c1, BIG)
-    zlo = _sel(imp2, c2, -BIG)
+    zhi = select(imp1, c1, BIG)
+    zlo = select(imp2, c2, -BIG)
     # min-norm (14): the active bound as an equality
-    zhi = _sel(ca.logic_and(minnorm, act2), c2, zhi)
-    zlo = _sel(ca.logic_and(minnorm, act1), c1, zlo)
+    zhi = select(ca.logic_and(minnorm, act2), c2, zhi)
+    zlo = select(ca.logic_and(minnorm, act1), c1, zlo)
     add(a, zhi, zlo, 1)
     # contact: f_min - f_z <= 0 with y' = -(g_fz u + k_fz)
     g_my, g_fx, g_fz = G_w[0, :].T, G_w[1, :].T, G_w[2, :].T
@@ -781,14 +785,14 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     # unbounded jerk (the 3-D controller's defect on IHMC's Alexander, docs/robustness.md); nominal
     # control holds the posture until the foot is loaded again
     cb, cimp = bound(P["f_min"] - rw[2], -k_fz, -ca.dot(g_fz, u_nom))
-    add(g_fz, BIG, _sel(ca.logic_and(zmp_on, ca.logic_and(en["contact"], cimp)), -cb, -BIG), 1)
+    add(g_fz, BIG, select(ca.logic_and(zmp_on, ca.logic_and(en["contact"], cimp)), -cb, -BIG), 1)
     # friction: +-f_x - mu f_z <= 0
     for sgn in (1.0, -1.0):
         g = sgn * g_fx - P["mu"] * g_fz
         kap = sgn * k_fx - P["mu"] * k_fz
         fb, fimp = bound(sgn * rw[1] - P["mu"] * rw[2], kap, ca.dot(g, u_nom))
         use = ca.logic_and(ca.logic_and(on, loaded), ca.logic_and(en["friction"], fimp))
-        add(g, _sel(use, fb, BIG), -BIG, 1)
+        add(g, select(use, fb, BIG), -BIG, 1)
     # joint box rows: u_j bounded by the position and speed invariance functions
     eye = ca.SX.eye(n)
     for j, (hi, lo, khi, klo) in enumerate(joint_box_bounds(R, u_nom, on, en, bound)):
@@ -810,11 +814,11 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     k_hi, k_lo = ca.jtimes(C["y_hi"], xq, xqd), ca.jtimes(C["y_lo"], xq, xqd)
 
     def cp_bound(y: ca.SX, kappa: ca.SX) -> ca.SX:
-        return -kappa - y * _sel(y <= 0, 1 / dt, P["cp_rate"])
+        return -kappa - y * select(y <= 0, 1 / dt, P["cp_rate"])
 
     # the two sides share one gradient up to sign (h_hi = -h_lo + const): one row g^T u in [lo, hi]
-    add(g_cp, _sel(cap_on, cp_bound(C["y_hi"], k_hi), BIG),
-        _sel(cap_on, -cp_bound(C["y_lo"], k_lo), -BIG), CAPTURE_LEVEL)
+    add(g_cp, select(cap_on, cp_bound(C["y_hi"], k_hi), BIG),
+        select(cap_on, -cp_bound(C["y_lo"], k_lo), -BIG), CAPTURE_LEVEL)
 
     # ground clearance (level 2, with the joint limits): the CLEARANCE_ROWS body points nearest to
     # breaking z_p >= CLEARANCE under u_nom. Without it, braking a swing leg short of its joint
@@ -830,7 +834,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
         g_l = g_c * limb
         k_l = k_c + ca.dot(g_c - g_l, u_nom)
         clb, climp = bound(y_c, k_l, ca.dot(g_l, u_nom))
-        add(g_l, _sel(ca.logic_and(ca.logic_and(use_c, climp), y_c > -0.5 * BIG), clb, BIG), -BIG, 2)
+        add(g_l, select(ca.logic_and(ca.logic_and(use_c, climp), y_c > -0.5 * BIG), clb, BIG), -BIG, 2)
 
     # the ZMP as a moment, r <= y  <=>  -(M_y + y f_z) <= 0 (f_z > 0): affine in q'', so its
     # one-step prediction has no term quadratic in u (the ratio r has); a slack keeps these
@@ -841,18 +845,18 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
         km = sgn * (k_my + yb * k_fz)
         mb, _ = bound(ym, km, ca.dot(gm, u_nom))
         on_m = ca.logic_and(ca.logic_and(use, predictive), ca.logic_and(en["zmp_moment"], ca.logic_not(minnorm)))
-        add(gm, _sel(on_m, mb, BIG), -BIG, 1)
+        add(gm, select(on_m, mb, BIG), -BIG, 1)
     # scaled, normalised rows in z = W^-1 (u - u0); law: capture uses the weights of (17)
-    d = _sel(ca.logic_or(P["law"] == LAWS["weighted"], P["law"] == LAWS["capture"]), P["w"] * P["w"],
+    d = select(ca.logic_or(P["law"] == LAWS["weighted"], P["law"] == LAWS["capture"]), P["w"] * P["w"],
              ca.SX.ones(n))
-    d = _sel(minnorm, ca.SX.ones(n), d)
-    u0 = _sel(minnorm, ca.SX.zeros(n), u_nom)
+    d = select(minnorm, ca.SX.ones(n), d)
+    u0 = select(minnorm, ca.SX.zeros(n), u_nom)
     sqd = ca.sqrt(d)
     data, need, singular = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"],
                                            ca.logic_and(on, ca.logic_not(loaded)))
-    flags = ca.vertcat(singular, _sel(minnorm, _sel(act1, 1, -1), 0))
+    flags = ca.vertcat(singular, select(minnorm, select(act1, 1, -1), 0))
     aux = ca.vertcat(u0, sqd, a, flags, ca.vertcat(*kind_hi), ca.vertcat(*kind_lo))
-    pre = _cse_function("controller_rows", [xp, des, p, cy], [ca.densify(data), need, ca.densify(aux)])
+    pre = cse_function("controller_rows", [xp, des, p, cy], [ca.densify(data), need, ca.densify(aux)])
     aux_lay = [("u0", n), ("sqd", n), ("a", n), ("flags", 2), ("khi", m), ("klo", m)]
 
     # ------------------------------------------------ the applied control (SX)
@@ -867,15 +871,15 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     sing_s, mn_dir = A["flags"][0], A["flags"][1]
     khi_s, klo_s = A["khi"], A["klo"]
     failed_all = phase_s > 3.5
-    u = _sel(failed_all, LG["u_nom"], A["u0"] + A["sqd"] * z_s)
-    ins = _sel(failed_all, ca.SX.zeros(2 * m), ins_s)
+    u = select(failed_all, LG["u_nom"], A["u0"] + A["sqd"] * z_s)
+    ins = select(failed_all, ca.SX.zeros(2 * m), ins_s)
     act_hi, act_lo = ins[:m], ins[m:]
     box = slice(4, 4 + n)
     mot = slice(4 + n, 4 + 2 * n)
     clr = slice(5 + 2 * n, 5 + 2 * n + CLEARANCE_ROWS)  # the ground-clearance rows (kind: position)
 
     def anyof(*v: ca.SX) -> ca.SX:
-        return _sel(ca.sum1(ca.vertcat(*v)) > 0.5, 1, 0)
+        return select(ca.sum1(ca.vertcat(*v)) > 0.5, 1, 0)
 
     act = ca.vertcat(
         anyof(act_hi[0], act_lo[0]),
@@ -887,11 +891,11 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
         anyof(act_hi[mot] * khi_s[mot], act_lo[mot] * klo_s[mot]),
         anyof(act_hi[m - 2], act_hi[m - 1]),
     )
-    mode = _sel(ca.logic_or(act_hi[0] > 0.5, act_hi[m - 2] > 0.5), 1,
-                _sel(ca.logic_or(act_lo[0] > 0.5, act_hi[m - 1] > 0.5), -1, 0))
+    mode = select(ca.logic_or(act_hi[0] > 0.5, act_hi[m - 2] > 0.5), 1,
+                select(ca.logic_or(act_lo[0] > 0.5, act_hi[m - 1] > 0.5), -1, 0))
     # min-norm holds the ZMP row as an equality: its side is the bound that switched on
-    mode = _sel(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
-    mode = _sel(sing_s > 0.5, 0, mode)
+    mode = select(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
+    mode = select(sing_s > 0.5, 0, mode)
     # v is affine in u (Sec. IV-A): v = v(u_nom) + M (u - u_nom), and r' likewise; at
     # u = u_nom both are the nominal pass's values exactly
     du = u - LG["u_nom"]
@@ -901,7 +905,7 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     cp_act = anyof(act_hi[cp_k], act_lo[cp_k])
     log = ca.vertcat(LG["r"], rdot, mode, sing_s, LG["fz"], LG["qdd"], u, LG["u_nom"], v, LG["fx"], act, phase_s,
                      steps_s, LG["xi"], LG["omega0"], LG["cp_y"], cp_act, LG["fail"], LG["clearance"], LG["xi_f"])
-    post = _cse_function("controller_apply", [res_s, aux_s, cy_s], [v, u, log])
+    post = cse_function("controller_apply", [res_s, aux_s, cy_s], [v, u, log])
 
     # ---------------------------------------------- the QP and its phases (MX)
     lean = qp_lexicographic(n, m, tuple(levels))
@@ -936,12 +940,12 @@ def controller_function(model: PlanarModel, lazy: bool = True) -> ca.Function:
     return ca.Function("controller", [xp_m, des_m, p_m], list(out), ["xp", "des", "p"], ["v", "u", "log"])
 
 
-def _qp_phases(n: int, m: int, levels: list[int], chain: Callable = qp_chain) -> ca.Function:
+def qp_phases(n: int, m: int, levels: list[int], chain: Callable = qp_chain) -> ca.Function:
     """``qp_phases(need, data) -> res``: the QP and its relaxation phases, nested.
 
     ``res = (z (n), inset (2m), steps, phase)``. Without ``need`` (u0 violates nothing)
     ``res`` is zero and no solver code runs. Phase k (0-3) solves with the rows of the
-    lowest k priority levels soft (:data:`_SOFT`); only if it is infeasible does the
+    lowest k priority levels soft (:data:`LEVEL_SOFTNESS`); only if it is infeasible does the
     next phase run, inside its branch, so a phase that succeeds returns its short
     result at once. ``phase`` counts the relaxations used (4: none sufficed). ``chain`` is the
     solver (:func:`zmpguard.codegen.qp.qp_chain` or, same results, ``qp_chain_used``)."""
@@ -951,7 +955,8 @@ def _qp_phases(n: int, m: int, levels: list[int], chain: Callable = qp_chain) ->
     ndata = run.size1_in(0)
     st = ca.SX.sym("st", sum(k for _, k in S_lay))
     S = _split(st, S_lay)
-    soft = [ca.DM([_SOFT[lv] if lv > 3 - k or lv == CAPTURE_LEVEL else 0.0 for lv in levels]) for k in range(4)]
+    soft = [ca.DM([LEVEL_SOFTNESS[lv] if lv > 3 - k or lv == CAPTURE_LEVEL else 0.0 for lv in levels])
+            for k in range(4)]
     res_in, data_in = ca.MX.sym("res", nres), ca.MX.sym("data", ndata)
     keep = ca.Function("qp_res_keep", [res_in, data_in], [res_in])
     # after the last phase: nothing sufficed (the controller applies u_nom)
@@ -1021,7 +1026,7 @@ def _lex_layout(n: int, m: int) -> list[tuple[str, int]]:
 @lru_cache(maxsize=16)
 def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = True) -> ca.Function:
     """``qp_phases(need, data) -> res``: the QP, and if it is infeasible, the strictly
-    lexicographic relaxation of the priority levels (same interface as :func:`_qp_phases`).
+    lexicographic relaxation of the priority levels (same interface as :func:`qp_phases`).
 
     With the rows' bounds widened by slacks ``s >= 0`` (one per side: side ``i < m`` raises
     ``hi_i``, side ``m + i`` lowers ``lo_i``), level ``k = 1, 2, 3`` in turn:
@@ -1079,7 +1084,7 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     LX = offsets(lx_lay)
     present = [k for k in (1, 2, 3) if k in lev]
     cap = [lv == CAPTURE_LEVEL for lv in lev]
-    soft_cap = ca.DM([_SOFT[CAPTURE_LEVEL] if c else 0.0 for c in cap])
+    soft_cap = ca.DM([LEVEL_SOFTNESS[CAPTURE_LEVEL] if c else 0.0 for c in cap])
 
     def sx_in() -> tuple[ca.SX, ca.SX, dict, dict]:
         data = ca.SX.sym("data", ndata)
@@ -1104,9 +1109,9 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
         above = ca.SX(0) if lv == CAPTURE_LEVEL else (lv < k_s)
         here = ca.SX(0) if lv == CAPTURE_LEVEL else (lv == k_s)
         keep = ca.logic_or(above, here)
-        hi.append(_sel(ca.logic_and(keep, fh[i]), hs[i] + _sel(above, L["w"][i], 0.0) - gz[i], BIG))
-        lo.append(_sel(ca.logic_and(keep, fl[i]), ls[i] - _sel(above, L["w"][m + i], 0.0) - gz[i], -BIG))
-        soft.append(_sel(here, L["prox"], 0.0))
+        hi.append(select(ca.logic_and(keep, fh[i]), hs[i] + select(above, L["w"][i], 0.0) - gz[i], BIG))
+        lo.append(select(ca.logic_and(keep, fl[i]), ls[i] - select(above, L["w"][m + i], 0.0) - gz[i], -BIG))
+        soft.append(select(here, L["prox"], 0.0))
     level_data = ca.Function("qp_lex_level", [data, lx], ca.cse([ca.vertcat(D["G"], *hi, *lo), ca.vertcat(*soft)]))
 
     # after a solve: move the iterate (a solve without an optimum keeps it and the next one is
@@ -1117,7 +1122,7 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     k_s, z, it, prox = L["level"], L["z"], L["it"], L["prox"]
     ok = S["infeasible"] < 0.5
     y = S["z"]
-    z1 = _sel(ok, z + y, z)
+    z1 = select(ok, z + y, z)
     ymax = ca.mmax(ca.fabs(y)) if n else ca.SX(0)
     still = ca.logic_and(ok, ymax <= LEX_STILL * (1 + ca.mmax(ca.fabs(z1))))
     gave_up = ca.logic_and(ca.logic_not(ok), prox > 0.5 * LEX_PROX_MAX)
@@ -1137,18 +1142,18 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
         kept = ca.logic_and(end, lv <= k_s)
         for s, v, f in ((i, gz[i] - hs[i], fh[i]), (m + i, ls[i] - gz[i], fl[i])):
             v = ca.fmax(v, 0.0)
-            w[s] = _sel(ca.logic_and(kept, f), ca.fmax(w[s], v + LEX_MARGIN), w[s])
+            w[s] = select(ca.logic_and(kept, f), ca.fmax(w[s], v + LEX_MARGIN), w[s])
             here = ca.logic_and(ca.logic_and(end, lv == k_s), f)
-            wg[s] = _sel(here, _sel(v > 0, v + LEX_MARGIN, 0.0), wg[s])
+            wg[s] = select(here, select(v > 0, v + LEX_MARGIN, 0.0), wg[s])
             gave = ca.logic_or(gave, ca.logic_and(here, v > LEX_GIVE))
     nxt_level = ca.SX(4.0)
     for a, b in zip(present[::-1][1:], present[::-1]):
-        nxt_level = _sel(k_s == a, b, nxt_level)  # the next level present (4: done)
-    level1 = _sel(end, nxt_level, k_s)
-    prox1 = _sel(end, LEX_PROX, _sel(ok, prox, ca.fmin(prox * LEX_PROX_UP, LEX_PROX_MAX)))
-    lx1 = ca.vertcat(z1, *w, *wg, L["c"], L["steps"] + S["steps"], _sel(gave, ca.fmin(L["top"], k_s), L["top"]), level1,
-                     _sel(end, 0.0, it1), L["short"] + _sel(ok, 0.0, 1.0), prox1)
-    advance = ca.Function("qp_lex_advance", [st, data, lx], ca.cse([lx1, _sel(level1 > 3.5, 1.0, 0.0)]))
+        nxt_level = select(k_s == a, b, nxt_level)  # the next level present (4: done)
+    level1 = select(end, nxt_level, k_s)
+    prox1 = select(end, LEX_PROX, select(ok, prox, ca.fmin(prox * LEX_PROX_UP, LEX_PROX_MAX)))
+    lx1 = ca.vertcat(z1, *w, *wg, L["c"], L["steps"] + S["steps"], select(gave, ca.fmin(L["top"], k_s), L["top"]),
+                     level1, select(end, 0.0, it1), L["short"] + select(ok, 0.0, 1.0), prox1)
+    advance = ca.Function("qp_lex_advance", [st, data, lx], ca.cse([lx1, select(level1 > 3.5, 1.0, 0.0)]))
 
     # the final problem: every level widened, the capture rows soft, in the scaled units: first with
     # only the sides that gave way widened (the others at their bounds), and if that solve ends
@@ -1158,24 +1163,24 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     hs, ls, fh, fl = scaled(D, L["c"])
     finals = []
     for key in ("wg", "w"):
-        hi = [_sel(fh[i], hs[i] + (0.0 if cap[i] else L[key][i]), BIG) for i in range(m)]
-        lo = [_sel(fl[i], ls[i] - (0.0 if cap[i] else L[key][m + i]), -BIG) for i in range(m)]
+        hi = [select(fh[i], hs[i] + (0.0 if cap[i] else L[key][i]), BIG) for i in range(m)]
+        lo = [select(fl[i], ls[i] - (0.0 if cap[i] else L[key][m + i]), -BIG) for i in range(m)]
         finals.append(ca.Function(f"qp_lex_final_data_{key}", [data, lx], ca.cse([ca.vertcat(D["G"], *hi, *lo)])))
     st = ca.SX.sym("st", nst)
     S = _split(st, S_lay)
     lxs = ca.SX.sym("lx", nlx)
     Ls = _split(lxs, lx_lay)
     okf = S["infeasible"] < 0.5
-    phase = _sel(Ls["top"] > 3.5, 0.0, 4.0 - Ls["top"])
+    phase = select(Ls["top"] > 3.5, 0.0, 4.0 - Ls["top"])
     result = ca.Function("qp_lex_res", [st, lxs], ca.cse([ca.vertcat(
-        Ls["c"] * _sel(okf, S["z"], Ls["z"]), _sel(okf, 1.0, 0.0) * S["inset"], Ls["steps"] + S["steps"], phase)]))
+        Ls["c"] * select(okf, S["z"], Ls["z"]), select(okf, 1.0, 0.0) * S["inset"], Ls["steps"] + S["steps"], phase)]))
 
     # the start: the scale, the first level present, nothing widened
     data, lx, D, L = sx_in()
     fin = [ca.SX(1.0)]
     for i in range(m):
-        fin.append(_sel(D["hi"][i] < 0.5 * BIG, ca.fabs(D["hi"][i]), 0.0))
-        fin.append(_sel(D["lo"][i] > -0.5 * BIG, ca.fabs(D["lo"][i]), 0.0))
+        fin.append(select(D["hi"][i] < 0.5 * BIG, ca.fabs(D["hi"][i]), 0.0))
+        fin.append(select(D["lo"][i] > -0.5 * BIG, ca.fabs(D["lo"][i]), 0.0))
     c0 = fin[0]
     for v in fin[1:]:
         c0 = ca.fmax(c0, v)
@@ -1332,7 +1337,7 @@ class RowList:
     priority ``level`` (1 highest), with ``kind_hi``/``kind_lo`` 0/1 telling which
     of two conditions sharing the row (e.g. a joint's position and velocity
     limits) gives each side. The lists are in the order of :func:`normalised_rows`
-    and :func:`_qp_phases` (``levels``)."""
+    and :func:`qp_phases` (``levels``)."""
 
     def __init__(self) -> None:
         self.rows: list = []

@@ -82,8 +82,8 @@ import casadi as ca
 
 from zmpguard.codegen.control import (
     RowList,
-    _cse_function,
-    _qp_phases,
+    cse_function,
+    qp_phases,
     closed_loop_with,
     impulse_function,
     joint_box_bounds,
@@ -92,7 +92,7 @@ from zmpguard.codegen.control import (
 )
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
-from zmpguard.codegen.qp import BIG, _sel
+from zmpguard.codegen.qp import BIG, select
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import split as _split
 
@@ -259,16 +259,16 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
             use = ca.logic_and(use, ca.logic_not(ca.logic_and(minnorm, act1)))
         elif i == 3:
             use = ca.logic_and(use, ca.logic_not(ca.logic_and(minnorm, act2)))
-        hi = _sel(use, -kappa[i], BIG)
+        hi = select(use, -kappa[i], BIG)
         lo = -BIG
         if i == 0:  # min-norm (14): the violated bound at the sample as an equality
-            lo = _sel(ca.logic_and(minnorm, act1), -kappa[0], lo)
+            lo = select(ca.logic_and(minnorm, act1), -kappa[0], lo)
         elif i == 1:
-            lo = _sel(ca.logic_and(minnorm, act2), -kappa[1], lo)
+            lo = select(ca.logic_and(minnorm, act2), -kappa[1], lo)
         add(G[i, :].T, hi, lo, 1)
-    add(G[4, :].T, _sel(ca.logic_and(on, en["contact"]), -kappa[4], BIG), -BIG, 1)
+    add(G[4, :].T, select(ca.logic_and(on, en["contact"]), -kappa[4], BIG), -BIG, 1)
     for i in (5, 6):
-        add(G[i, :].T, _sel(ca.logic_and(on, en["friction"]), -kappa[i], BIG), -BIG, 1)
+        add(G[i, :].T, select(ca.logic_and(on, en["friction"]), -kappa[i], BIG), -BIG, 1)
     # joint boxes: u_j bounded by the position (relative degree 2) and speed (1) invariance functions
     eye = ca.SX.eye(n)
     R = _joint_invariance(model, P, q, qd)
@@ -277,21 +277,21 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     # torque limits: the input itself, tau_j = M_j u + n_j
     use_t = ca.logic_and(on, en["torque"])
     for j in range(n):
-        add(M[j, :], _sel(use_t, P["tau_max"][j] - nb[j], BIG), _sel(use_t, -P["tau_max"][j] - nb[j], -BIG), 3)
+        add(M[j, :], select(use_t, P["tau_max"][j] - nb[j], BIG), select(use_t, -P["tau_max"][j] - nb[j], -BIG), 3)
 
     # scaled, normalised rows in z = W^-1 (u - u0), as in zmpguard.codegen.control
-    d = _sel(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n))
-    d = _sel(minnorm, ca.SX.ones(n), d)
-    u0 = _sel(minnorm, ca.SX.zeros(n), u_nom)
+    d = select(P["law"] == LAWS["weighted"], P["w"] * P["w"], ca.SX.ones(n))
+    d = select(minnorm, ca.SX.ones(n), d)
+    u0 = select(minnorm, ca.SX.zeros(n), u_nom)
     sqd = ca.sqrt(d)
     data, need, singular = normalised_rows(Q.rows, Q.his, Q.los, u0, sqd, P["sing_tol"], ca.SX(0))
-    aux = ca.vertcat(u0, sqd, u_nom, singular, _sel(minnorm, _sel(act1, 1, -1), 0), ca.vertcat(*Q.kind_hi),
+    aux = ca.vertcat(u0, sqd, u_nom, singular, select(minnorm, select(act1, 1, -1), 0), ca.vertcat(*Q.kind_hi),
                      ca.vertcat(*Q.kind_lo))
     aux_lay = [("u0", n), ("sqd", n), ("unom", n), ("flags", 2), ("khi", m), ("klo", m)]
-    pre = _cse_function("rigid_controller_rows", [xp, des, p], [data, need, aux])
+    pre = cse_function("rigid_controller_rows", [xp, des, p], [data, need, aux])
 
     # ---------------------------------------------- the QP and its relaxation phases (MX)
-    lean = _qp_phases(n, m, Q.levels)
+    lean = qp_phases(n, m, Q.levels)
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", 4 * n)
     p_m = ca.MX.sym("p", layout_size(lay))
@@ -309,15 +309,15 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     khi_s, klo_s = A["khi"], A["klo"]
     unom_s = A["unom"]
     failed_all = phase_s > 3.5
-    u = _sel(failed_all, unom_s, A["u0"] + A["sqd"] * z_s)
-    ins = _sel(failed_all, ca.SX.zeros(2 * m), ins_s)
+    u = select(failed_all, unom_s, A["u0"] + A["sqd"] * z_s)
+    ins = select(failed_all, ca.SX.zeros(2 * m), ins_s)
     act_hi, act_lo = ins[:m], ins[m:]
     nf = len(_FIXED_ROWS)
     box = slice(nf, nf + n)
     tor = slice(nf + n, nf + 2 * n)
 
     def anyof(*v: ca.SX) -> ca.SX:
-        return _sel(ca.sum1(ca.vertcat(*v)) > 0.5, 1, 0)
+        return select(ca.sum1(ca.vertcat(*v)) > 0.5, 1, 0)
 
     # the ZMP rows are one-sided (hi) except min-norm's equality (lo on the same row)
     zu = anyof(act_hi[0], act_hi[2], act_lo[1])
@@ -332,9 +332,9 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     }
     # in KINDS order; kinds without meaning here (motor input, the motor mode's moment rows) are 0
     act = ca.vertcat(*[active.get(k, ca.SX(0)) for k in KINDS])
-    mode = _sel(zu > 0.5, 1, _sel(zl > 0.5, -1, 0))
-    mode = _sel(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
-    mode = _sel(sing_s > 0.5, 0, mode)
+    mode = select(zu > 0.5, 1, select(zl > 0.5, -1, 0))
+    mode = select(ca.logic_and(mode != 0, mn_dir != 0), mn_dir, mode)
+    mode = select(sing_s > 0.5, 0, mode)
     qs, qds = xp_s[:n], xp_s[n:2 * n]
     tau = model.inverse_dynamics(qs, qds, u)
     wr = model.ground_wrench(qs, qds, u)
@@ -344,7 +344,7 @@ def rigid_controller_function(model: PlanarModel) -> ca.Function:
     # law: capture) are not computed in rigid mode: zeros, so the layout stays one
     extra = layout_size(log_layout(n)) - log.shape[0]
     log = ca.vertcat(log, ca.SX.zeros(extra))
-    post = _cse_function("rigid_controller_apply", [xp_s, res_s, aux_s], [tau, u, log])
+    post = cse_function("rigid_controller_apply", [xp_s, res_s, aux_s], [tau, u, log])
     tau_m, u_m, log_m = post(xp_m, res_m, aux_m)
     return ca.Function("controller", [xp_m, des_m, p_m], [tau_m, u_m, log_m], ["xp", "des", "p"],
                        ["v", "u", "log"])

@@ -50,13 +50,14 @@ import casadi as ca
 
 from zmpguard.codegen.capture import (body_point_heights, held_nominal, spatial_capture_functions,
                                       spatial_capture_of_momentum)
-from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, any_flag, could_bind, _cse_function, closed_loop_with,
+from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, LEVEL_SOFTNESS, any_flag, could_bind, cse_function,
+                                      closed_loop_with,
                                       condition_rates, joint_box_bounds, motor_row_bounds, normalised_rows,
                                       limits_could_bind, qp_lexicographic, shared_carry,
                                       switching_rule)
 from zmpguard.codegen.integrators import rk4_from
 from zmpguard.codegen.model import ltdl_solve
-from zmpguard.codegen.qp import BIG, _sel, qp_chain_used, qp_dims, state_layout
+from zmpguard.codegen.qp import BIG, select, qp_chain_used, qp_dims, state_layout
 from zmpguard.codegen.spatial import SpatialModel
 from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size, offsets
 from zmpguard.runtime.params import split as _split
@@ -209,7 +210,7 @@ def _spatial_qp(n: int, m: int, levels: tuple, pattern: tuple, live: tuple, opti
     k = m if rows is None else int(rows)
     run, dims = qp_chain_used(n, k, pattern, live, optional or None, max_iter=qp_dims(n, m).max_iter)
     lex = qp_lexicographic(n, m, tuple(levels), phase0=False)
-    soft0 = ca.DM([_SOFT[CAPTURE_LEVEL] if lv == CAPTURE_LEVEL else 0.0 for lv in levels[:k]])
+    soft0 = ca.DM([LEVEL_SOFTNESS[CAPTURE_LEVEL] if lv == CAPTURE_LEVEL else 0.0 for lv in levels[:k]])
     lay = state_layout(dims)
     st = ca.SX.sym("st", layout_size(lay))
     S = _split(st, lay)
@@ -307,7 +308,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
 
     def sqd_of(P: dict) -> ca.SX:
         weighted = ca.logic_or(P["law"] == LAWS["weighted"], P["law"] == LAWS["capture"])
-        return ca.sqrt(_sel(weighted, P["w"] * P["w"], ca.SX.ones(n)))
+        return ca.sqrt(select(weighted, P["w"] * P["w"], ca.SX.ones(n)))
 
     def edges(P: dict) -> tuple[ca.SX, list]:
         return ca.reshape(P["edge_n"], 2, V), [P["edge_d"][i] for i in range(V)]
@@ -348,7 +349,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         if capture:
             u_nom, _ = held_nominal(u_nom, qd, qdd, P["KD"], P["KA"], cp_y, P["cp_hold"], F["cap_on"], C["motion"])
         v_nom = v0 + ca.mtimes(M, u_nom)  # v(u) = v0 + M u, at u = u_nom
-        dtp = _sel(F["predictive"], P["dt"], 0.0)
+        dtp = select(F["predictive"], P["dt"], 0.0)
         y6_nom = ca.mtimes(G6, u_nom) + k6  # the wrench outputs' rates under u_nom
         near = [could_bind(c.value(y6), c.rate(y6_nom), c.use, dtp)
                 for c in wrench_conditions(P, V, F["on"], F["loaded"], F["en"])]
@@ -364,10 +365,10 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         # unloaded sole, or a body point about to touch the ground (under law: capture the capture point
         # the law keeps, with its share of the momentum)
         E, d = edges(P)
-        xi_f = _sel(P["law"] == LAWS["capture"], C["xi_a"], C["xi"]) if capture else C["xi"]
+        xi_f = select(P["law"] == LAWS["capture"], C["xi_a"], C["xi"]) if capture else C["xi"]
         out_f = _maxof([E[0, i] * xi_f[0] + E[1, i] * xi_f[1] - d[i] for i in range(V)])
         out_p = _maxof([E[0, i] * y6[0] + E[1, i] * y6[1] - d[i] for i in range(V)])
-        fail = _sel(ca.logic_or(ca.logic_or(out_f > P["fail_margin"], out_p > P["fail_zmp"]),
+        fail = select(ca.logic_or(ca.logic_or(out_f > P["fail_margin"], out_p > P["fail_zmp"]),
                                 ca.logic_or(ca.logic_not(F["loaded"]), C["clearance"] < 0)), 1, 0)
         cap_log = ca.vertcat(C["xi"], C["omega0"], cp_y, 0, fail, C["clearance"], xi_f)
         z8 = ca.SX.zeros(len(SPATIAL_KINDS))
@@ -377,14 +378,14 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         named = [("u_nom", u_nom), ("qdd", qdd), ("M", M), ("v0", v0), ("v_nom", v_nom), ("y6", y6),
                  ("G6", G6), ("k6", k6), ("wrench", wrench), ("Y", C["Y"]), ("GY", C["GY"]),
                  ("kY", C["kY"]), ("cap_log", cap_log), ("log_nom", log_nom)]
-        return [xp, des, p], [v_nom, u_nom, log_nom], named, [_sel(any_flag(near), 1, 0), _sel(F["lim_on"], 1, 0)]
+        return [xp, des, p], [v_nom, u_nom, log_nom], named, [select(any_flag(near), 1, 0), select(F["lim_on"], 1, 0)]
 
     ins_c, out_c, named_c, flags_c = nominal_pass(True)
     cvals, unpack, pack = shared_carry(named_c)
     ncarry = cvals.shape[0]
-    nominal_capture = _cse_function("spatial_controller_nominal_capture", ins_c, [cvals] + flags_c)
+    nominal_capture = cse_function("spatial_controller_nominal_capture", ins_c, [cvals] + flags_c)
     ins_o, out_o, named_o, flags_o = nominal_pass(False)
-    nominal_other = _cse_function("spatial_controller_nominal", ins_o, [pack(named_o)] + flags_o)
+    nominal_other = cse_function("spatial_controller_nominal", ins_o, [pack(named_o)] + flags_o)
     by_law = ca.Function.if_else("spatial_nominal_capture", nominal_capture, nominal_other)
     o_law = offsets(lay)["law"][0]
 
@@ -418,10 +419,10 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     # ------------------------------------------------ the limits' tests (SX; with a limit enabled)
     xp, des, p, P, q, qd, tau, cy, C = carried()
     F = flags(P, C["y6"][4])
-    dtp = _sel(F["predictive"], P["dt"], 0.0)
+    dtp = select(F["predictive"], P["dt"], 0.0)
     R = dict(zip(jl.name_out(), jl(q, qd, C["qdd"], P["lam_q"], P["lam_v"], P["q_lo"], P["q_hi"], P["qd_max"])))
     near = limits_could_bind(R, C["u_nom"], C["v_nom"], tau, K, P, F["on"], F["en"], dtp)
-    lim_test = _cse_function("spatial_limits_could", [xp, p, cy], [_sel(any_flag(near), 1, 0)])
+    lim_test = cse_function("spatial_limits_could", [xp, p, cy], [select(any_flag(near), 1, 0)])
     lim_none = ca.Function("spatial_limits_off", [xp, p, cy], [ca.SX(0)])
 
     # ------------------------------------------------ the rows (SX)
@@ -438,17 +439,17 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
             g = c.gradient(G6c)
             hb, imp = bound(c.value(y6c), c.rate(k6c), ca.dot(g, C["u_nom"]))
             rows.append(ca.vec(g))
-            his.append(_sel(ca.logic_and(c.use, imp), hb, BIG))
+            his.append(select(ca.logic_and(c.use, imp), hb, BIG))
             # switched on: the one-step prediction under u_nom reaches the bound (predictive), or
             # on or beyond it and not decreasing (paper)
             yv, yr = c.value(y6c), c.rate(k6c) + ca.dot(g, C["u_nom"])
-            acts.append(ca.logic_and(c.use, _sel(F["predictive"], yv + P["dt"] * yr >= 0,
+            acts.append(ca.logic_and(c.use, select(F["predictive"], yv + P["dt"] * yr >= 0,
                                                  ca.logic_and(yv >= 0, yr >= 0))))
         n_wrench = len(rows)
         assert n_wrench == V + 7
         # min-norm (14): the switched-on edges held as equalities, u0 = 0, W = I
         mn = ca.logic_and(P["law"] == LAWS["min-norm"], any_flag(acts[:V]))
-        los: list = [_sel(ca.logic_and(mn, acts[i]), his[i], -BIG) for i in range(V)] + [-BIG] * 7
+        los: list = [select(ca.logic_and(mn, acts[i]), his[i], -BIG) for i in range(V)] + [-BIG] * 7
         # the capture point (law: capture): y = e_i . Y - (d_i - cp_inset) <= 0 per edge, always soft
         # (CAPTURE_LEVEL). Inside, the predictive y + dt y' <= 0; outside (after a push) the recovery
         # y' <= -cp_rate y, not -y/dt, which would ask for an impulsive correction.
@@ -458,22 +459,22 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
             if capture:
                 g = E[0, i] * C["GY"][0, :].T + E[1, i] * C["GY"][1, :].T
                 kap = capture_rate(P, i, C["kY"])
-                hb = -kap - ycap[i] * _sel(ycap[i] <= 0, 1 / P["dt"], P["cp_rate"])
+                hb = -kap - ycap[i] * select(ycap[i] <= 0, 1 / P["dt"], P["cp_rate"])
                 rows.append(ca.vec(g))
-                his.append(_sel(F["cap_on"], hb, BIG))
+                his.append(select(F["cap_on"], hb, BIG))
             else:
                 rows.append(ca.SX.zeros(n))
                 his.append(ca.SX(BIG))
             los.append(-BIG)
         n_single = len(rows)
         assert n_single == 2 * V + 7
-        u0 = _sel(mn, 0, C["u_nom"])
-        sqd = _sel(mn, 1, sqd_of(P))
+        u0 = select(mn, 0, C["u_nom"])
+        sqd = select(mn, 1, sqd_of(P))
         data, need, sing = normalised_rows(rows, his, los, u0, sqd, P["sing_tol"],
                                            ca.logic_and(F["on"], ca.logic_not(F["loaded"])))
         # the data in one piece: the QP of the rows of priority 1 takes it as it is
-        f = _cse_function("spatial_controller_rows" + ("_capture" if capture else ""), [xp, des, p, cy],
-                          [ca.densify(data), need, sing, _sel(mn, 1, 0)])
+        f = cse_function("spatial_controller_rows" + ("_capture" if capture else ""), [xp, des, p, cy],
+                          [ca.densify(data), need, sing, select(mn, 1, 0)])
         return f, data, n_wrench, n_single
 
     core, data_c, n_wrench, n_single = rows_pass(True)
@@ -489,7 +490,7 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     data_l, need_l, sing_l = normalised_rows(rows_l, [bd[0] for bd in bnds], [bd[1] for bd in bnds], C["u_nom"], sqd,
                                              P["sing_tol"], ca.SX(0))
     khi_l, klo_l = ca.vertcat(*[bd[2] for bd in bnds]), ca.vertcat(*[bd[3] for bd in bnds])
-    lim_rows = _cse_function("spatial_limit_rows", [xp, des, p, cy], [
+    lim_rows = cse_function("spatial_limit_rows", [xp, des, p, cy], [
         ca.densify(data_l[:k2 * n]), ca.densify(data_l[k2 * n:k2 * n + k2]), ca.densify(data_l[k2 * n + k2:]),
         need_l, sing_l, ca.densify(khi_l), ca.densify(klo_l)])
     pattern_l = [tuple(c for c in range(n) if not data_l[i * n + c].is_zero()) for i in range(k2)]
@@ -525,12 +526,12 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     klo_s = ca.vertcat(ca.SX.zeros(n_single), klo_l_s)
     failed_all = phase_s > 3.5
     mn_on = mn_s > 0.5
-    u = _sel(failed_all, Cs["u_nom"], _sel(mn_on, 0, Cs["u_nom"]) + _sel(mn_on, 1, sqd_of(Ps)) * z_s)
-    ins = _sel(failed_all, ca.SX.zeros(2 * m), ins_s)
+    u = select(failed_all, Cs["u_nom"], select(mn_on, 0, Cs["u_nom"]) + select(mn_on, 1, sqd_of(Ps)) * z_s)
+    ins = select(failed_all, ca.SX.zeros(2 * m), ins_s)
     act_hi, act_lo = ins[:m], ins[m:]
 
     def anyof(v: ca.SX) -> ca.SX:
-        return _sel(ca.sum1(v) > 0.5, 1, 0)
+        return select(ca.sum1(v) > 0.5, 1, 0)
 
     box = slice(n_single, n_single + n)
     mot = slice(n_single + n, n_single + 2 * n)
@@ -548,10 +549,10 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     prate = ca.mtimes(a_s.T, u) - b_s
     cl = Cs["cap_log"]
     cap_log = ca.vertcat(cl[:4], anyof(act_hi[V + 7:n_single]), cl[5:])
-    log = ca.vertcat(Cs["y6"][0:2], prate, _sel(edge_act > 0.5, 1, 0), sing_s, Cs["wrench"], Cs["qdd"], u,
+    log = ca.vertcat(Cs["y6"][0:2], prate, select(edge_act > 0.5, 1, 0), sing_s, Cs["wrench"], Cs["qdd"], u,
                      Cs["u_nom"], v, act, phase_s, steps_s, cap_log)
     assert log.shape[0] == layout_size(llay)
-    post = _cse_function("spatial_controller_apply", [res_s, p_s, cy_s, sing_s, khi_l_s, klo_l_s, mn_s], [v, u, log])
+    post = cse_function("spatial_controller_apply", [res_s, p_s, cy_s, sing_s, khi_l_s, klo_l_s, mn_s], [v, u, log])
 
     # ------------------------------------------------ the step (MX)
     # Three branches of one switch on the nominal pass's verdict, each writing the step's outputs

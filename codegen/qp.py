@@ -43,9 +43,13 @@ from typing import Callable
 
 import casadi as ca
 
+from zmpguard.runtime.params import offsets, split
+
 __all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain",
            "qp_chain_used", "qp_solver",
-           "qp_initial_state", "qp_certificate", "BIG", "TOL_V"]
+           "qp_initial_state", "qp_certificate", "BIG", "TOL_V",
+           # the method's pieces, shared with the updated-factor solver (zmpguard.codegen.qp_factor)
+           "select", "data_layout", "qp_pick", "step_length", "insertion_slots", "stepped_scalars", "nested_chain"]
 
 #: stands for "no bound" (finite: no inf or NaN reaches the generated code)
 BIG = 1.0e15
@@ -104,16 +108,8 @@ def state_layout(d: QPDims) -> list[tuple[str, int]]:
             ("iter_limit", 1), ("steps", 1)]
 
 
-def _split(v: ca.SX, layout: list[tuple[str, int]]) -> dict[str, ca.SX]:
-    from zmpguard.runtime.params import split
-
-    return split(v, layout)
-
-
 def state_offsets(d: QPDims) -> dict[str, tuple[int, int]]:
     """name -> (offset, size) in the solver state."""
-    from zmpguard.runtime.params import offsets
-
     return offsets(state_layout(d))
 
 
@@ -132,7 +128,7 @@ def qp_initial_state(d: QPDims) -> list[float]:
     return out
 
 
-def _sel(c: ca.SX, x, y) -> ca.SX:
+def select(c: ca.SX, x, y) -> ca.SX:
     """``c ? x : y`` for c exactly 0 or 1, as arithmetic (``c x + (1 - c) y`` is exact
     for finite x, y): straight-line code, which C compilers digest far faster than
     thousands of conditional expressions."""
@@ -140,7 +136,7 @@ def _sel(c: ca.SX, x, y) -> ca.SX:
     return c * x + (1 - c) * y
 
 
-def _data_layout(d: QPDims) -> list[tuple[str, int]]:
+def data_layout(d: QPDims) -> list[tuple[str, int]]:
     """``G`` rows (row-major m x n), ``hi``, ``lo`` (m each); the softness ``soft`` (m)
     is a separate argument, so that the relaxation phases share one ``data`` vector."""
     return [("G", d.m * d.n), ("hi", d.m), ("lo", d.m)]
@@ -149,11 +145,11 @@ def _data_layout(d: QPDims) -> list[tuple[str, int]]:
 def _inputs(d: QPDims) -> tuple[ca.SX, ca.SX, ca.SX, dict[str, ca.SX], dict[str, ca.SX]]:
     """Symbols ``st``, ``data``, ``soft`` of one iteration and their split."""
     st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
-    data = ca.SX.sym("data", sum(k for _, k in _data_layout(d)))
+    data = ca.SX.sym("data", sum(k for _, k in data_layout(d)))
     soft = ca.SX.sym("soft", d.m)
-    D = _split(data, _data_layout(d))
+    D = split(data, data_layout(d))
     D["soft"] = soft
-    return st, data, soft, _split(st, state_layout(d)), D
+    return st, data, soft, split(st, state_layout(d)), D
 
 
 def _picked(S: dict[str, ca.SX], best: ca.SX, idx: ca.SX, worst_active: ca.SX) -> tuple[dict[str, ca.SX], ca.SX]:
@@ -163,27 +159,33 @@ def _picked(S: dict[str, ca.SX], best: ca.SX, idx: ca.SX, worst_active: ca.SX) -
     While a side is being added (a partial step was taken) it stays the side; else the side
     found is, when violated by more than ``TOL_V``, and with none the QP is done, refused as
     infeasible if an active hard side has drifted off its bound. A state already done passes
-    unchanged. Shared by :func:`_pick` and :func:`_pick_lean`, so both decide alike.
+    unchanged. Shared by :func:`qp_pick` and :func:`_pick_lean`, so both decide alike.
     """
     found = best > TOL_V
     adding = S["adding"] > 0.5
-    p = _sel(adding, S["p"], _sel(found, idx, -1.0))
-    lam_p = _sel(adding, S["lam_p"], 0.0)
+    p = select(adding, S["p"], select(found, idx, -1.0))
+    lam_p = select(adding, S["lam_p"], 0.0)
     done = ca.logic_and(ca.logic_not(adding), ca.logic_not(found))
     # rounding in a nearly dependent active set shows here: refuse rather than return it
     broken = ca.logic_and(done, worst_active > TOL_A)
     out = dict(S)
-    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, _sel(done, 0.0, 1.0), done
-    out["infeasible"] = _sel(broken, 1.0, S["infeasible"])
+    out["p"], out["lam_p"], out["adding"], out["done"] = p, lam_p, select(done, 0.0, 1.0), done
+    out["infeasible"] = select(broken, 1.0, S["infeasible"])
     # a state that a refused step marked done passes unchanged
     was_done = S["done"] > 0.5
     for k in ("p", "lam_p", "adding", "done", "infeasible"):
-        out[k] = _sel(was_done, S[k], out[k])
+        out[k] = select(was_done, S[k], out[k])
     return out, ca.logic_or(was_done, done)
 
 
 @lru_cache(maxsize=32)
-def _pick(d: QPDims) -> ca.Function:
+def qp_pick(d: QPDims) -> ca.Function:
+    """``qp_pick(st, data, soft) -> (st_out, done)``: the pick of the next side over every side.
+
+    Each side's violation scaled by its bound, ``(g_i^T z - hi_i) / (1 + |hi_i|)`` for side ``i`` and
+    ``(lo_i - g_i^T z) / (1 + |lo_i|)`` for side ``m + i`` (an active side counts as -1), is scanned
+    left to right; the first largest, when above :data:`TOL_V`, is the next side (:func:`_picked`
+    says what the state becomes). O(m n); one cached function per ``d``."""
     n, m = d.n, d.m
     st, data, soft, S, D = _inputs(d)
     z = S["z"]
@@ -199,11 +201,11 @@ def _pick(d: QPDims) -> ca.Function:
         else:
             v = (D["lo"][i] - gz[i]) / (1 + ca.fabs(D["lo"][i]))
         hard_in = ca.logic_and(S["inset"][s] > 0.5, D["soft"][i] == 0)
-        worst_active = ca.fmax(worst_active, _sel(hard_in, ca.fabs(v), 0.0))
-        v = _sel(S["inset"][s] > 0.5, -1.0, v)
+        worst_active = ca.fmax(worst_active, select(hard_in, ca.fabs(v), 0.0))
+        v = select(S["inset"][s] > 0.5, -1.0, v)
         better = v > best
-        best = _sel(better, v, best)
-        idx = _sel(better, s, idx)
+        best = select(better, v, best)
+        idx = select(better, s, idx)
     out, done = _picked(S, best, idx, worst_active)
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
     return ca.Function("qp_pick", [st, data, soft], [vec, done], ["st", "data", "soft"], ["st_out", "done"])
@@ -219,7 +221,7 @@ def _argmax_first(vals: list, idxs: list) -> tuple[ca.SX, ca.SX]:
         for k in range(0, len(pairs) - 1, 2):
             (va, ia), (vb, ib) = pairs[k], pairs[k + 1]
             better = vb > va
-            nxt.append((_sel(better, vb, va), _sel(better, ib, ia)))
+            nxt.append((select(better, vb, va), select(better, ib, ia)))
         if len(pairs) % 2:
             nxt.append(pairs[-1])
         pairs = nxt
@@ -228,14 +230,14 @@ def _argmax_first(vals: list, idxs: list) -> tuple[ca.SX, ca.SX]:
 
 def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = None, optional: tuple | None = None,
                mode: str = "full") -> ca.Function:
-    """:func:`_pick` with the same result, fewer operations (the used solver's pick).
+    """:func:`qp_pick` with the same result, fewer operations (the used solver's pick).
 
     ``pattern[i]``: the columns where row ``i`` of ``G`` may be non-zero (the others are
     exact zeros in every ``data``: their products add exact zeros to ``g_i . z``, so they are
     left out); ``live``: the sides that can be violated (a side whose bound is ``BIG`` in
     every ``data`` never is, and never enters). The most violated side is found by
-    :func:`_argmax_first` (same side as ``_pick``'s scan), an active side's violation is
-    replaced by -1 as in ``_pick``, by ``v (1 - a) - a`` (exact for a in {0, 1}).
+    :func:`_argmax_first` (same side as ``qp_pick``'s scan), an active side's violation is
+    replaced by -1 as in ``qp_pick``, by ``v (1 - a) - a`` (exact for a in {0, 1}).
 
     ``optional``: rows that are often all off (both bounds ``BIG``); ``mode`` ``first`` (the
     first pick) also sets the state's ``opt`` to whether any of them has a bound, ``small``
@@ -258,7 +260,7 @@ def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = Non
         else:
             v = (D["lo"][i] - gz[i]) / (1 + ca.fabs(D["lo"][i]))
         a = S["inset"][s] > 0.5
-        worst.append(_sel(ca.logic_and(a, D["soft"][i] == 0), ca.fabs(v), 0.0))
+        worst.append(select(ca.logic_and(a, D["soft"][i] == 0), ca.fabs(v), 0.0))
         vals.append(v * (1 - a) - a)
         idxs.append(ca.SX(s))
     best, idx = _argmax_first(vals, idxs) if sides else (ca.SX(-1.0), ca.SX(-1.0))
@@ -305,7 +307,7 @@ def _cholesky_solve(Q: list, w: list) -> tuple[list, list]:
     return r, pivots
 
 
-def _step_length(n: int, N: list, Q: list | None, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
+def step_length(n: int, N: list, Q: list | None, occ: list, sft: ca.SX, lam: ca.SX, g: ca.SX, z: ca.SX, bnd: ca.SX,
                  soft_p: ca.SX, lam_p: ca.SX, solve: Callable | None = None) -> tuple:
     """The step along the side ``p`` (signed normal ``g``, bound ``bnd``, softness ``soft_p``,
     multiplier so far ``lam_p``) on the slots ``N`` (their normals), ``Q`` (their Gram matrix,
@@ -326,25 +328,25 @@ def _step_length(n: int, N: list, Q: list | None, occ: list, sft: ca.SX, lam: ca
     denom = ca.dot(g, dz) + soft_p
     viol = ca.dot(g, z) - bnd - soft_p * lam_p
     # at most n hard sides can be independent: with n active, a hard p is dependent
-    hard_count = sum((_sel(ca.logic_and(occ[k], sft[k] == 0), 1.0, 0.0) for k in range(size)), ca.SX(0))
+    hard_count = sum((select(ca.logic_and(occ[k], sft[k] == 0), 1.0, 0.0) for k in range(size)), ca.SX(0))
     room = ca.logic_or(hard_count < n - 0.5, soft_p > 0)
     full_ok = ca.logic_and(denom > TOL_D * (gg + soft_p), room)
-    t1 = _sel(full_ok, viol / _sel(full_ok, denom, 1.0), BIG)
+    t1 = select(full_ok, viol / select(full_ok, denom, 1.0), BIG)
     t2 = ca.SX(BIG)
     kdrop = ca.SX(-1.0)
     for k in range(size):
         blocks = ca.logic_and(occ[k], r[k] > TOL_R)
-        ratio = _sel(blocks, lam[k] / _sel(blocks, r[k], 1.0), BIG)
+        ratio = select(blocks, lam[k] / select(blocks, r[k], 1.0), BIG)
         better = ratio < t2
-        t2 = _sel(better, ratio, t2)
-        kdrop = _sel(better, k, kdrop)
+        t2 = select(better, ratio, t2)
+        kdrop = select(better, k, kdrop)
     infeasible = ca.logic_and(ca.logic_not(full_ok), t2 >= BIG)
     full = ca.logic_and(full_ok, t1 <= t2)
-    t = _sel(infeasible, 0.0, ca.fmin(t1, t2))
+    t = select(infeasible, 0.0, ca.fmin(t1, t2))
     return w, r, dz, gg, full, t, kdrop, infeasible
 
 
-def _insertion(occ: list, full: ca.SX) -> tuple[list, ca.SX]:
+def insertion_slots(occ: list, full: ca.SX) -> tuple[list, ca.SX]:
     """``(ins, overflow)``: on a full step the side enters the first free slot of ``occ``
     (``ins[k]``: it enters slot ``k``); ``overflow``: a full step found no free slot.
     Shared by the steps of both chains."""
@@ -353,23 +355,23 @@ def _insertion(occ: list, full: ca.SX) -> tuple[list, ca.SX]:
     for k in range(len(occ)):
         here = ca.logic_and(ca.logic_not(occ[k]), free_before > 0.5)
         ins.append(ca.logic_and(full, here))
-        free_before = _sel(here, 0.0, free_before)
+        free_before = select(here, 0.0, free_before)
     return ins, ca.logic_and(full, free_before > 0.5)
 
 
-def _stepped(S: dict[str, ca.SX], ok: ca.SX, bad: ca.SX, full: ca.SX, t: ca.SX) -> dict[str, ca.SX]:
+def stepped_scalars(S: dict[str, ca.SX], ok: ca.SX, bad: ca.SX, full: ca.SX, t: ca.SX) -> dict[str, ca.SX]:
     """The state's scalars after a step of length ``t`` (taken when ``ok``; ``bad``: refused,
     which ends the QP as infeasible): a full step has added the side ``p`` (none is being
     added any more), a partial one has dropped a slot and goes on adding ``p`` with its
     multiplier grown by ``t``. Shared by the steps of both chains."""
     p, lam_p = S["p"], S["lam_p"]
     return {
-        "p": _sel(ca.logic_and(ok, full), -1.0, p),
-        "lam_p": _sel(ca.logic_and(ok, full), 0.0, _sel(ok, lam_p + t, lam_p)),
-        "adding": _sel(ca.logic_or(bad, full), 0.0, 1.0),
-        "done": _sel(bad, 1.0, 0.0),
-        "infeasible": _sel(bad, 1.0, S["infeasible"]),
-        "steps": S["steps"] + _sel(ok, 1.0, 0.0),
+        "p": select(ca.logic_and(ok, full), -1.0, p),
+        "lam_p": select(ca.logic_and(ok, full), 0.0, select(ok, lam_p + t, lam_p)),
+        "adding": select(ca.logic_or(bad, full), 0.0, 1.0),
+        "done": select(bad, 1.0, 0.0),
+        "infeasible": select(bad, 1.0, S["infeasible"]),
+        "steps": S["steps"] + select(ok, 1.0, 0.0),
     }
 
 
@@ -378,11 +380,11 @@ def _side(D: dict[str, ca.SX], p: ca.SX, n: int, m: int) -> tuple[ca.SX, ca.SX, 
     (side ``i < m``: ``g_i^T z <= hi_i``; side ``m + i``: ``-g_i^T z <= -lo_i``)."""
     rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
     sel = [ca.logic_or(p == i, p == i + m) for i in range(m)]
-    sgn = _sel(p < m, 1.0, -1.0)
-    g = sgn * sum((_sel(sel[i], rows[i], ca.SX.zeros(n)) for i in range(m)), ca.SX.zeros(n))
-    bnd = sum((_sel(p == i, D["hi"][i], 0.0) + _sel(p == i + m, -D["lo"][i], 0.0) for i in range(m)),
+    sgn = select(p < m, 1.0, -1.0)
+    g = sgn * sum((select(sel[i], rows[i], ca.SX.zeros(n)) for i in range(m)), ca.SX.zeros(n))
+    bnd = sum((select(p == i, D["hi"][i], 0.0) + select(p == i + m, -D["lo"][i], 0.0) for i in range(m)),
               ca.SX(0))
-    soft_p = sum((_sel(sel[i], D["soft"][i], 0.0) for i in range(m)), ca.SX(0))
+    soft_p = sum((select(sel[i], D["soft"][i], 0.0) for i in range(m)), ca.SX(0))
     return g, bnd, soft_p
 
 
@@ -396,48 +398,48 @@ def _step(d: QPDims) -> ca.Function:
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
     occ = [S["occ"][k] > 0.5 for k in range(K)]
-    w, r, dz, gg, full, t, kdrop, infeasible = _step_length(n, N[:j], [row[:j] for row in Q[:j]], occ[:j], S["sft"],
+    w, r, dz, gg, full, t, kdrop, infeasible = step_length(n, N[:j], [row[:j] for row in Q[:j]], occ[:j], S["sft"],
                                                             S["lam"], g, z, bnd, soft_p, lam_p)
     w, r = w + [ca.SX(0)] * (J - j), r + [ca.SX(0)] * (J - j)
     occ_J = occ[:j] + [ca.SX(0)] * (J - j)  # slot j (if any) is free
-    ins, overflow = _insertion(occ_J, full)  # an overflow is possible only with j == K
+    ins, overflow = insertion_slots(occ_J, full)  # an overflow is possible only with j == K
     bad = ca.logic_or(infeasible, overflow)
     drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(j)] + [ca.SX(0)] * (J - j)
     ok = ca.logic_not(bad)
 
     def keep(new: ca.SX, old: ca.SX) -> ca.SX:
-        return _sel(ok, new, old)
+        return select(ok, new, old)
 
     z_new = keep(z - t * dz, z)
     lam_new, N_new, occ_new, sid_new, sft_new = [], [], [], [], []
     for k in range(J):
-        lk = _sel(occ_J[k], S["lam"][k] - t * r[k], 0.0)
-        lk = _sel(ins[k], lam_p + t, _sel(drop[k], 0.0, ca.fmax(lk, 0.0)))
+        lk = select(occ_J[k], S["lam"][k] - t * r[k], 0.0)
+        lk = select(ins[k], lam_p + t, select(drop[k], 0.0, ca.fmax(lk, 0.0)))
         lam_new.append(keep(lk, S["lam"][k]))
-        N_new.append(keep(_sel(ins[k], g, _sel(drop[k], ca.SX.zeros(n), N[k])), N[k]))
-        occ_new.append(keep(_sel(ins[k], 1.0, _sel(drop[k], 0.0, S["occ"][k])), S["occ"][k]))
-        sid_new.append(keep(_sel(ins[k], p, _sel(drop[k], -1.0, S["sid"][k])), S["sid"][k]))
-        sft_new.append(keep(_sel(ins[k], soft_p, _sel(drop[k], 0.0, S["sft"][k])), S["sft"][k]))
+        N_new.append(keep(select(ins[k], g, select(drop[k], ca.SX.zeros(n), N[k])), N[k]))
+        occ_new.append(keep(select(ins[k], 1.0, select(drop[k], 0.0, S["occ"][k])), S["occ"][k]))
+        sid_new.append(keep(select(ins[k], p, select(drop[k], -1.0, S["sid"][k])), S["sid"][k]))
+        sft_new.append(keep(select(ins[k], soft_p, select(drop[k], 0.0, S["sft"][k])), S["sft"][k]))
     # Q stays symmetric to the last bit (both halves are the same numbers), so the upper half is the
     # lower half's values: half the selections; slots from J on are unchanged
     Qn = [[Q[k][l] for l in range(K)] for k in range(K)]
     for k in range(J):
         for l in range(k + 1):
             if k == l:
-                val = _sel(ins[k], gg + soft_p, _sel(drop[k], 1.0, Q[k][l]))
+                val = select(ins[k], gg + soft_p, select(drop[k], 1.0, Q[k][l]))
             else:
                 # the inserted slot's row and column are g . N_l (w; zero for free slots)
-                val = _sel(ins[k], w[l], _sel(ins[l], w[k], Q[k][l]))
-                val = _sel(ca.logic_or(drop[k], drop[l]), 0.0, val)
+                val = select(ins[k], w[l], select(ins[l], w[k], Q[k][l]))
+                val = select(ca.logic_or(drop[k], drop[l]), 0.0, val)
             Qn[k][l] = Qn[l][k] = keep(val, Q[k][l])
     Q_new = [Qn[k][l] for k in range(K) for l in range(K)]
     inset_new = []
-    dropped_sid = sum((_sel(drop[k], S["sid"][k], 0.0) for k in range(j)), ca.SX(0))
-    any_drop = sum((_sel(drop[k], 1.0, 0.0) for k in range(j)), ca.SX(0)) > 0.5
+    dropped_sid = sum((select(drop[k], S["sid"][k], 0.0) for k in range(j)), ca.SX(0))
+    any_drop = sum((select(drop[k], 1.0, 0.0) for k in range(j)), ca.SX(0)) > 0.5
     for s in range(2 * m):
         v = S["inset"][s]
-        v = _sel(ca.logic_and(full, p == s), 1.0, v)
-        v = _sel(ca.logic_and(any_drop, dropped_sid == s), 0.0, v)
+        v = select(ca.logic_and(full, p == s), 1.0, v)
+        v = select(ca.logic_and(any_drop, dropped_sid == s), 0.0, v)
         inset_new.append(keep(v, S["inset"][s]))
 
     def slots(name: str, new: list) -> ca.SX:
@@ -449,7 +451,7 @@ def _step(d: QPDims) -> ca.Function:
         "occ": slots("occ", occ_new), "sid": slots("sid", sid_new), "sft": slots("sft", sft_new),
         "inset": ca.vertcat(*inset_new),
     })
-    out.update(_stepped(S, ok, bad, full, t))
+    out.update(stepped_scalars(S, ok, bad, full, t))
     vec = ca.vertcat(*[out[name] for name, _ in state_layout(d)])
     return ca.Function("qp_step", [st, data, soft], [vec, out["done"]],
                        ["st", "data", "soft"], ["st_out", "done"])
@@ -461,7 +463,7 @@ def _iterate(d: QPDims) -> ca.Function:
     pick of the next side (the pick passes a state the step refused unchanged)."""
     st, data, soft, _S, _D = _inputs(d)
     s1, _ = _step(d)(st, data, soft)
-    s2, done = _pick(d)(s1, data, soft)
+    s2, done = qp_pick(d)(s1, data, soft)
     return ca.Function("qp_iterate", [st, data, soft], ca.cse([s2, done]), ["st", "data", "soft"],
                        ["st_out", "done"])
 
@@ -479,7 +481,7 @@ def qp_chain(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]
     ``max_iter`` steps a state not done is marked ``infeasible`` and ``iter_limit``. ``K``: the
     slots (:func:`qp_dims`)."""
     d = qp_dims(n, m, K=K)
-    return _chain(d, _iterate(d)), d
+    return nested_chain(d, _iterate(d)), d
 
 
 def _starts(d: QPDims) -> list[int]:
@@ -490,10 +492,10 @@ def _starts(d: QPDims) -> list[int]:
     return out
 
 
-def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: bool = False,
-           block: int | None = None) -> ca.Function:
+def nested_chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: bool = False,
+                 block: int | None = None) -> ca.Function:
     """The nested chain of :func:`qp_chain` over the iteration ``it(st, data, soft) -> (st, done)``;
-    ``pick`` (default :func:`_pick`) is specialised to the initial state for the first pick, or with
+    ``pick`` (default :func:`qp_pick`) is specialised to the initial state for the first pick, or with
     ``start`` applied to a given state: ``qp_run_from(st0, data, soft) -> st``.
 
     ``block``: the chain nested in two levels, blocks of ``block`` iterations (each returning when
@@ -503,7 +505,7 @@ def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: b
     ``block + max_iter / block`` states deep instead of ``max_iter``)."""
     m = d.m
     nst = sum(k for _, k in state_layout(d))
-    ndata = sum(k for _, k in _data_layout(d))
+    ndata = sum(k for _, k in data_layout(d))
     off = state_offsets(d)
 
     def syms() -> tuple[ca.MX, ca.MX, ca.MX]:
@@ -539,11 +541,11 @@ def _chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: b
     first = ca.Function.if_else("qp_first", keep, nxt)
     if start:
         s0, dat, sft = syms()
-        s1, done1 = (pick or _pick(d))(s0, dat, sft)
+        s1, done1 = (pick or qp_pick(d))(s0, dat, sft)
         return ca.Function("qp_run_from", [s0, dat, sft], [first(done1, s1, dat, sft)], ["st0", "data", "soft"],
                            ["st"])
     _st, data_s, soft_s, _S, _D = _inputs(d)
-    s0, done0 = (pick or _pick(d))(ca.SX(ca.DM(qp_initial_state(d))), data_s, soft_s)
+    s0, done0 = (pick or qp_pick(d))(ca.SX(ca.DM(qp_initial_state(d))), data_s, soft_s)
     pick0 = ca.Function("qp_pick0", [data_s, soft_s], ca.cse([s0, done0]))
     _s, dat, sft = syms()
     s1, done1 = pick0(dat, sft)
@@ -564,46 +566,46 @@ def _step_used_core(d: QPDims, j: int) -> ca.Function:
     n, m, K = d.n, d.m, d.K
     lay = state_layout(d)
     st = ca.SX.sym("st", sum(k for _, k in lay))
-    S = _split(st, lay)
+    S = split(st, lay)
     Nraw, graw, braw, soft_p = ca.SX.sym("N", j * n), ca.SX.sym("g", n), ca.SX.sym("b"), ca.SX.sym("soft_p")
     z, p, lam_p = S["z"], S["p"], S["lam_p"]
-    sgn = _sel(p < m, 1.0, -1.0)
+    sgn = select(p < m, 1.0, -1.0)
     g = sgn * graw
     bnd = sgn * braw  # hi_p, or -lo for a lower side
     occ = [S["occ"][k] > 0.5 for k in range(j)]
-    N = [_sel(occ[k], _sel(S["sid"][k] < m, 1.0, -1.0), 0.0) * Nraw[k * n:(k + 1) * n] for k in range(j)]
+    N = [select(occ[k], select(S["sid"][k] < m, 1.0, -1.0), 0.0) * Nraw[k * n:(k + 1) * n] for k in range(j)]
     Q = [[ca.SX(0)] * j for _ in range(j)]
     for k in range(j):
-        Q[k][k] = _sel(occ[k], ca.dot(N[k], N[k]) + S["sft"][k], 1.0)
+        Q[k][k] = select(occ[k], ca.dot(N[k], N[k]) + S["sft"][k], 1.0)
         for l in range(k):
             Q[k][l] = Q[l][k] = ca.dot(N[l], N[k])
-    _w, r, dz, gg, full, t, kdrop, infeasible = _step_length(n, N, Q, occ, S["sft"], S["lam"], g, z, bnd, soft_p,
+    _w, r, dz, gg, full, t, kdrop, infeasible = step_length(n, N, Q, occ, S["sft"], S["lam"], g, z, bnd, soft_p,
                                                              lam_p)
     # the first free slot takes p on a full step: a hole below j, else slot j
     J = min(j + 1, K)  # the slots this step may change
     occ_all = occ + [ca.SX(0)] * (J - j)
-    ins, overflow = _insertion(occ_all, full)  # an overflow is possible only with j == K
+    ins, overflow = insertion_slots(occ_all, full)  # an overflow is possible only with j == K
     bad = ca.logic_or(infeasible, overflow)
     drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(j)] + [ca.SX(0)] * (J - j)
     ok = ca.logic_not(bad)
 
     def keep(new: ca.SX, old: ca.SX) -> ca.SX:
-        return _sel(ok, new, old)
+        return select(ok, new, old)
 
     rr = r + [ca.SX(0)] * (J - j)
     lam_new, occ_new, sid_new, sft_new = [], [], [], []
     for k in range(J):
-        lk = _sel(occ_all[k], S["lam"][k] - t * rr[k], 0.0)
-        lk = _sel(ins[k], lam_p + t, _sel(drop[k], 0.0, ca.fmax(lk, 0.0)))
+        lk = select(occ_all[k], S["lam"][k] - t * rr[k], 0.0)
+        lk = select(ins[k], lam_p + t, select(drop[k], 0.0, ca.fmax(lk, 0.0)))
         lam_new.append(keep(lk, S["lam"][k]))
-        occ_new.append(keep(_sel(ins[k], 1.0, _sel(drop[k], 0.0, S["occ"][k])), S["occ"][k]))
-        sid_new.append(keep(_sel(ins[k], p, _sel(drop[k], -1.0, S["sid"][k])), S["sid"][k]))
-        sft_new.append(keep(_sel(ins[k], soft_p, _sel(drop[k], 0.0, S["sft"][k])), S["sft"][k]))
+        occ_new.append(keep(select(ins[k], 1.0, select(drop[k], 0.0, S["occ"][k])), S["occ"][k]))
+        sid_new.append(keep(select(ins[k], p, select(drop[k], -1.0, S["sid"][k])), S["sid"][k]))
+        sft_new.append(keep(select(ins[k], soft_p, select(drop[k], 0.0, S["sft"][k])), S["sft"][k]))
     hw = ca.SX(0)
     for k in range(J):
-        hw = _sel(occ_new[k] > 0.5, k + 1, hw)
-    dropped_sid = sum((_sel(drop[k], S["sid"][k], 0.0) for k in range(j)), ca.SX(0))
-    any_drop = sum((_sel(drop[k], 1.0, 0.0) for k in range(j)), ca.SX(0)) > 0.5
+        hw = select(occ_new[k] > 0.5, k + 1, hw)
+    dropped_sid = sum((select(drop[k], S["sid"][k], 0.0) for k in range(j)), ca.SX(0))
+    any_drop = sum((select(drop[k], 1.0, 0.0) for k in range(j)), ca.SX(0)) > 0.5
 
     def slots(name: str, new: list) -> ca.SX:
         return ca.vertcat(*new, S[name][J:])
@@ -614,7 +616,7 @@ def _step_used_core(d: QPDims, j: int) -> ca.Function:
         "sid": slots("sid", sid_new), "sft": slots("sft", sft_new),
         "hw": keep(hw, S["hw"]),
     })
-    out.update(_stepped(S, ok, bad, full, t))
+    out.update(stepped_scalars(S, ok, bad, full, t))
     # the side set changes in qp_post_used (one copy of its O(m) code, not one per case)
     inset_change = ca.vertcat(ca.logic_and(ok, full), ca.logic_and(ok, any_drop), dropped_sid)
     vec = ca.vertcat(*[out[name] for name, _ in lay])
@@ -630,7 +632,7 @@ def _step_used(d: QPDims, j: int) -> ca.Function:
     lay = state_layout(d)
     off = state_offsets(d)
     st = ca.MX.sym("st", sum(k for _, k in lay))
-    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    data = ca.MX.sym("data", sum(k for _, k in data_layout(d)))
     soft = ca.MX.sym("soft", m)
 
     def row_of(side: ca.MX) -> ca.MX:
@@ -656,15 +658,15 @@ def _step_used(d: QPDims, j: int) -> ca.Function:
 def _post_used(d: QPDims, pick: ca.Function) -> ca.Function:
     """``(st, p, change, data, soft) -> (st_out, done)``: the side set after a step of
     :func:`_step_used` (``change = (added, dropped, dropped side)``; ``p`` the side the
-    step added), then :func:`_pick`. The same selections as :func:`_step`'s."""
+    step added), then :func:`qp_pick`. The same selections as :func:`_step`'s."""
     m = d.m
     st, data, soft, S, _D = _inputs(d)
     p, change = ca.SX.sym("p"), ca.SX.sym("change", 3)
     inset = []
     for s in range(2 * m):
         v = S["inset"][s]
-        v = _sel(ca.logic_and(change[0], p == s), 1.0, v)
-        inset.append(_sel(ca.logic_and(change[1], change[2] == s), 0.0, v))
+        v = select(ca.logic_and(change[0], p == s), 1.0, v)
+        inset.append(select(ca.logic_and(change[1], change[2] == s), 0.0, v))
     S = dict(S)
     S["inset"] = ca.vertcat(*inset)
     s1 = ca.vertcat(*[S[name] for name, _ in state_layout(d)])
@@ -691,7 +693,7 @@ def _iterate_used(d: QPDims, pick: ca.Function, pick_small: ca.Function | None =
     lay = state_layout(d)
     off = state_offsets(d)
     st = ca.MX.sym("st", sum(k for _, k in lay))
-    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    data = ca.MX.sym("data", sum(k for _, k in data_layout(d)))
     soft = ca.MX.sym("soft", d.m)
     tiers = used_tiers(d.K)
     cases = [_step_used(d, j) for j in tiers]
@@ -722,7 +724,7 @@ def qp_chain_used(n: int, m: int, pattern: tuple | None = None, live: tuple | No
     are active, so a step costs a few hundred operations against ``_step``'s O(K^3 + K m)
     for all K slots, and the state to copy between levels is ``n + 4K + 2m + 9`` numbers
     against ``_step``'s ``n (K + 1) + K^2 + ...``. The pick (O(m n)) is :func:`_pick_lean`:
-    ``_pick``'s result with fewer operations, skipping the structural zeros of ``G``
+    ``qp_pick``'s result with fewer operations, skipping the structural zeros of ``G``
     (``pattern``: per row, the columns that may be non-zero) and the sides that can never
     be violated (``live``: the side indices whose bound is not ``BIG`` in every ``data``).
     Both are promises about every ``data`` the function will see; None means dense / all.
@@ -732,10 +734,10 @@ def qp_chain_used(n: int, m: int, pattern: tuple | None = None, live: tuple | No
     d = qp_dims(n, m, used=True, max_iter=max_iter)
     pick = _pick_lean(d, pattern, live)
     if not optional:
-        return _chain(d, _iterate_used(d, pick), pick), d
+        return nested_chain(d, _iterate_used(d, pick), pick), d
     first = _pick_lean(d, pattern, live, optional, "first")
     small = _pick_lean(d, pattern, live, optional, "small")
-    return _chain(d, _iterate_used(d, pick, small), first), d
+    return nested_chain(d, _iterate_used(d, pick, small), first), d
 
 
 @lru_cache(maxsize=32)
@@ -745,7 +747,7 @@ def qp_solver(n: int, m: int, used: bool = False, pattern: tuple | None = None,
     with its ``pattern`` and ``live``) with ``data = (G, hi, lo, soft)`` in one vector (the
     form the tests use). Returns the function and its dimensions."""
     run, d = qp_chain_used(n, m, pattern, live, optional) if used else qp_chain(n, m)
-    ndata = sum(k for _, k in _data_layout(d))
+    ndata = sum(k for _, k in data_layout(d))
     dat = ca.MX.sym("data", ndata + m)
     f = ca.Function("qp_solve", [dat], [run(dat[:ndata], dat[ndata:])], ["data"], ["st"])
     return f, d
@@ -769,8 +771,8 @@ def qp_certificate(n: int, m: int) -> ca.Function:
     st, data, _soft, S, D = _inputs(d)
     p = S["p"]
     rows = [D["G"][i * n:(i + 1) * n] for i in range(m)]
-    sgn = _sel(p < m, 1.0, -1.0)
-    g = sgn * sum((_sel(ca.logic_or(p == i, p == i + m), rows[i], ca.SX.zeros(n)) for i in range(m)),
+    sgn = select(p < m, 1.0, -1.0)
+    g = sgn * sum((select(ca.logic_or(p == i, p == i + m), rows[i], ca.SX.zeros(n)) for i in range(m)),
                   ca.SX.zeros(n))
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
@@ -778,10 +780,10 @@ def qp_certificate(n: int, m: int) -> ca.Function:
     lam = []
     soft_used = ca.SX(0)
     for s in range(2 * m):
-        v = _sel(p == s, 1.0, 0.0)
+        v = select(p == s, 1.0, 0.0)
         for k in range(K):
             hit = ca.logic_and(S["occ"][k] > 0.5, S["sid"][k] == s)
-            v = v + _sel(hit, ca.fmax(-r[k], 0.0), 0.0)
+            v = v + select(hit, ca.fmax(-r[k], 0.0), 0.0)
         lam.append(v)
     for k in range(K):
         soft_used = ca.logic_or(soft_used, ca.logic_and(S["occ"][k] > 0.5,
@@ -791,5 +793,5 @@ def qp_certificate(n: int, m: int) -> ca.Function:
     dependent = ca.dot(dz, dz) <= 10 * TOL_D * ca.fmax(ca.dot(g, g), 1e-300)
     valid = ca.logic_and(ca.logic_and(S["infeasible"] > 0.5, S["iter_limit"] < 0.5),
                          ca.logic_and(ca.logic_and(p >= 0, dependent), ca.logic_not(soft_used)))
-    return ca.Function("qp_certificate", [st, data], ca.cse([ca.vertcat(*lam), _sel(valid, 1.0, 0.0)]),
+    return ca.Function("qp_certificate", [st, data], ca.cse([ca.vertcat(*lam), select(valid, 1.0, 0.0)]),
                        ["st", "data"], ["lam", "valid"])

@@ -1,7 +1,7 @@
 """The relaxation's solver: :mod:`zmpguard.codegen.qp`'s Goldfarb-Idnani method on an updated factor.
 
 The same method, picks and step lengths as :func:`zmpguard.codegen.qp.qp_chain` (the shared
-:func:`~zmpguard.codegen.qp._pick` and :func:`~zmpguard.codegen.qp._step_length`), over a state that
+:func:`~zmpguard.codegen.qp.qp_pick` and :func:`~zmpguard.codegen.qp.step_length`), over a state that
 holds the lower Cholesky factor ``L`` of the active set's Gram matrix ``Q = N N^T + diag(soft)``
 instead of ``Q``, with the occupied slots kept contiguous (slots ``0 .. cnt-1``; a free slot has a
 zero normal and a unit row of ``L``). So no step factorises anything:
@@ -29,13 +29,14 @@ from functools import lru_cache
 
 import casadi as ca
 
-from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, _chain, _data_layout, _insertion, _pick, _sel,
-                                 _split, _step_length, _stepped, qp_dims, qp_initial_state, state_layout,
-                                 state_offsets)
+from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, data_layout, insertion_slots, nested_chain, qp_dims,
+                                 qp_initial_state, qp_pick, select, state_layout, state_offsets, step_length,
+                                 stepped_scalars)
+from zmpguard.runtime.params import split
 
 __all__ = ["factored_dims", "qp_chain_factored_from", "qp_warm_factored", "CHAIN_BLOCK"]
 
-#: the chain's iterations per block (:func:`zmpguard.codegen.qp._chain`'s ``block``)
+#: the chain's iterations per block (:func:`zmpguard.codegen.qp.nested_chain`'s ``block``)
 CHAIN_BLOCK = 12
 
 
@@ -100,12 +101,12 @@ def _decision_layout(d: QPDims) -> list[tuple[str, int]]:
 
 @lru_cache(maxsize=32)
 def _decide(d: QPDims) -> ca.Function:
-    """``(st, side) -> dec``: the step's length and kind (:func:`~zmpguard.codegen.qp._step_length`
+    """``(st, side) -> dec``: the step's length and kind (:func:`~zmpguard.codegen.qp.step_length`
     with the solve by ``L``; O(K^2 + K n)); ``side = (g, bnd, soft_p)`` the side being added, as
     :func:`_side_of` gathers it."""
     n, K = d.n, d.K
     st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
-    S = _split(st, state_layout(d))
+    S = split(st, state_layout(d))
     side = ca.SX.sym("side", n + 2)
     g, bnd, soft_p = side[:n], side[n], side[n + 1]
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
@@ -118,7 +119,7 @@ def _decide(d: QPDims) -> ca.Function:
         fwd["y"] = _forward(L, w)  # zero on a free slot (unit row)
         return w, _backward(L, fwd["y"])
 
-    _w, r, dz, _gg, full, t, kdrop, infeasible = _step_length(n, N, None, occ, S["sft"], S["lam"], g, S["z"], bnd,
+    _w, r, dz, _gg, full, t, kdrop, infeasible = step_length(n, N, None, occ, S["sft"], S["lam"], g, S["z"], bnd,
                                                               soft_p, S["lam_p"], solve=solve)
     overflow = ca.logic_and(full, S["occ"][K - 1] > 0.5)  # no free slot (the slots are contiguous)
     ok = ca.logic_not(ca.logic_or(infeasible, overflow))
@@ -150,20 +151,20 @@ def _moved(d: QPDims, S: dict, Dc: dict, drop: list) -> dict:
     p = S["p"]
 
     def keep(new: ca.SX, old: ca.SX) -> ca.SX:
-        return _sel(ok, new, old)
+        return select(ok, new, old)
 
     occ = [S["occ"][k] > 0.5 for k in range(K)]
-    lam = [keep(_sel(drop[k], 0.0, ca.fmax(_sel(occ[k], S["lam"][k] - t * r[k], 0.0), 0.0)), S["lam"][k])
+    lam = [keep(select(drop[k], 0.0, ca.fmax(select(occ[k], S["lam"][k] - t * r[k], 0.0), 0.0)), S["lam"][k])
            for k in range(K)]
-    dropped_sid = sum((_sel(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
-    any_drop = sum((_sel(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
+    dropped_sid = sum((select(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
+    any_drop = sum((select(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
     inset = []
     for s in range(2 * m):
-        v = _sel(ca.logic_and(full, p == s), 1.0, S["inset"][s])
-        inset.append(keep(_sel(ca.logic_and(any_drop, dropped_sid == s), 0.0, v), S["inset"][s]))
+        v = select(ca.logic_and(full, p == s), 1.0, S["inset"][s])
+        inset.append(keep(select(ca.logic_and(any_drop, dropped_sid == s), 0.0, v), S["inset"][s]))
     out = dict(S)
     out.update({"z": keep(S["z"] - t * Dc["dz"], S["z"]), "lam": lam, "inset": ca.vertcat(*inset)})
-    out.update(_stepped(S, ok, ca.logic_not(ok), full, t))
+    out.update(stepped_scalars(S, ok, ca.logic_not(ok), full, t))
     return out
 
 
@@ -174,7 +175,7 @@ def _state_out(d: QPDims, out: dict) -> ca.SX:
 def _step_inputs(d: QPDims) -> tuple[ca.SX, ca.SX, dict, dict]:
     st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
     dec = ca.SX.sym("dec", sum(k for _, k in _decision_layout(d)))
-    return st, dec, _split(st, state_layout(d)), _split(dec, _decision_layout(d))
+    return st, dec, split(st, state_layout(d)), split(dec, _decision_layout(d))
 
 
 @lru_cache(maxsize=32)
@@ -184,17 +185,17 @@ def _add(d: QPDims) -> ca.Function:
     n, K = d.n, d.K
     st, dec, S, Dc = _step_inputs(d)
     occ = [S["occ"][k] > 0.5 for k in range(K)]
-    ins, _overflow = _insertion(occ, ca.logic_and(Dc["full"] > 0.5, Dc["ok"] > 0.5))
+    ins, _overflow = insertion_slots(occ, ca.logic_and(Dc["full"] > 0.5, Dc["ok"] > 0.5))
     out = _moved(d, S, Dc, [ca.SX(0)] * K)
-    out["lam"] = [_sel(ins[k], S["lam_p"] + Dc["t"], out["lam"][k]) for k in range(K)]
+    out["lam"] = [select(ins[k], S["lam_p"] + Dc["t"], out["lam"][k]) for k in range(K)]
     L = _lower(S["L"], K)
     y, g = Dc["y"], Dc["g"]
-    out["L"] = _packed([[_sel(ins[i], Dc["piv"] if c == i else y[c], L[i][c]) for c in range(i + 1)]
+    out["L"] = _packed([[select(ins[i], Dc["piv"] if c == i else y[c], L[i][c]) for c in range(i + 1)]
                         for i in range(K)])
-    out["N"] = [_sel(ins[k], g, S["N"][k * n:(k + 1) * n]) for k in range(K)]
-    out["occ"] = [_sel(ins[k], 1.0, S["occ"][k]) for k in range(K)]
-    out["sid"] = [_sel(ins[k], S["p"], S["sid"][k]) for k in range(K)]
-    out["sft"] = [_sel(ins[k], Dc["soft_p"], S["sft"][k]) for k in range(K)]
+    out["N"] = [select(ins[k], g, S["N"][k * n:(k + 1) * n]) for k in range(K)]
+    out["occ"] = [select(ins[k], 1.0, S["occ"][k]) for k in range(K)]
+    out["sid"] = [select(ins[k], S["p"], S["sid"][k]) for k in range(K)]
+    out["sft"] = [select(ins[k], Dc["soft_p"], S["sft"][k]) for k in range(K)]
     return ca.Function("qpf_add", [st, dec], ca.cse([_state_out(d, out)]))
 
 
@@ -210,22 +211,22 @@ def _drop(d: QPDims) -> ca.Function:
     moved = [Dc["kdrop"] <= i for i in range(K)]  # slot i takes slot i + 1 (past the end: a free slot)
 
     def up(vals: list, free) -> list:
-        return [_sel(moved[i], vals[i + 1] if i + 1 < K else free, vals[i]) for i in range(K)]
+        return [select(moved[i], vals[i + 1] if i + 1 < K else free, vals[i]) for i in range(K)]
 
     L = _lower(S["L"], K)
 
     def at(i: int, c: int) -> ca.SX:  # L and a free row K after it
         return L[i][c] if i < K else ca.SX(1.0 if c == K else 0.0)
 
-    Lb = [[_sel(moved[c], at(i + 1, c + 1), _sel(moved[i], at(i + 1, c), L[i][c])) for c in range(i + 1)]
+    Lb = [[select(moved[c], at(i + 1, c + 1), select(moved[i], at(i + 1, c), L[i][c])) for c in range(i + 1)]
           for i in range(K)]
     colk = []  # column kdrop of L
     for rr in range(K):
         v = ca.SX(0)
         for c in range(rr + 1):
-            v = _sel(drop[c], L[rr][c], v)
+            v = select(drop[c], L[rr][c], v)
         colk.append(v)
-    x = [_sel(moved[i], colk[i + 1], 0.0) if i + 1 < K else ca.SX(0) for i in range(K)]
+    x = [select(moved[i], colk[i + 1], 0.0) if i + 1 < K else ca.SX(0) for i in range(K)]
     out["L"] = _packed(_rank_one_update(Lb, x))
     out["lam"] = up(out["lam"], 0.0)
     out["N"] = up([S["N"][k * n:(k + 1) * n] for k in range(K)], ca.SX.zeros(n))
@@ -241,13 +242,13 @@ def _iterate_factored(d: QPDims) -> ca.Function:
     refused one; a CasADi ``Switch``: only that one runs), then the pick of the next side."""
     lay = state_layout(d)
     st = ca.MX.sym("st", sum(k for _, k in lay))
-    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    data = ca.MX.sym("data", sum(k for _, k in data_layout(d)))
     soft = ca.MX.sym("soft", d.m)
     dec = _decide(d)(st, _side_of(d, st, data, soft))
     off = dict(zip([k for k, _ in _decision_layout(d)], _offsets(_decision_layout(d))))
     partial = ca.logic_and(dec[off["ok"]] > 0.5, dec[off["full"]] < 0.5)
     s1 = ca.Function.if_else("qpf_kind", _drop(d), _add(d))(partial, st, dec)
-    s2, done = _pick(d)(s1, data, soft)
+    s2, done = qp_pick(d)(s1, data, soft)
     # inlined into the chain's levels: no copy of the state on the way out
     return ca.Function("qpf_iterate", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"],
                        {"always_inline": True})
@@ -267,7 +268,7 @@ def qp_chain_factored_from(n: int, m: int, K: int | None = None) -> tuple[ca.Fun
     factored state (:func:`factored_dims`), from a state of :func:`qp_warm_factored` or
     :func:`~zmpguard.codegen.qp.qp_initial_state`."""
     d = factored_dims(n, m, K)
-    return _chain(d, _iterate_factored(d), start=True, block=CHAIN_BLOCK), d
+    return nested_chain(d, _iterate_factored(d), start=True, block=CHAIN_BLOCK), d
 
 
 def _set_layout(d: QPDims) -> list[tuple[str, int]]:
@@ -288,7 +289,7 @@ def _append(d: QPDims) -> ca.Function:
     K, n, m = d.K, d.n, d.m
     lay = _set_layout(d)
     sv = ca.SX.sym("set", sum(k for _, k in lay))
-    A = _split(sv, lay)
+    A = split(sv, lay)
     g = ca.SX.sym("g", n)
     sid, sf, b, cand_v, was_v = (ca.SX.sym(nm) for nm in ("sid", "sf", "b", "cand", "was"))
     cand, was = cand_v > 0.5, was_v > 0.5
@@ -299,15 +300,15 @@ def _append(d: QPDims) -> ca.Function:
     join = ca.logic_and(cand, acc > TOL_D * (1 + sf))
     here = [ca.logic_and(join, A["cnt"] == i) for i in range(K)]
     root = ca.sqrt(ca.fmax(acc, 1e-300))
-    L1 = [[_sel(here[i], root if c == i else y[c], L[i][c]) for c in range(i + 1)] for i in range(K)]
+    L1 = [[select(here[i], root if c == i else y[c], L[i][c]) for c in range(i + 1)] for i in range(K)]
     gone = ca.logic_and(was, ca.logic_not(join))
     out = {
-        "L": _packed(L1), "N": ca.vertcat(*[_sel(here[k], g, N[k]) for k in range(K)]),
-        "sid": ca.vertcat(*[_sel(here[k], sid, A["sid"][k]) for k in range(K)]),
-        "sft": ca.vertcat(*[_sel(here[k], sf, A["sft"][k]) for k in range(K)]),
-        "b": ca.vertcat(*[_sel(here[k], b, A["b"][k]) for k in range(K)]),
-        "cnt": A["cnt"] + _sel(join, 1.0, 0.0),
-        "inset": ca.vertcat(*[_sel(ca.logic_and(gone, sid == s), 0.0, A["inset"][s]) for s in range(2 * m)]),
+        "L": _packed(L1), "N": ca.vertcat(*[select(here[k], g, N[k]) for k in range(K)]),
+        "sid": ca.vertcat(*[select(here[k], sid, A["sid"][k]) for k in range(K)]),
+        "sft": ca.vertcat(*[select(here[k], sf, A["sft"][k]) for k in range(K)]),
+        "b": ca.vertcat(*[select(here[k], b, A["b"][k]) for k in range(K)]),
+        "cnt": A["cnt"] + select(join, 1.0, 0.0),
+        "inset": ca.vertcat(*[select(ca.logic_and(gone, sid == s), 0.0, A["inset"][s]) for s in range(2 * m)]),
     }
     return ca.Function("qpf_append", [sv, g, sid, sf, b, cand_v, was_v],
                        ca.cse([ca.vertcat(*[out[k] for k, _ in lay])]))
@@ -326,14 +327,14 @@ def _rebuild(d: QPDims) -> ca.Function:
     app = _append(d)
     # the set cut at slot j (SX)
     sv, jv = ca.SX.sym("set", nset), ca.SX.sym("j")
-    A = _split(sv, lay)
+    A = split(sv, lay)
     L = _lower(A["L"], K)
     cut = [jv <= i for i in range(K)]
-    out = {"L": _packed([[_sel(cut[i], 1.0 if c == i else 0.0, L[i][c]) for c in range(i + 1)] for i in range(K)]),
-           "N": ca.vertcat(*[_sel(cut[k], ca.SX.zeros(n), A["N"][k * n:(k + 1) * n]) for k in range(K)]),
-           "sid": ca.vertcat(*[_sel(cut[k], -1.0, A["sid"][k]) for k in range(K)]),
-           "sft": ca.vertcat(*[_sel(cut[k], 0.0, A["sft"][k]) for k in range(K)]),
-           "b": ca.vertcat(*[_sel(cut[k], 0.0, A["b"][k]) for k in range(K)]),
+    out = {"L": _packed([[select(cut[i], 1.0 if c == i else 0.0, L[i][c]) for c in range(i + 1)] for i in range(K)]),
+           "N": ca.vertcat(*[select(cut[k], ca.SX.zeros(n), A["N"][k * n:(k + 1) * n]) for k in range(K)]),
+           "sid": ca.vertcat(*[select(cut[k], -1.0, A["sid"][k]) for k in range(K)]),
+           "sft": ca.vertcat(*[select(cut[k], 0.0, A["sft"][k]) for k in range(K)]),
+           "b": ca.vertcat(*[select(cut[k], 0.0, A["b"][k]) for k in range(K)]),
            "cnt": ca.fmin(jv, A["cnt"]), "inset": A["inset"]}
     cut_f = ca.Function("qpf_cut", [sv, jv], ca.cse([ca.vertcat(*[out[k] for k, _ in lay])]))
 
@@ -386,33 +387,33 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
         same = ca.logic_and(same, ca.logic_or(ca.logic_not(occ[k]), sf_s[k] == sft_s[k]))
     first = ca.SX(K)  # the first slot whose softness changes
     for k in reversed(range(K)):
-        first = _sel(ca.logic_and(occ[k], sf_s[k] != sft_s[k]), k, first)
+        first = select(ca.logic_and(occ[k], sf_s[k] != sft_s[k]), k, first)
     flags = ca.Function("qpf_warm_flags", [occ_s, sft_s, sf_s, b_s], ca.cse([
-        _sel(same, 1.0, 0.0), ca.vertcat(*[_sel(occ[k], b_s[k], 0.0) for k in range(K)]),
-        sum((_sel(occ[k], 1.0, 0.0) for k in range(K)), ca.SX(0)), first]))
+        select(same, 1.0, 0.0), ca.vertcat(*[select(occ[k], b_s[k], 0.0) for k in range(K)]),
+        sum((select(occ[k], 1.0, 0.0) for k in range(K)), ca.SX(0)), first]))
 
     # on a set: the multipliers, which are negative, and the start (z, lam) with whether it is one
     # (dual feasible, finite bounds, something active)
     sv = ca.SX.sym("set", nset)
-    A = _split(sv, slay)
+    A = split(sv, slay)
     lp, Nv, bv, cnt = A["L"], A["N"], A["b"], A["cnt"]
     L = _lower(lp, K)
     r = _backward(L, _forward(L, [bv[k] for k in range(K)]))  # lam = -r; zero on a free slot
     act = [cnt > k for k in range(K)]
     neg = [ca.logic_and(act[k], r[k] > 0) for k in range(K)]
-    any_neg = sum((_sel(neg[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
+    any_neg = sum((select(neg[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
     good = ca.SX(1)
     for k in range(K):
         fine = ca.logic_and(ca.logic_and(r[k] <= 0, r[k] > -0.5 * BIG), ca.fabs(bv[k]) < 0.5 * BIG)
         good = ca.logic_and(good, ca.logic_or(ca.logic_not(act[k]), fine))
     good = ca.logic_and(good, cnt > 0.5)
-    z = sum((_sel(act[k], r[k], 0.0) * Nv[k * n:(k + 1) * n] for k in range(K)), ca.SX.zeros(n))  # -N^T lam
-    one = lambda c: _sel(c, 1.0, 0.0)  # noqa: E731
+    z = sum((select(act[k], r[k], 0.0) * Nv[k * n:(k + 1) * n] for k in range(K)), ca.SX.zeros(n))  # -N^T lam
+    one = lambda c: select(c, 1.0, 0.0)  # noqa: E731
     first_neg = ca.SX(K)
     for k in reversed(range(K)):
-        first_neg = _sel(neg[k], k, first_neg)
+        first_neg = select(neg[k], k, first_neg)
     start = ca.Function("qpf_warm_start", [sv], ca.cse([
-        z, ca.vertcat(*[_sel(act[k], -r[k], 0.0) for k in range(K)]), ca.vertcat(*[one(a) for a in act]),
+        z, ca.vertcat(*[select(act[k], -r[k], 0.0) for k in range(K)]), ca.vertcat(*[one(a) for a in act]),
         ca.vertcat(*[one(ca.logic_and(act[k], ca.logic_not(neg[k]))) for k in range(K)]), one(any_neg), one(good),
         first_neg]))
 
@@ -420,7 +421,7 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
     off = state_offsets(d)
     so = _offsets(slay)
     st_m = ca.MX.sym("st", nst)
-    data = ca.MX.sym("data", sum(k for _, k in _data_layout(d)))
+    data = ca.MX.sym("data", sum(k for _, k in data_layout(d)))
     soft = ca.MX.sym("soft", m)
 
     def part(v: ca.MX, o: int, size: int) -> ca.MX:

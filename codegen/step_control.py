@@ -3,7 +3,7 @@
 Both are invariance controllers in the paper's linearised coordinates (jerk ``u = q'''``
 with the motor model ``tau' + K tau = v``, Sec. IV-A), with one small QP over the same
 solver as the one-foot controller (:mod:`zmpguard.codegen.qp`, relaxation phases of
-:func:`zmpguard.codegen.control._qp_phases`). The joints split into the *dependent* ones
+:func:`zmpguard.codegen.control.qp_phases`). The joints split into the *dependent* ones
 ``D`` (the three nearest the swing foot, :class:`~zmpguard.codegen.double_support.SwingFoot`)
 and the others ``I``.
 
@@ -48,12 +48,12 @@ from typing import Sequence
 import casadi as ca
 
 from zmpguard.codegen.capture import capture_point_expr, centroidal_momentum_expr, held_nominal
-from zmpguard.codegen.control import CAPTURE_LEVEL, _qp_phases, normalised_rows
+from zmpguard.codegen.control import CAPTURE_LEVEL, qp_phases, normalised_rows
 from zmpguard.codegen.double_support import (SwingFoot, constrained_dynamics_expr, double_support_functions,
                                              sole_expr, swing_wrench_expr)
 from zmpguard.codegen.integrators import rk4_step
 from zmpguard.codegen.model import PlanarModel
-from zmpguard.codegen.qp import BIG, _sel
+from zmpguard.codegen.qp import BIG, select
 from zmpguard.runtime.params import layout_size
 from zmpguard.runtime.params import split as _split
 
@@ -149,7 +149,7 @@ def step_controller_function(model: PlanarModel, foot: SwingFoot, ds: bool) -> c
     pre, post, nz, levels = step_controller_parts(model, foot, ds)
     m = len(levels)
     name = "ds" if ds else "swing"
-    qp = _qp_phases(nz, m, levels)
+    qp = qp_phases(nz, m, levels)
     xp_m = ca.MX.sym("xp", 3 * n)
     des_m = ca.MX.sym("des", layout_size(step_des_layout(n)))
     ps_m = ca.MX.sym("ps", layout_size(step_param_layout(n)))
@@ -264,8 +264,8 @@ def step_controller_parts(model: PlanarModel, foot: SwingFoot, ds: bool) -> tupl
         g = ca.jacobian(yd, zeta).T
         kz = ca.substitute(yd, zeta, ca.SX.zeros(nz))
         rows.append(g)
-        gain = 1 / dt if outside is None else _sel(y <= 0, 1 / dt, outside)
-        his.append(_sel(P["on"] > 0.5, -kz - y * gain, BIG))
+        gain = 1 / dt if outside is None else select(y <= 0, 1 / dt, outside)
+        his.append(select(P["on"] > 0.5, -kz - y * gain, BIG))
         los.append(ca.SX(-BIG))
         levels.append(level)
 
@@ -336,7 +336,7 @@ def step_controller_parts(model: PlanarModel, foot: SwingFoot, ds: bool) -> tupl
                       ("xi", 1), ("omega0", 1), ("qdd", n), ("lam", 3), ("phi", 3), ("xi_f", 1), ("cp_y", 1),
                       ("hold", 1)])
     phase = res_s[nres - 1]
-    zz = _sel(phase > 3.5, ca.SX.zeros(nz), A["sqd"] * res_s[:nz])
+    zz = select(phase > 3.5, ca.SX.zeros(nz), A["sqd"] * res_s[:nz])
     v = A["v0"] + ca.mtimes(ca.reshape(A["Vz"], n, nz), zz)
     u = A["u0"] + ca.mtimes(ca.reshape(A["Uz"], n, nz), zz)
     log = ca.vertcat(L["r"], L["cop_s"], L["cop_sw"], L["fz_s"], L["fz_sw"], L["fx_s"], L["fx_sw"], phase, need_s,

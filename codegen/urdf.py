@@ -40,6 +40,10 @@ __all__ = [
     "COMMENT_TAG",
     "SUPPORT_BOX_SIZE_Y",
     "SUPPORT_BOX_SIZE_Z",
+    # URDF parsing pieces the importers (zmpguard.codegen.urdf_import) share
+    "parse_floats",
+    "parse_urdf_xml",
+    "rpy_matrix",
 ]
 
 #: Prefix of the comment that carries the fields URDF has no place for.
@@ -184,7 +188,7 @@ def description_to_urdf(desc: RobotDescription) -> str:
 
 
 # --------------------------------------------------------------------- import
-def _floats(text: str | None, count: int, default: Sequence[float], where: str) -> list[float]:
+def parse_floats(text: str | None, count: int, default: Sequence[float], where: str) -> list[float]:
     """Parse ``count`` finite floats from a URDF attribute (``None`` -> default)."""
     if text is None:
         return list(default)
@@ -206,10 +210,10 @@ def _float_attr(elem: ET.Element, attr: str, default: float | None, where: str) 
         if default is None:
             raise DescriptionError(f"missing attribute {attr!r}", field=where)
         return default
-    return _floats(text, 1, [default or 0.0], where)[0]
+    return parse_floats(text, 1, [default or 0.0], where)[0]
 
 
-def _rotation(rpy: Sequence[float]) -> list[list[float]]:
+def rpy_matrix(rpy: Sequence[float]) -> list[list[float]]:
     """URDF fixed-axis roll-pitch-yaw: R = R_z(yaw) R_y(pitch) R_x(roll)."""
     r, p, y = rpy
     cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
@@ -226,7 +230,7 @@ def _pitch_of(rpy: Sequence[float], what: str, where: str) -> float:
     Judged on the rotation matrix rather than the numbers, so that equivalent
     triples such as ``(pi, 0, pi)`` = R_y(pi) are accepted.
     """
-    R = _rotation(rpy)
+    R = rpy_matrix(rpy)
     keeps_y = (
         abs(R[0][1]) <= _PLANAR_TOL
         and abs(R[2][1]) <= _PLANAR_TOL
@@ -252,8 +256,8 @@ def _origin(elem: ET.Element | None, what: str, where: str) -> tuple[float, floa
     """(x, z, pitch) of an ``<origin>`` that must lie in the x-z plane."""
     if elem is None:
         return 0.0, 0.0, 0.0
-    xyz = _floats(elem.get("xyz"), 3, (0.0, 0.0, 0.0), f"{where}.xyz")
-    rpy = _floats(elem.get("rpy"), 3, (0.0, 0.0, 0.0), f"{where}.rpy")
+    xyz = parse_floats(elem.get("xyz"), 3, (0.0, 0.0, 0.0), f"{where}.xyz")
+    rpy = parse_floats(elem.get("rpy"), 3, (0.0, 0.0, 0.0), f"{where}.rpy")
     if abs(xyz[1]) > _PLANAR_TOL:
         raise DescriptionError(
             f"{what} has origin y = {xyz[1]}: a planar robot lies in the x-z plane (y = 0)",
@@ -303,11 +307,11 @@ def _support_from_collision(link: ET.Element) -> tuple[float, float] | None:
         if box is None:
             continue
         where = f"link {link.get('name')!r} collision[{k}]"
-        size = _floats(box.get("size"), 3, (0.0, 0.0, 0.0), f"{where}.box.size")
+        size = parse_floats(box.get("size"), 3, (0.0, 0.0, 0.0), f"{where}.box.size")
         org = col.find("origin")
-        xyz = _floats(None if org is None else org.get("xyz"), 3, (0.0, 0.0, 0.0), f"{where}.origin.xyz")
-        rpy = _floats(None if org is None else org.get("rpy"), 3, (0.0, 0.0, 0.0), f"{where}.origin.rpy")
-        R = _rotation(rpy)
+        xyz = parse_floats(None if org is None else org.get("xyz"), 3, (0.0, 0.0, 0.0), f"{where}.origin.xyz")
+        rpy = parse_floats(None if org is None else org.get("rpy"), 3, (0.0, 0.0, 0.0), f"{where}.origin.rpy")
+        R = rpy_matrix(rpy)
         # x-extent of a rotated box: centre +- sum_k |R[0][k]| size_k / 2.
         half = sum(abs(R[0][i]) * abs(size[i]) / 2.0 for i in range(3))
         lo, hi = min(lo, xyz[0] - half), max(hi, xyz[0] + half)
@@ -316,8 +320,10 @@ def _support_from_collision(link: ET.Element) -> tuple[float, float] | None:
     return lo, hi
 
 
-def _parse_xml(text: str) -> ET.Element:
-    # Comments are kept: one of them may carry the zmpguard fields.
+def parse_urdf_xml(text: str) -> ET.Element:
+    """The root ``<robot>`` element of a URDF text, comments kept (one of them may carry the
+    zmpguard fields); a text that is not XML, too large, or whose root is not ``<robot>`` raises
+    :class:`~zmpguard.runtime.errors.DescriptionError` (field ``urdf``)."""
     root = inputs.parse_xml(text, "urdf", DescriptionError)
     if root.tag != "robot":
         raise DescriptionError(f"the root element is <{excerpt(root.tag, 40)}>, expected <robot>", field="urdf")
@@ -373,7 +379,7 @@ def description_from_urdf(
     the result passes through :meth:`RobotDescription.from_dict`, so the
     validation is the same as for YAML.
     """
-    root = _parse_xml(text)
+    root = parse_urdf_xml(text)
     meta = _find_comment(root) or {}
 
     links_xml = root.findall("link")
@@ -440,7 +446,7 @@ def description_from_urdf(
         x, z, pitch = _origin(jx.find("origin"), f"joint {jname!r}", f"{where}.origin")
         ax = jx.find("axis")
         # URDF's default axis is x, which is not planar.
-        axis_v = _floats(None if ax is None else ax.get("xyz"), 3, (1.0, 0.0, 0.0), f"{where}.axis")
+        axis_v = parse_floats(None if ax is None else ax.get("xyz"), 3, (1.0, 0.0, 0.0), f"{where}.axis")
         norm = math.sqrt(sum(c * c for c in axis_v))
         if norm == 0.0 or abs(axis_v[0]) > _PLANAR_TOL * norm or abs(axis_v[2]) > _PLANAR_TOL * norm:
             raise DescriptionError(

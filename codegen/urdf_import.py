@@ -92,7 +92,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from zmpguard.codegen.description import DEFAULT_MOTOR_K, RobotDescription
-from zmpguard.codegen.urdf import _floats, _parse_xml, _rotation
+from zmpguard.codegen.urdf import parse_floats, parse_urdf_xml, rpy_matrix
 from zmpguard.runtime import inputs
 from zmpguard.runtime.errors import DescriptionError
 
@@ -106,6 +106,18 @@ __all__ = [
     "stance_sole",
     "upright_warning",
     "sole_plane",
+    # the pieces the 3-D importer (zmpguard.codegen.urdf_spatial) shares with the planar one
+    "PosedURDF",
+    "posed_urdf",
+    "to_sole_frame",
+    "moved_mass_function",
+    "rigid_bodies",
+    "point_adder",
+    "check_link_inertia",
+    "check_motor_K",
+    "body_mass_com",
+    "joint_entry",
+    "robot_name_of",
 ]
 
 log = logging.getLogger(__name__)
@@ -188,15 +200,15 @@ class ImportResult:
 def _origin3(elem: ET.Element | None, where: str) -> tuple[np.ndarray, np.ndarray]:
     if elem is None:
         return np.eye(3), np.zeros(3)
-    xyz = _floats(elem.get("xyz"), 3, (0.0, 0.0, 0.0), f"{where}.xyz")
-    rpy = _floats(elem.get("rpy"), 3, (0.0, 0.0, 0.0), f"{where}.rpy")
-    return np.array(_rotation(rpy), dtype=float), np.array(xyz, dtype=float)
+    xyz = parse_floats(elem.get("xyz"), 3, (0.0, 0.0, 0.0), f"{where}.xyz")
+    rpy = parse_floats(elem.get("rpy"), 3, (0.0, 0.0, 0.0), f"{where}.rpy")
+    return np.array(rpy_matrix(rpy), dtype=float), np.array(xyz, dtype=float)
 
 
 def _attr_float(elem: ET.Element | None, attr: str, where: str) -> float | None:
     if elem is None or elem.get(attr) is None:
         return None
-    return _floats(elem.get(attr), 1, (0.0,), f"{where}.{attr}")[0]
+    return parse_floats(elem.get(attr), 1, (0.0,), f"{where}.{attr}")[0]
 
 
 def _parse_links(root: ET.Element) -> dict[str, _Link3]:
@@ -227,7 +239,7 @@ def _parse_links(root: ET.Element) -> dict[str, _Link3]:
             box = col.find("geometry/box")
             if box is None:
                 continue
-            size = np.array(_floats(box.get("size"), 3, (0.0, 0.0, 0.0), f"{where}.collision[{c}].box.size"))
+            size = np.array(parse_floats(box.get("size"), 3, (0.0, 0.0, 0.0), f"{where}.collision[{c}].box.size"))
             R, p = _origin3(col.find("origin"), f"{where}.collision[{c}].origin")
             cols.append((R, p, np.abs(size)))
         for kind in ("collision", "visual"):
@@ -236,7 +248,7 @@ def _parse_links(root: ET.Element) -> dict[str, _Link3]:
                 if mesh is None or not mesh.get("filename"):
                     continue
                 R, p = _origin3(el.find("origin"), f"{where}.{kind}[{c}].origin")
-                scale = np.array(_floats(mesh.get("scale"), 3, (1.0, 1.0, 1.0), f"{where}.{kind}[{c}].mesh.scale"))
+                scale = np.array(parse_floats(mesh.get("scale"), 3, (1.0, 1.0, 1.0), f"{where}.{kind}[{c}].mesh.scale"))
                 meshes.append((kind, R, p, str(mesh.get("filename")), scale))
         links[name] = _Link3(name, mass, com, inertia, has, cols, meshes)
     return links
@@ -270,7 +282,7 @@ def _parse_joints(root: ET.Element, links: Mapping[str, _Link3]) -> dict[str, _J
         child_of[child] = name
         R, p = _origin3(jx.find("origin"), f"{where}.origin")
         ax = jx.find("axis")
-        axis = np.array(_floats(None if ax is None else ax.get("xyz"), 3, (1.0, 0.0, 0.0), f"{where}.axis"))
+        axis = np.array(parse_floats(None if ax is None else ax.get("xyz"), 3, (1.0, 0.0, 0.0), f"{where}.axis"))
         norm = float(np.linalg.norm(axis))
         if jtype in ("revolute", "continuous", "prismatic"):
             if norm == 0.0:
@@ -320,7 +332,7 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
 
 
-def _check_inertia(link: _Link3, fix: bool, fixes: dict[str, np.ndarray], notes: list[str]) -> None:
+def check_link_inertia(link: _Link3, fix: bool, fixes: dict[str, np.ndarray], notes: list[str]) -> None:
     """Refuse (or, with ``fix``, repair) a non-physical inertia tensor; note point masses."""
     I = link.inertia
     where = f"link {link.name!r}.inertial"
@@ -396,8 +408,8 @@ def parse_points(items: Sequence[str]) -> dict[str, tuple[str, float, float]]:
 
 # --------------------------------------------------------------- the import
 @dataclass
-class _Posed:
-    """A parsed URDF at its reference posture (see :func:`_posed_urdf`)."""
+class PosedURDF:
+    """A parsed URDF at its reference posture (see :func:`posed_urdf`)."""
 
     text: str
     sha: str
@@ -415,8 +427,8 @@ class _Posed:
     p_of: dict[str, np.ndarray]  # link -> origin in the URDF root frame
 
 
-def _posed_urdf(source: str | Path, stance_link: str, lock: Mapping[str, float] | None,
-                extra_names: Sequence[str] = ()) -> "_Posed":
+def posed_urdf(source: str | Path, stance_link: str, lock: Mapping[str, float] | None,
+                extra_names: Sequence[str] = ()) -> "PosedURDF":
     """Read a URDF, drop a world link, and pose every link at the reference posture
     (steps 1-2 of the module doc, shared by the planar and the spatial importers).
 
@@ -432,7 +444,7 @@ def _posed_urdf(source: str | Path, stance_link: str, lock: Mapping[str, float] 
         text, src_name, src_path = inputs.decode_text(raw, str(path), DescriptionError), path.name, path
     # The hash is over the file's bytes, so `sha256sum FILE` gives the same value.
     sha = hashlib.sha256(raw).hexdigest()
-    root = _parse_xml(text)
+    root = parse_urdf_xml(text)
     links = _parse_links(root)
     joints = _parse_joints(root, links)
     lock = dict(lock or {})
@@ -519,8 +531,8 @@ def _posed_urdf(source: str | Path, stance_link: str, lock: Mapping[str, float] 
             R_of[j.child], p_of[j.child] = R, p
             stack.append(j.child)
 
-    return _Posed(text=text, sha=sha, src_name=src_name, path=src_path, root=root, links=links, joints=joints, lock=lock,
-                  notes=notes, ref_value=ref_value, children=children, base=base, R_of=R_of, p_of=p_of)
+    return PosedURDF(text=text, sha=sha, src_name=src_name, path=src_path, root=root, links=links, joints=joints,
+                     lock=lock, notes=notes, ref_value=ref_value, children=children, base=base, R_of=R_of, p_of=p_of)
 
 
 # ------------------------------------------ the sole (planar and spatial)
@@ -537,7 +549,7 @@ class _Sole:
     source: str
 
 
-def _rigid_group(P: _Posed, stance_link: str) -> list[str]:
+def _rigid_group(P: PosedURDF, stance_link: str) -> list[str]:
     """The stance link and every link joined to it by fixed joints (a sole frame is
     often a massless child of the ankle link that carries the foot's geometry)."""
     group, stack = [stance_link], [stance_link]
@@ -553,7 +565,7 @@ def _rigid_group(P: _Posed, stance_link: str) -> list[str]:
     return group
 
 
-def stance_sole(P: _Posed, stance_link: str, package_dirs: Mapping[str, str] | None,
+def stance_sole(P: PosedURDF, stance_link: str, package_dirs: Mapping[str, str] | None,
           warnings: list[str]) -> _Sole:
     """The stance link's sole from the box collisions (every corner) of its rigid group
     (:func:`_rigid_group`), else from their collision meshes, else their visual meshes
@@ -635,7 +647,7 @@ def point_links(links: "Mapping[str, Any]", all_points: bool = False) -> list[st
 
 
 # ------------------------------------------- re-rooting (planar and spatial)
-def _to_sole_frame(P: _Posed, stance_link: str, ground_z: float) -> None:
+def to_sole_frame(P: PosedURDF, stance_link: str, ground_z: float) -> None:
     """Move every pose in ``P`` from the URDF root frame to the world frame: the
     stance link's frame shifted down to the sole plane ``z = ground_z`` (in place)."""
     R_of, p_of = P.R_of, P.p_of
@@ -646,9 +658,9 @@ def _to_sole_frame(P: _Posed, stance_link: str, ground_z: float) -> None:
         p_of[ln] = Rs_T @ (p_of[ln] - ps) - np.array([0.0, 0.0, ground_z])
 
 
-def upright_warning(P: _Posed, stance_link: str) -> str | None:
+def upright_warning(P: PosedURDF, stance_link: str) -> str | None:
     """A warning when the robot does not stand up along the sole frame's z (in the world
-    frame of :func:`_to_sole_frame`, at the reference posture): the whole robot's CoM
+    frame of :func:`to_sole_frame`, at the reference posture): the whole robot's CoM
     lower than its horizontal distance from the sole. URDF frames are z up (REP 103); a
     model in another convention (an ISB human model is y up) would be reduced about the
     wrong plane, so the user hears of it before trusting the result."""
@@ -664,7 +676,7 @@ def upright_warning(P: _Posed, stance_link: str) -> str | None:
             "choose a stance link whose frame has z up, or re-orient the model")
 
 
-def _moved_mass(P: _Posed, stance_link: str) -> Callable[[_Joint3], float]:
+def moved_mass_function(P: PosedURDF, stance_link: str) -> Callable[[_Joint3], float]:
     """The mass (kg) each joint moves: its URDF subtree, or the rest of the robot
     when the stance link is in that subtree (the joint is then traversed reversed)."""
     children, links = P.children, P.links
@@ -686,7 +698,7 @@ def _moved_mass(P: _Posed, stance_link: str) -> Callable[[_Joint3], float]:
 _BodyRow = tuple[str, "_Joint3 | None", "str | None", int]
 
 
-def _bodies(P: _Posed, stance_link: str, kept: set[str],
+def rigid_bodies(P: PosedURDF, stance_link: str, kept: set[str],
             sign: Callable[[_Joint3], int]) -> tuple[dict[str, str], list[_BodyRow], dict[str, np.ndarray]]:
     """The tree of rigid bodies, breadth-first from the stance link (step "re-rooting").
 
@@ -697,7 +709,7 @@ def _bodies(P: _Posed, stance_link: str, kept: set[str],
     Returns ``(body_of, order, origin)``: each link's body head, the bodies in
     traversal order (parents first) and each body frame's origin, the world
     position of its joint (zero at the stance body), m. ``P``'s poses must be in
-    the world frame (:func:`_to_sole_frame`).
+    the world frame (:func:`to_sole_frame`).
     """
     links, joints, p_of = P.links, P.joints, P.p_of
     body_of: dict[str, str] = {}
@@ -736,7 +748,7 @@ def _bodies(P: _Posed, stance_link: str, kept: set[str],
     return body_of, order, origin
 
 
-def _point_adder(P: _Posed, body_of: Mapping[str, str], origin: Mapping[str, np.ndarray],
+def point_adder(P: PosedURDF, body_of: Mapping[str, str], origin: Mapping[str, np.ndarray],
                  pts: dict[str, dict[str, list[float]]],
                  project: Callable[[np.ndarray], list[float]]) -> Callable[[str, str, np.ndarray], None]:
     """``add_point(name, link, local)``: store the point ``local`` (m, link frame)
@@ -757,7 +769,7 @@ def _point_adder(P: _Posed, body_of: Mapping[str, str], origin: Mapping[str, np.
     return add_point
 
 
-def _check_motor_K(motor_K: float | Mapping[str, float] | None, kept: set[str]) -> None:
+def check_motor_K(motor_K: float | Mapping[str, float] | None, kept: set[str]) -> None:
     """A per-joint ``motor_K`` mapping may name kept joints only."""
     if isinstance(motor_K, Mapping):
         unknown = sorted(set(motor_K) - kept)
@@ -765,7 +777,7 @@ def _check_motor_K(motor_K: float | Mapping[str, float] | None, kept: set[str]) 
             raise DescriptionError(f"motor K for joint(s) that are not kept: {', '.join(unknown)}", field="motor_K")
 
 
-def _body_mass_com(P: _Posed, body_of: Mapping[str, str], head: str,
+def body_mass_com(P: PosedURDF, body_of: Mapping[str, str], head: str,
                    jt: _Joint3 | None) -> tuple[list[str], float, np.ndarray]:
     """``(members, m, c)``: a body's links (file order), its mass (kg, > 0, else
     refused naming the joint to lock) and its CoM in the world frame, m."""
@@ -780,7 +792,7 @@ def _body_mass_com(P: _Posed, body_of: Mapping[str, str], head: str,
     return members, m, c
 
 
-def _joint_entry(jt: _Joint3, motor_K: float | Mapping[str, float] | None) -> dict[str, Any]:
+def joint_entry(jt: _Joint3, motor_K: float | Mapping[str, float] | None) -> dict[str, Any]:
     """The description fields a kept joint takes from the URDF: ``limits`` (rad;
     +-pi for continuous joints or none given), ``K`` (1/s: ``motor_K`` for all, per
     joint, or :data:`DEFAULT_MOTOR_K`) and the ``velocity_limit``/``effort_limit``
@@ -797,7 +809,7 @@ def _joint_entry(jt: _Joint3, motor_K: float | Mapping[str, float] | None) -> di
     return entry
 
 
-def _robot_name(name: str | None, root: ET.Element) -> str:
+def robot_name_of(name: str | None, root: ET.Element) -> str:
     """``name``, else the URDF robot's name with non-identifier characters as ``_``."""
     return name or "".join(ch if (ch.isalnum() or ch in "_-.") else "_" for ch in (root.get("name") or "robot"))
 
@@ -851,7 +863,7 @@ def import_urdf(
         ground_z = inputs.number(ground_z, "--ground-z", DescriptionError, lo=-100.0, hi=100.0, unit="m")
     axis_tolerance = inputs.number(axis_tolerance, "--axis-tolerance", DescriptionError, lo=0.0, hi=math.pi / 2,
                                    unit="rad")
-    P = _posed_urdf(source, stance_link, lock, keep or ())
+    P = posed_urdf(source, stance_link, lock, keep or ())
     sha, src_name, root = P.sha, P.src_name, P.root
     links, joints, lock, notes = P.links, P.joints, P.lock, P.notes
     ref_value, R_of, p_of = P.ref_value, P.R_of, P.p_of
@@ -874,7 +886,7 @@ def import_urdf(
                 "--support HEEL TOE (m along the sole's x; support=(heel, toe))", field="support")
         support = (float(sole.contact[:, 0].min()), float(sole.contact[:, 0].max()))
     # World frame = stance frame shifted to the sole plane.
-    _to_sole_frame(P, stance_link, ground_z)
+    to_sole_frame(P, stance_link, ground_z)
     up = upright_warning(P, stance_link)
     if up:
         warnings.append(up)
@@ -886,7 +898,7 @@ def import_urdf(
 
     followed = {j.mimic[0] for j in joints.values() if j.mimic is not None}
     if keep is None:
-        moved_mass = _moved_mass(P, stance_link)
+        moved_mass = moved_mass_function(P, stance_link)
         kept_set = set()
         for j in joints.values():
             if j.type not in ("revolute", "continuous") or j.mimic is not None or j.name in lock:
@@ -940,10 +952,10 @@ def import_urdf(
     # Inertia checks (every link that has mass counts, kept or merged).
     fixes: dict[str, np.ndarray] = {}
     for lk in links.values():
-        _check_inertia(lk, fix_inertia, fixes, notes)
+        check_link_inertia(lk, fix_inertia, fixes, notes)
 
     # Bodies: links joined by non-kept joints; then the tree of kept joints.
-    body_of, order, origin = _bodies(P, stance_link, kept_set, lambda j: y_angle(j)[1])
+    body_of, order, origin = rigid_bodies(P, stance_link, kept_set, lambda j: y_angle(j)[1])
 
     # Named points: link origins and user points; names must be unique identifiers.
     pts: dict[str, dict[str, list[float]]] = {h: {} for h, *_ in order}
@@ -951,7 +963,7 @@ def import_urdf(
     pts[stance_link]["heel"] = [heel, 0.0]
     pts[stance_link]["toe"] = [toe, 0.0]
 
-    add_point = _point_adder(P, body_of, origin, pts, lambda w: [float(w[0]), float(w[2])])
+    add_point = point_adder(P, body_of, origin, pts, lambda w: [float(w[0]), float(w[2])])
 
     for ln in point_links(links, all_points):
         if ln in ("heel", "toe"):
@@ -965,10 +977,10 @@ def import_urdf(
     # Merged mass properties and the planar links.
     planar_links: list[dict[str, Any]] = []
     kept_order: list[str] = []
-    _check_motor_K(motor_K, kept_set)
+    check_motor_K(motor_K, kept_set)
     extra_limits: dict[str, dict[str, float]] = {}
     for head, jt, pb, sign in order:
-        members, m, c = _body_mass_com(P, body_of, head, jt)
+        members, m, c = body_mass_com(P, body_of, head, jt)
         Iyy = 0.0
         for ln in members:
             lk = links[ln]
@@ -981,7 +993,7 @@ def import_urdf(
             po = origin[pb]
             entry["parent"] = pb
             entry["joint"] = {"name": jt.name, "origin": [float(o[0] - po[0]), float(o[2] - po[2])],
-                              "pitch": 0.0, "axis": "y" if sign > 0 else "-y", **_joint_entry(jt, motor_K)}
+                              "pitch": 0.0, "axis": "y" if sign > 0 else "-y", **joint_entry(jt, motor_K)}
             kept_order.append(jt.name)
             extra_limits[jt.name] = {k: v for k, v in (("velocity", jt.velocity), ("effort", jt.effort))
                                      if v is not None}
@@ -992,7 +1004,7 @@ def import_urdf(
         planar_links.append(entry)
 
     locked = {jn: ref_value(jn) for jn in joints if jn not in kept_set}
-    robot_name = _robot_name(name, root)
+    robot_name = robot_name_of(name, root)
     inertia_fixes: dict[str, list[float]] = {}
     for ln, I in fixes.items():
         # Back into the <inertial> frame of the file, so the fix can be written there.

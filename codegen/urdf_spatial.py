@@ -1,7 +1,7 @@
 """Import a real robot URDF as a spatial (3-D) model re-rooted at its stance sole.
 
 Shares the reading, world-link handling, reference posing and the re-rooting traversal with the planar
-importer (:func:`zmpguard.codegen.urdf_import._posed_urdf`), then:
+importer (:func:`zmpguard.codegen.urdf_import.posed_urdf`), then:
 
 1. **Kept joints.** The joints named in ``keep``; by default every
    revolute/continuous joint that is neither locked (``lock``), mimicking another
@@ -40,19 +40,19 @@ import numpy as np
 from zmpguard.codegen.spatial_description import SpatialDescription, convex_ccw, parse_spatial
 from zmpguard.codegen.urdf_import import (
     ImportResult,
-    _bodies,
+    rigid_bodies,
     sole_plane,
     stance_sole,
     upright_warning,
-    _body_mass_com,
-    _check_inertia,
-    _check_motor_K,
-    _joint_entry,
-    _moved_mass,
-    _point_adder,
-    _posed_urdf,
-    _robot_name,
-    _to_sole_frame,
+    body_mass_com,
+    check_link_inertia,
+    check_motor_K,
+    joint_entry,
+    moved_mass_function,
+    point_adder,
+    posed_urdf,
+    robot_name_of,
+    to_sole_frame,
     point_links,
 )
 from zmpguard.runtime import inputs
@@ -139,7 +139,7 @@ def import_urdf_spatial(
 
     Raises :class:`DescriptionError` naming the link or joint at fault.
     """
-    P = _posed_urdf(source, stance_link, lock, keep or ())
+    P = posed_urdf(source, stance_link, lock, keep or ())
     links, joints, lock, notes = P.links, P.joints, P.lock, P.notes
     if keep is not None:
         both = sorted(set(keep) & set(lock))
@@ -162,14 +162,14 @@ def import_urdf_spatial(
         support = _hull(sole.contact[:, :2])
     verts = convex_ccw(np.asarray(support, dtype=float))
 
-    _to_sole_frame(P, stance_link, ground_z)
+    to_sole_frame(P, stance_link, ground_z)
     up = upright_warning(P, stance_link)
     if up:
         warnings.append(up)
 
     # Kept joints: the given ones, else every free revolute joint that moves mass.
     followed = {j.mimic[0] for j in joints.values() if j.mimic is not None}
-    moved_mass = _moved_mass(P, stance_link)
+    moved_mass = moved_mass_function(P, stance_link)
     kept_set: set[str] = set()
     if keep is not None:
         for jn in keep:
@@ -201,15 +201,15 @@ def import_urdf_spatial(
 
     fixes: dict[str, np.ndarray] = {}
     for lk in links.values():
-        _check_inertia(lk, fix_inertia, fixes, notes)
+        check_link_inertia(lk, fix_inertia, fixes, notes)
 
     # Bodies and their tree (breadth-first from the stance link); the URDF axis
     # keeps its sense, the sign only records a reversed traversal.
-    body_of, order, origin = _bodies(P, stance_link, kept_set, lambda j: 1)
+    body_of, order, origin = rigid_bodies(P, stance_link, kept_set, lambda j: 1)
 
     pts: dict[str, dict[str, list[float]]] = {h: {} for h, *_ in order}
 
-    add_point = _point_adder(P, body_of, origin, pts, lambda w: [float(v) for v in w])
+    add_point = point_adder(P, body_of, origin, pts, lambda w: [float(v) for v in w])
 
     for ln in point_links(links, all_points):
         add_point(ln, ln, np.zeros(3))
@@ -218,10 +218,10 @@ def import_urdf_spatial(
             raise DescriptionError(f"point {pname!r} names unknown link {ln!r}", field="--point")
         add_point(pname, ln, np.array([x, y, z]))
 
-    _check_motor_K(motor_K, kept_set)
+    check_motor_K(motor_K, kept_set)
     out_links: list[dict[str, Any]] = []
     for head, jt, pb, sign in order:
-        members, m, c = _body_mass_com(P, body_of, head, jt)
+        members, m, c = body_mass_com(P, body_of, head, jt)
         I = np.zeros((3, 3))
         for ln in members:
             lk = links[ln]
@@ -234,7 +234,7 @@ def import_urdf_spatial(
             a = sign * (R_of[jt.child] @ jt.axis)
             entry["parent"] = pb
             entry["joint"] = {"name": jt.name, "origin": [float(v) for v in o - origin[pb]],
-                              "axis": [float(v) for v in a], **_joint_entry(jt, motor_K)}
+                              "axis": [float(v) for v in a], **joint_entry(jt, motor_K)}
         entry["mass"] = float(m)
         entry["com"] = [float(v) for v in c - o]
         entry["inertia"] = [float(I[0, 0]), float(I[0, 1]), float(I[0, 2]), float(I[1, 1]), float(I[1, 2]),
@@ -243,7 +243,7 @@ def import_urdf_spatial(
         out_links.append(entry)
 
     locked = {jn: P.ref_value(jn) for jn in joints if jn not in kept_set}
-    robot_name = _robot_name(name, P.root)
+    robot_name = robot_name_of(name, P.root)
     data = {"name": robot_name, "model": "spatial",
             "description": f"spatial model of {P.src_name} about {stance_link} (zmpguard import --spatial)",
             "gravity": gravity, "support": [[float(x), float(y)] for x, y in verts], "links": out_links}

@@ -160,16 +160,6 @@ def test_test_modules_do_not_import_one_another():
     assert not bad, "\n".join(bad)
 
 
-#: private names still imported across modules: codegen/control*.py, qp.py (and qp_factor.py, the
-#: updated-factor relaxation built on qp.py's step pieces), the URDF importers and the backup modules
-#: are being edited in parallel (issues 25, 28, 31); renamed once those land. Renaming changes every
-#: build key (the key hashes codegen/*.py), so it waits for a session with no study running.
-_CODEGEN_PENDING = {"_sel", "_qp_phases", "_cse_function", "_SOFT", "_floats", "_parse_xml", "_rotation",
-                    "_bodies", "_body_mass_com", "_check_inertia", "_check_motor_K", "_joint_entry",
-                    "_moved_mass", "_point_adder", "_posed_urdf", "_robot_name", "_to_sole_frame",
-                    "_chain", "_data_layout", "_insertion", "_pick", "_split", "_step_length", "_stepped"}
-
-
 @pytest.mark.heavy
 def test_no_private_name_is_imported_across_modules():
     """A name with a leading underscore is its module's own: no other module imports it (or
@@ -183,7 +173,7 @@ def test_no_private_name_is_imported_across_modules():
                 if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("zmpguard"):
                     for a in node.names:
                         modules.add(a.asname or a.name)
-                        if a.name.startswith("_") and not a.name.startswith("__") and a.name not in _CODEGEN_PENDING:
+                        if a.name.startswith("_") and not a.name.startswith("__"):
                             bad.append(f"{path.relative_to(ROOT)}:{node.lineno} imports {a.name} from {node.module}")
                 elif isinstance(node, ast.Import):
                     modules.update((a.asname or a.name.split(".")[0]) for a in node.names if a.name.startswith("zmpguard"))

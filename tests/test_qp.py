@@ -183,9 +183,9 @@ def test_used_solver_sparse_pattern_and_dead_sides_bitwise(with_optional):
         steps.append(B["steps"][0])
     assert max(steps) >= 4
     # and the pick did less: about 3/4 of the products and 7/8 of the sides
-    from zmpguard.codegen.qp import _pick, _pick_lean
+    from zmpguard.codegen.qp import qp_pick, _pick_lean
 
-    assert _pick_lean(d1, pattern, live).n_instructions() < 0.8 * _pick(d0).n_instructions()
+    assert _pick_lean(d1, pattern, live).n_instructions() < 0.8 * qp_pick(d0).n_instructions()
 
 
 def _factor(S, K):
