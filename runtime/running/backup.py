@@ -62,6 +62,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.params import split
+from zmpguard.runtime.running.motors import TORQUE_TOL, beyond_effort, effort_limits, saturate
 from zmpguard.runtime.running.tipping import articulated_inertias, tips_at
 from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS, BackupSettings, backup_schema,
                                                      parse_backup)
@@ -684,7 +685,7 @@ class HybridRun:
         """The motors saturate: the torques of the state ``x`` (in place) held within the effort limits
         (a motor gives at most its limit, whatever the controller asks; at the sample, so within one step)."""
         n = self.n
-        np.clip(x[2 * n:3 * n], -self.effort - 1e-6, self.effort + 1e-6, out=x[2 * n:3 * n])
+        saturate(x[2 * n:3 * n], self.effort)
 
     def _nan(self, k: int, Q: Any, QD: Any, TAU: Any) -> None:
         if Q is not None:
@@ -816,35 +817,6 @@ def _excursion(res: BackupResult, win: np.ndarray, heel: float, toe: float, x_h:
     s = np.maximum(res.cop_s[win] - toe, heel - res.cop_s[win])
     w = np.maximum(res.cop_sw[win] - (x_h + L), x_h - res.cop_sw[win])
     return float(max(0.0, np.nanmax(s), np.nanmax(w)))
-
-
-#: a motor counts as beyond its effort limit when |tau| exceeds it by more than this (N m; the QPs' own
-#: round-off stays below 0.5 N m on the Monte-Carlo pushes)
-TORQUE_TOL = 1.0
-
-
-def effort_limits(description: dict[str, Any]) -> np.ndarray:
-    """(n,) each joint's motor effort limit (N m; inf where the description gives none)."""
-    return np.array([float((lk.get("joint") or {}).get("effort_limit") or np.inf) for lk in description["links"][1:]])
-
-
-def beyond_effort(t: np.ndarray, tau: np.ndarray, description: dict[str, Any],
-                  joint_names: list[str]) -> tuple[float | None, str]:
-    """``(t_first, text)``: the first time (s, of ``t`` per row of ``tau``) a motor's torque exceeds its
-    effort limit by more than :data:`TORQUE_TOL` and the verdict's words for it (None, "": never). A real
-    motor saturates there, so a run that needs more is not the physical one: the backup's verdict fails it
-    (the own plant and MuJoCo apply whatever torque the controller asks)."""
-    lim = effort_limits(description)
-    tau = np.asarray(tau, float)
-    with np.errstate(invalid="ignore"):
-        over = np.abs(tau) - lim > TORQUE_TOL
-    rows = np.flatnonzero(over.any(axis=1))
-    if not rows.size:
-        return None, ""
-    k = int(rows[0])
-    j = int(np.flatnonzero(over[k])[0])
-    return float(t[k]), (f"the {joint_names[j]} motor would need {abs(tau[k, j]):.0f} N m, beyond its "
-                         f"{lim[j]:g} N m, at t = {float(t[k]):.3f} s")
 
 
 def _with_motors(summary: dict[str, Any], t: np.ndarray, tau: np.ndarray, build: Any) -> dict[str, Any]:
