@@ -1052,7 +1052,9 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     iterate satisfies every widened level: the next level's problem, and the final one, are
     always feasible, whatever the rounding. The final solve widens only the sides that gave way
     (the others, priority 1 when it holds, at their own bounds); should it end without an optimum
-    it is repeated with every kept side's margin. Nothing is ever dropped: the relaxation has no hard
+    it is repeated with every kept side's margin, warm from the failed solve's active set (the two
+    problems differ by the margins only; in the captured talos3d window's costliest state the retry
+    takes 10 steps, 96 from the last level's set). Nothing is ever dropped: the relaxation has no hard
     rows left to be infeasible, so the nominal control (phase 4) is never its result. A solve that
     ends without an optimum (its iteration limit, or a step refused for rounding) keeps the
     previous iterate (still consistent; counted in ``short``), and if the final solve does, the
@@ -1204,14 +1206,15 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     st_m = solve_from(sp_m, dk_m, soft_m)
     lx1_m, status_m = advance(st_m, d_m, lx_m)
     step = ca.Function("qp_lex_step", [lx_m, d_m, sp_m], [lx1_m, status_m, st_m])
-    # the end: the final solve (again with the margins if it fails; then the last iterate)
+    # the end: the final solve (again with the margins if it fails, warm from the failed solve's active
+    # set: the two problems differ by the margins only; then the last iterate)
     lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
     final_w = ca.Function("qp_lex_final_w", [lx_m, d_m, sp_m], [result(solve_from(sp_m, finals[1](d_m, lx_m), soft_cap),
                                                                       lx_m)])
     st_g = solve_from(sp_m, finals[0](d_m, lx_m), soft_cap)
     f_st, f_lx, f_d, f_sp = mx(("st", nst), ("lx", nlx), ("data", ndata), ("st_prev", nst))
     keep_g = ca.Function("qp_lex_final_keep", [f_st, f_lx, f_d, f_sp], [result(f_st, f_lx)])
-    retry = ca.Function("qp_lex_final_retry", [f_st, f_lx, f_d, f_sp], [final_w(f_lx, f_d, f_sp)])
+    retry = ca.Function("qp_lex_final_retry", [f_st, f_lx, f_d, f_sp], [final_w(f_lx, f_d, f_st)])
     final = ca.Function("qp_lex_final", [lx_m, d_m, sp_m], [
         branch("qp_lex_final_ok", st_g[off["infeasible"][0]], retry, keep_g, st_g, lx_m, d_m, sp_m)])
     nxt = final

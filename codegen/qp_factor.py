@@ -14,8 +14,9 @@ zero normal and a unit row of ``L``). So no step factorises anything:
   and column ``k``), and the rows below gain back column ``k``'s part by a rank-one update
   (``L' L'^T = L L^T + x x^T``, Givens rotations, :func:`_rank_one_update`).
 
-Each of these is straight-line code of O(K^2 + K n) whatever the number of active sides, against
-O(K^3) for a step that factorises ``Q``; the warm start (:func:`qp_warm_factored`) keeps ``L`` when
+Each of these is straight-line code of O(K^2 + K n), against O(K^3) for a step that factorises ``Q``,
+and is generated for fewer slots too (:func:`factored_tiers`: a ``Switch`` on the slots in use takes
+O(j^2 + j n) with the same result); the warm start (:func:`qp_warm_factored`) keeps ``L`` when
 the softness is unchanged and otherwise re-factorises from the first slot that changed, one append
 per slot in a nested chain. The chain of iterations is nested in blocks
 (:data:`CHAIN_BLOCK`). Used by the lexicographic relaxation
@@ -99,34 +100,48 @@ def _decision_layout(d: QPDims) -> list[tuple[str, int]]:
             ("piv", 1), ("dz", n)]
 
 
-@lru_cache(maxsize=32)
-def _decide(d: QPDims) -> ca.Function:
+def factored_tiers(d: QPDims) -> list[int]:
+    """The slot counts ``j`` a step is generated for (:func:`_decide`, :func:`_add`, :func:`_drop`):
+    ``n + 2`` (the feasible QP's slots, :func:`~zmpguard.codegen.qp.qp_dims`) when below ``K``, and ``K``.
+    A state with fewer than ``j`` slots in use takes the step of the least such ``j``: its slots from
+    ``j`` on are free and stay free (a full step fills slot ``cnt < j``; a drop moves a free slot
+    down), so the step on the first ``j`` slots is the step on all ``K`` (the free slots' normals and
+    rows of ``L`` contribute exact zeros), at O(j^2 + j n) instead of O(K^2 + K n)."""
+    return sorted({j for j in (d.n + 2,) if j < d.K} | {d.K})
+
+
+@lru_cache(maxsize=64)
+def _decide(d: QPDims, j: int | None = None) -> ca.Function:
     """``(st, side) -> dec``: the step's length and kind (:func:`~zmpguard.codegen.qp.step_length`
-    with the solve by ``L``; O(K^2 + K n)); ``side = (g, bnd, soft_p)`` the side being added, as
+    with the solve by ``L``; O(j^2 + j n)) for a state with fewer than ``j`` slots in use (default
+    ``K``; :func:`factored_tiers`); ``side = (g, bnd, soft_p)`` the side being added, as
     :func:`_side_of` gathers it."""
     n, K = d.n, d.K
+    j = K if j is None else j
     st = ca.SX.sym("st", sum(k for _, k in state_layout(d)))
     S = split(st, state_layout(d))
     side = ca.SX.sym("side", n + 2)
     g, bnd, soft_p = side[:n], side[n], side[n + 1]
-    N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
-    L = _lower(S["L"], K)
-    occ = [S["occ"][k] > 0.5 for k in range(K)]
+    N = [S["N"][k * n:(k + 1) * n] for k in range(j)]
+    L = _lower(S["L"], j)
+    occ = [S["occ"][k] > 0.5 for k in range(j)]
     fwd: dict = {}
 
     def solve(gv: ca.SX) -> tuple[list, list]:
-        w = [ca.dot(N[k], gv) for k in range(K)]  # zero on a free slot (zero normal)
+        w = [ca.dot(N[k], gv) for k in range(j)]  # zero on a free slot (zero normal)
         fwd["y"] = _forward(L, w)  # zero on a free slot (unit row)
         return w, _backward(L, fwd["y"])
 
-    _w, r, dz, _gg, full, t, kdrop, infeasible = step_length(n, N, None, occ, S["sft"], S["lam"], g, S["z"], bnd,
-                                                              soft_p, S["lam_p"], solve=solve)
+    _w, r, dz, _gg, full, t, kdrop, infeasible = step_length(n, N, None, occ, S["sft"][:j], S["lam"][:j], g, S["z"],
+                                                              bnd, soft_p, S["lam_p"], solve=solve)
     overflow = ca.logic_and(full, S["occ"][K - 1] > 0.5)  # no free slot (the slots are contiguous)
     ok = ca.logic_not(ca.logic_or(infeasible, overflow))
     piv = ca.sqrt(ca.fmax(ca.dot(g, dz) + soft_p, 1e-300))  # the step's denominator: the Schur complement
-    dec = {"t": t, "full": full, "ok": ok, "kdrop": kdrop, "r": ca.vertcat(*r), "y": ca.vertcat(*fwd["y"]), "g": g,
-           "soft_p": soft_p, "piv": piv, "dz": dz}
-    return ca.Function("qpf_decide", [st, side], ca.cse([ca.vertcat(*[dec[k] for k, _ in _decision_layout(d)])]))
+    pad = [ca.SX(0)] * (K - j)  # the free slots': exact zeros
+    dec = {"t": t, "full": full, "ok": ok, "kdrop": kdrop, "r": ca.vertcat(*r, *pad), "y": ca.vertcat(*fwd["y"], *pad),
+           "g": g, "soft_p": soft_p, "piv": piv, "dz": dz}
+    return ca.Function(f"qpf_decide{j}" if j < K else "qpf_decide", [st, side],
+                       ca.cse([ca.vertcat(*[dec[k] for k, _ in _decision_layout(d)])]))
 
 
 def _side_of(d: QPDims, st: ca.MX, data: ca.MX, soft: ca.MX) -> ca.MX:
@@ -144,9 +159,10 @@ def _side_of(d: QPDims, st: ca.MX, data: ca.MX, soft: ca.MX) -> ca.MX:
 
 def _moved(d: QPDims, S: dict, Dc: dict, drop: list) -> dict:
     """The state's ``z``, multipliers, side set and scalars after the step (``drop[k]``: slot ``k``
-    leaves); a refused step (``ok`` 0) leaves them as they were (and the slots stay: a refused step
-    neither inserts nor drops)."""
-    K, m = d.K, d.m
+    leaves; one entry per slot the step may change, ``j``: the slots from ``j`` on are free and keep
+    their zero multiplier); a refused step (``ok`` 0) leaves them as they were (and the slots stay: a
+    refused step neither inserts nor drops)."""
+    K, m = len(drop), d.m
     ok, full, t, r = Dc["ok"] > 0.5, Dc["full"] > 0.5, Dc["t"], Dc["r"]
     p = S["p"]
 
@@ -155,7 +171,7 @@ def _moved(d: QPDims, S: dict, Dc: dict, drop: list) -> dict:
 
     occ = [S["occ"][k] > 0.5 for k in range(K)]
     lam = [keep(select(drop[k], 0.0, ca.fmax(select(occ[k], S["lam"][k] - t * r[k], 0.0), 0.0)), S["lam"][k])
-           for k in range(K)]
+           for k in range(K)] + [S["lam"][k] for k in range(K, d.K)]
     dropped_sid = sum((select(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
     any_drop = sum((select(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
     inset = []
@@ -178,33 +194,48 @@ def _step_inputs(d: QPDims) -> tuple[ca.SX, ca.SX, dict, dict]:
     return st, dec, split(st, state_layout(d)), split(dec, _decision_layout(d))
 
 
-@lru_cache(maxsize=32)
-def _add(d: QPDims) -> ca.Function:
-    """``(st, dec) -> st``: a full step (``p`` enters the first free slot ``cnt``; the new row of ``L``
-    is ``y`` and the pivot) or a refused one: O(K^2 + K n) selections, no arithmetic on ``L``."""
+def _slots_after(d: QPDims, S: dict, out: dict, j: int) -> None:
+    """The slots from ``j`` on passed through unchanged (free slots of a step on the first ``j``)."""
     n, K = d.n, d.K
+    out["L"] = ca.vertcat(out["L"], S["L"][j * (j + 1) // 2:])
+    out["N"] = out["N"] + [S["N"][k * n:(k + 1) * n] for k in range(j, K)]
+    for key in ("occ", "sid", "sft"):
+        out[key] = out[key] + [S[key][k] for k in range(j, K)]
+
+
+@lru_cache(maxsize=64)
+def _add(d: QPDims, j: int | None = None) -> ca.Function:
+    """``(st, dec) -> st``: a full step (``p`` enters the first free slot ``cnt``; the new row of ``L``
+    is ``y`` and the pivot) or a refused one: O(j^2 + j n) selections, no arithmetic on ``L``, for a
+    state with fewer than ``j`` slots in use (default ``K``; :func:`factored_tiers`)."""
+    n, K = d.n, d.K
+    j = K if j is None else j
     st, dec, S, Dc = _step_inputs(d)
-    occ = [S["occ"][k] > 0.5 for k in range(K)]
+    occ = [S["occ"][k] > 0.5 for k in range(j)]
     ins, _overflow = insertion_slots(occ, ca.logic_and(Dc["full"] > 0.5, Dc["ok"] > 0.5))
-    out = _moved(d, S, Dc, [ca.SX(0)] * K)
-    out["lam"] = [select(ins[k], S["lam_p"] + Dc["t"], out["lam"][k]) for k in range(K)]
-    L = _lower(S["L"], K)
+    out = _moved(d, S, Dc, [ca.SX(0)] * j)
+    out["lam"] = [select(ins[k], S["lam_p"] + Dc["t"], out["lam"][k]) for k in range(j)] + out["lam"][j:]
+    L = _lower(S["L"], j)
     y, g = Dc["y"], Dc["g"]
     out["L"] = _packed([[select(ins[i], Dc["piv"] if c == i else y[c], L[i][c]) for c in range(i + 1)]
-                        for i in range(K)])
-    out["N"] = [select(ins[k], g, S["N"][k * n:(k + 1) * n]) for k in range(K)]
-    out["occ"] = [select(ins[k], 1.0, S["occ"][k]) for k in range(K)]
-    out["sid"] = [select(ins[k], S["p"], S["sid"][k]) for k in range(K)]
-    out["sft"] = [select(ins[k], Dc["soft_p"], S["sft"][k]) for k in range(K)]
-    return ca.Function("qpf_add", [st, dec], ca.cse([_state_out(d, out)]))
+                        for i in range(j)])
+    out["N"] = [select(ins[k], g, S["N"][k * n:(k + 1) * n]) for k in range(j)]
+    out["occ"] = [select(ins[k], 1.0, S["occ"][k]) for k in range(j)]
+    out["sid"] = [select(ins[k], S["p"], S["sid"][k]) for k in range(j)]
+    out["sft"] = [select(ins[k], Dc["soft_p"], S["sft"][k]) for k in range(j)]
+    _slots_after(d, S, out, j)
+    return ca.Function(f"qpf_add{j}" if j < K else "qpf_add", [st, dec], ca.cse([_state_out(d, out)]))
 
 
-@lru_cache(maxsize=32)
-def _drop(d: QPDims) -> ca.Function:
+@lru_cache(maxsize=64)
+def _drop(d: QPDims, j: int | None = None) -> ca.Function:
     """``(st, dec) -> st``: a partial step, slot ``kdrop`` leaves. The slots after it move down one
     (``L`` loses row and column ``kdrop``) and the rows below gain back that column's part by a
-    rank-one update (:func:`_rank_one_update`): ``L' L'^T`` is the Gram matrix of the slots left."""
-    n, K = d.n, d.K
+    rank-one update (:func:`_rank_one_update`): ``L' L'^T`` is the Gram matrix of the slots left.
+    O(j^2 + j n) for a state with fewer than ``j`` slots in use (default ``K``; :func:`factored_tiers`):
+    slot ``j - 1`` takes a free slot."""
+    n, Kd = d.n, d.K
+    K = Kd if j is None else j  # the slots the step reads and changes
     st, dec, S, Dc = _step_inputs(d)
     drop = [Dc["kdrop"] == k for k in range(K)]
     out = _moved(d, S, Dc, drop)
@@ -233,21 +264,44 @@ def _drop(d: QPDims) -> ca.Function:
     out["occ"] = up([S["occ"][k] for k in range(K)], 0.0)
     out["sid"] = up([S["sid"][k] for k in range(K)], -1.0)
     out["sft"] = up([S["sft"][k] for k in range(K)], 0.0)
-    return ca.Function("qpf_drop", [st, dec], ca.cse([_state_out(d, out)]))
+    out["lam"] = out["lam"] + [S["lam"][k] for k in range(K, Kd)]
+    _slots_after(d, S, out, K)
+    return ca.Function(f"qpf_drop{K}" if K < Kd else "qpf_drop", [st, dec], ca.cse([_state_out(d, out)]))
+
+
+@lru_cache(maxsize=64)
+def _step_factored(d: QPDims, j: int) -> ca.Function:
+    """``(st, side) -> st``: one step of a state with fewer than ``j`` slots in use: :func:`_decide`,
+    then :func:`_drop` (a partial step) or :func:`_add` (a full or a refused one; a CasADi ``Switch``:
+    only that one runs)."""
+    lay = state_layout(d)
+    st = ca.MX.sym("st", sum(k for _, k in lay))
+    side = ca.MX.sym("side", d.n + 2)
+    dec = _decide(d, j)(st, side)
+    off = dict(zip([k for k, _ in _decision_layout(d)], _offsets(_decision_layout(d))))
+    partial = ca.logic_and(dec[off["ok"]] > 0.5, dec[off["full"]] < 0.5)
+    s1 = ca.Function.if_else(f"qpf_kind{j}", _drop(d, j), _add(d, j))(partial, st, dec)
+    return ca.Function(f"qpf_step{j}", [st, side], [s1], {"always_inline": True})
 
 
 @lru_cache(maxsize=32)
 def _iterate_factored(d: QPDims) -> ca.Function:
-    """One iteration: :func:`_decide`, then :func:`_drop` (a partial step) or :func:`_add` (a full or a
-    refused one; a CasADi ``Switch``: only that one runs), then the pick of the next side."""
+    """One iteration: the step (:func:`_step_factored`, on the least tier of :func:`factored_tiers`
+    above the slots in use: a ``Switch`` on the occupancy, the slots being contiguous), then the pick
+    of the next side."""
     lay = state_layout(d)
     st = ca.MX.sym("st", sum(k for _, k in lay))
     data = ca.MX.sym("data", sum(k for _, k in data_layout(d)))
     soft = ca.MX.sym("soft", d.m)
-    dec = _decide(d)(st, _side_of(d, st, data, soft))
-    off = dict(zip([k for k, _ in _decision_layout(d)], _offsets(_decision_layout(d))))
-    partial = ca.logic_and(dec[off["ok"]] > 0.5, dec[off["full"]] < 0.5)
-    s1 = ca.Function.if_else("qpf_kind", _drop(d), _add(d))(partial, st, dec)
+    side = _side_of(d, st, data, soft)
+    tiers = factored_tiers(d)
+    if len(tiers) == 1:
+        s1 = _step_factored(d, d.K)(st, side)
+    else:
+        o = state_offsets(d)["occ"][0]
+        tier = sum(st[o + j - 1] > 0.5 for j in tiers[:-1])  # slot j - 1 in use: j slots do not suffice
+        s1 = ca.Function.conditional("qpf_tier", [_step_factored(d, j) for j in tiers[:-1]],
+                                     _step_factored(d, d.K))(tier, st, side)
     s2, done = qp_pick(d)(s1, data, soft)
     # inlined into the chain's levels: no copy of the state on the way out
     return ca.Function("qpf_iterate", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"],
