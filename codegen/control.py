@@ -1024,7 +1024,8 @@ def _lex_layout(n: int, m: int) -> list[tuple[str, int]]:
 
 
 @lru_cache(maxsize=16)
-def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = True) -> ca.Function:
+def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = True, pattern: tuple | None = None,
+                     live: tuple | None = None) -> ca.Function:
     """``qp_phases(need, data) -> res``: the QP, and if it is infeasible, the strictly
     lexicographic relaxation of the priority levels (same interface as :func:`qp_phases`).
 
@@ -1069,12 +1070,16 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
 
     ``res = (z, inset, steps, phase)``: ``phase`` 0 feasible; 1, 2, 3 when level 3, 2, 1 is the
     highest level that gives way (by more than :data:`LEX_GIVE` of ``c``). ``phase0`` False: the
-    caller has found the QP infeasible already (the relaxation starts at once)."""
+    caller has found the QP infeasible already (the relaxation starts at once). ``pattern``, ``live``:
+    the rows' structural zeros and the sides that can be violated, for every ``data`` (the
+    relaxation's picks skip the others: :func:`~zmpguard.codegen.qp.qp_pick_lean`, the same result;
+    a side that can never be violated is never violated in a level's problem either, its bound
+    staying ``BIG``)."""
     lev = list(levels)
     K0 = qp_dims(n, m).K
     run0, dims0 = qp_chain(n, m)
     Kr = max(lex_slots(n, m, levels), K0)
-    run_from, dims = qp_chain_factored_from(n, m, Kr)
+    run_from, dims = qp_chain_factored_from(n, m, Kr, pattern, live)
     warm_f = qp_warm_factored(n, m, Kr, LEX_WARM_ROUNDS)
     S_lay, S0_lay = state_layout(dims), state_layout(dims0)
     nst, nst0 = layout_size(S_lay), layout_size(S0_lay)

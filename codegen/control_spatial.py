@@ -197,7 +197,8 @@ def _minof(v: ca.SX) -> ca.SX:
 
 
 def _spatial_qp(n: int, m: int, levels: tuple, pattern: tuple, live: tuple, optional: tuple,
-                rows: int | None = None) -> Callable[[ca.MX, ca.MX], ca.MX]:
+                rows: int | None = None, lex_pattern: tuple | None = None,
+                lex_live: tuple | None = None) -> Callable[[ca.MX, ca.MX], ca.MX]:
     """``qp(need, data) -> res``, built in the caller's MX graph: the QP over the first ``rows``
     (default all ``m``) rows of the controller's and, if it is infeasible, the strictly lexicographic relaxation of the priority
     levels over all ``m`` rows (:func:`zmpguard.codegen.control.qp_lexicographic`; the rows left
@@ -206,10 +207,12 @@ def _spatial_qp(n: int, m: int, levels: tuple, pattern: tuple, live: tuple, opti
     The QP is :func:`zmpguard.codegen.qp.qp_chain_used` with ``pattern``, ``live`` and
     ``optional`` (the same iterates as the lexicographic relaxation's own first solve, cheaper),
     the iteration limit of the ``m``-row problem; the capture rows are soft, every other row hard.
-    Only when that solve is infeasible does the relaxation run (at once, without a phase 0 of its own)."""
+    Only when that solve is infeasible does the relaxation run (at once, without a phase 0 of its own),
+    with the ``m`` rows' ``lex_pattern`` and ``lex_live`` (default ``pattern`` and ``live``)."""
     k = m if rows is None else int(rows)
     run, dims = qp_chain_used(n, k, pattern, live, optional or None, max_iter=qp_dims(n, m).max_iter)
-    lex = qp_lexicographic(n, m, tuple(levels), phase0=False)
+    lex = qp_lexicographic(n, m, tuple(levels), phase0=False, pattern=tuple(lex_pattern or pattern),
+                           live=tuple(lex_live or live))
     soft0 = ca.DM([LEVEL_SOFTNESS[CAPTURE_LEVEL] if lv == CAPTURE_LEVEL else 0.0 for lv in levels[:k]])
     lay = state_layout(dims)
     st = ca.SX.sym("st", layout_size(lay))
@@ -512,7 +515,8 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     # iterates (the other rows are never violated, so never picked), with the full QP's iteration
     # limit; its relaxation pads the limit rows (off) and runs the full one's
     live_1 = tuple(range(n_single)) + tuple(n_single + i for i in range(V))
-    lean_1 = _spatial_qp(n, m, tuple(levels), tuple(pattern_c), live_1, cap_rows, rows=n_single)
+    lean_1 = _spatial_qp(n, m, tuple(levels), tuple(pattern_c), live_1, cap_rows, rows=n_single,
+                         lex_pattern=tuple(pattern), lex_live=live)
 
     # ------------------------------------------------ the applied control and the log (SX): v = v0 + M u
     res_s = ca.SX.sym("res", n + 2 * m + 2)

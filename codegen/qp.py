@@ -49,7 +49,7 @@ __all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain",
            "qp_chain_used", "qp_solver",
            "qp_initial_state", "qp_certificate", "BIG", "TOL_V",
            # the method's pieces, shared with the updated-factor solver (zmpguard.codegen.qp_factor)
-           "select", "data_layout", "qp_pick", "step_length", "insertion_slots", "stepped_scalars", "nested_chain"]
+           "select", "data_layout", "qp_pick", "qp_pick_lean", "step_length", "insertion_slots", "stepped_scalars", "nested_chain"]
 
 #: stands for "no bound" (finite: no inf or NaN reaches the generated code)
 BIG = 1.0e15
@@ -159,7 +159,7 @@ def _picked(S: dict[str, ca.SX], best: ca.SX, idx: ca.SX, worst_active: ca.SX) -
     While a side is being added (a partial step was taken) it stays the side; else the side
     found is, when violated by more than ``TOL_V``, and with none the QP is done, refused as
     infeasible if an active hard side has drifted off its bound. A state already done passes
-    unchanged. Shared by :func:`qp_pick` and :func:`_pick_lean`, so both decide alike.
+    unchanged. Shared by :func:`qp_pick` and :func:`qp_pick_lean`, so both decide alike.
     """
     found = best > TOL_V
     adding = S["adding"] > 0.5
@@ -228,8 +228,8 @@ def _argmax_first(vals: list, idxs: list) -> tuple[ca.SX, ca.SX]:
     return pairs[0]
 
 
-def _pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = None, optional: tuple | None = None,
-               mode: str = "full") -> ca.Function:
+def qp_pick_lean(d: QPDims, pattern: tuple | None = None, live: tuple | None = None, optional: tuple | None = None,
+                 mode: str = "full") -> ca.Function:
     """:func:`qp_pick` with the same result, fewer operations (the used solver's pick).
 
     ``pattern[i]``: the columns where row ``i`` of ``G`` may be non-zero (the others are
@@ -723,7 +723,7 @@ def qp_chain_used(n: int, m: int, pattern: tuple | None = None, live: tuple | No
     CasADi ``Switch`` on ``hw`` runs the one case needed. After a push one or two sides
     are active, so a step costs a few hundred operations against ``_step``'s O(K^3 + K m)
     for all K slots, and the state to copy between levels is ``n + 4K + 2m + 9`` numbers
-    against ``_step``'s ``n (K + 1) + K^2 + ...``. The pick (O(m n)) is :func:`_pick_lean`:
+    against ``_step``'s ``n (K + 1) + K^2 + ...``. The pick (O(m n)) is :func:`qp_pick_lean`:
     ``qp_pick``'s result with fewer operations, skipping the structural zeros of ``G``
     (``pattern``: per row, the columns that may be non-zero) and the sides that can never
     be violated (``live``: the side indices whose bound is not ``BIG`` in every ``data``).
@@ -732,11 +732,11 @@ def qp_chain_used(n: int, m: int, pattern: tuple | None = None, live: tuple | No
     pick notes whether any has a bound, and while none has, the later picks skip them.
     None of these changes a result; ``max_iter`` is :func:`qp_dims`'s."""
     d = qp_dims(n, m, used=True, max_iter=max_iter)
-    pick = _pick_lean(d, pattern, live)
+    pick = qp_pick_lean(d, pattern, live)
     if not optional:
         return nested_chain(d, _iterate_used(d, pick), pick), d
-    first = _pick_lean(d, pattern, live, optional, "first")
-    small = _pick_lean(d, pattern, live, optional, "small")
+    first = qp_pick_lean(d, pattern, live, optional, "first")
+    small = qp_pick_lean(d, pattern, live, optional, "small")
     return nested_chain(d, _iterate_used(d, pick, small), first), d
 
 

@@ -31,8 +31,8 @@ from functools import lru_cache
 import casadi as ca
 
 from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, data_layout, insertion_slots, nested_chain, qp_dims,
-                                 qp_initial_state, qp_pick, select, state_layout, state_offsets, step_length,
-                                 stepped_scalars)
+                                 qp_initial_state, qp_pick, qp_pick_lean, select, state_layout, state_offsets,
+                                 step_length, stepped_scalars)
 from zmpguard.runtime.params import split
 
 __all__ = ["factored_dims", "qp_chain_factored_from", "qp_warm_factored", "CHAIN_BLOCK"]
@@ -285,10 +285,18 @@ def _step_factored(d: QPDims, j: int) -> ca.Function:
 
 
 @lru_cache(maxsize=32)
-def _iterate_factored(d: QPDims) -> ca.Function:
+def _pick_of(d: QPDims, pattern: tuple | None = None, live: tuple | None = None) -> ca.Function:
+    """The pick: :func:`~zmpguard.codegen.qp.qp_pick`, or given the rows' structural zeros ``pattern``
+    or the sides that can be violated ``live``, :func:`~zmpguard.codegen.qp.qp_pick_lean` (the same
+    side, fewer operations)."""
+    return qp_pick(d) if pattern is None and live is None else qp_pick_lean(d, pattern, live)
+
+
+@lru_cache(maxsize=32)
+def _iterate_factored(d: QPDims, pattern: tuple | None = None, live: tuple | None = None) -> ca.Function:
     """One iteration: the step (:func:`_step_factored`, on the least tier of :func:`factored_tiers`
     above the slots in use: a ``Switch`` on the occupancy, the slots being contiguous), then the pick
-    of the next side."""
+    of the next side (:func:`_pick_of`)."""
     lay = state_layout(d)
     st = ca.MX.sym("st", sum(k for _, k in lay))
     data = ca.MX.sym("data", sum(k for _, k in data_layout(d)))
@@ -302,7 +310,7 @@ def _iterate_factored(d: QPDims) -> ca.Function:
         tier = sum(st[o + j - 1] > 0.5 for j in tiers[:-1])  # slot j - 1 in use: j slots do not suffice
         s1 = ca.Function.conditional("qpf_tier", [_step_factored(d, j) for j in tiers[:-1]],
                                      _step_factored(d, d.K))(tier, st, side)
-    s2, done = qp_pick(d)(s1, data, soft)
+    s2, done = _pick_of(d, pattern, live)(s1, data, soft)
     # inlined into the chain's levels: no copy of the state on the way out
     return ca.Function("qpf_iterate", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"],
                        {"always_inline": True})
@@ -317,12 +325,16 @@ def _offsets(lay: list[tuple[str, int]]) -> list[int]:
 
 
 @lru_cache(maxsize=32)
-def qp_chain_factored_from(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]:
-    """``qp_run_from(st0, data, soft) -> st``: :func:`zmpguard.codegen.qp.qp_chain_from` on the
-    factored state (:func:`factored_dims`), from a state of :func:`qp_warm_factored` or
-    :func:`~zmpguard.codegen.qp.qp_initial_state`."""
+def qp_chain_factored_from(n: int, m: int, K: int | None = None, pattern: tuple | None = None,
+                           live: tuple | None = None) -> tuple[ca.Function, QPDims]:
+    """``qp_run_from(st0, data, soft) -> st``: the solver's chain on the factored state
+    (:func:`factored_dims`), from a state of :func:`qp_warm_factored` or
+    :func:`~zmpguard.codegen.qp.qp_initial_state`. ``pattern``, ``live``: the rows' structural zeros
+    and the sides that can be violated in every ``data`` (:func:`~zmpguard.codegen.qp.qp_pick_lean`;
+    the same result)."""
     d = factored_dims(n, m, K)
-    return nested_chain(d, _iterate_factored(d), start=True, block=CHAIN_BLOCK), d
+    return nested_chain(d, _iterate_factored(d, pattern, live), pick=_pick_of(d, pattern, live), start=True,
+                        block=CHAIN_BLOCK), d
 
 
 def _set_layout(d: QPDims) -> list[tuple[str, int]]:

@@ -183,9 +183,9 @@ def test_used_solver_sparse_pattern_and_dead_sides_bitwise(with_optional):
         steps.append(B["steps"][0])
     assert max(steps) >= 4
     # and the pick did less: about 3/4 of the products and 7/8 of the sides
-    from zmpguard.codegen.qp import qp_pick, _pick_lean
+    from zmpguard.codegen.qp import qp_pick, qp_pick_lean
 
-    assert _pick_lean(d1, pattern, live).n_instructions() < 0.8 * qp_pick(d0).n_instructions()
+    assert qp_pick_lean(d1, pattern, live).n_instructions() < 0.8 * qp_pick(d0).n_instructions()
 
 
 def _factor(S, K):
@@ -292,6 +292,53 @@ def test_factored_solver_keeps_its_factor_and_the_dense_optimum():
         occupied.append(cnt)
         drops += int(B["steps"][0]) - cnt  # every step adds or drops a side
     assert max(occupied) > n and drops > 50 and refused_more <= 6
+
+
+def test_factored_step_on_fewer_slots_is_the_full_step_bitwise():
+    """The relaxation's step generated for the first j slots (qp_factor.factored_tiers: j = n + 2
+    below K) gives the state of the step on all K slots to the last bit, on every state with fewer
+    than j slots in use met along the solves (adds and drops; the slots from j on free and left so),
+    and the solver's iteration there (the occupancy Switch, then the pick) is that step and the pick."""
+    import casadi as ca
+
+    from zmpguard.codegen.qp import qp_initial_state
+    from zmpguard.codegen.qp_factor import (_iterate_factored, _pick_of, _side_of, _step_factored, factored_dims,
+                                            factored_tiers)
+
+    n, m, K = 8, 24, 20
+    d = factored_dims(n, m, K)
+    j = factored_tiers(d)[0]
+    assert factored_tiers(d) == [n + 2, K]
+    st, data, soft = ca.MX.sym("st", len(qp_initial_state(d))), ca.MX.sym("data", m * n + 2 * m), ca.MX.sym("soft", m)
+    side = _side_of(d, st, data, soft)
+    both = ca.Function("both", [st, data, soft], [_step_factored(d, j)(st, side), _step_factored(d, K)(st, side)])
+    it, pick = _iterate_factored(d), _pick_of(d)
+    rng = np.random.default_rng(5)
+    compared, above, drops = 0, 0, 0
+    for _ in range(30):
+        G = rng.normal(size=(m, n))
+        G /= np.linalg.norm(G, axis=1)[:, None]
+        hi = rng.normal(size=m) - 0.3
+        lo = np.where(rng.random(m) < 0.5, hi - rng.uniform(0, 2, m), -BIG)
+        sft = np.where(rng.random(m) < 0.6, 1e-6, 0.0)
+        dat = np.r_[G.ravel(), hi, lo]
+        s, done = pick(np.array(qp_initial_state(d)), dat, sft)
+        for _k in range(d.max_iter):
+            if float(done) > 0.5:
+                break
+            S = split(np.array(s).ravel(), state_layout(d))
+            cnt = int((S["occ"] > 0.5).sum())
+            s1 = np.array(it(s, dat, sft)[0]).ravel()  # the chain's iteration (step and pick)
+            if cnt < j:
+                a, b = (np.array(v).ravel() for v in both(s, dat, sft))
+                assert np.array_equal(a, b)
+                assert np.array_equal(s1, np.array(pick(b, dat, sft)[0]).ravel())  # the iteration: that step, the pick
+                compared += 1
+            else:
+                above += 1
+            drops += int((split(s1, state_layout(d))["occ"] > 0.5).sum() < cnt)
+            s, done = it(s, dat, sft)
+    assert compared > 100 and above > 20 and drops > 10
 
 
 def test_rank_one_update_is_exact_and_leaves_columns_before_x_bitwise():
