@@ -247,6 +247,18 @@ def test_warm_start_reaches_the_reference_in_fewer_steps():
     assert steps["warm"] < 0.7 * steps["cold"]
 
 
+def _soft_problems(rng, n, m, count):
+    """``(data, soft)`` of problems with many soft sides (60 % of the rows at softness 1e-6, the
+    relaxation's proximal weight), half the rows one-sided: active sets with more soft sides than n."""
+    for _ in range(count):
+        G = rng.normal(size=(m, n))
+        G /= np.linalg.norm(G, axis=1)[:, None]
+        hi = rng.normal(size=m) - 0.3
+        lo = np.where(rng.random(m) < 0.5, hi - rng.uniform(0, 2, m), -BIG)
+        soft = np.where(rng.random(m) < 0.6, 1e-6, 0.0)
+        yield np.r_[G.ravel(), hi, lo], soft
+
+
 @pytest.mark.heavy
 def test_factored_solver_keeps_its_factor_and_the_dense_optimum():
     """The relaxation's solver (many slots: one per soft side of a level) on problems whose active
@@ -267,13 +279,7 @@ def test_factored_solver_keeps_its_factor_and_the_dense_optimum():
     cold0 = np.array(qp_initial_state(df))
     rng = np.random.default_rng(3)
     occupied, drops, refused_more = [], 0, 0
-    for _ in range(120):
-        G = rng.normal(size=(m, n))
-        G /= np.linalg.norm(G, axis=1)[:, None]
-        hi = rng.normal(size=m) - 0.3
-        lo = np.where(rng.random(m) < 0.5, hi - rng.uniform(0, 2, m), -BIG)
-        soft = np.where(rng.random(m) < 0.6, 1e-6, 0.0)
-        data = np.r_[G.ravel(), hi, lo]
+    for data, soft in _soft_problems(rng, n, m, 120):
         A = split(np.array(dense(data, soft)).ravel(), state_layout(d))
         B = split(np.array(run_from(cold0, data, soft)).ravel(), state_layout(df))
         # the factored solver may refuse a nearly dependent end state the dense one accepts (an
@@ -294,6 +300,7 @@ def test_factored_solver_keeps_its_factor_and_the_dense_optimum():
     assert max(occupied) > n and drops > 50 and refused_more <= 6
 
 
+@pytest.mark.heavy
 def test_factored_step_on_fewer_slots_is_the_full_step_bitwise():
     """The relaxation's step generated for the first j slots (qp_factor.factored_tiers: j = n + 2
     below K) gives the state of the step on all K slots to the last bit, on every state with fewer
@@ -315,13 +322,7 @@ def test_factored_step_on_fewer_slots_is_the_full_step_bitwise():
     it, pick = _iterate_factored(d), _pick_of(d)
     rng = np.random.default_rng(5)
     compared, above, drops = 0, 0, 0
-    for _ in range(30):
-        G = rng.normal(size=(m, n))
-        G /= np.linalg.norm(G, axis=1)[:, None]
-        hi = rng.normal(size=m) - 0.3
-        lo = np.where(rng.random(m) < 0.5, hi - rng.uniform(0, 2, m), -BIG)
-        sft = np.where(rng.random(m) < 0.6, 1e-6, 0.0)
-        dat = np.r_[G.ravel(), hi, lo]
+    for dat, sft in _soft_problems(rng, n, m, 30):
         s, done = pick(np.array(qp_initial_state(d)), dat, sft)
         for _k in range(d.max_iter):
             if float(done) > 0.5:
