@@ -38,7 +38,11 @@ foot: centre of pressure inside the foot less the margin, vertical load >= ``f_m
 (logged ``r``) lies in the hull of the soles whenever each foot's does.
 
 Switching is predictive (the condition holds at the next sample, ``y + dt y' <= 0``), as in the
-one-foot controller; priorities: contact (1), joint limits (2), torques (3).
+one-foot controller; priorities (:data:`TORQUE_LEVEL` ...): the motors' torque limits (1), each
+foot's contact (2), the joint limits and, in the swing, the sole's position (3). The motors come
+first because a motor gives at most its effort limit whatever the QP asks (the plants saturate): a
+plan that relaxes a torque row is not the motion the robot makes, while one that relaxes a contact
+row says by how much, least squares, the foot's condition gives way.
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ from zmpguard.runtime.params import layout_size
 from zmpguard.runtime.params import split as _split
 
 __all__ = ["step_param_layout", "step_log_layout", "step_des_layout", "step_controller_function", "step_controller_parts", "EQ_BAND", "capture_terms",
+           "TORQUE_LEVEL", "CONTACT_LEVEL", "JOINT_LEVEL", "SOLE_LEVEL",
            "step_functions", "stand_residual_function", "sole_rates_function"]
 
 
@@ -67,6 +72,12 @@ __all__ = ["step_param_layout", "step_log_layout", "step_des_layout", "step_cont
 #: is dependent on the active one, and end as infeasible; the band keeps the two sides apart. Its
 #: effect on the constraint's jerk is below 1e-7 of a unit correction
 EQ_BAND = 1.0e-7
+
+#: the rows' priority levels (0: exact; relaxation phase k makes the rows of levels above 3 - k soft,
+#: :func:`zmpguard.codegen.control._qp_phases`): the joint position and speed limits and the swing sole's
+#: position give way first (the step slows or shortens), then each foot's contact, the motors' torque
+#: limits last (a motor gives at most its effort limit, so a plan past it is not the robot's motion)
+TORQUE_LEVEL, CONTACT_LEVEL, JOINT_LEVEL, SOLE_LEVEL = 1, 2, 3, 3
 
 def capture_terms(model: PlanarModel, omega: ca.SX, alpha: ca.SX, lo: ca.SX, hi: ca.SX, lam: ca.SX) -> dict[str, ca.SX]:
     """The backup's capture point and its condition, as SX in the model's ``(q, q', q'')``:
@@ -219,12 +230,12 @@ def step_controller_parts(model: PlanarModel, foot: SwingFoot, ds: bool) -> tupl
     zeta = ca.SX.sym("zeta", nz)
     u_z = u_nom + zeta[:n]
     zw = [P["w"][j] for j in range(n)] + ([P["w_lam"]] * 3 if ds else [])
-    # (level 0) and, in the swing, the sole's position as the nominal has it (level 3, with the torques:
-    # a joint limit or the stance foot's contact comes first, and the step then slows or shortens)
+    # (level 0) and, in the swing, the sole's position as the nominal has it (SOLE_LEVEL, with the joint
+    # limits: the motors and the stance foot's contact come first, and the step then slows or shortens)
     if ds:
         exact = [(ca.vertcat(Ju[i, :].T, ca.SX.zeros(3)), 0) for i in range(3)]
     else:
-        exact = [((Ju[2, :] - Ju[1, :]).T, 0), (Ju[0, :].T, 3), (Ju[1, :].T, 3)]
+        exact = [((Ju[2, :] - Ju[1, :]).T, 0), (Ju[0, :].T, SOLE_LEVEL), (Ju[1, :].T, SOLE_LEVEL)]
     # the ground wrenches: the welded model's for the whole motion; in double support less the sole's
     w_total = s["wrench"]
     if ds:
@@ -270,30 +281,30 @@ def step_controller_parts(model: PlanarModel, foot: SwingFoot, ds: bool) -> tupl
         levels.append(level)
 
     ny, fx, fz = w_st[0], w_st[1], w_st[2]
-    cond(-ny - P["y_u"] * fz, 1)
-    cond(ny + P["y_l"] * fz, 1)
-    cond(P["f_min"] - fz, 1)
-    cond(fx - P["mu"] * fz, 1)
-    cond(-fx - P["mu"] * fz, 1)
+    cond(-ny - P["y_u"] * fz, CONTACT_LEVEL)
+    cond(ny + P["y_l"] * fz, CONTACT_LEVEL)
+    cond(P["f_min"] - fz, CONTACT_LEVEL)
+    cond(fx - P["mu"] * fz, CONTACT_LEVEL)
+    cond(-fx - P["mu"] * fz, CONTACT_LEVEL)
     if ds:
         fzs = LAM[1] + LAM[2]
         m_ = P["sw_margin"]
-        cond(m_ * fzs - (sole_len - 0) * LAM[2], 1)  # CoP >= heel + margin
-        cond(m_ * fzs - sole_len * LAM[1], 1)  # CoP <= toe - margin
-        cond(P["f_min"] - fzs, 1)
-        cond(LAM[0] - P["mu"] * fzs, 1)
-        cond(-LAM[0] - P["mu"] * fzs, 1)
+        cond(m_ * fzs - (sole_len - 0) * LAM[2], CONTACT_LEVEL)  # CoP >= heel + margin
+        cond(m_ * fzs - sole_len * LAM[1], CONTACT_LEVEL)  # CoP <= toe - margin
+        cond(P["f_min"] - fzs, CONTACT_LEVEL)
+        cond(LAM[0] - P["mu"] * fzs, CONTACT_LEVEL)
+        cond(-LAM[0] - P["mu"] * fzs, CONTACT_LEVEL)
     lam_q = P["lam_q"]
     for j in range(n):
         for hq, sg in ((Q[j] - P["q_hi"][j], 1.0), (P["q_lo"][j] - Q[j], -1.0)):
             y = hq + 2 * sg * QD[j] / lam_q + sg * QDD[j] / lam_q**2
-            cond(y, 2)
+            cond(y, JOINT_LEVEL)
         for hv, sg in ((QD[j] - P["qd_max"][j], 1.0), (-P["qd_max"][j] - QD[j], -1.0)):
-            cond(hv + sg * QDD[j] / P["lam_v"], 2)  # the speed limit, y = h + h'/lam_v (relative degree 2)
+            cond(hv + sg * QDD[j] / P["lam_v"], JOINT_LEVEL)  # the speed limit, y = h + h'/lam_v (relative degree 2)
     for j in range(n):
         tr = v_z[j] - K[j] * TAU[j]  # tau_j'
-        cond(TAU[j] - P["tau_max"][j], 3, tr)
-        cond(-P["tau_max"][j] - TAU[j], 3, -tr)
+        cond(TAU[j] - P["tau_max"][j], TORQUE_LEVEL, tr)
+        cond(-P["tau_max"][j] - TAU[j], TORQUE_LEVEL, -tr)
     # the capture point (always soft: it gives way to every other condition)
     for y in (C["y_lo"], C["y_hi"]):
         cond(y, CAPTURE_LEVEL, outside=P["cp_rate"])

@@ -175,6 +175,47 @@ def test_double_support_controller_keeps_the_chain_and_shares_the_load(h8step):
     assert L["r"][0] == pytest.approx(c, abs=1e-3)
 
 
+def test_swing_qp_gives_way_on_the_sole_before_a_motor_past_its_limit(h8step, monkeypatch):
+    """At rest with every motor 1 % past a tighter effort limit and the stance CoP asked 1 cm toward the
+    toe: the swing QP keeps the CoP (its next sample within 1 mm of the bound) and brings every torque
+    back within its limit (the motors give way last, TORQUE_LEVEL), where the former order (torques
+    relaxed with the sole's position, level 3) met the CoP by asking the ankle and knee more than their
+    limits (the plant then saturates: not the motion planned)."""
+    import zmpguard.codegen.step_control as scm
+
+    desc, model, foot, F = h8step
+    n = desc.n_dof
+    q = np.array([0.2, -0.25, 0.35, -0.9, 1.2, -0.6, -0.4, -0.6])
+    tau = _v(model.bias(q, np.zeros(n)))  # static
+    x = np.r_[q, np.zeros(n), tau]
+    des = np.zeros(layout_size(step_des_layout(n)))
+    D = split(des, step_des_layout(n))
+    D["q"][:] = q
+    D["phi"][:] = _v(F["sole"](q)[0])
+    lay = step_log_layout(n)
+    free = dict(y_l=-10.0, y_u=10.0, f_min=0.0, mu=100.0)
+    cop = split(_v(F["swing_controller"](x, des, _params(desc, n, np.zeros(3), **free))[1]), lay)["cop_s"][0]
+    limit = 0.99 * np.abs(tau)
+    ps = _params(desc, n, np.zeros(3), tau_max=limit, **dict(free, y_l=cop + 0.01))
+
+    def next_sample(ctrl):
+        v = _v(ctrl(x, des, ps)[0])
+        xn = _v(F["plant_step_free"](x, v, 1e-3))
+        c = split(_v(F["swing_controller"](xn, des, _params(desc, n, np.zeros(3), **free))[1]), lay)["cop_s"][0]
+        return c, np.abs(xn[2 * n:]) - limit
+
+    c_new, over_new = next_sample(F["swing_controller"])
+    assert (scm.TORQUE_LEVEL, scm.CONTACT_LEVEL) == (1, 2)
+    monkeypatch.setattr(scm, "TORQUE_LEVEL", 3)
+    monkeypatch.setattr(scm, "CONTACT_LEVEL", 1)
+    monkeypatch.setattr(scm, "JOINT_LEVEL", 2)
+    c_old, over_old = next_sample(scm.step_controller_function(model, foot, ds=False))
+    for c in (c_new, c_old):
+        assert c == pytest.approx(cop + 0.01, abs=1e-3)
+    assert over_new.max() < 0.05  # within its limit (the rate row, linear in the step: 95 % of 3 N m)
+    assert over_old.max() > 4.0  # the ankle: 4.7 N m past its limit
+
+
 # ------------------------------------------------------------------ the hybrid run (slow: a backup build)
 @pytest.fixture(scope="module")
 def backup_build():
