@@ -74,7 +74,7 @@ __all__ = ["step_param_layout", "step_log_layout", "step_des_layout", "step_cont
 EQ_BAND = 1.0e-7
 
 #: the rows' priority levels (0: exact; relaxation phase k makes the rows of levels above 3 - k soft,
-#: :func:`zmpguard.codegen.control._qp_phases`): the joint position and speed limits and the swing sole's
+#: :func:`zmpguard.codegen.control.qp_phases`): the joint position and speed limits and the swing sole's
 #: position give way first (the step slows or shortens), then each foot's contact, the motors' torque
 #: limits last (a motor gives at most its effort limit, so a plan past it is not the robot's motion)
 TORQUE_LEVEL, CONTACT_LEVEL, JOINT_LEVEL, SOLE_LEVEL = 1, 2, 3, 3

@@ -42,12 +42,12 @@ import numpy as np
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, SOLE_GEOM, SWING_SOLE_GEOM, ContactSettings
 from zmpguard.runtime.contact.validate import FLAT_LIFT, TIP_PITCH_DEG, MujocoEngine
 from zmpguard.runtime.params import split
-from zmpguard.runtime.running.backup import (STILL_SPEED, TORQUE_TOL, BackupSettings, HybridRun, as_vector,
-                                             beyond_effort, effort_limits, lift_trajectory, plan_landing,
-                                             refine_landing, shift_params, shift_reference, sole_length,
+from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, HybridRun, as_vector, lift_trajectory,
+                                             plan_landing, refine_landing, shift_params, shift_reference, sole_length,
                                              standing_posture, step_params, swing_trajectory)
 from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.criterion import dwell_steps
+from zmpguard.runtime.running.motors import TORQUE_TOL, beyond_effort, effort_limits
 from zmpguard.runtime.running.simulate import POINT_PERIOD, RECOVERY_TOL
 
 __all__ = ["validate_backup", "foot_stopped_rates", "TOUCHDOWN_IMPULSE_WINDOW", "ANCHOR_TOL", "ANCHOR_SPEED", "LIFT_CLEAR", "mujoco_backup_result",
