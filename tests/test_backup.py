@@ -696,19 +696,24 @@ def test_beyond_effort_names_the_first_motor_past_its_limit_by_the_tolerance():
 
 @pytest.mark.mujoco
 @pytest.mark.slow
-def test_backup_from_behind_40_needs_more_than_the_stepping_hip_gives_and_tips_on_both(backup_build):
-    """40 N s from behind: the double support asks the stepping hip for about 290 N m (its motor gives
-    150). With the motors saturating, as real ones do, a foot tips on the own plant and on
-    MuJoCo; 30 N s needs no motor past its limit and is recovered on both."""
+def test_backup_from_behind_40_recovers_on_mujoco_within_the_motors_the_own_plant_loses_the_rear_foot(backup_build):
+    """40 N s from behind, the motors saturating. With the torque rows the last the backup's QPs relax,
+    MuJoCo's run recovers and no motor is asked past its limit; the own plant's double support loses
+    the rear (stance) foot at 3.0 s, its load at ``min_normal_force`` (30 N) with its CoP at the toe's
+    margin and the stepping hip and ankle at their limits: the contact rows give way, its CoP passes the
+    toe. A load floor of 20 N recovers it (and loses leaning 75 N s, 1.9 s after touchdown: not the
+    default). 30 N s needs no motor past its limit and is recovered."""
     pytest.importorskip("mujoco")
     from zmpguard.runtime.backup import simulate_backup
     from zmpguard.runtime.contact.validate_backup import validate_backup
 
     sc = _pushed(backup_build, (40.0, 0.0)).with_law("capture")
     own = simulate_backup(backup_build, sc).summary
-    assert not own["recovered"] and "foot would tip" in own["failure"]
+    assert not own["recovered"] and "stance foot would tip" in own["failure"]
+    assert 2.9 < own["failed_at"] < 3.1
     assert own["max_torque_limit_violation"] <= 1e-5  # saturated: never past the limit
+    assert simulate_backup(backup_build, sc, BackupSettings(min_normal_force=20.0)).summary["recovered"]
     mj = validate_backup(backup_build, sc)
-    assert not mj["recovered"] and mj["motor_saturated_at"] is not None
+    assert mj["recovered"] and mj["motor_saturated_at"] is None
     ok = simulate_backup(backup_build, _pushed(backup_build, (30.0, 0.0)).with_law("capture")).summary
     assert ok["recovered"] and ok["motor_beyond_effort_at"] is None
