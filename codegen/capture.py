@@ -78,6 +78,7 @@ import casadi as ca
 import numpy as np
 
 from zmpguard.codegen.model import PlanarModel
+from zmpguard.codegen.rates import affine_rate, jerk_coordinates
 
 __all__ = ["capture_point_expr", "centroidal_momentum_expr", "capture_functions", "capture_rates", "held_nominal",
            "ground_clearance_expr", "planar_body_point_heights", "spatial_momentum_expr", "spatial_capture_of_momentum", "spatial_capture_functions",
@@ -137,9 +138,7 @@ def capture_rates(model: PlanarModel) -> ca.Function:
     ``|c_x'|/omega0``) plus the momentum stored in the limbs, in the same units; 0 at rest."""
     n = model.n
     s = model.sym
-    q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
-    x = ca.vertcat(q, qd, qdd)
-    xdot = ca.vertcat(qd, qdd, u)
+    q, qd, qdd, u, x, xdot = jerk_coordinates(model)
     lam = ca.SX.sym("lam_c")
     lo, hi = ca.SX.sym("lo"), ca.SX.sym("hi")
     alpha = ca.SX.sym("alpha")
@@ -153,9 +152,7 @@ def capture_rates(model: PlanarModel) -> ca.Function:
     for h in (lo - xi_a, xi_a - hi):
         hd = ca.substitute(ca.jtimes(h, x, xdot), u, zero)  # h depends on (q, q'): h' has no u
         y = h + hd / lam
-        yd = ca.jtimes(y, x, xdot)
-        G = ca.jacobian(yd, u)
-        kappa = ca.substitute(yd - ca.mtimes(G, u), u, zero)
+        G, kappa = affine_rate(y, x, xdot, u)
         outs += [y, G.T, kappa]
     # how far the body is from rest, in the capture point's units: the CoM's share
     # |xi - c_x| = |c_x'|/omega0 and the limbs' |L|/(m c_z omega0) (both 0 at rest)

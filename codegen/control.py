@@ -48,6 +48,7 @@ from zmpguard.codegen.integrators import rk4_from, rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, TOL_V, _sel, qp_chain, qp_dims, qp_initial_state, state_layout, state_offsets
 from zmpguard.codegen.qp_factor import qp_chain_factored_from, qp_warm_factored
+from zmpguard.codegen.rates import affine_rate, jerk_coordinates
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import offsets
 from zmpguard.runtime.params import split as _split
@@ -278,15 +279,6 @@ ZMP_MOMENT_SLACK = 5e-5
 LAZY_TOL = 1e-6
 
 
-def _ad_rates(y: ca.SX, x: ca.SX, xdot: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """For outputs ``y(x)`` whose rate along ``x' = xdot(x, u)`` is affine in u:
-    ``(G, kappa)`` with ``y' = G u + kappa``, both by CasADi AD."""
-    ydot = ca.jtimes(y, x, xdot)
-    G = ca.jacobian(ydot, u)
-    kappa = ca.substitute(ydot - ca.mtimes(G, u), u, ca.SX.zeros(u.shape[0]))
-    return G, kappa
-
-
 def condition_rates(model: PlanarModel) -> ca.Function:
     """``condition_rates(q, qd, qdd, lam_q, lam_v, q_lo, q_hi, qd_max)``: the outputs of the
     optional conditions and their rates ``y' = G u + kappa`` in the linearised
@@ -299,16 +291,14 @@ def condition_rates(model: PlanarModel) -> ca.Function:
     (the gains are the diagonals of diagonal Jacobians)."""
     n = model.n
     s = model.sym
-    q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
-    x = ca.vertcat(q, qd, qdd)
-    xdot = ca.vertcat(qd, qdd, u)
+    q, qd, qdd, u, x, xdot = jerk_coordinates(model)
     lam_q, lam_v = ca.SX.sym("lam_q"), ca.SX.sym("lam_v")
     q_lo, q_hi, qd_max = ca.SX.sym("q_lo", n), ca.SX.sym("q_hi", n), ca.SX.sym("qd_max", n)
     wrench = s["wrench"]
     fz, fx, my = wrench[2], wrench[1], wrench[0]
-    g_fz, k_fz = _ad_rates(fz, x, xdot, u)
-    g_fx, k_fx = _ad_rates(fx, x, xdot, u)
-    g_my, k_my = _ad_rates(my, x, xdot, u)
+    g_fz, k_fz = affine_rate(fz, x, xdot, u)
+    g_fx, k_fx = affine_rate(fx, x, xdot, u)
+    g_my, k_my = affine_rate(my, x, xdot, u)
     v = s["v"]
     Mv = ca.jacobian(v, u)
     v0 = ca.substitute(v, u, ca.SX.zeros(n))
@@ -326,7 +316,7 @@ def condition_rates(model: PlanarModel) -> ca.Function:
                 y = h + 2 * hd / lam + hdd / lam**2
             else:
                 y = h + ca.substitute(hd, u, zero) / lam
-            G, kappa = _ad_rates(y, x, xdot, u)
+            G, kappa = affine_rate(y, x, xdot, u)
             outs += [y, ca.diag(G), kappa]
     names = ["fz", "fx", "g_fz", "k_fz", "g_fx", "k_fx", "Mv", "v0", "my", "g_my", "k_my",
              "yq_hi", "gq_hi", "kq_hi", "yq_lo", "gq_lo", "kq_lo", "yv_hi", "gv_hi", "kv_hi", "yv_lo", "gv_lo", "kv_lo"]
@@ -362,9 +352,7 @@ def clearance_rates(model: PlanarModel) -> ca.Function:
     both by AD. Outputs: ``y`` (P), ``G`` (P x n), ``kappa`` (P)."""
     n = model.n
     s = model.sym
-    q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
-    x = ca.vertcat(q, qd, qdd)
-    xdot = ca.vertcat(qd, qdd, u)
+    q, qd, qdd, u, x, xdot = jerk_coordinates(model)
     lam = ca.SX.sym("lam")
     zero = ca.SX.zeros(n)
     limb = limb_joints(model)
@@ -376,7 +364,7 @@ def clearance_rates(model: PlanarModel) -> ca.Function:
         hd = ca.jtimes(h, x, xdot)
         hdd = ca.substitute(ca.jtimes(hd, x, xdot), u, zero)
         y = h + 2 * hd / lam + hdd / lam**2
-        G, kappa = _ad_rates(y, x, xdot, u)
+        G, kappa = affine_rate(y, x, xdot, u)
         ys.append(y)
         Gs.append(G)
         ks.append(kappa)

@@ -99,6 +99,42 @@ tipped the foot after a 26-30 N s push with 5 ms of delay).
 With ``K_W dt`` near 1 the switching watches the measured centre of pressure itself (paper,
 Sec. IV-D); a smaller gain keeps the contact's ringing out of the deadbeat correction, while
 the model's gradients still give the rates.
+
+**The motors' constants** (``motor_identification``, ``motor_input``; used only when the robot measures its
+motor torques, e.g. joint torque sensors or the current times a calibrated torque constant). The model's
+actuator is ``tau' = v - K tau`` with ``K`` from the description; a real motor with another constant ``K'``
+delivers another torque for the same input (``K/K'`` of it at rest), an error the momentum observer cannot
+tell from a link error: both are a joint torque the model lacks, and at rest both are a static offset. The
+torque the motor itself reports separates them: over a step with ``v`` held the exact motor map is
+
+    tau_k+1 = f(tau_k, v_k, K') = e^{-K' dt} tau_k + (1 - e^{-K' dt}) v_k / K',
+
+and ``K'`` is identified per joint by exponentially weighted least squares on the measured torques (a
+recursive Gauss-Newton on this exact map: no trapezoid, no finite difference): with the residual
+``r = tau_k+1 - f(tau_k, v_k, K_hat)`` of the measured torques and the sensitivity ``J = df/dK`` at ``K_hat``
+(CasADi's forward AD) evaluated at the torque the model predicted for the sample (the controller's own motor
+state: no measurement enters it, so sensor noise on ``tau_k`` and ``tau_k+1``, which enters ``r``, is
+uncorrelated with it and leaves the estimate unbiased, an instrumental variable; with the measured ``tau_k`` in
+``J`` the noise would bias ``K_hat`` by about ``sigma^2 / (dt tau^2)``),
+
+    I_k+1 = lam I_k + J^2 + w,        K_hat <- K_hat + (J r + w (K - K_hat)) / I_k+1,        w = (dt tau_floor)^2,
+
+``lam = exp(-K_M dt)`` (the estimate averages over about ``1/K_M`` seconds; K_M is the documented gain
+``estimation.motor_gain``), clamped to ``[k_lo, k_hi]`` times the description's ``K``. ``w`` is a prior at the
+description's constant worth a torque ``tau_floor`` held over the window (``J`` is about ``-dt tau``): a joint
+whose torque stays far below ``tau_floor`` keeps its described constant, one that holds ``tau`` moves
+``(tau_floor / tau)^2`` of its error less far, and the gain stays bounded where the torque vanishes.
+
+The controller keeps its own motor model and state; what it sends is corrected so that a motor of the
+identified constant ends each step where the model's would from the model's state,
+``f(tau_k, v_sent, K_hat) = f(tau_k, v, K)``: ``f`` is affine in ``v``, so
+``v_sent = (f(tau_k, v, K) - f(tau_k, 0, K_hat)) / (df/dv at K_hat)`` (both by AD of ``f``). The real torque
+then follows the model's; what is left of the motors' error (the first steps, before ``K_hat`` has settled, and
+the prior's pull on a lightly loaded joint) decays in the real motor at ``K'`` per second and stays with the
+observer's ``d``. The measured torque is not put into the model's state: with it there, an error
+of ``K_hat`` becomes an error in the torque's *rate* that no torque estimate can see (measured on humanoid8's
+swing ankle, 0.026 kg m^2: a 0.4 % error of its ``K_hat`` held it 0.03 rad off), and the sensor's noise would
+enter the controller's model at every step.
 """
 
 from __future__ import annotations
@@ -111,12 +147,14 @@ from typing import TYPE_CHECKING
 from zmpguard.codegen.model import PlanarModel, ltdl_solve, rnea
 from zmpguard.runtime.errors import BuildError
 from zmpguard.runtime.params import estimator_param_layout, estimator_state_layout, layout_size
+from zmpguard.runtime.params import motor_param_layout, motor_state_layout
 from zmpguard.runtime.params import split as _split
 
 if TYPE_CHECKING:
     from zmpguard.codegen.spatial import SpatialModel
 
-__all__ = ["momentum_terms", "root_torque_map", "transmitted_torque_map", "estimator_function", "estimation_functions"]
+__all__ = ["momentum_terms", "root_torque_map", "transmitted_torque_map", "estimator_function", "estimation_functions",
+           "motor_map", "motor_identification_function", "motor_input_function"]
 
 
 def momentum_terms(model: "PlanarModel | SpatialModel") -> ca.Function:
@@ -251,6 +289,56 @@ def estimator_function(model: "PlanarModel | SpatialModel") -> ca.Function:
                        ["state_next", "w_model", "raw", "w_off", "v_jump"])
 
 
+def motor_map(tau: ca.SX, v: ca.SX, K: ca.SX, dt: ca.SX) -> ca.SX:
+    """The model's actuator over one step, elementwise: the exact solution of ``tau' = v - K tau`` with ``v``
+    held for ``dt`` (s) from ``tau`` (N m), ``e^{-K dt} tau + (1 - e^{-K dt}) v / K`` (``K`` > 0, 1/s)."""
+    return ca.exp(-K * dt) * tau - ca.expm1(-K * dt) / K * v
+
+
+def motor_identification_function(n: int) -> ca.Function:
+    """``motor_identification(tau0, tau1, v, tau_model, state, K, mp) -> (state_next, residual)``: one step of the
+    motor constants' identification (module docstring, "The motors' constants").
+
+    Inputs: ``tau0``, ``tau1`` (n, N m) the measured motor torques at the start and the end of the last step;
+    ``v`` (n, N m/s) the input the motors got over it; ``tau_model`` (n, N m) the torque the model predicted for
+    the start of that step (the regressor's instrument); ``state`` (:func:`~zmpguard.runtime.params.motor_state_layout`:
+    ``K_hat`` 1/s, ``info``); ``K`` (n, 1/s) the description's constants (the prior and the clamp's reference); ``mp``
+    (:func:`~zmpguard.runtime.params.motor_param_layout`). Outputs: the next state and the step's residual
+    ``tau1 - f(tau0, v, K_hat)`` (N m) before the update."""
+    s_lay, m_lay = motor_state_layout(n), motor_param_layout(n)
+    tau0, tau1, v = ca.SX.sym("tau0", n), ca.SX.sym("tau1", n), ca.SX.sym("v", n)
+    tau_m = ca.SX.sym("tau_model", n)
+    st, K = ca.SX.sym("state", layout_size(s_lay)), ca.SX.sym("K", n)
+    mp = ca.SX.sym("mp", layout_size(m_lay))
+    S, P = _split(st, s_lay), _split(mp, m_lay)
+    k_hat = S["K_hat"]
+    r = tau1 - motor_map(tau0, v, k_hat, P["dt"])
+    # df_i/dK_i at the model's torque (f is elementwise: its Jacobian is diagonal)
+    J = ca.jtimes(motor_map(tau_m, v, k_hat, P["dt"]), k_hat, ca.DM.ones(n))
+    info = P["lam"] * S["info"] + J * J + P["prior"]
+    k_new = ca.fmin(ca.fmax(k_hat + (J * r + P["prior"] * (K - k_hat)) / info, P["k_lo"] * K), P["k_hi"] * K)
+    return ca.Function("motor_identification", [tau0, tau1, v, tau_m, st, K, mp],
+                       ca.cse([ca.vertcat(k_new, info), r]),
+                       ["tau0", "tau1", "v", "tau_model", "state", "K", "mp"], ["state_next", "residual"])
+
+
+def motor_input_function(n: int) -> ca.Function:
+    """``motor_input(tau, v, K, K_hat, dt) -> (v_sent, tau_end)``: the input (N m/s) that makes a motor
+    of constant ``K_hat`` end the step of ``dt`` s where the model's motor (``K``) ends from ``tau`` (N m) with
+    ``v``, ``f(tau, v_sent, K_hat) = f(tau, v, K)`` (module docstring; ``f`` affine in ``v``, its slope by AD),
+    and that end torque (N m)."""
+    tau, v, K, k_hat = ca.SX.sym("tau", n), ca.SX.sym("v", n), ca.SX.sym("K", n), ca.SX.sym("K_hat", n)
+    dt = ca.SX.sym("dt")
+    end = motor_map(tau, v, K, dt)
+    slope = ca.jtimes(motor_map(tau, v, k_hat, dt), v, ca.DM.ones(n))  # (1 - e^{-K_hat dt}) / K_hat
+    v_sent = (end - motor_map(tau, ca.DM.zeros(n), k_hat, dt)) / slope
+    return ca.Function("motor_input", [tau, v, K, k_hat, dt], ca.cse([v_sent, end]),
+                       ["tau", "v", "K", "K_hat", "dt"], ["v_sent", "tau_end"])
+
+
 def estimation_functions(model: "PlanarModel | SpatialModel") -> dict[str, ca.Function]:
-    """The estimation functions a build exports, by name: ``estimator`` and ``momentum_terms``."""
-    return {"estimator": estimator_function(model), "momentum_terms": momentum_terms(model)}
+    """The estimation functions a build exports, by name: ``estimator``, ``momentum_terms``,
+    ``motor_identification`` and ``motor_input``."""
+    return {"estimator": estimator_function(model), "momentum_terms": momentum_terms(model),
+            "motor_identification": motor_identification_function(model.n),
+            "motor_input": motor_input_function(model.n)}

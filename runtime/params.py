@@ -80,6 +80,8 @@ __all__ = [
     "check_manifest_codes",
     "estimator_param_layout",
     "estimator_state_layout",
+    "motor_param_layout",
+    "motor_state_layout",
     "ESTIMATOR_MAX_DELAY",
 ]
 
@@ -141,6 +143,21 @@ def estimator_state_layout(n: int, n_wrench: int = 3) -> list[tuple[str, int]]:
     (``n_wrench``) the estimated error of the model's ground wrench: planar ``(n_y, f_x, f_z)`` (N m, N,
     N), spatial (``n_wrench`` 6) ``(f_x, f_y, f_z, n_x, n_y, n_z)`` (N, N m)."""
     return [("mom", n), ("beta", n), ("d", n), ("e_w", int(n_wrench)), ("hold", 1), ("frozen", 1)]
+
+
+def motor_param_layout(n: int) -> list[tuple[str, int]]:
+    """The motor identification's parameters ``mp`` (:func:`zmpguard.codegen.estimation.motor_identification_function`),
+    in order: ``lam`` the forgetting factor per step ``exp(-K_M dt)``; ``prior`` (N^2 m^2 s^2) the weight
+    ``(dt tau_floor)^2`` of the description's constant added each step (a joint whose torque stays well below
+    ``tau_floor`` keeps it, and the gain stays bounded when the torque vanishes); ``k_lo``, ``k_hi`` the
+    identified constant's range relative to the description's K; ``dt`` (s)."""
+    return [("lam", 1), ("prior", 1), ("k_lo", 1), ("k_hi", 1), ("dt", 1)]
+
+
+def motor_state_layout(n: int) -> list[tuple[str, int]]:
+    """The motor identification's state: ``K_hat`` (n, 1/s) the identified motor constants and ``info`` (n,
+    N^2 m^2 s^2) the exponentially weighted information ``sum lam^(k-i) J_i^2`` of each joint's estimate."""
+    return [("K_hat", n), ("info", n)]
 
 
 def optional_defaults(n: int) -> dict[str, np.ndarray]:

@@ -25,12 +25,15 @@ def test_every_default_row_parses(h8):
     assert p.delay == pytest.approx(0.005) and p.delay_steps(0.001) == 5 and p.wrench
     assert (p.noise_q, p.noise_qd) == (0.002, 0.02)
     assert parse_perturbation("delay=3", h8).delay_steps(0.002) == 3
+    t = parse_perturbation("K=+20%;torque", h8)
+    assert t.torque and not t.wrench and t.plant(h8, 0.001).torque and not p.torque
 
 
 @pytest.mark.parametrize("spec, what", [("mass.torso=+5%", "unknown link"), ("mass=5", "relative change"),
                                          ("K.knee=+5%", "unknown joint"), ("delay=2.5", "whole number"),
                                          ("spin=3", "unknown item"), ("noise=1,2,3", "Q or Q,QD"),
-                                         ("ground_friction=0", "> 0"), ("damping=-1", ">= 0")])
+                                         ("ground_friction=0", "> 0"), ("damping=-1", ">= 0"),
+                                         ("torque=1", "unknown item")])
 def test_bad_rows_are_one_line_naming_the_item(h8, spec, what):
     with pytest.raises(ScenarioError, match=what) as e:
         parse_perturbation(spec, h8)
@@ -63,6 +66,18 @@ def test_a_short_row_runs_in_both_modes(h8, push):
     assert not on["tipped"] and not off["tipped"]
 
 
+def test_measured_motor_torques_take_back_a_stiffer_motors_posture(h8, push):
+    """``K=+20%;torque``: every real motor 20 % stiffer; with the measured torques the estimator identifies the
+    constants and the posture stays; with the estimator alone it does not."""
+    from zmpguard.runtime.trajectory import PostureTrajectory
+
+    sc = replace(push, duration=1.0, trajectory=PostureTrajectory(push.start, []), pushes=())
+    told = run_row(h8, sc, parse_perturbation("K=+20%;torque", h8), "on")
+    alone = run_row(h8, sc, parse_perturbation("K=+20%", h8), "on")
+    assert told["final_error"] < 1e-3 and told["cop_vs_zmp_mm"] < 2.0
+    assert alone["final_error"] > 10 * told["final_error"]
+
+
 def test_the_ideal_prediction_over_a_delay_is_the_truth_except_while_a_push_is_unseen(h8, push, monkeypatch):
     """``PlantChange.ideal`` (the ``exact`` reference of a delay row): the controller gets MuJoCo's current
     state except within ``delay`` steps of a push; there, the model's prediction from the measurement of step
@@ -81,9 +96,9 @@ def test_the_ideal_prediction_over_a_delay_is_the_truth_except_while_a_push_is_u
     fed: list[np.ndarray] = []
     step_v = V.Controller.step_v
 
-    def spy(self, t, q, qd, des=None, wrench=None):
+    def spy(self, t, q, qd, des=None, wrench=None, torque=None):
         fed.append(np.r_[q, qd])
-        return step_v(self, t, q, qd, des, wrench)
+        return step_v(self, t, q, qd, des, wrench, torque)
 
     monkeypatch.setattr(V.Controller, "step_v", spy)
     eng = perturbed_engine(h8, sc, Perturbation())

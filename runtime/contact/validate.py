@@ -328,6 +328,8 @@ class PlantChange:
       follows ``tau' = v - K_real tau`` while the controller integrates its own K;
     * ``wrench``: give the controller the sole's measured contact wrench each step
       (:meth:`Controller.step <zmpguard.runtime.controller.Controller.step>`'s ``wrench``);
+    * ``torque``: give the controller the motors' measured torques each step (``step_v``'s ``torque``: joint
+      torque sensors; the controller identifies the motor constants from them);
     * ``ideal``: the reference of a delay (with ``delay`` > 0, for a controller without an estimator): the best
       any prediction over the delay can do. The controller gets the newest measurement (of step ``k``)
       whenever no push acted within the last ``delay`` steps, which an exact model predicts exactly from the
@@ -342,6 +344,7 @@ class PlantChange:
     delay: int = 0
     motor_K: tuple[float, ...] | None = None
     wrench: bool = False
+    torque: bool = False
     ideal: bool = False
     seed: int = 0
 
@@ -349,7 +352,7 @@ class PlantChange:
     def none(self) -> bool:
         """Whether the plant is what the controller assumes."""
         return (self.noise_q == 0 and self.noise_qd == 0 and self.delay == 0 and self.motor_K is None
-                and not self.wrench)
+                and not self.wrench and not self.torque)
 
 
 class _Motors:
@@ -481,14 +484,15 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
             ctl.step_v(t[k], Q[k], QD[k])
             measure(ctl.torque(0.0, 0.0))
         else:  # measured first: the controller may be given the sole's wrench at t_k
-            measure(ctl.tau if motors is None else motors.tau.copy())
+            tau_k = ctl.tau if motors is None else motors.tau.copy()  # the motors' torque at t_k
+            measure(tau_k)
             qm = Q[k] + (rng.normal(0.0, plant.noise_q, n) if plant.noise_q > 0 else 0.0)
             qdm = QD[k] + (rng.normal(0.0, plant.noise_qd, n) if plant.noise_qd > 0 else 0.0)
             meas.append((qm, qdm, engine.wrench.copy() if plant.wrench else None))
             qm, qdm, wm = meas[0]  # those of step max(0, k - D)
             if ideal is not None:
                 qm, qdm = ideal.state(meas, bool(pushed[max(0, k - D):k].any()))
-            ctl.step_v(t[k], qm, qdm, wrench=wm)
+            ctl.step_v(t[k], qm, qdm, wrench=wm, torque=tau_k if plant.torque else None)
             if ideal is not None:
                 ideal.record()
             if motors is not None:

@@ -73,7 +73,7 @@ from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.running.criterion import FAIL_DWELL, dwell_steps
-from zmpguard.runtime.running.estimator import Estimator
+from zmpguard.runtime.running.estimator import Estimator, MotorIdentification
 from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.spatial import polygon_edges
@@ -232,6 +232,9 @@ class Controller:
                 self._heel, self._toe = (float(x) for x in build.support)
                 self._i_r, self._i_fz = self._slices["r"].start, self._slices["fz"].start
             self.estimator = Estimator(build, est, self.dt)
+        #: the motor constants' identification, made at the first step given measured motor torques
+        self.motors: MotorIdentification | None = None
+        self._v_out = self._v  # what the motors get: the controller's v, or with measured torques v_sent
 
     # ---------------------------------------------------------------- state
     @property
@@ -241,8 +244,9 @@ class Controller:
 
     @property
     def v(self) -> np.ndarray:
-        """Motor input of the last step (held over it)."""
-        return self._v.copy()
+        """Motor input of the last step (held over it): with measured motor torques the one the real motors
+        need (:attr:`motors`), else the controller's own (the log's ``v``)."""
+        return self._v_out.copy()
 
     @property
     def log(self) -> dict[str, Any]:
@@ -319,8 +323,11 @@ class Controller:
             self.estimator.reset(self._tau0, self.K)
             self._p[self._p_d] = 0.0
             self._p[self._p_w] = 0.0
+        self.motors = None  # made again at the first step given measured motor torques
+        self._v_out = self._v
 
-    def step_v(self, t: float, q: Any, qd: Any, des: Any = None, wrench: Any = None) -> np.ndarray:
+    def step_v(self, t: float, q: Any, qd: Any, des: Any = None, wrench: Any = None,
+               torque: Any = None) -> np.ndarray:
         """One controller step at time ``t`` (s) on measured ``q, q'``: the motor input ``v``
         (held over the step). Advances the internal motor state exactly to ``t + dt``.
 
@@ -328,7 +335,13 @@ class Controller:
         (planar ``(n_y, f_x, f_z)`` in N m, N, N; spatial ``(f_x, f_y, f_z, n_x, n_y, n_z)`` in N, N m; e.g.
         a sole F/T sensor, or a simulator's contact force), the same quantity as the model's ``ground_wrench``; it needs the scenario's ``estimation:`` block,
         which fuses it (:mod:`zmpguard.codegen.estimation`). With a known delay (``estimation.delay``)
-        ``q``, ``q'`` and ``wrench`` are the measurements of ``delay`` steps ago."""
+        ``q``, ``q'`` and ``wrench`` are the measurements of ``delay`` steps ago.
+
+        ``torque``: the measured motor torques (N m, joint order; joint torque sensors, or the currents times
+        a calibrated torque constant) at ``t``; it needs the ``estimation:`` block (no known delay). Given every
+        step, the motor constants are identified from them (``estimation.motor_gain``, :attr:`motors`) and the
+        returned input is the one the real motors need to follow the controller's motor model
+        (:mod:`zmpguard.codegen.estimation`, "The motors' constants")."""
         n = self.n
         xp = self._xp
         if self.check:
@@ -338,7 +351,16 @@ class Controller:
                 des = self._vec(des, "des", MAX_RATE, 4 * n)
             if wrench is not None and self.estimator is not None:
                 wrench = self._vec(wrench, "wrench", 1.0e9, self.estimator.n_wrench)
+            if torque is not None:
+                torque = self._vec(torque, "torque", 1.0e9, n)
         est = self.estimator
+        mot = None
+        if torque is None and self.motors is not None:
+            raise SimulationError("the measured motor torques were given from the start of this run: give them "
+                                  "every step (or reset the controller)")
+        if torque is not None:
+            mot = self._motors_for(torque)
+            mot.observe(torque, xp[2 * n:])
         if est is not None:
             k = self.k
             est.record_tau(k, xp[2 * n:])
@@ -389,6 +411,8 @@ class Controller:
         np.subtract(tau0, vK, out=tmp)
         np.multiply(tmp, self._decay, out=tau)
         tau += vK
+        if mot is not None:  # the input the real motors need to follow the model's over the step
+            mot.send(tau0, self._v)
         if est is not None:  # the step's input and its mean torque, for the observer and the prediction
             est.record_step(self.k, self._v, vK + (tau0 - vK) * self._mean)
         self.k += 1
@@ -397,7 +421,25 @@ class Controller:
             self.failure_predicted_at = float(t)
             if self.on_failure is not None:
                 self.on_failure(float(t), self.log)
-        return self._v.copy()
+        return self._v_out.copy()
+
+    def _motors_for(self, torque: np.ndarray) -> MotorIdentification:
+        """The motor identification for a step given measured torques (made at the first; refused in one line
+        where it cannot run)."""
+        if self.motors is not None:
+            return self.motors
+        est = self.estimator
+        if est is None or self.actuators != "motor":
+            raise SimulationError("measured motor torques need the scenario's estimation block (estimation: "
+                                  "{enabled: true}) on a motor-model build, which identifies the motor constants")
+        if est.delay:
+            raise SimulationError("measured motor torques with a known delay are not built; set estimation.delay "
+                                  "to 0 or give no torque")
+        if self.k != 0:
+            raise SimulationError("measured motor torques must be given from the first step after reset on")
+        self.motors = MotorIdentification(self.build, est.settings, self.K, self.dt)
+        self._v_out = self.motors.v_sent
+        return self.motors
 
     def _zmp_on_foot(self, inside: float) -> tuple[bool, bool]:
         """``(valid, clear)`` of the last step's model ZMP: on the real foot with the foot loaded (the

@@ -4,7 +4,9 @@
 (:mod:`zmpguard.codegen.estimation`) for :class:`~zmpguard.runtime.running.controller.Controller`:
 one zero-copy bound call per step, plus, with a known delay of D steps
 (:mod:`zmpguard.runtime.setup.estimation`), D calls of the compiled plant step that predict the
-measured state forward through the model with the estimate.
+measured state forward through the model with the estimate; and, when the robot measures its motor
+torques, the identification of the motor constants (the generated ``motor_identification`` and
+``motor_input``: :class:`MotorIdentification`).
 """
 
 from __future__ import annotations
@@ -17,10 +19,11 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import estimator_param_layout, estimator_state_layout, layout_size, offsets
-from zmpguard.runtime.setup.estimation import EstimationSettings
+from zmpguard.runtime.params import motor_state_layout
+from zmpguard.runtime.setup.estimation import MOTOR_RANGE, EstimationSettings
 from zmpguard.runtime.spatial import SPATIAL_WRENCH
 
-__all__ = ["Estimator"]
+__all__ = ["Estimator", "MotorIdentification"]
 
 
 class Estimator:
@@ -163,3 +166,81 @@ class Estimator:
             self._plant()
             xp[:] = x1
         return xp[:n], xp[n:2 * n]
+
+
+class MotorIdentification:
+    """The motor constants identified from the measured motor torques (:mod:`zmpguard.codegen.estimation`,
+    "The motors' constants"): one bound call of the generated ``motor_identification`` per measured sample and
+    one of ``motor_input`` per step, which turns the controller's input (for its model's motors) into the one
+    the real motors need.
+
+    Args:
+        build: a loaded build with the two functions (motor-model builds of this version).
+        settings: the scenario's :class:`EstimationSettings` (``motor_gain`` K_M 1/s, ``motor_floor`` N m).
+        K: the description's motor constants (1/s, per joint).
+        dt: the control period (s).
+    """
+
+    def __init__(self, build: Any, settings: EstimationSettings, K: np.ndarray, dt: float) -> None:
+        names = getattr(build, "function_names", [])
+        if "motor_identification" not in names or "motor_input" not in names:
+            raise SimulationError("this build has no motor identification (measured motor torques); regenerate it "
+                                  "with this version of zmpguard (zmpguard generate --force)")
+        n = build.n
+        self.n, self.dt = n, float(dt)
+        self.K = np.asarray(K, float).copy()
+        s_lay = motor_state_layout(n)
+        lam = math.exp(-settings.motor_gain * self.dt)
+        prior = (self.dt * settings.motor_floor) ** 2
+        #: the information the state starts with: the prior's steady value w / (1 - lam)
+        self.info0 = prior / -math.expm1(-settings.motor_gain * self.dt)
+        self.mp = np.array([lam, prior, MOTOR_RANGE[0], MOTOR_RANGE[1], self.dt])
+        self.state = np.zeros(layout_size(s_lay))
+        self._next = np.zeros(layout_size(s_lay))
+        self.residual = np.zeros(n)
+        self.tau0 = np.zeros(n)  # the measured torque at the last sample
+        self.tau1 = np.zeros(n)  # and at this one
+        self.v = np.zeros(n)  # the input the motors got over the last step
+        self.tau_model = np.zeros(n)  # the torque the model predicted for the last sample (the instrument)
+        self._tau_pred = np.zeros(n)  # and for this one
+        self._has_prev = False
+        self._ident = build.function("motor_identification").bind(
+            self.tau0, self.tau1, self.v, self.tau_model, self.state, self.K, self.mp,
+            outputs=[self._next, self.residual]).trigger
+        self._tau, self._vm, self._dt = np.zeros(n), np.zeros(n), np.array([self.dt])
+        self.v_sent, self.tau_end = np.zeros(n), np.zeros(n)
+        self._send = build.function("motor_input").bind(
+            self._tau, self._vm, self.K, self.state[:n], self._dt, outputs=[self.v_sent, self.tau_end]).trigger
+        self.reset()
+
+    @property
+    def K_hat(self) -> np.ndarray:
+        """The identified motor constants (1/s; a view, updated in place each step)."""
+        return self.state[:self.n]
+
+    def reset(self) -> None:
+        """The constants back to the description's, no information, no previous sample."""
+        self.state[:self.n] = self.K
+        self.state[self.n:] = self.info0
+        self._has_prev = False
+
+    def observe(self, tau: np.ndarray, predicted: np.ndarray) -> None:
+        """The measured motor torques (N m) at this step's sample and the ones the model predicted for it (the
+        controller's motor state before the measurement replaces it): one identification step over the last
+        step."""
+        if self._has_prev:
+            self.tau1[:] = tau
+            self._ident()
+            self.state[:] = self._next
+        self.tau0[:] = tau
+        self.tau_model[:] = predicted
+        self._has_prev = True
+
+    def send(self, tau: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The input (N m/s) that makes motors of the identified constants end this step where the model's motors
+        would from ``tau`` (N m, the controller's motor state) with ``v``; also sets :attr:`tau_end`."""
+        self._tau[:] = tau
+        self._vm[:] = v
+        self._send()
+        self.v[:] = self.v_sent
+        return self.v_sent

@@ -83,7 +83,8 @@ from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.params import ESTIMATOR_MAX_DELAY
 
 __all__ = ["EstimationSettings", "parse_estimation", "robust_margin", "root_joints", "ESTIMATION_DEFAULTS",
-           "SOURCES", "MAX_DELAY", "ankle_axes", "robust_edge_margins"]
+           "SOURCES", "MAX_DELAY", "MOTOR_RANGE", "ankle_axes",
+           "robust_edge_margins"]
 
 #: where the estimated torques act: ``links`` (the links' inertial parameters: the ground moment about
 #: the root joints is the applied torque) or ``joints`` (torques in the joints: transmitted like the actuator's)
@@ -94,10 +95,12 @@ MAX_DELAY = ESTIMATOR_MAX_DELAY
 ESTIMATION_DEFAULTS: dict[str, Any] = {"observer_gain": 20.0, "impulse_speed": 0.05, "impulse_hold": 0.1,
                                        "wrench_jump": 0.1,
                                        "learn_inside": 0.005,
-                                       "wrench_gain": 20.0,
+                                       "wrench_gain": 20.0, "motor_gain": 10.0, "motor_floor": 0.1,
                                        "source": "links", "delay": 0, "uncertainty": {"mass": 0.0}}
 _KEYS = {"enabled", "observer_gain", "impulse_speed", "impulse_hold", "learn_inside", "wrench_gain", "wrench_jump",
-         "source", "delay", "uncertainty"}
+         "motor_gain", "motor_floor", "source", "delay", "uncertainty"}
+#: the identified motor constants stay within this range relative to the description's K
+MOTOR_RANGE = (0.5, 2.0)
 
 
 @dataclass(frozen=True)
@@ -106,8 +109,11 @@ class EstimationSettings:
     runs on the model as described, exactly as without the block (bit for bit).
 
     Attributes: ``observer_gain`` K_O (1/s, >= 0; 0: no joint-torque estimate), ``impulse_speed``
-    (m/s, > 0), ``wrench_gain`` K_W (1/s, >= 0), ``source`` (:data:`SOURCES`), ``delay``
-    (control steps, 0 to :data:`MAX_DELAY`), ``mass_uncertainty`` (relative, in [0, 0.5))."""
+    (m/s, > 0), ``wrench_gain`` K_W (1/s, >= 0), ``motor_gain`` K_M (1/s, > 0: the motor constants'
+    identification averages over about 1/K_M s; used only when the controller is given the measured motor
+    torques), ``motor_floor`` (N m, > 0: a torque far below it teaches the identification little),
+    ``source`` (:data:`SOURCES`), ``delay`` (control steps, 0 to :data:`MAX_DELAY`), ``mass_uncertainty``
+    (relative, in [0, 0.5))."""
 
     enabled: bool = False
     observer_gain: float = ESTIMATION_DEFAULTS["observer_gain"]
@@ -116,6 +122,8 @@ class EstimationSettings:
     learn_inside: float = ESTIMATION_DEFAULTS["learn_inside"]
     wrench_jump: float = ESTIMATION_DEFAULTS["wrench_jump"]
     wrench_gain: float = ESTIMATION_DEFAULTS["wrench_gain"]
+    motor_gain: float = ESTIMATION_DEFAULTS["motor_gain"]
+    motor_floor: float = ESTIMATION_DEFAULTS["motor_floor"]
     source: str = "links"
     delay: int = 0
     mass_uncertainty: float = 0.0
@@ -124,7 +132,8 @@ class EstimationSettings:
         """The block in the YAML layout."""
         return {"enabled": self.enabled, "observer_gain": self.observer_gain, "impulse_speed": self.impulse_speed,
                 "impulse_hold": self.impulse_hold, "learn_inside": self.learn_inside, "wrench_jump": self.wrench_jump,
-                "wrench_gain": self.wrench_gain, "source": self.source, "delay": self.delay,
+                "wrench_gain": self.wrench_gain, "motor_gain": self.motor_gain, "motor_floor": self.motor_floor,
+                "source": self.source, "delay": self.delay,
                 "uncertainty": {"mass": self.mass_uncertainty}}
 
 
@@ -152,6 +161,10 @@ def parse_estimation(raw: Any, joints: Sequence[str]) -> EstimationSettings:
                 lo=0.0, hi=1e6, unit="1/s")
     wgain = _num(raw.get("wrench_gain", ESTIMATION_DEFAULTS["wrench_gain"]), "estimation.wrench_gain",
                  lo=0.0, hi=1e6, unit="1/s")
+    mgain = _num(raw.get("motor_gain", ESTIMATION_DEFAULTS["motor_gain"]), "estimation.motor_gain",
+                 hi=1e6, unit="1/s", positive=True)
+    mfloor = _num(raw.get("motor_floor", ESTIMATION_DEFAULTS["motor_floor"]), "estimation.motor_floor",
+                  hi=1e6, unit="N m", positive=True)
     vimp = _num(raw.get("impulse_speed", ESTIMATION_DEFAULTS["impulse_speed"]), "estimation.impulse_speed",
                 hi=1e3, unit="m/s", positive=True)
     wjump = _num(raw.get("wrench_jump", ESTIMATION_DEFAULTS["wrench_jump"]), "estimation.wrench_jump",
@@ -177,7 +190,7 @@ def parse_estimation(raw: Any, joints: Sequence[str]) -> EstimationSettings:
     if eps >= 0.5:
         raise ScenarioError(f"must be below 0.5 (a relative mass error), found {eps:g}", "estimation.uncertainty.mass")
     return EstimationSettings(enabled=on, observer_gain=gain, impulse_speed=vimp, impulse_hold=vhold, learn_inside=inside, wrench_jump=wjump,
-                              wrench_gain=wgain,
+                              wrench_gain=wgain, motor_gain=mgain, motor_floor=mfloor,
                               source=str(source), delay=int(delay), mass_uncertainty=eps)
 
 

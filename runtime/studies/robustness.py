@@ -31,6 +31,8 @@ it; the ``off`` runs do not.
     ground_friction=0.3      the sole's sliding friction coefficient
     ground_stiffness=0.02    the contact's time constant, s (MuJoCo solref; 0.005 s by default: larger is softer)
     wrench                   the controller is given the sole's measured contact wrench (a sole F/T sensor)
+    torque                   the controller is given the motors' measured torques (joint torque sensors): the
+                             estimator identifies the motor constants from them (``K=+20%;torque``)
 
 **Monte Carlo** (:func:`monte_carlo_robustness`): sample ``i`` of seed ``S`` draws every link mass
 (uniform, +-``mass``), the trunk's CoM (+-``com`` in x and z), every inertia (+-``inertia``) and
@@ -87,7 +89,8 @@ class Perturbation:
     ``com``: link -> (dx, dz) in the link frame (m); ``damping`` (N m s/rad), ``friction`` (N m):
     joint -> value; ``noise_q`` (rad), ``noise_qd`` (rad/s); ``delay`` (s) or ``delay_in_steps`` (control
     steps, when given so); ``ground_friction``;
-    ``ground_stiffness`` (solref time constant, s); ``wrench``: the measured wrench is given."""
+    ``ground_stiffness`` (solref time constant, s); ``wrench``: the measured wrench is given; ``torque``: the
+    motors' measured torques are given (the estimator identifies the motor constants from them)."""
 
     name: str = "none"
     masses: tuple[tuple[str, float], ...] = ()
@@ -103,6 +106,7 @@ class Perturbation:
     ground_friction: float | None = None
     ground_stiffness: float | None = None
     wrench: bool = False
+    torque: bool = False
 
     @property
     def changes_model(self) -> bool:
@@ -157,7 +161,7 @@ class Perturbation:
                     K[i] = base[i] * (1.0 + rel)
             K = tuple(float(k) for k in K)
         return PlantChange(noise_q=self.noise_q, noise_qd=self.noise_qd, delay=self.delay_steps(dt), motor_K=K,
-                           wrench=self.wrench, seed=seed)
+                           wrench=self.wrench, torque=self.torque, seed=seed)
 
 
 _PCT = re.compile(r"^([+-]?\d+(?:\.\d+)?(?:[eE][+-]?\d+)?)\s*%$")
@@ -194,11 +198,11 @@ def parse_perturbation(spec: str, build: Any) -> Perturbation:
             continue
         key, eq, val = (t.strip() for t in item.partition("="))
         head, _, target = key.partition(".")
-        if head == "wrench" and not eq:
-            out["wrench"] = True
+        if head in ("wrench", "torque") and not eq and not target:
+            out[head] = True
             continue
         if not eq or not val:
-            raise ScenarioError(f"expected KEY=VALUE (or wrench), found {item!r}", where)
+            raise ScenarioError(f"expected KEY=VALUE (or wrench, torque), found {item!r}", where)
         if head in ("mass", "inertia", "com"):
             name = target or "*"
             if name != "*" and name not in links:
@@ -243,7 +247,7 @@ def parse_perturbation(spec: str, build: Any) -> Perturbation:
             out[head] = x
         else:
             raise ScenarioError(f"unknown item {item!r}; known: mass, com, inertia (.LINK), K, damping, friction "
-                                f"(.JOINT), noise, delay, ground_friction, ground_stiffness, wrench", where)
+                                f"(.JOINT), noise, delay, ground_friction, ground_stiffness, wrench, torque", where)
     return Perturbation(name=spec or "none", **{k: tuple(v) for k, v in kw.items()}, **out)
 
 
@@ -321,8 +325,8 @@ def run_row(build: Any, scenario: Scenario, pert: Perturbation, mode: str, seed:
     eng = engine or perturbed_engine(build, scenario, pert)
     sc = _scenario_for(scenario, mode, pert)
     plant = pert.plant(build, scenario.dt, seed)
-    if mode != "on":  # today's controller takes no measured wrench
-        plant = replace(plant, wrench=False)
+    if mode != "on":  # today's controller takes no measured wrench or motor torques
+        plant = replace(plant, wrench=False, torque=False)
     if mode == "exact":  # the reference of a delay: the ideal prediction over it (PlantChange.ideal)
         plant = replace(plant, ideal=plant.delay > 0)
     ctl = None
@@ -345,6 +349,7 @@ def _spatial_row(build: Any, scenario: Any, pert: Perturbation, mode: str) -> di
 
     other = [k for k, v in (("K", pert.motor_K), ("damping", pert.damping), ("friction", pert.friction),
                             ("noise", pert.noise_q or pert.noise_qd), ("delay", pert.delay or pert.delay_in_steps),
+                            ("torque", pert.torque),
                             ("ground_friction", pert.ground_friction is not None),
                             ("ground_stiffness", pert.ground_stiffness is not None)) if v]
     if other or mode == "exact":
