@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from helpers import SINGLE_JOINT, SingleJointConstants  # noqa: E402,F401
 from tiers import (  # noqa: E402,F401 - pytest finds the hooks by name here
+    pytest_collection_finish,
     pytest_collection_modifyitems,
     pytest_configure,
     pytest_runtest_protocol,

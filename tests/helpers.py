@@ -23,7 +23,6 @@ Test modules import from here (and ``random_trees``), never from one another.
 
 from __future__ import annotations
 
-import atexit
 import functools
 import hashlib
 import importlib.metadata
@@ -31,7 +30,6 @@ import os
 import re
 import shutil
 import subprocess
-import tempfile
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +41,7 @@ import pytest
 __all__ = ["TALOS", "ROMEO", "robots_dir", "MaxErrors", "SoleHeldReference", "random_states", "paths",
            "plugin_torques", "flat", "SingleJointConstants", "SINGLE_JOINT", "MINI3D", "MINI3D_FOOT", "spatial_params", "run_with_disturbance",
            "make_short_runs", "CHROMIUM", "needs_chromium", "chromium", "console_lines", "root_attrs", "c_compiler",
-           "STANDALONE_DRIVER", "run_standalone", "standalone_objects", "make_build", "zmp_numeric", "qdd_by_brentq"]
+           "STANDALONE_DRIVER", "run_standalone", "OBJECT_DIR", "standalone_objects", "make_build", "zmp_numeric", "qdd_by_brentq"]
 
 def flat(x: Any) -> np.ndarray:
     """``x`` (a CasADi DM, a numpy array or a number) as a flat float64 array. Not ``np.ravel``:
@@ -305,33 +303,43 @@ def c_compiler() -> str | None:
     return shutil.which("cc") or shutil.which("gcc")
 
 
-_OBJECT_DIR: list[Path] = []
+#: the folder, inside the run's build folder, of the standalone objects (:func:`standalone_objects`)
+OBJECT_DIR = ".zmpguard-test-objects"
 
 
-def standalone_objects(sta: Path, opt: str = "-O2") -> list[str]:
+def standalone_objects(sta: Path, opt: str = "-O0") -> list[str]:
     """The standalone C controller of a build (``controller.c`` and the generated
-    ``zmpg_controller_gen.c`` in the folder ``sta``) compiled once per test run with
-    ``cc -std=c99 <opt>``, keyed by the sources' sha256 and the flags: tests link their own
-    drivers against these objects instead of compiling the generated unit again (1 MB of C
-    for humanoid8, about 18 s of CPU at -O2). The objects live in a temporary folder
-    removed when the run ends."""
+    ``zmpg_controller_gen.c`` in the folder ``sta``) compiled once with ``cc -std=c99 <opt>``,
+    keyed by the sources' sha256 and the flags: tests link their own drivers against these
+    objects instead of compiling the generated unit again. They live in :data:`OBJECT_DIR` of
+    the run's build folder, so a warm build folder keeps them and the run's background builds
+    (``tests/prebuild.py``) can make them early; one compile per object (a lock), published by rename.
+
+    ``-O0`` by default: what the tests check (the outputs, the allocations) does not depend on the
+    optimisation level, since without ``-ffast-math`` and FMA contraction (``-std=c99`` turns it off,
+    and x86-64's baseline has no FMA) the compiler may not reorder floating-point arithmetic; and
+    the 1.5 MB generated unit of humanoid8 compiles in 6 s of CPU at ``-O0`` against 30 s at ``-O2``."""
+    import fcntl
+
     cc = c_compiler()
     if cc is None:
         pytest.skip("no C compiler")
-    if not _OBJECT_DIR:
-        _OBJECT_DIR.append(Path(tempfile.mkdtemp(prefix="zmpguard-standalone-")))
-        atexit.register(shutil.rmtree, _OBJECT_DIR[0], True)
+    folder = Path(os.environ["ZMPGUARD_BUILD_DIR"]) / OBJECT_DIR
+    folder.mkdir(parents=True, exist_ok=True)
     out = []
     for name in ("controller.c", "zmpg_controller_gen.c"):
         src = Path(sta) / name
         key = hashlib.sha256(src.read_bytes() + (Path(sta) / "controller.h").read_bytes()
                              + opt.encode()).hexdigest()[:20]
-        obj = _OBJECT_DIR[0] / f"{src.stem}-{key}.o"
+        obj = folder / f"{src.stem}-{key}.o"
         if not obj.exists():
-            tmp = obj.with_suffix(f".{os.getpid()}.tmp.o")
-            subprocess.run([cc, "-std=c99", opt, f"-I{sta}", "-c", str(src), "-o", str(tmp)], check=True,
-                           capture_output=True, timeout=900)
-            os.replace(tmp, obj)
+            with open(folder / f"{obj.name}.lock", "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)  # another process may be compiling it: wait, then reuse
+                if not obj.exists():
+                    tmp = obj.with_suffix(f".{os.getpid()}.tmp.o")
+                    subprocess.run([cc, "-std=c99", opt, f"-I{sta}", "-c", str(src), "-o", str(tmp)], check=True,
+                                   capture_output=True, timeout=900)
+                    os.replace(tmp, obj)
         out.append(str(obj))
     return out
 

@@ -417,13 +417,14 @@ def test_imported_velocity_and_effort_limits_are_the_urdfs():
 
 
 @pytest.mark.build
-def test_bundled_talos_push_recovers_only_with_invariance(tmp_path):
+def test_bundled_talos_push_recovers_only_with_invariance(build_root):
     from zmpguard.codegen.build import BuildOptions
     from zmpguard.runtime.library import load_build
     from zmpguard.runtime.scenario import default_scenario, load_scenario
     from zmpguard.runtime.simulate import simulate
 
-    build = load_build("talos", build_root=tmp_path, options=BuildOptions(opt_level=1))
+    # -O1, in the run's build folder: tests/prebuild.py makes this build early
+    build = load_build("talos", build_root=build_root, options=BuildOptions(opt_level=1))
     assert default_scenario("talos") == "talos_push"
     sc = load_scenario("talos_push", build.joint_names, build.point_names, tuple(build.support))
     on = simulate(build, sc).summary

@@ -37,6 +37,11 @@ One build folder per run: ``$ZMPGUARD_BUILD_DIR`` when set (a developer's warm f
 else a fresh temporary folder removed at the end. The ``build_root`` fixture and every
 build by name (``load_build("humanoid8")``, the CLI in process or in a subprocess) use
 it, so each robot is compiled once per run.
+
+The tests that need no build run first, and a run that selects at least :data:`PREBUILD_MIN`
+build tests starts ``prebuild.py`` beside them: it makes the shared builds on the core the
+serial test process leaves idle, so the build tests find them made (``$ZMPGUARD_PREBUILD=0``
+turns it off). Tests do not depend on their order; this one only saves the cold builds' wait.
 """
 
 from __future__ import annotations
@@ -44,6 +49,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -51,8 +59,9 @@ from typing import Any, Mapping
 
 import pytest
 
-__all__ = ["BIG_BUILD", "FAST_CPU_S", "FIXTURE_MARKS", "TierWarning", "pytest_configure", "pytest_unconfigure",
-           "pytest_collection_modifyitems", "pytest_runtest_protocol", "run_build_root"]
+__all__ = ["BIG_BUILD", "FAST_CPU_S", "FIXTURE_MARKS", "PREBUILD_MIN", "TierWarning", "pytest_configure",
+           "pytest_unconfigure", "pytest_collection_modifyitems", "pytest_collection_finish", "pytest_runtest_protocol",
+           "run_build_root"]
 
 #: CasADi instructions (all functions of a build, after CSE) above which a build counts as
 #: big: single_joint has about 1,300, the small 3-D robot 6,700, humanoid8 14,000 to 27,000
@@ -75,6 +84,10 @@ NOT_FAST = ("build", "compile", "mujoco", "browser", "docs", "heavy", "slow")
 #: fast tier is listed at the end of a fast-tier run, to be marked ``heavy``: about 1,000 tests
 #: share the tier's minute
 FAST_CPU_S = 1.0
+
+#: build tests a run must select to start the background builds (``prebuild.py``): a developer's
+#: run of a few files builds only what it needs, itself
+PREBUILD_MIN = 100
 
 _HEAVY = ("heavy: takes more than about a second of one core on its own (an end-to-end CLI run, a sweep, a fuzz "
           "batch, a Dask cluster, a child pytest): in the CI tier, not the fast tier (tests/tiers.py)")
@@ -228,6 +241,7 @@ def _report_times(config: pytest.Config) -> None:
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
+    _stop_prebuild()
     _report_times(config)
     tmp = _state.pop("tmp", None)
     if tmp:
@@ -242,6 +256,39 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                 item.add_marker(marker)
         if not any(item.get_closest_marker(m) is not None for m in NOT_FAST):
             item.add_marker("fast")
+    # the tests that need no build first (in their order), while prebuild.py makes the builds
+    items.sort(key=lambda item: item.get_closest_marker("build") is not None)
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start ``prebuild.py`` when the run selects :data:`PREBUILD_MIN` build tests or more (not
+    in a child pytest of a test, nor with ``$ZMPGUARD_PREBUILD=0``)."""
+    if os.environ.get("ZMPGUARD_PREBUILD", "1") == "0" or _state.get("prebuild") is not None:
+        return
+    if sum(item.get_closest_marker("build") is not None for item in session.items) < PREBUILD_MIN:
+        return
+    root = run_build_root()
+    root.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, ZMPGUARD_PREBUILD="0")  # its own imports of conftest start nothing
+    with open(root / ".zmpguard-prebuild.log", "ab") as log:
+        # its own session: the end of the run stops it and the compilers it started, together
+        _state["prebuild"] = subprocess.Popen([sys.executable, str(Path(__file__).with_name("prebuild.py"))],
+                                              stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                              env=env, start_new_session=True)
+
+
+def _stop_prebuild() -> None:
+    proc = _state.pop("prebuild", None)
+    if proc is None or proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except OSError:
+            pass
 
 
 @pytest.hookimpl(hookwrapper=True)
