@@ -9,6 +9,8 @@ energy theorem).
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -18,6 +20,13 @@ from zmpguard.codegen.control import LAWS, SWITCHING, controller_function, impul
 from zmpguard.runtime.params import ControllerParams
 
 RNG = np.random.default_rng(7)
+
+
+@pytest.fixture(autouse=True)
+def _rng(request):
+    """Each test draws its own states, whatever ran before it (the run may reorder tests)."""
+    global RNG
+    RNG = np.random.default_rng(zlib.crc32(request.node.nodeid.encode()))
 
 
 def _flat(x):
