@@ -37,14 +37,17 @@ __all__ = ["robustness"]
 @click.option("--width", "widths", multiple=True, metavar="KEY=VALUE",
               help="Monte-Carlo mode: a draw's width (repeatable): mass, inertia, K relative, com in m (defaults "
                    "mass=0.1, com=0.02, inertia=0.2, K=0.2); e.g. --width K=0 keeps the motors as modelled.")
+@click.option("--measure", "measured", multiple=True, type=click.Choice(["wrench", "torque"]),
+              help="Monte-Carlo mode: the controller is also given this measurement (repeatable): the sole's "
+                   "wrench, the motors' torques (as the row items wrench and torque).")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of the noise and of the Monte-Carlo robots (sample i: SeedSequence(seed, spawn_key=(i,))).")
 @executor_options
 @output_options("Write robustness_<robot>.json (with --plot the figure) here.",
                 "Write the figure of the rows (default folder: out).")
 @robot_options("the study")
-def robustness(robot, scenario, perturb, modes, law, push_limit, verdict, samples, widths, seed, executor, workers,
-               out, plot, build_dir, support, as_json) -> None:
+def robustness(robot, scenario, perturb, modes, law, push_limit, verdict, samples, widths, measured, seed, executor,
+               workers, out, plot, build_dir, support, as_json) -> None:
     """Run ROBOT's scenario on MuJoCo with the world changed (masses, CoMs, motors, noise, delay, ground), the
     controller keeping its model, with and without the disturbance estimator."""
     from zmpguard.runtime.studies.executors import open_executor
@@ -56,6 +59,11 @@ def robustness(robot, scenario, perturb, modes, law, push_limit, verdict, sample
 
     require_mujoco()
     w = parse_widths(widths)  # a bad width: one line before any build
+    if (widths or measured) and samples is None:
+        raise click.UsageError("--width and --measure set a Monte-Carlo draw; give --samples N too (a row takes "
+                               "the items wrench and torque in --perturb)")
+    if samples is not None and (perturb or push_limit):
+        raise click.UsageError("--samples draws random robots; it takes no --perturb or --push-limit")
     build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
     if law is not None:
         sc = sc.with_law(law)
@@ -66,15 +74,11 @@ def robustness(robot, scenario, perturb, modes, law, push_limit, verdict, sample
     stem = f"robustness_{build.robot}"
     files = []
     bar = LazyProgress("robustness runs")
-    if widths and samples is None:
-        raise click.UsageError("--width sets a Monte-Carlo draw; give --samples N too")
     if samples is not None:
-        if perturb or push_limit:
-            raise click.UsageError("--samples draws random robots; it takes no --perturb or --push-limit")
         try:
             with open_executor(executor, workers) as ex:
                 res = monte_carlo_robustness(build, sc, samples, seed=seed, modes=modes, widths=w, executor=ex,
-                                             workers=workers, progress=bar)
+                                             workers=workers, progress=bar, measured=measured)
         finally:
             bar.close()
         if folder is not None:

@@ -158,18 +158,23 @@ def _simulate_backup(build, sc, out, plot, as_json) -> None:
               help="Folder for the figures and data.")
 @click.option("--scenario", "scenario", default="one_leg_push", show_default=True)
 @click.option("--robot", default="humanoid8", show_default=True)
+@click.option("--law", type=click.Choice([c for c in LAW_CHOICES if c != "off"]), default=None,
+              help="Corrective law of the run with invariance control (default: the scenario's; the other run "
+                   "is nominal control).")
 @click.option("--animate", "animate", is_flag=True,
               help="Also write both runs side by side as <out>/<scenario>.gif (30 fps, half speed).")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Write the one-file HTML report <out>/<scenario>_report.html.")
 @robot_options("the comparison (and the files written)")
-def demo(out, scenario, robot, animate, report, build_dir, support, as_json) -> None:
+def demo(out, scenario, robot, law, animate, report, build_dir, support, as_json) -> None:
     """The humanoid push demo: the scenario with and without invariance control (a 3-D robot:
     its scenario's corrective law and off, the 3-D figures, the report)."""
     from zmpguard.runtime.studies.demo import COMPARISON_KEYS, run_comparison
 
     writable_dir(out, "--out")
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, laws=[law])
+    if law:
+        sc = sc.with_law(law)
     if kind_of(sc) == SPATIAL:
         _spatial_demo(build, sc, out, animate, report, as_json)
         return

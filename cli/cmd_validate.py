@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import click
 
-from zmpguard.cli.common import (echo_json, load_robot_and_scenario, robot_options, scenario_option, table,
-                                 writable_dir)
+from zmpguard.cli.common import (LAW_CHOICES, echo_json, load_robot_and_scenario, robot_options, scenario_option,
+                                 table, writable_dir)
 from zmpguard.cli.invocation import command_line
 from zmpguard.cli.progress import LazyProgress
 from zmpguard.runtime.kinds import SPATIAL, kind_of
@@ -20,6 +20,9 @@ _ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop
 @click.argument("robot")
 @scenario_option
 @click.option("--engine", type=click.Choice(["mujoco"]), default="mujoco", show_default=True, help="Simulator.")
+@click.option("--law", type=click.Choice([c for c in LAW_CHOICES if c != "off"]), default=None,
+              help="Corrective law of the run with invariance control (default: the scenario's; the other run "
+                   "is nominal control).")
 @click.option("--margin", type=float, default=0.0, show_default=True,
               help="ZMP margin (m): sets the scenario's constraints.zmp_margin (0: keep the scenario's); "
                    "verdicts use the real foot.")
@@ -30,7 +33,7 @@ _ROWS = ("max_pitch_deg", "max_heel_lift_mm", "max_toe_lift_mm", "slip_mm", "cop
 @click.option("--report", "report", is_flag=True,
               help="Also write the one-file HTML report <out>/<scenario>_mujoco_report.html.")
 @robot_options("the summary")
-def validate(robot, scenario, engine, margin, out, plot, animate, report, build_dir, support, as_json) -> None:
+def validate(robot, scenario, engine, law, margin, out, plot, animate, report, build_dir, support, as_json) -> None:
     """Run ROBOT's scenario on MuJoCo with the stance foot free (a 3-D robot: the sole on a free
     joint), with and without invariance control."""
     from zmpguard.runtime.contact.validate import require_mujoco, validate as run
@@ -40,7 +43,9 @@ def validate(robot, scenario, engine, margin, out, plot, animate, report, build_
         out = "out"
     if out:
         writable_dir(out, "--out")
-    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support)
+    build, sc = load_robot_and_scenario(robot, scenario, build_dir, support, laws=[law])
+    if law:
+        sc = sc.with_law(law)
     if sc.backup is not None:  # the stepping backup on MuJoCo with both feet free
         _validate_backup(build, sc, out, plot, as_json, animate, report)
         return

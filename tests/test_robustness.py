@@ -139,6 +139,11 @@ def test_monte_carlo_draws_depend_on_seed_and_index_only(h8):
         with pytest.raises(ScenarioError, match=what) as e:
             parse_widths([bad])
         assert "\n" not in str(e.value) and e.value.field == "width"
+    t = sample_perturbation(h8, 11, 7, measured=("torque",))
+    assert t.torque and not t.wrench and t.masses == a.masses and not a.torque
+    with pytest.raises(ScenarioError, match="unknown measurement") as e:
+        sample_perturbation(h8, 11, 7, measured=("current",))
+    assert e.value.field == "measured"
 
 
 def test_the_command_writes_json_and_the_figure(h8, tmp_path):

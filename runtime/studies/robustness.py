@@ -62,6 +62,7 @@ from zmpguard.runtime.contact.validate import (FLAT_LIFT, POST_PUSH_WINDOW, Mujo
 
 __all__ = ["Perturbation", "parse_perturbation", "DEFAULT_ROWS", "perturbed_engine", "run_row", "Robustness",
            "robustness", "push_limit_mujoco", "limit_verdict", "LIMIT_VERDICTS", "monte_carlo_robustness", "sample_perturbation", "MODES",
+           "MEASUREMENTS",
            "plot_robustness", "MC_DEFAULTS", "ALL_MODES", "exact_build", "parse_widths"]
 
 log = logging.getLogger(__name__)
@@ -512,9 +513,19 @@ def robustness(build: Any, scenario: Scenario, perturbations: Sequence[Perturbat
                       time.perf_counter() - t0, extra={"verdict": verdict} if push_limit else {})
 
 
-def sample_perturbation(build: Any, seed: int, index: int, widths: Mapping[str, float] | None = None) -> Perturbation:
+#: what a Monte-Carlo robot may also give the controller (:func:`sample_perturbation`'s ``measured``)
+MEASUREMENTS: tuple[str, ...] = ("wrench", "torque")
+
+
+def sample_perturbation(build: Any, seed: int, index: int, widths: Mapping[str, float] | None = None,
+                        measured: Sequence[str] = ()) -> Perturbation:
     """Sample ``index`` of seed ``seed`` (module docstring): every link mass, the trunk's CoM, every
-    inertia and every motor K drawn uniformly within ``widths`` (default :data:`MC_DEFAULTS`)."""
+    inertia and every motor K drawn uniformly within ``widths`` (default :data:`MC_DEFAULTS`); ``measured``
+    (:data:`MEASUREMENTS`) what the controller is also given: the sole's wrench, the motors' torques."""
+    bad = sorted(set(measured) - set(MEASUREMENTS))
+    if bad:
+        raise ScenarioError(f"unknown measurement(s) {', '.join(bad)}; choose from {', '.join(MEASUREMENTS)}",
+                            "measured")
     w = dict(MC_DEFAULTS, **(widths or {}))
     rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(index),)))
     links = [str(lk["name"]) for lk in build.description["links"]]
@@ -523,7 +534,8 @@ def sample_perturbation(build: Any, seed: int, index: int, widths: Mapping[str, 
     heavy = max(build.description["links"], key=lambda lk: float(lk["mass"]))["name"]
     com = ((str(heavy), float(rng.uniform(-w["com"], w["com"])), float(rng.uniform(-w["com"], w["com"]))),)
     K = tuple((j, float(rng.uniform(-w["K"], w["K"]))) for j in build.joint_names)
-    return Perturbation(name=f"sample {index}", masses=masses, com=com, inertias=inertias, motor_K=K)
+    return Perturbation(name=f"sample {index}", masses=masses, com=com, inertias=inertias, motor_K=K,
+                        wrench="wrench" in measured, torque="torque" in measured)
 
 
 def parse_widths(items: Sequence[str]) -> dict[str, float]:
@@ -552,10 +564,10 @@ def parse_widths(items: Sequence[str]) -> dict[str, float]:
 
 
 def _mc_task(build: Any, scenario: Scenario, seed: int, indices: Sequence[int], modes: Sequence[str],
-             widths: Mapping[str, float] | None) -> list[dict[str, Any]]:
+             widths: Mapping[str, float] | None, measured: Sequence[str] = ()) -> list[dict[str, Any]]:
     out = []
     for i in indices:
-        p = sample_perturbation(build, seed, i, widths)
+        p = sample_perturbation(build, seed, i, widths, measured)
         for m in modes:
             s = run_row(build, scenario, p, m, seed)
             out.append({"index": int(i), "mode": m, **{k: s.get(k) for k in _KEYS}})
@@ -565,9 +577,10 @@ def _mc_task(build: Any, scenario: Scenario, seed: int, indices: Sequence[int], 
 def monte_carlo_robustness(build: Any, scenario: Scenario, samples: int, seed: int = 0,
                            modes: Sequence[str] = MODES, widths: Mapping[str, float] | None = None,
                            executor: Executor | None = None, workers: int = 2,
-                           progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """``samples`` random robots (:func:`sample_perturbation`) under each mode on ``executor``: the
-    recovery rate per mode with its Wilson 95 % interval, and every record."""
+                           progress: Callable[[int, int], None] | None = None,
+                           measured: Sequence[str] = ()) -> dict[str, Any]:
+    """``samples`` random robots (:func:`sample_perturbation`, the controller also given ``measured``) under
+    each mode on ``executor``: the recovery rate per mode with its Wilson 95 % interval, and every record."""
     from zmpguard.runtime.studies.executors import default_chunk
     from zmpguard.runtime.studies.montecarlo import wilson
 
@@ -576,11 +589,12 @@ def monte_carlo_robustness(build: Any, scenario: Scenario, samples: int, seed: i
         raise ScenarioError("the exact mode builds one controller per robot; sample with on and off", "modes")
     if n < 1:
         raise ScenarioError(f"need at least 1 sample, found {n}", "samples")
+    sample_perturbation(build, seed, 0, widths, measured)  # a bad measurement: one line before any run
     size = default_chunk(n, workers, per_worker=4)
     chunks = [list(range(i, min(n, i + size))) for i in range(0, n, size)]
     t0 = time.perf_counter()
-    res = run_tasks(executor, _mc_task, [(build, scenario, int(seed), c, tuple(modes), widths) for c in chunks],
-                    progress)
+    res = run_tasks(executor, _mc_task, [(build, scenario, int(seed), c, tuple(modes), widths, tuple(measured))
+                                         for c in chunks], progress)
     recs = sorted((r for part in res for r in part), key=lambda r: (r["index"], list(modes).index(r["mode"])))
     rates = {}
     for m in modes:
@@ -590,7 +604,8 @@ def monte_carlo_robustness(build: Any, scenario: Scenario, samples: int, seed: i
                     "ci": list(wilson(k, len(ok)))}
     w = dict(MC_DEFAULTS, **(widths or {}))
     return {"robot": build.robot, "scenario": scenario.name, "seed": int(seed), "samples": n, "modes": list(modes),
-            "widths": w, "recovery": rates, "records": recs, "wall_s": time.perf_counter() - t0}
+            "widths": w, "measured": list(measured), "recovery": rates, "records": recs,
+            "wall_s": time.perf_counter() - t0}
 
 
 def plot_robustness(study: Robustness, fig: Any = None) -> Any:
