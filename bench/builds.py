@@ -40,7 +40,7 @@ def profile(ctx: Context) -> None:
                                                                               Path(td))
 
 
-@section("builds", defaults={"cold_robots": None, "cold_repeats": 2, "new_process": True},
+@section("builds", robot="any", defaults={"cold_robots": None, "cold_repeats": 2, "new_process": True},
          quick={"cold_robots": "robot", "cold_repeats": 1},
          targets={"cold generate + compile": ("cold_build_s", "<=", 3.0, "s"),
                   "warm load": ("warm_load_s", "<=", 0.050, "s")})

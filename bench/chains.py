@@ -17,7 +17,7 @@ from zmpguard.bench.robots import chain_description
 __all__ = ["chains"]
 
 
-@section("chains", defaults={"chains": (1, 2, 4, 8, 16), "chain_steps": 2000},
+@section("chains", robot="own", defaults={"chains": (1, 2, 4, 8, 16), "chain_steps": 2000},
          quick={"chains": (1, 2, 4, 8), "chain_steps": 1000},
          targets={"16-link chain step": ("chain16_step_us", "<=", 10.0, "us")})
 def chains(ctx: Context) -> None:

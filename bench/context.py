@@ -12,7 +12,10 @@ import numpy as np
 
 from zmpguard.bench.common import Scenario
 
-__all__ = ["Context"]
+__all__ = ["Context", "DEFAULT_SPATIAL_ROBOT"]
+
+#: the 3-D robot of the 3-D sections when ``--robot`` is planar and their setting names none
+DEFAULT_SPATIAL_ROBOT = "talos3d"
 
 
 @dataclass
@@ -44,6 +47,28 @@ class Context:
     _reference: tuple[np.ndarray, np.ndarray] | None = None
     #: the compiled C++ peer of this run, ``(executable or None, record)`` (see ``peer_section``)
     peer: Any = None
+    _kind: str | None = None
+
+    @property
+    def kind(self) -> str:
+        """The model kind of :attr:`robot` (``"planar"`` or ``"spatial"``), from its description
+        (parsed without CasADi, before anything is built)."""
+        if self._kind is None:
+            from zmpguard.codegen.description import load_description
+            from zmpguard.runtime.kinds import kind_of
+
+            self._kind = kind_of(load_description(self.robot))
+        return self._kind
+
+    def spatial_robot(self, setting: str) -> str:
+        """The 3-D robot of a 3-D section: the configuration key ``setting`` when it names one,
+        else ``--robot`` when it is a 3-D robot, else :data:`DEFAULT_SPATIAL_ROBOT`."""
+        from zmpguard.runtime.kinds import SPATIAL
+
+        named = self.cfg.get(setting)
+        if named is not None:
+            return str(named)
+        return self.robot if self.kind == SPATIAL else DEFAULT_SPATIAL_ROBOT
 
     def build_options(self) -> Any:
         """The build options of this run's builds (``--native``: ``-O3 -march=native``)."""
@@ -63,9 +88,19 @@ class Context:
         return int(self.cfg["repeats"])
 
     def build(self) -> Any:
-        """The robot's warm build (loaded once; records load time and toolchain)."""
+        """The planar robot's warm build (loaded once; records load time and toolchain).
+
+        Raises:
+            KindError: :attr:`robot` is a 3-D robot (the sections that read this build are planar).
+        """
         if self._build is None:
+            from zmpguard.runtime.errors import KindError
+            from zmpguard.runtime.kinds import PLANAR, SPATIAL
             from zmpguard.runtime.loading.library import load_build
+
+            if self.kind != PLANAR:
+                raise KindError(f"{self.robot} is a spatial (3-D) robot; this bench section is for planar robots",
+                                kind=SPATIAL, feature="bench")
 
             self.say(f"loading the {self.robot} build")
             t0 = time.perf_counter()

@@ -11,7 +11,7 @@ from zmpguard.bench.registry import section
 __all__ = ["portrait"]
 
 
-@section("portrait", defaults={"portrait_repeats": 5}, quick={"portrait_repeats": 3},
+@section("portrait", robot="own", defaults={"portrait_repeats": 5}, quick={"portrait_repeats": 3},
          targets={"1000-trajectory portrait": ("phase_portrait_s", "<=", 0.2, "s")})
 def portrait(ctx: Context) -> None:
     """single_joint phase portrait: 1000 trajectories x 2000 RK4 steps on 2 threads."""

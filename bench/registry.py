@@ -7,7 +7,12 @@ its keys into ``ctx.R`` (and notes into ``ctx.notes``). It declares:
 * ``defaults`` / ``quick``: its own configuration keys (full and ``--quick``
   values), merged into :func:`defaults`;
 * ``targets``: ``label -> (key, op, bound, unit)`` checked at the end of a run;
-* ``default``: whether a plain ``zmpguard bench`` runs it.
+* ``default``: whether a plain ``zmpguard bench`` runs it;
+* ``robot``: which robot it reads (:data:`ROBOT_USES`): ``"planar"``, ``--robot`` as a planar
+  robot (the default); ``"spatial"``, a 3-D robot (``--robot`` when it is one, else its own
+  setting's or ``talos3d``: :meth:`Context.spatial_robot`); ``"any"``, ``--robot`` of either
+  kind; ``"own"``, robots of its own (chains, the single joint). A run with a 3-D ``--robot``
+  refuses, before anything is built, the sections that read a planar one.
 
 Adding a section is one decorated function in a module imported by
 :mod:`zmpguard.bench.sections`::
@@ -25,7 +30,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
 
-__all__ = ["Section", "SECTIONS", "section", "resolve", "defaults", "targets", "UnknownSectionError"]
+__all__ = ["Section", "SECTIONS", "ROBOT_USES", "section", "resolve", "defaults", "targets", "planar_only",
+           "UnknownSectionError"]
+
+#: what a section's ``robot`` may say (see the module docstring)
+ROBOT_USES = ("planar", "spatial", "any", "own")
 
 
 class UnknownSectionError(ValueError):
@@ -49,6 +58,7 @@ class Section:
     quick: Mapping[str, Any] = field(default_factory=dict)
     targets: Mapping[str, tuple[str, str, float, str]] = field(default_factory=dict)
     default: bool = True
+    robot: str = "planar"
 
 
 #: name -> Section, in registration (= run and report) order
@@ -58,15 +68,17 @@ SECTIONS: dict[str, Section] = {}
 def section(name: str, *, requires: Iterable[str] = (), defaults: Mapping[str, Any] | None = None,
             quick: Mapping[str, Any] | None = None,
             targets: Mapping[str, tuple[str, str, float, str]] | None = None,
-            default: bool = True) -> Callable[[Callable[[Any], None]], Callable[[Any], None]]:
+            default: bool = True, robot: str = "planar") -> Callable[[Callable[[Any], None]], Callable[[Any], None]]:
     """Register ``fn(ctx)`` as the section ``name``; its docstring's first line is the summary."""
+    if robot not in ROBOT_USES:
+        raise ValueError(f"bench section {name!r}: robot={robot!r}, expected one of {', '.join(ROBOT_USES)}")
 
     def deco(fn: Callable[[Any], None]) -> Callable[[Any], None]:
         if name in SECTIONS and SECTIONS[name].fn is not fn:
             raise ValueError(f"bench section {name!r} registered twice")
         doc = (fn.__doc__ or "").strip().splitlines()
         SECTIONS[name] = Section(name, fn, doc[0] if doc else name, tuple(requires), dict(defaults or {}),
-                                 dict(quick or {}), dict(targets or {}), default)
+                                 dict(quick or {}), dict(targets or {}), default, robot)
         return fn
 
     return deco
@@ -92,6 +104,11 @@ def resolve(names: Iterable[str] | None) -> list[Section]:
                 wanted.add(r)
                 todo.append(r)
     return [s for n, s in SECTIONS.items() if n in wanted]
+
+
+def planar_only(todo: Iterable[Section]) -> list[str]:
+    """The names of the sections in ``todo`` that read ``--robot`` as a planar robot."""
+    return [s.name for s in todo if s.robot == "planar"]
 
 
 def defaults(quick: bool = False) -> dict[str, Any]:

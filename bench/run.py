@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import math
-
 import os
 import time
 from typing import Any, Callable, Iterable, Mapping
 
 from zmpguard.bench import sections as _sections  # noqa: F401  (registers every section)
 from zmpguard.bench.context import Context, machine
-from zmpguard.bench.registry import defaults, resolve, targets
+from zmpguard.runtime.kinds import PLANAR
+from zmpguard.bench.registry import SECTIONS, defaults, planar_only, resolve, targets
 
-__all__ = ["run_bench", "busy_machine", "check_targets", "config_for", "parse_setting", "UnknownConfigKeyError"]
+__all__ = ["run_bench", "refuse_planar_sections", "busy_machine", "check_targets", "config_for", "parse_setting", "UnknownConfigKeyError"]
 
 
 class UnknownConfigKeyError(KeyError):
@@ -141,8 +141,10 @@ def run_bench(
     R["measured_at"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     R["machine"] = machine()
     R["machine"]["loadavg_start"] = _loadavg()
-    ctx.build()
-    ctx.scenario()
+    refuse_planar_sections(ctx, todo)
+    if ctx.kind == PLANAR and any(s.robot in ("planar", "any") for s in todo):
+        ctx.build()  # loaded first, so that its load time is not inside a section's
+        ctx.scenario()
     R.setdefault("checks", [])
     timings, loads = {}, {}
     for s in todo:
@@ -165,6 +167,21 @@ def run_bench(
     R["notes"] = ctx.notes
     R["total_s"] = time.perf_counter() - t_start
     return R
+
+
+def refuse_planar_sections(ctx: Context, todo: Iterable[Any]) -> None:
+    """Refuse in one line (:class:`~zmpguard.runtime.errors.KindError`), before anything is
+    built, a run whose ``--robot`` is a 3-D robot and whose sections ``todo`` include some that
+    read a planar one; the message names them and the sections a 3-D robot can run."""
+    from zmpguard.runtime.errors import KindError
+
+    planar = planar_only(todo)
+    if ctx.kind == PLANAR or not planar:
+        return
+    spatial = [s.name for s in SECTIONS.values() if s.robot in ("spatial", "any")]
+    raise KindError(f"{ctx.robot} is a spatial (3-D) robot, and the bench sections {', '.join(planar)} are for "
+                    f"planar robots only; for a 3-D robot pass --section {','.join(spatial)} (or a planar --robot)",
+                    kind=ctx.kind, feature="bench")
 
 
 def _loadavg() -> list[float] | None:

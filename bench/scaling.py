@@ -222,7 +222,7 @@ def _study(ctx: Context, exe: Path, kind: str, n: int) -> dict[str, Any]:
     return {"kind": kind, "n": n, "variants": out}
 
 
-@section("scaling", default=False,
+@section("scaling", default=False, robot="own",
          defaults={"scaling_sizes": (1, 2, 4, 8, 16, 24, 32), "scaling_kinds": ("chain", "tree"),
                    "scaling_steps": 1000, "scaling_repeats": 5, "scaling_callgrind": True,
                    "scaling_study": "chain:16"},

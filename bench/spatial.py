@@ -7,8 +7,8 @@
   push's corrective phase (one edge active: a one-step QP) and at a corner after a
   diagonal push (two edges: the QP state with the most steps), CPU time, median and
   spread; the QP's share is the difference to the step at rest;
-* the same model quantities in C++ over Pinocchio from Python on the full
-  free-flyer Talos (``pin.aba``, ``pin.rnea``, ``pin.crba``), against our compiled
+* the same model quantities in C++ over Pinocchio from Python on the robot's source
+  URDF with a free flyer (:data:`SOURCE_URDF`; ``pin.aba``, ``pin.rnea``, ``pin.crba``), against our compiled
   forward and inverse dynamics and mass matrix through the same fast path (the
   C++ peer of :mod:`zmpguard.bench.peer` is planar; a 3-D controller peer is not
   written).
@@ -26,7 +26,7 @@ from zmpguard.bench.common import stats
 from zmpguard.bench.context import Context
 from zmpguard.bench.registry import section
 
-__all__ = ["spatial", "spatial_states"]
+__all__ = ["spatial", "spatial_states", "frontal_and_lateral", "SOURCE_URDF"]
 
 
 def _cpu(fn: Callable[[], Any], reps: int) -> list[float]:
@@ -39,8 +39,8 @@ def _cpu(fn: Callable[[], Any], reps: int) -> list[float]:
     return out
 
 
-@section("spatial", default=False, defaults={"spatial_robot": "talos3d", "spatial_steps": 3000,
-                                             "spatial_calls": 3000, "repeats": 7},
+@section("spatial", default=False, robot="spatial", defaults={"spatial_robot": None, "spatial_steps": 3000,
+                                                             "spatial_calls": 3000, "repeats": 7},
          quick={"spatial_steps": 1000, "spatial_calls": 1000, "repeats": 3},
          targets={"3-D closed-loop step (C loop)": ("spatial_closed_loop_step_us", "<=", 100.0, "us"),
                   "3-D controller step": ("spatial_controller_step_us", "<=", 20.0, "us")})
@@ -48,7 +48,7 @@ def spatial(ctx: Context) -> None:
     """Code size, build times and step times of the bundled 3-D humanoid."""
 
     R, cfg, reps = ctx.R, ctx.cfg, int(ctx.cfg["repeats"])
-    robot = str(cfg["spatial_robot"])
+    robot = ctx.spatial_robot("spatial_robot")
     ctx.say(f"loading (or building) the {robot} build")
     b = ctx.load(robot)
     m = b.manifest
@@ -98,8 +98,10 @@ def spatial(ctx: Context) -> None:
         import pinocchio as pin
         import importlib.metadata as md
 
+        if robot not in SOURCE_URDF:
+            raise LookupError(f"{robot} has no example-robot-data source URDF here (known: {', '.join(SOURCE_URDF)})")
         root = Path(str(md.distribution("example-robot-data").locate_file("cmeel.prefix/share/example-robot-data/robots")))
-        pm = pin.buildModelFromUrdf(str(root / "talos_data/robots/talos_reduced.urdf"), pin.JointModelFreeFlyer())
+        pm = pin.buildModelFromUrdf(str(root / SOURCE_URDF[robot]), pin.JointModelFreeFlyer())
         pd = pm.createData()
         qp = pin.neutral(pm)
         v = np.zeros(pm.nv)
@@ -108,12 +110,30 @@ def spatial(ctx: Context) -> None:
         for name, fn in (("aba", lambda: pin.aba(pm, pd, qp, v, t)), ("rnea", lambda: pin.rnea(pm, pd, qp, v, t)),
                          ("crba", lambda: pin.crba(pm, pd, qp))):
             peer[name] = stats(_cpu(lambda: [fn() for _ in range(calls)], reps), 1e6 / calls)["median"]
-        R["spatial_pinocchio_python_us"] = {"nv": pm.nv, **peer}
+        R["spatial_pinocchio_python_us"] = {"nv": pm.nv, "urdf": SOURCE_URDF[robot], **peer}
     except Exception as exc:  # noqa: BLE001 - the peer is optional
         ctx.notes.append(f"spatial: no Pinocchio reference ({type(exc).__name__}: {exc})")
     ctx.notes.append("spatial step times are CPU times (time.process_time) of the build's C loop and of "
-                     "the zero-copy fast path; Pinocchio's are its Python bindings on the 30-joint "
-                     "free-flyer talos_reduced (model functions only, no controller)")
+                     "the zero-copy fast path; Pinocchio's are its Python bindings on the robot's source URDF "
+                     "with a free flyer (model functions only, no controller)")
+
+
+#: the example-robot-data URDF each bundled 3-D robot was imported from (the Pinocchio rows)
+SOURCE_URDF = {"talos3d": "talos_data/robots/talos_reduced.urdf", "g1": "g1_description/urdf/g1_29dof_rev_1_0.urdf"}
+
+
+def frontal_and_lateral(robot: str) -> tuple[str, str]:
+    """The names of ``robot``'s bundled frontal and lateral 3-D scenarios (the benchmark's pushes),
+    else raise :class:`~zmpguard.runtime.errors.ScenarioError` naming what it found."""
+    from zmpguard.runtime.errors import ScenarioError
+    from zmpguard.runtime.setup.scenario_spatial import bundled_spatial_scenarios
+
+    own = bundled_spatial_scenarios(robot)
+    pick = [next((nm for nm in own if kind in nm), None) for kind in ("frontal", "lateral")]
+    if None in pick:
+        raise ScenarioError(f"the 3-D benchmark needs a frontal and a lateral bundled scenario for {robot}; "
+                            f"found {', '.join(own) or 'none'}")
+    return pick[0], pick[1]
 
 
 def spatial_states(b: Any) -> dict[str, Any]:
@@ -126,15 +146,8 @@ def spatial_states(b: Any) -> dict[str, Any]:
     from zmpguard.runtime.spatial import pack_spatial_params
     from zmpguard.runtime.studies.spatial_demo import spatial_posture, spatial_scenario
 
-    from zmpguard.runtime.errors import ScenarioError
-    from zmpguard.runtime.setup.scenario_spatial import bundled_spatial_scenarios
-
     n, m = b.n, b.manifest
-    own = bundled_spatial_scenarios(b.robot)
-    pick = {kind: next((nm for nm in own if kind in nm), None) for kind in ("frontal", "lateral")}
-    if None in pick.values():
-        raise ScenarioError(f"the 3-D benchmark needs a frontal and a lateral bundled scenario for {b.robot}; "
-                            f"found {', '.join(own) or 'none'}")
+    pick = dict(zip(("frontal", "lateral"), frontal_and_lateral(b.robot)))
     sc = spatial_scenario(pick["frontal"])
     q0 = spatial_posture(b, sc["posture"])
     KP, KD, KA = triple_pole_gains(7.0, n)

@@ -29,10 +29,7 @@ from zmpguard.bench.common import pinned_cpu, stats
 from zmpguard.bench.context import Context
 from zmpguard.bench.registry import section
 
-__all__ = ["spatial_peer", "check_peer3d", "SCENARIOS"]
-
-#: the runs the peer is checked on (bundled 3-D scenarios, law nearest)
-SCENARIOS = ("one_foot_frontal", "one_foot_lateral")
+__all__ = ["spatial_peer", "check_peer3d"]
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -72,8 +69,8 @@ def check_peer3d(peer: Any, build: Any, states: np.ndarray, des: np.ndarray, p: 
             "worst": max(err.values()) if err else 0.0, "discrete_equal": discrete}
 
 
-@section("spatial_peer", default=False,
-         defaults={"spatial_peer_robot": "talos3d", "spatial_peer_repeats": 21, "spatial_peer_steps": 300,
+@section("spatial_peer", default=False, robot="spatial",
+         defaults={"spatial_peer_robot": None, "spatial_peer_repeats": 21, "spatial_peer_steps": 300,
                    "spatial_peer_stride": 5, "spatial_peer_tol": 1e-9, "spatial_peer_callgrind": True},
          quick={"spatial_peer_repeats": 3, "spatial_peer_steps": 100, "spatial_peer_stride": 20},
          targets={"3-D closed loop: generated vs the expert Pinocchio C++ peer":
@@ -82,6 +79,7 @@ def spatial_peer(ctx: Context) -> None:
     """The 3-D controller and closed-loop step in C++ over Pinocchio: checked, then timed against the build."""
     from zmpguard.bench.peer import VARIANTS, toolchain
     from zmpguard.bench.peer3d import PinocchioCppPeer3d, compile_peer3d
+    from zmpguard.bench.spatial import frontal_and_lateral
     from zmpguard.runtime.errors import PeerUnavailableError
     from zmpguard.runtime.loading.library import load_build
     from zmpguard.runtime.running.simulate_spatial import spatial_inputs
@@ -101,7 +99,7 @@ def spatial_peer(ctx: Context) -> None:
     out: dict[str, Any] = {"key": rec["key"], "compile_s": rec["compile_s"], "cached": rec["cached"],
                            "toolchain": tc.to_dict(), "checks": {}}
     R["spatial_pinocchio_cpp"] = out
-    robot = str(cfg["spatial_peer_robot"])
+    robot = out["robot"] = ctx.spatial_robot("spatial_peer_robot")
     ctx.say(f"loading (or building) the {robot} build")
     b = ctx.load(robot)
     n = b.n
@@ -113,7 +111,9 @@ def spatial_peer(ctx: Context) -> None:
         peers = {v: PinocchioCppPeer3d(exe, b.description, b.param_layout, Path(td), v) for v in VARIANTS}
         peer = peers["project"]
         ok = True
-        for name in SCENARIOS:
+        # the runs the peer is checked on: the robot's bundled frontal and lateral pushes, law nearest
+        scenarios = frontal_and_lateral(b.robot)
+        for name in scenarios:
             sc = load_spatial_scenario(name, b)
             # law nearest, the peers' (they have no capture rows); the scenario's limits from the description
             sc = sc.with_law("nearest")
@@ -140,7 +140,7 @@ def spatial_peer(ctx: Context) -> None:
                            "max_zmp_err": c["max_rel_err"]["log.zmp"], "modes_equal": c["discrete_equal"],
                            "ok": c["ok"]})
                 ok = ok and c["ok"]
-            if name == SCENARIOS[0]:
+            if name == scenarios[0]:
                 timing = {"x_push": X[k_push], "x_rest": X[0], "x_qp": None, "des": des, "p": p}
                 qp_rows = [k for k in range(k_push, min(len(r.infeasible), k_push + M))
                            if r.active[k].any()]

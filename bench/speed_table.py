@@ -55,7 +55,7 @@ def _closed_loop_rows(R: Mapping[str, Any]) -> list[str]:
         rows.append(_row(f"planar closed loop, {R.get('robot')}", pl["generated_closed_loop_step_us"], ".2f",
                          pl.get("ratio_pairs"), pl.get("expert_ratio_pairs"), pl.get("callgrind_instr_per_step") or {}))
     sp = R.get("spatial_pinocchio_cpp") or {}
-    robot = (R.get("config") or {}).get("spatial_peer_robot", "3-D")
+    robot = sp.get("robot") or (R.get("config") or {}).get("spatial_peer_robot") or "3-D"
     if "generated_closed_loop_step_us" in sp:
         rows.append(_row(f"3-D closed loop, {robot} (after the push)", sp["generated_closed_loop_step_us"], ".1f",
                          sp.get("closed_loop_ratio"), sp.get("expert_closed_loop_ratio"),

@@ -36,6 +36,7 @@ import numpy as np
 
 from zmpguard.bench.common import pinned_cpu
 from zmpguard.bench.context import Context
+from zmpguard.runtime.kinds import PLANAR
 from zmpguard.bench.registry import section
 
 __all__ = ["tail", "tail_times", "callgrind_per_call", "tail_records", "planar_tail_states", "spatial_tail_states"]
@@ -223,7 +224,7 @@ def spatial_tail_states(b: Any) -> dict[str, tuple[np.ndarray, np.ndarray, np.nd
     return out
 
 
-@section("tail", default=False, defaults={"tail_steps": 1_000_000, "tail_spatial_robot": "talos3d",
+@section("tail", default=False, robot="any", defaults={"tail_steps": 1_000_000, "tail_spatial_robot": None,
                                          "tail_budget_s": 60.0, "tail_callgrind": True},
          quick={"tail_steps": 100_000, "tail_budget_s": 5.0, "tail_callgrind": False},
          targets={"controller step p99.9 / median, worst state": ("tail_p999_over_median", "<=", 2.0, "x")})
@@ -233,8 +234,9 @@ def tail(ctx: Context) -> None:
     R, steps = ctx.R, int(ctx.cfg["tail_steps"])
     budget, use_cg = float(ctx.cfg["tail_budget_s"]), bool(ctx.cfg["tail_callgrind"])
     out: dict[str, Any] = {"steps": steps, "load_before": list(os.getloadavg())}
-    robots = {ctx.robot: (ctx.build(), planar_tail_states(ctx))}
-    spatial_robot = str(ctx.cfg["tail_spatial_robot"])
+    # the planar robot (--robot, when planar) and the 3-D robot (--robot, when 3-D)
+    robots = {ctx.robot: (ctx.build(), planar_tail_states(ctx))} if ctx.kind == PLANAR else {}
+    spatial_robot = ctx.spatial_robot("tail_spatial_robot")
     ctx.say(f"tail: loading (or building) the {spatial_robot} build")
     b3 = ctx.load(spatial_robot)
     robots[spatial_robot] = (b3, spatial_tail_states(b3))

@@ -283,8 +283,10 @@ def _example_inputs(n: int, desc: RobotDescription, param_layout: list[tuple[str
     return {"xp": list(np.concatenate([q, qd, tau])), "des": list(des), "p": [float(x) for x in p]}
 
 
-def static_helpers(path: Path) -> int:
+def static_helpers(path: Path, entries: Mapping[str, tuple[int, int]] | None = None) -> int:
     """Give the helper functions of a generated C file internal linkage; returns how many.
+    ``entries`` (exported name -> number of inputs and the largest input's size) lets the
+    exported SX entry points read null inputs as zeros once per call (:func:`_direct_inputs`).
 
     CasADi defines its helpers (``casadi_sq``, ``casadi_fmax``, ``casadi_copy``, ...) with
     external linkage. In a shared library compiled with ``-fPIC`` such a function may be
@@ -294,7 +296,7 @@ def static_helpers(path: Path) -> int:
     changes no symbol another unit uses; the arithmetic is the same, only inlined."""
     text = path.read_text(encoding="utf-8")
     new, k = _C_HELPER.subn("static ", text)
-    new = _direct_inputs(_block_copies(new))
+    new = _direct_inputs(_block_copies(new), entries)
     if new != text:
         atomic_write_text(path, new)
     return k
@@ -339,9 +341,39 @@ _C_DEF = re.compile(r"^(?:static )?int (casadi_f\d+)\(const casadi_real\*\* arg,
 _C_CALL_ARGS = re.compile(r"\b(casadi_f\d+)\((arg1|arg|arg\+\d+), ")
 #: a null input passed in a new argument array
 _C_NULL_ARG = re.compile(r"\barg1\[\d+\]=0;")
+#: an exported entry point as CasADi writes it: its generated function called with the caller's arrays
+_C_ENTRY = re.compile(r"^CASADI_SYMBOL_EXPORT int (\w+)\(const casadi_real\*\* arg, casadi_real\*\* res, "
+                      r"casadi_int\* iw, casadi_real\* w, int mem\)\{\n  return (casadi_f\d+)\(arg, res, iw, w, mem\);\n\}\n",
+                      re.M)
+#: any call of a generated function
+_C_ANY_CALL = re.compile(r"\bcasadi_f\d+\(")
 
 
-def _direct_inputs(text: str) -> str:
+def _entry_zeros(text: str, entries: Mapping[str, tuple[int, int]], defs: Mapping[str, tuple[int, int]]) -> str:
+    """The exported entry points named in ``entries`` whose generated function calls no other
+    (an SX function) made to pass it an argument array with every null input replaced by a
+    pointer to zeros: the function then reads its inputs without a test per element, and a null
+    input still reads as zeros. ``entries``: name -> (inputs, the largest input's size)."""
+
+    def wrap(m: re.Match[str]) -> str:
+        name, callee = m.group(1), m.group(2)
+        if name not in entries or callee not in defs or _C_ANY_CALL.search(text, *defs[callee]):
+            return m.group(0)
+        n_in, size = entries[name]
+        if n_in < 1:
+            return m.group(0)
+        return (m.group(0).split("{\n", 1)[0] + "{\n"
+                f"  /* a null input reads as zeros: substituted here once, not tested per element */\n"
+                f"  static const casadi_real zeros[{max(size, 1)}];\n"
+                f"  const casadi_real* a[{n_in}];\n"
+                f"  int i;\n"
+                f"  for (i=0; i<{n_in}; ++i) a[i] = arg[i] ? arg[i] : zeros;\n"
+                f"  return {callee}(a, res, iw, w, mem);\n}}\n")
+
+    return _C_ENTRY.sub(wrap, text)
+
+
+def _direct_inputs(text: str, entries: Mapping[str, tuple[int, int]] | None = None) -> str:
     """Input elements of generated SX functions read without the null test where no
     caller can pass a null input.
 
@@ -353,7 +385,9 @@ def _direct_inputs(text: str) -> str:
     ``0``; a function called with its caller's own argument array (a switch's branches) is
     as safe as the caller. The others (an exported entry point, whose caller may pass null,
     and any function some call gives a null argument, or that such a function passes its
-    array on to) keep the tests. The arithmetic is the same, so are the bits. Returns the
+    array on to) keep the tests, except an exported SX function named in ``entries`` (name ->
+    inputs, the largest input's size): its entry point substitutes zeros for a null input once
+    (:func:`_entry_zeros`). The arithmetic is the same, so are the bits. Returns the
     text with the tests removed where that holds (the text itself when nothing changes)."""
     if not _C_INPUT_READ.search(text):
         return text
@@ -363,6 +397,9 @@ def _direct_inputs(text: str) -> str:
         if end < 0:
             return text
         defs[m.group(1)] = (m.end(), end)
+    if entries:
+        text = _entry_zeros(text, entries, defs)
+        defs = {m.group(1): (m.end(), text.find("\n}\n", m.end())) for m in _C_DEF.finditer(text)}
     spans = sorted((a, b, sym) for sym, (a, b) in defs.items())
     starts = [a for a, _, _ in spans]
 
@@ -575,7 +612,9 @@ def generate(
             cg.add(prepared[name])
         cg.generate(str(src) + os.sep)
         c_files.append(src / f"{unit}.c")
-        static_helpers(src / f"{unit}.c")
+        static_helpers(src / f"{unit}.c", {nm: (prepared[nm].n_in(), max((prepared[nm].nnz_in(i) for i in
+                                                                       range(prepared[nm].n_in())), default=0))
+                                           for nm in members})
         unit_size[unit] = sum(instructions[m] for m in members)
         for part in split_unit(src / f"{unit}.c"):
             c_files.append(part)

@@ -57,7 +57,7 @@ from zmpguard.codegen.control import (CAPTURE_LEVEL, LAZY_TOL, _SOFT, any_flag, 
 from zmpguard.codegen.integrators import rk4_from
 from zmpguard.codegen.model import ltdl_solve
 from zmpguard.codegen.qp import BIG, _sel, qp_chain_used, qp_dims, state_layout
-from zmpguard.codegen.spatial import SpatialModel
+from zmpguard.codegen.spatial import SpatialModel, spatial_aba
 from zmpguard.runtime.params import CONDITIONS, LAWS, SWITCHING, layout_size, offsets
 from zmpguard.runtime.params import split as _split
 from zmpguard.runtime.spatial import SPATIAL_KINDS, SPATIAL_WRENCH, spatial_log_layout, spatial_param_layout
@@ -601,15 +601,16 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
 def _plant_functions(model: SpatialModel) -> dict[str, ca.Function]:
     """``plant_rhs(xp, v)`` (SX), its RK4 step ``plant_step(xp, v, dt)`` (MX calling the
     right-hand side four times: one copy of the forward dynamics in the C) and
-    ``plant_rhs_at(xp, v, qdd)``, the right-hand side at a known ``q''`` (the controller's)."""
+    ``plant_rhs_at(xp, v, qdd)``, the right-hand side at a known ``q''`` (the controller's).
+
+    The plant's forward dynamics is the articulated-body algorithm (:func:`spatial_aba`): the
+    model's ``q''`` to rounding, in about 0.6x the operations of CRBA and L^T D L for talos3d
+    (the controller keeps L^T D L, whose factor M it needs anyway)."""
     n = model.n
     xp, v, qdd_in = ca.SX.sym("xp", 3 * n), ca.SX.sym("v", n), ca.SX.sym("qdd", n)
     K = model.sym["K"]
     q, qd, tau = xp[:n], xp[n:2 * n], xp[2 * n:]
-    s = model.sym
-    M = ca.substitute(s["M"], s["q"], q)
-    nb = ca.substitute(s["n"], ca.vertcat(s["q"], s["qd"]), ca.vertcat(q, qd))
-    qdd = ltdl_solve(M, tau - nb, model.description.parent_joint_index())
+    qdd = spatial_aba(model.description, q, qd, tau)
     # never_inline: the closed loop's SX step calls it (one copy of the forward dynamics in the C)
     rhs = ca.Function("plant_rhs", [xp, v], ca.cse([ca.vertcat(qd, qdd, v - K * tau)]), ["xp", "v"], ["xpdot"],
                       {"never_inline": True})
@@ -641,8 +642,8 @@ def spatial_control_functions(model: SpatialModel) -> dict[str, ca.Function]:
 
     The closed loop's plant step starts from the controller's own ``q''``: its first RK4
     stage is the right-hand side at the step's state, whose forward dynamics the controller
-    has just evaluated (the same expression, so the same number), and only the three
-    later stages evaluate it again."""
+    has just evaluated (by L^T D L; the plant's articulated-body ``q''`` agrees to rounding),
+    and only the three later stages evaluate it again."""
     n = model.n
     V = len(model.description.support)
     ctrl = spatial_controller_function(model)

@@ -39,7 +39,7 @@ import numpy as np
 from zmpguard.codegen.model import NamedPoints, linearised_outputs, ltdl_solve, model_functions, require_joints
 from zmpguard.codegen.spatial_description import SpatialDescription, rpy_matrix
 
-__all__ = ["SpatialModel", "SpatialKinematics", "build_spatial_model", "spatial_rnea", "spatial_crba",
+__all__ = ["SpatialModel", "SpatialKinematics", "build_spatial_model", "spatial_rnea", "spatial_crba", "spatial_aba",
            "spatial_composite", "joint_axis", "transmitting_joints", "AXIS_SNAP"]
 
 
@@ -186,10 +186,9 @@ def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
     W: list = [None] * nl
     AL: list = [None] * nl
     AO: list = [None] * nl
-    E: list = [None] * nl
-    r: list = [None] * nl
     F: list = [None] * nl
     N: list = [None] * nl
+    _, E, r, _ = _joint_frames(desc, q)
     for i, lk in enumerate(desc.links):
         if lk.parent is None:
             w, al, ao = z3, z3, ca.SX(np.array([0.0, 0.0, desc.gravity if gravity else 0.0]))
@@ -197,8 +196,6 @@ def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
             p, j, k = index[lk.parent], lk.joint, i - 1
             assert j is not None
             a = joint_axis(j.axis)
-            E[i] = ca.mtimes(ca.SX(rpy_matrix(j.rpy)), _skew_rot(a, q[k]))
-            r[i] = ca.SX(np.asarray(j.origin, dtype=float))
             ET = E[i].T
             wp = ca.mtimes(ET, W[p])
             aq = ca.SX(a) * qd[k]
@@ -223,6 +220,127 @@ def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
         N[p] = N[p] + ca.mtimes(E[i], Ni) + _cross(r[i], Fi)
     tau = ca.vertcat(*[ca.dot(ca.SX(a), N[i + 1]) for i, a in enumerate(axes)])
     return tau, ca.vertcat(F[0], N[0])
+
+
+def _joint_frames(desc: SpatialDescription, q: ca.SX) -> tuple[list, list, list, list]:
+    """Each link's parent index, rotation to its parent's axes ``E_i = R0_i Rot(a_i, q_i)``,
+    joint origin ``r_i`` in the parent's axes (SX constant) and joint axis ``a_i`` in its own axes
+    (numeric); None at the root (lists indexed like ``links``)."""
+    index = {lk.name: i for i, lk in enumerate(desc.links)}
+    nl = len(desc.links)
+    par: list = [None] * nl
+    E: list = [None] * nl
+    r: list = [None] * nl
+    ax: list = [None] * nl
+    for i, lk in enumerate(desc.links):
+        if lk.parent is None:
+            continue
+        j = lk.joint
+        assert j is not None
+        par[i] = index[lk.parent]
+        ax[i] = joint_axis(j.axis)
+        E[i] = ca.mtimes(ca.SX(rpy_matrix(j.rpy)), _skew_rot(ax[i], q[i - 1]))
+        r[i] = ca.SX(np.asarray(j.origin, dtype=float))
+    return par, E, r, ax
+
+
+def _sym3(f) -> ca.SX:
+    """The symmetric 3 x 3 matrix with upper-triangle entries ``f(a, b)`` (a <= b), mirrored."""
+    out = ca.SX.zeros(3, 3)
+    for a in range(3):
+        for b in range(a, 3):
+            out[a, b] = f(a, b)
+            out[b, a] = out[a, b]
+    return out
+
+
+def _skew(r: np.ndarray) -> ca.SX:
+    """The (numeric) cross-product matrix ``[r]x``: ``[r]x v = r x v``."""
+    return ca.SX(np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]]))
+
+
+def spatial_aba(desc: SpatialDescription, q: ca.SX, qd: ca.SX, tau: ca.SX) -> ca.SX:
+    """Forward dynamics ``q''`` (n,) of the sole-held tree by the articulated-body algorithm,
+    in link frames (Featherstone, Rigid Body Dynamics Algorithms, Table 7.1): the same
+    ``q'' = M^-1 (tau - n)`` as CRBA and L^T D L (:func:`build_spatial_model`'s
+    ``forward_dynamics``) to rounding, in fewer operations (each link's spatial inertia is a
+    constant in its own axes).
+
+    Spatial vectors are (angular; linear) at the link origin, in link axes (the frames of
+    :func:`_link_frame_rnea`); a rigid body's inertia there is ``[[A, B], [B^T, C]]`` with
+    ``A = I_c - m [c]x^2``, ``B = m [c]x``, ``C = m 1`` (CoM c, inertia I_c about it).
+    Forward: ``v_i = X_i v_p + s_i``, ``s_i = (a_i q'_i, 0)``, the velocity product
+    ``c_i = v_i x s_i`` and the bias force ``p_i = v_i x* I_i v_i``. Backward: ``U = I^A (a, 0)``,
+    ``D = a . U_ang``, ``u = tau - a . p_ang``; the parent (not the fixed sole) gains
+    ``X^T (I^A - U U^T / D) X`` and ``X^T (p + I^a c + U u / D)``. Forward again from the sole's
+    acceleration ``(0, g e_z)`` (gravity as the support's upward acceleration):
+    ``a' = X_i a_p + c_i``, ``q''_i = (u - U . a') / D``, ``a_i = a' + (a_i q''_i, 0)``.
+    The shift of an inertia from the child origin to the parent's (``r`` the child origin in
+    the parent's axes, after rotating by ``E``): ``A - B[r]x - (B[r]x)^T - [r]x C [r]x``,
+    ``B + [r]x C``, ``C``."""
+    nl = len(desc.links)
+    z3 = ca.SX.zeros(3)
+    par, E, r, ax = _joint_frames(desc, q)
+    W, V, cA, cL = [z3] * nl, [z3] * nl, [None] * nl, [None] * nl
+    IA: list = [None] * nl
+    pA: list = [None] * nl
+    for i, lk in enumerate(desc.links[1:], start=1):
+        p, k = par[i], i - 1
+        ET = E[i].T
+        s = ca.SX(ax[i]) * qd[k]
+        w = ca.mtimes(ET, W[p]) + s
+        v = ca.mtimes(ET, V[p] + _cross(W[p], r[i]))
+        W[i], V[i] = w, v
+        cA[i], cL[i] = _cross(w, s), _cross(v, s)
+        c = np.asarray(lk.com, dtype=float)
+        cx = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
+        A, B, C = (ca.SX(x) for x in (lk.inertia_matrix - lk.mass * cx @ cx, lk.mass * cx, lk.mass * np.eye(3)))
+        IA[i] = [A, B, C]
+        h = ca.mtimes(B.T, w) + ca.mtimes(C, v)  # the momentum (n, h) = I v
+        nn = ca.mtimes(A, w) + ca.mtimes(B, v)
+        pA[i] = [_cross(w, nn) + _cross(v, h), _cross(w, h)]
+    U: list = [None] * nl
+    D: list = [None] * nl
+    u: list = [None] * nl
+    for i in reversed(range(1, nl)):
+        A, B, C = IA[i]
+        a = ca.SX(ax[i])
+        Ua, Ul = ca.mtimes(A, a), ca.mtimes(B.T, a)
+        U[i], D[i] = (Ua, Ul), ca.dot(a, Ua)
+        u[i] = tau[i - 1] - ca.dot(a, pA[i][0])
+        p = par[i]
+        if par[p] is None:  # the parent is the sole, held still: nothing to pass on
+            continue
+        Wa, Wl = Ua / D[i], Ul / D[i]
+        Aa = _sym3(lambda x, y: A[x, y] - Wa[x] * Ua[y])
+        Ca = _sym3(lambda x, y: C[x, y] - Wl[x] * Ul[y])
+        Ba = B - ca.mtimes(Wa, Ul.T)
+        pn = pA[i][0] + ca.mtimes(Aa, cA[i]) + ca.mtimes(Ba, cL[i]) + Wa * u[i]
+        pf = pA[i][1] + ca.mtimes(Ba.T, cA[i]) + ca.mtimes(Ca, cL[i]) + Wl * u[i]
+        Ei = E[i]
+        EA, EC = ca.mtimes(Ei, Aa), ca.mtimes(Ei, Ca)
+        Ar = _sym3(lambda x, y: ca.dot(EA[x, :].T, Ei[y, :].T))
+        Cr = _sym3(lambda x, y: ca.dot(EC[x, :].T, Ei[y, :].T))
+        Br = ca.mtimes(ca.mtimes(Ei, Ba), Ei.T)
+        rx = _skew(np.asarray(desc.links[i].joint.origin, dtype=float))  # type: ignore[union-attr]
+        Brx, T = ca.mtimes(Br, rx), ca.mtimes(ca.mtimes(rx, Cr), rx)
+        Ap = _sym3(lambda x, y: Ar[x, y] - Brx[x, y] - Brx[y, x] - T[x, y])
+        fr = ca.mtimes(Ei, pf)
+        nr = ca.mtimes(Ei, pn) + _cross(r[i], fr)
+        PA, PB, PC = IA[p]
+        IA[p] = [PA + Ap, PB + Br + ca.mtimes(rx, Cr), PC + Cr]
+        pA[p] = [pA[p][0] + nr, pA[p][1] + fr]
+    qdd: list = [None] * (nl - 1)
+    AL, AO = [z3] * nl, [ca.SX(np.array([0.0, 0.0, desc.gravity]))] * nl
+    for i in range(1, nl):
+        p, k = par[i], i - 1
+        ET = E[i].T
+        al = ca.mtimes(ET, AL[p]) + cA[i]
+        ao = ca.mtimes(ET, AO[p] + _cross(AL[p], r[i])) + cL[i]
+        Ua, Ul = U[i]
+        qdd[k] = (u[i] - ca.dot(Ua, al) - ca.dot(Ul, ao)) / D[i]
+        AL[i], AO[i] = al + ca.SX(ax[i]) * qdd[k], ao
+    return ca.vertcat(*qdd)
 
 
 def transmitting_joints(desc: SpatialDescription) -> list[int]:

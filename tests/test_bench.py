@@ -191,3 +191,70 @@ def test_bench_cli_rejects_bad_sections_and_settings():
         res = CliRunner().invoke(main, ["bench", *args])
         assert res.exit_code == 2 and msg in res.output, res.output
         assert "Traceback" not in res.output
+
+
+class _Loaded(Exception):
+    """Raised by the stand-in for ``Context.load``: which robot a section asked for."""
+
+
+def _record_loads(monkeypatch):
+    from zmpguard.bench.context import Context
+
+    def load(self, robot):
+        raise _Loaded(robot)
+
+    def build(self):
+        raise AssertionError(f"the planar build of {self.robot} was asked for")
+
+    monkeypatch.setattr(Context, "load", load)
+    monkeypatch.setattr(Context, "build", build)
+
+
+@pytest.mark.parametrize("section", ["spatial", "spatial_peer", "tail"])
+def test_3d_sections_take_a_3d_robot_from_robot(monkeypatch, tmp_path, section):
+    """``zmpguard bench --robot g1 --section spatial`` runs on g1 (it ran talos3d, and first built g1
+    as a planar robot, which failed); their own setting wins. Nothing is built or compiled: loading
+    a build is replaced by a probe, and so is the C++ peer's compile."""
+    import types
+
+    import zmpguard.bench.peer as peer
+    import zmpguard.bench.peer3d as peer3d
+
+    _record_loads(monkeypatch)
+    tc = types.SimpleNamespace(to_dict=lambda: {})
+    monkeypatch.setattr(peer, "toolchain", lambda native=False: tc)
+    monkeypatch.setattr(peer3d, "compile_peer3d", lambda root, tc: (None, {"key": "k", "compile_s": 0.0, "cached": True}))
+    setting = {"spatial": "spatial_robot", "spatial_peer": "spatial_peer_robot", "tail": "tail_spatial_robot"}[section]
+    for robot, config, want in (("g1", {}, "g1"), ("g1", {setting: "talos3d"}, "talos3d")):
+        with pytest.raises(_Loaded) as exc:
+            run_bench(robot, quick=True, sections=[section], build_root=tmp_path, config=config)
+        assert exc.value.args[0] == want
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_3d_sections_of_a_planar_robot_use_talos3d():
+    from zmpguard.bench.context import DEFAULT_SPATIAL_ROBOT, Context
+
+    for robot, cfg, want in (("humanoid8", {"spatial_robot": None}, DEFAULT_SPATIAL_ROBOT),
+                             ("g1", {"spatial_robot": None}, "g1"),
+                             ("humanoid8", {"spatial_robot": "mini3d"}, "mini3d")):
+        ctx = Context(robot=robot, quick=True, cfg=cfg)
+        assert ctx.spatial_robot("spatial_robot") == want
+    assert Context(robot="humanoid8", quick=True, cfg={}).kind == "planar"
+    assert Context(robot="g1", quick=True, cfg={}).kind == "spatial"
+
+
+def test_bench_refuses_planar_sections_for_a_3d_robot_in_one_line(tmp_path):
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+    from zmpguard.runtime.errors import KindError
+
+    with pytest.raises(KindError, match=r"g1 is a spatial \(3-D\) robot.*sections step are for planar") as exc:
+        run_bench("g1", quick=True, sections=["step", "spatial"], build_root=tmp_path)
+    assert "--section builds,spatial,spatial_peer,tail" in str(exc.value)
+    for args in (["--section", "step,tail"], []):  # the default sections are planar
+        res = CliRunner().invoke(main, ["bench", "--robot", "g1", "--build-root", str(tmp_path), *args])
+        assert res.exit_code == 2 and "is a spatial (3-D) robot" in res.output, res.output
+        assert len(res.output.strip().splitlines()) == 1 and "Traceback" not in res.output
+    assert list(tmp_path.iterdir()) == []

@@ -393,3 +393,50 @@ def test_inputs_read_without_null_tests_only_where_no_caller_passes_null(tmp_pat
     nulled = text[:at] + "  arg1[1]=0;\n" + text[at:]
     assert _direct_inputs(nulled) == nulled
     assert _direct_inputs("int f(void) { return 0; }\n") == "int f(void) { return 0; }\n"
+
+
+def test_exported_sx_entry_points_substitute_zeros_for_null_inputs(tmp_path):
+    """An exported SX function named in ``entries`` reads its inputs without the per-element
+    null test: its entry point passes a pointer to zeros for a null input instead. Compiled and
+    called with a null input, it returns what the zeros give (and what CasADi's own test gave);
+    an MX entry point (it passes its array on to callees) is left as CasADi wrote it."""
+    import ctypes
+    import re
+    import subprocess
+
+    from zmpguard.codegen.build import _direct_inputs
+
+    x, y = ca.SX.sym("x", 3), ca.SX.sym("y", 2)
+    other = ca.Function("other", [x, y], [ca.sin(x) * y[0] + y[1] + 1])
+    X = ca.MX.sym("X", 3)
+    outer = ca.Function("outer", [X], [other(X, ca.MX.ones(2))])
+    cg = ca.CodeGenerator("t.c")
+    cg.add(other)
+    cg.add(outer)
+    cg.generate(str(tmp_path) + os.sep)
+    text = (tmp_path / "t.c").read_text()
+    tested = re.compile(r"arg\[\d\]\? arg\[\d\]\[\d\] : 0")
+    new = _direct_inputs(text, {"other": (2, 3), "outer": (1, 3)})
+    assert tested.search(text) and not tested.search(new)
+    assert "for (i=0; i<2; ++i) a[i] = arg[i] ? arg[i] : zeros;" in new
+    assert new.count("a[i] = arg[i] ? arg[i] : zeros;") == 1  # outer (MX) keeps CasADi's entry
+    assert _direct_inputs(text) == text  # no entries: an exported function keeps the tests
+    for name, src in (("old", text), ("new", new)):
+        (tmp_path / f"{name}.c").write_text(src)
+        subprocess.run(["cc", "-O1", "-fPIC", "-shared", "-o", str(tmp_path / f"{name}.so"), str(tmp_path / f"{name}.c"),
+                        "-lm"], check=True)
+    D = ctypes.POINTER(ctypes.c_double)
+    xs, ys = (ctypes.c_double * 3)(0.1, -0.4, 2.0), (ctypes.c_double * 2)(0.7, -1.5)
+    zero = (ctypes.c_double * 2)()
+    want = {}
+    for name in ("old", "new"):
+        lib = ctypes.CDLL(str(tmp_path / f"{name}.so"))
+        for label, yin in (("y", ctypes.cast(ys, D)), ("null", None), ("zeros", ctypes.cast(zero, D))):
+            out = (ctypes.c_double * 3)()
+            arg = (D * 8)(ctypes.cast(xs, D), yin)
+            res = (D * 8)(ctypes.cast(out, D))
+            w = (ctypes.c_double * 64)()
+            assert lib.other(arg, res, None, w, 0) == 0
+            want.setdefault(label, list(out))
+            assert list(out) == want[label], (name, label)
+    assert want["null"] == want["zeros"] == [1.0, 1.0, 1.0] and want["y"] != want["null"]

@@ -318,3 +318,33 @@ def test_joint_axis_snaps_importer_residues_only():
     assert joint_axis(oblique).tolist() == list(oblique)
     c = math.sqrt(0.5)
     assert joint_axis((c, 0.0, c)).tolist() == [c, 0.0, c]
+
+
+@pytest.mark.pinocchio
+@pytest.mark.heavy
+@pytest.mark.parametrize("robot", ["talos3d", "g1"])
+def test_articulated_body_forward_dynamics_is_pinocchios(robot):
+    """The plant's forward dynamics (``spatial_aba``, the articulated-body algorithm in link
+    frames) against Pinocchio on the robot's source URDF: Pinocchio's torques at our q'' are the
+    torques we were given; and against the model's CRBA + L^T D L q'' (to rounding)."""
+    import casadi as ca
+
+    from zmpguard.codegen.spatial import spatial_aba
+
+    urdf = {"talos3d": TALOS, "g1": "g1_description/urdf/g1_29dof_rev_1_0.urdf"}[robot]
+    desc = load_description(robot)
+    model = build_model(desc)
+    n = desc.n_dof
+    q, qd, tau = (ca.SX.sym(nm, n) for nm in ("q", "qd", "tau"))
+    aba = ca.Function("aba", [q, qd, tau], [spatial_aba(desc, q, qd, tau)])
+    pr = desc.provenance
+    ref = SoleHeldReference((_robots_dir() / urdf).read_text(), pr["stance_link"], pr["ground_z"], desc.joint_names,
+                            dict(pr.get("locked") or {}))
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        qv, qdv, tv = rng.uniform(-0.5, 0.5, n), rng.uniform(-1.0, 1.0, n), rng.uniform(-20.0, 20.0, n)
+        qdd = np.asarray(aba(qv, qdv, tv)).ravel()
+        ERRORS.check(f"{robot} aba: Pinocchio's tau at our q''", {"tau": tv}, {"tau": ref.evaluate(qv, qdv, qdd)["tau"]},
+                     1e-8)
+        fd = np.asarray(model.forward_dynamics(qv, qdv, tv)).ravel()
+        assert np.allclose(qdd, fd, rtol=1e-9, atol=1e-9 * np.max(np.abs(fd)))

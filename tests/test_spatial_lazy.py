@@ -99,11 +99,15 @@ def test_lazy_step_is_the_full_step_bitwise(trio):
 
 @pytest.mark.heavy
 def test_closed_loop_starts_the_plant_from_the_controllers_qdd(trio):
-    """The closed loop reuses the controller's q'' as its first RK4 stage: its next state is
-    the plant step's at the controller's v, bitwise."""
+    """The closed loop reuses the controller's q'' (L^T D L) as its first RK4 stage, then the
+    plant's right-hand side (articulated-body q''): its next state is that RK4 step at the
+    controller's v, bitwise, and the plant step's from the state alone to rounding (its first
+    stage takes the articulated-body q'' as well)."""
     model = trio[0]
     n = model.n
     F = spatial_control_functions(model)
+    K = np.asarray(model.description.motor_K, dtype=float)
+    o_qdd = offsets(spatial_log_layout(n, len(MINI3D["support"])))["qdd"][0]
     for k in range(12):
         q = RNG.uniform(-0.1, 0.1, n)
         qd = RNG.normal(scale=0.5, size=n)
@@ -116,7 +120,19 @@ def test_closed_loop_starts_the_plant_from_the_controllers_qdd(trio):
         v_c, _u, log = _out(F["controller"], xp, des, p)
         xn, log2 = _out(F["closed_loop"], xp, des, p)
         assert np.array_equal(log, log2)
-        assert np.array_equal(xn, np.asarray(F["plant_step"](xp, v_c, 1e-3), dtype=float).ravel())
+        assert np.array_equal(log[o_qdd:o_qdd + n], qdd)  # the controller's q'' is the model's
+        h = 1e-3
+
+        def rhs(x):
+            return np.asarray(F["plant_rhs"](x, v_c), dtype=float).ravel()
+
+        k1 = np.r_[qd, qdd, v_c - K * tau]
+        k2 = rhs(xp + h / 2 * k1)
+        k3 = rhs(xp + h / 2 * k2)
+        k4 = rhs(xp + h * k3)
+        assert np.array_equal(xn, xp + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+        assert np.allclose(xn, np.asarray(F["plant_step"](xp, v_c, h), dtype=float).ravel(), rtol=1e-13, atol=1e-13)
+        assert np.allclose(rhs(xp), k1, rtol=1e-11, atol=1e-11)  # the two forward dynamics agree
     # and the plant step itself still runs its four stages from the state alone
     assert sum(1 for f in F["plant_step"].find_functions() if f.name() == "plant_rhs") == 1
 
