@@ -145,13 +145,14 @@ def _tail(R: Mapping[str, Any], lines: list[str]) -> None:
     if not R.get("tail"):
         return
     lines.append("Controller step tail      state                      QP steps  calls      median   p99.9    max us"
-                 "   p99.9/med  instr/call")
+                 "   p99.9/med  unpreempted: share p99.9/med  instr/call")
     from zmpguard.bench.tail import tail_records
 
     for robot, label, v in tail_records(R):
         lines.append(f"  {robot:<23} {label:<26} {v.get('qp_steps', 0):8g}  {v['calls']:<9d} {v['median_us']:8.2f} "
                      f"{v['p999_us']:8.2f} {v['max_us']:9.0f}   {_f(v.get('p999_over_median'), '.2f'):>8}x  "
-                     f"{_f(v.get('callgrind_instr_per_call'), '.0f')}")
+                     f"{_f(v.get('unpreempted_share'), '.3f'):>18} {_f(v.get('p999_over_median_unpreempted'), '.2f'):>8}x"
+                     f"  {_f(v.get('callgrind_instr_per_call'), '.0f')}")
     lines.append("")
 
 

@@ -16,7 +16,13 @@ p99.9 / median. The states:
   states likewise after the diagonal push.
 
 The maximum of a million calls on a shared machine includes whatever preempted the process
-(other jobs, interrupts): the section records the load average next to it. A state whose call
+(other jobs, interrupts): the section records the load average next to it. The calls of the
+states are interleaved in ``tail_rounds`` rounds (each state's calls split among them), so a
+change of the machine's load hits every state alike. The harness counts the process's
+context switches per block of :data:`TAIL_BLOCK` calls (``getrusage``, outside the timed
+calls); the ``*_unpreempted`` figures keep the calls of the blocks without one: the step's
+own tail (cache and branch state, the interrupts that stay on its CPU) without the other
+jobs' time slices, which no measurement on a shared machine can remove from the rest. A state whose call
 is slow (the relaxed QP takes milliseconds) gets fewer calls, as many as ``tail_budget_s``
 allows (at least 1000; the count is reported). Under callgrind the same harness gives each
 state's instructions per call (``callgrind_instr_per_call``), which no other job changes: the
@@ -39,7 +45,8 @@ from zmpguard.bench.context import Context
 from zmpguard.runtime.kinds import PLANAR
 from zmpguard.bench.registry import section
 
-__all__ = ["tail", "tail_times", "callgrind_per_call", "tail_records", "planar_tail_states", "spatial_tail_states"]
+__all__ = ["tail", "tail_times", "tail_samples", "TAIL_BLOCK", "callgrind_per_call", "tail_records",
+           "planar_tail_states", "spatial_tail_states"]
 
 _HARNESS = r"""
 #define _POSIX_C_SOURCE 200809L
@@ -47,13 +54,19 @@ _HARNESS = r"""
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <sys/resource.h>
 #include <time.h>
 typedef long long casadi_int;
 typedef int (*f_t)(const double**, double**, casadi_int*, double*, int);
 typedef int (*w_t)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
 typedef const casadi_int* (*s_t)(casadi_int);
-/* argv: LIB INPUT OUTPUT N; INPUT = nx, nd, np, xp[nx], des[nd], p[np] (float64);
-   OUTPUT: N uint32 nanoseconds, one per call of the library's controller */
+/* argv: LIB INPUT OUTPUT N [BLOCK]; INPUT = nx, nd, np, xp[nx], des[nd], p[np] (float64);
+   OUTPUT: N uint32 nanoseconds, one per call of the library's controller, then per block of
+   BLOCK calls (100) the process's context switches during it (uint32; getrusage, outside the
+   timed calls): a block with none ran without being preempted */
+static long switches(void) {
+  struct rusage ru; if (getrusage(RUSAGE_SELF, &ru)) return 0; return ru.ru_nvcsw + ru.ru_nivcsw;
+}
 int main(int argc, char** argv) {
   void* h = dlopen(argv[1], RTLD_NOW); if (!h) return 3;
   f_t f = (f_t)dlsym(h, "controller"); w_t w = (w_t)dlsym(h, "controller_work");
@@ -61,6 +74,8 @@ int main(int argc, char** argv) {
   if (!f || !w || !so) return 4;
   FILE* fp = fopen(argv[2], "rb"); double hd[3]; if (!fp || fread(hd, 8, 3, fp) != 3) return 5;
   long nx = (long)hd[0], nd = (long)hd[1], np = (long)hd[2], N = atol(argv[4]), k;
+  long B = argc > 5 ? atol(argv[5]) : 100, nb = (N + B - 1) / B, b, s0;
+  if (B < 1) return 9;
   double* x = malloc(8 * nx); double* d = malloc(8 * nd); double* p = malloc(8 * np);
   if (fread(x, 8, nx, fp) != (size_t)nx || fread(d, 8, nd, fp) != (size_t)nd || fread(p, 8, np, fp) != (size_t)np)
     return 6;
@@ -70,17 +85,22 @@ int main(int argc, char** argv) {
   casadi_int* iw = calloc(si + 1, sizeof(casadi_int)); double* wk = calloc(sw + 1, 8);
   for (k = 0; k < 3; ++k) res[k] = calloc(so(k)[0] * so(k)[1] + 1, 8);
   arg[0] = x; arg[1] = d; arg[2] = p;
-  uint32_t* ns = malloc(4 * N);
+  uint32_t* ns = malloc(4 * N); uint32_t* cs = calloc(nb, 4);
   struct timespec t0, t1;
   for (k = 0; k < N / 20 + 100; ++k) if (f(arg, res, iw, wk, 0)) return 7;  /* warm-up */
-  for (k = 0; k < N; ++k) {
-    clock_gettime(CLOCK_MONOTONIC, &t0);
-    f(arg, res, iw, wk, 0);
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    long long dt = (long long)(t1.tv_sec - t0.tv_sec) * 1000000000LL + (t1.tv_nsec - t0.tv_nsec);
-    ns[k] = (uint32_t)(dt > 4000000000LL ? 4000000000LL : dt);
+  for (b = 0, k = 0; b < nb; ++b) {
+    s0 = switches();
+    for (; k < N && k < (b + 1) * B; ++k) {
+      clock_gettime(CLOCK_MONOTONIC, &t0);
+      f(arg, res, iw, wk, 0);
+      clock_gettime(CLOCK_MONOTONIC, &t1);
+      long long dt = (long long)(t1.tv_sec - t0.tv_sec) * 1000000000LL + (t1.tv_nsec - t0.tv_nsec);
+      ns[k] = (uint32_t)(dt > 4000000000LL ? 4000000000LL : dt);
+    }
+    cs[b] = (uint32_t)(switches() - s0);
   }
-  FILE* fo = fopen(argv[3], "wb"); if (!fo || fwrite(ns, 4, N, fo) != (size_t)N) return 8;
+  FILE* fo = fopen(argv[3], "wb");
+  if (!fo || fwrite(ns, 4, N, fo) != (size_t)N || fwrite(cs, 4, nb, fo) != (size_t)nb) return 8;
   fclose(fo);
   return 0;
 }
@@ -107,16 +127,31 @@ def _argv(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int
     return [str(exe), str(lib), str(inp), str(out), str(int(steps))]
 
 
-def tail_times(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path,
-               cpu: int | None = None) -> np.ndarray:
-    """Per-call times (s) of the build's compiled ``controller`` at one state, over ``steps``
-    calls in a C loop (pinned to ``cpu`` with taskset where it exists)."""
-    argv = _argv(build, xp, des, p, steps, workdir)
+#: calls per block of the harness's preemption count
+TAIL_BLOCK = 100
+
+
+def tail_samples(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path,
+                 cpu: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(times, preempted)``: per-call times (s) of the build's compiled ``controller`` at one
+    state over ``steps`` calls in a C loop (pinned to ``cpu`` with taskset where it exists), and
+    per call whether its block of :data:`TAIL_BLOCK` calls saw a context switch of the process
+    (then another job or the kernel took the CPU for a while in that block)."""
+    argv = _argv(build, xp, des, p, steps, workdir) + [str(TAIL_BLOCK)]
     out = workdir / "tail_out.bin"
     if cpu is not None and shutil.which("taskset"):
         argv = ["taskset", "-c", str(cpu), *argv]
     subprocess.run(argv, check=True, capture_output=True, timeout=3600)
-    return np.fromfile(out, dtype="<u4").astype(float) * 1e-9
+    raw = np.fromfile(out, dtype="<u4")
+    steps = int(steps)
+    switched = raw[steps:] > 0
+    return raw[:steps].astype(float) * 1e-9, np.repeat(switched, TAIL_BLOCK)[:steps]
+
+
+def tail_times(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path,
+               cpu: int | None = None) -> np.ndarray:
+    """Per-call times (s) of :func:`tail_samples`."""
+    return tail_samples(build, xp, des, p, steps, workdir, cpu)[0]
 
 
 def callgrind_per_call(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, workdir: Path,
@@ -139,11 +174,25 @@ def tail_records(R: Mapping[str, Any]) -> Iterator[tuple[str, str, Mapping[str, 
                 yield robot, label, rec
 
 
-def _summary(t: np.ndarray) -> dict[str, Any]:
+def _summary(t: np.ndarray, preempted: np.ndarray | None = None) -> dict[str, Any]:
+    """Median, p99, p99.9 and maximum (us) of the per-call times ``t`` (s), p99.9 / median; with
+    ``preempted`` (per call) also the p99.9 and maximum over the calls whose block saw no context
+    switch (``*_unpreempted``, with their share of the calls): the step's own tail, with the
+    interrupts that stay on the CPU but without the other jobs' time slices."""
     med = float(np.median(t))
     q99, q999 = (float(x) for x in np.quantile(t, [0.99, 0.999]))
-    return {"calls": int(t.size), "median_us": med * 1e6, "p99_us": q99 * 1e6, "p999_us": q999 * 1e6,
-            "max_us": float(t.max()) * 1e6, "p999_over_median": q999 / med if med > 0 else None}
+    out = {"calls": int(t.size), "median_us": med * 1e6, "p99_us": q99 * 1e6, "p999_us": q999 * 1e6,
+           "max_us": float(t.max()) * 1e6, "p999_over_median": q999 / med if med > 0 else None}
+    if preempted is not None:
+        clean = t[~preempted]
+        out["unpreempted_share"] = float(clean.size / t.size) if t.size else None
+        if clean.size >= 1000:  # a p99.9 needs a thousand calls
+            c999 = float(np.quantile(clean, 0.999))
+            out.update(p999_unpreempted_us=c999 * 1e6, max_unpreempted_us=float(clean.max()) * 1e6,
+                       p999_over_median_unpreempted=c999 / med if med > 0 else None)
+        else:
+            out.update(p999_unpreempted_us=None, max_unpreempted_us=None, p999_over_median_unpreempted=None)
+    return out
 
 
 def _limits_params(build: Any, X: np.ndarray, base: Any, tight: bool = False) -> Any:
@@ -225,8 +274,8 @@ def spatial_tail_states(b: Any) -> dict[str, tuple[np.ndarray, np.ndarray, np.nd
 
 
 @section("tail", default=False, robot="any", defaults={"tail_steps": 1_000_000, "tail_spatial_robot": None,
-                                         "tail_budget_s": 60.0, "tail_callgrind": True},
-         quick={"tail_steps": 100_000, "tail_budget_s": 5.0, "tail_callgrind": False},
+                                                      "tail_budget_s": 60.0, "tail_callgrind": True, "tail_rounds": 5},
+         quick={"tail_steps": 100_000, "tail_budget_s": 5.0, "tail_callgrind": False, "tail_rounds": 2},
          targets={"controller step p99.9 / median, worst state": ("tail_p999_over_median", "<=", 2.0, "x")})
 def tail(ctx: Context) -> None:
     """p99.9 and maximum of the controller step over a million pinned calls, planar and 3-D."""
@@ -240,27 +289,39 @@ def tail(ctx: Context) -> None:
     ctx.say(f"tail: loading (or building) the {spatial_robot} build")
     b3 = ctx.load(spatial_robot)
     robots[spatial_robot] = (b3, spatial_tail_states(b3))
+    rounds = int(ctx.cfg["tail_rounds"])
+    out["rounds"] = rounds
+    todo = [(robot, b, label, st) for robot, (b, states) in robots.items() for label, st in states.items()]
     with tempfile.TemporaryDirectory(prefix="zmpg-tail-") as td, pinned_cpu() as cpu:
-        for robot, (b, states) in robots.items():
-            out[robot] = {}
-            for label, (xp, des, p) in states.items():
-                # as many calls as the budget allows at this state's median (at least 1000)
-                probe = float(np.median(tail_times(b, xp, des, p, 200, Path(td), cpu)))
-                calls = int(min(steps, max(1000, budget / max(probe, 1e-9))))
-                ctx.say(f"tail: {robot} {label}, {calls} calls")
-                t = tail_times(b, xp, des, p, calls, Path(td), cpu)
-                log = b.unpack("log", np.asarray(b.function("controller")(xp, des, p)[2]).ravel())
-                out[robot][label] = {**_summary(t), "qp_steps": float(log["qp_steps"][0]),
-                                     "load_after": list(os.getloadavg()),
-                                     "callgrind_instr_per_call": (callgrind_per_call(b, xp, des, p, Path(td))
-                                                                  if use_cg else None)}
+        calls = {}
+        for robot, b, label, (xp, des, p) in todo:
+            # as many calls as the budget allows at this state's median (at least 1000 per round)
+            probe = float(np.median(tail_times(b, xp, des, p, 200, Path(td), cpu)))
+            calls[robot, label] = int(min(steps, max(1000 * rounds, budget / max(probe, 1e-9)))) // rounds
+        # the states interleaved round by round: a change of the machine's load hits every state alike
+        got: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray]]] = {k: [] for k in calls}
+        for r in range(rounds):
+            for robot, b, label, (xp, des, p) in todo:
+                ctx.say(f"tail: round {r + 1}/{rounds}, {robot} {label}, {calls[robot, label]} calls")
+                got[robot, label].append(tail_samples(b, xp, des, p, calls[robot, label], Path(td), cpu))
+        for robot, b, label, (xp, des, p) in todo:
+            t, pre = (np.concatenate(x) for x in zip(*got[robot, label]))
+            log = b.unpack("log", np.asarray(b.function("controller")(xp, des, p)[2]).ravel())
+            out.setdefault(robot, {})[label] = {
+                **_summary(t, pre), "qp_steps": float(log["qp_steps"][0]), "load_after": list(os.getloadavg()),
+                "callgrind_instr_per_call": callgrind_per_call(b, xp, des, p, Path(td)) if use_cg else None}
         out["pinned_cpu"] = cpu
     out["load_after"] = list(os.getloadavg())
     R["tail"] = out
     ratios = [v["p999_over_median"] for r in robots for v in out[r].values() if v["p999_over_median"]]
     R["tail_p999_over_median"] = max(ratios) if ratios else None
+    clean = [v["p999_over_median_unpreempted"] for r in robots for v in out[r].values()]
+    R["tail_p999_over_median_unpreempted"] = max(clean) if clean and None not in clean else None
     ctx.notes.append(
         f"tail: per-call times of the compiled controller at fixed states, up to {steps} calls each (at most "
         f"{budget:g} s of calls per state) in a C loop after a "
-        "warm-up, pinned to one CPU, clock_gettime(CLOCK_MONOTONIC) around every call; the maximum includes "
-        f"preemption by other jobs (load average {out['load_before'][0]:.1f} before, {out['load_after'][0]:.1f} after)")
+        f"warm-up, pinned to one CPU, the states interleaved in {rounds} rounds, clock_gettime(CLOCK_MONOTONIC) "
+        "around every call; p99.9 and the maximum include preemption by other jobs (load average "
+        f"{out['load_before'][0]:.1f} before, {out['load_after'][0]:.1f} after); the *_unpreempted figures keep only "
+        f"the calls in blocks of {TAIL_BLOCK} during which the process was not switched out (getrusage), the "
+        "step's own tail with the interrupts that stay on its CPU")

@@ -121,13 +121,21 @@ __all__ = ["momentum_terms", "root_torque_map", "transmitted_torque_map", "estim
 
 def momentum_terms(model: "PlanarModel | SpatialModel") -> ca.Function:
     """``momentum_terms(q, qd) -> (p, beta)``: the generalised momentum ``p = M(q) q'`` (N m s) and
-    ``beta = n(q, q') - M'(q, q') q'`` (N m), so that ``p' = tau + d - beta`` along the motion
-    (``M' q'`` by a forward AD sweep of ``M(q) q'`` in q along q', q' held)."""
+    ``beta = n(q, q') - M'(q, q') q'`` (N m), so that ``p' = tau + d - beta`` along the motion.
+
+    Planar: ``M' q'`` by a forward AD sweep of ``M(q) q'`` in q along q', q' held. Spatial: by
+    Lagrange's equations ``M q'' + M' q' - dT/dq + g = tau``, so ``n - M' q' = g(q) - dT/dq``, with
+    the gravity torques ``g`` (the RNEA at rest) and ``dT/dq`` by reverse AD of the kinetic energy
+    from one link-frame velocity pass (:func:`zmpguard.codegen.spatial.spatial_kinetic_energy`):
+    O(n), where the sweep through M is O(n^2) (G1: 37k -> 19k operations with M q'; the same beta
+    to rounding, ``tests/test_estimation_spatial.py``)."""
     s = model.sym
     q, qd = s["q"], s["qd"]
     mom = ca.mtimes(s["M"], qd)
-    mdot_qd = ca.jtimes(mom, q, qd)
-    beta = s["n"] - mdot_qd
+    if "T_links" in s:  # spatial
+        beta = s["g"] - ca.gradient(s["T_links"], q)
+    else:
+        beta = s["n"] - ca.jtimes(mom, q, qd)
     return ca.Function("momentum_terms", [q, qd], [mom, beta], ["q", "qd"], ["p", "beta"])
 
 

@@ -40,6 +40,7 @@ from zmpguard.codegen.model import NamedPoints, linearised_outputs, ltdl_solve, 
 from zmpguard.codegen.spatial_description import SpatialDescription, rpy_matrix
 
 __all__ = ["SpatialModel", "SpatialKinematics", "build_spatial_model", "spatial_rnea", "spatial_crba", "spatial_aba",
+           "spatial_kinetic_energy",
            "spatial_composite", "joint_axis", "transmitting_joints", "AXIS_SNAP"]
 
 
@@ -343,6 +344,27 @@ def spatial_aba(desc: SpatialDescription, q: ca.SX, qd: ca.SX, tau: ca.SX) -> ca
     return ca.vertcat(*qdd)
 
 
+def spatial_kinetic_energy(desc: SpatialDescription, q: ca.SX, qd: ca.SX) -> ca.SX:
+    """The kinetic energy ``T = 1/2 q'^T M(q) q'`` (J) from one velocity pass in link frames (O(n),
+    no M): ``T = sum_i 1/2 (m_i |v_i + w_i x c_i|^2 + w_i . I_i w_i)`` with link i's angular
+    velocity ``w_i = E_i^T w_p + a_i q'_i`` and origin velocity ``v_i = E_i^T (v_p + w_p x r_i)``
+    (its axes, :func:`_link_frame_rnea`), CoM ``c_i`` and inertia ``I_i`` about it. Its reverse-mode
+    gradient gives ``dT/dq`` at a few times T's cost (:func:`zmpguard.codegen.estimation.momentum_terms`)."""
+    nl = len(desc.links)
+    z3 = ca.SX.zeros(3)
+    par, E, r, ax = _joint_frames(desc, q)
+    W, V = [z3] * nl, [z3] * nl
+    T = ca.SX(0)
+    for i, lk in enumerate(desc.links[1:], start=1):
+        p = par[i]
+        ET = E[i].T
+        W[i] = ca.mtimes(ET, W[p]) + ca.SX(ax[i]) * qd[i - 1]
+        V[i] = ca.mtimes(ET, V[p] + _cross(W[p], r[i]))
+        vc = V[i] + _cross(W[i], ca.SX(np.asarray(lk.com, dtype=float)))
+        T = T + 0.5 * (lk.mass * ca.dot(vc, vc) + ca.dot(W[i], ca.mtimes(ca.SX(lk.inertia_matrix), W[i])))
+    return T
+
+
 def transmitting_joints(desc: SpatialDescription) -> list[int]:
     """The joints (indices into q) whose applied torques give the ground moment: each joint on the
     root (the sole), and, when such a joint's link carries exactly one joint whose axis is not
@@ -479,6 +501,7 @@ def build_spatial_model(desc: SpatialDescription) -> SpatialModel:
     tau, wrench, _ = spatial_rnea(desc, q, qd, qdd)
     zero = ca.SX.zeros(n)
     nb, _, _ = spatial_rnea(desc, q, qd, zero)
+    grav, _, _ = spatial_rnea(desc, q, zero, zero)
     kin = _forward(desc, q, zero, zero)
     M, Gw = spatial_composite(desc, kin)
     qdd_fd = ltdl_solve(M, tau_in - nb, desc.parent_joint_index())
@@ -498,5 +521,6 @@ def build_spatial_model(desc: SpatialDescription) -> SpatialModel:
                           zmp_name="p", a=a, b=b, v=v, com=com, kinetic=kinetic, potential=potential, pts=pts),
         point_names=names + [f"joint:{jn}" for jn in desc.joint_names],
         sym={"q": q, "qd": qd, "qdd": qdd, "u": u, "tau_in": tau_in, "tau": tau, "M": M, "n": nb,
-             "qdd_fd": qdd_fd, "wrench": wrench, "Gw": Gw, "p": p, "points": pts, "a": a, "b": b, "v": v, "K": K, "kin": kin, "com": com},
+             "qdd_fd": qdd_fd, "wrench": wrench, "Gw": Gw, "p": p, "points": pts, "a": a, "b": b, "v": v, "K": K, "kin": kin, "com": com,
+             "g": grav, "T_links": spatial_kinetic_energy(desc, q, qd)},
     )

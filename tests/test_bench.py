@@ -258,3 +258,44 @@ def test_bench_refuses_planar_sections_for_a_3d_robot_in_one_line(tmp_path):
         assert res.exit_code == 2 and "is a spatial (3-D) robot" in res.output, res.output
         assert len(res.output.strip().splitlines()) == 1 and "Traceback" not in res.output
     assert list(tmp_path.iterdir()) == []
+
+
+def test_tail_summary_separates_the_preempted_blocks():
+    """The tail's unpreempted figures leave out the calls of blocks that saw a context switch: a
+    slow call there sets p99.9 and the maximum of all calls, not the unpreempted ones."""
+    from zmpguard.bench.tail import _summary
+
+    t = np.full(4000, 1e-6)
+    t[::7] = 1.1e-6
+    pre = np.zeros(4000, bool)
+    pre[1000:1100] = True
+    t[1000:1010] = 5e-3  # a time slice of another job inside the preempted block
+    s = _summary(t, pre)
+    assert s["median_us"] == pytest.approx(1.0) and s["max_us"] == pytest.approx(5000.0)
+    assert s["p999_us"] == pytest.approx(5000.0) and s["p999_over_median"] == pytest.approx(5000.0)
+    assert s["unpreempted_share"] == pytest.approx(0.975)
+    assert s["p999_unpreempted_us"] == pytest.approx(1.1) and s["max_unpreempted_us"] == pytest.approx(1.1)
+    assert s["p999_over_median_unpreempted"] == pytest.approx(1.1)
+    few = _summary(t[:500], pre[:500])  # under a thousand clean calls a p99.9 says nothing
+    assert few["p999_unpreempted_us"] is None and few["unpreempted_share"] == 1.0
+    assert "unpreempted_share" not in _summary(t)
+
+
+def test_tail_harness_times_each_call_and_counts_switches_per_block(h8, tmp_path):
+    """The tail harness on the session's humanoid8 build: one time per call, a preemption flag
+    per block of TAIL_BLOCK calls (constant inside a block), and the controller's outputs at the
+    state are what the library gives (the harness calls the same function)."""
+    from zmpguard.bench.tail import TAIL_BLOCK, tail_samples
+
+    n = h8.n
+    q = np.zeros(n)
+    tau = np.asarray(h8.function("inverse_dynamics")(q, q, q)).ravel()
+    xp, des = np.r_[q, q, tau], np.zeros(4 * n)
+    from zmpguard.runtime.params import ControllerParams
+
+    p = ControllerParams.with_omega(n, 7.0, y_l=h8.support[0] + 0.01, y_u=h8.support[1] - 0.01, dt=1e-3).pack(h8.param_layout)
+    t, pre = tail_samples(h8, xp, des, p, 2050, tmp_path)
+    assert t.shape == pre.shape == (2050,) and pre.dtype == bool
+    assert np.all(t > 0) and np.all(t < 0.1)
+    blocks = np.split(pre, range(TAIL_BLOCK, 2050, TAIL_BLOCK))
+    assert all(b.all() or not b.any() for b in blocks) and len(blocks) == 21

@@ -348,3 +348,29 @@ def test_articulated_body_forward_dynamics_is_pinocchios(robot):
                      1e-8)
         fd = np.asarray(model.forward_dynamics(qv, qdv, tv)).ravel()
         assert np.allclose(qdd, fd, rtol=1e-9, atol=1e-9 * np.max(np.abs(fd)))
+
+
+def test_kinetic_energy_of_the_link_pass_and_the_observers_beta(small3d):
+    """The link-frame kinetic energy is 1/2 q'^T M q', and the observer's beta from it
+    (g - dT/dq, reverse AD) is n - M' q' (the forward AD of M q') to rounding, on a robot with an
+    oblique axis and a turned joint frame."""
+    import casadi as ca
+
+    from zmpguard.codegen.estimation import momentum_terms
+    from zmpguard.codegen.spatial import build_spatial_model, spatial_kinetic_energy
+
+    model = build_spatial_model(small3d)
+    s = model.sym
+    q, qd = s["q"], s["qd"]
+    T = ca.Function("T", [q, qd], [spatial_kinetic_energy(small3d, q, qd)])
+    mdot = ca.Function("mdot", [q, qd], [s["n"] - ca.jtimes(ca.mtimes(s["M"], qd), q, qd)])
+    f = momentum_terms(model)
+    rng = np.random.default_rng(2)
+    for _ in range(6):
+        qv, qdv = rng.uniform(-1.0, 1.0, model.n), rng.uniform(-2.0, 2.0, model.n)
+        M = np.asarray(model.mass_matrix(qv))
+        assert float(T(qv, qdv)) == pytest.approx(0.5 * qdv @ M @ qdv, rel=1e-13)
+        p, beta = (np.asarray(x).ravel() for x in f(qv, qdv))
+        want = np.asarray(mdot(qv, qdv)).ravel()
+        assert np.allclose(p, M @ qdv, rtol=1e-13, atol=1e-13)
+        assert np.abs(beta - want).max() < 1e-12 * (1 + np.abs(want).max())
