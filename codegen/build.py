@@ -89,6 +89,7 @@ __all__ = [
     "drawing_segments",
     "split_unit",
     "static_helpers",
+    "UnitCompiler",
     "default_build_root",
     "sweep_temp_dirs",
     "key_lock",
@@ -488,6 +489,14 @@ def split_unit(path: Path, min_lines: int = _SPLIT_LINES) -> list[Path]:
     return out
 
 
+def _sx_work(f: ca.Function) -> int:
+    """The SX instructions ``f`` runs: its own for an SX function, those of the SX functions it
+    calls for an MX one (each once): the size of the C its unit will hold, the compile order's key."""
+    if f.is_a("SXFunction"):
+        return int(f.n_instructions())
+    return sum(int(g.n_instructions()) for g in f.find_functions() if g.is_a("SXFunction"))
+
+
 def _offsets(layout: list[tuple[str, int]], prefix: str) -> str:
     lines, k = [], 0
     for name, size in layout:
@@ -506,6 +515,7 @@ def generate(
     extra_functions: Mapping[str, ca.Function] | None = None,
     extra_rollouts: Sequence[str] = (),
     key: str | None = None,
+    on_unit: Callable[[Path], None] | None = None,
 ) -> GeneratedSources:
     """Generate all sources of a build into ``out_dir`` (a new temporary
     directory when None) and write ``manifest.json`` (without library fields;
@@ -514,6 +524,10 @@ def generate(
     ``extra_functions`` adds functions to the registry (tests, experiments);
     ``extra_rollouts`` names further ``(x, p) -> x_next`` step functions (of the
     registry or the extras) that get a batched ``zmpg_rollout_<name>`` loop.
+    ``on_unit`` is called with each C file as soon as it is final (a
+    :class:`UnitCompiler`'s ``submit``: the units compile while the rest is
+    generated); the units are generated in the order of their SX work, largest
+    first (:func:`_sx_work`), so that the longest compiles start first.
     """
     t0 = time.perf_counter()
     desc = load_description(description)
@@ -604,22 +618,26 @@ def generate(
         groups.append(cur)
     c_files: list[Path] = []
     unit_size: dict[str, int] = {}
-    headers: list[str] = []
-    for k, members in enumerate(groups):
-        unit = f"f_{members[0]}" if len(members) == 1 else f"f_group{k}"
+    units = [f"f_{members[0]}" if len(members) == 1 else f"f_group{k}" for k, members in enumerate(groups)]
+    headers = [f'#include "{unit}.h"' for unit in units]
+    work = {name: _sx_work(f) for name, f in prepared.items()}
+    for k in sorted(range(len(groups)), key=lambda k: -sum(work[m] for m in groups[k])):
+        unit, members = units[k], groups[k]
         cg = ca.CodeGenerator(f"{unit}.c", {"with_header": True})
         for name in members:
             cg.add(prepared[name])
         cg.generate(str(src) + os.sep)
-        c_files.append(src / f"{unit}.c")
         static_helpers(src / f"{unit}.c", {nm: (prepared[nm].n_in(), max((prepared[nm].nnz_in(i) for i in
                                                                        range(prepared[nm].n_in())), default=0))
                                            for nm in members})
         unit_size[unit] = sum(instructions[m] for m in members)
-        for part in split_unit(src / f"{unit}.c"):
-            c_files.append(part)
+        parts = split_unit(src / f"{unit}.c")
+        for part in parts:
             unit_size[part.stem] = part.stat().st_size // 40  # about one instruction per line
-        headers.append(f'#include "{unit}.h"')
+        for c in [src / f"{unit}.c", *parts]:
+            c_files.append(c)
+            if on_unit is not None:
+                on_unit(c)
     atomic_write_text(src / "zmpg_functions.h", "/* all CasADi-generated functions of this build */\n"
                   "#ifndef ZMPG_FUNCTIONS_H\n#define ZMPG_FUNCTIONS_H\n" + "\n".join(headers) + "\n#endif\n")
 
@@ -639,6 +657,8 @@ def generate(
         "ROLLOUTS": ro_c,
     }))
     c_files.append(src / "zmpg_driver.c")
+    if on_unit is not None:
+        on_unit(src / "zmpg_driver.c")
 
     # the standalone controller (plain C, no CasADi)
     ctrl = prepared["controller"]
@@ -744,40 +764,78 @@ def _run_cc(argv: list[str], what: str) -> None:
         )
 
 
+class UnitCompiler:
+    """Compiles the translation units of one build directory in parallel (``options.jobs``
+    compiler processes), each as soon as it is submitted: :func:`build` hands it to
+    :func:`generate` (``on_unit``), so the first units compile while the others are generated,
+    and :func:`compile` submits what is left, largest first, and links. A context manager: on an
+    error the units not yet started are dropped."""
+
+    def __init__(self, path: Path, options: BuildOptions, cc: str | None = None, opt_level: int | None = None,
+                 extra_flags: Sequence[str] = ()) -> None:
+        self.info = compiler_identity(cc)
+        self.flags = options.flags(opt_level=opt_level, extra_flags=list(options.extra_flags) + list(extra_flags))
+        self.src, self.obj = path / "src", path / "obj"
+        self.obj.mkdir(parents=True, exist_ok=True)
+        self._pool = ThreadPoolExecutor(max_workers=max(1, options.jobs))
+        self._jobs: dict[Path, Any] = {}
+
+    def _one(self, c: Path) -> Path:
+        o = self.obj / (c.stem + ".o")
+        _run_cc(list(self.info.command) + self.flags + ["-I", str(self.src), "-c", str(c), "-o", str(o)],
+                f"compiling {c.name}")
+        return o
+
+    def submit(self, c: Path) -> None:
+        """Start compiling the C file ``c`` (once; it must be final)."""
+        if c not in self._jobs:
+            self._jobs[c] = self._pool.submit(self._one, c)
+
+    def objects(self, c_files: Sequence[Path], size: Mapping[str, int]) -> list[Path]:
+        """The object files of ``c_files`` (in that order): the ones not submitted yet are submitted,
+        largest first by ``size`` (per stem), then every compile is waited for."""
+        for c in sorted(c_files, key=lambda p: -size.get(p.stem, 0)):
+            self.submit(c)
+        return [self._jobs[c].result() for c in c_files]
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> "UnitCompiler":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
 def compile(  # noqa: A001 - the acados-style step name
     sources: GeneratedSources,
     cc: str | None = None,
     opt_level: int | None = None,
     extra_flags: Sequence[str] = (),
+    units: UnitCompiler | None = None,
 ) -> Path:
     """Compile generated sources into ``<path>/libzmpguard_<robot>.so``.
 
     The compiler is ``cc``, else ``$CC``, else ``cc``; flags ``-O<n> -fPIC`` (plus
     ``-march=native`` only with ``BuildOptions(native=True)``, plus the options'
     and ``extra_flags``), linked ``-shared`` with ``-lm -lpthread``. Translation
-    units compile in parallel (``options.jobs``), largest first. Updates the
-    manifest (compiler, flags, library name and sha256) atomically, last.
+    units compile in parallel (``options.jobs``), largest first; ``units`` (a
+    :class:`UnitCompiler` of the same flags) may have started some already.
+    Updates the manifest (compiler, flags, library name and sha256) atomically, last.
 
     Raises :class:`CompilerNotFoundError` (no compiler) or :class:`BuildError`
     (with the compiler's stderr tail).
     """
     t0 = time.perf_counter()
-    info = compiler_identity(cc)
-    opts = sources.options
-    flags = opts.flags(opt_level=opt_level, extra_flags=list(opts.extra_flags) + list(extra_flags))
-    src = sources.path / "src"
-    obj = sources.path / "obj"
-    obj.mkdir(exist_ok=True)
-    order = sorted(sources.c_files, key=lambda p: -sources.unit_size.get(p.stem, 0))
-    base = list(info.command)
-
-    def one(c: Path) -> Path:
-        o = obj / (c.stem + ".o")
-        _run_cc(base + flags + ["-I", str(src), "-c", str(c), "-o", str(o)], f"compiling {c.name}")
-        return o
-
-    with ThreadPoolExecutor(max_workers=max(1, opts.jobs)) as ex:
-        objs = list(ex.map(one, order))
+    own = units is None
+    uc = UnitCompiler(sources.path, sources.options, cc, opt_level, extra_flags) if units is None else units
+    try:
+        objs = uc.objects(sources.c_files, sources.unit_size)
+    finally:
+        if own:
+            uc.close()
+    info, flags, obj, base = uc.info, uc.flags, uc.obj, list(uc.info.command)
     lib_name = f"libzmpguard_{sources.robot}.so"
     lib_tmp = sources.path / f".{lib_name}.tmp"
     _run_cc(base + flags + ["-shared", "-o", str(lib_tmp)] + [str(o) for o in objs] + ["-lm", "-lpthread"],
@@ -976,15 +1034,18 @@ def build(
         except OSError as exc:
             raise _unwritable(root, exc) from None
         try:
-            say(f"generating {desc.name} sources")
-            src = generate(desc, tmp, options, extra_functions=extra_functions, extra_rollouts=extra_rollouts,
-                           key=key)
             compile_s = 0.0
-            if not interpreter_only:
-                say(f"compiling {len(src.c_files)} C files")
-                t0 = time.perf_counter()
-                compile(src, cc=cc, opt_level=options.opt_level)
-                compile_s = time.perf_counter() - t0
+            with contextlib.ExitStack() as stack:
+                # the units compile while the others are generated (interpreter_only: none)
+                uc = None if interpreter_only else stack.enter_context(UnitCompiler(tmp, options, cc, options.opt_level))
+                say(f"generating {desc.name} sources" + ("" if uc is None else " (compiling them as they are written)"))
+                src = generate(desc, tmp, options, extra_functions=extra_functions, extra_rollouts=extra_rollouts,
+                               key=key, on_unit=None if uc is None else uc.submit)
+                if uc is not None:
+                    say(f"compiling {len(src.c_files)} C files")
+                    t0 = time.perf_counter()
+                    compile(src, cc=cc, opt_level=options.opt_level, units=uc)
+                    compile_s = time.perf_counter() - t0  # what is left after generation
             path, ours = _publish(tmp, final, force, require_library)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
