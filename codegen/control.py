@@ -48,6 +48,7 @@ from zmpguard.codegen.integrators import rk4_from, rk4_step
 from zmpguard.codegen.model import PlanarModel, ltdl_solve
 from zmpguard.codegen.qp import BIG, TOL_V, select, qp_chain, qp_dims, qp_initial_state, state_layout, state_offsets
 from zmpguard.codegen.qp_factor import qp_chain_factored_from, qp_warm_factored
+from zmpguard.codegen.rates import affine_rate, jerk_coordinates
 from zmpguard.runtime.params import CONDITIONS, KINDS, LAWS, SWITCHING, layout_size, param_layout
 from zmpguard.runtime.params import offsets
 from zmpguard.runtime.params import split as _split
@@ -282,15 +283,6 @@ ZMP_MOMENT_SLACK = 5e-5
 LAZY_TOL = 1e-6
 
 
-def _ad_rates(y: ca.SX, x: ca.SX, xdot: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """For outputs ``y(x)`` whose rate along ``x' = xdot(x, u)`` is affine in u:
-    ``(G, kappa)`` with ``y' = G u + kappa``, both by CasADi AD."""
-    ydot = ca.jtimes(y, x, xdot)
-    G = ca.jacobian(ydot, u)
-    kappa = ca.substitute(ydot - ca.mtimes(G, u), u, ca.SX.zeros(u.shape[0]))
-    return G, kappa
-
-
 def condition_rates(model: PlanarModel) -> ca.Function:
     """``condition_rates(q, qd, qdd, lam_q, lam_v, q_lo, q_hi, qd_max)``: the outputs of the
     optional conditions and their rates ``y' = G u + kappa`` in the linearised
@@ -303,16 +295,14 @@ def condition_rates(model: PlanarModel) -> ca.Function:
     (the gains are the diagonals of diagonal Jacobians)."""
     n = model.n
     s = model.sym
-    q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
-    x = ca.vertcat(q, qd, qdd)
-    xdot = ca.vertcat(qd, qdd, u)
+    q, qd, qdd, u, x, xdot = jerk_coordinates(model)
     lam_q, lam_v = ca.SX.sym("lam_q"), ca.SX.sym("lam_v")
     q_lo, q_hi, qd_max = ca.SX.sym("q_lo", n), ca.SX.sym("q_hi", n), ca.SX.sym("qd_max", n)
     wrench = s["wrench"]
     fz, fx, my = wrench[2], wrench[1], wrench[0]
-    g_fz, k_fz = _ad_rates(fz, x, xdot, u)
-    g_fx, k_fx = _ad_rates(fx, x, xdot, u)
-    g_my, k_my = _ad_rates(my, x, xdot, u)
+    g_fz, k_fz = affine_rate(fz, x, xdot, u)
+    g_fx, k_fx = affine_rate(fx, x, xdot, u)
+    g_my, k_my = affine_rate(my, x, xdot, u)
     v = s["v"]
     Mv = ca.jacobian(v, u)
     v0 = ca.substitute(v, u, ca.SX.zeros(n))
@@ -330,7 +320,7 @@ def condition_rates(model: PlanarModel) -> ca.Function:
                 y = h + 2 * hd / lam + hdd / lam**2
             else:
                 y = h + ca.substitute(hd, u, zero) / lam
-            G, kappa = _ad_rates(y, x, xdot, u)
+            G, kappa = affine_rate(y, x, xdot, u)
             outs += [y, ca.diag(G), kappa]
     names = ["fz", "fx", "g_fz", "k_fz", "g_fx", "k_fx", "Mv", "v0", "my", "g_my", "k_my",
              "yq_hi", "gq_hi", "kq_hi", "yq_lo", "gq_lo", "kq_lo", "yv_hi", "gv_hi", "kv_hi", "yv_lo", "gv_lo", "kv_lo"]
@@ -366,9 +356,7 @@ def clearance_rates(model: PlanarModel) -> ca.Function:
     both by AD. Outputs: ``y`` (P), ``G`` (P x n), ``kappa`` (P)."""
     n = model.n
     s = model.sym
-    q, qd, qdd, u = s["q"], s["qd"], s["qdd"], s["u"]
-    x = ca.vertcat(q, qd, qdd)
-    xdot = ca.vertcat(qd, qdd, u)
+    q, qd, qdd, u, x, xdot = jerk_coordinates(model)
     lam = ca.SX.sym("lam")
     zero = ca.SX.zeros(n)
     limb = limb_joints(model)
@@ -380,7 +368,7 @@ def clearance_rates(model: PlanarModel) -> ca.Function:
         hd = ca.jtimes(h, x, xdot)
         hdd = ca.substitute(ca.jtimes(hd, x, xdot), u, zero)
         y = h + 2 * hd / lam + hdd / lam**2
-        G, kappa = _ad_rates(y, x, xdot, u)
+        G, kappa = affine_rate(y, x, xdot, u)
         ys.append(y)
         Gs.append(G)
         ks.append(kappa)
@@ -1024,7 +1012,8 @@ def _lex_layout(n: int, m: int) -> list[tuple[str, int]]:
 
 
 @lru_cache(maxsize=16)
-def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = True) -> ca.Function:
+def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = True, pattern: tuple | None = None,
+                     live: tuple | None = None) -> ca.Function:
     """``qp_phases(need, data) -> res``: the QP, and if it is infeasible, the strictly
     lexicographic relaxation of the priority levels (same interface as :func:`qp_phases`).
 
@@ -1052,7 +1041,9 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     iterate satisfies every widened level: the next level's problem, and the final one, are
     always feasible, whatever the rounding. The final solve widens only the sides that gave way
     (the others, priority 1 when it holds, at their own bounds); should it end without an optimum
-    it is repeated with every kept side's margin. Nothing is ever dropped: the relaxation has no hard
+    it is repeated with every kept side's margin, warm from the failed solve's active set (the two
+    problems differ by the margins only; in the captured talos3d window's costliest state the retry
+    takes 10 steps, 96 from the last level's set). Nothing is ever dropped: the relaxation has no hard
     rows left to be infeasible, so the nominal control (phase 4) is never its result. A solve that
     ends without an optimum (its iteration limit, or a step refused for rounding) keeps the
     previous iterate (still consistent; counted in ``short``), and if the final solve does, the
@@ -1067,12 +1058,16 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
 
     ``res = (z, inset, steps, phase)``: ``phase`` 0 feasible; 1, 2, 3 when level 3, 2, 1 is the
     highest level that gives way (by more than :data:`LEX_GIVE` of ``c``). ``phase0`` False: the
-    caller has found the QP infeasible already (the relaxation starts at once)."""
+    caller has found the QP infeasible already (the relaxation starts at once). ``pattern``, ``live``:
+    the rows' structural zeros and the sides that can be violated, for every ``data`` (the
+    relaxation's picks skip the others: :func:`~zmpguard.codegen.qp.qp_pick_lean`, the same result;
+    a side that can never be violated is never violated in a level's problem either, its bound
+    staying ``BIG``)."""
     lev = list(levels)
     K0 = qp_dims(n, m).K
     run0, dims0 = qp_chain(n, m)
     Kr = max(lex_slots(n, m, levels), K0)
-    run_from, dims = qp_chain_factored_from(n, m, Kr)
+    run_from, dims = qp_chain_factored_from(n, m, Kr, pattern, live)
     warm_f = qp_warm_factored(n, m, Kr, LEX_WARM_ROUNDS)
     S_lay, S0_lay = state_layout(dims), state_layout(dims0)
     nst, nst0 = layout_size(S_lay), layout_size(S0_lay)
@@ -1204,14 +1199,15 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
     st_m = solve_from(sp_m, dk_m, soft_m)
     lx1_m, status_m = advance(st_m, d_m, lx_m)
     step = ca.Function("qp_lex_step", [lx_m, d_m, sp_m], [lx1_m, status_m, st_m])
-    # the end: the final solve (again with the margins if it fails; then the last iterate)
+    # the end: the final solve (again with the margins if it fails, warm from the failed solve's active
+    # set: the two problems differ by the margins only; then the last iterate)
     lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
     final_w = ca.Function("qp_lex_final_w", [lx_m, d_m, sp_m], [result(solve_from(sp_m, finals[1](d_m, lx_m), soft_cap),
                                                                       lx_m)])
     st_g = solve_from(sp_m, finals[0](d_m, lx_m), soft_cap)
     f_st, f_lx, f_d, f_sp = mx(("st", nst), ("lx", nlx), ("data", ndata), ("st_prev", nst))
     keep_g = ca.Function("qp_lex_final_keep", [f_st, f_lx, f_d, f_sp], [result(f_st, f_lx)])
-    retry = ca.Function("qp_lex_final_retry", [f_st, f_lx, f_d, f_sp], [final_w(f_lx, f_d, f_sp)])
+    retry = ca.Function("qp_lex_final_retry", [f_st, f_lx, f_d, f_sp], [final_w(f_lx, f_d, f_st)])
     final = ca.Function("qp_lex_final", [lx_m, d_m, sp_m], [
         branch("qp_lex_final_ok", st_g[off["infeasible"][0]], retry, keep_g, st_g, lx_m, d_m, sp_m)])
     nxt = final

@@ -175,6 +175,47 @@ def test_double_support_controller_keeps_the_chain_and_shares_the_load(h8step):
     assert L["r"][0] == pytest.approx(c, abs=1e-3)
 
 
+def test_swing_qp_gives_way_on_the_sole_before_a_motor_past_its_limit(h8step, monkeypatch):
+    """At rest with every motor 1 % past a tighter effort limit and the stance CoP asked 1 cm toward the
+    toe: the swing QP keeps the CoP (its next sample within 1 mm of the bound) and brings every torque
+    back within its limit (the motors give way last, TORQUE_LEVEL), where the former order (torques
+    relaxed with the sole's position, level 3) met the CoP by asking the ankle and knee more than their
+    limits (the plant then saturates: not the motion planned)."""
+    import zmpguard.codegen.step_control as scm
+
+    desc, model, foot, F = h8step
+    n = desc.n_dof
+    q = np.array([0.2, -0.25, 0.35, -0.9, 1.2, -0.6, -0.4, -0.6])
+    tau = _v(model.bias(q, np.zeros(n)))  # static
+    x = np.r_[q, np.zeros(n), tau]
+    des = np.zeros(layout_size(step_des_layout(n)))
+    D = split(des, step_des_layout(n))
+    D["q"][:] = q
+    D["phi"][:] = _v(F["sole"](q)[0])
+    lay = step_log_layout(n)
+    free = dict(y_l=-10.0, y_u=10.0, f_min=0.0, mu=100.0)
+    cop = split(_v(F["swing_controller"](x, des, _params(desc, n, np.zeros(3), **free))[1]), lay)["cop_s"][0]
+    limit = 0.99 * np.abs(tau)
+    ps = _params(desc, n, np.zeros(3), tau_max=limit, **dict(free, y_l=cop + 0.01))
+
+    def next_sample(ctrl):
+        v = _v(ctrl(x, des, ps)[0])
+        xn = _v(F["plant_step_free"](x, v, 1e-3))
+        c = split(_v(F["swing_controller"](xn, des, _params(desc, n, np.zeros(3), **free))[1]), lay)["cop_s"][0]
+        return c, np.abs(xn[2 * n:]) - limit
+
+    c_new, over_new = next_sample(F["swing_controller"])
+    assert (scm.TORQUE_LEVEL, scm.CONTACT_LEVEL) == (1, 2)
+    monkeypatch.setattr(scm, "TORQUE_LEVEL", 3)
+    monkeypatch.setattr(scm, "CONTACT_LEVEL", 1)
+    monkeypatch.setattr(scm, "JOINT_LEVEL", 2)
+    c_old, over_old = next_sample(scm.step_controller_function(model, foot, ds=False))
+    for c in (c_new, c_old):
+        assert c == pytest.approx(cop + 0.01, abs=1e-3)
+    assert over_new.max() < 0.05  # within its limit (the rate row, linear in the step: 95 % of 3 N m)
+    assert over_old.max() > 4.0  # the ankle: 4.7 N m past its limit
+
+
 # ------------------------------------------------------------------ the hybrid run (slow: a backup build)
 @pytest.fixture(scope="module")
 def backup_build():
@@ -655,19 +696,24 @@ def test_beyond_effort_names_the_first_motor_past_its_limit_by_the_tolerance():
 
 @pytest.mark.mujoco
 @pytest.mark.slow
-def test_backup_from_behind_40_needs_more_than_the_stepping_hip_gives_and_tips_on_both(backup_build):
-    """40 N s from behind: the double support asks the stepping hip for about 290 N m (its motor gives
-    150). With the motors saturating, as real ones do, a foot tips on the own plant and on
-    MuJoCo; 30 N s needs no motor past its limit and is recovered on both."""
+def test_backup_from_behind_40_recovers_on_mujoco_within_the_motors_the_own_plant_loses_the_rear_foot(backup_build):
+    """40 N s from behind, the motors saturating. With the torque rows the last the backup's QPs relax,
+    MuJoCo's run recovers and no motor is asked past its limit; the own plant's double support loses
+    the rear (stance) foot at 3.0 s, its load at ``min_normal_force`` (30 N) with its CoP at the toe's
+    margin and the stepping hip and ankle at their limits: the contact rows give way, its CoP passes the
+    toe. A load floor of 20 N recovers it (and loses leaning 75 N s, 1.9 s after touchdown: not the
+    default). 30 N s needs no motor past its limit and is recovered."""
     pytest.importorskip("mujoco")
     from zmpguard.runtime.backup import simulate_backup
     from zmpguard.runtime.contact.validate_backup import validate_backup
 
     sc = _pushed(backup_build, (40.0, 0.0)).with_law("capture")
     own = simulate_backup(backup_build, sc).summary
-    assert not own["recovered"] and "foot would tip" in own["failure"]
+    assert not own["recovered"] and "stance foot would tip" in own["failure"]
+    assert 2.9 < own["failed_at"] < 3.1
     assert own["max_torque_limit_violation"] <= 1e-5  # saturated: never past the limit
+    assert simulate_backup(backup_build, sc, BackupSettings(min_normal_force=20.0)).summary["recovered"]
     mj = validate_backup(backup_build, sc)
-    assert not mj["recovered"] and mj["motor_saturated_at"] is not None
+    assert mj["recovered"] and mj["motor_saturated_at"] is None
     ok = simulate_backup(backup_build, _pushed(backup_build, (30.0, 0.0)).with_law("capture")).summary
     assert ok["recovered"] and ok["motor_beyond_effort_at"] is None
