@@ -61,8 +61,10 @@ def test_saturate_holds_at_the_limit_and_leaves_round_off_of_the_torque_rows_alo
     assert x.tolist() == [1.0, 2.0, 100.0 + 0.5 * SATURATION_SLACK, -(150.0 + SATURATION_SLACK), 1e9]
     assert not saturate(tau, L)  # held: nothing more to clip
     t = np.arange(3) * 0.1
-    assert first_saturation(t, np.array([[0, 0, 0], [0, 151.0, 0], [200.0, 0, 0]]), L) == pytest.approx(0.1)
-    assert first_saturation(t, np.zeros((3, 3)), L) is None
+    assert first_saturation(t, np.array([[0, 0, 0], [0, 151.0, 0], [200.0, 0, 0]]), L) == (0.1, [0, 1])
+    held = np.array([[0, 0, 0], [0, 0, 0], [0, -(150.0 + SATURATION_SLACK), 0]])  # a saturated plant's state
+    assert first_saturation(t, held, L) == (0.2, [1])
+    assert first_saturation(t, np.zeros((3, 3)), L) == (None, [])
 
 
 def test_held_input_keeps_a_motor_at_its_limit_and_releases_it_inward():

@@ -56,6 +56,7 @@ from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, FOOT_JOINTS, SOLE_GEOM, Co
 from zmpguard.runtime.errors import EngineNotInstalledError, ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.kinds import PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.running.controller import Controller, gravity_torques
+from zmpguard.runtime.running.motors import effort_limits, first_saturation, over_limit, saturate, saturated_mean
 from zmpguard.runtime.running.simulate import RECOVERY_TOL, SimulationResult, simulate
 from zmpguard.runtime.running.tipping import FLAT_LIFT
 from zmpguard.runtime.setup.fields import require_same_kind
@@ -311,6 +312,9 @@ class MujocoRun:
     fallen_at: float | None = None
     summary: dict[str, Any] = field(default_factory=dict)
     com: np.ndarray | None = None
+    #: the first sample (s) at which a motor was held at its effort limit (None: never) and those joints
+    motor_saturated_at: float | None = None
+    motors_saturated: list[str] = field(default_factory=list)
 
     @property
     def invariance(self) -> bool:
@@ -354,26 +358,39 @@ class PlantChange:
 
 class _Motors:
     """The real motors of a :class:`PlantChange` with other constants: ``tau' = v - K tau`` integrated
-    exactly with v held, as the controller does with its own (mean torque over any part of the step)."""
+    exactly with v held, as the controller does with its own (mean torque over any part of the step);
+    with ``limits`` they saturate there (:mod:`zmpguard.runtime.running.motors`)."""
 
-    def __init__(self, K: np.ndarray, tau0: np.ndarray) -> None:
+    def __init__(self, K: np.ndarray, tau0: np.ndarray, limits: np.ndarray | None = None) -> None:
         self.K = np.asarray(K, float)
         self.tau = np.asarray(tau0, float).copy()
         self.tau0 = self.tau.copy()
         self.vK = self.tau.copy()
+        self.limits = limits
+        self.held = False  # a motor reaches its limit within this step
 
-    def start(self, v: np.ndarray) -> None:
+    def start(self, v: np.ndarray, dt: float) -> None:
+        """The step's input ``v`` held over ``dt`` (s)."""
         self.tau0 = self.tau.copy()
         self.vK = v / self.K
+        self.held = self.limits is not None and bool(over_limit(self.tau_end(dt), self.limits).any())
+
+    def tau_end(self, h: float) -> np.ndarray:
+        """The unsaturated torque ``h`` (s) into the step."""
+        return self.vK + (self.tau0 - self.vK) * np.exp(-self.K * h)
 
     def torque(self, s0: float, s1: float) -> np.ndarray:
         K = self.K
+        if self.held:
+            return saturated_mean(self.tau0, self.vK, K, s0, s1, self.limits)
         if s1 - s0 <= 0.0:
             return self.vK + (self.tau0 - self.vK) * np.exp(-K * s0)
         return self.vK + (self.tau0 - self.vK) * (np.exp(-K * s0) - np.exp(-K * s1)) / (K * (s1 - s0))
 
     def end(self, h: float) -> None:
         self.tau = self.vK + (self.tau0 - self.vK) * np.exp(-self.K * h)
+        if self.limits is not None:
+            saturate(self.tau, self.limits)
 
 
 class _IdealPrediction:
@@ -408,11 +425,18 @@ class _IdealPrediction:
 
 
 def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int, int], None] | None = None,
-               chunk: int = 500, plant: PlantChange | None = None, controller_build: Any = None) -> MujocoRun:
+               chunk: int = 500, plant: PlantChange | None = None, controller_build: Any = None,
+               saturate: bool = True) -> MujocoRun:
     """Run ``scenario`` with the compiled controller on MuJoCo (see the module docstring); ``plant``
     changes the sensing and the actuation (:class:`PlantChange`; None: as the controller assumes);
     ``controller_build`` is the controller's build when it is not the engine's (a robot with the same
-    joints whose masses differ: the reference of ``zmpguard robustness``)."""
+    joints whose masses differ: the reference of ``zmpguard robustness``).
+
+    ``saturate`` (the default): the motors saturate at the description's effort limits
+    (:mod:`zmpguard.runtime.running.motors`): in a step in which a motor reaches its limit MuJoCo gets
+    the exact mean of the clipped motor torque over each of its steps, and the motor state the controller
+    reads next is held at the limit; ``motor_saturated_at`` is the end of the first such step. False:
+    MuJoCo gets whatever torque the controller asks."""
     mj, m, d, b = engine.mj, engine.model, engine.data, engine.build
     n, N, dt = b.n, scenario.n_steps, scenario.dt
     h = float(m.opt.timestep)
@@ -421,7 +445,14 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
     ctl = Controller(b if controller_build is None else controller_build, scenario, record=False)
     engine.place(scenario.start)
     ctl.reset(scenario.start)
-    motors = None if plant is None or plant.motor_K is None else _Motors(np.asarray(plant.motor_K), ctl.tau)
+    effort = effort_limits(b.description) if saturate else None
+    if effort is not None and not np.isfinite(effort).any():
+        effort = None
+    if effort is not None:
+        ctl.saturate_motors(effort)  # a start posture that needs more: the motors give their limits
+    motors = (None if plant is None or plant.motor_K is None
+              else _Motors(np.asarray(plant.motor_K), ctl.tau, effort))
+    sat_at, sat_joints = None, np.zeros(n, bool)
     rng = np.random.default_rng(None if plant is None else plant.seed)
     # the measurements the controller gets (delayed by plant.delay steps: at first those of the start)
     D = 0 if plant is None else int(plant.delay)
@@ -492,12 +523,24 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
             if ideal is not None:
                 ideal.record()
             if motors is not None:
-                motors.start(ctl.v)
+                motors.start(ctl.v, dt)
         lg = ctl.log_vector  # the step's log, the controller's own buffer (no copy)
         ZMP[k], MODE[k] = lg[i_r], int(lg[i_m])
+        held = False
+        if effort is not None:  # a motor reaches its limit within this step: the saturated torque
+            over = over_limit(ctl.torque(dt, dt) if motors is None else motors.tau_end(dt), effort)
+            held = bool(over.any())
+            if held:
+                sat_joints |= over
+                sat_at = float(t[k + 1]) if sat_at is None else sat_at
         for j in range(S):
             d.qfrc_applied[:] = 0.0
-            d.qfrc_applied[va] = ctl.torque(j * h, (j + 1) * h) if motors is None else motors.torque(j * h, (j + 1) * h)
+            if motors is not None:
+                d.qfrc_applied[va] = motors.torque(j * h, (j + 1) * h)
+            elif held:
+                d.qfrc_applied[va] = ctl.saturated_torque(j * h, (j + 1) * h, effort)
+            else:
+                d.qfrc_applied[va] = ctl.torque(j * h, (j + 1) * h)
             if active:
                 if j:
                     mj.mj_kinematics(m, d)
@@ -506,6 +549,8 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
             mj.mj_step(m, d)
         if motors is not None:
             motors.end(dt)
+        if effort is not None:  # the controller's motor state too (the real motors', or its model of them)
+            ctl.saturate_motors(effort)
         if d.warning[bad_warn].number > 0 or not np.all(np.isfinite(d.qpos)):
             # MuJoCo resets the state of a bad step: keep the run up to the last good sample
             diverged_at = float(t[k + 1])
@@ -533,10 +578,14 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
         ENDS = ENDS[:K]
     if progress is not None:
         progress(N, N)
+    if not saturate:  # the motors did not saturate: when a torque first asked for its limit or more
+        sat_at, joints = first_saturation(t[:len(TAU)], TAU, effort_limits(b.description))
+        sat_joints[joints] = True
     return MujocoRun(scenario=scenario, t=t, q=Q, qd=QD, foot=FOOT, heel_z=HZ, toe_z=TZ, zmp=ZMP, mode=MODE,
                      cop=COP, cop_fz=CFZ, tau=TAU, other_contact=OTHER, ends=ENDS, points=np.array(pts),
                      point_t=np.array(pts_t), wall_s=time.perf_counter() - t0, diverged_at=diverged_at,
-                     fallen_at=fallen_at, com=np.array(coms).reshape(-1, 2))
+                     fallen_at=fallen_at, com=np.array(coms).reshape(-1, 2), motor_saturated_at=sat_at,
+                     motors_saturated=[str(nm) for nm, on in zip(b.joint_names, sat_joints) if on])
 
 
 def control_substeps(dt: float, timestep: float) -> int:
@@ -626,6 +675,8 @@ def summarize_run(run: MujocoRun, own: SimulationResult | None, heel: float, toe
         "body_contact_at": body_contact_at, "joint_limit_at": limit_at,
         "diverged_at": run.diverged_at, "final_error": final_error,
         "recovered": failure is None, "failure": failure,
+        # the motors saturate at their effort limits (zmpguard.runtime.running.motors; s, None: never)
+        "motor_saturated_at": run.motor_saturated_at, "motors_saturated": list(run.motors_saturated),
         "flat_until": _first(t, ~flat), "end_flat": end_flat,
         "wall_s": run.wall_s,
     }

@@ -376,7 +376,7 @@ def _check_model(mj: Any, m: Any, d: Any, build: Any, qa: np.ndarray, va: np.nda
 def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: ContactSettings = ContactSettings(),
                          p: np.ndarray | None = None, progress: Any = None, chunk: int = 500,
                          stop_after_tip: float | None = None, world: Mapping[str, Any] | None = None,
-                         measured_wrench: bool = False) -> SpatialMujocoRun:
+                         measured_wrench: bool = False, saturate: bool = True) -> SpatialMujocoRun:
     """Run ``scenario`` (loaded for ``build``) with the build's controller on MuJoCo with the
     sole free (see the module doc); ``p`` overrides the scenario's packed parameters.
     ``stop_after_tip`` (s): end the run that long after the sole first tilted past the tipping
@@ -387,9 +387,16 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     on purpose). With the scenario's ``estimation:`` block on, the controller is the plug-in
     :class:`~zmpguard.runtime.running.controller.Controller` with its disturbance estimator, and
     ``measured_wrench`` feeds it the sole's contact wrench ``(f_x, f_y, f_z, n_x, n_y, n_z)`` about the
-    sole origin (sole frame; MuJoCo's contact forces of the last physics step, 0.5 ms old)."""
+    sole origin (sole frame; MuJoCo's contact forces of the last physics step, 0.5 ms old).
+
+    ``saturate`` (the default): the motors saturate at the build description's effort limits
+    (:mod:`zmpguard.runtime.running.motors`): the motor state, integrated exactly over each MuJoCo step
+    and applied there, is held at the limit (exact at each MuJoCo step for a held input), and so is the
+    state the controller reads; the summary's ``motor_saturated_at`` is the end of the first control step
+    in which a motor was held. False: MuJoCo gets whatever torque the controller asks."""
     from zmpguard.runtime.contact.validate import control_substeps, require_mujoco
     from zmpguard.runtime.running.controller import Controller
+    from zmpguard.runtime.running.motors import effort_limits, over_limit, saturate
     from zmpguard.runtime.running.simulate import check_run
 
     mj = require_mujoco()
@@ -426,6 +433,10 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     S = control_substeps(dt, h)
     inv = build.function("inverse_dynamics")
     tau = np.asarray(inv(qr, np.zeros(n), np.zeros(n)), float).ravel()
+    effort = effort_limits(build.description) if saturate else None
+    if effort is not None and not np.isfinite(effort).any():
+        effort = None
+    sat_at, sat_joints = None, np.zeros(n, bool)
     # settle: joints held at the posture with their gravity torques
     mj.mj_resetData(m, d)
     for _ in range(int(round(SETTLE_TIME / h))):
@@ -534,6 +545,12 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         for j in range(S):
             e = np.exp(-K * h)
             tau = e * tau + (1.0 - e) / K * v
+            if effort is not None:  # the motors give at most their limits: the state held there
+                over = over_limit(tau, effort)
+                if over.any():
+                    sat_joints |= over
+                    sat_at = float(t[k + 1]) if sat_at is None else sat_at
+                    saturate(tau, effort)
             d.qfrc_applied[:] = 0.0
             d.qfrc_applied[va] = tau
             for pt, F in active:
@@ -541,6 +558,8 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
                 w = d.xpos[bid] + d.xmat[bid].reshape(3, 3) @ loc
                 mj.mj_applyFT(m, d, F, np.zeros(3), w, bid, d.qfrc_applied)
             mj.mj_step(m, d)
+        if ctl is not None and effort is not None:  # the plug-in controller's own motor state too
+            ctl.saturate_motors(effort)
         if d.warning[bad_warn].number > 0 or not np.all(np.isfinite(d.qpos)):
             # MuJoCo resets the state of a bad step: keep the run up to the last good sample
             diverged_at = float(t[k + 1])
@@ -613,6 +632,8 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         # posture term (zmpguard.runtime.running.criterion)
         **predictions(t, XIF, ZMP, FZC, CLR, FAIL, Vs, scenario, np.abs(Q - qr).max(axis=1), FAIL_DWELL, CP_DWELL),
         "final_posture_error": err, "model_check": worst,
+        # the motors saturate at their effort limits (zmpguard.runtime.running.motors; s, None: never)
+        "motor_saturated_at": sat_at, "motors_saturated": [nm for nm, on in zip(names, sat_joints) if on],
         "cop_vs_zmp_before_push_mm": float(np.abs(COP[quiet] - ZMP[quiet]).max() * 1e3) if quiet.any() else None,
         "wall_s": time.perf_counter() - t0, "steps": int(K_end),
         # the estimator at the last step (the sample's measured contact wrench beside its model's)

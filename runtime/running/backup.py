@@ -458,7 +458,7 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     st = settings or getattr(scenario, "backup", None) or BackupSettings()
     t0 = time.perf_counter()
     n, N, dt = build.n, scenario.n_steps, scenario.dt
-    one = simulate(build, scenario, warn=False)
+    one = simulate(build, scenario, warn=False, saturate=False)  # its own motor rules (trigger, beyond_effort)
     # the one-foot run under the backup's own verdict (the stance foot by the pivot bound): the comparison
     # with the step is then the step's, not a difference of verdicts
     one_summary = _with_motors(summarize(one, build, one.summary.get("diverged_at"), tip="pivot"), one.t, one.tau,

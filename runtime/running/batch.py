@@ -132,7 +132,8 @@ def push_limit(
 ) -> PushLimit:
     """Bisect the magnitude of push ``index`` for the largest one the robot
     recovers from (the summary's ``recovered``: ZMP kept inside, final posture
-    reached, no body point below the ground). ``law`` overrides the scenario's
+    reached, no body point below the ground; on the saturating plant, judged by
+    :class:`~zmpguard.runtime.studies.verdict.Trunk`, which equals it). ``law`` overrides the scenario's
     (``off`` for nominal control alone). Assumes recovery is monotone in the
     magnitude over [0, hi]; if ``hi`` itself recovers, ``bracket_hit`` is set.
     """
@@ -141,11 +142,16 @@ def push_limit(
     if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < len(scenario.pushes):
         raise ScenarioError(f"push {index!r} is not one of the scenario's {len(scenario.pushes)} push(es) "
                             f"(0..{len(scenario.pushes) - 1})", "--push")
+    from zmpguard.runtime.studies.verdict import Trunk
+
     sc = scenario.with_law(law) if law else scenario
     runs: list[tuple[float, bool]] = []
+    # the summary's verdict without the time series (it stops at the first failure: a fallen robot, whose
+    # saturated motors keep it finite, is not run to the end)
+    trunk = Trunk(build, sc)
 
     def ok(m: float) -> bool:
-        r = simulate(build, scale_push(sc, index, m), warn=False).summary["recovered"]
+        r = trunk.verdict(scale_push(sc, index, m).pushes).recovered
         runs.append((m, bool(r)))
         return bool(r)
 

@@ -444,6 +444,25 @@ class Controller:
         f = (np.exp(-K * s0) - np.exp(-K * s1)) / (K * (s1 - s0))
         return vK + (tau0 - vK) * f
 
+    def saturated_torque(self, s0: float, s1: float, limits: np.ndarray) -> np.ndarray:
+        """:meth:`torque` of motors that saturate at ``limits`` (N m, per joint; inf: none): the exact
+        mean of the clipped motor torque (:func:`~zmpguard.runtime.running.motors.saturated_mean`; rigid
+        actuators: the command clipped). Equal to :meth:`torque` while no motor reaches its limit."""
+        from zmpguard.runtime.running.motors import SATURATION_SLACK, saturated_mean
+
+        if self.actuators == "rigid":
+            b = np.asarray(limits, float) + SATURATION_SLACK
+            return np.clip(self._vK, -b, b)
+        return saturated_mean(self._tau0, self._vK, self.K, float(s0), float(s1), np.asarray(limits, float))
+
+    def saturate_motors(self, limits: np.ndarray) -> bool:
+        """Hold the motor state the next step starts from (:attr:`tau`) within ``limits`` (N m), in place:
+        a real motor gives at most its limit, and the controller's motor state is the torque it gives
+        (:func:`~zmpguard.runtime.running.motors.saturate`). Whether a motor was beyond its limit."""
+        from zmpguard.runtime.running.motors import saturate
+
+        return saturate(self._xp[2 * self.n:], np.asarray(limits, float))
+
     @staticmethod
     def _real(x: Any) -> bool:
         if not isinstance(x, (int, float, np.integer, np.floating)) or isinstance(x, (bool, np.bool_)):

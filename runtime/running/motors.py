@@ -42,7 +42,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 __all__ = ["TORQUE_TOL", "SATURATION_SLACK", "effort_limits", "beyond_effort", "saturate", "over_limit",
-           "held_input", "saturated_mean", "first_saturation"]
+           "held_input", "saturated_mean", "first_saturation", "motor_summary",
+           "SaturatingPlant"]
 
 #: a motor counts as beyond its effort limit when |tau| exceeds it by more than this (N m; the QPs' own
 #: round-off stays below 0.5 N m on the Monte-Carlo pushes)
@@ -122,11 +123,27 @@ def saturated_mean(tau0: np.ndarray, vK: np.ndarray, K: np.ndarray, s0: float, s
     return out
 
 
-def first_saturation(t: np.ndarray, tau: np.ndarray, limits: np.ndarray) -> float | None:
-    """The first time (s, of ``t`` per row of ``tau``, (m, n)) a motor's torque is beyond its limit
-    (:func:`over_limit`); None: never."""
-    rows = np.flatnonzero(over_limit(np.asarray(tau, float), limits).any(axis=1))
-    return float(t[rows[0]]) if rows.size else None
+def first_saturation(t: np.ndarray, tau: np.ndarray, limits: np.ndarray) -> tuple[float | None, list[int]]:
+    """``(t_first, joints)``: the first time (s, of ``t`` per row of ``tau``, (m, n)) a motor asked for its
+    limit or more (``|tau| >= limits + SATURATION_SLACK``: a saturating plant holds it exactly there, an
+    unsaturated one passes it) and the indices of the joints that ever did (None, []: never)."""
+    with np.errstate(invalid="ignore"):
+        at = np.abs(np.asarray(tau, float)) >= np.asarray(limits, float) + SATURATION_SLACK
+    rows = np.flatnonzero(at.any(axis=1))
+    if not rows.size:
+        return None, []
+    return float(t[rows[0]]), [int(j) for j in np.flatnonzero(at.any(axis=0))]
+
+
+def motor_summary(t: np.ndarray, tau: np.ndarray, description: Mapping[str, Any] | None,
+                  joint_names: Sequence[str]) -> dict[str, Any]:
+    """The summary's motor fields of a run (``t`` (m,) s, ``tau`` (m, n) N m): ``motor_saturated_at``
+    (s; the first sample at which a motor asked for its limit or more, :func:`first_saturation`; None:
+    never, or no description) and ``motors_saturated`` (the joints that did)."""
+    if not description:
+        return {"motor_saturated_at": None, "motors_saturated": []}
+    t_s, joints = first_saturation(t, tau, effort_limits(description))
+    return {"motor_saturated_at": t_s, "motors_saturated": [str(joint_names[j]) for j in joints]}
 
 
 def beyond_effort(t: np.ndarray, tau: np.ndarray, description: Mapping[str, Any],
@@ -146,3 +163,53 @@ def beyond_effort(t: np.ndarray, tau: np.ndarray, description: Mapping[str, Any]
     j = int(np.flatnonzero(over[k])[0])
     return float(t[k]), (f"the {joint_names[j]} motor would need {abs(tau[k, j]):.0f} N m, beyond its "
                          f"{lim[j]:g} N m, at t = {float(t[k]):.3f} s")
+
+
+class SaturatingPlant:
+    """The saturated step of a build's closed loop (its own plant, either model kind): the compiled
+    ``controller`` at the state, then the compiled ``plant_step`` with the saturated motors' input
+    (:func:`held_input`; rigid actuators: the torque clipped) and the torque state clipped
+    (:func:`saturate`).
+
+    The plants step the fused compiled ``closed_loop`` until a step passes a limit; that step is redone
+    here, and the steps after it are taken here too (one controller and one plant call each, nothing
+    thrown away while a motor stays held) until :data:`QUIET_STEPS` in a row held no motor; then the
+    fused loop again. ``p``: the run's packed parameters (its ``dt`` is the step's length). ``active``
+    is False for a build whose description gives no joint an ``effort_limit`` (nothing saturates)."""
+
+    #: saturated steps in a row that held no motor before the plants return to the fused loop
+    QUIET_STEPS = 16
+
+    def __init__(self, build: Any, p: np.ndarray) -> None:
+        from zmpguard.runtime.params import offsets
+
+        self.n = int(build.n)
+        self.limits = effort_limits(build.description)
+        self.active = bool(np.isfinite(self.limits).any())
+        self.rigid = str(getattr(build, "actuators", "motor")) == "rigid"
+        self.K = np.array([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
+        self._p = np.ascontiguousarray(p, float)
+        self._h = np.array([float(self._p[offsets(build.param_layout)["dt"][0]])])
+        self._ctrl = build.function("controller")
+        self._plant = build.function("plant_step")
+
+    def over(self, tau: np.ndarray) -> np.ndarray:
+        """Per column of ``tau`` (n, m): whether a motor is beyond its limit (:func:`over_limit`)."""
+        return over_limit(np.asarray(tau).T, self.limits).any(axis=1)
+
+    def step(self, x: np.ndarray, des: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``(x_next (3n,), log (n_log,), held)``: one saturated step from the plant state ``x`` (3n,)
+        with the desired sample ``des`` (4n,); ``held``: a motor was held at its limit in it."""
+        n = self.n
+        v, _u, lg = self._ctrl(x, des, self._p)
+        v = np.ravel(v)
+        tau = np.asarray(x[2 * n:], float)
+        if self.rigid:  # the torque is the input, held over the step
+            b = self.limits + SATURATION_SLACK
+            v_m = np.clip(v, -b, b)
+        else:
+            v_m = held_input(tau, v, self.K, self.limits)
+        held = not np.array_equal(v_m, v)
+        xn = np.array(np.ravel(self._plant(x, v_m, self._h)), float)
+        held = saturate(xn[2 * n:], self.limits) or held
+        return xn, np.ravel(lg), held

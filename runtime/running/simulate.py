@@ -28,6 +28,7 @@ from zmpguard.runtime.inputs import NpzField, excerpt, plain_stem, read_npz
 from zmpguard.runtime.kinds import AXES, PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.params import KINDS, NO_LIMIT, split
 from zmpguard.runtime.running.criterion import OWN_PLANT_DWELL, sustained_onset
+from zmpguard.runtime.running.motors import SaturatingPlant, motor_summary
 from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 
@@ -311,7 +312,7 @@ def apply_impulse(build: Build, x: np.ndarray, F: np.ndarray) -> None:
 def compiled_stretches(
     build: Build, x0: np.ndarray, des: np.ndarray, p: np.ndarray, pushes: dict[int, np.ndarray],
     start: int = 0, stop: int | None = None, limit: "int | Callable[[int], int] | None" = None,
-    validate: bool = True,
+    validate: bool = True, saturate: "SaturatingPlant | None" = None,
 ) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray, bool]]:
     """Run the steps ``start .. stop - 1`` in compiled calls (``Build.simulate``), the
     impulses of ``pushes`` (:func:`impulse_schedule`) applied at their steps.
@@ -323,16 +324,45 @@ def compiled_stretches(
     state ``x`` (after any push at ``k``), ``xs``/``log`` are what ``Build.simulate``
     returned, ``ok`` False when the state became non-finite (the last item then).
     ``x0`` is not modified. The one stretch loop of the runtime and the benchmarks.
+
+    ``saturate`` (:class:`~zmpguard.runtime.running.motors.SaturatingPlant`): the motors saturate at
+    their effort limits. A stretch is cut before the first step whose end state has a torque beyond
+    its limit; that step and the ones after it run as ``saturate.step`` (each yielded as a stretch of
+    one step) until ``QUIET_STEPS`` in a row held no motor, then compiled stretches again. Stretches
+    with no torque beyond its limit are exactly what ``Build.simulate`` returned: a run that never
+    saturates is bitwise the unsaturated one.
     """
     N = des.shape[1] if stop is None else int(stop)
     k, x = int(start), x0
+    sat = saturate if saturate is not None and saturate.active else None
+    n = int(build.n)
+    quiet = None  # saturated mode (not None): the steps in a row that held no motor
     while k < N:
         if k in pushes:
             x = x.copy()
             apply_impulse(build, x, pushes[k])
+        if quiet is not None:  # a motor saturated lately: step by step (SaturatingPlant)
+            xn, lr, held = sat.step(x, des[:, k])
+            ok = bool(np.all(np.isfinite(xn)))
+            yield k, x, np.column_stack([x, xn]), lr[:, None], ok
+            if not ok:
+                return
+            quiet = 0 if held else quiet + 1
+            if quiet >= sat.QUIET_STEPS:
+                quiet = None
+            x, k = xn, k + 1
+            continue
         end = N if limit is None else (limit(k) if callable(limit) else k + int(limit))
         nxt = min([N, max(end, k + 1)] + [s for s in pushes if s > k])
         xs, lg = build.simulate(x, des[:, k:nxt], p, nxt - k, check=False, validate=validate)
+        if sat is not None:
+            over = np.flatnonzero(sat.over(xs[2 * n:, 1:]))
+            if over.size:
+                r = int(over[0])  # step k + r passed a limit: the steps before it stand, it is redone
+                if r:
+                    yield k, x, xs[:, :r + 1], lg[:, :r], True
+                x, k, quiet = (xs[:, r] if r else x), k + r, 0
+                continue
         ok = lg.shape[1] == nxt - k and bool(np.all(np.isfinite(xs[:, -1])))
         yield k, x, xs, lg, ok
         if not ok:
@@ -377,13 +407,16 @@ def closed_loop(
     warn: bool = True,
     p: np.ndarray | None = None,
     stop: Callable[[int, np.ndarray], bool] | None = None,
+    saturate: bool = True,
 ) -> ClosedLoop:
     """The closed loop of ``scenario`` on ``build`` from rest at its start posture, with its
     pushes: the one loop of both model kinds (see :func:`simulate`). ``p`` overrides the
     scenario's packed parameters. ``stop(k, log)`` (C driver): asked after each compiled
     stretch (at most ``chunk`` steps) with the steps done and their log (the build's layout,
     ``(n_log, k)``); True ends the run there (its arrays stop at step ``k``, not diverged): for
-    studies whose verdict is decided before the end."""
+    studies whose verdict is decided before the end. ``saturate``: the motors saturate at the
+    description's effort limits (:mod:`zmpguard.runtime.running.motors`; False: the plant applies
+    whatever torque the controller asks, the model without motor limits)."""
     if driver not in ("c", "python"):
         raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
     check_run(build, scenario)
@@ -399,11 +432,13 @@ def closed_loop(
     xp_all[:, 0] = xp
     # step -> F (A, P): the impulses at each push step (a force pulse spread over its steps)
     push_steps = impulse_schedule(build, scenario)
+    sat = SaturatingPlant(build, p) if saturate else None
 
     if driver == "python":
         from zmpguard.runtime.running.steploop import StepLoop
 
-        loop = StepLoop(build, xp, des, p, check=False)  # divergence is handled below, keeping the run
+        # divergence is handled below, keeping the run
+        loop = StepLoop(build, xp, des, p, check=False, saturate=sat)
         k = 0
         while k < N:
             if k in push_steps:
@@ -419,7 +454,7 @@ def closed_loop(
         n_ok = int(np.argmax(bad)) - 1 if bad.any() else N  # steps with a finite state after them
     else:
         n_ok = N
-        for k, x, xs, logs, ok in compiled_stretches(build, xp, des, p, push_steps, 0, N, chunk):
+        for k, x, xs, logs, ok in compiled_stretches(build, xp, des, p, push_steps, 0, N, chunk, saturate=sat):
             xp_all[:, k] = x  # the state after any push at k
             m = xs.shape[1] - 1
             xp_all[:, k + 1:k + m + 1] = xs[:, 1:]
@@ -464,6 +499,7 @@ def simulate(
     chunk: int = 500,
     driver: str = "c",
     warn: bool = True,
+    saturate: bool = True,
 ) -> Any:
     """Run ``scenario`` on a loaded build; returns the time series and a summary.
 
@@ -483,12 +519,20 @@ def simulate(
     warning; the result holds everything up to the last finite state and its
     summary says ``diverged`` (and ``recovered`` is False). ``warn=False``
     logs that at debug level (batch runs that probe beyond the limit).
+
+    The motors saturate at the description's effort limits (``saturate``, the default:
+    :mod:`zmpguard.runtime.running.motors`); the summary's ``motor_saturated_at`` (s) is the first
+    sample at which a motor was held at its limit and ``motors_saturated`` names them. The verdict
+    is that of the saturated run. ``saturate=False``: the plant applies whatever torque the
+    controller asks (the model without motor limits; ``motor_saturated_at`` is then the first time
+    a torque passed its limit).
     """
     if kind_of(build) == SPATIAL and kind_of(scenario) == SPATIAL:
         from zmpguard.runtime.running.simulate_spatial import spatial_result
 
-        return spatial_result(build, scenario, closed_loop(build, scenario, progress, chunk, driver, warn))
-    run = closed_loop(build, scenario, progress, chunk, driver, warn)
+        return spatial_result(build, scenario, closed_loop(build, scenario, progress, chunk, driver, warn,
+                                                           saturate=saturate))
+    run = closed_loop(build, scenario, progress, chunk, driver, warn, saturate=saturate)
     n, dt = build.n, scenario.dt
     t, xp_all, L, pts, idx, wall = run.t, run.xp, run.log, run.points, run.rows, run.wall_s
     N = len(t) - 1
@@ -733,6 +777,9 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
         if res.failure_flag is not None else None,
         "warnings": warnings,
         "diverged": diverged_at is not None, "diverged_at": diverged_at,
+        # the motors at their effort limits (zmpguard.runtime.running.motors): the first sample a motor
+        # asked for its limit or more (the saturating plant held it there; s; None: never)
+        **motor_summary(res.t, res.tau, getattr(build, "description", None) or res.description, res.joint_names),
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
         "real_time_factor": sc.duration / res.wall_s if res.wall_s > 0 else None,
         "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse), "duration": p.duration}

@@ -45,6 +45,7 @@ from zmpguard.runtime.params import ControllerParams, triple_pole_gains
 from zmpguard.runtime.running.criterion import (OWN_PLANT_CP_DWELL, OWN_PLANT_DWELL, posture_out_of_reach,
                                                 spatial_criterion_terms, spatial_onset, sustained_onset)
 from zmpguard.runtime.running.simulate import GROUND_TOL, RECOVERY_TOL, ZMP_TOL, ClosedLoop, closed_loop, read_run_file
+from zmpguard.runtime.running.motors import motor_summary
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.spatial import SPATIAL_KINDS, pack_spatial_params, polygon_edges
 
@@ -224,6 +225,7 @@ def spatial_result(build: "Build", scenario: SpatialScenario, run: ClosedLoop, n
         scenario=scenario, **_capture_arrays(L))
     res.summary = summarize_spatial(res, diverged=run.diverged_at is not None,
                                     body=body_columns(build.description, build.point_names))
+    res.summary.update(motor_summary(res.t, res.tau, build.description, res.joint_names))
     if named:
         res.summary["scenario"] = scenario.name
         res.summary["scenario_spec"] = scenario.to_dict()

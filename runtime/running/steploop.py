@@ -17,6 +17,11 @@ codes as ``ControllerParams`` checks them); each :meth:`StepLoop.run` refuses to
 :class:`~zmpguard.runtime.errors.SimulationError` at the first step whose state is not
 finite (its ``xp``/``log``/``step`` hold the run so far) instead of running on with NaN.
 ``check=False`` is the fast path (one bound-call trigger a step, nothing else).
+
+With ``saturate`` (a :class:`~zmpguard.runtime.running.motors.SaturatingPlant`) the motors saturate at
+their effort limits as in :func:`~zmpguard.runtime.running.simulate.compiled_stretches`: a step whose
+end state has a torque beyond its limit is redone by ``saturate.step``, and so are the steps after it until ``QUIET_STEPS`` in a row held no
+motor (the same steps as the C driver's, bit for bit).
 """
 
 from __future__ import annotations
@@ -26,9 +31,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.running.motors import over_limit
 
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.loading.library import Build
+    from zmpguard.runtime.running.motors import SaturatingPlant
 
 __all__ = ["StepLoop"]
 
@@ -43,6 +50,7 @@ class StepLoop:
         p: controller parameters by ``build.param_layout``.
         ring: number of bound calls in the ring (steps between copies).
         check: stop at a non-finite state (see the module docstring).
+        saturate: the motors saturate at their effort limits (see the module docstring; None: they do not).
 
     After ``n_steps`` calls of :meth:`step`, :meth:`result` returns
     ``(xp, log)`` shaped like ``Build.simulate``'s: (3n, n_steps + 1) and
@@ -50,7 +58,7 @@ class StepLoop:
     """
 
     def __init__(self, build: Build, xp0: np.ndarray, des: np.ndarray, p: np.ndarray, ring: int = 16,
-                 check: bool = True) -> None:
+                 check: bool = True, saturate: "SaturatingPlant | None" = None) -> None:
         n = build.n
         xp0 = _real(xp0, "xp0", (3 * n,))
         des = _real(des, "des", (4 * n, None))
@@ -59,6 +67,9 @@ class StepLoop:
         if isinstance(ring, bool) or not isinstance(ring, (int, np.integer)) or ring < 1:
             raise SimulationError(f"ring must be an integer >= 1, found {ring!r}")
         self.check = bool(check)
+        self._sat = saturate if saturate is not None and saturate.active else None
+        self._tau = slice(2 * n, 3 * n)
+        self._quiet: int | None = None  # saturated mode: the saturated steps in a row that held no motor
         self.n_steps = int(np.shape(des)[1])
         self._nx, self._nlog = 3 * n, int(build.n_log)
         self._R = max(1, min(int(ring), max(self.n_steps, 1)))
@@ -125,8 +136,20 @@ class StepLoop:
         trig, R = self._trig, self._R
         j = self._j
         check = self.check
+        sat, X, tau = self._sat, self._X, self._tau
         for _ in range(n):
-            trig[j]()
+            if sat is None:
+                trig[j]()
+            elif self._quiet is not None:  # a motor saturated lately: step by step, as the C driver
+                X[j + 1], self._L[j], held = sat.step(X[j], self._D[j])
+                self._quiet = 0 if held else self._quiet + 1
+                if self._quiet >= sat.QUIET_STEPS:
+                    self._quiet = None
+            else:
+                trig[j]()
+                if over_limit(X[j + 1, tau], sat.limits).any():  # redone saturated
+                    X[j + 1], self._L[j], _held = sat.step(X[j], self._D[j])
+                    self._quiet = 0
             j += 1
             if check and not np.isfinite(self._X[j]).all():
                 self._j = j

@@ -42,6 +42,7 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.loading.library import BoundCall
 from zmpguard.runtime.params import offsets
+from zmpguard.runtime.running.motors import SaturatingPlant, first_saturation
 from zmpguard.runtime.setup.scenario import Push, Scenario
 from zmpguard.runtime.running.simulate import (GROUND_TOL, ZMP_TOL, desired_samples, body_point_indices, check_actuators,
                                        compiled_stretches,
@@ -80,6 +81,9 @@ class Verdict:
     #: first time (s) a joint was beyond its limits (the summary's ``limits_crossed_at``: not a failure,
     #: the welded model has no stops, but a real robot would have hit them), over what ran
     limits_crossed_at: float | None = None
+    #: first sample (s) at which a motor was held at its effort limit (the summary's
+    #: ``motor_saturated_at``: the plant's motors saturate, the verdict is the saturated run's), over what ran
+    motor_saturated_at: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a dict (JSON-ready)."""
@@ -127,9 +131,15 @@ class Trunk:
         self._body = body_point_indices(build, build.point_names, build.joint_names)
         self._points = build.function("points").casadi
         self._maps: dict[int, Any] = {}
-        xs, lg = build.simulate(self.x0, self.des, self.p, N, check=False, validate=False)
+        # the motors saturate at their effort limits, as in simulate() (zmpguard.runtime.running.motors)
+        self.sat = SaturatingPlant(build, self.p)
+        xs, lg = self._unpushed()
         self.xs = xs
         m = lg.shape[1]
+        # the first state row with a motor held at its limit (None: none): a pushed run after it starts
+        # from the beginning (the saturating plant steps differently after a saturation)
+        t_s, _j = first_saturation(np.arange(xs.shape[1]), xs[2 * n:].T, self.sat.limits)
+        self.sat_row = None if t_s is None else int(t_s)
         # the last finite state row (as simulate(): the step that produced a non-finite state is dropped)
         self.n_ok = N if (m == N and np.all(np.isfinite(xs[:, -1]))) else m - 1
         zmp, fz = lg[self._r], lg[self._fz]
@@ -146,6 +156,17 @@ class Trunk:
         self.unpushed = self._judge(last + 1, last, np.zeros((n, 0)), np.zeros(0), np.zeros(0), diverged, True, 0)
 
     # ------------------------------------------------------------ pieces
+    def _unpushed(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(xs (3n, m + 1), log (n_log, m))`` of the unpushed run (one compiled call when no motor
+        saturates; m < N: it diverged)."""
+        xs, lgs = [self.x0[:, None]], []
+        for _k, _x, x_s, lg, _ok in compiled_stretches(self.build, self.x0, self.des, self.p, {}, 0, self.N,
+                                                       validate=False, saturate=self.sat):
+            xs.append(x_s[:, 1:])
+            lgs.append(lg)
+        return (np.asfortranarray(np.concatenate(xs, axis=1)),
+                np.asfortranarray(np.concatenate(lgs, axis=1)) if lgs else np.zeros((self.build.n_log, 0)))
+
     def _off_foot(self, zmp: np.ndarray) -> np.ndarray:
         return (zmp > self.toe + ZMP_TOL) | (zmp < self.heel - ZMP_TOL)
 
@@ -192,16 +213,26 @@ class Trunk:
         if stop_at_failure and (self.off_foot[:k0].any() or self.unloaded[:k0].any() or self.beyond_pi[:k0].any()):
             # the trunk failed before the push: that earliest failure is the verdict
             return self._judge(k0, k0 - 1, np.zeros((n, 0)), np.zeros(0), np.zeros(0), False, False, 0)
+        # a motor saturated before the push: the saturating plant steps on from there in its own mode
+        # (zmpguard.runtime.running.simulate.compiled_stretches), so the run restarts from the beginning
+        # (the same steps as the trunk's up to k0) and is collected from k0
+        start = 0 if self.sat_row is not None and self.sat_row <= k0 else k0
         x = self.xs[:, k0]
         qs, zs, fzs = [x[:n, None]], [], []  # row k0 (a push changes velocities only), then rows k0+1..
+        t_sat = None
         check = {"at": k0 + self.first_check, "grow": self.first_check, "from": 0, "row": k0 + 1}
         n_ok: int | None = None
         steps = 0
-        for k, _x, xs, lg, ok in compiled_stretches(self.build, x, self.des, self.p, pushes, k0, N,
-                                                    (lambda k: check["at"]) if stop_at_failure else None,
-                                                    validate=False):
+        for k, _x, xs, lg, ok in compiled_stretches(self.build, self.xs[:, start], self.des, self.p, pushes, start,
+                                                    N, (lambda k: check["at"]) if stop_at_failure else None,
+                                                    validate=False, saturate=self.sat):
             m = lg.shape[1]
             steps += m
+            if k < k0:  # the prefix the trunk holds (a stretch ends at the push step k0)
+                continue
+            if t_sat is None:
+                t_sat, _j = first_saturation((k + 1 + np.arange(xs.shape[1] - 1)) * self.dt, xs[2 * n:, 1:].T,
+                                             self.sat.limits)
             qs.append(xs[:n, 1:])
             zs.append(lg[self._r])
             fzs.append(lg[self._fz])
@@ -222,16 +253,17 @@ class Trunk:
             if n_ok < k0:  # pragma: no cover - a finite state whose very first step returned nothing
                 raise SimulationError(f"the run stopped at step {n_ok + 1} before its push at step {k0}")
             q_post, z_post, f_post = q_post[:, :n_ok - k0 + 1], z_post[:n_ok - k0], f_post[:n_ok - k0]
-            return self._judge(k0, n_ok, q_post, z_post, f_post, True, True, steps)
+            return self._judge(k0, n_ok, q_post, z_post, f_post, True, True, steps, t_sat)
         last = k0 + q_post.shape[1] - 1
-        return self._judge(k0, last, q_post, z_post, f_post, False, last == N, steps)
+        return self._judge(k0, last, q_post, z_post, f_post, False, last == N, steps, t_sat)
 
     def _judge(self, k0: int, last: int, q_post: np.ndarray, z_post: np.ndarray, f_post: np.ndarray,
-               diverged: bool, to_end: bool, steps: int) -> Verdict:
+               diverged: bool, to_end: bool, steps: int, t_sat_post: float | None = None) -> Verdict:
         """Judge the run of state rows ``0..last`` and steps ``0..(last - 1)`` (on divergence)
         or up to what ran: rows and steps before ``k0`` from the trunk, from ``k0`` on the
         pieces (``q_post`` rows k0.., ``z_post``/``f_post`` steps k0..). ``to_end``: the run
-        went to its end (or diverged), so the whole summary applies."""
+        went to its end (or diverged), so the whole summary applies. ``t_sat_post``: the pieces' first
+        motor saturation (s; rows k0 + 1..)."""
         n, dt = self.n, self.dt
         pre_steps = min(k0, last if to_end or q_post.shape[1] else k0)
         pre_rows = min(k0, last + 1)
@@ -272,7 +304,9 @@ class Trunk:
                        decided_at=float(self.base.duration) if to_end and not diverged else float(last * dt),
                        max_violation_mm=max(0.0, over) * 1e3 if n_steps else 0.0, foot_tips_at=t_tip,
                        final_error=final_error, min_body_z=float(np.nanmin(bz)) if bz.size else 0.0,
-                       diverged=diverged, foot_loaded=loaded, steps_run=steps, limits_crossed_at=t_lim)
+                       diverged=diverged, foot_loaded=loaded, steps_run=steps, limits_crossed_at=t_lim,
+                       motor_saturated_at=(float(self.sat_row * dt) if self.sat_row is not None
+                                           and self.sat_row <= min(k0, last) else t_sat_post))
 
     # ------------------------------------------------------------ public
     def verdict(self, pushes: Sequence[Push], stop_at_failure: bool = True) -> Verdict:
