@@ -56,7 +56,7 @@ from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, FOOT_JOINTS, SOLE_GEOM, Co
 from zmpguard.runtime.errors import EngineNotInstalledError, ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.kinds import PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.running.controller import Controller, gravity_torques
-from zmpguard.runtime.running.motors import effort_limits, first_saturation, over_limit, saturate, saturated_mean
+from zmpguard.runtime.running.motors import effort_limits, first_saturation, hold_torques, over_limit, saturated_mean
 from zmpguard.runtime.running.simulate import RECOVERY_TOL, SimulationResult, simulate
 from zmpguard.runtime.running.tipping import FLAT_LIFT
 from zmpguard.runtime.setup.fields import require_same_kind
@@ -390,7 +390,7 @@ class _Motors:
     def end(self, h: float) -> None:
         self.tau = self.vK + (self.tau0 - self.vK) * np.exp(-self.K * h)
         if self.limits is not None:
-            saturate(self.tau, self.limits)
+            hold_torques(self.tau, self.limits)
 
 
 class _IdealPrediction:

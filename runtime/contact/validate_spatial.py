@@ -396,7 +396,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     in which a motor was held. False: MuJoCo gets whatever torque the controller asks."""
     from zmpguard.runtime.contact.validate import control_substeps, require_mujoco
     from zmpguard.runtime.running.controller import Controller
-    from zmpguard.runtime.running.motors import effort_limits, over_limit, saturate
+    from zmpguard.runtime.running.motors import effort_limits, hold_torques, over_limit
     from zmpguard.runtime.running.simulate import check_run
 
     mj = require_mujoco()
@@ -550,7 +550,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
                 if over.any():
                     sat_joints |= over
                     sat_at = float(t[k + 1]) if sat_at is None else sat_at
-                    saturate(tau, effort)
+                    hold_torques(tau, effort)
             d.qfrc_applied[:] = 0.0
             d.qfrc_applied[va] = tau
             for pt, F in active:

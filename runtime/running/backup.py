@@ -62,7 +62,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.params import split
-from zmpguard.runtime.running.motors import TORQUE_TOL, beyond_effort, effort_limits, saturate
+from zmpguard.runtime.running.motors import TORQUE_TOL, beyond_effort, effort_limits, hold_torques
 from zmpguard.runtime.running.tipping import articulated_inertias, tips_at
 from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS, BackupSettings, backup_schema,
                                                      parse_backup)
@@ -685,7 +685,7 @@ class HybridRun:
         """The motors saturate: the torques of the state ``x`` (in place) held within the effort limits
         (a motor gives at most its limit, whatever the controller asks; at the sample, so within one step)."""
         n = self.n
-        saturate(x[2 * n:3 * n], self.effort)
+        hold_torques(x[2 * n:3 * n], self.effort)
 
     def _nan(self, k: int, Q: Any, QD: Any, TAU: Any) -> None:
         if Q is not None:

@@ -458,10 +458,10 @@ class Controller:
     def saturate_motors(self, limits: np.ndarray) -> bool:
         """Hold the motor state the next step starts from (:attr:`tau`) within ``limits`` (N m), in place:
         a real motor gives at most its limit, and the controller's motor state is the torque it gives
-        (:func:`~zmpguard.runtime.running.motors.saturate`). Whether a motor was beyond its limit."""
-        from zmpguard.runtime.running.motors import saturate
+        (:func:`~zmpguard.runtime.running.motors.hold_torques`). Whether a motor was beyond its limit."""
+        from zmpguard.runtime.running.motors import hold_torques
 
-        return saturate(self._xp[2 * self.n:], np.asarray(limits, float))
+        return hold_torques(self._xp[2 * self.n:], np.asarray(limits, float))
 
     @staticmethod
     def _real(x: Any) -> bool:

@@ -18,7 +18,7 @@ is the input itself, held over the step; it saturates as ``clip(v, -L, L)``.)
   every run and study): a step whose end state has a torque beyond ``L`` (:data:`SATURATION_SLACK`
   past it) is run again as the controller's call and the plant's RK4 step with the motors at their
   limit held (:func:`held_input`: their input ``K tau``, so the RK4 step keeps them exactly there), then
-  the torque state is clipped at the limit (:func:`saturate`). A motor that reaches its limit inside
+  the torque state is clipped at the limit (:func:`hold_torques`). A motor that reaches its limit inside
   the step is exact at the samples; within that one step the mechanics see the unsaturated RK4 torque
   from the crossing to the sample (at most ``|v - K L| dt`` beyond ``L``). A run in which no torque
   passes its limit is bitwise the unsaturated run (steps are only redone where one does).
@@ -27,7 +27,7 @@ is the input itself, held over the step; it saturates as ``clip(v, -L, L)``.)
   (:func:`saturated_mean`: the mean of ``clip(tau(s))`` over each MuJoCo step) and the motor state the
   controller reads is clipped at the end of each step.
 * The backup's hybrid run (:meth:`zmpguard.runtime.running.backup.HybridRun._saturate`): the torque
-  state clipped at each sample (:func:`saturate`).
+  state clipped at each sample (:func:`hold_torques`).
 
 **The verdict** (``motor_saturated_at``, s): the first sample at which a motor asked beyond its limit
 (the plant held it there). Saturation is no failure in itself: the verdict is that of the saturated run
@@ -41,7 +41,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["TORQUE_TOL", "SATURATION_SLACK", "effort_limits", "beyond_effort", "saturate", "over_limit",
+__all__ = ["TORQUE_TOL", "SATURATION_SLACK", "effort_limits", "beyond_effort", "hold_torques", "over_limit",
            "held_input", "saturated_mean", "first_saturation", "motor_summary",
            "SaturatingPlant"]
 
@@ -68,7 +68,7 @@ def over_limit(tau: np.ndarray, limits: np.ndarray) -> np.ndarray:
         return np.abs(tau) > limits + SATURATION_SLACK
 
 
-def saturate(tau: np.ndarray, limits: np.ndarray) -> bool:
+def hold_torques(tau: np.ndarray, limits: np.ndarray) -> bool:
     """Hold the torques ``tau`` (a view, edited in place) within ``+-(limits + SATURATION_SLACK)``: a
     motor gives at most its limit, whatever the controller asks. Whether any was beyond."""
     if not over_limit(tau, limits).any():
@@ -169,7 +169,7 @@ class SaturatingPlant:
     """The saturated step of a build's closed loop (its own plant, either model kind): the compiled
     ``controller`` at the state, then the compiled ``plant_step`` with the saturated motors' input
     (:func:`held_input`; rigid actuators: the torque clipped) and the torque state clipped
-    (:func:`saturate`).
+    (:func:`hold_torques`).
 
     The plants step the fused compiled ``closed_loop`` until a step passes a limit; that step is redone
     here, and the steps after it are taken here too (one controller and one plant call each, nothing
@@ -211,5 +211,5 @@ class SaturatingPlant:
             v_m = held_input(tau, v, self.K, self.limits)
         held = not np.array_equal(v_m, v)
         xn = np.array(np.ravel(self._plant(x, v_m, self._h)), float)
-        held = saturate(xn[2 * n:], self.limits) or held
+        held = hold_torques(xn[2 * n:], self.limits) or held
         return xn, np.ravel(lg), held
