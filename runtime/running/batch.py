@@ -114,12 +114,20 @@ class PushLimit:
     tol: float
     runs: list[tuple[float, bool]] = field(default_factory=list)
     bracket_hit: bool = False
+    #: per run of ``runs`` (the same order): when a motor first saturated (s; None: never)
+    saturated_at: list[float | None] = field(default_factory=list)
+
+    @property
+    def limit_saturated_at(self) -> float | None:
+        """When a motor first saturated (s) in the run at :attr:`limit` (None: never, or no such run)."""
+        return next((s for (m, _r), s in zip(self.runs, self.saturated_at) if m == self.limit), None)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict."""
         limit = None if np.isnan(self.limit) else self.limit  # JSON has no NaN
         return {"law": self.law, "push": self.push, "point": self.point, "limit": limit, "tol": self.tol,
-                "bracket_hit": self.bracket_hit, "runs": [[m, r] for m, r in self.runs]}
+                "bracket_hit": self.bracket_hit, "runs": [[m, r] for m, r in self.runs],
+                "limit_motor_saturated_at": self.limit_saturated_at, "runs_motor_saturated_at": list(self.saturated_at)}
 
 
 def push_limit(
@@ -146,17 +154,19 @@ def push_limit(
 
     sc = scenario.with_law(law) if law else scenario
     runs: list[tuple[float, bool]] = []
+    sat: list[float | None] = []
     # the summary's verdict without the time series (it stops at the first failure: a fallen robot, whose
     # saturated motors keep it finite, is not run to the end)
     trunk = Trunk(build, sc)
 
     def ok(m: float) -> bool:
-        r = trunk.verdict(scale_push(sc, index, m).pushes).recovered
-        runs.append((m, bool(r)))
-        return bool(r)
+        v = trunk.verdict(scale_push(sc, index, m).pushes)
+        runs.append((m, bool(v.recovered)))
+        sat.append(v.motor_saturated_at)
+        return bool(v.recovered)
 
     limit, hit = bisect_largest(ok, hi, tol)
-    return PushLimit(sc.law, index, sc.pushes[index].point, limit, tol, runs, bracket_hit=hit)
+    return PushLimit(sc.law, index, sc.pushes[index].point, limit, tol, runs, bracket_hit=hit, saturated_at=sat)
 
 
 def bisect_largest(ok: Callable[[float], bool], hi: float, tol: float) -> tuple[float, bool]:

@@ -144,6 +144,7 @@ def _run(build: Any, base: Scenario, dist: Distribution, seed: int, indices: Seq
         ex_all = np.where(other, np.inf, ex)
         rec = dict(s, recovered=bool(summ["recovered"]), failure=summ.get("failure"),
                    failed_at=_failed_at(summ), predicted_at=summ.get("predicted_failure_at"), t_push=t_push,
+                   motor_saturated_at=summ.get("motor_saturated_at"),
                    over=[_first_over(t, ex_all, d, 0.0, base.dt) for d in MARGIN_GRID],
                    over_cp=[_first_over(t, ex, d, 0.0, base.dt) for d in MARGIN_GRID])
         out.append(rec)

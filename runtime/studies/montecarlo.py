@@ -235,7 +235,7 @@ def sample_push(dist: Distribution, seed: int, index: int, duration: float, dt: 
 #: summary fields kept per sample (besides the verdict ``recovered`` and ``failure``), over
 #: ``[0, decided_at]`` s (see :class:`~zmpguard.runtime.verdict.Verdict`)
 _KEEP = ("max_violation_mm", "foot_tips_at", "final_error", "min_body_z", "diverged", "foot_loaded", "decided_at",
-         "limits_crossed_at")
+         "limits_crossed_at", "motor_saturated_at")
 
 
 #: the law name of a study's runs with the stepping backup (``--backup``): ``<law>+step``

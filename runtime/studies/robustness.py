@@ -371,6 +371,7 @@ def _spatial_row(build: Any, scenario: Any, pert: Perturbation, mode: str) -> di
     return {"recovered": bool(s["recovered"]), "failure": failure, "max_pitch_deg": s["max_tilt_deg"],
             "max_heel_lift_mm": s["max_lift_mm"], "max_toe_lift_mm": s["max_lift_mm"], "cop_vs_zmp_mm": cz,
             "final_error": s["final_posture_error"], "slip_mm": None, "partial_contact_fraction": None,
+            "motor_saturated_at": s.get("motor_saturated_at"), "motors_saturated": s.get("motors_saturated", []),
             **({"estimator": s["estimator"]} if "estimator" in s else {})}
 
 

@@ -67,13 +67,21 @@ class SpatialLimit:
     runs: list[tuple[float, bool]] = field(default_factory=list)
     bracket_hit: bool = False
     verdict: str = "recovered"
+    #: per run of ``runs`` (the same order): when a motor first saturated (s; None: never)
+    saturated_at: list[float | None] = field(default_factory=list)
+
+    @property
+    def limit_saturated_at(self) -> float | None:
+        """When a motor first saturated (s) in the run at :attr:`limit` (None: never, or no such run)."""
+        return next((s for (m, _r), s in zip(self.runs, self.saturated_at) if m == self.limit), None)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (NaN becomes None)."""
         return {"law": self.law, "engine": self.engine, "verdict": self.verdict, "index": self.index,
                 "point": self.point, "direction": list(self.direction),
                 "limit": None if math.isnan(self.limit) else self.limit,
-                "tol": self.tol, "bracket_hit": self.bracket_hit, "runs": [list(r) for r in self.runs]}
+                "tol": self.tol, "bracket_hit": self.bracket_hit, "runs": [list(r) for r in self.runs],
+                "limit_motor_saturated_at": self.limit_saturated_at, "runs_motor_saturated_at": list(self.saturated_at)}
 
 
 def scaled_push(scenario: SpatialScenario, index: int, magnitude: float) -> SpatialScenario:
@@ -113,10 +121,13 @@ def spatial_push_limit(build: Any, scenario: SpatialScenario, law: str | None = 
     sc = scenario.with_law(law) if law else scenario
     ps = scaled_push(sc, index, 1.0).pushes[index]
     runs: list[tuple[float, bool]] = []
+    sat: list[float | None] = []
 
     def ok(mag: float) -> bool:
-        r = verdict_of(spatial_verdict(build, scaled_push(sc, index, mag), engine, **kw), verdict)
+        s = spatial_verdict(build, scaled_push(sc, index, mag), engine, **kw)
+        r = verdict_of(s, verdict)
         runs.append((float(mag), r))
+        sat.append(s.get("motor_saturated_at"))
         if progress is not None:
             progress(float(mag), r)
         return r
@@ -125,12 +136,13 @@ def spatial_push_limit(build: Any, scenario: SpatialScenario, law: str | None = 
     log.info("%s %s on %s (%s): push %d limit %.2f N s (%d runs)", build.robot, sc.law, engine, verdict, index, limit,
              len(runs))
     return SpatialLimit(sc.law, engine, index, ps.point, tuple(float(x) for x in ps.impulse),  # type: ignore[arg-type]
-                        limit, float(tol), runs, hit, verdict)
+                        limit, float(tol), runs, hit, verdict, sat)
 
 
 #: what :func:`spatial_push_sweep` keeps of each run's summary (the MuJoCo ones are None on the own plant)
 SWEEP_KEYS: tuple[str, ...] = ("recovered", "rolled", "max_lift_mm", "final_lift_mm", "max_tilt_deg", "tipped",
-                               "final_posture_error", "below_ground_at", "diverged_at", "predicted_failure_at")
+                               "final_posture_error", "below_ground_at", "diverged_at", "predicted_failure_at",
+                               "motor_saturated_at")
 
 
 def _sweep_one(args: tuple) -> dict[str, Any]:

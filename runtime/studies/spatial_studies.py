@@ -197,7 +197,7 @@ def spatial_record(res: Any, scenario: SpatialScenario, t_push: float) -> dict[s
     rec = {"recovered": bool(s["recovered"]), "failure": _reason(s), "failed_at": failed_at,
            "predicted_at": s.get("predicted_failure_at"), "predicted_fall_at": s.get("predicted_fall_at"),
            "predicted_posture_at": s.get("predicted_posture_at"), "t_push": float(t_push),
-           "final_error": s.get("final_posture_error")}
+           "final_error": s.get("final_posture_error"), "motor_saturated_at": s.get("motor_saturated_at")}
     t, xi_f, zmp, fz, clearance = _criterion_terms(res)
     if len(xi_f):
         _fm, fail_zmp = scenario.criterion_settings()
