@@ -95,7 +95,8 @@ def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: An
     with ``law`` (default: the scenario's; ``off``: nominal control only); ``kw`` replaces
     the scenario's settings (its fields: ``margin``, ``enabled``, ``f_min``, ``mu``,
     ``mu_yaw``, ``switching``, ``omega``, ``dt``, ...), ``params`` the controller settings
-    packed from them. The same run as ``simulate(build, scenario)``."""
+    packed from them, ``saturate`` (default True) whether the motors saturate at their effort
+    limits. The same run as ``simulate(build, scenario)``."""
     import dataclasses
 
     from zmpguard.runtime.running.simulate import closed_loop
@@ -106,11 +107,12 @@ def run_spatial_scenario(build: Any, name: Any, law: str | None = None, **kw: An
     if law is not None:
         sc = sc.with_law(law)
     params = kw.pop("params", None)
+    saturate = bool(kw.pop("saturate", True))
     if kw:
         sc = dataclasses.replace(sc, **kw)
     poly = build.manifest["support_polygon"]
     p = None if params is None else pack_spatial_params(params, poly, sc.edge_margin(poly), sc.mu_yaw, build.param_layout)
-    return spatial_result(build, sc, closed_loop(build, sc, p=p))
+    return spatial_result(build, sc, closed_loop(build, sc, p=p, saturate=saturate))
 
 
 def spatial_demo(build: Any, out_dir: str | Path | None = None) -> dict[str, dict[str, SpatialResult]]:
@@ -192,7 +194,8 @@ def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **k
     scenario's), :func:`zmpguard.runtime.contact.validate_spatial.validate_spatial_run`; ``kw``
     replaces the scenario's settings, ``params`` the controller settings packed from them,
     ``contact`` the MuJoCo settings, ``stop_after_tip`` (s) ends the run that long after the sole
-    tipped (:func:`~zmpguard.runtime.contact.validate_spatial.validate_spatial_run`)."""
+    tipped, ``saturate`` (default True) whether the motors saturate at their effort limits
+    (:func:`~zmpguard.runtime.contact.validate_spatial.validate_spatial_run`)."""
     import dataclasses
 
     from zmpguard.runtime.contact.mjcf import ContactSettings
@@ -205,8 +208,9 @@ def validate_spatial_scenario(build: Any, name: Any, law: str | None = None, **k
     params = kw.pop("params", None)
     contact = kw.pop("contact", None) or ContactSettings()
     stop_after_tip = kw.pop("stop_after_tip", None)
+    saturate = bool(kw.pop("saturate", True))
     if kw:
         sc = dataclasses.replace(sc, **kw)
     poly = build.manifest["support_polygon"]
     p = None if params is None else pack_spatial_params(params, poly, sc.edge_margin(poly), sc.mu_yaw, build.param_layout)
-    return validate_spatial_run(build, sc, contact, p=p, stop_after_tip=stop_after_tip)
+    return validate_spatial_run(build, sc, contact, p=p, stop_after_tip=stop_after_tip, saturate=saturate)
