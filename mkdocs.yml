@@ -55,6 +55,7 @@ nav:
       - Derivations: method.md
       - Several constraints at once: constraints.md
       - Rigid actuators: rigid.md
+      - Motors that saturate: motors.md
       - Failure criterion and capture: failure.md
       - The backup step: backup.md
   - Generated builds and the standalone C controller: builds.md

@@ -85,7 +85,7 @@ def measure_studies(build: Any, scenario: Any, samples: int = 400, pairs: int = 
     from zmpguard.runtime.studies.executors import open_executor, run_tasks
     from zmpguard.runtime.studies.montecarlo import load_distribution, run_samples, sample_chunks, sample_push
     from zmpguard.runtime.studies.probes import law_scenarios, probe_push, probe_scenario
-    from zmpguard.runtime.studies.verdict import Trunk
+    from zmpguard.runtime.running.verdict import Trunk
 
     say = say or (lambda msg: None)
     load_before = _load()

@@ -79,7 +79,7 @@ MOVED: dict[str, str] = {
     "phase": "studies.phase",
     "executors": "studies.executors",
     "probes": "studies.probes",
-    "verdict": "studies.verdict",
+    "verdict": "running.verdict",
     "actuators": "studies.actuators",
     "margin_plots": "studies.margin_plots",
     "phase_plots": "studies.phase_plots",

@@ -385,12 +385,15 @@ def test_failure_study_small_batch_and_figures(h8, push):
     ax = fig.add_subplot(1, 1, 1)
     assert capture_figure(res, ax=ax) is fig
     # a run that falls is drawn in full only until its real foot would tip or it reaches the ground
-    fell = simulate(h8, scale_push(push, 0, 50.0), warn=False)
+    # (to 3.6 s: the fallen robot's last 2.4 s, its motors saturated, would only cost QP steps)
+    fell = simulate(h8, dataclasses.replace(scale_push(push, 0, 50.0), duration=3.6), warn=False)
     fig2 = capture_figure(fell)
     ax2 = fig2.axes[0]
-    # the weighted law's fall (3.370 s before the limbs' ground-clearance rows, issue 25)
-    assert "below the ground at t = 3.380 s" in fell.summary["failure"]
-    t_end = min(x for x in (fell.summary["foot_tips_at"], 3.38) if x is not None)
+    # the weighted law's fall: the motors saturate from 3.286 s and the foot tips at 3.287 s (the plant without
+    # motor limits held the ZMP on the foot with the motors past them and reached the ground at 3.380 s)
+    assert "the foot would tip at t = 3.287 s" in fell.summary["failure"]
+    assert fell.summary["motor_saturated_at"] == pytest.approx(3.286)
+    t_end = fell.summary["foot_tips_at"]
     solid = [ln for ln in ax2.get_lines() if ln.get_label().startswith("ZMP")][0]
     assert solid.get_xdata()[-1] == pytest.approx(t_end, abs=2e-3)
     assert any("not physical after" in str(h.get_label()) for h in ax2.patches)

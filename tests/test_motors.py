@@ -158,7 +158,7 @@ def test_a_run_whose_motors_stay_within_their_limits_is_bitwise_the_unsaturated_
 
 def test_the_own_plant_holds_a_motor_at_its_limit_and_judges_the_saturated_run(h8, hard_push):
     from zmpguard.runtime.running.simulate import simulate
-    from zmpguard.runtime.studies.verdict import Trunk
+    from zmpguard.runtime.running.verdict import Trunk
 
     lim = effort_limits(h8.description)
     sat, free = simulate(h8, hard_push, warn=False), simulate(h8, hard_push, warn=False, saturate=False)

@@ -141,7 +141,7 @@ def push_limit(
     """Bisect the magnitude of push ``index`` for the largest one the robot
     recovers from (the summary's ``recovered``: ZMP kept inside, final posture
     reached, no body point below the ground; on the saturating plant, judged by
-    :class:`~zmpguard.runtime.studies.verdict.Trunk`, which equals it). ``law`` overrides the scenario's
+    :class:`~zmpguard.runtime.running.verdict.Trunk`, which equals it). ``law`` overrides the scenario's
     (``off`` for nominal control alone). Assumes recovery is monotone in the
     magnitude over [0, hi]; if ``hi`` itself recovers, ``bracket_hit`` is set.
     """
@@ -150,7 +150,7 @@ def push_limit(
     if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < len(scenario.pushes):
         raise ScenarioError(f"push {index!r} is not one of the scenario's {len(scenario.pushes)} push(es) "
                             f"(0..{len(scenario.pushes) - 1})", "--push")
-    from zmpguard.runtime.studies.verdict import Trunk
+    from zmpguard.runtime.running.verdict import Trunk
 
     sc = scenario.with_law(law) if law else scenario
     runs: list[tuple[float, bool]] = []

@@ -151,7 +151,7 @@ def bisect_cases(build: Any, bases: dict[str, Scenario], cases: Sequence[tuple[s
     ``(limit, bracket_hit, runs)`` per case, in order; ``runs`` counts this
     case's own runs (the shared unpushed run not included).
     """
-    from zmpguard.runtime.studies.verdict import Trunk
+    from zmpguard.runtime.running.verdict import Trunk
 
     k = len(cases)
     lo, up, runs = [0.0] * k, [float(hi)] * k, [0] * k
@@ -179,7 +179,7 @@ def bisect_cases(build: Any, bases: dict[str, Scenario], cases: Sequence[tuple[s
 
 
 def _baseline(build: Any, base: Scenario) -> bool:
-    from zmpguard.runtime.studies.verdict import Trunk
+    from zmpguard.runtime.running.verdict import Trunk
 
     return bool(Trunk(build, base).unpushed.recovered)
 

@@ -259,7 +259,7 @@ def run_samples(build: Any, bases: Mapping[str, Scenario], dist: Distribution, s
     :data:`_KEEP_STEP` and ``one_foot_recovered`` (the one-foot verdict of the same run, by the backup's rules:
     the stance foot by the pivot, the motors within their limits; the plain law's record keeps the
     study's own one-foot verdict)."""
-    from zmpguard.runtime.studies.verdict import Trunk
+    from zmpguard.runtime.running.verdict import Trunk
 
     out = []
     any_base = next(iter(bases.values()))
