@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.kinds import PLANAR, kind_of
 from zmpguard.runtime.running.simulate import SimulationResult, simulate
 from zmpguard.runtime.setup.scenario import Push, Scenario
 
@@ -140,7 +141,7 @@ def push_limit(
 ) -> PushLimit:
     """Bisect the magnitude of push ``index`` for the largest one the robot
     recovers from (the summary's ``recovered``: ZMP kept inside, final posture
-    reached, no body point below the ground; on the saturating plant, judged by
+    reached, no body point below the ground; on the saturating plant; planar robots judged by
     :class:`~zmpguard.runtime.running.verdict.Trunk`, which equals it). ``law`` overrides the scenario's
     (``off`` for nominal control alone). Assumes recovery is monotone in the
     magnitude over [0, hi]; if ``hi`` itself recovers, ``bracket_hit`` is set.
@@ -155,15 +156,20 @@ def push_limit(
     sc = scenario.with_law(law) if law else scenario
     runs: list[tuple[float, bool]] = []
     sat: list[float | None] = []
-    # the summary's verdict without the time series (it stops at the first failure: a fallen robot, whose
-    # saturated motors keep it finite, is not run to the end)
-    trunk = Trunk(build, sc)
+    # planar: the summary's verdict without the time series (it stops at the first failure: a fallen robot,
+    # whose saturated motors keep it finite, is not run to the end); 3-D: the run's summary
+    trunk = Trunk(build, sc) if kind_of(build) == PLANAR else None
 
     def ok(m: float) -> bool:
-        v = trunk.verdict(scale_push(sc, index, m).pushes)
-        runs.append((m, bool(v.recovered)))
-        sat.append(v.motor_saturated_at)
-        return bool(v.recovered)
+        if trunk is not None:
+            v = trunk.verdict(scale_push(sc, index, m).pushes)
+            r, t_s = bool(v.recovered), v.motor_saturated_at
+        else:
+            s = simulate(build, scale_push(sc, index, m), warn=False).summary
+            r, t_s = bool(s["recovered"]), s.get("motor_saturated_at")
+        runs.append((m, r))
+        sat.append(t_s)
+        return r
 
     limit, hit = bisect_largest(ok, hi, tol)
     return PushLimit(sc.law, index, sc.pushes[index].point, limit, tol, runs, bracket_hit=hit, saturated_at=sat)
