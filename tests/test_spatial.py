@@ -318,3 +318,59 @@ def test_joint_axis_snaps_importer_residues_only():
     assert joint_axis(oblique).tolist() == list(oblique)
     c = math.sqrt(0.5)
     assert joint_axis((c, 0.0, c)).tolist() == [c, 0.0, c]
+
+
+@pytest.mark.pinocchio
+@pytest.mark.heavy
+@pytest.mark.parametrize("robot", ["talos3d", "g1"])
+def test_articulated_body_forward_dynamics_is_pinocchios(robot):
+    """The plant's forward dynamics (``spatial_aba``, the articulated-body algorithm in link
+    frames) against Pinocchio on the robot's source URDF: Pinocchio's torques at our q'' are the
+    torques we were given; and against the model's CRBA + L^T D L q'' (to rounding)."""
+    import casadi as ca
+
+    from zmpguard.codegen.spatial import spatial_aba
+
+    urdf = {"talos3d": TALOS, "g1": "g1_description/urdf/g1_29dof_rev_1_0.urdf"}[robot]
+    desc = load_description(robot)
+    model = build_model(desc)
+    n = desc.n_dof
+    q, qd, tau = (ca.SX.sym(nm, n) for nm in ("q", "qd", "tau"))
+    aba = ca.Function("aba", [q, qd, tau], [spatial_aba(desc, q, qd, tau)])
+    pr = desc.provenance
+    ref = SoleHeldReference((_robots_dir() / urdf).read_text(), pr["stance_link"], pr["ground_z"], desc.joint_names,
+                            dict(pr.get("locked") or {}))
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        qv, qdv, tv = rng.uniform(-0.5, 0.5, n), rng.uniform(-1.0, 1.0, n), rng.uniform(-20.0, 20.0, n)
+        qdd = np.asarray(aba(qv, qdv, tv)).ravel()
+        ERRORS.check(f"{robot} aba: Pinocchio's tau at our q''", {"tau": tv}, {"tau": ref.evaluate(qv, qdv, qdd)["tau"]},
+                     1e-8)
+        fd = np.asarray(model.forward_dynamics(qv, qdv, tv)).ravel()
+        assert np.allclose(qdd, fd, rtol=1e-9, atol=1e-9 * np.max(np.abs(fd)))
+
+
+def test_kinetic_energy_of_the_link_pass_and_the_observers_beta(small3d):
+    """The link-frame kinetic energy is 1/2 q'^T M q', and the observer's beta from it
+    (g - dT/dq, reverse AD) is n - M' q' (the forward AD of M q') to rounding, on a robot with an
+    oblique axis and a turned joint frame."""
+    import casadi as ca
+
+    from zmpguard.codegen.estimation import momentum_terms
+    from zmpguard.codegen.spatial import build_spatial_model, spatial_kinetic_energy
+
+    model = build_spatial_model(small3d)
+    s = model.sym
+    q, qd = s["q"], s["qd"]
+    T = ca.Function("T", [q, qd], [spatial_kinetic_energy(small3d, q, qd)])
+    mdot = ca.Function("mdot", [q, qd], [s["n"] - ca.jtimes(ca.mtimes(s["M"], qd), q, qd)])
+    f = momentum_terms(model)
+    rng = np.random.default_rng(2)
+    for _ in range(6):
+        qv, qdv = rng.uniform(-1.0, 1.0, model.n), rng.uniform(-2.0, 2.0, model.n)
+        M = np.asarray(model.mass_matrix(qv))
+        assert float(T(qv, qdv)) == pytest.approx(0.5 * qdv @ M @ qdv, rel=1e-13)
+        p, beta = (np.asarray(x).ravel() for x in f(qv, qdv))
+        want = np.asarray(mdot(qv, qdv)).ravel()
+        assert np.allclose(p, M @ qdv, rtol=1e-13, atol=1e-13)
+        assert np.abs(beta - want).max() < 1e-12 * (1 + np.abs(want).max())
