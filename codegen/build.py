@@ -31,6 +31,7 @@ from __future__ import annotations
 import bisect
 import contextlib
 import datetime
+import heapq
 import json
 import logging
 import os
@@ -38,9 +39,10 @@ import re
 import shlex
 import shutil
 import subprocess
+import threading
 import time
 import uuid
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -130,7 +132,8 @@ class GeneratedSources:
         manifest: the manifest dict as written (updated by :func:`compile`).
         options: the build options.
         generate_s: wall time of generation, s.
-        unit_size: CasADi instructions per translation unit (compile order).
+        unit_size: about the CasADi instructions per translation unit (a size estimate; the compile
+            order goes by the files' bytes, :class:`UnitCompiler`).
     """
 
     path: Path
@@ -766,10 +769,11 @@ def _run_cc(argv: list[str], what: str) -> None:
 
 class UnitCompiler:
     """Compiles the translation units of one build directory in parallel (``options.jobs``
-    compiler processes), each as soon as it is submitted: :func:`build` hands it to
-    :func:`generate` (``on_unit``), so the first units compile while the others are generated,
-    and :func:`compile` submits what is left, largest first, and links. A context manager: on an
-    error the units not yet started are dropped."""
+    compiler processes): :func:`build` hands its ``submit`` to :func:`generate` (``on_unit``), so
+    units compile while the others are generated, and :func:`compile` submits what is left and
+    links. Of the units waiting, the largest (in bytes of C) starts first whenever a process is
+    free: the longest compiles do not end up last on one core. A context manager: on an error
+    the units not yet started are dropped."""
 
     def __init__(self, path: Path, options: BuildOptions, cc: str | None = None, opt_level: int | None = None,
                  extra_flags: Sequence[str] = ()) -> None:
@@ -778,7 +782,9 @@ class UnitCompiler:
         self.src, self.obj = path / "src", path / "obj"
         self.obj.mkdir(parents=True, exist_ok=True)
         self._pool = ThreadPoolExecutor(max_workers=max(1, options.jobs))
-        self._jobs: dict[Path, Any] = {}
+        self._jobs: dict[Path, Future[Path]] = {}
+        self._waiting: list[tuple[int, int, Path]] = []  # a heap of (-bytes, order, file)
+        self._lock = threading.Lock()
 
     def _one(self, c: Path) -> Path:
         o = self.obj / (c.stem + ".o")
@@ -786,20 +792,37 @@ class UnitCompiler:
                 f"compiling {c.name}")
         return o
 
-    def submit(self, c: Path) -> None:
-        """Start compiling the C file ``c`` (once; it must be final)."""
-        if c not in self._jobs:
-            self._jobs[c] = self._pool.submit(self._one, c)
+    def _largest(self) -> None:
+        with self._lock:
+            _, _, c = heapq.heappop(self._waiting)
+        fut = self._jobs[c]
+        if not fut.set_running_or_notify_cancel():
+            return
+        try:
+            fut.set_result(self._one(c))
+        except BaseException as exc:  # the caller's result() raises it
+            fut.set_exception(exc)
 
-    def objects(self, c_files: Sequence[Path], size: Mapping[str, int]) -> list[Path]:
-        """The object files of ``c_files`` (in that order): the ones not submitted yet are submitted,
-        largest first by ``size`` (per stem), then every compile is waited for."""
-        for c in sorted(c_files, key=lambda p: -size.get(p.stem, 0)):
+    def submit(self, c: Path) -> None:
+        """Queue the C file ``c`` (once; it must be final)."""
+        if c in self._jobs:
+            return
+        with self._lock:
+            self._jobs[c] = Future()
+            heapq.heappush(self._waiting, (-c.stat().st_size, len(self._jobs), c))
+        self._pool.submit(self._largest)
+
+    def objects(self, c_files: Sequence[Path]) -> list[Path]:
+        """The object files of ``c_files`` (in that order), the ones not submitted yet submitted
+        now; waits for every compile."""
+        for c in c_files:
             self.submit(c)
         return [self._jobs[c].result() for c in c_files]
 
     def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        for fut in self._jobs.values():
+            fut.cancel()  # the ones not started
+        self._pool.shutdown(wait=True)
 
     def __enter__(self) -> "UnitCompiler":
         return self
@@ -820,7 +843,7 @@ def compile(  # noqa: A001 - the acados-style step name
     The compiler is ``cc``, else ``$CC``, else ``cc``; flags ``-O<n> -fPIC`` (plus
     ``-march=native`` only with ``BuildOptions(native=True)``, plus the options'
     and ``extra_flags``), linked ``-shared`` with ``-lm -lpthread``. Translation
-    units compile in parallel (``options.jobs``), largest first; ``units`` (a
+    units compile in parallel (``options.jobs``), the largest waiting first; ``units`` (a
     :class:`UnitCompiler` of the same flags) may have started some already.
     Updates the manifest (compiler, flags, library name and sha256) atomically, last.
 
@@ -831,7 +854,7 @@ def compile(  # noqa: A001 - the acados-style step name
     own = units is None
     uc = UnitCompiler(sources.path, sources.options, cc, opt_level, extra_flags) if units is None else units
     try:
-        objs = uc.objects(sources.c_files, sources.unit_size)
+        objs = uc.objects(sources.c_files)
     finally:
         if own:
             uc.close()

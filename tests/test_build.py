@@ -440,3 +440,43 @@ def test_exported_sx_entry_points_substitute_zeros_for_null_inputs(tmp_path):
             want.setdefault(label, list(out))
             assert list(out) == want[label], (name, label)
     assert want["null"] == want["zeros"] == [1.0, 1.0, 1.0] and want["y"] != want["null"]
+
+
+def test_unit_compiler_starts_the_largest_waiting_unit_first(tmp_path):
+    """Units queue as they are generated; whenever a compiler process is free the largest waiting
+    one (bytes of C) starts, so the longest compiles are not left for the end; a failing unit's
+    error reaches the caller, and closing drops the units not started."""
+    import threading
+
+    from zmpguard.codegen.build import UnitCompiler
+    from zmpguard.codegen.key import BuildOptions
+
+    (tmp_path / "src").mkdir()
+    files = []
+    for name, size in (("a", 10), ("b", 300), ("c", 50), ("d", 900), ("e", 20)):
+        f = tmp_path / "src" / f"{name}.c"
+        f.write_text("x" * size)
+        files.append(f)
+    order, gate = [], threading.Event()
+    uc = UnitCompiler(tmp_path, BuildOptions(jobs=1))
+
+    def one(c):
+        gate.wait(10)  # the first unit holds the only process until every unit is queued
+        order.append(c.stem)
+        return c.with_suffix(".o")
+
+    uc._one = one
+    with uc:
+        for f in files:
+            uc.submit(f)
+        gate.set()
+        assert uc.objects(files) == [f.with_suffix(".o") for f in files]
+    assert order == ["a", "d", "b", "c", "e"]
+    bad = UnitCompiler(tmp_path, BuildOptions(jobs=1))
+
+    def fails(c):
+        raise BuildError(f"compiling {c.name} failed")
+
+    bad._one = fails
+    with bad, pytest.raises(BuildError, match="compiling a.c failed"):
+        bad.objects(files[:1])
