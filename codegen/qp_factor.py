@@ -269,19 +269,10 @@ def _drop(d: QPDims, j: int | None = None) -> ca.Function:
     return ca.Function(f"qpf_drop{K}" if K < Kd else "qpf_drop", [st, dec], ca.cse([_state_out(d, out)]))
 
 
-@lru_cache(maxsize=64)
-def _step_factored(d: QPDims, j: int) -> ca.Function:
-    """``(st, side) -> st``: one step of a state with fewer than ``j`` slots in use: :func:`_decide`,
-    then :func:`_drop` (a partial step) or :func:`_add` (a full or a refused one; a CasADi ``Switch``:
-    only that one runs)."""
-    lay = state_layout(d)
-    st = ca.MX.sym("st", sum(k for _, k in lay))
-    side = ca.MX.sym("side", d.n + 2)
-    dec = _decide(d, j)(st, side)
+def _partial(d: QPDims, dec: ca.MX) -> ca.MX:
+    """Whether the decision ``dec`` is a partial step (taken, not full): a slot leaves."""
     off = dict(zip([k for k, _ in _decision_layout(d)], _offsets(_decision_layout(d))))
-    partial = ca.logic_and(dec[off["ok"]] > 0.5, dec[off["full"]] < 0.5)
-    s1 = ca.Function.if_else(f"qpf_kind{j}", _drop(d, j), _add(d, j))(partial, st, dec)
-    return ca.Function(f"qpf_step{j}", [st, side], [s1], {"always_inline": True})
+    return ca.logic_and(dec[off["ok"]] > 0.5, dec[off["full"]] < 0.5)
 
 
 @lru_cache(maxsize=32)
@@ -294,22 +285,25 @@ def _pick_of(d: QPDims, pattern: tuple | None = None, live: tuple | None = None)
 
 @lru_cache(maxsize=32)
 def _iterate_factored(d: QPDims, pattern: tuple | None = None, live: tuple | None = None) -> ca.Function:
-    """One iteration: the step (:func:`_step_factored`, on the least tier of :func:`factored_tiers`
-    above the slots in use: a ``Switch`` on the occupancy, the slots being contiguous), then the pick
-    of the next side (:func:`_pick_of`)."""
+    """One iteration: the step, then the pick of the next side (:func:`_pick_of`). The step is
+    :func:`_decide`, then :func:`_drop` (a partial step) or :func:`_add` (a full or a refused one), each
+    on the least tier of :func:`factored_tiers` above the slots in use (``Switch`` es on the occupancy,
+    the slots being contiguous: only the one needed runs)."""
     lay = state_layout(d)
     st = ca.MX.sym("st", sum(k for _, k in lay))
     data = ca.MX.sym("data", sum(k for _, k in data_layout(d)))
     soft = ca.MX.sym("soft", d.m)
     side = _side_of(d, st, data, soft)
     tiers = factored_tiers(d)
-    if len(tiers) == 1:
-        s1 = _step_factored(d, d.K)(st, side)
-    else:
-        o = state_offsets(d)["occ"][0]
-        tier = sum(st[o + j - 1] > 0.5 for j in tiers[:-1])  # slot j - 1 in use: j slots do not suffice
-        s1 = ca.Function.conditional("qpf_tier", [_step_factored(d, j) for j in tiers[:-1]],
-                                     _step_factored(d, d.K))(tier, st, side)
+    o = state_offsets(d)["occ"][0]
+    tier = sum((st[o + j - 1] > 0.5 for j in tiers[:-1]), ca.MX(0))  # slot j - 1 in use: j slots do not suffice
+    # two Switches (the decision of the tier, then its add or drop) called here, in the inlined iteration:
+    # each writes straight into the chain level's work (a function around them copies the state once more)
+    decide = (_decide(d, d.K) if len(tiers) == 1 else
+              ca.Function.conditional("qpf_decide_tier", [_decide(d, j) for j in tiers[:-1]], _decide(d, d.K)))
+    dec = decide(st, side) if len(tiers) == 1 else decide(tier, st, side)
+    steps = [f for j in tiers for f in (_add(d, j), _drop(d, j))]
+    s1 = ca.Function.conditional("qpf_apply", steps[:-1], steps[-1])(2 * tier + _partial(d, dec), st, dec)
     s2, done = _pick_of(d, pattern, live)(s1, data, soft)
     # inlined into the chain's levels: no copy of the state on the way out
     return ca.Function("qpf_iterate", [st, data, soft], [s2, done], ["st", "data", "soft"], ["st_out", "done"],
@@ -344,15 +338,18 @@ def _set_layout(d: QPDims) -> list[tuple[str, int]]:
     return [("L", K * (K + 1) // 2), ("N", K * n), ("sid", K), ("sft", K), ("b", K), ("cnt", 1), ("inset", 2 * m)]
 
 
-@lru_cache(maxsize=32)
-def _append(d: QPDims) -> ca.Function:
+@lru_cache(maxsize=64)
+def _append(d: QPDims, j: int | None = None) -> ca.Function:
     """``(set, g, sid, sf, b, cand, was) -> set``: one slot of a previous active set offered to the set
     being rebuilt (its normal, side, softness, bound; ``cand``: it may join, ``was``: it was active).
     A candidate joins at slot ``cnt`` when its pivot, the Schur complement
     ``|g|^2 + sf - |L^-1 N g|^2``, exceeds ``TOL_D (1 + sf)`` (the test of
     :func:`zmpguard.codegen.qp._cholesky_keep`: a side that the new softness makes dependent on the
-    ones before it leaves); a side that was active and does not join leaves the set of active sides."""
-    K, n, m = d.K, d.n, d.m
+    ones before it leaves); a side that was active and does not join leaves the set of active sides.
+    ``j``: for a set with fewer than ``j`` slots in use (default ``K``; :func:`factored_tiers`), on its
+    first ``j`` slots (the free ones add exact zeros to the solve), the others passed through."""
+    Kd, n, m = d.K, d.n, d.m
+    K = Kd if j is None else j  # the slots read and changed
     lay = _set_layout(d)
     sv = ca.SX.sym("set", sum(k for _, k in lay))
     A = split(sv, lay)
@@ -368,15 +365,18 @@ def _append(d: QPDims) -> ca.Function:
     root = ca.sqrt(ca.fmax(acc, 1e-300))
     L1 = [[select(here[i], root if c == i else y[c], L[i][c]) for c in range(i + 1)] for i in range(K)]
     gone = ca.logic_and(was, ca.logic_not(join))
+
+    def slots(key: str, v: ca.SX) -> ca.SX:
+        return ca.vertcat(*[select(here[k], v, A[key][k]) for k in range(K)], A[key][K:])
+
     out = {
-        "L": _packed(L1), "N": ca.vertcat(*[select(here[k], g, N[k]) for k in range(K)]),
-        "sid": ca.vertcat(*[select(here[k], sid, A["sid"][k]) for k in range(K)]),
-        "sft": ca.vertcat(*[select(here[k], sf, A["sft"][k]) for k in range(K)]),
-        "b": ca.vertcat(*[select(here[k], b, A["b"][k]) for k in range(K)]),
+        "L": ca.vertcat(_packed(L1), A["L"][K * (K + 1) // 2:]),
+        "N": ca.vertcat(*[select(here[k], g, N[k]) for k in range(K)], A["N"][K * n:]),
+        "sid": slots("sid", sid), "sft": slots("sft", sf), "b": slots("b", b),
         "cnt": A["cnt"] + select(join, 1.0, 0.0),
         "inset": ca.vertcat(*[select(ca.logic_and(gone, sid == s), 0.0, A["inset"][s]) for s in range(2 * m)]),
     }
-    return ca.Function("qpf_append", [sv, g, sid, sf, b, cand_v, was_v],
+    return ca.Function(f"qpf_append{K}" if K < Kd else "qpf_append", [sv, g, sid, sf, b, cand_v, was_v],
                        ca.cse([ca.vertcat(*[out[k] for k, _ in lay])]))
 
 
@@ -390,7 +390,7 @@ def _rebuild(d: QPDims) -> ca.Function:
     K, n, m = d.K, d.n, d.m
     lay = _set_layout(d)
     nset = sum(k for _, k in lay)
-    app = _append(d)
+    tiers = factored_tiers(d)
     # the set cut at slot j (SX)
     sv, jv = ca.SX.sym("set", nset), ca.SX.sym("j")
     A = split(sv, lay)
@@ -415,7 +415,9 @@ def _rebuild(d: QPDims) -> ca.Function:
     for k in reversed(range(K)):
         args = syms()
         acc, N, sid, sf, b, cand, was, _cnt = args
-        more = ca.Function(f"qpf_append{k}", args, [levels[-1](app(acc, N[k * n:(k + 1) * n], sid[k], sf[k], b[k],
+        # at level k at most k slots are in use (one append per level from the cut on): k + 1 suffice
+        app = _append(d, min(t for t in tiers if t > k))
+        more = ca.Function(f"qpf_offer{k}", args, [levels[-1](app(acc, N[k * n:(k + 1) * n], sid[k], sf[k], b[k],
                                                                        cand[k], was[k]), *args[1:])])
         args = syms()
         levels.append(ca.Function(f"qpf_from{k}", args,

@@ -309,8 +309,8 @@ def test_factored_step_on_fewer_slots_is_the_full_step_bitwise():
     import casadi as ca
 
     from zmpguard.codegen.qp import qp_initial_state
-    from zmpguard.codegen.qp_factor import (_iterate_factored, _pick_of, _side_of, _step_factored, factored_dims,
-                                            factored_tiers)
+    from zmpguard.codegen.qp_factor import (_add, _decide, _drop, _iterate_factored, _partial, _pick_of, _side_of,
+                                            factored_dims, factored_tiers)
 
     n, m, K = 8, 24, 20
     d = factored_dims(n, m, K)
@@ -318,7 +318,12 @@ def test_factored_step_on_fewer_slots_is_the_full_step_bitwise():
     assert factored_tiers(d) == [n + 2, K]
     st, data, soft = ca.MX.sym("st", len(qp_initial_state(d))), ca.MX.sym("data", m * n + 2 * m), ca.MX.sym("soft", m)
     side = _side_of(d, st, data, soft)
-    both = ca.Function("both", [st, data, soft], [_step_factored(d, j)(st, side), _step_factored(d, K)(st, side)])
+
+    def step(jj):  # the step on the first jj slots: the decision, then the drop or the add
+        dec = _decide(d, jj)(st, side)
+        return ca.if_else(_partial(d, dec), _drop(d, jj)(st, dec), _add(d, jj)(st, dec))
+
+    both = ca.Function("both", [st, data, soft], [step(j), step(K)])
     it, pick = _iterate_factored(d), _pick_of(d)
     rng = np.random.default_rng(5)
     compared, above, drops = 0, 0, 0
