@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
+from zmpguard.runtime.kinds import PLANAR, kind_of
 from zmpguard.runtime.running.simulate import SimulationResult, simulate
 from zmpguard.runtime.setup.scenario import Push, Scenario
 
@@ -114,12 +115,20 @@ class PushLimit:
     tol: float
     runs: list[tuple[float, bool]] = field(default_factory=list)
     bracket_hit: bool = False
+    #: per run of ``runs`` (the same order): when a motor first saturated (s; None: never)
+    saturated_at: list[float | None] = field(default_factory=list)
+
+    @property
+    def limit_saturated_at(self) -> float | None:
+        """When a motor first saturated (s) in the run at :attr:`limit` (None: never, or no such run)."""
+        return next((s for (m, _r), s in zip(self.runs, self.saturated_at) if m == self.limit), None)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict."""
         limit = None if np.isnan(self.limit) else self.limit  # JSON has no NaN
         return {"law": self.law, "push": self.push, "point": self.point, "limit": limit, "tol": self.tol,
-                "bracket_hit": self.bracket_hit, "runs": [[m, r] for m, r in self.runs]}
+                "bracket_hit": self.bracket_hit, "runs": [[m, r] for m, r in self.runs],
+                "limit_motor_saturated_at": self.limit_saturated_at, "runs_motor_saturated_at": list(self.saturated_at)}
 
 
 def push_limit(
@@ -132,7 +141,8 @@ def push_limit(
 ) -> PushLimit:
     """Bisect the magnitude of push ``index`` for the largest one the robot
     recovers from (the summary's ``recovered``: ZMP kept inside, final posture
-    reached, no body point below the ground). ``law`` overrides the scenario's
+    reached, no body point below the ground; on the saturating plant; planar robots judged by
+    :class:`~zmpguard.runtime.running.verdict.Trunk`, which equals it). ``law`` overrides the scenario's
     (``off`` for nominal control alone). Assumes recovery is monotone in the
     magnitude over [0, hi]; if ``hi`` itself recovers, ``bracket_hit`` is set.
     """
@@ -141,16 +151,28 @@ def push_limit(
     if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < len(scenario.pushes):
         raise ScenarioError(f"push {index!r} is not one of the scenario's {len(scenario.pushes)} push(es) "
                             f"(0..{len(scenario.pushes) - 1})", "--push")
+    from zmpguard.runtime.running.verdict import Trunk
+
     sc = scenario.with_law(law) if law else scenario
     runs: list[tuple[float, bool]] = []
+    sat: list[float | None] = []
+    # planar: the summary's verdict without the time series (it stops at the first failure: a fallen robot,
+    # whose saturated motors keep it finite, is not run to the end); 3-D: the run's summary
+    trunk = Trunk(build, sc) if kind_of(build) == PLANAR else None
 
     def ok(m: float) -> bool:
-        r = simulate(build, scale_push(sc, index, m), warn=False).summary["recovered"]
-        runs.append((m, bool(r)))
-        return bool(r)
+        if trunk is not None:
+            v = trunk.verdict(scale_push(sc, index, m).pushes)
+            r, t_s = bool(v.recovered), v.motor_saturated_at
+        else:
+            s = simulate(build, scale_push(sc, index, m), warn=False).summary
+            r, t_s = bool(s["recovered"]), s.get("motor_saturated_at")
+        runs.append((m, r))
+        sat.append(t_s)
+        return r
 
     limit, hit = bisect_largest(ok, hi, tol)
-    return PushLimit(sc.law, index, sc.pushes[index].point, limit, tol, runs, bracket_hit=hit)
+    return PushLimit(sc.law, index, sc.pushes[index].point, limit, tol, runs, bracket_hit=hit, saturated_at=sat)
 
 
 def bisect_largest(ok: Callable[[float], bool], hi: float, tol: float) -> tuple[float, bool]:
