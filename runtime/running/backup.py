@@ -62,7 +62,7 @@ import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.params import split
-from zmpguard.runtime.running.motors import TORQUE_TOL, beyond_effort, effort_limits, saturate
+from zmpguard.runtime.running.motors import TORQUE_TOL, beyond_effort, effort_limits, hold_torques
 from zmpguard.runtime.running.tipping import articulated_inertias, tips_at
 from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS, BackupSettings, backup_schema,
                                                      parse_backup)
@@ -458,7 +458,7 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     st = settings or getattr(scenario, "backup", None) or BackupSettings()
     t0 = time.perf_counter()
     n, N, dt = build.n, scenario.n_steps, scenario.dt
-    one = simulate(build, scenario, warn=False)
+    one = simulate(build, scenario, warn=False, saturate=False)  # its own motor rules (trigger, beyond_effort)
     # the one-foot run under the backup's own verdict (the stance foot by the pivot bound): the comparison
     # with the step is then the step's, not a difference of verdicts
     one_summary = _with_motors(summarize(one, build, one.summary.get("diverged_at"), tip="pivot"), one.t, one.tau,
@@ -685,7 +685,7 @@ class HybridRun:
         """The motors saturate: the torques of the state ``x`` (in place) held within the effort limits
         (a motor gives at most its limit, whatever the controller asks; at the sample, so within one step)."""
         n = self.n
-        saturate(x[2 * n:3 * n], self.effort)
+        hold_torques(x[2 * n:3 * n], self.effort)
 
     def _nan(self, k: int, Q: Any, QD: Any, TAU: Any) -> None:
         if Q is not None:
