@@ -751,6 +751,10 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
                         "a real robot would hit its stops")
     failure = failure_reason(t_div, t_tip, t_unl, t_gnd, t_pi, final_error)
     recovered = failure is None
+    motors = motor_summary(res.t, res.tau, getattr(build, "description", None) or res.description, res.joint_names)
+    if motors["motor_saturated_at"] is not None:
+        warnings.append(f"motors asked for their effort limits from t = {motors['motor_saturated_at']:.3f} s "
+                        f"({', '.join(motors['motors_saturated'])}); the saturating plant holds them there")
     return {
         "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
         "actuators": getattr(sc, "actuators", "motor"),
@@ -779,7 +783,7 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
         "diverged": diverged_at is not None, "diverged_at": diverged_at,
         # the motors at their effort limits (zmpguard.runtime.running.motors): the first sample a motor
         # asked for its limit or more (the saturating plant held it there; s; None: never)
-        **motor_summary(res.t, res.tau, getattr(build, "description", None) or res.description, res.joint_names),
+        **motors,
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
         "real_time_factor": sc.duration / res.wall_s if res.wall_s > 0 else None,
         "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse), "duration": p.duration}
