@@ -690,7 +690,9 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     do not decide recovery. ``foot_tips_at`` is the first time the ZMP left the foot (None if never).
     ``max_violation`` (m) is the largest excursion past the controller's bounds
     (what invariance control guarantees), ``support_violation`` past the foot.
-    ``diverged_at`` (s) is when the state became non-finite, if it did.
+    ``diverged_at`` (s) is when the state became non-finite, if it did. ``motor_saturated_at`` (s) is
+    the first sample at which a motor asked for its effort limit or more (the saturating plant holds it
+    there: :mod:`zmpguard.runtime.running.motors`), ``motors_saturated`` the joints; a warning says so.
 
     ``tip="pivot"`` judges the foot by the pivot bound of :mod:`zmpguard.runtime.running.tipping`
     instead (it tips when the bound on its far end's lift reaches ``FLAT_LIFT``: a one-sample excursion
