@@ -104,11 +104,12 @@ class Trunk:
     ``base``: the scenario whose pushes are replaced (its own pushes are ignored).
     Holds the states of every step (3n x (N+1) floats: 1.2 MB for humanoid8's 6 s
     run) and masks of the failure checks; build one per task and law, then call
-    :meth:`verdict` for each set of pushes.
+    :meth:`verdict` for each set of pushes. The motors saturate at their effort limits as in
+    :func:`~zmpguard.runtime.running.simulate.simulate` (``saturate=False``: the plant without motor limits).
     """
 
     def __init__(self, build: Any, base: Scenario, first_check: float = FIRST_CHECK_S,
-                 max_check: float = MAX_CHECK_S) -> None:
+                 max_check: float = MAX_CHECK_S, saturate: bool = True) -> None:
         if list(base.joint_names) != list(build.joint_names):
             raise SimulationError("the scenario was loaded for another robot's joints; load it with this build's "
                                   "joint_names")
@@ -133,6 +134,7 @@ class Trunk:
         self._maps: dict[int, Any] = {}
         # the motors saturate at their effort limits, as in simulate() (zmpguard.runtime.running.motors)
         self.sat = SaturatingPlant(build, self.p)
+        self._plant = self.sat if saturate else None  # False: the plant without motor limits (comparisons)
         xs, lg = self._unpushed()
         self.xs = xs
         m = lg.shape[1]
@@ -161,7 +163,7 @@ class Trunk:
         saturates; m < N: it diverged)."""
         xs, lgs = [self.x0[:, None]], []
         for _k, _x, x_s, lg, _ok in compiled_stretches(self.build, self.x0, self.des, self.p, {}, 0, self.N,
-                                                       validate=False, saturate=self.sat):
+                                                       validate=False, saturate=self._plant):
             xs.append(x_s[:, 1:])
             lgs.append(lg)
         return (np.asfortranarray(np.concatenate(xs, axis=1)),
@@ -225,7 +227,7 @@ class Trunk:
         steps = 0
         for k, _x, xs, lg, ok in compiled_stretches(self.build, self.xs[:, start], self.des, self.p, pushes, start,
                                                     N, (lambda k: check["at"]) if stop_at_failure else None,
-                                                    validate=False, saturate=self.sat):
+                                                    validate=False, saturate=self._plant):
             m = lg.shape[1]
             steps += m
             if k < k0:  # the prefix the trunk holds (a stretch ends at the push step k0)
