@@ -191,3 +191,111 @@ def test_bench_cli_rejects_bad_sections_and_settings():
         res = CliRunner().invoke(main, ["bench", *args])
         assert res.exit_code == 2 and msg in res.output, res.output
         assert "Traceback" not in res.output
+
+
+class _Loaded(Exception):
+    """Raised by the stand-in for ``Context.load``: which robot a section asked for."""
+
+
+def _record_loads(monkeypatch):
+    from zmpguard.bench.context import Context
+
+    def load(self, robot):
+        raise _Loaded(robot)
+
+    def build(self):
+        raise AssertionError(f"the planar build of {self.robot} was asked for")
+
+    monkeypatch.setattr(Context, "load", load)
+    monkeypatch.setattr(Context, "build", build)
+
+
+@pytest.mark.parametrize("section", ["spatial", "spatial_peer", "tail"])
+def test_3d_sections_take_a_3d_robot_from_robot(monkeypatch, tmp_path, section):
+    """``zmpguard bench --robot g1 --section spatial`` runs on g1 (it ran talos3d, and first built g1
+    as a planar robot, which failed); their own setting wins. Nothing is built or compiled: loading
+    a build is replaced by a probe, and so is the C++ peer's compile."""
+    import types
+
+    import zmpguard.bench.peer as peer
+    import zmpguard.bench.peer3d as peer3d
+
+    _record_loads(monkeypatch)
+    tc = types.SimpleNamespace(to_dict=lambda: {})
+    monkeypatch.setattr(peer, "toolchain", lambda native=False: tc)
+    monkeypatch.setattr(peer3d, "compile_peer3d", lambda root, tc: (None, {"key": "k", "compile_s": 0.0, "cached": True}))
+    setting = {"spatial": "spatial_robot", "spatial_peer": "spatial_peer_robot", "tail": "tail_spatial_robot"}[section]
+    for robot, config, want in (("g1", {}, "g1"), ("g1", {setting: "talos3d"}, "talos3d")):
+        with pytest.raises(_Loaded) as exc:
+            run_bench(robot, quick=True, sections=[section], build_root=tmp_path, config=config)
+        assert exc.value.args[0] == want
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_3d_sections_of_a_planar_robot_use_talos3d():
+    from zmpguard.bench.context import DEFAULT_SPATIAL_ROBOT, Context
+
+    for robot, cfg, want in (("humanoid8", {"spatial_robot": None}, DEFAULT_SPATIAL_ROBOT),
+                             ("g1", {"spatial_robot": None}, "g1"),
+                             ("humanoid8", {"spatial_robot": "mini3d"}, "mini3d")):
+        ctx = Context(robot=robot, quick=True, cfg=cfg)
+        assert ctx.spatial_robot("spatial_robot") == want
+    assert Context(robot="humanoid8", quick=True, cfg={}).kind == "planar"
+    assert Context(robot="g1", quick=True, cfg={}).kind == "spatial"
+
+
+def test_bench_refuses_planar_sections_for_a_3d_robot_in_one_line(tmp_path):
+    from click.testing import CliRunner
+
+    from zmpguard.cli.main import main
+    from zmpguard.runtime.errors import KindError
+
+    with pytest.raises(KindError, match=r"g1 is a spatial \(3-D\) robot.*sections step are for planar") as exc:
+        run_bench("g1", quick=True, sections=["step", "spatial"], build_root=tmp_path)
+    assert "--section builds,spatial,spatial_peer,tail" in str(exc.value)
+    for args in (["--section", "step,tail"], []):  # the default sections are planar
+        res = CliRunner().invoke(main, ["bench", "--robot", "g1", "--build-root", str(tmp_path), *args])
+        assert res.exit_code == 2 and "is a spatial (3-D) robot" in res.output, res.output
+        assert len(res.output.strip().splitlines()) == 1 and "Traceback" not in res.output
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_tail_summary_separates_the_preempted_blocks():
+    """The tail's unpreempted figures leave out the calls of blocks that saw a context switch: a
+    slow call there sets p99.9 and the maximum of all calls, not the unpreempted ones."""
+    from zmpguard.bench.tail import _summary
+
+    t = np.full(4000, 1e-6)
+    t[::7] = 1.1e-6
+    pre = np.zeros(4000, bool)
+    pre[1000:1100] = True
+    t[1000:1010] = 5e-3  # a time slice of another job inside the preempted block
+    s = _summary(t, pre)
+    assert s["median_us"] == pytest.approx(1.0) and s["max_us"] == pytest.approx(5000.0)
+    assert s["p999_us"] == pytest.approx(5000.0) and s["p999_over_median"] == pytest.approx(5000.0)
+    assert s["unpreempted_share"] == pytest.approx(0.975)
+    assert s["p999_unpreempted_us"] == pytest.approx(1.1) and s["max_unpreempted_us"] == pytest.approx(1.1)
+    assert s["p999_over_median_unpreempted"] == pytest.approx(1.1)
+    few = _summary(t[:500], pre[:500])  # under a thousand clean calls a p99.9 says nothing
+    assert few["p999_unpreempted_us"] is None and few["unpreempted_share"] == 1.0
+    assert "unpreempted_share" not in _summary(t)
+
+
+def test_tail_harness_times_each_call_and_counts_switches_per_block(h8, tmp_path):
+    """The tail harness on the session's humanoid8 build: one time per call, a preemption flag
+    per block of TAIL_BLOCK calls (constant inside a block), and the controller's outputs at the
+    state are what the library gives (the harness calls the same function)."""
+    from zmpguard.bench.tail import TAIL_BLOCK, tail_samples
+
+    n = h8.n
+    q = np.zeros(n)
+    tau = np.asarray(h8.function("inverse_dynamics")(q, q, q)).ravel()
+    xp, des = np.r_[q, q, tau], np.zeros(4 * n)
+    from zmpguard.runtime.params import ControllerParams
+
+    p = ControllerParams.with_omega(n, 7.0, y_l=h8.support[0] + 0.01, y_u=h8.support[1] - 0.01, dt=1e-3).pack(h8.param_layout)
+    t, pre = tail_samples(h8, xp, des, p, 2050, tmp_path)
+    assert t.shape == pre.shape == (2050,) and pre.dtype == bool
+    assert np.all(t > 0) and np.all(t < 0.1)
+    blocks = np.split(pre, range(TAIL_BLOCK, 2050, TAIL_BLOCK))
+    assert all(b.all() or not b.any() for b in blocks) and len(blocks) == 21
