@@ -224,3 +224,30 @@ def test_mujoco_3d_holds_a_motor_at_its_limit(mini_build, mini_lateral):
     assert free.summary["motor_saturated_at"] is None
     k = int(round(s["motor_saturated_at"] / sc.dt)) - 1  # the step in which the ankle roll reached 20 N m
     assert np.array_equal(sat.q[:k + 1], free.q[:k + 1]) and not np.array_equal(sat.q[k + 1], free.q[k + 1])
+
+
+@pytest.fixture(scope="module")
+def h8_rigid():
+    from zmpguard.runtime.library import load_build
+
+    return load_build("humanoid8", actuators="rigid")
+
+
+def test_rigid_actuators_saturate_as_the_command_clipped(h8_rigid, hard_push):
+    """Rigid actuators: the torque is the command, held over the step; a saturating plant clips it there (the
+    plant state's third block is the torque applied over the step before)."""
+    from zmpguard.runtime.running.simulate import simulate
+
+    from zmpguard.runtime.scenario import Push
+
+    sc = dataclasses.replace(hard_push.with_actuators("rigid"), pushes=(Push(0.3, "shoulder", (-120.0, 0.0)),))
+    lim = effort_limits(h8_rigid.description)
+    sat, free = simulate(h8_rigid, sc, warn=False), simulate(h8_rigid, sc, warn=False, saturate=False)
+    t_s = sat.summary["motor_saturated_at"]
+    assert t_s is not None and 0.3 < t_s < 1.0  # 120 N s: from 0.787 s
+    k = _held_row(sat.summary, sat.t)
+    assert np.array_equal(sat.q[:k], free.q[:k]) and np.array_equal(sat.tau[:k], free.tau[:k])
+    ok = np.isfinite(sat.tau).all(axis=1)
+    assert np.all(np.abs(sat.tau[ok]) <= lim + SATURATION_SLACK) and np.nanmax(np.abs(free.tau) - lim) > 1.0
+    py = simulate(h8_rigid, sc, warn=False, driver="python")
+    assert np.array_equal(py.q, sat.q) and np.array_equal(py.tau, sat.tau)
