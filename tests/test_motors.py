@@ -251,3 +251,22 @@ def test_rigid_actuators_saturate_as_the_command_clipped(h8_rigid, hard_push):
     assert np.all(np.abs(sat.tau[ok]) <= lim + SATURATION_SLACK) and np.nanmax(np.abs(free.tau) - lim) > 1.0
     py = simulate(h8_rigid, sc, warn=False, driver="python")
     assert np.array_equal(py.q, sat.q) and np.array_equal(py.tau, sat.tau)
+
+
+def test_the_plug_in_controller_holds_its_motor_state_and_the_observers_record(h8, push):
+    """Controller.saturate_motors: the motor state the next step starts from is held at the limits, and the
+    estimator's record of the step's mean torque is the saturated motors' (Controller.saturated_torque)."""
+    from zmpguard.runtime.running.controller import Controller
+
+    ctl = Controller(h8, push, record=False)
+    ctl.reset(push.start)
+    ctl.step_v(0.0, push.start, np.zeros(h8.n))
+    tau = ctl.tau
+    lim = np.abs(tau) / 2  # limits every motor of the step is past
+    free = ctl.torque(0.0, ctl.dt)
+    assert ctl.saturate_motors(lim)
+    assert np.array_equal(np.abs(ctl.tau), lim + SATURATION_SLACK)
+    mean = ctl.saturated_torque(0.0, ctl.dt, lim)
+    assert np.all(np.abs(mean) <= lim + SATURATION_SLACK) and not np.array_equal(mean, free)
+    assert ctl.estimator is not None and np.array_equal(ctl.estimator.h_tbar[0], mean)  # the bundled estimator
+    assert not ctl.saturate_motors(lim)  # held: nothing more to clip

@@ -500,10 +500,16 @@ class Controller:
     def saturate_motors(self, limits: np.ndarray) -> bool:
         """Hold the motor state the next step starts from (:attr:`tau`) within ``limits`` (N m), in place:
         a real motor gives at most its limit, and the controller's motor state is the torque it gives
-        (:func:`~zmpguard.runtime.running.motors.hold_torques`). Whether a motor was beyond its limit."""
+        (:func:`~zmpguard.runtime.running.motors.hold_torques`); with an estimator, its record of the step's
+        mean torque becomes the saturated motors' too. Whether a motor was beyond its limit."""
         from zmpguard.runtime.running.motors import hold_torques
 
-        return hold_torques(self._xp[2 * self.n:], np.asarray(limits, float))
+        limits = np.asarray(limits, float)
+        held = hold_torques(self._xp[2 * self.n:], limits)
+        if held and self.estimator is not None and self.k > 0:
+            # the observer's record of the last step's mean torque: the one the saturated motors gave
+            self.estimator.record_step(self.k - 1, self._v, self.saturated_torque(0.0, self.dt, limits))
+        return held
 
     @staticmethod
     def _real(x: Any) -> bool:
