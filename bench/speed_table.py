@@ -121,7 +121,7 @@ def speed_markdown(R: Mapping[str, Any]) -> str:
         t = R["tail"]
         lines += ["", f"The controller step's tail (section `tail`: per-call clock in a C loop pinned to one CPU, up to "
                       f"{_n(t.get('steps'))} calls per state, the states interleaved in {_n(t.get('rounds'))} rounds; "
-                      "*unpreempted*: the calls in blocks of 100 during which the process was not switched out, their "
+                      "*unpreempted*: the calls in blocks (about 0.1 ms of calls, at most 100) during which the process was not switched out, their "
                       "share and their p99.9 over the median of all calls; instructions per call by callgrind):", "",
                   "| robot | state | QP steps | calls | median us | p99.9 us | max us | p99.9 / median "
                   "| unpreempted share | unpreempted p99.9 / median | instructions |",

@@ -19,8 +19,8 @@ The maximum of a million calls on a shared machine includes whatever preempted t
 (other jobs, interrupts): the section records the load average next to it. The calls of the
 states are interleaved in ``tail_rounds`` rounds (each state's calls split among them), so a
 change of the machine's load hits every state alike. The harness counts the process's
-context switches per block of :data:`TAIL_BLOCK` calls (``getrusage``, outside the timed
-calls); the ``*_unpreempted`` figures keep the calls of the blocks without one: the step's
+context switches per block of calls (``getrusage``, outside the timed calls; about
+:data:`TAIL_BLOCK_S` of calls, at most :data:`TAIL_BLOCK`, one for a slow state); the ``*_unpreempted`` figures keep the calls of the blocks without one: the step's
 own tail (cache and branch state, the interrupts that stay on its CPU) without the other
 jobs' time slices, which no measurement on a shared machine can remove from the rest. A state whose call
 is slow (the relaxed QP takes milliseconds) gets fewer calls, as many as ``tail_budget_s``
@@ -45,8 +45,8 @@ from zmpguard.bench.context import Context
 from zmpguard.runtime.kinds import PLANAR
 from zmpguard.bench.registry import section
 
-__all__ = ["tail", "tail_times", "tail_samples", "TAIL_BLOCK", "callgrind_per_call", "tail_records",
-           "planar_tail_states", "spatial_tail_states"]
+__all__ = ["tail", "tail_times", "tail_samples", "tail_block", "TAIL_BLOCK", "TAIL_BLOCK_S", "callgrind_per_call",
+           "tail_records", "planar_tail_states", "spatial_tail_states"]
 
 _HARNESS = r"""
 #define _POSIX_C_SOURCE 200809L
@@ -127,17 +127,25 @@ def _argv(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int
     return [str(exe), str(lib), str(inp), str(out), str(int(steps))]
 
 
-#: calls per block of the harness's preemption count
+#: calls per block of the harness's preemption count (at most; fewer for a slow state: :func:`tail_block`)
 TAIL_BLOCK = 100
+#: the wall time a block of calls is aimed at (s): a preempted block then loses few calls
+TAIL_BLOCK_S = 1e-4
+
+
+def tail_block(call_s: float) -> int:
+    """Calls per preemption block for a state whose call takes ``call_s`` (s): about
+    :data:`TAIL_BLOCK_S` of calls, between 1 and :data:`TAIL_BLOCK`."""
+    return int(min(TAIL_BLOCK, max(1, TAIL_BLOCK_S / max(call_s, 1e-12))))
 
 
 def tail_samples(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path,
-                 cpu: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 cpu: int | None = None, block: int = TAIL_BLOCK) -> tuple[np.ndarray, np.ndarray]:
     """``(times, preempted)``: per-call times (s) of the build's compiled ``controller`` at one
     state over ``steps`` calls in a C loop (pinned to ``cpu`` with taskset where it exists), and
-    per call whether its block of :data:`TAIL_BLOCK` calls saw a context switch of the process
-    (then another job or the kernel took the CPU for a while in that block)."""
-    argv = _argv(build, xp, des, p, steps, workdir) + [str(TAIL_BLOCK)]
+    per call whether its block of ``block`` calls saw a context switch of the process (then
+    another job or the kernel took the CPU for a while in that block)."""
+    argv = _argv(build, xp, des, p, steps, workdir) + [str(int(block))]
     out = workdir / "tail_out.bin"
     if cpu is not None and shutil.which("taskset"):
         argv = ["taskset", "-c", str(cpu), *argv]
@@ -145,7 +153,7 @@ def tail_samples(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, ste
     raw = np.fromfile(out, dtype="<u4")
     steps = int(steps)
     switched = raw[steps:] > 0
-    return raw[:steps].astype(float) * 1e-9, np.repeat(switched, TAIL_BLOCK)[:steps]
+    return raw[:steps].astype(float) * 1e-9, np.repeat(switched, int(block))[:steps]
 
 
 def tail_times(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path,
@@ -293,22 +301,25 @@ def tail(ctx: Context) -> None:
     out["rounds"] = rounds
     todo = [(robot, b, label, st) for robot, (b, states) in robots.items() for label, st in states.items()]
     with tempfile.TemporaryDirectory(prefix="zmpg-tail-") as td, pinned_cpu() as cpu:
-        calls = {}
+        calls, blocks = {}, {}
         for robot, b, label, (xp, des, p) in todo:
             # as many calls as the budget allows at this state's median (at least 1000 per round)
             probe = float(np.median(tail_times(b, xp, des, p, 200, Path(td), cpu)))
             calls[robot, label] = int(min(steps, max(1000 * rounds, budget / max(probe, 1e-9)))) // rounds
+            blocks[robot, label] = tail_block(probe)
         # the states interleaved round by round: a change of the machine's load hits every state alike
         got: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray]]] = {k: [] for k in calls}
         for r in range(rounds):
             for robot, b, label, (xp, des, p) in todo:
                 ctx.say(f"tail: round {r + 1}/{rounds}, {robot} {label}, {calls[robot, label]} calls")
-                got[robot, label].append(tail_samples(b, xp, des, p, calls[robot, label], Path(td), cpu))
+                got[robot, label].append(tail_samples(b, xp, des, p, calls[robot, label], Path(td), cpu,
+                                                      blocks[robot, label]))
         for robot, b, label, (xp, des, p) in todo:
             t, pre = (np.concatenate(x) for x in zip(*got[robot, label]))
             log = b.unpack("log", np.asarray(b.function("controller")(xp, des, p)[2]).ravel())
             out.setdefault(robot, {})[label] = {
-                **_summary(t, pre), "qp_steps": float(log["qp_steps"][0]), "load_after": list(os.getloadavg()),
+                **_summary(t, pre), "block_calls": blocks[robot, label], "qp_steps": float(log["qp_steps"][0]),
+                "load_after": list(os.getloadavg()),
                 "callgrind_instr_per_call": callgrind_per_call(b, xp, des, p, Path(td)) if use_cg else None}
         out["pinned_cpu"] = cpu
     out["load_after"] = list(os.getloadavg())
@@ -323,5 +334,6 @@ def tail(ctx: Context) -> None:
         f"warm-up, pinned to one CPU, the states interleaved in {rounds} rounds, clock_gettime(CLOCK_MONOTONIC) "
         "around every call; p99.9 and the maximum include preemption by other jobs (load average "
         f"{out['load_before'][0]:.1f} before, {out['load_after'][0]:.1f} after); the *_unpreempted figures keep only "
-        f"the calls in blocks of {TAIL_BLOCK} during which the process was not switched out (getrusage), the "
+        f"the calls in blocks (about {TAIL_BLOCK_S * 1e3:g} ms of calls, at most {TAIL_BLOCK}) during which the process "
+        "was not switched out (getrusage), the "
         "step's own tail with the interrupts that stay on its CPU")

@@ -294,8 +294,12 @@ def test_tail_harness_times_each_call_and_counts_switches_per_block(h8, tmp_path
     from zmpguard.runtime.params import ControllerParams
 
     p = ControllerParams.with_omega(n, 7.0, y_l=h8.support[0] + 0.01, y_u=h8.support[1] - 0.01, dt=1e-3).pack(h8.param_layout)
-    t, pre = tail_samples(h8, xp, des, p, 2050, tmp_path)
-    assert t.shape == pre.shape == (2050,) and pre.dtype == bool
-    assert np.all(t > 0) and np.all(t < 0.1)
-    blocks = np.split(pre, range(TAIL_BLOCK, 2050, TAIL_BLOCK))
-    assert all(b.all() or not b.any() for b in blocks) and len(blocks) == 21
+    for block in (TAIL_BLOCK, 7):
+        t, pre = tail_samples(h8, xp, des, p, 2050, tmp_path, block=block)
+        assert t.shape == pre.shape == (2050,) and pre.dtype == bool
+        assert np.all(t > 0) and np.all(t < 0.1)
+        blocks = np.split(pre, range(block, 2050, block))
+        assert all(b.all() or not b.any() for b in blocks) and len(blocks) == -(-2050 // block)
+    from zmpguard.bench.tail import tail_block
+
+    assert tail_block(1e-6) == TAIL_BLOCK and tail_block(1e-5) == 10 and tail_block(0.012) == 1
