@@ -690,7 +690,9 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     do not decide recovery. ``foot_tips_at`` is the first time the ZMP left the foot (None if never).
     ``max_violation`` (m) is the largest excursion past the controller's bounds
     (what invariance control guarantees), ``support_violation`` past the foot.
-    ``diverged_at`` (s) is when the state became non-finite, if it did.
+    ``diverged_at`` (s) is when the state became non-finite, if it did. ``motor_saturated_at`` (s) is
+    the first sample at which a motor asked for its effort limit or more (the saturating plant holds it
+    there: :mod:`zmpguard.runtime.running.motors`), ``motors_saturated`` the joints; a warning says so.
 
     ``tip="pivot"`` judges the foot by the pivot bound of :mod:`zmpguard.runtime.running.tipping`
     instead (it tips when the bound on its far end's lift reaches ``FLAT_LIFT``: a one-sample excursion
@@ -751,6 +753,10 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
                         "a real robot would hit its stops")
     failure = failure_reason(t_div, t_tip, t_unl, t_gnd, t_pi, final_error)
     recovered = failure is None
+    motors = motor_summary(res.t, res.tau, getattr(build, "description", None) or res.description, res.joint_names)
+    if motors["motor_saturated_at"] is not None:
+        warnings.append(f"motors asked for their effort limits from t = {motors['motor_saturated_at']:.3f} s "
+                        f"({', '.join(motors['motors_saturated'])}); the saturating plant holds them there")
     return {
         "scenario": sc.name, "robot": sc.robot, "law": sc.controller.law, "switching": sc.controller.switching,
         "actuators": getattr(sc, "actuators", "motor"),
@@ -779,7 +785,7 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
         "diverged": diverged_at is not None, "diverged_at": diverged_at,
         # the motors at their effort limits (zmpguard.runtime.running.motors): the first sample a motor
         # asked for its limit or more (the saturating plant held it there; s; None: never)
-        **motor_summary(res.t, res.tau, getattr(build, "description", None) or res.description, res.joint_names),
+        **motors,
         "steps": int(len(zmp)), "dt": sc.dt, "duration": sc.duration, "wall_s": res.wall_s,
         "real_time_factor": sc.duration / res.wall_s if res.wall_s > 0 else None,
         "pushes": [{"t": p.t, "point": p.point, "impulse": list(p.impulse), "duration": p.duration}
