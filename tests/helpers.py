@@ -313,13 +313,14 @@ def standalone_objects(sta: Path, opt: str = "-O0") -> list[str]:
     keyed by the sources' sha256 and the flags: tests link their own drivers against these
     objects instead of compiling the generated unit again. They live in :data:`OBJECT_DIR` of
     the run's build folder, so a warm build folder keeps them and the run's background builds
-    (``tests/prebuild.py``) can make them early; one compile per object (a lock), published by rename.
+    (``tests/prebuild.py``) can make them early; one compile per object (the build step's
+    :func:`~zmpguard.codegen.build.key_lock`), published by rename.
 
     ``-O0`` by default: what the tests check (the outputs, the allocations) does not depend on the
     optimisation level, since without ``-ffast-math`` and FMA contraction (``-std=c99`` turns it off,
     and x86-64's baseline has no FMA) the compiler may not reorder floating-point arithmetic; and
     the 1.5 MB generated unit of humanoid8 compiles in 6 s of CPU at ``-O0`` against 30 s at ``-O2``."""
-    import fcntl
+    from zmpguard.codegen.build import key_lock
 
     cc = c_compiler()
     if cc is None:
@@ -333,8 +334,7 @@ def standalone_objects(sta: Path, opt: str = "-O0") -> list[str]:
                              + opt.encode()).hexdigest()[:20]
         obj = folder / f"{src.stem}-{key}.o"
         if not obj.exists():
-            with open(folder / f"{obj.name}.lock", "w") as lock:
-                fcntl.flock(lock, fcntl.LOCK_EX)  # another process may be compiling it: wait, then reuse
+            with key_lock(folder, obj.name):  # another process may be compiling it: wait, then reuse
                 if not obj.exists():
                     tmp = obj.with_suffix(f".{os.getpid()}.tmp.o")
                     subprocess.run([cc, "-std=c99", opt, f"-I{sta}", "-c", str(src), "-o", str(tmp)], check=True,

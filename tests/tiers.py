@@ -261,20 +261,20 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 
 def pytest_collection_finish(session: pytest.Session) -> None:
-    """Start ``prebuild.py`` when the run selects :data:`PREBUILD_MIN` build tests or more (not
-    in a child pytest of a test, nor with ``$ZMPGUARD_PREBUILD=0``)."""
+    """Start ``prebuild.py`` when the run selects :data:`PREBUILD_MIN` build tests or more
+    (``$ZMPGUARD_PREBUILD=0``: never). A child pytest that a test starts selects a few tests, so it
+    starts none."""
     if os.environ.get("ZMPGUARD_PREBUILD", "1") == "0" or _state.get("prebuild") is not None:
         return
     if sum(item.get_closest_marker("build") is not None for item in session.items) < PREBUILD_MIN:
         return
     root = run_build_root()
     root.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, ZMPGUARD_PREBUILD="0")  # its own imports of conftest start nothing
     with open(root / ".zmpguard-prebuild.log", "ab") as log:
         # its own session: the end of the run stops it and the compilers it started, together
         _state["prebuild"] = subprocess.Popen([sys.executable, str(Path(__file__).with_name("prebuild.py"))],
                                               stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                              env=env, start_new_session=True)
+                                              start_new_session=True)
 
 
 def _stop_prebuild() -> None:
