@@ -980,8 +980,8 @@ LEX_PROX_MAX = 1.0e-2
 #: priority 1 past its bound by the margin: 2.7e-9 m of ZMP in test_constraints' conflict)
 LEX_ITERS = 10
 LEX_STILL = 1.0e-12
-#: the warm starts' rounds of dropping sides with a negative multiplier (qp_warm; each round is a
-#: factorisation of the K x K Gram matrix, the largest piece of the relaxation's code)
+#: the warm starts' rounds of dropping sides with a negative multiplier (qp_factor.qp_warm_factored;
+#: each round is a rebuild of the active set's factor)
 LEX_WARM_ROUNDS = 1
 #: at a level's end every side kept so far is widened to the iterate's violation plus this (scaled
 #: units): the iterate is then inside every later problem by this much, which so has an interior

@@ -391,20 +391,17 @@ def _side(D: dict[str, ca.SX], p: ca.SX, n: int, m: int) -> tuple[ca.SX, ca.SX, 
 def _step(d: QPDims) -> ca.Function:
     """One step of :func:`qp_chain`'s solver: ``(st, data, soft) -> (st_out, done)``."""
     n, m, K = d.n, d.m, d.K
-    j = J = K  # the slots the step reads, and those it may change
     st, data, soft, S, D = _inputs(d)
     z, p, lam_p = S["z"], S["p"], S["lam_p"]
     g, bnd, soft_p = _side(D, p, n, m)
     N = [S["N"][k * n:(k + 1) * n] for k in range(K)]
     Q = [[S["Q"][k * K + l] for l in range(K)] for k in range(K)]
     occ = [S["occ"][k] > 0.5 for k in range(K)]
-    w, r, dz, gg, full, t, kdrop, infeasible = step_length(n, N[:j], [row[:j] for row in Q[:j]], occ[:j], S["sft"],
+    w, r, dz, gg, full, t, kdrop, infeasible = step_length(n, N, Q, occ, S["sft"],
                                                             S["lam"], g, z, bnd, soft_p, lam_p)
-    w, r = w + [ca.SX(0)] * (J - j), r + [ca.SX(0)] * (J - j)
-    occ_J = occ[:j] + [ca.SX(0)] * (J - j)  # slot j (if any) is free
-    ins, overflow = insertion_slots(occ_J, full)  # an overflow is possible only with j == K
+    ins, overflow = insertion_slots(occ, full)
     bad = ca.logic_or(infeasible, overflow)
-    drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(j)] + [ca.SX(0)] * (J - j)
+    drop = [ca.logic_and(ca.logic_not(full), kdrop == k) for k in range(K)]
     ok = ca.logic_not(bad)
 
     def keep(new: ca.SX, old: ca.SX) -> ca.SX:
@@ -412,8 +409,8 @@ def _step(d: QPDims) -> ca.Function:
 
     z_new = keep(z - t * dz, z)
     lam_new, N_new, occ_new, sid_new, sft_new = [], [], [], [], []
-    for k in range(J):
-        lk = select(occ_J[k], S["lam"][k] - t * r[k], 0.0)
+    for k in range(K):
+        lk = select(occ[k], S["lam"][k] - t * r[k], 0.0)
         lk = select(ins[k], lam_p + t, select(drop[k], 0.0, ca.fmax(lk, 0.0)))
         lam_new.append(keep(lk, S["lam"][k]))
         N_new.append(keep(select(ins[k], g, select(drop[k], ca.SX.zeros(n), N[k])), N[k]))
@@ -421,9 +418,9 @@ def _step(d: QPDims) -> ca.Function:
         sid_new.append(keep(select(ins[k], p, select(drop[k], -1.0, S["sid"][k])), S["sid"][k]))
         sft_new.append(keep(select(ins[k], soft_p, select(drop[k], 0.0, S["sft"][k])), S["sft"][k]))
     # Q stays symmetric to the last bit (both halves are the same numbers), so the upper half is the
-    # lower half's values: half the selections; slots from J on are unchanged
+    # lower half's values: half the selections
     Qn = [[Q[k][l] for l in range(K)] for k in range(K)]
-    for k in range(J):
+    for k in range(K):
         for l in range(k + 1):
             if k == l:
                 val = select(ins[k], gg + soft_p, select(drop[k], 1.0, Q[k][l]))
@@ -434,21 +431,18 @@ def _step(d: QPDims) -> ca.Function:
             Qn[k][l] = Qn[l][k] = keep(val, Q[k][l])
     Q_new = [Qn[k][l] for k in range(K) for l in range(K)]
     inset_new = []
-    dropped_sid = sum((select(drop[k], S["sid"][k], 0.0) for k in range(j)), ca.SX(0))
-    any_drop = sum((select(drop[k], 1.0, 0.0) for k in range(j)), ca.SX(0)) > 0.5
+    dropped_sid = sum((select(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
+    any_drop = sum((select(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
     for s in range(2 * m):
         v = S["inset"][s]
         v = select(ca.logic_and(full, p == s), 1.0, v)
         v = select(ca.logic_and(any_drop, dropped_sid == s), 0.0, v)
         inset_new.append(keep(v, S["inset"][s]))
 
-    def slots(name: str, new: list) -> ca.SX:
-        return ca.vertcat(*new, S[name][J:])
-
     out = dict(S)
     out.update({
-        "z": z_new, "N": ca.vertcat(*N_new, S["N"][J * n:]), "Q": ca.vertcat(*Q_new), "lam": slots("lam", lam_new),
-        "occ": slots("occ", occ_new), "sid": slots("sid", sid_new), "sft": slots("sft", sft_new),
+        "z": z_new, "N": ca.vertcat(*N_new), "Q": ca.vertcat(*Q_new), "lam": ca.vertcat(*lam_new),
+        "occ": ca.vertcat(*occ_new), "sid": ca.vertcat(*sid_new), "sft": ca.vertcat(*sft_new),
         "inset": ca.vertcat(*inset_new),
     })
     out.update(stepped_scalars(S, ok, bad, full, t))
@@ -482,14 +476,6 @@ def qp_chain(n: int, m: int, K: int | None = None) -> tuple[ca.Function, QPDims]
     slots (:func:`qp_dims`)."""
     d = qp_dims(n, m, K=K)
     return nested_chain(d, _iterate(d)), d
-
-
-def _starts(d: QPDims) -> list[int]:
-    out, o = [], 0
-    for _name, size in state_layout(d):
-        out.append(o)
-        o += size
-    return out
 
 
 def nested_chain(d: QPDims, it: ca.Function, pick: ca.Function | None = None, start: bool = False,

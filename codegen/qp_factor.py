@@ -33,7 +33,7 @@ import casadi as ca
 from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, data_layout, insertion_slots, nested_chain, qp_dims,
                                  qp_initial_state, qp_pick, qp_pick_lean, select, state_layout, state_offsets,
                                  step_length, stepped_scalars)
-from zmpguard.runtime.params import split
+from zmpguard.runtime.params import offsets, split
 
 __all__ = ["factored_dims", "qp_chain_factored_from", "qp_warm_factored", "CHAIN_BLOCK"]
 
@@ -271,8 +271,8 @@ def _drop(d: QPDims, j: int | None = None) -> ca.Function:
 
 def _partial(d: QPDims, dec: ca.MX) -> ca.MX:
     """Whether the decision ``dec`` is a partial step (taken, not full): a slot leaves."""
-    off = dict(zip([k for k, _ in _decision_layout(d)], _offsets(_decision_layout(d))))
-    return ca.logic_and(dec[off["ok"]] > 0.5, dec[off["full"]] < 0.5)
+    off = offsets(_decision_layout(d))
+    return ca.logic_and(dec[off["ok"][0]] > 0.5, dec[off["full"][0]] < 0.5)
 
 
 @lru_cache(maxsize=32)
@@ -310,14 +310,6 @@ def _iterate_factored(d: QPDims, pattern: tuple | None = None, live: tuple | Non
                        {"always_inline": True})
 
 
-def _offsets(lay: list[tuple[str, int]]) -> list[int]:
-    out, o = [], 0
-    for _k, size in lay:
-        out.append(o)
-        o += size
-    return out
-
-
 @lru_cache(maxsize=32)
 def qp_chain_factored_from(n: int, m: int, K: int | None = None, pattern: tuple | None = None,
                            live: tuple | None = None) -> tuple[ca.Function, QPDims]:
@@ -343,9 +335,8 @@ def _append(d: QPDims, j: int | None = None) -> ca.Function:
     """``(set, g, sid, sf, b, cand, was) -> set``: one slot of a previous active set offered to the set
     being rebuilt (its normal, side, softness, bound; ``cand``: it may join, ``was``: it was active).
     A candidate joins at slot ``cnt`` when its pivot, the Schur complement
-    ``|g|^2 + sf - |L^-1 N g|^2``, exceeds ``TOL_D (1 + sf)`` (the test of
-    :func:`zmpguard.codegen.qp._cholesky_keep`: a side that the new softness makes dependent on the
-    ones before it leaves); a side that was active and does not join leaves the set of active sides.
+    ``|g|^2 + sf - |L^-1 N g|^2``, exceeds ``TOL_D (1 + sf)`` (a side that the new softness makes
+    dependent on the ones before it leaves); a side that was active and does not join leaves the set of active sides.
     ``j``: for a set with fewer than ``j`` slots in use (default ``K``; :func:`factored_tiers`), on its
     first ``j`` slots (the free ones add exact zeros to the solve), the others passed through."""
     Kd, n, m = d.K, d.n, d.m
@@ -430,7 +421,7 @@ def _rebuild(d: QPDims) -> ca.Function:
 
 @lru_cache(maxsize=32)
 def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> ca.Function:
-    """``qp_warm(st, data, soft) -> st0``: :func:`zmpguard.codegen.qp.qp_warm` for the factored state.
+    """``qp_warm(st, data, soft) -> st0``: the warm start of the relaxation's solves, on the factored state.
 
     The previous active set's multipliers for the new bounds ``b`` are ``lam = -Q^-1 b`` (two
     triangular solves with the state's ``L`` when the new softness of every active side is its old
@@ -438,7 +429,7 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
     leaving). The sides with a negative multiplier leave (``rounds`` times at most, each a rebuild);
     the start is the minimum on what is left when every multiplier is then ``>= 0`` and every active
     side has a bound, else :func:`~zmpguard.codegen.qp.qp_initial_state`: the solver reaches the same
-    optimum either way (see ``qp_warm``)."""
+    optimum either way."""
     d = factored_dims(n, m, K)
     K = d.K
     lay = state_layout(d)
@@ -487,7 +478,7 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
 
     # the gathers and branches (MX)
     off = state_offsets(d)
-    so = _offsets(slay)
+    so = offsets(slay)
     st_m = ca.MX.sym("st", nst)
     data = ca.MX.sym("data", sum(k for _, k in data_layout(d)))
     soft = ca.MX.sym("soft", m)
@@ -496,10 +487,10 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
         return v[o:o + size]
 
     def of_state(name: str) -> ca.MX:
-        return part(st_m, off[name][0], off[name][1])
+        return part(st_m, *off[name])
 
     def of_set(v: ca.MX, name: str) -> ca.MX:
-        return part(v, so[[k for k, _ in slay].index(name)], dict(slay)[name])
+        return part(v, *so[name])
 
     sid = of_state("sid")
     side = ca.fmin(ca.fmax(sid, 0), 2 * m - 1)
