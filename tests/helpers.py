@@ -320,12 +320,13 @@ def standalone_objects(sta: Path, opt: str = "-O0") -> list[str]:
     optimisation level, since without ``-ffast-math`` and FMA contraction (``-std=c99`` turns it off,
     and x86-64's baseline has no FMA) the compiler may not reorder floating-point arithmetic; and
     the 1.5 MB generated unit of humanoid8 compiles in 6 s of CPU at ``-O0`` against 30 s at ``-O2``."""
+    from tiers import run_build_root
     from zmpguard.codegen.build import key_lock
 
     cc = c_compiler()
     if cc is None:
         pytest.skip("no C compiler")
-    folder = Path(os.environ["ZMPGUARD_BUILD_DIR"]) / OBJECT_DIR
+    folder = run_build_root() / OBJECT_DIR
     folder.mkdir(parents=True, exist_ok=True)
     out = []
     for name in ("controller.c", "zmpg_controller_gen.c"):

@@ -423,7 +423,7 @@ def test_exported_sx_entry_points_substitute_zeros_for_null_inputs(tmp_path):
     assert _direct_inputs(text) == text  # no entries: an exported function keeps the tests
     for name, src in (("old", text), ("new", new)):
         (tmp_path / f"{name}.c").write_text(src)
-        subprocess.run(["cc", "-O1", "-fPIC", "-shared", "-o", str(tmp_path / f"{name}.so"), str(tmp_path / f"{name}.c"),
+        subprocess.run([*compiler_identity().command, "-O1", "-fPIC", "-shared", "-o", str(tmp_path / f"{name}.so"), str(tmp_path / f"{name}.c"),
                         "-lm"], check=True)
     D = ctypes.POINTER(ctypes.c_double)
     xs, ys = (ctypes.c_double * 3)(0.1, -0.4, 2.0), (ctypes.c_double * 2)(0.7, -1.5)

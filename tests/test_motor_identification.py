@@ -26,6 +26,7 @@ from scipy.integrate import solve_ivp
 from helpers import flat
 from zmpguard.codegen.estimation import motor_identification_function, motor_input_function
 from zmpguard.runtime.controller import Controller
+from zmpguard.runtime.running.controller import motor_constants
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.params import motor_param_layout, motor_state_layout, layout_size
 
@@ -138,7 +139,7 @@ def standing(h8, push):
 
 @pytest.mark.timeout(120)
 def test_measured_torques_identify_stiffer_motors_and_keep_the_posture(h8, standing):
-    K = np.array([float(lk["joint"]["K"]) for lk in h8.description["links"][1:]])
+    K = motor_constants(h8)
     K_real = 1.2 * K
     q_off, _, _, _ = _real_motor_run(h8, standing, K_real, 1500, measured=False)
     q_on, qd_on, tau_on, ctl = _real_motor_run(h8, standing, K_real, 1500, measured=True)
@@ -168,7 +169,7 @@ def test_the_models_own_torques_give_todays_commands(h8, standing):
             xp = flat(plant(xp, V[-1], sc.dt))
         outs.append(np.array(V))
     assert np.allclose(outs[0], outs[1], rtol=1e-9, atol=1e-6 * np.abs(outs[0]).max())
-    K = np.array([float(lk["joint"]["K"]) for lk in h8.description["links"][1:]])
+    K = motor_constants(h8)
     assert np.allclose(ctl.motors.K_hat, K, rtol=1e-9)  # the model's motors identify as themselves
 
 

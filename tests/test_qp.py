@@ -334,7 +334,8 @@ def test_factored_step_on_fewer_slots_is_the_full_step_bitwise():
                 break
             S = split(np.array(s).ravel(), state_layout(d))
             cnt = int((S["occ"] > 0.5).sum())
-            s1 = np.array(it(s, dat, sft)[0]).ravel()  # the chain's iteration (step and pick)
+            s_next, done_next = it(s, dat, sft)  # the chain's iteration (step and pick)
+            s1 = np.array(s_next).ravel()
             if cnt < j:
                 a, b = (np.array(v).ravel() for v in both(s, dat, sft))
                 assert np.array_equal(a, b)
@@ -343,7 +344,7 @@ def test_factored_step_on_fewer_slots_is_the_full_step_bitwise():
             else:
                 above += 1
             drops += int((split(s1, state_layout(d))["occ"] > 0.5).sum() < cnt)
-            s, done = it(s, dat, sft)
+            s, done = s_next, done_next
     assert compared > 100 and above > 20 and drops > 10
 
 
