@@ -282,9 +282,9 @@ def test_tail_summary_separates_the_preempted_blocks():
 
 
 def test_tail_harness_times_each_call_and_counts_switches_per_block(h8, tmp_path):
-    """The tail harness on the session's humanoid8 build: one time per call, a preemption flag
-    per block of TAIL_BLOCK calls (constant inside a block), and the controller's outputs at the
-    state are what the library gives (the harness calls the same function)."""
+    """The tail harness on the session's humanoid8 build: one time per call, and one context-switch
+    count per block of ``block`` calls written by the harness (so the preemption flag is constant
+    inside a block)."""
     from zmpguard.bench.tail import TAIL_BLOCK, tail_samples
 
     n = h8.n
@@ -300,6 +300,8 @@ def test_tail_harness_times_each_call_and_counts_switches_per_block(h8, tmp_path
         assert np.all(t > 0) and np.all(t < 0.1)
         blocks = np.split(pre, range(block, 2050, block))
         assert all(b.all() or not b.any() for b in blocks) and len(blocks) == -(-2050 // block)
+        # what the harness wrote: a time per call, then a switch count per block
+        assert (tmp_path / "tail_out.bin").stat().st_size == 4 * (2050 + -(-2050 // block))
     from zmpguard.bench.tail import tail_block
 
     assert tail_block(1e-6) == TAIL_BLOCK and tail_block(1e-5) == 10 and tail_block(0.012) == 1
