@@ -116,11 +116,12 @@ class Context:
         return self._build
 
     def scenario(self) -> Scenario:
-        """The benchmark scenario: ``one_leg_push`` for humanoid8, else the robot's default."""
+        """The benchmark scenario: ``one_leg_push_paper`` for humanoid8 (the paper's law, which the Python
+        and Pinocchio references implement), else the robot's default."""
         if self._scenario is None:
             from zmpguard.runtime.setup.scenario import default_scenario
 
-            name = "one_leg_push" if self.robot == "humanoid8" else default_scenario(self.robot)
+            name = "one_leg_push_paper" if self.robot == "humanoid8" else default_scenario(self.robot)
             self._scenario = Scenario(self.build(), name)
             self.R["scenario"] = self._scenario.info()
         return self._scenario

@@ -120,7 +120,7 @@ def run_bench(
 
     Args:
         robot: robot of the step, scenario and peer benchmarks (scenario
-            ``one_leg_push`` for humanoid8, else the robot's bundled scenario).
+            ``one_leg_push_paper`` for humanoid8, else the robot's bundled scenario).
         quick: the short configuration of every section (``--quick``).
         progress: receives one short message per stage.
         build_root: root of the warm builds and of the cached C++ peer.

@@ -193,7 +193,8 @@ def demo(out, scenario, robot, law, animate, report, build_dir, support, as_json
         echo_json({**res.comparison, "files": {k: str(v) for k, v in sorted(res.files.items())}})
         return
     w, wo = res.with_ic.summary, res.without_ic.summary
-    click.echo(f"{sc.name} on {build.robot} ({sc.duration:g} s at dt = {sc.dt * 1e3:g} ms; "
+    click.echo(f"{sc.name} on {build.robot}, {w['law']} law against nominal control ({sc.duration:g} s at "
+               f"dt = {sc.dt * 1e3:g} ms; "
                f"pushes: " + ", ".join(f"{abs(p.impulse[0]):g} N s at {p.point} t={p.t:g} s" for p in sc.pushes) + ")")
     click.echo(table({"with invariance": w, "without": wo}, COMPARISON_KEYS))
     click.echo(_verdict_lines({"with invariance": w, "without": wo}))

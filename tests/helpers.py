@@ -13,6 +13,9 @@
 * :data:`SINGLE_JOINT`: the paper's single-joint robot's constants, typed independently of its YAML.
 * :data:`MINI3D`: a small 3-D robot on one sole; :func:`spatial_params` its controller settings.
 * :func:`make_short_runs`: humanoid8 standing, pushed, with and without invariance control.
+* :func:`paper` (a fixture: ``from helpers import paper``): ``one_leg_push_paper`` on humanoid8, the
+  paper's Sec. V-B scenario under its weighted law (17), for the tests that pin that law's figures
+  (the bundled ``one_leg_push``, the ``push`` fixture, runs the capture law).
 * :func:`run_with_disturbance`: the plug-in controller on the model's own plant with a known joint torque.
 * :func:`chromium` (:data:`CHROMIUM`, :data:`needs_chromium`): a page in headless Chromium.
 * :func:`run_standalone`: a build's standalone C controller on a run's measured states.
@@ -40,7 +43,7 @@ import pytest
 
 __all__ = ["TALOS", "ROMEO", "robots_dir", "MaxErrors", "SoleHeldReference", "random_states", "paths",
            "plugin_torques", "flat", "SingleJointConstants", "SINGLE_JOINT", "MINI3D", "MINI3D_FOOT", "spatial_params", "run_with_disturbance",
-           "make_short_runs", "CHROMIUM", "needs_chromium", "chromium", "console_lines", "root_attrs", "c_compiler",
+           "make_short_runs", "paper", "CHROMIUM", "needs_chromium", "chromium", "console_lines", "root_attrs", "c_compiler",
            "STANDALONE_DRIVER", "run_standalone", "OBJECT_DIR", "standalone_objects", "make_build", "zmp_numeric", "qdd_by_brentq"]
 
 def flat(x: Any) -> np.ndarray:
@@ -248,6 +251,14 @@ def spatial_params(n: int, law: str = "nearest", **kw: Any) -> Any:
     return ControllerParams(n=n, KP=KP, KD=KD, KA=KA, dt=1e-3, law=law, **kw)
 
 
+
+
+@pytest.fixture(scope="module")
+def paper(h8):
+    """The bundled ``one_leg_push_paper`` on humanoid8: ``one_leg_push`` under the paper's weighted law (17)."""
+    from zmpguard.runtime.scenario import load_scenario
+
+    return load_scenario("one_leg_push_paper", h8.joint_names, h8.point_names, tuple(h8.support))
 
 
 def make_short_runs(humanoid):

@@ -20,7 +20,7 @@ def setup():
     from zmpguard.runtime.library import load_build
 
     build = load_build("humanoid8")
-    S = Scenario(build, "one_leg_push")
+    S = Scenario(build, "one_leg_push_paper")  # the paper's law, which the references implement
     xp, lg = whole(build, S)
     return build, S, xp, lg
 

@@ -153,7 +153,7 @@ def test_compiled_peer_reproduces_the_compiled_trajectory(tmp_path):
     from zmpguard.runtime.library import load_build
 
     b = load_build("humanoid8")
-    S = Scenario(b, "one_leg_push")
+    S = Scenario(b, "one_leg_push_paper")  # the paper's law, which the peer implements
     xp, lg = whole(b, S)
     peer = PinocchioCppPeer(exe, b.description, b.param_layout, tmp_path)
     X, L = peer.run(S.x0, S.des[:, :200], S.p)

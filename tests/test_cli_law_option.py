@@ -35,10 +35,11 @@ def test_law_reaches_the_run_with_invariance_control(h8, push, seen, tmp_path, c
     if command == "validate":
         pytest.importorskip("mujoco")
     args = [command] + (["--out", str(tmp_path)] if command == "demo" else ["humanoid8"])
-    for extra, want in (([], push.controller.law), (["--law", "capture"], "capture"), (["--law", "nearest"], "nearest")):
+    for extra, want in (([], "capture"), (["--law", "weighted"], "weighted"), (["--law", "nearest"], "nearest"),
+                        (["--scenario", "one_leg_push_paper"], "weighted")):
         r = CliRunner().invoke(main, args + extra)
         assert isinstance(r.exception, _Seen), r.output
         assert seen[-1] == want
-    assert push.controller.law == "weighted"  # the paper's law stays the bundled one
+    assert push.controller.law == "capture"  # the bundled one_leg_push's law, with no extra argument
     r = CliRunner().invoke(main, args + ["--law", "off"])
     assert r.exit_code == 2 and "--law" in r.output and "Traceback" not in r.output

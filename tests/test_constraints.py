@@ -186,8 +186,9 @@ def test_demo_with_every_condition(humanoid):
 
 def test_torque_limit_binds_and_holds(humanoid):
     """A stance-ankle torque limit below what the push needs: the limit holds (sampled
-    time, to 1e-6 of it) and the torque condition is reported active."""
-    sc = _sc(humanoid)
+    time, to 1e-6 of it) and the torque condition is reported active (the paper's law: it needs
+    the 140 N m within the first 1.5 s; the capture law, moving more gently, does not)."""
+    sc = _sc(humanoid, "one_leg_push_paper")
     desc = dict(humanoid.description)
     links = [dict(lk) for lk in desc["links"]]
     links[1] = {**links[1], "joint": {**links[1]["joint"], "effort_limit": 140.0}}

@@ -12,7 +12,7 @@ from zmpguard.runtime.errors import ScenarioError
 from zmpguard.runtime.params import CAPTURE_DEFAULTS, ControllerParams, LAWS
 from zmpguard.runtime.running.criterion import FAIL_DWELL, sustained_onset
 from zmpguard.runtime.simulate import simulate
-from helpers import flat
+from helpers import flat, paper  # noqa: F401  (paper: a fixture, the weighted law's scenario)
 
 
 @pytest.fixture(scope="module")
@@ -98,10 +98,10 @@ def test_centroidal_momentum_changes_by_the_ground_force_moment():
         assert Ld == pytest.approx(-cz * f_x - (r - cx) * f_z, rel=1e-6, abs=1e-6)
 
 
-def test_failure_prediction_on_real_pushes(h8, push):
-    ok = simulate(h8, push, warn=False).summary
+def test_failure_prediction_on_real_pushes(h8, paper):
+    ok = simulate(h8, paper, warn=False).summary
     assert ok["recovered"] and ok["predicted_failure_at"] is None
-    bad = simulate(h8, scale_push(push, 0, 52.0), warn=False).summary
+    bad = simulate(h8, scale_push(paper, 0, 52.0), warn=False).summary
     assert not bad["recovered"]
     t = bad["predicted_failure_at"]
     # a marginal failure (the weighted law's limit is 43.8 N s): the capture point crosses the heel
@@ -112,15 +112,15 @@ def test_failure_prediction_on_real_pushes(h8, push):
     # a 52 N s push from behind at the head: the capture point leaves over the toe at once
     from zmpguard.runtime.probes import probe_scenario
 
-    fwd = simulate(h8, probe_scenario(push.with_pushes([]), "head", 0.0, 30.0, 2.0), warn=False).summary
+    fwd = simulate(h8, probe_scenario(paper.with_pushes([]), "head", 0.0, 30.0, 2.0), warn=False).summary
     assert not fwd["recovered"] and fwd["predicted_failure_at"] == pytest.approx(2.0, abs=1e-9)
 
 
-def test_backup_trigger_of_the_controller_plug_in(h8, push):
+def test_backup_trigger_of_the_controller_plug_in(h8, paper):
     from zmpguard.runtime.controller import Controller
     from zmpguard.runtime.simulate import initial_state
 
-    sc = scale_push(push, 0, 52.0).with_estimation(None)  # the plug-in on the welded plant: its model exactly
+    sc = scale_push(paper, 0, 52.0).with_estimation(None)  # the plug-in on the welded plant: its model exactly
     n = h8.n
     impulse = h8.function("impulse")
     names = [p for p in h8.point_names if not p.startswith("joint:")]
@@ -157,11 +157,11 @@ def test_backup_trigger_of_the_controller_plug_in(h8, push):
     assert drive(raw) == flags and raw.failure_predicted_at == sustained_onset(tt, np.array(flags), sc.dt, 0.0)
     # the same step as the compiled closed loop predicts (RK4 vs the exact motor: within a few steps)
     assert t == pytest.approx(ref.summary["predicted_failure_at"], abs=0.005)
-    assert xi < push.admissible[0] - CAPTURE_DEFAULTS["fail_margin"]
+    assert xi < paper.admissible[0] - CAPTURE_DEFAULTS["fail_margin"]
 
 
-def test_capture_law_survives_a_push_the_greedy_laws_do_not(h8, push):
-    sc = scale_push(push, 0, 50.0)
+def test_capture_law_survives_a_push_the_greedy_laws_do_not(h8, paper):
+    sc = scale_push(paper, 0, 50.0)
     w = simulate(h8, sc, warn=False).summary
     c_res = simulate(h8, sc.with_law("capture"), warn=False)
     c = c_res.summary
@@ -171,7 +171,7 @@ def test_capture_law_survives_a_push_the_greedy_laws_do_not(h8, push):
     assert c["predicted_failure_at"] is None
     assert c_res.capture_active.any() and not simulate(h8, sc.with_law("nearest"), warn=False).summary["recovered"]
     # the capture point is held inside the support throughout (to the condition's softness)
-    assert np.nanmin(c_res.capture) > push.admissible[0] + CAPTURE_DEFAULTS["cp_inset"] - 0.03
+    assert np.nanmin(c_res.capture) > paper.admissible[0] + CAPTURE_DEFAULTS["cp_inset"] - 0.03
 
 
 def test_capture_law_at_mid_foot(h8, midfoot):
@@ -263,7 +263,7 @@ def test_holding_the_nominal_raises_the_mid_foot_limit(h8, midfoot):
     assert not f["recovered"] or f["joints_outside_limits"]  # without the hold it crosses the shoulder's stop
 
 
-def test_criterion_watches_the_law_s_own_capture_point(h8, push):
+def test_criterion_watches_the_law_s_own_capture_point(h8, paper):
     """Under law capture the flag is on ``xi + cp_alpha L/(m c_z omega0)`` (logged ``xi_f``) at the
     law's margin (50 mm); under the greedy laws on ``xi`` at 20 mm."""
     import casadi as ca
@@ -276,7 +276,7 @@ def test_criterion_watches_the_law_s_own_capture_point(h8, push):
     s = model.sym
     f = ca.Function("L", [s["q"], s["qd"]], [centroidal_momentum_expr(model), s["com"][1]])
     mass = float(model.description.total_mass)
-    sc = scale_push(push, 0, 50.0)
+    sc = scale_push(paper, 0, 50.0)
     w = simulate(h8, sc, warn=False)
     np.testing.assert_array_equal(w.capture_f, w.capture)
     c = simulate(h8, sc.with_law("capture"), warn=False)
@@ -287,7 +287,7 @@ def test_criterion_watches_the_law_s_own_capture_point(h8, push):
     # the 50 N s push that law capture recovers stays within the law's margin, and is not flagged
     assert np.nanmax(capture_excess(c)) < CAPTURE_DEFAULTS["fail_margin_capture"] and not c.failure_flag.any()
     # a 60 N s push it does not: the flag rises in the step the capture point passes the margin
-    big = simulate(h8, scale_push(push, 0, 60.0).with_law("capture"), warn=False)
+    big = simulate(h8, scale_push(paper, 0, 60.0).with_law("capture"), warn=False)
     assert not big.summary["recovered"]
     k = int(np.flatnonzero(capture_excess(big) > CAPTURE_DEFAULTS["fail_margin_capture"])[0])
     assert int(np.flatnonzero(big.failure_flag)[0]) == k and big.summary["predicted_failure_at"] == big.t[k]
@@ -364,16 +364,16 @@ def test_capture_weights_replace_the_weights_under_law_capture(h8):
         load({"weights": 3})
 
 
-def test_failure_study_small_batch_and_figures(h8, push):
+def test_failure_study_small_batch_and_figures(h8, paper):
     from zmpguard.runtime.failure import capture_figure, confusion_figure, failure_study, lead_time_figure
 
-    st = failure_study(h8, push, 12, seed=5)
+    st = failure_study(h8, paper, 12, seed=5)
     c = st.confusion()
     assert c["tp"] + c["fp"] + c["fn"] + c["tn"] == 12
     # every record's verdict is the simulation's own (replay one)
     from zmpguard.runtime.montecarlo import replay
 
-    _, res = replay(h8, push, 5, 3)
+    _, res = replay(h8, paper, 5, 3)
     assert res.summary["recovered"] == st.records[3]["recovered"]
     assert res.summary["predicted_failure_at"] == st.records[3]["predicted_at"]
     assert len(st.sweep()) == 31
@@ -386,7 +386,7 @@ def test_failure_study_small_batch_and_figures(h8, push):
     assert capture_figure(res, ax=ax) is fig
     # a run that falls is drawn in full only until its real foot would tip or it reaches the ground
     # (to 3.6 s: the fallen robot's last 2.4 s, its motors saturated, would only cost QP steps)
-    fell = simulate(h8, dataclasses.replace(scale_push(push, 0, 50.0), duration=3.6), warn=False)
+    fell = simulate(h8, dataclasses.replace(scale_push(paper, 0, 50.0), duration=3.6), warn=False)
     fig2 = capture_figure(fell)
     ax2 = fig2.axes[0]
     # the weighted law's fall: the motors saturate from 3.286 s and the foot tips at 3.287 s (the plant without

@@ -11,6 +11,7 @@ from click.testing import CliRunner
 from zmpguard.runtime.errors import DistributionError
 from zmpguard.runtime.executors import SerialExecutor, open_executor
 from zmpguard.runtime.montecarlo import load_distribution, monte_carlo, replay, sample_push, wilson
+from helpers import paper  # noqa: F401  (a fixture: the weighted law's figures below)
 
 
 def test_wilson_matches_scipy():
@@ -58,27 +59,27 @@ def test_results_independent_of_executor_and_chunking(h8, push):
     assert [(r["point"], r["impulse"]) for r in w] == [(r["point"], r["impulse"]) for r in o]
 
 
-def test_replay_reproduces_a_record(h8, push):
-    mc = monte_carlo(h8, push, 8, seed=11)
+def test_replay_reproduces_a_record(h8, paper):
+    mc = monte_carlo(h8, paper, 8, seed=11)
     for rec in (next(r for r in mc.records if r["recovered"]), mc.worst("weighted", 1)[0]):
-        s, res = replay(h8, push, 11, rec["index"])
+        s, res = replay(h8, paper, 11, rec["index"])
         assert s["impulse"] == rec["impulse"] and s["point"] == rec["point"]
         assert (res.summary["recovered"], res.summary["failure"]) == (rec["recovered"], rec["failure"])
         if rec["recovered"]:  # ran to the end: the summary's fields
-            assert res.summary["final_error"] == rec["final_error"] and rec["decided_at"] == push.duration
+            assert res.summary["final_error"] == rec["final_error"] and rec["decided_at"] == paper.duration
         else:  # stopped once it failed: at or after the failure it names
-            assert rec["decided_at"] < push.duration
+            assert rec["decided_at"] < paper.duration
         assert len(res.scenario.pushes) == 1
 
 
-def test_agrees_with_the_margin_map(h8, push):
-    # the bisected shoulder margin from the front is 42.87 N s (recovered; the scenario
-    # keeps a 5 mm ZMP margin), 42.97 is not: the Monte-Carlo verdicts say the same
+def test_agrees_with_the_margin_map(h8, paper):
+    # the weighted law's bisected shoulder margin from the front is 42.87 N s (recovered; the
+    # scenario keeps a 5 mm ZMP margin), 42.97 is not: the Monte-Carlo verdicts say the same
     d = {"points": ["shoulder"], "direction_deg": 180, "time": 2.0, "impulse": {"choice": [42.87, 42.97]}}
-    mc = monte_carlo(h8, push, 6, seed=0, distribution=d)
+    mc = monte_carlo(h8, paper, 6, seed=0, distribution=d)
     seen = {r["impulse"]: r["recovered"] for r in mc.records}
     assert seen == {42.87: True, 42.97: False}
-    zero = monte_carlo(h8, push, 3, seed=0, distribution={"impulse": 0})
+    zero = monte_carlo(h8, paper, 3, seed=0, distribution={"impulse": 0})
     assert zero.rate("weighted")["rate"] == 1.0  # no push: the scenario recovers
 
 
@@ -124,13 +125,14 @@ def test_cli_json_replay_and_errors(tmp_path):
                                   "--json", "--plot", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output
     d = json.loads(r.stdout)
-    rate = d["recovery"]["weighted"]
+    assert list(d["recovery"]) == ["capture"]  # the bundled one_leg_push's law
+    rate = d["recovery"]["capture"]
     assert rate["n"] == 6 and rate["ci"][0] <= rate["rate"] <= rate["ci"][1]
-    assert sum(b["n"] for b in d["curve"]["weighted"]) == 6 and d["seed"] == 2
+    assert sum(b["n"] for b in d["curve"]["capture"]) == 6 and d["seed"] == 2
     assert (tmp_path / "montecarlo_humanoid8.png").stat().st_size > 10_000
     assert len((tmp_path / "montecarlo_humanoid8.csv").read_text().splitlines()) == 7
-    if d["worst"]["weighted"]:
-        w = d["worst"]["weighted"][0]
+    if d["worst"]["capture"]:
+        w = d["worst"]["capture"][0]
         r = CliRunner().invoke(main, ["montecarlo", "humanoid8", "--seed", "2", "--replay", str(w["index"]), "--json"])
         assert r.exit_code == 0, r.output
         rep = json.loads(r.stdout)

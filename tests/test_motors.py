@@ -126,11 +126,12 @@ def mini_lateral(mini_build):
 @pytest.fixture(scope="module")
 def hard_push(h8):
     """humanoid8 standing in one_leg_push's first posture, 90 N s at the shoulder at 0.3 s: beyond what its
-    motors give (stance knee and hip 250 N m, shoulder 60, elbow 40)."""
+    motors give (stance knee and hip 250 N m, shoulder 60, elbow 40). The paper's weighted law
+    (``one_leg_push_paper``; also the law the rigid build has)."""
     from zmpguard.runtime.scenario import Push, load_scenario
     from zmpguard.runtime.trajectory import PostureTrajectory
 
-    sc = load_scenario("one_leg_push", h8.joint_names, h8.point_names, tuple(h8.support))
+    sc = load_scenario("one_leg_push_paper", h8.joint_names, h8.point_names, tuple(h8.support))
     return dataclasses.replace(sc, duration=1.0, trajectory=PostureTrajectory(sc.start),
                                pushes=(Push(0.3, "shoulder", (-90.0, 0.0)),))
 

@@ -100,12 +100,12 @@ def test_report_content(report_file, short_runs):
     with_ic, without = short_runs
     text = " ".join(_parse(report_file.read_text(encoding="utf-8")).text)
     text = re.sub(r"\s+", " ", text)
-    for needle in ("with invariance control (weighted): recovered", "without invariance control: not recovered",
+    for needle in ("with invariance control (capture): recovered", "without invariance control: not recovered",
                    verdict(without)[1][0],  # the summary's own failure, or the tip derived from the ZMP
                    "humanoid8", "76.000 kg", "heel 0 m, toe 0.3 m", "stance_ankle", "zmpguard report a.npz b.npz",
-                   "zmpguard simulate humanoid8.yaml --scenario one_leg_push.yaml --law weighted",
+                   "zmpguard simulate humanoid8.yaml --scenario one_leg_push.yaml --law capture",
                    "--no-invariance", with_ic.provenance["build_key"],
-                   "with invariance control (weighted): no conflicts, every condition could be met at every step",
+                   "with invariance control (capture): no conflicts, every condition could be met at every step",
                    "Conditions the controller held active over time"):
         assert needle in text, needle
     assert f"{without.summary['foot_tips_at']:.3f} s" in verdict(without)[1][0] and "tip" in verdict(without)[1][0]
@@ -184,7 +184,7 @@ def test_report_shows_the_conditions_and_their_conflicts(short_runs, monkeypatch
     monkeypatch.setattr(report, "_figures", lambda runs: [])  # the figure is checked above
     html_text, _ = render_report([run, short_runs[1]], animation=b"GIF89a")
     text = re.sub(r"\s+", " ", " ".join(_parse(html_text).text))
-    assert ("with invariance control (weighted): the conditions conflicted at 20 of 1800 steps (first at "
+    assert ("with invariance control (capture): the conditions conflicted at 20 of 1800 steps (first at "
             "t = 0.500 s)") in text
     assert "without invariance control: no conflicts" in text
 

@@ -45,7 +45,14 @@ def h8_rigid():
 
 @pytest.fixture(scope="module")
 def push_rigid(h8_rigid):
-    return load_scenario_for(h8_rigid, "one_leg_push").with_actuators("rigid")
+    """The paper's push scenario (``one_leg_push_paper``, law (17)) with rigid actuators (which have no capture law)."""
+    return load_scenario_for(h8_rigid, "one_leg_push_paper").with_actuators("rigid")
+
+
+@pytest.fixture(scope="module")
+def push(h8):
+    """The paper's push scenario with the motor model: the comparison's other side (this module's ``push``)."""
+    return load_scenario_for(h8, "one_leg_push_paper")
 
 
 @pytest.fixture(scope="module")

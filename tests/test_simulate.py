@@ -118,8 +118,24 @@ def test_push_is_the_impulse_response(single):
 # ------------------------------------------------------------------ humanoid
 @pytest.fixture(scope="module")
 def demo_runs(humanoid):
-    sc = _scenario(humanoid, "one_leg_push")
+    """The paper's Sec. V-B run (``one_leg_push_paper``: law (17)) and nominal control."""
+    sc = _scenario(humanoid, "one_leg_push_paper")
     return simulate(humanoid, sc), simulate(humanoid, sc.with_law("off")), sc
+
+
+def test_bundled_one_leg_push_is_the_paper_scenario_under_the_capture_law(humanoid):
+    """``one_leg_push`` (what ``zmpguard demo`` runs) differs from ``one_leg_push_paper`` in its law
+    alone; under it the push is recovered with the ZMP inside, nominal control tips the foot."""
+    sc, paper = _scenario(humanoid, "one_leg_push"), _scenario(humanoid, "one_leg_push_paper")
+    assert sc.controller.law == "capture" and paper.controller.law == "weighted"
+    a, b = sc.with_law("weighted").to_dict(), paper.to_dict()
+    assert {k: v for k, v in a.items() if k not in ("name", "description")} == \
+        {k: v for k, v in b.items() if k not in ("name", "description")}
+    s = simulate(humanoid, sc, warn=False).summary
+    assert s["recovered"] and s["final_error"] < 0.01 and s["max_violation"] <= 1e-4, s
+    assert s["law"] == "capture" and s["zmp_min"] == pytest.approx(0.005, abs=1e-4)  # held at the heel's margin
+    w = simulate(humanoid, sc.with_law("off"), warn=False).summary
+    assert not w["recovered"] and w["foot_tips_at"] == pytest.approx(2.026, abs=2e-3)
 
 
 def test_humanoid_demo_outcome(demo_runs):

@@ -1,16 +1,21 @@
 # The paper's Sec. V-B scenario on humanoid8: balancing on one leg, moving from
 # an initial to a final posture, pushed at t = 2.0 s frontally at the shoulder
 # (42 N s, pointing backward: -x) and at t = 4.0 s from behind at the swing heel
-# (4.2 N s, pointing forward: +x). Weighted corrective law (17) with
-# w_ankle = 0.5, w_shoulder = w_elbow = 15, others 1; ZMP bounds = the stance
-# foot's support [0, 0.3] m.
+# (4.2 N s, pointing forward: +x); ZMP bounds = the stance foot's support [0, 0.3] m.
+#
+# Corrective law: capture (zmpguard.codegen.capture), which keeps the capture point
+# inside the foot as well as the ZMP. It recovers the pushes and the model errors,
+# delays and measured contact of docs/robustness.md that the paper's weighted law (17)
+# cannot (a lighter trunk, a 10 ms delay). The paper's law, w_ankle = 0.5,
+# w_shoulder = w_elbow = 15, others 1, is kept below (`--law weighted`), and the
+# paper's figures are reproduced by one_leg_push_paper (this file with law: weighted).
 #
 # Postures (rad, signs as in humanoid8.yaml). Both stand on the stance leg with
 # the swing foot lifted and level (about 9 cm and 15 cm above the ground). The
 # stance ankle angle was solved so that the CoM sits over x = 0.15 m (mid-foot)
 # in the initial posture and over x = 0.245 m in the final one: a forward lean,
 # what one adopts when a push from the front is expected. With the CoM over
-# mid-foot the 42 N s push is not recoverable by this (or any ZMP-only)
+# mid-foot the 42 N s push is not recoverable by the weighted (or any ZMP-only)
 # strategy: the CoM passes over the heel while the ZMP is held at the heel
 # (see the README's notes on the push limit).
 #
@@ -21,7 +26,7 @@
 # from the robot description. dt = 1 ms, RK4, v held over each step.
 name: one_leg_push
 robot: humanoid8
-description: Paper Sec. V-B push recovery on one leg (42 N s at the shoulder, 4.2 N s at the swing heel)
+description: Paper Sec. V-B push recovery on one leg under the capture law (42 N s at the shoulder, 4.2 N s at the swing heel)
 duration: 6.0
 dt: 0.001
 postures:
@@ -34,12 +39,13 @@ trajectory:
   - {posture: final, start: 0.3, duration: 1.5}
 gains: {omega: 7.0}
 controller:
-  law: weighted
+  law: capture
+  # the weights of law: weighted (the paper's), used with `--law weighted`
   weights: {stance_ankle: 0.5, shoulder: 15.0, elbow: 15.0}
   switching: predictive
   gamma: 0.0
   sing_tol: 1.0e-12
-  # law: capture weighs the joints of its QP by these instead (zmpguard.codegen.capture:
+  # law: capture weighs the joints of its QP by these (zmpguard.codegen.capture:
   # chosen on one_leg_push_train and one_leg_push_midfoot_train only)
   capture:
     weights: {stance_ankle: 1.0, stance_knee: 0.36, stance_hip: 2.8, swing_hip: 0.59,

@@ -1,6 +1,6 @@
 # one_leg_push with the final posture's CoM over mid-foot (x = 0.150 m from the heel)
-# instead of the forward lean (0.245 m): the same motion, gains, law, constraints and
-# pushes; only the final stance ankle angle differs (0.1082 rad, solved so that the
+# instead of the forward lean (0.245 m): the same motion, gains, constraints and pushes,
+# and the paper's weighted law as in one_leg_push_paper; only the final stance ankle angle differs (0.1082 rad, solved so that the
 # final CoM sits at x = 0.150 m). The greedy ZMP laws recover about 26 N s at the
 # shoulder here; law: capture (zmpguard.codegen.capture) is meant for this posture.
 #

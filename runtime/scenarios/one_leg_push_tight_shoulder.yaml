@@ -1,11 +1,11 @@
-# one_leg_push with a tight shoulder: the arm may not swing forward of -0.5 rad
-# (it swings to about -0.63 rad in one_leg_push), so the corrective control has
+# one_leg_push_paper (the weighted law) with a tight shoulder: the arm may not swing forward
+# of -0.5 rad (it swings to about -0.63 rad in one_leg_push_paper), so the corrective control has
 # to find the rest of the ZMP correction in the trunk and the legs. Compare
 # `zmpguard limit humanoid8 --scenario one_leg_push_tight_shoulder` with and
 # without `joint_limits`.
 name: one_leg_push_tight_shoulder
 robot: humanoid8
-description: one_leg_push with the shoulder limited to [-0.5, 1.0] rad
+description: one_leg_push_paper with the shoulder limited to [-0.5, 1.0] rad
 duration: 6.0
 dt: 0.001
 postures:

@@ -489,8 +489,9 @@ class Scenario:
         if hasattr(layout, "param_layout"):
             if getattr(layout, "actuators", "motor") == "rigid" and self.controller.law == "capture":
                 # the rigid controller has no capture-point row: refuse rather than run nearest
-                raise ScenarioError("law capture is not built for rigid actuators; use weighted, nearest, "
-                                    "min-norm or off, or --actuators motor", "controller.law")
+                raise ScenarioError("law capture is not built for rigid actuators; pass --law weighted, nearest, "
+                                    "min-norm or off (or set controller.law), or use the motor model "
+                                    "(--actuators motor)", "controller.law")
             description = description if description is not None else getattr(layout, "description", None)
             layout = layout.param_layout
         try:
