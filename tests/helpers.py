@@ -160,6 +160,27 @@ class SoleHeldReference:
                 "momentum": np.asarray(hg.linear).copy(), "angular_momentum": np.asarray(hg.angular).copy()}
 
 
+class WithDescription:
+    """A build seen with another robot description: limits the compiled code does not read (the
+    controller's parameters, the plants' motors and the verdicts read them), so a session build serves
+    without a compile of its own."""
+
+    def __init__(self, build: Any, description: dict) -> None:
+        self._build, self.description = build, description
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._build, name)
+
+
+def with_joint_fields(build: Any, joints: "dict[str, dict[str, Any]] | None" = None, **every: Any) -> WithDescription:
+    """``build`` seen with its joints' fields replaced: ``joints`` per joint name (e.g.
+    ``{"shoulder": {"effort_limit": 5.0}}``), ``every`` on every joint (e.g. ``input_limit=...``)."""
+    desc = dict(build.description)
+    desc["links"] = [({**lk, "joint": {**lk["joint"], **every, **(joints or {}).get(lk["joint"]["name"], {})}}
+                      if lk.get("joint") else lk) for lk in desc["links"]]
+    return WithDescription(build, desc)
+
+
 def random_states(n_dof: int, n_states: int, seed: int) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """``n_states`` states ``(q, q', q'')`` drawn uniformly from [-0.5, 0.5] rad,
     [-1.5, 1.5] rad/s and [-4, 4] rad/s^2 by ``default_rng(seed)``."""

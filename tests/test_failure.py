@@ -399,6 +399,55 @@ def test_failure_study_small_batch_and_figures(h8, push):
     assert any("not physical after" in str(h.get_label()) for h in ax2.patches)
 
 
+def test_a_run_stopped_after_its_failure_has_the_full_runs_verdict(h8, push):
+    """simulate(..., stop_after_failure=T): the run ends exactly T after its first failure, its arrays the
+    full run's up to there bit for bit, its verdict, failure (words and time) and prediction the full run's;
+    a recovered run goes to its end unchanged. Cases (weighted law): a shoulder push that throws the ZMP off
+    the foot at the push step (the motors saturating long after), a swing-heel kick that tips it 20 ms
+    later, a head push that tips it 1.1 s later, a recovered push."""
+    from zmpguard.runtime.running.simulate import STOP_AFTER_FAILURE
+    from zmpguard.runtime.scenario import Push
+
+    sc = push.with_law("weighted")
+    T = STOP_AFTER_FAILURE
+    cases = [(Push(2.0, "shoulder", (-90.0, 0.0)), 2.0), (Push(2.0, "swing_heel", (0.0, -30.0)), 2.02),
+             (Push(2.5, "head", (20.0, 0.0)), 3.646), (Push(2.0, "shoulder", (-40.0, 0.0)), None)]
+    for ps, t_fail in cases:
+        one = sc.with_pushes([ps])
+        full, part = simulate(h8, one, warn=False), simulate(h8, one, warn=False, stop_after_failure=T)
+        F, P = full.summary, part.summary
+        assert (P["recovered"], P["failure"], P["predicted_failure_at"]) == (
+            F["recovered"], F["failure"], F["predicted_failure_at"]), ps
+        k = len(part.t)
+        for name in ("q", "qd", "tau", "zmp", "fz"):
+            assert np.array_equal(getattr(part, name), getattr(full, name)[:len(getattr(part, name))]), name
+        if t_fail is None:
+            assert F["recovered"] and P["stopped_at"] is None and k == len(full.t)
+            continue
+        assert f"t = {t_fail:.3f} s" in F["failure"] and F["stopped_at"] is None
+        assert P["stopped_at"] == pytest.approx(t_fail + T, abs=1e-9) and part.t[-1] == P["stopped_at"]
+        assert not P["diverged"] and P["steps"] == k - 1 < F["steps"]
+    with pytest.raises(Exception, match="stop_after_failure"):
+        simulate(h8, sc, stop_after_failure=-1.0)
+
+
+def test_the_criterion_study_stopped_after_failures_keeps_every_verdict(h8, push):
+    """The criterion study's records with the failed runs stopped (its default) equal those of full runs: the
+    verdict, the failure, its time, the prediction; the per-margin times up to the stop."""
+    from zmpguard.runtime.failure import failure_study
+
+    sc = push.with_law("weighted")
+    short, full = (failure_study(h8, sc, 8, seed=5, stop_after_failure=s) for s in (True, False))
+    assert any(r["stopped_at"] is not None for r in short.records) and not any(r["stopped_at"] for r in full.records)
+    for a, b in zip(short.records, full.records):
+        for key in ("recovered", "failure", "failed_at", "predicted_at"):
+            assert a[key] == b[key], key
+        end = a["stopped_at"] if a["stopped_at"] is not None else np.inf
+        for key in ("over", "over_cp"):
+            assert a[key] == [x if x is not None and x <= end else None for x in b[key]], key
+    assert short.confusion() == full.confusion()
+
+
 def test_cli_failure_and_capture(h8, tmp_path):
     import json
 

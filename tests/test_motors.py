@@ -9,12 +9,11 @@ limit after it, while the saturated run stays within it.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 
 import numpy as np
 import pytest
-from helpers import MINI3D
+from helpers import MINI3D, with_joint_fields
 
 from zmpguard.codegen import load_description
 from zmpguard.runtime.scenario import load_scenario_for
@@ -94,21 +93,6 @@ def test_effort_limits_are_the_descriptions_in_joint_order():
 
 # ---------------------------------------------------------------- the saturating plants
 
-class _Limited:
-    """A build with effort limits added to its description (the compiled code does not read them: the
-    plants and the verdicts do), so a session build serves without a compile of its own."""
-
-    def __init__(self, build, limits: dict[str, float]) -> None:
-        self._b = build
-        self.description = copy.deepcopy(build.description)
-        for lk in self.description["links"][1:]:
-            if lk["joint"]["name"] in limits:
-                lk["joint"]["effort_limit"] = float(limits[lk["joint"]["name"]])
-
-    def __getattr__(self, name):
-        return getattr(self._b, name)
-
-
 @pytest.fixture(scope="module")
 def mini_build(build_root):
     from zmpguard.runtime.library import load_build
@@ -180,13 +164,38 @@ def test_the_own_plant_holds_a_motor_at_its_limit_and_judges_the_saturated_run(h
     assert (v.recovered, v.failure, v.motor_saturated_at) == (False, sat.summary["failure"], t_s)
 
 
+def test_a_trunk_that_saturates_before_the_push_continues_from_the_push_step(h8, push):
+    """The lean verdict's trunk saturates its shoulder motor in the unpushed motion (its limit set to 5.5 N m,
+    the controller's torque rows off: from 0.536 s on, in episodes): pushes while the plant steps saturated
+    (0.54, 2.0 s) and between episodes (1.2 s) start from the push step in the trunk's mode there, and their
+    verdicts, final errors and motor fields equal simulate()'s bit for bit; steps_run counts the steps from
+    the push only."""
+    from zmpguard.runtime.running.simulate import simulate
+    from zmpguard.runtime.running.verdict import Trunk
+    from zmpguard.runtime.scenario import Push
+
+    weak = with_joint_fields(h8, {"shoulder": {"effort_limit": 5.5}})
+    sc = push.with_law("weighted").with_constraints("torque_limits=off")
+    trunk = Trunk(weak, sc)
+    assert trunk.sat_row == 536
+    for ps, held in ((Push(0.54, "shoulder", (-10.0, 0.0)), True), (Push(1.2, "shoulder", (-30.0, 0.0)), False),
+                     (Push(2.0, "shoulder", (-60.0, 0.0)), True)):
+        k0 = round(ps.t / sc.dt)
+        assert (trunk.modes[k0] >= 0) == held
+        v = trunk.verdict([ps], stop_at_failure=False)
+        s = simulate(weak, sc.with_pushes([ps]), warn=False).summary
+        assert (v.recovered, v.failure, v.motor_saturated_at, v.final_error) == (
+            s["recovered"], s["failure"], s["motor_saturated_at"], s["final_error"]), ps
+        assert v.steps_run == sc.n_steps - k0
+
+
 def test_the_3d_own_plant_holds_a_motor_at_its_limit(mini_build, mini_lateral):
     from zmpguard.runtime.running.simulate import simulate
 
     free = simulate(mini_build, mini_lateral, warn=False)
     assert free.summary["recovered"] and free.summary["motor_saturated_at"] is None  # no limits: none
     assert np.abs(free.tau[:, 0]).max() > 22.0
-    weak = _Limited(mini_build, {"ankle_roll": 20.0, "hip_roll": 20.0})
+    weak = with_joint_fields(mini_build, {"ankle_roll": {"effort_limit": 20.0}, "hip_roll": {"effort_limit": 20.0}})
     sat = simulate(weak, mini_lateral, warn=False)
     assert sat.summary["motors_saturated"] == ["ankle_roll", "hip_roll"] and 0.2 < sat.summary["motor_saturated_at"] < 0.3
     k = _held_row(sat.summary, sat.t)
@@ -217,40 +226,14 @@ def test_mujoco_3d_holds_a_motor_at_its_limit(mini_build, mini_lateral):
     from zmpguard.runtime.contact.validate_spatial import validate_spatial_run
 
     sc = dataclasses.replace(mini_lateral, duration=0.5)
-    weak = _Limited(mini_build, {"ankle_roll": 20.0})
+    weak = with_joint_fields(mini_build, {"ankle_roll": {"effort_limit": 20.0}})
     sat, free = validate_spatial_run(weak, sc), validate_spatial_run(weak, sc, saturate=False)
     s = sat.summary
     assert s["motors_saturated"] == ["ankle_roll"] and 0.2 < s["motor_saturated_at"] < 0.3
-    assert free.summary["motor_saturated_at"] is None
+    # the plant without limits: when the unclipped torque first passed the limit, the same step
+    assert free.summary["motor_saturated_at"] == s["motor_saturated_at"] and free.summary["motors_saturated"]
     k = int(round(s["motor_saturated_at"] / sc.dt)) - 1  # the step in which the ankle roll reached 20 N m
     assert np.array_equal(sat.q[:k + 1], free.q[:k + 1]) and not np.array_equal(sat.q[k + 1], free.q[k + 1])
-
-
-@pytest.fixture(scope="module")
-def h8_rigid():
-    from zmpguard.runtime.library import load_build
-
-    return load_build("humanoid8", actuators="rigid")
-
-
-def test_rigid_actuators_saturate_as_the_command_clipped(h8_rigid, hard_push):
-    """Rigid actuators: the torque is the command, held over the step; a saturating plant clips it there (the
-    plant state's third block is the torque applied over the step before)."""
-    from zmpguard.runtime.running.simulate import simulate
-
-    from zmpguard.runtime.scenario import Push
-
-    sc = dataclasses.replace(hard_push.with_actuators("rigid"), pushes=(Push(0.3, "shoulder", (-120.0, 0.0)),))
-    lim = effort_limits(h8_rigid.description)
-    sat, free = simulate(h8_rigid, sc, warn=False), simulate(h8_rigid, sc, warn=False, saturate=False)
-    t_s = sat.summary["motor_saturated_at"]
-    assert t_s is not None and 0.3 < t_s < 1.0  # 120 N s: from 0.787 s
-    k = _held_row(sat.summary, sat.t)
-    assert np.array_equal(sat.q[:k], free.q[:k]) and np.array_equal(sat.tau[:k], free.tau[:k])
-    ok = np.isfinite(sat.tau).all(axis=1)
-    assert np.all(np.abs(sat.tau[ok]) <= lim + SATURATION_SLACK) and np.nanmax(np.abs(free.tau) - lim) > 1.0
-    py = simulate(h8_rigid, sc, warn=False, driver="python")
-    assert np.array_equal(py.q, sat.q) and np.array_equal(py.tau, sat.tau)
 
 
 def test_the_plug_in_controller_holds_its_motor_state_and_the_observers_record(h8, push):

@@ -18,7 +18,7 @@ from zmpguard.runtime.library import load_build
 from zmpguard.runtime.params import KINDS
 from zmpguard.runtime.scenario import load_scenario
 from zmpguard.runtime.simulate import simulate
-from helpers import flat
+from helpers import flat, with_joint_fields
 
 SCENARIO = """
 name: ankle_limit_paper
@@ -82,16 +82,6 @@ def test_paper_switching_of_the_joint_limit_on_both_edges(run):
     assert S["switching"] == "paper" and S["recovered"] and S["infeasible_steps"] == 0
 
 
-class _WithDescription:
-    """A build seen with another robot description (the limits the parameters take)."""
-
-    def __init__(self, build, description) -> None:
-        self._build, self.description = build, description
-
-    def __getattr__(self, name):
-        return getattr(self._build, name)
-
-
 def test_paper_switching_of_the_torque_limit_on_both_edges(run):
     """The motor torque limit (relative degree one through tau' = v - K tau) at 70 % of
     the torque the pushes need, paper switching: imposed exactly by rule (12) on both
@@ -102,10 +92,9 @@ def test_paper_switching_of_the_torque_limit_on_both_edges(run):
     sc = sc0.with_constraints("joint_limits=off")
     free = simulate(b, sc)
     tau_max = 0.7 * float(np.max(np.abs(free.tau)))
-    desc = dict(b.description)
-    desc["links"] = [({**lk, "joint": {**lk["joint"], "effort_limit": tau_max}} if lk.get("joint") else lk)
-                     for lk in desc["links"]]
-    res = simulate(_WithDescription(b, desc), sc.with_constraints("torque_limits=on"))
+    limited = with_joint_fields(b, effort_limit=tau_max)
+    desc = limited.description
+    res = simulate(limited, sc.with_constraints("torque_limits=on"))
     S = res.summary
     gamma = sc.controller.gamma
     K = float(next(lk["joint"]["K"] for lk in desc["links"] if lk.get("joint")))  # the motor's 1/s
@@ -156,14 +145,6 @@ def swing(tmp_path_factory):
     return b, sc, simulate(b, sc)
 
 
-def _described(b, **joint):
-    """The single-joint description with the ankle's limits replaced (``velocity_limit``,
-    ``input_limit``, ...)."""
-    desc = dict(b.description)
-    desc["links"] = [({**lk, "joint": {**lk["joint"], **joint}} if lk.get("joint") else lk) for lk in desc["links"]]
-    return desc
-
-
 def _wrench_rate(b, q, qd, qdd, u, h=1e-5):
     """The ground wrench's rate along (q', q'', u) by a central difference of the model (not
     the controller's AD); (n, 3) for n steps."""
@@ -190,10 +171,10 @@ def test_paper_switching_of_further_conditions(swing, kind):
     gamma = sc.controller.gamma
     if kind == "velocity":
         lim = 0.7 * float(np.max(np.abs(free.qd)))
-        b2, sc2 = _WithDescription(b, _described(b, velocity_limit=lim)), sc.with_constraints("velocity_limits=on")
+        b2, sc2 = with_joint_fields(b, velocity_limit=lim), sc.with_constraints("velocity_limits=on")
     elif kind == "input":
         lim = 0.7 * float(np.max(np.abs(free.v)))
-        b2, sc2 = _WithDescription(b, _described(b, input_limit=lim)), sc.with_constraints("input_limits=on")
+        b2, sc2 = with_joint_fields(b, input_limit=lim), sc.with_constraints("input_limits=on")
     else:
         lim = 0.7 * float(np.max(np.abs(free.fx) / free.fz))
         b2, sc2 = b, sc.with_constraints(f"friction={lim}")

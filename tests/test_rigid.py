@@ -386,3 +386,27 @@ def test_capture_law_is_refused_for_rigid_actuators(h8_rigid, push_rigid):
     with pytest.raises(ScenarioError, match="law capture is not built for rigid actuators"):
         push_rigid.with_law("capture").params(h8_rigid)
     assert np.isfinite(push_rigid.with_law("nearest").params(h8_rigid)).all()  # the other laws pack
+
+
+def test_rigid_actuators_saturate_as_the_command_clipped(h8_rigid, push_rigid):
+    """Rigid actuators: the torque is the command, held over the step; a saturating plant clips it there (the
+    plant state's third block is the torque applied over the step before). humanoid8 standing in
+    one_leg_push's first posture, 120 N s at the shoulder at 0.3 s: beyond its motors (test_motors.py)."""
+    import dataclasses
+
+    from zmpguard.runtime.running.motors import SATURATION_SLACK, effort_limits
+    from zmpguard.runtime.scenario import Push
+    from zmpguard.runtime.trajectory import PostureTrajectory
+
+    sc = dataclasses.replace(push_rigid, duration=1.0, trajectory=PostureTrajectory(push_rigid.start),
+                             pushes=(Push(0.3, "shoulder", (-120.0, 0.0)),))
+    lim = effort_limits(h8_rigid.description)
+    sat, free = simulate(h8_rigid, sc, warn=False), simulate(h8_rigid, sc, warn=False, saturate=False)
+    t_s = sat.summary["motor_saturated_at"]
+    assert t_s is not None and 0.3 < t_s < 1.0  # 120 N s: from 0.787 s
+    k = int(np.flatnonzero(np.isclose(sat.t, t_s, rtol=0, atol=1e-12))[0])
+    assert np.array_equal(sat.q[:k], free.q[:k]) and np.array_equal(sat.tau[:k], free.tau[:k])
+    ok = np.isfinite(sat.tau).all(axis=1)
+    assert np.all(np.abs(sat.tau[ok]) <= lim + SATURATION_SLACK) and np.nanmax(np.abs(free.tau) - lim) > 1.0
+    py = simulate(h8_rigid, sc, warn=False, driver="python")
+    assert np.array_equal(py.q, sat.q) and np.array_equal(py.tau, sat.tau)

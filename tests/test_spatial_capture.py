@@ -332,7 +332,7 @@ def test_failure_study_on_mujoco_reads_the_controllers_own_criterion(mini_build,
 def test_study_runs_stop_after_their_verdict_bit_for_bit(mini_build, mini_scenario):
     """closed_loop's stop hook ends a run at a stretch boundary with the full run's prefix, bit
     for bit; a study's own-plant run of a failing push stops STOP_AFTER_FAILURE s after it tipped
-    (within one check) with the full run's verdict, tipping time and prediction."""
+    with the full run's verdict, tipping time and prediction; stop_after_failure ends it exactly there."""
     from zmpguard.runtime.running.simulate import closed_loop
     from zmpguard.runtime.studies import spatial_studies as S
     from zmpguard.runtime.studies.spatial_demo import run_spatial_scenario
@@ -353,11 +353,10 @@ def test_study_runs_stop_after_their_verdict_bit_for_bit(mini_build, mini_scenar
     # mini3d's welded plant diverges 14 ms after this tip, before the grace: the stopped run ends
     # there too; the rule itself: up STOP_AFTER_FAILURE s after the first step off the polygon
     assert short.t[-1] == full.t[-1] and full.diverged_at is not None
-    raw = np.vstack([full.log[name] for name, _ in b.log_layout])
-    k_tip, grace = int(round(s["tip_at"] / sc.dt)), int(round(S.STOP_AFTER_FAILURE / sc.dt))
-    stop = S._decided_stop(b, sc)
-    assert not stop(k_tip, raw[:, :k_tip]) and stop(k_tip + 1, raw[:, :k_tip + 1]) is False
-    assert not stop(k_tip + grace - 1, raw[:, :k_tip + 1]) and stop(k_tip + grace, raw[:, :k_tip + 1])
+    k_tip = int(round(s["tip_at"] / sc.dt))
+    soon = closed_loop(b, sc, stop_after_failure=5 * sc.dt)  # 5 steps: before the divergence
+    assert soon.stopped_at == pytest.approx((k_tip + 5) * sc.dt) and soon.diverged_at is None
+    np.testing.assert_array_equal(soon.xp, full.xp[:, :k_tip + 6])
 
 
 @pytest.mark.mujoco

@@ -56,7 +56,7 @@ from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, FOOT_JOINTS, SOLE_GEOM, Co
 from zmpguard.runtime.errors import EngineNotInstalledError, ModelMismatchError, ScenarioError, SimulationError
 from zmpguard.runtime.kinds import PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.running.controller import Controller, gravity_torques
-from zmpguard.runtime.running.motors import effort_limits, first_saturation, hold_torques, over_limit, saturated_mean
+from zmpguard.runtime.running.motors import SaturationRecord, hold_torques, saturated_mean
 from zmpguard.runtime.running.simulate import RECOVERY_TOL, SimulationResult, simulate
 from zmpguard.runtime.running.tipping import FLAT_LIFT
 from zmpguard.runtime.setup.fields import require_same_kind
@@ -370,13 +370,13 @@ class _Motors:
         self.tau0 = self.tau.copy()
         self.vK = self.tau.copy()
         self.limits = limits
-        self.held = False  # a motor reaches its limit within this step
+        self.held = False  # a motor reaches its limit within this step (set by the run's SaturationRecord)
 
-    def start(self, v: np.ndarray, dt: float) -> None:
-        """The step's input ``v`` held over ``dt`` (s)."""
+    def start(self, v: np.ndarray) -> None:
+        """The step's input ``v`` held over it."""
         self.tau0 = self.tau.copy()
         self.vK = v / self.K
-        self.held = self.limits is not None and bool(over_limit(self.tau_end(dt), self.limits).any())
+        self.held = False
 
     def tau_end(self, h: float) -> np.ndarray:
         """The unsaturated torque ``h`` (s) into the step."""
@@ -391,8 +391,8 @@ class _Motors:
         return self.vK + (self.tau0 - self.vK) * (np.exp(-K * s0) - np.exp(-K * s1)) / (K * (s1 - s0))
 
     def end(self, h: float) -> None:
-        self.tau = self.vK + (self.tau0 - self.vK) * np.exp(-self.K * h)
-        if self.limits is not None:
+        self.tau = self.tau_end(h)
+        if self.held:
             hold_torques(self.tau, self.limits)
 
 
@@ -448,14 +448,12 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
     ctl = Controller(b if controller_build is None else controller_build, scenario, record=False)
     engine.place(scenario.start)
     ctl.reset(scenario.start)
-    effort = effort_limits(b.description) if saturate else None
-    if effort is not None and not np.isfinite(effort).any():
-        effort = None
+    sat = SaturationRecord(b.description, saturate)
+    effort = sat.limits  # None: the motors do not saturate (saturate False, or no limits)
     if effort is not None:
         ctl.saturate_motors(effort)  # a start posture that needs more: the motors give their limits
     motors = (None if plant is None or plant.motor_K is None
               else _Motors(np.asarray(plant.motor_K), ctl.tau, effort))
-    sat_at, sat_joints = None, np.zeros(n, bool)
     rng = np.random.default_rng(None if plant is None else plant.seed)
     # the measurements the controller gets (delayed by plant.delay steps: at first those of the start)
     D = 0 if plant is None else int(plant.delay)
@@ -527,16 +525,14 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
             if ideal is not None:
                 ideal.record()
             if motors is not None:
-                motors.start(ctl.v, dt)
+                motors.start(ctl.v)
         lg = ctl.log_vector  # the step's log, the controller's own buffer (no copy)
         ZMP[k], MODE[k] = lg[i_r], int(lg[i_m])
-        held = False
-        if effort is not None:  # a motor reaches its limit within this step: the saturated torque
-            over = over_limit(ctl.torque(dt, dt) if motors is None else motors.tau_end(dt), effort)
-            held = bool(over.any())
-            if held:
-                sat_joints |= over
-                sat_at = float(t[k + 1]) if sat_at is None else sat_at
+        # a motor reaches its limit within this step (the end torque: the controller's motor state, or the real
+        # motors'): the saturated torque, and the state held at the step's end
+        held = sat.note(ctl.tau if motors is None else motors.tau_end(dt), float(t[k + 1]))
+        if motors is not None:
+            motors.held = held
         for j in range(S):
             d.qfrc_applied[:] = 0.0
             if motors is not None:
@@ -553,7 +549,9 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
             mj.mj_step(m, d)
         if motors is not None:
             motors.end(dt)
-        if effort is not None:  # the controller's motor state too (the real motors', or its model of them)
+        if held or (effort is not None and motors is not None):
+            # the controller's motor state too: held with the motors (without real motors of their own it is
+            # theirs, so it passed the limit exactly when they did), else its model of them, clipped
             ctl.saturate_motors(effort)
         if d.warning[bad_warn].number > 0 or not np.all(np.isfinite(d.qpos)):
             # MuJoCo resets the state of a bad step: keep the run up to the last good sample
@@ -582,14 +580,11 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
         ENDS = ENDS[:K]
     if progress is not None:
         progress(N, N)
-    if not saturate:  # the motors did not saturate: when a torque first asked for its limit or more
-        sat_at, joints = first_saturation(t[:len(TAU)], TAU, effort_limits(b.description))
-        sat_joints[joints] = True
     return MujocoRun(scenario=scenario, t=t, q=Q, qd=QD, foot=FOOT, heel_z=HZ, toe_z=TZ, zmp=ZMP, mode=MODE,
                      cop=COP, cop_fz=CFZ, tau=TAU, other_contact=OTHER, ends=ENDS, points=np.array(pts),
                      point_t=np.array(pts_t), wall_s=time.perf_counter() - t0, diverged_at=diverged_at,
-                     fallen_at=fallen_at, com=np.array(coms).reshape(-1, 2), motor_saturated_at=sat_at,
-                     motors_saturated=[str(nm) for nm, on in zip(b.joint_names, sat_joints) if on])
+                     fallen_at=fallen_at, com=np.array(coms).reshape(-1, 2),
+                     **sat.summary(b.joint_names))
 
 
 def control_substeps(dt: float, timestep: float) -> int:

@@ -396,7 +396,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
     in which a motor was held. False: MuJoCo gets whatever torque the controller asks."""
     from zmpguard.runtime.contact.validate import control_substeps, require_mujoco
     from zmpguard.runtime.running.controller import Controller
-    from zmpguard.runtime.running.motors import effort_limits, hold_torques, over_limit
+    from zmpguard.runtime.running.motors import SaturationRecord, hold_torques, motor_constants
     from zmpguard.runtime.running.simulate import check_run
 
     mj = require_mujoco()
@@ -428,15 +428,13 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
                                 "parameters: leave p out", "estimation")
         ctl = Controller(build, scenario, record=False, check=False)
     des = np.ascontiguousarray(np.concatenate([qr, np.zeros(3 * n)]))
-    K = np.asarray([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
+    K = motor_constants(build)
     h = float(m.opt.timestep)
     S = control_substeps(dt, h)
     inv = build.function("inverse_dynamics")
     tau = np.asarray(inv(qr, np.zeros(n), np.zeros(n)), float).ravel()
-    effort = effort_limits(build.description) if saturate else None
-    if effort is not None and not np.isfinite(effort).any():
-        effort = None
-    sat_at, sat_joints = None, np.zeros(n, bool)
+    sat = SaturationRecord(build.description, saturate)
+    effort = sat.limits  # None: the motors do not saturate (saturate False, or no limits)
     # settle: joints held at the posture with their gravity torques
     mj.mj_resetData(m, d)
     for _ in range(int(round(SETTLE_TIME / h))):
@@ -545,12 +543,8 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         for j in range(S):
             e = np.exp(-K * h)
             tau = e * tau + (1.0 - e) / K * v
-            if effort is not None:  # the motors give at most their limits: the state held there
-                over = over_limit(tau, effort)
-                if over.any():
-                    sat_joints |= over
-                    sat_at = float(t[k + 1]) if sat_at is None else sat_at
-                    hold_torques(tau, effort)
+            if sat.note(tau, float(t[k + 1])):  # the motors give at most their limits: the state held there
+                hold_torques(tau, effort)
             d.qfrc_applied[:] = 0.0
             d.qfrc_applied[va] = tau
             for pt, F in active:
@@ -558,7 +552,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
                 w = d.xpos[bid] + d.xmat[bid].reshape(3, 3) @ loc
                 mj.mj_applyFT(m, d, F, np.zeros(3), w, bid, d.qfrc_applied)
             mj.mj_step(m, d)
-        if ctl is not None and effort is not None:  # the plug-in controller's own motor state too
+        if ctl is not None and effort is not None:  # the plug-in controller's own motor state (its own model)
             ctl.saturate_motors(effort)
         if d.warning[bad_warn].number > 0 or not np.all(np.isfinite(d.qpos)):
             # MuJoCo resets the state of a bad step: keep the run up to the last good sample
@@ -633,7 +627,7 @@ def validate_spatial_run(build: Any, scenario: SpatialScenario, contact: Contact
         **predictions(t, XIF, ZMP, FZC, CLR, FAIL, Vs, scenario, np.abs(Q - qr).max(axis=1), FAIL_DWELL, CP_DWELL),
         "final_posture_error": err, "model_check": worst,
         # the motors saturate at their effort limits (zmpguard.runtime.running.motors; s, None: never)
-        "motor_saturated_at": sat_at, "motors_saturated": [nm for nm, on in zip(names, sat_joints) if on],
+        **sat.summary(names),
         "cop_vs_zmp_before_push_mm": float(np.abs(COP[quiet] - ZMP[quiet]).max() * 1e3) if quiet.any() else None,
         "wall_s": time.perf_counter() - t0, "steps": int(K_end),
         # the estimator at the last step (the sample's measured contact wrench beside its model's)

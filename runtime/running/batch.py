@@ -23,7 +23,7 @@ from zmpguard.runtime.setup.scenario import Push, Scenario
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from zmpguard.runtime.loading.library import Build
 
-__all__ = ["bisect_largest", "simulate_many", "PushLimit", "push_limit", "push_limits", "scale_push", "check_bracket",
+__all__ = ["bisect_largest", "simulate_many", "RunSaturations", "PushLimit", "push_limit", "push_limits", "scale_push", "check_bracket",
            "MAX_SEARCH_IMPULSE", "MAX_BISECTIONS"]
 
 #: the largest upper end of an impulse search (N s): 10^4 N s stops a 100 t truck at 0.1 m/s,
@@ -98,8 +98,29 @@ def scale_push(scenario: Scenario, index: int, magnitude: float) -> Scenario:
     return scenario.with_pushes(pushes)
 
 
+class RunSaturations:
+    """What a push-limit bisection keeps of its runs' motors (:class:`PushLimit`, the 3-D
+    :class:`~zmpguard.runtime.studies.spatial_limits.SpatialLimit`): per run of ``runs``
+    ``(magnitude, recovered)``, in the same order, ``saturated_at`` (when a motor first saturated, s; None:
+    never)."""
+
+    runs: list[tuple[float, bool]]
+    saturated_at: list[float | None]
+    limit: float
+
+    @property
+    def limit_saturated_at(self) -> float | None:
+        """When a motor first saturated (s) in the run at :attr:`limit` (None: never, or no such run)."""
+        return next((s for (m, _r), s in zip(self.runs, self.saturated_at) if m == self.limit), None)
+
+    def saturation_dict(self) -> dict[str, Any]:
+        """The JSON fields ``limit_motor_saturated_at`` and ``runs_motor_saturated_at``."""
+        return {"limit_motor_saturated_at": self.limit_saturated_at,
+                "runs_motor_saturated_at": list(self.saturated_at)}
+
+
 @dataclass
-class PushLimit:
+class PushLimit(RunSaturations):
     """The largest recoverable magnitude (N s) of one push, bracketed to ``tol``.
 
     ``limit`` recovered and ``limit + tol`` (or less) did not; ``runs`` holds
@@ -118,17 +139,11 @@ class PushLimit:
     #: per run of ``runs`` (the same order): when a motor first saturated (s; None: never)
     saturated_at: list[float | None] = field(default_factory=list)
 
-    @property
-    def limit_saturated_at(self) -> float | None:
-        """When a motor first saturated (s) in the run at :attr:`limit` (None: never, or no such run)."""
-        return next((s for (m, _r), s in zip(self.runs, self.saturated_at) if m == self.limit), None)
-
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict."""
         limit = None if np.isnan(self.limit) else self.limit  # JSON has no NaN
         return {"law": self.law, "push": self.push, "point": self.point, "limit": limit, "tol": self.tol,
-                "bracket_hit": self.bracket_hit, "runs": [[m, r] for m, r in self.runs],
-                "limit_motor_saturated_at": self.limit_saturated_at, "runs_motor_saturated_at": list(self.saturated_at)}
+                "bracket_hit": self.bracket_hit, "runs": [[m, r] for m, r in self.runs], **self.saturation_dict()}
 
 
 def push_limit(

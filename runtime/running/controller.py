@@ -74,6 +74,7 @@ from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.running.criterion import FAIL_DWELL, dwell_steps
 from zmpguard.runtime.running.estimator import Estimator, MotorIdentification
+from zmpguard.runtime.running.motors import motor_constants
 from zmpguard.runtime.setup.fields import require_same_kind
 from zmpguard.runtime.setup.scenario import Scenario
 from zmpguard.runtime.spatial import polygon_edges
@@ -89,11 +90,6 @@ MAX_ANGLE = 1.0e3
 MAX_RATE = 1.0e5
 #: the largest |t| (s) of a step: a wall clock in seconds since 1970 is about 2e9
 MAX_TIME = 1.0e12
-
-
-def motor_constants(build: Any) -> np.ndarray:
-    """Motor constants ``K`` (1/s) in joint order, from the build's description."""
-    return np.array([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
 
 
 def gravity_torques(build: Any, q: np.ndarray) -> np.ndarray:
@@ -490,11 +486,10 @@ class Controller:
         """:meth:`torque` of motors that saturate at ``limits`` (N m, per joint; inf: none): the exact
         mean of the clipped motor torque (:func:`~zmpguard.runtime.running.motors.saturated_mean`; rigid
         actuators: the command clipped). Equal to :meth:`torque` while no motor reaches its limit."""
-        from zmpguard.runtime.running.motors import SATURATION_SLACK, saturated_mean
+        from zmpguard.runtime.running.motors import clipped_input, saturated_mean
 
         if self.actuators == "rigid":
-            b = np.asarray(limits, float) + SATURATION_SLACK
-            return np.clip(self._vK, -b, b)
+            return clipped_input(self._vK, limits)
         return saturated_mean(self._tau0, self._vK, self.K, float(s0), float(s1), np.asarray(limits, float))
 
     def saturate_motors(self, limits: np.ndarray) -> bool:

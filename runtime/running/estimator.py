@@ -19,7 +19,7 @@ import numpy as np
 from zmpguard.runtime.errors import SimulationError
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.params import estimator_param_layout, estimator_state_layout, layout_size, offsets
-from zmpguard.runtime.params import motor_state_layout
+from zmpguard.runtime.params import motor_param_layout, motor_state_layout, split
 from zmpguard.runtime.setup.estimation import MOTOR_RANGE, EstimationSettings
 from zmpguard.runtime.spatial import SPATIAL_WRENCH
 
@@ -189,13 +189,18 @@ class MotorIdentification:
         n = build.n
         self.n, self.dt = n, float(dt)
         self.K = np.asarray(K, float).copy()
-        s_lay = motor_state_layout(n)
-        lam = math.exp(-settings.motor_gain * self.dt)
+        s_lay, m_lay = motor_state_layout(n), motor_param_layout(n)
         prior = (self.dt * settings.motor_floor) ** 2
         #: the information the state starts with: the prior's steady value w / (1 - lam)
         self.info0 = prior / -math.expm1(-settings.motor_gain * self.dt)
-        self.mp = np.array([lam, prior, MOTOR_RANGE[0], MOTOR_RANGE[1], self.dt])
+        self.mp = np.zeros(layout_size(m_lay))  # packed by its layout, as the generated function reads it
+        mp = split(self.mp, m_lay)
+        mp["lam"][:] = math.exp(-settings.motor_gain * self.dt)
+        mp["prior"][:] = prior
+        mp["k_lo"][:], mp["k_hi"][:] = MOTOR_RANGE
+        mp["dt"][:] = self.dt
         self.state = np.zeros(layout_size(s_lay))
+        self._s = split(self.state, s_lay)  # views of K_hat and info
         self._next = np.zeros(layout_size(s_lay))
         self.residual = np.zeros(n)
         self.tau0 = np.zeros(n)  # the measured torque at the last sample
@@ -210,18 +215,18 @@ class MotorIdentification:
         self._tau, self._vm, self._dt = np.zeros(n), np.zeros(n), np.array([self.dt])
         self.v_sent, self.tau_end = np.zeros(n), np.zeros(n)
         self._send = build.function("motor_input").bind(
-            self._tau, self._vm, self.K, self.state[:n], self._dt, outputs=[self.v_sent, self.tau_end]).trigger
+            self._tau, self._vm, self.K, self._s["K_hat"], self._dt, outputs=[self.v_sent, self.tau_end]).trigger
         self.reset()
 
     @property
     def K_hat(self) -> np.ndarray:
         """The identified motor constants (1/s; a view, updated in place each step)."""
-        return self.state[:self.n]
+        return self._s["K_hat"]
 
     def reset(self) -> None:
         """The constants back to the description's, no information, no previous sample."""
-        self.state[:self.n] = self.K
-        self.state[self.n:] = self.info0
+        self._s["K_hat"][:] = self.K
+        self._s["info"][:] = self.info0
         self._has_prev = False
 
     def observe(self, tau: np.ndarray, predicted: np.ndarray) -> None:

@@ -41,9 +41,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["TORQUE_TOL", "SATURATION_SLACK", "effort_limits", "beyond_effort", "hold_torques", "over_limit",
-           "held_input", "saturated_mean", "first_saturation", "motor_summary",
-           "SaturatingPlant"]
+__all__ = ["TORQUE_TOL", "SATURATION_SLACK", "effort_limits", "motor_constants", "beyond_effort", "hold_torques",
+           "over_limit", "held_input", "clipped_input", "saturated_mean", "first_saturation", "motor_summary",
+           "SaturationRecord", "SaturatingPlant"]
 
 #: a motor counts as beyond its effort limit when |tau| exceeds it by more than this (N m; the QPs' own
 #: round-off stays below 0.5 N m on the Monte-Carlo pushes)
@@ -59,6 +59,11 @@ def effort_limits(description: Mapping[str, Any]) -> np.ndarray:
     """(n,) each joint's motor effort limit (N m; inf where the description gives none), in the
     description's joint order (its links after the first)."""
     return np.array([float((lk.get("joint") or {}).get("effort_limit") or np.inf) for lk in description["links"][1:]])
+
+
+def motor_constants(build: Any) -> np.ndarray:
+    """Motor constants ``K`` (1/s) in joint order, from the build's description."""
+    return np.array([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
 
 
 def over_limit(tau: np.ndarray, limits: np.ndarray) -> np.ndarray:
@@ -86,6 +91,13 @@ def held_input(tau: np.ndarray, v: np.ndarray, K: np.ndarray, limits: np.ndarray
         held = (np.abs(tau) >= limits) & (np.sign(tau) * (v - K * tau) > 0)
     out[held] = K[held] * tau[held]
     return out
+
+
+def clipped_input(v: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """Rigid actuators' saturated torque: the command ``v`` (N m, held over the step) clipped at
+    ``+-(limits + SATURATION_SLACK)`` (a copy), where the plants hold a saturated motor."""
+    b = np.asarray(limits, float) + SATURATION_SLACK
+    return np.clip(v, -b, b)
 
 
 def saturated_mean(tau0: np.ndarray, vK: np.ndarray, K: np.ndarray, s0: float, s1: float,
@@ -165,33 +177,78 @@ def beyond_effort(t: np.ndarray, tau: np.ndarray, description: Mapping[str, Any]
                          f"{lim[j]:g} N m, at t = {float(t[k]):.3f} s")
 
 
+class SaturationRecord:
+    """What a stepped plant (the MuJoCo runners) keeps of its motors' limits: ``limits`` (n,), N m, the
+    description's effort limits, or None when the motors do not saturate (``saturate`` False, or no joint
+    has a limit: nothing is clipped), and the run's first saturation.
+
+    :meth:`note` takes each step's unclipped end torque, so that ``motor_saturated_at`` is the first step
+    end at which a motor asked for its limit or more, whether the plant then held it (``saturate``) or not
+    (the plant without limits: when a torque first passed its limit)."""
+
+    def __init__(self, description: Mapping[str, Any], saturate: bool = True) -> None:
+        lim = effort_limits(description)
+        self._watch = lim if np.isfinite(lim).any() else None
+        self.limits = self._watch if saturate else None
+        self.at: float | None = None
+        self.joints = np.zeros(lim.shape, bool)
+
+    def note(self, tau: np.ndarray, t: float) -> bool:
+        """Record the unclipped torque ``tau`` (n,) of the step ending at ``t`` (s): whether a motor is
+        beyond its limit (:func:`over_limit`), so that the plant holds it (when :attr:`limits` is set)."""
+        if self._watch is None:
+            return False
+        over = over_limit(tau, self._watch)
+        if not over.any():
+            return False
+        self.joints |= over
+        if self.at is None:
+            self.at = float(t)
+        return self.limits is not None
+
+    def summary(self, joint_names: Sequence[str]) -> dict[str, Any]:
+        """The summary's ``motor_saturated_at`` (s; None: never) and ``motors_saturated`` (joint names)."""
+        return {"motor_saturated_at": self.at,
+                "motors_saturated": [str(nm) for nm, on in zip(joint_names, self.joints) if on]}
+
+
 class SaturatingPlant:
     """The saturated step of a build's closed loop (its own plant, either model kind): the compiled
     ``controller`` at the state, then the compiled ``plant_step`` with the saturated motors' input
-    (:func:`held_input`; rigid actuators: the torque clipped) and the torque state clipped
-    (:func:`hold_torques`).
+    (:func:`held_input`; rigid actuators: the torque clipped, :func:`clipped_input`) and the torque state
+    clipped (:func:`hold_torques`). Both functions are bound once (zero-copy calls on the plant's own
+    arrays).
 
     The plants step the fused compiled ``closed_loop`` until a step passes a limit; that step is redone
     here, and the steps after it are taken here too (one controller and one plant call each, nothing
     thrown away while a motor stays held) until :data:`QUIET_STEPS` in a row held no motor; then the
-    fused loop again. ``p``: the run's packed parameters (its ``dt`` is the step's length). ``active``
-    is False for a build whose description gives no joint an ``effort_limit`` (nothing saturates)."""
+    fused loop again, in stretches of :data:`QUIET_STEPS` steps doubling up to the caller's (a stretch
+    that passes a limit again wastes at most its own length). ``p``: the run's packed parameters (its
+    ``dt`` is the step's length). ``active`` is False for a build whose description gives no joint an
+    ``effort_limit`` (nothing saturates)."""
 
-    #: saturated steps in a row that held no motor before the plants return to the fused loop
+    #: saturated steps in a row that held no motor before the plants return to the fused loop (and the
+    #: first fused stretch's length after an episode)
     QUIET_STEPS = 16
 
     def __init__(self, build: Any, p: np.ndarray) -> None:
         from zmpguard.runtime.params import offsets
 
-        self.n = int(build.n)
+        n = self.n = int(build.n)
         self.limits = effort_limits(build.description)
         self.active = bool(np.isfinite(self.limits).any())
         self.rigid = str(getattr(build, "actuators", "motor")) == "rigid"
-        self.K = np.array([float(lk["joint"]["K"]) for lk in build.description["links"][1:]])
-        self._p = np.ascontiguousarray(p, float)
+        self.K = motor_constants(build)
+        self._p = np.array(p, float)
         self._h = np.array([float(self._p[offsets(build.param_layout)["dt"][0]])])
-        self._ctrl = build.function("controller")
-        self._plant = build.function("plant_step")
+        # the bound calls' arrays: the state and desired sample in, the controller's outputs, the held
+        # input and the next state
+        self._x, self._des = np.zeros(3 * n), np.zeros(4 * n)
+        self._v, self._u, self._log = np.zeros(n), np.zeros(n), np.zeros(int(build.n_log))
+        self._vm, self._xn = np.zeros(n), np.zeros(3 * n)
+        self._ctrl = build.function("controller").bind(self._x, self._des, self._p,
+                                                       outputs=[self._v, self._u, self._log]).trigger
+        self._plant = build.function("plant_step").bind(self._x, self._vm, self._h, outputs=[self._xn]).trigger
 
     def over(self, tau: np.ndarray) -> np.ndarray:
         """Per column of ``tau`` (n, m): whether a motor is beyond its limit (:func:`over_limit`)."""
@@ -199,17 +256,18 @@ class SaturatingPlant:
 
     def step(self, x: np.ndarray, des: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
         """``(x_next (3n,), log (n_log,), held)``: one saturated step from the plant state ``x`` (3n,)
-        with the desired sample ``des`` (4n,); ``held``: a motor was held at its limit in it."""
+        with the desired sample ``des`` (4n,) (new arrays); ``held``: a motor was held at its limit in it."""
         n = self.n
-        v, _u, lg = self._ctrl(x, des, self._p)
-        v = np.ravel(v)
-        tau = np.asarray(x[2 * n:], float)
+        self._x[:] = x
+        self._des[:] = des
+        self._ctrl()
+        v = self._v
         if self.rigid:  # the torque is the input, held over the step
-            b = self.limits + SATURATION_SLACK
-            v_m = np.clip(v, -b, b)
+            self._vm[:] = clipped_input(v, self.limits)
         else:
-            v_m = held_input(tau, v, self.K, self.limits)
-        held = not np.array_equal(v_m, v)
-        xn = np.array(np.ravel(self._plant(x, v_m, self._h)), float)
+            self._vm[:] = held_input(self._x[2 * n:], v, self.K, self.limits)
+        held = not np.array_equal(self._vm, v)
+        self._plant()
+        xn = self._xn.copy()
         held = hold_torques(xn[2 * n:], self.limits) or held
-        return xn, np.ravel(lg), held
+        return xn, self._log.copy(), held

@@ -38,7 +38,8 @@ if TYPE_CHECKING:  # pragma: no cover - annotations only
 __all__ = ["SimulationResult", "simulate", "closed_loop", "ClosedLoop", "check_run", "provenance", "desired_samples",
            "WHOLE_RUN", "check_actuators", "load_result", "read_run_file", "summarize", "initial_state", "RECOVERY_TOL", "PENETRATION_TOL", "GROUND_TOL", "ZMP_TOL",
            "POINT_PERIOD", "point_sample_rows", "point_stride", "body_point_indices", "failure_reason",
-           "impulse_schedule", "apply_impulse", "compiled_stretches"]
+           "impulse_schedule", "apply_impulse", "compiled_stretches", "STOP_AFTER_FAILURE", "STOP_CHECK", "BodyHeights",
+           "FailureWatch"]
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +55,13 @@ GROUND_TOL = PENETRATION_TOL
 ZMP_TOL = 1e-4
 #: period (s) at which a run's body points are evaluated (:func:`point_sample_rows`)
 POINT_PERIOD = 0.01
+#: a study's run that asks for it (``stop_after_failure``) ends this long (s) after its first decided
+#: failure: the verdict names the earliest failure, so nothing later changes it, and past it the welded
+#: plant is no robot (its saturated motors keep a fallen one finite, its QP relaxed at every step: the
+#: run's costliest part), and a prediction later than that warns of nothing
+STOP_AFTER_FAILURE: float = 0.2
+#: the most steps (:func:`closed_loop`'s ``stop_after_failure``) between two looks at a run for a failure
+STOP_CHECK: int = 25
 
 
 @dataclass
@@ -312,7 +320,8 @@ def apply_impulse(build: Build, x: np.ndarray, F: np.ndarray) -> None:
 def compiled_stretches(
     build: Build, x0: np.ndarray, des: np.ndarray, p: np.ndarray, pushes: dict[int, np.ndarray],
     start: int = 0, stop: int | None = None, limit: "int | Callable[[int], int] | None" = None,
-    validate: bool = True, saturate: "SaturatingPlant | None" = None,
+    validate: bool = True, saturate: "SaturatingPlant | None" = None, mode: int | None = None,
+    modes: np.ndarray | None = None,
 ) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray, bool]]:
     """Run the steps ``start .. stop - 1`` in compiled calls (``Build.simulate``), the
     impulses of ``pushes`` (:func:`impulse_schedule`) applied at their steps.
@@ -328,20 +337,28 @@ def compiled_stretches(
     ``saturate`` (:class:`~zmpguard.runtime.running.motors.SaturatingPlant`): the motors saturate at
     their effort limits. A stretch is cut before the first step whose end state has a torque beyond
     its limit; that step and the ones after it run as ``saturate.step`` (each yielded as a stretch of
-    one step) until ``QUIET_STEPS`` in a row held no motor, then compiled stretches again. Stretches
-    with no torque beyond its limit are exactly what ``Build.simulate`` returned: a run that never
-    saturates is bitwise the unsaturated one.
+    one step) until ``QUIET_STEPS`` in a row held no motor, then compiled stretches again: first
+    ``QUIET_STEPS`` steps long, each one that passes no limit doubling the next (so a motor that saturates
+    again soon costs few compiled steps thrown away). Stretches with no torque beyond its limit are exactly
+    what ``Build.simulate`` returned: a run that never saturates is bitwise the unsaturated one.
+    ``mode``: the saturating plant's mode at ``start`` (None: compiled stretches; an int: stepping
+    saturated, that many steps in a row having held no motor), for a run that continues another from
+    ``start``; ``modes`` (int array over the steps, optional) receives the mode at each step run (-1:
+    compiled), what such a continuation needs.
     """
     N = des.shape[1] if stop is None else int(stop)
     k, x = int(start), x0
     sat = saturate if saturate is not None and saturate.active else None
     n = int(build.n)
-    quiet = None  # saturated mode (not None): the steps in a row that held no motor
+    quiet = mode if sat is not None else None  # saturated mode (not None): the steps in a row that held no motor
+    span: int | None = None  # after a saturated episode: the next compiled stretch's longest length
     while k < N:
         if k in pushes:
             x = x.copy()
             apply_impulse(build, x, pushes[k])
         if quiet is not None:  # a motor saturated lately: step by step (SaturatingPlant)
+            if modes is not None:
+                modes[k] = quiet
             xn, lr, held = sat.step(x, des[:, k])
             ok = bool(np.all(np.isfinite(xn)))
             yield k, x, np.column_stack([x, xn]), lr[:, None], ok
@@ -349,20 +366,28 @@ def compiled_stretches(
                 return
             quiet = 0 if held else quiet + 1
             if quiet >= sat.QUIET_STEPS:
-                quiet = None
+                quiet, span = None, sat.QUIET_STEPS
             x, k = xn, k + 1
             continue
         end = N if limit is None else (limit(k) if callable(limit) else k + int(limit))
+        if span is not None:
+            end = min(end, k + span)
         nxt = min([N, max(end, k + 1)] + [s for s in pushes if s > k])
         xs, lg = build.simulate(x, des[:, k:nxt], p, nxt - k, check=False, validate=validate)
         if sat is not None:
             over = np.flatnonzero(sat.over(xs[2 * n:, 1:]))
             if over.size:
                 r = int(over[0])  # step k + r passed a limit: the steps before it stand, it is redone
+                if modes is not None:
+                    modes[k:k + r] = -1
                 if r:
                     yield k, x, xs[:, :r + 1], lg[:, :r], True
                 x, k, quiet = (xs[:, r] if r else x), k + r, 0
                 continue
+            if span is not None:
+                span *= 2
+        if modes is not None:
+            modes[k:nxt] = -1
         ok = lg.shape[1] == nxt - k and bool(np.all(np.isfinite(xs[:, -1])))
         yield k, x, xs, lg, ok
         if not ok:
@@ -371,13 +396,91 @@ def compiled_stretches(
         k = nxt
 
 
+class BodyHeights:
+    """Heights (m) of a build's body points at many postures in one mapped C call of its compiled
+    ``points``: ``columns`` the points that must stay above the ground, ``axis`` the vertical row of
+    ``points`` (1 planar (x, z), 2 spatial). Maps of power-of-two widths (the postures padded with the
+    last one), bound once per width: a handful serve every width (building a map costs more than
+    evaluating it)."""
+
+    def __init__(self, build: Any, columns: Sequence[int], axis: int) -> None:
+        self.n, self.columns, self.axis = int(build.n), list(columns), int(axis)
+        self._points = build.function("points").casadi
+        self._maps: dict[int, Any] = {}
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        """z (m) of the body points at the columns of ``q`` (n, k): (B, k)."""
+        from zmpguard.runtime.loading.library import BoundCall
+
+        k = q.shape[1]
+        if k == 0 or not self.columns:
+            return np.zeros((len(self.columns), k))
+        w = 1 << (k - 1).bit_length()
+        call = self._maps.get(w)
+        if call is None:
+            f = self._points.map(w)
+            call = self._maps[w] = BoundCall(f, [np.zeros((self.n, w), order="F")],
+                                             [np.zeros((f.size1_out(0), f.size2_out(0)), order="F")])
+        qin, out = call.inputs[0], call.outputs[0]
+        qin[:, :k] = q
+        qin[:, k:] = q[:, -1:]
+        call.trigger()
+        if call.status() != 0:  # pragma: no cover - the compiled points function does not fail
+            raise SimulationError(f"the compiled points function returned error code {call.status()}")
+        return out.reshape(out.shape[0], -1, w, order="F")[self.axis][self.columns, :k]
+
+
+class FailureWatch:
+    """The first decided failure of a planar run, found as the run goes (:func:`closed_loop`'s
+    ``stop_after_failure``, :class:`~zmpguard.runtime.running.verdict.Trunk`): the timed failures of
+    :func:`summarize`, by the same rules and tolerances: the ZMP off the real foot (``ZMP_TOL``), no
+    vertical load (per step), a joint beyond +-pi, a body point more than ``GROUND_TOL`` below the ground
+    at a sampled row (every :data:`POINT_PERIOD` s; per state row)."""
+
+    def __init__(self, build: Any) -> None:
+        from zmpguard.runtime.params import offsets
+
+        off = offsets(build.log_layout)
+        self._r, self._fz = off["r"][0], off["fz"][0]
+        self.heel, self.toe = (float(x) for x in build.support)
+        self.n = int(build.n)
+        self.heights = BodyHeights(build, body_point_indices(build, build.point_names, build.joint_names), 1)
+
+    def off_foot(self, zmp: np.ndarray) -> np.ndarray:
+        """Per step: the ZMP (m) more than ``ZMP_TOL`` off the real foot."""
+        return (zmp > self.toe + ZMP_TOL) | (zmp < self.heel - ZMP_TOL)
+
+    def first(self, zmp: np.ndarray, fz: np.ndarray, k0: int, q: np.ndarray, row0: int, stride: int) -> int | None:
+        """The first failure (its step or state row: at ``index * dt`` s; None: none) among the steps
+        ``k0..`` (the ZMP ``zmp``, m, and vertical force ``fz``, N, per step) and the state rows ``row0..``
+        of ``q`` (n, r), body points checked at the rows that are multiples of ``stride``."""
+        firsts = []
+        bad = np.flatnonzero(self.off_foot(zmp) | ~(fz > 0))
+        if bad.size:
+            firsts.append(k0 + int(bad[0]))
+        bad = np.flatnonzero(np.any(np.abs(q) > np.pi, axis=0))
+        if bad.size:
+            firsts.append(row0 + int(bad[0]))
+        lo = -(-row0 // stride) * stride - row0  # the first sampled row among them
+        if q.shape[1] > lo:
+            z = self.heights(q[:, lo::stride])
+            bad = np.flatnonzero(np.any(z < -GROUND_TOL, axis=0))
+            if bad.size:
+                firsts.append(row0 + lo + int(bad[0]) * stride)
+        return min(firsts) if firsts else None
+
+    def first_in_log(self, log: np.ndarray, k0: int, q: np.ndarray, row0: int, stride: int) -> int | None:
+        """:meth:`first` of the steps ``k0..`` of a log (n_log, m; the build's layout)."""
+        return self.first(log[self._r], log[self._fz], k0, q, row0, stride)
+
+
 @dataclass
 class ClosedLoop:
     """What the closed loop of a run produced, for either model kind: ``t`` (N + 1 sample times,
     s), ``xp`` (3n, N + 1: the plant state ``(q, q', tau)`` at each sample, the state after any
     push at that step), ``log`` (the build's log split by its layout, each (size, N)),
     ``points`` (N + 1, A, P: the build's points every :data:`POINT_PERIOD` s, NaN between),
-    ``diverged_at`` (s; None: the state stayed finite) and ``wall_s``."""
+    ``diverged_at`` (s; None: the state stayed finite), ``wall_s`` and ``stopped_at``."""
 
     t: np.ndarray
     xp: np.ndarray
@@ -386,6 +489,8 @@ class ClosedLoop:
     diverged_at: float | None
     wall_s: float
     rows: np.ndarray  # the rows of ``points`` that were evaluated
+    #: s: where ``stop_after_failure`` ended the run (None: it ran to its end, or diverged)
+    stopped_at: float | None = None
 
 
 def check_run(build: Any, scenario: Any) -> None:
@@ -408,6 +513,7 @@ def closed_loop(
     p: np.ndarray | None = None,
     stop: Callable[[int, np.ndarray], bool] | None = None,
     saturate: bool = True,
+    stop_after_failure: float | None = None,
 ) -> ClosedLoop:
     """The closed loop of ``scenario`` on ``build`` from rest at its start posture, with its
     pushes: the one loop of both model kinds (see :func:`simulate`). ``p`` overrides the
@@ -416,9 +522,19 @@ def closed_loop(
     ``(n_log, k)``); True ends the run there (its arrays stop at step ``k``, not diverged): for
     studies whose verdict is decided before the end. ``saturate``: the motors saturate at the
     description's effort limits (:mod:`zmpguard.runtime.running.motors`; False: the plant applies
-    whatever torque the controller asks, the model without motor limits)."""
+    whatever torque the controller asks, the model without motor limits).
+
+    ``stop_after_failure`` (s, C driver; a study's setting, :data:`STOP_AFTER_FAILURE`): end the run
+    exactly that long after its first decided failure, the first timed failure of its verdict (planar:
+    :class:`FailureWatch`; 3-D: the ZMP off the real polygon or the sole unloaded,
+    :class:`~zmpguard.runtime.running.simulate_spatial.SpatialFailureWatch`); its arrays stop there
+    (``stopped_at``, not diverged). The verdict names the earliest failure, so the stopped run's is the
+    full run's, and so are its arrays up to the stop, bit for bit; its other summary fields cover what ran.
+    The run is looked at after stretches of at most that length (and ``chunk``)."""
     if driver not in ("c", "python"):
         raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
+    if stop_after_failure is not None and driver != "c":
+        raise SimulationError("stop_after_failure stops the C driver's run; use driver='c'")
     check_run(build, scenario)
     n, N, dt = build.n, scenario.n_steps, scenario.dt
     t0 = time.perf_counter()
@@ -433,6 +549,7 @@ def closed_loop(
     # step -> F (A, P): the impulses at each push step (a force pulse spread over its steps)
     push_steps = impulse_schedule(build, scenario)
     sat = SaturatingPlant(build, p) if saturate else None
+    stopped_at = None
 
     if driver == "python":
         from zmpguard.runtime.running.steploop import StepLoop
@@ -454,7 +571,26 @@ def closed_loop(
         n_ok = int(np.argmax(bad)) - 1 if bad.any() else N  # steps with a finite state after them
     else:
         n_ok = N
-        for k, x, xs, logs, ok in compiled_stretches(build, xp, des, p, push_steps, 0, N, chunk, saturate=sat):
+        watch, grace, k_end = None, 0, None  # stop_after_failure: the watch, the steps after it, the last row
+        limit: "int | Callable[[int], int]" = chunk
+        if stop_after_failure is not None:
+            T = stop_after_failure
+            if isinstance(T, bool) or not isinstance(T, (int, float, np.integer, np.floating)) or not 0 <= T < np.inf:
+                raise SimulationError(f"stop_after_failure must be a time >= 0 s, found {T!r}")
+            grace = int(round(float(T) / dt))
+            if kind_of(build) == SPATIAL:
+                from zmpguard.runtime.running.simulate_spatial import SpatialFailureWatch
+
+                watch = SpatialFailureWatch(build)
+            else:
+                watch = FailureWatch(build)
+            stride, checked = point_stride(dt), 0  # steps looked at so far (and state rows 0..checked)
+            batch = max(1, min(grace, STOP_CHECK))
+
+            def limit(k: int) -> int:  # look at the run at least every `grace` steps, end at k_end
+                return min(k + chunk, k + max(grace, 1) if k_end is None else k_end)
+
+        for k, x, xs, logs, ok in compiled_stretches(build, xp, des, p, push_steps, 0, N, limit, saturate=sat):
             xp_all[:, k] = x  # the state after any push at k
             m = xs.shape[1] - 1
             xp_all[:, k + 1:k + m + 1] = xs[:, 1:]
@@ -464,6 +600,21 @@ def closed_loop(
                 break
             if progress is not None:
                 progress(k + m, N)
+            if watch is not None:
+                # looked at in batches (a saturated stretch is one step): found at most `batch` steps late,
+                # before the run passes its end
+                if k_end is None and k + m - checked >= batch:
+                    # the new steps checked..k+m-1 and state rows (row 0 with the first)
+                    r0 = checked + 1 if checked else 0
+                    f = watch.first_in_log(log_all[:, checked:k + m], checked, xp_all[:n, r0:k + m + 1], r0, stride)
+                    checked = k + m
+                    if f is not None:
+                        k_end = f + grace
+                if k_end is not None and k + m >= k_end and k_end < N:
+                    N = n_ok = k_end  # the run ends grace steps after its first failure
+                    t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
+                    stopped_at = float(N * dt)
+                    break
             if stop is not None and k + m < N and stop(k + m, log_all[:, :k + m]):
                 N = k + m  # stopped by the caller: the run is kept to here, not diverged
                 t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
@@ -489,7 +640,8 @@ def closed_loop(
     pts = np.full((N + 1, axes, P), np.nan)
     pts[idx] = flat.reshape(axes, P, len(idx), order="F").transpose(2, 0, 1)
     return ClosedLoop(t=t, xp=xp_all, log=split(log_all, build.log_layout), points=pts,
-                      diverged_at=float((N + 1) * dt) if diverged else None, wall_s=wall, rows=idx)
+                      diverged_at=float((N + 1) * dt) if diverged else None, wall_s=wall, rows=idx,
+                      stopped_at=stopped_at)
 
 
 def simulate(
@@ -500,6 +652,7 @@ def simulate(
     driver: str = "c",
     warn: bool = True,
     saturate: bool = True,
+    stop_after_failure: float | None = None,
 ) -> Any:
     """Run ``scenario`` on a loaded build; returns the time series and a summary.
 
@@ -526,13 +679,18 @@ def simulate(
     is that of the saturated run. ``saturate=False``: the plant applies whatever torque the
     controller asks (the model without motor limits; ``motor_saturated_at`` is then the first time
     a torque passed its limit).
+
+    ``stop_after_failure`` (s; None: to the end): end the run that long after its first decided failure
+    (:func:`closed_loop`; the studies' :data:`STOP_AFTER_FAILURE`); the summary's ``stopped_at`` says where,
+    its verdict is the full run's and its other fields cover what ran.
     """
     if kind_of(build) == SPATIAL and kind_of(scenario) == SPATIAL:
         from zmpguard.runtime.running.simulate_spatial import spatial_result
 
         return spatial_result(build, scenario, closed_loop(build, scenario, progress, chunk, driver, warn,
-                                                           saturate=saturate))
-    run = closed_loop(build, scenario, progress, chunk, driver, warn, saturate=saturate)
+                                                           saturate=saturate, stop_after_failure=stop_after_failure))
+    run = closed_loop(build, scenario, progress, chunk, driver, warn, saturate=saturate,
+                      stop_after_failure=stop_after_failure)
     n, dt = build.n, scenario.dt
     t, xp_all, L, pts, idx, wall = run.t, run.xp, run.log, run.points, run.rows, run.wall_s
     N = len(t) - 1
@@ -557,7 +715,7 @@ def simulate(
         res.capture_active, res.failure_flag = L["cp_act"][0] > 0.5, L["fail"][0] > 0.5
         res.clearance = L["clearance"][0].copy() if "clearance" in L else None
         res.capture_f = L["xi_f"][0].copy() if "xi_f" in L else None
-    res.summary = summarize(res, build, diverged_at=run.diverged_at)
+    res.summary = summarize(res, build, diverged_at=run.diverged_at, stopped_at=run.stopped_at)
     for msg in res.summary["warnings"]:
         log.log(logging.WARNING if warn else logging.DEBUG, "%s: %s", scenario.name, msg)
     return res
@@ -672,7 +830,7 @@ def _first_time(res: SimulationResult, mask: np.ndarray) -> float | None:
 
 
 def summarize(res: SimulationResult, build: Build, diverged_at: float | None = None, *,
-              tip: str = "zmp") -> dict[str, Any]:
+              tip: str = "zmp", stopped_at: float | None = None) -> dict[str, Any]:
     """ZMP range and violation, time in corrective mode, final error, recovery verdict.
 
     Physical verdicts are judged against the robot's real support, the stance
@@ -690,7 +848,9 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
     do not decide recovery. ``foot_tips_at`` is the first time the ZMP left the foot (None if never).
     ``max_violation`` (m) is the largest excursion past the controller's bounds
     (what invariance control guarantees), ``support_violation`` past the foot.
-    ``diverged_at`` (s) is when the state became non-finite, if it did. ``motor_saturated_at`` (s) is
+    ``diverged_at`` (s) is when the state became non-finite, if it did; ``stopped_at`` (s) where a study's
+    run stopped after its failure (``stop_after_failure``: the verdict is the full run's, the other fields
+    cover what ran). ``motor_saturated_at`` (s) is
     the first sample at which a motor asked for its effort limit or more (the saturating plant holds it
     there: :mod:`zmpguard.runtime.running.motors`), ``motors_saturated`` the joints; a warning says so.
 
@@ -783,6 +943,7 @@ def summarize(res: SimulationResult, build: Build, diverged_at: float | None = N
         if res.failure_flag is not None else None,
         "warnings": warnings,
         "diverged": diverged_at is not None, "diverged_at": diverged_at,
+        "stopped_at": stopped_at,
         # the motors at their effort limits (zmpguard.runtime.running.motors): the first sample a motor
         # asked for its limit or more (the saturating plant held it there; s; None: never)
         **motors,

@@ -53,7 +53,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from zmpguard.runtime.loading.library import Build
 
 __all__ = ["SpatialPush", "SpatialResult", "simulate_spatial", "spatial_result", "spatial_inputs", "edge_names", "predictions",
-           "load_spatial_result", "is_spatial_npz", "summarize_spatial"]
+           "load_spatial_result", "is_spatial_npz", "summarize_spatial", "SpatialFailureWatch"]
 
 log = logging.getLogger(__name__)
 
@@ -226,6 +226,7 @@ def spatial_result(build: "Build", scenario: SpatialScenario, run: ClosedLoop, n
     res.summary = summarize_spatial(res, diverged=run.diverged_at is not None,
                                     body=body_columns(build.description, build.point_names))
     res.summary.update(motor_summary(res.t, res.tau, build.description, res.joint_names))
+    res.summary["stopped_at"] = run.stopped_at  # stop_after_failure: where the run ended after its failure
     if named:
         res.summary["scenario"] = scenario.name
         res.summary["scenario_spec"] = scenario.to_dict()
@@ -285,6 +286,27 @@ def body_columns(description: Any, point_names: Sequence[str]) -> list[int]:
     if description and len(description.get("links", [])) > 1:
         first = f"joint:{description['links'][1]['joint']['name']}"
     return [k for k, nm in enumerate(point_names) if nm not in root and nm != first]
+
+
+class SpatialFailureWatch:
+    """The first decided failure of a 3-D run as it goes (:func:`~zmpguard.runtime.running.simulate.closed_loop`'s
+    ``stop_after_failure``): the summary's ``tipped`` rule, the model's ZMP more than ``ZMP_TOL`` outside the
+    real support polygon or the sole unloaded (``f_z <= 0``), per step. (A body point below the ground does
+    not stop a run: its sole's tip, if it comes, is part of the verdict's words.)"""
+
+    def __init__(self, build: Any) -> None:
+        from zmpguard.runtime.params import offsets
+
+        self.E, self.d = polygon_edges(build.manifest["support_polygon"])
+        off = offsets(build.log_layout)
+        self._zmp, self._fz = off["zmp"][0], off["wrench"][0] + 2
+
+    def first_in_log(self, log: np.ndarray, k0: int, q: np.ndarray, row0: int, stride: int) -> int | None:
+        """The first tipped step among the steps ``k0..`` of ``log`` (n_log, m) (None: none); the state rows
+        (``q``, ``row0``, ``stride``: the planar watch's arguments) are not looked at."""
+        out = (self.E @ log[self._zmp:self._zmp + 2] - self.d[:, None]).max(axis=0)
+        bad = np.flatnonzero((out > ZMP_TOL) | ~(log[self._fz] > 0))
+        return k0 + int(bad[0]) if bad.size else None
 
 
 def summarize_spatial(res: SpatialResult, diverged: bool = False, body: Sequence[int] | None = None) -> dict[str, Any]:

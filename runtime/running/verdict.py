@@ -40,14 +40,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import SimulationError
-from zmpguard.runtime.loading.library import BoundCall
-from zmpguard.runtime.params import offsets
 from zmpguard.runtime.running.motors import SaturatingPlant, first_saturation
 from zmpguard.runtime.setup.scenario import Push, Scenario
-from zmpguard.runtime.running.simulate import (GROUND_TOL, ZMP_TOL, desired_samples, body_point_indices, check_actuators,
-                                       compiled_stretches,
-                                       failure_reason, impulse_schedule, initial_state, outside_limits,
-                                       point_sample_rows, point_stride)
+from zmpguard.runtime.running.simulate import (GROUND_TOL, FailureWatch, desired_samples, check_actuators,
+                                               compiled_stretches, failure_reason, impulse_schedule, initial_state,
+                                               outside_limits, point_sample_rows, point_stride)
 
 __all__ = ["Trunk", "Verdict", "verdict", "FIRST_CHECK_S", "MAX_CHECK_S"]
 
@@ -123,23 +120,23 @@ class Trunk:
         self.des = desired_samples(self.base.trajectory, np.arange(N) * dt)
         self.p = self.base.params(build)
         self.x0 = initial_state(build, self.base.start)
-        off = offsets(build.log_layout)
-        self._r, self._fz = off["r"][0], off["fz"][0]
-        self.heel, self.toe = (float(x) for x in build.support)
+        # the failure checks of simulate()'s summary (the ZMP off the real foot, no load, beyond +-pi, a body
+        # point below the ground), one source with closed_loop's stop_after_failure
+        self.watch = FailureWatch(build)
+        self._r, self._fz = self.watch._r, self.watch._fz
         self.y_l, self.y_u = self.base.admissible
         self.final = np.asarray(self.base.trajectory.final, dtype=float)
         self.stride = point_stride(dt)
-        self._body = body_point_indices(build, build.point_names, build.joint_names)
-        self._points = build.function("points").casadi
-        self._maps: dict[int, Any] = {}
         # the motors saturate at their effort limits, as in simulate() (zmpguard.runtime.running.motors)
         self.sat = SaturatingPlant(build, self.p)
         self._plant = self.sat if saturate else None  # False: the plant without motor limits (comparisons)
+        # the saturating plant's mode at each step of the unpushed run (-1: compiled stretches): a pushed
+        # run continues the trunk from its push step in the mode the trunk had there, bit for bit
+        self.modes = np.full(N, -1, dtype=np.int64)
         xs, lg = self._unpushed()
         self.xs = xs
         m = lg.shape[1]
-        # the first state row with a motor held at its limit (None: none): a pushed run after it starts
-        # from the beginning (the saturating plant steps differently after a saturation)
+        # the first state row with a motor held at its limit (None: none)
         t_s, _j = first_saturation(np.arange(xs.shape[1]), xs[2 * n:].T, self.sat.limits)
         self.sat_row = None if t_s is None else int(t_s)
         # the last finite state row (as simulate(): the step that produced a non-finite state is dropped)
@@ -163,45 +160,18 @@ class Trunk:
         saturates; m < N: it diverged)."""
         xs, lgs = [self.x0[:, None]], []
         for _k, _x, x_s, lg, _ok in compiled_stretches(self.build, self.x0, self.des, self.p, {}, 0, self.N,
-                                                       validate=False, saturate=self._plant):
+                                                       validate=False, saturate=self._plant, modes=self.modes):
             xs.append(x_s[:, 1:])
             lgs.append(lg)
         return (np.asfortranarray(np.concatenate(xs, axis=1)),
                 np.asfortranarray(np.concatenate(lgs, axis=1)) if lgs else np.zeros((self.build.n_log, 0)))
 
     def _off_foot(self, zmp: np.ndarray) -> np.ndarray:
-        return (zmp > self.toe + ZMP_TOL) | (zmp < self.heel - ZMP_TOL)
+        return self.watch.off_foot(zmp)
 
     def _body_z(self, q: np.ndarray) -> np.ndarray:
         """z (m) of the body points at the columns of ``q`` (n, k): (B, k), one mapped C call."""
-        k = q.shape[1]
-        if k == 0 or not self._body:
-            return np.zeros((len(self._body), k))
-        # maps of power-of-two widths, the columns padded with the last one: a handful of
-        # maps serve every width (building a map costs more than evaluating it)
-        w = 1 << (k - 1).bit_length()
-        call = self._maps.get(w)
-        if call is None:  # bound once per width: evaluated in place, no conversions
-            f = self._points.map(w)
-            call = self._maps[w] = BoundCall(f, [np.zeros((self.n, w), order="F")],
-                                             [np.zeros((2, f.size2_out(0)), order="F")])
-        qin, out = call.inputs[0], call.outputs[0]
-        qin[:, :k] = q
-        qin[:, k:] = q[:, -1:]
-        call.trigger()
-        if call.status() != 0:  # pragma: no cover - the compiled points function does not fail
-            raise SimulationError(f"the compiled points function returned error code {call.status()}")
-        return out.reshape(2, -1, w, order="F")[1][self._body, :k]
-
-    def _failed(self, zmp: np.ndarray, fz: np.ndarray, q: np.ndarray, row0: int) -> bool:
-        """Whether any failure happened in these steps and state rows (``q``'s first
-        column is row ``row0``): ZMP off the foot, no load, beyond +-pi, or a body point
-        below the ground at a sampled row."""
-        if np.any(self._off_foot(zmp)) or np.any(~(fz > 0)) or np.any(np.abs(q) > np.pi):
-            return True
-        first = -(-row0 // self.stride) * self.stride - row0  # the first sampled row among them
-        sampled = q[:, first::self.stride]
-        return bool(sampled.shape[1]) and bool(np.any(self._body_z(sampled) < -GROUND_TOL))
+        return self.watch.heights(q)
 
     def _t(self, i: int | None, k0: int) -> float | None:
         return None if i is None else float((k0 + i) * self.dt)
@@ -215,23 +185,19 @@ class Trunk:
         if stop_at_failure and (self.off_foot[:k0].any() or self.unloaded[:k0].any() or self.beyond_pi[:k0].any()):
             # the trunk failed before the push: that earliest failure is the verdict
             return self._judge(k0, k0 - 1, np.zeros((n, 0)), np.zeros(0), np.zeros(0), False, False, 0)
-        # a motor saturated before the push: the saturating plant steps on from there in its own mode
-        # (zmpguard.runtime.running.simulate.compiled_stretches), so the run restarts from the beginning
-        # (the same steps as the trunk's up to k0) and is collected from k0
-        start = 0 if self.sat_row is not None and self.sat_row <= k0 else k0
+        # the saturating plant's mode at k0 is the trunk's there (a run from step 0 is the trunk up to k0)
+        mode = int(self.modes[k0]) if self._plant is not None and self.modes[k0] >= 0 else None
         x = self.xs[:, k0]
         qs, zs, fzs = [x[:n, None]], [], []  # row k0 (a push changes velocities only), then rows k0+1..
         t_sat = None
         check = {"at": k0 + self.first_check, "grow": self.first_check, "from": 0, "row": k0 + 1}
         n_ok: int | None = None
         steps = 0
-        for k, _x, xs, lg, ok in compiled_stretches(self.build, self.xs[:, start], self.des, self.p, pushes, start,
+        for k, _x, xs, lg, ok in compiled_stretches(self.build, x, self.des, self.p, pushes, k0,
                                                     N, (lambda k: check["at"]) if stop_at_failure else None,
-                                                    validate=False, saturate=self._plant):
+                                                    validate=False, saturate=self._plant, mode=mode):
             m = lg.shape[1]
             steps += m
-            if k < k0:  # the prefix the trunk holds (a stretch ends at the push step k0)
-                continue
             if t_sat is None:
                 t_sat, _j = first_saturation((k + 1 + np.arange(xs.shape[1] - 1)) * self.dt, xs[2 * n:, 1:].T,
                                              self.sat.limits)
@@ -243,8 +209,8 @@ class Trunk:
                 break
             if stop_at_failure and k + m == check["at"]:
                 c = check["from"]
-                if self._failed(np.concatenate(zs[c:]), np.concatenate(fzs[c:]), np.concatenate(qs[c + 1:], axis=1),
-                                check["row"]):
+                if self.watch.first(np.concatenate(zs[c:]), np.concatenate(fzs[c:]), 0,
+                                    np.concatenate(qs[c + 1:], axis=1), check["row"], self.stride) is not None:
                     break
                 check["grow"] = min(2 * check["grow"], self.max_check)
                 check["at"] = k + m + check["grow"]

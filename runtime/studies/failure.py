@@ -117,15 +117,20 @@ def _failed_at(summary: Mapping[str, Any]) -> float | None:
     return float(summary.get("duration") or 0.0)
 
 
-def _run(build: Any, base: Scenario, dist: Distribution, seed: int, indices: Sequence[int]) -> list[dict[str, Any]]:
-    """One task: simulate the samples, one record each."""
-    from zmpguard.runtime.running.simulate import WHOLE_RUN, simulate
+def _run(build: Any, base: Scenario, dist: Distribution, seed: int, indices: Sequence[int],
+         stop_after_failure: bool = True) -> list[dict[str, Any]]:
+    """One task: simulate the samples, one record each (``stop_after_failure``: the failed runs end
+    :data:`~zmpguard.runtime.running.simulate.STOP_AFTER_FAILURE` s after their first failure)."""
+    from zmpguard.runtime.running.simulate import STOP_AFTER_FAILURE, WHOLE_RUN, simulate
 
     out = []
     for i in indices:
         s = sample_push(dist, seed, i, base.duration, base.dt)
         sc = probe_scenario(base, s["point"], s["direction_deg"], s["impulse"], s["time"])
-        res = simulate(build, sc, chunk=WHOLE_RUN, warn=False)
+        # a failed run ends STOP_AFTER_FAILURE s after its first failure: its verdict and failure time are
+        # the full run's; a prediction later than that warns of nothing
+        res = simulate(build, sc, chunk=WHOLE_RUN, warn=False,
+                       stop_after_failure=STOP_AFTER_FAILURE if stop_after_failure else None)
         if res.capture is None:
             raise SimulationError("this build does not log the capture point; regenerate it "
                                   "(zmpguard generate --force)")
@@ -144,7 +149,7 @@ def _run(build: Any, base: Scenario, dist: Distribution, seed: int, indices: Seq
         ex_all = np.where(other, np.inf, ex)
         rec = dict(s, recovered=bool(summ["recovered"]), failure=summ.get("failure"),
                    failed_at=_failed_at(summ), predicted_at=summ.get("predicted_failure_at"), t_push=t_push,
-                   motor_saturated_at=summ.get("motor_saturated_at"),
+                   motor_saturated_at=summ.get("motor_saturated_at"), stopped_at=summ.get("stopped_at"),
                    over=[_first_over(t, ex_all, d, 0.0, base.dt) for d in MARGIN_GRID],
                    over_cp=[_first_over(t, ex, d, 0.0, base.dt) for d in MARGIN_GRID])
         out.append(rec)
@@ -157,8 +162,12 @@ class FailureStudy:
 
     Each record: the push (``index``, ``point``, ``direction_deg``, ``impulse`` N s,
     ``time`` s), ``recovered`` (ground truth), ``predicted_at`` (s or None: the compiled
-    flag at the scenario's ``fail_margin``), ``t_push`` (the sample of the push) and
-    ``over`` (per :data:`MARGIN_GRID` margin, the first time the flag would be up)."""
+    flag at the scenario's ``fail_margin``), ``t_push`` (the sample of the push),
+    ``over`` (per :data:`MARGIN_GRID` margin, the first time the flag would be up), ``over_cp`` (the
+    capture-point part alone) and ``stopped_at`` (s: a failed run ends
+    :data:`~zmpguard.runtime.running.simulate.STOP_AFTER_FAILURE` s after its first failure, its verdict,
+    ``failed_at`` and any prediction up to then the full run's; a time in ``over``/``over_cp`` later than
+    that is None: it warns of nothing; None: the run went to its end)."""
 
     robot: str
     scenario: str
@@ -277,10 +286,13 @@ def failure_study(
     executor: Executor | None = None,
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
+    stop_after_failure: bool = True,
 ) -> FailureStudy:
     """Run ``samples`` random pushes (the Monte-Carlo distribution and seeds) under ``law``
     (default: the scenario's corrective law) and record prediction and verdict.
-    ``executor``: any ``concurrent.futures.Executor`` (None: serially here)."""
+    ``executor``: any ``concurrent.futures.Executor`` (None: serially here). ``stop_after_failure``
+    (the default): a failed run ends :data:`~zmpguard.runtime.running.simulate.STOP_AFTER_FAILURE` s after
+    its first failure (its record's ``stopped_at``; False: every run to its end)."""
     require_kind(build, "failure", getattr(build, "robot", None))
     from zmpguard.runtime.studies.montecarlo import MAX_SAMPLES
     from zmpguard.runtime.studies.probes import check_count, check_study_steps
@@ -293,7 +305,8 @@ def failure_study(
     base = law_scenarios(scenario, [lw])[lw]
     margin = float(base.controller_params(build.description).fail_margin)
     size = default_chunk(samples, workers, per_worker=20, at_least=10)
-    tasks = [(build, base, dist, int(seed), list(range(a, min(samples, a + size)))) for a in range(0, samples, size)]
+    tasks = [(build, base, dist, int(seed), list(range(a, min(samples, a + size))), bool(stop_after_failure))
+             for a in range(0, samples, size)]
     t0 = _time.perf_counter()
     parts = run_tasks(executor, _run, tasks, progress)
     wall = _time.perf_counter() - t0

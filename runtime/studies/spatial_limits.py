@@ -31,7 +31,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from zmpguard.runtime.errors import ScenarioError
-from zmpguard.runtime.running.batch import bisect_largest
+from zmpguard.runtime.running.batch import RunSaturations, bisect_largest
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 
 __all__ = ["SpatialLimit", "ENGINES", "VERDICTS", "SWEEP_KEYS", "verdict_of", "spatial_push_sweep", "scaled_push", "spatial_verdict", "spatial_push_limit", "spatial_push_limits"]
@@ -53,7 +53,7 @@ def verdict_of(summary: dict[str, Any], verdict: str = "recovered") -> bool:
 
 
 @dataclass(frozen=True)
-class SpatialLimit:
+class SpatialLimit(RunSaturations):
     """The largest recoverable magnitude (N s) of one push under one law on one engine, with the
     runs of the bisection ``(magnitude, recovered)``."""
 
@@ -70,18 +70,13 @@ class SpatialLimit:
     #: per run of ``runs`` (the same order): when a motor first saturated (s; None: never)
     saturated_at: list[float | None] = field(default_factory=list)
 
-    @property
-    def limit_saturated_at(self) -> float | None:
-        """When a motor first saturated (s) in the run at :attr:`limit` (None: never, or no such run)."""
-        return next((s for (m, _r), s in zip(self.runs, self.saturated_at) if m == self.limit), None)
-
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (NaN becomes None)."""
         return {"law": self.law, "engine": self.engine, "verdict": self.verdict, "index": self.index,
                 "point": self.point, "direction": list(self.direction),
                 "limit": None if math.isnan(self.limit) else self.limit,
                 "tol": self.tol, "bracket_hit": self.bracket_hit, "runs": [list(r) for r in self.runs],
-                "limit_motor_saturated_at": self.limit_saturated_at, "runs_motor_saturated_at": list(self.saturated_at)}
+                **self.saturation_dict()}
 
 
 def scaled_push(scenario: SpatialScenario, index: int, magnitude: float) -> SpatialScenario:

@@ -40,8 +40,8 @@ from zmpguard.runtime.running.batch import bisect_largest
 from zmpguard.runtime.running.criterion import (CP_DWELL, CP_DWELL_GRID, DWELL_GRID, FAIL_DWELL, OWN_PLANT_CP_DWELL,
                                                 OWN_PLANT_DWELL, POSTURE_RATE_GRID, posture_out_of_reach, spatial_criterion_terms,
                                                 spatial_onset, sustained_onset)
+from zmpguard.runtime.running.simulate import STOP_AFTER_FAILURE, STOP_CHECK
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
-from zmpguard.runtime.spatial import polygon_edges
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
 from zmpguard.runtime.studies.failure import MARGIN_GRID, FailureStudy
 from zmpguard.runtime.studies.margins import Margin, MarginMap, directions
@@ -52,14 +52,6 @@ __all__ = ["STOP_AFTER_FAILURE", "STOP_CHECK", "azimuth_vector", "spatial_probe"
            "spatial_margin_map", "spatial_monte_carlo", "spatial_failure_study", "spatial_record"]
 
 log = logging.getLogger(__name__)
-
-#: a study's own-plant run stops this long (s) after its verdict failed (the ZMP off the real
-#: polygon or the sole unloaded): past the tipping the welded plant is no robot, its steps the
-#: costliest of the run (every QP relaxed), and a prediction later than that warns of nothing
-STOP_AFTER_FAILURE: float = 0.2
-#: how often (steps) the stop rule looks at a running study
-STOP_CHECK: int = 50
-
 
 def azimuth_vector(direction_deg: float) -> tuple[float, float, float]:
     """Unit horizontal (x, y, 0) of an azimuth in degrees from +x toward +y; exact on multiples of 90."""
@@ -114,29 +106,6 @@ def _laws(scenario: SpatialScenario, laws: Sequence[str] | None) -> dict[str, Sp
     return out
 
 
-def _decided_stop(build: Any, sc: SpatialScenario) -> Callable[[int, np.ndarray], bool]:
-    """The stop rule of a study's own-plant run: True once :data:`STOP_AFTER_FAILURE` s have
-    passed since its ZMP first left the real polygon by more than ``ZMP_TOL`` or its sole
-    unloaded (the summary's ``tipped``: the verdict is decided, and a prediction later than
-    that is no warning)."""
-    from zmpguard.runtime.running.simulate import ZMP_TOL
-
-    E, d = polygon_edges(build.manifest["support_polygon"])
-    off, at = 0, {}
-    for name, size in build.log_layout:
-        at[name] = off
-        off += size
-    iz, fz = at["zmp"], at["wrench"] + 2
-    grace = int(round(STOP_AFTER_FAILURE / sc.dt))
-
-    def stop(k: int, lg: np.ndarray) -> bool:
-        out = (E @ lg[iz:iz + 2] - d[:, None]).max(axis=0)
-        bad = np.flatnonzero((out > ZMP_TOL) | ~(lg[fz] > 0))
-        return bool(bad.size) and k - int(bad[0]) >= grace
-
-    return stop
-
-
 def _run(build: Any, sc: SpatialScenario, engine: str = "own") -> Any:
     """The run of a study on ``engine``: ``own`` (the welded-sole plant, to its end, or
     :data:`STOP_AFTER_FAILURE` s after it tipped) or ``mujoco`` (the sole free,
@@ -147,8 +116,7 @@ def _run(build: Any, sc: SpatialScenario, engine: str = "own") -> Any:
     from zmpguard.runtime.studies.spatial_demo import validate_spatial_scenario
 
     if engine == "own":
-        return spatial_result(build, sc, closed_loop(build, sc, chunk=STOP_CHECK, warn=False,
-                                                     stop=_decided_stop(build, sc)))
+        return spatial_result(build, sc, closed_loop(build, sc, warn=False, stop_after_failure=STOP_AFTER_FAILURE))
     if engine == "mujoco":
         return validate_spatial_scenario(build, sc, stop_after_tip=STOP_AFTER_FAILURE)
     raise ScenarioError(f"unknown engine {engine!r}; choose own or mujoco", "engine")
