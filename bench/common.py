@@ -226,19 +226,35 @@ int main(int argc, char** argv) {
 """
 
 
+def harness_cc(build: Any | None = None) -> list[str] | None:
+    """The C compiler command the bench compiles its small harnesses with: the one that compiled
+    ``build`` (its manifest's compiler identity), else the build step's own choice
+    (:func:`zmpguard.codegen.key.compiler_identity`: ``$CC``, else ``cc``); None without one."""
+    cmd = ((getattr(build, "manifest", None) or {}).get("compiler") or {}).get("command")
+    if cmd:
+        return [str(c) for c in cmd]
+    from zmpguard.codegen.key import compiler_identity
+    from zmpguard.runtime.errors import CompilerNotFoundError
+
+    try:
+        return list(compiler_identity().command)
+    except CompilerNotFoundError:
+        return None
+
+
 def callgrind_casadi_step(lib: Path, x0: np.ndarray, des: np.ndarray, p: np.ndarray, workdir: Path,
                           name: str = "closed_loop") -> float | None:
     """Instructions per call of the generated ``name(xp, des, p) -> (xp_next, log)``
     of the shared library ``lib``, stepped over the columns of ``des`` under
     callgrind (only the instructions inside ``name`` are collected), or None."""
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    cc = harness_cc()
     if shutil.which("valgrind") is None or cc is None:
         return None
     src, exe = workdir / "cg_casadi.c", workdir / "cg_casadi"
     if not exe.exists():
         src.write_text(_CASADI_HARNESS)
         try:
-            subprocess.run([cc, "-O2", str(src), "-o", str(exe), "-ldl"], check=True, capture_output=True,
+            subprocess.run([*cc, "-O2", str(src), "-o", str(exe), "-ldl"], check=True, capture_output=True,
                            timeout=120)
         except (subprocess.SubprocessError, OSError):
             return None
@@ -253,7 +269,7 @@ def callgrind_per_step(build: Any, xp0: np.ndarray, des: np.ndarray, p: np.ndarr
                        n1: int = 50, n2: int = 550) -> float | None:
     """Instructions per closed-loop step of the build's C loop under callgrind
     (difference of two run lengths, so set-up cancels), or None."""
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    cc = harness_cc(build)
     if shutil.which("valgrind") is None or cc is None or build.backend != "compiled":
         return None
     lib = Path(build.path) / build.manifest["library"]
@@ -262,7 +278,7 @@ def callgrind_per_step(build: Any, xp0: np.ndarray, des: np.ndarray, p: np.ndarr
     src.write_text(_HARNESS)
     exe = workdir / "cg_harness"
     try:
-        subprocess.run([cc, "-O2", str(src), "-o", str(exe), f"-L{lib.parent}", f"-l{libname}",
+        subprocess.run([*cc, "-O2", str(src), "-o", str(exe), f"-L{lib.parent}", f"-l{libname}",
                         f"-Wl,-rpath,{lib.parent}", "-lm"], check=True, capture_output=True, timeout=120)
     except (subprocess.SubprocessError, OSError):
         return None

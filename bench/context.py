@@ -88,19 +88,11 @@ class Context:
         return int(self.cfg["repeats"])
 
     def build(self) -> Any:
-        """The planar robot's warm build (loaded once; records load time and toolchain).
-
-        Raises:
-            KindError: :attr:`robot` is a 3-D robot (the sections that read this build are planar).
-        """
+        """The planar robot's warm build (loaded once; records load time and toolchain). Only the sections
+        that read a planar robot call it; :func:`zmpguard.bench.run.refuse_planar_sections` refuses them for a
+        3-D :attr:`robot` before anything is built."""
         if self._build is None:
-            from zmpguard.runtime.errors import KindError
-            from zmpguard.runtime.kinds import PLANAR, SPATIAL
             from zmpguard.runtime.loading.library import load_build
-
-            if self.kind != PLANAR:
-                raise KindError(f"{self.robot} is a spatial (3-D) robot; this bench section is for planar robots",
-                                kind=SPATIAL, feature="bench")
 
             self.say(f"loading the {self.robot} build")
             t0 = time.perf_counter()

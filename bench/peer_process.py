@@ -124,7 +124,9 @@ class PeerProcess:
         """Heap allocations per closed-loop step of ``run``: the process's allocator calls
         (``malloc``, ``calloc``, ``realloc`` and the aligned ones) at two run lengths, differenced
         so that set-up cancels; None where the counter cannot be built or preloaded (not glibc)."""
-        cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+        from zmpguard.bench.common import harness_cc
+
+        cc = harness_cc()
         if cc is None:
             return None
         lib = self.workdir / "alloc_counter.so"
@@ -132,7 +134,7 @@ class PeerProcess:
             if not lib.exists():
                 src = self.workdir / "alloc_counter.c"
                 src.write_text(_ALLOC_COUNTER)
-                subprocess.run([cc, "-O1", "-shared", "-fPIC", str(src), "-o", str(lib)], check=True,
+                subprocess.run([*cc, "-O1", "-shared", "-fPIC", str(src), "-o", str(lib)], check=True,
                                capture_output=True, timeout=120)
             counts = []
             for ns in (n1, n2):

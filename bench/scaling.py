@@ -19,7 +19,6 @@ the C optimisation level (what CasADi's ``jit`` options would pass).
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import tempfile
 import time
@@ -28,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from zmpguard.bench.common import callgrind_casadi_step, chain_params, fit_exponent, pinned_cpu
+from zmpguard.bench.common import callgrind_casadi_step, chain_params, fit_exponent, harness_cc, pinned_cpu
 from zmpguard.bench.context import Context
 from zmpguard.bench.peer_section import compare_with_peer, peer_executable
 from zmpguard.bench.registry import section
@@ -165,9 +164,9 @@ def _compile_variant(f: Any, workdir: Path, tag: str, opt: str) -> tuple[Path, f
     cg.add(f)
     src = Path(cg.generate(str(d) + "/"))
     lib = d / f"libvariant_{tag}.so"
-    cc = shutil.which("cc") or "cc"
+    cc = harness_cc() or ["cc"]
     t0 = time.perf_counter()
-    subprocess.run([cc, opt, "-fPIC", "-shared", "-std=c99", str(src), "-o", str(lib), "-lm"], check=True,
+    subprocess.run([*cc, opt, "-fPIC", "-shared", "-std=c99", str(src), "-o", str(lib), "-lm"], check=True,
                    capture_output=True, timeout=3600)
     return lib, time.perf_counter() - t0, src.stat().st_size
 

@@ -40,7 +40,7 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from zmpguard.bench.common import pinned_cpu
+from zmpguard.bench.common import harness_cc, pinned_cpu
 from zmpguard.bench.context import Context
 from zmpguard.runtime.kinds import PLANAR
 from zmpguard.bench.registry import section
@@ -107,19 +107,18 @@ int main(int argc, char** argv) {
 """
 
 
-def _harness(workdir: Path) -> Path:
+def _harness(build: Any, workdir: Path) -> Path:
     exe = workdir / "tail_harness"
     if not exe.exists():
         src = workdir / "tail_harness.c"
         src.write_text(_HARNESS)
-        cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or "cc"
-        subprocess.run([cc, "-O2", "-std=c99", str(src), "-o", str(exe), "-ldl"], check=True, capture_output=True,
+        subprocess.run([*(harness_cc(build) or ["cc"]), "-O2", "-std=c99", str(src), "-o", str(exe), "-ldl"], check=True, capture_output=True,
                        timeout=120)
     return exe
 
 
 def _argv(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path) -> list[str]:
-    exe = _harness(workdir)
+    exe = _harness(build, workdir)
     inp, out = workdir / "tail_in.bin", workdir / "tail_out.bin"
     x, d, pv = (np.ascontiguousarray(a, dtype=float).ravel() for a in (xp, des, p))
     np.concatenate([[x.size, d.size, pv.size], x, d, pv]).astype("<f8").tofile(inp)

@@ -57,7 +57,7 @@ import casadi as ca
 import numpy as np
 
 from zmpguard.codegen.description import RobotDescription, load_description
-from zmpguard.codegen.functions import export_functions, interpreted_functions, layouts, rollout_names
+from zmpguard.codegen.functions import build_functions, layouts, rollout_names
 from zmpguard.codegen.key import BuildOptions, CompilerInfo, build_key, codegen_source_hash, compiler_identity
 from zmpguard.codegen.model import build_model
 from zmpguard.runtime.errors import BuildError, CompilerNotFoundError, LibraryError
@@ -132,8 +132,6 @@ class GeneratedSources:
         manifest: the manifest dict as written (updated by :func:`compile`).
         options: the build options.
         generate_s: wall time of generation, s.
-        unit_size: about the CasADi instructions per translation unit (a size estimate; the compile
-            order goes by the files' bytes, :class:`UnitCompiler`).
     """
 
     path: Path
@@ -143,7 +141,6 @@ class GeneratedSources:
     manifest: dict[str, Any]
     options: BuildOptions
     generate_s: float
-    unit_size: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -300,10 +297,30 @@ def static_helpers(path: Path, entries: Mapping[str, tuple[int, int]] | None = N
     changes no symbol another unit uses; the arithmetic is the same, only inlined."""
     text = path.read_text(encoding="utf-8")
     new, k = _C_HELPER.subn("static ", text)
-    new = _direct_inputs(_block_copies(new), entries)
+    new = _direct_inputs(_block_copies(_inline_min_max(new)), entries)
     if new != text:
         atomic_write_text(path, new)
     return k
+
+
+#: the C99 bodies of CasADi's ``casadi_fmax`` / ``casadi_fmin``: a call of the C library's function
+_C_MIN_MAX = {"fmax": ("  return fmax(x, y);\n", ">"), "fmin": ("  return fmin(x, y);\n", "<")}
+
+
+def _inline_min_max(text: str) -> str:
+    """``casadi_fmax`` / ``casadi_fmin`` of a generated C file without the call for ordered operands.
+
+    CasADi's helpers call the C library's ``fmax`` / ``fmin``, which the compiler does not inline
+    without ``-ffinite-math-only``: every maximum of the generated code (the screens, the bounds, the
+    QP's picks: about 400 per 3-D closed-loop step) is a call through the PLT, and the call makes the
+    caller save its live SSE registers. For ordered operands the helper now returns ``x > y ? x : y``
+    (``x < y ? x : y``), which compiles to one ``maxsd`` (``minsd``): the value the C library computes
+    (glibc's x86-64 ``fmax`` is ``maxsd`` on that path, which returns ``y`` for equal operands, so
+    also for ``-0.0`` and ``+0.0``), the same bits. With a NaN operand it still calls the library
+    (C99 F.10.9.2: the other operand). A file without the helpers is returned as it is."""
+    for name, (body, op) in _C_MIN_MAX.items():
+        text = text.replace(body, f"  return isunordered(x, y) ? {name}(x, y) : (x {op} y ? x : y);\n")
+    return text
 
 
 #: CasADi's element-by-element copy and clear loops, as it writes them
@@ -540,7 +557,8 @@ def generate(
         d.mkdir(parents=True, exist_ok=True)
 
     model = build_model(desc)
-    funcs: dict[str, ca.Function] = dict(export_functions(model, options.actuators, options.backup))
+    exported, interpreted_funcs = build_functions(model, options.actuators, options.backup)
+    funcs: dict[str, ca.Function] = dict(exported)
     for name, f in (extra_functions or {}).items():
         if name in funcs:
             raise BuildError(f"extra function {name!r} clashes with an exported function; rename it")
@@ -596,7 +614,7 @@ def generate(
         casadi_sha[name] = sha256_file(cas / f"{name}.casadi")
         info[name] = _io_info(g)
     interpreted: dict[str, Any] = {}
-    for name, f in interpreted_functions(model, options.actuators).items():
+    for name, f in interpreted_funcs.items():
         if name in funcs:
             raise BuildError(f"interpreted function {name!r} clashes with an exported function; rename it")
         f.save(str(cas / f"{name}.casadi"))
@@ -620,7 +638,6 @@ def generate(
     if cur:
         groups.append(cur)
     c_files: list[Path] = []
-    unit_size: dict[str, int] = {}
     units = [f"f_{members[0]}" if len(members) == 1 else f"f_group{k}" for k, members in enumerate(groups)]
     headers = [f'#include "{unit}.h"' for unit in units]
     work = {name: _sx_work(f) for name, f in prepared.items()}
@@ -633,10 +650,7 @@ def generate(
         static_helpers(src / f"{unit}.c", {nm: (prepared[nm].n_in(), max((prepared[nm].nnz_in(i) for i in
                                                                        range(prepared[nm].n_in())), default=0))
                                            for nm in members})
-        unit_size[unit] = sum(instructions[m] for m in members)
         parts = split_unit(src / f"{unit}.c")
-        for part in parts:
-            unit_size[part.stem] = part.stat().st_size // 40  # about one instruction per line
         for c in [src / f"{unit}.c", *parts]:
             c_files.append(c)
             if on_unit is not None:
@@ -742,7 +756,7 @@ def generate(
     }
     _write_manifest(out, manifest)
     log.info("generated %s sources for %s in %.2f s", len(c_files), desc.name, generate_s)
-    return GeneratedSources(out, desc.name, c_files, instructions, manifest, options, generate_s, unit_size)
+    return GeneratedSources(out, desc.name, c_files, instructions, manifest, options, generate_s)
 
 
 def _swing_foot(desc: RobotDescription, backup: str) -> dict[str, Any]:

@@ -1249,12 +1249,11 @@ def _model_rates(model: PlanarModel) -> ca.Function:
     (N m) and ground wrench ``(n_y, f_x, f_z)`` (N m, N) at ``(q, q', q'')``, and their rates
     along ``x' = (q', q'', u)`` in one forward AD sweep (``v = tau' + K tau``, Sec. IV-A)."""
     s = model.sym
-    x = ca.vertcat(s["q"], s["qd"], s["qdd"])
+    q, qd, qdd, u, x, xdot = jerk_coordinates(model)
     tw = ca.vertcat(s["tau"], s["wrench"])
-    tw_dot = ca.jtimes(tw, x, ca.vertcat(s["qd"], s["qdd"], s["u"]))
+    tw_dot = ca.jtimes(tw, x, xdot)
     n = model.n
-    return ca.Function("model_rates", [s["q"], s["qd"], s["qdd"], s["u"]],
-                       [tw[:n], tw[n:], tw_dot[:n], tw_dot[n:]])
+    return ca.Function("model_rates", [q, qd, qdd, u], [tw[:n], tw[n:], tw_dot[:n], tw_dot[n:]])
 
 
 def _zmp_of_wrench() -> ca.Function:

@@ -559,21 +559,29 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     post = cse_function("spatial_controller_apply", [res_s, p_s, cy_s, sing_s, khi_l_s, klo_l_s, mn_s], [v, u, log])
 
     # ------------------------------------------------ the step (MX)
-    # Three branches of one switch on the nominal pass's verdict, each writing the step's outputs
-    # (a nested MX function would copy the 166 outputs once per level): the nominal's output from
-    # its carry (nothing could bind), the rows of priority 1 and the capture rows with their QP (no
-    # limit enabled: the others are all off), every row and the full QP (a limit enabled).
+    # One switch on the nominal pass's verdict, each branch writing the step's outputs (a nested MX
+    # function would copy the 166 outputs once per level): the nominal's output from its carry
+    # (nothing could bind), the rows of priority 1 and the capture rows with their QP (no limit
+    # enabled: the others are all off), every row and the full QP (a limit enabled); the last two
+    # each as run under law: capture and under another law (whose capture rows are off).
     def mx_in() -> tuple[ca.MX, ca.MX, ca.MX, ca.MX]:
         return ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", npar), ca.MX.sym("carry", ncarry)
 
     kn = k1 * n
-    xp_m, des_m, p_m, cy_m = mx_in()
-    dc, needc, singc, mnc = core(xp_m, des_m, p_m, cy_m)
-    Gl, hil, lol, needl, singl, khi_m, klo_m = lim_rows(xp_m, des_m, p_m, cy_m)
-    res_m = lean(ca.logic_or(needc, needl),
-                 ca.vertcat(dc[:kn], Gl, dc[kn:kn + k1], hil, dc[kn + k1:], lol))
-    with_limits = ca.Function("spatial_controller_limits", [xp_m, des_m, p_m, cy_m],
-                              list(post(res_m, p_m, cy_m, ca.logic_or(singc, singl), khi_m, klo_m, mnc)))
+
+    def with_limits_of(rows_f: ca.Function, name: str) -> ca.Function:
+        xp_m, des_m, p_m, cy_m = mx_in()
+        dc, needc, singc, mnc = rows_f(xp_m, des_m, p_m, cy_m)
+        Gl, hil, lol, needl, singl, khi_m, klo_m = lim_rows(xp_m, des_m, p_m, cy_m)
+        res_m = lean(ca.logic_or(needc, needl),
+                     ca.vertcat(dc[:kn], Gl, dc[kn:kn + k1], hil, dc[kn + k1:], lol))
+        return ca.Function(name, [xp_m, des_m, p_m, cy_m],
+                           list(post(res_m, p_m, cy_m, ca.logic_or(singc, singl), khi_m, klo_m, mnc)))
+
+    # every row under law: capture, and under another law without the capture rows' work (they are off:
+    # the other rows function forms none, what the capture one gives them from the carried zero rates)
+    with_limits_capture = with_limits_of(core, "spatial_controller_limits_capture")
+    with_limits = with_limits_of(core_other, "spatial_controller_limits")
     z2 = ca.MX(ca.DM.zeros(k2))
 
     def no_limits_of(rows_f: ca.Function, name: str) -> ca.Function:
@@ -593,13 +601,13 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
         maybe_l = ca.Function.if_else("spatial_limits_test", lim_test, lim_none)(
             ca.logic_and(lim_n, ca.logic_not(maybe_n)), xp_m, p_m, cy_n)
         # 0: skip; 1 (another law) or 2 (law: capture): the rows of priority 1 and the capture rows and
-        # their QP; 3: every row
-        which = ca.if_else(ca.logic_or(maybe_n, maybe_l), ca.if_else(lim_n, 3, 1 + capture_m), 0)
-        out = ca.Function.conditional("spatial_controller_lazy", [keep, no_limits, no_limits_capture], with_limits)(
-            which, xp_m, des_m, p_m, cy_n)
+        # their QP; 3 (another law) or 4 (law: capture): every row
+        which = ca.if_else(ca.logic_or(maybe_n, maybe_l), ca.if_else(lim_n, 3, 1) + capture_m, 0)
+        out = ca.Function.conditional("spatial_controller_lazy", [keep, no_limits, no_limits_capture, with_limits],
+                                      with_limits_capture)(which, xp_m, des_m, p_m, cy_n)
     else:
-        out = ca.Function.conditional("spatial_limits", [no_limits, no_limits_capture], with_limits)(
-            ca.if_else(lim_n, 2, capture_m), xp_m, des_m, p_m, cy_n)
+        out = ca.Function.conditional("spatial_limits", [no_limits, no_limits_capture, with_limits],
+                                      with_limits_capture)(ca.if_else(lim_n, 2, 0) + capture_m, xp_m, des_m, p_m, cy_n)
     return ca.Function("controller", [xp_m, des_m, p_m], list(out), ["xp", "des", "p"], ["v", "u", "log"])
 
 

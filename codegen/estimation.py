@@ -223,7 +223,7 @@ def root_torque_map(model: "PlanarModel | SpatialModel", q: "np.ndarray | None" 
     return np.array(val, dtype=float).reshape(E.shape[0], model.n)
 
 
-def estimator_function(model: "PlanarModel | SpatialModel") -> ca.Function:
+def estimator_function(model: "PlanarModel | SpatialModel", terms: ca.Function | None = None) -> ca.Function:
     """``estimator(q, qd, tau, tau_bar, wrench, state, ep) -> (state_next, w_model, raw, w_off)``: one step of
     the disturbance estimator (module docstring), after the measurement of a new sample.
 
@@ -240,6 +240,7 @@ def estimator_function(model: "PlanarModel | SpatialModel") -> ca.Function:
     estimate (``w_model(q, q', FD(q, q', tau + d)) - root E d``, ``root`` 1 for ``source: links``);
     ``raw`` the step's raw disturbance ``d_raw`` (N m); ``w_off`` the correction of the model's wrench
     the controller applies, ``-root E d + e_w`` (its parameter ``w_off``; ``d`` is its ``d_hat``).
+    ``terms``: the model's :func:`momentum_terms` when the caller has it (built here otherwise).
     """
     n = model.n
     nw, forces, moments, length = _wrench_parts(model)
@@ -250,7 +251,7 @@ def estimator_function(model: "PlanarModel | SpatialModel") -> ca.Function:
     st = ca.SX.sym("state", layout_size(s_lay))
     ep = ca.SX.sym("ep", layout_size(e_lay))
     S, P = _split(st, s_lay), _split(ep, e_lay)
-    mom, beta = momentum_terms(model)(q, qd)
+    mom, beta = (momentum_terms(model) if terms is None else terms)(q, qd)
     dt = P["dt"]
     raw = (mom - S["mom"]) / dt - tau_bar + 0.5 * (beta + S["beta"])
     # the step's unexplained momentum change e = dt (d_raw - d) (N m s) and the kinetic energy of the
@@ -347,6 +348,7 @@ def motor_input_function(n: int) -> ca.Function:
 def estimation_functions(model: "PlanarModel | SpatialModel") -> dict[str, ca.Function]:
     """The estimation functions a build exports, by name: ``estimator``, ``momentum_terms``,
     ``motor_identification`` and ``motor_input``."""
-    return {"estimator": estimator_function(model), "momentum_terms": momentum_terms(model),
+    terms = momentum_terms(model)
+    return {"estimator": estimator_function(model, terms), "momentum_terms": terms,
             "motor_identification": motor_identification_function(model.n),
             "motor_input": motor_input_function(model.n)}

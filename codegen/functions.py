@@ -10,12 +10,12 @@ from __future__ import annotations
 import casadi as ca
 
 from zmpguard.codegen.control import control_functions, log_layout, param_layout
-from zmpguard.codegen.estimation import estimation_functions, momentum_terms
+from zmpguard.codegen.estimation import estimation_functions
 from zmpguard.codegen.model import PlanarModel
 from zmpguard.codegen.zero_dynamics import ROLLOUTS as _ZD_ROLLOUTS
 from zmpguard.codegen.zero_dynamics import corrective_mode_functions, zero_dynamics_functions
 
-__all__ = ["export_functions", "interpreted_functions", "rollout_names", "layouts", "SPATIAL_INTERPRETED"]
+__all__ = ["build_functions", "export_functions", "rollout_names", "layouts", "SPATIAL_INTERPRETED"]
 
 _MODEL_FUNCTIONS = (
     "mass_matrix", "bias", "inverse_dynamics", "forward_dynamics", "ground_wrench",
@@ -29,11 +29,17 @@ _MODEL_FUNCTIONS = (
 SPATIAL_INTERPRETED = ("zmp_gradients", "v_of_u", "energy", "bias", "momentum_terms", "capture_point")
 
 
-def export_functions(model: PlanarModel, actuators: str = "motor", backup: str | None = None) -> dict[str, ca.Function]:
-    """Every function of a build, by name (model, controller, plant, zero dynamics);
+def build_functions(model: PlanarModel, actuators: str = "motor",
+                    backup: str | None = None) -> tuple[dict[str, ca.Function], dict[str, ca.Function]]:
+    """``(exported, interpreted)``: every function of a build, by name, each built once.
+
+    ``exported`` enters the compiled library (model, controller, plant, zero dynamics);
     ``actuators="rigid"``: the controller and plant of :mod:`zmpguard.codegen.control_rigid`;
     ``backup`` (a swing foot link or ``"auto"``): also the stepping backup's functions
-    (:func:`zmpguard.codegen.step_control.step_functions`)."""
+    (:func:`zmpguard.codegen.step_control.step_functions`). ``interpreted`` holds the analysis-only
+    functions a build keeps serialized for the CasADi interpreter (too large to be worth compiling,
+    evaluated a handful of times): the corrective-mode linearisation of the motor-model controller (a
+    rigid build has none); a 3-D build's are :data:`SPATIAL_INTERPRETED`."""
     out: dict[str, ca.Function] = {name: getattr(model, name) for name in _MODEL_FUNCTIONS}
     if getattr(model, "spatial", False) and actuators != "motor":
         from zmpguard.runtime.errors import BuildError
@@ -45,7 +51,8 @@ def export_functions(model: PlanarModel, actuators: str = "motor", backup: str |
 
         out.update(spatial_control_functions(model))  # type: ignore[arg-type]
         out.update(estimation_functions(model))  # type: ignore[arg-type]
-        return {k: f for k, f in out.items() if k not in SPATIAL_INTERPRETED}
+        return ({k: f for k, f in out.items() if k not in SPATIAL_INTERPRETED},
+                {k: out[k] for k in SPATIAL_INTERPRETED})
     if actuators == "rigid":
         from zmpguard.codegen.control_rigid import rigid_control_functions
 
@@ -56,7 +63,12 @@ def export_functions(model: PlanarModel, actuators: str = "motor", backup: str |
     out.update(zero_dynamics_functions(model))
     if backup is not None:
         out.update(_backup_functions(model, backup))
-    return out
+    return out, (dict(corrective_mode_functions(model)) if actuators == "motor" else {})
+
+
+def export_functions(model: PlanarModel, actuators: str = "motor", backup: str | None = None) -> dict[str, ca.Function]:
+    """The functions of a build that enter its compiled library, by name (:func:`build_functions`)."""
+    return build_functions(model, actuators, backup)[0]
 
 
 def _backup_functions(model: PlanarModel, backup: str) -> dict[str, ca.Function]:
@@ -65,23 +77,6 @@ def _backup_functions(model: PlanarModel, backup: str) -> dict[str, ca.Function]
 
     foot = resolve_swing_foot(model.description, None if backup == "auto" else backup)
     return step_functions(model, foot)
-
-
-def interpreted_functions(model: PlanarModel, actuators: str = "motor") -> dict[str, ca.Function]:
-    """Analysis-only functions a build keeps serialized for the CasADi interpreter
-    (too large to be worth compiling, evaluated a handful of times). The corrective-mode
-    linearisation is that of the motor-model controller; a rigid build has none. A 3-D build's
-    are :data:`SPATIAL_INTERPRETED`."""
-    if getattr(model, "spatial", False):
-        from zmpguard.codegen.capture import spatial_capture_functions
-
-        out = {name: getattr(model, name) for name in ("zmp_gradients", "v_of_u", "energy", "bias")}
-        out["momentum_terms"] = momentum_terms(model)
-        out.update(spatial_capture_functions(model))
-        return out
-    if actuators != "motor":
-        return {}
-    return dict(corrective_mode_functions(model))
 
 
 def rollout_names() -> list[str]:

@@ -181,7 +181,6 @@ def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
     Backward: ``F_i = f_i + sum_j E_j F_j``, ``N_i = n_i + sum_j (E_j N_j + r_j x E_j F_j)`` over
     the children j, ``tau_i = a_i . N_i``; the sole's frame is the world's, so ``(F_0, N_0)``
     is the ground wrench about the world origin."""
-    index = {lk.name: i for i, lk in enumerate(desc.links)}
     nl = len(desc.links)
     z3 = ca.SX.zeros(3)
     W: list = [None] * nl
@@ -189,14 +188,12 @@ def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
     AO: list = [None] * nl
     F: list = [None] * nl
     N: list = [None] * nl
-    _, E, r, _ = _joint_frames(desc, q)
+    par, E, r, ax = _joint_frames(desc, q)
     for i, lk in enumerate(desc.links):
-        if lk.parent is None:
+        if par[i] is None:
             w, al, ao = z3, z3, ca.SX(np.array([0.0, 0.0, desc.gravity if gravity else 0.0]))
         else:
-            p, j, k = index[lk.parent], lk.joint, i - 1
-            assert j is not None
-            a = joint_axis(j.axis)
+            p, a, k = par[i], ax[i], i - 1
             ET = E[i].T
             wp = ca.mtimes(ET, W[p])
             aq = ca.SX(a) * qd[k]
@@ -208,10 +205,10 @@ def _link_frame_rnea(desc: SpatialDescription, q: ca.SX, qd: ca.SX, qdd: ca.SX,
         F[i] = lk.mass * (ao + _cross(al, c) + _cross(w, _cross(w, c)))
         N[i] = ca.mtimes(I, al) + _cross(w, ca.mtimes(I, w)) + _cross(c, F[i])
         W[i], AL[i], AO[i] = w, al, ao
-    axes = [joint_axis(lk.joint.axis) for lk in desc.links[1:]]  # type: ignore[union-attr]
+    axes = ax[1:]
     through = set(transmitting_joints(desc)) if transmitted is not None else set()
     for i in reversed(range(1, nl)):
-        p = index[desc.links[i].parent]
+        p = par[i]
         Fi = ca.mtimes(E[i], F[i])
         F[p] = F[p] + Fi
         Ni = N[i]

@@ -38,7 +38,9 @@ from typing import Any, Iterator
 import numpy as np
 import pytest
 
-__all__ = ["TALOS", "ROMEO", "robots_dir", "MaxErrors", "SoleHeldReference", "random_states", "paths",
+from zmpguard.bench.spatial import SOURCE_URDF
+
+__all__ = ["TALOS", "G1", "ROMEO", "robots_dir", "MaxErrors", "SoleHeldReference", "random_states", "paths",
            "plugin_torques", "flat", "SingleJointConstants", "SINGLE_JOINT", "MINI3D", "MINI3D_FOOT", "spatial_params", "run_with_disturbance",
            "make_short_runs", "CHROMIUM", "needs_chromium", "chromium", "console_lines", "root_attrs", "c_compiler",
            "STANDALONE_DRIVER", "run_standalone", "OBJECT_DIR", "standalone_objects", "make_build", "zmp_numeric", "qdd_by_brentq"]
@@ -49,8 +51,9 @@ def flat(x: Any) -> np.ndarray:
     return np.asarray(x, dtype=float).ravel()
 
 
-#: Talos (PAL Robotics) with reduced meshes, in example-robot-data's robots folder
-TALOS = "talos_data/robots/talos_reduced.urdf"
+#: Talos (PAL Robotics) with reduced meshes and Unitree G1 (29 DoF), in example-robot-data's robots
+#: folder: the URDFs the bundled talos3d and g1 were imported from (one source: the bench's)
+TALOS, G1 = SOURCE_URDF["talos3d"], SOURCE_URDF["g1"]
 #: Romeo (Aldebaran), in example-robot-data's robots folder
 ROMEO = "romeo_description/urdf/romeo_small.urdf"
 

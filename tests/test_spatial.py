@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from helpers import TALOS, MaxErrors, SoleHeldReference, random_states
+from helpers import G1, TALOS, MaxErrors, SoleHeldReference, random_states
 from helpers import robots_dir as _robots_dir
 from zmpguard.codegen import build_model, load_description
 from zmpguard.codegen.spatial_description import parse_spatial, spatial_from_planar
@@ -294,7 +294,7 @@ def test_bundled_g1_matches_pinocchio_on_its_urdf():
     on example-robot-data's original URDF: M, torques, the 6-D ground wrench and the ZMP."""
     desc = load_description("g1")
     assert desc.n_dof == 29
-    text = (_robots_dir() / "g1_description/urdf/g1_29dof_rev_1_0.urdf").read_text()
+    text = (_robots_dir() / G1).read_text()
     ref = SoleHeldReference(text, "left_ankle_roll_link", -0.035, desc.joint_names, {})
     model = build_model(desc)
     for q, qd, qdd in random_states(desc.n_dof, 3, 1):
@@ -331,7 +331,7 @@ def test_articulated_body_forward_dynamics_is_pinocchios(robot):
 
     from zmpguard.codegen.spatial import spatial_aba
 
-    urdf = {"talos3d": TALOS, "g1": "g1_description/urdf/g1_29dof_rev_1_0.urdf"}[robot]
+    urdf = {"talos3d": TALOS, "g1": G1}[robot]
     desc = load_description(robot)
     model = build_model(desc)
     n = desc.n_dof

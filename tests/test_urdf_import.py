@@ -27,7 +27,7 @@ import pytest
 pin = pytest.importorskip("pinocchio")
 pytestmark = pytest.mark.pinocchio
 
-from helpers import ROMEO, TALOS, MaxErrors, SoleHeldReference, random_states  # noqa: E402
+from helpers import G1, ROMEO, TALOS, MaxErrors, SoleHeldReference, random_states  # noqa: E402
 from helpers import robots_dir as _robots_dir  # noqa: E402
 from zmpguard.codegen import build_model  # noqa: E402
 from zmpguard.codegen.urdf_import import import_urdf  # noqa: E402
@@ -437,7 +437,7 @@ def test_unitree_g1_matches_pinocchio():
     """A third humanoid: Unitree G1 (29 DoF, BSD-3), rooted at the pelvis, standing on
     its left ankle-roll link; the sole plane is put 0.03 m below that link's origin
     (ground_z shifts the world frame; the agreement holds whatever its value)."""
-    path = _robots_dir() / "g1_description/urdf/g1_29dof_rev_1_0.urdf"
+    path = _robots_dir() / G1
     if not path.is_file():
         pytest.skip("this example-robot-data has no G1")
     res = import_urdf(path, "left_ankle_roll_link", support=(-0.05, 0.12), ground_z=-0.03)
