@@ -1193,10 +1193,16 @@ def qp_lexicographic(n: int, m: int, levels: tuple[int, ...], phase0: bool = Tru
         """a solve of ``(dat, sft)``, warm from the state ``st_prev`` of the previous solve"""
         return run_from(warm_f(st_prev, dat, sft), dat, sft)
 
-    # one step: a proximal solve of the current level; then move, and maybe on to the next level
+    # one step: a proximal solve of the current level; then move, and maybe on to the next level. A level's
+    # first solve starts cold: every side active in the solve before it (a side of a level above, widened at
+    # that level's end) has its bound at LEX_MARGIN or more above the iterate, so b > 0 on the whole warm set
+    # and lam = -Q^-1 b has a negative entry (b^T Q^-1 b > 0), on every subset too: the warm start would
+    # return qp_initial_state after its rebuilds, at their cost
     lx_m, d_m, sp_m = mx(("lx", nlx), ("data", ndata), ("st", nst))
     dk_m, soft_m = level_data(d_m, lx_m)
-    st_m = solve_from(sp_m, dk_m, soft_m)
+    w_sp, w_d, w_s = mx(("st", nst), ("data", ndata), ("soft", m))
+    cold = ca.Function("qp_lex_cold", [w_sp, w_d, w_s], [ca.DM(qp_initial_state(dims))])
+    st_m = run_from(branch("qp_lex_warm", lx_m[LX["it"][0]] > 0.5, warm_f, cold, sp_m, dk_m, soft_m), dk_m, soft_m)
     lx1_m, status_m = advance(st_m, d_m, lx_m)
     step = ca.Function("qp_lex_step", [lx_m, d_m, sp_m], [lx1_m, status_m, st_m])
     # the end: the final solve (again with the margins if it fails, warm from the failed solve's active

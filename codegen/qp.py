@@ -49,7 +49,8 @@ __all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain",
            "qp_chain_used", "qp_solver",
            "qp_initial_state", "qp_certificate", "BIG", "TOL_V",
            # the method's pieces, shared with the updated-factor solver (zmpguard.codegen.qp_factor)
-           "select", "data_layout", "qp_pick", "qp_pick_lean", "step_length", "insertion_slots", "stepped_scalars", "nested_chain"]
+           "select", "data_layout", "qp_pick", "qp_pick_lean", "step_length", "insertion_slots", "stepped_scalars", "nested_chain",
+           "dropped_side", "side_set_after", "side_index"]
 
 #: stands for "no bound" (finite: no inf or NaN reaches the generated code)
 BIG = 1.0e15
@@ -375,6 +376,34 @@ def stepped_scalars(S: dict[str, ca.SX], ok: ca.SX, bad: ca.SX, full: ca.SX, t: 
     }
 
 
+def dropped_side(drop: list, sid) -> tuple[ca.SX, ca.SX]:
+    """``(any_drop, dropped_sid)``: whether a slot leaves (``drop[k]``: slot ``k`` does; at most one)
+    and its side (0 when none)."""
+    dropped_sid = sum((select(drop[k], sid[k], 0.0) for k in range(len(drop))), ca.SX(0))
+    any_drop = sum((select(drop[k], 1.0, 0.0) for k in range(len(drop))), ca.SX(0)) > 0.5
+    return any_drop, dropped_sid
+
+
+def side_set_after(inset, added, p, dropped, dropped_sid) -> list[ca.SX]:
+    """The side set (``inset``, 2m flags) after a step: the side ``p`` enters when ``added``, the side
+    ``dropped_sid`` leaves when ``dropped``. The one O(m) update of every solver's steps
+    (:func:`_step`, :func:`_post_used`, :mod:`zmpguard.codegen.qp_factor`'s)."""
+    out = []
+    for s in range(inset.shape[0]):
+        v = select(ca.logic_and(added, p == s), 1.0, inset[s])
+        out.append(select(ca.logic_and(dropped, dropped_sid == s), 0.0, v))
+    return out
+
+
+def side_index(side, m: int) -> tuple:
+    """``(side, row)``: a side index (``i < m``: ``g_i^T z <= hi_i``; ``m + i``: ``-g_i^T z <= -lo_i``)
+    clamped into ``0 .. 2m - 1`` (a free slot's -1 reads side 0), and its row. Its bound is
+    ``data[m n + side]`` (the data hold ``hi`` then ``lo``), negated for a lower side (MX gathers:
+    :func:`_step_used`, :mod:`zmpguard.codegen.qp_factor`)."""
+    side = ca.fmin(ca.fmax(side, 0), 2 * m - 1)
+    return side, side - m * (side >= m)
+
+
 def _side(D: dict[str, ca.SX], p: ca.SX, n: int, m: int) -> tuple[ca.SX, ca.SX, ca.SX]:
     """``(g, bnd, soft_p)``: the signed normal, bound and softness of the side ``p`` of the data ``D``
     (side ``i < m``: ``g_i^T z <= hi_i``; side ``m + i``: ``-g_i^T z <= -lo_i``)."""
@@ -430,14 +459,8 @@ def _step(d: QPDims) -> ca.Function:
                 val = select(ca.logic_or(drop[k], drop[l]), 0.0, val)
             Qn[k][l] = Qn[l][k] = keep(val, Q[k][l])
     Q_new = [Qn[k][l] for k in range(K) for l in range(K)]
-    inset_new = []
-    dropped_sid = sum((select(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
-    any_drop = sum((select(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
-    for s in range(2 * m):
-        v = S["inset"][s]
-        v = select(ca.logic_and(full, p == s), 1.0, v)
-        v = select(ca.logic_and(any_drop, dropped_sid == s), 0.0, v)
-        inset_new.append(keep(v, S["inset"][s]))
+    any_drop, dropped_sid = dropped_side(drop, S["sid"])
+    inset_new = [keep(v, S["inset"][s]) for s, v in enumerate(side_set_after(S["inset"], full, p, any_drop, dropped_sid))]
 
     out = dict(S)
     out.update({
@@ -590,8 +613,7 @@ def _step_used_core(d: QPDims, j: int) -> ca.Function:
     hw = ca.SX(0)
     for k in range(J):
         hw = select(occ_new[k] > 0.5, k + 1, hw)
-    dropped_sid = sum((select(drop[k], S["sid"][k], 0.0) for k in range(j)), ca.SX(0))
-    any_drop = sum((select(drop[k], 1.0, 0.0) for k in range(j)), ca.SX(0)) > 0.5
+    any_drop, dropped_sid = dropped_side(drop[:j], S["sid"])
 
     def slots(name: str, new: list) -> ca.SX:
         return ca.vertcat(*new, S[name][J:])
@@ -621,21 +643,16 @@ def _step_used(d: QPDims, j: int) -> ca.Function:
     data = ca.MX.sym("data", sum(k for _, k in data_layout(d)))
     soft = ca.MX.sym("soft", m)
 
-    def row_of(side: ca.MX) -> ca.MX:
-        """the row of a side (``i`` or ``m + i``), clamped into ``0..m-1``"""
-        return ca.fmin(ca.fmax(side - m * (side >= m), 0), m - 1)
-
     cols = ca.DM(list(range(n)))
     o_sid = off["sid"][0]
     if j:
-        rows = row_of(st[o_sid:o_sid + j])
+        _sides, rows = side_index(st[o_sid:o_sid + j], m)
         Nraw = data[ca.vec(ca.repmat(cols, 1, j) + n * ca.repmat(rows.T, n, 1))]
     else:
         Nraw = ca.MX(0, 1)
-    p = st[off["p"][0]]
-    ip = row_of(p)
+    side_p, ip = side_index(st[off["p"][0]], m)
     graw = data[n * ip + cols]
-    braw = data[m * n + ca.fmin(ca.fmax(p, 0), 2 * m - 1)]  # hi_i, or lo_i for the side m + i
+    braw = data[m * n + side_p]  # hi_i, or lo_i for the side m + i
     out, change = _step_used_core(d, j)(st, Nraw, graw, braw, soft[ip])
     return ca.Function(f"qp_step_used{j}", [st, data, soft], [out, change], ["st", "data", "soft"],
                        ["st_out", "inset_change"])
@@ -648,13 +665,8 @@ def _post_used(d: QPDims, pick: ca.Function) -> ca.Function:
     m = d.m
     st, data, soft, S, _D = _inputs(d)
     p, change = ca.SX.sym("p"), ca.SX.sym("change", 3)
-    inset = []
-    for s in range(2 * m):
-        v = S["inset"][s]
-        v = select(ca.logic_and(change[0], p == s), 1.0, v)
-        inset.append(select(ca.logic_and(change[1], change[2] == s), 0.0, v))
     S = dict(S)
-    S["inset"] = ca.vertcat(*inset)
+    S["inset"] = ca.vertcat(*side_set_after(S["inset"], change[0], p, change[1], change[2]))
     s1 = ca.vertcat(*[S[name] for name, _ in state_layout(d)])
     s2, done = pick(s1, data, soft)
     return ca.Function("qp_post_used", [st, p, change, data, soft], ca.cse([s2, done]),

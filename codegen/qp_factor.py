@@ -30,9 +30,9 @@ from functools import lru_cache
 
 import casadi as ca
 
-from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, data_layout, insertion_slots, nested_chain, qp_dims,
-                                 qp_initial_state, qp_pick, qp_pick_lean, select, state_layout, state_offsets,
-                                 step_length, stepped_scalars)
+from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, data_layout, dropped_side, insertion_slots, nested_chain,
+                                 qp_dims, qp_initial_state, qp_pick, qp_pick_lean, select, side_index, side_set_after,
+                                 state_layout, state_offsets, step_length, stepped_scalars)
 from zmpguard.runtime.params import offsets, split
 
 __all__ = ["factored_dims", "qp_chain_factored_from", "qp_warm_factored", "CHAIN_BLOCK"]
@@ -149,12 +149,11 @@ def _side_of(d: QPDims, st: ca.MX, data: ca.MX, soft: ca.MX) -> ca.MX:
     ``m + i``: ``-g_i^T z <= -lo_i``), gathered by index (MX): the numbers of
     :func:`zmpguard.codegen.qp._side`, which selects them by arithmetic over every row (O(m n))."""
     n, m = d.n, d.m
-    p = ca.fmin(ca.fmax(st[state_offsets(d)["p"][0]], 0), 2 * m - 1)
-    row = p - m * (p >= m)
+    p, row = side_index(st[state_offsets(d)["p"][0]], m)
     upper = p < m
     g_row = data[row * n + ca.DM(list(range(n)))]
-    bnd = ca.if_else(upper, data[m * n + row], -data[m * n + m + row])
-    return ca.vertcat(ca.if_else(upper, g_row, -g_row), bnd, soft[row])
+    bnd = data[m * n + p]
+    return ca.vertcat(ca.if_else(upper, g_row, -g_row), ca.if_else(upper, bnd, -bnd), soft[row])
 
 
 def _moved(d: QPDims, S: dict, Dc: dict, drop: list) -> dict:
@@ -172,12 +171,8 @@ def _moved(d: QPDims, S: dict, Dc: dict, drop: list) -> dict:
     occ = [S["occ"][k] > 0.5 for k in range(K)]
     lam = [keep(select(drop[k], 0.0, ca.fmax(select(occ[k], S["lam"][k] - t * r[k], 0.0), 0.0)), S["lam"][k])
            for k in range(K)] + [S["lam"][k] for k in range(K, d.K)]
-    dropped_sid = sum((select(drop[k], S["sid"][k], 0.0) for k in range(K)), ca.SX(0))
-    any_drop = sum((select(drop[k], 1.0, 0.0) for k in range(K)), ca.SX(0)) > 0.5
-    inset = []
-    for s in range(2 * m):
-        v = select(ca.logic_and(full, p == s), 1.0, S["inset"][s])
-        inset.append(keep(select(ca.logic_and(any_drop, dropped_sid == s), 0.0, v), S["inset"][s]))
+    any_drop, dropped_sid = dropped_side(drop, S["sid"])
+    inset = [keep(v, S["inset"][s]) for s, v in enumerate(side_set_after(S["inset"], full, p, any_drop, dropped_sid))]
     out = dict(S)
     out.update({"z": keep(S["z"] - t * Dc["dz"], S["z"]), "lam": lam, "inset": ca.vertcat(*inset)})
     out.update(stepped_scalars(S, ok, ca.logic_not(ok), full, t))
@@ -438,17 +433,14 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
     nset = sum(k for _, k in slay)
     rebuild = _rebuild(d)
 
-    # whether the new softness of every active side is its old one; the bounds of the active slots
+    # the first active slot whose softness changes (K: none, L is kept); the bounds of the active slots
     occ_s, sft_s, sf_s, b_s = (ca.SX.sym(nm, K) for nm in ("occ", "sft", "sf", "b"))
     occ = [occ_s[k] > 0.5 for k in range(K)]
-    same = ca.SX(1)
-    for k in range(K):
-        same = ca.logic_and(same, ca.logic_or(ca.logic_not(occ[k]), sf_s[k] == sft_s[k]))
-    first = ca.SX(K)  # the first slot whose softness changes
+    first = ca.SX(K)
     for k in reversed(range(K)):
         first = select(ca.logic_and(occ[k], sf_s[k] != sft_s[k]), k, first)
     flags = ca.Function("qpf_warm_flags", [occ_s, sft_s, sf_s, b_s], ca.cse([
-        select(same, 1.0, 0.0), ca.vertcat(*[select(occ[k], b_s[k], 0.0) for k in range(K)]),
+        ca.vertcat(*[select(occ[k], b_s[k], 0.0) for k in range(K)]),
         sum((select(occ[k], 1.0, 0.0) for k in range(K)), ca.SX(0)), first]))
 
     # on a set: the multipliers, which are negative, and the start (z, lam) with whether it is one
@@ -493,19 +485,18 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
         return part(v, *so[name])
 
     sid = of_state("sid")
-    side = ca.fmin(ca.fmax(sid, 0), 2 * m - 1)
-    row = side - m * (side >= m)
+    side, row = side_index(sid, m)
     bnd = data[m * n + side]  # hi_i, or lo_i for the side m + i (the data hold hi then lo)
-    b_m = ca.if_else(sid < m, bnd, -bnd)
+    b_m = ca.if_else(side < m, bnd, -bnd)
     sf_m = soft[row]
-    same_m, bocc_m, cnt_m, first_m = flags(of_state("occ"), of_state("sft"), sf_m, b_m)
+    bocc_m, cnt_m, first_m = flags(of_state("occ"), of_state("sft"), sf_m, b_m)
     set0 = ca.vertcat(of_state("L"), of_state("N"), sid, of_state("sft"), bocc_m, cnt_m, of_state("inset"))
     args = [ca.MX.sym("set", nset), ca.MX.sym("N", K * n), ca.MX.sym("sid", K), ca.MX.sym("sf", K),
             ca.MX.sym("b", K), ca.MX.sym("cand", K), ca.MX.sym("was", K), ca.MX.sym("cnt"), ca.MX.sym("j")]
     keep_set = ca.Function("qpf_keep_set", args, [args[0]])
     redo = ca.Function("qpf_redo_set", args, [rebuild(*args)])
     occ_m = of_state("occ")
-    cur = ca.Function.if_else("qpf_same_soft", keep_set, redo)(same_m, set0, of_state("N"), sid, sf_m, b_m, occ_m,
+    cur = ca.Function.if_else("qpf_same_soft", keep_set, redo)(first_m > K - 0.5, set0, of_state("N"), sid, sf_m, b_m, occ_m,
                                                               occ_m, cnt_m, first_m)
     for rnd in range(rounds + 1):
         z_m, lam_m, act_m, cand_m, neg_m, good_m, jneg_m = start(cur)
