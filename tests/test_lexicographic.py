@@ -236,3 +236,39 @@ def test_captured_talos3d_window_is_lexicographic():
     n, m, levels, datas = _captured("talos3d")
     stats, _ = _check(qp_lexicographic(n, m, levels), n, m, levels, datas, 5e-8, 1e-8)
     assert stats["compared"] == len(datas)
+
+
+def test_a_levels_first_solve_would_start_cold_from_the_warm_start_too():
+    """A level's first proximal solve starts from qp_initial_state without trying the warm start
+    (qp_lexicographic): every side active in the solve before it belongs to a level above, widened at
+    that level's end to LEX_MARGIN above the iterate, so its bound b > 0 and lam = -Q^-1 b has a
+    negative entry on every subset (b^T Q^-1 b > 0). Checked where it matters: the warm start, tried at
+    every level change of the captured humanoid8 window's relaxed states, returns qp_initial_state to
+    the last bit (in most of them from a non-empty previous set)."""
+    from zmpguard.codegen.control import LEX_WARM_ROUNDS, _lex_layout, lex_slots
+    from zmpguard.codegen.qp import qp_dims, qp_initial_state, state_offsets
+    from zmpguard.codegen.qp_factor import qp_chain_factored_from, qp_warm_factored
+    from zmpguard.runtime.params import offsets
+
+    n, m, levels, datas = _captured("humanoid8")
+    F = qp_lexicographic(n, m, levels, phase0=False)
+    level, advance, start = (F.find_function(f"qp_lex_{k}") for k in ("level", "advance", "start"))
+    K = max(lex_slots(n, m, levels), qp_dims(n, m).K)
+    run_from, d = qp_chain_factored_from(n, m, K)
+    warm = qp_warm_factored(n, m, K, LEX_WARM_ROUNDS)
+    init = np.array(qp_initial_state(d))
+    o_it, (o_occ, _) = offsets(_lex_layout(n, m))["it"][0], state_offsets(d)["occ"]
+    tried = 0  # level changes from a non-empty set
+    for dat in datas:
+        lx, st = start(dat, 0.0), init
+        for j in range(3 * 10):
+            dk, sf = level(dat, lx)
+            first = float(lx[o_it]) == 0.0
+            if j > 0 and first:
+                assert np.array_equal(np.array(warm(st, dk, sf)).ravel(), init)
+                tried += bool(np.array(st).ravel()[o_occ] > 0.5)
+            st = run_from(init if first else warm(st, dk, sf), dk, sf)
+            lx, status = advance(st, dat, lx)
+            if float(status) > 0.5:
+                break
+    assert tried >= len(datas) // 2

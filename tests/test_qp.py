@@ -368,3 +368,26 @@ def test_rank_one_update_is_exact_and_leaves_columns_before_x_bitwise():
         out[np.tril_indices(K)] = np.array(f(L, x)).ravel()
         assert np.max(np.abs(out @ out.T - (L @ L.T + np.outer(x, x)))) < 1e-12 * np.max(np.abs(L @ L.T))
         assert np.array_equal(out[:, :first], L[:, :first])
+
+
+def test_factored_pick_is_the_pick_to_the_last_bit():
+    """The relaxation's pick (qp_factor._pick_of: an SX core returning the five scalars a pick changes,
+    an MX wrapper copying the rest of the state) gives qp_pick's state and flag to the last bit, on the
+    states met along solves with many soft sides (adds and drops)."""
+    from zmpguard.codegen.qp import qp_initial_state, qp_pick
+    from zmpguard.codegen.qp_factor import _iterate_factored, _pick_of, factored_dims
+
+    d = factored_dims(8, 24, 20)
+    it, pick, plain = _iterate_factored(d), _pick_of(d), qp_pick(d)
+    rng = np.random.default_rng(11)
+    compared = 0
+    for dat, sft in _soft_problems(rng, d.n, d.m, 10):
+        s = np.array(qp_initial_state(d))
+        for _k in range(d.max_iter):
+            a, b = pick(s, dat, sft), plain(s, dat, sft)
+            assert np.array_equal(np.array(a[0]), np.array(b[0])) and float(a[1]) == float(b[1])
+            compared += 1
+            s, done = it(s, dat, sft)
+            if float(done) > 0.5:
+                break
+    assert compared > 50
