@@ -27,6 +27,12 @@ is slow (the relaxed QP takes milliseconds) gets fewer calls, as many as ``tail_
 allows (at least 1000; the count is reported). Under callgrind the same harness gives each
 state's instructions per call (``callgrind_instr_per_call``), which no other job changes: the
 deterministic cost of that state, and with the states' QP steps what bounds the worst case.
+Two figures say what makes the tail of a state whose path is the same on every call: the row
+``machine, clock only`` (an empty function timed the same way, interleaved with the states: the
+clock's and the machine's own tail), and per state the interrupts per second on the pinned CPU
+(``/proc/interrupts``) with ``interrupted_share``, the share of calls one lands in at that rate:
+an interrupt does not switch the process out, so the unpreempted calls keep it, and once that share
+passes 0.1 % the p99.9 is the median plus an interrupt's cost.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -46,7 +53,7 @@ from zmpguard.runtime.kinds import PLANAR
 from zmpguard.bench.registry import section
 
 __all__ = ["tail", "tail_times", "tail_samples", "tail_block", "TAIL_BLOCK", "TAIL_BLOCK_S", "callgrind_per_call",
-           "tail_records", "planar_tail_states", "spatial_tail_states"]
+           "tail_records", "planar_tail_states", "spatial_tail_states", "cpu_interrupts", "MACHINE", "CLOCK_ONLY"]
 
 _HARNESS = r"""
 #define _POSIX_C_SOURCE 200809L
@@ -54,6 +61,7 @@ _HARNESS = r"""
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <sys/resource.h>
 #include <time.h>
 typedef long long casadi_int;
@@ -63,15 +71,23 @@ typedef const casadi_int* (*s_t)(casadi_int);
 /* argv: LIB INPUT OUTPUT N [BLOCK]; INPUT = nx, nd, np, xp[nx], des[nd], p[np] (float64);
    OUTPUT: N uint32 nanoseconds, one per call of the library's controller, then per block of
    BLOCK calls (100) the process's context switches during it (uint32; getrusage, outside the
-   timed calls): a block with none ran without being preempted */
+   timed calls): a block with none ran without being preempted. LIB "-": an empty function in
+   place of the controller (the clock and the machine alone) */
 static long switches(void) {
   struct rusage ru; if (getrusage(RUSAGE_SELF, &ru)) return 0; return ru.ru_nvcsw + ru.ru_nivcsw;
 }
+static int nothing(const double** a, double** r, casadi_int* i, double* w, int m) {
+  (void)a; (void)r; (void)i; (void)w; (void)m; return 0;
+}
 int main(int argc, char** argv) {
-  void* h = dlopen(argv[1], RTLD_NOW); if (!h) return 3;
-  f_t f = (f_t)dlsym(h, "controller"); w_t w = (w_t)dlsym(h, "controller_work");
-  s_t so = (s_t)dlsym(h, "controller_sparsity_out");
-  if (!f || !w || !so) return 4;
+  int lib = strcmp(argv[1], "-") != 0;
+  f_t f = nothing; w_t w = 0; s_t so = 0;
+  if (lib) {
+    void* h = dlopen(argv[1], RTLD_NOW); if (!h) return 3;
+    f = (f_t)dlsym(h, "controller"); w = (w_t)dlsym(h, "controller_work");
+    so = (s_t)dlsym(h, "controller_sparsity_out");
+    if (!f || !w || !so) return 4;
+  }
   FILE* fp = fopen(argv[2], "rb"); double hd[3]; if (!fp || fread(hd, 8, 3, fp) != 3) return 5;
   long nx = (long)hd[0], nd = (long)hd[1], np = (long)hd[2], N = atol(argv[4]), k;
   long B = argc > 5 ? atol(argv[5]) : 100, nb = (N + B - 1) / B, b, s0;
@@ -80,10 +96,10 @@ int main(int argc, char** argv) {
   if (fread(x, 8, nx, fp) != (size_t)nx || fread(d, 8, nd, fp) != (size_t)nd || fread(p, 8, np, fp) != (size_t)np)
     return 6;
   fclose(fp);
-  casadi_int sa, sr, si, sw; w(&sa, &sr, &si, &sw);
+  casadi_int sa = 3, sr = 3, si = 0, sw = 0; if (lib) w(&sa, &sr, &si, &sw);
   const double** arg = calloc(sa + 1, sizeof(double*)); double** res = calloc(sr + 1, sizeof(double*));
   casadi_int* iw = calloc(si + 1, sizeof(casadi_int)); double* wk = calloc(sw + 1, 8);
-  for (k = 0; k < 3; ++k) res[k] = calloc(so(k)[0] * so(k)[1] + 1, 8);
+  for (k = 0; k < 3; ++k) res[k] = calloc(lib ? so(k)[0] * so(k)[1] + 1 : 1, 8);
   arg[0] = x; arg[1] = d; arg[2] = p;
   uint32_t* ns = malloc(4 * N); uint32_t* cs = calloc(nb, 4);
   struct timespec t0, t1;
@@ -119,12 +135,14 @@ def _harness(workdir: Path) -> Path:
 
 
 def _argv(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path) -> list[str]:
+    """The harness's command line for ``steps`` calls of the build's controller at one state
+    (``build`` None: of an empty function, the clock alone)."""
     exe = _harness(workdir)
     inp, out = workdir / "tail_in.bin", workdir / "tail_out.bin"
     x, d, pv = (np.ascontiguousarray(a, dtype=float).ravel() for a in (xp, des, p))
     np.concatenate([[x.size, d.size, pv.size], x, d, pv]).astype("<f8").tofile(inp)
-    lib = Path(build.path) / build.manifest["library"]
-    return [str(exe), str(lib), str(inp), str(out), str(int(steps))]
+    lib = "-" if build is None else str(Path(build.path) / build.manifest["library"])
+    return [str(exe), lib, str(inp), str(out), str(int(steps))]
 
 
 #: calls per block of the harness's preemption count (at most; fewer for a slow state: :func:`tail_block`)
@@ -139,12 +157,36 @@ def tail_block(call_s: float) -> int:
     return int(min(TAIL_BLOCK, max(1, TAIL_BLOCK_S / max(call_s, 1e-12))))
 
 
+def cpu_interrupts(cpu: int | None) -> int | None:
+    """Interrupts served so far by CPU ``cpu`` (the sum of its column of ``/proc/interrupts``: timer,
+    rescheduling, device and inter-processor interrupts), or None where that file is not there.
+    Each one stops the code running on that CPU for a while without a context switch of the
+    process (so :func:`tail_samples` does not see it)."""
+    if cpu is None:
+        return None
+    try:
+        lines = Path("/proc/interrupts").read_text().splitlines()
+    except OSError:
+        return None
+    head = lines[0].split() if lines else []
+    if f"CPU{cpu}" not in head:
+        return None
+    col, ncpu = head.index(f"CPU{cpu}"), len(head)
+    total = 0
+    for line in lines[1:]:
+        fields = line.split()[1:1 + ncpu]
+        if len(fields) == ncpu and all(f.isdigit() for f in fields):
+            total += int(fields[col])
+    return total
+
+
 def tail_samples(build: Any, xp: np.ndarray, des: np.ndarray, p: np.ndarray, steps: int, workdir: Path,
                  cpu: int | None = None, block: int = TAIL_BLOCK) -> tuple[np.ndarray, np.ndarray]:
     """``(times, preempted)``: per-call times (s) of the build's compiled ``controller`` at one
     state over ``steps`` calls in a C loop (pinned to ``cpu`` with taskset where it exists), and
     per call whether its block of ``block`` calls saw a context switch of the process (then
-    another job or the kernel took the CPU for a while in that block)."""
+    another job or the kernel took the CPU for a while in that block). ``build`` None: an empty
+    function's (the clock's and the machine's own tail; ``xp``, ``des``, ``p`` empty)."""
     argv = _argv(build, xp, des, p, steps, workdir) + [str(int(block))]
     out = workdir / "tail_out.bin"
     if cpu is not None and shutil.which("taskset"):
@@ -281,6 +323,22 @@ def spatial_tail_states(b: Any) -> dict[str, tuple[np.ndarray, np.ndarray, np.nd
     return out
 
 
+#: the tail's row of the machine alone (:func:`tail`: an empty function timed like the controller)
+MACHINE, CLOCK_ONLY = "machine", "clock only"
+
+
+def _interrupt_share(irq: list[float], median_s: float) -> dict[str, float | None]:
+    """``interrupts_per_s`` on the pinned CPU while a state's calls ran (``irq``: interrupts, wall
+    seconds) and ``interrupted_share``, the share of calls an interrupt would land in if they came
+    at random at that rate (``1 - exp(-rate median)``): where it exceeds 0.001, the p99.9 is a call
+    with an interrupt in it, whatever the step's own code does."""
+    count, wall = irq
+    if wall <= 0:
+        return {"interrupts_per_s": None, "interrupted_share": None}
+    rate = count / wall
+    return {"interrupts_per_s": rate, "interrupted_share": float(-np.expm1(-rate * median_s))}
+
+
 @section("tail", default=False, robot="any", defaults={"tail_steps": 1_000_000, "tail_spatial_robot": None,
                                                       "tail_budget_s": 60.0, "tail_callgrind": True, "tail_rounds": 5},
          quick={"tail_steps": 100_000, "tail_budget_s": 5.0, "tail_callgrind": False, "tail_rounds": 2},
@@ -300,6 +358,9 @@ def tail(ctx: Context) -> None:
     rounds = int(ctx.cfg["tail_rounds"])
     out["rounds"] = rounds
     todo = [(robot, b, label, st) for robot, (b, states) in robots.items() for label, st in states.items()]
+    # the clock alone (an empty function timed alike): the machine's own tail, interleaved with the states
+    empty = np.zeros(0)
+    todo.append((MACHINE, None, CLOCK_ONLY, (empty, empty, empty)))
     with tempfile.TemporaryDirectory(prefix="zmpg-tail-") as td, pinned_cpu() as cpu:
         calls, blocks = {}, {}
         for robot, b, label, (xp, des, p) in todo:
@@ -309,18 +370,25 @@ def tail(ctx: Context) -> None:
             blocks[robot, label] = tail_block(probe)
         # the states interleaved round by round: a change of the machine's load hits every state alike
         got: dict[tuple[str, str], list[tuple[np.ndarray, np.ndarray]]] = {k: [] for k in calls}
+        irq: dict[tuple[str, str], list[float]] = {k: [0.0, 0.0] for k in calls}  # interrupts on the CPU, wall s
         for r in range(rounds):
             for robot, b, label, (xp, des, p) in todo:
                 ctx.say(f"tail: round {r + 1}/{rounds}, {robot} {label}, {calls[robot, label]} calls")
+                i0, w0 = cpu_interrupts(cpu), time.perf_counter()
                 got[robot, label].append(tail_samples(b, xp, des, p, calls[robot, label], Path(td), cpu,
                                                       blocks[robot, label]))
+                i1, w1 = cpu_interrupts(cpu), time.perf_counter()
+                if i0 is not None and i1 is not None:
+                    irq[robot, label][0] += i1 - i0
+                    irq[robot, label][1] += w1 - w0
         for robot, b, label, (xp, des, p) in todo:
             t, pre = (np.concatenate(x) for x in zip(*got[robot, label]))
-            log = b.unpack("log", np.asarray(b.function("controller")(xp, des, p)[2]).ravel())
-            out.setdefault(robot, {})[label] = {
-                **_summary(t, pre), "block_calls": blocks[robot, label], "qp_steps": float(log["qp_steps"][0]),
-                "load_after": list(os.getloadavg()),
-                "callgrind_instr_per_call": callgrind_per_call(b, xp, des, p, Path(td)) if use_cg else None}
+            log = None if b is None else b.unpack("log", np.asarray(b.function("controller")(xp, des, p)[2]).ravel())
+            rec = {**_summary(t, pre), "block_calls": blocks[robot, label],
+                   "qp_steps": 0.0 if log is None else float(log["qp_steps"][0]), "load_after": list(os.getloadavg()),
+                   **_interrupt_share(irq[robot, label], float(np.median(t))),
+                   "callgrind_instr_per_call": callgrind_per_call(b, xp, des, p, Path(td)) if use_cg and b else None}
+            out.setdefault(robot, {})[label] = rec
         out["pinned_cpu"] = cpu
     out["load_after"] = list(os.getloadavg())
     R["tail"] = out
@@ -336,4 +404,6 @@ def tail(ctx: Context) -> None:
         f"{out['load_before'][0]:.1f} before, {out['load_after'][0]:.1f} after); the *_unpreempted figures keep only "
         f"the calls in blocks (about {TAIL_BLOCK_S * 1e3:g} ms of calls, at most {TAIL_BLOCK}) during which the process "
         "was not switched out (getrusage), the "
-        "step's own tail with the interrupts that stay on its CPU")
+        "step's own tail with the interrupts that stay on its CPU; interrupts per second: the pinned CPU's column of "
+        "/proc/interrupts over each state's runs, and the share of calls an interrupt at that rate lands in; "
+        f"'{MACHINE}, {CLOCK_ONLY}': an empty function timed the same way (the clock and the machine alone)")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import os
+
 import numpy as np
 import pytest
 
@@ -279,6 +281,27 @@ def test_tail_summary_separates_the_preempted_blocks():
     few = _summary(t[:500], pre[:500])  # under a thousand clean calls a p99.9 says nothing
     assert few["p999_unpreempted_us"] is None and few["unpreempted_share"] == 1.0
     assert "unpreempted_share" not in _summary(t)
+
+
+def test_tail_clock_alone_and_interrupts(tmp_path):
+    """The tail's machine row: the harness times an empty function the same way (no build; each call's
+    time is the clock's and the machine's, far below a controller step's microseconds), and the
+    pinned CPU's interrupt count (``/proc/interrupts``) only grows; the share of calls an interrupt
+    lands in at a rate r is 1 - exp(-r t)."""
+    from zmpguard.bench.tail import _interrupt_share, cpu_interrupts, tail_samples
+
+    cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 0
+    i0 = cpu_interrupts(cpu)
+    empty = np.zeros(0)
+    t, pre = tail_samples(None, empty, empty, empty, 5000, tmp_path, block=50)
+    assert t.shape == pre.shape == (5000,) and np.median(t) < 2e-6
+    i1 = cpu_interrupts(cpu)
+    if i0 is not None:
+        assert i1 >= i0
+    assert cpu_interrupts(None) is None and cpu_interrupts(10 ** 6) is None
+    share = _interrupt_share([1000.0, 1.0], 1e-3)
+    assert share["interrupts_per_s"] == 1000.0 and share["interrupted_share"] == pytest.approx(1 - np.exp(-1.0))
+    assert _interrupt_share([0.0, 0.0], 1e-3)["interrupted_share"] is None
 
 
 def test_tail_harness_times_each_call_and_counts_switches_per_block(h8, tmp_path):
