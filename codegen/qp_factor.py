@@ -198,60 +198,6 @@ def _slots_after(d: QPDims, S: dict, out: dict, j: int) -> None:
         out[key] = out[key] + [S[key][k] for k in range(j, K)]
 
 
-def _tail_ranges(d: QPDims, lay: list[tuple[str, int]], j: int) -> list[tuple[int, int]]:
-    """The entries of a state or set (layout ``lay``) that belong to slots ``j .. K - 1`` of its
-    per-slot parts (``L`` rows, ``N``, and the one-per-slot vectors): a step or append on the first
-    ``j`` slots passes them through unchanged (:func:`_slots_after`)."""
-    K, n = d.K, d.n
-    per = {"L": (j * (j + 1) // 2, K * (K + 1) // 2), "N": (j * n, K * n)}
-    out = []
-    for name, (o, size) in offsets(lay).items():
-        if name in per:
-            a, b = per[name]
-        elif size == K and name in ("lam", "occ", "sid", "sft", "b"):
-            a, b = j, K
-        else:
-            continue
-        if b > a:
-            out.append((o + a, o + b))
-    return out
-
-
-def _passing_through(f: ca.Function, tails: list[tuple[int, int]]) -> ca.Function:
-    """``f`` (SX, its first input a vector of the output's layout whose entries in ``tails`` it passes
-    through unchanged) as an SX core returning the other entries and an MX wrapper that copies the
-    ``tails`` from the input in blocks: the same output, without the element-by-element copy an SX
-    function's output is (about four instructions per passed number)."""
-    if not tails:
-        return f
-    nout = f.size1_out(0)
-    ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
-    full = f(*ins)
-    full = full[0] if isinstance(full, (list, tuple)) else full
-    cuts, pos = [], 0
-    for a, b in tails:
-        cuts.append((pos, a, "core"))
-        cuts.append((a, b, "in"))
-        pos = b
-    cuts.append((pos, nout, "core"))
-    core_idx = [i for a, b, src in cuts if src == "core" for i in range(a, b)]
-    core = ca.Function(f"{f.name()}_core", ins, ca.cse([full[core_idx]]))
-    mins = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
-    c = core(*mins)
-    c = c[0] if isinstance(c, (list, tuple)) else c
-    parts, k = [], 0
-    for a, b, src in cuts:
-        if b <= a:
-            continue
-        if src == "core":
-            parts.append(c[k:k + b - a])
-            k += b - a
-        else:
-            parts.append(mins[0][a:b])
-    return ca.Function(f.name(), mins, [ca.vertcat(*parts)], [f.name_in(i) for i in range(f.n_in())],
-                       [f.name_out(0)])
-
-
 @lru_cache(maxsize=64)
 def _add(d: QPDims, j: int | None = None) -> ca.Function:
     """``(st, dec) -> st``: a full step (``p`` enters the first free slot ``cnt``; the new row of ``L``
@@ -273,8 +219,7 @@ def _add(d: QPDims, j: int | None = None) -> ca.Function:
     out["sid"] = [select(ins[k], S["p"], S["sid"][k]) for k in range(j)]
     out["sft"] = [select(ins[k], Dc["soft_p"], S["sft"][k]) for k in range(j)]
     _slots_after(d, S, out, j)
-    return _passing_through(ca.Function(f"qpf_add{j}" if j < K else "qpf_add", [st, dec], ca.cse([_state_out(d, out)])),
-                            _tail_ranges(d, state_layout(d), j))
+    return ca.Function(f"qpf_add{j}" if j < K else "qpf_add", [st, dec], ca.cse([_state_out(d, out)]))
 
 
 @lru_cache(maxsize=64)
@@ -316,8 +261,7 @@ def _drop(d: QPDims, j: int | None = None) -> ca.Function:
     out["sft"] = up([S["sft"][k] for k in range(K)], 0.0)
     out["lam"] = out["lam"] + [S["lam"][k] for k in range(K, Kd)]
     _slots_after(d, S, out, K)
-    return _passing_through(ca.Function(f"qpf_drop{K}" if K < Kd else "qpf_drop", [st, dec],
-                                        ca.cse([_state_out(d, out)])), _tail_ranges(d, state_layout(d), K))
+    return ca.Function(f"qpf_drop{K}" if K < Kd else "qpf_drop", [st, dec], ca.cse([_state_out(d, out)]))
 
 
 def _partial(d: QPDims, dec: ca.MX) -> ca.MX:
@@ -335,20 +279,21 @@ def _pick_of(d: QPDims, pattern: tuple | None = None, live: tuple | None = None)
     """The pick: :func:`~zmpguard.codegen.qp.qp_pick`, or given the rows' structural zeros ``pattern``
     or the sides that can be violated ``live``, :func:`~zmpguard.codegen.qp.qp_pick_lean` (the same
     side, fewer operations). Its SX core returns only the scalars a pick changes (:data:`_PICKED`) and
-    an inlined MX wrapper writes them into the state: the pick's work is the side's search, not the
-    copy of the state, element by element, that an SX function's full output would be (about four
-    instructions for each of the state's ``K (K + 1) / 2 + K n + ...`` numbers)."""
+    an inlined MX wrapper writes them into the state, in place in the iteration (whose state before
+    the pick is not needed after it): the pick's work is the side's search, not the copy of the
+    state, element by element, that an SX function's full output is (about four instructions for each
+    of the state's ``K (K + 1) / 2 + K n + ...`` numbers)."""
     pick = qp_pick(d) if pattern is None and live is None else qp_pick_lean(d, pattern, live)
     off = state_offsets(d)
     o = off[_PICKED[0]][0]
     assert [off[k][0] for k in _PICKED] == list(range(o, o + len(_PICKED)))
-    nst = sum(k for _, k in state_layout(d))
     st, data, soft = (ca.SX.sym(nm, pick.size1_in(i)) for i, nm in enumerate(("st", "data", "soft")))
     s1, done = pick(st, data, soft)
     core = ca.Function(f"{pick.name()}_core", [st, data, soft], ca.cse([s1[o:o + len(_PICKED)], done]))
     st_m, data_m, soft_m = (ca.MX.sym(nm, pick.size1_in(i)) for i, nm in enumerate(("st", "data", "soft")))
     small, done_m = core(st_m, data_m, soft_m)
-    out = ca.vertcat(st_m[:o], small, st_m[o + len(_PICKED):nst])
+    out = ca.MX(st_m)
+    out[o:o + len(_PICKED)] = small  # in place where the caller's state is not needed after (the iteration's)
     return ca.Function(pick.name(), [st_m, data_m, soft_m], [out, done_m], ["st", "data", "soft"],
                        ["st_out", "done"], {"always_inline": True})
 
@@ -437,9 +382,8 @@ def _append(d: QPDims, j: int | None = None) -> ca.Function:
         "cnt": A["cnt"] + select(join, 1.0, 0.0),
         "inset": ca.vertcat(*[select(ca.logic_and(gone, sid == s), 0.0, A["inset"][s]) for s in range(2 * m)]),
     }
-    return _passing_through(ca.Function(f"qpf_append{K}" if K < Kd else "qpf_append",
-                                        [sv, g, sid, sf, b, cand_v, was_v], ca.cse([ca.vertcat(*[out[k] for k, _ in lay])])),
-                            _tail_ranges(d, lay, K))
+    return ca.Function(f"qpf_append{K}" if K < Kd else "qpf_append", [sv, g, sid, sf, b, cand_v, was_v],
+                       ca.cse([ca.vertcat(*[out[k] for k, _ in lay])]))
 
 
 @lru_cache(maxsize=32)
@@ -585,6 +529,10 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
              "sid": of_set(cur, "sid"), "sft": of_set(cur, "sft"), "inset": of_set(cur, "inset")}
     tail = {"p": -1.0}
     vec = ca.vertcat(*[parts[k] if k in parts else ca.DM([tail.get(k, 0.0)] * size) for k, size in lay])
-    # a true selection: a refused start may hold inf or NaN, which c x + (1 - c) y would pass on
-    res = ca.if_else(good_m > 0.5, vec, ca.DM(qp_initial_state(d)))
+    # a true selection (a refused start may hold inf or NaN, which c x + (1 - c) y would pass on), and a
+    # branch: only the start taken is written, not both of them and their sum
+    v_m = ca.MX.sym("start", nst)
+    taken = ca.Function("qpf_warm_taken", [v_m], [v_m])
+    cold = ca.Function("qpf_warm_cold", [v_m], [ca.DM(qp_initial_state(d))])
+    res = ca.Function.if_else("qpf_warm_good", taken, cold)(good_m > 0.5, vec)
     return ca.Function("qpf_warm", [st_m, data, soft], [res], ["st", "data", "soft"], ["st0"])
