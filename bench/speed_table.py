@@ -81,7 +81,6 @@ def _tail_rows(R: Mapping[str, Any]) -> list[str]:
     return [f"| {robot} | {label} | {v.get('qp_steps', 0):g} | {_n(v.get('calls'))} | {_n(v.get('median_us'), '.2f')} "
             f"| {_n(v.get('p999_us'), '.2f')} | {_n(v.get('max_us'), '.0f')} | {_n(v.get('p999_over_median'), '.2f', 'x')} "
             f"| {_n(v.get('unpreempted_share'), '.1%')} | {_n(v.get('p999_over_median_unpreempted'), '.2f', 'x')} "
-            f"| {_n(v.get('interrupts_per_s'), '.0f')} | {_n(v.get('interrupted_share'), '.2%')} "
             f"| {_n(v.get('callgrind_instr_per_call'))} |" for robot, label, v in tail_records(R)]
 
 
@@ -123,12 +122,10 @@ def speed_markdown(R: Mapping[str, Any]) -> str:
         lines += ["", f"The controller step's tail (section `tail`: per-call clock in a C loop pinned to one CPU, up to "
                       f"{_n(t.get('steps'))} calls per state, the states interleaved in {_n(t.get('rounds'))} rounds; "
                       "*unpreempted*: the calls in blocks (about 0.1 ms of calls, at most 100) during which the process was not switched out, their "
-                      "share and their p99.9 over the median of all calls; interrupts per second on the pinned CPU and "
-                      "the share of calls one lands in at that rate; instructions per call by callgrind; "
-                      "*machine, clock only*: an empty function timed the same way):", "",
+                      "share and their p99.9 over the median of all calls; instructions per call by callgrind):", "",
                   "| robot | state | QP steps | calls | median us | p99.9 us | max us | p99.9 / median "
-                  "| unpreempted share | unpreempted p99.9 / median | interrupts / s | calls with one | instructions |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|", *tail]
+                  "| unpreempted share | unpreempted p99.9 / median | instructions |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|", *tail]
     lines += ["", END]
     return "\n".join(lines)
 

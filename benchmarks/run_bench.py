@@ -1,11 +1,12 @@
 """Run the zmpguard benchmark suite and write ``benchmarks/results.json``.
 
 Usage: ``python benchmarks/run_bench.py [--robot humanoid8] [--quick] [--section a,b] [--set KEY=VALUE]
-[--native] [--out FILE] [--plot FILE] [--readme docs/performance.md]`` (the same measurements as ``zmpguard bench
+[--native] [--out FILE] [--plot FILE] [--readme docs/performance.md] [--tail-doc docs/performance.md]`` (the same measurements as ``zmpguard bench
 --json``; the table goes to stdout). With ``--section scaling`` the scaling figure is written to
 ``--plot`` (default ``benchmarks/scaling.png``). With ``--readme`` the file's speed block is
 rewritten from the result (``zmpguard.bench.speed_table``; the speed figures'
-command is ``zmpguard.bench.speed_table.COMMAND``).
+command is ``zmpguard.bench.speed_table.COMMAND``); with ``--tail-doc`` its tail block (``zmpguard.bench.tail``,
+``TAIL_COMMAND``).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--native", action="store_true")
     ap.add_argument("--readme", default=None, help="rewrite this file's speed block from the result")
+    ap.add_argument("--tail-doc", default=None, help="rewrite this file's tail block from the result (section tail)")
     args = ap.parse_args(argv)
     try:
         config = dict(parse_setting(s) for s in args.settings)
@@ -54,6 +56,11 @@ def main(argv: list[str] | None = None) -> int:
 
         update_readme(args.readme, res)
         print(f"updated the speed block of {args.readme}")
+    if args.tail_doc:
+        from zmpguard.bench.tail import update_tail_block
+
+        update_tail_block(args.tail_doc, res)
+        print(f"updated the tail block of {args.tail_doc}")
     return 0
 
 
