@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from zmpguard.runtime.errors import ScenarioError
+from helpers import paper  # noqa: F401  (a fixture: the paper's weighted law, one_leg_push_paper)
 from zmpguard.runtime.studies.robustness import (DEFAULT_ROWS, Perturbation, parse_perturbation, perturbed_engine,
                                                  run_row, sample_perturbation)
 
@@ -177,28 +178,49 @@ def test_the_command_writes_json_and_the_figure(h8, tmp_path):
 
 @pytest.mark.slow
 def test_the_issue_rows_on_mujoco(h8, push):
-    """The issue's targets as measured (docs/robustness): the heavier / forward rows recovered from 42 N s with
-    the estimator; the 10 % lighter trunk beyond 42 N s for the exact model too, its push limit with the
-    estimator >= 40.7 N s; 5 ms delay with the measured wrench within 10 mm; 42 N s at 10 ms beyond the ideal
+    """The issue's targets under the bundled settings (``one_leg_push``: the capture law, the estimator on;
+    docs/robustness): the trunk +-10 %, every mass +5 %, the trunk CoM 2 cm forward and back, each recovered from
+    42 N s with the posture within 0.01 rad and the foot flat; the lighter trunk's push limit >= 40.7 N s (56.4
+    measured); with the measured wrench 5 ms of delay within 10 mm (1.0 mm) and 10 ms recovered."""
+    from zmpguard.runtime.studies.robustness import push_limit_mujoco
+
+    assert push.controller.law == "capture" and push.estimation.enabled
+    for spec in ("none", "mass.trunk=+10%", "mass.trunk=-10%", "mass=+5%", "com.trunk=+0.02", "com.trunk=-0.02"):
+        s = run_row(h8, push, parse_perturbation(spec, h8), "on")
+        assert s["recovered"] and s["final_error"] <= 0.01 and s["max_heel_lift_mm"] < 0.5, (spec, s)
+        assert s["max_toe_lift_mm"] < 0.5, (spec, s)
+    s = run_row(h8, push, parse_perturbation("delay=5ms;wrench", h8), "on")
+    assert s["recovered"] and s["cop_vs_zmp_mm"] <= 10.0, s
+    s = run_row(h8, push, parse_perturbation("delay=10ms;wrench", h8), "on")
+    assert s["recovered"] and s["final_error"] <= 0.01, s
+    light = parse_perturbation("mass.trunk=-10%", h8)
+    assert push_limit_mujoco(h8, push, light, "on", top=45.0, tol=0.5) >= 40.7  # 45 recovered: 56.4 bisected
+
+
+@pytest.mark.slow
+def test_the_paper_laws_issue_rows_on_mujoco(h8, paper):
+    """The issue's rows under the paper's weighted law (``one_leg_push_paper``; docs/robustness): the heavier /
+    forward rows recovered from 42 N s with the estimator; the 10 % lighter trunk beyond 42 N s for the exact
+    model too, its push limit with the estimator >= 40.7 N s; 5 ms delay with the measured wrench within 10 mm; 42 N s at 10 ms beyond the ideal
     prediction over the delay too; at 10 ms the prediction and the wrench bring the posture back after 36 N s,
     which the unaided controller does not within the run."""
     from zmpguard.runtime.studies.robustness import push_limit_mujoco
 
-    assert push.estimation.enabled
+    assert paper.estimation.enabled
     for spec in ("none", "mass.trunk=+10%", "mass=+5%", "com.trunk=+0.02"):
-        s = run_row(h8, push, parse_perturbation(spec, h8), "on")
+        s = run_row(h8, paper, parse_perturbation(spec, h8), "on")
         assert s["recovered"] and s["final_error"] <= 0.01 and s["max_heel_lift_mm"] < 0.5, (spec, s)
-    s = run_row(h8, push, parse_perturbation("delay=5ms;wrench", h8), "on")
+    s = run_row(h8, paper, parse_perturbation("delay=5ms;wrench", h8), "on")
     assert s["recovered"] and s["cop_vs_zmp_mm"] <= 10.0, s
     light = parse_perturbation("mass.trunk=-10%", h8)
-    assert not run_row(h8, push, light, "exact")["recovered"]  # 42 N s: beyond the lighter robot itself
-    assert push_limit_mujoco(h8, push, light, "on", top=44.0, tol=0.1) >= 40.7  # 40.85 (docs/robustness)
+    assert not run_row(h8, paper, light, "exact")["recovered"]  # 42 N s: beyond the lighter robot itself
+    assert push_limit_mujoco(h8, paper, light, "on", top=44.0, tol=0.1) >= 40.7  # 40.85 (docs/robustness)
     late = parse_perturbation("delay=10ms;wrench", h8)
     # 42 N s with 10 ms of delay: beyond this law even with the ideal prediction over the delay (limit 41.94 N s,
     # the estimator's too: docs/robustness)
-    assert not run_row(h8, push, late, "exact")["recovered"]
-    p0 = push.pushes[0]
-    sc = push.with_pushes((replace(p0, impulse=(-36.0, 0.0)),) + tuple(push.pushes[1:]))
+    assert not run_row(h8, paper, late, "exact")["recovered"]
+    p0 = paper.pushes[0]
+    sc = paper.with_pushes((replace(p0, impulse=(-36.0, 0.0)),) + tuple(paper.pushes[1:]))
     on, off = run_row(h8, sc, late, "on"), run_row(h8, sc, late, "off")
     # without the prediction the foot stays flat but the posture is still 0.024 rad off at 6 s
     assert on["recovered"] and not off["recovered"] and "posture" in off["failure"] and not off["tipped"]
@@ -232,8 +254,8 @@ def test_the_exact_reference_describes_the_changed_world(h8, push):
 
 def test_a_lighter_trunk_is_recovered_with_the_estimator_and_not_without(h8, push):
     """The headline on MuJoCo (free foot): the trunk 10 % lighter than the model (4.4 kg), 38 N s at the
-    shoulder (95 % of the 40.2 N s that the lighter robot's own exact model recovers on its own plant; the
-    bundled 42 N s is beyond it, docs/robustness). With the estimator the foot stays flat and the posture
+    shoulder (95 % of the 40.2 N s that the lighter robot's own exact model recovers on its own plant under the
+    paper's weighted law; the bundled capture law takes 42 N s and more, docs/robustness). With the estimator the foot stays flat and the posture
     returns; without it the foot stays flat too but the posture ends 0.19 rad off, the gravity-torque
     error's offset -(KA/KP) M^-1 dg."""
     from zmpguard.runtime.setup.scenario import Push
