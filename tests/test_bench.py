@@ -283,6 +283,26 @@ def test_tail_summary_separates_the_preempted_blocks():
     assert "unpreempted_share" not in _summary(t)
 
 
+def test_tail_block_is_the_rendering_of_tail_json():
+    """docs/performance.md's tail block has one source: benchmarks/tail.json, the file the tail section
+    wrote (zmpguard.bench.tail.tail_markdown renders it; files only, no timing); the file holds a
+    record per state of both robots and the machine's row."""
+    import json
+    import re
+    from pathlib import Path
+
+    from zmpguard.bench.tail import CLOCK_ONLY, MACHINE, TAIL_BEGIN, TAIL_END, tail_markdown, tail_records
+
+    root = Path(__file__).resolve().parents[1]
+    R = json.loads((root / "benchmarks" / "tail.json").read_text())
+    text = (root / "docs" / "performance.md").read_text()
+    block = re.search(re.escape(TAIL_BEGIN) + r".*?" + re.escape(TAIL_END), text, re.S).group(0)
+    assert block == tail_markdown(R)
+    recs = {(robot, label): v for robot, label, v in tail_records(R)}
+    assert (MACHINE, CLOCK_ONLY) in recs and {robot for robot, _ in recs} >= {"humanoid8", "talos3d"}
+    assert all(v["calls"] >= 1000 and v["median_us"] > 0 for v in recs.values())
+
+
 def test_tail_clock_alone_and_interrupts(tmp_path):
     """The tail's machine row: the harness times an empty function the same way (no build; each call's
     time is the clock's and the machine's, far below a controller step's microseconds), and the
