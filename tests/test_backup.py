@@ -225,10 +225,12 @@ def backup_build():
     return load_build("humanoid8", options=BuildOptions(backup="auto"))  # the session's build root, as h8
 
 
-def _pushed(build, impulse, scenario="one_leg_push"):
+def _pushed(build, impulse, scenario="one_leg_push", law="weighted"):
+    """The bundled ``scenario`` with its shoulder push set to ``impulse`` (N s, (x, z)) and the backup on, under
+    ``law`` (pinned: the figures these tests assert are that law's, whatever the bundled scenario's default)."""
     import dataclasses
 
-    sc = load_scenario(scenario, build.joint_names, build.point_names, build.support)
+    sc = load_scenario(scenario, build.joint_names, build.point_names, build.support).with_law(law)
     ps = tuple(dataclasses.replace(p, impulse=impulse) if p.point == "shoulder" else p for p in sc.pushes)
     return dataclasses.replace(sc, pushes=ps).with_backup({"strategy": "step"})
 
@@ -464,6 +466,34 @@ def test_backup_returns_to_one_leg_on_mujoco(backup_build):
 
 
 @pytest.mark.slow
+def test_the_trigger_waits_while_a_push_has_flung_the_stepping_leg(backup_build):
+    """A push on the stepping leg itself (Monte-Carlo sample 5090 of seed 0: 30.6 N s at the stepping knee, law
+    capture) flings the leg past ``flung_speed``: with the wait off the step starts at the push and the stance foot
+    tips 28 ms later, in the swing; with the default the trigger waits, the one-foot controller keeps control and
+    the robot recovers without a step (as the capture law alone does: the one-foot run of the same push)."""
+    import dataclasses
+
+    from zmpguard.runtime.backup import simulate_backup
+    from zmpguard.runtime.running.backup import stepping_joints
+    from zmpguard.runtime.studies.montecarlo import load_distribution, sample_push
+    from zmpguard.runtime.studies.probes import law_scenarios, probe_scenario
+
+    base = load_scenario("one_leg_push", backup_build.joint_names, backup_build.point_names, backup_build.support)
+    b0 = law_scenarios(base, ["capture"])["capture"]
+    s = sample_push(load_distribution(None, backup_build, base), 0, 5090, b0.duration, b0.dt)
+    assert s["point"] == "swing_knee"
+    sc = probe_scenario(b0, s["point"], s["direction_deg"], s["impulse"], s["time"])
+    off = simulate_backup(backup_build, sc, dataclasses.replace(BackupSettings(), flung_speed=0.0))
+    assert off.summary["backup_at"] == pytest.approx(s["time"], abs=2e-3)
+    assert not off.summary["recovered"] and "stance foot would tip" in off.summary["failure"]
+    k = int(round(off.summary["backup_at"] / sc.dt))
+    assert np.abs(off.qd[k, stepping_joints(backup_build)]).max() > BackupSettings().flung_speed  # it was flung
+    on = simulate_backup(backup_build, sc, BackupSettings())
+    assert on.summary["recovered"], on.summary["failure"]
+    assert on.summary["backup_at"] is None and on.summary["one_foot_recovered"]
+
+
+@pytest.mark.slow
 def test_backup_steps_even_when_the_one_foot_run_diverges_later(backup_build):
     """Monte-Carlo sample 53 of seed 0 (30 N s at the shoulder, 56 deg): the one-foot run falls and its
     state becomes non-finite at 4.13 s, long after the trigger (2.51 s). The step starts from the
@@ -488,8 +518,8 @@ def test_backup_steps_even_when_the_one_foot_run_diverges_later(backup_build):
 
 @pytest.mark.slow
 def test_montecarlo_with_backup_pairs_each_push_with_its_step_run(backup_build):
-    """``monte_carlo(..., backup=)``: every sample twice, ``weighted`` (the lean one-foot verdict) and
-    ``weighted+step`` (the hybrid run); the two one-foot verdicts of a sample, by independent paths
+    """``monte_carlo(..., backup=)``: every sample twice, under the scenario's law (the lean one-foot verdict)
+    and ``<law>+step`` (the hybrid run); the two one-foot verdicts of a sample, by independent paths
     (the lean trunk of the study and the backup run's full one-foot simulation), agree up to the backup's
     own rules (where they differ, the study's one-foot run recovered with a motor past its limit, or
     failed on a tip the pivot does not count), and a sample whose trigger never fired has the backup's
@@ -499,13 +529,14 @@ def test_montecarlo_with_backup_pairs_each_push_with_its_step_run(backup_build):
     sc = load_scenario("one_leg_push", backup_build.joint_names, backup_build.point_names, backup_build.support)
     st = BackupSettings()
     mc = monte_carlo(backup_build, sc, 6, seed=0, backup=st)
-    assert mc.laws == ["weighted", "weighted+step"]
+    law = sc.corrective_law  # the bundled scenario's (capture since session 7; weighted before)
+    assert mc.laws == [law, law + "+step"]
     by = {}
     for r in mc.records:
         by.setdefault(r["index"], {})[r["law"]] = r
     assert sorted(by) == list(range(6))
     for i, d in by.items():
-        one, step = d["weighted"], d["weighted+step"]
+        one, step = d[law], d[law + "+step"]
         if step["one_foot_recovered"] != one["recovered"]:
             if one["recovered"]:
                 assert "motor" in step["one_foot_failure"], (i, step["one_foot_failure"])
@@ -513,11 +544,11 @@ def test_montecarlo_with_backup_pairs_each_push_with_its_step_run(backup_build):
                 assert "would tip" in one["failure"], (i, one["failure"])
         if not step["stepped"]:
             assert step["recovered"] == step["one_foot_recovered"] and step["touchdown_at"] is None
-    i = next(i for i, d in by.items() if d["weighted+step"]["stepped"])
+    i = next(i for i, d in by.items() if d[law + "+step"]["stepped"])
     push, res = replay(backup_build, sc, 0, i, backup=st)
-    assert push["index"] == i and res.summary["recovered"] == by[i]["weighted+step"]["recovered"]
-    assert res.summary["backup_at"] == by[i]["weighted+step"]["backup_at"]
-    assert mc.rate("weighted+step")["n"] == 6
+    assert push["index"] == i and res.summary["recovered"] == by[i][law + "+step"]["recovered"]
+    assert res.summary["backup_at"] == by[i][law + "+step"]["backup_at"]
+    assert mc.rate(law + "+step")["n"] == 6
 
 
 def test_mujoco_backup_run_saves_round_trips_and_plots(tmp_path):

@@ -44,7 +44,7 @@ from zmpguard.runtime.contact.validate import FLAT_LIFT, TIP_PITCH_DEG, MujocoEn
 from zmpguard.runtime.params import split
 from zmpguard.runtime.running.backup import (STILL_SPEED, BackupSettings, HybridRun, as_vector, lift_trajectory,
                                              plan_landing, refine_landing, shift_params, shift_reference, sole_length,
-                                             standing_posture, step_params, swing_trajectory)
+                                             standing_posture, step_params, stepping_joints, swing_trajectory)
 from zmpguard.runtime.running.controller import Controller, motor_constants
 from zmpguard.runtime.running.criterion import dwell_steps
 from zmpguard.runtime.running.motors import TORQUE_TOL, beyond_effort, effort_limits
@@ -151,6 +151,7 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
     phase, tau = 0, None
     motor = np.full((N, n), np.nan)
     effort = effort_limits(build.description)
+    legs = stepping_joints(build)
     fail_run, fail_k = 0, dwell_steps(dt)
     t_b = t_td = None
     x_land = q_stand = None
@@ -250,7 +251,9 @@ def validate_backup(build: Any, scenario: Any, settings: Any = None,
             fail_run = fail_run + 1 if ctl.failing else 0  # the criterion's prediction: held FAIL_DWELL
             # or the one-foot controller would drive a motor past its limit within this step (as the own plant's)
             sat = bool(np.any(np.abs(ctl.torque(dt, dt)) > effort + TORQUE_TOL))
-            if t >= p0 - 1e-12 and (fail_run >= fail_k or off or sat):
+            # not while a push has flung the stepping leg (BACKUP_KEYS' flung_speed), as on the own plant
+            flung = st.flung_speed > 0 and float(np.abs(qd[legs]).max()) > st.flung_speed
+            if t >= p0 - 1e-12 and (fail_run >= fail_k or off or sat) and not flung:
                 phase, t_b, kb = 1, t, k
                 tau = ctl.tau.copy()
                 # the plan starts from the state the ground brings the body to (foot_stopped_rates)

@@ -69,7 +69,8 @@ from zmpguard.runtime.setup.backup_settings import (BACKUP_DEFAULTS, BACKUP_KEYS
 
 __all__ = ["TOUCHDOWN_WINDOW", "FLAT_PITCH_DEG", "BACKUP_KEYS", "backup_schema", "BackupSettings", "parse_backup",
            "load_backup_build", "simulate_backup", "BackupResult", "BACKUP_DEFAULTS", "STILL_SPEED", "plan_landing",
-           "refine_landing", "standing_posture", "swing_trajectory", "step_params", "sole_length", "as_vector",
+           "refine_landing", "standing_posture", "swing_trajectory", "step_params", "sole_length", "stepping_joints",
+           "as_vector",
            "HybridRun", "load_backup_result", "is_backup_npz", "lift_trajectory", "shift_params", "SHIFT_COM_WEIGHT",
            "shift_reference", "TORQUE_TOL", "effort_limits", "beyond_effort"]
 
@@ -440,6 +441,12 @@ def step_params(build: Any, scenario: Any, st: BackupSettings, phi0: np.ndarray,
     return np.concatenate([np.broadcast_to(np.asarray(vals[k], float).ravel(), (s,)) for k, s in lay])
 
 
+def stepping_joints(build: Any) -> list[int]:
+    """The indices (in ``q``) of the stepping leg's joints: those that move the stepping sole alone."""
+    dep = build.manifest["swing_foot"]["dependent"]
+    return [j for j, nm in enumerate(build.joint_names) if nm in dep]
+
+
 def _speed_limits(build: Any) -> np.ndarray:
     """The joints' speed limits (rad/s) of the description (1e6 where it has none)."""
     return np.array([float((lk.get("joint") or {}).get("velocity_limit") or 1e6)
@@ -480,6 +487,11 @@ def simulate_backup(build: Any, scenario: Any, settings: BackupSettings | None =
     with np.errstate(invalid="ignore"):
         over = np.any(np.abs(tau1) - effort_limits(build.description) > TORQUE_TOL, axis=1)
     trig = trig | np.r_[over[1:len(trig) + 1], np.zeros(max(0, len(trig) + 1 - len(over)), bool)][:len(trig)]
+    if st.flung_speed > 0:  # not while a push has flung the stepping leg (BACKUP_KEYS' flung_speed)
+        qd1 = np.asarray(one.qd, float)[:len(trig)]
+        with np.errstate(invalid="ignore"):
+            flung = np.abs(qd1[:, stepping_joints(build)]).max(axis=1) > st.flung_speed
+        trig = trig & ~np.r_[flung, np.zeros(len(trig) - len(flung), bool)]
     # from the first push's step on (its row holds the state right after the jump, a push between samples too)
     k_push = min((int(p.steps(dt)[0]) for p in scenario.pushes), default=0)
     idx = np.flatnonzero(trig & (np.arange(len(trig)) >= k_push))

@@ -24,6 +24,11 @@ BACKUP_KEYS: dict[str, tuple[Any, Any, str]] = {
     "trigger": ("capture", ("failure", "capture"),
                 "failure: the failure criterion's prediction; capture: also the capture point off the stance "
                 "foot (on MuJoCo that of the state the ground brings the body to)"),
+    # a push on the stepping leg itself flings it: a swing started from there first has to reverse a leg moving at
+    # up to its speed limit, and the reaction through the hip tipped the stance foot within 10-25 ms where the
+    # one-foot controller alone recovers (session 7: 6 of the 7 Monte-Carlo pushes the step lost; issue 28's note)
+    "flung_speed": (5.0, (0.0, 1e3), "rad/s, the trigger waits while a joint of the stepping leg moves faster than "
+                                     "this (the one-foot controller keeps control meanwhile); 0: no wait"),
     "capture": ("on", ("on", "off"), "on: both controllers keep the capture point (in the swing over the stance foot "
                                      "widened by swing_reach toward the landing, over both soles after touchdown) as "
                                      "law: capture does, the posture held meanwhile"),
