@@ -13,6 +13,9 @@
 * :data:`SINGLE_JOINT`: the paper's single-joint robot's constants, typed independently of its YAML.
 * :data:`MINI3D`: a small 3-D robot on one sole; :func:`spatial_params` its controller settings.
 * :func:`make_short_runs`: humanoid8 standing, pushed, with and without invariance control.
+* :func:`paper` (a fixture: ``from helpers import paper``): ``one_leg_push_paper`` on humanoid8, the
+  paper's Sec. V-B scenario under its weighted law (17), for the tests that pin that law's figures
+  (the bundled ``one_leg_push``, the ``push`` fixture, runs the capture law).
 * :func:`run_with_disturbance`: the plug-in controller on the model's own plant with a known joint torque.
 * :func:`chromium` (:data:`CHROMIUM`, :data:`needs_chromium`): a page in headless Chromium.
 * :func:`run_standalone`: a build's standalone C controller on a run's measured states.
@@ -38,9 +41,11 @@ from typing import Any, Iterator
 import numpy as np
 import pytest
 
-__all__ = ["TALOS", "ROMEO", "robots_dir", "MaxErrors", "SoleHeldReference", "random_states", "paths",
+from zmpguard.bench.spatial import SOURCE_URDF
+
+__all__ = ["TALOS", "G1", "ROMEO", "robots_dir", "MaxErrors", "SoleHeldReference", "random_states", "paths",
            "plugin_torques", "flat", "SingleJointConstants", "SINGLE_JOINT", "MINI3D", "MINI3D_FOOT", "spatial_params", "run_with_disturbance",
-           "make_short_runs", "CHROMIUM", "needs_chromium", "chromium", "console_lines", "root_attrs", "c_compiler",
+           "make_short_runs", "paper", "CHROMIUM", "needs_chromium", "chromium", "console_lines", "root_attrs", "c_compiler",
            "STANDALONE_DRIVER", "run_standalone", "OBJECT_DIR", "standalone_objects", "make_build", "zmp_numeric", "qdd_by_brentq"]
 
 def flat(x: Any) -> np.ndarray:
@@ -49,8 +54,9 @@ def flat(x: Any) -> np.ndarray:
     return np.asarray(x, dtype=float).ravel()
 
 
-#: Talos (PAL Robotics) with reduced meshes, in example-robot-data's robots folder
-TALOS = "talos_data/robots/talos_reduced.urdf"
+#: Talos (PAL Robotics) with reduced meshes and Unitree G1 (29 DoF), in example-robot-data's robots
+#: folder: the URDFs the bundled talos3d and g1 were imported from (one source: the bench's)
+TALOS, G1 = SOURCE_URDF["talos3d"], SOURCE_URDF["g1"]
 #: Romeo (Aldebaran), in example-robot-data's robots folder
 ROMEO = "romeo_description/urdf/romeo_small.urdf"
 
@@ -160,6 +166,27 @@ class SoleHeldReference:
                 "momentum": np.asarray(hg.linear).copy(), "angular_momentum": np.asarray(hg.angular).copy()}
 
 
+class WithDescription:
+    """A build seen with another robot description: limits the compiled code does not read (the
+    controller's parameters, the plants' motors and the verdicts read them), so a session build serves
+    without a compile of its own."""
+
+    def __init__(self, build: Any, description: dict) -> None:
+        self._build, self.description = build, description
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._build, name)
+
+
+def with_joint_fields(build: Any, joints: "dict[str, dict[str, Any]] | None" = None, **every: Any) -> WithDescription:
+    """``build`` seen with its joints' fields replaced: ``joints`` per joint name (e.g.
+    ``{"shoulder": {"effort_limit": 5.0}}``), ``every`` on every joint (e.g. ``input_limit=...``)."""
+    desc = dict(build.description)
+    desc["links"] = [({**lk, "joint": {**lk["joint"], **every, **(joints or {}).get(lk["joint"]["name"], {})}}
+                      if lk.get("joint") else lk) for lk in desc["links"]]
+    return WithDescription(build, desc)
+
+
 def random_states(n_dof: int, n_states: int, seed: int) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """``n_states`` states ``(q, q', q'')`` drawn uniformly from [-0.5, 0.5] rad,
     [-1.5, 1.5] rad/s and [-4, 4] rad/s^2 by ``default_rng(seed)``."""
@@ -248,6 +275,14 @@ def spatial_params(n: int, law: str = "nearest", **kw: Any) -> Any:
     return ControllerParams(n=n, KP=KP, KD=KD, KA=KA, dt=1e-3, law=law, **kw)
 
 
+
+
+@pytest.fixture(scope="module")
+def paper(h8):
+    """The bundled ``one_leg_push_paper`` on humanoid8: ``one_leg_push`` under the paper's weighted law (17)."""
+    from zmpguard.runtime.scenario import load_scenario
+
+    return load_scenario("one_leg_push_paper", h8.joint_names, h8.point_names, tuple(h8.support))
 
 
 def make_short_runs(humanoid):
