@@ -15,6 +15,7 @@ import functools
 import json
 import logging
 import re
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -332,7 +333,9 @@ def compiled_stretches(
     Yields ``(k, x, xs, log, ok)`` per call: the stretch starts at step ``k`` from
     state ``x`` (after any push at ``k``), ``xs``/``log`` are what ``Build.simulate``
     returned, ``ok`` False when the state became non-finite (the last item then).
-    ``x0`` is not modified. The one stretch loop of the runtime and the benchmarks.
+    ``x0`` is not modified. The one stretch loop of the runtime and the benchmarks. ``validate``: the first
+    compiled call checks the inputs (``Build.simulate``'s ``validate``; the later ones read the same ``des``
+    and ``p``).
 
     ``saturate`` (:class:`~zmpguard.runtime.running.motors.SaturatingPlant`): the motors saturate at
     their effort limits. A stretch is cut before the first step whose end state has a torque beyond
@@ -373,7 +376,10 @@ def compiled_stretches(
         if span is not None:
             end = min(end, k + span)
         nxt = min([N, max(end, k + 1)] + [s for s in pushes if s > k])
+        # the inputs are checked once (validate): later stretches read the same des and p, from a state the
+        # loop checked finite
         xs, lg = build.simulate(x, des[:, k:nxt], p, nxt - k, check=False, validate=validate)
+        validate = False
         if sat is not None:
             over = np.flatnonzero(sat.over(xs[2 * n:, 1:]))
             if over.size:
@@ -474,6 +480,33 @@ class FailureWatch:
         return self.first(log[self._r], log[self._fz], k0, q, row0, stride)
 
 
+#: per thread, the failure watches of the last few builds (a watch's bound body-point maps cost about a
+#: millisecond each to make, a run's check microseconds): build id -> (build, watch)
+_WATCHES = threading.local()
+
+
+def _failure_watch(build: Any) -> Any:
+    """The failure watch of ``build``'s kind (:class:`FailureWatch`, or the 3-D
+    :class:`~zmpguard.runtime.running.simulate_spatial.SpatialFailureWatch`), made once per build and thread
+    (its bound calls are not shared between threads)."""
+    cache = getattr(_WATCHES, "d", None)
+    if cache is None:
+        cache = _WATCHES.d = {}
+    hit = cache.get(id(build))
+    if hit is not None and hit[0] is build:
+        return hit[1]
+    if kind_of(build) == SPATIAL:
+        from zmpguard.runtime.running.simulate_spatial import SpatialFailureWatch
+
+        watch: Any = SpatialFailureWatch(build)
+    else:
+        watch = FailureWatch(build)
+    if len(cache) >= 4:
+        cache.pop(next(iter(cache)))
+    cache[id(build)] = (build, watch)
+    return watch
+
+
 @dataclass
 class ClosedLoop:
     """What the closed loop of a run produced, for either model kind: ``t`` (N + 1 sample times,
@@ -530,7 +563,8 @@ def closed_loop(
     :class:`~zmpguard.runtime.running.simulate_spatial.SpatialFailureWatch`); its arrays stop there
     (``stopped_at``, not diverged). The verdict names the earliest failure, so the stopped run's is the
     full run's, and so are its arrays up to the stop, bit for bit; its other summary fields cover what ran.
-    The run is looked at after stretches of at most that length (and ``chunk``)."""
+    The run is looked at after compiled stretches of :data:`STOP_CHECK` steps from each push, doubling,
+    and every :data:`STOP_CHECK` saturated steps; a stretch that ran past the stop is cut there."""
     if driver not in ("c", "python"):
         raise SimulationError(f"unknown driver {driver!r}; choose 'c' or 'python'")
     if stop_after_failure is not None and driver != "c":
@@ -578,43 +612,50 @@ def closed_loop(
             if isinstance(T, bool) or not isinstance(T, (int, float, np.integer, np.floating)) or not 0 <= T < np.inf:
                 raise SimulationError(f"stop_after_failure must be a time >= 0 s, found {T!r}")
             grace = int(round(float(T) / dt))
-            if kind_of(build) == SPATIAL:
-                from zmpguard.runtime.running.simulate_spatial import SpatialFailureWatch
-
-                watch = SpatialFailureWatch(build)
-            else:
-                watch = FailureWatch(build)
+            watch = _failure_watch(build)
             stride, checked = point_stride(dt), 0  # steps looked at so far (and state rows 0..checked)
             batch = max(1, min(grace, STOP_CHECK))
 
-            def limit(k: int) -> int:  # look at the run at least every `grace` steps, end at k_end
-                return min(k + chunk, k + max(grace, 1) if k_end is None else k_end)
+            look = [chunk]  # the next compiled stretch's length while no failure is known
+
+            def limit(k: int) -> int:
+                # end at k_end once known; before, stretches of STOP_CHECK steps from each push, doubling: a
+                # failure is seen soon after it (a fallen robot's steps are the dearest), a recovered run
+                # costs a few calls more (before the first push: up to it)
+                if k_end is not None:
+                    return min(k + chunk, k_end)
+                if k in push_steps:
+                    look[0] = STOP_CHECK
+                end = k + min(chunk, look[0])
+                look[0] *= 2
+                return end
 
         for k, x, xs, logs, ok in compiled_stretches(build, xp, des, p, push_steps, 0, N, limit, saturate=sat):
             xp_all[:, k] = x  # the state after any push at k
             m = xs.shape[1] - 1
             xp_all[:, k + 1:k + m + 1] = xs[:, 1:]
             log_all[:, k:k + m] = logs
+            upto = k + m if ok else k + m - 1  # the steps whose state after is finite (as n_ok below)
+            if watch is not None:
+                # looked at in batches (a saturated stretch is one step): found at most `batch` steps late,
+                # before the run passes its end (or at once when the state became non-finite)
+                if k_end is None and (upto - checked >= batch or not ok) and upto > checked:
+                    # the new steps checked..upto-1 and state rows (row 0 with the first)
+                    r0 = checked + 1 if checked else 0
+                    f = watch.first_in_log(log_all[:, checked:upto], checked, xp_all[:n, r0:upto + 1], r0, stride)
+                    checked = upto
+                    if f is not None:
+                        k_end = f + grace
+                if k_end is not None and upto >= k_end and k_end < N:
+                    N = n_ok = k_end  # the run ends grace steps after its first failure
+                    t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
+                    stopped_at = float(N * dt)
+                    break
             if not ok:
                 n_ok = k + m - 1  # the state after step k + m - 1 is the last finite one
                 break
             if progress is not None:
                 progress(k + m, N)
-            if watch is not None:
-                # looked at in batches (a saturated stretch is one step): found at most `batch` steps late,
-                # before the run passes its end
-                if k_end is None and k + m - checked >= batch:
-                    # the new steps checked..k+m-1 and state rows (row 0 with the first)
-                    r0 = checked + 1 if checked else 0
-                    f = watch.first_in_log(log_all[:, checked:k + m], checked, xp_all[:n, r0:k + m + 1], r0, stride)
-                    checked = k + m
-                    if f is not None:
-                        k_end = f + grace
-                if k_end is not None and k + m >= k_end and k_end < N:
-                    N = n_ok = k_end  # the run ends grace steps after its first failure
-                    t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
-                    stopped_at = float(N * dt)
-                    break
             if stop is not None and k + m < N and stop(k + m, log_all[:, :k + m]):
                 N = k + m  # stopped by the caller: the run is kept to here, not diverged
                 t, xp_all, log_all = t[:N + 1], xp_all[:, :N + 1], log_all[:, :N]
