@@ -493,8 +493,14 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     data_l, need_l, sing_l = normalised_rows(rows_l, [bd[0] for bd in bnds], [bd[1] for bd in bnds], C["u_nom"], sqd,
                                              P["sing_tol"], ca.SX(0))
     khi_l, klo_l = ca.vertcat(*[bd[2] for bd in bnds]), ca.vertcat(*[bd[3] for bd in bnds])
-    lim_rows = cse_function("spatial_limit_rows", [xp, des, p, cy], [
-        ca.densify(data_l[:k2 * n]), ca.densify(data_l[k2 * n:k2 * n + k2]), ca.densify(data_l[k2 * n + k2:]),
+    # the whole QP's data (G, hi, lo of every row) in one piece: the rows of priority 1 and the capture rows
+    # come in (``rows``, the rows function's data) and go out in their places between the limit rows' (the
+    # step's MX graph would otherwise copy both into a new vector)
+    kn = k1 * n
+    rows_in = ca.SX.sym("rows", kn + 2 * k1)
+    lim_rows = cse_function("spatial_limit_rows", [xp, des, p, cy, rows_in], [
+        ca.vertcat(rows_in[:kn], ca.densify(data_l[:k2 * n]), rows_in[kn:kn + k1],
+                   ca.densify(data_l[k2 * n:k2 * n + k2]), rows_in[kn + k1:], ca.densify(data_l[k2 * n + k2:])),
         need_l, sing_l, ca.densify(khi_l), ca.densify(klo_l)])
     pattern_l = [tuple(c for c in range(n) if not data_l[i * n + c].is_zero()) for i in range(k2)]
     levels = [1] * n_wrench + [CAPTURE_LEVEL] * V + [2] * n + [3] * n
@@ -567,14 +573,11 @@ def spatial_controller_function(model: SpatialModel, lazy: bool = True) -> ca.Fu
     def mx_in() -> tuple[ca.MX, ca.MX, ca.MX, ca.MX]:
         return ca.MX.sym("xp", 3 * n), ca.MX.sym("des", 4 * n), ca.MX.sym("p", npar), ca.MX.sym("carry", ncarry)
 
-    kn = k1 * n
-
     def with_limits_of(rows_f: ca.Function, name: str) -> ca.Function:
         xp_m, des_m, p_m, cy_m = mx_in()
         dc, needc, singc, mnc = rows_f(xp_m, des_m, p_m, cy_m)
-        Gl, hil, lol, needl, singl, khi_m, klo_m = lim_rows(xp_m, des_m, p_m, cy_m)
-        res_m = lean(ca.logic_or(needc, needl),
-                     ca.vertcat(dc[:kn], Gl, dc[kn:kn + k1], hil, dc[kn + k1:], lol))
+        data_m, needl, singl, khi_m, klo_m = lim_rows(xp_m, des_m, p_m, cy_m, dc)
+        res_m = lean(ca.logic_or(needc, needl), data_m)
         return ca.Function(name, [xp_m, des_m, p_m, cy_m],
                            list(post(res_m, p_m, cy_m, ca.logic_or(singc, singl), khi_m, klo_m, mnc)))
 

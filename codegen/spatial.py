@@ -33,6 +33,7 @@ about the ZMP is ``N_0z - p_x F_0y + p_y F_0x``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Callable
 import casadi as ca
 import numpy as np
 
@@ -252,6 +253,54 @@ def _sym3(f) -> ca.SX:
     return out
 
 
+def _plane_axis(joint: Any) -> int | None:
+    """``k`` when the joint's rotation to its parent is a plane rotation about ``+-e_k`` (its frame
+    unturned, ``rpy = 0``, and its axis one of ``+-x, +-y, +-z``), else None."""
+    a = joint_axis(joint.axis)
+    if not np.array_equal(rpy_matrix(joint.rpy), np.eye(3)) or np.count_nonzero(a) != 1:
+        return None
+    return int(np.flatnonzero(a)[0])
+
+
+def _turned(E: ca.SX, k: int | None) -> Callable[[ca.SX, bool], ca.SX]:
+    """``turn(S, symmetric) -> E S E^T`` for a 3 x 3 ``S``. For a plane rotation about ``e_k``
+    (``k`` from :func:`_plane_axis`; ``E_ii = E_jj = c``, ``E_ji = -E_ij = s`` with ``i, j`` the
+    other two axes in cyclic order) by the double angle: the ``(i, j)`` block's symmetric part
+    ``[[m + d, e], [e, m - d]]`` turns into ``m + d c2 - e s2``, ``m - d c2 + e s2``, ``d s2 + e c2``
+    (``c2 = c^2 - s^2``, ``s2 = 2 c s``), its antisymmetric part stays, and the entries off the block
+    turn as vectors; 12 products for a symmetric ``S`` against 25 for the two matrix products
+    (and ``E`` as the rotation uses it, to rounding). Else the two products."""
+    if k is None:
+        def general(S: ca.SX, symmetric: bool) -> ca.SX:
+            ES = ca.mtimes(E, S)
+            if symmetric:
+                return _sym3(lambda x, y: ca.dot(ES[x, :].T, E[y, :].T))
+            return ca.mtimes(ES, E.T)
+        return general
+    i, j = (k + 1) % 3, (k + 2) % 3
+    c, s = E[i, i], E[j, i]
+    c2, s2 = c * c - s * s, 2 * c * s
+
+    def plane(S: ca.SX, symmetric: bool) -> ca.SX:
+        e = S[i, j] if symmetric else 0.5 * (S[i, j] + S[j, i])
+        m, d = 0.5 * (S[i, i] + S[j, j]), 0.5 * (S[i, i] - S[j, j])
+        out = ca.SX.zeros(3, 3)
+        out[k, k] = S[k, k]
+        out[i, i] = m + d * c2 - e * s2
+        out[j, j] = m - d * c2 + e * s2
+        eij = d * s2 + e * c2
+        out[i, k], out[j, k] = c * S[i, k] - s * S[j, k], s * S[i, k] + c * S[j, k]
+        if symmetric:
+            out[i, j] = out[j, i] = eij
+            out[k, i], out[k, j] = out[i, k], out[j, k]
+        else:
+            w = 0.5 * (S[j, i] - S[i, j])
+            out[i, j], out[j, i] = eij - w, eij + w
+            out[k, i], out[k, j] = c * S[k, i] - s * S[k, j], s * S[k, i] + c * S[k, j]
+        return out
+    return plane
+
+
 def _skew(r: np.ndarray) -> ca.SX:
     """The (numeric) cross-product matrix ``[r]x``: ``[r]x v = r x v``."""
     return ca.SX(np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]]))
@@ -316,10 +365,8 @@ def spatial_aba(desc: SpatialDescription, q: ca.SX, qd: ca.SX, tau: ca.SX) -> ca
         pn = pA[i][0] + ca.mtimes(Aa, cA[i]) + ca.mtimes(Ba, cL[i]) + Wa * u[i]
         pf = pA[i][1] + ca.mtimes(Ba.T, cA[i]) + ca.mtimes(Ca, cL[i]) + Wl * u[i]
         Ei = E[i]
-        EA, EC = ca.mtimes(Ei, Aa), ca.mtimes(Ei, Ca)
-        Ar = _sym3(lambda x, y: ca.dot(EA[x, :].T, Ei[y, :].T))
-        Cr = _sym3(lambda x, y: ca.dot(EC[x, :].T, Ei[y, :].T))
-        Br = ca.mtimes(ca.mtimes(Ei, Ba), Ei.T)
+        turn = _turned(Ei, _plane_axis(desc.links[i].joint))
+        Ar, Cr, Br = turn(Aa, True), turn(Ca, True), turn(Ba, False)
         rx = _skew(np.asarray(desc.links[i].joint.origin, dtype=float))  # type: ignore[union-attr]
         Brx, T = ca.mtimes(Br, rx), ca.mtimes(ca.mtimes(rx, Cr), rx)
         Ap = _sym3(lambda x, y: Ar[x, y] - Brx[x, y] - Brx[y, x] - T[x, y])
