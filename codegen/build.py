@@ -297,30 +297,10 @@ def static_helpers(path: Path, entries: Mapping[str, tuple[int, int]] | None = N
     changes no symbol another unit uses; the arithmetic is the same, only inlined."""
     text = path.read_text(encoding="utf-8")
     new, k = _C_HELPER.subn("static ", text)
-    new = _direct_inputs(_block_copies(_inline_min_max(new)), entries)
+    new = _direct_inputs(_block_copies(new), entries)
     if new != text:
         atomic_write_text(path, new)
     return k
-
-
-#: the C99 bodies of CasADi's ``casadi_fmax`` / ``casadi_fmin``: a call of the C library's function
-_C_MIN_MAX = {"fmax": ("  return fmax(x, y);\n", ">"), "fmin": ("  return fmin(x, y);\n", "<")}
-
-
-def _inline_min_max(text: str) -> str:
-    """``casadi_fmax`` / ``casadi_fmin`` of a generated C file without the call for ordered operands.
-
-    CasADi's helpers call the C library's ``fmax`` / ``fmin``, which the compiler does not inline
-    without ``-ffinite-math-only``: every maximum of the generated code (the screens, the bounds, the
-    QP's picks: about 400 per 3-D closed-loop step) is a call through the PLT, and the call makes the
-    caller save its live SSE registers. For ordered operands the helper now returns ``x > y ? x : y``
-    (``x < y ? x : y``), which compiles to one ``maxsd`` (``minsd``): the value the C library computes
-    (glibc's x86-64 ``fmax`` is ``maxsd`` on that path, which returns ``y`` for equal operands, so
-    also for ``-0.0`` and ``+0.0``), the same bits. With a NaN operand it still calls the library
-    (C99 F.10.9.2: the other operand). A file without the helpers is returned as it is."""
-    for name, (body, op) in _C_MIN_MAX.items():
-        text = text.replace(body, f"  return isunordered(x, y) ? {name}(x, y) : (x {op} y ? x : y);\n")
-    return text
 
 
 #: CasADi's element-by-element copy and clear loops, as it writes them

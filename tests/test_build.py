@@ -442,52 +442,6 @@ def test_exported_sx_entry_points_substitute_zeros_for_null_inputs(tmp_path):
     assert want["null"] == want["zeros"] == [1.0, 1.0, 1.0] and want["y"] != want["null"]
 
 
-def test_min_max_helpers_give_the_c_librarys_bits_without_its_call(tmp_path):
-    """``_inline_min_max``: CasADi's ``casadi_fmax`` / ``casadi_fmin`` call the C library only for a
-    NaN operand; compiled, they return the library's ``fmax`` / ``fmin`` bit for bit on signed zeros,
-    infinities, subnormals, NaN and 20,000 random bit patterns (equal pairs, opposite signs); the
-    helpers' text holds no call of the library but the NaN operand's."""
-    import ctypes
-    import subprocess
-
-    from zmpguard.codegen.build import _inline_min_max
-
-    x, y = ca.SX.sym("x"), ca.SX.sym("y")
-    cg = ca.CodeGenerator("mm.c")
-    cg.add(ca.Function("mm", [x, y], [ca.fmax(x, y), ca.fmin(x, y)]))
-    cg.generate(str(tmp_path) + os.sep)
-    text = (tmp_path / "mm.c").read_text()
-    new = _inline_min_max(text)
-    assert "return fmax(x, y);" in text and "return fmax(x, y);" not in new and "return fmin(x, y);" not in new
-    assert _inline_min_max(new) == new and _inline_min_max("int f(void) { return 0; }\n") == "int f(void) { return 0; }\n"
-    (tmp_path / "mm.c").write_text(new + """
-double mm_ref_max(double a, double b) { return fmax(a, b); }
-double mm_ref_min(double a, double b) { return fmin(a, b); }
-""")
-    subprocess.run([*compiler_identity().command, "-O2", "-fPIC", "-shared", "-o", str(tmp_path / "mm.so"),
-                    str(tmp_path / "mm.c"), "-lm"], check=True)
-    lib = ctypes.CDLL(str(tmp_path / "mm.so"))
-    for f in (lib.mm_ref_max, lib.mm_ref_min):
-        f.restype, f.argtypes = ctypes.c_double, [ctypes.c_double, ctypes.c_double]
-    D = ctypes.POINTER(ctypes.c_double)
-    special = [0.0, -0.0, 1.0, -1.0, np.inf, -np.inf, np.nan, 5e-324, -5e-324, 1e308, 3.5]
-    rng = np.random.default_rng(7)
-    bits = rng.integers(0, 2**63, size=(20_000, 2), dtype=np.int64).view(np.float64)
-    bits[::3, 1] = -bits[::3, 0]
-    bits[1::3, 1] = bits[1::3, 0]
-    pairs = [(a, b) for a in special for b in special] + [tuple(r) for r in bits]
-    out = (ctypes.c_double * 2)()
-    res = (D * 4)(ctypes.cast(out, D), ctypes.cast(ctypes.byref(out, 8), D))
-    w = (ctypes.c_double * 16)()
-    for a, b in pairs:
-        ab = (ctypes.c_double * 2)(a, b)
-        arg = (D * 4)(ctypes.cast(ab, D), ctypes.cast(ctypes.byref(ab, 8), D))
-        assert lib.mm(arg, res, None, w, 0) == 0
-        got = np.array([out[0], out[1]]).view(np.int64)
-        ref = np.array([lib.mm_ref_max(a, b), lib.mm_ref_min(a, b)]).view(np.int64)
-        assert np.array_equal(got, ref), (a, b)
-
-
 def test_unit_compiler_starts_the_largest_waiting_unit_first(tmp_path):
     """Units queue as they are generated; whenever a compiler process is free the largest waiting
     one (bytes of C) starts, so the longest compiles are not left for the end; a failing unit's
