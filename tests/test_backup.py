@@ -512,7 +512,9 @@ def test_backup_steps_even_when_the_one_foot_run_diverges_later(backup_build):
     assert r.summary["recovered"], r.summary["failure"]
     from zmpguard.runtime.simulate import simulate
 
-    one = simulate(backup_build, sc, warn=False).summary
+    # the one-foot run the backup steps from: its motors unsaturated (simulate_backup's); the project's default
+    # plant saturates them, which keeps the fallen robot finite
+    one = simulate(backup_build, sc, warn=False, saturate=False).summary
     assert one["diverged"] and one["diverged_at"] > r.summary["backup_at"] + 1.0
 
 
