@@ -305,3 +305,24 @@ def test_the_standing_verdict_ignores_only_the_posture():
     assert [limit_verdict(s) for s in runs] == [False, False, False, False, True]
     with pytest.raises(ScenarioError, match="unknown verdict 'flat'; choose one of recovered, standing"):
         limit_verdict(ok, "flat")
+
+
+def test_a_controller_that_gives_up_ends_the_run_not_the_study(h8, push, monkeypatch):
+    """A state the controller refuses mid-run (its command not finite once the robot has fallen far) ends that
+    MuJoCo run as a failure naming the time and the reason; a push-limit bisection goes on instead of aborting."""
+    from zmpguard.runtime.errors import SimulationError
+    from zmpguard.runtime.running.controller import Controller
+
+    real = Controller.step_v
+
+    def refusing(self, t, q, qd, *args, **kwargs):
+        if t >= 0.05 - 1e-9:
+            raise SimulationError(f"the controller's command is not finite at t = {t:.6g} s (test)")
+        return real(self, t, q, qd, *args, **kwargs)
+
+    monkeypatch.setattr(Controller, "step_v", refusing)
+    sc = replace(push, duration=0.2)
+    for mode in ("on", "off"):  # the measured path (plant given) and the plain one
+        s = run_row(h8, sc, parse_perturbation("noise=0.0005" if mode == "on" else "none", h8), mode)
+        assert not s["recovered"] and s["controller_gave_up_at"] == pytest.approx(0.05)
+        assert s["failure"].startswith("the controller gave up at t = 0.050 s (the controller's command is not finite")

@@ -74,6 +74,8 @@ class MujocoResult(SimulationResult):
                          tau=self.tau[:len(self.zmp)], other_contact=self.other_contact, ends=self.ends,
                          points=self.points[rows], point_t=self.point_t, summary=self.summary,
                          fallen_at=self.summary.get("fallen_at"), diverged_at=self.summary.get("diverged_at"),
+                         controller_gave_up_at=self.summary.get("controller_gave_up_at"),
+                         controller_gave_up=self.summary.get("controller_gave_up"),
                          com=None if self.com is None else self.com[rows])
 
 

@@ -311,6 +311,9 @@ class MujocoRun:
     diverged_at: float | None = None
     fallen_at: float | None = None
     summary: dict[str, Any] = field(default_factory=dict)
+    #: when (s) and why the controller refused a state and the run stopped there (None: it never did)
+    controller_gave_up_at: float | None = None
+    controller_gave_up: str | None = None
     com: np.ndarray | None = None
     #: the first sample (s) at which a motor was held at its effort limit (None: never) and those joints
     motor_saturated_at: float | None = None
@@ -486,6 +489,7 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
     bad_warn = int(mj.mjtWarning.mjWARN_BADQACC)
     t0 = time.perf_counter()
     diverged_at = fallen_at = None
+    gave_up: tuple[float, str] | None = None
     K = N
     for k in range(N):
         Q[k], QD[k] = d.qpos[qa], d.qvel[va]
@@ -509,19 +513,27 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
                 pts_t.append(t[k])
                 coms.append(d.subtree_com[0, [0, 2]].copy())  # the world body's subtree: the whole robot
 
-        if plant is None:
-            ctl.step_v(t[k], Q[k], QD[k])
-            measure(ctl.torque(0.0, 0.0))
-        else:  # measured first: the controller may be given the sole's wrench at t_k
-            tau_k = ctl.tau if motors is None else motors.tau.copy()  # the motors' torque at t_k
-            measure(tau_k)
-            qm = Q[k] + (rng.normal(0.0, plant.noise_q, n) if plant.noise_q > 0 else 0.0)
-            qdm = QD[k] + (rng.normal(0.0, plant.noise_qd, n) if plant.noise_qd > 0 else 0.0)
-            meas.append((qm, qdm, engine.wrench.copy() if plant.wrench else None))
-            qm, qdm, wm = meas[0]  # those of step max(0, k - D)
-            if ideal is not None:
-                qm, qdm = ideal.state(meas, bool(pushed[max(0, k - D):k].any()))
-            ctl.step_v(t[k], qm, qdm, wrench=wm, torque=tau_k if plant.torque else None)
+        try:
+            if plant is None:
+                ctl.step_v(t[k], Q[k], QD[k])
+                measure(ctl.torque(0.0, 0.0))
+            else:  # measured first: the controller may be given the sole's wrench at t_k
+                tau_k = ctl.tau if motors is None else motors.tau.copy()  # the motors' torque at t_k
+                measure(tau_k)
+                qm = Q[k] + (rng.normal(0.0, plant.noise_q, n) if plant.noise_q > 0 else 0.0)
+                qdm = QD[k] + (rng.normal(0.0, plant.noise_qd, n) if plant.noise_qd > 0 else 0.0)
+                meas.append((qm, qdm, engine.wrench.copy() if plant.wrench else None))
+                qm, qdm, wm = meas[0]  # those of step max(0, k - D)
+                if ideal is not None:
+                    qm, qdm = ideal.state(meas, bool(pushed[max(0, k - D):k].any()))
+                ctl.step_v(t[k], qm, qdm, wrench=wm, torque=tau_k if plant.torque else None)
+        except SimulationError as exc:
+            # the controller refuses a (finite) MuJoCo state its model cannot balance, e.g. a non-finite command
+            # once the robot has fallen far: the run ends there, a failure of the run, not of the study
+            gave_up = (float(t[k]), str(exc))
+            K = k
+            log.info("the controller gave up at t = %.4f s (%s); the run stops there", t[k], exc)
+            break
             if ideal is not None:
                 ideal.record()
             if motors is not None:
@@ -584,6 +596,8 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
                      cop=COP, cop_fz=CFZ, tau=TAU, other_contact=OTHER, ends=ENDS, points=np.array(pts),
                      point_t=np.array(pts_t), wall_s=time.perf_counter() - t0, diverged_at=diverged_at,
                      fallen_at=fallen_at, com=np.array(coms).reshape(-1, 2),
+                     controller_gave_up_at=None if gave_up is None else gave_up[0],
+                     controller_gave_up=None if gave_up is None else gave_up[1],
                      **sat.summary(b.joint_names))
 
 
@@ -649,6 +663,9 @@ def summarize_run(run: MujocoRun, own: SimulationResult | None, heel: float, toe
     reasons: list[tuple[float, str]] = []
     if run.diverged_at is not None:
         reasons.append((run.diverged_at, f"MuJoCo diverged at t = {run.diverged_at:.3f} s"))
+    if run.controller_gave_up_at is not None:
+        reasons.append((run.controller_gave_up_at, f"the controller gave up at t = {run.controller_gave_up_at:.3f} s "
+                                                   f"({run.controller_gave_up})"))
     if tipped_at is not None:
         reasons.append((tipped_at, f"the foot tipped (pitch > {TIP_PITCH_DEG:g} deg) at t = {tipped_at:.3f} s"))
     if body_contact_at is not None:
@@ -673,6 +690,7 @@ def summarize_run(run: MujocoRun, own: SimulationResult | None, heel: float, toe
         "tipped": tipped_at is not None, "tipped_at": tipped_at,
         "body_contact_at": body_contact_at, "joint_limit_at": limit_at,
         "diverged_at": run.diverged_at, "final_error": final_error,
+        "controller_gave_up_at": run.controller_gave_up_at, "controller_gave_up": run.controller_gave_up,
         "recovered": failure is None, "failure": failure,
         # the motors saturate at their effort limits (zmpguard.runtime.running.motors; s, None: never)
         "motor_saturated_at": run.motor_saturated_at, "motors_saturated": list(run.motors_saturated),
