@@ -1,9 +1,10 @@
 """The speed figures as docs/performance.md quotes them, rendered from one results file.
 
 ``benchmarks/run_bench.py --out benchmarks/speed.json --readme docs/performance.md`` (see
-:data:`COMMAND`) runs the peer, 3-D peer and tail sections and writes their result; the
+:data:`COMMAND`) runs the peer and 3-D peer sections and writes their result; the
 docs/performance.md's block between :data:`BEGIN` and :data:`END` is :func:`speed_markdown` of that file,
-so that every figure there has one source (``tests/test_speed_figures.py`` checks it).
+so that every figure there has one source (``tests/test_speed_figures.py`` checks it). The controller
+step's tail has its own block and file (``benchmarks/tail.json``, :func:`zmpguard.bench.tail.tail_markdown`).
 
 Wall-clock figures are medians with their spread over interleaved repeats in one process
 (``median [p10 .. p90]``, never the best run); ratios are the peer's time over ours, repeat by
@@ -23,7 +24,7 @@ BEGIN = "<!-- speed figures: generated from benchmarks/speed.json by zmpguard.be
 END = "<!-- end of speed figures -->"
 
 #: the command that writes benchmarks/speed.json and the block in docs/performance.md
-COMMAND = ("python benchmarks/run_bench.py --section peer,spatial_peer,tail --set callgrind=true "
+COMMAND = ("python benchmarks/run_bench.py --section peer,spatial_peer --set callgrind=true "
            "--set peer_with_chain=false --out benchmarks/speed.json --readme docs/performance.md")
 
 
@@ -75,20 +76,11 @@ def _closed_loop_rows(R: Mapping[str, Any]) -> list[str]:
     return rows
 
 
-def _tail_rows(R: Mapping[str, Any]) -> list[str]:
-    from zmpguard.bench.tail import tail_records
-
-    return [f"| {robot} | {label} | {v.get('qp_steps', 0):g} | {_n(v.get('calls'))} | {_n(v.get('median_us'), '.2f')} "
-            f"| {_n(v.get('p999_us'), '.2f')} | {_n(v.get('max_us'), '.0f')} | {_n(v.get('p999_over_median'), '.2f', 'x')} "
-            f"| {_n(v.get('unpreempted_share'), '.1%')} | {_n(v.get('p999_over_median_unpreempted'), '.2f', 'x')} "
-            f"| {_n(v.get('callgrind_instr_per_call'))} |" for robot, label, v in tail_records(R)]
-
-
 def speed_markdown(R: Mapping[str, Any]) -> str:
     """The README's speed block (between :data:`BEGIN` and :data:`END`, markers included)
     from a ``run_bench`` result ``R``: the closed loops and the 3-D controller against both
-    C++/Pinocchio peers (wall-clock ratios with spread, callgrind counts), and the controller
-    step's tail per state."""
+    C++/Pinocchio peers (wall-clock ratios with spread, callgrind counts) and the peers' heap
+    allocations (the tail per state is the tail block's, :func:`zmpguard.bench.tail.tail_markdown`)."""
     m = R.get("machine") or {}
     loads = [x[0] for x in [m.get("loadavg_start"), m.get("loadavg_end")] if x]
     loads += [v[k][0] for v in (R.get("section_load") or {}).values() for k in ("before", "after") if v.get(k)]
@@ -116,16 +108,6 @@ def speed_markdown(R: Mapping[str, Any]) -> str:
         lines += ["", "Heap allocations per closed-loop step (an LD_PRELOAD counter of the peer process's allocator "
                       f"calls, two run lengths differenced): {'; '.join(allocs)}. The generated step makes none "
                       "(`tests/test_allocations.py` counts them in the standalone C step)."]
-    tail = _tail_rows(R)
-    if tail:
-        t = R["tail"]
-        lines += ["", f"The controller step's tail (section `tail`: per-call clock in a C loop pinned to one CPU, up to "
-                      f"{_n(t.get('steps'))} calls per state, the states interleaved in {_n(t.get('rounds'))} rounds; "
-                      "*unpreempted*: the calls in blocks (about 0.1 ms of calls, at most 100) during which the process was not switched out, their "
-                      "share and their p99.9 over the median of all calls; instructions per call by callgrind):", "",
-                  "| robot | state | QP steps | calls | median us | p99.9 us | max us | p99.9 / median "
-                  "| unpreempted share | unpreempted p99.9 / median | instructions |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|", *tail]
     lines += ["", END]
     return "\n".join(lines)
 

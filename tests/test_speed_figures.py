@@ -19,11 +19,11 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_readme_speed_block_is_the_rendering_of_the_results_file():
     R = json.loads((ROOT / "benchmarks" / "speed.json").read_text())
     assert readme_block((ROOT / "docs" / "performance.md").read_text()) == speed_markdown(R)
-    # the file holds what the block quotes: both peers of both closed loops, the tail
+    # the file holds what the block quotes: both peers of both closed loops (the tail is the tail block's)
     sp, pl = R["spatial_pinocchio_cpp"], R["pinocchio_cpp"]
     for rec in (sp["expert_closed_loop_ratio"], sp["closed_loop_ratio"], pl["expert_ratio_pairs"], pl["ratio_pairs"]):
         assert {"median", "p10", "p25", "p75", "p90"} <= set(rec) and rec["p10"] <= rec["median"] <= rec["p90"]
-    assert sp["callgrind_instr_per_step"]["generated"] > 0 and R["tail"]
+    assert sp["callgrind_instr_per_step"]["generated"] > 0 and "tail" not in R
 
 
 def test_stats_quantiles_and_the_block_rendering():
