@@ -534,6 +534,7 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
             K = k
             log.info("the controller gave up at t = %.4f s (%s); the run stops there", t[k], exc)
             break
+        if plant is not None:
             if ideal is not None:
                 ideal.record()
             if motors is not None:
