@@ -18,7 +18,7 @@ import re
 from pathlib import Path
 from typing import Any, Mapping
 
-__all__ = ["speed_markdown", "replace_block", "readme_block", "update_readme", "BEGIN", "END", "COMMAND"]
+__all__ = ["speed_markdown", "replace_block", "readme_block", "update_readme", "number", "BEGIN", "END", "COMMAND"]
 
 BEGIN = "<!-- speed figures: generated from benchmarks/speed.json by zmpguard.bench.speed_table; do not edit -->"
 END = "<!-- end of speed figures -->"
@@ -36,17 +36,18 @@ def _q(d: Mapping[str, Any] | None, spec: str, unit: str = "") -> str:
     return f"{d['median']:{spec}}{unit} [{d[lo]:{spec}} .. {d[hi]:{spec}}]"
 
 
-def _n(x: Any, spec: str = ",.0f", unit: str = "") -> str:
+def number(x: Any, spec: str = ",.0f", unit: str = "") -> str:
+    """``x`` formatted by ``spec`` with ``unit`` appended, or a dash when it is missing (a generated table's cell)."""
     return "-" if x is None else f"{x:{spec}}{unit}"
 
 
 def _row(what: str, ours: Mapping[str, Any] | None, spec: str, ratio: Any, expert: Any,
          cg: Mapping[str, Any]) -> str:
     """One row: our time, both peers' wall-clock ratios and instruction ratios, the counts."""
-    counts = (f"{_n(cg.get('generated'))} / {_n(cg.get('pinocchio_cpp'))} / {_n(cg.get('pinocchio_cpp_expert'))}"
+    counts = (f"{number(cg.get('generated'))} / {number(cg.get('pinocchio_cpp'))} / {number(cg.get('pinocchio_cpp_expert'))}"
               if cg else "-")
-    return (f"| {what} | {_q(ours, spec, ' us')} | {_q(ratio, '.2f', 'x')} | {_n(cg.get('ratio'), '.2f', 'x')} "
-            f"| {_q(expert, '.2f', 'x')} | {_n(cg.get('ratio_expert'), '.2f', 'x')} | {counts} |")
+    return (f"| {what} | {_q(ours, spec, ' us')} | {_q(ratio, '.2f', 'x')} | {number(cg.get('ratio'), '.2f', 'x')} "
+            f"| {_q(expert, '.2f', 'x')} | {number(cg.get('ratio_expert'), '.2f', 'x')} | {counts} |")
 
 
 def _closed_loop_rows(R: Mapping[str, Any]) -> list[str]:
@@ -103,7 +104,7 @@ def speed_markdown(R: Mapping[str, Any]) -> str:
     for label, key in (("planar", "pinocchio_cpp"), ("3-D", "spatial_pinocchio_cpp")):
         a = (R.get(key) or {}).get("allocations_per_step")
         if a:
-            allocs.append(f"{label}: project peer {_n(a.get('project'), '.1f')}, expert peer {_n(a.get('expert'), '.1f')}")
+            allocs.append(f"{label}: project peer {number(a.get('project'), '.1f')}, expert peer {number(a.get('expert'), '.1f')}")
     if allocs:
         lines += ["", "Heap allocations per closed-loop step (an LD_PRELOAD counter of the peer process's allocator "
                       f"calls, two run lengths differenced): {'; '.join(allocs)}. The generated step makes none "
@@ -112,20 +113,20 @@ def speed_markdown(R: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def replace_block(text: str, block: str) -> str:
-    """``text`` with its speed block (``BEGIN`` .. ``END``) replaced by ``block``; raises
-    ValueError when the markers are missing."""
-    pat = re.compile(re.escape(BEGIN) + r".*?" + re.escape(END), re.S)
-    if not pat.search(text):
-        raise ValueError(f"no speed block ({BEGIN!r} .. {END!r}) in the text")
+def replace_block(text: str, block: str, begin: str = BEGIN, end: str = END) -> str:
+    """``text`` with its generated block (``begin`` .. ``end``, by default the speed block's markers)
+    replaced by ``block``; raises ValueError when the markers are missing."""
+    readme_block(text, begin, end)
+    pat = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.S)
     return pat.sub(lambda _m: block, text, count=1)
 
 
-def readme_block(text: str) -> str:
-    """The speed block of ``text`` (markers included); ValueError when missing."""
-    m = re.search(re.escape(BEGIN) + r".*?" + re.escape(END), text, re.S)
+def readme_block(text: str, begin: str = BEGIN, end: str = END) -> str:
+    """The generated block of ``text`` (``begin`` .. ``end``, markers included; by default the speed
+    block); ValueError when missing."""
+    m = re.search(re.escape(begin) + r".*?" + re.escape(end), text, re.S)
     if not m:
-        raise ValueError(f"no speed block ({BEGIN!r} .. {END!r}) in the text")
+        raise ValueError(f"no generated block ({begin!r} .. {end!r}) in the text")
     return m.group(0)
 
 

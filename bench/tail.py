@@ -51,6 +51,7 @@ from zmpguard.bench.common import harness_cc, pinned_cpu
 from zmpguard.bench.context import Context
 from zmpguard.runtime.kinds import PLANAR
 from zmpguard.bench.registry import section
+from zmpguard.bench.speed_table import number, replace_block
 
 __all__ = ["tail", "tail_times", "tail_samples", "tail_block", "TAIL_BLOCK", "TAIL_BLOCK_S", "callgrind_per_call",
            "tail_records", "planar_tail_states", "spatial_tail_states", "cpu_interrupts", "MACHINE", "CLOCK_ONLY",
@@ -232,10 +233,6 @@ TAIL_COMMAND = ("python benchmarks/run_bench.py --section tail --set tail_budget
                 "--tail-doc docs/performance.md")
 
 
-def _fmt(x: Any, spec: str = ",.0f", unit: str = "") -> str:
-    return "-" if x is None else f"{x:{spec}}{unit}"
-
-
 def tail_markdown(R: Mapping[str, Any]) -> str:
     """The tail block (:data:`TAIL_BEGIN` .. :data:`TAIL_END`, markers included) from a run's result ``R``:
     per robot and state the QP steps, calls, median, p99.9 and maximum (us), p99.9 / median of all
@@ -244,17 +241,17 @@ def tail_markdown(R: Mapping[str, Any]) -> str:
     t = R.get("tail") or {}
     m = R.get("machine") or {}
     lb, la = ((t.get(k) or [None])[0] for k in ("load_before", "load_after"))
-    rows = [f"| {robot} | {label} | {v.get('qp_steps', 0):g} | {_fmt(v.get('calls'))} | {_fmt(v.get('median_us'), '.2f')} "
-            f"| {_fmt(v.get('p999_us'), '.2f')} | {_fmt(v.get('max_us'), '.0f')} | {_fmt(v.get('p999_over_median'), '.2f', 'x')} "
-            f"| {_fmt(v.get('unpreempted_share'), '.1%')} | {_fmt(v.get('p999_over_median_unpreempted'), '.2f', 'x')} "
-            f"| {_fmt(v.get('interrupts_per_s'), '.0f')} | {_fmt(v.get('interrupted_share'), '.3%')} "
-            f"| {_fmt(v.get('callgrind_instr_per_call'))} |" for robot, label, v in tail_records(R)]
+    rows = [f"| {robot} | {label} | {v.get('qp_steps', 0):g} | {number(v.get('calls'))} | {number(v.get('median_us'), '.2f')} "
+            f"| {number(v.get('p999_us'), '.2f')} | {number(v.get('max_us'), '.0f')} | {number(v.get('p999_over_median'), '.2f', 'x')} "
+            f"| {number(v.get('unpreempted_share'), '.1%')} | {number(v.get('p999_over_median_unpreempted'), '.2f', 'x')} "
+            f"| {number(v.get('interrupts_per_s'), '.0f')} | {number(v.get('interrupted_share'), '.3%')} "
+            f"| {number(v.get('callgrind_instr_per_call'))} |" for robot, label, v in tail_records(R)]
     return "\n".join([
         TAIL_BEGIN, "",
         f"`{TAIL_COMMAND}` wrote these figures (`benchmarks/tail.json`, {R.get('measured_at') or 'see the file'}): "
         f"{m.get('cpus')} CPUs, {m.get('compiler')}, {' '.join(m.get('flags') or [])}; 1-minute load average "
-        f"{_fmt(lb, '.1f')} before and {_fmt(la, '.1f')} after the section; up to {_fmt(t.get('steps'))} calls per "
-        f"state, the states interleaved in {_fmt(t.get('rounds'))} rounds, pinned to CPU {t.get('pinned_cpu')}. "
+        f"{number(lb, '.1f')} before and {number(la, '.1f')} after the section; up to {number(t.get('steps'))} calls per "
+        f"state, the states interleaved in {number(t.get('rounds'))} rounds, pinned to CPU {t.get('pinned_cpu')}. "
         "*Unpreempted*: the calls of blocks (about 0.1 ms of calls) during which the process was not switched out; "
         "*interrupts / s*: the pinned CPU's, while the state's calls ran, and the share of calls one lands in at that "
         "rate; *instructions*: callgrind, the same on every call of a state; *machine, clock only*: an empty "
@@ -266,16 +263,10 @@ def tail_markdown(R: Mapping[str, Any]) -> str:
 
 def update_tail_block(path: "str | Path", R: Mapping[str, Any]) -> None:
     """Rewrite the tail block of the file ``path`` (atomically) from ``R``; ValueError without its markers."""
-    import re
-
     from zmpguard.runtime.files import atomic_write_text
 
     p = Path(path)
-    text = p.read_text()
-    pat = re.compile(re.escape(TAIL_BEGIN) + r".*?" + re.escape(TAIL_END), re.S)
-    if not pat.search(text):
-        raise ValueError(f"no tail block ({TAIL_BEGIN!r} .. {TAIL_END!r}) in {p}")
-    atomic_write_text(p, pat.sub(lambda _m: tail_markdown(R), text, count=1))
+    atomic_write_text(p, replace_block(p.read_text(), tail_markdown(R), TAIL_BEGIN, TAIL_END))
 
 
 def _summary(t: np.ndarray, preempted: np.ndarray | None = None) -> dict[str, Any]:

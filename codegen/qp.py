@@ -45,7 +45,7 @@ import casadi as ca
 
 from zmpguard.runtime.params import offsets, split
 
-__all__ = ["QPDims", "qp_dims", "state_layout", "state_offsets", "qp_chain",
+__all__ = ["QPDims", "qp_dims", "PICKED", "state_layout", "state_offsets", "qp_chain",
            "qp_chain_used", "qp_solver",
            "qp_initial_state", "qp_certificate", "BIG", "TOL_V",
            # the method's pieces, shared with the updated-factor solver (zmpguard.codegen.qp_factor)
@@ -86,6 +86,10 @@ def qp_dims(n: int, m: int, used: bool = False, max_iter: int | None = None, K: 
     others off, keeps the larger one's limit and so its result)."""
     K = min(n + 2, m) if K is None else min(int(K), m)
     return QPDims(n, m, K, 3 * K + 6 if max_iter is None else int(max_iter), used, factored)
+
+
+#: the state's entries a pick changes, in their order in :func:`state_layout` (where they are contiguous)
+PICKED = ("p", "lam_p", "adding", "done", "infeasible")
 
 
 def state_layout(d: QPDims) -> list[tuple[str, int]]:
@@ -174,7 +178,7 @@ def _picked(S: dict[str, ca.SX], best: ca.SX, idx: ca.SX, worst_active: ca.SX) -
     out["infeasible"] = select(broken, 1.0, S["infeasible"])
     # a state that a refused step marked done passes unchanged
     was_done = S["done"] > 0.5
-    for k in ("p", "lam_p", "adding", "done", "infeasible"):
+    for k in PICKED:
         out[k] = select(was_done, S[k], out[k])
     return out, ca.logic_or(was_done, done)
 
@@ -376,7 +380,7 @@ def stepped_scalars(S: dict[str, ca.SX], ok: ca.SX, bad: ca.SX, full: ca.SX, t: 
     }
 
 
-def dropped_side(drop: list, sid) -> tuple[ca.SX, ca.SX]:
+def dropped_side(drop: list, sid: ca.SX | list) -> tuple[ca.SX, ca.SX]:
     """``(any_drop, dropped_sid)``: whether a slot leaves (``drop[k]``: slot ``k`` does; at most one)
     and its side (0 when none)."""
     dropped_sid = sum((select(drop[k], sid[k], 0.0) for k in range(len(drop))), ca.SX(0))
@@ -384,7 +388,7 @@ def dropped_side(drop: list, sid) -> tuple[ca.SX, ca.SX]:
     return any_drop, dropped_sid
 
 
-def side_set_after(inset, added, p, dropped, dropped_sid) -> list[ca.SX]:
+def side_set_after(inset: ca.SX, added: ca.SX, p: ca.SX, dropped: ca.SX, dropped_sid: ca.SX) -> list[ca.SX]:
     """The side set (``inset``, 2m flags) after a step: the side ``p`` enters when ``added``, the side
     ``dropped_sid`` leaves when ``dropped``. The one O(m) update of every solver's steps
     (:func:`_step`, :func:`_post_used`, :mod:`zmpguard.codegen.qp_factor`'s)."""
@@ -395,7 +399,7 @@ def side_set_after(inset, added, p, dropped, dropped_sid) -> list[ca.SX]:
     return out
 
 
-def side_index(side, m: int) -> tuple:
+def side_index(side: ca.SX | ca.MX, m: int) -> tuple[ca.SX | ca.MX, ca.SX | ca.MX]:
     """``(side, row)``: a side index (``i < m``: ``g_i^T z <= hi_i``; ``m + i``: ``-g_i^T z <= -lo_i``)
     clamped into ``0 .. 2m - 1`` (a free slot's -1 reads side 0), and its row. Its bound is
     ``data[m n + side]`` (the data hold ``hi`` then ``lo``), negated for a lower side (MX gathers:

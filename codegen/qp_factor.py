@@ -30,7 +30,7 @@ from functools import lru_cache
 
 import casadi as ca
 
-from zmpguard.codegen.qp import (BIG, TOL_D, QPDims, data_layout, dropped_side, insertion_slots, nested_chain,
+from zmpguard.codegen.qp import (BIG, PICKED, TOL_D, QPDims, data_layout, dropped_side, insertion_slots, nested_chain,
                                  qp_dims, qp_initial_state, qp_pick, qp_pick_lean, select, side_index, side_set_after,
                                  state_layout, state_offsets, step_length, stepped_scalars)
 from zmpguard.runtime.params import offsets, split
@@ -270,30 +270,26 @@ def _partial(d: QPDims, dec: ca.MX) -> ca.MX:
     return ca.logic_and(dec[off["ok"][0]] > 0.5, dec[off["full"][0]] < 0.5)
 
 
-#: the state's entries a pick changes (contiguous in :func:`~zmpguard.codegen.qp.state_layout`)
-_PICKED = ("p", "lam_p", "adding", "done", "infeasible")
-
-
 @lru_cache(maxsize=32)
 def _pick_of(d: QPDims, pattern: tuple | None = None, live: tuple | None = None) -> ca.Function:
     """The pick: :func:`~zmpguard.codegen.qp.qp_pick`, or given the rows' structural zeros ``pattern``
     or the sides that can be violated ``live``, :func:`~zmpguard.codegen.qp.qp_pick_lean` (the same
-    side, fewer operations). Its SX core returns only the scalars a pick changes (:data:`_PICKED`) and
+    side, fewer operations). Its SX core returns only the scalars a pick changes (:data:`~zmpguard.codegen.qp.PICKED`) and
     an inlined MX wrapper writes them into the state, in place in the iteration (whose state before
     the pick is not needed after it): the pick's work is the side's search, not the copy of the
     state, element by element, that an SX function's full output is (about four instructions for each
     of the state's ``K (K + 1) / 2 + K n + ...`` numbers)."""
     pick = qp_pick(d) if pattern is None and live is None else qp_pick_lean(d, pattern, live)
     off = state_offsets(d)
-    o = off[_PICKED[0]][0]
-    assert [off[k][0] for k in _PICKED] == list(range(o, o + len(_PICKED)))
+    o = off[PICKED[0]][0]
+    assert [off[k][0] for k in PICKED] == list(range(o, o + len(PICKED)))
     st, data, soft = (ca.SX.sym(nm, pick.size1_in(i)) for i, nm in enumerate(("st", "data", "soft")))
     s1, done = pick(st, data, soft)
-    core = ca.Function(f"{pick.name()}_core", [st, data, soft], ca.cse([s1[o:o + len(_PICKED)], done]))
+    core = ca.Function(f"{pick.name()}_core", [st, data, soft], ca.cse([s1[o:o + len(PICKED)], done]))
     st_m, data_m, soft_m = (ca.MX.sym(nm, pick.size1_in(i)) for i, nm in enumerate(("st", "data", "soft")))
     small, done_m = core(st_m, data_m, soft_m)
     out = ca.MX(st_m)
-    out[o:o + len(_PICKED)] = small  # in place where the caller's state is not needed after (the iteration's)
+    out[o:o + len(PICKED)] = small  # in place where the caller's state is not needed after (the iteration's)
     return ca.Function(pick.name(), [st_m, data_m, soft_m], [out, done_m], ["st", "data", "soft"],
                        ["st_out", "done"], {"always_inline": True})
 
@@ -516,8 +512,8 @@ def qp_warm_factored(n: int, m: int, K: int | None = None, rounds: int = 1) -> c
     keep_set = ca.Function("qpf_keep_set", args, [args[0]])
     redo = ca.Function("qpf_redo_set", args, [rebuild(*args)])
     occ_m = of_state("occ")
-    cur = ca.Function.if_else("qpf_same_soft", keep_set, redo)(first_m > K - 0.5, set0, of_state("N"), sid, sf_m, b_m, occ_m,
-                                                              occ_m, cnt_m, first_m)
+    cur = ca.Function.if_else("qpf_same_soft", keep_set, redo)(first_m > K - 0.5, set0, of_state("N"), sid, sf_m, b_m,
+                                                              occ_m, occ_m, cnt_m, first_m)
     for rnd in range(rounds + 1):
         z_m, lam_m, act_m, cand_m, neg_m, good_m, jneg_m = start(cur)
         if rnd == rounds:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-
 import os
 
 import numpy as np
@@ -287,16 +286,15 @@ def test_tail_block_is_the_rendering_of_tail_json():
     """docs/performance.md's tail block has one source: benchmarks/tail.json, the file the tail section
     wrote (zmpguard.bench.tail.tail_markdown renders it; files only, no timing); the file holds a
     record per state of both robots and the machine's row."""
-    import json
-    import re
     from pathlib import Path
 
+    from zmpguard.bench.speed_table import readme_block
     from zmpguard.bench.tail import CLOCK_ONLY, MACHINE, TAIL_BEGIN, TAIL_END, tail_markdown, tail_records
 
     root = Path(__file__).resolve().parents[1]
     R = json.loads((root / "benchmarks" / "tail.json").read_text())
     text = (root / "docs" / "performance.md").read_text()
-    block = re.search(re.escape(TAIL_BEGIN) + r".*?" + re.escape(TAIL_END), text, re.S).group(0)
+    block = readme_block(text, TAIL_BEGIN, TAIL_END)
     assert block == tail_markdown(R)
     recs = {(robot, label): v for robot, label, v in tail_records(R)}
     assert (MACHINE, CLOCK_ONLY) in recs and {robot for robot, _ in recs} >= {"humanoid8", "talos3d"}

@@ -245,7 +245,7 @@ def test_a_levels_first_solve_would_start_cold_from_the_warm_start_too():
     negative entry on every subset (b^T Q^-1 b > 0). Checked where it matters: the warm start, tried at
     every level change of the captured humanoid8 window's relaxed states, returns qp_initial_state to
     the last bit (in most of them from a non-empty previous set)."""
-    from zmpguard.codegen.control import LEX_WARM_ROUNDS, _lex_layout, lex_slots
+    from zmpguard.codegen.control import LEX_ITERS, LEX_WARM_ROUNDS, _lex_layout, lex_slots
     from zmpguard.codegen.qp import qp_dims, qp_initial_state, state_offsets
     from zmpguard.codegen.qp_factor import qp_chain_factored_from, qp_warm_factored
     from zmpguard.runtime.params import offsets
@@ -261,7 +261,7 @@ def test_a_levels_first_solve_would_start_cold_from_the_warm_start_too():
     tried = 0  # level changes from a non-empty set
     for dat in datas:
         lx, st = start(dat, 0.0), init
-        for j in range(3 * 10):
+        for j in range(len({lv for lv in levels if lv in (1, 2, 3)}) * LEX_ITERS):  # at most L LEX_ITERS solves
             dk, sf = level(dat, lx)
             first = float(lx[o_it]) == 0.0
             if j > 0 and first:

@@ -42,5 +42,5 @@ def test_stats_quantiles_and_the_block_rendering():
     assert "| 1.50x [1.42 .. 1.58] |" in md and "| 2.50x |" in md and "load average 5.0-7.0" in md and "busy" in md
     text = f"intro\n{BEGIN}\nold\n{END}\noutro"
     assert replace_block(text, md) == f"intro\n{md}\noutro"
-    with pytest.raises(ValueError, match="no speed block"):
+    with pytest.raises(ValueError, match="no generated block"):
         replace_block("no markers", md)

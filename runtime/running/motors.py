@@ -247,8 +247,17 @@ class SaturatingPlant:
         self._v, self._u, self._log = np.zeros(n), np.zeros(n), np.zeros(int(build.n_log))
         self._vm, self._xn = np.zeros(n), np.zeros(3 * n)
         self._ctrl = build.function("controller").bind(self._x, self._des, self._p,
-                                                       outputs=[self._v, self._u, self._log]).trigger
-        self._plant = build.function("plant_step").bind(self._x, self._vm, self._h, outputs=[self._xn]).trigger
+                                                       outputs=[self._v, self._u, self._log])
+        self._plant = build.function("plant_step").bind(self._x, self._vm, self._h, outputs=[self._xn])
+
+    @staticmethod
+    def _call(call: Any, name: str) -> None:
+        """Evaluate a bound compiled call; a non-zero return code is an error, not stale outputs."""
+        call.trigger()
+        if call.status() != 0:
+            from zmpguard.runtime.errors import SimulationError
+
+            raise SimulationError(f"the compiled {name} returned error code {call.status()}")
 
     def over(self, tau: np.ndarray) -> np.ndarray:
         """Per column of ``tau`` (n, m): whether a motor is beyond its limit (:func:`over_limit`)."""
@@ -260,14 +269,14 @@ class SaturatingPlant:
         n = self.n
         self._x[:] = x
         self._des[:] = des
-        self._ctrl()
+        self._call(self._ctrl, "controller")
         v = self._v
         if self.rigid:  # the torque is the input, held over the step
             self._vm[:] = clipped_input(v, self.limits)
         else:
             self._vm[:] = held_input(self._x[2 * n:], v, self.K, self.limits)
         held = not np.array_equal(self._vm, v)
-        self._plant()
+        self._call(self._plant, "plant_step")
         xn = self._xn.copy()
         held = hold_torques(xn[2 * n:], self.limits) or held
         return xn, self._log.copy(), held

@@ -447,7 +447,8 @@ class FailureWatch:
         from zmpguard.runtime.params import offsets
 
         off = offsets(build.log_layout)
-        self._r, self._fz = off["r"][0], off["fz"][0]
+        #: the log rows of the ZMP and the vertical ground force (public: the verdict reads them too)
+        self.r_row, self.fz_row = off["r"][0], off["fz"][0]
         self.heel, self.toe = (float(x) for x in build.support)
         self.n = int(build.n)
         self.heights = BodyHeights(build, body_point_indices(build, build.point_names, build.joint_names), 1)
@@ -477,7 +478,7 @@ class FailureWatch:
 
     def first_in_log(self, log: np.ndarray, k0: int, q: np.ndarray, row0: int, stride: int) -> int | None:
         """:meth:`first` of the steps ``k0..`` of a log (n_log, m; the build's layout)."""
-        return self.first(log[self._r], log[self._fz], k0, q, row0, stride)
+        return self.first(log[self.r_row], log[self.fz_row], k0, q, row0, stride)
 
 
 #: per thread, the failure watches of the last few builds (a watch's bound body-point maps cost about a
@@ -611,7 +612,7 @@ def closed_loop(
             T = stop_after_failure
             if isinstance(T, bool) or not isinstance(T, (int, float, np.integer, np.floating)) or not 0 <= T < np.inf:
                 raise SimulationError(f"stop_after_failure must be a time >= 0 s, found {T!r}")
-            grace = int(round(float(T) / dt))
+            grace = max(1, int(round(float(T) / dt)))  # at least the failing step itself stays in the log
             watch = _failure_watch(build)
             stride, checked = point_stride(dt), 0  # steps looked at so far (and state rows 0..checked)
             batch = max(1, min(grace, STOP_CHECK))

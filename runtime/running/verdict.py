@@ -123,7 +123,7 @@ class Trunk:
         # the failure checks of simulate()'s summary (the ZMP off the real foot, no load, beyond +-pi, a body
         # point below the ground), one source with closed_loop's stop_after_failure
         self.watch = FailureWatch(build)
-        self._r, self._fz = self.watch._r, self.watch._fz
+        self._r, self._fz = self.watch.r_row, self.watch.fz_row
         self.y_l, self.y_u = self.base.admissible
         self.final = np.asarray(self.base.trajectory.final, dtype=float)
         self.stride = point_stride(dt)

@@ -40,7 +40,7 @@ from zmpguard.runtime.running.batch import bisect_largest
 from zmpguard.runtime.running.criterion import (CP_DWELL, CP_DWELL_GRID, DWELL_GRID, FAIL_DWELL, OWN_PLANT_CP_DWELL,
                                                 OWN_PLANT_DWELL, POSTURE_RATE_GRID, posture_out_of_reach, spatial_criterion_terms,
                                                 spatial_onset, sustained_onset)
-from zmpguard.runtime.running.simulate import STOP_AFTER_FAILURE, STOP_CHECK
+from zmpguard.runtime.running.simulate import STOP_AFTER_FAILURE
 from zmpguard.runtime.setup.scenario_spatial import SpatialPush, SpatialScenario
 from zmpguard.runtime.studies.executors import default_chunk, run_tasks
 from zmpguard.runtime.studies.failure import MARGIN_GRID, FailureStudy
@@ -48,7 +48,7 @@ from zmpguard.runtime.studies.margins import Margin, MarginMap, directions
 from zmpguard.runtime.studies.montecarlo import Distribution, MonteCarlo, load_distribution, sample_push
 from zmpguard.runtime.studies.probes import pushable_points
 
-__all__ = ["STOP_AFTER_FAILURE", "STOP_CHECK", "azimuth_vector", "spatial_probe", "spatial_default_distribution", "spatial_distribution",
+__all__ = ["STOP_AFTER_FAILURE", "azimuth_vector", "spatial_probe", "spatial_default_distribution", "spatial_distribution",
            "spatial_margin_map", "spatial_monte_carlo", "spatial_failure_study", "spatial_record"]
 
 log = logging.getLogger(__name__)
