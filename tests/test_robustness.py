@@ -326,3 +326,19 @@ def test_a_controller_that_gives_up_ends_the_run_not_the_study(h8, push, monkeyp
         s = run_row(h8, sc, parse_perturbation("noise=0.0005" if mode == "on" else "none", h8), mode)
         assert not s["recovered"] and s["controller_gave_up_at"] == pytest.approx(0.05)
         assert s["failure"].startswith("the controller gave up at t = 0.050 s (the controller's command is not finite")
+
+
+def test_a_refusal_at_the_start_posture_is_an_error_not_a_verdict(h8, push, monkeypatch):
+    """A controller that refuses the first step (a setup it was not built for, e.g. measured torques with a
+    known delay) raises its one-line error: it is not turned into a failed run ("gave up at t = 0")."""
+    from zmpguard.runtime.errors import SimulationError
+    from zmpguard.runtime.running.controller import Controller
+
+    def refusing(self, t, q, qd, *args, **kwargs):
+        raise SimulationError("measured motor torques with a known delay are not built (test)")
+
+    monkeypatch.setattr(Controller, "step_v", refusing)
+    sc = replace(push, duration=0.05)
+    for mode in ("on", "off"):
+        with pytest.raises(SimulationError, match="known delay are not built"):
+            run_row(h8, sc, parse_perturbation("noise=0.0005" if mode == "on" else "none", h8), mode)

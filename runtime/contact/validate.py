@@ -528,6 +528,10 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
                     qm, qdm = ideal.state(meas, bool(pushed[max(0, k - D):k].any()))
                 ctl.step_v(t[k], qm, qdm, wrench=wm, torque=tau_k if plant.torque else None)
         except SimulationError as exc:
+            if k == 0:
+                # at the start posture a refusal is the setup's (e.g. measured torques with a known delay, a
+                # wrench without an estimation block): one line for the user, not a verdict on the run
+                raise
             # the controller refuses a (finite) MuJoCo state its model cannot balance, e.g. a non-finite command
             # once the robot has fallen far: the run ends there, a failure of the run, not of the study
             gave_up = (float(t[k]), str(exc))
