@@ -417,3 +417,14 @@ def test_rigid_actuators_saturate_as_the_command_clipped(h8_rigid, push_rigid):
     assert np.all(np.abs(sat.tau[ok]) <= lim + SATURATION_SLACK) and np.nanmax(np.abs(free.tau) - lim) > 1.0
     py = simulate(h8_rigid, sc, warn=False, driver="python")
     assert np.array_equal(py.q, sat.q) and np.array_equal(py.tau, sat.tau)
+
+
+def test_compare_actuators_refuses_a_law_the_rigid_build_lacks_before_any_run(h8, h8_rigid):
+    """``zmpguard actuators`` on the bundled one_leg_push (the capture law, which rigid builds do not have):
+    the one-line refusal comes before the motor side's run, not after it."""
+    from zmpguard.runtime.studies.actuators import compare_actuators
+
+    said: list[str] = []
+    with pytest.raises(ScenarioError, match="law capture is not built for rigid actuators"):
+        compare_actuators({"motor": h8, "rigid": h8_rigid}, load_scenario_for(h8, "one_leg_push"), say=said.append)
+    assert said == []

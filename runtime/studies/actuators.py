@@ -129,10 +129,13 @@ def compare_actuators(builds: Mapping[str, Any], scenario: Any, *, law: str | No
     say = say or (lambda msg: None)
     runs: dict[str, SimulationResult] = {}
     rows: dict[str, dict[str, Any]] = {}
-    for mode, build in builds.items():
+    scenarios = {}
+    for mode, build in builds.items():  # every mode's settings checked before the first (long) run
         sc = scenario.with_actuators(mode)
-        if law:
-            sc = sc.with_law(law)
+        scenarios[mode] = sc.with_law(law) if law else sc
+        scenarios[mode].params(build)  # e.g. a rigid build refuses the capture law: one line, before any run
+    for mode, build in builds.items():
+        sc = scenarios[mode]
         say(f"{mode}: simulating {sc.name}")
         res = simulate(build, sc)
         runs[mode] = res
