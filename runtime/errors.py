@@ -22,6 +22,7 @@ __all__ = [
     "CompilerNotFoundError",
     "LibraryError",
     "SimulationError",
+    "ControllerGaveUp",
     "AnalysisError",
     "ParameterError",
     "OutputError",
@@ -128,6 +129,14 @@ class SimulationError(_Fields, RuntimeError):
         self.step = step
         self._message = message
         super().__init__(message)
+
+
+class ControllerGaveUp(SimulationError):
+    """The controller refused a state in the middle of a run: its compiled call failed, or its command
+    is not finite (a measured state beyond what its model can balance). Nothing was applied. A study
+    running a physical plant ends that run there, as the run's failure; any other
+    :class:`SimulationError` (a setup the controller was not built for, a bad argument) is the caller's
+    to fix."""
 
 
 class AnalysisError(ZmpguardError, RuntimeError):

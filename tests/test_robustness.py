@@ -310,14 +310,14 @@ def test_the_standing_verdict_ignores_only_the_posture():
 def test_a_controller_that_gives_up_ends_the_run_not_the_study(h8, push, monkeypatch):
     """A state the controller refuses mid-run (its command not finite once the robot has fallen far) ends that
     MuJoCo run as a failure naming the time and the reason; a push-limit bisection goes on instead of aborting."""
-    from zmpguard.runtime.errors import SimulationError
+    from zmpguard.runtime.errors import ControllerGaveUp
     from zmpguard.runtime.running.controller import Controller
 
     real = Controller.step_v
 
     def refusing(self, t, q, qd, *args, **kwargs):
         if t >= 0.05 - 1e-9:
-            raise SimulationError(f"the controller's command is not finite at t = {t:.6g} s (test)")
+            raise ControllerGaveUp(f"the controller's command is not finite at t = {t:.6g} s (test)")
         return real(self, t, q, qd, *args, **kwargs)
 
     monkeypatch.setattr(Controller, "step_v", refusing)

@@ -53,7 +53,8 @@ from typing import Any, Callable, ClassVar, Mapping
 import numpy as np
 
 from zmpguard.runtime.contact.mjcf import FLOOR_GEOM, FOOT_JOINTS, SOLE_GEOM, ContactSettings, to_mjcf
-from zmpguard.runtime.errors import EngineNotInstalledError, ModelMismatchError, ScenarioError, SimulationError
+from zmpguard.runtime.errors import (ControllerGaveUp, EngineNotInstalledError, ModelMismatchError, ScenarioError,
+                                     SimulationError)
 from zmpguard.runtime.kinds import PLANAR, SPATIAL, kind_of
 from zmpguard.runtime.running.controller import Controller, gravity_torques
 from zmpguard.runtime.running.motors import SaturationRecord, hold_torques, saturated_mean
@@ -527,12 +528,10 @@ def run_mujoco(engine: MujocoEngine, scenario: Scenario, progress: Callable[[int
                 if ideal is not None:
                     qm, qdm = ideal.state(meas, bool(pushed[max(0, k - D):k].any()))
                 ctl.step_v(t[k], qm, qdm, wrench=wm, torque=tau_k if plant.torque else None)
-        except SimulationError as exc:
-            if k == 0:
-                # at the start posture a refusal is the setup's (e.g. measured torques with a known delay, a
-                # wrench without an estimation block): one line for the user, not a verdict on the run
-                raise
-            # the controller refuses a (finite) MuJoCo state its model cannot balance, e.g. a non-finite command
+        except ControllerGaveUp as exc:
+            # only a refused state ends the run: a setup refusal (a SimulationError naming what to fix, e.g.
+            # measured torques with a known delay) stays the user's one line, not a verdict on the run.
+            # The controller refuses a (finite) MuJoCo state its model cannot balance, e.g. a non-finite command
             # once the robot has fallen far: the run ends there, a failure of the run, not of the study
             gave_up = (float(t[k]), str(exc))
             K = k

@@ -69,7 +69,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from zmpguard.runtime.errors import SimulationError
+from zmpguard.runtime.errors import ControllerGaveUp, SimulationError
 from zmpguard.runtime.inputs import excerpt
 from zmpguard.runtime.kinds import SPATIAL, kind_of
 from zmpguard.runtime.running.criterion import FAIL_DWELL, dwell_steps
@@ -383,9 +383,9 @@ class Controller:
             self._des[:] = des
         self._trig()
         if self._call.status() != 0:
-            raise SimulationError(f"the compiled controller failed at t = {t:.6g} s")
+            raise ControllerGaveUp(f"the compiled controller failed at t = {t:.6g} s")
         if self.check and not math.isfinite(float(self._v @ self._v)):
-            raise SimulationError(f"the controller's command is not finite at t = {t:.6g} s (the measured state "
+            raise ControllerGaveUp(f"the controller's command is not finite at t = {t:.6g} s (the measured state "
                                   "is beyond what the model can balance); nothing was applied")
         self._last_t = float(t)
         tau0, vK, tmp = self._tau0, self._vK, self._tmp
